@@ -1,0 +1,74 @@
+//! The engine interface shared by the CPU (f64, rayon) and GPU (wgpu, f32) engines.
+//!
+//! # The time step, identical in both engines
+//! With forces F, torques τ of the current configuration:
+//! 1. kick: `v += (Δt/2) (F/m + g)`; rods: world angular momentum `L += (Δt/2) τ`;
+//!    spheres: `ω += (Δt/2) τ / I`;
+//! 2. drift: `x += Δt v`, wrapped into [0, L) on periodic axes; rods: free-rotor update of
+//!    (q, L) over Δt by the symmetric splitting of the body-frame rotations
+//!    (Dullweber–Leimkuhler–McLachlan: body x by Δt/2, y by Δt/2, z by Δt, y by Δt/2,
+//!    x by Δt/2), each an exact rotation; spheres: `q ← exp(Δt ω/2) q`; then renormalise q;
+//! 3. neighbour list rebuilt if any core tip moved more than skin/2 since the last build;
+//! 4. forces and torques at the new positions, with the half-step velocities (SPEC §3);
+//! 5. kick again as in 1; ω = R I⁻¹ Rᵀ L for rods.
+//!
+//! Tangential springs are updated in step 4, once per step. Contact records (for the file)
+//! come from step 4 of the last step taken.
+
+use glam::DVec3;
+
+use crate::plan::Plan;
+use crate::state::State;
+
+/// A contact of the last force evaluation: the force on flowing particle `i` from partner
+/// `j` (a `chute_formats::Partner` code), acting at `point`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ContactRecord {
+    /// Flowing particle i.
+    pub i: u32,
+    /// Partner code j.
+    pub j: u32,
+    /// Force on i.
+    pub force: DVec3,
+    /// Contact point c.
+    pub point: DVec3,
+}
+
+/// Why an engine stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum EngineError {
+    /// A non-finite value or an overlap beyond the guard: the run is blowing up.
+    #[error("blow-up at step {step}, particle {particle}: {message}")]
+    BlowUp {
+        /// Step at which it was detected.
+        step: u64,
+        /// Particle concerned.
+        particle: u32,
+        /// What was seen and what to do (for example a smaller Δt).
+        message: String,
+    },
+    /// The device or its driver failed.
+    #[error("device error: {0}")]
+    Device(String),
+    /// A fixed capacity was exceeded and could not grow.
+    #[error("capacity exceeded: {0}")]
+    Capacity(String),
+}
+
+/// A DEM engine: advances a [`crate::scene::Scene`] in time.
+pub trait Engine {
+    /// "cpu" or "gpu".
+    fn backend(&self) -> &'static str;
+    /// Advances `n` time steps.
+    fn step(&mut self, n: u64) -> Result<(), EngineError>;
+    /// The current state (a read-back on the GPU).
+    fn state(&mut self) -> State;
+    /// Replaces the current state (used by resume).
+    fn set_state(&mut self, state: &State);
+    /// Contacts of the last force evaluation, each pair once.
+    fn contacts(&mut self) -> Vec<ContactRecord>;
+    /// Translational and rotational kinetic energy of the flowing particles.
+    fn kinetic_energy(&mut self) -> (f64, f64);
+    /// The effects, buffers and step settings the engine runs with.
+    fn plan(&self) -> &Plan;
+}

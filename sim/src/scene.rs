@@ -1,0 +1,231 @@
+//! The validated scene an engine runs: every physical constant of a run in one place.
+//!
+//! Built by the TOML loader (`config`), by tests, or by the set-up code (`setup`). An
+//! engine trusts a `Scene` returned by [`Scene::validate`].
+
+use glam::{DQuat, DVec3};
+
+use crate::state::State;
+
+/// A particle species: a spherocylinder of sphero-radius `radius` around a core segment of
+/// length `core_length` along the body x axis (`core_length == 0` is a sphere).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Shape {
+    /// Sphero-radius r.
+    pub radius: f64,
+    /// Core length L_c.
+    pub core_length: f64,
+    /// Material density ρ_p.
+    pub density: f64,
+}
+
+impl Shape {
+    /// Shape with tip-to-tip length `l` and aspect ratio ζ = l / (2r) (SPEC §2).
+    pub fn from_aspect_ratio(length: f64, zeta: f64, density: f64) -> Shape {
+        let radius = length / (2.0 * zeta);
+        Shape {
+            radius,
+            core_length: (length - 2.0 * radius).max(0.0),
+            density,
+        }
+    }
+    /// Mass m = ρ_p (π r² L_c + 4/3 π r³).
+    pub fn mass(&self) -> f64 {
+        self.cylinder_mass() + self.caps_mass()
+    }
+    fn cylinder_mass(&self) -> f64 {
+        self.density * std::f64::consts::PI * self.radius.powi(2) * self.core_length
+    }
+    fn caps_mass(&self) -> f64 {
+        self.density * 4.0 / 3.0 * std::f64::consts::PI * self.radius.powi(3)
+    }
+    /// I_∥ = m_c r²/2 + (2/5) m_s r².
+    pub fn inertia_parallel(&self) -> f64 {
+        let r2 = self.radius * self.radius;
+        self.cylinder_mass() * r2 / 2.0 + 0.4 * self.caps_mass() * r2
+    }
+    /// I_⊥ = m_c (r²/4 + L_c²/12) + m_s (2r²/5 + L_c²/4 + 3 L_c r/8).
+    pub fn inertia_perpendicular(&self) -> f64 {
+        let (r, lc) = (self.radius, self.core_length);
+        self.cylinder_mass() * (r * r / 4.0 + lc * lc / 12.0)
+            + self.caps_mass() * (0.4 * r * r + lc * lc / 4.0 + 3.0 * lc * r / 8.0)
+    }
+    /// Tip-to-tip length l = L_c + 2r.
+    pub fn length(&self) -> f64 {
+        self.core_length + 2.0 * self.radius
+    }
+    /// True when the core has zero length.
+    pub fn is_sphere(&self) -> bool {
+        self.core_length == 0.0
+    }
+}
+
+/// Linear spring-dashpot contact law with Coulomb friction (SPEC §3).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ContactLaw {
+    /// Normal stiffness k_n.
+    pub k_n: f64,
+    /// Tangential stiffness k_t.
+    pub k_t: f64,
+    /// Normal damping rate γ_n.
+    pub gamma_n: f64,
+    /// Tangential damping rate γ_t.
+    pub gamma_t: f64,
+    /// Friction coefficient μ.
+    pub mu: f64,
+    /// Normal restitution e_n (γ_n follows from it).
+    pub e_n: f64,
+}
+
+impl ContactLaw {
+    /// The law of SPEC §3 for reduced mass `m_r`: t_c = sqrt((π² + ln² e) m_r / k_n),
+    /// γ_n = −2 ln e / t_c, with `k_t = kt_over_kn k_n` and γ_t = γ_n.
+    pub fn from_restitution(
+        k_n: f64,
+        e_n: f64,
+        reduced_mass: f64,
+        kt_over_kn: f64,
+        mu: f64,
+    ) -> ContactLaw {
+        let t_c = Self::contact_time_for(k_n, e_n, reduced_mass);
+        let gamma_n = -2.0 * e_n.ln() / t_c;
+        ContactLaw {
+            k_n,
+            k_t: kt_over_kn * k_n,
+            gamma_n,
+            gamma_t: gamma_n,
+            mu,
+            e_n,
+        }
+    }
+    /// Binary contact duration t_c for reduced mass `m_r`.
+    pub fn contact_time_for(k_n: f64, e_n: f64, reduced_mass: f64) -> f64 {
+        let ln_e = e_n.ln();
+        ((std::f64::consts::PI.powi(2) + ln_e * ln_e) * reduced_mass / k_n).sqrt()
+    }
+}
+
+/// A fixed base sphere.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BaseSphere {
+    /// Centre.
+    pub centre: DVec3,
+    /// Radius.
+    pub radius: f64,
+}
+
+/// Everything an engine needs to run.
+#[derive(Debug, Clone)]
+pub struct Scene {
+    /// Species table.
+    pub shapes: Vec<Shape>,
+    /// Species of each flowing particle.
+    pub particle_shape: Vec<u16>,
+    /// Contact law (one for all pairs).
+    pub contact: ContactLaw,
+    /// Gravity vector.
+    pub gravity: DVec3,
+    /// Box size; periodic axes wrap at [0, L).
+    pub box_size: DVec3,
+    /// Periodicity of x, y, z.
+    pub periodic: [bool; 3],
+    /// Fixed base spheres.
+    pub base: Vec<BaseSphere>,
+    /// Height of the flat wall (normal +y), if any.
+    pub wall_y: Option<f64>,
+    /// Time step.
+    pub dt: f64,
+    /// Neighbour-list skin (extra range beyond contact).
+    pub skin: f64,
+    /// Initial state.
+    pub initial: State,
+}
+
+/// A scene that cannot run, with the reason.
+#[derive(Debug, thiserror::Error)]
+#[error("invalid scene: {0}")]
+pub struct SceneError(pub String);
+
+impl Scene {
+    /// Checks sizes and ranges; returns the scene unchanged when it can run.
+    pub fn validate(self) -> Result<Scene, SceneError> {
+        let n = self.particle_shape.len();
+        let err = |m: String| Err(SceneError(m));
+        if self.shapes.is_empty() {
+            return err("no particle species".into());
+        }
+        for (k, s) in self.shapes.iter().enumerate() {
+            if !(s.radius > 0.0 && s.core_length >= 0.0 && s.density > 0.0) {
+                return err(format!(
+                    "species {k}: radius {} core_length {} density {} must be positive",
+                    s.radius, s.core_length, s.density
+                ));
+            }
+        }
+        if let Some(k) = self
+            .particle_shape
+            .iter()
+            .find(|&&k| k as usize >= self.shapes.len())
+        {
+            return err(format!("particle species index {k} out of range"));
+        }
+        let st = &self.initial;
+        if st.positions.len() != n
+            || st.orientations.len() != n
+            || st.velocities.len() != n
+            || st.angular_velocities.len() != n
+        {
+            return err(format!("initial state arrays do not match {n} particles"));
+        }
+        let c = &self.contact;
+        if !(c.k_n > 0.0
+            && c.k_t >= 0.0
+            && c.gamma_n >= 0.0
+            && c.gamma_t >= 0.0
+            && c.mu >= 0.0
+            && c.e_n > 0.0
+            && c.e_n <= 1.0)
+        {
+            return err(format!("contact law out of range: {c:?}"));
+        }
+        if !(self.dt > 0.0 && self.dt.is_finite()) {
+            return err(format!("time step {} must be positive", self.dt));
+        }
+        if !(self.skin >= 0.0) {
+            return err(format!("skin {} must be non-negative", self.skin));
+        }
+        if !(self.box_size.min_element() > 0.0) {
+            return err(format!("box size {} must be positive", self.box_size));
+        }
+        Ok(self)
+    }
+
+    /// Number of flowing particles.
+    pub fn len(&self) -> usize {
+        self.particle_shape.len()
+    }
+    /// True when there are no flowing particles.
+    pub fn is_empty(&self) -> bool {
+        self.particle_shape.is_empty()
+    }
+    /// Shape of particle `i`.
+    pub fn shape_of(&self, i: usize) -> &Shape {
+        &self.shapes[self.particle_shape[i] as usize]
+    }
+    /// Smallest mass of a flowing particle (sets the contact time).
+    pub fn min_mass(&self) -> f64 {
+        self.shapes
+            .iter()
+            .map(Shape::mass)
+            .fold(f64::INFINITY, f64::min)
+    }
+    /// Binary contact time t_c of the lightest flowing pair (m_r = m/2).
+    pub fn contact_time(&self) -> f64 {
+        ContactLaw::contact_time_for(self.contact.k_n, self.contact.e_n, self.min_mass() / 2.0)
+    }
+}
+
+/// Rod axis u = q · (1, 0, 0) (body x axis), the convention of the file format too.
+pub fn axis_of(q: DQuat) -> DVec3 {
+    q * DVec3::X
+}

@@ -1,0 +1,48 @@
+//! The dynamical state of the flowing particles, in f64, as engines import and export it.
+
+use glam::{DQuat, DVec3};
+
+/// One tangential spring: the elongation ξ of the contact of flowing particle `i` with
+/// partner `j` (a `chute_formats::Partner` code). Engines that keep both directions of a
+/// pair store both.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Spring {
+    /// Flowing particle i.
+    pub i: u32,
+    /// Partner code of j.
+    pub j: u32,
+    /// Elongation ξ.
+    pub xi: DVec3,
+}
+
+/// Positions, orientations, velocities, angular velocities and contact memory.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct State {
+    /// Step index.
+    pub step: u64,
+    /// Simulated time.
+    pub time: f64,
+    /// Centres of mass (periodic axes wrapped into [0, L)).
+    pub positions: Vec<DVec3>,
+    /// Unit quaternions; the rod axis is q · x̂.
+    pub orientations: Vec<DQuat>,
+    /// Centre-of-mass velocities.
+    pub velocities: Vec<DVec3>,
+    /// Angular velocities in the world frame.
+    pub angular_velocities: Vec<DVec3>,
+    /// Tangential springs of open contacts.
+    pub springs: Vec<Spring>,
+}
+
+impl State {
+    /// A state of `n` particles at rest at the origin, axes along x.
+    pub fn at_rest(n: usize) -> State {
+        State {
+            positions: vec![DVec3::ZERO; n],
+            orientations: vec![DQuat::IDENTITY; n],
+            velocities: vec![DVec3::ZERO; n],
+            angular_velocities: vec![DVec3::ZERO; n],
+            ..State::default()
+        }
+    }
+}

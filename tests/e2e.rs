@@ -1,0 +1,1 @@
+//! End-to-end: simulate, write a trajectory, coarse-grain it.
