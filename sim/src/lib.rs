@@ -1,10 +1,7 @@
-//! chute-sim: spherocylinder DEM for granular chute flows.
+//! chute-sim: the program a researcher runs — chute scenes from TOML, set-up of the rough
+//! base and the flowing particles, streamed runs into MCAP files, safety and resume.
 //!
-//! A validated [`scene::Scene`] runs on an [`engine::Engine`]: the f64 CPU engine (rayon)
-//! or the GPU engine (wgpu compute, f32). Each engine runs only the effects
-//! ([`plan::Effects`]) its scene needs.
+//! The physics lives in the engine crates (`chute-cpu`, `chute-gpu`) behind the
+//! `chute_model::engine::Engine` interface.
 
-pub mod engine;
-pub mod plan;
-pub mod scene;
-pub mod state;
+pub use chute_model::{engine, plan, scene, state};

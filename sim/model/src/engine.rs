@@ -59,14 +59,20 @@ pub enum EngineError {
 pub trait Engine {
     /// "cpu" or "gpu".
     fn backend(&self) -> &'static str;
-    /// Advances `n` time steps.
-    fn step(&mut self, n: u64) -> Result<(), EngineError>;
+    /// Advances `n` time steps. With `record_last`, the force evaluation of the last step
+    /// also writes contact records (read them with [`Engine::contacts`]); otherwise no
+    /// contact data leaves the force loop.
+    fn step(&mut self, n: u64, record_last: bool) -> Result<(), EngineError>;
     /// The current state (a read-back on the GPU).
     fn state(&mut self) -> State;
     /// Replaces the current state (used by resume).
     fn set_state(&mut self, state: &State);
-    /// Contacts of the last force evaluation, each pair once.
+    /// Contacts recorded by the last `step(_, true)`, each pair once.
     fn contacts(&mut self) -> Vec<ContactRecord>;
+    /// Largest overlap δ / min(r_i, r_j) seen since the previous call (0 when none); the
+    /// run loop warns above `Scene::overlap_warn`. Overlaps above `Scene::overlap_stop`
+    /// make `step` return [`EngineError::BlowUp`].
+    fn take_max_overlap(&mut self) -> f64;
     /// Translational and rotational kinetic energy of the flowing particles.
     fn kinetic_energy(&mut self) -> (f64, f64);
     /// The effects, buffers and step settings the engine runs with.

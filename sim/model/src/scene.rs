@@ -137,6 +137,10 @@ pub struct Scene {
     pub dt: f64,
     /// Neighbour-list skin (extra range beyond contact).
     pub skin: f64,
+    /// Overlap δ / r above which the run loop warns (default 0.1).
+    pub overlap_warn: f64,
+    /// Overlap δ / r above which the engine stops with a blow-up error (default 0.9).
+    pub overlap_stop: f64,
     /// Initial state.
     pub initial: State,
 }

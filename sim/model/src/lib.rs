@@ -1,0 +1,10 @@
+//! chute-model: what a DEM run is, independent of the engine that runs it.
+//!
+//! A validated [`scene::Scene`] (every physical constant of a run in one place), the
+//! [`state::State`] engines import and export, the [`engine::Engine`] interface both
+//! engines implement, and the [`plan::Plan`] of effects and buffers.
+
+pub mod engine;
+pub mod plan;
+pub mod scene;
+pub mod state;
