@@ -4,7 +4,10 @@
 //! [`state::State`] engines import and export, the [`engine::Engine`] interface both
 //! engines implement, and the [`plan::Plan`] of effects and buffers.
 
+pub mod contact;
 pub mod engine;
+pub mod geometry;
 pub mod plan;
 pub mod scene;
 pub mod state;
+pub mod testing;

@@ -1,0 +1,267 @@
+//! Scene builders shared by the engine tests and benches (CPU and GPU), reproducible from a
+//! seed with a self-contained PRNG.
+//!
+//! Units are the paper's: tip-to-tip length l = 1/8, ρ_p = 2500, g = 1, k_n = 2×10⁵ m g / l
+//! (SPEC §2–3), so t_c ≈ 4.97×10⁻³ sqrt(l/g) for every ζ.
+
+use glam::{DQuat, DVec3};
+
+use crate::scene::{BaseSphere, ContactLaw, Scene, Shape};
+use crate::state::State;
+
+/// Tip-to-tip length of every particle of the paper.
+pub const PAPER_LENGTH: f64 = 0.125;
+/// Particle density of the paper.
+pub const PAPER_DENSITY: f64 = 2500.0;
+/// Chute inclination of the dense packings, degrees.
+pub const PACKING_TILT_DEG: f64 = 24.0;
+
+/// SplitMix64: a tiny, well-mixed 64-bit generator, enough for reproducible set-ups.
+#[derive(Debug, Clone)]
+pub struct SplitMix64(u64);
+
+impl SplitMix64 {
+    /// Generator started from `seed`.
+    pub fn new(seed: u64) -> SplitMix64 {
+        SplitMix64(seed)
+    }
+    /// Next 64 random bits.
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    /// Uniform in [0, 1) with 53 random bits.
+    pub fn uniform(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+    /// Uniform in [lo, hi).
+    pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * self.uniform()
+    }
+    /// Uniformly distributed unit quaternion (Shoemake's method).
+    pub fn orientation(&mut self) -> DQuat {
+        let (u1, u2, u3) = (self.uniform(), self.uniform(), self.uniform());
+        let tau = std::f64::consts::TAU;
+        let (a, b) = ((1.0 - u1).sqrt(), u1.sqrt());
+        DQuat::from_xyzw(
+            a * (tau * u2).sin(),
+            a * (tau * u2).cos(),
+            b * (tau * u3).sin(),
+            b * (tau * u3).cos(),
+        )
+        .normalize()
+    }
+    /// Vector with components uniform in [−a, a).
+    pub fn vector(&mut self, a: f64) -> DVec3 {
+        DVec3::new(self.range(-a, a), self.range(-a, a), self.range(-a, a))
+    }
+}
+
+/// The paper's particle of aspect ratio ζ: l = 1/8, r = l/(2ζ), ρ_p = 2500.
+pub fn paper_shape(zeta: f64) -> Shape {
+    Shape::from_aspect_ratio(PAPER_LENGTH, zeta, PAPER_DENSITY)
+}
+
+/// The paper's contact law for particles of mass `mass`: k_n = 2×10⁵ m g / l (g = 1),
+/// k_t = (2/7) k_n, γ_t = γ_n from e_n for a flowing pair (m_r = m/2), friction μ.
+pub fn paper_law(mass: f64, e_n: f64, mu: f64) -> ContactLaw {
+    ContactLaw::from_restitution(2e5 * mass / PAPER_LENGTH, e_n, mass / 2.0, 2.0 / 7.0, mu)
+}
+
+/// Initial pose and motion of one particle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Placement {
+    /// Centre of mass.
+    pub position: DVec3,
+    /// Orientation (axis q · x̂).
+    pub orientation: DQuat,
+    /// Centre-of-mass velocity.
+    pub velocity: DVec3,
+    /// Angular velocity (world frame).
+    pub angular_velocity: DVec3,
+}
+
+impl Placement {
+    /// At rest at `position` with axis `axis` (any unit vector).
+    pub fn at(position: DVec3, axis: DVec3) -> Placement {
+        Placement {
+            position,
+            orientation: DQuat::from_rotation_arc(DVec3::X, axis.normalize()),
+            velocity: DVec3::ZERO,
+            angular_velocity: DVec3::ZERO,
+        }
+    }
+    /// The same placement moving with `velocity`.
+    pub fn moving(self, velocity: DVec3) -> Placement {
+        Placement { velocity, ..self }
+    }
+    /// The same placement spinning with `angular_velocity`.
+    pub fn spinning(self, angular_velocity: DVec3) -> Placement {
+        Placement {
+            angular_velocity,
+            ..self
+        }
+    }
+}
+
+/// A scene of particles of the given species placed as given, with no gravity, no base, no
+/// wall, in a closed box of side `box_side` (not periodic), Δt = t_c/50 and skin l/10.
+pub fn free_scene(
+    shapes: Vec<Shape>,
+    particles: &[(u16, Placement)],
+    law: ContactLaw,
+    box_side: f64,
+) -> Scene {
+    let mut initial = State::at_rest(particles.len());
+    for (k, (_, p)) in particles.iter().enumerate() {
+        initial.positions[k] = p.position;
+        initial.orientations[k] = p.orientation;
+        initial.velocities[k] = p.velocity;
+        initial.angular_velocities[k] = p.angular_velocity;
+    }
+    let skin = 0.1 * shapes.iter().map(Shape::length).fold(0.0, f64::max);
+    let mut scene = Scene {
+        shapes,
+        particle_shape: particles.iter().map(|p| p.0).collect(),
+        contact: law,
+        gravity: DVec3::ZERO,
+        box_size: DVec3::splat(box_side),
+        periodic: [false; 3],
+        base: Vec::new(),
+        wall_y: None,
+        dt: 1.0,
+        skin,
+        overlap_warn: 0.1,
+        overlap_stop: 0.9,
+        initial,
+    };
+    scene.dt = scene.contact_time() / 50.0;
+    scene
+}
+
+/// Two paper particles of aspect ratios `zeta_a`, `zeta_b` (law from the lighter one, see
+/// [`paper_law`]) placed as given in a free scene (no gravity).
+pub fn two_particles(
+    zeta_a: f64,
+    zeta_b: f64,
+    e_n: f64,
+    mu: f64,
+    a: Placement,
+    b: Placement,
+) -> Scene {
+    let shapes = vec![paper_shape(zeta_a), paper_shape(zeta_b)];
+    let mass = shapes[0].mass().min(shapes[1].mass());
+    free_scene(
+        shapes,
+        &[(0, a), (1, b)],
+        paper_law(mass, e_n, mu),
+        20.0 * PAPER_LENGTH,
+    )
+}
+
+/// Gravity of magnitude 1 on a chute tilted by `theta_deg`: g (sin θ, −cos θ, 0).
+pub fn chute_gravity(theta_deg: f64) -> DVec3 {
+    let t = theta_deg.to_radians();
+    DVec3::new(t.sin(), -t.cos(), 0.0)
+}
+
+/// A small chute-like box of `n` paper particles of aspect ratio ζ: periodic x and z, a
+/// rough base of touching-free spheres of radius l/2 resting on the flat wall y = 0 (a
+/// jittered square lattice), particles on a loose cubic lattice (spacing 1.02 l, so no two
+/// bounding spheres overlap whatever the orientations) above the base, random orientations
+/// and small random velocities (±0.05 sqrt(g l)), g = 1 tilted by 24°, e_n = 0.88,
+/// k_t = (2/7) k_n, μ = 0.5 with `friction` (else 0), Δt = t_c/50. The box is about
+/// 16 lattice layers deep in particles and square in x–z (at least 4 l wide, so the minimum
+/// image is unambiguous). Deterministic from `seed`.
+pub fn dense_packing(n: usize, zeta: f64, friction: bool, seed: u64) -> Scene {
+    let l = PAPER_LENGTH;
+    let shape = paper_shape(zeta);
+    let mass = shape.mass();
+    let spacing = 1.02 * l;
+    let per_row = ((n as f64 / 16.0).sqrt().ceil() as usize).max(4);
+    let side = per_row as f64 * spacing;
+    let layers = n.div_ceil(per_row * per_row).max(1);
+    let mut rng = SplitMix64::new(seed);
+    let base_radius = 0.5 * l;
+    let mut base = Vec::with_capacity(per_row * per_row);
+    for a in 0..per_row {
+        for b in 0..per_row {
+            let jitter = rng.vector(0.009 * l);
+            base.push(BaseSphere {
+                centre: DVec3::new(
+                    (a as f64 + 0.5) * spacing + jitter.x,
+                    base_radius,
+                    (b as f64 + 0.5) * spacing + jitter.z,
+                ),
+                radius: base_radius,
+            });
+        }
+    }
+    let mut initial = State::at_rest(n);
+    let y0 = 2.0 * base_radius + 0.5 * spacing + 0.01 * l;
+    let speed = 0.05 * (l).sqrt();
+    for k in 0..n {
+        let layer = k / (per_row * per_row);
+        let in_layer = k % (per_row * per_row);
+        initial.positions[k] = DVec3::new(
+            ((in_layer / per_row) as f64 + 0.5) * spacing,
+            y0 + layer as f64 * spacing,
+            ((in_layer % per_row) as f64 + 0.5) * spacing,
+        );
+        initial.orientations[k] = rng.orientation();
+        initial.velocities[k] = rng.vector(speed);
+    }
+    let law = paper_law(mass, 0.88, if friction { 0.5 } else { 0.0 });
+    let mut scene = Scene {
+        shapes: vec![shape],
+        particle_shape: vec![0; n],
+        contact: law,
+        gravity: chute_gravity(PACKING_TILT_DEG),
+        box_size: DVec3::new(side, y0 + (layers as f64 + 1.0) * spacing, side),
+        periodic: [true, false, true],
+        base,
+        wall_y: Some(0.0),
+        dt: 1.0,
+        skin: 0.1 * l,
+        overlap_warn: 0.1,
+        overlap_stop: 0.9,
+        initial,
+    };
+    scene.dt = scene.contact_time() / 50.0;
+    scene
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn packing_is_deterministic_and_valid() {
+        let a = dense_packing(300, 3.0, true, 7);
+        let b = dense_packing(300, 3.0, true, 7);
+        assert_eq!(a.initial, b.initial);
+        let c = dense_packing(300, 3.0, true, 8);
+        assert_ne!(a.initial, c.initial);
+        let a = a.validate().expect("valid scene");
+        // Bounding spheres (diameter l) never overlap on a 1.02 l lattice.
+        for i in 0..a.len() {
+            for j in 0..i {
+                let d = a.initial.positions[i] - a.initial.positions[j];
+                assert!(d.length() >= PAPER_LENGTH, "{i} {j}");
+            }
+        }
+    }
+
+    #[test]
+    fn paper_contact_time() {
+        // SPEC §3: t_c ≈ 4.97e-3 sqrt(l/g) for every ζ (3 significant figures).
+        for zeta in [1.01, 1.5, 3.0] {
+            let s = dense_packing(10, zeta, false, 1);
+            let t_c = s.contact_time() / PAPER_LENGTH.sqrt();
+            assert!((t_c - 4.97e-3).abs() < 5e-6, "{zeta}: {t_c}");
+        }
+    }
+}
