@@ -3,10 +3,24 @@
 //! One MCAP file per run (or per part of a resumed run), one channel per message kind
 //! (see [`channels`]), bincode 2 payloads (fixed-width little-endian integers) described in
 //! `FORMAT.md`. MCAP log time is simulated time in nanoseconds of simulated seconds.
+//! Write with [`TrajectoryWriter`], read with [`TrajectoryReader`].
 
+pub mod codec;
+pub mod error;
 pub mod messages;
+pub mod reader;
+mod records;
+pub mod writer;
 
+pub use codec::{
+    decode_checkpoint, decode_contacts, decode_energy, decode_header, decode_particles,
+    decode_run_end, encode_checkpoint, encode_contacts, encode_energy, encode_header,
+    encode_particles, encode_run_end,
+};
+pub use error::FormatError;
 pub use messages::*;
+pub use reader::{ChannelInfo, RecoveryReport, TimeWindow, TrajectoryReader};
+pub use writer::{Compression, TrajectoryWriter, WriterOptions};
 
 /// Channel topics, one per message kind.
 pub mod channels {
