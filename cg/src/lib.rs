@@ -1,1 +1,26 @@
-pub fn placeholder() {}
+//! chute-cg: coarse-graining of chute trajectory files (SPEC §5–6).
+//!
+//! x–z-averaged profiles in y of density, velocity, contact and kinetic stress, the
+//! Artoni–Richard scale-free kinetic stress and the orientation order, for several kernel
+//! widths in one pass over the frames:
+//!
+//! ```no_run
+//! use chute_cg::{Params, Profiler};
+//! let profiles = Profiler::new(Params::default()).run(&["run.mcap"])?;
+//! chute_cg::output::write_all(&profiles, "out".as_ref())?;
+//! # Ok::<(), chute_cg::CgError>(())
+//! ```
+
+pub mod accumulate;
+pub mod error;
+pub mod kernel;
+pub mod params;
+pub mod profile;
+pub mod scene;
+pub mod tensor;
+
+pub use error::CgError;
+pub use kernel::Kernel;
+pub use params::{FixedConvention, Grid, GridSpec, KineticDefinition, MassModel, Params};
+pub use profile::{FramePair, OrientationHistogram, ProfileRow, Profiler, Profiles, WidthProfile};
+pub use scene::SceneInfo;

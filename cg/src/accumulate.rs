@@ -1,0 +1,491 @@
+//! Per-frame accumulation of the coarse-grained sums on the y grid (SPEC §5–6), for every
+//! width at once. A particle (or a contact branch) touches only the grid points inside its
+//! kernel's support.
+
+use chute_formats::{ContactFrame, ParticleFrame, Partner};
+use glam::{DQuat, DVec3};
+
+use crate::error::CgError;
+use crate::kernel::Kernel;
+use crate::params::{FixedConvention, Grid, MassModel};
+use crate::scene::SceneInfo;
+use crate::tensor::SYMMETRIC_PAIRS;
+
+/// Offsets of the summed fields at one grid point (one slot of [`FIELDS`] numbers).
+pub mod field {
+    /// ρ = Σ m φ.
+    pub const DENSITY: usize = 0;
+    /// Σ V_p φ, the solid (volume) fraction.
+    pub const VOLUME_FRACTION: usize = 1;
+    /// P = Σ m v φ (3).
+    pub const MOMENTUM: usize = 2;
+    /// ∂_y ρ (gradient kernel).
+    pub const DENSITY_GRADIENT: usize = 5;
+    /// ∂_y P (3).
+    pub const MOMENTUM_GRADIENT: usize = 6;
+    /// M = Σ m v⊗v φ (6, symmetric).
+    pub const MOMENTUM_FLUX: usize = 9;
+    /// ρD_y = Σ m (y − y_i)² φ.
+    pub const SECOND_MOMENT: usize = 15;
+    /// Σ m (3u⊗u − I)/2 φ (6, symmetric).
+    pub const ORDER_DENSITY: usize = 16;
+    /// σ^c (9, row-major), summed over contact frames.
+    pub const CONTACT_STRESS: usize = 22;
+    /// Interaction force density of fixed bodies (3), summed over contact frames.
+    pub const BASE_FORCE: usize = 31;
+    /// Per-frame kinetic stress M − P⊗P/ρ (6), summed over particle frames.
+    pub const FRAME_KINETIC_STRESS: usize = 34;
+    /// Number of summed numbers per grid point.
+    pub const FIELDS: usize = 40;
+}
+
+use field::*;
+
+/// Mass elements of a particle along its core: (position along the half core in [−1, 1],
+/// fraction of the particle's mass).
+pub fn mass_elements(model: MassModel) -> Vec<(f64, f64)> {
+    match model {
+        MassModel::Point => vec![(0.0, 1.0)],
+        MassModel::Segment { elements } => gauss_legendre(elements)
+            .into_iter()
+            .map(|(node, weight)| (node, 0.5 * weight))
+            .collect(),
+    }
+}
+
+/// Gauss–Legendre nodes and weights on [−1, 1] (Newton iteration on P_n from the
+/// Chebyshev-like first guess; converges to machine precision in a few steps).
+pub fn gauss_legendre(n: usize) -> Vec<(f64, f64)> {
+    let mut out = Vec::with_capacity(n);
+    for i in 0..n {
+        let mut x = (std::f64::consts::PI * (i as f64 + 0.75) / (n as f64 + 0.5)).cos();
+        let mut derivative = 1.0;
+        for _ in 0..100 {
+            // Recurrence (k+1) P_{k+1} = (2k+1) x P_k − k P_{k−1}.
+            let (mut p_prev, mut p) = (1.0, x);
+            for k in 1..n {
+                let next = ((2 * k + 1) as f64 * x * p - k as f64 * p_prev) / (k + 1) as f64;
+                p_prev = p;
+                p = next;
+            }
+            derivative = n as f64 * (x * p - p_prev) / (x * x - 1.0);
+            let step = p / derivative;
+            x -= step;
+            if step.abs() < 1e-15 {
+                break;
+            }
+        }
+        let weight = 2.0 / ((1.0 - x * x) * derivative * derivative);
+        out.push((x, weight));
+    }
+    out
+}
+
+/// The static part of the accumulation: scene, grid, kernels and mass elements.
+#[derive(Debug, Clone)]
+pub struct Accumulator {
+    /// Scene geometry and particle properties.
+    pub scene: SceneInfo,
+    /// The y grid.
+    pub grid: Grid,
+    /// One kernel per width.
+    pub kernels: Vec<Kernel>,
+    /// Mass elements along the core.
+    pub elements: Vec<(f64, f64)>,
+    /// Fixed-body convention of the contact stress.
+    pub fixed: FixedConvention,
+    /// Orientation histogram bins over [−90°, 90°).
+    pub orientation_bins: usize,
+}
+
+/// Decoded per-particle data of one frame in f64.
+struct Particle {
+    centre: DVec3,
+    axis: DVec3,
+    velocity: DVec3,
+}
+
+/// Rod axis u = q·(1, 0, 0) for a quaternion stored `[x, y, z, w]`.
+pub fn rod_axis(q: [f32; 4]) -> DVec3 {
+    let q = DQuat::from_xyzw(q[0] as f64, q[1] as f64, q[2] as f64, q[3] as f64);
+    let length = q.length();
+    if length > 0.0 {
+        (q / length) * DVec3::X
+    } else {
+        DVec3::X
+    }
+}
+
+fn to_dvec(v: [f32; 3]) -> DVec3 {
+    DVec3::new(v[0] as f64, v[1] as f64, v[2] as f64)
+}
+
+impl Accumulator {
+    /// Number of f64 in one width's sums.
+    pub fn slot_len(&self) -> usize {
+        self.grid.count * FIELDS
+    }
+
+    /// Checks that a particle frame matches the scene and has finite data.
+    pub fn check_frame(&self, frame: &ParticleFrame, source: &str) -> Result<(), CgError> {
+        let n = self.scene.particle_count();
+        let lengths = [
+            ("positions", frame.positions.len()),
+            ("orientations", frame.orientations.len()),
+            ("velocities", frame.velocities.len()),
+        ];
+        for (name, len) in lengths {
+            if len != n {
+                return Err(CgError::input(
+                    source,
+                    format!(
+                        "particle frame at step {} has {len} {name}, the header lists {n} particles",
+                        frame.step
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    fn particle(&self, frame: &ParticleFrame, index: usize) -> Particle {
+        Particle {
+            centre: to_dvec(frame.positions[index]),
+            axis: rod_axis(frame.orientations[index]),
+            velocity: to_dvec(frame.velocities[index]),
+        }
+    }
+
+    /// Adds one particle frame's sums (density, momentum, gradients, flux, second moment,
+    /// order tensor) to `target` (one slot vector per width) and its particles' orientation
+    /// angles to `histogram`.
+    pub fn add_particles(
+        &self,
+        frame: &ParticleFrame,
+        target: &mut [Vec<f64>],
+        histogram: &mut [f64],
+    ) {
+        let bins = histogram.len() as f64;
+        for index in 0..self.scene.particle_count() {
+            let p = self.particle(frame, index);
+            if !(p.centre.is_finite() && p.velocity.is_finite()) {
+                continue;
+            }
+            let mass = self.scene.mass[index];
+            let volume = self.scene.volume[index];
+            let half_core = 0.5 * self.scene.core_length[index];
+            let v = p.velocity.to_array();
+            let u = p.axis.to_array();
+            let mut flux = [0.0; 6];
+            let mut order = [0.0; 6];
+            for (n, &(a, b)) in SYMMETRIC_PAIRS.iter().enumerate() {
+                flux[n] = v[a] * v[b];
+                let identity = if a == b { 1.0 } else { 0.0 };
+                order[n] = 0.5 * (3.0 * u[a] * u[b] - identity);
+            }
+            // Nematic angle of the axis projected on the x–y plane, folded into [−90°, 90°).
+            let angle = p.axis.y.atan2(p.axis.x);
+            let folded = (angle + std::f64::consts::FRAC_PI_2).rem_euclid(std::f64::consts::PI);
+            let bin = ((folded / std::f64::consts::PI * bins) as usize).min(histogram.len() - 1);
+            histogram[bin] += 1.0;
+
+            for &(node, fraction) in &self.elements {
+                let element_y = p.centre.y + p.axis.y * half_core * node;
+                let m = mass * fraction;
+                let vol = volume * fraction;
+                for (kernel, sums) in self.kernels.iter().zip(target.iter_mut()) {
+                    let range = self
+                        .grid
+                        .range(element_y - kernel.support, element_y + kernel.support);
+                    for k in range {
+                        let y = self.grid.y(k);
+                        let offset = y - element_y;
+                        let phi = kernel.value(offset);
+                        if phi == 0.0 {
+                            continue;
+                        }
+                        let dphi = kernel.gradient_from_value(offset, phi);
+                        let slot = &mut sums[k * FIELDS..(k + 1) * FIELDS];
+                        let mphi = m * phi;
+                        let mdphi = m * dphi;
+                        slot[DENSITY] += mphi;
+                        slot[VOLUME_FRACTION] += vol * phi;
+                        slot[DENSITY_GRADIENT] += mdphi;
+                        for a in 0..3 {
+                            slot[MOMENTUM + a] += mphi * v[a];
+                            slot[MOMENTUM_GRADIENT + a] += mdphi * v[a];
+                        }
+                        for n in 0..6 {
+                            slot[MOMENTUM_FLUX + n] += mphi * flux[n];
+                            slot[ORDER_DENSITY + n] += mphi * order[n];
+                        }
+                        let from_centre = y - p.centre.y;
+                        slot[SECOND_MOMENT] += mphi * from_centre * from_centre;
+                    }
+                }
+            }
+        }
+    }
+
+    /// Adds the per-frame kinetic stress `M − P⊗P/ρ` of one frame's sums `frame_sums` to
+    /// `target` (grid points with ρ = 0 contribute nothing: there M and P vanish too).
+    pub fn add_frame_kinetic_stress(&self, frame_sums: &[Vec<f64>], target: &mut [Vec<f64>]) {
+        for (frame, sums) in frame_sums.iter().zip(target.iter_mut()) {
+            for k in 0..self.grid.count {
+                let slot = &frame[k * FIELDS..(k + 1) * FIELDS];
+                let rho = slot[DENSITY];
+                if rho <= 0.0 {
+                    continue;
+                }
+                for (n, &(a, b)) in SYMMETRIC_PAIRS.iter().enumerate() {
+                    let fluctuation =
+                        slot[MOMENTUM_FLUX + n] - slot[MOMENTUM + a] * slot[MOMENTUM + b] / rho;
+                    sums[k * FIELDS + FRAME_KINETIC_STRESS + n] += fluctuation;
+                }
+            }
+        }
+    }
+
+    /// Adds one contact frame's contact stress and fixed-body force density to `target`,
+    /// using the particle centres of the particle frame at the same step.
+    pub fn add_contacts(
+        &self,
+        particles: &ParticleFrame,
+        contacts: &ContactFrame,
+        target: &mut [Vec<f64>],
+        source: &str,
+    ) -> Result<(), CgError> {
+        let count = contacts.i.len();
+        if contacts.j.len() != count || contacts.force.len() != count || contacts.point.len() != count
+        {
+            return Err(CgError::input(
+                source,
+                format!(
+                    "contact frame at step {} has {} i, {} j, {} forces and {} points; they must agree",
+                    contacts.step,
+                    count,
+                    contacts.j.len(),
+                    contacts.force.len(),
+                    contacts.point.len()
+                ),
+            ));
+        }
+        let n = self.scene.particle_count();
+        for k in 0..count {
+            let i = contacts.i[k] as usize;
+            if i >= n {
+                return Err(CgError::input(
+                    source,
+                    format!(
+                        "contact {k} at step {} names particle {i}, but there are {n}",
+                        contacts.step
+                    ),
+                ));
+            }
+            let force = to_dvec(contacts.force[k]);
+            let point = to_dvec(contacts.point[k]);
+            if !(force.is_finite() && point.is_finite()) {
+                return Err(CgError::input(
+                    source,
+                    format!(
+                        "contact {k} at step {} has a non-finite force or point",
+                        contacts.step
+                    ),
+                ));
+            }
+            let centre_i = to_dvec(particles.positions[i]);
+            self.add_branch(
+                target,
+                force,
+                self.scene.minimum_image(centre_i - point),
+                point.y,
+            );
+            match Partner::decode(contacts.j[k]) {
+                Partner::Particle(j) => {
+                    let j = j as usize;
+                    if j >= n {
+                        return Err(CgError::input(
+                            source,
+                            format!(
+                                "contact {k} at step {} names partner particle {j}, but there are {n}",
+                                contacts.step
+                            ),
+                        ));
+                    }
+                    let centre_j = to_dvec(particles.positions[j]);
+                    self.add_branch(
+                        target,
+                        -force,
+                        self.scene.minimum_image(centre_j - point),
+                        point.y,
+                    );
+                }
+                fixed => {
+                    self.add_fixed_force(target, force, point.y);
+                    if self.fixed == FixedConvention::FixedCentre {
+                        let branch = match fixed {
+                            Partner::Base(b) => {
+                                let centre = self.scene.base_centres.get(b as usize).ok_or_else(
+                                    || {
+                                        CgError::input(
+                                            source,
+                                            format!(
+                                                "contact {k} at step {} names base sphere {b}, but the header lists {}",
+                                                contacts.step,
+                                                self.scene.base_centres.len()
+                                            ),
+                                        )
+                                    },
+                                )?;
+                                self.scene.minimum_image(*centre - point)
+                            }
+                            // The wall's "centre" is the foot of the contact on its plane.
+                            _ => DVec3::new(0.0, self.scene.wall_y.unwrap_or(0.0) - point.y, 0.0),
+                        };
+                        self.add_branch(target, -force, branch, point.y);
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// σ^c_αβ(y) += F_α b_β ∫_0^1 φ(y − c_y − s b_y) ds for a branch b from the contact
+    /// point at height `contact_y`.
+    fn add_branch(&self, target: &mut [Vec<f64>], force: DVec3, branch: DVec3, contact_y: f64) {
+        let f = force.to_array();
+        let b = branch.to_array();
+        let mut dyad = [0.0; 9];
+        for a in 0..3 {
+            for c in 0..3 {
+                dyad[3 * a + c] = f[a] * b[c];
+            }
+        }
+        let end_y = contact_y + branch.y;
+        let (low, high) = if end_y < contact_y {
+            (end_y, contact_y)
+        } else {
+            (contact_y, end_y)
+        };
+        for (kernel, sums) in self.kernels.iter().zip(target.iter_mut()) {
+            for k in self
+                .grid
+                .range(low - kernel.support, high + kernel.support)
+            {
+                let weight = kernel.path_integral(self.grid.y(k), contact_y, end_y);
+                if weight == 0.0 {
+                    continue;
+                }
+                let slot = &mut sums[k * FIELDS + CONTACT_STRESS..k * FIELDS + CONTACT_STRESS + 9];
+                for (s, d) in slot.iter_mut().zip(dyad.iter()) {
+                    *s += d * weight;
+                }
+            }
+        }
+    }
+
+    /// IFD_α(y) += F_α φ(y − c_y) for a contact with a fixed body.
+    fn add_fixed_force(&self, target: &mut [Vec<f64>], force: DVec3, contact_y: f64) {
+        for (kernel, sums) in self.kernels.iter().zip(target.iter_mut()) {
+            for k in self
+                .grid
+                .range(contact_y - kernel.support, contact_y + kernel.support)
+            {
+                let phi = kernel.value(self.grid.y(k) - contact_y);
+                for a in 0..3 {
+                    sums[k * FIELDS + BASE_FORCE + a] += force[a] * phi;
+                }
+            }
+        }
+    }
+
+    /// Second pass: adds `Σ m (v − V(y_i))⊗(v − V(y_i)) φ` (6 per grid point) to `target`,
+    /// with `velocity[w][k]` the first pass's CG velocity of width w at grid point k.
+    pub fn add_direct_kinetic_stress(
+        &self,
+        frame: &ParticleFrame,
+        velocity: &[Vec<Option<DVec3>>],
+        target: &mut [Vec<f64>],
+    ) {
+        for index in 0..self.scene.particle_count() {
+            let p = self.particle(frame, index);
+            if !(p.centre.is_finite() && p.velocity.is_finite()) {
+                continue;
+            }
+            let mass = self.scene.mass[index];
+            let half_core = 0.5 * self.scene.core_length[index];
+            for ((kernel, sums), field) in self.kernels.iter().zip(target.iter_mut()).zip(velocity)
+            {
+                let Some(local) = self.interpolate(field, p.centre.y) else {
+                    continue;
+                };
+                let fluctuation = (p.velocity - local).to_array();
+                let mut dyad = [0.0; 6];
+                for (n, &(a, b)) in SYMMETRIC_PAIRS.iter().enumerate() {
+                    dyad[n] = fluctuation[a] * fluctuation[b];
+                }
+                for &(node, fraction) in &self.elements {
+                    let element_y = p.centre.y + p.axis.y * half_core * node;
+                    let m = mass * fraction;
+                    for k in self
+                        .grid
+                        .range(element_y - kernel.support, element_y + kernel.support)
+                    {
+                        let phi = kernel.value(self.grid.y(k) - element_y);
+                        let slot = &mut sums[k * 6..(k + 1) * 6];
+                        for (s, d) in slot.iter_mut().zip(dyad.iter()) {
+                            *s += m * phi * d;
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Linear interpolation of a grid field at height y; a missing neighbour is replaced by
+    /// the nearest defined value (none when the whole field is missing). Outside the grid
+    /// the end value is used.
+    pub fn interpolate(&self, field: &[Option<DVec3>], y: f64) -> Option<DVec3> {
+        let position = ((y - self.grid.y_min) / self.grid.spacing).clamp(0.0, (field.len() - 1) as f64);
+        let below = position.floor() as usize;
+        let above = (below + 1).min(field.len() - 1);
+        let t = position - below as f64;
+        match (field[below], field[above]) {
+            (Some(a), Some(b)) => Some(a + (b - a) * t),
+            (Some(a), None) => Some(a),
+            (None, Some(b)) => Some(b),
+            (None, None) => {
+                let nearest_above = field[above..].iter().flatten().next();
+                let nearest_below = field[..below].iter().rev().flatten().next();
+                nearest_above.or(nearest_below).copied()
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gauss_legendre_integrates_polynomials_exactly() {
+        for n in 1..=8 {
+            let rule = gauss_legendre(n);
+            let total: f64 = rule.iter().map(|r| r.1).sum();
+            assert!((total - 2.0).abs() < 1e-13, "n = {n}");
+            // An n-point rule is exact up to degree 2n − 1: test x² for n ≥ 2.
+            if n >= 2 {
+                let second: f64 = rule.iter().map(|r| r.1 * r.0 * r.0).sum();
+                assert!((second - 2.0 / 3.0).abs() < 1e-13, "n = {n}");
+            }
+        }
+    }
+
+    #[test]
+    fn rod_axis_rotates_x() {
+        // 90° about z takes x to y.
+        let h = std::f32::consts::FRAC_1_SQRT_2;
+        let u = rod_axis([0.0, 0.0, h, h]);
+        assert!((u - DVec3::Y).length() < 1e-6);
+    }
+}

@@ -1,0 +1,178 @@
+//! The coarse-graining function of SPEC §5: a Gaussian of standard deviation `w`, truncated
+//! at `c·w` and normalised over the box area `A = L_x L_z`, so that it integrates to `1/A`
+//! along y (x–z-averaged profiles).
+
+use std::f64::consts::{PI, SQRT_2};
+
+/// Truncated Gaussian CG kernel of one width, with its derivative, antiderivative and the
+/// constants that follow from the truncation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Kernel {
+    /// Standard deviation w.
+    pub width: f64,
+    /// Cutoff factor c: the kernel vanishes for |y| ≥ c·w.
+    pub cutoff_factor: f64,
+    /// Support half-width c·w.
+    pub support: f64,
+    /// Prefactor `1 / (A √(2π) w erf(c/√2))`.
+    norm: f64,
+    /// `1 / (2 w²)`, the exponent's coefficient.
+    inv_two_var: f64,
+    /// `erf(c/√2)`, the mass inside the truncation.
+    erf_c: f64,
+    /// `1 / (2 A erf(c/√2))`, the antiderivative's prefactor.
+    cdf_norm: f64,
+    /// `1/(√2 w)`, the argument scale of erf.
+    erf_scale: f64,
+    /// `1 / (1 − 2 c w φ(c w) A)`: the smooth part of φ' underestimates the gradient of a
+    /// linear field by the missing jumps at ±c·w; multiplying by this restores it (SPEC §5).
+    gradient_correction: f64,
+}
+
+impl Kernel {
+    /// Kernel of standard deviation `width`, truncated at `cutoff_factor · width`, for a box
+    /// of x–z area `area`.
+    pub fn new(width: f64, cutoff_factor: f64, area: f64) -> Kernel {
+        let erf_c = libm::erf(cutoff_factor / SQRT_2);
+        let norm = 1.0 / (area * (2.0 * PI).sqrt() * width * erf_c);
+        let edge_value_times_area = norm * area * (-0.5 * cutoff_factor * cutoff_factor).exp();
+        let missing_jump = 2.0 * cutoff_factor * width * edge_value_times_area;
+        Kernel {
+            width,
+            cutoff_factor,
+            support: cutoff_factor * width,
+            norm,
+            inv_two_var: 0.5 / (width * width),
+            erf_c,
+            cdf_norm: 1.0 / (2.0 * area * erf_c),
+            erf_scale: 1.0 / (SQRT_2 * width),
+            gradient_correction: 1.0 / (1.0 - missing_jump),
+        }
+    }
+
+    /// φ(u): zero outside the open support (−c w, c w).
+    #[inline]
+    pub fn value(&self, u: f64) -> f64 {
+        if u.abs() < self.support {
+            self.norm * (-u * u * self.inv_two_var).exp()
+        } else {
+            0.0
+        }
+    }
+
+    /// The gradient kernel: `φ'(u)` of the smooth part, divided by the truncation factor so
+    /// that `Σ m ∂φ` reproduces the gradient of a linear field exactly.
+    #[inline]
+    pub fn gradient_from_value(&self, u: f64, value: f64) -> f64 {
+        -u * 2.0 * self.inv_two_var * value * self.gradient_correction
+    }
+
+    /// `Φ(u) = ∫_{−∞}^{u} φ`, from 0 below the support to `1/A` above it.
+    #[inline]
+    pub fn antiderivative(&self, u: f64) -> f64 {
+        if u <= -self.support {
+            0.0
+        } else if u >= self.support {
+            2.0 * self.erf_c * self.cdf_norm
+        } else {
+            (libm::erf(u * self.erf_scale) + self.erf_c) * self.cdf_norm
+        }
+    }
+
+    /// Line integral `∫_0^1 φ(y − (a + s (b − a))) ds` of the kernel along the straight path
+    /// from height `a` to height `b`, evaluated at `y`. Closed form `(Φ(y−a) − Φ(y−b))/(b−a)`;
+    /// a path (nearly) parallel to the grid planes gives `φ(y − a)` (its y never changes), and
+    /// the erf difference would lose all its digits there.
+    #[inline]
+    pub fn path_integral(&self, y: f64, a: f64, b: f64) -> f64 {
+        let rise = b - a;
+        if rise.abs() < 1e-4 * self.width {
+            // Midpoint value: error O((rise/w)²) ≈ 1e-8 relative.
+            self.value(y - 0.5 * (a + b))
+        } else {
+            (self.antiderivative(y - a) - self.antiderivative(y - b)) / rise
+        }
+    }
+
+    /// Second moment `∫ u² φ(u) du · A` of the truncated kernel:
+    /// `w² (1 − 2c e^{−c²/2} / (√(2π) erf(c/√2)))` (0.9733 w² for c = 3).
+    pub fn second_moment(&self) -> f64 {
+        let c = self.cutoff_factor;
+        self.width
+            * self.width
+            * (1.0 - 2.0 * c * (-0.5 * c * c).exp() / ((2.0 * PI).sqrt() * self.erf_c))
+    }
+
+    /// The factor `1 − 2 c w φ(c w) A` by which the smooth derivative underestimates a
+    /// gradient (equal to `second_moment / w²`).
+    pub fn truncation_factor(&self) -> f64 {
+        1.0 / self.gradient_correction
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Midpoint-rule integral of `f` over the support with `n` intervals (the midpoints
+    /// never touch the ends, where the truncated kernel jumps to 0).
+    fn integrate(k: &Kernel, n: usize, f: impl Fn(f64) -> f64) -> f64 {
+        let h = 2.0 * k.support / n as f64;
+        (0..n)
+            .map(|i| f(-k.support + (i as f64 + 0.5) * h))
+            .sum::<f64>()
+            * h
+    }
+
+    #[test]
+    fn kernel_is_normalised_and_has_the_stated_second_moment() {
+        let area = 2.5;
+        let k = Kernel::new(0.01, 3.0, area);
+        // The integrand is smooth inside the support, so the midpoint rule with 20000
+        // intervals is accurate to ~1e-9.
+        let mass = integrate(&k, 20000, |u| k.value(u)) * area;
+        assert!((mass - 1.0).abs() < 1e-7, "mass {mass}");
+        let moment = integrate(&k, 20000, |u| u * u * k.value(u)) * area;
+        assert!((moment / k.second_moment() - 1.0).abs() < 1e-6);
+        // SPEC §5 quotes 0.9733 w² for c = 3.
+        assert!((k.second_moment() / (0.01 * 0.01) - 0.9733).abs() < 1e-4);
+        assert!((k.truncation_factor() - k.second_moment() / 1e-4).abs() < 1e-12);
+    }
+
+    #[test]
+    fn antiderivative_matches_numerical_integral() {
+        let k = Kernel::new(0.2, 2.5, 1.0);
+        for &u in &[-0.4, -0.1, 0.0, 0.05, 0.3, 0.49] {
+            let n = 20000;
+            let h = (u + k.support) / n as f64;
+            let numeric: f64 = (0..n)
+                .map(|i| k.value(-k.support + (i as f64 + 0.5) * h))
+                .sum::<f64>()
+                * h;
+            // Midpoint rule error is O(h²) ≈ 1e-10 here.
+            assert!((k.antiderivative(u) - numeric).abs() < 1e-8, "u = {u}");
+        }
+        assert_eq!(k.antiderivative(-1.0), 0.0);
+        assert!((k.antiderivative(1.0) - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn path_integral_is_continuous_at_a_level_path() {
+        let k = Kernel::new(0.05, 3.0, 1.0);
+        for &y in &[0.0, 0.03, 0.1, 0.149] {
+            let level = k.path_integral(y, 0.0, 0.0);
+            assert_eq!(level, k.value(y));
+            // Slightly inclined paths must approach the level value (erf branch); the
+            // difference is O(rise) at most.
+            for &rise in &[1e-3, 1e-5, 1e-7] {
+                let inclined = k.path_integral(y, -0.5 * rise, 0.5 * rise);
+                // Second-order error of the midpoint value: ~(rise/w)² φ(0)/24.
+                let tolerance = k.value(0.0) * ((rise / k.width).powi(2) + 1e-12);
+                assert!(
+                    (inclined - level).abs() <= tolerance,
+                    "y {y} rise {rise}: {inclined} vs {level}"
+                );
+            }
+        }
+    }
+}
