@@ -1,1 +1,784 @@
-//! The f64 CPU engine.
+//! The f64 CPU DEM engine: the reference the GPU engine is compared against, and the CPU
+//! backend of `chute-sim`.
+//!
+//! It follows the time step of `chute_model::engine` exactly. Per step:
+//! 1. (first step of a [`Engine::step`] call only) half kick and drift of every particle;
+//! 2. neighbour list rebuilt when a core tip moved more than skin/2 since the last build
+//!    (cell list by counting sort, half list of bounding spheres, springs carried over);
+//! 3. pair forces, one task per chunk of the sorted pair list, each pair once, written
+//!    into per-pair arrays (force on i, torques on i and j, updated spring);
+//! 4. per-particle gather in a fixed order (own pairs, partner pairs, base, wall), then
+//!    the second half kick and — unless this is the last step of the call — the first half
+//!    kick and the drift of the next step, fused into the same pass.
+//!
+//! Every result depends only on the input, not on the number of threads: each value is
+//! written by one task and every sum runs in the order of the sorted lists.
+//!
+//! The force evaluation that starts a run ([`CpuEngine::new`], [`Engine::set_state`]) uses
+//! the springs of the state as they are (they are not stretched by v_t Δt a second time).
+
+mod kernels;
+mod neighbours;
+
+use glam::DVec3;
+use rayon::iter::Either;
+use rayon::prelude::*;
+
+use chute_formats::Partner;
+use chute_model::engine::{ContactRecord, Engine, EngineError};
+use chute_model::geometry::{minimum_image, segment_sphere_contact, wall_contact};
+use chute_model::plan::{BufferInfo, Effects, Plan};
+use chute_model::scene::Scene;
+use chute_model::state::{Spring, State};
+
+use kernels::{
+    end_offsets, gather_chunk, pair_chunk, pair_geometry, rod_angular_velocity, After, Body,
+    Context, GatherResult, Integration, MaxOverlap, PairResults, Props,
+};
+use neighbours::{carry_over, BuildInput, NeighbourList};
+
+/// Pairs per parallel task of the force kernel.
+const PAIR_CHUNK: usize = 2048;
+/// Particles per parallel task of the gather.
+const BODY_CHUNK: usize = 512;
+
+/// The f64 CPU engine.
+pub struct CpuEngine {
+    scene: Scene,
+    effects: Effects,
+    plan: Plan,
+    props: Vec<Props>,
+    bounding: Vec<f64>,
+    bodies: Vec<Body>,
+    list: NeighbourList,
+    tips_at_build: Vec<[DVec3; 2]>,
+    pair_forces: Vec<DVec3>,
+    pair_torques: Vec<[DVec3; 2]>,
+    pair_springs: Vec<DVec3>,
+    base_forces: Vec<DVec3>,
+    base_torques: Vec<DVec3>,
+    base_springs: Vec<DVec3>,
+    wall_springs: Vec<[DVec3; 2]>,
+    wall_record: Vec<[DVec3; 2]>,
+    /// Buffers the springs move through at a rebuild (kept to avoid reallocating).
+    spring_scratch: Vec<DVec3>,
+    pairs_scratch: Vec<[u32; 2]>,
+    step: u64,
+    time: f64,
+    max_overlap: f64,
+    records: Vec<ContactRecord>,
+    /// Why the last `set_state` could not evaluate forces; returned by the next `step`.
+    pending: Option<EngineError>,
+}
+
+impl CpuEngine {
+    /// An engine for `scene` (validated), positioned at its initial state.
+    pub fn new(scene: &Scene) -> Result<CpuEngine, EngineError> {
+        let effects = Effects::of(scene);
+        let props: Vec<Props> = (0..scene.len())
+            .map(|i| {
+                let s = scene.shape_of(i);
+                Props {
+                    radius: s.radius,
+                    half_core: 0.5 * s.core_length,
+                    mass: s.mass(),
+                    inv_inertia_par: 1.0 / s.inertia_parallel(),
+                    inv_inertia_perp: 1.0 / s.inertia_perpendicular(),
+                }
+            })
+            .collect();
+        let bounding: Vec<f64> = props.iter().map(|p| p.half_core + p.radius).collect();
+        let r_max = bounding.iter().copied().fold(0.0, f64::max);
+        let rb_max = scene.base.iter().map(|b| b.radius).fold(0.0, f64::max);
+        let range = (2.0 * r_max).max(r_max + rb_max) + scene.skin;
+        for k in 0..3 {
+            if scene.periodic[k] && scene.box_size[k] < 2.0 * range {
+                return Err(EngineError::Capacity(format!(
+                    "periodic box length {} along axis {k} is below twice the interaction range {range} \
+                     (largest particle plus skin): the minimum image would miss contacts; enlarge the box",
+                    scene.box_size[k]
+                )));
+            }
+        }
+        let mut engine = CpuEngine {
+            scene: scene.clone(),
+            effects,
+            plan: Plan {
+                backend: "cpu".into(),
+                effects,
+                buffers: Vec::new(),
+                contact_time: scene.contact_time(),
+                dt: scene.dt,
+                stages: stages(&effects),
+            },
+            props,
+            bounding,
+            bodies: Vec::new(),
+            list: NeighbourList::default(),
+            tips_at_build: Vec::new(),
+            pair_forces: Vec::new(),
+            pair_torques: Vec::new(),
+            pair_springs: Vec::new(),
+            base_forces: Vec::new(),
+            base_torques: Vec::new(),
+            base_springs: Vec::new(),
+            wall_springs: Vec::new(),
+            wall_record: Vec::new(),
+            spring_scratch: Vec::new(),
+            pairs_scratch: Vec::new(),
+            step: 0,
+            time: 0.0,
+            max_overlap: 0.0,
+            records: Vec::new(),
+            pending: None,
+        };
+        engine.load(&scene.initial)?;
+        Ok(engine)
+    }
+
+    /// Forces a neighbour-list rebuild now (springs of listed pairs carry over).
+    pub fn rebuild_neighbours(&mut self) {
+        self.rebuild();
+    }
+
+    /// Number of neighbour-list builds so far.
+    pub fn neighbour_builds(&self) -> u64 {
+        self.list.builds
+    }
+
+    /// Number of particle pairs and particle–base pairs in the neighbour list.
+    pub fn neighbour_pairs(&self) -> (usize, usize) {
+        (self.list.pairs.len(), self.list.base_pairs.len())
+    }
+
+    /// Replaces the state and evaluates the forces of it (springs not stretched).
+    fn load(&mut self, state: &State) -> Result<(), EngineError> {
+        let n = self.props.len();
+        let mut bodies = Vec::with_capacity(n);
+        for i in 0..n {
+            let p = &self.props[i];
+            let mut x = state.positions[i];
+            for k in 0..3 {
+                if self.scene.periodic[k] {
+                    x[k] = kernels::wrap(x[k], self.scene.box_size[k]);
+                }
+            }
+            let q = state.orientations[i].normalize();
+            let w = state.angular_velocities[i];
+            let l = if p.is_rod() {
+                let body_w = q.inverse() * w;
+                q * DVec3::new(
+                    body_w.x / p.inv_inertia_par,
+                    body_w.y / p.inv_inertia_perp,
+                    body_w.z / p.inv_inertia_perp,
+                )
+            } else {
+                w
+            };
+            let body = Body {
+                x,
+                v: state.velocities[i],
+                q,
+                l,
+                w,
+                u: q * DVec3::X,
+                f: DVec3::ZERO,
+                tau: DVec3::ZERO,
+            };
+            if !(body.x.is_finite()
+                && body.v.is_finite()
+                && body.q.is_finite()
+                && body.l.is_finite())
+            {
+                return Err(EngineError::BlowUp {
+                    step: state.step,
+                    particle: i as u32,
+                    message: "non-finite position, orientation or velocity in the state to load"
+                        .into(),
+                });
+            }
+            bodies.push(body);
+        }
+        self.bodies = bodies;
+        self.step = state.step;
+        self.time = state.time;
+        self.list = NeighbourList::default();
+        self.pair_springs.clear();
+        self.base_springs.clear();
+        self.wall_springs.clear();
+        if self.effects.friction {
+            self.wall_springs.resize(n, [DVec3::ZERO; 2]);
+        }
+        self.rebuild();
+        if self.effects.friction {
+            self.import_springs(&state.springs);
+        }
+        self.evaluate(0.0, After::Store, false)?;
+        Ok(())
+    }
+
+    fn import_springs(&mut self, springs: &[Spring]) {
+        for s in springs {
+            let i = s.i;
+            if i as usize >= self.bodies.len() {
+                continue;
+            }
+            match Partner::decode(s.j) {
+                Partner::Particle(j) if (j as usize) < self.bodies.len() && j != i => {
+                    let (a, b, xi) = if i < j { (i, j, s.xi) } else { (j, i, -s.xi) };
+                    if let Some(k) = self.list.find_pair(a, b) {
+                        self.pair_springs[k] = xi;
+                    }
+                }
+                Partner::Base(b) => {
+                    if let Some(k) = self.list.find_base_pair(i, b) {
+                        self.base_springs[k] = s.xi;
+                    }
+                }
+                Partner::Wall(e) => self.wall_springs[i as usize][e.min(1) as usize] = s.xi,
+                Partner::Particle(_) => {}
+            }
+        }
+    }
+
+    fn rebuild(&mut self) {
+        let positions: Vec<DVec3> = self.bodies.iter().map(|b| b.x).collect();
+        std::mem::swap(&mut self.pairs_scratch, &mut self.list.pairs);
+        let old_pairs = std::mem::take(&mut self.pairs_scratch);
+        let old_base = self.list.base_pairs.clone();
+        self.list.build(&BuildInput {
+            positions: &positions,
+            bounding: &self.bounding,
+            base: &self.scene.base,
+            skin: self.scene.skin,
+            box_size: self.scene.box_size,
+            periodic: self.scene.periodic,
+        });
+        let np = self.list.pairs.len();
+        let nb = self.list.base_pairs.len();
+        if self.effects.friction {
+            carry_over(
+                &old_pairs,
+                &self.pair_springs,
+                &self.list.pairs,
+                &mut self.spring_scratch,
+                DVec3::ZERO,
+            );
+            std::mem::swap(&mut self.pair_springs, &mut self.spring_scratch);
+            carry_over(
+                &old_base,
+                &self.base_springs,
+                &self.list.base_pairs,
+                &mut self.spring_scratch,
+                DVec3::ZERO,
+            );
+            std::mem::swap(&mut self.base_springs, &mut self.spring_scratch);
+        }
+        self.pairs_scratch = old_pairs;
+        self.pair_forces.resize(np, DVec3::ZERO);
+        self.base_forces.resize(nb, DVec3::ZERO);
+        if self.effects.rotation {
+            self.pair_torques.resize(np, [DVec3::ZERO; 2]);
+            self.base_torques.resize(nb, DVec3::ZERO);
+        }
+        self.tips_at_build.clear();
+        let props = &self.props;
+        self.tips_at_build.extend(
+            self.bodies
+                .iter()
+                .zip(props)
+                .map(|(b, p)| kernels::tips(b, p)),
+        );
+        self.update_plan();
+    }
+
+    fn update_plan(&mut self) {
+        fn bytes<T>(v: &Vec<T>) -> u64 {
+            (v.capacity() * std::mem::size_of::<T>()) as u64
+        }
+        let mut buffers = vec![
+            BufferInfo {
+                name: "bodies (x, v, q, L or ω, ω, axis, F, τ)".into(),
+                bytes: bytes(&self.bodies),
+            },
+            BufferInfo {
+                name: "particle properties (r, L_c/2, m, 1/I)".into(),
+                bytes: bytes(&self.props) + bytes(&self.bounding),
+            },
+            BufferInfo {
+                name: "neighbour lists and CSR indices".into(),
+                bytes: self.list.bytes() + bytes(&self.pairs_scratch),
+            },
+            BufferInfo {
+                name: "core tips at last build".into(),
+                bytes: bytes(&self.tips_at_build),
+            },
+            BufferInfo {
+                name: "pair and base forces".into(),
+                bytes: bytes(&self.pair_forces) + bytes(&self.base_forces),
+            },
+        ];
+        if self.effects.rotation {
+            buffers.push(BufferInfo {
+                name: "pair and base torques".into(),
+                bytes: bytes(&self.pair_torques) + bytes(&self.base_torques),
+            });
+        }
+        if self.effects.friction {
+            buffers.push(BufferInfo {
+                name: "tangential springs (pairs, base, wall, scratch)".into(),
+                bytes: bytes(&self.pair_springs)
+                    + bytes(&self.base_springs)
+                    + bytes(&self.wall_springs)
+                    + bytes(&self.spring_scratch),
+            });
+        }
+        self.plan.buffers = buffers;
+    }
+
+    /// Pair forces and the gather, dispatched on the effects.
+    fn evaluate(
+        &mut self,
+        spring_dt: f64,
+        after: After,
+        record: bool,
+    ) -> Result<GatherResult, EngineError> {
+        let e = self.effects;
+        match (e.rods, e.friction, e.damping) {
+            (false, false, false) => {
+                self.evaluate_with::<false, false, false, false>(spring_dt, after, record)
+            }
+            (false, false, true) => {
+                self.evaluate_with::<false, false, false, true>(spring_dt, after, record)
+            }
+            (false, true, false) => {
+                self.evaluate_with::<false, true, true, false>(spring_dt, after, record)
+            }
+            (false, true, true) => {
+                self.evaluate_with::<false, true, true, true>(spring_dt, after, record)
+            }
+            (true, false, false) => {
+                self.evaluate_with::<true, false, true, false>(spring_dt, after, record)
+            }
+            (true, false, true) => {
+                self.evaluate_with::<true, false, true, true>(spring_dt, after, record)
+            }
+            (true, true, false) => {
+                self.evaluate_with::<true, true, true, false>(spring_dt, after, record)
+            }
+            (true, true, true) => {
+                self.evaluate_with::<true, true, true, true>(spring_dt, after, record)
+            }
+        }
+    }
+
+    fn evaluate_with<
+        const RODS: bool,
+        const FRICTION: bool,
+        const ROTATION: bool,
+        const DAMPING: bool,
+    >(
+        &mut self,
+        spring_dt: f64,
+        after: After,
+        record: bool,
+    ) -> Result<GatherResult, EngineError> {
+        let n = self.bodies.len();
+        let ctx = Context {
+            bodies: &self.bodies,
+            props: &self.props,
+            law: &self.scene.contact,
+            base: &self.scene.base,
+            list: &self.list,
+            box_size: self.scene.box_size,
+            periodic: self.scene.periodic,
+            spring_dt,
+        };
+        let pair_worst = self
+            .pair_forces
+            .par_chunks_mut(PAIR_CHUNK)
+            .zip(chunks_or_empty(
+                &mut self.pair_torques,
+                PAIR_CHUNK,
+                ROTATION,
+            ))
+            .zip(chunks_or_empty(
+                &mut self.pair_springs,
+                PAIR_CHUNK,
+                FRICTION,
+            ))
+            .enumerate()
+            .map(|(c, ((f, t), s))| {
+                pair_chunk::<RODS, FRICTION, ROTATION, DAMPING>(&ctx, c * PAIR_CHUNK, f, t, s)
+            })
+            .reduce(|| MaxOverlap::NONE, MaxOverlap::max);
+        let base_worst = self
+            .base_forces
+            .par_chunks_mut(PAIR_CHUNK)
+            .zip(chunks_or_empty(
+                &mut self.base_torques,
+                PAIR_CHUNK,
+                ROTATION,
+            ))
+            .zip(chunks_or_empty(
+                &mut self.base_springs,
+                PAIR_CHUNK,
+                FRICTION,
+            ))
+            .enumerate()
+            .map(|(c, ((f, t), s))| {
+                kernels::base_chunk::<RODS, FRICTION, ROTATION, DAMPING>(
+                    &ctx,
+                    c * PAIR_CHUNK,
+                    f,
+                    t,
+                    s,
+                )
+            })
+            .reduce(|| MaxOverlap::NONE, MaxOverlap::max);
+
+        if record {
+            self.wall_record.clear();
+            self.wall_record.resize(n, [DVec3::ZERO; 2]);
+        }
+        let results = PairResults {
+            forces: &self.pair_forces,
+            torques: &self.pair_torques,
+            base_forces: &self.base_forces,
+            base_torques: &self.base_torques,
+        };
+        let int = Integration {
+            dt: self.scene.dt,
+            gravity: self.scene.gravity,
+            wall_y: self.scene.wall_y,
+            after,
+        };
+        // The gather reads the bodies of other particles only through the pair results,
+        // so it may update its own chunk of bodies in place.
+        let ctx_props = Context {
+            bodies: &[],
+            props: &self.props,
+            law: &self.scene.contact,
+            base: &self.scene.base,
+            list: &self.list,
+            box_size: self.scene.box_size,
+            periodic: self.scene.periodic,
+            spring_dt,
+        };
+        let tips = &self.tips_at_build;
+        let gathered = self
+            .bodies
+            .par_chunks_mut(BODY_CHUNK)
+            .zip(chunks_or_empty(
+                &mut self.wall_springs,
+                BODY_CHUNK,
+                FRICTION,
+            ))
+            .zip(chunks_or_empty(&mut self.wall_record, BODY_CHUNK, record))
+            .enumerate()
+            .map(|(c, ((b, ws), wr))| {
+                gather_chunk::<RODS, FRICTION, ROTATION, DAMPING>(
+                    &ctx_props,
+                    &results,
+                    &int,
+                    c * BODY_CHUNK,
+                    b,
+                    ws,
+                    wr,
+                    tips,
+                )
+            })
+            .reduce(|| GatherResult::EMPTY, GatherResult::merge);
+
+        let worst = pair_worst.max(base_worst).max(gathered.wall_overlap);
+        self.max_overlap = self.max_overlap.max(worst.ratio);
+        if let Some(i) = gathered.non_finite {
+            return Err(EngineError::BlowUp {
+                step: self.step,
+                particle: i,
+                message: format!(
+                    "non-finite force or position (largest overlap δ/r = {:.3}); reduce the time step dt = {:e}",
+                    worst.ratio, self.scene.dt
+                ),
+            });
+        }
+        if worst.ratio > self.scene.overlap_stop {
+            return Err(EngineError::BlowUp {
+                step: self.step,
+                particle: worst.particle,
+                message: format!(
+                    "overlap δ/r = {:.3} with partner {:?} exceeds overlap_stop = {}; reduce the time step \
+                     dt = {:e} or raise k_n",
+                    worst.ratio,
+                    Partner::decode(worst.partner),
+                    self.scene.overlap_stop,
+                    self.scene.dt
+                ),
+            });
+        }
+        if record {
+            self.collect_records::<RODS>();
+        }
+        Ok(gathered)
+    }
+
+    /// Contact records of the evaluation just done (positions unchanged since).
+    fn collect_records<const RODS: bool>(&mut self) {
+        self.records.clear();
+        let s = &self.scene;
+        for (k, &[i, j]) in self.list.pairs.iter().enumerate() {
+            let (a, b) = (&self.bodies[i as usize], &self.bodies[j as usize]);
+            let d0 = minimum_image(a.x - b.x, s.box_size, s.periodic);
+            if let Some(g) =
+                pair_geometry::<RODS>(d0, a, &self.props[i as usize], b, &self.props[j as usize])
+            {
+                self.records.push(ContactRecord {
+                    i,
+                    j,
+                    force: self.pair_forces[k],
+                    point: a.x + g.lever_i,
+                });
+            }
+        }
+        for (k, &[i, bi]) in self.list.base_pairs.iter().enumerate() {
+            let a = &self.bodies[i as usize];
+            let p = &self.props[i as usize];
+            let sphere = &s.base[bi as usize];
+            let d0 = minimum_image(a.x - sphere.centre, s.box_size, s.periodic);
+            let h = if RODS { p.half_core } else { 0.0 };
+            if let Some(g) = segment_sphere_contact(d0, a.u, h, p.radius, sphere.radius) {
+                self.records.push(ContactRecord {
+                    i,
+                    j: Partner::Base(bi).encode(),
+                    force: self.base_forces[k],
+                    point: a.x + g.lever_i,
+                });
+            }
+        }
+        if let Some(wall_y) = s.wall_y {
+            for (i, a) in self.bodies.iter().enumerate() {
+                let p = &self.props[i];
+                let (ends, count) = end_offsets(a, p);
+                for (e, &end) in ends[..count].iter().enumerate() {
+                    if let Some(g) = wall_contact(a.x.y, end, p.radius, wall_y) {
+                        self.records.push(ContactRecord {
+                            i: i as u32,
+                            j: Partner::Wall(e as u8).encode(),
+                            force: self.wall_record[i][e],
+                            point: a.x + g.lever_i,
+                        });
+                    }
+                }
+            }
+        }
+        self.wall_record = Vec::new();
+    }
+
+    /// First half kick and drift of every particle; returns the largest tip shift².
+    fn kick_drift(&mut self) -> f64 {
+        let (dt, g, bs, per) = (
+            self.scene.dt,
+            self.scene.gravity,
+            self.scene.box_size,
+            self.scene.periodic,
+        );
+        let rotation = self.effects.rotation;
+        let props = &self.props;
+        let tips = &self.tips_at_build;
+        self.bodies
+            .par_chunks_mut(BODY_CHUNK)
+            .enumerate()
+            .map(|(c, chunk)| {
+                let mut m: f64 = 0.0;
+                for (k, b) in chunk.iter_mut().enumerate() {
+                    let i = c * BODY_CHUNK + k;
+                    let p = &props[i];
+                    if rotation {
+                        kernels::kick::<true>(b, p, 0.5 * dt, g);
+                        kernels::drift::<true>(b, p, dt, bs, per);
+                    } else {
+                        kernels::kick::<false>(b, p, 0.5 * dt, g);
+                        kernels::drift::<false>(b, p, dt, bs, per);
+                    }
+                    m = m.max(kernels::tip_shift2(b, p, &tips[i], bs, per));
+                }
+                m
+            })
+            .reduce(|| 0.0, f64::max)
+    }
+}
+
+/// The chunks of `v` (when `active`), or as many empty slices as needed to zip with
+/// another chunked array (the buffer of an effect that is off is never allocated).
+fn chunks_or_empty<T: Send>(
+    v: &mut [T],
+    chunk: usize,
+    active: bool,
+) -> impl IndexedParallelIterator<Item = &mut [T]> {
+    if active {
+        Either::Left(v.par_chunks_mut(chunk))
+    } else {
+        Either::Right(rayon::iter::repeat_n((), usize::MAX).map(|_| -> &mut [T] { &mut [] }))
+    }
+}
+
+/// Stage names of a step for the plan.
+fn stages(e: &Effects) -> Vec<String> {
+    let geometry = if e.rods {
+        "segment–segment"
+    } else {
+        "sphere–sphere"
+    };
+    let mut law = String::from("normal spring");
+    if e.damping {
+        law.push_str(" + dashpot");
+    }
+    if e.friction {
+        law.push_str(" + tangential spring with Coulomb limit");
+    }
+    let rotate = if e.rods {
+        ", free-rotor splitting of (q, L)"
+    } else if e.rotation {
+        ", q ← exp(Δt ω/2) q"
+    } else {
+        ""
+    };
+    vec![
+        format!("half kick + drift{rotate} (first step of a call)"),
+        "neighbour check: core tips moved > skin/2 → rebuild (cell list, half list, springs carried)".into(),
+        format!("pair forces ({geometry}, {law})"),
+        format!("base-sphere forces ({law})"),
+        format!("gather per particle + wall contacts, half kick, half kick + drift{rotate}"),
+    ]
+}
+
+impl Engine for CpuEngine {
+    fn backend(&self) -> &'static str {
+        "cpu"
+    }
+
+    fn step(&mut self, n: u64, record_last: bool) -> Result<(), EngineError> {
+        if n == 0 {
+            return Ok(());
+        }
+        let skin_half2 = (0.5 * self.scene.skin).powi(2);
+        if let Some(e) = self.pending.take() {
+            return Err(e);
+        }
+        let mut tip_shift2 = self.kick_drift();
+        for s in 0..n {
+            let last = s + 1 == n;
+            self.step += 1;
+            self.time += self.scene.dt;
+            if tip_shift2 > skin_half2 {
+                self.rebuild();
+            }
+            let after = if last { After::Kick } else { After::KickDrift };
+            let result = self.evaluate(self.scene.dt, after, last && record_last);
+            tip_shift2 = result?.max_tip_shift2;
+        }
+        if !record_last {
+            self.records.clear();
+        }
+        Ok(())
+    }
+
+    fn state(&mut self) -> State {
+        let mut springs = Vec::new();
+        if self.effects.friction {
+            for (k, &[i, j]) in self.list.pairs.iter().enumerate() {
+                if self.pair_springs[k] != DVec3::ZERO {
+                    springs.push(Spring {
+                        i,
+                        j,
+                        xi: self.pair_springs[k],
+                    });
+                }
+            }
+            for (k, &[i, b]) in self.list.base_pairs.iter().enumerate() {
+                if self.base_springs[k] != DVec3::ZERO {
+                    springs.push(Spring {
+                        i,
+                        j: Partner::Base(b).encode(),
+                        xi: self.base_springs[k],
+                    });
+                }
+            }
+            for (i, ends) in self.wall_springs.iter().enumerate() {
+                for (e, &xi) in ends.iter().enumerate() {
+                    if xi != DVec3::ZERO {
+                        springs.push(Spring {
+                            i: i as u32,
+                            j: Partner::Wall(e as u8).encode(),
+                            xi,
+                        });
+                    }
+                }
+            }
+        }
+        State {
+            step: self.step,
+            time: self.time,
+            positions: self.bodies.iter().map(|b| b.x).collect(),
+            orientations: self.bodies.iter().map(|b| b.q).collect(),
+            velocities: self.bodies.iter().map(|b| b.v).collect(),
+            angular_velocities: self
+                .bodies
+                .iter()
+                .zip(&self.props)
+                .map(|(b, p)| {
+                    if !self.effects.rotation {
+                        b.w
+                    } else if p.is_rod() {
+                        rod_angular_velocity(b.q, b.l, p)
+                    } else {
+                        b.l
+                    }
+                })
+                .collect(),
+            springs,
+        }
+    }
+
+    fn set_state(&mut self, state: &State) {
+        // A state that does not fit the scene is a caller bug; one that cannot run (not
+        // finite, overlapping beyond the guard) is reported by the next step.
+        assert_eq!(
+            state.positions.len(),
+            self.props.len(),
+            "set_state: state has {} particles, the scene {}",
+            state.positions.len(),
+            self.props.len()
+        );
+        self.records.clear();
+        self.pending = self.load(state).err();
+    }
+
+    fn contacts(&mut self) -> Vec<ContactRecord> {
+        self.records.clone()
+    }
+
+    fn take_max_overlap(&mut self) -> f64 {
+        std::mem::take(&mut self.max_overlap)
+    }
+
+    fn kinetic_energy(&mut self) -> (f64, f64) {
+        let mut translational = 0.0;
+        let mut rotational = 0.0;
+        for (b, p) in self.bodies.iter().zip(&self.props) {
+            translational += 0.5 * p.mass * b.v.length_squared();
+            if self.effects.rotation {
+                rotational += if p.is_rod() {
+                    0.5 * rod_angular_velocity(b.q, b.l, p).dot(b.l)
+                } else {
+                    0.5 * b.l.length_squared() / p.inv_inertia_perp
+                };
+            }
+        }
+        (translational, rotational)
+    }
+
+    fn plan(&self) -> &Plan {
+        &self.plan
+    }
+}

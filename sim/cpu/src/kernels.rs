@@ -1,0 +1,576 @@
+//! The per-pair force kernel and the per-particle gather + integration kernel.
+//!
+//! Both are monomorphised on the scene's effects (`RODS`, `FRICTION`, `ROTATION`,
+//! `DAMPING`), so that a frictionless sphere scene compiles to a loop with no segment
+//! geometry, no springs and no torques.
+
+use glam::{DQuat, DVec3};
+
+use chute_model::contact::contact_force;
+use chute_model::geometry::{
+    minimum_image, segment_contact, segment_sphere_contact, wall_contact, ContactGeometry,
+};
+use chute_model::scene::{BaseSphere, ContactLaw};
+
+use crate::neighbours::NeighbourList;
+
+/// Dynamical state of one flowing particle.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Body {
+    /// Centre of mass.
+    pub x: DVec3,
+    /// Velocity.
+    pub v: DVec3,
+    /// Orientation.
+    pub q: DQuat,
+    /// Rods: world angular momentum L; spheres: angular velocity ω.
+    pub l: DVec3,
+    /// World angular velocity ω.
+    pub w: DVec3,
+    /// Axis u = q x̂.
+    pub u: DVec3,
+    /// Force of the last evaluation (without gravity).
+    pub f: DVec3,
+    /// Torque of the last evaluation.
+    pub tau: DVec3,
+}
+
+/// Fixed properties of one flowing particle.
+#[derive(Debug, Clone, Copy)]
+pub struct Props {
+    /// Sphero-radius r.
+    pub radius: f64,
+    /// Half core length L_c/2.
+    pub half_core: f64,
+    /// Mass.
+    pub mass: f64,
+    /// Inverse inertia about the axis (body x), 1/I_∥.
+    pub inv_inertia_par: f64,
+    /// Inverse inertia about a body axis perpendicular to the rod, 1/I_⊥.
+    pub inv_inertia_perp: f64,
+}
+
+impl Props {
+    /// Rods integrate angular momentum with the full tensor; spheres integrate ω.
+    #[inline]
+    pub fn is_rod(&self) -> bool {
+        self.half_core > 0.0
+    }
+}
+
+/// Largest overlap ratio δ / min(r_i, r_j) of a set of contacts, with its particle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MaxOverlap {
+    /// δ / min(r_i, r_j).
+    pub ratio: f64,
+    /// Flowing particle of that contact.
+    pub particle: u32,
+    /// Partner code of that contact.
+    pub partner: u32,
+}
+
+impl MaxOverlap {
+    /// No contact.
+    pub const NONE: MaxOverlap = MaxOverlap {
+        ratio: 0.0,
+        particle: 0,
+        partner: 0,
+    };
+    /// The larger of two (ties: the smaller particle index, for determinism).
+    pub fn max(self, other: MaxOverlap) -> MaxOverlap {
+        if other.ratio > self.ratio || (other.ratio == self.ratio && other.particle < self.particle)
+        {
+            other
+        } else {
+            self
+        }
+    }
+    #[inline]
+    fn offer(&mut self, ratio: f64, particle: u32, partner: u32) {
+        if ratio > self.ratio {
+            *self = MaxOverlap {
+                ratio,
+                particle,
+                partner,
+            };
+        }
+    }
+}
+
+/// What the force kernels read.
+pub struct Context<'a> {
+    /// Bodies at the new positions, half-step velocities.
+    pub bodies: &'a [Body],
+    /// Their properties.
+    pub props: &'a [Props],
+    /// Contact law.
+    pub law: &'a ContactLaw,
+    /// Base spheres.
+    pub base: &'a [BaseSphere],
+    /// Neighbour lists.
+    pub list: &'a NeighbourList,
+    /// Box size.
+    pub box_size: DVec3,
+    /// Periodic axes.
+    pub periodic: [bool; 3],
+    /// Time over which springs stretch (Δt, or 0 for the starting evaluation).
+    pub spring_dt: f64,
+}
+
+/// Contact geometry of two flowing particles (sphere fast path without `RODS`).
+#[inline]
+pub fn pair_geometry<const RODS: bool>(
+    d0: DVec3,
+    a: &Body,
+    pa: &Props,
+    b: &Body,
+    pb: &Props,
+) -> Option<ContactGeometry> {
+    if RODS {
+        segment_contact(
+            d0,
+            a.u,
+            pa.half_core,
+            pa.radius,
+            b.u,
+            pb.half_core,
+            pb.radius,
+        )
+    } else {
+        segment_sphere_contact(d0, a.u, 0.0, pa.radius, pb.radius)
+    }
+}
+
+/// Pair forces of `pairs[offset..offset + forces.len()]`: writes the force on i, the
+/// torques on i and j (`ROTATION`) and updates the springs (`FRICTION`); returns the
+/// largest overlap.
+pub fn pair_chunk<
+    const RODS: bool,
+    const FRICTION: bool,
+    const ROTATION: bool,
+    const DAMPING: bool,
+>(
+    ctx: &Context,
+    offset: usize,
+    forces: &mut [DVec3],
+    torques: &mut [[DVec3; 2]],
+    springs: &mut [DVec3],
+) -> MaxOverlap {
+    let mut worst = MaxOverlap::NONE;
+    let pairs = &ctx.list.pairs[offset..offset + forces.len()];
+    for (k, &[i, j]) in pairs.iter().enumerate() {
+        let (a, b) = (&ctx.bodies[i as usize], &ctx.bodies[j as usize]);
+        let (pa, pb) = (&ctx.props[i as usize], &ctx.props[j as usize]);
+        let d0 = minimum_image(a.x - b.x, ctx.box_size, ctx.periodic);
+        let Some(g) = pair_geometry::<RODS>(d0, a, pa, b, pb) else {
+            forces[k] = DVec3::ZERO;
+            if ROTATION {
+                torques[k] = [DVec3::ZERO; 2];
+            }
+            if FRICTION {
+                springs[k] = DVec3::ZERO;
+            }
+            continue;
+        };
+        let mut v_rel = a.v - b.v;
+        if ROTATION {
+            v_rel += a.w.cross(g.lever_i) - b.w.cross(g.lever_j);
+        }
+        let reduced_mass = pa.mass * pb.mass / (pa.mass + pb.mass);
+        let xi = if FRICTION {
+            Some(&mut springs[k])
+        } else {
+            None
+        };
+        let f = contact_force(
+            ctx.law,
+            g.normal,
+            g.overlap,
+            v_rel,
+            reduced_mass,
+            ctx.spring_dt,
+            DAMPING,
+            xi,
+        );
+        forces[k] = f;
+        if ROTATION {
+            torques[k] = [g.lever_i.cross(f), -g.lever_j.cross(f)];
+        }
+        worst.offer(g.overlap / pa.radius.min(pb.radius), i, j);
+    }
+    worst
+}
+
+/// Particle–base forces of `base_pairs[offset..offset + forces.len()]`, as [`pair_chunk`].
+pub fn base_chunk<
+    const RODS: bool,
+    const FRICTION: bool,
+    const ROTATION: bool,
+    const DAMPING: bool,
+>(
+    ctx: &Context,
+    offset: usize,
+    forces: &mut [DVec3],
+    torques: &mut [DVec3],
+    springs: &mut [DVec3],
+) -> MaxOverlap {
+    let mut worst = MaxOverlap::NONE;
+    let pairs = &ctx.list.base_pairs[offset..offset + forces.len()];
+    for (k, &[i, bi]) in pairs.iter().enumerate() {
+        let a = &ctx.bodies[i as usize];
+        let pa = &ctx.props[i as usize];
+        let sphere = &ctx.base[bi as usize];
+        let d0 = minimum_image(a.x - sphere.centre, ctx.box_size, ctx.periodic);
+        let h = if RODS { pa.half_core } else { 0.0 };
+        let Some(g) = segment_sphere_contact(d0, a.u, h, pa.radius, sphere.radius) else {
+            forces[k] = DVec3::ZERO;
+            if ROTATION {
+                torques[k] = DVec3::ZERO;
+            }
+            if FRICTION {
+                springs[k] = DVec3::ZERO;
+            }
+            continue;
+        };
+        let mut v_rel = a.v;
+        if ROTATION {
+            v_rel += a.w.cross(g.lever_i);
+        }
+        let xi = if FRICTION {
+            Some(&mut springs[k])
+        } else {
+            None
+        };
+        let f = contact_force(
+            ctx.law,
+            g.normal,
+            g.overlap,
+            v_rel,
+            pa.mass,
+            ctx.spring_dt,
+            DAMPING,
+            xi,
+        );
+        forces[k] = f;
+        if ROTATION {
+            torques[k] = g.lever_i.cross(f);
+        }
+        worst.offer(
+            g.overlap / pa.radius.min(sphere.radius),
+            i,
+            chute_formats::Partner::Base(bi).encode(),
+        );
+    }
+    worst
+}
+
+/// The core ends of a particle relative to its centre: one for a sphere, two for a rod.
+#[inline]
+pub fn end_offsets(body: &Body, props: &Props) -> ([DVec3; 2], usize) {
+    if props.is_rod() {
+        let h = props.half_core * body.u;
+        ([-h, h], 2)
+    } else {
+        ([DVec3::ZERO; 2], 1)
+    }
+}
+
+/// What the gather does after summing the forces.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum After {
+    /// Only store F and τ (the evaluation that starts a run).
+    Store,
+    /// Second half kick (the last step of a call).
+    Kick,
+    /// Second half kick, then the first half kick and the drift of the next step.
+    KickDrift,
+}
+
+/// Settings of the integration.
+pub struct Integration {
+    /// Time step.
+    pub dt: f64,
+    /// Gravity.
+    pub gravity: DVec3,
+    /// Height of the flat wall.
+    pub wall_y: Option<f64>,
+    /// What to do after the forces.
+    pub after: After,
+}
+
+/// Result of a gather chunk.
+#[derive(Debug, Clone, Copy)]
+pub struct GatherResult {
+    /// Largest squared core-tip displacement since the last build (after a drift).
+    pub max_tip_shift2: f64,
+    /// Largest wall overlap.
+    pub wall_overlap: MaxOverlap,
+    /// First particle with a non-finite force or position.
+    pub non_finite: Option<u32>,
+}
+
+impl GatherResult {
+    /// Combines two chunk results.
+    pub fn merge(self, other: GatherResult) -> GatherResult {
+        GatherResult {
+            max_tip_shift2: self.max_tip_shift2.max(other.max_tip_shift2),
+            wall_overlap: self.wall_overlap.max(other.wall_overlap),
+            non_finite: match (self.non_finite, other.non_finite) {
+                (Some(a), Some(b)) => Some(a.min(b)),
+                (a, b) => a.or(b),
+            },
+        }
+    }
+    /// Identity of [`GatherResult::merge`].
+    pub const EMPTY: GatherResult = GatherResult {
+        max_tip_shift2: 0.0,
+        wall_overlap: MaxOverlap::NONE,
+        non_finite: None,
+    };
+}
+
+/// Read-only per-pair results the gather sums.
+pub struct PairResults<'a> {
+    /// Force on i of each pair.
+    pub forces: &'a [DVec3],
+    /// Torques on i and j of each pair.
+    pub torques: &'a [[DVec3; 2]],
+    /// Force on the particle of each base pair.
+    pub base_forces: &'a [DVec3],
+    /// Torque on the particle of each base pair.
+    pub base_torques: &'a [DVec3],
+}
+
+/// Sums the forces on particles `offset..offset + bodies.len()` in a fixed order (own
+/// pairs, partner pairs, base, wall), adds wall contacts, then integrates as `int.after`
+/// says. `tips` holds the core tips at the last build; `wall_record` (when non-empty)
+/// receives the wall forces per end.
+#[allow(clippy::too_many_arguments)]
+pub fn gather_chunk<
+    const RODS: bool,
+    const FRICTION: bool,
+    const ROTATION: bool,
+    const DAMPING: bool,
+>(
+    ctx: &Context,
+    results: &PairResults,
+    int: &Integration,
+    offset: usize,
+    bodies: &mut [Body],
+    wall_springs: &mut [[DVec3; 2]],
+    wall_record: &mut [[DVec3; 2]],
+    tips: &[[DVec3; 2]],
+) -> GatherResult {
+    let list = ctx.list;
+    let mut out = GatherResult::EMPTY;
+    for (k, body) in bodies.iter_mut().enumerate() {
+        let i = offset + k;
+        let p = &ctx.props[i];
+        let mut f = DVec3::ZERO;
+        let mut tau = DVec3::ZERO;
+        for pk in list.pair_start[i] as usize..list.pair_start[i + 1] as usize {
+            f += results.forces[pk];
+            if ROTATION {
+                tau += results.torques[pk][0];
+            }
+        }
+        for &pk in
+            &list.partner_pairs[list.partner_start[i] as usize..list.partner_start[i + 1] as usize]
+        {
+            f -= results.forces[pk as usize];
+            if ROTATION {
+                tau += results.torques[pk as usize][1];
+            }
+        }
+        for bk in list.base_start[i] as usize..list.base_start[i + 1] as usize {
+            f += results.base_forces[bk];
+            if ROTATION {
+                tau += results.base_torques[bk];
+            }
+        }
+        if let Some(wall_y) = int.wall_y {
+            let (ends, count) = end_offsets(body, p);
+            for (e, &end) in ends[..count].iter().enumerate() {
+                let Some(g) = wall_contact(body.x.y, end, p.radius, wall_y) else {
+                    if FRICTION {
+                        wall_springs[k][e] = DVec3::ZERO;
+                    }
+                    continue;
+                };
+                let mut v_rel = body.v;
+                if ROTATION {
+                    v_rel += body.w.cross(g.lever_i);
+                }
+                let xi = if FRICTION {
+                    Some(&mut wall_springs[k][e])
+                } else {
+                    None
+                };
+                let fw = contact_force(
+                    ctx.law,
+                    g.normal,
+                    g.overlap,
+                    v_rel,
+                    p.mass,
+                    ctx.spring_dt,
+                    DAMPING,
+                    xi,
+                );
+                f += fw;
+                if ROTATION {
+                    tau += g.lever_i.cross(fw);
+                }
+                if !wall_record.is_empty() {
+                    wall_record[k][e] = fw;
+                }
+                out.wall_overlap.offer(
+                    g.overlap / p.radius,
+                    i as u32,
+                    chute_formats::Partner::Wall(e as u8).encode(),
+                );
+            }
+        }
+        if !(f.is_finite() && tau.is_finite()) && out.non_finite.is_none() {
+            out.non_finite = Some(i as u32);
+        }
+        body.f = f;
+        body.tau = tau;
+        if int.after == After::Store {
+            continue;
+        }
+        kick::<ROTATION>(body, p, 0.5 * int.dt, int.gravity);
+        if int.after == After::KickDrift {
+            kick::<ROTATION>(body, p, 0.5 * int.dt, int.gravity);
+            drift::<ROTATION>(body, p, int.dt, ctx.box_size, ctx.periodic);
+            if !(body.x.is_finite() && body.q.is_finite()) && out.non_finite.is_none() {
+                out.non_finite = Some(i as u32);
+            }
+            out.max_tip_shift2 =
+                out.max_tip_shift2
+                    .max(tip_shift2(body, p, &tips[i], ctx.box_size, ctx.periodic));
+        }
+    }
+    out
+}
+
+/// Largest squared displacement of the core tips of `body` from `tips_at_build`.
+#[inline]
+pub fn tip_shift2(
+    body: &Body,
+    p: &Props,
+    tips_at_build: &[DVec3; 2],
+    box_size: DVec3,
+    periodic: [bool; 3],
+) -> f64 {
+    let (ends, count) = end_offsets(body, p);
+    let mut m: f64 = 0.0;
+    for e in 0..count {
+        let d = minimum_image(body.x + ends[e] - tips_at_build[e], box_size, periodic);
+        m = m.max(d.length_squared());
+    }
+    m
+}
+
+/// Core tips of `body` (both the centre for a sphere).
+#[inline]
+pub fn tips(body: &Body, p: &Props) -> [DVec3; 2] {
+    let h = if p.is_rod() {
+        p.half_core * body.u
+    } else {
+        DVec3::ZERO
+    };
+    [body.x - h, body.x + h]
+}
+
+/// Half kick: v += h (F/m + g); rods L += h τ (then ω = R I⁻¹ Rᵀ L); spheres ω += h τ / I.
+#[inline]
+pub fn kick<const ROTATION: bool>(body: &mut Body, p: &Props, h: f64, gravity: DVec3) {
+    body.v += h * (body.f / p.mass + gravity);
+    if ROTATION {
+        if p.is_rod() {
+            body.l += h * body.tau;
+            body.w = rod_angular_velocity(body.q, body.l, p);
+        } else {
+            body.l += h * p.inv_inertia_perp * body.tau;
+            body.w = body.l;
+        }
+    }
+}
+
+/// ω = R I⁻¹ Rᵀ L for a rod of orientation q.
+#[inline]
+pub fn rod_angular_velocity(q: DQuat, l: DVec3, p: &Props) -> DVec3 {
+    let body_l = q.inverse() * l;
+    q * DVec3::new(
+        body_l.x * p.inv_inertia_par,
+        body_l.y * p.inv_inertia_perp,
+        body_l.z * p.inv_inertia_perp,
+    )
+}
+
+/// Drift over `dt`: x += dt v wrapped into the box; rods: the symmetric free-rotor
+/// splitting (body x, y by dt/2, z by dt, y, x by dt/2), each an exact rotation; spheres:
+/// q ← exp(dt ω/2) q.
+#[inline]
+pub fn drift<const ROTATION: bool>(
+    body: &mut Body,
+    p: &Props,
+    dt: f64,
+    box_size: DVec3,
+    periodic: [bool; 3],
+) {
+    let mut x = body.x + dt * body.v;
+    for k in 0..3 {
+        if periodic[k] {
+            x[k] = wrap(x[k], box_size[k]);
+        }
+    }
+    body.x = x;
+    if !ROTATION {
+        return;
+    }
+    if p.is_rod() {
+        let mut q = body.q;
+        let mut pi = q.inverse() * body.l;
+        let inv = [p.inv_inertia_par, p.inv_inertia_perp, p.inv_inertia_perp];
+        for (axis, fraction) in [(0, 0.5), (1, 0.5), (2, 1.0), (1, 0.5), (0, 0.5)] {
+            let phi = fraction * dt * pi[axis] * inv[axis];
+            free_rotation(&mut q, &mut pi, axis, phi);
+        }
+        body.q = q.normalize();
+        body.u = body.q * DVec3::X;
+        body.w = rod_angular_velocity(body.q, body.l, p);
+    } else {
+        body.q = (DQuat::from_scaled_axis(dt * body.w) * body.q).normalize();
+        body.u = body.q * DVec3::X;
+    }
+}
+
+/// Exact flow of the free-rotor Hamiltonian term of body axis `axis` over rotation angle
+/// φ: q ← q R_axis(φ), body angular momentum π ← R_axis(−φ) π (world L unchanged).
+#[inline]
+fn free_rotation(q: &mut DQuat, pi: &mut DVec3, axis: usize, phi: f64) {
+    let (sh, ch) = (0.5 * phi).sin_cos();
+    // cos φ and sin φ from the half angle: one sin_cos per sub-rotation.
+    let (c, s) = (ch * ch - sh * sh, 2.0 * sh * ch);
+    let (a, b) = ((axis + 1) % 3, (axis + 2) % 3);
+    let (pa, pb) = (pi[a], pi[b]);
+    pi[a] = c * pa + s * pb;
+    pi[b] = -s * pa + c * pb;
+    let mut v = DVec3::ZERO;
+    v[axis] = sh;
+    *q *= DQuat::from_xyzw(v.x, v.y, v.z, ch);
+}
+
+/// x wrapped into [0, l).
+#[inline]
+pub fn wrap(x: f64, l: f64) -> f64 {
+    let mut y = x - l * (x / l).floor();
+    if y >= l {
+        y -= l;
+    }
+    if y < 0.0 {
+        y = 0.0;
+    }
+    y
+}

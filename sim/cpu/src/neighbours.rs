@@ -1,0 +1,349 @@
+//! Half neighbour list of bounding spheres, built from a cell list by counting sort.
+//!
+//! A pair (i, j), i < j, is listed when the centres (minimum image) are closer than
+//! `R_i + R_j + skin` with the bounding radius `R = L_c/2 + r`; a particle–base pair when
+//! closer than `R_i + r_b + skin`. Both lists are sorted (by i, then by partner) so that the
+//! force accumulation order, and with it every result, is independent of the thread count,
+//! and so that springs are carried to a new list by a linear merge.
+
+use glam::DVec3;
+use rayon::prelude::*;
+
+use chute_model::geometry::minimum_image;
+use chute_model::scene::BaseSphere;
+
+/// Particles per parallel task of the build.
+const BUILD_CHUNK: usize = 512;
+
+/// The cell grid: cells of width at least the largest interaction range.
+struct Grid {
+    origin: DVec3,
+    width: DVec3,
+    cells: [usize; 3],
+    periodic: [bool; 3],
+}
+
+impl Grid {
+    /// A grid covering `points` (and the periodic box) with cells of width ≥ `range`,
+    /// widened until there are at most about four cells per body.
+    fn new(
+        points: impl Iterator<Item = DVec3>,
+        bodies: usize,
+        range: f64,
+        box_size: DVec3,
+        periodic: [bool; 3],
+    ) -> Grid {
+        let mut lo = DVec3::splat(f64::INFINITY);
+        let mut hi = DVec3::splat(f64::NEG_INFINITY);
+        for p in points {
+            lo = lo.min(p);
+            hi = hi.max(p);
+        }
+        let mut origin = DVec3::ZERO;
+        let mut cells = [1usize; 3];
+        for k in 0..3 {
+            if periodic[k] {
+                cells[k] = ((box_size[k] / range).floor() as usize).max(1);
+            } else if hi[k] >= lo[k] {
+                origin[k] = lo[k];
+                cells[k] = (((hi[k] - lo[k]) / range).floor() as usize)
+                    .saturating_add(1)
+                    .min(1 << 20);
+            }
+        }
+        let limit = 4 * bodies + 64;
+        while cells.iter().product::<usize>() > limit {
+            let k = (0..3).max_by_key(|&k| cells[k]).unwrap_or(0);
+            cells[k] = cells[k].div_ceil(2);
+        }
+        let mut width = DVec3::ZERO;
+        for k in 0..3 {
+            width[k] = if periodic[k] {
+                box_size[k] / cells[k] as f64
+            } else {
+                // The last cell also holds everything beyond it: still at least `range` wide.
+                (((hi[k] - lo[k]).max(0.0)) / cells[k] as f64).max(range)
+            };
+        }
+        Grid {
+            origin,
+            width,
+            cells,
+            periodic,
+        }
+    }
+
+    fn coords(&self, p: DVec3) -> [usize; 3] {
+        let mut c = [0usize; 3];
+        for k in 0..3 {
+            let f = ((p[k] - self.origin[k]) / self.width[k]).floor();
+            c[k] = if f <= 0.0 {
+                0
+            } else {
+                (f as usize).min(self.cells[k] - 1)
+            };
+        }
+        c
+    }
+
+    fn index(&self, c: [usize; 3]) -> usize {
+        (c[0] * self.cells[1] + c[1]) * self.cells[2] + c[2]
+    }
+
+    /// Neighbouring cell coordinates along axis k (each once, even in a box of 1–2 cells).
+    fn axis_neighbours(&self, k: usize, c: usize) -> ([usize; 3], usize) {
+        let n = self.cells[k];
+        if self.periodic[k] {
+            match n {
+                1 => ([c, 0, 0], 1),
+                2 => ([0, 1, 0], 2),
+                _ => ([(c + n - 1) % n, c, (c + 1) % n], 3),
+            }
+        } else {
+            let mut out = [0usize; 3];
+            let mut m = 0;
+            for cc in c.saturating_sub(1)..=(c + 1).min(n - 1) {
+                out[m] = cc;
+                m += 1;
+            }
+            (out, m)
+        }
+    }
+
+    /// Calls `visit(cell)` for the cells around the cell of `p`, each once.
+    fn for_neighbour_cells(&self, p: DVec3, mut visit: impl FnMut(usize)) {
+        let c = self.coords(p);
+        let (xs, nx) = self.axis_neighbours(0, c[0]);
+        let (ys, ny) = self.axis_neighbours(1, c[1]);
+        let (zs, nz) = self.axis_neighbours(2, c[2]);
+        for &x in &xs[..nx] {
+            for &y in &ys[..ny] {
+                for &z in &zs[..nz] {
+                    visit(self.index([x, y, z]));
+                }
+            }
+        }
+    }
+
+    /// Counting sort of `points` into cells: (start offsets, sorted body indices).
+    fn bin(&self, points: &[DVec3]) -> (Vec<u32>, Vec<u32>) {
+        let ncell = self.cells.iter().product::<usize>();
+        let cell_of: Vec<usize> = points.iter().map(|&p| self.index(self.coords(p))).collect();
+        let mut start = vec![0u32; ncell + 1];
+        for &c in &cell_of {
+            start[c + 1] += 1;
+        }
+        for c in 0..ncell {
+            start[c + 1] += start[c];
+        }
+        let mut fill = start.clone();
+        let mut sorted = vec![0u32; points.len()];
+        for (i, &c) in cell_of.iter().enumerate() {
+            sorted[fill[c] as usize] = i as u32;
+            fill[c] += 1;
+        }
+        (start, sorted)
+    }
+}
+
+/// The half neighbour list and its compressed-row indices.
+#[derive(Debug, Default)]
+pub struct NeighbourList {
+    /// Pairs (i, j), i < j, sorted.
+    pub pairs: Vec<[u32; 2]>,
+    /// Pairs of particle i are `pairs[pair_start[i]..pair_start[i + 1]]`.
+    pub pair_start: Vec<u32>,
+    /// Indices of the pairs in which particle j is the second member are
+    /// `partner_pairs[partner_start[j]..partner_start[j + 1]]`, ascending.
+    pub partner_start: Vec<u32>,
+    /// See `partner_start`.
+    pub partner_pairs: Vec<u32>,
+    /// Particle–base pairs (i, b), sorted.
+    pub base_pairs: Vec<[u32; 2]>,
+    /// Base pairs of particle i are `base_pairs[base_start[i]..base_start[i + 1]]`.
+    pub base_start: Vec<u32>,
+    /// Number of builds so far.
+    pub builds: u64,
+}
+
+/// Geometry a build needs.
+pub struct BuildInput<'a> {
+    /// Particle centres (wrapped).
+    pub positions: &'a [DVec3],
+    /// Bounding radii R = L_c/2 + r.
+    pub bounding: &'a [f64],
+    /// Fixed base spheres.
+    pub base: &'a [BaseSphere],
+    /// Skin.
+    pub skin: f64,
+    /// Box size.
+    pub box_size: DVec3,
+    /// Periodic axes.
+    pub periodic: [bool; 3],
+}
+
+impl NeighbourList {
+    /// Rebuilds the lists for the given configuration.
+    pub fn build(&mut self, input: &BuildInput) {
+        let n = input.positions.len();
+        let r_max = input.bounding.iter().copied().fold(0.0, f64::max);
+        let rb_max = input.base.iter().map(|b| b.radius).fold(0.0, f64::max);
+        let range = (2.0 * r_max).max(r_max + rb_max) + input.skin;
+        let grid = Grid::new(
+            input
+                .positions
+                .iter()
+                .copied()
+                .chain(input.base.iter().map(|b| b.centre)),
+            n + input.base.len(),
+            range,
+            input.box_size,
+            input.periodic,
+        );
+        let (cell_start, sorted) = grid.bin(input.positions);
+        let base_centres: Vec<DVec3> = input.base.iter().map(|b| b.centre).collect();
+        let (base_cell_start, base_sorted) = grid.bin(&base_centres);
+
+        let chunks: Vec<(Vec<[u32; 2]>, Vec<[u32; 2]>)> = (0..n.div_ceil(BUILD_CHUNK))
+            .into_par_iter()
+            .map(|c| {
+                let mut pairs = Vec::new();
+                let mut base_pairs = Vec::new();
+                let mut found: Vec<u32> = Vec::new();
+                for i in c * BUILD_CHUNK..((c + 1) * BUILD_CHUNK).min(n) {
+                    let xi = input.positions[i];
+                    let ri = input.bounding[i] + input.skin;
+                    found.clear();
+                    grid.for_neighbour_cells(xi, |cell| {
+                        for &j in &sorted[cell_start[cell] as usize..cell_start[cell + 1] as usize]
+                        {
+                            if (j as usize) <= i {
+                                continue;
+                            }
+                            let d = minimum_image(
+                                xi - input.positions[j as usize],
+                                input.box_size,
+                                input.periodic,
+                            );
+                            let cut = ri + input.bounding[j as usize];
+                            if d.length_squared() < cut * cut {
+                                found.push(j);
+                            }
+                        }
+                    });
+                    found.sort_unstable();
+                    pairs.extend(found.iter().map(|&j| [i as u32, j]));
+                    found.clear();
+                    grid.for_neighbour_cells(xi, |cell| {
+                        for &b in &base_sorted
+                            [base_cell_start[cell] as usize..base_cell_start[cell + 1] as usize]
+                        {
+                            let sphere = &input.base[b as usize];
+                            let d =
+                                minimum_image(xi - sphere.centre, input.box_size, input.periodic);
+                            let cut = ri + sphere.radius;
+                            if d.length_squared() < cut * cut {
+                                found.push(b);
+                            }
+                        }
+                    });
+                    found.sort_unstable();
+                    base_pairs.extend(found.iter().map(|&b| [i as u32, b]));
+                }
+                (pairs, base_pairs)
+            })
+            .collect();
+
+        self.pairs.clear();
+        self.base_pairs.clear();
+        for (p, b) in &chunks {
+            self.pairs.extend_from_slice(p);
+            self.base_pairs.extend_from_slice(b);
+        }
+        csr_by_first(&self.pairs, n, &mut self.pair_start);
+        csr_by_first(&self.base_pairs, n, &mut self.base_start);
+
+        self.partner_start.clear();
+        self.partner_start.resize(n + 1, 0);
+        for p in &self.pairs {
+            self.partner_start[p[1] as usize + 1] += 1;
+        }
+        for j in 0..n {
+            self.partner_start[j + 1] += self.partner_start[j];
+        }
+        let mut fill = self.partner_start.clone();
+        self.partner_pairs.clear();
+        self.partner_pairs.resize(self.pairs.len(), 0);
+        for (k, p) in self.pairs.iter().enumerate() {
+            let slot = &mut fill[p[1] as usize];
+            self.partner_pairs[*slot as usize] = k as u32;
+            *slot += 1;
+        }
+        self.builds += 1;
+    }
+
+    /// Index of pair (i, j), i < j, if listed.
+    pub fn find_pair(&self, i: u32, j: u32) -> Option<usize> {
+        let lo = self.pair_start[i as usize] as usize;
+        let hi = self.pair_start[i as usize + 1] as usize;
+        self.pairs[lo..hi]
+            .binary_search(&[i, j])
+            .ok()
+            .map(|k| lo + k)
+    }
+
+    /// Index of base pair (i, b), if listed.
+    pub fn find_base_pair(&self, i: u32, b: u32) -> Option<usize> {
+        let lo = self.base_start[i as usize] as usize;
+        let hi = self.base_start[i as usize + 1] as usize;
+        self.base_pairs[lo..hi]
+            .binary_search(&[i, b])
+            .ok()
+            .map(|k| lo + k)
+    }
+
+    /// Bytes held by the lists.
+    pub fn bytes(&self) -> u64 {
+        (8 * (self.pairs.capacity() + self.base_pairs.capacity())
+            + 4 * (self.pair_start.capacity()
+                + self.partner_start.capacity()
+                + self.partner_pairs.capacity()
+                + self.base_start.capacity())) as u64
+    }
+}
+
+/// Compressed-row offsets of `pairs` sorted by their first member.
+fn csr_by_first(pairs: &[[u32; 2]], n: usize, start: &mut Vec<u32>) {
+    start.clear();
+    start.resize(n + 1, 0);
+    for p in pairs {
+        start[p[0] as usize + 1] += 1;
+    }
+    for i in 0..n {
+        start[i + 1] += start[i];
+    }
+}
+
+/// Carries per-pair values (tangential springs) from an old sorted pair list to a new one:
+/// pairs present in both keep their value, new pairs start at `zero`.
+pub fn carry_over<T: Copy>(
+    old_pairs: &[[u32; 2]],
+    old: &[T],
+    new_pairs: &[[u32; 2]],
+    new: &mut Vec<T>,
+    zero: T,
+) {
+    new.clear();
+    new.reserve(new_pairs.len());
+    let mut k = 0;
+    for p in new_pairs {
+        while k < old_pairs.len() && old_pairs[k] < *p {
+            k += 1;
+        }
+        new.push(if k < old_pairs.len() && old_pairs[k] == *p {
+            old[k]
+        } else {
+            zero
+        });
+    }
+}
