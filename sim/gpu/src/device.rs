@@ -1,0 +1,80 @@
+//! The wgpu device: adapter selection and device creation (blocking).
+
+use std::sync::{Arc, Mutex};
+
+use chute_model::engine::EngineError;
+
+/// An open device with its queue.
+pub struct Gpu {
+    /// The logical device.
+    pub device: wgpu::Device,
+    /// Its queue.
+    pub queue: wgpu::Queue,
+    /// Adapter name and backend, for reports.
+    pub description: String,
+    /// The first uncaptured device error (validation, out of memory), if any.
+    pub error: Arc<Mutex<Option<String>>>,
+}
+
+fn adapter() -> Option<wgpu::Adapter> {
+    let instance =
+        wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+    pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
+        power_preference: wgpu::PowerPreference::HighPerformance,
+        force_fallback_adapter: false,
+        compatible_surface: None,
+        apply_limit_buckets: false,
+    }))
+    .ok()
+}
+
+/// True when a wgpu adapter (hardware, or Mesa's llvmpipe) can be opened.
+pub fn gpu_available() -> bool {
+    adapter().is_some()
+}
+
+impl Gpu {
+    /// Opens the preferred adapter with its full limits (the engine binds more storage
+    /// buffers per stage than the WebGPU defaults allow).
+    pub fn open() -> Result<Gpu, EngineError> {
+        let adapter = adapter().ok_or_else(|| {
+            EngineError::Device(
+                "no wgpu adapter found: install a Vulkan driver (on Debian/Ubuntu \
+                 `apt-get install libvulkan1 mesa-vulkan-drivers` for llvmpipe)"
+                    .into(),
+            )
+        })?;
+        let info = adapter.get_info();
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("chute-gpu"),
+            required_features: wgpu::Features::empty(),
+            required_limits: adapter.limits(),
+            experimental_features: wgpu::ExperimentalFeatures::disabled(),
+            memory_hints: wgpu::MemoryHints::Performance,
+            trace: wgpu::Trace::Off,
+        }))
+        .map_err(|e| EngineError::Device(format!("request_device on {}: {e}", info.name)))?;
+        let error = Arc::new(Mutex::new(None));
+        let sink = error.clone();
+        device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+            let mut slot = sink.lock().expect("error slot poisoned");
+            slot.get_or_insert_with(|| e.to_string());
+        }));
+        Ok(Gpu {
+            device,
+            queue,
+            description: format!("{} ({:?})", info.name, info.backend),
+            error,
+        })
+    }
+}
+
+impl Gpu {
+    /// The first device error since the last call, as an engine error.
+    pub fn take_error(&self) -> Result<(), EngineError> {
+        match self.error.lock().expect("error slot poisoned").take() {
+            Some(e) => Err(EngineError::Device(e)),
+            None => Ok(()),
+        }
+    }
+}

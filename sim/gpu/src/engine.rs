@@ -1,0 +1,740 @@
+//! `GpuEngine`: the `Engine` implementation over the stages and buffers.
+
+use bytemuck::{Pod, Zeroable};
+use chute_formats::messages::{BASE_FLAG, WALL_END0, WALL_END1};
+use chute_model::engine::{ContactRecord, Engine, EngineError};
+use chute_model::plan::{Effects, Plan};
+use chute_model::scene::Scene;
+use chute_model::state::{Spring, State};
+use glam::{DQuat, DVec3, Vec4};
+
+use crate::buffers::{binding, Buffers, Sizes};
+use crate::device::Gpu;
+use crate::layout::{self, slot, Grid, Params, SpeciesGpu};
+use crate::pipeline::{Bindings, StepPipeline, STEPS_PER_SUBMISSION};
+use crate::stages::{self, StageContext};
+
+/// The wgpu DEM engine (f32 storage, WGSL compute; see the crate documentation).
+pub struct GpuEngine {
+    gpu: Gpu,
+    scene: Scene,
+    effects: Effects,
+    grid: Grid,
+    group0_layout: wgpu::BindGroupLayout,
+    group1_layout: wgpu::BindGroupLayout,
+    pipeline: StepPipeline,
+    buffers: Buffers,
+    group0: wgpu::BindGroup,
+    group1: wgpu::BindGroup,
+    plan: Plan,
+    step: u64,
+    time: f64,
+    /// Orientations and angular velocities when the plan integrates no rotation: they stay
+    /// what `set_state` gave.
+    fixed_orientations: Vec<DQuat>,
+    fixed_omegas: Vec<DVec3>,
+    max_overlap: f64,
+    /// Records written by the last `step(_, true)` (0 after any other call).
+    record_count: u32,
+}
+
+/// Capacity growth factor and margin once a build needed more slots than allocated.
+fn grown_capacity(needed: u32) -> u32 {
+    (needed + needed / 4 + 4).next_multiple_of(4)
+}
+
+/// Neighbour slots per particle for a dense packing (solid fraction 0.65) of the smallest
+/// species inside the largest pair cut-off, with 30 % and 8 slots of margin; overflow
+/// grows it at run time.
+fn estimated_capacity(scene: &Scene) -> u32 {
+    let r = layout::max_bounding_radius(scene);
+    let cut = 2.0 * r + scene.skin;
+    let v_cut = 4.0 / 3.0 * std::f64::consts::PI * cut.powi(3);
+    let v_min = scene
+        .shapes
+        .iter()
+        .map(|s| s.mass() / s.density)
+        .fold(f64::INFINITY, f64::min);
+    let n = (1.3 * 0.65 * v_cut / v_min).ceil() as u32 + 8;
+    n.clamp(16, 256).next_multiple_of(4)
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct Record {
+    force: [f32; 3],
+    i: u32,
+    point: [f32; 3],
+    j: u32,
+}
+
+impl GpuEngine {
+    /// Opens the device and uploads `scene` (blocking); `EngineError::Device` when no
+    /// adapter exists.
+    pub fn new(scene: &Scene) -> Result<GpuEngine, EngineError> {
+        Self::with_capacity(scene, estimated_capacity(scene))
+    }
+
+    /// As [`GpuEngine::new`] with an initial neighbour capacity per particle (it still
+    /// grows on overflow); for tests and benchmarks.
+    pub fn with_capacity(scene: &Scene, capacity: u32) -> Result<GpuEngine, EngineError> {
+        let effects = Effects::of(scene);
+        let grid = layout::grid_for(scene)?;
+        if scene.len() as u64 > (u32::MAX as u64) / 4
+            || scene.len() as u64 * capacity as u64 > 1 << 31
+        {
+            return Err(EngineError::Capacity(format!(
+                "{} particles × {capacity} neighbour slots exceed the u32 indexing of the GPU engine",
+                scene.len()
+            )));
+        }
+        let gpu = Gpu::open()?;
+        let group0_layout = stages::group0_layout(&gpu.device);
+        let group1_layout = stages::group1_layout(&gpu.device);
+        let ctx = StageContext {
+            device: &gpu.device,
+            group0: &group0_layout,
+            group1: &group1_layout,
+            effects,
+        };
+        let pipeline = StepPipeline::new(&ctx);
+        let sizes = Sizes {
+            particles: scene.len() as u64,
+            base: scene.base.len() as u64,
+            species: scene.shapes.len() as u64,
+            cells: grid.len() as u64,
+            capacity: capacity as u64,
+            records: 0,
+        };
+        let buffers = Buffers::new(&gpu.device, &effects, sizes);
+        let (group0, group1) = Self::bind(&gpu, &buffers, &group0_layout, &group1_layout);
+        let plan = Plan {
+            backend: "gpu".into(),
+            effects,
+            buffers: buffers.infos(),
+            contact_time: scene.contact_time(),
+            dt: scene.dt,
+            stages: StepPipeline::stage_names(&effects),
+        };
+        let mut engine = GpuEngine {
+            gpu,
+            scene: scene.clone(),
+            effects,
+            grid,
+            group0_layout,
+            group1_layout,
+            pipeline,
+            buffers,
+            group0,
+            group1,
+            plan,
+            step: 0,
+            time: 0.0,
+            fixed_orientations: Vec::new(),
+            fixed_omegas: Vec::new(),
+            max_overlap: 0.0,
+            record_count: 0,
+        };
+        engine.upload_constants();
+        engine.set_state(&scene.initial);
+        engine.check_device()?;
+        Ok(engine)
+    }
+
+    /// The adapter the engine runs on.
+    pub fn device_description(&self) -> &str {
+        &self.gpu.description
+    }
+
+    /// Neighbour slots per particle currently allocated.
+    pub fn neighbour_capacity(&self) -> u32 {
+        self.buffers.sizes.capacity as u32
+    }
+
+    fn bind(
+        gpu: &Gpu,
+        buffers: &Buffers,
+        l0: &wgpu::BindGroupLayout,
+        l1: &wgpu::BindGroupLayout,
+    ) -> (wgpu::BindGroup, wgpu::BindGroup) {
+        let g0 = buffers.bind_group(&gpu.device, l0);
+        let g1 = gpu.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("chute-gpu group 1"),
+            layout: l1,
+            entries: &[wgpu::BindGroupEntry {
+                binding: 0,
+                resource: buffers.dispatch_args.as_entire_binding(),
+            }],
+        });
+        (g0, g1)
+    }
+
+    fn rebind(&mut self) {
+        let (g0, g1) = Self::bind(
+            &self.gpu,
+            &self.buffers,
+            &self.group0_layout,
+            &self.group1_layout,
+        );
+        self.group0 = g0;
+        self.group1 = g1;
+        self.plan.buffers = self.buffers.infos();
+    }
+
+    fn check_device(&self) -> Result<(), EngineError> {
+        self.gpu.take_error()
+    }
+
+    fn params(&self) -> Params {
+        let s = &self.scene;
+        let c = &s.contact;
+        let g = &self.grid;
+        let f = |v: f64| v as f32;
+        Params {
+            box_size: [f(s.box_size.x), f(s.box_size.y), f(s.box_size.z), 0.0],
+            periodic: [
+                s.periodic[0] as u32,
+                s.periodic[1] as u32,
+                s.periodic[2] as u32,
+                0,
+            ],
+            gravity: [f(s.gravity.x), f(s.gravity.y), f(s.gravity.z), f(s.dt)],
+            law: [f(c.k_n), f(c.k_t), f(c.gamma_n), f(c.gamma_t)],
+            law2: [
+                f(c.mu),
+                f(s.skin),
+                f(s.overlap_stop),
+                f(s.wall_y.unwrap_or(0.0)),
+            ],
+            cells: [g.cells[0], g.cells[1], g.cells[2], g.len()],
+            cell_origin: [g.origin[0], g.origin[1], g.origin[2], 0.0],
+            cell_inv: [g.inv_size[0], g.inv_size[1], g.inv_size[2], 0.0],
+            stencil_lo: [g.stencil[0].0, g.stencil[1].0, g.stencil[2].0, 0],
+            stencil_hi: [g.stencil[0].1, g.stencil[1].1, g.stencil[2].1, 0],
+            counts: [
+                s.len() as u32,
+                s.base.len() as u32,
+                self.buffers.sizes.capacity as u32,
+                self.buffers.sizes.records as u32,
+            ],
+        }
+    }
+
+    fn write<T: Pod>(&self, b: u32, data: &[T]) {
+        if !data.is_empty() {
+            self.gpu
+                .queue
+                .write_buffer(self.buffers.get(b), 0, bytemuck::cast_slice(data));
+        }
+    }
+
+    fn write_control(&self, first: usize, values: &[u32]) {
+        self.gpu.queue.write_buffer(
+            self.buffers.get(binding::CONTROL),
+            4 * first as u64,
+            bytemuck::cast_slice(values),
+        );
+    }
+
+    fn upload_constants(&self) {
+        self.write(binding::PARAMS, &[self.params()]);
+        let species: Vec<SpeciesGpu> = self
+            .scene
+            .shapes
+            .iter()
+            .map(|s| SpeciesGpu {
+                radius: s.radius as f32,
+                half_core: (0.5 * s.core_length) as f32,
+                mass: s.mass() as f32,
+                inv_mass: (1.0 / s.mass()) as f32,
+                inv_inertia_parallel: (1.0 / s.inertia_parallel()) as f32,
+                inv_inertia_perpendicular: (1.0 / s.inertia_perpendicular()) as f32,
+                bounding_radius: (0.5 * s.core_length + s.radius) as f32,
+                pad: 0.0,
+            })
+            .collect();
+        self.write(binding::SPECIES, &species);
+        if !self.scene.base.is_empty() {
+            let base: Vec<Vec4> = self
+                .scene
+                .base
+                .iter()
+                .map(|b| b.centre.as_vec3().extend(b.radius as f32))
+                .collect();
+            self.write(binding::BASE_SPHERES, &base);
+        }
+        let mut control = [0u32; slot::LEN];
+        control[slot::BLOWUP_STEP] = u32::MAX;
+        control[slot::BLOWUP_PARTICLE] = u32::MAX;
+        control[slot::STRETCH_SPRINGS] = 1;
+        self.write_control(0, &control);
+    }
+
+    /// Reads a buffer back (blocking).
+    fn read(&self, b: u32) -> Vec<u8> {
+        self.read_buffer(self.buffers.get(b))
+    }
+
+    fn read_buffer(&self, src: &wgpu::Buffer) -> Vec<u8> {
+        let device = &self.gpu.device;
+        let staging = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("readback"),
+            size: src.size(),
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut enc = device.create_command_encoder(&Default::default());
+        enc.copy_buffer_to_buffer(src, 0, &staging, 0, src.size());
+        self.gpu.queue.submit([enc.finish()]);
+        staging.map_async(wgpu::MapMode::Read, .., |r| {
+            r.expect("mapping a readback buffer failed");
+        });
+        device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .expect("device lost while reading back");
+        let data = staging
+            .get_mapped_range(..)
+            .expect("mapped readback")
+            .to_vec();
+        staging.unmap();
+        data
+    }
+
+    fn read_vec4(&self, b: u32) -> Vec<Vec4> {
+        bytemuck::pod_collect_to_vec(&self.read(b))
+    }
+
+    fn read_u32(&self, b: u32) -> Vec<u32> {
+        bytemuck::pod_collect_to_vec(&self.read(b))
+    }
+
+    fn n(&self) -> usize {
+        self.scene.len()
+    }
+
+    /// Writes neighbour rows with their springs (canonical: the spring on the lower index
+    /// of a particle pair), then asks for a rebuild so the next build carries them over.
+    fn write_rows(&self, rows: &[Vec<(u32, Vec4)>]) {
+        let cap = self.buffers.sizes.capacity as usize;
+        let mut list = vec![0u32; self.n() * cap];
+        let mut counts = vec![0u32; self.n()];
+        let mut springs = vec![
+            Vec4::ZERO;
+            if self.effects.friction {
+                self.n() * cap
+            } else {
+                0
+            }
+        ];
+        for (i, row) in rows.iter().enumerate() {
+            counts[i] = row.len() as u32;
+            for (k, &(j, xi)) in row.iter().enumerate() {
+                list[i * cap + k] = j;
+                if self.effects.friction {
+                    springs[i * cap + k] = xi;
+                }
+            }
+        }
+        self.write(binding::NEIGHBOURS, &list);
+        self.write(binding::NEIGHBOUR_COUNTS, &counts);
+        if self.effects.friction {
+            self.write(binding::SPRINGS, &springs);
+        }
+        self.write_control(slot::REBUILD_REQUEST, &[1]);
+    }
+
+    /// The rows (partner, spring) of the current lists.
+    fn read_rows(&self) -> Vec<Vec<(u32, Vec4)>> {
+        let cap = self.buffers.sizes.capacity as usize;
+        let list = self.read_u32(binding::NEIGHBOURS);
+        let counts = self.read_u32(binding::NEIGHBOUR_COUNTS);
+        let springs = if self.effects.friction {
+            self.read_vec4(binding::SPRINGS)
+        } else {
+            Vec::new()
+        };
+        (0..self.n())
+            .map(|i| {
+                (0..counts[i] as usize)
+                    .map(|k| {
+                        (
+                            list[i * cap + k],
+                            springs.get(i * cap + k).copied().unwrap_or(Vec4::ZERO),
+                        )
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
+    /// Reallocates with `capacity` neighbour slots (and `records` record slots), keeping
+    /// the particle data on the device and moving the rows over.
+    fn reallocate(&mut self, capacity: u32, records: u64) {
+        let rows = self.read_rows();
+        let sizes = Sizes {
+            capacity: capacity as u64,
+            records,
+            ..self.buffers.sizes
+        };
+        let old = std::mem::replace(
+            &mut self.buffers,
+            Buffers::new(&self.gpu.device, &self.effects, sizes),
+        );
+        let mut enc = self.gpu.device.create_command_encoder(&Default::default());
+        for b in 0..binding::COUNT {
+            let keep = !matches!(
+                b,
+                binding::NEIGHBOURS
+                    | binding::NEIGHBOUR_COUNTS
+                    | binding::SPRINGS
+                    | binding::NEIGHBOURS_PREVIOUS
+                    | binding::NEIGHBOUR_COUNTS_PREVIOUS
+                    | binding::SPRINGS_PREVIOUS
+                    | binding::RECORDS
+                    | binding::PARAMS
+            );
+            if let (true, Some(from), Some(to)) = (
+                keep,
+                &old.slots[b as usize],
+                &self.buffers.slots[b as usize],
+            ) {
+                enc.copy_buffer_to_buffer(from, 0, to, 0, from.size());
+            }
+        }
+        self.gpu.queue.submit([enc.finish()]);
+        self.write(binding::PARAMS, &[self.params()]);
+        self.write_rows(&rows);
+        self.rebind();
+    }
+
+    fn bindings(&self) -> Bindings<'_> {
+        Bindings {
+            group0: &self.group0,
+            group1: &self.group1,
+            dispatch_args: &self.buffers.dispatch_args,
+        }
+    }
+
+    fn encode_and_submit(&self, n: u64, record_last: bool) {
+        let np = self.n() as u32;
+        let mut first = 0;
+        let mut snapshot_taken = false;
+        while first < n {
+            let count = STEPS_PER_SUBMISSION.min(n - first);
+            let mut enc = self.gpu.device.create_command_encoder(&Default::default());
+            if !snapshot_taken {
+                self.buffers.copy_snapshot(&mut enc, true);
+                snapshot_taken = true;
+            }
+            {
+                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: Some("steps"),
+                    timestamp_writes: None,
+                });
+                self.pipeline.encode_steps(
+                    &mut pass,
+                    np,
+                    first,
+                    count,
+                    n,
+                    record_last,
+                    &self.bindings(),
+                );
+            }
+            self.gpu.queue.submit([enc.finish()]);
+            first += count;
+        }
+    }
+
+    fn restore_snapshot(&self) {
+        let mut enc = self.gpu.device.create_command_encoder(&Default::default());
+        self.buffers.copy_snapshot(&mut enc, false);
+        self.gpu.queue.submit([enc.finish()]);
+    }
+}
+
+impl Engine for GpuEngine {
+    fn backend(&self) -> &'static str {
+        "gpu"
+    }
+
+    fn step(&mut self, n: u64, record_last: bool) -> Result<(), EngineError> {
+        self.record_count = 0;
+        if n == 0 {
+            return Ok(());
+        }
+        if record_last && self.buffers.sizes.records == 0 {
+            let records = 4 * self.n() as u64 + 64;
+            self.reallocate(self.neighbour_capacity(), records);
+        }
+        loop {
+            self.write_control(slot::BLOWUP_STEP, &[u32::MAX, u32::MAX, 0, 0, 0, 0, 0]);
+            self.encode_and_submit(n, record_last);
+            self.check_device()?;
+            let control = self.read_u32(binding::CONTROL);
+            let needed = control[slot::NEIGHBOURS_NEEDED];
+            let records = control[slot::RECORD_COUNT] as u64;
+            let cap = self.neighbour_capacity();
+            if needed > cap || (record_last && records > self.buffers.sizes.records) {
+                // A list or the record buffer was too short somewhere in this call: go
+                // back to its start, grow, and run it again (deterministic, so the redo
+                // gives the trajectory an unbounded buffer would have).
+                self.restore_snapshot();
+                let new_cap = if needed > cap {
+                    grown_capacity(needed)
+                } else {
+                    cap
+                };
+                let new_records = if records > self.buffers.sizes.records {
+                    records + records / 4 + 64
+                } else {
+                    self.buffers.sizes.records
+                };
+                self.reallocate(new_cap, new_records);
+                continue;
+            }
+            self.step += n;
+            self.time += n as f64 * self.scene.dt;
+            self.max_overlap = self
+                .max_overlap
+                .max(f32::from_bits(control[slot::MAX_OVERLAP]) as f64);
+            self.record_count = if record_last { records as u32 } else { 0 };
+            if control[slot::BLOWUP_STEP] != u32::MAX {
+                let kind = control[slot::BLOWUP_KIND];
+                let mut what = Vec::new();
+                if kind & layout::BLOWUP_NON_FINITE != 0 {
+                    what.push("a non-finite position, force or torque".to_string());
+                }
+                if kind & layout::BLOWUP_OVERLAP != 0 {
+                    what.push(format!(
+                        "an overlap δ/r = {:.3} above overlap_stop = {}",
+                        f32::from_bits(control[slot::MAX_OVERLAP]),
+                        self.scene.overlap_stop
+                    ));
+                }
+                return Err(EngineError::BlowUp {
+                    step: self.step - n + control[slot::BLOWUP_STEP] as u64,
+                    particle: control[slot::BLOWUP_PARTICLE],
+                    message: format!(
+                        "{}; reduce the time step (now {:e}, t_c/Δt = {:.1}) or soften the initial packing",
+                        what.join(" and "),
+                        self.scene.dt,
+                        self.scene.contact_time() / self.scene.dt
+                    ),
+                });
+            }
+            return Ok(());
+        }
+    }
+
+    fn state(&mut self) -> State {
+        let n = self.n();
+        let x = self.read_vec4(binding::POSITIONS);
+        let v = self.read_vec4(binding::VELOCITIES);
+        let (orientations, angular_velocities) = if self.effects.rotation {
+            let q = self.read_vec4(binding::ORIENTATIONS);
+            let w = self.read_vec4(binding::OMEGAS);
+            (
+                q.iter().map(|q| DQuat::from_vec4(q.as_dvec4())).collect(),
+                w.iter().map(|w| w.truncate().as_dvec3()).collect(),
+            )
+        } else {
+            (self.fixed_orientations.clone(), self.fixed_omegas.clone())
+        };
+        let mut springs = Vec::new();
+        if self.effects.friction {
+            for (i, row) in self.read_rows().into_iter().enumerate() {
+                for (j, xi) in row {
+                    if xi == Vec4::ZERO {
+                        continue;
+                    }
+                    let xi = xi.truncate().as_dvec3();
+                    let (code, xi) = if (j as usize) < n {
+                        (j, if (i as u32) < j { xi } else { -xi })
+                    } else {
+                        (BASE_FLAG | (j - n as u32), xi)
+                    };
+                    springs.push(Spring {
+                        i: i as u32,
+                        j: code,
+                        xi,
+                    });
+                }
+            }
+            if self.effects.wall {
+                let wall = self.read_vec4(binding::WALL_SPRINGS);
+                for (k, xi) in wall.iter().enumerate() {
+                    if *xi != Vec4::ZERO {
+                        springs.push(Spring {
+                            i: (k / 2) as u32,
+                            j: if k % 2 == 0 { WALL_END0 } else { WALL_END1 },
+                            xi: xi.truncate().as_dvec3(),
+                        });
+                    }
+                }
+            }
+        }
+        State {
+            step: self.step,
+            time: self.time,
+            positions: x[..n].iter().map(|p| p.truncate().as_dvec3()).collect(),
+            orientations,
+            velocities: v[..n].iter().map(|p| p.truncate().as_dvec3()).collect(),
+            angular_velocities,
+            springs,
+        }
+    }
+
+    fn set_state(&mut self, state: &State) {
+        let n = self.n();
+        self.step = state.step;
+        self.time = state.time;
+        let positions: Vec<Vec4> = (0..n)
+            .map(|i| {
+                state.positions[i]
+                    .as_vec3()
+                    .extend(f32::from_bits(self.scene.particle_shape[i] as u32))
+            })
+            .collect();
+        self.write(binding::POSITIONS, &positions);
+        let v: Vec<Vec4> = state
+            .velocities
+            .iter()
+            .map(|v| v.as_vec3().extend(0.0))
+            .collect();
+        self.write(binding::VELOCITIES, &v);
+        if self.effects.rotation {
+            let q: Vec<Vec4> = state
+                .orientations
+                .iter()
+                .map(|q| Vec4::from(q.normalize().as_quat()))
+                .collect();
+            self.write(binding::ORIENTATIONS, &q);
+            let w: Vec<Vec4> = state
+                .angular_velocities
+                .iter()
+                .map(|w| w.as_vec3().extend(0.0))
+                .collect();
+            self.write(binding::OMEGAS, &w);
+            if self.effects.rods {
+                // L = R I Rᵀ ω with the body axis along x.
+                let l: Vec<Vec4> = (0..n)
+                    .map(|i| {
+                        let s = self.scene.shape_of(i);
+                        let q = state.orientations[i].normalize();
+                        let wb = q.inverse() * state.angular_velocities[i];
+                        let lb = DVec3::new(
+                            wb.x * s.inertia_parallel(),
+                            wb.y * s.inertia_perpendicular(),
+                            wb.z * s.inertia_perpendicular(),
+                        );
+                        (q * lb).as_vec3().extend(0.0)
+                    })
+                    .collect();
+                self.write(binding::ANGULAR_MOMENTA, &l);
+            }
+        } else {
+            self.fixed_orientations = state.orientations.clone();
+            self.fixed_omegas = state.angular_velocities.clone();
+        }
+        let mut rows: Vec<Vec<(u32, Vec4)>> = vec![Vec::new(); n];
+        let mut wall = vec![Vec4::ZERO; 2 * n];
+        if self.effects.friction {
+            for s in &state.springs {
+                let xi = s.xi.as_vec3().extend(0.0);
+                let i = s.i as usize;
+                match s.j {
+                    WALL_END0 | WALL_END1 => wall[2 * i + (s.j - WALL_END0) as usize] = xi,
+                    j if j & BASE_FLAG != 0 => rows[i].push((n as u32 + (j & !BASE_FLAG), xi)),
+                    j => rows[i].push((j, if s.i < j { xi } else { -xi })),
+                }
+            }
+            for row in &mut rows {
+                row.sort_by_key(|&(j, _)| j);
+            }
+            let longest = rows.iter().map(Vec::len).max().unwrap_or(0) as u32;
+            if longest > self.neighbour_capacity() {
+                let records = self.buffers.sizes.records;
+                self.reallocate(grown_capacity(longest), records);
+            }
+            if self.effects.wall {
+                self.write(binding::WALL_SPRINGS, &wall);
+            }
+        }
+        self.write_rows(&rows);
+        // Forces of this configuration for the first kick; springs are not stretched (as in
+        // the CPU engine), so a resumed run does not stretch them twice.
+        self.write_control(slot::STRETCH_SPRINGS, &[0]);
+        let mut enc = self.gpu.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("initial forces"),
+                timestamp_writes: None,
+            });
+            self.pipeline
+                .encode_forces_only(&mut pass, n as u32, &self.bindings());
+        }
+        self.gpu.queue.submit([enc.finish()]);
+        self.write_control(slot::STRETCH_SPRINGS, &[1]);
+        self.record_count = 0;
+    }
+
+    fn contacts(&mut self) -> Vec<ContactRecord> {
+        if self.record_count == 0 {
+            return Vec::new();
+        }
+        let raw: Vec<Record> = bytemuck::pod_collect_to_vec(&self.read(binding::RECORDS));
+        let mut v: Vec<ContactRecord> = raw[..self.record_count as usize]
+            .iter()
+            .map(|r| ContactRecord {
+                i: r.i,
+                j: r.j,
+                force: glam::Vec3::from(r.force).as_dvec3(),
+                point: glam::Vec3::from(r.point).as_dvec3(),
+            })
+            .collect();
+        v.sort_by_key(|c| (c.i, c.j));
+        v
+    }
+
+    fn take_max_overlap(&mut self) -> f64 {
+        std::mem::take(&mut self.max_overlap)
+    }
+
+    fn kinetic_energy(&mut self) -> (f64, f64) {
+        let n = self.n();
+        let v = self.read_vec4(binding::VELOCITIES);
+        let translational: f64 = (0..n)
+            .map(|i| {
+                0.5 * self.scene.shape_of(i).mass() * v[i].truncate().as_dvec3().length_squared()
+            })
+            .sum();
+        let rotational = if !self.effects.rotation {
+            (0..n)
+                .map(|i| {
+                    let s = self.scene.shape_of(i);
+                    0.5 * s.inertia_perpendicular() * self.fixed_omegas[i].length_squared()
+                })
+                .sum()
+        } else if self.effects.rods {
+            let w = self.read_vec4(binding::OMEGAS);
+            let l = self.read_vec4(binding::ANGULAR_MOMENTA);
+            (0..n)
+                .map(|i| 0.5 * w[i].truncate().as_dvec3().dot(l[i].truncate().as_dvec3()))
+                .sum()
+        } else {
+            let w = self.read_vec4(binding::OMEGAS);
+            (0..n)
+                .map(|i| {
+                    0.5 * self.scene.shape_of(i).inertia_perpendicular()
+                        * w[i].truncate().as_dvec3().length_squared()
+                })
+                .sum()
+        };
+        (translational, rotational)
+    }
+
+    fn plan(&self) -> &Plan {
+        &self.plan
+    }
+}

@@ -1,0 +1,112 @@
+//! The step pipeline: the order of the stage dispatches of one time step (engine.rs), and
+//! the encoding of many steps into few submissions.
+
+use chute_model::plan::Effects;
+
+use crate::stages::cells::Cells;
+use crate::stages::forces::Forces;
+use crate::stages::integrate::Integrate;
+use crate::stages::neighbours::Neighbours;
+use crate::stages::StageContext;
+
+/// Steps encoded per command buffer: enough to keep the queue busy without a CPU round
+/// trip, few enough to bound the size of one command buffer (about 9 dispatches a step).
+pub const STEPS_PER_SUBMISSION: u64 = 256;
+
+/// Every compiled stage of a run.
+pub struct StepPipeline {
+    integrate: Integrate,
+    cells: Cells,
+    neighbours: Neighbours,
+    forces: Forces,
+}
+
+/// Bind groups and the indirect-argument buffer a step needs.
+pub struct Bindings<'a> {
+    /// Group 0 (particle buffers).
+    pub group0: &'a wgpu::BindGroup,
+    /// Group 1 (indirect arguments, for `decide`).
+    pub group1: &'a wgpu::BindGroup,
+    /// The indirect-argument buffer.
+    pub dispatch_args: &'a wgpu::Buffer,
+}
+
+impl StepPipeline {
+    /// Compiles every stage.
+    pub fn new(ctx: &StageContext) -> StepPipeline {
+        StepPipeline {
+            integrate: Integrate::new(ctx),
+            cells: Cells::new(ctx),
+            neighbours: Neighbours::new(ctx),
+            forces: Forces::new(ctx),
+        }
+    }
+
+    /// Kernel names run per step, in order, for the plan.
+    pub fn stage_names(effects: &Effects) -> Vec<String> {
+        let mut v = vec![
+            "integrate::kick_drift (closing kick of the previous step fused)".to_string(),
+            "cells::decide".into(),
+            "cells::clear_cells (indirect, on rebuild)".into(),
+            "cells::count_bodies (indirect, on rebuild)".into(),
+            "cells::scan_cells (indirect, on rebuild)".into(),
+            "cells::scatter_bodies (indirect, on rebuild)".into(),
+            "neighbours::build_lists (indirect, on rebuild)".into(),
+        ];
+        let mut forces = "forces::contact_forces [normal".to_string();
+        if effects.damping {
+            forces.push_str(", damping");
+        }
+        if effects.friction {
+            forces.push_str(", tangential springs");
+        }
+        if effects.rods {
+            forces.push_str(", segment-segment");
+        }
+        if effects.wall {
+            forces.push_str(", wall");
+        }
+        forces.push(']');
+        v.push(forces);
+        v.push("integrate::kick (last step of a call)".into());
+        v
+    }
+
+    /// A neighbour rebuild (if requested) and a force evaluation, without integration:
+    /// the forces of the current configuration that the first kick needs.
+    pub fn encode_forces_only(&self, pass: &mut wgpu::ComputePass, n: u32, b: &Bindings) {
+        pass.set_bind_group(0, b.group0, &[]);
+        self.rebuild_if_requested(pass, b);
+        self.forces.evaluate(pass, n, false);
+    }
+
+    fn rebuild_if_requested(&self, pass: &mut wgpu::ComputePass, b: &Bindings) {
+        self.cells.decide(pass, b.group1);
+        self.cells.sort(pass, b.dispatch_args);
+        self.neighbours.build(pass, b.dispatch_args);
+    }
+
+    /// Encodes steps `first..first + count` of a call of `total` steps; the closing half
+    /// kick of each step is fused into the next step's kick, and the last one stands alone.
+    pub fn encode_steps(
+        &self,
+        pass: &mut wgpu::ComputePass,
+        n: u32,
+        first: u64,
+        count: u64,
+        total: u64,
+        record_last: bool,
+        b: &Bindings,
+    ) {
+        pass.set_bind_group(0, b.group0, &[]);
+        for s in first..first + count {
+            self.integrate.kick_drift(pass, n, s > 0);
+            self.rebuild_if_requested(pass, b);
+            pass.set_bind_group(0, b.group0, &[]);
+            self.forces.evaluate(pass, n, record_last && s + 1 == total);
+            if s + 1 == total {
+                self.integrate.kick(pass, n);
+            }
+        }
+    }
+}

@@ -1,0 +1,299 @@
+// Contact forces and torques (engine.rs step 4, SPEC §3), gathered per particle: thread i
+// walks its sorted neighbour list and sums in that fixed order, with no float atomics.
+// A particle pair is evaluated in canonical order (lower index first) from both sides,
+// so the two threads compute bitwise the same force and spring and F_ji = −F_ij exactly.
+
+struct Body {
+    x: vec3<f32>,
+    u: vec3<f32>,
+    half_core: f32,
+    radius: f32,
+    v: vec3<f32>,
+    w: vec3<f32>,
+    mass: f32,
+};
+
+struct Contact {
+    hit: bool,
+    normal: vec3<f32>,   // from b to a
+    overlap: f32,
+    arm_a: vec3<f32>,    // c − x_a
+    arm_b: vec3<f32>,    // c − x_b (b's periodic image next to a)
+};
+
+fn flowing_body(i: u32) -> Body {
+    let p = positions[i];
+    let s = species[bitcast<u32>(p.w)];
+    var b: Body;
+    b.x = p.xyz;
+    b.u = vec3<f32>(1.0, 0.0, 0.0);
+    b.half_core = 0.0;
+    if (RODS) {
+        b.u = axis_of(orientations[i]);
+        b.half_core = s.half_core;
+    }
+    b.radius = s.radius;
+    b.v = velocities[i].xyz;
+    b.w = vec3<f32>(0.0);
+    if (ROTATION) { b.w = omegas[i].xyz; }
+    b.mass = s.mass;
+    return b;
+}
+
+// Parameters (s, t) of the closest points x_a + s u_a, x_b + t u_b of two core segments
+// with centre offset r = x_a − x_b; spheres, parallel cores (middle of the overlap of
+// the projections) and clamped ends included, no division by a vanishing length.
+fn closest_parameters(r: vec3<f32>, a: Body, b: Body) -> vec2<f32> {
+    if (!RODS) { return vec2<f32>(0.0); }
+    let ha = a.half_core;
+    let hb = b.half_core;
+    let ab = dot(a.u, b.u);
+    let ar = dot(a.u, r);
+    let br = dot(b.u, r);
+    if (ha == 0.0) { return vec2<f32>(0.0, clamp(br, -hb, hb)); }
+    if (hb == 0.0) { return vec2<f32>(clamp(-ar, -ha, ha), 0.0); }
+    let denom = 1.0 - ab * ab;
+    var s: f32;
+    if (denom > 1e-6) {
+        s = clamp((ab * br - ar) / denom, -ha, ha);
+    } else {
+        let lo = max(-ha, -ar - hb);
+        let hi = min(ha, -ar + hb);
+        s = clamp(0.5 * (lo + hi), -ha, ha);
+    }
+    var t = ab * s + br;
+    if (t < -hb) {
+        t = -hb;
+        s = clamp(ab * t - ar, -ha, ha);
+    } else if (t > hb) {
+        t = hb;
+        s = clamp(ab * t - ar, -ha, ha);
+    }
+    return vec2<f32>(s, t);
+}
+
+fn contact_of(a: Body, b: Body) -> Contact {
+    var c: Contact;
+    let r = minimum_image(a.x - b.x);
+    let st = closest_parameters(r, a, b);
+    let d = r + st.x * a.u - st.y * b.u;
+    let dist = length(d);
+    let reach = a.radius + b.radius;
+    c.overlap = reach - dist;
+    c.hit = c.overlap > 0.0;
+    if (!c.hit) { return c; }
+    if (dist > 1e-5 * reach) {
+        c.normal = d / dist;
+    } else {
+        // Axes cross (or centres coincide): the normal of the two axes, pointing from b to a.
+        let axes = cross(a.u, b.u);
+        if (dot(axes, axes) > 1e-12) {
+            c.normal = normalize(axes) * select(1.0, -1.0, dot(axes, r) < 0.0);
+        } else if (dot(r, r) > 1e-12 * reach * reach) {
+            c.normal = normalize(r);
+        } else {
+            c.normal = vec3<f32>(0.0, 1.0, 0.0);
+        }
+    }
+    let from_b = st.y * b.u + (b.radius - 0.5 * c.overlap) * c.normal;
+    c.arm_b = from_b;
+    c.arm_a = from_b - r;
+    return c;
+}
+
+struct Tangential {
+    force: vec3<f32>,
+    spring: vec3<f32>,
+};
+
+// SPEC §3 steps 1–4: rotate ξ into the tangent plane keeping its length, stretch, force,
+// Coulomb cap.
+fn tangential(spring_old: vec3<f32>, n: vec3<f32>, vt: vec3<f32>, reduced_mass: f32,
+              normal_force: f32, stretch_time: f32) -> Tangential {
+    let k_t = params.law.y;
+    let gamma_t = params.law.w;
+    let mu = params.law2.x;
+    var xi = spring_old - dot(spring_old, n) * n;
+    let old_len2 = dot(spring_old, spring_old);
+    let new_len2 = dot(xi, xi);
+    // A projection below 1e-6 of the old length (f32 round-off of a spring along the new
+    // normal) resets the spring rather than amplifying noise.
+    if (new_len2 > 1e-12 * old_len2) {
+        xi = xi * sqrt(old_len2 / new_len2);
+    } else {
+        xi = vec3<f32>(0.0);
+    }
+    xi = xi + vt * stretch_time;
+    var damping = vec3<f32>(0.0);
+    if (DAMPING) { damping = gamma_t * reduced_mass * vt; }
+    var ft = -k_t * xi - damping;
+    let limit = mu * abs(normal_force);
+    let ft2 = dot(ft, ft);
+    if (ft2 > limit * limit) {
+        ft = ft * (limit / sqrt(ft2));
+        xi = -(ft + damping) / k_t;
+    }
+    var out: Tangential;
+    out.force = ft;
+    out.spring = xi;
+    return out;
+}
+
+struct PairForce {
+    force: vec3<f32>,    // on a
+    spring: vec3<f32>,
+};
+
+fn pair_force(a: Body, b: Body, c: Contact, reduced_mass: f32, spring_old: vec3<f32>,
+              stretch_time: f32) -> PairForce {
+    let v_rel = a.v + cross(a.w, c.arm_a) - b.v - cross(b.w, c.arm_b);
+    let vn = dot(v_rel, c.normal);
+    var normal_force = params.law.x * c.overlap;
+    if (DAMPING) { normal_force = normal_force - params.law.z * reduced_mass * vn; }
+    var out: PairForce;
+    out.force = normal_force * c.normal;
+    out.spring = vec3<f32>(0.0);
+    if (FRICTION) {
+        let t = tangential(spring_old, c.normal, v_rel - vn * c.normal, reduced_mass, normal_force,
+                               stretch_time);
+        out.force = out.force + t.force;
+        out.spring = t.spring;
+    }
+    return out;
+}
+
+// Spring of the pair (i, j) before this step: in place, or after a rebuild found by
+// binary search in the previous sorted list of i.
+fn old_spring(i: u32, slot: u32, j: u32, rebuilt: bool) -> vec3<f32> {
+    let row = i * capacity();
+    if (!rebuilt) { return springs[row + slot].xyz; }
+    var lo = 0u;
+    var hi = neighbour_counts_previous[i];
+    while (lo < hi) {
+        let mid = (lo + hi) / 2u;
+        if (neighbours_previous[row + mid] < j) { lo = mid + 1u; } else { hi = mid; }
+    }
+    if (lo < neighbour_counts_previous[i] && neighbours_previous[row + lo] == j) {
+        return springs_previous[row + lo].xyz;
+    }
+    return vec3<f32>(0.0);
+}
+
+fn record(i: u32, code: u32, force: vec3<f32>, point: vec3<f32>) {
+    let k = atomicAdd(&control[C_RECORD_COUNT], 1u);
+    if (k < params.counts.w) {
+        records[2u * k] = vec4<f32>(force, bitcast<f32>(i));
+        records[2u * k + 1u] = vec4<f32>(point, bitcast<f32>(code));
+    }
+}
+
+const BASE_FLAG: u32 = 0x80000000u;
+const WALL_END0: u32 = 0xFFFFFFF0u;
+
+@compute @workgroup_size(WG)
+fn contact_forces(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = gid.x;
+    let n = n_particles();
+    if (i >= n) { return; }
+    let me = flowing_body(i);
+    let rebuilt = atomicLoad(&control[C_REBUILT]) != 0u;
+    // Springs stretch by v_t Δt in a step, not in the evaluation that starts a run.
+    let stretch_time = select(0.0, dt(), atomicLoad(&control[C_STRETCH_SPRINGS]) != 0u);
+    let row = i * capacity();
+    let count = neighbour_counts[i];
+    var f = vec3<f32>(0.0);
+    var tau = vec3<f32>(0.0);
+    var worst = 0.0;
+    for (var k = 0u; k < count; k = k + 1u) {
+        let j = neighbours[row + k];
+        var c: Contact;
+        var pf: PairForce;
+        var fi: vec3<f32>;
+        var arm: vec3<f32>;
+        var code: u32;
+        var rmin: f32;
+        if (j < n) {
+            let other = flowing_body(j);
+            let i_first = i < j;
+            var a = other;
+            var b = me;
+            if (i_first) { a = me; b = other; }
+            c = contact_of(a, b);
+            if (c.hit) {
+                var spring = vec3<f32>(0.0);
+                if (FRICTION) { spring = old_spring(i, k, j, rebuilt); }
+                let m_r = a.mass * b.mass / (a.mass + b.mass);
+                pf = pair_force(a, b, c, m_r, spring, stretch_time);
+                if (i_first) { fi = pf.force; arm = c.arm_a; } else { fi = -pf.force; arm = c.arm_b; }
+            }
+            code = j;
+            rmin = min(me.radius, other.radius);
+        } else {
+            let bs = base_spheres[j - n];
+            var b: Body;
+            b.x = bs.xyz;
+            b.u = vec3<f32>(1.0, 0.0, 0.0);
+            b.half_core = 0.0;
+            b.radius = bs.w;
+            b.v = vec3<f32>(0.0);
+            b.w = vec3<f32>(0.0);
+            b.mass = 0.0;
+            c = contact_of(me, b);
+            if (c.hit) {
+                var spring = vec3<f32>(0.0);
+                if (FRICTION) { spring = old_spring(i, k, j, rebuilt); }
+                pf = pair_force(me, b, c, me.mass, spring, stretch_time);
+                fi = pf.force;
+                arm = c.arm_a;
+            }
+            code = BASE_FLAG | (j - n);
+            rmin = min(me.radius, bs.w);
+        }
+        if (c.hit) {
+            f = f + fi;
+            if (ROTATION) { tau = tau + cross(arm, fi); }
+            worst = max(worst, c.overlap / rmin);
+            if (RECORD && ((j < n && i < j) || j >= n)) { record(i, code, fi, me.x + arm); }
+        }
+        if (FRICTION) {
+            var kept = vec3<f32>(0.0);
+            if (c.hit) { kept = pf.spring; }
+            springs[row + k] = vec4<f32>(kept, 0.0);
+        }
+    }
+    if (WALL) {
+        let wall_y = params.law2.w;
+        var ends = 1u;
+        if (RODS && me.half_core > 0.0) { ends = 2u; }
+        for (var e = 0u; e < ends; e = e + 1u) {
+            var tip = me.x;
+            if (RODS) { tip = me.x + select(-me.half_core, me.half_core, e == 1u) * me.u; }
+            let overlap = me.radius - (tip.y - wall_y);
+            var kept = vec3<f32>(0.0);
+            if (overlap > 0.0) {
+                var c: Contact;
+                c.hit = true;
+                c.normal = vec3<f32>(0.0, 1.0, 0.0);
+                c.overlap = overlap;
+                c.arm_a = tip - me.x + vec3<f32>(0.0, wall_y - tip.y - 0.5 * overlap, 0.0);
+                c.arm_b = vec3<f32>(0.0);
+                var wall: Body;
+                wall.v = vec3<f32>(0.0);
+                wall.w = vec3<f32>(0.0);
+                let pf = pair_force(me, wall, c, me.mass, wall_springs[2u * i + e].xyz,
+                                    stretch_time);
+                f = f + pf.force;
+                if (ROTATION) { tau = tau + cross(c.arm_a, pf.force); }
+                worst = max(worst, overlap / me.radius);
+                kept = pf.spring;
+                if (RECORD) { record(i, WALL_END0 + e, pf.force, me.x + c.arm_a); }
+            }
+            if (FRICTION) { wall_springs[2u * i + e] = vec4<f32>(kept, 0.0); }
+        }
+    }
+    forces[i] = vec4<f32>(f, 0.0);
+    if (ROTATION) { torques[i] = vec4<f32>(tau, 0.0); }
+    if (worst > 0.0) { atomicMax(&control[C_MAX_OVERLAP], bitcast<u32>(worst)); }
+    if (worst > params.law2.z) { flag_blowup(i, BLOWUP_OVERLAP); }
+    if (!is_finite3(f) || !is_finite3(tau)) { flag_blowup(i, BLOWUP_NON_FINITE); }
+}

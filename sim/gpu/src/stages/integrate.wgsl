@@ -1,0 +1,128 @@
+// Time integration (engine.rs steps 1, 2 and 5): velocity Verlet for the centres, the
+// Dullweber–Leimkuhler–McLachlan splitting for rods, exp(Δt ω/2) for spheres.
+
+// Quaternion of a rotation by `angle` about the unit body axis `k` (0 = x, 1 = y, 2 = z).
+fn axis_rotation(k: u32, angle: f32) -> vec4<f32> {
+    let s = sin(0.5 * angle);
+    var q = vec4<f32>(0.0, 0.0, 0.0, cos(0.5 * angle));
+    q[k] = s;
+    return q;
+}
+
+// Hamilton product a ⊗ b of (x, y, z, w) quaternions.
+fn quat_mul(a: vec4<f32>, b: vec4<f32>) -> vec4<f32> {
+    return vec4<f32>(
+        a.w * b.xyz + b.w * a.xyz + cross(a.xyz, b.xyz),
+        a.w * b.w - dot(a.xyz, b.xyz),
+    );
+}
+
+// One exact free rotation about body axis k over time h: the body angular momentum turns
+// by −θ about k while the orientation turns by +θ, θ = h L_k / I_k.
+fn free_rotation(k: u32, h: f32, inv_inertia: f32, q: ptr<function, vec4<f32>>,
+                 lb: ptr<function, vec3<f32>>) {
+    let theta = h * (*lb)[k] * inv_inertia;
+    let c = cos(theta);
+    let s = sin(theta);
+    let a = (k + 1u) % 3u;
+    let b = (k + 2u) % 3u;
+    let la = (*lb)[a];
+    let lbb = (*lb)[b];
+    (*lb)[a] = c * la + s * lbb;
+    (*lb)[b] = -s * la + c * lbb;
+    *q = quat_mul(*q, axis_rotation(k, theta));
+}
+
+// Half kick of velocity and spin with the forces of the current configuration.
+fn half_kick(i: u32, s: Species) {
+    let h = 0.5 * dt();
+    let f = forces[i].xyz;
+    var v = velocities[i].xyz;
+    v = v + h * (f * s.inv_mass + params.gravity.xyz);
+    velocities[i] = vec4<f32>(v, 0.0);
+    if (ROTATION) {
+        let tau = torques[i].xyz;
+        if (RODS) {
+            let l = angular_momenta[i].xyz + h * tau;
+            angular_momenta[i] = vec4<f32>(l, 0.0);
+        } else {
+            let w = omegas[i].xyz + h * tau * s.inv_inertia_perpendicular;
+            omegas[i] = vec4<f32>(w, 0.0);
+        }
+    }
+}
+
+fn wrap(x: vec3<f32>) -> vec3<f32> {
+    var r = x;
+    let l = params.box_size.xyz;
+    for (var k = 0u; k < 3u; k = k + 1u) {
+        if (params.periodic[k] != 0u) {
+            r[k] = r[k] - l[k] * floor(r[k] / l[k]);
+            // x − L floor(x/L) can round to L itself for x just below 0.
+            if (r[k] >= l[k]) { r[k] = 0.0; }
+        }
+    }
+    return r;
+}
+
+// Steps 5 (of the previous step, when CLOSE_PREVIOUS_STEP), 1 and 2; flags a neighbour
+// rebuild when a core tip moved more than skin/2 since the last build.
+@compute @workgroup_size(WG)
+fn kick_drift(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = gid.x;
+    if (i >= n_particles()) { return; }
+    let s = species_of(i);
+    if (CLOSE_PREVIOUS_STEP) { half_kick(i, s); }
+    half_kick(i, s);
+    let p = positions[i];
+    let x = wrap(p.xyz + dt() * velocities[i].xyz);
+    positions[i] = vec4<f32>(x, p.w);
+    var u = vec3<f32>(1.0, 0.0, 0.0);
+    if (ROTATION) {
+        var q = orientations[i];
+        if (RODS) {
+            let l = angular_momenta[i].xyz;
+            var lb = rotate_inverse(q, l);
+            let h = dt();
+            free_rotation(0u, 0.5 * h, s.inv_inertia_parallel, &q, &lb);
+            free_rotation(1u, 0.5 * h, s.inv_inertia_perpendicular, &q, &lb);
+            free_rotation(2u, h, s.inv_inertia_perpendicular, &q, &lb);
+            free_rotation(1u, 0.5 * h, s.inv_inertia_perpendicular, &q, &lb);
+            free_rotation(0u, 0.5 * h, s.inv_inertia_parallel, &q, &lb);
+            q = normalize(q);
+            omegas[i] = vec4<f32>(rod_omega(q, l, s), 0.0);
+        } else {
+            let w = omegas[i].xyz;
+            let angle = length(w) * dt();
+            if (angle > 0.0) {
+                let axis = w / length(w);
+                let r = vec4<f32>(axis * sin(0.5 * angle), cos(0.5 * angle));
+                q = normalize(quat_mul(r, q));
+            }
+        }
+        orientations[i] = q;
+        u = axis_of(q);
+    }
+    if (!is_finite3(x)) { flag_blowup(i, BLOWUP_NON_FINITE); }
+    let half_skin = 0.5 * params.law2.y;
+    var moved = length(minimum_image(x - tip_references[2u * i].xyz)) > half_skin;
+    if (RODS) {
+        let tip0 = x - s.half_core * u;
+        let tip1 = x + s.half_core * u;
+        moved = length(minimum_image(tip0 - tip_references[2u * i].xyz)) > half_skin
+            || length(minimum_image(tip1 - tip_references[2u * i + 1u].xyz)) > half_skin;
+    }
+    if (moved) { atomicOr(&control[C_REBUILD_REQUEST], 1u); }
+}
+
+// Step 5 alone: the closing half kick of the last step of a call.
+@compute @workgroup_size(WG)
+fn kick(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = gid.x;
+    if (i >= n_particles()) { return; }
+    let s = species_of(i);
+    half_kick(i, s);
+    if (RODS) {
+        omegas[i] = vec4<f32>(rod_omega(orientations[i], angular_momenta[i].xyz, s), 0.0);
+    }
+}

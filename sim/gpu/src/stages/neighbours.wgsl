@@ -1,0 +1,100 @@
+// Per-particle neighbour lists from the cell list, sorted by partner index (flowing
+// particles 0..N, then base spheres N + b), so that forces gathered per particle sum in a
+// fixed order. The old list and its springs move to the *_previous buffers first, where
+// the force stage looks springs of continuing contacts up.
+
+fn cell_coordinate(x: f32, k: u32) -> i32 {
+    let n = i32(params.cells[k]);
+    let c = i32(floor((x - params.cell_origin[k]) * params.cell_inv[k]));
+    return clamp(c, 0, n - 1);
+}
+
+fn cell_index(c: vec3<i32>) -> u32 {
+    let n = params.cells;
+    return (u32(c.z) * n.y + u32(c.y)) * n.x + u32(c.x);
+}
+
+// Inserts partner j into the sorted row of i (insertion sort in place).
+fn insert_sorted(row: u32, count: u32, j: u32) {
+    var k = count;
+    loop {
+        if (k == 0u) { break; }
+        let prev = neighbours[row + k - 1u];
+        if (prev < j) { break; }
+        neighbours[row + k] = prev;
+        k = k - 1u;
+    }
+    neighbours[row + k] = j;
+}
+
+@compute @workgroup_size(WG)
+fn build_lists(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = gid.x;
+    let n = n_particles();
+    if (i >= n) { return; }
+    let cap = capacity();
+    let row = i * cap;
+    if (FRICTION) {
+        let old = neighbour_counts[i];
+        neighbour_counts_previous[i] = old;
+        for (var k = 0u; k < old; k = k + 1u) {
+            neighbours_previous[row + k] = neighbours[row + k];
+            springs_previous[row + k] = springs[row + k];
+        }
+    }
+    let p = positions[i];
+    let x = p.xyz;
+    let s = species[bitcast<u32>(p.w)];
+    let skin = params.law2.y;
+    let home = vec3<i32>(cell_coordinate(x.x, 0u), cell_coordinate(x.y, 1u),
+                         cell_coordinate(x.z, 2u));
+    let lo = params.stencil_lo.xyz;
+    let hi = params.stencil_hi.xyz;
+    let ncell = vec3<i32>(params.cells.xyz);
+    var count = 0u;
+    for (var dz = lo.z; dz <= hi.z; dz = dz + 1) {
+        for (var dy = lo.y; dy <= hi.y; dy = dy + 1) {
+            for (var dx = lo.x; dx <= hi.x; dx = dx + 1) {
+                var c = home + vec3<i32>(dx, dy, dz);
+                var inside = true;
+                for (var k = 0u; k < 3u; k = k + 1u) {
+                    if (params.periodic[k] != 0u) {
+                        c[k] = (c[k] + ncell[k]) % ncell[k];
+                    } else if (c[k] < 0 || c[k] >= ncell[k]) {
+                        inside = false;
+                    }
+                }
+                if (!inside) { continue; }
+                let cell = cell_index(c);
+                let end = cell_starts[cell + 1u];
+                for (var m = cell_starts[cell]; m < end; m = m + 1u) {
+                    let j = cell_bodies[m];
+                    if (j == i) { continue; }
+                    var reach: f32;
+                    var xj: vec3<f32>;
+                    if (j < n) {
+                        let pj = positions[j];
+                        xj = pj.xyz;
+                        reach = s.bounding_radius + species[bitcast<u32>(pj.w)].bounding_radius;
+                    } else {
+                        let b = base_spheres[j - n];
+                        xj = b.xyz;
+                        reach = s.bounding_radius + b.w;
+                    }
+                    let d = minimum_image(x - xj);
+                    let cutoff = reach + skin;
+                    if (dot(d, d) < cutoff * cutoff) {
+                        if (count < cap) { insert_sorted(row, count, j); }
+                        count = count + 1u;
+                    }
+                }
+            }
+        }
+    }
+    atomicMax(&control[C_NEIGHBOURS_NEEDED], count);
+    neighbour_counts[i] = min(count, cap);
+    var u = vec3<f32>(1.0, 0.0, 0.0);
+    if (RODS) { u = axis_of(orientations[i]); }
+    tip_references[2u * i] = vec4<f32>(x - s.half_core * u, 0.0);
+    tip_references[2u * i + 1u] = vec4<f32>(x + s.half_core * u, 0.0);
+}
