@@ -5,3 +5,12 @@
 //! `chute_model::engine::Engine` interface.
 
 pub use chute_model::{engine, plan, scene, state};
+
+pub mod config;
+pub mod planning;
+pub mod regime;
+pub mod resume;
+pub mod rng;
+pub mod run;
+pub mod setup;
+pub mod writer;

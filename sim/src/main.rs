@@ -1,1 +1,287 @@
-fn main() {}
+//! The `chute-sim` command line: `run`, `resume`, `plan`, `default-scene`.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+use anyhow::Context;
+use chute_sim::config::{Backend, RunConfig, RunLength, DEFAULT_SCENE};
+use chute_sim::run::{make_engine, run, RunOptions, RunSummary};
+use chute_sim::{planning, resume, setup};
+use clap::{Args, Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(
+    name = "chute-sim",
+    version,
+    about = "Spherocylinder DEM of chute flows"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a scene (the built-in default when no file is given) into an MCAP file.
+    Run {
+        /// Scene file (TOML).
+        scene: Option<PathBuf>,
+        /// Output file.
+        #[arg(short, long, default_value = "run.mcap")]
+        output: PathBuf,
+        /// Backend, overriding `run.backend`.
+        #[arg(long, value_parser = parse_backend)]
+        backend: Option<Backend>,
+        /// Do not write particle and contact frames (energy and checkpoints only): for
+        /// measuring the cost of recording.
+        #[arg(long)]
+        no_record: bool,
+        #[command(flatten)]
+        common: Common,
+    },
+    /// Continue a run from the last checkpoint of its file into a new part file.
+    Resume {
+        /// File of the run (any part; the last checkpoint of this file is used).
+        input: PathBuf,
+        /// Output file (default: the next `.partN.mcap` beside the input).
+        #[arg(short, long)]
+        output: Option<PathBuf>,
+        /// Backend, overriding the one that wrote the checkpoint (no longer bit-exact).
+        #[arg(long, value_parser = parse_backend)]
+        backend: Option<Backend>,
+        #[command(flatten)]
+        common: Common,
+    },
+    /// Print effects, memory, Δt, step count and expected output size without running.
+    Plan {
+        /// Scene file (TOML).
+        scene: Option<PathBuf>,
+        /// Backend, overriding `run.backend`.
+        #[arg(long, value_parser = parse_backend)]
+        backend: Option<Backend>,
+        #[command(flatten)]
+        common: Common,
+    },
+    /// Print the built-in default scene (a starting point for your own).
+    DefaultScene,
+}
+
+#[derive(Args)]
+struct Common {
+    /// Run length in steps (total, from step 0), overriding the scene.
+    #[arg(long, conflicts_with = "duration")]
+    steps: Option<u64>,
+    /// Run length in simulated time (total), overriding the scene.
+    #[arg(long)]
+    duration: Option<f64>,
+    /// No progress bar and no derived-value listing.
+    #[arg(short, long)]
+    quiet: bool,
+    /// Print a machine-readable summary (JSON) on stdout.
+    #[arg(long)]
+    json: bool,
+    /// Folder for the cached base (default `$CHUTE_CACHE_DIR`, `~/.cache/chute`).
+    #[arg(long)]
+    cache_dir: Option<PathBuf>,
+}
+
+impl Common {
+    fn length(&self) -> Option<RunLength> {
+        match (self.steps, self.duration) {
+            (Some(n), _) => Some(RunLength::Steps(n)),
+            (None, Some(t)) => Some(RunLength::Duration(t)),
+            _ => None,
+        }
+    }
+    fn cache(&self) -> Option<PathBuf> {
+        self.cache_dir.clone().or_else(setup::default_cache_dir)
+    }
+    fn say(&self, line: &str) {
+        if !self.quiet {
+            eprintln!("{line}");
+        }
+    }
+}
+
+fn parse_backend(s: &str) -> Result<Backend, String> {
+    match s {
+        "cpu" => Ok(Backend::Cpu),
+        "gpu" => Ok(Backend::Gpu),
+        "auto" => Ok(Backend::Auto),
+        _ => Err(format!("backend `{s}`: expected cpu, gpu or auto")),
+    }
+}
+
+fn load(scene: Option<&Path>, length: Option<RunLength>) -> anyhow::Result<(RunConfig, String)> {
+    let (source, text) = match scene {
+        Some(p) => (
+            p.display().to_string(),
+            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
+        ),
+        None => ("<built-in default>".to_string(), DEFAULT_SCENE.to_string()),
+    };
+    let cfg = RunConfig::parse(&source, &text, length)?;
+    Ok((cfg, RunConfig::stored_text(&text, length)))
+}
+
+fn stop_flag() -> Arc<AtomicBool> {
+    let flag = Arc::new(AtomicBool::new(false));
+    let f = flag.clone();
+    // A second Ctrl-C while the run saves its checkpoint exits at once.
+    let installed = ctrlc::set_handler(move || {
+        if f.swap(true, Ordering::SeqCst) {
+            std::process::exit(130);
+        }
+    });
+    if let Err(e) = installed {
+        eprintln!("warning: Ctrl-C handler not installed ({e}); an interrupt kills the run");
+    }
+    flag
+}
+
+fn report(summary: &RunSummary, common: &Common) -> anyhow::Result<ExitCode> {
+    if common.json {
+        println!("{}", serde_json::to_string_pretty(summary)?);
+    }
+    if let Some(e) = &summary.error {
+        eprintln!("error: {e}");
+    }
+    common.say(&format!(
+        "{}: {} at step {} (t = {:.4}), {:.1} steps/s, {:.1} s wall, {} particle frames, {} contact frames, {:.2} MB ({:.3} MB per time unit)",
+        summary.output,
+        summary.reason,
+        summary.step,
+        summary.time,
+        summary.steps_per_second,
+        summary.wall_seconds,
+        summary.particle_frames,
+        summary.contact_frames,
+        summary.file_bytes as f64 / 1e6,
+        summary.mb_per_time_unit
+    ));
+    if !common.json || !common.quiet {
+        eprintln!("regime: {}", summary.regime_detail);
+    }
+    Ok(match summary.reason.as_str() {
+        "completed" => ExitCode::SUCCESS,
+        "interrupted" => ExitCode::from(130),
+        _ => ExitCode::from(2),
+    })
+}
+
+fn main_result() -> anyhow::Result<ExitCode> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::DefaultScene => {
+            print!("{DEFAULT_SCENE}");
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Plan {
+            scene,
+            backend,
+            common,
+        } => {
+            let (mut cfg, _) = load(scene.as_deref(), common.length())?;
+            if let Some(b) = backend {
+                cfg.backend = b;
+            }
+            let scene = build(&cfg, &common)?;
+            let (plan, name) = match make_engine(cfg.backend, &scene) {
+                Ok(e) => (Some(e.plan().clone()), e.backend().to_string()),
+                Err(e) => {
+                    eprintln!("note: engine not built ({e}); effects from the scene only");
+                    (None, format!("{:?}", cfg.backend).to_lowercase())
+                }
+            };
+            let r = planning::report(&cfg, &scene, plan.as_ref(), &name);
+            if common.json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                for l in r.lines() {
+                    println!("{l}");
+                }
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Run {
+            scene,
+            output,
+            backend,
+            no_record,
+            common,
+        } => {
+            let (mut cfg, stored) = load(scene.as_deref(), common.length())?;
+            if let Some(b) = backend {
+                cfg.backend = b;
+            }
+            let scene = build(&cfg, &common)?;
+            let mut engine = make_engine(cfg.backend, &scene)?;
+            common.say(&format!(
+                "backend {}, writing {}",
+                engine.backend(),
+                output.display()
+            ));
+            let mut opts = RunOptions::new(&output, stored);
+            opts.progress = !common.quiet && !common.json;
+            opts.warnings = !common.quiet;
+            opts.record = !no_record;
+            opts.stop = stop_flag();
+            let summary = run(&cfg, &scene, engine.as_mut(), &opts)?;
+            report(&summary, &common)
+        }
+        Command::Resume {
+            input,
+            output,
+            backend,
+            common,
+        } => {
+            let cache = common.cache();
+            let point =
+                resume::prepare(&input, output.as_deref(), common.length(), cache.as_deref())?;
+            for l in point.config.describe() {
+                common.say(&l);
+            }
+            let mut engine = make_engine(backend.unwrap_or(point.backend), &point.scene)?;
+            common.say(&format!(
+                "resuming run {:016x} at step {} (t = {:.4}) on {} into {} (part {})",
+                point.run_id,
+                point.checkpoint.step,
+                point.checkpoint.time,
+                engine.backend(),
+                point.output.display(),
+                point.part
+            ));
+            let mut opts = RunOptions::new(&point.output, point.scene_text.clone());
+            opts.run_id = point.run_id;
+            opts.part = point.part;
+            opts.progress = !common.quiet && !common.json;
+            opts.warnings = !common.quiet;
+            opts.stop = stop_flag();
+            opts.earlier_energy = point.earlier_energy.clone();
+            let summary = run(&point.config, &point.scene, engine.as_mut(), &opts)?;
+            report(&summary, &common)
+        }
+    }
+}
+
+fn build(cfg: &RunConfig, common: &Common) -> anyhow::Result<chute_model::scene::Scene> {
+    for l in cfg.describe() {
+        common.say(&l);
+    }
+    let cache = common.cache();
+    let base = setup::base_spheres(cfg, cache.as_deref())?;
+    let initial = setup::insert_particles(cfg, &base);
+    Ok(setup::scene_from(cfg, base, initial)?)
+}
+
+fn main() -> ExitCode {
+    match main_result() {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

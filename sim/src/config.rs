@@ -1,0 +1,897 @@
+//! Scene files in TOML: parsing, validation with errors that name the key, the value and the
+//! line, and the derived quantities (N_p, k_n, t_c, γ_n, Δt, output cadences in steps).
+//!
+//! The keys are documented in `docs/sim.md`; the built-in default scene is
+//! [`DEFAULT_SCENE`].
+
+use std::fmt;
+use std::ops::Range;
+
+use chute_model::scene::{ContactLaw, Shape};
+use glam::DVec3;
+use serde::Deserialize;
+use toml::Spanned;
+
+/// The scene used when `chute-sim` is given no file: a reduced chute of ζ = 1.5 rods (the
+/// paper's particles, contact law and depth) in a 4l × 4l periodic cell, which reaches steady
+/// flow on two CPU cores within minutes.
+pub const DEFAULT_SCENE: &str = include_str!("../../scenes/default.toml");
+
+/// A scene file that cannot be used, with where and why.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ConfigError {
+    /// File name (or `<built-in default>`).
+    pub file: String,
+    /// 1-based line of the offending key, when known.
+    pub line: Option<usize>,
+    /// Dotted key, such as `contact.e_n` (empty when the error is not about one key).
+    pub key: String,
+    /// What is wrong, including the value.
+    pub message: String,
+}
+
+impl fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.file)?;
+        if let Some(line) = self.line {
+            write!(f, ":{line}")?;
+        }
+        if !self.key.is_empty() {
+            write!(f, ": key `{}`", self.key)?;
+        }
+        write!(f, ": {}", self.message)
+    }
+}
+
+impl std::error::Error for ConfigError {}
+
+/// Which engine runs the scene.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Backend {
+    /// The f64 CPU engine.
+    Cpu,
+    /// The wgpu engine (f32).
+    Gpu,
+    /// The GPU when an adapter exists, else the CPU.
+    Auto,
+}
+
+/// Floating-point precision requested; each engine has one (CPU f64, GPU f32).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Precision {
+    /// Whatever the backend uses.
+    Auto,
+    /// Single precision: the GPU engine.
+    F32,
+    /// Double precision: the CPU engine.
+    F64,
+}
+
+/// How the rough base is made (SPEC §2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum BaseKind {
+    /// A disordered monolayer of spheres resting on the wall, at a 2D coverage.
+    Settled,
+    /// Sphere centres at random positions on the wall (overlaps allowed), by count.
+    Random,
+    /// No base spheres: the flat wall only.
+    None,
+}
+
+/// Block compression of the output file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CompressionKind {
+    /// zstd (default: best ratio at streaming speed).
+    Zstd,
+    /// lz4 (fastest).
+    Lz4,
+    /// Uncompressed.
+    None,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SceneFile {
+    title: Option<String>,
+    seed: Option<Spanned<u64>>,
+    inclination_deg: Spanned<f64>,
+    gravity: Option<Spanned<f64>>,
+    particles: ParticlesSection,
+    contact: ContactSection,
+    #[serde(rename = "box")]
+    cell: BoxSection,
+    base: Option<BaseSection>,
+    insert: Option<InsertSection>,
+    run: RunSection,
+    output: Option<OutputSection>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ParticlesSection {
+    zeta: Option<Spanned<f64>>,
+    length: Option<Spanned<f64>>,
+    radius: Option<Spanned<f64>>,
+    core_length: Option<Spanned<f64>>,
+    density: Spanned<f64>,
+    count: Option<Spanned<i64>>,
+    total_mass: Option<Spanned<f64>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ContactSection {
+    k_n: Option<Spanned<f64>>,
+    k_n_factor: Option<Spanned<f64>>,
+    e_n: Spanned<f64>,
+    kt_over_kn: Option<Spanned<f64>>,
+    mu: Spanned<f64>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct BoxSection {
+    size: Option<Spanned<[f64; 3]>>,
+    size_in_lengths: Option<Spanned<[f64; 3]>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct BaseSection {
+    kind: Option<Spanned<BaseKind>>,
+    radius: Option<Spanned<f64>>,
+    coverage: Option<Spanned<f64>>,
+    count: Option<Spanned<i64>>,
+    seed: Option<Spanned<u64>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct InsertSection {
+    solid_fraction: Option<Spanned<f64>>,
+    gap: Option<Spanned<f64>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RunSection {
+    duration: Option<Spanned<f64>>,
+    steps: Option<Spanned<i64>>,
+    dt_over_tc: Option<Spanned<f64>>,
+    skin: Option<Spanned<f64>>,
+    backend: Option<Spanned<Backend>>,
+    precision: Option<Spanned<Precision>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct OutputSection {
+    particles: Option<bool>,
+    particle_interval: Option<Spanned<f64>>,
+    contacts: Option<bool>,
+    contact_interval: Option<Spanned<f64>>,
+    energy_interval: Option<Spanned<f64>>,
+    checkpoint_interval: Option<Spanned<f64>>,
+    compression: Option<CompressionKind>,
+    chunk_size: Option<Spanned<i64>>,
+}
+
+/// The base as the scene asks for it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BaseSpec {
+    /// Kind of base.
+    pub kind: BaseKind,
+    /// Sphere radius R.
+    pub radius: f64,
+    /// Target 2D coverage (settled base): N_b π R² / (L_x L_z).
+    pub coverage: f64,
+    /// Number of spheres (random base), or the count that the coverage gives (settled).
+    pub count: usize,
+    /// Seed of the base.
+    pub seed: u64,
+}
+
+/// Where flowing particles are inserted.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InsertSpec {
+    /// Solid fraction of the inserted layer (sets its height).
+    pub solid_fraction: f64,
+    /// Clearance between the top of the base and the lowest particle surface.
+    pub gap: f64,
+}
+
+/// Output cadence, in steps (0: not recorded).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Cadence {
+    /// Steps between particle frames.
+    pub particles: u64,
+    /// Steps between contact frames (a multiple of `particles`).
+    pub contacts: u64,
+    /// Steps between kinetic-energy samples.
+    pub energy: u64,
+    /// Steps between checkpoints.
+    pub checkpoint: u64,
+}
+
+/// A fully validated scene with every derived quantity.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunConfig {
+    /// File the scene came from.
+    pub source: String,
+    /// The scene text exactly as given.
+    pub text: String,
+    /// Optional title.
+    pub title: String,
+    /// Master seed (insertion; the base seed defaults to it).
+    pub seed: u64,
+    /// Particle species.
+    pub shape: Shape,
+    /// Aspect ratio ζ = l/(2r).
+    pub zeta: f64,
+    /// Number of flowing particles N_p.
+    pub count: usize,
+    /// Contact law with γ_n from e_n for a flowing pair.
+    pub contact: ContactLaw,
+    /// Inclination θ in degrees.
+    pub inclination_deg: f64,
+    /// Gravity vector |g| (sin θ, −cos θ, 0).
+    pub gravity: DVec3,
+    /// Box size.
+    pub box_size: DVec3,
+    /// Rough base.
+    pub base: BaseSpec,
+    /// Insertion of the flowing particles.
+    pub insert: InsertSpec,
+    /// Binary contact time t_c of a flowing pair.
+    pub contact_time: f64,
+    /// Time step Δt.
+    pub dt: f64,
+    /// Neighbour-list skin.
+    pub skin: f64,
+    /// Steps to run.
+    pub steps: u64,
+    /// Output cadence in steps.
+    pub cadence: Cadence,
+    /// Compression of the output.
+    pub compression: CompressionKind,
+    /// Target chunk size of the output in bytes.
+    pub chunk_size: u64,
+    /// Backend requested.
+    pub backend: Backend,
+    /// Precision requested.
+    pub precision: Precision,
+}
+
+/// Override of the run length from the command line.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RunLength {
+    /// A number of steps.
+    Steps(u64),
+    /// A simulated duration.
+    Duration(f64),
+}
+
+/// Marker of a run-length override recorded in the stored scene text, so that `resume`
+/// continues to the length the run was started with.
+pub const OVERRIDE_MARKER: &str = "# chute-sim override:";
+
+impl RunConfig {
+    /// Parses and validates `text` (from `source`, used in error messages), applying a
+    /// run-length override from the command line.
+    pub fn parse(
+        source: &str,
+        text: &str,
+        length: Option<RunLength>,
+    ) -> Result<RunConfig, ConfigError> {
+        let ctx = Ctx { source, text };
+        let file: SceneFile = toml::from_str(text).map_err(|e| ctx.from_toml(&e))?;
+        let length = match length {
+            Some(l) => Some(l),
+            None => recorded_override(text),
+        };
+        build(&ctx, file, length)
+    }
+
+    /// The scene text to store in the file: the text as given, plus the run-length override
+    /// (as a comment the loader reads back) when one was applied.
+    pub fn stored_text(text: &str, length: Option<RunLength>) -> String {
+        let without: String = text
+            .lines()
+            .filter(|l| !l.starts_with(OVERRIDE_MARKER))
+            .map(|l| format!("{l}\n"))
+            .collect();
+        match length {
+            None => text.to_string(),
+            Some(RunLength::Steps(n)) => format!("{without}{OVERRIDE_MARKER} steps = {n}\n"),
+            Some(RunLength::Duration(t)) => {
+                format!("{without}{OVERRIDE_MARKER} duration = {t:e}\n")
+            }
+        }
+    }
+
+    /// Mass of one flowing particle.
+    pub fn particle_mass(&self) -> f64 {
+        self.shape.mass()
+    }
+
+    /// Lines describing the derived quantities, for printing.
+    pub fn describe(&self) -> Vec<String> {
+        let s = &self.shape;
+        let c = &self.contact;
+        vec![
+            format!(
+                "particles: N_p = {}, ζ = {:.3}, l = {:.5}, r = {:.5}, L_c = {:.5}, m = {:.4e}, total mass {:.4e}",
+                self.count,
+                self.zeta,
+                s.length(),
+                s.radius,
+                s.core_length,
+                s.mass(),
+                s.mass() * self.count as f64
+            ),
+            format!(
+                "contact: k_n = {:.4e}, k_t = {:.4e}, e_n = {}, γ_n = γ_t = {:.4e}, μ = {}",
+                c.k_n, c.k_t, c.e_n, c.gamma_n, c.mu
+            ),
+            format!(
+                "time: t_c = {:.4e}, Δt = {:.4e} (t_c/{:.1}), {} steps = {:.4} time units",
+                self.contact_time,
+                self.dt,
+                self.contact_time / self.dt,
+                self.steps,
+                self.steps as f64 * self.dt
+            ),
+            format!(
+                "box: {:.4} × {:.4} × {:.4}, θ = {}°, base {:?} of {} spheres (R = {:.4})",
+                self.box_size.x,
+                self.box_size.y,
+                self.box_size.z,
+                self.inclination_deg,
+                self.base.kind,
+                self.base.count,
+                self.base.radius
+            ),
+            format!(
+                "output every {} steps (particles), {} (contacts), {} (energy), {} (checkpoint)",
+                self.cadence.particles,
+                self.cadence.contacts,
+                self.cadence.energy,
+                self.cadence.checkpoint
+            ),
+        ]
+    }
+}
+
+/// `N_p = 32 · round(M_T / (32 m))` (SPEC §2: reproduces the paper's Table 1 counts).
+pub fn count_from_total_mass(total_mass: f64, particle_mass: f64) -> usize {
+    (32.0 * (total_mass / (32.0 * particle_mass)).round()) as usize
+}
+
+fn recorded_override(text: &str) -> Option<RunLength> {
+    let line = text
+        .lines()
+        .rev()
+        .find(|l| l.starts_with(OVERRIDE_MARKER))?;
+    let rest = line[OVERRIDE_MARKER.len()..].trim();
+    let (key, value) = rest.split_once('=')?;
+    match key.trim() {
+        "steps" => value.trim().parse().ok().map(RunLength::Steps),
+        "duration" => value.trim().parse().ok().map(RunLength::Duration),
+        _ => None,
+    }
+}
+
+struct Ctx<'a> {
+    source: &'a str,
+    text: &'a str,
+}
+
+impl Ctx<'_> {
+    fn line_of(&self, offset: usize) -> usize {
+        let end = offset.min(self.text.len());
+        self.text[..end].bytes().filter(|&b| b == b'\n').count() + 1
+    }
+
+    fn from_toml(&self, e: &toml::de::Error) -> ConfigError {
+        ConfigError {
+            file: self.source.to_string(),
+            line: e.span().map(|s| self.line_of(s.start)),
+            key: String::new(),
+            message: e.message().trim().to_string(),
+        }
+    }
+
+    fn at(&self, span: Option<Range<usize>>, key: &str, message: String) -> ConfigError {
+        ConfigError {
+            file: self.source.to_string(),
+            line: span.map(|s| self.line_of(s.start)),
+            key: key.to_string(),
+            message,
+        }
+    }
+
+    /// A required-or-defaulted real in `[lo, hi]` (open ends when `open`).
+    fn real(
+        &self,
+        v: &Option<Spanned<f64>>,
+        key: &str,
+        default: Option<f64>,
+        ok: impl Fn(f64) -> bool,
+        what: &str,
+    ) -> Result<f64, ConfigError> {
+        match v {
+            Some(s) => {
+                let x = *s.get_ref();
+                if x.is_finite() && ok(x) {
+                    Ok(x)
+                } else {
+                    Err(self.at(Some(s.span()), key, format!("value {x} {what}")))
+                }
+            }
+            None => default.ok_or_else(|| self.at(None, key, "is required".to_string())),
+        }
+    }
+
+    fn count(&self, v: &Spanned<i64>, key: &str, min: i64) -> Result<u64, ConfigError> {
+        let x = *v.get_ref();
+        if x >= min {
+            Ok(x as u64)
+        } else {
+            Err(self.at(Some(v.span()), key, format!("value {x} must be ≥ {min}")))
+        }
+    }
+
+    fn exactly_one<A, B>(
+        &self,
+        a: &Option<Spanned<A>>,
+        b: &Option<Spanned<B>>,
+        keys: (&str, &str),
+    ) -> Result<(), ConfigError> {
+        match (a, b) {
+            (Some(_), Some(sb)) => Err(self.at(
+                Some(sb.span()),
+                keys.1,
+                format!("give either `{}` or `{}`, not both", keys.0, keys.1),
+            )),
+            (None, None) => Err(self.at(
+                None,
+                keys.0,
+                format!("one of `{}` or `{}` is required", keys.0, keys.1),
+            )),
+            _ => Ok(()),
+        }
+    }
+}
+
+const POSITIVE: &str = "must be positive";
+
+fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig, ConfigError> {
+    let seed = f.seed.as_ref().map(|s| *s.get_ref()).unwrap_or(1);
+    let theta = ctx.real(
+        &Some(f.inclination_deg.clone()),
+        "inclination_deg",
+        None,
+        |x| (0.0..90.0).contains(&x),
+        "must be in [0, 90) degrees",
+    )?;
+    let g = ctx.real(&f.gravity, "gravity", Some(1.0), |x| x > 0.0, POSITIVE)?;
+
+    // Particle shape: (ζ, l) or (r, L_c).
+    let p = &f.particles;
+    let density = ctx.real(
+        &Some(p.density.clone()),
+        "particles.density",
+        None,
+        |x| x > 0.0,
+        POSITIVE,
+    )?;
+    let shape = match (&p.zeta, &p.radius) {
+        (Some(_), Some(r)) => {
+            return Err(ctx.at(
+                Some(r.span()),
+                "particles.radius",
+                "give either `zeta` and `length` or `radius` and `core_length`, not both".into(),
+            ))
+        }
+        (Some(_), None) => {
+            if let Some(c) = &p.core_length {
+                return Err(ctx.at(
+                    Some(c.span()),
+                    "particles.core_length",
+                    "`core_length` goes with `radius`, not with `zeta`".into(),
+                ));
+            }
+            let zeta = ctx.real(
+                &p.zeta,
+                "particles.zeta",
+                None,
+                |x| x >= 1.0,
+                "must be ≥ 1 (ζ = l/(2r); 1 is a sphere)",
+            )?;
+            let length = ctx.real(&p.length, "particles.length", None, |x| x > 0.0, POSITIVE)?;
+            Shape::from_aspect_ratio(length, zeta, density)
+        }
+        (None, Some(_)) => {
+            if let Some(l) = &p.length {
+                return Err(ctx.at(
+                    Some(l.span()),
+                    "particles.length",
+                    "`length` goes with `zeta`, not with `radius`".into(),
+                ));
+            }
+            let radius = ctx.real(&p.radius, "particles.radius", None, |x| x > 0.0, POSITIVE)?;
+            let core = ctx.real(
+                &p.core_length,
+                "particles.core_length",
+                Some(0.0),
+                |x| x >= 0.0,
+                "must be ≥ 0",
+            )?;
+            Shape {
+                radius,
+                core_length: core,
+                density,
+            }
+        }
+        (None, None) => {
+            return Err(ctx.at(
+                None,
+                "particles.zeta",
+                "give `zeta` and `length`, or `radius` and `core_length`".into(),
+            ))
+        }
+    };
+    let l = shape.length();
+    let zeta = l / (2.0 * shape.radius);
+    let m = shape.mass();
+    ctx.exactly_one(
+        &p.count,
+        &p.total_mass,
+        ("particles.count", "particles.total_mass"),
+    )?;
+    let count = if let Some(c) = &p.count {
+        ctx.count(c, "particles.count", 1)? as usize
+    } else {
+        let tm = ctx.real(
+            &p.total_mass,
+            "particles.total_mass",
+            None,
+            |x| x > 0.0,
+            POSITIVE,
+        )?;
+        let n = count_from_total_mass(tm, m);
+        if n == 0 {
+            let span = p.total_mass.as_ref().map(|s| s.span());
+            return Err(ctx.at(
+                span,
+                "particles.total_mass",
+                format!("value {tm} gives N_p = 32·round(M_T/(32 m)) = 0 with m = {m:.4e}"),
+            ));
+        }
+        n
+    };
+
+    // Contact law.
+    let c = &f.contact;
+    ctx.exactly_one(&c.k_n, &c.k_n_factor, ("contact.k_n", "contact.k_n_factor"))?;
+    let k_n = if c.k_n.is_some() {
+        ctx.real(&c.k_n, "contact.k_n", None, |x| x > 0.0, POSITIVE)?
+    } else {
+        // k_n = K m g / l (SPEC §3): the overlap under one particle weight is l/K.
+        ctx.real(
+            &c.k_n_factor,
+            "contact.k_n_factor",
+            None,
+            |x| x > 0.0,
+            POSITIVE,
+        )? * m
+            * g
+            / l
+    };
+    let e_n = ctx.real(
+        &Some(c.e_n.clone()),
+        "contact.e_n",
+        None,
+        |x| x > 0.0 && x <= 1.0,
+        "must be in (0, 1]",
+    )?;
+    let kt = ctx.real(
+        &c.kt_over_kn,
+        "contact.kt_over_kn",
+        Some(2.0 / 7.0),
+        |x| x >= 0.0,
+        "must be ≥ 0",
+    )?;
+    let mu = ctx.real(
+        &Some(c.mu.clone()),
+        "contact.mu",
+        None,
+        |x| x >= 0.0,
+        "must be ≥ 0",
+    )?;
+    let contact = ContactLaw::from_restitution(k_n, e_n, m / 2.0, kt, mu);
+    let contact_time = ContactLaw::contact_time_for(k_n, e_n, m / 2.0);
+
+    // Box.
+    let b = &f.cell;
+    ctx.exactly_one(
+        &b.size,
+        &b.size_in_lengths,
+        ("box.size", "box.size_in_lengths"),
+    )?;
+    let (size, key, scale) = match (&b.size, &b.size_in_lengths) {
+        (Some(s), _) => (s, "box.size", 1.0),
+        (None, Some(s)) => (s, "box.size_in_lengths", l),
+        (None, None) => return Err(ctx.at(None, "box.size", "is required".into())),
+    };
+    let dims = *size.get_ref();
+    if dims.iter().any(|&x| !(x.is_finite() && x > 0.0)) {
+        return Err(ctx.at(
+            Some(size.span()),
+            key,
+            format!("value {dims:?} must have three positive lengths"),
+        ));
+    }
+    let box_size = DVec3::from_array(dims) * scale;
+
+    // Base.
+    let default_base = BaseSection {
+        kind: None,
+        radius: None,
+        coverage: None,
+        count: None,
+        seed: None,
+    };
+    let bs = f.base.as_ref().unwrap_or(&default_base);
+    let kind = bs
+        .kind
+        .as_ref()
+        .map(|k| *k.get_ref())
+        .unwrap_or(BaseKind::Settled);
+    let radius = ctx.real(
+        &bs.radius,
+        "base.radius",
+        Some(l / 2.0),
+        |x| x > 0.0,
+        POSITIVE,
+    )?;
+    let area = box_size.x * box_size.z;
+    let (coverage, base_count) = match kind {
+        BaseKind::Settled => {
+            if let Some(cn) = &bs.count {
+                return Err(ctx.at(
+                    Some(cn.span()),
+                    "base.count",
+                    "a settled base takes `coverage`, not `count`".into(),
+                ));
+            }
+            // Random close packing of monodisperse disks is ≈ 0.84: above it a disordered
+            // monolayer cannot be made.
+            let cov = ctx.real(
+                &bs.coverage,
+                "base.coverage",
+                Some(0.8),
+                |x| x > 0.0 && x <= 0.84,
+                "must be in (0, 0.84] (disordered disk packing)",
+            )?;
+            let n = (cov * area / (std::f64::consts::PI * radius * radius)).round() as usize;
+            (cov, n)
+        }
+        BaseKind::Random => {
+            if let Some(cv) = &bs.coverage {
+                return Err(ctx.at(
+                    Some(cv.span()),
+                    "base.coverage",
+                    "a random base takes `count`, not `coverage`".into(),
+                ));
+            }
+            let n = match &bs.count {
+                Some(cn) => ctx.count(cn, "base.count", 1)? as usize,
+                None => {
+                    return Err(ctx.at(
+                        bs.kind.as_ref().map(|k| k.span()),
+                        "base.count",
+                        "a random base needs `count`".into(),
+                    ))
+                }
+            };
+            (n as f64 * std::f64::consts::PI * radius * radius / area, n)
+        }
+        BaseKind::None => (0.0, 0),
+    };
+    let base = BaseSpec {
+        kind,
+        radius,
+        coverage,
+        count: base_count,
+        seed: bs.seed.as_ref().map(|s| *s.get_ref()).unwrap_or(seed),
+    };
+
+    // Insertion.
+    let default_insert = InsertSection {
+        solid_fraction: None,
+        gap: None,
+    };
+    let ins = f.insert.as_ref().unwrap_or(&default_insert);
+    let insert = InsertSpec {
+        // Random sequential addition of rods jams near 0.3–0.38; 0.25 fills quickly.
+        solid_fraction: ctx.real(
+            &ins.solid_fraction,
+            "insert.solid_fraction",
+            Some(0.25),
+            |x| x > 0.0 && x <= 0.3,
+            "must be in (0, 0.3] (random insertion jams above)",
+        )?,
+        gap: ctx.real(
+            &ins.gap,
+            "insert.gap",
+            Some(l / 2.0),
+            |x| x >= 0.0,
+            "must be ≥ 0",
+        )?,
+    };
+
+    // Run length and step.
+    let r = &f.run;
+    let dt_over_tc = ctx.real(
+        &r.dt_over_tc,
+        "run.dt_over_tc",
+        Some(0.02),
+        |x| x > 0.0 && x <= 0.2,
+        "must be in (0, 0.2] (Δt/t_c; t_c/50 = 0.02 is the default)",
+    )?;
+    let dt = dt_over_tc * contact_time;
+    let skin = ctx.real(&r.skin, "run.skin", Some(0.1 * l), |x| x > 0.0, POSITIVE)?;
+    let steps = match length {
+        Some(RunLength::Steps(n)) => n,
+        Some(RunLength::Duration(t)) => (t / dt).round() as u64,
+        None => {
+            ctx.exactly_one(&r.duration, &r.steps, ("run.duration", "run.steps"))?;
+            if let Some(s) = &r.steps {
+                ctx.count(s, "run.steps", 1)?
+            } else {
+                let t = ctx.real(&r.duration, "run.duration", None, |x| x > 0.0, POSITIVE)?;
+                (t / dt).round().max(1.0) as u64
+            }
+        }
+    };
+    let backend = r
+        .backend
+        .as_ref()
+        .map(|b| *b.get_ref())
+        .unwrap_or(Backend::Auto);
+    let precision = r
+        .precision
+        .as_ref()
+        .map(|p| *p.get_ref())
+        .unwrap_or(Precision::Auto);
+    let clash = matches!(
+        (backend, precision),
+        (Backend::Cpu, Precision::F32) | (Backend::Gpu, Precision::F64)
+    );
+    if clash {
+        return Err(ctx.at(
+            r.precision.as_ref().map(|p| p.span()),
+            "run.precision",
+            format!(
+                "value {precision:?} is not available on backend {backend:?} (cpu is f64, gpu is f32)"
+            ),
+        ));
+    }
+
+    // Output cadence: times rounded to whole steps.
+    let o = f.output.as_ref();
+    let none = None;
+    let to_steps =
+        |v: &Option<Spanned<f64>>, key: &str, default: f64| -> Result<u64, ConfigError> {
+            let t = ctx.real(v, key, Some(default), |x| x > 0.0, POSITIVE)?;
+            Ok(((t / dt).round() as u64).max(1))
+        };
+    let particles_on = o.and_then(|o| o.particles).unwrap_or(true);
+    let contacts_on = o.and_then(|o| o.contacts).unwrap_or(true);
+    let particle_key = "output.particle_interval";
+    let particle_time = ctx.real(
+        o.map(|o| &o.particle_interval).unwrap_or(&none),
+        particle_key,
+        Some(0.5),
+        |x| x > 0.0,
+        POSITIVE,
+    )?;
+    let particle_steps = ((particle_time / dt).round() as u64).max(1);
+    let contact_key = "output.contact_interval";
+    let contact_steps = {
+        let v = o.map(|o| &o.contact_interval).unwrap_or(&none);
+        let t = ctx.real(v, contact_key, Some(particle_time), |x| x > 0.0, POSITIVE)?;
+        let ratio = t / particle_time;
+        // Contact frames must fall on particle frames (the stress needs both at one step).
+        if contacts_on && (ratio.round() < 1.0 || (ratio - ratio.round()).abs() > 1e-6 * ratio) {
+            return Err(ctx.at(
+                v.as_ref().map(|s| s.span()),
+                contact_key,
+                format!(
+                    "value {t} must be a whole multiple of output.particle_interval ({particle_time})"
+                ),
+            ));
+        }
+        ratio.round() as u64 * particle_steps
+    };
+    if contacts_on && !particles_on {
+        return Err(ctx.at(
+            None,
+            "output.contacts",
+            "contact frames need particle frames (set output.particles = true)".into(),
+        ));
+    }
+    let energy = to_steps(
+        o.map(|o| &o.energy_interval).unwrap_or(&none),
+        "output.energy_interval",
+        0.05,
+    )?;
+    let checkpoint = to_steps(
+        o.map(|o| &o.checkpoint_interval).unwrap_or(&none),
+        "output.checkpoint_interval",
+        10.0,
+    )?;
+    let chunk_size = match o.and_then(|o| o.chunk_size.as_ref()) {
+        Some(c) => ctx.count(c, "output.chunk_size", 1024)?,
+        None => 4 << 20,
+    };
+    Ok(RunConfig {
+        source: ctx.source.to_string(),
+        text: ctx.text.to_string(),
+        title: f.title.clone().unwrap_or_default(),
+        seed,
+        shape,
+        zeta,
+        count,
+        contact,
+        inclination_deg: theta,
+        gravity: g * DVec3::new(theta.to_radians().sin(), -theta.to_radians().cos(), 0.0),
+        box_size,
+        base,
+        insert,
+        contact_time,
+        dt,
+        skin,
+        steps,
+        cadence: Cadence {
+            particles: if particles_on { particle_steps } else { 0 },
+            contacts: if contacts_on { contact_steps } else { 0 },
+            energy,
+            checkpoint,
+        },
+        compression: o
+            .and_then(|o| o.compression)
+            .unwrap_or(CompressionKind::Zstd),
+        chunk_size,
+        backend,
+        precision,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_scene_parses() {
+        let c = RunConfig::parse("default", DEFAULT_SCENE, None).unwrap();
+        assert!((c.zeta - 1.5).abs() < 1e-12);
+        assert!(c.count > 0 && c.steps > 0);
+        // Δt = t_c / 50 by default.
+        assert!((c.dt * 50.0 / c.contact_time - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn override_round_trips_through_stored_text() {
+        let text = RunConfig::stored_text(DEFAULT_SCENE, Some(RunLength::Steps(123)));
+        let c = RunConfig::parse("x", &text, None).unwrap();
+        assert_eq!(c.steps, 123);
+        let again = RunConfig::stored_text(&text, Some(RunLength::Steps(7)));
+        assert_eq!(RunConfig::parse("x", &again, None).unwrap().steps, 7);
+    }
+}

@@ -1,0 +1,154 @@
+//! `chute-sim plan`: what a scene would run, costs and produces, without running it.
+
+use chute_model::plan::{Effects, Plan};
+use chute_model::scene::Scene;
+use serde::Serialize;
+
+use crate::config::RunConfig;
+
+/// Contacts per flowing particle assumed for the size estimate: a dense frictional flow has
+/// a coordination number of about 4–6 with each pair stored once, i.e. 2–3 per particle,
+/// plus the base contacts of the bottom layer; 3 is a round upper figure.
+pub const CONTACTS_PER_PARTICLE: f64 = 3.0;
+
+/// Expected output of a run, uncompressed (encoded sizes of the format's messages).
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct OutputEstimate {
+    /// Particle frames.
+    pub particle_frames: u64,
+    /// Contact frames.
+    pub contact_frames: u64,
+    /// Kinetic-energy samples.
+    pub energy_samples: u64,
+    /// Checkpoints.
+    pub checkpoints: u64,
+    /// Bytes of one particle frame.
+    pub particle_frame_bytes: u64,
+    /// Bytes of one contact frame at [`CONTACTS_PER_PARTICLE`].
+    pub contact_frame_bytes: u64,
+    /// Bytes of one checkpoint (springs at [`CONTACTS_PER_PARTICLE`]).
+    pub checkpoint_bytes: u64,
+    /// Total bytes.
+    pub total_bytes: u64,
+}
+
+/// Encoded size of a `Vec` of `n` elements of `size` bytes (u64 length prefix).
+fn vec_bytes(n: u64, size: u64) -> u64 {
+    8 + n * size
+}
+
+/// Sizes and counts of what the run writes (`steps` from step 0).
+pub fn estimate_output(cfg: &RunConfig, particles: u64) -> OutputEstimate {
+    let count = |k: u64| if k > 0 { cfg.steps / k + 1 } else { 0 };
+    let contacts = (particles as f64 * CONTACTS_PER_PARTICLE).round() as u64;
+    // step + time, then positions, orientations, velocities, angular velocities.
+    let particle_frame_bytes = 16 + 3 * vec_bytes(particles, 12) + vec_bytes(particles, 16);
+    // step + time, then i, j, force, point.
+    let contact_frame_bytes = 16 + 2 * vec_bytes(contacts, 4) + 2 * vec_bytes(contacts, 12);
+    let checkpoint_bytes = 16
+        + 8
+        + 3 * vec_bytes(particles, 24)
+        + vec_bytes(particles, 32)
+        + vec_bytes(contacts, 32)
+        + 8;
+    let (pf, cf, es) = (
+        count(cfg.cadence.particles),
+        count(cfg.cadence.contacts).saturating_sub(1),
+        count(cfg.cadence.energy),
+    );
+    let ck = cfg.steps / cfg.cadence.checkpoint.max(1);
+    OutputEstimate {
+        particle_frames: pf,
+        contact_frames: cf,
+        energy_samples: es,
+        checkpoints: ck,
+        particle_frame_bytes,
+        contact_frame_bytes,
+        checkpoint_bytes,
+        total_bytes: pf * particle_frame_bytes
+            + cf * contact_frame_bytes
+            + ck * checkpoint_bytes
+            + es * 40,
+    }
+}
+
+/// The report `plan` prints (and writes as `--json`).
+#[derive(Debug, Clone, Serialize)]
+pub struct PlanReport {
+    /// Derived quantities, one line each.
+    pub scene: Vec<String>,
+    /// Active effects.
+    pub effects: Vec<String>,
+    /// Backend.
+    pub backend: String,
+    /// Buffers with sizes in bytes (empty when the engine could not be built).
+    pub buffers: Vec<(String, u64)>,
+    /// Sum of the buffers.
+    pub engine_bytes: u64,
+    /// Stages run per step.
+    pub stages: Vec<String>,
+    /// Time step.
+    pub dt: f64,
+    /// Contact time.
+    pub contact_time: f64,
+    /// Steps.
+    pub steps: u64,
+    /// Expected output.
+    pub output: OutputEstimate,
+}
+
+/// The report for `cfg` and its scene; `plan` is the engine's when it could be built.
+pub fn report(cfg: &RunConfig, scene: &Scene, plan: Option<&Plan>, backend: &str) -> PlanReport {
+    let effects = plan
+        .map(|p| p.effects)
+        .unwrap_or_else(|| Effects::of(scene));
+    PlanReport {
+        scene: cfg.describe(),
+        effects: effects.names().iter().map(|s| s.to_string()).collect(),
+        backend: backend.to_string(),
+        buffers: plan
+            .map(|p| {
+                p.buffers
+                    .iter()
+                    .map(|b| (b.name.clone(), b.bytes))
+                    .collect()
+            })
+            .unwrap_or_default(),
+        engine_bytes: plan.map(Plan::total_bytes).unwrap_or(0),
+        stages: plan.map(|p| p.stages.clone()).unwrap_or_default(),
+        dt: cfg.dt,
+        contact_time: cfg.contact_time,
+        steps: cfg.steps,
+        output: estimate_output(cfg, scene.len() as u64),
+    }
+}
+
+impl PlanReport {
+    /// Human-readable lines.
+    pub fn lines(&self) -> Vec<String> {
+        let mb = |b: u64| b as f64 / 1e6;
+        let mut v = self.scene.clone();
+        v.push(format!("backend: {}", self.backend));
+        v.push(format!("effects: {}", self.effects.join(", ")));
+        if !self.stages.is_empty() {
+            v.push(format!("stages per step: {}", self.stages.join(" → ")));
+        }
+        for (name, bytes) in &self.buffers {
+            v.push(format!("  buffer {name}: {:.3} MB", mb(*bytes)));
+        }
+        v.push(format!("engine memory: {:.3} MB", mb(self.engine_bytes)));
+        let o = &self.output;
+        v.push(format!(
+            "output (uncompressed): {} particle frames × {:.3} MB, {} contact frames × {:.3} MB (at {CONTACTS_PER_PARTICLE} contacts per particle), {} checkpoints × {:.3} MB, {} energy samples: {:.1} MB in all",
+            o.particle_frames,
+            mb(o.particle_frame_bytes),
+            o.contact_frames,
+            mb(o.contact_frame_bytes),
+            o.checkpoints,
+            mb(o.checkpoint_bytes),
+            o.energy_samples,
+            mb(o.total_bytes)
+        ));
+        v
+    }
+}

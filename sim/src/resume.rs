@@ -1,0 +1,164 @@
+//! Resuming a run from the last checkpoint of its file into a new part file
+//! (`run.mcap` → `run.part1.mcap` → `run.part2.mcap`, same run id, part + 1).
+//!
+//! The scene is rebuilt from the scene text stored in the header (the base is regenerated
+//! from its seed, bit for bit, or read from the cache), the engine starts from the
+//! checkpointed state with its tangential springs, and the run continues to the length the
+//! run was started with unless a new one is given.
+
+use std::path::{Path, PathBuf};
+
+use chute_formats::{Checkpoint, FormatError, TrajectoryReader};
+use chute_model::scene::Scene;
+
+use crate::config::{Backend, ConfigError, RunConfig, RunLength};
+use crate::run::state_of;
+use crate::setup::{base_spheres, scene_from, SetupError};
+
+/// What a resume starts from.
+pub struct ResumePoint {
+    /// The validated configuration of the run.
+    pub config: RunConfig,
+    /// The scene with the checkpointed state as its initial state.
+    pub scene: Scene,
+    /// The checkpoint.
+    pub checkpoint: Checkpoint,
+    /// Run id of the run.
+    pub run_id: u64,
+    /// Part number of the new part.
+    pub part: u32,
+    /// Scene text to store (as in the earlier parts).
+    pub scene_text: String,
+    /// Path of the new part.
+    pub output: PathBuf,
+    /// Backend that wrote the checkpoint.
+    pub backend: Backend,
+    /// (time, KE per particle) of all earlier parts.
+    pub earlier_energy: Vec<(f64, f64)>,
+}
+
+/// Why a run cannot be resumed.
+#[derive(Debug, thiserror::Error)]
+pub enum ResumeError {
+    /// The file cannot be read.
+    #[error(transparent)]
+    Format(#[from] FormatError),
+    /// The stored scene no longer parses.
+    #[error("scene stored in the file: {0}")]
+    Config(#[from] ConfigError),
+    /// The base or the scene cannot be rebuilt.
+    #[error(transparent)]
+    Setup(#[from] SetupError),
+    /// There is nothing to resume from.
+    #[error("{0}")]
+    NoCheckpoint(String),
+}
+
+/// `dir/run.mcap` for `dir/run.partK.mcap` (or `dir/run.mcap` itself).
+pub fn first_part_path(path: &Path) -> PathBuf {
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let base = match stem.rsplit_once(".part") {
+        Some((b, k)) if !k.is_empty() && k.bytes().all(|c| c.is_ascii_digit()) => b.to_string(),
+        _ => stem,
+    };
+    path.with_file_name(format!("{base}.mcap"))
+}
+
+/// Path of part `part` of the run whose first part is `first`.
+pub fn part_path(first: &Path, part: u32) -> PathBuf {
+    if part == 0 {
+        return first.to_path_buf();
+    }
+    let stem = first
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    first.with_file_name(format!("{stem}.part{part}.mcap"))
+}
+
+/// Reads `input`'s last checkpoint and rebuilds the run from it. `length` replaces the
+/// run's total length (counted from step 0); `output` the new part's path.
+pub fn prepare(
+    input: &Path,
+    output: Option<&Path>,
+    length: Option<RunLength>,
+    cache_dir: Option<&Path>,
+) -> Result<ResumePoint, ResumeError> {
+    let reader = TrajectoryReader::open(input)?;
+    if let Some(rec) = reader.recovery() {
+        eprintln!("note: {}", rec.warning);
+    }
+    let header = reader.header().clone();
+    let checkpoint = reader.last_checkpoint()?.ok_or_else(|| {
+        ResumeError::NoCheckpoint(format!(
+            "{}: no checkpoint in the file (the run stopped before its first checkpoint); start it again",
+            input.display()
+        ))
+    })?;
+    let scene_text = match length {
+        Some(l) => RunConfig::stored_text(&header.scene_text, Some(l)),
+        None => header.scene_text.clone(),
+    };
+    let config = RunConfig::parse(&input.display().to_string(), &scene_text, None)?;
+    let base = base_spheres(&config, cache_dir)?;
+    let scene = scene_from(&config, base, state_of(&checkpoint))?;
+    let backend = if checkpoint.backend == "gpu" {
+        Backend::Gpu
+    } else {
+        Backend::Cpu
+    };
+    let first = first_part_path(input);
+    let mut earlier_energy = Vec::new();
+    for k in 0..=header.part {
+        let p = part_path(&first, k);
+        let samples = if p == input {
+            reader.energy()?
+        } else if p.exists() {
+            TrajectoryReader::open(&p)?.energy()?
+        } else {
+            Vec::new()
+        };
+        let n = scene.len().max(1) as f64;
+        earlier_energy.extend(
+            samples
+                .iter()
+                .map(|e| (e.time, (e.translational + e.rotational) / n)),
+        );
+    }
+    earlier_energy.sort_by(|a, b| a.0.total_cmp(&b.0));
+    earlier_energy.dedup_by(|a, b| a.0 == b.0);
+    let part = header.part + 1;
+    Ok(ResumePoint {
+        config,
+        scene,
+        checkpoint,
+        run_id: header.run_id,
+        part,
+        scene_text,
+        output: output
+            .map(Path::to_path_buf)
+            .unwrap_or_else(|| part_path(&first, part)),
+        backend,
+        earlier_energy,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn part_names() {
+        let first = first_part_path(Path::new("out/run.part3.mcap"));
+        assert_eq!(first, PathBuf::from("out/run.mcap"));
+        assert_eq!(
+            first_part_path(Path::new("a.mcap")),
+            PathBuf::from("a.mcap")
+        );
+        assert_eq!(part_path(&first, 4), PathBuf::from("out/run.part4.mcap"));
+        assert_eq!(part_path(&first, 0), first);
+    }
+}

@@ -1,0 +1,624 @@
+//! The run loop: steps the engine, streams frames, contacts, kinetic energy and checkpoints
+//! to the writer thread, watches for blow-ups and interrupts, and classifies the regime.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use chute_formats::{
+    BaseParticles, Checkpoint, Compression, ContactFrame, EndReason, EnergySample, FormatError,
+    ParticleFrame, Regime, RunEnd, RunHeader, Species, TangentialSpring, Units, FORMAT_MAJOR,
+    FORMAT_MINOR,
+};
+use chute_model::engine::{ContactRecord, Engine, EngineError};
+use chute_model::scene::Scene;
+use chute_model::state::{Spring, State};
+use glam::{DQuat, DVec3};
+use serde::Serialize;
+
+use crate::config::{Backend, Cadence, CompressionKind, RunConfig};
+use crate::regime::{self, Verdict};
+use crate::writer::{Record, StreamWriter};
+
+/// Settings of one run (or one part of a resumed run) that are not physics.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// Output file.
+    pub output: PathBuf,
+    /// Identifier shared by all parts of the run.
+    pub run_id: u64,
+    /// Part number (0 for a fresh run).
+    pub part: u32,
+    /// The scene text stored in the header.
+    pub scene_text: String,
+    /// Show a progress bar (on stderr).
+    pub progress: bool,
+    /// Print warnings (large overlaps) on stderr.
+    pub warnings: bool,
+    /// Seconds between flushes of the file.
+    pub flush_every: Duration,
+    /// Set from outside (Ctrl-C) to stop at the next output step with a checkpoint.
+    pub stop: Arc<AtomicBool>,
+    /// Write particle and contact frames (false measures the cost of recording).
+    pub record: bool,
+    /// Kinetic-energy samples of earlier parts, (time, KE per particle), so the regime
+    /// verdict of a resumed run covers the whole run.
+    pub earlier_energy: Vec<(f64, f64)>,
+}
+
+impl RunOptions {
+    /// Options for a fresh run into `output`, flushing every 2 s.
+    pub fn new(output: &Path, scene_text: String) -> RunOptions {
+        RunOptions {
+            output: output.to_path_buf(),
+            run_id: fresh_run_id(),
+            part: 0,
+            scene_text,
+            progress: false,
+            warnings: true,
+            flush_every: Duration::from_secs(2),
+            stop: Arc::new(AtomicBool::new(false)),
+            record: true,
+            earlier_energy: Vec::new(),
+        }
+    }
+}
+
+/// A run identifier from the clock and the process id (distinct for runs started apart).
+pub fn fresh_run_id() -> u64 {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(0);
+    nanos ^ ((std::process::id() as u64) << 40)
+}
+
+/// How a run went, printed and written as `--json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunSummary {
+    /// Output file.
+    pub output: String,
+    /// Run identifier and part.
+    pub run_id: u64,
+    /// Part number.
+    pub part: u32,
+    /// Backend that ran it.
+    pub backend: String,
+    /// Flowing particles.
+    pub particles: usize,
+    /// Step reached.
+    pub step: u64,
+    /// Simulated time reached.
+    pub time: f64,
+    /// Steps taken in this part.
+    pub steps_run: u64,
+    /// Wall-clock seconds of this part.
+    pub wall_seconds: f64,
+    /// Seconds spent inside `Engine::step`.
+    pub engine_seconds: f64,
+    /// Steps per second of wall-clock time.
+    pub steps_per_second: f64,
+    /// "completed", "interrupted" or "blow-up".
+    pub reason: String,
+    /// Blow-up message, when there was one.
+    pub error: Option<String>,
+    /// Regime verdict.
+    pub regime: String,
+    /// Why.
+    pub regime_detail: String,
+    /// Last kinetic energy per particle (translational + rotational).
+    pub kinetic_energy_per_particle: f64,
+    /// Largest δ / r seen.
+    pub max_overlap: f64,
+    /// Particle frames written.
+    pub particle_frames: u64,
+    /// Contact frames written.
+    pub contact_frames: u64,
+    /// Size of the file in bytes.
+    pub file_bytes: u64,
+    /// File megabytes (10⁶ bytes) per simulated time unit of this part.
+    pub mb_per_time_unit: f64,
+}
+
+/// The engine for `backend`: `auto` takes the GPU when an adapter exists.
+pub fn make_engine(backend: Backend, scene: &Scene) -> Result<Box<dyn Engine>, EngineError> {
+    let use_gpu = match backend {
+        Backend::Cpu => false,
+        Backend::Gpu => true,
+        Backend::Auto => chute_gpu::gpu_available(),
+    };
+    if use_gpu {
+        Ok(Box::new(chute_gpu::GpuEngine::new(scene)?))
+    } else {
+        Ok(Box::new(chute_cpu::CpuEngine::new(scene)?))
+    }
+}
+
+/// The file header of a run.
+pub fn header_for(cfg: &RunConfig, scene: &Scene, opts: &RunOptions) -> RunHeader {
+    let law = &scene.contact;
+    RunHeader {
+        format_major: FORMAT_MAJOR,
+        format_minor: FORMAT_MINOR,
+        software_version: format!("chute-sim {}", env!("CARGO_PKG_VERSION")),
+        run_id: opts.run_id,
+        part: opts.part,
+        scene_text: opts.scene_text.clone(),
+        units: Units {
+            length: "simulation length (particle length l as set in the scene)".into(),
+            time: "simulation time (g as set in the scene)".into(),
+            mass: "simulation mass (density as set in the scene)".into(),
+        },
+        box_size: scene.box_size.to_array(),
+        periodic: scene.periodic,
+        gravity: scene.gravity.to_array(),
+        inclination_deg: cfg.inclination_deg,
+        dt: scene.dt,
+        seed: cfg.seed,
+        contact_law: chute_formats::ContactLaw {
+            k_n: law.k_n,
+            k_t: law.k_t,
+            gamma_n: law.gamma_n,
+            gamma_t: law.gamma_t,
+            mu: law.mu,
+            e_n: law.e_n,
+            contact_time: cfg.contact_time,
+        },
+        species: scene
+            .shapes
+            .iter()
+            .map(|s| Species {
+                radius: s.radius,
+                core_length: s.core_length,
+                density: s.density,
+                mass: s.mass(),
+                inertia_parallel: s.inertia_parallel(),
+                inertia_perpendicular: s.inertia_perpendicular(),
+            })
+            .collect(),
+        particle_species: scene.particle_shape.clone(),
+        base: BaseParticles {
+            centres: scene
+                .base
+                .iter()
+                .map(|b| b.centre.as_vec3().to_array())
+                .collect(),
+            radii: scene.base.iter().map(|b| b.radius as f32).collect(),
+        },
+        wall_y: scene.wall_y,
+        particle_interval: if opts.record {
+            cfg.cadence.particles
+        } else {
+            0
+        },
+        contact_interval: if opts.record { cfg.cadence.contacts } else { 0 },
+    }
+}
+
+/// The writer's compression for a scene setting.
+pub fn compression_of(kind: CompressionKind) -> Compression {
+    match kind {
+        CompressionKind::Zstd => Compression::Zstd,
+        CompressionKind::Lz4 => Compression::Lz4,
+        CompressionKind::None => Compression::None,
+    }
+}
+
+/// A particle frame of `state` (single precision, as the format stores frames).
+pub fn particle_frame(state: &State) -> ParticleFrame {
+    let v3 = |v: &DVec3| v.as_vec3().to_array();
+    ParticleFrame {
+        step: state.step,
+        time: state.time,
+        positions: state.positions.iter().map(v3).collect(),
+        orientations: state
+            .orientations
+            .iter()
+            .map(|q| [q.x as f32, q.y as f32, q.z as f32, q.w as f32])
+            .collect(),
+        velocities: state.velocities.iter().map(v3).collect(),
+        angular_velocities: state.angular_velocities.iter().map(v3).collect(),
+    }
+}
+
+/// A contact frame of `contacts` at `state`'s step.
+pub fn contact_frame(state: &State, contacts: &[ContactRecord]) -> ContactFrame {
+    ContactFrame {
+        step: state.step,
+        time: state.time,
+        i: contacts.iter().map(|c| c.i).collect(),
+        j: contacts.iter().map(|c| c.j).collect(),
+        force: contacts
+            .iter()
+            .map(|c| c.force.as_vec3().to_array())
+            .collect(),
+        point: contacts
+            .iter()
+            .map(|c| c.point.as_vec3().to_array())
+            .collect(),
+    }
+}
+
+/// The full state as a checkpoint (f64, springs included).
+pub fn checkpoint_of(state: &State, backend: &str) -> Checkpoint {
+    Checkpoint {
+        step: state.step,
+        time: state.time,
+        backend: backend.to_string(),
+        positions: state.positions.iter().map(|v| v.to_array()).collect(),
+        orientations: state
+            .orientations
+            .iter()
+            .map(|q| [q.x, q.y, q.z, q.w])
+            .collect(),
+        velocities: state.velocities.iter().map(|v| v.to_array()).collect(),
+        angular_velocities: state
+            .angular_velocities
+            .iter()
+            .map(|v| v.to_array())
+            .collect(),
+        tangential_springs: state
+            .springs
+            .iter()
+            .map(|s| TangentialSpring {
+                i: s.i,
+                j: s.j,
+                xi: s.xi.to_array(),
+            })
+            .collect(),
+        engine_state: Vec::new(),
+    }
+}
+
+/// The state stored in a checkpoint.
+pub fn state_of(c: &Checkpoint) -> State {
+    State {
+        step: c.step,
+        time: c.time,
+        positions: c.positions.iter().map(|&v| DVec3::from_array(v)).collect(),
+        orientations: c
+            .orientations
+            .iter()
+            .map(|&[x, y, z, w]| DQuat::from_xyzw(x, y, z, w))
+            .collect(),
+        velocities: c.velocities.iter().map(|&v| DVec3::from_array(v)).collect(),
+        angular_velocities: c
+            .angular_velocities
+            .iter()
+            .map(|&v| DVec3::from_array(v))
+            .collect(),
+        springs: c
+            .tangential_springs
+            .iter()
+            .map(|s| Spring {
+                i: s.i,
+                j: s.j,
+                xi: DVec3::from_array(s.xi),
+            })
+            .collect(),
+    }
+}
+
+/// Why a run stopped with an error.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// The engine failed other than by a blow-up (device, capacity).
+    #[error(transparent)]
+    Engine(#[from] EngineError),
+    /// The file could not be written.
+    #[error(transparent)]
+    Format(#[from] FormatError),
+}
+
+/// The next step after `step` at which something is due, or `end`.
+fn next_event(step: u64, end: u64, intervals: &[u64]) -> u64 {
+    intervals
+        .iter()
+        .filter(|&&k| k > 0)
+        .map(|&k| (step / k + 1) * k)
+        .fold(end, u64::min)
+}
+
+fn due(step: u64, interval: u64) -> bool {
+    interval > 0 && step % interval == 0
+}
+
+/// The first particle whose centre is below the wall, if any.
+fn below_wall(state: &State, wall_y: Option<f64>) -> Option<(usize, f64)> {
+    let wall = wall_y?;
+    state
+        .positions
+        .iter()
+        .enumerate()
+        .find(|(_, p)| !(p.y >= wall))
+        .map(|(i, p)| (i, p.y))
+}
+
+/// Runs `engine` (already holding the start state) up to step `cfg.steps`, streaming into
+/// `opts.output`. A blow-up ends the run with a valid file and a summary whose `reason`
+/// is "blow-up"; only engine device errors and file errors are returned as errors.
+pub fn run(
+    cfg: &RunConfig,
+    scene: &Scene,
+    engine: &mut dyn Engine,
+    opts: &RunOptions,
+) -> Result<RunSummary, RunError> {
+    let started = Instant::now();
+    let header = header_for(cfg, scene, opts);
+    let writer = StreamWriter::create(
+        &opts.output,
+        &header,
+        compression_of(cfg.compression),
+        cfg.chunk_size,
+        opts.flush_every,
+    )?;
+    let cadence = Cadence {
+        particles: if opts.record {
+            cfg.cadence.particles
+        } else {
+            0
+        },
+        contacts: if opts.record { cfg.cadence.contacts } else { 0 },
+        ..cfg.cadence
+    };
+    let n = scene.len().max(1) as f64;
+    let shape = &scene.shapes[0];
+    let energy_scale = shape.mass() * scene.gravity.length() * shape.length();
+
+    let mut state = engine.state();
+    let start_step = state.step;
+    let end = cfg.steps.max(start_step);
+    let mut series: Vec<(f64, f64)> = opts
+        .earlier_energy
+        .iter()
+        .copied()
+        .filter(|&(t, _)| t < state.time)
+        .collect();
+    let bar = progress_bar(opts.progress, end - start_step);
+    let mut engine_seconds = 0.0;
+    let mut frames = (0u64, 0u64);
+    let mut max_overlap: f64 = 0.0;
+    let mut warned = false;
+    let mut ke_last = f64::NAN;
+    let mut outcome: Result<EndReason, EngineError> = Ok(EndReason::Completed);
+
+    let emit = |state: &State,
+                engine: &mut dyn Engine,
+                fresh: bool,
+                series: &mut Vec<(f64, f64)>,
+                frames: &mut (u64, u64)|
+     -> Result<f64, RunError> {
+        let s = state.step;
+        // A resumed part starts where its predecessor wrote a checkpoint: no duplicates.
+        if fresh && s == start_step && start_step > 0 {
+            return Ok(f64::NAN);
+        }
+        if due(s, cadence.particles) {
+            writer.send(Record::Particles(particle_frame(state)))?;
+            frames.0 += 1;
+            if due(s, cadence.contacts) && s > 0 {
+                let contacts = engine.contacts();
+                writer.send(Record::Contacts(contact_frame(state, &contacts)))?;
+                frames.1 += 1;
+            }
+        }
+        let mut ke = f64::NAN;
+        if due(s, cadence.energy) || s == end {
+            let (tr, rot) = engine.kinetic_energy();
+            let mean_vx = state.velocities.iter().map(|v| v.x).sum::<f64>() / n;
+            writer.send(Record::Energy(EnergySample {
+                step: s,
+                time: state.time,
+                translational: tr,
+                rotational: rot,
+                mean_velocity_x: mean_vx,
+            }))?;
+            ke = (tr + rot) / n;
+            series.push((state.time, ke));
+        }
+        if due(s, cadence.checkpoint) && s > start_step {
+            writer.send(Record::Checkpoint(Box::new(checkpoint_of(
+                state,
+                engine.backend(),
+            ))))?;
+        }
+        Ok(ke)
+    };
+
+    emit(&state, engine, true, &mut series, &mut frames)?;
+    let mut step = start_step;
+    while step < end {
+        let target = next_event(
+            step,
+            end,
+            &[
+                cadence.particles,
+                cadence.contacts,
+                cadence.energy,
+                cadence.checkpoint,
+            ],
+        );
+        let record_contacts = due(target, cadence.contacts);
+        let t0 = Instant::now();
+        let result = engine.step(target - step, record_contacts);
+        engine_seconds += t0.elapsed().as_secs_f64();
+        if let Err(e) = result {
+            outcome = Err(e);
+            break;
+        }
+        step = target;
+        let overlap = engine.take_max_overlap();
+        max_overlap = max_overlap.max(overlap);
+        if overlap > scene.overlap_warn && !warned && opts.warnings {
+            warned = true;
+            bar.suspend(|| {
+                eprintln!(
+                    "warning: overlap δ/r = {overlap:.3} above {} by step {step}; the contacts are stiffer than Δt resolves: lower run.dt_over_tc",
+                    scene.overlap_warn
+                )
+            });
+        }
+        let needs_state = due(step, cadence.particles)
+            || due(step, cadence.energy)
+            || due(step, cadence.checkpoint)
+            || step == end;
+        if needs_state {
+            state = engine.state();
+            if let Some((i, y)) = below_wall(&state, scene.wall_y) {
+                outcome = Err(EngineError::BlowUp {
+                    step,
+                    particle: i as u32,
+                    message: format!(
+                        "centre at y = {y:.4} is below the wall y = {}: the particle leaked through the base or the step blew up; use a denser base (base.coverage) or a smaller Δt (run.dt_over_tc)",
+                        scene.wall_y.unwrap_or(0.0)
+                    ),
+                });
+                break;
+            }
+            let ke = emit(&state, engine, false, &mut series, &mut frames)?;
+            if ke.is_finite() {
+                ke_last = ke;
+            }
+        }
+        bar.set_position(step - start_step);
+        bar.set_message(format!(
+            "t = {:.3}, {:.0} steps/s, KE/N = {:.3e}",
+            step as f64 * scene.dt,
+            (step - start_step) as f64 / started.elapsed().as_secs_f64().max(1e-9),
+            ke_last
+        ));
+        if opts.stop.load(Ordering::SeqCst) && step < end {
+            // Interrupted: keep the state so that `resume` continues from here.
+            state = engine.state();
+            writer.send(Record::Checkpoint(Box::new(checkpoint_of(
+                &state,
+                engine.backend(),
+            ))))?;
+            outcome = Ok(EndReason::Interrupted);
+            break;
+        }
+    }
+    bar.finish_and_clear();
+
+    let (times, kes): (Vec<f64>, Vec<f64>) = series.iter().copied().unzip();
+    let verdict: Verdict = regime::classify(&times, &kes, energy_scale);
+    let (reason, error) = match outcome {
+        Ok(r) => (r, None),
+        Err(EngineError::BlowUp {
+            step,
+            particle,
+            message,
+        }) => {
+            let text = format!("blow-up at step {step}, particle {particle}: {message}");
+            (
+                EndReason::BlowUp {
+                    step,
+                    particle,
+                    message,
+                },
+                Some(text),
+            )
+        }
+        Err(other) => {
+            // The file still ends properly; the error is the caller's to report.
+            writer.send(Record::End(run_end(
+                step,
+                scene.dt,
+                EndReason::Interrupted,
+                &verdict,
+                started,
+            )))?;
+            writer.finish()?;
+            return Err(RunError::Engine(other));
+        }
+    };
+    let reason_name = match reason {
+        EndReason::Completed => "completed",
+        EndReason::Interrupted => "interrupted",
+        EndReason::BlowUp { .. } => "blow-up",
+    };
+    writer.send(Record::End(run_end(
+        step, scene.dt, reason, &verdict, started,
+    )))?;
+    writer.finish()?;
+    let wall = started.elapsed().as_secs_f64();
+    let file_bytes = std::fs::metadata(&opts.output)
+        .map(|m| m.len())
+        .unwrap_or(0);
+    let simulated = (step - start_step) as f64 * scene.dt;
+    Ok(RunSummary {
+        output: opts.output.display().to_string(),
+        run_id: opts.run_id,
+        part: opts.part,
+        backend: engine.backend().to_string(),
+        particles: scene.len(),
+        step,
+        time: step as f64 * scene.dt,
+        steps_run: step - start_step,
+        wall_seconds: wall,
+        engine_seconds,
+        steps_per_second: (step - start_step) as f64 / wall.max(1e-9),
+        reason: reason_name.into(),
+        error,
+        regime: regime_name(verdict.regime).into(),
+        regime_detail: verdict.detail,
+        kinetic_energy_per_particle: ke_last,
+        max_overlap,
+        particle_frames: frames.0,
+        contact_frames: frames.1,
+        file_bytes,
+        mb_per_time_unit: if simulated > 0.0 {
+            file_bytes as f64 / 1e6 / simulated
+        } else {
+            0.0
+        },
+    })
+}
+
+fn run_end(step: u64, dt: f64, reason: EndReason, v: &Verdict, started: Instant) -> RunEnd {
+    RunEnd {
+        step,
+        time: step as f64 * dt,
+        reason,
+        regime: v.regime,
+        regime_detail: v.detail.clone(),
+        wall_seconds: started.elapsed().as_secs_f64(),
+    }
+}
+
+/// Lower-case name of a regime.
+pub fn regime_name(r: Regime) -> &'static str {
+    match r {
+        Regime::Arrested => "arrested",
+        Regime::Steady => "steady",
+        Regime::Accelerating => "accelerating",
+        Regime::Undetermined => "undetermined",
+    }
+}
+
+fn progress_bar(show: bool, len: u64) -> indicatif::ProgressBar {
+    if !show {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(len);
+    if let Ok(style) = indicatif::ProgressStyle::with_template(
+        "{bar:30} {percent:>3}% {msg} ETA {eta} ({elapsed})",
+    ) {
+        bar.set_style(style);
+    }
+    bar
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn events_fall_on_multiples() {
+        assert_eq!(next_event(0, 100, &[10, 0, 3]), 3);
+        assert_eq!(next_event(9, 100, &[10, 0, 3]), 10);
+        assert_eq!(next_event(99, 100, &[10, 30]), 100);
+        assert_eq!(next_event(5, 7, &[]), 7);
+    }
+}

@@ -1,0 +1,400 @@
+//! Set-up of a chute: the rough base of fixed spheres (SPEC §2), cached on disk so the runs of
+//! one scene share it, and the flowing particles inserted at random non-overlapping positions
+//! and orientations above it.
+
+use std::collections::HashMap;
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
+
+use chute_model::scene::{BaseSphere, Scene, SceneError};
+use chute_model::state::State;
+use glam::{DQuat, DVec3};
+use sha2::{Digest, Sha256};
+
+use crate::config::{BaseKind, BaseSpec, RunConfig};
+use crate::rng::SplitMix64;
+
+/// Overlap (as a fraction of R) below which the relaxed base counts as overlap-free.
+const BASE_OVERLAP_TOLERANCE: f64 = 1e-6;
+/// Clearance between inserted particles, as a fraction of r, so that none starts in contact.
+const INSERT_CLEARANCE: f64 = 0.02;
+/// Random placements tried per particle before the insertion layer grows.
+const INSERT_TRIES: usize = 200;
+
+/// A set-up that failed.
+#[derive(Debug, thiserror::Error)]
+pub enum SetupError {
+    /// The base cannot be made at the requested coverage.
+    #[error("base: {0}")]
+    Base(String),
+    /// The assembled scene does not validate.
+    #[error(transparent)]
+    Scene(#[from] SceneError),
+}
+
+/// Minimum image of `d` on the periodic axes of a box of size `size`.
+pub fn minimum_image(mut d: DVec3, size: DVec3, periodic: [bool; 3]) -> DVec3 {
+    for k in 0..3 {
+        if periodic[k] {
+            d[k] -= size[k] * (d[k] / size[k]).round();
+        }
+    }
+    d
+}
+
+/// Distance between two segments `c1 ± h1 u1` and `c2 ± h2 u2` given the separation of
+/// their centres `d = c1 − c2` (already a minimum image). Unit axes; `h = 0` is a point.
+/// The clamped two-pass solution of the 2×2 least-squares problem is exact for segments;
+/// parallel axes (no unique minimiser) take s = 0 first, which still gives the distance.
+pub fn segment_distance(d: DVec3, u1: DVec3, h1: f64, u2: DVec3, h2: f64) -> f64 {
+    let b = u1.dot(u2);
+    let c = u1.dot(d);
+    let f = u2.dot(d);
+    let denom = 1.0 - b * b;
+    let mut s = if denom > 1e-12 {
+        ((b * f - c) / denom).clamp(-h1, h1)
+    } else {
+        0.0
+    };
+    let t = (f + b * s).clamp(-h2, h2);
+    s = (b * t - c).clamp(-h1, h1);
+    (d + s * u1 - t * u2).length()
+}
+
+/// The rough base the scene asks for: from the cache when there, else made and cached.
+/// `cache_dir` `None` disables the cache.
+pub fn base_spheres(
+    cfg: &RunConfig,
+    cache_dir: Option<&Path>,
+) -> Result<Vec<BaseSphere>, SetupError> {
+    let spec = &cfg.base;
+    if spec.kind == BaseKind::None {
+        return Ok(Vec::new());
+    }
+    let key = base_cache_key(spec, cfg.box_size);
+    let path = cache_dir.map(|d| d.join(format!("base-{key}.bin")));
+    if let Some(p) = &path {
+        if let Some(base) = read_base(p, spec.count) {
+            return Ok(base);
+        }
+    }
+    let base = make_base(spec, cfg.box_size)?;
+    if let Some(p) = &path {
+        // A cache that cannot be written only costs the next run the relaxation again.
+        let _ = write_base(p, &base);
+    }
+    Ok(base)
+}
+
+/// The default cache folder: `$CHUTE_CACHE_DIR`, else `$XDG_CACHE_HOME/chute`, else
+/// `~/.cache/chute`.
+pub fn default_cache_dir() -> Option<PathBuf> {
+    if let Some(d) = std::env::var_os("CHUTE_CACHE_DIR") {
+        return Some(PathBuf::from(d));
+    }
+    if let Some(d) = std::env::var_os("XDG_CACHE_HOME") {
+        return Some(PathBuf::from(d).join("chute"));
+    }
+    std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache").join("chute"))
+}
+
+/// Hex digest naming a base: every input of [`make_base`] and the algorithm version.
+pub fn base_cache_key(spec: &BaseSpec, box_size: DVec3) -> String {
+    let text = format!(
+        "chute-base v1 {:?} R={:e} coverage={:e} count={} Lx={:e} Lz={:e} seed={}",
+        spec.kind, spec.radius, spec.coverage, spec.count, box_size.x, box_size.z, spec.seed
+    );
+    let digest = Sha256::digest(text.as_bytes());
+    digest[..8].iter().map(|b| format!("{b:02x}")).collect()
+}
+
+const BASE_MAGIC: &[u8; 8] = b"CHBASE01";
+
+fn read_base(path: &Path, count: usize) -> Option<Vec<BaseSphere>> {
+    let mut bytes = Vec::new();
+    std::fs::File::open(path)
+        .ok()?
+        .read_to_end(&mut bytes)
+        .ok()?;
+    if bytes.len() < 16 || &bytes[..8] != BASE_MAGIC {
+        return None;
+    }
+    let n = u64::from_le_bytes(bytes[8..16].try_into().ok()?) as usize;
+    if n != count || bytes.len() != 16 + n * 32 {
+        return None;
+    }
+    let f = |k: usize| f64::from_le_bytes(bytes[16 + 8 * k..24 + 8 * k].try_into().unwrap());
+    Some(
+        (0..n)
+            .map(|i| BaseSphere {
+                centre: DVec3::new(f(4 * i), f(4 * i + 1), f(4 * i + 2)),
+                radius: f(4 * i + 3),
+            })
+            .collect(),
+    )
+}
+
+fn write_base(path: &Path, base: &[BaseSphere]) -> std::io::Result<()> {
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir)?;
+    }
+    let mut bytes = Vec::with_capacity(16 + 32 * base.len());
+    bytes.extend_from_slice(BASE_MAGIC);
+    bytes.extend_from_slice(&(base.len() as u64).to_le_bytes());
+    for b in base {
+        for v in [b.centre.x, b.centre.y, b.centre.z, b.radius] {
+            bytes.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    // Write then rename, so that concurrent runs never read a half-written base.
+    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
+    std::fs::File::create(&tmp)?.write_all(&bytes)?;
+    std::fs::rename(&tmp, path)
+}
+
+/// Makes the base: a settled disordered monolayer, or random positions on the wall.
+///
+/// Settled (SPEC §2): N_b = coverage · L_x L_z / (π R²) spheres resting on the wall
+/// (centres at y = R) — the layer a settling under gravity leaves on a flat wall, where every
+/// sphere touches it. Random positions are relaxed in 2D by repeatedly pushing overlapping
+/// pairs apart (periodic in x and z) until no overlap exceeds 1e-6 R; below the random
+/// close packing of disks (≈ 0.84) this converges to a disordered, overlap-free layer.
+pub fn make_base(spec: &BaseSpec, box_size: DVec3) -> Result<Vec<BaseSphere>, SetupError> {
+    let r = spec.radius;
+    if box_size.x < 4.0 * r || box_size.z < 4.0 * r {
+        return Err(SetupError::Base(format!(
+            "box {} × {} is smaller than two base spheres of radius {r} (needs ≥ 4R)",
+            box_size.x, box_size.z
+        )));
+    }
+    let mut rng = SplitMix64::new(spec.seed ^ 0xBA5E);
+    let mut pts: Vec<[f64; 2]> = (0..spec.count)
+        .map(|_| [rng.range(0.0, box_size.x), rng.range(0.0, box_size.z)])
+        .collect();
+    if spec.kind == BaseKind::Settled {
+        relax_disks(&mut pts, r, [box_size.x, box_size.z])?;
+    }
+    Ok(pts
+        .into_iter()
+        .map(|[x, z]| BaseSphere {
+            centre: DVec3::new(x, r, z),
+            radius: r,
+        })
+        .collect())
+}
+
+fn relax_disks(pts: &mut [[f64; 2]], r: f64, size: [f64; 2]) -> Result<(), SetupError> {
+    let diameter = 2.0 * r;
+    let cells = [
+        ((size[0] / diameter).floor() as usize).max(1),
+        ((size[1] / diameter).floor() as usize).max(1),
+    ];
+    let wrap = |d: f64, l: f64| d - l * (d / l).round();
+    let max_iterations = 20_000;
+    for _ in 0..max_iterations {
+        let mut grid: Vec<Vec<usize>> = vec![Vec::new(); cells[0] * cells[1]];
+        let cell_of = |p: [f64; 2]| {
+            let cx = ((p[0] / size[0] * cells[0] as f64) as usize).min(cells[0] - 1);
+            let cz = ((p[1] / size[1] * cells[1] as f64) as usize).min(cells[1] - 1);
+            (cx, cz)
+        };
+        for (i, &p) in pts.iter().enumerate() {
+            let (cx, cz) = cell_of(p);
+            grid[cx * cells[1] + cz].push(i);
+        }
+        let mut shift = vec![[0.0f64; 2]; pts.len()];
+        let mut worst: f64 = 0.0;
+        for (i, &p) in pts.iter().enumerate() {
+            let (cx, cz) = cell_of(p);
+            // With fewer than three cells on an axis the stencil would repeat cells.
+            let mut stencil: Vec<usize> = Vec::with_capacity(9);
+            for dx in [cells[0] - 1, 0, 1] {
+                for dz in [cells[1] - 1, 0, 1] {
+                    stencil.push(((cx + dx) % cells[0]) * cells[1] + (cz + dz) % cells[1]);
+                }
+            }
+            stencil.sort_unstable();
+            stencil.dedup();
+            for cell in stencil {
+                for &j in &grid[cell] {
+                    if j <= i {
+                        continue;
+                    }
+                    let d = [
+                        wrap(p[0] - pts[j][0], size[0]),
+                        wrap(p[1] - pts[j][1], size[1]),
+                    ];
+                    let dist = (d[0] * d[0] + d[1] * d[1]).sqrt();
+                    let overlap = diameter - dist;
+                    if overlap > 0.0 {
+                        worst = worst.max(overlap);
+                        // Half the overlap each, a little more so the pair ends apart.
+                        let push = 0.55 * overlap / dist.max(1e-12 * r);
+                        shift[i][0] += push * d[0];
+                        shift[i][1] += push * d[1];
+                        shift[j][0] -= push * d[0];
+                        shift[j][1] -= push * d[1];
+                    }
+                }
+            }
+        }
+        if worst < BASE_OVERLAP_TOLERANCE * r {
+            return Ok(());
+        }
+        for (p, s) in pts.iter_mut().zip(&shift) {
+            p[0] = (p[0] + s[0]).rem_euclid(size[0]);
+            p[1] = (p[1] + s[1]).rem_euclid(size[1]);
+        }
+    }
+    Err(SetupError::Base(format!(
+        "{} spheres of radius {r} did not relax to an overlap-free layer in {max_iterations} sweeps; lower base.coverage",
+        pts.len()
+    )))
+}
+
+/// Top of the rough base (or the wall when there is none).
+pub fn base_top(base: &[BaseSphere]) -> f64 {
+    base.iter()
+        .map(|b| b.centre.y + b.radius)
+        .fold(0.0, f64::max)
+}
+
+/// Inserts the flowing particles at random non-overlapping positions and uniformly random
+/// orientations in a layer above the base, at rest.
+///
+/// The layer starts `insert.gap` above the base top and is tall enough for the requested
+/// solid fraction; each particle tries random placements against its neighbours in a hash
+/// grid of cells one particle length wide (so only 27 cells are searched), and the layer
+/// grows by 10 % whenever a particle finds no room, so insertion never fails.
+pub fn insert_particles(cfg: &RunConfig, base: &[BaseSphere]) -> State {
+    let shape = &cfg.shape;
+    let n = cfg.count;
+    let (r, half) = (shape.radius, shape.core_length / 2.0);
+    let reach = shape.length();
+    let volume = shape.mass() / shape.density;
+    let (lx, lz) = (cfg.box_size.x, cfg.box_size.z);
+    let periodic = [true, false, true];
+    let size = cfg.box_size;
+    let y0 = base_top(base) + cfg.insert.gap + reach / 2.0;
+    let mut height = (n as f64 * volume / (lx * lz * cfg.insert.solid_fraction)).max(reach);
+    let cell = reach * (1.0 + INSERT_CLEARANCE);
+    let cells = [
+        ((lx / cell).floor() as i64).max(1),
+        ((lz / cell).floor() as i64).max(1),
+    ];
+    let key = |p: DVec3| {
+        let cx = ((p.x / lx * cells[0] as f64) as i64).min(cells[0] - 1);
+        let cz = ((p.z / lz * cells[1] as f64) as i64).min(cells[1] - 1);
+        (cx, ((p.y - y0) / cell).floor() as i64, cz)
+    };
+    let mut grid: HashMap<(i64, i64, i64), Vec<u32>> = HashMap::new();
+    let mut rng = SplitMix64::new(cfg.seed ^ 0x1A5E_127);
+    let mut state = State::at_rest(0);
+    let min_gap = 2.0 * r * (1.0 + INSERT_CLEARANCE);
+    for _ in 0..n {
+        let (pos, q) = loop {
+            let found = (0..INSERT_TRIES).find_map(|_| {
+                let p = DVec3::new(
+                    rng.range(0.0, lx),
+                    rng.range(y0, y0 + height),
+                    rng.range(0.0, lz),
+                );
+                let q: DQuat = rng.rotation();
+                let u = q * DVec3::X;
+                let (cx, cy, cz) = key(p);
+                for dx in -1..=1 {
+                    for dy in -1..=1 {
+                        for dz in -1..=1 {
+                            let k = (
+                                (cx + dx).rem_euclid(cells[0]),
+                                cy + dy,
+                                (cz + dz).rem_euclid(cells[1]),
+                            );
+                            for &j in grid.get(&k).map(|v| v.as_slice()).unwrap_or(&[]) {
+                                let j = j as usize;
+                                let d = minimum_image(p - state.positions[j], size, periodic);
+                                if d.length() >= reach + min_gap - 2.0 * r {
+                                    continue;
+                                }
+                                let uj = state.orientations[j] * DVec3::X;
+                                if segment_distance(d, u, half, uj, half) < min_gap {
+                                    return None;
+                                }
+                            }
+                        }
+                    }
+                }
+                Some((p, q))
+            });
+            match found {
+                Some(f) => break f,
+                None => height *= 1.1,
+            }
+        };
+        grid.entry(key(pos))
+            .or_default()
+            .push(state.positions.len() as u32);
+        state.positions.push(pos);
+        state.orientations.push(q);
+        state.velocities.push(DVec3::ZERO);
+        state.angular_velocities.push(DVec3::ZERO);
+    }
+    state
+}
+
+/// Assembles the engine scene from a configuration, its base and an initial state.
+pub fn scene_from(
+    cfg: &RunConfig,
+    base: Vec<BaseSphere>,
+    initial: State,
+) -> Result<Scene, SetupError> {
+    Ok(Scene {
+        shapes: vec![cfg.shape.clone()],
+        particle_shape: vec![0; initial.positions.len()],
+        contact: cfg.contact.clone(),
+        gravity: cfg.gravity,
+        box_size: cfg.box_size,
+        periodic: [true, false, true],
+        base,
+        wall_y: Some(0.0),
+        dt: cfg.dt,
+        skin: cfg.skin,
+        overlap_warn: 0.1,
+        overlap_stop: 0.9,
+        initial,
+    }
+    .validate()?)
+}
+
+/// Base, insertion and scene in one call, with the default cache.
+pub fn build_scene(cfg: &RunConfig) -> Result<Scene, SetupError> {
+    let base = base_spheres(cfg, default_cache_dir().as_deref())?;
+    let initial = insert_particles(cfg, &base);
+    scene_from(cfg, base, initial)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn segment_distance_cases() {
+        let x = DVec3::X;
+        let y = DVec3::Y;
+        // Parallel, side by side at distance 0.3, overlapping in s: distance 0.3.
+        let d = segment_distance(DVec3::new(0.2, 0.3, 0.0), x, 1.0, x, 1.0);
+        assert!((d - 0.3).abs() < 1e-12);
+        // Collinear, tips 0.5 apart.
+        let d = segment_distance(DVec3::new(2.5, 0.0, 0.0), x, 1.0, x, 1.0);
+        assert!((d - 0.5).abs() < 1e-12);
+        // Crossing axes at distance 0.1 along z.
+        let d = segment_distance(DVec3::new(0.0, 0.0, 0.1), x, 1.0, y, 1.0);
+        assert!((d - 0.1).abs() < 1e-12);
+        // T-configuration: tip of the second at 0.2 from the middle of the first.
+        let d = segment_distance(DVec3::new(0.0, -1.2, 0.0), x, 1.0, y, 1.0);
+        assert!((d - 0.2).abs() < 1e-12);
+        // Points (spheres).
+        let d = segment_distance(DVec3::new(0.3, 0.4, 0.0), x, 0.0, y, 0.0);
+        assert!((d - 0.5).abs() < 1e-12);
+    }
+}
