@@ -239,8 +239,10 @@ pub struct InputRecord {
     pub recovered: bool,
 }
 
-/// Time-averaged fields of one width at one grid point. Velocity-like fields are `None`
-/// (missing) where ⟨ρ⟩ = 0; contact fields are `None` when no contact frame was used.
+/// Time-averaged fields of one width at one grid point. Velocity-like fields (V, ∂V, D, Q,
+/// S, director) are `None` (missing) where ⟨ρ⟩ = 0, where the mass-weighted stresses
+/// (σ^k, T^γ, T^k, T^k_direct) are 0; contact fields are `None` when no contact frame was
+/// used.
 /// Symmetric tensors are stored xx, xy, xz, yy, yz, zz; full tensors row-major.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ProfileRow {
@@ -674,7 +676,8 @@ impl Profiler {
             }
             for (profile, sums) in widths.iter_mut().zip(&direct.0) {
                 for (k, row) in profile.rows.iter_mut().enumerate() {
-                    if row.velocity.is_none() || direct.1 == 0 {
+                    if row.density <= 0.0 {
+                        row.direct_kinetic_stress = Some([0.0; 6]);
                         continue;
                     }
                     let mut t = [0.0; 6];
@@ -777,6 +780,13 @@ fn finalize(acc: &Accumulator, total: &PassOneSums, per_frame: bool) -> Vec<Widt
                     };
                     if rho > 0.0 {
                         derive_velocity_fields(&mut row, slot, frames, kernel, per_frame);
+                    } else {
+                        // No mass: the mass-weighted stresses vanish with it (M = 0 there),
+                        // while V, ∂V, D and Q stay undefined (missing).
+                        row.kinetic_stress = Some([0.0; 6]);
+                        row.gradient_stress = Some([0.0; 6]);
+                        row.scale_free_kinetic_stress = Some([0.0; 6]);
+                        row.total_stress = row.contact_stress;
                     }
                     row
                 })

@@ -1,0 +1,130 @@
+//! Shared helpers of the chute-cg tests: run headers, frames, a seeded random generator.
+#![allow(dead_code)] // Each test binary uses a different subset of the helpers.
+
+use chute_formats::{
+    BaseParticles, ContactFrame, ContactLaw, ParticleFrame, RunHeader, Species, Units,
+    FORMAT_MAJOR, FORMAT_MINOR,
+};
+use chute_cg::FramePair;
+
+/// Identity quaternion `[x, y, z, w]` (axis along x).
+pub const AXIS_X: [f32; 4] = [0.0, 0.0, 0.0, 1.0];
+/// Quaternion of a 90° turn about z: axis along y.
+pub const AXIS_Y: [f32; 4] = [0.0, 0.0, std::f32::consts::FRAC_1_SQRT_2, std::f32::consts::FRAC_1_SQRT_2];
+
+/// A header of `n` identical particles of radius `radius`, core `core_length`, density
+/// 2500, in a box `box_size`, periodic in x and z, gravity (0, −1, 0) unless given.
+pub fn header(n: usize, radius: f64, core_length: f64, box_size: [f64; 3]) -> RunHeader {
+    let density = 2500.0;
+    let volume = std::f64::consts::PI * radius * radius * core_length
+        + 4.0 / 3.0 * std::f64::consts::PI * radius.powi(3);
+    RunHeader {
+        format_major: FORMAT_MAJOR,
+        format_minor: FORMAT_MINOR,
+        software_version: "chute-cg tests".into(),
+        run_id: 1,
+        part: 0,
+        scene_text: "synthetic".into(),
+        units: Units {
+            length: "l".into(),
+            time: "sqrt(l/g)".into(),
+            mass: "m".into(),
+        },
+        box_size,
+        periodic: [true, false, true],
+        gravity: [0.0, -1.0, 0.0],
+        inclination_deg: 0.0,
+        dt: 1e-4,
+        seed: 7,
+        contact_law: ContactLaw {
+            k_n: 1e5,
+            k_t: 2e4,
+            gamma_n: 10.0,
+            gamma_t: 10.0,
+            mu: 0.5,
+            e_n: 0.88,
+            contact_time: 5e-3,
+        },
+        species: vec![Species {
+            radius,
+            core_length,
+            density,
+            mass: density * volume,
+            inertia_parallel: 1.0,
+            inertia_perpendicular: 1.0,
+        }],
+        particle_species: vec![0; n],
+        base: BaseParticles::default(),
+        wall_y: Some(0.0),
+        particle_interval: 100,
+        contact_interval: 100,
+    }
+}
+
+/// SplitMix64: a small, well-mixed generator so tests are reproducible without a crate.
+pub struct Rng(u64);
+
+impl Rng {
+    /// Generator from a seed.
+    pub fn new(seed: u64) -> Rng {
+        Rng(seed)
+    }
+
+    /// Uniform in [0, 1).
+    pub fn uniform(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        (z >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// Standard normal (Box–Muller).
+    pub fn normal(&mut self) -> f64 {
+        let u1 = 1.0 - self.uniform();
+        let u2 = self.uniform();
+        (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+    }
+}
+
+/// A particle frame of the given positions and velocities, axes along x.
+pub fn frame(step: u64, positions: Vec<[f32; 3]>, velocities: Vec<[f32; 3]>) -> ParticleFrame {
+    let n = positions.len();
+    ParticleFrame {
+        step,
+        time: step as f64 * 1e-2,
+        positions,
+        orientations: vec![AXIS_X; n],
+        velocities,
+        angular_velocities: vec![[0.0; 3]; n],
+    }
+}
+
+/// A frame pair without contacts.
+pub fn pair(particles: ParticleFrame) -> FramePair {
+    FramePair {
+        particles,
+        contacts: None,
+    }
+}
+
+/// A contact frame at `step` from (i, partner code, force on i, contact point).
+pub fn contacts(step: u64, list: &[(u32, u32, [f32; 3], [f32; 3])]) -> ContactFrame {
+    ContactFrame {
+        step,
+        time: step as f64 * 1e-2,
+        i: list.iter().map(|c| c.0).collect(),
+        j: list.iter().map(|c| c.1).collect(),
+        force: list.iter().map(|c| c.2).collect(),
+        point: list.iter().map(|c| c.3).collect(),
+    }
+}
+
+/// Trapezoid integral of samples `f` on a uniform grid of spacing `h`.
+pub fn trapezoid(f: &[f64], h: f64) -> f64 {
+    if f.len() < 2 {
+        return 0.0;
+    }
+    h * (f.iter().sum::<f64>() - 0.5 * (f[0] + f[f.len() - 1]))
+}
