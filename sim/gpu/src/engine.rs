@@ -36,6 +36,8 @@ pub struct GpuEngine {
     max_overlap: f64,
     /// Records written by the last `step(_, true)` (0 after any other call).
     record_count: u32,
+    /// Neighbour-list builds so far (read back at the end of each `step`).
+    rebuilds: u32,
 }
 
 /// Capacity growth factor and margin once a build needed more slots than allocated.
@@ -134,6 +136,7 @@ impl GpuEngine {
             fixed_omegas: Vec::new(),
             max_overlap: 0.0,
             record_count: 0,
+            rebuilds: 0,
         };
         engine.upload_constants();
         engine.set_state(&scene.initial);
@@ -144,6 +147,11 @@ impl GpuEngine {
     /// The adapter the engine runs on.
     pub fn device_description(&self) -> &str {
         &self.gpu.description
+    }
+
+    /// Neighbour-list builds since the engine was created, as of the last `step`.
+    pub fn rebuild_count(&self) -> u32 {
+        self.rebuilds
     }
 
     /// Neighbour slots per particle currently allocated.
@@ -473,6 +481,7 @@ impl Engine for GpuEngine {
             self.check_device()?;
             let control = self.read_u32(binding::CONTROL);
             let needed = control[slot::NEIGHBOURS_NEEDED];
+            self.rebuilds = control[slot::REBUILD_COUNT];
             let records = control[slot::RECORD_COUNT] as u64;
             let cap = self.neighbour_capacity();
             if needed > cap || (record_last && records > self.buffers.sizes.records) {

@@ -77,6 +77,8 @@ pub mod slot {
     pub const STEP_IN_CALL: usize = 8;
     /// 1 when springs stretch by v_t Δt (steps), 0 in the force evaluation of `set_state`.
     pub const STRETCH_SPRINGS: usize = 9;
+    /// Neighbour-list builds since the engine was created.
+    pub const REBUILD_COUNT: usize = 10;
     /// Number of slots.
     pub const LEN: usize = 16;
 }

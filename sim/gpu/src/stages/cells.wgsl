@@ -12,6 +12,7 @@ fn decide() {
     let rebuild = atomicExchange(&control[C_REBUILD_REQUEST], 0u);
     atomicStore(&control[C_REBUILT], rebuild);
     atomicAdd(&control[C_STEP_IN_CALL], 1u);
+    atomicAdd(&control[C_REBUILD_COUNT], rebuild);
     let on = select(0u, 1u, rebuild != 0u);
     let bodies = n_particles() + n_base();
     dispatch_args[0] = on * groups(n_particles());

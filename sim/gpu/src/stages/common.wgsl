@@ -48,6 +48,7 @@ const C_NEIGHBOURS_NEEDED: u32 = 6u;
 const C_RECORD_COUNT: u32 = 7u;
 const C_STEP_IN_CALL: u32 = 8u;
 const C_STRETCH_SPRINGS: u32 = 9u;
+const C_REBUILD_COUNT: u32 = 10u;
 const BLOWUP_NON_FINITE: u32 = 1u;
 const BLOWUP_OVERLAP: u32 = 2u;
 
