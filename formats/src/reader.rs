@@ -20,7 +20,7 @@ use crate::records::{self, op, Cursor, FOOTER_RECORD, MAGIC, MESSAGE_OVERHEAD, R
 const MAX_CHUNK_BYTES: u64 = codec::MAX_MESSAGE_BYTES as u64 + (1 << 30);
 /// Decompression buffers start at most this large and grow with the data actually produced,
 /// so a hostile size field costs nothing until the bytes exist.
-const INITIAL_CHUNK_CAPACITY: u64 = 64 << 20;
+const INITIAL_CHUNK_CAPACITY: u64 = 8 << 20;
 
 /// An inclusive window of simulated time.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -157,3 +157,59 @@ pub fn write_run(
     w.finish().expect("finish");
     path
 }
+
+/// Chunk record offsets of a finished file, from the official `mcap` crate's summary reader.
+pub fn chunk_offsets(bytes: &[u8]) -> Vec<(u64, u64)> {
+    let summary = mcap::read::Summary::read(bytes)
+        .unwrap()
+        .expect("a summary");
+    summary
+        .chunk_indexes
+        .iter()
+        .map(|c| (c.chunk_start_offset, c.chunk_length))
+        .collect()
+}
+
+/// Writes an MCAP file laid out like chute's, straight through the `mcap` crate, with the
+/// given raw header payload and raw payloads on the particle and contact channels: this is
+/// how a future writer, or a buggy one, could fill a file.
+pub fn write_raw(
+    path: &std::path::Path,
+    header_payload: &[u8],
+    particles: &[(u64, Vec<u8>)],
+    contacts: &[(u64, Vec<u8>)],
+) {
+    use std::collections::BTreeMap;
+    let file = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
+    let mut w = mcap::WriteOptions::new()
+        .chunk_size(Some(1 << 10))
+        .create(file)
+        .unwrap();
+    let mut channel = |topic: &str| {
+        let s = w.add_schema(topic, "bincode2-fixint-le", b"raw").unwrap();
+        w.add_channel(s, topic, "bincode2-fixint-le", &BTreeMap::new())
+            .unwrap()
+    };
+    let ids = [channels::HEADER, channels::PARTICLES, channels::CONTACTS].map(|t| channel(t));
+    let mut put = |id: u16, seq: u32, t: u64, data: &[u8]| {
+        let h = mcap::records::MessageHeader {
+            channel_id: id,
+            sequence: seq,
+            log_time: t,
+            publish_time: t,
+        };
+        w.write_to_known_channel(&h, data).unwrap();
+    };
+    put(ids[0], 0, 0, header_payload);
+    for (k, ((tp, p), c)) in particles
+        .iter()
+        .zip(contacts.iter().map(Some).chain(std::iter::repeat(None)))
+        .enumerate()
+    {
+        put(ids[1], k as u32, *tp, p);
+        if let Some((tc, c)) = c {
+            put(ids[2], k as u32, *tc, c);
+        }
+    }
+    w.finish().unwrap();
+}
