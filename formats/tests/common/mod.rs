@@ -190,7 +190,7 @@ pub fn write_raw(
         w.add_channel(s, topic, "bincode2-fixint-le", &BTreeMap::new())
             .unwrap()
     };
-    let ids = [channels::HEADER, channels::PARTICLES, channels::CONTACTS].map(|t| channel(t));
+    let ids = [channels::HEADER, channels::PARTICLES, channels::CONTACTS].map(&mut channel);
     let mut put = |id: u16, seq: u32, t: u64, data: &[u8]| {
         let h = mcap::records::MessageHeader {
             channel_id: id,
