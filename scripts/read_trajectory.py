@@ -1,0 +1,297 @@
+#!/usr/bin/env python3
+"""Read a chute trajectory file (MCAP) with numpy and the official `mcap` package only.
+
+    python3 scripts/read_trajectory.py FILE          # header and a summary of the frames
+    python3 scripts/read_trajectory.py --json FILE   # a JSON digest (used by the Rust tests)
+
+From Python: `read(path)` returns a dict of numpy arrays (see its docstring). The byte layout
+of every message is in formats/FORMAT.md; this file is a second, independent reader of it.
+"""
+
+import json
+import struct
+import sys
+
+import numpy as np
+from mcap.reader import make_reader
+
+FORMAT_MAJOR = 1
+ENCODING = "bincode2-fixint-le"
+
+
+class Payload:
+    """Little-endian cursor over one bincode2-fixint-le message payload."""
+
+    def __init__(self, data):
+        self.data = memoryview(data)
+        self.pos = 0
+
+    def take(self, n):
+        if self.pos + n > len(self.data):
+            raise ValueError(f"payload ends at byte {len(self.data)}, needed {self.pos + n}")
+        out = self.data[self.pos : self.pos + n]
+        self.pos += n
+        return out
+
+    def scalar(self, fmt):
+        size = struct.calcsize("<" + fmt)
+        return struct.unpack("<" + fmt, self.take(size))[0]
+
+    def u8(self):
+        return self.scalar("B")
+
+    def u16(self):
+        return self.scalar("H")
+
+    def u32(self):
+        return self.scalar("I")
+
+    def u64(self):
+        return self.scalar("Q")
+
+    def f64(self):
+        return self.scalar("d")
+
+    def boolean(self):
+        return self.u8() != 0
+
+    def string(self):
+        n = self.u64()
+        return bytes(self.take(n)).decode("utf-8")
+
+    def fixed(self, fmt, count):
+        return [self.scalar(fmt) for _ in range(count)]
+
+    def array(self, dtype, width):
+        """A Vec of `width`-component tuples: u64 count, then the flat components."""
+        n = self.u64()
+        dtype = np.dtype(dtype).newbyteorder("<")
+        flat = np.frombuffer(self.take(n * width * dtype.itemsize), dtype=dtype)
+        return flat.reshape((n, width)) if width > 1 else flat
+
+    def option(self, read_value):
+        return read_value() if self.u8() == 1 else None
+
+
+def decode_header(data):
+    """RunHeader as a dict; refuses a newer major version before decoding the rest."""
+    p = Payload(data)
+    major, minor = p.u16(), p.u16()
+    if major > FORMAT_MAJOR:
+        raise ValueError(f"format version {major}.{minor} is newer than supported major {FORMAT_MAJOR}")
+    h = {"format_major": major, "format_minor": minor}
+    h["software_version"] = p.string()
+    h["run_id"] = p.u64()
+    h["part"] = p.u32()
+    h["scene_text"] = p.string()
+    h["units"] = {"length": p.string(), "time": p.string(), "mass": p.string()}
+    h["box_size"] = p.fixed("d", 3)
+    h["periodic"] = [p.boolean() for _ in range(3)]
+    h["gravity"] = p.fixed("d", 3)
+    h["inclination_deg"] = p.f64()
+    h["dt"] = p.f64()
+    h["seed"] = p.u64()
+    names = ["k_n", "k_t", "gamma_n", "gamma_t", "mu", "e_n", "contact_time"]
+    h["contact_law"] = {name: p.f64() for name in names}
+    species = []
+    for _ in range(p.u64()):
+        names = ["radius", "core_length", "density", "mass", "inertia_parallel", "inertia_perpendicular"]
+        species.append({name: p.f64() for name in names})
+    h["species"] = species
+    h["particle_species"] = p.array("u2", 1)
+    h["base_centres"] = p.array("f4", 3)
+    h["base_radii"] = p.array("f4", 1)
+    h["wall_y"] = p.option(p.f64)
+    h["particle_interval"] = p.u64()
+    h["contact_interval"] = p.u64()
+    return h
+
+
+def decode_particles(data):
+    p = Payload(data)
+    step, time = p.u64(), p.f64()
+    return step, time, p.array("f4", 3), p.array("f4", 4), p.array("f4", 3), p.array("f4", 3)
+
+
+def decode_contacts(data):
+    p = Payload(data)
+    step, time = p.u64(), p.f64()
+    return step, time, p.array("u4", 1), p.array("u4", 1), p.array("f4", 3), p.array("f4", 3)
+
+
+def decode_energy(data):
+    p = Payload(data)
+    return [p.u64()] + [p.f64() for _ in range(4)]
+
+
+REGIMES = ["Arrested", "Steady", "Accelerating", "Undetermined"]
+
+
+def decode_run_end(data):
+    p = Payload(data)
+    end = {"step": p.u64(), "time": p.f64()}
+    tag = p.u32()
+    if tag == 0:
+        end["reason"] = "Completed"
+    elif tag == 1:
+        end["reason"] = "Interrupted"
+    else:
+        end["reason"] = "BlowUp"
+        end["blowup"] = {"step": p.u64(), "particle": p.u32(), "message": p.string()}
+    end["regime"] = REGIMES[p.u32()]
+    end["regime_detail"] = p.string()
+    end["wall_seconds"] = p.f64()
+    return end
+
+
+def read(path):
+    """Reads a whole trajectory file.
+
+    Returns a dict with
+      header: dict of the RunHeader fields,
+      steps (F,), times (F,), positions (F,N,3), orientations (F,N,4) as [x, y, z, w],
+      velocities (F,N,3), angular_velocities (F,N,3): the particle frames;
+      contacts: dict of steps (C,), times (C,) and lists of C arrays i, j (partner codes),
+        force (M,3), point (M,3);
+      energy: dict of steps, times, translational, rotational, mean_velocity_x arrays;
+      run_end: dict or None.
+    """
+    header = None
+    frames = []
+    contacts = []
+    energy = []
+    run_end = None
+    with open(path, "rb") as f:
+        for _schema, channel, message in make_reader(f).iter_messages():
+            if channel.message_encoding != ENCODING:
+                raise ValueError(f"{path}: channel {channel.topic} has encoding {channel.message_encoding}")
+            if channel.topic == "/header":
+                header = decode_header(message.data)
+            elif channel.topic == "/particles":
+                frames.append(decode_particles(message.data))
+            elif channel.topic == "/contacts":
+                contacts.append(decode_contacts(message.data))
+            elif channel.topic == "/energy":
+                energy.append(decode_energy(message.data))
+            elif channel.topic == "/run_end":
+                run_end = decode_run_end(message.data)
+    if header is None:
+        raise ValueError(f"{path}: no run header message")
+    n = len(header["particle_species"])
+
+    def stack(k, width):
+        if not frames:
+            return np.zeros((0, n, width), dtype=np.float32)
+        return np.stack([fr[k] for fr in frames]).reshape((len(frames), n, width))
+
+    e = np.array(energy, dtype=np.float64).reshape((len(energy), 5))
+    return {
+        "header": header,
+        "steps": np.array([fr[0] for fr in frames], dtype=np.uint64),
+        "times": np.array([fr[1] for fr in frames], dtype=np.float64),
+        "positions": stack(2, 3),
+        "orientations": stack(3, 4),
+        "velocities": stack(4, 3),
+        "angular_velocities": stack(5, 3),
+        "contacts": {
+            "steps": np.array([c[0] for c in contacts], dtype=np.uint64),
+            "times": np.array([c[1] for c in contacts], dtype=np.float64),
+            "i": [c[2] for c in contacts],
+            "j": [c[3] for c in contacts],
+            "force": [c[4] for c in contacts],
+            "point": [c[5] for c in contacts],
+        },
+        "energy": {
+            "steps": e[:, 0].astype(np.uint64),
+            "times": e[:, 1],
+            "translational": e[:, 2],
+            "rotational": e[:, 3],
+            "mean_velocity_x": e[:, 4],
+        },
+        "run_end": run_end,
+    }
+
+
+def digest(t):
+    """JSON-ready summary: header scalars, counts, float64 sums and first values of arrays."""
+    h = t["header"]
+    c = t["contacts"]
+
+    def total(arrays):
+        return float(sum(np.asarray(a, dtype=np.float64).sum() for a in arrays))
+
+    return {
+        "header": {
+            "format_major": h["format_major"],
+            "format_minor": h["format_minor"],
+            "software_version": h["software_version"],
+            "run_id": h["run_id"],
+            "part": h["part"],
+            "scene_text": h["scene_text"],
+            "units": h["units"],
+            "box_size": h["box_size"],
+            "periodic": h["periodic"],
+            "gravity": h["gravity"],
+            "dt": h["dt"],
+            "seed": h["seed"],
+            "mu": h["contact_law"]["mu"],
+            "species": h["species"],
+            "particle_count": len(h["particle_species"]),
+            "particle_species_sum": int(h["particle_species"].sum()),
+            "base_count": len(h["base_radii"]),
+            "base_radii_sum": float(h["base_radii"].astype(np.float64).sum()),
+            "wall_y": h["wall_y"],
+            "particle_interval": h["particle_interval"],
+            "contact_interval": h["contact_interval"],
+        },
+        "frames": len(t["steps"]),
+        "steps": [int(s) for s in t["steps"]],
+        "times": [float(x) for x in t["times"]],
+        "positions_shape": list(t["positions"].shape),
+        "positions_sum": total([t["positions"]]),
+        "orientations_sum": total([t["orientations"]]),
+        "velocities_sum": total([t["velocities"]]),
+        "angular_velocities_sum": total([t["angular_velocities"]]),
+        "first_position": [float(x) for x in t["positions"][0, 0]] if t["positions"].size else None,
+        "last_orientation": [float(x) for x in t["orientations"][-1, -1]] if t["orientations"].size else None,
+        "contact_frames": len(c["steps"]),
+        "contact_steps": [int(s) for s in c["steps"]],
+        "contact_counts": [len(i) for i in c["i"]],
+        "contact_i_sum": int(sum(int(i.astype(np.uint64).sum()) for i in c["i"])),
+        "contact_j_first": [int(j[0]) for j in c["j"] if len(j)],
+        "contact_force_sum": total(c["force"]),
+        "contact_point_sum": total(c["point"]),
+        "energy_count": len(t["energy"]["steps"]),
+        "energy_translational_sum": float(t["energy"]["translational"].sum()),
+        "run_end": t["run_end"],
+    }
+
+
+def main(argv):
+    args = [a for a in argv if a != "--json"]
+    if len(args) != 1:
+        print(__doc__.strip(), file=sys.stderr)
+        return 2
+    t = read(args[0])
+    d = digest(t)
+    if "--json" in argv:
+        print(json.dumps(d))
+        return 0
+    h = d["header"]
+    print(f"{args[0]}: chute trajectory format {h['format_major']}.{h['format_minor']}, "
+          f"written by {h['software_version']}")
+    print(f"  run {h['run_id']} part {h['part']}, {h['particle_count']} particles, "
+          f"{h['base_count']} base spheres, box {h['box_size']}, dt {h['dt']}")
+    if d["frames"]:
+        print(f"  {d['frames']} particle frames, t = {d['times'][0]} .. {d['times'][-1]}")
+    else:
+        print("  no particle frames")
+    print(f"  {d['contact_frames']} contact frames, {sum(d['contact_counts'])} contacts in all")
+    print(f"  {d['energy_count']} energy samples")
+    end = d["run_end"]
+    print(f"  run end: {end['reason']} at step {end['step']}, regime {end['regime']}" if end else "  no run end")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
