@@ -14,9 +14,12 @@
 pub mod accumulate;
 pub mod error;
 pub mod kernel;
+pub mod output;
 pub mod params;
+pub mod plot;
 pub mod profile;
 pub mod scene;
+pub mod summary;
 pub mod tensor;
 
 pub use error::CgError;

@@ -1,1 +1,212 @@
-fn main() {}
+//! `chute-cg`: coarse-grain chute trajectory files into profiles, or summarise a file.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use chute_cg::{
+    output, summary, FixedConvention, GridSpec, KineticDefinition, MassModel, Params, Profiler,
+};
+use clap::{Parser, Subcommand, ValueEnum};
+
+#[derive(Parser)]
+#[command(name = "chute-cg", version, about = "Coarse-graining of chute trajectory files")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum MassArg {
+    /// One mass element at the centre.
+    Point,
+    /// Gauss–Legendre elements along the core (see --segments).
+    Segment,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum KineticArg {
+    /// Fluctuations about the time-averaged CG velocity.
+    Steady,
+    /// Fluctuations about each frame's CG velocity.
+    PerFrame,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum FixedArg {
+    /// Integrate base contacts to the flowing centre only; base forces go to the IFD.
+    FlowingCentre,
+    /// Integrate on to the fixed particle's centre.
+    FixedCentre,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Profiles in y of density, velocity, stresses and orientation, for every width.
+    Profile {
+        /// Trajectory files: parts of one run concatenate, separate runs average.
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+        /// Kernel widths w (standard deviations), comma-separated.
+        #[arg(long = "w", value_delimiter = ',', default_values_t = [0.005, 0.01, 0.02, 0.05])]
+        widths: Vec<f64>,
+        /// Output folder.
+        #[arg(short = 'o', long = "out", default_value = "cg-out")]
+        out: PathBuf,
+        /// Earliest frame time used.
+        #[arg(long)]
+        t_min: Option<f64>,
+        /// Latest frame time used.
+        #[arg(long)]
+        t_max: Option<f64>,
+        /// Use every n-th particle frame.
+        #[arg(long, default_value_t = 1)]
+        stride: usize,
+        /// Lowest grid point (default: the wall, or 0).
+        #[arg(long)]
+        y_min: Option<f64>,
+        /// Highest grid point (default: the box height).
+        #[arg(long)]
+        y_max: Option<f64>,
+        /// Grid spacing (default: half the smallest width).
+        #[arg(long, conflicts_with = "ny")]
+        dy: Option<f64>,
+        /// Number of grid points instead of a spacing.
+        #[arg(long)]
+        ny: Option<usize>,
+        /// Kernel cutoff in units of w.
+        #[arg(long, default_value_t = 3.0)]
+        cutoff: f64,
+        /// Mass representation.
+        #[arg(long, value_enum, default_value_t = MassArg::Point)]
+        mass: MassArg,
+        /// Mass elements n_q per particle in segment mode.
+        #[arg(long, default_value_t = 8)]
+        segments: usize,
+        /// Kinetic-stress definition.
+        #[arg(long, value_enum, default_value_t = KineticArg::Steady)]
+        kinetic: KineticArg,
+        /// Fixed-particle convention of the contact stress.
+        #[arg(long, value_enum, default_value_t = FixedArg::FlowingCentre)]
+        fixed: FixedArg,
+        /// Skip the second pass (T^k_direct).
+        #[arg(long)]
+        no_direct: bool,
+        /// Skip the plots.
+        #[arg(long)]
+        no_plots: bool,
+        /// Bins of the orientation histogram over [−90°, 90°).
+        #[arg(long, default_value_t = 36)]
+        orientation_bins: usize,
+        /// No progress bar.
+        #[arg(short, long)]
+        quiet: bool,
+    },
+    /// Print the columns of profiles.csv as a Markdown table (name, unit, meaning).
+    Columns,
+    /// Header, frames, time range, channels, regime verdict and sizes of trajectory files.
+    Summary {
+        /// Trajectory files.
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli.command) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("chute-cg: error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(command: Command) -> Result<(), chute_cg::CgError> {
+    match command {
+        Command::Columns => {
+            print!("{}", output::column_table_markdown());
+            Ok(())
+        }
+        Command::Summary { files } => {
+            for (n, file) in files.iter().enumerate() {
+                if n > 0 {
+                    println!();
+                }
+                print!("{}", summary::summarize(file)?);
+            }
+            Ok(())
+        }
+        Command::Profile {
+            files,
+            widths,
+            out,
+            t_min,
+            t_max,
+            stride,
+            y_min,
+            y_max,
+            dy,
+            ny,
+            cutoff,
+            mass,
+            segments,
+            kinetic,
+            fixed,
+            no_direct,
+            no_plots,
+            orientation_bins,
+            quiet,
+        } => {
+            let params = Params {
+                widths,
+                cutoff_factor: cutoff,
+                t_min,
+                t_max,
+                stride,
+                grid: GridSpec {
+                    y_min,
+                    y_max,
+                    spacing: dy,
+                    count: ny,
+                },
+                mass_model: match mass {
+                    MassArg::Point => MassModel::Point,
+                    MassArg::Segment => MassModel::Segment { elements: segments },
+                },
+                kinetic: match kinetic {
+                    KineticArg::Steady => KineticDefinition::Steady,
+                    KineticArg::PerFrame => KineticDefinition::PerFrame,
+                },
+                fixed: match fixed {
+                    FixedArg::FlowingCentre => FixedConvention::FlowingCentre,
+                    FixedArg::FixedCentre => FixedConvention::FixedCentre,
+                },
+                direct_pass: !no_direct,
+                orientation_bins,
+            };
+            let started = std::time::Instant::now();
+            let profiles = Profiler::new(params).quiet(quiet).run(&files)?;
+            for note in &profiles.notes {
+                eprintln!("chute-cg: warning: {note}");
+            }
+            let command_line = std::env::args().collect::<Vec<_>>().join(" ");
+            let written = output::write_all_with(&profiles, &out, Some(command_line), !no_plots)?;
+            for line in &written.skipped {
+                eprintln!("chute-cg: warning: {line}");
+            }
+            if !quiet {
+                eprintln!(
+                    "chute-cg: {} particle frames, {} contact frames, {} widths in {:.2} s; wrote {} files to {}",
+                    profiles.frames,
+                    profiles.contact_frames,
+                    profiles.widths.len(),
+                    started.elapsed().as_secs_f64(),
+                    written.files.len(),
+                    out.display()
+                );
+            }
+            Ok(())
+        }
+    }
+}

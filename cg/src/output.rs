@@ -1,0 +1,400 @@
+//! Outputs of a profile run: one tidy CSV (a row per y and w), the orientation histogram,
+//! a JSON metadata file tracing every result to its inputs, and the plots.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+use crate::error::CgError;
+use crate::profile::{ProfileRow, Profiles, WidthProfile};
+use crate::tensor::{FULL_NAMES, SYMMETRIC_NAMES};
+
+/// Name of the profile table in the output folder.
+pub const PROFILES_CSV: &str = "profiles.csv";
+/// Name of the orientation histogram table.
+pub const ORIENTATION_CSV: &str = "orientation.csv";
+/// Name of the metadata file.
+pub const METADATA_JSON: &str = "metadata.json";
+
+/// Dimension of a stress: mass per length per time squared.
+const STRESS: &str = "M L^-1 T^-2";
+
+/// One column of the profile table: name, unit (in the file's M, L, T) and meaning.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ColumnDoc {
+    /// Column name (without the unit).
+    pub name: String,
+    /// Unit in terms of the trajectory's mass M, length L and time T.
+    pub unit: String,
+    /// What it is.
+    pub description: String,
+}
+
+type Getter = Box<dyn Fn(&Profiles, &WidthProfile, &ProfileRow) -> Option<f64>>;
+
+struct Column {
+    doc: ColumnDoc,
+    get: Getter,
+}
+
+fn column(
+    name: impl Into<String>,
+    unit: &str,
+    description: impl Into<String>,
+    get: impl Fn(&Profiles, &WidthProfile, &ProfileRow) -> Option<f64> + 'static,
+) -> Column {
+    Column {
+        doc: ColumnDoc {
+            name: name.into(),
+            unit: unit.to_string(),
+            description: description.into(),
+        },
+        get: Box::new(get),
+    }
+}
+
+/// Columns of a 3-vector field.
+fn vector_columns(
+    columns: &mut Vec<Column>,
+    prefix: &str,
+    unit: &str,
+    what: &str,
+    get: fn(&ProfileRow) -> Option<[f64; 3]>,
+) {
+    for (a, axis) in ["x", "y", "z"].iter().enumerate() {
+        columns.push(column(
+            format!("{prefix}_{axis}"),
+            unit,
+            format!("{what}, {axis} component"),
+            move |_, _, r| get(r).map(|v| v[a]),
+        ));
+    }
+}
+
+/// Columns of a symmetric tensor field (xx, xy, xz, yy, yz, zz).
+fn symmetric_columns(
+    columns: &mut Vec<Column>,
+    prefix: &str,
+    unit: &str,
+    what: &str,
+    get: fn(&ProfileRow) -> Option<[f64; 6]>,
+) {
+    for (n, component) in SYMMETRIC_NAMES.iter().enumerate() {
+        columns.push(column(
+            format!("{prefix}_{component}"),
+            unit,
+            format!("{what}, {component} component"),
+            move |_, _, r| get(r).map(|t| t[n]),
+        ));
+    }
+}
+
+/// Columns of a full tensor field (row-major).
+fn full_columns(
+    columns: &mut Vec<Column>,
+    prefix: &str,
+    unit: &str,
+    what: &str,
+    get: fn(&ProfileRow) -> Option<[f64; 9]>,
+) {
+    for (n, component) in FULL_NAMES.iter().enumerate() {
+        columns.push(column(
+            format!("{prefix}_{component}"),
+            unit,
+            format!("{what}, {component} component"),
+            move |_, _, r| get(r).map(|t| t[n]),
+        ));
+    }
+}
+
+fn columns() -> Vec<Column> {
+    let mut c = vec![
+        column("w", "L", "kernel width (standard deviation of the Gaussian)", |_, w, _| Some(w.width)),
+        column("y", "L", "height above the base (grid point)", |_, _, r| Some(r.y)),
+        column("rho", "M L^-3", "mass density ρ", |_, _, r| Some(r.density)),
+        column(
+            "solid_fraction",
+            "1",
+            "solid fraction Σ V_p φ (ρ/ρ_p for one material)",
+            |_, _, r| Some(r.solid_fraction),
+        ),
+    ];
+    vector_columns(&mut c, "V", "L T^-1", "velocity ⟨P⟩/⟨ρ⟩", |r| r.velocity);
+    vector_columns(&mut c, "dVdy", "T^-1", "velocity gradient ∂_y V", |r| {
+        r.velocity_gradient
+    });
+    full_columns(&mut c, "sigma_c", STRESS, "contact stress σ^c", |r| r.contact_stress);
+    vector_columns(
+        &mut c,
+        "ifd",
+        "M L^-2 T^-2",
+        "interaction force density of the base (force on the flowing particles)",
+        |r| r.base_force_density,
+    );
+    symmetric_columns(&mut c, "sigma_k", STRESS, "kinetic stress σ^k (Eq. 1)", |r| {
+        r.kinetic_stress
+    });
+    full_columns(&mut c, "sigma", STRESS, "total stress σ^c + σ^k", |r| r.total_stress);
+    vector_columns(
+        &mut c,
+        "D",
+        "L^2",
+        "spread D: D_y from Eq. 3, D_x = D_z = w² by convention",
+        |r| r.spread,
+    );
+    symmetric_columns(
+        &mut c,
+        "T_gamma",
+        STRESS,
+        "Artoni–Richard correction T^γ = ρ D_y ∂_yV ⊗ ∂_yV (Eq. 2)",
+        |r| r.gradient_stress,
+    );
+    symmetric_columns(
+        &mut c,
+        "T_k",
+        STRESS,
+        "scale-free kinetic stress T^k = σ^k − T^γ (Eq. 4)",
+        |r| r.scale_free_kinetic_stress,
+    );
+    symmetric_columns(
+        &mut c,
+        "T_k_direct",
+        STRESS,
+        "T^k from fluctuations about V(y_i) at the particle centres (second pass)",
+        |r| r.direct_kinetic_stress,
+    );
+    symmetric_columns(
+        &mut c,
+        "Q",
+        "1",
+        "orientation order tensor ⟨(3u⊗u − I)/2⟩ (mass-weighted)",
+        |r| r.order_tensor,
+    );
+    c.push(column(
+        "S",
+        "1",
+        "nematic order, the largest eigenvalue of Q",
+        |_, _, r| r.nematic_order,
+    ));
+    c.push(column(
+        "director_angle",
+        "deg",
+        "angle of the director's x–y projection to the flow direction x, in (−90, 90]",
+        |_, _, r| r.director_angle_deg,
+    ));
+    c.push(column("frames", "1", "particle frames averaged", |p, _, _| {
+        Some(p.frames as f64)
+    }));
+    c.push(column(
+        "contact_frames",
+        "1",
+        "contact frames averaged (σ^c, ifd)",
+        |p, _, _| Some(p.contact_frames as f64),
+    ));
+    c.push(column("particles", "1", "flowing particles per frame", |p, _, _| {
+        Some(p.particles as f64)
+    }));
+    c
+}
+
+/// Documentation of every column of [`PROFILES_CSV`], in order.
+pub fn column_docs() -> Vec<ColumnDoc> {
+    columns().into_iter().map(|c| c.doc).collect()
+}
+
+/// A value for the CSV: shortest round-trip scientific notation; missing is empty.
+fn cell(value: Option<f64>, out: &mut String) {
+    if let Some(v) = value.filter(|v| v.is_finite()) {
+        let _ = write!(out, "{v:e}");
+    }
+}
+
+/// The profile table as CSV text: header `name [unit]`, a row per (w, y).
+pub fn profiles_csv(profiles: &Profiles) -> String {
+    let columns = columns();
+    let mut out = String::new();
+    let header: Vec<String> = columns
+        .iter()
+        .map(|c| format!("{} [{}]", c.doc.name, c.doc.unit))
+        .collect();
+    out.push_str(&header.join(","));
+    out.push('\n');
+    for width in &profiles.widths {
+        for row in &width.rows {
+            for (n, c) in columns.iter().enumerate() {
+                if n > 0 {
+                    out.push(',');
+                }
+                cell((c.get)(profiles, width, row), &mut out);
+            }
+            out.push('\n');
+        }
+    }
+    out
+}
+
+/// The orientation histogram as CSV text.
+pub fn orientation_csv(profiles: &Profiles) -> String {
+    let h = &profiles.orientation;
+    let mut out = String::from("angle_low [deg],angle_high [deg],probability_density [deg^-1]\n");
+    for (start, density) in h.bin_start_deg.iter().zip(&h.density_per_deg) {
+        out.push_str(&format!("{start:e},{:e},", start + h.bin_width_deg));
+        cell(Some(*density), &mut out);
+        out.push('\n');
+    }
+    out
+}
+
+/// Everything needed to trace the outputs to their trajectories.
+#[derive(Debug, Clone, Serialize)]
+pub struct Metadata<'a> {
+    /// Program and version that wrote the outputs.
+    pub software: String,
+    /// Command line, when run from the CLI.
+    pub command_line: Option<String>,
+    /// Seconds since the Unix epoch when the outputs were written.
+    pub written_unix_seconds: u64,
+    /// Input files with their SHA-256 hashes.
+    pub inputs: &'a [crate::profile::InputRecord],
+    /// Parameters, defaults resolved.
+    pub params: &'a crate::params::Params,
+    /// The grid used.
+    pub grid: &'a crate::params::Grid,
+    /// M, L, T: the trajectory's units of mass, length and time.
+    pub units: UnitsDoc<'a>,
+    /// Box x–z area A.
+    pub area: f64,
+    /// Chute inclination θ in degrees.
+    pub inclination_deg: f64,
+    /// Gravity vector.
+    pub gravity: [f64; 3],
+    /// Particle frames averaged.
+    pub frames: u64,
+    /// Contact frames averaged.
+    pub contact_frames: u64,
+    /// Particles per frame.
+    pub particles: usize,
+    /// Independent runs averaged as an ensemble.
+    pub runs: usize,
+    /// Kernel second moment of each width (D_y of point particles in a uniform region).
+    pub kernel_second_moments: Vec<(f64, f64)>,
+    /// Warnings and what was skipped.
+    pub notes: &'a [String],
+    /// Files written.
+    pub outputs: Vec<String>,
+    /// Columns of the profile table.
+    pub columns: Vec<ColumnDoc>,
+}
+
+/// The unit symbols M, L, T of the column headers, as named in the trajectory.
+#[derive(Debug, Clone, Serialize)]
+pub struct UnitsDoc<'a> {
+    /// Mass unit.
+    #[serde(rename = "M")]
+    pub mass: &'a str,
+    /// Length unit.
+    #[serde(rename = "L")]
+    pub length: &'a str,
+    /// Time unit.
+    #[serde(rename = "T")]
+    pub time: &'a str,
+}
+
+fn write_file(path: &Path, text: &str) -> Result<(), CgError> {
+    std::fs::write(path, text).map_err(|e| CgError::output(path, e))
+}
+
+/// What [`write_all`] wrote.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Written {
+    /// Paths written.
+    pub files: Vec<PathBuf>,
+    /// Outputs that could not be made (plots without a usable font), one line each; they
+    /// are also recorded in the metadata.
+    pub skipped: Vec<String>,
+}
+
+/// Writes the CSV tables, the plots and the metadata into `dir` (created if needed).
+/// A plot that cannot be drawn (no usable font) is reported in [`Written::skipped`] and the
+/// metadata instead of failing the run.
+pub fn write_all(profiles: &Profiles, dir: &Path) -> Result<Written, CgError> {
+    write_all_with(profiles, dir, None, true)
+}
+
+/// [`write_all`] with the command line to record and a switch for the plots.
+pub fn write_all_with(
+    profiles: &Profiles,
+    dir: &Path,
+    command_line: Option<String>,
+    plots: bool,
+) -> Result<Written, CgError> {
+    std::fs::create_dir_all(dir).map_err(|e| CgError::output(dir, e))?;
+    let mut written = Vec::new();
+    let csv = dir.join(PROFILES_CSV);
+    write_file(&csv, &profiles_csv(profiles))?;
+    written.push(csv);
+    let orientation = dir.join(ORIENTATION_CSV);
+    write_file(&orientation, &orientation_csv(profiles))?;
+    written.push(orientation);
+    let mut skipped = Vec::new();
+    if plots {
+        match crate::plot::write_plots(profiles, dir) {
+            Ok(files) => written.extend(files),
+            Err(message) => skipped.push(format!("plots skipped: {message}")),
+        }
+    }
+    let mut notes = profiles.notes.clone();
+    notes.extend(skipped.iter().cloned());
+    let metadata_path = dir.join(METADATA_JSON);
+    written.push(metadata_path.clone());
+    let metadata = Metadata {
+        software: format!("chute-cg {}", env!("CARGO_PKG_VERSION")),
+        command_line,
+        written_unix_seconds: std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_secs()),
+        inputs: &profiles.inputs,
+        params: &profiles.params,
+        grid: &profiles.grid,
+        units: UnitsDoc {
+            mass: &profiles.units[2],
+            length: &profiles.units[0],
+            time: &profiles.units[1],
+        },
+        area: profiles.area,
+        inclination_deg: profiles.inclination_deg,
+        gravity: profiles.gravity,
+        frames: profiles.frames,
+        contact_frames: profiles.contact_frames,
+        particles: profiles.particles,
+        runs: profiles.runs,
+        kernel_second_moments: profiles
+            .widths
+            .iter()
+            .map(|w| (w.width, w.kernel_second_moment))
+            .collect(),
+        notes: &notes,
+        outputs: written
+            .iter()
+            .filter_map(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+            .collect(),
+        columns: column_docs(),
+    };
+    let json = serde_json::to_string_pretty(&metadata)
+        .map_err(|e| CgError::output(&metadata_path, e))?;
+    write_file(&metadata_path, &json)?;
+    Ok(Written {
+        files: written,
+        skipped,
+    })
+}
+
+/// The column table of `docs/cg.md` (Markdown), generated from the same list the CSV uses.
+pub fn column_table_markdown() -> String {
+    let mut out = String::from("| column | unit | meaning |\n|---|---|---|\n");
+    for doc in column_docs() {
+        out.push_str(&format!("| `{}` | {} | {} |\n", doc.name, doc.unit, doc.description));
+    }
+    out
+}

@@ -1,0 +1,277 @@
+//! Plots of a profile run, each as PNG and SVG: the paper's Figures 2 and 3 (σ^k_xx and
+//! σ^k_zz against y for every w, with T^k_xx), density and velocity profiles, the stress
+//! ratio against tan θ, and the orientation distribution.
+
+use std::path::{Path, PathBuf};
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use crate::profile::{ProfileRow, Profiles};
+
+/// One curve.
+struct Series {
+    label: String,
+    points: Vec<(f64, f64)>,
+    dashed: bool,
+    colour: usize,
+}
+
+/// A figure of curves, optionally with a vertical reference line.
+struct LineFigure {
+    title: String,
+    x_label: String,
+    y_label: String,
+    series: Vec<Series>,
+    reference: Option<(f64, String)>,
+}
+
+const SIZE: (u32, u32) = (900, 650);
+
+fn padded_range(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+    if !lo.is_finite() {
+        return 0.0..1.0;
+    }
+    let span = hi - lo;
+    let pad = if span > 0.0 { 0.05 * span } else { 0.5 * lo.abs().max(1e-12) };
+    (lo - pad)..(hi + pad)
+}
+
+fn draw_lines<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    figure: &LineFigure,
+) -> Result<(), String> {
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    let xs = figure
+        .series
+        .iter()
+        .flat_map(|s| s.points.iter().map(|p| p.0))
+        .chain(figure.reference.iter().map(|r| r.0));
+    let x_range = padded_range(xs);
+    let y_range = padded_range(figure.series.iter().flat_map(|s| s.points.iter().map(|p| p.1)));
+    let mut chart = ChartBuilder::on(&root)
+        .caption(&figure.title, ("sans-serif", 24))
+        .margin(15)
+        .x_label_area_size(50)
+        .y_label_area_size(70)
+        .build_cartesian_2d(x_range, y_range.clone())
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc(&figure.x_label)
+        .y_desc(&figure.y_label)
+        .x_label_formatter(&|v| format!("{v:.3e}"))
+        .y_label_formatter(&|v| format!("{v:.3}"))
+        .draw()
+        .map_err(|e| e.to_string())?;
+    for series in &figure.series {
+        let colour = Palette99::pick(series.colour).to_rgba();
+        let style = colour.stroke_width(2);
+        let annotation = if series.dashed {
+            chart
+                .draw_series(DashedLineSeries::new(
+                    series.points.iter().copied(),
+                    8,
+                    5,
+                    style,
+                ))
+                .map_err(|e| e.to_string())?
+        } else {
+            chart
+                .draw_series(LineSeries::new(series.points.iter().copied(), style))
+                .map_err(|e| e.to_string())?
+        };
+        annotation.label(&series.label).legend(move |(x, y)| {
+            PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+        });
+    }
+    if let Some((x, label)) = &figure.reference {
+        let line = vec![(*x, y_range.start), (*x, y_range.end)];
+        chart
+            .draw_series(LineSeries::new(line, BLACK.stroke_width(1)))
+            .map_err(|e| e.to_string())?
+            .label(label)
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| e.to_string())?;
+    root.present().map_err(|e| e.to_string())
+}
+
+/// Writes `stem.png` and `stem.svg` of a figure.
+fn save(dir: &Path, stem: &str, figure: &LineFigure) -> Result<Vec<PathBuf>, String> {
+    let png = dir.join(format!("{stem}.png"));
+    let svg = dir.join(format!("{stem}.svg"));
+    draw_lines(BitMapBackend::new(&png, SIZE).into_drawing_area(), figure)
+        .map_err(|e| format!("{}: {e}", png.display()))?;
+    draw_lines(SVGBackend::new(&svg, SIZE).into_drawing_area(), figure)
+        .map_err(|e| format!("{}: {e}", svg.display()))?;
+    Ok(vec![png, svg])
+}
+
+/// A vertical profile (value on x, height on y) of each width.
+fn profile_series(
+    profiles: &Profiles,
+    label: &str,
+    dashed: bool,
+    value: impl Fn(&ProfileRow) -> Option<f64>,
+) -> Vec<Series> {
+    profiles
+        .widths
+        .iter()
+        .enumerate()
+        .map(|(n, w)| Series {
+            label: format!("{label}, w = {}", w.width),
+            points: w
+                .rows
+                .iter()
+                .filter(|r| r.density > 0.0)
+                .filter_map(|r| value(r).map(|v| (v, r.y)))
+                .collect(),
+            dashed,
+            colour: n,
+        })
+        .collect()
+}
+
+fn draw_histogram<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    profiles: &Profiles,
+) -> Result<(), String> {
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    let h = &profiles.orientation;
+    let top = h
+        .density_per_deg
+        .iter()
+        .cloned()
+        .filter(|v| v.is_finite())
+        .fold(0.0, f64::max);
+    let top = if top > 0.0 { 1.1 * top } else { 1.0 };
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            format!("Orientation distribution ({} samples)", h.samples),
+            ("sans-serif", 24),
+        )
+        .margin(15)
+        .x_label_area_size(50)
+        .y_label_area_size(70)
+        .build_cartesian_2d(-90.0..90.0, 0.0..top)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc("angle of the rod axis (x–y projection) to the flow direction [deg]")
+        .y_desc("probability density [1/deg]")
+        .y_label_formatter(&|v| format!("{v:.4}"))
+        .draw()
+        .map_err(|e| e.to_string())?;
+    let colour = Palette99::pick(0).to_rgba();
+    chart
+        .draw_series(h.bin_start_deg.iter().zip(&h.density_per_deg).map(|(&x, &d)| {
+            Rectangle::new(
+                [(x, 0.0), (x + h.bin_width_deg, if d.is_finite() { d } else { 0.0 })],
+                colour.filled(),
+            )
+        }))
+        .map_err(|e| e.to_string())?;
+    root.present().map_err(|e| e.to_string())
+}
+
+/// Draws every plot into `dir`; returns the files written or why drawing failed.
+pub fn write_plots(profiles: &Profiles, dir: &Path) -> Result<Vec<PathBuf>, String> {
+    let mut written = Vec::new();
+    let stress_unit = "[M L^-1 T^-2]";
+    let mut fig2 = profile_series(profiles, "σ^k_xx", false, |r| r.kinetic_stress.map(|s| s[0]));
+    fig2.extend(profile_series(profiles, "T^k_xx", true, |r| {
+        r.scale_free_kinetic_stress.map(|s| s[0])
+    }));
+    written.extend(save(
+        dir,
+        "fig2_sigma_k_xx",
+        &LineFigure {
+            title: "Kinetic stress σ^k_xx (solid) and scale-free T^k_xx (dashed)".into(),
+            x_label: format!("σ^k_xx, T^k_xx {stress_unit}"),
+            y_label: "y [L]".into(),
+            series: fig2,
+            reference: None,
+        },
+    )?);
+    let mut fig3 = profile_series(profiles, "σ^k_zz", false, |r| r.kinetic_stress.map(|s| s[5]));
+    fig3.extend(profile_series(profiles, "T^k_xx", true, |r| {
+        r.scale_free_kinetic_stress.map(|s| s[0])
+    }));
+    written.extend(save(
+        dir,
+        "fig3_sigma_k_zz",
+        &LineFigure {
+            title: "Kinetic stress σ^k_zz (solid), with T^k_xx (dashed)".into(),
+            x_label: format!("σ^k_zz, T^k_xx {stress_unit}"),
+            y_label: "y [L]".into(),
+            series: fig3,
+            reference: None,
+        },
+    )?);
+    written.extend(save(
+        dir,
+        "density",
+        &LineFigure {
+            title: "Density profile".into(),
+            x_label: "ρ [M L^-3]".into(),
+            y_label: "y [L]".into(),
+            series: profile_series(profiles, "ρ", false, |r| Some(r.density)),
+            reference: None,
+        },
+    )?);
+    written.extend(save(
+        dir,
+        "velocity",
+        &LineFigure {
+            title: "Velocity profile".into(),
+            x_label: "V_x [L T^-1]".into(),
+            y_label: "y [L]".into(),
+            series: profile_series(profiles, "V_x", false, |r| r.velocity.map(|v| v[0])),
+            reference: None,
+        },
+    )?);
+    if profiles.contact_frames > 0 {
+        let tan = profiles.inclination_deg.to_radians().tan();
+        // Where σ_yy is below 1% of its largest value the ratio is noise (top of the flow).
+        let largest = profiles
+            .widths
+            .iter()
+            .flat_map(|w| w.rows.iter())
+            .filter_map(|r| r.total_stress.map(|s| s[4].abs()))
+            .fold(0.0, f64::max);
+        written.extend(save(
+            dir,
+            "stress_ratio",
+            &LineFigure {
+                title: "Stress ratio |σ_xy/σ_yy| against tan θ".into(),
+                x_label: "|σ_xy / σ_yy| [1]".into(),
+                y_label: "y [L]".into(),
+                series: profile_series(profiles, "|σ_xy/σ_yy|", false, |r| {
+                    r.total_stress
+                        .filter(|s| s[4].abs() > 0.01 * largest)
+                        .map(|s| (s[1] / s[4]).abs())
+                }),
+                reference: Some((tan, format!("tan θ = {tan:.4}"))),
+            },
+        )?);
+    }
+    let png = dir.join("orientation.png");
+    let svg = dir.join("orientation.svg");
+    draw_histogram(BitMapBackend::new(&png, SIZE).into_drawing_area(), profiles)
+        .map_err(|e| format!("{}: {e}", png.display()))?;
+    draw_histogram(SVGBackend::new(&svg, SIZE).into_drawing_area(), profiles)
+        .map_err(|e| format!("{}: {e}", svg.display()))?;
+    written.push(png);
+    written.push(svg);
+    Ok(written)
+}
