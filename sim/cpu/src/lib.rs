@@ -39,6 +39,8 @@ use neighbours::{carry_over, BuildInput, NeighbourList};
 
 /// Pairs per parallel task of the force kernel.
 const PAIR_CHUNK: usize = 2048;
+/// Fewer particles than this run on the calling thread.
+const PARALLEL_MIN_BODIES: usize = 1000;
 /// Particles per parallel task of the gather.
 const BODY_CHUNK: usize = 512;
 
@@ -67,6 +69,9 @@ pub struct CpuEngine {
     time: f64,
     max_overlap: f64,
     records: Vec<ContactRecord>,
+    /// Run the kernels on the rayon pool (large scenes); small ones run on the calling
+    /// thread, where the fork-join cost would exceed the work.
+    parallel: bool,
     /// Why the last `set_state` could not evaluate forces; returned by the next `step`.
     pending: Option<EngineError>,
 }
@@ -131,6 +136,7 @@ impl CpuEngine {
             max_overlap: 0.0,
             records: Vec::new(),
             pending: None,
+            parallel: scene.len() >= PARALLEL_MIN_BODIES && rayon::current_num_threads() > 1,
         };
         engine.load(&scene.initial)?;
         Ok(engine)
@@ -394,48 +400,66 @@ impl CpuEngine {
             periodic: self.scene.periodic,
             spring_dt,
         };
-        let pair_worst = self
-            .pair_forces
-            .par_chunks_mut(PAIR_CHUNK)
-            .zip(chunks_or_empty(
+        let pair_worst = if !self.parallel {
+            pair_chunk::<RODS, FRICTION, ROTATION, DAMPING>(
+                &ctx,
+                0,
+                &mut self.pair_forces,
                 &mut self.pair_torques,
-                PAIR_CHUNK,
-                ROTATION,
-            ))
-            .zip(chunks_or_empty(
                 &mut self.pair_springs,
-                PAIR_CHUNK,
-                FRICTION,
-            ))
-            .enumerate()
-            .map(|(c, ((f, t), s))| {
-                pair_chunk::<RODS, FRICTION, ROTATION, DAMPING>(&ctx, c * PAIR_CHUNK, f, t, s)
-            })
-            .reduce(|| MaxOverlap::NONE, MaxOverlap::max);
-        let base_worst = self
-            .base_forces
-            .par_chunks_mut(PAIR_CHUNK)
-            .zip(chunks_or_empty(
+            )
+        } else {
+            self.pair_forces
+                .par_chunks_mut(PAIR_CHUNK)
+                .zip(chunks_or_empty(
+                    &mut self.pair_torques,
+                    PAIR_CHUNK,
+                    ROTATION,
+                ))
+                .zip(chunks_or_empty(
+                    &mut self.pair_springs,
+                    PAIR_CHUNK,
+                    FRICTION,
+                ))
+                .enumerate()
+                .map(|(c, ((f, t), s))| {
+                    pair_chunk::<RODS, FRICTION, ROTATION, DAMPING>(&ctx, c * PAIR_CHUNK, f, t, s)
+                })
+                .reduce(|| MaxOverlap::NONE, MaxOverlap::max)
+        };
+        let base_worst = if !self.parallel {
+            kernels::base_chunk::<RODS, FRICTION, ROTATION, DAMPING>(
+                &ctx,
+                0,
+                &mut self.base_forces,
                 &mut self.base_torques,
-                PAIR_CHUNK,
-                ROTATION,
-            ))
-            .zip(chunks_or_empty(
                 &mut self.base_springs,
-                PAIR_CHUNK,
-                FRICTION,
-            ))
-            .enumerate()
-            .map(|(c, ((f, t), s))| {
-                kernels::base_chunk::<RODS, FRICTION, ROTATION, DAMPING>(
-                    &ctx,
-                    c * PAIR_CHUNK,
-                    f,
-                    t,
-                    s,
-                )
-            })
-            .reduce(|| MaxOverlap::NONE, MaxOverlap::max);
+            )
+        } else {
+            self.base_forces
+                .par_chunks_mut(PAIR_CHUNK)
+                .zip(chunks_or_empty(
+                    &mut self.base_torques,
+                    PAIR_CHUNK,
+                    ROTATION,
+                ))
+                .zip(chunks_or_empty(
+                    &mut self.base_springs,
+                    PAIR_CHUNK,
+                    FRICTION,
+                ))
+                .enumerate()
+                .map(|(c, ((f, t), s))| {
+                    kernels::base_chunk::<RODS, FRICTION, ROTATION, DAMPING>(
+                        &ctx,
+                        c * PAIR_CHUNK,
+                        f,
+                        t,
+                        s,
+                    )
+                })
+                .reduce(|| MaxOverlap::NONE, MaxOverlap::max)
+        };
 
         if record {
             self.wall_record.clear();
@@ -466,29 +490,41 @@ impl CpuEngine {
             spring_dt,
         };
         let tips = &self.tips_at_build;
-        let gathered = self
-            .bodies
-            .par_chunks_mut(BODY_CHUNK)
-            .zip(chunks_or_empty(
+        let gathered = if !self.parallel {
+            gather_chunk::<RODS, FRICTION, ROTATION, DAMPING>(
+                &ctx_props,
+                &results,
+                &int,
+                0,
+                &mut self.bodies,
                 &mut self.wall_springs,
-                BODY_CHUNK,
-                FRICTION,
-            ))
-            .zip(chunks_or_empty(&mut self.wall_record, BODY_CHUNK, record))
-            .enumerate()
-            .map(|(c, ((b, ws), wr))| {
-                gather_chunk::<RODS, FRICTION, ROTATION, DAMPING>(
-                    &ctx_props,
-                    &results,
-                    &int,
-                    c * BODY_CHUNK,
-                    b,
-                    ws,
-                    wr,
-                    tips,
-                )
-            })
-            .reduce(|| GatherResult::EMPTY, GatherResult::merge);
+                &mut self.wall_record,
+                tips,
+            )
+        } else {
+            self.bodies
+                .par_chunks_mut(BODY_CHUNK)
+                .zip(chunks_or_empty(
+                    &mut self.wall_springs,
+                    BODY_CHUNK,
+                    FRICTION,
+                ))
+                .zip(chunks_or_empty(&mut self.wall_record, BODY_CHUNK, record))
+                .enumerate()
+                .map(|(c, ((b, ws), wr))| {
+                    gather_chunk::<RODS, FRICTION, ROTATION, DAMPING>(
+                        &ctx_props,
+                        &results,
+                        &int,
+                        c * BODY_CHUNK,
+                        b,
+                        ws,
+                        wr,
+                        tips,
+                    )
+                })
+                .reduce(|| GatherResult::EMPTY, GatherResult::merge)
+        };
 
         let worst = pair_worst.max(base_worst).max(gathered.wall_overlap);
         self.max_overlap = self.max_overlap.max(worst.ratio);
@@ -585,25 +621,29 @@ impl CpuEngine {
         let rotation = self.effects.rotation;
         let props = &self.props;
         let tips = &self.tips_at_build;
+        let chunk_shift = |offset: usize, chunk: &mut [Body]| {
+            let mut m: f64 = 0.0;
+            for (k, b) in chunk.iter_mut().enumerate() {
+                let i = offset + k;
+                let p = &props[i];
+                if rotation {
+                    kernels::kick::<true>(b, p, 0.5 * dt, g);
+                    kernels::drift::<true>(b, p, dt, bs, per);
+                } else {
+                    kernels::kick::<false>(b, p, 0.5 * dt, g);
+                    kernels::drift::<false>(b, p, dt, bs, per);
+                }
+                m = m.max(kernels::tip_shift2(b, p, &tips[i], bs, per));
+            }
+            m
+        };
+        if !self.parallel {
+            return chunk_shift(0, &mut self.bodies);
+        }
         self.bodies
             .par_chunks_mut(BODY_CHUNK)
             .enumerate()
-            .map(|(c, chunk)| {
-                let mut m: f64 = 0.0;
-                for (k, b) in chunk.iter_mut().enumerate() {
-                    let i = c * BODY_CHUNK + k;
-                    let p = &props[i];
-                    if rotation {
-                        kernels::kick::<true>(b, p, 0.5 * dt, g);
-                        kernels::drift::<true>(b, p, dt, bs, per);
-                    } else {
-                        kernels::kick::<false>(b, p, 0.5 * dt, g);
-                        kernels::drift::<false>(b, p, dt, bs, per);
-                    }
-                    m = m.max(kernels::tip_shift2(b, p, &tips[i], bs, per));
-                }
-                m
-            })
+            .map(|(c, chunk)| chunk_shift(c * BODY_CHUNK, chunk))
             .reduce(|| 0.0, f64::max)
     }
 }

@@ -234,6 +234,25 @@ pub fn dense_packing(n: usize, zeta: f64, friction: bool, seed: u64) -> Scene {
     scene
 }
 
+/// A random-position rough base (SPEC §2 option): `count` fixed spheres of radius `radius`
+/// resting on the wall y = 0 (centres at y = radius), uniform over the x–z rectangle
+/// `[0, side_x) × [0, side_z)`; overlaps allowed. Deterministic from `seed`.
+pub fn random_base(
+    side_x: f64,
+    side_z: f64,
+    count: usize,
+    radius: f64,
+    seed: u64,
+) -> Vec<BaseSphere> {
+    let mut rng = SplitMix64::new(seed);
+    (0..count)
+        .map(|_| BaseSphere {
+            centre: DVec3::new(rng.range(0.0, side_x), radius, rng.range(0.0, side_z)),
+            radius,
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
