@@ -66,6 +66,15 @@ enum Command {
     },
     /// Print the built-in default scene (a starting point for your own).
     DefaultScene,
+    /// Summarise a run file: header, channels, end of run; `--energy` lists the
+    /// kinetic-energy series.
+    Info {
+        /// Run file.
+        input: PathBuf,
+        /// Print every kinetic-energy sample (time, KE per particle, mean v_x).
+        #[arg(long)]
+        energy: bool,
+    },
 }
 
 #[derive(Args)]
@@ -178,6 +187,10 @@ fn main_result() -> anyhow::Result<ExitCode> {
             print!("{DEFAULT_SCENE}");
             Ok(ExitCode::SUCCESS)
         }
+        Command::Info { input, energy } => {
+            info(&input, energy)?;
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Plan {
             scene,
             backend,
@@ -264,6 +277,57 @@ fn main_result() -> anyhow::Result<ExitCode> {
             report(&summary, &common)
         }
     }
+}
+
+fn info(input: &Path, energy: bool) -> anyhow::Result<()> {
+    let r = chute_formats::TrajectoryReader::open(input)?;
+    let h = r.header();
+    println!(
+        "{}: {}, run {:016x} part {}, {} particles, {} base spheres, θ = {}°, Δt = {:.4e}, {} bytes",
+        input.display(),
+        h.software_version,
+        h.run_id,
+        h.part,
+        h.particle_species.len(),
+        h.base.radii.len(),
+        h.inclination_deg,
+        h.dt,
+        r.file_size()
+    );
+    if let Some(rec) = r.recovery() {
+        println!("recovered: {}", rec.warning);
+    }
+    for c in r.channels() {
+        println!(
+            "  {:<12} {:>7} messages, t = {:.4}..{:.4}, {:.3} MB uncompressed",
+            c.topic,
+            c.message_count,
+            c.first_time,
+            c.last_time,
+            c.bytes as f64 / 1e6
+        );
+    }
+    match r.run_end()? {
+        Some(e) => println!(
+            "end: {:?} at step {} (t = {:.4}) after {:.1} s; regime {:?}: {}",
+            e.reason, e.step, e.time, e.wall_seconds, e.regime, e.regime_detail
+        ),
+        None => println!("end: none (the run did not finish this file)"),
+    }
+    if energy {
+        let n = h.particle_species.len().max(1) as f64;
+        println!("# time  KE_per_particle  KE_rot_per_particle  mean_vx");
+        for e in r.energy()? {
+            println!(
+                "{:.5} {:.6e} {:.6e} {:.6e}",
+                e.time,
+                (e.translational + e.rotational) / n,
+                e.rotational / n,
+                e.mean_velocity_x
+            );
+        }
+    }
+    Ok(())
 }
 
 fn build(cfg: &RunConfig, common: &Common) -> anyhow::Result<chute_model::scene::Scene> {

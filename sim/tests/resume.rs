@@ -1,0 +1,82 @@
+//! Resume: a run continued from its checkpoint into a part file reproduces the
+//! uninterrupted run bit for bit on the CPU engine, tangential springs included.
+
+mod common;
+
+use chute_formats::{TimeWindow, TrajectoryReader};
+use chute_sim::config::{Backend, RunConfig, RunLength};
+use chute_sim::resume;
+use chute_sim::run::{make_engine, run, RunOptions};
+
+#[test]
+fn resumed_run_is_bit_identical() {
+    let dir = tempfile::tempdir().unwrap();
+    // 64 rods landing on the base: by step 12000 many touch the base and each other.
+    let probe = common::small_scene(1.5, 64, 3.0, 26.0, 1, "");
+    let dt = RunConfig::parse("p", &probe, None).unwrap().dt;
+    let output = format!(
+        "particle_interval = {}\ncontact_interval = {}\nenergy_interval = {}\ncheckpoint_interval = {}",
+        2000.0 * dt,
+        4000.0 * dt,
+        500.0 * dt,
+        6000.0 * dt
+    );
+    let text = common::small_scene(1.5, 64, 3.0, 26.0, 12_000, &output);
+
+    let whole = dir.path().join("whole.mcap");
+    common::run_text(&text, Some(RunLength::Steps(24_000)), &whole);
+
+    // The same run stopped at step 12000, then resumed to 24000.
+    let first = dir.path().join("run.mcap");
+    let s = common::run_text(&text, None, &first);
+    assert_eq!(s.step, 12_000);
+    let point = resume::prepare(&first, None, Some(RunLength::Steps(24_000)), None).unwrap();
+    assert_eq!(point.output, dir.path().join("run.part1.mcap"));
+    assert_eq!(point.checkpoint.step, 12_000);
+    assert!(
+        !point.checkpoint.tangential_springs.is_empty(),
+        "no open contacts at the checkpoint: the test would not exercise the springs"
+    );
+    let mut engine = make_engine(Backend::Cpu, &point.scene).unwrap();
+    let mut opts = RunOptions::new(&point.output, point.scene_text.clone());
+    opts.run_id = point.run_id;
+    opts.part = point.part;
+    opts.warnings = false;
+    let summary = run(&point.config, &point.scene, engine.as_mut(), &opts).unwrap();
+    assert_eq!(
+        (summary.step, summary.reason.as_str()),
+        (24_000, "completed")
+    );
+
+    let a = TrajectoryReader::open(&whole).unwrap();
+    let b = TrajectoryReader::open(&point.output).unwrap();
+    assert_eq!(b.header().part, 1);
+    assert_eq!(
+        b.header().run_id,
+        TrajectoryReader::open(&first).unwrap().header().run_id
+    );
+    let (ca, cb) = (
+        a.last_checkpoint().unwrap().unwrap(),
+        b.last_checkpoint().unwrap().unwrap(),
+    );
+    assert_eq!(ca.step, 24_000);
+    // Bit for bit: f64 equality of every position, orientation, velocity and spring.
+    assert_eq!(ca, cb);
+    // The part's frames are the whole run's frames after the checkpoint.
+    let frames = |r: &TrajectoryReader, t0: f64| -> Vec<_> {
+        r.particle_frames(
+            TimeWindow {
+                t_min: t0,
+                t_max: f64::INFINITY,
+            },
+            1,
+        )
+        .unwrap()
+        .map(|f| f.unwrap())
+        .collect()
+    };
+    let t0 = point.checkpoint.time + 0.5 * dt;
+    let (fa, fb) = (frames(&a, t0), frames(&b, 0.0));
+    assert_eq!(fb.len(), 6);
+    assert_eq!(fa, fb);
+}
