@@ -16,7 +16,9 @@ use crate::messages::{
 pub const MESSAGE_ENCODING: &str = "bincode2-fixint-le";
 
 /// Largest payload a reader decodes (2 GiB): a length prefix asking for more is refused
-/// before any allocation. A 10⁶-particle checkpoint is about 0.1 GB, far below.
+/// before any allocation. A 10⁶-particle checkpoint is about 0.1 GB, far below. Within the
+/// limit, decoding reads from the payload slice only, and serde preallocates at most 1 MiB
+/// per `Vec` before elements arrive, so memory never runs ahead of the record's own bytes.
 pub const MAX_MESSAGE_BYTES: usize = 2 << 30;
 
 type Config = Configuration<LittleEndian, Fixint, Limit<MAX_MESSAGE_BYTES>>;

@@ -38,6 +38,11 @@ impl TimeWindow {
         t_max: f64::INFINITY,
     };
 
+    /// The window [t_min, t_max], both ends included.
+    pub fn new(t_min: f64, t_max: f64) -> Self {
+        TimeWindow { t_min, t_max }
+    }
+
     /// Log-time bounds in ns. Selection compares round(t · 10⁹), the log time the writer
     /// stored, so a frame written at exactly `t_min` or `t_max` is always included.
     fn log_time_bounds(&self, path: &Path) -> Result<(u64, u64), FormatError> {

@@ -247,3 +247,26 @@ fn writer_refuses_bad_input_with_a_clear_message() {
     .to_string();
     assert!(err.contains("format_major"), "{err}");
 }
+
+#[test]
+fn reader_and_frame_iterators_can_cross_threads() {
+    fn send_sync<T: Send + Sync>(_: &T) {}
+    fn send<T: Send>(_: &T) {}
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_run(dir.path(), "run.mcap", 3, 6, WriterOptions::default());
+    let r = TrajectoryReader::open(&path).unwrap();
+    send_sync(&r);
+    let frames = r.particle_frames(TimeWindow::ALL, 1).unwrap();
+    send(&frames);
+    // Two threads read disjoint windows of one reader at once.
+    let (early, late) = std::thread::scope(|s| {
+        let early = s.spawn(|| {
+            r.particle_frames(TimeWindow::new(0.0, 0.025), 1)
+                .unwrap()
+                .count()
+        });
+        let late = s.spawn(move || frames.filter(|f| f.as_ref().unwrap().time > 0.025).count());
+        (early.join().unwrap(), late.join().unwrap())
+    });
+    assert_eq!((early, late), (3, 3));
+}
