@@ -55,8 +55,10 @@ pub mod binding {
     pub const CELL_BODIES: u32 = 23;
     /// Contact records.
     pub const RECORDS: u32 = 24;
+    /// Rounding residuals of the centres.
+    pub const POSITION_RESIDUALS: u32 = 25;
     /// Number of bindings.
-    pub const COUNT: u32 = 25;
+    pub const COUNT: u32 = 26;
 }
 
 /// Buffer names as the plan lists them, by binding.
@@ -86,11 +88,13 @@ const NAMES: [&str; binding::COUNT as usize] = [
     "body_ranks",
     "cell_bodies",
     "contact_records",
+    "position_residuals",
 ];
 
 /// The per-call snapshot (restored when a capacity overflowed): the dynamic state.
-pub const SNAPSHOT: [u32; 11] = [
+pub const SNAPSHOT: [u32; 12] = [
     binding::POSITIONS,
+    binding::POSITION_RESIDUALS,
     binding::VELOCITIES,
     binding::ORIENTATIONS,
     binding::OMEGAS,
@@ -154,6 +158,7 @@ pub fn byte_sizes(effects: &Effects, s: &Sizes) -> [u64; binding::COUNT as usize
         4 * bodies,
         4 * bodies,
         32 * s.records,
+        v4,
     ]
 }
 

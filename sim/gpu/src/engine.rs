@@ -199,7 +199,7 @@ impl GpuEngine {
         let g = &self.grid;
         let f = |v: f64| v as f32;
         Params {
-            box_size: [f(s.box_size.x), f(s.box_size.y), f(s.box_size.z), 0.0],
+            box_size: [f(s.box_size.x), f(s.box_size.y), f(s.box_size.z), 1.0],
             periodic: [
                 s.periodic[0] as u32,
                 s.periodic[1] as u32,
@@ -459,6 +459,112 @@ impl GpuEngine {
         self.buffers.copy_snapshot(&mut enc, false);
         self.gpu.queue.submit([enc.finish()]);
     }
+
+    /// Uploads `state` and evaluates its forces; returns the neighbour count the initial
+    /// build needed (above the capacity, the caller grows and loads again).
+    fn load_state(&mut self, state: &State) -> u32 {
+        let n = self.n();
+        self.step = state.step;
+        self.time = state.time;
+        let positions: Vec<Vec4> = (0..n)
+            .map(|i| {
+                state.positions[i]
+                    .as_vec3()
+                    .extend(f32::from_bits(self.scene.particle_shape[i] as u32))
+            })
+            .collect();
+        let residuals: Vec<Vec4> = (0..n)
+            .map(|i| {
+                (state.positions[i] - positions[i].truncate().as_dvec3())
+                    .as_vec3()
+                    .extend(0.0)
+            })
+            .collect();
+        self.write(binding::POSITIONS, &positions);
+        self.write(binding::POSITION_RESIDUALS, &residuals);
+        let v: Vec<Vec4> = state
+            .velocities
+            .iter()
+            .map(|v| v.as_vec3().extend(0.0))
+            .collect();
+        self.write(binding::VELOCITIES, &v);
+        if self.effects.rotation {
+            let q: Vec<Vec4> = state
+                .orientations
+                .iter()
+                .map(|q| Vec4::from(q.normalize().as_quat()))
+                .collect();
+            self.write(binding::ORIENTATIONS, &q);
+            let w: Vec<Vec4> = state
+                .angular_velocities
+                .iter()
+                .map(|w| w.as_vec3().extend(0.0))
+                .collect();
+            self.write(binding::OMEGAS, &w);
+            if self.effects.rods {
+                // L = R I Rᵀ ω with the body axis along x.
+                let l: Vec<Vec4> = (0..n)
+                    .map(|i| {
+                        let s = self.scene.shape_of(i);
+                        let q = state.orientations[i].normalize();
+                        let wb = q.inverse() * state.angular_velocities[i];
+                        let lb = DVec3::new(
+                            wb.x * s.inertia_parallel(),
+                            wb.y * s.inertia_perpendicular(),
+                            wb.z * s.inertia_perpendicular(),
+                        );
+                        (q * lb).as_vec3().extend(0.0)
+                    })
+                    .collect();
+                self.write(binding::ANGULAR_MOMENTA, &l);
+            }
+        } else {
+            self.fixed_orientations = state.orientations.clone();
+            self.fixed_omegas = state.angular_velocities.clone();
+        }
+        let mut rows: Vec<Vec<(u32, Vec4)>> = vec![Vec::new(); n];
+        let mut wall = vec![Vec4::ZERO; 2 * n];
+        if self.effects.friction {
+            for s in &state.springs {
+                let xi = s.xi.as_vec3().extend(0.0);
+                let i = s.i as usize;
+                match s.j {
+                    WALL_END0 | WALL_END1 => wall[2 * i + (s.j - WALL_END0) as usize] = xi,
+                    j if j & BASE_FLAG != 0 => rows[i].push((n as u32 + (j & !BASE_FLAG), xi)),
+                    j => rows[i].push((j, if s.i < j { xi } else { -xi })),
+                }
+            }
+            for row in &mut rows {
+                row.sort_by_key(|&(j, _)| j);
+            }
+            let longest = rows.iter().map(Vec::len).max().unwrap_or(0) as u32;
+            if longest > self.neighbour_capacity() {
+                let records = self.buffers.sizes.records;
+                self.reallocate(grown_capacity(longest), records);
+            }
+            if self.effects.wall {
+                self.write(binding::WALL_SPRINGS, &wall);
+            }
+        }
+        self.write_control(slot::NEIGHBOURS_NEEDED, &[0]);
+        self.write_rows(&rows);
+        // Forces of this configuration for the first kick; springs are not stretched (as in
+        // the CPU engine), so a resumed run does not stretch them twice.
+        self.write_control(slot::STRETCH_SPRINGS, &[0]);
+        let mut enc = self.gpu.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("initial forces"),
+                timestamp_writes: None,
+            });
+            self.pipeline
+                .encode_forces_only(&mut pass, n as u32, &self.bindings());
+        }
+        self.gpu.queue.submit([enc.finish()]);
+        self.write_control(slot::STRETCH_SPRINGS, &[1]);
+        self.record_count = 0;
+        self.read_u32(binding::CONTROL)[slot::NEIGHBOURS_NEEDED]
+    }
 }
 
 impl Engine for GpuEngine {
@@ -539,6 +645,7 @@ impl Engine for GpuEngine {
     fn state(&mut self) -> State {
         let n = self.n();
         let x = self.read_vec4(binding::POSITIONS);
+        let lo = self.read_vec4(binding::POSITION_RESIDUALS);
         let v = self.read_vec4(binding::VELOCITIES);
         let (orientations, angular_velocities) = if self.effects.rotation {
             let q = self.read_vec4(binding::ORIENTATIONS);
@@ -586,7 +693,11 @@ impl Engine for GpuEngine {
         State {
             step: self.step,
             time: self.time,
-            positions: x[..n].iter().map(|p| p.truncate().as_dvec3()).collect(),
+            positions: x[..n]
+                .iter()
+                .zip(&lo)
+                .map(|(hi, lo)| hi.truncate().as_dvec3() + lo.truncate().as_dvec3())
+                .collect(),
             orientations,
             velocities: v[..n].iter().map(|p| p.truncate().as_dvec3()).collect(),
             angular_velocities,
@@ -595,97 +706,14 @@ impl Engine for GpuEngine {
     }
 
     fn set_state(&mut self, state: &State) {
-        let n = self.n();
-        self.step = state.step;
-        self.time = state.time;
-        let positions: Vec<Vec4> = (0..n)
-            .map(|i| {
-                state.positions[i]
-                    .as_vec3()
-                    .extend(f32::from_bits(self.scene.particle_shape[i] as u32))
-            })
-            .collect();
-        self.write(binding::POSITIONS, &positions);
-        let v: Vec<Vec4> = state
-            .velocities
-            .iter()
-            .map(|v| v.as_vec3().extend(0.0))
-            .collect();
-        self.write(binding::VELOCITIES, &v);
-        if self.effects.rotation {
-            let q: Vec<Vec4> = state
-                .orientations
-                .iter()
-                .map(|q| Vec4::from(q.normalize().as_quat()))
-                .collect();
-            self.write(binding::ORIENTATIONS, &q);
-            let w: Vec<Vec4> = state
-                .angular_velocities
-                .iter()
-                .map(|w| w.as_vec3().extend(0.0))
-                .collect();
-            self.write(binding::OMEGAS, &w);
-            if self.effects.rods {
-                // L = R I Rᵀ ω with the body axis along x.
-                let l: Vec<Vec4> = (0..n)
-                    .map(|i| {
-                        let s = self.scene.shape_of(i);
-                        let q = state.orientations[i].normalize();
-                        let wb = q.inverse() * state.angular_velocities[i];
-                        let lb = DVec3::new(
-                            wb.x * s.inertia_parallel(),
-                            wb.y * s.inertia_perpendicular(),
-                            wb.z * s.inertia_perpendicular(),
-                        );
-                        (q * lb).as_vec3().extend(0.0)
-                    })
-                    .collect();
-                self.write(binding::ANGULAR_MOMENTA, &l);
+        loop {
+            let needed = self.load_state(state);
+            if needed <= self.neighbour_capacity() {
+                return;
             }
-        } else {
-            self.fixed_orientations = state.orientations.clone();
-            self.fixed_omegas = state.angular_velocities.clone();
+            let records = self.buffers.sizes.records;
+            self.reallocate(grown_capacity(needed), records);
         }
-        let mut rows: Vec<Vec<(u32, Vec4)>> = vec![Vec::new(); n];
-        let mut wall = vec![Vec4::ZERO; 2 * n];
-        if self.effects.friction {
-            for s in &state.springs {
-                let xi = s.xi.as_vec3().extend(0.0);
-                let i = s.i as usize;
-                match s.j {
-                    WALL_END0 | WALL_END1 => wall[2 * i + (s.j - WALL_END0) as usize] = xi,
-                    j if j & BASE_FLAG != 0 => rows[i].push((n as u32 + (j & !BASE_FLAG), xi)),
-                    j => rows[i].push((j, if s.i < j { xi } else { -xi })),
-                }
-            }
-            for row in &mut rows {
-                row.sort_by_key(|&(j, _)| j);
-            }
-            let longest = rows.iter().map(Vec::len).max().unwrap_or(0) as u32;
-            if longest > self.neighbour_capacity() {
-                let records = self.buffers.sizes.records;
-                self.reallocate(grown_capacity(longest), records);
-            }
-            if self.effects.wall {
-                self.write(binding::WALL_SPRINGS, &wall);
-            }
-        }
-        self.write_rows(&rows);
-        // Forces of this configuration for the first kick; springs are not stretched (as in
-        // the CPU engine), so a resumed run does not stretch them twice.
-        self.write_control(slot::STRETCH_SPRINGS, &[0]);
-        let mut enc = self.gpu.device.create_command_encoder(&Default::default());
-        {
-            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: Some("initial forces"),
-                timestamp_writes: None,
-            });
-            self.pipeline
-                .encode_forces_only(&mut pass, n as u32, &self.bindings());
-        }
-        self.gpu.queue.submit([enc.finish()]);
-        self.write_control(slot::STRETCH_SPRINGS, &[1]);
-        self.record_count = 0;
     }
 
     fn contacts(&mut self) -> Vec<ContactRecord> {

@@ -9,7 +9,7 @@ use chute_model::scene::Scene;
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 pub struct Params {
-    /// L_x, L_y, L_z, unused.
+    /// L_x, L_y, L_z, and 1.0 (an opaque unit the shader compiler cannot fold).
     pub box_size: [f32; 4],
     /// 1 on periodic axes.
     pub periodic: [u32; 4],

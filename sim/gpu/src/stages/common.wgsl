@@ -13,7 +13,7 @@ override CLOSE_PREVIOUS_STEP: bool = false;
 override WG: u32 = 64u;
 
 struct Params {
-    box_size: vec4<f32>,      // L_x, L_y, L_z, -
+    box_size: vec4<f32>,      // L_x, L_y, L_z, 1.0 (opaque unit, see integrate.wgsl)
     periodic: vec4<u32>,      // 1 on periodic axes
     gravity: vec4<f32>,       // g, w = Δt
     law: vec4<f32>,           // k_n, k_t, γ_n, γ_t
@@ -83,6 +83,9 @@ const BLOWUP_OVERLAP: u32 = 2u;
 @group(0) @binding(23) var<storage, read_write> cell_bodies: array<u32>;
 // per contact: (force on i, bits of i), (point, bits of partner code)
 @group(0) @binding(24) var<storage, read_write> records: array<vec4<f32>>;
+// Rounding residual of each centre: the position is positions.xyz + this (compensated
+// summation of the drift; see `integrate.wgsl`).
+@group(0) @binding(25) var<storage, read_write> position_residuals: array<vec4<f32>>;
 
 fn n_particles() -> u32 { return params.counts.x; }
 fn n_base() -> u32 { return params.counts.y; }

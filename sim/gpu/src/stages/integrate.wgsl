@@ -52,17 +52,35 @@ fn half_kick(i: u32, s: Species) {
     }
 }
 
-fn wrap(x: vec3<f32>) -> vec3<f32> {
-    var r = x;
+// The drift x ← x + Δt v as a compensated (two-sum) update of (hi, lo): in plain f32 a
+// displacement of ~1e-5 added to x ~ 1 loses up to half an ulp (6e-8) every step, a
+// systematic error of ~5e-4 l over 10^3 steps (measured against the f64 engine); the
+// residual lo keeps the lost bits. Periodic axes wrap hi into [0, L) with the rounding of
+// the wrap moved into lo as well.
+//
+// The shader compilers (llvmpipe's LLVM at least) reassociate float arithmetic and fold
+// y − ((hi0 + y) − hi0) to 0; multiplying by a uniform 1.0 they cannot see through keeps
+// the rounding step.
+fn drift(i: u32, inc: vec3<f32>) -> vec3<f32> {
+    let one = params.box_size.w;
+    let hi0 = positions[i].xyz;
+    let y = position_residuals[i].xyz + inc;
+    var hi = (hi0 + y) * one;
+    var lo = y - (hi - hi0) * one;
     let l = params.box_size.xyz;
     for (var k = 0u; k < 3u; k = k + 1u) {
         if (params.periodic[k] != 0u) {
-            r[k] = r[k] - l[k] * floor(r[k] / l[k]);
-            // x − L floor(x/L) can round to L itself for x just below 0.
-            if (r[k] >= l[k]) { r[k] = 0.0; }
+            if (hi[k] < 0.0) {
+                let t = (hi[k] + l[k]) * one;
+                lo[k] = lo[k] + (hi[k] - (t - l[k]) * one);
+                hi[k] = t;
+            }
+            // Exact for hi in [L, 2L) (Sterbenz); also catches hi + L rounding to L.
+            if (hi[k] >= l[k]) { hi[k] = hi[k] - l[k]; }
         }
     }
-    return r;
+    position_residuals[i] = vec4<f32>(lo, 0.0);
+    return hi;
 }
 
 // Steps 5 (of the previous step, when CLOSE_PREVIOUS_STEP), 1 and 2; flags a neighbour
@@ -74,9 +92,8 @@ fn kick_drift(@builtin(global_invocation_id) gid: vec3<u32>) {
     let s = species_of(i);
     if (CLOSE_PREVIOUS_STEP) { half_kick(i, s); }
     half_kick(i, s);
-    let p = positions[i];
-    let x = wrap(p.xyz + dt() * velocities[i].xyz);
-    positions[i] = vec4<f32>(x, p.w);
+    let x = drift(i, dt() * velocities[i].xyz);
+    positions[i] = vec4<f32>(x, positions[i].w);
     var u = vec3<f32>(1.0, 0.0, 0.0);
     if (ROTATION) {
         var q = orientations[i];

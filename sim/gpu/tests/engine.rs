@@ -1,0 +1,238 @@
+//! The GPU engine on dense packings: agreement with the f64 CPU engine, bit-identical
+//! repeats, springs carried across rebuilds, neighbour-list growth, specialised plans,
+//! blow-up detection, state round trip.
+
+mod common;
+
+use chute_cpu::CpuEngine;
+use chute_model::engine::{Engine, EngineError};
+use chute_model::scene::Scene;
+use chute_model::testing::{dense_packing, PAPER_LENGTH};
+use common::{gpu, max_position_difference};
+
+const L: f64 = PAPER_LENGTH;
+
+/// Velocity factor on `dense_packing` (±0.05 sqrt(g l)) that makes its particles collide
+/// many times within a few hundred steps: the loose lattice leaves gaps of 0.02 l between
+/// spheres and far wider ones between thin rods.
+fn agitation(zeta: f64) -> f64 {
+    if zeta > 1.0 {
+        60.0
+    } else {
+        18.0
+    }
+}
+
+/// A dense packing with agitated particles.
+fn agitated(n: usize, zeta: f64, friction: bool, seed: u64) -> Scene {
+    let mut s = dense_packing(n, zeta, friction, seed);
+    for v in &mut s.initial.velocities {
+        *v *= agitation(zeta);
+    }
+    s.validate().unwrap()
+}
+
+/// `n` ζ = 3 rods packed closely (solid fraction ~0.4, against 0.07 for the loose lattice of
+/// `dense_packing`): axes near x (tilts below 0.05 rad, so no initial overlap), lattice
+/// spacing 1.05 l along x and 2.3 r across, velocities ±1 sqrt(g l), over the rough base
+/// of `dense_packing`.
+fn rod_packing(n: usize, seed: u64) -> Scene {
+    let mut s = dense_packing(n, 3.0, true, seed);
+    let r = s.shapes[0].radius;
+    let mut rng = chute_model::testing::SplitMix64::new(seed);
+    let side = s.box_size.x;
+    let (ax, across) = (1.05 * L, 2.3 * r);
+    let nx = (side / ax).floor() as usize;
+    let nz = (side / across).floor() as usize;
+    let y0 = 2.0 * L;
+    for k in 0..n {
+        let (layer, cell) = (k / (nx * nz), k % (nx * nz));
+        s.initial.positions[k] = glam::DVec3::new(
+            ((cell / nz) as f64 + 0.5) * ax,
+            y0 + layer as f64 * across,
+            ((cell % nz) as f64 + 0.5) * across,
+        );
+        let tilt = glam::DVec3::new(1.0, rng.range(-0.05, 0.05), rng.range(-0.05, 0.05));
+        s.initial.orientations[k] =
+            glam::DQuat::from_rotation_arc(glam::DVec3::X, tilt.normalize());
+        s.initial.velocities[k] = rng.vector(L.sqrt());
+    }
+    s.validate().unwrap()
+}
+
+/// GPU vs CPU on an agitated dense packing over 10^3 steps (20 t_c, hundreds of
+/// collisions), for each effect combination.
+fn compare_with_cpu(zeta: f64, friction: bool) {
+    let scene = if zeta > 1.0 {
+        rod_packing(300, 11)
+    } else {
+        agitated(300, zeta, friction, 11)
+    };
+    let mut g = gpu(&scene);
+    let mut c = CpuEngine::new(&scene).unwrap();
+    let mut contacts = (0, 0);
+    for _ in 0..10 {
+        g.step(100, true).unwrap();
+        c.step(100, true).unwrap();
+        let (gc, cc) = (g.contacts(), c.contacts());
+        contacts.0 += gc.len();
+        contacts.1 += cc.len();
+    }
+    let (a, b) = (g.state(), c.state());
+    let dx = max_position_difference(&scene, &a, &b) / L;
+    let (ga, ca) = (g.kinetic_energy(), c.kinetic_energy());
+    let label = format!("ζ = {zeta}, friction {friction}");
+    println!("{label}: contacts {contacts:?}, max |Δx| = {dx:e} l, E {ga:?} vs {ca:?}");
+    assert!(
+        contacts.1 > 100,
+        "{label}: too few contacts ({contacts:?}) to test anything"
+    );
+    // Same contacts within 2% (a contact may open or close a step apart).
+    let diff = contacts.0.abs_diff(contacts.1) as f64;
+    assert!(
+        diff <= 0.02 * contacts.1 as f64,
+        "{label}: contacts GPU {} CPU {}",
+        contacts.0,
+        contacts.1
+    );
+    // f32 round-off (1e-7) grows through the collisions to 1e-4 … 5e-4 l at 10^3 steps
+    // (measured on llvmpipe: 1.1e-4 l for both sphere cases, 4.8e-4 l for the rods); a
+    // wrong force, missed contact or integration error gives O(1e-2 l) and more.
+    assert!(dx < 2e-3, "{label}: positions differ by {dx} l");
+    let e = |x: (f64, f64)| x.0 + x.1;
+    assert!(
+        (e(ga) - e(ca)).abs() < 1e-3 * e(ca),
+        "{label}: kinetic energy {ga:?} vs {ca:?}"
+    );
+}
+
+#[test]
+fn matches_cpu_frictionless_spheres() {
+    compare_with_cpu(1.0, false);
+}
+
+#[test]
+fn matches_cpu_frictional_spheres() {
+    compare_with_cpu(1.0, true);
+}
+
+#[test]
+fn matches_cpu_frictional_rods() {
+    compare_with_cpu(3.0, true);
+}
+
+#[test]
+fn repeated_runs_are_bit_identical() {
+    let scene = rod_packing(300, 5);
+    let run = || {
+        let mut g = gpu(&scene);
+        g.step(400, false).unwrap();
+        g.state()
+    };
+    let (a, b) = (run(), run());
+    assert!(
+        !a.springs.is_empty(),
+        "the run should have open frictional contacts"
+    );
+    assert_eq!(a, b, "two runs of the same scene differ");
+}
+
+#[test]
+fn springs_survive_rebuilds() {
+    // The same frictional packing with a skin of 1e-4 l (a rebuild every few steps) and of
+    // 0.6 l (hardly any): springs carried across rebuilds make the runs bit-identical.
+    let mut tight = agitated(300, 1.0, true, 9);
+    tight.skin = 1e-4 * L;
+    let mut loose = tight.clone();
+    loose.skin = 0.6 * L;
+    let mut a = gpu(&tight);
+    let mut b = gpu(&loose);
+    a.step(400, false).unwrap();
+    b.step(400, false).unwrap();
+    assert!(
+        a.rebuild_count() > 20 * b.rebuild_count().max(1),
+        "rebuilds: tight {} loose {}",
+        a.rebuild_count(),
+        b.rebuild_count()
+    );
+    let (sa, sb) = (a.state(), b.state());
+    assert!(
+        sa.springs.len() > 20,
+        "too few open springs: {}",
+        sa.springs.len()
+    );
+    assert_eq!(sa, sb);
+}
+
+#[test]
+fn neighbour_overflow_grows_the_list() {
+    let scene = rod_packing(300, 4);
+    let mut small = chute_gpu::GpuEngine::with_capacity(&scene, 4).expect("GPU adapter");
+    let mut normal = gpu(&scene);
+    small.step(200, false).unwrap();
+    normal.step(200, false).unwrap();
+    assert!(
+        small.neighbour_capacity() > 4,
+        "capacity stayed {}",
+        small.neighbour_capacity()
+    );
+    // The overflowing call was re-run from its start: nothing was dropped.
+    assert_eq!(small.state(), normal.state());
+}
+
+#[test]
+fn frictionless_plan_has_no_tangential_state() {
+    let frictionless = gpu(&dense_packing(64, 1.0, false, 1).validate().unwrap());
+    let p = frictionless.plan();
+    assert!(!p.effects.friction && !p.effects.rotation && !p.effects.rods);
+    assert!(!p.has_tangential_state(), "{:?}", p.buffers);
+    assert!(!p
+        .buffers
+        .iter()
+        .any(|b| b.name.contains("orientations") || b.name.contains("torques")));
+    assert!(!p
+        .stages
+        .iter()
+        .any(|s| s.contains("tangential") || s.contains("segment")));
+    let rods = gpu(&dense_packing(64, 3.0, true, 1).validate().unwrap());
+    let p = rods.plan();
+    assert!(p.has_tangential_state() && p.effects.rods);
+    assert!(p.stages.iter().any(|s| s.contains("tangential springs")));
+    assert!(p.total_bytes() > frictionless.plan().total_bytes());
+}
+
+#[test]
+fn blow_up_is_reported() {
+    let mut scene = agitated(100, 1.0, false, 2);
+    scene.dt *= 40.0;
+    let mut g = gpu(&scene);
+    match g.step(2000, false) {
+        Err(EngineError::BlowUp { message, .. }) => {
+            assert!(message.contains("time step"), "{message}")
+        }
+        other => panic!("expected a blow-up, got {other:?}"),
+    }
+}
+
+#[test]
+fn state_round_trip_continues_the_run() {
+    // Export after 200 steps, import into a fresh engine, continue: the same as running
+    // on, up to the forces at the hand-over (re-evaluated from the f32 state, springs
+    // unstretched, as in the CPU engine), so close but not bitwise.
+    let scene = agitated(300, 1.0, true, 6);
+    let mut a = gpu(&scene);
+    a.step(200, false).unwrap();
+    let mid = a.state();
+    let mut b = gpu(&scene);
+    b.set_state(&mid);
+    assert_eq!(b.state().springs.len(), mid.springs.len());
+    a.step(50, false).unwrap();
+    b.step(50, false).unwrap();
+    let (sa, sb) = (a.state(), b.state());
+    assert_eq!(sa.step, 250);
+    assert_eq!(sb.step, 250);
+    // One force evaluation differs by one spring stretch v_t Δt: δx ~ 1e-9 l, grown by
+    // chaos over 50 steps to well below 1e-5 l.
+    let dx = max_position_difference(&scene, &sa, &sb) / L;
+    assert!(dx < 1e-5, "{dx}");
+}
