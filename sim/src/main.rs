@@ -74,6 +74,10 @@ enum Command {
         /// Print every kinetic-energy sample (time, KE per particle, mean v_x).
         #[arg(long)]
         energy: bool,
+        /// Print one line per particle frame (lowest and highest centre, mean v_x) and
+        /// per contact frame (number of contacts).
+        #[arg(long)]
+        frames: bool,
     },
 }
 
@@ -187,8 +191,12 @@ fn main_result() -> anyhow::Result<ExitCode> {
             print!("{DEFAULT_SCENE}");
             Ok(ExitCode::SUCCESS)
         }
-        Command::Info { input, energy } => {
-            info(&input, energy)?;
+        Command::Info {
+            input,
+            energy,
+            frames,
+        } => {
+            info(&input, energy, frames)?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Plan {
@@ -279,7 +287,7 @@ fn main_result() -> anyhow::Result<ExitCode> {
     }
 }
 
-fn info(input: &Path, energy: bool) -> anyhow::Result<()> {
+fn info(input: &Path, energy: bool, frames: bool) -> anyhow::Result<()> {
     let r = chute_formats::TrajectoryReader::open(input)?;
     let h = r.header();
     println!(
@@ -325,6 +333,28 @@ fn info(input: &Path, energy: bool) -> anyhow::Result<()> {
                 e.rotational / n,
                 e.mean_velocity_x
             );
+        }
+    }
+    if frames {
+        let all = chute_formats::TimeWindow::ALL;
+        println!("# particle frames: step time y_min y_max mean_vx");
+        for f in r.particle_frames(all, 1)? {
+            let f = f?;
+            let ys = f.positions.iter().map(|p| p[1]);
+            let n = f.positions.len().max(1) as f32;
+            println!(
+                "{} {:.5} {:.5} {:.5} {:.5}",
+                f.step,
+                f.time,
+                ys.clone().fold(f32::INFINITY, f32::min),
+                ys.fold(f32::NEG_INFINITY, f32::max),
+                f.velocities.iter().map(|v| v[0]).sum::<f32>() / n
+            );
+        }
+        println!("# contact frames: step time contacts");
+        for c in r.contact_frames(all, 1)? {
+            let c = c?;
+            println!("{} {:.5} {}", c.step, c.time, c.i.len());
         }
     }
     Ok(())

@@ -422,6 +422,13 @@ pub fn run(
                 state,
                 engine.backend(),
             ))))?;
+            // The run continues from its own checkpoint, exactly as a resume does: an
+            // engine's internal state (the forces of the last evaluation, taken with the
+            // half-step velocities; rod angular momenta) is not part of `State`, so without
+            // this reload a resumed run would differ from the uninterrupted one in the last
+            // bits and then, the flow being chaotic, everywhere. Costs one force evaluation
+            // per checkpoint and perturbs the damping force of one half step by O(γ Δt).
+            engine.set_state(state);
         }
         Ok(ke)
     };

@@ -11,7 +11,7 @@ use chute_sim::run::{make_engine, run, RunOptions};
 #[test]
 fn resumed_run_is_bit_identical() {
     let dir = tempfile::tempdir().unwrap();
-    // 64 rods landing on the base: by step 12000 many touch the base and each other.
+    // 64 rods inserted right above the base: by step 40000 many rest on it and on each other.
     let probe = common::small_scene(1.5, 64, 3.0, 26.0, 1, "");
     let dt = RunConfig::parse("p", &probe, None).unwrap().dt;
     let output = format!(
@@ -19,20 +19,20 @@ fn resumed_run_is_bit_identical() {
         2000.0 * dt,
         4000.0 * dt,
         500.0 * dt,
-        6000.0 * dt
+        10_000.0 * dt
     );
-    let text = common::small_scene(1.5, 64, 3.0, 26.0, 12_000, &output);
+    let text = common::small_scene(1.5, 64, 3.0, 26.0, 40_000, &output) + "\n[insert]\ngap = 0.0\n";
 
     let whole = dir.path().join("whole.mcap");
-    common::run_text(&text, Some(RunLength::Steps(24_000)), &whole);
+    common::run_text(&text, Some(RunLength::Steps(50_000)), &whole);
 
-    // The same run stopped at step 12000, then resumed to 24000.
+    // The same run stopped at step 40000, then resumed to 50000.
     let first = dir.path().join("run.mcap");
     let s = common::run_text(&text, None, &first);
-    assert_eq!(s.step, 12_000);
-    let point = resume::prepare(&first, None, Some(RunLength::Steps(24_000)), None).unwrap();
+    assert_eq!(s.step, 40_000);
+    let point = resume::prepare(&first, None, Some(RunLength::Steps(50_000)), None).unwrap();
     assert_eq!(point.output, dir.path().join("run.part1.mcap"));
-    assert_eq!(point.checkpoint.step, 12_000);
+    assert_eq!(point.checkpoint.step, 40_000);
     assert!(
         !point.checkpoint.tangential_springs.is_empty(),
         "no open contacts at the checkpoint: the test would not exercise the springs"
@@ -45,7 +45,7 @@ fn resumed_run_is_bit_identical() {
     let summary = run(&point.config, &point.scene, engine.as_mut(), &opts).unwrap();
     assert_eq!(
         (summary.step, summary.reason.as_str()),
-        (24_000, "completed")
+        (50_000, "completed")
     );
 
     let a = TrajectoryReader::open(&whole).unwrap();
@@ -59,7 +59,7 @@ fn resumed_run_is_bit_identical() {
         a.last_checkpoint().unwrap().unwrap(),
         b.last_checkpoint().unwrap().unwrap(),
     );
-    assert_eq!(ca.step, 24_000);
+    assert_eq!(ca.step, 50_000);
     // Bit for bit: f64 equality of every position, orientation, velocity and spring.
     assert_eq!(ca, cb);
     // The part's frames are the whole run's frames after the checkpoint.
@@ -77,6 +77,6 @@ fn resumed_run_is_bit_identical() {
     };
     let t0 = point.checkpoint.time + 0.5 * dt;
     let (fa, fb) = (frames(&a, t0), frames(&b, 0.0));
-    assert_eq!(fb.len(), 6);
+    assert_eq!(fb.len(), 5);
     assert_eq!(fa, fb);
 }
