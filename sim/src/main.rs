@@ -174,9 +174,7 @@ fn report(summary: &RunSummary, common: &Common) -> anyhow::Result<ExitCode> {
         summary.file_bytes as f64 / 1e6,
         summary.mb_per_time_unit
     ));
-    if !common.json || !common.quiet {
-        eprintln!("regime: {}", summary.regime_detail);
-    }
+    common.say(&format!("regime: {}", summary.regime_detail));
     Ok(match summary.reason.as_str() {
         "completed" => ExitCode::SUCCESS,
         "interrupted" => ExitCode::from(130),
