@@ -154,6 +154,103 @@ pub(crate) fn decode<T: DeserializeOwned>(
         })
 }
 
+/// A 4-byte little-endian scalar of a flat array.
+trait LeScalar: bytemuck::Pod + Default {
+    fn from_le(bytes: [u8; 4]) -> Self;
+}
+impl LeScalar for f32 {
+    fn from_le(bytes: [u8; 4]) -> Self {
+        f32::from_le_bytes(bytes)
+    }
+}
+impl LeScalar for u32 {
+    fn from_le(bytes: [u8; 4]) -> Self {
+        u32::from_le_bytes(bytes)
+    }
+}
+
+/// Direct decoder of the frame layouts: the same bytes bincode reads (tests check the two
+/// agree on arbitrary input), about ten times faster, since frames are most of what a
+/// coarse-graining pass reads. A `Vec` count is checked against the bytes left before
+/// anything is allocated.
+struct FlatPayload<'a> {
+    kind: &'static MessageKind,
+    bytes: &'a [u8],
+    pos: usize,
+}
+
+impl<'a> FlatPayload<'a> {
+    fn new(kind: &'static MessageKind, bytes: &'a [u8]) -> Self {
+        FlatPayload {
+            kind,
+            bytes,
+            pos: 0,
+        }
+    }
+
+    fn take(&mut self, n: u64, what: &str) -> Result<&'a [u8], FormatError> {
+        let left = self.bytes.len() - self.pos;
+        match usize::try_from(n) {
+            Ok(n) if n <= left => {
+                let out = &self.bytes[self.pos..self.pos + n];
+                self.pos += n;
+                Ok(out)
+            }
+            _ => Err(FormatError::Payload {
+                message: self.kind.type_name,
+                what: format!(
+                    "{what} needs {n} bytes at byte {} but the payload has {left} left (payload of {} bytes)",
+                    self.pos,
+                    self.bytes.len()
+                ),
+            }),
+        }
+    }
+
+    fn word(&mut self, what: &str) -> Result<[u8; 8], FormatError> {
+        Ok(self.take(8, what)?.try_into().expect("8 bytes"))
+    }
+
+    fn u64(&mut self) -> Result<u64, FormatError> {
+        Ok(u64::from_le_bytes(self.word("u64")?))
+    }
+
+    fn f64(&mut self) -> Result<f64, FormatError> {
+        Ok(f64::from_le_bytes(self.word("f64")?))
+    }
+
+    /// `Vec<[T; W]>`: u64 count, then the flat components.
+    fn vec<T: LeScalar, const W: usize>(&mut self) -> Result<Vec<[T; W]>, FormatError> {
+        let count = self.u64()?;
+        let bytes = count.saturating_mul(4 * W as u64);
+        let data = self.take(bytes, &format!("a Vec of {count} elements"))?;
+        let mut out = vec![[T::default(); W]; data.len() / (4 * W)];
+        if cfg!(target_endian = "little") {
+            // The file layout is the in-memory layout: one copy.
+            bytemuck::cast_slice_mut::<T, u8>(out.as_flattened_mut()).copy_from_slice(data);
+        } else {
+            for (element, raw) in out.iter_mut().zip(data.chunks_exact(4 * W)) {
+                for (value, raw) in element.iter_mut().zip(raw.chunks_exact(4)) {
+                    *value = T::from_le(raw.try_into().expect("4 bytes"));
+                }
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// Decodes a [`ParticleFrame`] with bincode, the reference the fast decoder is tested against.
+#[doc(hidden)]
+pub fn decode_particles_bincode(b: &[u8]) -> Result<ParticleFrame, FormatError> {
+    decode(&PARTICLES, b)
+}
+
+/// Decodes a [`ContactFrame`] with bincode, the reference the fast decoder is tested against.
+#[doc(hidden)]
+pub fn decode_contacts_bincode(b: &[u8]) -> Result<ContactFrame, FormatError> {
+    decode(&CONTACTS, b)
+}
+
 /// Major and minor version of an encoded [`RunHeader`], read from its first 4 bytes without
 /// decoding the rest, so a newer major layout is refused before it is misread.
 pub fn header_version(bytes: &[u8]) -> Option<(u16, u16)> {
@@ -174,17 +271,33 @@ pub fn decode_header(b: &[u8]) -> Result<RunHeader, FormatError> {
 pub fn encode_particles(f: &ParticleFrame) -> Result<Vec<u8>, FormatError> {
     encode(&PARTICLES, f)
 }
-/// Decodes a [`ParticleFrame`].
+/// Decodes a [`ParticleFrame`] (the bulk of a file: see [`FlatPayload`]).
 pub fn decode_particles(b: &[u8]) -> Result<ParticleFrame, FormatError> {
-    decode(&PARTICLES, b)
+    let mut p = FlatPayload::new(&PARTICLES, b);
+    Ok(ParticleFrame {
+        step: p.u64()?,
+        time: p.f64()?,
+        positions: p.vec()?,
+        orientations: p.vec()?,
+        velocities: p.vec()?,
+        angular_velocities: p.vec()?,
+    })
 }
 /// Encodes a [`ContactFrame`].
 pub fn encode_contacts(f: &ContactFrame) -> Result<Vec<u8>, FormatError> {
     encode(&CONTACTS, f)
 }
-/// Decodes a [`ContactFrame`].
+/// Decodes a [`ContactFrame`] (the bulk of a file: see [`FlatPayload`]).
 pub fn decode_contacts(b: &[u8]) -> Result<ContactFrame, FormatError> {
-    decode(&CONTACTS, b)
+    let mut p = FlatPayload::new(&CONTACTS, b);
+    Ok(ContactFrame {
+        step: p.u64()?,
+        time: p.f64()?,
+        i: p.vec::<u32, 1>()?.into_iter().map(|[i]| i).collect(),
+        j: p.vec::<u32, 1>()?.into_iter().map(|[j]| j).collect(),
+        force: p.vec()?,
+        point: p.vec()?,
+    })
 }
 /// Encodes an [`EnergySample`].
 pub fn encode_energy(e: &EnergySample) -> Result<Vec<u8>, FormatError> {

@@ -7,8 +7,6 @@ use std::fs::File;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 
-use serde::de::DeserializeOwned;
-
 use crate::codec::{self, MessageKind, MESSAGE_ENCODING};
 use crate::error::FormatError;
 use crate::messages::{
@@ -662,9 +660,10 @@ impl TrajectoryReader {
     }
 
     /// The messages of `kind` in the window, every `stride`-th one from the first.
-    fn select<T: DeserializeOwned>(
+    fn select<T>(
         &self,
         kind: &'static MessageKind,
+        decode: fn(&[u8]) -> Result<T, FormatError>,
         window: TimeWindow,
         stride: usize,
     ) -> Result<Messages<'_, T>, FormatError> {
@@ -694,7 +693,7 @@ impl TrajectoryReader {
             selected: selected.into_iter(),
             cached: None,
             failed: false,
-            _decoded: std::marker::PhantomData,
+            decode,
         })
     }
 
@@ -706,7 +705,7 @@ impl TrajectoryReader {
         stride: usize,
     ) -> Result<impl Iterator<Item = Result<ParticleFrame, FormatError>> + Send + '_, FormatError>
     {
-        self.select(&codec::PARTICLES, window, stride)
+        self.select(&codec::PARTICLES, codec::decode_particles, window, stride)
     }
 
     /// Contact frames with time in `window`, every `stride`-th from the first in the window.
@@ -716,19 +715,22 @@ impl TrajectoryReader {
         stride: usize,
     ) -> Result<impl Iterator<Item = Result<ContactFrame, FormatError>> + Send + '_, FormatError>
     {
-        self.select(&codec::CONTACTS, window, stride)
+        self.select(&codec::CONTACTS, codec::decode_contacts, window, stride)
     }
 
     /// Every kinetic-energy sample, in time order.
     pub fn energy(&self) -> Result<Vec<EnergySample>, FormatError> {
-        self.select(&codec::ENERGY, TimeWindow::ALL, 1)?.collect()
+        self.select(&codec::ENERGY, codec::decode_energy, TimeWindow::ALL, 1)?
+            .collect()
     }
 
-    fn last<T: DeserializeOwned>(
+    /// The last message of `kind`, if any.
+    fn last<T>(
         &self,
         kind: &'static MessageKind,
+        decode: fn(&[u8]) -> Result<T, FormatError>,
     ) -> Result<Option<T>, FormatError> {
-        let mut all = self.select::<T>(kind, TimeWindow::ALL, 1)?;
+        let mut all = self.select(kind, decode, TimeWindow::ALL, 1)?;
         match all.selected.next_back() {
             Some(last) => {
                 all.selected = vec![last].into_iter();
@@ -740,12 +742,12 @@ impl TrajectoryReader {
 
     /// The last checkpoint of the file, if any.
     pub fn last_checkpoint(&self) -> Result<Option<Checkpoint>, FormatError> {
-        self.last(&codec::CHECKPOINT)
+        self.last(&codec::CHECKPOINT, codec::decode_checkpoint)
     }
 
     /// The end-of-run record; `None` for a run that did not end cleanly.
     pub fn run_end(&self) -> Result<Option<RunEnd>, FormatError> {
-        self.last(&codec::RUN_END)
+        self.last(&codec::RUN_END, codec::decode_run_end)
     }
 
     /// Size of the file in bytes.
@@ -830,10 +832,10 @@ struct Messages<'a, T> {
     cached: Option<(usize, Vec<u8>)>,
     /// After an error the iterator ends: later frames of a damaged file are not trusted.
     failed: bool,
-    _decoded: std::marker::PhantomData<fn() -> T>,
+    decode: fn(&[u8]) -> Result<T, FormatError>,
 }
 
-impl<T: DeserializeOwned> Messages<'_, T> {
+impl<T> Messages<'_, T> {
     fn decode(&mut self, m: MessageRef) -> Result<T, FormatError> {
         let r = self.reader;
         if self.cached.as_ref().is_none_or(|(c, _)| *c != m.chunk) {
@@ -848,7 +850,7 @@ impl<T: DeserializeOwned> Messages<'_, T> {
         let path = &self.reader.path;
         let payload = message_in_chunk(chunk, m.offset, self.channel_id)
             .map_err(|e| corrupt(path, at, format!("{}: {e}", self.kind.type_name)))?;
-        codec::decode(self.kind, payload).map_err(|e| {
+        (self.decode)(payload).map_err(|e| {
             corrupt(
                 path,
                 at,
@@ -862,7 +864,7 @@ impl<T: DeserializeOwned> Messages<'_, T> {
     }
 }
 
-impl<T: DeserializeOwned> Iterator for Messages<'_, T> {
+impl<T> Iterator for Messages<'_, T> {
     type Item = Result<T, FormatError>;
 
     fn next(&mut self) -> Option<Self::Item> {

@@ -63,7 +63,25 @@ fn hostile_length_prefixes_stay_under_the_allocation_limit() {
         );
     }
 
-    // The same prefix inside a file: the chunk CRC is zeroed ("not computed") so the damage
+    // The bincode path (checkpoints): the positions count follows step, time and the
+    // backend string "cpu" (u64 length + 3 bytes), at bytes 27..35.
+    let checkpoint = encode_checkpoint(&common::checkpoint(2, 0)).unwrap();
+    assert_eq!(
+        u64::from_le_bytes(checkpoint[27..35].try_into().unwrap()),
+        2
+    );
+    for claimed in [u64::MAX, 1 << 61, 100_000_000] {
+        let mut bad = checkpoint.clone();
+        bad[27..35].copy_from_slice(&claimed.to_le_bytes());
+        let (result, peak) = peak_during(|| decode_checkpoint(&bad));
+        assert!(result.is_err(), "claimed {claimed} checkpoint positions");
+        assert!(
+            peak < LIMIT,
+            "checkpoint claiming {claimed}: peak allocation {peak} bytes"
+        );
+    }
+
+    // A frame prefix inside a file: the chunk CRC is zeroed ("not computed") so the damage
     // reaches the decoder, which must fail cleanly.
     let dir = tempfile::tempdir().unwrap();
     let opts = WriterOptions {

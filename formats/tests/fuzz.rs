@@ -51,8 +51,71 @@ fn read_everything(bytes: &[u8]) -> usize {
     items
 }
 
+/// The fast frame decoders and bincode agree: both fail, or both give the same frame
+/// (compared through its encoding, so NaN payloads compare bit for bit).
+fn decoders_agree(bytes: &[u8]) -> Result<(), TestCaseError> {
+    let fast = decode_particles(bytes).map(|f| encode_particles(&f).unwrap());
+    let reference = codec::decode_particles_bincode(bytes).map(|f| encode_particles(&f).unwrap());
+    prop_assert_eq!(fast.ok(), reference.ok());
+    let fast = decode_contacts(bytes).map(|f| encode_contacts(&f).unwrap());
+    let reference = codec::decode_contacts_bincode(bytes).map(|f| encode_contacts(&f).unwrap());
+    prop_assert_eq!(fast.ok(), reference.ok());
+    Ok(())
+}
+
+/// A frame payload of `n` particles (or contacts) with arbitrary bits, to be damaged.
+fn frame_bytes(n: usize, bits: &[u32], contacts: bool) -> Vec<u8> {
+    let f = |k: usize| f32::from_bits(bits[k % bits.len()]);
+    if contacts {
+        let c = ContactFrame {
+            step: 3,
+            time: 0.5,
+            i: (0..n).map(|k| bits[k % bits.len()]).collect(),
+            j: (0..n).map(|k| bits[(k + 1) % bits.len()]).collect(),
+            force: (0..n).map(|k| [f(k), f(k + 1), f(k + 2)]).collect(),
+            point: (0..n).map(|k| [f(k + 3), f(k), f(k + 1)]).collect(),
+        };
+        encode_contacts(&c).unwrap()
+    } else {
+        let p = ParticleFrame {
+            step: 3,
+            time: 0.5,
+            positions: (0..n).map(|k| [f(k), f(k + 1), f(k + 2)]).collect(),
+            orientations: (0..n)
+                .map(|k| [f(k), f(k + 1), f(k + 2), f(k + 3)])
+                .collect(),
+            velocities: (0..n).map(|k| [f(k + 2), f(k + 1), f(k)]).collect(),
+            angular_velocities: (0..n).map(|k| [f(k + 1), f(k), f(k + 2)]).collect(),
+        };
+        encode_particles(&p).unwrap()
+    }
+}
+
 proptest! {
     #![proptest_config(ProptestConfig { cases: 200, ..ProptestConfig::default() })]
+
+    #[test]
+    fn fast_frame_decoders_agree_with_bincode(
+        n in 0usize..20,
+        bits in proptest::collection::vec(any::<u32>(), 1..16),
+        contacts in any::<bool>(),
+        edits in proptest::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 0..4),
+        cut in proptest::option::of(any::<prop::sample::Index>()),
+        trailing in proptest::collection::vec(any::<u8>(), 0..8),
+    ) {
+        let mut bytes = frame_bytes(n, &bits, contacts);
+        decoders_agree(&bytes)?;
+        prop_assert!(decode_particles(&bytes).is_ok() || contacts);
+        for (at, value) in edits {
+            let i = at.index(bytes.len());
+            bytes[i] = value;
+        }
+        if let Some(cut) = cut {
+            bytes.truncate(cut.index(bytes.len()));
+        }
+        bytes.extend_from_slice(&trailing);
+        decoders_agree(&bytes)?;
+    }
 
     #[test]
     fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..4096), magic in any::<bool>()) {
