@@ -334,12 +334,14 @@ impl GpuEngine {
                 0
             }
         ];
+        let n = self.n();
         for (i, row) in rows.iter().enumerate() {
             counts[i] = row.len() as u32;
             for (k, &(j, xi)) in row.iter().enumerate() {
-                list[i * cap + k] = j;
+                // Slot-major layout (see `slot_of` in common.wgsl).
+                list[k * n + i] = j;
                 if self.effects.friction {
-                    springs[i * cap + k] = xi;
+                    springs[k * n + i] = xi;
                 }
             }
         }
@@ -353,7 +355,6 @@ impl GpuEngine {
 
     /// The rows (partner, spring) of the current lists.
     fn read_rows(&self) -> Vec<Vec<(u32, Vec4)>> {
-        let cap = self.buffers.sizes.capacity as usize;
         let list = self.read_u32(binding::NEIGHBOURS);
         let counts = self.read_u32(binding::NEIGHBOUR_COUNTS);
         let springs = if self.effects.friction {
@@ -361,14 +362,13 @@ impl GpuEngine {
         } else {
             Vec::new()
         };
-        (0..self.n())
+        let n = self.n();
+        (0..n)
             .map(|i| {
                 (0..counts[i] as usize)
                     .map(|k| {
-                        (
-                            list[i * cap + k],
-                            springs.get(i * cap + k).copied().unwrap_or(Vec4::ZERO),
-                        )
+                        let slot = k * n + i;
+                        (list[slot], springs.get(slot).copied().unwrap_or(Vec4::ZERO))
                     })
                     .collect()
             })

@@ -166,12 +166,22 @@ fn contacts_across_periodic_seams() {
             "axis {axis}: force {}",
             c.force
         );
-        // The contact point lies between the two, next to particle 0 across the seam.
-        assert!(
-            (c.point[axis] - (xa[axis] - 0.5 * L)).abs() < 0.1 * L,
-            "point {}",
-            c.point
-        );
+        // The contact point lies half-way between the two centres (minimum image): r from
+        // each, to within the overlap (δ ≪ 0.01 L at this speed).
+        let st = e.state();
+        for k in 0..2 {
+            let d = chute_model::geometry::minimum_image(
+                c.point - st.positions[k],
+                scene.box_size,
+                scene.periodic,
+            );
+            assert!(
+                (d.length() - 0.5 * L).abs() < 0.01 * L,
+                "axis {axis}: point {} vs centre {}",
+                c.point,
+                st.positions[k]
+            );
+        }
         let after = run_until_apart(&mut e, 10, 20_000);
         let e_n = after.velocities[0][axis] / v;
         assert!(

@@ -92,6 +92,10 @@ fn n_base() -> u32 { return params.counts.y; }
 fn capacity() -> u32 { return params.counts.z; }
 fn dt() -> f32 { return params.gravity.w; }
 
+// Index of neighbour slot k of particle i: slot-major, so that the threads of a warp
+// (consecutive i) touch consecutive words at the same k.
+fn slot_of(i: u32, k: u32) -> u32 { return k * params.counts.x + i; }
+
 fn species_of(i: u32) -> Species {
     return species[bitcast<u32>(positions[i].w)];
 }

@@ -165,16 +165,15 @@ fn pair_force(a: Body, b: Body, c: Contact, reduced_mass: f32, spring_old: vec3<
 // Spring of the pair (i, j) before this step: in place, or after a rebuild found by
 // binary search in the previous sorted list of i.
 fn old_spring(i: u32, slot: u32, j: u32, rebuilt: bool) -> vec3<f32> {
-    let row = i * capacity();
-    if (!rebuilt) { return springs[row + slot].xyz; }
+    if (!rebuilt) { return springs[slot_of(i, slot)].xyz; }
     var lo = 0u;
     var hi = neighbour_counts_previous[i];
     while (lo < hi) {
         let mid = (lo + hi) / 2u;
-        if (neighbours_previous[row + mid] < j) { lo = mid + 1u; } else { hi = mid; }
+        if (neighbours_previous[slot_of(i, mid)] < j) { lo = mid + 1u; } else { hi = mid; }
     }
-    if (lo < neighbour_counts_previous[i] && neighbours_previous[row + lo] == j) {
-        return springs_previous[row + lo].xyz;
+    if (lo < neighbour_counts_previous[i] && neighbours_previous[slot_of(i, lo)] == j) {
+        return springs_previous[slot_of(i, lo)].xyz;
     }
     return vec3<f32>(0.0);
 }
@@ -199,13 +198,12 @@ fn contact_forces(@builtin(global_invocation_id) gid: vec3<u32>) {
     let rebuilt = atomicLoad(&control[C_REBUILT]) != 0u;
     // Springs stretch by v_t Δt in a step, not in the evaluation that starts a run.
     let stretch_time = select(0.0, dt(), atomicLoad(&control[C_STRETCH_SPRINGS]) != 0u);
-    let row = i * capacity();
     let count = neighbour_counts[i];
     var f = vec3<f32>(0.0);
     var tau = vec3<f32>(0.0);
     var worst = 0.0;
     for (var k = 0u; k < count; k = k + 1u) {
-        let j = neighbours[row + k];
+        let j = neighbours[slot_of(i, k)];
         var c: Contact;
         var pf: PairForce;
         var fi: vec3<f32>;
@@ -258,7 +256,7 @@ fn contact_forces(@builtin(global_invocation_id) gid: vec3<u32>) {
         if (FRICTION) {
             var kept = vec3<f32>(0.0);
             if (c.hit) { kept = pf.spring; }
-            springs[row + k] = vec4<f32>(kept, 0.0);
+            springs[slot_of(i, k)] = vec4<f32>(kept, 0.0);
         }
     }
     if (WALL) {

@@ -14,17 +14,17 @@ fn cell_index(c: vec3<i32>) -> u32 {
     return (u32(c.z) * n.y + u32(c.y)) * n.x + u32(c.x);
 }
 
-// Inserts partner j into the sorted row of i (insertion sort in place).
-fn insert_sorted(row: u32, count: u32, j: u32) {
+// Inserts partner j into the sorted list of i (insertion sort in place).
+fn insert_sorted(i: u32, count: u32, j: u32) {
     var k = count;
     loop {
         if (k == 0u) { break; }
-        let prev = neighbours[row + k - 1u];
+        let prev = neighbours[slot_of(i, k - 1u)];
         if (prev < j) { break; }
-        neighbours[row + k] = prev;
+        neighbours[slot_of(i, k)] = prev;
         k = k - 1u;
     }
-    neighbours[row + k] = j;
+    neighbours[slot_of(i, k)] = j;
 }
 
 @compute @workgroup_size(WG)
@@ -33,13 +33,12 @@ fn build_lists(@builtin(global_invocation_id) gid: vec3<u32>) {
     let n = n_particles();
     if (i >= n) { return; }
     let cap = capacity();
-    let row = i * cap;
     if (FRICTION) {
         let old = neighbour_counts[i];
         neighbour_counts_previous[i] = old;
         for (var k = 0u; k < old; k = k + 1u) {
-            neighbours_previous[row + k] = neighbours[row + k];
-            springs_previous[row + k] = springs[row + k];
+            neighbours_previous[slot_of(i, k)] = neighbours[slot_of(i, k)];
+            springs_previous[slot_of(i, k)] = springs[slot_of(i, k)];
         }
     }
     let p = positions[i];
@@ -84,7 +83,7 @@ fn build_lists(@builtin(global_invocation_id) gid: vec3<u32>) {
                     let d = minimum_image(x - xj);
                     let cutoff = reach + skin;
                     if (dot(d, d) < cutoff * cutoff) {
-                        if (count < cap) { insert_sorted(row, count, j); }
+                        if (count < cap) { insert_sorted(i, count, j); }
                         count = count + 1u;
                     }
                 }
