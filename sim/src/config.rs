@@ -288,7 +288,7 @@ impl RunConfig {
         length: Option<RunLength>,
     ) -> Result<RunConfig, ConfigError> {
         let ctx = Ctx { source, text };
-        let file: SceneFile = toml::from_str(text).map_err(|e| ctx.from_toml(&e))?;
+        let file: SceneFile = toml::from_str(text).map_err(|e| ctx.toml_error(&e))?;
         let length = match length {
             Some(l) => Some(l),
             None => recorded_override(text),
@@ -396,7 +396,7 @@ impl Ctx<'_> {
         self.text[..end].bytes().filter(|&b| b == b'\n').count() + 1
     }
 
-    fn from_toml(&self, e: &toml::de::Error) -> ConfigError {
+    fn toml_error(&self, e: &toml::de::Error) -> ConfigError {
         ConfigError {
             file: self.source.to_string(),
             line: e.span().map(|s| self.line_of(s.start)),

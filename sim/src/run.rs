@@ -331,7 +331,7 @@ fn below_wall(state: &State, wall_y: Option<f64>) -> Option<(usize, f64)> {
         .positions
         .iter()
         .enumerate()
-        .find(|(_, p)| !(p.y >= wall))
+        .find(|(_, p)| p.y.is_nan() || p.y < wall)
         .map(|(i, p)| (i, p.y))
 }
 

@@ -288,7 +288,7 @@ pub fn insert_particles(cfg: &RunConfig, base: &[BaseSphere]) -> State {
         (cx, ((p.y - y0) / cell).floor() as i64, cz)
     };
     let mut grid: HashMap<(i64, i64, i64), Vec<u32>> = HashMap::new();
-    let mut rng = SplitMix64::new(cfg.seed ^ 0x1A5E_127);
+    let mut rng = SplitMix64::new(cfg.seed ^ 0x01A5_E127);
     let mut state = State::at_rest(0);
     let min_gap = 2.0 * r * (1.0 + INSERT_CLEARANCE);
     for _ in 0..n {
