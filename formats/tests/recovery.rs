@@ -264,3 +264,42 @@ fn not_an_mcap_file_is_refused() {
         .to_string();
     assert!(err.contains("missing.mcap"), "{err}");
 }
+
+#[test]
+fn a_file_being_written_reads_up_to_its_last_flush() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("live.mcap");
+    let opts = WriterOptions {
+        compression: Compression::Zstd,
+        chunk_size: 64 << 20,
+    };
+    let n = 2000; // frames of ~100 kB: unflushed ones overflow the write buffer
+    let mut w = TrajectoryWriter::create(&path, &header(n), opts).unwrap();
+    w.flush().unwrap();
+    for round in 0..3u64 {
+        // Flushed frames are readable while the writer holds more, unflushed, in an open chunk.
+        for k in 0..4 {
+            w.write_particles(&particle_frame(n, 8 * round + k))
+                .unwrap();
+        }
+        w.flush().unwrap();
+        for k in 4..8 {
+            w.write_particles(&particle_frame(n, 8 * round + k))
+                .unwrap();
+        }
+        let r = TrajectoryReader::open(&path).unwrap();
+        assert!(r.recovery().is_some());
+        let steps: Vec<u64> = all_particles(&r).iter().map(|f| f.step / 100).collect();
+        // Every earlier round (flushed at its end) and this round's first four frames.
+        assert_eq!(
+            steps,
+            (0..8 * round + 4).collect::<Vec<_>>(),
+            "round {round}"
+        );
+        w.flush().unwrap();
+    }
+    w.finish().unwrap();
+    let r = TrajectoryReader::open(&path).unwrap();
+    assert!(r.recovery().is_none());
+    assert_eq!(all_particles(&r).len(), 24);
+}
