@@ -273,7 +273,7 @@ fn a_file_being_written_reads_up_to_its_last_flush() {
         compression: Compression::Zstd,
         chunk_size: 64 << 20,
     };
-    let n = 2000; // frames of ~100 kB: unflushed ones overflow the write buffer
+    let n = 6000; // frames of ~310 kB: four unflushed ones overflow the 1 MiB write buffer
     let mut w = TrajectoryWriter::create(&path, &header(n), opts).unwrap();
     w.flush().unwrap();
     for round in 0..3u64 {
@@ -288,7 +288,7 @@ fn a_file_being_written_reads_up_to_its_last_flush() {
                 .unwrap();
         }
         let r = TrajectoryReader::open(&path).unwrap();
-        assert!(r.recovery().is_some());
+        assert!(r.recovery().unwrap().bytes_lost > 0, "part of the open chunk is on disk");
         let steps: Vec<u64> = all_particles(&r).iter().map(|f| f.step / 100).collect();
         // Every earlier round (flushed at its end) and this round's first four frames.
         assert_eq!(
