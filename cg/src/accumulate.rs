@@ -193,17 +193,9 @@ impl Accumulator {
                 let element_y = p.centre.y + p.axis.y * half_core * node;
                 let m = mass * fraction;
                 let vol = volume * fraction;
+                let from_centre_offset = element_y - p.centre.y;
                 for (kernel, sums) in self.kernels.iter().zip(target.iter_mut()) {
-                    let range = self
-                        .grid
-                        .range(element_y - kernel.support, element_y + kernel.support);
-                    for k in range {
-                        let y = self.grid.y(k);
-                        let offset = y - element_y;
-                        let phi = kernel.value(offset);
-                        if phi == 0.0 {
-                            continue;
-                        }
+                    kernel.for_each_on_grid(&self.grid, element_y, |k, offset, phi| {
                         let dphi = kernel.gradient_from_value(offset, phi);
                         let slot = &mut sums[k * FIELDS..(k + 1) * FIELDS];
                         let mphi = m * phi;
@@ -219,9 +211,10 @@ impl Accumulator {
                             slot[MOMENTUM_FLUX + n] += mphi * flux[n];
                             slot[ORDER_DENSITY + n] += mphi * order[n];
                         }
-                        let from_centre = y - p.centre.y;
+                        // y − y_i = (y − y_q) + (y_q − y_i).
+                        let from_centre = offset + from_centre_offset;
                         slot[SECOND_MOMENT] += mphi * from_centre * from_centre;
-                    }
+                    });
                 }
             }
         }
@@ -294,13 +287,8 @@ impl Accumulator {
                 ));
             }
             let centre_i = to_dvec(particles.positions[i]);
-            self.add_branch(
-                target,
-                force,
-                self.scene.minimum_image(centre_i - point),
-                point.y,
-            );
-            match Partner::decode(contacts.j[k]) {
+            let branch_i = (force, self.scene.minimum_image(centre_i - point));
+            let branch_j = match Partner::decode(contacts.j[k]) {
                 Partner::Particle(j) => {
                     let j = j as usize;
                     if j >= n {
@@ -313,72 +301,72 @@ impl Accumulator {
                         ));
                     }
                     let centre_j = to_dvec(particles.positions[j]);
-                    self.add_branch(
-                        target,
-                        -force,
-                        self.scene.minimum_image(centre_j - point),
-                        point.y,
-                    );
+                    Some((-force, self.scene.minimum_image(centre_j - point)))
                 }
                 fixed => {
                     self.add_fixed_force(target, force, point.y);
-                    if self.fixed == FixedConvention::FixedCentre {
-                        let branch = match fixed {
-                            Partner::Base(b) => {
-                                let centre = self.scene.base_centres.get(b as usize).ok_or_else(
-                                    || {
-                                        CgError::input(
-                                            source,
-                                            format!(
-                                                "contact {k} at step {} names base sphere {b}, but the header lists {}",
-                                                contacts.step,
-                                                self.scene.base_centres.len()
-                                            ),
-                                        )
-                                    },
-                                )?;
-                                self.scene.minimum_image(*centre - point)
-                            }
-                            // The wall's "centre" is the foot of the contact on its plane.
-                            _ => DVec3::new(0.0, self.scene.wall_y.unwrap_or(0.0) - point.y, 0.0),
-                        };
-                        self.add_branch(target, -force, branch, point.y);
+                    match (self.fixed, fixed) {
+                        (FixedConvention::FlowingCentre, _) => None,
+                        (FixedConvention::FixedCentre, Partner::Base(b)) => {
+                            let centre = self.scene.base_centres.get(b as usize).ok_or_else(|| {
+                                CgError::input(
+                                    source,
+                                    format!(
+                                        "contact {k} at step {} names base sphere {b}, but the header lists {}",
+                                        contacts.step,
+                                        self.scene.base_centres.len()
+                                    ),
+                                )
+                            })?;
+                            Some((-force, self.scene.minimum_image(*centre - point)))
+                        }
+                        // The wall's "centre" is the foot of the contact on its plane.
+                        (FixedConvention::FixedCentre, _) => Some((
+                            -force,
+                            DVec3::new(0.0, self.scene.wall_y.unwrap_or(0.0) - point.y, 0.0),
+                        )),
                     }
                 }
+            };
+            match branch_j {
+                Some(j) => self.add_branches(target, point.y, &[branch_i, j]),
+                None => self.add_branches(target, point.y, &[branch_i]),
             }
         }
         Ok(())
     }
 
-    /// σ^c_αβ(y) += F_α b_β ∫_0^1 φ(y − c_y − s b_y) ds for a branch b from the contact
-    /// point at height `contact_y`.
-    fn add_branch(&self, target: &mut [Vec<f64>], force: DVec3, branch: DVec3, contact_y: f64) {
-        let f = force.to_array();
-        let b = branch.to_array();
-        let mut dyad = [0.0; 9];
-        for a in 0..3 {
-            for c in 0..3 {
-                dyad[3 * a + c] = f[a] * b[c];
-            }
-        }
-        let end_y = contact_y + branch.y;
-        let (low, high) = if end_y < contact_y {
-            (end_y, contact_y)
-        } else {
-            (contact_y, end_y)
-        };
-        for (kernel, sums) in self.kernels.iter().zip(target.iter_mut()) {
-            for k in self
-                .grid
-                .range(low - kernel.support, high + kernel.support)
-            {
-                let weight = kernel.path_integral(self.grid.y(k), contact_y, end_y);
-                if weight == 0.0 {
-                    continue;
+    /// σ^c_αβ(y) += F_α b_β ∫_0^1 φ(y − c_y − s b_y) ds for each (force, branch) starting at
+    /// the contact point at height `contact_y`; Φ(y − c_y) is shared by the branches.
+    fn add_branches(&self, target: &mut [Vec<f64>], contact_y: f64, branches: &[(DVec3, DVec3)]) {
+        let mut dyads = [[0.0; 9]; 2];
+        let mut rises = [0.0; 2];
+        let (mut low, mut high) = (contact_y, contact_y);
+        for (n, (force, branch)) in branches.iter().enumerate() {
+            let f = force.to_array();
+            let b = branch.to_array();
+            for a in 0..3 {
+                for c in 0..3 {
+                    dyads[n][3 * a + c] = f[a] * b[c];
                 }
+            }
+            rises[n] = branch.y;
+            low = low.min(contact_y + branch.y);
+            high = high.max(contact_y + branch.y);
+        }
+        for (kernel, sums) in self.kernels.iter().zip(target.iter_mut()) {
+            for k in self.grid.range(low - kernel.support, high + kernel.support) {
+                let from_contact = self.grid.y(k) - contact_y;
+                let at_contact = kernel.antiderivative(from_contact);
                 let slot = &mut sums[k * FIELDS + CONTACT_STRESS..k * FIELDS + CONTACT_STRESS + 9];
-                for (s, d) in slot.iter_mut().zip(dyad.iter()) {
-                    *s += d * weight;
+                for (dyad, &rise) in dyads.iter().zip(&rises).take(branches.len()) {
+                    let weight = kernel.path_weight(from_contact, rise, at_contact);
+                    if weight == 0.0 {
+                        continue;
+                    }
+                    for (s, d) in slot.iter_mut().zip(dyad.iter()) {
+                        *s += d * weight;
+                    }
                 }
             }
         }
@@ -427,16 +415,12 @@ impl Accumulator {
                 for &(node, fraction) in &self.elements {
                     let element_y = p.centre.y + p.axis.y * half_core * node;
                     let m = mass * fraction;
-                    for k in self
-                        .grid
-                        .range(element_y - kernel.support, element_y + kernel.support)
-                    {
-                        let phi = kernel.value(self.grid.y(k) - element_y);
+                    kernel.for_each_on_grid(&self.grid, element_y, |k, _, phi| {
                         let slot = &mut sums[k * 6..(k + 1) * 6];
                         for (s, d) in slot.iter_mut().zip(dyad.iter()) {
                             *s += m * phi * d;
                         }
-                    }
+                    });
                 }
             }
         }

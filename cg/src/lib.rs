@@ -20,6 +20,7 @@ pub mod plot;
 pub mod profile;
 pub mod scene;
 pub mod summary;
+pub mod synthetic;
 pub mod tensor;
 
 pub use error::CgError;

@@ -1,0 +1,220 @@
+//! Synthetic chute-like frames (a sheared bed of rods with contacts) for the benchmark and
+//! demonstrations: realistic sizes and geometry, not a solution of the dynamics.
+
+use chute_formats::{
+    BaseParticles, ContactFrame, ContactLaw, ParticleFrame, Partner, RunHeader, Species, Units,
+    FORMAT_MAJOR, FORMAT_MINOR,
+};
+
+use crate::profile::FramePair;
+
+/// SplitMix64 generator: reproducible frames without a dependency.
+#[derive(Debug, Clone)]
+pub struct SplitMix(u64);
+
+impl SplitMix {
+    /// Generator from a seed.
+    pub fn new(seed: u64) -> SplitMix {
+        SplitMix(seed)
+    }
+
+    /// Uniform in [0, 1).
+    pub fn uniform(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        (z >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// Standard normal (Box–Muller).
+    pub fn normal(&mut self) -> f64 {
+        let u1 = 1.0 - self.uniform();
+        let u2 = self.uniform();
+        (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+    }
+}
+
+/// Size of a synthetic bed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SyntheticBed {
+    /// Flowing rods.
+    pub particles: usize,
+    /// Contacts per frame.
+    pub contacts: usize,
+    /// Aspect ratio ζ of the rods (tip-to-tip length l = 1/8 as in the paper).
+    pub aspect_ratio: f64,
+    /// Chute inclination in degrees.
+    pub inclination_deg: f64,
+}
+
+impl SyntheticBed {
+    /// The paper's largest system: 37,632 rods of ζ = 3 (rounded up to 38,000) with
+    /// 150,000 contacts per frame.
+    pub const PAPER: SyntheticBed = SyntheticBed {
+        particles: 38_000,
+        contacts: 150_000,
+        aspect_ratio: 3.0,
+        inclination_deg: 24.0,
+    };
+
+    fn radius(&self) -> f64 {
+        0.125 / (2.0 * self.aspect_ratio)
+    }
+
+    fn depth(&self) -> f64 {
+        // Solid fraction 0.55 over the 2 × 2 paper box.
+        let r = self.radius();
+        let core = 0.125 - 2.0 * r;
+        let volume = std::f64::consts::PI * r * r * core + 4.0 / 3.0 * std::f64::consts::PI * r.powi(3);
+        self.particles as f64 * volume / (4.0 * 0.55)
+    }
+
+    /// Header of the bed: the paper's box (16 l × 32 l × 16 l), ρ_p = 2500, g = 1.
+    pub fn header(&self) -> RunHeader {
+        let r = self.radius();
+        let core = 0.125 - 2.0 * r;
+        let density = 2500.0;
+        let mass = density
+            * (std::f64::consts::PI * r * r * core + 4.0 / 3.0 * std::f64::consts::PI * r.powi(3));
+        let theta = self.inclination_deg.to_radians();
+        let mut base = BaseParticles::default();
+        let mut rng = SplitMix::new(99);
+        for _ in 0..385 {
+            base.centres.push([2.0 * rng.uniform() as f32, 0.0625, 2.0 * rng.uniform() as f32]);
+            base.radii.push(0.0625);
+        }
+        RunHeader {
+            format_major: FORMAT_MAJOR,
+            format_minor: FORMAT_MINOR,
+            software_version: format!("chute-cg {} synthetic", env!("CARGO_PKG_VERSION")),
+            run_id: 1,
+            part: 0,
+            scene_text: "synthetic sheared bed (chute_cg::synthetic)".into(),
+            units: Units {
+                length: "l".into(),
+                time: "s".into(),
+                mass: "kg".into(),
+            },
+            box_size: [2.0, 4.0, 2.0],
+            periodic: [true, false, true],
+            gravity: [theta.sin(), -theta.cos(), 0.0],
+            inclination_deg: self.inclination_deg,
+            dt: 1e-4,
+            seed: 1,
+            contact_law: ContactLaw {
+                k_n: 2e5 * mass / 0.125,
+                k_t: 2.0 / 7.0 * 2e5 * mass / 0.125,
+                gamma_n: 50.0,
+                gamma_t: 50.0,
+                mu: 0.5,
+                e_n: 0.88,
+                contact_time: 4.97e-3 * 0.125f64.sqrt(),
+            },
+            species: vec![Species {
+                radius: r,
+                core_length: core,
+                density,
+                mass,
+                inertia_parallel: 0.0,
+                inertia_perpendicular: 0.0,
+            }],
+            particle_species: vec![0; self.particles],
+            base,
+            wall_y: Some(0.0),
+            particle_interval: 100,
+            contact_interval: 100,
+        }
+    }
+
+    /// Frame `index`: rods uniform in a bed of the paper's depth with a Bagnold-like
+    /// velocity profile plus noise, axes near the flow direction, contacts between
+    /// neighbours in height order and with the base.
+    pub fn frame(&self, index: u64, seed: u64) -> FramePair {
+        let mut rng = SplitMix::new(seed ^ index.wrapping_mul(0x5851_F42D_4C95_7F2D));
+        let depth = self.depth();
+        let r = self.radius();
+        let n = self.particles;
+        let mut positions: Vec<[f32; 3]> = (0..n)
+            .map(|_| {
+                [
+                    (2.0 * rng.uniform()) as f32,
+                    (0.125 + r + (depth - r) * rng.uniform()) as f32,
+                    (2.0 * rng.uniform()) as f32,
+                ]
+            })
+            .collect();
+        positions.sort_by(|a, b| a[1].total_cmp(&b[1]));
+        let velocities = positions
+            .iter()
+            .map(|p| {
+                let h = (p[1] as f64 / depth).clamp(0.0, 1.0);
+                let bagnold = 1.0 - (1.0 - h).powf(1.5);
+                [
+                    (3.0 * bagnold + 0.1 * rng.normal()) as f32,
+                    (0.05 * rng.normal()) as f32,
+                    (0.05 * rng.normal()) as f32,
+                ]
+            })
+            .collect();
+        let orientations = (0..n)
+            .map(|_| {
+                // Rotation by a small random angle about z (axis tilted in the x–y plane)
+                // and a little about y.
+                let tilt = 0.25 * rng.normal();
+                let yaw = 0.25 * rng.normal();
+                let (sz, cz) = (0.5 * tilt).sin_cos();
+                let (sy, cy) = (0.5 * yaw).sin_cos();
+                // q = q_y(yaw) q_z(tilt), as [x, y, z, w].
+                [(sy * sz) as f32, (sy * cz) as f32, (cy * sz) as f32, (cy * cz) as f32]
+            })
+            .collect();
+        let mut contacts = ContactFrame {
+            step: 100 * index,
+            time: index as f64 * 1e-2,
+            ..ContactFrame::default()
+        };
+        for k in 0..self.contacts {
+            let i = (rng.uniform() * n as f64) as usize % n;
+            let (partner, point) = if positions[i][1] < (0.125 + 2.0 * r) as f32 && k % 8 == 0 {
+                let b = (rng.uniform() * 385.0) as u32 % 385;
+                let p = positions[i];
+                (Partner::Base(b), [p[0], p[1] - r as f32, p[2]])
+            } else {
+                let offset = 1 + (rng.uniform() * 6.0) as usize;
+                let j = if i + offset < n { i + offset } else { i - offset };
+                let (a, b) = (positions[i], positions[j]);
+                // Midpoint by minimum image in x and z.
+                let mut point = [0.0f32; 3];
+                for axis in 0..3 {
+                    let mut d = b[axis] - a[axis];
+                    if axis != 1 {
+                        d -= 2.0 * (d / 2.0).round();
+                    }
+                    point[axis] = a[axis] + 0.5 * d;
+                }
+                (Partner::Particle(j as u32), point)
+            };
+            contacts.i.push(i as u32);
+            contacts.j.push(partner.encode());
+            contacts.force.push([
+                (0.2 * rng.normal()) as f32,
+                (1.0 + rng.uniform()) as f32,
+                (0.2 * rng.normal()) as f32,
+            ]);
+            contacts.point.push(point);
+        }
+        FramePair {
+            particles: ParticleFrame {
+                step: 100 * index,
+                time: index as f64 * 1e-2,
+                positions,
+                orientations,
+                velocities,
+                angular_velocities: vec![[0.0; 3]; n],
+            },
+            contacts: Some(contacts),
+        }
+    }
+}
