@@ -11,7 +11,7 @@ use glam::{DQuat, DVec3, Vec4};
 use crate::buffers::{binding, Buffers, Sizes};
 use crate::device::Gpu;
 use crate::layout::{self, slot, Grid, Params, SpeciesGpu};
-use crate::pipeline::{Bindings, StepPipeline, STEPS_PER_SUBMISSION};
+use crate::pipeline::{Bindings, StepPipeline, StepRange, STEPS_PER_SUBMISSION};
 use crate::stages::{self, StageContext};
 
 /// The wgpu DEM engine (f32 storage, WGSL compute; see the crate documentation).
@@ -104,7 +104,7 @@ impl GpuEngine {
             particles: scene.len() as u64,
             base: scene.base.len() as u64,
             species: scene.shapes.len() as u64,
-            cells: grid.len() as u64,
+            cells: grid.cell_count() as u64,
             capacity: capacity as u64,
             records: 0,
         };
@@ -214,7 +214,7 @@ impl GpuEngine {
                 f(s.overlap_stop),
                 f(s.wall_y.unwrap_or(0.0)),
             ],
-            cells: [g.cells[0], g.cells[1], g.cells[2], g.len()],
+            cells: [g.cells[0], g.cells[1], g.cells[2], g.cell_count()],
             cell_origin: [g.origin[0], g.origin[1], g.origin[2], 0.0],
             cell_inv: [g.inv_size[0], g.inv_size[1], g.inv_size[2], 0.0],
             stencil_lo: [g.stencil[0].0, g.stencil[1].0, g.stencil[2].0, 0],
@@ -439,15 +439,14 @@ impl GpuEngine {
                     label: Some("steps"),
                     timestamp_writes: None,
                 });
-                self.pipeline.encode_steps(
-                    &mut pass,
-                    np,
+                let range = StepRange {
                     first,
                     count,
-                    n,
+                    total: n,
                     record_last,
-                    &self.bindings(),
-                );
+                };
+                self.pipeline
+                    .encode_steps(&mut pass, np, range, &self.bindings());
             }
             self.gpu.queue.submit([enc.finish()]);
             first += count;

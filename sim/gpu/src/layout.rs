@@ -103,7 +103,7 @@ pub struct Grid {
 
 impl Grid {
     /// Total cell count.
-    pub fn len(&self) -> u32 {
+    pub fn cell_count(&self) -> u32 {
         self.cells.iter().product()
     }
 }

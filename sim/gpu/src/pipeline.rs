@@ -13,6 +13,19 @@ use crate::stages::StageContext;
 /// trip, few enough to bound the size of one command buffer (about 9 dispatches a step).
 pub const STEPS_PER_SUBMISSION: u64 = 256;
 
+/// Steps `first..first + count` of a call of `total` steps.
+#[derive(Debug, Clone, Copy)]
+pub struct StepRange {
+    /// First step of this submission (0-based within the call).
+    pub first: u64,
+    /// Steps in this submission.
+    pub count: u64,
+    /// Steps in the call.
+    pub total: u64,
+    /// Record contacts in the last step of the call.
+    pub record_last: bool,
+}
+
 /// Every compiled stage of a run.
 pub struct StepPipeline {
     integrate: Integrate,
@@ -86,25 +99,24 @@ impl StepPipeline {
         self.neighbours.build(pass, b.dispatch_args);
     }
 
-    /// Encodes steps `first..first + count` of a call of `total` steps; the closing half
-    /// kick of each step is fused into the next step's kick, and the last one stands alone.
+    /// Encodes the steps of `range`; the closing half kick of each step is fused into the
+    /// next step's kick, and the last one of the call stands alone.
     pub fn encode_steps(
         &self,
         pass: &mut wgpu::ComputePass,
         n: u32,
-        first: u64,
-        count: u64,
-        total: u64,
-        record_last: bool,
+        range: StepRange,
         b: &Bindings,
     ) {
         pass.set_bind_group(0, b.group0, &[]);
-        for s in first..first + count {
+        let last = range.total - 1;
+        for s in range.first..range.first + range.count {
             self.integrate.kick_drift(pass, n, s > 0);
             self.rebuild_if_requested(pass, b);
             pass.set_bind_group(0, b.group0, &[]);
-            self.forces.evaluate(pass, n, record_last && s + 1 == total);
-            if s + 1 == total {
+            self.forces
+                .evaluate(pass, n, range.record_last && s == last);
+            if s == last {
                 self.integrate.kick(pass, n);
             }
         }

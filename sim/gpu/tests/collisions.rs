@@ -6,10 +6,11 @@ mod common;
 
 use chute_cpu::CpuEngine;
 use chute_model::engine::Engine;
+use chute_model::state::State;
 use chute_model::testing::{
     free_scene, paper_law, paper_shape, two_particles, Placement, PAPER_LENGTH,
 };
-use common::{gpu, relative_velocity, run_until_apart};
+use common::gpu;
 use glam::{DQuat, DVec3};
 
 const L: f64 = PAPER_LENGTH;
@@ -310,4 +311,27 @@ fn degenerate_segment_contacts_match_cpu() {
         );
         assert!(a.force.is_finite() && scale > 0.0, "{name}");
     }
+}
+
+/// Relative velocity of particle 0 with respect to particle 1.
+pub fn relative_velocity(s: &State) -> DVec3 {
+    s.velocities[0] - s.velocities[1]
+}
+
+/// Steps `engine` until the two particles have stopped touching (no recorded contact and
+/// separating), at most `max_steps`; returns the state.
+pub fn run_until_apart(engine: &mut dyn Engine, chunk: u64, max_steps: u64) -> State {
+    let mut taken = 0;
+    let mut touched = false;
+    while taken < max_steps {
+        engine.step(chunk, true).expect("no blow-up");
+        taken += chunk;
+        let c = engine.contacts();
+        if !c.is_empty() {
+            touched = true;
+        } else if touched {
+            return engine.state();
+        }
+    }
+    panic!("the particles did not collide and separate within {max_steps} steps");
 }

@@ -7,8 +7,9 @@ mod common;
 use chute_cpu::CpuEngine;
 use chute_model::engine::{Engine, EngineError};
 use chute_model::scene::Scene;
+use chute_model::state::State;
 use chute_model::testing::{dense_packing, PAPER_LENGTH};
-use common::{gpu, max_position_difference};
+use common::gpu;
 
 const L: f64 = PAPER_LENGTH;
 
@@ -235,4 +236,15 @@ fn state_round_trip_continues_the_run() {
     // chaos over 50 steps to well below 1e-5 l.
     let dx = max_position_difference(&scene, &sa, &sb) / L;
     assert!(dx < 1e-5, "{dx}");
+}
+
+/// Largest position difference (minimum image on periodic axes) between two states.
+pub fn max_position_difference(scene: &Scene, a: &State, b: &State) -> f64 {
+    a.positions
+        .iter()
+        .zip(&b.positions)
+        .map(|(x, y)| {
+            chute_model::geometry::minimum_image(*x - *y, scene.box_size, scene.periodic).length()
+        })
+        .fold(0.0, f64::max)
 }
