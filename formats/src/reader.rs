@@ -606,11 +606,15 @@ impl TrajectoryReader {
             .map(|m| m.log_time)
             .max()
             .unwrap_or(0) as f64
-            * 1e-9;
+            / 1e9;
+        let lost = if bytes_lost == 0 {
+            "no data was lost, only the index".to_string()
+        } else {
+            format!("lost the last {bytes_lost} bytes (from byte offset {intact_end}, an unfinished chunk)")
+        };
         let warning = format!(
             "{}: no summary (the writing process did not finish); recovered {} complete chunks with \
-             {messages} messages up to t = {last_time} and lost the last {bytes_lost} bytes (from byte \
-             offset {intact_end}, an unfinished chunk)",
+             {messages} messages up to t = {last_time}; {lost}",
             path.display(),
             chunks.len()
         );
@@ -652,8 +656,8 @@ impl TrajectoryReader {
             .map(|c| ChannelInfo {
                 topic: c.topic.clone(),
                 message_count: c.messages.len() as u64,
-                first_time: c.messages.first().map_or(0.0, |m| m.log_time as f64 * 1e-9),
-                last_time: c.messages.last().map_or(0.0, |m| m.log_time as f64 * 1e-9),
+                first_time: c.messages.first().map_or(0.0, |m| m.log_time as f64 / 1e9),
+                last_time: c.messages.last().map_or(0.0, |m| m.log_time as f64 / 1e9),
                 bytes: c.messages.iter().map(|m| m.payload_len).sum(),
             })
             .collect()
@@ -857,7 +861,7 @@ impl<T> Messages<'_, T> {
                 format!(
                     "message at byte {} of the chunk (t = {} s): {e}",
                     m.offset,
-                    m.log_time as f64 * 1e-9
+                    m.log_time as f64 / 1e9
                 ),
             )
         })

@@ -196,7 +196,7 @@ impl<W: Write + Seek> TrajectoryWriter<W> {
                     "{} at step {step}: time = {time} is earlier than the previous one ({} s); \
                      messages of a channel must come in time order",
                     kind.type_name,
-                    last as f64 * 1e-9
+                    last as f64 / 1e9
                 )));
             }
         }

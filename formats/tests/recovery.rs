@@ -144,6 +144,8 @@ fn a_file_cut_mid_record_recovers_every_chunk_before_the_cut() {
     std::fs::write(&summary_cut, &bytes[..bytes.len() - 40]).unwrap();
     let r = TrajectoryReader::open(&summary_cut).unwrap();
     assert_eq!(r.recovery().unwrap().bytes_lost, 0);
+    let warning = &r.recovery().unwrap().warning;
+    assert!(warning.contains("no data was lost"), "{warning}");
     assert_eq!(all_particles(&r), expected);
     // Cut before the first chunk ends: nothing to recover, and the error says so.
     let early = dir.path().join("early.mcap");
@@ -288,7 +290,10 @@ fn a_file_being_written_reads_up_to_its_last_flush() {
                 .unwrap();
         }
         let r = TrajectoryReader::open(&path).unwrap();
-        assert!(r.recovery().unwrap().bytes_lost > 0, "part of the open chunk is on disk");
+        assert!(
+            r.recovery().unwrap().bytes_lost > 0,
+            "part of the open chunk is on disk"
+        );
         let steps: Vec<u64> = all_particles(&r).iter().map(|f| f.step / 100).collect();
         // Every earlier round (flushed at its end) and this round's first four frames.
         assert_eq!(
