@@ -121,12 +121,28 @@ pub struct RunSummary {
     pub mb_per_time_unit: f64,
 }
 
-/// The engine for `backend`: `auto` takes the GPU when an adapter exists.
+/// True when the preferred wgpu adapter is a hardware GPU. A software rasterizer
+/// (Mesa's llvmpipe) also opens, but the GPU engine on it ran the default scene at 226
+/// steps/s against 1272 for the CPU engine on the same two cores, so `auto` skips it.
+pub fn hardware_gpu_available() -> bool {
+    let instance =
+        wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+    let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
+        power_preference: wgpu::PowerPreference::HighPerformance,
+        force_fallback_adapter: false,
+        compatible_surface: None,
+        apply_limit_buckets: false,
+    }));
+    adapter.is_ok_and(|a| a.get_info().device_type != wgpu::DeviceType::Cpu)
+}
+
+/// The engine for `backend`: `auto` takes the GPU engine on a hardware GPU, else the CPU
+/// engine.
 pub fn make_engine(backend: Backend, scene: &Scene) -> Result<Box<dyn Engine>, EngineError> {
     let use_gpu = match backend {
         Backend::Cpu => false,
         Backend::Gpu => true,
-        Backend::Auto => chute_gpu::gpu_available(),
+        Backend::Auto => hardware_gpu_available(),
     };
     if use_gpu {
         Ok(Box::new(chute_gpu::GpuEngine::new(scene)?))
