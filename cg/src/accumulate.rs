@@ -166,7 +166,8 @@ impl Accumulator {
         histogram: &mut [f64],
     ) {
         let bins = histogram.len() as f64;
-        for index in 0..self.scene.particle_count() {
+        for index in self.height_order(frame.positions.iter().map(|p| p[1])) {
+            let index = index as usize;
             let p = self.particle(frame, index);
             if !(p.centre.is_finite() && p.velocity.is_finite()) {
                 continue;
@@ -220,6 +221,33 @@ impl Accumulator {
         }
     }
 
+    /// Indices of `heights` ordered by grid cell (counting sort, O(n)): consecutive items then
+    /// touch the same grid points, which keeps the sums in cache; simulators store particles
+    /// in no height order.
+    fn height_order(&self, heights: impl ExactSizeIterator<Item = f32>) -> Vec<u32> {
+        let cells = self.grid.count + 1;
+        let cell_of: Vec<u32> = heights
+            .map(|y| {
+                let t = (y as f64 - self.grid.y_min) / self.grid.spacing;
+                // NaN and heights off the grid go to the end cells.
+                (if t.is_nan() { 0.0 } else { t.clamp(0.0, (cells - 1) as f64) }) as u32
+            })
+            .collect();
+        let mut start = vec![0u32; cells + 1];
+        for &c in &cell_of {
+            start[c as usize + 1] += 1;
+        }
+        for c in 0..cells {
+            start[c + 1] += start[c];
+        }
+        let mut order = vec![0u32; cell_of.len()];
+        for (index, &c) in cell_of.iter().enumerate() {
+            order[start[c as usize] as usize] = index as u32;
+            start[c as usize] += 1;
+        }
+        order
+    }
+
     /// Adds the per-frame kinetic stress `M − P⊗P/ρ` of one frame's sums `frame_sums` to
     /// `target` (grid points with ρ = 0 contribute nothing: there M and P vanish too).
     pub fn add_frame_kinetic_stress(&self, frame_sums: &[Vec<f64>], target: &mut [Vec<f64>]) {
@@ -264,7 +292,8 @@ impl Accumulator {
             ));
         }
         let n = self.scene.particle_count();
-        for k in 0..count {
+        for k in self.height_order(contacts.point.iter().map(|p| p[1])) {
+            let k = k as usize;
             let i = contacts.i[k] as usize;
             if i >= n {
                 return Err(CgError::input(
@@ -395,7 +424,8 @@ impl Accumulator {
         velocity: &[Vec<Option<DVec3>>],
         target: &mut [Vec<f64>],
     ) {
-        for index in 0..self.scene.particle_count() {
+        for index in self.height_order(frame.positions.iter().map(|p| p[1])) {
+            let index = index as usize;
             let p = self.particle(frame, index);
             if !(p.centre.is_finite() && p.velocity.is_finite()) {
                 continue;

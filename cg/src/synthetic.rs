@@ -158,7 +158,7 @@ impl SyntheticBed {
                 ]
             })
             .collect();
-        let orientations = (0..n)
+        let orientations: Vec<[f32; 4]> = (0..n)
             .map(|_| {
                 // Rotation by a small random angle about z (axis tilted in the x–y plane)
                 // and a little about y.
@@ -205,13 +205,37 @@ impl SyntheticBed {
             ]);
             contacts.point.push(point);
         }
+        // Simulators store particles in no particular height order: shuffle the indices
+        // (the contacts were drawn between neighbours in height order).
+        let mut new_index: Vec<usize> = (0..n).collect();
+        for k in (1..n).rev() {
+            let other = (rng.uniform() * (k + 1) as f64) as usize % (k + 1);
+            new_index.swap(k, other);
+        }
+        let permute = |values: Vec<[f32; 3]>| {
+            let mut out = vec![[0.0f32; 3]; n];
+            for (old, v) in values.into_iter().enumerate() {
+                out[new_index[old]] = v;
+            }
+            out
+        };
+        let mut shuffled_orientations = vec![[0.0f32; 4]; n];
+        for (old, q) in orientations.into_iter().enumerate() {
+            shuffled_orientations[new_index[old]] = q;
+        }
+        for (i, j) in contacts.i.iter_mut().zip(contacts.j.iter_mut()) {
+            *i = new_index[*i as usize] as u32;
+            if let Partner::Particle(p) = Partner::decode(*j) {
+                *j = Partner::Particle(new_index[p as usize] as u32).encode();
+            }
+        }
         FramePair {
             particles: ParticleFrame {
                 step: 100 * index,
                 time: index as f64 * 1e-2,
-                positions,
-                orientations,
-                velocities,
+                positions: permute(positions),
+                orientations: shuffled_orientations,
+                velocities: permute(velocities),
                 angular_velocities: vec![[0.0; 3]; n],
             },
             contacts: Some(contacts),
