@@ -51,6 +51,9 @@ enum Command {
         /// Backend, overriding the one that wrote the checkpoint (no longer bit-exact).
         #[arg(long, value_parser = parse_backend)]
         backend: Option<Backend>,
+        /// Do not write particle and contact frames (see `run --no-record`).
+        #[arg(long)]
+        no_record: bool,
         #[command(flatten)]
         common: Common,
     },
@@ -254,6 +257,7 @@ fn main_result() -> anyhow::Result<ExitCode> {
             input,
             output,
             backend,
+            no_record,
             common,
         } => {
             let cache = common.cache();
@@ -279,6 +283,7 @@ fn main_result() -> anyhow::Result<ExitCode> {
             opts.warnings = !common.quiet;
             opts.stop = stop_flag();
             opts.earlier_energy = point.earlier_energy.clone();
+            opts.record = !no_record;
             let summary = run(&point.config, &point.scene, engine.as_mut(), &opts)?;
             report(&summary, &common)
         }
