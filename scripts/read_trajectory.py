@@ -13,10 +13,26 @@ import struct
 import sys
 
 import numpy as np
-from mcap.reader import make_reader
+from mcap.exceptions import McapError
+from mcap.reader import NonSeekingReader, make_reader
 
 FORMAT_MAJOR = 1
 ENCODING = "bincode2-fixint-le"
+MAGIC = b"\x89MCAP0\r\n"
+
+
+def messages(f):
+    """(channel, message) pairs in file order. A finished file ends with the MCAP magic and
+    is read through its summary; a killed run's file has none and is read linearly."""
+    size = f.seek(0, 2)
+    finished = False
+    if size >= len(MAGIC):
+        f.seek(size - len(MAGIC))
+        finished = f.read() == MAGIC
+    f.seek(0)
+    reader = make_reader(f) if finished else NonSeekingReader(f, validate_crcs=True)
+    for _schema, channel, message in reader.iter_messages(log_time_order=False):
+        yield channel, message
 
 
 class Payload:
@@ -154,27 +170,37 @@ def read(path):
       contacts: dict of steps (C,), times (C,) and lists of C arrays i, j (partner codes),
         force (M,3), point (M,3);
       energy: dict of steps, times, translational, rotational, mean_velocity_x arrays;
-      run_end: dict or None.
+      run_end: dict or None;
+      cut_short: None, or why reading stopped early (a killed run's unfinished chunk).
     """
     header = None
     frames = []
     contacts = []
     energy = []
     run_end = None
+    cut_short = None
     with open(path, "rb") as f:
-        for _schema, channel, message in make_reader(f).iter_messages():
-            if channel.message_encoding != ENCODING:
-                raise ValueError(f"{path}: channel {channel.topic} has encoding {channel.message_encoding}")
-            if channel.topic == "/header":
-                header = decode_header(message.data)
-            elif channel.topic == "/particles":
-                frames.append(decode_particles(message.data))
-            elif channel.topic == "/contacts":
-                contacts.append(decode_contacts(message.data))
-            elif channel.topic == "/energy":
-                energy.append(decode_energy(message.data))
-            elif channel.topic == "/run_end":
-                run_end = decode_run_end(message.data)
+        try:
+            for channel, message in messages(f):
+                if channel.message_encoding != ENCODING:
+                    raise ValueError(f"{path}: channel {channel.topic} has encoding {channel.message_encoding}")
+                if channel.topic == "/header":
+                    header = decode_header(message.data)
+                elif channel.topic == "/particles":
+                    frames.append(decode_particles(message.data))
+                elif channel.topic == "/contacts":
+                    contacts.append(decode_contacts(message.data))
+                elif channel.topic == "/energy":
+                    energy.append(decode_energy(message.data))
+                elif channel.topic == "/run_end":
+                    run_end = decode_run_end(message.data)
+        except McapError as e:
+            # A killed run ends in an unfinished chunk: keep what came before it.
+            if header is None:
+                raise
+            cut_short = f"{type(e).__name__}: {e}"
+            print(f"{path}: warning: the file ends early (killed run?), read up to t = "
+                  f"{frames[-1][1] if frames else 0.0} ({cut_short})", file=sys.stderr)
     if header is None:
         raise ValueError(f"{path}: no run header message")
     n = len(header["particle_species"])
@@ -209,6 +235,7 @@ def read(path):
             "mean_velocity_x": e[:, 4],
         },
         "run_end": run_end,
+        "cut_short": cut_short,
     }
 
 
@@ -264,6 +291,7 @@ def digest(t):
         "energy_count": len(t["energy"]["steps"]),
         "energy_translational_sum": float(t["energy"]["translational"].sum()),
         "run_end": t["run_end"],
+        "cut_short": t["cut_short"] is not None,
     }
 
 

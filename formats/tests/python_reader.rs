@@ -192,3 +192,32 @@ fn python_reader_prints_a_summary() {
     );
     assert!(text.contains("run end: BlowUp"), "{text}");
 }
+
+#[test]
+fn python_reader_reads_a_killed_run_up_to_its_unfinished_chunk() {
+    let dir = tempfile::tempdir().unwrap();
+    let opts = WriterOptions {
+        compression: Compression::Zstd,
+        chunk_size: 8 << 10,
+    };
+    let full = write_run(dir.path(), "full.mcap", 30, 40, opts);
+    let bytes = std::fs::read(&full).unwrap();
+    let chunks = chunk_offsets(&bytes);
+    let (start, len) = chunks[chunks.len() / 2];
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &bytes[..(start + len / 2) as usize]).unwrap();
+
+    let d = digest(&cut);
+    assert_eq!(d["cut_short"], true);
+    assert_eq!(d["run_end"], Value::Null);
+    // Both readers recover the same frames: those of the chunks before the cut.
+    let r = TrajectoryReader::open(&cut).unwrap();
+    let steps: Vec<u64> = r
+        .particle_frames(TimeWindow::ALL, 1)
+        .unwrap()
+        .map(|f| f.unwrap().step)
+        .collect();
+    assert!(!steps.is_empty() && steps.len() < 40);
+    assert_eq!(d["steps"], serde_json::json!(steps));
+    assert_eq!(digest(&full)["cut_short"], false);
+}
