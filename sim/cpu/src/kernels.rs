@@ -113,8 +113,28 @@ pub struct Context<'a> {
     pub box_size: DVec3,
     /// Periodic axes.
     pub periodic: [bool; 3],
-    /// Time over which springs stretch (Δt, or 0 for the starting evaluation).
-    pub spring_dt: f64,
+    /// Time over which springs stretch in a step (Δt); `None` for the evaluation that
+    /// starts a run, which reads the springs of the state without changing them.
+    pub spring_dt: Option<f64>,
+}
+
+/// The spring a contact updates: the stored one during a step; at the start of a run a
+/// copy (`start_copy`), so that loading a state leaves its springs exactly as they were.
+#[inline]
+fn spring_slot<'s, const FRICTION: bool>(
+    springs: &'s mut [DVec3],
+    k: usize,
+    start_copy: &'s mut DVec3,
+    stretch: bool,
+) -> Option<&'s mut DVec3> {
+    if !FRICTION {
+        None
+    } else if stretch {
+        Some(&mut springs[k])
+    } else {
+        *start_copy = springs[k];
+        Some(start_copy)
+    }
 }
 
 /// Contact geometry of two flowing particles (sphere fast path without `RODS`).
@@ -177,18 +197,15 @@ pub fn pair_chunk<
             v_rel += a.w.cross(g.lever_i) - b.w.cross(g.lever_j);
         }
         let reduced_mass = pa.mass * pb.mass / (pa.mass + pb.mass);
-        let xi = if FRICTION {
-            Some(&mut springs[k])
-        } else {
-            None
-        };
+        let mut start_copy = DVec3::ZERO;
+        let xi = spring_slot::<FRICTION>(springs, k, &mut start_copy, ctx.spring_dt.is_some());
         let f = contact_force(
             ctx.law,
             g.normal,
             g.overlap,
             v_rel,
             reduced_mass,
-            ctx.spring_dt,
+            ctx.spring_dt.unwrap_or(0.0),
             DAMPING,
             xi,
         );
@@ -236,18 +253,15 @@ pub fn base_chunk<
         if ROTATION {
             v_rel += a.w.cross(g.lever_i);
         }
-        let xi = if FRICTION {
-            Some(&mut springs[k])
-        } else {
-            None
-        };
+        let mut start_copy = DVec3::ZERO;
+        let xi = spring_slot::<FRICTION>(springs, k, &mut start_copy, ctx.spring_dt.is_some());
         let f = contact_force(
             ctx.law,
             g.normal,
             g.overlap,
             v_rel,
             pa.mass,
-            ctx.spring_dt,
+            ctx.spring_dt.unwrap_or(0.0),
             DAMPING,
             xi,
         );
@@ -401,8 +415,14 @@ pub fn gather_chunk<
                 if ROTATION {
                     v_rel += body.w.cross(g.lever_i);
                 }
+                let mut start_copy = DVec3::ZERO;
                 let xi = if FRICTION {
-                    Some(&mut wall_springs[k][e])
+                    spring_slot::<true>(
+                        &mut wall_springs[k],
+                        e,
+                        &mut start_copy,
+                        ctx.spring_dt.is_some(),
+                    )
                 } else {
                     None
                 };
@@ -412,7 +432,7 @@ pub fn gather_chunk<
                     g.overlap,
                     v_rel,
                     p.mass,
-                    ctx.spring_dt,
+                    ctx.spring_dt.unwrap_or(0.0),
                     DAMPING,
                     xi,
                 );

@@ -219,7 +219,7 @@ impl CpuEngine {
         if self.effects.friction {
             self.import_springs(&state.springs);
         }
-        self.evaluate(0.0, After::Store, false)?;
+        self.evaluate(None, After::Store, false)?;
         Ok(())
     }
 
@@ -345,7 +345,7 @@ impl CpuEngine {
     /// Pair forces and the gather, dispatched on the effects.
     fn evaluate(
         &mut self,
-        spring_dt: f64,
+        spring_dt: Option<f64>,
         after: After,
         record: bool,
     ) -> Result<GatherResult, EngineError> {
@@ -385,7 +385,7 @@ impl CpuEngine {
         const DAMPING: bool,
     >(
         &mut self,
-        spring_dt: f64,
+        spring_dt: Option<f64>,
         after: After,
         record: bool,
     ) -> Result<GatherResult, EngineError> {
@@ -714,7 +714,7 @@ impl Engine for CpuEngine {
                 self.rebuild();
             }
             let after = if last { After::Kick } else { After::KickDrift };
-            let result = self.evaluate(self.scene.dt, after, last && record_last);
+            let result = self.evaluate(Some(self.scene.dt), after, last && record_last);
             tip_shift2 = result?.max_tip_shift2;
         }
         if !record_last {

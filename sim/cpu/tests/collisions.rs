@@ -75,26 +75,6 @@ fn restitution_and_contact_time_spheres_and_rods() {
     }
 }
 
-/// Centre distance along `dir` at which two rods of the given axes first touch (bisection
-/// on the reference geometry), so that a collision along `dir` is sure to happen.
-fn touching_distance(shape: &chute_model::scene::Shape, u_i: DVec3, u_j: DVec3, dir: DVec3) -> f64 {
-    let h = 0.5 * shape.core_length;
-    let touches = |s: f64| {
-        chute_model::geometry::segment_contact(-s * dir, u_i, h, shape.radius, u_j, h, shape.radius)
-            .is_some()
-    };
-    let (mut lo, mut hi) = (0.0, 2.0 * shape.length());
-    for _ in 0..100 {
-        let mid = 0.5 * (lo + hi);
-        if touches(mid) {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    hi
-}
-
 /// 24 rod–rod configurations, none spinning through the parallel one (see
 /// `spinning_through_parallel_energy_converges_first_order`): (axis i, axis j, direction from i to j, spin of i).
 fn configurations() -> Vec<(DVec3, DVec3, DVec3, DVec3)> {
@@ -165,7 +145,7 @@ fn collide_configurations(zeta: f64, e_n: f64, mu: f64) -> Vec<(f64, f64, f64)> 
     configurations()
         .into_iter()
         .map(|(u_i, u_j, dir, spin)| {
-            let s = touching_distance(&shape, u_i, u_j, dir) + 0.002 * shape.radius;
+            let s = touching_distance(&shape, u_i, &shape, u_j, dir) + 0.002 * shape.radius;
             let centre = DVec3::splat(1.0);
             let v0 = 0.2 * dir;
             let a = Placement::at(centre, u_i).moving(v0).spinning(spin);

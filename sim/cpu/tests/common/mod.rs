@@ -60,3 +60,36 @@ pub fn collide(e: &mut CpuEngine, max_steps: u64) -> u64 {
     }
     in_contact
 }
+
+/// Centre distance along `dir` at which two particles of the given shapes and axes first
+/// touch (bisection on the reference geometry).
+pub fn touching_distance(
+    a: &chute_model::scene::Shape,
+    u_a: DVec3,
+    b: &chute_model::scene::Shape,
+    u_b: DVec3,
+    dir: DVec3,
+) -> f64 {
+    let touches = |s: f64| {
+        chute_model::geometry::segment_contact(
+            -s * dir,
+            u_a.normalize(),
+            0.5 * a.core_length,
+            a.radius,
+            u_b.normalize(),
+            0.5 * b.core_length,
+            b.radius,
+        )
+        .is_some()
+    };
+    let (mut lo, mut hi) = (0.0, a.length() + b.length());
+    for _ in 0..100 {
+        let mid = 0.5 * (lo + hi);
+        if touches(mid) {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    hi
+}
