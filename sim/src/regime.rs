@@ -7,18 +7,21 @@
 //! - arrested: the mean KE per particle in the window is below `1e-5 m g l` (speeds below
 //!   0.5 % of sqrt(g l): a bed at rest, only contact vibrations left), or KE fell by more
 //!   than half across the window (Δ < −ln 2) — an exponential decay to rest;
-//! - accelerating: KE grew by more than 15 % across the window (Δ > 0.14). A flow that
-//!   accelerates uniformly has KE ∝ t², so over a last third (t from 2T/3 to T) Δ = 2 ln 1.5
-//!   = 0.81, far above the threshold; a steady flow of a few hundred particles fluctuates
-//!   by a few per cent, which the fit over the window averages down to well below it;
-//! - steady: |Δ| ≤ 0.14;
+//! - accelerating: KE grew by more than 25 % across the window (Δ > ln 1.25 = 0.223). A
+//!   flow that accelerates uniformly has KE ∝ t², so over a last third (t from 2T/3 to T)
+//!   Δ = 2 ln 1.5 = 0.81, far above the threshold (the 28° variant of the default scene
+//!   gave +0.70). A steady flow of a few hundred particles fluctuates by tens of per cent
+//!   over a few time units (the default scene at 26°: KE per particle between 0.032 and
+//!   0.085 from t = 15 to 30, with momentum balance |σ_xy/σ_yy| = tan θ to 5 %), which
+//!   moved the fit by +0.15 without a trend, hence the margin;
+//! - steady: |Δ| ≤ 0.223;
 //! - undetermined: fewer than 8 samples in the window, or a slow decay between the two
-//!   (Δ in [−ln 2, −0.14]) that has not come to rest yet.
+//!   (Δ in [−ln 2, −0.223]) that has not come to rest yet.
 
 use chute_formats::Regime;
 
-/// Growth of ln(KE) across the window above which the flow accelerates: ln 1.15.
-pub const ACCELERATING_LOG_GROWTH: f64 = 0.14;
+/// Growth of ln(KE) across the window above which the flow accelerates: ln 1.25.
+pub const ACCELERATING_LOG_GROWTH: f64 = 0.223;
 /// Decay of ln(KE) across the window below which the flow is arresting: −ln 2.
 pub const ARRESTING_LOG_DECAY: f64 = -std::f64::consts::LN_2;
 /// KE per particle, in units of m g l, below which the bed is at rest.

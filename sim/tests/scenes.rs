@@ -40,7 +40,7 @@ fn out_of_range_value_names_key_value_and_line() {
     assert_eq!(e.line, Some(line_of(&text, "e_n = 1.5")));
     assert!(e.message.contains("1.5"), "{e}");
 
-    let text = edited("inclination_deg = 24.0", "inclination_deg = 95.0");
+    let text = edited("inclination_deg = 26.0", "inclination_deg = 95.0");
     let e = error_of(&text);
     assert_eq!(
         (e.key.as_str(), e.line),
@@ -57,11 +57,11 @@ fn out_of_range_value_names_key_value_and_line() {
 
 #[test]
 fn wrong_type_and_conflicting_keys_are_refused() {
-    let text = edited("count = 320", "count = \"many\"");
+    let text = edited("count = 384", "count = \"many\"");
     let e = error_of(&text);
     assert_eq!(e.line, Some(line_of(&text, "\"many\"")), "{e}");
 
-    let text = edited("count = 320", "count = 320\ntotal_mass = 100.0");
+    let text = edited("count = 384", "count = 384\ntotal_mass = 100.0");
     let e = error_of(&text);
     assert_eq!(e.key, "particles.total_mass", "{e}");
     assert_eq!(e.line, Some(line_of(&text, "total_mass")));
