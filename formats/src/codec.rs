@@ -170,7 +170,7 @@ impl LeScalar for u32 {
 }
 
 /// Direct decoder of the frame layouts: the same bytes bincode reads (tests check the two
-/// agree on arbitrary input), about ten times faster, since frames are most of what a
+/// agree on arbitrary input), about five times faster, since frames are most of what a
 /// coarse-graining pass reads. A `Vec` count is checked against the bytes left before
 /// anything is allocated.
 struct FlatPayload<'a> {
@@ -271,7 +271,7 @@ pub fn decode_header(b: &[u8]) -> Result<RunHeader, FormatError> {
 pub fn encode_particles(f: &ParticleFrame) -> Result<Vec<u8>, FormatError> {
     encode(&PARTICLES, f)
 }
-/// Decodes a [`ParticleFrame`] (the bulk of a file: see [`FlatPayload`]).
+/// Decodes a [`ParticleFrame`] (the bulk of a file, so read directly, about 5x faster than bincode).
 pub fn decode_particles(b: &[u8]) -> Result<ParticleFrame, FormatError> {
     let mut p = FlatPayload::new(&PARTICLES, b);
     Ok(ParticleFrame {
@@ -287,7 +287,7 @@ pub fn decode_particles(b: &[u8]) -> Result<ParticleFrame, FormatError> {
 pub fn encode_contacts(f: &ContactFrame) -> Result<Vec<u8>, FormatError> {
     encode(&CONTACTS, f)
 }
-/// Decodes a [`ContactFrame`] (the bulk of a file: see [`FlatPayload`]).
+/// Decodes a [`ContactFrame`] (the bulk of a file, so read directly, about 5x faster than bincode).
 pub fn decode_contacts(b: &[u8]) -> Result<ContactFrame, FormatError> {
     let mut p = FlatPayload::new(&CONTACTS, b);
     Ok(ContactFrame {
