@@ -58,31 +58,47 @@ fn main() {
         ("6 widths", vec![0.002, 0.005, 0.01, 0.02, 0.05, 0.1]),
     ];
     for (label, widths) in &width_sets {
+        // Default grids (spacing w/2 per width) and one common grid of spacing w_min/2.
         let smallest = widths.iter().cloned().fold(f64::INFINITY, f64::min);
-        let grid = Grid::resolve(&GridSpec::default(), 0.0, 4.0, smallest).expect("grid");
-        let acc = Accumulator {
-            scene: scene.clone(),
-            grid,
-            kernels: widths.iter().map(|&w| Kernel::new(w, 3.0, scene.area)).collect(),
-            elements: mass_elements(chute_cg::MassModel::Point),
-            fixed: FixedConvention::FlowingCentre,
-            orientation_bins: 36,
+        let common = GridSpec {
+            spacing: Some(0.5 * smallest),
+            ..GridSpec::default()
         };
-        let mut sums = vec![vec![0.0; acc.slot_len()]; widths.len()];
-        let mut histogram = vec![0.0; 36];
-        let particles = best_seconds(3, || acc.add_particles(&pair.particles, &mut sums, &mut histogram));
-        let contact = best_seconds(3, || {
-            acc.add_contacts(&pair.particles, &contacts, &mut sums, "bench").expect("contacts")
-        });
-        println!(
-            "{label} (one thread, {} grid points, dy = {}): {:.2} particle-frames/s ({:.1} ms), {:.2} contact-frames/s ({:.1} ms)",
-            grid.count,
-            grid.spacing,
-            1.0 / particles,
-            particles * 1e3,
-            1.0 / contact,
-            contact * 1e3
-        );
+        for (grid_label, spec) in [
+            ("grid w/2 per width", GridSpec::default()),
+            ("common grid w_min/2", common),
+        ] {
+            let acc = Accumulator {
+                scene: scene.clone(),
+                kernels: widths
+                    .iter()
+                    .map(|&w| Kernel::new(w, 3.0, scene.area))
+                    .collect(),
+                grids: widths
+                    .iter()
+                    .map(|&w| Grid::resolve(&spec, 0.0, 4.0, w).expect("grid"))
+                    .collect(),
+                elements: mass_elements(chute_cg::MassModel::Point),
+                fixed: FixedConvention::FlowingCentre,
+                orientation_bins: 36,
+            };
+            let mut sums = acc.zero_sums();
+            let mut histogram = vec![0.0; 36];
+            let particles = best_seconds(3, || {
+                acc.add_particles(&pair.particles, &mut sums, &mut histogram)
+            });
+            let contact = best_seconds(3, || {
+                acc.add_contacts(&pair.particles, &contacts, &mut sums, "bench")
+                    .expect("contacts")
+            });
+            println!(
+                "{label}, {grid_label} (one thread): {:.2} particle-frames/s ({:.1} ms), {:.2} contact-frames/s ({:.1} ms)",
+                1.0 / particles,
+                particles * 1e3,
+                1.0 / contact,
+                contact * 1e3
+            );
+        }
     }
 
     let frames: u64 = std::env::var("CHUTE_CG_BENCH_FRAMES")
@@ -91,11 +107,14 @@ fn main() {
         .unwrap_or(6);
     let dir = tempfile::tempdir().expect("temp dir");
     let path = dir.path().join("bench.mcap");
-    let mut writer = TrajectoryWriter::create(&path, &header, WriterOptions::default()).expect("create");
+    let mut writer =
+        TrajectoryWriter::create(&path, &header, WriterOptions::default()).expect("create");
     for f in 0..frames {
         let pair = bed.frame(f, 1);
         writer.write_particles(&pair.particles).expect("write");
-        writer.write_contacts(pair.contacts.as_ref().expect("contacts")).expect("write");
+        writer
+            .write_contacts(pair.contacts.as_ref().expect("contacts"))
+            .expect("write");
     }
     writer.finish().expect("finish");
     let size = std::fs::metadata(&path).expect("file").len();
@@ -121,7 +140,12 @@ fn main() {
                 ..Params::default()
             };
             let run = best_seconds(1, || {
-                std::hint::black_box(Profiler::new(params.clone()).quiet(true).run(&[&path]).expect("profile"));
+                std::hint::black_box(
+                    Profiler::new(params.clone())
+                        .quiet(true)
+                        .run(&[&path])
+                        .expect("profile"),
+                );
             });
             // Pass two re-reads the particle frames only.
             println!(

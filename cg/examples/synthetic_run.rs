@@ -7,7 +7,9 @@ use chute_formats::{TrajectoryWriter, WriterOptions};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
-    let path = args.next().ok_or("usage: synthetic_run OUT.mcap [frames] [rods]")?;
+    let path = args
+        .next()
+        .ok_or("usage: synthetic_run OUT.mcap [frames] [rods]")?;
     let frames: u64 = args.next().map_or(Ok(10), |s| s.parse())?;
     let rods: usize = args.next().map_or(Ok(5000), |s| s.parse())?;
     let bed = SyntheticBed {
@@ -15,7 +17,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         contacts: 4 * rods,
         ..SyntheticBed::PAPER
     };
-    let mut writer = TrajectoryWriter::create(path.as_ref(), &bed.header(), WriterOptions::default())?;
+    let mut writer =
+        TrajectoryWriter::create(path.as_ref(), &bed.header(), WriterOptions::default())?;
     for f in 0..frames {
         let pair = bed.frame(f, 1);
         writer.write_particles(&pair.particles)?;

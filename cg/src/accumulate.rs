@@ -86,10 +86,10 @@ pub fn gauss_legendre(n: usize) -> Vec<(f64, f64)> {
 pub struct Accumulator {
     /// Scene geometry and particle properties.
     pub scene: SceneInfo,
-    /// The y grid.
-    pub grid: Grid,
     /// One kernel per width.
     pub kernels: Vec<Kernel>,
+    /// The y grid of each width (same order as `kernels`).
+    pub grids: Vec<Grid>,
     /// Mass elements along the core.
     pub elements: Vec<(f64, f64)>,
     /// Fixed-body convention of the contact stress.
@@ -121,9 +121,12 @@ fn to_dvec(v: [f32; 3]) -> DVec3 {
 }
 
 impl Accumulator {
-    /// Number of f64 in one width's sums.
-    pub fn slot_len(&self) -> usize {
-        self.grid.count * FIELDS
+    /// Zeroed sums of every width (`FIELDS` numbers per grid point).
+    pub fn zero_sums(&self) -> Vec<Vec<f64>> {
+        self.grids
+            .iter()
+            .map(|g| vec![0.0; g.count * FIELDS])
+            .collect()
     }
 
     /// Checks that a particle frame matches the scene and has finite data.
@@ -195,8 +198,10 @@ impl Accumulator {
                 let m = mass * fraction;
                 let vol = volume * fraction;
                 let from_centre_offset = element_y - p.centre.y;
-                for (kernel, sums) in self.kernels.iter().zip(target.iter_mut()) {
-                    kernel.for_each_on_grid(&self.grid, element_y, |k, offset, phi| {
+                for ((kernel, grid), sums) in
+                    self.kernels.iter().zip(&self.grids).zip(target.iter_mut())
+                {
+                    kernel.for_each_on_grid(grid, element_y, |k, offset, phi| {
                         let dphi = kernel.gradient_from_value(offset, phi);
                         let slot = &mut sums[k * FIELDS..(k + 1) * FIELDS];
                         let mphi = m * phi;
@@ -225,12 +230,18 @@ impl Accumulator {
     /// touch the same grid points, which keeps the sums in cache; simulators store particles
     /// in no height order.
     fn height_order(&self, heights: impl ExactSizeIterator<Item = f32>) -> Vec<u32> {
-        let cells = self.grid.count + 1;
+        // Any width's grid orders well; the first is as good as another.
+        let grid = &self.grids[0];
+        let cells = grid.count + 1;
         let cell_of: Vec<u32> = heights
             .map(|y| {
-                let t = (y as f64 - self.grid.y_min) / self.grid.spacing;
+                let t = (y as f64 - grid.y_min) / grid.spacing;
                 // NaN and heights off the grid go to the end cells.
-                (if t.is_nan() { 0.0 } else { t.clamp(0.0, (cells - 1) as f64) }) as u32
+                (if t.is_nan() {
+                    0.0
+                } else {
+                    t.clamp(0.0, (cells - 1) as f64)
+                }) as u32
             })
             .collect();
         let mut start = vec![0u32; cells + 1];
@@ -251,8 +262,8 @@ impl Accumulator {
     /// Adds the per-frame kinetic stress `M − P⊗P/ρ` of one frame's sums `frame_sums` to
     /// `target` (grid points with ρ = 0 contribute nothing: there M and P vanish too).
     pub fn add_frame_kinetic_stress(&self, frame_sums: &[Vec<f64>], target: &mut [Vec<f64>]) {
-        for (frame, sums) in frame_sums.iter().zip(target.iter_mut()) {
-            for k in 0..self.grid.count {
+        for ((frame, sums), grid) in frame_sums.iter().zip(target.iter_mut()).zip(&self.grids) {
+            for k in 0..grid.count {
                 let slot = &frame[k * FIELDS..(k + 1) * FIELDS];
                 let rho = slot[DENSITY];
                 if rho <= 0.0 {
@@ -277,7 +288,9 @@ impl Accumulator {
         source: &str,
     ) -> Result<(), CgError> {
         let count = contacts.i.len();
-        if contacts.j.len() != count || contacts.force.len() != count || contacts.point.len() != count
+        if contacts.j.len() != count
+            || contacts.force.len() != count
+            || contacts.point.len() != count
         {
             return Err(CgError::input(
                 source,
@@ -370,6 +383,7 @@ impl Accumulator {
     fn add_branches(&self, target: &mut [Vec<f64>], contact_y: f64, branches: &[(DVec3, DVec3)]) {
         let mut dyads = [[0.0; 9]; 2];
         let mut rises = [0.0; 2];
+        let mut inverse_rises = [0.0; 2];
         let (mut low, mut high) = (contact_y, contact_y);
         for (n, (force, branch)) in branches.iter().enumerate() {
             let f = force.to_array();
@@ -380,16 +394,22 @@ impl Accumulator {
                 }
             }
             rises[n] = branch.y;
+            inverse_rises[n] = 1.0 / branch.y;
             low = low.min(contact_y + branch.y);
             high = high.max(contact_y + branch.y);
         }
-        for (kernel, sums) in self.kernels.iter().zip(target.iter_mut()) {
-            for k in self.grid.range(low - kernel.support, high + kernel.support) {
-                let from_contact = self.grid.y(k) - contact_y;
+        for ((kernel, grid), sums) in self.kernels.iter().zip(&self.grids).zip(target.iter_mut()) {
+            for k in grid.range(low - kernel.support, high + kernel.support) {
+                let from_contact = grid.y(k) - contact_y;
                 let at_contact = kernel.antiderivative(from_contact);
                 let slot = &mut sums[k * FIELDS + CONTACT_STRESS..k * FIELDS + CONTACT_STRESS + 9];
-                for (dyad, &rise) in dyads.iter().zip(&rises).take(branches.len()) {
-                    let weight = kernel.path_weight(from_contact, rise, at_contact);
+                for ((dyad, &rise), &inverse_rise) in dyads
+                    .iter()
+                    .zip(&rises)
+                    .zip(&inverse_rises)
+                    .take(branches.len())
+                {
+                    let weight = kernel.path_weight(from_contact, rise, inverse_rise, at_contact);
                     if weight == 0.0 {
                         continue;
                     }
@@ -403,12 +423,9 @@ impl Accumulator {
 
     /// IFD_α(y) += F_α φ(y − c_y) for a contact with a fixed body.
     fn add_fixed_force(&self, target: &mut [Vec<f64>], force: DVec3, contact_y: f64) {
-        for (kernel, sums) in self.kernels.iter().zip(target.iter_mut()) {
-            for k in self
-                .grid
-                .range(contact_y - kernel.support, contact_y + kernel.support)
-            {
-                let phi = kernel.value(self.grid.y(k) - contact_y);
+        for ((kernel, grid), sums) in self.kernels.iter().zip(&self.grids).zip(target.iter_mut()) {
+            for k in grid.range(contact_y - kernel.support, contact_y + kernel.support) {
+                let phi = kernel.value(grid.y(k) - contact_y);
                 for a in 0..3 {
                     sums[k * FIELDS + BASE_FORCE + a] += force[a] * phi;
                 }
@@ -432,9 +449,14 @@ impl Accumulator {
             }
             let mass = self.scene.mass[index];
             let half_core = 0.5 * self.scene.core_length[index];
-            for ((kernel, sums), field) in self.kernels.iter().zip(target.iter_mut()).zip(velocity)
+            for (((kernel, grid), sums), field) in self
+                .kernels
+                .iter()
+                .zip(&self.grids)
+                .zip(target.iter_mut())
+                .zip(velocity)
             {
-                let Some(local) = self.interpolate(field, p.centre.y) else {
+                let Some(local) = interpolate(grid, field, p.centre.y) else {
                     continue;
                 };
                 let fluctuation = (p.velocity - local).to_array();
@@ -445,7 +467,7 @@ impl Accumulator {
                 for &(node, fraction) in &self.elements {
                     let element_y = p.centre.y + p.axis.y * half_core * node;
                     let m = mass * fraction;
-                    kernel.for_each_on_grid(&self.grid, element_y, |k, _, phi| {
+                    kernel.for_each_on_grid(grid, element_y, |k, _, phi| {
                         let slot = &mut sums[k * 6..(k + 1) * 6];
                         for (s, d) in slot.iter_mut().zip(dyad.iter()) {
                             *s += m * phi * d;
@@ -455,24 +477,24 @@ impl Accumulator {
             }
         }
     }
+}
 
-    /// Linear interpolation of a grid field at height y; a missing neighbour is replaced by
-    /// the nearest defined value (none when the whole field is missing). Outside the grid
-    /// the end value is used.
-    pub fn interpolate(&self, field: &[Option<DVec3>], y: f64) -> Option<DVec3> {
-        let position = ((y - self.grid.y_min) / self.grid.spacing).clamp(0.0, (field.len() - 1) as f64);
-        let below = position.floor() as usize;
-        let above = (below + 1).min(field.len() - 1);
-        let t = position - below as f64;
-        match (field[below], field[above]) {
-            (Some(a), Some(b)) => Some(a + (b - a) * t),
-            (Some(a), None) => Some(a),
-            (None, Some(b)) => Some(b),
-            (None, None) => {
-                let nearest_above = field[above..].iter().flatten().next();
-                let nearest_below = field[..below].iter().rev().flatten().next();
-                nearest_above.or(nearest_below).copied()
-            }
+/// Linear interpolation of a grid field at height y; a missing neighbour is replaced by
+/// the nearest defined value (none when the whole field is missing). Outside the grid the
+/// end value is used.
+pub fn interpolate(grid: &Grid, field: &[Option<DVec3>], y: f64) -> Option<DVec3> {
+    let position = ((y - grid.y_min) / grid.spacing).clamp(0.0, (field.len() - 1) as f64);
+    let below = position.floor() as usize;
+    let above = (below + 1).min(field.len() - 1);
+    let t = position - below as f64;
+    match (field[below], field[above]) {
+        (Some(a), Some(b)) => Some(a + (b - a) * t),
+        (Some(a), None) => Some(a),
+        (None, Some(b)) => Some(b),
+        (None, None) => {
+            let nearest_above = field[above..].iter().flatten().next();
+            let nearest_below = field[..below].iter().rev().flatten().next();
+            nearest_above.or(nearest_below).copied()
         }
     }
 }

@@ -121,7 +121,12 @@ impl Kernel {
     /// [`RESEED_INTERVAL`] points: rounding grows as n²ε, so it stays below 64²·ε ≈ 1e-12
     /// relative, at two exponentials per 64 points instead of one per point.
     #[inline]
-    pub fn for_each_on_grid(&self, grid: &Grid, centre: f64, mut visit: impl FnMut(usize, f64, f64)) {
+    pub fn for_each_on_grid(
+        &self,
+        grid: &Grid,
+        centre: f64,
+        mut visit: impl FnMut(usize, f64, f64),
+    ) {
         let h = grid.spacing;
         let ratio_step = (-2.0 * h * h * self.inv_two_var).exp();
         let (mut value, mut ratio) = (0.0, 0.0);
@@ -148,18 +153,26 @@ impl Kernel {
     /// the difference of antiderivatives would lose all its digits there.
     #[inline]
     pub fn path_integral(&self, y: f64, a: f64, b: f64) -> f64 {
-        self.path_weight(y - a, b - a, self.antiderivative(y - a))
+        let rise = b - a;
+        self.path_weight(y - a, rise, 1.0 / rise, self.antiderivative(y - a))
     }
 
     /// [`Kernel::path_integral`] from the offset `from_start = y − a`, the path's `rise =
-    /// b − a` and `Φ(y − a)` (shared by the branches that start at one contact point).
+    /// b − a` and its inverse, and `Φ(y − a)` (shared by the branches that start at one
+    /// contact point, so that a grid point costs one table lookup per branch end).
     #[inline]
-    pub fn path_weight(&self, from_start: f64, rise: f64, antiderivative_at_start: f64) -> f64 {
+    pub fn path_weight(
+        &self,
+        from_start: f64,
+        rise: f64,
+        inverse_rise: f64,
+        antiderivative_at_start: f64,
+    ) -> f64 {
         if rise.abs() < 1e-4 * self.width {
             // Midpoint value: error O((rise/w)²) ≈ 1e-8 relative.
             self.value(from_start - 0.5 * rise)
         } else {
-            (antiderivative_at_start - self.antiderivative(from_start - rise)) / rise
+            (antiderivative_at_start - self.antiderivative(from_start - rise)) * inverse_rise
         }
     }
 
@@ -249,7 +262,10 @@ mod tests {
         let mut visited = 0;
         k.for_each_on_grid(&grid, 0.123_456, |index, offset, value| {
             assert!((offset - (grid.y(index) - 0.123_456)).abs() < 1e-15);
-            assert!((value - k.value(offset)).abs() <= 1e-12 * k.value(0.0), "k {index}");
+            assert!(
+                (value - k.value(offset)).abs() <= 1e-12 * k.value(0.0),
+                "k {index}"
+            );
             visited += 1;
         });
         // 2 c w / h points, give or take the ends.

@@ -9,7 +9,11 @@ use chute_cg::{
 use clap::{Parser, Subcommand, ValueEnum};
 
 #[derive(Parser)]
-#[command(name = "chute-cg", version, about = "Coarse-graining of chute trajectory files")]
+#[command(
+    name = "chute-cg",
+    version,
+    about = "Coarse-graining of chute trajectory files"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

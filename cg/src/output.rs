@@ -110,9 +110,18 @@ fn full_columns(
 
 fn columns() -> Vec<Column> {
     let mut c = vec![
-        column("w", "L", "kernel width (standard deviation of the Gaussian)", |_, w, _| Some(w.width)),
-        column("y", "L", "height above the base (grid point)", |_, _, r| Some(r.y)),
-        column("rho", "M L^-3", "mass density ρ", |_, _, r| Some(r.density)),
+        column(
+            "w",
+            "L",
+            "kernel width (standard deviation of the Gaussian)",
+            |_, w, _| Some(w.width),
+        ),
+        column("y", "L", "height above the base (grid point)", |_, _, r| {
+            Some(r.y)
+        }),
+        column("rho", "M L^-3", "mass density ρ", |_, _, r| {
+            Some(r.density)
+        }),
         column(
             "solid_fraction",
             "1",
@@ -120,11 +129,15 @@ fn columns() -> Vec<Column> {
             |_, _, r| Some(r.solid_fraction),
         ),
     ];
-    vector_columns(&mut c, "V", "L T^-1", "velocity ⟨P⟩/⟨ρ⟩", |r| r.velocity);
+    vector_columns(&mut c, "V", "L T^-1", "velocity ⟨P⟩/⟨ρ⟩", |r| {
+        r.velocity
+    });
     vector_columns(&mut c, "dVdy", "T^-1", "velocity gradient ∂_y V", |r| {
         r.velocity_gradient
     });
-    full_columns(&mut c, "sigma_c", STRESS, "contact stress σ^c", |r| r.contact_stress);
+    full_columns(&mut c, "sigma_c", STRESS, "contact stress σ^c", |r| {
+        r.contact_stress
+    });
     vector_columns(
         &mut c,
         "ifd",
@@ -132,10 +145,16 @@ fn columns() -> Vec<Column> {
         "interaction force density of the base (force on the flowing particles)",
         |r| r.base_force_density,
     );
-    symmetric_columns(&mut c, "sigma_k", STRESS, "kinetic stress σ^k (Eq. 1)", |r| {
-        r.kinetic_stress
+    symmetric_columns(
+        &mut c,
+        "sigma_k",
+        STRESS,
+        "kinetic stress σ^k (Eq. 1)",
+        |r| r.kinetic_stress,
+    );
+    full_columns(&mut c, "sigma", STRESS, "total stress σ^c + σ^k", |r| {
+        r.total_stress
     });
-    full_columns(&mut c, "sigma", STRESS, "total stress σ^c + σ^k", |r| r.total_stress);
     vector_columns(
         &mut c,
         "D",
@@ -183,18 +202,24 @@ fn columns() -> Vec<Column> {
         "angle of the director's x–y projection to the flow direction x, in (−90, 90]",
         |_, _, r| r.director_angle_deg,
     ));
-    c.push(column("frames", "1", "particle frames averaged", |p, _, _| {
-        Some(p.frames as f64)
-    }));
+    c.push(column(
+        "frames",
+        "1",
+        "particle frames averaged",
+        |p, _, _| Some(p.frames as f64),
+    ));
     c.push(column(
         "contact_frames",
         "1",
         "contact frames averaged (σ^c, ifd)",
         |p, _, _| Some(p.contact_frames as f64),
     ));
-    c.push(column("particles", "1", "flowing particles per frame", |p, _, _| {
-        Some(p.particles as f64)
-    }));
+    c.push(column(
+        "particles",
+        "1",
+        "flowing particles per frame",
+        |p, _, _| Some(p.particles as f64),
+    ));
     c
 }
 
@@ -259,8 +284,8 @@ pub struct Metadata<'a> {
     pub inputs: &'a [crate::profile::InputRecord],
     /// Parameters, defaults resolved.
     pub params: &'a crate::params::Params,
-    /// The grid used.
-    pub grid: &'a crate::params::Grid,
+    /// The y grid of each width: (w, grid).
+    pub grids: Vec<(f64, crate::params::Grid)>,
     /// M, L, T: the trajectory's units of mass, length and time.
     pub units: UnitsDoc<'a>,
     /// Box x–z area A.
@@ -356,7 +381,7 @@ pub fn write_all_with(
             .map_or(0, |d| d.as_secs()),
         inputs: &profiles.inputs,
         params: &profiles.params,
-        grid: &profiles.grid,
+        grids: profiles.widths.iter().map(|w| (w.width, w.grid)).collect(),
         units: UnitsDoc {
             mass: &profiles.units[2],
             length: &profiles.units[0],
@@ -381,8 +406,8 @@ pub fn write_all_with(
             .collect(),
         columns: column_docs(),
     };
-    let json = serde_json::to_string_pretty(&metadata)
-        .map_err(|e| CgError::output(&metadata_path, e))?;
+    let json =
+        serde_json::to_string_pretty(&metadata).map_err(|e| CgError::output(&metadata_path, e))?;
     write_file(&metadata_path, &json)?;
     Ok(Written {
         files: written,
@@ -394,7 +419,10 @@ pub fn write_all_with(
 pub fn column_table_markdown() -> String {
     let mut out = String::from("| column | unit | meaning |\n|---|---|---|\n");
     for doc in column_docs() {
-        out.push_str(&format!("| `{}` | {} | {} |\n", doc.name, doc.unit, doc.description));
+        out.push_str(&format!(
+            "| `{}` | {} | {} |\n",
+            doc.name, doc.unit, doc.description
+        ));
     }
     out
 }

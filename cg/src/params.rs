@@ -46,7 +46,9 @@ pub struct GridSpec {
     pub y_min: Option<f64>,
     /// Highest grid point.
     pub y_max: Option<f64>,
-    /// Spacing between grid points (default: half the smallest width).
+    /// Spacing between grid points, for every width (default: half of each width, which
+    /// samples a Gaussian-smoothed profile without loss: its spectrum at the Nyquist
+    /// wavenumber 2π/w is e^{−2π²} ≈ 3e-9).
     pub spacing: Option<f64>,
     /// Number of grid points (instead of a spacing).
     pub count: Option<usize>,
@@ -116,7 +118,11 @@ impl Params {
             ));
         }
         if self.stride == 0 {
-            return Err(CgError::parameter("stride", 0, "the stride must be at least 1"));
+            return Err(CgError::parameter(
+                "stride",
+                0,
+                "the stride must be at least 1",
+            ));
         }
         if let (Some(a), Some(b)) = (self.t_min, self.t_max) {
             if a > b {
@@ -138,16 +144,24 @@ impl Params {
         }
         if let Some(h) = self.grid.spacing {
             if !(h > 0.0 && h.is_finite()) {
-                return Err(CgError::parameter("dy", h, "the grid spacing must be positive"));
+                return Err(CgError::parameter(
+                    "dy",
+                    h,
+                    "the grid spacing must be positive",
+                ));
             }
         }
         if let Some(n) = self.grid.count {
             if n < 2 {
-                return Err(CgError::parameter("ny", n, "the grid needs at least 2 points"));
+                return Err(CgError::parameter(
+                    "ny",
+                    n,
+                    "the grid needs at least 2 points",
+                ));
             }
         }
         if let (Some(a), Some(b)) = (self.grid.y_min, self.grid.y_max) {
-            if !(b > a) {
+            if b.partial_cmp(&a) != Some(std::cmp::Ordering::Greater) {
                 return Err(CgError::parameter(
                     "y-max",
                     b,
@@ -181,17 +195,12 @@ pub struct Grid {
 const MAX_GRID_POINTS: usize = 2_000_000;
 
 impl Grid {
-    /// Resolves a [`GridSpec`] with the defaults of a scene (`floor`: wall or 0, `height`:
-    /// box height) and the smallest width.
-    pub fn resolve(
-        spec: &GridSpec,
-        floor: f64,
-        height: f64,
-        smallest_width: f64,
-    ) -> Result<Grid, CgError> {
+    /// Resolves a [`GridSpec`] for the kernel `width` with the defaults of a scene (`floor`:
+    /// wall or 0, `height`: box height).
+    pub fn resolve(spec: &GridSpec, floor: f64, height: f64, width: f64) -> Result<Grid, CgError> {
         let y_min = spec.y_min.unwrap_or(floor);
         let y_max = spec.y_max.unwrap_or(height);
-        if !(y_max > y_min) {
+        if y_max.partial_cmp(&y_min) != Some(std::cmp::Ordering::Greater) {
             return Err(CgError::parameter(
                 "y-max",
                 y_max,
@@ -201,7 +210,7 @@ impl Grid {
         let (spacing, count) = match (spec.count, spec.spacing) {
             (Some(n), _) => ((y_max - y_min) / (n - 1) as f64, n),
             (None, h) => {
-                let h = h.unwrap_or(0.5 * smallest_width);
+                let h = h.unwrap_or(0.5 * width);
                 let n = ((y_max - y_min) / h).floor() + 1.0;
                 if n > MAX_GRID_POINTS as f64 {
                     return Err(CgError::parameter(

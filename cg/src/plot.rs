@@ -31,12 +31,18 @@ const SIZE: (u32, u32) = (900, 650);
 fn padded_range(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
     let (lo, hi) = values
         .filter(|v| v.is_finite())
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+            (a.min(v), b.max(v))
+        });
     if !lo.is_finite() {
         return 0.0..1.0;
     }
     let span = hi - lo;
-    let pad = if span > 0.0 { 0.05 * span } else { 0.5 * lo.abs().max(1e-12) };
+    let pad = if span > 0.0 {
+        0.05 * span
+    } else {
+        0.5 * lo.abs().max(1e-12)
+    };
     (lo - pad)..(hi + pad)
 }
 
@@ -51,7 +57,12 @@ fn draw_lines<DB: DrawingBackend>(
         .flat_map(|s| s.points.iter().map(|p| p.0))
         .chain(figure.reference.iter().map(|r| r.0));
     let x_range = padded_range(xs);
-    let y_range = padded_range(figure.series.iter().flat_map(|s| s.points.iter().map(|p| p.1)));
+    let y_range = padded_range(
+        figure
+            .series
+            .iter()
+            .flat_map(|s| s.points.iter().map(|p| p.1)),
+    );
     let mut chart = ChartBuilder::on(&root)
         .caption(&figure.title, ("sans-serif", 24))
         .margin(15)
@@ -174,12 +185,20 @@ fn draw_histogram<DB: DrawingBackend>(
         .map_err(|e| e.to_string())?;
     let colour = Palette99::pick(0).to_rgba();
     chart
-        .draw_series(h.bin_start_deg.iter().zip(&h.density_per_deg).map(|(&x, &d)| {
-            Rectangle::new(
-                [(x, 0.0), (x + h.bin_width_deg, if d.is_finite() { d } else { 0.0 })],
-                colour.filled(),
-            )
-        }))
+        .draw_series(
+            h.bin_start_deg
+                .iter()
+                .zip(&h.density_per_deg)
+                .map(|(&x, &d)| {
+                    Rectangle::new(
+                        [
+                            (x, 0.0),
+                            (x + h.bin_width_deg, if d.is_finite() { d } else { 0.0 }),
+                        ],
+                        colour.filled(),
+                    )
+                }),
+        )
         .map_err(|e| e.to_string())?;
     root.present().map_err(|e| e.to_string())
 }
@@ -188,7 +207,9 @@ fn draw_histogram<DB: DrawingBackend>(
 pub fn write_plots(profiles: &Profiles, dir: &Path) -> Result<Vec<PathBuf>, String> {
     let mut written = Vec::new();
     let stress_unit = "[M L^-1 T^-2]";
-    let mut fig2 = profile_series(profiles, "σ^k_xx", false, |r| r.kinetic_stress.map(|s| s[0]));
+    let mut fig2 = profile_series(profiles, "σ^k_xx", false, |r| {
+        r.kinetic_stress.map(|s| s[0])
+    });
     fig2.extend(profile_series(profiles, "T^k_xx", true, |r| {
         r.scale_free_kinetic_stress.map(|s| s[0])
     }));
@@ -203,7 +224,9 @@ pub fn write_plots(profiles: &Profiles, dir: &Path) -> Result<Vec<PathBuf>, Stri
             reference: None,
         },
     )?);
-    let mut fig3 = profile_series(profiles, "σ^k_zz", false, |r| r.kinetic_stress.map(|s| s[5]));
+    let mut fig3 = profile_series(profiles, "σ^k_zz", false, |r| {
+        r.kinetic_stress.map(|s| s[5])
+    });
     fig3.extend(profile_series(profiles, "T^k_xx", true, |r| {
         r.scale_free_kinetic_stress.map(|s| s[0])
     }));

@@ -285,6 +285,8 @@ pub struct ProfileRow {
 pub struct WidthProfile {
     /// Kernel width w.
     pub width: f64,
+    /// The y grid of this width.
+    pub grid: Grid,
     /// Second moment of the truncated kernel (D_y of point particles in a uniform region).
     pub kernel_second_moment: f64,
     /// One row per grid point.
@@ -310,8 +312,6 @@ pub struct OrientationHistogram {
 pub struct Profiles {
     /// The parameters used (defaults resolved).
     pub params: Params,
-    /// The grid used.
-    pub grid: Grid,
     /// Box x–z area A.
     pub area: f64,
     /// Inclination θ in degrees.
@@ -349,7 +349,7 @@ struct PassOneSums {
 
 impl PassOneSums {
     fn new(acc: &Accumulator, per_frame: bool) -> Self {
-        let zero = || vec![vec![0.0; acc.slot_len()]; acc.kernels.len()];
+        let zero = || acc.zero_sums();
         PassOneSums {
             sums: zero(),
             scratch: if per_frame { zero() } else { Vec::new() },
@@ -405,7 +405,10 @@ impl Profiler {
     pub fn run<P: AsRef<Path>>(&self, paths: &[P]) -> Result<Profiles, CgError> {
         self.params.validate()?;
         if paths.is_empty() {
-            return Err(CgError::input("(no input)", "give at least one trajectory file"));
+            return Err(CgError::input(
+                "(no input)",
+                "give at least one trajectory file",
+            ));
         }
         let mut opened = Vec::new();
         for path in paths {
@@ -507,7 +510,11 @@ impl Profiler {
     }
 
     /// Profiles of frames held in memory, described by `header` (one run).
-    pub fn run_frames(&self, header: &RunHeader, frames: &[FramePair]) -> Result<Profiles, CgError> {
+    pub fn run_frames(
+        &self,
+        header: &RunHeader,
+        frames: &[FramePair],
+    ) -> Result<Profiles, CgError> {
         self.params.validate()?;
         let scene = SceneInfo::from_header(header, "frames in memory")?;
         let source = MemorySource { frames };
@@ -547,23 +554,26 @@ impl Profiler {
         notes: &mut Vec<String>,
     ) -> Result<Profiles, CgError> {
         let params = &self.params;
-        let smallest_width = params.widths.iter().cloned().fold(f64::INFINITY, f64::min);
         let floor = scene.wall_y.unwrap_or(0.0);
-        let grid = Grid::resolve(&params.grid, floor, scene.box_size.y, smallest_width)?;
-        if grid.spacing > smallest_width {
-            notes.push(format!(
-                "grid spacing {} exceeds the smallest width w = {smallest_width}: its kernel is under-resolved and its profiles do not conserve mass",
-                grid.spacing
-            ));
+        let mut grids = Vec::with_capacity(params.widths.len());
+        for &w in &params.widths {
+            let grid = Grid::resolve(&params.grid, floor, scene.box_size.y, w)?;
+            if grid.spacing > w {
+                notes.push(format!(
+                    "grid spacing {} exceeds the width w = {w}: its kernel is under-resolved and its profile does not conserve mass",
+                    grid.spacing
+                ));
+            }
+            grids.push(grid);
         }
         let acc = Accumulator {
             scene: scene.clone(),
-            grid,
             kernels: params
                 .widths
                 .iter()
                 .map(|&w| Kernel::new(w, params.cutoff_factor, scene.area))
                 .collect(),
+            grids,
             elements: mass_elements(params.mass_model),
             fixed: params.fixed,
             orientation_bins: params.orientation_bins,
@@ -650,10 +660,18 @@ impl Profiler {
             bar.set_message("pass 2");
             let velocity: Vec<Vec<Option<DVec3>>> = widths
                 .iter()
-                .map(|w| w.rows.iter().map(|r| r.velocity.map(DVec3::from_array)).collect())
+                .map(|w| {
+                    w.rows
+                        .iter()
+                        .map(|r| r.velocity.map(DVec3::from_array))
+                        .collect()
+                })
                 .collect();
-            let slot = acc.grid.count * 6;
-            let zero = || (vec![vec![0.0; slot]; acc.kernels.len()], 0u64);
+            let zero = || {
+                let sums: Vec<Vec<f64>> =
+                    acc.grids.iter().map(|g| vec![0.0; g.count * 6]).collect();
+                (sums, 0u64)
+            };
             let mut direct = zero();
             for source in sources {
                 let name = source.name();
@@ -706,7 +724,6 @@ impl Profiler {
         };
         Ok(Profiles {
             params: params.clone(),
-            grid: acc.grid,
             area: scene.area,
             inclination_deg: scene.inclination_deg,
             gravity: scene.gravity.to_array(),
@@ -743,9 +760,10 @@ fn finalize(acc: &Accumulator, total: &PassOneSums, per_frame: bool) -> Vec<Widt
     let contact_frames = total.contact_frames as f64;
     acc.kernels
         .iter()
+        .zip(&acc.grids)
         .zip(&total.sums)
-        .map(|(kernel, sums)| {
-            let rows = (0..acc.grid.count)
+        .map(|((kernel, grid), sums)| {
+            let rows = (0..grid.count)
                 .map(|k| {
                     let slot = &sums[k * FIELDS..(k + 1) * FIELDS];
                     let mean = |f: usize| slot[f] / frames;
@@ -757,11 +775,10 @@ fn finalize(acc: &Accumulator, total: &PassOneSums, per_frame: bool) -> Vec<Widt
                         }
                         s
                     });
-                    let base_force_density = (total.contact_frames > 0).then(|| {
-                        [0, 1, 2].map(|a| slot[BASE_FORCE + a] / contact_frames)
-                    });
+                    let base_force_density = (total.contact_frames > 0)
+                        .then(|| [0, 1, 2].map(|a| slot[BASE_FORCE + a] / contact_frames));
                     let mut row = ProfileRow {
-                        y: acc.grid.y(k),
+                        y: grid.y(k),
                         density: rho,
                         solid_fraction: mean(VOLUME_FRACTION),
                         velocity: None,
@@ -793,6 +810,7 @@ fn finalize(acc: &Accumulator, total: &PassOneSums, per_frame: bool) -> Vec<Widt
                 .collect();
             WidthProfile {
                 width: kernel.width,
+                grid: *grid,
                 kernel_second_moment: kernel.second_moment(),
                 rows,
             }
@@ -917,8 +935,5 @@ fn sha256_file(path: &Path) -> Result<(String, u64), CgError> {
         bytes += n as u64;
     }
     let digest = hasher.finalize();
-    Ok((
-        digest.iter().map(|b| format!("{b:02x}")).collect(),
-        bytes,
-    ))
+    Ok((digest.iter().map(|b| format!("{b:02x}")).collect(), bytes))
 }

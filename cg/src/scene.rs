@@ -35,7 +35,7 @@ impl SceneInfo {
     /// Extracts the scene from a run header; `source` names the file in errors.
     pub fn from_header(header: &RunHeader, source: &str) -> Result<SceneInfo, CgError> {
         let box_size = DVec3::from_array(header.box_size);
-        if !(box_size.x > 0.0 && box_size.z > 0.0) || !box_size.is_finite() {
+        if !(box_size.x > 0.0 && box_size.z > 0.0 && box_size.is_finite()) {
             return Err(CgError::input(
                 source,
                 format!("header box_size {:?} must be positive", header.box_size),

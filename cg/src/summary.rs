@@ -54,7 +54,11 @@ pub fn summarize(path: &Path) -> Result<String, CgError> {
         "format        {}.{}, written by {}",
         h.format_major, h.format_minor, h.software_version
     );
-    let _ = writeln!(out, "run           id {}, part {}, seed {}", h.run_id, h.part, h.seed);
+    let _ = writeln!(
+        out,
+        "run           id {}, part {}, seed {}",
+        h.run_id, h.part, h.seed
+    );
     let _ = writeln!(
         out,
         "scene         θ = {}°, box {:?} [{}], periodic {:?}, gravity {:?}",
@@ -93,11 +97,7 @@ pub fn summarize(path: &Path) -> Result<String, CgError> {
     let mut frames = 0;
     let mut range = None;
     for c in reader.channels() {
-        let per = if c.message_count > 0 {
-            c.bytes / c.message_count
-        } else {
-            0
-        };
+        let per = c.bytes.checked_div(c.message_count).unwrap_or(0);
         let _ = writeln!(
             out,
             "  {:<12} {:>10} {:>14.6} {:>14.6} {:>14} {:>12}",
@@ -110,7 +110,10 @@ pub fn summarize(path: &Path) -> Result<String, CgError> {
     }
     match range {
         Some((a, b)) if frames > 0 => {
-            let _ = writeln!(out, "frames        {frames} particle frames, t = {a} .. {b}");
+            let _ = writeln!(
+                out,
+                "frames        {frames} particle frames, t = {a} .. {b}"
+            );
         }
         _ => {
             let _ = writeln!(out, "frames        no particle frames");
@@ -127,7 +130,10 @@ pub fn summarize(path: &Path) -> Result<String, CgError> {
         }
         None => {
             let (regime, detail) = regime_from_energy(&reader.energy()?);
-            let _ = writeln!(out, "ended         no end record (run killed or still running)");
+            let _ = writeln!(
+                out,
+                "ended         no end record (run killed or still running)"
+            );
             let _ = writeln!(
                 out,
                 "regime        {regime:?} (estimated by chute-cg from the energy series): {detail}"
@@ -155,9 +161,21 @@ mod tests {
 
     #[test]
     fn regimes_of_simple_series() {
-        assert_eq!(regime_from_energy(&series(|k| 1.0 + 0.1 * k as f64)).0, Regime::Accelerating);
-        assert_eq!(regime_from_energy(&series(|k| 5.0 + (k % 2) as f64 * 0.01)).0, Regime::Steady);
-        assert_eq!(regime_from_energy(&series(|k| (-(k as f64)).exp())).0, Regime::Arrested);
-        assert_eq!(regime_from_energy(&series(|_| 1.0)[..3]).0, Regime::Undetermined);
+        assert_eq!(
+            regime_from_energy(&series(|k| 1.0 + 0.1 * k as f64)).0,
+            Regime::Accelerating
+        );
+        assert_eq!(
+            regime_from_energy(&series(|k| 5.0 + (k % 2) as f64 * 0.01)).0,
+            Regime::Steady
+        );
+        assert_eq!(
+            regime_from_energy(&series(|k| (-(k as f64)).exp())).0,
+            Regime::Arrested
+        );
+        assert_eq!(
+            regime_from_energy(&series(|_| 1.0)[..3]).0,
+            Regime::Undetermined
+        );
     }
 }

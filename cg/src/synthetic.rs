@@ -67,7 +67,8 @@ impl SyntheticBed {
         // Solid fraction 0.55 over the 2 × 2 paper box.
         let r = self.radius();
         let core = 0.125 - 2.0 * r;
-        let volume = std::f64::consts::PI * r * r * core + 4.0 / 3.0 * std::f64::consts::PI * r.powi(3);
+        let volume =
+            std::f64::consts::PI * r * r * core + 4.0 / 3.0 * std::f64::consts::PI * r.powi(3);
         self.particles as f64 * volume / (4.0 * 0.55)
     }
 
@@ -82,7 +83,11 @@ impl SyntheticBed {
         let mut base = BaseParticles::default();
         let mut rng = SplitMix::new(99);
         for _ in 0..385 {
-            base.centres.push([2.0 * rng.uniform() as f32, 0.0625, 2.0 * rng.uniform() as f32]);
+            base.centres.push([
+                2.0 * rng.uniform() as f32,
+                0.0625,
+                2.0 * rng.uniform() as f32,
+            ]);
             base.radii.push(0.0625);
         }
         RunHeader {
@@ -167,7 +172,12 @@ impl SyntheticBed {
                 let (sz, cz) = (0.5 * tilt).sin_cos();
                 let (sy, cy) = (0.5 * yaw).sin_cos();
                 // q = q_y(yaw) q_z(tilt), as [x, y, z, w].
-                [(sy * sz) as f32, (sy * cz) as f32, (cy * sz) as f32, (cy * cz) as f32]
+                [
+                    (sy * sz) as f32,
+                    (sy * cz) as f32,
+                    (cy * sz) as f32,
+                    (cy * cz) as f32,
+                ]
             })
             .collect();
         let mut contacts = ContactFrame {
@@ -183,7 +193,11 @@ impl SyntheticBed {
                 (Partner::Base(b), [p[0], p[1] - r as f32, p[2]])
             } else {
                 let offset = 1 + (rng.uniform() * 6.0) as usize;
-                let j = if i + offset < n { i + offset } else { i - offset };
+                let j = if i + offset < n {
+                    i + offset
+                } else {
+                    i - offset
+                };
                 let (a, b) = (positions[i], positions[j]);
                 // Midpoint by minimum image in x and z.
                 let mut point = [0.0f32; 3];

@@ -6,9 +6,7 @@ mod common;
 use std::path::{Path, PathBuf};
 
 use chute_cg::{output, FramePair, GridSpec, Params, Profiler, Profiles};
-use chute_formats::{
-    EndReason, Regime, RunEnd, RunHeader, TrajectoryWriter, WriterOptions,
-};
+use chute_formats::{EndReason, Regime, RunEnd, RunHeader, TrajectoryWriter, WriterOptions};
 use common::*;
 
 const N: usize = 300;
@@ -29,7 +27,13 @@ fn synthetic_frames(count: u64, seed: u64) -> Vec<FramePair> {
                 .collect();
             let velocities = positions
                 .iter()
-                .map(|p| [(2.0 * p[1] as f64 + 0.1 * rng.normal()) as f32, (0.1 * rng.normal()) as f32, 0.0])
+                .map(|p| {
+                    [
+                        (2.0 * p[1] as f64 + 0.1 * rng.normal()) as f32,
+                        (0.1 * rng.normal()) as f32,
+                        0.0,
+                    ]
+                })
                 .collect();
             let mut particles = frame(100 * f, positions, velocities);
             particles.time = f as f64 * 0.5;
@@ -57,7 +61,13 @@ fn run_header(run_id: u64, part: u32) -> RunHeader {
     h
 }
 
-fn write_run(path: &Path, header: &RunHeader, frames: &[FramePair], with_contacts: bool, options: WriterOptions) {
+fn write_run(
+    path: &Path,
+    header: &RunHeader,
+    frames: &[FramePair],
+    with_contacts: bool,
+    options: WriterOptions,
+) {
     let mut w = TrajectoryWriter::create(path, header, options).expect("create");
     for f in frames {
         w.write_particles(&f.particles).expect("particles");
@@ -106,9 +116,18 @@ fn assert_same_profiles(a: &Profiles, b: &Profiles) {
         for (ra, rb) in wa.rows.iter().zip(&wb.rows) {
             assert!(close(ra.density, rb.density), "y {}", ra.y);
             let fields = [
-                (ra.kinetic_stress.map(|s| s.to_vec()), rb.kinetic_stress.map(|s| s.to_vec())),
-                (ra.contact_stress.map(|s| s.to_vec()), rb.contact_stress.map(|s| s.to_vec())),
-                (ra.velocity.map(|s| s.to_vec()), rb.velocity.map(|s| s.to_vec())),
+                (
+                    ra.kinetic_stress.map(|s| s.to_vec()),
+                    rb.kinetic_stress.map(|s| s.to_vec()),
+                ),
+                (
+                    ra.contact_stress.map(|s| s.to_vec()),
+                    rb.contact_stress.map(|s| s.to_vec()),
+                ),
+                (
+                    ra.velocity.map(|s| s.to_vec()),
+                    rb.velocity.map(|s| s.to_vec()),
+                ),
                 (
                     ra.direct_kinetic_stress.map(|s| s.to_vec()),
                     rb.direct_kinetic_stress.map(|s| s.to_vec()),
@@ -129,7 +148,13 @@ fn file_gives_the_same_profiles_as_its_frames_and_writes_traceable_outputs() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("run.mcap");
     let frames = synthetic_frames(12, 1);
-    write_run(&path, &run_header(7, 0), &frames, true, WriterOptions::default());
+    write_run(
+        &path,
+        &run_header(7, 0),
+        &frames,
+        true,
+        WriterOptions::default(),
+    );
     let from_file = profiler().run(&[&path]).unwrap();
     let from_memory = profiler().run_frames(&run_header(7, 0), &frames).unwrap();
     assert_same_profiles(&from_file, &from_memory);
@@ -146,7 +171,10 @@ fn file_gives_the_same_profiles_as_its_frames_and_writes_traceable_outputs() {
     assert!(header.contains(&"sigma_k_xx [M L^-1 T^-2]"));
     assert!(header.contains(&"T_k_direct_zz [M L^-1 T^-2]"));
     let rows: Vec<&str> = lines.collect();
-    assert_eq!(rows.len(), 2 * from_file.grid.count);
+    assert_eq!(
+        rows.len(),
+        from_file.widths.iter().map(|w| w.grid.count).sum::<usize>()
+    );
     for row in &rows {
         assert_eq!(row.split(',').count(), header.len());
         let lower = row.to_ascii_lowercase();
@@ -161,15 +189,34 @@ fn file_gives_the_same_profiles_as_its_frames_and_writes_traceable_outputs() {
     let expected_hash = {
         use sha2::Digest;
         let digest = sha2::Sha256::digest(std::fs::read(&path).unwrap());
-        digest.iter().map(|b| format!("{b:02x}")).collect::<String>()
+        digest
+            .iter()
+            .map(|b| format!("{b:02x}"))
+            .collect::<String>()
     };
     assert_eq!(metadata["inputs"][0]["sha256"], expected_hash.as_str());
     assert_eq!(metadata["params"]["widths"][1], 0.05);
-    assert!(metadata["software"].as_str().unwrap().starts_with("chute-cg "));
-    for stem in ["fig2_sigma_k_xx", "fig3_sigma_k_zz", "density", "velocity", "stress_ratio", "orientation"] {
+    assert!(metadata["software"]
+        .as_str()
+        .unwrap()
+        .starts_with("chute-cg "));
+    for stem in [
+        "fig2_sigma_k_xx",
+        "fig3_sigma_k_zz",
+        "density",
+        "velocity",
+        "stress_ratio",
+        "orientation",
+    ] {
         for ext in ["png", "svg"] {
             let file = out.join(format!("{stem}.{ext}"));
-            assert!(std::fs::metadata(&file).map(|m| m.len() > 1000).unwrap_or(false), "{}", file.display());
+            assert!(
+                std::fs::metadata(&file)
+                    .map(|m| m.len() > 1000)
+                    .unwrap_or(false),
+                "{}",
+                file.display()
+            );
         }
     }
 }
@@ -179,24 +226,51 @@ fn parts_of_one_run_concatenate_and_runs_average_as_an_ensemble() {
     let dir = tempfile::tempdir().unwrap();
     let frames = synthetic_frames(10, 2);
     let whole = dir.path().join("whole.mcap");
-    write_run(&whole, &run_header(1, 0), &frames, true, WriterOptions::default());
+    write_run(
+        &whole,
+        &run_header(1, 0),
+        &frames,
+        true,
+        WriterOptions::default(),
+    );
     // Part 1 resumes at frame 5 and repeats it: the repeat must be dropped.
     let part0 = dir.path().join("part0.mcap");
     let part1 = dir.path().join("part1.mcap");
-    write_run(&part0, &run_header(1, 0), &frames[..6], true, WriterOptions::default());
-    write_run(&part1, &run_header(1, 1), &frames[5..], true, WriterOptions::default());
+    write_run(
+        &part0,
+        &run_header(1, 0),
+        &frames[..6],
+        true,
+        WriterOptions::default(),
+    );
+    write_run(
+        &part1,
+        &run_header(1, 1),
+        &frames[5..],
+        true,
+        WriterOptions::default(),
+    );
     let single = profiler().run(&[&whole]).unwrap();
     let parts = profiler().run(&[&part1, &part0]).unwrap();
     assert_same_profiles(&single, &parts);
     assert_eq!(parts.runs, 1);
     // A missing part is refused.
     let err = profiler().run(&[&part1]).unwrap_err().to_string();
-    assert!(err.contains("part 0") && err.contains("part1.mcap"), "{err}");
+    assert!(
+        err.contains("part 0") && err.contains("part1.mcap"),
+        "{err}"
+    );
 
     // Two runs of the same scene: frames pool into one average.
     let other_frames = synthetic_frames(10, 3);
     let other = dir.path().join("other.mcap");
-    write_run(&other, &run_header(2, 0), &other_frames, true, WriterOptions::default());
+    write_run(
+        &other,
+        &run_header(2, 0),
+        &other_frames,
+        true,
+        WriterOptions::default(),
+    );
     let ensemble = profiler().run(&[&whole, &other]).unwrap();
     assert_eq!(ensemble.runs, 2);
     assert_eq!(ensemble.frames, 20);
@@ -221,8 +295,15 @@ fn recovered_file_is_processed_with_a_warning_about_lost_frames() {
     std::fs::write(&path, &bytes[..bytes.len() * 6 / 10]).unwrap();
     let p = profiler().run(&[&path]).unwrap();
     assert!(p.frames > 0 && p.frames < 20, "{} frames", p.frames);
-    let note = p.notes.iter().find(|n| n.contains("recovered")).expect("recovery note");
-    assert!(note.contains("frames lost") && note.contains("killed.mcap"), "{note}");
+    let note = p
+        .notes
+        .iter()
+        .find(|n| n.contains("recovered"))
+        .expect("recovery note");
+    assert!(
+        note.contains("frames lost") && note.contains("killed.mcap"),
+        "{note}"
+    );
     assert!(p.inputs[0].recovered);
 }
 
@@ -230,18 +311,40 @@ fn recovered_file_is_processed_with_a_warning_about_lost_frames() {
 fn file_without_contacts_skips_contact_fields() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("nocontacts.mcap");
-    write_run(&path, &run_header(4, 0), &synthetic_frames(4, 5), false, WriterOptions::default());
+    write_run(
+        &path,
+        &run_header(4, 0),
+        &synthetic_frames(4, 5),
+        false,
+        WriterOptions::default(),
+    );
     let p = profiler().run(&[&path]).unwrap();
-    assert!(p.notes.iter().any(|n| n.contains("/contacts missing")), "{:?}", p.notes);
-    assert!(p.widths.iter().all(|w| w.rows.iter().all(|r| r.contact_stress.is_none())));
-    assert!(p.widths[0].rows.iter().any(|r| r.kinetic_stress.is_some_and(|s| s[0] > 0.0)));
+    assert!(
+        p.notes.iter().any(|n| n.contains("/contacts missing")),
+        "{:?}",
+        p.notes
+    );
+    assert!(p
+        .widths
+        .iter()
+        .all(|w| w.rows.iter().all(|r| r.contact_stress.is_none())));
+    assert!(p.widths[0]
+        .rows
+        .iter()
+        .any(|r| r.kinetic_stress.is_some_and(|s| s[0] > 0.0)));
 }
 
 #[test]
 fn bad_input_errors_name_the_file_and_the_time_range() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("run.mcap");
-    write_run(&path, &run_header(5, 0), &synthetic_frames(4, 6), true, WriterOptions::default());
+    write_run(
+        &path,
+        &run_header(5, 0),
+        &synthetic_frames(4, 6),
+        true,
+        WriterOptions::default(),
+    );
     let err = Profiler::new(Params {
         t_min: Some(10.0),
         t_max: Some(20.0),
@@ -251,7 +354,10 @@ fn bad_input_errors_name_the_file_and_the_time_range() {
     .run(&[&path])
     .unwrap_err()
     .to_string();
-    assert!(err.contains("run.mcap") && err.contains("from t = 0 to 1.5"), "{err}");
+    assert!(
+        err.contains("run.mcap") && err.contains("from t = 0 to 1.5"),
+        "{err}"
+    );
 
     let missing = dir.path().join("missing.mcap");
     let err = profiler().run(&[&missing]).unwrap_err().to_string();
@@ -260,7 +366,10 @@ fn bad_input_errors_name_the_file_and_the_time_range() {
     let text = dir.path().join("notes.txt");
     std::fs::write(&text, "not a trajectory").unwrap();
     let err = profiler().run(&[&text]).unwrap_err().to_string();
-    assert!(err.contains("notes.txt") && err.contains("not an MCAP file"), "{err}");
+    assert!(
+        err.contains("notes.txt") && err.contains("not an MCAP file"),
+        "{err}"
+    );
 
     let err = Profiler::new(Params {
         widths: vec![-1.0],
@@ -280,23 +389,51 @@ fn cli() -> PathBuf {
 fn cli_profile_and_summary() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("run.mcap");
-    write_run(&path, &run_header(6, 0), &synthetic_frames(6, 7), true, WriterOptions::default());
+    write_run(
+        &path,
+        &run_header(6, 0),
+        &synthetic_frames(6, 7),
+        true,
+        WriterOptions::default(),
+    );
     let out = dir.path().join("out");
     let status = std::process::Command::new(cli())
-        .args(["profile", "--w", "0.02,0.05", "--dy", "0.01", "--t-min", "0.5", "--stride", "2", "-o"])
+        .args([
+            "profile",
+            "--w",
+            "0.02,0.05",
+            "--dy",
+            "0.01",
+            "--t-min",
+            "0.5",
+            "--stride",
+            "2",
+            "-o",
+        ])
         .arg(&out)
         .arg(&path)
         .output()
         .unwrap();
-    assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
+    assert!(
+        status.status.success(),
+        "{}",
+        String::from_utf8_lossy(&status.stderr)
+    );
     let metadata: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("metadata.json")).unwrap()).unwrap();
     // Frames at t = 0.5 .. 2.5, every second one: 0.5, 1.5, 2.5.
     assert_eq!(metadata["frames"], 3);
-    let summary = std::process::Command::new(cli()).arg("summary").arg(&path).output().unwrap();
+    let summary = std::process::Command::new(cli())
+        .arg("summary")
+        .arg(&path)
+        .output()
+        .unwrap();
     assert!(summary.status.success());
     let text = String::from_utf8_lossy(&summary.stdout);
-    assert!(text.contains("6 particle frames") && text.contains("Steady"), "{text}");
+    assert!(
+        text.contains("6 particle frames") && text.contains("Steady"),
+        "{text}"
+    );
     assert!(text.contains("/contacts"), "{text}");
     let failed = std::process::Command::new(cli())
         .arg("summary")

@@ -36,7 +36,13 @@ fn uniform_slab_conserves_mass_and_is_flat_inside() {
     let header = header(n, 0.01, 0.0, [1.0, 3.0, 1.0]);
     let mut rng = Rng::new(1);
     let frames: Vec<FramePair> = (0..frames_count)
-        .map(|f| pair(frame(f, uniform_positions(&mut rng, n, 1.0, 2.0), vec![[0.0; 3]; n])))
+        .map(|f| {
+            pair(frame(
+                f,
+                uniform_positions(&mut rng, n, 1.0, 2.0),
+                vec![[0.0; 3]; n],
+            ))
+        })
         .collect();
     let widths = vec![0.02, 0.1];
     let params = Params {
@@ -57,7 +63,7 @@ fn uniform_slab_conserves_mass_and_is_flat_inside() {
         // Trapezoid on the grid: the kernel's truncation jumps cost at most
         // φ(cw)·h per particle, i.e. 0.011·h/(2.5 w) ≤ 5e-4 relative for h = 0.002,
         // w = 0.02, and they average out over random offsets.
-        let mass = trapezoid(&rho, p.grid.spacing) * p.area;
+        let mass = trapezoid(&rho, profile.grid.spacing) * p.area;
         assert!(
             (mass / total_mass - 1.0).abs() < 5e-4,
             "w = {}: mass {mass} vs {total_mass}",
@@ -66,7 +72,12 @@ fn uniform_slab_conserves_mass_and_is_flat_inside() {
         // Inside (3w away from the faces) ρ = M/(A H). Its relative noise at one point is
         // sqrt(H / (N F 2√π w)) (kernel estimate of a Poisson density): 5σ tolerance.
         let expected = total_mass / (p.area * height);
-        let sigma = (height / ((n as u64 * frames_count) as f64 * 2.0 * std::f64::consts::PI.sqrt() * profile.width)).sqrt();
+        let sigma = (height
+            / ((n as u64 * frames_count) as f64
+                * 2.0
+                * std::f64::consts::PI.sqrt()
+                * profile.width))
+            .sqrt();
         for row in &profile.rows {
             if row.y > 1.0 + 3.0 * profile.width && row.y < 2.0 - 3.0 * profile.width {
                 assert!(
@@ -84,7 +95,13 @@ fn uniform_slab_conserves_mass_and_is_flat_inside() {
 }
 
 /// Shear flow V_x = γ̇ y with Gaussian velocity noise of variance T, uniform density.
-fn shear_frames(n: usize, frames: u64, shear_rate: f64, temperature: f64, seed: u64) -> Vec<FramePair> {
+fn shear_frames(
+    n: usize,
+    frames: u64,
+    shear_rate: f64,
+    temperature: f64,
+    seed: u64,
+) -> Vec<FramePair> {
     let mut rng = Rng::new(seed);
     (0..frames)
         .map(|f| {
@@ -177,7 +194,10 @@ fn linear_shear_gives_scale_free_kinetic_stress() {
             assert_eq!(spread[0], profile.width.powi(2));
             // The gradient estimate's noise is ~ sqrt(xx_scale / N_eff) / w (here ≤ 1%):
             // the 0.1% check on noise-free data is the next test.
-            assert!((gradient / shear_rate - 1.0).abs() < 4.0 * (xx_scale / effective).sqrt() / profile.width);
+            assert!(
+                (gradient / shear_rate - 1.0).abs()
+                    < 4.0 * (xx_scale / effective).sqrt() / profile.width
+            );
             // T^k_direct and σ^k − T^γ estimate the same ρT from the same samples.
             assert!(
                 (direct[0] - tk[0]).abs() / rho < 4.0 * relative * xx_scale,
@@ -245,7 +265,11 @@ fn velocity_gradient_of_linear_shear_is_exact_to_a_thousandth() {
 
 /// A vertical column of `count` spheres of diameter `d` resting on what `support` names
 /// (the wall, or a base sphere centred at y = 0), under gravity (0, −g, 0).
-fn static_column(count: usize, d: f64, on_base: bool) -> (chute_formats::RunHeader, Vec<FramePair>) {
+fn static_column(
+    count: usize,
+    d: f64,
+    on_base: bool,
+) -> (chute_formats::RunHeader, Vec<FramePair>) {
     let mut header = header(count, 0.5 * d, 0.0, [1.0, 2.0, 1.0]);
     let g = 1.0;
     let m = header.species[0].mass;
@@ -274,7 +298,12 @@ fn static_column(count: usize, d: f64, on_base: bool) -> (chute_formats::RunHead
     } else {
         (WALL_END0, 0.0)
     };
-    list.push((0, partner, [0.0, total_weight, 0.0], [0.5, point_y as f32, 0.5]));
+    list.push((
+        0,
+        partner,
+        [0.0, total_weight, 0.0],
+        [0.5, point_y as f32, 0.5],
+    ));
     let n = positions.len();
     let frames = vec![FramePair {
         particles: frame(0, positions, vec![[0.0; 3]; n]),
@@ -305,9 +334,7 @@ fn static_column_carries_the_weight_above_and_balances_at_the_base() {
     // Between centres (3w away from every centre) σ^c_yy is the weight of the spheres above
     // per area, exactly (f32 forces: 1e-6 relative).
     for row in rows {
-        let above = (0..count)
-            .filter(|&k| (0.5 + k as f64) * d > row.y)
-            .count();
+        let above = (0..count).filter(|&k| (0.5 + k as f64) * d > row.y).count();
         let nearest_centre = (0..count)
             .map(|k| ((0.5 + k as f64) * d - row.y).abs())
             .fold(f64::INFINITY, f64::min);
@@ -329,7 +356,7 @@ fn static_column_carries_the_weight_above_and_balances_at_the_base() {
     // σ_yy(y) = ∫_y^∞ (−ρ g_y − IFD_y). Trapezoid error on the kernels' truncation jumps
     // ≈ 0.011 h/(2.5 w) = 2e-4 of the weight per kernel: tolerance 2e-3 of the total.
     let total = count as f64 * m / area;
-    let h = p.grid.spacing;
+    let h = p.widths[0].grid.spacing;
     let integrand: Vec<f64> = rows
         .iter()
         .map(|r| r.density - r.base_force_density.unwrap()[1])
@@ -347,7 +374,10 @@ fn static_column_carries_the_weight_above_and_balances_at_the_base() {
     }
     assert!(balance_checked > 100);
     // The base force density carries the whole weight.
-    let base: Vec<f64> = rows.iter().map(|r| r.base_force_density.unwrap()[1]).collect();
+    let base: Vec<f64> = rows
+        .iter()
+        .map(|r| r.base_force_density.unwrap()[1])
+        .collect();
     assert!((trapezoid(&base, h) / total - 1.0).abs() < 2e-3);
 }
 
@@ -429,7 +459,11 @@ fn level_contact_branch_uses_the_kernel_value() {
     for row in &p.widths[0].rows {
         let expected = force as f64 * (0.55f32 - 0.45f32) as f64 * kernel.value(row.y - 0.5);
         let s = row.contact_stress.unwrap()[0];
-        assert!((s - expected).abs() <= 1e-12 * expected.abs().max(1.0), "y {}: {s} vs {expected}", row.y);
+        assert!(
+            (s - expected).abs() <= 1e-12 * expected.abs().max(1.0),
+            "y {}: {s} vs {expected}",
+            row.y
+        );
         assert!(s.is_finite());
     }
 }
@@ -467,7 +501,11 @@ fn contact_across_the_periodic_seam_matches_the_interior() {
             let (sa, sb) = (ra.contact_stress.unwrap(), rb.contact_stress.unwrap());
             for c in 0..9 {
                 // Branch vectors differ only by f32 rounding of the coordinates (~1e-7).
-                assert!((sa[c] - sb[c]).abs() <= 1e-5 * sa[c].abs().max(1e-3), "y {} component {c}", ra.y);
+                assert!(
+                    (sa[c] - sb[c]).abs() <= 1e-5 * sa[c].abs().max(1e-3),
+                    "y {} component {c}",
+                    ra.y
+                );
                 if sa[c] != 0.0 {
                     nonzero += 1;
                 }
@@ -485,7 +523,11 @@ fn segment_mode_spread_of_rods_along_y_adds_the_core_variance() {
     let mut rng = Rng::new(5);
     let frames: Vec<FramePair> = (0..frames_count)
         .map(|f| {
-            let mut pf = frame(f, uniform_positions(&mut rng, n, 0.5, 2.5), vec![[0.0; 3]; n]);
+            let mut pf = frame(
+                f,
+                uniform_positions(&mut rng, n, 0.5, 2.5),
+                vec![[0.0; 3]; n],
+            );
             pf.orientations = vec![AXIS_Y; n];
             pair(pf)
         })
@@ -522,13 +564,20 @@ fn segment_mode_spread_of_rods_along_y_adds_the_core_variance() {
     // Gauss–Legendre elements reproduce the uniform core's variance L_c²/12 exactly.
     let expected = kernel.second_moment() + core * core / 12.0;
     // Noise: sqrt(2/N_eff) relative with N_eff ≈ (N F/H) 2√π (w² + L_c²/12)^½; 4σ.
-    let effective = (n as u64 * frames_count) as f64 / 2.0 * 2.0 * std::f64::consts::PI.sqrt() * expected.sqrt();
+    let effective = (n as u64 * frames_count) as f64 / 2.0
+        * 2.0
+        * std::f64::consts::PI.sqrt()
+        * expected.sqrt();
     let relative = (2.0 / effective).sqrt();
     let mut checked = 0;
     for (s, p) in segment.widths[0].rows.iter().zip(&point.widths[0].rows) {
         if s.y > 1.0 && s.y < 2.0 {
             let d = s.spread.unwrap()[1];
-            assert!((d / expected - 1.0).abs() < 4.0 * relative, "y {}: D_y = {d} vs {expected}", s.y);
+            assert!(
+                (d / expected - 1.0).abs() < 4.0 * relative,
+                "y {}: D_y = {d} vs {expected}",
+                s.y
+            );
             let d_point = p.spread.unwrap()[1];
             assert!((d_point / kernel.second_moment() - 1.0).abs() < 4.0 * relative);
             // Rods along y: S = 1 and the director angle is 90°.
@@ -578,7 +627,10 @@ fn empty_bins_are_missing_and_extreme_widths_conserve_mass() {
         // h = w/2 for the narrow kernel: truncation-jump error ≤ 0.011·h/(2.5w) ≈ 2e-3 per
         // particle, averaging out over 2000 random offsets.
         let mass = trapezoid(&rho, h) * p.area;
-        assert!((mass / total_mass - 1.0).abs() < 2e-3, "w {w}: {mass} vs {total_mass}");
+        assert!(
+            (mass / total_mass - 1.0).abs() < 2e-3,
+            "w {w}: {mass} vs {total_mass}"
+        );
         let mut missing = 0;
         for row in rows {
             let outside = row.y < 0.2 - 3.0 * w || row.y > 0.7 + 3.0 * w;
@@ -599,7 +651,11 @@ fn empty_bins_are_missing_and_extreme_widths_conserve_mass() {
         }
         if w < 0.01 {
             // The narrow kernel leaves the grid outside the slab and gaps inside it empty.
-            assert!(missing > rows.len() / 2 - rows.len() / 10, "{missing} of {}", rows.len());
+            assert!(
+                missing > rows.len() / 2 - rows.len() / 10,
+                "{missing} of {}",
+                rows.len()
+            );
         }
     }
 }
@@ -628,7 +684,7 @@ fn frame_without_contacts_and_run_of_one_particle() {
     assert_eq!(p.contact_frames, 1);
     for profile in &p.widths {
         let rho: Vec<f64> = profile.rows.iter().map(|r| r.density).collect();
-        let mass = trapezoid(&rho, p.grid.spacing) * p.area;
+        let mass = trapezoid(&rho, profile.grid.spacing) * p.area;
         // One particle: the truncation-jump error of the trapezoid is up to 0.011·h/(2.5w)
         // ≈ 1e-3 at w = 0.01.
         assert!((mass / header.species[0].mass - 1.0).abs() < 1.5e-3);
@@ -650,7 +706,11 @@ fn missing_contact_channel_computes_the_rest_and_says_so() {
     let n = 50;
     let header = header(n, 0.05, 0.0, [1.0, 1.0, 1.0]);
     let mut rng = Rng::new(8);
-    let frames = vec![pair(frame(0, uniform_positions(&mut rng, n, 0.2, 0.8), vec![[1.0, 0.0, 0.0]; n]))];
+    let frames = vec![pair(frame(
+        0,
+        uniform_positions(&mut rng, n, 0.2, 0.8),
+        vec![[1.0, 0.0, 0.0]; n],
+    ))];
     let p = profile(
         Params {
             widths: vec![0.05],
@@ -660,10 +720,20 @@ fn missing_contact_channel_computes_the_rest_and_says_so() {
         &frames,
     );
     assert_eq!(p.contact_frames, 0);
-    assert!(p.notes.iter().any(|n| n.contains("skipped σ^c")), "{:?}", p.notes);
-    assert!(p.widths[0].rows.iter().all(|r| r.contact_stress.is_none() && r.total_stress.is_none()));
-    assert!(p.widths[0].rows.iter().any(|r| r.velocity == Some([1.0, 0.0, 0.0])
-        || r.velocity.is_some_and(|v| (v[0] - 1.0).abs() < 1e-9)));
+    assert!(
+        p.notes.iter().any(|n| n.contains("skipped σ^c")),
+        "{:?}",
+        p.notes
+    );
+    assert!(p.widths[0]
+        .rows
+        .iter()
+        .all(|r| r.contact_stress.is_none() && r.total_stress.is_none()));
+    assert!(p.widths[0]
+        .rows
+        .iter()
+        .any(|r| r.velocity == Some([1.0, 0.0, 0.0])
+            || r.velocity.is_some_and(|v| (v[0] - 1.0).abs() < 1e-9)));
 }
 
 #[test]
@@ -677,7 +747,13 @@ fn per_frame_kinetic_stress_excludes_the_frame_to_frame_mean_motion() {
     let frames: Vec<FramePair> = speeds
         .iter()
         .enumerate()
-        .map(|(f, &u)| pair(frame(f as u64, uniform_positions(&mut rng, n, 0.5, 1.5), vec![[u, 0.0, 0.0]; n])))
+        .map(|(f, &u)| {
+            pair(frame(
+                f as u64,
+                uniform_positions(&mut rng, n, 0.5, 1.5),
+                vec![[u, 0.0, 0.0]; n],
+            ))
+        })
         .collect();
     let base = Params {
         widths: vec![0.05],
@@ -701,17 +777,64 @@ fn per_frame_kinetic_stress_excludes_the_frame_to_frame_mean_motion() {
         &header,
         &frames,
     );
-    for (k, (s, f)) in steady.widths[0].rows.iter().zip(&per_frame.widths[0].rows).enumerate() {
+    for (k, (s, f)) in steady.widths[0]
+        .rows
+        .iter()
+        .zip(&per_frame.widths[0].rows)
+        .enumerate()
+    {
         if s.y > 0.8 && s.y < 1.2 {
             // Steady: ⟨M⟩ − ⟨P⟩²/⟨ρ⟩ over two frames of densities ρ_1, ρ_2 is
             // ρ_1ρ_2 (u_1 − u_2)² / (2(ρ_1 + ρ_2)).
-            let (r1, r2) = (first.widths[0].rows[k].density, second.widths[0].rows[k].density);
+            let (r1, r2) = (
+                first.widths[0].rows[k].density,
+                second.widths[0].rows[k].density,
+            );
             let du = (speeds[0] - speeds[1]) as f64;
             let expected = r1 * r2 * du * du / (2.0 * (r1 + r2));
             let sk = s.kinetic_stress.unwrap()[0];
-            assert!((sk / expected - 1.0).abs() < 1e-9, "y {}: {sk} vs {expected}", s.y);
+            assert!(
+                (sk / expected - 1.0).abs() < 1e-9,
+                "y {}: {sk} vs {expected}",
+                s.y
+            );
             let fk = f.kinetic_stress.unwrap()[0];
-            assert!(fk.abs() < 1e-9 * s.density, "y {}: per-frame σ^k_xx {fk}", s.y);
+            assert!(
+                fk.abs() < 1e-9 * s.density,
+                "y {}: per-frame σ^k_xx {fk}",
+                s.y
+            );
         }
+    }
+}
+
+#[test]
+fn default_grid_is_half_of_each_width_and_conserves_mass() {
+    let n = 2000;
+    let header = header(n, 0.01, 0.0, [1.0, 3.0, 1.0]);
+    let mut rng = Rng::new(10);
+    let frames: Vec<FramePair> = (0..5)
+        .map(|f| pair(frame(f, uniform_positions(&mut rng, n, 1.0, 2.0), vec![[0.0; 3]; n])))
+        .collect();
+    let p = profile(
+        Params {
+            widths: vec![0.01, 0.04],
+            direct_pass: false,
+            ..Params::default()
+        },
+        &header,
+        &frames,
+    );
+    let total_mass = n as f64 * header.species[0].mass;
+    for profile in &p.widths {
+        assert_eq!(profile.grid.spacing, 0.5 * profile.width);
+        // Grid from the wall (y = 0) to the box height.
+        assert_eq!(profile.grid.y_min, 0.0);
+        assert!((profile.rows.last().unwrap().y - 3.0).abs() < 1e-9);
+        let rho: Vec<f64> = profile.rows.iter().map(|r| r.density).collect();
+        // h = w/2: each particle's truncation jumps cost at most 0.011·h/(2.5w) ≈ 2e-3, and
+        // the errors of 10⁴ random offsets average out.
+        let mass = trapezoid(&rho, profile.grid.spacing) * p.area;
+        assert!((mass / total_mass - 1.0).abs() < 2e-3, "w {}: {mass}", profile.width);
     }
 }

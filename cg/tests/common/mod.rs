@@ -1,16 +1,21 @@
 //! Shared helpers of the chute-cg tests: run headers, frames, a seeded random generator.
 #![allow(dead_code)] // Each test binary uses a different subset of the helpers.
 
+use chute_cg::FramePair;
 use chute_formats::{
     BaseParticles, ContactFrame, ContactLaw, ParticleFrame, RunHeader, Species, Units,
     FORMAT_MAJOR, FORMAT_MINOR,
 };
-use chute_cg::FramePair;
 
 /// Identity quaternion `[x, y, z, w]` (axis along x).
 pub const AXIS_X: [f32; 4] = [0.0, 0.0, 0.0, 1.0];
 /// Quaternion of a 90° turn about z: axis along y.
-pub const AXIS_Y: [f32; 4] = [0.0, 0.0, std::f32::consts::FRAC_1_SQRT_2, std::f32::consts::FRAC_1_SQRT_2];
+pub const AXIS_Y: [f32; 4] = [
+    0.0,
+    0.0,
+    std::f32::consts::FRAC_1_SQRT_2,
+    std::f32::consts::FRAC_1_SQRT_2,
+];
 
 /// A header of `n` identical particles of radius `radius`, core `core_length`, density
 /// 2500, in a box `box_size`, periodic in x and z, gravity (0, −1, 0) unless given.
