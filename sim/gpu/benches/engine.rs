@@ -1,6 +1,8 @@
 //! Throughput of the GPU engine: particle-steps per second and device bytes per particle
-//! for frictionless spheres, frictional spheres and frictional ζ = 3 rods on the dense
-//! chute-like packing of `chute_model::testing::dense_packing`.
+//! for frictionless spheres, frictional spheres and frictional ζ = 3 rods in a dense
+//! chute-like packing: the box, rough base, gravity and law of
+//! `chute_model::testing::dense_packing`, with the particles moved onto a touching
+//! lattice (see `compact`) so that every particle has its contacts from the first step.
 //!
 //! `cargo bench -p chute-gpu --bench engine` runs N = 2,000, 8,000, 32,000; set
 //! `CHUTE_BENCH_N=2000,1000000` (or pass the list as an argument) for other sizes, and
@@ -10,7 +12,43 @@ use std::time::Instant;
 
 use chute_gpu::GpuEngine;
 use chute_model::engine::Engine;
-use chute_model::testing::dense_packing;
+use chute_model::scene::Scene;
+use chute_model::testing::{dense_packing, SplitMix64};
+use glam::{DQuat, DVec3};
+
+/// `dense_packing(n, ζ)` with the particles on a lattice whose spacing is just below
+/// contact (spheres: ≤ 0.999 d in every direction, 6 contacts each; rods: axes along x,
+/// ≤ 0.999 l along x and ≤ 0.999 (2r) across, 6 contacts each), the periodic axes tiled
+/// exactly, and the box height fitted to the pile. Small random velocities.
+fn compact(n: usize, zeta: f64, friction: bool) -> Scene {
+    let mut s = dense_packing(n, zeta, friction, 1);
+    let shape = s.shapes[0].clone();
+    let across = 0.999 * 2.0 * shape.radius;
+    let along = if zeta > 1.0 {
+        0.999 * shape.length()
+    } else {
+        across
+    };
+    let side = s.box_size.x;
+    let nx = (side / along).ceil() as usize;
+    let nz = (side / across).ceil() as usize;
+    let (sx, sz) = (side / nx as f64, side / nz as f64);
+    let layers = n.div_ceil(nx * nz);
+    let y0 = 2.0 * s.base[0].radius + shape.radius + 0.01 * shape.radius;
+    let mut rng = SplitMix64::new(2);
+    for k in 0..n {
+        let (layer, cell) = (k / (nx * nz), k % (nx * nz));
+        s.initial.positions[k] = DVec3::new(
+            ((cell / nz) as f64 + 0.5) * sx,
+            y0 + layer as f64 * across,
+            ((cell % nz) as f64 + 0.5) * sz,
+        );
+        s.initial.orientations[k] = DQuat::IDENTITY;
+        s.initial.velocities[k] = rng.vector(0.01);
+    }
+    s.box_size.y = y0 + (layers as f64 + 2.0) * across;
+    s.validate().expect("valid packing")
+}
 
 fn sizes() -> Vec<usize> {
     let arg = std::env::args().skip(1).find(|a| !a.starts_with('-'));
@@ -45,9 +83,7 @@ fn main() {
     );
     for n in sizes() {
         for (name, zeta, friction) in cases {
-            let scene = dense_packing(n, zeta, friction, 1)
-                .validate()
-                .expect("valid packing");
+            let scene = compact(n, zeta, friction);
             let mut engine = GpuEngine::new(&scene).unwrap_or_else(|e| {
                 panic!("GPU engine: {e} (install mesa-vulkan-drivers for llvmpipe)")
             });

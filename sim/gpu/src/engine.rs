@@ -46,18 +46,24 @@ fn grown_capacity(needed: u32) -> u32 {
 }
 
 /// Neighbour slots per particle for a dense packing (solid fraction 0.65) of the smallest
-/// species inside the largest pair cut-off, with 30 % and 8 slots of margin; overflow
-/// grows it at run time.
+/// species: the mean count of cores within r_i + r_j + skin, from Onsager's isotropic
+/// excluded volume V = 32π/3 a³ + 8π a² L_c + π a L_c² with a = r + skin/2, plus 30 % and
+/// 8 slots of margin; overflow grows it at run time.
 fn estimated_capacity(scene: &Scene) -> u32 {
-    let r = layout::max_bounding_radius(scene);
-    let cut = 2.0 * r + scene.skin;
-    let v_cut = 4.0 / 3.0 * std::f64::consts::PI * cut.powi(3);
+    let a = scene.shapes.iter().map(|s| s.radius).fold(0.0, f64::max) + 0.5 * scene.skin;
+    let lc = scene
+        .shapes
+        .iter()
+        .map(|s| s.core_length)
+        .fold(0.0, f64::max);
+    let pi = std::f64::consts::PI;
+    let excluded = 32.0 * pi / 3.0 * a.powi(3) + 8.0 * pi * a * a * lc + pi * a * lc * lc;
     let v_min = scene
         .shapes
         .iter()
         .map(|s| s.mass() / s.density)
         .fold(f64::INFINITY, f64::min);
-    let n = (1.3 * 0.65 * v_cut / v_min).ceil() as u32 + 8;
+    let n = (1.3 * 0.65 * excluded / v_min).ceil() as u32 + 8;
     n.clamp(16, 256).next_multiple_of(4)
 }
 

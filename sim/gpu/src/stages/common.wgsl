@@ -143,3 +143,47 @@ fn flag_blowup(i: u32, kind: u32) {
     atomicMin(&control[C_BLOWUP_PARTICLE], i);
     atomicOr(&control[C_BLOWUP_KIND], kind);
 }
+
+// A body of a contact: core segment x + s u, s ∈ [−half_core, half_core], sphero-radius,
+// motion and mass.
+struct Body {
+    x: vec3<f32>,
+    u: vec3<f32>,
+    half_core: f32,
+    radius: f32,
+    v: vec3<f32>,
+    w: vec3<f32>,
+    mass: f32,
+};
+
+// Parameters (s, t) of the closest points x_a + s u_a, x_b + t u_b of two core segments
+// with centre offset r = x_a − x_b; spheres, parallel cores (middle of the overlap of
+// the projections) and clamped ends included, no division by a vanishing length.
+fn closest_parameters(r: vec3<f32>, a: Body, b: Body) -> vec2<f32> {
+    if (!RODS) { return vec2<f32>(0.0); }
+    let ha = a.half_core;
+    let hb = b.half_core;
+    let ab = dot(a.u, b.u);
+    let ar = dot(a.u, r);
+    let br = dot(b.u, r);
+    if (ha == 0.0) { return vec2<f32>(0.0, clamp(br, -hb, hb)); }
+    if (hb == 0.0) { return vec2<f32>(clamp(-ar, -ha, ha), 0.0); }
+    let denom = 1.0 - ab * ab;
+    var s: f32;
+    if (denom > 1e-6) {
+        s = clamp((ab * br - ar) / denom, -ha, ha);
+    } else {
+        let lo = max(-ha, -ar - hb);
+        let hi = min(ha, -ar + hb);
+        s = clamp(0.5 * (lo + hi), -ha, ha);
+    }
+    var t = ab * s + br;
+    if (t < -hb) {
+        t = -hb;
+        s = clamp(ab * t - ar, -ha, ha);
+    } else if (t > hb) {
+        t = hb;
+        s = clamp(ab * t - ar, -ha, ha);
+    }
+    return vec2<f32>(s, t);
+}

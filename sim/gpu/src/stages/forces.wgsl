@@ -3,16 +3,6 @@
 // A particle pair is evaluated in canonical order (lower index first) from both sides,
 // so the two threads compute bitwise the same force and spring and F_ji = −F_ij exactly.
 
-struct Body {
-    x: vec3<f32>,
-    u: vec3<f32>,
-    half_core: f32,
-    radius: f32,
-    v: vec3<f32>,
-    w: vec3<f32>,
-    mass: f32,
-};
-
 struct Contact {
     hit: bool,
     normal: vec3<f32>,   // from b to a
@@ -21,7 +11,9 @@ struct Contact {
     arm_b: vec3<f32>,    // c − x_b (b's periodic image next to a)
 };
 
-fn flowing_body(i: u32) -> Body {
+// The shape and pose of flowing particle i; its motion is loaded by `with_motion` only
+// for partners actually in contact (most list entries are skin, not contacts).
+fn flowing_geometry(i: u32) -> Body {
     let p = positions[i];
     let s = species[bitcast<u32>(p.w)];
     var b: Body;
@@ -33,43 +25,16 @@ fn flowing_body(i: u32) -> Body {
         b.half_core = s.half_core;
     }
     b.radius = s.radius;
-    b.v = velocities[i].xyz;
-    b.w = vec3<f32>(0.0);
-    if (ROTATION) { b.w = omegas[i].xyz; }
     b.mass = s.mass;
     return b;
 }
 
-// Parameters (s, t) of the closest points x_a + s u_a, x_b + t u_b of two core segments
-// with centre offset r = x_a − x_b; spheres, parallel cores (middle of the overlap of
-// the projections) and clamped ends included, no division by a vanishing length.
-fn closest_parameters(r: vec3<f32>, a: Body, b: Body) -> vec2<f32> {
-    if (!RODS) { return vec2<f32>(0.0); }
-    let ha = a.half_core;
-    let hb = b.half_core;
-    let ab = dot(a.u, b.u);
-    let ar = dot(a.u, r);
-    let br = dot(b.u, r);
-    if (ha == 0.0) { return vec2<f32>(0.0, clamp(br, -hb, hb)); }
-    if (hb == 0.0) { return vec2<f32>(clamp(-ar, -ha, ha), 0.0); }
-    let denom = 1.0 - ab * ab;
-    var s: f32;
-    if (denom > 1e-6) {
-        s = clamp((ab * br - ar) / denom, -ha, ha);
-    } else {
-        let lo = max(-ha, -ar - hb);
-        let hi = min(ha, -ar + hb);
-        s = clamp(0.5 * (lo + hi), -ha, ha);
-    }
-    var t = ab * s + br;
-    if (t < -hb) {
-        t = -hb;
-        s = clamp(ab * t - ar, -ha, ha);
-    } else if (t > hb) {
-        t = hb;
-        s = clamp(ab * t - ar, -ha, ha);
-    }
-    return vec2<f32>(s, t);
+fn with_motion(body: Body, i: u32) -> Body {
+    var b = body;
+    b.v = velocities[i].xyz;
+    b.w = vec3<f32>(0.0);
+    if (ROTATION) { b.w = omegas[i].xyz; }
+    return b;
 }
 
 fn contact_of(a: Body, b: Body) -> Contact {
@@ -194,7 +159,7 @@ fn contact_forces(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = gid.x;
     let n = n_particles();
     if (i >= n) { return; }
-    let me = flowing_body(i);
+    let me = with_motion(flowing_geometry(i), i);
     let rebuilt = atomicLoad(&control[C_REBUILT]) != 0u;
     // Springs stretch by v_t Δt in a step, not in the evaluation that starts a run.
     let stretch_time = select(0.0, dt(), atomicLoad(&control[C_STRETCH_SPRINGS]) != 0u);
@@ -211,13 +176,15 @@ fn contact_forces(@builtin(global_invocation_id) gid: vec3<u32>) {
         var code: u32;
         var rmin: f32;
         if (j < n) {
-            let other = flowing_body(j);
+            var other = flowing_geometry(j);
             let i_first = i < j;
             var a = other;
             var b = me;
             if (i_first) { a = me; b = other; }
             c = contact_of(a, b);
             if (c.hit) {
+                other = with_motion(other, j);
+                if (i_first) { b = other; } else { a = other; }
                 var spring = vec3<f32>(0.0);
                 if (FRICTION) { spring = old_spring(i, k, j, rebuilt); }
                 let m_r = a.mass * b.mass / (a.mass + b.mass);

@@ -1,6 +1,10 @@
 // Per-particle neighbour lists from the cell list, sorted by partner index (flowing
 // particles 0..N, then base spheres N + b), so that forces gathered per particle sum in a
-// fixed order. The old list and its springs move to the *_previous buffers first, where
+// fixed order. A partner enters the list when its core comes within r_i + r_j + skin of
+// the core of i (candidates found through the bounding spheres, R = L_c/2 + r, in the
+// cells); the list then holds every contact until some core tip moves skin/2, because no
+// point of a segment moves further than its farther tip. For rods this keeps about a
+// fifth of the bounding-sphere candidates. The old list and its springs move to the *_previous buffers first, where
 // the force stage looks springs of continuing contacts up.
 
 fn cell_coordinate(x: f32, k: u32) -> i32 {
@@ -44,6 +48,11 @@ fn build_lists(@builtin(global_invocation_id) gid: vec3<u32>) {
     let p = positions[i];
     let x = p.xyz;
     let s = species[bitcast<u32>(p.w)];
+    var me: Body;
+    me.x = x;
+    me.u = vec3<f32>(1.0, 0.0, 0.0);
+    if (RODS) { me.u = axis_of(orientations[i]); }
+    me.half_core = s.half_core;
     let skin = params.law2.y;
     let home = vec3<i32>(cell_coordinate(x.x, 0u), cell_coordinate(x.y, 1u),
                          cell_coordinate(x.z, 2u));
@@ -70,19 +79,35 @@ fn build_lists(@builtin(global_invocation_id) gid: vec3<u32>) {
                     let j = cell_bodies[m];
                     if (j == i) { continue; }
                     var reach: f32;
-                    var xj: vec3<f32>;
+                    var other: Body;
+                    other.u = vec3<f32>(1.0, 0.0, 0.0);
+                    other.half_core = 0.0;
                     if (j < n) {
                         let pj = positions[j];
-                        xj = pj.xyz;
-                        reach = s.bounding_radius + species[bitcast<u32>(pj.w)].bounding_radius;
+                        let sj = species[bitcast<u32>(pj.w)];
+                        other.x = pj.xyz;
+                        other.radius = sj.radius;
+                        reach = s.bounding_radius + sj.bounding_radius;
+                        if (RODS) {
+                            other.u = axis_of(orientations[j]);
+                            other.half_core = sj.half_core;
+                        }
                     } else {
                         let b = base_spheres[j - n];
-                        xj = b.xyz;
+                        other.x = b.xyz;
+                        other.radius = b.w;
                         reach = s.bounding_radius + b.w;
                     }
-                    let d = minimum_image(x - xj);
+                    let d = minimum_image(x - other.x);
                     let cutoff = reach + skin;
-                    if (dot(d, d) < cutoff * cutoff) {
+                    var near = dot(d, d) < cutoff * cutoff;
+                    if (RODS && near) {
+                        let st = closest_parameters(d, me, other);
+                        let gap = d + st.x * me.u - st.y * other.u;
+                        let core_cutoff = s.radius + other.radius + skin;
+                        near = dot(gap, gap) < core_cutoff * core_cutoff;
+                    }
+                    if (near) {
                         if (count < cap) { insert_sorted(i, count, j); }
                         count = count + 1u;
                     }
@@ -92,8 +117,6 @@ fn build_lists(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     atomicMax(&control[C_NEIGHBOURS_NEEDED], count);
     neighbour_counts[i] = min(count, cap);
-    var u = vec3<f32>(1.0, 0.0, 0.0);
-    if (RODS) { u = axis_of(orientations[i]); }
-    tip_references[2u * i] = vec4<f32>(x - s.half_core * u, 0.0);
-    tip_references[2u * i + 1u] = vec4<f32>(x + s.half_core * u, 0.0);
+    tip_references[2u * i] = vec4<f32>(x - s.half_core * me.u, 0.0);
+    tip_references[2u * i + 1u] = vec4<f32>(x + s.half_core * me.u, 0.0);
 }
