@@ -13,9 +13,11 @@ use common::*;
 const CHILD_ENV: &str = "CHUTE_FORMATS_KILL_CHILD";
 /// Frames flushed by the child before it reports "ready".
 const FLUSHED_FRAMES: u64 = 12;
-/// Particles per frame: 20 unflushed frames of ~50 kB overflow the 1 MiB write buffer, so
-/// part of the unfinished chunk reaches the disk, as in a real kill.
+/// Particles per frame (~50 kB frames).
 const CHILD_PARTICLES: usize = 1000;
+/// Frames written after the last flush: 3 MB, which overflow the 1 MiB write buffer even
+/// compressed, so part of the unfinished chunk reaches the disk, as in a real kill.
+const UNFLUSHED_FRAMES: u64 = 60;
 /// Line the child prints once it holds unflushed frames.
 const READY: &str = "chute-formats-writer-child-ready";
 
@@ -30,7 +32,8 @@ fn all_particles(r: &TrajectoryReader) -> Vec<ParticleFrame> {
 /// killed.
 fn run_child(path: &str) {
     let opts = WriterOptions {
-        compression: Compression::Zstd,
+        // LZ4 streams its output block by block, so the unfinished chunk grows on disk.
+        compression: Compression::Lz4,
         chunk_size: 64 << 20,
     };
     let mut w = TrajectoryWriter::create(path.as_ref(), &header(CHILD_PARTICLES), opts).unwrap();
@@ -40,7 +43,7 @@ fn run_child(path: &str) {
         w.write_energy(&energy(k)).unwrap();
         w.flush().unwrap();
     }
-    for k in FLUSHED_FRAMES..FLUSHED_FRAMES + 20 {
+    for k in FLUSHED_FRAMES..FLUSHED_FRAMES + UNFLUSHED_FRAMES {
         w.write_particles(&particle_frame(CHILD_PARTICLES, k))
             .unwrap();
     }
@@ -98,8 +101,8 @@ fn killed_writer_leaves_every_flushed_chunk_recoverable() {
         "header + particles + energy"
     );
     assert!(
-        report.bytes_lost > 0,
-        "the unfinished chunk is on disk and lost"
+        report.bytes_lost > 100_000,
+        "a large part of the unfinished chunk is on disk, and lost: {report:?}"
     );
     assert!(
         report.warning.contains("no summary")
@@ -272,10 +275,11 @@ fn a_file_being_written_reads_up_to_its_last_flush() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("live.mcap");
     let opts = WriterOptions {
-        compression: Compression::Zstd,
+        // LZ4 streams its output block by block, so the open chunk grows on disk.
+        compression: Compression::Lz4,
         chunk_size: 64 << 20,
     };
-    let n = 6000; // frames of ~310 kB: four unflushed ones overflow the 1 MiB write buffer
+    let n = 12_000; // frames of ~620 kB: four unflushed ones overflow the 1 MiB write buffer
     let mut w = TrajectoryWriter::create(&path, &header(n), opts).unwrap();
     w.flush().unwrap();
     for round in 0..3u64 {
@@ -291,7 +295,7 @@ fn a_file_being_written_reads_up_to_its_last_flush() {
         }
         let r = TrajectoryReader::open(&path).unwrap();
         assert!(
-            r.recovery().unwrap().bytes_lost > 0,
+            r.recovery().unwrap().bytes_lost > 100_000,
             "part of the open chunk is on disk"
         );
         let steps: Vec<u64> = all_particles(&r).iter().map(|f| f.step / 100).collect();
