@@ -71,7 +71,7 @@ enum Command {
         /// Highest grid point (default: the box height).
         #[arg(long)]
         y_max: Option<f64>,
-        /// Grid spacing (default: half the smallest width).
+        /// Grid spacing for every width (default: half of each width, a grid per width).
         #[arg(long, conflicts_with = "ny")]
         dy: Option<f64>,
         /// Number of grid points instead of a spacing.

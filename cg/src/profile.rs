@@ -136,9 +136,19 @@ impl FrameSource for FileSource {
             .particle_frames(window, stride)?
             .map(|r| r.map_err(CgError::from));
         let contacts = if with_contacts && self.has_contacts() {
+            // Contact frames at every particle frame's step: the same stride selects the
+            // same steps, so skipped contact frames are never decoded. Otherwise read them
+            // all and pair by step.
+            let header = self.reader.header();
+            let aligned = header.contact_interval == header.particle_interval
+                && self
+                    .channel(chute_formats::channels::PARTICLES)
+                    .zip(self.channel(chute_formats::channels::CONTACTS))
+                    .is_some_and(|(p, c)| p.first_time == c.first_time);
+            let contact_stride = if aligned { stride } else { 1 };
             Some(
                 self.reader
-                    .contact_frames(window, 1)?
+                    .contact_frames(window, contact_stride)?
                     .map(|r| r.map_err(CgError::from))
                     .peekable(),
             )

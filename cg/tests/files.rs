@@ -423,6 +423,8 @@ fn cli_profile_and_summary() {
         serde_json::from_str(&std::fs::read_to_string(out.join("metadata.json")).unwrap()).unwrap();
     // Frames at t = 0.5 .. 2.5, every second one: 0.5, 1.5, 2.5.
     assert_eq!(metadata["frames"], 3);
+    // Contacts are recorded at every particle frame: the same three steps pair up.
+    assert_eq!(metadata["contact_frames"], 3);
     let summary = std::process::Command::new(cli())
         .arg("summary")
         .arg(&path)
@@ -452,4 +454,33 @@ fn docs_column_table_matches_the_csv_columns() {
         text.contains(&output::column_table_markdown()),
         "docs/cg.md must contain the column table printed by output::column_table_markdown()"
     );
+}
+
+#[test]
+fn contact_frames_pair_with_particle_frames_by_step() {
+    // Contacts every second particle frame: σ^c averages over those, the rest over all.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("sparse.mcap");
+    let mut frames = synthetic_frames(8, 9);
+    for (n, f) in frames.iter_mut().enumerate() {
+        if n % 2 == 1 {
+            f.contacts = None;
+        }
+    }
+    let mut header = run_header(8, 0);
+    header.contact_interval = 2 * header.particle_interval;
+    write_run(&path, &header, &frames, true, WriterOptions::default());
+    let p = profiler().run(&[&path]).unwrap();
+    assert_eq!((p.frames, p.contact_frames), (8, 4));
+    let reference = profiler().run_frames(&header, &frames).unwrap();
+    assert_same_profiles(&p, &reference);
+    // Stride 3 uses frames 0, 3, 6: contacts exist at 0 and 6 only.
+    let strided = Profiler::new(Params {
+        stride: 3,
+        ..params()
+    })
+    .quiet(true)
+    .run(&[&path])
+    .unwrap();
+    assert_eq!((strided.frames, strided.contact_frames), (3, 2));
 }

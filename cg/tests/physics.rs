@@ -814,7 +814,13 @@ fn default_grid_is_half_of_each_width_and_conserves_mass() {
     let header = header(n, 0.01, 0.0, [1.0, 3.0, 1.0]);
     let mut rng = Rng::new(10);
     let frames: Vec<FramePair> = (0..5)
-        .map(|f| pair(frame(f, uniform_positions(&mut rng, n, 1.0, 2.0), vec![[0.0; 3]; n])))
+        .map(|f| {
+            pair(frame(
+                f,
+                uniform_positions(&mut rng, n, 1.0, 2.0),
+                vec![[0.0; 3]; n],
+            ))
+        })
         .collect();
     let p = profile(
         Params {
@@ -835,6 +841,10 @@ fn default_grid_is_half_of_each_width_and_conserves_mass() {
         // h = w/2: each particle's truncation jumps cost at most 0.011·h/(2.5w) ≈ 2e-3, and
         // the errors of 10⁴ random offsets average out.
         let mass = trapezoid(&rho, profile.grid.spacing) * p.area;
-        assert!((mass / total_mass - 1.0).abs() < 2e-3, "w {}: {mass}", profile.width);
+        assert!(
+            (mass / total_mass - 1.0).abs() < 2e-3,
+            "w {}: {mass}",
+            profile.width
+        );
     }
 }
