@@ -246,7 +246,7 @@ fn main_result() -> anyhow::Result<ExitCode> {
                 output.display()
             ));
             let mut opts = RunOptions::new(&output, stored);
-            opts.progress = !common.quiet && !common.json;
+            opts.progress = !common.quiet;
             opts.warnings = !common.quiet;
             opts.record = !no_record;
             opts.stop = stop_flag();
@@ -279,7 +279,7 @@ fn main_result() -> anyhow::Result<ExitCode> {
             let mut opts = RunOptions::new(&point.output, point.scene_text.clone());
             opts.run_id = point.run_id;
             opts.part = point.part;
-            opts.progress = !common.quiet && !common.json;
+            opts.progress = !common.quiet;
             opts.warnings = !common.quiet;
             opts.stop = stop_flag();
             opts.earlier_energy = point.earlier_energy.clone();
