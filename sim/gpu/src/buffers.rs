@@ -91,6 +91,11 @@ const NAMES: [&str; binding::COUNT as usize] = [
     "position_residuals",
 ];
 
+/// The plan name of the buffer at `binding`.
+pub fn name(binding: u32) -> &'static str {
+    NAMES[binding as usize]
+}
+
 /// The per-call snapshot (restored when a capacity overflowed): the dynamic state.
 pub const SNAPSHOT: [u32; 12] = [
     binding::POSITIONS,

@@ -38,6 +38,9 @@ pub struct GpuEngine {
     record_count: u32,
     /// Neighbour-list builds so far (read back at the end of each `step`).
     rebuilds: u32,
+    /// Why the last `set_state` could not load (a capacity beyond the device); returned
+    /// by the next `step`.
+    pending: Option<EngineError>,
 }
 
 /// Capacity growth factor and margin once a build needed more slots than allocated.
@@ -114,7 +117,7 @@ impl GpuEngine {
             capacity: capacity as u64,
             records: 0,
         };
-        let buffers = Buffers::new(&gpu.device, &effects, sizes);
+        let buffers = Self::allocate(&gpu, &effects, sizes)?;
         let (group0, group1) = Self::bind(&gpu, &buffers, &group0_layout, &group1_layout);
         let plan = Plan {
             backend: "gpu".into(),
@@ -143,9 +146,13 @@ impl GpuEngine {
             max_overlap: 0.0,
             record_count: 0,
             rebuilds: 0,
+            pending: None,
         };
         engine.upload_constants();
         engine.set_state(&scene.initial);
+        if let Some(e) = engine.pending.take() {
+            return Err(e);
+        }
         engine.check_device()?;
         Ok(engine)
     }
@@ -163,6 +170,22 @@ impl GpuEngine {
     /// Neighbour slots per particle currently allocated.
     pub fn neighbour_capacity(&self) -> u32 {
         self.buffers.sizes.capacity as u32
+    }
+
+    /// Buffers for `sizes`, or a capacity error naming the buffer beyond the device limit.
+    fn allocate(gpu: &Gpu, effects: &Effects, sizes: Sizes) -> Result<Buffers, EngineError> {
+        let limit = gpu.device.limits().max_storage_buffer_binding_size as u64;
+        let bytes = crate::buffers::byte_sizes(effects, &sizes);
+        if let Some((b, &n)) = bytes.iter().enumerate().find(|(_, &n)| n > limit) {
+            return Err(EngineError::Capacity(format!(
+                "buffer {} needs {n} bytes, above the device's storage binding limit of {limit} \
+                 ({} particles, {} neighbour slots each): use fewer particles per device",
+                crate::buffers::name(b as u32),
+                sizes.particles,
+                sizes.capacity
+            )));
+        }
+        Ok(Buffers::new(&gpu.device, effects, sizes))
     }
 
     fn bind(
@@ -383,17 +406,15 @@ impl GpuEngine {
 
     /// Reallocates with `capacity` neighbour slots (and `records` record slots), keeping
     /// the particle data on the device and moving the rows over.
-    fn reallocate(&mut self, capacity: u32, records: u64) {
+    fn reallocate(&mut self, capacity: u32, records: u64) -> Result<(), EngineError> {
         let rows = self.read_rows();
         let sizes = Sizes {
             capacity: capacity as u64,
             records,
             ..self.buffers.sizes
         };
-        let old = std::mem::replace(
-            &mut self.buffers,
-            Buffers::new(&self.gpu.device, &self.effects, sizes),
-        );
+        let fresh = Self::allocate(&self.gpu, &self.effects, sizes)?;
+        let old = std::mem::replace(&mut self.buffers, fresh);
         let mut enc = self.gpu.device.create_command_encoder(&Default::default());
         for b in 0..binding::COUNT {
             let keep = !matches!(
@@ -419,6 +440,7 @@ impl GpuEngine {
         self.write(binding::PARAMS, &[self.params()]);
         self.write_rows(&rows);
         self.rebind();
+        Ok(())
     }
 
     fn bindings(&self) -> Bindings<'_> {
@@ -467,7 +489,7 @@ impl GpuEngine {
 
     /// Uploads `state` and evaluates its forces; returns the neighbour count the initial
     /// build needed (above the capacity, the caller grows and loads again).
-    fn load_state(&mut self, state: &State) -> u32 {
+    fn load_state(&mut self, state: &State) -> Result<u32, EngineError> {
         let n = self.n();
         self.step = state.step;
         self.time = state.time;
@@ -545,7 +567,7 @@ impl GpuEngine {
             let longest = rows.iter().map(Vec::len).max().unwrap_or(0) as u32;
             if longest > self.neighbour_capacity() {
                 let records = self.buffers.sizes.records;
-                self.reallocate(grown_capacity(longest), records);
+                self.reallocate(grown_capacity(longest), records)?;
             }
             if self.effects.wall {
                 self.write(binding::WALL_SPRINGS, &wall);
@@ -568,7 +590,7 @@ impl GpuEngine {
         self.gpu.queue.submit([enc.finish()]);
         self.write_control(slot::STRETCH_SPRINGS, &[1]);
         self.record_count = 0;
-        self.read_u32(binding::CONTROL)[slot::NEIGHBOURS_NEEDED]
+        Ok(self.read_u32(binding::CONTROL)[slot::NEIGHBOURS_NEEDED])
     }
 }
 
@@ -578,13 +600,16 @@ impl Engine for GpuEngine {
     }
 
     fn step(&mut self, n: u64, record_last: bool) -> Result<(), EngineError> {
+        if let Some(e) = self.pending.take() {
+            return Err(e);
+        }
         self.record_count = 0;
         if n == 0 {
             return Ok(());
         }
         if record_last && self.buffers.sizes.records == 0 {
             let records = 4 * self.n() as u64 + 64;
-            self.reallocate(self.neighbour_capacity(), records);
+            self.reallocate(self.neighbour_capacity(), records)?;
         }
         loop {
             self.write_control(slot::BLOWUP_STEP, &[u32::MAX, u32::MAX, 0, 0, 0, 0, 0]);
@@ -610,7 +635,7 @@ impl Engine for GpuEngine {
                 } else {
                     self.buffers.sizes.records
                 };
-                self.reallocate(new_cap, new_records);
+                self.reallocate(new_cap, new_records)?;
                 continue;
             }
             self.step += n;
@@ -711,13 +736,23 @@ impl Engine for GpuEngine {
     }
 
     fn set_state(&mut self, state: &State) {
+        self.pending = None;
         loop {
-            let needed = self.load_state(state);
+            let needed = match self.load_state(state) {
+                Ok(needed) => needed,
+                Err(e) => {
+                    self.pending = Some(e);
+                    return;
+                }
+            };
             if needed <= self.neighbour_capacity() {
                 return;
             }
             let records = self.buffers.sizes.records;
-            self.reallocate(grown_capacity(needed), records);
+            if let Err(e) = self.reallocate(grown_capacity(needed), records) {
+                self.pending = Some(e);
+                return;
+            }
         }
     }
 

@@ -118,19 +118,16 @@ pub fn max_bounding_radius(scene: &Scene) -> f64 {
 }
 
 /// A cell grid whose cells are at least as wide as the longest pair cut-off
-/// (R_i + R_j + skin), so the 27 surrounding cells hold every candidate.
+/// (R_i + R_j + skin), so the 27 surrounding cells hold every candidate; in a box much
+/// larger than the particles need (a sparse scene) the cells widen so that there are at
+/// most about 8 per body (and at least 4096 allowed), keeping the cell arrays small.
 pub fn grid_for(scene: &Scene) -> Result<Grid, EngineError> {
     let r_flow = max_bounding_radius(scene);
     let r_base = scene.base.iter().map(|b| b.radius).fold(0.0, f64::max);
     // A relative margin keeps cells wider than the cut-off after f32 rounding of 1/size.
     let cutoff = (r_flow + r_flow.max(r_base) + scene.skin) * (1.0 + 1e-4);
-    let mut grid = Grid {
-        cells: [1; 3],
-        origin: [0.0; 3],
-        inv_size: [0.0; 3],
-        stencil: [(0, 0); 3],
-    };
-    for k in 0..3 {
+    let mut extents = [(0.0f64, 0.0f64); 3];
+    for (k, e) in extents.iter_mut().enumerate() {
         let mut lo = 0.0f64;
         let mut hi = scene.box_size[k];
         if !scene.periodic[k] {
@@ -146,8 +143,22 @@ pub fn grid_for(scene: &Scene) -> Result<Grid, EngineError> {
                 }
             }
         }
-        let extent = hi - lo;
-        let n = ((extent / cutoff).floor() as u64).clamp(1, 1 << 12) as u32;
+        *e = (lo, hi - lo);
+    }
+    let max_cells = (8 * (scene.len() + scene.base.len())).max(4096) as f64;
+    let mut width = cutoff;
+    let count = |w: f64| -> f64 { extents.iter().map(|e| (e.1 / w).floor().max(1.0)).product() };
+    while count(width) > max_cells {
+        width *= 1.1;
+    }
+    let mut grid = Grid {
+        cells: [1; 3],
+        origin: [0.0; 3],
+        inv_size: [0.0; 3],
+        stencil: [(0, 0); 3],
+    };
+    for (k, &(lo, extent)) in extents.iter().enumerate() {
+        let n = (extent / width).floor().max(1.0) as u32;
         if scene.periodic[k] && (n < 2 || extent < 2.0 * cutoff) {
             return Err(EngineError::Capacity(format!(
                 "periodic box length {extent} on axis {k} is below twice the pair cut-off \

@@ -248,3 +248,75 @@ pub fn max_position_difference(scene: &Scene, a: &State, b: &State) -> f64 {
         })
         .fold(0.0, f64::max)
 }
+
+/// Free flight under gravity of spread-out particles (no contacts) for 2000 steps, the
+/// box origin at 0 or at `offset`: largest error against the exact parabola (velocity
+/// Verlet integrates constant acceleration exactly), GPU and a host emulation of plain f32
+/// accumulation `x ← x + Δt v`.
+fn free_flight_errors(offset: f64) -> (f64, f64) {
+    let mut scene = dense_packing(64, 1.0, false, 3);
+    scene.base.clear();
+    scene.wall_y = None;
+    scene.periodic = [false; 3];
+    let spread = 3.0 * L;
+    let mut rng = chute_model::testing::SplitMix64::new(1);
+    for (k, (x, v)) in scene
+        .initial
+        .positions
+        .iter_mut()
+        .zip(&mut scene.initial.velocities)
+        .enumerate()
+    {
+        *x = glam::DVec3::new(
+            offset + (k % 4) as f64 * spread + 0.3,
+            offset + ((k / 4) % 4) as f64 * spread + 0.3,
+            offset + (k / 16) as f64 * spread + 0.3,
+        );
+        *v = rng.vector(0.3);
+    }
+    scene.box_size = glam::DVec3::splat(offset + 16.0 * spread);
+    let scene = scene.validate().unwrap();
+    let steps = 2000u64;
+    let mut g = gpu(&scene);
+    g.step(steps, false).unwrap();
+    let got = g.state();
+    let (dt, gv) = (scene.dt, scene.gravity);
+    let t = steps as f64 * dt;
+    let mut gpu_err = 0.0f64;
+    let mut f32_err = 0.0f64;
+    for k in 0..scene.len() {
+        let (x0, v0) = (scene.initial.positions[k], scene.initial.velocities[k]);
+        let exact = x0 + v0 * t + 0.5 * gv * t * t;
+        gpu_err = gpu_err.max((got.positions[k] - exact).length());
+        let (mut x, mut v) = (x0.as_vec3(), v0.as_vec3());
+        let (h, g32) = (dt as f32, gv.as_vec3());
+        for _ in 0..steps {
+            v += 0.5 * h * g32;
+            x += h * v;
+            v += 0.5 * h * g32;
+        }
+        f32_err = f32_err.max((x.as_dvec3() - exact).length());
+    }
+    (gpu_err / L, f32_err / L)
+}
+
+#[test]
+fn compensated_drift_tracks_f64() {
+    for offset in [0.0, 64.0] {
+        let (gpu_err, f32_err) = free_flight_errors(offset);
+        println!("offset {offset}: GPU {gpu_err:e} l, plain f32 {f32_err:e} l");
+        // Plain f32 loses up to half an ulp of x per step: 2000 × 6e-8 ≈ 1e-3 l near x ~ 1
+        // (measured 8.8e-4 l) and 64× that at x ~ 64. The compensated drift is limited by
+        // the f32 velocity, whose 4000 half kicks of 1.6e-5 each round by up to 1.5e-8
+        // (half an ulp of 0.3): ≤ 6e-5 in v, ≤ 2e-6 = 1.7e-5 l in x at t = 0.07 (measured
+        // 8.3e-6 l). 5e-5 l bounds it at both offsets.
+        assert!(
+            gpu_err < 5e-5,
+            "offset {offset}: compensated drift error {gpu_err} l"
+        );
+        assert!(
+            f32_err > 10.0 * gpu_err,
+            "offset {offset}: {f32_err} vs {gpu_err}"
+        );
+    }
+}
