@@ -174,7 +174,7 @@ impl GpuEngine {
 
     /// Buffers for `sizes`, or a capacity error naming the buffer beyond the device limit.
     fn allocate(gpu: &Gpu, effects: &Effects, sizes: Sizes) -> Result<Buffers, EngineError> {
-        let limit = gpu.device.limits().max_storage_buffer_binding_size as u64;
+        let limit = gpu.device.limits().max_storage_buffer_binding_size;
         let bytes = crate::buffers::byte_sizes(effects, &sizes);
         if let Some((b, &n)) = bytes.iter().enumerate().find(|(_, &n)| n > limit) {
             return Err(EngineError::Capacity(format!(
