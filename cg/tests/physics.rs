@@ -270,8 +270,21 @@ fn static_column(
     d: f64,
     on_base: bool,
 ) -> (chute_formats::RunHeader, Vec<FramePair>) {
+    inclined_column(count, d, on_base, 0.0)
+}
+
+/// The column under gravity g (sin θ, −cos θ, 0): every contact holds the full weight
+/// vector of the spheres above it (friction carries the down-slope part).
+fn inclined_column(
+    count: usize,
+    d: f64,
+    on_base: bool,
+    inclination_deg: f64,
+) -> (chute_formats::RunHeader, Vec<FramePair>) {
     let mut header = header(count, 0.5 * d, 0.0, [1.0, 2.0, 1.0]);
-    let g = 1.0;
+    let theta = inclination_deg.to_radians();
+    header.inclination_deg = inclination_deg;
+    header.gravity = [theta.sin(), -theta.cos(), 0.0];
     let m = header.species[0].mass;
     let bottom = if on_base { d } else { 0.5 * d };
     if on_base {
@@ -281,35 +294,89 @@ fn static_column(
     let positions: Vec<[f32; 3]> = (0..count)
         .map(|k| [0.5, (bottom + k as f64 * d) as f32, 0.5])
         .collect();
+    // Force on sphere k from below: minus the weight of spheres k .. count − 1.
+    let support = |above: usize| {
+        let w = above as f64 * m;
+        [(-w * theta.sin()) as f32, (w * theta.cos()) as f32, 0.0]
+    };
     let mut list = Vec::new();
-    // Sphere k rests on sphere k − 1: the force on k is the weight of spheres k.. count − 1.
     for k in 1..count {
-        let weight = (count - k) as f64 * m * g;
         list.push((
             k as u32,
             (k - 1) as u32,
-            [0.0, weight as f32, 0.0],
+            support(count - k),
             [0.5, (bottom + (k as f64 - 0.5) * d) as f32, 0.5],
         ));
     }
-    let total_weight = (count as f64 * m * g) as f32;
     let (partner, point_y) = if on_base {
         (Partner::Base(0).encode(), 0.5 * d)
     } else {
         (WALL_END0, 0.0)
     };
-    list.push((
-        0,
-        partner,
-        [0.0, total_weight, 0.0],
-        [0.5, point_y as f32, 0.5],
-    ));
+    list.push((0, partner, support(count), [0.5, point_y as f32, 0.5]));
     let n = positions.len();
     let frames = vec![FramePair {
         particles: frame(0, positions, vec![[0.0; 3]; n]),
         contacts: Some(contacts(0, &list)),
     }];
     (header, frames)
+}
+
+#[test]
+fn inclined_static_column_has_stress_ratio_tan_theta_and_balances_in_x() {
+    let (count, d, theta) = (8, 0.1, 24.0f64);
+    let (header, frames) = inclined_column(count, d, false, theta);
+    let w = 0.004;
+    let p = profile(
+        Params {
+            widths: vec![w],
+            grid: GridSpec {
+                y_min: Some(-0.05),
+                y_max: Some(1.0),
+                spacing: Some(w / 20.0),
+                count: None,
+            },
+            direct_pass: false,
+            ..Params::default()
+        },
+        &header,
+        &frames,
+    );
+    let rows = &p.widths[0].rows;
+    let total = count as f64 * header.species[0].mass / p.area;
+    let mut checked = 0;
+    for row in rows {
+        let sigma = row.total_stress.unwrap();
+        if sigma[4] > 0.05 * total {
+            // Same f32 forces in both components: the ratio holds to ~1e-6.
+            assert!(
+                ((sigma[1] / sigma[4]).abs() - theta.to_radians().tan()).abs() < 1e-5,
+                "y {}: σ_xy/σ_yy = {}",
+                row.y,
+                sigma[1] / sigma[4]
+            );
+            // σ_xy = −g_x ∫_y^∞ ρ: negative down-slope shear.
+            assert!(sigma[1] < 0.0);
+            checked += 1;
+        }
+    }
+    assert!(checked > 100);
+    // x momentum balance σ_xy(y) = ∫_y^∞ (−ρ g_x − IFD_x), trapezoid tolerance as for y.
+    let g_x = header.gravity[0];
+    let h = p.widths[0].grid.spacing;
+    let integrand: Vec<f64> = rows
+        .iter()
+        .map(|r| -r.density * g_x - r.base_force_density.unwrap()[0])
+        .collect();
+    for (k, row) in rows.iter().enumerate() {
+        let from_above = trapezoid(&integrand[k..], h);
+        let sigma = row.total_stress.unwrap()[1];
+        assert!(
+            (sigma - from_above).abs() < 2e-3 * total,
+            "y {}: {sigma} vs {from_above}",
+            row.y
+        );
+    }
 }
 
 #[test]
