@@ -1,0 +1,111 @@
+//! Log–log figures of the studies, each written as PNG and SVG.
+
+use std::path::Path;
+
+use anyhow::{anyhow, Result};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+/// A named curve of (x, y) points.
+pub struct Curve {
+    /// Legend text.
+    pub label: String,
+    /// Points; those with a non-positive or non-finite coordinate are left out (log axes).
+    pub points: Vec<(f64, f64)>,
+}
+
+/// A log–log figure.
+pub struct Figure {
+    /// File stem under the plot folder.
+    pub stem: String,
+    /// Title.
+    pub title: String,
+    /// x-axis label.
+    pub x_label: String,
+    /// y-axis label.
+    pub y_label: String,
+    /// Curves.
+    pub curves: Vec<Curve>,
+}
+
+const SIZE: (u32, u32) = (900, 620);
+const COLOURS: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+    RGBColor(255, 127, 14),
+    RGBColor(23, 190, 207),
+];
+
+fn positive(points: &[(f64, f64)]) -> Vec<(f64, f64)> {
+    points
+        .iter()
+        .copied()
+        .filter(|&(x, y)| x > 0.0 && y > 0.0 && x.is_finite() && y.is_finite())
+        .collect()
+}
+
+/// A log range holding every value with a margin of a quarter decade.
+fn log_range(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
+    let (lo, hi) = values.fold((f64::INFINITY, 0.0f64), |(a, b), v| (a.min(v), b.max(v)));
+    if !lo.is_finite() {
+        return 0.1..10.0;
+    }
+    let margin = 10f64.powf(0.25);
+    (lo / margin)..(hi * margin)
+}
+
+fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, figure: &Figure) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let curves: Vec<(&str, Vec<(f64, f64)>)> = figure
+        .curves
+        .iter()
+        .map(|c| (c.label.as_str(), positive(&c.points)))
+        .collect();
+    root.fill(&WHITE)?;
+    let x_range = log_range(curves.iter().flat_map(|c| c.1.iter().map(|p| p.0)));
+    let y_range = log_range(curves.iter().flat_map(|c| c.1.iter().map(|p| p.1)));
+    let mut chart = ChartBuilder::on(&root)
+        .caption(&figure.title, ("sans-serif", 22))
+        .margin(15)
+        .x_label_area_size(50)
+        .y_label_area_size(80)
+        .build_cartesian_2d(x_range.log_scale(), y_range.log_scale())?;
+    chart
+        .configure_mesh()
+        .x_desc(&figure.x_label)
+        .y_desc(&figure.y_label)
+        .label_style(("sans-serif", 15))
+        .draw()?;
+    for (k, (label, points)) in curves.iter().enumerate() {
+        let colour = COLOURS[k % COLOURS.len()];
+        chart
+            .draw_series(LineSeries::new(points.clone(), colour.stroke_width(2)))?
+            .label(*label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour));
+        chart.draw_series(points.iter().map(|&p| Circle::new(p, 4, colour.filled())))?;
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 15))
+        .draw()?;
+    root.present()?;
+    Ok(())
+}
+
+/// Writes `figure` as `<dir>/<stem>.png` and `.svg`; returns the PNG file name.
+pub fn save(dir: &Path, figure: &Figure) -> Result<String> {
+    std::fs::create_dir_all(dir)?;
+    let png = dir.join(format!("{}.png", figure.stem));
+    let svg = dir.join(format!("{}.svg", figure.stem));
+    draw(BitMapBackend::new(&png, SIZE).into_drawing_area(), figure)
+        .map_err(|e| anyhow!("plot {}: {e}", png.display()))?;
+    draw(SVGBackend::new(&svg, SIZE).into_drawing_area(), figure)
+        .map_err(|e| anyhow!("plot {}: {e}", svg.display()))?;
+    Ok(format!("{}.png", figure.stem))
+}

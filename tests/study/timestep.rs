@@ -1,0 +1,219 @@
+//! Study 1: the time step Δt = t_c/k against restitution, energy conservation, the chute
+//! flow, and cost.
+
+use anyhow::Result;
+use chute_cpu::CpuEngine;
+use chute_model::engine::Engine;
+use chute_model::scene::Scene;
+use chute_model::testing::{dense_packing, paper_law, two_particles, Placement, PAPER_LENGTH};
+use glam::DVec3;
+
+use crate::study::common::{
+    bulk_layer, layer_solid_fraction, mean_velocity_x, mechanical_energy, timed, Mode,
+};
+
+/// The divisors k of Δt = t_c/k studied.
+pub const DIVISORS: [f64; 5] = [10.0, 20.0, 50.0, 100.0, 200.0];
+
+/// Restitution of one head-on binary collision at Δt = t_c/k.
+#[derive(Debug, Clone)]
+pub struct Restitution {
+    /// k.
+    pub divisor: f64,
+    /// Measured e of two spheres (ζ = 1).
+    pub spheres: f64,
+    /// Measured e of two parallel rods (ζ = 2) hitting broadside.
+    pub rods: f64,
+    /// Wall time of both collisions, seconds.
+    pub seconds: f64,
+}
+
+/// Energy drift of an elastic frictionless rod packing at Δt = t_c/k.
+#[derive(Debug, Clone)]
+pub struct Drift {
+    /// k.
+    pub divisor: f64,
+    /// |E(T) − E(0)| / ⟨K⟩, scaled to 1000 t_c.
+    pub drift_per_1000_tc: f64,
+    /// max_t |E(t) − E(0)| / ⟨K⟩ over the run.
+    pub max_excursion: f64,
+    /// Wall seconds per simulated time unit.
+    pub seconds_per_time: f64,
+}
+
+/// Mean flow of the reduced chute at Δt = t_c/k.
+#[derive(Debug, Clone)]
+pub struct Flow {
+    /// k.
+    pub divisor: f64,
+    /// Time-averaged mean x velocity of the particles.
+    pub velocity: f64,
+    /// Time-averaged bulk solid fraction.
+    pub solid_fraction: f64,
+    /// Wall seconds per simulated time unit.
+    pub seconds_per_time: f64,
+}
+
+/// All results of study 1.
+pub struct TimeStepStudy {
+    /// Binary collisions.
+    pub restitution: Vec<Restitution>,
+    /// Elastic packing.
+    pub drift: Vec<Drift>,
+    /// Chute flow, one per divisor.
+    pub flow: Vec<Flow>,
+    /// The repeat at k = 50 from positions perturbed by 1e-9 l: the chaotic noise floor.
+    pub flow_repeat: Flow,
+    /// Particles and simulated time of the packing and the chute runs.
+    pub packing_particles: usize,
+    /// Simulated time of the packing runs, in t_c.
+    pub packing_contact_times: f64,
+    /// Simulated time of the chute runs.
+    pub flow_time: f64,
+}
+
+/// Coefficient of restitution of the collision of two particles of aspect ratio ζ, axes
+/// along z, approaching along x at relative speed 0.2 sqrt(g l) from a gap of 1% of r.
+fn restitution(zeta: f64, divisor: f64) -> Result<f64> {
+    let speed = 0.1 * PAPER_LENGTH.sqrt();
+    let r = chute_model::testing::paper_shape(zeta).radius;
+    let centre = DVec3::splat(10.0 * PAPER_LENGTH);
+    let gap = 0.01 * r;
+    let offset = DVec3::new(r + 0.5 * gap, 0.0, 0.0);
+    let mut scene = two_particles(
+        zeta,
+        zeta,
+        0.88,
+        0.0,
+        Placement::at(centre - offset, DVec3::Z).moving(DVec3::new(speed, 0.0, 0.0)),
+        Placement::at(centre + offset, DVec3::Z).moving(DVec3::new(-speed, 0.0, 0.0)),
+    );
+    scene.dt = scene.contact_time() / divisor;
+    let mut engine = CpuEngine::new(&scene)?;
+    // Approach plus three contact times: the pair has separated by then.
+    let duration = gap / (2.0 * speed) + 3.0 * scene.contact_time();
+    engine.step((duration / scene.dt).ceil() as u64, false)?;
+    let v = engine.state().velocities;
+    Ok((v[1].x - v[0].x) / (2.0 * speed))
+}
+
+/// The elastic (e_n = 1) frictionless packing of ζ = 1.5 rods under vertical gravity (so
+/// that the potential energy is single-valued across the periodic seams).
+fn elastic_packing(n: usize, divisor: f64) -> Scene {
+    let mut scene = dense_packing(n, 1.5, false, 11);
+    scene.contact = paper_law(scene.shapes[0].mass(), 1.0, 0.0);
+    scene.gravity = DVec3::new(0.0, -1.0, 0.0);
+    scene.dt = scene.contact_time() / divisor;
+    scene
+}
+
+fn drift(n: usize, contact_times: f64, divisor: f64) -> Result<Drift> {
+    let scene = elastic_packing(n, divisor);
+    let t_c = scene.contact_time();
+    let samples = 50u64;
+    let per_sample = ((contact_times * t_c / samples as f64) / scene.dt).round() as u64;
+    let mut engine = CpuEngine::new(&scene)?;
+    engine.step(1, true)?;
+    let e0 = mechanical_energy(&mut engine, &scene);
+    let mut energies = Vec::new();
+    let mut kinetic = 0.0;
+    let (result, seconds) = timed(|| -> Result<()> {
+        for _ in 0..samples {
+            engine.step(per_sample, true)?;
+            energies.push(mechanical_energy(&mut engine, &scene));
+            let (tr, rot) = engine.kinetic_energy();
+            kinetic += (tr + rot) / samples as f64;
+        }
+        Ok(())
+    });
+    result?;
+    let simulated = (samples * per_sample) as f64 * scene.dt;
+    let end = *energies.last().expect("samples");
+    let max_excursion = energies.iter().map(|e| (e - e0).abs()).fold(0.0, f64::max);
+    Ok(Drift {
+        divisor,
+        drift_per_1000_tc: (end - e0).abs() / kinetic * (1000.0 * t_c / simulated),
+        max_excursion: max_excursion / kinetic,
+        seconds_per_time: seconds / simulated,
+    })
+}
+
+/// Runs the spun-up chute for `time` at Δt = t_c/k, sampling the mean velocity and the bulk
+/// solid fraction 40 times.
+pub fn flow(start: &Scene, divisor: f64, time: f64) -> Result<Flow> {
+    let mut scene = start.clone();
+    scene.dt = scene.contact_time() / divisor;
+    let samples = 40u64;
+    let per_sample = ((time / samples as f64) / scene.dt).round().max(1.0) as u64;
+    let mut engine = CpuEngine::new(&scene)?;
+    let (mut velocity, mut solid_fraction) = (0.0, 0.0);
+    let (result, seconds) = timed(|| -> Result<()> {
+        for _ in 0..samples {
+            engine.step(per_sample, false)?;
+            let state = engine.state();
+            let (low, high) = bulk_layer(&scene, &state);
+            velocity += mean_velocity_x(&state) / samples as f64;
+            solid_fraction += layer_solid_fraction(&scene, &state, low, high) / samples as f64;
+        }
+        Ok(())
+    });
+    result?;
+    Ok(Flow {
+        divisor,
+        velocity,
+        solid_fraction,
+        seconds_per_time: seconds / ((samples * per_sample) as f64 * scene.dt),
+    })
+}
+
+/// Runs study 1 from the spun-up chute `chute`.
+pub fn run(mode: Mode, chute: &Scene) -> Result<TimeStepStudy> {
+    let mut restitution_rows = Vec::new();
+    for &k in &DIVISORS {
+        let (pair, seconds) =
+            timed(|| -> Result<(f64, f64)> { Ok((restitution(1.0, k)?, restitution(2.0, k)?)) });
+        let (spheres, rods) = pair?;
+        eprintln!("  restitution k = {k}: spheres {spheres:.5}, rods {rods:.5}");
+        restitution_rows.push(Restitution {
+            divisor: k,
+            spheres,
+            rods,
+            seconds,
+        });
+    }
+    let n = mode.pick(100, 400);
+    let contact_times = mode.pick(400.0, 2000.0);
+    let mut drifts = Vec::new();
+    for &k in &DIVISORS {
+        let d = drift(n, contact_times, k)?;
+        eprintln!(
+            "  energy drift k = {k}: {:.3e} per 1000 t_c",
+            d.drift_per_1000_tc
+        );
+        drifts.push(d);
+    }
+    let flow_time = mode.pick(1.0, 5.0);
+    let mut flows = Vec::new();
+    for &k in &DIVISORS {
+        let f = flow(chute, k, flow_time)?;
+        eprintln!(
+            "  chute k = {k}: V = {:.4}, φ = {:.4}, {:.1} s per time unit",
+            f.velocity, f.solid_fraction, f.seconds_per_time
+        );
+        flows.push(f);
+    }
+    let mut perturbed = chute.clone();
+    for (i, p) in perturbed.initial.positions.iter_mut().enumerate() {
+        p.y += if i % 2 == 0 { 1e-9 } else { -1e-9 } * PAPER_LENGTH;
+    }
+    let flow_repeat = flow(&perturbed, 50.0, flow_time)?;
+    Ok(TimeStepStudy {
+        restitution: restitution_rows,
+        drift: drifts,
+        flow: flows,
+        flow_repeat,
+        packing_particles: n,
+        packing_contact_times: contact_times,
+        flow_time,
+    })
+}
