@@ -1,7 +1,8 @@
 //! Flow regimes on small chutes of frictional spheres (SPEC §7): a steep chute accelerates,
 //! a shallow one arrests. The fast pair runs in CI; the `#[ignore]`d pair repeats it on the
 //! reduced ζ = 1.01 Table 1 scene (the paper's depth) over a longer run
-//! (`cargo test --release -p chute-sim --test regimes -- --ignored`, about 10 minutes).
+//! (`cargo test --release -p chute-sim --test regimes -- --ignored`, about 2 minutes on two
+//! cores; 121 s measured).
 
 mod common;
 
@@ -62,14 +63,14 @@ fn reduced_spheres(theta: f64) -> String {
 }
 
 #[test]
-#[ignore = "slow: about 5 minutes on 2 cores"]
+#[ignore = "slow: about 2 minutes on 2 cores"]
 fn reduced_table1_spheres_accelerate_when_steep() {
     let (regime, detail) = regime_of(&reduced_spheres(40.0), 10.0);
     assert_eq!(regime, Regime::Accelerating, "{detail}");
 }
 
 #[test]
-#[ignore = "slow: about 5 minutes on 2 cores"]
+#[ignore = "slow: about 2 minutes on 2 cores"]
 fn reduced_table1_spheres_arrest_when_shallow() {
     let (regime, detail) = regime_of(&reduced_spheres(12.0), 10.0);
     assert_eq!(regime, Regime::Arrested, "{detail}");
