@@ -86,6 +86,18 @@ impl GpuEngine {
         Self::with_capacity(scene, estimated_capacity(scene))
     }
 
+    /// As [`GpuEngine::with_capacity`], with the contact-record buffer allocated at
+    /// `records` slots from the start (it still grows on overflow); for tests.
+    pub fn with_capacities(
+        scene: &Scene,
+        capacity: u32,
+        records: u64,
+    ) -> Result<GpuEngine, EngineError> {
+        let mut engine = Self::with_capacity(scene, capacity)?;
+        engine.reallocate(capacity, records.max(1))?;
+        Ok(engine)
+    }
+
     /// As [`GpuEngine::new`] with an initial neighbour capacity per particle (it still
     /// grows on overflow); for tests and benchmarks.
     pub fn with_capacity(scene: &Scene, capacity: u32) -> Result<GpuEngine, EngineError> {
@@ -786,13 +798,10 @@ impl Engine for GpuEngine {
                 0.5 * self.scene.shape_of(i).mass() * v[i].truncate().as_dvec3().length_squared()
             })
             .sum();
+        // Without integrated rotation there is no rotational energy to account for (as in
+        // the CPU engine).
         let rotational = if !self.effects.rotation {
-            (0..n)
-                .map(|i| {
-                    let s = self.scene.shape_of(i);
-                    0.5 * s.inertia_perpendicular() * self.fixed_omegas[i].length_squared()
-                })
-                .sum()
+            0.0
         } else if self.effects.rods {
             let w = self.read_vec4(binding::OMEGAS);
             let l = self.read_vec4(binding::ANGULAR_MOMENTA);

@@ -320,3 +320,18 @@ fn compensated_drift_tracks_f64() {
         );
     }
 }
+
+#[test]
+fn contact_record_overflow_grows() {
+    // Two record slots for hundreds of contacts: the recording call is re-run with a
+    // larger buffer and returns every contact, as an engine with room from the start.
+    let scene = agitated(300, 1.0, true, 8);
+    let mut small = chute_gpu::GpuEngine::with_capacities(&scene, 32, 2).expect("GPU adapter");
+    let mut normal = gpu(&scene);
+    small.step(300, true).unwrap();
+    normal.step(300, true).unwrap();
+    let (a, b) = (small.contacts(), normal.contacts());
+    assert!(a.len() > 20, "too few contacts: {}", a.len());
+    assert_eq!(a, b);
+    assert_eq!(small.state(), normal.state());
+}
