@@ -8,7 +8,8 @@ use glam::{DQuat, DVec3};
 
 use chute_model::contact::contact_force;
 use chute_model::geometry::{
-    minimum_image, segment_contact, segment_sphere_contact, wall_contact, ContactGeometry,
+    minimum_image, segment_contact, segment_sphere_contact, sphere_contact, wall_contact,
+    ContactGeometry,
 };
 use chute_model::scene::{BaseSphere, ContactLaw};
 
@@ -44,6 +45,8 @@ pub struct Props {
     pub half_core: f64,
     /// Mass.
     pub mass: f64,
+    /// 1/m (the kicks multiply instead of dividing).
+    pub inv_mass: f64,
     /// Inverse inertia about the axis (body x), 1/I_∥.
     pub inv_inertia_par: f64,
     /// Inverse inertia about a body axis perpendicular to the rod, 1/I_⊥.
@@ -137,8 +140,22 @@ fn spring_slot<'s, const FRICTION: bool>(
     }
 }
 
-/// Contact geometry of two flowing particles (sphere fast path without `RODS`).
-#[inline]
+/// Marks pair k as not in contact: zero force (its torques are then never read, so they
+/// are left as they are) and zero spring. Writes only what is non-zero, so that the many
+/// listed pairs that are not touching cost a read and no store.
+#[inline(always)]
+fn clear_pair<const FRICTION: bool>(forces: &mut [DVec3], springs: &mut [DVec3], k: usize) {
+    if forces[k] != DVec3::ZERO {
+        forces[k] = DVec3::ZERO;
+    }
+    if FRICTION && springs[k] != DVec3::ZERO {
+        springs[k] = DVec3::ZERO;
+    }
+}
+
+/// Contact geometry of two flowing particles (sphere fast path without `RODS`). Rods
+/// whose bounding spheres do not overlap are rejected before the segment geometry.
+#[inline(always)]
 pub fn pair_geometry<const RODS: bool>(
     d0: DVec3,
     a: &Body,
@@ -147,6 +164,10 @@ pub fn pair_geometry<const RODS: bool>(
     pb: &Props,
 ) -> Option<ContactGeometry> {
     if RODS {
+        let reach = pa.half_core + pa.radius + pb.half_core + pb.radius;
+        if d0.length_squared() >= reach * reach {
+            return None;
+        }
         segment_contact(
             d0,
             a.u,
@@ -157,7 +178,7 @@ pub fn pair_geometry<const RODS: bool>(
             pb.radius,
         )
     } else {
-        segment_sphere_contact(d0, a.u, 0.0, pa.radius, pb.radius)
+        sphere_contact(d0, pa.radius, pb.radius)
     }
 }
 
@@ -183,13 +204,7 @@ pub fn pair_chunk<
         let (pa, pb) = (&ctx.props[i as usize], &ctx.props[j as usize]);
         let d0 = minimum_image(a.x - b.x, ctx.box_size, ctx.periodic);
         let Some(g) = pair_geometry::<RODS>(d0, a, pa, b, pb) else {
-            forces[k] = DVec3::ZERO;
-            if ROTATION {
-                torques[k] = [DVec3::ZERO; 2];
-            }
-            if FRICTION {
-                springs[k] = DVec3::ZERO;
-            }
+            clear_pair::<FRICTION>(forces, springs, k);
             continue;
         };
         let mut v_rel = a.v - b.v;
@@ -240,13 +255,7 @@ pub fn base_chunk<
         let d0 = minimum_image(a.x - sphere.centre, ctx.box_size, ctx.periodic);
         let h = if RODS { pa.half_core } else { 0.0 };
         let Some(g) = segment_sphere_contact(d0, a.u, h, pa.radius, sphere.radius) else {
-            forces[k] = DVec3::ZERO;
-            if ROTATION {
-                torques[k] = DVec3::ZERO;
-            }
-            if FRICTION {
-                springs[k] = DVec3::ZERO;
-            }
+            clear_pair::<FRICTION>(forces, springs, k);
             continue;
         };
         let mut v_rel = a.v;
@@ -279,7 +288,7 @@ pub fn base_chunk<
 }
 
 /// The core ends of a particle relative to its centre: one for a sphere, two for a rod.
-#[inline]
+#[inline(always)]
 pub fn end_offsets(body: &Body, props: &Props) -> ([DVec3; 2], usize) {
     if props.is_rod() {
         let h = props.half_core * body.u;
@@ -382,24 +391,35 @@ pub fn gather_chunk<
         let p = &ctx.props[i];
         let mut f = DVec3::ZERO;
         let mut tau = DVec3::ZERO;
+        // A pair with zero force is not in contact and its torques are stale: skip it
+        // (adding an exact zero would not change the sum either).
         for pk in list.pair_start[i] as usize..list.pair_start[i + 1] as usize {
-            f += results.forces[pk];
-            if ROTATION {
-                tau += results.torques[pk][0];
+            let fk = results.forces[pk];
+            if fk != DVec3::ZERO {
+                f += fk;
+                if ROTATION {
+                    tau += results.torques[pk][0];
+                }
             }
         }
         for &pk in
             &list.partner_pairs[list.partner_start[i] as usize..list.partner_start[i + 1] as usize]
         {
-            f -= results.forces[pk as usize];
-            if ROTATION {
-                tau += results.torques[pk as usize][1];
+            let fk = results.forces[pk as usize];
+            if fk != DVec3::ZERO {
+                f -= fk;
+                if ROTATION {
+                    tau += results.torques[pk as usize][1];
+                }
             }
         }
         for bk in list.base_start[i] as usize..list.base_start[i + 1] as usize {
-            f += results.base_forces[bk];
-            if ROTATION {
-                tau += results.base_torques[bk];
+            let fk = results.base_forces[bk];
+            if fk != DVec3::ZERO {
+                f += fk;
+                if ROTATION {
+                    tau += results.base_torques[bk];
+                }
             }
         }
         if let Some(wall_y) = int.wall_y {
@@ -474,7 +494,7 @@ pub fn gather_chunk<
 }
 
 /// Largest squared displacement of the core tips of `body` from `tips_at_build`.
-#[inline]
+#[inline(always)]
 pub fn tip_shift2(
     body: &Body,
     p: &Props,
@@ -492,7 +512,7 @@ pub fn tip_shift2(
 }
 
 /// Core tips of `body` (both the centre for a sphere).
-#[inline]
+#[inline(always)]
 pub fn tips(body: &Body, p: &Props) -> [DVec3; 2] {
     let h = if p.is_rod() {
         p.half_core * body.u
@@ -503,9 +523,9 @@ pub fn tips(body: &Body, p: &Props) -> [DVec3; 2] {
 }
 
 /// Half kick: v += h (F/m + g); rods L += h τ (then ω = R I⁻¹ Rᵀ L); spheres ω += h τ / I.
-#[inline]
+#[inline(always)]
 pub fn kick<const ROTATION: bool>(body: &mut Body, p: &Props, h: f64, gravity: DVec3) {
-    body.v += h * (body.f / p.mass + gravity);
+    body.v += h * (body.f * p.inv_mass + gravity);
     if ROTATION {
         if p.is_rod() {
             body.l += h * body.tau;
@@ -518,7 +538,7 @@ pub fn kick<const ROTATION: bool>(body: &mut Body, p: &Props, h: f64, gravity: D
 }
 
 /// ω = R I⁻¹ Rᵀ L for a rod of orientation q.
-#[inline]
+#[inline(always)]
 pub fn rod_angular_velocity(q: DQuat, l: DVec3, p: &Props) -> DVec3 {
     let body_l = q.inverse() * l;
     q * DVec3::new(
@@ -531,7 +551,7 @@ pub fn rod_angular_velocity(q: DQuat, l: DVec3, p: &Props) -> DVec3 {
 /// Drift over `dt`: x += dt v wrapped into the box; rods: the symmetric free-rotor
 /// splitting (body x, y by dt/2, z by dt, y, x by dt/2), each an exact rotation; spheres:
 /// q ← exp(dt ω/2) q.
-#[inline]
+#[inline(always)]
 pub fn drift<const ROTATION: bool>(
     body: &mut Body,
     p: &Props,
@@ -561,16 +581,16 @@ pub fn drift<const ROTATION: bool>(
         body.u = body.q * DVec3::X;
         body.w = rod_angular_velocity(body.q, body.l, p);
     } else {
-        body.q = (DQuat::from_scaled_axis(dt * body.w) * body.q).normalize();
+        body.q = (rotation_by(dt * body.w) * body.q).normalize();
         body.u = body.q * DVec3::X;
     }
 }
 
 /// Exact flow of the free-rotor Hamiltonian term of body axis `axis` over rotation angle
 /// φ: q ← q R_axis(φ), body angular momentum π ← R_axis(−φ) π (world L unchanged).
-#[inline]
+#[inline(always)]
 fn free_rotation(q: &mut DQuat, pi: &mut DVec3, axis: usize, phi: f64) {
-    let (sh, ch) = (0.5 * phi).sin_cos();
+    let (sh, ch) = sin_cos(0.5 * phi);
     // cos φ and sin φ from the half angle: one sin_cos per sub-rotation.
     let (c, s) = (ch * ch - sh * sh, 2.0 * sh * ch);
     let (a, b) = ((axis + 1) % 3, (axis + 2) % 3);
@@ -582,9 +602,51 @@ fn free_rotation(q: &mut DQuat, pi: &mut DVec3, axis: usize, phi: f64) {
     *q *= DQuat::from_xyzw(v.x, v.y, v.z, ch);
 }
 
+/// Below this angle (radians) sine and cosine come from their Taylor series, exact to
+/// round-off there (the first neglected terms are below 1e-30 relative): the rotation
+/// angles of a step are ~ω Δt ≈ 1e-4, and libm's sin_cos dominated the drift.
+const SERIES_ANGLE: f64 = 1e-2;
+
+/// (sin x, cos x).
+#[inline(always)]
+fn sin_cos(x: f64) -> (f64, f64) {
+    if x.abs() < SERIES_ANGLE {
+        let x2 = x * x;
+        let sin = x * (1.0 - x2 / 6.0 * (1.0 - x2 / 20.0 * (1.0 - x2 / 42.0 * (1.0 - x2 / 72.0))));
+        let cos = 1.0
+            - x2 / 2.0
+                * (1.0 - x2 / 12.0 * (1.0 - x2 / 30.0 * (1.0 - x2 / 56.0 * (1.0 - x2 / 90.0))));
+        (sin, cos)
+    } else {
+        x.sin_cos()
+    }
+}
+
+/// Unit quaternion of the rotation by the vector `v` (angle |v| about v/|v|): exp(v/2),
+/// with sin(|v|/2)/|v| from its series at small angles, so no division by |v| → 0.
+#[inline(always)]
+fn rotation_by(v: DVec3) -> DQuat {
+    let angle2 = v.length_squared();
+    if angle2 < SERIES_ANGLE * SERIES_ANGLE {
+        let h2 = 0.25 * angle2;
+        // sin(h)/h with h = |v|/2, and cos h.
+        let sinc = 1.0 - h2 / 6.0 * (1.0 - h2 / 20.0 * (1.0 - h2 / 42.0 * (1.0 - h2 / 72.0)));
+        let cos = 1.0
+            - h2 / 2.0
+                * (1.0 - h2 / 12.0 * (1.0 - h2 / 30.0 * (1.0 - h2 / 56.0 * (1.0 - h2 / 90.0))));
+        let xyz = 0.5 * sinc * v;
+        DQuat::from_xyzw(xyz.x, xyz.y, xyz.z, cos)
+    } else {
+        DQuat::from_scaled_axis(v)
+    }
+}
+
 /// x wrapped into [0, l).
-#[inline]
+#[inline(always)]
 pub fn wrap(x: f64, l: f64) -> f64 {
+    if (0.0..l).contains(&x) {
+        return x;
+    }
     let mut y = x - l * (x / l).floor();
     if y >= l {
         y -= l;
@@ -593,4 +655,26 @@ pub fn wrap(x: f64, l: f64) -> f64 {
         y = 0.0;
     }
     y
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn series_rotations_match_libm() {
+        for x in [0.0, 1e-12, 1e-6, -3e-4, 5e-3, 9.99e-3, -9.99e-3] {
+            let (s, c) = sin_cos(x);
+            // Series truncated after x⁹ and x¹⁰: exact to round-off (2 ulp) below 1e-2.
+            assert!((s - x.sin()).abs() <= 2.0 * f64::EPSILON * x.abs(), "{x}");
+            assert!((c - x.cos()).abs() <= 2.0 * f64::EPSILON, "{x}");
+            let v = DVec3::new(0.6, -0.8, 0.0) * x;
+            let q = rotation_by(v);
+            let reference = DQuat::from_scaled_axis(v);
+            assert!(
+                (q - reference).length() <= 4.0 * f64::EPSILON,
+                "{x}: {q} vs {reference}"
+            );
+        }
+    }
 }

@@ -87,6 +87,7 @@ impl CpuEngine {
                     radius: s.radius,
                     half_core: 0.5 * s.core_length,
                     mass: s.mass(),
+                    inv_mass: 1.0 / s.mass(),
                     inv_inertia_par: 1.0 / s.inertia_parallel(),
                     inv_inertia_perp: 1.0 / s.inertia_perpendicular(),
                 }
@@ -103,6 +104,15 @@ impl CpuEngine {
                      (largest particle plus skin): the minimum image would miss contacts; enlarge the box",
                     scene.box_size[k]
                 )));
+            }
+        }
+        // Base centres wrapped into the box too: the minimum image shifts by one box length.
+        let mut scene = scene.clone();
+        for sphere in &mut scene.base {
+            for k in 0..3 {
+                if scene.periodic[k] {
+                    sphere.centre[k] = kernels::wrap(sphere.centre[k], scene.box_size[k]);
+                }
             }
         }
         let mut engine = CpuEngine {

@@ -12,7 +12,7 @@ pub const SPRING_PROJECTION_FLOOR: f64 = 1e-9;
 
 /// Normal force magnitude F_n = k_n δ − γ_n m_r v_n (no clamping); `damping` false drops
 /// the dashpot (e_n = 1).
-#[inline]
+#[inline(always)]
 pub fn normal_force(
     law: &ContactLaw,
     overlap: f64,
@@ -30,7 +30,7 @@ pub fn normal_force(
 
 /// Rotates the spring ξ into the tangent plane of `normal`, keeping its length; zero when
 /// the projection vanishes.
-#[inline]
+#[inline(always)]
 pub fn rotate_spring(xi: DVec3, normal: DVec3) -> DVec3 {
     let len2 = xi.length_squared();
     if len2 == 0.0 {
@@ -50,7 +50,7 @@ pub fn rotate_spring(xi: DVec3, normal: DVec3) -> DVec3 {
 /// evaluation that starts a run from a given state, so a resumed run does not stretch its
 /// springs twice).
 #[allow(clippy::too_many_arguments)]
-#[inline]
+#[inline(always)]
 pub fn tangential_force(
     law: &ContactLaw,
     normal: DVec3,
@@ -83,7 +83,7 @@ pub fn tangential_force(
 /// Force on i of one contact with normal `normal`, overlap `overlap` and relative
 /// velocity `v_rel` at the contact point; `xi` is the tangential spring when friction is on.
 #[allow(clippy::too_many_arguments)]
-#[inline]
+#[inline(always)]
 pub fn contact_force(
     law: &ContactLaw,
     normal: DVec3,

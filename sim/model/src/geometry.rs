@@ -15,20 +15,25 @@ pub const PARALLEL_SIN2: f64 = 1e-12;
 /// normal then comes from the axes instead of from `d`.
 pub const CROSSING_FRACTION: f64 = 1e-10;
 
-/// Minimum-image separation on the periodic axes of a box of size `box_size`.
-#[inline]
+/// Minimum-image separation on the periodic axes of a box of size `box_size`, for
+/// positions wrapped into the box (so |d| < L per axis: one shift at most, no rounding).
+#[inline(always)]
 pub fn minimum_image(mut d: DVec3, box_size: DVec3, periodic: [bool; 3]) -> DVec3 {
     for k in 0..3 {
         if periodic[k] {
             let l = box_size[k];
-            d[k] -= l * (d[k] / l).round();
+            if d[k] > 0.5 * l {
+                d[k] -= l;
+            } else if d[k] < -0.5 * l {
+                d[k] += l;
+            }
         }
     }
     d
 }
 
 /// Parameter `s ∈ [−h, h]` of the point of segment `x + s u` closest to `x + p`.
-#[inline]
+#[inline(always)]
 pub fn closest_on_segment(p: DVec3, u: DVec3, h: f64) -> f64 {
     p.dot(u).clamp(-h, h)
 }
@@ -41,7 +46,7 @@ pub fn closest_on_segment(p: DVec3, u: DVec3, h: f64) -> f64 {
 /// the squared distance is convex). Parallel (or antiparallel) segments: the middle of the
 /// interval where the projections overlap, which keeps the contact point on the symmetry
 /// plane of the pair; without overlap the nearest ends.
-#[inline]
+#[inline(always)]
 pub fn closest_segment_params(d0: DVec3, u_i: DVec3, h_i: f64, u_j: DVec3, h_j: f64) -> (f64, f64) {
     let b = u_i.dot(u_j);
     let di = u_i.dot(d0);
@@ -74,7 +79,7 @@ pub fn closest_segment_params(d0: DVec3, u_i: DVec3, h_i: f64, u_j: DVec3, h_j: 
 /// `±normalize(u_i × u_j)` oriented along the centre separation `d0`; for parallel cores
 /// on one line to `d0` itself; and, with coincident centres too, to an arbitrary fixed
 /// direction perpendicular to `u_i`, so that n is always a finite unit vector.
-#[inline]
+#[inline(always)]
 pub fn contact_normal(
     d: DVec3,
     dist: f64,
@@ -114,7 +119,7 @@ pub struct ContactGeometry {
 
 /// Contact of two spherocylinders (either may be a sphere, `h = 0`), `d0 = x_i − x_j` at
 /// minimum image; `None` when they do not overlap.
-#[inline]
+#[inline(always)]
 #[allow(clippy::too_many_arguments)]
 pub fn segment_contact(
     d0: DVec3,
@@ -144,9 +149,29 @@ pub fn segment_contact(
     })
 }
 
+/// Contact of two spheres (the fast path of sphere-only scenes), `d0 = x_i − x_j`.
+#[inline(always)]
+pub fn sphere_contact(d0: DVec3, r_i: f64, r_j: f64) -> Option<ContactGeometry> {
+    let radius_sum = r_i + r_j;
+    let dist2 = d0.length_squared();
+    if dist2 >= radius_sum * radius_sum {
+        return None;
+    }
+    let dist = dist2.sqrt();
+    let normal = contact_normal(d0, dist, radius_sum, d0, DVec3::X, DVec3::X);
+    let overlap = radius_sum - dist;
+    let lever_j = (r_j - 0.5 * overlap) * normal;
+    Some(ContactGeometry {
+        normal,
+        overlap,
+        lever_i: lever_j - d0,
+        lever_j,
+    })
+}
+
 /// Contact of a spherocylinder i with a fixed sphere of radius `r_j` (a base sphere),
 /// `d0 = x_i − x_j`.
-#[inline]
+#[inline(always)]
 pub fn segment_sphere_contact(
     d0: DVec3,
     u_i: DVec3,
@@ -177,7 +202,7 @@ pub fn segment_sphere_contact(
 /// particle of radius `r` with the flat wall at `wall_y` (normal +y). The wall point is the
 /// projection of the end on the wall, with zero radius, so c = wall point − (δ/2) ŷ and
 /// `lever_j` is measured from that wall point.
-#[inline]
+#[inline(always)]
 pub fn wall_contact(y_i: f64, end_offset: DVec3, r: f64, wall_y: f64) -> Option<ContactGeometry> {
     let height = y_i + end_offset.y - wall_y;
     if height >= r {

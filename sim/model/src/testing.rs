@@ -234,6 +234,60 @@ pub fn dense_packing(n: usize, zeta: f64, friction: bool, seed: u64) -> Scene {
     scene
 }
 
+/// A dense packing of `n` paper rods of aspect ratio ζ lying nearly along x (axes tilted
+/// at random by up to ±0.005 rad), side by side on a lattice 2% wider than contact (1.02 l
+/// along the axis, 1.02·2r across), in a chute box like [`dense_packing`]'s (periodic x
+/// and z, rough base, wall at y = 0, g tilted by 24°, the same contact law and Δt). The
+/// neighbour list of such a packing is as dense as in a flowing rod bed, which a lattice
+/// of randomly oriented rods is not. Deterministic from `seed`.
+pub fn aligned_packing(n: usize, zeta: f64, friction: bool, seed: u64) -> Scene {
+    let mut scene = dense_packing(n, zeta, friction, seed);
+    let shape = scene.shapes[0].clone();
+    let (along, across) = (1.02 * shape.length(), 1.02 * 2.0 * shape.radius);
+    // About as many rods along z as lattice rows in x·(along/across), ~16 layers deep.
+    let nx = ((n as f64 * across * across / (16.0 * along * along))
+        .cbrt()
+        .ceil() as usize)
+        .max(3);
+    let nz = (((n as f64 / 16.0) / nx as f64).ceil() as usize).max(8);
+    let per_layer = nx * nz;
+    let base_top = 2.0 * scene.base.first().map_or(0.0, |b| b.radius);
+    let mut rng = SplitMix64::new(seed ^ 0x5EED);
+    for k in 0..n {
+        let (a, c, layer) = (k % nx, (k / nx) % nz, k / per_layer);
+        scene.initial.positions[k] = DVec3::new(
+            (a as f64 + 0.5) * along,
+            base_top + (layer as f64 + 0.6) * across,
+            (c as f64 + 0.5) * across,
+        );
+        let tilt = rng.vector(0.005);
+        scene.initial.orientations[k] =
+            DQuat::from_rotation_arc(DVec3::X, (DVec3::X + tilt).normalize());
+    }
+    let layers = n.div_ceil(per_layer);
+    scene.box_size = DVec3::new(
+        nx as f64 * along,
+        base_top + (layers as f64 + 2.0) * across,
+        nz as f64 * across,
+    );
+    let base_radius = 0.5 * PAPER_LENGTH;
+    let (bx, bz) = (
+        ((scene.box_size.x / (1.02 * 2.0 * base_radius)) as usize).max(1),
+        ((scene.box_size.z / (1.02 * 2.0 * base_radius)) as usize).max(1),
+    );
+    scene.base = (0..bx * bz)
+        .map(|k| BaseSphere {
+            centre: DVec3::new(
+                ((k % bx) as f64 + 0.5) * scene.box_size.x / bx as f64,
+                base_radius,
+                ((k / bx) as f64 + 0.5) * scene.box_size.z / bz as f64,
+            ),
+            radius: base_radius,
+        })
+        .collect();
+    scene
+}
+
 /// A random-position rough base (SPEC §2 option): `count` fixed spheres of radius `radius`
 /// resting on the wall y = 0 (centres at y = radius), uniform over the x–z rectangle
 /// `[0, side_x) × [0, side_z)`; overlaps allowed. Deterministic from `seed`.
