@@ -121,11 +121,31 @@ fn draw_lines<DB: DrawingBackend>(
 fn save(dir: &Path, stem: &str, figure: &LineFigure) -> Result<Vec<PathBuf>, String> {
     let png = dir.join(format!("{stem}.png"));
     let svg = dir.join(format!("{stem}.svg"));
-    draw_lines(BitMapBackend::new(&png, SIZE).into_drawing_area(), figure)
-        .map_err(|e| format!("{}: {e}", png.display()))?;
-    draw_lines(SVGBackend::new(&svg, SIZE).into_drawing_area(), figure)
-        .map_err(|e| format!("{}: {e}", svg.display()))?;
-    Ok(vec![png, svg])
+    let drawn = draw_lines(BitMapBackend::new(&png, SIZE).into_drawing_area(), figure)
+        .map_err(|e| format!("{}: {e}", png.display()))
+        .and_then(|()| {
+            draw_lines(SVGBackend::new(&svg, SIZE).into_drawing_area(), figure)
+                .map_err(|e| format!("{}: {e}", svg.display()))
+        });
+    finish_pair(drawn, png, svg)
+}
+
+/// Keeps a figure's PNG and SVG, or removes whatever a failed drawing left behind.
+fn finish_pair(
+    drawn: Result<(), String>,
+    png: PathBuf,
+    svg: PathBuf,
+) -> Result<Vec<PathBuf>, String> {
+    match drawn {
+        Ok(()) => Ok(vec![png, svg]),
+        Err(message) => {
+            // A half-drawn file would pass for a plot; the files may not exist, so errors
+            // removing them are irrelevant.
+            let _ = std::fs::remove_file(&png);
+            let _ = std::fs::remove_file(&svg);
+            Err(message)
+        }
+    }
 }
 
 /// A vertical profile (value on x, height on y) of each width.
@@ -290,11 +310,12 @@ pub fn write_plots(profiles: &Profiles, dir: &Path) -> Result<Vec<PathBuf>, Stri
     }
     let png = dir.join("orientation.png");
     let svg = dir.join("orientation.svg");
-    draw_histogram(BitMapBackend::new(&png, SIZE).into_drawing_area(), profiles)
-        .map_err(|e| format!("{}: {e}", png.display()))?;
-    draw_histogram(SVGBackend::new(&svg, SIZE).into_drawing_area(), profiles)
-        .map_err(|e| format!("{}: {e}", svg.display()))?;
-    written.push(png);
-    written.push(svg);
+    let drawn = draw_histogram(BitMapBackend::new(&png, SIZE).into_drawing_area(), profiles)
+        .map_err(|e| format!("{}: {e}", png.display()))
+        .and_then(|()| {
+            draw_histogram(SVGBackend::new(&svg, SIZE).into_drawing_area(), profiles)
+                .map_err(|e| format!("{}: {e}", svg.display()))
+        });
+    written.extend(finish_pair(drawn, png, svg)?);
     Ok(written)
 }

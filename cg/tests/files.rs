@@ -163,7 +163,16 @@ fn file_gives_the_same_profiles_as_its_frames_and_writes_traceable_outputs() {
 
     let out = dir.path().join("out");
     let written = output::write_all(&from_file, &out).unwrap();
-    assert!(written.skipped.is_empty(), "{:?}", written.skipped);
+    // Plots need a system font (plotters' ttf backend); without one they are skipped with
+    // a note and the tables are still written.
+    let fonts_available = written.skipped.is_empty();
+    if !fonts_available {
+        assert!(
+            written.skipped[0].starts_with("plots skipped: "),
+            "{:?}",
+            written.skipped
+        );
+    }
     let csv = std::fs::read_to_string(out.join(output::PROFILES_CSV)).unwrap();
     let mut lines = csv.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
@@ -200,14 +209,20 @@ fn file_gives_the_same_profiles_as_its_frames_and_writes_traceable_outputs() {
         .as_str()
         .unwrap()
         .starts_with("chute-cg "));
-    for stem in [
-        "fig2_sigma_k_xx",
-        "fig3_sigma_k_zz",
-        "density",
-        "velocity",
-        "stress_ratio",
-        "orientation",
-    ] {
+    let plots = if fonts_available {
+        [
+            "fig2_sigma_k_xx",
+            "fig3_sigma_k_zz",
+            "density",
+            "velocity",
+            "stress_ratio",
+            "orientation",
+        ]
+        .as_slice()
+    } else {
+        [].as_slice()
+    };
+    for stem in plots {
         for ext in ["png", "svg"] {
             let file = out.join(format!("{stem}.{ext}"));
             assert!(
@@ -425,6 +440,28 @@ fn cli_profile_and_summary() {
     assert_eq!(metadata["frames"], 3);
     // Contacts are recorded at every particle frame: the same three steps pair up.
     assert_eq!(metadata["contact_frames"], 3);
+    // Without any font (an empty fontconfig setup) the plots are skipped with a warning
+    // and the tables are still written.
+    let fonts_conf = dir.path().join("fonts.conf");
+    std::fs::write(
+        &fonts_conf,
+        format!(
+            "<?xml version=\"1.0\"?><fontconfig><cachedir>{}</cachedir></fontconfig>",
+            dir.path().join("font-cache").display()
+        ),
+    )
+    .unwrap();
+    let bare = dir.path().join("bare");
+    let no_fonts = std::process::Command::new(cli())
+        .env("FONTCONFIG_FILE", &fonts_conf)
+        .args(["profile", "--quiet", "--w", "0.05", "-o"])
+        .arg(&bare)
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert!(no_fonts.status.success());
+    assert!(String::from_utf8_lossy(&no_fonts.stderr).contains("plots skipped"));
+    assert!(bare.join("profiles.csv").exists() && !bare.join("density.png").exists());
     let summary = std::process::Command::new(cli())
         .arg("summary")
         .arg(&path)
