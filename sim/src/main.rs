@@ -209,7 +209,7 @@ fn main_result() -> anyhow::Result<ExitCode> {
             if let Some(b) = backend {
                 cfg.backend = b;
             }
-            let scene = build(&cfg, &common)?;
+            let scene = build(&cfg, &common, false)?;
             let (plan, name) = match make_engine(cfg.backend, &scene) {
                 Ok(e) => (Some(e.plan().clone()), e.backend().to_string()),
                 Err(e) => {
@@ -238,7 +238,7 @@ fn main_result() -> anyhow::Result<ExitCode> {
             if let Some(b) = backend {
                 cfg.backend = b;
             }
-            let scene = build(&cfg, &common)?;
+            let scene = build(&cfg, &common, true)?;
             let mut engine = make_engine(cfg.backend, &scene)?;
             common.say(&format!(
                 "backend {}, writing {}",
@@ -363,9 +363,16 @@ fn info(input: &Path, energy: bool, frames: bool) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn build(cfg: &RunConfig, common: &Common) -> anyhow::Result<chute_model::scene::Scene> {
-    for l in cfg.describe() {
-        common.say(&l);
+/// Sets up the scene; `announce` prints the derived values first (`plan` prints its own).
+fn build(
+    cfg: &RunConfig,
+    common: &Common,
+    announce: bool,
+) -> anyhow::Result<chute_model::scene::Scene> {
+    if announce {
+        for l in cfg.describe() {
+            common.say(&l);
+        }
     }
     let cache = common.cache();
     let base = setup::base_spheres(cfg, cache.as_deref())?;
