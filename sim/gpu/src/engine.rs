@@ -463,7 +463,7 @@ impl GpuEngine {
         }
     }
 
-    fn encode_and_submit(&self, n: u64, record_last: bool) {
+    fn encode_and_submit(&self, n: u64, record_last: bool) -> Result<(), EngineError> {
         let np = self.n() as u32;
         let mut first = 0;
         let mut snapshot_taken = false;
@@ -489,8 +489,14 @@ impl GpuEngine {
                     .encode_steps(&mut pass, np, range, &self.bindings());
             }
             self.gpu.queue.submit([enc.finish()]);
+            // Non-blocking: lets wgpu retire finished submissions of a long call.
+            self.gpu
+                .device
+                .poll(wgpu::PollType::Poll)
+                .map_err(|e| EngineError::Device(format!("device lost: {e}")))?;
             first += count;
         }
+        Ok(())
     }
 
     fn restore_snapshot(&self) {
@@ -625,7 +631,7 @@ impl Engine for GpuEngine {
         }
         loop {
             self.write_control(slot::BLOWUP_STEP, &[u32::MAX, u32::MAX, 0, 0, 0, 0, 0]);
-            self.encode_and_submit(n, record_last);
+            self.encode_and_submit(n, record_last)?;
             self.check_device()?;
             let control = self.read_u32(binding::CONTROL);
             let needed = control[slot::NEIGHBOURS_NEEDED];
