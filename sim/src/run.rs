@@ -362,6 +362,13 @@ pub fn run(
 ) -> Result<RunSummary, RunError> {
     let started = Instant::now();
     let header = header_for(cfg, scene, opts);
+    if let Some(dir) = opts.output.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|source| FormatError::Io {
+            path: dir.to_path_buf(),
+            offset: 0,
+            source,
+        })?;
+    }
     let writer = StreamWriter::create(
         &opts.output,
         &header,
