@@ -11,6 +11,8 @@
 //! # Ok::<(), chute_cg::CgError>(())
 //! ```
 
+#![warn(missing_docs)]
+
 pub mod accumulate;
 pub mod error;
 pub mod kernel;

@@ -448,6 +448,12 @@ impl Profiler {
             parts.sort_by_key(|(_, r)| r.header().part);
             for (n, (path, reader)) in parts.iter().enumerate() {
                 let part = reader.header().part;
+                if (part as usize) < n {
+                    return Err(CgError::input(
+                        path.display().to_string(),
+                        format!("run {run_id}: part {part} is given twice; give each part once"),
+                    ));
+                }
                 if part as usize != n {
                     return Err(CgError::input(
                         path.display().to_string(),
