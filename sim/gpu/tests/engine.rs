@@ -335,3 +335,19 @@ fn contact_record_overflow_grows() {
     assert_eq!(a, b);
     assert_eq!(small.state(), normal.state());
 }
+
+#[test]
+fn splitting_a_run_into_calls_changes_nothing() {
+    // The closing half kick is fused into the next step inside a call and stands alone at
+    // its end, with the same two additions either way; recording contacts reads, never
+    // changes, the step. So 300 steps in one call or in calls of 1, 99 and 200 agree bitwise.
+    let scene = rod_packing(300, 12);
+    let mut one = gpu(&scene);
+    one.step(300, false).unwrap();
+    let mut split = gpu(&scene);
+    split.step(1, true).unwrap();
+    split.step(99, false).unwrap();
+    split.step(200, true).unwrap();
+    assert!(!split.contacts().is_empty());
+    assert_eq!(one.state(), split.state());
+}
