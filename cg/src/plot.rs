@@ -28,6 +28,18 @@ struct LineFigure {
 
 const SIZE: (u32, u32) = (900, 650);
 
+/// Axis tick text: plain decimals for moderate magnitudes, scientific otherwise.
+fn tick_label(v: f64) -> String {
+    let magnitude = v.abs();
+    if v == 0.0 {
+        "0".to_string()
+    } else if (1e-2..1e4).contains(&magnitude) {
+        format!("{v:.3}")
+    } else {
+        format!("{v:.2e}")
+    }
+}
+
 fn padded_range(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
     let (lo, hi) = values
         .filter(|v| v.is_finite())
@@ -74,13 +86,14 @@ fn draw_lines<DB: DrawingBackend>(
         .configure_mesh()
         .x_desc(&figure.x_label)
         .y_desc(&figure.y_label)
-        .x_label_formatter(&|v| format!("{v:.3e}"))
-        .y_label_formatter(&|v| format!("{v:.3}"))
+        .x_label_formatter(&|v| tick_label(*v))
+        .y_label_formatter(&|v| tick_label(*v))
         .draw()
         .map_err(|e| e.to_string())?;
     for series in &figure.series {
         let colour = Palette99::pick(series.colour).to_rgba();
-        let style = colour.stroke_width(2);
+        // Thin lines: several widths overlap in one figure.
+        let style = colour.stroke_width(1);
         let annotation = if series.dashed {
             chart
                 .draw_series(DashedLineSeries::new(
