@@ -103,9 +103,17 @@ impl GpuEngine {
     pub fn with_capacity(scene: &Scene, capacity: u32) -> Result<GpuEngine, EngineError> {
         let effects = Effects::of(scene);
         let grid = layout::grid_for(scene)?;
-        if scene.len() as u64 > (u32::MAX as u64) / 4
-            || scene.len() as u64 * capacity as u64 > 1 << 31
-        {
+        let bodies = (scene.len() + scene.base.len()) as u64;
+        if bodies > layout::MAX_THREADS_PER_DISPATCH {
+            return Err(EngineError::Capacity(format!(
+                "{} particles and {} base spheres exceed the {} threads of one dispatch of \
+                 the GPU engine",
+                scene.len(),
+                scene.base.len(),
+                layout::MAX_THREADS_PER_DISPATCH
+            )));
+        }
+        if scene.len() as u64 * capacity as u64 > 1 << 31 {
             return Err(EngineError::Capacity(format!(
                 "{} particles × {capacity} neighbour slots exceed the u32 indexing of the GPU engine",
                 scene.len()

@@ -108,6 +108,10 @@ impl Grid {
     }
 }
 
+/// Threads of the largest one-dimensional dispatch (65535 workgroups, the WebGPU limit
+/// per dimension, of `stages::WORKGROUP_SIZE`).
+pub const MAX_THREADS_PER_DISPATCH: u64 = 65535 * crate::stages::WORKGROUP_SIZE as u64;
+
 /// Largest bounding radius of a flowing particle (L_c/2 + r).
 pub fn max_bounding_radius(scene: &Scene) -> f64 {
     scene
@@ -120,7 +124,8 @@ pub fn max_bounding_radius(scene: &Scene) -> f64 {
 /// A cell grid whose cells are at least as wide as the longest pair cut-off
 /// (R_i + R_j + skin), so the 27 surrounding cells hold every candidate; in a box much
 /// larger than the particles need (a sparse scene) the cells widen so that there are at
-/// most about 8 per body (and at least 4096 allowed), keeping the cell arrays small.
+/// most about 8 per body (at least 4096, at most one dispatch), keeping the cell arrays
+/// small.
 pub fn grid_for(scene: &Scene) -> Result<Grid, EngineError> {
     let r_flow = max_bounding_radius(scene);
     let r_base = scene.base.iter().map(|b| b.radius).fold(0.0, f64::max);
@@ -145,7 +150,9 @@ pub fn grid_for(scene: &Scene) -> Result<Grid, EngineError> {
         }
         *e = (lo, hi - lo);
     }
-    let max_cells = (8 * (scene.len() + scene.base.len())).max(4096) as f64;
+    // One thread per cell in one dispatch dimension (65535 workgroups of 64) bounds it too.
+    let max_cells = (8 * (scene.len() + scene.base.len()))
+        .clamp(4096, MAX_THREADS_PER_DISPATCH as usize) as f64;
     let mut width = cutoff;
     let count = |w: f64| -> f64 { extents.iter().map(|e| (e.1 / w).floor().max(1.0)).product() };
     while count(width) > max_cells {
