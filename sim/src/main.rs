@@ -1,5 +1,6 @@
 //! The `chute-sim` command line: `run`, `resume`, `plan`, `default-scene`.
 
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -197,7 +198,13 @@ fn main_result() -> anyhow::Result<ExitCode> {
             energy,
             frames,
         } => {
-            info(&input, energy, frames)?;
+            match info(&input, energy, frames) {
+                // `chute-sim info ... | head` closes the pipe early: not an error.
+                Err(e)
+                    if e.downcast_ref::<std::io::Error>().map(|e| e.kind())
+                        == Some(std::io::ErrorKind::BrokenPipe) => {}
+                other => other?,
+            }
             Ok(ExitCode::SUCCESS)
         }
         Command::Plan {
@@ -291,9 +298,11 @@ fn main_result() -> anyhow::Result<ExitCode> {
 }
 
 fn info(input: &Path, energy: bool, frames: bool) -> anyhow::Result<()> {
+    let mut out = std::io::stdout().lock();
     let r = chute_formats::TrajectoryReader::open(input)?;
     let h = r.header();
-    println!(
+    writeln!(
+        out,
         "{}: {}, run {:016x} part {}, {} particles, {} base spheres, θ = {}°, Δt = {:.4e}, {} bytes",
         input.display(),
         h.software_version,
@@ -304,60 +313,64 @@ fn info(input: &Path, energy: bool, frames: bool) -> anyhow::Result<()> {
         h.inclination_deg,
         h.dt,
         r.file_size()
-    );
+    )?;
     if let Some(rec) = r.recovery() {
-        println!("recovered: {}", rec.warning);
+        writeln!(out, "recovered: {}", rec.warning)?;
     }
     for c in r.channels() {
-        println!(
+        writeln!(
+            out,
             "  {:<12} {:>7} messages, t = {:.4}..{:.4}, {:.3} MB uncompressed",
             c.topic,
             c.message_count,
             c.first_time,
             c.last_time,
             c.bytes as f64 / 1e6
-        );
+        )?;
     }
     match r.run_end()? {
-        Some(e) => println!(
+        Some(e) => writeln!(
+            out,
             "end: {:?} at step {} (t = {:.4}) after {:.1} s; regime {:?}: {}",
             e.reason, e.step, e.time, e.wall_seconds, e.regime, e.regime_detail
-        ),
-        None => println!("end: none (the run did not finish this file)"),
+        )?,
+        None => writeln!(out, "end: none (the run did not finish this file)")?,
     }
     if energy {
         let n = h.particle_species.len().max(1) as f64;
-        println!("# time  KE_per_particle  KE_rot_per_particle  mean_vx");
+        writeln!(out, "# time  KE_per_particle  KE_rot_per_particle  mean_vx")?;
         for e in r.energy()? {
-            println!(
+            writeln!(
+                out,
                 "{:.5} {:.6e} {:.6e} {:.6e}",
                 e.time,
                 (e.translational + e.rotational) / n,
                 e.rotational / n,
                 e.mean_velocity_x
-            );
+            )?;
         }
     }
     if frames {
         let all = chute_formats::TimeWindow::ALL;
-        println!("# particle frames: step time y_min y_max mean_vx");
+        writeln!(out, "# particle frames: step time y_min y_max mean_vx")?;
         for f in r.particle_frames(all, 1)? {
             let f = f?;
             let ys = f.positions.iter().map(|p| p[1]);
             let n = f.positions.len().max(1) as f32;
-            println!(
+            writeln!(
+                out,
                 "{} {:.5} {:.5} {:.5} {:.5}",
                 f.step,
                 f.time,
                 ys.clone().fold(f32::INFINITY, f32::min),
                 ys.fold(f32::NEG_INFINITY, f32::max),
                 f.velocities.iter().map(|v| v[0]).sum::<f32>() / n
-            );
+            )?;
         }
-        println!("# contact frames: step time contacts");
+        writeln!(out, "# contact frames: step time contacts")?;
         for c in r.contact_frames(all, 1)? {
             let c = c?;
-            println!("{} {:.5} {}", c.step, c.time, c.i.len());
+            writeln!(out, "{} {:.5} {}", c.step, c.time, c.i.len())?;
         }
     }
     Ok(())

@@ -39,7 +39,7 @@ fn vec_bytes(n: u64, size: u64) -> u64 {
 
 /// Sizes and counts of what the run writes (`steps` from step 0).
 pub fn estimate_output(cfg: &RunConfig, particles: u64) -> OutputEstimate {
-    let count = |k: u64| if k > 0 { cfg.steps / k + 1 } else { 0 };
+    let count = |k: u64| cfg.steps.checked_div(k).map_or(0, |q| q + 1);
     let contacts = (particles as f64 * CONTACTS_PER_PARTICLE).round() as u64;
     // step + time, then positions, orientations, velocities, angular velocities.
     let particle_frame_bytes = 16 + 3 * vec_bytes(particles, 12) + vec_bytes(particles, 16);

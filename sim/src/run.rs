@@ -337,7 +337,7 @@ fn next_event(step: u64, end: u64, intervals: &[u64]) -> u64 {
 }
 
 fn due(step: u64, interval: u64) -> bool {
-    interval > 0 && step % interval == 0
+    interval > 0 && step.is_multiple_of(interval)
 }
 
 /// The first particle whose centre is below the wall, if any.
