@@ -2,8 +2,10 @@
 //! for frictionless spheres, frictional spheres and frictional ζ = 3 rods at N ≈ 2,000,
 //! 8,000 and 32,000, with the neighbour pairs per particle and the bytes per particle.
 //!
-//! `cargo bench -p chute-cpu --bench engine [-- N...]` prints a table; the timed steps
-//! follow a warm-up in which the packing lands on the base.
+//! `cargo bench -p chute-cpu --bench engine [-- N... [case]]` prints a table. The
+//! packings are the shared lattices pressed into contact (every nearest neighbour touches,
+//! about 3 contacts per sphere and 2 per rod, as in a dense bed); the timed steps follow a
+//! warm-up. "per CPU-s" divides by the CPU time of the process instead of the wall time.
 
 use std::time::Instant;
 
@@ -12,8 +14,8 @@ use chute_model::engine::Engine;
 use chute_model::scene::Scene;
 use chute_model::testing::{aligned_packing, dense_packing};
 
-/// Steps before timing: the lowest layers land, contacts form, the list is rebuilt.
-const WARM_UP_STEPS: u64 = 1500;
+/// Steps before timing: the pressed lattice relaxes a little, springs form.
+const WARM_UP_STEPS: u64 = 500;
 /// Particle-steps timed per case (about a second at the target rate).
 const TIMED_PARTICLE_STEPS: u64 = 20_000_000;
 
@@ -34,6 +36,33 @@ fn cpu_seconds() -> f64 {
         f.iter().filter_map(|x| x.parse::<f64>().ok()).sum()
     });
     ticks / 100.0
+}
+
+/// The lattice packing pressed together so that neighbours across `axes` overlap by
+/// 1e-5 of their contact distance: every such neighbour pair is a contact, as in a dense
+/// flow, instead of a lattice waiting to land. The lattice spacing across those axes was
+/// 1.02 × the contact distance.
+fn squeezed(mut scene: Scene, axes: &[usize]) -> Scene {
+    let f = (1.0 - 1e-5) / 1.02;
+    let y0 = scene
+        .initial
+        .positions
+        .iter()
+        .map(|p| p.y)
+        .fold(f64::INFINITY, f64::min);
+    for &k in axes {
+        let origin = if k == 1 { y0 } else { 0.0 };
+        for p in &mut scene.initial.positions {
+            p[k] = origin + (p[k] - origin) * f;
+        }
+        if k != 1 {
+            scene.box_size[k] *= f;
+            for b in &mut scene.base {
+                b.centre[k] *= f;
+            }
+        }
+    }
+    scene
 }
 
 fn case(name: &str, scene: Scene) {
@@ -80,14 +109,25 @@ fn main() {
         "case", "N", "p-steps/s", "per CPU-s", "pairs/N", "cont/N", "builds", "bytes/N"
     );
     for &n in &sizes {
+        let spheres = [0, 1, 2];
+        let rods = [1, 2];
         if wanted("spheres frictionless") {
-            case("spheres frictionless", dense_packing(n, 1.0, false, 1));
+            case(
+                "spheres frictionless",
+                squeezed(dense_packing(n, 1.0, false, 1), &spheres),
+            );
         }
         if wanted("spheres friction") {
-            case("spheres friction", dense_packing(n, 1.0, true, 1));
+            case(
+                "spheres friction",
+                squeezed(dense_packing(n, 1.0, true, 1), &spheres),
+            );
         }
         if wanted("rods ζ=3 friction") {
-            case("rods ζ=3 friction", aligned_packing(n, 3.0, true, 1));
+            case(
+                "rods ζ=3 friction",
+                squeezed(aligned_packing(n, 3.0, true, 1), &rods),
+            );
         }
     }
 }

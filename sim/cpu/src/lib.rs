@@ -262,9 +262,15 @@ impl CpuEngine {
         std::mem::swap(&mut self.pairs_scratch, &mut self.list.pairs);
         let old_pairs = std::mem::take(&mut self.pairs_scratch);
         let old_base = self.list.base_pairs.clone();
+        let axes: Vec<DVec3> = self.bodies.iter().map(|b| b.u).collect();
+        let half_cores: Vec<f64> = self.props.iter().map(|p| p.half_core).collect();
+        let radii: Vec<f64> = self.props.iter().map(|p| p.radius).collect();
         self.list.build(&BuildInput {
             positions: &positions,
             bounding: &self.bounding,
+            axes: &axes,
+            half_cores: &half_cores,
+            radii: &radii,
             base: &self.scene.base,
             skin: self.scene.skin,
             box_size: self.scene.box_size,

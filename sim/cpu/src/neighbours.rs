@@ -1,19 +1,23 @@
 //! Half neighbour list of bounding spheres, built from a cell list by counting sort.
 //!
-//! A pair (i, j), i < j, is listed when the centres (minimum image) are closer than
-//! `R_i + R_j + skin` with the bounding radius `R = L_c/2 + r`; a particle–base pair when
-//! closer than `R_i + r_b + skin`. Both lists are sorted (by i, then by partner) so that the
+//! Candidates come from the cells: a pair (i, j), i < j, whose centres (minimum image) are
+//! closer than `R_i + R_j + skin` with the bounding radius `R = L_c/2 + r`, or a
+//! particle–base pair closer than `R_i + r_b + skin`; a candidate is listed when the core
+//! segments themselves are closer than the two radii plus the skin. Both lists are sorted (by i, then by partner) so that the
 //! force accumulation order, and with it every result, is independent of the thread count,
 //! and so that springs are carried to a new list by a linear merge.
 
 use glam::DVec3;
 use rayon::prelude::*;
 
-use chute_model::geometry::minimum_image;
+use chute_model::geometry::{closest_on_segment, closest_segment_params, minimum_image};
 use chute_model::scene::BaseSphere;
 
 /// Particles per parallel task of the build.
 const BUILD_CHUNK: usize = 512;
+
+/// Particle pairs and particle–base pairs found by one build task.
+type TaskLists = (Vec<[u32; 2]>, Vec<[u32; 2]>);
 
 /// The cell grid: cells of width at least the largest interaction range.
 struct Grid {
@@ -172,6 +176,12 @@ pub struct BuildInput<'a> {
     pub positions: &'a [DVec3],
     /// Bounding radii R = L_c/2 + r.
     pub bounding: &'a [f64],
+    /// Rod axes u.
+    pub axes: &'a [DVec3],
+    /// Half core lengths L_c/2.
+    pub half_cores: &'a [f64],
+    /// Sphero-radii r.
+    pub radii: &'a [f64],
     /// Fixed base spheres.
     pub base: &'a [BaseSphere],
     /// Skin.
@@ -180,6 +190,30 @@ pub struct BuildInput<'a> {
     pub box_size: DVec3,
     /// Periodic axes.
     pub periodic: [bool; 3],
+}
+
+impl BuildInput<'_> {
+    /// Whether the cores of i and j (centre separation `d0`) are closer than
+    /// `r_i + r_j + skin`. Listing only those pairs, instead of all whose bounding spheres
+    /// are within the skin, keeps 2–3 times fewer pairs of rods; no contact is missed,
+    /// because while every core tip moves less than skin/2 every core point does too, so
+    /// the core distance shrinks by less than the skin before the next build.
+    fn cores_within_skin(&self, i: usize, j: usize, d0: DVec3) -> bool {
+        let (hi, hj) = (self.half_cores[i], self.half_cores[j]);
+        let reach = self.radii[i] + self.radii[j] + self.skin;
+        if hi == 0.0 && hj == 0.0 {
+            return d0.length_squared() < reach * reach;
+        }
+        let (s, t) = closest_segment_params(d0, self.axes[i], hi, self.axes[j], hj);
+        (d0 + s * self.axes[i] - t * self.axes[j]).length_squared() < reach * reach
+    }
+
+    /// Whether the core of i is closer than `r_i + r_b + skin` to a base sphere.
+    fn core_within_skin_of_sphere(&self, i: usize, sphere: &BaseSphere, d0: DVec3) -> bool {
+        let reach = self.radii[i] + sphere.radius + self.skin;
+        let s = closest_on_segment(-d0, self.axes[i], self.half_cores[i]);
+        (d0 + s * self.axes[i]).length_squared() < reach * reach
+    }
 }
 
 impl NeighbourList {
@@ -204,7 +238,7 @@ impl NeighbourList {
         let base_centres: Vec<DVec3> = input.base.iter().map(|b| b.centre).collect();
         let (base_cell_start, base_sorted) = grid.bin(&base_centres);
 
-        let chunks: Vec<(Vec<[u32; 2]>, Vec<[u32; 2]>)> = (0..n.div_ceil(BUILD_CHUNK))
+        let chunks: Vec<TaskLists> = (0..n.div_ceil(BUILD_CHUNK))
             .into_par_iter()
             .map(|c| {
                 let mut pairs = Vec::new();
@@ -226,7 +260,9 @@ impl NeighbourList {
                                 input.periodic,
                             );
                             let cut = ri + input.bounding[j as usize];
-                            if d.length_squared() < cut * cut {
+                            if d.length_squared() < cut * cut
+                                && input.cores_within_skin(i, j as usize, d)
+                            {
                                 found.push(j);
                             }
                         }
@@ -242,7 +278,9 @@ impl NeighbourList {
                             let d =
                                 minimum_image(xi - sphere.centre, input.box_size, input.periodic);
                             let cut = ri + sphere.radius;
-                            if d.length_squared() < cut * cut {
+                            if d.length_squared() < cut * cut
+                                && input.core_within_skin_of_sphere(i, sphere, d)
+                            {
                                 found.push(b);
                             }
                         }

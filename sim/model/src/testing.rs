@@ -235,7 +235,7 @@ pub fn dense_packing(n: usize, zeta: f64, friction: bool, seed: u64) -> Scene {
 }
 
 /// A dense packing of `n` paper rods of aspect ratio ζ lying nearly along x (axes tilted
-/// at random by up to ±0.005 rad), side by side on a lattice 2% wider than contact (1.02 l
+/// at random by up to ±1e-6 rad, not exactly parallel), side by side on a lattice 2% wider than contact (1.02 l
 /// along the axis, 1.02·2r across), in a chute box like [`dense_packing`]'s (periodic x
 /// and z, rough base, wall at y = 0, g tilted by 24°, the same contact law and Δt). The
 /// neighbour list of such a packing is as dense as in a flowing rod bed, which a lattice
@@ -260,7 +260,7 @@ pub fn aligned_packing(n: usize, zeta: f64, friction: bool, seed: u64) -> Scene 
             base_top + (layer as f64 + 0.6) * across,
             (c as f64 + 0.5) * across,
         );
-        let tilt = rng.vector(0.005);
+        let tilt = rng.vector(1e-6);
         scene.initial.orientations[k] =
             DQuat::from_rotation_arc(DVec3::X, (DVec3::X + tilt).normalize());
     }
