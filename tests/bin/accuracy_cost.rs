@@ -49,21 +49,25 @@ fn machine() -> String {
     format!("{cpu}, {threads} hardware threads available to this process")
 }
 
-/// The cheapest (smallest) setting whose error is within `tolerance`, scanning `rows` from
-/// the cheapest; `None` when none is.
+/// The cheapest setting whose error is within `tolerance` together with every more
+/// expensive one after it (`rows` ordered from the cheapest); `None` when not even the most
+/// expensive one is.
 fn cheapest<T>(
     rows: &[T],
     setting: impl Fn(&T) -> f64,
     error: impl Fn(&T) -> f64,
     tolerance: f64,
 ) -> Option<f64> {
-    rows.iter().find(|r| error(r) <= tolerance).map(setting)
+    let first_within = rows
+        .iter()
+        .rposition(|r| error(r) > tolerance)
+        .map_or(0, |k| k + 1);
+    rows.get(first_within).map(setting)
 }
 
-fn show(setting: Option<f64>, unit: &str) -> String {
-    setting.map_or("none of the settings studied".into(), |s| {
-        format!("{}{unit}", sig(s))
-    })
+/// A time step t_c/k, or the reason there is none.
+fn step_name(k: Option<f64>) -> String {
+    k.map_or("none of the steps studied".into(), |k| format!("t_c/{k}"))
 }
 
 fn main() -> Result<()> {
@@ -128,6 +132,8 @@ fn main() -> Result<()> {
     let restitution_error = |x: &timestep::Restitution| {
         ((x.spheres / 0.88 - 1.0).abs()).max((x.rods / 0.88 - 1.0).abs())
     };
+    let noise_velocity = (dt.flow_repeat.velocity / dt.flow[2].velocity - 1.0).abs();
+    let noise_phi = (dt.flow_repeat.solid_fraction / dt.flow[2].solid_fraction - 1.0).abs();
     r.heading(2, "1. Time step Δt = t_c/k");
     r.para(
         "Restitution: one head-on collision at relative speed 0.2 √(g l) of two spheres \
@@ -182,8 +188,8 @@ fn main() -> Result<()> {
          k = 50 run repeated from positions perturbed by 1e-9 l differs from it by |ΔV|/V = {} \
          and |Δφ|/φ = {} (chaos alone, no change of Δt); Δt errors below that are not resolved.",
         dt.flow_time,
-        sig((dt.flow_repeat.velocity / dt.flow[2].velocity - 1.0).abs()),
-        sig((dt.flow_repeat.solid_fraction / dt.flow[2].solid_fraction - 1.0).abs()),
+        sig(noise_velocity),
+        sig(noise_phi),
     ));
     r.table(
         &["k", "V", "|ΔV|/V", "φ", "|Δφ|/φ", "wall s per time unit"],
@@ -477,7 +483,7 @@ fn main() -> Result<()> {
                         sig(c.velocity_error),
                         sig(c.profile_error),
                         sig(c.balance_residual),
-                        sig(c.difference),
+                        c.difference.map_or("—".into(), sig),
                         sig(c.seconds),
                         c.bytes.map_or("".into(), |b| b.to_string()),
                     ]
@@ -487,7 +493,8 @@ fn main() -> Result<()> {
     };
     cg_table(
         &mut r,
-        "Kernel width w (reference for the difference: w = 0.005; l = 0.125):",
+        "Kernel width w (l = 0.125, r = l/3; no reference: narrower kernels resolve the \
+         layering of the flow, wider ones smooth it, so their profiles differ by design):",
         &cgs.widths,
     );
     cg_table(&mut r, "Cutoff c·w (reference: c = 6):", &cgs.cutoffs);
@@ -535,14 +542,6 @@ fn main() -> Result<()> {
                         .widths
                         .iter()
                         .map(|c| (c.setting, c.balance_residual))
-                        .collect(),
-                },
-                Curve {
-                    label: "difference to w = 0.005".into(),
-                    points: cgs
-                        .widths
-                        .iter()
-                        .map(|c| (c.setting, c.difference))
                         .collect(),
                 },
             ],
@@ -603,13 +602,23 @@ fn main() -> Result<()> {
         .cutoffs
         .iter()
         .find(|c| c.setting == 3.0)
-        .map_or(f64::NAN, |c| c.difference);
+        .and_then(|c| c.difference)
+        .unwrap_or(f64::NAN);
     let n_q = cheapest(
         &cgs.elements[1..],
         |c| c.setting,
-        |c| c.difference,
+        |c| c.difference.unwrap_or(f64::INFINITY),
         CG_TOLERANCE,
     );
+    let skin_cost = |skin: Option<f64>| {
+        sk.rows
+            .iter()
+            .find(|s| Some(s.skin) == skin)
+            .map_or(f64::NAN, |s| s.micros_per_step)
+    };
+    let skin_ratio = skin_cost(skin_best) / skin_cost(Some(0.1));
+    let default_k = 50.0;
+    let at_default = |k: Option<f64>| yes(k.is_some_and(|k| k <= default_k));
     r.heading(2, "Tolerances and the cheapest setting that meets each");
     r.table(
         &[
@@ -623,35 +632,35 @@ fn main() -> Result<()> {
             vec![
                 "restitution (spheres and rods)".into(),
                 "within 1%".into(),
-                show(k_restitution.map(|k| 1.0 / k), " t_c"),
+                step_name(k_restitution),
                 "t_c/50".into(),
-                yes(k_restitution.is_some_and(|k| k <= 50.0)),
+                at_default(k_restitution),
             ],
             vec![
                 "energy drift, elastic packing".into(),
                 "< 1e-3 per 1000 t_c".into(),
-                show(k_drift.map(|k| 1.0 / k), " t_c"),
+                step_name(k_drift),
                 "t_c/50".into(),
-                yes(k_drift.is_some_and(|k| k <= 50.0)),
+                at_default(k_drift),
             ],
             vec![
                 "chute mean velocity".into(),
                 "within 2% of t_c/200".into(),
-                show(k_velocity.map(|k| 1.0 / k), " t_c"),
+                step_name(k_velocity),
                 "t_c/50".into(),
-                yes(k_velocity.is_some_and(|k| k <= 50.0)),
+                at_default(k_velocity),
             ],
             vec![
                 "chute bulk solid fraction".into(),
                 "within 1% of t_c/200".into(),
-                show(k_phi.map(|k| 1.0 / k), " t_c"),
+                step_name(k_phi),
                 "t_c/50".into(),
-                yes(k_phi.is_some_and(|k| k <= 50.0)),
+                at_default(k_phi),
             ],
             vec![
                 "neighbour skin".into(),
                 "zero missed contacts".into(),
-                format!("fastest: {}", show(skin_best, " l")),
+                skin_best.map_or("none".into(), |s| format!("fastest: {} l", sig(s))),
                 "0.1 l".into(),
                 yes(sk.rows.iter().any(|s| s.skin == 0.1 && s.missed == 0)),
             ],
@@ -665,17 +674,28 @@ fn main() -> Result<()> {
             vec![
                 "CG mass elements (segment mode)".into(),
                 "within 1% of n_q = 16".into(),
-                show(n_q, ""),
+                n_q.map_or("none".into(), |n| format!("n_q = {n}")),
                 "point".into(),
                 "n/a (point is the standard definition)".into(),
             ],
         ],
     );
-    r.para(
-        "The Δt rows name the largest Δt (cheapest) studied that meets the tolerance; a default \
-         must meet all of them, so it is the smallest of those Δt. The chute tolerances can only \
-         be resolved down to the noise floor of study 1.",
-    );
+    r.para(&format!(
+        "A Δt meets a tolerance when it and every smaller Δt studied do (the chute errors are \
+         not monotonic: they include chaotic noise). The chute tolerances are only resolved \
+         down to the noise floor of study 1 (|ΔV|/V = {}, |Δφ|/φ = {} between two runs at the \
+         same Δt); a tolerance below the floor reads as failed at every Δt. The fastest skin \
+         costs {} of the default's time per step{}. The README and the built-in scene are \
+         owned by other engineers; this report only states which tolerance their defaults meet.",
+        sig(noise_velocity),
+        sig(noise_phi),
+        sig(skin_ratio),
+        if skin_ratio > 0.8 {
+            ", within the timing noise (10–20%): not significantly cheaper"
+        } else {
+            ""
+        },
+    ));
 
     std::fs::write(&args.output, &r.text)
         .with_context(|| format!("write {}", args.output.display()))?;

@@ -25,8 +25,9 @@ pub struct CgRow {
     /// Momentum-balance residual: RMS over the bulk of σ_yy − g_y-weight above, relative to
     /// the weight at the bottom of the bulk.
     pub balance_residual: f64,
-    /// Difference to the reference setting of its group (see the report), relative.
-    pub difference: f64,
+    /// Difference to the reference setting of its group (see the report), relative; `None`
+    /// for a group without a reference.
+    pub difference: Option<f64>,
     /// Wall seconds of the profile run over all frames.
     pub seconds: f64,
     /// File bytes this setting implies (stride: the file written at that cadence).
@@ -230,12 +231,12 @@ struct Setting {
 fn evaluate(
     path: &Path,
     settings: Vec<Setting>,
-    reference: &Params,
+    reference: Option<&Params>,
     time: f64,
     blocks: usize,
     bulk: (f64, f64),
 ) -> Result<Vec<CgRow>> {
-    let reference = profile(path, reference.clone())?;
+    let reference = reference.map(|p| profile(path, p.clone())).transpose()?;
     let mut rows = Vec::new();
     for s in settings {
         let (p, seconds) = timed(|| profile(path, s.params.clone()));
@@ -247,7 +248,7 @@ fn evaluate(
             velocity_error,
             profile_error,
             balance_residual: balance_residual(&p, bulk),
-            difference: difference(&p, &reference, bulk),
+            difference: reference.as_ref().map(|r| difference(&p, r, bulk)),
             seconds,
             bytes: None,
         });
@@ -286,7 +287,7 @@ pub fn run(mode: Mode, chute: &Scene, dir: &Path) -> Result<CgStudy> {
                 params: base_params(w),
             })
             .collect(),
-        &base_params(0.005),
+        None,
         time,
         blocks,
         bulk,
@@ -305,10 +306,10 @@ pub fn run(mode: Mode, chute: &Scene, dir: &Path) -> Result<CgStudy> {
                 },
             })
             .collect(),
-        &Params {
+        Some(&Params {
             cutoff_factor: 6.0,
             ..base_params(w0)
-        },
+        }),
         time,
         blocks,
         bulk,
@@ -331,10 +332,10 @@ pub fn run(mode: Mode, chute: &Scene, dir: &Path) -> Result<CgStudy> {
     let elements = evaluate(
         &path,
         element_settings,
-        &Params {
+        Some(&Params {
             mass_model: MassModel::Segment { elements: 16 },
             ..base_params(w0)
-        },
+        }),
         time,
         blocks,
         bulk,
@@ -353,7 +354,7 @@ pub fn run(mode: Mode, chute: &Scene, dir: &Path) -> Result<CgStudy> {
                 },
             })
             .collect(),
-        &base_params(w0),
+        Some(&base_params(w0)),
         time,
         blocks,
         bulk,

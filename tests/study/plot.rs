@@ -38,6 +38,15 @@ const COLOURS: [RGBColor; 6] = [
     RGBColor(23, 190, 207),
 ];
 
+/// A tick label: 3 significant figures, scientific outside [0.01, 1000).
+fn short(x: f64) -> String {
+    if (0.01..1000.0).contains(&x.abs()) {
+        format!("{}", (x * 1000.0).round() / 1000.0)
+    } else {
+        format!("{x:.0e}")
+    }
+}
+
 fn positive(points: &[(f64, f64)]) -> Vec<(f64, f64)> {
     points
         .iter()
@@ -78,6 +87,10 @@ where
         .configure_mesh()
         .x_desc(&figure.x_label)
         .y_desc(&figure.y_label)
+        .x_labels(6)
+        .y_labels(6)
+        .x_label_formatter(&|x| short(*x))
+        .y_label_formatter(&|y| short(*y))
         .label_style(("sans-serif", 15))
         .draw()?;
     for (k, (label, points)) in curves.iter().enumerate() {

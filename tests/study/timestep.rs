@@ -192,7 +192,7 @@ pub fn run(mode: Mode, chute: &Scene) -> Result<TimeStepStudy> {
         );
         drifts.push(d);
     }
-    let flow_time = mode.pick(1.0, 5.0);
+    let flow_time = mode.pick(1.5, 5.0);
     let mut flows = Vec::new();
     for &k in &DIVISORS {
         let f = flow(chute, k, flow_time)?;
