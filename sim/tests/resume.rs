@@ -1,5 +1,6 @@
 //! Resume: a run continued from its checkpoint into a part file reproduces the
-//! uninterrupted run bit for bit on the CPU engine, tangential springs included.
+//! uninterrupted run bit for bit on the same engine, tangential springs included (the CPU
+//! engine in CI; the GPU engine by hand, `-- --ignored`, on any wgpu adapter).
 
 mod common;
 
@@ -10,6 +11,16 @@ use chute_sim::run::{make_engine, run, RunOptions};
 
 #[test]
 fn resumed_run_is_bit_identical() {
+    check_bit_identical_resume(Backend::Cpu);
+}
+
+#[test]
+#[ignore = "needs a wgpu adapter; about 6 minutes on llvmpipe, seconds on a GPU"]
+fn resumed_gpu_run_is_bit_identical() {
+    check_bit_identical_resume(Backend::Gpu);
+}
+
+fn check_bit_identical_resume(backend: Backend) {
     let dir = tempfile::tempdir().unwrap();
     // 64 rods inserted right above the base: by step 40000 many rest on it and on each other.
     let probe = common::small_scene(1.5, 64, 3.0, 26.0, 1, "");
@@ -37,7 +48,8 @@ fn resumed_run_is_bit_identical() {
         !point.checkpoint.tangential_springs.is_empty(),
         "no open contacts at the checkpoint: the test would not exercise the springs"
     );
-    let mut engine = make_engine(Backend::Cpu, &point.scene).unwrap();
+    assert_eq!(point.backend, backend);
+    let mut engine = make_engine(backend, &point.scene).unwrap();
     let mut opts = RunOptions::new(&point.output, point.scene_text.clone());
     opts.run_id = point.run_id;
     opts.part = point.part;

@@ -43,18 +43,18 @@ backend = "cpu"
 
 use std::path::Path;
 
-use chute_sim::config::{Backend, RunConfig, RunLength};
+use chute_sim::config::{RunConfig, RunLength};
 use chute_sim::run::{make_engine, run, RunOptions, RunSummary};
 use chute_sim::setup;
 
-/// Runs scene `text` (with an optional run-length override) on the CPU engine into `out`,
-/// without a base cache, as `chute-sim run` would.
+/// Runs scene `text` (with an optional run-length override) on the scene's backend into
+/// `out`, without a base cache, as `chute-sim run` would.
 pub fn run_text(text: &str, length: Option<RunLength>, out: &Path) -> RunSummary {
     let cfg = RunConfig::parse("test.toml", text, length).expect("scene");
     let base = setup::base_spheres(&cfg, None).expect("base");
     let initial = setup::insert_particles(&cfg, &base);
     let scene = setup::scene_from(&cfg, base, initial).expect("scene");
-    let mut engine = make_engine(Backend::Cpu, &scene).expect("engine");
+    let mut engine = make_engine(cfg.backend, &scene).expect("engine");
     let mut opts = RunOptions::new(out, RunConfig::stored_text(text, length));
     opts.warnings = false;
     run(&cfg, &scene, engine.as_mut(), &opts).expect("run")
