@@ -492,7 +492,9 @@ impl Profiler {
                 sources.push(source);
             }
         }
-        let hashes = std::thread::scope(|scope| {
+        // Hash the inputs on another thread while pass one reads them (the OS caches the
+        // bytes for whichever comes second).
+        let (hashes, profiles) = std::thread::scope(|scope| {
             let hashing = scope.spawn(|| {
                 sources
                     .iter()
@@ -504,9 +506,9 @@ impl Profiler {
             let profiles = self.process(&first_header, &scene, &dyn_sources, &mut notes);
             (hashing.join(), profiles)
         });
-        let (hashes, profiles) = hashes;
-        let hashes = hashes.map_err(|_| CgError::input(first_name.clone(), "hashing failed"))??;
         let mut profiles = profiles?;
+        let hashes = hashes
+            .map_err(|_| CgError::input(first_name.clone(), "the hashing thread panicked"))??;
         profiles.runs = run_count;
         profiles.inputs = sources
             .iter()
