@@ -783,6 +783,13 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
         ));
     }
 
+    // A precision picks the engine that has it when the backend is left to `auto`.
+    let backend = match (backend, precision) {
+        (Backend::Auto, Precision::F64) => Backend::Cpu,
+        (Backend::Auto, Precision::F32) => Backend::Gpu,
+        (b, _) => b,
+    };
+
     // Output cadence: times rounded to whole steps.
     let o = f.output.as_ref();
     let none = None;

@@ -32,7 +32,15 @@ fn check_bit_identical_resume(backend: Backend) {
         500.0 * dt,
         10_000.0 * dt
     );
-    let text = common::small_scene(1.5, 64, 3.0, 26.0, 40_000, &output) + "\n[insert]\ngap = 0.0\n";
+    let backend_name = if backend == Backend::Gpu {
+        "gpu"
+    } else {
+        "cpu"
+    };
+    let text = common::small_scene(1.5, 64, 3.0, 26.0, 40_000, &output).replace(
+        "backend = \"cpu\"",
+        &format!("backend = \"{backend_name}\""),
+    ) + "\n[insert]\ngap = 0.0\n";
 
     let whole = dir.path().join("whole.mcap");
     common::run_text(&text, Some(RunLength::Steps(50_000)), &whole);

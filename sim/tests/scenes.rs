@@ -145,3 +145,26 @@ fn table1_counts_and_masses() {
         assert!(r.box_size.x < c.box_size.x && r.box_size.y == c.box_size.y);
     }
 }
+
+#[test]
+fn precision_picks_the_engine_under_auto() {
+    use chute_sim::config::Backend;
+    let f64_text = edited(
+        "backend = \"auto\"",
+        "backend = \"auto\"\nprecision = \"f64\"",
+    );
+    assert_eq!(
+        RunConfig::parse("p", &f64_text, None).unwrap().backend,
+        Backend::Cpu
+    );
+    let f32_text = edited(
+        "backend = \"auto\"",
+        "backend = \"auto\"\nprecision = \"f32\"",
+    );
+    assert_eq!(
+        RunConfig::parse("p", &f32_text, None).unwrap().backend,
+        Backend::Gpu
+    );
+    let plain = RunConfig::parse("p", DEFAULT_SCENE, None).unwrap();
+    assert_eq!(plain.backend, Backend::Auto);
+}
