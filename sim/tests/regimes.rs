@@ -56,8 +56,13 @@ fn shallow_chute_of_spheres_arrests() {
 fn reduced_spheres(theta: f64) -> String {
     let path =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes/reduced/zeta-1.01.toml");
-    std::fs::read_to_string(path).unwrap().replace(
-        "inclination_deg = 24.0",
+    let text = std::fs::read_to_string(path).unwrap();
+    assert!(
+        text.contains("inclination_deg = 26.0"),
+        "the scene's inclination moved"
+    );
+    text.replace(
+        "inclination_deg = 26.0",
         &format!("inclination_deg = {theta}"),
     )
 }
