@@ -57,8 +57,10 @@ pub mod binding {
     pub const RECORDS: u32 = 24;
     /// Rounding residuals of the centres.
     pub const POSITION_RESIDUALS: u32 = 25;
+    /// Block totals of the cell-count scan.
+    pub const CELL_BLOCK_SUMS: u32 = 26;
     /// Number of bindings.
-    pub const COUNT: u32 = 26;
+    pub const COUNT: u32 = 27;
 }
 
 /// Buffer names as the plan lists them, by binding.
@@ -89,6 +91,7 @@ const NAMES: [&str; binding::COUNT as usize] = [
     "cell_bodies",
     "contact_records",
     "position_residuals",
+    "cell_block_sums",
 ];
 
 /// The plan name of the buffer at `binding`.
@@ -164,6 +167,7 @@ pub fn byte_sizes(effects: &Effects, s: &Sizes) -> [u64; binding::COUNT as usize
         4 * bodies,
         32 * s.records,
         v4,
+        4 * s.cells.div_ceil(256),
     ]
 }
 
@@ -243,7 +247,12 @@ impl Buffers {
             slots.push(buffer);
             snapshot.push(snap);
         }
-        let dispatch_args = storage(device, "dispatch_args", 48, wgpu::BufferUsages::INDIRECT);
+        let dispatch_args = storage(
+            device,
+            "dispatch_args",
+            crate::stages::cells::DISPATCH_ARGS_BYTES,
+            wgpu::BufferUsages::INDIRECT,
+        );
         Buffers {
             slots,
             snapshot,

@@ -10,7 +10,7 @@ use crate::stages::neighbours::Neighbours;
 use crate::stages::StageContext;
 
 /// Steps encoded per command buffer: enough to keep the queue busy without a CPU round
-/// trip, few enough to bound the size of one command buffer (about 9 dispatches a step).
+/// trip, few enough to bound the size of one command buffer (about 9 dispatches a step, 11 on rebuilds).
 pub const STEPS_PER_SUBMISSION: u64 = 256;
 
 /// Steps `first..first + count` of a call of `total` steps.
@@ -62,7 +62,9 @@ impl StepPipeline {
             "cells::decide".into(),
             "cells::clear_cells (indirect, on rebuild)".into(),
             "cells::count_bodies (indirect, on rebuild)".into(),
-            "cells::scan_cells (indirect, on rebuild)".into(),
+            "cells::scan_cell_blocks (indirect, on rebuild)".into(),
+            "cells::scan_block_sums (indirect, on rebuild)".into(),
+            "cells::add_block_offsets (indirect, on rebuild)".into(),
             "cells::scatter_bodies (indirect, on rebuild)".into(),
             "neighbours::build_lists (indirect, on rebuild)".into(),
         ];

@@ -351,3 +351,36 @@ fn splitting_a_run_into_calls_changes_nothing() {
     assert!(!split.contacts().is_empty());
     assert_eq!(one.state(), split.state());
 }
+
+#[test]
+fn many_cells_match_cpu() {
+    // 10^4 spheres under a tall open box: ~7×10⁴ cells, so the cell scan runs ~290 blocks
+    // (more than one per thread of the block-total pass) and the lists must still hold
+    // every contact the CPU engine finds.
+    let mut scene = dense_packing(10_000, 1.0, false, 21);
+    scene.box_size.y = 200.0 * L;
+    for v in &mut scene.initial.velocities {
+        *v *= agitation(1.0);
+    }
+    let scene = scene.validate().unwrap();
+    let mut g = gpu(&scene);
+    let mut c = CpuEngine::new(&scene).unwrap();
+    let mut contacts = (0, 0);
+    for _ in 0..4 {
+        g.step(60, true).unwrap();
+        c.step(60, true).unwrap();
+        contacts.0 += g.contacts().len();
+        contacts.1 += c.contacts().len();
+    }
+    assert!(contacts.1 > 1000, "{contacts:?}");
+    // Same bound as the 300-particle comparison (one contact may open a step apart).
+    let diff = contacts.0.abs_diff(contacts.1) as f64;
+    assert!(diff <= 0.02 * contacts.1 as f64, "contacts {contacts:?}");
+    let dx = max_position_difference(&scene, &g.state(), &c.state()) / L;
+    assert!(dx < 2e-3, "{dx}");
+    assert!(g
+        .plan()
+        .buffers
+        .iter()
+        .any(|b| b.name == "cell_block_sums" && b.bytes > 4 * 256));
+}

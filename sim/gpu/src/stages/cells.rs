@@ -7,14 +7,20 @@ use super::{StageContext, Variant};
 const PARTICLES: u64 = 0;
 const CELLS: u64 = 12;
 const BODIES: u64 = 24;
-const SCAN: u64 = 36;
+const ONE: u64 = 36;
+const SCAN_BLOCKS: u64 = 48;
+
+/// Bytes of the indirect-argument buffer.
+pub const DISPATCH_ARGS_BYTES: u64 = 60;
 
 /// Pipelines of the cell stage.
 pub struct Cells {
     decide: wgpu::ComputePipeline,
     clear: wgpu::ComputePipeline,
     count: wgpu::ComputePipeline,
-    scan: wgpu::ComputePipeline,
+    scan_blocks: wgpu::ComputePipeline,
+    scan_block_sums: wgpu::ComputePipeline,
+    add_block_offsets: wgpu::ComputePipeline,
     scatter: wgpu::ComputePipeline,
 }
 
@@ -27,7 +33,9 @@ impl Cells {
             decide: ctx.pipeline(&module, "decide", v, true),
             clear: ctx.pipeline(&module, "clear_cells", v, false),
             count: ctx.pipeline(&module, "count_bodies", v, false),
-            scan: ctx.pipeline(&module, "scan_cells", v, false),
+            scan_blocks: ctx.pipeline(&module, "scan_cell_blocks", v, false),
+            scan_block_sums: ctx.pipeline(&module, "scan_block_sums", v, false),
+            add_block_offsets: ctx.pipeline(&module, "add_block_offsets", v, false),
             scatter: ctx.pipeline(&module, "scatter_bodies", v, false),
         }
     }
@@ -45,8 +53,12 @@ impl Cells {
         pass.dispatch_workgroups_indirect(args, CELLS);
         pass.set_pipeline(&self.count);
         pass.dispatch_workgroups_indirect(args, BODIES);
-        pass.set_pipeline(&self.scan);
-        pass.dispatch_workgroups_indirect(args, SCAN);
+        pass.set_pipeline(&self.scan_blocks);
+        pass.dispatch_workgroups_indirect(args, SCAN_BLOCKS);
+        pass.set_pipeline(&self.scan_block_sums);
+        pass.dispatch_workgroups_indirect(args, ONE);
+        pass.set_pipeline(&self.add_block_offsets);
+        pass.dispatch_workgroups_indirect(args, CELLS);
         pass.set_pipeline(&self.scatter);
         pass.dispatch_workgroups_indirect(args, BODIES);
     }

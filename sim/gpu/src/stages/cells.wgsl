@@ -2,7 +2,8 @@
 // rebuild: `decide` writes the workgroup counts of the indirect dispatches that follow
 // (zero when no rebuild is due), so the decision never leaves the GPU.
 
-// Indirect dispatch arguments: particles, cells, bodies (particles + base spheres), scan.
+// Indirect dispatch arguments: particles, cells, bodies (particles + base spheres), one
+// workgroup, 256-cell scan blocks.
 @group(1) @binding(0) var<storage, read_write> dispatch_args: array<u32>;
 
 fn groups(n: u32) -> u32 { return (n + WG - 1u) / WG; }
@@ -19,7 +20,8 @@ fn decide() {
     dispatch_args[3] = on * groups(params.cells.w);
     dispatch_args[6] = on * groups(bodies);
     dispatch_args[9] = on;
-    for (var k = 0u; k < 4u; k = k + 1u) {
+    dispatch_args[12] = on * ((params.cells.w + SCAN_THREADS - 1u) / SCAN_THREADS);
+    for (var k = 0u; k < 5u; k = k + 1u) {
         dispatch_args[3u * k + 1u] = 1u;
         dispatch_args[3u * k + 2u] = 1u;
     }
@@ -63,31 +65,60 @@ fn count_bodies(@builtin(global_invocation_id) gid: vec3<u32>) {
 const SCAN_THREADS: u32 = 256u;
 var<workgroup> partial: array<u32, SCAN_THREADS>;
 
-// Exclusive prefix sum of the cell counts by one workgroup: each thread sums a contiguous
-// chunk, the chunk sums are scanned in shared memory, then each chunk is written.
-@compute @workgroup_size(SCAN_THREADS)
-fn scan_cells(@builtin(local_invocation_id) lid: vec3<u32>) {
-    let n = params.cells.w;
-    let chunk = (n + SCAN_THREADS - 1u) / SCAN_THREADS;
-    let lo = min(lid.x * chunk, n);
-    let hi = min(lo + chunk, n);
-    var sum = 0u;
-    for (var c = lo; c < hi; c = c + 1u) { sum = sum + atomicLoad(&cell_counts[c]); }
-    partial[lid.x] = sum;
+// Inclusive scan of `partial` across the workgroup (Hillis–Steele); returns this thread's.
+fn workgroup_inclusive_scan(t: u32, value: u32) -> u32 {
+    partial[t] = value;
     workgroupBarrier();
     for (var offset = 1u; offset < SCAN_THREADS; offset = offset * 2u) {
         var add = 0u;
-        if (lid.x >= offset) { add = partial[lid.x - offset]; }
+        if (t >= offset) { add = partial[t - offset]; }
         workgroupBarrier();
-        partial[lid.x] = partial[lid.x] + add;
+        partial[t] = partial[t] + add;
         workgroupBarrier();
     }
-    var running = partial[lid.x] - sum;
-    for (var c = lo; c < hi; c = c + 1u) {
-        cell_starts[c] = running;
-        running = running + atomicLoad(&cell_counts[c]);
+    return partial[t];
+}
+
+// Exclusive prefix sum of the cell counts in three passes, so that every GPU core takes
+// part at any cell count: (1) each workgroup scans its block of 256 cells and writes the
+// block total, (2) one workgroup scans the block totals (a few per thread), (3) each cell
+// adds its block's offset.
+@compute @workgroup_size(SCAN_THREADS)
+fn scan_cell_blocks(@builtin(local_invocation_id) lid: vec3<u32>,
+                    @builtin(workgroup_id) wid: vec3<u32>) {
+    let n = params.cells.w;
+    let c = wid.x * SCAN_THREADS + lid.x;
+    var count = 0u;
+    if (c < n) { count = atomicLoad(&cell_counts[c]); }
+    let inclusive = workgroup_inclusive_scan(lid.x, count);
+    if (c < n) { cell_starts[c] = inclusive - count; }
+    if (lid.x == SCAN_THREADS - 1u) { cell_block_sums[wid.x] = inclusive; }
+}
+
+@compute @workgroup_size(SCAN_THREADS)
+fn scan_block_sums(@builtin(local_invocation_id) lid: vec3<u32>) {
+    let blocks = (params.cells.w + SCAN_THREADS - 1u) / SCAN_THREADS;
+    let chunk = (blocks + SCAN_THREADS - 1u) / SCAN_THREADS;
+    let lo = min(lid.x * chunk, blocks);
+    let hi = min(lo + chunk, blocks);
+    var sum = 0u;
+    for (var b = lo; b < hi; b = b + 1u) { sum = sum + cell_block_sums[b]; }
+    let inclusive = workgroup_inclusive_scan(lid.x, sum);
+    var running = inclusive - sum;
+    for (var b = lo; b < hi; b = b + 1u) {
+        let total = cell_block_sums[b];
+        cell_block_sums[b] = running;
+        running = running + total;
     }
-    if (lid.x == SCAN_THREADS - 1u) { cell_starts[n] = partial[lid.x]; }
+    if (lid.x == SCAN_THREADS - 1u) { cell_starts[params.cells.w] = inclusive; }
+}
+
+@compute @workgroup_size(WG)
+fn add_block_offsets(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let c = gid.x;
+    if (c < params.cells.w) {
+        cell_starts[c] = cell_starts[c] + cell_block_sums[c / SCAN_THREADS];
+    }
 }
 
 @compute @workgroup_size(WG)

@@ -86,6 +86,8 @@ const BLOWUP_OVERLAP: u32 = 2u;
 // Rounding residual of each centre: the position is positions.xyz + this (compensated
 // summation of the drift; see `integrate.wgsl`).
 @group(0) @binding(25) var<storage, read_write> position_residuals: array<vec4<f32>>;
+// Totals of the 256-cell blocks of the cell-count scan, then their exclusive prefix.
+@group(0) @binding(26) var<storage, read_write> cell_block_sums: array<u32>;
 
 fn n_particles() -> u32 { return params.counts.x; }
 fn n_base() -> u32 { return params.counts.y; }
