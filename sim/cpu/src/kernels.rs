@@ -140,13 +140,22 @@ fn spring_slot<'s, const FRICTION: bool>(
     }
 }
 
-/// Marks pair k as not in contact: zero force (its torques are then never read, so they
-/// are left as they are) and zero spring. Writes only what is non-zero, so that the many
-/// listed pairs that are not touching cost a read and no store.
+/// Marks pair k as not in contact: zero force, torques and spring. Keeps the invariant
+/// "zero force ⇒ zero torques" (a touching pair's torques are lever arms × its force), so
+/// the gather sums every listed pair without a test; writes only when the pair was in
+/// contact, so that listed pairs that are not touching cost a read and no store.
 #[inline(always)]
-fn clear_pair<const FRICTION: bool>(forces: &mut [DVec3], springs: &mut [DVec3], k: usize) {
+fn clear_pair<const FRICTION: bool, const ROTATION: bool, T: Copy + Default>(
+    forces: &mut [DVec3],
+    torques: &mut [T],
+    springs: &mut [DVec3],
+    k: usize,
+) {
     if forces[k] != DVec3::ZERO {
         forces[k] = DVec3::ZERO;
+        if ROTATION {
+            torques[k] = T::default();
+        }
     }
     if FRICTION && springs[k] != DVec3::ZERO {
         springs[k] = DVec3::ZERO;
@@ -204,7 +213,7 @@ pub fn pair_chunk<
         let (pa, pb) = (&ctx.props[i as usize], &ctx.props[j as usize]);
         let d0 = minimum_image(a.x - b.x, ctx.box_size, ctx.periodic);
         let Some(g) = pair_geometry::<RODS>(d0, a, pa, b, pb) else {
-            clear_pair::<FRICTION>(forces, springs, k);
+            clear_pair::<FRICTION, ROTATION, _>(forces, torques, springs, k);
             continue;
         };
         let mut v_rel = a.v - b.v;
@@ -255,7 +264,7 @@ pub fn base_chunk<
         let d0 = minimum_image(a.x - sphere.centre, ctx.box_size, ctx.periodic);
         let h = if RODS { pa.half_core } else { 0.0 };
         let Some(g) = segment_sphere_contact(d0, a.u, h, pa.radius, sphere.radius) else {
-            clear_pair::<FRICTION>(forces, springs, k);
+            clear_pair::<FRICTION, ROTATION, _>(forces, torques, springs, k);
             continue;
         };
         let mut v_rel = a.v;
@@ -391,35 +400,25 @@ pub fn gather_chunk<
         let p = &ctx.props[i];
         let mut f = DVec3::ZERO;
         let mut tau = DVec3::ZERO;
-        // A pair with zero force is not in contact and its torques are stale: skip it
-        // (adding an exact zero would not change the sum either).
+        // Pairs out of contact hold zero force and torques: summed without a test.
         for pk in list.pair_start[i] as usize..list.pair_start[i + 1] as usize {
-            let fk = results.forces[pk];
-            if fk != DVec3::ZERO {
-                f += fk;
-                if ROTATION {
-                    tau += results.torques[pk][0];
-                }
+            f += results.forces[pk];
+            if ROTATION {
+                tau += results.torques[pk][0];
             }
         }
         for &pk in
             &list.partner_pairs[list.partner_start[i] as usize..list.partner_start[i + 1] as usize]
         {
-            let fk = results.forces[pk as usize];
-            if fk != DVec3::ZERO {
-                f -= fk;
-                if ROTATION {
-                    tau += results.torques[pk as usize][1];
-                }
+            f -= results.forces[pk as usize];
+            if ROTATION {
+                tau += results.torques[pk as usize][1];
             }
         }
         for bk in list.base_start[i] as usize..list.base_start[i + 1] as usize {
-            let fk = results.base_forces[bk];
-            if fk != DVec3::ZERO {
-                f += fk;
-                if ROTATION {
-                    tau += results.base_torques[bk];
-                }
+            f += results.base_forces[bk];
+            if ROTATION {
+                tau += results.base_torques[bk];
             }
         }
         if let Some(wall_y) = int.wall_y {
