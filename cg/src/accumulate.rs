@@ -35,8 +35,11 @@ pub mod field {
     pub const BASE_FORCE: usize = 31;
     /// Per-frame kinetic stress M − P⊗P/ρ (6), summed over particle frames.
     pub const FRAME_KINETIC_STRESS: usize = 34;
+    /// Steps of σ^c (9) on the interior of long branches, where the line integral is a
+    /// constant: σ^c at grid point k gets the sum of these over points 0..=k.
+    pub const CONTACT_STRESS_STEP: usize = 40;
     /// Number of summed numbers per grid point.
-    pub const FIELDS: usize = 40;
+    pub const FIELDS: usize = 49;
 }
 
 use field::*;
@@ -384,7 +387,6 @@ impl Accumulator {
         let mut dyads = [[0.0; 9]; 2];
         let mut rises = [0.0; 2];
         let mut inverse_rises = [0.0; 2];
-        let (mut low, mut high) = (contact_y, contact_y);
         for (n, (force, branch)) in branches.iter().enumerate() {
             let f = force.to_array();
             let b = branch.to_array();
@@ -395,28 +397,72 @@ impl Accumulator {
             }
             rises[n] = branch.y;
             inverse_rises[n] = 1.0 / branch.y;
-            low = low.min(contact_y + branch.y);
-            high = high.max(contact_y + branch.y);
         }
+        let count = branches.len();
         for ((kernel, grid), sums) in self.kernels.iter().zip(&self.grids).zip(target.iter_mut()) {
-            for k in grid.range(low - kernel.support, high + kernel.support) {
-                let from_contact = grid.y(k) - contact_y;
-                let at_contact = kernel.antiderivative(from_contact);
-                let slot = &mut sums[k * FIELDS + CONTACT_STRESS..k * FIELDS + CONTACT_STRESS + 9];
-                for ((dyad, &rise), &inverse_rise) in dyads
-                    .iter()
-                    .zip(&rises)
-                    .zip(&inverse_rises)
-                    .take(branches.len())
-                {
-                    let weight = kernel.path_weight(from_contact, rise, inverse_rise, at_contact);
-                    if weight == 0.0 {
-                        continue;
-                    }
-                    for (s, d) in slot.iter_mut().zip(dyad.iter()) {
-                        *s += d * weight;
+            let support = kernel.support;
+            // Farther than the support from both ends of a branch its line integral is the
+            // constant (1/A)/|rise|: a step up where that interior starts and down where it
+            // ends, prefix-summed once at the end, instead of 9 sums per grid point.
+            let mut interiors = [0..0, 0..0];
+            for n in 0..count {
+                let end = contact_y + rises[n];
+                let (lo, hi) = (end.min(contact_y), end.max(contact_y));
+                if hi - lo <= 2.0 * support {
+                    continue;
+                }
+                let interior = grid.range(lo + support, hi - support);
+                if interior.is_empty() {
+                    continue;
+                }
+                let weight = kernel.integral() / rises[n].abs();
+                let step = |k: usize| k * FIELDS + CONTACT_STRESS_STEP;
+                for (c, d) in dyads[n].iter().enumerate() {
+                    sums[step(interior.start) + c] += d * weight;
+                }
+                if interior.end < grid.count {
+                    for (c, d) in dyads[n].iter().enumerate() {
+                        sums[step(interior.end) + c] -= d * weight;
                     }
                 }
+                interiors[n] = interior;
+            }
+            // Everywhere else the weight is nonzero only within the support of the contact
+            // point or of a branch end: visit the union of those windows once.
+            let mut windows = [0..0, 0..0, 0..0];
+            windows[0] = grid.range(contact_y - support, contact_y + support);
+            for n in 0..count {
+                let end = contact_y + rises[n];
+                windows[n + 1] = grid.range(end - support, end + support);
+            }
+            let windows = &mut windows[..count + 1];
+            windows.sort_by_key(|r| r.start);
+            let mut next = 0;
+            for window in windows.iter() {
+                for k in window.start.max(next)..window.end {
+                    let from_contact = grid.y(k) - contact_y;
+                    let at_contact = kernel.antiderivative(from_contact);
+                    let slot =
+                        &mut sums[k * FIELDS + CONTACT_STRESS..k * FIELDS + CONTACT_STRESS + 9];
+                    for n in 0..count {
+                        if interiors[n].contains(&k) {
+                            continue;
+                        }
+                        let weight = kernel.path_weight(
+                            from_contact,
+                            rises[n],
+                            inverse_rises[n],
+                            at_contact,
+                        );
+                        if weight == 0.0 {
+                            continue;
+                        }
+                        for (s, d) in slot.iter_mut().zip(dyads[n].iter()) {
+                            *s += d * weight;
+                        }
+                    }
+                }
+                next = next.max(window.end);
             }
         }
     }

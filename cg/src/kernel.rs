@@ -100,7 +100,7 @@ impl Kernel {
         if u <= -self.support {
             0.0
         } else if u >= self.support {
-            2.0 * self.erf_c * self.cdf_norm
+            self.integral()
         } else {
             let t = (u + self.support) * self.inverse_table_spacing;
             let node = (t as usize).min(TABLE_INTERVALS - 1);
@@ -174,6 +174,11 @@ impl Kernel {
         } else {
             (antiderivative_at_start - self.antiderivative(from_start - rise)) * inverse_rise
         }
+    }
+
+    /// `∫ φ = 1/A`, the antiderivative above the support.
+    pub fn integral(&self) -> f64 {
+        2.0 * self.erf_c * self.cdf_norm
     }
 
     /// Second moment `∫ u² φ(u) du · A` of the truncated kernel:

@@ -781,15 +781,20 @@ fn finalize(acc: &Accumulator, total: &PassOneSums, per_frame: bool) -> Vec<Widt
         .zip(&acc.grids)
         .zip(&total.sums)
         .map(|((kernel, grid), sums)| {
+            // Running sum of the branch-interior steps (see CONTACT_STRESS_STEP).
+            let mut interior_stress = [0.0; 9];
             let rows = (0..grid.count)
                 .map(|k| {
                     let slot = &sums[k * FIELDS..(k + 1) * FIELDS];
                     let mean = |f: usize| slot[f] / frames;
                     let rho = mean(DENSITY);
+                    for (step, interior) in interior_stress.iter_mut().enumerate() {
+                        *interior += slot[CONTACT_STRESS_STEP + step];
+                    }
                     let contact_stress = (total.contact_frames > 0).then(|| {
                         let mut s = [0.0; 9];
                         for (n, v) in s.iter_mut().enumerate() {
-                            *v = slot[CONTACT_STRESS + n] / contact_frames;
+                            *v = (slot[CONTACT_STRESS + n] + interior_stress[n]) / contact_frames;
                         }
                         s
                     });

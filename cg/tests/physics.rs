@@ -915,3 +915,64 @@ fn default_grid_is_half_of_each_width_and_conserves_mass() {
         );
     }
 }
+
+#[test]
+fn long_inclined_branches_match_the_closed_form_line_integral() {
+    // Two rods' centres far above and below their contact point (rises 0.2 and −0.12, far
+    // beyond the support of the narrow kernel): σ^c must equal Σ F⊗b ∫φ with the closed
+    // form evaluated point by point (the interior of long branches is summed as steps).
+    let header = header(2, 0.02, 0.3, [1.0, 1.0, 1.0]);
+    let (ci, cj, c) = (
+        [0.52f32, 0.75, 0.4],
+        [0.45f32, 0.43, 0.58],
+        [0.5f32, 0.55, 0.5],
+    );
+    let force = [0.7f32, 2.0, -0.4];
+    let frames = vec![FramePair {
+        particles: frame(0, vec![ci, cj], vec![[0.0; 3]; 2]),
+        contacts: Some(contacts(0, &[(0, 1, force, c)])),
+    }];
+    let widths = vec![0.004, 0.03];
+    let p = profile(
+        Params {
+            widths: widths.clone(),
+            grid: GridSpec {
+                y_min: Some(0.2),
+                y_max: Some(0.9),
+                spacing: Some(0.001),
+                count: None,
+            },
+            direct_pass: false,
+            ..Params::default()
+        },
+        &header,
+        &frames,
+    );
+    let f = force.map(|v| v as f64);
+    let to64 = |v: [f32; 3]| v.map(|x| x as f64);
+    let (ci, cj, c) = (to64(ci), to64(cj), to64(c));
+    let bi = [ci[0] - c[0], ci[1] - c[1], ci[2] - c[2]];
+    let bj = [cj[0] - c[0], cj[1] - c[1], cj[2] - c[2]];
+    for profile in &p.widths {
+        let kernel = Kernel::new(profile.width, 3.0, p.area);
+        let scale = f[1] * bi[1] * kernel.value(0.0);
+        for row in &profile.rows {
+            let wi = kernel.path_integral(row.y, c[1], ci[1]);
+            let wj = kernel.path_integral(row.y, c[1], cj[1]);
+            let sigma = row.contact_stress.unwrap();
+            for a in 0..3 {
+                for b in 0..3 {
+                    let expected = f[a] * bi[b] * wi - f[a] * bj[b] * wj;
+                    // Step sums and table interpolation: 1e-10 of the peak value.
+                    assert!(
+                        (sigma[3 * a + b] - expected).abs() < 1e-10 * scale.abs(),
+                        "w {} y {} component {a}{b}: {} vs {expected}",
+                        profile.width,
+                        row.y,
+                        sigma[3 * a + b]
+                    );
+                }
+            }
+        }
+    }
+}
