@@ -10,7 +10,8 @@ use crate::stages::neighbours::Neighbours;
 use crate::stages::StageContext;
 
 /// Steps encoded per command buffer: enough to keep the queue busy without a CPU round
-/// trip, few enough to bound the size of one command buffer (about 9 dispatches a step, 11 on rebuilds).
+/// trip, few enough to bound the size of one command buffer (10 dispatches a step, 7 of them
+/// indirect and empty unless the step rebuilds).
 pub const STEPS_PER_SUBMISSION: u64 = 256;
 
 /// Steps `first..first + count` of a call of `total` steps.
