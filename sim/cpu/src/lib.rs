@@ -4,7 +4,8 @@
 //! It follows the time step of `chute_model::engine` exactly. Per step:
 //! 1. (first step of a [`Engine::step`] call only) half kick and drift of every particle;
 //! 2. neighbour list rebuilt when a core tip moved more than skin/2 since the last build
-//!    (cell list by counting sort, half list of bounding spheres, springs carried over);
+//!    (cell list by counting sort, half list of pairs whose cores are within the skin,
+//!    springs carried over);
 //! 3. pair forces, one task per chunk of the sorted pair list, each pair once, written
 //!    into per-pair arrays (force on i, torques on i and j, updated spring);
 //! 4. per-particle gather in a fixed order (own pairs, partner pairs, base, wall), then
@@ -15,7 +16,9 @@
 //! written by one task and every sum runs in the order of the sorted lists.
 //!
 //! The force evaluation that starts a run ([`CpuEngine::new`], [`Engine::set_state`]) uses
-//! the springs of the state as they are (they are not stretched by v_t Δt a second time).
+//! the springs of the state as they are and leaves them unchanged (they are not stretched
+//! by v_t Δt a second time). Scenes under 1,000 particles run on the calling thread.
+//! `docs/engine.md` describes the engine, its tests and its measured speed.
 
 mod kernels;
 mod neighbours;
