@@ -185,14 +185,20 @@ impl SyntheticBed {
             time: index as f64 * 1e-2,
             ..ContactFrame::default()
         };
-        for k in 0..self.contacts {
+        // A contact needs two particles.
+        let contact_count = if n >= 2 { self.contacts } else { 0 };
+        for k in 0..contact_count {
             let i = (rng.uniform() * n as f64) as usize % n;
             let (partner, point) = if positions[i][1] < (0.125 + 2.0 * r) as f32 && k % 8 == 0 {
                 let b = (rng.uniform() * 385.0) as u32 % 385;
                 let p = positions[i];
                 (Partner::Base(b), [p[0], p[1] - r as f32, p[2]])
             } else {
-                let offset = 1 + (rng.uniform() * 6.0) as usize;
+                // Partners up to ~600 places away in height order: centres up to about one
+                // rod diameter (0.04) apart in y, as in a dense bed.
+                // (at most n/2, so that one of i ± offset is a valid index).
+                let reach = 600f64.min((n / 2) as f64 - 1.0);
+                let offset = 1 + (rng.uniform() * reach) as usize;
                 let j = if i + offset < n {
                     i + offset
                 } else {
