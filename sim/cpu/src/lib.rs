@@ -736,9 +736,8 @@ impl Engine for CpuEngine {
             let result = self.evaluate(Some(self.scene.dt), after, last && record_last);
             tip_shift2 = result?.max_tip_shift2;
         }
-        if !record_last {
-            self.records.clear();
-        }
+        // Without recording the records of the last recording call stay readable, as the
+        // trait documents.
         Ok(())
     }
 
