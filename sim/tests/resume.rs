@@ -15,7 +15,7 @@ fn resumed_run_is_bit_identical() {
 }
 
 #[test]
-#[ignore = "needs a wgpu adapter; about 6 minutes on llvmpipe, seconds on a GPU"]
+#[ignore = "needs a wgpu adapter; not yet seen to pass: on llvmpipe the second run stalled at step 23.5k"]
 fn resumed_gpu_run_is_bit_identical() {
     check_bit_identical_resume(Backend::Gpu);
 }
