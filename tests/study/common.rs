@@ -22,15 +22,9 @@ pub struct Mode {
 
 impl Mode {
     /// Flowing particles of the reduced chute: the built-in scene's count (the paper's
-    /// depth) in the full mode, half of it in the quick mode.
+    /// depth; a thinner layer arrests at the scene's inclination).
     pub fn chute_particles(&self) -> usize {
-        let full =
-            RunConfig::parse("<built-in default>", DEFAULT_SCENE, None).map_or(384, |c| c.count);
-        if self.quick {
-            full / 2
-        } else {
-            full
-        }
+        RunConfig::parse("<built-in default>", DEFAULT_SCENE, None).map_or(384, |c| c.count)
     }
     /// Simulated time of the spin-up from insertion to the flowing state the studies start from.
     pub fn spin_up_time(&self) -> f64 {

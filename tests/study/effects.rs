@@ -60,7 +60,7 @@ fn time_engine(engine: &mut dyn Engine, steps: u64, record_every_step: bool) -> 
 /// Runs study 4 on the spun-up sphere chute `spheres` (ζ = 1) and rod chute `rods` (ζ = 1.5)
 /// of equal particle count, on the CPU engine and, when `gpu`, on the GPU engine.
 pub fn run(mode: Mode, spheres: &Scene, rods: &Scene, gpu: bool) -> Result<EffectsStudy> {
-    let steps = mode.pick(1000, 10000);
+    let steps = mode.pick(1000, 4000);
     let configurations: Vec<(&str, Scene, bool)> = vec![
         (
             "spheres, elastic, frictionless",

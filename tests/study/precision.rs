@@ -143,7 +143,7 @@ fn summarise(
 
 /// Runs study 2 from the spun-up chute `chute`.
 pub fn run(mode: Mode, chute: &Scene) -> Result<PrecisionStudy> {
-    let time = mode.pick(0.3, 4.0);
+    let time = mode.pick(0.3, 2.0);
     let samples = 40;
     let adapter = adapter();
     let mut cpu = CpuEngine::new(chute)?;
