@@ -606,16 +606,33 @@ fn free_rotation(q: &mut DQuat, pi: &mut DVec3, axis: usize, phi: f64) {
 /// angles of a step are ~ω Δt ≈ 1e-4, and libm's sin_cos dominated the drift.
 const SERIES_ANGLE: f64 = 1e-2;
 
+/// sin(x)/x from x² by its Taylor series to x⁸. The coefficients are reciprocals folded at
+/// compile time: multiplying by them instead of dividing (8 divisions per call, 40 per
+/// rod drift, were a tenth of the step) moves each term by at most an ulp of itself,
+/// ~1e-25 here, far below an ulp of the sum.
+#[inline(always)]
+fn sin_series(x2: f64) -> f64 {
+    1.0 - x2
+        * (1.0 / 6.0)
+        * (1.0 - x2 * (1.0 / 20.0) * (1.0 - x2 * (1.0 / 42.0) * (1.0 - x2 * (1.0 / 72.0))))
+}
+
+/// cos(x) from x² by its Taylor series to x¹⁰, as [`sin_series`].
+#[inline(always)]
+fn cos_series(x2: f64) -> f64 {
+    1.0 - x2
+        * 0.5
+        * (1.0
+            - x2 * (1.0 / 12.0)
+                * (1.0 - x2 * (1.0 / 30.0) * (1.0 - x2 * (1.0 / 56.0) * (1.0 - x2 * (1.0 / 90.0)))))
+}
+
 /// (sin x, cos x).
 #[inline(always)]
 fn sin_cos(x: f64) -> (f64, f64) {
     if x.abs() < SERIES_ANGLE {
         let x2 = x * x;
-        let sin = x * (1.0 - x2 / 6.0 * (1.0 - x2 / 20.0 * (1.0 - x2 / 42.0 * (1.0 - x2 / 72.0))));
-        let cos = 1.0
-            - x2 / 2.0
-                * (1.0 - x2 / 12.0 * (1.0 - x2 / 30.0 * (1.0 - x2 / 56.0 * (1.0 - x2 / 90.0))));
-        (sin, cos)
+        (x * sin_series(x2), cos_series(x2))
     } else {
         x.sin_cos()
     }
@@ -629,10 +646,7 @@ fn rotation_by(v: DVec3) -> DQuat {
     if angle2 < SERIES_ANGLE * SERIES_ANGLE {
         let h2 = 0.25 * angle2;
         // sin(h)/h with h = |v|/2, and cos h.
-        let sinc = 1.0 - h2 / 6.0 * (1.0 - h2 / 20.0 * (1.0 - h2 / 42.0 * (1.0 - h2 / 72.0)));
-        let cos = 1.0
-            - h2 / 2.0
-                * (1.0 - h2 / 12.0 * (1.0 - h2 / 30.0 * (1.0 - h2 / 56.0 * (1.0 - h2 / 90.0))));
+        let (sinc, cos) = (sin_series(h2), cos_series(h2));
         let xyz = 0.5 * sinc * v;
         DQuat::from_xyzw(xyz.x, xyz.y, xyz.z, cos)
     } else {
