@@ -88,8 +88,16 @@ impl MaxOverlap {
             self
         }
     }
+    /// Offers the overlap `overlap` of a contact whose smaller radius is `radius`: the
+    /// ratio δ/r is divided out only when it can exceed the current largest (δ above
+    /// ratio·r less a margin of 1e-12 relative, far above the rounding of that product),
+    /// so the result is that of dividing for every contact, without a division per pair.
     #[inline]
-    fn offer(&mut self, ratio: f64, particle: u32, partner: u32) {
+    fn offer(&mut self, overlap: f64, radius: f64, particle: u32, partner: u32) {
+        if overlap < self.ratio * radius * (1.0 - 1e-12) {
+            return;
+        }
+        let ratio = overlap / radius;
         if ratio > self.ratio {
             *self = MaxOverlap {
                 ratio,
@@ -237,7 +245,7 @@ pub fn pair_chunk<
         if ROTATION {
             torques[k] = [g.lever_i.cross(f), -g.lever_j.cross(f)];
         }
-        worst.offer(g.overlap / pa.radius.min(pb.radius), i, j);
+        worst.offer(g.overlap, pa.radius.min(pb.radius), i, j);
     }
     worst
 }
@@ -288,7 +296,8 @@ pub fn base_chunk<
             torques[k] = g.lever_i.cross(f);
         }
         worst.offer(
-            g.overlap / pa.radius.min(sphere.radius),
+            g.overlap,
+            pa.radius.min(sphere.radius),
             i,
             chute_formats::Partner::Base(bi).encode(),
         );
@@ -463,7 +472,8 @@ pub fn gather_chunk<
                     wall_record[k][e] = fw;
                 }
                 out.wall_overlap.offer(
-                    g.overlap / p.radius,
+                    g.overlap,
+                    p.radius,
                     i as u32,
                     chute_formats::Partner::Wall(e as u8).encode(),
                 );
