@@ -71,7 +71,7 @@ fn settled_bed_stress_balances_the_weight_above() {
     let profiles = Profiler::new(params).quiet(true).run(&[&file]).unwrap();
     assert!(profiles.frames >= 15, "frames used: {}", profiles.frames);
     let rows = &profiles.widths[0].rows;
-    let dy = profiles.grid.spacing;
+    let dy = profiles.widths[0].grid.spacing;
     let g = 1.0;
     // Weight per area above y, from the CG density itself: g ∫_y^∞ ρ dy' (trapezoid).
     let mut above = vec![0.0; rows.len()];
