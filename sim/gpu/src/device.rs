@@ -16,9 +16,24 @@ pub struct Gpu {
     pub error: Arc<Mutex<Option<String>>>,
 }
 
+/// The instance descriptor: wgpu's defaults and environment, without wgpu's validation of
+/// indirect dispatches. That validation adds a dispatch, two barriers and bind-group
+/// changes to each of the 7 indirect dispatches of every step, and on Mesa llvmpipe the
+/// process grew by ~0.33 MB per step without bound (18 GB over the 50k steps of the resume
+/// test, until the machine swapped and the run stalled); it also made a 64-rod step 20×
+/// slower. The engine needs no such validation: `cells::decide` writes workgroup counts of
+/// at most 65535 (the WebGPU limit), since the host bounds the bodies in
+/// `GpuEngine::with_capacity` and the cells in `layout::grid_for`.
+fn instance_descriptor() -> wgpu::InstanceDescriptor {
+    let mut descriptor = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
+    descriptor
+        .flags
+        .remove(wgpu::InstanceFlags::VALIDATION_INDIRECT_CALL);
+    descriptor
+}
+
 fn adapter() -> Option<wgpu::Adapter> {
-    let instance =
-        wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+    let instance = wgpu::Instance::new(instance_descriptor());
     pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
         power_preference: wgpu::PowerPreference::HighPerformance,
         force_fallback_adapter: false,
