@@ -15,7 +15,6 @@ fn resumed_run_is_bit_identical() {
 }
 
 #[test]
-#[ignore = "needs a wgpu adapter; not yet seen to pass: on llvmpipe the second run stalled at step 23.5k"]
 fn resumed_gpu_run_is_bit_identical() {
     check_bit_identical_resume(Backend::Gpu);
 }
