@@ -1,6 +1,6 @@
 //! Resume: a run continued from its checkpoint into a part file reproduces the
-//! uninterrupted run bit for bit on the same engine, tangential springs included (the CPU
-//! engine in CI; the GPU engine by hand, `-- --ignored`, on any wgpu adapter).
+//! uninterrupted run bit for bit on the same engine, tangential springs included, on the
+//! CPU engine and on the GPU engine (llvmpipe in CI).
 
 mod common;
 
