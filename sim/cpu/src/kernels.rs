@@ -487,9 +487,11 @@ pub fn gather_chunk<
         if int.after == After::Store {
             continue;
         }
-        kick::<ROTATION>(body, p, 0.5 * int.dt, int.gravity);
-        if int.after == After::KickDrift {
+        if int.after == After::Kick {
             kick::<ROTATION>(body, p, 0.5 * int.dt, int.gravity);
+        } else {
+            kick_momenta::<ROTATION>(body, p, 0.5 * int.dt, int.gravity);
+            kick_momenta::<ROTATION>(body, p, 0.5 * int.dt, int.gravity);
             drift::<ROTATION>(body, p, int.dt, ctx.box_size, ctx.periodic);
             if !(body.x.is_finite() && body.q.is_finite()) && out.non_finite.is_none() {
                 out.non_finite = Some(i as u32);
@@ -534,11 +536,21 @@ pub fn tips(body: &Body, p: &Props) -> [DVec3; 2] {
 /// Half kick: v += h (F/m + g); rods L += h τ (then ω = R I⁻¹ Rᵀ L); spheres ω += h τ / I.
 #[inline(always)]
 pub fn kick<const ROTATION: bool>(body: &mut Body, p: &Props, h: f64, gravity: DVec3) {
+    kick_momenta::<ROTATION>(body, p, h, gravity);
+    if ROTATION && p.is_rod() {
+        body.w = rod_angular_velocity(body.q, body.l, p);
+    }
+}
+
+/// [`kick`] without the rod's ω = R I⁻¹ Rᵀ L, for a kick followed by a [`drift`]: the
+/// rod drift reads only (q, L) and sets ω from them at its end, so the ω of the kick (two
+/// quaternion rotations) would never be read.
+#[inline(always)]
+pub fn kick_momenta<const ROTATION: bool>(body: &mut Body, p: &Props, h: f64, gravity: DVec3) {
     body.v += h * (body.f * p.inv_mass + gravity);
     if ROTATION {
         if p.is_rod() {
             body.l += h * body.tau;
-            body.w = rod_angular_velocity(body.q, body.l, p);
         } else {
             body.l += h * p.inv_inertia_perp * body.tau;
             body.w = body.l;

@@ -646,10 +646,10 @@ impl CpuEngine {
                 let i = offset + k;
                 let p = &props[i];
                 if rotation {
-                    kernels::kick::<true>(b, p, 0.5 * dt, g);
+                    kernels::kick_momenta::<true>(b, p, 0.5 * dt, g);
                     kernels::drift::<true>(b, p, dt, bs, per);
                 } else {
-                    kernels::kick::<false>(b, p, 0.5 * dt, g);
+                    kernels::kick_momenta::<false>(b, p, 0.5 * dt, g);
                     kernels::drift::<false>(b, p, dt, bs, per);
                 }
                 m = m.max(kernels::tip_shift2(b, p, &tips[i], bs, per));
