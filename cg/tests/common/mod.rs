@@ -66,32 +66,8 @@ pub fn header(n: usize, radius: f64, core_length: f64, box_size: [f64; 3]) -> Ru
     }
 }
 
-/// SplitMix64: a small, well-mixed generator so tests are reproducible without a crate.
-pub struct Rng(u64);
-
-impl Rng {
-    /// Generator from a seed.
-    pub fn new(seed: u64) -> Rng {
-        Rng(seed)
-    }
-
-    /// Uniform in [0, 1).
-    pub fn uniform(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^= z >> 31;
-        (z >> 11) as f64 / (1u64 << 53) as f64
-    }
-
-    /// Standard normal (Box–Muller).
-    pub fn normal(&mut self) -> f64 {
-        let u1 = 1.0 - self.uniform();
-        let u2 = self.uniform();
-        (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
-    }
-}
+/// The library's SplitMix64 generator: reproducible test data without a crate.
+pub use chute_cg::synthetic::SplitMix as Rng;
 
 /// A particle frame of the given positions and velocities, axes along x.
 pub fn frame(step: u64, positions: Vec<[f32; 3]>, velocities: Vec<[f32; 3]>) -> ParticleFrame {
