@@ -195,10 +195,10 @@ impl Scene {
         if !(self.dt > 0.0 && self.dt.is_finite()) {
             return err(format!("time step {} must be positive", self.dt));
         }
-        if !(self.skin >= 0.0) {
+        if self.skin.is_nan() || self.skin < 0.0 {
             return err(format!("skin {} must be non-negative", self.skin));
         }
-        if !(self.box_size.min_element() > 0.0) {
+        if self.box_size.is_nan() || self.box_size.min_element() <= 0.0 {
             return err(format!("box size {} must be positive", self.box_size));
         }
         Ok(self)
