@@ -132,6 +132,21 @@ pub fn segment_contact(
 ) -> Option<ContactGeometry> {
     let (s, t) = closest_segment_params(d0, u_i, h_i, u_j, h_j);
     let d = d0 + s * u_i - t * u_j;
+    contact_of_closest_points(d, t * u_j, d0, r_i, r_j, u_i, u_j)
+}
+
+/// The contact of closest core points p_i, p_j with `d = p_i − p_j`, `p_j` at `point_j`
+/// from x_j, `d0 = x_i − x_j` (the axes pick the normal when |d| vanishes).
+#[inline(always)]
+fn contact_of_closest_points(
+    d: DVec3,
+    point_j: DVec3,
+    d0: DVec3,
+    r_i: f64,
+    r_j: f64,
+    u_i: DVec3,
+    u_j: DVec3,
+) -> Option<ContactGeometry> {
     let radius_sum = r_i + r_j;
     let dist2 = d.length_squared();
     if dist2 >= radius_sum * radius_sum {
@@ -140,7 +155,7 @@ pub fn segment_contact(
     let dist = dist2.sqrt();
     let normal = contact_normal(d, dist, radius_sum, d0, u_i, u_j);
     let overlap = radius_sum - dist;
-    let lever_j = t * u_j + (r_j - 0.5 * overlap) * normal;
+    let lever_j = point_j + (r_j - 0.5 * overlap) * normal;
     Some(ContactGeometry {
         normal,
         overlap,
@@ -152,21 +167,7 @@ pub fn segment_contact(
 /// Contact of two spheres (the fast path of sphere-only scenes), `d0 = x_i − x_j`.
 #[inline(always)]
 pub fn sphere_contact(d0: DVec3, r_i: f64, r_j: f64) -> Option<ContactGeometry> {
-    let radius_sum = r_i + r_j;
-    let dist2 = d0.length_squared();
-    if dist2 >= radius_sum * radius_sum {
-        return None;
-    }
-    let dist = dist2.sqrt();
-    let normal = contact_normal(d0, dist, radius_sum, d0, DVec3::X, DVec3::X);
-    let overlap = radius_sum - dist;
-    let lever_j = (r_j - 0.5 * overlap) * normal;
-    Some(ContactGeometry {
-        normal,
-        overlap,
-        lever_i: lever_j - d0,
-        lever_j,
-    })
+    contact_of_closest_points(d0, DVec3::ZERO, d0, r_i, r_j, DVec3::X, DVec3::X)
 }
 
 /// Contact of a spherocylinder i with a fixed sphere of radius `r_j` (a base sphere),
@@ -181,21 +182,7 @@ pub fn segment_sphere_contact(
 ) -> Option<ContactGeometry> {
     let s = closest_on_segment(-d0, u_i, h_i);
     let d = d0 + s * u_i;
-    let radius_sum = r_i + r_j;
-    let dist2 = d.length_squared();
-    if dist2 >= radius_sum * radius_sum {
-        return None;
-    }
-    let dist = dist2.sqrt();
-    let normal = contact_normal(d, dist, radius_sum, d0, u_i, u_i);
-    let overlap = radius_sum - dist;
-    let lever_j = (r_j - 0.5 * overlap) * normal;
-    Some(ContactGeometry {
-        normal,
-        overlap,
-        lever_i: lever_j - d0,
-        lever_j,
-    })
+    contact_of_closest_points(d, DVec3::ZERO, d0, r_i, r_j, u_i, u_i)
 }
 
 /// Contact of core end `end_offset` (`± h u`, relative to the centre at height `y_i`) of a
