@@ -6,13 +6,18 @@
 //! packings are the shared lattices pressed into contact (every nearest neighbour touches,
 //! about 3 contacts per sphere and 2 per rod, as in a dense bed); the timed steps follow a
 //! warm-up. "per CPU-s" divides by the CPU time of the process instead of the wall time.
+//!
+//! `cargo bench -p chute-cpu --bench engine -- chute [N]` runs instead the flowing sphere
+//! chute that `scripts/bench-lammps` also gives to LAMMPS (default N = 8,000): the loose
+//! lattice of [`dense_packing`] on its rough base, tilted by `CHUTE_TILT_DEG`, timed over
+//! a dense phase (right after it lands) and, after a spin-up, a flowing phase.
 
 use std::time::Instant;
 
 use chute_cpu::CpuEngine;
 use chute_model::engine::Engine;
 use chute_model::scene::Scene;
-use chute_model::testing::{aligned_packing, dense_packing};
+use chute_model::testing::{aligned_packing, chute_gravity, dense_packing};
 
 /// Steps before timing: the pressed lattice relaxes a little, springs form.
 const WARM_UP_STEPS: u64 = 500;
@@ -88,20 +93,86 @@ fn case(name: &str, scene: Scene) {
     );
 }
 
+/// Tilt of the LAMMPS comparison chute, degrees: above the bed's angle of repose
+/// (μ = 0.5 spheres on a rough base), so the 16-layer bed flows.
+const CHUTE_TILT_DEG: f64 = 25.0;
+
+/// Step counts of the LAMMPS comparison: (settle, dense phase timed, spin-up, flow phase
+/// timed), the same as `scripts/bench-lammps` runs; the environment variables override them.
+fn chute_phases() -> [u64; 4] {
+    let get = |name: &str, default: u64| {
+        std::env::var(name)
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(default)
+    };
+    [
+        get("CHUTE_SETTLE_STEPS", 2_000),
+        get("CHUTE_DENSE_STEPS", 10_000),
+        get("CHUTE_SPINUP_STEPS", 50_000),
+        get("CHUTE_FLOW_STEPS", 10_000),
+    ]
+}
+
+/// The flowing sphere chute of the LAMMPS comparison: one line per timed phase with the
+/// particle-steps per second, the mean downslope velocity at its end (in sqrt(g d), to
+/// compare the state with LAMMPS's) and the neighbour builds in it.
+fn chute_case(n: usize) {
+    let mut scene = dense_packing(n, 1.0, true, 1);
+    scene.gravity = chute_gravity(CHUTE_TILT_DEG);
+    let scene = scene.validate().expect("valid scene");
+    let d = 2.0 * scene.shapes[0].radius;
+    let mut engine = CpuEngine::new(&scene).expect("engine");
+    let [settle, dense, spin_up, flow] = chute_phases();
+    println!(
+        "chute: N = {n}, {} base spheres, tilt {CHUTE_TILT_DEG}°, dt = {:.4e} sqrt(d/g) = t_c/50, skin {} d",
+        scene.base.len(),
+        scene.dt / d.sqrt(),
+        scene.skin / d
+    );
+    println!(
+        "{:<8} {:>8} {:>12} {:>12} {:>10} {:>7}",
+        "phase", "steps", "p-steps/s", "per CPU-s", "<v_x>", "builds"
+    );
+    let timed = |engine: &mut CpuEngine, name: &str, steps: u64| {
+        let builds = engine.neighbour_builds();
+        let (start, cpu_start) = (Instant::now(), cpu_seconds());
+        engine.step(steps, false).expect("chute steps");
+        let seconds = start.elapsed().as_secs_f64();
+        let cpu = cpu_seconds() - cpu_start;
+        let state = engine.state();
+        let vx = state.velocities.iter().map(|v| v.x).sum::<f64>() / n as f64 / d.sqrt();
+        println!(
+            "{name:<8} {steps:>8} {:>12.3e} {:>12.3e} {vx:>10.3} {:>7}",
+            n as f64 * steps as f64 / seconds,
+            n as f64 * steps as f64 / cpu,
+            engine.neighbour_builds() - builds,
+        );
+    };
+    timed(&mut engine, "settle", settle);
+    timed(&mut engine, "dense", dense);
+    timed(&mut engine, "spin-up", spin_up);
+    timed(&mut engine, "flow", flow);
+}
+
 fn main() {
     let sizes: Vec<usize> = std::env::args()
         .skip(1)
         .filter_map(|a| a.parse().ok())
         .collect();
+    // A non-numeric argument selects the cases whose name contains it.
+    let filter = std::env::args()
+        .skip(1)
+        .find(|a| a.parse::<usize>().is_err() && !a.starts_with('-'));
+    if filter.as_deref() == Some("chute") {
+        chute_case(sizes.first().copied().unwrap_or(8000));
+        return;
+    }
     let sizes = if sizes.is_empty() {
         vec![2000, 8000, 32000]
     } else {
         sizes
     };
-    // A non-numeric argument selects the cases whose name contains it.
-    let filter = std::env::args()
-        .skip(1)
-        .find(|a| a.parse::<usize>().is_err() && !a.starts_with('-'));
     let wanted = |name: &str| filter.as_deref().is_none_or(|f| name.contains(f));
     println!("threads: {}", rayon::current_num_threads());
     println!(
