@@ -591,36 +591,95 @@ pub fn drift<const ROTATION: bool>(
         return;
     }
     if p.is_rod() {
-        let mut q = body.q;
+        let q = body.q;
         let mut pi = q.inverse() * body.l;
         let inv = [p.inv_inertia_par, p.inv_inertia_perp, p.inv_inertia_perp];
-        for (axis, fraction) in [(0, 0.5), (1, 0.5), (2, 1.0), (1, 0.5), (0, 0.5)] {
+        // Each sub-rotation turns π (the next angle depends on it: the chain of the drift)
+        // and contributes a half-angle quaternion; those compose as a tree off that chain,
+        // q ← q ((R_x R_y)(R_z R_y)) R_x, the same product as five successive ones.
+        let mut halves = [(0.0, 1.0); 5];
+        for (k, (axis, fraction)) in [(0, 0.5), (1, 0.5), (2, 1.0), (1, 0.5), (0, 0.5)]
+            .into_iter()
+            .enumerate()
+        {
             let phi = fraction * dt * pi[axis] * inv[axis];
-            free_rotation(&mut q, &mut pi, axis, phi);
+            halves[k] = free_rotation(&mut pi, axis, phi);
         }
-        body.q = q.normalize();
-        body.u = body.q * DVec3::X;
-        body.w = rod_angular_velocity(body.q, body.l, p);
+        let r = axis_product(halves[0], 0, halves[1], 1)
+            * axis_product(halves[2], 2, halves[3], 1)
+            * axis_quat(halves[4], 0);
+        body.q = unit(q * r);
+        body.u = axis_of(body.q);
+        // π is now the body-frame angular momentum of the new orientation (world L is
+        // untouched): ω = R I⁻¹ π without rotating L back into the body frame.
+        body.w = body.q * DVec3::new(pi.x * inv[0], pi.y * inv[1], pi.z * inv[2]);
     } else {
-        body.q = (rotation_by(dt * body.w) * body.q).normalize();
-        body.u = body.q * DVec3::X;
+        body.q = unit(rotation_by(dt * body.w) * body.q);
+        body.u = axis_of(body.q);
     }
 }
 
-/// Exact flow of the free-rotor Hamiltonian term of body axis `axis` over rotation angle
-/// φ: q ← q R_axis(φ), body angular momentum π ← R_axis(−φ) π (world L unchanged).
+/// The body x axis q x̂ of a unit quaternion, from the rotation matrix's first column.
 #[inline(always)]
-fn free_rotation(q: &mut DQuat, pi: &mut DVec3, axis: usize, phi: f64) {
-    let (sh, ch) = sin_cos(0.5 * phi);
-    // cos φ and sin φ from the half angle: one sin_cos per sub-rotation.
-    let (c, s) = (ch * ch - sh * sh, 2.0 * sh * ch);
+fn axis_of(q: DQuat) -> DVec3 {
+    let (x, y, z, w) = (q.x, q.y, q.z, q.w);
+    DVec3::new(
+        1.0 - 2.0 * (y * y + z * z),
+        2.0 * (x * y + w * z),
+        2.0 * (x * z - w * y),
+    )
+}
+
+/// q scaled to unit length. A quaternion that was unit before one rotation by a unit
+/// quaternion is off by ε = |q|² − 1 ~ 1e-16: one Newton step for 1/|q|, (3 − |q|²)/2,
+/// is then exact to 3ε²/8 < 1e-33, round-off of the true normalisation, without its square
+/// root and division (both on the drift's dependency chain). Anything further from unit
+/// is normalised in full.
+#[inline(always)]
+fn unit(q: DQuat) -> DQuat {
+    let n2 = q.length_squared();
+    if (n2 - 1.0).abs() < 1e-9 {
+        q * (1.5 - 0.5 * n2)
+    } else {
+        q.normalize()
+    }
+}
+
+/// The quaternion (sin(φ/2) e_axis, cos(φ/2)) of a rotation about a body axis.
+#[inline(always)]
+fn axis_quat((sh, ch): (f64, f64), axis: usize) -> DQuat {
+    let mut v = [0.0; 3];
+    v[axis] = sh;
+    DQuat::from_xyzw(v[0], v[1], v[2], ch)
+}
+
+/// The product of two rotations about different body axes a then b, written out: each
+/// factor has two non-zero components, so the product has four terms.
+#[inline(always)]
+fn axis_product((sa, ca): (f64, f64), a: usize, (sb, cb): (f64, f64), b: usize) -> DQuat {
+    // (sa e_a, ca)(sb e_b, cb) = (ca sb e_b + cb sa e_a + sa sb e_a × e_b, ca cb).
+    let mut v = [0.0; 3];
+    v[a] = sa * cb;
+    v[b] = ca * sb;
+    let c = 3 - a - b;
+    // e_a × e_b = +e_c for a cyclic pair (a, b, c), −e_c otherwise.
+    v[c] = if (a + 1) % 3 == b { sa * sb } else { -sa * sb };
+    DQuat::from_xyzw(v[0], v[1], v[2], ca * cb)
+}
+
+/// Exact flow of the free-rotor Hamiltonian term of body axis `axis` over rotation angle
+/// φ: body angular momentum π ← R_axis(−φ) π; returns (sin(φ/2), cos(φ/2)) of the
+/// quaternion R_axis(φ) the orientation is multiplied by. sin φ and cos φ come from φ
+/// itself, not from the half angle, so π's update waits for one series instead of a
+/// series and a double-angle step.
+#[inline(always)]
+fn free_rotation(pi: &mut DVec3, axis: usize, phi: f64) -> (f64, f64) {
+    let (s, c) = sin_cos(phi);
     let (a, b) = ((axis + 1) % 3, (axis + 2) % 3);
     let (pa, pb) = (pi[a], pi[b]);
     pi[a] = c * pa + s * pb;
     pi[b] = -s * pa + c * pb;
-    let mut v = DVec3::ZERO;
-    v[axis] = sh;
-    *q *= DQuat::from_xyzw(v.x, v.y, v.z, ch);
+    sin_cos(0.5 * phi)
 }
 
 /// Below this angle (radians) sine and cosine come from their Taylor series, exact to
@@ -628,25 +687,28 @@ fn free_rotation(q: &mut DQuat, pi: &mut DVec3, axis: usize, phi: f64) {
 /// angles of a step are ~ω Δt ≈ 1e-4, and libm's sin_cos dominated the drift.
 const SERIES_ANGLE: f64 = 1e-2;
 
-/// sin(x)/x from x² by its Taylor series to x⁸. The coefficients are reciprocals folded at
-/// compile time: multiplying by them instead of dividing (8 divisions per call, 40 per
-/// rod drift, were a tenth of the step) moves each term by at most an ulp of itself,
-/// ~1e-25 here, far below an ulp of the sum.
+/// sin(x)/x from x² by its Taylor series to x⁸, in Estrin's form: the terms pair up
+/// (1 − x²/3!, 1/5! − x²/7!, 1/9!) and combine with x⁴, a dependency chain of five
+/// operations instead of Horner's twelve (the rotations of a drift are latency-bound).
+/// The coefficients are reciprocals folded at compile time (multiplying instead of
+/// dividing); both moves change a term by at most an ulp of itself, ~1e-25 here, far below
+/// an ulp of the sum.
 #[inline(always)]
 fn sin_series(x2: f64) -> f64 {
-    1.0 - x2
-        * (1.0 / 6.0)
-        * (1.0 - x2 * (1.0 / 20.0) * (1.0 - x2 * (1.0 / 42.0) * (1.0 - x2 * (1.0 / 72.0))))
+    let x4 = x2 * x2;
+    let low = 1.0 - x2 * (1.0 / 6.0);
+    let mid = 1.0 / 120.0 - x2 * (1.0 / 5040.0);
+    low + x4 * (mid + x4 * (1.0 / 362_880.0))
 }
 
-/// cos(x) from x² by its Taylor series to x¹⁰, as [`sin_series`].
+/// cos(x) from x² by its Taylor series to x¹⁰, in Estrin's form as [`sin_series`].
 #[inline(always)]
 fn cos_series(x2: f64) -> f64 {
-    1.0 - x2
-        * 0.5
-        * (1.0
-            - x2 * (1.0 / 12.0)
-                * (1.0 - x2 * (1.0 / 30.0) * (1.0 - x2 * (1.0 / 56.0) * (1.0 - x2 * (1.0 / 90.0)))))
+    let x4 = x2 * x2;
+    let low = 1.0 - x2 * 0.5;
+    let mid = 1.0 / 24.0 - x2 * (1.0 / 720.0);
+    let high = 1.0 / 40_320.0 - x2 * (1.0 / 3_628_800.0);
+    low + x4 * (mid + x4 * high)
 }
 
 /// (sin x, cos x).

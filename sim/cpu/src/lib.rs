@@ -48,13 +48,24 @@ const PARALLEL_MIN_BODIES: usize = 1000;
 const BODY_CHUNK: usize = 512;
 
 /// The f64 CPU engine.
+///
+/// The particles are stored in slots sorted by neighbour cell, renumbered at every
+/// automatic neighbour rebuild and at every state load, so that particles close in space
+/// are close in memory (the pair kernel and the gather read partners through the lists).
+/// Every index the engine takes or returns (states, springs, contact records, errors) is
+/// the scene's particle index.
 pub struct CpuEngine {
     scene: Scene,
     effects: Effects,
     plan: Plan,
+    /// Per slot, like `bodies`, `bounding`, `tips_at_build` and `wall_springs`.
     props: Vec<Props>,
     bounding: Vec<f64>,
     bodies: Vec<Body>,
+    /// Scene index of the particle in each slot.
+    order: Vec<u32>,
+    /// Slot of each scene particle (the inverse of `order`).
+    slot: Vec<u32>,
     list: NeighbourList,
     tips_at_build: Vec<[DVec3; 2]>,
     pair_forces: Vec<DVec3>,
@@ -132,6 +143,8 @@ impl CpuEngine {
             props,
             bounding,
             bodies: Vec::new(),
+            order: Vec::new(),
+            slot: Vec::new(),
             list: NeighbourList::default(),
             tips_at_build: Vec::new(),
             pair_forces: Vec::new(),
@@ -155,9 +168,10 @@ impl CpuEngine {
         Ok(engine)
     }
 
-    /// Forces a neighbour-list rebuild now (springs of listed pairs carry over).
+    /// Forces a neighbour-list rebuild now (springs of listed pairs carry over). The slots
+    /// are kept, so the run goes on exactly as without it.
     pub fn rebuild_neighbours(&mut self) {
-        self.rebuild();
+        self.rebuild(false);
     }
 
     /// Number of neighbour-list builds so far.
@@ -173,6 +187,17 @@ impl CpuEngine {
     /// Replaces the state and evaluates the forces of it (springs not stretched).
     fn load(&mut self, state: &State) -> Result<(), EngineError> {
         let n = self.props.len();
+        // Back to the scene's order; the rebuild below sorts the slots for this state, so
+        // they depend on the state alone (a resumed run matches the uninterrupted one).
+        if !self.order.is_empty() {
+            let (props, bounding) = (self.props.clone(), self.bounding.clone());
+            for (k, &s) in self.order.iter().enumerate() {
+                self.props[s as usize] = props[k];
+                self.bounding[s as usize] = bounding[k];
+            }
+        }
+        self.order = (0..n as u32).collect();
+        self.slot = self.order.clone();
         let mut bodies = Vec::with_capacity(n);
         for i in 0..n {
             let p = &self.props[i];
@@ -182,7 +207,14 @@ impl CpuEngine {
                     x[k] = kernels::wrap(x[k], self.scene.box_size[k]);
                 }
             }
-            let q = state.orientations[i].normalize();
+            // Unit to round-off (as the engine leaves them) is kept exactly, so that a state
+            // loads back bit for bit; anything else is normalised.
+            let q = state.orientations[i];
+            let q = if (q.length_squared() - 1.0).abs() <= 4.0 * f64::EPSILON {
+                q
+            } else {
+                q.normalize()
+            };
             let w = state.angular_velocities[i];
             let l = if p.is_rod() {
                 let body_w = q.inverse() * w;
@@ -228,7 +260,7 @@ impl CpuEngine {
         if self.effects.friction {
             self.wall_springs.resize(n, [DVec3::ZERO; 2]);
         }
-        self.rebuild();
+        self.rebuild(true);
         if self.effects.friction {
             self.import_springs(&state.springs);
         }
@@ -238,12 +270,13 @@ impl CpuEngine {
 
     fn import_springs(&mut self, springs: &[Spring]) {
         for s in springs {
-            let i = s.i;
-            if i as usize >= self.bodies.len() {
+            if s.i as usize >= self.bodies.len() {
                 continue;
             }
+            let i = self.slot[s.i as usize];
             match Partner::decode(s.j) {
-                Partner::Particle(j) if (j as usize) < self.bodies.len() && j != i => {
+                Partner::Particle(j) if (j as usize) < self.bodies.len() && j != s.i => {
+                    let j = self.slot[j as usize];
                     let (a, b, xi) = if i < j { (i, j, s.xi) } else { (j, i, -s.xi) };
                     if let Some(k) = self.list.find_pair(a, b) {
                         self.pair_springs[k] = xi;
@@ -260,7 +293,94 @@ impl CpuEngine {
         }
     }
 
-    fn rebuild(&mut self) {
+    /// Sorts the slots by neighbour cell (ties by scene index, so the order depends on the
+    /// positions alone), moving every per-slot array, and renumbers the current lists and
+    /// their springs so that the rebuild that follows carries the springs over.
+    fn reorder(&mut self) {
+        let n = self.bodies.len();
+        let positions: Vec<DVec3> = self
+            .slot
+            .iter()
+            .map(|&k| self.bodies[k as usize].x)
+            .collect();
+        let bounding: Vec<f64> = self
+            .slot
+            .iter()
+            .map(|&k| self.bounding[k as usize])
+            .collect();
+        // The cell order reads only the positions, bounding radii, base and box.
+        let order = BuildInput {
+            positions: &positions,
+            bounding: &bounding,
+            axes: &[],
+            half_cores: &[],
+            radii: &[],
+            base: &self.scene.base,
+            skin: self.scene.skin,
+            box_size: self.scene.box_size,
+            periodic: self.scene.periodic,
+        }
+        .cell_order();
+        if order == self.order {
+            return;
+        }
+        // from[k]: the slot the particle of new slot k comes from; to: its inverse.
+        let from: Vec<usize> = order
+            .iter()
+            .map(|&s| self.slot[s as usize] as usize)
+            .collect();
+        let mut to = vec![0u32; n];
+        for (k, &f) in from.iter().enumerate() {
+            to[f] = k as u32;
+        }
+        fn permute<T: Copy>(v: &mut Vec<T>, from: &[usize]) {
+            *v = from.iter().map(|&f| v[f]).collect();
+        }
+        permute(&mut self.bodies, &from);
+        permute(&mut self.props, &from);
+        permute(&mut self.bounding, &from);
+        if self.effects.friction {
+            permute(&mut self.wall_springs, &from);
+            // Pairs stay (first < second) with ξ of the first relative to the second.
+            let mut pairs: Vec<([u32; 2], DVec3)> = self
+                .list
+                .pairs
+                .iter()
+                .zip(&self.pair_springs)
+                .map(|(&[i, j], &xi)| {
+                    let (a, b) = (to[i as usize], to[j as usize]);
+                    if a < b {
+                        ([a, b], xi)
+                    } else {
+                        ([b, a], -xi)
+                    }
+                })
+                .collect();
+            pairs.sort_unstable_by_key(|p| p.0);
+            self.list.pairs = pairs.iter().map(|p| p.0).collect();
+            self.pair_springs = pairs.iter().map(|p| p.1).collect();
+            let mut base: Vec<([u32; 2], DVec3)> = self
+                .list
+                .base_pairs
+                .iter()
+                .zip(&self.base_springs)
+                .map(|(&[i, b], &xi)| ([to[i as usize], b], xi))
+                .collect();
+            base.sort_unstable_by_key(|p| p.0);
+            self.list.base_pairs = base.iter().map(|p| p.0).collect();
+            self.base_springs = base.iter().map(|p| p.1).collect();
+        }
+        for (k, &s) in order.iter().enumerate() {
+            self.slot[s as usize] = k as u32;
+        }
+        self.order = order;
+    }
+
+    /// Rebuilds the neighbour lists, after sorting the slots when `reorder`.
+    fn rebuild(&mut self, reorder: bool) {
+        if reorder {
+            self.reorder();
+        }
         let positions: Vec<DVec3> = self.bodies.iter().map(|b| b.x).collect();
         std::mem::swap(&mut self.pairs_scratch, &mut self.list.pairs);
         let old_pairs = std::mem::take(&mut self.pairs_scratch);
@@ -550,7 +670,7 @@ impl CpuEngine {
         if let Some(i) = gathered.non_finite {
             return Err(EngineError::BlowUp {
                 step: self.step,
-                particle: i,
+                particle: self.order[i as usize],
                 message: format!(
                     "non-finite force or position (largest overlap δ/r = {:.3}); reduce the time step dt = {:e}",
                     worst.ratio, self.scene.dt
@@ -558,14 +678,18 @@ impl CpuEngine {
             });
         }
         if worst.ratio > self.scene.overlap_stop {
+            let partner = match Partner::decode(worst.partner) {
+                Partner::Particle(j) => Partner::Particle(self.order[j as usize]),
+                other => other,
+            };
             return Err(EngineError::BlowUp {
                 step: self.step,
-                particle: worst.particle,
+                particle: self.order[worst.particle as usize],
                 message: format!(
                     "overlap δ/r = {:.3} with partner {:?} exceeds overlap_stop = {}; reduce the time step \
                      dt = {:e} or raise k_n",
                     worst.ratio,
-                    Partner::decode(worst.partner),
+                    partner,
                     self.scene.overlap_stop,
                     self.scene.dt
                 ),
@@ -577,24 +701,40 @@ impl CpuEngine {
         Ok(gathered)
     }
 
-    /// Contact records of the evaluation just done (positions unchanged since).
+    /// Contact records of the evaluation just done (positions unchanged since), in scene
+    /// indices, sorted as the lists of an unpermuted engine would give them: particle pairs
+    /// by (i, j), i < j, then base contacts by (i, b), then wall contacts by particle.
     fn collect_records<const RODS: bool>(&mut self) {
         self.records.clear();
         let s = &self.scene;
+        let order = &self.order;
         for (k, &[i, j]) in self.list.pairs.iter().enumerate() {
             let (a, b) = (&self.bodies[i as usize], &self.bodies[j as usize]);
             let d0 = minimum_image(a.x - b.x, s.box_size, s.periodic);
             if let Some(g) =
                 pair_geometry::<RODS>(d0, a, &self.props[i as usize], b, &self.props[j as usize])
             {
-                self.records.push(ContactRecord {
-                    i,
-                    j,
-                    force: self.pair_forces[k],
-                    point: a.x + g.lever_i,
+                let (si, sj) = (order[i as usize], order[j as usize]);
+                // The point lies next to the record's first particle, even across a seam.
+                self.records.push(if si < sj {
+                    ContactRecord {
+                        i: si,
+                        j: sj,
+                        force: self.pair_forces[k],
+                        point: a.x + g.lever_i,
+                    }
+                } else {
+                    ContactRecord {
+                        i: sj,
+                        j: si,
+                        force: -self.pair_forces[k],
+                        point: b.x + g.lever_j,
+                    }
                 });
             }
         }
+        self.records.sort_unstable_by_key(|r| (r.i, r.j));
+        let base_from = self.records.len();
         for (k, &[i, bi]) in self.list.base_pairs.iter().enumerate() {
             let a = &self.bodies[i as usize];
             let p = &self.props[i as usize];
@@ -603,21 +743,25 @@ impl CpuEngine {
             let h = if RODS { p.half_core } else { 0.0 };
             if let Some(g) = segment_sphere_contact(d0, a.u, h, p.radius, sphere.radius) {
                 self.records.push(ContactRecord {
-                    i,
+                    i: order[i as usize],
                     j: Partner::Base(bi).encode(),
                     force: self.base_forces[k],
                     point: a.x + g.lever_i,
                 });
             }
         }
+        // Base codes are the base index with a flag bit: sorting the codes sorts by index.
+        self.records[base_from..].sort_unstable_by_key(|r| (r.i, r.j));
         if let Some(wall_y) = s.wall_y {
-            for (i, a) in self.bodies.iter().enumerate() {
+            for &i in &self.slot {
+                let i = i as usize;
+                let a = &self.bodies[i];
                 let p = &self.props[i];
                 let (ends, count) = end_offsets(a, p);
                 for (e, &end) in ends[..count].iter().enumerate() {
                     if let Some(g) = wall_contact(a.x.y, end, p.radius, wall_y) {
                         self.records.push(ContactRecord {
-                            i: i as u32,
+                            i: order[i],
                             j: Partner::Wall(e as u8).encode(),
                             force: self.wall_record[i][e],
                             point: a.x + g.lever_i,
@@ -730,7 +874,7 @@ impl Engine for CpuEngine {
             self.step += 1;
             self.time += self.scene.dt;
             if tip_shift2 > skin_half2 {
-                self.rebuild();
+                self.rebuild(true);
             }
             let after = if last { After::Kick } else { After::KickDrift };
             let result = self.evaluate(Some(self.scene.dt), after, last && record_last);
@@ -742,28 +886,41 @@ impl Engine for CpuEngine {
     }
 
     fn state(&mut self) -> State {
+        let order = &self.order;
         let mut springs = Vec::new();
         if self.effects.friction {
+            // In scene indices and in the order of an unpermuted engine's lists: pairs by
+            // (i, j), i < j, with ξ of i relative to j; base pairs by (i, b); wall by i.
             for (k, &[i, j]) in self.list.pairs.iter().enumerate() {
-                if self.pair_springs[k] != DVec3::ZERO {
-                    springs.push(Spring {
-                        i,
-                        j,
-                        xi: self.pair_springs[k],
+                let xi = self.pair_springs[k];
+                if xi != DVec3::ZERO {
+                    let (si, sj) = (order[i as usize], order[j as usize]);
+                    springs.push(if si < sj {
+                        Spring { i: si, j: sj, xi }
+                    } else {
+                        Spring {
+                            i: sj,
+                            j: si,
+                            xi: -xi,
+                        }
                     });
                 }
             }
+            springs.sort_unstable_by_key(|s| (s.i, s.j));
+            let base_from = springs.len();
             for (k, &[i, b]) in self.list.base_pairs.iter().enumerate() {
                 if self.base_springs[k] != DVec3::ZERO {
                     springs.push(Spring {
-                        i,
+                        i: order[i as usize],
                         j: Partner::Base(b).encode(),
                         xi: self.base_springs[k],
                     });
                 }
             }
-            for (i, ends) in self.wall_springs.iter().enumerate() {
-                for (e, &xi) in ends.iter().enumerate() {
+            // Base codes are the base index with a flag bit: sorting the codes sorts by index.
+            springs[base_from..].sort_unstable_by_key(|s| (s.i, s.j));
+            for (i, &k) in self.slot.iter().enumerate() {
+                for (e, &xi) in self.wall_springs[k as usize].iter().enumerate() {
                     if xi != DVec3::ZERO {
                         springs.push(Spring {
                             i: i as u32,
@@ -774,17 +931,18 @@ impl Engine for CpuEngine {
                 }
             }
         }
+        let bodies = || self.slot.iter().map(|&k| &self.bodies[k as usize]);
         State {
             step: self.step,
             time: self.time,
-            positions: self.bodies.iter().map(|b| b.x).collect(),
-            orientations: self.bodies.iter().map(|b| b.q).collect(),
-            velocities: self.bodies.iter().map(|b| b.v).collect(),
+            positions: bodies().map(|b| b.x).collect(),
+            orientations: bodies().map(|b| b.q).collect(),
+            velocities: bodies().map(|b| b.v).collect(),
             angular_velocities: self
-                .bodies
+                .slot
                 .iter()
-                .zip(&self.props)
-                .map(|(b, p)| {
+                .map(|&k| {
+                    let (b, p) = (&self.bodies[k as usize], &self.props[k as usize]);
                     if !self.effects.rotation {
                         b.w
                     } else if p.is_rod() {
@@ -823,7 +981,9 @@ impl Engine for CpuEngine {
     fn kinetic_energy(&mut self) -> (f64, f64) {
         let mut translational = 0.0;
         let mut rotational = 0.0;
-        for (b, p) in self.bodies.iter().zip(&self.props) {
+        // Summed in scene order, like the state.
+        for &k in &self.slot {
+            let (b, p) = (&self.bodies[k as usize], &self.props[k as usize]);
             translational += 0.5 * p.mass * b.v.length_squared();
             if self.effects.rotation {
                 rotational += if p.is_rod() {

@@ -216,24 +216,37 @@ impl BuildInput<'_> {
     }
 }
 
+impl BuildInput<'_> {
+    /// The cell grid of this configuration (cells at least one interaction range wide).
+    fn grid(&self) -> Grid {
+        let r_max = self.bounding.iter().copied().fold(0.0, f64::max);
+        let rb_max = self.base.iter().map(|b| b.radius).fold(0.0, f64::max);
+        let range = (2.0 * r_max).max(r_max + rb_max) + self.skin;
+        Grid::new(
+            self.positions
+                .iter()
+                .copied()
+                .chain(self.base.iter().map(|b| b.centre)),
+            self.positions.len() + self.base.len(),
+            range,
+            self.box_size,
+            self.periodic,
+        )
+    }
+
+    /// The particle indices sorted by the cell of the build grid they lie in (row-major
+    /// cells; within a cell by index): an order in which particles close in space are
+    /// mostly close in memory, and which depends on the positions alone.
+    pub fn cell_order(&self) -> Vec<u32> {
+        self.grid().bin(self.positions).1
+    }
+}
+
 impl NeighbourList {
     /// Rebuilds the lists for the given configuration.
     pub fn build(&mut self, input: &BuildInput) {
         let n = input.positions.len();
-        let r_max = input.bounding.iter().copied().fold(0.0, f64::max);
-        let rb_max = input.base.iter().map(|b| b.radius).fold(0.0, f64::max);
-        let range = (2.0 * r_max).max(r_max + rb_max) + input.skin;
-        let grid = Grid::new(
-            input
-                .positions
-                .iter()
-                .copied()
-                .chain(input.base.iter().map(|b| b.centre)),
-            n + input.base.len(),
-            range,
-            input.box_size,
-            input.periodic,
-        );
+        let grid = input.grid();
         let (cell_start, sorted) = grid.bin(input.positions);
         let base_centres: Vec<DVec3> = input.base.iter().map(|b| b.centre).collect();
         let (base_cell_start, base_sorted) = grid.bin(&base_centres);
