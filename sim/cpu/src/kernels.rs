@@ -482,24 +482,28 @@ pub fn gather_chunk<
         if !(f.is_finite() && tau.is_finite()) && out.non_finite.is_none() {
             out.non_finite = Some(i as u32);
         }
-        body.f = f;
-        body.tau = tau;
-        if int.after == After::Store {
-            continue;
-        }
-        if int.after == After::Kick {
-            kick::<ROTATION>(body, p, 0.5 * int.dt, int.gravity);
-        } else {
-            kick_momenta::<ROTATION>(body, p, 0.5 * int.dt, int.gravity);
-            kick_momenta::<ROTATION>(body, p, 0.5 * int.dt, int.gravity);
-            drift::<ROTATION>(body, p, int.dt, ctx.box_size, ctx.periodic);
-            if !(body.x.is_finite() && body.q.is_finite()) && out.non_finite.is_none() {
-                out.non_finite = Some(i as u32);
+        // The integration works on a copy held in registers, written back once: updating
+        // the body in memory field by field made the drift reload values just stored in
+        // pieces (a store-forwarding stall per field).
+        let mut b = *body;
+        b.f = f;
+        b.tau = tau;
+        match int.after {
+            After::Store => {}
+            After::Kick => kick::<ROTATION>(&mut b, p, 0.5 * int.dt, int.gravity),
+            After::KickDrift => {
+                kick_momenta::<ROTATION>(&mut b, p, 0.5 * int.dt, int.gravity);
+                kick_momenta::<ROTATION>(&mut b, p, 0.5 * int.dt, int.gravity);
+                drift::<ROTATION>(&mut b, p, int.dt, ctx.box_size, ctx.periodic);
+                if !(b.x.is_finite() && b.q.is_finite()) && out.non_finite.is_none() {
+                    out.non_finite = Some(i as u32);
+                }
+                out.max_tip_shift2 =
+                    out.max_tip_shift2
+                        .max(tip_shift2(&b, p, &tips[i], ctx.box_size, ctx.periodic));
             }
-            out.max_tip_shift2 =
-                out.max_tip_shift2
-                    .max(tip_shift2(body, p, &tips[i], ctx.box_size, ctx.periodic));
         }
+        *body = b;
     }
     out
 }
@@ -597,17 +601,13 @@ pub fn drift<const ROTATION: bool>(
         // Each sub-rotation turns π (the next angle depends on it: the chain of the drift)
         // and contributes a half-angle quaternion; those compose as a tree off that chain,
         // q ← q ((R_x R_y)(R_z R_y)) R_x, the same product as five successive ones.
-        let mut halves = [(0.0, 1.0); 5];
-        for (k, (axis, fraction)) in [(0, 0.5), (1, 0.5), (2, 1.0), (1, 0.5), (0, 0.5)]
-            .into_iter()
-            .enumerate()
-        {
-            let phi = fraction * dt * pi[axis] * inv[axis];
-            halves[k] = free_rotation(&mut pi, axis, phi);
-        }
-        let r = axis_product(halves[0], 0, halves[1], 1)
-            * axis_product(halves[2], 2, halves[3], 1)
-            * axis_quat(halves[4], 0);
+        let half = 0.5 * dt;
+        let h0 = free_rotation::<0>(&mut pi, half * inv[0]);
+        let h1 = free_rotation::<1>(&mut pi, half * inv[1]);
+        let h2 = free_rotation::<2>(&mut pi, dt * inv[2]);
+        let h3 = free_rotation::<1>(&mut pi, half * inv[1]);
+        let h4 = free_rotation::<0>(&mut pi, half * inv[0]);
+        let r = axis_product(h0, 0, h1, 1) * axis_product(h2, 2, h3, 1) * axis_quat(h4, 0);
         body.q = unit(q * r);
         body.u = axis_of(body.q);
         // π is now the body-frame angular momentum of the new orientation (world L is
@@ -667,15 +667,17 @@ fn axis_product((sa, ca): (f64, f64), a: usize, (sb, cb): (f64, f64), b: usize) 
     DQuat::from_xyzw(v[0], v[1], v[2], ca * cb)
 }
 
-/// Exact flow of the free-rotor Hamiltonian term of body axis `axis` over rotation angle
-/// φ: body angular momentum π ← R_axis(−φ) π; returns (sin(φ/2), cos(φ/2)) of the
+/// Exact flow of the free-rotor Hamiltonian term of body axis `AXIS` over the rotation
+/// angle φ = `rate` π_AXIS (`rate` = time × 1/I about that axis): body angular momentum
+/// π ← R_axis(−φ) π; returns (sin(φ/2), cos(φ/2)) of the
 /// quaternion R_axis(φ) the orientation is multiplied by. sin φ and cos φ come from φ
 /// itself, not from the half angle, so π's update waits for one series instead of a
 /// series and a double-angle step.
 #[inline(always)]
-fn free_rotation(pi: &mut DVec3, axis: usize, phi: f64) -> (f64, f64) {
+fn free_rotation<const AXIS: usize>(pi: &mut DVec3, rate: f64) -> (f64, f64) {
+    let phi = rate * pi[AXIS];
     let (s, c) = sin_cos(phi);
-    let (a, b) = ((axis + 1) % 3, (axis + 2) % 3);
+    let (a, b) = ((AXIS + 1) % 3, (AXIS + 2) % 3);
     let (pa, pb) = (pi[a], pi[b]);
     pi[a] = c * pa + s * pb;
     pi[b] = -s * pa + c * pb;
