@@ -108,6 +108,15 @@ impl MaxOverlap {
     }
 }
 
+/// Whether the CPU has AVX2: the kernels then run compiled for it (VEX encoding, wider
+/// registers), which changes no result: Rust never contracts a·b + c into a fused
+/// multiply-add, so every operation rounds as in the portable build.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+fn has_avx2() -> bool {
+    std::arch::is_x86_feature_detected!("avx2")
+}
+
 /// What the force kernels read.
 pub struct Context<'a> {
     /// Bodies at the new positions, half-step velocities.
@@ -202,7 +211,8 @@ pub fn pair_geometry<const RODS: bool>(
 /// Pair forces of `pairs[offset..offset + forces.len()]`: writes the force on i, the
 /// torques on i and j (`ROTATION`) and updates the springs (`FRICTION`); returns the
 /// largest overlap.
-pub fn pair_chunk<
+#[inline(always)]
+fn pair_chunk_portable<
     const RODS: bool,
     const FRICTION: bool,
     const ROTATION: bool,
@@ -251,7 +261,8 @@ pub fn pair_chunk<
 }
 
 /// Particle–base forces of `base_pairs[offset..offset + forces.len()]`, as [`pair_chunk`].
-pub fn base_chunk<
+#[inline(always)]
+fn base_chunk_portable<
     const RODS: bool,
     const FRICTION: bool,
     const ROTATION: bool,
@@ -387,7 +398,8 @@ pub struct PairResults<'a> {
 /// says. `tips` holds the core tips at the last build; `wall_record` (when non-empty)
 /// receives the wall forces per end.
 #[allow(clippy::too_many_arguments)]
-pub fn gather_chunk<
+#[inline(always)]
+fn gather_chunk_portable<
     const RODS: bool,
     const FRICTION: bool,
     const ROTATION: bool,
@@ -506,6 +518,172 @@ pub fn gather_chunk<
         *body = b;
     }
     out
+}
+
+/// [`pair_chunk_portable`], compiled for AVX2 when the CPU has it (see [`has_avx2`]).
+#[allow(clippy::too_many_arguments)]
+pub fn pair_chunk<
+    const RODS: bool,
+    const FRICTION: bool,
+    const ROTATION: bool,
+    const DAMPING: bool,
+>(
+    ctx: &Context,
+    offset: usize,
+    forces: &mut [DVec3],
+    torques: &mut [[DVec3; 2]],
+    springs: &mut [DVec3],
+) -> MaxOverlap {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx2() {
+        // SAFETY: the CPU supports AVX2 (checked at run time just above).
+        return unsafe {
+            pair_chunk_avx2::<RODS, FRICTION, ROTATION, DAMPING>(
+                ctx, offset, forces, torques, springs,
+            )
+        };
+    }
+    pair_chunk_portable::<RODS, FRICTION, ROTATION, DAMPING>(ctx, offset, forces, torques, springs)
+}
+
+/// [`pair_chunk_portable`] with AVX2 enabled.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn pair_chunk_avx2<
+    const RODS: bool,
+    const FRICTION: bool,
+    const ROTATION: bool,
+    const DAMPING: bool,
+>(
+    ctx: &Context,
+    offset: usize,
+    forces: &mut [DVec3],
+    torques: &mut [[DVec3; 2]],
+    springs: &mut [DVec3],
+) -> MaxOverlap {
+    pair_chunk_portable::<RODS, FRICTION, ROTATION, DAMPING>(ctx, offset, forces, torques, springs)
+}
+
+/// [`base_chunk_portable`], compiled for AVX2 when the CPU has it (see [`has_avx2`]).
+#[allow(clippy::too_many_arguments)]
+pub fn base_chunk<
+    const RODS: bool,
+    const FRICTION: bool,
+    const ROTATION: bool,
+    const DAMPING: bool,
+>(
+    ctx: &Context,
+    offset: usize,
+    forces: &mut [DVec3],
+    torques: &mut [DVec3],
+    springs: &mut [DVec3],
+) -> MaxOverlap {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx2() {
+        // SAFETY: the CPU supports AVX2 (checked at run time just above).
+        return unsafe {
+            base_chunk_avx2::<RODS, FRICTION, ROTATION, DAMPING>(
+                ctx, offset, forces, torques, springs,
+            )
+        };
+    }
+    base_chunk_portable::<RODS, FRICTION, ROTATION, DAMPING>(ctx, offset, forces, torques, springs)
+}
+
+/// [`base_chunk_portable`] with AVX2 enabled.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn base_chunk_avx2<
+    const RODS: bool,
+    const FRICTION: bool,
+    const ROTATION: bool,
+    const DAMPING: bool,
+>(
+    ctx: &Context,
+    offset: usize,
+    forces: &mut [DVec3],
+    torques: &mut [DVec3],
+    springs: &mut [DVec3],
+) -> MaxOverlap {
+    base_chunk_portable::<RODS, FRICTION, ROTATION, DAMPING>(ctx, offset, forces, torques, springs)
+}
+
+/// [`gather_chunk_portable`], compiled for AVX2 when the CPU has it (see [`has_avx2`]).
+#[allow(clippy::too_many_arguments)]
+pub fn gather_chunk<
+    const RODS: bool,
+    const FRICTION: bool,
+    const ROTATION: bool,
+    const DAMPING: bool,
+>(
+    ctx: &Context,
+    results: &PairResults,
+    int: &Integration,
+    offset: usize,
+    bodies: &mut [Body],
+    wall_springs: &mut [[DVec3; 2]],
+    wall_record: &mut [[DVec3; 2]],
+    tips: &[[DVec3; 2]],
+) -> GatherResult {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx2() {
+        // SAFETY: the CPU supports AVX2 (checked at run time just above).
+        return unsafe {
+            gather_chunk_avx2::<RODS, FRICTION, ROTATION, DAMPING>(
+                ctx,
+                results,
+                int,
+                offset,
+                bodies,
+                wall_springs,
+                wall_record,
+                tips,
+            )
+        };
+    }
+    gather_chunk_portable::<RODS, FRICTION, ROTATION, DAMPING>(
+        ctx,
+        results,
+        int,
+        offset,
+        bodies,
+        wall_springs,
+        wall_record,
+        tips,
+    )
+}
+
+/// [`gather_chunk_portable`] with AVX2 enabled.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn gather_chunk_avx2<
+    const RODS: bool,
+    const FRICTION: bool,
+    const ROTATION: bool,
+    const DAMPING: bool,
+>(
+    ctx: &Context,
+    results: &PairResults,
+    int: &Integration,
+    offset: usize,
+    bodies: &mut [Body],
+    wall_springs: &mut [[DVec3; 2]],
+    wall_record: &mut [[DVec3; 2]],
+    tips: &[[DVec3; 2]],
+) -> GatherResult {
+    gather_chunk_portable::<RODS, FRICTION, ROTATION, DAMPING>(
+        ctx,
+        results,
+        int,
+        offset,
+        bodies,
+        wall_springs,
+        wall_record,
+        tips,
+    )
 }
 
 /// Largest squared displacement of the core tips of `body` from `tips_at_build`.
