@@ -442,7 +442,7 @@ fn one_particle_chute_run_from_scene_file_to_profile() {
         .collect();
     assert!(counts.len() >= 15, "{counts:?}");
     assert_eq!(counts[0], 0, "the rod starts in the air: {counts:?}");
-    // It lands and hops down the rough base at 26° (contacts last t_c, so most frames
+    // It lands and hops down the rough base at the default angle (contacts last t_c, so most frames
     // hold none): by the end its centre is within two lengths of the base top.
     let base_top = scene
         .base

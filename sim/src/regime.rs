@@ -11,7 +11,7 @@
 //!   flow that accelerates uniformly has KE ∝ t², so over a last third (t from 2T/3 to T)
 //!   Δ = 2 ln 1.5 = 0.81, far above the threshold (the 28° variant of the default scene
 //!   gave +0.70). A steady flow of a few hundred particles fluctuates by tens of per cent
-//!   over a few time units (the default scene at 26°: KE per particle between 0.032 and
+//!   over a few time units (one 26° run of the default scene: KE per particle between 0.032 and
 //!   0.085 from t = 15 to 30, with momentum balance |σ_xy/σ_yy| = tan θ to 5 %), which
 //!   moved the fit by +0.15 without a trend, hence the margin;
 //! - steady: |Δ| ≤ 0.223;

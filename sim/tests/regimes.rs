@@ -58,11 +58,11 @@ fn reduced_spheres(theta: f64) -> String {
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes/reduced/zeta-1.01.toml");
     let text = std::fs::read_to_string(path).unwrap();
     assert!(
-        text.contains("inclination_deg = 26.0"),
+        text.contains("inclination_deg = 27.5"),
         "the scene's inclination moved"
     );
     text.replace(
-        "inclination_deg = 26.0",
+        "inclination_deg = 27.5",
         &format!("inclination_deg = {theta}"),
     )
 }

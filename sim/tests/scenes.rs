@@ -40,7 +40,7 @@ fn out_of_range_value_names_key_value_and_line() {
     assert_eq!(e.line, Some(line_of(&text, "e_n = 1.5")));
     assert!(e.message.contains("1.5"), "{e}");
 
-    let text = edited("inclination_deg = 26.0", "inclination_deg = 95.0");
+    let text = edited("inclination_deg = 27.5", "inclination_deg = 95.0");
     let e = error_of(&text);
     assert_eq!(
         (e.key.as_str(), e.line),
