@@ -28,10 +28,14 @@ struct Args {
     output: PathBuf,
 }
 
-/// Tolerances the defaults are held to.
-const RESTITUTION_TOLERANCE: f64 = 0.01;
+/// Tolerances the defaults are held to. Restitution: 0.1%, an order below the percent to
+/// which e_n of real particles is known, so that Δt never competes with the material
+/// parameter; the chute velocity: no Δt effect beyond twice the combined standard error of
+/// the two runs compared (the mean velocity of a few hundred particles fluctuates by tens
+/// of per cent, so a fixed percentage would be a statement about the run length, not Δt).
+const RESTITUTION_TOLERANCE: f64 = 1e-3;
 const DRIFT_TOLERANCE: f64 = 1e-3;
-const VELOCITY_TOLERANCE: f64 = 0.02;
+const VELOCITY_SIGMAS: f64 = 2.0;
 const SOLID_FRACTION_TOLERANCE: f64 = 0.01;
 const CG_TOLERANCE: f64 = 0.01;
 
@@ -99,7 +103,8 @@ fn main() -> Result<()> {
 
     eprintln!("spinning up the reduced chutes");
     let rods = spun_up_chute(1.5, mode.chute_particles(), mode.spin_up_time())?;
-    let spheres = spun_up_chute(1.0, mode.chute_particles(), mode.spin_up_time())?;
+    // The sphere chute only serves the cost of effects (study 4): a shorter spin-up will do.
+    let spheres = spun_up_chute(1.0, mode.chute_particles(), mode.pick(3.0, 10.0))?;
     eprintln!("study 1: time step");
     let dt = timestep::run(mode, &rods)?;
     eprintln!("study 2: precision");
@@ -140,13 +145,15 @@ fn main() -> Result<()> {
          paper's ζ = 1.5 rods, l = 1/8, k_n = 2×10⁵ m g/l, e_n = 0.88, μ = 0.5, θ = {}°, \
          {}l × {}l periodic cell on a settled rough base, g = 1; times in units of the scene, \
          t_c = {:.3e}) with {} particles, spun up for {} time units from insertion at \
-         Δt = t_c/50; every study starts from that flowing state.{}",
+         Δt = t_c/50 (the sphere chute of study 4 for {}); every study starts from that \
+         flowing state.{}",
         default.inclination_deg,
         sig(default.box_size.x / default.shape.length()),
         sig(default.box_size.z / default.shape.length()),
         rods.contact_time(),
         rods.len(),
         mode.spin_up_time(),
+        mode.pick(3.0, 10.0),
         if mode.quick {
             " In the quick mode the flow is not yet steady after the spin-up: differences \
              between runs include the drift of the transient, so they are upper bounds."
@@ -158,12 +165,32 @@ fn main() -> Result<()> {
     // Study 1.
     let finest = dt.flow.last().expect("flow rows").clone();
     let velocity_error = |f: &timestep::Flow| (f.velocity / finest.velocity - 1.0).abs();
+    // Combined standard error of V_k − V_finest relative to V_finest (zero for the finest
+    // itself, which is the reference).
+    let velocity_sigma = |f: &timestep::Flow| {
+        if f.divisor == finest.divisor {
+            0.0
+        } else {
+            f.velocity_error.hypot(finest.velocity_error) / finest.velocity.abs()
+        }
+    };
+    // How far the Δt effect on V lies beyond its statistical resolution (≤ 0: not detected).
+    let velocity_excess =
+        |f: &timestep::Flow| velocity_error(f) - VELOCITY_SIGMAS * velocity_sigma(f);
     let phi_error = |f: &timestep::Flow| (f.solid_fraction / finest.solid_fraction - 1.0).abs();
     let restitution_error = |x: &timestep::Restitution| {
         ((x.spheres / 0.88 - 1.0).abs()).max((x.rods / 0.88 - 1.0).abs())
     };
-    let noise_velocity = (dt.flow_repeat.velocity / dt.flow[2].velocity - 1.0).abs();
-    let noise_phi = (dt.flow_repeat.solid_fraction / dt.flow[2].solid_fraction - 1.0).abs();
+    let at_k50 = dt
+        .flow
+        .iter()
+        .find(|f| f.divisor == 50.0)
+        .expect("a k = 50 flow row")
+        .clone();
+    let repeat_difference = (dt.flow_repeat.velocity / at_k50.velocity - 1.0).abs();
+    let repeat_sigma =
+        dt.flow_repeat.velocity_error.hypot(at_k50.velocity_error) / at_k50.velocity.abs();
+    let default_resolution = VELOCITY_SIGMAS * velocity_sigma(&at_k50);
     r.heading(2, "1. Time step Δt = t_c/k");
     r.para(
         "Restitution: one head-on collision at relative speed 0.2 √(g l) of two spheres \
@@ -214,23 +241,42 @@ fn main() -> Result<()> {
     r.para(&format!(
         "Chute: the spun-up flow run {} time units at each Δt; V = mean particle x velocity, \
          φ = solid fraction of the bulk layer (2l above the base top to 2l below the highest \
-         centre), both averaged over 40 samples; errors relative to k = 200. Noise floor: the \
-         k = 50 run repeated from positions perturbed by 1e-9 l differs from it by |ΔV|/V = {} \
-         and |Δφ|/φ = {} (chaos alone, no change of Δt); Δt errors below that are not resolved.",
+         centre), sampled every {} time units; ± is the standard error by block averaging \
+         over {} consecutive time blocks; errors relative to k = {}, with σ the combined \
+         standard error of the two runs compared. Check of the error bars: the k = 50 run \
+         repeated from positions perturbed by 1e-9 l (chaos alone, same Δt) differs from it \
+         by |ΔV|/V = {}, which is {} of their combined σ ({}).",
         dt.flow_time,
-        sig(noise_velocity),
-        sig(noise_phi),
+        timestep::FLOW_SAMPLE_INTERVAL,
+        timestep::FLOW_BLOCKS,
+        sig(finest.divisor),
+        sig(repeat_difference),
+        sig(repeat_difference / repeat_sigma),
+        sig(repeat_sigma),
     ));
     r.table(
-        &["k", "V", "|ΔV|/V", "φ", "|Δφ|/φ", "wall s per time unit"],
+        &[
+            "k",
+            "V",
+            "|ΔV|/V",
+            "σ of |ΔV|/V",
+            "φ",
+            "|Δφ|/φ",
+            "wall s per time unit",
+        ],
         &dt.flow
             .iter()
             .map(|f| {
                 vec![
                     sig(f.divisor),
-                    sig(f.velocity),
+                    format!("{} ± {}", sig(f.velocity), sig(f.velocity_error)),
                     sig(velocity_error(f)),
-                    sig(f.solid_fraction),
+                    sig(velocity_sigma(f)),
+                    format!(
+                        "{} ± {}",
+                        sig(f.solid_fraction),
+                        sig(f.solid_fraction_error)
+                    ),
                     sig(phi_error(f)),
                     sig(f.seconds_per_time),
                 ]
@@ -620,7 +666,7 @@ fn main() -> Result<()> {
         |d| d.drift_per_1000_tc,
         DRIFT_TOLERANCE,
     );
-    let k_velocity = cheapest(&dt.flow, |f| f.divisor, velocity_error, VELOCITY_TOLERANCE);
+    let k_velocity = cheapest(&dt.flow, |f| f.divisor, velocity_excess, 0.0);
     let k_phi = cheapest(&dt.flow, |f| f.divisor, phi_error, SOLID_FRACTION_TOLERANCE);
     let skin_best = sk
         .rows
@@ -661,7 +707,7 @@ fn main() -> Result<()> {
         &[
             vec![
                 "restitution (spheres and rods)".into(),
-                "within 1%".into(),
+                "within 0.1%".into(),
                 step_name(k_restitution),
                 "t_c/50".into(),
                 at_default(k_restitution),
@@ -675,7 +721,11 @@ fn main() -> Result<()> {
             ],
             vec![
                 "chute mean velocity".into(),
-                "within 2% of t_c/200".into(),
+                format!(
+                    "no difference to t_c/{} beyond {VELOCITY_SIGMAS}σ (at t_c/50: ±{}%)",
+                    sig(finest.divisor),
+                    sig(100.0 * default_resolution)
+                ),
                 step_name(k_velocity),
                 "t_c/50".into(),
                 at_default(k_velocity),
@@ -710,15 +760,25 @@ fn main() -> Result<()> {
             ],
         ],
     );
+    let k_all = [k_restitution, k_drift, k_velocity, k_phi]
+        .into_iter()
+        .try_fold(0.0_f64, |worst, k| k.map(|k| worst.max(k)));
     r.para(&format!(
         "A Δt meets a tolerance when it and every smaller Δt studied do (the chute errors are \
-         not monotonic: they include chaotic noise). The chute tolerances are only resolved \
-         down to the noise floor of study 1 (|ΔV|/V = {}, |Δφ|/φ = {} between two runs at the \
-         same Δt); a tolerance below the floor reads as failed at every Δt. The fastest skin \
-         costs {} of the default's time per step{}. The README and the built-in scene are \
-         owned by other engineers; this report only states which tolerance their defaults meet.",
-        sig(noise_velocity),
-        sig(noise_phi),
+         not monotonic: they include chaotic noise). Of the time steps studied, the cheapest \
+         meeting every Δt tolerance above is {}; the default (SPEC §3, used by the README and \
+         the built-in scene) is t_c/50{}. The chute velocity is resolved to ±{}% (2σ) at \
+         t_c/50 with runs of {} time units; a finer statement needs longer runs (σ falls as \
+         the square root of the run length). The fastest skin costs {} of the default's time \
+         per step{}.",
+        step_name(k_all),
+        match k_all {
+            Some(k) if k == default_k => ": the cheapest",
+            Some(k) if k < default_k => ": safe, but not the cheapest",
+            _ => ": it misses a tolerance",
+        },
+        sig(100.0 * default_resolution),
+        dt.flow_time,
         sig(skin_ratio),
         if skin_ratio > 0.8 {
             ", within the timing noise (10–20%): not significantly cheaper"

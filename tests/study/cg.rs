@@ -9,7 +9,7 @@ use chute_model::scene::Scene;
 use chute_sim::config::RunConfig;
 use chute_sim::run::{run as run_sim, RunOptions};
 
-use crate::study::common::{bulk_layer, chute_config, timed, Mode};
+use crate::study::common::{bulk_layer, chute_config, standard_error, timed, Mode};
 
 /// One coarse-graining setting's result.
 pub struct CgRow {
@@ -148,13 +148,6 @@ fn balance_residual(p: &Profiles, bulk: (f64, f64)) -> f64 {
         .filter_map(|(r, w)| r.total_stress.map(|s| s[4] - w))
         .collect();
     (residuals.iter().map(|d| d * d).sum::<f64>() / residuals.len() as f64).sqrt() / bottom
-}
-
-fn standard_error(values: &[f64]) -> f64 {
-    let n = values.len() as f64;
-    let mean = values.iter().sum::<f64>() / n;
-    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0);
-    (var / n).sqrt()
 }
 
 /// Block-averaging errors of the bulk velocity and the solid-fraction profile for `params`.

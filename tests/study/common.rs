@@ -28,10 +28,12 @@ impl Mode {
     }
     /// Simulated time of the spin-up from insertion to the flowing state the studies start from.
     pub fn spin_up_time(&self) -> f64 {
+        // The default scene settles in its first ~10 time units and then creeps towards
+        // steady flow; the full mode starts the studies in the quasi-steady part.
         if self.quick {
             3.0
         } else {
-            10.0
+            20.0
         }
     }
     /// `quick` in the quick mode, else `full`.
@@ -201,4 +203,26 @@ pub fn bulk_layer(scene: &Scene, state: &State) -> (f64, f64) {
         .fold(f64::NEG_INFINITY, f64::max);
     let low = base_top + 2.0 * l;
     (low, (surface - 2.0 * l).max(low + l))
+}
+
+/// Standard error of the mean of `values`, treated as independent (n − 1 in the variance).
+pub fn standard_error(values: &[f64]) -> f64 {
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0);
+    (var / n).sqrt()
+}
+
+/// Mean of the time series `series` and its standard error by block averaging: the series
+/// cut into `blocks` consecutive blocks of equal length (a remainder at the end is left
+/// out), whose means are close to independent when a block outlasts the correlation time.
+pub fn block_mean(series: &[f64], blocks: usize) -> (f64, f64) {
+    let len = series.len() / blocks;
+    let means: Vec<f64> = series
+        .chunks_exact(len.max(1))
+        .take(blocks)
+        .map(|b| b.iter().sum::<f64>() / b.len() as f64)
+        .collect();
+    let mean = means.iter().sum::<f64>() / means.len() as f64;
+    (mean, standard_error(&means))
 }

@@ -9,7 +9,7 @@ use chute_model::testing::{dense_packing, paper_law, two_particles, Placement, P
 use glam::DVec3;
 
 use crate::study::common::{
-    bulk_layer, layer_solid_fraction, mean_velocity_x, mechanical_energy, timed, Mode,
+    block_mean, bulk_layer, layer_solid_fraction, mean_velocity_x, mechanical_energy, timed, Mode,
 };
 
 /// The divisors k of Δt = t_c/k studied.
@@ -48,8 +48,12 @@ pub struct Flow {
     pub divisor: f64,
     /// Time-averaged mean x velocity of the particles.
     pub velocity: f64,
+    /// Its standard error from block averaging over [`FLOW_BLOCKS`] time blocks.
+    pub velocity_error: f64,
     /// Time-averaged bulk solid fraction.
     pub solid_fraction: f64,
+    /// Its standard error from block averaging.
+    pub solid_fraction_error: f64,
     /// Wall seconds per simulated time unit.
     pub seconds_per_time: f64,
 }
@@ -62,7 +66,8 @@ pub struct TimeStepStudy {
     pub drift: Vec<Drift>,
     /// Chute flow, one per divisor.
     pub flow: Vec<Flow>,
-    /// The repeat at k = 50 from positions perturbed by 1e-9 l: the chaotic noise floor.
+    /// The repeat at k = 50 from positions perturbed by 1e-9 l: an independent check of the
+    /// block standard errors (chaos alone separates it from the k = 50 run).
     pub flow_repeat: Flow,
     /// Particles and simulated time of the packing and the chute runs.
     pub packing_particles: usize,
@@ -138,30 +143,40 @@ fn drift(n: usize, contact_times: f64, divisor: f64) -> Result<Drift> {
     })
 }
 
+/// Time between the samples of the chute runs.
+pub const FLOW_SAMPLE_INTERVAL: f64 = 0.05;
+/// Time blocks of the block averaging of the chute runs.
+pub const FLOW_BLOCKS: usize = 5;
+
 /// Runs the spun-up chute for `time` at Δt = t_c/k, sampling the mean velocity and the bulk
-/// solid fraction 40 times.
+/// solid fraction every [`FLOW_SAMPLE_INTERVAL`] (at least 40 samples); the standard errors
+/// come from the means of [`FLOW_BLOCKS`] consecutive time blocks.
 pub fn flow(start: &Scene, divisor: f64, time: f64) -> Result<Flow> {
     let mut scene = start.clone();
     scene.dt = scene.contact_time() / divisor;
-    let samples = 40u64;
+    let samples = ((time / FLOW_SAMPLE_INTERVAL).round() as u64).max(40);
     let per_sample = ((time / samples as f64) / scene.dt).round().max(1.0) as u64;
     let mut engine = CpuEngine::new(&scene)?;
-    let (mut velocity, mut solid_fraction) = (0.0, 0.0);
+    let (mut velocities, mut solid_fractions) = (Vec::new(), Vec::new());
     let (result, seconds) = timed(|| -> Result<()> {
         for _ in 0..samples {
             engine.step(per_sample, false)?;
             let state = engine.state();
             let (low, high) = bulk_layer(&scene, &state);
-            velocity += mean_velocity_x(&state) / samples as f64;
-            solid_fraction += layer_solid_fraction(&scene, &state, low, high) / samples as f64;
+            velocities.push(mean_velocity_x(&state));
+            solid_fractions.push(layer_solid_fraction(&scene, &state, low, high));
         }
         Ok(())
     });
     result?;
+    let (velocity, velocity_error) = block_mean(&velocities, FLOW_BLOCKS);
+    let (solid_fraction, solid_fraction_error) = block_mean(&solid_fractions, FLOW_BLOCKS);
     Ok(Flow {
         divisor,
         velocity,
+        velocity_error,
         solid_fraction,
+        solid_fraction_error,
         seconds_per_time: seconds / ((samples * per_sample) as f64 * scene.dt),
     })
 }
@@ -192,13 +207,17 @@ pub fn run(mode: Mode, chute: &Scene) -> Result<TimeStepStudy> {
         );
         drifts.push(d);
     }
-    let flow_time = mode.pick(1.5, 5.0);
+    let flow_time = mode.pick(2.0, 12.0);
     let mut flows = Vec::new();
     for &k in &DIVISORS {
         let f = flow(chute, k, flow_time)?;
         eprintln!(
-            "  chute k = {k}: V = {:.4}, φ = {:.4}, {:.1} s per time unit",
-            f.velocity, f.solid_fraction, f.seconds_per_time
+            "  chute k = {k}: V = {:.4} ± {:.4}, φ = {:.4} ± {:.4}, {:.1} s per time unit",
+            f.velocity,
+            f.velocity_error,
+            f.solid_fraction,
+            f.solid_fraction_error,
+            f.seconds_per_time
         );
         flows.push(f);
     }
