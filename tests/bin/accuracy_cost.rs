@@ -764,7 +764,12 @@ fn main() -> Result<()> {
         .into_iter()
         .try_fold(0.0_f64, |worst, k| k.map(|k| worst.max(k)));
     r.para(&format!(
-        "A Δt meets a tolerance when it and every smaller Δt studied do (the chute errors are \
+        "Why these tolerances: restitution within 0.1% is an order below the percent to which \
+         e_n of real particles is known, so that Δt never competes with the material \
+         parameter; the chute velocity is held to its statistical resolution, because the \
+         mean velocity of a few hundred particles fluctuates by tens of per cent and a fixed \
+         percentage would measure the run length rather than Δt. \
+         A Δt meets a tolerance when it and every smaller Δt studied do (the chute errors are \
          not monotonic: they include chaotic noise). Of the time steps studied, the cheapest \
          meeting every Δt tolerance above is {}; the default (SPEC §3, used by the README and \
          the built-in scene) is t_c/50{}. The chute velocity is resolved to ±{}% (2σ) at \
