@@ -97,6 +97,27 @@ pub fn classify(times: &[f64], kinetic: &[f64], energy_scale: f64) -> Verdict {
     }
 }
 
+/// Mean acceleration of the flow over the verdict's window (the last third of `times`):
+/// the least-squares slope of the mean x velocity `mean_velocity_x` against time; `None`
+/// with fewer than [`MIN_SAMPLES`] samples there. Divided by the drive g sin θ it says how
+/// far the flow is from the momentum balance of steady flow: a flow accelerating at a of
+/// g sin θ has its basal stress ratio 1 − a below tan θ, which the KE verdict cannot tell.
+pub fn mean_acceleration(times: &[f64], mean_velocity_x: &[f64]) -> Option<f64> {
+    let n = times.len().min(mean_velocity_x.len());
+    if n < 2 {
+        return None;
+    }
+    let (t0, t1) = (times[0], times[n - 1]);
+    let start = t1 - (t1 - t0) / 3.0;
+    let idx: Vec<usize> = (0..n).filter(|&k| times[k] >= start).collect();
+    if idx.len() < MIN_SAMPLES {
+        return None;
+    }
+    let xs: Vec<f64> = idx.iter().map(|&k| times[k]).collect();
+    let ys: Vec<f64> = idx.iter().map(|&k| mean_velocity_x[k]).collect();
+    Some(least_squares_slope(&xs, &ys))
+}
+
 fn least_squares_slope(xs: &[f64], ys: &[f64]) -> f64 {
     let n = xs.len() as f64;
     let mx = xs.iter().sum::<f64>() / n;

@@ -33,8 +33,8 @@ pub struct ResumePoint {
     pub output: PathBuf,
     /// Backend that wrote the checkpoint.
     pub backend: Backend,
-    /// (time, KE per particle) of all earlier parts.
-    pub earlier_energy: Vec<(f64, f64)>,
+    /// (time, KE per particle, mean x velocity) of all earlier parts.
+    pub earlier_energy: Vec<(f64, f64, f64)>,
 }
 
 /// Why a run cannot be resumed.
@@ -122,11 +122,13 @@ pub fn prepare(
             Vec::new()
         };
         let n = scene.len().max(1) as f64;
-        earlier_energy.extend(
-            samples
-                .iter()
-                .map(|e| (e.time, (e.translational + e.rotational) / n)),
-        );
+        earlier_energy.extend(samples.iter().map(|e| {
+            (
+                e.time,
+                (e.translational + e.rotational) / n,
+                e.mean_velocity_x,
+            )
+        }));
     }
     earlier_energy.sort_by(|a, b| a.0.total_cmp(&b.0));
     earlier_energy.dedup_by(|a, b| a.0 == b.0);

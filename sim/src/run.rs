@@ -42,9 +42,9 @@ pub struct RunOptions {
     pub stop: Arc<AtomicBool>,
     /// Write particle and contact frames (false measures the cost of recording).
     pub record: bool,
-    /// Kinetic-energy samples of earlier parts, (time, KE per particle), so the regime
-    /// verdict of a resumed run covers the whole run.
-    pub earlier_energy: Vec<(f64, f64)>,
+    /// Kinetic-energy samples of earlier parts, (time, KE per particle, mean x velocity),
+    /// so the regime verdict of a resumed run covers the whole run.
+    pub earlier_energy: Vec<(f64, f64, f64)>,
 }
 
 impl RunOptions {
@@ -392,11 +392,11 @@ pub fn run(
     let mut state = engine.state();
     let start_step = state.step;
     let end = cfg.steps.max(start_step);
-    let mut series: Vec<(f64, f64)> = opts
+    let mut series: Vec<(f64, f64, f64)> = opts
         .earlier_energy
         .iter()
         .copied()
-        .filter(|&(t, _)| t < state.time)
+        .filter(|&(t, _, _)| t < state.time)
         .collect();
     let bar = progress_bar(opts.progress, end - start_step);
     let mut engine_seconds = 0.0;
@@ -409,7 +409,7 @@ pub fn run(
     let emit = |state: &State,
                 engine: &mut dyn Engine,
                 fresh: bool,
-                series: &mut Vec<(f64, f64)>,
+                series: &mut Vec<(f64, f64, f64)>,
                 frames: &mut (u64, u64)|
      -> Result<f64, RunError> {
         let s = state.step;
@@ -438,7 +438,7 @@ pub fn run(
                 mean_velocity_x: mean_vx,
             }))?;
             ke = (tr + rot) / n;
-            series.push((state.time, ke));
+            series.push((state.time, ke, mean_vx));
         }
         if due(s, cadence.checkpoint) && s > start_step {
             writer.send(Record::Checkpoint(Box::new(checkpoint_of(
@@ -531,8 +531,18 @@ pub fn run(
     }
     bar.finish_and_clear();
 
-    let (times, kes): (Vec<f64>, Vec<f64>) = series.iter().copied().unzip();
-    let verdict: Verdict = regime::classify(&times, &kes, energy_scale);
+    let times: Vec<f64> = series.iter().map(|s| s.0).collect();
+    let kes: Vec<f64> = series.iter().map(|s| s.1).collect();
+    let mut verdict: Verdict = regime::classify(&times, &kes, energy_scale);
+    let drive = scene.gravity.x;
+    let velocities: Vec<f64> = series.iter().map(|s| s.2).collect();
+    if let (Some(a), true) = (regime::mean_acceleration(&times, &velocities), drive != 0.0) {
+        verdict.detail.push_str(&format!(
+            "; mean v_x changed by {a:+.3e} per time unit there, {:+.1}% of g sin θ (the \
+             stress ratio of steady flow to that fraction)",
+            100.0 * a / drive
+        ));
+    }
     let (reason, error) = match outcome {
         Ok(r) => (r, None),
         Err(EngineError::BlowUp {

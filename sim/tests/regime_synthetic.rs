@@ -70,3 +70,24 @@ fn short_or_slowly_decaying_series_is_undetermined() {
     let (t, e) = series(|t| (-0.054 * t).exp());
     assert_eq!(classify(&t, &e, SCALE).regime, Regime::Undetermined);
 }
+
+#[test]
+fn mean_acceleration_is_the_slope_of_the_last_third() {
+    use chute_sim::regime::mean_acceleration;
+    let mut rng = SplitMix64::new(9);
+    // A fast rise that ends at t = 10, then a creep of 0.004 per time unit (1% of g sin θ
+    // at 27.5°) with ±0.01 noise: only the creep of t ≥ 13.3 enters. The least-squares
+    // slope of 67 samples over 6.6 time units with noise of amplitude 0.01 has a standard
+    // error of about 3.7e-4, so 1e-3 is nearly 3 of them.
+    let (t, v) = series(|t| {
+        let creep = 0.3 + 0.004 * t;
+        let ramp = if t < 10.0 { creep * t / 10.0 } else { creep };
+        ramp + 0.02 * (rng.uniform() - 0.5)
+    });
+    let a = mean_acceleration(&t, &v).expect("enough samples");
+    assert!((a - 0.004).abs() < 1e-3, "a = {a}");
+    // A plateau has none; too short a series says nothing.
+    let (t, v) = series(|_| 0.5);
+    assert!(mean_acceleration(&t, &v).unwrap().abs() < 1e-12);
+    assert_eq!(mean_acceleration(&t[..10], &v[..10]), None);
+}
