@@ -316,6 +316,14 @@ fn main() -> Result<()> {
                         .collect(),
                 },
                 Curve {
+                    label: "chute 2σ of |ΔV|/V (below it: not resolved)".into(),
+                    points: dt
+                        .flow
+                        .iter()
+                        .map(|f| (f.divisor, VELOCITY_SIGMAS * velocity_sigma(f)))
+                        .collect(),
+                },
+                Curve {
                     label: "chute |Δφ|/φ".into(),
                     points: dt.flow.iter().map(|f| (f.divisor, phi_error(f))).collect(),
                 },
