@@ -373,6 +373,11 @@ impl GatherResult {
             },
         }
     }
+    /// Records particle i as non-finite (the smallest such index is kept).
+    #[inline(always)]
+    fn flag_non_finite(&mut self, i: u32) {
+        self.non_finite = Some(self.non_finite.map_or(i, |j| j.min(i)));
+    }
     /// Identity of [`GatherResult::merge`].
     pub const EMPTY: GatherResult = GatherResult {
         max_tip_shift2: 0.0,
@@ -414,110 +419,212 @@ fn gather_chunk_portable<
     wall_record: &mut [[DVec3; 2]],
     tips: &[[DVec3; 2]],
 ) -> GatherResult {
-    let list = ctx.list;
     let mut out = GatherResult::EMPTY;
-    for (k, body) in bodies.iter_mut().enumerate() {
-        let i = offset + k;
-        let p = &ctx.props[i];
-        let mut f = DVec3::ZERO;
-        let mut tau = DVec3::ZERO;
-        // Pairs out of contact hold zero force and torques: summed without a test.
-        for pk in list.pair_start[i] as usize..list.pair_start[i + 1] as usize {
-            f += results.forces[pk];
-            if ROTATION {
-                tau += results.torques[pk][0];
+    let record = !wall_record.is_empty();
+    for (c, block) in bodies.chunks_mut(ROTATION_BLOCK).enumerate() {
+        let first = c * ROTATION_BLOCK;
+        for (kb, body) in block.iter_mut().enumerate() {
+            let k = first + kb;
+            gather_one::<RODS, FRICTION, ROTATION, DAMPING>(
+                ctx,
+                results,
+                int,
+                offset + k,
+                &tips[offset + k],
+                body,
+                &mut wall_springs[if FRICTION { k } else { 0 }..],
+                &mut wall_record[if record { k } else { 0 }..],
+                &mut out,
+            );
+        }
+        // Without rods each body was checked in `gather_one`.
+        if !(RODS && ROTATION) || int.after != After::KickDrift {
+            continue;
+        }
+        let props = &ctx.props[offset + first..offset + first + block.len()];
+        rotate_rods(block, props, int.dt);
+        for (kb, (b, p)) in block.iter().zip(props).enumerate() {
+            let i = offset + first + kb;
+            if !(b.x.is_finite() && b.q.is_finite()) {
+                out.flag_non_finite(i as u32);
             }
+            out.max_tip_shift2 =
+                out.max_tip_shift2
+                    .max(tip_shift2(b, p, &tips[i], ctx.box_size, ctx.periodic));
         }
-        for &pk in
-            &list.partner_pairs[list.partner_start[i] as usize..list.partner_start[i + 1] as usize]
-        {
-            f -= results.forces[pk as usize];
-            if ROTATION {
-                tau += results.torques[pk as usize][1];
-            }
-        }
-        for bk in list.base_start[i] as usize..list.base_start[i + 1] as usize {
-            f += results.base_forces[bk];
-            if ROTATION {
-                tau += results.base_torques[bk];
-            }
-        }
-        if let Some(wall_y) = int.wall_y {
-            let (ends, count) = end_offsets(body, p);
-            for (e, &end) in ends[..count].iter().enumerate() {
-                let Some(g) = wall_contact(body.x.y, end, p.radius, wall_y) else {
-                    if FRICTION {
-                        wall_springs[k][e] = DVec3::ZERO;
-                    }
-                    continue;
-                };
-                let mut v_rel = body.v;
-                if ROTATION {
-                    v_rel += body.w.cross(g.lever_i);
-                }
-                let mut start_copy = DVec3::ZERO;
-                let xi = if FRICTION {
-                    spring_slot::<true>(
-                        &mut wall_springs[k],
-                        e,
-                        &mut start_copy,
-                        ctx.spring_dt.is_some(),
-                    )
-                } else {
-                    None
-                };
-                let fw = contact_force(
-                    ctx.law,
-                    g.normal,
-                    g.overlap,
-                    v_rel,
-                    p.mass,
-                    ctx.spring_dt.unwrap_or(0.0),
-                    DAMPING,
-                    xi,
-                );
-                f += fw;
-                if ROTATION {
-                    tau += g.lever_i.cross(fw);
-                }
-                if !wall_record.is_empty() {
-                    wall_record[k][e] = fw;
-                }
-                out.wall_overlap.offer(
-                    g.overlap,
-                    p.radius,
-                    i as u32,
-                    chute_formats::Partner::Wall(e as u8).encode(),
-                );
-            }
-        }
-        if !(f.is_finite() && tau.is_finite()) && out.non_finite.is_none() {
-            out.non_finite = Some(i as u32);
-        }
-        // The integration works on a copy held in registers, written back once: updating
-        // the body in memory field by field made the drift reload values just stored in
-        // pieces (a store-forwarding stall per field).
-        let mut b = *body;
-        b.f = f;
-        b.tau = tau;
-        match int.after {
-            After::Store => {}
-            After::Kick => kick::<ROTATION>(&mut b, p, 0.5 * int.dt, int.gravity),
-            After::KickDrift => {
-                kick_momenta::<ROTATION>(&mut b, p, 0.5 * int.dt, int.gravity);
-                kick_momenta::<ROTATION>(&mut b, p, 0.5 * int.dt, int.gravity);
-                drift::<ROTATION>(&mut b, p, int.dt, ctx.box_size, ctx.periodic);
-                if !(b.x.is_finite() && b.q.is_finite()) && out.non_finite.is_none() {
-                    out.non_finite = Some(i as u32);
-                }
-                out.max_tip_shift2 =
-                    out.max_tip_shift2
-                        .max(tip_shift2(&b, p, &tips[i], ctx.box_size, ctx.periodic));
-            }
-        }
-        *body = b;
     }
     out
+}
+
+/// Bodies per block of [`rotate_rods`]: enough independent rotation chains to fill the
+/// out-of-order window, few enough for the block to stay in L1.
+const ROTATION_BLOCK: usize = 16;
+
+/// The gather of particle i (`body`, core tips `tips_at_build` at the last build;
+/// `wall_springs` and `wall_record`, when not empty, start at its entry) up to its kicks
+/// and its drift. In a `RODS` scene (with rotation) the drift leaves the orientation, and
+/// the checks after the drift, to [`rotate_rods`] and the block loop of the caller.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn gather_one<const RODS: bool, const FRICTION: bool, const ROTATION: bool, const DAMPING: bool>(
+    ctx: &Context,
+    results: &PairResults,
+    int: &Integration,
+    i: usize,
+    tips_at_build: &[DVec3; 2],
+    body: &mut Body,
+    wall_springs: &mut [[DVec3; 2]],
+    wall_record: &mut [[DVec3; 2]],
+    out: &mut GatherResult,
+) {
+    let list = ctx.list;
+    let p = &ctx.props[i];
+    let mut f = DVec3::ZERO;
+    let mut tau = DVec3::ZERO;
+    // Pairs out of contact hold zero force and torques: summed without a test.
+    for pk in list.pair_start[i] as usize..list.pair_start[i + 1] as usize {
+        f += results.forces[pk];
+        if ROTATION {
+            tau += results.torques[pk][0];
+        }
+    }
+    for &pk in
+        &list.partner_pairs[list.partner_start[i] as usize..list.partner_start[i + 1] as usize]
+    {
+        f -= results.forces[pk as usize];
+        if ROTATION {
+            tau += results.torques[pk as usize][1];
+        }
+    }
+    for bk in list.base_start[i] as usize..list.base_start[i + 1] as usize {
+        f += results.base_forces[bk];
+        if ROTATION {
+            tau += results.base_torques[bk];
+        }
+    }
+    if let Some(wall_y) = int.wall_y {
+        let (ends, count) = end_offsets(body, p);
+        for (e, &end) in ends[..count].iter().enumerate() {
+            let Some(g) = wall_contact(body.x.y, end, p.radius, wall_y) else {
+                if FRICTION {
+                    wall_springs[0][e] = DVec3::ZERO;
+                }
+                continue;
+            };
+            let mut v_rel = body.v;
+            if ROTATION {
+                v_rel += body.w.cross(g.lever_i);
+            }
+            let mut start_copy = DVec3::ZERO;
+            let xi = if FRICTION {
+                spring_slot::<true>(
+                    &mut wall_springs[0],
+                    e,
+                    &mut start_copy,
+                    ctx.spring_dt.is_some(),
+                )
+            } else {
+                None
+            };
+            let fw = contact_force(
+                ctx.law,
+                g.normal,
+                g.overlap,
+                v_rel,
+                p.mass,
+                ctx.spring_dt.unwrap_or(0.0),
+                DAMPING,
+                xi,
+            );
+            f += fw;
+            if ROTATION {
+                tau += g.lever_i.cross(fw);
+            }
+            if !wall_record.is_empty() {
+                wall_record[0][e] = fw;
+            }
+            out.wall_overlap.offer(
+                g.overlap,
+                p.radius,
+                i as u32,
+                chute_formats::Partner::Wall(e as u8).encode(),
+            );
+        }
+    }
+    if !(f.is_finite() && tau.is_finite()) {
+        out.flag_non_finite(i as u32);
+    }
+    // The integration works on a copy held in registers, written back once: updating
+    // the body in memory field by field made the drift reload values just stored in
+    // pieces (a store-forwarding stall per field).
+    let mut b = *body;
+    b.f = f;
+    b.tau = tau;
+    match int.after {
+        After::Store => {}
+        After::Kick => kick::<ROTATION>(&mut b, p, 0.5 * int.dt, int.gravity),
+        After::KickDrift => {
+            kick_momenta::<ROTATION>(&mut b, p, 0.5 * int.dt, int.gravity);
+            kick_momenta::<ROTATION>(&mut b, p, 0.5 * int.dt, int.gravity);
+            if RODS && ROTATION {
+                if p.is_rod() {
+                    drift::<false>(&mut b, p, int.dt, ctx.box_size, ctx.periodic);
+                } else {
+                    drift::<true>(&mut b, p, int.dt, ctx.box_size, ctx.periodic);
+                }
+            } else {
+                drift::<ROTATION>(&mut b, p, int.dt, ctx.box_size, ctx.periodic);
+                if !(b.x.is_finite() && b.q.is_finite()) {
+                    out.flag_non_finite(i as u32);
+                }
+                out.max_tip_shift2 = out.max_tip_shift2.max(tip_shift2(
+                    &b,
+                    p,
+                    tips_at_build,
+                    ctx.box_size,
+                    ctx.periodic,
+                ));
+            }
+        }
+    }
+    *body = b;
+}
+
+/// The free-rotor drift of the rods of `bodies` (properties `props`; spheres are left
+/// alone), stage by stage across the block: each rod's five sub-rotations form one
+/// dependency chain, and interleaving the chains of several rods lets them overlap.
+/// Every rod gets exactly the operations of [`drift`].
+#[inline(always)]
+fn rotate_rods(bodies: &mut [Body], props: &[Props], dt: f64) {
+    let n = bodies.len().min(ROTATION_BLOCK);
+    let mut pi = [DVec3::ZERO; ROTATION_BLOCK];
+    let mut halves = [[(0.0, 1.0); 5]; ROTATION_BLOCK];
+    for k in 0..n {
+        if props[k].is_rod() {
+            pi[k] = bodies[k].q.inverse() * bodies[k].l;
+        }
+    }
+    let half = 0.5 * dt;
+    for k in 0..n {
+        halves[k][0] = free_rotation::<0>(&mut pi[k], half * props[k].inv_inertia_par);
+    }
+    for k in 0..n {
+        halves[k][1] = free_rotation::<1>(&mut pi[k], half * props[k].inv_inertia_perp);
+    }
+    for k in 0..n {
+        halves[k][2] = free_rotation::<2>(&mut pi[k], dt * props[k].inv_inertia_perp);
+    }
+    for k in 0..n {
+        halves[k][3] = free_rotation::<1>(&mut pi[k], half * props[k].inv_inertia_perp);
+    }
+    for k in 0..n {
+        halves[k][4] = free_rotation::<0>(&mut pi[k], half * props[k].inv_inertia_par);
+    }
+    for k in 0..n {
+        if props[k].is_rod() {
+            finish_rod_rotation(&mut bodies[k], &props[k], halves[k], pi[k]);
+        }
+    }
 }
 
 /// [`pair_chunk_portable`], compiled for AVX2 when the CPU has it (see [`has_avx2`]).
@@ -785,16 +892,29 @@ pub fn drift<const ROTATION: bool>(
         let h2 = free_rotation::<2>(&mut pi, dt * inv[2]);
         let h3 = free_rotation::<1>(&mut pi, half * inv[1]);
         let h4 = free_rotation::<0>(&mut pi, half * inv[0]);
-        let r = axis_product(h0, 0, h1, 1) * axis_product(h2, 2, h3, 1) * axis_quat(h4, 0);
-        body.q = unit(q * r);
-        body.u = axis_of(body.q);
-        // π is now the body-frame angular momentum of the new orientation (world L is
-        // untouched): ω = R I⁻¹ π without rotating L back into the body frame.
-        body.w = body.q * DVec3::new(pi.x * inv[0], pi.y * inv[1], pi.z * inv[2]);
+        finish_rod_rotation(body, p, [h0, h1, h2, h3, h4], pi);
     } else {
         body.q = unit(rotation_by(dt * body.w) * body.q);
         body.u = axis_of(body.q);
     }
+}
+
+/// The end of a rod's drift: q ← q R from the five half-angle quaternions `halves` of its
+/// sub-rotations, then u and ω from the final body-frame angular momentum `pi`.
+#[inline(always)]
+fn finish_rod_rotation(body: &mut Body, p: &Props, halves: [(f64, f64); 5], pi: DVec3) {
+    let [h0, h1, h2, h3, h4] = halves;
+    let r = axis_product(h0, 0, h1, 1) * axis_product(h2, 2, h3, 1) * axis_quat(h4, 0);
+    body.q = unit(body.q * r);
+    body.u = axis_of(body.q);
+    // π is now the body-frame angular momentum of the new orientation (world L is
+    // untouched): ω = R I⁻¹ π without rotating L back into the body frame.
+    body.w = body.q
+        * DVec3::new(
+            pi.x * p.inv_inertia_par,
+            pi.y * p.inv_inertia_perp,
+            pi.z * p.inv_inertia_perp,
+        );
 }
 
 /// The body x axis q x̂ of a unit quaternion, from the rotation matrix's first column.
