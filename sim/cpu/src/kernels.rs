@@ -967,19 +967,20 @@ fn axis_product((sa, ca): (f64, f64), a: usize, (sb, cb): (f64, f64), b: usize) 
 
 /// Exact flow of the free-rotor Hamiltonian term of body axis `AXIS` over the rotation
 /// angle φ = `rate` π_AXIS (`rate` = time × 1/I about that axis): body angular momentum
-/// π ← R_axis(−φ) π; returns (sin(φ/2), cos(φ/2)) of the
-/// quaternion R_axis(φ) the orientation is multiplied by. sin φ and cos φ come from φ
-/// itself, not from the half angle, so π's update waits for one series instead of a
-/// series and a double-angle step.
+/// π ← R_axis(−φ) π; returns (sin(φ/2), cos(φ/2)) of the quaternion R_axis(φ) the
+/// orientation is multiplied by. cos φ and sin φ come from the half angle: one series per
+/// sub-rotation (with the rods' chains interleaved, the drift is bound by operations, not
+/// by the length of one chain).
 #[inline(always)]
 fn free_rotation<const AXIS: usize>(pi: &mut DVec3, rate: f64) -> (f64, f64) {
     let phi = rate * pi[AXIS];
-    let (s, c) = sin_cos(phi);
+    let (sh, ch) = sin_cos(0.5 * phi);
+    let (c, s) = (ch * ch - sh * sh, 2.0 * sh * ch);
     let (a, b) = ((AXIS + 1) % 3, (AXIS + 2) % 3);
     let (pa, pb) = (pi[a], pi[b]);
     pi[a] = c * pa + s * pb;
     pi[b] = -s * pa + c * pb;
-    sin_cos(0.5 * phi)
+    (sh, ch)
 }
 
 /// Below this angle (radians) sine and cosine come from their Taylor series, exact to
