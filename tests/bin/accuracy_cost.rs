@@ -30,13 +30,17 @@ struct Args {
 
 /// Tolerances the defaults are held to. Restitution: 0.1%, an order below the percent to
 /// which e_n of real particles is known, so that Δt never competes with the material
-/// parameter; the chute velocity: no Δt effect beyond twice the combined standard error of
-/// the two runs compared (the mean velocity of a few hundred particles fluctuates by tens
-/// of per cent, so a fixed percentage would be a statement about the run length, not Δt).
+/// parameter. The chute: the first-order Δt bias of the fit over the five runs within 10%
+/// (velocity) and 1% (solid fraction) of the Δt → 0 limit, shown at 2σ (bias + 2σ below
+/// the tolerance). The mean velocity of the default run differs between seeds by tens of
+/// per cent (0.4–0.75 at t = 40), so a Δt bias below 10% is below what a user can see, and
+/// 10% is what runs of affordable length resolve at 2σ.
 const RESTITUTION_TOLERANCE: f64 = 1e-3;
 const DRIFT_TOLERANCE: f64 = 1e-3;
-const VELOCITY_SIGMAS: f64 = 2.0;
+const VELOCITY_TOLERANCE: f64 = 0.10;
 const SOLID_FRACTION_TOLERANCE: f64 = 0.01;
+/// Standard errors added to a fitted bias before it is compared with its tolerance.
+const SIGMAS: f64 = 2.0;
 const CG_TOLERANCE: f64 = 0.01;
 
 /// CPU seconds (user + system, all threads) this process has used, from /proc/self/stat
@@ -165,19 +169,45 @@ fn main() -> Result<()> {
     // Study 1.
     let finest = dt.flow.last().expect("flow rows").clone();
     let velocity_error = |f: &timestep::Flow| (f.velocity / finest.velocity - 1.0).abs();
-    // Combined standard error of V_k − V_finest relative to V_finest (zero for the finest
-    // itself, which is the reference).
-    let velocity_sigma = |f: &timestep::Flow| {
-        if f.divisor == finest.divisor {
-            0.0
-        } else {
-            f.velocity_error.hypot(finest.velocity_error) / finest.velocity.abs()
-        }
-    };
-    // How far the Δt effect on V lies beyond its statistical resolution (≤ 0: not detected).
-    let velocity_excess =
-        |f: &timestep::Flow| velocity_error(f) - VELOCITY_SIGMAS * velocity_sigma(f);
     let phi_error = |f: &timestep::Flow| (f.solid_fraction / finest.solid_fraction - 1.0).abs();
+    // First-order fits against Δt/t_c over the five runs: the bias at t_c/k is slope/k.
+    let fit = |value: fn(&timestep::Flow) -> (f64, f64)| {
+        timestep::FirstOrderFit::new(
+            &dt.flow
+                .iter()
+                .map(|f| {
+                    let (y, e) = value(f);
+                    (1.0 / f.divisor, y, e)
+                })
+                .collect::<Vec<_>>(),
+        )
+    };
+    let velocity_fit = fit(|f| (f.velocity, f.velocity_error));
+    let phi_fit = fit(|f| (f.solid_fraction, f.solid_fraction_error));
+    // The bias plus SIGMAS standard errors (what the tolerance is held to); without a fit
+    // nothing is shown, so nothing meets a tolerance.
+    let bound = |fit: &Option<timestep::FirstOrderFit>, k: f64| {
+        fit.map_or(f64::INFINITY, |fit| {
+            let (bias, sigma) = fit.relative_bias(k);
+            bias + SIGMAS * sigma
+        })
+    };
+    let bias_text = |fit: &Option<timestep::FirstOrderFit>, k: f64| {
+        fit.map_or("no fit".into(), |fit| {
+            let (bias, sigma) = fit.relative_bias(k);
+            format!("{}% ± {}%", sig(100.0 * bias), sig(100.0 * sigma))
+        })
+    };
+    let fit_text = |name: &str, fit: &Option<timestep::FirstOrderFit>| {
+        fit.map_or(format!("{name}: too few runs to fit"), |fit| {
+            format!(
+                "{name} → {} as Δt → 0, slope {} per unit of Δt/t_c, χ²/dof = {}",
+                sig(fit.limit),
+                sig(fit.slope),
+                sig(fit.chi2_per_dof)
+            )
+        })
+    };
     let restitution_error = |x: &timestep::Restitution| {
         ((x.spheres / 0.88 - 1.0).abs()).max((x.rods / 0.88 - 1.0).abs())
     };
@@ -190,7 +220,12 @@ fn main() -> Result<()> {
     let repeat_difference = (dt.flow_repeat.velocity / at_k50.velocity - 1.0).abs();
     let repeat_sigma =
         dt.flow_repeat.velocity_error.hypot(at_k50.velocity_error) / at_k50.velocity.abs();
-    let default_resolution = VELOCITY_SIGMAS * velocity_sigma(&at_k50);
+    let repeat_phi = (dt.flow_repeat.solid_fraction / at_k50.solid_fraction - 1.0).abs();
+    let repeat_phi_sigma = dt
+        .flow_repeat
+        .solid_fraction_error
+        .hypot(at_k50.solid_fraction_error)
+        / at_k50.solid_fraction;
     r.heading(2, "1. Time step Δt = t_c/k");
     r.para(
         "Restitution: one head-on collision at relative speed 0.2 √(g l) of two spheres \
@@ -242,26 +277,34 @@ fn main() -> Result<()> {
         "Chute: the spun-up flow run {} time units at each Δt; V = mean particle x velocity, \
          φ = solid fraction of the bulk layer (2l above the base top to 2l below the highest \
          centre), sampled every {} time units; ± is the standard error by block averaging \
-         over {} consecutive time blocks; errors relative to k = {}, with σ the combined \
-         standard error of the two runs compared. Check of the error bars: the k = 50 run \
-         repeated from positions perturbed by 1e-9 l (chaos alone, same Δt) differs from it \
-         by |ΔV|/V = {}, which is {} of their combined σ ({}).",
+         over {} consecutive time blocks. Single differences to the finest step (|ΔV|/V, \
+         |Δφ|/φ, relative to k = {}) are dominated by chaos, so the Δt effect is measured by \
+         a weighted least-squares line through all five runs against Δt/t_c (first order in \
+         Δt, as the restitution error is): {}; {}. The bias at t_c/k is the slope/k \
+         relative to the limit, ± its standard error (scaled by √(χ²/dof) where that \
+         exceeds 1). Check of the error bars: the k = 50 run repeated from positions \
+         perturbed by 1e-9 l (chaos alone, same Δt) differs from it by |ΔV|/V = {} ({} of \
+         their combined σ) and |Δφ|/φ = {} ({} of σ).",
         dt.flow_time,
         timestep::FLOW_SAMPLE_INTERVAL,
         timestep::FLOW_BLOCKS,
         sig(finest.divisor),
+        fit_text("V", &velocity_fit),
+        fit_text("φ", &phi_fit),
         sig(repeat_difference),
         sig(repeat_difference / repeat_sigma),
-        sig(repeat_sigma),
+        sig(repeat_phi),
+        sig(repeat_phi / repeat_phi_sigma),
     ));
     r.table(
         &[
             "k",
             "V",
             "|ΔV|/V",
-            "σ of |ΔV|/V",
+            "Δt bias of V (fit)",
             "φ",
             "|Δφ|/φ",
+            "Δt bias of φ (fit)",
             "wall s per time unit",
         ],
         &dt.flow
@@ -271,13 +314,14 @@ fn main() -> Result<()> {
                     sig(f.divisor),
                     format!("{} ± {}", sig(f.velocity), sig(f.velocity_error)),
                     sig(velocity_error(f)),
-                    sig(velocity_sigma(f)),
+                    bias_text(&velocity_fit, f.divisor),
                     format!(
                         "{} ± {}",
                         sig(f.solid_fraction),
                         sig(f.solid_fraction_error)
                     ),
                     sig(phi_error(f)),
+                    bias_text(&phi_fit, f.divisor),
                     sig(f.seconds_per_time),
                 ]
             })
@@ -308,24 +352,20 @@ fn main() -> Result<()> {
                         .collect(),
                 },
                 Curve {
-                    label: "chute |ΔV|/V".into(),
+                    label: "chute V: bias + 2σ (fit)".into(),
                     points: dt
                         .flow
                         .iter()
-                        .map(|f| (f.divisor, velocity_error(f)))
+                        .map(|f| (f.divisor, bound(&velocity_fit, f.divisor)))
                         .collect(),
                 },
                 Curve {
-                    label: "chute 2σ of |ΔV|/V (below it: not resolved)".into(),
+                    label: "chute φ: bias + 2σ (fit)".into(),
                     points: dt
                         .flow
                         .iter()
-                        .map(|f| (f.divisor, VELOCITY_SIGMAS * velocity_sigma(f)))
+                        .map(|f| (f.divisor, bound(&phi_fit, f.divisor)))
                         .collect(),
-                },
-                Curve {
-                    label: "chute |Δφ|/φ".into(),
-                    points: dt.flow.iter().map(|f| (f.divisor, phi_error(f))).collect(),
                 },
             ],
         },
@@ -348,19 +388,19 @@ fn main() -> Result<()> {
                         .collect(),
                 },
                 Curve {
-                    label: "chute |ΔV|/V".into(),
+                    label: "chute V: bias + 2σ (fit)".into(),
                     points: dt
                         .flow
                         .iter()
-                        .map(|f| (f.seconds_per_time, velocity_error(f)))
+                        .map(|f| (f.seconds_per_time, bound(&velocity_fit, f.divisor)))
                         .collect(),
                 },
                 Curve {
-                    label: "chute |Δφ|/φ".into(),
+                    label: "chute φ: bias + 2σ (fit)".into(),
                     points: dt
                         .flow
                         .iter()
-                        .map(|f| (f.seconds_per_time, phi_error(f)))
+                        .map(|f| (f.seconds_per_time, bound(&phi_fit, f.divisor)))
                         .collect(),
                 },
             ],
@@ -674,8 +714,18 @@ fn main() -> Result<()> {
         |d| d.drift_per_1000_tc,
         DRIFT_TOLERANCE,
     );
-    let k_velocity = cheapest(&dt.flow, |f| f.divisor, velocity_excess, 0.0);
-    let k_phi = cheapest(&dt.flow, |f| f.divisor, phi_error, SOLID_FRACTION_TOLERANCE);
+    let k_velocity = cheapest(
+        &dt.flow,
+        |f| f.divisor,
+        |f| bound(&velocity_fit, f.divisor),
+        VELOCITY_TOLERANCE,
+    );
+    let k_phi = cheapest(
+        &dt.flow,
+        |f| f.divisor,
+        |f| bound(&phi_fit, f.divisor),
+        SOLID_FRACTION_TOLERANCE,
+    );
     let skin_best = sk
         .rows
         .iter()
@@ -730,9 +780,9 @@ fn main() -> Result<()> {
             vec![
                 "chute mean velocity".into(),
                 format!(
-                    "no difference to t_c/{} beyond {VELOCITY_SIGMAS}σ (at t_c/50: ±{}%)",
-                    sig(finest.divisor),
-                    sig(100.0 * default_resolution)
+                    "Δt bias + {SIGMAS}σ within {}% of Δt → 0 (at t_c/50: {})",
+                    sig(100.0 * VELOCITY_TOLERANCE),
+                    bias_text(&velocity_fit, 50.0)
                 ),
                 step_name(k_velocity),
                 "t_c/50".into(),
@@ -740,7 +790,11 @@ fn main() -> Result<()> {
             ],
             vec![
                 "chute bulk solid fraction".into(),
-                "within 1% of t_c/200".into(),
+                format!(
+                    "Δt bias + {SIGMAS}σ within {}% of Δt → 0 (at t_c/50: {})",
+                    sig(100.0 * SOLID_FRACTION_TOLERANCE),
+                    bias_text(&phi_fit, 50.0)
+                ),
                 step_name(k_phi),
                 "t_c/50".into(),
                 at_default(k_phi),
@@ -774,15 +828,16 @@ fn main() -> Result<()> {
     r.para(&format!(
         "Why these tolerances: restitution within 0.1% is an order below the percent to which \
          e_n of real particles is known, so that Δt never competes with the material \
-         parameter; the chute velocity is held to its statistical resolution, because the \
-         mean velocity of a few hundred particles fluctuates by tens of per cent and a fixed \
-         percentage would measure the run length rather than Δt. \
-         A Δt meets a tolerance when it and every smaller Δt studied do (the chute errors are \
-         not monotonic: they include chaotic noise). Of the time steps studied, the cheapest \
+         parameter; the chute tolerances are held to the bias plus twice its standard \
+         error, so that a default is shown to meet them, not merely not shown to fail; the \
+         mean velocity of the default run differs between seeds by tens of per cent (0.4–0.75 \
+         at t = 40, `scenes/default.toml`), so a Δt bias below 10% is below what a user can \
+         see, and 10% is what runs of affordable length resolve. \
+         A Δt meets a tolerance when it and every smaller Δt studied do. Of the time steps studied, the cheapest \
          meeting every Δt tolerance above is {}; the default (SPEC §3, used by the README and \
-         the built-in scene) is t_c/50{}. The chute velocity is resolved to ±{}% (2σ) at \
-         t_c/50 with runs of {} time units; a finer statement needs longer runs (σ falls as \
-         the square root of the run length). The fastest skin costs {} of the default's time \
+         the built-in scene) is t_c/50{}. The chute velocity bias at t_c/50 is resolved to \
+         ±{}% (2σ) with runs of {} time units; a finer statement needs longer runs (σ falls \
+         as the square root of the run length). The fastest skin costs {} of the default's time \
          per step{}.",
         step_name(k_all),
         match k_all {
@@ -790,7 +845,7 @@ fn main() -> Result<()> {
             Some(k) if k < default_k => ": safe, but not the cheapest",
             _ => ": it misses a tolerance",
         },
-        sig(100.0 * default_resolution),
+        sig(100.0 * SIGMAS * velocity_fit.map_or(f64::NAN, |f| f.relative_bias(50.0).1)),
         dt.flow_time,
         sig(skin_ratio),
         if skin_ratio > 0.8 {

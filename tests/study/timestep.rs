@@ -236,3 +236,89 @@ pub fn run(mode: Mode, chute: &Scene) -> Result<TimeStepStudy> {
         flow_time,
     })
 }
+
+/// A weighted least-squares line y = limit + slope x through points (x, y ± σ): for the
+/// chute runs, x = Δt/t_c = 1/k, so `limit` is the Δt → 0 extrapolation and `slope / k` the
+/// first-order time-step bias at t_c/k (the order the restitution error shows).
+#[derive(Debug, Clone, Copy)]
+pub struct FirstOrderFit {
+    /// Intercept: the value extrapolated to Δt → 0.
+    pub limit: f64,
+    /// Slope against Δt/t_c.
+    pub slope: f64,
+    /// Standard error of the slope, scaled by the Birge ratio when the scatter about the
+    /// line exceeds what the error bars allow (χ²/dof > 1), so that error bars too small
+    /// for the data do not overstate the resolution.
+    pub slope_error: f64,
+    /// χ² per degree of freedom of the fit with the error bars given.
+    pub chi2_per_dof: f64,
+}
+
+impl FirstOrderFit {
+    /// Fits `points` (x, y, σ); `None` with fewer than three points or a zero σ.
+    pub fn new(points: &[(f64, f64, f64)]) -> Option<FirstOrderFit> {
+        if points.len() < 3 || points.iter().any(|p| !(p.2 > 0.0)) {
+            return None;
+        }
+        let w: Vec<f64> = points.iter().map(|p| 1.0 / (p.2 * p.2)).collect();
+        let sw: f64 = w.iter().sum();
+        let mx = points.iter().zip(&w).map(|(p, w)| w * p.0).sum::<f64>() / sw;
+        let my = points.iter().zip(&w).map(|(p, w)| w * p.1).sum::<f64>() / sw;
+        let sxx: f64 = points
+            .iter()
+            .zip(&w)
+            .map(|(p, w)| w * (p.0 - mx).powi(2))
+            .sum();
+        let sxy: f64 = points
+            .iter()
+            .zip(&w)
+            .map(|(p, w)| w * (p.0 - mx) * (p.1 - my))
+            .sum();
+        let slope = sxy / sxx;
+        let limit = my - slope * mx;
+        let chi2: f64 = points
+            .iter()
+            .zip(&w)
+            .map(|(p, w)| w * (p.1 - limit - slope * p.0).powi(2))
+            .sum();
+        let chi2_per_dof = chi2 / (points.len() - 2) as f64;
+        Some(FirstOrderFit {
+            limit,
+            slope,
+            slope_error: (1.0 / sxx).sqrt() * chi2_per_dof.max(1.0).sqrt(),
+            chi2_per_dof,
+        })
+    }
+
+    /// The first-order bias at Δt = t_c/k relative to the limit, and its standard error.
+    pub fn relative_bias(&self, divisor: f64) -> (f64, f64) {
+        (
+            (self.slope / divisor / self.limit).abs(),
+            self.slope_error / divisor / self.limit.abs(),
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::FirstOrderFit;
+
+    #[test]
+    fn first_order_fit_recovers_a_line_and_its_error() {
+        // Exact points on y = 2 − 3x: the line itself, χ² = 0, and the slope error of
+        // three points with σ = 0.1 at x = 0, 0.5, 1 (Σ w (x − x̄)² = 50: 1/√50).
+        let fit =
+            FirstOrderFit::new(&[(0.0, 2.0, 0.1), (0.5, 0.5, 0.1), (1.0, -1.0, 0.1)]).expect("fit");
+        assert!((fit.limit - 2.0).abs() < 1e-12 && (fit.slope + 3.0).abs() < 1e-12);
+        assert!((fit.slope_error - 1.0 / 50f64.sqrt()).abs() < 1e-12);
+        assert!(fit.chi2_per_dof < 1e-20);
+        let (bias, sigma) = fit.relative_bias(10.0);
+        assert!((bias - 0.15).abs() < 1e-12 && (sigma - 0.1 / 50f64.sqrt() / 2.0).abs() < 1e-12);
+        // Scatter ten times the error bars: the slope error grows by the Birge ratio.
+        let noisy =
+            FirstOrderFit::new(&[(0.0, 1.0, 0.01), (0.5, 0.0, 0.01), (1.0, 1.0, 0.01)]).unwrap();
+        assert!(noisy.chi2_per_dof > 100.0);
+        assert!(noisy.slope_error > 10.0 * (1.0 / (50.0 * 100.0f64)).sqrt());
+        assert!(FirstOrderFit::new(&[(0.0, 1.0, 0.1), (1.0, 2.0, 0.1)]).is_none());
+    }
+}
