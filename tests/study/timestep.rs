@@ -257,7 +257,7 @@ pub struct FirstOrderFit {
 impl FirstOrderFit {
     /// Fits `points` (x, y, σ); `None` with fewer than three points or a zero σ.
     pub fn new(points: &[(f64, f64, f64)]) -> Option<FirstOrderFit> {
-        if points.len() < 3 || points.iter().any(|p| !(p.2 > 0.0)) {
+        if points.len() < 3 || points.iter().any(|p| p.2.is_nan() || p.2 <= 0.0) {
             return None;
         }
         let w: Vec<f64> = points.iter().map(|p| 1.0 / (p.2 * p.2)).collect();
