@@ -327,6 +327,27 @@ fn main() -> Result<()> {
             })
             .collect::<Vec<_>>(),
     );
+    // The chute's bias bounds against k; the cost plot puts the same points at the wall
+    // time of their run.
+    let chute_curves: Vec<Curve> = [("V", &velocity_fit), ("φ", &phi_fit)]
+        .into_iter()
+        .map(|(name, fit)| Curve {
+            label: format!("chute {name}: bias + 2σ (fit)"),
+            points: dt
+                .flow
+                .iter()
+                .map(|f| (f.divisor, bound(fit, f.divisor)))
+                .collect(),
+        })
+        .collect();
+    let at_cost = |curve: &Curve| -> Vec<(f64, f64)> {
+        curve
+            .points
+            .iter()
+            .zip(&dt.flow)
+            .map(|(&(_, y), f)| (f.seconds_per_time, y))
+            .collect()
+    };
     let png = save(
         &plots,
         &Figure {
@@ -351,22 +372,8 @@ fn main() -> Result<()> {
                         .map(|d| (d.divisor, d.drift_per_1000_tc))
                         .collect(),
                 },
-                Curve {
-                    label: "chute V: bias + 2σ (fit)".into(),
-                    points: dt
-                        .flow
-                        .iter()
-                        .map(|f| (f.divisor, bound(&velocity_fit, f.divisor)))
-                        .collect(),
-                },
-                Curve {
-                    label: "chute φ: bias + 2σ (fit)".into(),
-                    points: dt
-                        .flow
-                        .iter()
-                        .map(|f| (f.divisor, bound(&phi_fit, f.divisor)))
-                        .collect(),
-                },
+                chute_curves[0].clone(),
+                chute_curves[1].clone(),
             ],
         },
     )?;
@@ -388,20 +395,12 @@ fn main() -> Result<()> {
                         .collect(),
                 },
                 Curve {
-                    label: "chute V: bias + 2σ (fit)".into(),
-                    points: dt
-                        .flow
-                        .iter()
-                        .map(|f| (f.seconds_per_time, bound(&velocity_fit, f.divisor)))
-                        .collect(),
+                    label: chute_curves[0].label.clone(),
+                    points: at_cost(&chute_curves[0]),
                 },
                 Curve {
-                    label: "chute φ: bias + 2σ (fit)".into(),
-                    points: dt
-                        .flow
-                        .iter()
-                        .map(|f| (f.seconds_per_time, bound(&phi_fit, f.divisor)))
-                        .collect(),
+                    label: chute_curves[1].label.clone(),
+                    points: at_cost(&chute_curves[1]),
                 },
             ],
         },

@@ -7,6 +7,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 
 /// A named curve of (x, y) points.
+#[derive(Clone)]
 pub struct Curve {
     /// Legend text.
     pub label: String,
