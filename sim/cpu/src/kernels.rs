@@ -627,171 +627,81 @@ fn rotate_rods(bodies: &mut [Body], props: &[Props], dt: f64) {
     }
 }
 
-/// [`pair_chunk_portable`], compiled for AVX2 when the CPU has it (see [`has_avx2`]).
-#[allow(clippy::too_many_arguments)]
-pub fn pair_chunk<
-    const RODS: bool,
-    const FRICTION: bool,
-    const ROTATION: bool,
-    const DAMPING: bool,
->(
-    ctx: &Context,
-    offset: usize,
-    forces: &mut [DVec3],
-    torques: &mut [[DVec3; 2]],
-    springs: &mut [DVec3],
-) -> MaxOverlap {
-    #[cfg(target_arch = "x86_64")]
-    if has_avx2() {
-        // SAFETY: the CPU supports AVX2 (checked at run time just above).
-        return unsafe {
-            pair_chunk_avx2::<RODS, FRICTION, ROTATION, DAMPING>(
-                ctx, offset, forces, torques, springs,
-            )
-        };
-    }
-    pair_chunk_portable::<RODS, FRICTION, ROTATION, DAMPING>(ctx, offset, forces, torques, springs)
+/// Defines `$name`, which runs `$portable` compiled for AVX2 when the CPU has it (see
+/// [`has_avx2`]) and as it is otherwise, with the same const effect parameters and
+/// arguments: one function per kernel, so the dispatch is written once.
+macro_rules! avx2_dispatch {
+    ($(#[$doc:meta])* $name:ident, $avx2:ident, $portable:ident,
+     ($($arg:ident: $ty:ty),* $(,)?) -> $ret:ty) => {
+        $(#[$doc])*
+        #[allow(clippy::too_many_arguments)]
+        pub fn $name<
+            const RODS: bool,
+            const FRICTION: bool,
+            const ROTATION: bool,
+            const DAMPING: bool,
+        >($($arg: $ty),*) -> $ret {
+            #[cfg(target_arch = "x86_64")]
+            if has_avx2() {
+                // SAFETY: the CPU supports AVX2 (checked at run time just above).
+                return unsafe { $avx2::<RODS, FRICTION, ROTATION, DAMPING>($($arg),*) };
+            }
+            $portable::<RODS, FRICTION, ROTATION, DAMPING>($($arg),*)
+        }
+
+        /// The portable kernel with AVX2 enabled.
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2")]
+        #[allow(clippy::too_many_arguments)]
+        unsafe fn $avx2<
+            const RODS: bool,
+            const FRICTION: bool,
+            const ROTATION: bool,
+            const DAMPING: bool,
+        >($($arg: $ty),*) -> $ret {
+            $portable::<RODS, FRICTION, ROTATION, DAMPING>($($arg),*)
+        }
+    };
 }
 
-/// [`pair_chunk_portable`] with AVX2 enabled.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn pair_chunk_avx2<
-    const RODS: bool,
-    const FRICTION: bool,
-    const ROTATION: bool,
-    const DAMPING: bool,
->(
-    ctx: &Context,
-    offset: usize,
-    forces: &mut [DVec3],
-    torques: &mut [[DVec3; 2]],
-    springs: &mut [DVec3],
-) -> MaxOverlap {
-    pair_chunk_portable::<RODS, FRICTION, ROTATION, DAMPING>(ctx, offset, forces, torques, springs)
-}
+avx2_dispatch!(
+    /// [`pair_chunk_portable`], compiled for AVX2 when the CPU has it (see [`has_avx2`]).
+    pair_chunk, pair_chunk_avx2, pair_chunk_portable,
+    (
+        ctx: &Context,
+        offset: usize,
+        forces: &mut [DVec3],
+        torques: &mut [[DVec3; 2]],
+        springs: &mut [DVec3],
+    ) -> MaxOverlap
+);
 
-/// [`base_chunk_portable`], compiled for AVX2 when the CPU has it (see [`has_avx2`]).
-#[allow(clippy::too_many_arguments)]
-pub fn base_chunk<
-    const RODS: bool,
-    const FRICTION: bool,
-    const ROTATION: bool,
-    const DAMPING: bool,
->(
-    ctx: &Context,
-    offset: usize,
-    forces: &mut [DVec3],
-    torques: &mut [DVec3],
-    springs: &mut [DVec3],
-) -> MaxOverlap {
-    #[cfg(target_arch = "x86_64")]
-    if has_avx2() {
-        // SAFETY: the CPU supports AVX2 (checked at run time just above).
-        return unsafe {
-            base_chunk_avx2::<RODS, FRICTION, ROTATION, DAMPING>(
-                ctx, offset, forces, torques, springs,
-            )
-        };
-    }
-    base_chunk_portable::<RODS, FRICTION, ROTATION, DAMPING>(ctx, offset, forces, torques, springs)
-}
+avx2_dispatch!(
+    /// [`base_chunk_portable`], compiled for AVX2 when the CPU has it (see [`has_avx2`]).
+    base_chunk, base_chunk_avx2, base_chunk_portable,
+    (
+        ctx: &Context,
+        offset: usize,
+        forces: &mut [DVec3],
+        torques: &mut [DVec3],
+        springs: &mut [DVec3],
+    ) -> MaxOverlap
+);
 
-/// [`base_chunk_portable`] with AVX2 enabled.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn base_chunk_avx2<
-    const RODS: bool,
-    const FRICTION: bool,
-    const ROTATION: bool,
-    const DAMPING: bool,
->(
-    ctx: &Context,
-    offset: usize,
-    forces: &mut [DVec3],
-    torques: &mut [DVec3],
-    springs: &mut [DVec3],
-) -> MaxOverlap {
-    base_chunk_portable::<RODS, FRICTION, ROTATION, DAMPING>(ctx, offset, forces, torques, springs)
-}
-
-/// [`gather_chunk_portable`], compiled for AVX2 when the CPU has it (see [`has_avx2`]).
-#[allow(clippy::too_many_arguments)]
-pub fn gather_chunk<
-    const RODS: bool,
-    const FRICTION: bool,
-    const ROTATION: bool,
-    const DAMPING: bool,
->(
-    ctx: &Context,
-    results: &PairResults,
-    int: &Integration,
-    offset: usize,
-    bodies: &mut [Body],
-    wall_springs: &mut [[DVec3; 2]],
-    wall_record: &mut [[DVec3; 2]],
-    tips: &[[DVec3; 2]],
-) -> GatherResult {
-    #[cfg(target_arch = "x86_64")]
-    if has_avx2() {
-        // SAFETY: the CPU supports AVX2 (checked at run time just above).
-        return unsafe {
-            gather_chunk_avx2::<RODS, FRICTION, ROTATION, DAMPING>(
-                ctx,
-                results,
-                int,
-                offset,
-                bodies,
-                wall_springs,
-                wall_record,
-                tips,
-            )
-        };
-    }
-    gather_chunk_portable::<RODS, FRICTION, ROTATION, DAMPING>(
-        ctx,
-        results,
-        int,
-        offset,
-        bodies,
-        wall_springs,
-        wall_record,
-        tips,
-    )
-}
-
-/// [`gather_chunk_portable`] with AVX2 enabled.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn gather_chunk_avx2<
-    const RODS: bool,
-    const FRICTION: bool,
-    const ROTATION: bool,
-    const DAMPING: bool,
->(
-    ctx: &Context,
-    results: &PairResults,
-    int: &Integration,
-    offset: usize,
-    bodies: &mut [Body],
-    wall_springs: &mut [[DVec3; 2]],
-    wall_record: &mut [[DVec3; 2]],
-    tips: &[[DVec3; 2]],
-) -> GatherResult {
-    gather_chunk_portable::<RODS, FRICTION, ROTATION, DAMPING>(
-        ctx,
-        results,
-        int,
-        offset,
-        bodies,
-        wall_springs,
-        wall_record,
-        tips,
-    )
-}
+avx2_dispatch!(
+    /// [`gather_chunk_portable`], compiled for AVX2 when the CPU has it (see [`has_avx2`]).
+    gather_chunk, gather_chunk_avx2, gather_chunk_portable,
+    (
+        ctx: &Context,
+        results: &PairResults,
+        int: &Integration,
+        offset: usize,
+        bodies: &mut [Body],
+        wall_springs: &mut [[DVec3; 2]],
+        wall_record: &mut [[DVec3; 2]],
+        tips: &[[DVec3; 2]],
+    ) -> GatherResult
+);
 
 /// Largest squared displacement of the core tips of `body` from `tips_at_build`.
 #[inline(always)]
