@@ -125,15 +125,8 @@ pub struct RunSummary {
 /// (Mesa's llvmpipe) also opens, but the GPU engine on it ran the default scene at 226
 /// steps/s against 1272 for the CPU engine on the same two cores, so `auto` skips it.
 pub fn hardware_gpu_available() -> bool {
-    let instance =
-        wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
-    let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
-        power_preference: wgpu::PowerPreference::HighPerformance,
-        force_fallback_adapter: false,
-        compatible_surface: None,
-        apply_limit_buckets: false,
-    }));
-    adapter.is_ok_and(|a| a.get_info().device_type != wgpu::DeviceType::Cpu)
+    chute_gpu::preferred_adapter()
+        .is_some_and(|a| a.get_info().device_type != wgpu::DeviceType::Cpu)
 }
 
 /// The engine for `backend`: `auto` takes the GPU engine on a hardware GPU, else the CPU

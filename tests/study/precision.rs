@@ -21,15 +21,7 @@ pub struct Adapter {
 
 /// The adapter wgpu picks (as the GPU engine does), if any.
 pub fn adapter() -> Option<Adapter> {
-    let instance =
-        wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
-    let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
-        power_preference: wgpu::PowerPreference::HighPerformance,
-        force_fallback_adapter: false,
-        compatible_surface: None,
-        apply_limit_buckets: false,
-    }))
-    .ok()?;
+    let adapter = chute_gpu::preferred_adapter()?;
     let info = adapter.get_info();
     Some(Adapter {
         description: format!("{} ({:?})", info.name, info.backend),

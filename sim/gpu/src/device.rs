@@ -32,7 +32,9 @@ fn instance_descriptor() -> wgpu::InstanceDescriptor {
     descriptor
 }
 
-fn adapter() -> Option<wgpu::Adapter> {
+/// The adapter the engine opens: wgpu's high-performance choice (a hardware GPU where
+/// there is one, else Mesa's llvmpipe), or `None` without any Vulkan driver.
+pub fn preferred_adapter() -> Option<wgpu::Adapter> {
     let instance = wgpu::Instance::new(instance_descriptor());
     pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
         power_preference: wgpu::PowerPreference::HighPerformance,
@@ -45,14 +47,14 @@ fn adapter() -> Option<wgpu::Adapter> {
 
 /// True when a wgpu adapter (hardware, or Mesa's llvmpipe) can be opened.
 pub fn gpu_available() -> bool {
-    adapter().is_some()
+    preferred_adapter().is_some()
 }
 
 impl Gpu {
     /// Opens the preferred adapter with its full limits (the engine binds more storage
     /// buffers per stage than the WebGPU defaults allow).
     pub fn open() -> Result<Gpu, EngineError> {
-        let adapter = adapter().ok_or_else(|| {
+        let adapter = preferred_adapter().ok_or_else(|| {
             EngineError::Device(
                 "no wgpu adapter found: install a Vulkan driver (on Debian/Ubuntu \
                  `apt-get install libvulkan1 mesa-vulkan-drivers` for llvmpipe)"

@@ -15,5 +15,5 @@ pub mod layout;
 pub mod pipeline;
 pub mod stages;
 
-pub use device::gpu_available;
+pub use device::{gpu_available, preferred_adapter};
 pub use engine::GpuEngine;
