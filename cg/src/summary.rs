@@ -155,6 +155,7 @@ mod tests {
                 translational: f(k),
                 rotational: 0.0,
                 mean_velocity_x: 0.0,
+                base_traction: None,
             })
             .collect()
     }

@@ -85,6 +85,7 @@ fn write_run(
         regime: Regime::Steady,
         regime_detail: "synthetic".into(),
         wall_seconds: 0.0,
+        statistics: None,
     })
     .expect("end");
     w.finish().expect("finish");

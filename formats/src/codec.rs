@@ -93,7 +93,8 @@ pub const ENERGY: MessageKind = MessageKind {
     type_name: "EnergySample",
     topic: crate::channels::ENERGY,
     schema_name: "chute.EnergySample",
-    fields: "step: u64\ntime: f64\ntranslational: f64\nrotational: f64\nmean_velocity_x: f64\n",
+    fields: "step: u64\ntime: f64\ntranslational: f64\nrotational: f64\nmean_velocity_x: f64\n\
+base_traction: Option<[f64; 3]> (1.1)\n",
 };
 
 /// [`Checkpoint`].
@@ -113,7 +114,8 @@ pub const RUN_END: MessageKind = MessageKind {
     schema_name: "chute.RunEnd",
     fields: "step: u64\ntime: f64\nreason: enum u32 {0 Completed, 1 Interrupted, \
 2 BlowUp {step: u64, particle: u32, message: String}}\nregime: enum u32 {0 Arrested, 1 Steady, \
-2 Accelerating, 3 Undetermined}\nregime_detail: String\nwall_seconds: f64\n",
+2 Accelerating, 3 Undetermined}\nregime_detail: String\nwall_seconds: f64\n\
+statistics: Option<RegimeStatistics> (1.1, see FORMAT.md)\n",
 };
 
 /// Every message kind, in channel registration order.
@@ -303,9 +305,29 @@ pub fn decode_contacts(b: &[u8]) -> Result<ContactFrame, FormatError> {
 pub fn encode_energy(e: &EnergySample) -> Result<Vec<u8>, FormatError> {
     encode(&ENERGY, e)
 }
-/// Decodes an [`EnergySample`].
+/// Decodes an [`EnergySample`], of format 1.1 or, without its base traction, 1.0.
 pub fn decode_energy(b: &[u8]) -> Result<EnergySample, FormatError> {
-    decode(&ENERGY, b)
+    decode(&ENERGY, b).or_else(|e| {
+        let v0: EnergySampleV0 = decode(&ENERGY, b).map_err(|_| e)?;
+        Ok(EnergySample {
+            step: v0.step,
+            time: v0.time,
+            translational: v0.translational,
+            rotational: v0.rotational,
+            mean_velocity_x: v0.mean_velocity_x,
+            base_traction: None,
+        })
+    })
+}
+
+/// [`EnergySample`] as format 1.0 wrote it.
+#[derive(serde::Deserialize)]
+struct EnergySampleV0 {
+    step: u64,
+    time: f64,
+    translational: f64,
+    rotational: f64,
+    mean_velocity_x: f64,
 }
 /// Encodes a [`Checkpoint`].
 pub fn encode_checkpoint(c: &Checkpoint) -> Result<Vec<u8>, FormatError> {
@@ -319,7 +341,29 @@ pub fn decode_checkpoint(b: &[u8]) -> Result<Checkpoint, FormatError> {
 pub fn encode_run_end(e: &RunEnd) -> Result<Vec<u8>, FormatError> {
     encode(&RUN_END, e)
 }
-/// Decodes a [`RunEnd`].
+/// Decodes a [`RunEnd`], of format 1.1 or, without its statistics, 1.0.
 pub fn decode_run_end(b: &[u8]) -> Result<RunEnd, FormatError> {
-    decode(&RUN_END, b)
+    decode(&RUN_END, b).or_else(|e| {
+        let v0: RunEndV0 = decode(&RUN_END, b).map_err(|_| e)?;
+        Ok(RunEnd {
+            step: v0.step,
+            time: v0.time,
+            reason: v0.reason,
+            regime: v0.regime,
+            regime_detail: v0.regime_detail,
+            wall_seconds: v0.wall_seconds,
+            statistics: None,
+        })
+    })
+}
+
+/// [`RunEnd`] as format 1.0 wrote it.
+#[derive(serde::Deserialize)]
+struct RunEndV0 {
+    step: u64,
+    time: f64,
+    reason: crate::EndReason,
+    regime: crate::Regime,
+    regime_detail: String,
+    wall_seconds: f64,
 }

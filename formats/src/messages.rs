@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 /// Major version of the file format. Readers refuse files with a larger major version.
 pub const FORMAT_MAJOR: u16 = 1;
 /// Minor version of the file format (appended fields only).
-pub const FORMAT_MINOR: u16 = 0;
+pub const FORMAT_MINOR: u16 = 1;
 
 /// Contact partner index encoding: values below [`BASE_FLAG`] are flowing particles.
 pub const BASE_FLAG: u32 = 0x8000_0000;
@@ -214,6 +214,11 @@ pub struct EnergySample {
     pub rotational: f64,
     /// Mean down-slope velocity of the flowing particles.
     pub mean_velocity_x: f64,
+    /// Total force that the flowing particles exert on the fixed base spheres and the wall
+    /// at this step (minus the force those exert on the flow), from the force pass of the
+    /// step. In steady flow its time average is M g: (M g sin θ, −M g cos θ, 0). Appended in
+    /// format 1.1; `None` in files of format 1.0.
+    pub base_traction: Option<[f64; 3]>,
 }
 
 /// Flow regime of a run (SPEC §7).
@@ -262,6 +267,49 @@ pub struct RunEnd {
     pub regime_detail: String,
     /// Wall-clock seconds spent.
     pub wall_seconds: f64,
+    /// The statistics behind the verdict. Appended in format 1.1; `None` in files of
+    /// format 1.0 and for runs too short to judge.
+    pub statistics: Option<RegimeStatistics>,
+}
+
+/// A mean with its standard error (block averaging; NaN when it cannot be estimated).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Estimate {
+    /// The value.
+    pub value: f64,
+    /// Its standard error (one σ).
+    pub error: f64,
+}
+
+/// What the regime monitor measured over the window it judged (format 1.1).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RegimeStatistics {
+    /// Start and end time of the window the verdict judged.
+    pub window: [f64; 2],
+    /// Start of the first window found steady; `None` when none was.
+    pub steady_start: Option<f64>,
+    /// The window to time-average (steady flow after its steady window); `None` when the run
+    /// was not found steady.
+    pub averaging_window: Option<[f64; 2]>,
+    /// Mean acceleration of the flowing mass from the base traction,
+    /// a = g sin θ − F_x / M, as a fraction of g sin θ.
+    pub acceleration: Estimate,
+    /// Slope of the mean x velocity against time, as a fraction of g sin θ (the second,
+    /// independent estimate of a).
+    pub velocity_slope: Estimate,
+    /// Traction ratio F_x / |F_y| on the base (tan θ in steady flow).
+    pub traction_ratio: Estimate,
+    /// Relative change of the kinetic energy across the window (slope × window / mean).
+    pub kinetic_energy_trend: Estimate,
+    /// Mean x velocity of the flowing particles.
+    pub mean_velocity_x: Estimate,
+    /// Kinetic energy per flowing particle (translational + rotational).
+    pub kinetic_energy: Estimate,
+    /// Integrated autocorrelation time of the series (the longest of a, v_x and KE), in
+    /// time units; blocks are longer than this.
+    pub correlation_time: f64,
+    /// Number of blocks the errors were estimated from.
+    pub blocks: u32,
 }
 
 /// Tangential spring of one contact, kept while the pair overlaps.

@@ -429,6 +429,7 @@ pub fn run(
                 translational: tr,
                 rotational: rot,
                 mean_velocity_x: mean_vx,
+                base_traction: None,
             }))?;
             ke = (tr + rot) / n;
             series.push((state.time, ke, mean_vx));
@@ -617,6 +618,7 @@ fn run_end(step: u64, dt: f64, reason: EndReason, v: &Verdict, started: Instant)
         regime: v.regime,
         regime_detail: v.detail.clone(),
         wall_seconds: started.elapsed().as_secs_f64(),
+        statistics: None,
     }
 }
 

@@ -91,6 +91,7 @@ pub fn energy(k: u64) -> EnergySample {
         translational: 1.5 * k as f64,
         rotational: 0.25 * k as f64,
         mean_velocity_x: 0.1 * k as f64,
+        base_traction: Some([2.0 * k as f64, -3.0, 0.125]),
     }
 }
 
@@ -128,6 +129,7 @@ pub fn run_end(step: u64) -> RunEnd {
         regime: Regime::Accelerating,
         regime_detail: "slope 0.3 per unit time".into(),
         wall_seconds: 12.5,
+        statistics: None,
     }
 }
 
