@@ -13,4 +13,5 @@ pub mod resume;
 pub mod rng;
 pub mod run;
 pub mod setup;
+pub mod stats;
 pub mod writer;

@@ -37,6 +37,14 @@ impl SplitMix64 {
         a + (b - a) * self.uniform()
     }
 
+    /// Standard normal deviate (Box–Muller; one of the pair, so each call costs two
+    /// uniforms).
+    pub fn normal(&mut self) -> f64 {
+        let u1 = 1.0 - self.uniform(); // in (0, 1]: ln stays finite
+        let u2 = self.uniform();
+        (-2.0 * u1.ln()).sqrt() * (2.0 * PI * u2).cos()
+    }
+
     /// Uniformly distributed rotation (Shoemake 1992: three uniforms mapped onto S³).
     pub fn rotation(&mut self) -> DQuat {
         let (u1, u2, u3) = (self.uniform(), self.uniform(), self.uniform());
