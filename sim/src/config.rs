@@ -81,6 +81,17 @@ pub enum BaseKind {
     None,
 }
 
+/// What ends a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Until {
+    /// The run length (`run.duration` or `run.steps`).
+    Duration,
+    /// Steady flow held for `run.average_duration` after the first steady window, or
+    /// `run.max_duration`.
+    Steady,
+}
+
 /// Block compression of the output file.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -165,6 +176,11 @@ struct RunSection {
     skin: Option<Spanned<f64>>,
     backend: Option<Spanned<Backend>>,
     precision: Option<Spanned<Precision>>,
+    until: Option<Spanned<Until>>,
+    max_duration: Option<Spanned<f64>>,
+    average_duration: Option<Spanned<f64>>,
+    window: Option<Spanned<f64>>,
+    steady_tolerance: Option<Spanned<f64>>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -252,8 +268,10 @@ pub struct RunConfig {
     pub dt: f64,
     /// Neighbour-list skin.
     pub skin: f64,
-    /// Steps to run.
+    /// Steps to run (with `until = "steady"`: at most).
     pub steps: u64,
+    /// The regime monitor's window, tolerance and stop rule.
+    pub monitor: crate::regime::Settings,
     /// Output cadence in steps.
     pub cadence: Cadence,
     /// Compression of the output.
@@ -746,9 +764,20 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
     )?;
     let dt = dt_over_tc * contact_time;
     let skin = ctx.real(&r.skin, "run.skin", Some(0.1 * l), |x| x > 0.0, POSITIVE)?;
+    let monitor = monitor_settings(&ctx, r, (l / g).sqrt())?;
     let steps = match length {
         Some(RunLength::Steps(n)) => n,
         Some(RunLength::Duration(t)) => (t / dt).round() as u64,
+        None if monitor.average_duration.is_some() => {
+            let t = ctx.real(
+                &r.max_duration,
+                "run.max_duration",
+                None,
+                |x| x > 0.0,
+                POSITIVE,
+            )?;
+            (t / dt).round().max(1.0) as u64
+        }
         None => {
             ctx.exactly_one(&r.duration, &r.steps, ("run.duration", "run.steps"))?;
             if let Some(s) = &r.steps {
@@ -865,6 +894,7 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
         dt,
         skin,
         steps,
+        monitor,
         cadence: Cadence {
             particles: if particles_on { particle_steps } else { 0 },
             contacts: if contacts_on { contact_steps } else { 0 },
@@ -877,6 +907,80 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
         chunk_size,
         backend,
         precision,
+    })
+}
+
+/// Default window of the regime monitor, in units of √(l/g): long enough for 5 blocks of
+/// 5 correlation times of a dense flow (whose mean velocity decorrelates over about one
+/// √(l/g)) and to resolve a creep of 1 % of g sin θ at 2σ in the flows tried.
+pub const DEFAULT_WINDOW: f64 = 40.0;
+
+/// The regime monitor's settings: `run.until`, `run.window`, `run.steady_tolerance`,
+/// `run.average_duration` (`run.max_duration` is the run length of `until = "steady"`).
+/// `time_unit` is √(l/g).
+fn monitor_settings(
+    ctx: &Ctx,
+    r: &RunSection,
+    time_unit: f64,
+) -> Result<crate::regime::Settings, ConfigError> {
+    let until = r.until.as_ref().map_or(Until::Duration, |u| *u.get_ref());
+    let window = ctx.real(
+        &r.window,
+        "run.window",
+        Some(DEFAULT_WINDOW * time_unit),
+        |x| x > 0.0,
+        POSITIVE,
+    )?;
+    let tolerance = ctx.real(
+        &r.steady_tolerance,
+        "run.steady_tolerance",
+        Some(crate::regime::STEADY_TOLERANCE),
+        |x| x > 0.0 && x < 1.0,
+        "must be in (0, 1) (a fraction of g sin θ)",
+    )?;
+    let steady_only = [
+        (
+            r.max_duration.as_ref().map(|v| v.span()),
+            "run.max_duration",
+        ),
+        (
+            r.average_duration.as_ref().map(|v| v.span()),
+            "run.average_duration",
+        ),
+    ];
+    let average_duration = match until {
+        Until::Duration => {
+            if let Some((span, key)) = steady_only.into_iter().find(|(s, _)| s.is_some()) {
+                return Err(ctx.at(span, key, "is only used with run.until = \"steady\"".into()));
+            }
+            None
+        }
+        Until::Steady => {
+            let length_keys = [
+                (r.duration.as_ref().map(|v| v.span()), "run.duration"),
+                (r.steps.as_ref().map(|v| v.span()), "run.steps"),
+            ];
+            if let Some((span, key)) = length_keys.into_iter().find(|(s, _)| s.is_some()) {
+                return Err(ctx.at(
+                    span,
+                    key,
+                    "does not apply with run.until = \"steady\": give run.max_duration".into(),
+                ));
+            }
+            let avg = ctx.real(
+                &r.average_duration,
+                "run.average_duration",
+                Some(window),
+                |x| x >= window,
+                "must be at least run.window (the averaged flow is judged over it)",
+            )?;
+            Some(avg)
+        }
+    };
+    Ok(crate::regime::Settings {
+        window,
+        tolerance,
+        average_duration,
     })
 }
 

@@ -9,7 +9,7 @@ use std::sync::Arc;
 use anyhow::Context;
 use chute_sim::config::{Backend, RunConfig, RunLength, DEFAULT_SCENE};
 use chute_sim::run::{make_engine, run, RunOptions, RunSummary};
-use chute_sim::{planning, resume, setup};
+use chute_sim::{planning, regime, resume, setup};
 use clap::{Args, Parser, Subcommand};
 
 #[derive(Parser)]
@@ -329,24 +329,36 @@ fn info(input: &Path, energy: bool, frames: bool) -> anyhow::Result<()> {
         )?;
     }
     match r.run_end()? {
-        Some(e) => writeln!(
-            out,
-            "end: {:?} at step {} (t = {:.4}) after {:.1} s; regime {:?}: {}",
-            e.reason, e.step, e.time, e.wall_seconds, e.regime, e.regime_detail
-        )?,
+        Some(e) => {
+            writeln!(
+                out,
+                "end: {:?} at step {} (t = {:.4}) after {:.1} s; regime {:?}: {}",
+                e.reason, e.step, e.time, e.wall_seconds, e.regime, e.regime_detail
+            )?;
+            for line in e.statistics.iter().flat_map(regime::statistics_lines) {
+                writeln!(out, "  {line}")?;
+            }
+        }
         None => writeln!(out, "end: none (the run did not finish this file)")?,
     }
     if energy {
         let n = h.particle_species.len().max(1) as f64;
-        writeln!(out, "# time  KE_per_particle  KE_rot_per_particle  mean_vx")?;
+        writeln!(
+            out,
+            "# time  KE_per_particle  KE_rot_per_particle  mean_vx  traction_x  traction_y  traction_z"
+        )?;
         for e in r.energy()? {
+            let f = e.base_traction.unwrap_or([f64::NAN; 3]);
             writeln!(
                 out,
-                "{:.5} {:.6e} {:.6e} {:.6e}",
+                "{:.5} {:.6e} {:.6e} {:.6e} {:.6e} {:.6e} {:.6e}",
                 e.time,
                 (e.translational + e.rotational) / n,
                 e.rotational / n,
-                e.mean_velocity_x
+                e.mean_velocity_x,
+                f[0],
+                f[1],
+                f[2]
             )?;
         }
     }

@@ -1,132 +1,472 @@
-//! Flow-regime monitor (SPEC §7): arrested, steady or accelerating, from the kinetic-energy
-//! time series of the flowing particles.
+//! Flow-regime monitor: arrested, steady or accelerating, judged with error bars on moving
+//! windows of the energy channel (mean velocity, kinetic energy and base traction).
 //!
-//! The verdict looks at the last third of the run (the start is the fall from the
-//! insertion layer and the transient): a least-squares line through ln(KE) against time
-//! gives the change of ln(KE) across that window, Δ = slope · window.
-//! - arrested: the mean KE per particle in the window is below `1e-5 m g l` (speeds below
-//!   0.5 % of sqrt(g l): a bed at rest, only contact vibrations left), or KE fell by more
-//!   than half across the window (Δ < −ln 2) — an exponential decay to rest;
-//! - accelerating: KE grew by more than 25 % across the window (Δ > ln 1.25 = 0.223). A
-//!   flow that accelerates uniformly has KE ∝ t², so over a last third (t from 2T/3 to T)
-//!   Δ = 2 ln 1.5 = 0.81, far above the threshold (the 28° variant of the default scene
-//!   gave +0.70). A steady flow of a few hundred particles fluctuates by tens of per cent
-//!   over a few time units (one 26° run of the default scene: KE per particle between 0.032 and
-//!   0.085 from t = 15 to 30, with momentum balance |σ_xy/σ_yy| = tan θ to 5 %), which
-//!   moved the fit by +0.15 without a trend, hence the margin;
-//! - steady: |Δ| ≤ 0.223;
-//! - undetermined: fewer than 8 samples in the window, or a slow decay between the two
-//!   (Δ in [−ln 2, −0.223]) that has not come to rest yet.
+//! # What is measured on a window
+//! The momentum balance of the flowing mass M is exact: M d⟨v_x⟩/dt = M g sin θ − F_x, with
+//! F the force the flow exerts on the base spheres and the wall (the base traction). So the
+//! mean acceleration a has two estimates: the least-squares slope of the mean x velocity,
+//! and the mean of g sin θ − F_x/M over the samples. Their errors are independent (the first
+//! is set by the slow velocity fluctuations, the second by the sampling of fast contact
+//! forces), so they are combined with inverse-variance weights, after a check that they
+//! agree within 3σ. Beside a: the kinetic-energy trend (slope × window / mean), the
+//! traction ratio F_x/|F_y| (tan θ in steady flow), ⟨v_x⟩ and the mean kinetic energy, each
+//! with a standard error from block averages (`crate::stats`, blocks of 5 correlation
+//! times, which the monitor measures on each window).
+//!
+//! # The verdict (a in units of g sin θ, tolerance `tol`, default 1 %)
+//! - arrested: the kinetic energy per particle of the last block is below
+//!   [`REST_LEVEL`] m g l (speeds below 0.5 % of √(g l)), or the flow decelerates
+//!   (a + 2σ < −tol) at a rate that stops it within one more window;
+//! - accelerating: a − 2σ > tol;
+//! - steady: |a| + 2σ ≤ tol and no kinetic-energy trend at 2σ beyond
+//!   [`KE_TREND_TOLERANCE`] plus what the allowed creep gives the mean flow's KE;
+//! - undetermined: anything else, with the reason (a window too short to resolve tol at
+//!   2σ, fewer than 5 blocks, a slow deceleration, estimates of a that disagree).
+//!
+//! 2σ is a 95 % two-sided test: a window of a steady flow is called steady unless its a
+//! comes out more than 2σ from zero (and tol), so about 1 window in 40 of a flow that is
+//! exactly steady lands in "undetermined", never in "accelerating" unless a > tol.
+//!
+//! # Moving windows
+//! Windows of length `window` end at the check times k · window/4. A run with
+//! `until = "steady"` stops `average_duration` after the end of the first steady window;
+//! the flow recorded after that is the averaging window, and the final verdict judges it.
+//! The monitor's state is a pure function of the samples, so a resumed run, which replays
+//! the samples of its earlier parts, reaches the same decisions at the same steps.
 
-use chute_formats::Regime;
+use chute_formats::{Estimate, Regime, RegimeStatistics};
+use glam::DVec3;
 
-/// Growth of ln(KE) across the window above which the flow accelerates: ln 1.25.
-pub const ACCELERATING_LOG_GROWTH: f64 = 0.223;
-/// Decay of ln(KE) across the window below which the flow is arresting: −ln 2.
-pub const ARRESTING_LOG_DECAY: f64 = -std::f64::consts::LN_2;
-/// KE per particle, in units of m g l, below which the bed is at rest.
+use crate::stats::{self, MIN_BLOCKS};
+
+/// Kinetic energy per particle, in units of m g l, below which the bed is at rest.
 pub const REST_LEVEL: f64 = 1e-5;
-/// Fewest samples in the window for a verdict.
-pub const MIN_SAMPLES: usize = 8;
+/// Largest relative change of the kinetic energy across a steady window, beyond its 2σ and
+/// beyond what the mean flow's allowed creep gives it (2 tol g sin θ W / ⟨v_x⟩ for
+/// KE ∝ v_x²): 10 %. It catches a KE that drifts while ⟨v_x⟩ does not (a layer dilating or
+/// compacting, a growing granular temperature).
+pub const KE_TREND_TOLERANCE: f64 = 0.1;
+/// Default tolerance on |a| / (g sin θ) for a steady verdict.
+pub const STEADY_TOLERANCE: f64 = 0.01;
+/// Number of standard errors of the tests (two-sided 95 %).
+pub const SIGNIFICANCE: f64 = 2.0;
+/// Checks per window length (windows overlap by three quarters).
+pub const CHECKS_PER_WINDOW: f64 = 4.0;
 
-/// The regime with the numbers behind it.
+/// One energy sample as the monitor sees it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    /// Simulated time.
+    pub time: f64,
+    /// Kinetic energy per flowing particle (translational + rotational).
+    pub kinetic: f64,
+    /// Mean x velocity of the flowing particles.
+    pub velocity_x: f64,
+    /// Force of the flow on the base and wall, when the file records it.
+    pub traction: Option<DVec3>,
+}
+
+impl Sample {
+    /// The sample of an energy record of a run of `particles` flowing particles.
+    pub fn of(e: &chute_formats::EnergySample, particles: usize) -> Sample {
+        Sample {
+            time: e.time,
+            kinetic: (e.translational + e.rotational) / particles.max(1) as f64,
+            velocity_x: e.mean_velocity_x,
+            traction: e.base_traction.map(DVec3::from_array),
+        }
+    }
+}
+
+/// What drives the flow: the constants the verdict needs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Drive {
+    /// Total flowing mass M.
+    pub mass: f64,
+    /// Gravity vector.
+    pub gravity: DVec3,
+    /// m g l of one particle (the energy unit of [`REST_LEVEL`]).
+    pub energy_scale: f64,
+}
+
+impl Drive {
+    /// The unit of accelerations: g sin θ, or |g| on a horizontal base.
+    pub fn acceleration_unit(&self) -> f64 {
+        if self.gravity.x > 0.0 {
+            self.gravity.x
+        } else {
+            self.gravity.length().max(f64::MIN_POSITIVE)
+        }
+    }
+}
+
+/// When to judge and what the run stops on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Settings {
+    /// Length of a judged window (time).
+    pub window: f64,
+    /// Tolerance on |a| / (g sin θ) for steady flow.
+    pub tolerance: f64,
+    /// Stop this long after the first steady window (`until = "steady"`); `None` runs to
+    /// the end.
+    pub average_duration: Option<f64>,
+}
+
+/// A verdict with the statistics behind it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Verdict {
     /// The regime.
     pub regime: Regime,
-    /// Change of ln(KE) across the window from the least-squares fit.
-    pub log_change: f64,
-    /// Mean KE per particle in the window, in units of m g l.
-    pub mean_level: f64,
-    /// Window start and end time.
-    pub window: (f64, f64),
+    /// What was measured (window, estimates, errors, steady start).
+    pub statistics: Option<RegimeStatistics>,
     /// One line explaining the verdict.
     pub detail: String,
 }
 
-/// Classifies the series `kinetic` (KE per particle) sampled at `times`, with
-/// `energy_scale` = m g l of one particle.
-pub fn classify(times: &[f64], kinetic: &[f64], energy_scale: f64) -> Verdict {
-    let n = times.len().min(kinetic.len());
+/// Judges the samples with times in `[t0, t1]`.
+pub fn judge(samples: &[Sample], (t0, t1): (f64, f64), drive: &Drive, tol: f64) -> Verdict {
+    let w: Vec<&Sample> = samples
+        .iter()
+        .filter(|s| s.time >= t0 && s.time <= t1)
+        .collect();
     let undetermined = |detail: String| Verdict {
         regime: Regime::Undetermined,
-        log_change: f64::NAN,
-        mean_level: f64::NAN,
-        window: (f64::NAN, f64::NAN),
+        statistics: None,
         detail,
     };
-    if n < 2 {
-        return undetermined(format!("{n} kinetic-energy samples: too few to say"));
-    }
-    let (t0, t1) = (times[0], times[n - 1]);
-    let start = t1 - (t1 - t0) / 3.0;
-    let idx: Vec<usize> = (0..n).filter(|&k| times[k] >= start).collect();
-    if idx.len() < MIN_SAMPLES {
+    if w.len() < 2 * MIN_BLOCKS {
         return undetermined(format!(
-            "{} samples in the last third of the run (need {MIN_SAMPLES}): too short to say",
-            idx.len()
+            "{} energy samples in t = {t0:.3}..{t1:.3} (need {}): too short to say",
+            w.len(),
+            2 * MIN_BLOCKS
         ));
     }
-    let mean_level = idx.iter().map(|&k| kinetic[k]).sum::<f64>() / idx.len() as f64 / energy_scale;
-    // The floor keeps ln finite for a bed exactly at rest.
-    let floor = 1e-30 * energy_scale;
-    let xs: Vec<f64> = idx.iter().map(|&k| times[k]).collect();
-    let ys: Vec<f64> = idx.iter().map(|&k| kinetic[k].max(floor).ln()).collect();
-    let slope = least_squares_slope(&xs, &ys);
-    let window = (xs[0], xs[xs.len() - 1]);
-    let log_change = slope * (window.1 - window.0);
-    let regime = if mean_level < REST_LEVEL || log_change < ARRESTING_LOG_DECAY {
-        Regime::Arrested
-    } else if log_change > ACCELERATING_LOG_GROWTH {
-        Regime::Accelerating
-    } else if log_change >= -ACCELERATING_LOG_GROWTH {
-        Regime::Steady
-    } else {
-        Regime::Undetermined
+    let t: Vec<f64> = w.iter().map(|s| s.time).collect();
+    let ke: Vec<f64> = w.iter().map(|s| s.kinetic).collect();
+    let vx: Vec<f64> = w.iter().map(|s| s.velocity_x).collect();
+    let unit = drive.acceleration_unit();
+    let traction: Option<Vec<DVec3>> = w.iter().map(|s| s.traction).collect();
+    let a_traction: Option<Vec<f64>> = traction.as_ref().map(|f| {
+        f.iter()
+            .map(|f| (drive.gravity.x - f.x / drive.mass) / unit)
+            .collect()
+    });
+
+    // The kinetic energy fluctuates with the velocity, and its curvature in an
+    // accelerating flow (KE ∝ t²) would read as a long correlation: τ from v_x and a only.
+    let mut tau = stats::residual_correlation_samples(&t, &vx);
+    if let Some(a) = &a_traction {
+        tau = tau.max(stats::correlation_samples(a));
+    }
+    let block = stats::block_length(tau);
+    let dt_sample = (t[t.len() - 1] - t[0]) / (t.len() - 1) as f64;
+    let blocks = t.len() / block;
+    let last_block_ke =
+        ke[ke.len() - block.min(ke.len())..].iter().sum::<f64>() / block.min(ke.len()) as f64;
+    let at_rest = last_block_ke < REST_LEVEL * drive.energy_scale;
+    if blocks < MIN_BLOCKS && at_rest {
+        return Verdict {
+            regime: Regime::Arrested,
+            statistics: None,
+            detail: format!(
+                "Arrested (at rest): KE per particle {:.3e} m g l at t = {t1:.3} (rest below {REST_LEVEL:e}); window too short for error bars",
+                last_block_ke / drive.energy_scale
+            ),
+        };
+    }
+    if blocks < MIN_BLOCKS {
+        return undetermined(format!(
+            "window t = {t0:.3}..{t1:.3} holds {blocks} blocks of {block} samples (5 correlation times of {:.3}); need {MIN_BLOCKS}: lengthen run.window",
+            tau * dt_sample
+        ));
+    }
+
+    let slope = stats::block_slope(&t, &vx, block);
+    let velocity_slope = scaled(slope, 1.0 / unit);
+    let from_traction = a_traction.as_ref().map(|a| stats::block_mean(a, block));
+    let acceleration = from_traction.map_or(velocity_slope, |f| combine(velocity_slope, f));
+    let mean_ke = stats::block_mean(&ke, block);
+    let ke_slope = stats::block_slope(&t, &ke, block);
+    let trend = scaled(ke_slope, (t1 - t0) / mean_ke.value.max(f64::MIN_POSITIVE));
+    let traction_ratio = traction
+        .as_ref()
+        .map_or(nan_estimate(), |f| traction_ratio(f, block));
+
+    let statistics = RegimeStatistics {
+        window: [t0, t1],
+        steady_start: None,
+        averaging_window: None,
+        acceleration,
+        velocity_slope,
+        traction_ratio,
+        kinetic_energy_trend: trend,
+        mean_velocity_x: stats::block_mean(&vx, block),
+        kinetic_energy: mean_ke,
+        correlation_time: tau * dt_sample,
+        blocks: blocks as u32,
     };
+    let v_end = vx.iter().sum::<f64>() / vx.len() as f64 + slope.value * (t1 - t0) / 2.0;
+    let (regime, why) = classify(&Evidence {
+        acceleration,
+        velocity_slope,
+        from_traction,
+        trend,
+        trend_allowed: KE_TREND_TOLERANCE
+            + 2.0 * tol * unit * (t1 - t0) / statistics.mean_velocity_x.value.abs(),
+        at_rest,
+        stops_within: v_end.abs() / (acceleration.value.abs() * unit).max(f64::MIN_POSITIVE),
+        window: t1 - t0,
+        tol,
+    });
     let detail = format!(
-        "{regime:?}: over t = {:.3}..{:.3} ln KE changed by {log_change:+.3} (thresholds {:+.3} accelerating, {:+.3} arresting), mean KE per particle {mean_level:.3e} m g l (rest below {REST_LEVEL:e})",
-        window.0, window.1, ACCELERATING_LOG_GROWTH, ARRESTING_LOG_DECAY
+        "{regime:?} ({why}): over t = {t0:.3}..{t1:.3}, a/(g sin θ) = {} (v_x slope {}, traction {}), KE trend {} per window, F_x/|F_y| = {}, ⟨v_x⟩ = {}, KE/N = {:.4e} m g l; tolerance {tol}, {blocks} blocks of {:.3} time units",
+        show(acceleration),
+        show(velocity_slope),
+        from_traction.map_or("not recorded".into(), show),
+        show(trend),
+        show(traction_ratio),
+        show(statistics.mean_velocity_x),
+        mean_ke.value / drive.energy_scale,
+        block as f64 * dt_sample,
     );
     Verdict {
         regime,
-        log_change,
-        mean_level,
-        window,
+        statistics: Some(statistics),
         detail,
     }
 }
 
-/// Mean acceleration of the flow over the verdict's window (the last third of `times`):
-/// the least-squares slope of the mean x velocity `mean_velocity_x` against time; `None`
-/// with fewer than [`MIN_SAMPLES`] samples there. Divided by the drive g sin θ it says how
-/// far the flow is from the momentum balance of steady flow: a flow accelerating at a of
-/// g sin θ has its basal stress ratio 1 − a below tan θ, which the KE verdict cannot tell.
-pub fn mean_acceleration(times: &[f64], mean_velocity_x: &[f64]) -> Option<f64> {
-    let n = times.len().min(mean_velocity_x.len());
-    if n < 2 {
-        return None;
-    }
-    let (t0, t1) = (times[0], times[n - 1]);
-    let start = t1 - (t1 - t0) / 3.0;
-    let idx: Vec<usize> = (0..n).filter(|&k| times[k] >= start).collect();
-    if idx.len() < MIN_SAMPLES {
-        return None;
-    }
-    let xs: Vec<f64> = idx.iter().map(|&k| times[k]).collect();
-    let ys: Vec<f64> = idx.iter().map(|&k| mean_velocity_x[k]).collect();
-    Some(least_squares_slope(&xs, &ys))
+/// The measured quantities a verdict is drawn from.
+struct Evidence {
+    acceleration: Estimate,
+    velocity_slope: Estimate,
+    from_traction: Option<Estimate>,
+    trend: Estimate,
+    /// Largest KE trend of a steady window: [`KE_TREND_TOLERANCE`] plus the change that a
+    /// creep of the mean flow at the tolerance gives to its KE ∝ v_x² (2 tol g sin θ W / v).
+    trend_allowed: f64,
+    at_rest: bool,
+    /// Time until the flow stops at its current deceleration.
+    stops_within: f64,
+    window: f64,
+    tol: f64,
 }
 
-fn least_squares_slope(xs: &[f64], ys: &[f64]) -> f64 {
-    let n = xs.len() as f64;
-    let mx = xs.iter().sum::<f64>() / n;
-    let my = ys.iter().sum::<f64>() / n;
-    let sxy: f64 = xs.iter().zip(ys).map(|(x, y)| (x - mx) * (y - my)).sum();
-    let sxx: f64 = xs.iter().map(|x| (x - mx) * (x - mx)).sum();
-    if sxx > 0.0 {
-        sxy / sxx
-    } else {
-        0.0
+/// The regime and a few words of why.
+fn classify(e: &Evidence) -> (Regime, &'static str) {
+    let a = e.acceleration;
+    let z = SIGNIFICANCE;
+    if e.at_rest {
+        return (Regime::Arrested, "at rest");
+    }
+    if let Some(f) = e.from_traction {
+        let spread = (f.error.powi(2) + e.velocity_slope.error.powi(2)).sqrt();
+        if (f.value - e.velocity_slope.value).abs() > 3.0 * spread {
+            return (
+                Regime::Undetermined,
+                "the traction and the velocity slope disagree beyond 3σ",
+            );
+        }
+    }
+    if !a.error.is_finite() {
+        return (Regime::Undetermined, "no error estimate");
+    }
+    if a.value - z * a.error > e.tol {
+        return (Regime::Accelerating, "a above the tolerance at 2σ");
+    }
+    if a.value + z * a.error < -e.tol {
+        return if e.stops_within < e.window {
+            (Regime::Arrested, "decelerating to rest within one window")
+        } else {
+            (Regime::Undetermined, "decelerating")
+        };
+    }
+    if a.value.abs() + z * a.error > e.tol {
+        return (
+            Regime::Undetermined,
+            "a not resolved to the tolerance at 2σ",
+        );
+    }
+    if e.trend.value.abs() - z * e.trend.error > e.trend_allowed {
+        return (Regime::Undetermined, "kinetic-energy trend");
+    }
+    (Regime::Steady, "|a| + 2σ within the tolerance, no KE trend")
+}
+
+/// Inverse-variance weighted mean of two independent estimates of one quantity.
+fn combine(a: Estimate, b: Estimate) -> Estimate {
+    let (wa, wb) = (a.error.powi(-2), b.error.powi(-2));
+    if !(wa.is_finite() && wb.is_finite()) {
+        return if a.error.is_finite() { a } else { b };
+    }
+    Estimate {
+        value: (wa * a.value + wb * b.value) / (wa + wb),
+        error: (wa + wb).powf(-0.5),
+    }
+}
+
+/// F_x / |F_y| of the block sums, with the scatter of the block ratios.
+fn traction_ratio(f: &[DVec3], block: usize) -> Estimate {
+    let ratios: Vec<f64> = f
+        .chunks_exact(block)
+        .map(|c| {
+            let s: DVec3 = c.iter().copied().sum();
+            s.x / s.y.abs()
+        })
+        .collect();
+    let total: DVec3 = f.iter().copied().sum();
+    Estimate {
+        value: total.x / total.y.abs(),
+        error: stats::block_mean(&ratios, 1).error,
+    }
+}
+
+fn scaled(e: Estimate, k: f64) -> Estimate {
+    Estimate {
+        value: e.value * k,
+        error: e.error * k.abs(),
+    }
+}
+
+fn nan_estimate() -> Estimate {
+    Estimate {
+        value: f64::NAN,
+        error: f64::NAN,
+    }
+}
+
+fn show(e: Estimate) -> String {
+    format!("{:+.4} ± {:.4}", e.value, e.error)
+}
+
+/// Watches the energy samples of a run: judges moving windows, remembers where the flow
+/// became steady, and gives the final verdict.
+#[derive(Debug, Clone)]
+pub struct Monitor {
+    drive: Drive,
+    settings: Settings,
+    samples: Vec<Sample>,
+    next_check: f64,
+    /// Start of the stretch of consecutive steady windows that reaches the last check.
+    steady_since: Option<f64>,
+    /// End of the first steady window (`until = "steady"` stops `average_duration` later).
+    found_at: Option<f64>,
+}
+
+impl Monitor {
+    /// A monitor with no samples yet.
+    pub fn new(drive: Drive, settings: Settings) -> Monitor {
+        Monitor {
+            drive,
+            settings,
+            samples: Vec::new(),
+            next_check: settings.window,
+            steady_since: None,
+            found_at: None,
+        }
+    }
+
+    /// Adds a sample (in time order) and judges every window that ends by its time.
+    pub fn push(&mut self, s: Sample) {
+        self.samples.push(s);
+        let step = self.settings.window / CHECKS_PER_WINDOW;
+        // Check times are k · step, compared with a margin of a millionth of a step so
+        // that a sample at exactly a check time (up to round-off of k Δt) is included.
+        while s.time >= self.next_check - 1e-6 * step {
+            let end = self.next_check;
+            let start = end - self.settings.window;
+            let v = judge(
+                &self.samples,
+                (start, end),
+                &self.drive,
+                self.settings.tolerance,
+            );
+            if v.regime == Regime::Steady {
+                self.steady_since.get_or_insert(start);
+                if self.found_at.is_none() && self.settings.average_duration.is_some() {
+                    self.found_at = Some(end);
+                }
+            } else {
+                self.steady_since = None;
+            }
+            self.next_check += step;
+        }
+    }
+
+    /// The time at which a run with `until = "steady"` should stop, once known.
+    pub fn stop_time(&self) -> Option<f64> {
+        Some(self.found_at? + self.settings.average_duration?)
+    }
+
+    /// The samples seen so far.
+    pub fn samples(&self) -> &[Sample] {
+        &self.samples
+    }
+
+    /// The final verdict of a run that ended at `t_end`. With `until = "steady"` and a
+    /// steady window found, it judges the averaging window (after that window); otherwise
+    /// the last window (at most half the run), and a steady verdict then averages from the
+    /// start of the stretch of steady windows that reaches the end.
+    pub fn finish(&self, t_end: f64) -> Verdict {
+        let t_first = self.samples.first().map_or(0.0, |s| s.time);
+        let (start, averaging_from) = match self.found_at {
+            Some(found) => (found, Some(found)),
+            None => {
+                let length = self.settings.window.min((t_end - t_first) / 2.0);
+                (t_end - length, None)
+            }
+        };
+        let mut v = judge(
+            &self.samples,
+            (start, t_end),
+            &self.drive,
+            self.settings.tolerance,
+        );
+        if let Some(st) = v.statistics.as_mut() {
+            if v.regime == Regime::Steady {
+                let from = averaging_from.or(self.steady_since).unwrap_or(start);
+                st.steady_start = Some(self.found_at.map_or(from, |f| f - self.settings.window));
+                st.averaging_window = Some([from.min(start), t_end]);
+            }
+        }
+        v
+    }
+}
+
+/// The statistics of a verdict as lines of text (for `chute-sim info`).
+pub fn statistics_lines(st: &RegimeStatistics) -> Vec<String> {
+    let window =
+        |w: Option<[f64; 2]>| w.map_or("none".to_string(), |[a, b]| format!("t = {a:.4}..{b:.4}"));
+    vec![
+        format!(
+            "judged window       t = {:.4}..{:.4}",
+            st.window[0], st.window[1]
+        ),
+        format!(
+            "steady start        {}",
+            st.steady_start
+                .map_or("none".into(), |t| format!("t = {t:.4}"))
+        ),
+        format!("averaging window    {}", window(st.averaging_window)),
+        format!("a / (g sin θ)       {}", show(st.acceleration)),
+        format!("  from v_x slope    {}", show(st.velocity_slope)),
+        format!("F_x / |F_y|         {}", show(st.traction_ratio)),
+        format!("KE trend / window   {}", show(st.kinetic_energy_trend)),
+        format!("⟨v_x⟩               {}", show(st.mean_velocity_x)),
+        format!("KE per particle     {}", show(st.kinetic_energy)),
+        format!(
+            "correlation time    {:.4} ({} blocks)",
+            st.correlation_time, st.blocks
+        ),
+    ]
+}
+
+/// Lower-case name of a regime.
+pub fn regime_name(r: Regime) -> &'static str {
+    match r {
+        Regime::Arrested => "arrested",
+        Regime::Steady => "steady",
+        Regime::Accelerating => "accelerating",
+        Regime::Undetermined => "undetermined",
     }
 }

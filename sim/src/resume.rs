@@ -12,6 +12,7 @@ use chute_formats::{Checkpoint, FormatError, TrajectoryReader};
 use chute_model::scene::Scene;
 
 use crate::config::{Backend, ConfigError, RunConfig, RunLength};
+use crate::regime::Sample;
 use crate::run::state_of;
 use crate::setup::{base_spheres, scene_from, SetupError};
 
@@ -33,8 +34,8 @@ pub struct ResumePoint {
     pub output: PathBuf,
     /// Backend that wrote the checkpoint.
     pub backend: Backend,
-    /// (time, KE per particle, mean x velocity) of all earlier parts.
-    pub earlier_energy: Vec<(f64, f64, f64)>,
+    /// The energy samples of all earlier parts, for the regime monitor.
+    pub earlier_energy: Vec<Sample>,
 }
 
 /// Why a run cannot be resumed.
@@ -121,17 +122,10 @@ pub fn prepare(
         } else {
             Vec::new()
         };
-        let n = scene.len().max(1) as f64;
-        earlier_energy.extend(samples.iter().map(|e| {
-            (
-                e.time,
-                (e.translational + e.rotational) / n,
-                e.mean_velocity_x,
-            )
-        }));
+        earlier_energy.extend(samples.iter().map(|e| Sample::of(e, scene.len())));
     }
-    earlier_energy.sort_by(|a, b| a.0.total_cmp(&b.0));
-    earlier_energy.dedup_by(|a, b| a.0 == b.0);
+    earlier_energy.sort_by(|a, b| a.time.total_cmp(&b.time));
+    earlier_energy.dedup_by(|a, b| a.time == b.time);
     let part = header.part + 1;
     Ok(ResumePoint {
         config,

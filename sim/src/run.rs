@@ -8,8 +8,7 @@ use std::time::{Duration, Instant};
 
 use chute_formats::{
     BaseParticles, Checkpoint, Compression, ContactFrame, EndReason, EnergySample, FormatError,
-    ParticleFrame, Regime, RunEnd, RunHeader, Species, TangentialSpring, Units, FORMAT_MAJOR,
-    FORMAT_MINOR,
+    ParticleFrame, RunEnd, RunHeader, Species, TangentialSpring, Units, FORMAT_MAJOR, FORMAT_MINOR,
 };
 use chute_model::engine::{ContactRecord, Engine, EngineError};
 use chute_model::scene::Scene;
@@ -18,7 +17,7 @@ use glam::{DQuat, DVec3};
 use serde::Serialize;
 
 use crate::config::{Backend, Cadence, CompressionKind, RunConfig};
-use crate::regime::{self, Verdict};
+use crate::regime::{regime_name, Drive, Monitor, Sample, Verdict};
 use crate::writer::{Record, StreamWriter};
 
 /// Settings of one run (or one part of a resumed run) that are not physics.
@@ -42,9 +41,9 @@ pub struct RunOptions {
     pub stop: Arc<AtomicBool>,
     /// Write particle and contact frames (false measures the cost of recording).
     pub record: bool,
-    /// Kinetic-energy samples of earlier parts, (time, KE per particle, mean x velocity),
-    /// so the regime verdict of a resumed run covers the whole run.
-    pub earlier_energy: Vec<(f64, f64, f64)>,
+    /// Energy samples of earlier parts, so that the regime monitor of a resumed run sees
+    /// the whole run (and reaches the same decisions as an uninterrupted one).
+    pub earlier_energy: Vec<Sample>,
 }
 
 impl RunOptions {
@@ -107,6 +106,8 @@ pub struct RunSummary {
     pub regime: String,
     /// Why.
     pub regime_detail: String,
+    /// The statistics behind the verdict (window, steady start, averaging window, errors).
+    pub regime_statistics: Option<chute_formats::RegimeStatistics>,
     /// Last kinetic energy per particle (translational + rotational).
     pub kinetic_energy_per_particle: f64,
     /// Largest δ / r seen.
@@ -379,18 +380,14 @@ pub fn run(
         ..cfg.cadence
     };
     let n = scene.len().max(1) as f64;
-    let shape = &scene.shapes[0];
-    let energy_scale = shape.mass() * scene.gravity.length() * shape.length();
+    let mut monitor = Monitor::new(drive_of(scene), cfg.monitor);
 
     let mut state = engine.state();
     let start_step = state.step;
-    let end = cfg.steps.max(start_step);
-    let mut series: Vec<(f64, f64, f64)> = opts
-        .earlier_energy
-        .iter()
-        .copied()
-        .filter(|&(t, _, _)| t < state.time)
-        .collect();
+    let mut end = cfg.steps.max(start_step);
+    for s in opts.earlier_energy.iter().filter(|s| s.time < state.time) {
+        monitor.push(*s);
+    }
     let bar = progress_bar(opts.progress, end - start_step);
     let mut engine_seconds = 0.0;
     let mut frames = (0u64, 0u64);
@@ -402,7 +399,8 @@ pub fn run(
     let emit = |state: &State,
                 engine: &mut dyn Engine,
                 fresh: bool,
-                series: &mut Vec<(f64, f64, f64)>,
+                end: u64,
+                monitor: &mut Monitor,
                 frames: &mut (u64, u64)|
      -> Result<f64, RunError> {
         let s = state.step;
@@ -432,7 +430,12 @@ pub fn run(
                 base_traction: None,
             }))?;
             ke = (tr + rot) / n;
-            series.push((state.time, ke, mean_vx));
+            monitor.push(Sample {
+                time: state.time,
+                kinetic: ke,
+                velocity_x: mean_vx,
+                traction: None,
+            });
         }
         if due(s, cadence.checkpoint) && s > start_step {
             writer.send(Record::Checkpoint(Box::new(checkpoint_of(
@@ -450,7 +453,9 @@ pub fn run(
         Ok(ke)
     };
 
-    emit(&state, engine, true, &mut series, &mut frames)?;
+    emit(&state, engine, true, end, &mut monitor, &mut frames)?;
+    end = stop_step(&monitor, scene.dt, cadence.energy, start_step, end);
+    bar.set_length(end - start_step);
     let mut step = start_step;
     while step < end {
         let target = next_event(
@@ -500,10 +505,12 @@ pub fn run(
                 });
                 break;
             }
-            let ke = emit(&state, engine, false, &mut series, &mut frames)?;
+            let ke = emit(&state, engine, false, end, &mut monitor, &mut frames)?;
             if ke.is_finite() {
                 ke_last = ke;
             }
+            end = stop_step(&monitor, scene.dt, cadence.energy, step, end);
+            bar.set_length(end - start_step);
         }
         bar.set_position(step - start_step);
         bar.set_message(format!(
@@ -525,18 +532,7 @@ pub fn run(
     }
     bar.finish_and_clear();
 
-    let times: Vec<f64> = series.iter().map(|s| s.0).collect();
-    let kes: Vec<f64> = series.iter().map(|s| s.1).collect();
-    let mut verdict: Verdict = regime::classify(&times, &kes, energy_scale);
-    let drive = scene.gravity.x;
-    let velocities: Vec<f64> = series.iter().map(|s| s.2).collect();
-    if let (Some(a), true) = (regime::mean_acceleration(&times, &velocities), drive != 0.0) {
-        verdict.detail.push_str(&format!(
-            "; mean v_x changed by {a:+.3e} per time unit there, {:+.1}% of g sin θ (the \
-             stress ratio of steady flow to that fraction)",
-            100.0 * a / drive
-        ));
-    }
+    let verdict: Verdict = monitor.finish(step as f64 * scene.dt);
     let (reason, error) = match outcome {
         Ok(r) => (r, None),
         Err(EngineError::BlowUp {
@@ -597,6 +593,7 @@ pub fn run(
         error,
         regime: regime_name(verdict.regime).into(),
         regime_detail: verdict.detail,
+        regime_statistics: verdict.statistics,
         kinetic_energy_per_particle: ke_last,
         max_overlap,
         particle_frames: frames.0,
@@ -618,18 +615,34 @@ fn run_end(step: u64, dt: f64, reason: EndReason, v: &Verdict, started: Instant)
         regime: v.regime,
         regime_detail: v.detail.clone(),
         wall_seconds: started.elapsed().as_secs_f64(),
-        statistics: None,
+        statistics: v.statistics.clone(),
     }
 }
 
-/// Lower-case name of a regime.
-pub fn regime_name(r: Regime) -> &'static str {
-    match r {
-        Regime::Arrested => "arrested",
-        Regime::Steady => "steady",
-        Regime::Accelerating => "accelerating",
-        Regime::Undetermined => "undetermined",
+/// What drives the flow of `scene`, for the regime monitor.
+pub fn drive_of(scene: &Scene) -> Drive {
+    let mass: f64 = scene
+        .particle_shape
+        .iter()
+        .map(|&k| scene.shapes[k as usize].mass())
+        .sum();
+    let shape = &scene.shapes[0];
+    Drive {
+        mass,
+        gravity: scene.gravity,
+        energy_scale: shape.mass() * scene.gravity.length() * shape.length(),
     }
+}
+
+/// The step to end at: `end`, or earlier once the monitor knows when a run with
+/// `until = "steady"` stops (rounded up to an energy sample, never before `now`).
+fn stop_step(monitor: &Monitor, dt: f64, energy_interval: u64, now: u64, end: u64) -> u64 {
+    let Some(t) = monitor.stop_time() else {
+        return end;
+    };
+    let k = energy_interval.max(1);
+    let step = ((t / dt - 1e-6).ceil() as u64).div_ceil(k) * k;
+    step.max(now).min(end)
 }
 
 fn progress_bar(show: bool, len: u64) -> indicatif::ProgressBar {

@@ -1,93 +1,223 @@
-//! The regime classifier on synthetic kinetic-energy series (SPEC §7).
+//! The regime monitor on synthetic energy series: a flow of mass M on a 25° chute whose mean
+//! velocity follows a prescribed law under correlated noise, with the base traction that the
+//! momentum balance implies plus the fast noise of contact forces.
 
 use chute_formats::Regime;
-use chute_sim::regime::classify;
+use chute_sim::regime::{judge, Drive, Monitor, Sample, Settings, Verdict};
 use chute_sim::rng::SplitMix64;
+use glam::DVec3;
 
-/// m g l of the synthetic particle.
-const SCALE: f64 = 1.0;
+const MASS: f64 = 400.0;
+/// Energy samples every 0.05 time units.
+const DT: f64 = 0.05;
 
-fn series(mut f: impl FnMut(f64) -> f64) -> (Vec<f64>, Vec<f64>) {
-    let t: Vec<f64> = (0..200).map(|k| k as f64 * 0.1).collect();
-    let e = t.iter().map(|&t| f(t)).collect();
-    (t, e)
+fn drive() -> Drive {
+    let theta = 25f64.to_radians();
+    Drive {
+        mass: MASS,
+        gravity: DVec3::new(theta.sin(), -theta.cos(), 0.0),
+        energy_scale: 1.0,
+    }
+}
+
+/// A flow whose mean velocity is `v(t)` plus AR(1) noise of amplitude `noise` and a
+/// correlation time of 0.5 (10 samples); the kinetic energy per particle is v²/2 plus a
+/// granular temperature of 0.05 v², and the traction is M (g sin θ − dv/dt) with white
+/// noise of 20 % of the weight per sample (the sampled contact forces of a few hundred
+/// particles).
+fn flow(duration: f64, noise: f64, seed: u64, v: impl Fn(f64) -> f64) -> Vec<Sample> {
+    let g = drive().gravity;
+    let mut rng = SplitMix64::new(seed);
+    let phi = (-DT / 0.5).exp();
+    let mut e = 0.0;
+    let n = (duration / DT).round() as usize;
+    (0..=n)
+        .map(|k| {
+            let t = k as f64 * DT;
+            e = phi * e + (1.0 - phi * phi).sqrt() * rng.normal();
+            let vx = v(t) + noise * e;
+            let accel = (v(t + 1e-4) - v(t - 1e-4)) / 2e-4;
+            let weight = MASS * g.length();
+            let traction = DVec3::new(
+                MASS * (g.x - accel) + 0.2 * weight * rng.normal(),
+                MASS * g.y + 0.2 * weight * rng.normal(),
+                0.2 * weight * rng.normal(),
+            );
+            Sample {
+                time: t,
+                kinetic: 0.55 * vx * vx,
+                velocity_x: vx,
+                traction: Some(traction),
+            }
+        })
+        .collect()
+}
+
+fn verdict(samples: &[Sample], window: (f64, f64)) -> Verdict {
+    judge(samples, window, &drive(), 0.01)
+}
+
+/// a / (g sin θ) = `fraction`: the velocity gained per time unit.
+fn creep(fraction: f64) -> f64 {
+    fraction * drive().gravity.x
 }
 
 #[test]
-fn plateau_with_noise_is_steady() {
-    let mut rng = SplitMix64::new(5);
-    // Transient rise then a plateau at 0.5 with ±5 % white noise (a few hundred particles).
-    let (t, e) = series(|t| 0.5 * (1.0 - (-t).exp()) * (1.0 + 0.1 * (rng.uniform() - 0.5)));
-    let v = classify(&t, &e, SCALE);
+fn steady_flow_with_noise_is_steady() {
+    let s = flow(60.0, 0.02, 1, |_| 2.0);
+    let v = verdict(&s, (20.0, 60.0));
     assert_eq!(v.regime, Regime::Steady, "{}", v.detail);
-    assert!(v.log_change.abs() < 0.05, "{}", v.detail);
+    let st = v.statistics.expect("statistics");
+    // ⟨v_x⟩ = 2 within 3 of its errors; F_x/|F_y| = tan 25° within 3 of its errors.
+    assert!((st.mean_velocity_x.value - 2.0).abs() < 3.0 * st.mean_velocity_x.error);
+    let tan = 25f64.to_radians().tan();
+    assert!(
+        (st.traction_ratio.value - tan).abs() < 3.0 * st.traction_ratio.error,
+        "{:?}",
+        st.traction_ratio
+    );
+    // The measured correlation time is that of the velocity noise, 0.5. From 800 samples
+    // (80 correlation times) the estimate scatters by √(2(2M + 1)/n) ≈ 50 % (Sokal, window
+    // M ≈ 5 τ), so only a factor of two is asserted.
+    assert!(
+        (0.25..1.0).contains(&st.correlation_time),
+        "{}",
+        st.correlation_time
+    );
 }
 
 #[test]
-fn uniform_acceleration_is_accelerating() {
-    // v ∝ t: KE ∝ t², ln KE grows by 2 ln 1.5 = 0.81 over the last third.
-    let (t, e) = series(|t| 0.01 * (1.0 + t * t));
-    let v = classify(&t, &e, SCALE);
+fn creep_below_the_tolerance_is_steady_and_above_it_accelerates() {
+    // 0.5 % of g sin θ is within the 1 % tolerance once resolved; 3 % is beyond it.
+    let slow = flow(100.0, 0.02, 2, |t| 2.0 + creep(0.005) * t);
+    let v = verdict(&slow, (20.0, 100.0));
+    assert_eq!(v.regime, Regime::Steady, "{}", v.detail);
+    let a = v.statistics.unwrap().acceleration;
+    assert!((a.value - 0.005).abs() < 3.0 * a.error, "{a:?}");
+
+    let fast = flow(100.0, 0.02, 3, |t| 2.0 + creep(0.03) * t);
+    let v = verdict(&fast, (20.0, 100.0));
     assert_eq!(v.regime, Regime::Accelerating, "{}", v.detail);
-    assert!((v.log_change - 0.8).abs() < 0.1, "{}", v.detail);
+    let a = v.statistics.unwrap().acceleration;
+    assert!((a.value - 0.03).abs() < 3.0 * a.error, "{a:?}");
 }
 
 #[test]
-fn slow_linear_growth_still_accelerates() {
-    // KE growing linearly from 1 to 5 over the run: +36 % over the last third.
-    let (t, e) = series(|t| 1.0 + 0.2 * t);
-    assert_eq!(classify(&t, &e, SCALE).regime, Regime::Accelerating);
+fn uniform_acceleration_accelerates() {
+    // The free slide of a frictionless layer: dv/dt = g sin θ.
+    let s = flow(30.0, 0.02, 4, |t| 0.1 + creep(1.0) * t);
+    let v = verdict(&s, (5.0, 30.0));
+    assert_eq!(v.regime, Regime::Accelerating, "{}", v.detail);
+    let a = v.statistics.unwrap().acceleration;
+    assert!((a.value - 1.0).abs() < 0.05, "{a:?}");
 }
 
 #[test]
 fn decay_to_rest_is_arrested() {
-    // Exponential decay with time constant 2: KE falls by e^(−3.3) over the last third.
-    let (t, e) = series(|t| (-t / 2.0).exp());
-    let v = classify(&t, &e, SCALE);
+    // A layer braking at 10 % of g sin θ until it stops at t = 30, then at rest.
+    let stop = 30.0;
+    let decel = |t: f64| (creep(0.1) * (stop - t)).max(0.0);
+    let s = flow(60.0, 0.0, 5, decel);
+    assert_eq!(verdict(&s, (35.0, 60.0)).regime, Regime::Arrested);
+    // Still moving (v = 0.21 at t = 25) but stopping within a window: arrested too, with
+    // the reason.
+    let moving = flow(60.0, 0.005, 6, decel);
+    let v = verdict(&moving, (5.0, 25.0));
     assert_eq!(v.regime, Regime::Arrested, "{}", v.detail);
-    // A bed exactly at rest (KE = 0) is arrested too, without a NaN.
-    let (t, e) = series(|t| if t < 5.0 { 1.0 } else { 0.0 });
-    let v = classify(&t, &e, SCALE);
-    assert_eq!(v.regime, Regime::Arrested, "{}", v.detail);
-    assert!(v.log_change.is_finite());
+    assert!(v.detail.contains("decelerating"), "{}", v.detail);
 }
 
 #[test]
-fn tiny_vibrations_are_arrested() {
-    // Level below 1e-5 m g l with noise that would look "steady" by slope alone.
-    let mut rng = SplitMix64::new(9);
-    let (t, e) = series(|_| 1e-7 * (1.0 + 0.1 * rng.uniform()));
-    assert_eq!(classify(&t, &e, SCALE).regime, Regime::Arrested);
+fn a_large_burst_does_not_read_as_acceleration() {
+    // A steady flow whose velocity jumps by 50 % for about one time unit in the middle of
+    // the window (an avalanche through the layer), symmetric in time: no trend.
+    let burst = |t: f64| 2.0 * (1.0 + 0.5 * (-((t - 60.0) / 0.7).powi(2)).exp());
+    let s = flow(100.0, 0.02, 7, burst);
+    let v = verdict(&s, (20.0, 100.0));
+    assert_eq!(v.regime, Regime::Steady, "{}", v.detail);
 }
 
 #[test]
-fn short_or_slowly_decaying_series_is_undetermined() {
-    let t = [0.0, 0.1, 0.2];
-    let e = [1.0, 1.0, 1.0];
-    assert_eq!(classify(&t, &e, SCALE).regime, Regime::Undetermined);
-    assert_eq!(classify(&[], &[], SCALE).regime, Regime::Undetermined);
-    // −30 % over the last third: neither steady nor arrested yet.
-    let (t, e) = series(|t| (-0.054 * t).exp());
-    assert_eq!(classify(&t, &e, SCALE).regime, Regime::Undetermined);
+fn unresolved_or_short_windows_are_undetermined() {
+    // Noise of 1 in v over 40 time units cannot resolve 1 % of g sin θ (2σ ≈ 3 %).
+    let s = flow(40.0, 1.0, 8, |_| 2.0);
+    let v = verdict(&s, (0.0, 40.0));
+    assert_eq!(v.regime, Regime::Undetermined, "{}", v.detail);
+    assert!(v.detail.contains("not resolved"), "{}", v.detail);
+    // Five samples say nothing.
+    assert_eq!(verdict(&s[..5], (0.0, 1.0)).regime, Regime::Undetermined);
+    // Traction that contradicts the velocity (mass leaking out of the flow, say).
+    let mut wrong = flow(60.0, 0.02, 9, |_| 2.0);
+    for x in &mut wrong {
+        x.traction = x.traction.map(|f| f * 0.5);
+    }
+    let v = verdict(&wrong, (20.0, 60.0));
+    assert_eq!(v.regime, Regime::Undetermined, "{}", v.detail);
+    assert!(v.detail.contains("disagree"), "{}", v.detail);
 }
 
 #[test]
-fn mean_acceleration_is_the_slope_of_the_last_third() {
-    use chute_sim::regime::mean_acceleration;
-    let mut rng = SplitMix64::new(9);
-    // A fast rise that ends at t = 10, then a creep of 0.004 per time unit (1% of g sin θ
-    // at 27.5°) with ±0.01 noise: only the creep of t ≥ 13.3 enters. The least-squares
-    // slope of 67 samples over 6.6 time units with noise of amplitude 0.01 has a standard
-    // error of about 3.7e-4, so 1e-3 is nearly 3 of them.
-    let (t, v) = series(|t| {
-        let creep = 0.3 + 0.004 * t;
-        let ramp = if t < 10.0 { creep * t / 10.0 } else { creep };
-        ramp + 0.02 * (rng.uniform() - 0.5)
-    });
-    let a = mean_acceleration(&t, &v).expect("enough samples");
-    assert!((a - 0.004).abs() < 1e-3, "a = {a}");
-    // A plateau has none; too short a series says nothing.
-    let (t, v) = series(|_| 0.5);
-    assert!(mean_acceleration(&t, &v).unwrap().abs() < 1e-12);
-    assert_eq!(mean_acceleration(&t[..10], &v[..10]), None);
+fn monitor_stops_after_the_averaging_window_and_records_it() {
+    // A flow that settles exponentially (time constant 3) to a plateau: steady once the
+    // approach is below the tolerance; the run stops average_duration after the first
+    // steady window and the verdict judges the averaging window.
+    let settle = |t: f64| 2.0 - 1.5 * (-t / 3.0).exp();
+    let s = flow(200.0, 0.02, 10, settle);
+    let settings = Settings {
+        window: 20.0,
+        tolerance: 0.01,
+        average_duration: Some(30.0),
+    };
+    let mut m = Monitor::new(drive(), settings);
+    let mut stop = None;
+    for x in &s {
+        m.push(*x);
+        if let Some(t) = m.stop_time() {
+            stop = Some(t);
+            if x.time >= t {
+                break;
+            }
+        }
+    }
+    let stop = stop.expect("found steady");
+    // The slope of the approach at t: 1.5/3 e^{−t/3}, below 1 % of g sin θ (0.0042) for
+    // t > 14.2, so the first window that can be steady ends near 20–35.
+    assert!((45.0..70.0).contains(&stop), "stop at {stop}");
+    let v = m.finish(stop);
+    assert_eq!(v.regime, Regime::Steady, "{}", v.detail);
+    let st = v.statistics.unwrap();
+    let [from, to] = st.averaging_window.expect("averaging window");
+    assert!(
+        (to - stop).abs() < 1e-9 && (to - from - 30.0).abs() < 1e-9,
+        "{from}..{to}"
+    );
+    assert!((st.steady_start.unwrap() - (from - 20.0)).abs() < 1e-9);
+
+    // Replaying the same samples (a resumed run) reaches the same stop time.
+    let mut again = Monitor::new(drive(), settings);
+    s.iter()
+        .take_while(|x| x.time <= stop)
+        .for_each(|x| again.push(*x));
+    assert_eq!(again.stop_time(), Some(stop));
+}
+
+#[test]
+fn fixed_length_runs_average_from_the_start_of_the_steady_stretch() {
+    let s = flow(120.0, 0.02, 11, |t| 2.0 - 1.5 * (-t / 3.0).exp());
+    let settings = Settings {
+        window: 20.0,
+        tolerance: 0.01,
+        average_duration: None,
+    };
+    let mut m = Monitor::new(drive(), settings);
+    s.iter().for_each(|x| m.push(*x));
+    assert_eq!(m.stop_time(), None);
+    let v = m.finish(120.0);
+    assert_eq!(v.regime, Regime::Steady, "{}", v.detail);
+    let st = v.statistics.unwrap();
+    let [from, to] = st.averaging_window.unwrap();
+    assert_eq!(to, 120.0);
+    // From the first window of the last stretch of steady ones: the approach is below the
+    // tolerance after t ≈ 10; a chance undetermined window (1 in 40) may start it later.
+    assert!((5.0..=100.0).contains(&from), "averaging from {from}");
 }

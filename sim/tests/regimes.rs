@@ -21,7 +21,7 @@ fn regime_of(text: &str, duration: f64) -> (Regime, String) {
         .unwrap()
         .unwrap();
     // The verdict printed and the one stored agree.
-    assert_eq!(chute_sim::run::regime_name(end.regime), s.regime);
+    assert_eq!(chute_sim::regime::regime_name(end.regime), s.regime);
     (end.regime, end.regime_detail)
 }
 
@@ -48,8 +48,9 @@ fn steep_chute_of_spheres_accelerates() {
 
 #[test]
 fn shallow_chute_of_spheres_arrests() {
-    // 12° is far below it: the layer lands, slides briefly and stops within a few units.
-    let (regime, detail) = regime_of(&spheres(12.0), 4.0);
+    // 12° is far below it: the layer lands, slides briefly and stops within a few units
+    // (the last half of 8 units is the judged window: 5 blocks of 5 correlation times).
+    let (regime, detail) = regime_of(&spheres(12.0), 8.0);
     assert_eq!(regime, Regime::Arrested, "{detail}");
 }
 
