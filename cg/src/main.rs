@@ -56,12 +56,17 @@ enum Command {
         /// Output folder.
         #[arg(short = 'o', long = "out", default_value = "cg-out")]
         out: PathBuf,
-        /// Earliest frame time used.
+        /// Earliest frame time used (default: the start of the steady window the run
+        /// recorded, else the first frame).
         #[arg(long)]
         t_min: Option<f64>,
-        /// Latest frame time used.
+        /// Latest frame time used (default: the end of the recorded steady window, else the
+        /// last frame).
         #[arg(long)]
         t_max: Option<f64>,
+        /// Use every frame, not the steady window the run recorded.
+        #[arg(long, conflicts_with_all = ["t_min", "t_max"])]
+        all_frames: bool,
         /// Use every n-th particle frame.
         #[arg(long, default_value_t = 1)]
         stride: usize,
@@ -147,6 +152,7 @@ fn run(command: Command) -> Result<(), chute_cg::CgError> {
             out,
             t_min,
             t_max,
+            all_frames,
             stride,
             y_min,
             y_max,
@@ -167,6 +173,7 @@ fn run(command: Command) -> Result<(), chute_cg::CgError> {
                 cutoff_factor: cutoff,
                 t_min,
                 t_max,
+                all_frames,
                 stride,
                 grid: GridSpec {
                     y_min,
@@ -191,6 +198,14 @@ fn run(command: Command) -> Result<(), chute_cg::CgError> {
             };
             let started = std::time::Instant::now();
             let profiles = Profiler::new(params).quiet(quiet).run(&files)?;
+            for input in &profiles.inputs {
+                if let (Some((a, b)), false) = (input.steady_window, quiet) {
+                    eprintln!(
+                        "chute-cg: {}: averaging over the steady window t = {a}..{b} that the run recorded (--t-min/--t-max choose another, --all-frames uses every frame)",
+                        input.path
+                    );
+                }
+            }
             for note in &profiles.notes {
                 eprintln!("chute-cg: warning: {note}");
             }

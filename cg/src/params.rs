@@ -65,6 +65,9 @@ pub struct Params {
     pub t_min: Option<f64>,
     /// Latest frame time used (inclusive).
     pub t_max: Option<f64>,
+    /// Use every frame, ignoring the steady window a run file records (used by default
+    /// when neither `t_min` nor `t_max` is given).
+    pub all_frames: bool,
     /// Use every `stride`-th particle frame of the window.
     pub stride: usize,
     /// The y grid.
@@ -88,6 +91,7 @@ impl Default for Params {
             cutoff_factor: 3.0,
             t_min: None,
             t_max: None,
+            all_frames: false,
             stride: 1,
             grid: GridSpec::default(),
             mass_model: MassModel::Point,

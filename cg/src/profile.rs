@@ -103,6 +103,8 @@ struct FileSource {
     reader: TrajectoryReader,
     /// Extra lower time bound: frames already given by the previous part of the same run.
     after_time: Option<f64>,
+    /// The steady window its run recorded, when it is used.
+    steady: Option<TimeWindow>,
 }
 
 impl FileSource {
@@ -127,6 +129,10 @@ impl FrameSource for FileSource {
     ) -> Result<PairStream<'_>, CgError> {
         if let Some(after) = self.after_time {
             window.t_min = window.t_min.max(after);
+        }
+        if let Some(steady) = self.steady {
+            window.t_min = window.t_min.max(steady.t_min);
+            window.t_max = window.t_max.min(steady.t_max);
         }
         if window.t_min > window.t_max {
             return Ok(Box::new(std::iter::empty()));
@@ -245,6 +251,9 @@ pub struct InputRecord {
     pub written_by: String,
     /// Time range of its particle frames.
     pub time_range: Option<(f64, f64)>,
+    /// The steady window recorded by its run and used for it (`None`: the window of the
+    /// parameters, or all frames).
+    pub steady_window: Option<(f64, f64)>,
     /// Whether the file was recovered from a killed run.
     pub recovered: bool,
 }
@@ -355,6 +364,10 @@ struct PassOneSums {
     histogram: Vec<f64>,
     frames: u64,
     contact_frames: u64,
+    /// Particle centres (summed over frames) outside the span of the grids.
+    outside: u64,
+    /// Particle centres summed over frames.
+    centres: u64,
 }
 
 impl PassOneSums {
@@ -366,6 +379,8 @@ impl PassOneSums {
             histogram: vec![0.0; acc.orientation_bins],
             frames: 0,
             contact_frames: 0,
+            outside: 0,
+            centres: 0,
         }
     }
 
@@ -376,8 +391,29 @@ impl PassOneSums {
         }
         self.frames += other.frames;
         self.contact_frames += other.contact_frames;
+        self.outside += other.outside;
+        self.centres += other.centres;
         self
     }
+}
+
+/// Lowest and highest grid point over all widths.
+fn grid_span(grids: &[Grid]) -> (f64, f64) {
+    grids
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), g| {
+            let top = g.y_min + g.spacing * g.count.saturating_sub(1) as f64;
+            (lo.min(g.y_min), hi.max(top))
+        })
+}
+
+/// Number of particle centres of `frame` outside `span` in y.
+fn outside(frame: &ParticleFrame, span: (f64, f64)) -> usize {
+    frame
+        .positions
+        .iter()
+        .filter(|p| !(f64::from(p[1]) >= span.0 && f64::from(p[1]) <= span.1))
+        .count()
 }
 
 fn add_into(target: &mut [Vec<f64>], other: &[Vec<f64>]) {
@@ -475,12 +511,14 @@ impl Profiler {
                     notes.push(recovery_note(path, reader, report));
                 }
             }
+            let steady = self.steady_window(&parts, &mut notes)?;
             let mut previous_end: Option<f64> = None;
             for (path, reader) in parts {
                 let source = FileSource {
                     path,
                     reader,
                     after_time: previous_end,
+                    steady,
                 };
                 // A resumed part may repeat the frame at its resume step: skip frames up to
                 // the previous part's last frame (half a frame interval past it).
@@ -521,6 +559,7 @@ impl Profiler {
                 part: s.reader.header().part,
                 written_by: s.reader.header().software_version.clone(),
                 time_range: s.time_range(),
+                steady_window: s.steady.map(|w| (w.t_min, w.t_max)),
                 recovered: s.reader.recovery().is_some(),
             })
             .collect();
@@ -540,6 +579,41 @@ impl Profiler {
         let mut profiles = self.process(header, &scene, &[&source], &mut notes)?;
         profiles.runs = 1;
         Ok(profiles)
+    }
+
+    /// The steady window recorded by the last part of a run (its final verdict), when the
+    /// run is to be averaged over it: no `t_min`/`t_max` and no `all_frames`. A run without
+    /// one is averaged over all its frames, with a note saying so.
+    fn steady_window(
+        &self,
+        parts: &[(PathBuf, TrajectoryReader)],
+        notes: &mut Vec<String>,
+    ) -> Result<Option<TimeWindow>, CgError> {
+        let p = &self.params;
+        if p.all_frames || p.t_min.is_some() || p.t_max.is_some() {
+            return Ok(None);
+        }
+        let Some((path, last)) = parts.last() else {
+            return Ok(None);
+        };
+        let end = last.run_end()?;
+        let window = end
+            .as_ref()
+            .and_then(|e| e.statistics.as_ref())
+            .and_then(|s| s.averaging_window);
+        match window {
+            Some([t_min, t_max]) => Ok(Some(TimeWindow { t_min, t_max })),
+            None => {
+                let verdict = end.map_or("no end record".to_string(), |e| {
+                    format!("verdict {:?}", e.regime)
+                });
+                notes.push(format!(
+                    "{}: no steady window recorded ({verdict}): averaging over all frames; give --t-min/--t-max to choose a window",
+                    path.display()
+                ));
+                Ok(None)
+            }
+        }
     }
 
     fn window(&self) -> TimeWindow {
@@ -597,6 +671,7 @@ impl Profiler {
             orientation_bins: params.orientation_bins,
         };
         let window = self.window();
+        let span = grid_span(&acc.grids);
         let per_frame = params.kinetic == KineticDefinition::PerFrame;
         let passes = if params.direct_pass { 2 } else { 1 };
         let estimate: u64 = sources
@@ -618,6 +693,8 @@ impl Profiler {
                     |mut sums, pair| -> Result<PassOneSums, CgError> {
                         let pair = pair?;
                         acc.check_frame(&pair.particles, &name)?;
+                        sums.outside += outside(&pair.particles, span) as u64;
+                        sums.centres += pair.particles.positions.len() as u64;
                         let target = if per_frame {
                             for s in sums.scratch.iter_mut() {
                                 s.fill(0.0);
@@ -660,6 +737,16 @@ impl Profiler {
                     window.t_max,
                     ranges.join("; ")
                 ),
+            ));
+        }
+        if total.outside > 0 {
+            notes.push(format!(
+                "{} of {} particle centres over the frames used ({:.3} %) lie outside the grid y = {:.4}..{:.4} (above the box top or below the wall): their mass is missing from the profiles",
+                total.outside,
+                total.centres,
+                100.0 * total.outside as f64 / total.centres.max(1) as f64,
+                span.0,
+                span.1
             ));
         }
         if total.contact_frames == 0 {

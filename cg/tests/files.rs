@@ -6,7 +6,10 @@ mod common;
 use std::path::{Path, PathBuf};
 
 use chute_cg::{output, FramePair, GridSpec, Params, Profiler, Profiles};
-use chute_formats::{EndReason, Regime, RunEnd, RunHeader, TrajectoryWriter, WriterOptions};
+use chute_formats::{
+    EndReason, Estimate, Regime, RegimeStatistics, RunEnd, RunHeader, TrajectoryWriter,
+    WriterOptions,
+};
 use common::*;
 
 const N: usize = 300;
@@ -68,6 +71,18 @@ fn write_run(
     with_contacts: bool,
     options: WriterOptions,
 ) {
+    write_run_ending(path, header, frames, with_contacts, options, None);
+}
+
+/// A file whose end record carries `statistics` (a recorded steady window, say).
+fn write_run_ending(
+    path: &Path,
+    header: &RunHeader,
+    frames: &[FramePair],
+    with_contacts: bool,
+    options: WriterOptions,
+    statistics: Option<RegimeStatistics>,
+) {
     let mut w = TrajectoryWriter::create(path, header, options).expect("create");
     for f in frames {
         w.write_particles(&f.particles).expect("particles");
@@ -85,7 +100,7 @@ fn write_run(
         regime: Regime::Steady,
         regime_detail: "synthetic".into(),
         wall_seconds: 0.0,
-        statistics: None,
+        statistics,
     })
     .expect("end");
     w.finish().expect("finish");
@@ -395,6 +410,104 @@ fn bad_input_errors_name_the_file_and_the_time_range() {
     .unwrap_err()
     .to_string();
     assert!(err.contains("w = -1"), "{err}");
+}
+
+/// Statistics of a run found steady, averaging over `window`.
+fn steady_over(window: [f64; 2]) -> RegimeStatistics {
+    let e = Estimate {
+        value: 0.0,
+        error: 0.001,
+    };
+    RegimeStatistics {
+        window,
+        steady_start: Some(window[0] - 0.5),
+        averaging_window: Some(window),
+        acceleration: e,
+        velocity_slope: e,
+        traction_ratio: e,
+        kinetic_energy_trend: e,
+        mean_velocity_x: e,
+        kinetic_energy: e,
+        correlation_time: 0.1,
+        blocks: 5,
+    }
+}
+
+#[test]
+fn the_recorded_steady_window_is_used_unless_overridden() {
+    // Frames at t = 0, 0.5, …, 3.5; the run recorded the steady window 1.0..2.5 (4 frames).
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.mcap");
+    let frames = synthetic_frames(8, 3);
+    let stats = Some(steady_over([1.0, 2.5]));
+    write_run_ending(
+        &path,
+        &run_header(9, 0),
+        &frames,
+        true,
+        WriterOptions::default(),
+        stats,
+    );
+    let steady = profiler().run(&[&path]).unwrap();
+    assert_eq!(steady.frames, 4);
+    assert_eq!(steady.inputs[0].steady_window, Some((1.0, 2.5)));
+    // The same as giving that window by hand.
+    let by_hand = Profiler::new(Params {
+        t_min: Some(1.0),
+        t_max: Some(2.5),
+        ..params()
+    })
+    .quiet(true)
+    .run(&[&path])
+    .unwrap();
+    assert_same_profiles(&steady, &by_hand);
+    assert_eq!(by_hand.inputs[0].steady_window, None);
+    let all = Profiler::new(Params {
+        all_frames: true,
+        ..params()
+    })
+    .quiet(true)
+    .run(&[&path])
+    .unwrap();
+    assert_eq!(all.frames, 8);
+    // A run with no steady window is averaged over every frame, with a note.
+    let plain = dir.path().join("plain.mcap");
+    write_run(
+        &plain,
+        &run_header(10, 0),
+        &frames,
+        true,
+        WriterOptions::default(),
+    );
+    let p = profiler().run(&[&plain]).unwrap();
+    assert_eq!(p.frames, 8);
+    assert!(
+        p.notes.iter().any(|n| n.contains("no steady window")),
+        "{:?}",
+        p.notes
+    );
+}
+
+#[test]
+fn mass_outside_the_grid_is_reported() {
+    // The synthetic slab spans y = 0.2..0.8; a grid up to 0.5 leaves about half outside.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.mcap");
+    write_run(
+        &path,
+        &run_header(11, 0),
+        &synthetic_frames(2, 4),
+        true,
+        WriterOptions::default(),
+    );
+    let mut p = params();
+    p.grid.y_max = Some(0.5);
+    let out = Profiler::new(p).quiet(true).run(&[&path]).unwrap();
+    let note = out.notes.iter().find(|n| n.contains("outside the grid"));
+    assert!(note.is_some(), "{:?}", out.notes);
+    // Inside the default grid (to the box top) nothing is reported.
+    let inside = profiler().run(&[&path]).unwrap();
+    assert!(!inside.notes.iter().any(|n| n.contains("outside the grid")));
 }
 
 fn cli() -> PathBuf {
