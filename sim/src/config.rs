@@ -73,7 +73,11 @@ pub enum Precision {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum BaseKind {
-    /// A disordered monolayer of spheres resting on the wall, at a 2D coverage.
+    /// The paper's base (default): the lowest spheres of a slab settled under gravity onto
+    /// the wall, so that their centres span about one diameter in height.
+    Slab,
+    /// A disordered monolayer of spheres resting on the wall (every centre at y = R), at a
+    /// 2D coverage. Too smooth for a steady flow (SPEC §2); kept for comparison.
     Settled,
     /// Sphere centres at random positions on the wall (overlaps allowed), by count.
     Random,
@@ -146,6 +150,7 @@ struct BaseSection {
     radius: Option<Spanned<f64>>,
     coverage: Option<Spanned<f64>>,
     count: Option<Spanned<i64>>,
+    cut_height: Option<Spanned<f64>>,
     seed: Option<Spanned<u64>>,
 }
 
@@ -189,10 +194,28 @@ pub struct BaseSpec {
     pub radius: f64,
     /// Target 2D coverage (settled base): N_b π R² / (L_x L_z).
     pub coverage: f64,
-    /// Number of spheres (random base), or the count that the coverage gives (settled).
+    /// Number of spheres: given (random), from the coverage (settled), the paper's count per
+    /// area (slab, N_b = round(385/256 · L_x L_z / (2R)²)), or 0 for a slab cut at
+    /// `cut_height`, whose count is known only once it has settled.
     pub count: usize,
+    /// Slab: height (absolute, above the wall y = 0) below which settled centres are kept;
+    /// `None` keeps the `count` lowest centres instead.
+    pub cut_height: Option<f64>,
     /// Seed of the base.
     pub seed: u64,
+}
+
+impl BaseSpec {
+    /// One line for the derived values: kind, count or cut, radius.
+    pub fn describe(&self) -> String {
+        match self.cut_height {
+            Some(h) => format!("{:?} cut at y < {h:.4} (R = {:.4})", self.kind, self.radius),
+            None => format!(
+                "{:?} of {} spheres (R = {:.4})",
+                self.kind, self.count, self.radius
+            ),
+        }
+    }
 }
 
 /// Where flowing particles are inserted.
@@ -346,14 +369,12 @@ impl RunConfig {
                 self.steps as f64 * self.dt
             ),
             format!(
-                "box: {:.4} × {:.4} × {:.4}, θ = {}°, base {:?} of {} spheres (R = {:.4})",
+                "box: {:.4} × {:.4} × {:.4}, θ = {}°, base {}",
                 self.box_size.x,
                 self.box_size.y,
                 self.box_size.z,
                 self.inclination_deg,
-                self.base.kind,
-                self.base.count,
-                self.base.radius
+                self.base.describe()
             ),
             format!(
                 "output every {} steps (particles), {} (contacts), {} (energy), {} (checkpoint)",
@@ -644,6 +665,7 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
         radius: None,
         coverage: None,
         count: None,
+        cut_height: None,
         seed: None,
     };
     let bs = f.base.as_ref().unwrap_or(&default_base);
@@ -651,7 +673,7 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
         .kind
         .as_ref()
         .map(|k| *k.get_ref())
-        .unwrap_or(BaseKind::Settled);
+        .unwrap_or(BaseKind::Slab);
     let radius = ctx.real(
         &bs.radius,
         "base.radius",
@@ -659,8 +681,50 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
         |x| x > 0.0,
         POSITIVE,
     )?;
+    // A cut inside the bottom layer keeps no sphere; one above the lowest three diameters
+    // would reach the loose top of the settled slab.
+    let cut_height = match &bs.cut_height {
+        Some(_) => Some(ctx.real(
+            &bs.cut_height,
+            "base.cut_height",
+            None,
+            |h| h > radius && h <= 6.0 * radius,
+            &format!("must be in (R, 6R] = ({radius}, {}]", 6.0 * radius),
+        )?),
+        None => None,
+    };
     let area = box_size.x * box_size.z;
+    if kind != BaseKind::Slab {
+        if let Some(h) = &bs.cut_height {
+            return Err(ctx.at(
+                Some(h.span()),
+                "base.cut_height",
+                "only a slab base (kind = \"slab\") takes `cut_height`".into(),
+            ));
+        }
+    }
     let (coverage, base_count) = match kind {
+        BaseKind::Slab => {
+            if let Some(cv) = &bs.coverage {
+                return Err(ctx.at(
+                    Some(cv.span()),
+                    "base.coverage",
+                    "a slab base takes `cut_height` (or nothing), not `coverage`".into(),
+                ));
+            }
+            if let Some(cn) = &bs.count {
+                return Err(ctx.at(
+                    Some(cn.span()),
+                    "base.count",
+                    "a slab base takes `cut_height` (or nothing), not `count`".into(),
+                ));
+            }
+            let n = match cut_height {
+                Some(_) => 0,
+                None => crate::setup::slab_base_count(radius, box_size),
+            };
+            (n as f64 * std::f64::consts::PI * radius * radius / area, n)
+        }
         BaseKind::Settled => {
             if let Some(cn) = &bs.count {
                 return Err(ctx.at(
@@ -708,6 +772,7 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
         radius,
         coverage,
         count: base_count,
+        cut_height,
         seed: bs.seed.as_ref().map(|s| *s.get_ref()).unwrap_or(seed),
     };
 

@@ -494,7 +494,7 @@ pub fn run(
                     step,
                     particle: i as u32,
                     message: format!(
-                        "centre at y = {y:.4} is below the wall y = {}: the particle leaked through the base or the step blew up; use a denser base (base.coverage) or a smaller Δt (run.dt_over_tc)",
+                        "centre at y = {y:.4} is below the wall y = {}: the particle leaked through the base or the step blew up; use a rougher base (base.kind = \"slab\") or a smaller Δt (run.dt_over_tc)",
                         scene.wall_y.unwrap_or(0.0)
                     ),
                 });

@@ -6,7 +6,8 @@ use std::collections::HashMap;
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 
-use chute_model::scene::{BaseSphere, Scene, SceneError};
+use chute_model::engine::{Engine, EngineError};
+use chute_model::scene::{BaseSphere, ContactLaw, Scene, SceneError, Shape};
 use chute_model::state::State;
 use glam::{DQuat, DVec3};
 use sha2::{Digest, Sha256};
@@ -74,7 +75,9 @@ pub fn base_spheres(
     let key = base_cache_key(spec, cfg.box_size);
     let path = cache_dir.map(|d| d.join(format!("base-{key}.bin")));
     if let Some(p) = &path {
-        if let Some(base) = read_base(p, spec.count) {
+        // A slab cut at a height has the count it settles to.
+        let expected = (spec.cut_height.is_none()).then_some(spec.count);
+        if let Some(base) = read_base(p, expected) {
             return Ok(base);
         }
     }
@@ -98,11 +101,19 @@ pub fn default_cache_dir() -> Option<PathBuf> {
     std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache").join("chute"))
 }
 
-/// Hex digest naming a base: every input of [`make_base`] and the algorithm version.
+/// Hex digest naming a base: every input of [`make_base`] and the algorithm version (v2:
+/// the settled slab; its settling constants are fixed in this version).
 pub fn base_cache_key(spec: &BaseSpec, box_size: DVec3) -> String {
     let text = format!(
-        "chute-base v1 {:?} R={:e} coverage={:e} count={} Lx={:e} Lz={:e} seed={}",
-        spec.kind, spec.radius, spec.coverage, spec.count, box_size.x, box_size.z, spec.seed
+        "chute-base v2 {:?} R={:e} coverage={:e} count={} cut={:?} Lx={:e} Lz={:e} seed={}",
+        spec.kind,
+        spec.radius,
+        spec.coverage,
+        spec.count,
+        spec.cut_height,
+        box_size.x,
+        box_size.z,
+        spec.seed
     );
     let digest = Sha256::digest(text.as_bytes());
     digest[..8].iter().map(|b| format!("{b:02x}")).collect()
@@ -110,7 +121,7 @@ pub fn base_cache_key(spec: &BaseSpec, box_size: DVec3) -> String {
 
 const BASE_MAGIC: &[u8; 8] = b"CHBASE01";
 
-fn read_base(path: &Path, count: usize) -> Option<Vec<BaseSphere>> {
+fn read_base(path: &Path, count: Option<usize>) -> Option<Vec<BaseSphere>> {
     let mut bytes = Vec::new();
     std::fs::File::open(path)
         .ok()?
@@ -120,7 +131,7 @@ fn read_base(path: &Path, count: usize) -> Option<Vec<BaseSphere>> {
         return None;
     }
     let n = u64::from_le_bytes(bytes[8..16].try_into().ok()?) as usize;
-    if n != count || bytes.len() != 16 + n * 32 {
+    if count.is_some_and(|c| c != n) || bytes.len() != 16 + n * 32 {
         return None;
     }
     let f = |k: usize| f64::from_le_bytes(bytes[16 + 8 * k..24 + 8 * k].try_into().unwrap());
@@ -152,21 +163,226 @@ fn write_base(path: &Path, base: &[BaseSphere]) -> std::io::Result<()> {
     std::fs::rename(&tmp, path)
 }
 
-/// Makes the base: a settled disordered monolayer, or random positions on the wall.
-///
-/// Settled (SPEC §2): N_b = coverage · L_x L_z / (π R²) spheres resting on the wall
-/// (centres at y = R) — the layer a settling under gravity leaves on a flat wall, where every
-/// sphere touches it. Random positions are relaxed in 2D by repeatedly pushing overlapping
-/// pairs apart (periodic in x and z) until no overlap exceeds 1e-6 R; below the random
-/// close packing of disks (≈ 0.84) this converges to a disordered, overlap-free layer.
+/// Makes the base the spec asks for: a slab settled and cut ([`slab_base`]), a settled
+/// monolayer or random positions on the wall ([`monolayer_base`]), or none.
 pub fn make_base(spec: &BaseSpec, box_size: DVec3) -> Result<Vec<BaseSphere>, SetupError> {
     let r = spec.radius;
+    if spec.kind == BaseKind::None {
+        return Ok(Vec::new());
+    }
     if box_size.x < 4.0 * r || box_size.z < 4.0 * r {
         return Err(SetupError::Base(format!(
             "box {} × {} is smaller than two base spheres of radius {r} (needs ≥ 4R)",
             box_size.x, box_size.z
         )));
     }
+    match spec.kind {
+        BaseKind::Slab => slab_base(spec, box_size),
+        _ => monolayer_base(spec, box_size),
+    }
+}
+
+/// Spheres per (2R)² of the paper's base: 385 of radius l/2 in 16l × 16l (SPEC §2).
+pub const PAPER_BASE_PER_DIAMETER_SQUARED: f64 = 385.0 / 256.0;
+
+/// N_b of a slab base without a cut height: the paper's count per area, scaled to the box.
+pub fn slab_base_count(radius: f64, box_size: DVec3) -> usize {
+    let diameter = 2.0 * radius;
+    (PAPER_BASE_PER_DIAMETER_SQUARED * box_size.x * box_size.z / (diameter * diameter)).round()
+        as usize
+}
+
+/// Spheres per (2R)³ in a loose random packing of frictional spheres, φ ≈ 0.6: the count
+/// per layer of one diameter that the settled slab holds.
+const SLAB_SPHERES_PER_DIAMETER_CUBED: f64 = 0.6 * 6.0 / std::f64::consts::PI;
+/// Fewest layers (diameters) of the settled slab, so that the kept lowest ones never reach
+/// its loose top.
+const SLAB_MIN_LAYERS: f64 = 3.0;
+/// Settling stiffness k_n = K m g / (2R): overlaps under the slab's own weight (a few
+/// spheres per contact) stay below about 5 m g / k_n = 0.5 % of a diameter, at a time step
+/// 14 times the paper's (K = 2·10⁵), so that a 16l × 16l slab settles in seconds (K = 10⁴
+/// took 15 times longer to come to rest).
+const SETTLE_STIFFNESS_FACTOR: f64 = 1e3;
+/// Settling restitution: low, so that impacts die out within a few contact times.
+const SETTLE_RESTITUTION: f64 = 0.3;
+/// Settling friction: the paper's μ, so that the slab packs as loosely as frictional grains.
+const SETTLE_FRICTION: f64 = 0.5;
+/// Settling time step, as a fraction of the contact time (the paper's t_c/50).
+const SETTLE_DT_OVER_TC: f64 = 0.02;
+/// Landed: no sphere's translational kinetic energy exceeds this fraction of m g (2R); from
+/// then on the settling quenches (sets every velocity to zero) at each check.
+const LANDED_ENERGY: f64 = 1e-3;
+/// At rest: within one check interval after a quench, no sphere gained more translational
+/// kinetic energy than this fraction of m g (2R). Starting from rest, a sphere under a net
+/// force f gains (f t)²/(2m) in a time t, so over t = 0.5 √(2R/g) this bounds every net
+/// force by 0.3 % of a sphere's weight: the slab is in static equilibrium. (Without the
+/// quenches the last spheres to stop are rattlers rolling on the flat wall, where rolling
+/// costs no energy; they held a 16l × 16l slab in motion for 200 √(2R/g).)
+const AT_REST_ENERGY: f64 = 1e-6;
+/// Time between the checks, in units of √(2R/g).
+const SETTLE_CHECK_INTERVAL: f64 = 0.5;
+/// Settling time after which the slab counts as failed, in units of √(2R/g); a slab of a
+/// few layers lands in about 15 and comes to rest within a few quenches.
+const SETTLE_MAX_TIME: f64 = 200.0;
+
+/// The paper's rough base (SPEC §2): a slab of at least three layers of spheres of radius R
+/// settled under vertical gravity onto the wall (periodic in x and z), of which the lowest
+/// centres are kept — the `count` lowest, or those below `cut_height`.
+pub fn slab_base(spec: &BaseSpec, box_size: DVec3) -> Result<Vec<BaseSphere>, SetupError> {
+    let centres = settled_slab(spec, box_size)?;
+    let kept = lowest_centres(&centres, spec)?;
+    Ok(kept
+        .into_iter()
+        .map(|centre| BaseSphere {
+            centre,
+            radius: spec.radius,
+        })
+        .collect())
+}
+
+/// Layers (in diameters) the slab needs so that it reaches two diameters above the cut.
+fn slab_layers(spec: &BaseSpec) -> f64 {
+    let kept_height = match spec.cut_height {
+        Some(h) => h / (2.0 * spec.radius),
+        None => PAPER_BASE_PER_DIAMETER_SQUARED / SLAB_SPHERES_PER_DIAMETER_CUBED,
+    };
+    (kept_height + 2.0).max(SLAB_MIN_LAYERS)
+}
+
+/// Centres of the slab settled at rest on the wall y = 0, wrapped into the periodic cell.
+///
+/// The spheres start at rest in a dilute random layer above the wall and fall onto it in the
+/// CPU engine (bit-deterministic for any thread count, so the same seed gives the same
+/// slab); once landed, they are quenched at every check until they stay at rest (see
+/// [`AT_REST_ENERGY`]). The settling is in units where g = 1 and ρ = 1 with k_n ∝ m g / (2R), so the
+/// geometry depends on R, the box and the seed only, not on the scene's gravity or density.
+fn settled_slab(spec: &BaseSpec, box_size: DVec3) -> Result<Vec<DVec3>, SetupError> {
+    let scene = settling_scene(spec, box_size)?;
+    let mut engine = chute_cpu::CpuEngine::new(&scene).map_err(settle_error)?;
+    let tau = (2.0 * spec.radius).sqrt();
+    let steps_per_check = (SETTLE_CHECK_INTERVAL * tau / scene.dt).ceil() as u64;
+    let checks = (SETTLE_MAX_TIME / SETTLE_CHECK_INTERVAL).ceil() as u64;
+    let sphere = scene.shapes[0].clone();
+    let unit = sphere.mass() * 2.0 * sphere.radius;
+    let mut landed = false;
+    for _ in 0..checks {
+        engine.step(steps_per_check, false).map_err(settle_error)?;
+        let mut state = engine.state();
+        let energy = largest_kinetic_energy(&sphere, &state) / unit;
+        if landed && energy < AT_REST_ENERGY {
+            return Ok(state.positions);
+        }
+        landed |= energy < LANDED_ENERGY;
+        if landed {
+            quench(&mut state);
+            engine.set_state(&state);
+        }
+    }
+    Err(SetupError::Base(format!(
+        "the slab of {} spheres did not come to rest in {SETTLE_MAX_TIME} √(2R/g); check base.radius against the box",
+        scene.len()
+    )))
+}
+
+/// The settling scene: slab spheres in a dilute layer above the wall, vertical unit gravity.
+fn settling_scene(spec: &BaseSpec, box_size: DVec3) -> Result<Scene, SetupError> {
+    let r = spec.radius;
+    let diameter = 2.0 * r;
+    let sphere = Shape {
+        radius: r,
+        core_length: 0.0,
+        density: 1.0,
+    };
+    let area = box_size.x * box_size.z / (diameter * diameter);
+    let count = (slab_layers(spec) * SLAB_SPHERES_PER_DIAMETER_CUBED * area).ceil() as usize;
+    let layer = Layer {
+        box_size,
+        floor: 0.1 * r,
+        solid_fraction: 0.3,
+        seed: spec.seed ^ 0x51AB,
+    };
+    let initial = random_layer(&sphere, count, &layer);
+    let m = sphere.mass();
+    let contact = ContactLaw::from_restitution(
+        SETTLE_STIFFNESS_FACTOR * m / diameter,
+        SETTLE_RESTITUTION,
+        m / 2.0,
+        2.0 / 7.0,
+        SETTLE_FRICTION,
+    );
+    let t_c = ContactLaw::contact_time_for(contact.k_n, contact.e_n, m / 2.0);
+    Ok(Scene {
+        shapes: vec![sphere],
+        particle_shape: vec![0; count],
+        contact,
+        gravity: DVec3::new(0.0, -1.0, 0.0),
+        box_size,
+        periodic: [true, false, true],
+        base: Vec::new(),
+        wall_y: Some(0.0),
+        dt: SETTLE_DT_OVER_TC * t_c,
+        skin: 0.1 * diameter,
+        overlap_warn: 0.1,
+        overlap_stop: 0.9,
+        initial,
+    }
+    .validate()?)
+}
+
+/// Sets every velocity to zero, keeping positions, orientations and tangential springs, so
+/// that only spheres out of equilibrium move again.
+fn quench(state: &mut State) {
+    state.velocities.fill(DVec3::ZERO);
+    state.angular_velocities.fill(DVec3::ZERO);
+}
+
+fn settle_error(e: EngineError) -> SetupError {
+    SetupError::Base(format!("settling the slab: {e}"))
+}
+
+/// The largest translational kinetic energy of one sphere. Spin is left out: it does not
+/// move a centre, and a rattler spinning in its cage without contact keeps its spin for
+/// ever (the contact law has no rolling resistance).
+fn largest_kinetic_energy(sphere: &Shape, state: &State) -> f64 {
+    let m = sphere.mass();
+    state
+        .velocities
+        .iter()
+        .map(|v| 0.5 * m * v.length_squared())
+        .fold(0.0, f64::max)
+}
+
+/// The kept centres: the `count` lowest (ties by index, so the choice is deterministic) or
+/// those below `cut_height`. Fails when they reach within two diameters of the slab's top,
+/// where the packing is loose.
+fn lowest_centres(centres: &[DVec3], spec: &BaseSpec) -> Result<Vec<DVec3>, SetupError> {
+    let mut sorted = centres.to_vec();
+    sorted.sort_by(|a, b| a.y.total_cmp(&b.y));
+    let kept = match spec.cut_height {
+        Some(h) => sorted.iter().take_while(|c| c.y < h).count(),
+        None => spec.count,
+    };
+    let top = sorted.last().map_or(0.0, |c| c.y);
+    let highest_kept = sorted[..kept.min(sorted.len())].last().map_or(0.0, |c| c.y);
+    if kept > sorted.len() || highest_kept > top - 4.0 * spec.radius {
+        return Err(SetupError::Base(format!(
+            "the settled slab ({} spheres, top centre at {top}) is too thin for {kept} kept spheres",
+            sorted.len()
+        )));
+    }
+    sorted.truncate(kept);
+    Ok(sorted)
+}
+
+/// A settled disordered monolayer, or random positions on the wall.
+///
+/// Settled: N_b = coverage · L_x L_z / (π R²) spheres resting on the wall (centres at
+/// y = R). Random positions are relaxed in 2D by repeatedly pushing overlapping pairs apart
+/// (periodic in x and z) until no overlap exceeds 1e-6 R; below the random close packing of
+/// disks (≈ 0.84) this converges to a disordered, overlap-free layer. Every centre lies at
+/// one height, which SPEC §2 found too smooth for a steady flow.
+fn monolayer_base(spec: &BaseSpec, box_size: DVec3) -> Result<Vec<BaseSphere>, SetupError> {
+    let r = spec.radius;
     let mut rng = SplitMix64::new(spec.seed ^ 0xBA5E);
     let mut pts: Vec<[f64; 2]> = (0..spec.count)
         .map(|_| [rng.range(0.0, box_size.x), rng.range(0.0, box_size.z)])
@@ -263,20 +479,45 @@ pub fn base_top(base: &[BaseSphere]) -> f64 {
 /// orientations in a layer above the base, at rest.
 ///
 /// The layer starts `insert.gap` above the base top and is tall enough for the requested
-/// solid fraction; each particle tries random placements against its neighbours in a hash
-/// grid of cells one particle length wide (so only 27 cells are searched), and the layer
-/// grows by 10 % whenever a particle finds no room, so insertion never fails.
+/// solid fraction (see [`random_layer`]).
 pub fn insert_particles(cfg: &RunConfig, base: &[BaseSphere]) -> State {
-    let shape = &cfg.shape;
-    let n = cfg.count;
+    let floor = base_top(base) + cfg.insert.gap;
+    let layer = Layer {
+        box_size: cfg.box_size,
+        floor,
+        solid_fraction: cfg.insert.solid_fraction,
+        seed: cfg.seed ^ 0x01A5_E127,
+    };
+    random_layer(&cfg.shape, cfg.count, &layer)
+}
+
+/// Where [`random_layer`] puts its particles.
+struct Layer {
+    /// Periodic in x and z.
+    box_size: DVec3,
+    /// Lowest particle surface (for particles whose half length lies below it).
+    floor: f64,
+    /// Solid fraction that sets the starting height of the layer.
+    solid_fraction: f64,
+    /// Seed of the positions and orientations.
+    seed: u64,
+}
+
+/// `n` particles of `shape` at rest, at random non-overlapping positions and uniformly
+/// random orientations in a layer above `layer.floor`.
+///
+/// Each particle tries random placements against its neighbours in a hash grid of cells one
+/// particle length wide (so only 27 cells are searched), and the layer grows by 10 %
+/// whenever a particle finds no room, so insertion never fails.
+fn random_layer(shape: &Shape, n: usize, layer: &Layer) -> State {
     let (r, half) = (shape.radius, shape.core_length / 2.0);
     let reach = shape.length();
     let volume = shape.mass() / shape.density;
-    let (lx, lz) = (cfg.box_size.x, cfg.box_size.z);
+    let size = layer.box_size;
+    let (lx, lz) = (size.x, size.z);
     let periodic = [true, false, true];
-    let size = cfg.box_size;
-    let y0 = base_top(base) + cfg.insert.gap + reach / 2.0;
-    let mut height = (n as f64 * volume / (lx * lz * cfg.insert.solid_fraction)).max(reach);
+    let y0 = layer.floor + reach / 2.0;
+    let mut height = (n as f64 * volume / (lx * lz * layer.solid_fraction)).max(reach);
     let cell = reach * (1.0 + INSERT_CLEARANCE);
     let cells = [
         ((lx / cell).floor() as i64).max(1),
@@ -288,7 +529,7 @@ pub fn insert_particles(cfg: &RunConfig, base: &[BaseSphere]) -> State {
         (cx, ((p.y - y0) / cell).floor() as i64, cz)
     };
     let mut grid: HashMap<(i64, i64, i64), Vec<u32>> = HashMap::new();
-    let mut rng = SplitMix64::new(cfg.seed ^ 0x01A5_E127);
+    let mut rng = SplitMix64::new(layer.seed);
     let mut state = State::at_rest(0);
     let min_gap = 2.0 * r * (1.0 + INSERT_CLEARANCE);
     for _ in 0..n {
