@@ -1,6 +1,7 @@
-//! Set-up of a chute: the rough base of fixed spheres (SPEC §2), cached on disk so the runs of
-//! one scene share it, and the flowing particles inserted at random non-overlapping positions
-//! and orientations above it.
+//! Set-up of a chute: the rough base of fixed spheres (SPEC §2: by default the lowest spheres
+//! of a slab settled on the wall in the CPU engine), cached on disk so the runs of one scene
+//! share it, and the flowing particles inserted at random non-overlapping positions and
+//! orientations above it.
 
 use std::collections::HashMap;
 use std::io::{Read, Write};
@@ -198,10 +199,10 @@ const SLAB_SPHERES_PER_DIAMETER_CUBED: f64 = 0.6 * 6.0 / std::f64::consts::PI;
 /// Fewest layers (diameters) of the settled slab, so that the kept lowest ones never reach
 /// its loose top.
 const SLAB_MIN_LAYERS: f64 = 3.0;
-/// Settling stiffness k_n = K m g / (2R): overlaps under the slab's own weight (a few
-/// spheres per contact) stay below about 5 m g / k_n = 0.5 % of a diameter, at a time step
-/// 14 times the paper's (K = 2·10⁵), so that a 16l × 16l slab settles in seconds (K = 10⁴
-/// took 15 times longer to come to rest).
+/// Settling stiffness k_n = K m g / (2R): the slab's own weight (a few spheres per contact)
+/// compresses the contacts by about 0.4 % of a diameter, 1 % in the strongest force chains,
+/// at a time step 14 times the paper's (K = 2·10⁵), so that a 16l × 16l slab settles in
+/// seconds (K = 10⁴ took 15 times longer to come to rest).
 const SETTLE_STIFFNESS_FACTOR: f64 = 1e3;
 /// Settling restitution: low, so that impacts die out within a few contact times.
 const SETTLE_RESTITUTION: f64 = 0.3;
@@ -254,8 +255,9 @@ fn slab_layers(spec: &BaseSpec) -> f64 {
 /// The spheres start at rest in a dilute random layer above the wall and fall onto it in the
 /// CPU engine (bit-deterministic for any thread count, so the same seed gives the same
 /// slab); once landed, they are quenched at every check until they stay at rest (see
-/// [`AT_REST_ENERGY`]). The settling is in units where g = 1 and ρ = 1 with k_n ∝ m g / (2R), so the
-/// geometry depends on R, the box and the seed only, not on the scene's gravity or density.
+/// [`AT_REST_ENERGY`]). The settling is in units where g = 1 and ρ = 1 with k_n ∝ m g / (2R),
+/// so the geometry depends on R, the box and the seed only, not on the scene's gravity or
+/// density.
 fn settled_slab(spec: &BaseSpec, box_size: DVec3) -> Result<Vec<DVec3>, SetupError> {
     let scene = settling_scene(spec, box_size)?;
     let mut engine = chute_cpu::CpuEngine::new(&scene).map_err(settle_error)?;
@@ -295,6 +297,8 @@ fn settling_scene(spec: &BaseSpec, box_size: DVec3) -> Result<Scene, SetupError>
     };
     let area = box_size.x * box_size.z / (diameter * diameter);
     let count = (slab_layers(spec) * SLAB_SPHERES_PER_DIAMETER_CUBED * area).ceil() as usize;
+    // Just above the wall and as dense as insertion allows, so the fall is short; the
+    // seed is the base's, set apart from the insertion of the flowing particles.
     let layer = Layer {
         box_size,
         floor: 0.1 * r,
@@ -357,6 +361,7 @@ fn largest_kinetic_energy(sphere: &Shape, state: &State) -> f64 {
 /// where the packing is loose.
 fn lowest_centres(centres: &[DVec3], spec: &BaseSpec) -> Result<Vec<DVec3>, SetupError> {
     let mut sorted = centres.to_vec();
+    // A stable sort: equal heights keep the scene order.
     sorted.sort_by(|a, b| a.y.total_cmp(&b.y));
     let kept = match spec.cut_height {
         Some(h) => sorted.iter().take_while(|c| c.y < h).count(),
