@@ -29,8 +29,9 @@
 //!
 //! # Moving windows
 //! Windows of length `window` end at the check times k · window/4. A run with
-//! `until = "steady"` stops `average_duration` after the end of the first steady window;
-//! the flow recorded after that is the averaging window, and the final verdict judges it.
+//! `until = "steady"` stops `average_duration` after the end of the first steady window
+//! (or at the first check that finds the bed at rest); the flow recorded after that window
+//! is the averaging window, and the final verdict judges both together.
 //! The monitor's state is a pure function of the samples, so a resumed run, which replays
 //! the samples of its earlier parts, reaches the same decisions at the same steps.
 
@@ -121,6 +122,8 @@ pub struct Verdict {
     pub statistics: Option<RegimeStatistics>,
     /// One line explaining the verdict.
     pub detail: String,
+    /// The bed is at rest (its kinetic energy below [`REST_LEVEL`]): a final arrest.
+    pub at_rest: bool,
 }
 
 /// Judges the samples with times in `[t0, t1]`.
@@ -133,6 +136,7 @@ pub fn judge(samples: &[Sample], (t0, t1): (f64, f64), drive: &Drive, tol: f64) 
         regime: Regime::Undetermined,
         statistics: None,
         detail,
+        at_rest: false,
     };
     if w.len() < 2 * MIN_BLOCKS {
         return undetermined(format!(
@@ -168,6 +172,7 @@ pub fn judge(samples: &[Sample], (t0, t1): (f64, f64), drive: &Drive, tol: f64) 
         return Verdict {
             regime: Regime::Arrested,
             statistics: None,
+            at_rest: true,
             detail: format!(
                 "Arrested (at rest): KE per particle {:.3e} m g l at t = {t1:.3} (rest below {REST_LEVEL:e}); window too short for error bars",
                 last_block_ke / drive.energy_scale
@@ -233,6 +238,7 @@ pub fn judge(samples: &[Sample], (t0, t1): (f64, f64), drive: &Drive, tol: f64) 
         regime,
         statistics: Some(statistics),
         detail,
+        at_rest,
     }
 }
 
@@ -351,6 +357,9 @@ pub struct Monitor {
     steady_since: Option<f64>,
     /// End of the first steady window (`until = "steady"` stops `average_duration` later).
     found_at: Option<f64>,
+    /// First check that found the bed at rest (`until = "steady"` stops there: a bed at
+    /// rest on the incline stays at rest).
+    rest_at: Option<f64>,
 }
 
 impl Monitor {
@@ -363,6 +372,7 @@ impl Monitor {
             next_check: settings.window,
             steady_since: None,
             found_at: None,
+            rest_at: None,
         }
     }
 
@@ -381,21 +391,27 @@ impl Monitor {
                 &self.drive,
                 self.settings.tolerance,
             );
+            let stops = self.settings.average_duration.is_some();
             if v.regime == Regime::Steady {
                 self.steady_since.get_or_insert(start);
-                if self.found_at.is_none() && self.settings.average_duration.is_some() {
+                if self.found_at.is_none() && stops {
                     self.found_at = Some(end);
                 }
             } else {
                 self.steady_since = None;
             }
+            if v.at_rest && stops && self.found_at.is_none() && self.rest_at.is_none() {
+                self.rest_at = Some(end);
+            }
             self.next_check += step;
         }
     }
 
-    /// The time at which a run with `until = "steady"` should stop, once known.
+    /// The time at which a run with `until = "steady"` should stop, once known:
+    /// `average_duration` after the first steady window, or when the bed came to rest.
     pub fn stop_time(&self) -> Option<f64> {
-        Some(self.found_at? + self.settings.average_duration?)
+        let average = self.settings.average_duration?;
+        self.found_at.map(|f| f + average).or(self.rest_at)
     }
 
     /// The samples seen so far.
@@ -404,13 +420,15 @@ impl Monitor {
     }
 
     /// The final verdict of a run that ended at `t_end`. With `until = "steady"` and a
-    /// steady window found, it judges the averaging window (after that window); otherwise
-    /// the last window (at most half the run), and a steady verdict then averages from the
-    /// start of the stretch of steady windows that reaches the end.
+    /// steady window found, it judges that window together with the averaging window after
+    /// it (at least two window lengths, so that the errors have their blocks however the
+    /// correlation time changed); otherwise the last window (at most half the run), and a
+    /// steady verdict then averages from the start of the stretch of steady windows that
+    /// reaches the end.
     pub fn finish(&self, t_end: f64) -> Verdict {
         let t_first = self.samples.first().map_or(0.0, |s| s.time);
         let (start, averaging_from) = match self.found_at {
-            Some(found) => (found, Some(found)),
+            Some(found) => (found - self.settings.window, Some(found)),
             None => {
                 let length = self.settings.window.min((t_end - t_first) / 2.0);
                 (t_end - length, None)
@@ -425,8 +443,8 @@ impl Monitor {
         if let Some(st) = v.statistics.as_mut() {
             if v.regime == Regime::Steady {
                 let from = averaging_from.or(self.steady_since).unwrap_or(start);
-                st.steady_start = Some(self.found_at.map_or(from, |f| f - self.settings.window));
-                st.averaging_window = Some([from.min(start), t_end]);
+                st.steady_start = Some(self.found_at.map_or(from, |_| start));
+                st.averaging_window = Some([from, t_end]);
             }
         }
         v

@@ -125,6 +125,19 @@ fn decay_to_rest_is_arrested() {
     let v = verdict(&moving, (5.0, 25.0));
     assert_eq!(v.regime, Regime::Arrested, "{}", v.detail);
     assert!(v.detail.contains("decelerating"), "{}", v.detail);
+
+    // A run with until = "steady" stops at the first check that finds the bed at rest:
+    // windows of 10 end every 2.5; the one ending at 32.5 has its last block at rest.
+    let settings = Settings {
+        window: 10.0,
+        tolerance: 0.01,
+        average_duration: Some(10.0),
+    };
+    let mut m = Monitor::new(drive(), settings);
+    s.iter().for_each(|x| m.push(*x));
+    let stop = m.stop_time().expect("stops at rest");
+    assert!((30.0..=35.0).contains(&stop), "stop at {stop}");
+    assert_eq!(m.finish(stop).regime, Regime::Arrested);
 }
 
 #[test]
