@@ -401,7 +401,8 @@ pub struct PairResults<'a> {
 /// Sums the forces on particles `offset..offset + bodies.len()` in a fixed order (own
 /// pairs, partner pairs, base, wall), adds wall contacts, then integrates as `int.after`
 /// says. `tips` holds the core tips at the last build; `wall_record` (when non-empty)
-/// receives the wall forces per end.
+/// receives the wall forces per end, `fixed_forces` (when non-empty) the force of the base
+/// spheres and the wall on each particle (the base traction's share of it).
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn gather_chunk_portable<
@@ -417,10 +418,12 @@ fn gather_chunk_portable<
     bodies: &mut [Body],
     wall_springs: &mut [[DVec3; 2]],
     wall_record: &mut [[DVec3; 2]],
+    fixed_forces: &mut [DVec3],
     tips: &[[DVec3; 2]],
 ) -> GatherResult {
     let mut out = GatherResult::EMPTY;
     let record = !wall_record.is_empty();
+    let traction = !fixed_forces.is_empty();
     for (c, block) in bodies.chunks_mut(ROTATION_BLOCK).enumerate() {
         let first = c * ROTATION_BLOCK;
         for (kb, body) in block.iter_mut().enumerate() {
@@ -434,6 +437,7 @@ fn gather_chunk_portable<
                 body,
                 &mut wall_springs[if FRICTION { k } else { 0 }..],
                 &mut wall_record[if record { k } else { 0 }..],
+                &mut fixed_forces[if traction { k } else { 0 }..],
                 &mut out,
             );
         }
@@ -461,7 +465,9 @@ fn gather_chunk_portable<
 const ROTATION_BLOCK: usize = 16;
 
 /// The gather of particle i (`body`, core tips `tips_at_build` at the last build;
-/// `wall_springs` and `wall_record`, when not empty, start at its entry) up to its kicks
+/// `wall_springs`, `wall_record` and `fixed_forces`, when not empty, start at its entry;
+/// the last receives the sum of its base and wall forces, summed apart from the total so
+/// that the total rounds exactly as without it) up to its kicks
 /// and its drift. In a `RODS` scene (with rotation) the drift leaves the orientation, and
 /// the checks after the drift, to [`rotate_rods`] and the block loop of the caller.
 #[allow(clippy::too_many_arguments)]
@@ -475,12 +481,15 @@ fn gather_one<const RODS: bool, const FRICTION: bool, const ROTATION: bool, cons
     body: &mut Body,
     wall_springs: &mut [[DVec3; 2]],
     wall_record: &mut [[DVec3; 2]],
+    fixed_forces: &mut [DVec3],
     out: &mut GatherResult,
 ) {
     let list = ctx.list;
     let p = &ctx.props[i];
+    let traction = !fixed_forces.is_empty();
     let mut f = DVec3::ZERO;
     let mut tau = DVec3::ZERO;
+    let mut fixed = DVec3::ZERO;
     // Pairs out of contact hold zero force and torques: summed without a test.
     for pk in list.pair_start[i] as usize..list.pair_start[i + 1] as usize {
         f += results.forces[pk];
@@ -498,6 +507,9 @@ fn gather_one<const RODS: bool, const FRICTION: bool, const ROTATION: bool, cons
     }
     for bk in list.base_start[i] as usize..list.base_start[i + 1] as usize {
         f += results.base_forces[bk];
+        if traction {
+            fixed += results.base_forces[bk];
+        }
         if ROTATION {
             tau += results.base_torques[bk];
         }
@@ -537,6 +549,9 @@ fn gather_one<const RODS: bool, const FRICTION: bool, const ROTATION: bool, cons
                 xi,
             );
             f += fw;
+            if traction {
+                fixed += fw;
+            }
             if ROTATION {
                 tau += g.lever_i.cross(fw);
             }
@@ -550,6 +565,9 @@ fn gather_one<const RODS: bool, const FRICTION: bool, const ROTATION: bool, cons
                 chute_formats::Partner::Wall(e as u8).encode(),
             );
         }
+    }
+    if traction {
+        fixed_forces[0] = fixed;
     }
     if !(f.is_finite() && tau.is_finite()) {
         out.flag_non_finite(i as u32);
@@ -699,6 +717,7 @@ avx2_dispatch!(
         bodies: &mut [Body],
         wall_springs: &mut [[DVec3; 2]],
         wall_record: &mut [[DVec3; 2]],
+        fixed_forces: &mut [DVec3],
         tips: &[[DVec3; 2]],
     ) -> GatherResult
 );

@@ -77,6 +77,11 @@ pub struct CpuEngine {
     base_springs: Vec<DVec3>,
     wall_springs: Vec<[DVec3; 2]>,
     wall_record: Vec<[DVec3; 2]>,
+    /// Per slot: the force of the base spheres and the wall on the particle, written by
+    /// the gather of the evaluations whose forces outlast a call (its last step, a load).
+    fixed_forces: Vec<DVec3>,
+    /// Force of the flow on the base spheres and the wall at the last such evaluation.
+    base_traction: DVec3,
     /// Buffers the springs move through at a rebuild (kept to avoid reallocating).
     spring_scratch: Vec<DVec3>,
     pairs_scratch: Vec<[u32; 2]>,
@@ -156,6 +161,8 @@ impl CpuEngine {
             base_springs: Vec::new(),
             wall_springs: Vec::new(),
             wall_record: Vec::new(),
+            fixed_forces: Vec::new(),
+            base_traction: DVec3::ZERO,
             spring_scratch: Vec::new(),
             pairs_scratch: Vec::new(),
             step: 0,
@@ -252,6 +259,7 @@ impl CpuEngine {
             bodies.push(body);
         }
         self.bodies = bodies;
+        self.fixed_forces.resize(n, DVec3::ZERO);
         self.step = state.step;
         self.time = state.time;
         self.list = NeighbourList::default();
@@ -463,6 +471,10 @@ impl CpuEngine {
                 name: "pair and base forces".into(),
                 bytes: bytes(&self.pair_forces) + bytes(&self.base_forces),
             },
+            BufferInfo {
+                name: "base and wall force per particle (base traction)".into(),
+                bytes: bytes(&self.fixed_forces),
+            },
         ];
         if self.effects.rotation {
             buffers.push(BufferInfo {
@@ -630,6 +642,9 @@ impl CpuEngine {
             spring_dt,
         };
         let tips = &self.tips_at_build;
+        // Only the forces of the last step of a call (and of a load) remain readable, so
+        // only those evaluations sum the base traction.
+        let traction = after != After::KickDrift;
         let gathered = if !self.parallel {
             gather_chunk::<RODS, FRICTION, ROTATION, DAMPING>(
                 &ctx_props,
@@ -639,6 +654,11 @@ impl CpuEngine {
                 &mut self.bodies,
                 &mut self.wall_springs,
                 &mut self.wall_record,
+                if traction {
+                    &mut self.fixed_forces
+                } else {
+                    &mut []
+                },
                 tips,
             )
         } else {
@@ -650,8 +670,13 @@ impl CpuEngine {
                     FRICTION,
                 ))
                 .zip(chunks_or_empty(&mut self.wall_record, BODY_CHUNK, record))
+                .zip(chunks_or_empty(
+                    &mut self.fixed_forces,
+                    BODY_CHUNK,
+                    traction,
+                ))
                 .enumerate()
-                .map(|(c, ((b, ws), wr))| {
+                .map(|(c, (((b, ws), wr), ff))| {
                     gather_chunk::<RODS, FRICTION, ROTATION, DAMPING>(
                         &ctx_props,
                         &results,
@@ -660,6 +685,7 @@ impl CpuEngine {
                         b,
                         ws,
                         wr,
+                        ff,
                         tips,
                     )
                 })
@@ -699,7 +725,17 @@ impl CpuEngine {
         if record {
             self.collect_records::<RODS>();
         }
+        if traction {
+            self.sum_base_traction();
+        }
         Ok(gathered)
+    }
+
+    /// The base traction −Σ F_fixed from the per-particle sums of the gather, added in
+    /// scene order: the result depends neither on the thread count nor on the slots.
+    fn sum_base_traction(&mut self) {
+        let fixed = &self.fixed_forces;
+        self.base_traction = -self.slot.iter().map(|&k| fixed[k as usize]).sum::<DVec3>();
     }
 
     /// Contact records of the evaluation just done (positions unchanged since), in scene
@@ -977,6 +1013,10 @@ impl Engine for CpuEngine {
 
     fn take_max_overlap(&mut self) -> f64 {
         std::mem::take(&mut self.max_overlap)
+    }
+
+    fn base_traction(&mut self) -> DVec3 {
+        self.base_traction
     }
 
     fn kinetic_energy(&mut self) -> (f64, f64) {

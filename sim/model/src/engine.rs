@@ -13,7 +13,7 @@
 //! 5. kick again as in 1; ω = R I⁻¹ Rᵀ L for rods.
 //!
 //! Tangential springs are updated in step 4, once per step. Contact records (for the file)
-//! come from step 4 of the last step taken.
+//! and the base traction come from step 4 of the last step taken.
 
 use glam::DVec3;
 
@@ -73,6 +73,13 @@ pub trait Engine {
     /// run loop warns above `Scene::overlap_warn`. Overlaps above `Scene::overlap_stop`
     /// make `step` return [`EngineError::BlowUp`].
     fn take_max_overlap(&mut self) -> f64;
+    /// Base traction: the total force the flowing particles exert on the fixed base
+    /// spheres and the wall (minus the sum of the forces those exert on the particles),
+    /// from the last force evaluation (the last step of the last `step` call, or the
+    /// evaluation of a new engine or of `set_state`). Only that evaluation sums it: the
+    /// other steps of a call pay nothing for it. Its time average in steady flow, and its
+    /// value in a bed at rest, is the weight M g of the flowing particles.
+    fn base_traction(&mut self) -> DVec3;
     /// Translational and rotational kinetic energy of the flowing particles.
     fn kinetic_energy(&mut self) -> (f64, f64);
     /// The effects, buffers and step settings the engine runs with.

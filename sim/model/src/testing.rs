@@ -6,6 +6,7 @@
 
 use glam::{DQuat, DVec3};
 
+use crate::engine::Engine;
 use crate::scene::{BaseSphere, ContactLaw, Scene, Shape};
 use crate::state::State;
 
@@ -305,6 +306,40 @@ pub fn random_base(
             radius,
         })
         .collect()
+}
+
+/// A bed of `n` paper particles of aspect ratio ζ (`dense_packing`, μ = 0.5) on a chute
+/// tilted by `tilt_deg`, meant to come to rest there (below the friction angle): its
+/// contacts are strongly damped (e_n = 0.2) so that it settles in ~10⁵ steps.
+pub fn resting_bed(n: usize, zeta: f64, tilt_deg: f64, seed: u64) -> Scene {
+    let mut scene = dense_packing(n, zeta, true, seed);
+    scene.gravity = chute_gravity(tilt_deg);
+    scene.contact = paper_law(scene.shapes[0].mass(), 0.2, 0.5);
+    scene
+}
+
+/// The weight M g of the flowing particles of `scene`.
+pub fn weight(scene: &Scene) -> DVec3 {
+    let mass: f64 = (0..scene.len()).map(|i| scene.shape_of(i).mass()).sum();
+    mass * scene.gravity
+}
+
+/// Steps `engine` (running `scene`) in calls of 10⁴ steps until its base traction is
+/// within `tolerance` of the weight M g, relative, or `max_steps` have passed; returns the
+/// steps taken and that relative error. The traction is M g − dP/dt (the pair forces
+/// cancel), so this waits until the bed is at rest to that accuracy: a bed that keeps
+/// creeping or sliding never gets there.
+pub fn rest(engine: &mut dyn Engine, scene: &Scene, tolerance: f64, max_steps: u64) -> (u64, f64) {
+    let w = weight(scene);
+    let mut steps = 0;
+    loop {
+        engine.step(10_000, false).expect("a resting bed steps");
+        steps += 10_000;
+        let error = (engine.base_traction() - w).length() / w.length();
+        if error < tolerance || steps >= max_steps {
+            return (steps, error);
+        }
+    }
 }
 
 #[cfg(test)]
