@@ -59,8 +59,10 @@ pub mod binding {
     pub const POSITION_RESIDUALS: u32 = 25;
     /// Block totals of the cell-count scan.
     pub const CELL_BLOCK_SUMS: u32 = 26;
+    /// Base and wall force per particle, reduced in place to the base traction.
+    pub const FIXED_FORCES: u32 = 27;
     /// Number of bindings.
-    pub const COUNT: u32 = 27;
+    pub const COUNT: u32 = 28;
 }
 
 /// Buffer names as the plan lists them, by binding.
@@ -92,6 +94,7 @@ const NAMES: [&str; binding::COUNT as usize] = [
     "contact_records",
     "position_residuals",
     "cell_block_sums",
+    "fixed_forces",
 ];
 
 /// The plan name of the buffer at `binding`.
@@ -168,6 +171,7 @@ pub fn byte_sizes(effects: &Effects, s: &Sizes) -> [u64; binding::COUNT as usize
         32 * s.records,
         v4,
         4 * s.cells.div_ceil(256),
+        v4,
     ]
 }
 

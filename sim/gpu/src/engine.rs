@@ -128,7 +128,7 @@ impl GpuEngine {
             group1: &group1_layout,
             effects,
         };
-        let pipeline = StepPipeline::new(&ctx);
+        let pipeline = StepPipeline::new(&ctx, scene.len() as u32);
         let sizes = Sizes {
             particles: scene.len() as u64,
             base: scene.base.len() as u64,
@@ -145,7 +145,7 @@ impl GpuEngine {
             buffers: buffers.infos(),
             contact_time: scene.contact_time(),
             dt: scene.dt,
-            stages: StepPipeline::stage_names(&effects),
+            stages: pipeline.stage_names(&effects),
         };
         let mut engine = GpuEngine {
             gpu,
@@ -329,19 +329,21 @@ impl GpuEngine {
 
     /// Reads a buffer back (blocking).
     fn read(&self, b: u32) -> Vec<u8> {
-        self.read_buffer(self.buffers.get(b))
+        let src = self.buffers.get(b);
+        self.read_buffer(src, src.size())
     }
 
-    fn read_buffer(&self, src: &wgpu::Buffer) -> Vec<u8> {
+    /// Reads the first `size` bytes of `src` back (blocking).
+    fn read_buffer(&self, src: &wgpu::Buffer, size: u64) -> Vec<u8> {
         let device = &self.gpu.device;
         let staging = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("readback"),
-            size: src.size(),
+            size,
             usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
         let mut enc = device.create_command_encoder(&Default::default());
-        enc.copy_buffer_to_buffer(src, 0, &staging, 0, src.size());
+        enc.copy_buffer_to_buffer(src, 0, &staging, 0, size);
         self.gpu.queue.submit([enc.finish()]);
         staging.map_async(wgpu::MapMode::Read, .., |r| {
             r.expect("mapping a readback buffer failed");
@@ -584,11 +586,19 @@ impl GpuEngine {
                 match s.j {
                     WALL_END0 | WALL_END1 => wall[2 * i + (s.j - WALL_END0) as usize] = xi,
                     j if j & BASE_FLAG != 0 => rows[i].push((n as u32 + (j & !BASE_FLAG), xi)),
-                    j => rows[i].push((j, if s.i < j { xi } else { -xi })),
+                    j => {
+                        // Both rows of the pair hold the spring, in its canonical
+                        // orientation: a state may list a pair once (the CPU engine's) or
+                        // from both sides (this engine's).
+                        let canonical = if s.i < j { xi } else { -xi };
+                        rows[i].push((j, canonical));
+                        rows[j as usize].push((s.i, canonical));
+                    }
                 }
             }
             for row in &mut rows {
                 row.sort_by_key(|&(j, _)| j);
+                row.dedup_by_key(|&mut (j, _)| j);
             }
             let longest = rows.iter().map(Vec::len).max().unwrap_or(0) as u32;
             if longest > self.neighbour_capacity() {
@@ -802,6 +812,14 @@ impl Engine for GpuEngine {
 
     fn take_max_overlap(&mut self) -> f64 {
         std::mem::take(&mut self.max_overlap)
+    }
+
+    fn base_traction(&mut self) -> DVec3 {
+        // Entry 0 of `fixed_forces` holds the sum the traction stage left there.
+        let total: Vec<Vec4> = bytemuck::pod_collect_to_vec(
+            &self.read_buffer(self.buffers.get(binding::FIXED_FORCES), 16),
+        );
+        -total[0].truncate().as_dvec3()
     }
 
     fn kinetic_energy(&mut self) -> (f64, f64) {

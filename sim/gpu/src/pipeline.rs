@@ -4,9 +4,10 @@
 use chute_model::plan::Effects;
 
 use crate::stages::cells::Cells;
-use crate::stages::forces::Forces;
+use crate::stages::forces::{Evaluation, Forces};
 use crate::stages::integrate::Integrate;
 use crate::stages::neighbours::Neighbours;
+use crate::stages::traction::Traction;
 use crate::stages::StageContext;
 
 /// Steps encoded per command buffer: enough to keep the queue busy without a CPU round
@@ -33,6 +34,7 @@ pub struct StepPipeline {
     cells: Cells,
     neighbours: Neighbours,
     forces: Forces,
+    traction: Traction,
 }
 
 /// Bind groups and the indirect-argument buffer a step needs.
@@ -46,18 +48,19 @@ pub struct Bindings<'a> {
 }
 
 impl StepPipeline {
-    /// Compiles every stage.
-    pub fn new(ctx: &StageContext) -> StepPipeline {
+    /// Compiles every stage for `n` particles.
+    pub fn new(ctx: &StageContext, n: u32) -> StepPipeline {
         StepPipeline {
             integrate: Integrate::new(ctx),
             cells: Cells::new(ctx),
             neighbours: Neighbours::new(ctx),
             forces: Forces::new(ctx),
+            traction: Traction::new(ctx, n),
         }
     }
 
     /// Kernel names run per step, in order, for the plan.
-    pub fn stage_names(effects: &Effects) -> Vec<String> {
+    pub fn stage_names(&self, effects: &Effects) -> Vec<String> {
         let mut v = vec![
             "integrate::kick_drift (closing kick of the previous step fused)".to_string(),
             "cells::decide".into(),
@@ -84,8 +87,22 @@ impl StepPipeline {
         }
         forces.push(']');
         v.push(forces);
+        v.push(
+            "forces::contact_forces also writes each particle's base and wall force (last step of a call)"
+                .into(),
+        );
+        v.push(format!(
+            "traction::sum_fixed_forces ({} passes, last step of a call)",
+            self.traction.pass_count()
+        ));
         v.push("integrate::kick (last step of a call)".into());
         v
+    }
+
+    /// The force evaluation whose forces outlast the call, and the base traction of it.
+    fn evaluate_last(&self, pass: &mut wgpu::ComputePass, n: u32, evaluation: Evaluation) {
+        self.forces.evaluate(pass, n, evaluation);
+        self.traction.reduce(pass, n);
     }
 
     /// A neighbour rebuild (if requested) and a force evaluation, without integration:
@@ -93,7 +110,7 @@ impl StepPipeline {
     pub fn encode_forces_only(&self, pass: &mut wgpu::ComputePass, n: u32, b: &Bindings) {
         pass.set_bind_group(0, b.group0, &[]);
         self.rebuild_if_requested(pass, b);
-        self.forces.evaluate(pass, n, false);
+        self.evaluate_last(pass, n, Evaluation::Last);
     }
 
     fn rebuild_if_requested(&self, pass: &mut wgpu::ComputePass, b: &Bindings) {
@@ -117,11 +134,17 @@ impl StepPipeline {
             self.integrate.kick_drift(pass, n, s > 0);
             self.rebuild_if_requested(pass, b);
             pass.set_bind_group(0, b.group0, &[]);
-            self.forces
-                .evaluate(pass, n, range.record_last && s == last);
-            if s == last {
-                self.integrate.kick(pass, n);
+            if s != last {
+                self.forces.evaluate(pass, n, Evaluation::Inner);
+                continue;
             }
+            let evaluation = if range.record_last {
+                Evaluation::LastRecording
+            } else {
+                Evaluation::Last
+            };
+            self.evaluate_last(pass, n, evaluation);
+            self.integrate.kick(pass, n);
         }
     }
 }

@@ -10,6 +10,10 @@ override DAMPING: bool = false;
 override WALL: bool = false;
 override RECORD: bool = false;
 override CLOSE_PREVIOUS_STEP: bool = false;
+// Write each particle's base and wall force (the force pass of the last step of a call).
+override TRACTION: bool = false;
+// Distance between the entries one pass of the traction reduction adds (256^pass).
+override REDUCTION_STRIDE: u32 = 1u;
 override WG: u32 = 64u;
 
 struct Params {
@@ -88,6 +92,9 @@ const BLOWUP_OVERLAP: u32 = 2u;
 @group(0) @binding(25) var<storage, read_write> position_residuals: array<vec4<f32>>;
 // Totals of the 256-cell blocks of the cell-count scan, then their exclusive prefix.
 @group(0) @binding(26) var<storage, read_write> cell_block_sums: array<u32>;
+// Per particle: the force of the base spheres and the wall on it (TRACTION), then, in
+// place, the partial sums of the traction reduction; entry 0 ends as the total.
+@group(0) @binding(27) var<storage, read_write> fixed_forces: array<vec4<f32>>;
 
 fn n_particles() -> u32 { return params.counts.x; }
 fn n_base() -> u32 { return params.counts.y; }

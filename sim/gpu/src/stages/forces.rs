@@ -1,30 +1,54 @@
-//! Force stage (`forces.wgsl`): contact forces, torques, springs, guards, records.
+//! Force stage (`forces.wgsl`): contact forces, torques, springs, guards, records, and
+//! each particle's base and wall force for the base traction.
 
 use super::{groups_for, StageContext, Variant};
 
-/// Pipelines of the force stage: plain, and recording contacts.
+/// Pipelines of the force stage: inner steps; the last step of a call (and the evaluation
+/// of a state load), which also writes each particle's base and wall force; the same
+/// recording contacts.
 pub struct Forces {
-    plain: wgpu::ComputePipeline,
-    recording: wgpu::ComputePipeline,
+    inner: wgpu::ComputePipeline,
+    last: wgpu::ComputePipeline,
+    last_recording: wgpu::ComputePipeline,
+}
+
+/// Which force evaluation of a call.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Evaluation {
+    /// A step whose forces the next step's kick consumes: nothing leaves the kernel.
+    Inner,
+    /// The evaluation whose forces outlast the call: writes the base and wall forces.
+    Last,
+    /// [`Evaluation::Last`] that also writes contact records.
+    LastRecording,
 }
 
 impl Forces {
     /// Compiles the stage.
     pub fn new(ctx: &StageContext) -> Forces {
         let module = ctx.module("forces", include_str!("forces.wgsl"));
-        let rec = Variant {
-            record: true,
+        let last = Variant {
+            traction: true,
             ..Variant::default()
         };
+        let last_recording = Variant {
+            record: true,
+            ..last
+        };
         Forces {
-            plain: ctx.pipeline(&module, "contact_forces", Variant::default(), false),
-            recording: ctx.pipeline(&module, "contact_forces", rec, false),
+            inner: ctx.pipeline(&module, "contact_forces", Variant::default(), false),
+            last: ctx.pipeline(&module, "contact_forces", last, false),
+            last_recording: ctx.pipeline(&module, "contact_forces", last_recording, false),
         }
     }
 
     /// Evaluates forces and torques of `n` particles.
-    pub fn evaluate(&self, pass: &mut wgpu::ComputePass, n: u32, record: bool) {
-        pass.set_pipeline(if record { &self.recording } else { &self.plain });
+    pub fn evaluate(&self, pass: &mut wgpu::ComputePass, n: u32, evaluation: Evaluation) {
+        pass.set_pipeline(match evaluation {
+            Evaluation::Inner => &self.inner,
+            Evaluation::Last => &self.last,
+            Evaluation::LastRecording => &self.last_recording,
+        });
         pass.dispatch_workgroups(groups_for(n), 1, 1);
     }
 }

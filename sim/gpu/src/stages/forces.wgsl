@@ -2,6 +2,8 @@
 // walks its sorted neighbour list and sums in that fixed order, with no float atomics.
 // A particle pair is evaluated in canonical order (lower index first) from both sides,
 // so the two threads compute bitwise the same force and spring and F_ji = −F_ij exactly.
+// With TRACTION, the base and wall forces are also summed apart (the total rounds as
+// without it) into `fixed_forces[i]`, which the traction stage reduces.
 
 struct Contact {
     hit: bool,
@@ -166,6 +168,7 @@ fn contact_forces(@builtin(global_invocation_id) gid: vec3<u32>) {
     let count = neighbour_counts[i];
     var f = vec3<f32>(0.0);
     var tau = vec3<f32>(0.0);
+    var fixed = vec3<f32>(0.0);
     var worst = 0.0;
     for (var k = 0u; k < count; k = k + 1u) {
         let j = neighbours[slot_of(i, k)];
@@ -216,6 +219,7 @@ fn contact_forces(@builtin(global_invocation_id) gid: vec3<u32>) {
         }
         if (c.hit) {
             f = f + fi;
+            if (TRACTION && j >= n) { fixed = fixed + fi; }
             if (ROTATION) { tau = tau + cross(arm, fi); }
             worst = max(worst, c.overlap / rmin);
             if (RECORD && ((j < n && i < j) || j >= n)) { record(i, code, fi, me.x + arm); }
@@ -248,6 +252,7 @@ fn contact_forces(@builtin(global_invocation_id) gid: vec3<u32>) {
                 let pf = pair_force(me, wall, c, me.mass, wall_springs[2u * i + e].xyz,
                                     stretch_time);
                 f = f + pf.force;
+                if (TRACTION) { fixed = fixed + pf.force; }
                 if (ROTATION) { tau = tau + cross(c.arm_a, pf.force); }
                 worst = max(worst, overlap / me.radius);
                 kept = pf.spring;
@@ -257,6 +262,7 @@ fn contact_forces(@builtin(global_invocation_id) gid: vec3<u32>) {
         }
     }
     forces[i] = vec4<f32>(f, 0.0);
+    if (TRACTION) { fixed_forces[i] = vec4<f32>(fixed, 0.0); }
     if (ROTATION) { torques[i] = vec4<f32>(tau, 0.0); }
     if (worst > 0.0) { atomicMax(&control[C_MAX_OVERLAP], bitcast<u32>(worst)); }
     if (worst > params.law2.z) { flag_blowup(i, BLOWUP_OVERLAP); }

@@ -5,6 +5,7 @@ pub mod cells;
 pub mod forces;
 pub mod integrate;
 pub mod neighbours;
+pub mod traction;
 
 use chute_model::plan::Effects;
 
@@ -35,6 +36,10 @@ pub struct Variant {
     pub record: bool,
     /// Start with the closing half kick of the previous step.
     pub close_previous_step: bool,
+    /// Write each particle's base and wall force (for the base traction).
+    pub traction: bool,
+    /// Stride of one pass of the traction reduction (0 outside that stage: taken as 1).
+    pub reduction_stride: u32,
 }
 
 impl StageContext<'_> {
@@ -66,6 +71,8 @@ impl StageContext<'_> {
             ("WALL", flag(e.wall)),
             ("RECORD", flag(variant.record)),
             ("CLOSE_PREVIOUS_STEP", flag(variant.close_previous_step)),
+            ("TRACTION", flag(variant.traction)),
+            ("REDUCTION_STRIDE", variant.reduction_stride.max(1) as f64),
             ("WG", WORKGROUP_SIZE as f64),
         ];
         let groups: Vec<Option<&wgpu::BindGroupLayout>> = if with_group1 {
