@@ -429,7 +429,7 @@ pub fn run(
                 translational: tr,
                 rotational: rot,
                 mean_velocity_x: mean_vx,
-                base_traction: None,
+                base_traction: Some(engine.base_traction().to_array()),
             }))?;
             ke = (tr + rot) / n;
             series.push((state.time, ke, mean_vx));
