@@ -9,6 +9,7 @@ of every message is in formats/FORMAT.md; this file is a second, independent rea
 """
 
 import json
+import math
 import struct
 import sys
 
@@ -135,9 +136,17 @@ def decode_contacts(data):
     return step, time, p.array("u4", 1), p.array("u4", 1), p.array("f4", 3), p.array("f4", 3)
 
 
+# Payload length of a format 1.0 EnergySample (u64 + 4 f64); 1.1 appends base_traction.
+ENERGY_V10_BYTES = 40
+
+
 def decode_energy(data):
+    """[step, time, translational, rotational, mean_velocity_x, F_x, F_y, F_z]: the base
+    traction (format 1.1) is NaN where the file has none (format 1.0, or None)."""
     p = Payload(data)
-    return [p.u64()] + [p.f64() for _ in range(4)]
+    sample = [p.u64()] + [p.f64() for _ in range(4)]
+    traction = p.option(lambda: p.fixed("d", 3)) if len(data) > ENERGY_V10_BYTES else None
+    return sample + list(traction if traction is not None else [math.nan] * 3)
 
 
 REGIMES = ["Arrested", "Steady", "Accelerating", "Undetermined"]
@@ -157,7 +166,24 @@ def decode_run_end(data):
     end["regime"] = REGIMES[p.u32()]
     end["regime_detail"] = p.string()
     end["wall_seconds"] = p.f64()
+    # Format 1.1 appends the statistics; a 1.0 payload ends here.
+    end["statistics"] = p.option(lambda: decode_statistics(p)) if p.pos < len(data) else None
     return end
+
+
+ESTIMATES = ["acceleration", "velocity_slope", "traction_ratio", "kinetic_energy_trend",
+             "mean_velocity_x", "kinetic_energy"]
+
+
+def decode_statistics(p):
+    """RegimeStatistics (format 1.1) as a dict; each estimate is {value, error}."""
+    st = {"window": p.fixed("d", 2), "steady_start": p.option(p.f64),
+          "averaging_window": p.option(lambda: p.fixed("d", 2))}
+    for name in ESTIMATES:
+        st[name] = {"value": p.f64(), "error": p.f64()}
+    st["correlation_time"] = p.f64()
+    st["blocks"] = p.u32()
+    return st
 
 
 def read(path):
@@ -169,7 +195,8 @@ def read(path):
       velocities (F,N,3), angular_velocities (F,N,3): the particle frames;
       contacts: dict of steps (C,), times (C,) and lists of C arrays i, j (partner codes),
         force (M,3), point (M,3);
-      energy: dict of steps, times, translational, rotational, mean_velocity_x arrays;
+      energy: dict of steps, times, translational, rotational, mean_velocity_x arrays and
+        base_traction (E,3) (NaN rows where the file has none: format 1.0);
       run_end: dict or None;
       cut_short: None, or why reading stopped early (a killed run's unfinished chunk).
     """
@@ -210,7 +237,7 @@ def read(path):
             return np.zeros((0, n, width), dtype=np.float32)
         return np.stack([fr[k] for fr in frames]).reshape((len(frames), n, width))
 
-    e = np.array(energy, dtype=np.float64).reshape((len(energy), 5))
+    e = np.array(energy, dtype=np.float64).reshape((len(energy), 8))
     return {
         "header": header,
         "steps": np.array([fr[0] for fr in frames], dtype=np.uint64),
@@ -233,6 +260,7 @@ def read(path):
             "translational": e[:, 2],
             "rotational": e[:, 3],
             "mean_velocity_x": e[:, 4],
+            "base_traction": e[:, 5:8],
         },
         "run_end": run_end,
         "cut_short": cut_short,
@@ -290,6 +318,8 @@ def digest(t):
         "contact_point_sum": total(c["point"]),
         "energy_count": len(t["energy"]["steps"]),
         "energy_translational_sum": float(t["energy"]["translational"].sum()),
+        "energy_traction_count": int(np.isfinite(t["energy"]["base_traction"][:, 0]).sum()),
+        "energy_traction_sum": [float(x) for x in np.nansum(t["energy"]["base_traction"], axis=0)],
         "run_end": t["run_end"],
         "cut_short": t["cut_short"] is not None,
     }
@@ -315,7 +345,11 @@ def main(argv):
     else:
         print("  no particle frames")
     print(f"  {d['contact_frames']} contact frames, {sum(d['contact_counts'])} contacts in all")
-    print(f"  {d['energy_count']} energy samples")
+    print(f"  {d['energy_count']} energy samples, {d['energy_traction_count']} with the base traction")
+    traction = t["energy"]["base_traction"]
+    if d["energy_traction_count"]:
+        last = traction[np.isfinite(traction[:, 0])][-1]
+        print(f"  last base traction F = ({last[0]:.6g}, {last[1]:.6g}, {last[2]:.6g})")
     end = d["run_end"]
     print(f"  run end: {end['reason']} at step {end['step']}, regime {end['regime']}" if end else "  no run end")
     return 0

@@ -162,7 +162,23 @@ fn python_reader_matches_the_rust_writer() {
         &d["energy_translational_sum"],
         (0..frames).map(|k| energy(k).translational).sum()
     ));
+    assert_eq!(d["energy_traction_count"], frames);
+    let traction: Vec<[f64; 3]> = (0..frames)
+        .map(|k| energy(k).base_traction.unwrap())
+        .collect();
+    for (axis, value) in d["energy_traction_sum"].as_array().unwrap().iter().enumerate() {
+        assert!(close(value, traction.iter().map(|t| t[axis]).sum()));
+    }
     let end = run_end(100 * frames);
+    let st = end.statistics.as_ref().unwrap();
+    let ds = &d["run_end"]["statistics"];
+    assert_eq!(ds["window"], serde_json::json!(st.window));
+    assert_eq!(ds["steady_start"], serde_json::Value::Null);
+    assert_eq!(ds["averaging_window"], serde_json::json!(st.averaging_window));
+    assert_eq!(ds["traction_ratio"]["value"], st.traction_ratio.value);
+    assert_eq!(ds["kinetic_energy"]["error"], st.kinetic_energy.error);
+    assert_eq!(ds["correlation_time"], st.correlation_time);
+    assert_eq!(ds["blocks"], st.blocks);
     assert_eq!(d["run_end"]["step"], end.step);
     assert_eq!(d["run_end"]["reason"], "BlowUp");
     assert_eq!(d["run_end"]["blowup"]["particle"], 7);

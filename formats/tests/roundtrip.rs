@@ -68,6 +68,43 @@ fn layout_matches_format_md() {
 }
 
 #[test]
+fn format_1_0_payloads_decode_without_the_appended_fields() {
+    // The 1.0 EnergySample: step and four f64 (40 bytes), no traction.
+    let e = energy(4);
+    let mut old = e.step.to_le_bytes().to_vec();
+    for x in [e.time, e.translational, e.rotational, e.mean_velocity_x] {
+        old.extend_from_slice(&x.to_le_bytes());
+    }
+    assert_eq!(old.len(), 40);
+    let decoded = decode_energy(&old).unwrap();
+    assert_eq!(
+        decoded,
+        EnergySample {
+            base_traction: None,
+            ..e
+        }
+    );
+    // The 1.0 RunEnd is the 1.1 one without its trailing Option<RegimeStatistics>: the
+    // 1.1 payload with statistics None ends in the tag byte 0, so dropping it leaves 1.0.
+    let end = RunEnd {
+        statistics: None,
+        ..run_end(5)
+    };
+    let new = encode_run_end(&end).unwrap();
+    assert_eq!(new.last(), Some(&0));
+    let old = &new[..new.len() - 1];
+    assert_eq!(decode_run_end(old).unwrap(), end);
+    // A 1.1 payload with statistics is longer by the tag and the statistics.
+    let with = encode_run_end(&run_end(5)).unwrap();
+    assert_eq!(with.len(), new.len() + STATISTICS_BYTES);
+}
+
+/// Bytes of `Some(statistics())` after the tag, as FORMAT.md adds them up: window 16,
+/// steady_start 1 (None), averaging_window 1 + 16, six estimates of 16, correlation_time
+/// 8, blocks 4.
+const STATISTICS_BYTES: usize = 16 + 1 + 17 + 6 * 16 + 8 + 4;
+
+#[test]
 fn trailing_bytes_of_a_newer_minor_version_are_ignored() {
     let e = energy(4);
     let mut b = encode_energy(&e).unwrap();

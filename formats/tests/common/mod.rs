@@ -129,7 +129,28 @@ pub fn run_end(step: u64) -> RunEnd {
         regime: Regime::Accelerating,
         regime_detail: "slope 0.3 per unit time".into(),
         wall_seconds: 12.5,
-        statistics: None,
+        statistics: Some(statistics()),
+    }
+}
+
+/// Regime statistics with a distinct value in every field.
+pub fn statistics() -> RegimeStatistics {
+    let estimate = |k: f64| Estimate {
+        value: k,
+        error: 0.01 * k,
+    };
+    RegimeStatistics {
+        window: [1.0, 2.5],
+        steady_start: None,
+        averaging_window: Some([1.5, 2.5]),
+        acceleration: estimate(0.02),
+        velocity_slope: estimate(0.03),
+        traction_ratio: estimate(0.45),
+        kinetic_energy_trend: estimate(-0.05),
+        mean_velocity_x: estimate(1.25),
+        kinetic_energy: estimate(0.75),
+        correlation_time: 0.125,
+        blocks: 16,
     }
 }
 
