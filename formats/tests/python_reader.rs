@@ -166,7 +166,12 @@ fn python_reader_matches_the_rust_writer() {
     let traction: Vec<[f64; 3]> = (0..frames)
         .map(|k| energy(k).base_traction.unwrap())
         .collect();
-    for (axis, value) in d["energy_traction_sum"].as_array().unwrap().iter().enumerate() {
+    for (axis, value) in d["energy_traction_sum"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .enumerate()
+    {
         assert!(close(value, traction.iter().map(|t| t[axis]).sum()));
     }
     let end = run_end(100 * frames);
@@ -174,7 +179,10 @@ fn python_reader_matches_the_rust_writer() {
     let ds = &d["run_end"]["statistics"];
     assert_eq!(ds["window"], serde_json::json!(st.window));
     assert_eq!(ds["steady_start"], serde_json::Value::Null);
-    assert_eq!(ds["averaging_window"], serde_json::json!(st.averaging_window));
+    assert_eq!(
+        ds["averaging_window"],
+        serde_json::json!(st.averaging_window)
+    );
     assert_eq!(ds["traction_ratio"]["value"], st.traction_ratio.value);
     assert_eq!(ds["kinetic_energy"]["error"], st.kinetic_energy.error);
     assert_eq!(ds["correlation_time"], st.correlation_time);
