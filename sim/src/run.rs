@@ -421,21 +421,19 @@ pub fn run(
         if due(s, cadence.energy) || s == end {
             let (tr, rot) = engine.kinetic_energy();
             let mean_vx = state.velocities.iter().map(|v| v.x).sum::<f64>() / n;
-            writer.send(Record::Energy(EnergySample {
+            let sample = EnergySample {
                 step: s,
                 time: state.time,
                 translational: tr,
                 rotational: rot,
                 mean_velocity_x: mean_vx,
                 base_traction: Some(engine.base_traction().to_array()),
-            }))?;
-            ke = (tr + rot) / n;
-            monitor.push(Sample {
-                time: state.time,
-                kinetic: ke,
-                velocity_x: mean_vx,
-                traction: None,
-            });
+            };
+            // The monitor sees the sample as a resumed run reads it back from the file.
+            let seen = Sample::of(&sample, state.positions.len());
+            ke = seen.kinetic;
+            monitor.push(seen);
+            writer.send(Record::Energy(sample))?;
         }
         if due(s, cadence.checkpoint) && s > start_step {
             writer.send(Record::Checkpoint(Box::new(checkpoint_of(
