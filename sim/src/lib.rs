@@ -14,4 +14,5 @@ pub mod rng;
 pub mod run;
 pub mod setup;
 pub mod stats;
+pub mod sweep;
 pub mod writer;

@@ -1,4 +1,4 @@
-//! The `chute-sim` command line: `run`, `resume`, `plan`, `default-scene`.
+//! The `chute-sim` command line: `run`, `resume`, `plan`, `default-scene`, `info`, `sweep`.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -9,7 +9,7 @@ use std::sync::Arc;
 use anyhow::Context;
 use chute_sim::config::{Backend, RunConfig, RunLength, DEFAULT_SCENE};
 use chute_sim::run::{make_engine, run, RunOptions, RunSummary};
-use chute_sim::{planning, resume, setup};
+use chute_sim::{planning, resume, setup, sweep};
 use clap::{Args, Parser, Subcommand};
 
 #[derive(Parser)]
@@ -83,6 +83,10 @@ enum Command {
         #[arg(long)]
         frames: bool,
     },
+    /// Run a parameter sweep (inclination, ζ or scenes, seeds) into a folder, resumably;
+    /// or write its Slurm array script (`--emit slurm`), run one point (`--point K`) or
+    /// build its table and plots (`--collect`). See docs/sweep.md.
+    Sweep(sweep::SweepArgs),
 }
 
 #[derive(Args)]
@@ -207,6 +211,10 @@ fn main_result() -> anyhow::Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
+        Command::Sweep(args) => {
+            let finish = sweep::command(&args, stop_flag())?;
+            Ok(ExitCode::from(finish.exit_status()))
+        }
         Command::Plan {
             scene,
             backend,
@@ -283,13 +291,10 @@ fn main_result() -> anyhow::Result<ExitCode> {
                 point.output.display(),
                 point.part
             ));
-            let mut opts = RunOptions::new(&point.output, point.scene_text.clone());
-            opts.run_id = point.run_id;
-            opts.part = point.part;
+            let mut opts = point.run_options();
             opts.progress = !common.quiet;
             opts.warnings = !common.quiet;
             opts.stop = stop_flag();
-            opts.earlier_energy = point.earlier_energy.clone();
             opts.record = !no_record;
             let summary = run(&point.config, &point.scene, engine.as_mut(), &opts)?;
             report(&summary, &common)

@@ -12,7 +12,7 @@ use chute_formats::{Checkpoint, FormatError, TrajectoryReader};
 use chute_model::scene::Scene;
 
 use crate::config::{Backend, ConfigError, RunConfig, RunLength};
-use crate::run::state_of;
+use crate::run::{state_of, RunOptions};
 use crate::setup::{base_spheres, scene_from, SetupError};
 
 /// What a resume starts from.
@@ -35,6 +35,18 @@ pub struct ResumePoint {
     pub backend: Backend,
     /// (time, KE per particle, mean x velocity) of all earlier parts.
     pub earlier_energy: Vec<(f64, f64, f64)>,
+}
+
+impl ResumePoint {
+    /// Options for the new part: its file, the run id, the part number, the stored scene
+    /// text and the energy of the earlier parts (the rest as for a fresh run).
+    pub fn run_options(&self) -> RunOptions {
+        let mut opts = RunOptions::new(&self.output, self.scene_text.clone());
+        opts.run_id = self.run_id;
+        opts.part = self.part;
+        opts.earlier_energy = self.earlier_energy.clone();
+        opts
+    }
 }
 
 /// Why a run cannot be resumed.

@@ -1,0 +1,235 @@
+//! Running the points of a sweep: side by side in `jobs` threads, each with its own rayon
+//! pool, skipping finished points and resuming killed ones from their last checkpoint.
+
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+use super::dir::{PointState, SweepDir};
+use super::file::Point;
+use super::SweepError;
+use crate::resume;
+use crate::run::{make_engine, run, RunOptions, RunSummary};
+use crate::setup::{build_scene, default_cache_dir};
+
+/// How to run the points.
+#[derive(Debug, Clone)]
+pub struct Settings {
+    /// Points run at the same time.
+    pub jobs: usize,
+    /// Threads in all, divided between the jobs.
+    pub threads: usize,
+    /// No progress lines and no run warnings.
+    pub quiet: bool,
+    /// Set from outside (Ctrl-C) to stop every running point with a checkpoint.
+    pub stop: Arc<AtomicBool>,
+}
+
+/// How a point's run went in this invocation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Outcome {
+    /// Already finished before: not run.
+    Skipped,
+    /// Ran to its end (completed or blew up).
+    Finished,
+    /// Stopped by an interrupt; a later sweep resumes it.
+    Interrupted,
+}
+
+/// Counts behind the progress lines.
+struct Progress {
+    total: usize,
+    done: usize,
+    running: usize,
+    /// Wall seconds of the points run to their end here (for the ETA).
+    times: Vec<f64>,
+    started: Instant,
+}
+
+impl Progress {
+    fn line(&self, jobs: usize) -> String {
+        let left = self.total - self.done - self.running;
+        let eta = if self.times.is_empty() {
+            "ETA unknown".to_string()
+        } else {
+            // Each running point is taken as half done.
+            let mean = self.times.iter().sum::<f64>() / self.times.len() as f64;
+            let work = (left as f64 + 0.5 * self.running as f64) * mean / jobs as f64;
+            format!("ETA {}", clock(work))
+        };
+        format!(
+            "{} done, {} running, {} left, {} elapsed, {eta}",
+            self.done,
+            self.running,
+            left,
+            clock(self.started.elapsed().as_secs_f64())
+        )
+    }
+}
+
+/// Seconds as `1h02m03s`, `2m03s` or `3s`.
+fn clock(seconds: f64) -> String {
+    let s = seconds.round().max(0.0) as u64;
+    match (s / 3600, s / 60 % 60, s % 60) {
+        (0, 0, sec) => format!("{sec}s"),
+        (0, m, sec) => format!("{m}m{sec:02}s"),
+        (h, m, sec) => format!("{h}h{m:02}m{sec:02}s"),
+    }
+}
+
+/// Runs `points` (of the sweep in `dir`), `settings.jobs` at a time; returns each point's
+/// outcome in the order given. The first error stops new points from starting and is
+/// returned once the running ones have ended.
+pub fn run_points(
+    points: &[&Point],
+    dir: &SweepDir,
+    settings: &Settings,
+) -> Result<Vec<Outcome>, SweepError> {
+    let jobs = settings.jobs.clamp(1, points.len().max(1));
+    let threads = (settings.threads / jobs).max(1);
+    let progress = Mutex::new(Progress {
+        total: points.len(),
+        done: 0,
+        running: 0,
+        times: Vec::new(),
+        started: Instant::now(),
+    });
+    let say = |line: String| {
+        if !settings.quiet {
+            eprintln!("sweep: {line}");
+        }
+    };
+    say(format!(
+        "{} points, {jobs} at a time with {threads} threads each",
+        points.len()
+    ));
+    let next = AtomicUsize::new(0);
+    let failed = AtomicBool::new(false);
+    let outcomes = Mutex::new(vec![Outcome::Skipped; points.len()]);
+    let errors = Mutex::new(Vec::new());
+    std::thread::scope(|scope| {
+        for _ in 0..jobs {
+            scope.spawn(|| loop {
+                if failed.load(Ordering::SeqCst) || settings.stop.load(Ordering::SeqCst) {
+                    break;
+                }
+                let k = next.fetch_add(1, Ordering::SeqCst);
+                let Some(point) = points.get(k) else { break };
+                let started = Instant::now();
+                let result = run_in_pool(point, dir, settings, threads, &|what| {
+                    let mut p = lock(&progress);
+                    p.running += 1;
+                    say(format!("{} {what} | {}", point.name, p.line(jobs)));
+                });
+                let mut p = lock(&progress);
+                match &result {
+                    Ok(Outcome::Skipped) => p.done += 1,
+                    Ok(Outcome::Finished) => {
+                        p.running -= 1;
+                        p.done += 1;
+                        p.times.push(started.elapsed().as_secs_f64());
+                    }
+                    Ok(Outcome::Interrupted) | Err(_) => p.running -= 1,
+                }
+                let what = match &result {
+                    Ok(Outcome::Skipped) => "already finished".to_string(),
+                    Ok(Outcome::Finished) => "finished".to_string(),
+                    Ok(Outcome::Interrupted) => "interrupted (resumes on the next run)".into(),
+                    Err(e) => format!("failed: {e}"),
+                };
+                say(format!("{} {what} | {}", point.name, p.line(jobs)));
+                drop(p);
+                match result {
+                    Ok(o) => lock(&outcomes)[k] = o,
+                    Err(e) => {
+                        failed.store(true, Ordering::SeqCst);
+                        lock(&errors).push(e);
+                    }
+                }
+            });
+        }
+    });
+    match errors.into_inner().unwrap_or_default().into_iter().next() {
+        Some(e) => Err(e),
+        None => Ok(outcomes.into_inner().unwrap_or_default()),
+    }
+}
+
+/// Locks a mutex, taking the data even if a panicking job poisoned it (counters only).
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Runs one point in a rayon pool of `threads` threads. The CPU engine decides at
+/// construction whether to use the pool, so the engine is made inside it too; its results
+/// do not depend on the thread count.
+fn run_in_pool(
+    point: &Point,
+    dir: &SweepDir,
+    settings: &Settings,
+    threads: usize,
+    starting: &(dyn Fn(&str) + Sync),
+) -> Result<Outcome, SweepError> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| SweepError::Pool(e.to_string()))?;
+    pool.install(|| run_point(point, dir, settings, starting))
+}
+
+/// Runs, resumes or skips one point according to its files.
+pub fn run_point(
+    point: &Point,
+    dir: &SweepDir,
+    settings: &Settings,
+    starting: &(dyn Fn(&str) + Sync),
+) -> Result<Outcome, SweepError> {
+    let summary = match dir.state(point) {
+        PointState::Finished(_) => return Ok(Outcome::Skipped),
+        PointState::Missing | PointState::Restart => {
+            starting("starting");
+            run_fresh(point, dir, settings)?
+        }
+        PointState::Resumable(part) => {
+            starting(&format!("resuming from {}", dir.relative(&part)));
+            run_resumed(&part, settings)?
+        }
+    };
+    Ok(if summary.reason == "interrupted" {
+        Outcome::Interrupted
+    } else {
+        Outcome::Finished
+    })
+}
+
+fn run_fresh(point: &Point, dir: &SweepDir, s: &Settings) -> Result<RunSummary, SweepError> {
+    let cfg = &point.config;
+    let scene = build_scene(cfg)?;
+    let mut engine = make_engine(cfg.backend, &scene)?;
+    let mut opts = RunOptions::new(&dir.run_file(point), point.text.clone());
+    opts.warnings = !s.quiet;
+    opts.stop = s.stop.clone();
+    Ok(run(cfg, &scene, engine.as_mut(), &opts)?)
+}
+
+fn run_resumed(part: &std::path::Path, s: &Settings) -> Result<RunSummary, SweepError> {
+    let cache = default_cache_dir();
+    let point = resume::prepare(part, None, None, cache.as_deref())?;
+    let mut engine = make_engine(point.backend, &point.scene)?;
+    let mut opts = point.run_options();
+    opts.warnings = !s.quiet;
+    opts.stop = s.stop.clone();
+    Ok(run(&point.config, &point.scene, engine.as_mut(), &opts)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn clock_reads_well() {
+        assert_eq!(clock(3.2), "3s");
+        assert_eq!(clock(123.0), "2m03s");
+        assert_eq!(clock(3723.0), "1h02m03s");
+    }
+}

@@ -1,0 +1,573 @@
+//! Sweep files: the base scene, the axes and the `[run]` overrides, expanded into points.
+//!
+//! Each point is the base scene's TOML table with the point's values written in, validated
+//! by the one scene parser ([`RunConfig::parse`]). An error about a value the sweep set is
+//! reported at that value in the sweep file.
+
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+use toml::{Spanned, Table, Value};
+
+use crate::config::{ConfigError, RunConfig, DEFAULT_SCENE};
+
+/// Name of the built-in default scene in errors and in the table.
+pub const DEFAULT_SCENE_NAME: &str = "<built-in default>";
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SweepFile {
+    scene: Option<Spanned<String>>,
+    axes: AxesSection,
+    run: Option<Spanned<Table>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct AxesSection {
+    inclination_deg: Option<Spanned<Value>>,
+    zeta: Option<Spanned<Vec<Spanned<f64>>>>,
+    scenes: Option<Spanned<Vec<Spanned<String>>>>,
+    seeds: Option<Spanned<Vec<Spanned<u64>>>>,
+}
+
+/// One point of a sweep: a complete scene.
+#[derive(Debug, Clone)]
+pub struct Point {
+    /// Position in the sweep (the Slurm array index).
+    pub index: usize,
+    /// File-name stem, such as `theta-24.0_zeta-1.5_seed-1`.
+    pub name: String,
+    /// The scene text of the point (what its run file stores).
+    pub text: String,
+    /// The validated scene.
+    pub config: RunConfig,
+    /// The scene file it was made from, as the sweep file names it (or
+    /// [`DEFAULT_SCENE_NAME`]).
+    pub scene: String,
+}
+
+/// A parsed sweep: its points in order (inclination slowest, seed fastest).
+#[derive(Debug, Clone)]
+pub struct Sweep {
+    /// The sweep file.
+    pub source: PathBuf,
+    /// The points.
+    pub points: Vec<Point>,
+}
+
+/// A value the sweep writes into the scene, with where it came from.
+#[derive(Debug, Clone)]
+struct Setting {
+    /// Dotted scene key (`particles.zeta`), as scene errors name it.
+    scene_key: String,
+    value: Value,
+    /// Dotted sweep key and span, for errors.
+    sweep_key: String,
+    span: Range<usize>,
+}
+
+/// One value along one axis.
+#[derive(Debug, Clone)]
+struct AxisValue {
+    setting: Setting,
+    /// Fragment of the point name.
+    label: String,
+}
+
+/// A base scene: where it is, its text.
+struct BaseScene {
+    /// Path (for errors).
+    name: String,
+    /// As the sweep file writes it (relative to the sweep file), or [`DEFAULT_SCENE_NAME`]:
+    /// the same wherever the sweep is run from.
+    written: String,
+    text: String,
+    span: Option<Range<usize>>,
+}
+
+impl BaseScene {
+    /// Fragment of the point name when the sweep has several scenes: the file stem.
+    fn label(&self) -> String {
+        let stem = Path::new(&self.name)
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        format!("scene-{stem}")
+    }
+}
+
+struct Ctx<'a> {
+    source: String,
+    text: &'a str,
+}
+
+impl Ctx<'_> {
+    fn line_of(&self, offset: usize) -> usize {
+        line_of(self.text, offset)
+    }
+
+    fn error(&self, span: Option<Range<usize>>, key: &str, message: String) -> ConfigError {
+        ConfigError {
+            file: self.source.clone(),
+            line: span.map(|s| self.line_of(s.start)),
+            key: key.to_string(),
+            message,
+        }
+    }
+}
+
+/// 1-based line of byte `offset` in `text`.
+fn line_of(text: &str, offset: usize) -> usize {
+    let end = offset.min(text.len());
+    text[..end].bytes().filter(|&b| b == b'\n').count() + 1
+}
+
+/// The dotted key whose line holds byte `offset`: the key before `=` on that line under the
+/// last `[table]` header above it. serde's messages ("invalid type: …") do not name it.
+fn key_at(text: &str, offset: usize) -> String {
+    let end = offset.min(text.len());
+    let line_start = text[..end].rfind('\n').map_or(0, |i| i + 1);
+    let line = text[line_start..].lines().next().unwrap_or("");
+    let table = text[..line_start]
+        .lines()
+        .rev()
+        .map(str::trim)
+        .find(|l| l.starts_with('[') && !l.starts_with("[["))
+        .map(|l| l.trim_matches(|c| c == '[' || c == ']').trim().to_string());
+    let key = line.split('=').next().unwrap_or("").trim();
+    let key = if line.contains('=') { key } else { "" };
+    match (table, key.is_empty()) {
+        (Some(t), false) => format!("{t}.{key}"),
+        (Some(t), true) => t,
+        (None, _) => key.to_string(),
+    }
+}
+
+/// A TOML error with its line and the key on that line.
+fn toml_error(source: &str, text: &str, e: &toml::de::Error) -> ConfigError {
+    let span = e.span();
+    ConfigError {
+        file: source.to_string(),
+        line: span.as_ref().map(|s| line_of(text, s.start)),
+        key: span.map(|s| key_at(text, s.start)).unwrap_or_default(),
+        message: e.message().trim().to_string(),
+    }
+}
+
+/// Shortest decimal that reads back as `x`, with at least one digit after the point.
+fn label(x: f64) -> String {
+    let s = format!("{x}");
+    if s.contains('.') || s.contains('e') {
+        s
+    } else {
+        format!("{s}.0")
+    }
+}
+
+impl Sweep {
+    /// Reads and expands the sweep file at `path`.
+    pub fn load(path: &Path) -> Result<Sweep, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+            file: path.display().to_string(),
+            line: None,
+            key: String::new(),
+            message: format!("cannot read the sweep file: {e}"),
+        })?;
+        Sweep::parse(path, &text)
+    }
+
+    /// Expands the sweep file `text` (read from `path`; scene paths are relative to it).
+    pub fn parse(path: &Path, text: &str) -> Result<Sweep, ConfigError> {
+        let source = path.display().to_string();
+        let file: SweepFile = toml::from_str(text).map_err(|e| toml_error(&source, text, &e))?;
+        let ctx = Ctx { source, text };
+        let folder = path.parent().unwrap_or(Path::new(""));
+        let axes = &file.axes;
+        let bases = base_scenes(&ctx, folder, &file)?;
+        let angles = inclinations(&ctx, axes.inclination_deg.as_ref())?;
+        let zetas = zetas(&ctx, axes.zeta.as_ref())?;
+        let seeds = seeds(&ctx, axes.seeds.as_ref())?;
+        let run = run_settings(file.run.as_ref());
+        let mut points = Vec::new();
+        for angle in &angles {
+            for base in &bases {
+                for zeta in &zetas {
+                    for seed in &seeds {
+                        let scene_label = (bases.len() > 1).then(|| base.label());
+                        let labels = [angle.as_ref().map(|a| a.label.clone()), scene_label]
+                            .into_iter()
+                            .chain([zeta, seed].map(|v| v.as_ref().map(|v| v.label.clone())))
+                            .flatten()
+                            .collect();
+                        let values = [angle, zeta, seed].into_iter().flatten();
+                        let settings = values.map(|v| &v.setting).chain(&run).collect();
+                        let index = points.len();
+                        points.push(make_point(&ctx, base, labels, settings, index)?);
+                    }
+                }
+            }
+        }
+        refuse_duplicates(&ctx, &points)?;
+        Ok(Sweep {
+            source: path.to_path_buf(),
+            points,
+        })
+    }
+
+    /// The point with array index `index`.
+    pub fn point(&self, index: usize) -> Option<&Point> {
+        self.points.get(index)
+    }
+}
+
+/// The base scenes: the `scenes` axis, else `scene`, else the built-in default.
+fn base_scenes(ctx: &Ctx, folder: &Path, f: &SweepFile) -> Result<Vec<BaseScene>, ConfigError> {
+    if let (Some(list), Some(one)) = (&f.axes.scenes, &f.scene) {
+        return Err(ctx.error(
+            Some(list.span()),
+            "axes.scenes",
+            format!(
+                "give either `scene` (line {}) or the axis `axes.scenes`, not both",
+                ctx.line_of(one.span().start)
+            ),
+        ));
+    }
+    if let (Some(list), Some(z)) = (&f.axes.scenes, &f.axes.zeta) {
+        return Err(ctx.error(
+            Some(z.span()),
+            "axes.zeta",
+            format!(
+                "give either `axes.zeta` or `axes.scenes` (line {}), not both",
+                ctx.line_of(list.span().start)
+            ),
+        ));
+    }
+    let files: Vec<&Spanned<String>> = match (&f.axes.scenes, &f.scene) {
+        (Some(list), _) => {
+            non_empty(ctx, list, "axes.scenes")?;
+            list.get_ref().iter().collect()
+        }
+        (None, Some(one)) => vec![one],
+        (None, None) => {
+            return Ok(vec![BaseScene {
+                name: DEFAULT_SCENE_NAME.to_string(),
+                written: DEFAULT_SCENE_NAME.to_string(),
+                text: DEFAULT_SCENE.to_string(),
+                span: None,
+            }])
+        }
+    };
+    let key = if f.axes.scenes.is_some() {
+        "axes.scenes"
+    } else {
+        "scene"
+    };
+    files
+        .into_iter()
+        .map(|s| {
+            let path = folder.join(s.get_ref());
+            let text = std::fs::read_to_string(&path).map_err(|e| {
+                ctx.error(
+                    Some(s.span()),
+                    key,
+                    format!("cannot read scene file {}: {e}", path.display()),
+                )
+            })?;
+            Ok(BaseScene {
+                name: path.display().to_string(),
+                written: s.get_ref().clone(),
+                text,
+                span: Some(s.span()),
+            })
+        })
+        .collect()
+}
+
+fn non_empty<T>(ctx: &Ctx, list: &Spanned<Vec<T>>, key: &str) -> Result<(), ConfigError> {
+    if list.get_ref().is_empty() {
+        Err(ctx.error(
+            Some(list.span()),
+            key,
+            "is empty: an axis needs at least one value".into(),
+        ))
+    } else {
+        Ok(())
+    }
+}
+
+/// `[a, b, …]` or `{ from, to, step }` (both ends included).
+fn inclinations(
+    ctx: &Ctx,
+    v: Option<&Spanned<Value>>,
+) -> Result<Vec<Option<AxisValue>>, ConfigError> {
+    let Some(v) = v else { return Ok(vec![None]) };
+    let key = "axes.inclination_deg";
+    let span = v.span();
+    let bad = |message: String| ctx.error(Some(span.clone()), key, message);
+    let number = |x: &Value| x.as_float().or_else(|| x.as_integer().map(|i| i as f64));
+    let angles: Vec<f64> = match v.get_ref() {
+        Value::Array(list) => list
+            .iter()
+            .map(|x| number(x).ok_or_else(|| bad(format!("value {x} is not a number"))))
+            .collect::<Result<_, _>>()?,
+        Value::Table(t) => {
+            if let Some(k) = t
+                .keys()
+                .find(|k| !["from", "to", "step"].contains(&k.as_str()))
+            {
+                return Err(bad(format!(
+                    "unknown key `{k}` in the range, expected `from`, `to` and `step`"
+                )));
+            }
+            let get = |k: &str| {
+                t.get(k)
+                    .and_then(number)
+                    .ok_or_else(|| bad(format!("the range needs a number `{k}`")))
+            };
+            range(get("from")?, get("to")?, get("step")?).map_err(bad)?
+        }
+        other => {
+            return Err(bad(format!(
+                "value {other} must be a list of angles or a range {{ from, to, step }}"
+            )))
+        }
+    };
+    if angles.is_empty() {
+        return Err(bad("is empty: an axis needs at least one value".into()));
+    }
+    Ok(angles
+        .into_iter()
+        .map(|a| {
+            Some(AxisValue {
+                setting: Setting {
+                    scene_key: "inclination_deg".into(),
+                    value: Value::Float(a),
+                    sweep_key: key.into(),
+                    span: span.clone(),
+                },
+                label: format!("theta-{}", label(a)),
+            })
+        })
+        .collect())
+}
+
+/// from, from + step, …, up to `to` (included when within 10⁻⁹ step of it).
+fn range(from: f64, to: f64, step: f64) -> Result<Vec<f64>, String> {
+    if !(step > 0.0 && step.is_finite() && from.is_finite() && to.is_finite()) {
+        return Err(format!(
+            "step {step} must be positive (and the ends finite)"
+        ));
+    }
+    if to < from {
+        return Err(format!("`to` = {to} is below `from` = {from}"));
+    }
+    let count = ((to - from) / step + 1e-9).floor() as usize + 1;
+    // Each value from its index, not by repeated addition, and rounded to 12 significant
+    // digits so that 24.0 + 3 · 0.1 is written 24.3 in the point's name and scene.
+    Ok((0..count)
+        .map(|k| {
+            let x = from + k as f64 * step;
+            format!("{x:.12e}").parse().unwrap_or(x)
+        })
+        .collect())
+}
+
+fn zetas(
+    ctx: &Ctx,
+    v: Option<&Spanned<Vec<Spanned<f64>>>>,
+) -> Result<Vec<Option<AxisValue>>, ConfigError> {
+    let Some(list) = v else { return Ok(vec![None]) };
+    non_empty(ctx, list, "axes.zeta")?;
+    Ok(list
+        .get_ref()
+        .iter()
+        .map(|z| {
+            Some(AxisValue {
+                setting: Setting {
+                    scene_key: "particles.zeta".into(),
+                    value: Value::Float(*z.get_ref()),
+                    sweep_key: "axes.zeta".into(),
+                    span: z.span(),
+                },
+                label: format!("zeta-{}", label(*z.get_ref())),
+            })
+        })
+        .collect())
+}
+
+fn seeds(
+    ctx: &Ctx,
+    v: Option<&Spanned<Vec<Spanned<u64>>>>,
+) -> Result<Vec<Option<AxisValue>>, ConfigError> {
+    let Some(list) = v else { return Ok(vec![None]) };
+    non_empty(ctx, list, "axes.seeds")?;
+    list.get_ref()
+        .iter()
+        .map(|s| {
+            let seed = *s.get_ref();
+            let value = i64::try_from(seed).map_err(|_| {
+                ctx.error(
+                    Some(s.span()),
+                    "axes.seeds",
+                    format!("value {seed} is above the largest TOML integer"),
+                )
+            })?;
+            Ok(Some(AxisValue {
+                setting: Setting {
+                    scene_key: "seed".into(),
+                    value: Value::Integer(value),
+                    sweep_key: "axes.seeds".into(),
+                    span: s.span(),
+                },
+                label: format!("seed-{seed}"),
+            }))
+        })
+        .collect()
+}
+
+/// The `[run]` keys, each a setting of the scene's `[run]` table.
+fn run_settings(run: Option<&Spanned<Table>>) -> Vec<Setting> {
+    let Some(run) = run else { return Vec::new() };
+    run.get_ref()
+        .iter()
+        .map(|(k, v)| Setting {
+            scene_key: format!("run.{k}"),
+            value: v.clone(),
+            sweep_key: format!("run.{k}"),
+            span: run.span(),
+        })
+        .collect()
+}
+
+/// Writes `setting` into `table`. A run length replaces the scene's (duration or steps).
+fn apply(table: &mut Table, setting: &Setting) {
+    let (section, key) = match setting.scene_key.split_once('.') {
+        Some((s, k)) => (Some(s), k),
+        None => (None, setting.scene_key.as_str()),
+    };
+    let target = match section {
+        None => table,
+        Some(s) => {
+            let entry = table
+                .entry(s.to_string())
+                .or_insert_with(|| Value::Table(Table::new()));
+            if !entry.is_table() {
+                *entry = Value::Table(Table::new());
+            }
+            match entry.as_table_mut() {
+                Some(t) => t,
+                None => return,
+            }
+        }
+    };
+    if section == Some("run") && (key == "duration" || key == "steps") {
+        target.remove("duration");
+        target.remove("steps");
+    }
+    target.insert(key.to_string(), setting.value.clone());
+}
+
+fn make_point(
+    ctx: &Ctx,
+    base: &BaseScene,
+    labels: Vec<String>,
+    settings: Vec<&Setting>,
+    index: usize,
+) -> Result<Point, ConfigError> {
+    let mut table: Table = toml::from_str(&base.text).map_err(|e| {
+        let mut err = toml_error(&base.name, &base.text, &e);
+        if let Some(span) = &base.span {
+            err.message = format!(
+                "{} (scene of {}:{})",
+                err.message,
+                ctx.source,
+                ctx.line_of(span.start)
+            );
+        }
+        err
+    })?;
+    for s in &settings {
+        apply(&mut table, s);
+    }
+    let name = if labels.is_empty() {
+        "point".to_string()
+    } else {
+        labels.join("_")
+    };
+    let text = format!(
+        "# Point {index} of a chute-sim sweep ({name}), made from {}.\n{}",
+        base.written,
+        toml::to_string(&table).unwrap_or_default()
+    );
+    let config =
+        RunConfig::parse(&base.name, &text, None).map_err(|e| locate(ctx, base, &settings, e))?;
+    Ok(Point {
+        index,
+        name,
+        text,
+        config,
+        scene: base.written.clone(),
+    })
+}
+
+/// Moves a scene error to where its cause is: the sweep's value for a key the sweep set,
+/// else the base scene file's own line (parsing the base alone finds it).
+fn locate(ctx: &Ctx, base: &BaseScene, settings: &[&Setting], e: ConfigError) -> ConfigError {
+    if let Some(s) = settings.iter().find(|s| s.scene_key == e.key) {
+        return ctx.error(Some(s.span.clone()), &s.sweep_key, e.message);
+    }
+    match RunConfig::parse(&base.name, &base.text, None) {
+        Err(own) if own.key == e.key => own,
+        _ => ConfigError {
+            message: format!(
+                "{} (in the scene the sweep {} makes)",
+                e.message, ctx.source
+            ),
+            line: None,
+            ..e
+        },
+    }
+}
+
+fn refuse_duplicates(ctx: &Ctx, points: &[Point]) -> Result<(), ConfigError> {
+    for (i, p) in points.iter().enumerate() {
+        if points[..i].iter().any(|q| q.name == p.name) {
+            return Err(ctx.error(
+                None,
+                "axes",
+                format!(
+                    "two points are both named `{}`: an axis repeats a value",
+                    p.name
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ranges_include_both_ends_without_drift() {
+        assert_eq!(
+            range(24.0, 24.3, 0.1).unwrap(),
+            vec![24.0, 24.1, 24.2, 24.3]
+        );
+        assert_eq!(range(20.0, 30.0, 5.0).unwrap(), vec![20.0, 25.0, 30.0]);
+        assert!(range(1.0, 0.0, 1.0).is_err());
+        assert!(range(0.0, 1.0, 0.0).is_err());
+    }
+
+    #[test]
+    fn keys_are_found_under_their_table() {
+        let text = "scene = \"a\"\n[axes]\nzeta = \"x\"\n";
+        assert_eq!(key_at(text, text.find("\"x\"").unwrap()), "axes.zeta");
+        assert_eq!(key_at(text, 3), "scene");
+        assert_eq!(label(24.0), "24.0");
+        assert_eq!(label(1.25), "1.25");
+    }
+}

@@ -1,0 +1,256 @@
+//! Parameter sweeps (`chute-sim sweep`): a sweep file names a base scene and axes
+//! (inclination, ζ or scene files, seeds); every point of their Cartesian product is a run
+//! of its own in the output folder, run side by side (`--jobs`), resumable, or one per
+//! Slurm array task (`--emit slurm`, `--point`); `--collect` builds the table
+//! (`sweep.csv`, `sweep.json`) and the plots from the finished runs. See `docs/sweep.md`.
+
+pub mod dir;
+pub mod exec;
+pub mod file;
+pub mod measure;
+pub mod plot;
+pub mod slurm;
+pub mod table;
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+
+use clap::{Args, ValueEnum};
+
+pub use dir::{PointState, SweepDir};
+pub use exec::{run_points, Outcome, Settings};
+pub use file::{Point, Sweep};
+pub use table::{collect, write_table, Row};
+
+use crate::config::ConfigError;
+
+/// Why a sweep cannot go on.
+#[derive(Debug, thiserror::Error)]
+pub enum SweepError {
+    /// The sweep file or a point's scene is invalid.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// A file or folder cannot be read or written.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file or folder.
+        path: PathBuf,
+        /// The error.
+        source: std::io::Error,
+    },
+    /// The lock file or the JSON table cannot be read or written.
+    #[error("sweep JSON: {0}")]
+    Json(serde_json::Error),
+    /// A run file cannot be read.
+    #[error(transparent)]
+    Format(#[from] chute_formats::FormatError),
+    /// A point's run cannot be resumed.
+    #[error(transparent)]
+    Resume(#[from] crate::resume::ResumeError),
+    /// A point's scene cannot be set up.
+    #[error(transparent)]
+    Setup(#[from] crate::setup::SetupError),
+    /// A point's engine cannot be made.
+    #[error(transparent)]
+    Engine(#[from] crate::engine::EngineError),
+    /// A point's run failed (device or file error).
+    #[error(transparent)]
+    Run(#[from] crate::run::RunError),
+    /// A rayon pool cannot be made.
+    #[error("thread pool: {0}")]
+    Pool(String),
+    /// The output folder belongs to another sweep.
+    #[error("{0}")]
+    Mismatch(String),
+    /// A command-line request that cannot be met.
+    #[error("{0}")]
+    Usage(String),
+    /// A plot cannot be drawn.
+    #[error("plot: {0}")]
+    Plot(String),
+}
+
+/// What `--emit` writes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Emit {
+    /// A Slurm job-array script, `DIR/sweep.sbatch`.
+    Slurm,
+}
+
+/// The `chute-sim sweep` command line.
+#[derive(Debug, Args)]
+pub struct SweepArgs {
+    /// Sweep file (TOML; see docs/sweep.md).
+    pub sweep: PathBuf,
+    /// Output folder (or give it as the second argument).
+    #[arg(short, long)]
+    pub output: Option<PathBuf>,
+    /// Output folder.
+    #[arg(conflicts_with = "output")]
+    pub dir: Option<PathBuf>,
+    /// Points run side by side; the threads are divided between them.
+    #[arg(long, default_value_t = 1)]
+    pub jobs: usize,
+    /// Threads in all (default: the CPUs this process may use).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Run only the point with this index (0-based, the Slurm array index).
+    #[arg(long, conflicts_with_all = ["collect", "emit"])]
+    pub point: Option<usize>,
+    /// Build the table and plots from the run files in the folder; run nothing.
+    #[arg(long, conflicts_with = "emit")]
+    pub collect: bool,
+    /// Write a job script instead of running.
+    #[arg(long, value_enum)]
+    pub emit: Option<Emit>,
+    /// Slurm partition of the array tasks.
+    #[arg(long, requires = "emit")]
+    pub partition: Option<String>,
+    /// Slurm time limit per task, such as `4:00:00`.
+    #[arg(long, requires = "emit")]
+    pub time: Option<String>,
+    /// CPUs per array task.
+    #[arg(long, default_value_t = 1)]
+    pub cpus_per_task: usize,
+    /// Ask Slurm for one GPU per task (`--gres=gpu:1`).
+    #[arg(long, requires = "emit")]
+    pub gpu: bool,
+    /// No progress lines.
+    #[arg(short, long)]
+    pub quiet: bool,
+}
+
+/// How a sweep command ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Finish {
+    /// Everything asked for is done.
+    Done,
+    /// `--collect` found points missing or unfinished.
+    Incomplete,
+    /// Interrupted (Ctrl-C); the same command resumes.
+    Interrupted,
+}
+
+impl Finish {
+    /// Exit status: 0 done, 3 incomplete, 130 interrupted.
+    pub fn exit_status(self) -> u8 {
+        match self {
+            Finish::Done => 0,
+            Finish::Incomplete => 3,
+            Finish::Interrupted => 130,
+        }
+    }
+}
+
+/// Runs `chute-sim sweep` as `args` asks; `stop` is set by Ctrl-C.
+pub fn command(args: &SweepArgs, stop: Arc<AtomicBool>) -> Result<Finish, SweepError> {
+    let sweep = Sweep::load(&args.sweep)?;
+    let root = args
+        .output
+        .as_ref()
+        .or(args.dir.as_ref())
+        .ok_or_else(|| SweepError::Usage("give the output folder: -o DIR".into()))?;
+    let dir = SweepDir::new(root);
+    let say = |line: String| {
+        if !args.quiet {
+            eprintln!("{line}");
+        }
+    };
+    if args.emit == Some(Emit::Slurm) {
+        dir.prepare(&sweep)?;
+        let script = emit_slurm(args, &sweep, root)?;
+        say(format!(
+            "{}: {} array tasks; submit with `sbatch {}`, then `chute-sim sweep {} -o {} --collect`",
+            script.display(),
+            sweep.points.len(),
+            script.display(),
+            args.sweep.display(),
+            root.display()
+        ));
+        return Ok(Finish::Done);
+    }
+    if args.collect {
+        dir.check(&sweep)?;
+        return tabulate(&sweep, &dir, &say);
+    }
+    dir.prepare(&sweep)?;
+    let points: Vec<&Point> = match args.point {
+        Some(k) => vec![sweep.point(k).ok_or_else(|| {
+            SweepError::Usage(format!(
+                "no point {k}: the sweep has {} points, 0 to {}",
+                sweep.points.len(),
+                sweep.points.len().saturating_sub(1)
+            ))
+        })?],
+        None => sweep.points.iter().collect(),
+    };
+    let settings = Settings {
+        jobs: args.jobs,
+        threads: args.threads.unwrap_or_else(available_threads),
+        quiet: args.quiet,
+        stop,
+    };
+    let outcomes = run_points(&points, &dir, &settings)?;
+    let interrupted = outcomes.contains(&Outcome::Interrupted);
+    if args.point.is_none() {
+        tabulate(&sweep, &dir, &say)?;
+    }
+    Ok(if interrupted {
+        Finish::Interrupted
+    } else {
+        Finish::Done
+    })
+}
+
+fn available_threads() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+fn emit_slurm(args: &SweepArgs, sweep: &Sweep, root: &Path) -> Result<PathBuf, SweepError> {
+    let absolute = |p: &Path| {
+        std::fs::canonicalize(p).map_err(|source| SweepError::Io {
+            path: p.to_path_buf(),
+            source,
+        })
+    };
+    let program = std::env::current_exe().map_err(|source| SweepError::Io {
+        path: PathBuf::from("chute-sim"),
+        source,
+    })?;
+    let options = slurm::SlurmOptions {
+        partition: args.partition.clone(),
+        time: args.time.clone(),
+        cpus_per_task: args.cpus_per_task.max(1),
+        gpu: args.gpu,
+        program,
+    };
+    let sweep_file = absolute(&args.sweep)?;
+    let root = absolute(root)?;
+    slurm::write_script(&sweep_file, &root, sweep.points.len(), &options)
+}
+
+/// Writes the table and the plots; says which points have no finished run.
+fn tabulate(sweep: &Sweep, dir: &SweepDir, say: &dyn Fn(String)) -> Result<Finish, SweepError> {
+    let rows = collect(sweep, dir)?;
+    let mut written = write_table(&rows, &dir.root)?;
+    written.extend(plot::write_plots(&rows, &dir.root).map_err(SweepError::Plot)?);
+    for f in &written {
+        say(format!("wrote {}", f.display()));
+    }
+    let absent: Vec<String> = rows
+        .iter()
+        .filter(|r| r.verdict == "missing" || r.verdict == "unfinished")
+        .map(|r| format!("{} {} ({})", r.point, r.name, r.verdict))
+        .collect();
+    if absent.is_empty() {
+        return Ok(Finish::Done);
+    }
+    eprintln!(
+        "sweep: {} of {} points have no finished run: {}",
+        absent.len(),
+        rows.len(),
+        absent.join(", ")
+    );
+    Ok(Finish::Incomplete)
+}

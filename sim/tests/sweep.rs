@@ -1,0 +1,455 @@
+//! Sweeps: one row per point with its θ, ζ and seed; the same table (and bit-identical
+//! final states) for any `--jobs`, after a kill and a rerun, and from `--point` tasks plus
+//! `--collect`; the Slurm script; the bulk measures from the frames of the averaging
+//! window; and sweep files that are refused naming the file, the line and the key.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use chute_formats::{
+    EndReason, Estimate, ParticleFrame, Regime, RegimeStatistics, RunEnd, TrajectoryReader,
+    TrajectoryWriter, WriterOptions,
+};
+use chute_sim::config::ConfigError;
+use chute_sim::sweep::{Sweep, SweepDir};
+
+/// A thin layer of 96 spheres (about seven layers) in a 3l × 3l cell, frames every 0.05,
+/// checkpoints every 0.25; the sweep's `[run]` sets the length.
+fn write_base(dir: &Path) {
+    let output = "particle_interval = 0.05\ncontact_interval = 0.5\nenergy_interval = 0.02\ncheckpoint_interval = 0.25";
+    let scene = common::small_scene(1.0, 96, 3.0, 25.0, 1, output);
+    std::fs::write(dir.join("base.toml"), scene).unwrap();
+}
+
+/// θ ∈ {20, 30} × ζ ∈ {1.0, 1.2}, seed 1, `duration` time units each.
+fn write_sweep(dir: &Path, duration: f64) -> PathBuf {
+    write_base(dir);
+    let path = dir.join("sweep.toml");
+    let text = format!(
+        "scene = \"base.toml\"\n\n[axes]\ninclination_deg = {{ from = 20.0, to = 30.0, step = 10.0 }}\nzeta = [1.0, 1.2]\nseeds = [1]\n\n[run]\nduration = {duration}\n"
+    );
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+fn sweep_command(dir: &Path, args: &[&str]) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_chute-sim"));
+    c.arg("sweep")
+        .args(args)
+        .current_dir(dir)
+        .env("CHUTE_CACHE_DIR", dir.join("cache"));
+    c
+}
+
+fn sweep(dir: &Path, args: &[&str]) -> Output {
+    let out = sweep_command(dir, args).output().unwrap();
+    assert!(
+        out.status.success(),
+        "chute-sim sweep {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// The table without its wall-time column (the one value that differs between runs).
+fn table(dir: &Path) -> Vec<Vec<String>> {
+    let text = std::fs::read_to_string(dir.join("sweep.csv")).unwrap();
+    let mut lines = text
+        .lines()
+        .map(|l| l.split(',').map(String::from).collect::<Vec<_>>());
+    let header = lines.next().unwrap();
+    let wall = header.iter().position(|c| c == "wall_s").unwrap();
+    std::iter::once(header)
+        .chain(lines)
+        .map(|mut row| {
+            row.remove(wall);
+            row
+        })
+        .collect()
+}
+
+fn column(rows: &[Vec<String>], name: &str) -> Vec<String> {
+    let k = rows[0].iter().position(|c| c == name).unwrap();
+    rows[1..].iter().map(|r| r[k].clone()).collect()
+}
+
+/// The final checkpoint of every point (the last part of each run).
+fn final_states(dir: &Path) -> Vec<chute_formats::Checkpoint> {
+    let sweep = Sweep::load(&dir.join("sweep.toml")).unwrap();
+    let sd = SweepDir::new(&dir.join("out"));
+    sweep
+        .points
+        .iter()
+        .map(|p| {
+            let last = sd.parts(p).pop().expect("a run file");
+            TrajectoryReader::open(&last)
+                .unwrap()
+                .last_checkpoint()
+                .unwrap()
+                .unwrap()
+        })
+        .collect()
+}
+
+#[test]
+fn table_has_a_row_per_point_and_jobs_do_not_change_it() {
+    let one = tempfile::tempdir().unwrap();
+    let two = tempfile::tempdir().unwrap();
+    for (dir, jobs) in [(one.path(), "1"), (two.path(), "2")] {
+        write_sweep(dir, 0.6);
+        sweep(dir, &["sweep.toml", "-o", "out", "--jobs", jobs, "--quiet"]);
+    }
+    let rows = table(&one.path().join("out"));
+    assert_eq!(rows.len(), 5, "{rows:?}");
+    assert_eq!(column(&rows, "theta_deg"), ["20", "20", "30", "30"]);
+    assert_eq!(column(&rows, "zeta"), ["1", "1.2", "1", "1.2"]);
+    assert_eq!(column(&rows, "seed"), ["1"; 4]);
+    assert_eq!(
+        column(&rows, "name")[1],
+        "theta-20.0_zeta-1.2_seed-1",
+        "{rows:?}"
+    );
+    for v in column(&rows, "verdict") {
+        assert!(["steady", "accelerating", "arrested", "undetermined"].contains(&v.as_str()));
+    }
+    // Every end time is the sweep's run length (to one step).
+    for t in column(&rows, "end_time") {
+        assert!((t.parse::<f64>().unwrap() - 0.6).abs() < 1e-3, "{t}");
+    }
+    assert_eq!(rows, table(&two.path().join("out")));
+    assert_eq!(final_states(one.path()), final_states(two.path()));
+    for stem in ["regime_map", "velocity", "solid_fraction"] {
+        for ext in ["png", "svg"] {
+            let plot = one.path().join("out").join(format!("{stem}.{ext}"));
+            assert!(std::fs::metadata(&plot).unwrap().len() > 1000, "{plot:?}");
+        }
+    }
+    // A rerun finds every point finished and runs nothing.
+    let again = sweep(one.path(), &["sweep.toml", "-o", "out"]);
+    let said = String::from_utf8_lossy(&again.stderr);
+    assert_eq!(said.matches("already finished").count(), 4, "{said}");
+}
+
+/// Waits until `file` holds a checkpoint, then half a second more.
+fn wait_for_checkpoint(file: &Path) {
+    let started = Instant::now();
+    while !TrajectoryReader::open(file)
+        .ok()
+        .and_then(|r| r.last_checkpoint().ok().flatten())
+        .is_some()
+    {
+        assert!(
+            started.elapsed() < Duration::from_secs(120),
+            "no checkpoint"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    std::thread::sleep(Duration::from_millis(500));
+}
+
+#[test]
+fn killed_sweep_reruns_to_the_same_table() {
+    let whole = tempfile::tempdir().unwrap();
+    let killed = tempfile::tempdir().unwrap();
+    for dir in [whole.path(), killed.path()] {
+        write_sweep(dir, 4.0);
+    }
+    sweep(whole.path(), &["sweep.toml", "-o", "out", "--quiet"]);
+
+    let mut child = sweep_command(killed.path(), &["sweep.toml", "-o", "out", "--quiet"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let first = killed
+        .path()
+        .join("out/points/theta-20.0_zeta-1.0_seed-1.mcap");
+    wait_for_checkpoint(&first);
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let end = TrajectoryReader::open(&first).unwrap().run_end().unwrap();
+    assert!(end.is_none(), "the point finished before the kill: {end:?}");
+
+    let rerun = sweep(killed.path(), &["sweep.toml", "-o", "out"]);
+    let said = String::from_utf8_lossy(&rerun.stderr);
+    assert!(
+        said.contains("resuming from points/theta-20.0_zeta-1.0_seed-1.mcap"),
+        "{said}"
+    );
+    assert!(killed
+        .path()
+        .join("out/points/theta-20.0_zeta-1.0_seed-1.part1.mcap")
+        .exists());
+    assert_eq!(
+        table(&whole.path().join("out")),
+        table(&killed.path().join("out"))
+    );
+    // Bit for bit: the killed point resumed from a regular checkpoint.
+    assert_eq!(final_states(whole.path()), final_states(killed.path()));
+}
+
+#[test]
+fn point_tasks_and_collect_equal_the_local_sweep() {
+    let local = tempfile::tempdir().unwrap();
+    let tasks = tempfile::tempdir().unwrap();
+    write_sweep(local.path(), 0.6);
+    write_sweep(tasks.path(), 0.6);
+    sweep(local.path(), &["sweep.toml", "-o", "out", "--quiet"]);
+
+    sweep(
+        tasks.path(),
+        &[
+            "sweep.toml",
+            "--emit",
+            "slurm",
+            "out",
+            "--partition",
+            "short",
+            "--time",
+            "1:00:00",
+        ],
+    );
+    let script = std::fs::read_to_string(tasks.path().join("out/sweep.sbatch")).unwrap();
+    assert!(script.contains("#SBATCH --array=0-3\n"), "{script}");
+    assert!(script.contains("#SBATCH --partition=short\n"), "{script}");
+    assert!(script.contains("#SBATCH --time=1:00:00\n"), "{script}");
+    assert!(!script.contains("--gres"), "{script}");
+    let out = std::fs::canonicalize(tasks.path().join("out")).unwrap();
+    let sweep_file = std::fs::canonicalize(tasks.path().join("sweep.toml")).unwrap();
+    let line = format!(
+        "sweep '{}' -o '{}' --point \"$SLURM_ARRAY_TASK_ID\"",
+        sweep_file.display(),
+        out.display()
+    );
+    assert!(script.contains(&line), "{script}");
+
+    // Before any task ran, --collect names every point missing (exit status 3).
+    let early = sweep_command(tasks.path(), &["sweep.toml", "-o", "out", "--collect"])
+        .output()
+        .unwrap();
+    assert_eq!(early.status.code(), Some(3));
+    let said = String::from_utf8_lossy(&early.stderr);
+    assert!(
+        said.contains("4 of 4 points have no finished run"),
+        "{said}"
+    );
+
+    for k in ["3", "0", "2", "1"] {
+        sweep(
+            tasks.path(),
+            &["sweep.toml", "-o", "out", "--point", k, "--quiet"],
+        );
+    }
+    sweep(
+        tasks.path(),
+        &["sweep.toml", "-o", "out", "--collect", "--quiet"],
+    );
+    assert_eq!(
+        table(&local.path().join("out")),
+        table(&tasks.path().join("out"))
+    );
+
+    let missing = sweep_command(tasks.path(), &["sweep.toml", "-o", "out", "--point", "4"])
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("no point 4"));
+}
+
+#[test]
+fn changed_sweep_is_refused_in_the_same_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_sweep(dir.path(), 0.6);
+    sweep(dir.path(), &["sweep.toml", "--emit", "slurm", "out"]);
+    let text = std::fs::read_to_string(&path).unwrap();
+    std::fs::write(&path, text.replace("seeds = [1]", "seeds = [1, 2]")).unwrap();
+    let out = sweep_command(dir.path(), &["sweep.toml", "-o", "out"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert!(said.contains("holds the points of another sweep"), "{said}");
+    let difference = "point 1 was `theta-20.0_zeta-1.2_seed-1`, now `theta-20.0_zeta-1.0_seed-2`";
+    assert!(said.contains(difference), "{said}");
+}
+
+fn sweep_error(dir: &Path, text: &str) -> ConfigError {
+    write_base(dir);
+    let path = dir.join("bad.toml");
+    std::fs::write(&path, text).unwrap();
+    Sweep::load(&path).expect_err("the sweep should be refused")
+}
+
+fn line_of(text: &str, needle: &str) -> usize {
+    text.lines().position(|l| l.contains(needle)).expect(needle) + 1
+}
+
+#[test]
+fn bad_sweep_files_name_the_file_line_and_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = "scene = \"base.toml\"\n\n[axes]\ninclination_deg = [20.0, 25.0]\nzeta = [1.0, 1.5]\nseeds = [1]\n";
+    let cases = [
+        (
+            "seeds = [1]",
+            "seeds = [1]\nangles = [3]",
+            "angles",
+            "axes.angles",
+        ),
+        (
+            "zeta = [1.0, 1.5]",
+            "zeta = \"1.5\"",
+            "\"1.5\"",
+            "axes.zeta",
+        ),
+        ("seeds = [1]", "seeds = []", "seeds = []", "axes.seeds"),
+        (
+            "zeta = [1.0, 1.5]",
+            "zeta = [1.0,\n  0.8]",
+            "0.8",
+            "axes.zeta",
+        ),
+        ("\"base.toml\"", "\"absent.toml\"", "absent.toml", "scene"),
+        (
+            "[20.0, 25.0]",
+            "[20.0, 95.0]",
+            "95.0",
+            "axes.inclination_deg",
+        ),
+        (
+            "[20.0, 25.0]",
+            "{ from = 20, to = 25 }",
+            "from",
+            "axes.inclination_deg",
+        ),
+    ];
+    for (from, to, needle, key) in cases {
+        let text = good.replace(from, to);
+        let e = sweep_error(dir.path(), &text);
+        let shown = e.to_string();
+        let line = line_of(&text, needle);
+        assert_eq!(e.key, key, "{shown}");
+        assert_eq!(e.line, Some(line), "{shown}");
+        let at = format!(
+            "{}:{line}: key `{key}`",
+            dir.path().join("bad.toml").display()
+        );
+        assert!(shown.starts_with(&at), "{shown} does not start with {at}");
+    }
+    // The scene's own range check, reported at the sweep's value.
+    let e = sweep_error(dir.path(), &good.replace("[1.0, 1.5]", "[1.0,\n 0.8]"));
+    assert!(e.message.contains("≥ 1"), "{e}");
+}
+
+/// A run file with `frames` frames of a simple cubic lattice of 12 layers of spheres
+/// (diameter d = l = 0.125, 3 × 3 per layer in the 3l × 3l cell), all moving at
+/// v_x = 0.2 ± 0.02 (alternating from frame to frame), ending with statistics whose
+/// averaging window holds them.
+fn write_lattice_run(path: &Path, header: &chute_formats::RunHeader, frames: usize) {
+    let d = 0.125f32;
+    let mut w = TrajectoryWriter::create(path, header, WriterOptions::default()).unwrap();
+    for k in 0..frames {
+        let mut f = ParticleFrame {
+            step: 1000 * k as u64,
+            time: 1.0 + 0.05 * k as f64,
+            ..Default::default()
+        };
+        for layer in 0..12 {
+            for i in 0..3 {
+                for j in 0..3 {
+                    let c = |n: i32| (n as f32 + 0.5) * d;
+                    f.positions.push([c(i), c(layer) + 0.2, c(j)]);
+                    f.orientations.push([0.0, 0.0, 0.0, 1.0]);
+                    let v = if k % 2 == 0 { 0.22 } else { 0.18 };
+                    f.velocities.push([v, 0.0, 0.0]);
+                    f.angular_velocities.push([0.0; 3]);
+                }
+            }
+        }
+        w.write_particles(&f).unwrap();
+    }
+    let none = Estimate {
+        value: f64::NAN,
+        error: f64::NAN,
+    };
+    let end_time = 1.0 + 0.05 * (frames - 1) as f64;
+    w.write_run_end(&RunEnd {
+        step: 1000 * frames as u64,
+        time: end_time,
+        reason: EndReason::Completed,
+        regime: Regime::Steady,
+        regime_detail: "synthetic".into(),
+        wall_seconds: 1.0,
+        statistics: Some(RegimeStatistics {
+            window: [0.5, end_time],
+            steady_start: Some(0.5),
+            averaging_window: Some([1.0, end_time]),
+            acceleration: none,
+            velocity_slope: none,
+            traction_ratio: none,
+            kinetic_energy_trend: none,
+            mean_velocity_x: Estimate {
+                value: 0.2,
+                error: 0.01,
+            },
+            kinetic_energy: none,
+            correlation_time: 0.1,
+            blocks: 5,
+        }),
+    })
+    .unwrap();
+    w.finish().unwrap();
+}
+
+#[test]
+fn bulk_measures_come_from_the_frames_of_the_averaging_window() {
+    let dir = tempfile::tempdir().unwrap();
+    write_base(dir.path());
+    std::fs::write(
+        dir.path().join("sweep.toml"),
+        "scene = \"base.toml\"\n[axes]\ninclination_deg = [30.0]\n[run]\nduration = 0.1\n",
+    )
+    .unwrap();
+    sweep(dir.path(), &["sweep.toml", "-o", "out", "--quiet"]);
+    // Replace the run by a lattice whose φ, h and q are known.
+    let file = dir.path().join("out/points/theta-30.0.mcap");
+    let mut header = TrajectoryReader::open(&file).unwrap().header().clone();
+    header.particle_species = vec![0; 108];
+    write_lattice_run(&file, &header, 30);
+    sweep(
+        dir.path(),
+        &["sweep.toml", "-o", "out", "--collect", "--quiet"],
+    );
+
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("out/sweep.json")).unwrap())
+            .unwrap();
+    let row = &json[0];
+    let value = |k: &str| row[k]["value"].as_f64().unwrap();
+    let (d, g_cos) = (0.125, 30f64.to_radians().cos());
+    let phi = std::f64::consts::PI / 6.0;
+    assert_eq!(row["verdict"], "steady");
+    assert_eq!(row["frames"], 30);
+    assert!((value("solid_fraction") - phi).abs() < 1e-5, "{row}");
+    // h = volume per area over φ = 12 layers of d; q = volume per area × v_x.
+    assert!((value("flow_height") - 12.0 * d).abs() < 1e-5, "{row}");
+    assert!(
+        (value("flow_rate") - 12.0 * d * phi * 0.2).abs() < 1e-6,
+        "{row}"
+    );
+    let fr = 0.2 / (g_cos * 12.0 * d).sqrt();
+    assert!((value("froude") - fr).abs() < 1e-5, "{row}");
+    // The lattice does not move: φ has no scatter, so its error is 0 or, where the block
+    // analysis cannot tell (a constant series), absent — never a made-up number.
+    assert!(
+        row["solid_fraction"]["error"]
+            .as_f64()
+            .is_none_or(|e| e < 1e-12),
+        "{row}"
+    );
+    // q alternates by ±10 %: its error is finite and below that scatter.
+    let q_err = row["flow_rate"]["error"].as_f64().unwrap();
+    assert!(q_err > 0.0 && q_err < 0.1 * value("flow_rate"), "{row}");
+    assert!((value("scaled_velocity") - 0.2 / d.sqrt()).abs() < 1e-12);
+}
