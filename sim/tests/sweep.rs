@@ -136,10 +136,10 @@ fn table_has_a_row_per_point_and_jobs_do_not_change_it() {
 /// Waits until `file` holds a checkpoint, then half a second more.
 fn wait_for_checkpoint(file: &Path) {
     let started = Instant::now();
-    while !TrajectoryReader::open(file)
+    while TrajectoryReader::open(file)
         .ok()
         .and_then(|r| r.last_checkpoint().ok().flatten())
-        .is_some()
+        .is_none()
     {
         assert!(
             started.elapsed() < Duration::from_secs(120),
@@ -452,4 +452,32 @@ fn bulk_measures_come_from_the_frames_of_the_averaging_window() {
     let q_err = row["flow_rate"]["error"].as_f64().unwrap();
     assert!(q_err > 0.0 && q_err < 0.1 * value("flow_rate"), "{row}");
     assert!((value("scaled_velocity") - 0.2 / d.sqrt()).abs() < 1e-12);
+}
+
+#[test]
+fn shipped_sweeps_expand() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes/sweeps");
+    let tiny = Sweep::load(&dir.join("tiny.toml")).unwrap();
+    let names: Vec<&str> = tiny.points.iter().map(|p| p.name.as_str()).collect();
+    assert_eq!(
+        names,
+        [
+            "theta-20.0_seed-1",
+            "theta-25.0_seed-1",
+            "theta-30.0_seed-1"
+        ]
+    );
+    let map = Sweep::load(&dir.join("default-theta-zeta.toml")).unwrap();
+    assert_eq!(map.points.len(), 7 * 2 * 2);
+    let last = map.points.last().unwrap();
+    assert_eq!(last.name, "theta-29.0_zeta-2.0_seed-2");
+    assert_eq!(
+        (
+            last.config.inclination_deg,
+            last.config.zeta,
+            last.config.seed
+        ),
+        (29.0, 2.0, 2)
+    );
+    assert!((last.config.steps as f64 * last.config.dt - 40.0).abs() < 1e-3);
 }

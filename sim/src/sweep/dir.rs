@@ -39,7 +39,7 @@ pub enum PointState {
     /// No run file yet.
     Missing,
     /// The run ended: completed (stopped at its length or once steady) or blew up.
-    Finished(RunEnd),
+    Finished(Box<RunEnd>),
     /// Killed or interrupted: resume from the last checkpoint of this part file.
     Resumable(PathBuf),
     /// Killed before its first checkpoint: start again.
@@ -165,7 +165,7 @@ impl SweepDir {
             .and_then(|r| r.run_end().ok().flatten());
         if let Some(end) = end {
             if matches!(end.reason, EndReason::Completed | EndReason::BlowUp { .. }) {
-                return PointState::Finished(end);
+                return PointState::Finished(Box::new(end));
             }
         }
         // A part killed before its first checkpoint holds nothing to resume from; the part

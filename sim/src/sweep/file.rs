@@ -496,10 +496,16 @@ fn make_point(
     } else {
         labels.join("_")
     };
+    let body = toml::to_string(&table).map_err(|e| {
+        ctx.error(
+            None,
+            "",
+            format!("point {name}: the scene cannot be written: {e}"),
+        )
+    })?;
     let text = format!(
-        "# Point {index} of a chute-sim sweep ({name}), made from {}.\n{}",
-        base.written,
-        toml::to_string(&table).unwrap_or_default()
+        "# Point {index} of a chute-sim sweep ({name}), made from {}.\n{body}",
+        base.written
     );
     let config =
         RunConfig::parse(&base.name, &text, None).map_err(|e| locate(ctx, base, &settings, e))?;

@@ -35,8 +35,10 @@ fn tick(v: f64) -> String {
     }
 }
 
-/// The range of the finite `values`, padded by 8 % (or by 0.5 around a single value).
-fn padded(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
+/// The range of the finite `values`, padded by 8 % (or by 0.5 around a single value), with
+/// `headroom` times the span more on top for the legend, which sits in the upper right
+/// corner and would hide the points there.
+fn padded(values: impl Iterator<Item = f64>, headroom: f64) -> std::ops::Range<f64> {
     let (lo, hi) = values
         .filter(|v| v.is_finite())
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
@@ -45,9 +47,16 @@ fn padded(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
     if !lo.is_finite() {
         return 0.0..1.0;
     }
-    let pad = if hi > lo { 0.08 * (hi - lo) } else { 0.5 };
-    (lo - pad)..(hi + pad)
+    let span = if hi > lo {
+        hi - lo
+    } else {
+        0.5 * lo.abs().max(1.0)
+    };
+    (lo - 0.08 * span)..(hi + (0.08 + headroom) * span)
 }
+
+/// Room above the data for the legend, as a fraction of the data's span.
+const LEGEND_ROOM: f64 = 0.35;
 
 fn err<E: std::fmt::Display>(e: E) -> String {
     e.to_string()
@@ -64,8 +73,8 @@ fn draw_regime_map<DB: DrawingBackend>(
         .x_label_area_size(50)
         .y_label_area_size(70)
         .build_cartesian_2d(
-            padded(rows.iter().map(|r| r.theta_deg)),
-            padded(rows.iter().map(|r| r.zeta)),
+            padded(rows.iter().map(|r| r.theta_deg), 0.0),
+            padded(rows.iter().map(|r| r.zeta), LEGEND_ROOM),
         )
         .map_err(err)?;
     chart
@@ -187,7 +196,10 @@ fn draw_against_theta<DB: DrawingBackend>(
         .margin(15)
         .x_label_area_size(50)
         .y_label_area_size(70)
-        .build_cartesian_2d(padded(rows.iter().map(|r| r.theta_deg)), padded(ys))
+        .build_cartesian_2d(
+            padded(rows.iter().map(|r| r.theta_deg), 0.0),
+            padded(ys, LEGEND_ROOM),
+        )
         .map_err(err)?;
     chart
         .configure_mesh()

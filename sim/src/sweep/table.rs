@@ -89,7 +89,7 @@ fn row_of(point: &Point, dir: &SweepDir) -> Result<Row, SweepError> {
     };
     let end = match dir.state(point) {
         PointState::Missing => return Ok(row),
-        PointState::Finished(end) => end,
+        PointState::Finished(end) => *end,
         PointState::Resumable(_) | PointState::Restart => {
             row.verdict = "unfinished".into();
             return Ok(row);
