@@ -13,7 +13,7 @@ use chute_model::scene::Scene;
 
 use crate::config::{Backend, ConfigError, RunConfig, RunLength};
 use crate::regime::Sample;
-use crate::run::state_of;
+use crate::run::{state_of, RunOptions};
 use crate::setup::{base_spheres, scene_from, SetupError};
 
 /// What a resume starts from.
@@ -36,6 +36,18 @@ pub struct ResumePoint {
     pub backend: Backend,
     /// The energy samples of all earlier parts, for the regime monitor.
     pub earlier_energy: Vec<Sample>,
+}
+
+impl ResumePoint {
+    /// Options for the new part: its file, the run id, the part number, the stored scene
+    /// text and the energy of the earlier parts (the rest as for a fresh run).
+    pub fn run_options(&self) -> RunOptions {
+        let mut opts = RunOptions::new(&self.output, self.scene_text.clone());
+        opts.run_id = self.run_id;
+        opts.part = self.part;
+        opts.earlier_energy = self.earlier_energy.clone();
+        opts
+    }
 }
 
 /// Why a run cannot be resumed.
