@@ -104,3 +104,110 @@ fn settled_bed_stress_balances_the_weight_above() {
     eprintln!("bulk points checked: {checked}, worst relative error of the balance: {worst:.4}");
     assert!(checked >= 10, "too few bulk points checked: {checked}");
 }
+
+/// A thin layer of spheres (about 4.5 diameters of 320 spheres in an 8 d × 8 d cell) at 27°,
+/// run until steady: a short window (8 time units, 23 √(d/g)) and a 2 % tolerance so that it
+/// settles within a CI run (measured: steady from t = 2, stopped at t = 18, 49 s on one
+/// loaded core).
+const THIN_STEADY: &str = r#"
+title = "e2e: thin sphere layer until steady"
+seed = 3
+inclination_deg = 27.0
+
+[particles]
+zeta = 1.0
+length = 0.125
+density = 2500.0
+count = 320
+
+[contact]
+k_n_factor = 2e5
+e_n = 0.88
+mu = 0.5
+
+[box]
+size_in_lengths = [8.0, 32.0, 8.0]
+
+[run]
+until = "steady"
+max_duration = 60.0
+window = 8.0
+average_duration = 8.0
+steady_tolerance = 0.02
+backend = "cpu"
+
+[output]
+particle_interval = 0.25
+contact_interval = 0.25
+energy_interval = 0.02
+checkpoint_interval = 5.0
+"#;
+
+#[test]
+fn thin_layer_runs_until_steady_and_cg_averages_its_window() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("thin.mcap");
+    let cfg = RunConfig::parse("thin-steady.toml", THIN_STEADY, None).unwrap();
+    let scene = build_scene(&cfg).unwrap();
+    let mut engine = make_engine(cfg.backend, &scene).unwrap();
+    let opts = RunOptions::new(&file, THIN_STEADY.to_string());
+    let summary = run(&cfg, &scene, engine.as_mut(), &opts).unwrap();
+    assert_eq!(summary.regime, "steady", "{}", summary.regime_detail);
+    // It stopped early, average_duration after its first steady window.
+    assert!(summary.time < 59.0, "ran to t = {}", summary.time);
+    let st = summary.regime_statistics.expect("statistics");
+    let [from, to] = st.averaging_window.expect("averaging window");
+    assert!((to - summary.time).abs() < 1e-6 && to - from >= 8.0 - 1e-6, "{from}..{to}");
+    assert!(st.steady_start.unwrap() <= from - 8.0 + 1e-9);
+    // The stored end record says the same.
+    let end = chute_formats::TrajectoryReader::open(&file)
+        .unwrap()
+        .run_end()
+        .unwrap()
+        .unwrap();
+    assert_eq!(end.statistics.as_ref(), Some(&st));
+
+    // Momentum balance at the base: F_x/|F_y| = tan θ (1 − a/(g sin θ)) in a window whose
+    // |a| is within the 2 % tolerance, so within 2 % plus 3 standard errors.
+    let tan = cfg.inclination_deg.to_radians().tan();
+    let ratio = st.traction_ratio;
+    assert!(
+        (ratio.value / tan - 1.0).abs() <= 0.02 + 3.0 * ratio.error / tan,
+        "F_x/|F_y| = {} ± {} against tan θ = {tan}",
+        ratio.value,
+        ratio.error
+    );
+
+    // chute-cg averages over the recorded window by default.
+    let params = Params {
+        widths: vec![0.06],
+        direct_pass: false,
+        ..Params::default()
+    };
+    let profiles = Profiler::new(params).quiet(true).run(&[&file]).unwrap();
+    assert_eq!(profiles.inputs[0].steady_window, Some((from, to)));
+    let frame_interval = cfg.cadence.particles as f64 * cfg.dt;
+    let expected_frames = ((to - from) / frame_interval).floor() as u64 + 1;
+    assert!(
+        profiles.frames.abs_diff(expected_frames) <= 1,
+        "{} frames used, {expected_frames} in the window",
+        profiles.frames
+    );
+    // And its bulk stress ratio is tan θ: within 10 % (measured +3 % for this 8-unit window
+    // of a 4.5 d layer, where the stress of a few hundred spheres fluctuates by several %).
+    let rows = &profiles.widths[0].rows;
+    let peak = rows.iter().map(|r| r.density).fold(0.0, f64::max);
+    let dense: Vec<_> = rows.iter().filter(|r| r.density > 0.5 * peak).collect();
+    let (lo, hi) = (dense[0].y, dense[dense.len() - 1].y);
+    let mut checked = 0;
+    for r in dense
+        .iter()
+        .filter(|r| r.y >= lo + 0.25 * (hi - lo) && r.y <= lo + 0.75 * (hi - lo))
+    {
+        let s = r.total_stress.expect("stress");
+        let q = (s[1] / s[4]).abs();
+        assert!((q / tan - 1.0).abs() < 0.1, "y = {}: |σ_xy/σ_yy| = {q}", r.y);
+        checked += 1;
+    }
+    assert!(checked >= 3, "bulk points: {checked}");
+}
