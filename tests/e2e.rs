@@ -157,7 +157,10 @@ fn thin_layer_runs_until_steady_and_cg_averages_its_window() {
     assert!(summary.time < 59.0, "ran to t = {}", summary.time);
     let st = summary.regime_statistics.expect("statistics");
     let [from, to] = st.averaging_window.expect("averaging window");
-    assert!((to - summary.time).abs() < 1e-6 && to - from >= 8.0 - 1e-6, "{from}..{to}");
+    assert!(
+        (to - summary.time).abs() < 1e-6 && to - from >= 8.0 - 1e-6,
+        "{from}..{to}"
+    );
     assert!(st.steady_start.unwrap() <= from - 8.0 + 1e-9);
     // The stored end record says the same.
     let end = chute_formats::TrajectoryReader::open(&file)
@@ -206,7 +209,11 @@ fn thin_layer_runs_until_steady_and_cg_averages_its_window() {
     {
         let s = r.total_stress.expect("stress");
         let q = (s[1] / s[4]).abs();
-        assert!((q / tan - 1.0).abs() < 0.1, "y = {}: |σ_xy/σ_yy| = {q}", r.y);
+        assert!(
+            (q / tan - 1.0).abs() < 0.1,
+            "y = {}: |σ_xy/σ_yy| = {q}",
+            r.y
+        );
         checked += 1;
     }
     assert!(checked >= 3, "bulk points: {checked}");

@@ -29,9 +29,9 @@
 //!
 //! # Moving windows
 //! Windows of length `window` end at the check times k · window/4. A run with
-//! `until = "steady"` stops `average_duration` after the end of the first steady window
-//! (or at the first check that finds the bed at rest); the flow recorded after that window
-//! is the averaging window, and the final verdict judges both together.
+//! `until = "steady"` stops once the first steady window and at least `average_duration`
+//! after it are judged steady together (or at the first check that finds the bed at rest);
+//! the flow recorded after that window is the averaging window.
 //! The monitor's state is a pure function of the samples, so a resumed run, which replays
 //! the samples of its earlier parts, reaches the same decisions at the same steps.
 
@@ -360,6 +360,9 @@ pub struct Monitor {
     /// First check that found the bed at rest (`until = "steady"` stops there: a bed at
     /// rest on the incline stays at rest).
     rest_at: Option<f64>,
+    /// Check at which the first steady window and the flow after it, at least
+    /// `average_duration` of it, were judged steady together: the run stops there.
+    confirmed_at: Option<f64>,
 }
 
 impl Monitor {
@@ -373,6 +376,7 @@ impl Monitor {
             steady_since: None,
             found_at: None,
             rest_at: None,
+            confirmed_at: None,
         }
     }
 
@@ -403,15 +407,43 @@ impl Monitor {
             if v.at_rest && stops && self.found_at.is_none() && self.rest_at.is_none() {
                 self.rest_at = Some(end);
             }
+            self.confirm(end);
             self.next_check += step;
         }
     }
 
-    /// The time at which a run with `until = "steady"` should stop, once known:
-    /// `average_duration` after the first steady window, or when the bed came to rest.
+    /// Once `average_duration` has passed since the first steady window, judges that
+    /// window with the flow after it at every check: steady confirms it (the run stops);
+    /// undetermined (too few blocks for a correlation time that grew, or not yet resolved)
+    /// waits for the next check; accelerating or arrested means the first window was a
+    /// lull, and the search for a steady window starts again.
+    fn confirm(&mut self, end: f64) {
+        let (Some(found), Some(average)) = (self.found_at, self.settings.average_duration) else {
+            return;
+        };
+        if self.confirmed_at.is_some() || end < found + average - 1e-9 {
+            return;
+        }
+        let start = found - self.settings.window;
+        let v = judge(
+            &self.samples,
+            (start, end),
+            &self.drive,
+            self.settings.tolerance,
+        );
+        match v.regime {
+            Regime::Steady => self.confirmed_at = Some(end),
+            Regime::Undetermined => {}
+            Regime::Accelerating | Regime::Arrested => self.found_at = None,
+        }
+    }
+
+    /// The time at which a run with `until = "steady"` should stop, once known: when the
+    /// first steady window and at least `average_duration` after it were confirmed steady,
+    /// or when the bed came to rest.
     pub fn stop_time(&self) -> Option<f64> {
-        let average = self.settings.average_duration?;
-        self.found_at.map(|f| f + average).or(self.rest_at)
+        self.settings.average_duration?;
+        self.confirmed_at.or(self.rest_at)
     }
 
     /// The samples seen so far.
