@@ -1,6 +1,6 @@
 //! Flow regimes on small chutes of frictional spheres (SPEC §7): a steep chute accelerates,
 //! a shallow one arrests. The fast pair runs in CI; the `#[ignore]`d pair repeats it on the
-//! reduced ζ = 1.01 Table 1 scene (the paper's depth) over a longer run
+//! reduced ζ = 1.01 scene (the default scene's depth) over a longer run
 //! (`cargo test --release -p chute-sim --test regimes -- --ignored`, about 2 minutes on two
 //! cores; 121 s measured).
 
@@ -59,11 +59,11 @@ fn reduced_spheres(theta: f64) -> String {
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes/reduced/zeta-1.01.toml");
     let text = std::fs::read_to_string(path).unwrap();
     assert!(
-        text.contains("inclination_deg = 27.5"),
+        text.contains("inclination_deg = 32.0"),
         "the scene's inclination moved"
     );
     text.replace(
-        "inclination_deg = 27.5",
+        "inclination_deg = 32.0",
         &format!("inclination_deg = {theta}"),
     )
 }

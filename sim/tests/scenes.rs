@@ -40,14 +40,14 @@ fn out_of_range_value_names_key_value_and_line() {
     assert_eq!(e.line, Some(line_of(&text, "e_n = 1.5")));
     assert!(e.message.contains("1.5"), "{e}");
 
-    let text = edited("inclination_deg = 27.5", "inclination_deg = 95.0");
+    let text = edited("inclination_deg = 32.0", "inclination_deg = 95.0");
     let e = error_of(&text);
     assert_eq!(
         (e.key.as_str(), e.line),
         ("inclination_deg", Some(line_of(&text, "95.0")))
     );
 
-    let text = edited("coverage = 0.8", "coverage = 0.95");
+    let text = edited("kind = \"slab\"", "kind = \"settled\"\ncoverage = 0.95");
     let e = error_of(&text);
     assert_eq!(
         (e.key.as_str(), e.line),
@@ -57,11 +57,11 @@ fn out_of_range_value_names_key_value_and_line() {
 
 #[test]
 fn wrong_type_and_conflicting_keys_are_refused() {
-    let text = edited("count = 384", "count = \"many\"");
+    let text = edited("count = 500", "count = \"many\"");
     let e = error_of(&text);
     assert_eq!(e.line, Some(line_of(&text, "\"many\"")), "{e}");
 
-    let text = edited("count = 384", "count = 384\ntotal_mass = 100.0");
+    let text = edited("count = 500", "count = 500\ntotal_mass = 100.0");
     let e = error_of(&text);
     assert_eq!(e.key, "particles.total_mass", "{e}");
     assert_eq!(e.line, Some(line_of(&text, "total_mass")));
@@ -79,6 +79,44 @@ fn wrong_type_and_conflicting_keys_are_refused() {
 
     let text = edited("backend = \"auto\"", "backend = \"tpu\"");
     assert_eq!(error_of(&text).line, Some(line_of(&text, "tpu")));
+}
+
+#[test]
+fn until_steady_keys_are_checked() {
+    // A fixed length does not apply to a run that stops when steady.
+    let text = edited(
+        "max_duration = 80.0",
+        "max_duration = 80.0\nduration = 10.0",
+    );
+    let e = error_of(&text);
+    assert_eq!(
+        (e.key.as_str(), e.line),
+        ("run.duration", Some(line_of(&text, "duration = 10")))
+    );
+    // The averaged flow is judged over at least one window.
+    let text = edited(
+        "max_duration = 80.0",
+        "max_duration = 80.0\nwindow = 10.0\naverage_duration = 5.0",
+    );
+    let e = error_of(&text);
+    assert_eq!(e.key, "run.average_duration", "{e}");
+    // Steady-only keys without until = "steady".
+    let text = edited(
+        "until = \"steady\"\nmax_duration = 80.0",
+        "duration = 10.0\naverage_duration = 5.0",
+    );
+    assert_eq!(error_of(&text).key, "run.average_duration");
+    let text = edited(
+        "max_duration = 80.0",
+        "max_duration = 80.0\nsteady_tolerance = 1.5",
+    );
+    assert_eq!(error_of(&text).key, "run.steady_tolerance");
+    // The defaults: a window of 40 √(l/g), the average as long, 1 %.
+    let c = RunConfig::parse("d", DEFAULT_SCENE, None).unwrap();
+    assert!((c.monitor.window - 40.0 * 0.125f64.sqrt()).abs() < 1e-12);
+    assert_eq!(c.monitor.average_duration, Some(c.monitor.window));
+    assert_eq!(c.monitor.tolerance, 0.01);
+    assert_eq!(c.steps, (80.0 / c.dt).round() as u64);
 }
 
 #[test]
@@ -130,18 +168,28 @@ fn table1_counts_and_masses() {
             "ζ = {zeta}: N_p m = {total}"
         );
         assert!((c.box_size / 0.125 - glam::DVec3::new(16.0, 32.0, 16.0)).length() < 1e-12);
-        // Settled base of spheres of radius l/2 at coverage 0.8: 261 spheres under 16l × 16l.
+        // The paper's base: spheres of radius l/2, 385 under 16l × 16l.
         assert_eq!(c.base.radius, 0.0625);
-        assert_eq!(c.base.count, 261);
+        assert_eq!(c.base.count, 385);
 
-        // The reduced scene: same ζ and depth (mass per base area), 16× smaller area.
+        // The reduced scene: same ζ, the default scene's mass per base area (18.41 per l²,
+        // the count rounded to a whole rod: within 0.2 % for ~400 rods), a cell at least
+        // 8 rod diameters and 4 lengths wide.
         let path = scenes_dir().join(format!("reduced/zeta-{zeta}.toml"));
         let text = std::fs::read_to_string(&path).unwrap();
         let r = RunConfig::parse(&path.display().to_string(), &text, None).unwrap();
         assert_eq!(r.zeta, c.zeta);
-        let depth = |c: &RunConfig| c.count as f64 * c.shape.mass() / (c.box_size.x * c.box_size.z);
-        // Rounding to multiples of 32 moves the reduced count by up to 16 of ~350: 5 %.
-        assert!((depth(&r) / depth(&c) - 1.0).abs() < 0.05, "ζ = {zeta}");
+        let per_l2 =
+            r.count as f64 * r.shape.mass() / (r.box_size.x * r.box_size.z) * 0.125f64.powi(2);
+        assert!(
+            (per_l2 / 18.41 - 1.0).abs() < 2e-3,
+            "ζ = {zeta}: {per_l2} per l²"
+        );
+        let diameter = 2.0 * r.shape.radius;
+        assert!(
+            r.box_size.x.min(r.box_size.z) >= (8.0 * diameter).max(0.5) - 1e-12,
+            "ζ = {zeta}"
+        );
         assert!(r.box_size.x < c.box_size.x && r.box_size.y == c.box_size.y);
     }
 }
