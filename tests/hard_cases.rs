@@ -404,7 +404,7 @@ fn one_particle_chute_run_from_scene_file_to_profile() {
     // single particle; the profile's mass is the rod's mass.
     let edits = [
         ("count", "1"),
-        ("duration", "1.0"),
+        ("max_duration", "1.0"),
         ("backend", "\"cpu\""),
         ("particle_interval", "0.05"),
         ("contact_interval", "0.05"),

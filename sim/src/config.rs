@@ -13,8 +13,8 @@ use serde::Deserialize;
 use toml::Spanned;
 
 /// The scene used when `chute-sim` is given no file: a reduced chute of ζ = 1.5 rods (the
-/// paper's particles, contact law and depth) in a 4l × 4l periodic cell, which reaches steady
-/// flow on two CPU cores within minutes.
+/// paper's particles, contact law and base, a third of its depth) in a 6l × 6l periodic
+/// cell at 32°, run until steady, which takes a few minutes on two CPU cores.
 pub const DEFAULT_SCENE: &str = include_str!("../../scenes/default.toml");
 
 /// A scene file that cannot be used, with where and why.
