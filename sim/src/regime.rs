@@ -446,11 +446,6 @@ impl Monitor {
         self.confirmed_at.or(self.rest_at)
     }
 
-    /// The samples seen so far.
-    pub fn samples(&self) -> &[Sample] {
-        &self.samples
-    }
-
     /// The final verdict of a run that ended at `t_end`. With `until = "steady"` and a
     /// steady window found, it judges that window together with the averaging window after
     /// it (at least two window lengths, so that the errors have their blocks however the
