@@ -52,7 +52,13 @@ fn smallest_gap(cfg: &RunConfig, state: &chute_sim::state::State) -> f64 {
 
 #[test]
 fn settled_base_is_an_overlap_free_monolayer() {
-    let cfg = scene_file("table1/zeta-1.5.toml");
+    // The paper's box with the monolayer base kept as a named option.
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes/table1/zeta-1.5.toml");
+    let text = std::fs::read_to_string(&path)
+        .unwrap()
+        .replace("kind = \"slab\"", "kind = \"settled\"\ncoverage = 0.8");
+    let cfg = RunConfig::parse("zeta-1.5.toml", &text, None).unwrap();
     let dir = tempfile::tempdir().unwrap();
     let base = base_spheres(&cfg, Some(dir.path())).unwrap();
     assert_eq!(base.len(), cfg.base.count);
@@ -206,18 +212,17 @@ fn slab_base_of_the_paper_box_is_rough_and_reproducible() {
 #[test]
 fn slab_base_of_the_default_box_settles_in_seconds() {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes/default.toml");
-    let text = std::fs::read_to_string(path)
-        .unwrap()
-        .replace("kind = \"settled\"\ncoverage = 0.8", "kind = \"slab\"");
+    let text = std::fs::read_to_string(path).unwrap();
+    assert!(text.contains("kind = \"slab\""));
     let cfg = RunConfig::parse("default.toml", &text, None).unwrap();
     let started = std::time::Instant::now();
     let base = base_spheres(&cfg, None).unwrap();
     let seconds = started.elapsed().as_secs_f64();
-    // 1.504 spheres per (2R)² on 3l × 3l = 9 (2R)².
-    assert_eq!(base.len(), 14);
+    // 1.504 spheres per (2R)² on 6l × 6l = 36 (2R)².
+    assert_eq!(base.len(), 54);
     let (pair, wall) = slab_overlaps(&cfg, &base);
     assert!(pair < SLAB_OVERLAP_TOLERANCE && wall < SLAB_OVERLAP_TOLERANCE);
-    // Measured 0.1–0.2 s.
+    // Measured 0.1–0.2 s for the 3l × 3l box (14 spheres), 1.5 s for 150 spheres.
     assert!(seconds < 5.0, "the default box's slab took {seconds} s");
 }
 
