@@ -470,14 +470,14 @@ fn shipped_sweeps_expand() {
     let map = Sweep::load(&dir.join("default-theta-zeta.toml")).unwrap();
     assert_eq!(map.points.len(), 7 * 2 * 2);
     let last = map.points.last().unwrap();
-    assert_eq!(last.name, "theta-29.0_zeta-2.0_seed-2");
+    assert_eq!(last.name, "theta-34.0_zeta-2.0_seed-2");
     assert_eq!(
         (
             last.config.inclination_deg,
             last.config.zeta,
             last.config.seed
         ),
-        (29.0, 2.0, 2)
+        (34.0, 2.0, 2)
     );
-    assert!((last.config.steps as f64 * last.config.dt - 40.0).abs() < 1e-3);
+    assert!((last.config.steps as f64 * last.config.dt - 80.0).abs() < 1e-3);
 }
