@@ -829,7 +829,7 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
     )?;
     let dt = dt_over_tc * contact_time;
     let skin = ctx.real(&r.skin, "run.skin", Some(0.1 * l), |x| x > 0.0, POSITIVE)?;
-    let monitor = monitor_settings(&ctx, r, (l / g).sqrt())?;
+    let monitor = monitor_settings(ctx, r, (l / g).sqrt())?;
     let steps = match length {
         Some(RunLength::Steps(n)) => n,
         Some(RunLength::Duration(t)) => (t / dt).round() as u64,
