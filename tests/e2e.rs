@@ -4,7 +4,7 @@
 
 use chute_cg::{Params, Profiler};
 use chute_sim::config::RunConfig;
-use chute_sim::run::{make_engine, run, RunOptions};
+use chute_sim::run::{make_engine, run, RunOptions, RunSummary};
 use chute_sim::setup::build_scene;
 
 /// A level box (θ = 0) of spheres that falls onto the rough base and comes to rest.
@@ -44,15 +44,21 @@ energy_interval = 0.05
 checkpoint_interval = 10.0
 "#;
 
+/// Runs scene `text` (named `name` in errors) into `file` as `chute-sim run` does.
+fn run_scene(name: &str, text: &str, file: &std::path::Path) -> (RunConfig, RunSummary) {
+    let cfg = RunConfig::parse(name, text, None).unwrap();
+    let scene = build_scene(&cfg).unwrap();
+    let mut engine = make_engine(cfg.backend, &scene).unwrap();
+    let opts = RunOptions::new(file, text.to_string());
+    let summary = run(&cfg, &scene, engine.as_mut(), &opts).unwrap();
+    (cfg, summary)
+}
+
 #[test]
 fn settled_bed_stress_balances_the_weight_above() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("bed.mcap");
-    let cfg = RunConfig::parse("static-bed.toml", STATIC_BED, None).unwrap();
-    let scene = build_scene(&cfg).unwrap();
-    let mut engine = make_engine(cfg.backend, &scene).unwrap();
-    let opts = RunOptions::new(&file, STATIC_BED.to_string());
-    let summary = run(&cfg, &scene, engine.as_mut(), &opts).unwrap();
+    let (cfg, summary) = run_scene("static-bed.toml", STATIC_BED, &file);
     assert_eq!(summary.reason, "completed", "{summary:?}");
     // At rest: kinetic energy per particle far below the potential energy of one diameter.
     let m = cfg.particle_mass();
@@ -147,11 +153,7 @@ checkpoint_interval = 5.0
 fn thin_layer_runs_until_steady_and_cg_averages_its_window() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("thin.mcap");
-    let cfg = RunConfig::parse("thin-steady.toml", THIN_STEADY, None).unwrap();
-    let scene = build_scene(&cfg).unwrap();
-    let mut engine = make_engine(cfg.backend, &scene).unwrap();
-    let opts = RunOptions::new(&file, THIN_STEADY.to_string());
-    let summary = run(&cfg, &scene, engine.as_mut(), &opts).unwrap();
+    let (cfg, summary) = run_scene("thin-steady.toml", THIN_STEADY, &file);
     assert_eq!(summary.regime, "steady", "{}", summary.regime_detail);
     // It stopped early, average_duration after its first steady window.
     assert!(summary.time < 59.0, "ran to t = {}", summary.time);
