@@ -1,13 +1,15 @@
 #!/usr/bin/env python3
-"""Steady-flow statistics of a chute run of spheres: mean down-slope velocity <v_x>, kinetic
-energy per particle and bulk solid fraction phi over a time window, with errors from block
-averages, and the drift of <v_x> (least-squares slope) across the window.
+"""Steady-flow statistics of a chute run of one species (spheres or rods): mean down-slope
+velocity <v_x>, kinetic energy per particle and bulk solid fraction phi over a time window,
+with errors from block averages, and the drift of <v_x> (least-squares slope) across the
+window.
 
     python3 scripts/flow_stats.py RUN.mcap [--from T0] [--to T1] [--block B] [--series DT]
                                   [--fit-from TF]
 
 Units are those of the run: with sphere diameter d = 1 and g = 1, velocities are in
 sqrt(g d), energies in m g d (divided by the particle mass m here) and times in sqrt(d/g).
+The particle volume is the species' (core cylinder and two caps).
 
 Bulk phi: per particle frame, the middle half of the particles (centres between the 25 % and
 75 % quantiles of height) fill the slab between those heights; phi = (N/2) V / (L_x L_z dy).
@@ -95,7 +97,7 @@ def main():
     vx = np.asarray(e["mean_velocity_x"])
     tp = np.asarray(run["times"])
     box = h["box_size"]
-    volume = 4.0 / 3.0 * np.pi * r**3
+    volume = np.pi * r**2 * sp["core_length"] + 4.0 / 3.0 * np.pi * r**3
     phi = np.array([bulk_phi(f, box[0] * box[2], volume) for f in run["positions"]])
     t1 = a.t1 if a.t1 is not None else te[-1]
     t0 = a.t0 if a.t0 is not None else max(0.0, t1 - 100.0)
