@@ -4,6 +4,7 @@
 
 use chute_cg::{Params, Profiler};
 use chute_sim::config::RunConfig;
+use chute_sim::judge;
 use chute_sim::run::{make_engine, run, RunOptions, RunSummary};
 use chute_sim::setup::build_scene;
 
@@ -171,6 +172,20 @@ fn thin_layer_runs_until_steady_and_cg_averages_its_window() {
         .unwrap()
         .unwrap();
     assert_eq!(end.statistics.as_ref(), Some(&st));
+    // `chute-sim judge` replays the samples to the same stop and the same statistics.
+    let replay = judge::replay(&file, &judge::Overrides::default()).unwrap();
+    assert_eq!(replay.stop, Some(summary.time));
+    assert_eq!(replay.verdict.statistics.as_ref(), Some(&st));
+    // A tolerance of half the error of a resolved above cannot be met: steady needs
+    // |a| + 2σ' ≤ σ/2, so σ' ≤ σ/4, and no window of this file is 16 times longer than
+    // the judged one (errors fall as the square root of the length): no stop.
+    let strict = judge::Overrides {
+        tolerance: Some(st.acceleration.error / 2.0),
+        ..Default::default()
+    };
+    let replay = judge::replay(&file, &strict).unwrap();
+    assert_eq!(replay.stop, None, "{}", replay.verdict.detail);
+    assert_ne!(replay.verdict.regime, chute_formats::Regime::Steady);
 
     // Momentum balance at the base: F_x/|F_y| = tan θ (1 − a/(g sin θ)) in a window whose
     // |a| is within the 2 % tolerance, so within 2 % plus 3 standard errors.

@@ -1,4 +1,5 @@
-//! The `chute-sim` command line: `run`, `resume`, `plan`, `default-scene`, `info`, `sweep`.
+//! The `chute-sim` command line: `run`, `resume`, `plan`, `default-scene`, `info`, `judge`,
+//! `sweep`.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -9,7 +10,7 @@ use std::sync::Arc;
 use anyhow::Context;
 use chute_sim::config::{Backend, RunConfig, RunLength, DEFAULT_SCENE};
 use chute_sim::run::{make_engine, run, RunOptions, RunSummary};
-use chute_sim::{planning, regime, resume, setup, sweep};
+use chute_sim::{judge, planning, regime, resume, setup, sweep};
 use clap::{Args, Parser, Subcommand};
 
 #[derive(Parser)]
@@ -82,6 +83,26 @@ enum Command {
         /// per contact frame (number of contacts).
         #[arg(long)]
         frames: bool,
+    },
+    /// Judge a run file again: replay its energy samples through the regime monitor with
+    /// its own settings or other ones (as `run.until = "steady"` would), and say where the
+    /// flow became steady, where such a run would have stopped, and the verdict.
+    Judge {
+        /// Run file (any part; earlier parts beside it are read too).
+        input: PathBuf,
+        /// Tolerance on |a| / (g sin θ) for steady flow (`run.steady_tolerance`).
+        #[arg(long)]
+        tolerance: Option<f64>,
+        /// Length of a judged window, in the scene's time unit (`run.window`).
+        #[arg(long)]
+        window: Option<f64>,
+        /// Flow to record after the first steady window before stopping
+        /// (`run.average_duration`; default the window).
+        #[arg(long)]
+        average: Option<f64>,
+        /// Print every check: the window, its verdict and its a / (g sin θ).
+        #[arg(long)]
+        checks: bool,
     },
     /// Run a parameter sweep (inclination, ζ or scenes, seeds) into a folder, resumably;
     /// or write its Slurm array script (`--emit slurm`), run one point (`--point K`) or
@@ -209,6 +230,21 @@ fn main_result() -> anyhow::Result<ExitCode> {
                         == Some(std::io::ErrorKind::BrokenPipe) => {}
                 other => other?,
             }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Judge {
+            input,
+            tolerance,
+            window,
+            average,
+            checks,
+        } => {
+            let overrides = judge::Overrides {
+                tolerance,
+                window,
+                average_duration: average,
+            };
+            print_replay(&input, &judge::replay(&input, &overrides)?, checks);
             Ok(ExitCode::SUCCESS)
         }
         Command::Sweep(args) => {
@@ -391,6 +427,52 @@ fn info(input: &Path, energy: bool, frames: bool) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// Prints what `chute-sim judge` found.
+fn print_replay(input: &Path, r: &judge::Replay, checks: bool) {
+    let s = &r.settings;
+    println!(
+        "{}: {} energy samples to t = {:.4}; window {:.4}, tolerance {}, averaging {:.4}",
+        input.display(),
+        r.samples,
+        r.last_time,
+        s.window,
+        s.tolerance,
+        s.average_duration.unwrap_or(s.window)
+    );
+    if checks {
+        println!("# t_start t_end verdict a/(g sin θ) error <v_x>");
+        for c in &r.checks {
+            let st = c.verdict.statistics.as_ref();
+            let a = st.map_or(f64::NAN, |st| st.acceleration.value);
+            let e = st.map_or(f64::NAN, |st| st.acceleration.error);
+            let v = st.map_or(f64::NAN, |st| st.mean_velocity_x.value);
+            let name = regime::regime_name(c.verdict.regime);
+            let (t0, t1) = c.window;
+            println!("{t0:.4} {t1:.4} {name} {a:+.5} {e:.5} {v:.5}");
+        }
+    }
+    match r.stop {
+        Some(t) => println!("a run until steady would stop at t = {t:.4}"),
+        None => println!(
+            "a run until steady would not have stopped by t = {:.4} (the end of the file)",
+            r.last_time
+        ),
+    }
+    println!(
+        "verdict: {}: {}",
+        regime::regime_name(r.verdict.regime),
+        r.verdict.detail
+    );
+    for line in r
+        .verdict
+        .statistics
+        .iter()
+        .flat_map(regime::statistics_lines)
+    {
+        println!("  {line}");
+    }
 }
 
 /// Sets up the scene; `announce` prints the derived values first (`plan` prints its own).

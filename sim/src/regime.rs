@@ -91,6 +91,25 @@ pub struct Drive {
 }
 
 impl Drive {
+    /// The drive of the run a file header describes: its flowing mass, its gravity and the
+    /// m g l of its first species (the run loop and `chute-sim judge` both take it from
+    /// the header, so a replayed verdict uses the same constants as the live one).
+    pub fn of_run(header: &chute_formats::RunHeader) -> Drive {
+        let mass = header
+            .particle_species
+            .iter()
+            .map(|&k| header.species[k as usize].mass)
+            .sum();
+        let gravity = DVec3::from_array(header.gravity);
+        let first = &header.species[0];
+        let length = first.core_length + 2.0 * first.radius;
+        Drive {
+            mass,
+            gravity,
+            energy_scale: first.mass * gravity.length() * length,
+        }
+    }
+
     /// The unit of accelerations: g sin θ, or |g| on a horizontal base.
     pub fn acceleration_unit(&self) -> f64 {
         if self.gravity.x > 0.0 {

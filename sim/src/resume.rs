@@ -123,21 +123,10 @@ pub fn prepare(
     } else {
         Backend::Cpu
     };
-    let first = first_part_path(input);
-    let mut earlier_energy = Vec::new();
-    for k in 0..=header.part {
-        let p = part_path(&first, k);
-        let samples = if p == input {
-            reader.energy()?
-        } else if p.exists() {
-            TrajectoryReader::open(&p)?.energy()?
-        } else {
-            Vec::new()
-        };
-        earlier_energy.extend(samples.iter().map(|e| Sample::of(e, scene.len())));
-    }
-    earlier_energy.sort_by(|a, b| a.time.total_cmp(&b.time));
-    earlier_energy.dedup_by(|a, b| a.time == b.time);
+    let earlier_energy = energy_through(input, &reader)?
+        .iter()
+        .map(|e| Sample::of(e, scene.len()))
+        .collect();
     let part = header.part + 1;
     Ok(ResumePoint {
         config,
@@ -148,7 +137,7 @@ pub fn prepare(
         scene_text,
         output: output
             .map(Path::to_path_buf)
-            .unwrap_or_else(|| part_path(&first, part)),
+            .unwrap_or_else(|| part_path(&first_part_path(input), part)),
         backend,
         earlier_energy,
     })
@@ -169,4 +158,26 @@ mod tests {
         assert_eq!(part_path(&first, 4), PathBuf::from("out/run.part4.mcap"));
         assert_eq!(part_path(&first, 0), first);
     }
+}
+
+/// The energy samples of a run from its first part through the part `input` is (open in
+/// `reader`), in time order and each time once: a resumed part starts at its checkpoint,
+/// so consecutive parts share samples. Missing earlier parts are skipped.
+pub fn energy_through(
+    input: &Path,
+    reader: &TrajectoryReader,
+) -> Result<Vec<chute_formats::EnergySample>, ResumeError> {
+    let first = first_part_path(input);
+    let mut energy = Vec::new();
+    for k in 0..=reader.header().part {
+        let p = part_path(&first, k);
+        if p == input {
+            energy.extend(reader.energy()?);
+        } else if p.exists() {
+            energy.extend(TrajectoryReader::open(&p)?.energy()?);
+        }
+    }
+    energy.sort_by(|a, b| a.time.total_cmp(&b.time));
+    energy.dedup_by(|a, b| a.time == b.time);
+    Ok(energy)
 }

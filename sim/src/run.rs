@@ -380,7 +380,7 @@ pub fn run(
         ..cfg.cadence
     };
     let n = scene.len().max(1) as f64;
-    let mut monitor = Monitor::new(drive_of(scene), cfg.monitor);
+    let mut monitor = Monitor::new(Drive::of_run(&header), cfg.monitor);
 
     let mut state = engine.state();
     let start_step = state.step;
@@ -614,21 +614,6 @@ fn run_end(step: u64, dt: f64, reason: EndReason, v: &Verdict, started: Instant)
         regime_detail: v.detail.clone(),
         wall_seconds: started.elapsed().as_secs_f64(),
         statistics: v.statistics.clone(),
-    }
-}
-
-/// What drives the flow of `scene`, for the regime monitor.
-pub fn drive_of(scene: &Scene) -> Drive {
-    let mass: f64 = scene
-        .particle_shape
-        .iter()
-        .map(|&k| scene.shapes[k as usize].mass())
-        .sum();
-    let shape = &scene.shapes[0];
-    Drive {
-        mass,
-        gravity: scene.gravity,
-        energy_scale: shape.mass() * scene.gravity.length() * shape.length(),
     }
 }
 

@@ -1,0 +1,130 @@
+//! `chute-sim judge`: the regime monitor (model.md §7) replayed on the energy samples of a
+//! run file, with the run's own settings or others. An archived run can be judged again
+//! under a tighter tolerance or a longer window, and shows where it would then have
+//! become steady and stopped, without running it again.
+
+use std::path::Path;
+
+use chute_formats::TrajectoryReader;
+
+use crate::config::RunConfig;
+use crate::regime::{judge, Drive, Monitor, Sample, Settings, Verdict, CHECKS_PER_WINDOW};
+use crate::resume::energy_through;
+
+/// Settings given on the command line; `None` keeps the run's.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Overrides {
+    /// Tolerance on |a| / (g sin θ) (`run.steady_tolerance`).
+    pub tolerance: Option<f64>,
+    /// Length of a judged window (`run.window`).
+    pub window: Option<f64>,
+    /// Flow recorded after the first steady window before stopping (`run.average_duration`).
+    pub average_duration: Option<f64>,
+}
+
+/// One check of the monitor: the window that ends there and its verdict.
+#[derive(Debug, Clone)]
+pub struct Check {
+    /// The judged window.
+    pub window: (f64, f64),
+    /// Its verdict.
+    pub verdict: Verdict,
+}
+
+/// What the replay found.
+#[derive(Debug, Clone)]
+pub struct Replay {
+    /// The settings it used.
+    pub settings: Settings,
+    /// Number of energy samples and the time of the last.
+    pub samples: usize,
+    /// Time of the last energy sample.
+    pub last_time: f64,
+    /// The energy sample at which a run with `until = "steady"` and these settings would
+    /// have stopped (steady confirmed, or at rest); `None`: it would have run past the end
+    /// of the file.
+    pub stop: Option<f64>,
+    /// The final verdict at the stop (or at the end of the file).
+    pub verdict: Verdict,
+    /// Every check's window and verdict, in time order.
+    pub checks: Vec<Check>,
+}
+
+/// Replays the energy samples of `input` (and of its earlier parts) through the monitor
+/// with the run's settings changed by `overrides`, as a run with `until = "steady"`.
+pub fn replay(input: &Path, overrides: &Overrides) -> anyhow::Result<Replay> {
+    let reader = TrajectoryReader::open(input)?;
+    let header = reader.header().clone();
+    let name = input.display().to_string();
+    let config = RunConfig::parse(&name, &header.scene_text, None)?;
+    let settings = settings_of(&config.monitor, overrides)?;
+    let energy = energy_through(input, &reader)?;
+    let Some(last) = energy.last() else {
+        anyhow::bail!("{name}: no energy samples: nothing to judge");
+    };
+    let last_time = last.time;
+    let n = header.particle_species.len();
+    let samples: Vec<Sample> = energy.iter().map(|e| Sample::of(e, n)).collect();
+    let drive = Drive::of_run(&header);
+    let mut monitor = Monitor::new(drive, settings);
+    // A run stops at the first energy sample at or after the monitor's stop time: the
+    // sample whose push made the stop known.
+    let mut stop = None;
+    for &s in &samples {
+        monitor.push(s);
+        if monitor.stop_time().is_some() {
+            stop = Some(s.time);
+            break;
+        }
+    }
+    let end = stop.unwrap_or(last_time);
+    Ok(Replay {
+        settings,
+        samples: samples.len(),
+        last_time,
+        stop,
+        verdict: monitor.finish(end),
+        checks: checks(&samples, &drive, &settings, end),
+    })
+}
+
+/// The run's monitor settings with the overrides applied, checked as the scene parser
+/// checks them; the replay always stops as `until = "steady"` would.
+fn settings_of(run: &Settings, o: &Overrides) -> anyhow::Result<Settings> {
+    let window = o.window.unwrap_or(run.window);
+    let tolerance = o.tolerance.unwrap_or(run.tolerance);
+    if !(window > 0.0 && window.is_finite()) {
+        anyhow::bail!("--window {window}: must be a positive time");
+    }
+    if !(tolerance > 0.0 && tolerance < 1.0) {
+        anyhow::bail!("--tolerance {tolerance}: must lie in (0, 1) (a fraction of g sin θ)");
+    }
+    let average = o
+        .average_duration
+        .or(run.average_duration)
+        .unwrap_or(window);
+    if !(average >= window && average.is_finite()) {
+        anyhow::bail!("--average {average}: must be at least the window ({window})");
+    }
+    Ok(Settings {
+        window,
+        tolerance,
+        average_duration: Some(average),
+    })
+}
+
+/// The monitor's checks up to `end`: windows of length `window` ending at k · window/4.
+fn checks(samples: &[Sample], drive: &Drive, s: &Settings, end: f64) -> Vec<Check> {
+    let step = s.window / CHECKS_PER_WINDOW;
+    let count = ((end - s.window) / step + 1e-6).floor().max(-1.0) as i64 + 1;
+    (0..count)
+        .map(|k| {
+            let t1 = s.window + k as f64 * step;
+            let window = (t1 - s.window, t1);
+            Check {
+                window,
+                verdict: judge(samples, window, drive, s.tolerance),
+            }
+        })
+        .collect()
+}
