@@ -1,4 +1,5 @@
-//! chute-cg: coarse-graining of chute trajectory files (SPEC §5–6).
+//! chute-cg: coarse-graining of chute trajectory files (SPEC §5–6), and looking at them:
+//! [`export`] for OVITO and ParaView, [`snapshot`] pictures, [`history`] time series.
 //!
 //! x–z-averaged profiles in y of density, velocity, contact and kinetic stress, the
 //! Artoni–Richard scale-free kinetic stress and the orientation order, for several kernel
@@ -15,12 +16,15 @@
 
 pub mod accumulate;
 pub mod error;
+pub mod export;
+pub mod history;
 pub mod kernel;
 pub mod output;
 pub mod params;
 pub mod plot;
 pub mod profile;
 pub mod scene;
+pub mod snapshot;
 pub mod summary;
 pub mod synthetic;
 pub mod tensor;

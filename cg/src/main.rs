@@ -3,9 +3,13 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use chute_cg::export::{ExportFormat, ExportOptions};
+use chute_cg::snapshot::SnapshotOptions;
 use chute_cg::{
-    output, summary, FixedConvention, GridSpec, KineticDefinition, MassModel, Params, Profiler,
+    export, history, output, snapshot, summary, FixedConvention, GridSpec, KineticDefinition,
+    MassModel, Params, Profiler,
 };
+use chute_formats::TimeWindow;
 use clap::{Parser, Subcommand, ValueEnum};
 
 #[derive(Parser)]
@@ -41,6 +45,14 @@ enum FixedArg {
     FlowingCentre,
     /// Integrate on to the fixed particle's centre.
     FixedCentre,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum FormatArg {
+    /// Extended XYZ for OVITO (frame_NNNNNN.xyz, index.csv).
+    Xyz,
+    /// VTK XML unstructured grids for ParaView (frame_NNNNNN.vtu, run.pvd, index.csv).
+    Vtu,
 }
 
 #[derive(Subcommand)]
@@ -110,6 +122,63 @@ enum Command {
         #[arg(short, long)]
         quiet: bool,
     },
+    /// Particle frames as files for OVITO (extended XYZ) or ParaView (vtu + pvd), one file
+    /// per frame, written frame by frame. OVITO: open frame_*.xyz and set the Particles
+    /// shape to Spherocylinder; ParaView: open run.pvd and add a Glyph (docs/viewing.md).
+    Export {
+        /// Trajectory file (a killed run's file exports up to its last complete chunk).
+        file: PathBuf,
+        /// File format.
+        #[arg(long, value_enum, default_value_t = FormatArg::Xyz)]
+        format: FormatArg,
+        /// Output folder.
+        #[arg(short = 'o', long = "out", default_value = "export")]
+        out: PathBuf,
+        /// Earliest frame time exported.
+        #[arg(long)]
+        t_min: Option<f64>,
+        /// Latest frame time exported.
+        #[arg(long)]
+        t_max: Option<f64>,
+        /// Export every n-th frame of the window.
+        #[arg(long, default_value_t = 1)]
+        stride: usize,
+        /// Species to export (indices into the header's species table), comma-separated;
+        /// default all.
+        #[arg(long, value_delimiter = ',')]
+        species: Option<Vec<u16>>,
+        /// Leave out the fixed base spheres (exported by default as type `base`).
+        #[arg(long)]
+        no_base: bool,
+    },
+    /// A picture of one frame: side view (x–y) and top view (x–z), rods as capsules of their
+    /// true size coloured by v_x, base spheres grey, periodic images at the seams.
+    Snapshot {
+        /// Trajectory file.
+        file: PathBuf,
+        /// Time of the frame (the nearest frame is drawn; default the last frame).
+        #[arg(long = "t")]
+        time: Option<f64>,
+        /// Picture file, .png or .svg.
+        #[arg(short = 'o', long = "out", default_value = "snapshot.png")]
+        out: PathBuf,
+        /// Width in pixels (the height follows from the box).
+        #[arg(long, default_value_t = 1400)]
+        width: u32,
+        /// v_x at the ends of the colour scale, as MIN,MAX (default the frame's range).
+        #[arg(long, value_delimiter = ',', num_args = 2)]
+        v_range: Option<Vec<f64>>,
+    },
+    /// Time series of a run: history.csv (kinetic energy per particle, mean v_x, base
+    /// traction), regime.json (verdict and regime statistics) and history.png/svg with the
+    /// recorded steady window shaded.
+    History {
+        /// Trajectory file.
+        file: PathBuf,
+        /// Output folder.
+        #[arg(short = 'o', long = "out", default_value = "history")]
+        out: PathBuf,
+    },
     /// Print the columns of profiles.csv as a Markdown table (name, unit, meaning).
     Columns,
     /// Header, frames, time range, channels, regime verdict and sizes of trajectory files.
@@ -144,6 +213,82 @@ fn run(command: Command) -> Result<(), chute_cg::CgError> {
                 }
                 print!("{}", summary::summarize(file)?);
             }
+            Ok(())
+        }
+        Command::Export {
+            file,
+            format,
+            out,
+            t_min,
+            t_max,
+            stride,
+            species,
+            no_base,
+        } => {
+            let options = ExportOptions {
+                format: match format {
+                    FormatArg::Xyz => ExportFormat::Xyz,
+                    FormatArg::Vtu => ExportFormat::Vtu,
+                },
+                window: TimeWindow::new(
+                    t_min.unwrap_or(f64::NEG_INFINITY),
+                    t_max.unwrap_or(f64::INFINITY),
+                ),
+                stride,
+                species,
+                base: !no_base,
+            };
+            let done = export::export(&file, &out, &options)?;
+            if let Some(warning) = &done.recovered {
+                eprintln!("chute-cg: warning: {}: {warning}", file.display());
+            }
+            eprintln!(
+                "chute-cg: {} frames (t = {} .. {}) of {} particles and {} base spheres; series index {}",
+                done.frames,
+                done.time_range.0,
+                done.time_range.1,
+                done.particles,
+                done.base_spheres,
+                done.index.display()
+            );
+            Ok(())
+        }
+        Command::Snapshot {
+            file,
+            time,
+            out,
+            width,
+            v_range,
+        } => {
+            let options = SnapshotOptions {
+                time,
+                width,
+                velocity_range: v_range.map(|r| (r[0], r[1])),
+            };
+            let drawn = snapshot::snapshot(&file, &out, &options)?;
+            eprintln!(
+                "chute-cg: drew step {} (t = {}) into {} ({} x {} px, v_x colour scale {} .. {})",
+                drawn.step,
+                drawn.time,
+                out.display(),
+                drawn.size.0,
+                drawn.size.1,
+                drawn.velocity_range.0,
+                drawn.velocity_range.1
+            );
+            Ok(())
+        }
+        Command::History { file, out } => {
+            let written = history::write_history(&file, &out)?;
+            if let Some(note) = &written.skipped {
+                eprintln!("chute-cg: warning: {note}");
+            }
+            let names: Vec<String> = written
+                .files
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect();
+            eprintln!("chute-cg: wrote {}", names.join(", "));
             Ok(())
         }
         Command::Profile {

@@ -28,8 +28,44 @@ struct LineFigure {
 
 const SIZE: (u32, u32) = (900, 650);
 
+/// Where a chart's plotting area lies in its picture, to find the pixel of a data point
+/// (for tests of the pictures and for readers of the pixels).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PixelMap {
+    /// Pixel columns of the plotting area, left to right (end exclusive).
+    pub x_pixels: (i32, i32),
+    /// Pixel rows of the plotting area, top to bottom (end exclusive).
+    pub y_pixels: (i32, i32),
+    /// Chart x at the left and right edges.
+    pub x_range: (f64, f64),
+    /// Chart y at the bottom and top edges.
+    pub y_range: (f64, f64),
+}
+
+impl PixelMap {
+    /// The pixel (column, row) of the chart point (x, y), to within the one pixel of
+    /// rounding by which plotters may differ.
+    pub fn pixel(&self, x: f64, y: f64) -> (i32, i32) {
+        let span = |(a, b): (i32, i32)| (b - a - 1) as f64;
+        let fx = (x - self.x_range.0) / (self.x_range.1 - self.x_range.0);
+        let fy = (y - self.y_range.0) / (self.y_range.1 - self.y_range.0);
+        (
+            self.x_pixels.0 + (fx * span(self.x_pixels)).round() as i32,
+            self.y_pixels.1 - 1 - (fy * span(self.y_pixels)).round() as i32,
+        )
+    }
+
+    /// Pixels per chart unit along x and along y.
+    pub fn scale(&self) -> (f64, f64) {
+        (
+            (self.x_pixels.1 - self.x_pixels.0) as f64 / (self.x_range.1 - self.x_range.0),
+            (self.y_pixels.1 - self.y_pixels.0) as f64 / (self.y_range.1 - self.y_range.0),
+        )
+    }
+}
+
 /// Axis tick text: plain decimals for moderate magnitudes, scientific otherwise.
-fn tick_label(v: f64) -> String {
+pub(crate) fn tick_label(v: f64) -> String {
     let magnitude = v.abs();
     if v == 0.0 {
         "0".to_string()
@@ -40,7 +76,8 @@ fn tick_label(v: f64) -> String {
     }
 }
 
-fn padded_range(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
+/// The range of the finite values, padded by 5% each side (0..1 when there are none).
+pub(crate) fn padded_range(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
     let (lo, hi) = values
         .filter(|v| v.is_finite())
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
@@ -144,7 +181,7 @@ fn save(dir: &Path, stem: &str, figure: &LineFigure) -> Result<Vec<PathBuf>, Str
 }
 
 /// Keeps a figure's PNG and SVG, or removes whatever a failed drawing left behind.
-fn finish_pair(
+pub(crate) fn finish_pair(
     drawn: Result<(), String>,
     png: PathBuf,
     svg: PathBuf,

@@ -1,0 +1,333 @@
+//! `chute-cg history`: the time series of a run from its `/energy` channel, as a table and a
+//! plot: kinetic energy per particle and mean v_x against time, with the steady window the
+//! run recorded (its `RunEnd` statistics) shaded and the regime verdict in the title.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use chute_formats::{EnergySample, Regime, RunEnd, TrajectoryReader};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use serde::Serialize;
+
+use crate::error::CgError;
+use crate::plot::{padded_range, tick_label, PixelMap};
+
+/// Name of the time-series table.
+pub const HISTORY_CSV: &str = "history.csv";
+/// Name of the verdict and regime statistics file.
+pub const REGIME_JSON: &str = "regime.json";
+/// Fill of the shaded steady window.
+pub const WINDOW_SHADE: RGBColor = RGBColor(205, 225, 250);
+
+const SIZE: (u32, u32) = (1000, 800);
+const TITLE_STRIP: u32 = 64;
+
+/// The regime of a run: recorded by `chute-sim` or, without an end record, estimated.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Verdict {
+    /// The regime.
+    pub regime: Regime,
+    /// One line explaining it.
+    pub detail: String,
+    /// True when chute-cg estimated it from the energy series (no end record).
+    pub estimated: bool,
+}
+
+/// The energy channel of one file with its end record.
+#[derive(Debug, Clone, PartialEq)]
+pub struct History {
+    /// The file read.
+    pub path: PathBuf,
+    /// Every energy sample, in time order.
+    pub samples: Vec<EnergySample>,
+    /// Flowing particles N_p (the per-particle energies divide by it).
+    pub particles: usize,
+    /// The end record, absent in a killed run.
+    pub end: Option<RunEnd>,
+    /// The regime verdict.
+    pub verdict: Verdict,
+}
+
+/// What [`write_history`] wrote and where its panels lie in `history.png`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HistoryOutput {
+    /// Files written.
+    pub files: Vec<PathBuf>,
+    /// The shaded window [t_start, t_end], when the file records one.
+    pub shaded: Option<[f64; 2]>,
+    /// The kinetic-energy panel of the PNG (chart x = t); `None` when plots were skipped.
+    pub energy_panel: Option<PixelMap>,
+    /// The mean-velocity panel of the PNG.
+    pub velocity_panel: Option<PixelMap>,
+    /// Why the plots were not drawn (no usable font), if they were not.
+    pub skipped: Option<String>,
+}
+
+impl History {
+    /// Reads the energy samples and the end record of `path`.
+    pub fn read(path: &Path) -> Result<History, CgError> {
+        let reader = TrajectoryReader::open(path)?;
+        let samples = reader.energy()?;
+        if samples.is_empty() {
+            return Err(CgError::input(
+                path.display().to_string(),
+                "the file has no /energy samples, so there is no history to draw",
+            ));
+        }
+        let particles = reader.header().particle_species.len();
+        if particles == 0 {
+            return Err(CgError::input(
+                path.display().to_string(),
+                "the header lists no flowing particles",
+            ));
+        }
+        let end = reader.run_end()?;
+        let verdict = match &end {
+            Some(e) => Verdict {
+                regime: e.regime,
+                detail: e.regime_detail.clone(),
+                estimated: false,
+            },
+            None => {
+                let (regime, detail) = crate::summary::regime_from_energy(&samples);
+                Verdict {
+                    regime,
+                    detail,
+                    estimated: true,
+                }
+            }
+        };
+        Ok(History {
+            path: path.to_path_buf(),
+            samples,
+            particles,
+            end,
+            verdict,
+        })
+    }
+
+    /// The steady (averaging) window the run recorded, if any.
+    pub fn steady_window(&self) -> Option<[f64; 2]> {
+        self.end
+            .as_ref()
+            .and_then(|e| e.statistics.as_ref())
+            .and_then(|s| s.averaging_window)
+    }
+
+    /// The table: one row per energy sample; energies per flowing particle; an empty cell
+    /// where the file has no base traction; `in_steady_window` 1 inside the recorded window.
+    pub fn csv(&self) -> String {
+        let mut out = String::from(
+            "t [T],step,ke_translational_per_particle [M L^2 T^-2],ke_rotational_per_particle [M L^2 T^-2],ke_per_particle [M L^2 T^-2],mean_v_x [L T^-1],base_traction_x [M L T^-2],base_traction_y [M L T^-2],base_traction_z [M L T^-2],in_steady_window\n",
+        );
+        let n = self.particles as f64;
+        let window = self.steady_window();
+        for s in &self.samples {
+            let _ = write!(
+                out,
+                "{:e},{},{:e},{:e},{:e},{:e},",
+                s.time,
+                s.step,
+                s.translational / n,
+                s.rotational / n,
+                (s.translational + s.rotational) / n,
+                s.mean_velocity_x
+            );
+            match s.base_traction {
+                Some(f) => {
+                    let _ = write!(out, "{:e},{:e},{:e},", f[0], f[1], f[2]);
+                }
+                None => out.push_str(",,,"),
+            }
+            let inside = window.is_some_and(|[a, b]| (a..=b).contains(&s.time));
+            out.push_str(if inside { "1\n" } else { "0\n" });
+        }
+        out
+    }
+
+    /// The first title line of the plot: file and verdict.
+    pub fn title(&self) -> String {
+        let name = self
+            .path
+            .file_name()
+            .map_or_else(|| self.path.display().to_string(), |n| n.to_string_lossy().into());
+        let source = if self.verdict.estimated {
+            "estimated by chute-cg: the run has no end record"
+        } else {
+            "verdict of chute-sim"
+        };
+        format!("{name}: {:?} ({source})", self.verdict.regime)
+    }
+}
+
+/// The verdict and the run's end record, as `regime.json` holds them.
+#[derive(Serialize)]
+struct RegimeFile<'a> {
+    file: String,
+    verdict: &'a Verdict,
+    steady_window: Option<[f64; 2]>,
+    end: &'a Option<RunEnd>,
+}
+
+/// A line series of the plot.
+struct Curve {
+    label: &'static str,
+    points: Vec<(f64, f64)>,
+    colour: RGBColor,
+}
+
+fn draw_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    curves: &[Curve],
+    y_label: &str,
+    window: Option<[f64; 2]>,
+    t_range: std::ops::Range<f64>,
+) -> Result<PixelMap, String> {
+    let y_range = padded_range(curves.iter().flat_map(|c| c.points.iter().map(|p| p.1)));
+    let mut chart = ChartBuilder::on(area)
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(80)
+        .build_cartesian_2d(t_range.clone(), y_range.clone())
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc("t [T]")
+        .y_desc(y_label)
+        .x_label_formatter(&|v| tick_label(*v))
+        .y_label_formatter(&|v| tick_label(*v))
+        .draw()
+        .map_err(|e| e.to_string())?;
+    if let Some([a, b]) = window {
+        chart
+            .draw_series(std::iter::once(Rectangle::new(
+                [(a, y_range.start), (b, y_range.end)],
+                WINDOW_SHADE.filled(),
+            )))
+            .map_err(|e| e.to_string())?
+            .label(format!("steady window t = {a} .. {b}"))
+            .legend(|(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], WINDOW_SHADE.filled()));
+    }
+    for c in curves {
+        let colour = c.colour;
+        chart
+            .draw_series(LineSeries::new(c.points.iter().copied(), colour.stroke_width(2)))
+            .map_err(|e| e.to_string())?
+            .label(c.label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| e.to_string())?;
+    let (px, py) = chart.plotting_area().get_pixel_range();
+    Ok(PixelMap {
+        x_pixels: (px.start, px.end),
+        y_pixels: (py.start, py.end),
+        x_range: (t_range.start, t_range.end),
+        y_range: (y_range.start, y_range.end),
+    })
+}
+
+fn draw<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    history: &History,
+) -> Result<(PixelMap, PixelMap), String> {
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    let (title, panels) = root.split_vertically(TITLE_STRIP);
+    title
+        .draw_text(&history.title(), &("sans-serif", 22).into_font().color(&BLACK), (20, 8))
+        .map_err(|e| e.to_string())?;
+    let mut detail = history.verdict.detail.clone();
+    if detail.chars().count() > 130 {
+        detail = detail.chars().take(127).collect::<String>() + "...";
+    }
+    title
+        .draw_text(&detail, &("sans-serif", 15).into_font().color(&BLACK), (20, 38))
+        .map_err(|e| e.to_string())?;
+    let (top, bottom) = panels.split_vertically(panels.dim_in_pixel().1 / 2);
+    let n = history.particles as f64;
+    let series = |f: &dyn Fn(&EnergySample) -> f64| -> Vec<(f64, f64)> {
+        history.samples.iter().map(|s| (s.time, f(s))).collect()
+    };
+    let t_range = padded_range(history.samples.iter().map(|s| s.time));
+    let window = history.steady_window();
+    let energy = [
+        Curve {
+            label: "translational",
+            points: series(&|s| s.translational / n),
+            colour: RGBColor(31, 119, 180),
+        },
+        Curve {
+            label: "rotational",
+            points: series(&|s| s.rotational / n),
+            colour: RGBColor(255, 127, 14),
+        },
+        Curve {
+            label: "total",
+            points: series(&|s| (s.translational + s.rotational) / n),
+            colour: BLACK,
+        },
+    ];
+    let energy_panel = draw_panel(
+        &top,
+        &energy,
+        "kinetic energy per particle [M L^2 T^-2]",
+        window,
+        t_range.clone(),
+    )?;
+    let velocity = [Curve {
+        label: "mean v_x",
+        points: series(&|s| s.mean_velocity_x),
+        colour: RGBColor(44, 160, 44),
+    }];
+    let velocity_panel = draw_panel(&bottom, &velocity, "mean v_x [L T^-1]", window, t_range)?;
+    root.present().map_err(|e| e.to_string())?;
+    Ok((energy_panel, velocity_panel))
+}
+
+/// Writes `history.csv`, `regime.json` and `history.png`/`.svg` of `path` into `dir`
+/// (created if needed). Plots that cannot be drawn (no usable font) are reported in
+/// [`HistoryOutput::skipped`]; the tables are still written.
+pub fn write_history(path: &Path, dir: &Path) -> Result<HistoryOutput, CgError> {
+    let history = History::read(path)?;
+    std::fs::create_dir_all(dir).map_err(|e| CgError::output(dir, e))?;
+    let csv = dir.join(HISTORY_CSV);
+    std::fs::write(&csv, history.csv()).map_err(|e| CgError::output(&csv, e))?;
+    let json = dir.join(REGIME_JSON);
+    let regime = RegimeFile {
+        file: path.display().to_string(),
+        verdict: &history.verdict,
+        steady_window: history.steady_window(),
+        end: &history.end,
+    };
+    let text = serde_json::to_string_pretty(&regime).map_err(|e| CgError::output(&json, e))?;
+    std::fs::write(&json, text).map_err(|e| CgError::output(&json, e))?;
+    let mut files = vec![csv, json];
+    let png = dir.join("history.png");
+    let svg = dir.join("history.svg");
+    let drawn = draw(BitMapBackend::new(&png, SIZE).into_drawing_area(), &history)
+        .and_then(|panels| {
+            draw(SVGBackend::new(&svg, SIZE).into_drawing_area(), &history).map(|_| panels)
+        });
+    let kept = crate::plot::finish_pair(drawn.as_ref().map(|_| ()).map_err(Clone::clone), png, svg);
+    let skipped = match kept {
+        Ok(plots) => {
+            files.extend(plots);
+            None
+        }
+        Err(message) => Some(format!("history plot skipped: {message}")),
+    };
+    let panels = drawn.ok();
+    Ok(HistoryOutput {
+        files,
+        shaded: history.steady_window(),
+        energy_panel: panels.map(|p| p.0),
+        velocity_panel: panels.map(|p| p.1),
+        skipped,
+    })
+}
