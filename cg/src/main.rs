@@ -163,7 +163,7 @@ enum Command {
         #[arg(short = 'o', long = "out", default_value = "snapshot.png")]
         out: PathBuf,
         /// Width in pixels (the height follows from the box).
-        #[arg(long, default_value_t = 1400)]
+        #[arg(long, default_value_t = 1000)]
         width: u32,
         /// v_x at the ends of the colour scale, as MIN,MAX (default the frame's range).
         #[arg(long, value_delimiter = ',', num_args = 2)]

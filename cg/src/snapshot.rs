@@ -32,7 +32,7 @@ impl Default for SnapshotOptions {
     fn default() -> Self {
         SnapshotOptions {
             time: None,
-            width: 1400,
+            width: 1000,
             velocity_range: None,
         }
     }
@@ -247,8 +247,14 @@ fn draw_bodies<DB: DrawingBackend>(
         .disable_mesh()
         .x_desc(axis_names.0)
         .y_desc(axis_names.1)
+        .label_style(("sans-serif", 15))
+        .axis_desc_style(("sans-serif", 17))
         .x_label_formatter(&|v| tick_label(*v))
-        .y_label_formatter(&|v| tick_label(if flip { -*v } else { *v }))
+        // The top view's chart y is −z. Tick values come with rounding (−1e-16 for 0).
+        .y_label_formatter(&|v| {
+            let v = if flip { -*v } else { *v };
+            tick_label(if v.abs() < 1e-9 * (y1 - y0) { 0.0 } else { v })
+        })
         .draw()
         .map_err(|e| e.to_string())?;
     let mut order: Vec<&Body> = scene.bodies.iter().collect();
@@ -309,6 +315,8 @@ fn draw_colour_bar<DB: DrawingBackend>(
         .disable_mesh()
         .disable_x_axis()
         .y_desc("v_x [L T^-1]")
+        .label_style(("sans-serif", 15))
+        .axis_desc_style(("sans-serif", 17))
         .y_label_formatter(&|v| tick_label(*v))
         .draw()
         .map_err(|e| e.to_string())?;
@@ -456,7 +464,7 @@ pub fn snapshot(path: &Path, out: &Path, options: &SnapshotOptions) -> Result<Sn
     let scene = scene(&frame, header, range);
     let heights = panel_heights(options.width, &scene);
     let size = (options.width, heights.0 + heights.1);
-    let title = format!("t = {}", frame.time);
+    let title = format!("t = {:.4}, step {}", frame.time, frame.step);
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| CgError::output(dir, e))?;
     }
