@@ -331,12 +331,7 @@ fn vtu_arrays(
         .collect();
     let kinds = &selection.kind;
     let base_type = header.species.len();
-    let points = array(
-        "Points",
-        "Float32",
-        3,
-        rows.iter().flat_map(|r| r.position),
-    );
+    let points = array("Points", "Float32", 3, rows.iter().flat_map(|r| r.position));
     let director = |r: &Row, kind: usize| {
         if kind == base_type {
             DVec3::X

@@ -148,10 +148,10 @@ impl History {
 
     /// The first title line of the plot: file and verdict.
     pub fn title(&self) -> String {
-        let name = self
-            .path
-            .file_name()
-            .map_or_else(|| self.path.display().to_string(), |n| n.to_string_lossy().into());
+        let name = self.path.file_name().map_or_else(
+            || self.path.display().to_string(),
+            |n| n.to_string_lossy().into(),
+        );
         let source = if self.verdict.estimated {
             "estimated by chute-cg: the run has no end record"
         } else {
@@ -212,10 +212,15 @@ fn draw_panel<DB: DrawingBackend>(
     for c in curves {
         let colour = c.colour;
         chart
-            .draw_series(LineSeries::new(c.points.iter().copied(), colour.stroke_width(2)))
+            .draw_series(LineSeries::new(
+                c.points.iter().copied(),
+                colour.stroke_width(2),
+            ))
             .map_err(|e| e.to_string())?
             .label(c.label)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+            });
     }
     chart
         .configure_series_labels()
@@ -240,14 +245,22 @@ fn draw<DB: DrawingBackend>(
     root.fill(&WHITE).map_err(|e| e.to_string())?;
     let (title, panels) = root.split_vertically(TITLE_STRIP);
     title
-        .draw_text(&history.title(), &("sans-serif", 22).into_font().color(&BLACK), (20, 8))
+        .draw_text(
+            &history.title(),
+            &("sans-serif", 22).into_font().color(&BLACK),
+            (20, 8),
+        )
         .map_err(|e| e.to_string())?;
     let mut detail = history.verdict.detail.clone();
     if detail.chars().count() > 130 {
         detail = detail.chars().take(127).collect::<String>() + "...";
     }
     title
-        .draw_text(&detail, &("sans-serif", 15).into_font().color(&BLACK), (20, 38))
+        .draw_text(
+            &detail,
+            &("sans-serif", 15).into_font().color(&BLACK),
+            (20, 38),
+        )
         .map_err(|e| e.to_string())?;
     let (top, bottom) = panels.split_vertically(panels.dim_in_pixel().1 / 2);
     let n = history.particles as f64;
@@ -310,8 +323,8 @@ pub fn write_history(path: &Path, dir: &Path) -> Result<HistoryOutput, CgError> 
     let mut files = vec![csv, json];
     let png = dir.join("history.png");
     let svg = dir.join("history.svg");
-    let drawn = draw(BitMapBackend::new(&png, SIZE).into_drawing_area(), &history)
-        .and_then(|panels| {
+    let drawn =
+        draw(BitMapBackend::new(&png, SIZE).into_drawing_area(), &history).and_then(|panels| {
             draw(SVGBackend::new(&svg, SIZE).into_drawing_area(), &history).map(|_| panels)
         });
     let kept = crate::plot::finish_pair(drawn.as_ref().map(|_| ()).map_err(Clone::clone), png, svg);

@@ -65,7 +65,7 @@ const MARGIN: u32 = 12;
 const X_LABELS: u32 = 45;
 const Y_LABELS: u32 = 70;
 /// Segments of each half circle of a capsule.
-const ARC_SEGMENTS: usize = 12;
+const ARC_SEGMENTS: usize = 16;
 
 /// The colour of v_x on the scale `range` (clamped to its ends).
 pub fn velocity_colour(v: f64, range: (f64, f64)) -> RGBColor {
@@ -110,7 +110,11 @@ fn scene(frame: &ParticleFrame, header: &RunHeader, range: (f64, f64)) -> Scene 
     let mut bodies = Vec::with_capacity(frame.positions.len() + header.base.radii.len());
     for (c, r) in header.base.centres.iter().zip(&header.base.radii) {
         bodies.push(Body {
-            centre: wrap(DVec3::from_array(c.map(f64::from)), box_size, header.periodic),
+            centre: wrap(
+                DVec3::from_array(c.map(f64::from)),
+                box_size,
+                header.periodic,
+            ),
             axis: DVec3::X,
             half_core: 0.0,
             radius: *r as f64,
@@ -153,7 +157,10 @@ fn capsule(a: (f64, f64), b: (f64, f64), r: f64) -> Vec<(f64, f64)> {
     let (dx, dy) = (b.0 - a.0, b.1 - a.1);
     let phi = dy.atan2(dx);
     let mut points = Vec::with_capacity(2 * ARC_SEGMENTS + 2);
-    for (end, start) in [(b, phi - 0.5 * std::f64::consts::PI), (a, phi + 0.5 * std::f64::consts::PI)] {
+    for (end, start) in [
+        (b, phi - 0.5 * std::f64::consts::PI),
+        (a, phi + 0.5 * std::f64::consts::PI),
+    ] {
         for k in 0..=ARC_SEGMENTS {
             let t = start + std::f64::consts::PI * k as f64 / ARC_SEGMENTS as f64;
             points.push((end.0 + r * t.cos(), end.1 + r * t.sin()));
@@ -336,7 +343,9 @@ fn draw_colour_bar<DB: DrawingBackend>(
 
 /// Pixel heights of the two panels for a picture `width` wide: one scale for both views.
 fn panel_heights(width: u32, scene: &Scene) -> (u32, u32) {
-    let plot_width = width.saturating_sub(BAR_STRIP + 2 * MARGIN + Y_LABELS).max(50) as f64;
+    let plot_width = width
+        .saturating_sub(BAR_STRIP + 2 * MARGIN + Y_LABELS)
+        .max(50) as f64;
     let scale = plot_width / scene.box_size.x;
     let fixed = TITLE + 2 * MARGIN + X_LABELS;
     let side = (scale * (scene.y_range.1 - scene.y_range.0)).round() as u32;
@@ -460,7 +469,11 @@ pub fn snapshot(path: &Path, out: &Path, options: &SnapshotOptions) -> Result<Sn
                 (a.min(v), b.max(v))
             })
     });
-    let range = if range.0.is_finite() { range } else { (0.0, 1.0) };
+    let range = if range.0.is_finite() {
+        range
+    } else {
+        (0.0, 1.0)
+    };
     let scene = scene(&frame, header, range);
     let heights = panel_heights(options.width, &scene);
     let size = (options.width, heights.0 + heights.1);
