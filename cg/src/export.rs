@@ -132,6 +132,16 @@ impl Selection {
                 ));
             }
         }
+        if options.base && header.base.centres.len() != header.base.radii.len() {
+            return Err(CgError::input(
+                source,
+                format!(
+                    "the header lists {} base centres but {} base radii",
+                    header.base.centres.len(),
+                    header.base.radii.len()
+                ),
+            ));
+        }
         let mut items = Vec::new();
         let mut kind = Vec::new();
         for (index, &s) in header.particle_species.iter().enumerate() {

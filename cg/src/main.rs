@@ -166,7 +166,12 @@ enum Command {
         #[arg(long, default_value_t = 1000)]
         width: u32,
         /// v_x at the ends of the colour scale, as MIN,MAX (default the frame's range).
-        #[arg(long, value_delimiter = ',', num_args = 2)]
+        #[arg(
+            long,
+            value_delimiter = ',',
+            value_name = "MIN,MAX",
+            allow_hyphen_values = true
+        )]
         v_range: Option<Vec<f64>>,
     },
     /// Time series of a run: history.csv (kinetic energy per particle, mean v_x, base
@@ -260,10 +265,21 @@ fn run(command: Command) -> Result<(), chute_cg::CgError> {
             width,
             v_range,
         } => {
+            let velocity_range = match v_range.as_deref() {
+                None => None,
+                Some(&[lo, hi]) => Some((lo, hi)),
+                Some(other) => {
+                    return Err(chute_cg::CgError::parameter(
+                        "--v-range",
+                        format!("{other:?}"),
+                        "give two numbers, MIN,MAX",
+                    ))
+                }
+            };
             let options = SnapshotOptions {
                 time,
                 width,
-                velocity_range: v_range.map(|r| (r[0], r[1])),
+                velocity_range,
             };
             let drawn = snapshot::snapshot(&file, &out, &options)?;
             eprintln!(

@@ -442,6 +442,15 @@ pub fn snapshot(path: &Path, out: &Path, options: &SnapshotOptions) -> Result<Sn
             "must be 400 to 20000 pixels",
         ));
     }
+    if let Some((lo, hi)) = options.velocity_range {
+        if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+            return Err(CgError::parameter(
+                "--v-range",
+                format!("{lo},{hi}"),
+                "must be two finite numbers MIN,MAX with MIN < MAX",
+            ));
+        }
+    }
     let reader = TrajectoryReader::open(path)?;
     let header = reader.header();
     crate::scene::SceneInfo::from_header(header, &path.display().to_string())?;
