@@ -399,30 +399,38 @@ fn pick_frame(reader: &TrajectoryReader, time: Option<f64>) -> Result<ParticleFr
         return Err(CgError::parameter("--t", target, "must be a finite time"));
     }
     let h = reader.header();
-    // Frames are every particle_interval steps: a window one interval wide each side of
-    // the target holds the nearest frame whenever the target is inside the run.
     let spacing = (h.particle_interval as f64 * h.dt).max(0.0) * 1.001 + 1e-9;
-    let window = TimeWindow::new(target - spacing, target + spacing);
-    let mut best: Option<ParticleFrame> = None;
-    for frame in reader.particle_frames(window, 1)? {
-        let frame = frame?;
-        if best
-            .as_ref()
-            .is_none_or(|b| (frame.time - target).abs() < (b.time - target).abs())
-        {
-            best = Some(frame);
-        }
-    }
-    best.ok_or_else(|| {
-        CgError::parameter(
+    if target < info.first_time - spacing || target > info.last_time + spacing {
+        return Err(CgError::parameter(
             "--t",
             target,
             format!(
                 "no particle frame near it in {source}; its {} frames span t = {} .. {}",
                 info.message_count, info.first_time, info.last_time
             ),
-        )
-    })
+        ));
+    }
+    // The first window around the target that holds a frame holds the nearest one. It
+    // starts one frame interval wide each side (frames every particle_interval steps) and
+    // doubles, so only the frames near the target are decoded.
+    let mut half_width = spacing;
+    loop {
+        let window = TimeWindow::new(target - half_width, target + half_width);
+        let mut best: Option<ParticleFrame> = None;
+        for frame in reader.particle_frames(window, 1)? {
+            let frame = frame?;
+            if best
+                .as_ref()
+                .is_none_or(|b| (frame.time - target).abs() < (b.time - target).abs())
+            {
+                best = Some(frame);
+            }
+        }
+        if let Some(frame) = best {
+            return Ok(frame);
+        }
+        half_width *= 2.0;
+    }
 }
 
 /// Draws the frame of `path` chosen by `options` into `out` (`.png` or `.svg`).

@@ -537,3 +537,69 @@ fn history_equals_the_energy_channel_and_shades_the_recorded_window() {
         }
     }
 }
+
+#[test]
+fn cli_exports_draws_and_writes_the_history_or_names_the_problem() {
+    let dir = tempfile::tempdir().unwrap();
+    let h = mixed_header();
+    let mut rng = Rng::new(9);
+    let frames: Vec<_> = (0..3).map(|k| random_frame(&h, k, &mut rng)).collect();
+    let energy: Vec<_> = (0..50).map(energy_sample).collect();
+    let path = dir.path().join("run.mcap");
+    write_file(&path, &h, &frames, &energy, None, WriterOptions::default());
+    let cg = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_chute-cg"))
+            .args(args)
+            .current_dir(dir.path())
+            .output()
+            .expect("chute-cg runs")
+    };
+    let ok = |args: &[&str]| {
+        let out = cg(args);
+        let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert!(out.status.success(), "{args:?}: {stderr}");
+        stderr
+    };
+    ok(&[
+        "export", "run.mcap", "--format", "vtu", "-o", "vtu", "--stride", "2",
+    ]);
+    assert_eq!(index_rows(&dir.path().join("vtu")).len(), 2);
+    ok(&[
+        "export",
+        "run.mcap",
+        "-o",
+        "xyz",
+        "--species",
+        "0",
+        "--no-base",
+    ]);
+    let first = std::fs::read_to_string(dir.path().join("xyz/frame_000000.xyz")).unwrap();
+    assert_eq!(first.lines().next(), Some("30"));
+    // Frames at t = 1/3, 7/12 and 5/6 (steps 0, 100, 200): 0.6 is nearest the second.
+    let drew = ok(&[
+        "snapshot",
+        "run.mcap",
+        "--t",
+        "0.6",
+        "--v-range",
+        "-0.5,2",
+        "-o",
+        "s.svg",
+    ]);
+    assert!(drew.contains("drew step 100 "), "{drew}");
+    assert!(dir.path().join("s.svg").exists());
+    ok(&["history", "run.mcap", "-o", "history"]);
+    let regime = std::fs::read_to_string(dir.path().join("history/regime.json")).unwrap();
+    assert!(regime.contains("\"steady_window\": null"), "{regime}");
+
+    let refused = cg(&["snapshot", "run.mcap", "--v-range", "2,1", "-o", "bad.png"]);
+    assert!(!refused.status.success());
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert!(
+        stderr.contains("--v-range") && stderr.contains("MIN < MAX"),
+        "{stderr}"
+    );
+    let missing = cg(&["export", "absent.mcap"]);
+    assert!(!missing.status.success());
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("absent.mcap"));
+}
