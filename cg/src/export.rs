@@ -515,9 +515,32 @@ impl SeriesIndex {
     }
 }
 
+/// Refuses a folder that already holds frame files: a viewer opening `frame_*` would mix
+/// the frames left over from a longer export with the new ones.
+fn refuse_earlier_export(dir: &Path) -> Result<(), CgError> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Ok(());
+    };
+    let earlier = entries.filter_map(Result::ok).find(|e| {
+        let name = e.file_name().to_string_lossy().into_owned();
+        name.starts_with("frame_") && (name.ends_with(".xyz") || name.ends_with(".vtu"))
+    });
+    match earlier {
+        Some(e) => Err(CgError::output(
+            dir,
+            format!(
+                "the folder already holds an export ({}); remove it or choose another -o",
+                e.file_name().to_string_lossy()
+            ),
+        )),
+        None => Ok(()),
+    }
+}
+
 /// Exports the frames of `path` selected by `options` into `dir` (created if needed), one
 /// file per frame (`frame_000000.xyz` or `.vtu`, numbered from 0 in the selection) and the
-/// series index. A file cut short by a killed run is exported up to its last complete chunk.
+/// series index; a folder holding an earlier export is refused. A file cut short by a killed
+/// run is exported up to its last complete chunk.
 pub fn export(path: &Path, dir: &Path, options: &ExportOptions) -> Result<ExportSummary, CgError> {
     let source = path.display().to_string();
     let reader = TrajectoryReader::open(path)?;
@@ -546,6 +569,7 @@ pub fn export(path: &Path, dir: &Path, options: &ExportOptions) -> Result<Export
             ),
         ));
     }
+    refuse_earlier_export(dir)?;
     std::fs::create_dir_all(dir).map_err(|e| CgError::output(dir, e))?;
     let mut index = SeriesIndex::create(dir, options.format)?;
     let (mut count, mut first, mut last) = (0u64, f64::NAN, f64::NAN);

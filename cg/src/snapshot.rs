@@ -64,6 +64,8 @@ const TITLE: u32 = 34;
 const MARGIN: u32 = 12;
 const X_LABELS: u32 = 45;
 const Y_LABELS: u32 = 70;
+/// Tallest picture drawn, pixels (a bitmap of 20000 × 20000 is 1.2 GB).
+const MAX_HEIGHT: u32 = 20_000;
 /// Segments of each half circle of a capsule.
 const ARC_SEGMENTS: usize = 16;
 
@@ -143,6 +145,9 @@ fn scene(frame: &ParticleFrame, header: &RunHeader, range: (f64, f64)) -> Scene 
         .iter()
         .map(|b| b.centre.y - b.half_core * b.axis.y.abs() - b.radius)
         .fold(header.wall_y.unwrap_or(0.0), f64::min);
+    // The box is open at the top; a particle thrown above it is left out of the picture
+    // rather than stretching it.
+    let top = top.min(header.box_size[1].max(bottom + 1e-9));
     let pad = 0.03 * (top - bottom).max(1e-9);
     Scene {
         bodies,
@@ -494,6 +499,16 @@ pub fn snapshot(path: &Path, out: &Path, options: &SnapshotOptions) -> Result<Sn
     let scene = scene(&frame, header, range);
     let heights = panel_heights(options.width, &scene);
     let size = (options.width, heights.0 + heights.1);
+    if size.1 > MAX_HEIGHT {
+        return Err(CgError::parameter(
+            "--width",
+            options.width,
+            format!(
+                "the box ({:?}) at this width makes a picture {} pixels tall (at most {MAX_HEIGHT}); give a smaller --width",
+                header.box_size, size.1
+            ),
+        ));
+    }
     let title = format!("t = {:.4}, step {}", frame.time, frame.step);
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| CgError::output(dir, e))?;

@@ -301,6 +301,10 @@ fn export_keeps_the_window_stride_and_species_asked_for() {
             assert_eq!(x, frame.positions[i][0]);
         }
     }
+    let again = export(&path, &out, &ExportOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(again.contains("already holds an export"), "{again}");
     let bad = ExportOptions {
         species: Some(vec![2]),
         ..ExportOptions::default()
