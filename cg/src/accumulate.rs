@@ -151,6 +151,28 @@ impl Accumulator {
                 ));
             }
         }
+        let fields: [(&str, &dyn Fn(usize) -> bool); 4] = [
+            ("position", &|i| frame.positions[i].iter().all(|x| x.is_finite())),
+            ("velocity", &|i| frame.velocities[i].iter().all(|x| x.is_finite())),
+            ("orientation", &|i| frame.orientations[i].iter().all(|x| x.is_finite())),
+            ("angular velocity", &|i| {
+                frame
+                    .angular_velocities
+                    .get(i)
+                    .is_none_or(|w| w.iter().all(|x| x.is_finite()))
+            }),
+        ];
+        for (name, finite) in fields {
+            if let Some(i) = (0..n).find(|&i| !finite(i)) {
+                return Err(CgError::input(
+                    source,
+                    format!(
+                        "particle frame at step {} (t = {}): particle {i} has a non-finite {name}; the file is damaged or the run blew up",
+                        frame.step, frame.time
+                    ),
+                ));
+            }
+        }
         Ok(())
     }
 
@@ -331,6 +353,20 @@ impl Accumulator {
                     ),
                 ));
             }
+            // A base partner must exist whatever the convention: an index past the header's
+            // base spheres is a damaged or foreign file, not a contact to integrate.
+            if let Partner::Base(b) = Partner::decode(contacts.j[k]) {
+                if b as usize >= self.scene.base_centres.len() {
+                    return Err(CgError::input(
+                        source,
+                        format!(
+                            "contact {k} at step {} names base sphere {b}, but the header lists {}",
+                            contacts.step,
+                            self.scene.base_centres.len()
+                        ),
+                    ));
+                }
+            }
             let centre_i = to_dvec(particles.positions[i]);
             let branch_i = (force, self.scene.minimum_image(centre_i - point));
             let branch_j = match Partner::decode(contacts.j[k]) {
@@ -353,17 +389,9 @@ impl Accumulator {
                     match (self.fixed, fixed) {
                         (FixedConvention::FlowingCentre, _) => None,
                         (FixedConvention::FixedCentre, Partner::Base(b)) => {
-                            let centre = self.scene.base_centres.get(b as usize).ok_or_else(|| {
-                                CgError::input(
-                                    source,
-                                    format!(
-                                        "contact {k} at step {} names base sphere {b}, but the header lists {}",
-                                        contacts.step,
-                                        self.scene.base_centres.len()
-                                    ),
-                                )
-                            })?;
-                            Some((-force, self.scene.minimum_image(*centre - point)))
+                            // In range: checked above.
+                            let centre = self.scene.base_centres[b as usize];
+                            Some((-force, self.scene.minimum_image(centre - point)))
                         }
                         // The wall's "centre" is the foot of the contact on its plane.
                         (FixedConvention::FixedCentre, _) => Some((

@@ -46,6 +46,8 @@ enum FixedArg {
 #[derive(Subcommand)]
 enum Command {
     /// Profiles in y of density, velocity, stresses and orientation, for every width.
+    // Negative numbers are values (`--w -0.01` gets the range error, `--y-min -0.1` works).
+    #[command(allow_negative_numbers = true)]
     Profile {
         /// Trajectory files: parts of one run concatenate, separate runs average.
         #[arg(required = true)]

@@ -326,8 +326,42 @@ pub struct UnitsDoc<'a> {
     pub time: &'a str,
 }
 
+/// Writes `text` to `path` whole or not at all: into a partial file beside it, renamed
+/// over `path` once written and synced, so that a full disk or a kill never leaves a
+/// cut-off file under the final name.
 fn write_file(path: &Path, text: &str) -> Result<(), CgError> {
-    std::fs::write(path, text).map_err(|e| CgError::output(path, e))
+    let partial = partial_path(path);
+    let written = std::fs::File::create(&partial).and_then(|mut f| {
+        std::io::Write::write_all(&mut f, text.as_bytes())?;
+        f.sync_all()
+    });
+    match written {
+        Ok(()) => commit(&partial, path).map_err(|e| CgError::output(path, e)),
+        Err(e) => {
+            discard(&partial);
+            Err(CgError::output(path, e))
+        }
+    }
+}
+
+/// Where an output is written before it is complete: a hidden file in the same folder (so
+/// that the rename stays on one file system) with the same extension (the plot backends
+/// pick their encoding from it).
+pub(crate) fn partial_path(path: &Path) -> PathBuf {
+    let name = path
+        .file_name()
+        .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+    path.with_file_name(format!(".partial-{name}"))
+}
+
+/// Moves a complete partial file to its final name.
+pub(crate) fn commit(partial: &Path, path: &Path) -> std::io::Result<()> {
+    std::fs::rename(partial, path).inspect_err(|_| discard(partial))
+}
+
+/// Removes a partial file; it may not exist, so a failure to remove it is irrelevant.
+pub(crate) fn discard(partial: &Path) {
+    let _ = std::fs::remove_file(partial);
 }
 
 /// What [`write_all`] wrote.

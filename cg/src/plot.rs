@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
+use crate::output::{commit, discard, partial_path};
 use crate::profile::{ProfileRow, Profiles};
 
 /// One curve.
@@ -134,28 +135,38 @@ fn draw_lines<DB: DrawingBackend>(
 fn save(dir: &Path, stem: &str, figure: &LineFigure) -> Result<Vec<PathBuf>, String> {
     let png = dir.join(format!("{stem}.png"));
     let svg = dir.join(format!("{stem}.svg"));
-    let drawn = draw_lines(BitMapBackend::new(&png, SIZE).into_drawing_area(), figure)
-        .map_err(|e| format!("{}: {e}", png.display()))
-        .and_then(|()| {
-            draw_lines(SVGBackend::new(&svg, SIZE).into_drawing_area(), figure)
-                .map_err(|e| format!("{}: {e}", svg.display()))
-        });
+    let (png_partial, svg_partial) = (partial_path(&png), partial_path(&svg));
+    let drawn = draw_lines(
+        BitMapBackend::new(&png_partial, SIZE).into_drawing_area(),
+        figure,
+    )
+    .map_err(|e| format!("{}: {e}", png.display()))
+    .and_then(|()| {
+        draw_lines(SVGBackend::new(&svg_partial, SIZE).into_drawing_area(), figure)
+            .map_err(|e| format!("{}: {e}", svg.display()))
+    });
     finish_pair(drawn, png, svg)
 }
 
-/// Keeps a figure's PNG and SVG, or removes whatever a failed drawing left behind.
+/// Renames a figure's drawn PNG and SVG (partial files, see
+/// [`crate::output::partial_path`]) to their names, or removes whatever a failed drawing
+/// left behind: a half-drawn file would pass for a plot.
 fn finish_pair(
     drawn: Result<(), String>,
     png: PathBuf,
     svg: PathBuf,
 ) -> Result<Vec<PathBuf>, String> {
-    match drawn {
+    let (png_partial, svg_partial) = (partial_path(&png), partial_path(&svg));
+    let committed = drawn.and_then(|()| {
+        commit(&png_partial, &png)
+            .and_then(|()| commit(&svg_partial, &svg))
+            .map_err(|e| format!("{}: {e}", svg.display()))
+    });
+    match committed {
         Ok(()) => Ok(vec![png, svg]),
         Err(message) => {
-            // A half-drawn file would pass for a plot; the files may not exist, so errors
-            // removing them are irrelevant.
-            let _ = std::fs::remove_file(&png);
-            let _ = std::fs::remove_file(&svg);
+            discard(&png_partial);
+            discard(&svg_partial);
             Err(message)
         }
     }
@@ -323,12 +334,18 @@ pub fn write_plots(profiles: &Profiles, dir: &Path) -> Result<Vec<PathBuf>, Stri
     }
     let png = dir.join("orientation.png");
     let svg = dir.join("orientation.svg");
-    let drawn = draw_histogram(BitMapBackend::new(&png, SIZE).into_drawing_area(), profiles)
-        .map_err(|e| format!("{}: {e}", png.display()))
-        .and_then(|()| {
-            draw_histogram(SVGBackend::new(&svg, SIZE).into_drawing_area(), profiles)
-                .map_err(|e| format!("{}: {e}", svg.display()))
-        });
+    let drawn = draw_histogram(
+        BitMapBackend::new(&partial_path(&png), SIZE).into_drawing_area(),
+        profiles,
+    )
+    .map_err(|e| format!("{}: {e}", png.display()))
+    .and_then(|()| {
+        draw_histogram(
+            SVGBackend::new(&partial_path(&svg), SIZE).into_drawing_area(),
+            profiles,
+        )
+        .map_err(|e| format!("{}: {e}", svg.display()))
+    });
     written.extend(finish_pair(drawn, png, svg)?);
     Ok(written)
 }

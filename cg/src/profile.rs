@@ -29,6 +29,9 @@ pub struct FramePair {
     pub contacts: Option<ContactFrame>,
 }
 
+/// Fewest grid points of a profile before a warning: below this a profile is a few values.
+const MIN_GRID_POINTS: usize = 5;
+
 /// A stream of frame pairs.
 type PairStream<'a> = Box<dyn Iterator<Item = Result<FramePair, CgError>> + Send + 'a>;
 
@@ -56,6 +59,10 @@ trait FrameSource: Sync {
 struct Paired<P, C: Iterator> {
     particles: P,
     contacts: Option<std::iter::Peekable<C>>,
+    /// The file, for the error of a frame out of order.
+    name: String,
+    /// Step and time of the last particle frame.
+    last: Option<(u64, f64)>,
 }
 
 impl<P, C> Iterator for Paired<P, C>
@@ -70,6 +77,19 @@ where
             Ok(p) => p,
             Err(e) => return Some(Err(e)),
         };
+        // Pairing by step and the steady window assume frames in time order.
+        if let Some((step, time)) = self.last {
+            if !(particles.step > step && particles.time >= time) {
+                return Some(Err(CgError::input(
+                    &self.name,
+                    format!(
+                        "particle frame at step {} (t = {}) follows the frame at step {step} (t = {time}): time goes backwards; the file is damaged",
+                        particles.step, particles.time
+                    ),
+                )));
+            }
+        }
+        self.last = Some((particles.step, particles.time));
         let mut contacts = None;
         if let Some(stream) = self.contacts.as_mut() {
             // Contact frames at steps without a used particle frame are passed over.
@@ -164,6 +184,8 @@ impl FrameSource for FileSource {
         Ok(Box::new(Paired {
             particles,
             contacts,
+            name: self.name(),
+            last: None,
         }))
     }
 
@@ -470,13 +492,14 @@ impl Profiler {
                 .or_default()
                 .push((path, reader));
         }
-        let first_header = runs
+        // The reference scene is that of the first run in `runs` (ordered by id), so its
+        // name is that file's, not necessarily the first given.
+        let (first_name, first_header) = runs
             .values()
             .next()
             .and_then(|v| v.first())
-            .map(|(_, r)| r.header().clone())
+            .map(|(p, r)| (p.display().to_string(), r.header().clone()))
             .expect("at least one file");
-        let first_name = paths[0].as_ref().display().to_string();
         let scene = SceneInfo::from_header(&first_header, &first_name)?;
         let run_count = runs.len();
         let mut sources: Vec<FileSource> = Vec::new();
@@ -650,6 +673,18 @@ impl Profiler {
         let mut grids = Vec::with_capacity(params.widths.len());
         for &w in &params.widths {
             let grid = Grid::resolve(&params.grid, floor, scene.box_size.y, w)?;
+            let height = scene.box_size.y - floor;
+            if w > height {
+                notes.push(format!(
+                    "width w = {w} exceeds the box height {height}: its kernel spans the whole flow and the profile is nearly flat"
+                ));
+            }
+            if grid.count < MIN_GRID_POINTS {
+                notes.push(format!(
+                    "the grid of width w = {w} has {} points (fewer than {MIN_GRID_POINTS}): not a profile; give a smaller --dy or a larger --ny",
+                    grid.count
+                ));
+            }
             if grid.spacing > w {
                 notes.push(format!(
                     "grid spacing {} exceeds the width w = {w}: its kernel is under-resolved and its profile does not conserve mass",
@@ -991,37 +1026,32 @@ fn derive_velocity_fields(
     }
 }
 
-/// The warning for a file recovered from a killed run, with an estimate of the frames lost.
+/// The warning for a file recovered from a killed run. The frames in the lost tail are
+/// not counted: the unfinished chunk's bytes say nothing reliable about how many frames
+/// it held (its size on disk depends on when the kill came), so only the time of the last
+/// frame kept is given.
 fn recovery_note(
     path: &Path,
     reader: &TrajectoryReader,
     report: &chute_formats::RecoveryReport,
 ) -> String {
-    let channels = reader.channels();
-    let particles = channels
-        .iter()
-        .find(|c| c.topic == chute_formats::channels::PARTICLES);
-    let lost_frames = match particles {
-        Some(p) if p.message_count > 0 => {
-            // File bytes per kept frame (contacts and compression included) estimate what
-            // the lost tail held.
-            let kept = reader.file_size().saturating_sub(report.bytes_lost).max(1);
-            let per_frame = kept as f64 / p.message_count as f64;
+    let last_frame = reader
+        .channels()
+        .into_iter()
+        .find(|c| c.topic == chute_formats::channels::PARTICLES && c.message_count > 0)
+        .map_or("no particle frame kept".to_string(), |p| {
             format!(
-                "about {} particle frames lost after t = {}",
-                (report.bytes_lost as f64 / per_frame).ceil(),
-                p.last_time
+                "{} particle frames kept up to t = {}; any after it are lost",
+                p.message_count, p.last_time
             )
-        }
-        _ => "all particle frames lost".to_string(),
-    };
+        });
     format!(
         "{}: recovered from a killed run ({} complete chunks, {} messages kept, {} bytes lost): {}; {}",
         path.display(),
         report.complete_chunks,
         report.messages,
         report.bytes_lost,
-        lost_frames,
+        last_frame,
         report.warning
     )
 }

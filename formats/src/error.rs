@@ -44,6 +44,17 @@ pub enum FormatError {
         /// Largest major version this reader understands ([`crate::FORMAT_MAJOR`]).
         supported_major: u16,
     },
+    /// A readable MCAP file that is not a chute trajectory (no `/header` channel).
+    #[error(
+        "{path}: no chute header: not a chute trajectory (an MCAP file with channels {topics:?}, written by another tool?)",
+        path = .path.display()
+    )]
+    NotChute {
+        /// File concerned.
+        path: PathBuf,
+        /// Its channel topics.
+        topics: Vec<String>,
+    },
     /// A message given to the writer, or an argument given to the reader, is invalid.
     #[error("{path}: invalid input: {what}", path = .path.display())]
     InvalidInput {

@@ -56,7 +56,7 @@ pub use codec::{
 };
 pub use error::FormatError;
 pub use messages::*;
-pub use reader::{ChannelInfo, RecoveryReport, TimeWindow, TrajectoryReader};
+pub use reader::{ChannelInfo, RecoveryReport, TimeWindow, TrajectoryReader, Verification};
 pub use writer::{Compression, TrajectoryWriter, WriterOptions};
 
 /// Channel topics, one per message kind.

@@ -294,6 +294,13 @@ fn read_header(
         .find(|c| c.topic == codec::HEADER.topic)
         .and_then(|c| c.messages.first().map(|m| (c.id, *m)));
     let Some((channel_id, m)) = first else {
+        // A valid MCAP file of another tool has no header channel at all.
+        if index.channels.iter().all(|c| c.topic != codec::HEADER.topic) {
+            return Err(FormatError::NotChute {
+                path: path.to_path_buf(),
+                topics: index.channels.iter().map(|c| c.topic.clone()).collect(),
+            });
+        }
         return Err(corrupt(path, 0, "the file has no run header message"));
     };
     let loc = index.chunks[m.chunk];
@@ -758,6 +765,65 @@ impl TrajectoryReader {
     pub fn file_size(&self) -> u64 {
         self.size
     }
+
+    /// Reads every chunk, checking its length, decompression and CRC, and every message
+    /// record the index points to: what [`TrajectoryReader::open`] (which reads the index
+    /// only) cannot see, such as flipped bytes or a zeroed block inside the data.
+    pub fn verify(&self) -> Verification {
+        // The indexed messages of each chunk, and the latest time in it.
+        let mut by_chunk: Vec<Vec<(&ChannelIndex, u64)>> = vec![Vec::new(); self.chunks.len()];
+        let mut latest: Vec<Option<u64>> = vec![None; self.chunks.len()];
+        for c in &self.channels {
+            for m in &c.messages {
+                by_chunk[m.chunk].push((c, m.offset));
+                latest[m.chunk] = latest[m.chunk].max(Some(m.log_time));
+            }
+        }
+        let mut sound_bytes = MAGIC.len() as u64;
+        let mut sound_until: Option<u64> = None;
+        for (k, &loc) in self.chunks.iter().enumerate() {
+            let checked = load_chunk(&self.file, &self.path, self.size, loc).and_then(|chunk| {
+                by_chunk[k].iter().try_for_each(|&(c, offset)| {
+                    message_in_chunk(&chunk, offset, c.id)
+                        .map(|_| ())
+                        .map_err(|e| corrupt(&self.path, loc.offset, format!("{}: {e}", c.topic)))
+                })
+            });
+            if let Err(e) = checked {
+                return Verification {
+                    chunks: self.chunks.len() as u64,
+                    sound_chunks: k as u64,
+                    sound_bytes: loc.offset,
+                    sound_until: sound_until.map(|t| t as f64 / 1e9),
+                    error: Some(e.to_string()),
+                };
+            }
+            sound_bytes = loc.offset + RECORD_PREFIX + loc.body_len;
+            sound_until = sound_until.max(latest[k]);
+        }
+        Verification {
+            chunks: self.chunks.len() as u64,
+            sound_chunks: self.chunks.len() as u64,
+            sound_bytes,
+            sound_until: sound_until.map(|t| t as f64 / 1e9),
+            error: None,
+        }
+    }
+}
+
+/// What [`TrajectoryReader::verify`] found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Verification {
+    /// Chunks in the file.
+    pub chunks: u64,
+    /// Chunks read and checked before the first damaged one (all of them when sound).
+    pub sound_chunks: u64,
+    /// Bytes from the start of the file to the end of the last sound chunk.
+    pub sound_bytes: u64,
+    /// Latest message time in the sound chunks.
+    pub sound_until: Option<f64>,
+    /// The first damage found (naming file and offset); `None` when every chunk is sound.
+    pub error: Option<String>,
 }
 
 /// Registers a channel record, refusing payload encodings this reader cannot decode.

@@ -37,7 +37,7 @@ fn slab_of(cfg: &RunConfig, name: &str) -> Panel {
         kind: BaseKind::Slab,
         radius: cfg.base.radius,
         coverage: 0.0,
-        count: slab_base_count(cfg.base.radius, cfg.box_size),
+        count: slab_base_count(cfg.base.radius, cfg.box_size).expect("a countable base"),
         cut_height: None,
         seed: cfg.base.seed,
     };

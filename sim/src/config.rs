@@ -305,7 +305,43 @@ pub struct RunConfig {
     pub backend: Backend,
     /// Precision requested.
     pub precision: Precision,
+    /// Where the keys that set the sizes were given, for the limit checks' messages.
+    pub origins: Origins,
 }
+
+/// A key of the scene file and the line it is on (`None`: defaulted).
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct KeyAt {
+    /// Dotted key, such as `particles.count`.
+    pub key: String,
+    /// 1-based line, when the key is in the file.
+    pub line: Option<usize>,
+}
+
+/// The keys that set the particle count, the box, the run length and the output cadence.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct Origins {
+    /// `particles.count` or `particles.total_mass`.
+    pub count: KeyAt,
+    /// `box.size` or `box.size_in_lengths`.
+    pub box_size: KeyAt,
+    /// `run.steps`, `run.duration` or `run.max_duration` (no line for a command-line override).
+    pub run_length: KeyAt,
+    /// `output.particle_interval`.
+    pub particle_interval: KeyAt,
+    /// `output.contact_interval`.
+    pub contact_interval: KeyAt,
+    /// `output.checkpoint_interval`.
+    pub checkpoint_interval: KeyAt,
+}
+
+/// Most particles (and, separately, base spheres) a run may have: a trajectory file names
+/// contact partners by a 32-bit code whose top bit marks base spheres and whose last 16
+/// values mark the wall (see `chute_formats::BASE_FLAG`).
+pub const MAX_BODIES: u64 = chute_formats::BASE_FLAG as u64 - 16;
+
+/// Most steps a run may have: step counts and times stay exact in an f64 (2^53).
+pub const MAX_STEPS: u64 = 1 << 53;
 
 /// Override of the run length from the command line.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -405,9 +441,18 @@ impl RunConfig {
     }
 }
 
-/// `N_p = 32 · round(M_T / (32 m))` (SPEC §2: reproduces the paper's Table 1 counts).
-pub fn count_from_total_mass(total_mass: f64, particle_mass: f64) -> usize {
-    (32.0 * (total_mass / (32.0 * particle_mass)).round()) as usize
+/// `N_p = 32 · round(M_T / (32 m))` (SPEC §2: reproduces the paper's Table 1 counts);
+/// `None` when that is not a whole number of at most [`MAX_BODIES`].
+pub fn count_from_total_mass(total_mass: f64, particle_mass: f64) -> Option<usize> {
+    let n = 32.0 * (total_mass / (32.0 * particle_mass)).round();
+    whole(n, MAX_BODIES).map(|n| n as usize)
+}
+
+/// `x` as an integer when it is finite, ≥ 0 and at most `max` (after rounding): the
+/// checked form of `x.round() as u64`, which saturates silently.
+pub fn whole(x: f64, max: u64) -> Option<u64> {
+    let r = x.round();
+    (r.is_finite() && r >= 0.0 && r <= max as f64).then_some(r as u64)
 }
 
 fn recorded_override(text: &str) -> Option<RunLength> {
@@ -439,8 +484,41 @@ impl Ctx<'_> {
         ConfigError {
             file: self.source.to_string(),
             line: e.span().map(|s| self.line_of(s.start)),
-            key: String::new(),
+            key: e.span().map_or(String::new(), |s| self.key_near(s.start)),
             message: e.message().trim().to_string(),
+        }
+    }
+
+    /// The dotted key whose line holds byte `offset`: the `[section]` above it and the name
+    /// left of the `=` (for a value spread over lines, the nearest line above with one).
+    /// TOML's own errors carry only a span; this names the key they are about.
+    fn key_near(&self, offset: usize) -> String {
+        let end = offset.min(self.text.len());
+        let line_end = self.text[end..].find('\n').map_or(self.text.len(), |k| end + k);
+        let mut lines = self.text[..line_end].lines().rev();
+        let mut name = None;
+        for line in lines.by_ref() {
+            let line = line.trim();
+            if let Some(header) = line.strip_prefix('[') {
+                let section = header.trim_matches(|c| c == '[' || c == ']').trim();
+                return match name {
+                    Some(n) => format!("{section}.{n}"),
+                    None => section.to_string(),
+                };
+            }
+            if name.is_none() {
+                if let Some((key, _)) = line.split_once('=') {
+                    name = Some(key.trim().trim_matches('"').to_string());
+                }
+            }
+        }
+        name.unwrap_or_default()
+    }
+
+    fn key_at(&self, key: &str, span: Range<usize>) -> KeyAt {
+        KeyAt {
+            key: key.to_string(),
+            line: (span.end > 0).then(|| self.line_of(span.start)),
         }
     }
 
@@ -507,6 +585,18 @@ impl Ctx<'_> {
 }
 
 const POSITIVE: &str = "must be positive";
+
+/// The error for a box whose base would hold more spheres than a file can index.
+fn too_many_base(ctx: &Ctx, box_key: &KeyAt, radius: f64) -> ConfigError {
+    ConfigError {
+        file: ctx.source.to_string(),
+        line: box_key.line,
+        key: box_key.key.clone(),
+        message: format!(
+            "the base of this box with base.radius = {radius} would hold more than the {MAX_BODIES} spheres a trajectory file can index"
+        ),
+    }
+}
 
 fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig, ConfigError> {
     let seed = f.seed.as_ref().map(|s| *s.get_ref()).unwrap_or(1);
@@ -593,7 +683,15 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
         ("particles.count", "particles.total_mass"),
     )?;
     let count = if let Some(c) = &p.count {
-        ctx.count(c, "particles.count", 1)? as usize
+        let n = ctx.count(c, "particles.count", 1)?;
+        if n > MAX_BODIES {
+            return Err(ctx.at(
+                Some(c.span()),
+                "particles.count",
+                format!("value {n} is beyond the {MAX_BODIES} particles a trajectory file can index"),
+            ));
+        }
+        n as usize
     } else {
         let tm = ctx.real(
             &p.total_mass,
@@ -602,9 +700,18 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
             |x| x > 0.0,
             POSITIVE,
         )?;
-        let n = count_from_total_mass(tm, m);
+        let span = p.total_mass.as_ref().map(|s| s.span());
+        let n = count_from_total_mass(tm, m).ok_or_else(|| {
+            ctx.at(
+                span.clone(),
+                "particles.total_mass",
+                format!(
+                    "value {tm} gives N_p = 32·round(M_T/(32 m)) = {:.4e} with m = {m:.4e}, beyond the {MAX_BODIES} particles a trajectory file can index",
+                    tm / m
+                ),
+            )
+        })?;
         if n == 0 {
-            let span = p.total_mass.as_ref().map(|s| s.span());
             return Err(ctx.at(
                 span,
                 "particles.total_mass",
@@ -612,6 +719,10 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
             ));
         }
         n
+    };
+    let count_key = match &p.count {
+        Some(c) => ctx.key_at("particles.count", c.span()),
+        None => ctx.key_at("particles.total_mass", p.total_mass.as_ref().map_or(0..0, |t| t.span())),
     };
 
     // Contact law.
@@ -676,6 +787,7 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
         ));
     }
     let box_size = DVec3::from_array(dims) * scale;
+    let box_key = ctx.key_at(key, size.span());
 
     // Base.
     let default_base = BaseSection {
@@ -712,6 +824,18 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
         None => None,
     };
     let area = box_size.x * box_size.z;
+    if kind != BaseKind::None && (box_size.x < 4.0 * radius || box_size.z < 4.0 * radius) {
+        return Err(ctx.at(
+            Some(size.span()),
+            key,
+            format!(
+                "box {:.4} × {:.4} (x × z) is smaller than two base spheres of radius base.radius = {radius} (needs ≥ 4R = {} on both)",
+                box_size.x,
+                box_size.z,
+                4.0 * radius
+            ),
+        ));
+    }
     if kind != BaseKind::Slab {
         if let Some(h) = &bs.cut_height {
             return Err(ctx.at(
@@ -739,7 +863,8 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
             }
             let n = match cut_height {
                 Some(_) => 0,
-                None => crate::setup::slab_base_count(radius, box_size),
+                None => crate::setup::slab_base_count(radius, box_size)
+                    .ok_or_else(|| too_many_base(ctx, &box_key, radius))?,
             };
             (n as f64 * std::f64::consts::PI * radius * radius / area, n)
         }
@@ -760,7 +885,8 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
                 |x| x > 0.0 && x <= 0.84,
                 "must be in (0, 0.84] (disordered disk packing)",
             )?;
-            let n = (cov * area / (std::f64::consts::PI * radius * radius)).round() as usize;
+            let n = whole(cov * area / (std::f64::consts::PI * radius * radius), MAX_BODIES)
+                .ok_or_else(|| too_many_base(ctx, &box_key, radius))? as usize;
             (cov, n)
         }
         BaseKind::Random => {
@@ -772,7 +898,17 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
                 ));
             }
             let n = match &bs.count {
-                Some(cn) => ctx.count(cn, "base.count", 1)? as usize,
+                Some(cn) => {
+                    let n = ctx.count(cn, "base.count", 1)?;
+                    if n > MAX_BODIES {
+                        return Err(ctx.at(
+                            Some(cn.span()),
+                            "base.count",
+                            format!("value {n} is beyond the {MAX_BODIES} base spheres a trajectory file can index"),
+                        ));
+                    }
+                    n as usize
+                }
                 None => {
                     return Err(ctx.at(
                         bs.kind.as_ref().map(|k| k.span()),
@@ -830,9 +966,30 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
     let dt = dt_over_tc * contact_time;
     let skin = ctx.real(&r.skin, "run.skin", Some(0.1 * l), |x| x > 0.0, POSITIVE)?;
     let monitor = monitor_settings(ctx, r, (l / g).sqrt())?;
-    let steps = match length {
-        Some(RunLength::Steps(n)) => n,
-        Some(RunLength::Duration(t)) => (t / dt).round() as u64,
+    let steps_of = |t: f64, key: &KeyAt| -> Result<u64, ConfigError> {
+        whole((t / dt).max(1.0), MAX_STEPS).ok_or_else(|| ConfigError {
+            file: ctx.source.to_string(),
+            line: key.line,
+            key: key.key.clone(),
+            message: format!(
+                "value {t} is {:.3e} steps of Δt = {dt:.4e}, beyond the {MAX_STEPS} steps a run can count",
+                t / dt
+            ),
+        })
+    };
+    let override_key = |what: &str| KeyAt {
+        key: format!("--{what} (command line)"),
+        line: None,
+    };
+    let (steps, run_length_key) = match length {
+        Some(RunLength::Steps(n)) => (n, override_key("steps")),
+        Some(RunLength::Duration(t)) => {
+            let key = override_key("duration");
+            if !(t.is_finite() && t > 0.0) {
+                return Err(ctx.at(None, &key.key, format!("value {t} {POSITIVE}")));
+            }
+            (steps_of(t, &key)?, key)
+        }
         None if monitor.average_duration.is_some() => {
             let t = ctx.real(
                 &r.max_duration,
@@ -841,15 +998,17 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
                 |x| x > 0.0,
                 POSITIVE,
             )?;
-            (t / dt).round().max(1.0) as u64
+            let key = ctx.key_at("run.max_duration", r.max_duration.as_ref().map_or(0..0, |v| v.span()));
+            (steps_of(t, &key)?, key)
         }
         None => {
             ctx.exactly_one(&r.duration, &r.steps, ("run.duration", "run.steps"))?;
             if let Some(s) = &r.steps {
-                ctx.count(s, "run.steps", 1)?
+                (ctx.count(s, "run.steps", 1)?, ctx.key_at("run.steps", s.span()))
             } else {
                 let t = ctx.real(&r.duration, "run.duration", None, |x| x > 0.0, POSITIVE)?;
-                (t / dt).round().max(1.0) as u64
+                let key = ctx.key_at("run.duration", r.duration.as_ref().map_or(0..0, |v| v.span()));
+                (steps_of(t, &key)?, key)
             }
         }
     };
@@ -887,11 +1046,32 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
     // Output cadence: times rounded to whole steps.
     let o = f.output.as_ref();
     let none = None;
+    // An interval below half a step would round to zero steps: rather than writing every
+    // step (a volume the user did not ask for), the interval is refused.
+    let interval_steps = |v: &Option<Spanned<f64>>, key: &str, t: f64| -> Result<u64, ConfigError> {
+        let span = v.as_ref().map(|s| s.span());
+        match whole(t / dt, MAX_STEPS) {
+            Some(0) => Err(ctx.at(
+                span,
+                key,
+                format!("value {t} is shorter than the time step Δt = {dt:.4e}: give at least Δt"),
+            )),
+            Some(k) => Ok(k),
+            None => Err(ctx.at(
+                span,
+                key,
+                format!("value {t} is beyond the {MAX_STEPS} steps of Δt = {dt:.4e} a run can count"),
+            )),
+        }
+    };
     let to_steps =
         |v: &Option<Spanned<f64>>, key: &str, default: f64| -> Result<u64, ConfigError> {
             let t = ctx.real(v, key, Some(default), |x| x > 0.0, POSITIVE)?;
-            Ok(((t / dt).round() as u64).max(1))
+            interval_steps(v, key, t)
         };
+    let key_of = |v: Option<&Option<Spanned<f64>>>, key: &str| {
+        ctx.key_at(key, v.and_then(|v| v.as_ref()).map_or(0..0, |s| s.span()))
+    };
     let particles_on = o.and_then(|o| o.particles).unwrap_or(true);
     let contacts_on = o.and_then(|o| o.contacts).unwrap_or(true);
     let particle_key = "output.particle_interval";
@@ -902,7 +1082,11 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
         |x| x > 0.0,
         POSITIVE,
     )?;
-    let particle_steps = ((particle_time / dt).round() as u64).max(1);
+    let particle_steps = interval_steps(
+        o.map(|o| &o.particle_interval).unwrap_or(&none),
+        particle_key,
+        particle_time,
+    )?;
     let contact_key = "output.contact_interval";
     let contact_steps = {
         let v = o.map(|o| &o.contact_interval).unwrap_or(&none);
@@ -918,7 +1102,15 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
                 ),
             ));
         }
-        ratio.round() as u64 * particle_steps
+        whole(ratio, MAX_STEPS)
+            .and_then(|k| k.checked_mul(particle_steps))
+            .ok_or_else(|| {
+                ctx.at(
+                    v.as_ref().map(|s| s.span()),
+                    contact_key,
+                    format!("value {t} is beyond the {MAX_STEPS} steps a run can count"),
+                )
+            })?
     };
     if contacts_on && !particles_on {
         return Err(ctx.at(
@@ -972,6 +1164,17 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
         chunk_size,
         backend,
         precision,
+        origins: Origins {
+            count: count_key,
+            box_size: box_key,
+            run_length: run_length_key,
+            particle_interval: key_of(o.map(|o| &o.particle_interval), particle_key),
+            contact_interval: key_of(o.map(|o| &o.contact_interval), contact_key),
+            checkpoint_interval: key_of(
+                o.map(|o| &o.checkpoint_interval),
+                "output.checkpoint_interval",
+            ),
+        },
     })
 }
 

@@ -7,6 +7,7 @@
 pub use chute_model::{engine, plan, scene, state};
 
 pub mod config;
+pub mod limits;
 pub mod planning;
 pub mod regime;
 pub mod resume;

@@ -9,6 +9,7 @@ use std::sync::Arc;
 use anyhow::Context;
 use chute_sim::config::{Backend, RunConfig, RunLength, DEFAULT_SCENE};
 use chute_sim::run::{make_engine, run, RunOptions, RunSummary};
+use chute_sim::limits::{parse_size, Footprint, Limits};
 use chute_sim::{planning, regime, resume, setup, sweep};
 use clap::{Args, Parser, Subcommand};
 
@@ -82,6 +83,10 @@ enum Command {
         /// per contact frame (number of contacts).
         #[arg(long)]
         frames: bool,
+        /// Read the index only; by default every chunk is read and its CRC checked, and
+        /// the report says how much of the file is sound (exit status 1 when damaged).
+        #[arg(long)]
+        fast: bool,
     },
     /// Run a parameter sweep (inclination, ζ or scenes, seeds) into a folder, resumably;
     /// or write its Slurm array script (`--emit slurm`), run one point (`--point K`) or
@@ -106,6 +111,15 @@ struct Common {
     /// Folder for the cached base (default `$CHUTE_CACHE_DIR`, `~/.cache/chute`).
     #[arg(long)]
     cache_dir: Option<PathBuf>,
+    /// Refuse a scene whose run would need more memory than this (such as 8G or 500M;
+    /// default half of this machine's memory). Checked from the scene before anything is
+    /// built.
+    #[arg(long, value_parser = parse_size)]
+    max_memory: Option<u64>,
+    /// Refuse a scene whose output file would be larger than this (uncompressed estimate;
+    /// default 90 % of the free space of the output folder).
+    #[arg(long, value_parser = parse_size)]
+    max_output: Option<u64>,
 }
 
 impl Common {
@@ -118,6 +132,10 @@ impl Common {
     }
     fn cache(&self) -> Option<PathBuf> {
         self.cache_dir.clone().or_else(setup::default_cache_dir)
+    }
+    /// The limits for a run writing `output`.
+    fn limits(&self, output: &Path) -> Limits {
+        Limits::for_output(output, self.max_memory, self.max_output)
     }
     fn say(&self, line: &str) {
         if !self.quiet {
@@ -201,15 +219,20 @@ fn main_result() -> anyhow::Result<ExitCode> {
             input,
             energy,
             frames,
+            fast,
         } => {
-            match info(&input, energy, frames) {
+            match info(&input, energy, frames, !fast) {
                 // `chute-sim info ... | head` closes the pipe early: not an error.
                 Err(e)
                     if e.downcast_ref::<std::io::Error>().map(|e| e.kind())
-                        == Some(std::io::ErrorKind::BrokenPipe) => {}
-                other => other?,
+                        == Some(std::io::ErrorKind::BrokenPipe) =>
+                {
+                    Ok(ExitCode::SUCCESS)
+                }
+                Err(e) => Err(e),
+                Ok(true) => Ok(ExitCode::SUCCESS),
+                Ok(false) => Ok(ExitCode::FAILURE),
             }
-            Ok(ExitCode::SUCCESS)
         }
         Command::Sweep(args) => {
             let finish = sweep::command(&args, stop_flag())?;
@@ -224,6 +247,9 @@ fn main_result() -> anyhow::Result<ExitCode> {
             if let Some(b) = backend {
                 cfg.backend = b;
             }
+            // `plan` has no output file: the free space is that of `run`'s default.
+            let limits = common.limits(Path::new("run.mcap"));
+            Footprint::of(&cfg, true).check(&cfg, &limits)?;
             let scene = build(&cfg, &common, false)?;
             let (plan, name) = match make_engine(cfg.backend, &scene) {
                 Ok(e) => (Some(e.plan().clone()), e.backend().to_string()),
@@ -232,7 +258,7 @@ fn main_result() -> anyhow::Result<ExitCode> {
                     (None, format!("{:?}", cfg.backend).to_lowercase())
                 }
             };
-            let r = planning::report(&cfg, &scene, plan.as_ref(), &name);
+            let r = planning::report(&cfg, &scene, plan.as_ref(), &name, limits);
             if common.json {
                 println!("{}", serde_json::to_string_pretty(&r)?);
             } else {
@@ -253,6 +279,7 @@ fn main_result() -> anyhow::Result<ExitCode> {
             if let Some(b) = backend {
                 cfg.backend = b;
             }
+            Footprint::of(&cfg, !no_record).check(&cfg, &common.limits(&output))?;
             let scene = build(&cfg, &common, true)?;
             let mut engine = make_engine(cfg.backend, &scene)?;
             common.say(&format!(
@@ -302,7 +329,9 @@ fn main_result() -> anyhow::Result<ExitCode> {
     }
 }
 
-fn info(input: &Path, energy: bool, frames: bool) -> anyhow::Result<()> {
+/// Prints the summary of a run file; with `verify`, checks every chunk too and returns
+/// whether the file is sound.
+fn info(input: &Path, energy: bool, frames: bool, verify: bool) -> anyhow::Result<bool> {
     let mut out = std::io::stdout().lock();
     let r = chute_formats::TrajectoryReader::open(input)?;
     let h = r.header();
@@ -346,6 +375,31 @@ fn info(input: &Path, energy: bool, frames: bool) -> anyhow::Result<()> {
         }
         None => writeln!(out, "end: none (the run did not finish this file)")?,
     }
+    let sound = if verify {
+        let v = r.verify();
+        let until = v
+            .sound_until
+            .map_or(String::new(), |t| format!(", messages up to t = {t:.4}"));
+        match &v.error {
+            None => writeln!(
+                out,
+                "verified: all {} chunks sound (CRC checked){until}",
+                v.chunks
+            )?,
+            Some(e) => writeln!(
+                out,
+                "damaged: {} of {} chunks sound, the first {} of {} bytes{until}; then {e}",
+                v.sound_chunks,
+                v.chunks,
+                v.sound_bytes,
+                r.file_size()
+            )?,
+        }
+        v.error.is_none()
+    } else {
+        writeln!(out, "not verified (--fast: index only)")?;
+        true
+    };
     if energy {
         let n = h.particle_species.len().max(1) as f64;
         writeln!(
@@ -390,7 +444,7 @@ fn info(input: &Path, energy: bool, frames: bool) -> anyhow::Result<()> {
             writeln!(out, "{} {:.5} {}", c.step, c.time, c.i.len())?;
         }
     }
-    Ok(())
+    Ok(sound)
 }
 
 /// Sets up the scene; `announce` prints the derived values first (`plan` prints its own).
@@ -410,7 +464,36 @@ fn build(
     Ok(setup::scene_from(cfg, base, initial)?)
 }
 
+/// Gives the process a private `XDG_RUNTIME_DIR` when it has none. Probing the wgpu
+/// adapters (for `backend = "auto"` or `"gpu"`) loads the Vulkan drivers, whose Wayland
+/// support prints `error: XDG_RUNTIME_DIR is invalid or not set in the environment.` on
+/// stderr when the variable is missing (as under `ssh`, cron or Slurm); that line is not
+/// chute's and not a failure. An empty folder of our own satisfies the check and holds
+/// no display, so the probe goes on to the devices as before. Called first in `main`,
+/// before any thread exists, as `set_var` requires.
+fn private_runtime_dir() {
+    if std::env::var_os("XDG_RUNTIME_DIR").is_some_and(|d| Path::new(&d).is_dir()) {
+        return;
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
+        // SAFETY: getuid has no preconditions and cannot fail.
+        let uid = unsafe { libc::getuid() };
+        let dir = std::env::temp_dir().join(format!("chute-runtime-{uid}"));
+        let _ = std::fs::DirBuilder::new().mode(0o700).create(&dir);
+        // Only a folder that is ours and private (the loader asks for mode 0700).
+        let ours = std::fs::symlink_metadata(&dir).is_ok_and(|m| {
+            m.is_dir() && m.uid() == uid && m.permissions().mode() & 0o077 == 0
+        });
+        if ours {
+            std::env::set_var("XDG_RUNTIME_DIR", &dir);
+        }
+    }
+}
+
 fn main() -> ExitCode {
+    private_runtime_dir();
     match main_result() {
         Ok(code) => code,
         Err(e) => {

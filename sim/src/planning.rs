@@ -4,7 +4,8 @@ use chute_model::plan::{Effects, Plan};
 use chute_model::scene::Scene;
 use serde::Serialize;
 
-use crate::config::RunConfig;
+use crate::config::{Backend, RunConfig};
+use crate::limits::{Footprint, Limits};
 
 /// Contacts per flowing particle assumed for the size estimate: a dense frictional flow has
 /// a coordination number of about 4–6 with each pair stored once, i.e. 2–3 per particle,
@@ -33,24 +34,33 @@ pub struct OutputEstimate {
 }
 
 /// Encoded size of a `Vec` of `n` elements of `size` bytes (u64 length prefix).
+/// Saturating, like every figure of the estimate, so that no scene overflows it.
 fn vec_bytes(n: u64, size: u64) -> u64 {
-    8 + n * size
+    n.saturating_mul(size).saturating_add(8)
+}
+
+/// Sum of saturating products.
+fn sum_of(terms: &[(u64, u64)]) -> u64 {
+    terms
+        .iter()
+        .fold(0u64, |s, &(k, b)| s.saturating_add(k.saturating_mul(b)))
 }
 
 /// Sizes and counts of what the run writes (`steps` from step 0).
 pub fn estimate_output(cfg: &RunConfig, particles: u64) -> OutputEstimate {
-    let count = |k: u64| cfg.steps.checked_div(k).map_or(0, |q| q + 1);
-    let contacts = (particles as f64 * CONTACTS_PER_PARTICLE).round() as u64;
+    let count = |k: u64| cfg.steps.checked_div(k).map_or(0, |q| q.saturating_add(1));
+    let contacts = crate::config::whole(particles as f64 * CONTACTS_PER_PARTICLE, u64::MAX >> 11)
+        .unwrap_or(u64::MAX >> 11);
     // step + time, then positions, orientations, velocities, angular velocities.
-    let particle_frame_bytes = 16 + 3 * vec_bytes(particles, 12) + vec_bytes(particles, 16);
+    let particle_frame_bytes = sum_of(&[(1, 16), (3, vec_bytes(particles, 12)), (1, vec_bytes(particles, 16))]);
     // step + time, then i, j, force, point.
-    let contact_frame_bytes = 16 + 2 * vec_bytes(contacts, 4) + 2 * vec_bytes(contacts, 12);
-    let checkpoint_bytes = 16
-        + 8
-        + 3 * vec_bytes(particles, 24)
-        + vec_bytes(particles, 32)
-        + vec_bytes(contacts, 32)
-        + 8;
+    let contact_frame_bytes = sum_of(&[(1, 16), (2, vec_bytes(contacts, 4)), (2, vec_bytes(contacts, 12))]);
+    let checkpoint_bytes = sum_of(&[
+        (1, 32),
+        (3, vec_bytes(particles, 24)),
+        (1, vec_bytes(particles, 32)),
+        (1, vec_bytes(contacts, 32)),
+    ]);
     let (pf, cf, es) = (
         count(cfg.cadence.particles),
         count(cfg.cadence.contacts).saturating_sub(1),
@@ -65,10 +75,12 @@ pub fn estimate_output(cfg: &RunConfig, particles: u64) -> OutputEstimate {
         particle_frame_bytes,
         contact_frame_bytes,
         checkpoint_bytes,
-        total_bytes: pf * particle_frame_bytes
-            + cf * contact_frame_bytes
-            + ck * checkpoint_bytes
-            + es * 40,
+        total_bytes: sum_of(&[
+            (pf, particle_frame_bytes),
+            (cf, contact_frame_bytes),
+            (ck, checkpoint_bytes),
+            (es, 40),
+        ]),
     }
 }
 
@@ -95,10 +107,20 @@ pub struct PlanReport {
     pub steps: u64,
     /// Expected output.
     pub output: OutputEstimate,
+    /// Memory and output against the limits, from the scene alone.
+    pub footprint: Footprint,
+    /// The limits checked.
+    pub limits: Limits,
 }
 
 /// The report for `cfg` and its scene; `plan` is the engine's when it could be built.
-pub fn report(cfg: &RunConfig, scene: &Scene, plan: Option<&Plan>, backend: &str) -> PlanReport {
+pub fn report(
+    cfg: &RunConfig,
+    scene: &Scene,
+    plan: Option<&Plan>,
+    backend: &str,
+    limits: Limits,
+) -> PlanReport {
     let effects = plan
         .map(|p| p.effects)
         .unwrap_or_else(|| Effects::of(scene));
@@ -120,6 +142,8 @@ pub fn report(cfg: &RunConfig, scene: &Scene, plan: Option<&Plan>, backend: &str
         contact_time: cfg.contact_time,
         steps: cfg.steps,
         output: estimate_output(cfg, scene.len() as u64),
+        footprint: Footprint::of(cfg, true),
+        limits,
     }
 }
 
@@ -149,6 +173,12 @@ impl PlanReport {
             o.energy_samples,
             mb(o.total_bytes)
         ));
+        let backend = match self.backend.as_str() {
+            "cpu" => Backend::Cpu,
+            "gpu" => Backend::Gpu,
+            _ => Backend::Auto,
+        };
+        v.push(self.footprint.describe(backend, &self.limits));
         v
     }
 }

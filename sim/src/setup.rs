@@ -186,11 +186,20 @@ pub fn make_base(spec: &BaseSpec, box_size: DVec3) -> Result<Vec<BaseSphere>, Se
 /// Spheres per (2R)² of the paper's base: 385 of radius l/2 in 16l × 16l (SPEC §2).
 pub const PAPER_BASE_PER_DIAMETER_SQUARED: f64 = 385.0 / 256.0;
 
-/// N_b of a slab base without a cut height: the paper's count per area, scaled to the box.
-pub fn slab_base_count(radius: f64, box_size: DVec3) -> usize {
+/// N_b of a slab base without a cut height: the paper's count per area, scaled to the box;
+/// `None` beyond [`crate::config::MAX_BODIES`].
+pub fn slab_base_count(radius: f64, box_size: DVec3) -> Option<usize> {
     let diameter = 2.0 * radius;
-    (PAPER_BASE_PER_DIAMETER_SQUARED * box_size.x * box_size.z / (diameter * diameter)).round()
-        as usize
+    let n = PAPER_BASE_PER_DIAMETER_SQUARED * box_size.x * box_size.z / (diameter * diameter);
+    crate::config::whole(n, crate::config::MAX_BODIES).map(|n| n as usize)
+}
+
+/// Spheres of the slab that is settled to make a slab base (more than the base keeps), as a
+/// real number so that a huge box is measured before anything is counted or allocated.
+pub fn settling_count(spec: &BaseSpec, box_size: DVec3) -> f64 {
+    let diameter = 2.0 * spec.radius;
+    let area = box_size.x * box_size.z / (diameter * diameter);
+    (slab_layers(spec) * SLAB_SPHERES_PER_DIAMETER_CUBED * area).ceil()
 }
 
 /// Spheres per (2R)³ in a loose random packing of frictional spheres, φ ≈ 0.6: the count
@@ -295,8 +304,15 @@ fn settling_scene(spec: &BaseSpec, box_size: DVec3) -> Result<Scene, SetupError>
         core_length: 0.0,
         density: 1.0,
     };
-    let area = box_size.x * box_size.z / (diameter * diameter);
-    let count = (slab_layers(spec) * SLAB_SPHERES_PER_DIAMETER_CUBED * area).ceil() as usize;
+    let count = crate::config::whole(settling_count(spec, box_size), crate::config::MAX_BODIES)
+        .ok_or_else(|| {
+            SetupError::Base(format!(
+                "a slab for a {} × {} box of spheres of radius {r} is beyond {} spheres",
+                box_size.x,
+                box_size.z,
+                crate::config::MAX_BODIES
+            ))
+        })? as usize;
     // Just above the wall and as dense as insertion allows, so the fall is short; the
     // seed is the base's, set apart from the insertion of the flowing particles.
     let layer = Layer {

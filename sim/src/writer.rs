@@ -4,6 +4,7 @@
 
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{sync_channel, RecvTimeoutError, SyncSender};
+use std::sync::Mutex;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -35,7 +36,9 @@ const QUEUE_DEPTH: usize = 8;
 /// A file being written by a background thread.
 pub struct StreamWriter {
     sender: Option<SyncSender<Record>>,
-    thread: Option<JoinHandle<Result<(), FormatError>>>,
+    /// Behind a lock so that [`StreamWriter::send`] (by shared reference) can join a thread
+    /// that stopped and return its error.
+    thread: Mutex<Option<JoinHandle<Result<(), FormatError>>>>,
     path: PathBuf,
 }
 
@@ -104,31 +107,36 @@ impl StreamWriter {
             })?;
         Ok(StreamWriter {
             sender: Some(sender),
-            thread: Some(thread),
+            thread: Mutex::new(Some(thread)),
             path: path.to_path_buf(),
         })
     }
 
-    /// Queues a record. Fails only when the thread has stopped on an error, which
-    /// [`StreamWriter::finish`] then returns.
+    /// Queues a record. Fails only when the thread has stopped on an error, and then
+    /// returns that error (a full disk, say), so that the run reports the cause.
     pub fn send(&self, record: Record) -> Result<(), FormatError> {
         match &self.sender {
             Some(s) if s.send(record).is_ok() => Ok(()),
-            _ => Err(FormatError::InvalidInput {
-                path: self.path.clone(),
-                what: "the writer thread has stopped (see the error it reports)".into(),
-            }),
+            _ => match self.join() {
+                Err(e) => Err(e),
+                Ok(()) => Err(FormatError::InvalidInput {
+                    path: self.path.clone(),
+                    what: "the writer thread has already finished the file".into(),
+                }),
+            },
         }
     }
 
     /// Closes the queue and waits for the thread to write the summary and the index.
     pub fn finish(mut self) -> Result<(), FormatError> {
-        self.close()
+        self.sender = None;
+        self.join()
     }
 
-    fn close(&mut self) -> Result<(), FormatError> {
-        self.sender = None;
-        match self.thread.take() {
+    /// Waits for the thread (once; later calls find it gone) and returns how it ended.
+    fn join(&self) -> Result<(), FormatError> {
+        let thread = self.thread.lock().map(|mut t| t.take()).unwrap_or(None);
+        match thread {
             Some(t) => t.join().unwrap_or_else(|_| {
                 Err(FormatError::InvalidInput {
                     path: self.path.clone(),
@@ -143,6 +151,7 @@ impl StreamWriter {
 impl Drop for StreamWriter {
     fn drop(&mut self) {
         // A run that unwinds still leaves a finished file.
-        let _ = self.close();
+        self.sender = None;
+        let _ = self.join();
     }
 }
