@@ -331,8 +331,11 @@ fn recovered_file_is_processed_with_a_warning_about_lost_frames() {
         .iter()
         .find(|n| n.contains("recovered"))
         .expect("recovery note");
+    // The kept frames are counted exactly; the lost ones are not guessed from bytes.
     assert!(
-        note.contains("frames lost") && note.contains("killed.mcap"),
+        note.contains(&format!("{} particle frames kept", p.frames))
+            && note.contains("killed.mcap")
+            && !note.contains("about"),
         "{note}"
     );
     assert!(p.inputs[0].recovered);
@@ -634,4 +637,240 @@ fn contact_frames_pair_with_particle_frames_by_step() {
     .run(&[&path])
     .unwrap();
     assert_eq!((strided.frames, strided.contact_frames), (3, 2));
+}
+
+/// Profiles `path` with the test parameters and returns the error text.
+fn profile_error(path: &Path) -> String {
+    profiler().run(&[path]).unwrap_err().to_string()
+}
+
+#[test]
+fn non_finite_particle_data_is_an_error_naming_file_step_and_particle() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases: [(&str, fn(&mut FramePair)); 3] = [
+        ("position", |f| f.particles.positions[3][1] = f32::NAN),
+        ("velocity", |f| f.particles.velocities[5][0] = f32::INFINITY),
+        ("orientation", |f| f.particles.orientations[7][2] = f32::NAN),
+    ];
+    for (field, spoil) in cases {
+        let path = dir.path().join(format!("bad-{field}.mcap"));
+        let mut frames = synthetic_frames(4, 8);
+        spoil(&mut frames[2]);
+        write_run(&path, &run_header(7, 0), &frames, true, WriterOptions::default());
+        let err = profile_error(&path);
+        let particle = match field {
+            "position" => 3,
+            "velocity" => 5,
+            _ => 7,
+        };
+        assert!(
+            err.contains(&format!("bad-{field}.mcap"))
+                && err.contains("step 200")
+                && err.contains(&format!("particle {particle} has a non-finite {field}")),
+            "{err}"
+        );
+    }
+}
+
+#[test]
+fn a_contact_with_a_base_sphere_past_the_header_is_an_error_by_default() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("base999.mcap");
+    let mut header = run_header(8, 0);
+    header.base.centres = (0..9).map(|k| [0.1 * k as f32, 0.0, 0.5]).collect();
+    header.base.radii = vec![0.01; 9];
+    let mut frames = synthetic_frames(3, 9);
+    let c = frames[1].contacts.as_mut().unwrap();
+    c.j[0] = 999 | chute_formats::BASE_FLAG;
+    write_run(&path, &header, &frames, true, WriterOptions::default());
+    let err = profile_error(&path);
+    assert!(
+        err.contains("base999.mcap") && err.contains("names base sphere 999, but the header lists 9"),
+        "{err}"
+    );
+}
+
+/// Writes an MCAP file of (topic, log time in ns, payload) with the mcap crate alone: what
+/// another tool writes, or a file chute's writer would refuse (time going backwards).
+fn write_raw_mcap(path: &Path, encoding: &str, messages: &[(&str, u64, Vec<u8>)]) {
+    use std::collections::BTreeMap;
+    let file = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
+    let mut w = mcap::Writer::new(file).unwrap();
+    let mut ids: BTreeMap<&str, u16> = BTreeMap::new();
+    for (sequence, (topic, time, data)) in messages.iter().enumerate() {
+        let id = match ids.get(topic) {
+            Some(&id) => id,
+            None => {
+                let schema = w.add_schema(topic, encoding, b"").unwrap();
+                let id = w.add_channel(schema, topic, encoding, &BTreeMap::new()).unwrap();
+                ids.insert(topic, id);
+                id
+            }
+        };
+        let header = mcap::records::MessageHeader {
+            channel_id: id,
+            sequence: sequence as u32,
+            log_time: *time,
+            publish_time: *time,
+        };
+        w.write_to_known_channel(&header, data).unwrap();
+    }
+    w.finish().unwrap();
+}
+
+#[test]
+fn time_going_backwards_is_an_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("backwards.mcap");
+    let frames = synthetic_frames(3, 10);
+    let encoding = chute_formats::codec::MESSAGE_ENCODING;
+    let particles = |k: usize| chute_formats::encode_particles(&frames[k].particles).unwrap();
+    let ns = |k: usize| (frames[k].particles.time * 1e9).round() as u64;
+    write_raw_mcap(
+        &path,
+        encoding,
+        &[
+            ("/header", 0, chute_formats::encode_header(&run_header(9, 0)).unwrap()),
+            ("/particles", ns(0), particles(0)),
+            ("/particles", ns(2), particles(2)),
+            ("/particles", ns(1), particles(1)),
+        ],
+    );
+    let err = profile_error(&path);
+    assert!(
+        err.contains("backwards.mcap")
+            && err.contains("particle frame at step 100 (t = 0.5) follows the frame at step 200")
+            && err.contains("time goes backwards"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_foreign_mcap_file_is_named_as_such() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("camera.mcap");
+    write_raw_mcap(
+        &path,
+        "json",
+        &[("/camera/info", 5, b"{\"fps\": 30}".to_vec())],
+    );
+    let err = profile_error(&path);
+    assert!(
+        err.contains("camera.mcap")
+            && err.contains("no chute header: not a chute trajectory")
+            && err.contains("/camera/info")
+            && !err.contains("corrupt"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_scene_mismatch_names_each_file_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = dir.path().join("good.mcap");
+    let other = dir.path().join("other.mcap");
+    // The other run has the lower id: the reference scene is its, not the first given.
+    write_run(&good, &run_header(20, 0), &synthetic_frames(3, 11), true, WriterOptions::default());
+    let mut wider = run_header(10, 0);
+    wider.box_size = [2.0, 1.0, 1.0];
+    write_run(&other, &wider, &synthetic_frames(3, 12), true, WriterOptions::default());
+    let err = profiler().run(&[&good, &other]).unwrap_err().to_string();
+    assert_eq!(err.matches("good.mcap").count(), 1, "{err}");
+    assert_eq!(err.matches("other.mcap").count(), 1, "{err}");
+    assert!(err.contains("differs from"), "{err}");
+}
+
+#[test]
+fn cli_takes_negative_widths_as_values_and_warns_of_coarse_grids() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.mcap");
+    write_run(&path, &run_header(11, 0), &synthetic_frames(3, 13), true, WriterOptions::default());
+    let run = |width: &str| {
+        std::process::Command::new(cli())
+            .args(["profile", "--quiet", "--no-plots", "--w", width, "-o"])
+            .arg(dir.path().join(format!("out{width}")))
+            .arg(&path)
+            .output()
+            .unwrap()
+    };
+    let negative = run("-0.01");
+    let stderr = String::from_utf8_lossy(&negative.stderr);
+    assert!(!negative.status.success());
+    assert!(
+        stderr.contains("parameter w = -0.01") && !stderr.contains("unexpected argument"),
+        "{stderr}"
+    );
+    // The box is 1 high: a width of 5 spans it, and its grid (spacing w/2) has one point.
+    let wide = run("5");
+    let stderr = String::from_utf8_lossy(&wide.stderr);
+    assert!(wide.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("width w = 5 exceeds the box height 1")
+            && stderr.contains("fewer than 5"),
+        "{stderr}"
+    );
+}
+
+/// A tmpfs of `kib` KiB mounted on a new folder under `dir`, unmounted on drop; `None`
+/// (with the reason printed) where mounting is not permitted.
+struct SmallDisk(PathBuf);
+
+impl SmallDisk {
+    fn mount(dir: &Path, kib: u64) -> Option<SmallDisk> {
+        let at = dir.join("small-disk");
+        std::fs::create_dir_all(&at).unwrap();
+        let out = std::process::Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={kib}k"), "tmpfs"])
+            .arg(&at)
+            .output();
+        match out {
+            Ok(o) if o.status.success() => Some(SmallDisk(at)),
+            Ok(o) => {
+                eprintln!(
+                    "skipped: cannot mount a small tmpfs ({}); the full-disk case needs root",
+                    String::from_utf8_lossy(&o.stderr).trim()
+                );
+                None
+            }
+            Err(e) => {
+                eprintln!("skipped: no `mount` command ({e})");
+                None
+            }
+        }
+    }
+}
+
+impl Drop for SmallDisk {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("umount").arg(&self.0).status();
+    }
+}
+
+#[test]
+fn a_full_disk_leaves_no_cut_off_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.mcap");
+    write_run(&path, &run_header(12, 0), &synthetic_frames(6, 14), true, WriterOptions::default());
+    // Room for the orientation table and the start of profiles.csv, not for all of it.
+    let Some(disk) = SmallDisk::mount(dir.path(), 64) else {
+        return;
+    };
+    let out = disk.0.join("cg");
+    let run = std::process::Command::new(cli())
+        .args(["profile", "--quiet", "--w", "0.005,0.01,0.02", "-o"])
+        .arg(&out)
+        .arg(&path)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(!run.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("profiles.csv") && stderr.contains("No space left on device"),
+        "{stderr}"
+    );
+    let left: Vec<String> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(left.is_empty(), "a failed run left {left:?}");
 }

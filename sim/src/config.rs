@@ -965,6 +965,20 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
     )?;
     let dt = dt_over_tc * contact_time;
     let skin = ctx.real(&r.skin, "run.skin", Some(0.1 * l), |x| x > 0.0, POSITIVE)?;
+    // The engines' minimum image needs periodic lengths of at least twice the interaction
+    // range (the largest pair reach plus the skin); checked here so the error names the file.
+    let base_radius = if kind == BaseKind::None { 0.0 } else { radius };
+    let range = l.max(l / 2.0 + base_radius) + skin;
+    if box_size.x < 2.0 * range || box_size.z < 2.0 * range {
+        return Err(ctx.at(
+            Some(size.span()),
+            key,
+            format!(
+                "box {:.4} × {:.4} (x × z) is below twice the interaction range {range:.4} (particle length {l}, base radius {base_radius}, run.skin {skin}): the minimum image would miss contacts",
+                box_size.x, box_size.z
+            ),
+        ));
+    }
     let monitor = monitor_settings(ctx, r, (l / g).sqrt())?;
     let steps_of = |t: f64, key: &KeyAt| -> Result<u64, ConfigError> {
         whole((t / dt).max(1.0), MAX_STEPS).ok_or_else(|| ConfigError {

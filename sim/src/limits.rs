@@ -128,7 +128,7 @@ impl Footprint {
                 cfg,
                 key,
                 format!(
-                    "the run needs about {} of memory ({} particles, {} base spheres{}, {:?} engine), beyond --max-memory = {}: give {lower}, or raise --max-memory",
+                    "the run needs about {} of memory ({} particles, {} base spheres{}, {} engine), beyond --max-memory = {}: give {lower}, or raise --max-memory",
                     size(memory),
                     self.particles,
                     self.base,
@@ -137,7 +137,7 @@ impl Footprint {
                     } else {
                         String::new()
                     },
-                    cfg.backend,
+                    format!("{:?}", cfg.backend).to_lowercase(),
                     size(limits.max_memory as f64)
                 ),
             ));
@@ -197,7 +197,7 @@ fn refusal(cfg: &RunConfig, key: &KeyAt, message: String) -> ConfigError {
 /// Bytes in words, in powers of 10 as the rest of chute-sim prints them.
 pub fn size(bytes: f64) -> String {
     match bytes {
-        b if b >= 1e12 => format!("{:.4e} bytes", b),
+        b if b >= 1e15 => format!("{:.4e} bytes", b),
         b if b >= 1e9 => format!("{:.1} GB", b / 1e9),
         b => format!("{:.1} MB", b / 1e6),
     }

@@ -1,0 +1,400 @@
+//! Hostile input to `chute-sim`: scenes beyond the limits are refused at once (measured
+//! peak RSS of the refused process), the writer's error is the run's, `info` verifies the
+//! data, scene errors name file, line and key, and the Vulkan loader prints nothing.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use chute_formats::{TimeWindow, TrajectoryReader};
+use chute_sim::config::{RunConfig, DEFAULT_SCENE};
+use chute_sim::limits::{Footprint, Limits};
+use proptest::prelude::*;
+
+const TINY: &str = include_str!("../../scenes/tiny-spheres.toml");
+
+/// Peak RSS of a refused scene: the process never allocates the scene, so it stays near
+/// the size of the binary's start-up (6 MB measured), far below what any built scene takes.
+const REFUSED_RSS_KB: i64 = 40_000;
+
+/// How a finished child went: exit status, stdout, stderr, peak RSS (kB), wall time.
+struct Outcome {
+    success: bool,
+    stdout: String,
+    stderr: String,
+    max_rss_kb: i64,
+    wall: Duration,
+}
+
+/// Runs `chute-sim` with `args` in `dir` and measures the child's own peak RSS with
+/// `wait4` (the kernel's high-water mark of that process alone).
+fn chute_sim(dir: &Path, args: &[&str], env: &[(&str, &str)]) -> Outcome {
+    let started = Instant::now();
+    let mut command = Command::new(env!("CARGO_BIN_EXE_chute-sim"));
+    command
+        .args(args)
+        .current_dir(dir)
+        .env("CHUTE_CACHE_DIR", dir.join("cache"))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    for (k, v) in env {
+        command.env(k, v);
+    }
+    let mut child = command.spawn().unwrap();
+    // Read both pipes to the end (the child has exited when they close), then reap it.
+    let mut out = child.stdout.take().unwrap();
+    let mut err = child.stderr.take().unwrap();
+    let reader = std::thread::spawn(move || {
+        let mut s = String::new();
+        std::io::Read::read_to_string(&mut out, &mut s).unwrap();
+        s
+    });
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(&mut err, &mut stderr).unwrap();
+    let stdout = reader.join().unwrap();
+    let mut status = 0;
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: a child of this process, reaped once, into valid pointers.
+    let pid = unsafe { libc::wait4(child.id() as i32, &mut status, 0, &mut usage) };
+    assert_eq!(pid, child.id() as i32, "wait4 failed");
+    Outcome {
+        success: libc::WIFEXITED(status) && libc::WEXITSTATUS(status) == 0,
+        stdout,
+        stderr,
+        max_rss_kb: usage.ru_maxrss,
+        wall: started.elapsed(),
+    }
+}
+
+/// Writes the tiny scene with `from` replaced by `to` into `dir/name`.
+fn scene_with(dir: &Path, name: &str, from: &str, to: &str) -> PathBuf {
+    assert!(TINY.contains(from), "{from}");
+    let path = dir.join(name);
+    std::fs::write(&path, TINY.replace(from, to)).unwrap();
+    path
+}
+
+fn assert_refused(o: &Outcome, wanted: &[&str]) {
+    assert!(!o.success, "accepted: {}", o.stderr);
+    assert!(!o.stderr.contains("panicked"), "{}", o.stderr);
+    for w in wanted {
+        assert!(o.stderr.contains(w), "no `{w}` in: {}", o.stderr);
+    }
+    assert!(
+        o.max_rss_kb < REFUSED_RSS_KB,
+        "peak RSS {} kB of a refused scene",
+        o.max_rss_kb
+    );
+    assert!(o.wall < Duration::from_secs(10), "took {:?}", o.wall);
+}
+
+#[test]
+fn scenes_beyond_the_limits_are_refused_before_allocation() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let cases = [
+        (
+            scene_with(d, "count.toml", "count = 96", "count = 1000000000000"),
+            vec!["count.toml:13", "key `particles.count`", "1000000000000", "2147483632"],
+        ),
+        (
+            scene_with(d, "mass.toml", "count = 96", "total_mass = 1e30"),
+            vec!["mass.toml:13", "key `particles.total_mass`", "N_p = 32·round(M_T/(32 m)) = 3.9114e29"],
+        ),
+        (
+            scene_with(d, "wide.toml", "[3.0, 32.0, 3.0]", "[1e9, 32, 1e9]"),
+            vec!["wide.toml:21", "key `box.size_in_lengths`", "2147483632 spheres"],
+        ),
+        (
+            scene_with(d, "broad.toml", "[3.0, 32.0, 3.0]", "[1e4, 32, 1e4]"),
+            vec!["broad.toml:21", "key `box.size_in_lengths`", "150390625 base spheres", "--max-memory"],
+        ),
+        (
+            scene_with(d, "often.toml", "particle_interval = 0.05", "particle_interval = 1e-12"),
+            vec!["often.toml:28", "key `output.particle_interval`", "shorter than the time step"],
+        ),
+    ];
+    for (scene, wanted) in &cases {
+        let scene = scene.to_str().unwrap();
+        for command in ["plan", "run"] {
+            let o = chute_sim(d, &[command, scene, "--quiet"], &[]);
+            assert_refused(&o, wanted);
+        }
+    }
+    // Within the hard limits but beyond the configured ones.
+    let many = scene_with(d, "many.toml", "count = 96", "count = 200000");
+    let o = chute_sim(d, &["run", many.to_str().unwrap(), "--max-memory", "100M"], &[]);
+    assert_refused(&o, &["many.toml:13", "key `particles.count`", "200000 particles", "beyond --max-memory = 100.0 MB"]);
+    let tiny = d.join("tiny.toml");
+    std::fs::write(&tiny, TINY).unwrap();
+    let o = chute_sim(d, &["plan", tiny.to_str().unwrap(), "--max-output", "100k"], &[]);
+    assert_refused(&o, &["key `output.particle_interval`", "beyond --max-output = 0.1 MB"]);
+    // The same scene within the limits plans, and says what it was checked against.
+    let o = chute_sim(d, &["plan", tiny.to_str().unwrap()], &[]);
+    assert!(o.success, "{}", o.stderr);
+    assert!(o.stdout.contains("limits: memory about"), "{}", o.stdout);
+}
+
+#[test]
+fn the_footprint_grows_with_the_scene_and_never_overflows() {
+    let cfg = RunConfig::parse("tiny", TINY, None).unwrap();
+    let small = Footprint::of(&cfg, true);
+    let bigger = RunConfig::parse("tiny", &TINY.replace("count = 96", "count = 9600"), None).unwrap();
+    let big = Footprint::of(&bigger, true);
+    // Memory and output scale with the particles (up to the base and fixed costs).
+    // 100 times the particles: the per-body terms dominate both, past the fixed base.
+    assert!(big.cpu_bytes > 20.0 * small.cpu_bytes, "{small:?} {big:?}");
+    assert!(big.output_bytes > 50.0 * small.output_bytes, "{small:?} {big:?}");
+    let limits = Limits {
+        max_memory: 1 << 40,
+        max_output: 1 << 40,
+    };
+    assert!(small.check(&cfg, &limits).is_ok());
+    let unlimited = Limits {
+        max_memory: u64::MAX,
+        max_output: u64::MAX,
+    };
+    // The largest scene the hard limits allow: figures are finite, not wrapped.
+    let huge = RunConfig::parse(
+        "huge",
+        &TINY.replace("count = 96", "count = 2147483632"),
+        None,
+    )
+    .unwrap();
+    let f = Footprint::of(&huge, true);
+    assert!(f.cpu_bytes.is_finite() && f.cpu_bytes > 1e12, "{f:?}");
+    assert!(f.check(&huge, &unlimited).is_ok());
+}
+
+/// A tmpfs of `kib` KiB mounted on a new folder under `dir`, unmounted on drop; `None`
+/// (with the reason printed) where mounting is not permitted.
+struct SmallDisk(PathBuf);
+
+impl SmallDisk {
+    fn mount(dir: &Path, kib: u64) -> Option<SmallDisk> {
+        let at = dir.join("small-disk");
+        std::fs::create_dir_all(&at).unwrap();
+        let out = Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={kib}k"), "tmpfs"])
+            .arg(&at)
+            .output();
+        match out {
+            Ok(o) if o.status.success() => Some(SmallDisk(at)),
+            Ok(o) => {
+                eprintln!(
+                    "skipped: cannot mount a small tmpfs ({}); the full-disk case needs root",
+                    String::from_utf8_lossy(&o.stderr).trim()
+                );
+                None
+            }
+            Err(e) => {
+                eprintln!("skipped: no `mount` command ({e})");
+                None
+            }
+        }
+    }
+}
+
+impl Drop for SmallDisk {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg(&self.0).status();
+    }
+}
+
+#[test]
+fn a_full_disk_is_reported_by_the_run_and_leaves_a_readable_file() {
+    let dir = tempfile::tempdir().unwrap();
+    // Uncompressed output of about 2 MB on a disk of 256 KiB: ENOSPC within a second.
+    let scene = dir.path().join("scene.toml");
+    let text = TINY.replace("duration = 1.0", "duration = 10.0") + "compression = \"none\"\n";
+    std::fs::write(&scene, text).unwrap();
+    let Some(disk) = SmallDisk::mount(dir.path(), 256) else {
+        return;
+    };
+    let out = disk.0.join("run.mcap");
+    let o = chute_sim(
+        dir.path(),
+        &[
+            "run",
+            scene.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+            "--quiet",
+            // The default would refuse the run for the small disk, before it starts.
+            "--max-output",
+            "1G",
+        ],
+        &[],
+    );
+    assert!(!o.success);
+    assert!(
+        o.stderr.contains("No space left on device") && o.stderr.contains("run.mcap"),
+        "{}",
+        o.stderr
+    );
+    assert!(!o.stderr.contains("writer thread has stopped"), "{}", o.stderr);
+    // Readable up to the last complete chunk.
+    let r = TrajectoryReader::open(&out).unwrap();
+    assert!(r.recovery().is_some_and(|rec| rec.complete_chunks > 0));
+    let frames: Vec<_> = r.particle_frames(TimeWindow::ALL, 1).unwrap().collect();
+    assert!(!frames.is_empty());
+    assert!(frames.iter().all(|f| f.as_ref().is_ok_and(|f| f.positions.len() == 96)));
+}
+
+#[test]
+fn info_verifies_every_chunk_and_says_how_much_is_sound() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let scene = d.join("scene.toml");
+    let text = TINY.replace("duration = 1.0", "duration = 2.0") + "chunk_size = 4096\n";
+    std::fs::write(&scene, text).unwrap();
+    let out = d.join("run.mcap");
+    let o = chute_sim(d, &["run", scene.to_str().unwrap(), "-o", "run.mcap", "--quiet"], &[]);
+    assert!(o.success, "{}", o.stderr);
+    let sound = chute_sim(d, &["info", "run.mcap"], &[]);
+    assert!(sound.success && sound.stdout.contains("verified: all"), "{}", sound.stdout);
+    let bytes = std::fs::read(&out).unwrap();
+    // A flipped byte in the middle of the data, and a zeroed 4 KB block.
+    let mid = bytes.len() / 2;
+    let mut flipped = bytes.clone();
+    flipped[mid] ^= 0x5A;
+    let mut zeroed = bytes.clone();
+    zeroed[mid..mid + 4096].fill(0);
+    for (name, damaged) in [("flipped.mcap", flipped), ("zeroed.mcap", zeroed)] {
+        std::fs::write(d.join(name), damaged).unwrap();
+        let o = chute_sim(d, &["info", name], &[]);
+        assert!(!o.stderr.contains("panicked"), "{}", o.stderr);
+        // Damage in the index is refused at open; damage in the data is found by the check.
+        let text = format!("{}{}", o.stdout, o.stderr);
+        assert!(!o.success, "{name} reported healthy: {text}");
+        assert!(
+            text.contains(name) && (text.contains("damaged:") || text.contains("corrupt")),
+            "{text}"
+        );
+        if text.contains("damaged:") {
+            assert!(text.contains("chunks sound, the first"), "{text}");
+            let fast = chute_sim(d, &["info", name, "--fast"], &[]);
+            assert!(fast.success && fast.stdout.contains("not verified"), "{}", fast.stdout);
+        }
+    }
+}
+
+#[test]
+fn scene_errors_name_file_line_and_key() {
+    let error = |from: &str, to: &str| {
+        RunConfig::parse("scene.toml", &TINY.replace(from, to), None)
+            .unwrap_err()
+            .to_string()
+    };
+    let cases = [
+        (("count = 96", "count = \"many\""), "scene.toml:13: key `particles.count`: invalid type"),
+        (("count = 96", "count = 96\ncount = 97"), "scene.toml:14: key `particles.count`: duplicate key"),
+        (
+            ("[3.0, 32.0, 3.0]", "[1.5, 32.0, 3.0]"),
+            "scene.toml:21: key `box.size_in_lengths`: box 0.1875 × 0.3750 (x × z) is smaller than two base spheres",
+        ),
+        (
+            ("[3.0, 32.0, 3.0]", "[2.1, 32.0, 3.0]\n[base]\nkind = \"none\""),
+            "scene.toml:21: key `box.size_in_lengths`: box 0.2625 × 0.3750 (x × z) is below twice the interaction range",
+        ),
+        (("duration = 1.0", "duration = 1e300"), "scene.toml:24: key `run.duration`: value 1000"),
+        (("[run]", "[run]\nsteps = \"x\""), "scene.toml:24: key `run.steps`: invalid type"),
+    ];
+    for ((from, to), wanted) in cases {
+        let e = error(from, to);
+        assert!(e.starts_with(wanted), "{e}\nwanted: {wanted}");
+    }
+    let e = error("duration = 1.0", "duration = 1e300");
+    assert!(e.contains("beyond the 9007199254740992 steps"), "{e}");
+}
+
+#[test]
+fn a_quiet_cpu_run_prints_nothing_and_the_adapter_probe_is_silent() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // `auto` probes the adapters (the step that made the Vulkan loader print).
+    let auto = scene_with(d, "auto.toml", "backend = \"cpu\"", "backend = \"auto\"");
+    let mut command = vec!["run", auto.to_str().unwrap(), "--duration", "0.05", "--quiet"];
+    for backend in [None, Some("cpu")] {
+        if let Some(b) = backend {
+            command.extend(["--backend", b]);
+        }
+        let mut child = Command::new(env!("CARGO_BIN_EXE_chute-sim"));
+        child
+            .args(&command)
+            .current_dir(d)
+            .env_remove("XDG_RUNTIME_DIR")
+            .env("CHUTE_CACHE_DIR", d.join("cache"));
+        let o = child.output().unwrap();
+        assert!(o.status.success());
+        assert_eq!(String::from_utf8_lossy(&o.stderr), "", "{backend:?}");
+    }
+    // No adapter at all (a backend this machine lacks): chute says so, the loader does not.
+    let o = chute_sim(
+        d,
+        &["run", auto.to_str().unwrap(), "--backend", "gpu", "--duration", "0.05"],
+        &[("WGPU_BACKEND", "dx12")],
+    );
+    assert!(!o.success);
+    assert!(o.stderr.contains("no wgpu adapter found"), "{}", o.stderr);
+    assert!(!o.stderr.contains("XDG_RUNTIME_DIR"), "{}", o.stderr);
+}
+
+/// A value token of a scene line replaced by `junk`, or the line dropped or doubled.
+fn mutate(text: &str, line: usize, how: u8, junk: &str) -> String {
+    let lines: Vec<&str> = text.lines().collect();
+    let k = line % lines.len();
+    let mut out: Vec<String> = lines.iter().map(|l| l.to_string()).collect();
+    match how % 4 {
+        0 => {
+            if let Some((key, _)) = lines[k].split_once('=') {
+                out[k] = format!("{key}= {junk}");
+            }
+        }
+        1 => {
+            out.remove(k);
+        }
+        2 => out.insert(k, lines[k].to_string()),
+        _ => out[k] = junk.to_string(),
+    }
+    out.join("\n")
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 300, ..ProptestConfig::default() })]
+
+    /// Mutated scenes never panic the parser or the limit check: each is a configuration
+    /// with a finite footprint, or an error naming the file.
+    #[test]
+    fn mutated_scenes_parse_or_fail_cleanly(
+        line in 0usize..200,
+        how in 0u8..4,
+        junk in prop_oneof![
+            Just("-1".to_string()),
+            Just("0".to_string()),
+            Just("1e308".to_string()),
+            Just("nan".to_string()),
+            Just("inf".to_string()),
+            Just("9223372036854775807".to_string()),
+            Just("\"text\"".to_string()),
+            Just("[1e9, 1e9, 1e9]".to_string()),
+            Just("[".to_string()),
+            (-1e12f64..1e12).prop_map(|x| format!("{x:e}")),
+            "[ -~]{0,12}",
+        ],
+    ) {
+        for base in [DEFAULT_SCENE, TINY] {
+            let text = mutate(base, line, how, &junk);
+            match RunConfig::parse("fuzz.toml", &text, None) {
+                Ok(cfg) => {
+                    let f = Footprint::of(&cfg, true);
+                    prop_assert!(f.cpu_bytes.is_finite() && f.output_bytes.is_finite());
+                    let _ = f.check(&cfg, &Limits { max_memory: 1 << 30, max_output: 1 << 30 });
+                }
+                Err(e) => prop_assert!(e.to_string().starts_with("fuzz.toml"), "{}", e),
+            }
+        }
+    }
+}
