@@ -48,7 +48,12 @@ fn read_everything(bytes: &[u8]) -> usize {
     }
     items += r.energy().map_or(1, |e| e.len());
     items += usize::from(r.last_checkpoint().is_ok()) + usize::from(r.run_end().is_ok());
-    items
+    // Verification reads every chunk: it reports damage, never panics, and counts no more
+    // sound chunks than there are.
+    let v = r.verify();
+    assert!(v.sound_chunks <= v.chunks && v.sound_bytes <= r.file_size());
+    assert_eq!(v.error.is_none(), v.sound_chunks == v.chunks);
+    items + v.sound_chunks as usize
 }
 
 /// The fast frame decoders and bincode agree: both fail, or both give the same frame
