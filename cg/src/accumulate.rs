@@ -152,9 +152,15 @@ impl Accumulator {
             }
         }
         let fields: [(&str, &dyn Fn(usize) -> bool); 4] = [
-            ("position", &|i| frame.positions[i].iter().all(|x| x.is_finite())),
-            ("velocity", &|i| frame.velocities[i].iter().all(|x| x.is_finite())),
-            ("orientation", &|i| frame.orientations[i].iter().all(|x| x.is_finite())),
+            ("position", &|i| {
+                frame.positions[i].iter().all(|x| x.is_finite())
+            }),
+            ("velocity", &|i| {
+                frame.velocities[i].iter().all(|x| x.is_finite())
+            }),
+            ("orientation", &|i| {
+                frame.orientations[i].iter().all(|x| x.is_finite())
+            }),
             ("angular velocity", &|i| {
                 frame
                     .angular_velocities

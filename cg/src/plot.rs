@@ -142,8 +142,11 @@ fn save(dir: &Path, stem: &str, figure: &LineFigure) -> Result<Vec<PathBuf>, Str
     )
     .map_err(|e| format!("{}: {e}", png.display()))
     .and_then(|()| {
-        draw_lines(SVGBackend::new(&svg_partial, SIZE).into_drawing_area(), figure)
-            .map_err(|e| format!("{}: {e}", svg.display()))
+        draw_lines(
+            SVGBackend::new(&svg_partial, SIZE).into_drawing_area(),
+            figure,
+        )
+        .map_err(|e| format!("{}: {e}", svg.display()))
     });
     finish_pair(drawn, png, svg)
 }

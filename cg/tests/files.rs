@@ -647,7 +647,8 @@ fn profile_error(path: &Path) -> String {
 #[test]
 fn non_finite_particle_data_is_an_error_naming_file_step_and_particle() {
     let dir = tempfile::tempdir().unwrap();
-    let cases: [(&str, fn(&mut FramePair)); 3] = [
+    type Spoil = fn(&mut FramePair);
+    let cases: [(&str, Spoil); 3] = [
         ("position", |f| f.particles.positions[3][1] = f32::NAN),
         ("velocity", |f| f.particles.velocities[5][0] = f32::INFINITY),
         ("orientation", |f| f.particles.orientations[7][2] = f32::NAN),
@@ -656,7 +657,13 @@ fn non_finite_particle_data_is_an_error_naming_file_step_and_particle() {
         let path = dir.path().join(format!("bad-{field}.mcap"));
         let mut frames = synthetic_frames(4, 8);
         spoil(&mut frames[2]);
-        write_run(&path, &run_header(7, 0), &frames, true, WriterOptions::default());
+        write_run(
+            &path,
+            &run_header(7, 0),
+            &frames,
+            true,
+            WriterOptions::default(),
+        );
         let err = profile_error(&path);
         let particle = match field {
             "position" => 3,
@@ -685,7 +692,8 @@ fn a_contact_with_a_base_sphere_past_the_header_is_an_error_by_default() {
     write_run(&path, &header, &frames, true, WriterOptions::default());
     let err = profile_error(&path);
     assert!(
-        err.contains("base999.mcap") && err.contains("names base sphere 999, but the header lists 9"),
+        err.contains("base999.mcap")
+            && err.contains("names base sphere 999, but the header lists 9"),
         "{err}"
     );
 }
@@ -702,7 +710,9 @@ fn write_raw_mcap(path: &Path, encoding: &str, messages: &[(&str, u64, Vec<u8>)]
             Some(&id) => id,
             None => {
                 let schema = w.add_schema(topic, encoding, b"").unwrap();
-                let id = w.add_channel(schema, topic, encoding, &BTreeMap::new()).unwrap();
+                let id = w
+                    .add_channel(schema, topic, encoding, &BTreeMap::new())
+                    .unwrap();
                 ids.insert(topic, id);
                 id
             }
@@ -730,7 +740,11 @@ fn time_going_backwards_is_an_error() {
         &path,
         encoding,
         &[
-            ("/header", 0, chute_formats::encode_header(&run_header(9, 0)).unwrap()),
+            (
+                "/header",
+                0,
+                chute_formats::encode_header(&run_header(9, 0)).unwrap(),
+            ),
             ("/particles", ns(0), particles(0)),
             ("/particles", ns(2), particles(2)),
             ("/particles", ns(1), particles(1)),
@@ -770,10 +784,22 @@ fn a_scene_mismatch_names_each_file_once() {
     let good = dir.path().join("good.mcap");
     let other = dir.path().join("other.mcap");
     // The other run has the lower id: the reference scene is its, not the first given.
-    write_run(&good, &run_header(20, 0), &synthetic_frames(3, 11), true, WriterOptions::default());
+    write_run(
+        &good,
+        &run_header(20, 0),
+        &synthetic_frames(3, 11),
+        true,
+        WriterOptions::default(),
+    );
     let mut wider = run_header(10, 0);
     wider.box_size = [2.0, 1.0, 1.0];
-    write_run(&other, &wider, &synthetic_frames(3, 12), true, WriterOptions::default());
+    write_run(
+        &other,
+        &wider,
+        &synthetic_frames(3, 12),
+        true,
+        WriterOptions::default(),
+    );
     let err = profiler().run(&[&good, &other]).unwrap_err().to_string();
     assert_eq!(err.matches("good.mcap").count(), 1, "{err}");
     assert_eq!(err.matches("other.mcap").count(), 1, "{err}");
@@ -784,7 +810,13 @@ fn a_scene_mismatch_names_each_file_once() {
 fn cli_takes_negative_widths_as_values_and_warns_of_coarse_grids() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("run.mcap");
-    write_run(&path, &run_header(11, 0), &synthetic_frames(3, 13), true, WriterOptions::default());
+    write_run(
+        &path,
+        &run_header(11, 0),
+        &synthetic_frames(3, 13),
+        true,
+        WriterOptions::default(),
+    );
     let run = |width: &str| {
         std::process::Command::new(cli())
             .args(["profile", "--quiet", "--no-plots", "--w", width, "-o"])
@@ -805,8 +837,7 @@ fn cli_takes_negative_widths_as_values_and_warns_of_coarse_grids() {
     let stderr = String::from_utf8_lossy(&wide.stderr);
     assert!(wide.status.success(), "{stderr}");
     assert!(
-        stderr.contains("width w = 5 exceeds the box height 1")
-            && stderr.contains("fewer than 5"),
+        stderr.contains("width w = 5 exceeds the box height 1") && stderr.contains("fewer than 5"),
         "{stderr}"
     );
 }
@@ -850,7 +881,13 @@ impl Drop for SmallDisk {
 fn a_full_disk_leaves_no_cut_off_output() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("run.mcap");
-    write_run(&path, &run_header(12, 0), &synthetic_frames(6, 14), true, WriterOptions::default());
+    write_run(
+        &path,
+        &run_header(12, 0),
+        &synthetic_frames(6, 14),
+        true,
+        WriterOptions::default(),
+    );
     // Room for the orientation table and the start of profiles.csv, not for all of it.
     let Some(disk) = SmallDisk::mount(dir.path(), 64) else {
         return;

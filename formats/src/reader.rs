@@ -295,7 +295,11 @@ fn read_header(
         .and_then(|c| c.messages.first().map(|m| (c.id, *m)));
     let Some((channel_id, m)) = first else {
         // A valid MCAP file of another tool has no header channel at all.
-        if index.channels.iter().all(|c| c.topic != codec::HEADER.topic) {
+        if index
+            .channels
+            .iter()
+            .all(|c| c.topic != codec::HEADER.topic)
+        {
             return Err(FormatError::NotChute {
                 path: path.to_path_buf(),
                 topics: index.channels.iter().map(|c| c.topic.clone()).collect(),

@@ -494,7 +494,9 @@ impl Ctx<'_> {
     /// TOML's own errors carry only a span; this names the key they are about.
     fn key_near(&self, offset: usize) -> String {
         let end = offset.min(self.text.len());
-        let line_end = self.text[end..].find('\n').map_or(self.text.len(), |k| end + k);
+        let line_end = self.text[end..]
+            .find('\n')
+            .map_or(self.text.len(), |k| end + k);
         let mut lines = self.text[..line_end].lines().rev();
         let mut name = None;
         for line in lines.by_ref() {
@@ -688,7 +690,9 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
             return Err(ctx.at(
                 Some(c.span()),
                 "particles.count",
-                format!("value {n} is beyond the {MAX_BODIES} particles a trajectory file can index"),
+                format!(
+                    "value {n} is beyond the {MAX_BODIES} particles a trajectory file can index"
+                ),
             ));
         }
         n as usize
@@ -722,7 +726,10 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
     };
     let count_key = match &p.count {
         Some(c) => ctx.key_at("particles.count", c.span()),
-        None => ctx.key_at("particles.total_mass", p.total_mass.as_ref().map_or(0..0, |t| t.span())),
+        None => ctx.key_at(
+            "particles.total_mass",
+            p.total_mass.as_ref().map_or(0..0, |t| t.span()),
+        ),
     };
 
     // Contact law.
@@ -885,8 +892,11 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
                 |x| x > 0.0 && x <= 0.84,
                 "must be in (0, 0.84] (disordered disk packing)",
             )?;
-            let n = whole(cov * area / (std::f64::consts::PI * radius * radius), MAX_BODIES)
-                .ok_or_else(|| too_many_base(ctx, &box_key, radius))? as usize;
+            let n = whole(
+                cov * area / (std::f64::consts::PI * radius * radius),
+                MAX_BODIES,
+            )
+            .ok_or_else(|| too_many_base(ctx, &box_key, radius))? as usize;
             (cov, n)
         }
         BaseKind::Random => {
@@ -1012,16 +1022,25 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
                 |x| x > 0.0,
                 POSITIVE,
             )?;
-            let key = ctx.key_at("run.max_duration", r.max_duration.as_ref().map_or(0..0, |v| v.span()));
+            let key = ctx.key_at(
+                "run.max_duration",
+                r.max_duration.as_ref().map_or(0..0, |v| v.span()),
+            );
             (steps_of(t, &key)?, key)
         }
         None => {
             ctx.exactly_one(&r.duration, &r.steps, ("run.duration", "run.steps"))?;
             if let Some(s) = &r.steps {
-                (ctx.count(s, "run.steps", 1)?, ctx.key_at("run.steps", s.span()))
+                (
+                    ctx.count(s, "run.steps", 1)?,
+                    ctx.key_at("run.steps", s.span()),
+                )
             } else {
                 let t = ctx.real(&r.duration, "run.duration", None, |x| x > 0.0, POSITIVE)?;
-                let key = ctx.key_at("run.duration", r.duration.as_ref().map_or(0..0, |v| v.span()));
+                let key = ctx.key_at(
+                    "run.duration",
+                    r.duration.as_ref().map_or(0..0, |v| v.span()),
+                );
                 (steps_of(t, &key)?, key)
             }
         }
@@ -1062,7 +1081,10 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
     let none = None;
     // An interval below half a step would round to zero steps: rather than writing every
     // step (a volume the user did not ask for), the interval is refused.
-    let interval_steps = |v: &Option<Spanned<f64>>, key: &str, t: f64| -> Result<u64, ConfigError> {
+    let interval_steps = |v: &Option<Spanned<f64>>,
+                          key: &str,
+                          t: f64|
+     -> Result<u64, ConfigError> {
         let span = v.as_ref().map(|s| s.span());
         match whole(t / dt, MAX_STEPS) {
             Some(0) => Err(ctx.at(
@@ -1074,7 +1096,9 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
             None => Err(ctx.at(
                 span,
                 key,
-                format!("value {t} is beyond the {MAX_STEPS} steps of Δt = {dt:.4e} a run can count"),
+                format!(
+                    "value {t} is beyond the {MAX_STEPS} steps of Δt = {dt:.4e} a run can count"
+                ),
             )),
         }
     };

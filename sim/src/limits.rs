@@ -7,7 +7,7 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use crate::config::{BaseKind, Backend, ConfigError, KeyAt, RunConfig};
+use crate::config::{Backend, BaseKind, ConfigError, KeyAt, RunConfig};
 use crate::planning::estimate_output;
 
 /// Host bytes per body (flowing particle or base sphere) of the CPU engine and of the run

@@ -8,8 +8,8 @@ use std::sync::Arc;
 
 use anyhow::Context;
 use chute_sim::config::{Backend, RunConfig, RunLength, DEFAULT_SCENE};
-use chute_sim::run::{make_engine, run, RunOptions, RunSummary};
 use chute_sim::limits::{parse_size, Footprint, Limits};
+use chute_sim::run::{make_engine, run, RunOptions, RunSummary};
 use chute_sim::{planning, regime, resume, setup, sweep};
 use clap::{Args, Parser, Subcommand};
 
@@ -459,9 +459,11 @@ fn build(
         }
     }
     let cache = common.cache();
-    let base = setup::base_spheres(cfg, cache.as_deref())?;
+    // Set-up errors come from several keys at once (base.*, box.*): the file is named.
+    let base = setup::base_spheres(cfg, cache.as_deref())
+        .with_context(|| format!("{}: keys `base.*` and `box.*`", cfg.source))?;
     let initial = setup::insert_particles(cfg, &base);
-    Ok(setup::scene_from(cfg, base, initial)?)
+    setup::scene_from(cfg, base, initial).with_context(|| format!("{}: the scene", cfg.source))
 }
 
 /// Gives the process a private `XDG_RUNTIME_DIR` when it has none. Probing the wgpu
@@ -483,9 +485,8 @@ fn private_runtime_dir() {
         let dir = std::env::temp_dir().join(format!("chute-runtime-{uid}"));
         let _ = std::fs::DirBuilder::new().mode(0o700).create(&dir);
         // Only a folder that is ours and private (the loader asks for mode 0700).
-        let ours = std::fs::symlink_metadata(&dir).is_ok_and(|m| {
-            m.is_dir() && m.uid() == uid && m.permissions().mode() & 0o077 == 0
-        });
+        let ours = std::fs::symlink_metadata(&dir)
+            .is_ok_and(|m| m.is_dir() && m.uid() == uid && m.permissions().mode() & 0o077 == 0);
         if ours {
             std::env::set_var("XDG_RUNTIME_DIR", &dir);
         }

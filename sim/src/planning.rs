@@ -52,9 +52,17 @@ pub fn estimate_output(cfg: &RunConfig, particles: u64) -> OutputEstimate {
     let contacts = crate::config::whole(particles as f64 * CONTACTS_PER_PARTICLE, u64::MAX >> 11)
         .unwrap_or(u64::MAX >> 11);
     // step + time, then positions, orientations, velocities, angular velocities.
-    let particle_frame_bytes = sum_of(&[(1, 16), (3, vec_bytes(particles, 12)), (1, vec_bytes(particles, 16))]);
+    let particle_frame_bytes = sum_of(&[
+        (1, 16),
+        (3, vec_bytes(particles, 12)),
+        (1, vec_bytes(particles, 16)),
+    ]);
     // step + time, then i, j, force, point.
-    let contact_frame_bytes = sum_of(&[(1, 16), (2, vec_bytes(contacts, 4)), (2, vec_bytes(contacts, 12))]);
+    let contact_frame_bytes = sum_of(&[
+        (1, 16),
+        (2, vec_bytes(contacts, 4)),
+        (2, vec_bytes(contacts, 12)),
+    ]);
     let checkpoint_bytes = sum_of(&[
         (1, 32),
         (3, vec_bytes(particles, 24)),

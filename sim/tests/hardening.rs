@@ -30,6 +30,8 @@ struct Outcome {
 
 /// Runs `chute-sim` with `args` in `dir` and measures the child's own peak RSS with
 /// `wait4` (the kernel's high-water mark of that process alone).
+// The child is reaped by `wait4`, not `Child::wait`, which clippy cannot see.
+#[allow(clippy::zombie_processes)]
 fn chute_sim(dir: &Path, args: &[&str], env: &[(&str, &str)]) -> Outcome {
     let started = Instant::now();
     let mut command = Command::new(env!("CARGO_BIN_EXE_chute-sim"));
@@ -97,23 +99,50 @@ fn scenes_beyond_the_limits_are_refused_before_allocation() {
     let cases = [
         (
             scene_with(d, "count.toml", "count = 96", "count = 1000000000000"),
-            vec!["count.toml:13", "key `particles.count`", "1000000000000", "2147483632"],
+            vec![
+                "count.toml:13",
+                "key `particles.count`",
+                "1000000000000",
+                "2147483632",
+            ],
         ),
         (
             scene_with(d, "mass.toml", "count = 96", "total_mass = 1e30"),
-            vec!["mass.toml:13", "key `particles.total_mass`", "N_p = 32·round(M_T/(32 m)) = 3.9114e29"],
+            vec![
+                "mass.toml:13",
+                "key `particles.total_mass`",
+                "N_p = 32·round(M_T/(32 m)) = 3.9114e29",
+            ],
         ),
         (
             scene_with(d, "wide.toml", "[3.0, 32.0, 3.0]", "[1e9, 32, 1e9]"),
-            vec!["wide.toml:21", "key `box.size_in_lengths`", "2147483632 spheres"],
+            vec![
+                "wide.toml:21",
+                "key `box.size_in_lengths`",
+                "2147483632 spheres",
+            ],
         ),
         (
             scene_with(d, "broad.toml", "[3.0, 32.0, 3.0]", "[1e4, 32, 1e4]"),
-            vec!["broad.toml:21", "key `box.size_in_lengths`", "150390625 base spheres", "--max-memory"],
+            vec![
+                "broad.toml:21",
+                "key `box.size_in_lengths`",
+                "150390625 base spheres",
+                "--max-memory",
+            ],
         ),
         (
-            scene_with(d, "often.toml", "particle_interval = 0.05", "particle_interval = 1e-12"),
-            vec!["often.toml:28", "key `output.particle_interval`", "shorter than the time step"],
+            scene_with(
+                d,
+                "often.toml",
+                "particle_interval = 0.05",
+                "particle_interval = 1e-12",
+            ),
+            vec![
+                "often.toml:28",
+                "key `output.particle_interval`",
+                "shorter than the time step",
+            ],
         ),
     ];
     for (scene, wanted) in &cases {
@@ -125,12 +154,34 @@ fn scenes_beyond_the_limits_are_refused_before_allocation() {
     }
     // Within the hard limits but beyond the configured ones.
     let many = scene_with(d, "many.toml", "count = 96", "count = 200000");
-    let o = chute_sim(d, &["run", many.to_str().unwrap(), "--max-memory", "100M"], &[]);
-    assert_refused(&o, &["many.toml:13", "key `particles.count`", "200000 particles", "beyond --max-memory = 100.0 MB"]);
+    let o = chute_sim(
+        d,
+        &["run", many.to_str().unwrap(), "--max-memory", "100M"],
+        &[],
+    );
+    assert_refused(
+        &o,
+        &[
+            "many.toml:13",
+            "key `particles.count`",
+            "200000 particles",
+            "beyond --max-memory = 100.0 MB",
+        ],
+    );
     let tiny = d.join("tiny.toml");
     std::fs::write(&tiny, TINY).unwrap();
-    let o = chute_sim(d, &["plan", tiny.to_str().unwrap(), "--max-output", "100k"], &[]);
-    assert_refused(&o, &["key `output.particle_interval`", "beyond --max-output = 0.1 MB"]);
+    let o = chute_sim(
+        d,
+        &["plan", tiny.to_str().unwrap(), "--max-output", "100k"],
+        &[],
+    );
+    assert_refused(
+        &o,
+        &[
+            "key `output.particle_interval`",
+            "beyond --max-output = 0.1 MB",
+        ],
+    );
     // The same scene within the limits plans, and says what it was checked against.
     let o = chute_sim(d, &["plan", tiny.to_str().unwrap()], &[]);
     assert!(o.success, "{}", o.stderr);
@@ -141,12 +192,16 @@ fn scenes_beyond_the_limits_are_refused_before_allocation() {
 fn the_footprint_grows_with_the_scene_and_never_overflows() {
     let cfg = RunConfig::parse("tiny", TINY, None).unwrap();
     let small = Footprint::of(&cfg, true);
-    let bigger = RunConfig::parse("tiny", &TINY.replace("count = 96", "count = 9600"), None).unwrap();
+    let bigger =
+        RunConfig::parse("tiny", &TINY.replace("count = 96", "count = 9600"), None).unwrap();
     let big = Footprint::of(&bigger, true);
     // Memory and output scale with the particles (up to the base and fixed costs).
     // 100 times the particles: the per-body terms dominate both, past the fixed base.
     assert!(big.cpu_bytes > 20.0 * small.cpu_bytes, "{small:?} {big:?}");
-    assert!(big.output_bytes > 50.0 * small.output_bytes, "{small:?} {big:?}");
+    assert!(
+        big.output_bytes > 50.0 * small.output_bytes,
+        "{small:?} {big:?}"
+    );
     let limits = Limits {
         max_memory: 1 << 40,
         max_output: 1 << 40,
@@ -234,13 +289,19 @@ fn a_full_disk_is_reported_by_the_run_and_leaves_a_readable_file() {
         "{}",
         o.stderr
     );
-    assert!(!o.stderr.contains("writer thread has stopped"), "{}", o.stderr);
+    assert!(
+        !o.stderr.contains("writer thread has stopped"),
+        "{}",
+        o.stderr
+    );
     // Readable up to the last complete chunk.
     let r = TrajectoryReader::open(&out).unwrap();
     assert!(r.recovery().is_some_and(|rec| rec.complete_chunks > 0));
     let frames: Vec<_> = r.particle_frames(TimeWindow::ALL, 1).unwrap().collect();
     assert!(!frames.is_empty());
-    assert!(frames.iter().all(|f| f.as_ref().is_ok_and(|f| f.positions.len() == 96)));
+    assert!(frames
+        .iter()
+        .all(|f| f.as_ref().is_ok_and(|f| f.positions.len() == 96)));
 }
 
 #[test]
@@ -251,10 +312,18 @@ fn info_verifies_every_chunk_and_says_how_much_is_sound() {
     let text = TINY.replace("duration = 1.0", "duration = 2.0") + "chunk_size = 4096\n";
     std::fs::write(&scene, text).unwrap();
     let out = d.join("run.mcap");
-    let o = chute_sim(d, &["run", scene.to_str().unwrap(), "-o", "run.mcap", "--quiet"], &[]);
+    let o = chute_sim(
+        d,
+        &["run", scene.to_str().unwrap(), "-o", "run.mcap", "--quiet"],
+        &[],
+    );
     assert!(o.success, "{}", o.stderr);
     let sound = chute_sim(d, &["info", "run.mcap"], &[]);
-    assert!(sound.success && sound.stdout.contains("verified: all"), "{}", sound.stdout);
+    assert!(
+        sound.success && sound.stdout.contains("verified: all"),
+        "{}",
+        sound.stdout
+    );
     let bytes = std::fs::read(&out).unwrap();
     // A flipped byte in the middle of the data, and a zeroed 4 KB block.
     let mid = bytes.len() / 2;
@@ -276,7 +345,11 @@ fn info_verifies_every_chunk_and_says_how_much_is_sound() {
         if text.contains("damaged:") {
             assert!(text.contains("chunks sound, the first"), "{text}");
             let fast = chute_sim(d, &["info", name, "--fast"], &[]);
-            assert!(fast.success && fast.stdout.contains("not verified"), "{}", fast.stdout);
+            assert!(
+                fast.success && fast.stdout.contains("not verified"),
+                "{}",
+                fast.stdout
+            );
         }
     }
 }
@@ -316,7 +389,13 @@ fn a_quiet_cpu_run_prints_nothing_and_the_adapter_probe_is_silent() {
     let d = dir.path();
     // `auto` probes the adapters (the step that made the Vulkan loader print).
     let auto = scene_with(d, "auto.toml", "backend = \"cpu\"", "backend = \"auto\"");
-    let mut command = vec!["run", auto.to_str().unwrap(), "--duration", "0.05", "--quiet"];
+    let mut command = vec![
+        "run",
+        auto.to_str().unwrap(),
+        "--duration",
+        "0.05",
+        "--quiet",
+    ];
     for backend in [None, Some("cpu")] {
         if let Some(b) = backend {
             command.extend(["--backend", b]);
@@ -334,7 +413,14 @@ fn a_quiet_cpu_run_prints_nothing_and_the_adapter_probe_is_silent() {
     // No adapter at all (a backend this machine lacks): chute says so, the loader does not.
     let o = chute_sim(
         d,
-        &["run", auto.to_str().unwrap(), "--backend", "gpu", "--duration", "0.05"],
+        &[
+            "run",
+            auto.to_str().unwrap(),
+            "--backend",
+            "gpu",
+            "--duration",
+            "0.05",
+        ],
         &[("WGPU_BACKEND", "dx12")],
     );
     assert!(!o.success);

@@ -153,7 +153,7 @@ fn table1_counts_and_masses() {
         let shape = Shape::from_aspect_ratio(0.125, zeta.parse().unwrap(), 2500.0);
         assert_eq!(
             count_from_total_mass(1.425e4, shape.mass()),
-            count,
+            Some(count),
             "ζ = {zeta}"
         );
         // The scene file.
