@@ -494,15 +494,24 @@ impl Ctx<'_> {
     /// TOML's own errors carry only a span; this names the key they are about.
     fn key_near(&self, offset: usize) -> String {
         let end = offset.min(self.text.len());
-        let line_end = self.text[end..]
-            .find('\n')
+        let line_end = self
+            .text
+            .get(end..)
+            .and_then(|rest| rest.find('\n'))
             .map_or(self.text.len(), |k| end + k);
-        let mut lines = self.text[..line_end].lines().rev();
         let mut name = None;
-        for line in lines.by_ref() {
+        for line in self.text[..line_end].lines().rev() {
             let line = line.trim();
+            if line.starts_with('#') {
+                continue;
+            }
             if let Some(header) = line.strip_prefix('[') {
-                let section = header.trim_matches(|c| c == '[' || c == ']').trim();
+                let section = header
+                    .trim_start_matches('[')
+                    .split(']')
+                    .next()
+                    .unwrap_or("");
+                let section = section.trim();
                 return match name {
                     Some(n) => format!("{section}.{n}"),
                     None => section.to_string(),

@@ -379,6 +379,9 @@ fn scene_errors_name_file_line_and_key() {
         let e = error(from, to);
         assert!(e.starts_with(wanted), "{e}\nwanted: {wanted}");
     }
+    // A missing key is named by its section (the span TOML gives is the table's).
+    let e = error("density = 2500.0\n", "");
+    assert!(e.contains("key `particles") && e.contains("density"), "{e}");
     let e = error("duration = 1.0", "duration = 1e300");
     assert!(e.contains("beyond the 9007199254740992 steps"), "{e}");
 }
