@@ -53,7 +53,7 @@ fn read_everything(bytes: &[u8]) -> usize {
     let v = r.verify();
     assert!(v.sound_chunks <= v.chunks && v.sound_bytes <= r.file_size());
     assert_eq!(v.error.is_none(), v.sound_chunks == v.chunks);
-    items + v.sound_chunks as usize
+    items
 }
 
 /// The fast frame decoders and bincode agree: both fail, or both give the same frame
@@ -158,5 +158,14 @@ fn the_unmutated_base_files_read_completely() {
         // 6 channels + 8 particle frames + 3 contact frames in [0, 0.05] at stride 2
         // + 8 energy samples + checkpoint + run end.
         assert_eq!(read_everything(bytes), 6 + 8 + 2 + 8 + 2);
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("base.mcap");
+        std::fs::write(&path, bytes).unwrap();
+        let v = TrajectoryReader::open(&path).unwrap().verify();
+        assert!(v.error.is_none() && v.chunks > 1, "{v:?}");
+        assert!(
+            v.sound_chunks == v.chunks && v.sound_bytes < bytes.len() as u64,
+            "{v:?}"
+        );
     }
 }
