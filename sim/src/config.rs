@@ -1015,6 +1015,10 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
         line: None,
     };
     let (steps, run_length_key) = match length {
+        Some(RunLength::Steps(n)) if n > MAX_STEPS => {
+            let message = format!("value {n} is beyond the {MAX_STEPS} steps a run can count");
+            return Err(ctx.at(None, &override_key("steps").key, message));
+        }
         Some(RunLength::Steps(n)) => (n, override_key("steps")),
         Some(RunLength::Duration(t)) => {
             let key = override_key("duration");
@@ -1099,7 +1103,7 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
             Some(0) => Err(ctx.at(
                 span,
                 key,
-                format!("value {t} is shorter than the time step Δt = {dt:.4e}: give at least Δt"),
+                format!("value {t} rounds to 0 steps of Δt = {dt:.4e} (it is shorter than the time step): give at least Δt"),
             )),
             Some(k) => Ok(k),
             None => Err(ctx.at(
