@@ -25,6 +25,11 @@ pub const MEMORY_FRACTION: f64 = 0.5;
 pub const OUTPUT_FRACTION: f64 = 0.9;
 /// `--max-memory` where the machine's memory cannot be read (no `/proc/meminfo`).
 pub const FALLBACK_MEMORY: u64 = 4_000_000_000;
+/// Most particles `plan` inserts to build the engine (more are planned from the scene).
+pub const PLAN_BUILD_PARTICLES: u64 = 20_000;
+/// Most spheres of an uncached slab `plan` settles (the default scene's 137 settle in
+/// 0.4 s; a 16l × 16l slab of about 1000 takes several seconds).
+pub const PLAN_BUILD_SETTLING: f64 = 300.0;
 /// Frames in flight besides the engine: the writer's queue (8) and the ones being encoded.
 const FRAMES_IN_FLIGHT: u64 = 10;
 
@@ -101,6 +106,13 @@ impl Footprint {
             gpu_bytes: setup.max(bodies * GPU_BYTES_PER_BODY as f64 + in_flight),
             output_bytes: out.total_bytes as f64,
         }
+    }
+
+    /// Whether the scene is set up within about a second, so that `plan` can build it to
+    /// list the engine's buffers: few enough particles to insert, and a base that is
+    /// cached (`cached`) or quick to settle.
+    pub fn quick_setup(&self, cached: bool) -> bool {
+        self.particles <= PLAN_BUILD_PARTICLES && (cached || self.settling <= PLAN_BUILD_SETTLING)
     }
 
     /// Peak bytes with `backend` (`auto`: the larger of the two engines).

@@ -249,16 +249,31 @@ fn main_result() -> anyhow::Result<ExitCode> {
             }
             // `plan` has no output file: the free space is that of `run`'s default.
             let limits = common.limits(Path::new("run.mcap"));
-            Footprint::of(&cfg, true).check(&cfg, &limits)?;
-            let scene = build(&cfg, &common, false)?;
-            let (plan, name) = match make_engine(cfg.backend, &scene) {
-                Ok(e) => (Some(e.plan().clone()), e.backend().to_string()),
-                Err(e) => {
+            let footprint = Footprint::of(&cfg, true);
+            footprint.check(&cfg, &limits)?;
+            let cached = setup::cached_base_path(&cfg, common.cache().as_deref())
+                .is_some_and(|p| p.is_file());
+            let scene = if footprint.quick_setup(cached) {
+                Some(build(&cfg, &common, false)?)
+            } else {
+                common.say(&format!(
+                    "note: scene not built ({} particles, {} spheres of the base to settle, {}): plan stays within a second; figures from the scene file",
+                    footprint.particles,
+                    footprint.settling,
+                    if cached { "base cached" } else { "base not cached" }
+                ));
+                None
+            };
+            let engine = scene.as_ref().map(|s| make_engine(cfg.backend, s));
+            let (plan, name) = match engine {
+                Some(Ok(e)) => (Some(e.plan().clone()), e.backend().to_string()),
+                Some(Err(e)) => {
                     eprintln!("note: engine not built ({e}); effects from the scene only");
                     (None, format!("{:?}", cfg.backend).to_lowercase())
                 }
+                None => (None, format!("{:?}", cfg.backend).to_lowercase()),
             };
-            let r = planning::report(&cfg, &scene, plan.as_ref(), &name, limits);
+            let r = planning::report(&cfg, scene.as_ref(), plan.as_ref(), &name, limits);
             if common.json {
                 println!("{}", serde_json::to_string_pretty(&r)?);
             } else {

@@ -4,7 +4,7 @@ use chute_model::plan::{Effects, Plan};
 use chute_model::scene::Scene;
 use serde::Serialize;
 
-use crate::config::{Backend, RunConfig};
+use crate::config::{Backend, BaseKind, RunConfig};
 use crate::limits::{Footprint, Limits};
 
 /// Contacts per flowing particle assumed for the size estimate: a dense frictional flow has
@@ -121,17 +121,26 @@ pub struct PlanReport {
     pub limits: Limits,
 }
 
-/// The report for `cfg` and its scene; `plan` is the engine's when it could be built.
+/// The report for `cfg`; `scene` is the built scene and `plan` the engine's, when they
+/// were made (without them the effects and counts come from the configuration).
 pub fn report(
     cfg: &RunConfig,
-    scene: &Scene,
+    scene: Option<&Scene>,
     plan: Option<&Plan>,
     backend: &str,
     limits: Limits,
 ) -> PlanReport {
-    let effects = plan
-        .map(|p| p.effects)
-        .unwrap_or_else(|| Effects::of(scene));
+    let effects = match (plan, scene) {
+        (Some(p), _) => p.effects,
+        (None, Some(scene)) => Effects::of(scene),
+        (None, None) => Effects::from_parts(
+            &cfg.contact,
+            std::slice::from_ref(&cfg.shape),
+            cfg.base.kind != BaseKind::None,
+            true,
+        ),
+    };
+    let particles = scene.map_or(cfg.count, Scene::len) as u64;
     PlanReport {
         scene: cfg.describe(),
         effects: effects.names().iter().map(|s| s.to_string()).collect(),
@@ -149,7 +158,7 @@ pub fn report(
         dt: cfg.dt,
         contact_time: cfg.contact_time,
         steps: cfg.steps,
-        output: estimate_output(cfg, scene.len() as u64),
+        output: estimate_output(cfg, particles),
         footprint: Footprint::of(cfg, true),
         limits,
     }

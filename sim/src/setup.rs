@@ -73,8 +73,7 @@ pub fn base_spheres(
     if spec.kind == BaseKind::None {
         return Ok(Vec::new());
     }
-    let key = base_cache_key(spec, cfg.box_size);
-    let path = cache_dir.map(|d| d.join(format!("base-{key}.bin")));
+    let path = cached_base_path(cfg, cache_dir);
     if let Some(p) = &path {
         // A slab cut at a height has the count it settles to.
         let expected = (spec.cut_height.is_none()).then_some(spec.count);
@@ -88,6 +87,12 @@ pub fn base_spheres(
         let _ = write_base(p, &base);
     }
     Ok(base)
+}
+
+/// Where the base of `cfg` is cached in `cache_dir` (whether or not it is there yet).
+pub fn cached_base_path(cfg: &RunConfig, cache_dir: Option<&Path>) -> Option<PathBuf> {
+    let key = base_cache_key(&cfg.base, cfg.box_size);
+    cache_dir.map(|d| d.join(format!("base-{key}.bin")))
 }
 
 /// The default cache folder: `$CHUTE_CACHE_DIR`, else `$XDG_CACHE_HOME/chute`, else

@@ -189,6 +189,37 @@ fn scenes_beyond_the_limits_are_refused_before_allocation() {
 }
 
 #[test]
+fn plan_of_a_large_scene_within_the_limits_builds_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    // 20000 particles over an uncached 40l × 40l slab (some 6000 spheres to settle, a
+    // minute or more of set-up): plan reports from the scene file alone.
+    let scene = scene_with(
+        dir.path(),
+        "wide.toml",
+        "[3.0, 32.0, 3.0]",
+        "[40.0, 64.0, 40.0]",
+    );
+    let text = std::fs::read_to_string(&scene)
+        .unwrap()
+        .replace("count = 96", "count = 20000");
+    std::fs::write(&scene, text).unwrap();
+    let o = chute_sim(dir.path(), &["plan", scene.to_str().unwrap()], &[]);
+    assert!(o.success, "{}", o.stderr);
+    assert!(o.stderr.contains("scene not built"), "{}", o.stderr);
+    assert!(
+        o.stdout.contains("N_p = 20000") && o.stdout.contains("limits: memory about"),
+        "{}",
+        o.stdout
+    );
+    assert!(
+        o.max_rss_kb < REFUSED_RSS_KB,
+        "peak RSS {} kB",
+        o.max_rss_kb
+    );
+    assert!(o.wall < Duration::from_secs(5), "took {:?}", o.wall);
+}
+
+#[test]
 fn the_footprint_grows_with_the_scene_and_never_overflows() {
     let cfg = RunConfig::parse("tiny", TINY, None).unwrap();
     let small = Footprint::of(&cfg, true);
