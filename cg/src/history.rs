@@ -11,6 +11,7 @@ use plotters::prelude::*;
 use serde::Serialize;
 
 use crate::error::CgError;
+use crate::output::partial_path;
 use crate::plot::{padded_range, tick_label, PixelMap};
 
 /// Name of the time-series table.
@@ -310,7 +311,7 @@ pub fn write_history(path: &Path, dir: &Path) -> Result<HistoryOutput, CgError> 
     let history = History::read(path)?;
     std::fs::create_dir_all(dir).map_err(|e| CgError::output(dir, e))?;
     let csv = dir.join(HISTORY_CSV);
-    std::fs::write(&csv, history.csv()).map_err(|e| CgError::output(&csv, e))?;
+    crate::output::write_file(&csv, &history.csv())?;
     let json = dir.join(REGIME_JSON);
     let regime = RegimeFile {
         file: path.display().to_string(),
@@ -319,14 +320,22 @@ pub fn write_history(path: &Path, dir: &Path) -> Result<HistoryOutput, CgError> 
         end: &history.end,
     };
     let text = serde_json::to_string_pretty(&regime).map_err(|e| CgError::output(&json, e))?;
-    std::fs::write(&json, text).map_err(|e| CgError::output(&json, e))?;
+    crate::output::write_file(&json, &text)?;
     let mut files = vec![csv, json];
     let png = dir.join("history.png");
     let svg = dir.join("history.svg");
-    let drawn =
-        draw(BitMapBackend::new(&png, SIZE).into_drawing_area(), &history).and_then(|panels| {
-            draw(SVGBackend::new(&svg, SIZE).into_drawing_area(), &history).map(|_| panels)
-        });
+    let (png_partial, svg_partial) = (partial_path(&png), partial_path(&svg));
+    let drawn = draw(
+        BitMapBackend::new(&png_partial, SIZE).into_drawing_area(),
+        &history,
+    )
+    .and_then(|panels| {
+        draw(
+            SVGBackend::new(&svg_partial, SIZE).into_drawing_area(),
+            &history,
+        )
+        .map(|_| panels)
+    });
     let kept = crate::plot::finish_pair(drawn.as_ref().map(|_| ()).map_err(Clone::clone), png, svg);
     let skipped = match kept {
         Ok(plots) => {

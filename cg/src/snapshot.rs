@@ -15,6 +15,7 @@ use plotters::prelude::*;
 
 use crate::accumulate::rod_axis;
 use crate::error::CgError;
+use crate::output::{commit, discard, partial_path};
 use crate::plot::{tick_label, PixelMap};
 
 /// What to draw.
@@ -513,9 +514,12 @@ pub fn snapshot(path: &Path, out: &Path, options: &SnapshotOptions) -> Result<Sn
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| CgError::output(dir, e))?;
     }
+    // Drawn under a partial name and renamed when complete: a half-drawn picture would
+    // pass for a snapshot.
+    let partial = partial_path(out);
     let drawn = if kind == "png" {
         draw(
-            BitMapBackend::new(out, size).into_drawing_area(),
+            BitMapBackend::new(&partial, size).into_drawing_area(),
             &scene,
             heights,
             &title,
@@ -523,18 +527,23 @@ pub fn snapshot(path: &Path, out: &Path, options: &SnapshotOptions) -> Result<Sn
         )
     } else {
         draw(
-            SVGBackend::new(out, size).into_drawing_area(),
+            SVGBackend::new(&partial, size).into_drawing_area(),
             &scene,
             heights,
             &title,
             range,
         )
     };
-    let (side, top) = drawn.map_err(|e| {
-        // A half-drawn picture would pass for a snapshot; it may not exist.
-        let _ = std::fs::remove_file(out);
-        CgError::output(out, e)
-    })?;
+    let (side, top) = drawn
+        .and_then(|panels| {
+            commit(&partial, out)
+                .map(|()| panels)
+                .map_err(|e| e.to_string())
+        })
+        .map_err(|e| {
+            discard(&partial);
+            CgError::output(out, e)
+        })?;
     Ok(Snapshot {
         step: frame.step,
         time: frame.time,

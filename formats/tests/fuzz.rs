@@ -48,6 +48,11 @@ fn read_everything(bytes: &[u8]) -> usize {
     }
     items += r.energy().map_or(1, |e| e.len());
     items += usize::from(r.last_checkpoint().is_ok()) + usize::from(r.run_end().is_ok());
+    // Verification reads every chunk: it reports damage, never panics, and counts no more
+    // sound chunks than there are.
+    let v = r.verify();
+    assert!(v.sound_chunks <= v.chunks && v.sound_bytes <= r.file_size());
+    assert_eq!(v.error.is_none(), v.sound_chunks == v.chunks);
     items
 }
 
@@ -153,5 +158,14 @@ fn the_unmutated_base_files_read_completely() {
         // 6 channels + 8 particle frames + 3 contact frames in [0, 0.05] at stride 2
         // + 8 energy samples + checkpoint + run end.
         assert_eq!(read_everything(bytes), 6 + 8 + 2 + 8 + 2);
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("base.mcap");
+        std::fs::write(&path, bytes).unwrap();
+        let v = TrajectoryReader::open(&path).unwrap().verify();
+        assert!(v.error.is_none() && v.chunks > 1, "{v:?}");
+        assert!(
+            v.sound_chunks == v.chunks && v.sound_bytes < bytes.len() as u64,
+            "{v:?}"
+        );
     }
 }

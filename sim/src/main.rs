@@ -9,6 +9,7 @@ use std::sync::Arc;
 
 use anyhow::Context;
 use chute_sim::config::{Backend, RunConfig, RunLength, DEFAULT_SCENE};
+use chute_sim::limits::{parse_size, Footprint, Limits};
 use chute_sim::run::{make_engine, run, RunOptions, RunSummary};
 use chute_sim::{judge, planning, regime, resume, setup, sweep};
 use clap::{Args, Parser, Subcommand};
@@ -83,6 +84,10 @@ enum Command {
         /// per contact frame (number of contacts).
         #[arg(long)]
         frames: bool,
+        /// Read the index only; by default every chunk is read and its CRC checked, and
+        /// the report says how much of the file is sound (exit status 1 when damaged).
+        #[arg(long)]
+        fast: bool,
     },
     /// Judge a run file again: replay its energy samples through the regime monitor with
     /// its own settings or other ones (as `run.until = "steady"` would), and say where the
@@ -127,6 +132,15 @@ struct Common {
     /// Folder for the cached base (default `$CHUTE_CACHE_DIR`, `~/.cache/chute`).
     #[arg(long)]
     cache_dir: Option<PathBuf>,
+    /// Refuse a scene whose run would need more memory than this (such as 8G or 500M;
+    /// default half of this machine's memory). Checked from the scene before anything is
+    /// built.
+    #[arg(long, value_parser = parse_size)]
+    max_memory: Option<u64>,
+    /// Refuse a scene whose output file would be larger than this (uncompressed estimate;
+    /// default 90 % of the free space of the output folder).
+    #[arg(long, value_parser = parse_size)]
+    max_output: Option<u64>,
 }
 
 impl Common {
@@ -139,6 +153,10 @@ impl Common {
     }
     fn cache(&self) -> Option<PathBuf> {
         self.cache_dir.clone().or_else(setup::default_cache_dir)
+    }
+    /// The limits for a run writing `output`.
+    fn limits(&self, output: &Path) -> Limits {
+        Limits::for_output(output, self.max_memory, self.max_output)
     }
     fn say(&self, line: &str) {
         if !self.quiet {
@@ -222,15 +240,20 @@ fn main_result() -> anyhow::Result<ExitCode> {
             input,
             energy,
             frames,
+            fast,
         } => {
-            match info(&input, energy, frames) {
+            match info(&input, energy, frames, !fast) {
                 // `chute-sim info ... | head` closes the pipe early: not an error.
                 Err(e)
                     if e.downcast_ref::<std::io::Error>().map(|e| e.kind())
-                        == Some(std::io::ErrorKind::BrokenPipe) => {}
-                other => other?,
+                        == Some(std::io::ErrorKind::BrokenPipe) =>
+                {
+                    Ok(ExitCode::SUCCESS)
+                }
+                Err(e) => Err(e),
+                Ok(true) => Ok(ExitCode::SUCCESS),
+                Ok(false) => Ok(ExitCode::FAILURE),
             }
-            Ok(ExitCode::SUCCESS)
         }
         Command::Judge {
             input,
@@ -260,15 +283,33 @@ fn main_result() -> anyhow::Result<ExitCode> {
             if let Some(b) = backend {
                 cfg.backend = b;
             }
-            let scene = build(&cfg, &common, false)?;
-            let (plan, name) = match make_engine(cfg.backend, &scene) {
-                Ok(e) => (Some(e.plan().clone()), e.backend().to_string()),
-                Err(e) => {
+            // `plan` has no output file: the free space is that of `run`'s default.
+            let limits = common.limits(Path::new("run.mcap"));
+            let footprint = Footprint::of(&cfg, true);
+            footprint.check(&cfg, &limits)?;
+            let cached = setup::cached_base_path(&cfg, common.cache().as_deref())
+                .is_some_and(|p| p.is_file());
+            let scene = if footprint.quick_setup(cached) {
+                Some(build(&cfg, &common, false)?)
+            } else {
+                common.say(&format!(
+                    "note: scene not built ({} particles, {} spheres of the base to settle, {}): plan stays within a second; figures from the scene file",
+                    footprint.particles,
+                    footprint.settling,
+                    if cached { "base cached" } else { "base not cached" }
+                ));
+                None
+            };
+            let engine = scene.as_ref().map(|s| make_engine(cfg.backend, s));
+            let (plan, name) = match engine {
+                Some(Ok(e)) => (Some(e.plan().clone()), e.backend().to_string()),
+                Some(Err(e)) => {
                     eprintln!("note: engine not built ({e}); effects from the scene only");
                     (None, format!("{:?}", cfg.backend).to_lowercase())
                 }
+                None => (None, format!("{:?}", cfg.backend).to_lowercase()),
             };
-            let r = planning::report(&cfg, &scene, plan.as_ref(), &name);
+            let r = planning::report(&cfg, scene.as_ref(), plan.as_ref(), &name, limits);
             if common.json {
                 println!("{}", serde_json::to_string_pretty(&r)?);
             } else {
@@ -289,6 +330,7 @@ fn main_result() -> anyhow::Result<ExitCode> {
             if let Some(b) = backend {
                 cfg.backend = b;
             }
+            Footprint::of(&cfg, !no_record).check(&cfg, &common.limits(&output))?;
             let scene = build(&cfg, &common, true)?;
             let mut engine = make_engine(cfg.backend, &scene)?;
             common.say(&format!(
@@ -338,7 +380,9 @@ fn main_result() -> anyhow::Result<ExitCode> {
     }
 }
 
-fn info(input: &Path, energy: bool, frames: bool) -> anyhow::Result<()> {
+/// Prints the summary of a run file; with `verify`, checks every chunk too and returns
+/// whether the file is sound.
+fn info(input: &Path, energy: bool, frames: bool, verify: bool) -> anyhow::Result<bool> {
     let mut out = std::io::stdout().lock();
     let r = chute_formats::TrajectoryReader::open(input)?;
     let h = r.header();
@@ -382,6 +426,31 @@ fn info(input: &Path, energy: bool, frames: bool) -> anyhow::Result<()> {
         }
         None => writeln!(out, "end: none (the run did not finish this file)")?,
     }
+    let sound = if verify {
+        let v = r.verify();
+        let until = v
+            .sound_until
+            .map_or(String::new(), |t| format!(", messages up to t = {t:.4}"));
+        match &v.error {
+            None => writeln!(
+                out,
+                "verified: all {} chunks sound (CRC checked){until}",
+                v.chunks
+            )?,
+            Some(e) => writeln!(
+                out,
+                "damaged: {} of {} chunks sound, the first {} of {} bytes{until}; then {e}",
+                v.sound_chunks,
+                v.chunks,
+                v.sound_bytes,
+                r.file_size()
+            )?,
+        }
+        v.error.is_none()
+    } else {
+        writeln!(out, "not verified (--fast: index only)")?;
+        true
+    };
     if energy {
         let n = h.particle_species.len().max(1) as f64;
         writeln!(
@@ -426,7 +495,7 @@ fn info(input: &Path, energy: bool, frames: bool) -> anyhow::Result<()> {
             writeln!(out, "{} {:.5} {}", c.step, c.time, c.i.len())?;
         }
     }
-    Ok(())
+    Ok(sound)
 }
 
 /// Prints what `chute-sim judge` found.
@@ -487,12 +556,42 @@ fn build(
         }
     }
     let cache = common.cache();
-    let base = setup::base_spheres(cfg, cache.as_deref())?;
+    // Set-up errors come from several keys at once (base.*, box.*): the file is named.
+    let base = setup::base_spheres(cfg, cache.as_deref())
+        .with_context(|| format!("{}: keys `base.*` and `box.*`", cfg.source))?;
     let initial = setup::insert_particles(cfg, &base);
-    Ok(setup::scene_from(cfg, base, initial)?)
+    setup::scene_from(cfg, base, initial).with_context(|| format!("{}: the scene", cfg.source))
+}
+
+/// Gives the process a private `XDG_RUNTIME_DIR` when it has none. Probing the wgpu
+/// adapters (for `backend = "auto"` or `"gpu"`) loads the Vulkan drivers, whose Wayland
+/// support prints `error: XDG_RUNTIME_DIR is invalid or not set in the environment.` on
+/// stderr when the variable is missing (as under `ssh`, cron or Slurm); that line is not
+/// chute's and not a failure. An empty folder of our own satisfies the check and holds
+/// no display, so the probe goes on to the devices as before. Called first in `main`,
+/// before any thread exists, as `set_var` requires.
+fn private_runtime_dir() {
+    if std::env::var_os("XDG_RUNTIME_DIR").is_some_and(|d| Path::new(&d).is_dir()) {
+        return;
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
+        // SAFETY: getuid has no preconditions and cannot fail.
+        let uid = unsafe { libc::getuid() };
+        let dir = std::env::temp_dir().join(format!("chute-runtime-{uid}"));
+        let _ = std::fs::DirBuilder::new().mode(0o700).create(&dir);
+        // Only a folder that is ours and private (the loader asks for mode 0700).
+        let ours = std::fs::symlink_metadata(&dir)
+            .is_ok_and(|m| m.is_dir() && m.uid() == uid && m.permissions().mode() & 0o077 == 0);
+        if ours {
+            std::env::set_var("XDG_RUNTIME_DIR", &dir);
+        }
+    }
 }
 
 fn main() -> ExitCode {
+    private_runtime_dir();
     match main_result() {
         Ok(code) => code,
         Err(e) => {
