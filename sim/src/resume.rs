@@ -143,23 +143,6 @@ pub fn prepare(
     })
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn part_names() {
-        let first = first_part_path(Path::new("out/run.part3.mcap"));
-        assert_eq!(first, PathBuf::from("out/run.mcap"));
-        assert_eq!(
-            first_part_path(Path::new("a.mcap")),
-            PathBuf::from("a.mcap")
-        );
-        assert_eq!(part_path(&first, 4), PathBuf::from("out/run.part4.mcap"));
-        assert_eq!(part_path(&first, 0), first);
-    }
-}
-
 /// The energy samples of a run from its first part through the part `input` is (open in
 /// `reader`), in time order and each time once: a resumed part starts at its checkpoint,
 /// so consecutive parts share samples. Missing earlier parts are skipped.
@@ -180,4 +163,21 @@ pub fn energy_through(
     energy.sort_by(|a, b| a.time.total_cmp(&b.time));
     energy.dedup_by(|a, b| a.time == b.time);
     Ok(energy)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn part_names() {
+        let first = first_part_path(Path::new("out/run.part3.mcap"));
+        assert_eq!(first, PathBuf::from("out/run.mcap"));
+        assert_eq!(
+            first_part_path(Path::new("a.mcap")),
+            PathBuf::from("a.mcap")
+        );
+        assert_eq!(part_path(&first, 4), PathBuf::from("out/run.part4.mcap"));
+        assert_eq!(part_path(&first, 0), first);
+    }
 }
