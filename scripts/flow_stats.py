@@ -4,8 +4,13 @@ velocity <v_x>, kinetic energy per particle and bulk solid fraction phi over a t
 with errors from block averages, and the drift of <v_x> (least-squares slope) across the
 window.
 
-    python3 scripts/flow_stats.py RUN.mcap [--from T0] [--to T1] [--block B] [--series DT]
-                                  [--fit-from TF]
+    python3 scripts/flow_stats.py RUN.mcap [RUN2.mcap ...] [--from T0] [--to T1] [--block B]
+                                  [--series DT] [--fit-from TF]
+
+With several runs (other seeds of one scene), it also prints the ensemble mean of each
+quantity over the runs with its standard error from their scatter (std / sqrt(n)): the
+error of a chaotic flow's time average that includes its slow wander, which block errors
+of a single run miss.
 
 Units are those of the run: with sphere diameter d = 1 and g = 1, velocities are in
 sqrt(g d), energies in m g d (divided by the particle mass m here) and times in sqrt(d/g).
@@ -77,16 +82,9 @@ def bulk_phi(frame, area, volume):
     return 0.5 * len(y) * volume / (area * (hi - lo))
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("path")
-    ap.add_argument("--from", dest="t0", type=float, default=None)
-    ap.add_argument("--to", dest="t1", type=float, default=None)
-    ap.add_argument("--block", type=float, default=20.0)
-    ap.add_argument("--series", type=float, default=0.0, help="print the series every DT")
-    ap.add_argument("--fit-from", dest="tf", type=float, default=None)
-    a = ap.parse_args()
-    run = read_trajectory.read(a.path)
+def run_stats(path, a):
+    """Prints the statistics of one run; returns {quantity: window mean}."""
+    run = read_trajectory.read(path)
     h = run["header"]
     sp = h["species"][0]
     m, r = sp["mass"], sp["radius"]
@@ -101,7 +99,7 @@ def main():
     phi = np.array([bulk_phi(f, box[0] * box[2], volume) for f in run["positions"]])
     t1 = a.t1 if a.t1 is not None else te[-1]
     t0 = a.t0 if a.t0 is not None else max(0.0, t1 - 100.0)
-    print(f"{a.path}: theta = {h['inclination_deg']} deg, N = {n}, "
+    print(f"{path}: theta = {h['inclination_deg']} deg, N = {n}, "
           f"energy samples to t = {te[-1]:.1f}, frames to t = {tp[-1]:.1f}")
     if a.series > 0:
         print("   t    <v_x>   KE/(m g d)   phi_bulk")
@@ -109,9 +107,11 @@ def main():
             i = np.argmin(abs(te - t))
             j = np.argmin(abs(tp - t))
             print(f"{te[i]:6.1f} {vx[i]:8.3f} {ke[i]:10.3f} {phi[j]:10.3f}")
+    means = {}
     for name, times, values in [("<v_x>", te, vx), ("KE/(m g d)", te, ke), ("phi_bulk", tp, phi)]:
         mean, err, blocks = block_mean(times, values, t0, t1, a.block)
         tau = correlation_time(times, values, t0, t1)
+        means[name] = mean
         print(f"{name:>11} over t = {t0:.0f}-{t1:.0f}: {mean:.4f} +- {err:.4f} "
               f"({blocks} blocks of {a.block}; correlation time {tau:.1f})")
     inside = (te >= t0) & (te < t1)
@@ -122,6 +122,25 @@ def main():
         v_inf, T, rms = relaxation_fit(te, vx, a.tf)
         print(f"  <v_x> from t = {a.tf:.0f}: v_inf - A exp(-t/T) with v_inf = {v_inf:.3f}, "
               f"T = {T:.1f} (rms {rms:.3f})")
+    return means
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("paths", nargs="+")
+    ap.add_argument("--from", dest="t0", type=float, default=None)
+    ap.add_argument("--to", dest="t1", type=float, default=None)
+    ap.add_argument("--block", type=float, default=20.0)
+    ap.add_argument("--series", type=float, default=0.0, help="print the series every DT")
+    ap.add_argument("--fit-from", dest="tf", type=float, default=None)
+    a = ap.parse_args()
+    runs = [run_stats(p, a) for p in a.paths]
+    if len(runs) > 1:
+        print(f"ensemble of {len(runs)} runs (mean +- std/sqrt(n) of the run means):")
+        for name in runs[0]:
+            x = np.array([r[name] for r in runs])
+            print(f"{name:>11}: {x.mean():.4f} +- {x.std(ddof=1) / np.sqrt(len(x)):.4f} "
+                  f"(runs: {', '.join(f'{v:.4f}' for v in x)})")
 
 
 if __name__ == "__main__":
