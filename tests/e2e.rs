@@ -1,5 +1,5 @@
 //! End-to-end: `chute-sim` settles a bed into a trajectory file, `chute-cg` reads the file
-//! and the coarse-grained stress balances the weight of the material above (SPEC §5: a
+//! and the coarse-grained stress balances the weight of the material above (model.md §5: a
 //! static bed satisfies σ_yy(y) = g cos θ ∫_y^∞ ρ dy').
 
 use chute_cg::{Params, Profiler};

@@ -1,4 +1,4 @@
-//! Per-frame accumulation of the coarse-grained sums on the y grid (SPEC §5–6), for every
+//! Per-frame accumulation of the coarse-grained sums on the y grid (model.md §5–6), for every
 //! width at once. A particle (or a contact branch) touches only the grid points inside its
 //! kernel's support.
 

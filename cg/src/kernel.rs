@@ -1,4 +1,4 @@
-//! The coarse-graining function of SPEC §5: a Gaussian of standard deviation `w`, truncated
+//! The coarse-graining function of model.md §5: a Gaussian of standard deviation `w`, truncated
 //! at `c·w` and normalised over the box area `A = L_x L_z`, so that it integrates to `1/A`
 //! along y (x–z-averaged profiles).
 
@@ -33,7 +33,7 @@ pub struct Kernel {
     /// `1 / (2 A erf(c/√2))`, the antiderivative's prefactor.
     cdf_norm: f64,
     /// `1 / (1 − 2 c w φ(c w) A)`: the smooth part of φ' underestimates the gradient of a
-    /// linear field by the missing jumps at ±c·w; multiplying by this restores it (SPEC §5).
+    /// linear field by the missing jumps at ±c·w; multiplying by this restores it (model.md §5).
     gradient_correction: f64,
     /// Node values of the antiderivative and its slope times the node spacing, interleaved
     /// `[Φ_0, hφ_0, Φ_1, hφ_1, ...]` over [−c w, c w].
@@ -221,7 +221,7 @@ mod tests {
         assert!((mass - 1.0).abs() < 1e-7, "mass {mass}");
         let moment = integrate(&k, 20000, |u| u * u * k.value(u)) * area;
         assert!((moment / k.second_moment() - 1.0).abs() < 1e-6);
-        // SPEC §5 quotes 0.9733 w² for c = 3.
+        // model.md §5 quotes 0.9733 w² for c = 3.
         assert!((k.second_moment() / (0.01 * 0.01) - 0.9733).abs() < 1e-4);
         assert!((k.truncation_factor() - k.second_moment() / 1e-4).abs() < 1e-12);
     }

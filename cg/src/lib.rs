@@ -1,4 +1,4 @@
-//! chute-cg: coarse-graining of chute trajectory files (SPEC §5–6), and looking at them:
+//! chute-cg: coarse-graining of chute trajectory files (model.md §5–6), and looking at them:
 //! [`export`] for OVITO and ParaView, [`snapshot`] pictures, [`history`] time series.
 //!
 //! x–z-averaged profiles in y of density, velocity, contact and kinetic stress, the

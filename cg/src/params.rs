@@ -4,7 +4,7 @@ use serde::Serialize;
 
 use crate::error::CgError;
 
-/// How a particle's mass is distributed over mass elements (SPEC §5).
+/// How a particle's mass is distributed over mass elements (model.md §5).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum MassModel {
@@ -21,7 +21,7 @@ pub enum MassModel {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum KineticDefinition {
-    /// `⟨M⟩ − ⟨ρ⟩ V⊗V` with V from the time-averaged fields (SPEC §5, the default).
+    /// `⟨M⟩ − ⟨ρ⟩ V⊗V` with V from the time-averaged fields (model.md §5, the default).
     Steady,
     /// `⟨M − P⊗P/ρ⟩`: fluctuations about each frame's own CG velocity.
     PerFrame,

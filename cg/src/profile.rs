@@ -1,6 +1,6 @@
 //! The profile run: frame sources (trajectory files or frames in memory), the two passes over
 //! the frames (rayon over frames, one accumulator per thread), and the time-averaged fields
-//! of SPEC §5–6.
+//! of model.md §5–6.
 
 use std::collections::BTreeMap;
 use std::io::IsTerminal;

@@ -1,4 +1,4 @@
-//! Coarse-graining checks with answers known in closed form (SPEC §5), on frames in memory.
+//! Coarse-graining checks with answers known in closed form (model.md §5), on frames in memory.
 
 mod common;
 

@@ -90,7 +90,7 @@ pub struct Species {
     pub inertia_perpendicular: f64,
 }
 
-/// Contact law parameters (SPEC §3), for provenance and for readers that need them.
+/// Contact law parameters (model.md §3), for provenance and for readers that need them.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ContactLaw {
     /// Normal spring stiffness k_n.
@@ -221,7 +221,7 @@ pub struct EnergySample {
     pub base_traction: Option<[f64; 3]>,
 }
 
-/// Flow regime of a run (SPEC §7).
+/// Flow regime of a run (model.md §7).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Regime {
     /// Kinetic energy decays to rest.

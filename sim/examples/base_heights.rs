@@ -1,4 +1,4 @@
-//! The height distribution of the slab base (SPEC §2): builds it for the default scene's box
+//! The height distribution of the slab base (model.md §2): builds it for the default scene's box
 //! and for the paper's 16l × 16l box, prints the settling time, the count, the height span
 //! and the largest overlaps, and draws the histogram of the kept centres' heights as
 //! `docs/sim/base-heights.{png,svg}`.

@@ -69,7 +69,7 @@ pub enum Precision {
     F64,
 }
 
-/// How the rough base is made (SPEC §2).
+/// How the rough base is made (model.md §2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum BaseKind {
@@ -77,7 +77,7 @@ pub enum BaseKind {
     /// the wall, so that their centres span about one diameter in height.
     Slab,
     /// A disordered monolayer of spheres resting on the wall (every centre at y = R), at a
-    /// 2D coverage. Too smooth for a steady flow (SPEC §2); kept for comparison.
+    /// 2D coverage. Too smooth for a steady flow (model.md §2); kept for comparison.
     Settled,
     /// Sphere centres at random positions on the wall (overlaps allowed), by count.
     Random,
@@ -441,7 +441,7 @@ impl RunConfig {
     }
 }
 
-/// `N_p = 32 · round(M_T / (32 m))` (SPEC §2: reproduces the paper's Table 1 counts);
+/// `N_p = 32 · round(M_T / (32 m))` (model.md §2: reproduces the paper's Table 1 counts);
 /// `None` when that is not a whole number of at most [`MAX_BODIES`].
 pub fn count_from_total_mass(total_mass: f64, particle_mass: f64) -> Option<usize> {
     let n = 32.0 * (total_mass / (32.0 * particle_mass)).round();
@@ -747,7 +747,7 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
     let k_n = if c.k_n.is_some() {
         ctx.real(&c.k_n, "contact.k_n", None, |x| x > 0.0, POSITIVE)?
     } else {
-        // k_n = K m g / l (SPEC §3): the overlap under one particle weight is l/K.
+        // k_n = K m g / l (model.md §3): the overlap under one particle weight is l/K.
         ctx.real(
             &c.k_n_factor,
             "contact.k_n_factor",

@@ -1,4 +1,4 @@
-//! Set-up of a chute: the rough base of fixed spheres (SPEC §2: by default the lowest spheres
+//! Set-up of a chute: the rough base of fixed spheres (model.md §2: by default the lowest spheres
 //! of a slab settled on the wall in the CPU engine), cached on disk so the runs of one scene
 //! share it, and the flowing particles inserted at random non-overlapping positions and
 //! orientations above it.
@@ -188,7 +188,7 @@ pub fn make_base(spec: &BaseSpec, box_size: DVec3) -> Result<Vec<BaseSphere>, Se
     }
 }
 
-/// Spheres per (2R)² of the paper's base: 385 of radius l/2 in 16l × 16l (SPEC §2).
+/// Spheres per (2R)² of the paper's base: 385 of radius l/2 in 16l × 16l (model.md §2).
 pub const PAPER_BASE_PER_DIAMETER_SQUARED: f64 = 385.0 / 256.0;
 
 /// N_b of a slab base without a cut height: the paper's count per area, scaled to the box;
@@ -240,7 +240,7 @@ const SETTLE_CHECK_INTERVAL: f64 = 0.5;
 /// few layers lands in about 15 and comes to rest within a few quenches.
 const SETTLE_MAX_TIME: f64 = 200.0;
 
-/// The paper's rough base (SPEC §2): a slab of at least three layers of spheres of radius R
+/// The paper's rough base (model.md §2): a slab of at least three layers of spheres of radius R
 /// settled under vertical gravity onto the wall (periodic in x and z), of which the lowest
 /// centres are kept — the `count` lowest, or those below `cut_height`.
 pub fn slab_base(spec: &BaseSpec, box_size: DVec3) -> Result<Vec<BaseSphere>, SetupError> {
@@ -406,7 +406,7 @@ fn lowest_centres(centres: &[DVec3], spec: &BaseSpec) -> Result<Vec<DVec3>, Setu
 /// y = R). Random positions are relaxed in 2D by repeatedly pushing overlapping pairs apart
 /// (periodic in x and z) until no overlap exceeds 1e-6 R; below the random close packing of
 /// disks (≈ 0.84) this converges to a disordered, overlap-free layer. Every centre lies at
-/// one height, which SPEC §2 found too smooth for a steady flow.
+/// one height, which model.md §2 found too smooth for a steady flow.
 fn monolayer_base(spec: &BaseSpec, box_size: DVec3) -> Result<Vec<BaseSphere>, SetupError> {
     let r = spec.radius;
     let mut rng = SplitMix64::new(spec.seed ^ 0xBA5E);

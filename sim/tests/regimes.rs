@@ -1,4 +1,4 @@
-//! Flow regimes on small chutes of frictional spheres (SPEC §7): a steep chute accelerates,
+//! Flow regimes on small chutes of frictional spheres (model.md §7): a steep chute accelerates,
 //! a shallow one arrests. The fast pair runs in CI; the `#[ignore]`d pair repeats it on the
 //! reduced ζ = 1.01 scene (the default scene's depth) over a longer run
 //! (`cargo test --release -p chute-sim --test regimes -- --ignored`, about 2 minutes on two

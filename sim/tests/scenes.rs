@@ -125,7 +125,7 @@ fn derived_values_follow_the_contact_law() {
     let m = c.shape.mass();
     // k_n = K m g / l with K = 2e5.
     assert!((c.contact.k_n / (2e5 * m / 0.125) - 1.0).abs() < 1e-12);
-    // SPEC §3: with k_n = 2e5 m g / l, t_c ≈ 4.97e-3 sqrt(l/g) for every ζ.
+    // model.md §3: with k_n = 2e5 m g / l, t_c ≈ 4.97e-3 sqrt(l/g) for every ζ.
     let tc_scaled = c.contact_time / 0.125f64.sqrt();
     assert!((tc_scaled - 4.97e-3).abs() < 0.01e-3, "{tc_scaled}");
     // γ_n = −2 ln e_n / t_c; Δt = t_c/50.
@@ -162,7 +162,7 @@ fn table1_counts_and_masses() {
         let c = RunConfig::parse(&path.display().to_string(), &text, None).unwrap();
         assert_eq!(c.count, count, "{}", path.display());
         let total = c.count as f64 * c.shape.mass();
-        // SPEC §2: N_p m is 1.424–1.427 × 10⁴ for all six.
+        // model.md §2: N_p m is 1.424–1.427 × 10⁴ for all six.
         assert!(
             (1.424e4..1.427e4).contains(&total),
             "ζ = {zeta}: N_p m = {total}"

@@ -180,7 +180,7 @@ fn slab(cell: f64, base_lines: &str) -> (RunConfig, Vec<BaseSphere>, f64) {
 #[test]
 fn slab_base_of_the_paper_box_is_rough_and_reproducible() {
     let (cfg, base, seconds) = slab(16.0, "");
-    // The paper's N_b = 385 in 16l × 16l (SPEC §2).
+    // The paper's N_b = 385 in 16l × 16l (model.md §2).
     assert_eq!(cfg.base.count, 385);
     assert_eq!(base.len(), 385);
     let (pair, wall) = slab_overlaps(&cfg, &base);
@@ -193,7 +193,7 @@ fn slab_base_of_the_paper_box_is_rough_and_reproducible() {
     let (lo, hi) = base.iter().fold((f64::INFINITY, 0.0f64), |(a, b), s| {
         (a.min(s.centre.y), b.max(s.centre.y))
     });
-    // SPEC §2: the kept centres span about one diameter (measured 0.90 d).
+    // model.md §2: the kept centres span about one diameter (measured 0.90 d).
     let span = (hi - lo) / d;
     assert!((0.5..1.5).contains(&span), "height span {span} d");
     for s in &base {
@@ -289,7 +289,7 @@ fn lowest_end_after_drop(zeta: f64, count: usize) -> f64 {
 
 #[test]
 fn rods_and_spheres_dropped_on_the_slab_stay_above_the_wall() {
-    // ζ = 3 rods (r = l/6) slip through gaps far smaller than spheres do (SPEC §2): whatever
+    // ζ = 3 rods (r = l/6) slip through gaps far smaller than spheres do (model.md §2): whatever
     // reaches the wall must rest on it, its core end about r above it (overlap below r/2),
     // and no centre may pass below it.
     for zeta in [3.0, 1.0] {

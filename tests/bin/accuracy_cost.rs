@@ -833,7 +833,7 @@ fn main() -> Result<()> {
          at t = 40, `scenes/default.toml`), so a Δt bias below 10% is below what a user can \
          see, and 10% is what runs of affordable length resolve. \
          A Δt meets a tolerance when it and every smaller Δt studied do. Of the time steps studied, the cheapest \
-         meeting every Δt tolerance above is {}; the default (SPEC §3, used by the README and \
+         meeting every Δt tolerance above is {}; the default (model.md §3, used by the README and \
          the built-in scene) is t_c/50{}. The chute velocity bias at t_c/50 is resolved to \
          ±{}% (2σ) with runs of {} time units; a finer statement needs longer runs (σ falls \
          as the square root of the run length). The fastest skin costs {} of the default's time \

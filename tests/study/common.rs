@@ -66,7 +66,7 @@ pub fn edit_scene(text: &str, edits: &[(&str, String)]) -> String {
         .collect()
 }
 
-/// The built-in scene (SPEC §2 particles and contact law, the paper's flow depth in a
+/// The built-in scene (model.md §2 particles and contact law, the paper's flow depth in a
 /// reduced periodic cell on a settled rough base) with particles of aspect ratio ζ, `count`
 /// of them, on the CPU engine.
 pub fn chute_config(zeta: f64, count: usize) -> Result<RunConfig> {

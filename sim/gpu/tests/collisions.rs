@@ -34,7 +34,7 @@ fn restitution(a: Placement, b: Placement, zeta: f64) -> f64 {
     relative_velocity(&after).length() / before
 }
 
-// The linear spring-dashpot gives e_n exactly in continuous time (SPEC §3); with
+// The linear spring-dashpot gives e_n exactly in continuous time (model.md §3); with
 // Δt = t_c/50 velocity Verlet is off by O((Δt/t_c)²) ≈ 1e-3 and f32 adds ~1e-6, so 1% is
 // the brief's bound with room to spare.
 const E_TOLERANCE: f64 = 0.01;

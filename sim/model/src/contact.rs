@@ -1,5 +1,5 @@
 //! f64 reference contact law: linear spring-dashpot normal force and the tangential spring
-//! with the Coulomb limit (SPEC §3), shared by the CPU engine and the tests.
+//! with the Coulomb limit (model.md §3), shared by the CPU engine and the tests.
 
 use glam::DVec3;
 
@@ -44,7 +44,7 @@ pub fn rotate_spring(xi: DVec3, normal: DVec3) -> DVec3 {
     projected * (len2 / proj2).sqrt()
 }
 
-/// Tangential force of SPEC §3 steps 1–4, updating the spring `xi` in place.
+/// Tangential force of model.md §3 steps 1–4, updating the spring `xi` in place.
 ///
 /// `spring_dt` is the time over which the spring stretches (Δt in a step; 0 for the force
 /// evaluation that starts a run from a given state, so a resumed run does not stretch its

@@ -9,7 +9,7 @@
 //!    (Dullweber–Leimkuhler–McLachlan: body x by Δt/2, y by Δt/2, z by Δt, y by Δt/2,
 //!    x by Δt/2), each an exact rotation; spheres: `q ← exp(Δt ω/2) q`; then renormalise q;
 //! 3. neighbour list rebuilt if any core tip moved more than skin/2 since the last build;
-//! 4. forces and torques at the new positions, with the half-step velocities (SPEC §3);
+//! 4. forces and torques at the new positions, with the half-step velocities (model.md §3);
 //! 5. kick again as in 1; ω = R I⁻¹ Rᵀ L for rods.
 //!
 //! Tangential springs are updated in step 4, once per step. Contact records (for the file)

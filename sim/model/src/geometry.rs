@@ -1,4 +1,4 @@
-//! f64 reference geometry of spherocylinder contacts (SPEC §3).
+//! f64 reference geometry of spherocylinder contacts (model.md §3).
 //!
 //! A core segment is `x + s u`, `s ∈ [−h, h]` with half-length `h = L_c/2` (`h = 0` for a
 //! sphere, a base sphere or a wall contact point). Everything is expressed relative to

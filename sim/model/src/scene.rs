@@ -20,7 +20,7 @@ pub struct Shape {
 }
 
 impl Shape {
-    /// Shape with tip-to-tip length `l` and aspect ratio ζ = l / (2r) (SPEC §2).
+    /// Shape with tip-to-tip length `l` and aspect ratio ζ = l / (2r) (model.md §2).
     pub fn from_aspect_ratio(length: f64, zeta: f64, density: f64) -> Shape {
         let radius = length / (2.0 * zeta);
         Shape {
@@ -60,7 +60,7 @@ impl Shape {
     }
 }
 
-/// Linear spring-dashpot contact law with Coulomb friction (SPEC §3).
+/// Linear spring-dashpot contact law with Coulomb friction (model.md §3).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ContactLaw {
     /// Normal stiffness k_n.
@@ -78,7 +78,7 @@ pub struct ContactLaw {
 }
 
 impl ContactLaw {
-    /// The law of SPEC §3 for reduced mass `m_r`: t_c = sqrt((π² + ln² e) m_r / k_n),
+    /// The law of model.md §3 for reduced mass `m_r`: t_c = sqrt((π² + ln² e) m_r / k_n),
     /// γ_n = −2 ln e / t_c, with `k_t = kt_over_kn k_n` and γ_t = γ_n.
     pub fn from_restitution(
         k_n: f64,

@@ -2,7 +2,7 @@
 //! seed with a self-contained PRNG.
 //!
 //! Units are the paper's: tip-to-tip length l = 1/8, ρ_p = 2500, g = 1, k_n = 2×10⁵ m g / l
-//! (SPEC §2–3), so t_c ≈ 4.97×10⁻³ sqrt(l/g) for every ζ.
+//! (model.md §2–3), so t_c ≈ 4.97×10⁻³ sqrt(l/g) for every ζ.
 
 use glam::{DQuat, DVec3};
 
@@ -289,7 +289,7 @@ pub fn aligned_packing(n: usize, zeta: f64, friction: bool, seed: u64) -> Scene 
     scene
 }
 
-/// A random-position rough base (SPEC §2 option): `count` fixed spheres of radius `radius`
+/// A random-position rough base (model.md §2 option): `count` fixed spheres of radius `radius`
 /// resting on the wall y = 0 (centres at y = radius), uniform over the x–z rectangle
 /// `[0, side_x) × [0, side_z)`; overlaps allowed. Deterministic from `seed`.
 pub fn random_base(
@@ -365,7 +365,7 @@ mod tests {
 
     #[test]
     fn paper_contact_time() {
-        // SPEC §3: t_c ≈ 4.97e-3 sqrt(l/g) for every ζ (3 significant figures).
+        // model.md §3: t_c ≈ 4.97e-3 sqrt(l/g) for every ζ (3 significant figures).
         for zeta in [1.01, 1.5, 3.0] {
             let s = dense_packing(10, zeta, false, 1);
             let t_c = s.contact_time() / PAPER_LENGTH.sqrt();

@@ -1,4 +1,4 @@
-// Contact forces and torques (engine.rs step 4, SPEC §3), gathered per particle: thread i
+// Contact forces and torques (engine.rs step 4, model.md §3), gathered per particle: thread i
 // walks its sorted neighbour list and sums in that fixed order, with no float atomics.
 // A particle pair is evaluated in canonical order (lower index first) from both sides,
 // so the two threads compute bitwise the same force and spring and F_ji = −F_ij exactly.
@@ -73,7 +73,7 @@ struct Tangential {
     spring: vec3<f32>,
 };
 
-// SPEC §3 steps 1–4: rotate ξ into the tangent plane keeping its length, stretch, force,
+// model.md §3 steps 1–4: rotate ξ into the tangent plane keeping its length, stretch, force,
 // Coulomb cap.
 fn tangential(spring_old: vec3<f32>, n: vec3<f32>, vt: vec3<f32>, reduced_mass: f32,
               normal_force: f32, stretch_time: f32) -> Tangential {
