@@ -68,12 +68,12 @@ pub fn replay(input: &Path, overrides: &Overrides) -> anyhow::Result<Replay> {
     let drive = Drive::of_run(&header);
     let mut monitor = Monitor::new(drive, settings);
     // A run stops at the first energy sample at or after the monitor's stop time: the
-    // sample whose push made the stop known.
+    // sample whose push made the stop known, at the time step · Δt the run gives its end.
     let mut stop = None;
-    for &s in &samples {
+    for (&s, e) in samples.iter().zip(&energy) {
         monitor.push(s);
         if monitor.stop_time().is_some() {
-            stop = Some(s.time);
+            stop = Some(e.step as f64 * header.dt);
             break;
         }
     }
