@@ -99,10 +99,11 @@ fn settings_of(run: &Settings, o: &Overrides) -> anyhow::Result<Settings> {
     if !(tolerance > 0.0 && tolerance < 1.0) {
         anyhow::bail!("--tolerance {tolerance}: must lie in (0, 1) (a fraction of g sin θ)");
     }
+    // Without --average: the run's, but never shorter than the window (a longer --window
+    // alone must not make the run's own averaging duration an error).
     let average = o
         .average_duration
-        .or(run.average_duration)
-        .unwrap_or(window);
+        .unwrap_or_else(|| run.average_duration.map_or(window, |a| a.max(window)));
     if !(average >= window && average.is_finite()) {
         anyhow::bail!("--average {average}: must be at least the window ({window})");
     }

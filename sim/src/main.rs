@@ -102,7 +102,7 @@ enum Command {
         #[arg(long)]
         window: Option<f64>,
         /// Flow to record after the first steady window before stopping
-        /// (`run.average_duration`; default the window).
+        /// (`run.average_duration`; default the run's, at least the window).
         #[arg(long)]
         average: Option<f64>,
         /// Print every check: the window, its verdict and its a / (g sin θ).
