@@ -207,7 +207,7 @@ fn draw_panel<DB: DrawingBackend>(
                 WINDOW_SHADE.filled(),
             )))
             .map_err(|e| e.to_string())?
-            .label(format!("steady window t = {a} .. {b}"))
+            .label(format!("steady window t = {a:.2} .. {b:.2}"))
             .legend(|(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], WINDOW_SHADE.filled()));
     }
     for c in curves {
