@@ -481,3 +481,38 @@ fn shipped_sweeps_expand() {
     );
     assert!((last.config.steps as f64 * last.config.dt - 80.0).abs() < 1e-3);
 }
+
+#[test]
+fn a_sweep_beyond_the_limits_is_refused_before_its_first_point() {
+    let dir = tempfile::tempdir().unwrap();
+    write_sweep(dir.path(), 0.6);
+    // Beyond the default memory bound: 2·10⁹ particles need terabytes.
+    let base = dir.path().join("base.toml");
+    let text = std::fs::read_to_string(&base).unwrap();
+    assert!(text.contains("count = 96"), "{text}");
+    std::fs::write(&base, text.replace("count = 96", "count = 2000000000")).unwrap();
+    let refused = |args: &[&str]| {
+        let out = sweep_command(dir.path(), args).output().unwrap();
+        assert!(!out.status.success());
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let said = refused(&["sweep.toml", "-o", "out"]);
+    assert!(
+        said.contains("base.toml:") && said.contains("key `particles.count`"),
+        "{said}"
+    );
+    assert!(said.contains("beyond --max-memory"), "{said}");
+    // Within memory again, but beyond a given output bound: refused the same way.
+    std::fs::write(&base, text).unwrap();
+    let said = refused(&["sweep.toml", "-o", "out", "--max-output", "1k"]);
+    assert!(said.contains("beyond --max-output = "), "{said}");
+    // Nothing ran: no point has a run file.
+    let runs = std::fs::read_dir(dir.path().join("out/points"))
+        .map(|d| {
+            d.flatten()
+                .filter(|e| e.path().extension() == Some("mcap".as_ref()))
+                .count()
+        })
+        .unwrap_or(0);
+    assert_eq!(runs, 0);
+}

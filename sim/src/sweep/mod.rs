@@ -24,6 +24,7 @@ pub use file::{Point, Sweep};
 pub use table::{collect, write_table, Row};
 
 use crate::config::ConfigError;
+use crate::limits::{Footprint, Limits};
 
 /// Why a sweep cannot go on.
 #[derive(Debug, thiserror::Error)]
@@ -119,6 +120,14 @@ pub struct SweepArgs {
     /// No progress lines.
     #[arg(short, long)]
     pub quiet: bool,
+    /// Refuse the sweep, before its first point starts, when a point's run would need more
+    /// memory than this (such as 8G or 500M; default half of this machine's memory).
+    #[arg(long, value_parser = crate::limits::parse_size)]
+    pub max_memory: Option<u64>,
+    /// Refuse it when a point's output file would be larger than this (uncompressed
+    /// estimate; default 90 % of the free space of the output folder).
+    #[arg(long, value_parser = crate::limits::parse_size)]
+    pub max_output: Option<u64>,
 }
 
 /// How a sweep command ended.
@@ -185,6 +194,8 @@ pub fn command(args: &SweepArgs, stop: Arc<AtomicBool>) -> Result<Finish, SweepE
         })?],
         None => sweep.points.iter().collect(),
     };
+    let limits = Limits::for_output(&root.join("points"), args.max_memory, args.max_output);
+    check_limits(&points, &limits)?;
     let settings = Settings {
         jobs: args.jobs,
         threads: args.threads.unwrap_or_else(available_threads),
@@ -201,6 +212,15 @@ pub fn command(args: &SweepArgs, stop: Arc<AtomicBool>) -> Result<Finish, SweepE
     } else {
         Finish::Done
     })
+}
+
+/// Refuses the sweep before its first point starts when a point's scene is beyond the limits
+/// `chute-sim run` applies (its memory and its output volume, from the scene alone).
+fn check_limits(points: &[&Point], limits: &Limits) -> Result<(), SweepError> {
+    for p in points {
+        Footprint::of(&p.config, true).check(&p.config, limits)?;
+    }
+    Ok(())
 }
 
 fn available_threads() -> usize {
