@@ -183,7 +183,6 @@ pub fn command(args: &SweepArgs, stop: Arc<AtomicBool>) -> Result<Finish, SweepE
         dir.check(&sweep)?;
         return tabulate(&sweep, &dir, &say);
     }
-    dir.prepare(&sweep)?;
     let points: Vec<&Point> = match args.point {
         Some(k) => vec![sweep.point(k).ok_or_else(|| {
             SweepError::Usage(format!(
@@ -194,8 +193,10 @@ pub fn command(args: &SweepArgs, stop: Arc<AtomicBool>) -> Result<Finish, SweepE
         })?],
         None => sweep.points.iter().collect(),
     };
+    // Checked before the folder is made: a refused sweep leaves nothing behind.
     let limits = Limits::for_output(&root.join("points"), args.max_memory, args.max_output);
     check_limits(&points, &limits)?;
+    dir.prepare(&sweep)?;
     let settings = Settings {
         jobs: args.jobs,
         threads: args.threads.unwrap_or_else(available_threads),
