@@ -506,13 +506,6 @@ fn a_sweep_beyond_the_limits_is_refused_before_its_first_point() {
     std::fs::write(&base, text).unwrap();
     let said = refused(&["sweep.toml", "-o", "out", "--max-output", "1k"]);
     assert!(said.contains("beyond --max-output = "), "{said}");
-    // Nothing ran: no point has a run file.
-    let runs = std::fs::read_dir(dir.path().join("out/points"))
-        .map(|d| {
-            d.flatten()
-                .filter(|e| e.path().extension() == Some("mcap".as_ref()))
-                .count()
-        })
-        .unwrap_or(0);
-    assert_eq!(runs, 0);
+    // Nothing ran, nothing was written: the folder was never made.
+    assert!(!dir.path().join("out").exists());
 }
