@@ -354,6 +354,7 @@ fn main_result() -> anyhow::Result<ExitCode> {
             common,
         } => {
             let cache = common.cache();
+            check_resume_limits(&input, output.as_deref(), &common, !no_record)?;
             let point =
                 resume::prepare(&input, output.as_deref(), common.length(), cache.as_deref())?;
             for l in point.config.describe() {
@@ -496,6 +497,24 @@ fn info(input: &Path, energy: bool, frames: bool, verify: bool) -> anyhow::Resul
         }
     }
     Ok(sound)
+}
+
+/// Refuses to resume a run whose stored scene is beyond the limits, as `run` refuses it:
+/// from the scene text of the file's header alone, before the base or the state is built
+/// (a file from elsewhere may hold any scene).
+fn check_resume_limits(
+    input: &Path,
+    output: Option<&Path>,
+    common: &Common,
+    record: bool,
+) -> anyhow::Result<()> {
+    let reader = chute_formats::TrajectoryReader::open(input)?;
+    let name = input.display().to_string();
+    let cfg = RunConfig::parse(&name, &reader.header().scene_text, common.length())?;
+    // The next part is written beside the input unless an output is given.
+    let limits = common.limits(output.unwrap_or(input));
+    Footprint::of(&cfg, record).check(&cfg, &limits)?;
+    Ok(())
 }
 
 /// Prints what `chute-sim judge` found.

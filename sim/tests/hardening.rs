@@ -518,3 +518,39 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn resume_checks_the_stored_scene_against_the_limits() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("tiny.toml");
+    std::fs::write(&scene, TINY).unwrap();
+    let ran = chute_sim(
+        dir.path(),
+        &[
+            "run",
+            "tiny.toml",
+            "--duration",
+            "0.3",
+            "-o",
+            "tiny.mcap",
+            "--quiet",
+        ],
+        &[],
+    );
+    assert!(ran.success, "{}", ran.stderr);
+    // The scene in the file's header is checked before the base or the state is built.
+    let refused = chute_sim(
+        dir.path(),
+        &["resume", "tiny.mcap", "--max-memory", "1k", "--quiet"],
+        &[],
+    );
+    assert!(!refused.success);
+    assert!(
+        refused.stderr.contains("tiny.mcap:")
+            && refused.stderr.contains("key `particles.count`")
+            && refused.stderr.contains("beyond --max-memory"),
+        "{}",
+        refused.stderr
+    );
+    assert!(!dir.path().join("tiny.part1.mcap").exists());
+}
