@@ -145,15 +145,7 @@ impl Selection {
         let mut items = Vec::new();
         let mut kind = Vec::new();
         for (index, &s) in header.particle_species.iter().enumerate() {
-            let species = header.species.get(s as usize).ok_or_else(|| {
-                CgError::input(
-                    source,
-                    format!(
-                        "particle {index} has species {s}, but the header lists {} species",
-                        header.species.len()
-                    ),
-                )
-            })?;
+            let species = crate::scene::species_of(header, index, source)?;
             if options.species.as_ref().is_none_or(|w| w.contains(&s)) {
                 items.push(Item::Flowing(index));
                 kind.push((s as usize, species.radius, species.core_length));

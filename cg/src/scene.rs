@@ -1,10 +1,29 @@
 //! What the coarse-graining needs from a run header: box, periodicity, per-particle mass,
 //! volume, core length and density, base spheres and the wall.
 
-use chute_formats::RunHeader;
+use chute_formats::{RunHeader, Species};
 use glam::DVec3;
 
 use crate::error::CgError;
+
+/// The species of flowing particle `index`; an error naming `source` when the header's
+/// species table has no entry for it.
+pub(crate) fn species_of<'h>(
+    header: &'h RunHeader,
+    index: usize,
+    source: &str,
+) -> Result<&'h Species, CgError> {
+    let s = header.particle_species[index];
+    header.species.get(s as usize).ok_or_else(|| {
+        CgError::input(
+            source,
+            format!(
+                "particle {index} has species {s}, but the header lists {} species",
+                header.species.len()
+            ),
+        )
+    })
+}
 
 /// Geometry and particle properties of one scene, in f64.
 #[derive(Debug, Clone, PartialEq)]
@@ -45,15 +64,7 @@ impl SceneInfo {
         let mut volume = Vec::with_capacity(header.particle_species.len());
         let mut core_length = Vec::with_capacity(header.particle_species.len());
         for (index, &species) in header.particle_species.iter().enumerate() {
-            let s = header.species.get(species as usize).ok_or_else(|| {
-                CgError::input(
-                    source,
-                    format!(
-                        "particle {index} has species {species}, but the header lists {} species",
-                        header.species.len()
-                    ),
-                )
-            })?;
+            let s = species_of(header, index, source)?;
             if !(s.mass > 0.0 && s.density > 0.0) {
                 return Err(CgError::input(
                     source,

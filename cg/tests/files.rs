@@ -7,8 +7,7 @@ use std::path::{Path, PathBuf};
 
 use chute_cg::{output, FramePair, GridSpec, Params, Profiler, Profiles};
 use chute_formats::{
-    EndReason, Estimate, Regime, RegimeStatistics, RunEnd, RunHeader, TrajectoryWriter,
-    WriterOptions,
+    EndReason, Regime, RegimeStatistics, RunEnd, RunHeader, TrajectoryWriter, WriterOptions,
 };
 use common::*;
 
@@ -413,27 +412,6 @@ fn bad_input_errors_name_the_file_and_the_time_range() {
     .unwrap_err()
     .to_string();
     assert!(err.contains("w = -1"), "{err}");
-}
-
-/// Statistics of a run found steady, averaging over `window`.
-fn steady_over(window: [f64; 2]) -> RegimeStatistics {
-    let e = Estimate {
-        value: 0.0,
-        error: 0.001,
-    };
-    RegimeStatistics {
-        window,
-        steady_start: Some(window[0] - 0.5),
-        averaging_window: Some(window),
-        acceleration: e,
-        velocity_slope: e,
-        traction_ratio: e,
-        kinetic_energy_trend: e,
-        mean_velocity_x: e,
-        kinetic_energy: e,
-        correlation_time: 0.1,
-        blocks: 5,
-    }
 }
 
 #[test]

@@ -15,8 +15,8 @@ use chute_cg::history::{write_history, WINDOW_SHADE};
 use chute_cg::plot::PixelMap;
 use chute_cg::snapshot::{snapshot, velocity_colour, SnapshotOptions, BASE_GREY};
 use chute_formats::{
-    EndReason, EnergySample, Estimate, ParticleFrame, Regime, RegimeStatistics, RunEnd, RunHeader,
-    Species, TimeWindow, TrajectoryReader, TrajectoryWriter, WriterOptions,
+    EndReason, EnergySample, ParticleFrame, Regime, RegimeStatistics, RunEnd, RunHeader, Species,
+    TimeWindow, TrajectoryReader, TrajectoryWriter, WriterOptions,
 };
 use common::*;
 use serde_json::Value;
@@ -102,26 +102,6 @@ fn energy_sample(k: u64) -> EnergySample {
         rotational: 40.0 * 0.1 * (1.0 + (t / 0.7).cos()),
         mean_velocity_x: 0.3 + 0.05 * t,
         base_traction: Some([2.0 + t, -3.0, 0.01 * t]),
-    }
-}
-
-fn statistics(window: [f64; 2]) -> RegimeStatistics {
-    let e = Estimate {
-        value: 0.1,
-        error: 0.01,
-    };
-    RegimeStatistics {
-        window: [window[0] - 1.0, window[1]],
-        steady_start: Some(window[0]),
-        averaging_window: Some(window),
-        acceleration: e,
-        velocity_slope: e,
-        traction_ratio: e,
-        kinetic_energy_trend: e,
-        mean_velocity_x: e,
-        kinetic_energy: e,
-        correlation_time: 0.2,
-        blocks: 8,
     }
 }
 
@@ -481,7 +461,7 @@ fn history_equals_the_energy_channel_and_shades_the_recorded_window() {
         &h,
         &frames,
         &energy,
-        Some(statistics(window)),
+        Some(steady_over(window)),
         WriterOptions::default(),
     );
     let out = dir.path().join("history");

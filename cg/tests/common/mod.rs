@@ -3,8 +3,8 @@
 
 use chute_cg::FramePair;
 use chute_formats::{
-    BaseParticles, ContactFrame, ContactLaw, ParticleFrame, RunHeader, Species, Units,
-    FORMAT_MAJOR, FORMAT_MINOR,
+    BaseParticles, ContactFrame, ContactLaw, Estimate, ParticleFrame, RegimeStatistics, RunHeader,
+    Species, Units, FORMAT_MAJOR, FORMAT_MINOR,
 };
 
 /// Identity quaternion `[x, y, z, w]` (axis along x).
@@ -108,4 +108,26 @@ pub fn trapezoid(f: &[f64], h: f64) -> f64 {
         return 0.0;
     }
     h * (f.iter().sum::<f64>() - 0.5 * (f[0] + f[f.len() - 1]))
+}
+
+/// Statistics of a run found steady, averaging over `window` (steady from half a time unit
+/// before it).
+pub fn steady_over(window: [f64; 2]) -> RegimeStatistics {
+    let e = Estimate {
+        value: 0.0,
+        error: 0.001,
+    };
+    RegimeStatistics {
+        window,
+        steady_start: Some(window[0] - 0.5),
+        averaging_window: Some(window),
+        acceleration: e,
+        velocity_slope: e,
+        traction_ratio: e,
+        kinetic_energy_trend: e,
+        mean_velocity_x: e,
+        kinetic_energy: e,
+        correlation_time: 0.1,
+        blocks: 5,
+    }
 }
