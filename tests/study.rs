@@ -1,0 +1,142 @@
+//! The study's pipeline end to end on a tiny scene (issue: the paper's study): a two-point
+//! `chute-sim sweep` (an arresting and a steady angle), then `scripts/study.py
+//! kinetic-spread` on the steady point, which runs `chute-cg` over the recorded steady window
+//! and its blocks. The Artoni–Richard kinetic stress T^k_xx = σ^k_xx − ρ D_y (∂_y V_x)² must
+//! not depend on the CG width beyond its statistical error while σ^k_xx visibly does
+//! (model.md §6).
+//!
+//! The full study's quick mode (about 15 minutes on two cores) is the ignored test below:
+//! `cargo test --release -p chute-e2e --test study -- --ignored`.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// 96 spheres (d = l = 0.125) over the slab base in a 3l × 3l cell, until steady to 2 % of
+/// g sin θ with 20-unit windows: at 20° the layer arrests (t ≈ 18), at 21° it is steady by
+/// t = 85 with 81 particle frames in its averaging window (measured, 2026-12-17).
+const TINY_STEADY: &str = r#"
+title = "study test: 96 spheres until steady"
+seed = 1
+inclination_deg = 21.0
+
+[particles]
+zeta = 1.0
+length = 0.125
+density = 2500.0
+count = 96
+
+[contact]
+k_n_factor = 2e5
+e_n = 0.88
+mu = 0.5
+
+[box]
+size_in_lengths = [3.0, 32.0, 3.0]
+
+[run]
+until = "steady"
+max_duration = 100.0
+steady_tolerance = 0.02
+window = 20.0
+backend = "cpu"
+
+[output]
+particle_interval = 0.25
+contact_interval = 0.5
+energy_interval = 0.02
+checkpoint_interval = 10.0
+"#;
+
+const SWEEP: &str = r#"
+scene = "tiny-steady.toml"
+[axes]
+inclination_deg = [20.0, 21.0]
+"#;
+
+/// The release binaries beside this test's own folder (`target/release/deps/..`).
+fn program(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    let path = exe.parent().unwrap().parent().unwrap().join(name);
+    assert!(path.exists(), "{} missing: `cargo build --release` first", path.display());
+    path
+}
+
+fn repository() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap()
+}
+
+fn verdicts(table: &Path) -> Vec<(String, String)> {
+    let text = std::fs::read_to_string(table).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (name, verdict) = (col("name"), col("verdict"));
+    lines
+        .map(|l| {
+            let cells: Vec<&str> = l.split(',').collect();
+            (cells[name].to_string(), cells[verdict].to_string())
+        })
+        .collect()
+}
+
+#[test]
+fn scale_free_kinetic_stress_does_not_depend_on_the_width_but_sigma_k_does() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("tiny-steady.toml"), TINY_STEADY).unwrap();
+    std::fs::write(dir.path().join("sweep.toml"), SWEEP).unwrap();
+    let out = dir.path().join("sweep");
+    let status = Command::new(program("chute-sim"))
+        .args(["sweep", "sweep.toml", "-o", "sweep", "--jobs", "2", "--quiet"])
+        .current_dir(dir.path())
+        .status()
+        .unwrap();
+    assert!(status.success());
+    assert_eq!(
+        verdicts(&out.join("sweep.csv")),
+        [("theta-20.0".into(), "arrested".into()), ("theta-21.0".into(), "steady".into())]
+    );
+
+    // w = d/20 and d/2: T^γ_xx grows as w², from 1 % to about 100 % of σ^k_xx here.
+    let cg = dir.path().join("cg");
+    let output = Command::new("python3")
+        .arg(repository().join("scripts/study.py"))
+        .args(["kinetic-spread", "sweep/points/theta-21.0.mcap", "--w", "0.00625,0.0625"])
+        .args(["--blocks", "4", "-o", cg.to_str().unwrap()])
+        .env("CHUTE_SIM", program("chute-sim"))
+        .env("CHUTE_CG", program("chute-cg"))
+        .current_dir(dir.path())
+        .output()
+        .unwrap();
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    let field = |col: &str, key: &str| report[col][key].as_f64().unwrap();
+    let (t_spread, t_error) = (field("T_k_xx", "spread"), field("T_k_xx", "value_error"));
+    let (s_spread, s_error) = (field("sigma_k_xx", "spread"), field("sigma_k_xx", "value_error"));
+    // The claim of the paper: T^k_xx is w-independent within its statistical error (the
+    // block-mean standard error of the bulk value, about 6 % for 81 frames) ...
+    assert!(t_spread <= t_error, "T^k_xx spread {t_spread} beyond its error {t_error}");
+    // ... while σ^k_xx's spread is many times its own error and T^k_xx's spread.
+    assert!(s_spread > 3.0 * s_error, "σ^k_xx spread {s_spread} vs error {s_error}");
+    assert!(s_spread > 10.0 * t_spread, "σ^k_xx spread {s_spread} vs T^k_xx's {t_spread}");
+}
+
+#[test]
+#[ignore = "the study's quick mode: about 15 minutes on two cores"]
+fn the_quick_study_writes_its_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let status = Command::new("python3")
+        .arg(repository().join("scripts/study.py"))
+        .args(["--quick", "--work", dir.path().to_str().unwrap()])
+        .env("CHUTE_SIM", program("chute-sim"))
+        .env("CHUTE_CG", program("chute-cg"))
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let report = std::fs::read_to_string(dir.path().join("report/study.md")).unwrap();
+    for section in ["## 1. Regime map", "## 2.–4.", "## 5. Structure", "## 7. Cost"] {
+        assert!(report.contains(section), "study.md lacks {section}");
+    }
+    for pic in ["regime_map.png", "fig2_sigma_k_xx.png", "fig3_T_k_xx.png", "inset_D.png"] {
+        assert!(dir.path().join("report").join(pic).exists(), "no {pic}");
+    }
+}
