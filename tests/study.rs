@@ -11,48 +11,6 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-/// 96 spheres (d = l = 0.125) over the slab base in a 3l × 3l cell, until steady to 2 % of
-/// g sin θ with 20-unit windows: at 20° the layer arrests (t ≈ 18), at 21° it is steady by
-/// t = 85 with 81 particle frames in its averaging window (measured, 2026-12-17).
-const TINY_STEADY: &str = r#"
-title = "study test: 96 spheres until steady"
-seed = 1
-inclination_deg = 21.0
-
-[particles]
-zeta = 1.0
-length = 0.125
-density = 2500.0
-count = 96
-
-[contact]
-k_n_factor = 2e5
-e_n = 0.88
-mu = 0.5
-
-[box]
-size_in_lengths = [3.0, 32.0, 3.0]
-
-[run]
-until = "steady"
-max_duration = 100.0
-steady_tolerance = 0.02
-window = 20.0
-backend = "cpu"
-
-[output]
-particle_interval = 0.25
-contact_interval = 0.5
-energy_interval = 0.02
-checkpoint_interval = 10.0
-"#;
-
-const SWEEP: &str = r#"
-scene = "tiny-steady.toml"
-[axes]
-inclination_deg = [20.0, 21.0]
-"#;
-
 /// The release binaries beside this test's own folder (`target/release/deps/..`).
 fn program(name: &str) -> PathBuf {
     let exe = std::env::current_exe().unwrap();
@@ -81,12 +39,15 @@ fn verdicts(table: &Path) -> Vec<(String, String)> {
 
 #[test]
 fn scale_free_kinetic_stress_does_not_depend_on_the_width_but_sigma_k_does() {
+    // scenes/tiny-steady.toml: 96 spheres (d = l = 0.125) in a 3l × 3l cell, until steady to
+    // 2 % of g sin θ; 20° arrests, 21° is steady by t = 85 with 81 frames in its window.
     let dir = tempfile::tempdir().unwrap();
-    std::fs::write(dir.path().join("tiny-steady.toml"), TINY_STEADY).unwrap();
-    std::fs::write(dir.path().join("sweep.toml"), SWEEP).unwrap();
     let out = dir.path().join("sweep");
+    let sweep = repository().join("scenes/sweeps/tiny-steady.toml");
     let status = Command::new(program("chute-sim"))
-        .args(["sweep", "sweep.toml", "-o", "sweep", "--jobs", "2", "--quiet"])
+        .arg("sweep")
+        .arg(&sweep)
+        .args(["-o", "sweep", "--jobs", "2", "--quiet"])
         .current_dir(dir.path())
         .status()
         .unwrap();
