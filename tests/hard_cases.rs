@@ -8,6 +8,7 @@
 //! coarse-grained profile through a real trajectory file with contact frames of zero
 //! contacts.
 
+use chute_model::random::RandomGeometry;
 use std::collections::BTreeSet;
 
 use chute_cg::{Params, Profiler};

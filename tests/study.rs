@@ -15,7 +15,11 @@ use std::process::Command;
 fn program(name: &str) -> PathBuf {
     let exe = std::env::current_exe().unwrap();
     let path = exe.parent().unwrap().parent().unwrap().join(name);
-    assert!(path.exists(), "{} missing: `cargo build --release` first", path.display());
+    assert!(
+        path.exists(),
+        "{} missing: `cargo build --release` first",
+        path.display()
+    );
     path
 }
 
@@ -54,31 +58,55 @@ fn scale_free_kinetic_stress_does_not_depend_on_the_width_but_sigma_k_does() {
     assert!(status.success());
     assert_eq!(
         verdicts(&out.join("sweep.csv")),
-        [("theta-20.0".into(), "arrested".into()), ("theta-21.0".into(), "steady".into())]
+        [
+            ("theta-20.0".into(), "arrested".into()),
+            ("theta-21.0".into(), "steady".into())
+        ]
     );
 
     // w = d/20 and d/2: T^γ_xx grows as w², from 1 % to about 100 % of σ^k_xx here.
     let cg = dir.path().join("cg");
     let output = Command::new("python3")
         .arg(repository().join("scripts/study.py"))
-        .args(["kinetic-spread", "sweep/points/theta-21.0.mcap", "--w", "0.00625,0.0625"])
+        .args([
+            "kinetic-spread",
+            "sweep/points/theta-21.0.mcap",
+            "--w",
+            "0.00625,0.0625",
+        ])
         .args(["--blocks", "4", "-o", cg.to_str().unwrap()])
         .env("CHUTE_SIM", program("chute-sim"))
         .env("CHUTE_CG", program("chute-cg"))
         .current_dir(dir.path())
         .output()
         .unwrap();
-    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
     let report: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
     let field = |col: &str, key: &str| report[col][key].as_f64().unwrap();
     let (t_spread, t_error) = (field("T_k_xx", "spread"), field("T_k_xx", "value_error"));
-    let (s_spread, s_error) = (field("sigma_k_xx", "spread"), field("sigma_k_xx", "value_error"));
+    let (s_spread, s_error) = (
+        field("sigma_k_xx", "spread"),
+        field("sigma_k_xx", "value_error"),
+    );
     // The claim of the paper: T^k_xx is w-independent within its statistical error (the
     // block-mean standard error of the bulk value, about 6 % for 81 frames) ...
-    assert!(t_spread <= t_error, "T^k_xx spread {t_spread} beyond its error {t_error}");
+    assert!(
+        t_spread <= t_error,
+        "T^k_xx spread {t_spread} beyond its error {t_error}"
+    );
     // ... while σ^k_xx's spread is many times its own error and T^k_xx's spread.
-    assert!(s_spread > 3.0 * s_error, "σ^k_xx spread {s_spread} vs error {s_error}");
-    assert!(s_spread > 10.0 * t_spread, "σ^k_xx spread {s_spread} vs T^k_xx's {t_spread}");
+    assert!(
+        s_spread > 3.0 * s_error,
+        "σ^k_xx spread {s_spread} vs error {s_error}"
+    );
+    assert!(
+        s_spread > 10.0 * t_spread,
+        "σ^k_xx spread {s_spread} vs T^k_xx's {t_spread}"
+    );
 }
 
 #[test]
@@ -94,10 +122,20 @@ fn the_quick_study_writes_its_report() {
         .unwrap();
     assert!(status.success());
     let report = std::fs::read_to_string(dir.path().join("report/study.md")).unwrap();
-    for section in ["## 1. Regime map", "## 2.–4.", "## 5. Structure", "## 7. Cost"] {
+    for section in [
+        "## 1. Regime map",
+        "## 2.–4.",
+        "## 5. Structure",
+        "## 7. Cost",
+    ] {
         assert!(report.contains(section), "study.md lacks {section}");
     }
-    for pic in ["regime_map.png", "fig2_sigma_k_xx.png", "fig3_T_k_xx.png", "inset_D.png"] {
+    for pic in [
+        "regime_map.png",
+        "fig2_sigma_k_xx.png",
+        "fig3_T_k_xx.png",
+        "inset_D.png",
+    ] {
         assert!(dir.path().join("report").join(pic).exists(), "no {pic}");
     }
 }

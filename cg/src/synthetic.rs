@@ -6,35 +6,9 @@ use chute_formats::{
     FORMAT_MAJOR, FORMAT_MINOR,
 };
 
+use chute_formats::rng::SplitMix64;
+
 use crate::profile::FramePair;
-
-/// SplitMix64 generator: reproducible frames without a dependency.
-#[derive(Debug, Clone)]
-pub struct SplitMix(u64);
-
-impl SplitMix {
-    /// Generator from a seed.
-    pub fn new(seed: u64) -> SplitMix {
-        SplitMix(seed)
-    }
-
-    /// Uniform in [0, 1).
-    pub fn uniform(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^= z >> 31;
-        (z >> 11) as f64 / (1u64 << 53) as f64
-    }
-
-    /// Standard normal (Box–Muller).
-    pub fn normal(&mut self) -> f64 {
-        let u1 = 1.0 - self.uniform();
-        let u2 = self.uniform();
-        (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
-    }
-}
 
 /// Size of a synthetic bed.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -81,7 +55,7 @@ impl SyntheticBed {
             * (std::f64::consts::PI * r * r * core + 4.0 / 3.0 * std::f64::consts::PI * r.powi(3));
         let theta = self.inclination_deg.to_radians();
         let mut base = BaseParticles::default();
-        let mut rng = SplitMix::new(99);
+        let mut rng = SplitMix64::new(99);
         for _ in 0..385 {
             base.centres.push([
                 2.0 * rng.uniform() as f32,
@@ -137,7 +111,7 @@ impl SyntheticBed {
     /// velocity profile plus noise, axes near the flow direction, contacts between
     /// neighbours in height order and with the base.
     pub fn frame(&self, index: u64, seed: u64) -> FramePair {
-        let mut rng = SplitMix::new(seed ^ index.wrapping_mul(0x5851_F42D_4C95_7F2D));
+        let mut rng = SplitMix64::new(seed ^ index.wrapping_mul(0x5851_F42D_4C95_7F2D));
         let depth = self.depth();
         let r = self.radius();
         let n = self.particles;

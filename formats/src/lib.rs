@@ -47,6 +47,7 @@ pub mod error;
 pub mod messages;
 pub mod reader;
 mod records;
+pub mod rng;
 pub mod writer;
 
 pub use codec::{

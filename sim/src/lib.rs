@@ -12,7 +12,6 @@ pub mod limits;
 pub mod planning;
 pub mod regime;
 pub mod resume;
-pub mod rng;
 pub mod run;
 pub mod setup;
 pub mod stats;

@@ -8,13 +8,15 @@ use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 
 use chute_model::engine::{Engine, EngineError};
+use chute_model::geometry::{minimum_image, segment_distance};
 use chute_model::scene::{BaseSphere, ContactLaw, Scene, SceneError, Shape};
 use chute_model::state::State;
 use glam::{DQuat, DVec3};
 use sha2::{Digest, Sha256};
 
 use crate::config::{BaseKind, BaseSpec, RunConfig};
-use crate::rng::SplitMix64;
+use chute_formats::rng::SplitMix64;
+use chute_model::random::RandomGeometry;
 
 /// Overlap (as a fraction of R) below which the relaxed base counts as overlap-free.
 const BASE_OVERLAP_TOLERANCE: f64 = 1e-6;
@@ -32,35 +34,6 @@ pub enum SetupError {
     /// The assembled scene does not validate.
     #[error(transparent)]
     Scene(#[from] SceneError),
-}
-
-/// Minimum image of `d` on the periodic axes of a box of size `size`.
-pub fn minimum_image(mut d: DVec3, size: DVec3, periodic: [bool; 3]) -> DVec3 {
-    for k in 0..3 {
-        if periodic[k] {
-            d[k] -= size[k] * (d[k] / size[k]).round();
-        }
-    }
-    d
-}
-
-/// Distance between two segments `c1 ± h1 u1` and `c2 ± h2 u2` given the separation of
-/// their centres `d = c1 − c2` (already a minimum image). Unit axes; `h = 0` is a point.
-/// The clamped two-pass solution of the 2×2 least-squares problem is exact for segments;
-/// parallel axes (no unique minimiser) take s = 0 first, which still gives the distance.
-pub fn segment_distance(d: DVec3, u1: DVec3, h1: f64, u2: DVec3, h2: f64) -> f64 {
-    let b = u1.dot(u2);
-    let c = u1.dot(d);
-    let f = u2.dot(d);
-    let denom = 1.0 - b * b;
-    let mut s = if denom > 1e-12 {
-        ((b * f - c) / denom).clamp(-h1, h1)
-    } else {
-        0.0
-    };
-    let t = (f + b * s).clamp(-h2, h2);
-    s = (b * t - c).clamp(-h1, h1);
-    (d + s * u1 - t * u2).length()
 }
 
 /// The rough base the scene asks for: from the cache when there, else made and cached.
@@ -566,7 +539,7 @@ fn random_layer(shape: &Shape, n: usize, layer: &Layer) -> State {
                     rng.range(y0, y0 + height),
                     rng.range(0.0, lz),
                 );
-                let q: DQuat = rng.rotation();
+                let q: DQuat = rng.orientation();
                 let u = q * DVec3::X;
                 let (cx, cy, cz) = key(p);
                 for dx in -1..=1 {
@@ -638,30 +611,4 @@ pub fn build_scene(cfg: &RunConfig) -> Result<Scene, SetupError> {
     let base = base_spheres(cfg, default_cache_dir().as_deref())?;
     let initial = insert_particles(cfg, &base);
     scene_from(cfg, base, initial)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn segment_distance_cases() {
-        let x = DVec3::X;
-        let y = DVec3::Y;
-        // Parallel, side by side at distance 0.3, overlapping in s: distance 0.3.
-        let d = segment_distance(DVec3::new(0.2, 0.3, 0.0), x, 1.0, x, 1.0);
-        assert!((d - 0.3).abs() < 1e-12);
-        // Collinear, tips 0.5 apart.
-        let d = segment_distance(DVec3::new(2.5, 0.0, 0.0), x, 1.0, x, 1.0);
-        assert!((d - 0.5).abs() < 1e-12);
-        // Crossing axes at distance 0.1 along z.
-        let d = segment_distance(DVec3::new(0.0, 0.0, 0.1), x, 1.0, y, 1.0);
-        assert!((d - 0.1).abs() < 1e-12);
-        // T-configuration: tip of the second at 0.2 from the middle of the first.
-        let d = segment_distance(DVec3::new(0.0, -1.2, 0.0), x, 1.0, y, 1.0);
-        assert!((d - 0.2).abs() < 1e-12);
-        // Points (spheres).
-        let d = segment_distance(DVec3::new(0.3, 0.4, 0.0), x, 0.0, y, 0.0);
-        assert!((d - 0.5).abs() < 1e-12);
-    }
 }

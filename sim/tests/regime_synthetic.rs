@@ -2,9 +2,9 @@
 //! velocity follows a prescribed law under correlated noise, with the base traction that the
 //! momentum balance implies plus the fast noise of contact forces.
 
+use chute_formats::rng::SplitMix64;
 use chute_formats::Regime;
 use chute_sim::regime::{judge, Drive, Monitor, Sample, Settings, Verdict};
-use chute_sim::rng::SplitMix64;
 use glam::DVec3;
 
 const MASS: f64 = 400.0;

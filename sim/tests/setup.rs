@@ -6,11 +6,10 @@
 mod common;
 
 use chute_model::engine::Engine;
+use chute_model::geometry::{minimum_image, segment_distance};
 use chute_model::scene::BaseSphere;
 use chute_sim::config::{BaseKind, RunConfig};
-use chute_sim::setup::{
-    base_spheres, base_top, insert_particles, minimum_image, scene_from, segment_distance,
-};
+use chute_sim::setup::{base_spheres, base_top, insert_particles, scene_from};
 use glam::DVec3;
 
 fn scene_file(rel: &str) -> RunConfig {

@@ -66,8 +66,8 @@ pub fn header(n: usize, radius: f64, core_length: f64, box_size: [f64; 3]) -> Ru
     }
 }
 
-/// The library's SplitMix64 generator: reproducible test data without a crate.
-pub use chute_cg::synthetic::SplitMix as Rng;
+/// The project's generator: reproducible test data.
+pub use chute_formats::rng::SplitMix64 as Rng;
 
 /// A particle frame of the given positions and velocities, axes along x.
 pub fn frame(step: u64, positions: Vec<[f32; 3]>, velocities: Vec<[f32; 3]>) -> ParticleFrame {

@@ -3,6 +3,7 @@
 mod common;
 
 use chute_model::engine::Engine;
+use chute_model::random::RandomGeometry;
 use chute_model::scene::Scene;
 use chute_model::testing::{
     dense_packing, paper_law, paper_shape, random_base, Placement, SplitMix64, PAPER_LENGTH,

@@ -4,6 +4,7 @@
 mod common;
 
 use chute_model::engine::Engine;
+use chute_model::random::RandomGeometry;
 use chute_model::testing::{two_particles, Placement};
 use common::*;
 use glam::DVec3;

@@ -3,6 +3,7 @@
 
 mod common;
 
+use chute_model::random::RandomGeometry;
 use std::collections::BTreeSet;
 
 use chute_formats::Partner;

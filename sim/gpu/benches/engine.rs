@@ -8,6 +8,7 @@
 //! `CHUTE_BENCH_N=2000,1000000` (or pass the list as an argument) for other sizes, and
 //! `CHUTE_BENCH_SECONDS` for the minimum timed duration per case (default 2).
 
+use chute_model::random::RandomGeometry;
 use std::time::Instant;
 
 use chute_gpu::GpuEngine;

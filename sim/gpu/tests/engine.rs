@@ -6,6 +6,7 @@ mod common;
 
 use chute_cpu::CpuEngine;
 use chute_model::engine::{Engine, EngineError};
+use chute_model::random::RandomGeometry;
 use chute_model::scene::Scene;
 use chute_model::state::State;
 use chute_model::testing::{dense_packing, PAPER_LENGTH};

@@ -73,6 +73,14 @@ pub fn closest_segment_params(d0: DVec3, u_i: DVec3, h_i: f64, u_j: DVec3, h_j: 
     (s, t)
 }
 
+/// Distance between the core segments `x_i ± h_i u_i` and `x_j ± h_j u_j`, with
+/// `d0 = x_i − x_j` (a minimum image); `h = 0` is a point. Insertion uses it to keep new
+/// rods apart.
+pub fn segment_distance(d0: DVec3, u_i: DVec3, h_i: f64, u_j: DVec3, h_j: f64) -> f64 {
+    let (s, t) = closest_segment_params(d0, u_i, h_i, u_j, h_j);
+    (d0 + s * u_i - t * u_j).length()
+}
+
 /// Unit contact normal (from j to i) for the closest-point separation `d` of length `dist`.
 ///
 /// Falls back, when the cores touch (`dist` below [`CROSSING_FRACTION`] of `r_i + r_j`), to
@@ -208,6 +216,27 @@ pub fn wall_contact(y_i: f64, end_offset: DVec3, r: f64, wall_y: f64) -> Option<
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn segment_distance_cases() {
+        let x = DVec3::X;
+        let y = DVec3::Y;
+        // Parallel, side by side at distance 0.3, overlapping in s: distance 0.3.
+        let d = segment_distance(DVec3::new(0.2, 0.3, 0.0), x, 1.0, x, 1.0);
+        assert!((d - 0.3).abs() < 1e-12);
+        // Collinear, tips 0.5 apart.
+        let d = segment_distance(DVec3::new(2.5, 0.0, 0.0), x, 1.0, x, 1.0);
+        assert!((d - 0.5).abs() < 1e-12);
+        // Crossing axes at distance 0.1 along z.
+        let d = segment_distance(DVec3::new(0.0, 0.0, 0.1), x, 1.0, y, 1.0);
+        assert!((d - 0.1).abs() < 1e-12);
+        // T-configuration: tip of the second at 0.2 from the middle of the first.
+        let d = segment_distance(DVec3::new(0.0, -1.2, 0.0), x, 1.0, y, 1.0);
+        assert!((d - 0.2).abs() < 1e-12);
+        // Points (spheres).
+        let d = segment_distance(DVec3::new(0.3, 0.4, 0.0), x, 0.0, y, 0.0);
+        assert!((d - 0.5).abs() < 1e-12);
+    }
 
     /// Brute-force minimum over a fine grid of (s, t), to check the analytic closest points.
     fn brute_distance(d0: DVec3, u_i: DVec3, h_i: f64, u_j: DVec3, h_j: f64) -> f64 {

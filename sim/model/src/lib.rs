@@ -2,12 +2,15 @@
 //!
 //! A validated [`scene::Scene`] (every physical constant of a run in one place), the
 //! [`state::State`] engines import and export, the [`engine::Engine`] interface both
-//! engines implement, and the [`plan::Plan`] of effects and buffers.
+//! engines implement, and the [`plan::Plan`] of effects and buffers. The scene builders of
+//! the engine tests and benches are in `testing`, behind the `testing` feature.
 
 pub mod contact;
 pub mod engine;
 pub mod geometry;
 pub mod plan;
+pub mod random;
 pub mod scene;
 pub mod state;
+#[cfg(feature = "testing")]
 pub mod testing;

@@ -1,10 +1,13 @@
 //! Scene builders shared by the engine tests and benches (CPU and GPU), reproducible from a
-//! seed with a self-contained PRNG.
+//! seed with the project's generator (re-exported here with its geometric draws).
 //!
 //! Units are the paper's: tip-to-tip length l = 1/8, ρ_p = 2500, g = 1, k_n = 2×10⁵ m g / l
 //! (model.md §2–3), so t_c ≈ 4.97×10⁻³ sqrt(l/g) for every ζ.
 
+pub use chute_formats::rng::SplitMix64;
 use glam::{DQuat, DVec3};
+
+pub use crate::random::RandomGeometry;
 
 use crate::engine::Engine;
 use crate::scene::{BaseSphere, ContactLaw, Scene, Shape};
@@ -16,50 +19,6 @@ pub const PAPER_LENGTH: f64 = 0.125;
 pub const PAPER_DENSITY: f64 = 2500.0;
 /// Chute inclination of the dense packings, degrees.
 pub const PACKING_TILT_DEG: f64 = 24.0;
-
-/// SplitMix64: a tiny, well-mixed 64-bit generator, enough for reproducible set-ups.
-#[derive(Debug, Clone)]
-pub struct SplitMix64(u64);
-
-impl SplitMix64 {
-    /// Generator started from `seed`.
-    pub fn new(seed: u64) -> SplitMix64 {
-        SplitMix64(seed)
-    }
-    /// Next 64 random bits.
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    /// Uniform in [0, 1) with 53 random bits.
-    pub fn uniform(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
-    }
-    /// Uniform in [lo, hi).
-    pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.uniform()
-    }
-    /// Uniformly distributed unit quaternion (Shoemake's method).
-    pub fn orientation(&mut self) -> DQuat {
-        let (u1, u2, u3) = (self.uniform(), self.uniform(), self.uniform());
-        let tau = std::f64::consts::TAU;
-        let (a, b) = ((1.0 - u1).sqrt(), u1.sqrt());
-        DQuat::from_xyzw(
-            a * (tau * u2).sin(),
-            a * (tau * u2).cos(),
-            b * (tau * u3).sin(),
-            b * (tau * u3).cos(),
-        )
-        .normalize()
-    }
-    /// Vector with components uniform in [−a, a).
-    pub fn vector(&mut self, a: f64) -> DVec3 {
-        DVec3::new(self.range(-a, a), self.range(-a, a), self.range(-a, a))
-    }
-}
 
 /// The paper's particle of aspect ratio ζ: l = 1/8, r = l/(2ζ), ρ_p = 2500.
 pub fn paper_shape(zeta: f64) -> Shape {
