@@ -154,7 +154,7 @@ struct BoxSection {
     size_in_lengths: Option<Spanned<[f64; 3]>>,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct BaseSection {
     kind: Option<Spanned<BaseKind>>,
@@ -165,7 +165,7 @@ struct BaseSection {
     seed: Option<Spanned<u64>>,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct InsertSection {
     solid_fraction: Option<Spanned<f64>>,
@@ -609,6 +609,7 @@ fn too_many_base(ctx: &Ctx, box_key: &KeyAt, radius: f64) -> ConfigError {
     }
 }
 
+/// Builds the validated scene from the parsed file, one section at a time.
 fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig, ConfigError> {
     let seed = f.seed.as_ref().map(|s| *s.get_ref()).unwrap_or(1);
     let theta = ctx.real(
@@ -619,9 +620,75 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
         "must be in [0, 90) degrees",
     )?;
     let g = ctx.real(&f.gravity, "gravity", Some(1.0), |x| x > 0.0, POSITIVE)?;
+    let shape = particle_shape(ctx, &f.particles)?;
+    let (l, m) = (shape.length(), shape.mass());
+    let (count, count_key) = particle_count(ctx, &f.particles, m)?;
+    let (contact, contact_time) = contact_law(ctx, &f.contact, (m, g, l))?;
+    let cell = cell(ctx, &f.cell, l)?;
+    let base = base_spec(
+        ctx,
+        f.base.as_ref().unwrap_or(&BaseSection::default()),
+        &cell,
+        l,
+        seed,
+    )?;
+    let insert = insert_spec(
+        ctx,
+        f.insert.as_ref().unwrap_or(&InsertSection::default()),
+        l,
+    )?;
+    let r = &f.run;
+    let dt_over_tc = ctx.real(
+        &r.dt_over_tc,
+        "run.dt_over_tc",
+        Some(0.02),
+        |x| x > 0.0 && x <= 0.2,
+        "must be in (0, 0.2] (Δt/t_c; t_c/50 = 0.02 is the default)",
+    )?;
+    let dt = dt_over_tc * contact_time;
+    let skin = ctx.real(&r.skin, "run.skin", Some(0.1 * l), |x| x > 0.0, POSITIVE)?;
+    check_interaction_range(ctx, &cell, l, &base, skin)?;
+    let monitor = monitor_settings(ctx, r, (l / g).sqrt())?;
+    let (steps, run_length_key) = run_length(ctx, r, length, dt, &monitor)?;
+    let (backend, precision) = engine_choice(ctx, r)?;
+    let output = output_cadence(ctx, f.output.as_ref(), dt)?;
+    Ok(RunConfig {
+        source: ctx.source.to_string(),
+        text: ctx.text.to_string(),
+        title: f.title.clone().unwrap_or_default(),
+        seed,
+        zeta: l / (2.0 * shape.radius),
+        shape,
+        count,
+        contact,
+        inclination_deg: theta,
+        gravity: g * DVec3::new(theta.to_radians().sin(), -theta.to_radians().cos(), 0.0),
+        box_size: cell.size,
+        base,
+        insert,
+        contact_time,
+        dt,
+        skin,
+        steps,
+        monitor,
+        cadence: output.cadence,
+        compression: output.compression,
+        chunk_size: output.chunk_size,
+        backend,
+        precision,
+        origins: Origins {
+            count: count_key,
+            box_size: cell.at,
+            run_length: run_length_key,
+            particle_interval: output.particle_interval,
+            contact_interval: output.contact_interval,
+            checkpoint_interval: output.checkpoint_interval,
+        },
+    })
+}
 
-    // Particle shape: (ζ, l) or (r, L_c).
-    let p = &f.particles;
+/// The particle shape: (ζ, l) or (r, L_c), and the density.
+fn particle_shape(ctx: &Ctx, p: &ParticlesSection) -> Result<Shape, ConfigError> {
     let density = ctx.real(
         &Some(p.density.clone()),
         "particles.density",
@@ -685,9 +752,12 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
             ))
         }
     };
-    let l = shape.length();
-    let zeta = l / (2.0 * shape.radius);
-    let m = shape.mass();
+    Ok(shape)
+}
+
+/// N_p from `particles.count` or `particles.total_mass` (particle mass `m`), and the key
+/// that gave it.
+fn particle_count(ctx: &Ctx, p: &ParticlesSection, m: f64) -> Result<(usize, KeyAt), ConfigError> {
     ctx.exactly_one(
         &p.count,
         &p.total_mass,
@@ -740,9 +810,16 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
             p.total_mass.as_ref().map_or(0..0, |t| t.span()),
         ),
     };
+    Ok((count, count_key))
+}
 
-    // Contact law.
-    let c = &f.contact;
+/// The contact law (γ_n from e_n for a flowing pair of mass `m` each) and its contact time;
+/// `k_n_factor` is in units of m g / l.
+fn contact_law(
+    ctx: &Ctx,
+    c: &ContactSection,
+    (m, g, l): (f64, f64, f64),
+) -> Result<(ContactLaw, f64), ConfigError> {
     ctx.exactly_one(&c.k_n, &c.k_n_factor, ("contact.k_n", "contact.k_n_factor"))?;
     let k_n = if c.k_n.is_some() {
         ctx.real(&c.k_n, "contact.k_n", None, |x| x > 0.0, POSITIVE)?
@@ -781,9 +858,20 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
     )?;
     let contact = ContactLaw::from_restitution(k_n, e_n, m / 2.0, kt, mu);
     let contact_time = ContactLaw::contact_time_for(k_n, e_n, m / 2.0);
+    Ok((contact, contact_time))
+}
 
-    // Box.
-    let b = &f.cell;
+/// The periodic cell as given: its size, the key that gave it and where, for the errors
+/// that later checks make about it.
+struct Cell {
+    size: DVec3,
+    key: &'static str,
+    span: Range<usize>,
+    at: KeyAt,
+}
+
+/// The cell from `box.size` or `box.size_in_lengths` (in particle lengths `l`).
+fn cell(ctx: &Ctx, b: &BoxSection, l: f64) -> Result<Cell, ConfigError> {
     ctx.exactly_one(
         &b.size,
         &b.size_in_lengths,
@@ -802,19 +890,24 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
             format!("value {dims:?} must have three positive lengths"),
         ));
     }
-    let box_size = DVec3::from_array(dims) * scale;
-    let box_key = ctx.key_at(key, size.span());
+    Ok(Cell {
+        size: DVec3::from_array(dims) * scale,
+        key,
+        span: size.span(),
+        at: ctx.key_at(key, size.span()),
+    })
+}
 
-    // Base.
-    let default_base = BaseSection {
-        kind: None,
-        radius: None,
-        coverage: None,
-        count: None,
-        cut_height: None,
-        seed: None,
-    };
-    let bs = f.base.as_ref().unwrap_or(&default_base);
+/// The rough base: its kind, sphere radius and count (from the cut height, the coverage or
+/// the count the kind takes), and its seed (default: the scene's).
+fn base_spec(
+    ctx: &Ctx,
+    bs: &BaseSection,
+    cell: &Cell,
+    l: f64,
+    seed: u64,
+) -> Result<BaseSpec, ConfigError> {
+    let box_size = cell.size;
     let kind = bs
         .kind
         .as_ref()
@@ -839,11 +932,10 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
         )?),
         None => None,
     };
-    let area = box_size.x * box_size.z;
     if kind != BaseKind::None && (box_size.x < 4.0 * radius || box_size.z < 4.0 * radius) {
         return Err(ctx.at(
-            Some(size.span()),
-            key,
+            Some(cell.span.clone()),
+            cell.key,
             format!(
                 "box {:.4} × {:.4} (x × z) is smaller than two base spheres of radius base.radius = {radius} (needs ≥ 4R = {} on both)",
                 box_size.x,
@@ -861,7 +953,30 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
             ));
         }
     }
-    let (coverage, base_count) = match kind {
+    let (coverage, base_count) = base_coverage(ctx, bs, kind, radius, cut_height, cell)?;
+    Ok(BaseSpec {
+        kind,
+        radius,
+        coverage,
+        count: base_count,
+        cut_height,
+        seed: bs.seed.as_ref().map(|s| *s.get_ref()).unwrap_or(seed),
+    })
+}
+
+/// The base's coverage (area fraction of the spheres' disks) and sphere count: a slab's from
+/// the paper's count per area (or 0, counted once cut, with `cut_height`), a settled base's
+/// from `coverage`, a random base's from `count`; the keys another kind takes are errors.
+fn base_coverage(
+    ctx: &Ctx,
+    bs: &BaseSection,
+    kind: BaseKind,
+    radius: f64,
+    cut_height: Option<f64>,
+    cell: &Cell,
+) -> Result<(f64, usize), ConfigError> {
+    let area = cell.size.x * cell.size.z;
+    Ok(match kind {
         BaseKind::Slab => {
             if let Some(cv) = &bs.coverage {
                 return Err(ctx.at(
@@ -879,8 +994,8 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
             }
             let n = match cut_height {
                 Some(_) => 0,
-                None => crate::setup::slab_base_count(radius, box_size)
-                    .ok_or_else(|| too_many_base(ctx, &box_key, radius))?,
+                None => crate::setup::slab_base_count(radius, cell.size)
+                    .ok_or_else(|| too_many_base(ctx, &cell.at, radius))?,
             };
             (n as f64 * std::f64::consts::PI * radius * radius / area, n)
         }
@@ -905,7 +1020,7 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
                 cov * area / (std::f64::consts::PI * radius * radius),
                 MAX_BODIES,
             )
-            .ok_or_else(|| too_many_base(ctx, &box_key, radius))? as usize;
+            .ok_or_else(|| too_many_base(ctx, &cell.at, radius))? as usize;
             (cov, n)
         }
         BaseKind::Random => {
@@ -939,23 +1054,12 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
             (n as f64 * std::f64::consts::PI * radius * radius / area, n)
         }
         BaseKind::None => (0.0, 0),
-    };
-    let base = BaseSpec {
-        kind,
-        radius,
-        coverage,
-        count: base_count,
-        cut_height,
-        seed: bs.seed.as_ref().map(|s| *s.get_ref()).unwrap_or(seed),
-    };
+    })
+}
 
-    // Insertion.
-    let default_insert = InsertSection {
-        solid_fraction: None,
-        gap: None,
-    };
-    let ins = f.insert.as_ref().unwrap_or(&default_insert);
-    let insert = InsertSpec {
+/// Insertion of the flowing particles: the solid fraction and the gap above the base.
+fn insert_spec(ctx: &Ctx, ins: &InsertSection, l: f64) -> Result<InsertSpec, ConfigError> {
+    Ok(InsertSpec {
         // Random sequential addition of rods jams near 0.3–0.38; 0.25 fills quickly.
         solid_fraction: ctx.real(
             &ins.solid_fraction,
@@ -971,34 +1075,47 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
             |x| x >= 0.0,
             "must be ≥ 0",
         )?,
-    };
+    })
+}
 
-    // Run length and step.
-    let r = &f.run;
-    let dt_over_tc = ctx.real(
-        &r.dt_over_tc,
-        "run.dt_over_tc",
-        Some(0.02),
-        |x| x > 0.0 && x <= 0.2,
-        "must be in (0, 0.2] (Δt/t_c; t_c/50 = 0.02 is the default)",
-    )?;
-    let dt = dt_over_tc * contact_time;
-    let skin = ctx.real(&r.skin, "run.skin", Some(0.1 * l), |x| x > 0.0, POSITIVE)?;
-    // The engines' minimum image needs periodic lengths of at least twice the interaction
-    // range (the largest pair reach plus the skin); checked here so the error names the file.
-    let base_radius = if kind == BaseKind::None { 0.0 } else { radius };
+/// The engines' minimum image needs periodic lengths of at least twice the interaction
+/// range (the largest pair reach plus the skin); checked here so that the error names the
+/// file.
+fn check_interaction_range(
+    ctx: &Ctx,
+    cell: &Cell,
+    l: f64,
+    base: &BaseSpec,
+    skin: f64,
+) -> Result<(), ConfigError> {
+    let base_radius = if base.kind == BaseKind::None {
+        0.0
+    } else {
+        base.radius
+    };
     let range = l.max(l / 2.0 + base_radius) + skin;
-    if box_size.x < 2.0 * range || box_size.z < 2.0 * range {
+    if cell.size.x < 2.0 * range || cell.size.z < 2.0 * range {
         return Err(ctx.at(
-            Some(size.span()),
-            key,
+            Some(cell.span.clone()),
+            cell.key,
             format!(
                 "box {:.4} × {:.4} (x × z) is below twice the interaction range {range:.4} (particle length {l}, base radius {base_radius}, run.skin {skin}): the minimum image would miss contacts",
-                box_size.x, box_size.z
+                cell.size.x, cell.size.z
             ),
         ));
     }
-    let monitor = monitor_settings(ctx, r, (l / g).sqrt())?;
+    Ok(())
+}
+
+/// Steps to run and the key that set them: a command-line override, `run.max_duration`
+/// (until steady), `run.steps` or `run.duration`.
+fn run_length(
+    ctx: &Ctx,
+    r: &RunSection,
+    length: Option<RunLength>,
+    dt: f64,
+    monitor: &crate::regime::Settings,
+) -> Result<(u64, KeyAt), ConfigError> {
     let steps_of = |t: f64, key: &KeyAt| -> Result<u64, ConfigError> {
         whole((t / dt).max(1.0), MAX_STEPS).ok_or_else(|| ConfigError {
             file: ctx.source.to_string(),
@@ -1014,7 +1131,7 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
         key: format!("--{what} (command line)"),
         line: None,
     };
-    let (steps, run_length_key) = match length {
+    let steps_and_key = match length {
         Some(RunLength::Steps(n)) if n > MAX_STEPS => {
             let message = format!("value {n} is beyond the {MAX_STEPS} steps a run can count");
             return Err(ctx.at(None, &override_key("steps").key, message));
@@ -1058,6 +1175,11 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
             }
         }
     };
+    Ok(steps_and_key)
+}
+
+/// `run.backend` and `run.precision`, checked against each other.
+fn engine_choice(ctx: &Ctx, r: &RunSection) -> Result<(Backend, Precision), ConfigError> {
     let backend = r
         .backend
         .as_ref()
@@ -1083,14 +1205,26 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
     }
 
     // A precision picks the engine that has it when the backend is left to `auto`.
-    let backend = match (backend, precision) {
+    let engine = match (backend, precision) {
         (Backend::Auto, Precision::F64) => Backend::Cpu,
         (Backend::Auto, Precision::F32) => Backend::Gpu,
         (b, _) => b,
     };
+    Ok((engine, precision))
+}
 
-    // Output cadence: times rounded to whole steps.
-    let o = f.output.as_ref();
+/// What the output section sets, in steps, with the keys of the intervals.
+struct Output {
+    cadence: Cadence,
+    compression: CompressionKind,
+    chunk_size: u64,
+    particle_interval: KeyAt,
+    contact_interval: KeyAt,
+    checkpoint_interval: KeyAt,
+}
+
+/// The output cadence: interval times rounded to whole steps of `dt`.
+fn output_cadence(ctx: &Ctx, o: Option<&OutputSection>, dt: f64) -> Result<Output, ConfigError> {
     let none = None;
     // An interval below half a step would round to zero steps: rather than writing every
     // step (a volume the user did not ask for), the interval is refused.
@@ -1184,25 +1318,7 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
         Some(c) => ctx.count(c, "output.chunk_size", 1024)?,
         None => 4 << 20,
     };
-    Ok(RunConfig {
-        source: ctx.source.to_string(),
-        text: ctx.text.to_string(),
-        title: f.title.clone().unwrap_or_default(),
-        seed,
-        shape,
-        zeta,
-        count,
-        contact,
-        inclination_deg: theta,
-        gravity: g * DVec3::new(theta.to_radians().sin(), -theta.to_radians().cos(), 0.0),
-        box_size,
-        base,
-        insert,
-        contact_time,
-        dt,
-        skin,
-        steps,
-        monitor,
+    Ok(Output {
         cadence: Cadence {
             particles: if particles_on { particle_steps } else { 0 },
             contacts: if contacts_on { contact_steps } else { 0 },
@@ -1213,19 +1329,12 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
             .and_then(|o| o.compression)
             .unwrap_or(CompressionKind::Zstd),
         chunk_size,
-        backend,
-        precision,
-        origins: Origins {
-            count: count_key,
-            box_size: box_key,
-            run_length: run_length_key,
-            particle_interval: key_of(o.map(|o| &o.particle_interval), particle_key),
-            contact_interval: key_of(o.map(|o| &o.contact_interval), contact_key),
-            checkpoint_interval: key_of(
-                o.map(|o| &o.checkpoint_interval),
-                "output.checkpoint_interval",
-            ),
-        },
+        particle_interval: key_of(o.map(|o| &o.particle_interval), particle_key),
+        contact_interval: key_of(o.map(|o| &o.contact_interval), contact_key),
+        checkpoint_interval: key_of(
+            o.map(|o| &o.checkpoint_interval),
+            "output.checkpoint_interval",
+        ),
     })
 }
 
