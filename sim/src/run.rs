@@ -345,6 +345,174 @@ fn below_wall(state: &State, wall_y: Option<f64>) -> Option<(usize, f64)> {
         .map(|(i, p)| (i, p.y))
 }
 
+/// What a run writes and when: the output file's writer, the cadence (without frames when
+/// the run does not record), and the frames written so far.
+struct Recorder {
+    writer: StreamWriter,
+    cadence: Cadence,
+    start_step: u64,
+    particles: f64,
+    frames: (u64, u64),
+}
+
+impl Recorder {
+    /// Creates the output file (and its folder) with the run's header.
+    fn open(
+        cfg: &RunConfig,
+        scene: &Scene,
+        header: &RunHeader,
+        opts: &RunOptions,
+        start_step: u64,
+    ) -> Result<Recorder, RunError> {
+        if let Some(dir) = opts.output.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|source| FormatError::Io {
+                path: dir.to_path_buf(),
+                offset: 0,
+                source,
+            })?;
+        }
+        let writer = StreamWriter::create(
+            &opts.output,
+            header,
+            compression_of(cfg.compression),
+            cfg.chunk_size,
+            opts.flush_every,
+        )?;
+        let frames_every = |k: u64| if opts.record { k } else { 0 };
+        let cadence = Cadence {
+            particles: frames_every(cfg.cadence.particles),
+            contacts: frames_every(cfg.cadence.contacts),
+            ..cfg.cadence
+        };
+        Ok(Recorder {
+            writer,
+            cadence,
+            start_step,
+            particles: scene.len().max(1) as f64,
+            frames: (0, 0),
+        })
+    }
+
+    /// Writes what is due at the state's step (frames, contacts, an energy sample, which
+    /// the monitor also sees, and a checkpoint); returns the kinetic energy per particle of
+    /// the sample, NaN without one. `fresh`: the first call of a part.
+    fn record(
+        &mut self,
+        state: &State,
+        engine: &mut dyn Engine,
+        fresh: bool,
+        end: u64,
+        monitor: &mut Monitor,
+    ) -> Result<f64, RunError> {
+        let (s, cadence) = (state.step, self.cadence);
+        // A resumed part starts where its predecessor wrote a checkpoint: no duplicates.
+        if fresh && s == self.start_step && self.start_step > 0 {
+            return Ok(f64::NAN);
+        }
+        if due(s, cadence.particles) {
+            self.writer.send(Record::Particles(particle_frame(state)))?;
+            self.frames.0 += 1;
+            if due(s, cadence.contacts) && s > 0 {
+                let contacts = engine.contacts();
+                self.writer
+                    .send(Record::Contacts(contact_frame(state, &contacts)))?;
+                self.frames.1 += 1;
+            }
+        }
+        let mut ke = f64::NAN;
+        if due(s, cadence.energy) || s == end {
+            let sample = self.energy_sample(state, engine);
+            // The monitor sees the sample as a resumed run reads it back from the file.
+            let seen = Sample::of(&sample, state.positions.len());
+            ke = seen.kinetic;
+            monitor.push(seen);
+            self.writer.send(Record::Energy(sample))?;
+        }
+        if due(s, cadence.checkpoint) && s > self.start_step {
+            self.checkpoint(state, engine)?;
+            // The run continues from its own checkpoint, exactly as a resume does: an
+            // engine's internal state (the forces of the last evaluation, taken with the
+            // half-step velocities; rod angular momenta) is not part of `State`, so without
+            // this reload a resumed run would differ from the uninterrupted one in the last
+            // bits and then, the flow being chaotic, everywhere. Costs one force evaluation
+            // per checkpoint and perturbs the damping force of one half step by O(γ Δt).
+            engine.set_state(state);
+        }
+        Ok(ke)
+    }
+
+    fn energy_sample(&self, state: &State, engine: &mut dyn Engine) -> EnergySample {
+        let (translational, rotational) = engine.kinetic_energy();
+        EnergySample {
+            step: state.step,
+            time: state.time,
+            translational,
+            rotational,
+            mean_velocity_x: state.velocities.iter().map(|v| v.x).sum::<f64>() / self.particles,
+            base_traction: Some(engine.base_traction().to_array()),
+        }
+    }
+
+    fn checkpoint(&self, state: &State, engine: &dyn Engine) -> Result<(), RunError> {
+        let checkpoint = checkpoint_of(state, engine.backend());
+        Ok(self.writer.send(Record::Checkpoint(Box::new(checkpoint)))?)
+    }
+
+    /// Ends the file with its RunEnd.
+    fn close(self, end: RunEnd) -> Result<(), RunError> {
+        self.writer.send(Record::End(end))?;
+        Ok(self.writer.finish()?)
+    }
+}
+
+/// The blow-up of a particle whose centre is below the wall.
+fn leaked(step: u64, particle: usize, y: f64, wall_y: Option<f64>) -> EngineError {
+    EngineError::BlowUp {
+        step,
+        particle: particle as u32,
+        message: format!(
+            "centre at y = {y:.4} is below the wall y = {}: the particle leaked through the base or the step blew up; use a rougher base (base.kind = \"slab\") or a smaller Δt (run.dt_over_tc)",
+            wall_y.unwrap_or(0.0)
+        ),
+    }
+}
+
+/// The step's largest overlap, with a warning (once a run) when it is above the scene's
+/// limit.
+fn watch_overlap(
+    engine: &mut dyn Engine,
+    scene: &Scene,
+    step: u64,
+    warned: &mut bool,
+    opts: &RunOptions,
+    bar: &indicatif::ProgressBar,
+) -> f64 {
+    let overlap = engine.take_max_overlap();
+    if overlap > scene.overlap_warn && !*warned && opts.warnings {
+        *warned = true;
+        bar.suspend(|| {
+            eprintln!(
+                "warning: overlap δ/r = {overlap:.3} above {} by step {step}; the contacts are stiffer than Δt resolves: lower run.dt_over_tc",
+                scene.overlap_warn
+            )
+        });
+    }
+    overlap
+}
+
+/// Where the steps of a run stand.
+struct Progress {
+    started: Instant,
+    start_step: u64,
+    step: u64,
+    end: u64,
+    engine_seconds: f64,
+    max_overlap: f64,
+    warned: bool,
+    ke_last: f64,
+    frames: (u64, u64),
+}
+
 /// Runs `engine` (already holding the start state) up to step `cfg.steps`, streaming into
 /// `opts.output`. A blow-up ends the run with a valid file and a summary whose `reason`
 /// is "blow-up"; only engine device errors and file errors are returned as errors.
@@ -356,109 +524,34 @@ pub fn run(
 ) -> Result<RunSummary, RunError> {
     let started = Instant::now();
     let header = header_for(cfg, scene, opts);
-    if let Some(dir) = opts.output.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|source| FormatError::Io {
-            path: dir.to_path_buf(),
-            offset: 0,
-            source,
-        })?;
-    }
-    let writer = StreamWriter::create(
-        &opts.output,
-        &header,
-        compression_of(cfg.compression),
-        cfg.chunk_size,
-        opts.flush_every,
-    )?;
-    let cadence = Cadence {
-        particles: if opts.record {
-            cfg.cadence.particles
-        } else {
-            0
-        },
-        contacts: if opts.record { cfg.cadence.contacts } else { 0 },
-        ..cfg.cadence
-    };
-    let n = scene.len().max(1) as f64;
-    let mut monitor = Monitor::new(Drive::of_run(&header), cfg.monitor);
-
     let mut state = engine.state();
     let start_step = state.step;
-    let mut end = cfg.steps.max(start_step);
+    let mut out = Recorder::open(cfg, scene, &header, opts, start_step)?;
+    let mut monitor = Monitor::new(Drive::of_run(&header), cfg.monitor);
     for s in opts.earlier_energy.iter().filter(|s| s.time < state.time) {
         monitor.push(*s);
     }
-    let bar = progress_bar(opts.progress, end - start_step);
-    let mut engine_seconds = 0.0;
-    let mut frames = (0u64, 0u64);
-    let mut max_overlap: f64 = 0.0;
-    let mut warned = false;
-    let mut ke_last = f64::NAN;
-    let mut outcome: Result<EndReason, EngineError> = Ok(EndReason::Completed);
-
-    let emit = |state: &State,
-                engine: &mut dyn Engine,
-                fresh: bool,
-                end: u64,
-                monitor: &mut Monitor,
-                frames: &mut (u64, u64)|
-     -> Result<f64, RunError> {
-        let s = state.step;
-        // A resumed part starts where its predecessor wrote a checkpoint: no duplicates.
-        if fresh && s == start_step && start_step > 0 {
-            return Ok(f64::NAN);
-        }
-        if due(s, cadence.particles) {
-            writer.send(Record::Particles(particle_frame(state)))?;
-            frames.0 += 1;
-            if due(s, cadence.contacts) && s > 0 {
-                let contacts = engine.contacts();
-                writer.send(Record::Contacts(contact_frame(state, &contacts)))?;
-                frames.1 += 1;
-            }
-        }
-        let mut ke = f64::NAN;
-        if due(s, cadence.energy) || s == end {
-            let (tr, rot) = engine.kinetic_energy();
-            let mean_vx = state.velocities.iter().map(|v| v.x).sum::<f64>() / n;
-            let sample = EnergySample {
-                step: s,
-                time: state.time,
-                translational: tr,
-                rotational: rot,
-                mean_velocity_x: mean_vx,
-                base_traction: Some(engine.base_traction().to_array()),
-            };
-            // The monitor sees the sample as a resumed run reads it back from the file.
-            let seen = Sample::of(&sample, state.positions.len());
-            ke = seen.kinetic;
-            monitor.push(seen);
-            writer.send(Record::Energy(sample))?;
-        }
-        if due(s, cadence.checkpoint) && s > start_step {
-            writer.send(Record::Checkpoint(Box::new(checkpoint_of(
-                state,
-                engine.backend(),
-            ))))?;
-            // The run continues from its own checkpoint, exactly as a resume does: an
-            // engine's internal state (the forces of the last evaluation, taken with the
-            // half-step velocities; rod angular momenta) is not part of `State`, so without
-            // this reload a resumed run would differ from the uninterrupted one in the last
-            // bits and then, the flow being chaotic, everywhere. Costs one force evaluation
-            // per checkpoint and perturbs the damping force of one half step by O(γ Δt).
-            engine.set_state(state);
-        }
-        Ok(ke)
+    let mut p = Progress {
+        started,
+        start_step,
+        step: start_step,
+        end: cfg.steps.max(start_step),
+        engine_seconds: 0.0,
+        max_overlap: 0.0,
+        warned: false,
+        ke_last: f64::NAN,
+        frames: (0, 0),
     };
-
-    emit(&state, engine, true, end, &mut monitor, &mut frames)?;
-    end = stop_step(&monitor, scene.dt, cadence.energy, start_step, end);
-    bar.set_length(end - start_step);
-    let mut step = start_step;
-    while step < end {
+    let bar = progress_bar(opts.progress, p.end - start_step);
+    let cadence = out.cadence;
+    out.record(&state, engine, true, p.end, &mut monitor)?;
+    p.end = stop_step(&monitor, scene.dt, cadence.energy, start_step, p.end);
+    bar.set_length(p.end - start_step);
+    let mut outcome: Result<EndReason, EngineError> = Ok(EndReason::Completed);
+    while p.step < p.end {
         let target = next_event(
-            step,
-            end,
+            p.step,
+            p.end,
             &[
                 cadence.particles,
                 cadence.contacts,
@@ -466,71 +559,51 @@ pub fn run(
                 cadence.checkpoint,
             ],
         );
-        let record_contacts = due(target, cadence.contacts);
         let t0 = Instant::now();
-        let result = engine.step(target - step, record_contacts);
-        engine_seconds += t0.elapsed().as_secs_f64();
+        let result = engine.step(target - p.step, due(target, cadence.contacts));
+        p.engine_seconds += t0.elapsed().as_secs_f64();
         if let Err(e) = result {
             outcome = Err(e);
             break;
         }
-        step = target;
-        let overlap = engine.take_max_overlap();
-        max_overlap = max_overlap.max(overlap);
-        if overlap > scene.overlap_warn && !warned && opts.warnings {
-            warned = true;
-            bar.suspend(|| {
-                eprintln!(
-                    "warning: overlap δ/r = {overlap:.3} above {} by step {step}; the contacts are stiffer than Δt resolves: lower run.dt_over_tc",
-                    scene.overlap_warn
-                )
-            });
-        }
-        let needs_state = due(step, cadence.particles)
-            || due(step, cadence.energy)
-            || due(step, cadence.checkpoint)
-            || step == end;
+        p.step = target;
+        let overlap = watch_overlap(engine, scene, p.step, &mut p.warned, opts, &bar);
+        p.max_overlap = p.max_overlap.max(overlap);
+        let needs_state = due(p.step, cadence.particles)
+            || due(p.step, cadence.energy)
+            || due(p.step, cadence.checkpoint)
+            || p.step == p.end;
         if needs_state {
             state = engine.state();
             if let Some((i, y)) = below_wall(&state, scene.wall_y) {
-                outcome = Err(EngineError::BlowUp {
-                    step,
-                    particle: i as u32,
-                    message: format!(
-                        "centre at y = {y:.4} is below the wall y = {}: the particle leaked through the base or the step blew up; use a rougher base (base.kind = \"slab\") or a smaller Δt (run.dt_over_tc)",
-                        scene.wall_y.unwrap_or(0.0)
-                    ),
-                });
+                outcome = Err(leaked(p.step, i, y, scene.wall_y));
                 break;
             }
-            let ke = emit(&state, engine, false, end, &mut monitor, &mut frames)?;
+            let ke = out.record(&state, engine, false, p.end, &mut monitor)?;
             if ke.is_finite() {
-                ke_last = ke;
+                p.ke_last = ke;
             }
-            end = stop_step(&monitor, scene.dt, cadence.energy, step, end);
-            bar.set_length(end - start_step);
+            p.end = stop_step(&monitor, scene.dt, cadence.energy, p.step, p.end);
+            bar.set_length(p.end - start_step);
         }
-        bar.set_position(step - start_step);
+        bar.set_position(p.step - start_step);
         bar.set_message(format!(
             "t = {:.3}, {:.0} steps/s, KE/N = {:.3e}",
-            step as f64 * scene.dt,
-            (step - start_step) as f64 / started.elapsed().as_secs_f64().max(1e-9),
-            ke_last
+            p.step as f64 * scene.dt,
+            (p.step - start_step) as f64 / started.elapsed().as_secs_f64().max(1e-9),
+            p.ke_last
         ));
-        if opts.stop.load(Ordering::SeqCst) && step < end {
+        if opts.stop.load(Ordering::SeqCst) && p.step < p.end {
             // Interrupted: keep the state so that `resume` continues from here.
-            state = engine.state();
-            writer.send(Record::Checkpoint(Box::new(checkpoint_of(
-                &state,
-                engine.backend(),
-            ))))?;
+            out.checkpoint(&engine.state(), engine)?;
             outcome = Ok(EndReason::Interrupted);
             break;
         }
     }
     bar.finish_and_clear();
 
-    let verdict: Verdict = monitor.finish(step as f64 * scene.dt);
+    let verdict: Verdict = monitor.finish(p.step as f64 * scene.dt);
+    p.frames = out.frames;
     let (reason, error) = match outcome {
         Ok(r) => (r, None),
         Err(EngineError::BlowUp {
@@ -550,14 +623,13 @@ pub fn run(
         }
         Err(other) => {
             // The file still ends properly; the error is the caller's to report.
-            writer.send(Record::End(run_end(
-                step,
+            out.close(run_end(
+                p.step,
                 scene.dt,
                 EndReason::Interrupted,
                 &verdict,
                 started,
-            )))?;
-            writer.finish()?;
+            ))?;
             return Err(RunError::Engine(other));
         }
     };
@@ -566,16 +638,35 @@ pub fn run(
         EndReason::Interrupted => "interrupted",
         EndReason::BlowUp { .. } => "blow-up",
     };
-    writer.send(Record::End(run_end(
-        step, scene.dt, reason, &verdict, started,
-    )))?;
-    writer.finish()?;
-    let wall = started.elapsed().as_secs_f64();
+    out.close(run_end(p.step, scene.dt, reason, &verdict, started))?;
+    Ok(summary(
+        scene,
+        engine,
+        opts,
+        &p,
+        reason_name,
+        error,
+        verdict,
+    ))
+}
+
+/// What a finished run reports.
+fn summary(
+    scene: &Scene,
+    engine: &dyn Engine,
+    opts: &RunOptions,
+    p: &Progress,
+    reason: &str,
+    error: Option<String>,
+    verdict: Verdict,
+) -> RunSummary {
+    let wall = p.started.elapsed().as_secs_f64();
     let file_bytes = std::fs::metadata(&opts.output)
         .map(|m| m.len())
         .unwrap_or(0);
-    let simulated = (step - start_step) as f64 * scene.dt;
-    Ok(RunSummary {
+    let (step, steps_run) = (p.step, p.step - p.start_step);
+    let simulated = steps_run as f64 * scene.dt;
+    RunSummary {
         output: opts.output.display().to_string(),
         run_id: opts.run_id,
         part: opts.part,
@@ -583,26 +674,26 @@ pub fn run(
         particles: scene.len(),
         step,
         time: step as f64 * scene.dt,
-        steps_run: step - start_step,
+        steps_run,
         wall_seconds: wall,
-        engine_seconds,
-        steps_per_second: (step - start_step) as f64 / wall.max(1e-9),
-        reason: reason_name.into(),
+        engine_seconds: p.engine_seconds,
+        steps_per_second: steps_run as f64 / wall.max(1e-9),
+        reason: reason.into(),
         error,
         regime: regime_name(verdict.regime).into(),
         regime_detail: verdict.detail,
         regime_statistics: verdict.statistics,
-        kinetic_energy_per_particle: ke_last,
-        max_overlap,
-        particle_frames: frames.0,
-        contact_frames: frames.1,
+        kinetic_energy_per_particle: p.ke_last,
+        max_overlap: p.max_overlap,
+        particle_frames: p.frames.0,
+        contact_frames: p.frames.1,
         file_bytes,
         mb_per_time_unit: if simulated > 0.0 {
             file_bytes as f64 / 1e6 / simulated
         } else {
             0.0
         },
-    })
+    }
 }
 
 fn run_end(step: u64, dt: f64, reason: EndReason, v: &Verdict, started: Instant) -> RunEnd {
