@@ -205,6 +205,13 @@ def grid(lo: float, hi: float, step: float) -> list:
     return [round(lo + k * step, 3) for k in range(n + 1)]
 
 
+def regime_edge(lower: str, upper: str) -> bool:
+    """Whether neighbouring verdicts bracket a change of regime: arrested below a flowing
+    run, or accelerating above a steady or undetermined one (undetermined is no regime)."""
+    return (lower == "arrested") != (upper == "arrested") or (
+        (lower in FLOWING_FAST) != (upper in FLOWING_FAST))
+
+
 def map_wanted(mode: Mode, zeta: float, known: dict) -> list:
     """The angles still to run for ζ, given the verdicts `known` (θ → verdict) so far.
 
@@ -225,7 +232,7 @@ def map_wanted(mode: Mode, zeta: float, known: dict) -> list:
         want += [t for t in between if t not in known]
         if mode.refine and all(t in known for t in between):
             for lo, hi in zip(between, between[1:]):
-                if known[lo] != known[hi]:
+                if regime_edge(known[lo], known[hi]):
                     want += [t for t in grid(lo, hi, mode.refine)[1:-1] if t not in known]
     return [round(t, 3) for t in want if t not in known]
 
@@ -838,7 +845,8 @@ def write_report(study: Study, analyses: dict, finite: dict, ledger: Ledger, com
          "[sim.md](sim.md#the-regime-monitor)). Angles start at one per ζ and step outward by "
          f"{mode.search:g}° until the layer arrests below and accelerates above"
          + (f", then every {mode.fill:g}° in between" if mode.fill else "")
-         + (f", then {mode.refine:g}° between neighbours whose verdicts differ" if mode.refine else "")
+         + (f", then {mode.refine:g}° between neighbours where the regime changes (arrested to "
+            "flowing, steady or undetermined to accelerating)" if mode.refine else "")
          + ". An accelerating verdict is the monitor's at the end of the run.",
          "",
          f"![regime map]({rel}{pics['map']})",
