@@ -6,9 +6,9 @@ use chute_formats::{ContactFrame, ParticleFrame, Partner};
 use glam::{DQuat, DVec3};
 
 use crate::error::CgError;
+use crate::header::SceneInfo;
 use crate::kernel::Kernel;
 use crate::params::{FixedConvention, Grid, MassModel};
-use crate::scene::SceneInfo;
 use crate::tensor::SYMMETRIC_PAIRS;
 
 /// Offsets of the summed fields at one grid point (one slot of [`FIELDS`] numbers).

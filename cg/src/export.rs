@@ -145,7 +145,7 @@ impl Selection {
         let mut items = Vec::new();
         let mut kind = Vec::new();
         for (index, &s) in header.particle_species.iter().enumerate() {
-            let species = crate::scene::species_of(header, index, source)?;
+            let species = crate::header::species_of(header, index, source)?;
             if options.species.as_ref().is_none_or(|w| w.contains(&s)) {
                 items.push(Item::Flowing(index));
                 kind.push((s as usize, species.radius, species.core_length));

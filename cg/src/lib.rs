@@ -17,20 +17,20 @@
 pub mod accumulate;
 pub mod error;
 pub mod export;
+pub mod header;
 pub mod history;
 pub mod kernel;
 pub mod output;
 pub mod params;
 pub mod plot;
 pub mod profile;
-pub mod scene;
 pub mod snapshot;
 pub mod summary;
 pub mod synthetic;
 pub mod tensor;
 
 pub use error::CgError;
+pub use header::SceneInfo;
 pub use kernel::Kernel;
 pub use params::{FixedConvention, Grid, GridSpec, KineticDefinition, MassModel, Params};
 pub use profile::{FramePair, OrientationHistogram, ProfileRow, Profiler, Profiles, WidthProfile};
-pub use scene::SceneInfo;

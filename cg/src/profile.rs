@@ -15,9 +15,9 @@ use sha2::{Digest, Sha256};
 
 use crate::accumulate::{field::*, mass_elements, Accumulator};
 use crate::error::CgError;
+use crate::header::SceneInfo;
 use crate::kernel::Kernel;
 use crate::params::{Grid, KineticDefinition, Params};
-use crate::scene::SceneInfo;
 use crate::tensor::{symmetric_eigen, SYMMETRIC_PAIRS};
 
 /// A particle frame with the contact frame of the same step, if one was recorded.

@@ -467,7 +467,7 @@ pub fn snapshot(path: &Path, out: &Path, options: &SnapshotOptions) -> Result<Sn
     }
     let reader = TrajectoryReader::open(path)?;
     let header = reader.header();
-    crate::scene::SceneInfo::from_header(header, &path.display().to_string())?;
+    crate::header::SceneInfo::from_header(header, &path.display().to_string())?;
     let frame = pick_frame(&reader, options.time)?;
     if frame.positions.len() != header.particle_species.len()
         || frame.orientations.len() != header.particle_species.len()

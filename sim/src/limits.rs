@@ -8,7 +8,7 @@ use std::path::Path;
 use serde::Serialize;
 
 use crate::config::{Backend, BaseKind, ConfigError, KeyAt, RunConfig};
-use crate::planning::estimate_output;
+use crate::plan_report::estimate_output;
 
 /// Host bytes per body (flowing particle or base sphere) of the CPU engine and of the run
 /// around it. Measured: `chute-sim run` of 500 and 8000 rods (ζ = 1.5, no base) peaked at

@@ -11,7 +11,7 @@ use anyhow::Context;
 use chute_sim::config::{Backend, RunConfig, RunLength, DEFAULT_SCENE};
 use chute_sim::limits::{parse_size, Footprint, Limits};
 use chute_sim::run::{make_engine, run, RunOptions, RunSummary};
-use chute_sim::{judge, planning, regime, resume, setup, sweep};
+use chute_sim::{judge, plan_report, regime, resume, setup, sweep};
 use clap::{Args, Parser, Subcommand};
 
 #[derive(Parser)]
@@ -309,7 +309,7 @@ fn main_result() -> anyhow::Result<ExitCode> {
                 }
                 None => (None, format!("{:?}", cfg.backend).to_lowercase()),
             };
-            let r = planning::report(&cfg, scene.as_ref(), plan.as_ref(), &name, limits);
+            let r = plan_report::report(&cfg, scene.as_ref(), plan.as_ref(), &name, limits);
             if common.json {
                 println!("{}", serde_json::to_string_pretty(&r)?);
             } else {

@@ -18,7 +18,7 @@ use serde::Serialize;
 
 use crate::config::{Backend, Cadence, CompressionKind, RunConfig};
 use crate::regime::{regime_name, Drive, Monitor, Sample, Verdict};
-use crate::writer::{Record, StreamWriter};
+use crate::stream::{Record, StreamWriter};
 
 /// Settings of one run (or one part of a resumed run) that are not physics.
 #[derive(Debug, Clone)]
