@@ -216,9 +216,13 @@ def map_wanted(mode: Mode, zeta: float, known: dict) -> list:
     """The angles still to run for ζ, given the verdicts `known` (θ → verdict) so far.
 
     A function of the verdicts alone, so a resumed study asks for the same points."""
+    start = START_DEG.get(zeta, 30.0)
     if not known:
-        return [START_DEG.get(zeta, 30.0)]
-    angles = sorted(known)
+        return [start]
+    # The bracket and the fill stay on the lattice start + k·fill (k·search without a
+    # fill); refined angles between lattice points do not move it.
+    step = mode.fill or mode.search
+    angles = sorted(t for t in known if abs((t - start) / step - round((t - start) / step)) < 1e-9)
     arrested = [t for t in angles if known[t] == "arrested"]
     want = []
     if not arrested and angles[0] - mode.search >= LOWEST_DEG:

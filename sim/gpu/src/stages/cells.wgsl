@@ -32,19 +32,6 @@ fn clear_cells(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (gid.x < params.cells.w) { atomicStore(&cell_counts[gid.x], 0u); }
 }
 
-// Cell coordinate along axis k; clamped on open axes (monotone, so neighbouring cells stay
-// neighbours and no pair is lost).
-fn cell_coordinate(x: f32, k: u32) -> i32 {
-    let n = i32(params.cells[k]);
-    let c = i32(floor((x - params.cell_origin[k]) * params.cell_inv[k]));
-    return clamp(c, 0, n - 1);
-}
-
-fn cell_index(c: vec3<i32>) -> u32 {
-    let n = params.cells;
-    return (u32(c.z) * n.y + u32(c.y)) * n.x + u32(c.x);
-}
-
 fn body_centre(b: u32) -> vec3<f32> {
     if (b < n_particles()) { return positions[b].xyz; }
     return base_spheres[b - n_particles()].xyz;

@@ -196,3 +196,16 @@ fn closest_parameters(r: vec3<f32>, a: Body, b: Body) -> vec2<f32> {
     }
     return vec2<f32>(s, t);
 }
+
+// Cell coordinate along axis k (cells and neighbours stages); clamped on open axes
+// (monotone, so neighbouring cells stay neighbours and no pair is lost).
+fn cell_coordinate(x: f32, k: u32) -> i32 {
+    let n = i32(params.cells[k]);
+    let c = i32(floor((x - params.cell_origin[k]) * params.cell_inv[k]));
+    return clamp(c, 0, n - 1);
+}
+
+fn cell_index(c: vec3<i32>) -> u32 {
+    let n = params.cells;
+    return (u32(c.z) * n.y + u32(c.y)) * n.x + u32(c.x);
+}

@@ -7,17 +7,6 @@
 // fifth of the bounding-sphere candidates. The old list and its springs move to the *_previous buffers first, where
 // the force stage looks springs of continuing contacts up.
 
-fn cell_coordinate(x: f32, k: u32) -> i32 {
-    let n = i32(params.cells[k]);
-    let c = i32(floor((x - params.cell_origin[k]) * params.cell_inv[k]));
-    return clamp(c, 0, n - 1);
-}
-
-fn cell_index(c: vec3<i32>) -> u32 {
-    let n = params.cells;
-    return (u32(c.z) * n.y + u32(c.y)) * n.x + u32(c.x);
-}
-
 // Inserts partner j into the sorted list of i (insertion sort in place).
 fn insert_sorted(i: u32, count: u32, j: u32) {
     var k = count;
