@@ -270,7 +270,17 @@ class Study:
                 want += [Point(zeta, steady.theta, "wide"), Point(zeta, steady.theta, "seed-2")]
         return [p for p in want if p not in self.rows]
 
+    def load_map(self):
+        """Every finished map point in the work folder (angles an earlier plan asked for
+        count too: they are runs of the same scenes)."""
+        for folder in sorted((self.mode.work / "points").glob("zeta-*_theta-*_map")):
+            zeta, theta = re.match(r"zeta-([\d.]+)_theta-([\d.]+)_map$", folder.name).groups()
+            row = read_row(folder)
+            if float(zeta) in self.mode.zetas and finished(row):
+                self.rows[Point(float(zeta), float(theta))] = row
+
     def run(self):
+        self.load_map()
         threads = 1 if self.jobs > 1 else os.cpu_count() or 1
         with ThreadPoolExecutor(self.jobs) as pool:
             running = {}
