@@ -95,8 +95,13 @@ def make_mode(args) -> Mode:
     return mode
 
 
+def zeta_name(zeta: float) -> str:
+    """ζ as the scene files spell it: 1.01, 1.5, 2.0."""
+    return f"{zeta:.1f}" if round(zeta, 1) == zeta else f"{zeta:g}"
+
+
 def scene_file(mode: Mode, zeta: float) -> Path:
-    return ROOT / mode.scene_dir / f"zeta-{zeta:g}.toml"
+    return ROOT / mode.scene_dir / f"zeta-{zeta_name(zeta)}.toml"
 
 
 def diameter(scene_path: Path) -> float:
@@ -119,7 +124,7 @@ class Point:
 
     @property
     def name(self) -> str:
-        return f"zeta-{self.zeta:g}_theta-{self.theta:.1f}_{self.variant}"
+        return f"zeta-{zeta_name(self.zeta)}_theta-{self.theta:.1f}_{self.variant}"
 
 
 def widened_scene(source: Path, target: Path, factor: float = 1.5):
@@ -144,7 +149,7 @@ def point_sweep(mode: Mode, point: Point) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     scene = scene_file(mode, point.zeta)
     if point.variant == "wide":
-        wide = folder / f"zeta-{point.zeta:g}-wide.toml"
+        wide = folder / f"zeta-{zeta_name(point.zeta)}-wide.toml"
         widened_scene(scene, wide)
         scene = wide
     seed = 2 if point.variant == "seed-2" else 1
@@ -260,14 +265,14 @@ class Study:
         return not map_wanted(self.mode, zeta, self.verdicts(zeta))
 
     def wanted(self) -> list:
+        """The points to run next, the long finite-size runs first."""
         want = []
+        if self.mode.finite_size:
+            steady = finite_size_point(self)
+            if steady is not None:
+                want += [Point(steady.zeta, steady.theta, v) for v in ("wide", "seed-2")]
         for zeta in self.mode.zetas:
             want += [Point(zeta, t) for t in map_wanted(self.mode, zeta, self.verdicts(zeta))]
-        if self.mode.finite_size and all(self.map_complete(z) for z in self.mode.zetas):
-            zeta = 1.5 if 1.5 in self.mode.zetas else self.mode.zetas[0]
-            steady = analysis_point(self, zeta)
-            if steady is not None:
-                want += [Point(zeta, steady.theta, "wide"), Point(zeta, steady.theta, "seed-2")]
         return [p for p in want if p not in self.rows]
 
     def load_map(self):
@@ -309,6 +314,19 @@ class Study:
 
 def elapsed(seconds: float) -> str:
     return f"{int(seconds // 60)} min {int(seconds % 60):02d} s"
+
+
+def finite_size_point(study: Study) -> Point | None:
+    """The map point checked in a wider cell and with another seed: ζ = 1.5's steady angle
+    nearest the middle of its steady runs, once its map is complete."""
+    zeta = 1.5 if 1.5 in study.mode.zetas else study.mode.zetas[0]
+    if not study.map_complete(zeta):
+        return None
+    steady = sorted(t for t, v in study.verdicts(zeta).items() if v == "steady")
+    if not steady:
+        return None
+    centre = (steady[0] + steady[-1]) / 2
+    return Point(zeta, min(steady, key=lambda t: (abs(t - centre), t)))
 
 
 def analysis_point(study: Study, zeta: float) -> Point | None:
@@ -841,7 +859,7 @@ def write_report(study: Study, analyses: dict, finite: dict, ledger: Ledger, com
         pics["zz"] = plot_profiles(analyses, figs, "sigma_k_zz", "sigma_k_zz", "σ^k_zz (M L⁻¹ T⁻²)")
         pics["inset"] = plot_inset(analyses, figs)
         pics["structure"], pics["orientation"] = plot_structure(analyses, figs, 0.5)
-    scenes = ", ".join(f"`{mode.scene_dir}/zeta-{z:g}.toml`" for z in mode.zetas)
+    scenes = ", ".join(f"`{mode.scene_dir}/zeta-{zeta_name(z)}.toml`" for z in mode.zetas)
     L = [f"# The study: regimes over θ and ζ, and the kinetic stress of steady flows ({mode.name} mode)",
          "",
          f"Written by `{command}` on {datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}; "
@@ -897,9 +915,11 @@ def write_report(study: Study, analyses: dict, finite: dict, ledger: Ledger, com
               "(near-spheres) the director is not defined and its angle is noise.", "",
               f"![structure]({rel}{pics['structure']})", "", f"![orientation]({rel}{pics['orientation']})", ""]
     if finite:
+        p = finite_size_point(study)
         L += ["## 6. Finite size and chaos", "",
-              "The analysed point of ζ = 1.5 again in a cell 1.5× wider in x and z (2.25× the rods, "
-              "the same depth) and with seed 2 (another insertion and base):", "",
+              f"ζ = {p.zeta:g} at {p.theta:g}° (its steady angle nearest the middle of its steady runs) "
+              "again in a cell 1.5× wider in x and z (2.25× the rods, the same depth) and with seed 2 "
+              "(another insertion and base):", "",
               "| run | verdict | averaging window | ⟨v_x⟩/√(g d) | bulk φ |", "|---|---|---|---|---|"]
         for label, r in finite.items():
             win = (f"{fnum(r, 'average_from'):.1f}–{fnum(r, 'average_to'):.1f}"
@@ -960,15 +980,12 @@ def analyse(study: Study) -> dict:
 
 
 def finite_rows(study: Study) -> dict:
-    if not study.mode.finite_size:
-        return {}
-    z = 1.5 if 1.5 in study.mode.zetas else study.mode.zetas[0]
-    p = analysis_point(study, z)
+    p = finite_size_point(study) if study.mode.finite_size else None
     if p is None:
         return {}
     rows = {"base cell, seed 1": study.rows[p]}
     for variant, label in (("wide", "cell 1.5× wider, seed 1"), ("seed-2", "base cell, seed 2")):
-        q = Point(z, p.theta, variant)
+        q = Point(p.zeta, p.theta, variant)
         if q in study.rows:
             rows[label] = study.rows[q]
     return rows
