@@ -669,30 +669,6 @@ impl Profiler {
         notes: &mut Vec<String>,
     ) -> Result<Profiles, CgError> {
         let params = &self.params;
-        let floor = scene.wall_y.unwrap_or(0.0);
-        let mut grids = Vec::with_capacity(params.widths.len());
-        for &w in &params.widths {
-            let grid = Grid::resolve(&params.grid, floor, scene.box_size.y, w)?;
-            let height = scene.box_size.y - floor;
-            if w > height {
-                notes.push(format!(
-                    "width w = {w} exceeds the box height {height}: its kernel spans the whole flow and the profile is nearly flat"
-                ));
-            }
-            if grid.count < MIN_GRID_POINTS {
-                notes.push(format!(
-                    "the grid of width w = {w} has {} points (fewer than {MIN_GRID_POINTS}): not a profile; give a smaller --dy or a larger --ny",
-                    grid.count
-                ));
-            }
-            if grid.spacing > w {
-                notes.push(format!(
-                    "grid spacing {} exceeds the width w = {w}: its kernel is under-resolved and its profile does not conserve mass",
-                    grid.spacing
-                ));
-            }
-            grids.push(grid);
-        }
         let acc = Accumulator {
             scene: scene.clone(),
             kernels: params
@@ -700,13 +676,12 @@ impl Profiler {
                 .iter()
                 .map(|&w| Kernel::new(w, params.cutoff_factor, scene.area))
                 .collect(),
-            grids,
+            grids: resolve_grids(params, scene, notes)?,
             elements: mass_elements(params.mass_model),
             fixed: params.fixed,
             orientation_bins: params.orientation_bins,
         };
         let window = self.window();
-        let span = grid_span(&acc.grids);
         let per_frame = params.kinetic == KineticDefinition::PerFrame;
         let passes = if params.direct_pass { 2 } else { 1 };
         let estimate: u64 = sources
@@ -715,153 +690,20 @@ impl Profiler {
             .sum();
         let bar = self.progress_bar(estimate * passes);
 
-        // Pass one: everything but T^k_direct.
         bar.set_message("pass 1");
-        let mut total = PassOneSums::new(&acc, per_frame);
-        for source in sources {
-            let name = source.name();
-            let stream = source.pairs(window, params.stride, true)?;
-            let part = stream
-                .par_bridge()
-                .try_fold(
-                    || PassOneSums::new(&acc, per_frame),
-                    |mut sums, pair| -> Result<PassOneSums, CgError> {
-                        let pair = pair?;
-                        acc.check_frame(&pair.particles, &name)?;
-                        sums.outside += outside(&pair.particles, span) as u64;
-                        sums.centres += pair.particles.positions.len() as u64;
-                        let target = if per_frame {
-                            for s in sums.scratch.iter_mut() {
-                                s.fill(0.0);
-                            }
-                            &mut sums.scratch
-                        } else {
-                            &mut sums.sums
-                        };
-                        acc.add_particles(&pair.particles, target, &mut sums.histogram);
-                        if let Some(contacts) = &pair.contacts {
-                            acc.add_contacts(&pair.particles, contacts, target, &name)?;
-                            sums.contact_frames += 1;
-                        }
-                        if per_frame {
-                            acc.add_frame_kinetic_stress(&sums.scratch, &mut sums.sums);
-                            add_into(&mut sums.sums, &sums.scratch);
-                        }
-                        sums.frames += 1;
-                        bar.inc(1);
-                        Ok(sums)
-                    },
-                )
-                .try_reduce(|| PassOneSums::new(&acc, false), |a, b| Ok(a.merge(b)))?;
-            total = total.merge(part);
-        }
+        let total = pass_one(&acc, sources, window, params.stride, per_frame, &bar)?;
         if total.frames == 0 {
-            let ranges: Vec<String> = sources
-                .iter()
-                .map(|s| match s.time_range() {
-                    Some((a, b)) => format!("{} has particle frames from t = {a} to {b}", s.name()),
-                    None => format!("{} has no particle frames", s.name()),
-                })
-                .collect();
-            let names: Vec<String> = sources.iter().map(|s| s.name()).collect();
-            return Err(CgError::input(
-                names.join(", "),
-                format!(
-                    "no particle frames in the time window [{}, {}]; {}",
-                    window.t_min,
-                    window.t_max,
-                    ranges.join("; ")
-                ),
-            ));
+            return Err(empty_window(sources, window));
         }
-        if total.outside > 0 {
-            notes.push(format!(
-                "{} of {} particle centres over the frames used ({:.3} %) lie outside the grid y = {:.4}..{:.4} (above the box top or below the wall): their mass is missing from the profiles",
-                total.outside,
-                total.centres,
-                100.0 * total.outside as f64 / total.centres.max(1) as f64,
-                span.0,
-                span.1
-            ));
-        }
-        if total.contact_frames == 0 {
-            let recorded = sources.iter().any(|s| s.has_contacts());
-            notes.push(if recorded {
-                "no contact frame at the steps of the particle frames used: skipped σ^c, IFD and total σ".to_string()
-            } else {
-                "no contacts recorded (channel /contacts missing): skipped σ^c, IFD and total σ".to_string()
-            });
-        }
-
+        note_missing(&total, sources, grid_span(&acc.grids), notes);
         let mut widths = finalize(&acc, &total, per_frame);
-
-        // Pass two: fluctuations about the CG velocity at each particle centre.
         if params.direct_pass {
             bar.set_message("pass 2");
-            let velocity: Vec<Vec<Option<DVec3>>> = widths
-                .iter()
-                .map(|w| {
-                    w.rows
-                        .iter()
-                        .map(|r| r.velocity.map(DVec3::from_array))
-                        .collect()
-                })
-                .collect();
-            let zero = || {
-                let sums: Vec<Vec<f64>> =
-                    acc.grids.iter().map(|g| vec![0.0; g.count * 6]).collect();
-                (sums, 0u64)
-            };
-            let mut direct = zero();
-            for source in sources {
-                let name = source.name();
-                let stream = source.pairs(window, params.stride, false)?;
-                let part = stream
-                    .par_bridge()
-                    .try_fold(zero, |(mut sums, frames), pair| -> Result<_, CgError> {
-                        let pair = pair?;
-                        acc.check_frame(&pair.particles, &name)?;
-                        acc.add_direct_kinetic_stress(&pair.particles, &velocity, &mut sums);
-                        bar.inc(1);
-                        Ok((sums, frames + 1))
-                    })
-                    .try_reduce(zero, |(mut a, n), (b, m)| {
-                        add_into(&mut a, &b);
-                        Ok((a, n + m))
-                    })?;
-                add_into(&mut direct.0, &part.0);
-                direct.1 += part.1;
-            }
-            for (profile, sums) in widths.iter_mut().zip(&direct.0) {
-                for (k, row) in profile.rows.iter_mut().enumerate() {
-                    if row.density <= 0.0 {
-                        row.direct_kinetic_stress = Some([0.0; 6]);
-                        continue;
-                    }
-                    let mut t = [0.0; 6];
-                    for (n, value) in t.iter_mut().enumerate() {
-                        *value = sums[k * 6 + n] / direct.1 as f64;
-                    }
-                    row.direct_kinetic_stress = Some(t);
-                }
-            }
+            let direct = pass_two(&acc, sources, window, params.stride, &widths, &bar)?;
+            set_direct_kinetic_stress(&mut widths, direct);
         }
         bar.finish_and_clear();
 
-        let samples: f64 = total.histogram.iter().sum();
-        let bin_width = 180.0 / params.orientation_bins as f64;
-        let orientation = OrientationHistogram {
-            bin_start_deg: (0..params.orientation_bins)
-                .map(|b| -90.0 + b as f64 * bin_width)
-                .collect(),
-            bin_width_deg: bin_width,
-            density_per_deg: total
-                .histogram
-                .iter()
-                .map(|&c| c / (samples * bin_width))
-                .collect(),
-            samples: samples as u64,
-        };
         Ok(Profiles {
             params: params.clone(),
             area: scene.area,
@@ -878,9 +720,216 @@ impl Profiler {
             runs: 1,
             inputs: Vec::new(),
             widths,
-            orientation,
+            orientation: orientation_histogram(&total.histogram, params.orientation_bins),
             notes: notes.clone(),
         })
+    }
+}
+
+/// The grid of each width, with notes on grids that cannot resolve their kernel.
+fn resolve_grids(
+    params: &Params,
+    scene: &SceneInfo,
+    notes: &mut Vec<String>,
+) -> Result<Vec<Grid>, CgError> {
+    let floor = scene.wall_y.unwrap_or(0.0);
+    let mut grids = Vec::with_capacity(params.widths.len());
+    for &w in &params.widths {
+        let grid = Grid::resolve(&params.grid, floor, scene.box_size.y, w)?;
+        let height = scene.box_size.y - floor;
+        if w > height {
+            notes.push(format!(
+                "width w = {w} exceeds the box height {height}: its kernel spans the whole flow and the profile is nearly flat"
+            ));
+        }
+        if grid.count < MIN_GRID_POINTS {
+            notes.push(format!(
+                "the grid of width w = {w} has {} points (fewer than {MIN_GRID_POINTS}): not a profile; give a smaller --dy or a larger --ny",
+                grid.count
+            ));
+        }
+        if grid.spacing > w {
+            notes.push(format!(
+                "grid spacing {} exceeds the width w = {w}: its kernel is under-resolved and its profile does not conserve mass",
+                grid.spacing
+            ));
+        }
+        grids.push(grid);
+    }
+    Ok(grids)
+}
+
+/// Pass one over every source's frame pairs: everything but T^k_direct.
+fn pass_one(
+    acc: &Accumulator,
+    sources: &[&dyn FrameSource],
+    window: TimeWindow,
+    stride: usize,
+    per_frame: bool,
+    bar: &ProgressBar,
+) -> Result<PassOneSums, CgError> {
+    let span = grid_span(&acc.grids);
+    let mut total = PassOneSums::new(acc, per_frame);
+    for source in sources {
+        let name = source.name();
+        let stream = source.pairs(window, stride, true)?;
+        let part = stream
+            .par_bridge()
+            .try_fold(
+                || PassOneSums::new(acc, per_frame),
+                |mut sums, pair| -> Result<PassOneSums, CgError> {
+                    let pair = pair?;
+                    acc.check_frame(&pair.particles, &name)?;
+                    sums.outside += outside(&pair.particles, span) as u64;
+                    sums.centres += pair.particles.positions.len() as u64;
+                    let target = if per_frame {
+                        for s in sums.scratch.iter_mut() {
+                            s.fill(0.0);
+                        }
+                        &mut sums.scratch
+                    } else {
+                        &mut sums.sums
+                    };
+                    acc.add_particles(&pair.particles, target, &mut sums.histogram);
+                    if let Some(contacts) = &pair.contacts {
+                        acc.add_contacts(&pair.particles, contacts, target, &name)?;
+                        sums.contact_frames += 1;
+                    }
+                    if per_frame {
+                        acc.add_frame_kinetic_stress(&sums.scratch, &mut sums.sums);
+                        add_into(&mut sums.sums, &sums.scratch);
+                    }
+                    sums.frames += 1;
+                    bar.inc(1);
+                    Ok(sums)
+                },
+            )
+            .try_reduce(|| PassOneSums::new(acc, false), |a, b| Ok(a.merge(b)))?;
+        total = total.merge(part);
+    }
+    Ok(total)
+}
+
+/// The error of a time window that holds no particle frame, naming every file's range.
+fn empty_window(sources: &[&dyn FrameSource], window: TimeWindow) -> CgError {
+    let ranges: Vec<String> = sources
+        .iter()
+        .map(|s| match s.time_range() {
+            Some((a, b)) => format!("{} has particle frames from t = {a} to {b}", s.name()),
+            None => format!("{} has no particle frames", s.name()),
+        })
+        .collect();
+    let names: Vec<String> = sources.iter().map(|s| s.name()).collect();
+    CgError::input(
+        names.join(", "),
+        format!(
+            "no particle frames in the time window [{}, {}]; {}",
+            window.t_min,
+            window.t_max,
+            ranges.join("; ")
+        ),
+    )
+}
+
+/// Notes on what pass one could not count: centres outside the grid, missing contacts.
+fn note_missing(
+    total: &PassOneSums,
+    sources: &[&dyn FrameSource],
+    span: (f64, f64),
+    notes: &mut Vec<String>,
+) {
+    if total.outside > 0 {
+        notes.push(format!(
+            "{} of {} particle centres over the frames used ({:.3} %) lie outside the grid y = {:.4}..{:.4} (above the box top or below the wall): their mass is missing from the profiles",
+            total.outside,
+            total.centres,
+            100.0 * total.outside as f64 / total.centres.max(1) as f64,
+            span.0,
+            span.1
+        ));
+    }
+    if total.contact_frames == 0 {
+        let recorded = sources.iter().any(|s| s.has_contacts());
+        notes.push(if recorded {
+            "no contact frame at the steps of the particle frames used: skipped σ^c, IFD and total σ".to_string()
+        } else {
+            "no contacts recorded (channel /contacts missing): skipped σ^c, IFD and total σ".to_string()
+        });
+    }
+}
+
+/// Pass two: the sums of the fluctuations about the pass-one CG velocity at each particle
+/// centre, per width, and the frames summed.
+fn pass_two(
+    acc: &Accumulator,
+    sources: &[&dyn FrameSource],
+    window: TimeWindow,
+    stride: usize,
+    widths: &[WidthProfile],
+    bar: &ProgressBar,
+) -> Result<(Vec<Vec<f64>>, u64), CgError> {
+    let velocity: Vec<Vec<Option<DVec3>>> = widths
+        .iter()
+        .map(|w| {
+            w.rows
+                .iter()
+                .map(|r| r.velocity.map(DVec3::from_array))
+                .collect()
+        })
+        .collect();
+    let zero = || {
+        let sums: Vec<Vec<f64>> = acc.grids.iter().map(|g| vec![0.0; g.count * 6]).collect();
+        (sums, 0u64)
+    };
+    let mut direct = zero();
+    for source in sources {
+        let name = source.name();
+        let stream = source.pairs(window, stride, false)?;
+        let part = stream
+            .par_bridge()
+            .try_fold(zero, |(mut sums, frames), pair| -> Result<_, CgError> {
+                let pair = pair?;
+                acc.check_frame(&pair.particles, &name)?;
+                acc.add_direct_kinetic_stress(&pair.particles, &velocity, &mut sums);
+                bar.inc(1);
+                Ok((sums, frames + 1))
+            })
+            .try_reduce(zero, |(mut a, n), (b, m)| {
+                add_into(&mut a, &b);
+                Ok((a, n + m))
+            })?;
+        add_into(&mut direct.0, &part.0);
+        direct.1 += part.1;
+    }
+    Ok(direct)
+}
+
+/// T^k_direct of every row from the pass-two sums (0 where no mass is).
+fn set_direct_kinetic_stress(widths: &mut [WidthProfile], (sums, frames): (Vec<Vec<f64>>, u64)) {
+    for (profile, sums) in widths.iter_mut().zip(&sums) {
+        for (k, row) in profile.rows.iter_mut().enumerate() {
+            if row.density <= 0.0 {
+                row.direct_kinetic_stress = Some([0.0; 6]);
+                continue;
+            }
+            let mut t = [0.0; 6];
+            for (n, value) in t.iter_mut().enumerate() {
+                *value = sums[k * 6 + n] / frames as f64;
+            }
+            row.direct_kinetic_stress = Some(t);
+        }
+    }
+}
+
+/// The orientation counts as a probability density per degree over [−90°, 90°).
+fn orientation_histogram(counts: &[f64], bins: usize) -> OrientationHistogram {
+    let samples: f64 = counts.iter().sum();
+    let bin_width = 180.0 / bins as f64;
+    OrientationHistogram {
+        bin_start_deg: (0..bins).map(|b| -90.0 + b as f64 * bin_width).collect(),
+        bin_width_deg: bin_width,
+        density_per_deg: counts.iter().map(|&c| c / (samples * bin_width)).collect(),
+        samples: samples as u64,
     }
 }
 
