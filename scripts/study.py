@@ -399,8 +399,8 @@ def bulk_mean(cols: dict, column: str, lo: float, hi: float) -> float:
 
 
 def steady_window(meta: dict) -> tuple:
-    """The averaging window chute-cg used: the run's recorded steady window."""
-    for entry in meta["inputs"]:
+    """The averaging window chute-cg used: the steady window of the run's last part."""
+    for entry in reversed(meta["inputs"]):
         if entry.get("steady_window"):
             return tuple(float(t) for t in entry["steady_window"])
     raise SystemExit(f"study: {meta['inputs'][0]['path']} recorded no steady window")
