@@ -3,67 +3,7 @@
 
 use chute_model::plan::{BufferInfo, Effects};
 
-/// Binding indices of group 0 (must match `common.wgsl`).
-pub mod binding {
-    /// Uniform run constants.
-    pub const PARAMS: u32 = 0;
-    /// Species table.
-    pub const SPECIES: u32 = 1;
-    /// Control flags and counters.
-    pub const CONTROL: u32 = 2;
-    /// Centres and species index.
-    pub const POSITIONS: u32 = 3;
-    /// Velocities.
-    pub const VELOCITIES: u32 = 4;
-    /// Orientations.
-    pub const ORIENTATIONS: u32 = 5;
-    /// World angular velocities.
-    pub const OMEGAS: u32 = 6;
-    /// World angular momenta (rods).
-    pub const ANGULAR_MOMENTA: u32 = 7;
-    /// Forces.
-    pub const FORCES: u32 = 8;
-    /// Torques.
-    pub const TORQUES: u32 = 9;
-    /// Core tips at the last build.
-    pub const TIP_REFERENCES: u32 = 10;
-    /// Neighbour lists.
-    pub const NEIGHBOURS: u32 = 11;
-    /// Neighbour counts.
-    pub const NEIGHBOUR_COUNTS: u32 = 12;
-    /// Tangential springs per neighbour slot.
-    pub const SPRINGS: u32 = 13;
-    /// Neighbour lists before the last rebuild.
-    pub const NEIGHBOURS_PREVIOUS: u32 = 14;
-    /// Neighbour counts before the last rebuild.
-    pub const NEIGHBOUR_COUNTS_PREVIOUS: u32 = 15;
-    /// Springs before the last rebuild.
-    pub const SPRINGS_PREVIOUS: u32 = 16;
-    /// Wall springs, two per particle.
-    pub const WALL_SPRINGS: u32 = 17;
-    /// Base spheres.
-    pub const BASE_SPHERES: u32 = 18;
-    /// Bodies per cell (atomic).
-    pub const CELL_COUNTS: u32 = 19;
-    /// Exclusive prefix of the cell counts.
-    pub const CELL_STARTS: u32 = 20;
-    /// Cell of each body.
-    pub const BODY_CELLS: u32 = 21;
-    /// Rank of each body in its cell.
-    pub const BODY_RANKS: u32 = 22;
-    /// Bodies sorted by cell.
-    pub const CELL_BODIES: u32 = 23;
-    /// Contact records.
-    pub const RECORDS: u32 = 24;
-    /// Rounding residuals of the centres.
-    pub const POSITION_RESIDUALS: u32 = 25;
-    /// Block totals of the cell-count scan.
-    pub const CELL_BLOCK_SUMS: u32 = 26;
-    /// Base and wall force per particle, reduced in place to the base traction.
-    pub const FIXED_FORCES: u32 = 27;
-    /// Number of bindings.
-    pub const COUNT: u32 = 28;
-}
+use crate::layout::binding;
 
 /// Buffer names as the plan lists them, by binding.
 const NAMES: [&str; binding::COUNT as usize] = [

@@ -8,9 +8,9 @@ use chute_model::scene::Scene;
 use chute_model::state::{Spring, State};
 use glam::{DQuat, DVec3, Vec4};
 
-use crate::buffers::{binding, Buffers, Sizes};
+use crate::buffers::{Buffers, Sizes};
 use crate::device::Gpu;
-use crate::layout::{self, slot, Grid, Params, SpeciesGpu};
+use crate::layout::{self, binding, slot, Grid, Params, SpeciesGpu};
 use crate::pipeline::{Bindings, StepPipeline, StepRange, STEPS_PER_SUBMISSION};
 use crate::stages::{self, StageContext};
 

@@ -9,11 +9,9 @@ pub mod traction;
 
 use chute_model::plan::Effects;
 
-use crate::buffers::binding;
+use crate::layout::binding;
 
-/// Threads per workgroup of the per-particle kernels: 64 keeps every SIMD lane of
-/// llvmpipe and a warp pair on NVIDIA busy while leaving registers for the force loop.
-pub const WORKGROUP_SIZE: u32 = 64;
+pub use crate::layout::WORKGROUP_SIZE;
 
 const COMMON: &str = include_str!("common.wgsl");
 
