@@ -271,8 +271,11 @@ class Study:
             steady = finite_size_point(self)
             if steady is not None:
                 want += [Point(steady.zeta, steady.theta, v) for v in ("wide", "seed-2")]
-        for zeta in self.mode.zetas:
-            want += [Point(zeta, t) for t in map_wanted(self.mode, zeta, self.verdicts(zeta))]
+        # One point of each ζ in turn, so that every ζ's chain of angles advances at once.
+        per_zeta = [[Point(z, t) for t in map_wanted(self.mode, z, self.verdicts(z))]
+                    for z in self.mode.zetas]
+        for k in range(max(map(len, per_zeta), default=0)):
+            want += [points[k] for points in per_zeta if k < len(points)]
         return [p for p in want if p not in self.rows]
 
     def load_map(self):
