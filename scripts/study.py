@@ -287,6 +287,15 @@ class Study:
             if float(zeta) in self.mode.zetas and finished(row):
                 self.rows[Point(float(zeta), float(theta))] = row
 
+    def load_finished_variants(self):
+        """The finished finite-size runs (for a report of a study that is not done)."""
+        p = finite_size_point(self)
+        for variant in ("wide", "seed-2") if p else ():
+            q = Point(p.zeta, p.theta, variant)
+            row = read_row(self.mode.work / "points" / q.name)
+            if finished(row):
+                self.rows[q] = row
+
     def run(self):
         self.load_map()
         threads = 1 if self.jobs > 1 else os.cpu_count() or 1
@@ -870,6 +879,7 @@ def write_report(study: Study, analyses: dict, finite: dict, ledger: Ledger, com
          f"`{mode.work.relative_to(ROOT) if mode.work.is_relative_to(ROOT) else mode.work}`).",
          f"Machine: {machine_text(ledger)}.",
          "",
+         *incomplete_notice(study),
          "## 1. Regime map",
          "",
          f"Scenes {scenes} (cells at least 8 rod diameters d = l/ζ and 4 l wide, the same mass "
@@ -944,6 +954,16 @@ def write_report(study: Study, analyses: dict, finite: dict, ledger: Ledger, com
     return docs / name
 
 
+def incomplete_notice(study: Study) -> list:
+    """A warning paragraph when the study still wants runs (a report written with --report)."""
+    left = study.wanted()
+    left = [p for p in left if not finished(read_row(study.mode.work / "points" / p.name))]
+    if not left:
+        return []
+    return [f"**Not finished:** {len(left)} runs the study still asks for are not done ("
+            + ", ".join(p.name for p in left) + "); the same command continues it.", ""]
+
+
 def finite_reading(finite: dict) -> str:
     base = finite.get("base cell, seed 1")
     out = []
@@ -1006,7 +1026,11 @@ def run_study(args) -> int:
     ledger = Ledger(mode.work / "ledger.json")
     study = Study(mode, jobs)
     try:
-        study.run()
+        if args.report:
+            study.load_map()
+            study.load_finished_variants()
+        else:
+            study.run()
         analyses = analyse(study)
         finite = finite_rows(study)
     except KeyboardInterrupt:
@@ -1041,6 +1065,8 @@ def main() -> int:
     parser.add_argument("--jobs", type=int, help="runs at a time (default: the CPU count)")
     parser.add_argument("--work", help="work folder (default out/study, out/study-quick, out/study-gpu)")
     parser.add_argument("--docs", help="folder of study.md (default docs/, for --quick the work folder's report/)")
+    parser.add_argument("--report", action="store_true",
+                        help="write the report from the finished runs only, running nothing (a study in parts: where it stands)")
     ks = sub.add_parser("kinetic-spread", help="spread across w of the bulk σ^k_xx and T^k_xx of a steady run")
     ks.add_argument("files", nargs="+")
     ks.add_argument("--w", type=lambda s: [float(x) for x in s.split(",")], required=True)
