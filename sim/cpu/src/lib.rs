@@ -225,12 +225,7 @@ impl CpuEngine {
             };
             let w = state.angular_velocities[i];
             let l = if p.is_rod() {
-                let body_w = q.inverse() * w;
-                q * DVec3::new(
-                    body_w.x / p.inv_inertia_par,
-                    body_w.y / p.inv_inertia_perp,
-                    body_w.z / p.inv_inertia_perp,
-                )
+                self.scene.shape_of(i).angular_momentum(q, w)
             } else {
                 w
             };

@@ -557,18 +557,14 @@ impl GpuEngine {
                 .collect();
             self.write(binding::OMEGAS, &w);
             if self.effects.rods {
-                // L = R I Rᵀ ω with the body axis along x.
                 let l: Vec<Vec4> = (0..n)
                     .map(|i| {
-                        let s = self.scene.shape_of(i);
                         let q = state.orientations[i].normalize();
-                        let wb = q.inverse() * state.angular_velocities[i];
-                        let lb = DVec3::new(
-                            wb.x * s.inertia_parallel(),
-                            wb.y * s.inertia_perpendicular(),
-                            wb.z * s.inertia_perpendicular(),
-                        );
-                        (q * lb).as_vec3().extend(0.0)
+                        let l = self
+                            .scene
+                            .shape_of(i)
+                            .angular_momentum(q, state.angular_velocities[i]);
+                        l.as_vec3().extend(0.0)
                     })
                     .collect();
                 self.write(binding::ANGULAR_MOMENTA, &l);

@@ -50,6 +50,16 @@ impl Shape {
         self.cylinder_mass() * (r * r / 4.0 + lc * lc / 12.0)
             + self.caps_mass() * (0.4 * r * r + lc * lc / 4.0 + 3.0 * lc * r / 8.0)
     }
+    /// Angular momentum L = R I Rᵀ ω of this body with orientation `q` (body axis x) and
+    /// angular velocity `omega` (model.md §4): both engines import a state's ω through it
+    /// (their rod integrators advance L). Divides by 1/I, as the CPU engine's stored
+    /// reciprocals do, so that its import is bit for bit what it was.
+    pub fn angular_momentum(&self, q: DQuat, omega: DVec3) -> DVec3 {
+        let body = q.inverse() * omega;
+        let inv_par = 1.0 / self.inertia_parallel();
+        let inv_perp = 1.0 / self.inertia_perpendicular();
+        q * DVec3::new(body.x / inv_par, body.y / inv_perp, body.z / inv_perp)
+    }
     /// Tip-to-tip length l = L_c + 2r.
     pub fn length(&self) -> f64 {
         self.core_length + 2.0 * self.radius
