@@ -236,10 +236,12 @@ def map_wanted(mode: Mode, zeta: float, known: dict) -> list:
     fast = [t for t in angles if known[t] in FLOWING_FAST and (top_arrest is None or t > top_arrest)]
     if not fast and angles[-1] + mode.search <= HIGHEST_DEG:
         want.append(angles[-1] + mode.search)
-    if top_arrest is not None and fast and mode.fill:
-        between = grid(top_arrest, min(fast), mode.fill)
+    if top_arrest is not None and mode.fill:
+        # Below the highest angle known the fill is needed whatever lies above: fill it
+        # while the search goes on, so that runs go side by side.
+        between = grid(top_arrest, min(fast) if fast else angles[-1], mode.fill)
         want += [t for t in between if t not in known]
-        if mode.refine and all(t in known for t in between):
+        if fast and mode.refine and all(t in known for t in between):
             for lo, hi in zip(between, between[1:]):
                 if regime_edge(known[lo], known[hi]):
                     want += [t for t in grid(lo, hi, mode.refine)[1:-1] if t not in known]
