@@ -842,6 +842,16 @@ def window_motion(study: Study) -> str:
             + " at this depth (a thinner layer arrests at a higher angle: h_stop(θ), Pouliquen 1999).")
 
 
+def common_angle_text(study: Study, analyses: dict) -> str:
+    """Whether the Fig. 2/3 runs share one angle, as the paper's do."""
+    thetas = sorted({a[3] for a in analyses.values()})
+    if len(thetas) == 1:
+        return f"Every ζ is analysed at θ = {thetas[0]:g}°, steady for each."
+    return ("No angle of the map is steady for every ζ, so each ζ is analysed at its own "
+            "steady angle nearest the middle of its steady runs ("
+            + ", ".join(f"ζ = {z:g}: {a[3]:g}°" for z, a in analyses.items()) + ").")
+
+
 def spread_reading(analyses: dict, mode: Mode) -> str:
     half, out = half_index(mode), []
     for z, (a, _, d, theta) in analyses.items():
@@ -916,7 +926,7 @@ def write_report(study: Study, analyses: dict, finite: dict, ledger: Ledger, com
               "Bulk: the heights holding the middle half of the flowing mass. Spread: "
               "(max − min)/mean over the widths of the bulk means; its error is the standard error "
               f"of the same spread over {mode.blocks} equal blocks of the window (chute-cg run on each block).",
-              "", spread_reading(analyses, mode), ""]
+              "", common_angle_text(study, analyses), "", spread_reading(analyses, mode), ""]
         L += spread_table(analyses, mode)
         L += ["", f"![sigma_k_xx]({rel}{pics['fig2']})", "", f"![T_k_xx]({rel}{pics['fig3']})", "",
               "σ^k_zz (the paper's Fig. 3), for which T^γ_zz ≈ 0:", "", f"![sigma_k_zz]({rel}{pics['zz']})", "",
