@@ -639,7 +639,7 @@ def plot_edges(study: Study, folder: Path) -> str:
     ax.scatter([], [], marker="s", color="tab:blue", label="highest arrested")
     ax.scatter([], [], marker="^", color="tab:red", label="lowest accelerating")
     ax.set_xlabel("aspect ratio ζ"), ax.set_ylabel("θ (degrees)")
-    ax.legend(fontsize=8, loc="upper left")
+    ax.legend(fontsize=8, loc="lower right")
     ax.set_title("the steady window against ζ")
     return save(fig, folder, "steady_window")
 
@@ -741,12 +741,16 @@ def pm(value, err, digits=3) -> str:
     return f"{value:.{digits}g} ± {err:.2g}"
 
 
+def angle_range(lo: float, hi: float) -> str:
+    return f"{lo:g}°" if lo == hi else f"{lo:g}–{hi:g}°"
+
+
 def window_text(e: dict) -> str:
     parts = []
     if e["arrest"] is not None:
         parts.append(f"arrested ≤ {e['arrest']:g}°")
     if e["steady_lo"] is not None:
-        parts.append(f"steady {e['steady_lo']:g}–{e['steady_hi']:g}°")
+        parts.append(f"steady {angle_range(e['steady_lo'], e['steady_hi'])}")
     if e["accel"] is not None:
         parts.append(f"accelerating ≥ {e['accel']:g}°")
     if e["undetermined"]:
@@ -835,10 +839,10 @@ def window_motion(study: Study) -> str:
     (z0, e0), (z1, e1) = known[0], known[-1]
     return (f"From ζ = {z0:g} to ζ = {z1:g} the lowest steady angle goes from {e0['steady_lo']:g}° "
             f"to {e1['steady_lo']:g}° and the highest from {e0['steady_hi']:g}° to {e1['steady_hi']:g}° "
-            f"(per ζ: " + "; ".join(f"{z:g}: {e['steady_lo']:g}–{e['steady_hi']:g}°" for z, e in known)
+            f"(per ζ: " + "; ".join(f"{z:g}: {angle_range(e['steady_lo'], e['steady_hi'])}" for z, e in known)
             + "). For spheres with this contact law Silbert et al. (2001) report steady flow between "
             "about 20° and 26° for deep layers; ζ = 1.01 here is "
-            + (f"steady over {known[0][1]['steady_lo']:g}–{known[0][1]['steady_hi']:g}°" if known[0][0] < 1.1 else "not mapped")
+            + (f"steady over {angle_range(known[0][1]['steady_lo'], known[0][1]['steady_hi'])}" if known[0][0] < 1.1 else "not mapped")
             + " at this depth (a thinner layer arrests at a higher angle: h_stop(θ), Pouliquen 1999).")
 
 
