@@ -11,6 +11,9 @@ use chute_model::geometry::{
     minimum_image, segment_contact, segment_sphere_contact, sphere_contact, wall_contact,
     ContactGeometry,
 };
+use chute_model::rotation::{
+    self, axis_of, free_rotor_drift, sphere_rotation, Rotor, Turned, ROTOR_BLOCK,
+};
 use chute_model::scene::{BaseSphere, ContactLaw};
 
 use crate::neighbours::NeighbourList;
@@ -208,9 +211,58 @@ pub fn pair_geometry<const RODS: bool>(
     }
 }
 
+/// The force on `a` of one contact of geometry `g`: the relative velocity of the two
+/// surfaces at the contact point (the partner's is zero when it is fixed: a base sphere or
+/// the wall), the contact's spring slot `k` of `springs`, and the contact law
+/// (model.md §3) for the reduced mass `reduced_mass`. Pairs, base spheres and the wall
+/// all come through here.
+#[inline(always)]
+fn contact_force_on<const FRICTION: bool, const ROTATION: bool, const DAMPING: bool>(
+    ctx: &Context,
+    a: &Body,
+    partner: Option<&Body>,
+    g: &ContactGeometry,
+    reduced_mass: f64,
+    springs: &mut [DVec3],
+    k: usize,
+) -> DVec3 {
+    let mut v_rel = match partner {
+        Some(b) => a.v - b.v,
+        None => a.v,
+    };
+    if ROTATION {
+        v_rel += match partner {
+            Some(b) => a.w.cross(g.lever_i) - b.w.cross(g.lever_j),
+            None => a.w.cross(g.lever_i),
+        };
+    }
+    let mut start_copy = DVec3::ZERO;
+    let xi = spring_slot::<FRICTION>(springs, k, &mut start_copy, ctx.spring_dt.is_some());
+    contact_force(
+        ctx.law,
+        g.normal,
+        g.overlap,
+        v_rel,
+        reduced_mass,
+        ctx.spring_dt.unwrap_or(0.0),
+        DAMPING,
+        xi,
+    )
+}
+
+/// Keeps the geometry of contact `k` for the contact records, when they are asked for
+/// (`geometry` is empty otherwise): the records then reuse the force pass's geometry.
+#[inline(always)]
+fn keep_geometry(geometry: &mut [Option<ContactGeometry>], k: usize, g: Option<ContactGeometry>) {
+    if !geometry.is_empty() {
+        geometry[k] = g;
+    }
+}
+
 /// Pair forces of `pairs[offset..offset + forces.len()]`: writes the force on i, the
-/// torques on i and j (`ROTATION`) and updates the springs (`FRICTION`); returns the
-/// largest overlap.
+/// torques on i and j (`ROTATION`), updates the springs (`FRICTION`) and, when
+/// `geometry` is not empty, keeps each pair's contact geometry; returns the largest
+/// overlap.
 #[inline(always)]
 fn pair_chunk_portable<
     const RODS: bool,
@@ -223,6 +275,7 @@ fn pair_chunk_portable<
     forces: &mut [DVec3],
     torques: &mut [[DVec3; 2]],
     springs: &mut [DVec3],
+    geometry: &mut [Option<ContactGeometry>],
 ) -> MaxOverlap {
     let mut worst = MaxOverlap::NONE;
     let pairs = &ctx.list.pairs[offset..offset + forces.len()];
@@ -230,26 +283,21 @@ fn pair_chunk_portable<
         let (a, b) = (&ctx.bodies[i as usize], &ctx.bodies[j as usize]);
         let (pa, pb) = (&ctx.props[i as usize], &ctx.props[j as usize]);
         let d0 = minimum_image(a.x - b.x, ctx.box_size, ctx.periodic);
-        let Some(g) = pair_geometry::<RODS>(d0, a, pa, b, pb) else {
+        let contact = pair_geometry::<RODS>(d0, a, pa, b, pb);
+        keep_geometry(geometry, k, contact);
+        let Some(g) = contact else {
             clear_pair::<FRICTION, ROTATION, _>(forces, torques, springs, k);
             continue;
         };
-        let mut v_rel = a.v - b.v;
-        if ROTATION {
-            v_rel += a.w.cross(g.lever_i) - b.w.cross(g.lever_j);
-        }
         let reduced_mass = pa.mass * pb.mass / (pa.mass + pb.mass);
-        let mut start_copy = DVec3::ZERO;
-        let xi = spring_slot::<FRICTION>(springs, k, &mut start_copy, ctx.spring_dt.is_some());
-        let f = contact_force(
-            ctx.law,
-            g.normal,
-            g.overlap,
-            v_rel,
+        let f = contact_force_on::<FRICTION, ROTATION, DAMPING>(
+            ctx,
+            a,
+            Some(b),
+            &g,
             reduced_mass,
-            ctx.spring_dt.unwrap_or(0.0),
-            DAMPING,
-            xi,
+            springs,
+            k,
         );
         forces[k] = f;
         if ROTATION {
@@ -273,6 +321,7 @@ fn base_chunk_portable<
     forces: &mut [DVec3],
     torques: &mut [DVec3],
     springs: &mut [DVec3],
+    geometry: &mut [Option<ContactGeometry>],
 ) -> MaxOverlap {
     let mut worst = MaxOverlap::NONE;
     let pairs = &ctx.list.base_pairs[offset..offset + forces.len()];
@@ -282,26 +331,14 @@ fn base_chunk_portable<
         let sphere = &ctx.base[bi as usize];
         let d0 = minimum_image(a.x - sphere.centre, ctx.box_size, ctx.periodic);
         let h = if RODS { pa.half_core } else { 0.0 };
-        let Some(g) = segment_sphere_contact(d0, a.u, h, pa.radius, sphere.radius) else {
+        let contact = segment_sphere_contact(d0, a.u, h, pa.radius, sphere.radius);
+        keep_geometry(geometry, k, contact);
+        let Some(g) = contact else {
             clear_pair::<FRICTION, ROTATION, _>(forces, torques, springs, k);
             continue;
         };
-        let mut v_rel = a.v;
-        if ROTATION {
-            v_rel += a.w.cross(g.lever_i);
-        }
-        let mut start_copy = DVec3::ZERO;
-        let xi = spring_slot::<FRICTION>(springs, k, &mut start_copy, ctx.spring_dt.is_some());
-        let f = contact_force(
-            ctx.law,
-            g.normal,
-            g.overlap,
-            v_rel,
-            pa.mass,
-            ctx.spring_dt.unwrap_or(0.0),
-            DAMPING,
-            xi,
-        );
+        let f =
+            contact_force_on::<FRICTION, ROTATION, DAMPING>(ctx, a, None, &g, pa.mass, springs, k);
         forces[k] = f;
         if ROTATION {
             torques[k] = g.lever_i.cross(f);
@@ -417,15 +454,15 @@ fn gather_chunk_portable<
     offset: usize,
     bodies: &mut [Body],
     wall_springs: &mut [[DVec3; 2]],
-    wall_record: &mut [[DVec3; 2]],
+    wall_record: &mut [[Option<WallTouch>; 2]],
     fixed_forces: &mut [DVec3],
     tips: &[[DVec3; 2]],
 ) -> GatherResult {
     let mut out = GatherResult::EMPTY;
     let record = !wall_record.is_empty();
     let traction = !fixed_forces.is_empty();
-    for (c, block) in bodies.chunks_mut(ROTATION_BLOCK).enumerate() {
-        let first = c * ROTATION_BLOCK;
+    for (c, block) in bodies.chunks_mut(ROTOR_BLOCK).enumerate() {
+        let first = c * ROTOR_BLOCK;
         for (kb, body) in block.iter_mut().enumerate() {
             let k = first + kb;
             gather_one::<RODS, FRICTION, ROTATION, DAMPING>(
@@ -460,10 +497,6 @@ fn gather_chunk_portable<
     out
 }
 
-/// Bodies per block of [`rotate_rods`]: enough independent rotation chains to fill the
-/// out-of-order window, few enough for the block to stay in L1.
-const ROTATION_BLOCK: usize = 16;
-
 /// The gather of particle i (`body`, core tips `tips_at_build` at the last build;
 /// `wall_springs`, `wall_record` and `fixed_forces`, when not empty, start at its entry;
 /// the last receives the sum of its base and wall forces, summed apart from the total so
@@ -480,7 +513,7 @@ fn gather_one<const RODS: bool, const FRICTION: bool, const ROTATION: bool, cons
     tips_at_build: &[DVec3; 2],
     body: &mut Body,
     wall_springs: &mut [[DVec3; 2]],
-    wall_record: &mut [[DVec3; 2]],
+    wall_record: &mut [[Option<WallTouch>; 2]],
     fixed_forces: &mut [DVec3],
     out: &mut GatherResult,
 ) {
@@ -515,56 +548,30 @@ fn gather_one<const RODS: bool, const FRICTION: bool, const ROTATION: bool, cons
         }
     }
     if let Some(wall_y) = int.wall_y {
-        let (ends, count) = end_offsets(body, p);
-        for (e, &end) in ends[..count].iter().enumerate() {
-            let Some(g) = wall_contact(body.x.y, end, p.radius, wall_y) else {
-                if FRICTION {
-                    wall_springs[0][e] = DVec3::ZERO;
-                }
-                continue;
-            };
-            let mut v_rel = body.v;
-            if ROTATION {
-                v_rel += body.w.cross(g.lever_i);
-            }
-            let mut start_copy = DVec3::ZERO;
-            let xi = if FRICTION {
-                spring_slot::<true>(
-                    &mut wall_springs[0],
-                    e,
-                    &mut start_copy,
-                    ctx.spring_dt.is_some(),
-                )
-            } else {
-                None
-            };
-            let fw = contact_force(
-                ctx.law,
-                g.normal,
-                g.overlap,
-                v_rel,
-                p.mass,
-                ctx.spring_dt.unwrap_or(0.0),
-                DAMPING,
-                xi,
-            );
-            f += fw;
-            if traction {
-                fixed += fw;
-            }
-            if ROTATION {
-                tau += g.lever_i.cross(fw);
-            }
-            if !wall_record.is_empty() {
-                wall_record[0][e] = fw;
-            }
-            out.wall_overlap.offer(
-                g.overlap,
-                p.radius,
-                i as u32,
-                chute_formats::Partner::Wall(e as u8).encode(),
-            );
-        }
+        let sums = Sums {
+            force: &mut f,
+            torque: &mut tau,
+            fixed: traction.then_some(&mut fixed),
+        };
+        let springs: &mut [DVec3] = if FRICTION {
+            &mut wall_springs[0]
+        } else {
+            &mut []
+        };
+        let record: &mut [Option<WallTouch>] = match wall_record.first_mut() {
+            Some(r) => r,
+            None => &mut [],
+        };
+        wall_forces::<FRICTION, ROTATION, DAMPING>(
+            ctx,
+            i,
+            body,
+            wall_y,
+            springs,
+            record,
+            sums,
+            &mut out.wall_overlap,
+        );
     }
     if traction {
         fixed_forces[0] = fixed;
@@ -584,14 +591,8 @@ fn gather_one<const RODS: bool, const FRICTION: bool, const ROTATION: bool, cons
         After::KickDrift => {
             kick_momenta::<ROTATION>(&mut b, p, 0.5 * int.dt, int.gravity);
             kick_momenta::<ROTATION>(&mut b, p, 0.5 * int.dt, int.gravity);
-            if RODS && ROTATION {
-                if p.is_rod() {
-                    drift::<false>(&mut b, p, int.dt, ctx.box_size, ctx.periodic);
-                } else {
-                    drift::<true>(&mut b, p, int.dt, ctx.box_size, ctx.periodic);
-                }
-            } else {
-                drift::<ROTATION>(&mut b, p, int.dt, ctx.box_size, ctx.periodic);
+            drift::<ROTATION>(&mut b, p, int.dt, ctx.box_size, ctx.periodic);
+            if !(RODS && ROTATION) {
                 if !(b.x.is_finite() && b.q.is_finite()) {
                     out.flag_non_finite(i as u32);
                 }
@@ -608,41 +609,134 @@ fn gather_one<const RODS: bool, const FRICTION: bool, const ROTATION: bool, cons
     *body = b;
 }
 
-/// The free-rotor drift of the rods of `bodies` (properties `props`; spheres are left
-/// alone), stage by stage across the block: each rod's five sub-rotations form one
-/// dependency chain, and interleaving the chains of several rods lets them overlap.
-/// Every rod gets exactly the operations of [`drift`].
+/// A wall contact of one core end, kept for the contact records.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WallTouch {
+    /// Force of the wall on the particle.
+    pub force: DVec3,
+    /// Lever arm of the contact point from the particle's centre.
+    pub lever: DVec3,
+}
+
+/// The sums of a particle's gather the wall adds to (`fixed`: the base and wall share, for
+/// the base traction, when it is summed).
+struct Sums<'a> {
+    force: &'a mut DVec3,
+    torque: &'a mut DVec3,
+    fixed: Option<&'a mut DVec3>,
+}
+
+/// The flat wall's contacts with particle i (`body`), one per core end, added end by end
+/// to `sums`; `springs` are its two wall springs (empty without friction), `record` (when
+/// not empty) receives each end's contact, `worst` the largest overlap.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn wall_forces<const FRICTION: bool, const ROTATION: bool, const DAMPING: bool>(
+    ctx: &Context,
+    i: usize,
+    body: &Body,
+    wall_y: f64,
+    springs: &mut [DVec3],
+    record: &mut [Option<WallTouch>],
+    mut sums: Sums,
+    worst: &mut MaxOverlap,
+) {
+    let p = &ctx.props[i];
+    let (ends, count) = end_offsets(body, p);
+    for (e, &end) in ends[..count].iter().enumerate() {
+        let contact = wall_contact(body.x.y, end, p.radius, wall_y);
+        let Some(g) = contact else {
+            if FRICTION {
+                springs[e] = DVec3::ZERO;
+            }
+            if !record.is_empty() {
+                record[e] = None;
+            }
+            continue;
+        };
+        let fw = contact_force_on::<FRICTION, ROTATION, DAMPING>(
+            ctx, body, None, &g, p.mass, springs, e,
+        );
+        *sums.force += fw;
+        if let Some(fixed) = sums.fixed.as_deref_mut() {
+            *fixed += fw;
+        }
+        if ROTATION {
+            *sums.torque += g.lever_i.cross(fw);
+        }
+        if !record.is_empty() {
+            record[e] = Some(WallTouch {
+                force: fw,
+                lever: g.lever_i,
+            });
+        }
+        worst.offer(
+            g.overlap,
+            p.radius,
+            i as u32,
+            chute_formats::Partner::Wall(e as u8).encode(),
+        );
+    }
+}
+
+/// The free-rotor drift (model.md §4) of the rods among the first [`ROTOR_BLOCK`]
+/// `bodies` (properties `props`; spheres are left alone), by chute-model's block
+/// integrator, which interleaves the rods' rotation chains.
 #[inline(always)]
 fn rotate_rods(bodies: &mut [Body], props: &[Props], dt: f64) {
-    let n = bodies.len().min(ROTATION_BLOCK);
-    let mut pi = [DVec3::ZERO; ROTATION_BLOCK];
-    let mut halves = [[(0.0, 1.0); 5]; ROTATION_BLOCK];
-    for k in 0..n {
-        if props[k].is_rod() {
-            pi[k] = bodies[k].q.inverse() * bodies[k].l;
+    let mut rotors = [Rotor::default(); ROTOR_BLOCK];
+    let mut index = [0; ROTOR_BLOCK];
+    let mut n = 0;
+    for (k, (b, p)) in bodies.iter().zip(props).take(ROTOR_BLOCK).enumerate() {
+        if p.is_rod() {
+            rotors[n] = Rotor {
+                q: b.q,
+                l: b.l,
+                inv_inertia_parallel: p.inv_inertia_par,
+                inv_inertia_perpendicular: p.inv_inertia_perp,
+            };
+            index[n] = k;
+            n += 1;
         }
     }
-    let half = 0.5 * dt;
-    for k in 0..n {
-        halves[k][0] = free_rotation::<0>(&mut pi[k], half * props[k].inv_inertia_par);
+    let mut turned = [Turned::default(); ROTOR_BLOCK];
+    free_rotor_drift(&rotors[..n], dt, &mut turned);
+    for (t, &k) in turned[..n].iter().zip(&index[..n]) {
+        let b = &mut bodies[k];
+        (b.q, b.u, b.w) = (t.q, t.u, t.w);
     }
-    for k in 0..n {
-        halves[k][1] = free_rotation::<1>(&mut pi[k], half * props[k].inv_inertia_perp);
-    }
-    for k in 0..n {
-        halves[k][2] = free_rotation::<2>(&mut pi[k], dt * props[k].inv_inertia_perp);
-    }
-    for k in 0..n {
-        halves[k][3] = free_rotation::<1>(&mut pi[k], half * props[k].inv_inertia_perp);
-    }
-    for k in 0..n {
-        halves[k][4] = free_rotation::<0>(&mut pi[k], half * props[k].inv_inertia_par);
-    }
-    for k in 0..n {
-        if props[k].is_rod() {
-            finish_rod_rotation(&mut bodies[k], &props[k], halves[k], pi[k]);
+}
+
+/// The first half kick and the drift of `bodies` (scene entries `offset..`; `tips` the
+/// core tips at the last build), block by block so that the rods turn together
+/// ([`rotate_rods`]); returns the largest squared tip shift. The same operations as the
+/// kick and drift the gather ends with.
+#[allow(clippy::too_many_arguments)]
+pub fn kick_drift_chunk<const ROTATION: bool>(
+    bodies: &mut [Body],
+    props: &[Props],
+    tips: &[[DVec3; 2]],
+    dt: f64,
+    gravity: DVec3,
+    box_size: DVec3,
+    periodic: [bool; 3],
+) -> f64 {
+    let mut shift2: f64 = 0.0;
+    for (c, block) in bodies.chunks_mut(ROTOR_BLOCK).enumerate() {
+        let first = c * ROTOR_BLOCK;
+        let block_props = &props[first..first + block.len()];
+        for (b, p) in block.iter_mut().zip(block_props) {
+            kick_momenta::<ROTATION>(b, p, 0.5 * dt, gravity);
+            drift::<ROTATION>(b, p, dt, box_size, periodic);
+        }
+        if ROTATION {
+            rotate_rods(block, block_props, dt);
+        }
+        for (k, (b, p)) in block.iter().zip(block_props).enumerate() {
+            shift2 = shift2.max(tip_shift2(b, p, &tips[first + k], box_size, periodic));
         }
     }
+    shift2
 }
 
 /// Defines `$name`, which runs `$portable` compiled for AVX2 when the CPU has it (see
@@ -691,6 +785,7 @@ avx2_dispatch!(
         forces: &mut [DVec3],
         torques: &mut [[DVec3; 2]],
         springs: &mut [DVec3],
+        geometry: &mut [Option<ContactGeometry>],
     ) -> MaxOverlap
 );
 
@@ -703,6 +798,7 @@ avx2_dispatch!(
         forces: &mut [DVec3],
         torques: &mut [DVec3],
         springs: &mut [DVec3],
+        geometry: &mut [Option<ContactGeometry>],
     ) -> MaxOverlap
 );
 
@@ -716,7 +812,7 @@ avx2_dispatch!(
         offset: usize,
         bodies: &mut [Body],
         wall_springs: &mut [[DVec3; 2]],
-        wall_record: &mut [[DVec3; 2]],
+        wall_record: &mut [[Option<WallTouch>; 2]],
         fixed_forces: &mut [DVec3],
         tips: &[[DVec3; 2]],
     ) -> GatherResult
@@ -776,20 +872,15 @@ pub fn kick_momenta<const ROTATION: bool>(body: &mut Body, p: &Props, h: f64, gr
     }
 }
 
-/// ω = R I⁻¹ Rᵀ L for a rod of orientation q.
+/// ω = R I⁻¹ Rᵀ L for a rod of orientation q (model.md §4).
 #[inline(always)]
 pub fn rod_angular_velocity(q: DQuat, l: DVec3, p: &Props) -> DVec3 {
-    let body_l = q.inverse() * l;
-    q * DVec3::new(
-        body_l.x * p.inv_inertia_par,
-        body_l.y * p.inv_inertia_perp,
-        body_l.z * p.inv_inertia_perp,
-    )
+    rotation::rod_angular_velocity(q, l, p.inv_inertia_par, p.inv_inertia_perp)
 }
 
-/// Drift over `dt`: x += dt v wrapped into the box; rods: the symmetric free-rotor
-/// splitting (body x, y by dt/2, z by dt, y, x by dt/2), each an exact rotation; spheres:
-/// q ← exp(dt ω/2) q.
+/// Drift over `dt`: x += dt v wrapped into the box; spheres (`ROTATION`) also turn,
+/// q ← exp(dt ω/2) q. A rod's rotation is left to [`rotate_rods`], which turns a block of
+/// rods at once.
 #[inline(always)]
 pub fn drift<const ROTATION: bool>(
     body: &mut Body,
@@ -805,166 +896,9 @@ pub fn drift<const ROTATION: bool>(
         }
     }
     body.x = x;
-    if !ROTATION {
-        return;
-    }
-    if p.is_rod() {
-        let q = body.q;
-        let mut pi = q.inverse() * body.l;
-        let inv = [p.inv_inertia_par, p.inv_inertia_perp, p.inv_inertia_perp];
-        // Each sub-rotation turns π (the next angle depends on it: the chain of the drift)
-        // and contributes a half-angle quaternion; those compose as a tree off that chain,
-        // q ← q ((R_x R_y)(R_z R_y)) R_x, the same product as five successive ones.
-        let half = 0.5 * dt;
-        let h0 = free_rotation::<0>(&mut pi, half * inv[0]);
-        let h1 = free_rotation::<1>(&mut pi, half * inv[1]);
-        let h2 = free_rotation::<2>(&mut pi, dt * inv[2]);
-        let h3 = free_rotation::<1>(&mut pi, half * inv[1]);
-        let h4 = free_rotation::<0>(&mut pi, half * inv[0]);
-        finish_rod_rotation(body, p, [h0, h1, h2, h3, h4], pi);
-    } else {
-        body.q = unit(rotation_by(dt * body.w) * body.q);
+    if ROTATION && !p.is_rod() {
+        body.q = sphere_rotation(body.q, body.w, dt);
         body.u = axis_of(body.q);
-    }
-}
-
-/// The end of a rod's drift: q ← q R from the five half-angle quaternions `halves` of its
-/// sub-rotations, then u and ω from the final body-frame angular momentum `pi`.
-#[inline(always)]
-fn finish_rod_rotation(body: &mut Body, p: &Props, halves: [(f64, f64); 5], pi: DVec3) {
-    let [h0, h1, h2, h3, h4] = halves;
-    let r = axis_product(h0, 0, h1, 1) * axis_product(h2, 2, h3, 1) * axis_quat(h4, 0);
-    body.q = unit(body.q * r);
-    body.u = axis_of(body.q);
-    // π is now the body-frame angular momentum of the new orientation (world L is
-    // untouched): ω = R I⁻¹ π without rotating L back into the body frame.
-    body.w = body.q
-        * DVec3::new(
-            pi.x * p.inv_inertia_par,
-            pi.y * p.inv_inertia_perp,
-            pi.z * p.inv_inertia_perp,
-        );
-}
-
-/// The body x axis q x̂ of a unit quaternion, from the rotation matrix's first column.
-#[inline(always)]
-fn axis_of(q: DQuat) -> DVec3 {
-    let (x, y, z, w) = (q.x, q.y, q.z, q.w);
-    DVec3::new(
-        1.0 - 2.0 * (y * y + z * z),
-        2.0 * (x * y + w * z),
-        2.0 * (x * z - w * y),
-    )
-}
-
-/// q scaled to unit length. A quaternion that was unit before one rotation by a unit
-/// quaternion is off by ε = |q|² − 1 ~ 1e-16: one Newton step for 1/|q|, (3 − |q|²)/2,
-/// is then exact to 3ε²/8 < 1e-33, round-off of the true normalisation, without its square
-/// root and division (both on the drift's dependency chain). Anything further from unit
-/// is normalised in full.
-#[inline(always)]
-fn unit(q: DQuat) -> DQuat {
-    let n2 = q.length_squared();
-    if (n2 - 1.0).abs() < 1e-9 {
-        q * (1.5 - 0.5 * n2)
-    } else {
-        q.normalize()
-    }
-}
-
-/// The quaternion (sin(φ/2) e_axis, cos(φ/2)) of a rotation about a body axis.
-#[inline(always)]
-fn axis_quat((sh, ch): (f64, f64), axis: usize) -> DQuat {
-    let mut v = [0.0; 3];
-    v[axis] = sh;
-    DQuat::from_xyzw(v[0], v[1], v[2], ch)
-}
-
-/// The product of two rotations about different body axes a then b, written out: each
-/// factor has two non-zero components, so the product has four terms.
-#[inline(always)]
-fn axis_product((sa, ca): (f64, f64), a: usize, (sb, cb): (f64, f64), b: usize) -> DQuat {
-    // (sa e_a, ca)(sb e_b, cb) = (ca sb e_b + cb sa e_a + sa sb e_a × e_b, ca cb).
-    let mut v = [0.0; 3];
-    v[a] = sa * cb;
-    v[b] = ca * sb;
-    let c = 3 - a - b;
-    // e_a × e_b = +e_c for a cyclic pair (a, b, c), −e_c otherwise.
-    v[c] = if (a + 1) % 3 == b { sa * sb } else { -sa * sb };
-    DQuat::from_xyzw(v[0], v[1], v[2], ca * cb)
-}
-
-/// Exact flow of the free-rotor Hamiltonian term of body axis `AXIS` over the rotation
-/// angle φ = `rate` π_AXIS (`rate` = time × 1/I about that axis): body angular momentum
-/// π ← R_axis(−φ) π; returns (sin(φ/2), cos(φ/2)) of the quaternion R_axis(φ) the
-/// orientation is multiplied by. cos φ and sin φ come from the half angle: one series per
-/// sub-rotation (with the rods' chains interleaved, the drift is bound by operations, not
-/// by the length of one chain).
-#[inline(always)]
-fn free_rotation<const AXIS: usize>(pi: &mut DVec3, rate: f64) -> (f64, f64) {
-    let phi = rate * pi[AXIS];
-    let (sh, ch) = sin_cos(0.5 * phi);
-    let (c, s) = (ch * ch - sh * sh, 2.0 * sh * ch);
-    let (a, b) = ((AXIS + 1) % 3, (AXIS + 2) % 3);
-    let (pa, pb) = (pi[a], pi[b]);
-    pi[a] = c * pa + s * pb;
-    pi[b] = -s * pa + c * pb;
-    (sh, ch)
-}
-
-/// Below this angle (radians) sine and cosine come from their Taylor series, exact to
-/// round-off there (the first neglected terms are below 1e-30 relative): the rotation
-/// angles of a step are ~ω Δt ≈ 1e-4, and libm's sin_cos dominated the drift.
-const SERIES_ANGLE: f64 = 1e-2;
-
-/// sin(x)/x from x² by its Taylor series to x⁸, in Estrin's form: the terms pair up
-/// (1 − x²/3!, 1/5! − x²/7!, 1/9!) and combine with x⁴, a dependency chain of five
-/// operations instead of Horner's twelve (the rotations of a drift are latency-bound).
-/// The coefficients are reciprocals folded at compile time (multiplying instead of
-/// dividing); both moves change a term by at most an ulp of itself, ~1e-25 here, far below
-/// an ulp of the sum.
-#[inline(always)]
-fn sin_series(x2: f64) -> f64 {
-    let x4 = x2 * x2;
-    let low = 1.0 - x2 * (1.0 / 6.0);
-    let mid = 1.0 / 120.0 - x2 * (1.0 / 5040.0);
-    low + x4 * (mid + x4 * (1.0 / 362_880.0))
-}
-
-/// cos(x) from x² by its Taylor series to x¹⁰, in Estrin's form as [`sin_series`].
-#[inline(always)]
-fn cos_series(x2: f64) -> f64 {
-    let x4 = x2 * x2;
-    let low = 1.0 - x2 * 0.5;
-    let mid = 1.0 / 24.0 - x2 * (1.0 / 720.0);
-    let high = 1.0 / 40_320.0 - x2 * (1.0 / 3_628_800.0);
-    low + x4 * (mid + x4 * high)
-}
-
-/// (sin x, cos x).
-#[inline(always)]
-fn sin_cos(x: f64) -> (f64, f64) {
-    if x.abs() < SERIES_ANGLE {
-        let x2 = x * x;
-        (x * sin_series(x2), cos_series(x2))
-    } else {
-        x.sin_cos()
-    }
-}
-
-/// Unit quaternion of the rotation by the vector `v` (angle |v| about v/|v|): exp(v/2),
-/// with sin(|v|/2)/|v| from its series at small angles, so no division by |v| → 0.
-#[inline(always)]
-fn rotation_by(v: DVec3) -> DQuat {
-    let angle2 = v.length_squared();
-    if angle2 < SERIES_ANGLE * SERIES_ANGLE {
-        let h2 = 0.25 * angle2;
-        // sin(h)/h with h = |v|/2, and cos h.
-        let (sinc, cos) = (sin_series(h2), cos_series(h2));
-        let xyz = 0.5 * sinc * v;
-        DQuat::from_xyzw(xyz.x, xyz.y, xyz.z, cos)
-    } else {
-        DQuat::from_scaled_axis(v)
     }
 }
 
@@ -982,26 +916,4 @@ pub fn wrap(x: f64, l: f64) -> f64 {
         y = 0.0;
     }
     y
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn series_rotations_match_libm() {
-        for x in [0.0, 1e-12, 1e-6, -3e-4, 5e-3, 9.99e-3, -9.99e-3] {
-            let (s, c) = sin_cos(x);
-            // Series truncated after x⁹ and x¹⁰: exact to round-off (2 ulp) below 1e-2.
-            assert!((s - x.sin()).abs() <= 2.0 * f64::EPSILON * x.abs(), "{x}");
-            assert!((c - x.cos()).abs() <= 2.0 * f64::EPSILON, "{x}");
-            let v = DVec3::new(0.6, -0.8, 0.0) * x;
-            let q = rotation_by(v);
-            let reference = DQuat::from_scaled_axis(v);
-            assert!(
-                (q - reference).length() <= 4.0 * f64::EPSILON,
-                "{x}: {q} vs {reference}"
-            );
-        }
-    }
 }

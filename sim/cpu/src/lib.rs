@@ -30,14 +30,14 @@ use rayon::prelude::*;
 
 use chute_formats::Partner;
 use chute_model::engine::{ContactRecord, Engine, EngineError};
-use chute_model::geometry::{minimum_image, segment_sphere_contact, wall_contact};
+use chute_model::geometry::ContactGeometry;
 use chute_model::plan::{BufferInfo, Effects, Plan};
 use chute_model::scene::Scene;
 use chute_model::state::{Spring, State};
 
 use kernels::{
-    end_offsets, gather_chunk, pair_chunk, pair_geometry, rod_angular_velocity, After, Body,
-    Context, GatherResult, Integration, MaxOverlap, PairResults, Props,
+    base_chunk, gather_chunk, pair_chunk, rod_angular_velocity, After, Body, Context, GatherResult,
+    Integration, MaxOverlap, PairResults, Props, WallTouch,
 };
 use neighbours::{carry_over, BuildInput, NeighbourList};
 
@@ -76,7 +76,11 @@ pub struct CpuEngine {
     base_torques: Vec<DVec3>,
     base_springs: Vec<DVec3>,
     wall_springs: Vec<[DVec3; 2]>,
-    wall_record: Vec<[DVec3; 2]>,
+    /// The contacts of a recording evaluation, kept by its force pass for the records:
+    /// per listed pair, per base pair, per slot and core end at the wall.
+    pair_geometry: Vec<Option<ContactGeometry>>,
+    base_geometry: Vec<Option<ContactGeometry>>,
+    wall_record: Vec<[Option<WallTouch>; 2]>,
     /// Per slot: the force of the base spheres and the wall on the particle, written by
     /// the gather of the evaluations whose forces outlast a call (its last step, a load).
     fixed_forces: Vec<DVec3>,
@@ -160,6 +164,8 @@ impl CpuEngine {
             base_torques: Vec::new(),
             base_springs: Vec::new(),
             wall_springs: Vec::new(),
+            pair_geometry: Vec::new(),
+            base_geometry: Vec::new(),
             wall_record: Vec::new(),
             fixed_forces: Vec::new(),
             base_traction: DVec3::ZERO,
@@ -536,7 +542,38 @@ impl CpuEngine {
         after: After,
         record: bool,
     ) -> Result<GatherResult, EngineError> {
-        let n = self.bodies.len();
+        let contact_worst =
+            self.contact_forces::<RODS, FRICTION, ROTATION, DAMPING>(spring_dt, record);
+        // Only the forces of the last step of a call (and of a load) remain readable, so
+        // only those evaluations sum the base traction.
+        let traction = after != After::KickDrift;
+        let gathered =
+            self.gather::<RODS, FRICTION, ROTATION, DAMPING>(spring_dt, after, record, traction);
+        let worst = contact_worst.max(gathered.wall_overlap);
+        self.max_overlap = self.max_overlap.max(worst.ratio);
+        self.check_blow_up(gathered.non_finite, worst)?;
+        if record {
+            self.collect_records();
+        }
+        if traction {
+            self.sum_base_traction();
+        }
+        Ok(gathered)
+    }
+
+    /// The pair and particle–base forces (step 3), one task per chunk of each list; with
+    /// `record`, each contact's geometry is kept for the records. Returns the largest
+    /// overlap.
+    fn contact_forces<
+        const RODS: bool,
+        const FRICTION: bool,
+        const ROTATION: bool,
+        const DAMPING: bool,
+    >(
+        &mut self,
+        spring_dt: Option<f64>,
+        record: bool,
+    ) -> MaxOverlap {
         let ctx = Context {
             bodies: &self.bodies,
             props: &self.props,
@@ -547,15 +584,11 @@ impl CpuEngine {
             periodic: self.scene.periodic,
             spring_dt,
         };
-        let pair_worst = if !self.parallel {
-            pair_chunk::<RODS, FRICTION, ROTATION, DAMPING>(
-                &ctx,
-                0,
-                &mut self.pair_forces,
-                &mut self.pair_torques,
-                &mut self.pair_springs,
-            )
-        } else {
+        if record {
+            reset(&mut self.pair_geometry, ctx.list.pairs.len(), None);
+            reset(&mut self.base_geometry, ctx.list.base_pairs.len(), None);
+        }
+        let pairs = schedule(
             self.pair_forces
                 .par_chunks_mut(PAIR_CHUNK)
                 .zip(chunks_or_empty(
@@ -568,21 +601,15 @@ impl CpuEngine {
                     PAIR_CHUNK,
                     FRICTION,
                 ))
-                .enumerate()
-                .map(|(c, ((f, t), s))| {
-                    pair_chunk::<RODS, FRICTION, ROTATION, DAMPING>(&ctx, c * PAIR_CHUNK, f, t, s)
-                })
-                .reduce(|| MaxOverlap::NONE, MaxOverlap::max)
-        };
-        let base_worst = if !self.parallel {
-            kernels::base_chunk::<RODS, FRICTION, ROTATION, DAMPING>(
-                &ctx,
-                0,
-                &mut self.base_forces,
-                &mut self.base_torques,
-                &mut self.base_springs,
-            )
-        } else {
+                .zip(chunks_or_empty(&mut self.pair_geometry, PAIR_CHUNK, record)),
+            self.parallel,
+        )
+        .enumerate()
+        .map(|(c, (((f, t), s), g))| {
+            pair_chunk::<RODS, FRICTION, ROTATION, DAMPING>(&ctx, c * PAIR_CHUNK, f, t, s, g)
+        })
+        .reduce(|| MaxOverlap::NONE, MaxOverlap::max);
+        let base = schedule(
             self.base_forces
                 .par_chunks_mut(PAIR_CHUNK)
                 .zip(chunks_or_empty(
@@ -595,22 +622,29 @@ impl CpuEngine {
                     PAIR_CHUNK,
                     FRICTION,
                 ))
-                .enumerate()
-                .map(|(c, ((f, t), s))| {
-                    kernels::base_chunk::<RODS, FRICTION, ROTATION, DAMPING>(
-                        &ctx,
-                        c * PAIR_CHUNK,
-                        f,
-                        t,
-                        s,
-                    )
-                })
-                .reduce(|| MaxOverlap::NONE, MaxOverlap::max)
-        };
+                .zip(chunks_or_empty(&mut self.base_geometry, PAIR_CHUNK, record)),
+            self.parallel,
+        )
+        .enumerate()
+        .map(|(c, (((f, t), s), g))| {
+            base_chunk::<RODS, FRICTION, ROTATION, DAMPING>(&ctx, c * PAIR_CHUNK, f, t, s, g)
+        })
+        .reduce(|| MaxOverlap::NONE, MaxOverlap::max);
+        pairs.max(base)
+    }
 
+    /// The gather of every particle (step 4) and what `after` asks for, one task per chunk
+    /// of bodies; with `record` the wall contacts are kept, with `traction` each
+    /// particle's base and wall force.
+    fn gather<const RODS: bool, const FRICTION: bool, const ROTATION: bool, const DAMPING: bool>(
+        &mut self,
+        spring_dt: Option<f64>,
+        after: After,
+        record: bool,
+        traction: bool,
+    ) -> GatherResult {
         if record {
-            self.wall_record.clear();
-            self.wall_record.resize(n, [DVec3::ZERO; 2]);
+            reset(&mut self.wall_record, self.bodies.len(), [None; 2]);
         }
         let results = PairResults {
             forces: &self.pair_forces,
@@ -626,7 +660,7 @@ impl CpuEngine {
         };
         // The gather reads the bodies of other particles only through the pair results,
         // so it may update its own chunk of bodies in place.
-        let ctx_props = Context {
+        let ctx = Context {
             bodies: &[],
             props: &self.props,
             law: &self.scene.contact,
@@ -637,26 +671,7 @@ impl CpuEngine {
             spring_dt,
         };
         let tips = &self.tips_at_build;
-        // Only the forces of the last step of a call (and of a load) remain readable, so
-        // only those evaluations sum the base traction.
-        let traction = after != After::KickDrift;
-        let gathered = if !self.parallel {
-            gather_chunk::<RODS, FRICTION, ROTATION, DAMPING>(
-                &ctx_props,
-                &results,
-                &int,
-                0,
-                &mut self.bodies,
-                &mut self.wall_springs,
-                &mut self.wall_record,
-                if traction {
-                    &mut self.fixed_forces
-                } else {
-                    &mut []
-                },
-                tips,
-            )
-        } else {
+        schedule(
             self.bodies
                 .par_chunks_mut(BODY_CHUNK)
                 .zip(chunks_or_empty(
@@ -669,27 +684,30 @@ impl CpuEngine {
                     &mut self.fixed_forces,
                     BODY_CHUNK,
                     traction,
-                ))
-                .enumerate()
-                .map(|(c, (((b, ws), wr), ff))| {
-                    gather_chunk::<RODS, FRICTION, ROTATION, DAMPING>(
-                        &ctx_props,
-                        &results,
-                        &int,
-                        c * BODY_CHUNK,
-                        b,
-                        ws,
-                        wr,
-                        ff,
-                        tips,
-                    )
-                })
-                .reduce(|| GatherResult::EMPTY, GatherResult::merge)
-        };
+                )),
+            self.parallel,
+        )
+        .enumerate()
+        .map(|(c, (((b, ws), wr), ff))| {
+            gather_chunk::<RODS, FRICTION, ROTATION, DAMPING>(
+                &ctx,
+                &results,
+                &int,
+                c * BODY_CHUNK,
+                b,
+                ws,
+                wr,
+                ff,
+                tips,
+            )
+        })
+        .reduce(|| GatherResult::EMPTY, GatherResult::merge)
+    }
 
-        let worst = pair_worst.max(base_worst).max(gathered.wall_overlap);
-        self.max_overlap = self.max_overlap.max(worst.ratio);
-        if let Some(i) = gathered.non_finite {
+    /// The blow-up error, in scene indices, when a particle went non-finite or the largest
+    /// overlap `worst` passed the scene's overlap_stop.
+    fn check_blow_up(&self, non_finite: Option<u32>, worst: MaxOverlap) -> Result<(), EngineError> {
+        if let Some(i) = non_finite {
             return Err(EngineError::BlowUp {
                 step: self.step,
                 particle: self.order[i as usize],
@@ -717,13 +735,7 @@ impl CpuEngine {
                 ),
             });
         }
-        if record {
-            self.collect_records::<RODS>();
-        }
-        if traction {
-            self.sum_base_traction();
-        }
-        Ok(gathered)
+        Ok(())
     }
 
     /// The base traction −Σ F_fixed from the per-particle sums of the gather, added in
@@ -733,114 +745,109 @@ impl CpuEngine {
         self.base_traction = -self.slot.iter().map(|&k| fixed[k as usize]).sum::<DVec3>();
     }
 
-    /// Contact records of the evaluation just done (positions unchanged since), in scene
-    /// indices, sorted as the lists of an unpermuted engine would give them: particle pairs
-    /// by (i, j), i < j, then base contacts by (i, b), then wall contacts by particle.
-    fn collect_records<const RODS: bool>(&mut self) {
+    /// Contact records of the evaluation just done, from the geometry its force pass kept,
+    /// in scene indices, sorted as the lists of an unpermuted engine would give them:
+    /// particle pairs by (i, j), i < j, then base contacts by (i, b), then wall contacts
+    /// by particle.
+    fn collect_records(&mut self) {
         self.records.clear();
-        let s = &self.scene;
         let order = &self.order;
-        for (k, &[i, j]) in self.list.pairs.iter().enumerate() {
-            let (a, b) = (&self.bodies[i as usize], &self.bodies[j as usize]);
-            let d0 = minimum_image(a.x - b.x, s.box_size, s.periodic);
-            if let Some(g) =
-                pair_geometry::<RODS>(d0, a, &self.props[i as usize], b, &self.props[j as usize])
-            {
-                let (si, sj) = (order[i as usize], order[j as usize]);
-                // The point lies next to the record's first particle, even across a seam.
-                self.records.push(if si < sj {
-                    ContactRecord {
-                        i: si,
-                        j: sj,
-                        force: self.pair_forces[k],
-                        point: a.x + g.lever_i,
-                    }
-                } else {
-                    ContactRecord {
-                        i: sj,
-                        j: si,
-                        force: -self.pair_forces[k],
-                        point: b.x + g.lever_j,
-                    }
-                });
-            }
+        let bodies = &self.bodies;
+        let touching = self
+            .list
+            .pairs
+            .iter()
+            .zip(&self.pair_geometry)
+            .zip(&self.pair_forces);
+        for ((&[i, j], g), &force) in touching {
+            let Some(g) = g else { continue };
+            let (si, sj) = (order[i as usize], order[j as usize]);
+            // The point lies next to the record's first particle, even across a seam.
+            self.records.push(if si < sj {
+                ContactRecord {
+                    i: si,
+                    j: sj,
+                    force,
+                    point: bodies[i as usize].x + g.lever_i,
+                }
+            } else {
+                ContactRecord {
+                    i: sj,
+                    j: si,
+                    force: -force,
+                    point: bodies[j as usize].x + g.lever_j,
+                }
+            });
         }
         self.records.sort_unstable_by_key(|r| (r.i, r.j));
         let base_from = self.records.len();
-        for (k, &[i, bi]) in self.list.base_pairs.iter().enumerate() {
-            let a = &self.bodies[i as usize];
-            let p = &self.props[i as usize];
-            let sphere = &s.base[bi as usize];
-            let d0 = minimum_image(a.x - sphere.centre, s.box_size, s.periodic);
-            let h = if RODS { p.half_core } else { 0.0 };
-            if let Some(g) = segment_sphere_contact(d0, a.u, h, p.radius, sphere.radius) {
-                self.records.push(ContactRecord {
-                    i: order[i as usize],
-                    j: Partner::Base(bi).encode(),
-                    force: self.base_forces[k],
-                    point: a.x + g.lever_i,
-                });
-            }
+        let touching = self
+            .list
+            .base_pairs
+            .iter()
+            .zip(&self.base_geometry)
+            .zip(&self.base_forces);
+        for ((&[i, b], g), &force) in touching {
+            let Some(g) = g else { continue };
+            self.records.push(ContactRecord {
+                i: order[i as usize],
+                j: Partner::Base(b).encode(),
+                force,
+                point: bodies[i as usize].x + g.lever_i,
+            });
         }
         // Base codes are the base index with a flag bit: sorting the codes sorts by index.
         self.records[base_from..].sort_unstable_by_key(|r| (r.i, r.j));
-        if let Some(wall_y) = s.wall_y {
-            for &i in &self.slot {
-                let i = i as usize;
-                let a = &self.bodies[i];
-                let p = &self.props[i];
-                let (ends, count) = end_offsets(a, p);
-                for (e, &end) in ends[..count].iter().enumerate() {
-                    if let Some(g) = wall_contact(a.x.y, end, p.radius, wall_y) {
-                        self.records.push(ContactRecord {
-                            i: order[i],
-                            j: Partner::Wall(e as u8).encode(),
-                            force: self.wall_record[i][e],
-                            point: a.x + g.lever_i,
-                        });
-                    }
-                }
+        for &i in &self.slot {
+            let i = i as usize;
+            for (e, touch) in self.wall_record[i].iter().enumerate() {
+                let Some(t) = touch else { continue };
+                self.records.push(ContactRecord {
+                    i: order[i],
+                    j: Partner::Wall(e as u8).encode(),
+                    force: t.force,
+                    point: bodies[i].x + t.lever,
+                });
             }
         }
+        self.pair_geometry = Vec::new();
+        self.base_geometry = Vec::new();
         self.wall_record = Vec::new();
     }
 
     /// First half kick and drift of every particle; returns the largest tip shift².
     fn kick_drift(&mut self) -> f64 {
-        let (dt, g, bs, per) = (
-            self.scene.dt,
-            self.scene.gravity,
-            self.scene.box_size,
-            self.scene.periodic,
-        );
+        let s = &self.scene;
+        let (dt, g, bs, per) = (s.dt, s.gravity, s.box_size, s.periodic);
         let rotation = self.effects.rotation;
         let props = &self.props;
         let tips = &self.tips_at_build;
-        let chunk_shift = |offset: usize, chunk: &mut [Body]| {
-            let mut m: f64 = 0.0;
-            for (k, b) in chunk.iter_mut().enumerate() {
-                let i = offset + k;
-                let p = &props[i];
-                if rotation {
-                    kernels::kick_momenta::<true>(b, p, 0.5 * dt, g);
-                    kernels::drift::<true>(b, p, dt, bs, per);
-                } else {
-                    kernels::kick_momenta::<false>(b, p, 0.5 * dt, g);
-                    kernels::drift::<false>(b, p, dt, bs, per);
-                }
-                m = m.max(kernels::tip_shift2(b, p, &tips[i], bs, per));
-            }
-            m
-        };
-        if !self.parallel {
-            return chunk_shift(0, &mut self.bodies);
-        }
-        self.bodies
-            .par_chunks_mut(BODY_CHUNK)
+        schedule(self.bodies.par_chunks_mut(BODY_CHUNK), self.parallel)
             .enumerate()
-            .map(|(c, chunk)| chunk_shift(c * BODY_CHUNK, chunk))
+            .map(|(c, chunk)| {
+                let o = c * BODY_CHUNK;
+                let (p, t) = (&props[o..o + chunk.len()], &tips[o..o + chunk.len()]);
+                if rotation {
+                    kernels::kick_drift_chunk::<true>(chunk, p, t, dt, g, bs, per)
+                } else {
+                    kernels::kick_drift_chunk::<false>(chunk, p, t, dt, g, bs, per)
+                }
+            })
             .reduce(|| 0.0, f64::max)
     }
+}
+
+/// A parallel iterator over chunks as the engine runs it: across rayon's threads when
+/// `parallel`, otherwise in order on the calling thread (never split, so rayon's pool is
+/// not entered). Each chunk's result is the same either way.
+fn schedule<I: IndexedParallelIterator>(chunks: I, parallel: bool) -> rayon::iter::MinLen<I> {
+    chunks.with_min_len(if parallel { 1 } else { usize::MAX })
+}
+
+/// `v` cleared and refilled with `len` copies of `value` (its allocation kept).
+fn reset<T: Clone>(v: &mut Vec<T>, len: usize, value: T) {
+    v.clear();
+    v.resize(len, value);
 }
 
 /// The chunks of `v` (when `active`), or as many empty slices as needed to zip with

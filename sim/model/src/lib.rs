@@ -2,7 +2,8 @@
 //!
 //! A validated [`scene::Scene`] (every physical constant of a run in one place), the
 //! [`state::State`] engines import and export, the [`engine::Engine`] interface both
-//! engines implement, and the [`plan::Plan`] of effects and buffers. The scene builders of
+//! engines implement, and the [`plan::Plan`] of effects and buffers, and the f64 [`rotation`] integrator of the
+//! drift. The scene builders of
 //! the engine tests and benches are in `testing`, behind the `testing` feature.
 
 pub mod contact;
@@ -10,6 +11,7 @@ pub mod engine;
 pub mod geometry;
 pub mod plan;
 pub mod random;
+pub mod rotation;
 pub mod scene;
 pub mod state;
 #[cfg(feature = "testing")]
