@@ -1,45 +1,13 @@
-//! Device buffers, one per binding of `common.wgsl`, allocated from the plan's effects:
+//! Device buffers, one per binding of `layout::binding`, allocated from the plan's effects:
 //! a buffer an effect does not need is never created (a 16-byte placeholder is bound).
 
 use chute_model::plan::{BufferInfo, Effects};
 
-use crate::layout::binding;
-
-/// Buffer names as the plan lists them, by binding.
-const NAMES: [&str; binding::COUNT as usize] = [
-    "params",
-    "species",
-    "control",
-    "positions",
-    "velocities",
-    "orientations",
-    "angular_velocities",
-    "angular_momenta",
-    "forces",
-    "torques",
-    "tip_references",
-    "neighbour_lists",
-    "neighbour_counts",
-    "tangential_springs",
-    "neighbour_lists_previous",
-    "neighbour_counts_previous",
-    "tangential_springs_previous",
-    "wall_tangential_springs",
-    "base_spheres",
-    "cell_counts",
-    "cell_starts",
-    "body_cells",
-    "body_ranks",
-    "cell_bodies",
-    "contact_records",
-    "position_residuals",
-    "cell_block_sums",
-    "fixed_forces",
-];
+use crate::layout::{binding, slot, workgroup, Params, SpeciesGpu};
 
 /// The plan name of the buffer at `binding`.
 pub fn name(binding: u32) -> &'static str {
-    NAMES[binding as usize]
+    binding::ALL[binding as usize].plan_name
 }
 
 /// The per-call snapshot (restored when a capacity overflowed): the dynamic state.
@@ -84,9 +52,9 @@ pub fn byte_sizes(effects: &Effects, s: &Sizes) -> [u64; binding::COUNT as usize
     let fr = effects.friction;
     let on = |c: bool, b: u64| if c { b } else { 0 };
     [
-        std::mem::size_of::<crate::layout::Params>() as u64,
-        32 * s.species,
-        4 * crate::layout::slot::LEN as u64,
+        size_of::<Params>() as u64,
+        size_of::<SpeciesGpu>() as u64 * s.species,
+        4 * slot::LEN as u64,
         v4,
         v4,
         on(rot, v4),
@@ -110,7 +78,7 @@ pub fn byte_sizes(effects: &Effects, s: &Sizes) -> [u64; binding::COUNT as usize
         4 * bodies,
         32 * s.records,
         v4,
-        4 * s.cells.div_ceil(256),
+        4 * s.cells.div_ceil(workgroup::SCAN_THREADS as u64),
         v4,
     ]
 }
@@ -165,23 +133,18 @@ impl Buffers {
                 None
             } else if b == binding::PARAMS {
                 Some(device.create_buffer(&wgpu::BufferDescriptor {
-                    label: Some(NAMES[0]),
+                    label: Some(name(b)),
                     size: n,
                     usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
                     mapped_at_creation: false,
                 }))
             } else {
-                Some(storage(
-                    device,
-                    NAMES[b as usize],
-                    n,
-                    wgpu::BufferUsages::empty(),
-                ))
+                Some(storage(device, name(b), n, wgpu::BufferUsages::empty()))
             };
             let snap = if buffer.is_some() && SNAPSHOT.contains(&b) {
                 Some(storage(
                     device,
-                    &format!("snapshot_{}", NAMES[b as usize]),
+                    &format!("snapshot_{}", name(b)),
                     n,
                     wgpu::BufferUsages::empty(),
                 ))
@@ -210,7 +173,7 @@ impl Buffers {
     pub fn get(&self, binding: u32) -> &wgpu::Buffer {
         self.slots[binding as usize]
             .as_ref()
-            .unwrap_or_else(|| panic!("buffer {} is not allocated", NAMES[binding as usize]))
+            .unwrap_or_else(|| panic!("buffer {} is not allocated", name(binding)))
     }
 
     /// True when `binding` is allocated.
@@ -222,7 +185,7 @@ impl Buffers {
     pub fn infos(&self) -> Vec<BufferInfo> {
         let mut v = Vec::new();
         let named = |prefix: &str, b: usize, buf: &wgpu::Buffer| BufferInfo {
-            name: format!("{prefix}{}", NAMES[b]),
+            name: format!("{prefix}{}", name(b as u32)),
             bytes: buf.size(),
         };
         for (b, buf) in self.slots.iter().enumerate() {

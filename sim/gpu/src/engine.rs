@@ -1,7 +1,7 @@
 //! `GpuEngine`: the `Engine` implementation over the stages and buffers.
 
 use bytemuck::{Pod, Zeroable};
-use chute_formats::messages::{BASE_FLAG, WALL_END0, WALL_END1};
+use chute_formats::Partner;
 use chute_model::engine::{ContactRecord, Engine, EngineError};
 use chute_model::plan::{Effects, Plan};
 use chute_model::scene::Scene;
@@ -10,7 +10,7 @@ use glam::{DQuat, DVec3, Vec4};
 
 use crate::buffers::{Buffers, Sizes};
 use crate::device::Gpu;
-use crate::layout::{self, binding, slot, Grid, Params, SpeciesGpu};
+use crate::layout::{self, binding, blowup, slot, Grid, Params, SpeciesGpu};
 use crate::pipeline::{Bindings, StepPipeline, StepRange, STEPS_PER_SUBMISSION};
 use crate::stages::{self, StageContext};
 
@@ -248,32 +248,30 @@ impl GpuEngine {
         let g = &self.grid;
         let f = |v: f64| v as f32;
         Params {
-            box_size: [f(s.box_size.x), f(s.box_size.y), f(s.box_size.z), 1.0],
-            periodic: [
-                s.periodic[0] as u32,
-                s.periodic[1] as u32,
-                s.periodic[2] as u32,
-                0,
-            ],
-            gravity: [f(s.gravity.x), f(s.gravity.y), f(s.gravity.z), f(s.dt)],
-            law: [f(c.k_n), f(c.k_t), f(c.gamma_n), f(c.gamma_t)],
-            law2: [
-                f(c.mu),
-                f(s.skin),
-                f(s.overlap_stop),
-                f(s.wall_y.unwrap_or(0.0)),
-            ],
-            cells: [g.cells[0], g.cells[1], g.cells[2], g.cell_count()],
-            cell_origin: [g.origin[0], g.origin[1], g.origin[2], 0.0],
-            cell_inv: [g.inv_size[0], g.inv_size[1], g.inv_size[2], 0.0],
-            stencil_lo: [g.stencil[0].0, g.stencil[1].0, g.stencil[2].0, 0],
-            stencil_hi: [g.stencil[0].1, g.stencil[1].1, g.stencil[2].1, 0],
-            counts: [
-                s.len() as u32,
-                s.base.len() as u32,
-                self.buffers.sizes.capacity as u32,
-                self.buffers.sizes.records as u32,
-            ],
+            box_size: s.box_size.as_vec3().to_array(),
+            one: 1.0,
+            gravity: s.gravity.as_vec3().to_array(),
+            dt: f(s.dt),
+            cells: g.cells,
+            n_cells: g.cell_count(),
+            periodic: s.periodic.map(u32::from),
+            cell_origin: g.origin,
+            cell_inv: g.inv_size,
+            stencil_lo: g.stencil.map(|(lo, _)| lo),
+            stencil_hi: g.stencil.map(|(_, hi)| hi),
+            k_n: f(c.k_n),
+            k_t: f(c.k_t),
+            gamma_n: f(c.gamma_n),
+            gamma_t: f(c.gamma_t),
+            mu: f(c.mu),
+            skin: f(s.skin),
+            overlap_stop: f(s.overlap_stop),
+            wall_y: f(s.wall_y.unwrap_or(0.0)),
+            n_particles: s.len() as u32,
+            n_base: s.base.len() as u32,
+            capacity: self.buffers.sizes.capacity as u32,
+            record_capacity: self.buffers.sizes.records as u32,
+            ..Params::zeroed()
         }
     }
 
@@ -579,10 +577,10 @@ impl GpuEngine {
             for s in &state.springs {
                 let xi = s.xi.as_vec3().extend(0.0);
                 let i = s.i as usize;
-                match s.j {
-                    WALL_END0 | WALL_END1 => wall[2 * i + (s.j - WALL_END0) as usize] = xi,
-                    j if j & BASE_FLAG != 0 => rows[i].push((n as u32 + (j & !BASE_FLAG), xi)),
-                    j => {
+                match Partner::decode(s.j) {
+                    Partner::Wall(end) => wall[2 * i + end as usize] = xi,
+                    Partner::Base(b) => rows[i].push((n as u32 + b, xi)),
+                    Partner::Particle(j) => {
                         // Both rows of the pair hold the spring, in its canonical
                         // orientation: a state may list a pair once (the CPU engine's) or
                         // from both sides (this engine's).
@@ -679,10 +677,10 @@ impl Engine for GpuEngine {
             if control[slot::BLOWUP_STEP] != u32::MAX {
                 let kind = control[slot::BLOWUP_KIND];
                 let mut what = Vec::new();
-                if kind & layout::BLOWUP_NON_FINITE != 0 {
+                if kind & blowup::NON_FINITE != 0 {
                     what.push("a non-finite position, force or torque".to_string());
                 }
-                if kind & layout::BLOWUP_OVERLAP != 0 {
+                if kind & blowup::OVERLAP != 0 {
                     what.push(format!(
                         "an overlap δ/r = {:.3} above overlap_stop = {}",
                         f32::from_bits(control[slot::MAX_OVERLAP]),
@@ -730,7 +728,7 @@ impl Engine for GpuEngine {
                     let (code, xi) = if (j as usize) < n {
                         (j, if (i as u32) < j { xi } else { -xi })
                     } else {
-                        (BASE_FLAG | (j - n as u32), xi)
+                        (Partner::Base(j - n as u32).encode(), xi)
                     };
                     springs.push(Spring {
                         i: i as u32,
@@ -745,7 +743,7 @@ impl Engine for GpuEngine {
                     if *xi != Vec4::ZERO {
                         springs.push(Spring {
                             i: (k / 2) as u32,
-                            j: if k % 2 == 0 { WALL_END0 } else { WALL_END1 },
+                            j: Partner::Wall((k % 2) as u8).encode(),
                             xi: xi.truncate().as_dvec3(),
                         });
                     }

@@ -1,158 +1,269 @@
-//! Host mirrors of the GPU data layout: the binding indices, the workgroup size, the run
-//! constants (`Params`), the species table, the control-buffer slots and the cell grid.
+//! The GPU data layout, defined once here for host and shaders: the binding table, the
+//! workgroup sizes, the run constants (`Params`), the species table, the control-buffer
+//! slots, the blow-up kinds and the partner codes, from which [`prelude`] generates the
+//! WGSL declarations every stage is compiled with (see `wgsl.rs`); and the cell grid.
 
-use bytemuck::{Pod, Zeroable};
+use chute_formats::Partner;
 use chute_model::engine::EngineError;
 use chute_model::scene::Scene;
 
-/// Binding indices of group 0 (must match `common.wgsl`).
+use crate::wgsl::{gpu_struct, GpuStruct};
+
+/// Binding indices of group 0, with each binding's WGSL variable and plan name.
 pub mod binding {
-    /// Uniform run constants.
-    pub const PARAMS: u32 = 0;
-    /// Species table.
-    pub const SPECIES: u32 = 1;
-    /// Control flags and counters.
-    pub const CONTROL: u32 = 2;
-    /// Centres and species index.
-    pub const POSITIONS: u32 = 3;
-    /// Velocities.
-    pub const VELOCITIES: u32 = 4;
-    /// Orientations.
-    pub const ORIENTATIONS: u32 = 5;
-    /// World angular velocities.
-    pub const OMEGAS: u32 = 6;
-    /// World angular momenta (rods).
-    pub const ANGULAR_MOMENTA: u32 = 7;
-    /// Forces.
-    pub const FORCES: u32 = 8;
-    /// Torques.
-    pub const TORQUES: u32 = 9;
-    /// Core tips at the last build.
-    pub const TIP_REFERENCES: u32 = 10;
-    /// Neighbour lists.
-    pub const NEIGHBOURS: u32 = 11;
-    /// Neighbour counts.
-    pub const NEIGHBOUR_COUNTS: u32 = 12;
-    /// Tangential springs per neighbour slot.
-    pub const SPRINGS: u32 = 13;
-    /// Neighbour lists before the last rebuild.
-    pub const NEIGHBOURS_PREVIOUS: u32 = 14;
-    /// Neighbour counts before the last rebuild.
-    pub const NEIGHBOUR_COUNTS_PREVIOUS: u32 = 15;
-    /// Springs before the last rebuild.
-    pub const SPRINGS_PREVIOUS: u32 = 16;
-    /// Wall springs, two per particle.
-    pub const WALL_SPRINGS: u32 = 17;
-    /// Base spheres.
-    pub const BASE_SPHERES: u32 = 18;
-    /// Bodies per cell (atomic).
-    pub const CELL_COUNTS: u32 = 19;
-    /// Exclusive prefix of the cell counts.
-    pub const CELL_STARTS: u32 = 20;
-    /// Cell of each body.
-    pub const BODY_CELLS: u32 = 21;
-    /// Rank of each body in its cell.
-    pub const BODY_RANKS: u32 = 22;
-    /// Bodies sorted by cell.
-    pub const CELL_BODIES: u32 = 23;
-    /// Contact records.
-    pub const RECORDS: u32 = 24;
-    /// Rounding residuals of the centres.
-    pub const POSITION_RESIDUALS: u32 = 25;
-    /// Block totals of the cell-count scan.
-    pub const CELL_BLOCK_SUMS: u32 = 26;
-    /// Base and wall force per particle, reduced in place to the base traction.
-    pub const FIXED_FORCES: u32 = 27;
-    /// Number of bindings.
-    pub const COUNT: u32 = 28;
+    use crate::wgsl::bindings;
+
+    bindings! {
+        /// Uniform run constants.
+        PARAMS = 0: Uniform params: "Params", "params";
+        /// Species table.
+        SPECIES = 1: Read species: "array<Species>", "species";
+        /// Control flags and counters (integer atomics, see `slot`).
+        CONTROL = 2: ReadWrite control: "array<atomic<u32>>", "control";
+        /// Centres (xyz) and species index (w, bits).
+        POSITIONS = 3: ReadWrite positions: "array<vec4<f32>>", "positions";
+        /// Velocities.
+        VELOCITIES = 4: ReadWrite velocities: "array<vec4<f32>>", "velocities";
+        /// Orientations.
+        ORIENTATIONS = 5: ReadWrite orientations: "array<vec4<f32>>", "orientations";
+        /// World angular velocities ω.
+        OMEGAS = 6: ReadWrite omegas: "array<vec4<f32>>", "angular_velocities";
+        /// World angular momenta L (rods).
+        ANGULAR_MOMENTA = 7: ReadWrite angular_momenta: "array<vec4<f32>>", "angular_momenta";
+        /// Forces.
+        FORCES = 8: ReadWrite forces: "array<vec4<f32>>", "forces";
+        /// Torques.
+        TORQUES = 9: ReadWrite torques: "array<vec4<f32>>", "torques";
+        /// Core tips (end 0, end 1) at the last neighbour-list build.
+        TIP_REFERENCES = 10: ReadWrite tip_references: "array<vec4<f32>>", "tip_references";
+        /// Neighbour lists.
+        NEIGHBOURS = 11: ReadWrite neighbours: "array<u32>", "neighbour_lists";
+        /// Neighbour counts.
+        NEIGHBOUR_COUNTS = 12: ReadWrite neighbour_counts: "array<u32>", "neighbour_counts";
+        /// Tangential springs per neighbour slot.
+        SPRINGS = 13: ReadWrite springs: "array<vec4<f32>>", "tangential_springs";
+        /// Neighbour lists before the last rebuild.
+        NEIGHBOURS_PREVIOUS = 14:
+            ReadWrite neighbours_previous: "array<u32>", "neighbour_lists_previous";
+        /// Neighbour counts before the last rebuild.
+        NEIGHBOUR_COUNTS_PREVIOUS = 15:
+            ReadWrite neighbour_counts_previous: "array<u32>", "neighbour_counts_previous";
+        /// Springs before the last rebuild.
+        SPRINGS_PREVIOUS = 16:
+            ReadWrite springs_previous: "array<vec4<f32>>", "tangential_springs_previous";
+        /// Wall springs, two per particle.
+        WALL_SPRINGS = 17: ReadWrite wall_springs: "array<vec4<f32>>", "wall_tangential_springs";
+        /// Base spheres: centre (xyz) and radius (w).
+        BASE_SPHERES = 18: Read base_spheres: "array<vec4<f32>>", "base_spheres";
+        /// Bodies per cell (atomic).
+        CELL_COUNTS = 19: ReadWrite cell_counts: "array<atomic<u32>>", "cell_counts";
+        /// Exclusive prefix of the cell counts.
+        CELL_STARTS = 20: ReadWrite cell_starts: "array<u32>", "cell_starts";
+        /// Cell of each body.
+        BODY_CELLS = 21: ReadWrite body_cells: "array<u32>", "body_cells";
+        /// Rank of each body in its cell.
+        BODY_RANKS = 22: ReadWrite body_ranks: "array<u32>", "body_ranks";
+        /// Bodies sorted by cell.
+        CELL_BODIES = 23: ReadWrite cell_bodies: "array<u32>", "cell_bodies";
+        /// Contact records, two entries each: (force on i, bits of i), (point, bits of the
+        /// partner code).
+        RECORDS = 24: ReadWrite records: "array<vec4<f32>>", "contact_records";
+        /// Rounding residual of each centre: the position is positions.xyz + this
+        /// (compensated summation of the drift, see `integrate.wgsl`).
+        POSITION_RESIDUALS = 25:
+            ReadWrite position_residuals: "array<vec4<f32>>", "position_residuals";
+        /// Totals of the cell-count scan blocks, then their exclusive prefix.
+        CELL_BLOCK_SUMS = 26: ReadWrite cell_block_sums: "array<u32>", "cell_block_sums";
+        /// Per particle the force of the base spheres and the wall on it, then in place
+        /// the partial sums of the traction reduction; entry 0 ends as the base traction.
+        FIXED_FORCES = 27: ReadWrite fixed_forces: "array<vec4<f32>>", "fixed_forces";
+    }
+
+    /// The WGSL declarations of all bindings.
+    pub fn wgsl() -> String {
+        ALL.iter().map(|b| b.wgsl()).collect()
+    }
 }
 
-/// Threads per workgroup of the per-particle kernels: 64 keeps every SIMD lane of
-/// llvmpipe and a warp pair on NVIDIA busy while leaving registers for the force loop.
-pub const WORKGROUP_SIZE: u32 = 64;
+/// Workgroup sizes, the same names in WGSL.
+pub mod workgroup {
+    use crate::wgsl::u32_consts;
 
-/// Run constants, a uniform buffer (layout of `Params` in `common.wgsl`).
-#[repr(C)]
-#[derive(Debug, Clone, Copy, Pod, Zeroable)]
-pub struct Params {
-    /// L_x, L_y, L_z, and 1.0 (an opaque unit the shader compiler cannot fold).
-    pub box_size: [f32; 4],
-    /// 1 on periodic axes.
-    pub periodic: [u32; 4],
-    /// Gravity, w = Δt.
-    pub gravity: [f32; 4],
-    /// k_n, k_t, γ_n, γ_t.
-    pub law: [f32; 4],
-    /// μ, skin, overlap_stop, wall_y.
-    pub law2: [f32; 4],
-    /// Cells per axis and their total.
-    pub cells: [u32; 4],
-    /// Lower corner of the cell grid.
-    pub cell_origin: [f32; 4],
-    /// Cells per unit length on each axis.
-    pub cell_inv: [f32; 4],
-    /// Lowest cell offset searched per axis.
-    pub stencil_lo: [i32; 4],
-    /// Highest cell offset searched per axis.
-    pub stencil_hi: [i32; 4],
-    /// N flowing, N base, neighbour capacity per particle, contact-record capacity.
-    pub counts: [u32; 4],
+    u32_consts! {
+        u32, prefix "";
+        /// Threads per workgroup of the per-particle kernels: 64 keeps every SIMD lane of
+        /// llvmpipe and a warp pair on NVIDIA busy while leaving registers for the force
+        /// loop.
+        WORKGROUP_SIZE = 64,
+        /// Cells one workgroup of the cell-count scan covers.
+        SCAN_THREADS = 256,
+        /// Entries one workgroup of the traction reduction adds.
+        REDUCTION_THREADS = 256,
+    }
 }
 
-/// One species as the shaders read it.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, Pod, Zeroable)]
-pub struct SpeciesGpu {
-    /// Sphero-radius r.
-    pub radius: f32,
-    /// L_c / 2.
-    pub half_core: f32,
-    /// Mass m.
-    pub mass: f32,
-    /// 1 / m.
-    pub inv_mass: f32,
-    /// 1 / I_∥.
-    pub inv_inertia_parallel: f32,
-    /// 1 / I_⊥.
-    pub inv_inertia_perpendicular: f32,
-    /// Bounding-sphere radius L_c/2 + r.
-    pub bounding_radius: f32,
-    /// Padding to 32 bytes.
-    pub pad: f32,
+pub use workgroup::WORKGROUP_SIZE;
+
+gpu_struct! {
+    /// Run constants, the uniform buffer `params`: vec3s stay 16-aligned, each followed by
+    /// a scalar, so that WGSL's layout is the `#[repr(C)]` one.
+    pub struct Params as Params {
+        /// L_x, L_y, L_z.
+        pub box_size: [f32; 3],
+        /// 1.0, an opaque unit the shader compiler cannot fold (see `integrate.wgsl`).
+        pub one: f32,
+        /// Gravity g.
+        pub gravity: [f32; 3],
+        /// Time step Δt.
+        pub dt: f32,
+        /// Cells per axis.
+        pub cells: [u32; 3],
+        /// Total cell count.
+        pub n_cells: u32,
+        /// 1 on periodic axes.
+        pub periodic: [u32; 3],
+        /// Padding to 16 bytes.
+        pub pad0: u32,
+        /// Lower corner of the cell grid.
+        pub cell_origin: [f32; 3],
+        /// Padding to 16 bytes.
+        pub pad1: f32,
+        /// Cells per unit length on each axis.
+        pub cell_inv: [f32; 3],
+        /// Padding to 16 bytes.
+        pub pad2: f32,
+        /// Lowest cell offset searched per axis.
+        pub stencil_lo: [i32; 3],
+        /// Padding to 16 bytes.
+        pub pad3: i32,
+        /// Highest cell offset searched per axis.
+        pub stencil_hi: [i32; 3],
+        /// Padding to 16 bytes.
+        pub pad4: i32,
+        /// Normal stiffness k_n.
+        pub k_n: f32,
+        /// Tangential stiffness k_t.
+        pub k_t: f32,
+        /// Normal damping γ_n.
+        pub gamma_n: f32,
+        /// Tangential damping γ_t.
+        pub gamma_t: f32,
+        /// Friction coefficient μ.
+        pub mu: f32,
+        /// Neighbour-list skin.
+        pub skin: f32,
+        /// Largest δ / min(r_i, r_j) before a blow-up.
+        pub overlap_stop: f32,
+        /// Height of the flat wall.
+        pub wall_y: f32,
+        /// Flowing particles N.
+        pub n_particles: u32,
+        /// Base spheres.
+        pub n_base: u32,
+        /// Neighbour slots per particle.
+        pub capacity: u32,
+        /// Contact-record capacity.
+        pub record_capacity: u32,
+    }
 }
 
-/// Control-buffer slots (see `common.wgsl`).
+gpu_struct! {
+    /// One species as the shaders read it.
+    pub struct SpeciesGpu as Species {
+        /// Sphero-radius r.
+        pub radius: f32,
+        /// L_c / 2.
+        pub half_core: f32,
+        /// Mass m.
+        pub mass: f32,
+        /// 1 / m.
+        pub inv_mass: f32,
+        /// 1 / I_∥.
+        pub inv_inertia_parallel: f32,
+        /// 1 / I_⊥.
+        pub inv_inertia_perpendicular: f32,
+        /// Bounding-sphere radius L_c/2 + r.
+        pub bounding_radius: f32,
+        /// Padding to 32 bytes.
+        pub pad: f32,
+    }
+}
+
+/// Control-buffer slots (`C_` + name in WGSL).
 pub mod slot {
-    /// A drift saw a tip move more than skin/2.
-    pub const REBUILD_REQUEST: usize = 0;
-    /// The current step rebuilt the lists.
-    pub const REBUILT: usize = 1;
-    /// First step (within the call, 1-based) that blew up; u32::MAX when none.
-    pub const BLOWUP_STEP: usize = 2;
-    /// Smallest index of a blowing-up particle.
-    pub const BLOWUP_PARTICLE: usize = 3;
-    /// Bit 1: non-finite value; bit 2: overlap above overlap_stop.
-    pub const BLOWUP_KIND: usize = 4;
-    /// Bits of the largest δ / min(r_i, r_j).
-    pub const MAX_OVERLAP: usize = 5;
-    /// Largest neighbour count a build needed.
-    pub const NEIGHBOURS_NEEDED: usize = 6;
-    /// Contact records written (may exceed the capacity).
-    pub const RECORD_COUNT: usize = 7;
-    /// Steps taken in the current call.
-    pub const STEP_IN_CALL: usize = 8;
-    /// 1 when springs stretch by v_t Δt (steps), 0 in the force evaluation of `set_state`.
-    pub const STRETCH_SPRINGS: usize = 9;
-    /// Neighbour-list builds since the engine was created.
-    pub const REBUILD_COUNT: usize = 10;
+    use crate::wgsl::u32_consts;
+
+    u32_consts! {
+        usize, prefix "C_";
+        /// A drift saw a tip move more than skin/2.
+        REBUILD_REQUEST = 0,
+        /// The current step rebuilt the lists.
+        REBUILT = 1,
+        /// First step (within the call, 1-based) that blew up; u32::MAX when none.
+        BLOWUP_STEP = 2,
+        /// Smallest index of a blowing-up particle.
+        BLOWUP_PARTICLE = 3,
+        /// The `blowup` kinds seen, or-ed.
+        BLOWUP_KIND = 4,
+        /// Bits of the largest δ / min(r_i, r_j).
+        MAX_OVERLAP = 5,
+        /// Largest neighbour count a build needed.
+        NEIGHBOURS_NEEDED = 6,
+        /// Contact records written (may exceed the capacity).
+        RECORD_COUNT = 7,
+        /// Steps taken in the current call.
+        STEP_IN_CALL = 8,
+        /// 1 when springs stretch by v_t Δt (steps), 0 in the force evaluation of
+        /// `set_state`.
+        STRETCH_SPRINGS = 9,
+        /// Neighbour-list builds since the engine was created.
+        REBUILD_COUNT = 10,
+    }
+
     /// Number of slots.
     pub const LEN: usize = 16;
 }
 
-/// Blow-up kind bit: a non-finite position, force or torque.
-pub const BLOWUP_NON_FINITE: u32 = 1;
-/// Blow-up kind bit: an overlap above `Scene::overlap_stop`.
-pub const BLOWUP_OVERLAP: u32 = 2;
+/// Blow-up kind bits of the `BLOWUP_KIND` slot (`BLOWUP_` + name in WGSL).
+pub mod blowup {
+    use crate::wgsl::u32_consts;
+
+    u32_consts! {
+        u32, prefix "BLOWUP_";
+        /// A non-finite position, force or torque.
+        NON_FINITE = 1,
+        /// An overlap above `Scene::overlap_stop`.
+        OVERLAP = 2,
+    }
+}
+
+/// The partner codes of the contact records as WGSL constants, from the file format's
+/// encoding: `BASE_FLAG | b` for base sphere b, `WALL_END0` and `WALL_END1` for the wall
+/// at core end 0 and 1 (a flowing partner is its index).
+fn partner_codes_wgsl() -> String {
+    format!(
+        "const BASE_FLAG: u32 = {:#x}u;\nconst WALL_END0: u32 = {:#x}u;\n\
+         const WALL_END1: u32 = {:#x}u;\n",
+        Partner::Base(0).encode(),
+        Partner::Wall(0).encode(),
+        Partner::Wall(1).encode(),
+    )
+}
+
+/// The WGSL declarations generated from this module, which `common.wgsl` and every stage
+/// are compiled after.
+pub fn prelude() -> String {
+    [
+        workgroup::WGSL.to_string(),
+        Params::wgsl(),
+        SpeciesGpu::wgsl(),
+        slot::WGSL.to_string(),
+        blowup::WGSL.to_string(),
+        partner_codes_wgsl(),
+        binding::wgsl(),
+    ]
+    .join("\n")
+}
 
 /// The cell grid of the neighbour search.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -248,4 +359,81 @@ pub fn grid_for(scene: &Scene) -> Result<Grid, EngineError> {
         };
     }
     Ok(grid)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::wgsl::GpuStruct;
+    use wgpu::naga;
+
+    /// The prelude parsed and validated by naga, the shader compiler wgpu runs.
+    fn parsed_prelude() -> naga::Module {
+        let module = naga::front::wgsl::parse_str(&prelude())
+            .unwrap_or_else(|e| panic!("{}", e.emit_to_string(&prelude())));
+        naga::valid::Validator::new(
+            naga::valid::ValidationFlags::all(),
+            naga::valid::Capabilities::default(),
+        )
+        .validate(&module)
+        .expect("the prelude breaks a WGSL layout rule");
+        module
+    }
+
+    /// Members (name, offset, size) and total size of a struct.
+    type Layout = (Vec<(String, usize, usize)>, usize);
+
+    /// The layout of `T` in WGSL (as naga lays out the prelude) and on the host.
+    fn layouts<T: GpuStruct>(module: &naga::Module) -> (Layout, Layout) {
+        let ty = module
+            .types
+            .iter()
+            .map(|(_, ty)| ty)
+            .find(|ty| ty.name.as_deref() == Some(T::WGSL_NAME))
+            .unwrap_or_else(|| panic!("no struct {} in the prelude", T::WGSL_NAME));
+        let naga::TypeInner::Struct { members, span } = &ty.inner else {
+            panic!("{} is not a struct", T::WGSL_NAME);
+        };
+        let wgsl = members
+            .iter()
+            .map(|m| {
+                let size = module.types[m.ty].inner.size(module.to_ctx());
+                (m.name.clone().unwrap(), m.offset as usize, size as usize)
+            })
+            .collect();
+        let host = T::MEMBERS
+            .iter()
+            .map(|m| (m.name.to_string(), m.offset, m.size))
+            .collect();
+        ((wgsl, *span as usize), (host, size_of::<T>()))
+    }
+
+    /// Every member has the same name, offset and size in WGSL as on the host, and the
+    /// structs the same size, so the shaders read a buffer field for field as written.
+    #[test]
+    fn wgsl_structs_match_the_host_layout() {
+        let module = parsed_prelude();
+        let (wgsl, host) = layouts::<Params>(&module);
+        assert_eq!(wgsl, host, "Params: WGSL vs host");
+        let (wgsl, host) = layouts::<SpeciesGpu>(&module);
+        assert_eq!(wgsl, host, "Species: WGSL vs host");
+    }
+
+    /// A vec3 after a lone scalar is 16-aligned in WGSL but not in `repr(C)`: the
+    /// comparison above must see the difference.
+    #[test]
+    fn a_misaligned_vec3_is_caught() {
+        gpu_struct! {
+            /// A layout WGSL pads differently.
+            pub struct Misaligned as Misaligned {
+                /// A scalar.
+                pub a: f32,
+                /// A vec3 at offset 4 on the host, 16 in WGSL.
+                pub b: [f32; 3],
+            }
+        }
+        let module = naga::front::wgsl::parse_str(&Misaligned::wgsl()).unwrap();
+        let (wgsl, host) = layouts::<Misaligned>(&module);
+        assert_ne!(wgsl, host);
+    }
 }

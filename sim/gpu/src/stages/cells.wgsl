@@ -6,7 +6,7 @@
 // workgroup, 256-cell scan blocks.
 @group(1) @binding(0) var<storage, read_write> dispatch_args: array<u32>;
 
-fn groups(n: u32) -> u32 { return (n + WG - 1u) / WG; }
+fn groups(n: u32) -> u32 { return (n + WORKGROUP_SIZE - 1u) / WORKGROUP_SIZE; }
 
 @compute @workgroup_size(1)
 fn decide() {
@@ -15,32 +15,32 @@ fn decide() {
     atomicAdd(&control[C_STEP_IN_CALL], 1u);
     atomicAdd(&control[C_REBUILD_COUNT], rebuild);
     let on = select(0u, 1u, rebuild != 0u);
-    let bodies = n_particles() + n_base();
-    dispatch_args[0] = on * groups(n_particles());
-    dispatch_args[3] = on * groups(params.cells.w);
+    let bodies = params.n_particles + params.n_base;
+    dispatch_args[0] = on * groups(params.n_particles);
+    dispatch_args[3] = on * groups(params.n_cells);
     dispatch_args[6] = on * groups(bodies);
     dispatch_args[9] = on;
-    dispatch_args[12] = on * ((params.cells.w + SCAN_THREADS - 1u) / SCAN_THREADS);
+    dispatch_args[12] = on * ((params.n_cells + SCAN_THREADS - 1u) / SCAN_THREADS);
     for (var k = 0u; k < 5u; k = k + 1u) {
         dispatch_args[3u * k + 1u] = 1u;
         dispatch_args[3u * k + 2u] = 1u;
     }
 }
 
-@compute @workgroup_size(WG)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn clear_cells(@builtin(global_invocation_id) gid: vec3<u32>) {
-    if (gid.x < params.cells.w) { atomicStore(&cell_counts[gid.x], 0u); }
+    if (gid.x < params.n_cells) { atomicStore(&cell_counts[gid.x], 0u); }
 }
 
 fn body_centre(b: u32) -> vec3<f32> {
-    if (b < n_particles()) { return positions[b].xyz; }
-    return base_spheres[b - n_particles()].xyz;
+    if (b < params.n_particles) { return positions[b].xyz; }
+    return base_spheres[b - params.n_particles].xyz;
 }
 
-@compute @workgroup_size(WG)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn count_bodies(@builtin(global_invocation_id) gid: vec3<u32>) {
     let b = gid.x;
-    if (b >= n_particles() + n_base()) { return; }
+    if (b >= params.n_particles + params.n_base) { return; }
     let x = body_centre(b);
     let c = vec3<i32>(cell_coordinate(x.x, 0u), cell_coordinate(x.y, 1u),
                       cell_coordinate(x.z, 2u));
@@ -49,7 +49,6 @@ fn count_bodies(@builtin(global_invocation_id) gid: vec3<u32>) {
     body_ranks[b] = atomicAdd(&cell_counts[cell], 1u);
 }
 
-const SCAN_THREADS: u32 = 256u;
 var<workgroup> partial: array<u32, SCAN_THREADS>;
 
 // Inclusive scan of `partial` across the workgroup (Hillis–Steele); returns this thread's.
@@ -73,7 +72,7 @@ fn workgroup_inclusive_scan(t: u32, value: u32) -> u32 {
 @compute @workgroup_size(SCAN_THREADS)
 fn scan_cell_blocks(@builtin(local_invocation_id) lid: vec3<u32>,
                     @builtin(workgroup_id) wid: vec3<u32>) {
-    let n = params.cells.w;
+    let n = params.n_cells;
     let c = wid.x * SCAN_THREADS + lid.x;
     var count = 0u;
     if (c < n) { count = atomicLoad(&cell_counts[c]); }
@@ -84,7 +83,7 @@ fn scan_cell_blocks(@builtin(local_invocation_id) lid: vec3<u32>,
 
 @compute @workgroup_size(SCAN_THREADS)
 fn scan_block_sums(@builtin(local_invocation_id) lid: vec3<u32>) {
-    let blocks = (params.cells.w + SCAN_THREADS - 1u) / SCAN_THREADS;
+    let blocks = (params.n_cells + SCAN_THREADS - 1u) / SCAN_THREADS;
     let chunk = (blocks + SCAN_THREADS - 1u) / SCAN_THREADS;
     let lo = min(lid.x * chunk, blocks);
     let hi = min(lo + chunk, blocks);
@@ -97,20 +96,20 @@ fn scan_block_sums(@builtin(local_invocation_id) lid: vec3<u32>) {
         cell_block_sums[b] = running;
         running = running + total;
     }
-    if (lid.x == SCAN_THREADS - 1u) { cell_starts[params.cells.w] = inclusive; }
+    if (lid.x == SCAN_THREADS - 1u) { cell_starts[params.n_cells] = inclusive; }
 }
 
-@compute @workgroup_size(WG)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn add_block_offsets(@builtin(global_invocation_id) gid: vec3<u32>) {
     let c = gid.x;
-    if (c < params.cells.w) {
+    if (c < params.n_cells) {
         cell_starts[c] = cell_starts[c] + cell_block_sums[c / SCAN_THREADS];
     }
 }
 
-@compute @workgroup_size(WG)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn scatter_bodies(@builtin(global_invocation_id) gid: vec3<u32>) {
     let b = gid.x;
-    if (b >= n_particles() + n_base()) { return; }
+    if (b >= params.n_particles + params.n_base) { return; }
     cell_bodies[cell_starts[body_cells[b]] + body_ranks[b]] = b;
 }

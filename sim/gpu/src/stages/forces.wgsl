@@ -77,9 +77,9 @@ struct Tangential {
 // Coulomb cap.
 fn tangential(spring_old: vec3<f32>, n: vec3<f32>, vt: vec3<f32>, reduced_mass: f32,
               normal_force: f32, stretch_time: f32) -> Tangential {
-    let k_t = params.law.y;
-    let gamma_t = params.law.w;
-    let mu = params.law2.x;
+    let k_t = params.k_t;
+    let gamma_t = params.gamma_t;
+    let mu = params.mu;
     var xi = spring_old - dot(spring_old, n) * n;
     let old_len2 = dot(spring_old, spring_old);
     let new_len2 = dot(xi, xi);
@@ -115,8 +115,8 @@ fn pair_force(a: Body, b: Body, c: Contact, reduced_mass: f32, spring_old: vec3<
               stretch_time: f32) -> PairForce {
     let v_rel = a.v + cross(a.w, c.arm_a) - b.v - cross(b.w, c.arm_b);
     let vn = dot(v_rel, c.normal);
-    var normal_force = params.law.x * c.overlap;
-    if (DAMPING) { normal_force = normal_force - params.law.z * reduced_mass * vn; }
+    var normal_force = params.k_n * c.overlap;
+    if (DAMPING) { normal_force = normal_force - params.gamma_n * reduced_mass * vn; }
     var out: PairForce;
     out.force = normal_force * c.normal;
     out.spring = vec3<f32>(0.0);
@@ -147,24 +147,21 @@ fn old_spring(i: u32, slot: u32, j: u32, rebuilt: bool) -> vec3<f32> {
 
 fn record(i: u32, code: u32, force: vec3<f32>, point: vec3<f32>) {
     let k = atomicAdd(&control[C_RECORD_COUNT], 1u);
-    if (k < params.counts.w) {
+    if (k < params.record_capacity) {
         records[2u * k] = vec4<f32>(force, bitcast<f32>(i));
         records[2u * k + 1u] = vec4<f32>(point, bitcast<f32>(code));
     }
 }
 
-const BASE_FLAG: u32 = 0x80000000u;
-const WALL_END0: u32 = 0xFFFFFFF0u;
-
-@compute @workgroup_size(WG)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn contact_forces(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = gid.x;
-    let n = n_particles();
+    let n = params.n_particles;
     if (i >= n) { return; }
     let me = with_motion(flowing_geometry(i), i);
     let rebuilt = atomicLoad(&control[C_REBUILT]) != 0u;
     // Springs stretch by v_t Δt in a step, not in the evaluation that starts a run.
-    let stretch_time = select(0.0, dt(), atomicLoad(&control[C_STRETCH_SPRINGS]) != 0u);
+    let stretch_time = select(0.0, params.dt, atomicLoad(&control[C_STRETCH_SPRINGS]) != 0u);
     let count = neighbour_counts[i];
     var f = vec3<f32>(0.0);
     var tau = vec3<f32>(0.0);
@@ -231,7 +228,7 @@ fn contact_forces(@builtin(global_invocation_id) gid: vec3<u32>) {
         }
     }
     if (WALL) {
-        let wall_y = params.law2.w;
+        let wall_y = params.wall_y;
         var ends = 1u;
         if (RODS && me.half_core > 0.0) { ends = 2u; }
         for (var e = 0u; e < ends; e = e + 1u) {
@@ -256,7 +253,7 @@ fn contact_forces(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (ROTATION) { tau = tau + cross(c.arm_a, pf.force); }
                 worst = max(worst, overlap / me.radius);
                 kept = pf.spring;
-                if (RECORD) { record(i, WALL_END0 + e, pf.force, me.x + c.arm_a); }
+                if (RECORD) { record(i, select(WALL_END0, WALL_END1, e == 1u), pf.force, me.x + c.arm_a); }
             }
             if (FRICTION) { wall_springs[2u * i + e] = vec4<f32>(kept, 0.0); }
         }
@@ -265,6 +262,6 @@ fn contact_forces(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (TRACTION) { fixed_forces[i] = vec4<f32>(fixed, 0.0); }
     if (ROTATION) { torques[i] = vec4<f32>(tau, 0.0); }
     if (worst > 0.0) { atomicMax(&control[C_MAX_OVERLAP], bitcast<u32>(worst)); }
-    if (worst > params.law2.z) { flag_blowup(i, BLOWUP_OVERLAP); }
+    if (worst > params.overlap_stop) { flag_blowup(i, BLOWUP_OVERLAP); }
     if (!is_finite3(f) || !is_finite3(tau)) { flag_blowup(i, BLOWUP_NON_FINITE); }
 }

@@ -35,10 +35,10 @@ fn free_rotation(k: u32, h: f32, inv_inertia: f32, q: ptr<function, vec4<f32>>,
 
 // Half kick of velocity and spin with the forces of the current configuration.
 fn half_kick(i: u32, s: Species) {
-    let h = 0.5 * dt();
+    let h = 0.5 * params.dt;
     let f = forces[i].xyz;
     var v = velocities[i].xyz;
-    v = v + h * (f * s.inv_mass + params.gravity.xyz);
+    v = v + h * (f * s.inv_mass + params.gravity);
     velocities[i] = vec4<f32>(v, 0.0);
     if (ROTATION) {
         let tau = torques[i].xyz;
@@ -62,12 +62,12 @@ fn half_kick(i: u32, s: Species) {
 // y − ((hi0 + y) − hi0) to 0; multiplying by a uniform 1.0 they cannot see through keeps
 // the rounding step.
 fn drift(i: u32, inc: vec3<f32>) -> vec3<f32> {
-    let one = params.box_size.w;
+    let one = params.one;
     let hi0 = positions[i].xyz;
     let y = position_residuals[i].xyz + inc;
     var hi = (hi0 + y) * one;
     var lo = y - (hi - hi0) * one;
-    let l = params.box_size.xyz;
+    let l = params.box_size;
     for (var k = 0u; k < 3u; k = k + 1u) {
         if (params.periodic[k] != 0u) {
             if (hi[k] < 0.0) {
@@ -85,14 +85,14 @@ fn drift(i: u32, inc: vec3<f32>) -> vec3<f32> {
 
 // Steps 5 (of the previous step, when CLOSE_PREVIOUS_STEP), 1 and 2; flags a neighbour
 // rebuild when a core tip moved more than skin/2 since the last build.
-@compute @workgroup_size(WG)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn kick_drift(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = gid.x;
-    if (i >= n_particles()) { return; }
+    if (i >= params.n_particles) { return; }
     let s = species_of(i);
     if (CLOSE_PREVIOUS_STEP) { half_kick(i, s); }
     half_kick(i, s);
-    let x = drift(i, dt() * velocities[i].xyz);
+    let x = drift(i, params.dt * velocities[i].xyz);
     positions[i] = vec4<f32>(x, positions[i].w);
     var u = vec3<f32>(1.0, 0.0, 0.0);
     if (ROTATION) {
@@ -100,7 +100,7 @@ fn kick_drift(@builtin(global_invocation_id) gid: vec3<u32>) {
         if (RODS) {
             let l = angular_momenta[i].xyz;
             var lb = rotate_inverse(q, l);
-            let h = dt();
+            let h = params.dt;
             free_rotation(0u, 0.5 * h, s.inv_inertia_parallel, &q, &lb);
             free_rotation(1u, 0.5 * h, s.inv_inertia_perpendicular, &q, &lb);
             free_rotation(2u, h, s.inv_inertia_perpendicular, &q, &lb);
@@ -110,7 +110,7 @@ fn kick_drift(@builtin(global_invocation_id) gid: vec3<u32>) {
             omegas[i] = vec4<f32>(rod_omega(q, l, s), 0.0);
         } else {
             let w = omegas[i].xyz;
-            let angle = length(w) * dt();
+            let angle = length(w) * params.dt;
             if (angle > 0.0) {
                 let axis = w / length(w);
                 let r = vec4<f32>(axis * sin(0.5 * angle), cos(0.5 * angle));
@@ -121,7 +121,7 @@ fn kick_drift(@builtin(global_invocation_id) gid: vec3<u32>) {
         u = axis_of(q);
     }
     if (!is_finite3(x)) { flag_blowup(i, BLOWUP_NON_FINITE); }
-    let half_skin = 0.5 * params.law2.y;
+    let half_skin = 0.5 * params.skin;
     var moved = length(minimum_image(x - tip_references[2u * i].xyz)) > half_skin;
     if (RODS) {
         let tip0 = x - s.half_core * u;
@@ -133,10 +133,10 @@ fn kick_drift(@builtin(global_invocation_id) gid: vec3<u32>) {
 }
 
 // Step 5 alone: the closing half kick of the last step of a call.
-@compute @workgroup_size(WG)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn kick(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = gid.x;
-    if (i >= n_particles()) { return; }
+    if (i >= params.n_particles) { return; }
     let s = species_of(i);
     half_kick(i, s);
     if (RODS) {

@@ -1,5 +1,6 @@
-//! GPU stages: each `stage.rs` compiles its `stage.wgsl` (after `common.wgsl`) into
-//! pipelines specialised by the scene's effects, and encodes its dispatches.
+//! GPU stages: each `stage.rs` compiles its `stage.wgsl` (after `layout::prelude` and
+//! `common.wgsl`) into pipelines specialised by the scene's effects, and encodes its
+//! dispatches.
 
 pub mod cells;
 pub mod forces;
@@ -9,7 +10,8 @@ pub mod traction;
 
 use chute_model::plan::Effects;
 
-use crate::layout::binding;
+use crate::layout::{self, binding};
+use crate::wgsl::Access;
 
 pub use crate::layout::WORKGROUP_SIZE;
 
@@ -41,9 +43,9 @@ pub struct Variant {
 }
 
 impl StageContext<'_> {
-    /// Compiles `common.wgsl` + `source`.
+    /// Compiles the generated prelude + `common.wgsl` + `source`.
     pub fn module(&self, label: &str, source: &str) -> wgpu::ShaderModule {
-        let code = format!("{COMMON}\n{source}");
+        let code = format!("{}\n{COMMON}\n{source}", layout::prelude());
         self.device
             .create_shader_module(wgpu::ShaderModuleDescriptor {
                 label: Some(label),
@@ -71,7 +73,6 @@ impl StageContext<'_> {
             ("CLOSE_PREVIOUS_STEP", flag(variant.close_previous_step)),
             ("TRACTION", flag(variant.traction)),
             ("REDUCTION_STRIDE", variant.reduction_stride.max(1) as f64),
-            ("WG", WORKGROUP_SIZE as f64),
         ];
         let groups: Vec<Option<&wgpu::BindGroupLayout>> = if with_group1 {
             vec![Some(self.group0), Some(self.group1)]
@@ -100,19 +101,17 @@ impl StageContext<'_> {
     }
 }
 
-/// Layout of group 0: binding 0 uniform, species and base spheres read-only, the rest
-/// read-write storage.
+/// Layout of group 0, from the access of each binding in `layout::binding`.
 pub fn group0_layout(device: &wgpu::Device) -> wgpu::BindGroupLayout {
-    let entries: Vec<wgpu::BindGroupLayoutEntry> = (0..binding::COUNT)
+    let entries: Vec<wgpu::BindGroupLayoutEntry> = binding::ALL
+        .iter()
         .map(|b| {
-            let ty = match b {
-                binding::PARAMS => wgpu::BufferBindingType::Uniform,
-                binding::SPECIES | binding::BASE_SPHERES => {
-                    wgpu::BufferBindingType::Storage { read_only: true }
-                }
-                _ => wgpu::BufferBindingType::Storage { read_only: false },
+            let ty = match b.access {
+                Access::Uniform => wgpu::BufferBindingType::Uniform,
+                Access::Read => wgpu::BufferBindingType::Storage { read_only: true },
+                Access::ReadWrite => wgpu::BufferBindingType::Storage { read_only: false },
             };
-            storage_entry(b, ty)
+            storage_entry(b.index, ty)
         })
         .collect();
     device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {

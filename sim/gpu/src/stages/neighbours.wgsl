@@ -20,12 +20,12 @@ fn insert_sorted(i: u32, count: u32, j: u32) {
     neighbours[slot_of(i, k)] = j;
 }
 
-@compute @workgroup_size(WG)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn build_lists(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = gid.x;
-    let n = n_particles();
+    let n = params.n_particles;
     if (i >= n) { return; }
-    let cap = capacity();
+    let cap = params.capacity;
     if (FRICTION) {
         let old = neighbour_counts[i];
         neighbour_counts_previous[i] = old;
@@ -42,12 +42,12 @@ fn build_lists(@builtin(global_invocation_id) gid: vec3<u32>) {
     me.u = vec3<f32>(1.0, 0.0, 0.0);
     if (RODS) { me.u = axis_of(orientations[i]); }
     me.half_core = s.half_core;
-    let skin = params.law2.y;
+    let skin = params.skin;
     let home = vec3<i32>(cell_coordinate(x.x, 0u), cell_coordinate(x.y, 1u),
                          cell_coordinate(x.z, 2u));
-    let lo = params.stencil_lo.xyz;
-    let hi = params.stencil_hi.xyz;
-    let ncell = vec3<i32>(params.cells.xyz);
+    let lo = params.stencil_lo;
+    let hi = params.stencil_hi;
+    let ncell = vec3<i32>(params.cells);
     var count = 0u;
     for (var dz = lo.z; dz <= hi.z; dz = dz + 1) {
         for (var dy = lo.y; dy <= hi.y; dy = dy + 1) {

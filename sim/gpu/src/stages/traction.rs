@@ -3,9 +3,7 @@
 //! on every run), in place in `fixed_forces`.
 
 use super::{StageContext, Variant};
-
-/// Entries one workgroup adds (must match `REDUCTION_THREADS` in `traction.wgsl`).
-const FAN_IN: u32 = 256;
+use crate::layout::workgroup::REDUCTION_THREADS;
 
 /// One pipeline per pass: pass p adds groups of 256 entries 256^p apart.
 pub struct Traction {
@@ -24,10 +22,10 @@ impl Traction {
                 ..Variant::default()
             };
             passes.push((stride, ctx.pipeline(&module, "sum_fixed_forces", v, false)));
-            if stride as u64 * FAN_IN as u64 >= n as u64 {
+            if stride as u64 * REDUCTION_THREADS as u64 >= n as u64 {
                 break;
             }
-            stride *= FAN_IN;
+            stride *= REDUCTION_THREADS;
         }
         Traction { passes }
     }
@@ -36,7 +34,7 @@ impl Traction {
     pub fn reduce(&self, pass: &mut wgpu::ComputePass, n: u32) {
         for (stride, pipeline) in &self.passes {
             pass.set_pipeline(pipeline);
-            pass.dispatch_workgroups(n.div_ceil(stride * FAN_IN), 1, 1);
+            pass.dispatch_workgroups(n.div_ceil(stride * REDUCTION_THREADS), 1, 1);
         }
     }
 

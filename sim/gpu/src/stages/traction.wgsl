@@ -5,7 +5,6 @@
 // pass entry 0 holds the total. No atomics and no scheduling enter the order of the
 // additions, so repeated runs give the same bits; the depth is log₂ N additions.
 
-const REDUCTION_THREADS: u32 = 256u;
 var<workgroup> sums: array<vec3<f32>, REDUCTION_THREADS>;
 
 @compute @workgroup_size(REDUCTION_THREADS)
@@ -14,7 +13,7 @@ fn sum_fixed_forces(@builtin(local_invocation_id) lid: vec3<u32>,
     let first = wid.x * REDUCTION_THREADS;
     let k = (first + lid.x) * REDUCTION_STRIDE;
     var v = vec3<f32>(0.0);
-    if (k < n_particles()) { v = fixed_forces[k].xyz; }
+    if (k < params.n_particles) { v = fixed_forces[k].xyz; }
     sums[lid.x] = v;
     workgroupBarrier();
     for (var half = REDUCTION_THREADS / 2u; half > 0u; half = half / 2u) {
