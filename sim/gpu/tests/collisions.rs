@@ -1,11 +1,14 @@
 //! Binary collisions on the GPU engine against closed-form results: restitution of
 //! head-on sphere and rod collisions, momentum conservation of a rod pair, contacts across
-//! periodic seams, degenerate segment geometry against the f64 CPU engine.
+//! periodic seams, degenerate segment geometry against the f64 CPU engine, the partner
+//! codes of the contact records.
 
 mod common;
 
 use chute_cpu::CpuEngine;
+use chute_formats::Partner;
 use chute_model::engine::Engine;
+use chute_model::scene::BaseSphere;
 use chute_model::state::State;
 use chute_model::testing::{
     free_scene, paper_law, paper_shape, two_particles, Placement, PAPER_LENGTH,
@@ -310,6 +313,75 @@ fn degenerate_segment_contacts_match_cpu() {
             b.point
         );
         assert!(a.force.is_finite() && scale > 0.0, "{name}");
+    }
+}
+
+#[test]
+fn record_partner_codes_decode_as_the_file_format() {
+    // A rod lying on the wall with both core ends, a sphere on a base sphere, two touching
+    // spheres: one force evaluation must record each kind of partner, with the codes of
+    // `chute_formats::Partner`, at the points the CPU engine records them.
+    let rod = paper_shape(3.0);
+    let sphere = paper_shape(1.0);
+    let (r, s) = (rod.radius, sphere.radius);
+    let law = paper_law(rod.mass(), 0.88, 0.5);
+    let base = BaseSphere {
+        centre: DVec3::new(12.0 * L, 3.0 * L, 12.0 * L),
+        radius: s,
+    };
+    let particles = [
+        (
+            0,
+            Placement::at(DVec3::new(5.0 * L, 0.95 * r, 5.0 * L), DVec3::X),
+        ),
+        (
+            1,
+            Placement::at(base.centre + 1.95 * s * DVec3::Y, DVec3::X),
+        ),
+        (
+            1,
+            Placement::at(DVec3::new(5.0 * L, 5.0 * L, 12.0 * L), DVec3::X),
+        ),
+        (
+            1,
+            Placement::at(DVec3::new(5.0 * L + 1.95 * s, 5.0 * L, 12.0 * L), DVec3::X),
+        ),
+    ];
+    let mut scene = free_scene(vec![rod.clone(), sphere.clone()], &particles, law, 20.0 * L);
+    scene.wall_y = Some(0.0);
+    scene.base = vec![base];
+    let scene = scene.validate().unwrap();
+    let mut g = gpu(&scene);
+    let mut cpu = CpuEngine::new(&scene).unwrap();
+    g.step(1, true).unwrap();
+    cpu.step(1, true).unwrap();
+    let sorted = |mut c: Vec<chute_model::engine::ContactRecord>| {
+        c.sort_by_key(|c| (c.i, c.j));
+        c
+    };
+    let (gc, cc) = (sorted(g.contacts()), sorted(cpu.contacts()));
+    let partners: Vec<(u32, Partner)> = gc.iter().map(|c| (c.i, Partner::decode(c.j))).collect();
+    assert_eq!(
+        partners,
+        [
+            (0, Partner::Wall(0)),
+            (0, Partner::Wall(1)),
+            (1, Partner::Base(0)),
+            (2, Partner::Particle(3))
+        ]
+    );
+    assert_eq!(gc.len(), cc.len(), "CPU contacts {cc:?}");
+    for (a, b) in gc.iter().zip(&cc) {
+        assert_eq!((a.i, a.j), (b.i, b.j));
+        // f32 positions of O(1) carry 1e-7 absolute: 1e-4 l separates the two rod ends
+        // (a core length apart) and any wrong contact point by far.
+        assert!(
+            (a.point - b.point).length() < 1e-4 * L,
+            "{:?}: {} vs {}",
+            Partner::decode(a.j),
+            a.point,
+            b.point
+        );
     }
 }
 
