@@ -6,15 +6,17 @@
 #[path = "../study/mod.rs"]
 mod study;
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result};
+use chute_model::scene::Scene;
 use clap::Parser;
 
 use study::common::{spun_up_chute, Mode};
 use study::plot::{save, Curve, Figure};
 use study::report::{sig, Report};
+use study::timestep::FirstOrderFit;
 use study::{cg, effects, precision, skin, timestep};
 
 /// Measured accuracy against cost of chute's settings.
@@ -96,33 +98,164 @@ fn step_name(k: Option<f64>) -> String {
     k.map_or("none of the steps studied".into(), |k| format!("t_c/{k}"))
 }
 
+/// Simulated spin-up time of the sphere chute: it only serves the cost of effects (study 4),
+/// for which a shorter spin-up than the rods' will do.
+fn sphere_spin_up_time(mode: Mode) -> f64 {
+    mode.pick(3.0, 10.0)
+}
+
+/// The time step of the defaults, t_c/k.
+const DEFAULT_DIVISOR: f64 = 50.0;
+
+/// The wall clock and machine load from the start of the run, for the report's provenance.
+struct Clock {
+    started: Instant,
+    load_at_start: String,
+}
+
+/// The spun-up rod chute every study starts from, and the five studies' results.
+struct Studies {
+    rods: Scene,
+    dt: timestep::TimeStepStudy,
+    prec: precision::PrecisionStudy,
+    skin: skin::SkinStudy,
+    effects: effects::EffectsStudy,
+    cg: cg::CgStudy,
+}
+
+impl Studies {
+    /// Spins up the reduced chutes and runs studies 1 to 5 from them; `gpu`: whether there
+    /// is an adapter for the GPU rows of study 4.
+    fn run(mode: Mode, gpu: bool) -> Result<Studies> {
+        let scratch = tempfile::tempdir().context("scratch folder")?;
+        eprintln!("spinning up the reduced chutes");
+        let rods = spun_up_chute(1.5, mode.chute_particles(), mode.spin_up_time())?;
+        let spheres = spun_up_chute(1.0, mode.chute_particles(), sphere_spin_up_time(mode))?;
+        eprintln!("study 1: time step");
+        let dt = timestep::run(mode, &rods)?;
+        eprintln!("study 2: precision");
+        let prec = precision::run(mode, &rods)?;
+        eprintln!("study 3: skin");
+        let skin = skin::run(mode, &rods)?;
+        eprintln!("study 4: effects");
+        let effects = effects::run(mode, &spheres, &rods, gpu)?;
+        eprintln!("study 5: coarse-graining");
+        let cg = cg::run(mode, &rods, scratch.path())?;
+        Ok(Studies {
+            rods,
+            dt,
+            prec,
+            skin,
+            effects,
+            cg,
+        })
+    }
+}
+
+/// First-order fits of the chute's mean velocity V and bulk solid fraction φ against Δt.
+struct ChuteFits {
+    velocity: Option<FirstOrderFit>,
+    phi: Option<FirstOrderFit>,
+}
+
+impl ChuteFits {
+    fn new(dt: &timestep::TimeStepStudy) -> ChuteFits {
+        ChuteFits {
+            velocity: dt.flow_fit(|f| (f.velocity, f.velocity_error)),
+            phi: dt.flow_fit(|f| (f.solid_fraction, f.solid_fraction_error)),
+        }
+    }
+}
+
+/// The bias at t_c/k plus SIGMAS standard errors (what the tolerance is held to); without a
+/// fit nothing is shown, so nothing meets a tolerance.
+fn bound(fit: Option<FirstOrderFit>, k: f64) -> f64 {
+    fit.map_or(f64::INFINITY, |fit| {
+        let (bias, sigma) = fit.relative_bias(k);
+        bias + SIGMAS * sigma
+    })
+}
+
+/// The bias at t_c/k ± its standard error, in per cent.
+fn bias_text(fit: Option<FirstOrderFit>, k: f64) -> String {
+    fit.map_or("no fit".into(), |fit| {
+        let (bias, sigma) = fit.relative_bias(k);
+        format!("{}% ± {}%", sig(100.0 * bias), sig(100.0 * sigma))
+    })
+}
+
+/// The fit of the quantity `name`: its Δt → 0 limit, slope and goodness.
+fn fit_text(name: &str, fit: Option<FirstOrderFit>) -> String {
+    fit.map_or(format!("{name}: too few runs to fit"), |fit| {
+        format!(
+            "{name} → {} as Δt → 0, slope {} per unit of Δt/t_c, χ²/dof = {}",
+            sig(fit.limit),
+            sig(fit.slope),
+            sig(fit.chi2_per_dof)
+        )
+    })
+}
+
+/// |a/b − 1| of the values a ± σ_a and b ± σ_b, and its standard error.
+fn relative_difference((a, sigma_a): (f64, f64), (b, sigma_b): (f64, f64)) -> (f64, f64) {
+    ((a / b - 1.0).abs(), sigma_a.hypot(sigma_b) / b.abs())
+}
+
+/// The curve `label` of one point per row.
+fn curve<T>(label: &str, rows: &[T], point: impl Fn(&T) -> (f64, f64)) -> Curve {
+    Curve {
+        label: label.into(),
+        points: rows.iter().map(point).collect(),
+    }
+}
+
+/// Saves `figure` under `plots` and shows it in the report as `alt`.
+fn plot(r: &mut Report, plots: &Path, alt: &str, figure: &Figure) -> Result<()> {
+    let png = save(plots, figure)?;
+    r.image(alt, &png);
+    Ok(())
+}
+
 fn main() -> Result<()> {
     let args = Args::parse();
     let mode = Mode { quick: args.quick };
-    let started = Instant::now();
-    let load_at_start = load_average();
+    let clock = Clock {
+        started: Instant::now(),
+        load_at_start: load_average(),
+    };
     let plots = args.output.with_extension("");
-    let scratch = tempfile::tempdir().context("scratch folder")?;
     let adapter = precision::adapter();
+    let studies = Studies::run(mode, adapter.is_some())?;
+    let fits = ChuteFits::new(&studies.dt);
 
-    eprintln!("spinning up the reduced chutes");
-    let rods = spun_up_chute(1.5, mode.chute_particles(), mode.spin_up_time())?;
-    // The sphere chute only serves the cost of effects (study 4): a shorter spin-up will do.
-    let spheres = spun_up_chute(1.0, mode.chute_particles(), mode.pick(3.0, 10.0))?;
-    eprintln!("study 1: time step");
-    let dt = timestep::run(mode, &rods)?;
-    eprintln!("study 2: precision");
-    let prec = precision::run(mode, &rods)?;
-    eprintln!("study 3: skin");
-    let sk = skin::run(mode, &rods)?;
-    eprintln!("study 4: effects");
-    let eff = effects::run(mode, &spheres, &rods, adapter.is_some())?;
-    eprintln!("study 5: coarse-graining");
-    let cgs = cg::run(mode, &rods, scratch.path())?;
-
-    let default = study::common::chute_config(1.5, rods.len())?;
     let mut r = Report::default();
     r.para("# What accuracy costs in time");
+    provenance(&mut r, mode, &clock, adapter.as_ref());
+    scene(&mut r, mode, &studies.rods)?;
+    restitution_and_drift(&mut r, &studies.dt);
+    chute_time_step(&mut r, &studies.dt, &fits);
+    time_step_plots(&mut r, &plots, &studies.dt, &fits)?;
+    precision_section(&mut r, &plots, &studies.prec)?;
+    skin_section(&mut r, &plots, &studies.skin)?;
+    effects_section(&mut r, &studies.effects);
+    coarse_graining(&mut r, &studies.cg);
+    coarse_graining_plots(&mut r, &plots, &studies.cg)?;
+    let cheapest = Cheapest::new(&studies, &fits);
+    tolerances(&mut r, &cheapest, &fits, &studies.skin);
+    why_these_tolerances(&mut r, &cheapest, &fits, &studies);
+
+    std::fs::write(&args.output, &r.text)
+        .with_context(|| format!("write {}", args.output.display()))?;
+    eprintln!(
+        "wrote {} in {:.0} s",
+        args.output.display(),
+        clock.started.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+/// How, where and at what load the report was made.
+fn provenance(r: &mut Report, mode: Mode, clock: &Clock, adapter: Option<&precision::Adapter>) {
     r.para(&format!(
         "Generated by `scripts/accuracy-cost{}` (mode: **{}**) in {:.0} s of wall time and {} \
          CPU seconds of this process (1-minute load average {} at the start, {} at the end: \
@@ -133,17 +266,20 @@ fn main() -> Result<()> {
          GPU engine f32.",
         if mode.quick { " --quick" } else { "" },
         if mode.quick { "quick" } else { "full" },
-        started.elapsed().as_secs_f64(),
+        clock.started.elapsed().as_secs_f64(),
         cpu_seconds().map_or("unknown".into(), |s| format!("{s:.0}")),
-        load_at_start,
+        clock.load_at_start,
         load_average(),
         machine(),
-        adapter
-            .as_ref()
-            .map_or("none found (GPU rows left out)".into(), |a| a
-                .description
-                .clone()),
+        adapter.map_or("none found (GPU rows left out)".into(), |a| a
+            .description
+            .clone()),
     ));
+}
+
+/// The scene the studies start from, spun up to `rods`.
+fn scene(r: &mut Report, mode: Mode, rods: &Scene) -> Result<()> {
+    let default = study::common::chute_config(1.5, rods.len())?;
     r.para(&format!(
         "Unless stated otherwise the scene is the built-in one (`scenes/default.toml`: the \
          paper's ζ = 1.5 rods, l = 1/8, k_n = 2×10⁵ m g/l, e_n = 0.88, μ = 0.5, θ = {}°, \
@@ -157,7 +293,7 @@ fn main() -> Result<()> {
         rods.contact_time(),
         rods.len(),
         mode.spin_up_time(),
-        mode.pick(3.0, 10.0),
+        sphere_spin_up_time(mode),
         if mode.quick {
             " In the quick mode the flow is not yet steady after the spin-up: differences \
              between runs include the drift of the transient, so they are upper bounds."
@@ -165,67 +301,11 @@ fn main() -> Result<()> {
             ""
         }
     ));
+    Ok(())
+}
 
-    // Study 1.
-    let finest = dt.flow.last().expect("flow rows").clone();
-    let velocity_error = |f: &timestep::Flow| (f.velocity / finest.velocity - 1.0).abs();
-    let phi_error = |f: &timestep::Flow| (f.solid_fraction / finest.solid_fraction - 1.0).abs();
-    // First-order fits against Δt/t_c over the five runs: the bias at t_c/k is slope/k.
-    let fit = |value: fn(&timestep::Flow) -> (f64, f64)| {
-        timestep::FirstOrderFit::new(
-            &dt.flow
-                .iter()
-                .map(|f| {
-                    let (y, e) = value(f);
-                    (1.0 / f.divisor, y, e)
-                })
-                .collect::<Vec<_>>(),
-        )
-    };
-    let velocity_fit = fit(|f| (f.velocity, f.velocity_error));
-    let phi_fit = fit(|f| (f.solid_fraction, f.solid_fraction_error));
-    // The bias plus SIGMAS standard errors (what the tolerance is held to); without a fit
-    // nothing is shown, so nothing meets a tolerance.
-    let bound = |fit: &Option<timestep::FirstOrderFit>, k: f64| {
-        fit.map_or(f64::INFINITY, |fit| {
-            let (bias, sigma) = fit.relative_bias(k);
-            bias + SIGMAS * sigma
-        })
-    };
-    let bias_text = |fit: &Option<timestep::FirstOrderFit>, k: f64| {
-        fit.map_or("no fit".into(), |fit| {
-            let (bias, sigma) = fit.relative_bias(k);
-            format!("{}% ± {}%", sig(100.0 * bias), sig(100.0 * sigma))
-        })
-    };
-    let fit_text = |name: &str, fit: &Option<timestep::FirstOrderFit>| {
-        fit.map_or(format!("{name}: too few runs to fit"), |fit| {
-            format!(
-                "{name} → {} as Δt → 0, slope {} per unit of Δt/t_c, χ²/dof = {}",
-                sig(fit.limit),
-                sig(fit.slope),
-                sig(fit.chi2_per_dof)
-            )
-        })
-    };
-    let restitution_error = |x: &timestep::Restitution| {
-        ((x.spheres / 0.88 - 1.0).abs()).max((x.rods / 0.88 - 1.0).abs())
-    };
-    let at_k50 = dt
-        .flow
-        .iter()
-        .find(|f| f.divisor == 50.0)
-        .expect("a k = 50 flow row")
-        .clone();
-    let repeat_difference = (dt.flow_repeat.velocity / at_k50.velocity - 1.0).abs();
-    let repeat_sigma =
-        dt.flow_repeat.velocity_error.hypot(at_k50.velocity_error) / at_k50.velocity.abs();
-    let repeat_phi = (dt.flow_repeat.solid_fraction / at_k50.solid_fraction - 1.0).abs();
-    let repeat_phi_sigma = dt
-        .flow_repeat
-        .solid_fraction_error
-        .hypot(at_k50.solid_fraction_error)
-        / at_k50.solid_fraction;
+/// Study 1, binary collisions and the elastic packing: restitution and energy drift against k.
+fn restitution_and_drift(r: &mut Report, dt: &timestep::TimeStepStudy) {
     r.heading(2, "1. Time step Δt = t_c/k");
     r.para(
         "Restitution: one head-on collision at relative speed 0.2 √(g l) of two spheres \
@@ -241,7 +321,7 @@ fn main() -> Result<()> {
                     sig(x.divisor),
                     format!("{:.5}", x.spheres),
                     format!("{:.5}", x.rods),
-                    sig(restitution_error(x)),
+                    sig(x.error()),
                     sig(x.seconds),
                 ]
             })
@@ -273,6 +353,26 @@ fn main() -> Result<()> {
             })
             .collect::<Vec<_>>(),
     );
+}
+
+/// Study 1, the chute: V and φ against k, their first-order Δt bias, and the repeat that
+/// checks the error bars.
+fn chute_time_step(r: &mut Report, dt: &timestep::TimeStepStudy, fits: &ChuteFits) {
+    let finest = dt.flow.last().expect("flow rows");
+    let at_k50 = dt
+        .flow
+        .iter()
+        .find(|f| f.divisor == 50.0)
+        .expect("a k = 50 flow row");
+    let repeat = &dt.flow_repeat;
+    let (dv, dv_sigma) = relative_difference(
+        (repeat.velocity, repeat.velocity_error),
+        (at_k50.velocity, at_k50.velocity_error),
+    );
+    let (dphi, dphi_sigma) = relative_difference(
+        (repeat.solid_fraction, repeat.solid_fraction_error),
+        (at_k50.solid_fraction, at_k50.solid_fraction_error),
+    );
     r.para(&format!(
         "Chute: the spun-up flow run {} time units at each Δt; V = mean particle x velocity, \
          φ = solid fraction of the bulk layer (2l above the base top to 2l below the highest \
@@ -289,13 +389,14 @@ fn main() -> Result<()> {
         timestep::FLOW_SAMPLE_INTERVAL,
         timestep::FLOW_BLOCKS,
         sig(finest.divisor),
-        fit_text("V", &velocity_fit),
-        fit_text("φ", &phi_fit),
-        sig(repeat_difference),
-        sig(repeat_difference / repeat_sigma),
-        sig(repeat_phi),
-        sig(repeat_phi / repeat_phi_sigma),
+        fit_text("V", fits.velocity),
+        fit_text("φ", fits.phi),
+        sig(dv),
+        sig(dv / dv_sigma),
+        sig(dphi),
+        sig(dphi / dphi_sigma),
     ));
+    let to_finest = |value: f64, finest: f64| sig((value / finest - 1.0).abs());
     r.table(
         &[
             "k",
@@ -313,101 +414,73 @@ fn main() -> Result<()> {
                 vec![
                     sig(f.divisor),
                     format!("{} ± {}", sig(f.velocity), sig(f.velocity_error)),
-                    sig(velocity_error(f)),
-                    bias_text(&velocity_fit, f.divisor),
+                    to_finest(f.velocity, finest.velocity),
+                    bias_text(fits.velocity, f.divisor),
                     format!(
                         "{} ± {}",
                         sig(f.solid_fraction),
                         sig(f.solid_fraction_error)
                     ),
-                    sig(phi_error(f)),
-                    bias_text(&phi_fit, f.divisor),
+                    to_finest(f.solid_fraction, finest.solid_fraction),
+                    bias_text(fits.phi, f.divisor),
                     sig(f.seconds_per_time),
                 ]
             })
             .collect::<Vec<_>>(),
     );
-    // The chute's bias bounds against k; the cost plot puts the same points at the wall
-    // time of their run.
-    let chute_curves: Vec<Curve> = [("V", &velocity_fit), ("φ", &phi_fit)]
-        .into_iter()
-        .map(|(name, fit)| Curve {
-            label: format!("chute {name}: bias + 2σ (fit)"),
-            points: dt
-                .flow
-                .iter()
-                .map(|f| (f.divisor, bound(fit, f.divisor)))
-                .collect(),
-        })
-        .collect();
-    let at_cost = |curve: &Curve| -> Vec<(f64, f64)> {
-        curve
-            .points
-            .iter()
-            .zip(&dt.flow)
-            .map(|(&(_, y), f)| (f.seconds_per_time, y))
-            .collect()
-    };
-    let png = save(
-        &plots,
-        &Figure {
-            stem: "timestep-error".into(),
-            title: "Time step: error against t_c/Δt".into(),
-            x_label: "k = t_c / Δt".into(),
-            y_label: "relative error".into(),
-            curves: vec![
-                Curve {
-                    label: "restitution |e/e_n − 1|".into(),
-                    points: dt
-                        .restitution
-                        .iter()
-                        .map(|x| (x.divisor, restitution_error(x)))
-                        .collect(),
-                },
-                Curve {
-                    label: "energy drift per 1000 t_c".into(),
-                    points: dt
-                        .drift
-                        .iter()
-                        .map(|d| (d.divisor, d.drift_per_1000_tc))
-                        .collect(),
-                },
-                chute_curves[0].clone(),
-                chute_curves[1].clone(),
-            ],
-        },
-    )?;
-    r.image("time-step errors", &png);
-    let png = save(
-        &plots,
-        &Figure {
-            stem: "timestep-cost".into(),
-            title: "Time step: error against wall time".into(),
-            x_label: "wall seconds per simulated time unit".into(),
-            y_label: "relative error".into(),
-            curves: vec![
-                Curve {
-                    label: "energy drift (packing)".into(),
-                    points: dt
-                        .drift
-                        .iter()
-                        .map(|d| (d.seconds_per_time, d.drift_per_1000_tc))
-                        .collect(),
-                },
-                Curve {
-                    label: chute_curves[0].label.clone(),
-                    points: at_cost(&chute_curves[0]),
-                },
-                Curve {
-                    label: chute_curves[1].label.clone(),
-                    points: at_cost(&chute_curves[1]),
-                },
-            ],
-        },
-    )?;
-    r.image("time-step error against cost", &png);
+}
 
-    // Study 2.
+/// Study 1's plots: every error against k, and against the wall time of its run.
+fn time_step_plots(
+    r: &mut Report,
+    plots: &Path,
+    dt: &timestep::TimeStepStudy,
+    fits: &ChuteFits,
+) -> Result<()> {
+    let chute = [("V", fits.velocity), ("φ", fits.phi)]
+        .map(|(name, fit)| (format!("chute {name}: bias + 2σ (fit)"), fit));
+    let mut curves = vec![
+        curve("restitution |e/e_n − 1|", &dt.restitution, |x| {
+            (x.divisor, x.error())
+        }),
+        curve("energy drift per 1000 t_c", &dt.drift, |d| {
+            (d.divisor, d.drift_per_1000_tc)
+        }),
+    ];
+    curves.extend(
+        chute
+            .iter()
+            .map(|(label, fit)| curve(label, &dt.flow, |f| (f.divisor, bound(*fit, f.divisor)))),
+    );
+    let figure = Figure {
+        stem: "timestep-error".into(),
+        title: "Time step: error against t_c/Δt".into(),
+        x_label: "k = t_c / Δt".into(),
+        y_label: "relative error".into(),
+        curves,
+    };
+    plot(r, plots, "time-step errors", &figure)?;
+    // The same points at the wall time of their run.
+    let mut curves = vec![curve("energy drift (packing)", &dt.drift, |d| {
+        (d.seconds_per_time, d.drift_per_1000_tc)
+    })];
+    curves.extend(chute.iter().map(|(label, fit)| {
+        curve(label, &dt.flow, |f| {
+            (f.seconds_per_time, bound(*fit, f.divisor))
+        })
+    }));
+    let figure = Figure {
+        stem: "timestep-cost".into(),
+        title: "Time step: error against wall time".into(),
+        x_label: "wall seconds per simulated time unit".into(),
+        y_label: "relative error".into(),
+        curves,
+    };
+    plot(r, plots, "time-step error against cost", &figure)
+}
+
+/// Study 2: the f32 GPU engine and a perturbed CPU run against the f64 CPU engine.
+fn precision_section(r: &mut Report, plots: &Path, prec: &precision::PrecisionStudy) -> Result<()> {
     r.heading(2, "2. Precision: f32 GPU engine against the f64 CPU engine");
     match &prec.adapter {
         Some(a) => {
@@ -460,25 +533,24 @@ fn main() -> Result<()> {
             })
             .collect::<Vec<_>>(),
     );
-    let png = save(
-        &plots,
-        &Figure {
-            stem: "precision-divergence".into(),
-            title: "Divergence from the CPU f64 trajectory".into(),
-            x_label: "time".into(),
-            y_label: "RMS position difference / l".into(),
-            curves: prec.runs[1..]
-                .iter()
-                .map(|t| Curve {
-                    label: t.label.clone(),
-                    points: t.divergence.clone(),
-                })
-                .collect(),
-        },
-    )?;
-    r.image("divergence against time", &png);
+    let figure = Figure {
+        stem: "precision-divergence".into(),
+        title: "Divergence from the CPU f64 trajectory".into(),
+        x_label: "time".into(),
+        y_label: "RMS position difference / l".into(),
+        curves: prec.runs[1..]
+            .iter()
+            .map(|t| Curve {
+                label: t.label.clone(),
+                points: t.divergence.clone(),
+            })
+            .collect(),
+    };
+    plot(r, plots, "divergence against time", &figure)
+}
 
-    // Study 3.
+/// Study 3: the neighbour skin's rebuilds, cost and missed contacts.
+fn skin_section(r: &mut Report, plots: &Path, sk: &skin::SkinStudy) -> Result<()> {
     r.heading(2, "3. Neighbour skin");
     r.para(&format!(
         "CPU engine, spun-up chute ({} particles), {} steps per skin at Δt = t_c/50; every {} steps \
@@ -512,36 +584,23 @@ fn main() -> Result<()> {
             })
             .collect::<Vec<_>>(),
     );
-    let png = save(
-        &plots,
-        &Figure {
-            stem: "skin".into(),
-            title: "Neighbour skin: rebuilds and cost".into(),
-            x_label: "skin / l".into(),
-            y_label: "µs per step; rebuilds per 1000 steps".into(),
-            curves: vec![
-                Curve {
-                    label: "µs per step".into(),
-                    points: sk
-                        .rows
-                        .iter()
-                        .map(|s| (s.skin, s.micros_per_step))
-                        .collect(),
-                },
-                Curve {
-                    label: "rebuilds per 1000 steps".into(),
-                    points: sk
-                        .rows
-                        .iter()
-                        .map(|s| (s.skin, s.rebuilds_per_1000))
-                        .collect(),
-                },
-            ],
-        },
-    )?;
-    r.image("skin", &png);
+    let figure = Figure {
+        stem: "skin".into(),
+        title: "Neighbour skin: rebuilds and cost".into(),
+        x_label: "skin / l".into(),
+        y_label: "µs per step; rebuilds per 1000 steps".into(),
+        curves: vec![
+            curve("µs per step", &sk.rows, |s| (s.skin, s.micros_per_step)),
+            curve("rebuilds per 1000 steps", &sk.rows, |s| {
+                (s.skin, s.rebuilds_per_1000)
+            }),
+        ],
+    };
+    plot(r, plots, "skin", &figure)
+}
 
-    // Study 4.
+/// Study 4: the cost of each effect of the contact law, per engine.
+fn effects_section(r: &mut Report, eff: &effects::EffectsStudy) {
     r.heading(2, "4. Cost of each effect");
     r.para(&format!(
         "Spun-up sphere (ζ = 1) and rod (ζ = 1.5) chutes of {} particles, the contact law \
@@ -571,8 +630,10 @@ fn main() -> Result<()> {
             })
             .collect::<Vec<_>>(),
     );
+}
 
-    // Study 5.
+/// Study 5: the coarse-graining settings' errors and cost, and the output cadence's file size.
+fn coarse_graining(r: &mut Report, cgs: &cg::CgStudy) {
     r.heading(2, "5. Coarse-graining");
     r.para(&format!(
         "One trajectory of the spun-up rod chute: {} time units, frames every 0.02 ({} frames, \
@@ -586,48 +647,20 @@ fn main() -> Result<()> {
          over all frames (no T^k_direct pass).",
         cgs.time, cgs.frames, cgs.file_bytes, cgs.bulk.0, cgs.bulk.1, cgs.blocks
     ));
-    let cg_table = |r: &mut Report, title: &str, rows: &[cg::CgRow]| {
-        r.para(title);
-        r.table(
-            &[
-                "setting",
-                "σ(V_x) blocks",
-                "profile error",
-                "balance residual",
-                "difference",
-                "CG s",
-                "file bytes",
-            ],
-            &rows
-                .iter()
-                .map(|c| {
-                    vec![
-                        c.label.clone(),
-                        sig(c.velocity_error),
-                        sig(c.profile_error),
-                        sig(c.balance_residual),
-                        c.difference.map_or("—".into(), sig),
-                        sig(c.seconds),
-                        c.bytes.map_or("".into(), |b| b.to_string()),
-                    ]
-                })
-                .collect::<Vec<_>>(),
-        );
-    };
     cg_table(
-        &mut r,
+        r,
         "Kernel width w (l = 0.125, r = l/3; no reference: narrower kernels resolve the \
          layering of the flow, wider ones smooth it, so their profiles differ by design):",
         &cgs.widths,
     );
-    cg_table(&mut r, "Cutoff c·w (reference: c = 6):", &cgs.cutoffs);
+    cg_table(r, "Cutoff c·w (reference: c = 6):", &cgs.cutoffs);
     cg_table(
-        &mut r,
+        r,
         "Mass elements (reference: segment, n_q = 16):",
         &cgs.elements,
     );
     cg_table(
-        &mut r,
+        r,
         "Frame stride (file bytes: the size of a file written at that cadence, measured below and scaled to this run):",
         &cgs.strides,
     );
@@ -643,115 +676,170 @@ fn main() -> Result<()> {
             .map(|c| vec![sig(c.interval), sig(c.mb_per_time), sig(c.seconds_per_time)])
             .collect::<Vec<_>>(),
     );
-    let png = save(
-        &plots,
-        &Figure {
-            stem: "cg-width".into(),
-            title: "CG width: statistical error and balance residual".into(),
-            x_label: "w".into(),
-            y_label: "relative error".into(),
-            curves: vec![
-                Curve {
-                    label: "profile error (blocks)".into(),
-                    points: cgs
-                        .widths
-                        .iter()
-                        .map(|c| (c.setting, c.profile_error))
-                        .collect(),
-                },
-                Curve {
-                    label: "balance residual".into(),
-                    points: cgs
-                        .widths
-                        .iter()
-                        .map(|c| (c.setting, c.balance_residual))
-                        .collect(),
-                },
-            ],
-        },
-    )?;
-    r.image("CG width", &png);
-    let png = save(
-        &plots,
-        &Figure {
-            stem: "cg-stride".into(),
-            title: "Frame stride: statistical error against CG time".into(),
-            x_label: "CG wall seconds".into(),
-            y_label: "statistical error".into(),
-            curves: vec![
-                Curve {
-                    label: "σ(V_x) blocks".into(),
-                    points: cgs
-                        .strides
-                        .iter()
-                        .map(|c| (c.seconds, c.velocity_error))
-                        .collect(),
-                },
-                Curve {
-                    label: "profile error".into(),
-                    points: cgs
-                        .strides
-                        .iter()
-                        .map(|c| (c.seconds, c.profile_error))
-                        .collect(),
-                },
-            ],
-        },
-    )?;
-    r.image("CG stride", &png);
+}
 
-    // Tolerances and defaults.
-    let k_restitution = cheapest(
-        &dt.restitution,
-        |x| x.divisor,
-        restitution_error,
-        RESTITUTION_TOLERANCE,
-    );
-    let k_drift = cheapest(
-        &dt.drift,
-        |d| d.divisor,
-        |d| d.drift_per_1000_tc,
-        DRIFT_TOLERANCE,
-    );
-    let k_velocity = cheapest(
-        &dt.flow,
-        |f| f.divisor,
-        |f| bound(&velocity_fit, f.divisor),
-        VELOCITY_TOLERANCE,
-    );
-    let k_phi = cheapest(
-        &dt.flow,
-        |f| f.divisor,
-        |f| bound(&phi_fit, f.divisor),
-        SOLID_FRACTION_TOLERANCE,
-    );
-    let skin_best = sk
-        .rows
-        .iter()
-        .filter(|s| s.missed == 0)
-        .min_by(|a, b| a.micros_per_step.total_cmp(&b.micros_per_step))
-        .map(|s| s.skin);
-    let cutoff3 = cgs
-        .cutoffs
-        .iter()
-        .find(|c| c.setting == 3.0)
-        .and_then(|c| c.difference)
-        .unwrap_or(f64::NAN);
-    let n_q = cheapest(
-        &cgs.elements[1..],
-        |c| c.setting,
-        |c| c.difference.unwrap_or(f64::INFINITY),
-        CG_TOLERANCE,
-    );
-    let skin_cost = |skin: Option<f64>| {
-        sk.rows
+/// One group of coarse-graining settings under `title`.
+fn cg_table(r: &mut Report, title: &str, rows: &[cg::CgRow]) {
+    r.para(title);
+    r.table(
+        &[
+            "setting",
+            "σ(V_x) blocks",
+            "profile error",
+            "balance residual",
+            "difference",
+            "CG s",
+            "file bytes",
+        ],
+        &rows
             .iter()
-            .find(|s| Some(s.skin) == skin)
-            .map_or(f64::NAN, |s| s.micros_per_step)
+            .map(|c| {
+                vec![
+                    c.label.clone(),
+                    sig(c.velocity_error),
+                    sig(c.profile_error),
+                    sig(c.balance_residual),
+                    c.difference.map_or("—".into(), sig),
+                    sig(c.seconds),
+                    c.bytes.map_or("".into(), |b| b.to_string()),
+                ]
+            })
+            .collect::<Vec<_>>(),
+    );
+}
+
+/// Study 5's plots: the errors against the kernel width, and against the CG time of a stride.
+fn coarse_graining_plots(r: &mut Report, plots: &Path, cgs: &cg::CgStudy) -> Result<()> {
+    let figure = Figure {
+        stem: "cg-width".into(),
+        title: "CG width: statistical error and balance residual".into(),
+        x_label: "w".into(),
+        y_label: "relative error".into(),
+        curves: vec![
+            curve("profile error (blocks)", &cgs.widths, |c| {
+                (c.setting, c.profile_error)
+            }),
+            curve("balance residual", &cgs.widths, |c| {
+                (c.setting, c.balance_residual)
+            }),
+        ],
     };
-    let skin_ratio = skin_cost(skin_best) / skin_cost(Some(0.1));
-    let default_k = 50.0;
-    let at_default = |k: Option<f64>| yes(k.is_some_and(|k| k <= default_k));
+    plot(r, plots, "CG width", &figure)?;
+    let figure = Figure {
+        stem: "cg-stride".into(),
+        title: "Frame stride: statistical error against CG time".into(),
+        x_label: "CG wall seconds".into(),
+        y_label: "statistical error".into(),
+        curves: vec![
+            curve("σ(V_x) blocks", &cgs.strides, |c| {
+                (c.seconds, c.velocity_error)
+            }),
+            curve("profile error", &cgs.strides, |c| {
+                (c.seconds, c.profile_error)
+            }),
+        ],
+    };
+    plot(r, plots, "CG stride", &figure)
+}
+
+/// The cheapest setting of each study that meets its tolerance.
+struct Cheapest {
+    /// The divisor k of the time step t_c/k for the restitution of binary collisions,
+    restitution: Option<f64>,
+    /// for the energy drift of the elastic packing,
+    drift: Option<f64>,
+    /// for the chute's mean velocity V,
+    velocity: Option<f64>,
+    /// and for its bulk solid fraction φ.
+    phi: Option<f64>,
+    /// The fastest skin with no missed contact.
+    skin: Option<f64>,
+    /// The difference of the CG cutoff 3w to 6w.
+    cutoff3_difference: f64,
+    /// The fewest segment mass elements n_q within CG_TOLERANCE of n_q = 16.
+    n_q: Option<f64>,
+}
+
+impl Cheapest {
+    fn new(studies: &Studies, fits: &ChuteFits) -> Cheapest {
+        let (dt, cgs) = (&studies.dt, &studies.cg);
+        Cheapest {
+            restitution: cheapest(
+                &dt.restitution,
+                |x| x.divisor,
+                timestep::Restitution::error,
+                RESTITUTION_TOLERANCE,
+            ),
+            drift: cheapest(
+                &dt.drift,
+                |d| d.divisor,
+                |d| d.drift_per_1000_tc,
+                DRIFT_TOLERANCE,
+            ),
+            velocity: cheapest(
+                &dt.flow,
+                |f| f.divisor,
+                |f| bound(fits.velocity, f.divisor),
+                VELOCITY_TOLERANCE,
+            ),
+            phi: cheapest(
+                &dt.flow,
+                |f| f.divisor,
+                |f| bound(fits.phi, f.divisor),
+                SOLID_FRACTION_TOLERANCE,
+            ),
+            skin: studies
+                .skin
+                .rows
+                .iter()
+                .filter(|s| s.missed == 0)
+                .min_by(|a, b| a.micros_per_step.total_cmp(&b.micros_per_step))
+                .map(|s| s.skin),
+            cutoff3_difference: cgs
+                .cutoffs
+                .iter()
+                .find(|c| c.setting == 3.0)
+                .and_then(|c| c.difference)
+                .unwrap_or(f64::NAN),
+            n_q: cheapest(
+                &cgs.elements[1..],
+                |c| c.setting,
+                |c| c.difference.unwrap_or(f64::INFINITY),
+                CG_TOLERANCE,
+            ),
+        }
+    }
+
+    /// The cheapest time step meeting every Δt tolerance: the smallest of the divisors.
+    fn step(&self) -> Option<f64> {
+        [self.restitution, self.drift, self.velocity, self.phi]
+            .into_iter()
+            .try_fold(0.0_f64, |worst, k| k.map(|k| worst.max(k)))
+    }
+}
+
+/// A row of the tolerance table for a time step: the cheapest t_c/k meeting `tolerance`.
+fn step_row(quantity: &str, tolerance: String, k: Option<f64>) -> Vec<String> {
+    vec![
+        quantity.into(),
+        tolerance,
+        step_name(k),
+        "t_c/50".into(),
+        yes(k.is_some_and(|k| k <= DEFAULT_DIVISOR)),
+    ]
+}
+
+/// The tolerance of a chute quantity's Δt bias, and the bias at the default.
+fn bias_tolerance(tolerance: f64, fit: Option<FirstOrderFit>) -> String {
+    format!(
+        "Δt bias + {SIGMAS}σ within {}% of Δt → 0 (at t_c/50: {})",
+        sig(100.0 * tolerance),
+        bias_text(fit, DEFAULT_DIVISOR)
+    )
+}
+
+/// The summary: each tolerance, the cheapest setting meeting it, and whether the default does.
+fn tolerances(r: &mut Report, c: &Cheapest, fits: &ChuteFits, sk: &skin::SkinStudy) {
     r.heading(2, "Tolerances and the cheapest setting that meets each");
     r.table(
         &[
@@ -762,68 +850,64 @@ fn main() -> Result<()> {
             "default meets it",
         ],
         &[
-            vec![
-                "restitution (spheres and rods)".into(),
+            step_row(
+                "restitution (spheres and rods)",
                 "within 0.1%".into(),
-                step_name(k_restitution),
-                "t_c/50".into(),
-                at_default(k_restitution),
-            ],
-            vec![
-                "energy drift, elastic packing".into(),
+                c.restitution,
+            ),
+            step_row(
+                "energy drift, elastic packing",
                 "< 1e-3 per 1000 t_c".into(),
-                step_name(k_drift),
-                "t_c/50".into(),
-                at_default(k_drift),
-            ],
-            vec![
-                "chute mean velocity".into(),
-                format!(
-                    "Δt bias + {SIGMAS}σ within {}% of Δt → 0 (at t_c/50: {})",
-                    sig(100.0 * VELOCITY_TOLERANCE),
-                    bias_text(&velocity_fit, 50.0)
-                ),
-                step_name(k_velocity),
-                "t_c/50".into(),
-                at_default(k_velocity),
-            ],
-            vec![
-                "chute bulk solid fraction".into(),
-                format!(
-                    "Δt bias + {SIGMAS}σ within {}% of Δt → 0 (at t_c/50: {})",
-                    sig(100.0 * SOLID_FRACTION_TOLERANCE),
-                    bias_text(&phi_fit, 50.0)
-                ),
-                step_name(k_phi),
-                "t_c/50".into(),
-                at_default(k_phi),
-            ],
+                c.drift,
+            ),
+            step_row(
+                "chute mean velocity",
+                bias_tolerance(VELOCITY_TOLERANCE, fits.velocity),
+                c.velocity,
+            ),
+            step_row(
+                "chute bulk solid fraction",
+                bias_tolerance(SOLID_FRACTION_TOLERANCE, fits.phi),
+                c.phi,
+            ),
             vec![
                 "neighbour skin".into(),
                 "zero missed contacts".into(),
-                skin_best.map_or("none".into(), |s| format!("fastest: {} l", sig(s))),
+                c.skin
+                    .map_or("none".into(), |s| format!("fastest: {} l", sig(s))),
                 "0.1 l".into(),
                 yes(sk.rows.iter().any(|s| s.skin == 0.1 && s.missed == 0)),
             ],
             vec![
                 "CG cutoff".into(),
                 "within 1% of 6w".into(),
-                format!("3w (difference {})", sig(cutoff3)),
+                format!("3w (difference {})", sig(c.cutoff3_difference)),
                 "3w".into(),
-                yes(cutoff3 <= CG_TOLERANCE),
+                yes(c.cutoff3_difference <= CG_TOLERANCE),
             ],
             vec![
                 "CG mass elements (segment mode)".into(),
                 "within 1% of n_q = 16".into(),
-                n_q.map_or("none".into(), |n| format!("n_q = {n}")),
+                c.n_q.map_or("none".into(), |n| format!("n_q = {n}")),
                 "point".into(),
                 "n/a (point is the standard definition)".into(),
             ],
         ],
     );
-    let k_all = [k_restitution, k_drift, k_velocity, k_phi]
-        .into_iter()
-        .try_fold(0.0_f64, |worst, k| k.map(|k| worst.max(k)));
+}
+
+/// Why the tolerances are what they are, and what the defaults come to against them.
+fn why_these_tolerances(r: &mut Report, c: &Cheapest, fits: &ChuteFits, studies: &Studies) {
+    let skin_cost = |skin: Option<f64>| {
+        studies
+            .skin
+            .rows
+            .iter()
+            .find(|s| Some(s.skin) == skin)
+            .map_or(f64::NAN, |s| s.micros_per_step)
+    };
+    let skin_ratio = skin_cost(c.skin) / skin_cost(Some(0.1));
+    let k_all = c.step();
     r.para(&format!(
         "Why these tolerances: restitution within 0.1% is an order below the percent to which \
          e_n of real particles is known, so that Δt never competes with the material \
@@ -840,12 +924,12 @@ fn main() -> Result<()> {
          per step{}.",
         step_name(k_all),
         match k_all {
-            Some(k) if k == default_k => ": the cheapest",
-            Some(k) if k < default_k => ": safe, but not the cheapest",
+            Some(k) if k == DEFAULT_DIVISOR => ": the cheapest",
+            Some(k) if k < DEFAULT_DIVISOR => ": safe, but not the cheapest",
             _ => ": it misses a tolerance",
         },
-        sig(100.0 * SIGMAS * velocity_fit.map_or(f64::NAN, |f| f.relative_bias(50.0).1)),
-        dt.flow_time,
+        sig(100.0 * SIGMAS * fits.velocity.map_or(f64::NAN, |f| f.relative_bias(DEFAULT_DIVISOR).1)),
+        studies.dt.flow_time,
         sig(skin_ratio),
         if skin_ratio > 0.8 {
             ", within the timing noise (10–20%): not significantly cheaper"
@@ -853,15 +937,6 @@ fn main() -> Result<()> {
             ""
         },
     ));
-
-    std::fs::write(&args.output, &r.text)
-        .with_context(|| format!("write {}", args.output.display()))?;
-    eprintln!(
-        "wrote {} in {:.0} s",
-        args.output.display(),
-        started.elapsed().as_secs_f64()
-    );
-    Ok(())
 }
 
 fn yes(b: bool) -> String {

@@ -15,6 +15,9 @@ use crate::study::common::{
 /// The divisors k of Δt = t_c/k studied.
 pub const DIVISORS: [f64; 5] = [10.0, 20.0, 50.0, 100.0, 200.0];
 
+/// e_n of the contact law of the binary collisions: what their measured e is compared with.
+pub const NORMAL_RESTITUTION: f64 = 0.88;
+
 /// Restitution of one head-on binary collision at Δt = t_c/k.
 #[derive(Debug, Clone)]
 pub struct Restitution {
@@ -26,6 +29,15 @@ pub struct Restitution {
     pub rods: f64,
     /// Wall time of both collisions, seconds.
     pub seconds: f64,
+}
+
+impl Restitution {
+    /// The worse of the two relative errors |e/e_n − 1| (the continuous-time linear
+    /// spring-dashpot gives e_n exactly, so all of it is the time step's).
+    pub fn error(&self) -> f64 {
+        ((self.spheres / NORMAL_RESTITUTION - 1.0).abs())
+            .max((self.rods / NORMAL_RESTITUTION - 1.0).abs())
+    }
 }
 
 /// Energy drift of an elastic frictionless rod packing at Δt = t_c/k.
@@ -77,6 +89,23 @@ pub struct TimeStepStudy {
     pub flow_time: f64,
 }
 
+impl TimeStepStudy {
+    /// The first-order fit against Δt/t_c = 1/k over the chute runs of the quantity that
+    /// `value` gives, with its standard error, of each run.
+    pub fn flow_fit(&self, value: impl Fn(&Flow) -> (f64, f64)) -> Option<FirstOrderFit> {
+        FirstOrderFit::new(
+            &self
+                .flow
+                .iter()
+                .map(|f| {
+                    let (y, e) = value(f);
+                    (1.0 / f.divisor, y, e)
+                })
+                .collect::<Vec<_>>(),
+        )
+    }
+}
+
 /// Coefficient of restitution of the collision of two particles of aspect ratio ζ, axes
 /// along z, approaching along x at relative speed 0.2 sqrt(g l) from a gap of 1% of r.
 fn restitution(zeta: f64, divisor: f64) -> Result<f64> {
@@ -88,7 +117,7 @@ fn restitution(zeta: f64, divisor: f64) -> Result<f64> {
     let mut scene = two_particles(
         zeta,
         zeta,
-        0.88,
+        NORMAL_RESTITUTION,
         0.0,
         Placement::at(centre - offset, DVec3::Z).moving(DVec3::new(speed, 0.0, 0.0)),
         Placement::at(centre + offset, DVec3::Z).moving(DVec3::new(-speed, 0.0, 0.0)),
