@@ -11,9 +11,7 @@ use chute_model::geometry::{
     minimum_image, segment_contact, segment_sphere_contact, sphere_contact, wall_contact,
     ContactGeometry,
 };
-use chute_model::rotation::{
-    self, axis_of, free_rotor_drift, sphere_rotation, Rotor, Turned, ROTOR_BLOCK,
-};
+use chute_model::rotation::{self, free_rotor_drift, Rotor, Turned, ROTOR_BLOCK};
 use chute_model::scene::{BaseSphere, ContactLaw};
 
 use crate::neighbours::NeighbourList;
@@ -591,7 +589,7 @@ fn gather_one<const RODS: bool, const FRICTION: bool, const ROTATION: bool, cons
         After::KickDrift => {
             kick_momenta::<ROTATION>(&mut b, p, 0.5 * int.dt, int.gravity);
             kick_momenta::<ROTATION>(&mut b, p, 0.5 * int.dt, int.gravity);
-            drift::<ROTATION>(&mut b, p, int.dt, ctx.box_size, ctx.periodic);
+            drift(&mut b, int.dt, ctx.box_size, ctx.periodic);
             if !(RODS && ROTATION) {
                 if !(b.x.is_finite() && b.q.is_finite()) {
                     out.flag_non_finite(i as u32);
@@ -727,7 +725,7 @@ pub fn kick_drift_chunk<const ROTATION: bool>(
         let block_props = &props[first..first + block.len()];
         for (b, p) in block.iter_mut().zip(block_props) {
             kick_momenta::<ROTATION>(b, p, 0.5 * dt, gravity);
-            drift::<ROTATION>(b, p, dt, box_size, periodic);
+            drift(b, dt, box_size, periodic);
         }
         if ROTATION {
             rotate_rods(block, block_props, dt);
@@ -878,17 +876,11 @@ pub fn rod_angular_velocity(q: DQuat, l: DVec3, p: &Props) -> DVec3 {
     rotation::rod_angular_velocity(q, l, p.inv_inertia_par, p.inv_inertia_perp)
 }
 
-/// Drift over `dt`: x += dt v wrapped into the box; spheres (`ROTATION`) also turn,
-/// q ← exp(dt ω/2) q. A rod's rotation is left to [`rotate_rods`], which turns a block of
-/// rods at once.
+/// Drift over `dt`: x += dt v wrapped into the box. A rod's rotation is left to
+/// [`rotate_rods`], which turns a block of rods at once; a sphere's orientation is not
+/// integrated (model.md §4: it has no effect on a sphere's motion).
 #[inline(always)]
-pub fn drift<const ROTATION: bool>(
-    body: &mut Body,
-    p: &Props,
-    dt: f64,
-    box_size: DVec3,
-    periodic: [bool; 3],
-) {
+pub fn drift(body: &mut Body, dt: f64, box_size: DVec3, periodic: [bool; 3]) {
     let mut x = body.x + dt * body.v;
     for k in 0..3 {
         if periodic[k] {
@@ -896,10 +888,6 @@ pub fn drift<const ROTATION: bool>(
         }
     }
     body.x = x;
-    if ROTATION && !p.is_rod() {
-        body.q = sphere_rotation(body.q, body.w, dt);
-        body.u = axis_of(body.q);
-    }
 }
 
 /// x wrapped into [0, l).

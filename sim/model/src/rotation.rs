@@ -3,8 +3,8 @@
 //! Rods: the symmetric free-rotor splitting of Dullweber, Leimkuhler and McLachlan: the
 //! body-frame angular momentum π = Rᵀ L is turned by exact rotations about body x by Δt/2,
 //! y by Δt/2, z by Δt, y by Δt/2, x by Δt/2 ([`SPLITTING`]), and q is multiplied by the same
-//! five rotations. World L is untouched (no torque acts during a drift). Spheres (isotropic,
-//! ω constant during a drift): q ← exp(Δt ω/2) q.
+//! five rotations. World L is untouched (no torque acts during a drift). A sphere's
+//! orientation has no effect on its motion and is not integrated.
 //!
 //! [`free_rotor_drift`] turns a block of rods stage by stage across the block: each rod's
 //! five sub-rotations form one dependency chain, and interleaving the chains of several
@@ -100,12 +100,6 @@ fn turned(rotor: &Rotor, halves: [(f64, f64); 5], pi: DVec3) -> Turned {
         u: axis_of(q),
         w,
     }
-}
-
-/// The rotation of a sphere over `dt` at angular velocity `w`: q ← exp(dt ω/2) q.
-#[inline(always)]
-pub fn sphere_rotation(q: DQuat, w: DVec3, dt: f64) -> DQuat {
-    unit(rotation_by(dt * w) * q)
 }
 
 /// ω = R I⁻¹ Rᵀ L for a rod of orientation q.
@@ -230,40 +224,17 @@ fn sin_cos(x: f64) -> (f64, f64) {
     }
 }
 
-/// Unit quaternion of the rotation by the vector `v` (angle |v| about v/|v|): exp(v/2),
-/// with sin(|v|/2)/|v| from its series at small angles, so no division by |v| → 0.
-#[inline(always)]
-fn rotation_by(v: DVec3) -> DQuat {
-    let angle2 = v.length_squared();
-    if angle2 < SERIES_ANGLE * SERIES_ANGLE {
-        let h2 = 0.25 * angle2;
-        // sin(h)/h with h = |v|/2, and cos h.
-        let (sinc, cos) = (sin_series(h2), cos_series(h2));
-        let xyz = 0.5 * sinc * v;
-        DQuat::from_xyzw(xyz.x, xyz.y, xyz.z, cos)
-    } else {
-        DQuat::from_scaled_axis(v)
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
-    fn series_rotations_match_libm() {
+    fn series_sine_and_cosine_match_libm() {
         for x in [0.0, 1e-12, 1e-6, -3e-4, 5e-3, 9.99e-3, -9.99e-3] {
             let (s, c) = sin_cos(x);
             // Series truncated after x⁹ and x¹⁰: exact to round-off (2 ulp) below 1e-2.
             assert!((s - x.sin()).abs() <= 2.0 * f64::EPSILON * x.abs(), "{x}");
             assert!((c - x.cos()).abs() <= 2.0 * f64::EPSILON, "{x}");
-            let v = DVec3::new(0.6, -0.8, 0.0) * x;
-            let q = rotation_by(v);
-            let reference = DQuat::from_scaled_axis(v);
-            assert!(
-                (q - reference).length() <= 4.0 * f64::EPSILON,
-                "{x}: {q} vs {reference}"
-            );
         }
     }
 

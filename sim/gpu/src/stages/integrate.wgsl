@@ -1,5 +1,6 @@
 // Time integration (engine.rs steps 1, 2 and 5): velocity Verlet for the centres, the
-// Dullweber–Leimkuhler–McLachlan splitting for rods, exp(Δt ω/2) for spheres.
+// Dullweber–Leimkuhler–McLachlan splitting for rods (a sphere's orientation is not
+// integrated).
 
 // Quaternion of a rotation by `angle` about the unit body axis `k` (0 = x, 1 = y, 2 = z).
 fn axis_rotation(k: u32, angle: f32) -> vec4<f32> {
@@ -95,28 +96,20 @@ fn kick_drift(@builtin(global_invocation_id) gid: vec3<u32>) {
     let x = drift(i, params.dt * velocities[i].xyz);
     positions[i] = vec4<f32>(x, positions[i].w);
     var u = vec3<f32>(1.0, 0.0, 0.0);
-    if (ROTATION) {
+    // Only rods turn: a sphere's orientation has no effect on its motion and is not
+    // integrated (model.md §4); rod scenes turn their spheres as rods of zero core.
+    if (RODS) {
         var q = orientations[i];
-        if (RODS) {
-            let l = angular_momenta[i].xyz;
-            var lb = rotate_inverse(q, l);
-            let h = params.dt;
-            free_rotation(0u, 0.5 * h, s.inv_inertia_parallel, &q, &lb);
-            free_rotation(1u, 0.5 * h, s.inv_inertia_perpendicular, &q, &lb);
-            free_rotation(2u, h, s.inv_inertia_perpendicular, &q, &lb);
-            free_rotation(1u, 0.5 * h, s.inv_inertia_perpendicular, &q, &lb);
-            free_rotation(0u, 0.5 * h, s.inv_inertia_parallel, &q, &lb);
-            q = normalize(q);
-            omegas[i] = vec4<f32>(rod_omega(q, l, s), 0.0);
-        } else {
-            let w = omegas[i].xyz;
-            let angle = length(w) * params.dt;
-            if (angle > 0.0) {
-                let axis = w / length(w);
-                let r = vec4<f32>(axis * sin(0.5 * angle), cos(0.5 * angle));
-                q = normalize(quat_mul(r, q));
-            }
-        }
+        let l = angular_momenta[i].xyz;
+        var lb = rotate_inverse(q, l);
+        let h = params.dt;
+        free_rotation(0u, 0.5 * h, s.inv_inertia_parallel, &q, &lb);
+        free_rotation(1u, 0.5 * h, s.inv_inertia_perpendicular, &q, &lb);
+        free_rotation(2u, h, s.inv_inertia_perpendicular, &q, &lb);
+        free_rotation(1u, 0.5 * h, s.inv_inertia_perpendicular, &q, &lb);
+        free_rotation(0u, 0.5 * h, s.inv_inertia_parallel, &q, &lb);
+        q = normalize(q);
+        omegas[i] = vec4<f32>(rod_omega(q, l, s), 0.0);
         orientations[i] = q;
         u = axis_of(q);
     }
