@@ -7,6 +7,9 @@
 //! `cargo bench -p chute-gpu --bench engine` runs N = 2,000, 8,000, 32,000; set
 //! `CHUTE_BENCH_N=2000,1000000` (or pass the list as an argument) for other sizes, and
 //! `CHUTE_BENCH_SECONDS` for the minimum timed duration per case (default 2).
+//! `CHUTE_BENCH_STAGES=STEPS` also prints the device time of each stage over one call of
+//! STEPS steps (`GpuEngine::stage_times`; at most ~800): total seconds, share and ns per
+//! particle-step, and the median of one run with the share of median × runs.
 
 use chute_model::random::RandomGeometry;
 use std::time::Instant;
@@ -67,6 +70,44 @@ fn sizes() -> Vec<usize> {
     }
 }
 
+/// Steps of the per-stage timing call (`CHUTE_BENCH_STAGES`), if asked for.
+fn stage_steps() -> Option<u64> {
+    let steps = std::env::var("CHUTE_BENCH_STAGES").ok()?;
+    Some(
+        steps
+            .parse()
+            .expect("CHUTE_BENCH_STAGES: a number of steps"),
+    )
+}
+
+/// Device time per stage over one call of `steps` steps of `n` particles.
+fn print_stage_times(engine: &mut GpuEngine, n: usize, steps: u64) {
+    let rebuilds = engine.rebuild_count();
+    let times = engine.stage_times(steps).expect("timed call");
+    let rebuilds = engine.rebuild_count() - rebuilds;
+    let total: f64 = times.iter().map(|t| t.seconds).sum();
+    let typical: f64 = times.iter().map(|t| t.median_seconds * t.runs as f64).sum();
+    let per_particle_step = 1e9 / (n as f64 * steps as f64);
+    println!(
+        "    {:<20} {:>5} {:>9} {:>6} {:>9} {:>9} {:>6}",
+        "stage", "runs", "total s", "%", "ns/p-st", "median s", "%"
+    );
+    for t in times {
+        let median_total = t.median_seconds * t.runs as f64;
+        println!(
+            "    {:<20} {:>5} {:>9.4} {:>6.1} {:>9.2} {:>9.2e} {:>6.1}",
+            t.stage,
+            t.runs,
+            t.seconds,
+            100.0 * t.seconds / total,
+            t.seconds * per_particle_step,
+            t.median_seconds,
+            100.0 * median_total / typical
+        );
+    }
+    println!("    all stages {total:.4} s over {steps} steps, {rebuilds} of them rebuilding");
+}
+
 fn main() {
     let seconds: f64 = std::env::var("CHUTE_BENCH_SECONDS")
         .ok()
@@ -112,6 +153,9 @@ fn main() {
                         contacts,
                         engine.rebuild_count() - rebuilds
                     );
+                    if let Some(steps) = stage_steps() {
+                        print_stage_times(&mut engine, n, steps);
+                    }
                     break;
                 }
                 steps = (steps as f64 * (1.2 * seconds / dt.max(1e-3)).clamp(2.0, 64.0)) as u64;

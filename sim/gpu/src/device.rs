@@ -64,7 +64,8 @@ impl Gpu {
         let info = adapter.get_info();
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("chute-gpu"),
-            required_features: wgpu::Features::empty(),
+            // Timestamps only for `GpuEngine::stage_times`; requesting them changes nothing else.
+            required_features: adapter.features() & crate::timing::FEATURES,
             required_limits: adapter.limits(),
             experimental_features: wgpu::ExperimentalFeatures::disabled(),
             memory_hints: wgpu::MemoryHints::Performance,

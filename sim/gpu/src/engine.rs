@@ -13,6 +13,9 @@ use crate::device::Gpu;
 use crate::layout::{self, binding, blowup, slot, Grid, Params, SpeciesGpu};
 use crate::pipeline::{Bindings, StepPipeline, StepRange, STEPS_PER_SUBMISSION};
 use crate::stages::{self, StageContext};
+use crate::timing::StageClock;
+
+mod stage_times;
 
 /// The wgpu DEM engine (f32 storage, WGSL compute; see the crate documentation).
 pub struct GpuEngine {
@@ -41,6 +44,8 @@ pub struct GpuEngine {
     /// Why the last `set_state` could not load (a capacity beyond the device); returned
     /// by the next `step`.
     pending: Option<EngineError>,
+    /// Timestamps after each stage while `stage_times` runs; `None` otherwise.
+    clock: Option<StageClock>,
 }
 
 /// Capacity growth factor and margin once a build needed more slots than allocated.
@@ -167,6 +172,7 @@ impl GpuEngine {
             record_count: 0,
             rebuilds: 0,
             pending: None,
+            clock: None,
         };
         engine.upload_constants();
         engine.set_state(&scene.initial);
@@ -468,6 +474,7 @@ impl GpuEngine {
             group0: &self.group0,
             group1: &self.group1,
             dispatch_args: &self.buffers.dispatch_args,
+            clock: self.clock.as_ref(),
         }
     }
 

@@ -16,6 +16,7 @@ mod engine;
 pub mod layout;
 pub mod pipeline;
 pub mod stages;
+pub mod timing;
 pub mod wgsl;
 
 pub use device::{gpu_available, preferred_adapter};

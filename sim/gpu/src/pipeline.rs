@@ -9,6 +9,7 @@ use crate::stages::integrate::Integrate;
 use crate::stages::neighbours::Neighbours;
 use crate::stages::traction::Traction;
 use crate::stages::StageContext;
+use crate::timing::StageClock;
 
 /// Steps encoded per command buffer: enough to keep the queue busy without a CPU round
 /// trip, few enough to bound the size of one command buffer (10 dispatches a step, 7 of them
@@ -45,6 +46,24 @@ pub struct Bindings<'a> {
     pub group1: &'a wgpu::BindGroup,
     /// The indirect-argument buffer.
     pub dispatch_args: &'a wgpu::Buffer,
+    /// Timestamps after each stage (`GpuEngine::stage_times` only).
+    pub clock: Option<&'a StageClock>,
+}
+
+impl Bindings<'_> {
+    /// Marks the end of `stage` on the clock, if any.
+    fn mark(&self, pass: &mut wgpu::ComputePass, stage: &'static str) {
+        if let Some(clock) = self.clock {
+            clock.mark(pass, stage);
+        }
+    }
+
+    /// Marks the start of a pass on the clock, if any.
+    fn start(&self, pass: &mut wgpu::ComputePass) {
+        if let Some(clock) = self.clock {
+            clock.start(pass);
+        }
+    }
 }
 
 impl StepPipeline {
@@ -100,23 +119,35 @@ impl StepPipeline {
     }
 
     /// The force evaluation whose forces outlast the call, and the base traction of it.
-    fn evaluate_last(&self, pass: &mut wgpu::ComputePass, n: u32, evaluation: Evaluation) {
+    fn evaluate_last(
+        &self,
+        pass: &mut wgpu::ComputePass,
+        n: u32,
+        evaluation: Evaluation,
+        b: &Bindings,
+    ) {
         self.forces.evaluate(pass, n, evaluation);
+        b.mark(pass, "forces (last step)");
         self.traction.reduce(pass, n);
+        b.mark(pass, "traction");
     }
 
     /// A neighbour rebuild (if requested) and a force evaluation, without integration:
     /// the forces of the current configuration that the first kick needs.
     pub fn encode_forces_only(&self, pass: &mut wgpu::ComputePass, n: u32, b: &Bindings) {
         pass.set_bind_group(0, b.group0, &[]);
+        b.start(pass);
         self.rebuild_if_requested(pass, b);
-        self.evaluate_last(pass, n, Evaluation::Last);
+        self.evaluate_last(pass, n, Evaluation::Last, b);
     }
 
     fn rebuild_if_requested(&self, pass: &mut wgpu::ComputePass, b: &Bindings) {
         self.cells.decide(pass, b.group1);
+        b.mark(pass, "decide");
         self.cells.sort(pass, b.dispatch_args);
+        b.mark(pass, "cell list");
         self.neighbours.build(pass, b.dispatch_args);
+        b.mark(pass, "neighbour list");
     }
 
     /// Encodes the steps of `range`; the closing half kick of each step is fused into the
@@ -129,13 +160,16 @@ impl StepPipeline {
         b: &Bindings,
     ) {
         pass.set_bind_group(0, b.group0, &[]);
+        b.start(pass);
         let last = range.total - 1;
         for s in range.first..range.first + range.count {
             self.integrate.kick_drift(pass, n, s > 0);
+            b.mark(pass, "kick_drift");
             self.rebuild_if_requested(pass, b);
             pass.set_bind_group(0, b.group0, &[]);
             if s != last {
                 self.forces.evaluate(pass, n, Evaluation::Inner);
+                b.mark(pass, "forces");
                 continue;
             }
             let evaluation = if range.record_last {
@@ -143,8 +177,9 @@ impl StepPipeline {
             } else {
                 Evaluation::Last
             };
-            self.evaluate_last(pass, n, evaluation);
+            self.evaluate_last(pass, n, evaluation, b);
             self.integrate.kick(pass, n);
+            b.mark(pass, "kick");
         }
     }
 }
