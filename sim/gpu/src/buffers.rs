@@ -62,7 +62,7 @@ pub fn byte_sizes(effects: &Effects, s: &Sizes) -> [u64; binding::COUNT as usize
         on(effects.rods, v4),
         v4,
         on(rot, v4),
-        2 * v4,
+        if effects.rods { 2 * v4 } else { v4 },
         4 * slots,
         4 * s.particles,
         on(fr, 16 * slots),

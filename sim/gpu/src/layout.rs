@@ -34,7 +34,8 @@ pub mod binding {
         FORCES = 8: ReadWrite forces: "array<vec4<f32>>", "forces";
         /// Torques.
         TORQUES = 9: ReadWrite torques: "array<vec4<f32>>", "torques";
-        /// Core tips (end 0, end 1) at the last neighbour-list build.
+        /// Core tips at the last neighbour-list build: ends 0 and 1 of a rod, one per sphere
+        /// (`tip_slot` in `common.wgsl`).
         TIP_REFERENCES = 10: ReadWrite tip_references: "array<vec4<f32>>", "tip_references";
         /// Neighbour lists.
         NEIGHBOURS = 11: ReadWrite neighbours: "array<u32>", "neighbour_lists";

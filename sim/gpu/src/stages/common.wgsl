@@ -125,3 +125,11 @@ fn cell_index(c: vec3<i32>) -> u32 {
     let n = params.cells;
     return (u32(c.z) * n.y + u32(c.y)) * n.x + u32(c.x);
 }
+
+// Entry of core tip `end` of particle i in `tip_references`: two per rod; one per sphere,
+// whose two tips are its centre, so that a sphere's rebuild check loads 16 B rather than a
+// 32 B sector of which it uses half.
+fn tip_slot(i: u32, end: u32) -> u32 {
+    if (RODS) { return 2u * i + end; }
+    return i;
+}

@@ -122,12 +122,12 @@ fn kick_drift(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     if (!is_finite3(x)) { flag_blowup(i, BLOWUP_NON_FINITE); }
     let half_skin = 0.5 * params.skin;
-    var moved = length(minimum_image(x - tip_references[2u * i].xyz)) > half_skin;
+    var moved = length(minimum_image(x - tip_references[tip_slot(i, 0u)].xyz)) > half_skin;
     if (RODS) {
         let tip0 = x - s.half_core * u;
         let tip1 = x + s.half_core * u;
-        moved = length(minimum_image(tip0 - tip_references[2u * i].xyz)) > half_skin
-            || length(minimum_image(tip1 - tip_references[2u * i + 1u].xyz)) > half_skin;
+        moved = length(minimum_image(tip0 - tip_references[tip_slot(i, 0u)].xyz)) > half_skin
+            || length(minimum_image(tip1 - tip_references[tip_slot(i, 1u)].xyz)) > half_skin;
     }
     if (moved) { atomicOr(&control[C_REBUILD_REQUEST], 1u); }
 }

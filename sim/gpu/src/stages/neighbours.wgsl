@@ -106,6 +106,6 @@ fn build_lists(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     atomicMax(&control[C_NEIGHBOURS_NEEDED], count);
     neighbour_counts[i] = min(count, cap);
-    tip_references[2u * i] = vec4<f32>(x - s.half_core * me.u, 0.0);
-    tip_references[2u * i + 1u] = vec4<f32>(x + s.half_core * me.u, 0.0);
+    tip_references[tip_slot(i, 0u)] = vec4<f32>(x - s.half_core * me.u, 0.0);
+    if (RODS) { tip_references[tip_slot(i, 1u)] = vec4<f32>(x + s.half_core * me.u, 0.0); }
 }
