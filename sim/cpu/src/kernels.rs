@@ -306,51 +306,6 @@ fn pair_chunk_portable<
     worst
 }
 
-/// Particle–base forces of `base_pairs[offset..offset + forces.len()]`, as [`pair_chunk`].
-#[inline(always)]
-fn base_chunk_portable<
-    const RODS: bool,
-    const FRICTION: bool,
-    const ROTATION: bool,
-    const DAMPING: bool,
->(
-    ctx: &Context,
-    offset: usize,
-    forces: &mut [DVec3],
-    torques: &mut [DVec3],
-    springs: &mut [DVec3],
-    geometry: &mut [Option<ContactGeometry>],
-) -> MaxOverlap {
-    let mut worst = MaxOverlap::NONE;
-    let pairs = &ctx.list.base_pairs[offset..offset + forces.len()];
-    for (k, &[i, bi]) in pairs.iter().enumerate() {
-        let a = &ctx.bodies[i as usize];
-        let pa = &ctx.props[i as usize];
-        let sphere = &ctx.base[bi as usize];
-        let d0 = minimum_image(a.x - sphere.centre, ctx.box_size, ctx.periodic);
-        let h = if RODS { pa.half_core } else { 0.0 };
-        let contact = segment_sphere_contact(d0, a.u, h, pa.radius, sphere.radius);
-        keep_geometry(geometry, k, contact);
-        let Some(g) = contact else {
-            clear_pair::<FRICTION, ROTATION, _>(forces, torques, springs, k);
-            continue;
-        };
-        let f =
-            contact_force_on::<FRICTION, ROTATION, DAMPING>(ctx, a, None, &g, pa.mass, springs, k);
-        forces[k] = f;
-        if ROTATION {
-            torques[k] = g.lever_i.cross(f);
-        }
-        worst.offer(
-            g.overlap,
-            pa.radius.min(sphere.radius),
-            i,
-            chute_formats::Partner::Base(bi).encode(),
-        );
-    }
-    worst
-}
-
 /// The core ends of a particle relative to its centre: one for a sphere, two for a rod.
 #[inline(always)]
 pub fn end_offsets(body: &Body, props: &Props) -> ([DVec3; 2], usize) {
@@ -390,8 +345,8 @@ pub struct Integration {
 pub struct GatherResult {
     /// Largest squared core-tip displacement since the last build (after a drift).
     pub max_tip_shift2: f64,
-    /// Largest wall overlap.
-    pub wall_overlap: MaxOverlap,
+    /// Largest overlap with a base sphere or the wall.
+    pub fixed_overlap: MaxOverlap,
     /// First particle with a non-finite force or position.
     pub non_finite: Option<u32>,
 }
@@ -401,7 +356,7 @@ impl GatherResult {
     pub fn merge(self, other: GatherResult) -> GatherResult {
         GatherResult {
             max_tip_shift2: self.max_tip_shift2.max(other.max_tip_shift2),
-            wall_overlap: self.wall_overlap.max(other.wall_overlap),
+            fixed_overlap: self.fixed_overlap.max(other.fixed_overlap),
             non_finite: match (self.non_finite, other.non_finite) {
                 (Some(a), Some(b)) => Some(a.min(b)),
                 (a, b) => a.or(b),
@@ -416,7 +371,7 @@ impl GatherResult {
     /// Identity of [`GatherResult::merge`].
     pub const EMPTY: GatherResult = GatherResult {
         max_tip_shift2: 0.0,
-        wall_overlap: MaxOverlap::NONE,
+        fixed_overlap: MaxOverlap::NONE,
         non_finite: None,
     };
 }
@@ -427,18 +382,60 @@ pub struct PairResults<'a> {
     pub forces: &'a [DVec3],
     /// Torques on i and j of each pair.
     pub torques: &'a [[DVec3; 2]],
-    /// Force on the particle of each base pair.
-    pub base_forces: &'a [DVec3],
-    /// Torque on the particle of each base pair.
-    pub base_torques: &'a [DVec3],
 }
 
-/// Sums the forces on particles `offset..offset + bodies.len()` in a fixed order (own
-/// pairs, partner pairs, base, wall), adds wall contacts, then integrates as `int.after`
-/// says. `tips` holds the core tips at the last build; `wall_record` (when non-empty)
-/// receives the wall forces per end, `fixed_forces` (when non-empty) the force of the base
-/// spheres and the wall on each particle (the base traction's share of it).
-#[allow(clippy::too_many_arguments)]
+/// A contact with a fixed partner (a base sphere, the wall), kept for the contact records.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Touch {
+    /// Force on the particle.
+    pub force: DVec3,
+    /// Lever arm of the contact point from the particle's centre.
+    pub lever: DVec3,
+}
+
+/// The state a gather task owns: a chunk of bodies and what belongs to them alone. Each
+/// slice is empty when its effect is off (springs without friction, records when not
+/// recording, fixed forces when the base traction is not summed).
+pub struct GatherChunk<'a> {
+    /// Scene slot of the first body.
+    pub offset: usize,
+    /// The bodies, integrated in place.
+    pub bodies: &'a mut [Body],
+    /// Two wall springs per body.
+    pub wall_springs: &'a mut [[DVec3; 2]],
+    /// The springs of the chunk's base pairs (they start at the first body's).
+    pub base_springs: &'a mut [DVec3],
+    /// Wall contacts per body and core end, for the records.
+    pub wall_record: &'a mut [[Option<Touch>; 2]],
+    /// Base contacts per base pair of the chunk, for the records.
+    pub base_record: &'a mut [Option<Touch>],
+    /// Per body, the force of the base spheres and the wall on it.
+    pub fixed_forces: &'a mut [DVec3],
+}
+
+/// What one particle's gather owns, cut from its [`GatherChunk`] (empty as there).
+struct Owned<'a> {
+    base_pairs: &'a [[u32; 2]],
+    base_springs: &'a mut [DVec3],
+    base_record: &'a mut [Option<Touch>],
+    wall_springs: &'a mut [DVec3],
+    wall_record: &'a mut [Option<Touch>],
+    fixed: Option<&'a mut DVec3>,
+}
+
+/// The slice `v[range]`, or `v` itself when it is empty (an effect that is off).
+#[inline(always)]
+fn cut<T>(v: &mut [T], range: std::ops::Range<usize>) -> &mut [T] {
+    if v.is_empty() {
+        v
+    } else {
+        &mut v[range]
+    }
+}
+
+/// Sums the forces on the particles of `chunk` in a fixed order (own pairs, partner
+/// pairs, base spheres, wall), computing the base and wall contacts on the way, then
+/// integrates as `int.after` says. `tips` holds the core tips at the last build.
 #[inline(always)]
 fn gather_chunk_portable<
     const RODS: bool,
@@ -449,31 +446,36 @@ fn gather_chunk_portable<
     ctx: &Context,
     results: &PairResults,
     int: &Integration,
-    offset: usize,
-    bodies: &mut [Body],
-    wall_springs: &mut [[DVec3; 2]],
-    wall_record: &mut [[Option<WallTouch>; 2]],
-    fixed_forces: &mut [DVec3],
+    chunk: GatherChunk,
     tips: &[[DVec3; 2]],
 ) -> GatherResult {
     let mut out = GatherResult::EMPTY;
-    let record = !wall_record.is_empty();
-    let traction = !fixed_forces.is_empty();
+    let GatherChunk {
+        offset,
+        bodies,
+        wall_springs,
+        base_springs,
+        wall_record,
+        base_record,
+        fixed_forces,
+    } = chunk;
+    let base_start = &ctx.list.base_start;
+    let base0 = base_start[offset] as usize;
     for (c, block) in bodies.chunks_mut(ROTOR_BLOCK).enumerate() {
         let first = c * ROTOR_BLOCK;
         for (kb, body) in block.iter_mut().enumerate() {
-            let k = first + kb;
+            let (k, i) = (first + kb, offset + first + kb);
+            let (lo, hi) = (base_start[i] as usize, base_start[i + 1] as usize);
+            let owned = Owned {
+                base_pairs: &ctx.list.base_pairs[lo..hi],
+                base_springs: cut(base_springs, lo - base0..hi - base0),
+                base_record: cut(base_record, lo - base0..hi - base0),
+                wall_springs: wall_springs.get_mut(k).map_or(&mut [], |w| &mut w[..]),
+                wall_record: wall_record.get_mut(k).map_or(&mut [], |w| &mut w[..]),
+                fixed: fixed_forces.get_mut(k),
+            };
             gather_one::<RODS, FRICTION, ROTATION, DAMPING>(
-                ctx,
-                results,
-                int,
-                offset + k,
-                &tips[offset + k],
-                body,
-                &mut wall_springs[if FRICTION { k } else { 0 }..],
-                &mut wall_record[if record { k } else { 0 }..],
-                &mut fixed_forces[if traction { k } else { 0 }..],
-                &mut out,
+                ctx, results, int, i, &tips[i], body, owned, &mut out,
             );
         }
         // Without rods each body was checked in `gather_one`.
@@ -495,12 +497,12 @@ fn gather_chunk_portable<
     out
 }
 
-/// The gather of particle i (`body`, core tips `tips_at_build` at the last build;
-/// `wall_springs`, `wall_record` and `fixed_forces`, when not empty, start at its entry;
-/// the last receives the sum of its base and wall forces, summed apart from the total so
-/// that the total rounds exactly as without it) up to its kicks
-/// and its drift. In a `RODS` scene (with rotation) the drift leaves the orientation, and
-/// the checks after the drift, to [`rotate_rods`] and the block loop of the caller.
+/// The gather of particle i (`body`, core tips `tips_at_build` at the last build, its own
+/// springs and records in `owned`) up to its kicks and its drift. Its base and wall force
+/// is also summed apart from the total (into `owned.fixed`, for the base traction), so
+/// that the total rounds exactly as without it. In a `RODS` scene the drift leaves the
+/// orientation, and the checks after the drift, to [`rotate_rods`] and the block loop of
+/// the caller.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn gather_one<const RODS: bool, const FRICTION: bool, const ROTATION: bool, const DAMPING: bool>(
@@ -510,14 +512,11 @@ fn gather_one<const RODS: bool, const FRICTION: bool, const ROTATION: bool, cons
     i: usize,
     tips_at_build: &[DVec3; 2],
     body: &mut Body,
-    wall_springs: &mut [[DVec3; 2]],
-    wall_record: &mut [[Option<WallTouch>; 2]],
-    fixed_forces: &mut [DVec3],
+    owned: Owned,
     out: &mut GatherResult,
 ) {
     let list = ctx.list;
     let p = &ctx.props[i];
-    let traction = !fixed_forces.is_empty();
     let mut f = DVec3::ZERO;
     let mut tau = DVec3::ZERO;
     let mut fixed = DVec3::ZERO;
@@ -536,43 +535,39 @@ fn gather_one<const RODS: bool, const FRICTION: bool, const ROTATION: bool, cons
             tau += results.torques[pk as usize][1];
         }
     }
-    for bk in list.base_start[i] as usize..list.base_start[i + 1] as usize {
-        f += results.base_forces[bk];
-        if traction {
-            fixed += results.base_forces[bk];
-        }
-        if ROTATION {
-            tau += results.base_torques[bk];
-        }
-    }
-    if let Some(wall_y) = int.wall_y {
-        let sums = Sums {
+    let traction = owned.fixed.is_some();
+    base_forces::<RODS, FRICTION, ROTATION, DAMPING>(
+        ctx,
+        i,
+        body,
+        owned.base_pairs,
+        owned.base_springs,
+        owned.base_record,
+        Sums {
             force: &mut f,
             torque: &mut tau,
             fixed: traction.then_some(&mut fixed),
-        };
-        let springs: &mut [DVec3] = if FRICTION {
-            &mut wall_springs[0]
-        } else {
-            &mut []
-        };
-        let record: &mut [Option<WallTouch>] = match wall_record.first_mut() {
-            Some(r) => r,
-            None => &mut [],
-        };
+        },
+        &mut out.fixed_overlap,
+    );
+    if let Some(wall_y) = int.wall_y {
         wall_forces::<FRICTION, ROTATION, DAMPING>(
             ctx,
             i,
             body,
             wall_y,
-            springs,
-            record,
-            sums,
-            &mut out.wall_overlap,
+            owned.wall_springs,
+            owned.wall_record,
+            Sums {
+                force: &mut f,
+                torque: &mut tau,
+                fixed: traction.then_some(&mut fixed),
+            },
+            &mut out.fixed_overlap,
         );
     }
-    if traction {
-        fixed_forces[0] = fixed;
+    if let Some(slot) = owned.fixed {
+        *slot = fixed;
     }
     if !(f.is_finite() && tau.is_finite()) {
         out.flag_non_finite(i as u32);
@@ -607,21 +602,77 @@ fn gather_one<const RODS: bool, const FRICTION: bool, const ROTATION: bool, cons
     *body = b;
 }
 
-/// A wall contact of one core end, kept for the contact records.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct WallTouch {
-    /// Force of the wall on the particle.
-    pub force: DVec3,
-    /// Lever arm of the contact point from the particle's centre.
-    pub lever: DVec3,
-}
-
-/// The sums of a particle's gather the wall adds to (`fixed`: the base and wall share, for
-/// the base traction, when it is summed).
+/// The sums of a particle's gather that its fixed contacts add to (`fixed`: the base and
+/// wall share, for the base traction, when it is summed).
 struct Sums<'a> {
     force: &'a mut DVec3,
     torque: &'a mut DVec3,
     fixed: Option<&'a mut DVec3>,
+}
+
+impl Sums<'_> {
+    /// Adds the force `f` of a fixed partner acting at `lever` from the centre.
+    #[inline(always)]
+    fn add<const ROTATION: bool>(&mut self, f: DVec3, lever: DVec3) {
+        *self.force += f;
+        if let Some(fixed) = self.fixed.as_deref_mut() {
+            *fixed += f;
+        }
+        if ROTATION {
+            *self.torque += lever.cross(f);
+        }
+    }
+}
+
+/// The contacts of particle i (`body`) with the base spheres of its list entries
+/// `base_pairs`, added pair by pair to `sums`; `springs` and `record` (when not empty)
+/// are those pairs' springs and records, `worst` receives the largest overlap.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn base_forces<
+    const RODS: bool,
+    const FRICTION: bool,
+    const ROTATION: bool,
+    const DAMPING: bool,
+>(
+    ctx: &Context,
+    i: usize,
+    body: &Body,
+    base_pairs: &[[u32; 2]],
+    springs: &mut [DVec3],
+    record: &mut [Option<Touch>],
+    mut sums: Sums,
+    worst: &mut MaxOverlap,
+) {
+    let p = &ctx.props[i];
+    for (k, &[_, bi]) in base_pairs.iter().enumerate() {
+        let sphere = &ctx.base[bi as usize];
+        let d0 = minimum_image(body.x - sphere.centre, ctx.box_size, ctx.periodic);
+        let h = if RODS { p.half_core } else { 0.0 };
+        let contact = segment_sphere_contact(d0, body.u, h, p.radius, sphere.radius);
+        let touch = contact.map(|g| {
+            let f = contact_force_on::<FRICTION, ROTATION, DAMPING>(
+                ctx, body, None, &g, p.mass, springs, k,
+            );
+            sums.add::<ROTATION>(f, g.lever_i);
+            worst.offer(
+                g.overlap,
+                p.radius.min(sphere.radius),
+                i as u32,
+                chute_formats::Partner::Base(bi).encode(),
+            );
+            Touch {
+                force: f,
+                lever: g.lever_i,
+            }
+        });
+        if touch.is_none() && FRICTION && springs[k] != DVec3::ZERO {
+            springs[k] = DVec3::ZERO;
+        }
+        if !record.is_empty() {
+            record[k] = touch;
+        }
+    }
 }
 
 /// The flat wall's contacts with particle i (`body`), one per core end, added end by end
@@ -635,7 +686,7 @@ fn wall_forces<const FRICTION: bool, const ROTATION: bool, const DAMPING: bool>(
     body: &Body,
     wall_y: f64,
     springs: &mut [DVec3],
-    record: &mut [Option<WallTouch>],
+    record: &mut [Option<Touch>],
     mut sums: Sums,
     worst: &mut MaxOverlap,
 ) {
@@ -643,37 +694,28 @@ fn wall_forces<const FRICTION: bool, const ROTATION: bool, const DAMPING: bool>(
     let (ends, count) = end_offsets(body, p);
     for (e, &end) in ends[..count].iter().enumerate() {
         let contact = wall_contact(body.x.y, end, p.radius, wall_y);
-        let Some(g) = contact else {
-            if FRICTION {
-                springs[e] = DVec3::ZERO;
+        let touch = contact.map(|g| {
+            let f = contact_force_on::<FRICTION, ROTATION, DAMPING>(
+                ctx, body, None, &g, p.mass, springs, e,
+            );
+            sums.add::<ROTATION>(f, g.lever_i);
+            worst.offer(
+                g.overlap,
+                p.radius,
+                i as u32,
+                chute_formats::Partner::Wall(e as u8).encode(),
+            );
+            Touch {
+                force: f,
+                lever: g.lever_i,
             }
-            if !record.is_empty() {
-                record[e] = None;
-            }
-            continue;
-        };
-        let fw = contact_force_on::<FRICTION, ROTATION, DAMPING>(
-            ctx, body, None, &g, p.mass, springs, e,
-        );
-        *sums.force += fw;
-        if let Some(fixed) = sums.fixed.as_deref_mut() {
-            *fixed += fw;
-        }
-        if ROTATION {
-            *sums.torque += g.lever_i.cross(fw);
+        });
+        if touch.is_none() && FRICTION {
+            springs[e] = DVec3::ZERO;
         }
         if !record.is_empty() {
-            record[e] = Some(WallTouch {
-                force: fw,
-                lever: g.lever_i,
-            });
+            record[e] = touch;
         }
-        worst.offer(
-            g.overlap,
-            p.radius,
-            i as u32,
-            chute_formats::Partner::Wall(e as u8).encode(),
-        );
     }
 }
 
@@ -788,30 +830,13 @@ avx2_dispatch!(
 );
 
 avx2_dispatch!(
-    /// [`base_chunk_portable`], compiled for AVX2 when the CPU has it (see [`has_avx2`]).
-    base_chunk, base_chunk_avx2, base_chunk_portable,
-    (
-        ctx: &Context,
-        offset: usize,
-        forces: &mut [DVec3],
-        torques: &mut [DVec3],
-        springs: &mut [DVec3],
-        geometry: &mut [Option<ContactGeometry>],
-    ) -> MaxOverlap
-);
-
-avx2_dispatch!(
     /// [`gather_chunk_portable`], compiled for AVX2 when the CPU has it (see [`has_avx2`]).
     gather_chunk, gather_chunk_avx2, gather_chunk_portable,
     (
         ctx: &Context,
         results: &PairResults,
         int: &Integration,
-        offset: usize,
-        bodies: &mut [Body],
-        wall_springs: &mut [[DVec3; 2]],
-        wall_record: &mut [[Option<WallTouch>; 2]],
-        fixed_forces: &mut [DVec3],
+        chunk: GatherChunk,
         tips: &[[DVec3; 2]],
     ) -> GatherResult
 );

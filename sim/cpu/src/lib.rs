@@ -36,8 +36,8 @@ use chute_model::scene::Scene;
 use chute_model::state::{Spring, State};
 
 use kernels::{
-    base_chunk, gather_chunk, pair_chunk, rod_angular_velocity, After, Body, Context, GatherResult,
-    Integration, MaxOverlap, PairResults, Props, WallTouch,
+    gather_chunk, pair_chunk, rod_angular_velocity, After, Body, Context, GatherChunk,
+    GatherResult, Integration, MaxOverlap, PairResults, Props, Touch,
 };
 use neighbours::{carry_over, BuildInput, NeighbourList};
 
@@ -72,15 +72,13 @@ pub struct CpuEngine {
     pair_forces: Vec<DVec3>,
     pair_torques: Vec<[DVec3; 2]>,
     pair_springs: Vec<DVec3>,
-    base_forces: Vec<DVec3>,
-    base_torques: Vec<DVec3>,
     base_springs: Vec<DVec3>,
     wall_springs: Vec<[DVec3; 2]>,
-    /// The contacts of a recording evaluation, kept by its force pass for the records:
-    /// per listed pair, per base pair, per slot and core end at the wall.
+    /// The contacts of a recording evaluation, kept by its force pass and gather for the
+    /// records: per listed pair, per base pair, per slot and core end at the wall.
     pair_geometry: Vec<Option<ContactGeometry>>,
-    base_geometry: Vec<Option<ContactGeometry>>,
-    wall_record: Vec<[Option<WallTouch>; 2]>,
+    base_record: Vec<Option<Touch>>,
+    wall_record: Vec<[Option<Touch>; 2]>,
     /// Per slot: the force of the base spheres and the wall on the particle, written by
     /// the gather of the evaluations whose forces outlast a call (its last step, a load).
     fixed_forces: Vec<DVec3>,
@@ -160,12 +158,10 @@ impl CpuEngine {
             pair_forces: Vec::new(),
             pair_torques: Vec::new(),
             pair_springs: Vec::new(),
-            base_forces: Vec::new(),
-            base_torques: Vec::new(),
             base_springs: Vec::new(),
             wall_springs: Vec::new(),
             pair_geometry: Vec::new(),
-            base_geometry: Vec::new(),
+            base_record: Vec::new(),
             wall_record: Vec::new(),
             fixed_forces: Vec::new(),
             base_traction: DVec3::ZERO,
@@ -410,7 +406,6 @@ impl CpuEngine {
             periodic: self.scene.periodic,
         });
         let np = self.list.pairs.len();
-        let nb = self.list.base_pairs.len();
         if self.effects.friction {
             carry_over(
                 &old_pairs,
@@ -431,10 +426,8 @@ impl CpuEngine {
         }
         self.pairs_scratch = old_pairs;
         self.pair_forces.resize(np, DVec3::ZERO);
-        self.base_forces.resize(nb, DVec3::ZERO);
         if self.effects.rotation {
             self.pair_torques.resize(np, [DVec3::ZERO; 2]);
-            self.base_torques.resize(nb, DVec3::ZERO);
         }
         self.tips_at_build.clear();
         let props = &self.props;
@@ -470,7 +463,7 @@ impl CpuEngine {
             },
             BufferInfo {
                 name: "pair and base forces".into(),
-                bytes: bytes(&self.pair_forces) + bytes(&self.base_forces),
+                bytes: bytes(&self.pair_forces),
             },
             BufferInfo {
                 name: "base and wall force per particle (base traction)".into(),
@@ -480,7 +473,7 @@ impl CpuEngine {
         if self.effects.rotation {
             buffers.push(BufferInfo {
                 name: "pair and base torques".into(),
-                bytes: bytes(&self.pair_torques) + bytes(&self.base_torques),
+                bytes: bytes(&self.pair_torques),
             });
         }
         if self.effects.friction {
@@ -549,7 +542,7 @@ impl CpuEngine {
         let traction = after != After::KickDrift;
         let gathered =
             self.gather::<RODS, FRICTION, ROTATION, DAMPING>(spring_dt, after, record, traction);
-        let worst = contact_worst.max(gathered.wall_overlap);
+        let worst = contact_worst.max(gathered.fixed_overlap);
         self.max_overlap = self.max_overlap.max(worst.ratio);
         self.check_blow_up(gathered.non_finite, worst)?;
         if record {
@@ -561,9 +554,8 @@ impl CpuEngine {
         Ok(gathered)
     }
 
-    /// The pair and particle–base forces (step 3), one task per chunk of each list; with
-    /// `record`, each contact's geometry is kept for the records. Returns the largest
-    /// overlap.
+    /// The pair forces (step 3), one task per chunk of the pair list; with `record`, each
+    /// contact's geometry is kept for the records. Returns the largest overlap.
     fn contact_forces<
         const RODS: bool,
         const FRICTION: bool,
@@ -586,9 +578,8 @@ impl CpuEngine {
         };
         if record {
             reset(&mut self.pair_geometry, ctx.list.pairs.len(), None);
-            reset(&mut self.base_geometry, ctx.list.base_pairs.len(), None);
         }
-        let pairs = schedule(
+        schedule(
             self.pair_forces
                 .par_chunks_mut(PAIR_CHUNK)
                 .zip(chunks_or_empty(
@@ -608,29 +599,7 @@ impl CpuEngine {
         .map(|(c, (((f, t), s), g))| {
             pair_chunk::<RODS, FRICTION, ROTATION, DAMPING>(&ctx, c * PAIR_CHUNK, f, t, s, g)
         })
-        .reduce(|| MaxOverlap::NONE, MaxOverlap::max);
-        let base = schedule(
-            self.base_forces
-                .par_chunks_mut(PAIR_CHUNK)
-                .zip(chunks_or_empty(
-                    &mut self.base_torques,
-                    PAIR_CHUNK,
-                    ROTATION,
-                ))
-                .zip(chunks_or_empty(
-                    &mut self.base_springs,
-                    PAIR_CHUNK,
-                    FRICTION,
-                ))
-                .zip(chunks_or_empty(&mut self.base_geometry, PAIR_CHUNK, record)),
-            self.parallel,
-        )
-        .enumerate()
-        .map(|(c, (((f, t), s), g))| {
-            base_chunk::<RODS, FRICTION, ROTATION, DAMPING>(&ctx, c * PAIR_CHUNK, f, t, s, g)
-        })
-        .reduce(|| MaxOverlap::NONE, MaxOverlap::max);
-        pairs.max(base)
+        .reduce(|| MaxOverlap::NONE, MaxOverlap::max)
     }
 
     /// The gather of every particle (step 4) and what `after` asks for, one task per chunk
@@ -645,12 +614,11 @@ impl CpuEngine {
     ) -> GatherResult {
         if record {
             reset(&mut self.wall_record, self.bodies.len(), [None; 2]);
+            reset(&mut self.base_record, self.list.base_pairs.len(), None);
         }
         let results = PairResults {
             forces: &self.pair_forces,
             torques: &self.pair_torques,
-            base_forces: &self.base_forces,
-            base_torques: &self.base_torques,
         };
         let int = Integration {
             dt: self.scene.dt,
@@ -671,37 +639,32 @@ impl CpuEngine {
             spring_dt,
         };
         let tips = &self.tips_at_build;
-        schedule(
-            self.bodies
-                .par_chunks_mut(BODY_CHUNK)
-                .zip(chunks_or_empty(
-                    &mut self.wall_springs,
-                    BODY_CHUNK,
-                    FRICTION,
-                ))
-                .zip(chunks_or_empty(&mut self.wall_record, BODY_CHUNK, record))
-                .zip(chunks_or_empty(
-                    &mut self.fixed_forces,
-                    BODY_CHUNK,
-                    traction,
-                )),
-            self.parallel,
-        )
-        .enumerate()
-        .map(|(c, (((b, ws), wr), ff))| {
-            gather_chunk::<RODS, FRICTION, ROTATION, DAMPING>(
-                &ctx,
-                &results,
-                &int,
-                c * BODY_CHUNK,
-                b,
-                ws,
-                wr,
-                ff,
-                tips,
-            )
-        })
-        .reduce(|| GatherResult::EMPTY, GatherResult::merge)
+        let chunks = gather_chunks(
+            &self.list.base_start,
+            &mut self.bodies,
+            if FRICTION {
+                &mut self.wall_springs
+            } else {
+                &mut []
+            },
+            if FRICTION {
+                &mut self.base_springs
+            } else {
+                &mut []
+            },
+            &mut self.wall_record,
+            &mut self.base_record,
+            if traction {
+                &mut self.fixed_forces
+            } else {
+                &mut []
+            },
+        );
+        schedule(chunks.into_par_iter(), self.parallel)
+            .map(|chunk| {
+                gather_chunk::<RODS, FRICTION, ROTATION, DAMPING>(&ctx, &results, &int, chunk, tips)
+            })
+            .reduce(|| GatherResult::EMPTY, GatherResult::merge)
     }
 
     /// The blow-up error, in scene indices, when a particle went non-finite or the largest
@@ -781,19 +744,13 @@ impl CpuEngine {
         }
         self.records.sort_unstable_by_key(|r| (r.i, r.j));
         let base_from = self.records.len();
-        let touching = self
-            .list
-            .base_pairs
-            .iter()
-            .zip(&self.base_geometry)
-            .zip(&self.base_forces);
-        for ((&[i, b], g), &force) in touching {
-            let Some(g) = g else { continue };
+        for (&[i, b], touch) in self.list.base_pairs.iter().zip(&self.base_record) {
+            let Some(t) = touch else { continue };
             self.records.push(ContactRecord {
                 i: order[i as usize],
                 j: Partner::Base(b).encode(),
-                force,
-                point: bodies[i as usize].x + g.lever_i,
+                force: t.force,
+                point: bodies[i as usize].x + t.lever,
             });
         }
         // Base codes are the base index with a flag bit: sorting the codes sorts by index.
@@ -811,7 +768,7 @@ impl CpuEngine {
             }
         }
         self.pair_geometry = Vec::new();
-        self.base_geometry = Vec::new();
+        self.base_record = Vec::new();
         self.wall_record = Vec::new();
     }
 
@@ -835,6 +792,45 @@ impl CpuEngine {
             })
             .reduce(|| 0.0, f64::max)
     }
+}
+
+/// The gather's tasks: chunks of [`BODY_CHUNK`] bodies, each with the per-body entries
+/// and the base pairs (the list's `base_start` ranges) of its bodies. A slice that is
+/// empty (its effect is off) stays empty in every chunk.
+#[allow(clippy::too_many_arguments)]
+fn gather_chunks<'a>(
+    base_start: &[u32],
+    mut bodies: &'a mut [Body],
+    mut wall_springs: &'a mut [[DVec3; 2]],
+    mut base_springs: &'a mut [DVec3],
+    mut wall_record: &'a mut [[Option<Touch>; 2]],
+    mut base_record: &'a mut [Option<Touch>],
+    mut fixed_forces: &'a mut [DVec3],
+) -> Vec<GatherChunk<'a>> {
+    /// Splits the first `n` entries off `v` (none when `v` is empty).
+    fn take<'a, T>(v: &mut &'a mut [T], n: usize) -> &'a mut [T] {
+        let n = if v.is_empty() { 0 } else { n };
+        let (head, tail) = std::mem::take(v).split_at_mut(n);
+        *v = tail;
+        head
+    }
+    let mut chunks = Vec::with_capacity(bodies.len().div_ceil(BODY_CHUNK));
+    let mut offset = 0;
+    while !bodies.is_empty() {
+        let n = bodies.len().min(BODY_CHUNK);
+        let pairs = (base_start[offset + n] - base_start[offset]) as usize;
+        chunks.push(GatherChunk {
+            offset,
+            bodies: take(&mut bodies, n),
+            wall_springs: take(&mut wall_springs, n),
+            base_springs: take(&mut base_springs, pairs),
+            wall_record: take(&mut wall_record, n),
+            base_record: take(&mut base_record, pairs),
+            fixed_forces: take(&mut fixed_forces, n),
+        });
+        offset += n;
+    }
+    chunks
 }
 
 /// A parallel iterator over chunks as the engine runs it: across rayon's threads when
