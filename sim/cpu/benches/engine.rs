@@ -10,13 +10,17 @@
 //! `cargo bench -p chute-cpu --bench engine -- chute [N]` runs instead the flowing sphere
 //! chute that `scripts/bench-lammps` also gives to LAMMPS (default N = 8,000): the loose
 //! lattice of [`dense_packing`] on its rough base, tilted by `CHUTE_TILT_DEG`, timed over
-//! a dense phase (right after it lands) and, after a spin-up, a flowing phase.
+//! a dense phase (right after it lands) and, after a spin-up, a flowing phase; then a fast
+//! phase: the flowing bed given a downslope shear profile rising to [`FAST_TOP_SPEED`] at
+//! its top, so that the top layer passes skin/2 every ~30 steps and the neighbour list is
+//! rebuilt that often.
 
 use std::time::Instant;
 
 use chute_cpu::CpuEngine;
 use chute_model::engine::Engine;
 use chute_model::scene::Scene;
+use chute_model::state::State;
 use chute_model::testing::{aligned_packing, chute_gravity, dense_packing};
 
 /// Steps before timing: the pressed lattice relaxes a little, springs form.
@@ -97,9 +101,15 @@ fn case(name: &str, scene: Scene) {
 /// (μ = 0.5 spheres on a rough base), so the 16-layer bed flows.
 const CHUTE_TILT_DEG: f64 = 25.0;
 
+/// Downslope speed, in sqrt(g d), of the top of the bed at the start of the fast phase (zero
+/// at its bottom, linear in between): skin/2 = 0.05 d at Δt = 9.94×10⁻⁵ sqrt(d/g) is passed
+/// every 0.05 / (17 × 9.94×10⁻⁵) ≈ 30 steps.
+const FAST_TOP_SPEED: f64 = 17.0;
+
 /// Step counts of the LAMMPS comparison: (settle, dense phase timed, spin-up, flow phase
-/// timed), the same as `scripts/bench-lammps` runs; the environment variables override them.
-fn chute_phases() -> [u64; 4] {
+/// timed, fast phase timed), the same as `scripts/bench-lammps` runs; the environment
+/// variables override them.
+fn chute_phases() -> [u64; 5] {
     let get = |name: &str, default: u64| {
         std::env::var(name)
             .ok()
@@ -111,6 +121,7 @@ fn chute_phases() -> [u64; 4] {
         get("CHUTE_DENSE_STEPS", 10_000),
         get("CHUTE_SPINUP_STEPS", 50_000),
         get("CHUTE_FLOW_STEPS", 10_000),
+        get("CHUTE_FAST_STEPS", 5_000),
     ]
 }
 
@@ -123,7 +134,7 @@ fn chute_case(n: usize) {
     let scene = scene.validate().expect("valid scene");
     let d = 2.0 * scene.shapes[0].radius;
     let mut engine = CpuEngine::new(&scene).expect("engine");
-    let [settle, dense, spin_up, flow] = chute_phases();
+    let [settle, dense, spin_up, flow, fast] = chute_phases();
     println!(
         "chute: N = {n}, {} base spheres, tilt {CHUTE_TILT_DEG}°, dt = {:.4e} sqrt(d/g) = t_c/50, skin {} d",
         scene.base.len(),
@@ -153,6 +164,24 @@ fn chute_case(n: usize) {
     timed(&mut engine, "dense", dense);
     timed(&mut engine, "spin-up", spin_up);
     timed(&mut engine, "flow", flow);
+    let fast_start = sheared(engine.state(), FAST_TOP_SPEED * d.sqrt());
+    engine.set_state(&fast_start);
+    timed(&mut engine, "fast", fast);
+}
+
+/// `state` with v_x replaced by a profile rising linearly from 0 at the lowest centre to
+/// `top_speed` at the highest (what `scripts/bench-lammps` sets in LAMMPS).
+fn sheared(mut state: State, top_speed: f64) -> State {
+    let (low, high) = state
+        .positions
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(lo, hi), x| {
+            (lo.min(x.y), hi.max(x.y))
+        });
+    for (v, x) in state.velocities.iter_mut().zip(&state.positions) {
+        v.x = top_speed * (x.y - low) / (high - low);
+    }
+    state
 }
 
 fn main() {

@@ -11,7 +11,7 @@ use chute_model::geometry::{
     minimum_image, segment_contact, segment_sphere_contact, sphere_contact, wall_contact,
     ContactGeometry,
 };
-use chute_model::rotation::{self, free_rotor_drift, Rotor, Turned, ROTOR_BLOCK};
+use chute_model::rotation::{free_top, top_angular_velocity, Rotor};
 use chute_model::scene::{BaseSphere, ContactLaw};
 
 use crate::neighbours::NeighbourList;
@@ -461,38 +461,20 @@ fn gather_chunk_portable<
     } = chunk;
     let base_start = &ctx.list.base_start;
     let base0 = base_start[offset] as usize;
-    for (c, block) in bodies.chunks_mut(ROTOR_BLOCK).enumerate() {
-        let first = c * ROTOR_BLOCK;
-        for (kb, body) in block.iter_mut().enumerate() {
-            let (k, i) = (first + kb, offset + first + kb);
-            let (lo, hi) = (base_start[i] as usize, base_start[i + 1] as usize);
-            let owned = Owned {
-                base_pairs: &ctx.list.base_pairs[lo..hi],
-                base_springs: cut(base_springs, lo - base0..hi - base0),
-                base_record: cut(base_record, lo - base0..hi - base0),
-                wall_springs: wall_springs.get_mut(k).map_or(&mut [], |w| &mut w[..]),
-                wall_record: wall_record.get_mut(k).map_or(&mut [], |w| &mut w[..]),
-                fixed: fixed_forces.get_mut(k),
-            };
-            gather_one::<RODS, FRICTION, ROTATION, DAMPING>(
-                ctx, results, int, i, &tips[i], body, owned, &mut out,
-            );
-        }
-        // Without rods each body was checked in `gather_one`.
-        if !(RODS && ROTATION) || int.after != After::KickDrift {
-            continue;
-        }
-        let props = &ctx.props[offset + first..offset + first + block.len()];
-        rotate_rods(block, props, int.dt);
-        for (kb, (b, p)) in block.iter().zip(props).enumerate() {
-            let i = offset + first + kb;
-            if !(b.x.is_finite() && b.q.is_finite()) {
-                out.flag_non_finite(i as u32);
-            }
-            out.max_tip_shift2 =
-                out.max_tip_shift2
-                    .max(tip_shift2(b, p, &tips[i], ctx.box_size, ctx.periodic));
-        }
+    for (k, body) in bodies.iter_mut().enumerate() {
+        let i = offset + k;
+        let (lo, hi) = (base_start[i] as usize, base_start[i + 1] as usize);
+        let owned = Owned {
+            base_pairs: &ctx.list.base_pairs[lo..hi],
+            base_springs: cut(base_springs, lo - base0..hi - base0),
+            base_record: cut(base_record, lo - base0..hi - base0),
+            wall_springs: wall_springs.get_mut(k).map_or(&mut [], |w| &mut w[..]),
+            wall_record: wall_record.get_mut(k).map_or(&mut [], |w| &mut w[..]),
+            fixed: fixed_forces.get_mut(k),
+        };
+        gather_one::<RODS, FRICTION, ROTATION, DAMPING>(
+            ctx, results, int, i, &tips[i], body, owned, &mut out,
+        );
     }
     out
 }
@@ -500,9 +482,7 @@ fn gather_chunk_portable<
 /// The gather of particle i (`body`, core tips `tips_at_build` at the last build, its own
 /// springs and records in `owned`) up to its kicks and its drift. Its base and wall force
 /// is also summed apart from the total (into `owned.fixed`, for the base traction), so
-/// that the total rounds exactly as without it. In a `RODS` scene the drift leaves the
-/// orientation, and the checks after the drift, to [`rotate_rods`] and the block loop of
-/// the caller.
+/// that the total rounds exactly as without it.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn gather_one<const RODS: bool, const FRICTION: bool, const ROTATION: bool, const DAMPING: bool>(
@@ -584,19 +564,17 @@ fn gather_one<const RODS: bool, const FRICTION: bool, const ROTATION: bool, cons
         After::KickDrift => {
             kick_momenta::<ROTATION>(&mut b, p, 0.5 * int.dt, int.gravity);
             kick_momenta::<ROTATION>(&mut b, p, 0.5 * int.dt, int.gravity);
-            drift(&mut b, int.dt, ctx.box_size, ctx.periodic);
-            if !(RODS && ROTATION) {
-                if !(b.x.is_finite() && b.q.is_finite()) {
-                    out.flag_non_finite(i as u32);
-                }
-                out.max_tip_shift2 = out.max_tip_shift2.max(tip_shift2(
-                    &b,
-                    p,
-                    tips_at_build,
-                    ctx.box_size,
-                    ctx.periodic,
-                ));
+            drift::<ROTATION>(&mut b, p, int.dt, ctx.box_size, ctx.periodic);
+            if !(b.x.is_finite() && b.q.is_finite()) {
+                out.flag_non_finite(i as u32);
             }
+            out.max_tip_shift2 = out.max_tip_shift2.max(tip_shift2(
+                &b,
+                p,
+                tips_at_build,
+                ctx.box_size,
+                ctx.periodic,
+            ));
         }
     }
     *body = b;
@@ -719,38 +697,9 @@ fn wall_forces<const FRICTION: bool, const ROTATION: bool, const DAMPING: bool>(
     }
 }
 
-/// The free-rotor drift (model.md §4) of the rods among the first [`ROTOR_BLOCK`]
-/// `bodies` (properties `props`; spheres are left alone), by chute-model's block
-/// integrator, which interleaves the rods' rotation chains.
-#[inline(always)]
-fn rotate_rods(bodies: &mut [Body], props: &[Props], dt: f64) {
-    let mut rotors = [Rotor::default(); ROTOR_BLOCK];
-    let mut index = [0; ROTOR_BLOCK];
-    let mut n = 0;
-    for (k, (b, p)) in bodies.iter().zip(props).take(ROTOR_BLOCK).enumerate() {
-        if p.is_rod() {
-            rotors[n] = Rotor {
-                q: b.q,
-                l: b.l,
-                inv_inertia_parallel: p.inv_inertia_par,
-                inv_inertia_perpendicular: p.inv_inertia_perp,
-            };
-            index[n] = k;
-            n += 1;
-        }
-    }
-    let mut turned = [Turned::default(); ROTOR_BLOCK];
-    free_rotor_drift(&rotors[..n], dt, &mut turned);
-    for (t, &k) in turned[..n].iter().zip(&index[..n]) {
-        let b = &mut bodies[k];
-        (b.q, b.u, b.w) = (t.q, t.u, t.w);
-    }
-}
-
 /// The first half kick and the drift of `bodies` (scene entries `offset..`; `tips` the
-/// core tips at the last build), block by block so that the rods turn together
-/// ([`rotate_rods`]); returns the largest squared tip shift. The same operations as the
-/// kick and drift the gather ends with.
+/// core tips at the last build); returns the largest squared tip shift. The same
+/// operations as the kick and drift the gather ends with.
 #[allow(clippy::too_many_arguments)]
 pub fn kick_drift_chunk<const ROTATION: bool>(
     bodies: &mut [Body],
@@ -762,19 +711,10 @@ pub fn kick_drift_chunk<const ROTATION: bool>(
     periodic: [bool; 3],
 ) -> f64 {
     let mut shift2: f64 = 0.0;
-    for (c, block) in bodies.chunks_mut(ROTOR_BLOCK).enumerate() {
-        let first = c * ROTOR_BLOCK;
-        let block_props = &props[first..first + block.len()];
-        for (b, p) in block.iter_mut().zip(block_props) {
-            kick_momenta::<ROTATION>(b, p, 0.5 * dt, gravity);
-            drift(b, dt, box_size, periodic);
-        }
-        if ROTATION {
-            rotate_rods(block, block_props, dt);
-        }
-        for (k, (b, p)) in block.iter().zip(block_props).enumerate() {
-            shift2 = shift2.max(tip_shift2(b, p, &tips[first + k], box_size, periodic));
-        }
+    for ((b, p), tips) in bodies.iter_mut().zip(props).zip(tips) {
+        kick_momenta::<ROTATION>(b, p, 0.5 * dt, gravity);
+        drift::<ROTATION>(b, p, dt, box_size, periodic);
+        shift2 = shift2.max(tip_shift2(b, p, tips, box_size, periodic));
     }
     shift2
 }
@@ -875,7 +815,7 @@ pub fn tips(body: &Body, p: &Props) -> [DVec3; 2] {
 pub fn kick<const ROTATION: bool>(body: &mut Body, p: &Props, h: f64, gravity: DVec3) {
     kick_momenta::<ROTATION>(body, p, h, gravity);
     if ROTATION && p.is_rod() {
-        body.w = rod_angular_velocity(body.q, body.l, p);
+        body.w = rod_angular_velocity(body, p);
     }
 }
 
@@ -895,17 +835,23 @@ pub fn kick_momenta<const ROTATION: bool>(body: &mut Body, p: &Props, h: f64, gr
     }
 }
 
-/// ω = R I⁻¹ Rᵀ L for a rod of orientation q (model.md §4).
+/// ω = R I⁻¹ Rᵀ L of a rod (model.md §4), from its axis u and world L.
 #[inline(always)]
-pub fn rod_angular_velocity(q: DQuat, l: DVec3, p: &Props) -> DVec3 {
-    rotation::rod_angular_velocity(q, l, p.inv_inertia_par, p.inv_inertia_perp)
+pub fn rod_angular_velocity(body: &Body, p: &Props) -> DVec3 {
+    top_angular_velocity(body.l, body.u, p.inv_inertia_par, p.inv_inertia_perp)
 }
 
-/// Drift over `dt`: x += dt v wrapped into the box. A rod's rotation is left to
-/// [`rotate_rods`], which turns a block of rods at once; a sphere's orientation is not
-/// integrated (model.md §4: it has no effect on a sphere's motion).
+/// Drift over `dt`: x += dt v wrapped into the box; rods (`ROTATION`) turn by the exact
+/// torque-free motion of a symmetric top (model.md §4); a sphere's orientation is not
+/// integrated (it has no effect on a sphere's motion).
 #[inline(always)]
-pub fn drift(body: &mut Body, dt: f64, box_size: DVec3, periodic: [bool; 3]) {
+pub fn drift<const ROTATION: bool>(
+    body: &mut Body,
+    p: &Props,
+    dt: f64,
+    box_size: DVec3,
+    periodic: [bool; 3],
+) {
     let mut x = body.x + dt * body.v;
     for k in 0..3 {
         if periodic[k] {
@@ -913,6 +859,16 @@ pub fn drift(body: &mut Body, dt: f64, box_size: DVec3, periodic: [bool; 3]) {
         }
     }
     body.x = x;
+    if ROTATION && p.is_rod() {
+        let rotor = Rotor {
+            q: body.q,
+            l: body.l,
+            inv_inertia_parallel: p.inv_inertia_par,
+            inv_inertia_perpendicular: p.inv_inertia_perp,
+        };
+        let turned = free_top(&rotor, dt);
+        (body.q, body.u, body.w) = (turned.q, turned.u, turned.w);
+    }
 }
 
 /// x wrapped into [0, l).

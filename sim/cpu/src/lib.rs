@@ -875,9 +875,7 @@ fn stages(e: &Effects) -> Vec<String> {
         law.push_str(" + tangential spring with Coulomb limit");
     }
     let rotate = if e.rods {
-        ", free-rotor splitting of (q, L)"
-    } else if e.rotation {
-        ", q ← exp(Δt ω/2) q"
+        ", exact free-top rotation of q about L and the rod axis"
     } else {
         ""
     };
@@ -981,7 +979,7 @@ impl Engine for CpuEngine {
                     if !self.effects.rotation {
                         b.w
                     } else if p.is_rod() {
-                        rod_angular_velocity(b.q, b.l, p)
+                        rod_angular_velocity(b, p)
                     } else {
                         b.l
                     }
@@ -1026,7 +1024,7 @@ impl Engine for CpuEngine {
             translational += 0.5 * p.mass * b.v.length_squared();
             if self.effects.rotation {
                 rotational += if p.is_rod() {
-                    0.5 * rod_angular_velocity(b.q, b.l, p).dot(b.l)
+                    0.5 * rod_angular_velocity(b, p).dot(b.l)
                 } else {
                     0.5 * b.l.length_squared() / p.inv_inertia_perp
                 };

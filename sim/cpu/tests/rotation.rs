@@ -36,14 +36,14 @@ fn tumble(dt: f64, steps: u64) -> (f64, f64) {
 fn free_tumbling_rod_conserves_energy_and_angular_momentum() {
     // Δt = 2e-3 turns the rod by ~0.01 rad per step (|ω| ≈ 5.5), 10⁵ steps ≈ 90 turns.
     let (dk, dl) = tumble(2e-3, 100_000);
-    // Every sub-rotation leaves the world angular momentum unchanged: round-off only.
+    // The drift leaves the world angular momentum unchanged: round-off only.
     assert!(dl < 1e-12, "ΔL/L = {dl:e}");
-    // The splitting is symplectic and second order: a bounded energy error below the
-    // scale (ω Δt)² ≈ 1e-4 (measured 1.4e-6), with no drift over 10⁵ steps.
-    assert!(dk < 1e-5, "ΔK/K = {dk:e}");
-    // Second order: halving Δt divides the error by about 4 (at least 3).
-    let (dk_half, _) = tumble(1e-3, 200_000);
-    assert!(dk_half < dk / 3.0, "ΔK/K {dk:e} → {dk_half:e} at Δt/2");
+    // The drift is the exact torque-free motion of the symmetric top (model.md §4), so the
+    // energy is kept to round-off too (measured 4e-14 over 10⁵ steps; a second-order
+    // splitting gave 1.4e-6 here), at this Δt and at twice it.
+    assert!(dk < 1e-12, "ΔK/K = {dk:e}");
+    let (dk_double, _) = tumble(4e-3, 50_000);
+    assert!(dk_double < 1e-12, "ΔK/K = {dk_double:e} at 2Δt");
 }
 
 /// Post-collision velocities and angular velocities of an oblique frictional collision of

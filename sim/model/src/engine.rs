@@ -4,11 +4,10 @@
 //! With forces F, torques τ of the current configuration:
 //! 1. kick: `v += (Δt/2) (F/m + g)`; rods: world angular momentum `L += (Δt/2) τ`;
 //!    spheres: `ω += (Δt/2) τ / I`;
-//! 2. drift: `x += Δt v`, wrapped into [0, L) on periodic axes; rods: free-rotor update of
-//!    (q, L) over Δt by the symmetric splitting of the body-frame rotations
-//!    (Dullweber–Leimkuhler–McLachlan: body x by Δt/2, y by Δt/2, z by Δt, y by Δt/2,
-//!    x by Δt/2), each an exact rotation; spheres: `q ← exp(Δt ω/2) q`; then renormalise q
-//!    ([`crate::rotation`] is the f64 reference);
+//! 2. drift: `x += Δt v`, wrapped into [0, L) on periodic axes; rods: the exact
+//!    torque-free motion of a symmetric top, a precession of q about the fixed L and a spin
+//!    about the rod's axis ([`crate::rotation`] is the f64 reference), then renormalise q;
+//!    a sphere's orientation is not integrated;
 //! 3. neighbour list rebuilt if any core tip moved more than skin/2 since the last build;
 //! 4. forces and torques at the new positions, with the half-step velocities (model.md §3);
 //! 5. kick again as in 1; ω = R I⁻¹ Rᵀ L for rods.

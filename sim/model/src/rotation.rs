@@ -1,23 +1,18 @@
 //! The rotation part of the drift (model.md §4), the f64 reference the CPU engine calls.
 //!
-//! Rods: the symmetric free-rotor splitting of Dullweber, Leimkuhler and McLachlan: the
-//! body-frame angular momentum π = Rᵀ L is turned by exact rotations about body x by Δt/2,
-//! y by Δt/2, z by Δt, y by Δt/2, x by Δt/2 ([`SPLITTING`]), and q is multiplied by the same
-//! five rotations. World L is untouched (no torque acts during a drift). A sphere's
-//! orientation has no effect on its motion and is not integrated.
+//! A spherocylinder is a symmetric top (I_y = I_z = I_⊥ about body axes across the rod,
+//! I_∥ about its axis x), and its torque-free motion over a drift is known exactly: with
+//! world L fixed and u = q x̂ the axis, ω = L/I_⊥ + Ω u with Ω = (L·u)(1/I_∥ − 1/I_⊥), and
+//! L·u is constant, so
 //!
-//! [`free_rotor_drift`] turns a block of rods stage by stage across the block: each rod's
-//! five sub-rotations form one dependency chain, and interleaving the chains of several
-//! rods lets them overlap in the out-of-order window. One rod is a block of one.
+//!   q(Δt) = exp(Δt L / (2 I_⊥)) · q · exp(Δt Ω x̂ / 2),
+//!
+//! a precession about L by |L|Δt/I_⊥ (world frame) after a spin about the rod's own axis
+//! by ΩΔt (body frame); the two commute. Exact, so no splitting error, and two rotations
+//! instead of the five of a general splitting. A sphere's orientation has no effect on its
+//! motion and is not integrated.
 
 use glam::{DQuat, DVec3};
-
-/// Rods per block of [`free_rotor_drift`]: enough independent rotation chains to fill the
-/// out-of-order window, few enough for the block to stay in L1.
-pub const ROTOR_BLOCK: usize = 16;
-
-/// The symmetric splitting: (body axis, fraction of Δt) of each sub-rotation, in order.
-pub const SPLITTING: [(usize, f64); 5] = [(0, 0.5), (1, 0.5), (2, 1.0), (1, 0.5), (0, 0.5)];
 
 /// One rod as the drift turns it: orientation, world angular momentum, inverse inertias.
 #[derive(Debug, Clone, Copy, Default)]
@@ -43,79 +38,31 @@ pub struct Turned {
     pub w: DVec3,
 }
 
-/// The free-rotor drift over `dt` of up to [`ROTOR_BLOCK`] rods (the first `rotors.len()`
-/// entries of `out` receive the results). Every rod gets exactly the operations of a
-/// block of one.
+/// The exact torque-free motion of a symmetric top over `dt` (module docs).
 #[inline(always)]
-pub fn free_rotor_drift(rotors: &[Rotor], dt: f64, out: &mut [Turned]) {
-    let n = rotors.len().min(ROTOR_BLOCK);
-    let mut pi = [DVec3::ZERO; ROTOR_BLOCK];
-    let mut halves = [[(0.0, 1.0); 5]; ROTOR_BLOCK];
-    for k in 0..n {
-        pi[k] = rotors[k].q.inverse() * rotors[k].l;
-    }
-    // The axis of each stage is a constant (a run-time axis index cost the drift speed).
-    macro_rules! stage {
-        ($s:literal) => {
-            for k in 0..n {
-                let r = &rotors[k];
-                let inv = if SPLITTING[$s].0 == 0 {
-                    r.inv_inertia_parallel
-                } else {
-                    r.inv_inertia_perpendicular
-                };
-                halves[k][$s] =
-                    free_rotation::<{ SPLITTING[$s].0 }>(&mut pi[k], SPLITTING[$s].1 * dt * inv);
-            }
-        };
-    }
-    stage!(0);
-    stage!(1);
-    stage!(2);
-    stage!(3);
-    stage!(4);
-    for k in 0..n {
-        out[k] = turned(&rotors[k], halves[k], pi[k]);
-    }
-}
-
-/// The end of a rod's drift: q ← q R from the five half-angle quaternions `halves` of its
-/// sub-rotations, then u and ω from the final body-frame angular momentum `pi`.
-#[inline(always)]
-fn turned(rotor: &Rotor, halves: [(f64, f64); 5], pi: DVec3) -> Turned {
-    let [h0, h1, h2, h3, h4] = halves;
-    // The half-angle quaternions compose as a tree off the chain of π,
-    // ((R_x R_y)(R_z R_y)) R_x, the same product as five successive ones.
-    let r = axis_product(h0, 0, h1, 1) * axis_product(h2, 2, h3, 1) * axis_quat(h4, 0);
-    let q = unit(rotor.q * r);
-    // π is now the body-frame angular momentum of the new orientation (world L is
-    // untouched): ω = R I⁻¹ π without rotating L back into the body frame.
-    let w = q * DVec3::new(
-        pi.x * rotor.inv_inertia_parallel,
-        pi.y * rotor.inv_inertia_perpendicular,
-        pi.z * rotor.inv_inertia_perpendicular,
+pub fn free_top(rotor: &Rotor, dt: f64) -> Turned {
+    let (l, inv_par, inv_perp) = (
+        rotor.l,
+        rotor.inv_inertia_parallel,
+        rotor.inv_inertia_perpendicular,
     );
+    let spin_rate = l.dot(axis_of(rotor.q)) * (inv_par - inv_perp);
+    let (s, c) = sin_cos(0.5 * dt * spin_rate);
+    let spin = DQuat::from_xyzw(s, 0.0, 0.0, c);
+    let precession = rotation_by(dt * inv_perp * l);
+    let q = unit(precession * rotor.q * spin);
+    let u = axis_of(q);
     Turned {
         q,
-        u: axis_of(q),
-        w,
+        u,
+        w: top_angular_velocity(l, u, inv_par, inv_perp),
     }
 }
 
-/// ω = R I⁻¹ Rᵀ L for a rod of orientation q.
+/// ω = R I⁻¹ Rᵀ L of a symmetric top with axis u: L/I_⊥ + (L·u)(1/I_∥ − 1/I_⊥) u.
 #[inline(always)]
-pub fn rod_angular_velocity(
-    q: DQuat,
-    l: DVec3,
-    inv_inertia_parallel: f64,
-    inv_inertia_perpendicular: f64,
-) -> DVec3 {
-    let body_l = q.inverse() * l;
-    q * DVec3::new(
-        body_l.x * inv_inertia_parallel,
-        body_l.y * inv_inertia_perpendicular,
-        body_l.z * inv_inertia_perpendicular,
-    )
+pub fn top_angular_velocity(l: DVec3, u: DVec3, inv_par: f64, inv_perp: f64) -> DVec3 {
+    inv_perp * l + (l.dot(u) * (inv_par - inv_perp)) * u
 }
 
 /// The body x axis q x̂ of a unit quaternion, from the rotation matrix's first column.
@@ -142,46 +89,6 @@ fn unit(q: DQuat) -> DQuat {
     } else {
         q.normalize()
     }
-}
-
-/// The quaternion (sin(φ/2) e_axis, cos(φ/2)) of a rotation about a body axis.
-#[inline(always)]
-fn axis_quat((sh, ch): (f64, f64), axis: usize) -> DQuat {
-    let mut v = [0.0; 3];
-    v[axis] = sh;
-    DQuat::from_xyzw(v[0], v[1], v[2], ch)
-}
-
-/// The product of two rotations about different body axes a then b, written out: each
-/// factor has two non-zero components, so the product has four terms.
-#[inline(always)]
-fn axis_product((sa, ca): (f64, f64), a: usize, (sb, cb): (f64, f64), b: usize) -> DQuat {
-    // (sa e_a, ca)(sb e_b, cb) = (ca sb e_b + cb sa e_a + sa sb e_a × e_b, ca cb).
-    let mut v = [0.0; 3];
-    v[a] = sa * cb;
-    v[b] = ca * sb;
-    let c = 3 - a - b;
-    // e_a × e_b = +e_c for a cyclic pair (a, b, c), −e_c otherwise.
-    v[c] = if (a + 1) % 3 == b { sa * sb } else { -sa * sb };
-    DQuat::from_xyzw(v[0], v[1], v[2], ca * cb)
-}
-
-/// Exact flow of the free-rotor Hamiltonian term of body axis `AXIS` over the rotation
-/// angle φ = `rate` π_AXIS (`rate` = time × 1/I about that axis): body angular momentum
-/// π ← R_axis(−φ) π; returns (sin(φ/2), cos(φ/2)) of the quaternion R_axis(φ) the
-/// orientation is multiplied by. cos φ and sin φ come from the half angle: one series per
-/// sub-rotation (with the rods' chains interleaved, the drift is bound by operations, not
-/// by the length of one chain).
-#[inline(always)]
-fn free_rotation<const AXIS: usize>(pi: &mut DVec3, rate: f64) -> (f64, f64) {
-    let phi = rate * pi[AXIS];
-    let (sh, ch) = sin_cos(0.5 * phi);
-    let (c, s) = (ch * ch - sh * sh, 2.0 * sh * ch);
-    let (a, b) = ((AXIS + 1) % 3, (AXIS + 2) % 3);
-    let (pa, pb) = (pi[a], pi[b]);
-    pi[a] = c * pa + s * pb;
-    pi[b] = -s * pa + c * pb;
-    (sh, ch)
 }
 
 /// Below this angle (radians) sine and cosine come from their Taylor series, exact to
@@ -224,6 +131,22 @@ fn sin_cos(x: f64) -> (f64, f64) {
     }
 }
 
+/// Unit quaternion of the rotation by the vector `v` (angle |v| about v/|v|): exp(v/2),
+/// with sin(|v|/2)/|v| from its series at small angles, so no division by |v| → 0.
+#[inline(always)]
+fn rotation_by(v: DVec3) -> DQuat {
+    let angle2 = v.length_squared();
+    if angle2 < SERIES_ANGLE * SERIES_ANGLE {
+        let h2 = 0.25 * angle2;
+        // sin(h)/h with h = |v|/2, and cos h.
+        let (sinc, cos) = (sin_series(h2), cos_series(h2));
+        let xyz = 0.5 * sinc * v;
+        DQuat::from_xyzw(xyz.x, xyz.y, xyz.z, cos)
+    } else {
+        DQuat::from_scaled_axis(v)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -238,40 +161,59 @@ mod tests {
         }
     }
 
-    /// The axis of a torque-free symmetric top (I_∥ = 0.2, I_⊥ = 1.3) after time 2 by
-    /// `steps` drifts, and its exact value: the axis precesses about the fixed L at the
-    /// rate |L|/I_⊥ (Landau–Lifshitz §33).
-    fn top_axis_error(steps: u32) -> f64 {
-        let (inv_par, inv_perp) = (1.0 / 0.2, 1.0 / 1.3);
-        let l = DVec3::new(0.3, 1.1, -0.4);
-        let mut rotor = Rotor {
-            q: DQuat::from_rotation_z(0.4) * DQuat::from_rotation_y(0.2),
-            l,
-            inv_inertia_parallel: inv_par,
-            inv_inertia_perpendicular: inv_perp,
-        };
-        let u0 = axis_of(rotor.q);
-        let dt = 2.0 / steps as f64;
-        let mut out = [Turned::default()];
-        for _ in 0..steps {
-            free_rotor_drift(std::slice::from_ref(&rotor), dt, &mut out);
-            rotor.q = out[0].q;
-        }
-        // ω stays R I⁻¹ Rᵀ L of the new orientation.
-        let w = rod_angular_velocity(rotor.q, l, inv_par, inv_perp);
-        assert!((out[0].w - w).length() < 1e-12 * w.length());
-        let exact = DQuat::from_axis_angle(l.normalize(), l.length() * inv_perp * 2.0) * u0;
-        (out[0].u - exact).length()
+    const INV_PAR: f64 = 1.0 / 0.2;
+    const INV_PERP: f64 = 1.0 / 1.3;
+
+    /// ω = R I⁻¹ Rᵀ L computed the long way, through the body frame.
+    fn angular_velocity_via_body_frame(q: DQuat, l: DVec3) -> DVec3 {
+        let body_l = q.inverse() * l;
+        q * DVec3::new(body_l.x * INV_PAR, body_l.y * INV_PERP, body_l.z * INV_PERP)
     }
 
-    /// The splitting is second order: the axis error after a fixed time falls 4× when Δt
-    /// halves (3.5–4.5 allows the next order), and it is below 1e-8 at the ~1e-3 rotation
-    /// angle per step of a chute run.
+    /// The orientation of a torque-free symmetric top (I_∥ = 0.2, I_⊥ = 1.3) after time 2
+    /// by `steps` drifts, against the exact motion (Landau–Lifshitz §33): the axis
+    /// precesses about the fixed L at |L|/I_⊥ while the rod spins about its axis at
+    /// (L·u)(1/I_∥ − 1/I_⊥). Returns the largest |q − q_exact| (sign fixed), and checks
+    /// ω = R I⁻¹ Rᵀ L at every step.
+    fn top_error(steps: u32) -> f64 {
+        let l = DVec3::new(0.3, 1.1, -0.4);
+        let q0 = DQuat::from_rotation_z(0.4) * DQuat::from_rotation_y(0.2);
+        let mut rotor = Rotor {
+            q: q0,
+            l,
+            inv_inertia_parallel: INV_PAR,
+            inv_inertia_perpendicular: INV_PERP,
+        };
+        let spin_rate = l.dot(axis_of(q0)) * (INV_PAR - INV_PERP);
+        let dt = 2.0 / steps as f64;
+        let mut worst: f64 = 0.0;
+        for k in 1..=steps {
+            let turned = free_top(&rotor, dt);
+            rotor.q = turned.q;
+            let w = angular_velocity_via_body_frame(turned.q, l);
+            assert!(
+                (turned.w - w).length() < 1e-14 * w.length(),
+                "{} vs {w}",
+                turned.w
+            );
+            let t = k as f64 * dt;
+            let exact = DQuat::from_axis_angle(l.normalize(), l.length() * INV_PERP * t)
+                * q0
+                * DQuat::from_rotation_x(spin_rate * t);
+            let e = (turned.q - exact).length().min((turned.q + exact).length());
+            worst = worst.max(e);
+        }
+        worst
+    }
+
+    /// The drift is the exact torque-free motion: after time 2 the orientation agrees with
+    /// the closed form to round-off whether it took 10 steps of rotation angle ~0.3 or
+    /// 2000 of ~1e-3 (round-off grows with the step count: 1e-13 allows ~10³ ulp).
     #[test]
-    fn free_symmetric_top_precesses_about_l_to_second_order() {
-        let (coarse, fine) = (top_axis_error(1000), top_axis_error(2000));
-        assert!(fine < 1e-8, "{fine}");
-        let order = coarse / fine;
-        assert!((3.5..4.5).contains(&order), "{coarse} / {fine} = {order}");
+    fn free_symmetric_top_is_exact_at_any_time_step() {
+        for steps in [10, 2000] {
+            let e = top_error(steps);
+            assert!(e < 1e-13, "{steps} steps: {e}");
+        }
     }
 }

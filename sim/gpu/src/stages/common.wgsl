@@ -31,10 +31,6 @@ fn rotate(q: vec4<f32>, v: vec3<f32>) -> vec3<f32> {
     return v + q.w * t + cross(q.xyz, t);
 }
 
-fn rotate_inverse(q: vec4<f32>, v: vec3<f32>) -> vec3<f32> {
-    return rotate(vec4<f32>(-q.xyz, q.w), v);
-}
-
 // Rod axis u = q · x̂.
 fn axis_of(q: vec4<f32>) -> vec3<f32> {
     return rotate(q, vec3<f32>(1.0, 0.0, 0.0));
@@ -56,11 +52,12 @@ fn is_finite3(v: vec3<f32>) -> bool {
     return all(bits != e);
 }
 
-// World angular velocity of a rod: ω = R I⁻¹ Rᵀ L with the body axis along x.
+// World angular velocity of a rod (a symmetric top, model.md §4): ω = R I⁻¹ Rᵀ L
+// = L/I_⊥ + (L·u)(1/I_∥ − 1/I_⊥) u with u = q x̂.
 fn rod_omega(q: vec4<f32>, l: vec3<f32>, s: Species) -> vec3<f32> {
-    let lb = rotate_inverse(q, l);
-    let wb = vec3<f32>(lb.x * s.inv_inertia_parallel, lb.yz * s.inv_inertia_perpendicular);
-    return rotate(q, wb);
+    let u = axis_of(q);
+    let spin = dot(l, u) * (s.inv_inertia_parallel - s.inv_inertia_perpendicular);
+    return s.inv_inertia_perpendicular * l + spin * u;
 }
 
 fn flag_blowup(i: u32, kind: u32) {

@@ -1,14 +1,6 @@
 // Time integration (engine.rs steps 1, 2 and 5): velocity Verlet for the centres, the
-// Dullweber–Leimkuhler–McLachlan splitting for rods (a sphere's orientation is not
+// exact torque-free motion of a symmetric top for rods (a sphere's orientation is not
 // integrated).
-
-// Quaternion of a rotation by `angle` about the unit body axis `k` (0 = x, 1 = y, 2 = z).
-fn axis_rotation(k: u32, angle: f32) -> vec4<f32> {
-    let s = sin(0.5 * angle);
-    var q = vec4<f32>(0.0, 0.0, 0.0, cos(0.5 * angle));
-    q[k] = s;
-    return q;
-}
 
 // Hamilton product a ⊗ b of (x, y, z, w) quaternions.
 fn quat_mul(a: vec4<f32>, b: vec4<f32>) -> vec4<f32> {
@@ -18,20 +10,20 @@ fn quat_mul(a: vec4<f32>, b: vec4<f32>) -> vec4<f32> {
     );
 }
 
-// One exact free rotation about body axis k over time h: the body angular momentum turns
-// by −θ about k while the orientation turns by +θ, θ = h L_k / I_k.
-fn free_rotation(k: u32, h: f32, inv_inertia: f32, q: ptr<function, vec4<f32>>,
-                 lb: ptr<function, vec3<f32>>) {
-    let theta = h * (*lb)[k] * inv_inertia;
-    let c = cos(theta);
-    let s = sin(theta);
-    let a = (k + 1u) % 3u;
-    let b = (k + 2u) % 3u;
-    let la = (*lb)[a];
-    let lbb = (*lb)[b];
-    (*lb)[a] = c * la + s * lbb;
-    (*lb)[b] = -s * la + c * lbb;
-    *q = quat_mul(*q, axis_rotation(k, theta));
+// The exact torque-free motion of a rod (a symmetric top, model.md §4) over Δt:
+// q ← exp(Δt L/(2 I_⊥)) q exp(Δt Ω x̂/2), Ω = (L·u)(1/I_∥ − 1/I_⊥): a precession about
+// the fixed L and a spin about the rod's axis.
+fn free_top(q: vec4<f32>, l: vec3<f32>, s: Species) -> vec4<f32> {
+    let spin = params.dt * dot(l, axis_of(q))
+        * (s.inv_inertia_parallel - s.inv_inertia_perpendicular);
+    let about_axis = vec4<f32>(sin(0.5 * spin), 0.0, 0.0, cos(0.5 * spin));
+    let p = params.dt * s.inv_inertia_perpendicular * l;
+    let angle = length(p);
+    var about_l = vec4<f32>(0.0, 0.0, 0.0, 1.0);
+    if (angle > 0.0) {
+        about_l = vec4<f32>(p * (sin(0.5 * angle) / angle), cos(0.5 * angle));
+    }
+    return normalize(quat_mul(quat_mul(about_l, q), about_axis));
 }
 
 // Half kick of velocity and spin with the forces of the current configuration.
@@ -99,16 +91,8 @@ fn kick_drift(@builtin(global_invocation_id) gid: vec3<u32>) {
     // Only rods turn: a sphere's orientation has no effect on its motion and is not
     // integrated (model.md §4); rod scenes turn their spheres as rods of zero core.
     if (RODS) {
-        var q = orientations[i];
         let l = angular_momenta[i].xyz;
-        var lb = rotate_inverse(q, l);
-        let h = params.dt;
-        free_rotation(0u, 0.5 * h, s.inv_inertia_parallel, &q, &lb);
-        free_rotation(1u, 0.5 * h, s.inv_inertia_perpendicular, &q, &lb);
-        free_rotation(2u, h, s.inv_inertia_perpendicular, &q, &lb);
-        free_rotation(1u, 0.5 * h, s.inv_inertia_perpendicular, &q, &lb);
-        free_rotation(0u, 0.5 * h, s.inv_inertia_parallel, &q, &lb);
-        q = normalize(q);
+        let q = free_top(orientations[i], l, s);
         omegas[i] = vec4<f32>(rod_omega(q, l, s), 0.0);
         orientations[i] = q;
         u = axis_of(q);
