@@ -6,7 +6,7 @@ use chute_cg::{Params, Profiler};
 use chute_sim::config::RunConfig;
 use chute_sim::judge;
 use chute_sim::run::{make_engine, run, RunOptions, RunSummary};
-use chute_sim::setup::build_scene;
+use chute_sim::setup::{build_scene, default_cache_dir};
 
 /// A level box (θ = 0) of spheres that falls onto the rough base and comes to rest.
 const STATIC_BED: &str = r#"
@@ -48,7 +48,7 @@ checkpoint_interval = 10.0
 /// Runs scene `text` (named `name` in errors) into `file` as `chute-sim run` does.
 fn run_scene(name: &str, text: &str, file: &std::path::Path) -> (RunConfig, RunSummary) {
     let cfg = RunConfig::parse(name, text, None).unwrap();
-    let scene = build_scene(&cfg).unwrap();
+    let scene = build_scene(&cfg, default_cache_dir().as_deref()).unwrap();
     let mut engine = make_engine(cfg.backend, &scene).unwrap();
     let opts = RunOptions::new(file, text.to_string());
     let summary = run(&cfg, &scene, engine.as_mut(), &opts).unwrap();
@@ -206,7 +206,7 @@ fn thin_layer_runs_until_steady_and_cg_averages_its_window() {
     };
     let profiles = Profiler::new(params).quiet(true).run(&[&file]).unwrap();
     assert_eq!(profiles.inputs[0].steady_window, Some((from, to)));
-    let frame_interval = cfg.cadence.particles as f64 * cfg.dt;
+    let frame_interval = cfg.cadence.particles as f64 * cfg.physics.dt;
     let expected_frames = ((to - from) / frame_interval).floor() as u64 + 1;
     assert!(
         profiles.frames.abs_diff(expected_frames) <= 1,

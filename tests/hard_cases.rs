@@ -25,7 +25,7 @@ use chute_model::testing::{
 };
 use chute_sim::config::{RunConfig, DEFAULT_SCENE};
 use chute_sim::run::{make_engine, run, RunOptions};
-use chute_sim::setup::build_scene;
+use chute_sim::setup::{build_scene, default_cache_dir};
 use glam::DVec3;
 
 const L: f64 = PAPER_LENGTH;
@@ -75,7 +75,7 @@ fn gpu_sphere_limits_zeta_one_and_one_plus_1e_6_match_the_cpu() {
     let speed = 0.2;
     let oblique = |zeta: f64| {
         let mut scene = oblique(zeta);
-        scene.dt = scene.contact_time() / divisor;
+        scene.physics.dt = scene.physics.contact_time() / divisor;
         scene
     };
     let cpu_sphere = motion(&mut CpuEngine::new(&oblique(1.0)).expect("cpu"), steps);
@@ -88,7 +88,7 @@ fn gpu_sphere_limits_zeta_one_and_one_plus_1e_6_match_the_cpu() {
         let scene = oblique(zeta);
         let on_gpu = motion(&mut gpu(&scene), steps);
         let on_cpu = motion(&mut CpuEngine::new(&scene).expect("cpu"), steps);
-        let r = scene.shapes[0].radius;
+        let r = scene.physics.shapes[0].radius;
         let bound = 1e-3 * speed;
         for (g, c) in on_gpu.iter().zip(&on_cpu) {
             assert!(g[0].is_finite() && g[1].is_finite(), "ζ {zeta}: {g:?}");
@@ -143,10 +143,10 @@ fn gpu_deep_overlaps_give_finite_forces_and_are_reported() {
                 (overlap / depth - 1.0).abs() < 3e-3,
                 "ζ {zeta}: {overlap} vs {depth}"
             );
-            assert!(depth < 0.2 || overlap > scene.overlap_warn);
+            assert!(depth < 0.2 || overlap > scene.physics.overlap_warn);
             let contacts = e.contacts();
             assert_eq!(contacts.len(), 1, "ζ {zeta} depth {depth}");
-            let expected = scene.contact.k_n * overlap * s.radius;
+            let expected = scene.physics.contact.k_n * overlap * s.radius;
             let f = contacts[0].force.length();
             // F = k_n δ − γ_n m_r v_n: after one step v_n ≈ (k_n δ/m_r) Δt, so the dashpot
             // changes F by γ_n Δt = −2 ln(e_n)/50 = 5e-3 relative.
@@ -158,7 +158,7 @@ fn gpu_deep_overlaps_give_finite_forces_and_are_reported() {
             let st = e.state();
             let v_rel = (st.velocities[1] - st.velocities[0]).length();
             let m_r = s.mass() / 2.0;
-            let bound = depth * s.radius * (scene.contact.k_n / m_r).sqrt();
+            let bound = depth * s.radius * (scene.physics.contact.k_n / m_r).sqrt();
             assert!(
                 v_rel.is_finite() && v_rel > 0.1 * bound && v_rel <= bound * (1.0 + 1e-3),
                 "ζ {zeta} {depth}: v_rel {v_rel}, bound {bound}"
@@ -184,7 +184,7 @@ fn restitution_at(
         Placement::at(centre - offset, DVec3::X).moving(v),
         Placement::at(centre + offset, DVec3::X).moving(-v),
     );
-    scene.box_size = DVec3::splat(side);
+    scene.physics.box_size = DVec3::splat(side);
     let mut e = engine(&scene);
     e.step(400, false).expect("collision");
     let st = e.state();
@@ -248,8 +248,8 @@ fn sphere_rests_on_base_spheres_for_a_million_steps() {
         1.0,
     );
     scene.base = base;
-    scene.wall_y = Some(0.0);
-    scene.gravity = chute_gravity(10.0);
+    scene.physics.wall_y = Some(0.0);
+    scene.physics.gravity = chute_gravity(10.0);
     let mut e = CpuEngine::new(&scene).expect("engine");
     e.step(200_000, false).expect("settling");
     let settled = e.state();
@@ -271,7 +271,7 @@ fn sphere_rests_on_base_spheres_for_a_million_steps() {
     assert!(e.take_max_overlap() < 1e-3);
     let total: DVec3 = contacts.iter().map(|c| c.force).sum();
     // The base forces balance gravity exactly at rest (to round-off of the sum).
-    let weight = shape.mass() * scene.gravity;
+    let weight = shape.mass() * scene.physics.gravity;
     assert!(
         (total + weight).length() < 1e-9 * weight.length(),
         "{total} vs {weight}"
@@ -286,8 +286,8 @@ fn brute_force_pairs(scene: &Scene, state: &State) -> BTreeSet<(u32, u32)> {
             let (a, b) = (scene.shape_of(i), scene.shape_of(j));
             let d0 = minimum_image(
                 state.positions[i] - state.positions[j],
-                scene.box_size,
-                scene.periodic,
+                scene.physics.box_size,
+                scene.physics.periodic,
             );
             let (u_i, u_j) = (
                 axis_of(state.orientations[i]),
@@ -344,7 +344,7 @@ fn mixed_lengths(seed: u64) -> Scene {
         paper_law(paper_shape(3.0).mass(), 0.88, 0.5),
         side,
     );
-    scene.periodic = [true, true, true];
+    scene.physics.periodic = [true, true, true];
     scene
 }
 
@@ -422,7 +422,7 @@ fn one_particle_chute_run_from_scene_file_to_profile() {
         .collect();
     let cfg = RunConfig::parse("one-particle.toml", &text, None).expect("scene");
     assert_eq!(cfg.count, 1);
-    let scene = build_scene(&cfg).expect("set-up");
+    let scene = build_scene(&cfg, default_cache_dir().as_deref()).expect("set-up");
     let mut engine = make_engine(cfg.backend, &scene).expect("engine");
     let dir = tempfile::tempdir().expect("tempdir");
     let file = dir.path().join("one.mcap");

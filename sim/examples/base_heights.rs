@@ -38,12 +38,12 @@ fn slab_of(cfg: &RunConfig, name: &str) -> Panel {
         kind: BaseKind::Slab,
         radius: cfg.base.radius,
         coverage: 0.0,
-        count: slab_base_count(cfg.base.radius, cfg.box_size).expect("a countable base"),
+        count: slab_base_count(cfg.base.radius, cfg.physics.box_size).expect("a countable base"),
         cut_height: None,
         seed: cfg.base.seed,
     };
     let started = Instant::now();
-    let base = make_base(&spec, cfg.box_size).expect("slab base");
+    let base = make_base(&spec, &cfg.physics).expect("slab base");
     let seconds = started.elapsed().as_secs_f64();
     let d = 2.0 * spec.radius;
     let heights: Vec<f64> = base.iter().map(|b| b.centre.y / d).collect();
@@ -58,11 +58,15 @@ fn slab_of(cfg: &RunConfig, name: &str) -> Panel {
     let mut pair_overlap: f64 = 0.0;
     for (i, a) in base.iter().enumerate() {
         for b in &base[i + 1..] {
-            let gap = minimum_image(a.centre - b.centre, cfg.box_size, [true, false, true]);
+            let gap = minimum_image(
+                a.centre - b.centre,
+                cfg.physics.box_size,
+                cfg.physics.periodic,
+            );
             pair_overlap = pair_overlap.max(d - gap.length());
         }
     }
-    let (lx, lz) = (cfg.box_size.x / d, cfg.box_size.z / d);
+    let (lx, lz) = (cfg.physics.box_size.x / d, cfg.physics.box_size.z / d);
     println!(
         "{name}: {lx} d × {lz} d, {} spheres ({:.4} per d²), built in {seconds:.2} s; \
          centres at {lo:.3}–{hi:.3} d (span {:.3} d, mean {mean:.3} d), {on_wall} on the wall; \

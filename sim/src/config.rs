@@ -7,7 +7,7 @@
 use std::fmt;
 use std::ops::Range;
 
-use chute_model::scene::{ContactLaw, Shape};
+use chute_model::scene::{ContactLaw, Physics, Shape};
 use glam::DVec3;
 use serde::Deserialize;
 use toml::Spanned;
@@ -267,30 +267,18 @@ pub struct RunConfig {
     pub title: String,
     /// Master seed (insertion; the base seed defaults to it).
     pub seed: u64,
-    /// Particle species.
-    pub shape: Shape,
-    /// Aspect ratio ζ = l/(2r).
-    pub zeta: f64,
+    /// The physics of the run: the species of the flowing particles (one), the contact
+    /// law with γ_n from e_n for a flowing pair, gravity |g| (sin θ, −cos θ, 0), the chute
+    /// cell, Δt and the skin. The engines' scene holds it as it is (`setup::scene_from`).
+    pub physics: Physics,
     /// Number of flowing particles N_p.
     pub count: usize,
-    /// Contact law with γ_n from e_n for a flowing pair.
-    pub contact: ContactLaw,
     /// Inclination θ in degrees.
     pub inclination_deg: f64,
-    /// Gravity vector |g| (sin θ, −cos θ, 0).
-    pub gravity: DVec3,
-    /// Box size.
-    pub box_size: DVec3,
     /// Rough base.
     pub base: BaseSpec,
     /// Insertion of the flowing particles.
     pub insert: InsertSpec,
-    /// Binary contact time t_c of a flowing pair.
-    pub contact_time: f64,
-    /// Time step Δt.
-    pub dt: f64,
-    /// Neighbour-list skin.
-    pub skin: f64,
     /// Steps to run (with `until = "steady"`: at most).
     pub steps: u64,
     /// The regime monitor's window, tolerance and stop rule.
@@ -390,20 +378,26 @@ impl RunConfig {
         }
     }
 
+    /// The species of the flowing particles (a scene file has one).
+    pub fn shape(&self) -> &Shape {
+        &self.physics.shapes[0]
+    }
+
     /// Mass of one flowing particle.
     pub fn particle_mass(&self) -> f64 {
-        self.shape.mass()
+        self.shape().mass()
     }
 
     /// Lines describing the derived quantities, for printing.
     pub fn describe(&self) -> Vec<String> {
-        let s = &self.shape;
-        let c = &self.contact;
+        let (s, p) = (self.shape(), &self.physics);
+        let c = &p.contact;
+        let contact_time = p.contact_time();
         vec![
             format!(
                 "particles: N_p = {}, ζ = {:.3}, l = {:.5}, r = {:.5}, L_c = {:.5}, m = {:.4e}, total mass {:.4e}",
                 self.count,
-                self.zeta,
+                s.aspect_ratio(),
                 s.length(),
                 s.radius,
                 s.core_length,
@@ -416,17 +410,17 @@ impl RunConfig {
             ),
             format!(
                 "time: t_c = {:.4e}, Δt = {:.4e} (t_c/{:.1}), {} steps = {:.4} time units",
-                self.contact_time,
-                self.dt,
-                self.contact_time / self.dt,
+                contact_time,
+                p.dt,
+                contact_time / p.dt,
                 self.steps,
-                self.steps as f64 * self.dt
+                self.steps as f64 * p.dt
             ),
             format!(
                 "box: {:.4} × {:.4} × {:.4}, θ = {}°, base {}",
-                self.box_size.x,
-                self.box_size.y,
-                self.box_size.z,
+                p.box_size.x,
+                p.box_size.y,
+                p.box_size.z,
                 self.inclination_deg,
                 self.base.describe()
             ),
@@ -623,7 +617,7 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
     let shape = particle_shape(ctx, &f.particles)?;
     let (l, m) = (shape.length(), shape.mass());
     let (count, count_key) = particle_count(ctx, &f.particles, m)?;
-    let (contact, contact_time) = contact_law(ctx, &f.contact, (m, g, l))?;
+    let contact = contact_law(ctx, &f.contact, (m, g, l))?;
     let cell = cell(ctx, &f.cell, l)?;
     let base = base_spec(
         ctx,
@@ -645,30 +639,24 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
         |x| x > 0.0 && x <= 0.2,
         "must be in (0, 0.2] (Δt/t_c; t_c/50 = 0.02 is the default)",
     )?;
-    let dt = dt_over_tc * contact_time;
+    let dt = dt_over_tc * ContactLaw::contact_time_for(contact.k_n, contact.e_n, m / 2.0);
     let skin = ctx.real(&r.skin, "run.skin", Some(0.1 * l), |x| x > 0.0, POSITIVE)?;
     check_interaction_range(ctx, &cell, l, &base, skin)?;
     let monitor = monitor_settings(ctx, r, (l / g).sqrt())?;
     let (steps, run_length_key) = run_length(ctx, r, length, dt, &monitor)?;
     let (backend, precision) = engine_choice(ctx, r)?;
     let output = output_cadence(ctx, f.output.as_ref(), dt)?;
+    let gravity = g * DVec3::new(theta.to_radians().sin(), -theta.to_radians().cos(), 0.0);
     Ok(RunConfig {
         source: ctx.source.to_string(),
         text: ctx.text.to_string(),
         title: f.title.clone().unwrap_or_default(),
         seed,
-        zeta: l / (2.0 * shape.radius),
-        shape,
+        physics: chute_physics(shape, contact, gravity, cell.size, dt, skin),
         count,
-        contact,
         inclination_deg: theta,
-        gravity: g * DVec3::new(theta.to_radians().sin(), -theta.to_radians().cos(), 0.0),
-        box_size: cell.size,
         base,
         insert,
-        contact_time,
-        dt,
-        skin,
         steps,
         monitor,
         cadence: output.cadence,
@@ -685,6 +673,37 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
             checkpoint_interval: output.checkpoint_interval,
         },
     })
+}
+
+/// The run loop warns above this overlap δ/r: the contacts are then stiffer than Δt
+/// resolves well.
+const OVERLAP_WARN: f64 = 0.1;
+/// The engines stop above this overlap δ/r, nearly a radius: no contact of a resolved step
+/// gets there, so the run is blowing up.
+const OVERLAP_STOP: f64 = 0.9;
+
+/// The physics of a chute: the cell is periodic downslope (x) and across the slope (z) and
+/// bounded below by the flat wall y = 0 on which the base rests (model.md §2).
+fn chute_physics(
+    shape: Shape,
+    contact: ContactLaw,
+    gravity: DVec3,
+    box_size: DVec3,
+    dt: f64,
+    skin: f64,
+) -> Physics {
+    Physics {
+        shapes: vec![shape],
+        contact,
+        gravity,
+        box_size,
+        periodic: [true, false, true],
+        wall_y: Some(0.0),
+        dt,
+        skin,
+        overlap_warn: OVERLAP_WARN,
+        overlap_stop: OVERLAP_STOP,
+    }
 }
 
 /// The particle shape: (ζ, l) or (r, L_c), and the density.
@@ -813,13 +832,13 @@ fn particle_count(ctx: &Ctx, p: &ParticlesSection, m: f64) -> Result<(usize, Key
     Ok((count, count_key))
 }
 
-/// The contact law (γ_n from e_n for a flowing pair of mass `m` each) and its contact time;
-/// `k_n_factor` is in units of m g / l.
+/// The contact law, with γ_n from e_n for a flowing pair of mass `m` each; `k_n_factor` is
+/// in units of m g / l.
 fn contact_law(
     ctx: &Ctx,
     c: &ContactSection,
     (m, g, l): (f64, f64, f64),
-) -> Result<(ContactLaw, f64), ConfigError> {
+) -> Result<ContactLaw, ConfigError> {
     ctx.exactly_one(&c.k_n, &c.k_n_factor, ("contact.k_n", "contact.k_n_factor"))?;
     let k_n = if c.k_n.is_some() {
         ctx.real(&c.k_n, "contact.k_n", None, |x| x > 0.0, POSITIVE)?
@@ -856,9 +875,7 @@ fn contact_law(
         |x| x >= 0.0,
         "must be ≥ 0",
     )?;
-    let contact = ContactLaw::from_restitution(k_n, e_n, m / 2.0, kt, mu);
-    let contact_time = ContactLaw::contact_time_for(k_n, e_n, m / 2.0);
-    Ok((contact, contact_time))
+    Ok(ContactLaw::from_restitution(k_n, e_n, m / 2.0, kt, mu))
 }
 
 /// The periodic cell as given: its size, the key that gave it and where, for the errors
@@ -1419,10 +1436,10 @@ mod tests {
     #[test]
     fn default_scene_parses() {
         let c = RunConfig::parse("default", DEFAULT_SCENE, None).unwrap();
-        assert!((c.zeta - 1.5).abs() < 1e-12);
+        assert!((c.shape().aspect_ratio() - 1.5).abs() < 1e-12);
         assert!(c.count > 0 && c.steps > 0);
         // Δt = t_c / 50 by default.
-        assert!((c.dt * 50.0 / c.contact_time - 1.0).abs() < 1e-12);
+        assert!((c.physics.dt * 50.0 / c.physics.contact_time() - 1.0).abs() < 1e-12);
     }
 
     #[test]

@@ -9,6 +9,7 @@ pub use chute_model::{engine, plan, scene, state};
 pub mod config;
 pub mod judge;
 pub mod limits;
+pub mod messages;
 pub mod plan_report;
 pub mod regime;
 pub mod resume;

@@ -86,7 +86,7 @@ impl Footprint {
         let particles = cfg.count as u64;
         let base = cfg.base.count as u64;
         let settling = match cfg.base.kind {
-            BaseKind::Slab => crate::setup::settling_count(&cfg.base, cfg.box_size),
+            BaseKind::Slab => crate::setup::settling_count(&cfg.base, cfg.physics.box_size),
             _ => 0.0,
         };
         let out = estimate_output(&cfg, particles);

@@ -574,12 +574,14 @@ fn build(
             common.say(&l);
         }
     }
-    let cache = common.cache();
-    // Set-up errors come from several keys at once (base.*, box.*): the file is named.
-    let base = setup::base_spheres(cfg, cache.as_deref())
-        .with_context(|| format!("{}: keys `base.*` and `box.*`", cfg.source))?;
-    let initial = setup::insert_particles(cfg, &base);
-    setup::scene_from(cfg, base, initial).with_context(|| format!("{}: the scene", cfg.source))
+    setup::build_scene(cfg, common.cache().as_deref()).map_err(|e| {
+        // Set-up errors come from several keys at once (base.*, box.*): the file is named.
+        let what = match e {
+            setup::SetupError::Base(_) => "keys `base.*` and `box.*`",
+            setup::SetupError::Scene(_) => "the scene",
+        };
+        anyhow::Error::new(e).context(format!("{}: {what}", cfg.source))
+    })
 }
 
 /// Gives the process a private `XDG_RUNTIME_DIR` when it has none. Probing the wgpu

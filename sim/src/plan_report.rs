@@ -133,12 +133,7 @@ pub fn report(
     let effects = match (plan, scene) {
         (Some(p), _) => p.effects,
         (None, Some(scene)) => Effects::of(scene),
-        (None, None) => Effects::from_parts(
-            &cfg.contact,
-            std::slice::from_ref(&cfg.shape),
-            cfg.base.kind != BaseKind::None,
-            true,
-        ),
+        (None, None) => Effects::of_physics(&cfg.physics, cfg.base.kind != BaseKind::None),
     };
     let particles = scene.map_or(cfg.count, Scene::len) as u64;
     PlanReport {
@@ -155,8 +150,8 @@ pub fn report(
             .unwrap_or_default(),
         engine_bytes: plan.map(Plan::total_bytes).unwrap_or(0),
         stages: plan.map(|p| p.stages.clone()).unwrap_or_default(),
-        dt: cfg.dt,
-        contact_time: cfg.contact_time,
+        dt: cfg.physics.dt,
+        contact_time: cfg.physics.contact_time(),
         steps: cfg.steps,
         output: estimate_output(cfg, particles),
         footprint: Footprint::of(cfg, true),

@@ -12,8 +12,9 @@ use chute_formats::{Checkpoint, FormatError, TrajectoryReader};
 use chute_model::scene::Scene;
 
 use crate::config::{Backend, ConfigError, RunConfig, RunLength};
+use crate::messages::state_of;
 use crate::regime::Sample;
-use crate::run::{state_of, RunOptions};
+use crate::run::RunOptions;
 use crate::setup::{base_spheres, scene_from, SetupError};
 
 /// What a resume starts from.

@@ -7,16 +7,16 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use chute_formats::{
-    BaseParticles, Checkpoint, Compression, ContactFrame, EndReason, EnergySample, FormatError,
-    ParticleFrame, RunEnd, RunHeader, Species, TangentialSpring, Units, FORMAT_MAJOR, FORMAT_MINOR,
+    BaseParticles, Compression, EndReason, EnergySample, FormatError, RunEnd, RunHeader, Species,
+    Units, FORMAT_MAJOR, FORMAT_MINOR,
 };
-use chute_model::engine::{ContactRecord, Engine, EngineError};
+use chute_model::engine::{Engine, EngineError};
 use chute_model::scene::Scene;
-use chute_model::state::{Spring, State};
-use glam::{DQuat, DVec3};
+use chute_model::state::State;
 use serde::Serialize;
 
 use crate::config::{Backend, Cadence, CompressionKind, RunConfig};
+use crate::messages::{checkpoint_of, contact_frame, particle_frame};
 use crate::regime::{regime_name, Drive, Monitor, Sample, Verdict};
 use crate::stream::{Record, StreamWriter};
 
@@ -147,7 +147,8 @@ pub fn make_engine(backend: Backend, scene: &Scene) -> Result<Box<dyn Engine>, E
 
 /// The file header of a run.
 pub fn header_for(cfg: &RunConfig, scene: &Scene, opts: &RunOptions) -> RunHeader {
-    let law = &scene.contact;
+    let physics = &scene.physics;
+    let law = &physics.contact;
     RunHeader {
         format_major: FORMAT_MAJOR,
         format_minor: FORMAT_MINOR,
@@ -160,11 +161,11 @@ pub fn header_for(cfg: &RunConfig, scene: &Scene, opts: &RunOptions) -> RunHeade
             time: "simulation time (g as set in the scene)".into(),
             mass: "simulation mass (density as set in the scene)".into(),
         },
-        box_size: scene.box_size.to_array(),
-        periodic: scene.periodic,
-        gravity: scene.gravity.to_array(),
+        box_size: physics.box_size.to_array(),
+        periodic: physics.periodic,
+        gravity: physics.gravity.to_array(),
         inclination_deg: cfg.inclination_deg,
-        dt: scene.dt,
+        dt: physics.dt,
         seed: cfg.seed,
         contact_law: chute_formats::ContactLaw {
             k_n: law.k_n,
@@ -173,9 +174,9 @@ pub fn header_for(cfg: &RunConfig, scene: &Scene, opts: &RunOptions) -> RunHeade
             gamma_t: law.gamma_t,
             mu: law.mu,
             e_n: law.e_n,
-            contact_time: cfg.contact_time,
+            contact_time: physics.contact_time(),
         },
-        species: scene
+        species: physics
             .shapes
             .iter()
             .map(|s| Species {
@@ -196,7 +197,7 @@ pub fn header_for(cfg: &RunConfig, scene: &Scene, opts: &RunOptions) -> RunHeade
                 .collect(),
             radii: scene.base.iter().map(|b| b.radius as f32).collect(),
         },
-        wall_y: scene.wall_y,
+        wall_y: physics.wall_y,
         particle_interval: if opts.record {
             cfg.cadence.particles
         } else {
@@ -212,101 +213,6 @@ pub fn compression_of(kind: CompressionKind) -> Compression {
         CompressionKind::Zstd => Compression::Zstd,
         CompressionKind::Lz4 => Compression::Lz4,
         CompressionKind::None => Compression::None,
-    }
-}
-
-/// A particle frame of `state` (single precision, as the format stores frames).
-pub fn particle_frame(state: &State) -> ParticleFrame {
-    let v3 = |v: &DVec3| v.as_vec3().to_array();
-    ParticleFrame {
-        step: state.step,
-        time: state.time,
-        positions: state.positions.iter().map(v3).collect(),
-        orientations: state
-            .orientations
-            .iter()
-            .map(|q| [q.x as f32, q.y as f32, q.z as f32, q.w as f32])
-            .collect(),
-        velocities: state.velocities.iter().map(v3).collect(),
-        angular_velocities: state.angular_velocities.iter().map(v3).collect(),
-    }
-}
-
-/// A contact frame of `contacts` at `state`'s step.
-pub fn contact_frame(state: &State, contacts: &[ContactRecord]) -> ContactFrame {
-    ContactFrame {
-        step: state.step,
-        time: state.time,
-        i: contacts.iter().map(|c| c.i).collect(),
-        j: contacts.iter().map(|c| c.j).collect(),
-        force: contacts
-            .iter()
-            .map(|c| c.force.as_vec3().to_array())
-            .collect(),
-        point: contacts
-            .iter()
-            .map(|c| c.point.as_vec3().to_array())
-            .collect(),
-    }
-}
-
-/// The full state as a checkpoint (f64, springs included).
-pub fn checkpoint_of(state: &State, backend: &str) -> Checkpoint {
-    Checkpoint {
-        step: state.step,
-        time: state.time,
-        backend: backend.to_string(),
-        positions: state.positions.iter().map(|v| v.to_array()).collect(),
-        orientations: state
-            .orientations
-            .iter()
-            .map(|q| [q.x, q.y, q.z, q.w])
-            .collect(),
-        velocities: state.velocities.iter().map(|v| v.to_array()).collect(),
-        angular_velocities: state
-            .angular_velocities
-            .iter()
-            .map(|v| v.to_array())
-            .collect(),
-        tangential_springs: state
-            .springs
-            .iter()
-            .map(|s| TangentialSpring {
-                i: s.i,
-                j: s.j,
-                xi: s.xi.to_array(),
-            })
-            .collect(),
-        engine_state: Vec::new(),
-    }
-}
-
-/// The state stored in a checkpoint.
-pub fn state_of(c: &Checkpoint) -> State {
-    State {
-        step: c.step,
-        time: c.time,
-        positions: c.positions.iter().map(|&v| DVec3::from_array(v)).collect(),
-        orientations: c
-            .orientations
-            .iter()
-            .map(|&[x, y, z, w]| DQuat::from_xyzw(x, y, z, w))
-            .collect(),
-        velocities: c.velocities.iter().map(|&v| DVec3::from_array(v)).collect(),
-        angular_velocities: c
-            .angular_velocities
-            .iter()
-            .map(|&v| DVec3::from_array(v))
-            .collect(),
-        springs: c
-            .tangential_springs
-            .iter()
-            .map(|s| Spring {
-                i: s.i,
-                j: s.j,
-                xi: DVec3::from_array(s.xi),
-            })
-            .collect(),
     }
 }
 
@@ -488,12 +394,12 @@ fn watch_overlap(
     bar: &indicatif::ProgressBar,
 ) -> f64 {
     let overlap = engine.take_max_overlap();
-    if overlap > scene.overlap_warn && !*warned && opts.warnings {
+    if overlap > scene.physics.overlap_warn && !*warned && opts.warnings {
         *warned = true;
         bar.suspend(|| {
             eprintln!(
                 "warning: overlap δ/r = {overlap:.3} above {} by step {step}; the contacts are stiffer than Δt resolves: lower run.dt_over_tc",
-                scene.overlap_warn
+                scene.physics.overlap_warn
             )
         });
     }
@@ -545,7 +451,13 @@ pub fn run(
     let bar = progress_bar(opts.progress, p.end - start_step);
     let cadence = out.cadence;
     out.record(&state, engine, true, p.end, &mut monitor)?;
-    p.end = stop_step(&monitor, scene.dt, cadence.energy, start_step, p.end);
+    p.end = stop_step(
+        &monitor,
+        scene.physics.dt,
+        cadence.energy,
+        start_step,
+        p.end,
+    );
     bar.set_length(p.end - start_step);
     let mut outcome: Result<EndReason, EngineError> = Ok(EndReason::Completed);
     while p.step < p.end {
@@ -575,21 +487,21 @@ pub fn run(
             || p.step == p.end;
         if needs_state {
             state = engine.state();
-            if let Some((i, y)) = below_wall(&state, scene.wall_y) {
-                outcome = Err(leaked(p.step, i, y, scene.wall_y));
+            if let Some((i, y)) = below_wall(&state, scene.physics.wall_y) {
+                outcome = Err(leaked(p.step, i, y, scene.physics.wall_y));
                 break;
             }
             let ke = out.record(&state, engine, false, p.end, &mut monitor)?;
             if ke.is_finite() {
                 p.ke_last = ke;
             }
-            p.end = stop_step(&monitor, scene.dt, cadence.energy, p.step, p.end);
+            p.end = stop_step(&monitor, scene.physics.dt, cadence.energy, p.step, p.end);
             bar.set_length(p.end - start_step);
         }
         bar.set_position(p.step - start_step);
         bar.set_message(format!(
             "t = {:.3}, {:.0} steps/s, KE/N = {:.3e}",
-            p.step as f64 * scene.dt,
+            p.step as f64 * scene.physics.dt,
             (p.step - start_step) as f64 / started.elapsed().as_secs_f64().max(1e-9),
             p.ke_last
         ));
@@ -602,7 +514,7 @@ pub fn run(
     }
     bar.finish_and_clear();
 
-    let verdict: Verdict = monitor.finish(p.step as f64 * scene.dt);
+    let verdict: Verdict = monitor.finish(p.step as f64 * scene.physics.dt);
     p.frames = out.frames;
     let (reason, error) = match outcome {
         Ok(r) => (r, None),
@@ -625,7 +537,7 @@ pub fn run(
             // The file still ends properly; the error is the caller's to report.
             out.close(run_end(
                 p.step,
-                scene.dt,
+                scene.physics.dt,
                 EndReason::Interrupted,
                 &verdict,
                 started,
@@ -638,7 +550,7 @@ pub fn run(
         EndReason::Interrupted => "interrupted",
         EndReason::BlowUp { .. } => "blow-up",
     };
-    out.close(run_end(p.step, scene.dt, reason, &verdict, started))?;
+    out.close(run_end(p.step, scene.physics.dt, reason, &verdict, started))?;
     Ok(summary(
         scene,
         engine,
@@ -665,7 +577,7 @@ fn summary(
         .map(|m| m.len())
         .unwrap_or(0);
     let (step, steps_run) = (p.step, p.step - p.start_step);
-    let simulated = steps_run as f64 * scene.dt;
+    let simulated = steps_run as f64 * scene.physics.dt;
     RunSummary {
         output: opts.output.display().to_string(),
         run_id: opts.run_id,
@@ -673,7 +585,7 @@ fn summary(
         backend: engine.backend().to_string(),
         particles: scene.len(),
         step,
-        time: step as f64 * scene.dt,
+        time: step as f64 * scene.physics.dt,
         steps_run,
         wall_seconds: wall,
         engine_seconds: p.engine_seconds,

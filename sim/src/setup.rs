@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 use chute_model::engine::{Engine, EngineError};
 use chute_model::geometry::{minimum_image, segment_distance};
-use chute_model::scene::{BaseSphere, ContactLaw, Scene, SceneError, Shape};
+use chute_model::scene::{BaseSphere, ContactLaw, Physics, Scene, SceneError, Shape};
 use chute_model::state::State;
 use glam::{DQuat, DVec3};
 use sha2::{Digest, Sha256};
@@ -54,7 +54,7 @@ pub fn base_spheres(
             return Ok(base);
         }
     }
-    let base = make_base(spec, cfg.box_size)?;
+    let base = make_base(spec, &cfg.physics)?;
     if let Some(p) = &path {
         // A cache that cannot be written only costs the next run the relaxation again.
         let _ = write_base(p, &base);
@@ -64,7 +64,7 @@ pub fn base_spheres(
 
 /// Where the base of `cfg` is cached in `cache_dir` (whether or not it is there yet).
 pub fn cached_base_path(cfg: &RunConfig, cache_dir: Option<&Path>) -> Option<PathBuf> {
-    let key = base_cache_key(&cfg.base, cfg.box_size);
+    let key = base_cache_key(&cfg.base, cfg.physics.box_size);
     cache_dir.map(|d| d.join(format!("base-{key}.bin")))
 }
 
@@ -142,22 +142,15 @@ fn write_base(path: &Path, base: &[BaseSphere]) -> std::io::Result<()> {
     std::fs::rename(&tmp, path)
 }
 
-/// Makes the base the spec asks for: a slab settled and cut ([`slab_base`]), a settled
-/// monolayer or random positions on the wall ([`monolayer_base`]), or none.
-pub fn make_base(spec: &BaseSpec, box_size: DVec3) -> Result<Vec<BaseSphere>, SetupError> {
-    let r = spec.radius;
-    if spec.kind == BaseKind::None {
-        return Ok(Vec::new());
-    }
-    if box_size.x < 4.0 * r || box_size.z < 4.0 * r {
-        return Err(SetupError::Base(format!(
-            "box {} × {} is smaller than two base spheres of radius {r} (needs ≥ 4R)",
-            box_size.x, box_size.z
-        )));
-    }
+/// Makes the base the spec asks for in the cell of `chute` (a box at least two base
+/// spheres wide, as the scene file's check ensures): a slab settled and cut
+/// ([`slab_base`]), a settled monolayer or random positions on the wall
+/// ([`monolayer_base`]), or none.
+pub fn make_base(spec: &BaseSpec, chute: &Physics) -> Result<Vec<BaseSphere>, SetupError> {
     match spec.kind {
-        BaseKind::Slab => slab_base(spec, box_size),
-        _ => monolayer_base(spec, box_size),
+        BaseKind::None => Ok(Vec::new()),
+        BaseKind::Slab => slab_base(spec, chute),
+        _ => monolayer_base(spec, chute.box_size),
     }
 }
 
@@ -215,9 +208,10 @@ const SETTLE_MAX_TIME: f64 = 200.0;
 
 /// The paper's rough base (model.md §2): a slab of at least three layers of spheres of radius R
 /// settled under vertical gravity onto the wall (periodic in x and z), of which the lowest
-/// centres are kept — the `count` lowest, or those below `cut_height`.
-pub fn slab_base(spec: &BaseSpec, box_size: DVec3) -> Result<Vec<BaseSphere>, SetupError> {
-    let centres = settled_slab(spec, box_size)?;
+/// centres are kept — the `count` lowest, or those below `cut_height`. The slab settles in
+/// the cell of `chute`, on its wall.
+pub fn slab_base(spec: &BaseSpec, chute: &Physics) -> Result<Vec<BaseSphere>, SetupError> {
+    let centres = settled_slab(spec, chute)?;
     let kept = lowest_centres(&centres, spec)?;
     Ok(kept
         .into_iter()
@@ -245,13 +239,13 @@ fn slab_layers(spec: &BaseSpec) -> f64 {
 /// [`AT_REST_ENERGY`]). The settling is in units where g = 1 and ρ = 1 with k_n ∝ m g / (2R),
 /// so the geometry depends on R, the box and the seed only, not on the scene's gravity or
 /// density.
-fn settled_slab(spec: &BaseSpec, box_size: DVec3) -> Result<Vec<DVec3>, SetupError> {
-    let scene = settling_scene(spec, box_size)?;
+fn settled_slab(spec: &BaseSpec, chute: &Physics) -> Result<Vec<DVec3>, SetupError> {
+    let scene = settling_scene(spec, chute)?;
     let mut engine = chute_cpu::CpuEngine::new(&scene).map_err(settle_error)?;
     let tau = (2.0 * spec.radius).sqrt();
-    let steps_per_check = (SETTLE_CHECK_INTERVAL * tau / scene.dt).ceil() as u64;
+    let steps_per_check = (SETTLE_CHECK_INTERVAL * tau / scene.physics.dt).ceil() as u64;
     let checks = (SETTLE_MAX_TIME / SETTLE_CHECK_INTERVAL).ceil() as u64;
-    let sphere = scene.shapes[0].clone();
+    let sphere = scene.physics.shapes[0].clone();
     let unit = sphere.mass() * 2.0 * sphere.radius;
     let mut landed = false;
     for _ in 0..checks {
@@ -273,9 +267,10 @@ fn settled_slab(spec: &BaseSpec, box_size: DVec3) -> Result<Vec<DVec3>, SetupErr
     )))
 }
 
-/// The settling scene: slab spheres in a dilute layer above the wall, vertical unit gravity.
-fn settling_scene(spec: &BaseSpec, box_size: DVec3) -> Result<Scene, SetupError> {
-    let r = spec.radius;
+/// The settling scene: slab spheres in a dilute layer above the wall, vertical unit gravity,
+/// in the cell of `chute` (its box, periodic axes, wall and overlap limits).
+fn settling_scene(spec: &BaseSpec, chute: &Physics) -> Result<Scene, SetupError> {
+    let (r, box_size) = (spec.radius, chute.box_size);
     let diameter = 2.0 * r;
     let sphere = Shape {
         radius: r,
@@ -295,6 +290,7 @@ fn settling_scene(spec: &BaseSpec, box_size: DVec3) -> Result<Scene, SetupError>
     // seed is the base's, set apart from the insertion of the flowing particles.
     let layer = Layer {
         box_size,
+        periodic: chute.periodic,
         floor: 0.1 * r,
         solid_fraction: 0.3,
         seed: spec.seed ^ 0x51AB,
@@ -309,19 +305,18 @@ fn settling_scene(spec: &BaseSpec, box_size: DVec3) -> Result<Scene, SetupError>
         SETTLE_FRICTION,
     );
     let t_c = ContactLaw::contact_time_for(contact.k_n, contact.e_n, m / 2.0);
-    Ok(Scene {
+    let physics = Physics {
         shapes: vec![sphere],
-        particle_shape: vec![0; count],
         contact,
         gravity: DVec3::new(0.0, -1.0, 0.0),
-        box_size,
-        periodic: [true, false, true],
-        base: Vec::new(),
-        wall_y: Some(0.0),
         dt: SETTLE_DT_OVER_TC * t_c,
         skin: 0.1 * diameter,
-        overlap_warn: 0.1,
-        overlap_stop: 0.9,
+        ..chute.clone()
+    };
+    Ok(Scene {
+        physics,
+        particle_shape: vec![0; count],
+        base: Vec::new(),
         initial,
     }
     .validate()?)
@@ -482,18 +477,21 @@ pub fn base_top(base: &[BaseSphere]) -> f64 {
 pub fn insert_particles(cfg: &RunConfig, base: &[BaseSphere]) -> State {
     let floor = base_top(base) + cfg.insert.gap;
     let layer = Layer {
-        box_size: cfg.box_size,
+        box_size: cfg.physics.box_size,
+        periodic: cfg.physics.periodic,
         floor,
         solid_fraction: cfg.insert.solid_fraction,
         seed: cfg.seed ^ 0x01A5_E127,
     };
-    random_layer(&cfg.shape, cfg.count, &layer)
+    random_layer(cfg.shape(), cfg.count, &layer)
 }
 
 /// Where [`random_layer`] puts its particles.
 struct Layer {
-    /// Periodic in x and z.
+    /// The cell, spanning the layer in x and z.
     box_size: DVec3,
+    /// Periodicity of x, y, z (x and z wrap).
+    periodic: [bool; 3],
     /// Lowest particle surface (for particles whose half length lies below it).
     floor: f64,
     /// Solid fraction that sets the starting height of the layer.
@@ -514,7 +512,6 @@ fn random_layer(shape: &Shape, n: usize, layer: &Layer) -> State {
     let volume = shape.mass() / shape.density;
     let size = layer.box_size;
     let (lx, lz) = (size.x, size.z);
-    let periodic = [true, false, true];
     let y0 = layer.floor + reach / 2.0;
     let mut height = (n as f64 * volume / (lx * lz * layer.solid_fraction)).max(reach);
     let cell = reach * (1.0 + INSERT_CLEARANCE);
@@ -552,7 +549,7 @@ fn random_layer(shape: &Shape, n: usize, layer: &Layer) -> State {
                             );
                             for &j in grid.get(&k).map(|v| v.as_slice()).unwrap_or(&[]) {
                                 let j = j as usize;
-                                let d = minimum_image(p - state.positions[j], size, periodic);
+                                let d = minimum_image(p - state.positions[j], size, layer.periodic);
                                 if d.length() >= reach + min_gap - 2.0 * r {
                                     continue;
                                 }
@@ -582,33 +579,26 @@ fn random_layer(shape: &Shape, n: usize, layer: &Layer) -> State {
     state
 }
 
-/// Assembles the engine scene from a configuration, its base and an initial state.
+/// The scene engines run: the configuration's physics, its base and `initial`, the state
+/// of its `cfg.count` flowing particles (inserted, or from a checkpoint).
 pub fn scene_from(
     cfg: &RunConfig,
     base: Vec<BaseSphere>,
     initial: State,
 ) -> Result<Scene, SetupError> {
     Ok(Scene {
-        shapes: vec![cfg.shape.clone()],
+        physics: cfg.physics.clone(),
         particle_shape: vec![0; initial.positions.len()],
-        contact: cfg.contact.clone(),
-        gravity: cfg.gravity,
-        box_size: cfg.box_size,
-        periodic: [true, false, true],
         base,
-        wall_y: Some(0.0),
-        dt: cfg.dt,
-        skin: cfg.skin,
-        overlap_warn: 0.1,
-        overlap_stop: 0.9,
         initial,
     }
     .validate()?)
 }
 
-/// Base, insertion and scene in one call, with the default cache.
-pub fn build_scene(cfg: &RunConfig) -> Result<Scene, SetupError> {
-    let base = base_spheres(cfg, default_cache_dir().as_deref())?;
+/// The scene of `cfg` with its base (from the cache in `cache_dir` when there, see
+/// [`base_spheres`]) and its particles inserted above it.
+pub fn build_scene(cfg: &RunConfig, cache_dir: Option<&Path>) -> Result<Scene, SetupError> {
+    let base = base_spheres(cfg, cache_dir)?;
     let initial = insert_particles(cfg, &base);
     scene_from(cfg, base, initial)
 }

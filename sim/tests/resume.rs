@@ -23,7 +23,7 @@ fn check_bit_identical_resume(backend: Backend) {
     let dir = tempfile::tempdir().unwrap();
     // 64 rods inserted right above the base: by step 40000 many rest on it and on each other.
     let probe = common::small_scene(1.5, 64, 3.0, 26.0, 1, "");
-    let dt = RunConfig::parse("p", &probe, None).unwrap().dt;
+    let dt = RunConfig::parse("p", &probe, None).unwrap().physics.dt;
     let output = format!(
         "particle_interval = {}\ncontact_interval = {}\nenergy_interval = {}\ncheckpoint_interval = {}",
         2000.0 * dt,

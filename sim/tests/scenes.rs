@@ -116,26 +116,28 @@ fn until_steady_keys_are_checked() {
     assert!((c.monitor.window - 40.0 * 0.125f64.sqrt()).abs() < 1e-12);
     assert_eq!(c.monitor.average_duration, Some(c.monitor.window));
     assert_eq!(c.monitor.tolerance, 0.01);
-    assert_eq!(c.steps, (80.0 / c.dt).round() as u64);
+    assert_eq!(c.steps, (80.0 / c.physics.dt).round() as u64);
 }
 
 #[test]
 fn derived_values_follow_the_contact_law() {
     let c = RunConfig::parse("default", DEFAULT_SCENE, None).unwrap();
-    let m = c.shape.mass();
+    let m = c.shape().mass();
     // k_n = K m g / l with K = 2e5.
-    assert!((c.contact.k_n / (2e5 * m / 0.125) - 1.0).abs() < 1e-12);
+    assert!((c.physics.contact.k_n / (2e5 * m / 0.125) - 1.0).abs() < 1e-12);
     // model.md §3: with k_n = 2e5 m g / l, t_c ≈ 4.97e-3 sqrt(l/g) for every ζ.
-    let tc_scaled = c.contact_time / 0.125f64.sqrt();
+    let tc_scaled = c.physics.contact_time() / 0.125f64.sqrt();
     assert!((tc_scaled - 4.97e-3).abs() < 0.01e-3, "{tc_scaled}");
     // γ_n = −2 ln e_n / t_c; Δt = t_c/50.
-    assert!((c.contact.gamma_n * c.contact_time + 2.0 * 0.88f64.ln()).abs() < 1e-12);
-    assert!((c.dt - c.contact_time / 50.0).abs() < 1e-18);
+    assert!(
+        (c.physics.contact.gamma_n * c.physics.contact_time() + 2.0 * 0.88f64.ln()).abs() < 1e-12
+    );
+    assert!((c.physics.dt - c.physics.contact_time() / 50.0).abs() < 1e-18);
     // Overrides: --steps and --duration replace the file's run length.
     let s = RunConfig::parse("d", DEFAULT_SCENE, Some(RunLength::Steps(42))).unwrap();
     assert_eq!(s.steps, 42);
     let d = RunConfig::parse("d", DEFAULT_SCENE, Some(RunLength::Duration(1.0))).unwrap();
-    assert_eq!(d.steps, (1.0 / d.dt).round() as u64);
+    assert_eq!(d.steps, (1.0 / d.physics.dt).round() as u64);
 }
 
 #[test]
@@ -161,13 +163,13 @@ fn table1_counts_and_masses() {
         let text = std::fs::read_to_string(&path).unwrap();
         let c = RunConfig::parse(&path.display().to_string(), &text, None).unwrap();
         assert_eq!(c.count, count, "{}", path.display());
-        let total = c.count as f64 * c.shape.mass();
+        let total = c.count as f64 * c.shape().mass();
         // model.md §2: N_p m is 1.424–1.427 × 10⁴ for all six.
         assert!(
             (1.424e4..1.427e4).contains(&total),
             "ζ = {zeta}: N_p m = {total}"
         );
-        assert!((c.box_size / 0.125 - glam::DVec3::new(16.0, 32.0, 16.0)).length() < 1e-12);
+        assert!((c.physics.box_size / 0.125 - glam::DVec3::new(16.0, 32.0, 16.0)).length() < 1e-12);
         // The paper's base: spheres of radius l/2, 385 under 16l × 16l.
         assert_eq!(c.base.radius, 0.0625);
         assert_eq!(c.base.count, 385);
@@ -178,19 +180,23 @@ fn table1_counts_and_masses() {
         let path = scenes_dir().join(format!("reduced/zeta-{zeta}.toml"));
         let text = std::fs::read_to_string(&path).unwrap();
         let r = RunConfig::parse(&path.display().to_string(), &text, None).unwrap();
-        assert_eq!(r.zeta, c.zeta);
-        let per_l2 =
-            r.count as f64 * r.shape.mass() / (r.box_size.x * r.box_size.z) * 0.125f64.powi(2);
+        assert_eq!(r.shape().aspect_ratio(), c.shape().aspect_ratio());
+        let per_l2 = r.count as f64 * r.shape().mass()
+            / (r.physics.box_size.x * r.physics.box_size.z)
+            * 0.125f64.powi(2);
         assert!(
             (per_l2 / 18.41 - 1.0).abs() < 2e-3,
             "ζ = {zeta}: {per_l2} per l²"
         );
-        let diameter = 2.0 * r.shape.radius;
+        let diameter = 2.0 * r.shape().radius;
         assert!(
-            r.box_size.x.min(r.box_size.z) >= (8.0 * diameter).max(0.5) - 1e-12,
+            r.physics.box_size.x.min(r.physics.box_size.z) >= (8.0 * diameter).max(0.5) - 1e-12,
             "ζ = {zeta}"
         );
-        assert!(r.box_size.x < c.box_size.x && r.box_size.y == c.box_size.y);
+        assert!(
+            r.physics.box_size.x < c.physics.box_size.x
+                && r.physics.box_size.y == c.physics.box_size.y
+        );
     }
 }
 

@@ -24,9 +24,9 @@ fn scene_file(rel: &str) -> RunConfig {
 /// closer than one length in y are compared (exact: farther pairs cannot touch).
 fn smallest_gap(cfg: &RunConfig, state: &chute_sim::state::State) -> f64 {
     let (r, half, l) = (
-        cfg.shape.radius,
-        cfg.shape.core_length / 2.0,
-        cfg.shape.length(),
+        cfg.shape().radius,
+        cfg.shape().core_length / 2.0,
+        cfg.shape().length(),
     );
     let mut order: Vec<usize> = (0..state.positions.len()).collect();
     order.sort_by(|&a, &b| state.positions[a].y.total_cmp(&state.positions[b].y));
@@ -38,8 +38,8 @@ fn smallest_gap(cfg: &RunConfig, state: &chute_sim::state::State) -> f64 {
             }
             let d = minimum_image(
                 state.positions[a] - state.positions[b],
-                cfg.box_size,
-                [true, false, true],
+                cfg.physics.box_size,
+                cfg.physics.periodic,
             );
             let ua = state.orientations[a] * DVec3::X;
             let ub = state.orientations[b] * DVec3::X;
@@ -61,17 +61,21 @@ fn settled_base_is_an_overlap_free_monolayer() {
     let dir = tempfile::tempdir().unwrap();
     let base = base_spheres(&cfg, Some(dir.path())).unwrap();
     assert_eq!(base.len(), cfg.base.count);
-    let area = cfg.box_size.x * cfg.box_size.z;
+    let area = cfg.physics.box_size.x * cfg.physics.box_size.z;
     let coverage = base.len() as f64 * std::f64::consts::PI * cfg.base.radius.powi(2) / area;
     // One sphere more or less moves the coverage by 0.3 %.
     assert!((coverage - 0.8).abs() < 0.005, "{coverage}");
     for (i, a) in base.iter().enumerate() {
         // Resting on the wall y = 0 and inside the periodic cell.
         assert_eq!(a.centre.y, a.radius);
-        assert!((0.0..cfg.box_size.x).contains(&a.centre.x));
-        assert!((0.0..cfg.box_size.z).contains(&a.centre.z));
+        assert!((0.0..cfg.physics.box_size.x).contains(&a.centre.x));
+        assert!((0.0..cfg.physics.box_size.z).contains(&a.centre.z));
         for b in &base[i + 1..] {
-            let d = minimum_image(a.centre - b.centre, cfg.box_size, [true, false, true]);
+            let d = minimum_image(
+                a.centre - b.centre,
+                cfg.physics.box_size,
+                cfg.physics.periodic,
+            );
             // The relaxation stops at overlaps below 1e-6 R.
             assert!(d.length() > 2.0 * a.radius * (1.0 - 1e-6), "overlap {d}");
         }
@@ -109,11 +113,11 @@ fn insertion_leaves_no_overlaps() {
         assert!(gap > 0.0, "{rel}: particles overlap by {}", -gap);
         // Every particle is clear of the base: its lowest point is above the base top.
         let top = base_top(&base);
-        let half = cfg.shape.core_length / 2.0;
+        let half = cfg.shape().core_length / 2.0;
         for (p, q) in state.positions.iter().zip(&state.orientations) {
             let u = *q * DVec3::X;
             assert!(
-                p.y - half * u.y.abs() - cfg.shape.radius > top,
+                p.y - half * u.y.abs() - cfg.shape().radius > top,
                 "{rel}: {p}"
             );
             assert!((q.length() - 1.0).abs() < 1e-12);
@@ -150,7 +154,11 @@ fn slab_overlaps(cfg: &RunConfig, base: &[BaseSphere]) -> (f64, f64) {
     let mut pair: f64 = 0.0;
     for (i, a) in base.iter().enumerate() {
         for b in &base[i + 1..] {
-            let gap = minimum_image(a.centre - b.centre, cfg.box_size, [true, false, true]);
+            let gap = minimum_image(
+                a.centre - b.centre,
+                cfg.physics.box_size,
+                cfg.physics.periodic,
+            );
             pair = pair.max(d - gap.length());
         }
     }
@@ -196,8 +204,8 @@ fn slab_base_of_the_paper_box_is_rough_and_reproducible() {
     let span = (hi - lo) / d;
     assert!((0.5..1.5).contains(&span), "height span {span} d");
     for s in &base {
-        assert!((0.0..cfg.box_size.x).contains(&s.centre.x));
-        assert!((0.0..cfg.box_size.z).contains(&s.centre.z));
+        assert!((0.0..cfg.physics.box_size.x).contains(&s.centre.x));
+        assert!((0.0..cfg.physics.box_size.z).contains(&s.centre.z));
     }
     // Measured 8 s on two shared cores; a minute means the settling has stalled.
     assert!(seconds < 60.0, "the 16l × 16l slab took {seconds} s");
@@ -269,10 +277,10 @@ fn lowest_end_after_drop(zeta: f64, count: usize) -> f64 {
     let initial = insert_particles(&cfg, &base);
     let scene = scene_from(&cfg, base, initial).unwrap();
     let mut engine = chute_cpu::CpuEngine::new(&scene).unwrap();
-    let (r, half) = (cfg.shape.radius, cfg.shape.core_length / 2.0);
+    let (r, half) = (cfg.shape().radius, cfg.shape().core_length / 2.0);
     // The layer falls its own height (a few l) in well under two time units.
     let chunk = 200;
-    let chunks = (2.0 / cfg.dt / chunk as f64) as u64;
+    let chunks = (2.0 / cfg.physics.dt / chunk as f64) as u64;
     let mut lowest = f64::INFINITY;
     for _ in 0..chunks {
         engine.step(chunk, false).unwrap();

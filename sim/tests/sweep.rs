@@ -474,12 +474,12 @@ fn shipped_sweeps_expand() {
     assert_eq!(
         (
             last.config.inclination_deg,
-            last.config.zeta,
+            last.config.shape().aspect_ratio(),
             last.config.seed
         ),
         (34.0, 2.0, 2)
     );
-    assert!((last.config.steps as f64 * last.config.dt - 80.0).abs() < 1e-3);
+    assert!((last.config.steps as f64 * last.config.physics.dt - 80.0).abs() < 1e-3);
 }
 
 #[test]

@@ -288,9 +288,9 @@ fn scene(r: &mut Report, mode: Mode, rods: &Scene) -> Result<()> {
          Δt = t_c/50 (the sphere chute of study 4 for {}); every study starts from that \
          flowing state.{}",
         default.inclination_deg,
-        sig(default.box_size.x / default.shape.length()),
-        sig(default.box_size.z / default.shape.length()),
-        rods.contact_time(),
+        sig(default.physics.box_size.x / default.shape().length()),
+        sig(default.physics.box_size.z / default.shape().length()),
+        rods.physics.contact_time(),
         rods.len(),
         mode.spin_up_time(),
         sphere_spin_up_time(mode),

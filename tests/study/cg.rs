@@ -77,9 +77,9 @@ fn simulate(
     interval: f64,
 ) -> Result<(u64, f64)> {
     let mut cfg = cfg.clone();
-    cfg.dt = chute.dt;
-    cfg.steps = (time / chute.dt).round() as u64;
-    let frame_steps = ((interval / chute.dt).round() as u64).max(1);
+    cfg.physics.dt = chute.physics.dt;
+    cfg.steps = (time / chute.physics.dt).round() as u64;
+    let frame_steps = ((interval / chute.physics.dt).round() as u64).max(1);
     cfg.cadence.particles = frame_steps;
     cfg.cadence.contacts = frame_steps;
     cfg.cadence.checkpoint = 0;

@@ -11,7 +11,7 @@ use chute_model::geometry::{minimum_image, segment_contact, segment_sphere_conta
 use chute_model::scene::{axis_of, Scene};
 use chute_model::state::State;
 use chute_sim::config::{RunConfig, DEFAULT_SCENE};
-use chute_sim::setup::build_scene;
+use chute_sim::setup::{build_scene, default_cache_dir};
 
 /// How long and how large the studies run.
 #[derive(Debug, Clone, Copy)]
@@ -87,9 +87,10 @@ pub fn chute_config(zeta: f64, count: usize) -> Result<RunConfig> {
 /// state, returned as a scene whose initial state is that state with the clock at zero.
 pub fn spun_up_chute(zeta: f64, count: usize, time: f64) -> Result<Scene> {
     let cfg = chute_config(zeta, count)?;
-    let mut scene = build_scene(&cfg).context("set-up of the reduced chute")?;
+    let mut scene =
+        build_scene(&cfg, default_cache_dir().as_deref()).context("set-up of the reduced chute")?;
     let mut engine = chute_cpu::CpuEngine::new(&scene)?;
-    engine.step((time / scene.dt).round() as u64, false)?;
+    engine.step((time / scene.physics.dt).round() as u64, false)?;
     let mut state = engine.state();
     state.step = 0;
     state.time = 0.0;
@@ -105,12 +106,12 @@ pub fn mechanical_energy(engine: &mut dyn Engine, scene: &Scene) -> f64 {
     let (translational, rotational) = engine.kinetic_energy();
     let state = engine.state();
     let potential: f64 = (0..scene.len())
-        .map(|i| -scene.shape_of(i).mass() * scene.gravity.dot(state.positions[i]))
+        .map(|i| -scene.shape_of(i).mass() * scene.physics.gravity.dot(state.positions[i]))
         .sum();
     let elastic: f64 = engine
         .contacts()
         .iter()
-        .map(|c| c.force.length_squared() / (2.0 * scene.contact.k_n))
+        .map(|c| c.force.length_squared() / (2.0 * scene.physics.contact.k_n))
         .sum();
     translational + rotational + potential + elastic
 }
@@ -136,8 +137,8 @@ pub fn brute_force_contacts(scene: &Scene, state: &State) -> BTreeSet<(u32, u32)
         for j in (i + 1)..n {
             let d0 = minimum_image(
                 state.positions[i] - state.positions[j],
-                scene.box_size,
-                scene.periodic,
+                scene.physics.box_size,
+                scene.physics.periodic,
             );
             let u_j = axis_of(state.orientations[j]);
             let r_j = scene.shape_of(j).radius;
@@ -148,8 +149,8 @@ pub fn brute_force_contacts(scene: &Scene, state: &State) -> BTreeSet<(u32, u32)
         for (b, sphere) in scene.base.iter().enumerate() {
             let d0 = minimum_image(
                 state.positions[i] - sphere.centre,
-                scene.box_size,
-                scene.periodic,
+                scene.physics.box_size,
+                scene.physics.periodic,
             );
             if segment_sphere_contact(d0, u_i, half_core(i), r_i, sphere.radius).is_some() {
                 found.insert((i as u32, Partner::Base(b as u32).encode()));
@@ -184,13 +185,13 @@ pub fn layer_solid_fraction(scene: &Scene, state: &State, y_low: f64, y_high: f6
             s.mass() / s.density
         })
         .sum();
-    volume / (scene.box_size.x * scene.box_size.z * (y_high - y_low))
+    volume / (scene.physics.box_size.x * scene.physics.box_size.z * (y_high - y_low))
 }
 
 /// The bulk layer of a chute state: from two particle lengths above the base top to two
 /// below the free surface (taken as the highest centre), at least one length thick.
 pub fn bulk_layer(scene: &Scene, state: &State) -> (f64, f64) {
-    let l = scene.shapes[0].length();
+    let l = scene.physics.shapes[0].length();
     let base_top = scene
         .base
         .iter()

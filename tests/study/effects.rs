@@ -34,8 +34,8 @@ pub struct EffectsStudy {
 
 fn with_law(scene: &Scene, e_n: f64, mu: f64) -> Scene {
     let mut s = scene.clone();
-    s.contact = paper_law(s.shapes[0].mass(), e_n, mu);
-    s.dt = s.contact_time() / 50.0;
+    s.physics.contact = paper_law(s.physics.shapes[0].mass(), e_n, mu);
+    s.physics.dt = s.physics.contact_time() / 50.0;
     s
 }
 

@@ -60,7 +60,7 @@ pub struct PrecisionStudy {
 /// Layer solid fractions of `state`, layers l/2 thick from y = 0 up to the box top.
 fn layer_profile(scene: &Scene, state: &State) -> Vec<f64> {
     let thickness = 0.5 * PAPER_LENGTH;
-    let layers = (scene.box_size.y / thickness).ceil() as usize;
+    let layers = (scene.physics.box_size.y / thickness).ceil() as usize;
     (0..layers)
         .map(|k| {
             let low = k as f64 * thickness;
@@ -74,7 +74,9 @@ fn rms_distance(scene: &Scene, a: &State, b: &State) -> f64 {
         .positions
         .iter()
         .zip(&b.positions)
-        .map(|(p, q)| minimum_image(*p - *q, scene.box_size, scene.periodic).length_squared())
+        .map(|(p, q)| {
+            minimum_image(*p - *q, scene.physics.box_size, scene.physics.periodic).length_squared()
+        })
         .sum();
     (sum / a.positions.len() as f64).sqrt() / PAPER_LENGTH
 }
@@ -86,7 +88,7 @@ fn states_of(
     time: f64,
     samples: u64,
 ) -> Result<(Vec<State>, f64)> {
-    let per_sample = ((time / samples as f64) / scene.dt).round() as u64;
+    let per_sample = ((time / samples as f64) / scene.physics.dt).round() as u64;
     let mut states = Vec::new();
     let (result, seconds) = timed(|| -> Result<()> {
         for _ in 0..samples {
@@ -96,7 +98,10 @@ fn states_of(
         Ok(())
     });
     result?;
-    Ok((states, seconds / ((samples * per_sample) as f64 * scene.dt)))
+    Ok((
+        states,
+        seconds / ((samples * per_sample) as f64 * scene.physics.dt),
+    ))
 }
 
 fn summarise(

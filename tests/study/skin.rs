@@ -49,7 +49,7 @@ pub fn run(mode: Mode, chute: &Scene) -> Result<SkinStudy> {
     let mut rows = Vec::new();
     for &skin in &SKINS {
         let mut scene = chute.clone();
-        scene.skin = skin * PAPER_LENGTH;
+        scene.physics.skin = skin * PAPER_LENGTH;
         let mut engine = CpuEngine::new(&scene)?;
         let builds0 = engine.neighbour_builds();
         let (mut missed, mut spurious, mut checked, mut seconds) = (0, 0, 0, 0.0);

@@ -122,11 +122,11 @@ fn restitution(zeta: f64, divisor: f64) -> Result<f64> {
         Placement::at(centre - offset, DVec3::Z).moving(DVec3::new(speed, 0.0, 0.0)),
         Placement::at(centre + offset, DVec3::Z).moving(DVec3::new(-speed, 0.0, 0.0)),
     );
-    scene.dt = scene.contact_time() / divisor;
+    scene.physics.dt = scene.physics.contact_time() / divisor;
     let mut engine = CpuEngine::new(&scene)?;
     // Approach plus three contact times: the pair has separated by then.
-    let duration = gap / (2.0 * speed) + 3.0 * scene.contact_time();
-    engine.step((duration / scene.dt).ceil() as u64, false)?;
+    let duration = gap / (2.0 * speed) + 3.0 * scene.physics.contact_time();
+    engine.step((duration / scene.physics.dt).ceil() as u64, false)?;
     let v = engine.state().velocities;
     Ok((v[1].x - v[0].x) / (2.0 * speed))
 }
@@ -135,17 +135,17 @@ fn restitution(zeta: f64, divisor: f64) -> Result<f64> {
 /// that the potential energy is single-valued across the periodic seams).
 fn elastic_packing(n: usize, divisor: f64) -> Scene {
     let mut scene = dense_packing(n, 1.5, false, 11);
-    scene.contact = paper_law(scene.shapes[0].mass(), 1.0, 0.0);
-    scene.gravity = DVec3::new(0.0, -1.0, 0.0);
-    scene.dt = scene.contact_time() / divisor;
+    scene.physics.contact = paper_law(scene.physics.shapes[0].mass(), 1.0, 0.0);
+    scene.physics.gravity = DVec3::new(0.0, -1.0, 0.0);
+    scene.physics.dt = scene.physics.contact_time() / divisor;
     scene
 }
 
 fn drift(n: usize, contact_times: f64, divisor: f64) -> Result<Drift> {
     let scene = elastic_packing(n, divisor);
-    let t_c = scene.contact_time();
+    let t_c = scene.physics.contact_time();
     let samples = 50u64;
-    let per_sample = ((contact_times * t_c / samples as f64) / scene.dt).round() as u64;
+    let per_sample = ((contact_times * t_c / samples as f64) / scene.physics.dt).round() as u64;
     let mut engine = CpuEngine::new(&scene)?;
     engine.step(1, true)?;
     let e0 = mechanical_energy(&mut engine, &scene);
@@ -161,7 +161,7 @@ fn drift(n: usize, contact_times: f64, divisor: f64) -> Result<Drift> {
         Ok(())
     });
     result?;
-    let simulated = (samples * per_sample) as f64 * scene.dt;
+    let simulated = (samples * per_sample) as f64 * scene.physics.dt;
     let end = *energies.last().expect("samples");
     let max_excursion = energies.iter().map(|e| (e - e0).abs()).fold(0.0, f64::max);
     Ok(Drift {
@@ -182,9 +182,11 @@ pub const FLOW_BLOCKS: usize = 5;
 /// come from the means of [`FLOW_BLOCKS`] consecutive time blocks.
 pub fn flow(start: &Scene, divisor: f64, time: f64) -> Result<Flow> {
     let mut scene = start.clone();
-    scene.dt = scene.contact_time() / divisor;
+    scene.physics.dt = scene.physics.contact_time() / divisor;
     let samples = ((time / FLOW_SAMPLE_INTERVAL).round() as u64).max(40);
-    let per_sample = ((time / samples as f64) / scene.dt).round().max(1.0) as u64;
+    let per_sample = ((time / samples as f64) / scene.physics.dt)
+        .round()
+        .max(1.0) as u64;
     let mut engine = CpuEngine::new(&scene)?;
     let (mut velocities, mut solid_fractions) = (Vec::new(), Vec::new());
     let (result, seconds) = timed(|| -> Result<()> {
@@ -206,7 +208,7 @@ pub fn flow(start: &Scene, divisor: f64, time: f64) -> Result<Flow> {
         velocity_error,
         solid_fraction,
         solid_fraction_error,
-        seconds_per_time: seconds / ((samples * per_sample) as f64 * scene.dt),
+        seconds_per_time: seconds / ((samples * per_sample) as f64 * scene.physics.dt),
     })
 }
 

@@ -61,7 +61,7 @@ fn squeezed(mut scene: Scene, axes: &[usize]) -> Scene {
             p[k] = origin + (p[k] - origin) * f;
         }
         if k != 1 {
-            scene.box_size[k] *= f;
+            scene.physics.box_size[k] *= f;
             for b in &mut scene.base {
                 b.centre[k] *= f;
             }
@@ -119,16 +119,16 @@ fn chute_phases() -> [u64; 4] {
 /// compare the state with LAMMPS's) and the neighbour builds in it.
 fn chute_case(n: usize) {
     let mut scene = dense_packing(n, 1.0, true, 1);
-    scene.gravity = chute_gravity(CHUTE_TILT_DEG);
+    scene.physics.gravity = chute_gravity(CHUTE_TILT_DEG);
     let scene = scene.validate().expect("valid scene");
-    let d = 2.0 * scene.shapes[0].radius;
+    let d = 2.0 * scene.physics.shapes[0].radius;
     let mut engine = CpuEngine::new(&scene).expect("engine");
     let [settle, dense, spin_up, flow] = chute_phases();
     println!(
         "chute: N = {n}, {} base spheres, tilt {CHUTE_TILT_DEG}°, dt = {:.4e} sqrt(d/g) = t_c/50, skin {} d",
         scene.base.len(),
-        scene.dt / d.sqrt(),
-        scene.skin / d
+        scene.physics.dt / d.sqrt(),
+        scene.physics.skin / d
     );
     println!(
         "{:<8} {:>8} {:>12} {:>12} {:>10} {:>7}",

@@ -120,13 +120,13 @@ impl CpuEngine {
         let bounding: Vec<f64> = props.iter().map(|p| p.half_core + p.radius).collect();
         let r_max = bounding.iter().copied().fold(0.0, f64::max);
         let rb_max = scene.base.iter().map(|b| b.radius).fold(0.0, f64::max);
-        let range = (2.0 * r_max).max(r_max + rb_max) + scene.skin;
+        let range = (2.0 * r_max).max(r_max + rb_max) + scene.physics.skin;
         for k in 0..3 {
-            if scene.periodic[k] && scene.box_size[k] < 2.0 * range {
+            if scene.physics.periodic[k] && scene.physics.box_size[k] < 2.0 * range {
                 return Err(EngineError::Capacity(format!(
                     "periodic box length {} along axis {k} is below twice the interaction range {range} \
                      (largest particle plus skin): the minimum image would miss contacts; enlarge the box",
-                    scene.box_size[k]
+                    scene.physics.box_size[k]
                 )));
             }
         }
@@ -134,8 +134,8 @@ impl CpuEngine {
         let mut scene = scene.clone();
         for sphere in &mut scene.base {
             for k in 0..3 {
-                if scene.periodic[k] {
-                    sphere.centre[k] = kernels::wrap(sphere.centre[k], scene.box_size[k]);
+                if scene.physics.periodic[k] {
+                    sphere.centre[k] = kernels::wrap(sphere.centre[k], scene.physics.box_size[k]);
                 }
             }
         }
@@ -146,8 +146,8 @@ impl CpuEngine {
                 backend: "cpu".into(),
                 effects,
                 buffers: Vec::new(),
-                contact_time: scene.contact_time(),
-                dt: scene.dt,
+                contact_time: scene.physics.contact_time(),
+                dt: scene.physics.dt,
                 stages: stages(&effects),
             },
             props,
@@ -217,8 +217,8 @@ impl CpuEngine {
             let p = &self.props[i];
             let mut x = state.positions[i];
             for k in 0..3 {
-                if self.scene.periodic[k] {
-                    x[k] = kernels::wrap(x[k], self.scene.box_size[k]);
+                if self.scene.physics.periodic[k] {
+                    x[k] = kernels::wrap(x[k], self.scene.physics.box_size[k]);
                 }
             }
             // Unit to round-off (as the engine leaves them) is kept exactly, so that a state
@@ -326,9 +326,9 @@ impl CpuEngine {
             half_cores: &[],
             radii: &[],
             base: &self.scene.base,
-            skin: self.scene.skin,
-            box_size: self.scene.box_size,
-            periodic: self.scene.periodic,
+            skin: self.scene.physics.skin,
+            box_size: self.scene.physics.box_size,
+            periodic: self.scene.physics.periodic,
         }
         .cell_order();
         if order == self.order {
@@ -405,9 +405,9 @@ impl CpuEngine {
             half_cores: &half_cores,
             radii: &radii,
             base: &self.scene.base,
-            skin: self.scene.skin,
-            box_size: self.scene.box_size,
-            periodic: self.scene.periodic,
+            skin: self.scene.physics.skin,
+            box_size: self.scene.physics.box_size,
+            periodic: self.scene.physics.periodic,
         });
         let np = self.list.pairs.len();
         let nb = self.list.base_pairs.len();
@@ -577,11 +577,11 @@ impl CpuEngine {
         let ctx = Context {
             bodies: &self.bodies,
             props: &self.props,
-            law: &self.scene.contact,
+            law: &self.scene.physics.contact,
             base: &self.scene.base,
             list: &self.list,
-            box_size: self.scene.box_size,
-            periodic: self.scene.periodic,
+            box_size: self.scene.physics.box_size,
+            periodic: self.scene.physics.periodic,
             spring_dt,
         };
         if record {
@@ -653,9 +653,9 @@ impl CpuEngine {
             base_torques: &self.base_torques,
         };
         let int = Integration {
-            dt: self.scene.dt,
-            gravity: self.scene.gravity,
-            wall_y: self.scene.wall_y,
+            dt: self.scene.physics.dt,
+            gravity: self.scene.physics.gravity,
+            wall_y: self.scene.physics.wall_y,
             after,
         };
         // The gather reads the bodies of other particles only through the pair results,
@@ -663,11 +663,11 @@ impl CpuEngine {
         let ctx = Context {
             bodies: &[],
             props: &self.props,
-            law: &self.scene.contact,
+            law: &self.scene.physics.contact,
             base: &self.scene.base,
             list: &self.list,
-            box_size: self.scene.box_size,
-            periodic: self.scene.periodic,
+            box_size: self.scene.physics.box_size,
+            periodic: self.scene.physics.periodic,
             spring_dt,
         };
         let tips = &self.tips_at_build;
@@ -713,11 +713,11 @@ impl CpuEngine {
                 particle: self.order[i as usize],
                 message: format!(
                     "non-finite force or position (largest overlap δ/r = {:.3}); reduce the time step dt = {:e}",
-                    worst.ratio, self.scene.dt
+                    worst.ratio, self.scene.physics.dt
                 ),
             });
         }
-        if worst.ratio > self.scene.overlap_stop {
+        if worst.ratio > self.scene.physics.overlap_stop {
             let partner = match Partner::decode(worst.partner) {
                 Partner::Particle(j) => Partner::Particle(self.order[j as usize]),
                 other => other,
@@ -730,8 +730,8 @@ impl CpuEngine {
                      dt = {:e} or raise k_n",
                     worst.ratio,
                     partner,
-                    self.scene.overlap_stop,
-                    self.scene.dt
+                    self.scene.physics.overlap_stop,
+                    self.scene.physics.dt
                 ),
             });
         }
@@ -817,7 +817,7 @@ impl CpuEngine {
 
     /// First half kick and drift of every particle; returns the largest tip shift².
     fn kick_drift(&mut self) -> f64 {
-        let s = &self.scene;
+        let s = &self.scene.physics;
         let (dt, g, bs, per) = (s.dt, s.gravity, s.box_size, s.periodic);
         let rotation = self.effects.rotation;
         let props = &self.props;
@@ -903,7 +903,7 @@ impl Engine for CpuEngine {
         if n == 0 {
             return Ok(());
         }
-        let skin_half2 = (0.5 * self.scene.skin).powi(2);
+        let skin_half2 = (0.5 * self.scene.physics.skin).powi(2);
         if let Some(e) = self.pending.take() {
             return Err(e);
         }
@@ -911,12 +911,12 @@ impl Engine for CpuEngine {
         for s in 0..n {
             let last = s + 1 == n;
             self.step += 1;
-            self.time += self.scene.dt;
+            self.time += self.scene.physics.dt;
             if tip_shift2 > skin_half2 {
                 self.rebuild(true);
             }
             let after = if last { After::Kick } else { After::KickDrift };
-            let result = self.evaluate(Some(self.scene.dt), after, last && record_last);
+            let result = self.evaluate(Some(self.scene.physics.dt), after, last && record_last);
             tip_shift2 = result?.max_tip_shift2;
         }
         // Without recording the records of the last recording call stay readable, as the

@@ -24,17 +24,17 @@ fn floor_scene(particles: &[(u16, Placement)], zetas: &[f64], per_area: f64, see
         .fold(f64::INFINITY, f64::min);
     let mut scene =
         chute_model::testing::free_scene(shapes, particles, paper_law(mass, 0.88, 0.5), side);
-    scene.box_size = DVec3::new(side, 4.0 * side, side);
-    scene.periodic = [true, false, true];
+    scene.physics.box_size = DVec3::new(side, 4.0 * side, side);
+    scene.physics.periodic = [true, false, true];
     scene.base = random_base(side, side, (per_area * 64.0) as usize, 0.5 * L, seed);
-    scene.wall_y = Some(0.0);
-    scene.gravity = DVec3::new(0.0, -1.0, 0.0);
+    scene.physics.wall_y = Some(0.0);
+    scene.physics.gravity = DVec3::new(0.0, -1.0, 0.0);
     scene
 }
 
 /// The point of the floor farthest (horizontally, minimum image) from every base centre.
 fn largest_gap(scene: &Scene) -> (DVec3, f64) {
-    let side = scene.box_size.x;
+    let side = scene.physics.box_size.x;
     let mut best = (DVec3::ZERO, 0.0);
     let n = 200;
     for a in 0..n {
@@ -46,8 +46,8 @@ fn largest_gap(scene: &Scene) -> (DVec3, f64) {
                 .map(|s| {
                     let d = chute_model::geometry::minimum_image(
                         p - s.centre,
-                        scene.box_size,
-                        scene.periodic,
+                        scene.physics.box_size,
+                        scene.physics.periodic,
                     );
                     (d.x * d.x + d.z * d.z).sqrt() - s.radius
                 })
@@ -139,9 +139,9 @@ fn max_kinetic_over(e: &mut chute_cpu::CpuEngine, steps: u64) -> f64 {
 fn settled_bed_stays_at_rest() {
     // 32 rods (ζ = 2, two lattice layers) on the rough base under vertical gravity.
     let mut scene = dense_packing(32, 2.0, true, 21);
-    scene.gravity = DVec3::new(0.0, -1.0, 0.0);
+    scene.physics.gravity = DVec3::new(0.0, -1.0, 0.0);
     let n = scene.len() as f64;
-    let m = scene.shapes[0].mass();
+    let m = scene.physics.shapes[0].mass();
     // Rest bound: kinetic energy per particle below 1e-12 m g l, the energy of lifting it
     // by 1e-12 l; a slipping or creeping contact moves at ~1e-3 sqrt(g l) or more (1e-6
     // m g l), a jittering one would keep pumping energy in.
@@ -149,8 +149,8 @@ fn settled_bed_stays_at_rest() {
     // Settle with strong damping (e_n = 0.2) to save steps, then continue from the
     // settled state, springs included, with the paper's e_n = 0.88.
     let mut settling = scene.clone();
-    let mass = scene.shapes[0].mass();
-    settling.contact = paper_law(mass, 0.2, 0.5);
+    let mass = scene.physics.shapes[0].mass();
+    settling.physics.contact = paper_law(mass, 0.2, 0.5);
     let mut e = engine(&settling);
     let mut settled = false;
     for _ in 0..40 {

@@ -26,13 +26,13 @@ fn head_on(zeta: f64, e_n: f64, a_axis: DVec3, dt_fraction: f64) -> (f64, u64, f
     let b = Placement::at(DVec3::new(1.0 + half_extent + gap, 1.0, 1.0), a_axis)
         .moving(DVec3::new(-v0, 0.0, 0.0));
     let mut scene = two_particles(zeta, zeta, e_n, 0.0, a, b);
-    let t_c = scene.contact_time();
-    scene.dt = t_c * dt_fraction;
+    let t_c = scene.physics.contact_time();
+    scene.physics.dt = t_c * dt_fraction;
     let mut e = engine(&scene);
     let steps = collide(&mut e, (10.0 / dt_fraction) as u64 + 1000);
     let s = e.state();
     let v_rel = (s.velocities[0] - s.velocities[1]).x;
-    (-v_rel / (2.0 * v0), steps, scene.dt, t_c)
+    (-v_rel / (2.0 * v0), steps, scene.physics.dt, t_c)
 }
 
 /// The largest error the discretisation allows: the last step of the contact may miss up
@@ -123,7 +123,7 @@ fn spinning_through_parallel_energy_converges_first_order() {
         .iter()
         .map(|&f| {
             let mut scene = base.clone();
-            scene.dt *= f;
+            scene.physics.dt *= f;
             let mut e = engine(&scene);
             let k0 = kinetic(&mut e);
             assert!(collide(&mut e, 2_000_000) > 0);
@@ -223,7 +223,7 @@ fn force_is_continuous_through_parallel() {
         e.step(1, true).expect("step");
         let c = e.contacts();
         assert_eq!(c.len(), 1);
-        (c[0].force, scene.contact.k_n)
+        (c[0].force, scene.physics.contact.k_n)
     };
     let (f0, k_n) = force(0.0);
     for eps in [1e-9, 1e-7, 1e-5, 1e-3, -1e-9, -1e-7, -1e-5, -1e-3] {

@@ -14,8 +14,8 @@ fn rod_on_incline(theta_deg: f64, mu: f64) -> chute_model::scene::Scene {
     let law = paper_law(shape.mass(), 0.88, mu);
     let rod = Placement::at(DVec3::new(1.0, shape.radius, 1.0), DVec3::X);
     let mut scene = free_scene(vec![shape], &[(0, rod)], law, 2.0);
-    scene.gravity = chute_gravity(theta_deg);
-    scene.wall_y = Some(0.0);
+    scene.physics.gravity = chute_gravity(theta_deg);
+    scene.physics.wall_y = Some(0.0);
     scene
 }
 
@@ -30,7 +30,7 @@ fn sliding_rod_accelerates_at_coulomb_rate() {
     let steps = 20_000;
     e.step(steps, false).expect("slide");
     let s = e.state();
-    let a = (s.velocities[0] - v1) / (steps as f64 * scene.dt);
+    let a = (s.velocities[0] - v1) / (steps as f64 * scene.physics.dt);
     let t = theta.to_radians();
     let expected = t.sin() - mu * t.cos();
     // Sliding: the tangential force sits on the cap μ|F_n| at both ends and F_n balances
@@ -55,7 +55,7 @@ fn resting_rod_sticks_below_friction_angle() {
     let s = e.state();
     // The mean elastic stretch that holds the rod: ξ = m g sin θ / (2 k_t) per end.
     let shape = paper_shape(3.0);
-    let xi_eq = shape.mass() * theta.to_radians().sin() / (2.0 * scene.contact.k_t);
+    let xi_eq = shape.mass() * theta.to_radians().sin() / (2.0 * scene.physics.contact.k_t);
     let creep = (s.positions[0] - x1).length();
     // No creep: over 50,000 steps the rod moves less than 0.1% of that stretch.
     assert!(

@@ -14,8 +14,8 @@ use glam::DVec3;
 /// or turns beyond relative round-off (1e-12 (ω Δt)²), with the guard raised so that deep
 /// overlaps can be inspected.
 fn first_contacts(mut scene: Scene) -> (Vec<ContactRecord>, f64) {
-    scene.overlap_stop = 10.0;
-    scene.dt = 1e-6 * scene.contact_time();
+    scene.physics.overlap_stop = 10.0;
+    scene.physics.dt = 1e-6 * scene.physics.contact_time();
     let mut e = engine(&scene);
     e.step(1, true).expect("step");
     let c = e.contacts();
@@ -92,7 +92,7 @@ fn collinear_rods_end_to_end_and_overlapping() {
     let a = Placement::at(DVec3::splat(1.0), DVec3::X);
     let b = Placement::at(DVec3::new(1.0 + l - 0.05 * r, 1.0, 1.0), DVec3::X);
     let scene = rods(a, b);
-    let k_n = scene.contact.k_n;
+    let k_n = scene.physics.contact.k_n;
     let (c, _) = first_contacts(scene);
     assert_eq!(c.len(), 1);
     let f = c[0].force;
@@ -123,7 +123,7 @@ fn sphere_limits_zeta_one_and_one_plus_1e_6() {
         let b = Placement::at(DVec3::new(1.0 + 2.01 * s.radius, 1.0, 1.0), DVec3::Z)
             .moving(DVec3::new(-0.1, 0.0, 0.0));
         let scene = two_particles(zeta, zeta, 0.88, 0.5, a, b);
-        assert_eq!(scene.shapes[0].is_sphere(), zeta == 1.0);
+        assert_eq!(scene.physics.shapes[0].is_sphere(), zeta == 1.0);
         let mut e = engine(&scene);
         assert!(collide(&mut e, 10_000) > 0);
         let st = e.state();
@@ -213,11 +213,11 @@ fn single_particle_falls_exactly() {
         paper_law(shape.mass(), 0.88, 0.5),
         2.0,
     );
-    scene.gravity = DVec3::new(0.3, -1.0, 0.0);
+    scene.physics.gravity = DVec3::new(0.3, -1.0, 0.0);
     let mut e = engine(&scene);
     e.step(1000, true).expect("step");
-    let t = 1000.0 * scene.dt;
-    let expected = p.position + p.velocity * t + 0.5 * scene.gravity * t * t;
+    let t = 1000.0 * scene.physics.dt;
+    let expected = p.position + p.velocity * t + 0.5 * scene.physics.gravity * t * t;
     let s = e.state();
     assert!(
         (s.positions[0] - expected).length() < 1e-12,

@@ -26,21 +26,29 @@ fn brute_force_contacts(scene: &Scene, state: &State) -> BTreeSet<(u32, u32)> {
         let (si, xi) = (scene.shape_of(i), state.positions[i]);
         for j in i + 1..n {
             let sj = scene.shape_of(j);
-            let d0 = minimum_image(xi - state.positions[j], scene.box_size, scene.periodic);
+            let d0 = minimum_image(
+                xi - state.positions[j],
+                scene.physics.box_size,
+                scene.physics.periodic,
+            );
             let h = |s: &Shape| 0.5 * s.core_length;
             if segment_contact(d0, axis(i), h(si), si.radius, axis(j), h(sj), sj.radius).is_some() {
                 set.insert((i as u32, j as u32));
             }
         }
         for (b, sphere) in scene.base.iter().enumerate() {
-            let d0 = minimum_image(xi - sphere.centre, scene.box_size, scene.periodic);
+            let d0 = minimum_image(
+                xi - sphere.centre,
+                scene.physics.box_size,
+                scene.physics.periodic,
+            );
             if segment_sphere_contact(d0, axis(i), 0.5 * si.core_length, si.radius, sphere.radius)
                 .is_some()
             {
                 set.insert((i as u32, Partner::Base(b as u32).encode()));
             }
         }
-        if let Some(wall_y) = scene.wall_y {
+        if let Some(wall_y) = scene.physics.wall_y {
             let h = 0.5 * si.core_length * axis(i);
             let ends: &[DVec3] = if si.is_sphere() {
                 &[DVec3::ZERO]
@@ -75,12 +83,12 @@ fn random_overlapping_mixture_matches_brute_force() {
     let mut rng = SplitMix64::new(4);
     let n = 500;
     let mut scene = dense_packing(n, 3.0, true, 4);
-    scene.shapes = shapes;
+    scene.physics.shapes = shapes;
     scene.particle_shape = (0..n).map(|k| (k % 3) as u16).collect();
-    scene.box_size = DVec3::new(side, 4.0 * l, side);
+    scene.physics.box_size = DVec3::new(side, 4.0 * l, side);
     scene.base = random_base(side, side, 60, 0.5 * l, 5);
-    scene.contact = paper_law(paper_shape(1.0).mass(), 0.88, 0.5);
-    scene.overlap_stop = 100.0;
+    scene.physics.contact = paper_law(paper_shape(1.0).mass(), 0.88, 0.5);
+    scene.physics.overlap_stop = 100.0;
     for i in 0..n {
         scene.initial.positions[i] = DVec3::new(
             rng.range(0.0, side),
@@ -89,7 +97,7 @@ fn random_overlapping_mixture_matches_brute_force() {
         );
         scene.initial.orientations[i] = rng.orientation();
     }
-    scene.dt = 1e-6 * scene.contact_time();
+    scene.physics.dt = 1e-6 * scene.physics.contact_time();
     let mut e = engine(&scene);
     e.step(1, true).expect("step");
     let expected = brute_force_contacts(&scene, &e.state());
@@ -113,7 +121,8 @@ fn compressed_pile() -> Scene {
     let (ax, across) = (1.02 * shape.length(), 2.0 * r * 0.998);
     let mut scene = dense_packing(n, 3.0, true, 1);
     scene.base.clear();
-    scene.box_size = DVec3::new(nx as f64 * ax, 4.0 * ny as f64 * across, nz as f64 * across);
+    scene.physics.box_size =
+        DVec3::new(nx as f64 * ax, 4.0 * ny as f64 * across, nz as f64 * across);
     let mut rng = SplitMix64::new(12);
     for k in 0..n {
         let (a, b, c) = (k % nx, (k / nx) % ny, k / (nx * ny));

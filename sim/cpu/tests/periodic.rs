@@ -31,7 +31,7 @@ fn pair_at(at: DVec3) -> Vec<ContactRecord> {
         paper_law(shape.mass(), 0.88, 0.5),
         SIDE,
     );
-    scene.periodic = [true, false, true];
+    scene.physics.periodic = [true, false, true];
     let mut e = engine(&scene);
     e.step(20, true).expect("step");
     e.contacts()

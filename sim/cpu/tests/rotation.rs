@@ -20,7 +20,7 @@ fn tumble(dt: f64, steps: u64) -> (f64, f64) {
         paper_law(shape.mass(), 0.88, 0.5),
         2.0,
     );
-    scene.dt = dt;
+    scene.physics.dt = dt;
     let mut e = engine(&scene);
     let (k0, l0) = (kinetic(&mut e), angular_momentum(&scene, &mut e));
     let (mut dk, mut dl): (f64, f64) = (0.0, 0.0);

@@ -56,7 +56,7 @@ fn sliding_pair() -> chute_model::scene::Scene {
         paper_law(shape.mass(), 0.88, 0.5),
         2.0,
     );
-    scene.gravity = DVec3::new(0.0, -1.0, 0.0);
+    scene.physics.gravity = DVec3::new(0.0, -1.0, 0.0);
     scene.base = [-0.3, 0.3]
         .iter()
         .map(|&dx| chute_model::scene::BaseSphere {
@@ -114,8 +114,9 @@ fn state_round_trip_continues_the_run() {
     a.step(100, false).expect("step");
     b.step(100, false).expect("step");
     let (sa, sb) = (a.state(), b.state());
-    let dt = scene.dt;
-    let estimate = scene.contact.gamma_n * 0.5 * dt * scene.gravity.length() * dt * 100.0 * dt;
+    let dt = scene.physics.dt;
+    let estimate =
+        scene.physics.contact.gamma_n * 0.5 * dt * scene.physics.gravity.length() * dt * 100.0 * dt;
     for i in 0..2 {
         let d = (sa.positions[i] - sb.positions[i]).length();
         assert!(

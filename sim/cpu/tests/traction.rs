@@ -64,7 +64,7 @@ fn flowing_traction_averages_to_weight_minus_acceleration() {
     }
     let p1 = momentum(&scene, &mut e);
     let mean = sum / steps as f64;
-    let expected = weight(&scene) - (p1 - p0) / (steps as f64 * scene.dt);
+    let expected = weight(&scene) - (p1 - p0) / (steps as f64 * scene.physics.dt);
     let error = (mean - expected).length() / weight(&scene).length();
     println!("mean traction {mean}, M (g − a) {expected}, relative {error:e}");
     // The accelerating flow is far from the weight: the test sees the flow.

@@ -26,14 +26,14 @@ use glam::{DQuat, DVec3};
 /// exactly, and the box height fitted to the pile. Small random velocities.
 fn compact(n: usize, zeta: f64, friction: bool) -> Scene {
     let mut s = dense_packing(n, zeta, friction, 1);
-    let shape = s.shapes[0].clone();
+    let shape = s.physics.shapes[0].clone();
     let across = 0.999 * 2.0 * shape.radius;
     let along = if zeta > 1.0 {
         0.999 * shape.length()
     } else {
         across
     };
-    let side = s.box_size.x;
+    let side = s.physics.box_size.x;
     let nx = (side / along).ceil() as usize;
     let nz = (side / across).ceil() as usize;
     let (sx, sz) = (side / nx as f64, side / nz as f64);
@@ -50,7 +50,7 @@ fn compact(n: usize, zeta: f64, friction: bool) -> Scene {
         s.initial.orientations[k] = DQuat::IDENTITY;
         s.initial.velocities[k] = rng.vector(0.01);
     }
-    s.box_size.y = y0 + (layers as f64 + 2.0) * across;
+    s.physics.box_size.y = y0 + (layers as f64 + 2.0) * across;
     s.validate().expect("valid packing")
 }
 

@@ -58,8 +58,15 @@ fn grown_capacity(needed: u32) -> u32 {
 /// excluded volume V = 32π/3 a³ + 8π a² L_c + π a L_c² with a = r + skin/2, plus 30 % and
 /// 8 slots of margin; overflow grows it at run time.
 fn estimated_capacity(scene: &Scene) -> u32 {
-    let a = scene.shapes.iter().map(|s| s.radius).fold(0.0, f64::max) + 0.5 * scene.skin;
+    let a = scene
+        .physics
+        .shapes
+        .iter()
+        .map(|s| s.radius)
+        .fold(0.0, f64::max)
+        + 0.5 * scene.physics.skin;
     let lc = scene
+        .physics
         .shapes
         .iter()
         .map(|s| s.core_length)
@@ -67,6 +74,7 @@ fn estimated_capacity(scene: &Scene) -> u32 {
     let pi = std::f64::consts::PI;
     let excluded = 32.0 * pi / 3.0 * a.powi(3) + 8.0 * pi * a * a * lc + pi * a * lc * lc;
     let v_min = scene
+        .physics
         .shapes
         .iter()
         .map(|s| s.mass() / s.density)
@@ -137,7 +145,7 @@ impl GpuEngine {
         let sizes = Sizes {
             particles: scene.len() as u64,
             base: scene.base.len() as u64,
-            species: scene.shapes.len() as u64,
+            species: scene.physics.shapes.len() as u64,
             cells: grid.cell_count() as u64,
             capacity: capacity as u64,
             records: 0,
@@ -148,8 +156,8 @@ impl GpuEngine {
             backend: "gpu".into(),
             effects,
             buffers: buffers.infos(),
-            contact_time: scene.contact_time(),
-            dt: scene.dt,
+            contact_time: scene.physics.contact_time(),
+            dt: scene.physics.dt,
             stages: pipeline.stage_names(&effects),
         };
         let mut engine = GpuEngine {
@@ -249,7 +257,7 @@ impl GpuEngine {
     }
 
     fn params(&self) -> Params {
-        let s = &self.scene;
+        let s = &self.scene.physics;
         let c = &s.contact;
         let g = &self.grid;
         let f = |v: f64| v as f32;
@@ -273,8 +281,8 @@ impl GpuEngine {
             skin: f(s.skin),
             overlap_stop: f(s.overlap_stop),
             wall_y: f(s.wall_y.unwrap_or(0.0)),
-            n_particles: s.len() as u32,
-            n_base: s.base.len() as u32,
+            n_particles: self.scene.len() as u32,
+            n_base: self.scene.base.len() as u32,
             capacity: self.buffers.sizes.capacity as u32,
             record_capacity: self.buffers.sizes.records as u32,
             ..Params::zeroed()
@@ -301,6 +309,7 @@ impl GpuEngine {
         self.write(binding::PARAMS, &[self.params()]);
         let species: Vec<SpeciesGpu> = self
             .scene
+            .physics
             .shapes
             .iter()
             .map(|s| SpeciesGpu {
@@ -676,7 +685,7 @@ impl Engine for GpuEngine {
                 continue;
             }
             self.step += n;
-            self.time += n as f64 * self.scene.dt;
+            self.time += n as f64 * self.scene.physics.dt;
             self.max_overlap = self
                 .max_overlap
                 .max(f32::from_bits(control[slot::MAX_OVERLAP]) as f64);
@@ -691,7 +700,7 @@ impl Engine for GpuEngine {
                     what.push(format!(
                         "an overlap δ/r = {:.3} above overlap_stop = {}",
                         f32::from_bits(control[slot::MAX_OVERLAP]),
-                        self.scene.overlap_stop
+                        self.scene.physics.overlap_stop
                     ));
                 }
                 return Err(EngineError::BlowUp {
@@ -700,8 +709,8 @@ impl Engine for GpuEngine {
                     message: format!(
                         "{}; reduce the time step (now {:e}, t_c/Δt = {:.1}) or soften the initial packing",
                         what.join(" and "),
-                        self.scene.dt,
-                        self.scene.contact_time() / self.scene.dt
+                        self.scene.physics.dt,
+                        self.scene.physics.contact_time() / self.scene.physics.dt
                     ),
                 });
             }

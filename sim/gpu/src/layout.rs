@@ -293,6 +293,7 @@ pub const MAX_THREADS_PER_DISPATCH: u64 = 65535 * WORKGROUP_SIZE as u64;
 /// Largest bounding radius of a flowing particle (L_c/2 + r).
 pub fn max_bounding_radius(scene: &Scene) -> f64 {
     scene
+        .physics
         .shapes
         .iter()
         .map(|s| 0.5 * s.core_length + s.radius)
@@ -308,12 +309,12 @@ pub fn grid_for(scene: &Scene) -> Result<Grid, EngineError> {
     let r_flow = max_bounding_radius(scene);
     let r_base = scene.base.iter().map(|b| b.radius).fold(0.0, f64::max);
     // A relative margin keeps cells wider than the cut-off after f32 rounding of 1/size.
-    let cutoff = (r_flow + r_flow.max(r_base) + scene.skin) * (1.0 + 1e-4);
+    let cutoff = (r_flow + r_flow.max(r_base) + scene.physics.skin) * (1.0 + 1e-4);
     let mut extents = [(0.0f64, 0.0f64); 3];
     for (k, e) in extents.iter_mut().enumerate() {
         let mut lo = 0.0f64;
-        let mut hi = scene.box_size[k];
-        if !scene.periodic[k] {
+        let mut hi = scene.physics.box_size[k];
+        if !scene.physics.periodic[k] {
             // Open axes: cover the base spheres and the wall too; bodies beyond the grid
             // are clamped into its end cells (still found, as clamping is monotone).
             for b in &scene.base {
@@ -321,7 +322,7 @@ pub fn grid_for(scene: &Scene) -> Result<Grid, EngineError> {
                 hi = hi.max(b.centre[k] + b.radius);
             }
             if k == 1 {
-                if let Some(w) = scene.wall_y {
+                if let Some(w) = scene.physics.wall_y {
                     lo = lo.min(w);
                 }
             }
@@ -344,7 +345,7 @@ pub fn grid_for(scene: &Scene) -> Result<Grid, EngineError> {
     };
     for (k, &(lo, extent)) in extents.iter().enumerate() {
         let n = (extent / width).floor().max(1.0) as u32;
-        if scene.periodic[k] && (n < 2 || extent < 2.0 * cutoff) {
+        if scene.physics.periodic[k] && (n < 2 || extent < 2.0 * cutoff) {
             return Err(EngineError::Capacity(format!(
                 "periodic box length {extent} on axis {k} is below twice the pair cut-off \
                  {cutoff} (2 R + skin): the minimum image is ambiguous; enlarge the box"
@@ -353,7 +354,7 @@ pub fn grid_for(scene: &Scene) -> Result<Grid, EngineError> {
         grid.cells[k] = n;
         grid.origin[k] = lo as f32;
         grid.inv_size[k] = (n as f64 / extent) as f32;
-        grid.stencil[k] = match (scene.periodic[k], n) {
+        grid.stencil[k] = match (scene.physics.periodic[k], n) {
             (true, 2) => (0, 1),
             (_, 1) => (0, 0),
             _ => (-1, 1),

@@ -150,7 +150,7 @@ fn contacts_across_periodic_seams() {
             (0, Placement::at(xb, DVec3::X).moving(-va)),
         ];
         let mut scene = free_scene(vec![shape.clone()], &particles, law.clone(), side);
-        scene.periodic = [true, false, true];
+        scene.physics.periodic = [true, false, true];
         let scene = scene.validate().unwrap();
         let mut e = gpu(&scene);
         let mut seen = None;
@@ -176,8 +176,8 @@ fn contacts_across_periodic_seams() {
         for k in 0..2 {
             let d = chute_model::geometry::minimum_image(
                 c.point - st.positions[k],
-                scene.box_size,
-                scene.periodic,
+                scene.physics.box_size,
+                scene.physics.periodic,
             );
             assert!(
                 (d.length() - 0.5 * L).abs() < 0.01 * L,
@@ -286,7 +286,7 @@ fn degenerate_segment_contacts_match_cpu() {
             20.0 * L,
         );
         // Crossing cores overlap by 2r: a configuration to evaluate, not a blow-up.
-        scene.overlap_stop = 3.0;
+        scene.physics.overlap_stop = 3.0;
         let scene = scene.validate().unwrap();
         let mut g = gpu(&scene);
         let mut cpu = CpuEngine::new(&scene).unwrap();
@@ -348,7 +348,7 @@ fn record_partner_codes_decode_as_the_file_format() {
         ),
     ];
     let mut scene = free_scene(vec![rod.clone(), sphere.clone()], &particles, law, 20.0 * L);
-    scene.wall_y = Some(0.0);
+    scene.physics.wall_y = Some(0.0);
     scene.base = vec![base];
     let scene = scene.validate().unwrap();
     let mut g = gpu(&scene);

@@ -40,9 +40,9 @@ fn agitated(n: usize, zeta: f64, friction: bool, seed: u64) -> Scene {
 /// of `dense_packing`.
 fn rod_packing(n: usize, seed: u64) -> Scene {
     let mut s = dense_packing(n, 3.0, true, seed);
-    let r = s.shapes[0].radius;
+    let r = s.physics.shapes[0].radius;
     let mut rng = chute_model::testing::SplitMix64::new(seed);
-    let side = s.box_size.x;
+    let side = s.physics.box_size.x;
     let (ax, across) = (1.05 * L, 2.3 * r);
     let nx = (side / ax).floor() as usize;
     let nz = (side / across).floor() as usize;
@@ -144,9 +144,9 @@ fn springs_survive_rebuilds() {
     // The same frictional packing with a skin of 1e-4 l (a rebuild every few steps) and of
     // 0.6 l (hardly any): springs carried across rebuilds make the runs bit-identical.
     let mut tight = agitated(300, 1.0, true, 9);
-    tight.skin = 1e-4 * L;
+    tight.physics.skin = 1e-4 * L;
     let mut loose = tight.clone();
-    loose.skin = 0.6 * L;
+    loose.physics.skin = 0.6 * L;
     let mut a = gpu(&tight);
     let mut b = gpu(&loose);
     a.step(400, false).unwrap();
@@ -206,7 +206,7 @@ fn frictionless_plan_has_no_tangential_state() {
 #[test]
 fn blow_up_is_reported() {
     let mut scene = agitated(100, 1.0, false, 2);
-    scene.dt *= 40.0;
+    scene.physics.dt *= 40.0;
     let mut g = gpu(&scene);
     match g.step(2000, false) {
         Err(EngineError::BlowUp { message, .. }) => {
@@ -245,7 +245,12 @@ pub fn max_position_difference(scene: &Scene, a: &State, b: &State) -> f64 {
         .iter()
         .zip(&b.positions)
         .map(|(x, y)| {
-            chute_model::geometry::minimum_image(*x - *y, scene.box_size, scene.periodic).length()
+            chute_model::geometry::minimum_image(
+                *x - *y,
+                scene.physics.box_size,
+                scene.physics.periodic,
+            )
+            .length()
         })
         .fold(0.0, f64::max)
 }
@@ -257,8 +262,8 @@ pub fn max_position_difference(scene: &Scene, a: &State, b: &State) -> f64 {
 fn free_flight_errors(offset: f64) -> (f64, f64) {
     let mut scene = dense_packing(64, 1.0, false, 3);
     scene.base.clear();
-    scene.wall_y = None;
-    scene.periodic = [false; 3];
+    scene.physics.wall_y = None;
+    scene.physics.periodic = [false; 3];
     let spread = 3.0 * L;
     let mut rng = chute_model::testing::SplitMix64::new(1);
     for (k, (x, v)) in scene
@@ -275,13 +280,13 @@ fn free_flight_errors(offset: f64) -> (f64, f64) {
         );
         *v = rng.vector(0.3);
     }
-    scene.box_size = glam::DVec3::splat(offset + 16.0 * spread);
+    scene.physics.box_size = glam::DVec3::splat(offset + 16.0 * spread);
     let scene = scene.validate().unwrap();
     let steps = 2000u64;
     let mut g = gpu(&scene);
     g.step(steps, false).unwrap();
     let got = g.state();
-    let (dt, gv) = (scene.dt, scene.gravity);
+    let (dt, gv) = (scene.physics.dt, scene.physics.gravity);
     let t = steps as f64 * dt;
     let mut gpu_err = 0.0f64;
     let mut f32_err = 0.0f64;
@@ -359,7 +364,7 @@ fn many_cells_match_cpu() {
     // (more than one per thread of the block-total pass) and the lists must still hold
     // every contact the CPU engine finds.
     let mut scene = dense_packing(10_000, 1.0, false, 21);
-    scene.box_size.y = 200.0 * L;
+    scene.physics.box_size.y = 200.0 * L;
     for v in &mut scene.initial.velocities {
         *v *= agitation(1.0);
     }

@@ -60,7 +60,7 @@ fn resting_bed_pushes_its_weight() {
         sum += if k == n { 0.5 * t } else { t };
     }
     let mean = sum / n as f64;
-    let balance = w - (momentum(&scene, &mut g) - p0) / (n as f64 * scene.dt);
+    let balance = w - (momentum(&scene, &mut g) - p0) / (n as f64 * scene.physics.dt);
     println!(
         "GPU vs CPU at load {at_load:e}; single steps off M g by ≤ {worst:e}; mean of {n} steps \
          {:e}; mean vs M g − ΔP/Δt {:e}",

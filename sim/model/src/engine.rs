@@ -71,7 +71,7 @@ pub trait Engine {
     /// Contacts recorded by the last `step(_, true)`, each pair once.
     fn contacts(&mut self) -> Vec<ContactRecord>;
     /// Largest overlap δ / min(r_i, r_j) seen since the previous call (0 when none); the
-    /// run loop warns above `Scene::overlap_warn`. Overlaps above `Scene::overlap_stop`
+    /// run loop warns above `Physics::overlap_warn`. Overlaps above `Physics::overlap_stop`
     /// make `step` return [`EngineError::BlowUp`].
     fn take_max_overlap(&mut self) -> f64;
     /// Base traction: the total force the flowing particles exert on the fixed base

@@ -1,6 +1,7 @@
 //! chute-model: what a DEM run is, independent of the engine that runs it.
 //!
-//! A validated [`scene::Scene`] (every physical constant of a run in one place), the
+//! The [`scene::Scene`] an engine runs (its [`scene::Physics`]: every constant of a run in
+//! one place), the
 //! [`state::State`] engines import and export, the [`engine::Engine`] interface both
 //! engines implement, and the [`plan::Plan`] of effects and buffers, and the f64 [`rotation`] integrator of the
 //! drift. The scene builders of

@@ -3,7 +3,7 @@
 //! Engines build their step pipeline from [`Effects`] and nothing else, so a frictionless
 //! sphere scene runs no tangential or rotational code and allocates no springs.
 
-use crate::scene::{ContactLaw, Scene, Shape};
+use crate::scene::{Physics, Scene};
 
 /// Physical effects a scene calls for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -25,26 +25,22 @@ pub struct Effects {
 impl Effects {
     /// The effects `scene` needs.
     pub fn of(scene: &Scene) -> Effects {
-        Effects::from_parts(
-            &scene.contact,
-            &scene.shapes,
-            !scene.base.is_empty(),
-            scene.wall_y.is_some(),
-        )
+        Effects::of_physics(&scene.physics, !scene.base.is_empty())
     }
 
-    /// The effects of a scene with this contact law and these species, with or without
-    /// base spheres and a wall: what [`Effects::of`] finds, before any scene is built.
-    pub fn from_parts(c: &ContactLaw, shapes: &[Shape], base: bool, wall: bool) -> Effects {
+    /// The effects of a scene with this physics, with or without base spheres: what
+    /// [`Effects::of`] finds, before any scene is built.
+    pub fn of_physics(physics: &Physics, base: bool) -> Effects {
+        let c = &physics.contact;
         let friction = c.mu > 0.0 && c.k_t > 0.0;
-        let rods = shapes.iter().any(|s| s.core_length > 0.0);
+        let rods = physics.shapes.iter().any(|s| s.core_length > 0.0);
         Effects {
             friction,
             rods,
             rotation: rods || friction,
             damping: c.e_n < 1.0 && (c.gamma_n > 0.0 || c.gamma_t > 0.0),
             base,
-            wall,
+            wall: physics.wall_y.is_some(),
         }
     }
     /// Names of the active effects, for printing.

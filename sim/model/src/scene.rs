@@ -1,7 +1,8 @@
-//! The validated scene an engine runs: every physical constant of a run in one place.
+//! The scene an engine runs: the [`Physics`] of the run (every constant in one place), the
+//! base and the flowing particles.
 //!
-//! Built by the TOML loader (`config`), by tests, or by the set-up code (`setup`). An
-//! engine trusts a `Scene` returned by [`Scene::validate`].
+//! The physics is read once from a scene file by `chute-sim`'s `config` (or built by tests
+//! and by the set-up of the base); [`Scene::validate`] checks that the parts fit together.
 
 use glam::{DQuat, DVec3};
 
@@ -59,6 +60,10 @@ impl Shape {
         let inv_par = 1.0 / self.inertia_parallel();
         let inv_perp = 1.0 / self.inertia_perpendicular();
         q * DVec3::new(body.x / inv_par, body.y / inv_perp, body.z / inv_perp)
+    }
+    /// Aspect ratio ζ = l / (2r) (model.md §2).
+    pub fn aspect_ratio(&self) -> f64 {
+        self.length() / (2.0 * self.radius)
     }
     /// Tip-to-tip length l = L_c + 2r.
     pub fn length(&self) -> f64 {
@@ -124,13 +129,14 @@ pub struct BaseSphere {
     pub radius: f64,
 }
 
-/// Everything an engine needs to run.
-#[derive(Debug, Clone)]
-pub struct Scene {
+/// The constants of a run, besides its bodies: the species table, the contact law, gravity,
+/// the cell with its periodic axes and wall, and the step settings. A scene file is read
+/// into one `Physics` (by `chute-sim`'s `config`, which checks every range and names the
+/// key of a value out of range); the engines, the file header and resume all read it there.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Physics {
     /// Species table.
     pub shapes: Vec<Shape>,
-    /// Species of each flowing particle.
-    pub particle_shape: Vec<u16>,
     /// Contact law (one for all pairs).
     pub contact: ContactLaw,
     /// Gravity vector.
@@ -139,18 +145,42 @@ pub struct Scene {
     pub box_size: DVec3,
     /// Periodicity of x, y, z.
     pub periodic: [bool; 3],
-    /// Fixed base spheres.
-    pub base: Vec<BaseSphere>,
     /// Height of the flat wall (normal +y), if any.
     pub wall_y: Option<f64>,
     /// Time step.
     pub dt: f64,
     /// Neighbour-list skin (extra range beyond contact).
     pub skin: f64,
-    /// Overlap δ / r above which the run loop warns (default 0.1).
+    /// Overlap δ / r above which the run loop warns.
     pub overlap_warn: f64,
-    /// Overlap δ / r above which the engine stops with a blow-up error (default 0.9).
+    /// Overlap δ / r above which the engine stops with a blow-up error.
     pub overlap_stop: f64,
+}
+
+impl Physics {
+    /// Smallest mass of a species (sets the contact time).
+    pub fn min_mass(&self) -> f64 {
+        self.shapes
+            .iter()
+            .map(Shape::mass)
+            .fold(f64::INFINITY, f64::min)
+    }
+    /// Binary contact time t_c of the lightest pair (m_r = m/2).
+    pub fn contact_time(&self) -> f64 {
+        ContactLaw::contact_time_for(self.contact.k_n, self.contact.e_n, self.min_mass() / 2.0)
+    }
+}
+
+/// Everything an engine needs to run: the physics, the fixed base and the flowing
+/// particles with their initial state.
+#[derive(Debug, Clone)]
+pub struct Scene {
+    /// The constants of the run.
+    pub physics: Physics,
+    /// Species of each flowing particle (an index into `physics.shapes`).
+    pub particle_shape: Vec<u16>,
+    /// Fixed base spheres.
+    pub base: Vec<BaseSphere>,
     /// Initial state.
     pub initial: State,
 }
@@ -161,25 +191,19 @@ pub struct Scene {
 pub struct SceneError(pub String);
 
 impl Scene {
-    /// Checks sizes and ranges; returns the scene unchanged when it can run.
+    /// Checks that the parts fit together (a species for every particle, a state for every
+    /// particle); returns the scene unchanged when they do. The ranges of the physics are
+    /// the scene file's to check, where an error can name the key.
     pub fn validate(self) -> Result<Scene, SceneError> {
         let n = self.particle_shape.len();
         let err = |m: String| Err(SceneError(m));
-        if self.shapes.is_empty() {
+        if self.physics.shapes.is_empty() {
             return err("no particle species".into());
-        }
-        for (k, s) in self.shapes.iter().enumerate() {
-            if !(s.radius > 0.0 && s.core_length >= 0.0 && s.density > 0.0) {
-                return err(format!(
-                    "species {k}: radius {} core_length {} density {} must be positive",
-                    s.radius, s.core_length, s.density
-                ));
-            }
         }
         if let Some(k) = self
             .particle_shape
             .iter()
-            .find(|&&k| k as usize >= self.shapes.len())
+            .find(|&&k| k as usize >= self.physics.shapes.len())
         {
             return err(format!("particle species index {k} out of range"));
         }
@@ -190,26 +214,6 @@ impl Scene {
             || st.angular_velocities.len() != n
         {
             return err(format!("initial state arrays do not match {n} particles"));
-        }
-        let c = &self.contact;
-        if !(c.k_n > 0.0
-            && c.k_t >= 0.0
-            && c.gamma_n >= 0.0
-            && c.gamma_t >= 0.0
-            && c.mu >= 0.0
-            && c.e_n > 0.0
-            && c.e_n <= 1.0)
-        {
-            return err(format!("contact law out of range: {c:?}"));
-        }
-        if !(self.dt > 0.0 && self.dt.is_finite()) {
-            return err(format!("time step {} must be positive", self.dt));
-        }
-        if self.skin.is_nan() || self.skin < 0.0 {
-            return err(format!("skin {} must be non-negative", self.skin));
-        }
-        if self.box_size.is_nan() || self.box_size.min_element() <= 0.0 {
-            return err(format!("box size {} must be positive", self.box_size));
         }
         Ok(self)
     }
@@ -224,18 +228,7 @@ impl Scene {
     }
     /// Shape of particle `i`.
     pub fn shape_of(&self, i: usize) -> &Shape {
-        &self.shapes[self.particle_shape[i] as usize]
-    }
-    /// Smallest mass of a flowing particle (sets the contact time).
-    pub fn min_mass(&self) -> f64 {
-        self.shapes
-            .iter()
-            .map(Shape::mass)
-            .fold(f64::INFINITY, f64::min)
-    }
-    /// Binary contact time t_c of the lightest flowing pair (m_r = m/2).
-    pub fn contact_time(&self) -> f64 {
-        ContactLaw::contact_time_for(self.contact.k_n, self.contact.e_n, self.min_mass() / 2.0)
+        &self.physics.shapes[self.particle_shape[i] as usize]
     }
 }
 

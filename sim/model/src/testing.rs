@@ -10,7 +10,7 @@ use glam::{DQuat, DVec3};
 pub use crate::random::RandomGeometry;
 
 use crate::engine::Engine;
-use crate::scene::{BaseSphere, ContactLaw, Scene, Shape};
+use crate::scene::{BaseSphere, ContactLaw, Physics, Scene, Shape};
 use crate::state::State;
 
 /// Tip-to-tip length of every particle of the paper.
@@ -83,23 +83,25 @@ pub fn free_scene(
         initial.angular_velocities[k] = p.angular_velocity;
     }
     let skin = 0.1 * shapes.iter().map(Shape::length).fold(0.0, f64::max);
-    let mut scene = Scene {
+    let mut physics = Physics {
         shapes,
-        particle_shape: particles.iter().map(|p| p.0).collect(),
         contact: law,
         gravity: DVec3::ZERO,
         box_size: DVec3::splat(box_side),
         periodic: [false; 3],
-        base: Vec::new(),
         wall_y: None,
         dt: 1.0,
         skin,
         overlap_warn: 0.1,
         overlap_stop: 0.9,
-        initial,
     };
-    scene.dt = scene.contact_time() / 50.0;
-    scene
+    physics.dt = physics.contact_time() / 50.0;
+    Scene {
+        physics,
+        particle_shape: particles.iter().map(|p| p.0).collect(),
+        base: Vec::new(),
+        initial,
+    }
 }
 
 /// Two paper particles of aspect ratios `zeta_a`, `zeta_b` (law from the lighter one, see
@@ -175,23 +177,25 @@ pub fn dense_packing(n: usize, zeta: f64, friction: bool, seed: u64) -> Scene {
         initial.velocities[k] = rng.vector(speed);
     }
     let law = paper_law(mass, 0.88, if friction { 0.5 } else { 0.0 });
-    let mut scene = Scene {
+    let mut physics = Physics {
         shapes: vec![shape],
-        particle_shape: vec![0; n],
         contact: law,
         gravity: chute_gravity(PACKING_TILT_DEG),
         box_size: DVec3::new(side, y0 + (layers as f64 + 1.0) * spacing, side),
         periodic: [true, false, true],
-        base,
         wall_y: Some(0.0),
         dt: 1.0,
         skin: 0.1 * l,
         overlap_warn: 0.1,
         overlap_stop: 0.9,
-        initial,
     };
-    scene.dt = scene.contact_time() / 50.0;
-    scene
+    physics.dt = physics.contact_time() / 50.0;
+    Scene {
+        physics,
+        particle_shape: vec![0; n],
+        base,
+        initial,
+    }
 }
 
 /// A dense packing of `n` paper rods of aspect ratio ζ lying nearly along x (axes tilted
@@ -202,7 +206,7 @@ pub fn dense_packing(n: usize, zeta: f64, friction: bool, seed: u64) -> Scene {
 /// of randomly oriented rods is not. Deterministic from `seed`.
 pub fn aligned_packing(n: usize, zeta: f64, friction: bool, seed: u64) -> Scene {
     let mut scene = dense_packing(n, zeta, friction, seed);
-    let shape = scene.shapes[0].clone();
+    let shape = scene.physics.shapes[0].clone();
     let (along, across) = (1.02 * shape.length(), 1.02 * 2.0 * shape.radius);
     // About as many rods along z as lattice rows in x·(along/across), ~16 layers deep.
     let nx = ((n as f64 * across * across / (16.0 * along * along))
@@ -225,22 +229,22 @@ pub fn aligned_packing(n: usize, zeta: f64, friction: bool, seed: u64) -> Scene 
             DQuat::from_rotation_arc(DVec3::X, (DVec3::X + tilt).normalize());
     }
     let layers = n.div_ceil(per_layer);
-    scene.box_size = DVec3::new(
+    scene.physics.box_size = DVec3::new(
         nx as f64 * along,
         base_top + (layers as f64 + 2.0) * across,
         nz as f64 * across,
     );
     let base_radius = 0.5 * PAPER_LENGTH;
     let (bx, bz) = (
-        ((scene.box_size.x / (1.02 * 2.0 * base_radius)) as usize).max(1),
-        ((scene.box_size.z / (1.02 * 2.0 * base_radius)) as usize).max(1),
+        ((scene.physics.box_size.x / (1.02 * 2.0 * base_radius)) as usize).max(1),
+        ((scene.physics.box_size.z / (1.02 * 2.0 * base_radius)) as usize).max(1),
     );
     scene.base = (0..bx * bz)
         .map(|k| BaseSphere {
             centre: DVec3::new(
-                ((k % bx) as f64 + 0.5) * scene.box_size.x / bx as f64,
+                ((k % bx) as f64 + 0.5) * scene.physics.box_size.x / bx as f64,
                 base_radius,
-                ((k / bx) as f64 + 0.5) * scene.box_size.z / bz as f64,
+                ((k / bx) as f64 + 0.5) * scene.physics.box_size.z / bz as f64,
             ),
             radius: base_radius,
         })
@@ -272,15 +276,15 @@ pub fn random_base(
 /// contacts are strongly damped (e_n = 0.2) so that it settles in ~10⁵ steps.
 pub fn resting_bed(n: usize, zeta: f64, tilt_deg: f64, seed: u64) -> Scene {
     let mut scene = dense_packing(n, zeta, true, seed);
-    scene.gravity = chute_gravity(tilt_deg);
-    scene.contact = paper_law(scene.shapes[0].mass(), 0.2, 0.5);
+    scene.physics.gravity = chute_gravity(tilt_deg);
+    scene.physics.contact = paper_law(scene.physics.shapes[0].mass(), 0.2, 0.5);
     scene
 }
 
 /// The weight M g of the flowing particles of `scene`.
 pub fn weight(scene: &Scene) -> DVec3 {
     let mass: f64 = (0..scene.len()).map(|i| scene.shape_of(i).mass()).sum();
-    mass * scene.gravity
+    mass * scene.physics.gravity
 }
 
 /// Steps `engine` (running `scene`) in calls of 10⁴ steps until its base traction is
@@ -327,7 +331,7 @@ mod tests {
         // model.md §3: t_c ≈ 4.97e-3 sqrt(l/g) for every ζ (3 significant figures).
         for zeta in [1.01, 1.5, 3.0] {
             let s = dense_packing(10, zeta, false, 1);
-            let t_c = s.contact_time() / PAPER_LENGTH.sqrt();
+            let t_c = s.physics.contact_time() / PAPER_LENGTH.sqrt();
             assert!((t_c - 4.97e-3).abs() < 5e-6, "{zeta}: {t_c}");
         }
     }

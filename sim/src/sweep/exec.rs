@@ -204,7 +204,7 @@ pub fn run_point(
 
 fn run_fresh(point: &Point, dir: &SweepDir, s: &Settings) -> Result<RunSummary, SweepError> {
     let cfg = &point.config;
-    let scene = build_scene(cfg)?;
+    let scene = build_scene(cfg, default_cache_dir().as_deref())?;
     let mut engine = make_engine(cfg.backend, &scene)?;
     let mut opts = RunOptions::new(&dir.run_file(point), point.text.clone());
     opts.warnings = !s.quiet;

@@ -70,7 +70,7 @@ fn row_of(point: &Point, dir: &SweepDir) -> Result<Row, SweepError> {
         point: point.index,
         name: point.name.clone(),
         theta_deg: cfg.inclination_deg,
-        zeta: cfg.zeta,
+        zeta: cfg.shape().aspect_ratio(),
         seed: cfg.seed,
         scene: point.scene.clone(),
         verdict: "missing".into(),
@@ -104,16 +104,16 @@ fn row_of(point: &Point, dir: &SweepDir) -> Result<Row, SweepError> {
     };
     row.steady_start = stats.steady_start;
     row.mean_velocity_x = Some(stats.mean_velocity_x);
-    let g = cfg.gravity.length();
-    let d = 2.0 * cfg.shape.radius;
+    let g = cfg.physics.gravity.length();
+    let d = 2.0 * cfg.shape().radius;
     row.scaled_velocity = Some(scaled(stats.mean_velocity_x, (g * d).sqrt()));
     let Some(window) = stats.averaging_window else {
         return Ok(row);
     };
     row.averaging_window = Some(window);
     let cell = Cell {
-        particle_volume: cfg.shape.mass() / cfg.shape.density,
-        area: cfg.box_size.x * cfg.box_size.z,
+        particle_volume: cfg.shape().mass() / cfg.shape().density,
+        area: cfg.physics.box_size.x * cfg.physics.box_size.z,
     };
     let frames = frame_measures(&parts, TimeWindow::new(window[0], window[1]), cell)?;
     row.frames = frames.len();
