@@ -142,8 +142,8 @@ fn chute_case(n: usize) {
         scene.physics.skin / d
     );
     println!(
-        "{:<8} {:>8} {:>12} {:>12} {:>10} {:>7}",
-        "phase", "steps", "p-steps/s", "per CPU-s", "<v_x>", "builds"
+        "{:<8} {:>8} {:>12} {:>12} {:>10} {:>7} {:>8}",
+        "phase", "steps", "p-steps/s", "per CPU-s", "<v_x>", "builds", "pairs/N"
     );
     let timed = |engine: &mut CpuEngine, name: &str, steps: u64| {
         let builds = engine.neighbour_builds();
@@ -153,11 +153,13 @@ fn chute_case(n: usize) {
         let cpu = cpu_seconds() - cpu_start;
         let state = engine.state();
         let vx = state.velocities.iter().map(|v| v.x).sum::<f64>() / n as f64 / d.sqrt();
+        let (pairs, base_pairs) = engine.neighbour_pairs();
         println!(
-            "{name:<8} {steps:>8} {:>12.3e} {:>12.3e} {vx:>10.3} {:>7}",
+            "{name:<8} {steps:>8} {:>12.3e} {:>12.3e} {vx:>10.3} {:>7} {:>8.2}",
             n as f64 * steps as f64 / seconds,
             n as f64 * steps as f64 / cpu,
             engine.neighbour_builds() - builds,
+            (pairs + base_pairs) as f64 / n as f64,
         );
     };
     timed(&mut engine, "settle", settle);
