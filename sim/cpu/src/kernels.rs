@@ -413,6 +413,46 @@ pub struct GatherChunk<'a> {
     pub fixed_forces: &'a mut [DVec3],
 }
 
+impl<'a> GatherChunk<'a> {
+    /// The gather's tasks: chunks of `size` bodies of this one, each with the per-body
+    /// entries and the base pairs (the list's `base_start` ranges) of its bodies. A slice
+    /// that is empty (its effect is off) stays empty in every chunk.
+    pub fn split(self, base_start: &[u32], size: usize) -> Vec<GatherChunk<'a>> {
+        /// Splits the first `n` entries off `v` (none when `v` is empty).
+        fn take<'a, T>(v: &mut &'a mut [T], n: usize) -> &'a mut [T] {
+            let n = if v.is_empty() { 0 } else { n };
+            let (head, tail) = std::mem::take(v).split_at_mut(n);
+            *v = tail;
+            head
+        }
+        let GatherChunk {
+            mut offset,
+            mut bodies,
+            mut wall_springs,
+            mut base_springs,
+            mut wall_record,
+            mut base_record,
+            mut fixed_forces,
+        } = self;
+        let mut chunks = Vec::with_capacity(bodies.len().div_ceil(size));
+        while !bodies.is_empty() {
+            let n = bodies.len().min(size);
+            let pairs = (base_start[offset + n] - base_start[offset]) as usize;
+            chunks.push(GatherChunk {
+                offset,
+                bodies: take(&mut bodies, n),
+                wall_springs: take(&mut wall_springs, n),
+                base_springs: take(&mut base_springs, pairs),
+                wall_record: take(&mut wall_record, n),
+                base_record: take(&mut base_record, pairs),
+                fixed_forces: take(&mut fixed_forces, n),
+            });
+            offset += n;
+        }
+        chunks
+    }
+}
+
 /// What one particle's gather owns, cut from its [`GatherChunk`] (empty as there).
 struct Owned<'a> {
     base_pairs: &'a [[u32; 2]],

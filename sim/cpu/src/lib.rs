@@ -639,27 +639,28 @@ impl CpuEngine {
             spring_dt,
         };
         let tips = &self.tips_at_build;
-        let chunks = gather_chunks(
-            &self.list.base_start,
-            &mut self.bodies,
-            if FRICTION {
+        let all = GatherChunk {
+            offset: 0,
+            bodies: &mut self.bodies,
+            wall_springs: if FRICTION {
                 &mut self.wall_springs
             } else {
                 &mut []
             },
-            if FRICTION {
+            base_springs: if FRICTION {
                 &mut self.base_springs
             } else {
                 &mut []
             },
-            &mut self.wall_record,
-            &mut self.base_record,
-            if traction {
+            wall_record: &mut self.wall_record,
+            base_record: &mut self.base_record,
+            fixed_forces: if traction {
                 &mut self.fixed_forces
             } else {
                 &mut []
             },
-        );
+        };
+        let chunks = all.split(&self.list.base_start, BODY_CHUNK);
         schedule(chunks.into_par_iter(), self.parallel)
             .map(|chunk| {
                 gather_chunk::<RODS, FRICTION, ROTATION, DAMPING>(&ctx, &results, &int, chunk, tips)
@@ -792,45 +793,6 @@ impl CpuEngine {
             })
             .reduce(|| 0.0, f64::max)
     }
-}
-
-/// The gather's tasks: chunks of [`BODY_CHUNK`] bodies, each with the per-body entries
-/// and the base pairs (the list's `base_start` ranges) of its bodies. A slice that is
-/// empty (its effect is off) stays empty in every chunk.
-#[allow(clippy::too_many_arguments)]
-fn gather_chunks<'a>(
-    base_start: &[u32],
-    mut bodies: &'a mut [Body],
-    mut wall_springs: &'a mut [[DVec3; 2]],
-    mut base_springs: &'a mut [DVec3],
-    mut wall_record: &'a mut [[Option<Touch>; 2]],
-    mut base_record: &'a mut [Option<Touch>],
-    mut fixed_forces: &'a mut [DVec3],
-) -> Vec<GatherChunk<'a>> {
-    /// Splits the first `n` entries off `v` (none when `v` is empty).
-    fn take<'a, T>(v: &mut &'a mut [T], n: usize) -> &'a mut [T] {
-        let n = if v.is_empty() { 0 } else { n };
-        let (head, tail) = std::mem::take(v).split_at_mut(n);
-        *v = tail;
-        head
-    }
-    let mut chunks = Vec::with_capacity(bodies.len().div_ceil(BODY_CHUNK));
-    let mut offset = 0;
-    while !bodies.is_empty() {
-        let n = bodies.len().min(BODY_CHUNK);
-        let pairs = (base_start[offset + n] - base_start[offset]) as usize;
-        chunks.push(GatherChunk {
-            offset,
-            bodies: take(&mut bodies, n),
-            wall_springs: take(&mut wall_springs, n),
-            base_springs: take(&mut base_springs, pairs),
-            wall_record: take(&mut wall_record, n),
-            base_record: take(&mut base_record, pairs),
-            fixed_forces: take(&mut fixed_forces, n),
-        });
-        offset += n;
-    }
-    chunks
 }
 
 /// A parallel iterator over chunks as the engine runs it: across rayon's threads when
