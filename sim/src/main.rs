@@ -8,6 +8,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 use anyhow::Context;
+use chute_formats::TrajectoryReader;
+use chute_model::plan::Plan;
+use chute_model::scene::Scene;
 use chute_sim::config::{Backend, RunConfig, RunLength, DEFAULT_SCENE};
 use chute_sim::limits::{parse_size, Footprint, Limits};
 use chute_sim::run::{make_engine, run, RunOptions, RunSummary};
@@ -28,93 +31,114 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Run a scene (the built-in default when no file is given) into an MCAP file.
-    Run {
-        /// Scene file (TOML).
-        scene: Option<PathBuf>,
-        /// Output file.
-        #[arg(short, long, default_value = "run.mcap")]
-        output: PathBuf,
-        /// Backend, overriding `run.backend`.
-        #[arg(long, value_parser = parse_backend)]
-        backend: Option<Backend>,
-        /// Do not write particle and contact frames (energy and checkpoints only): for
-        /// measuring the cost of recording.
-        #[arg(long)]
-        no_record: bool,
-        #[command(flatten)]
-        common: Common,
-    },
+    Run(RunArgs),
     /// Continue a run from the last checkpoint of its file into a new part file.
-    Resume {
-        /// File of the run (any part; the last checkpoint of this file is used).
-        input: PathBuf,
-        /// Output file (default: the next `.partN.mcap` beside the input).
-        #[arg(short, long)]
-        output: Option<PathBuf>,
-        /// Backend, overriding the one that wrote the checkpoint (no longer bit-exact).
-        #[arg(long, value_parser = parse_backend)]
-        backend: Option<Backend>,
-        /// Do not write particle and contact frames (see `run --no-record`).
-        #[arg(long)]
-        no_record: bool,
-        #[command(flatten)]
-        common: Common,
-    },
+    Resume(ResumeArgs),
     /// Print effects, memory, Δt, step count and expected output size without running.
-    Plan {
-        /// Scene file (TOML).
-        scene: Option<PathBuf>,
-        /// Backend, overriding `run.backend`.
-        #[arg(long, value_parser = parse_backend)]
-        backend: Option<Backend>,
-        #[command(flatten)]
-        common: Common,
-    },
+    Plan(PlanArgs),
     /// Print the built-in default scene (a starting point for your own).
     DefaultScene,
     /// Summarise a run file: header, channels, end of run; `--energy` lists the
     /// kinetic-energy series.
-    Info {
-        /// Run file.
-        input: PathBuf,
-        /// Print every kinetic-energy sample (time, KE per particle, mean v_x).
-        #[arg(long)]
-        energy: bool,
-        /// Print one line per particle frame (lowest and highest centre, mean v_x) and
-        /// per contact frame (number of contacts).
-        #[arg(long)]
-        frames: bool,
-        /// Read the index only; by default every chunk is read and its CRC checked, and
-        /// the report says how much of the file is sound (exit status 1 when damaged).
-        #[arg(long)]
-        fast: bool,
-    },
+    Info(InfoArgs),
     /// Judge a run file again: replay its energy samples through the regime monitor with
     /// its own settings or other ones (as `run.until = "steady"` would), and say where the
     /// flow became steady, where such a run would have stopped, and the verdict.
-    Judge {
-        /// Run file (any part; earlier parts beside it are read too).
-        input: PathBuf,
-        /// Tolerance on |a| / (g sin θ) for steady flow (`run.steady_tolerance`).
-        #[arg(long)]
-        tolerance: Option<f64>,
-        /// Length of a judged window, in the scene's time unit (`run.window`).
-        #[arg(long)]
-        window: Option<f64>,
-        /// Flow to record after the first steady window before stopping
-        /// (`run.average_duration`; default the run's, at least the window).
-        #[arg(long)]
-        average: Option<f64>,
-        /// Print every check: the window, its verdict and its a / (g sin θ).
-        #[arg(long)]
-        checks: bool,
-    },
+    Judge(JudgeArgs),
     /// Run a parameter sweep (inclination, ζ or scenes, seeds) into a folder, resumably;
     /// or write its Slurm array script (`--emit slurm`), run one point (`--point K`) or
     /// build its table and plots (`--collect`). See docs/sweep.md.
     Sweep(sweep::SweepArgs),
 }
 
+/// The options of `chute-sim run`.
+#[derive(Args)]
+struct RunArgs {
+    /// Scene file (TOML).
+    scene: Option<PathBuf>,
+    /// Output file.
+    #[arg(short, long, default_value = "run.mcap")]
+    output: PathBuf,
+    /// Backend, overriding `run.backend`.
+    #[arg(long, value_parser = parse_backend)]
+    backend: Option<Backend>,
+    /// Do not write particle and contact frames (energy and checkpoints only): for
+    /// measuring the cost of recording.
+    #[arg(long)]
+    no_record: bool,
+    #[command(flatten)]
+    common: Common,
+}
+
+/// The options of `chute-sim resume`.
+#[derive(Args)]
+struct ResumeArgs {
+    /// File of the run (any part; the last checkpoint of this file is used).
+    input: PathBuf,
+    /// Output file (default: the next `.partN.mcap` beside the input).
+    #[arg(short, long)]
+    output: Option<PathBuf>,
+    /// Backend, overriding the one that wrote the checkpoint (no longer bit-exact).
+    #[arg(long, value_parser = parse_backend)]
+    backend: Option<Backend>,
+    /// Do not write particle and contact frames (see `run --no-record`).
+    #[arg(long)]
+    no_record: bool,
+    #[command(flatten)]
+    common: Common,
+}
+
+/// The options of `chute-sim plan`.
+#[derive(Args)]
+struct PlanArgs {
+    /// Scene file (TOML).
+    scene: Option<PathBuf>,
+    /// Backend, overriding `run.backend`.
+    #[arg(long, value_parser = parse_backend)]
+    backend: Option<Backend>,
+    #[command(flatten)]
+    common: Common,
+}
+
+/// The options of `chute-sim info`.
+#[derive(Args)]
+struct InfoArgs {
+    /// Run file.
+    input: PathBuf,
+    /// Print every kinetic-energy sample (time, KE per particle, mean v_x).
+    #[arg(long)]
+    energy: bool,
+    /// Print one line per particle frame (lowest and highest centre, mean v_x) and
+    /// per contact frame (number of contacts).
+    #[arg(long)]
+    frames: bool,
+    /// Read the index only; by default every chunk is read and its CRC checked, and
+    /// the report says how much of the file is sound (exit status 1 when damaged).
+    #[arg(long)]
+    fast: bool,
+}
+
+/// The options of `chute-sim judge`.
+#[derive(Args)]
+struct JudgeArgs {
+    /// Run file (any part; earlier parts beside it are read too).
+    input: PathBuf,
+    /// Tolerance on |a| / (g sin θ) for steady flow (`run.steady_tolerance`).
+    #[arg(long)]
+    tolerance: Option<f64>,
+    /// Length of a judged window, in the scene's time unit (`run.window`).
+    #[arg(long)]
+    window: Option<f64>,
+    /// Flow to record after the first steady window before stopping
+    /// (`run.average_duration`; default the run's, at least the window).
+    #[arg(long)]
+    average: Option<f64>,
+    /// Print every check: the window, its verdict and its a / (g sin θ).
+    #[arg(long)]
+    checks: bool,
+}
+
+/// The options `run`, `resume` and `plan` share.
 #[derive(Args)]
 struct Common {
     /// Run length in steps (total, from step 0), overriding the scene.
@@ -144,6 +168,7 @@ struct Common {
 }
 
 impl Common {
+    /// The run length given on the command line, if any.
     fn length(&self) -> Option<RunLength> {
         match (self.steps, self.duration) {
             (Some(n), _) => Some(RunLength::Steps(n)),
@@ -151,6 +176,7 @@ impl Common {
             _ => None,
         }
     }
+    /// The folder of cached bases: `--cache-dir`, else the default one (none without a home).
     fn cache(&self) -> Option<PathBuf> {
         self.cache_dir.clone().or_else(setup::default_cache_dir)
     }
@@ -158,13 +184,23 @@ impl Common {
     fn limits(&self, output: &Path) -> Limits {
         Limits::for_output(output, self.max_memory, self.max_output)
     }
+    /// Prints a line on stderr unless `--quiet`.
     fn say(&self, line: &str) {
         if !self.quiet {
             eprintln!("{line}");
         }
     }
+    /// Sets what these options decide in the options of a run: the progress bar and the
+    /// warnings (unless quiet), whether frames are recorded, and the Ctrl-C stop flag.
+    fn apply(&self, opts: &mut RunOptions, record: bool) {
+        opts.progress = !self.quiet;
+        opts.warnings = !self.quiet;
+        opts.record = record;
+        opts.stop = stop_flag();
+    }
 }
 
+/// Parses `--backend`.
 fn parse_backend(s: &str) -> Result<Backend, String> {
     match s {
         "cpu" => Ok(Backend::Cpu),
@@ -174,6 +210,8 @@ fn parse_backend(s: &str) -> Result<Backend, String> {
     }
 }
 
+/// The configuration of a scene file (or the built-in default) with the command line's
+/// run length, and the scene text to store in the output's header.
 fn load(scene: Option<&Path>, length: Option<RunLength>) -> anyhow::Result<(RunConfig, String)> {
     let (source, text) = match scene {
         Some(p) => (
@@ -186,6 +224,7 @@ fn load(scene: Option<&Path>, length: Option<RunLength>) -> anyhow::Result<(RunC
     Ok((cfg, RunConfig::stored_text(&text, length)))
 }
 
+/// A flag that Ctrl-C sets, for the run to stop at the next output step with a checkpoint.
 fn stop_flag() -> Arc<AtomicBool> {
     let flag = Arc::new(AtomicBool::new(false));
     let f = flag.clone();
@@ -201,6 +240,8 @@ fn stop_flag() -> Arc<AtomicBool> {
     flag
 }
 
+/// Reports how a run ended (JSON on stdout with `--json`) and gives its exit status: 0
+/// completed, 130 interrupted, 2 any other end.
 fn report(summary: &RunSummary, common: &Common) -> anyhow::Result<ExitCode> {
     if common.json {
         println!("{}", serde_json::to_string_pretty(summary)?);
@@ -229,163 +270,191 @@ fn report(summary: &RunSummary, common: &Common) -> anyhow::Result<ExitCode> {
     })
 }
 
+/// Runs the subcommand of the command line; its exit code is the process's.
 fn main_result() -> anyhow::Result<ExitCode> {
-    let cli = Cli::parse();
-    match cli.command {
+    match Cli::parse().command {
+        Command::Run(args) => run_scene(&args),
+        Command::Resume(args) => resume_run(&args),
+        Command::Plan(args) => plan_run(&args),
         Command::DefaultScene => {
             print!("{DEFAULT_SCENE}");
             Ok(ExitCode::SUCCESS)
         }
-        Command::Info {
-            input,
-            energy,
-            frames,
-            fast,
-        } => {
-            match info(&input, energy, frames, !fast) {
-                // `chute-sim info ... | head` closes the pipe early: not an error.
-                Err(e)
-                    if e.downcast_ref::<std::io::Error>().map(|e| e.kind())
-                        == Some(std::io::ErrorKind::BrokenPipe) =>
-                {
-                    Ok(ExitCode::SUCCESS)
-                }
-                Err(e) => Err(e),
-                Ok(true) => Ok(ExitCode::SUCCESS),
-                Ok(false) => Ok(ExitCode::FAILURE),
-            }
-        }
-        Command::Judge {
-            input,
-            tolerance,
-            window,
-            average,
-            checks,
-        } => {
-            let overrides = judge::Overrides {
-                tolerance,
-                window,
-                average_duration: average,
-            };
-            print_replay(&input, &judge::replay(&input, &overrides)?, checks);
-            Ok(ExitCode::SUCCESS)
-        }
+        Command::Info(args) => info(&args),
+        Command::Judge(args) => rejudge(&args),
         Command::Sweep(args) => {
             let finish = sweep::command(&args, stop_flag())?;
             Ok(ExitCode::from(finish.exit_status()))
         }
-        Command::Plan {
-            scene,
-            backend,
-            common,
-        } => {
-            let (mut cfg, _) = load(scene.as_deref(), common.length())?;
-            if let Some(b) = backend {
-                cfg.backend = b;
-            }
-            // `plan` has no output file: the free space is that of `run`'s default.
-            let limits = common.limits(Path::new("run.mcap"));
-            let footprint = Footprint::of(&cfg, true);
-            footprint.check(&cfg, &limits)?;
-            let cached = setup::cached_base_path(&cfg, common.cache().as_deref())
-                .is_some_and(|p| p.is_file());
-            let scene = if footprint.quick_setup(cached) {
-                Some(build(&cfg, &common, false)?)
-            } else {
-                common.say(&format!(
-                    "note: scene not built ({} particles, {} spheres of the base to settle, {}): plan stays within a second; figures from the scene file",
-                    footprint.particles,
-                    footprint.settling,
-                    if cached { "base cached" } else { "base not cached" }
-                ));
-                None
-            };
-            let engine = scene.as_ref().map(|s| make_engine(cfg.backend, s));
-            let (plan, name) = match engine {
-                Some(Ok(e)) => (Some(e.plan().clone()), e.backend().to_string()),
-                Some(Err(e)) => {
-                    eprintln!("note: engine not built ({e}); effects from the scene only");
-                    (None, format!("{:?}", cfg.backend).to_lowercase())
-                }
-                None => (None, format!("{:?}", cfg.backend).to_lowercase()),
-            };
-            let r = plan_report::report(&cfg, scene.as_ref(), plan.as_ref(), &name, limits);
-            if common.json {
-                println!("{}", serde_json::to_string_pretty(&r)?);
-            } else {
-                for l in r.lines() {
-                    println!("{l}");
-                }
-            }
-            Ok(ExitCode::SUCCESS)
-        }
-        Command::Run {
-            scene,
-            output,
-            backend,
-            no_record,
-            common,
-        } => {
-            let (mut cfg, stored) = load(scene.as_deref(), common.length())?;
-            if let Some(b) = backend {
-                cfg.backend = b;
-            }
-            Footprint::of(&cfg, !no_record).check(&cfg, &common.limits(&output))?;
-            let scene = build(&cfg, &common, true)?;
-            let mut engine = make_engine(cfg.backend, &scene)?;
-            common.say(&format!(
-                "backend {}, writing {}",
-                engine.backend(),
-                output.display()
-            ));
-            let mut opts = RunOptions::new(&output, stored);
-            opts.progress = !common.quiet;
-            opts.warnings = !common.quiet;
-            opts.record = !no_record;
-            opts.stop = stop_flag();
-            let summary = run(&cfg, &scene, engine.as_mut(), &opts)?;
-            report(&summary, &common)
-        }
-        Command::Resume {
-            input,
-            output,
-            backend,
-            no_record,
-            common,
-        } => {
-            let cache = common.cache();
-            check_resume_limits(&input, output.as_deref(), &common, !no_record)?;
-            let point =
-                resume::prepare(&input, output.as_deref(), common.length(), cache.as_deref())?;
-            for l in point.config.describe() {
-                common.say(&l);
-            }
-            let mut engine = make_engine(backend.unwrap_or(point.backend), &point.scene)?;
-            common.say(&format!(
-                "resuming run {:016x} at step {} (t = {:.4}) on {} into {} (part {})",
-                point.run_id,
-                point.checkpoint.step,
-                point.checkpoint.time,
-                engine.backend(),
-                point.output.display(),
-                point.part
-            ));
-            let mut opts = point.run_options();
-            opts.progress = !common.quiet;
-            opts.warnings = !common.quiet;
-            opts.stop = stop_flag();
-            opts.record = !no_record;
-            let summary = run(&point.config, &point.scene, engine.as_mut(), &opts)?;
-            report(&summary, &common)
-        }
     }
 }
 
-/// Prints the summary of a run file; with `verify`, checks every chunk too and returns
-/// whether the file is sound.
-fn info(input: &Path, energy: bool, frames: bool, verify: bool) -> anyhow::Result<bool> {
+/// `chute-sim run`: checks the scene against the limits before anything is built, then
+/// sets it up and runs it into the output file.
+fn run_scene(args: &RunArgs) -> anyhow::Result<ExitCode> {
+    let common = &args.common;
+    let (mut cfg, stored) = load(args.scene.as_deref(), common.length())?;
+    if let Some(b) = args.backend {
+        cfg.backend = b;
+    }
+    Footprint::of(&cfg, !args.no_record).check(&cfg, &common.limits(&args.output))?;
+    let scene = build(&cfg, common, true)?;
+    let mut engine = make_engine(cfg.backend, &scene)?;
+    common.say(&format!(
+        "backend {}, writing {}",
+        engine.backend(),
+        args.output.display()
+    ));
+    let mut opts = RunOptions::new(&args.output, stored);
+    common.apply(&mut opts, !args.no_record);
+    let summary = run(&cfg, &scene, engine.as_mut(), &opts)?;
+    report(&summary, common)
+}
+
+/// `chute-sim resume`: continues the run from the last checkpoint of its file into the
+/// next part, with the scene stored in the file.
+fn resume_run(args: &ResumeArgs) -> anyhow::Result<ExitCode> {
+    let common = &args.common;
+    let output = args.output.as_deref();
+    let cache = common.cache();
+    check_resume_limits(&args.input, output, common, !args.no_record)?;
+    let point = resume::prepare(&args.input, output, common.length(), cache.as_deref())?;
+    for l in point.config.describe() {
+        common.say(&l);
+    }
+    let mut engine = make_engine(args.backend.unwrap_or(point.backend), &point.scene)?;
+    common.say(&format!(
+        "resuming run {:016x} at step {} (t = {:.4}) on {} into {} (part {})",
+        point.run_id,
+        point.checkpoint.step,
+        point.checkpoint.time,
+        engine.backend(),
+        point.output.display(),
+        point.part
+    ));
+    let mut opts = point.run_options();
+    common.apply(&mut opts, !args.no_record);
+    let summary = run(&point.config, &point.scene, engine.as_mut(), &opts)?;
+    report(&summary, common)
+}
+
+/// `chute-sim plan`: the plan report of a scene, as text or JSON, without running it.
+fn plan_run(args: &PlanArgs) -> anyhow::Result<ExitCode> {
+    let common = &args.common;
+    let (mut cfg, _) = load(args.scene.as_deref(), common.length())?;
+    if let Some(b) = args.backend {
+        cfg.backend = b;
+    }
+    // `plan` has no output file: the free space is that of `run`'s default.
+    let limits = common.limits(Path::new("run.mcap"));
+    let footprint = Footprint::of(&cfg, true);
+    footprint.check(&cfg, &limits)?;
+    let scene = plan_scene(&cfg, &footprint, common)?;
+    let (plan, name) = plan_engine(&cfg, scene.as_ref());
+    let r = plan_report::report(&cfg, scene.as_ref(), plan.as_ref(), &name, limits);
+    if common.json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+    } else {
+        for l in r.lines() {
+            println!("{l}");
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The scene for `plan`, built only when that is quick (a small or cached base), so that
+/// `plan` stays within a second; otherwise a note says the figures come from the file.
+fn plan_scene(
+    cfg: &RunConfig,
+    footprint: &Footprint,
+    common: &Common,
+) -> anyhow::Result<Option<Scene>> {
+    let cached =
+        setup::cached_base_path(cfg, common.cache().as_deref()).is_some_and(|p| p.is_file());
+    if footprint.quick_setup(cached) {
+        return Ok(Some(build(cfg, common, false)?));
+    }
+    common.say(&format!(
+        "note: scene not built ({} particles, {} spheres of the base to settle, {}): plan stays within a second; figures from the scene file",
+        footprint.particles,
+        footprint.settling,
+        if cached { "base cached" } else { "base not cached" }
+    ));
+    Ok(None)
+}
+
+/// The engine's plan and backend name for `plan`. Without a scene, or when the engine
+/// cannot be built (no GPU), there is no plan and the name is the backend asked for.
+fn plan_engine(cfg: &RunConfig, scene: Option<&Scene>) -> (Option<Plan>, String) {
+    let asked = || format!("{:?}", cfg.backend).to_lowercase();
+    match scene.map(|s| make_engine(cfg.backend, s)) {
+        Some(Ok(e)) => (Some(e.plan().clone()), e.backend().to_string()),
+        Some(Err(e)) => {
+            eprintln!("note: engine not built ({e}); effects from the scene only");
+            (None, asked())
+        }
+        None => (None, asked()),
+    }
+}
+
+/// `chute-sim judge`: replays the file's energy samples through the regime monitor, with
+/// the settings the options override, and prints what it found.
+fn rejudge(args: &JudgeArgs) -> anyhow::Result<ExitCode> {
+    let overrides = judge::Overrides {
+        tolerance: args.tolerance,
+        window: args.window,
+        average_duration: args.average,
+    };
+    print_replay(
+        &args.input,
+        &judge::replay(&args.input, &overrides)?,
+        args.checks,
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `chute-sim info`: prints the summary of a run file; exit status 1 when the check of
+/// its chunks finds it damaged.
+fn info(args: &InfoArgs) -> anyhow::Result<ExitCode> {
+    match print_info(&args.input, args.energy, args.frames, !args.fast) {
+        // `chute-sim info ... | head` closes the pipe early: not an error.
+        Err(e)
+            if e.downcast_ref::<std::io::Error>().map(|e| e.kind())
+                == Some(std::io::ErrorKind::BrokenPipe) =>
+        {
+            Ok(ExitCode::SUCCESS)
+        }
+        Err(e) => Err(e),
+        Ok(true) => Ok(ExitCode::SUCCESS),
+        Ok(false) => Ok(ExitCode::FAILURE),
+    }
+}
+
+/// Prints the summary of a run file and, as asked, its energy series and frames; with
+/// `verify`, checks every chunk too and returns whether the file is sound.
+fn print_info(input: &Path, energy: bool, frames: bool, verify: bool) -> anyhow::Result<bool> {
     let mut out = std::io::stdout().lock();
-    let r = chute_formats::TrajectoryReader::open(input)?;
+    let r = TrajectoryReader::open(input)?;
+    write_contents(&mut out, input, &r)?;
+    write_run_end(&mut out, &r)?;
+    let sound = if verify {
+        write_verification(&mut out, &r)?
+    } else {
+        writeln!(out, "not verified (--fast: index only)")?;
+        true
+    };
+    if energy {
+        write_energy(&mut out, &r)?;
+    }
+    if frames {
+        write_frames(&mut out, &r)?;
+    }
+    Ok(sound)
+}
+
+/// The first lines of `info`: the header, the recovery warning of a cut file, and one
+/// line per channel.
+fn write_contents(out: &mut impl Write, input: &Path, r: &TrajectoryReader) -> anyhow::Result<()> {
     let h = r.header();
     writeln!(
         out,
@@ -414,6 +483,11 @@ fn info(input: &Path, energy: bool, frames: bool, verify: bool) -> anyhow::Resul
             c.bytes as f64 / 1e6
         )?;
     }
+    Ok(())
+}
+
+/// How the run ended, with its regime statistics, or that this file has no end record.
+fn write_run_end(out: &mut impl Write, r: &TrajectoryReader) -> anyhow::Result<()> {
     match r.run_end()? {
         Some(e) => {
             writeln!(
@@ -427,76 +501,84 @@ fn info(input: &Path, energy: bool, frames: bool, verify: bool) -> anyhow::Resul
         }
         None => writeln!(out, "end: none (the run did not finish this file)")?,
     }
-    let sound = if verify {
-        let v = r.verify();
-        let until = v
-            .sound_until
-            .map_or(String::new(), |t| format!(", messages up to t = {t:.4}"));
-        match &v.error {
-            None => writeln!(
-                out,
-                "verified: all {} chunks sound (CRC checked){until}",
-                v.chunks
-            )?,
-            Some(e) => writeln!(
-                out,
-                "damaged: {} of {} chunks sound, the first {} of {} bytes{until}; then {e}",
-                v.sound_chunks,
-                v.chunks,
-                v.sound_bytes,
-                r.file_size()
-            )?,
-        }
-        v.error.is_none()
-    } else {
-        writeln!(out, "not verified (--fast: index only)")?;
-        true
-    };
-    if energy {
-        let n = h.particle_species.len().max(1) as f64;
+    Ok(())
+}
+
+/// Reads every chunk, checks its CRC and says how much of the file is sound; returns
+/// whether all of it is.
+fn write_verification(out: &mut impl Write, r: &TrajectoryReader) -> anyhow::Result<bool> {
+    let v = r.verify();
+    let until = v
+        .sound_until
+        .map_or(String::new(), |t| format!(", messages up to t = {t:.4}"));
+    match &v.error {
+        None => writeln!(
+            out,
+            "verified: all {} chunks sound (CRC checked){until}",
+            v.chunks
+        )?,
+        Some(e) => writeln!(
+            out,
+            "damaged: {} of {} chunks sound, the first {} of {} bytes{until}; then {e}",
+            v.sound_chunks,
+            v.chunks,
+            v.sound_bytes,
+            r.file_size()
+        )?,
+    }
+    Ok(v.error.is_none())
+}
+
+/// `info --energy`: every kinetic-energy sample, per particle, with the base traction
+/// (NaN where the file has none).
+fn write_energy(out: &mut impl Write, r: &TrajectoryReader) -> anyhow::Result<()> {
+    let n = r.header().particle_species.len().max(1) as f64;
+    writeln!(
+        out,
+        "# time  KE_per_particle  KE_rot_per_particle  mean_vx  traction_x  traction_y  traction_z"
+    )?;
+    for e in r.energy()? {
+        let f = e.base_traction.unwrap_or([f64::NAN; 3]);
         writeln!(
             out,
-            "# time  KE_per_particle  KE_rot_per_particle  mean_vx  traction_x  traction_y  traction_z"
+            "{:.5} {:.6e} {:.6e} {:.6e} {:.6e} {:.6e} {:.6e}",
+            e.time,
+            (e.translational + e.rotational) / n,
+            e.rotational / n,
+            e.mean_velocity_x,
+            f[0],
+            f[1],
+            f[2]
         )?;
-        for e in r.energy()? {
-            let f = e.base_traction.unwrap_or([f64::NAN; 3]);
-            writeln!(
-                out,
-                "{:.5} {:.6e} {:.6e} {:.6e} {:.6e} {:.6e} {:.6e}",
-                e.time,
-                (e.translational + e.rotational) / n,
-                e.rotational / n,
-                e.mean_velocity_x,
-                f[0],
-                f[1],
-                f[2]
-            )?;
-        }
     }
-    if frames {
-        let all = chute_formats::TimeWindow::ALL;
-        writeln!(out, "# particle frames: step time y_min y_max mean_vx")?;
-        for f in r.particle_frames(all, 1)? {
-            let f = f?;
-            let ys = f.positions.iter().map(|p| p[1]);
-            let n = f.positions.len().max(1) as f32;
-            writeln!(
-                out,
-                "{} {:.5} {:.5} {:.5} {:.5}",
-                f.step,
-                f.time,
-                ys.clone().fold(f32::INFINITY, f32::min),
-                ys.fold(f32::NEG_INFINITY, f32::max),
-                f.velocities.iter().map(|v| v[0]).sum::<f32>() / n
-            )?;
-        }
-        writeln!(out, "# contact frames: step time contacts")?;
-        for c in r.contact_frames(all, 1)? {
-            let c = c?;
-            writeln!(out, "{} {:.5} {}", c.step, c.time, c.i.len())?;
-        }
+    Ok(())
+}
+
+/// `info --frames`: one line per particle frame (height range, mean v_x) and per contact
+/// frame (number of contacts).
+fn write_frames(out: &mut impl Write, r: &TrajectoryReader) -> anyhow::Result<()> {
+    let all = chute_formats::TimeWindow::ALL;
+    writeln!(out, "# particle frames: step time y_min y_max mean_vx")?;
+    for f in r.particle_frames(all, 1)? {
+        let f = f?;
+        let ys = f.positions.iter().map(|p| p[1]);
+        let n = f.positions.len().max(1) as f32;
+        writeln!(
+            out,
+            "{} {:.5} {:.5} {:.5} {:.5}",
+            f.step,
+            f.time,
+            ys.clone().fold(f32::INFINITY, f32::min),
+            ys.fold(f32::NEG_INFINITY, f32::max),
+            f.velocities.iter().map(|v| v[0]).sum::<f32>() / n
+        )?;
     }
-    Ok(sound)
+    writeln!(out, "# contact frames: step time contacts")?;
+    for c in r.contact_frames(all, 1)? {
+        let c = c?;
+        writeln!(out, "{} {:.5} {}", c.step, c.time, c.i.len())?;
+    }
+    Ok(())
 }
 
 /// Refuses to resume a run whose stored scene is beyond the limits, as `run` refuses it:
@@ -508,7 +590,7 @@ fn check_resume_limits(
     common: &Common,
     record: bool,
 ) -> anyhow::Result<()> {
-    let reader = chute_formats::TrajectoryReader::open(input)?;
+    let reader = TrajectoryReader::open(input)?;
     let name = input.display().to_string();
     let cfg = RunConfig::parse(&name, &reader.header().scene_text, common.length())?;
     // The next part is written beside the input unless an output is given.
@@ -564,11 +646,7 @@ fn print_replay(input: &Path, r: &judge::Replay, checks: bool) {
 }
 
 /// Sets up the scene; `announce` prints the derived values first (`plan` prints its own).
-fn build(
-    cfg: &RunConfig,
-    common: &Common,
-    announce: bool,
-) -> anyhow::Result<chute_model::scene::Scene> {
+fn build(cfg: &RunConfig, common: &Common, announce: bool) -> anyhow::Result<Scene> {
     if announce {
         for l in cfg.describe() {
             common.say(&l);
@@ -611,6 +689,7 @@ fn private_runtime_dir() {
     }
 }
 
+/// Runs the command line; an error is printed with its causes and gives exit status 1.
 fn main() -> ExitCode {
     private_runtime_dir();
     match main_result() {
