@@ -642,6 +642,43 @@ impl Sums<'_> {
     }
 }
 
+/// One contact of particle i (`body`) with a fixed partner (a base sphere, the wall),
+/// `contact` its geometry when they touch; `partner` is (its code, the smaller radius of
+/// the two). Adds the force to `sums`, offers the overlap to `worst`, keeps the contact in
+/// `record[k]` (when recording) and clears spring `k` when they no longer touch.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn fixed_contact<const FRICTION: bool, const ROTATION: bool, const DAMPING: bool>(
+    ctx: &Context,
+    i: usize,
+    body: &Body,
+    contact: Option<ContactGeometry>,
+    (partner, smaller_radius): (u32, f64),
+    springs: &mut [DVec3],
+    record: &mut [Option<Touch>],
+    k: usize,
+    sums: &mut Sums,
+    worst: &mut MaxOverlap,
+) {
+    let mass = ctx.props[i].mass;
+    let touch = contact.map(|g| {
+        let f =
+            contact_force_on::<FRICTION, ROTATION, DAMPING>(ctx, body, None, &g, mass, springs, k);
+        sums.add::<ROTATION>(f, g.lever_i);
+        worst.offer(g.overlap, smaller_radius, i as u32, partner);
+        Touch {
+            force: f,
+            lever: g.lever_i,
+        }
+    });
+    if touch.is_none() && FRICTION && springs[k] != DVec3::ZERO {
+        springs[k] = DVec3::ZERO;
+    }
+    if !record.is_empty() {
+        record[k] = touch;
+    }
+}
+
 /// The contacts of particle i (`body`) with the base spheres of its list entries
 /// `base_pairs`, added pair by pair to `sums`; `springs` and `record` (when not empty)
 /// are those pairs' springs and records, `worst` receives the largest overlap.
@@ -668,28 +705,20 @@ fn base_forces<
         let d0 = minimum_image(body.x - sphere.centre, ctx.box_size, ctx.periodic);
         let h = if RODS { p.half_core } else { 0.0 };
         let contact = segment_sphere_contact(d0, body.u, h, p.radius, sphere.radius);
-        let touch = contact.map(|g| {
-            let f = contact_force_on::<FRICTION, ROTATION, DAMPING>(
-                ctx, body, None, &g, p.mass, springs, k,
-            );
-            sums.add::<ROTATION>(f, g.lever_i);
-            worst.offer(
-                g.overlap,
-                p.radius.min(sphere.radius),
-                i as u32,
-                chute_formats::Partner::Base(bi).encode(),
-            );
-            Touch {
-                force: f,
-                lever: g.lever_i,
-            }
-        });
-        if touch.is_none() && FRICTION && springs[k] != DVec3::ZERO {
-            springs[k] = DVec3::ZERO;
-        }
-        if !record.is_empty() {
-            record[k] = touch;
-        }
+        let partner = chute_formats::Partner::Base(bi).encode();
+        let smaller = p.radius.min(sphere.radius);
+        fixed_contact::<FRICTION, ROTATION, DAMPING>(
+            ctx,
+            i,
+            body,
+            contact,
+            (partner, smaller),
+            springs,
+            record,
+            k,
+            &mut sums,
+            worst,
+        );
     }
 }
 
@@ -712,28 +741,19 @@ fn wall_forces<const FRICTION: bool, const ROTATION: bool, const DAMPING: bool>(
     let (ends, count) = end_offsets(body, p);
     for (e, &end) in ends[..count].iter().enumerate() {
         let contact = wall_contact(body.x.y, end, p.radius, wall_y);
-        let touch = contact.map(|g| {
-            let f = contact_force_on::<FRICTION, ROTATION, DAMPING>(
-                ctx, body, None, &g, p.mass, springs, e,
-            );
-            sums.add::<ROTATION>(f, g.lever_i);
-            worst.offer(
-                g.overlap,
-                p.radius,
-                i as u32,
-                chute_formats::Partner::Wall(e as u8).encode(),
-            );
-            Touch {
-                force: f,
-                lever: g.lever_i,
-            }
-        });
-        if touch.is_none() && FRICTION {
-            springs[e] = DVec3::ZERO;
-        }
-        if !record.is_empty() {
-            record[e] = touch;
-        }
+        let partner = chute_formats::Partner::Wall(e as u8).encode();
+        fixed_contact::<FRICTION, ROTATION, DAMPING>(
+            ctx,
+            i,
+            body,
+            contact,
+            (partner, p.radius),
+            springs,
+            record,
+            e,
+            &mut sums,
+            worst,
+        );
     }
 }
 
