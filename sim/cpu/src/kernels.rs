@@ -16,24 +16,40 @@ use chute_model::scene::{BaseSphere, ContactLaw};
 
 use crate::neighbours::NeighbourList;
 
-/// Dynamical state of one flowing particle.
+/// What of a flowing particle changes every step and what the pair pass reads of it: its
+/// centre, velocity and angular velocity, 72 bytes, so that loading a partner touches one
+/// or two cache lines. The rest of its state is in [`Spin`] and [`Load`], read only where
+/// an effect needs it.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Body {
     /// Centre of mass.
     pub x: DVec3,
     /// Velocity.
     pub v: DVec3,
-    /// Orientation.
-    pub q: DQuat,
-    /// Rods: world angular momentum L; spheres: angular velocity ω.
-    pub l: DVec3,
     /// World angular velocity ω.
     pub w: DVec3,
+}
+
+/// Orientation of a flowing particle. Only a rod's changes during a step (its L is kicked
+/// by the torque, q and u turn in the drift); a sphere's q stays as loaded (it has no
+/// effect on a sphere's motion) and its ω is integrated in [`Body`] instead of L.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Spin {
+    /// Orientation.
+    pub q: DQuat,
+    /// Rods: world angular momentum L (spheres: unused, zero).
+    pub l: DVec3,
     /// Axis u = q x̂.
     pub u: DVec3,
-    /// Force of the last evaluation (without gravity).
+}
+
+/// Force (without gravity) and torque on a particle at an evaluation whose forces outlast
+/// it (a load, the last step of a call): the next call starts with a half kick by them.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Load {
+    /// Force.
     pub f: DVec3,
-    /// Torque of the last evaluation.
+    /// Torque.
     pub tau: DVec3,
 }
 
@@ -122,6 +138,8 @@ fn has_avx2() -> bool {
 pub struct Context<'a> {
     /// Bodies at the new positions, half-step velocities.
     pub bodies: &'a [Body],
+    /// Their orientations (read for the rods' axes).
+    pub spins: &'a [Spin],
     /// Their properties.
     pub props: &'a [Props],
     /// Contact law.
@@ -180,14 +198,14 @@ fn clear_pair<const FRICTION: bool, const ROTATION: bool, T: Copy + Default>(
     }
 }
 
-/// Contact geometry of two flowing particles (sphere fast path without `RODS`). Rods
-/// whose bounding spheres do not overlap are rejected before the segment geometry.
+/// Contact geometry of two flowing particles of axes `u` (read only with `RODS`; the
+/// sphere fast path without). Rods whose bounding spheres do not overlap are rejected
+/// before the segment geometry.
 #[inline(always)]
 pub fn pair_geometry<const RODS: bool>(
     d0: DVec3,
-    a: &Body,
+    u: [DVec3; 2],
     pa: &Props,
-    b: &Body,
     pb: &Props,
 ) -> Option<ContactGeometry> {
     if RODS {
@@ -197,10 +215,10 @@ pub fn pair_geometry<const RODS: bool>(
         }
         segment_contact(
             d0,
-            a.u,
+            u[0],
             pa.half_core,
             pa.radius,
-            b.u,
+            u[1],
             pb.half_core,
             pb.radius,
         )
@@ -281,7 +299,12 @@ fn pair_chunk_portable<
         let (a, b) = (&ctx.bodies[i as usize], &ctx.bodies[j as usize]);
         let (pa, pb) = (&ctx.props[i as usize], &ctx.props[j as usize]);
         let d0 = minimum_image(a.x - b.x, ctx.box_size, ctx.periodic);
-        let contact = pair_geometry::<RODS>(d0, a, pa, b, pb);
+        let u = if RODS {
+            [ctx.spins[i as usize].u, ctx.spins[j as usize].u]
+        } else {
+            [DVec3::X; 2]
+        };
+        let contact = pair_geometry::<RODS>(d0, u, pa, pb);
         keep_geometry(geometry, k, contact);
         let Some(g) = contact else {
             clear_pair::<FRICTION, ROTATION, _>(forces, torques, springs, k);
@@ -306,11 +329,12 @@ fn pair_chunk_portable<
     worst
 }
 
-/// The core ends of a particle relative to its centre: one for a sphere, two for a rod.
+/// The core ends of a particle relative to its centre: one for a sphere, two for a rod
+/// (only a rod's axis is read).
 #[inline(always)]
-pub fn end_offsets(body: &Body, props: &Props) -> ([DVec3; 2], usize) {
+pub fn end_offsets(spin: &Spin, props: &Props) -> ([DVec3; 2], usize) {
     if props.is_rod() {
-        let h = props.half_core * body.u;
+        let h = props.half_core * spin.u;
         ([-h, h], 2)
     } else {
         ([DVec3::ZERO; 2], 1)
@@ -395,12 +419,17 @@ pub struct Touch {
 
 /// The state a gather task owns: a chunk of bodies and what belongs to them alone. Each
 /// slice is empty when its effect is off (springs without friction, records when not
-/// recording, fixed forces when the base traction is not summed).
+/// recording, fixed forces when the base traction is not summed, loads when the forces
+/// do not outlast the step).
 pub struct GatherChunk<'a> {
     /// Scene slot of the first body.
     pub offset: usize,
     /// The bodies, integrated in place.
     pub bodies: &'a mut [Body],
+    /// Their orientations (rods turn in place).
+    pub spins: &'a mut [Spin],
+    /// Per body, the force and torque of this evaluation, stored for the next call.
+    pub loads: &'a mut [Load],
     /// Two wall springs per body.
     pub wall_springs: &'a mut [[DVec3; 2]],
     /// The springs of the chunk's base pairs (they start at the first body's).
@@ -428,6 +457,8 @@ impl<'a> GatherChunk<'a> {
         let GatherChunk {
             mut offset,
             mut bodies,
+            mut spins,
+            mut loads,
             mut wall_springs,
             mut base_springs,
             mut wall_record,
@@ -441,6 +472,8 @@ impl<'a> GatherChunk<'a> {
             chunks.push(GatherChunk {
                 offset,
                 bodies: take(&mut bodies, n),
+                spins: take(&mut spins, n),
+                loads: take(&mut loads, n),
                 wall_springs: take(&mut wall_springs, n),
                 base_springs: take(&mut base_springs, pairs),
                 wall_record: take(&mut wall_record, n),
@@ -455,6 +488,8 @@ impl<'a> GatherChunk<'a> {
 
 /// What one particle's gather owns, cut from its [`GatherChunk`] (empty as there).
 struct Owned<'a> {
+    spin: &'a mut Spin,
+    load: Option<&'a mut Load>,
     base_pairs: &'a [[u32; 2]],
     base_springs: &'a mut [DVec3],
     base_record: &'a mut [Option<Touch>],
@@ -493,6 +528,8 @@ fn gather_chunk_portable<
     let GatherChunk {
         offset,
         bodies,
+        spins,
+        loads,
         wall_springs,
         base_springs,
         wall_record,
@@ -501,10 +538,13 @@ fn gather_chunk_portable<
     } = chunk;
     let base_start = &ctx.list.base_start;
     let base0 = base_start[offset] as usize;
-    for (k, body) in bodies.iter_mut().enumerate() {
+    let mut loads = loads.iter_mut();
+    for (k, (body, spin)) in bodies.iter_mut().zip(spins.iter_mut()).enumerate() {
         let i = offset + k;
         let (lo, hi) = (base_start[i] as usize, base_start[i + 1] as usize);
         let owned = Owned {
+            spin,
+            load: loads.next(),
             base_pairs: &ctx.list.base_pairs[lo..hi],
             base_springs: cut(base_springs, lo - base0..hi - base0),
             base_record: cut(base_record, lo - base0..hi - base0),
@@ -559,7 +599,7 @@ fn gather_one<const RODS: bool, const FRICTION: bool, const ROTATION: bool, cons
     base_forces::<RODS, FRICTION, ROTATION, DAMPING>(
         ctx,
         i,
-        body,
+        (body, owned.spin),
         owned.base_pairs,
         owned.base_springs,
         owned.base_record,
@@ -574,7 +614,7 @@ fn gather_one<const RODS: bool, const FRICTION: bool, const ROTATION: bool, cons
         wall_forces::<FRICTION, ROTATION, DAMPING>(
             ctx,
             i,
-            body,
+            (body, owned.spin),
             wall_y,
             owned.wall_springs,
             owned.wall_record,
@@ -592,24 +632,28 @@ fn gather_one<const RODS: bool, const FRICTION: bool, const ROTATION: bool, cons
     if !(f.is_finite() && tau.is_finite()) {
         out.flag_non_finite(i as u32);
     }
-    // The integration works on a copy held in registers, written back once: updating
+    let load = Load { f, tau };
+    if let Some(slot) = owned.load {
+        *slot = load;
+    }
+    // The integration works on copies held in registers, written back once: updating
     // the body in memory field by field made the drift reload values just stored in
-    // pieces (a store-forwarding stall per field).
+    // pieces (a store-forwarding stall per field). Only rods read or change their spin.
     let mut b = *body;
-    b.f = f;
-    b.tau = tau;
+    let mut s = if RODS { *owned.spin } else { Spin::default() };
+    let h = 0.5 * int.dt;
     match int.after {
         After::Store => {}
-        After::Kick => kick::<ROTATION>(&mut b, p, 0.5 * int.dt, int.gravity),
+        After::Kick => kick::<ROTATION>((&mut b, &mut s), &load, p, h, int.gravity),
         After::KickDrift => {
-            kick_momenta::<ROTATION>(&mut b, p, 0.5 * int.dt, int.gravity);
-            kick_momenta::<ROTATION>(&mut b, p, 0.5 * int.dt, int.gravity);
-            drift::<ROTATION>(&mut b, p, int.dt, ctx.box_size, ctx.periodic);
-            if !(b.x.is_finite() && b.q.is_finite()) {
+            kick_momenta::<ROTATION>((&mut b, &mut s), &load, p, h, int.gravity);
+            kick_momenta::<ROTATION>((&mut b, &mut s), &load, p, h, int.gravity);
+            drift::<ROTATION>((&mut b, &mut s), p, int.dt, ctx.box_size, ctx.periodic);
+            if !(b.x.is_finite() && (!p.is_rod() || s.q.is_finite())) {
                 out.flag_non_finite(i as u32);
             }
             out.max_tip_shift2 = out.max_tip_shift2.max(tip_shift2(
-                &b,
+                (&b, &s),
                 p,
                 tips_at_build,
                 ctx.box_size,
@@ -618,6 +662,9 @@ fn gather_one<const RODS: bool, const FRICTION: bool, const ROTATION: bool, cons
         }
     }
     *body = b;
+    if RODS {
+        *owned.spin = s;
+    }
 }
 
 /// The sums of a particle's gather that its fixed contacts add to (`fixed`: the base and
@@ -692,7 +739,7 @@ fn base_forces<
 >(
     ctx: &Context,
     i: usize,
-    body: &Body,
+    (body, spin): (&Body, &Spin),
     base_pairs: &[[u32; 2]],
     springs: &mut [DVec3],
     record: &mut [Option<Touch>],
@@ -704,7 +751,7 @@ fn base_forces<
         let sphere = &ctx.base[bi as usize];
         let d0 = minimum_image(body.x - sphere.centre, ctx.box_size, ctx.periodic);
         let h = if RODS { p.half_core } else { 0.0 };
-        let contact = segment_sphere_contact(d0, body.u, h, p.radius, sphere.radius);
+        let contact = segment_sphere_contact(d0, spin.u, h, p.radius, sphere.radius);
         let partner = chute_formats::Partner::Base(bi).encode();
         let smaller = p.radius.min(sphere.radius);
         fixed_contact::<FRICTION, ROTATION, DAMPING>(
@@ -730,7 +777,7 @@ fn base_forces<
 fn wall_forces<const FRICTION: bool, const ROTATION: bool, const DAMPING: bool>(
     ctx: &Context,
     i: usize,
-    body: &Body,
+    (body, spin): (&Body, &Spin),
     wall_y: f64,
     springs: &mut [DVec3],
     record: &mut [Option<Touch>],
@@ -738,7 +785,7 @@ fn wall_forces<const FRICTION: bool, const ROTATION: bool, const DAMPING: bool>(
     worst: &mut MaxOverlap,
 ) {
     let p = &ctx.props[i];
-    let (ends, count) = end_offsets(body, p);
+    let (ends, count) = end_offsets(spin, p);
     for (e, &end) in ends[..count].iter().enumerate() {
         let contact = wall_contact(body.x.y, end, p.radius, wall_y);
         let partner = chute_formats::Partner::Wall(e as u8).encode();
@@ -757,12 +804,13 @@ fn wall_forces<const FRICTION: bool, const ROTATION: bool, const DAMPING: bool>(
     }
 }
 
-/// The first half kick and the drift of `bodies` (scene entries `offset..`; `tips` the
-/// core tips at the last build); returns the largest squared tip shift. The same
-/// operations as the kick and drift the gather ends with.
+/// The first half kick (by `loads`) and the drift of `bodies` and their `spins` (scene
+/// entries `offset..`; `tips` the core tips at the last build); returns the largest
+/// squared tip shift. The same operations as the kick and drift the gather ends with.
 #[allow(clippy::too_many_arguments)]
 pub fn kick_drift_chunk<const ROTATION: bool>(
-    bodies: &mut [Body],
+    (bodies, spins): (&mut [Body], &mut [Spin]),
+    loads: &[Load],
     props: &[Props],
     tips: &[[DVec3; 2]],
     dt: f64,
@@ -771,10 +819,11 @@ pub fn kick_drift_chunk<const ROTATION: bool>(
     periodic: [bool; 3],
 ) -> f64 {
     let mut shift2: f64 = 0.0;
-    for ((b, p), tips) in bodies.iter_mut().zip(props).zip(tips) {
-        kick_momenta::<ROTATION>(b, p, 0.5 * dt, gravity);
-        drift::<ROTATION>(b, p, dt, box_size, periodic);
-        shift2 = shift2.max(tip_shift2(b, p, tips, box_size, periodic));
+    let particles = bodies.iter_mut().zip(spins).zip(loads).zip(props).zip(tips);
+    for ((((b, s), load), p), tips) in particles {
+        kick_momenta::<ROTATION>((b, s), load, p, 0.5 * dt, gravity);
+        drift::<ROTATION>((b, s), p, dt, box_size, periodic);
+        shift2 = shift2.max(tip_shift2((b, s), p, tips, box_size, periodic));
     }
     shift2
 }
@@ -841,16 +890,16 @@ avx2_dispatch!(
     ) -> GatherResult
 );
 
-/// Largest squared displacement of the core tips of `body` from `tips_at_build`.
+/// Largest squared displacement of the core tips of a particle from `tips_at_build`.
 #[inline(always)]
 pub fn tip_shift2(
-    body: &Body,
+    (body, spin): (&Body, &Spin),
     p: &Props,
     tips_at_build: &[DVec3; 2],
     box_size: DVec3,
     periodic: [bool; 3],
 ) -> f64 {
-    let (ends, count) = end_offsets(body, p);
+    let (ends, count) = end_offsets(spin, p);
     let mut m: f64 = 0.0;
     for e in 0..count {
         let d = minimum_image(body.x + ends[e] - tips_at_build[e], box_size, periodic);
@@ -859,23 +908,30 @@ pub fn tip_shift2(
     m
 }
 
-/// Core tips of `body` (both the centre for a sphere).
+/// Core tips of a particle (both the centre for a sphere).
 #[inline(always)]
-pub fn tips(body: &Body, p: &Props) -> [DVec3; 2] {
+pub fn tips((body, spin): (&Body, &Spin), p: &Props) -> [DVec3; 2] {
     let h = if p.is_rod() {
-        p.half_core * body.u
+        p.half_core * spin.u
     } else {
         DVec3::ZERO
     };
     [body.x - h, body.x + h]
 }
 
-/// Half kick: v += h (F/m + g); rods L += h τ (then ω = R I⁻¹ Rᵀ L); spheres ω += h τ / I.
+/// Half kick by `load`: v += h (F/m + g); rods L += h τ (then ω = R I⁻¹ Rᵀ L); spheres
+/// ω += h τ / I.
 #[inline(always)]
-pub fn kick<const ROTATION: bool>(body: &mut Body, p: &Props, h: f64, gravity: DVec3) {
-    kick_momenta::<ROTATION>(body, p, h, gravity);
+pub fn kick<const ROTATION: bool>(
+    (body, spin): (&mut Body, &mut Spin),
+    load: &Load,
+    p: &Props,
+    h: f64,
+    gravity: DVec3,
+) {
+    kick_momenta::<ROTATION>((body, spin), load, p, h, gravity);
     if ROTATION && p.is_rod() {
-        body.w = rod_angular_velocity(body, p);
+        body.w = rod_angular_velocity(spin, p);
     }
 }
 
@@ -883,22 +939,27 @@ pub fn kick<const ROTATION: bool>(body: &mut Body, p: &Props, h: f64, gravity: D
 /// rod drift reads only (q, L) and sets ω from them at its end, so the ω of the kick (two
 /// quaternion rotations) would never be read.
 #[inline(always)]
-pub fn kick_momenta<const ROTATION: bool>(body: &mut Body, p: &Props, h: f64, gravity: DVec3) {
-    body.v += h * (body.f * p.inv_mass + gravity);
+pub fn kick_momenta<const ROTATION: bool>(
+    (body, spin): (&mut Body, &mut Spin),
+    load: &Load,
+    p: &Props,
+    h: f64,
+    gravity: DVec3,
+) {
+    body.v += h * (load.f * p.inv_mass + gravity);
     if ROTATION {
         if p.is_rod() {
-            body.l += h * body.tau;
+            spin.l += h * load.tau;
         } else {
-            body.l += h * p.inv_inertia_perp * body.tau;
-            body.w = body.l;
+            body.w += h * p.inv_inertia_perp * load.tau;
         }
     }
 }
 
 /// ω = R I⁻¹ Rᵀ L of a rod (model.md §4), from its axis u and world L.
 #[inline(always)]
-pub fn rod_angular_velocity(body: &Body, p: &Props) -> DVec3 {
-    top_angular_velocity(body.l, body.u, p.inv_inertia_par, p.inv_inertia_perp)
+pub fn rod_angular_velocity(spin: &Spin, p: &Props) -> DVec3 {
+    top_angular_velocity(spin.l, spin.u, p.inv_inertia_par, p.inv_inertia_perp)
 }
 
 /// Drift over `dt`: x += dt v wrapped into the box; rods (`ROTATION`) turn by the exact
@@ -906,7 +967,7 @@ pub fn rod_angular_velocity(body: &Body, p: &Props) -> DVec3 {
 /// integrated (it has no effect on a sphere's motion).
 #[inline(always)]
 pub fn drift<const ROTATION: bool>(
-    body: &mut Body,
+    (body, spin): (&mut Body, &mut Spin),
     p: &Props,
     dt: f64,
     box_size: DVec3,
@@ -921,13 +982,13 @@ pub fn drift<const ROTATION: bool>(
     body.x = x;
     if ROTATION && p.is_rod() {
         let rotor = Rotor {
-            q: body.q,
-            l: body.l,
+            q: spin.q,
+            l: spin.l,
             inv_inertia_parallel: p.inv_inertia_par,
             inv_inertia_perpendicular: p.inv_inertia_perp,
         };
         let turned = free_top(&rotor, dt);
-        (body.q, body.u, body.w) = (turned.q, turned.u, turned.w);
+        (spin.q, spin.u, body.w) = (turned.q, turned.u, turned.w);
     }
 }
 

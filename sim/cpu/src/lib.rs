@@ -37,7 +37,7 @@ use chute_model::state::{Spring, State};
 
 use kernels::{
     gather_chunk, pair_chunk, rod_angular_velocity, After, Body, Context, GatherChunk,
-    GatherResult, Integration, MaxOverlap, PairResults, Props, Touch,
+    GatherResult, Integration, Load, MaxOverlap, PairResults, Props, Spin, Touch,
 };
 use neighbours::{carry_over, BuildInput, NeighbourList};
 
@@ -59,10 +59,15 @@ pub struct CpuEngine {
     scene: Scene,
     effects: Effects,
     plan: Plan,
-    /// Per slot, like `bodies`, `bounding`, `tips_at_build` and `wall_springs`.
+    /// Per slot, like `bodies`, `spins`, `loads`, `bounding`, `tips_at_build` and
+    /// `wall_springs`.
     props: Vec<Props>,
     bounding: Vec<f64>,
     bodies: Vec<Body>,
+    spins: Vec<Spin>,
+    /// Force and torque of the last evaluation whose forces outlast it (the last step of
+    /// a call, a load): the next call's first half kick.
+    loads: Vec<Load>,
     /// Scene index of the particle in each slot.
     order: Vec<u32>,
     /// Slot of each scene particle (the inverse of `order`).
@@ -151,6 +156,8 @@ impl CpuEngine {
             props,
             bounding,
             bodies: Vec::new(),
+            spins: Vec::new(),
+            loads: Vec::new(),
             order: Vec::new(),
             slot: Vec::new(),
             list: NeighbourList::default(),
@@ -209,6 +216,7 @@ impl CpuEngine {
         self.order = (0..n as u32).collect();
         self.slot = self.order.clone();
         let mut bodies = Vec::with_capacity(n);
+        let mut spins = Vec::with_capacity(n);
         for i in 0..n {
             let p = &self.props[i];
             let mut x = state.positions[i];
@@ -229,22 +237,23 @@ impl CpuEngine {
             let l = if p.is_rod() {
                 self.scene.shape_of(i).angular_momentum(q, w)
             } else {
-                w
+                DVec3::ZERO
             };
             let body = Body {
                 x,
                 v: state.velocities[i],
+                w,
+            };
+            let spin = Spin {
                 q,
                 l,
-                w,
                 u: q * DVec3::X,
-                f: DVec3::ZERO,
-                tau: DVec3::ZERO,
             };
             if !(body.x.is_finite()
                 && body.v.is_finite()
-                && body.q.is_finite()
-                && body.l.is_finite())
+                && body.w.is_finite()
+                && spin.q.is_finite()
+                && spin.l.is_finite())
             {
                 return Err(EngineError::BlowUp {
                     step: state.step,
@@ -254,8 +263,11 @@ impl CpuEngine {
                 });
             }
             bodies.push(body);
+            spins.push(spin);
         }
         self.bodies = bodies;
+        self.spins = spins;
+        reset(&mut self.loads, n, Load::default());
         self.fixed_forces.resize(n, DVec3::ZERO);
         self.step = state.step;
         self.time = state.time;
@@ -343,6 +355,8 @@ impl CpuEngine {
             *v = from.iter().map(|&f| v[f]).collect();
         }
         permute(&mut self.bodies, &from);
+        permute(&mut self.spins, &from);
+        permute(&mut self.loads, &from);
         permute(&mut self.props, &from);
         permute(&mut self.bounding, &from);
         if self.effects.friction {
@@ -391,7 +405,7 @@ impl CpuEngine {
         std::mem::swap(&mut self.pairs_scratch, &mut self.list.pairs);
         let old_pairs = std::mem::take(&mut self.pairs_scratch);
         let old_base = self.list.base_pairs.clone();
-        let axes: Vec<DVec3> = self.bodies.iter().map(|b| b.u).collect();
+        let axes: Vec<DVec3> = self.spins.iter().map(|s| s.u).collect();
         let half_cores: Vec<f64> = self.props.iter().map(|p| p.half_core).collect();
         let radii: Vec<f64> = self.props.iter().map(|p| p.radius).collect();
         self.list.build(&BuildInput {
@@ -434,6 +448,7 @@ impl CpuEngine {
         self.tips_at_build.extend(
             self.bodies
                 .iter()
+                .zip(&self.spins)
                 .zip(props)
                 .map(|(b, p)| kernels::tips(b, p)),
         );
@@ -446,8 +461,16 @@ impl CpuEngine {
         }
         let mut buffers = vec![
             BufferInfo {
-                name: "bodies (x, v, q, L or ω, ω, axis, F, τ)".into(),
+                name: "bodies (x, v, ω)".into(),
                 bytes: bytes(&self.bodies),
+            },
+            BufferInfo {
+                name: "orientations (q, rods' L, axis)".into(),
+                bytes: bytes(&self.spins),
+            },
+            BufferInfo {
+                name: "force and torque at the end of a call".into(),
+                bytes: bytes(&self.loads),
             },
             BufferInfo {
                 name: "particle properties (r, L_c/2, m, 1/I)".into(),
@@ -568,6 +591,7 @@ impl CpuEngine {
     ) -> MaxOverlap {
         let ctx = Context {
             bodies: &self.bodies,
+            spins: &self.spins,
             props: &self.props,
             law: &self.scene.physics.contact,
             base: &self.scene.base,
@@ -630,6 +654,7 @@ impl CpuEngine {
         // so it may update its own chunk of bodies in place.
         let ctx = Context {
             bodies: &[],
+            spins: &[],
             props: &self.props,
             law: &self.scene.physics.contact,
             base: &self.scene.base,
@@ -642,6 +667,12 @@ impl CpuEngine {
         let all = GatherChunk {
             offset: 0,
             bodies: &mut self.bodies,
+            spins: &mut self.spins,
+            loads: if after == After::KickDrift {
+                &mut []
+            } else {
+                &mut self.loads
+            },
             wall_springs: if FRICTION {
                 &mut self.wall_springs
             } else {
@@ -778,17 +809,20 @@ impl CpuEngine {
         let s = &self.scene.physics;
         let (dt, g, bs, per) = (s.dt, s.gravity, s.box_size, s.periodic);
         let rotation = self.effects.rotation;
-        let props = &self.props;
-        let tips = &self.tips_at_build;
-        schedule(self.bodies.par_chunks_mut(BODY_CHUNK), self.parallel)
+        let (props, loads, tips) = (&self.props, &self.loads, &self.tips_at_build);
+        let chunks = self
+            .bodies
+            .par_chunks_mut(BODY_CHUNK)
+            .zip(self.spins.par_chunks_mut(BODY_CHUNK));
+        schedule(chunks, self.parallel)
             .enumerate()
             .map(|(c, chunk)| {
-                let o = c * BODY_CHUNK;
-                let (p, t) = (&props[o..o + chunk.len()], &tips[o..o + chunk.len()]);
+                let r = c * BODY_CHUNK..c * BODY_CHUNK + chunk.0.len();
+                let (p, l, t) = (&props[r.clone()], &loads[r.clone()], &tips[r]);
                 if rotation {
-                    kernels::kick_drift_chunk::<true>(chunk, p, t, dt, g, bs, per)
+                    kernels::kick_drift_chunk::<true>(chunk, l, p, t, dt, g, bs, per)
                 } else {
-                    kernels::kick_drift_chunk::<false>(chunk, p, t, dt, g, bs, per)
+                    kernels::kick_drift_chunk::<false>(chunk, l, p, t, dt, g, bs, per)
                 }
             })
             .reduce(|| 0.0, f64::max)
@@ -931,19 +965,17 @@ impl Engine for CpuEngine {
             step: self.step,
             time: self.time,
             positions: bodies().map(|b| b.x).collect(),
-            orientations: bodies().map(|b| b.q).collect(),
+            orientations: self.slot.iter().map(|&k| self.spins[k as usize].q).collect(),
             velocities: bodies().map(|b| b.v).collect(),
             angular_velocities: self
                 .slot
                 .iter()
                 .map(|&k| {
-                    let (b, p) = (&self.bodies[k as usize], &self.props[k as usize]);
-                    if !self.effects.rotation {
-                        b.w
-                    } else if p.is_rod() {
-                        rod_angular_velocity(b, p)
+                    let (k, p) = (k as usize, &self.props[k as usize]);
+                    if self.effects.rotation && p.is_rod() {
+                        rod_angular_velocity(&self.spins[k], p)
                     } else {
-                        b.l
+                        self.bodies[k].w
                     }
                 })
                 .collect(),
@@ -982,13 +1014,14 @@ impl Engine for CpuEngine {
         let mut rotational = 0.0;
         // Summed in scene order, like the state.
         for &k in &self.slot {
-            let (b, p) = (&self.bodies[k as usize], &self.props[k as usize]);
+            let (b, s) = (&self.bodies[k as usize], &self.spins[k as usize]);
+            let p = &self.props[k as usize];
             translational += 0.5 * p.mass * b.v.length_squared();
             if self.effects.rotation {
                 rotational += if p.is_rod() {
-                    0.5 * rod_angular_velocity(b, p).dot(b.l)
+                    0.5 * rod_angular_velocity(s, p).dot(s.l)
                 } else {
-                    0.5 * b.l.length_squared() / p.inv_inertia_perp
+                    0.5 * b.w.length_squared() / p.inv_inertia_perp
                 };
             }
         }
