@@ -176,25 +176,84 @@ fn spring_slot<'s, const FRICTION: bool>(
     }
 }
 
-/// Marks pair k as not in contact: zero force, torques and spring. Keeps the invariant
-/// "zero force ⇒ zero torques" (a touching pair's torques are lever arms × its force), so
-/// the gather sums every listed pair without a test; writes only when the pair was in
-/// contact, so that listed pairs that are not touching cost a read and no store.
+/// Marks pair k (partner-side slot `slot`) as not in contact: zero force, torques and
+/// spring. Keeps the invariant "zero force ⇒ zero torques" (a touching pair's torques are
+/// lever arms × its force), so the gather sums every listed pair without a test; writes
+/// only when the pair was in contact, so that listed pairs that are not touching cost a
+/// read and no store.
 #[inline(always)]
-fn clear_pair<const FRICTION: bool, const ROTATION: bool, T: Copy + Default>(
-    forces: &mut [DVec3],
-    torques: &mut [T],
+fn clear_pair<const FRICTION: bool, const ROTATION: bool>(
+    own: &mut OwnSide,
+    partner: &PartnerSide,
     springs: &mut [DVec3],
-    k: usize,
+    (k, slot): (usize, usize),
 ) {
-    if forces[k] != DVec3::ZERO {
-        forces[k] = DVec3::ZERO;
+    if own.forces[k] != DVec3::ZERO {
+        own.forces[k] = DVec3::ZERO;
         if ROTATION {
-            torques[k] = T::default();
+            own.torques[k] = DVec3::ZERO;
         }
+        partner.set::<ROTATION>(slot, DVec3::ZERO, DVec3::ZERO);
     }
     if FRICTION && springs[k] != DVec3::ZERO {
         springs[k] = DVec3::ZERO;
+    }
+}
+
+/// A pair task's share of the results for the first particle i of each pair: the force on
+/// i and its torque, in pair order.
+pub struct OwnSide<'a> {
+    /// Force on i.
+    pub forces: &'a mut [DVec3],
+    /// Torque on i (empty without rotation).
+    pub torques: &'a mut [DVec3],
+}
+
+/// The results for the second particle j of each pair (the force on j, −F, and its
+/// torque), stored in j's order (slot `partner_slot[k]` of the list) so that the gather
+/// reads them in sequence instead of hunting them through the pair list. The pair tasks
+/// share it; each slot has one writer (see [`PartnerSide::set`]).
+pub struct PartnerSide<'a> {
+    forces: *mut DVec3,
+    torques: *mut DVec3,
+    len: usize,
+    rotation: bool,
+    _borrow: std::marker::PhantomData<&'a mut [DVec3]>,
+}
+
+// SAFETY: the tasks that share it write disjoint slots (see `set`), nothing reads it
+// while they run, and it borrows its arrays mutably for its whole life.
+unsafe impl Sync for PartnerSide<'_> {}
+unsafe impl Send for PartnerSide<'_> {}
+
+impl<'a> PartnerSide<'a> {
+    /// The partner side over `forces` and `torques` (empty without rotation, else as long).
+    pub fn new(forces: &'a mut [DVec3], torques: &'a mut [DVec3]) -> PartnerSide<'a> {
+        let rotation = !torques.is_empty();
+        assert!(!rotation || torques.len() == forces.len());
+        PartnerSide {
+            forces: forces.as_mut_ptr(),
+            torques: torques.as_mut_ptr(),
+            len: forces.len(),
+            rotation,
+            _borrow: std::marker::PhantomData,
+        }
+    }
+
+    /// Stores the force and torque of slot `slot`. Each pair's slot is its own
+    /// (`partner_slot` is a permutation of the pairs, [`crate::neighbours`]), and each
+    /// pair is computed by one task, so no two writes to one slot ever race.
+    #[inline(always)]
+    fn set<const ROTATION: bool>(&self, slot: usize, force: DVec3, torque: DVec3) {
+        assert!(slot < self.len);
+        // SAFETY: in bounds (just checked); one writer per slot and no reader during the
+        // pair pass (above), so this is the only access to the entry.
+        unsafe {
+            *self.forces.add(slot) = force;
+            if ROTATION && self.rotation {
+                *self.torques.add(slot) = torque;
+            }
+        }
     }
 }
 
@@ -288,14 +347,17 @@ fn pair_chunk_portable<
 >(
     ctx: &Context,
     offset: usize,
-    forces: &mut [DVec3],
-    torques: &mut [[DVec3; 2]],
+    mut own: OwnSide,
+    partner: &PartnerSide,
     springs: &mut [DVec3],
     geometry: &mut [Option<ContactGeometry>],
 ) -> MaxOverlap {
     let mut worst = MaxOverlap::NONE;
-    let pairs = &ctx.list.pairs[offset..offset + forces.len()];
-    for (k, &[i, j]) in pairs.iter().enumerate() {
+    let range = offset..offset + own.forces.len();
+    let pairs = ctx.list.pairs[range.clone()].iter();
+    let slots = ctx.list.partner_slot[range].iter();
+    for (k, (&[i, j], &slot)) in pairs.zip(slots).enumerate() {
+        let slot = slot as usize;
         let (a, b) = (&ctx.bodies[i as usize], &ctx.bodies[j as usize]);
         let (pa, pb) = (&ctx.props[i as usize], &ctx.props[j as usize]);
         let d0 = minimum_image(a.x - b.x, ctx.box_size, ctx.periodic);
@@ -307,7 +369,7 @@ fn pair_chunk_portable<
         let contact = pair_geometry::<RODS>(d0, u, pa, pb);
         keep_geometry(geometry, k, contact);
         let Some(g) = contact else {
-            clear_pair::<FRICTION, ROTATION, _>(forces, torques, springs, k);
+            clear_pair::<FRICTION, ROTATION>(&mut own, partner, springs, (k, slot));
             continue;
         };
         let reduced_mass = pa.mass * pb.mass / (pa.mass + pb.mass);
@@ -320,10 +382,14 @@ fn pair_chunk_portable<
             springs,
             k,
         );
-        forces[k] = f;
-        if ROTATION {
-            torques[k] = [g.lever_i.cross(f), -g.lever_j.cross(f)];
-        }
+        own.forces[k] = f;
+        let torque_j = if ROTATION {
+            own.torques[k] = g.lever_i.cross(f);
+            -g.lever_j.cross(f)
+        } else {
+            DVec3::ZERO
+        };
+        partner.set::<ROTATION>(slot, -f, torque_j);
         worst.offer(g.overlap, pa.radius.min(pb.radius), i, j);
     }
     worst
@@ -400,12 +466,17 @@ impl GatherResult {
     };
 }
 
-/// Read-only per-pair results the gather sums.
+/// Read-only per-pair results the gather sums: those of the first particle of each pair
+/// in pair order, those of the second in its order (see [`PartnerSide`]).
 pub struct PairResults<'a> {
     /// Force on i of each pair.
     pub forces: &'a [DVec3],
-    /// Torques on i and j of each pair.
-    pub torques: &'a [[DVec3; 2]],
+    /// Torque on i of each pair (empty without rotation).
+    pub torques: &'a [DVec3],
+    /// Force on j of each pair, by partner slot.
+    pub partner_forces: &'a [DVec3],
+    /// Torque on j of each pair, by partner slot (empty without rotation).
+    pub partner_torques: &'a [DVec3],
 }
 
 /// A contact with a fixed partner (a base sphere, the wall), kept for the contact records.
@@ -584,15 +655,14 @@ fn gather_one<const RODS: bool, const FRICTION: bool, const ROTATION: bool, cons
     for pk in list.pair_start[i] as usize..list.pair_start[i + 1] as usize {
         f += results.forces[pk];
         if ROTATION {
-            tau += results.torques[pk][0];
+            tau += results.torques[pk];
         }
     }
-    for &pk in
-        &list.partner_pairs[list.partner_start[i] as usize..list.partner_start[i + 1] as usize]
-    {
-        f -= results.forces[pk as usize];
+    // Adding −F rounds exactly as subtracting F.
+    for slot in list.partner_start[i] as usize..list.partner_start[i + 1] as usize {
+        f += results.partner_forces[slot];
         if ROTATION {
-            tau += results.torques[pk as usize][1];
+            tau += results.partner_torques[slot];
         }
     }
     let traction = owned.fixed.is_some();
@@ -871,8 +941,8 @@ avx2_dispatch!(
     (
         ctx: &Context,
         offset: usize,
-        forces: &mut [DVec3],
-        torques: &mut [[DVec3; 2]],
+        own: OwnSide,
+        partner: &PartnerSide,
         springs: &mut [DVec3],
         geometry: &mut [Option<ContactGeometry>],
     ) -> MaxOverlap

@@ -37,7 +37,8 @@ use chute_model::state::{Spring, State};
 
 use kernels::{
     gather_chunk, pair_chunk, rod_angular_velocity, After, Body, Context, GatherChunk,
-    GatherResult, Integration, Load, MaxOverlap, PairResults, Props, Spin, Touch,
+    GatherResult, Integration, Load, MaxOverlap, OwnSide, PairResults, PartnerSide, Props, Spin,
+    Touch,
 };
 use neighbours::{carry_over, BuildInput, NeighbourList};
 
@@ -74,8 +75,12 @@ pub struct CpuEngine {
     slot: Vec<u32>,
     list: NeighbourList,
     tips_at_build: Vec<[DVec3; 2]>,
+    /// Per pair: force and torque on its first particle; by partner slot: force and
+    /// torque on its second (`kernels::PartnerSide`).
     pair_forces: Vec<DVec3>,
-    pair_torques: Vec<[DVec3; 2]>,
+    pair_torques: Vec<DVec3>,
+    partner_forces: Vec<DVec3>,
+    partner_torques: Vec<DVec3>,
     pair_springs: Vec<DVec3>,
     base_springs: Vec<DVec3>,
     wall_springs: Vec<[DVec3; 2]>,
@@ -164,6 +169,8 @@ impl CpuEngine {
             tips_at_build: Vec::new(),
             pair_forces: Vec::new(),
             pair_torques: Vec::new(),
+            partner_forces: Vec::new(),
+            partner_torques: Vec::new(),
             pair_springs: Vec::new(),
             base_springs: Vec::new(),
             wall_springs: Vec::new(),
@@ -439,9 +446,14 @@ impl CpuEngine {
             std::mem::swap(&mut self.base_springs, &mut self.spring_scratch);
         }
         self.pairs_scratch = old_pairs;
+        // The pair pass clears a pair that stopped touching where its own force is not
+        // zero: the own side keeps "zero force ⇒ zero torque" entry by entry through a
+        // rebuild, the partner side (slots of other pairs now) starts at zero.
         self.pair_forces.resize(np, DVec3::ZERO);
+        reset(&mut self.partner_forces, np, DVec3::ZERO);
         if self.effects.rotation {
-            self.pair_torques.resize(np, [DVec3::ZERO; 2]);
+            self.pair_torques.resize(np, DVec3::ZERO);
+            reset(&mut self.partner_torques, np, DVec3::ZERO);
         }
         self.tips_at_build.clear();
         let props = &self.props;
@@ -486,7 +498,7 @@ impl CpuEngine {
             },
             BufferInfo {
                 name: "pair and base forces".into(),
-                bytes: bytes(&self.pair_forces),
+                bytes: bytes(&self.pair_forces) + bytes(&self.partner_forces),
             },
             BufferInfo {
                 name: "base and wall force per particle (base traction)".into(),
@@ -496,7 +508,7 @@ impl CpuEngine {
         if self.effects.rotation {
             buffers.push(BufferInfo {
                 name: "pair and base torques".into(),
-                bytes: bytes(&self.pair_torques),
+                bytes: bytes(&self.pair_torques) + bytes(&self.partner_torques),
             });
         }
         if self.effects.friction {
@@ -603,6 +615,7 @@ impl CpuEngine {
         if record {
             reset(&mut self.pair_geometry, ctx.list.pairs.len(), None);
         }
+        let partner = PartnerSide::new(&mut self.partner_forces, &mut self.partner_torques);
         schedule(
             self.pair_forces
                 .par_chunks_mut(PAIR_CHUNK)
@@ -620,8 +633,16 @@ impl CpuEngine {
             self.parallel,
         )
         .enumerate()
-        .map(|(c, (((f, t), s), g))| {
-            pair_chunk::<RODS, FRICTION, ROTATION, DAMPING>(&ctx, c * PAIR_CHUNK, f, t, s, g)
+        .map(|(c, (((forces, torques), s), g))| {
+            let own = OwnSide { forces, torques };
+            pair_chunk::<RODS, FRICTION, ROTATION, DAMPING>(
+                &ctx,
+                c * PAIR_CHUNK,
+                own,
+                &partner,
+                s,
+                g,
+            )
         })
         .reduce(|| MaxOverlap::NONE, MaxOverlap::max)
     }
@@ -643,6 +664,8 @@ impl CpuEngine {
         let results = PairResults {
             forces: &self.pair_forces,
             torques: &self.pair_torques,
+            partner_forces: &self.partner_forces,
+            partner_torques: &self.partner_torques,
         };
         let int = Integration {
             dt: self.scene.physics.dt,
@@ -965,7 +988,11 @@ impl Engine for CpuEngine {
             step: self.step,
             time: self.time,
             positions: bodies().map(|b| b.x).collect(),
-            orientations: self.slot.iter().map(|&k| self.spins[k as usize].q).collect(),
+            orientations: self
+                .slot
+                .iter()
+                .map(|&k| self.spins[k as usize].q)
+                .collect(),
             velocities: bodies().map(|b| b.v).collect(),
             angular_velocities: self
                 .slot

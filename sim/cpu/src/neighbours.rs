@@ -157,11 +157,12 @@ pub struct NeighbourList {
     pub pairs: Vec<[u32; 2]>,
     /// Pairs of particle i are `pairs[pair_start[i]..pair_start[i + 1]]`.
     pub pair_start: Vec<u32>,
-    /// Indices of the pairs in which particle j is the second member are
-    /// `partner_pairs[partner_start[j]..partner_start[j + 1]]`, ascending.
+    /// The pairs in which particle j is the second member have the partner slots
+    /// `partner_start[j]..partner_start[j + 1]`, in pair order.
     pub partner_start: Vec<u32>,
-    /// See `partner_start`.
-    pub partner_pairs: Vec<u32>,
+    /// Partner slot of each pair: a permutation of the pairs that groups them by their
+    /// second member (see `partner_start`).
+    pub partner_slot: Vec<u32>,
     /// Particle–base pairs (i, b), sorted.
     pub base_pairs: Vec<[u32; 2]>,
     /// Base pairs of particle i are `base_pairs[base_start[i]..base_start[i + 1]]`.
@@ -323,13 +324,12 @@ impl NeighbourList {
             self.partner_start[j + 1] += self.partner_start[j];
         }
         let mut fill = self.partner_start.clone();
-        self.partner_pairs.clear();
-        self.partner_pairs.resize(self.pairs.len(), 0);
-        for (k, p) in self.pairs.iter().enumerate() {
+        self.partner_slot.clear();
+        self.partner_slot.extend(self.pairs.iter().map(|p| {
             let slot = &mut fill[p[1] as usize];
-            self.partner_pairs[*slot as usize] = k as u32;
             *slot += 1;
-        }
+            *slot - 1
+        }));
         self.builds += 1;
     }
 
@@ -358,7 +358,7 @@ impl NeighbourList {
         (8 * (self.pairs.capacity() + self.base_pairs.capacity())
             + 4 * (self.pair_start.capacity()
                 + self.partner_start.capacity()
-                + self.partner_pairs.capacity()
+                + self.partner_slot.capacity()
                 + self.base_start.capacity())) as u64
     }
 }
