@@ -46,6 +46,7 @@ impl Partner {
     }
 
     /// Encodes this partner as a u32 code.
+    #[inline]
     pub fn encode(self) -> u32 {
         match self {
             Partner::Particle(i) => i,

@@ -68,6 +68,8 @@ pub struct Props {
     pub inv_inertia_par: f64,
     /// Inverse inertia about a body axis perpendicular to the rod, 1/I_⊥.
     pub inv_inertia_perp: f64,
+    /// Species (index into the scene's shapes).
+    pub species: u32,
 }
 
 impl Props {
@@ -142,8 +144,13 @@ pub struct Context<'a> {
     pub spins: &'a [Spin],
     /// Their properties.
     pub props: &'a [Props],
-    /// Contact law.
-    pub law: &'a ContactLaw,
+    /// Contact law (held by value: its constants, and 1/k_t, stay in registers across
+    /// the pair loop).
+    pub law: ContactLaw,
+    /// Reduced mass m_a m_b / (m_a + m_b) of each pair of species, row-major.
+    pub reduced_masses: &'a [f64],
+    /// Number of species (the rows of `reduced_masses`).
+    pub species: usize,
     /// Base spheres.
     pub base: &'a [BaseSphere],
     /// Neighbour lists.
@@ -314,7 +321,7 @@ fn contact_force_on<const FRICTION: bool, const ROTATION: bool, const DAMPING: b
     let mut start_copy = DVec3::ZERO;
     let xi = spring_slot::<FRICTION>(springs, k, &mut start_copy, ctx.spring_dt.is_some());
     contact_force(
-        ctx.law,
+        &ctx.law,
         g.normal,
         g.overlap,
         v_rel,
@@ -372,7 +379,8 @@ fn pair_chunk_portable<
             clear_pair::<FRICTION, ROTATION>(&mut own, partner, springs, (k, slot));
             continue;
         };
-        let reduced_mass = pa.mass * pb.mass / (pa.mass + pb.mass);
+        let reduced_mass =
+            ctx.reduced_masses[pa.species as usize * ctx.species + pb.species as usize];
         let f = contact_force_on::<FRICTION, ROTATION, DAMPING>(
             ctx,
             a,
@@ -648,23 +656,25 @@ fn gather_one<const RODS: bool, const FRICTION: bool, const ROTATION: bool, cons
 ) {
     let list = ctx.list;
     let p = &ctx.props[i];
-    let mut f = DVec3::ZERO;
-    let mut tau = DVec3::ZERO;
+    let own = list.pair_start[i] as usize..list.pair_start[i + 1] as usize;
+    let theirs = list.partner_start[i] as usize..list.partner_start[i + 1] as usize;
+    // Pairs out of contact hold zero force and torques: summed without a test. Adding −F
+    // (the partner side) rounds exactly as subtracting F.
+    let in_order = |own: &[DVec3], theirs: &[DVec3]| {
+        own.iter()
+            .chain(theirs)
+            .fold(DVec3::ZERO, |sum, &x| sum + x)
+    };
+    let mut f = in_order(
+        &results.forces[own.clone()],
+        &results.partner_forces[theirs.clone()],
+    );
+    let mut tau = if ROTATION {
+        in_order(&results.torques[own], &results.partner_torques[theirs])
+    } else {
+        DVec3::ZERO
+    };
     let mut fixed = DVec3::ZERO;
-    // Pairs out of contact hold zero force and torques: summed without a test.
-    for pk in list.pair_start[i] as usize..list.pair_start[i + 1] as usize {
-        f += results.forces[pk];
-        if ROTATION {
-            tau += results.torques[pk];
-        }
-    }
-    // Adding −F rounds exactly as subtracting F.
-    for slot in list.partner_start[i] as usize..list.partner_start[i + 1] as usize {
-        f += results.partner_forces[slot];
-        if ROTATION {
-            tau += results.partner_torques[slot];
-        }
-    }
     let traction = owned.fixed.is_some();
     base_forces::<RODS, FRICTION, ROTATION, DAMPING>(
         ctx,
@@ -760,8 +770,8 @@ impl Sums<'_> {
 }
 
 /// One contact of particle i (`body`) with a fixed partner (a base sphere, the wall),
-/// `contact` its geometry when they touch; `partner` is (its code, the smaller radius of
-/// the two). Adds the force to `sums`, offers the overlap to `worst`, keeps the contact in
+/// `contact` its geometry when they touch; `partner` is (the partner, the smaller radius
+/// of the two). Adds the force to `sums`, offers the overlap to `worst`, keeps the contact in
 /// `record[k]` (when recording) and clears spring `k` when they no longer touch.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
@@ -770,7 +780,7 @@ fn fixed_contact<const FRICTION: bool, const ROTATION: bool, const DAMPING: bool
     i: usize,
     body: &Body,
     contact: Option<ContactGeometry>,
-    (partner, smaller_radius): (u32, f64),
+    (partner, smaller_radius): (chute_formats::Partner, f64),
     springs: &mut [DVec3],
     record: &mut [Option<Touch>],
     k: usize,
@@ -778,16 +788,19 @@ fn fixed_contact<const FRICTION: bool, const ROTATION: bool, const DAMPING: bool
     worst: &mut MaxOverlap,
 ) {
     let mass = ctx.props[i].mass;
-    let touch = contact.map(|g| {
+    // Most particles touch neither: the partner code is made only for a contact.
+    let touch = if let Some(g) = contact {
         let f =
             contact_force_on::<FRICTION, ROTATION, DAMPING>(ctx, body, None, &g, mass, springs, k);
         sums.add::<ROTATION>(f, g.lever_i);
-        worst.offer(g.overlap, smaller_radius, i as u32, partner);
-        Touch {
+        worst.offer(g.overlap, smaller_radius, i as u32, partner.encode());
+        Some(Touch {
             force: f,
             lever: g.lever_i,
-        }
-    });
+        })
+    } else {
+        None
+    };
     if touch.is_none() && FRICTION && springs[k] != DVec3::ZERO {
         springs[k] = DVec3::ZERO;
     }
@@ -822,7 +835,7 @@ fn base_forces<
         let d0 = minimum_image(body.x - sphere.centre, ctx.box_size, ctx.periodic);
         let h = if RODS { p.half_core } else { 0.0 };
         let contact = segment_sphere_contact(d0, spin.u, h, p.radius, sphere.radius);
-        let partner = chute_formats::Partner::Base(bi).encode();
+        let partner = chute_formats::Partner::Base(bi);
         let smaller = p.radius.min(sphere.radius);
         fixed_contact::<FRICTION, ROTATION, DAMPING>(
             ctx,
@@ -858,7 +871,7 @@ fn wall_forces<const FRICTION: bool, const ROTATION: bool, const DAMPING: bool>(
     let (ends, count) = end_offsets(spin, p);
     for (e, &end) in ends[..count].iter().enumerate() {
         let contact = wall_contact(body.x.y, end, p.radius, wall_y);
-        let partner = chute_formats::Partner::Wall(e as u8).encode();
+        let partner = chute_formats::Partner::Wall(e as u8);
         fixed_contact::<FRICTION, ROTATION, DAMPING>(
             ctx,
             i,

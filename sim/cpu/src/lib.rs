@@ -64,6 +64,8 @@ pub struct CpuEngine {
     /// `wall_springs`.
     props: Vec<Props>,
     bounding: Vec<f64>,
+    /// Reduced mass of each pair of species (`kernels::Context::reduced_masses`).
+    reduced_masses: Vec<f64>,
     bodies: Vec<Body>,
     spins: Vec<Spin>,
     /// Force and torque of the last evaluation whose forces outlast it (the last step of
@@ -122,6 +124,7 @@ impl CpuEngine {
                     inv_mass: 1.0 / s.mass(),
                     inv_inertia_par: 1.0 / s.inertia_parallel(),
                     inv_inertia_perp: 1.0 / s.inertia_perpendicular(),
+                    species: scene.particle_shape[i] as u32,
                 }
             })
             .collect();
@@ -160,6 +163,7 @@ impl CpuEngine {
             },
             props,
             bounding,
+            reduced_masses: reduced_masses(&scene),
             bodies: Vec::new(),
             spins: Vec::new(),
             loads: Vec::new(),
@@ -605,7 +609,9 @@ impl CpuEngine {
             bodies: &self.bodies,
             spins: &self.spins,
             props: &self.props,
-            law: &self.scene.physics.contact,
+            law: self.scene.physics.contact.clone(),
+            reduced_masses: &self.reduced_masses,
+            species: self.scene.physics.shapes.len(),
             base: &self.scene.base,
             list: &self.list,
             box_size: self.scene.physics.box_size,
@@ -679,7 +685,9 @@ impl CpuEngine {
             bodies: &[],
             spins: &[],
             props: &self.props,
-            law: &self.scene.physics.contact,
+            law: self.scene.physics.contact.clone(),
+            reduced_masses: &self.reduced_masses,
+            species: self.scene.physics.shapes.len(),
             base: &self.scene.base,
             list: &self.list,
             box_size: self.scene.physics.box_size,
@@ -857,6 +865,15 @@ impl CpuEngine {
 /// not entered). Each chunk's result is the same either way.
 fn schedule<I: IndexedParallelIterator>(chunks: I, parallel: bool) -> rayon::iter::MinLen<I> {
     chunks.with_min_len(if parallel { 1 } else { usize::MAX })
+}
+
+/// m_a m_b / (m_a + m_b) of each pair of the scene's species, row-major.
+fn reduced_masses(scene: &Scene) -> Vec<f64> {
+    let masses: Vec<f64> = scene.physics.shapes.iter().map(|s| s.mass()).collect();
+    let pairs = masses
+        .iter()
+        .flat_map(|&a| masses.iter().map(move |&b| (a, b)));
+    pairs.map(|(a, b)| a * b / (a + b)).collect()
 }
 
 /// `v` cleared and refilled with `len` copies of `value` (its allocation kept).
