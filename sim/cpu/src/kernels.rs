@@ -68,8 +68,24 @@ pub struct Props {
     pub inv_inertia_par: f64,
     /// Inverse inertia about a body axis perpendicular to the rod, 1/I_⊥.
     pub inv_inertia_perp: f64,
-    /// Species (index into the scene's shapes).
-    pub species: u32,
+}
+
+/// The properties of the particles: one [`Props`] per species and the species of each
+/// slot, so that a partner's properties cost a 2-byte load instead of a cache line.
+#[derive(Clone, Copy)]
+pub struct Kinds<'a> {
+    /// Properties of each species.
+    pub props: &'a [Props],
+    /// Species of each slot (of a chunk, for the kick–drift pass).
+    pub of: &'a [u16],
+}
+
+impl<'a> Kinds<'a> {
+    /// The properties of slot `i`.
+    #[inline(always)]
+    pub fn props(&self, i: usize) -> &'a Props {
+        &self.props[self.of[i] as usize]
+    }
 }
 
 impl Props {
@@ -142,15 +158,13 @@ pub struct Context<'a> {
     pub bodies: &'a [Body],
     /// Their orientations (read for the rods' axes).
     pub spins: &'a [Spin],
-    /// Their properties.
-    pub props: &'a [Props],
+    /// Particle properties.
+    pub kinds: Kinds<'a>,
     /// Contact law (held by value: its constants, and 1/k_t, stay in registers across
     /// the pair loop).
     pub law: ContactLaw,
     /// Reduced mass m_a m_b / (m_a + m_b) of each pair of species, row-major.
     pub reduced_masses: &'a [f64],
-    /// Number of species (the rows of `reduced_masses`).
-    pub species: usize,
     /// Base spheres.
     pub base: &'a [BaseSphere],
     /// Neighbour lists.
@@ -366,7 +380,8 @@ fn pair_chunk_portable<
     for (k, (&[i, j], &slot)) in pairs.zip(slots).enumerate() {
         let slot = slot as usize;
         let (a, b) = (&ctx.bodies[i as usize], &ctx.bodies[j as usize]);
-        let (pa, pb) = (&ctx.props[i as usize], &ctx.props[j as usize]);
+        let (sa, sb) = (ctx.kinds.of[i as usize], ctx.kinds.of[j as usize]);
+        let (pa, pb) = (&ctx.kinds.props[sa as usize], &ctx.kinds.props[sb as usize]);
         let d0 = minimum_image(a.x - b.x, ctx.box_size, ctx.periodic);
         let u = if RODS {
             [ctx.spins[i as usize].u, ctx.spins[j as usize].u]
@@ -379,8 +394,7 @@ fn pair_chunk_portable<
             clear_pair::<FRICTION, ROTATION>(&mut own, partner, springs, (k, slot));
             continue;
         };
-        let reduced_mass =
-            ctx.reduced_masses[pa.species as usize * ctx.species + pb.species as usize];
+        let reduced_mass = ctx.reduced_masses[sa as usize * ctx.kinds.props.len() + sb as usize];
         let f = contact_force_on::<FRICTION, ROTATION, DAMPING>(
             ctx,
             a,
@@ -655,7 +669,7 @@ fn gather_one<const RODS: bool, const FRICTION: bool, const ROTATION: bool, cons
     out: &mut GatherResult,
 ) {
     let list = ctx.list;
-    let p = &ctx.props[i];
+    let p = ctx.kinds.props(i);
     let own = list.pair_start[i] as usize..list.pair_start[i + 1] as usize;
     let theirs = list.partner_start[i] as usize..list.partner_start[i + 1] as usize;
     // Pairs out of contact hold zero force and torques: summed without a test. Adding −F
@@ -787,7 +801,7 @@ fn fixed_contact<const FRICTION: bool, const ROTATION: bool, const DAMPING: bool
     sums: &mut Sums,
     worst: &mut MaxOverlap,
 ) {
-    let mass = ctx.props[i].mass;
+    let mass = ctx.kinds.props(i).mass;
     // Most particles touch neither: the partner code is made only for a contact.
     let touch = if let Some(g) = contact {
         let f =
@@ -829,7 +843,7 @@ fn base_forces<
     mut sums: Sums,
     worst: &mut MaxOverlap,
 ) {
-    let p = &ctx.props[i];
+    let p = ctx.kinds.props(i);
     for (k, &[_, bi]) in base_pairs.iter().enumerate() {
         let sphere = &ctx.base[bi as usize];
         let d0 = minimum_image(body.x - sphere.centre, ctx.box_size, ctx.periodic);
@@ -867,7 +881,7 @@ fn wall_forces<const FRICTION: bool, const ROTATION: bool, const DAMPING: bool>(
     mut sums: Sums,
     worst: &mut MaxOverlap,
 ) {
-    let p = &ctx.props[i];
+    let p = ctx.kinds.props(i);
     let (ends, count) = end_offsets(spin, p);
     for (e, &end) in ends[..count].iter().enumerate() {
         let contact = wall_contact(body.x.y, end, p.radius, wall_y);
@@ -894,7 +908,7 @@ fn wall_forces<const FRICTION: bool, const ROTATION: bool, const DAMPING: bool>(
 pub fn kick_drift_chunk<const ROTATION: bool>(
     (bodies, spins): (&mut [Body], &mut [Spin]),
     loads: &[Load],
-    props: &[Props],
+    kinds: Kinds,
     tips: &[[DVec3; 2]],
     dt: f64,
     gravity: DVec3,
@@ -902,6 +916,7 @@ pub fn kick_drift_chunk<const ROTATION: bool>(
     periodic: [bool; 3],
 ) -> f64 {
     let mut shift2: f64 = 0.0;
+    let props = kinds.of.iter().map(|&s| &kinds.props[s as usize]);
     let particles = bodies.iter_mut().zip(spins).zip(loads).zip(props).zip(tips);
     for ((((b, s), load), p), tips) in particles {
         kick_momenta::<ROTATION>((b, s), load, p, 0.5 * dt, gravity);

@@ -37,8 +37,8 @@ use chute_model::state::{Spring, State};
 
 use kernels::{
     gather_chunk, pair_chunk, rod_angular_velocity, After, Body, Context, GatherChunk,
-    GatherResult, Integration, Load, MaxOverlap, OwnSide, PairResults, PartnerSide, Props, Spin,
-    Touch,
+    GatherResult, Integration, Kinds, Load, MaxOverlap, OwnSide, PairResults, PartnerSide, Props,
+    Spin, Touch,
 };
 use neighbours::{carry_over, BuildInput, NeighbourList};
 
@@ -60,9 +60,11 @@ pub struct CpuEngine {
     scene: Scene,
     effects: Effects,
     plan: Plan,
+    /// Properties of each species.
+    species_props: Vec<Props>,
     /// Per slot, like `bodies`, `spins`, `loads`, `bounding`, `tips_at_build` and
-    /// `wall_springs`.
-    props: Vec<Props>,
+    /// `wall_springs`: the particle's species.
+    species: Vec<u16>,
     bounding: Vec<f64>,
     /// Reduced mass of each pair of species (`kernels::Context::reduced_masses`).
     reduced_masses: Vec<f64>,
@@ -114,21 +116,20 @@ impl CpuEngine {
     /// An engine for `scene` (validated), positioned at its initial state.
     pub fn new(scene: &Scene) -> Result<CpuEngine, EngineError> {
         let effects = Effects::of(scene);
-        let props: Vec<Props> = (0..scene.len())
-            .map(|i| {
-                let s = scene.shape_of(i);
-                Props {
-                    radius: s.radius,
-                    half_core: 0.5 * s.core_length,
-                    mass: s.mass(),
-                    inv_mass: 1.0 / s.mass(),
-                    inv_inertia_par: 1.0 / s.inertia_parallel(),
-                    inv_inertia_perp: 1.0 / s.inertia_perpendicular(),
-                    species: scene.particle_shape[i] as u32,
-                }
+        let species_props: Vec<Props> = (scene.physics.shapes.iter())
+            .map(|s| Props {
+                radius: s.radius,
+                half_core: 0.5 * s.core_length,
+                mass: s.mass(),
+                inv_mass: 1.0 / s.mass(),
+                inv_inertia_par: 1.0 / s.inertia_parallel(),
+                inv_inertia_perp: 1.0 / s.inertia_perpendicular(),
             })
             .collect();
-        let bounding: Vec<f64> = props.iter().map(|p| p.half_core + p.radius).collect();
+        let species = scene.particle_shape.clone();
+        let bounding: Vec<f64> = (species.iter())
+            .map(|&s| species_props[s as usize].half_core + species_props[s as usize].radius)
+            .collect();
         let r_max = bounding.iter().copied().fold(0.0, f64::max);
         let rb_max = scene.base.iter().map(|b| b.radius).fold(0.0, f64::max);
         let range = (2.0 * r_max).max(r_max + rb_max) + scene.physics.skin;
@@ -161,7 +162,8 @@ impl CpuEngine {
                 dt: scene.physics.dt,
                 stages: stages(&effects),
             },
-            props,
+            species_props,
+            species,
             bounding,
             reduced_masses: reduced_masses(&scene),
             bodies: Vec::new(),
@@ -196,6 +198,14 @@ impl CpuEngine {
         Ok(engine)
     }
 
+    /// The particle properties by slot.
+    fn kinds(&self) -> Kinds<'_> {
+        Kinds {
+            props: &self.species_props,
+            of: &self.species,
+        }
+    }
+
     /// Forces a neighbour-list rebuild now (springs of listed pairs carry over). The slots
     /// are kept, so the run goes on exactly as without it.
     pub fn rebuild_neighbours(&mut self) {
@@ -214,13 +224,13 @@ impl CpuEngine {
 
     /// Replaces the state and evaluates the forces of it (springs not stretched).
     fn load(&mut self, state: &State) -> Result<(), EngineError> {
-        let n = self.props.len();
+        let n = self.species.len();
         // Back to the scene's order; the rebuild below sorts the slots for this state, so
         // they depend on the state alone (a resumed run matches the uninterrupted one).
         if !self.order.is_empty() {
-            let (props, bounding) = (self.props.clone(), self.bounding.clone());
+            let (species, bounding) = (self.species.clone(), self.bounding.clone());
             for (k, &s) in self.order.iter().enumerate() {
-                self.props[s as usize] = props[k];
+                self.species[s as usize] = species[k];
                 self.bounding[s as usize] = bounding[k];
             }
         }
@@ -229,7 +239,7 @@ impl CpuEngine {
         let mut bodies = Vec::with_capacity(n);
         let mut spins = Vec::with_capacity(n);
         for i in 0..n {
-            let p = &self.props[i];
+            let p = &self.species_props[self.species[i] as usize];
             let mut x = state.positions[i];
             for k in 0..3 {
                 if self.scene.physics.periodic[k] {
@@ -368,7 +378,7 @@ impl CpuEngine {
         permute(&mut self.bodies, &from);
         permute(&mut self.spins, &from);
         permute(&mut self.loads, &from);
-        permute(&mut self.props, &from);
+        permute(&mut self.species, &from);
         permute(&mut self.bounding, &from);
         if self.effects.friction {
             permute(&mut self.wall_springs, &from);
@@ -417,8 +427,11 @@ impl CpuEngine {
         let old_pairs = std::mem::take(&mut self.pairs_scratch);
         let old_base = self.list.base_pairs.clone();
         let axes: Vec<DVec3> = self.spins.iter().map(|s| s.u).collect();
-        let half_cores: Vec<f64> = self.props.iter().map(|p| p.half_core).collect();
-        let radii: Vec<f64> = self.props.iter().map(|p| p.radius).collect();
+        let kinds = self.kinds();
+        let half_cores: Vec<f64> = (0..kinds.of.len())
+            .map(|i| kinds.props(i).half_core)
+            .collect();
+        let radii: Vec<f64> = (0..kinds.of.len()).map(|i| kinds.props(i).radius).collect();
         self.list.build(&BuildInput {
             positions: &positions,
             bounding: &self.bounding,
@@ -460,13 +473,16 @@ impl CpuEngine {
             reset(&mut self.partner_torques, np, DVec3::ZERO);
         }
         self.tips_at_build.clear();
-        let props = &self.props;
+        let kinds = Kinds {
+            props: &self.species_props,
+            of: &self.species,
+        };
         self.tips_at_build.extend(
             self.bodies
                 .iter()
                 .zip(&self.spins)
-                .zip(props)
-                .map(|(b, p)| kernels::tips(b, p)),
+                .enumerate()
+                .map(|(i, b)| kernels::tips(b, kinds.props(i))),
         );
         self.update_plan();
     }
@@ -490,7 +506,7 @@ impl CpuEngine {
             },
             BufferInfo {
                 name: "particle properties (r, L_c/2, m, 1/I)".into(),
-                bytes: bytes(&self.props) + bytes(&self.bounding),
+                bytes: bytes(&self.species_props) + bytes(&self.species) + bytes(&self.bounding),
             },
             BufferInfo {
                 name: "neighbour lists and CSR indices".into(),
@@ -608,10 +624,12 @@ impl CpuEngine {
         let ctx = Context {
             bodies: &self.bodies,
             spins: &self.spins,
-            props: &self.props,
+            kinds: Kinds {
+                props: &self.species_props,
+                of: &self.species,
+            },
             law: self.scene.physics.contact.clone(),
             reduced_masses: &self.reduced_masses,
-            species: self.scene.physics.shapes.len(),
             base: &self.scene.base,
             list: &self.list,
             box_size: self.scene.physics.box_size,
@@ -684,10 +702,12 @@ impl CpuEngine {
         let ctx = Context {
             bodies: &[],
             spins: &[],
-            props: &self.props,
+            kinds: Kinds {
+                props: &self.species_props,
+                of: &self.species,
+            },
             law: self.scene.physics.contact.clone(),
             reduced_masses: &self.reduced_masses,
-            species: self.scene.physics.shapes.len(),
             base: &self.scene.base,
             list: &self.list,
             box_size: self.scene.physics.box_size,
@@ -840,7 +860,8 @@ impl CpuEngine {
         let s = &self.scene.physics;
         let (dt, g, bs, per) = (s.dt, s.gravity, s.box_size, s.periodic);
         let rotation = self.effects.rotation;
-        let (props, loads, tips) = (&self.props, &self.loads, &self.tips_at_build);
+        let (species, loads, tips) = (&self.species, &self.loads, &self.tips_at_build);
+        let props = &self.species_props;
         let chunks = self
             .bodies
             .par_chunks_mut(BODY_CHUNK)
@@ -849,7 +870,11 @@ impl CpuEngine {
             .enumerate()
             .map(|(c, chunk)| {
                 let r = c * BODY_CHUNK..c * BODY_CHUNK + chunk.0.len();
-                let (p, l, t) = (&props[r.clone()], &loads[r.clone()], &tips[r]);
+                let (l, t) = (&loads[r.clone()], &tips[r.clone()]);
+                let p = Kinds {
+                    props,
+                    of: &species[r],
+                };
                 if rotation {
                     kernels::kick_drift_chunk::<true>(chunk, l, p, t, dt, g, bs, per)
                 } else {
@@ -1015,7 +1040,7 @@ impl Engine for CpuEngine {
                 .slot
                 .iter()
                 .map(|&k| {
-                    let (k, p) = (k as usize, &self.props[k as usize]);
+                    let (k, p) = (k as usize, self.kinds().props(k as usize));
                     if self.effects.rotation && p.is_rod() {
                         rod_angular_velocity(&self.spins[k], p)
                     } else {
@@ -1032,10 +1057,10 @@ impl Engine for CpuEngine {
         // finite, overlapping beyond the guard) is reported by the next step.
         assert_eq!(
             state.positions.len(),
-            self.props.len(),
+            self.species.len(),
             "set_state: state has {} particles, the scene {}",
             state.positions.len(),
-            self.props.len()
+            self.species.len()
         );
         self.records.clear();
         self.pending = self.load(state).err();
@@ -1059,7 +1084,7 @@ impl Engine for CpuEngine {
         // Summed in scene order, like the state.
         for &k in &self.slot {
             let (b, s) = (&self.bodies[k as usize], &self.spins[k as usize]);
-            let p = &self.props[k as usize];
+            let p = self.kinds().props(k as usize);
             translational += 0.5 * p.mass * b.v.length_squared();
             if self.effects.rotation {
                 rotational += if p.is_rod() {
