@@ -43,8 +43,7 @@ pub struct Spin {
     pub u: DVec3,
 }
 
-/// Force (without gravity) and torque on a particle at an evaluation whose forces outlast
-/// it (a load, the last step of a call): the next call starts with a half kick by them.
+/// Force (without gravity) and torque on a particle that a half kick applies.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Load {
     /// Force.
@@ -521,8 +520,10 @@ pub struct GatherChunk<'a> {
     pub bodies: &'a mut [Body],
     /// Their orientations (rods turn in place).
     pub spins: &'a mut [Spin],
-    /// Per body, the force and torque of this evaluation, stored for the next call.
-    pub loads: &'a mut [Load],
+    /// Per body, the force of this evaluation, stored for the next call's first kick.
+    pub load_forces: &'a mut [DVec3],
+    /// Per body, the torque of this evaluation, likewise (empty without rotation).
+    pub load_torques: &'a mut [DVec3],
     /// Two wall springs per body.
     pub wall_springs: &'a mut [[DVec3; 2]],
     /// The springs of the chunk's base pairs (they start at the first body's).
@@ -551,7 +552,8 @@ impl<'a> GatherChunk<'a> {
             mut offset,
             mut bodies,
             mut spins,
-            mut loads,
+            mut load_forces,
+            mut load_torques,
             mut wall_springs,
             mut base_springs,
             mut wall_record,
@@ -566,7 +568,8 @@ impl<'a> GatherChunk<'a> {
                 offset,
                 bodies: take(&mut bodies, n),
                 spins: take(&mut spins, n),
-                loads: take(&mut loads, n),
+                load_forces: take(&mut load_forces, n),
+                load_torques: take(&mut load_torques, n),
                 wall_springs: take(&mut wall_springs, n),
                 base_springs: take(&mut base_springs, pairs),
                 wall_record: take(&mut wall_record, n),
@@ -582,7 +585,8 @@ impl<'a> GatherChunk<'a> {
 /// What one particle's gather owns, cut from its [`GatherChunk`] (empty as there).
 struct Owned<'a> {
     spin: &'a mut Spin,
-    load: Option<&'a mut Load>,
+    load_force: Option<&'a mut DVec3>,
+    load_torque: Option<&'a mut DVec3>,
     base_pairs: &'a [[u32; 2]],
     base_springs: &'a mut [DVec3],
     base_record: &'a mut [Option<Touch>],
@@ -622,7 +626,8 @@ fn gather_chunk_portable<
         offset,
         bodies,
         spins,
-        loads,
+        load_forces,
+        load_torques,
         wall_springs,
         base_springs,
         wall_record,
@@ -631,13 +636,14 @@ fn gather_chunk_portable<
     } = chunk;
     let base_start = &ctx.list.base_start;
     let base0 = base_start[offset] as usize;
-    let mut loads = loads.iter_mut();
+    let (mut load_forces, mut load_torques) = (load_forces.iter_mut(), load_torques.iter_mut());
     for (k, (body, spin)) in bodies.iter_mut().zip(spins.iter_mut()).enumerate() {
         let i = offset + k;
         let (lo, hi) = (base_start[i] as usize, base_start[i + 1] as usize);
         let owned = Owned {
             spin,
-            load: loads.next(),
+            load_force: load_forces.next(),
+            load_torque: load_torques.next(),
             base_pairs: &ctx.list.base_pairs[lo..hi],
             base_springs: cut(base_springs, lo - base0..hi - base0),
             base_record: cut(base_record, lo - base0..hi - base0),
@@ -726,10 +732,13 @@ fn gather_one<const RODS: bool, const FRICTION: bool, const ROTATION: bool, cons
     if !(f.is_finite() && tau.is_finite()) {
         out.flag_non_finite(i as u32);
     }
-    let load = Load { f, tau };
-    if let Some(slot) = owned.load {
-        *slot = load;
+    if let Some(slot) = owned.load_force {
+        *slot = f;
     }
+    if let Some(slot) = owned.load_torque {
+        *slot = tau;
+    }
+    let load = Load { f, tau };
     // The integration works on copies held in registers, written back once: updating
     // the body in memory field by field made the drift reload values just stored in
     // pieces (a store-forwarding stall per field). Only rods read or change their spin.
@@ -901,13 +910,13 @@ fn wall_forces<const FRICTION: bool, const ROTATION: bool, const DAMPING: bool>(
     }
 }
 
-/// The first half kick (by `loads`) and the drift of `bodies` and their `spins` (scene
+/// The first half kick (by the stored forces and torques, `loads`) and the drift of `bodies` and their `spins` (scene
 /// entries `offset..`; `tips` the core tips at the last build); returns the largest
 /// squared tip shift. The same operations as the kick and drift the gather ends with.
 #[allow(clippy::too_many_arguments)]
 pub fn kick_drift_chunk<const ROTATION: bool>(
     (bodies, spins): (&mut [Body], &mut [Spin]),
-    loads: &[Load],
+    (forces, torques): (&[DVec3], &[DVec3]),
     kinds: Kinds,
     tips: &[[DVec3; 2]],
     dt: f64,
@@ -917,8 +926,15 @@ pub fn kick_drift_chunk<const ROTATION: bool>(
 ) -> f64 {
     let mut shift2: f64 = 0.0;
     let props = kinds.of.iter().map(|&s| &kinds.props[s as usize]);
-    let particles = bodies.iter_mut().zip(spins).zip(loads).zip(props).zip(tips);
-    for ((((b, s), load), p), tips) in particles {
+    let particles = bodies
+        .iter_mut()
+        .zip(spins)
+        .zip(forces)
+        .zip(props)
+        .zip(tips);
+    for (k, ((((b, s), &f), p), tips)) in particles.enumerate() {
+        let tau = if ROTATION { torques[k] } else { DVec3::ZERO };
+        let load = &Load { f, tau };
         kick_momenta::<ROTATION>((b, s), load, p, 0.5 * dt, gravity);
         drift::<ROTATION>((b, s), p, dt, box_size, periodic);
         shift2 = shift2.max(tip_shift2((b, s), p, tips, box_size, periodic));

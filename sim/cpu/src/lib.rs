@@ -37,8 +37,8 @@ use chute_model::state::{Spring, State};
 
 use kernels::{
     gather_chunk, pair_chunk, rod_angular_velocity, After, Body, Context, GatherChunk,
-    GatherResult, Integration, Kinds, Load, MaxOverlap, OwnSide, PairResults, PartnerSide, Props,
-    Spin, Touch,
+    GatherResult, Integration, Kinds, MaxOverlap, OwnSide, PairResults, PartnerSide, Props, Spin,
+    Touch,
 };
 use neighbours::{carry_over, BuildInput, NeighbourList};
 
@@ -70,9 +70,11 @@ pub struct CpuEngine {
     reduced_masses: Vec<f64>,
     bodies: Vec<Body>,
     spins: Vec<Spin>,
-    /// Force and torque of the last evaluation whose forces outlast it (the last step of
-    /// a call, a load): the next call's first half kick.
-    loads: Vec<Load>,
+    /// Force and torque (the latter only with rotation) of the last evaluation whose
+    /// forces outlast it (the last step of a call, a load): the next call's first half
+    /// kick.
+    load_forces: Vec<DVec3>,
+    load_torques: Vec<DVec3>,
     /// Scene index of the particle in each slot.
     order: Vec<u32>,
     /// Slot of each scene particle (the inverse of `order`).
@@ -168,7 +170,8 @@ impl CpuEngine {
             reduced_masses: reduced_masses(&scene),
             bodies: Vec::new(),
             spins: Vec::new(),
-            loads: Vec::new(),
+            load_forces: Vec::new(),
+            load_torques: Vec::new(),
             order: Vec::new(),
             slot: Vec::new(),
             list: NeighbourList::default(),
@@ -288,7 +291,10 @@ impl CpuEngine {
         }
         self.bodies = bodies;
         self.spins = spins;
-        reset(&mut self.loads, n, Load::default());
+        reset(&mut self.load_forces, n, DVec3::ZERO);
+        if self.effects.rotation {
+            reset(&mut self.load_torques, n, DVec3::ZERO);
+        }
         self.fixed_forces.resize(n, DVec3::ZERO);
         self.step = state.step;
         self.time = state.time;
@@ -377,7 +383,10 @@ impl CpuEngine {
         }
         permute(&mut self.bodies, &from);
         permute(&mut self.spins, &from);
-        permute(&mut self.loads, &from);
+        permute(&mut self.load_forces, &from);
+        if self.effects.rotation {
+            permute(&mut self.load_torques, &from);
+        }
         permute(&mut self.species, &from);
         permute(&mut self.bounding, &from);
         if self.effects.friction {
@@ -501,8 +510,8 @@ impl CpuEngine {
                 bytes: bytes(&self.spins),
             },
             BufferInfo {
-                name: "force and torque at the end of a call".into(),
-                bytes: bytes(&self.loads),
+                name: "force at the end of a call".into(),
+                bytes: bytes(&self.load_forces),
             },
             BufferInfo {
                 name: "particle properties (r, L_c/2, m, 1/I)".into(),
@@ -517,7 +526,7 @@ impl CpuEngine {
                 bytes: bytes(&self.tips_at_build),
             },
             BufferInfo {
-                name: "pair and base forces".into(),
+                name: "pair forces (in pair order and by partner slot)".into(),
                 bytes: bytes(&self.pair_forces) + bytes(&self.partner_forces),
             },
             BufferInfo {
@@ -527,7 +536,11 @@ impl CpuEngine {
         ];
         if self.effects.rotation {
             buffers.push(BufferInfo {
-                name: "pair and base torques".into(),
+                name: "torque at the end of a call".into(),
+                bytes: bytes(&self.load_torques),
+            });
+            buffers.push(BufferInfo {
+                name: "pair torques (in pair order and by partner slot)".into(),
                 bytes: bytes(&self.pair_torques) + bytes(&self.partner_torques),
             });
         }
@@ -719,10 +732,15 @@ impl CpuEngine {
             offset: 0,
             bodies: &mut self.bodies,
             spins: &mut self.spins,
-            loads: if after == After::KickDrift {
+            load_forces: if after == After::KickDrift {
                 &mut []
             } else {
-                &mut self.loads
+                &mut self.load_forces
+            },
+            load_torques: if after == After::KickDrift || !ROTATION {
+                &mut []
+            } else {
+                &mut self.load_torques
             },
             wall_springs: if FRICTION {
                 &mut self.wall_springs
@@ -860,7 +878,8 @@ impl CpuEngine {
         let s = &self.scene.physics;
         let (dt, g, bs, per) = (s.dt, s.gravity, s.box_size, s.periodic);
         let rotation = self.effects.rotation;
-        let (species, loads, tips) = (&self.species, &self.loads, &self.tips_at_build);
+        let (species, tips) = (&self.species, &self.tips_at_build);
+        let (forces, torques) = (&self.load_forces, &self.load_torques);
         let props = &self.species_props;
         let chunks = self
             .bodies
@@ -870,7 +889,15 @@ impl CpuEngine {
             .enumerate()
             .map(|(c, chunk)| {
                 let r = c * BODY_CHUNK..c * BODY_CHUNK + chunk.0.len();
-                let (l, t) = (&loads[r.clone()], &tips[r.clone()]);
+                let t = &tips[r.clone()];
+                let l = (
+                    &forces[r.clone()],
+                    if rotation {
+                        &torques[r.clone()]
+                    } else {
+                        &[][..]
+                    },
+                );
                 let p = Kinds {
                     props,
                     of: &species[r],
