@@ -18,8 +18,8 @@ use crate::neighbours::NeighbourList;
 
 /// What of a flowing particle changes every step and what the pair pass reads of it: its
 /// centre, velocity and angular velocity, 72 bytes, so that loading a partner touches one
-/// or two cache lines. The rest of its state is in [`Spin`] and [`Load`], read only where
-/// an effect needs it.
+/// or two cache lines. The rest of its state is in [`Spin`] and in the engine's end-of-call
+/// forces, read only where an effect needs it.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Body {
     /// Centre of mass.
@@ -159,7 +159,7 @@ pub struct Context<'a> {
     pub spins: &'a [Spin],
     /// Particle properties.
     pub kinds: Kinds<'a>,
-    /// Contact law (held by value: its constants, and 1/k_t, stay in registers across
+    /// Contact law (held by value, so that its constants can stay in registers across
     /// the pair loop).
     pub law: ContactLaw,
     /// Reduced mass m_a m_b / (m_a + m_b) of each pair of species, row-major.

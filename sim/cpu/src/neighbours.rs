@@ -398,3 +398,56 @@ pub fn carry_over<T: Copy>(
         });
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use chute_formats::rng::SplitMix64;
+
+    /// The partner slots are a permutation of the pairs that groups them by their second
+    /// member in pair order: the pair kernel's unsynchronised partner-side writes rely on
+    /// it (one writer per slot).
+    #[test]
+    fn partner_slots_are_a_permutation_grouped_by_partner() {
+        let mut rng = SplitMix64::new(3);
+        let n = 400;
+        let box_size = DVec3::new(6.0, 6.0, 6.0);
+        let positions: Vec<DVec3> = (0..n)
+            .map(|_| DVec3::new(rng.uniform(), rng.uniform(), rng.uniform()) * box_size)
+            .collect();
+        let input = BuildInput {
+            positions: &positions,
+            bounding: &vec![0.5; n],
+            axes: &vec![DVec3::X; n],
+            half_cores: &vec![0.0; n],
+            radii: &vec![0.5; n],
+            base: &[],
+            skin: 0.1,
+            box_size,
+            periodic: [true, false, true],
+        };
+        let mut list = NeighbourList::default();
+        list.build(&input);
+        assert!(list.pairs.len() > n, "{} pairs", list.pairs.len());
+        let mut seen = vec![false; list.pairs.len()];
+        let mut last_in_group = vec![None; n];
+        for (k, (&[_, j], &slot)) in list.pairs.iter().zip(&list.partner_slot).enumerate() {
+            let slot = slot as usize;
+            let group = list.partner_start[j as usize] as usize
+                ..list.partner_start[j as usize + 1] as usize;
+            assert!(
+                group.contains(&slot),
+                "pair {k}: slot {slot} outside {group:?}"
+            );
+            assert!(
+                !std::mem::replace(&mut seen[slot], true),
+                "slot {slot} twice"
+            );
+            assert!(
+                last_in_group[j as usize] < Some(slot),
+                "pair {k}: slots of {j} not in pair order"
+            );
+            last_in_group[j as usize] = Some(slot);
+        }
+    }
+}
