@@ -6,12 +6,12 @@
 //! 2. neighbour list rebuilt when a core tip moved more than skin/2 since the last build
 //!    (particles renumbered into cell order, cell list by counting sort, half list of
 //!    pairs whose cores are within the skin, springs carried over);
-//! 3. pair forces, one task per chunk of the sorted pair list, each pair once, written
-//!    into per-pair arrays (force on i, torques on i and j, updated spring);
-//! 4. per-particle gather in a fixed order (own pairs, partner pairs, base, wall), then
+//! 3. pair forces, one task per chunk of the sorted pair list, each pair once: the force
+//!    and torque on i in pair order, those on j at the pair's partner slot (the pairs
+//!    grouped by j), the updated spring;
+//! 4. per-particle gather in a fixed order (own pairs, partner slots, base, wall), then
 //!    the second half kick and — unless this is the last step of the call — the first half
-//!    kick and the drift of the next step, fused into the same pass (rods turn block by
-//!    block, their rotation chains interleaved).
+//!    kick and the drift of the next step, fused into the same pass.
 //!
 //! Every result depends only on the input, not on the number of threads: each value is
 //! written by one task and every sum runs in the order of the sorted lists.
