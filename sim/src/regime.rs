@@ -315,7 +315,10 @@ fn classify(e: &Evidence) -> (Regime, &'static str) {
     if e.trend.value.abs() - z * e.trend.error > e.trend_allowed {
         return (Regime::Undetermined, "kinetic-energy trend");
     }
-    (Regime::Steady, "|a| + 2σ within the tolerance, KE trend within its bound")
+    (
+        Regime::Steady,
+        "|a| + 2σ within the tolerance, KE trend within its bound",
+    )
 }
 
 /// Inverse-variance weighted mean of two independent estimates of one quantity.
