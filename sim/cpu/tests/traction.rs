@@ -33,14 +33,15 @@ fn assert_rests_on_base(n: usize, zeta: f64, max_steps: u64) {
 
 #[test]
 fn resting_sphere_bed_pushes_its_weight() {
-    // 300 spheres, 12 layers: rearranged and at rest after ~2.5×10⁵ steps (measured: 1e-3
-    // at 1.5×10⁵, 1e-5 at 2.1×10⁵, 8e-8 at 3×10⁵).
+    // 300 spheres, 12 layers: rearranged and at rest after 2.45×10⁵ steps (measured).
     assert_rests_on_base(300, 1.0, 400_000);
 }
 
 #[test]
 fn resting_rod_bed_pushes_its_weight() {
-    assert_rests_on_base(100, 2.0, 1_000_000);
+    // At rest after 1.7×10⁵ steps (measured; 1.7–2.6×10⁵ for seeds 1–4 and ζ = 1.5, 2, 3),
+    // a seesawing rod quenched on the way (see `testing::rest`).
+    assert_rests_on_base(100, 2.0, 600_000);
 }
 
 #[test]

@@ -287,22 +287,50 @@ pub fn weight(scene: &Scene) -> DVec3 {
     mass * scene.physics.gravity
 }
 
-/// Steps `engine` (running `scene`) in calls of 10⁴ steps until its base traction is
-/// within `tolerance` of the weight M g, relative, or `max_steps` have passed; returns the
-/// steps taken and that relative error. The traction is M g − dP/dt (the pair forces
-/// cancel), so this waits until the bed is at rest to that accuracy: a bed that keeps
-/// creeping or sliding never gets there.
+/// Brings the bed of `engine` (running `scene`) to rest: steps it in calls of 10³ steps
+/// until its base traction is within `tolerance` of the weight M g, relative, or
+/// `max_steps` have passed; returns the steps taken and that relative error. The traction
+/// is M g − dP/dt (the pair forces cancel), so this waits until the bed is at rest to that
+/// accuracy: a bed that keeps creeping or sliding never gets there.
+///
+/// The contact law damps only relative motion at a contact, and a rolling contact has
+/// none: a rod balanced across another rocks like a seesaw without loss, for ever (seen
+/// in a ζ = 2 bed: period 5×10⁵ steps, traction 3×10⁻⁴ off M g). So the bed is quenched,
+/// every velocity and angular velocity set to zero, whenever its kinetic energy has
+/// passed a maximum (it fell between two calls after rising): at the bottom of a swing,
+/// where little potential energy is left. A relaxation, as in FIRE; the state at rest
+/// it finds is one of the dynamics', since a bed at rest has no velocity to lose.
 pub fn rest(engine: &mut dyn Engine, scene: &Scene, tolerance: f64, max_steps: u64) -> (u64, f64) {
+    const CALL: u64 = 1_000;
     let w = weight(scene);
-    let mut steps = 0;
+    let kinetic = |e: &mut dyn Engine| {
+        let (t, r) = e.kinetic_energy();
+        t + r
+    };
+    let (mut steps, mut last) = (0, kinetic(engine));
     loop {
-        engine.step(10_000, false).expect("a resting bed steps");
-        steps += 10_000;
+        engine.step(CALL, false).expect("a resting bed steps");
+        steps += CALL;
         let error = (engine.base_traction() - w).length() / w.length();
         if error < tolerance || steps >= max_steps {
             return (steps, error);
         }
+        let now = kinetic(engine);
+        if now < last {
+            quench(engine);
+            last = 0.0;
+        } else {
+            last = now;
+        }
     }
+}
+
+/// Sets every velocity and angular velocity of `engine`'s state to zero.
+fn quench(engine: &mut dyn Engine) {
+    let mut state = engine.state();
+    state.velocities.fill(DVec3::ZERO);
+    state.angular_velocities.fill(DVec3::ZERO);
+    engine.set_state(&state);
 }
 
 #[cfg(test)]
