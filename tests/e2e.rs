@@ -213,25 +213,54 @@ fn thin_layer_runs_until_steady_and_cg_averages_its_window() {
         "{} frames used, {expected_frames} in the window",
         profiles.frames
     );
-    // And its bulk stress ratio is tan θ: within 10 % (measured +3 % for this 8-unit window
-    // of a 4.5 d layer, where the stress of a few hundred spheres fluctuates by several %).
+    // And its bulk stress ratio is tan θ (1 − a/(g sin θ)) ≈ tan θ. The stress is averaged
+    // over 33 frames (one each 0.25 time units) of an agitated 4.5 d layer, whose stress
+    // at an instant is far from its mean: σ_yy over 2-unit blocks (8 frames) is 0.75–1.27 ×
+    // g cos θ times the mass above (measured), though the layer neither rises nor sinks.
+    // So the ratio is compared with its own sampling error: the mean over the bulk points
+    // of |σ_xy/σ_yy| in 4 blocks of the window (each 6 correlation times long), whose mean
+    // must lie within 2 % (the tolerance on a) plus 3 standard errors of tan θ. (Runs
+    // differing at round-off gave 0.45 ± 0.03 and, over the window as one, +0…5 % above
+    // tan θ at each bulk point: a single frame set is not a measurement.)
     let rows = &profiles.widths[0].rows;
     let peak = rows.iter().map(|r| r.density).fold(0.0, f64::max);
     let dense: Vec<_> = rows.iter().filter(|r| r.density > 0.5 * peak).collect();
     let (lo, hi) = (dense[0].y, dense[dense.len() - 1].y);
-    let mut checked = 0;
-    for r in dense
-        .iter()
-        .filter(|r| r.y >= lo + 0.25 * (hi - lo) && r.y <= lo + 0.75 * (hi - lo))
-    {
-        let s = r.total_stress.expect("stress");
-        let q = (s[1] / s[4]).abs();
-        assert!(
-            (q / tan - 1.0).abs() < 0.1,
-            "y = {}: |σ_xy/σ_yy| = {q}",
-            r.y
-        );
-        checked += 1;
-    }
-    assert!(checked >= 3, "bulk points: {checked}");
+    let bulk = |y: f64| y >= lo + 0.25 * (hi - lo) && y <= lo + 0.75 * (hi - lo);
+    assert!(
+        dense.iter().filter(|r| bulk(r.y)).count() >= 3,
+        "too few bulk points"
+    );
+    let blocks = 4;
+    let ratios: Vec<f64> = (0..blocks)
+        .map(|b| {
+            let edge = |k: usize| from + (to - from) * k as f64 / blocks as f64;
+            let params = Params {
+                widths: vec![0.06],
+                direct_pass: false,
+                t_min: Some(edge(b)),
+                t_max: Some(edge(b + 1)),
+                ..Params::default()
+            };
+            let p = Profiler::new(params).quiet(true).run(&[&file]).unwrap();
+            let q: Vec<f64> = p.widths[0]
+                .rows
+                .iter()
+                .filter(|r| bulk(r.y))
+                .map(|r| {
+                    let s = r.total_stress.expect("stress");
+                    (s[1] / s[4]).abs()
+                })
+                .collect();
+            q.iter().sum::<f64>() / q.len() as f64
+        })
+        .collect();
+    let mean = ratios.iter().sum::<f64>() / blocks as f64;
+    let spread = ratios.iter().map(|q| (q - mean).powi(2)).sum::<f64>() / (blocks - 1) as f64;
+    let error = (spread / blocks as f64).sqrt();
+    eprintln!("bulk |σ_xy/σ_yy| by block {ratios:?}: {mean} ± {error}, tan θ = {tan}");
+    assert!(
+        (mean - tan).abs() <= 0.02 * tan + 3.0 * error,
+        "bulk |σ_xy/σ_yy| = {mean} ± {error} against tan θ = {tan}"
+    );
 }
