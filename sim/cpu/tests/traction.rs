@@ -33,15 +33,16 @@ fn assert_rests_on_base(n: usize, zeta: f64, max_steps: u64) {
 
 #[test]
 fn resting_sphere_bed_pushes_its_weight() {
-    // 300 spheres, 12 layers: rearranged and at rest after 2.45×10⁵ steps (measured).
-    assert_rests_on_base(300, 1.0, 400_000);
+    // 300 spheres, 12 layers: rearranged and at rest by themselves after 2.7×10⁵ steps
+    // (measured), before `rest` would quench them.
+    assert_rests_on_base(300, 1.0, 800_000);
 }
 
 #[test]
 fn resting_rod_bed_pushes_its_weight() {
-    // At rest after 1.7×10⁵ steps (measured; 1.7–2.6×10⁵ for seeds 1–4 and ζ = 1.5, 2, 3),
-    // a seesawing rod quenched on the way (see `testing::rest`).
-    assert_rests_on_base(100, 2.0, 600_000);
+    // One rod of this bed seesaws without loss (see `testing::rest`): quenched from
+    // 5×10⁵ steps on, the bed is at rest after 5.1×10⁵ steps (measured).
+    assert_rests_on_base(100, 2.0, 1_000_000);
 }
 
 #[test]

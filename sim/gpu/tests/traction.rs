@@ -37,7 +37,7 @@ fn resting_bed_pushes_its_weight() {
     let scene = resting_bed(300, 1.0, 12.0, 4);
     let w = weight(&scene);
     let mut c = CpuEngine::new(&scene).unwrap();
-    let (steps, error) = rest(&mut c, &scene, 1e-6, 400_000);
+    let (steps, error) = rest(&mut c, &scene, 1e-6, 800_000);
     assert!(
         error < 1e-6,
         "CPU bed not at rest after {steps} steps: {error:e}"
@@ -47,7 +47,7 @@ fn resting_bed_pushes_its_weight() {
     let mut g = gpu(&scene);
     g.set_state(&settled);
     // Same packing: the CPU's traction within the force tolerance of the GPU–CPU
-    // comparisons (1e-3; measured 2.6e-4, the overlap quantisation above).
+    // comparisons (1e-3; measured 3.0e-4, the overlap quantisation above).
     let at_load = relative(g.base_traction(), c.base_traction());
     let p0 = momentum(&scene, &mut g);
     let n = 3000;

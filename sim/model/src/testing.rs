@@ -295,11 +295,14 @@ pub fn weight(scene: &Scene) -> DVec3 {
 ///
 /// The contact law damps only relative motion at a contact, and a rolling contact has
 /// none: a rod balanced across another rocks like a seesaw without loss, for ever (seen
-/// in a ζ = 2 bed: period 5×10⁵ steps, traction 3×10⁻⁴ off M g). So the bed is quenched,
-/// every velocity and angular velocity set to zero, whenever its kinetic energy has
-/// passed a maximum (it fell between two calls after rising): at the bottom of a swing,
-/// where little potential energy is left. A relaxation, as in FIRE; the state at rest
-/// it finds is one of the dynamics', since a bed at rest has no velocity to lose.
+/// in a ζ = 2 bed: period 5×10⁵ steps, traction 3×10⁻⁴ off M g). So in the second half of
+/// `max_steps` the bed is quenched, every velocity and angular velocity set to zero,
+/// whenever its kinetic energy has passed a maximum (it fell between two calls after
+/// rising): at the bottom of a swing, where little potential energy is left. A
+/// relaxation, as in FIRE, kept to beds that do not rest by themselves: a bed quenched
+/// while it still settles comes to rest in another packing (one that the GPU engine's
+/// f32 forces set creeping, measured: its mean traction over 3000 steps 1.2×10⁻⁴ off M g
+/// against 3×10⁻⁶ for the bed settled without).
 pub fn rest(engine: &mut dyn Engine, scene: &Scene, tolerance: f64, max_steps: u64) -> (u64, f64) {
     const CALL: u64 = 1_000;
     let w = weight(scene);
@@ -316,7 +319,7 @@ pub fn rest(engine: &mut dyn Engine, scene: &Scene, tolerance: f64, max_steps: u
             return (steps, error);
         }
         let now = kinetic(engine);
-        if now < last {
+        if 2 * steps > max_steps && now < last {
             quench(engine);
             last = 0.0;
         } else {
