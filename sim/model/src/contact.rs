@@ -72,9 +72,7 @@ pub fn tangential_force(
     let f_t_len2 = f_t.length_squared();
     if f_t_len2 > limit * limit {
         let capped = f_t * (limit / f_t_len2.sqrt());
-        // 1/k_t is loop-invariant where the law is a local: one division per step,
-        // not three per sliding contact.
-        *xi = -(capped + dashpot) * (1.0 / law.k_t);
+        *xi = -(capped + dashpot) / law.k_t;
         capped
     } else {
         *xi = stretched;

@@ -97,9 +97,7 @@ pub fn contact_normal(
     u_j: DVec3,
 ) -> DVec3 {
     if dist > CROSSING_FRACTION * radius_sum {
-        // One division instead of one per component: the divider is the pair kernel's
-        // narrowest unit.
-        return d * (1.0 / dist);
+        return d / dist;
     }
     let cross = u_i.cross(u_j);
     let cross_len = cross.length();
