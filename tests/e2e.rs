@@ -216,12 +216,14 @@ fn thin_layer_runs_until_steady_and_cg_averages_its_window() {
     // And its bulk stress ratio is tan θ (1 − a/(g sin θ)) ≈ tan θ. The stress is averaged
     // over 33 frames (one each 0.25 time units) of an agitated 4.5 d layer, whose stress
     // at an instant is far from its mean: σ_yy over 2-unit blocks (8 frames) is 0.75–1.27 ×
-    // g cos θ times the mass above (measured), though the layer neither rises nor sinks.
+    // g cos θ times the mass above (measured in one run), though the layer neither rises
+    // nor sinks.
     // So the ratio is compared with its own sampling error: the mean over the bulk points
     // of |σ_xy/σ_yy| in 4 blocks of the window (each 6 correlation times long), whose mean
-    // must lie within 2 % (the tolerance on a) plus 3 standard errors of tan θ. (Runs
-    // differing at round-off gave 0.45 ± 0.03 and, over the window as one, +0…5 % above
-    // tan θ at each bulk point: a single frame set is not a measurement.)
+    // must lie within 2 % (the tolerance on a) plus 3 standard errors of tan θ. Measured
+    // 0.523 ± 0.021 against tan θ = 0.510; a contact law that differed at round-off gave
+    // 0.45 ± 0.03, and over its window as one bulk points 4–15 % below tan θ: one set of
+    // frames is not a measurement.
     let rows = &profiles.widths[0].rows;
     let peak = rows.iter().map(|r| r.density).fold(0.0, f64::max);
     let dense: Vec<_> = rows.iter().filter(|r| r.density > 0.5 * peak).collect();

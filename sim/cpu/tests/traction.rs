@@ -33,15 +33,17 @@ fn assert_rests_on_base(n: usize, zeta: f64, max_steps: u64) {
 
 #[test]
 fn resting_sphere_bed_pushes_its_weight() {
-    // 300 spheres, 12 layers: rearranged and at rest by themselves after 2.7×10⁵ steps
+    // 300 spheres, 12 layers: rearranged and at rest by themselves after 2.3×10⁵ steps
     // (measured), before `rest` would quench them.
     assert_rests_on_base(300, 1.0, 800_000);
 }
 
 #[test]
 fn resting_rod_bed_pushes_its_weight() {
-    // One rod of this bed seesaws without loss (see `testing::rest`): quenched from
-    // 5×10⁵ steps on, the bed is at rest after 5.1×10⁵ steps (measured).
+    // At rest by itself after 1.3×10⁵ steps (measured). A contact law that differed at
+    // round-off (the normal as d·(1/|d|)) left one rod of this bed seesawing without loss
+    // instead (see `testing::rest`); quenched from 5×10⁵ steps on, that bed was at rest
+    // after 5.1×10⁵.
     assert_rests_on_base(100, 2.0, 1_000_000);
 }
 

@@ -31,7 +31,7 @@ fn resting_bed_pushes_its_weight() {
     // computed from f32 centres (ulp 6e-8 at y ~ 1), so each contact force is quantised to
     // ~0.5 %, and the bed rattles at that level; Σ m a, which the traction differs from M g
     // by, is measured at 1e-4 … 9e-4 of M g at single steps. Its average over 3000 steps
-    // is 7e-6 (the momentum stays bounded), and the traction equals M g − ΔP/Δt, the
+    // is 9e-6 (the momentum stays bounded), and the traction equals M g − ΔP/Δt, the
     // momentum balance, to 5e-8: the summation itself (per particle, then a tree of depth
     // log₂ N) adds only f32 round-off.
     let scene = resting_bed(300, 1.0, 12.0, 4);
@@ -47,7 +47,7 @@ fn resting_bed_pushes_its_weight() {
     let mut g = gpu(&scene);
     g.set_state(&settled);
     // Same packing: the CPU's traction within the force tolerance of the GPU–CPU
-    // comparisons (1e-3; measured 3.0e-4, the overlap quantisation above).
+    // comparisons (1e-3; measured 2.6e-4, the overlap quantisation above).
     let at_load = relative(g.base_traction(), c.base_traction());
     let p0 = momentum(&scene, &mut g);
     let n = 3000;
