@@ -426,6 +426,32 @@ impl CpuEngine {
         self.order = order;
     }
 
+    /// The time steps of [`Engine::step`].
+    fn run_steps(&mut self, n: u64, record_last: bool) -> Result<(), EngineError> {
+        if n == 0 {
+            return Ok(());
+        }
+        let skin_half2 = (0.5 * self.scene.physics.skin).powi(2);
+        if let Some(e) = self.pending.take() {
+            return Err(e);
+        }
+        let mut tip_shift2 = self.kick_drift();
+        for s in 0..n {
+            let last = s + 1 == n;
+            self.step += 1;
+            self.time += self.scene.physics.dt;
+            if tip_shift2 > skin_half2 {
+                self.rebuild(true);
+            }
+            let after = if last { After::Kick } else { After::KickDrift };
+            let result = self.evaluate(Some(self.scene.physics.dt), after, last && record_last);
+            tip_shift2 = result?.max_tip_shift2;
+        }
+        // Without recording the records of the last recording call stay readable, as the
+        // trait documents.
+        Ok(())
+    }
+
     /// Rebuilds the neighbour lists, after sorting the slots when `reorder`.
     fn rebuild(&mut self, reorder: bool) {
         if reorder {
@@ -982,28 +1008,14 @@ impl Engine for CpuEngine {
     }
 
     fn step(&mut self, n: u64, record_last: bool) -> Result<(), EngineError> {
-        if n == 0 {
-            return Ok(());
+        if self.parallel {
+            // On a worker of the pool, so that the passes of each step fork from there: the
+            // calling thread would instead hand each pass to the pool and sleep until it is
+            // done, two wake-ups a step.
+            rayon::scope(|_| self.run_steps(n, record_last))
+        } else {
+            self.run_steps(n, record_last)
         }
-        let skin_half2 = (0.5 * self.scene.physics.skin).powi(2);
-        if let Some(e) = self.pending.take() {
-            return Err(e);
-        }
-        let mut tip_shift2 = self.kick_drift();
-        for s in 0..n {
-            let last = s + 1 == n;
-            self.step += 1;
-            self.time += self.scene.physics.dt;
-            if tip_shift2 > skin_half2 {
-                self.rebuild(true);
-            }
-            let after = if last { After::Kick } else { After::KickDrift };
-            let result = self.evaluate(Some(self.scene.physics.dt), after, last && record_last);
-            tip_shift2 = result?.max_tip_shift2;
-        }
-        // Without recording the records of the last recording call stay readable, as the
-        // trait documents.
-        Ok(())
     }
 
     fn state(&mut self) -> State {
