@@ -103,8 +103,8 @@ fn scale_free_kinetic_stress_removes_most_of_the_width_dependence_of_sigma_k() {
     // 96-sphere layer the remainder is not always within the statistical error: runs that
     // differ at round-off gave T^k_xx spreads of 2.5 % (error 6 %) and 4.9 % (error 1.8 %,
     // the paired error of the spread 0.6 %), against σ^k_xx's 73 % and 48 %: the correction
-    // is of second order in w, and this thin, narrow layer's profile is curved on the scale
-    // of d/2. So the test asks for what every run has shown, with a factor 2 of margin over
+    // removes the term of second order in w, not what a profile that is curved on the scale
+    // of w adds. So the test asks for what every run has shown, with a factor 2 of margin over
     // the worst: T^k_xx's spread below a fifth of σ^k_xx's. (The study's full-size runs,
     // docs/study.md, give 1.0–1.3 % within errors of 3–8 % at w ≤ d/2.)
     assert!(
