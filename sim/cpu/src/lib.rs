@@ -358,8 +358,10 @@ impl CpuEngine {
             positions: &positions,
             bounding: &bounding,
             axes: &[],
-            half_cores: &[],
-            radii: &[],
+            kinds: Kinds {
+                props: &[],
+                of: &[],
+            },
             base: &self.scene.base,
             skin: self.scene.physics.skin,
             box_size: self.scene.physics.box_size,
@@ -462,17 +464,14 @@ impl CpuEngine {
         let old_pairs = std::mem::take(&mut self.pairs_scratch);
         let old_base = self.list.base_pairs.clone();
         let axes: Vec<DVec3> = self.spins.iter().map(|s| s.u).collect();
-        let kinds = self.kinds();
-        let half_cores: Vec<f64> = (0..kinds.of.len())
-            .map(|i| kinds.props(i).half_core)
-            .collect();
-        let radii: Vec<f64> = (0..kinds.of.len()).map(|i| kinds.props(i).radius).collect();
         self.list.build(&BuildInput {
             positions: &positions,
             bounding: &self.bounding,
             axes: &axes,
-            half_cores: &half_cores,
-            radii: &radii,
+            kinds: Kinds {
+                props: &self.species_props,
+                of: &self.species,
+            },
             base: &self.scene.base,
             skin: self.scene.physics.skin,
             box_size: self.scene.physics.box_size,

@@ -13,6 +13,8 @@ use rayon::prelude::*;
 use chute_model::geometry::{closest_on_segment, closest_segment_params, minimum_image};
 use chute_model::scene::BaseSphere;
 
+use crate::kernels::Kinds;
+
 /// Particles per parallel task of the build.
 const BUILD_CHUNK: usize = 512;
 
@@ -179,10 +181,8 @@ pub struct BuildInput<'a> {
     pub bounding: &'a [f64],
     /// Rod axes u.
     pub axes: &'a [DVec3],
-    /// Half core lengths L_c/2.
-    pub half_cores: &'a [f64],
-    /// Sphero-radii r.
-    pub radii: &'a [f64],
+    /// Half core lengths L_c/2 and sphero-radii r (not read by [`BuildInput::cell_order`]).
+    pub kinds: Kinds<'a>,
     /// Fixed base spheres.
     pub base: &'a [BaseSphere],
     /// Skin.
@@ -200,8 +200,9 @@ impl BuildInput<'_> {
     /// because while every core tip moves less than skin/2 every core point does too, so
     /// the core distance shrinks by less than the skin before the next build.
     fn cores_within_skin(&self, i: usize, j: usize, d0: DVec3) -> bool {
-        let (hi, hj) = (self.half_cores[i], self.half_cores[j]);
-        let reach = self.radii[i] + self.radii[j] + self.skin;
+        let (pi, pj) = (self.kinds.props(i), self.kinds.props(j));
+        let (hi, hj) = (pi.half_core, pj.half_core);
+        let reach = pi.radius + pj.radius + self.skin;
         if hi == 0.0 && hj == 0.0 {
             return d0.length_squared() < reach * reach;
         }
@@ -211,8 +212,9 @@ impl BuildInput<'_> {
 
     /// Whether the core of i is closer than `r_i + r_b + skin` to a base sphere.
     fn core_within_skin_of_sphere(&self, i: usize, sphere: &BaseSphere, d0: DVec3) -> bool {
-        let reach = self.radii[i] + sphere.radius + self.skin;
-        let s = closest_on_segment(-d0, self.axes[i], self.half_cores[i]);
+        let p = self.kinds.props(i);
+        let reach = p.radius + sphere.radius + self.skin;
+        let s = closest_on_segment(-d0, self.axes[i], p.half_core);
         (d0 + s * self.axes[i]).length_squared() < reach * reach
     }
 }
@@ -402,6 +404,7 @@ pub fn carry_over<T: Copy>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::kernels::Props;
     use chute_formats::rng::SplitMix64;
 
     /// The partner slots are a permutation of the pairs that groups them by their second
@@ -419,8 +422,17 @@ mod tests {
             positions: &positions,
             bounding: &vec![0.5; n],
             axes: &vec![DVec3::X; n],
-            half_cores: &vec![0.0; n],
-            radii: &vec![0.5; n],
+            kinds: Kinds {
+                props: &[Props {
+                    radius: 0.5,
+                    half_core: 0.0,
+                    mass: 1.0,
+                    inv_mass: 1.0,
+                    inv_inertia_par: 1.0,
+                    inv_inertia_perp: 1.0,
+                }],
+                of: &vec![0; n],
+            },
             base: &[],
             skin: 0.1,
             box_size,
