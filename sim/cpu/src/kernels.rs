@@ -910,9 +910,10 @@ fn wall_forces<const FRICTION: bool, const ROTATION: bool, const DAMPING: bool>(
     }
 }
 
-/// The first half kick (by the stored forces and torques, `loads`) and the drift of `bodies` and their `spins` (scene
-/// entries `offset..`; `tips` the core tips at the last build); returns the largest
-/// squared tip shift. The same operations as the kick and drift the gather ends with.
+/// The first half kick (by the end-of-call `forces` and `torques`) and the drift of a
+/// chunk of `bodies` and their `spins` (`kinds` and `tips`, the core tips at the last
+/// build, for the same slots); returns the largest squared tip shift. The same operations
+/// as the kick and drift the gather ends with.
 #[allow(clippy::too_many_arguments)]
 pub fn kick_drift_chunk<const ROTATION: bool>(
     (bodies, spins): (&mut [Body], &mut [Spin]),
