@@ -8,8 +8,10 @@
 //!    pairs whose cores are within the skin, springs carried over);
 //! 3. pair forces, one task per chunk of the sorted pair list, each pair once: the force
 //!    and torque on i in pair order, those on j at the pair's partner slot (the pairs
-//!    grouped by j), the updated spring;
-//! 4. per-particle gather in a fixed order (own pairs, partner slots, base, wall), then
+//!    grouped by j), the updated spring, and a touch flag per side (false only where that
+//!    entry is zero, so listed pairs that stay apart cost a byte read);
+//! 4. per-particle gather in a fixed order (own pairs, partner slots, base, wall; the
+//!    entries flagged zero skipped, which leaves every sum as it was), then
 //!    the second half kick and — unless this is the last step of the call — the first half
 //!    kick and the drift of the next step, fused into the same pass.
 //!
@@ -87,6 +89,11 @@ pub struct CpuEngine {
     pair_torques: Vec<DVec3>,
     partner_forces: Vec<DVec3>,
     partner_torques: Vec<DVec3>,
+    /// Per pair and by partner slot: false only where that force, torque (and, per pair,
+    /// spring) is exactly zero, so that the pair pass and the gather skip what the
+    /// particles listed but not touching leave there (most listed pairs in a flow).
+    pair_touch: Vec<bool>,
+    partner_touch: Vec<bool>,
     pair_springs: Vec<DVec3>,
     base_springs: Vec<DVec3>,
     wall_springs: Vec<[DVec3; 2]>,
@@ -180,6 +187,8 @@ impl CpuEngine {
             pair_torques: Vec::new(),
             partner_forces: Vec::new(),
             partner_torques: Vec::new(),
+            pair_touch: Vec::new(),
+            partner_touch: Vec::new(),
             pair_springs: Vec::new(),
             base_springs: Vec::new(),
             wall_springs: Vec::new(),
@@ -502,6 +511,10 @@ impl CpuEngine {
         // rebuild, the partner side (slots of other pairs now) starts at zero.
         self.pair_forces.resize(np, DVec3::ZERO);
         reset(&mut self.partner_forces, np, DVec3::ZERO);
+        // Each pair's own entries are checked (they may hold another pair's force); the
+        // partner side is all zero.
+        reset(&mut self.pair_touch, np, true);
+        reset(&mut self.partner_touch, np, false);
         if self.effects.rotation {
             self.pair_torques.resize(np, DVec3::ZERO);
             reset(&mut self.partner_torques, np, DVec3::ZERO);
@@ -551,8 +564,11 @@ impl CpuEngine {
                 bytes: bytes(&self.tips_at_build),
             },
             BufferInfo {
-                name: "pair forces (in pair order and by partner slot)".into(),
-                bytes: bytes(&self.pair_forces) + bytes(&self.partner_forces),
+                name: "pair forces and touch flags (in pair order and by partner slot)".into(),
+                bytes: bytes(&self.pair_forces)
+                    + bytes(&self.partner_forces)
+                    + bytes(&self.pair_touch)
+                    + bytes(&self.partner_touch),
             },
             BufferInfo {
                 name: "base and wall force per particle (base traction)".into(),
@@ -677,10 +693,15 @@ impl CpuEngine {
         if record {
             reset(&mut self.pair_geometry, ctx.list.pairs.len(), None);
         }
-        let partner = PartnerSide::new(&mut self.partner_forces, &mut self.partner_torques);
+        let partner = PartnerSide::new(
+            &mut self.partner_forces,
+            &mut self.partner_torques,
+            &mut self.partner_touch,
+        );
         schedule(
             self.pair_forces
                 .par_chunks_mut(PAIR_CHUNK)
+                .zip(self.pair_touch.par_chunks_mut(PAIR_CHUNK))
                 .zip(chunks_or_empty(
                     &mut self.pair_torques,
                     PAIR_CHUNK,
@@ -695,8 +716,12 @@ impl CpuEngine {
             self.parallel,
         )
         .enumerate()
-        .map(|(c, (((forces, torques), s), g))| {
-            let own = OwnSide { forces, torques };
+        .map(|(c, ((((forces, touch), torques), s), g))| {
+            let own = OwnSide {
+                forces,
+                torques,
+                touch,
+            };
             pair_chunk::<RODS, FRICTION, ROTATION, DAMPING>(
                 &ctx,
                 c * PAIR_CHUNK,
@@ -728,6 +753,8 @@ impl CpuEngine {
             torques: &self.pair_torques,
             partner_forces: &self.partner_forces,
             partner_torques: &self.partner_torques,
+            touch: &self.pair_touch,
+            partner_touch: &self.partner_touch,
         };
         let int = Integration {
             dt: self.scene.physics.dt,
