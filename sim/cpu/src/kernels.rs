@@ -197,10 +197,11 @@ fn spring_slot<'s, const FRICTION: bool>(
 }
 
 /// Marks pair k (partner-side slot `slot`) as not in contact: zero force, torques and
-/// spring, and both touch flags false. Keeps the invariant "zero force ⇒ zero torques" (a
-/// touching pair's torques are lever arms × its force), so zeroing the torques can wait for
-/// a non-zero force; writes only where the pair's touch flag says an entry may not be zero, so that listed pairs
-/// that have not touched since they were cleared cost a 1-byte read.
+/// spring, and its touch flag false. Keeps the invariant "zero force ⇒ zero torques" (a
+/// touching pair's torques are lever arms × its force), so the gather sums every listed
+/// pair without a test; reads and writes the pair's entries only where its touch flag says
+/// one may not be zero, so that a listed pair that has not touched since it was cleared
+/// costs a 1-byte read (most listed pairs of a flow).
 #[inline(always)]
 fn clear_pair<const FRICTION: bool, const ROTATION: bool>(
     own: &mut OwnSide,
@@ -217,7 +218,7 @@ fn clear_pair<const FRICTION: bool, const ROTATION: bool>(
         if ROTATION {
             own.torques[k] = DVec3::ZERO;
         }
-        partner.clear::<ROTATION>(slot);
+        partner.set::<ROTATION>(slot, DVec3::ZERO, DVec3::ZERO);
     }
     if FRICTION && springs[k] != DVec3::ZERO {
         springs[k] = DVec3::ZERO;
@@ -231,7 +232,7 @@ pub struct OwnSide<'a> {
     pub forces: &'a mut [DVec3],
     /// Torque on i (empty without rotation).
     pub torques: &'a mut [DVec3],
-    /// Per pair: false only where its force, torque and spring are all zero.
+    /// Per pair: false only where its force, torques (both sides) and spring are all zero.
     pub touch: &'a mut [bool],
 }
 
@@ -242,7 +243,6 @@ pub struct OwnSide<'a> {
 pub struct PartnerSide<'a> {
     forces: *mut DVec3,
     torques: *mut DVec3,
-    touch: *mut bool,
     len: usize,
     rotation: bool,
     _borrow: std::marker::PhantomData<&'a mut [DVec3]>,
@@ -254,20 +254,13 @@ unsafe impl Sync for PartnerSide<'_> {}
 unsafe impl Send for PartnerSide<'_> {}
 
 impl<'a> PartnerSide<'a> {
-    /// The partner side over `forces` and `torques` (empty without rotation, else as long)
-    /// and their touch flags `touch` (false only where both are zero).
-    pub fn new(
-        forces: &'a mut [DVec3],
-        torques: &'a mut [DVec3],
-        touch: &'a mut [bool],
-    ) -> PartnerSide<'a> {
+    /// The partner side over `forces` and `torques` (empty without rotation, else as long).
+    pub fn new(forces: &'a mut [DVec3], torques: &'a mut [DVec3]) -> PartnerSide<'a> {
         let rotation = !torques.is_empty();
         assert!(!rotation || torques.len() == forces.len());
-        assert_eq!(touch.len(), forces.len());
         PartnerSide {
             forces: forces.as_mut_ptr(),
             torques: torques.as_mut_ptr(),
-            touch: touch.as_mut_ptr(),
             len: forces.len(),
             rotation,
             _borrow: std::marker::PhantomData,
@@ -287,17 +280,7 @@ impl<'a> PartnerSide<'a> {
             if ROTATION && self.rotation {
                 *self.torques.add(slot) = torque;
             }
-            *self.touch.add(slot) = true;
         }
-    }
-
-    /// Zeroes the force and torque of slot `slot` and marks it untouched (the same single
-    /// writer as [`PartnerSide::set`]).
-    #[inline(always)]
-    fn clear<const ROTATION: bool>(&self, slot: usize) {
-        self.set::<ROTATION>(slot, DVec3::ZERO, DVec3::ZERO);
-        // SAFETY: as in `set`, which has just checked the bound.
-        unsafe { *self.touch.add(slot) = false };
     }
 }
 
@@ -523,10 +506,6 @@ pub struct PairResults<'a> {
     pub partner_forces: &'a [DVec3],
     /// Torque on j of each pair, by partner slot (empty without rotation).
     pub partner_torques: &'a [DVec3],
-    /// Per pair: false only where its force and torque on i are zero.
-    pub touch: &'a [bool],
-    /// By partner slot: false only where the force and torque on j are zero.
-    pub partner_touch: &'a [bool],
 }
 
 /// A contact with a fixed partner (a base sphere, the wall), kept for the contact records.
@@ -707,40 +686,22 @@ fn gather_one<const RODS: bool, const FRICTION: bool, const ROTATION: bool, cons
     let p = ctx.kinds.props(i);
     let own = list.pair_start[i] as usize..list.pair_start[i + 1] as usize;
     let theirs = list.partner_start[i] as usize..list.partner_start[i + 1] as usize;
-    // In pair order, then partner order, skipping the entries known to be zero: adding
-    // ±0 to a sum that starts at +0 never changes it (it can only be −0 if every term
-    // were), so the sums round as if every listed pair were added. Adding −F (the
-    // partner side) rounds exactly as subtracting F.
-    let mut f = DVec3::ZERO;
-    let mut tau = DVec3::ZERO;
-    let mut add_touching = |forces: &[DVec3], torques: &[DVec3], touch: &[bool]| {
-        for (k, &touching) in touch.iter().enumerate() {
-            if touching {
-                f += forces[k];
-                if ROTATION {
-                    tau += torques[k];
-                }
-            }
-        }
+    // Pairs out of contact hold zero force and torques: summed without a test. Adding −F
+    // (the partner side) rounds exactly as subtracting F.
+    let in_order = |own: &[DVec3], theirs: &[DVec3]| {
+        own.iter()
+            .chain(theirs)
+            .fold(DVec3::ZERO, |sum, &x| sum + x)
     };
-    add_touching(
+    let mut f = in_order(
         &results.forces[own.clone()],
-        if ROTATION {
-            &results.torques[own.clone()]
-        } else {
-            &[]
-        },
-        &results.touch[own],
-    );
-    add_touching(
         &results.partner_forces[theirs.clone()],
-        if ROTATION {
-            &results.partner_torques[theirs.clone()]
-        } else {
-            &[]
-        },
-        &results.partner_touch[theirs],
     );
+    let mut tau = if ROTATION {
+        in_order(&results.torques[own], &results.partner_torques[theirs])
+    } else {
+        DVec3::ZERO
+    };
     let mut fixed = DVec3::ZERO;
     let traction = owned.fixed.is_some();
     base_forces::<RODS, FRICTION, ROTATION, DAMPING>(

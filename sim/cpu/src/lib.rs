@@ -8,10 +8,9 @@
 //!    pairs whose cores are within the skin, springs carried over);
 //! 3. pair forces, one task per chunk of the sorted pair list, each pair once: the force
 //!    and torque on i in pair order, those on j at the pair's partner slot (the pairs
-//!    grouped by j), the updated spring, and a touch flag per side (false only where that
-//!    entry is zero, so listed pairs that stay apart cost a byte read);
-//! 4. per-particle gather in a fixed order (own pairs, partner slots, base, wall; the
-//!    entries flagged zero skipped, which leaves every sum as it was), then
+//!    grouped by j), the updated spring, and a touch flag (false only where all of these
+//!    are zero, so a listed pair that stays apart costs a byte read);
+//! 4. per-particle gather in a fixed order (own pairs, partner slots, base, wall), then
 //!    the second half kick and — unless this is the last step of the call — the first half
 //!    kick and the drift of the next step, fused into the same pass.
 //!
@@ -89,11 +88,10 @@ pub struct CpuEngine {
     pair_torques: Vec<DVec3>,
     partner_forces: Vec<DVec3>,
     partner_torques: Vec<DVec3>,
-    /// Per pair and by partner slot: false only where that force, torque (and, per pair,
-    /// spring) is exactly zero, so that the pair pass and the gather skip what the
-    /// particles listed but not touching leave there (most listed pairs in a flow).
+    /// Per pair: false only where its forces, torques (both sides) and spring are exactly
+    /// zero, so that the pair pass skips clearing what a listed pair that stays apart left
+    /// there (most listed pairs in a flow).
     pair_touch: Vec<bool>,
-    partner_touch: Vec<bool>,
     pair_springs: Vec<DVec3>,
     base_springs: Vec<DVec3>,
     wall_springs: Vec<[DVec3; 2]>,
@@ -188,7 +186,6 @@ impl CpuEngine {
             partner_forces: Vec::new(),
             partner_torques: Vec::new(),
             pair_touch: Vec::new(),
-            partner_touch: Vec::new(),
             pair_springs: Vec::new(),
             base_springs: Vec::new(),
             wall_springs: Vec::new(),
@@ -511,10 +508,8 @@ impl CpuEngine {
         // rebuild, the partner side (slots of other pairs now) starts at zero.
         self.pair_forces.resize(np, DVec3::ZERO);
         reset(&mut self.partner_forces, np, DVec3::ZERO);
-        // Each pair's own entries are checked (they may hold another pair's force); the
-        // partner side is all zero.
+        // Each pair's entries are checked once (they may hold another pair's force).
         reset(&mut self.pair_touch, np, true);
-        reset(&mut self.partner_touch, np, false);
         if self.effects.rotation {
             self.pair_torques.resize(np, DVec3::ZERO);
             reset(&mut self.partner_torques, np, DVec3::ZERO);
@@ -567,8 +562,7 @@ impl CpuEngine {
                 name: "pair forces and touch flags (in pair order and by partner slot)".into(),
                 bytes: bytes(&self.pair_forces)
                     + bytes(&self.partner_forces)
-                    + bytes(&self.pair_touch)
-                    + bytes(&self.partner_touch),
+                    + bytes(&self.pair_touch),
             },
             BufferInfo {
                 name: "base and wall force per particle (base traction)".into(),
@@ -693,11 +687,7 @@ impl CpuEngine {
         if record {
             reset(&mut self.pair_geometry, ctx.list.pairs.len(), None);
         }
-        let partner = PartnerSide::new(
-            &mut self.partner_forces,
-            &mut self.partner_torques,
-            &mut self.partner_touch,
-        );
+        let partner = PartnerSide::new(&mut self.partner_forces, &mut self.partner_torques);
         schedule(
             self.pair_forces
                 .par_chunks_mut(PAIR_CHUNK)
@@ -753,8 +743,6 @@ impl CpuEngine {
             torques: &self.pair_torques,
             partner_forces: &self.partner_forces,
             partner_torques: &self.partner_torques,
-            touch: &self.pair_touch,
-            partner_touch: &self.partner_touch,
         };
         let int = Integration {
             dt: self.scene.physics.dt,
@@ -1164,5 +1152,77 @@ impl Engine for CpuEngine {
 
     fn plan(&self) -> &Plan {
         &self.plan
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::collections::BTreeSet;
+
+    use chute_model::geometry::minimum_image;
+    use chute_model::testing::{dense_packing, SplitMix64};
+
+    use super::*;
+
+    /// Listed pairs of the last evaluation whose cores do not touch, by list index.
+    fn apart(e: &CpuEngine) -> Vec<usize> {
+        let kinds = e.kinds();
+        let physics = &e.scene.physics;
+        (0..e.list.pairs.len())
+            .filter(|&k| {
+                let [i, j] = e.list.pairs[k].map(|s| s as usize);
+                let d0 = minimum_image(
+                    e.bodies[i].x - e.bodies[j].x,
+                    physics.box_size,
+                    physics.periodic,
+                );
+                let u = [e.spins[i].u, e.spins[j].u];
+                kernels::pair_geometry::<true>(d0, u, kinds.props(i), kinds.props(j)).is_none()
+            })
+            .collect()
+    }
+
+    /// The touch flag lets the pair pass skip a listed pair that was cleared: this holds
+    /// only if every pair apart holds exactly zero force and torques on both sides and a
+    /// zero spring after every step, through contacts that open and close and through
+    /// rebuilds that renumber the pairs. ζ = 3 rods with friction on a loose lattice, shaken
+    /// at ±1 sqrt(g d), so that many contacts open during the run.
+    #[test]
+    fn listed_pairs_apart_hold_zero_force_torque_and_spring() {
+        let mut scene = dense_packing(400, 3.0, true, 5);
+        let d = 2.0 * scene.physics.shapes[0].radius;
+        let mut rng = SplitMix64::new(3);
+        for v in &mut scene.initial.velocities {
+            *v = (d * 9.81).sqrt() * DVec3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), 0.0);
+        }
+        let mut e = CpuEngine::new(&scene.validate().expect("valid")).expect("engine");
+        let (mut before, mut opened) = (BTreeSet::new(), 0);
+        for _ in 0..5000 {
+            e.step(1, true).expect("step");
+            for k in apart(&e) {
+                let slot = e.list.partner_slot[k] as usize;
+                let entries = [
+                    e.pair_forces[k],
+                    e.pair_torques[k],
+                    e.partner_forces[slot],
+                    e.partner_torques[slot],
+                    e.pair_springs[k],
+                ];
+                assert!(
+                    entries.iter().all(|x| *x == DVec3::ZERO),
+                    "pair {k}: {entries:?}"
+                );
+            }
+            let pairs = e.records.iter().filter(|c| (c.j as usize) < e.bodies.len());
+            let now: BTreeSet<(u32, u32)> = pairs.map(|c| (c.i, c.j)).collect();
+            opened += before.difference(&now).count();
+            before = now;
+        }
+        // Measured: 211 pair contacts opened, 30 builds.
+        assert!(
+            opened > 100 && e.neighbour_builds() > 10,
+            "{opened} opened, {} builds",
+            e.neighbour_builds()
+        );
     }
 }
