@@ -8,8 +8,8 @@ use glam::{DQuat, DVec3};
 
 use chute_model::contact::contact_force;
 use chute_model::geometry::{
-    minimum_image, segment_contact, segment_sphere_contact, sphere_contact, wall_contact,
-    ContactGeometry,
+    segment_contact, segment_sphere_contact, sphere_contact, wall_contact, ContactGeometry,
+    MinimumImage,
 };
 use chute_model::rotation::{free_top, top_angular_velocity, Rotor};
 use chute_model::scene::{BaseSphere, ContactLaw};
@@ -172,6 +172,8 @@ pub struct Context<'a> {
     pub box_size: DVec3,
     /// Periodic axes.
     pub periodic: [bool; 3],
+    /// The minimum-image convention of that box.
+    pub image: MinimumImage,
     /// Time over which springs stretch in a step (Δt); `None` for the evaluation that
     /// starts a run, which reads the springs of the state without changing them.
     pub spring_dt: Option<f64>,
@@ -388,7 +390,7 @@ fn pair_chunk_portable<
         let (a, b) = (&ctx.bodies[i as usize], &ctx.bodies[j as usize]);
         let (sa, sb) = (ctx.kinds.of[i as usize], ctx.kinds.of[j as usize]);
         let (pa, pb) = (&ctx.kinds.props[sa as usize], &ctx.kinds.props[sb as usize]);
-        let d0 = minimum_image(a.x - b.x, ctx.box_size, ctx.periodic);
+        let d0 = ctx.image.of(a.x - b.x);
         let u = if RODS {
             [ctx.spins[i as usize].u, ctx.spins[j as usize].u]
         } else {
@@ -613,6 +615,16 @@ fn cut<T>(v: &mut [T], range: std::ops::Range<usize>) -> &mut [T] {
     }
 }
 
+/// The slice `v[range]`, or `v` itself when it is empty (an effect that is off).
+#[inline(always)]
+fn part<T>(v: &[T], range: std::ops::Range<usize>) -> &[T] {
+    if v.is_empty() {
+        v
+    } else {
+        &v[range]
+    }
+}
+
 /// Sums the forces on the particles of `chunk` in a fixed order (own pairs, partner
 /// pairs, base spheres, wall), computing the base and wall contacts on the way, then
 /// integrates as `int.after` says. `tips` holds the core tips at the last build.
@@ -686,22 +698,27 @@ fn gather_one<const RODS: bool, const FRICTION: bool, const ROTATION: bool, cons
     let p = ctx.kinds.props(i);
     let own = list.pair_start[i] as usize..list.pair_start[i + 1] as usize;
     let theirs = list.partner_start[i] as usize..list.partner_start[i + 1] as usize;
-    // Pairs out of contact hold zero force and torques: summed without a test. Adding −F
-    // (the partner side) rounds exactly as subtracting F.
-    let in_order = |own: &[DVec3], theirs: &[DVec3]| {
-        own.iter()
-            .chain(theirs)
-            .fold(DVec3::ZERO, |sum, &x| sum + x)
+    // Pairs out of contact hold zero force and torques: summed without a test, in pair
+    // order, then partner order. Adding −F (the partner side) rounds exactly as
+    // subtracting F. Force and torque are summed in one loop (each in its own order).
+    let (mut f, mut tau) = (DVec3::ZERO, DVec3::ZERO);
+    let mut add_in_order = |forces: &[DVec3], torques: &[DVec3]| {
+        if ROTATION {
+            for (&x, &t) in forces.iter().zip(torques) {
+                f += x;
+                tau += t;
+            }
+        } else {
+            for &x in forces {
+                f += x;
+            }
+        }
     };
-    let mut f = in_order(
-        &results.forces[own.clone()],
+    add_in_order(&results.forces[own.clone()], part(results.torques, own));
+    add_in_order(
         &results.partner_forces[theirs.clone()],
+        part(results.partner_torques, theirs),
     );
-    let mut tau = if ROTATION {
-        in_order(&results.torques[own], &results.partner_torques[theirs])
-    } else {
-        DVec3::ZERO
-    };
     let mut fixed = DVec3::ZERO;
     let traction = owned.fixed.is_some();
     base_forces::<RODS, FRICTION, ROTATION, DAMPING>(
@@ -763,13 +780,8 @@ fn gather_one<const RODS: bool, const FRICTION: bool, const ROTATION: bool, cons
             if !(b.x.is_finite() && (!p.is_rod() || s.q.is_finite())) {
                 out.flag_non_finite(i as u32);
             }
-            out.max_tip_shift2 = out.max_tip_shift2.max(tip_shift2(
-                (&b, &s),
-                p,
-                tips_at_build,
-                ctx.box_size,
-                ctx.periodic,
-            ));
+            let shift2 = tip_shift2((&b, &s), p, tips_at_build, &ctx.image);
+            out.max_tip_shift2 = out.max_tip_shift2.max(shift2);
         }
     }
     *body = b;
@@ -863,7 +875,7 @@ fn base_forces<
     let p = ctx.kinds.props(i);
     for (k, &[_, bi]) in base_pairs.iter().enumerate() {
         let sphere = &ctx.base[bi as usize];
-        let d0 = minimum_image(body.x - sphere.centre, ctx.box_size, ctx.periodic);
+        let d0 = ctx.image.of(body.x - sphere.centre);
         let h = if RODS { p.half_core } else { 0.0 };
         let contact = segment_sphere_contact(d0, spin.u, h, p.radius, sphere.radius);
         let partner = chute_formats::Partner::Base(bi);
@@ -933,6 +945,7 @@ pub fn kick_drift_chunk<const ROTATION: bool>(
     box_size: DVec3,
     periodic: [bool; 3],
 ) -> f64 {
+    let image = MinimumImage::new(box_size, periodic);
     let mut shift2: f64 = 0.0;
     let props = kinds.of.iter().map(|&s| &kinds.props[s as usize]);
     let particles = bodies
@@ -946,7 +959,7 @@ pub fn kick_drift_chunk<const ROTATION: bool>(
         let load = &Load { f, tau };
         kick_momenta::<ROTATION>((b, s), load, p, 0.5 * dt, gravity);
         drift::<ROTATION>((b, s), p, dt, box_size, periodic);
-        shift2 = shift2.max(tip_shift2((b, s), p, tips, box_size, periodic));
+        shift2 = shift2.max(tip_shift2((b, s), p, tips, &image));
     }
     shift2
 }
@@ -1019,13 +1032,12 @@ pub fn tip_shift2(
     (body, spin): (&Body, &Spin),
     p: &Props,
     tips_at_build: &[DVec3; 2],
-    box_size: DVec3,
-    periodic: [bool; 3],
+    image: &MinimumImage,
 ) -> f64 {
     let (ends, count) = end_offsets(spin, p);
     let mut m: f64 = 0.0;
     for e in 0..count {
-        let d = minimum_image(body.x + ends[e] - tips_at_build[e], box_size, periodic);
+        let d = image.of(body.x + ends[e] - tips_at_build[e]);
         m = m.max(d.length_squared());
     }
     m

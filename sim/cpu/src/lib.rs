@@ -31,7 +31,7 @@ use rayon::prelude::*;
 
 use chute_formats::Partner;
 use chute_model::engine::{ContactRecord, Engine, EngineError};
-use chute_model::geometry::ContactGeometry;
+use chute_model::geometry::{ContactGeometry, MinimumImage};
 use chute_model::plan::{BufferInfo, Effects, Plan};
 use chute_model::scene::Scene;
 use chute_model::state::{Spring, State};
@@ -682,6 +682,7 @@ impl CpuEngine {
             list: &self.list,
             box_size: self.scene.physics.box_size,
             periodic: self.scene.physics.periodic,
+            image: MinimumImage::new(self.scene.physics.box_size, self.scene.physics.periodic),
             spring_dt,
         };
         if record {
@@ -765,6 +766,7 @@ impl CpuEngine {
             list: &self.list,
             box_size: self.scene.physics.box_size,
             periodic: self.scene.physics.periodic,
+            image: MinimumImage::new(self.scene.physics.box_size, self.scene.physics.periodic),
             spring_dt,
         };
         let tips = &self.tips_at_build;

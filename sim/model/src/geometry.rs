@@ -18,18 +18,57 @@ pub const CROSSING_FRACTION: f64 = 1e-10;
 /// Minimum-image separation on the periodic axes of a box of size `box_size`, for
 /// positions wrapped into the box (so |d| < L per axis: one shift at most, no rounding).
 #[inline(always)]
-pub fn minimum_image(mut d: DVec3, box_size: DVec3, periodic: [bool; 3]) -> DVec3 {
-    for k in 0..3 {
-        if periodic[k] {
-            let l = box_size[k];
-            if d[k] > 0.5 * l {
-                d[k] -= l;
-            } else if d[k] < -0.5 * l {
-                d[k] += l;
+pub fn minimum_image(d: DVec3, box_size: DVec3, periodic: [bool; 3]) -> DVec3 {
+    MinimumImage::new(box_size, periodic).of(d)
+}
+
+/// The minimum-image convention of a box, set up once for the inner loops: each axis keeps
+/// its length and the half length beyond which a separation is shifted, +∞ on an axis that
+/// is not periodic, so that no separation on it is ever shifted and no loop tests which
+/// axes are periodic.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MinimumImage {
+    length: DVec3,
+    half: DVec3,
+}
+
+impl MinimumImage {
+    /// The convention of a box of size `box_size` periodic on the axes `periodic`.
+    #[inline(always)]
+    pub fn new(box_size: DVec3, periodic: [bool; 3]) -> MinimumImage {
+        let half = |k: usize| {
+            if periodic[k] {
+                0.5 * box_size[k]
+            } else {
+                f64::INFINITY
             }
+        };
+        MinimumImage {
+            length: box_size,
+            half: DVec3::new(half(0), half(1), half(2)),
         }
     }
-    d
+
+    /// The minimum image of the separation `d` (see [`minimum_image`]).
+    #[inline(always)]
+    pub fn of(&self, d: DVec3) -> DVec3 {
+        /// One axis: shifted by one length when beyond half of it.
+        #[inline(always)]
+        fn axis(d: f64, length: f64, half: f64) -> f64 {
+            if d > half {
+                d - length
+            } else if d < -half {
+                d + length
+            } else {
+                d
+            }
+        }
+        DVec3::new(
+            axis(d.x, self.length.x, self.half.x),
+            axis(d.y, self.length.y, self.half.y),
+            axis(d.z, self.length.z, self.half.z),
+        )
+    }
 }
 
 /// Parameter `s ∈ [−h, h]` of the point of segment `x + s u` closest to `x + p`.
@@ -216,6 +255,22 @@ pub fn wall_contact(y_i: f64, end_offset: DVec3, r: f64, wall_y: f64) -> Option<
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Shifts by one box length exactly where a separation passes half of it, on periodic
+    /// axes only (a non-periodic axis keeps any separation, even one longer than the box),
+    /// and leaves exactly half a length as it is.
+    #[test]
+    fn minimum_image_shifts_periodic_axes_past_half_the_box() {
+        let image = MinimumImage::new(DVec3::new(4.0, 2.0, 8.0), [true, false, true]);
+        let d = image.of(DVec3::new(2.5, 7.0, -4.5));
+        assert_eq!(d, DVec3::new(2.5 - 4.0, 7.0, -4.5 + 8.0));
+        assert_eq!(
+            image.of(DVec3::new(2.0, -7.0, -4.0)),
+            DVec3::new(2.0, -7.0, -4.0)
+        );
+        let nan = image.of(DVec3::new(f64::NAN, 0.0, 0.0));
+        assert!(nan.x.is_nan(), "a NaN stays NaN for the blow-up check");
+    }
 
     #[test]
     fn segment_distance_cases() {
