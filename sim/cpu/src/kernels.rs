@@ -95,6 +95,24 @@ impl Props {
     }
 }
 
+impl Kinds<'_> {
+    /// A copy of the properties of slot `i` in a scene with rods (`RODS`) or without one:
+    /// there every half core is zero, and saying so as a constant lets the compiler drop
+    /// the rod branches of the wall contacts, kicks and drift from the sphere kernels.
+    #[inline(always)]
+    fn props_in<const RODS: bool>(&self, i: usize) -> Props {
+        let p = *self.props(i);
+        if RODS {
+            p
+        } else {
+            Props {
+                half_core: 0.0,
+                ..p
+            }
+        }
+    }
+}
+
 /// Largest overlap ratio δ / min(r_i, r_j) of a set of contacts, with its particle.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MaxOverlap {
@@ -695,7 +713,7 @@ fn gather_one<const RODS: bool, const FRICTION: bool, const ROTATION: bool, cons
     out: &mut GatherResult,
 ) {
     let list = ctx.list;
-    let p = ctx.kinds.props(i);
+    let p = &ctx.kinds.props_in::<RODS>(i);
     let own = list.pair_start[i] as usize..list.pair_start[i + 1] as usize;
     let theirs = list.partner_start[i] as usize..list.partner_start[i + 1] as usize;
     // Pairs out of contact hold zero force and torques: summed without a test, in pair
@@ -736,7 +754,7 @@ fn gather_one<const RODS: bool, const FRICTION: bool, const ROTATION: bool, cons
         &mut out.fixed_overlap,
     );
     if let Some(wall_y) = int.wall_y {
-        wall_forces::<FRICTION, ROTATION, DAMPING>(
+        wall_forces::<RODS, FRICTION, ROTATION, DAMPING>(
             ctx,
             i,
             (body, owned.spin),
@@ -900,7 +918,12 @@ fn base_forces<
 /// not empty) receives each end's contact, `worst` the largest overlap.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn wall_forces<const FRICTION: bool, const ROTATION: bool, const DAMPING: bool>(
+fn wall_forces<
+    const RODS: bool,
+    const FRICTION: bool,
+    const ROTATION: bool,
+    const DAMPING: bool,
+>(
     ctx: &Context,
     i: usize,
     (body, spin): (&Body, &Spin),
@@ -910,7 +933,7 @@ fn wall_forces<const FRICTION: bool, const ROTATION: bool, const DAMPING: bool>(
     mut sums: Sums,
     worst: &mut MaxOverlap,
 ) {
-    let p = ctx.kinds.props(i);
+    let p = &ctx.kinds.props_in::<RODS>(i);
     let (ends, count) = end_offsets(spin, p);
     for (e, &end) in ends[..count].iter().enumerate() {
         let contact = wall_contact(body.x.y, end, p.radius, wall_y);
