@@ -14,19 +14,38 @@
 //! phase: the flowing bed given a downslope shear profile rising to [`FAST_TOP_SPEED`] at
 //! its top, so that the top layer passes skin/2 every ~30 steps and the neighbour list is
 //! rebuilt that often.
+//!
+//! With `CHUTE_FLOW_STATE=FILE` the chute case starts from the flowing state in FILE when
+//! it exists (skipping settle, dense phase and spin-up: what a profiler needs, e.g.
+//! `valgrind --tool=cachegrind` on a few hundred flow steps) and writes that state there
+//! after the spin-up when it does not; with `CHUTE_BENCH_PARTICLE_STEPS` the lattice cases
+//! time that many particle-steps instead of 2×10⁷.
 
 use std::time::Instant;
 
 use chute_cpu::CpuEngine;
 use chute_model::engine::Engine;
 use chute_model::scene::Scene;
-use chute_model::state::State;
+use chute_model::state::{Spring, State};
 use chute_model::testing::{aligned_packing, chute_gravity, dense_packing};
+use glam::{DQuat, DVec3};
 
 /// Steps before timing: the pressed lattice relaxes a little, springs form.
 const WARM_UP_STEPS: u64 = 500;
-/// Particle-steps timed per case (about a second at the target rate).
-const TIMED_PARTICLE_STEPS: u64 = 20_000_000;
+/// Particle-steps timed per case (about a second at the target rate), unless
+/// `CHUTE_BENCH_PARTICLE_STEPS` says otherwise.
+fn timed_particle_steps() -> u64 {
+    env_or("CHUTE_BENCH_PARTICLE_STEPS", 20_000_000)
+}
+
+/// The value of the environment variable `name`, or `default` when it is unset or not a
+/// number.
+fn env_or(name: &str, default: u64) -> u64 {
+    std::env::var(name)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
 
 /// CPU seconds (user + system) this process has used, from /proc (Linux; 0 elsewhere):
 /// on a shared machine throughput per CPU second is steadier than per wall second.
@@ -80,7 +99,7 @@ fn case(name: &str, scene: Scene) {
     let mut engine = CpuEngine::new(&scene).expect("engine");
     engine.step(WARM_UP_STEPS, false).expect("warm-up");
     let builds = engine.neighbour_builds();
-    let steps = (TIMED_PARTICLE_STEPS / n as u64).max(20);
+    let steps = (timed_particle_steps() / n as u64).max(20);
     let (start, cpu_start) = (Instant::now(), cpu_seconds());
     engine.step(steps, true).expect("timed steps");
     let seconds = start.elapsed().as_secs_f64();
@@ -110,18 +129,12 @@ const FAST_TOP_SPEED: f64 = 17.0;
 /// timed, fast phase timed), the same as `scripts/bench-lammps` runs; the environment
 /// variables override them.
 fn chute_phases() -> [u64; 5] {
-    let get = |name: &str, default: u64| {
-        std::env::var(name)
-            .ok()
-            .and_then(|v| v.parse().ok())
-            .unwrap_or(default)
-    };
     [
-        get("CHUTE_SETTLE_STEPS", 2_000),
-        get("CHUTE_DENSE_STEPS", 10_000),
-        get("CHUTE_SPINUP_STEPS", 50_000),
-        get("CHUTE_FLOW_STEPS", 10_000),
-        get("CHUTE_FAST_STEPS", 5_000),
+        env_or("CHUTE_SETTLE_STEPS", 2_000),
+        env_or("CHUTE_DENSE_STEPS", 10_000),
+        env_or("CHUTE_SPINUP_STEPS", 50_000),
+        env_or("CHUTE_FLOW_STEPS", 10_000),
+        env_or("CHUTE_FAST_STEPS", 5_000),
     ]
 }
 
@@ -162,13 +175,71 @@ fn chute_case(n: usize) {
             (pairs + base_pairs) as f64 / n as f64,
         );
     };
-    timed(&mut engine, "settle", settle);
-    timed(&mut engine, "dense", dense);
-    timed(&mut engine, "spin-up", spin_up);
+    let saved = std::env::var("CHUTE_FLOW_STATE").ok();
+    match saved.as_deref().map(std::fs::read) {
+        Some(Ok(bytes)) => engine.set_state(&state_from_bytes(&bytes)),
+        _ => {
+            timed(&mut engine, "settle", settle);
+            timed(&mut engine, "dense", dense);
+            timed(&mut engine, "spin-up", spin_up);
+            if let Some(path) = &saved {
+                std::fs::write(path, state_to_bytes(&engine.state())).expect("write the state");
+            }
+        }
+    }
     timed(&mut engine, "flow", flow);
     let fast_start = sheared(engine.state(), FAST_TOP_SPEED * d.sqrt());
     engine.set_state(&fast_start);
     timed(&mut engine, "fast", fast);
+}
+
+/// A state as little-endian f64: step, time, N, springs, then per particle x, q, v, ω and
+/// per spring i, j, ξ (exact: every value is an f64 or an integer below 2⁵³).
+fn state_to_bytes(state: &State) -> Vec<u8> {
+    let mut v = vec![
+        state.step as f64,
+        state.time,
+        state.positions.len() as f64,
+        state.springs.len() as f64,
+    ];
+    for i in 0..state.positions.len() {
+        let (x, q) = (state.positions[i], state.orientations[i]);
+        let (u, w) = (state.velocities[i], state.angular_velocities[i]);
+        v.extend([
+            x.x, x.y, x.z, q.x, q.y, q.z, q.w, u.x, u.y, u.z, w.x, w.y, w.z,
+        ]);
+    }
+    for s in &state.springs {
+        v.extend([s.i as f64, s.j as f64, s.xi.x, s.xi.y, s.xi.z]);
+    }
+    v.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+/// The state [`state_to_bytes`] wrote.
+fn state_from_bytes(bytes: &[u8]) -> State {
+    let v: Vec<f64> = bytes
+        .chunks_exact(8)
+        .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")))
+        .collect();
+    let (n, springs) = (v[2] as usize, v[3] as usize);
+    let mut state = State::at_rest(n);
+    (state.step, state.time) = (v[0] as u64, v[1]);
+    for (i, f) in v[4..4 + 13 * n].chunks_exact(13).enumerate() {
+        state.positions[i] = DVec3::new(f[0], f[1], f[2]);
+        state.orientations[i] = DQuat::from_xyzw(f[3], f[4], f[5], f[6]);
+        state.velocities[i] = DVec3::new(f[7], f[8], f[9]);
+        state.angular_velocities[i] = DVec3::new(f[10], f[11], f[12]);
+    }
+    let rest = &v[4 + 13 * n..];
+    state.springs = rest[..5 * springs]
+        .chunks_exact(5)
+        .map(|f| Spring {
+            i: f[0] as u32,
+            j: f[1] as u32,
+            xi: DVec3::new(f[2], f[3], f[4]),
+        })
+        .collect();
+    state
 }
 
 /// `state` with v_x replaced by a profile rising linearly from 0 at the lowest centre to
