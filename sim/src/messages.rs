@@ -1,11 +1,11 @@
-//! A state as the messages of a run file and back: the particle frame, the contact frame
-//! and the checkpoint of a [`State`], and the [`State`] of a checkpoint (the run loop writes
-//! them, resume reads a checkpoint back).
+//! A state as the messages of a run file: the particle frame and the contact frame of a
+//! [`State`] (the run loop writes them; a checkpoint and back are
+//! [`State::to_checkpoint`] and [`State::from_checkpoint`]).
 
-use chute_formats::{Checkpoint, ContactFrame, ParticleFrame, TangentialSpring};
+use chute_formats::{ContactFrame, ParticleFrame};
 use chute_model::engine::ContactRecord;
-use chute_model::state::{Spring, State};
-use glam::{DQuat, DVec3};
+use chute_model::state::State;
+use glam::DVec3;
 
 /// A particle frame of `state` (single precision, as the format stores frames).
 pub fn particle_frame(state: &State) -> ParticleFrame {
@@ -38,66 +38,6 @@ pub fn contact_frame(state: &State, contacts: &[ContactRecord]) -> ContactFrame 
         point: contacts
             .iter()
             .map(|c| c.point.as_vec3().to_array())
-            .collect(),
-    }
-}
-
-/// The full state as a checkpoint (f64, springs included).
-pub fn checkpoint_of(state: &State, backend: &str) -> Checkpoint {
-    Checkpoint {
-        step: state.step,
-        time: state.time,
-        backend: backend.to_string(),
-        positions: state.positions.iter().map(|v| v.to_array()).collect(),
-        orientations: state
-            .orientations
-            .iter()
-            .map(|q| [q.x, q.y, q.z, q.w])
-            .collect(),
-        velocities: state.velocities.iter().map(|v| v.to_array()).collect(),
-        angular_velocities: state
-            .angular_velocities
-            .iter()
-            .map(|v| v.to_array())
-            .collect(),
-        tangential_springs: state
-            .springs
-            .iter()
-            .map(|s| TangentialSpring {
-                i: s.i,
-                j: s.j,
-                xi: s.xi.to_array(),
-            })
-            .collect(),
-        engine_state: Vec::new(),
-    }
-}
-
-/// The state stored in a checkpoint.
-pub fn state_of(c: &Checkpoint) -> State {
-    State {
-        step: c.step,
-        time: c.time,
-        positions: c.positions.iter().map(|&v| DVec3::from_array(v)).collect(),
-        orientations: c
-            .orientations
-            .iter()
-            .map(|&[x, y, z, w]| DQuat::from_xyzw(x, y, z, w))
-            .collect(),
-        velocities: c.velocities.iter().map(|&v| DVec3::from_array(v)).collect(),
-        angular_velocities: c
-            .angular_velocities
-            .iter()
-            .map(|&v| DVec3::from_array(v))
-            .collect(),
-        springs: c
-            .tangential_springs
-            .iter()
-            .map(|s| Spring {
-                i: s.i,
-                j: s.j,
-                xi: DVec3::from_array(s.xi),
-            })
             .collect(),
     }
 }

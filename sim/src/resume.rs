@@ -10,9 +10,9 @@ use std::path::{Path, PathBuf};
 
 use chute_formats::{Checkpoint, FormatError, TrajectoryReader};
 use chute_model::scene::Scene;
+use chute_model::state::State;
 
 use crate::config::{Backend, ConfigError, RunConfig, RunLength};
-use crate::messages::state_of;
 use crate::regime::Sample;
 use crate::run::RunOptions;
 use crate::setup::{base_spheres, scene_from, SetupError};
@@ -118,7 +118,7 @@ pub fn prepare(
     };
     let config = RunConfig::parse(&input.display().to_string(), &scene_text, None)?;
     let base = base_spheres(&config, cache_dir)?;
-    let scene = scene_from(&config, base, state_of(&checkpoint))?;
+    let scene = scene_from(&config, base, State::from_checkpoint(&checkpoint))?;
     let backend = if checkpoint.backend == "gpu" {
         Backend::Gpu
     } else {

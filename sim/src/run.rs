@@ -16,7 +16,7 @@ use chute_model::state::State;
 use serde::Serialize;
 
 use crate::config::{Backend, Cadence, CompressionKind, RunConfig};
-use crate::messages::{checkpoint_of, contact_frame, particle_frame};
+use crate::messages::{contact_frame, particle_frame};
 use crate::regime::{regime_name, Drive, Monitor, Sample, Verdict};
 use crate::stream::{Record, StreamWriter};
 
@@ -360,7 +360,7 @@ impl Recorder {
     }
 
     fn checkpoint(&self, state: &State, engine: &dyn Engine) -> Result<(), RunError> {
-        let checkpoint = checkpoint_of(state, engine.backend());
+        let checkpoint = state.to_checkpoint(engine.backend());
         Ok(self.writer.send(Record::Checkpoint(Box::new(checkpoint)))?)
     }
 

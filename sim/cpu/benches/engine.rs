@@ -15,7 +15,8 @@
 //! its top, so that the top layer passes skin/2 every ~30 steps and the neighbour list is
 //! rebuilt that often.
 //!
-//! With `CHUTE_FLOW_STATE=FILE` the chute case starts from the flowing state in FILE when
+//! With `CHUTE_FLOW_STATE=FILE` the chute case starts from the flowing state in FILE (a
+//! checkpoint message, as `chute-sim` writes them) when
 //! it exists (skipping settle, dense phase and spin-up: what a profiler needs, e.g.
 //! `valgrind --tool=cachegrind` on a few hundred flow steps) and writes that state there
 //! after the spin-up when it does not; with `CHUTE_BENCH_PARTICLE_STEPS` the lattice cases
@@ -24,11 +25,11 @@
 use std::time::Instant;
 
 use chute_cpu::CpuEngine;
+use chute_formats::{decode_checkpoint, encode_checkpoint};
 use chute_model::engine::Engine;
 use chute_model::scene::Scene;
-use chute_model::state::{Spring, State};
+use chute_model::state::State;
 use chute_model::testing::{aligned_packing, chute_gravity, dense_packing};
-use glam::{DQuat, DVec3};
 
 /// Steps before timing: the pressed lattice relaxes a little, springs form.
 const WARM_UP_STEPS: u64 = 500;
@@ -177,13 +178,18 @@ fn chute_case(n: usize) {
     };
     let saved = std::env::var("CHUTE_FLOW_STATE").ok();
     match saved.as_deref().map(std::fs::read) {
-        Some(Ok(bytes)) => engine.set_state(&state_from_bytes(&bytes)),
+        Some(Ok(bytes)) => {
+            let checkpoint = decode_checkpoint(&bytes).expect("a checkpoint message");
+            engine.set_state(&State::from_checkpoint(&checkpoint));
+        }
         _ => {
             timed(&mut engine, "settle", settle);
             timed(&mut engine, "dense", dense);
             timed(&mut engine, "spin-up", spin_up);
             if let Some(path) = &saved {
-                std::fs::write(path, state_to_bytes(&engine.state())).expect("write the state");
+                let checkpoint = engine.state().to_checkpoint(engine.backend());
+                let bytes = encode_checkpoint(&checkpoint).expect("encode the state");
+                std::fs::write(path, bytes).expect("write the state");
             }
         }
     }
@@ -191,55 +197,6 @@ fn chute_case(n: usize) {
     let fast_start = sheared(engine.state(), FAST_TOP_SPEED * d.sqrt());
     engine.set_state(&fast_start);
     timed(&mut engine, "fast", fast);
-}
-
-/// A state as little-endian f64: step, time, N, springs, then per particle x, q, v, ω and
-/// per spring i, j, ξ (exact: every value is an f64 or an integer below 2⁵³).
-fn state_to_bytes(state: &State) -> Vec<u8> {
-    let mut v = vec![
-        state.step as f64,
-        state.time,
-        state.positions.len() as f64,
-        state.springs.len() as f64,
-    ];
-    for i in 0..state.positions.len() {
-        let (x, q) = (state.positions[i], state.orientations[i]);
-        let (u, w) = (state.velocities[i], state.angular_velocities[i]);
-        v.extend([
-            x.x, x.y, x.z, q.x, q.y, q.z, q.w, u.x, u.y, u.z, w.x, w.y, w.z,
-        ]);
-    }
-    for s in &state.springs {
-        v.extend([s.i as f64, s.j as f64, s.xi.x, s.xi.y, s.xi.z]);
-    }
-    v.iter().flat_map(|x| x.to_le_bytes()).collect()
-}
-
-/// The state [`state_to_bytes`] wrote.
-fn state_from_bytes(bytes: &[u8]) -> State {
-    let v: Vec<f64> = bytes
-        .chunks_exact(8)
-        .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")))
-        .collect();
-    let (n, springs) = (v[2] as usize, v[3] as usize);
-    let mut state = State::at_rest(n);
-    (state.step, state.time) = (v[0] as u64, v[1]);
-    for (i, f) in v[4..4 + 13 * n].chunks_exact(13).enumerate() {
-        state.positions[i] = DVec3::new(f[0], f[1], f[2]);
-        state.orientations[i] = DQuat::from_xyzw(f[3], f[4], f[5], f[6]);
-        state.velocities[i] = DVec3::new(f[7], f[8], f[9]);
-        state.angular_velocities[i] = DVec3::new(f[10], f[11], f[12]);
-    }
-    let rest = &v[4 + 13 * n..];
-    state.springs = rest[..5 * springs]
-        .chunks_exact(5)
-        .map(|f| Spring {
-            i: f[0] as u32,
-            j: f[1] as u32,
-            xi: DVec3::new(f[2], f[3], f[4]),
-        })
-        .collect();
-    state
 }
 
 /// `state` with v_x replaced by a profile rising linearly from 0 at the lowest centre to

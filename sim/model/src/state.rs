@@ -1,5 +1,6 @@
 //! The dynamical state of the flowing particles, in f64, as engines import and export it.
 
+use chute_formats::{Checkpoint, TangentialSpring};
 use glam::{DQuat, DVec3};
 
 /// One tangential spring: the elongation ξ of the contact of flowing particle `i` with
@@ -35,6 +36,62 @@ pub struct State {
 }
 
 impl State {
+    /// The full state as a checkpoint of `backend` (f64, springs included).
+    pub fn to_checkpoint(&self, backend: &str) -> Checkpoint {
+        Checkpoint {
+            step: self.step,
+            time: self.time,
+            backend: backend.to_string(),
+            positions: self.positions.iter().map(|v| v.to_array()).collect(),
+            orientations: self.orientations.iter().map(|q| q.to_array()).collect(),
+            velocities: self.velocities.iter().map(|v| v.to_array()).collect(),
+            angular_velocities: self
+                .angular_velocities
+                .iter()
+                .map(|v| v.to_array())
+                .collect(),
+            tangential_springs: self
+                .springs
+                .iter()
+                .map(|s| TangentialSpring {
+                    i: s.i,
+                    j: s.j,
+                    xi: s.xi.to_array(),
+                })
+                .collect(),
+            engine_state: Vec::new(),
+        }
+    }
+
+    /// The state stored in a checkpoint.
+    pub fn from_checkpoint(c: &Checkpoint) -> State {
+        State {
+            step: c.step,
+            time: c.time,
+            positions: c.positions.iter().map(|&v| DVec3::from_array(v)).collect(),
+            orientations: c
+                .orientations
+                .iter()
+                .map(|&q| DQuat::from_array(q))
+                .collect(),
+            velocities: c.velocities.iter().map(|&v| DVec3::from_array(v)).collect(),
+            angular_velocities: c
+                .angular_velocities
+                .iter()
+                .map(|&v| DVec3::from_array(v))
+                .collect(),
+            springs: c
+                .tangential_springs
+                .iter()
+                .map(|s| Spring {
+                    i: s.i,
+                    j: s.j,
+                    xi: DVec3::from_array(s.xi),
+                })
+                .collect(),
+        }
+    }
+
     /// A state of `n` particles at rest at the origin, axes along x.
     pub fn at_rest(n: usize) -> State {
         State {
