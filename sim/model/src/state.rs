@@ -38,18 +38,15 @@ pub struct State {
 impl State {
     /// The full state as a checkpoint of `backend` (f64, springs included).
     pub fn to_checkpoint(&self, backend: &str) -> Checkpoint {
+        let arrays = |v: &[DVec3]| v.iter().map(|v| v.to_array()).collect();
         Checkpoint {
             step: self.step,
             time: self.time,
             backend: backend.to_string(),
-            positions: self.positions.iter().map(|v| v.to_array()).collect(),
+            positions: arrays(&self.positions),
             orientations: self.orientations.iter().map(|q| q.to_array()).collect(),
-            velocities: self.velocities.iter().map(|v| v.to_array()).collect(),
-            angular_velocities: self
-                .angular_velocities
-                .iter()
-                .map(|v| v.to_array())
-                .collect(),
+            velocities: arrays(&self.velocities),
+            angular_velocities: arrays(&self.angular_velocities),
             tangential_springs: self
                 .springs
                 .iter()
@@ -65,21 +62,18 @@ impl State {
 
     /// The state stored in a checkpoint.
     pub fn from_checkpoint(c: &Checkpoint) -> State {
+        let vectors = |v: &[[f64; 3]]| v.iter().map(|&v| DVec3::from_array(v)).collect();
         State {
             step: c.step,
             time: c.time,
-            positions: c.positions.iter().map(|&v| DVec3::from_array(v)).collect(),
+            positions: vectors(&c.positions),
             orientations: c
                 .orientations
                 .iter()
                 .map(|&q| DQuat::from_array(q))
                 .collect(),
-            velocities: c.velocities.iter().map(|&v| DVec3::from_array(v)).collect(),
-            angular_velocities: c
-                .angular_velocities
-                .iter()
-                .map(|&v| DVec3::from_array(v))
-                .collect(),
+            velocities: vectors(&c.velocities),
+            angular_velocities: vectors(&c.angular_velocities),
             springs: c
                 .tangential_springs
                 .iter()
@@ -101,5 +95,30 @@ impl State {
             angular_velocities: vec![DVec3::ZERO; n],
             ..State::default()
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A state survives the checkpoint and back exactly (every field, springs included).
+    #[test]
+    fn checkpoint_round_trip_is_exact() {
+        let mut state = State::at_rest(2);
+        state.step = 17;
+        state.time = 0.1 + 0.2;
+        state.positions[1] = DVec3::new(1.0 / 3.0, -2.5e-17, 7.0);
+        state.orientations[0] = DQuat::from_rotation_z(0.3);
+        state.velocities[1] = DVec3::new(-1e300, 5e-324, 0.0);
+        state.angular_velocities[0] = DVec3::new(0.0, -0.0, 1.0);
+        state.springs.push(Spring {
+            i: 1,
+            j: 0x8000_0003,
+            xi: DVec3::new(1e-9, 0.0, -3.0),
+        });
+        let c = state.to_checkpoint("cpu");
+        assert_eq!(c.backend, "cpu");
+        assert_eq!(State::from_checkpoint(&c), state);
     }
 }
