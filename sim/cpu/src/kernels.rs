@@ -8,10 +8,11 @@ use glam::{DQuat, DVec3};
 
 use chute_model::contact::contact_force;
 use chute_model::geometry::{
-    segment_contact, segment_sphere_contact, sphere_contact, wall_contact, ContactGeometry,
-    MinimumImage,
+    closest_core_points, contact_at_closest_points, segment_sphere_contact, sphere_contact,
+    surfaces_overlap, wall_contact, ContactGeometry, MinimumImage,
 };
-use chute_model::rotation::{free_top, top_angular_velocity, Rotor};
+use chute_model::lanes::{F64x4, LaneMask, Quat, Real, LANES, V3};
+use chute_model::rotation::{free_top, free_tops, top_angular_velocity, Rotor};
 use chute_model::scene::{BaseSphere, ContactLaw};
 
 use crate::neighbours::NeighbourList;
@@ -80,10 +81,15 @@ pub struct Kinds<'a> {
 }
 
 impl<'a> Kinds<'a> {
-    /// The properties of slot `i`.
+    /// The properties of slot `i` (without reading its species where there is only one:
+    /// the lookup was a tenth of the rods' pair pass).
     #[inline(always)]
     pub fn props(&self, i: usize) -> &'a Props {
-        &self.props[self.of[i] as usize]
+        if let [only] = self.props {
+            only
+        } else {
+            &self.props[self.of[i] as usize]
+        }
     }
 }
 
@@ -304,32 +310,66 @@ impl<'a> PartnerSide<'a> {
     }
 }
 
-/// Contact geometry of two flowing particles of axes `u` (read only with `RODS`; the
-/// sphere fast path without). Rods whose bounding spheres do not overlap are rejected
-/// before the segment geometry.
+/// The closest core points of a block of up to [`LANES`] listed pairs of rods (lane l:
+/// pair l; lanes past the block repeat its last pair), and which of them touch: the part
+/// of the pair geometry every listed pair needs, four pairs to a vector
+/// (`chute_model::lanes`), handed back lane by lane. Rods whose bounding spheres do not
+/// overlap count as apart, as before their segment geometry.
+struct Screened {
+    /// d0 = x_i − x_j at minimum image.
+    d0: [DVec3; LANES],
+    /// d = p_i − p_j of the closest core points.
+    d: [DVec3; LANES],
+    /// p_j − x_j.
+    point_j: [DVec3; LANES],
+    /// |d|².
+    dist2: [f64; LANES],
+    /// Where the two surfaces overlap.
+    touching: [bool; LANES],
+}
+
 #[inline(always)]
-pub fn pair_geometry<const RODS: bool>(
-    d0: DVec3,
-    u: [DVec3; 2],
-    pa: &Props,
-    pb: &Props,
-) -> Option<ContactGeometry> {
-    if RODS {
-        let reach = pa.half_core + pa.radius + pb.half_core + pb.radius;
-        if d0.length_squared() >= reach * reach {
-            return None;
-        }
-        segment_contact(
-            d0,
-            u[0],
-            pa.half_core,
-            pa.radius,
-            u[1],
-            pb.half_core,
-            pb.radius,
-        )
-    } else {
-        sphere_contact(d0, pa.radius, pb.radius)
+fn screen_rod_pairs(ctx: &Context, block: &[[u32; 2]]) -> Screened {
+    let last = block.len() - 1;
+    // Filled in loops: `array::map` with a closure was left out of line, and so without
+    // AVX2 (1 % of the rods' run).
+    let mut ids = [[0; 2]; LANES];
+    let mut kinds = [[&ctx.kinds.props[0]; 2]; LANES];
+    for l in 0..LANES {
+        let [i, j] = block[l.min(last)];
+        ids[l] = [i as usize, j as usize];
+        kinds[l] = [ctx.kinds.props(ids[l][0]), ctx.kinds.props(ids[l][1])];
+    }
+    let props = |side: usize, field: fn(&Props) -> f64| F64x4::from_fn(|l| field(kinds[l][side]));
+    let centre = |side: usize| V3::from_fn(|l| ctx.bodies[ids[l][side]].x);
+    let d0 = ctx.image.of_lanes(centre(0) - centre(1));
+    let (r_i, r_j) = (props(0, |p| p.radius), props(1, |p| p.radius));
+    let apart = || Screened {
+        d0: d0.to_array(),
+        d: [DVec3::ZERO; LANES],
+        point_j: [DVec3::ZERO; LANES],
+        dist2: [0.0; LANES],
+        touching: [false; LANES],
+    };
+    let (h_i, h_j) = (props(0, |p| p.half_core), props(1, |p| p.half_core));
+    let reach = h_i + r_i + h_j + r_j;
+    let near = !d0.length_squared().ge(reach * reach);
+    if !near.any() {
+        return apart();
+    }
+    let axis = |side: usize| V3::from_fn(|l| ctx.spins[ids[l][side]].u);
+    let (d, point_j) = closest_core_points(d0, axis(0), h_i, axis(1), h_j);
+    let dist2 = d.length_squared();
+    let touching = near & surfaces_overlap(dist2, r_i, r_j);
+    if !touching.any() {
+        return apart();
+    }
+    Screened {
+        d0: d0.to_array(),
+        d: d.to_array(),
+        point_j: point_j.to_array(),
+        dist2: dist2.to_array(),
+        touching: touching.to_array(),
     }
 }
 
@@ -384,7 +424,9 @@ fn keep_geometry(geometry: &mut [Option<ContactGeometry>], k: usize, g: Option<C
 /// Pair forces of `pairs[offset..offset + forces.len()]`: writes the force on i, the
 /// torques on i and j (`ROTATION`), updates the springs (`FRICTION`) and, when
 /// `geometry` is not empty, keeps each pair's contact geometry; returns the largest
-/// overlap.
+/// overlap. Rods are screened four pairs at a time ([`screen_rod_pairs`]): about a third of
+/// their listed pairs touch, and the vector pass tells the rest apart at less cost than
+/// one pair at a time. Spheres, whose listed pairs mostly touch, go one at a time.
 #[inline(always)]
 fn pair_chunk_portable<
     const RODS: bool,
@@ -401,25 +443,77 @@ fn pair_chunk_portable<
 ) -> MaxOverlap {
     let mut worst = MaxOverlap::NONE;
     let range = offset..offset + own.forces.len();
-    let pairs = ctx.list.pairs[range.clone()].iter();
-    let slots = ctx.list.partner_slot[range].iter();
-    for (k, (&[i, j], &slot)) in pairs.zip(slots).enumerate() {
-        let slot = slot as usize;
+    let pairs = &ctx.list.pairs[range.clone()];
+    let slots = &ctx.list.partner_slot[range];
+    let mut out = PairOut {
+        own: &mut own,
+        partner,
+        springs,
+        geometry,
+        worst: &mut worst,
+    };
+    if !RODS {
+        for (k, (&pair, &slot)) in pairs.iter().zip(slots).enumerate() {
+            let (i, j) = (pair[0] as usize, pair[1] as usize);
+            let d0 = ctx.image.of(ctx.bodies[i].x - ctx.bodies[j].x);
+            let (r_i, r_j) = (ctx.kinds.props(i).radius, ctx.kinds.props(j).radius);
+            let contact = sphere_contact(d0, r_i, r_j);
+            out.record::<FRICTION, ROTATION, DAMPING>(ctx, (k, slot as usize, pair), contact);
+        }
+        return worst;
+    }
+    for (b, block) in pairs.chunks(LANES).enumerate() {
+        let screened = screen_rod_pairs(ctx, block);
+        for (l, &pair) in block.iter().enumerate() {
+            let k = b * LANES + l;
+            let (i, j) = (pair[0] as usize, pair[1] as usize);
+            let contact = if screened.touching[l] {
+                let (r_i, r_j) = (ctx.kinds.props(i).radius, ctx.kinds.props(j).radius);
+                Some(contact_at_closest_points(
+                    screened.d[l],
+                    screened.dist2[l],
+                    screened.point_j[l],
+                    screened.d0[l],
+                    (r_i, r_j),
+                    (ctx.spins[i].u, ctx.spins[j].u),
+                ))
+            } else {
+                None
+            };
+            out.record::<FRICTION, ROTATION, DAMPING>(ctx, (k, slots[k] as usize, pair), contact);
+        }
+    }
+    worst
+}
+
+/// Where the pair pass writes: pair k's own side, its partner slot, its spring, its kept
+/// geometry, and the largest overlap.
+struct PairOut<'o, 'a, 'p> {
+    own: &'o mut OwnSide<'a>,
+    partner: &'o PartnerSide<'p>,
+    springs: &'o mut [DVec3],
+    geometry: &'o mut [Option<ContactGeometry>],
+    worst: &'o mut MaxOverlap,
+}
+
+impl PairOut<'_, '_, '_> {
+    /// The outcome of listed pair `k` (partner slot `slot`, particles `[i, j]`) of contact
+    /// `contact`: its force and torques, or, out of contact, zeros and a cleared spring.
+    #[inline(always)]
+    fn record<const FRICTION: bool, const ROTATION: bool, const DAMPING: bool>(
+        &mut self,
+        ctx: &Context,
+        (k, slot, [i, j]): (usize, usize, [u32; 2]),
+        contact: Option<ContactGeometry>,
+    ) {
+        keep_geometry(self.geometry, k, contact);
+        let Some(g) = contact else {
+            clear_pair::<FRICTION, ROTATION>(self.own, self.partner, self.springs, (k, slot));
+            return;
+        };
         let (a, b) = (&ctx.bodies[i as usize], &ctx.bodies[j as usize]);
         let (sa, sb) = (ctx.kinds.of[i as usize], ctx.kinds.of[j as usize]);
         let (pa, pb) = (&ctx.kinds.props[sa as usize], &ctx.kinds.props[sb as usize]);
-        let d0 = ctx.image.of(a.x - b.x);
-        let u = if RODS {
-            [ctx.spins[i as usize].u, ctx.spins[j as usize].u]
-        } else {
-            [DVec3::X; 2]
-        };
-        let contact = pair_geometry::<RODS>(d0, u, pa, pb);
-        keep_geometry(geometry, k, contact);
-        let Some(g) = contact else {
-            clear_pair::<FRICTION, ROTATION>(&mut own, partner, springs, (k, slot));
-            continue;
-        };
         let reduced_mass = ctx.reduced_masses[sa as usize * ctx.kinds.props.len() + sb as usize];
         let f = contact_force_on::<FRICTION, ROTATION, DAMPING>(
             ctx,
@@ -427,21 +521,20 @@ fn pair_chunk_portable<
             Some(b),
             &g,
             reduced_mass,
-            springs,
+            self.springs,
             k,
         );
-        own.forces[k] = f;
-        own.touch[k] = true;
+        self.own.forces[k] = f;
+        self.own.touch[k] = true;
         let torque_j = if ROTATION {
-            own.torques[k] = g.lever_i.cross(f);
+            self.own.torques[k] = g.lever_i.cross(f);
             -g.lever_j.cross(f)
         } else {
             DVec3::ZERO
         };
-        partner.set::<ROTATION>(slot, -f, torque_j);
-        worst.offer(g.overlap, pa.radius.min(pb.radius), i, j);
+        self.partner.set::<ROTATION>(slot, -f, torque_j);
+        self.worst.offer(g.overlap, pa.radius.min(pb.radius), i, j);
     }
-    worst
 }
 
 /// The core ends of a particle relative to its centre: one for a sphere, two for a rod
@@ -623,6 +716,45 @@ struct Owned<'a> {
     fixed: Option<&'a mut DVec3>,
 }
 
+/// The per-particle parts of a [`GatherChunk`] that the gather hands out one particle at
+/// a time as [`Owned`] (the chunk's base pairs start at `base0`).
+struct OwnedParts<'a> {
+    base0: usize,
+    load_forces: std::slice::IterMut<'a, DVec3>,
+    load_torques: std::slice::IterMut<'a, DVec3>,
+    wall_springs: &'a mut [[DVec3; 2]],
+    base_springs: &'a mut [DVec3],
+    wall_record: &'a mut [[Option<Touch>; 2]],
+    base_record: &'a mut [Option<Touch>],
+    fixed_forces: &'a mut [DVec3],
+}
+
+impl OwnedParts<'_> {
+    /// What the gather of the chunk's particle `k` (scene slot `i`), taken in order, owns.
+    #[inline(always)]
+    fn of<'s>(
+        &'s mut self,
+        ctx: &'s Context,
+        (k, i): (usize, usize),
+        spin: &'s mut Spin,
+    ) -> Owned<'s> {
+        let base_start = &ctx.list.base_start;
+        let (lo, hi) = (base_start[i] as usize, base_start[i + 1] as usize);
+        let base = lo - self.base0..hi - self.base0;
+        Owned {
+            spin,
+            load_force: self.load_forces.next(),
+            load_torque: self.load_torques.next(),
+            base_pairs: &ctx.list.base_pairs[lo..hi],
+            base_springs: cut(self.base_springs, base.clone()),
+            base_record: cut(self.base_record, base),
+            wall_springs: self.wall_springs.get_mut(k).map_or(&mut [], |w| &mut w[..]),
+            wall_record: self.wall_record.get_mut(k).map_or(&mut [], |w| &mut w[..]),
+            fixed: self.fixed_forces.get_mut(k),
+        }
+    }
+}
+
 /// The slice `v[range]`, or `v` itself when it is empty (an effect that is off).
 #[inline(always)]
 fn cut<T>(v: &mut [T], range: std::ops::Range<usize>) -> &mut [T] {
@@ -672,28 +804,106 @@ fn gather_chunk_portable<
         base_record,
         fixed_forces,
     } = chunk;
-    let base_start = &ctx.list.base_start;
-    let base0 = base_start[offset] as usize;
-    let (mut load_forces, mut load_torques) = (load_forces.iter_mut(), load_torques.iter_mut());
-    for (k, (body, spin)) in bodies.iter_mut().zip(spins.iter_mut()).enumerate() {
-        let i = offset + k;
-        let (lo, hi) = (base_start[i] as usize, base_start[i + 1] as usize);
-        let owned = Owned {
-            spin,
-            load_force: load_forces.next(),
-            load_torque: load_torques.next(),
-            base_pairs: &ctx.list.base_pairs[lo..hi],
-            base_springs: cut(base_springs, lo - base0..hi - base0),
-            base_record: cut(base_record, lo - base0..hi - base0),
-            wall_springs: wall_springs.get_mut(k).map_or(&mut [], |w| &mut w[..]),
-            wall_record: wall_record.get_mut(k).map_or(&mut [], |w| &mut w[..]),
-            fixed: fixed_forces.get_mut(k),
-        };
-        gather_one::<RODS, FRICTION, ROTATION, DAMPING>(
-            ctx, results, int, i, &tips[i], body, owned, &mut out,
-        );
+    let mut owned = OwnedParts {
+        base0: ctx.list.base_start[offset] as usize,
+        load_forces: load_forces.iter_mut(),
+        load_torques: load_torques.iter_mut(),
+        wall_springs,
+        base_springs,
+        wall_record,
+        base_record,
+        fixed_forces,
+    };
+    if !turns_in_lanes::<RODS, ROTATION>(int) {
+        for (k, (body, spin)) in bodies.iter_mut().zip(spins.iter_mut()).enumerate() {
+            let i = offset + k;
+            let own = owned.of(ctx, (k, i), spin);
+            gather_one::<RODS, FRICTION, ROTATION, DAMPING>(
+                ctx, results, int, i, &tips[i], body, own, &mut out,
+            );
+        }
+        return out;
+    }
+    let blocks = bodies.chunks_mut(LANES).zip(spins.chunks_mut(LANES));
+    for (b, (bodies, spins)) in blocks.enumerate() {
+        let first = b * LANES;
+        for (m, (body, spin)) in bodies.iter_mut().zip(spins.iter_mut()).enumerate() {
+            let (k, i) = (first + m, offset + first + m);
+            let own = owned.of(ctx, (k, i), spin);
+            gather_one::<RODS, FRICTION, ROTATION, DAMPING>(
+                ctx, results, int, i, &tips[i], body, own, &mut out,
+            );
+        }
+        turn_rods(ctx, offset + first, (bodies, spins), int.dt);
+        for (m, (body, spin)) in bodies.iter().zip(spins.iter()).enumerate() {
+            let i = offset + first + m;
+            let p = &ctx.kinds.props_in::<RODS>(i);
+            end_drift(ctx, i, (body, spin), p, &tips[i], &mut out);
+        }
     }
     out
+}
+
+/// Whether the gather leaves the rods' turn (the rotation part of their drift) to
+/// [`turn_rods`], four rods to a vector, after the kicks and the shift of every particle of
+/// a block.
+#[inline(always)]
+fn turns_in_lanes<const RODS: bool, const ROTATION: bool>(int: &Integration) -> bool {
+    RODS && ROTATION && matches!(int.after, After::KickDrift)
+}
+
+/// The turn of the drift of the rods among `bodies` and `spins` (at most [`LANES`], from
+/// scene slot `first`): [`free_top`] for four at once ([`free_tops`]; lanes past the end
+/// repeat the last particle). Spheres, which do not turn, keep their state.
+#[inline(always)]
+fn turn_rods(ctx: &Context, first: usize, (bodies, spins): (&mut [Body], &mut [Spin]), dt: f64) {
+    let last = spins.len() - 1;
+    let props = |m: usize| ctx.kinds.props(first + m.min(last));
+    let spin = |m: usize| &spins[m.min(last)];
+    let (q, u, w) = free_tops(
+        Quat::from_fn(|m| spin(m).q),
+        V3::from_fn(|m| spin(m).l),
+        (
+            F64x4::from_fn(|m| props(m).inv_inertia_par),
+            F64x4::from_fn(|m| props(m).inv_inertia_perp),
+        ),
+        dt,
+    );
+    let (q, u, w) = (q.to_array(), u.to_array(), w.to_array());
+    for (m, (body, spin)) in bodies.iter_mut().zip(spins.iter_mut()).enumerate() {
+        if props(m).is_rod() {
+            (spin.q, spin.u, body.w) = (q[m], u[m], w[m]);
+        }
+    }
+}
+
+/// The rotor of a rod's drift: its orientation, angular momentum and inverse inertias.
+#[inline(always)]
+fn rotor_of(spin: &Spin, p: &Props) -> Rotor {
+    Rotor {
+        q: spin.q,
+        l: spin.l,
+        inv_inertia_parallel: p.inv_inertia_par,
+        inv_inertia_perpendicular: p.inv_inertia_perp,
+    }
+}
+
+/// After the drift of particle i: flags a non-finite position or orientation and takes its
+/// core tips' shift since the last build (from `tips_at_build`) into `out`.
+#[inline(always)]
+fn end_drift(
+    ctx: &Context,
+    i: usize,
+    (body, spin): (&Body, &Spin),
+    p: &Props,
+    tips_at_build: &[DVec3; 2],
+    out: &mut GatherResult,
+) {
+    if !(body.x.is_finite() && (!p.is_rod() || spin.q.is_finite())) {
+        out.flag_non_finite(i as u32);
+    }
+    let shift2 = tip_shift2((body, spin), p, tips_at_build, &ctx.image);
+    out.max_tip_shift2 = out.max_tip_shift2.max(shift2);
 }
 
 /// The gather of particle i (`body`, core tips `tips_at_build` at the last build, its own
@@ -794,12 +1004,11 @@ fn gather_one<const RODS: bool, const FRICTION: bool, const ROTATION: bool, cons
         After::KickDrift => {
             kick_momenta::<ROTATION>((&mut b, &mut s), &load, p, h, int.gravity);
             kick_momenta::<ROTATION>((&mut b, &mut s), &load, p, h, int.gravity);
-            drift::<ROTATION>((&mut b, &mut s), p, int.dt, ctx.box_size, ctx.periodic);
-            if !(b.x.is_finite() && (!p.is_rod() || s.q.is_finite())) {
-                out.flag_non_finite(i as u32);
+            b.x = shifted(&b, int.dt, ctx.box_size, ctx.periodic);
+            // Rods turn four at a time once their block is shifted (gather_chunk_portable).
+            if !turns_in_lanes::<RODS, ROTATION>(int) {
+                end_drift(ctx, i, (&b, &s), p, tips_at_build, out);
             }
-            let shift2 = tip_shift2((&b, &s), p, tips_at_build, &ctx.image);
-            out.max_tip_shift2 = out.max_tip_shift2.max(shift2);
         }
     }
     *body = b;
@@ -1131,23 +1340,24 @@ pub fn drift<const ROTATION: bool>(
     box_size: DVec3,
     periodic: [bool; 3],
 ) {
+    body.x = shifted(body, dt, box_size, periodic);
+    if ROTATION && p.is_rod() {
+        let turned = free_top(&rotor_of(spin, p), dt);
+        (spin.q, spin.u, body.w) = (turned.q, turned.u, turned.w);
+    }
+}
+
+/// The centre after the shift of a drift over `dt`: x + dt v, wrapped into the box across
+/// the periodic axes.
+#[inline(always)]
+fn shifted(body: &Body, dt: f64, box_size: DVec3, periodic: [bool; 3]) -> DVec3 {
     let mut x = body.x + dt * body.v;
     for k in 0..3 {
         if periodic[k] {
             x[k] = wrap(x[k], box_size[k]);
         }
     }
-    body.x = x;
-    if ROTATION && p.is_rod() {
-        let rotor = Rotor {
-            q: spin.q,
-            l: spin.l,
-            inv_inertia_parallel: p.inv_inertia_par,
-            inv_inertia_perpendicular: p.inv_inertia_perp,
-        };
-        let turned = free_top(&rotor, dt);
-        (spin.q, spin.u, body.w) = (turned.q, turned.u, turned.w);
-    }
+    x
 }
 
 /// x wrapped into [0, l).

@@ -1161,7 +1161,7 @@ impl Engine for CpuEngine {
 mod tests {
     use std::collections::BTreeSet;
 
-    use chute_model::geometry::minimum_image;
+    use chute_model::geometry::{minimum_image, segment_contact};
     use chute_model::testing::{dense_packing, SplitMix64};
 
     use super::*;
@@ -1178,8 +1178,10 @@ mod tests {
                     physics.box_size,
                     physics.periodic,
                 );
-                let u = [e.spins[i].u, e.spins[j].u];
-                kernels::pair_geometry::<true>(d0, u, kinds.props(i), kinds.props(j)).is_none()
+                let (pi, pj) = (kinds.props(i), kinds.props(j));
+                let (ui, uj) = (e.spins[i].u, e.spins[j].u);
+                segment_contact(d0, ui, pi.half_core, pi.radius, uj, pj.half_core, pj.radius)
+                    .is_none()
             })
             .collect()
     }

@@ -7,6 +7,8 @@
 
 use glam::DVec3;
 
+use crate::lanes::{LaneMask, Real, V3};
+
 /// Below this value of `|u_i × u_j|²` two core segments are treated as parallel: the
 /// closest-point system is then singular and the overlap-interval midpoint is used instead.
 pub const PARALLEL_SIN2: f64 = 1e-12;
@@ -52,22 +54,24 @@ impl MinimumImage {
     /// The minimum image of the separation `d` (see [`minimum_image`]).
     #[inline(always)]
     pub fn of(&self, d: DVec3) -> DVec3 {
+        self.of_lanes(V3::from(d)).into()
+    }
+
+    /// The minimum image of separations in lanes (one per pair, see [`crate::lanes`]).
+    #[inline(always)]
+    pub fn of_lanes<R: Real>(&self, d: V3<R>) -> V3<R> {
         /// One axis: shifted by one length when beyond half of it.
         #[inline(always)]
-        fn axis(d: f64, length: f64, half: f64) -> f64 {
-            if d > half {
-                d - length
-            } else if d < -half {
-                d + length
-            } else {
-                d
-            }
+        fn axis<R: Real>(d: R, length: f64, half: f64) -> R {
+            let (length, half) = (R::splat(length), R::splat(half));
+            let inside = R::select(d.lt(-half), d + length, d);
+            R::select(d.gt(half), d - length, inside)
         }
-        DVec3::new(
-            axis(d.x, self.length.x, self.half.x),
-            axis(d.y, self.length.y, self.half.y),
-            axis(d.z, self.length.z, self.half.z),
-        )
+        V3 {
+            x: axis(d.x, self.length.x, self.half.x),
+            y: axis(d.y, self.length.y, self.half.y),
+            z: axis(d.z, self.length.z, self.half.z),
+        }
     }
 }
 
@@ -87,29 +91,50 @@ pub fn closest_on_segment(p: DVec3, u: DVec3, h: f64) -> f64 {
 /// plane of the pair; without overlap the nearest ends.
 #[inline(always)]
 pub fn closest_segment_params(d0: DVec3, u_i: DVec3, h_i: f64, u_j: DVec3, h_j: f64) -> (f64, f64) {
+    closest_segment_params_in(d0.into(), u_i.into(), h_i, u_j.into(), h_j)
+}
+
+/// [`closest_segment_params`] over lanes: both branches are computed and the parallel
+/// test selects, lane by lane, the value its branch gives.
+#[inline(always)]
+pub fn closest_segment_params_in<R: Real>(
+    d0: V3<R>,
+    u_i: V3<R>,
+    h_i: R,
+    u_j: V3<R>,
+    h_j: R,
+) -> (R, R) {
     let b = u_i.dot(u_j);
     let di = u_i.dot(d0);
     let dj = u_j.dot(d0);
-    let sin2 = 1.0 - b * b;
-    let s = if sin2 > PARALLEL_SIN2 {
-        ((b * dj - di) / sin2).clamp(-h_i, h_i)
-    } else {
+    let sin2 = R::splat(1.0) - b * b;
+    let crossing = sin2.gt(R::splat(PARALLEL_SIN2));
+    let mut s = ((b * dj - di) / sin2).clamp(-h_i, h_i);
+    if (!crossing).any() {
         // Segment j projected on i's axis occupies [−di − h_j, −di + h_j].
         let lo = (-di - h_j).max(-h_i);
         let hi = (-di + h_j).min(h_i);
-        if lo <= hi {
-            0.5 * (lo + hi)
-        } else {
-            (-di).clamp(-h_i, h_i)
-        }
-    };
+        let s_parallel = R::select(lo.le(hi), R::splat(0.5) * (lo + hi), (-di).clamp(-h_i, h_i));
+        s = R::select(crossing, s, s_parallel);
+    }
     let t = (dj + b * s).clamp(-h_j, h_j);
-    let s = if sin2 > PARALLEL_SIN2 {
-        (b * t - di).clamp(-h_i, h_i)
-    } else {
-        s
-    };
+    let s = R::select(crossing, (b * t - di).clamp(-h_i, h_i), s);
     (s, t)
+}
+
+/// The closest core points of segments `x_i ± h_i u_i`, `x_j ± h_j u_j` (lanes), with
+/// `d0 = x_i − x_j`: `d = p_i − p_j` and `p_j − x_j`.
+#[inline(always)]
+pub fn closest_core_points<R: Real>(
+    d0: V3<R>,
+    u_i: V3<R>,
+    h_i: R,
+    u_j: V3<R>,
+    h_j: R,
+) -> (V3<R>, V3<R>) {
+    let (s, t) = closest_segment_params_in(d0, u_i, h_i, u_j, h_j);
+    let point_j = u_j.scaled(t);
+    (d0 + u_i.scaled(s) - point_j, point_j)
 }
 
 /// Distance between the core segments `x_i ± h_i u_i` and `x_j ± h_j u_j`, with
@@ -177,9 +202,8 @@ pub fn segment_contact(
     h_j: f64,
     r_j: f64,
 ) -> Option<ContactGeometry> {
-    let (s, t) = closest_segment_params(d0, u_i, h_i, u_j, h_j);
-    let d = d0 + s * u_i - t * u_j;
-    contact_of_closest_points(d, t * u_j, d0, r_i, r_j, u_i, u_j)
+    let (d, point_j) = closest_core_points(d0.into(), u_i.into(), h_i, u_j.into(), h_j);
+    contact_of_closest_points(d.into(), point_j.into(), d0, r_i, r_j, u_i, u_j)
 }
 
 /// The contact of closest core points p_i, p_j with `d = p_i − p_j`, `p_j` at `point_j`
@@ -194,21 +218,51 @@ fn contact_of_closest_points(
     u_i: DVec3,
     u_j: DVec3,
 ) -> Option<ContactGeometry> {
-    let radius_sum = r_i + r_j;
     let dist2 = d.length_squared();
-    if dist2 >= radius_sum * radius_sum {
+    if !surfaces_overlap(dist2, r_i, r_j) {
         return None;
     }
+    Some(contact_at_closest_points(
+        d,
+        dist2,
+        point_j,
+        d0,
+        (r_i, r_j),
+        (u_i, u_j),
+    ))
+}
+
+/// Whether two bodies of radii `r_i`, `r_j` whose closest core points are `√dist2` apart
+/// overlap: not `dist2 ≥ (r_i + r_j)²`, so that a NaN separation counts as touching and
+/// its NaN force reaches the blow-up check.
+#[inline(always)]
+pub fn surfaces_overlap<R: Real>(dist2: R, r_i: R, r_j: R) -> R::Mask {
+    let radius_sum = r_i + r_j;
+    !dist2.ge(radius_sum * radius_sum)
+}
+
+/// The contact of closest core points as [`contact_of_closest_points`], for a pair known
+/// to overlap (`dist2 = |d|²` below (r_i + r_j)², as a lane screening found it).
+#[inline(always)]
+pub fn contact_at_closest_points(
+    d: DVec3,
+    dist2: f64,
+    point_j: DVec3,
+    d0: DVec3,
+    (r_i, r_j): (f64, f64),
+    (u_i, u_j): (DVec3, DVec3),
+) -> ContactGeometry {
+    let radius_sum = r_i + r_j;
     let dist = dist2.sqrt();
     let normal = contact_normal(d, dist, radius_sum, d0, u_i, u_j);
     let overlap = radius_sum - dist;
     let lever_j = point_j + (r_j - 0.5 * overlap) * normal;
-    Some(ContactGeometry {
+    ContactGeometry {
         normal,
         overlap,
         lever_i: lever_j - d0,
         lever_j,
-    })
+    }
 }
 
 /// Contact of two spheres (the fast path of sphere-only scenes), `d0 = x_i − x_j`.
@@ -255,6 +309,86 @@ pub fn wall_contact(y_i: f64, end_offset: DVec3, r: f64, wall_y: f64) -> Option<
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::lanes::{F64x4, LaneMask, LANES};
+    use crate::random::RandomGeometry;
+    use chute_formats::rng::SplitMix64;
+
+    /// One pair: separation, axes u_i and u_j, half cores h_i and h_j, radii r_i and r_j.
+    type Case = (DVec3, DVec3, DVec3, f64, f64, f64, f64);
+
+    /// The four-lane closest core points, minimum image and overlap test give the bits of
+    /// the scalar ones lane by lane, for blocks that mix crossing, parallel (exactly, and
+    /// within [`PARALLEL_SIN2`]), antiparallel and coincident rods and spheres (h = 0):
+    /// the pair pass's screening is these functions over lanes.
+    #[test]
+    fn lanes_give_the_bits_of_one_pair_at_a_time() {
+        let mut rng = SplitMix64::new(11);
+        let image = MinimumImage::new(DVec3::new(6.0, 1e300, 5.0), [true, false, true]);
+        for block in 0..2000 {
+            let pairs: [Case; LANES] = std::array::from_fn(|l| {
+                let u_i = rng.orientation() * DVec3::X;
+                let u_j = match (block + l) % 5 {
+                    0 => u_i,
+                    1 => -u_i,
+                    2 => (u_i + 1e-7 * rng.vector(1.0)).normalize(),
+                    _ => rng.orientation() * DVec3::X,
+                };
+                let h = |r: &mut SplitMix64| {
+                    if r.uniform() < 0.2 {
+                        0.0
+                    } else {
+                        r.range(0.0, 2.0)
+                    }
+                };
+                let d = if (block + l) % 7 == 0 {
+                    DVec3::ZERO
+                } else {
+                    rng.vector(4.0)
+                };
+                (
+                    d,
+                    u_i,
+                    u_j,
+                    h(&mut rng),
+                    h(&mut rng),
+                    rng.range(0.1, 1.0),
+                    rng.range(0.1, 1.0),
+                )
+            });
+            let lane = |f: fn(&Case) -> f64| F64x4::from_fn(|l| f(&pairs[l]));
+            let vectors = |f: fn(&Case) -> DVec3| V3::<F64x4>::from_fn(|l| f(&pairs[l]));
+            let d0 = image.of_lanes(vectors(|p| p.0));
+            let (h_i, h_j) = (lane(|p| p.3), lane(|p| p.4));
+            let (d, point_j) =
+                closest_core_points(d0, vectors(|p| p.1), h_i, vectors(|p| p.2), h_j);
+            let dist2 = d.length_squared();
+            let overlap = surfaces_overlap(dist2, lane(|p| p.5), lane(|p| p.6));
+            for (l, &(d_l, u_i, u_j, h_i, h_j, r_i, r_j)) in pairs.iter().enumerate() {
+                let d0_l = image.of(d_l);
+                assert_eq!(d0.lane(l), d0_l);
+                let (s, t) = closest_segment_params(d0_l, u_i, h_i, u_j, h_j);
+                let d_scalar = d0_l + s * u_i - t * u_j;
+                assert_eq!(
+                    d.lane(l).to_array().map(f64::to_bits),
+                    d_scalar.to_array().map(f64::to_bits)
+                );
+                assert_eq!(point_j.lane(l), t * u_j);
+                let scalar = segment_contact(d0_l, u_i, h_i, r_i, u_j, h_j, r_j);
+                assert_eq!(overlap.lane(l), scalar.is_some());
+                if let Some(g) = scalar {
+                    let lanes = contact_at_closest_points(
+                        d.lane(l),
+                        dist2.lane(l),
+                        point_j.lane(l),
+                        d0_l,
+                        (r_i, r_j),
+                        (u_i, u_j),
+                    );
+                    assert_eq!(lanes, g);
+                }
+            }
+        }
+    }
 
     /// Shifts by one box length exactly where a separation passes half of it, on periodic
     /// axes only (a non-periodic axis keeps any separation, even one longer than the box),

@@ -10,6 +10,7 @@
 pub mod contact;
 pub mod engine;
 pub mod geometry;
+pub mod lanes;
 pub mod plan;
 pub mod random;
 pub mod rotation;
