@@ -313,8 +313,9 @@ impl<'a> PartnerSide<'a> {
 /// The closest core points of a block of up to [`LANES`] listed pairs of rods (lane l:
 /// pair l; lanes past the block repeat its last pair), and which of them touch: the part
 /// of the pair geometry every listed pair needs, four pairs to a vector
-/// (`chute_model::lanes`), handed back lane by lane. Rods whose bounding spheres do not
-/// overlap count as apart, as before their segment geometry.
+/// (`chute_model::lanes`), handed back lane by lane (only the lanes that touch are read).
+/// Rods whose bounding spheres do not overlap count as apart, as before their segment
+/// geometry.
 struct Screened {
     /// d0 = x_i − x_j at minimum image.
     d0: [DVec3; LANES],
@@ -345,7 +346,7 @@ fn screen_rod_pairs(ctx: &Context, block: &[[u32; 2]]) -> Screened {
     let d0 = ctx.image.of_lanes(centre(0) - centre(1));
     let (r_i, r_j) = (props(0, |p| p.radius), props(1, |p| p.radius));
     let apart = || Screened {
-        d0: d0.to_array(),
+        d0: [DVec3::ZERO; LANES],
         d: [DVec3::ZERO; LANES],
         point_j: [DVec3::ZERO; LANES],
         dist2: [0.0; LANES],
@@ -436,21 +437,20 @@ fn pair_chunk_portable<
 >(
     ctx: &Context,
     offset: usize,
-    mut own: OwnSide,
+    own: OwnSide,
     partner: &PartnerSide,
     springs: &mut [DVec3],
     geometry: &mut [Option<ContactGeometry>],
 ) -> MaxOverlap {
-    let mut worst = MaxOverlap::NONE;
     let range = offset..offset + own.forces.len();
     let pairs = &ctx.list.pairs[range.clone()];
     let slots = &ctx.list.partner_slot[range];
     let mut out = PairOut {
-        own: &mut own,
+        own,
         partner,
         springs,
         geometry,
-        worst: &mut worst,
+        worst: MaxOverlap::NONE,
     };
     if !RODS {
         for (k, (&pair, &slot)) in pairs.iter().zip(slots).enumerate() {
@@ -460,7 +460,7 @@ fn pair_chunk_portable<
             let contact = sphere_contact(d0, r_i, r_j);
             out.record::<FRICTION, ROTATION, DAMPING>(ctx, (k, slot as usize, pair), contact);
         }
-        return worst;
+        return out.worst;
     }
     for (b, block) in pairs.chunks(LANES).enumerate() {
         let screened = screen_rod_pairs(ctx, block);
@@ -483,17 +483,17 @@ fn pair_chunk_portable<
             out.record::<FRICTION, ROTATION, DAMPING>(ctx, (k, slots[k] as usize, pair), contact);
         }
     }
-    worst
+    out.worst
 }
 
 /// Where the pair pass writes: pair k's own side, its partner slot, its spring, its kept
 /// geometry, and the largest overlap.
 struct PairOut<'o, 'a, 'p> {
-    own: &'o mut OwnSide<'a>,
+    own: OwnSide<'a>,
     partner: &'o PartnerSide<'p>,
     springs: &'o mut [DVec3],
     geometry: &'o mut [Option<ContactGeometry>],
-    worst: &'o mut MaxOverlap,
+    worst: MaxOverlap,
 }
 
 impl PairOut<'_, '_, '_> {
@@ -508,7 +508,7 @@ impl PairOut<'_, '_, '_> {
     ) {
         keep_geometry(self.geometry, k, contact);
         let Some(g) = contact else {
-            clear_pair::<FRICTION, ROTATION>(self.own, self.partner, self.springs, (k, slot));
+            clear_pair::<FRICTION, ROTATION>(&mut self.own, self.partner, self.springs, (k, slot));
             return;
         };
         let (a, b) = (&ctx.bodies[i as usize], &ctx.bodies[j as usize]);
