@@ -834,11 +834,12 @@ fn gather_chunk_portable<
                 ctx, results, int, i, &tips[i], body, own, &mut out,
             );
         }
-        turn_rods(ctx, offset + first, (bodies, spins), int.dt);
+        let first = offset + first;
+        turn_rods(ctx, first, (bodies, spins), int.dt);
+        let shifts2 = tip_shifts2(ctx, first, (bodies, spins), &tips[first..]);
         for (m, (body, spin)) in bodies.iter().zip(spins.iter()).enumerate() {
-            let i = offset + first + m;
-            let p = &ctx.kinds.props_in::<RODS>(i);
-            end_drift(ctx, i, (body, spin), p, &tips[i], &mut out);
+            let p = &ctx.kinds.props_in::<RODS>(first + m);
+            end_drift(first + m, (body, spin), p, shifts2[m], &mut out);
         }
     }
     out
@@ -888,21 +889,43 @@ fn rotor_of(spin: &Spin, p: &Props) -> Rotor {
     }
 }
 
+/// [`tip_shift2`] of the particles `bodies`, `spins` (at most [`LANES`], from scene slot
+/// `first`; `tips_at_build` from that slot on), four to a vector; lanes past the end repeat
+/// the last particle. A sphere's two tips are its centre, so its second lane value is its
+/// first.
+#[inline(always)]
+fn tip_shifts2(
+    ctx: &Context,
+    first: usize,
+    (bodies, spins): (&[Body], &[Spin]),
+    tips_at_build: &[[DVec3; 2]],
+) -> [f64; LANES] {
+    let at = |m: usize| m.min(bodies.len() - 1);
+    let x = V3::from_fn(|m| bodies[at(m)].x);
+    let half_core = F64x4::from_fn(|m| ctx.kinds.props(first + at(m)).half_core);
+    let half = V3::from_fn(|m| spins[at(m)].u).scaled(half_core);
+    let shift2 = |tip: V3<F64x4>, e: usize| {
+        let built = V3::from_fn(|m| tips_at_build[at(m)][e]);
+        ctx.image.of_lanes(tip - built).length_squared().to_array()
+    };
+    // x + (−h u) rounds as x − h u: the same bits as the end offsets of tip_shift2.
+    let (low, high) = (shift2(x - half, 0), shift2(x + half, 1));
+    std::array::from_fn(|m| 0.0_f64.max(low[m]).max(high[m]))
+}
+
 /// After the drift of particle i: flags a non-finite position or orientation and takes its
-/// core tips' shift since the last build (from `tips_at_build`) into `out`.
+/// core tips' squared shift since the last build, `shift2`, into `out`.
 #[inline(always)]
 fn end_drift(
-    ctx: &Context,
     i: usize,
     (body, spin): (&Body, &Spin),
     p: &Props,
-    tips_at_build: &[DVec3; 2],
+    shift2: f64,
     out: &mut GatherResult,
 ) {
     if !(body.x.is_finite() && (!p.is_rod() || spin.q.is_finite())) {
         out.flag_non_finite(i as u32);
     }
-    let shift2 = tip_shift2((body, spin), p, tips_at_build, &ctx.image);
     out.max_tip_shift2 = out.max_tip_shift2.max(shift2);
 }
 
@@ -1007,7 +1030,8 @@ fn gather_one<const RODS: bool, const FRICTION: bool, const ROTATION: bool, cons
             b.x = shifted(&b, int.dt, ctx.box_size, ctx.periodic);
             // Rods turn four at a time once their block is shifted (gather_chunk_portable).
             if !turns_in_lanes::<RODS, ROTATION>(int) {
-                end_drift(ctx, i, (&b, &s), p, tips_at_build, out);
+                let shift2 = tip_shift2((&b, &s), p, tips_at_build, &ctx.image);
+                end_drift(i, (&b, &s), p, shift2, out);
             }
         }
     }
@@ -1071,12 +1095,36 @@ fn fixed_contact<const FRICTION: bool, const ROTATION: bool, const DAMPING: bool
     } else {
         None
     };
-    if touch.is_none() && FRICTION && springs[k] != DVec3::ZERO {
+    match touch {
+        None => clear_fixed_contact::<FRICTION>(springs, record, k),
+        Some(_) if !record.is_empty() => record[k] = touch,
+        Some(_) => {}
+    }
+}
+
+/// Fixed contact `k` out of touch: its spring (with friction) zero, its record (when
+/// recording) empty.
+#[inline(always)]
+fn clear_fixed_contact<const FRICTION: bool>(
+    springs: &mut [DVec3],
+    record: &mut [Option<Touch>],
+    k: usize,
+) {
+    if FRICTION && springs[k] != DVec3::ZERO {
         springs[k] = DVec3::ZERO;
     }
     if !record.is_empty() {
-        record[k] = touch;
+        record[k] = None;
     }
+}
+
+/// Whether a particle whose centre stands `height` above the wall is out of its reach
+/// with both core ends: above twice its reach h + r, so that the rounding of
+/// [`wall_contact`]'s height (a few ulps of the coordinates) cannot put an end within r.
+/// Most particles of a bed are: they skip the end points and the two wall tests.
+#[inline(always)]
+fn clear_of_wall(height: f64, p: &Props) -> bool {
+    height > 2.0 * (p.half_core + p.radius)
 }
 
 /// The contacts of particle i (`body`) with the base spheres of its list entries
@@ -1144,6 +1192,12 @@ fn wall_forces<
 ) {
     let p = &ctx.kinds.props_in::<RODS>(i);
     let (ends, count) = end_offsets(spin, p);
+    if clear_of_wall(body.x.y - wall_y, p) {
+        for e in 0..count {
+            clear_fixed_contact::<FRICTION>(springs, record, e);
+        }
+        return;
+    }
     for (e, &end) in ends[..count].iter().enumerate() {
         let contact = wall_contact(body.x.y, end, p.radius, wall_y);
         let partner = chute_formats::Partner::Wall(e as u8);
