@@ -836,7 +836,8 @@ fn gather_chunk_portable<
         }
         let first = offset + first;
         turn_rods(ctx, first, (bodies, spins), int.dt);
-        let shifts2 = tip_shifts2(ctx, first, (bodies, spins), &tips[first..]);
+        let lookup = (&ctx.kinds, &ctx.image);
+        let shifts2 = tip_shifts2(lookup, first, (bodies, spins), &tips[first..]);
         for (m, (body, spin)) in bodies.iter().zip(spins.iter()).enumerate() {
             let p = &ctx.kinds.props_in::<RODS>(first + m);
             end_drift(first + m, (body, spin), p, shifts2[m], &mut out);
@@ -895,18 +896,18 @@ fn rotor_of(spin: &Spin, p: &Props) -> Rotor {
 /// first.
 #[inline(always)]
 fn tip_shifts2(
-    ctx: &Context,
+    (kinds, image): (&Kinds, &MinimumImage),
     first: usize,
     (bodies, spins): (&[Body], &[Spin]),
     tips_at_build: &[[DVec3; 2]],
 ) -> [f64; LANES] {
     let at = |m: usize| m.min(bodies.len() - 1);
     let x = V3::from_fn(|m| bodies[at(m)].x);
-    let half_core = F64x4::from_fn(|m| ctx.kinds.props(first + at(m)).half_core);
+    let half_core = F64x4::from_fn(|m| kinds.props(first + at(m)).half_core);
     let half = V3::from_fn(|m| spins[at(m)].u).scaled(half_core);
     let shift2 = |tip: V3<F64x4>, e: usize| {
         let built = V3::from_fn(|m| tips_at_build[at(m)][e]);
-        ctx.image.of_lanes(tip - built).length_squared().to_array()
+        image.of_lanes(tip - built).length_squared().to_array()
     };
     // x + (−h u) rounds as x − h u: the same bits as the end offsets of tip_shift2.
     let (low, high) = (shift2(x - half, 0), shift2(x + half, 1));
@@ -1428,4 +1429,115 @@ pub fn wrap(x: f64, l: f64) -> f64 {
         y = 0.0;
     }
     y
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use chute_formats::rng::SplitMix64;
+    use chute_model::random::RandomGeometry;
+
+    /// A rod (ζ = 3 paper proportions) and a sphere, as two species.
+    fn rod_and_sphere() -> [Props; 2] {
+        let rod = Props {
+            radius: 0.0625,
+            half_core: 0.125,
+            mass: 1.0,
+            inv_mass: 1.0,
+            inv_inertia_par: 1.0,
+            inv_inertia_perp: 1.0,
+        };
+        let sphere = Props {
+            half_core: 0.0,
+            ..rod
+        };
+        [rod, sphere]
+    }
+
+    /// tip_shifts2 over blocks of 1 to 4 particles of a rod–sphere mixture (centres
+    /// anywhere in a periodic box, so that some shifts cross it) gives, lane by lane, the
+    /// bits of tip_shift2: the rebuild decision cannot depend on the lanes.
+    #[test]
+    fn four_tip_shifts_are_four_single_ones() {
+        let props = rod_and_sphere();
+        let box_size = DVec3::new(3.0, 50.0, 2.0);
+        let image = MinimumImage::new(box_size, [true, false, true]);
+        let mut rng = SplitMix64::new(7);
+        for trial in 0..5_000 {
+            let len = 1 + trial % LANES;
+            let of: Vec<u16> = (0..len).map(|_| (rng.next_u64() % 2) as u16).collect();
+            let kinds = Kinds {
+                props: &props,
+                of: &of,
+            };
+            let mut bodies = vec![Body::default(); len];
+            let mut spins = vec![Spin::default(); len];
+            let mut tips = vec![[DVec3::ZERO; 2]; len];
+            for m in 0..len {
+                let x = DVec3::new(
+                    rng.range(0.0, box_size.x),
+                    rng.range(0.0, 10.0),
+                    rng.range(0.0, box_size.z),
+                );
+                bodies[m].x = x;
+                spins[m].u = rng.orientation() * DVec3::X;
+                let moved = Body {
+                    x: x + rng.vector(0.1),
+                    ..bodies[m]
+                };
+                let built = Spin {
+                    u: rng.orientation() * DVec3::X,
+                    ..spins[m]
+                };
+                tips[m] = super::tips((&moved, &built), kinds.props(m));
+            }
+            let lanes = tip_shifts2((&kinds, &image), 0, (&bodies, &spins), &tips);
+            for m in 0..len {
+                let one = tip_shift2((&bodies[m], &spins[m]), kinds.props(m), &tips[m], &image);
+                assert_eq!(lanes[m].to_bits(), one.to_bits(), "trial {trial}, lane {m}");
+            }
+        }
+    }
+
+    /// Wherever `clear_of_wall` lets a particle skip the wall, neither core end touches it,
+    /// also far from the origin (a wall at y = ±1e6, where an ulp of the height is 1e-10)
+    /// and just past the skip height; just below the reach the lowest end does touch.
+    #[test]
+    fn particles_clear_of_the_wall_touch_it_with_neither_end() {
+        let mut rng = SplitMix64::new(11);
+        for p in rod_and_sphere() {
+            let reach = p.half_core + p.radius;
+            for wall_y in [0.0, 1e6, -1e6, 0.3] {
+                for _ in 0..2_000 {
+                    let u = rng.orientation() * DVec3::X;
+                    let spin = Spin {
+                        u,
+                        ..Spin::default()
+                    };
+                    let (ends, count) = end_offsets(&spin, &p);
+                    let skip = wall_y + 2.0 * reach;
+                    for y in [
+                        f64::from_bits(skip.to_bits() + 1),
+                        skip + rng.range(0.0, 1.0),
+                    ] {
+                        if !clear_of_wall(y - wall_y, &p) {
+                            continue;
+                        }
+                        for &end in &ends[..count] {
+                            assert!(wall_contact(y, end, p.radius, wall_y).is_none());
+                        }
+                    }
+                    let lowest = ends[..count]
+                        .iter()
+                        .map(|e| e.y)
+                        .fold(f64::INFINITY, f64::min);
+                    let y = wall_y + 0.99 * p.radius - lowest;
+                    assert!(!clear_of_wall(y - wall_y, &p));
+                    assert!(ends[..count]
+                        .iter()
+                        .any(|&e| wall_contact(y, e, p.radius, wall_y).is_some()));
+                }
+            }
+        }
+    }
 }
