@@ -1516,10 +1516,7 @@ mod tests {
                     };
                     let (ends, count) = end_offsets(&spin, &p);
                     let skip = wall_y + 2.0 * reach;
-                    for y in [
-                        f64::from_bits(skip.to_bits() + 1),
-                        skip + rng.range(0.0, 1.0),
-                    ] {
+                    for y in [skip.next_up(), skip + rng.range(0.0, 1.0)] {
                         if !clear_of_wall(y - wall_y, &p) {
                             continue;
                         }

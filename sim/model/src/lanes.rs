@@ -162,26 +162,33 @@ mod pair {
         // SAFETY: SSE2 is enabled on every x86_64 target (checked by the cfg above).
         unsafe { [_mm_cvtsd_f64(x), _mm_cvtsd_f64(_mm_unpackhi_pd(x, x))] }
     }
-    #[inline(always)]
-    pub fn add(a: Pair, b: Pair) -> Pair {
-        // SAFETY: SSE2 is enabled on every x86_64 target (checked by the cfg above).
-        unsafe { _mm_add_pd(a, b) }
+    /// One SSE2 instruction per lane-wise operation of two [`Pair`]s.
+    macro_rules! lane_wise {
+        ($($(#[$doc:meta])* $name:ident => $intrinsic:ident;)*) => {$(
+            $(#[$doc])*
+            #[inline(always)]
+            pub fn $name(a: Pair, b: Pair) -> Pair {
+                // SAFETY: SSE2 is enabled on every x86_64 target (checked by the cfg above).
+                unsafe { $intrinsic(a, b) }
+            }
+        )*};
     }
-    #[inline(always)]
-    pub fn sub(a: Pair, b: Pair) -> Pair {
-        // SAFETY: SSE2 is enabled on every x86_64 target (checked by the cfg above).
-        unsafe { _mm_sub_pd(a, b) }
+
+    lane_wise! {
+        add => _mm_add_pd;
+        sub => _mm_sub_pd;
+        mul => _mm_mul_pd;
+        div => _mm_div_pd;
+        /// Per lane: all ones where the comparison holds (false with a NaN: ordered).
+        gt => _mm_cmpgt_pd;
+        lt => _mm_cmplt_pd;
+        ge => _mm_cmpge_pd;
+        le => _mm_cmple_pd;
+        /// Mask operations (a mask is a [`Pair`] of all-ones or all-zeros lanes).
+        and => _mm_and_pd;
+        or => _mm_or_pd;
     }
-    #[inline(always)]
-    pub fn mul(a: Pair, b: Pair) -> Pair {
-        // SAFETY: SSE2 is enabled on every x86_64 target (checked by the cfg above).
-        unsafe { _mm_mul_pd(a, b) }
-    }
-    #[inline(always)]
-    pub fn div(a: Pair, b: Pair) -> Pair {
-        // SAFETY: SSE2 is enabled on every x86_64 target (checked by the cfg above).
-        unsafe { _mm_div_pd(a, b) }
-    }
+
     /// −a: the sign bit flipped, as `f64`'s negation.
     #[inline(always)]
     pub fn neg(a: Pair) -> Pair {
@@ -193,27 +200,6 @@ mod pair {
     pub fn abs(a: Pair) -> Pair {
         // SAFETY: SSE2 is enabled on every x86_64 target (checked by the cfg above).
         unsafe { _mm_andnot_pd(_mm_set1_pd(-0.0), a) }
-    }
-    /// Per lane: all ones where the comparison holds (false with a NaN: ordered).
-    #[inline(always)]
-    pub fn gt(a: Pair, b: Pair) -> Pair {
-        // SAFETY: SSE2 is enabled on every x86_64 target (checked by the cfg above).
-        unsafe { _mm_cmpgt_pd(a, b) }
-    }
-    #[inline(always)]
-    pub fn lt(a: Pair, b: Pair) -> Pair {
-        // SAFETY: SSE2 is enabled on every x86_64 target (checked by the cfg above).
-        unsafe { _mm_cmplt_pd(a, b) }
-    }
-    #[inline(always)]
-    pub fn ge(a: Pair, b: Pair) -> Pair {
-        // SAFETY: SSE2 is enabled on every x86_64 target (checked by the cfg above).
-        unsafe { _mm_cmpge_pd(a, b) }
-    }
-    #[inline(always)]
-    pub fn le(a: Pair, b: Pair) -> Pair {
-        // SAFETY: SSE2 is enabled on every x86_64 target (checked by the cfg above).
-        unsafe { _mm_cmple_pd(a, b) }
     }
     /// Where `mask`, `a`, else `b`.
     #[inline(always)]
@@ -234,21 +220,10 @@ mod pair {
         // SAFETY: SSE2 is enabled on every x86_64 target (checked by the cfg above).
         unsafe { select(_mm_cmpunord_pd(a, a), b, _mm_min_pd(b, a)) }
     }
-    /// Mask operations (a mask is a [`Pair`] of all-ones or all-zeros lanes).
-    #[inline(always)]
-    pub fn and(a: Pair, b: Pair) -> Pair {
-        // SAFETY: SSE2 is enabled on every x86_64 target (checked by the cfg above).
-        unsafe { _mm_and_pd(a, b) }
-    }
     #[inline(always)]
     pub fn not(a: Pair) -> Pair {
         // SAFETY: SSE2 is enabled on every x86_64 target (checked by the cfg above).
         unsafe { _mm_xor_pd(a, _mm_castsi128_pd(_mm_set1_epi64x(-1))) }
-    }
-    #[inline(always)]
-    pub fn or(a: Pair, b: Pair) -> Pair {
-        // SAFETY: SSE2 is enabled on every x86_64 target (checked by the cfg above).
-        unsafe { _mm_or_pd(a, b) }
     }
     /// Whether either lane of the mask holds.
     #[inline(always)]
