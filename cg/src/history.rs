@@ -91,10 +91,10 @@ impl History {
                 estimated: false,
             },
             None => {
-                let (regime, detail) = crate::summary::regime_from_energy(&samples);
+                let v = crate::summary::regime_from_energy(reader.header(), &samples);
                 Verdict {
-                    regime,
-                    detail,
+                    regime: v.regime,
+                    detail: v.detail,
                     estimated: true,
                 }
             }

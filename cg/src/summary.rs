@@ -3,38 +3,21 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use chute_formats::{channels, EnergySample, Regime, TrajectoryReader};
+use chute_formats::{channels, EnergySample, RunHeader, TrajectoryReader};
+use chute_regime::{Drive, Monitor, Sample, Settings, Verdict};
 
 use crate::error::CgError;
 
-/// Regime from the kinetic-energy series when the file has no end record: compares the
-/// mean energy of the last quarter with the quarter before it.
-pub fn regime_from_energy(samples: &[EnergySample]) -> (Regime, String) {
-    if samples.len() < 8 {
-        return (
-            Regime::Undetermined,
-            format!("{} energy samples: too few to judge", samples.len()),
-        );
+/// The regime of a file that has no end record (a killed run, or one still running): its
+/// energy samples replayed through the regime monitor of `chute-regime` (the one chute-sim
+/// judges its runs with) with the default window and tolerances, judged at its last sample.
+pub fn regime_from_energy(header: &RunHeader, samples: &[EnergySample]) -> Verdict {
+    let drive = Drive::of_run(header);
+    let mut monitor = Monitor::new(drive, Settings::default_for(&drive));
+    for s in Sample::all_of(samples, header.particle_species.len()) {
+        monitor.push(s);
     }
-    let energy = |s: &EnergySample| s.translational + s.rotational;
-    let quarter = samples.len() / 4;
-    let mean = |slice: &[EnergySample]| slice.iter().map(energy).sum::<f64>() / slice.len() as f64;
-    let last = mean(&samples[samples.len() - quarter..]);
-    let before = mean(&samples[samples.len() - 2 * quarter..samples.len() - quarter]);
-    let peak = samples.iter().map(energy).fold(0.0, f64::max);
-    // Thresholds: a 10% rise between consecutive quarters is growth; an energy below 1% of
-    // its peak that still falls is decay to rest.
-    let detail = format!(
-        "mean kinetic energy {last:.4e} in the last quarter, {before:.4e} in the one before (peak {peak:.4e})"
-    );
-    let regime = if last > 1.1 * before {
-        Regime::Accelerating
-    } else if last < 0.01 * peak && last <= before {
-        Regime::Arrested
-    } else {
-        Regime::Steady
-    };
-    (regime, detail)
+    monitor.finish(samples.last().map_or(0.0, |s| s.time))
 }
 
 /// Human-readable summary of one trajectory file.
@@ -129,54 +112,18 @@ pub fn summarize(path: &Path) -> Result<String, CgError> {
             let _ = writeln!(out, "regime        {:?}: {}", end.regime, end.regime_detail);
         }
         None => {
-            let (regime, detail) = regime_from_energy(&reader.energy()?);
+            let v = regime_from_energy(h, &reader.energy()?);
             let _ = writeln!(
                 out,
                 "ended         no end record (run killed or still running)"
             );
             let _ = writeln!(
                 out,
-                "regime        {regime:?} (estimated by chute-cg from the energy series): {detail}"
+                "regime        {:?} (judged by chute-cg from the energy series, default window and tolerances): {}",
+                v.regime,
+                v.detail
             );
         }
     }
     Ok(out)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn series(f: impl Fn(usize) -> f64) -> Vec<EnergySample> {
-        (0..40)
-            .map(|k| EnergySample {
-                step: k as u64,
-                time: k as f64,
-                translational: f(k),
-                rotational: 0.0,
-                mean_velocity_x: 0.0,
-                base_traction: None,
-            })
-            .collect()
-    }
-
-    #[test]
-    fn regimes_of_simple_series() {
-        assert_eq!(
-            regime_from_energy(&series(|k| 1.0 + 0.1 * k as f64)).0,
-            Regime::Accelerating
-        );
-        assert_eq!(
-            regime_from_energy(&series(|k| 5.0 + (k % 2) as f64 * 0.01)).0,
-            Regime::Steady
-        );
-        assert_eq!(
-            regime_from_energy(&series(|k| (-(k as f64)).exp())).0,
-            Regime::Arrested
-        );
-        assert_eq!(
-            regime_from_energy(&series(|_| 1.0)[..3]).0,
-            Regime::Undetermined
-        );
-    }
 }

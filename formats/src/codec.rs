@@ -341,20 +341,34 @@ pub fn decode_checkpoint(b: &[u8]) -> Result<Checkpoint, FormatError> {
 pub fn encode_run_end(e: &RunEnd) -> Result<Vec<u8>, FormatError> {
     encode(&RUN_END, e)
 }
-/// Decodes a [`RunEnd`], of format 1.1 or, without its statistics, 1.0.
+/// Decodes a [`RunEnd`], of format 1.2, 1.1 (statistics without the plateau test) or 1.0
+/// (no statistics).
 pub fn decode_run_end(b: &[u8]) -> Result<RunEnd, FormatError> {
-    decode(&RUN_END, b).or_else(|e| {
-        let v0: RunEndV0 = decode(&RUN_END, b).map_err(|_| e)?;
-        Ok(RunEnd {
-            step: v0.step,
-            time: v0.time,
-            reason: v0.reason,
-            regime: v0.regime,
-            regime_detail: v0.regime_detail,
-            wall_seconds: v0.wall_seconds,
-            statistics: None,
+    decode(&RUN_END, b)
+        .or_else(|e| {
+            let v1: RunEndV1 = decode(&RUN_END, b).map_err(|_| e)?;
+            Ok(RunEnd {
+                step: v1.step,
+                time: v1.time,
+                reason: v1.reason,
+                regime: v1.regime,
+                regime_detail: v1.regime_detail,
+                wall_seconds: v1.wall_seconds,
+                statistics: v1.statistics.map(RegimeStatisticsV1::upgrade),
+            })
         })
-    })
+        .or_else(|e: FormatError| {
+            let v0: RunEndV0 = decode(&RUN_END, b).map_err(|_| e)?;
+            Ok(RunEnd {
+                step: v0.step,
+                time: v0.time,
+                reason: v0.reason,
+                regime: v0.regime,
+                regime_detail: v0.regime_detail,
+                wall_seconds: v0.wall_seconds,
+                statistics: None,
+            })
+        })
 }
 
 /// [`RunEnd`] as format 1.0 wrote it.
@@ -366,4 +380,51 @@ struct RunEndV0 {
     regime: crate::Regime,
     regime_detail: String,
     wall_seconds: f64,
+}
+
+/// [`RunEnd`] as format 1.1 wrote it.
+#[derive(serde::Deserialize)]
+struct RunEndV1 {
+    step: u64,
+    time: f64,
+    reason: crate::EndReason,
+    regime: crate::Regime,
+    regime_detail: String,
+    wall_seconds: f64,
+    statistics: Option<RegimeStatisticsV1>,
+}
+
+/// [`crate::RegimeStatistics`] as format 1.1 wrote it (no plateau test).
+#[derive(serde::Deserialize)]
+struct RegimeStatisticsV1 {
+    window: [f64; 2],
+    steady_start: Option<f64>,
+    averaging_window: Option<[f64; 2]>,
+    acceleration: crate::Estimate,
+    velocity_slope: crate::Estimate,
+    traction_ratio: crate::Estimate,
+    kinetic_energy_trend: crate::Estimate,
+    mean_velocity_x: crate::Estimate,
+    kinetic_energy: crate::Estimate,
+    correlation_time: f64,
+    blocks: u32,
+}
+
+impl RegimeStatisticsV1 {
+    fn upgrade(self) -> crate::RegimeStatistics {
+        crate::RegimeStatistics {
+            window: self.window,
+            steady_start: self.steady_start,
+            averaging_window: self.averaging_window,
+            acceleration: self.acceleration,
+            velocity_slope: self.velocity_slope,
+            traction_ratio: self.traction_ratio,
+            kinetic_energy_trend: self.kinetic_energy_trend,
+            mean_velocity_x: self.mean_velocity_x,
+            kinetic_energy: self.kinetic_energy,
+            correlation_time: self.correlation_time,
+            blocks: self.blocks,
+            plateau: None,
+        }
+    }
 }

@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 /// Major version of the file format. Readers refuse files with a larger major version.
 pub const FORMAT_MAJOR: u16 = 1;
 /// Minor version of the file format (appended fields only).
-pub const FORMAT_MINOR: u16 = 1;
+pub const FORMAT_MINOR: u16 = 2;
 
 /// Contact partner index encoding: values below [`BASE_FLAG`] are flowing particles.
 pub const BASE_FLAG: u32 = 0x8000_0000;
@@ -233,6 +233,10 @@ pub enum Regime {
     Accelerating,
     /// Too short a series to say.
     Undetermined,
+    /// The stress balance holds but the flow has not reached its plateau: the transient is
+    /// not over before the window, or ⟨v_x⟩ or the kinetic energy still drift across it
+    /// (format 1.2; a 1.1 reader cannot decode the end record of a run that ended so).
+    Relaxing,
 }
 
 /// Why a run (or a part of it) ended.
@@ -311,6 +315,44 @@ pub struct RegimeStatistics {
     pub correlation_time: f64,
     /// Number of blocks the errors were estimated from.
     pub blocks: u32,
+    /// The plateau test (format 1.2; `None` in files of format 1.1).
+    pub plateau: Option<PlateauTest>,
+}
+
+/// The plateau test of a judged window (format 1.2): where the transient ends, how much
+/// the window still drifts, and the exponential approach it drifts along.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PlateauTest {
+    /// Largest relative drift per window length of ⟨v_x⟩ and of the kinetic energy for a
+    /// steady verdict (`run.drift_tolerance`).
+    pub drift_tolerance: f64,
+    /// End of the initial transient: the latest MSER-5 truncation point of ⟨v_x⟩, the
+    /// kinetic energy and the traction ratio over the run up to the window's end; `None`
+    /// when one of them has not ended in the first half of the run.
+    pub transient_end: Option<f64>,
+    /// Relative drift of ⟨v_x⟩ per window length (slope × window / mean).
+    pub velocity_drift: Estimate,
+    /// Relative drift of the kinetic energy per window length.
+    pub kinetic_energy_drift: Estimate,
+    /// The fitted approach v∞ − A e^(−t/T) of ⟨v_x⟩, where the fit is determined (windows
+    /// judged relaxing).
+    pub approach: Option<PlateauApproach>,
+}
+
+/// ⟨v_x⟩(t) ≈ v∞ − A e^(−(t − t₀)/T), fitted over the run's last stretch (format 1.2).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PlateauApproach {
+    /// The plateau v∞ with its standard error.
+    pub plateau: Estimate,
+    /// The amplitude A at t₀.
+    pub amplitude: f64,
+    /// The relaxation time T.
+    pub relaxation_time: f64,
+    /// The origin t₀ of the fit.
+    pub origin: f64,
+    /// The earliest end of a window (of the run's length) over which the fitted curve
+    /// changes by at most half the drift tolerance: when the run would be steady.
+    pub steady_by: f64,
 }
 
 /// Tangential spring of one contact, kept while the pair overlaps.

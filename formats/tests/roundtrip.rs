@@ -94,15 +94,35 @@ fn format_1_0_payloads_decode_without_the_appended_fields() {
     assert_eq!(new.last(), Some(&0));
     let old = &new[..new.len() - 1];
     assert_eq!(decode_run_end(old).unwrap(), end);
-    // A 1.1 payload with statistics is longer by the tag and the statistics.
+    // A 1.2 payload with statistics is longer by the tag, the 1.1 statistics and the
+    // plateau test.
     let with = encode_run_end(&run_end(5)).unwrap();
-    assert_eq!(with.len(), new.len() + STATISTICS_BYTES);
+    assert_eq!(with.len(), new.len() + STATISTICS_BYTES + PLATEAU_BYTES);
 }
 
-/// Bytes of `Some(statistics())` after the tag, as FORMAT.md adds them up: window 16,
-/// steady_start 1 (None), averaging_window 1 + 16, six estimates of 16, correlation_time
-/// 8, blocks 4.
+#[test]
+fn format_1_1_end_records_decode_without_the_plateau_test() {
+    // The 1.1 RunEnd is the 1.2 one without the trailing Option<PlateauTest> of its
+    // statistics: dropping those bytes leaves what a 1.1 writer wrote.
+    let end = run_end(5);
+    let new = encode_run_end(&end).unwrap();
+    let old = &new[..new.len() - PLATEAU_BYTES];
+    let decoded = decode_run_end(old).unwrap();
+    let mut expected = end.clone();
+    expected.statistics.as_mut().unwrap().plateau = None;
+    assert_eq!(decoded, expected);
+    // And a 1.1 reader's view of a 1.2 record (trailing bytes ignored) is the same record
+    // less its plateau test: the 1.1 layout is a prefix.
+    assert_eq!(&encode_run_end(&expected).unwrap()[..old.len() - 1], &old[..old.len() - 1]);
+}
+
+/// Bytes of `Some(statistics())` after the tag up to the plateau test, as FORMAT.md adds
+/// them up: window 16, steady_start 1 (None), averaging_window 1 + 16, six estimates of 16,
+/// correlation_time 8, blocks 4.
 const STATISTICS_BYTES: usize = 16 + 1 + 17 + 6 * 16 + 8 + 4;
+/// Bytes of the plateau test of `statistics()` (format 1.2): tag 1, drift_tolerance 8,
+/// transient_end 1 + 8, two estimates of 16, approach 1 + estimate 16 + four f64.
+const PLATEAU_BYTES: usize = 1 + 8 + 9 + 2 * 16 + 1 + 16 + 4 * 8;
 
 #[test]
 fn trailing_bytes_of_a_newer_minor_version_are_ignored() {

@@ -186,6 +186,7 @@ struct RunSection {
     average_duration: Option<Spanned<f64>>,
     window: Option<Spanned<f64>>,
     steady_tolerance: Option<Spanned<f64>>,
+    drift_tolerance: Option<Spanned<f64>>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -1355,13 +1356,10 @@ fn output_cadence(ctx: &Ctx, o: Option<&OutputSection>, dt: f64) -> Result<Outpu
     })
 }
 
-/// Default window of the regime monitor, in units of √(l/g): long enough for 5 blocks of
-/// 5 correlation times of a dense flow (whose mean velocity decorrelates over about one
-/// √(l/g)) and to resolve a creep of 1 % of g sin θ at 2σ in the flows tried.
-pub const DEFAULT_WINDOW: f64 = 40.0;
+pub use crate::regime::DEFAULT_WINDOW;
 
 /// The regime monitor's settings: `run.until`, `run.window`, `run.steady_tolerance`,
-/// `run.average_duration` (`run.max_duration` is the run length of `until = "steady"`).
+/// `run.drift_tolerance`, `run.average_duration` (`run.max_duration` is the run length of `until = "steady"`).
 /// `time_unit` is √(l/g).
 fn monitor_settings(
     ctx: &Ctx,
@@ -1382,6 +1380,13 @@ fn monitor_settings(
         Some(crate::regime::STEADY_TOLERANCE),
         |x| x > 0.0 && x < 1.0,
         "must be in (0, 1) (a fraction of g sin θ)",
+    )?;
+    let drift_tolerance = ctx.real(
+        &r.drift_tolerance,
+        "run.drift_tolerance",
+        Some(crate::regime::DRIFT_TOLERANCE),
+        |x| x > 0.0 && x < 1.0,
+        "must be in (0, 1) (a relative change per window)",
     )?;
     let steady_only = [
         (
@@ -1425,6 +1430,7 @@ fn monitor_settings(
     Ok(crate::regime::Settings {
         window,
         tolerance,
+        drift_tolerance,
         average_duration,
     })
 }

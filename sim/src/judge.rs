@@ -16,6 +16,8 @@ use crate::resume::energy_through;
 pub struct Overrides {
     /// Tolerance on |a| / (g sin θ) (`run.steady_tolerance`).
     pub tolerance: Option<f64>,
+    /// Largest relative drift per window of ⟨v_x⟩ and KE (`run.drift_tolerance`).
+    pub drift_tolerance: Option<f64>,
     /// Length of a judged window (`run.window`).
     pub window: Option<f64>,
     /// Flow recorded after the first steady window before stopping (`run.average_duration`).
@@ -93,6 +95,12 @@ pub fn replay(input: &Path, overrides: &Overrides) -> anyhow::Result<Replay> {
 fn settings_of(run: &Settings, o: &Overrides) -> anyhow::Result<Settings> {
     let window = o.window.unwrap_or(run.window);
     let tolerance = o.tolerance.unwrap_or(run.tolerance);
+    let drift_tolerance = o.drift_tolerance.unwrap_or(run.drift_tolerance);
+    if !(drift_tolerance > 0.0 && drift_tolerance < 1.0) {
+        anyhow::bail!(
+            "--drift-tolerance {drift_tolerance}: must lie in (0, 1) (a relative change per window)"
+        );
+    }
     if !(window > 0.0 && window.is_finite()) {
         anyhow::bail!("--window {window}: must be a positive time");
     }
@@ -110,6 +118,7 @@ fn settings_of(run: &Settings, o: &Overrides) -> anyhow::Result<Settings> {
     Ok(Settings {
         window,
         tolerance,
+        drift_tolerance,
         average_duration: Some(average),
     })
 }
@@ -124,7 +133,7 @@ fn checks(samples: &[Sample], drive: &Drive, s: &Settings, end: f64) -> Vec<Chec
             let window = (t1 - s.window, t1);
             Check {
                 window,
-                verdict: judge(samples, window, drive, s.tolerance),
+                verdict: judge(samples, window, drive, s),
             }
         })
         .collect()

@@ -126,6 +126,10 @@ struct JudgeArgs {
     /// Tolerance on |a| / (g sin θ) for steady flow (`run.steady_tolerance`).
     #[arg(long)]
     tolerance: Option<f64>,
+    /// Largest relative drift of ⟨v_x⟩ and of the kinetic energy per window for steady
+    /// flow (`run.drift_tolerance`, default 0.02).
+    #[arg(long)]
+    drift_tolerance: Option<f64>,
     /// Length of a judged window, in the scene's time unit (`run.window`).
     #[arg(long)]
     window: Option<f64>,
@@ -402,6 +406,7 @@ fn plan_engine(cfg: &RunConfig, scene: Option<&Scene>) -> (Option<Plan>, String)
 fn rejudge(args: &JudgeArgs) -> anyhow::Result<ExitCode> {
     let overrides = judge::Overrides {
         tolerance: args.tolerance,
+        drift_tolerance: args.drift_tolerance,
         window: args.window,
         average_duration: args.average,
     };
@@ -603,24 +608,36 @@ fn check_resume_limits(
 fn print_replay(input: &Path, r: &judge::Replay, checks: bool) {
     let s = &r.settings;
     println!(
-        "{}: {} energy samples to t = {:.4}; window {:.4}, tolerance {}, averaging {:.4}",
+        "{}: {} energy samples to t = {:.4}; window {:.4}, tolerance {}, drift tolerance {}, averaging {:.4}",
         input.display(),
         r.samples,
         r.last_time,
         s.window,
         s.tolerance,
+        s.drift_tolerance,
         s.average_duration.unwrap_or(s.window)
     );
     if checks {
-        println!("# t_start t_end verdict a/(g sin θ) error <v_x>");
+        println!("# t_start t_end verdict a/(g sin θ) error <v_x> v_x_drift error ke_drift error transient_end");
         for c in &r.checks {
             let st = c.verdict.statistics.as_ref();
             let a = st.map_or(f64::NAN, |st| st.acceleration.value);
             let e = st.map_or(f64::NAN, |st| st.acceleration.error);
             let v = st.map_or(f64::NAN, |st| st.mean_velocity_x.value);
+            let p = st.and_then(|st| st.plateau);
+            let nan = chute_sim::stats::Estimate {
+                value: f64::NAN,
+                error: f64::NAN,
+            };
+            let dv = p.map_or(nan, |p| p.velocity_drift);
+            let dk = p.map_or(nan, |p| p.kinetic_energy_drift);
+            let te = p.and_then(|p| p.transient_end).unwrap_or(f64::NAN);
             let name = regime::regime_name(c.verdict.regime);
             let (t0, t1) = c.window;
-            println!("{t0:.4} {t1:.4} {name} {a:+.5} {e:.5} {v:.5}");
+            println!(
+                "{t0:.4} {t1:.4} {name} {a:+.5} {e:.5} {v:.5} {:+.5} {:.5} {:+.5} {:.5} {te:.4}",
+                dv.value, dv.error, dk.value, dk.error
+            );
         }
     }
     match r.stop {

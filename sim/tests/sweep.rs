@@ -396,6 +396,7 @@ fn write_lattice_run(path: &Path, header: &chute_formats::RunHeader, frames: usi
             kinetic_energy: none,
             correlation_time: 0.1,
             blocks: 5,
+            plateau: None,
         }),
     })
     .unwrap();

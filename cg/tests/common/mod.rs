@@ -3,7 +3,7 @@
 
 use chute_cg::FramePair;
 use chute_formats::{
-    BaseParticles, ContactFrame, ContactLaw, Estimate, ParticleFrame, RegimeStatistics, RunHeader,
+    BaseParticles, ContactFrame, ContactLaw, Estimate, ParticleFrame, PlateauTest, RegimeStatistics, RunHeader,
     Species, Units, FORMAT_MAJOR, FORMAT_MINOR,
 };
 
@@ -129,5 +129,12 @@ pub fn steady_over(window: [f64; 2]) -> RegimeStatistics {
         kinetic_energy: e,
         correlation_time: 0.1,
         blocks: 5,
+        plateau: Some(PlateauTest {
+            drift_tolerance: 0.02,
+            transient_end: Some(window[0] - 1.0),
+            velocity_drift: e,
+            kinetic_energy_drift: e,
+            approach: None,
+        }),
     }
 }

@@ -151,6 +151,19 @@ pub fn statistics() -> RegimeStatistics {
         kinetic_energy: estimate(0.75),
         correlation_time: 0.125,
         blocks: 16,
+        plateau: Some(PlateauTest {
+            drift_tolerance: 0.02,
+            transient_end: Some(0.875),
+            velocity_drift: estimate(0.004),
+            kinetic_energy_drift: estimate(-0.006),
+            approach: Some(PlateauApproach {
+                plateau: estimate(1.3),
+                amplitude: 0.2,
+                relaxation_time: 4.5,
+                origin: 0.25,
+                steady_by: 9.75,
+            }),
+        }),
     }
 }
 

@@ -4,7 +4,7 @@
 
 use chute_formats::rng::SplitMix64;
 use chute_formats::Regime;
-use chute_sim::regime::{judge, Drive, Monitor, Sample, Settings, Verdict};
+use chute_regime::{judge, Drive, Monitor, Sample, Settings, Verdict};
 use glam::DVec3;
 
 const MASS: f64 = 400.0;
@@ -17,6 +17,17 @@ fn drive() -> Drive {
         mass: MASS,
         gravity: DVec3::new(theta.sin(), -theta.cos(), 0.0),
         energy_scale: 1.0,
+        time_unit: 1.0,
+    }
+}
+
+/// Settings with the default tolerances and the given window.
+fn settings(window: f64, average_duration: Option<f64>) -> Settings {
+    Settings {
+        window,
+        tolerance: 0.01,
+        drift_tolerance: 0.02,
+        average_duration,
     }
 }
 
@@ -54,7 +65,7 @@ fn flow(duration: f64, noise: f64, seed: u64, v: impl Fn(f64) -> f64) -> Vec<Sam
 }
 
 fn verdict(samples: &[Sample], window: (f64, f64)) -> Verdict {
-    judge(samples, window, &drive(), 0.01)
+    judge(samples, window, &drive(), &settings(window.1 - window.0, None))
 }
 
 /// a / (g sin θ) = `fraction`: the velocity gained per time unit.
@@ -87,19 +98,84 @@ fn steady_flow_with_noise_is_steady() {
 }
 
 #[test]
-fn creep_below_the_tolerance_is_steady_and_above_it_accelerates() {
-    // 0.5 % of g sin θ is within the 1 % tolerance once resolved; 3 % is beyond it.
+fn creep_below_the_tolerance_relaxes_and_above_it_accelerates() {
+    // 0.5 % of g sin θ is within the 1 % tolerance of the balance, but over a window of 80
+    // it changes ⟨v_x⟩ by 8 %: the flow balances and still drifts, so it is relaxing, not
+    // steady. 3 % is beyond the balance's tolerance.
     let slow = flow(100.0, 0.02, 2, |t| 2.0 + creep(0.005) * t);
     let v = verdict(&slow, (20.0, 100.0));
-    assert_eq!(v.regime, Regime::Steady, "{}", v.detail);
-    let a = v.statistics.unwrap().acceleration;
+    assert_eq!(v.regime, Regime::Relaxing, "{}", v.detail);
+    let st = v.statistics.unwrap();
+    let a = st.acceleration;
     assert!((a.value - 0.005).abs() < 3.0 * a.error, "{a:?}");
+    let drift = st.plateau.unwrap().velocity_drift;
+    let expected = creep(0.005) * 80.0 / (2.0 + creep(0.005) * 60.0);
+    assert!((drift.value - expected).abs() < 3.0 * drift.error, "{drift:?}");
 
     let fast = flow(100.0, 0.02, 3, |t| 2.0 + creep(0.03) * t);
     let v = verdict(&fast, (20.0, 100.0));
     assert_eq!(v.regime, Regime::Accelerating, "{}", v.detail);
     let a = v.statistics.unwrap().acceleration;
     assert!((a.value - 0.03).abs() < 3.0 * a.error, "{a:?}");
+}
+
+#[test]
+fn a_slow_exponential_approach_is_relaxing_with_its_plateau() {
+    // The demo's case: ⟨v_x⟩ = 0.66 − 0.3 e^(−t/40) judged over t = 31..49 (window 18):
+    // a/(g sin θ) ≈ 0.65 % (balanced), but ⟨v_x⟩ rises by about 9 % across the window.
+    // The verdict is relaxing; the fit over the last three windows finds v∞ = 0.66 within
+    // 3 of its errors, and says the run is steady only well after t = 49.
+    for seed in 0..5 {
+        let s = flow(49.0, 0.005, 40 + seed, |t| 0.66 - 0.3 * (-t / 40.0).exp());
+        let v = verdict(&s, (31.0, 49.0));
+        assert_eq!(v.regime, Regime::Relaxing, "{}", v.detail);
+        let p = v.statistics.unwrap().plateau.unwrap();
+        let fit = p.approach.expect("fit determined");
+        assert!(
+            (fit.plateau.value - 0.66).abs() < 3.0 * fit.plateau.error,
+            "seed {seed}: {fit:?}"
+        );
+        // Half the 2 % tolerance over a window of 18: 0.3 e^(−s/40) (1 − e^(−18/40)) ≤
+        // 0.0066 at s ≥ 112, so steady by about 130 (the fit's T, from three windows of
+        // a slow approach, is uncertain by tens of per cent: a wide range).
+        assert!((80.0..200.0).contains(&fit.steady_by), "{fit:?}");
+    }
+}
+
+#[test]
+fn a_step_inside_the_window_is_not_steady() {
+    // ⟨v_x⟩ jumps from 1.6 to 2 at t = 40 (a layer that suddenly dilates), judged over
+    // 20..60: the transient ends after the window starts.
+    let s = flow(60.0, 0.02, 50, |t| if t < 40.0 { 1.6 } else { 2.0 });
+    let v = verdict(&s, (20.0, 60.0));
+    assert_ne!(v.regime, Regime::Steady, "{}", v.detail);
+    let end = chute_regime::transient_end(&s, 60.0);
+    assert!(end.is_none_or(|t| t > 39.0), "{end:?}");
+}
+
+#[test]
+fn drifting_windows_are_refused_and_stationary_ones_accepted_at_the_stated_rate() {
+    // 100 seeds each. Stationary flows (⟨v_x⟩ = 2, noise 0.02): steady in at least 80 % of
+    // the windows (each drift test refuses 5 % of stationary windows at 2σ, and the block
+    // errors run ~11 % low; measured: see the assertion message), never accelerating or
+    // arrested. Flows drifting 5 % per window with the balance held (a ≈ 0.24 % of
+    // g sin θ): refused in at least 95 %.
+    let (mut steady, mut wrong) = (0, 0);
+    let mut refused = 0;
+    for seed in 0..100 {
+        let s = flow(60.0, 0.02, 1_000 + seed, |_| 2.0);
+        match verdict(&s, (20.0, 60.0)).regime {
+            Regime::Steady => steady += 1,
+            Regime::Accelerating | Regime::Arrested => wrong += 1,
+            _ => {}
+        }
+        let d = flow(60.0, 0.02, 2_000 + seed, |t| 2.0 * (1.0 + 0.05 * t / 40.0));
+        if verdict(&d, (20.0, 60.0)).regime != Regime::Steady {
+            refused += 1;
+        }
+    }
+    assert!(steady >= 80 && wrong == 0, "{steady} steady, {wrong} wrong of 100");
+    assert!(refused >= 95, "{refused} of 100 drifting windows refused");
 }
 
 #[test]
@@ -128,11 +204,7 @@ fn decay_to_rest_is_arrested() {
 
     // A run with until = "steady" stops at the first check that finds the bed at rest:
     // windows of 10 end every 2.5; the one ending at 32.5 has its last block at rest.
-    let settings = Settings {
-        window: 10.0,
-        tolerance: 0.01,
-        average_duration: Some(10.0),
-    };
+    let settings = settings(10.0, Some(10.0));
     let mut m = Monitor::new(drive(), settings);
     s.iter().for_each(|x| m.push(*x));
     let stop = m.stop_time().expect("stops at rest");
@@ -141,13 +213,24 @@ fn decay_to_rest_is_arrested() {
 }
 
 #[test]
-fn a_large_burst_does_not_read_as_acceleration() {
+fn a_large_burst_does_not_read_as_acceleration_or_drift() {
     // A steady flow whose velocity jumps by 50 % for about one time unit in the middle of
-    // the window (an avalanche through the layer), symmetric in time: no trend.
+    // the window (an avalanche through the layer), symmetric in time: no acceleration and
+    // no drift. At 25 noise σ the burst is an event the rest of the series does not
+    // share, and MSER cuts it off as a transient: the window is then not called steady
+    // either, which is what the standard tools say of such a series too.
     let burst = |t: f64| 2.0 * (1.0 + 0.5 * (-((t - 60.0) / 0.7).powi(2)).exp());
     let s = flow(100.0, 0.02, 7, burst);
     let v = verdict(&s, (20.0, 100.0));
-    assert_eq!(v.regime, Regime::Steady, "{}", v.detail);
+    assert!(
+        matches!(v.regime, Regime::Relaxing | Regime::Steady),
+        "{}",
+        v.detail
+    );
+    let st = v.statistics.unwrap();
+    assert!(st.acceleration.value.abs() < 2.0 * st.acceleration.error + 0.01);
+    let d = st.plateau.unwrap().velocity_drift;
+    assert!(d.value.abs() < 2.0 * d.error, "{d:?}");
 }
 
 #[test]
@@ -176,11 +259,7 @@ fn monitor_stops_after_the_averaging_window_and_records_it() {
     // steady window and the verdict judges the averaging window.
     let settle = |t: f64| 2.0 - 1.5 * (-t / 3.0).exp();
     let s = flow(200.0, 0.02, 10, settle);
-    let settings = Settings {
-        window: 20.0,
-        tolerance: 0.01,
-        average_duration: Some(30.0),
-    };
+    let settings = settings(20.0, Some(30.0));
     let mut m = Monitor::new(drive(), settings);
     let mut stop = None;
     for x in &s {
@@ -217,11 +296,7 @@ fn monitor_stops_after_the_averaging_window_and_records_it() {
 #[test]
 fn fixed_length_runs_average_from_the_start_of_the_steady_stretch() {
     let s = flow(120.0, 0.02, 11, |t| 2.0 - 1.5 * (-t / 3.0).exp());
-    let settings = Settings {
-        window: 20.0,
-        tolerance: 0.01,
-        average_duration: None,
-    };
+    let settings = settings(20.0, None);
     let mut m = Monitor::new(drive(), settings);
     s.iter().for_each(|x| m.push(*x));
     assert_eq!(m.stop_time(), None);

@@ -1,5 +1,6 @@
-//! Flow-regime monitor: arrested, steady or accelerating, judged with error bars on moving
-//! windows of the energy channel (mean velocity, kinetic energy and base traction).
+//! Flow-regime monitor: arrested, steady, relaxing or accelerating, judged with error bars
+//! on moving windows of the energy channel (mean velocity, kinetic energy and base
+//! traction).
 //!
 //! # What is measured on a window
 //! The momentum balance of the flowing mass M is exact: M d⟨v_x⟩/dt = M g sin θ − F_x, with
@@ -8,24 +9,41 @@
 //! and the mean of g sin θ − F_x/M over the samples. Their errors are independent (the first
 //! is set by the slow velocity fluctuations, the second by the sampling of fast contact
 //! forces), so they are combined with inverse-variance weights, after a check that they
-//! agree within 3σ. Beside a: the kinetic-energy trend (slope × window / mean), the
-//! traction ratio F_x/|F_y| (tan θ in steady flow), ⟨v_x⟩ and the mean kinetic energy, each
-//! with a standard error from block averages (`crate::stats`, blocks of 5 correlation
-//! times, which the monitor measures on each window).
+//! agree within 3σ. Beside a: the traction ratio F_x/|F_y| (tan θ in steady flow), ⟨v_x⟩
+//! and the mean kinetic energy, each with a standard error from block averages
+//! ([`crate::stats`], blocks of 5 correlation times, measured on each window), and the
+//! plateau test:
+//! - the end of the initial transient, by MSER-5 ([`crate::transient`]) on ⟨v_x⟩, the
+//!   kinetic energy and the traction ratio over the run up to the window's end, the latest
+//!   of the three;
+//! - the relative drift of ⟨v_x⟩ and of the kinetic energy per window length
+//!   ([`crate::drift`]), with standard errors from the correlated residuals.
 //!
-//! # The verdict (a in units of g sin θ, tolerance `tol`, default 1 %)
+//! The balance alone is not enough: in a dense flow, an acceleration of 1 % of g sin θ
+//! held over one window changes ⟨v_x⟩ by 10–25 %, so a flow that balances its stresses to
+//! the tolerance can still be far from its plateau.
+//!
+//! # The verdict (a in units of g sin θ, tolerance `tol`, default 1 %; drift tolerance
+//! `dtol`, default 2 % per window)
 //! - arrested: the kinetic energy per particle of the last block is below
 //!   [`REST_LEVEL`] m g l (speeds below 0.5 % of √(g l)), or the flow decelerates
 //!   (a + 2σ < −tol) at a rate that stops it within one more window;
 //! - accelerating: a − 2σ > tol;
-//! - steady: |a| + 2σ ≤ tol and no kinetic-energy trend at 2σ beyond
-//!   [`KE_TREND_TOLERANCE`] plus what the allowed creep gives the mean flow's KE;
+//! - relaxing: |a| + 2σ ≤ tol, but the transient ends after the window starts, or ⟨v_x⟩ or
+//!   the kinetic energy drift significantly (|drift| > 2σ) or beyond dtol; the verdict
+//!   then carries the fitted approach v∞ − A e^(−t/T) and when the run would be flat;
+//! - steady: |a| + 2σ ≤ tol, the transient ended before the window, and both drifts are
+//!   consistent with zero at 2σ, within dtol and resolved to it (σ ≤ dtol);
 //! - undetermined: anything else, with the reason (a window too short to resolve tol at
-//!   2σ, fewer than 5 blocks, a slow deceleration, estimates of a that disagree).
+//!   2σ, fewer than 5 blocks, a slow deceleration, estimates of a that disagree, a drift
+//!   too noisy to resolve).
 //!
-//! 2σ is a 95 % two-sided test: a window of a steady flow is called steady unless its a
-//! comes out more than 2σ from zero (and tol), so about 1 window in 40 of a flow that is
-//! exactly steady lands in "undetermined", never in "accelerating" unless a > tol.
+//! 2σ is a 95 % two-sided test per channel: a window of an exactly steady flow is refused
+//! by one of the two drift tests (or a chance MSER cut) in about 1 window in 7 (86 of 100
+//! synthetic stationary windows were steady in the test
+//! `drifting_windows_are_refused_and_stationary_ones_accepted_at_the_stated_rate`, whose
+//! drifting windows of 5 % per window were all refused), and is then judged again a
+//! quarter window later.
 //!
 //! # Moving windows
 //! Windows of length `window` end at the check times k · window/4. A run with
@@ -35,24 +53,29 @@
 //! The monitor's state is a pure function of the samples, so a resumed run, which replays
 //! the samples of its earlier parts, reaches the same decisions at the same steps.
 
-use chute_formats::{Estimate, Regime, RegimeStatistics};
+use chute_formats::{Estimate, PlateauApproach, PlateauTest, Regime, RegimeStatistics};
 use glam::DVec3;
 
+use crate::drift::{fit_approach, relative_drift};
 use crate::stats::{self, MIN_BLOCKS};
+use crate::transient::{mser, MSER_BATCH};
 
 /// Kinetic energy per particle, in units of m g l, below which the bed is at rest.
 pub const REST_LEVEL: f64 = 1e-5;
-/// Largest relative change of the kinetic energy across a steady window, beyond its 2σ and
-/// beyond what the mean flow's allowed creep gives it (2 tol g sin θ W / ⟨v_x⟩ for
-/// KE ∝ v_x²): 10 %. It catches a KE that drifts while ⟨v_x⟩ does not (a layer dilating or
-/// compacting, a growing granular temperature).
-pub const KE_TREND_TOLERANCE: f64 = 0.1;
 /// Default tolerance on |a| / (g sin θ) for a steady verdict.
 pub const STEADY_TOLERANCE: f64 = 0.01;
+/// Default largest relative drift of ⟨v_x⟩ and of the kinetic energy per window length
+/// for a steady verdict (`run.drift_tolerance`).
+pub const DRIFT_TOLERANCE: f64 = 0.02;
+/// Default window of the regime monitor, in units of √(l/g): long enough for 5 blocks of
+/// the correlation times of the flows tried and to resolve a creep of 1 % of g sin θ at 2σ.
+pub const DEFAULT_WINDOW: f64 = 40.0;
 /// Number of standard errors of the tests (two-sided 95 %).
 pub const SIGNIFICANCE: f64 = 2.0;
 /// Checks per window length (windows overlap by three quarters).
 pub const CHECKS_PER_WINDOW: f64 = 4.0;
+/// Window lengths of the run's end that the approach v∞ − A e^(−t/T) is fitted over.
+pub const APPROACH_WINDOWS: f64 = 3.0;
 
 /// One energy sample as the monitor sees it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -77,6 +100,11 @@ impl Sample {
             traction: e.base_traction.map(DVec3::from_array),
         }
     }
+
+    /// The samples of a file's energy records.
+    pub fn all_of(energy: &[chute_formats::EnergySample], particles: usize) -> Vec<Sample> {
+        energy.iter().map(|e| Sample::of(e, particles)).collect()
+    }
 }
 
 /// What drives the flow: the constants the verdict needs.
@@ -88,12 +116,14 @@ pub struct Drive {
     pub gravity: DVec3,
     /// m g l of one particle (the energy unit of [`REST_LEVEL`]).
     pub energy_scale: f64,
+    /// √(l/g), the time unit of [`DEFAULT_WINDOW`].
+    pub time_unit: f64,
 }
 
 impl Drive {
     /// The drive of the run a file header describes: its flowing mass, its gravity and the
-    /// m g l of its first species (the run loop and `chute-sim judge` both take it from
-    /// the header, so a replayed verdict uses the same constants as the live one).
+    /// m g l of its first species (the run loop, `chute-sim judge` and chute-cg all take it
+    /// from the header, so a replayed verdict uses the same constants as the live one).
     pub fn of_run(header: &chute_formats::RunHeader) -> Drive {
         let mass = header
             .particle_species
@@ -103,10 +133,12 @@ impl Drive {
         let gravity = DVec3::from_array(header.gravity);
         let first = &header.species[0];
         let length = first.core_length + 2.0 * first.radius;
+        let g = gravity.length().max(f64::MIN_POSITIVE);
         Drive {
             mass,
             gravity,
-            energy_scale: first.mass * gravity.length() * length,
+            energy_scale: first.mass * g * length,
+            time_unit: (length / g).sqrt(),
         }
     }
 
@@ -127,9 +159,25 @@ pub struct Settings {
     pub window: f64,
     /// Tolerance on |a| / (g sin θ) for steady flow.
     pub tolerance: f64,
+    /// Largest relative drift of ⟨v_x⟩ and KE per window length for steady flow.
+    pub drift_tolerance: f64,
     /// Stop this long after the first steady window (`until = "steady"`); `None` runs to
     /// the end.
     pub average_duration: Option<f64>,
+}
+
+impl Settings {
+    /// The default settings of a run of this drive ([`DEFAULT_WINDOW`], the default
+    /// tolerances), running to its end: what chute-cg judges a file by when it has no end
+    /// record.
+    pub fn default_for(drive: &Drive) -> Settings {
+        Settings {
+            window: DEFAULT_WINDOW * drive.time_unit,
+            tolerance: STEADY_TOLERANCE,
+            drift_tolerance: DRIFT_TOLERANCE,
+            average_duration: None,
+        }
+    }
 }
 
 /// A verdict with the statistics behind it.
@@ -145,8 +193,10 @@ pub struct Verdict {
     pub at_rest: bool,
 }
 
-/// Judges the samples with times in `[t0, t1]`.
-pub fn judge(samples: &[Sample], (t0, t1): (f64, f64), drive: &Drive, tol: f64) -> Verdict {
+/// Judges the samples with times in `[t0, t1]`; the transient is located on every sample
+/// up to `t1`.
+pub fn judge(samples: &[Sample], (t0, t1): (f64, f64), drive: &Drive, s: &Settings) -> Verdict {
+    let tol = s.tolerance;
     let w: Vec<&Sample> = samples
         .iter()
         .filter(|s| s.time >= t0 && s.time <= t1)
@@ -215,8 +265,18 @@ pub fn judge(samples: &[Sample], (t0, t1): (f64, f64), drive: &Drive, tol: f64) 
     let traction_ratio = traction
         .as_ref()
         .map_or(nan_estimate(), |f| traction_ratio(f, block));
+    // Drifts per window length, so that the tolerance means the same on the longer
+    // windows that confirm a steady stretch.
+    let per_window = s.window / (t1 - t0).max(f64::MIN_POSITIVE);
+    let plateau = PlateauTest {
+        drift_tolerance: s.drift_tolerance,
+        transient_end: transient_end(samples, t1),
+        velocity_drift: scaled(relative_drift(&t, &vx, block), per_window),
+        kinetic_energy_drift: scaled(trend, per_window),
+        approach: None,
+    };
 
-    let statistics = RegimeStatistics {
+    let mut statistics = RegimeStatistics {
         window: [t0, t1],
         steady_start: None,
         averaging_window: None,
@@ -228,26 +288,31 @@ pub fn judge(samples: &[Sample], (t0, t1): (f64, f64), drive: &Drive, tol: f64) 
         kinetic_energy: mean_ke,
         correlation_time: tau * dt_sample,
         blocks: blocks as u32,
+        plateau: Some(plateau),
     };
     let v_end = vx.iter().sum::<f64>() / vx.len() as f64 + slope.value * (t1 - t0) / 2.0;
     let (regime, why) = classify(&Evidence {
         acceleration,
         velocity_slope,
         from_traction,
-        trend,
-        trend_allowed: KE_TREND_TOLERANCE
-            + 2.0 * tol * unit * (t1 - t0) / statistics.mean_velocity_x.value.abs(),
+        plateau,
+        window_start: t0,
         at_rest,
         stops_within: v_end.abs() / (acceleration.value.abs() * unit).max(f64::MIN_POSITIVE),
         window: t1 - t0,
         tol,
     });
+    if regime == Regime::Relaxing {
+        if let Some(p) = statistics.plateau.as_mut() {
+            p.approach = approach_of(samples, t1, s);
+        }
+    }
     let detail = format!(
-        "{regime:?} ({why}): over t = {t0:.3}..{t1:.3}, a/(g sin θ) = {} (v_x slope {}, traction {}), KE trend {} per window, F_x/|F_y| = {}, ⟨v_x⟩ = {}, KE/N = {:.4e} m g l; tolerance {tol}, {blocks} blocks of {:.3} time units",
+        "{regime:?} ({why}): over t = {t0:.3}..{t1:.3}, a/(g sin θ) = {} (v_x slope {}, traction {}), {}, F_x/|F_y| = {}, ⟨v_x⟩ = {}, KE/N = {:.4e} m g l; tolerance {tol}, {blocks} blocks of {:.3} time units",
         show(acceleration),
         show(velocity_slope),
         from_traction.map_or("not recorded".into(), show),
-        show(trend),
+        plateau_summary(statistics.plateau.as_ref().expect("set above")),
         show(traction_ratio),
         show(statistics.mean_velocity_x),
         mean_ke.value / drive.energy_scale,
@@ -261,15 +326,76 @@ pub fn judge(samples: &[Sample], (t0, t1): (f64, f64), drive: &Drive, tol: f64) 
     }
 }
 
+/// The end of the initial transient of the run up to `t1`: the latest MSER-5 truncation
+/// time of ⟨v_x⟩, the kinetic energy and (where recorded) the traction ratio F_x/|F_y|;
+/// `None` when one of them has not ended in the first half.
+pub fn transient_end(samples: &[Sample], t1: f64) -> Option<f64> {
+    let run: Vec<&Sample> = samples.iter().take_while(|s| s.time <= t1).collect();
+    let mut channels = vec![
+        run.iter().map(|s| s.velocity_x).collect::<Vec<f64>>(),
+        run.iter().map(|s| s.kinetic).collect(),
+    ];
+    if let Some(ratio) = run
+        .iter()
+        .map(|s| s.traction.map(|f| f.x / f.y.abs().max(f64::MIN_POSITIVE)))
+        .collect::<Option<Vec<f64>>>()
+    {
+        channels.push(ratio);
+    }
+    channels
+        .iter()
+        .map(|x| mser(x, MSER_BATCH).map(|k| run[k].time))
+        .try_fold(f64::NEG_INFINITY, |latest, t| t.map(|t| latest.max(t)))
+}
+
+/// The fitted approach of ⟨v_x⟩ over the last [`APPROACH_WINDOWS`] window lengths up to
+/// `t1`, with the start of its first flat window.
+fn approach_of(samples: &[Sample], t1: f64, s: &Settings) -> Option<PlateauApproach> {
+    let from = t1 - APPROACH_WINDOWS * s.window;
+    let (t, v): (Vec<f64>, Vec<f64>) = samples
+        .iter()
+        .filter(|x| x.time >= from && x.time <= t1)
+        .map(|x| (x.time, x.velocity_x))
+        .unzip();
+    let fit = fit_approach(&t, &v)?;
+    Some(PlateauApproach {
+        plateau: fit.plateau,
+        amplitude: fit.amplitude,
+        relaxation_time: fit.relaxation_time,
+        origin: fit.origin,
+        steady_by: fit.flat_from(s.window, s.drift_tolerance / 2.0) + s.window,
+    })
+}
+
+/// The plateau test in a few words, for the verdict's detail line.
+fn plateau_summary(p: &PlateauTest) -> String {
+    let mut out = format!(
+        "transient ends {}, drift per window ⟨v_x⟩ {} KE {} (tolerance {})",
+        p.transient_end
+            .map_or("after the first half of the run".into(), |t| format!(
+                "at t = {t:.3}"
+            )),
+        show(p.velocity_drift),
+        show(p.kinetic_energy_drift),
+        p.drift_tolerance,
+    );
+    if let Some(a) = p.approach {
+        out += &format!(
+            ", approaching v∞ = {} with T = {:.3}",
+            show(a.plateau),
+            a.relaxation_time
+        );
+    }
+    out
+}
+
 /// The measured quantities a verdict is drawn from.
 struct Evidence {
     acceleration: Estimate,
     velocity_slope: Estimate,
     from_traction: Option<Estimate>,
-    trend: Estimate,
-    /// Largest KE trend of a steady window: [`KE_TREND_TOLERANCE`] plus the change that a
-    /// creep of the mean flow at the tolerance gives to its KE ∝ v_x² (2 tol g sin θ W / v).
-    trend_allowed: f64,
+    plateau: PlateauTest,
+    window_start: f64,
     at_rest: bool,
     /// Time until the flow stops at its current deceleration.
     stops_within: f64,
@@ -312,12 +438,42 @@ fn classify(e: &Evidence) -> (Regime, &'static str) {
             "a not resolved to the tolerance at 2σ",
         );
     }
-    if e.trend.value.abs() - z * e.trend.error > e.trend_allowed {
-        return (Regime::Undetermined, "kinetic-energy trend");
+    plateau_regime(&e.plateau, e.window_start)
+}
+
+/// The verdict of a balanced window: steady only on its plateau.
+fn plateau_regime(p: &PlateauTest, window_start: f64) -> (Regime, &'static str) {
+    let z = SIGNIFICANCE;
+    let dtol = p.drift_tolerance;
+    match p.transient_end {
+        None => return (Regime::Relaxing, "balanced, but the transient has not ended"),
+        Some(t) if t > window_start => {
+            return (
+                Regime::Relaxing,
+                "balanced, but the transient ends inside the window",
+            )
+        }
+        Some(_) => {}
+    }
+    let drifts = [p.velocity_drift, p.kinetic_energy_drift];
+    if drifts.iter().any(|d| !d.error.is_finite()) {
+        return (Regime::Undetermined, "no error estimate of the drift");
+    }
+    if drifts.iter().any(|d| d.value.abs() > z * d.error) {
+        return (Regime::Relaxing, "balanced, but ⟨v_x⟩ or KE drifts at 2σ");
+    }
+    if drifts.iter().any(|d| d.value.abs() > dtol) {
+        return (Regime::Relaxing, "balanced, but a drift beyond its tolerance");
+    }
+    if drifts.iter().any(|d| d.error > dtol) {
+        return (
+            Regime::Undetermined,
+            "drift not resolved to its tolerance (lengthen run.window)",
+        );
     }
     (
         Regime::Steady,
-        "|a| + 2σ within the tolerance, KE trend within its bound",
+        "|a| + 2σ within the tolerance, transient truncated, no drift at 2σ",
     )
 }
 
@@ -363,7 +519,8 @@ fn nan_estimate() -> Estimate {
     }
 }
 
-fn show(e: Estimate) -> String {
+/// An estimate as `+value ± error`.
+pub fn show(e: Estimate) -> String {
     format!("{:+.4} ± {:.4}", e.value, e.error)
 }
 
@@ -411,12 +568,7 @@ impl Monitor {
         while s.time >= self.next_check - 1e-6 * step {
             let end = self.next_check;
             let start = end - self.settings.window;
-            let v = judge(
-                &self.samples,
-                (start, end),
-                &self.drive,
-                self.settings.tolerance,
-            );
+            let v = judge(&self.samples, (start, end), &self.drive, &self.settings);
             let stops = self.settings.average_duration.is_some();
             if v.regime == Regime::Steady {
                 self.steady_since.get_or_insert(start);
@@ -447,16 +599,11 @@ impl Monitor {
             return;
         }
         let start = found - self.settings.window;
-        let v = judge(
-            &self.samples,
-            (start, end),
-            &self.drive,
-            self.settings.tolerance,
-        );
+        let v = judge(&self.samples, (start, end), &self.drive, &self.settings);
         match v.regime {
             Regime::Steady => self.confirmed_at = Some(end),
             Regime::Undetermined => {}
-            Regime::Accelerating | Regime::Arrested => self.found_at = None,
+            Regime::Accelerating | Regime::Arrested | Regime::Relaxing => self.found_at = None,
         }
     }
 
@@ -483,12 +630,7 @@ impl Monitor {
                 (t_end - length, None)
             }
         };
-        let mut v = judge(
-            &self.samples,
-            (start, t_end),
-            &self.drive,
-            self.settings.tolerance,
-        );
+        let mut v = judge(&self.samples, (start, t_end), &self.drive, &self.settings);
         if let Some(st) = v.statistics.as_mut() {
             if v.regime == Regime::Steady {
                 let from = averaging_from.or(self.steady_since).unwrap_or(start);
@@ -504,7 +646,7 @@ impl Monitor {
 pub fn statistics_lines(st: &RegimeStatistics) -> Vec<String> {
     let window =
         |w: Option<[f64; 2]>| w.map_or("none".to_string(), |[a, b]| format!("t = {a:.4}..{b:.4}"));
-    vec![
+    let mut lines = vec![
         format!(
             "judged window       t = {:.4}..{:.4}",
             st.window[0], st.window[1]
@@ -525,7 +667,47 @@ pub fn statistics_lines(st: &RegimeStatistics) -> Vec<String> {
             "correlation time    {:.4} ({} blocks)",
             st.correlation_time, st.blocks
         ),
-    ]
+    ];
+    if let Some(p) = &st.plateau {
+        lines.extend(plateau_lines(p, st.window[1]));
+    }
+    lines
+}
+
+/// The plateau test as lines of text.
+fn plateau_lines(p: &PlateauTest, t_end: f64) -> Vec<String> {
+    let mut lines = vec![
+        format!(
+            "transient ends      {} (MSER-5, latest of ⟨v_x⟩, KE, F_x/|F_y|)",
+            p.transient_end.map_or("not in the run's first half".into(), |t| format!(
+                "t = {t:.4}"
+            ))
+        ),
+        format!(
+            "⟨v_x⟩ drift/window  {} (tolerance {})",
+            show(p.velocity_drift),
+            p.drift_tolerance
+        ),
+        format!(
+            "KE drift / window   {} (tolerance {})",
+            show(p.kinetic_energy_drift),
+            p.drift_tolerance
+        ),
+    ];
+    if let Some(a) = p.approach {
+        lines.push(format!(
+            "approach            ⟨v_x⟩ → v∞ = {} with T = {:.4} (fit from t = {:.4})",
+            show(a.plateau),
+            a.relaxation_time,
+            a.origin
+        ));
+        lines.push(format!(
+            "steady by           t = {:.4} (about {:.4} more time units, from the fit)",
+            a.steady_by,
+            (a.steady_by - t_end).max(0.0)
+        ));
+    }
+    lines
 }
 
 /// Lower-case name of a regime.
@@ -535,5 +717,6 @@ pub fn regime_name(r: Regime) -> &'static str {
         Regime::Steady => "steady",
         Regime::Accelerating => "accelerating",
         Regime::Undetermined => "undetermined",
+        Regime::Relaxing => "relaxing",
     }
 }
