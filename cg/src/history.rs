@@ -173,7 +173,7 @@ struct RegimeFile<'a> {
 
 /// A line series of the plot.
 struct Curve {
-    label: &'static str,
+    label: String,
     points: Vec<(f64, f64)>,
     colour: RGBColor,
 }
@@ -218,7 +218,7 @@ fn draw_panel<DB: DrawingBackend>(
                 colour.stroke_width(2),
             ))
             .map_err(|e| e.to_string())?
-            .label(c.label)
+            .label(c.label.as_str())
             .legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
             });
@@ -272,17 +272,17 @@ fn draw<DB: DrawingBackend>(
     let window = history.steady_window();
     let energy = [
         Curve {
-            label: "translational",
+            label: "translational".into(),
             points: series(&|s| s.translational / n),
             colour: RGBColor(31, 119, 180),
         },
         Curve {
-            label: "rotational",
+            label: "rotational".into(),
             points: series(&|s| s.rotational / n),
             colour: RGBColor(255, 127, 14),
         },
         Curve {
-            label: "total",
+            label: "total".into(),
             points: series(&|s| (s.translational + s.rotational) / n),
             colour: BLACK,
         },
@@ -294,14 +294,44 @@ fn draw<DB: DrawingBackend>(
         window,
         t_range.clone(),
     )?;
-    let velocity = [Curve {
-        label: "mean v_x",
+    let mut velocity = vec![Curve {
+        label: "mean v_x".into(),
         points: series(&|s| s.mean_velocity_x),
         colour: RGBColor(44, 160, 44),
     }];
+    velocity.extend(approach_curve(history));
     let velocity_panel = draw_panel(&bottom, &velocity, "mean v_x [L T^-1]", window, t_range)?;
     root.present().map_err(|e| e.to_string())?;
     Ok((energy_panel, velocity_panel))
+}
+
+/// The fitted approach v∞ − A e^(−(t − t₀)/T) of a run judged relaxing, over the span it
+/// was fitted to, and its plateau v∞ on to the end.
+fn approach_curve(history: &History) -> Option<Curve> {
+    let fit = history
+        .end
+        .as_ref()?
+        .statistics
+        .as_ref()?
+        .plateau?
+        .approach?;
+    let t_end = history.samples.last()?.time;
+    let points = (0..=200)
+        .map(|k| {
+            let t = fit.origin + (t_end - fit.origin) * k as f64 / 200.0;
+            let v =
+                fit.plateau.value - fit.amplitude * (-(t - fit.origin) / fit.relaxation_time).exp();
+            (t, v)
+        })
+        .collect();
+    Some(Curve {
+        label: format!(
+            "fit v∞ − A e^(−t/T): v∞ = {:.3} ± {:.3}, T = {:.1}",
+            fit.plateau.value, fit.plateau.error, fit.relaxation_time
+        ),
+        points,
+        colour: RGBColor(214, 39, 40),
+    })
 }
 
 /// Writes `history.csv`, `regime.json` and `history.png`/`.svg` of `path` into `dir`

@@ -22,6 +22,7 @@ pub mod history;
 pub mod kernel;
 pub mod output;
 pub mod params;
+pub mod plateau;
 pub mod plot;
 pub mod profile;
 pub mod snapshot;

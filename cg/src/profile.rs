@@ -535,6 +535,12 @@ impl Profiler {
                 }
             }
             let steady = self.steady_window(&parts, &mut notes)?;
+            let averaged = steady.unwrap_or_else(|| self.window());
+            if let Some(note) =
+                crate::plateau::drift_note(&parts, (averaged.t_min, averaged.t_max))?
+            {
+                notes.push(note);
+            }
             let mut previous_end: Option<f64> = None;
             for (path, reader) in parts {
                 let source = FileSource {

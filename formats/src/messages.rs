@@ -326,9 +326,10 @@ pub struct PlateauTest {
     /// Largest relative drift per window length of ⟨v_x⟩ and of the kinetic energy for a
     /// steady verdict (`run.drift_tolerance`).
     pub drift_tolerance: f64,
-    /// End of the initial transient: the latest MSER-5 truncation point of ⟨v_x⟩, the
-    /// kinetic energy and the traction ratio over the run up to the window's end; `None`
-    /// when one of them has not ended in the first half of the run.
+    /// End of the initial transient: the latest truncation point (the later of MSER-5 and
+    /// the maximum effective sample size) of ⟨v_x⟩, the kinetic energy and the traction
+    /// ratio over the run up to the window's end; `None` when one of them has not ended in
+    /// the first half of the run.
     pub transient_end: Option<f64>,
     /// Relative drift of ⟨v_x⟩ per window length (slope × window / mean).
     pub velocity_drift: Estimate,

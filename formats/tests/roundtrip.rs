@@ -113,7 +113,10 @@ fn format_1_1_end_records_decode_without_the_plateau_test() {
     assert_eq!(decoded, expected);
     // And a 1.1 reader's view of a 1.2 record (trailing bytes ignored) is the same record
     // less its plateau test: the 1.1 layout is a prefix.
-    assert_eq!(&encode_run_end(&expected).unwrap()[..old.len() - 1], &old[..old.len() - 1]);
+    assert_eq!(
+        &encode_run_end(&expected).unwrap()[..old.len() - 1],
+        &old[..old.len() - 1]
+    );
 }
 
 /// Bytes of `Some(statistics())` after the tag up to the plateau test, as FORMAT.md adds

@@ -170,6 +170,7 @@ struct BaseSection {
 struct InsertSection {
     solid_fraction: Option<Spanned<f64>>,
     gap: Option<Spanned<f64>>,
+    surface_velocity: Option<Spanned<f64>>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -242,6 +243,9 @@ pub struct InsertSpec {
     pub solid_fraction: f64,
     /// Clearance between the top of the base and the lowest particle surface.
     pub gap: f64,
+    /// Down-slope velocity of the top of the inserted layer, with Bagnold's profile
+    /// v_s (1 − (1 − s)^{3/2}) below it (s the height fraction in the layer); 0: at rest.
+    pub surface_velocity: f64,
 }
 
 /// Output cadence, in steps (0: not recorded).
@@ -1075,7 +1079,8 @@ fn base_coverage(
     })
 }
 
-/// Insertion of the flowing particles: the solid fraction and the gap above the base.
+/// Insertion of the flowing particles: the solid fraction, the gap above the base and the
+/// starting velocity profile.
 fn insert_spec(ctx: &Ctx, ins: &InsertSection, l: f64) -> Result<InsertSpec, ConfigError> {
     Ok(InsertSpec {
         // Random sequential addition of rods jams near 0.3–0.38; 0.25 fills quickly.
@@ -1092,6 +1097,13 @@ fn insert_spec(ctx: &Ctx, ins: &InsertSection, l: f64) -> Result<InsertSpec, Con
             Some(l / 2.0),
             |x| x >= 0.0,
             "must be ≥ 0",
+        )?,
+        surface_velocity: ctx.real(
+            &ins.surface_velocity,
+            "insert.surface_velocity",
+            Some(0.0),
+            |x| x.is_finite() && x.abs() <= 1e3,
+            "must be a finite velocity of at most 1000 in the scene's units",
         )?,
     })
 }

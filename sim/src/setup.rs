@@ -470,11 +470,39 @@ pub fn base_top(base: &[BaseSphere]) -> f64 {
 }
 
 /// Inserts the flowing particles at random non-overlapping positions and uniformly random
-/// orientations in a layer above the base, at rest.
+/// orientations in a layer above the base, at rest or with Bagnold's velocity profile.
 ///
 /// The layer starts `insert.gap` above the base top and is tall enough for the requested
 /// solid fraction (see [`random_layer`]).
 pub fn insert_particles(cfg: &RunConfig, base: &[BaseSphere]) -> State {
+    let mut state = insert_at_rest(cfg, base);
+    bagnold_profile(&mut state, base_top(base), cfg.insert.surface_velocity);
+    state
+}
+
+/// Sets the down-slope velocity of each particle to Bagnold's profile of a dense flow on a
+/// rough base, v(y) = v_s (1 − (1 − s)^{3/2}) with s = (y − y_base)/(y_top − y_base) the
+/// height fraction in the layer: a flow started near the profile it will reach skips most
+/// of the slow acceleration from rest (the layer compacts as it falls, but uniformly, so s
+/// is kept). `surface_velocity` 0 leaves the layer at rest.
+fn bagnold_profile(state: &mut State, y_base: f64, surface_velocity: f64) {
+    if surface_velocity == 0.0 || state.positions.is_empty() {
+        return;
+    }
+    let top = state
+        .positions
+        .iter()
+        .map(|p| p.y)
+        .fold(f64::NEG_INFINITY, f64::max);
+    let height = (top - y_base).max(f64::MIN_POSITIVE);
+    for (p, v) in state.positions.iter().zip(state.velocities.iter_mut()) {
+        let s = ((p.y - y_base) / height).clamp(0.0, 1.0);
+        v.x = surface_velocity * (1.0 - (1.0 - s).powf(1.5));
+    }
+}
+
+/// The inserted layer at rest.
+fn insert_at_rest(cfg: &RunConfig, base: &[BaseSphere]) -> State {
     let floor = base_top(base) + cfg.insert.gap;
     let layer = Layer {
         box_size: cfg.physics.box_size,

@@ -3,8 +3,8 @@
 
 use chute_cg::FramePair;
 use chute_formats::{
-    BaseParticles, ContactFrame, ContactLaw, Estimate, ParticleFrame, PlateauTest, RegimeStatistics, RunHeader,
-    Species, Units, FORMAT_MAJOR, FORMAT_MINOR,
+    BaseParticles, ContactFrame, ContactLaw, Estimate, ParticleFrame, PlateauTest,
+    RegimeStatistics, RunHeader, Species, Units, FORMAT_MAJOR, FORMAT_MINOR,
 };
 
 /// Identity quaternion `[x, y, z, w]` (axis along x).

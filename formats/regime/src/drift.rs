@@ -97,8 +97,7 @@ pub fn fit_approach(t: &[f64], x: &[f64]) -> Option<Approach> {
     let residuals: Vec<f64> = t[..n].iter().zip(x).map(|(&t, &x)| x - fit.at(t)).collect();
     let inefficiency = 2.0 * correlation_samples(&residuals);
     let sigma2 = rss / (n - 3).max(1) as f64;
-    fit.plateau.error =
-        (sigma2 * plateau_variance(&t[..n], &fit) * inefficiency).sqrt();
+    fit.plateau.error = (sigma2 * plateau_variance(&t[..n], &fit) * inefficiency).sqrt();
     Some(fit)
 }
 
@@ -123,7 +122,11 @@ fn plateau_variance(t: &[f64], fit: &Approach) -> f64 {
     for &t in t {
         let dt = t - fit.origin;
         let e = (-dt / fit.relaxation_time).exp();
-        let j = [1.0, -e, -fit.amplitude * dt * e / fit.relaxation_time.powi(2)];
+        let j = [
+            1.0,
+            -e,
+            -fit.amplitude * dt * e / fit.relaxation_time.powi(2),
+        ];
         for (r, row) in m.iter_mut().enumerate() {
             for (c, v) in row.iter_mut().enumerate() {
                 *v += j[r] * j[c];
@@ -211,7 +214,10 @@ mod tests {
     #[test]
     fn flat_from_solves_the_window_change() {
         let a = Approach {
-            plateau: Estimate { value: 1.0, error: 0.0 },
+            plateau: Estimate {
+                value: 1.0,
+                error: 0.0,
+            },
             amplitude: 0.5,
             relaxation_time: 10.0,
             origin: 0.0,

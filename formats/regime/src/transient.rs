@@ -19,8 +19,14 @@
 //! [`max_effective_samples`] is the rule of Chodera (J. Chem. Theory Comput. 12, 1799,
 //! 2016; pymbar's `detect_equilibration`): the truncation that maximises the number of
 //! effectively independent samples left, (n − t₀)/g(t₀) with g = 2τ the statistical
-//! inefficiency of the rest. It agrees with MSER on clear transients and is kept as the
-//! cross-check the tests compare with.
+//! inefficiency of the rest.
+//!
+//! [`truncation`], the rule the verdict uses, takes the later of the two. MSER treats its
+//! batch means as independent, and on strongly correlated noise it cuts early: on an
+//! approach e^(−k/400) under AR(1) noise of g ≈ 7.5 it cut at 1 125 samples where pymbar
+//! and red-molsim cut at 1 340 and 1 382, and the mean after its cut was still 3.8
+//! standard errors below the plateau (formats/regime/tests/standard_tools.rs). The later
+//! cut of the two is the conservative one; on clear transients they agree.
 
 use crate::stats::correlation_samples;
 
@@ -51,13 +57,16 @@ pub fn mser(x: &[f64], batch: usize) -> Option<usize> {
         .iter()
         .copied()
         .enumerate()
-        .fold((0, f64::INFINITY), |best, (d, m)| {
-            if m < best.1 {
-                (d, m)
-            } else {
-                best
-            }
-        });
+        .fold(
+            (0, f64::INFINITY),
+            |best, (d, m)| {
+                if m < best.1 {
+                    (d, m)
+                } else {
+                    best
+                }
+            },
+        );
     (d <= k / 2).then_some(offset + d * batch)
 }
 
@@ -78,6 +87,17 @@ fn mser_curve(z: &[f64]) -> Vec<f64> {
         }
     }
     out
+}
+
+/// Candidate starts of [`max_effective_samples`] in [`truncation`].
+pub const EFFECTIVE_SAMPLE_CANDIDATES: usize = 100;
+
+/// The end of the transient of `x`, in samples: the later of [`mser`] (batches of
+/// [`MSER_BATCH`]) and [`max_effective_samples`]; `None` when MSER finds it has not ended
+/// in the first half.
+pub fn truncation(x: &[f64]) -> Option<usize> {
+    let cut = mser(x, MSER_BATCH)?;
+    Some(cut.max(max_effective_samples(x, EFFECTIVE_SAMPLE_CANDIDATES)))
 }
 
 /// Chodera's truncation point of `x` (in samples): the t₀ among `candidates` evenly spaced
@@ -175,7 +195,10 @@ mod tests {
     #[test]
     fn effective_samples_agree_with_mser_on_a_clear_transient() {
         let x = approach(8_000, 400.0, 0.05, 3);
-        let (a, b) = (mser(&x, MSER_BATCH).unwrap(), max_effective_samples(&x, 200));
+        let (a, b) = (
+            mser(&x, MSER_BATCH).unwrap(),
+            max_effective_samples(&x, 200),
+        );
         assert!(a.abs_diff(b) < 800, "MSER {a}, N_eff {b}");
     }
 

@@ -13,9 +13,9 @@
 //! and the mean kinetic energy, each with a standard error from block averages
 //! ([`crate::stats`], blocks of 5 correlation times, measured on each window), and the
 //! plateau test:
-//! - the end of the initial transient, by MSER-5 ([`crate::transient`]) on ⟨v_x⟩, the
-//!   kinetic energy and the traction ratio over the run up to the window's end, the latest
-//!   of the three;
+//! - the end of the initial transient ([`crate::transient`]: the later of MSER-5 and the
+//!   maximum effective sample size) on ⟨v_x⟩, the kinetic energy and the traction ratio
+//!   over the run up to the window's end, the latest of the three;
 //! - the relative drift of ⟨v_x⟩ and of the kinetic energy per window length
 //!   ([`crate::drift`]), with standard errors from the correlated residuals.
 //!
@@ -58,7 +58,7 @@ use glam::DVec3;
 
 use crate::drift::{fit_approach, relative_drift};
 use crate::stats::{self, MIN_BLOCKS};
-use crate::transient::{mser, MSER_BATCH};
+use crate::transient::truncation;
 
 /// Kinetic energy per particle, in units of m g l, below which the bed is at rest.
 pub const REST_LEVEL: f64 = 1e-5;
@@ -326,8 +326,8 @@ pub fn judge(samples: &[Sample], (t0, t1): (f64, f64), drive: &Drive, s: &Settin
     }
 }
 
-/// The end of the initial transient of the run up to `t1`: the latest MSER-5 truncation
-/// time of ⟨v_x⟩, the kinetic energy and (where recorded) the traction ratio F_x/|F_y|;
+/// The end of the initial transient of the run up to `t1`: the latest truncation time
+/// ([`truncation`]: MSER-5 or the maximum effective sample size, the later) of ⟨v_x⟩, the kinetic energy and (where recorded) the traction ratio F_x/|F_y|;
 /// `None` when one of them has not ended in the first half.
 pub fn transient_end(samples: &[Sample], t1: f64) -> Option<f64> {
     let run: Vec<&Sample> = samples.iter().take_while(|s| s.time <= t1).collect();
@@ -344,7 +344,7 @@ pub fn transient_end(samples: &[Sample], t1: f64) -> Option<f64> {
     }
     channels
         .iter()
-        .map(|x| mser(x, MSER_BATCH).map(|k| run[k].time))
+        .map(|x| truncation(x).map(|k| run[k].time))
         .try_fold(f64::NEG_INFINITY, |latest, t| t.map(|t| latest.max(t)))
 }
 
@@ -446,7 +446,12 @@ fn plateau_regime(p: &PlateauTest, window_start: f64) -> (Regime, &'static str) 
     let z = SIGNIFICANCE;
     let dtol = p.drift_tolerance;
     match p.transient_end {
-        None => return (Regime::Relaxing, "balanced, but the transient has not ended"),
+        None => {
+            return (
+                Regime::Relaxing,
+                "balanced, but the transient has not ended",
+            )
+        }
         Some(t) if t > window_start => {
             return (
                 Regime::Relaxing,
@@ -463,7 +468,10 @@ fn plateau_regime(p: &PlateauTest, window_start: f64) -> (Regime, &'static str) 
         return (Regime::Relaxing, "balanced, but ⟨v_x⟩ or KE drifts at 2σ");
     }
     if drifts.iter().any(|d| d.value.abs() > dtol) {
-        return (Regime::Relaxing, "balanced, but a drift beyond its tolerance");
+        return (
+            Regime::Relaxing,
+            "balanced, but a drift beyond its tolerance",
+        );
     }
     if drifts.iter().any(|d| d.error > dtol) {
         return (
@@ -678,10 +686,11 @@ pub fn statistics_lines(st: &RegimeStatistics) -> Vec<String> {
 fn plateau_lines(p: &PlateauTest, t_end: f64) -> Vec<String> {
     let mut lines = vec![
         format!(
-            "transient ends      {} (MSER-5, latest of ⟨v_x⟩, KE, F_x/|F_y|)",
-            p.transient_end.map_or("not in the run's first half".into(), |t| format!(
-                "t = {t:.4}"
-            ))
+            "transient ends      {} (MSER-5 / max N_eff, latest of ⟨v_x⟩, KE, F_x/|F_y|)",
+            p.transient_end
+                .map_or("not in the run's first half".into(), |t| format!(
+                    "t = {t:.4}"
+                ))
         ),
         format!(
             "⟨v_x⟩ drift/window  {} (tolerance {})",

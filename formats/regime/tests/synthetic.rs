@@ -65,7 +65,12 @@ fn flow(duration: f64, noise: f64, seed: u64, v: impl Fn(f64) -> f64) -> Vec<Sam
 }
 
 fn verdict(samples: &[Sample], window: (f64, f64)) -> Verdict {
-    judge(samples, window, &drive(), &settings(window.1 - window.0, None))
+    judge(
+        samples,
+        window,
+        &drive(),
+        &settings(window.1 - window.0, None),
+    )
 }
 
 /// a / (g sin θ) = `fraction`: the velocity gained per time unit.
@@ -110,7 +115,10 @@ fn creep_below_the_tolerance_relaxes_and_above_it_accelerates() {
     assert!((a.value - 0.005).abs() < 3.0 * a.error, "{a:?}");
     let drift = st.plateau.unwrap().velocity_drift;
     let expected = creep(0.005) * 80.0 / (2.0 + creep(0.005) * 60.0);
-    assert!((drift.value - expected).abs() < 3.0 * drift.error, "{drift:?}");
+    assert!(
+        (drift.value - expected).abs() < 3.0 * drift.error,
+        "{drift:?}"
+    );
 
     let fast = flow(100.0, 0.02, 3, |t| 2.0 + creep(0.03) * t);
     let v = verdict(&fast, (20.0, 100.0));
@@ -174,7 +182,10 @@ fn drifting_windows_are_refused_and_stationary_ones_accepted_at_the_stated_rate(
             refused += 1;
         }
     }
-    assert!(steady >= 80 && wrong == 0, "{steady} steady, {wrong} wrong of 100");
+    assert!(
+        steady >= 80 && wrong == 0,
+        "{steady} steady, {wrong} wrong of 100"
+    );
     assert!(refused >= 95, "{refused} of 100 drifting windows refused");
 }
 

@@ -51,6 +51,16 @@ pub struct Row {
     pub flow_rate: Option<Estimate>,
     /// Froude number ⟨v_x⟩ / √(g h cos θ).
     pub froude: Option<Estimate>,
+    /// End of the initial transient the plateau test found (MSER-5 / max N_eff).
+    pub transient_end: Option<f64>,
+    /// Relative drift of ⟨v_x⟩ per window over the judged window.
+    pub velocity_drift: Option<Estimate>,
+    /// Relative drift of the kinetic energy per window over the judged window.
+    pub kinetic_energy_drift: Option<Estimate>,
+    /// Plateau v∞ of the fitted approach v∞ − A e^(−t/T) (relaxing runs).
+    pub plateau_velocity: Option<Estimate>,
+    /// When the fitted approach would give a steady window (relaxing runs).
+    pub steady_by: Option<f64>,
     /// Simulated time the run reached.
     pub end_time: Option<f64>,
     /// Wall-clock seconds of the run's parts that ended properly.
@@ -83,6 +93,11 @@ fn row_of(point: &Point, dir: &SweepDir) -> Result<Row, SweepError> {
         flow_height: None,
         flow_rate: None,
         froude: None,
+        transient_end: None,
+        velocity_drift: None,
+        kinetic_energy_drift: None,
+        plateau_velocity: None,
+        steady_by: None,
         end_time: None,
         wall_seconds: 0.0,
         file: dir.relative(&dir.run_file(point)),
@@ -104,6 +119,13 @@ fn row_of(point: &Point, dir: &SweepDir) -> Result<Row, SweepError> {
     };
     row.steady_start = stats.steady_start;
     row.mean_velocity_x = Some(stats.mean_velocity_x);
+    if let Some(p) = &stats.plateau {
+        row.transient_end = p.transient_end;
+        row.velocity_drift = Some(p.velocity_drift);
+        row.kinetic_energy_drift = Some(p.kinetic_energy_drift);
+        row.plateau_velocity = p.approach.map(|a| a.plateau);
+        row.steady_by = p.approach.map(|a| a.steady_by);
+    }
     let g = cfg.physics.gravity.length();
     let d = 2.0 * cfg.shape().radius;
     row.scaled_velocity = Some(scaled(stats.mean_velocity_x, (g * d).sqrt()));
@@ -213,6 +235,14 @@ pub const CSV_COLUMNS: &[&str] = &[
     "end_time",
     "wall_s",
     "file",
+    "transient_end",
+    "vx_drift",
+    "vx_drift_err",
+    "ke_drift",
+    "ke_drift_err",
+    "v_plateau",
+    "v_plateau_err",
+    "steady_by",
 ];
 
 /// A number as the CSV writes it: shortest text that reads back exactly; empty for none.
@@ -269,7 +299,12 @@ pub fn to_csv(rows: &[Row]) -> String {
             number(r.end_time),
             number(Some(r.wall_seconds)),
             text(&r.file),
+            number(r.transient_end),
         ]);
+        for e in [r.velocity_drift, r.kinetic_energy_drift, r.plateau_velocity] {
+            fields.extend(estimate(e));
+        }
+        fields.push(number(r.steady_by));
         let _ = writeln!(out, "{}", fields.join(","));
     }
     out
