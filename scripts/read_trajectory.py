@@ -149,7 +149,7 @@ def decode_energy(data):
     return sample + list(traction if traction is not None else [math.nan] * 3)
 
 
-REGIMES = ["Arrested", "Steady", "Accelerating", "Undetermined"]
+REGIMES = ["Arrested", "Steady", "Accelerating", "Undetermined", "Relaxing"]
 
 
 def decode_run_end(data):
@@ -176,14 +176,32 @@ ESTIMATES = ["acceleration", "velocity_slope", "traction_ratio", "kinetic_energy
 
 
 def decode_statistics(p):
-    """RegimeStatistics (format 1.1) as a dict; each estimate is {value, error}."""
+    """RegimeStatistics (format 1.1, with the plateau test of 1.2) as a dict; each estimate
+    is {value, error}."""
     st = {"window": p.fixed("d", 2), "steady_start": p.option(p.f64),
           "averaging_window": p.option(lambda: p.fixed("d", 2))}
     for name in ESTIMATES:
         st[name] = {"value": p.f64(), "error": p.f64()}
     st["correlation_time"] = p.f64()
     st["blocks"] = p.u32()
+    # Format 1.2 appends the plateau test; a 1.1 payload ends here.
+    st["plateau"] = p.option(lambda: decode_plateau(p)) if p.pos < len(p.data) else None
     return st
+
+
+def decode_plateau(p):
+    """PlateauTest (format 1.2) as a dict."""
+    estimate = lambda: {"value": p.f64(), "error": p.f64()}
+    pt = {"drift_tolerance": p.f64(), "transient_end": p.option(p.f64),
+          "velocity_drift": estimate(), "kinetic_energy_drift": estimate()}
+
+    def approach():
+        a = {"plateau": estimate()}
+        for name in ["amplitude", "relaxation_time", "origin", "steady_by"]:
+            a[name] = p.f64()
+        return a
+    pt["approach"] = p.option(approach)
+    return pt
 
 
 def read(path):

@@ -542,6 +542,7 @@ VERDICT_STYLE = {
     "arrested": ("s", "tab:blue"),
     "steady": ("o", "tab:green"),
     "undetermined": ("D", "tab:gray"),
+    "relaxing": ("v", "tab:purple"),
     "accelerating": ("^", "tab:red"),
     "blow-up": ("x", "black"),
 }

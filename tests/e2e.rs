@@ -113,9 +113,10 @@ fn settled_bed_stress_balances_the_weight_above() {
 }
 
 /// A thin layer of spheres (about 4.5 diameters of 320 spheres in an 8 d × 8 d cell) at 27°,
-/// run until steady: a short window (8 time units, 23 √(d/g)) and a 2 % tolerance so that it
-/// settles within a CI run (measured: steady from t = 2, stopped at t = 18, 49 s on one
-/// loaded core).
+/// run until steady: a short window (8 time units, 23 √(d/g)), a 2 % tolerance on a and 5 %
+/// per window on the drifts, so that it settles within a CI run. Measured: its stresses
+/// balance from t ≈ 2, but ⟨v_x⟩ wanders 0.25 → 0.19 → 0.22 until t ≈ 48 and the windows
+/// are judged relaxing; steady from t = 50, stopped at t = 70, 82 s on one core.
 const THIN_STEADY: &str = r#"
 title = "e2e: thin sphere layer until steady"
 seed = 3
@@ -137,10 +138,11 @@ size_in_lengths = [8.0, 32.0, 8.0]
 
 [run]
 until = "steady"
-max_duration = 60.0
+max_duration = 100.0
 window = 8.0
 average_duration = 8.0
 steady_tolerance = 0.02
+drift_tolerance = 0.05
 backend = "cpu"
 
 [output]
@@ -156,8 +158,8 @@ fn thin_layer_runs_until_steady_and_cg_averages_its_window() {
     let file = dir.path().join("thin.mcap");
     let (cfg, summary) = run_scene("thin-steady.toml", THIN_STEADY, &file);
     assert_eq!(summary.regime, "steady", "{}", summary.regime_detail);
-    // It stopped early, average_duration after its first steady window.
-    assert!(summary.time < 59.0, "ran to t = {}", summary.time);
+    // It stopped before max_duration, average_duration after its first steady window.
+    assert!(summary.time < 99.0, "ran to t = {}", summary.time);
     let st = summary.regime_statistics.expect("statistics");
     let [from, to] = st.averaging_window.expect("averaging window");
     assert!(
@@ -176,6 +178,36 @@ fn thin_layer_runs_until_steady_and_cg_averages_its_window() {
     let replay = judge::replay(&file, &judge::Overrides::default()).unwrap();
     assert_eq!(replay.stop, Some(summary.time));
     assert_eq!(replay.verdict.statistics.as_ref(), Some(&st));
+    // The plateau test refused windows that balanced but still drifted, and accepted a
+    // later one: before the first steady check there is a check whose |a| + 2σ is within
+    // the tolerance and whose verdict is relaxing.
+    let first_steady = replay
+        .checks
+        .iter()
+        .position(|c| c.verdict.regime == chute_formats::Regime::Steady)
+        .expect("a steady check");
+    let balanced_but_drifting = replay.checks[..first_steady].iter().find(|c| {
+        let Some(s) = c.verdict.statistics.as_ref() else {
+            return false;
+        };
+        s.acceleration.value.abs() + 2.0 * s.acceleration.error <= cfg.monitor.tolerance
+            && c.verdict.regime == chute_formats::Regime::Relaxing
+    });
+    assert!(
+        balanced_but_drifting.is_some(),
+        "no balanced window was refused before t = {:?}",
+        replay.checks[first_steady].window
+    );
+    // The judged window passes the plateau test: the transient ended before it, and both
+    // drifts lie within 2σ of zero and within the tolerance.
+    let p = st.plateau.expect("plateau test");
+    assert!(p.transient_end.is_some_and(|t| t <= st.window[0]), "{p:?}");
+    for d in [p.velocity_drift, p.kinetic_energy_drift] {
+        assert!(
+            d.value.abs() <= 2.0 * d.error && d.value.abs() <= p.drift_tolerance,
+            "{p:?}"
+        );
+    }
     // A tolerance of half the error of a resolved above cannot be met: steady needs
     // |a| + 2σ' ≤ σ/2, so σ' ≤ σ/4, and no window of this file is 16 times longer than
     // the judged one (errors fall as the square root of the length): no stop.

@@ -7,7 +7,8 @@ use std::path::{Path, PathBuf};
 
 use chute_cg::{output, FramePair, GridSpec, Params, Profiler, Profiles};
 use chute_formats::{
-    EndReason, Regime, RegimeStatistics, RunEnd, RunHeader, TrajectoryWriter, WriterOptions,
+    EndReason, EnergySample, Regime, RegimeStatistics, RunEnd, RunHeader, TrajectoryWriter,
+    WriterOptions,
 };
 use common::*;
 
@@ -888,4 +889,53 @@ fn a_full_disk_leaves_no_cut_off_output() {
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
         .collect();
     assert!(left.is_empty(), "a failed run left {left:?}");
+}
+
+/// Energy samples every 0.02 of a flow of `n` particles of mass `m` whose mean velocity is
+/// `v(t)`, with a little correlated noise, on the header's incline; the base traction is
+/// what the momentum balance gives, with white noise of 20 % of the weight (sampled
+/// contact forces).
+fn energy_series(h: &RunHeader, duration: f64, v: impl Fn(f64) -> f64) -> Vec<EnergySample> {
+    let n = h.particle_species.len() as f64;
+    let m = h.species[0].mass;
+    let mut rng = chute_formats::rng::SplitMix64::new(17);
+    let mut e = 0.0;
+    (0..=(duration / 0.02).round() as u64)
+        .map(|k| {
+            let t = 0.02 * k as f64;
+            e = 0.96 * e + 0.28 * rng.normal();
+            let vx = v(t) * (1.0 + 0.01 * e);
+            let accel = (v(t + 1e-4) - v(t - 1e-4)) / 2e-4;
+            let g = h.gravity;
+            let weight = n * m * (g[0].powi(2) + g[1].powi(2)).sqrt();
+            let noise = 0.2 * weight * rng.normal();
+            EnergySample {
+                step: k,
+                time: t,
+                translational: 0.5 * m * n * vx * vx,
+                rotational: 0.0,
+                mean_velocity_x: vx,
+                base_traction: Some([n * m * (g[0] - accel) + noise, n * m * g[1], 0.0]),
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn files_without_an_end_record_are_judged_by_the_runs_monitor() {
+    // chute-cg judges a killed run with chute-regime's monitor (default window 40 √(l/g)):
+    // a flow sliding freely at g sin θ is accelerating; a flow that stopped changing long
+    // ago is steady; one still approaching its plateau slowly, with its stresses balanced
+    // (a ≈ 0.3 % of g sin θ), is relaxing, not steady.
+    let mut h = header(50, 0.05, 0.1, [1.0, 4.0, 1.0]);
+    let theta = 25f64.to_radians();
+    h.gravity = [theta.sin(), -theta.cos(), 0.0];
+    let window = 40.0 * (0.2f64).sqrt();
+    let free = energy_series(&h, 4.0 * window, |t| 0.1 + theta.sin() * t);
+    let steady = energy_series(&h, 4.0 * window, |_| 1.0);
+    let slow = energy_series(&h, 4.0 * window, |t| 1.2 - 0.4 * (-t / 60.0).exp());
+    let judged = |s: &[EnergySample]| chute_cg::summary::regime_from_energy(&h, s).regime;
+    assert_eq!(judged(&free), Regime::Accelerating);
+    assert_eq!(judged(&steady), Regime::Steady);
+    assert_eq!(judged(&slow), Regime::Relaxing);
 }

@@ -113,7 +113,14 @@ fn table_has_a_row_per_point_and_jobs_do_not_change_it() {
         "{rows:?}"
     );
     for v in column(&rows, "verdict") {
-        assert!(["steady", "accelerating", "arrested", "undetermined"].contains(&v.as_str()));
+        assert!([
+            "steady",
+            "relaxing",
+            "accelerating",
+            "arrested",
+            "undetermined"
+        ]
+        .contains(&v.as_str()));
     }
     // Every end time is the sweep's run length (to one step).
     for t in column(&rows, "end_time") {

@@ -27,6 +27,42 @@ pub fn relative_drift(t: &[f64], x: &[f64], block: usize) -> Estimate {
     }
 }
 
+/// Standard error of the least-squares slope over `n` samples `dt` apart of noise with
+/// variance `variance` and autocorrelation φ^|k| at lag k (exponential correlation):
+/// Var b = σ² Σ_ij u_i u_j φ^|i−j| / (Σ u_i²)², u_i = (i − ī) dt, summed in O(n) by the
+/// two one-sided geometric sums.
+///
+/// The block error of a slope sees only the correlation inside its window; the slow wander
+/// of a small system's mean velocity (its correlation time measured over the whole
+/// stationary part of the run) is longer, and inside one window it looks like a trend.
+/// This is the slope's error under that longer correlation.
+pub fn correlated_slope_error(n: usize, dt: f64, variance: f64, phi: f64) -> f64 {
+    if n < 3 || !(variance >= 0.0) {
+        return f64::NAN;
+    }
+    let centre = (n - 1) as f64 / 2.0;
+    let u: Vec<f64> = (0..n).map(|i| (i as f64 - centre) * dt).collect();
+    let mut forward = vec![0.0; n];
+    let mut acc = 0.0;
+    for i in 0..n {
+        acc = u[i] + phi * acc;
+        forward[i] = acc;
+    }
+    let (mut backward, mut quad) = (0.0, 0.0);
+    for i in (0..n).rev() {
+        backward = u[i] + phi * backward;
+        quad += u[i] * (forward[i] + backward - u[i]);
+    }
+    let suu: f64 = u.iter().map(|u| u * u).sum();
+    (variance * quad.max(0.0)).sqrt() / suu
+}
+
+/// φ of exponentially correlated samples with integrated autocorrelation time `tau`
+/// samples: τ = (1 + φ)/(2(1 − φ)), so φ = (2τ − 1)/(2τ + 1).
+pub fn lag_one_correlation(tau: f64) -> f64 {
+    ((2.0 * tau - 1.0) / (2.0 * tau + 1.0)).clamp(0.0, 1.0 - 1e-12)
+}
+
 /// The exponential approach v∞ − A e^(−(t − t₀)/T) fitted to a series.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Approach {
@@ -226,6 +262,36 @@ mod tests {
         let change = a.at(s + 5.0) - a.at(s);
         assert!((change - 0.02).abs() < 1e-12, "{change}");
         assert_eq!(a.flat_from(5.0, 0.9), 0.0);
+    }
+
+    #[test]
+    fn correlated_slope_error_covers_the_scatter_of_slopes() {
+        // 400 windows of 300 samples of AR(1) noise with φ = 0.98 (τ = 49.5 samples, a
+        // sixth of the window): the rms slope matches the formula within 10 % (the rms of
+        // 400 values is uncertain by 3.5 %), where white-noise errors would be 10× small.
+        let (n, phi) = (300, 0.98);
+        let mut rng = SplitMix64::new(77);
+        let mut x = 0.0;
+        let mut sum2 = 0.0;
+        let t: Vec<f64> = (0..n).map(|k| k as f64).collect();
+        for _ in 0..400 {
+            let w: Vec<f64> = (0..n)
+                .map(|_| {
+                    x = phi * x + (1.0f64 - phi * phi).sqrt() * rng.normal();
+                    x
+                })
+                .collect();
+            sum2 += least_squares(&t, &w).0.powi(2) / 400.0;
+        }
+        let predicted = correlated_slope_error(n, 1.0, 1.0, phi);
+        assert!(
+            (sum2.sqrt() / predicted - 1.0).abs() < 0.1,
+            "{} vs {predicted}",
+            sum2.sqrt()
+        );
+        let white = correlated_slope_error(n, 1.0, 1.0, 0.0);
+        assert!(predicted > 5.0 * white);
+        assert!((lag_one_correlation(49.5) - phi).abs() < 1e-12);
     }
 
     #[test]

@@ -33,7 +33,10 @@
 //!   the kinetic energy drift significantly (|drift| > 2σ) or beyond dtol; the verdict
 //!   then carries the fitted approach v∞ − A e^(−t/T) and when the run would be flat;
 //! - steady: |a| + 2σ ≤ tol, the transient ended before the window, and both drifts are
-//!   consistent with zero at 2σ, within dtol and resolved to it (σ ≤ dtol);
+//!   consistent with zero at 2σ, within dtol, and resolved (σ ≤ [`DRIFT_RESOLUTION`] dtol).
+//!   The drifts' errors count the slow wander of the flow: the slope error under the
+//!   variance and correlation time of each channel over the whole stationary part of the
+//!   run, where that exceeds the error from the window's own blocks;
 //! - undetermined: anything else, with the reason (a window too short to resolve tol at
 //!   2σ, fewer than 5 blocks, a slow deceleration, estimates of a that disagree, a drift
 //!   too noisy to resolve).
@@ -56,7 +59,7 @@
 use chute_formats::{Estimate, PlateauApproach, PlateauTest, Regime, RegimeStatistics};
 use glam::DVec3;
 
-use crate::drift::{fit_approach, relative_drift};
+use crate::drift::{correlated_slope_error, fit_approach, lag_one_correlation, relative_drift};
 use crate::stats::{self, MIN_BLOCKS};
 use crate::transient::truncation;
 
@@ -70,6 +73,10 @@ pub const DRIFT_TOLERANCE: f64 = 0.02;
 /// Default window of the regime monitor, in units of √(l/g): long enough for 5 blocks of
 /// the correlation times of the flows tried and to resolve a creep of 1 % of g sin θ at 2σ.
 pub const DEFAULT_WINDOW: f64 = 40.0;
+/// Largest standard error of a drift, in units of the drift tolerance, for a steady
+/// verdict: with σ ≤ 2 dtol, a drift of 4 dtol (8 % per window by default, against the
+/// 10–25 % that a balanced but relaxing dense flow shows) is found at 2σ.
+pub const DRIFT_RESOLUTION: f64 = 2.0;
 /// Number of standard errors of the tests (two-sided 95 %).
 pub const SIGNIFICANCE: f64 = 2.0;
 /// Checks per window length (windows overlap by three quarters).
@@ -268,11 +275,26 @@ pub fn judge(samples: &[Sample], (t0, t1): (f64, f64), drive: &Drive, s: &Settin
     // Drifts per window length, so that the tolerance means the same on the longer
     // windows that confirm a steady stretch.
     let per_window = s.window / (t1 - t0).max(f64::MIN_POSITIVE);
+    let transient = transient_end(samples, t1);
+    let stationary_from = transient.unwrap_or(t0).min(t0);
+    let drift_of = |within: Estimate, channel: fn(&Sample) -> f64, x: &[f64]| {
+        let mean = (x.iter().sum::<f64>() / x.len() as f64).abs();
+        let wander =
+            wander_slope_error(samples, (stationary_from, t1), channel, x.len(), dt_sample);
+        let wander = wander * (t1 - t0) / mean.max(f64::MIN_POSITIVE);
+        scaled(
+            Estimate {
+                value: within.value,
+                error: within.error.max(wander),
+            },
+            per_window,
+        )
+    };
     let plateau = PlateauTest {
         drift_tolerance: s.drift_tolerance,
-        transient_end: transient_end(samples, t1),
-        velocity_drift: scaled(relative_drift(&t, &vx, block), per_window),
-        kinetic_energy_drift: scaled(trend, per_window),
+        transient_end: transient,
+        velocity_drift: drift_of(relative_drift(&t, &vx, block), |s| s.velocity_x, &vx),
+        kinetic_energy_drift: drift_of(trend, |s| s.kinetic, &ke),
         approach: None,
     };
 
@@ -346,6 +368,31 @@ pub fn transient_end(samples: &[Sample], t1: f64) -> Option<f64> {
         .iter()
         .map(|x| truncation(x).map(|k| run[k].time))
         .try_fold(f64::NEG_INFINITY, |latest, t| t.map(|t| latest.max(t)))
+}
+
+/// The error of a window's slope (`n` samples `dt` apart) under the fluctuations of one
+/// channel over the stationary part `[from, t1]` of the run: their variance about its mean
+/// and their correlation time, measured over that whole part, so that a slow wander longer
+/// than the window counts as noise, not as a trend (model.md §7).
+fn wander_slope_error(
+    samples: &[Sample],
+    (from, t1): (f64, f64),
+    channel: fn(&Sample) -> f64,
+    n: usize,
+    dt: f64,
+) -> f64 {
+    let x: Vec<f64> = samples
+        .iter()
+        .filter(|s| s.time >= from && s.time <= t1)
+        .map(channel)
+        .collect();
+    if x.len() < 2 * MIN_BLOCKS {
+        return 0.0;
+    }
+    let mean = x.iter().sum::<f64>() / x.len() as f64;
+    let variance = x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (x.len() - 1) as f64;
+    let phi = lag_one_correlation(stats::correlation_samples(&x));
+    correlated_slope_error(n, dt, variance, phi)
 }
 
 /// The fitted approach of ⟨v_x⟩ over the last [`APPROACH_WINDOWS`] window lengths up to
@@ -467,16 +514,16 @@ fn plateau_regime(p: &PlateauTest, window_start: f64) -> (Regime, &'static str) 
     if drifts.iter().any(|d| d.value.abs() > z * d.error) {
         return (Regime::Relaxing, "balanced, but ⟨v_x⟩ or KE drifts at 2σ");
     }
-    if drifts.iter().any(|d| d.value.abs() > dtol) {
-        return (
-            Regime::Relaxing,
-            "balanced, but a drift beyond its tolerance",
-        );
-    }
-    if drifts.iter().any(|d| d.error > dtol) {
+    if drifts.iter().any(|d| d.error > DRIFT_RESOLUTION * dtol) {
         return (
             Regime::Undetermined,
             "drift not resolved to its tolerance (lengthen run.window)",
+        );
+    }
+    if drifts.iter().any(|d| d.value.abs() > dtol) {
+        return (
+            Regime::Undetermined,
+            "a drift within its noise but beyond its tolerance",
         );
     }
     (

@@ -14,6 +14,7 @@ const SIZE: (u32, u32) = (900, 650);
 /// Verdicts in legend order, with their colour.
 const VERDICTS: &[(&str, RGBColor)] = &[
     ("steady", RGBColor(0, 150, 60)),
+    ("relaxing", RGBColor(140, 60, 170)),
     ("accelerating", RGBColor(210, 40, 40)),
     ("arrested", RGBColor(40, 80, 200)),
     ("undetermined", RGBColor(230, 150, 0)),
@@ -126,6 +127,8 @@ fn marker_shape(verdict: &str) -> Vec<(i32, i32)> {
         "accelerating" => vec![(0, -9), (8, 6), (-8, 6)],
         "arrested" => vec![(-6, -6), (6, -6), (6, 6), (-6, 6)],
         "undetermined" => vec![(0, -8), (8, 0), (0, 8), (-8, 0)],
+        // A downward triangle: balanced, still on its way to the plateau.
+        "relaxing" => vec![(0, 9), (8, -6), (-8, -6)],
         // An X: a plus sign of arms 4 px wide turned by 45°.
         "blow-up" => [
             (2, 8),
