@@ -113,10 +113,12 @@ fn settled_bed_stress_balances_the_weight_above() {
 }
 
 /// A thin layer of spheres (about 4.5 diameters of 320 spheres in an 8 d × 8 d cell) at 27°,
-/// run until steady: a short window (8 time units, 23 √(d/g)), a 2 % tolerance on a and 5 %
-/// per window on the drifts, so that it settles within a CI run. Measured: its stresses
-/// balance from t ≈ 2, but ⟨v_x⟩ wanders 0.25 → 0.19 → 0.22 until t ≈ 48 and the windows
-/// are judged relaxing; steady from t = 50, stopped at t = 70, 82 s on one core.
+/// run until steady: windows of 16 time units (45 √(d/g)), a 2 % tolerance on a and 10 % per
+/// window on the drifts, so that it settles within a CI run. Measured: its stresses
+/// balance from t ≈ 2, but ⟨v_x⟩ falls from 0.24 to 0.19 by t ≈ 36 (windows relaxing) and
+/// then wanders by about ±10 % per window (errors of 7–10 % with the wander counted, so a
+/// tighter drift tolerance is not resolved in 100 time units); steady over 52–84, stopped
+/// at t = 84, 90 s on one core.
 const THIN_STEADY: &str = r#"
 title = "e2e: thin sphere layer until steady"
 seed = 3
@@ -139,10 +141,10 @@ size_in_lengths = [8.0, 32.0, 8.0]
 [run]
 until = "steady"
 max_duration = 100.0
-window = 8.0
-average_duration = 8.0
+window = 16.0
+average_duration = 16.0
 steady_tolerance = 0.02
-drift_tolerance = 0.05
+drift_tolerance = 0.10
 backend = "cpu"
 
 [output]
@@ -163,10 +165,10 @@ fn thin_layer_runs_until_steady_and_cg_averages_its_window() {
     let st = summary.regime_statistics.expect("statistics");
     let [from, to] = st.averaging_window.expect("averaging window");
     assert!(
-        (to - summary.time).abs() < 1e-6 && to - from >= 8.0 - 1e-6,
+        (to - summary.time).abs() < 1e-6 && to - from >= 16.0 - 1e-6,
         "{from}..{to}"
     );
-    assert!(st.steady_start.unwrap() <= from - 8.0 + 1e-9);
+    assert!(st.steady_start.unwrap() <= from - 16.0 + 1e-9);
     // The stored end record says the same.
     let end = chute_formats::TrajectoryReader::open(&file)
         .unwrap()
@@ -246,14 +248,16 @@ fn thin_layer_runs_until_steady_and_cg_averages_its_window() {
         profiles.frames
     );
     // And its bulk stress ratio is tan θ (1 − a/(g sin θ)) ≈ tan θ. The stress is averaged
-    // over 33 frames (one each 0.25 time units) of an agitated 4.5 d layer, whose stress
+    // over the frames of the window (one each 0.25 time units) of an agitated 4.5 d layer,
+    // whose stress
     // at an instant is far from its mean: σ_yy over 2-unit blocks (8 frames) is 0.75–1.27 ×
     // g cos θ times the mass above (measured in one run), though the layer neither rises
     // nor sinks.
     // So the ratio is compared with its own sampling error: the mean over the bulk points
     // of |σ_xy/σ_yy| in 4 blocks of the window (each 6 correlation times long), whose mean
     // must lie within 2 % (the tolerance on a) plus 3 standard errors of tan θ. Measured
-    // 0.523 ± 0.021 against tan θ = 0.510; a contact law that differed at round-off gave
+    // (8-unit windows, before the plateau test) 0.523 ± 0.021 against tan θ = 0.510; a
+    // contact law that differed at round-off gave
     // 0.45 ± 0.03, and over its window as one bulk points 4–15 % below tan θ: one set of
     // frames is not a measurement.
     let rows = &profiles.widths[0].rows;

@@ -44,7 +44,8 @@ fn verdicts(table: &Path) -> Vec<(String, String)> {
 #[test]
 fn scale_free_kinetic_stress_removes_most_of_the_width_dependence_of_sigma_k() {
     // scenes/tiny-steady.toml: 96 spheres (d = l = 0.125) in a 3l × 3l cell, until steady to
-    // 2 % of g sin θ; 20° arrests, 21° is steady by t = 85 with 81 frames in its window.
+    // 2 % of g sin θ and 10 % drift per window; 20° arrests, 21° is steady by t = 115 with
+    // 81 frames in its window.
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("sweep");
     let sweep = repository().join("scenes/sweeps/tiny-steady.toml");

@@ -39,7 +39,7 @@ pub fn drift_note(
         return Ok(None);
     };
     let (t0, t1) = (t_min.max(a.time), t_max.min(b.time));
-    if !(t1 > t0) {
+    if t1 <= t0 {
         return Ok(None);
     }
     let drive = Drive::of_run(header);

@@ -436,7 +436,23 @@ impl RunConfig {
                 self.cadence.energy,
                 self.cadence.checkpoint
             ),
+            self.describe_start(),
         ]
+    }
+
+    /// How the layer starts and how the run is judged, in one line.
+    fn describe_start(&self) -> String {
+        let m = &self.monitor;
+        let v = self.insert.surface_velocity;
+        let start = if v == 0.0 {
+            "at rest".to_string()
+        } else {
+            format!("with Bagnold's profile, surface velocity {v}")
+        };
+        format!(
+            "start: {start}; regime windows of {:.4}, |a| tolerance {} of g sin θ, drift tolerance {} per window",
+            m.window, m.tolerance, m.drift_tolerance
+        )
     }
 }
 

@@ -50,6 +50,8 @@ pub struct Replay {
     pub verdict: Verdict,
     /// Every check's window and verdict, in time order.
     pub checks: Vec<Check>,
+    /// End of the initial transient of each channel over the replayed run, by name.
+    pub transients: Vec<(&'static str, Option<f64>)>,
 }
 
 /// Replays the energy samples of `input` (and of its earlier parts) through the monitor
@@ -87,6 +89,7 @@ pub fn replay(input: &Path, overrides: &Overrides) -> anyhow::Result<Replay> {
         stop,
         verdict: monitor.finish(end),
         checks: checks(&samples, &drive, &settings, end),
+        transients: crate::regime::channel_transient_ends(&samples, end),
     })
 }
 

@@ -660,6 +660,21 @@ fn print_replay(input: &Path, r: &judge::Replay, checks: bool) {
     {
         println!("  {line}");
     }
+    let ends: Vec<String> = r
+        .transients
+        .iter()
+        .map(|(name, t)| {
+            format!(
+                "{name} {}",
+                t.map_or("not in the first half".into(), |t| format!("t = {t:.4}"))
+            )
+        })
+        .collect();
+    println!(
+        "transient ends by channel over t ≤ {:.4}: {}",
+        r.stop.unwrap_or(r.last_time),
+        ends.join(", ")
+    );
 }
 
 /// Sets up the scene; `announce` prints the derived values first (`plan` prints its own).

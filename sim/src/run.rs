@@ -366,7 +366,7 @@ impl Recorder {
 
     /// Ends the file with its RunEnd.
     fn close(self, end: RunEnd) -> Result<(), RunError> {
-        self.writer.send(Record::End(end))?;
+        self.writer.send(Record::End(Box::new(end)))?;
         Ok(self.writer.finish()?)
     }
 }

@@ -25,7 +25,7 @@ pub enum Record {
     /// A checkpoint.
     Checkpoint(Box<Checkpoint>),
     /// The last message of the part.
-    End(RunEnd),
+    End(Box<RunEnd>),
 }
 
 /// Frames queued between the engine and the disk. A frame of 10⁵ particles is about 5 MB,

@@ -85,8 +85,8 @@ fn wrong_type_and_conflicting_keys_are_refused() {
 fn until_steady_keys_are_checked() {
     // A fixed length does not apply to a run that stops when steady.
     let text = edited(
-        "max_duration = 80.0",
-        "max_duration = 80.0\nduration = 10.0",
+        "max_duration = 120.0",
+        "max_duration = 120.0\nduration = 10.0",
     );
     let e = error_of(&text);
     assert_eq!(
@@ -95,28 +95,44 @@ fn until_steady_keys_are_checked() {
     );
     // The averaged flow is judged over at least one window.
     let text = edited(
-        "max_duration = 80.0",
-        "max_duration = 80.0\nwindow = 10.0\naverage_duration = 5.0",
+        "max_duration = 120.0",
+        "max_duration = 120.0\naverage_duration = 5.0",
     );
     let e = error_of(&text);
     assert_eq!(e.key, "run.average_duration", "{e}");
     // Steady-only keys without until = "steady".
     let text = edited(
-        "until = \"steady\"\nmax_duration = 80.0",
+        "until = \"steady\"\nmax_duration = 120.0",
         "duration = 10.0\naverage_duration = 5.0",
     );
     assert_eq!(error_of(&text).key, "run.average_duration");
     let text = edited(
-        "max_duration = 80.0",
-        "max_duration = 80.0\nsteady_tolerance = 1.5",
+        "max_duration = 120.0",
+        "max_duration = 120.0\nsteady_tolerance = 1.5",
     );
     assert_eq!(error_of(&text).key, "run.steady_tolerance");
-    // The defaults: a window of 40 √(l/g), the average as long, 1 %.
+    let text = edited("drift_tolerance = 0.05", "drift_tolerance = 0.0");
+    let e = error_of(&text);
+    assert_eq!(
+        (e.key.as_str(), e.line),
+        (
+            "run.drift_tolerance",
+            Some(line_of(&text, "drift_tolerance = 0.0"))
+        )
+    );
+    // The default scene's own: windows of 80 √(l/g), the average as long, 1 %, 5 %.
     let c = RunConfig::parse("d", DEFAULT_SCENE, None).unwrap();
-    assert!((c.monitor.window - 40.0 * 0.125f64.sqrt()).abs() < 1e-12);
+    assert!((c.monitor.window - 80.0 * 0.125f64.sqrt()).abs() < 1e-3);
     assert_eq!(c.monitor.average_duration, Some(c.monitor.window));
     assert_eq!(c.monitor.tolerance, 0.01);
-    assert_eq!(c.steps, (80.0 / c.physics.dt).round() as u64);
+    assert_eq!(c.monitor.drift_tolerance, 0.05);
+    assert_eq!(c.steps, (120.0 / c.physics.dt).round() as u64);
+    // The defaults without those keys: a window of 40 √(l/g), 1 %, 2 % per window.
+    let text = edited("window = 28.284\ndrift_tolerance = 0.05\n", "");
+    let c = RunConfig::parse("d", &text, None).unwrap();
+    assert!((c.monitor.window - 40.0 * 0.125f64.sqrt()).abs() < 1e-12);
+    assert_eq!(c.monitor.tolerance, 0.01);
+    assert_eq!(c.monitor.drift_tolerance, 0.02);
 }
 
 #[test]

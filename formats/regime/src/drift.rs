@@ -37,7 +37,7 @@ pub fn relative_drift(t: &[f64], x: &[f64], block: usize) -> Estimate {
 /// stationary part of the run) is longer, and inside one window it looks like a trend.
 /// This is the slope's error under that longer correlation.
 pub fn correlated_slope_error(n: usize, dt: f64, variance: f64, phi: f64) -> f64 {
-    if n < 3 || !(variance >= 0.0) {
+    if n < 3 || variance.is_nan() || variance < 0.0 {
         return f64::NAN;
     }
     let centre = (n - 1) as f64 / 2.0;

@@ -348,26 +348,37 @@ pub fn judge(samples: &[Sample], (t0, t1): (f64, f64), drive: &Drive, s: &Settin
     }
 }
 
-/// The end of the initial transient of the run up to `t1`: the latest truncation time
-/// ([`truncation`]: MSER-5 or the maximum effective sample size, the later) of ⟨v_x⟩, the kinetic energy and (where recorded) the traction ratio F_x/|F_y|;
-/// `None` when one of them has not ended in the first half.
+/// The end of the initial transient of the run up to `t1`: the latest of
+/// [`channel_transient_ends`]; `None` when one of them has not ended in the first half.
 pub fn transient_end(samples: &[Sample], t1: f64) -> Option<f64> {
+    channel_transient_ends(samples, t1)
+        .iter()
+        .try_fold(f64::NEG_INFINITY, |latest, (_, t)| t.map(|t| latest.max(t)))
+}
+
+/// The truncation time ([`truncation`]: MSER-5 or the maximum effective sample size, the
+/// later) of each channel over the run up to `t1`, by name: ⟨v_x⟩, the kinetic energy
+/// and, where recorded, the traction ratio F_x/|F_y|.
+pub fn channel_transient_ends(samples: &[Sample], t1: f64) -> Vec<(&'static str, Option<f64>)> {
     let run: Vec<&Sample> = samples.iter().take_while(|s| s.time <= t1).collect();
     let mut channels = vec![
-        run.iter().map(|s| s.velocity_x).collect::<Vec<f64>>(),
-        run.iter().map(|s| s.kinetic).collect(),
+        (
+            "⟨v_x⟩",
+            run.iter().map(|s| s.velocity_x).collect::<Vec<f64>>(),
+        ),
+        ("KE", run.iter().map(|s| s.kinetic).collect()),
     ];
     if let Some(ratio) = run
         .iter()
         .map(|s| s.traction.map(|f| f.x / f.y.abs().max(f64::MIN_POSITIVE)))
         .collect::<Option<Vec<f64>>>()
     {
-        channels.push(ratio);
+        channels.push(("F_x/|F_y|", ratio));
     }
     channels
-        .iter()
-        .map(|x| truncation(x).map(|k| run[k].time))
-        .try_fold(f64::NEG_INFINITY, |latest, t| t.map(|t| latest.max(t)))
+        .into_iter()
+        .map(|(name, x)| (name, truncation(&x).map(|k| run[k].time)))
+        .collect()
 }
 
 /// The error of a window's slope (`n` samples `dt` apart) under the fluctuations of one
