@@ -15,6 +15,8 @@
 
 pub mod drift;
 pub mod stats;
+#[doc(hidden)]
+pub mod testing;
 pub mod transient;
 pub mod verdict;
 

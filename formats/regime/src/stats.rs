@@ -157,19 +157,7 @@ pub fn least_squares(t: &[f64], x: &[f64]) -> (f64, f64, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use chute_formats::rng::SplitMix64;
-
-    /// AR(1) noise x_k = φ x_{k−1} + √(1 − φ²) ε: unit variance, τ_int = (1 + φ)/(2(1 − φ)).
-    fn ar1(n: usize, phi: f64, seed: u64) -> Vec<f64> {
-        let mut rng = SplitMix64::new(seed);
-        let mut x = 0.0;
-        (0..n)
-            .map(|_| {
-                x = phi * x + (1.0 - phi * phi).sqrt() * rng.normal();
-                x
-            })
-            .collect()
-    }
+    use crate::testing::ar1;
 
     #[test]
     fn correlation_time_of_ar1_noise() {

@@ -124,18 +124,7 @@ pub fn max_effective_samples(x: &[f64], candidates: usize) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use chute_formats::rng::SplitMix64;
-
-    fn ar1(n: usize, phi: f64, seed: u64) -> Vec<f64> {
-        let mut rng = SplitMix64::new(seed);
-        let mut x = 0.0;
-        (0..n)
-            .map(|_| {
-                x = phi * x + (1.0 - phi * phi).sqrt() * rng.normal();
-                x
-            })
-            .collect()
-    }
+    use crate::testing::ar1;
 
     /// x(k) = 1 − e^(−k/T) under AR(1) noise of standard deviation `noise`.
     fn approach(n: usize, relax: f64, noise: f64, seed: u64) -> Vec<f64> {

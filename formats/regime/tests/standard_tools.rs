@@ -6,8 +6,8 @@
 
 use std::process::Command;
 
-use chute_formats::rng::SplitMix64;
 use chute_regime::stats::{block_length, block_mean, correlation_samples};
+use chute_regime::testing;
 use chute_regime::transient::truncation;
 use serde_json::Value;
 
@@ -16,17 +16,6 @@ const SCRIPT: &str = concat!(
     "/../../scripts/equilibration_tools.py"
 );
 const N: usize = 4_000;
-
-fn ar1(phi: f64, seed: u64) -> Vec<f64> {
-    let mut rng = SplitMix64::new(seed);
-    let mut x = 0.0;
-    (0..N)
-        .map(|_| {
-            x = phi * x + (1.0 - phi * phi).sqrt() * rng.normal();
-            x
-        })
-        .collect()
-}
 
 fn with(noise: &[f64], f: impl Fn(f64) -> f64) -> Vec<f64> {
     noise
@@ -38,7 +27,7 @@ fn with(noise: &[f64], f: impl Fn(f64) -> f64) -> Vec<f64> {
 
 /// The synthetic series, by name: whether each has reached a plateau within its first half.
 fn series() -> Vec<(&'static str, bool, Vec<f64>)> {
-    let e = |seed| ar1(0.7, seed);
+    let e = |seed| testing::ar1(N, 0.7, seed);
     vec![
         (
             "approach_T400_noise5%",
@@ -62,7 +51,7 @@ fn series() -> Vec<(&'static str, bool, Vec<f64>)> {
             with(&e(3), |k| 1.0 + 10.0 * (-k / 50.0).exp()),
         ),
         ("plateau_only", true, with(&e(4), |_| 3.0)),
-        ("white_noise", true, ar1(0.0, 5)),
+        ("white_noise", true, testing::ar1(N, 0.0, 5)),
         (
             "step_at_1500",
             true,
