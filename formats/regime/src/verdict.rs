@@ -272,31 +272,18 @@ pub fn judge(samples: &[Sample], (t0, t1): (f64, f64), drive: &Drive, s: &Settin
     let traction_ratio = traction
         .as_ref()
         .map_or(nan_estimate(), |f| traction_ratio(f, block));
-    // Drifts per window length, so that the tolerance means the same on the longer
-    // windows that confirm a steady stretch.
-    let per_window = s.window / (t1 - t0).max(f64::MIN_POSITIVE);
-    let transient = transient_end(samples, t1);
-    let stationary_from = transient.unwrap_or(t0).min(t0);
-    let drift_of = |within: Estimate, channel: fn(&Sample) -> f64, x: &[f64]| {
-        let mean = (x.iter().sum::<f64>() / x.len() as f64).abs();
-        let wander =
-            wander_slope_error(samples, (stationary_from, t1), channel, x.len(), dt_sample);
-        let wander = wander * (t1 - t0) / mean.max(f64::MIN_POSITIVE);
-        scaled(
-            Estimate {
-                value: within.value,
-                error: within.error.max(wander),
-            },
-            per_window,
-        )
-    };
-    let plateau = PlateauTest {
-        drift_tolerance: s.drift_tolerance,
-        transient_end: transient,
-        velocity_drift: drift_of(relative_drift(&t, &vx, block), |s| s.velocity_x, &vx),
-        kinetic_energy_drift: drift_of(trend, |s| s.kinetic, &ke),
-        approach: None,
-    };
+    let plateau = plateau_test(
+        samples,
+        &Channels {
+            bounds: (t0, t1),
+            t: &t,
+            vx: &vx,
+            ke: &ke,
+        },
+        (block, dt_sample),
+        trend,
+        s,
+    );
 
     let mut statistics = RegimeStatistics {
         window: [t0, t1],
@@ -345,6 +332,50 @@ pub fn judge(samples: &[Sample], (t0, t1): (f64, f64), drive: &Drive, s: &Settin
         statistics: Some(statistics),
         detail,
         at_rest,
+    }
+}
+
+/// The series of a judged window and its bounds.
+struct Channels<'a> {
+    bounds: (f64, f64),
+    t: &'a [f64],
+    vx: &'a [f64],
+    ke: &'a [f64],
+}
+
+/// The plateau test of the window `w` of `samples` (blocks of `block` samples `dt` apart),
+/// with the KE trend already measured; the approach is fitted later, for relaxing windows
+/// only. Drifts are per window length `s.window`, so that the tolerance means the same on
+/// the longer windows that confirm a steady stretch.
+fn plateau_test(
+    samples: &[Sample],
+    w: &Channels,
+    (block, dt): (usize, f64),
+    ke_trend: Estimate,
+    s: &Settings,
+) -> PlateauTest {
+    let (t0, t1) = w.bounds;
+    let per_window = s.window / (t1 - t0).max(f64::MIN_POSITIVE);
+    let transient = transient_end(samples, t1);
+    let stationary_from = transient.unwrap_or(t0).min(t0);
+    let drift_of = |within: Estimate, channel: fn(&Sample) -> f64, x: &[f64]| {
+        let mean = (x.iter().sum::<f64>() / x.len() as f64).abs();
+        let wander = wander_slope_error(samples, (stationary_from, t1), channel, x.len(), dt);
+        let wander = wander * (t1 - t0) / mean.max(f64::MIN_POSITIVE);
+        scaled(
+            Estimate {
+                value: within.value,
+                error: within.error.max(wander),
+            },
+            per_window,
+        )
+    };
+    PlateauTest {
+        drift_tolerance: s.drift_tolerance,
+        transient_end: transient,
+        velocity_drift: drift_of(relative_drift(w.t, w.vx, block), |s| s.velocity_x, w.vx),
+        kinetic_energy_drift: drift_of(ke_trend, |s| s.kinetic, w.ke),
+        approach: None,
     }
 }
 

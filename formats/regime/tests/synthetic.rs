@@ -320,3 +320,20 @@ fn fixed_length_runs_average_from_the_start_of_the_steady_stretch() {
     // tolerance after t ≈ 10; a chance undetermined window (1 in 40) may start it later.
     assert!((5.0..=100.0).contains(&from), "averaging from {from}");
 }
+
+#[test]
+fn non_finite_samples_are_never_steady_and_do_not_panic() {
+    // A NaN or an infinite velocity (a corrupted sample, a run that blew up between guard
+    // checks) makes every statistic of the window non-finite: the verdict is undetermined,
+    // not steady, and the transient search and the monitor go on without a panic.
+    for bad in [f64::NAN, f64::INFINITY] {
+        let mut s = flow(60.0, 0.02, 60, |_| 2.0);
+        s[700].velocity_x = bad;
+        s[710].kinetic = bad;
+        let v = verdict(&s, (20.0, 60.0));
+        assert_ne!(v.regime, Regime::Steady, "{}", v.detail);
+        let mut m = Monitor::new(drive(), settings(20.0, Some(20.0)));
+        s.iter().for_each(|x| m.push(*x));
+        assert_ne!(m.finish(60.0).regime, Regime::Steady);
+    }
+}
