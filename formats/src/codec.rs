@@ -344,31 +344,22 @@ pub fn encode_run_end(e: &RunEnd) -> Result<Vec<u8>, FormatError> {
 /// Decodes a [`RunEnd`], of format 1.2, 1.1 (statistics without the plateau test) or 1.0
 /// (no statistics).
 pub fn decode_run_end(b: &[u8]) -> Result<RunEnd, FormatError> {
-    decode(&RUN_END, b)
-        .or_else(|e| {
-            let v1: RunEndV1 = decode(&RUN_END, b).map_err(|_| e)?;
-            Ok(RunEnd {
-                step: v1.step,
-                time: v1.time,
-                reason: v1.reason,
-                regime: v1.regime,
-                regime_detail: v1.regime_detail,
-                wall_seconds: v1.wall_seconds,
-                statistics: v1.statistics.map(RegimeStatisticsV1::upgrade),
-            })
+    decode(&RUN_END, b).or_else(|e| {
+        // bincode lays a tuple out as its fields in order, so (1.0 record, 1.1 statistics)
+        // reads a 1.1 record, and the 1.0 record alone a 1.0 one.
+        let (v0, statistics) = decode::<(RunEndV0, Option<RegimeStatisticsV1>)>(&RUN_END, b)
+            .or_else(|_| decode::<RunEndV0>(&RUN_END, b).map(|v0| (v0, None)))
+            .map_err(|_| e)?;
+        Ok(RunEnd {
+            step: v0.step,
+            time: v0.time,
+            reason: v0.reason,
+            regime: v0.regime,
+            regime_detail: v0.regime_detail,
+            wall_seconds: v0.wall_seconds,
+            statistics: statistics.map(RegimeStatisticsV1::upgrade),
         })
-        .or_else(|e: FormatError| {
-            let v0: RunEndV0 = decode(&RUN_END, b).map_err(|_| e)?;
-            Ok(RunEnd {
-                step: v0.step,
-                time: v0.time,
-                reason: v0.reason,
-                regime: v0.regime,
-                regime_detail: v0.regime_detail,
-                wall_seconds: v0.wall_seconds,
-                statistics: None,
-            })
-        })
+    })
 }
 
 /// [`RunEnd`] as format 1.0 wrote it.
@@ -380,18 +371,6 @@ struct RunEndV0 {
     regime: crate::Regime,
     regime_detail: String,
     wall_seconds: f64,
-}
-
-/// [`RunEnd`] as format 1.1 wrote it.
-#[derive(serde::Deserialize)]
-struct RunEndV1 {
-    step: u64,
-    time: f64,
-    reason: crate::EndReason,
-    regime: crate::Regime,
-    regime_detail: String,
-    wall_seconds: f64,
-    statistics: Option<RegimeStatisticsV1>,
 }
 
 /// [`crate::RegimeStatistics`] as format 1.1 wrote it (no plateau test).

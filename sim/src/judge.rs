@@ -8,7 +8,7 @@ use std::path::Path;
 use chute_formats::TrajectoryReader;
 
 use crate::config::RunConfig;
-use crate::regime::{judge, Drive, Monitor, Sample, Settings, Verdict, CHECKS_PER_WINDOW};
+use crate::regime::{Check, Drive, Monitor, Sample, Settings, Verdict};
 use crate::resume::energy_through;
 
 /// Settings given on the command line; `None` keeps the run's.
@@ -22,15 +22,6 @@ pub struct Overrides {
     pub window: Option<f64>,
     /// Flow recorded after the first steady window before stopping (`run.average_duration`).
     pub average_duration: Option<f64>,
-}
-
-/// One check of the monitor: the window that ends there and its verdict.
-#[derive(Debug, Clone)]
-pub struct Check {
-    /// The judged window.
-    pub window: (f64, f64),
-    /// Its verdict.
-    pub verdict: Verdict,
 }
 
 /// What the replay found.
@@ -68,7 +59,7 @@ pub fn replay(input: &Path, overrides: &Overrides) -> anyhow::Result<Replay> {
     };
     let last_time = last.time;
     let n = header.particle_species.len();
-    let samples: Vec<Sample> = energy.iter().map(|e| Sample::of(e, n)).collect();
+    let samples = Sample::all_of(&energy, n);
     let drive = Drive::of_run(&header);
     let mut monitor = Monitor::new(drive, settings);
     // A run stops at the first energy sample at or after the monitor's stop time: the
@@ -88,7 +79,7 @@ pub fn replay(input: &Path, overrides: &Overrides) -> anyhow::Result<Replay> {
         last_time,
         stop,
         verdict: monitor.finish(end),
-        checks: checks(&samples, &drive, &settings, end),
+        checks: monitor.checks().to_vec(),
         transients: crate::regime::channel_transient_ends(&samples, end),
     })
 }
@@ -124,20 +115,4 @@ fn settings_of(run: &Settings, o: &Overrides) -> anyhow::Result<Settings> {
         drift_tolerance,
         average_duration: Some(average),
     })
-}
-
-/// The monitor's checks up to `end`: windows of length `window` ending at k · window/4.
-fn checks(samples: &[Sample], drive: &Drive, s: &Settings, end: f64) -> Vec<Check> {
-    let step = s.window / CHECKS_PER_WINDOW;
-    let count = ((end - s.window) / step + 1e-6).floor().max(-1.0) as i64 + 1;
-    (0..count)
-        .map(|k| {
-            let t1 = s.window + k as f64 * step;
-            let window = (t1 - s.window, t1);
-            Check {
-                window,
-                verdict: judge(samples, window, drive, s),
-            }
-        })
-        .collect()
 }

@@ -617,8 +617,17 @@ fn nan_estimate() -> Estimate {
 }
 
 /// An estimate as `+value ± error`.
-pub fn show(e: Estimate) -> String {
+fn show(e: Estimate) -> String {
     format!("{:+.4} ± {:.4}", e.value, e.error)
+}
+
+/// One check of the monitor: the window that ends there and its verdict.
+#[derive(Debug, Clone)]
+pub struct Check {
+    /// The judged window.
+    pub window: (f64, f64),
+    /// Its verdict.
+    pub verdict: Verdict,
 }
 
 /// Watches the energy samples of a run: judges moving windows, remembers where the flow
@@ -639,6 +648,8 @@ pub struct Monitor {
     /// Check at which the first steady window and the flow after it, at least
     /// `average_duration` of it, were judged steady together: the run stops there.
     confirmed_at: Option<f64>,
+    /// Every check so far, in time order (what `chute-sim judge --checks` lists).
+    checks: Vec<Check>,
 }
 
 impl Monitor {
@@ -653,6 +664,7 @@ impl Monitor {
             found_at: None,
             rest_at: None,
             confirmed_at: None,
+            checks: Vec::new(),
         }
     }
 
@@ -679,6 +691,10 @@ impl Monitor {
                 self.rest_at = Some(end);
             }
             self.confirm(end);
+            self.checks.push(Check {
+                window: (start, end),
+                verdict: v,
+            });
             self.next_check += step;
         }
     }
@@ -702,6 +718,11 @@ impl Monitor {
             Regime::Undetermined => {}
             Regime::Accelerating | Regime::Arrested | Regime::Relaxing => self.found_at = None,
         }
+    }
+
+    /// Every check so far: the window judged and its verdict, in time order.
+    pub fn checks(&self) -> &[Check] {
+        &self.checks
     }
 
     /// The time at which a run with `until = "steady"` should stop, once known: when the
