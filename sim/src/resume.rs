@@ -144,6 +144,24 @@ pub fn prepare(
     })
 }
 
+/// The last checkpoint of the run whose first part is `first`: that of its latest part
+/// that holds one (a completed run checkpoints its last step).
+pub fn final_checkpoint(first: &Path) -> Result<Checkpoint, ResumeError> {
+    let parts: Vec<PathBuf> = (0..)
+        .map(|k| part_path(first, k))
+        .take_while(|p| p.exists())
+        .collect();
+    for part in parts.iter().rev() {
+        if let Some(c) = TrajectoryReader::open(part)?.last_checkpoint()? {
+            return Ok(c);
+        }
+    }
+    Err(ResumeError::NoCheckpoint(format!(
+        "{}: no checkpoint in the run's files to continue from",
+        first.display()
+    )))
+}
+
 /// The energy samples of a run from its first part through the part `input` is (open in
 /// `reader`), in time order and each time once: a resumed part starts at its checkpoint,
 /// so consecutive parts share samples. Missing earlier parts are skipped.

@@ -513,6 +513,15 @@ pub fn run(
         }
     }
     bar.finish_and_clear();
+    if matches!(outcome, Ok(EndReason::Completed))
+        && p.step > start_step
+        && cadence.checkpoint > 0
+        && !due(p.step, cadence.checkpoint)
+    {
+        // The final state, for `resume` to extend the run from its end and for a sweep's
+        // next angle to continue from it.
+        out.checkpoint(&engine.state(), engine)?;
+    }
 
     let verdict: Verdict = monitor.finish(p.step as f64 * scene.physics.dt);
     p.frames = out.frames;

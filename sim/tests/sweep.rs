@@ -488,6 +488,14 @@ fn shipped_sweeps_expand() {
         (34.0, 2.0, 2)
     );
     assert!((last.config.steps as f64 * last.config.physics.dt - 80.0).abs() < 1e-3);
+    // The neighbouring angles of the default, fresh and continued: the same points, one
+    // chain each in the continued sweep.
+    let fresh = Sweep::load(&dir.join("default-angles.toml")).unwrap();
+    let continued = Sweep::load(&dir.join("default-angles-continued.toml")).unwrap();
+    let texts = |s: &Sweep| s.points.iter().map(|p| p.text.clone()).collect::<Vec<_>>();
+    assert_eq!(texts(&fresh), texts(&continued));
+    assert_eq!(fresh.chains.len(), 5);
+    assert_eq!(continued.chains, vec![vec![0, 1, 2, 3, 4]]);
 }
 
 #[test]
@@ -516,4 +524,165 @@ fn a_sweep_beyond_the_limits_is_refused_before_its_first_point() {
     assert!(said.contains("beyond --max-output = "), "{said}");
     // Nothing ran, nothing was written: the folder was never made.
     assert!(!dir.path().join("out").exists());
+}
+
+/// A continuation sweep of the thin layer: θ ∈ {20, 25, 30} ascending, 0.3 time units each
+/// (too short for any verdict but undetermined, so that a chain continues only from the
+/// runs a test marks as steady).
+fn write_continuation_sweep(dir: &Path) {
+    write_base(dir);
+    std::fs::write(
+        dir.join("sweep.toml"),
+        "scene = \"base.toml\"\ncontinuation = \"ascending\"\n\n[axes]\ninclination_deg = [30.0, 20.0, 25.0]\n\n[run]\nduration = 0.3\n",
+    )
+    .unwrap();
+}
+
+/// Rewrites the run at `file` as one that ended steady, its final state moving at
+/// v_x = 0.3; `continued_from` marks it as continued from that run. Returns the state.
+fn mark_steady(file: &Path, continued_from: Option<&str>) -> chute_formats::Checkpoint {
+    let reader = TrajectoryReader::open(file).unwrap();
+    let mut header = reader.header().clone();
+    let mut state = reader.last_checkpoint().unwrap().unwrap();
+    let mut end = reader.run_end().unwrap().unwrap();
+    drop(reader);
+    if let Some(source) = continued_from {
+        header.scene_text = format!(
+            "{} {source}.mcap (its state at t = 0.3000)\n{}",
+            chute_sim::sweep::chain::CONTINUED_MARKER,
+            header.scene_text
+        );
+    }
+    for v in &mut state.velocities {
+        *v = [0.3, 0.0, 0.0];
+    }
+    end.regime = Regime::Steady;
+    let mut w = TrajectoryWriter::create(file, &header, WriterOptions::default()).unwrap();
+    w.write_checkpoint(&state).unwrap();
+    w.write_run_end(&end).unwrap();
+    w.finish().unwrap();
+    state
+}
+
+fn row_of<'a>(json: &'a serde_json::Value, name: &str) -> &'a serde_json::Value {
+    json.as_array()
+        .unwrap()
+        .iter()
+        .find(|r| r["name"] == name)
+        .unwrap_or_else(|| panic!("no row {name}: {json}"))
+}
+
+fn sweep_json(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("out/sweep.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn a_chain_continues_only_from_flowing_angles_and_checks_its_edges_fresh() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    write_continuation_sweep(d);
+    let sweep_file = Sweep::load(&d.join("sweep.toml")).unwrap();
+    assert_eq!(sweep_file.chains, vec![vec![1, 2, 0]], "ascending θ");
+    // No run flows after 0.3 time units: every point starts fresh, none is checked.
+    sweep(d, &["sweep.toml", "-o", "out", "--quiet"]);
+    let json = sweep_json(d);
+    for name in ["theta-20.0", "theta-25.0", "theta-30.0"] {
+        let row = row_of(&json, name);
+        assert_eq!(row["start"], "fresh", "{row}");
+        assert!(
+            row["verdict"] != "steady" && row["verdict"] != "relaxing",
+            "{row}"
+        );
+        assert!(row["continued_verdict"].is_null(), "{row}");
+    }
+    let points = d.join("out/points");
+    assert!(!points.join("theta-25.0.fresh.mcap").exists());
+
+    // θ = 20° marked steady: 25° continues from its final state, its verdict differs (an
+    // edge), so 25° is run fresh too and the table takes the fresh run.
+    let source = mark_steady(&points.join("theta-20.0.mcap"), None);
+    for name in ["theta-25.0", "theta-30.0"] {
+        std::fs::remove_file(points.join(format!("{name}.mcap"))).unwrap();
+    }
+    sweep(d, &["sweep.toml", "-o", "out", "--quiet"]);
+    let continued = TrajectoryReader::open(&points.join("theta-25.0.mcap")).unwrap();
+    assert!(
+        continued
+            .header()
+            .scene_text
+            .starts_with("# chute-sim sweep: continued from theta-20.0.mcap"),
+        "{}",
+        continued.header().scene_text
+    );
+    let first = continued
+        .particle_frames(chute_formats::TimeWindow::new(0.0, 0.0), 1)
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap();
+    assert_eq!(first.step, 0);
+    for (p, q) in first.positions.iter().zip(&source.positions) {
+        assert_eq!(
+            *p,
+            q.map(|x| x as f32),
+            "the continued run starts at the source's state"
+        );
+    }
+    assert!(first.velocities.iter().all(|v| *v == [0.3, 0.0, 0.0]));
+    let check = TrajectoryReader::open(&points.join("theta-25.0.fresh.mcap")).unwrap();
+    assert!(!check.header().scene_text.contains("continued from"));
+    let json = sweep_json(d);
+    let row = row_of(&json, "theta-25.0");
+    assert_eq!(row["file"], "points/theta-25.0.fresh.mcap", "{row}");
+    assert_eq!(row["start"], "fresh", "{row}");
+    assert!(row["continued_verdict"].is_string(), "{row}");
+    // 30° follows a point whose chosen (fresh) run did not flow: it starts fresh.
+    assert_eq!(row_of(&json, "theta-30.0")["start"], "fresh");
+    assert!(!points.join("theta-30.0.fresh.mcap").exists());
+
+    // 20° steady fresh, 25° steady continued: 30° continues from 25° and changes the
+    // verdict, so the checks go back along the chain: 30° and 25° fresh, 20° (a fresh run
+    // itself) not.
+    mark_steady(&points.join("theta-25.0.mcap"), Some("theta-20.0"));
+    for f in ["theta-25.0.fresh.mcap", "theta-30.0.mcap"] {
+        std::fs::remove_file(points.join(f)).unwrap();
+    }
+    sweep(d, &["sweep.toml", "-o", "out", "--quiet"]);
+    let json = sweep_json(d);
+    assert!(row_of(&json, "theta-30.0")["continued_verdict"].is_string());
+    assert!(points.join("theta-30.0.fresh.mcap").exists());
+    assert!(points.join("theta-25.0.fresh.mcap").exists());
+    assert!(!points.join("theta-20.0.fresh.mcap").exists());
+    assert_eq!(row_of(&json, "theta-25.0")["continued_verdict"], "steady");
+    assert_eq!(
+        row_of(&json, "theta-30.0")["file"],
+        "points/theta-30.0.fresh.mcap"
+    );
+
+    // A point of a chain cannot run alone; its chain can.
+    let alone = sweep_command(d, &["sweep.toml", "-o", "out", "--point", "2"])
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&alone.stderr);
+    assert!(
+        !alone.status.success() && said.contains("--chain 0"),
+        "{said}"
+    );
+    let chain = sweep(d, &["sweep.toml", "-o", "out", "--chain", "0"]);
+    let said = String::from_utf8_lossy(&chain.stderr);
+    assert_eq!(said.matches("already finished").count(), 3, "{said}");
+}
+
+#[test]
+fn continuation_needs_angles_to_continue_along() {
+    let dir = tempfile::tempdir().unwrap();
+    write_base(dir.path());
+    let no_angles = "scene = \"base.toml\"\ncontinuation = \"ascending\"\n[axes]\nseeds = [1, 2]\n";
+    let e = sweep_error(dir.path(), no_angles);
+    assert_eq!((e.key.as_str(), e.line), ("continuation", Some(2)), "{e}");
+    let sideways =
+        "scene = \"base.toml\"\ncontinuation = \"sideways\"\n[axes]\ninclination_deg = [20.0, 25.0]\n";
+    let e = sweep_error(dir.path(), sideways);
+    assert_eq!((e.key.as_str(), e.line), ("continuation", Some(2)), "{e}");
+    assert!(e.message.contains("ascending"), "{e}");
 }

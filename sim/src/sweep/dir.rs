@@ -76,6 +76,14 @@ impl SweepDir {
             .join(format!("{}.mcap", point.name))
     }
 
+    /// First part of the fresh run that checks a continued point at an edge of its chain
+    /// (docs/sweep.md, "Continuation").
+    pub fn check_file(&self, point: &Point) -> PathBuf {
+        self.root
+            .join("points")
+            .join(format!("{}.fresh.mcap", point.name))
+    }
+
     /// A point's scene file.
     pub fn scene_file(&self, point: &Point) -> PathBuf {
         self.root
@@ -147,39 +155,48 @@ impl SweepDir {
 
     /// The existing part files of a point's run, in order.
     pub fn parts(&self, point: &Point) -> Vec<PathBuf> {
-        let first = self.run_file(point);
-        (0..)
-            .map(|k| part_path(&first, k))
-            .take_while(|p| p.exists())
-            .collect()
+        parts_of(&self.run_file(point))
     }
 
     /// Where `point`'s run stands, from its part files.
     pub fn state(&self, point: &Point) -> PointState {
-        let parts = self.parts(point);
-        let Some(last) = parts.last() else {
-            return PointState::Missing;
-        };
-        let end = TrajectoryReader::open(last)
+        state_of(&self.run_file(point))
+    }
+}
+
+/// The existing part files of the run whose first part is `first`, in order.
+pub fn parts_of(first: &Path) -> Vec<PathBuf> {
+    (0..)
+        .map(|k| part_path(first, k))
+        .take_while(|p| p.exists())
+        .collect()
+}
+
+/// Where the run whose first part is `first` stands, from its part files.
+pub fn state_of(first: &Path) -> PointState {
+    let parts = parts_of(first);
+    let Some(last) = parts.last() else {
+        return PointState::Missing;
+    };
+    let end = TrajectoryReader::open(last)
+        .ok()
+        .and_then(|r| r.run_end().ok().flatten());
+    if let Some(end) = end {
+        if matches!(end.reason, EndReason::Completed | EndReason::BlowUp { .. }) {
+            return PointState::Finished(Box::new(end));
+        }
+    }
+    // A part killed before its first checkpoint holds nothing to resume from; the part
+    // before it does (a part starts at its predecessor's checkpoint).
+    let resumable = parts.iter().rev().find(|p| {
+        TrajectoryReader::open(p)
             .ok()
-            .and_then(|r| r.run_end().ok().flatten());
-        if let Some(end) = end {
-            if matches!(end.reason, EndReason::Completed | EndReason::BlowUp { .. }) {
-                return PointState::Finished(Box::new(end));
-            }
-        }
-        // A part killed before its first checkpoint holds nothing to resume from; the part
-        // before it does (a part starts at its predecessor's checkpoint).
-        let resumable = parts.iter().rev().find(|p| {
-            TrajectoryReader::open(p)
-                .ok()
-                .and_then(|r| r.last_checkpoint().ok().flatten())
-                .is_some()
-        });
-        match resumable {
-            Some(p) => PointState::Resumable(p.clone()),
-            None => PointState::Restart,
-        }
+            .and_then(|r| r.last_checkpoint().ok().flatten())
+            .is_some()
+    });
+    match resumable {
+        Some(p) => PointState::Resumable(p.clone()),
+        None => PointState::Restart,
     }
 }
 

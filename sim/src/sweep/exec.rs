@@ -1,11 +1,15 @@
-//! Running the points of a sweep: side by side in `jobs` threads, each with its own rayon
-//! pool, skipping finished points and resuming killed ones from their last checkpoint.
+//! Running the points of a sweep: their chains side by side in `jobs` threads, each with
+//! its own rayon pool, skipping finished points and resuming killed ones from their last
+//! checkpoint.
 
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
-use super::dir::{PointState, SweepDir};
+use std::path::Path;
+
+use super::chain::{continued_scene, run_chain, Start};
+use super::dir::{state_of, PointState, SweepDir};
 use super::file::Point;
 use super::SweepError;
 use crate::resume;
@@ -21,6 +25,9 @@ pub struct Settings {
     pub threads: usize,
     /// No progress lines and no run warnings.
     pub quiet: bool,
+    /// Each point of a chain starts from the final state of the one before it, where that
+    /// one flowed (the sweep's `continuation`).
+    pub continuation: bool,
     /// Set from outside (Ctrl-C) to stop every running point with a checkpoint.
     pub stop: Arc<AtomicBool>,
 }
@@ -77,18 +84,20 @@ fn clock(seconds: f64) -> String {
     }
 }
 
-/// Runs `points` (of the sweep in `dir`), `settings.jobs` at a time; returns each point's
-/// outcome in the order given. The first error stops new points from starting and is
-/// returned once the running ones have ended.
-pub fn run_points(
-    points: &[&Point],
+/// Runs `chains` (of the sweep in `dir`; each a list of points run one after the other),
+/// `settings.jobs` chains at a time; returns each chain's outcome in the order given. The
+/// first error stops new chains from starting and is returned once the running ones have
+/// ended.
+pub fn run_chains(
+    chains: &[Vec<&Point>],
     dir: &SweepDir,
     settings: &Settings,
 ) -> Result<Vec<Outcome>, SweepError> {
-    let jobs = settings.jobs.clamp(1, points.len().max(1));
+    let jobs = settings.jobs.clamp(1, chains.len().max(1));
     let threads = (settings.threads / jobs).max(1);
+    let total = chains.iter().map(Vec::len).sum();
     let progress = Mutex::new(Progress {
-        total: points.len(),
+        total,
         done: 0,
         running: 0,
         times: Vec::new(),
@@ -100,12 +109,38 @@ pub fn run_points(
         }
     };
     say(format!(
-        "{} points, {jobs} at a time with {threads} threads each",
-        points.len()
+        "{total} points, {jobs} at a time with {threads} threads each"
     ));
+    let report = |point: &Point, event: Event| {
+        let mut p = lock(&progress);
+        let what = match event {
+            Event::Starting(what) => {
+                p.running += 1;
+                what.to_string()
+            }
+            Event::Ended(outcome, seconds) => {
+                match outcome {
+                    Some(Outcome::Skipped) => p.done += 1,
+                    Some(Outcome::Finished) => {
+                        p.running -= 1;
+                        p.done += 1;
+                        p.times.push(seconds);
+                    }
+                    Some(Outcome::Interrupted) | None => p.running -= 1,
+                }
+                match outcome {
+                    Some(Outcome::Skipped) => "already finished".to_string(),
+                    Some(Outcome::Finished) => "finished".to_string(),
+                    Some(Outcome::Interrupted) => "interrupted (resumes on the next run)".into(),
+                    None => "failed".to_string(),
+                }
+            }
+        };
+        say(format!("{} {what} | {}", point.name, p.line(jobs)));
+    };
     let next = AtomicUsize::new(0);
     let failed = AtomicBool::new(false);
-    let outcomes = Mutex::new(vec![Outcome::Skipped; points.len()]);
+    let outcomes = Mutex::new(vec![Outcome::Skipped; chains.len()]);
     let errors = Mutex::new(Vec::new());
     std::thread::scope(|scope| {
         for _ in 0..jobs {
@@ -114,34 +149,11 @@ pub fn run_points(
                     break;
                 }
                 let k = next.fetch_add(1, Ordering::SeqCst);
-                let Some(point) = points.get(k) else { break };
-                let started = Instant::now();
-                let result = run_in_pool(point, dir, settings, threads, &|what| {
-                    let mut p = lock(&progress);
-                    p.running += 1;
-                    say(format!("{} {what} | {}", point.name, p.line(jobs)));
-                });
-                let mut p = lock(&progress);
-                match &result {
-                    Ok(Outcome::Skipped) => p.done += 1,
-                    Ok(Outcome::Finished) => {
-                        p.running -= 1;
-                        p.done += 1;
-                        p.times.push(started.elapsed().as_secs_f64());
-                    }
-                    Ok(Outcome::Interrupted) | Err(_) => p.running -= 1,
-                }
-                let what = match &result {
-                    Ok(Outcome::Skipped) => "already finished".to_string(),
-                    Ok(Outcome::Finished) => "finished".to_string(),
-                    Ok(Outcome::Interrupted) => "interrupted (resumes on the next run)".into(),
-                    Err(e) => format!("failed: {e}"),
-                };
-                say(format!("{} {what} | {}", point.name, p.line(jobs)));
-                drop(p);
-                match result {
+                let Some(chain) = chains.get(k) else { break };
+                match in_pool(threads, || run_chain(chain, dir, settings, &report)) {
                     Ok(o) => lock(&outcomes)[k] = o,
                     Err(e) => {
+                        say(format!("failed: {e}"));
                         failed.store(true, Ordering::SeqCst);
                         lock(&errors).push(e);
                     }
@@ -155,64 +167,94 @@ pub fn run_points(
     }
 }
 
+/// What a chain reports about one of its runs, for the progress lines.
+pub enum Event<'a> {
+    /// A run starts (or resumes): what it does.
+    Starting(&'a str),
+    /// A run ended (`None`: failed) after so many wall seconds.
+    Ended(Option<Outcome>, f64),
+}
+
 /// Locks a mutex, taking the data even if a panicking job poisoned it (counters only).
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-/// Runs one point in a rayon pool of `threads` threads. The CPU engine decides at
+/// Runs `work` in a rayon pool of `threads` threads. The CPU engine decides at
 /// construction whether to use the pool, so the engine is made inside it too; its results
 /// do not depend on the thread count.
-fn run_in_pool(
-    point: &Point,
-    dir: &SweepDir,
-    settings: &Settings,
+fn in_pool<T: Send>(
     threads: usize,
-    starting: &(dyn Fn(&str) + Sync),
-) -> Result<Outcome, SweepError> {
+    work: impl FnOnce() -> Result<T, SweepError> + Send,
+) -> Result<T, SweepError> {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
         .map_err(|e| SweepError::Pool(e.to_string()))?;
-    pool.install(|| run_point(point, dir, settings, starting))
+    pool.install(work)
 }
 
-/// Runs, resumes or skips one point according to its files.
-pub fn run_point(
+/// Runs, resumes or skips the run whose first part is `first`, of `point`'s scene started as
+/// `start` says, according to its files.
+pub fn run_to_end(
+    first: &Path,
     point: &Point,
+    start: Start,
     dir: &SweepDir,
     settings: &Settings,
-    starting: &(dyn Fn(&str) + Sync),
+    report: &(dyn Fn(&Point, Event) + Sync),
 ) -> Result<Outcome, SweepError> {
-    let summary = match dir.state(point) {
-        PointState::Finished(_) => return Ok(Outcome::Skipped),
+    let started = Instant::now();
+    let result = match state_of(first) {
+        PointState::Finished(_) => Ok(Outcome::Skipped),
         PointState::Missing | PointState::Restart => {
-            starting("starting");
-            run_fresh(point, dir, settings)?
+            report(point, Event::Starting(&start.describe(first, dir)));
+            run_new(first, point, start, dir, settings).map(|s| outcome_of(&s))
         }
         PointState::Resumable(part) => {
-            starting(&format!("resuming from {}", dir.relative(&part)));
-            run_resumed(&part, settings)?
+            report(
+                point,
+                Event::Starting(&format!("resuming from {}", dir.relative(&part))),
+            );
+            run_resumed(&part, settings).map(|s| outcome_of(&s))
         }
     };
-    Ok(if summary.reason == "interrupted" {
+    let seconds = started.elapsed().as_secs_f64();
+    report(point, Event::Ended(result.as_ref().ok().copied(), seconds));
+    result
+}
+
+fn outcome_of(summary: &RunSummary) -> Outcome {
+    if summary.reason == "interrupted" {
         Outcome::Interrupted
     } else {
         Outcome::Finished
-    })
+    }
 }
 
-fn run_fresh(point: &Point, dir: &SweepDir, s: &Settings) -> Result<RunSummary, SweepError> {
+fn run_new(
+    first: &Path,
+    point: &Point,
+    start: Start,
+    dir: &SweepDir,
+    s: &Settings,
+) -> Result<RunSummary, SweepError> {
     let cfg = &point.config;
-    let scene = build_scene(cfg, default_cache_dir().as_deref())?;
+    let (scene, text) = match start {
+        Start::Fresh => (
+            build_scene(cfg, default_cache_dir().as_deref())?,
+            point.text.clone(),
+        ),
+        Start::After(source) => continued_scene(point, source, dir)?,
+    };
     let mut engine = make_engine(cfg.backend, &scene)?;
-    let mut opts = RunOptions::new(&dir.run_file(point), point.text.clone());
+    let mut opts = RunOptions::new(first, text);
     opts.warnings = !s.quiet;
     opts.stop = s.stop.clone();
     Ok(run(cfg, &scene, engine.as_mut(), &opts)?)
 }
 
-fn run_resumed(part: &std::path::Path, s: &Settings) -> Result<RunSummary, SweepError> {
+fn run_resumed(part: &Path, s: &Settings) -> Result<RunSummary, SweepError> {
     let cache = default_cache_dir();
     let point = resume::prepare(part, None, None, cache.as_deref())?;
     let mut engine = make_engine(point.backend, &point.scene)?;

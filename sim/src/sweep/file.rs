@@ -19,6 +19,7 @@ pub const DEFAULT_SCENE_NAME: &str = "<built-in default>";
 #[serde(deny_unknown_fields)]
 struct SweepFile {
     scene: Option<Spanned<String>>,
+    continuation: Option<Spanned<Continuation>>,
     axes: AxesSection,
     run: Option<Spanned<Table>>,
 }
@@ -48,6 +49,20 @@ pub struct Point {
     pub scene: String,
 }
 
+/// Whether the angles of a sweep start from rest (as their scene says) or each from the
+/// final state of the angle before it (docs/sweep.md, "Continuation").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Continuation {
+    /// Every point starts as its scene says.
+    #[default]
+    None,
+    /// Angles in ascending order, each from its steady predecessor.
+    Ascending,
+    /// Angles in descending order, each from its steady predecessor.
+    Descending,
+}
+
 /// A parsed sweep: its points in order (inclination slowest, seed fastest).
 #[derive(Debug, Clone)]
 pub struct Sweep {
@@ -55,6 +70,11 @@ pub struct Sweep {
     pub source: PathBuf,
     /// The points.
     pub points: Vec<Point>,
+    /// How the angles start.
+    pub continuation: Continuation,
+    /// The chains: indices of points run one after the other, each continuing from the one
+    /// before when `continuation` asks for it; without continuation one point each.
+    pub chains: Vec<Vec<usize>>,
 }
 
 /// A value the sweep writes into the scene, with where it came from.
@@ -210,9 +230,13 @@ impl Sweep {
             }
         }
         refuse_duplicates(&ctx, &points)?;
+        let continuation = continuation(&ctx, file.continuation.as_ref(), angles.len())?;
+        let chains = chains(&points, continuation, angles.len());
         Ok(Sweep {
             source: path.to_path_buf(),
             points,
+            continuation,
+            chains,
         })
     }
 
@@ -220,6 +244,56 @@ impl Sweep {
     pub fn point(&self, index: usize) -> Option<&Point> {
         self.points.get(index)
     }
+
+    /// The chain that holds point `index`.
+    pub fn chain_of(&self, index: usize) -> Option<usize> {
+        self.chains.iter().position(|c| c.contains(&index))
+    }
+}
+
+/// The continuation the sweep asks for; it needs an inclination axis of several angles.
+fn continuation(
+    ctx: &Ctx,
+    v: Option<&Spanned<Continuation>>,
+    angles: usize,
+) -> Result<Continuation, ConfigError> {
+    let Some(v) = v else {
+        return Ok(Continuation::None);
+    };
+    if *v.get_ref() != Continuation::None && angles < 2 {
+        return Err(ctx.error(
+            Some(v.span()),
+            "continuation",
+            "needs an axis `axes.inclination_deg` of at least two angles to continue along".into(),
+        ));
+    }
+    Ok(*v.get_ref())
+}
+
+/// Groups the points into chains: with continuation, the points that differ only in θ,
+/// in the order of θ the continuation asks for (the inclination axis varies slowest, so
+/// point `a · group + g` is angle `a` of group `g`).
+fn chains(points: &[Point], continuation: Continuation, angles: usize) -> Vec<Vec<usize>> {
+    if continuation == Continuation::None {
+        return (0..points.len()).map(|k| vec![k]).collect();
+    }
+    let group = points.len() / angles;
+    (0..group)
+        .map(|g| {
+            let mut chain: Vec<usize> = (0..angles).map(|a| a * group + g).collect();
+            chain.sort_by(|&i, &j| {
+                let (a, b) = (
+                    points[i].config.inclination_deg,
+                    points[j].config.inclination_deg,
+                );
+                match continuation {
+                    Continuation::Descending => b.total_cmp(&a),
+                    _ => a.total_cmp(&b),
+                }
+            });
+            chain
+        })
+        .collect()
 }
 
 /// The base scenes: the `scenes` axis, else `scene`, else the built-in default.

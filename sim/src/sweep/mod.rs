@@ -4,6 +4,7 @@
 //! Slurm array task (`--emit slurm`, `--point`); `--collect` builds the table
 //! (`sweep.csv`, `sweep.json`) and the plots from the finished runs. See `docs/sweep.md`.
 
+pub mod chain;
 pub mod dir;
 pub mod exec;
 pub mod file;
@@ -19,8 +20,8 @@ use std::sync::Arc;
 use clap::{Args, ValueEnum};
 
 pub use dir::{PointState, SweepDir};
-pub use exec::{run_points, Outcome, Settings};
-pub use file::{Point, Sweep};
+pub use exec::{run_chains, Outcome, Settings};
+pub use file::{Continuation, Point, Sweep};
 pub use table::{collect, write_table, Row};
 
 use crate::config::ConfigError;
@@ -96,9 +97,14 @@ pub struct SweepArgs {
     /// Threads in all (default: the CPUs this process may use).
     #[arg(long)]
     pub threads: Option<usize>,
-    /// Run only the point with this index (0-based, the Slurm array index).
-    #[arg(long, conflicts_with_all = ["collect", "emit"])]
+    /// Run only the point with this index (0-based, the Slurm array index of a sweep
+    /// without continuation).
+    #[arg(long, conflicts_with_all = ["collect", "emit", "chain"])]
     pub point: Option<usize>,
+    /// Run only the chain with this index (0-based): with `continuation`, the points that
+    /// differ only in θ, one after the other (the Slurm array index of such a sweep).
+    #[arg(long, conflicts_with_all = ["collect", "emit"])]
+    pub chain: Option<usize>,
     /// Build the table and plots from the run files in the folder; run nothing.
     #[arg(long, conflicts_with = "emit")]
     pub collect: bool,
@@ -172,7 +178,7 @@ pub fn command(args: &SweepArgs, stop: Arc<AtomicBool>) -> Result<Finish, SweepE
         say(format!(
             "{}: {} array tasks; submit with `sbatch {}`, then `chute-sim sweep {} -o {} --collect`",
             script.display(),
-            sweep.points.len(),
+            slurm_tasks(&sweep),
             script.display(),
             args.sweep.display(),
             root.display()
@@ -183,16 +189,8 @@ pub fn command(args: &SweepArgs, stop: Arc<AtomicBool>) -> Result<Finish, SweepE
         dir.check(&sweep)?;
         return tabulate(&sweep, &dir, &say);
     }
-    let points: Vec<&Point> = match args.point {
-        Some(k) => vec![sweep.point(k).ok_or_else(|| {
-            SweepError::Usage(format!(
-                "no point {k}: the sweep has {} points, 0 to {}",
-                sweep.points.len(),
-                sweep.points.len().saturating_sub(1)
-            ))
-        })?],
-        None => sweep.points.iter().collect(),
-    };
+    let chains = chosen_chains(&sweep, args)?;
+    let points: Vec<&Point> = chains.iter().flatten().copied().collect();
     // Checked before the folder is made: a refused sweep leaves nothing behind.
     let limits = Limits::for_output(&root.join("points"), args.max_memory, args.max_output);
     check_limits(&points, &limits)?;
@@ -201,11 +199,12 @@ pub fn command(args: &SweepArgs, stop: Arc<AtomicBool>) -> Result<Finish, SweepE
         jobs: args.jobs,
         threads: args.threads.unwrap_or_else(available_threads),
         quiet: args.quiet,
+        continuation: sweep.continuation != Continuation::None,
         stop,
     };
-    let outcomes = run_points(&points, &dir, &settings)?;
+    let outcomes = run_chains(&chains, &dir, &settings)?;
     let interrupted = outcomes.contains(&Outcome::Interrupted);
-    if args.point.is_none() {
+    if args.point.is_none() && args.chain.is_none() {
         tabulate(&sweep, &dir, &say)?;
     }
     Ok(if interrupted {
@@ -213,6 +212,44 @@ pub fn command(args: &SweepArgs, stop: Arc<AtomicBool>) -> Result<Finish, SweepE
     } else {
         Finish::Done
     })
+}
+
+/// The chains the command line asks for: one with `--chain` or `--point` (a point of a
+/// sweep without continuation), else all.
+fn chosen_chains<'a>(
+    sweep: &'a Sweep,
+    args: &SweepArgs,
+) -> Result<Vec<Vec<&'a Point>>, SweepError> {
+    let of = |chain: &[usize]| chain.iter().map(|&k| &sweep.points[k]).collect::<Vec<_>>();
+    let wanted = match (args.point, args.chain) {
+        (Some(k), _) => {
+            let point = sweep.point(k).ok_or_else(|| {
+                SweepError::Usage(format!(
+                    "no point {k}: the sweep has {} points, 0 to {}",
+                    sweep.points.len(),
+                    sweep.points.len().saturating_sub(1)
+                ))
+            })?;
+            if sweep.continuation != Continuation::None {
+                return Err(SweepError::Usage(format!(
+                    "point {k} ({}) is in chain {} of a sweep with continuation, whose points run one after the other: run the chain with --chain {}",
+                    point.name,
+                    sweep.chain_of(k).unwrap_or(0),
+                    sweep.chain_of(k).unwrap_or(0)
+                )));
+            }
+            vec![k]
+        }
+        (None, Some(c)) => sweep.chains.get(c).cloned().ok_or_else(|| {
+            SweepError::Usage(format!(
+                "no chain {c}: the sweep has {} chains, 0 to {}",
+                sweep.chains.len(),
+                sweep.chains.len().saturating_sub(1)
+            ))
+        })?,
+        (None, None) => return Ok(sweep.chains.iter().map(|c| of(c)).collect()),
+    };
+    Ok(vec![of(&wanted)])
 }
 
 /// Refuses the sweep before its first point starts when a point's scene is beyond the limits
@@ -245,10 +282,20 @@ fn emit_slurm(args: &SweepArgs, sweep: &Sweep, root: &Path) -> Result<PathBuf, S
         cpus_per_task: args.cpus_per_task.max(1),
         gpu: args.gpu,
         program,
+        by_chain: sweep.continuation != Continuation::None,
     };
     let sweep_file = absolute(&args.sweep)?;
     let root = absolute(root)?;
-    slurm::write_script(&sweep_file, &root, sweep.points.len(), &options)
+    slurm::write_script(&sweep_file, &root, slurm_tasks(sweep), &options)
+}
+
+/// Array tasks of the sweep's Slurm script: one per chain with continuation, else one per
+/// point.
+fn slurm_tasks(sweep: &Sweep) -> usize {
+    match sweep.continuation {
+        Continuation::None => sweep.points.len(),
+        _ => sweep.chains.len(),
+    }
 }
 
 /// Writes the table and the plots; says which points have no finished run.

@@ -1,5 +1,6 @@
 //! The Slurm job-array script of a sweep: one array task per point, each running
-//! `chute-sim sweep SWEEP.toml -o DIR --point $SLURM_ARRAY_TASK_ID`.
+//! `chute-sim sweep SWEEP.toml -o DIR --point $SLURM_ARRAY_TASK_ID` (per chain with
+//! `--chain` for a sweep with continuation, whose angles run one after the other).
 
 use std::path::{Path, PathBuf};
 
@@ -18,6 +19,8 @@ pub struct SlurmOptions {
     pub gpu: bool,
     /// The `chute-sim` program the tasks run.
     pub program: PathBuf,
+    /// One task per chain (`--chain`) instead of one per point (`--point`).
+    pub by_chain: bool,
 }
 
 /// A path in single quotes for the shell.
@@ -25,17 +28,18 @@ fn quoted(path: &Path) -> String {
     format!("'{}'", path.display().to_string().replace('\'', r"'\''"))
 }
 
-/// The script for `points` points of the sweep file `sweep` writing into `dir` (both
-/// absolute, as the tasks may start elsewhere).
-pub fn script(sweep: &Path, dir: &Path, points: usize, o: &SlurmOptions) -> String {
+/// The script for `tasks` points (or chains) of the sweep file `sweep` writing into `dir`
+/// (both absolute, as the tasks may start elsewhere).
+pub fn script(sweep: &Path, dir: &Path, tasks: usize, o: &SlurmOptions) -> String {
+    let unit = if o.by_chain { "chain" } else { "point" };
     let mut lines = vec![
         "#!/bin/bash".to_string(),
         format!(
-            "# chute-sim sweep {}: one array task per point.",
+            "# chute-sim sweep {}: one array task per {unit}.",
             sweep.display()
         ),
         "#SBATCH --job-name=chute-sweep".to_string(),
-        format!("#SBATCH --array=0-{}", points.saturating_sub(1)),
+        format!("#SBATCH --array=0-{}", tasks.saturating_sub(1)),
         format!("#SBATCH --cpus-per-task={}", o.cpus_per_task),
         format!("#SBATCH --output={}/slurm/%A_%a.out", dir.display()),
     ];
@@ -51,7 +55,7 @@ pub fn script(sweep: &Path, dir: &Path, points: usize, o: &SlurmOptions) -> Stri
     lines.extend([
         "set -euo pipefail".to_string(),
         format!(
-            "exec {} sweep {} -o {} --point \"$SLURM_ARRAY_TASK_ID\" --threads \"${{SLURM_CPUS_PER_TASK:-{}}}\"",
+            "exec {} sweep {} -o {} --{unit} \"$SLURM_ARRAY_TASK_ID\" --threads \"${{SLURM_CPUS_PER_TASK:-{}}}\"",
             quoted(&o.program),
             quoted(sweep),
             quoted(dir),
@@ -67,7 +71,7 @@ pub fn script(sweep: &Path, dir: &Path, points: usize, o: &SlurmOptions) -> Stri
 pub fn write_script(
     sweep: &Path,
     dir: &Path,
-    points: usize,
+    tasks: usize,
     o: &SlurmOptions,
 ) -> Result<PathBuf, SweepError> {
     let logs = dir.join("slurm");
@@ -76,7 +80,7 @@ pub fn write_script(
         source,
     })?;
     let path = dir.join("sweep.sbatch");
-    std::fs::write(&path, script(sweep, dir, points, o)).map_err(|source| SweepError::Io {
+    std::fs::write(&path, script(sweep, dir, tasks, o)).map_err(|source| SweepError::Io {
         path: path.clone(),
         source,
     })?;
@@ -95,6 +99,7 @@ mod tests {
             cpus_per_task: 4,
             gpu: true,
             program: PathBuf::from("/opt/chute-sim"),
+            by_chain: false,
         };
         let s = script(Path::new("/s/sw.toml"), Path::new("/o/d"), 6, &o);
         assert!(s.contains("#SBATCH --array=0-5\n"), "{s}");
@@ -102,5 +107,16 @@ mod tests {
         assert!(s.contains("#SBATCH --gres=gpu:1\n"));
         assert!(!s.contains("--time"));
         assert!(s.contains("'/opt/chute-sim' sweep '/s/sw.toml' -o '/o/d' --point"));
+        let chains = script(
+            Path::new("/s/sw.toml"),
+            Path::new("/o/d"),
+            2,
+            &SlurmOptions {
+                by_chain: true,
+                ..o
+            },
+        );
+        assert!(chains.contains("#SBATCH --array=0-1\n"), "{chains}");
+        assert!(chains.contains("-o '/o/d' --chain \"$SLURM_ARRAY_TASK_ID\""));
     }
 }

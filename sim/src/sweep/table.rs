@@ -5,14 +5,14 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use chute_formats::{EndReason, RunEnd, TimeWindow, TrajectoryReader};
+use chute_formats::{TimeWindow, TrajectoryReader};
 use serde::Serialize;
 
-use super::dir::{PointState, SweepDir};
+use super::chain::{chosen_file, continued_from, verdict_name, verdict_of};
+use super::dir::{parts_of, state_of, PointState, SweepDir};
 use super::file::{Point, Sweep};
 use super::measure::{measure_frame, Cell, FrameMeasures};
 use super::SweepError;
-use crate::regime::regime_name;
 use crate::stats::{block_length, block_mean, correlation_samples, Estimate};
 
 /// One point's results. Values that the run does not give (no statistics in its RunEnd, no
@@ -63,10 +63,16 @@ pub struct Row {
     pub steady_by: Option<f64>,
     /// Simulated time the run reached.
     pub end_time: Option<f64>,
-    /// Wall-clock seconds of the run's parts that ended properly.
+    /// Wall-clock seconds of the point's runs (its fresh check included) whose parts
+    /// ended properly.
     pub wall_seconds: f64,
-    /// First run file, relative to the sweep folder.
+    /// First part of the run the row's values come from, relative to the sweep folder.
     pub file: String,
+    /// How that run started: `fresh`, or `continued from NAME` (a continuation sweep).
+    pub start: String,
+    /// The verdict of the point's continued run where a fresh check replaced it (at an
+    /// edge of a continuation chain).
+    pub continued_verdict: Option<String>,
 }
 
 /// Builds the row of every point from the run files in `dir`.
@@ -100,9 +106,19 @@ fn row_of(point: &Point, dir: &SweepDir) -> Result<Row, SweepError> {
         steady_by: None,
         end_time: None,
         wall_seconds: 0.0,
-        file: dir.relative(&dir.run_file(point)),
+        file: String::new(),
+        start: "fresh".into(),
+        continued_verdict: None,
     };
-    let end = match dir.state(point) {
+    let (run, chosen) = (dir.run_file(point), chosen_file(point, dir));
+    row.file = dir.relative(&chosen);
+    if let Some(source) = continued_from(&chosen) {
+        row.start = format!("continued from {source}");
+    }
+    if chosen != run {
+        row.continued_verdict = verdict_of(&run);
+    }
+    let end = match state_of(&chosen) {
         PointState::Missing => return Ok(row),
         PointState::Finished(end) => *end,
         PointState::Resumable(_) | PointState::Restart => {
@@ -110,10 +126,11 @@ fn row_of(point: &Point, dir: &SweepDir) -> Result<Row, SweepError> {
             return Ok(row);
         }
     };
-    let parts = dir.parts(point);
-    row.wall_seconds = wall_seconds(&parts);
+    let parts = parts_of(&chosen);
+    row.wall_seconds =
+        wall_seconds(&parts_of(&run)) + wall_seconds(&parts_of(&dir.check_file(point)));
     row.end_time = Some(end.time);
-    row.verdict = verdict(&end);
+    row.verdict = verdict_name(&end);
     let Some(stats) = &end.statistics else {
         return Ok(row);
     };
@@ -148,13 +165,6 @@ fn row_of(point: &Point, dir: &SweepDir) -> Result<Row, SweepError> {
     let cos = cfg.inclination_deg.to_radians().cos();
     row.froude = Some(froude(stats.mean_velocity_x, h, g * cos));
     Ok(row)
-}
-
-fn verdict(end: &RunEnd) -> String {
-    match end.reason {
-        EndReason::BlowUp { .. } => "blow-up".into(),
-        _ => regime_name(end.regime).into(),
-    }
 }
 
 fn wall_seconds(parts: &[PathBuf]) -> f64 {
@@ -243,6 +253,8 @@ pub const CSV_COLUMNS: &[&str] = &[
     "v_plateau",
     "v_plateau_err",
     "steady_by",
+    "start",
+    "continued_verdict",
 ];
 
 /// A number as the CSV writes it: shortest text that reads back exactly; empty for none.
@@ -304,7 +316,11 @@ pub fn to_csv(rows: &[Row]) -> String {
         for e in [r.velocity_drift, r.kinetic_energy_drift, r.plateau_velocity] {
             fields.extend(estimate(e));
         }
-        fields.push(number(r.steady_by));
+        fields.extend([
+            number(r.steady_by),
+            text(&r.start),
+            r.continued_verdict.clone().unwrap_or_default(),
+        ]);
         let _ = writeln!(out, "{}", fields.join(","));
     }
     out
