@@ -6,43 +6,11 @@ use chute_formats::{ContactFrame, ParticleFrame, Partner};
 use glam::{DQuat, DVec3};
 
 use crate::error::CgError;
+use crate::field_set::{DirectSums, FieldSums};
 use crate::header::SceneInfo;
 use crate::kernel::Kernel;
 use crate::params::{FixedConvention, Grid, MassModel};
 use crate::tensor::SYMMETRIC_PAIRS;
-
-/// Offsets of the summed fields at one grid point (one slot of [`FIELDS`] numbers).
-pub mod field {
-    /// ρ = Σ m φ.
-    pub const DENSITY: usize = 0;
-    /// Σ V_p φ, the solid (volume) fraction.
-    pub const VOLUME_FRACTION: usize = 1;
-    /// P = Σ m v φ (3).
-    pub const MOMENTUM: usize = 2;
-    /// ∂_y ρ (gradient kernel).
-    pub const DENSITY_GRADIENT: usize = 5;
-    /// ∂_y P (3).
-    pub const MOMENTUM_GRADIENT: usize = 6;
-    /// M = Σ m v⊗v φ (6, symmetric).
-    pub const MOMENTUM_FLUX: usize = 9;
-    /// ρD_y = Σ m (y − y_i)² φ.
-    pub const SECOND_MOMENT: usize = 15;
-    /// Σ m (3u⊗u − I)/2 φ (6, symmetric).
-    pub const ORDER_DENSITY: usize = 16;
-    /// σ^c (9, row-major), summed over contact frames.
-    pub const CONTACT_STRESS: usize = 22;
-    /// Interaction force density of fixed bodies (3), summed over contact frames.
-    pub const BASE_FORCE: usize = 31;
-    /// Per-frame kinetic stress M − P⊗P/ρ (6), summed over particle frames.
-    pub const FRAME_KINETIC_STRESS: usize = 34;
-    /// Steps of σ^c (9) on the interior of long branches, where the line integral is a
-    /// constant: σ^c at grid point k gets the sum of these over points 0..=k.
-    pub const CONTACT_STRESS_STEP: usize = 40;
-    /// Number of summed numbers per grid point.
-    pub const FIELDS: usize = 49;
-}
-
-use field::*;
 
 /// Mass elements of a particle along its core: (position along the half core in [−1, 1],
 /// fraction of the particle's mass).
@@ -108,6 +76,18 @@ struct Particle {
     velocity: DVec3,
 }
 
+/// One contact of a contact frame, decoded and checked against the scene.
+struct Contact {
+    /// The flowing particle.
+    i: usize,
+    /// What it touches.
+    partner: Partner,
+    /// Force on particle i.
+    force: DVec3,
+    /// Contact point.
+    point: DVec3,
+}
+
 /// Rod axis u = q·(1, 0, 0) for a quaternion stored `[x, y, z, w]`.
 pub fn rod_axis(q: [f32; 4]) -> DVec3 {
     let q = DQuat::from_xyzw(q[0] as f64, q[1] as f64, q[2] as f64, q[3] as f64);
@@ -124,12 +104,17 @@ fn to_dvec(v: [f32; 3]) -> DVec3 {
 }
 
 impl Accumulator {
-    /// Zeroed sums of every width (`FIELDS` numbers per grid point).
-    pub fn zero_sums(&self) -> Vec<Vec<f64>> {
+    /// Zeroed sums of every width, one [`FieldSums`] per grid point.
+    pub fn zero_sums(&self) -> Vec<Vec<FieldSums>> {
         self.grids
             .iter()
-            .map(|g| vec![0.0; g.count * FIELDS])
+            .map(|g| vec![FieldSums::default(); g.count])
             .collect()
+    }
+
+    /// Zeroed sums of the direct kinetic stress (symmetric) of every width.
+    pub fn zero_direct_sums(&self) -> DirectSums {
+        self.grids.iter().map(|g| vec![[0.0; 6]; g.count]).collect()
     }
 
     /// Checks that a particle frame matches the scene and has finite data.
@@ -196,7 +181,7 @@ impl Accumulator {
     pub fn add_particles(
         &self,
         frame: &ParticleFrame,
-        target: &mut [Vec<f64>],
+        target: &mut [Vec<FieldSums>],
         histogram: &mut [f64],
     ) {
         let bins = histogram.len() as f64;
@@ -234,23 +219,27 @@ impl Accumulator {
                 {
                     kernel.for_each_on_grid(grid, element_y, |k, offset, phi| {
                         let dphi = kernel.gradient_from_value(offset, phi);
-                        let slot = &mut sums[k * FIELDS..(k + 1) * FIELDS];
+                        let point = &mut sums[k];
                         let mphi = m * phi;
                         let mdphi = m * dphi;
-                        slot[DENSITY] += mphi;
-                        slot[VOLUME_FRACTION] += vol * phi;
-                        slot[DENSITY_GRADIENT] += mdphi;
-                        for a in 0..3 {
-                            slot[MOMENTUM + a] += mphi * v[a];
-                            slot[MOMENTUM_GRADIENT + a] += mdphi * v[a];
+                        point.density += mphi;
+                        point.volume_fraction += vol * phi;
+                        point.density_gradient += mdphi;
+                        for (sum, va) in point.momentum.iter_mut().zip(v) {
+                            *sum += mphi * va;
                         }
-                        for n in 0..6 {
-                            slot[MOMENTUM_FLUX + n] += mphi * flux[n];
-                            slot[ORDER_DENSITY + n] += mphi * order[n];
+                        for (sum, va) in point.momentum_gradient.iter_mut().zip(v) {
+                            *sum += mdphi * va;
+                        }
+                        for (sum, f) in point.momentum_flux.iter_mut().zip(flux) {
+                            *sum += mphi * f;
+                        }
+                        for (sum, q) in point.order_density.iter_mut().zip(order) {
+                            *sum += mphi * q;
                         }
                         // y − y_i = (y − y_q) + (y_q − y_i).
                         let from_centre = offset + from_centre_offset;
-                        slot[SECOND_MOMENT] += mphi * from_centre * from_centre;
+                        point.second_moment += mphi * from_centre * from_centre;
                     });
                 }
             }
@@ -292,18 +281,21 @@ impl Accumulator {
 
     /// Adds the per-frame kinetic stress `M − P⊗P/ρ` of one frame's sums `frame_sums` to
     /// `target` (grid points with ρ = 0 contribute nothing: there M and P vanish too).
-    pub fn add_frame_kinetic_stress(&self, frame_sums: &[Vec<f64>], target: &mut [Vec<f64>]) {
-        for ((frame, sums), grid) in frame_sums.iter().zip(target.iter_mut()).zip(&self.grids) {
-            for k in 0..grid.count {
-                let slot = &frame[k * FIELDS..(k + 1) * FIELDS];
-                let rho = slot[DENSITY];
+    pub fn add_frame_kinetic_stress(
+        &self,
+        frame_sums: &[Vec<FieldSums>],
+        target: &mut [Vec<FieldSums>],
+    ) {
+        for (frame, sums) in frame_sums.iter().zip(target.iter_mut()) {
+            for (point, sum) in frame.iter().zip(sums.iter_mut()) {
+                let rho = point.density;
                 if rho <= 0.0 {
                     continue;
                 }
                 for (n, &(a, b)) in SYMMETRIC_PAIRS.iter().enumerate() {
                     let fluctuation =
-                        slot[MOMENTUM_FLUX + n] - slot[MOMENTUM + a] * slot[MOMENTUM + b] / rho;
-                    sums[k * FIELDS + FRAME_KINETIC_STRESS + n] += fluctuation;
+                        point.momentum_flux[n] - point.momentum[a] * point.momentum[b] / rho;
+                    sum.frame_kinetic_stress[n] += fluctuation;
                 }
             }
         }
@@ -315,7 +307,7 @@ impl Accumulator {
         &self,
         particles: &ParticleFrame,
         contacts: &ContactFrame,
-        target: &mut [Vec<f64>],
+        target: &mut [Vec<FieldSums>],
         source: &str,
     ) -> Result<(), CgError> {
         let count = contacts.i.len();
@@ -335,76 +327,19 @@ impl Accumulator {
                 ),
             ));
         }
-        let n = self.scene.particle_count();
         for k in self.height_order(contacts.point.iter().map(|p| p[1])) {
-            let k = k as usize;
-            let i = contacts.i[k] as usize;
-            if i >= n {
-                return Err(CgError::input(
-                    source,
-                    format!(
-                        "contact {k} at step {} names particle {i}, but there are {n}",
-                        contacts.step
-                    ),
-                ));
-            }
-            let force = to_dvec(contacts.force[k]);
-            let point = to_dvec(contacts.point[k]);
-            if !(force.is_finite() && point.is_finite()) {
-                return Err(CgError::input(
-                    source,
-                    format!(
-                        "contact {k} at step {} has a non-finite force or point",
-                        contacts.step
-                    ),
-                ));
-            }
-            // A base partner must exist whatever the convention: an index past the header's
-            // base spheres is a damaged or foreign file, not a contact to integrate.
-            if let Partner::Base(b) = Partner::decode(contacts.j[k]) {
-                if b as usize >= self.scene.base_centres.len() {
-                    return Err(CgError::input(
-                        source,
-                        format!(
-                            "contact {k} at step {} names base sphere {b}, but the header lists {}",
-                            contacts.step,
-                            self.scene.base_centres.len()
-                        ),
-                    ));
-                }
-            }
-            let centre_i = to_dvec(particles.positions[i]);
+            let contact = self.checked_contact(contacts, k as usize, source)?;
+            let (force, point) = (contact.force, contact.point);
+            let centre_i = to_dvec(particles.positions[contact.i]);
             let branch_i = (force, self.scene.minimum_image(centre_i - point));
-            let branch_j = match Partner::decode(contacts.j[k]) {
+            let branch_j = match contact.partner {
                 Partner::Particle(j) => {
-                    let j = j as usize;
-                    if j >= n {
-                        return Err(CgError::input(
-                            source,
-                            format!(
-                                "contact {k} at step {} names partner particle {j}, but there are {n}",
-                                contacts.step
-                            ),
-                        ));
-                    }
-                    let centre_j = to_dvec(particles.positions[j]);
+                    let centre_j = to_dvec(particles.positions[j as usize]);
                     Some((-force, self.scene.minimum_image(centre_j - point)))
                 }
                 fixed => {
                     self.add_fixed_force(target, force, point.y);
-                    match (self.fixed, fixed) {
-                        (FixedConvention::FlowingCentre, _) => None,
-                        (FixedConvention::FixedCentre, Partner::Base(b)) => {
-                            // In range: checked above.
-                            let centre = self.scene.base_centres[b as usize];
-                            Some((-force, self.scene.minimum_image(centre - point)))
-                        }
-                        // The wall's "centre" is the foot of the contact on its plane.
-                        (FixedConvention::FixedCentre, _) => Some((
-                            -force,
-                            DVec3::new(0.0, self.scene.wall_y.unwrap_or(0.0) - point.y, 0.0),
-                        )),
-                    }
+                    self.fixed_branch(fixed, force, point)
                 }
             };
             match branch_j {
@@ -415,9 +350,77 @@ impl Accumulator {
         Ok(())
     }
 
+    /// Contact `k` of `contacts` decoded, or the error that makes the frame unusable: a
+    /// particle or base sphere past the header's, or a non-finite force or point. A base
+    /// partner must exist whatever the convention: an index past the header's base spheres
+    /// is a damaged or foreign file, not a contact to integrate.
+    fn checked_contact(
+        &self,
+        contacts: &ContactFrame,
+        k: usize,
+        source: &str,
+    ) -> Result<Contact, CgError> {
+        let reject = |what: String| {
+            CgError::input(
+                source,
+                format!("contact {k} at step {} {what}", contacts.step),
+            )
+        };
+        let n = self.scene.particle_count();
+        let bases = self.scene.base_centres.len();
+        let i = contacts.i[k] as usize;
+        if i >= n {
+            return Err(reject(format!("names particle {i}, but there are {n}")));
+        }
+        let force = to_dvec(contacts.force[k]);
+        let point = to_dvec(contacts.point[k]);
+        if !(force.is_finite() && point.is_finite()) {
+            return Err(reject("has a non-finite force or point".to_string()));
+        }
+        let partner = Partner::decode(contacts.j[k]);
+        match partner {
+            Partner::Base(b) if b as usize >= bases => Err(reject(format!(
+                "names base sphere {b}, but the header lists {bases}"
+            ))),
+            Partner::Particle(j) if j as usize >= n => Err(reject(format!(
+                "names partner particle {j}, but there are {n}"
+            ))),
+            _ => Ok(Contact {
+                i,
+                partner,
+                force,
+                point,
+            }),
+        }
+    }
+
+    /// The fixed body's branch (its force −F and the vector from the contact point to its
+    /// "centre") when the convention integrates the contact stress on to it; `None` when
+    /// only the flowing particle's branch counts.
+    fn fixed_branch(&self, fixed: Partner, force: DVec3, point: DVec3) -> Option<(DVec3, DVec3)> {
+        match (self.fixed, fixed) {
+            (FixedConvention::FlowingCentre, _) => None,
+            (FixedConvention::FixedCentre, Partner::Base(b)) => {
+                // In range: see `checked_contact`.
+                let centre = self.scene.base_centres[b as usize];
+                Some((-force, self.scene.minimum_image(centre - point)))
+            }
+            // The wall's "centre" is the foot of the contact on its plane.
+            (FixedConvention::FixedCentre, _) => Some((
+                -force,
+                DVec3::new(0.0, self.scene.wall_y.unwrap_or(0.0) - point.y, 0.0),
+            )),
+        }
+    }
+
     /// σ^c_αβ(y) += F_α b_β ∫_0^1 φ(y − c_y − s b_y) ds for each (force, branch) starting at
     /// the contact point at height `contact_y`; Φ(y − c_y) is shared by the branches.
-    fn add_branches(&self, target: &mut [Vec<f64>], contact_y: f64, branches: &[(DVec3, DVec3)]) {
+    fn add_branches(
+        &self,
+        target: &mut [Vec<FieldSums>],
+        contact_y: f64,
+        branches: &[(DVec3, DVec3)],
+    ) {
         let mut dyads = [[0.0; 9]; 2];
         let mut rises = [0.0; 2];
         let mut inverse_rises = [0.0; 2];
@@ -450,13 +453,20 @@ impl Accumulator {
                     continue;
                 }
                 let weight = kernel.integral() / rises[n].abs();
-                let step = |k: usize| k * FIELDS + CONTACT_STRESS_STEP;
-                for (c, d) in dyads[n].iter().enumerate() {
-                    sums[step(interior.start) + c] += d * weight;
+                for (s, d) in sums[interior.start]
+                    .contact_stress_step
+                    .iter_mut()
+                    .zip(&dyads[n])
+                {
+                    *s += d * weight;
                 }
                 if interior.end < grid.count {
-                    for (c, d) in dyads[n].iter().enumerate() {
-                        sums[step(interior.end) + c] -= d * weight;
+                    for (s, d) in sums[interior.end]
+                        .contact_stress_step
+                        .iter_mut()
+                        .zip(&dyads[n])
+                    {
+                        *s -= d * weight;
                     }
                 }
                 interiors[n] = interior;
@@ -473,11 +483,11 @@ impl Accumulator {
             windows.sort_by_key(|r| r.start);
             let mut next = 0;
             for window in windows.iter() {
-                for k in window.start.max(next)..window.end {
+                let unvisited = sums.iter_mut().enumerate().take(window.end);
+                for (k, point) in unvisited.skip(window.start.max(next)) {
                     let from_contact = grid.y(k) - contact_y;
                     let at_contact = kernel.antiderivative(from_contact);
-                    let slot =
-                        &mut sums[k * FIELDS + CONTACT_STRESS..k * FIELDS + CONTACT_STRESS + 9];
+                    let slot = &mut point.contact_stress;
                     for n in 0..count {
                         if interiors[n].contains(&k) {
                             continue;
@@ -502,24 +512,24 @@ impl Accumulator {
     }
 
     /// IFD_α(y) += F_α φ(y − c_y) for a contact with a fixed body.
-    fn add_fixed_force(&self, target: &mut [Vec<f64>], force: DVec3, contact_y: f64) {
+    fn add_fixed_force(&self, target: &mut [Vec<FieldSums>], force: DVec3, contact_y: f64) {
         for ((kernel, grid), sums) in self.kernels.iter().zip(&self.grids).zip(target.iter_mut()) {
             for k in grid.range(contact_y - kernel.support, contact_y + kernel.support) {
                 let phi = kernel.value(grid.y(k) - contact_y);
                 for a in 0..3 {
-                    sums[k * FIELDS + BASE_FORCE + a] += force[a] * phi;
+                    sums[k].base_force[a] += force[a] * phi;
                 }
             }
         }
     }
 
-    /// Second pass: adds `Σ m (v − V(y_i))⊗(v − V(y_i)) φ` (6 per grid point) to `target`,
+    /// Second pass: adds `Σ m (v − V(y_i))⊗(v − V(y_i)) φ` (symmetric) to `target`,
     /// with `velocity[w][k]` the first pass's CG velocity of width w at grid point k.
     pub fn add_direct_kinetic_stress(
         &self,
         frame: &ParticleFrame,
         velocity: &[Vec<Option<DVec3>>],
-        target: &mut [Vec<f64>],
+        target: &mut [Vec<[f64; 6]>],
     ) {
         for index in self.height_order(frame.positions.iter().map(|p| p[1])) {
             let index = index as usize;
@@ -548,8 +558,7 @@ impl Accumulator {
                     let element_y = p.centre.y + p.axis.y * half_core * node;
                     let m = mass * fraction;
                     kernel.for_each_on_grid(grid, element_y, |k, _, phi| {
-                        let slot = &mut sums[k * 6..(k + 1) * 6];
-                        for (s, d) in slot.iter_mut().zip(dyad.iter()) {
+                        for (s, d) in sums[k].iter_mut().zip(dyad.iter()) {
                             *s += m * phi * d;
                         }
                     });

@@ -17,6 +17,7 @@
 pub mod accumulate;
 pub mod error;
 pub mod export;
+pub mod field_set;
 pub mod header;
 pub mod history;
 pub mod kernel;

@@ -31,196 +31,107 @@ pub struct ColumnDoc {
     pub description: String,
 }
 
+/// How a profile field is read from a row, and so how many columns it has.
+#[derive(Clone, Copy)]
+enum Shape {
+    /// One column.
+    Scalar(fn(&Profiles, &WidthProfile, &ProfileRow) -> Option<f64>),
+    /// Columns `_x`, `_y`, `_z`.
+    Vector(fn(&ProfileRow) -> Option<[f64; 3]>),
+    /// Columns `_xx`, `_xy`, `_xz`, `_yy`, `_yz`, `_zz`.
+    Symmetric(fn(&ProfileRow) -> Option<[f64; 6]>),
+    /// Columns `_xx` … `_zz`, row-major.
+    Full(fn(&ProfileRow) -> Option<[f64; 9]>),
+}
+
+/// A field of the profile table: its name (a tensor's column prefix), unit, meaning and
+/// shape.
+struct Field(&'static str, &'static str, &'static str, Shape);
+
+/// The fields of [`PROFILES_CSV`] in column order: the one list the CSV header, its rows,
+/// the metadata and the column table of `docs/cg.md` are written from.
+#[rustfmt::skip]
+const FIELDS: &[Field] = &[
+    Field("w", "L", "kernel width (standard deviation of the Gaussian)", Shape::Scalar(|_, w, _| Some(w.width))),
+    Field("y", "L", "height above the base (grid point)", Shape::Scalar(|_, _, r| Some(r.y))),
+    Field("rho", "M L^-3", "mass density ρ", Shape::Scalar(|_, _, r| Some(r.density))),
+    Field("solid_fraction", "1", "solid fraction Σ V_p φ (ρ/ρ_p for one material)", Shape::Scalar(|_, _, r| Some(r.solid_fraction))),
+    Field("V", "L T^-1", "velocity ⟨P⟩/⟨ρ⟩", Shape::Vector(|r| r.velocity)),
+    Field("dVdy", "T^-1", "velocity gradient ∂_y V", Shape::Vector(|r| r.velocity_gradient)),
+    Field("sigma_c", STRESS, "contact stress σ^c", Shape::Full(|r| r.contact_stress)),
+    Field("ifd", "M L^-2 T^-2", "interaction force density of the base (force on the flowing particles)", Shape::Vector(|r| r.base_force_density)),
+    Field("sigma_k", STRESS, "kinetic stress σ^k (Eq. 1)", Shape::Symmetric(|r| r.kinetic_stress)),
+    Field("sigma", STRESS, "total stress σ^c + σ^k", Shape::Full(|r| r.total_stress)),
+    Field("D", "L^2", "spread D: D_y from Eq. 3, D_x = D_z = w² by convention", Shape::Vector(|r| r.spread)),
+    Field("T_gamma", STRESS, "Artoni–Richard correction T^γ = ρ D_y ∂_yV ⊗ ∂_yV (Eq. 2)", Shape::Symmetric(|r| r.gradient_stress)),
+    Field("T_k", STRESS, "scale-free kinetic stress T^k = σ^k − T^γ (Eq. 4)", Shape::Symmetric(|r| r.scale_free_kinetic_stress)),
+    Field("T_k_direct", STRESS, "T^k from fluctuations about V(y_i) at the particle centres (second pass)", Shape::Symmetric(|r| r.direct_kinetic_stress)),
+    Field("Q", "1", "orientation order tensor ⟨(3u⊗u − I)/2⟩ (mass-weighted)", Shape::Symmetric(|r| r.order_tensor)),
+    Field("S", "1", "nematic order, the largest eigenvalue of Q", Shape::Scalar(|_, _, r| r.nematic_order)),
+    Field("director_angle", "deg", "angle of the director's x–y projection to the flow direction x, in (−90, 90]", Shape::Scalar(|_, _, r| r.director_angle_deg)),
+    Field("frames", "1", "particle frames averaged", Shape::Scalar(|p, _, _| Some(p.frames as f64))),
+    Field("contact_frames", "1", "contact frames averaged (σ^c, ifd)", Shape::Scalar(|p, _, _| Some(p.contact_frames as f64))),
+    Field("particles", "1", "flowing particles per frame", Shape::Scalar(|p, _, _| Some(p.particles as f64))),
+];
+
+/// Reads one column's value from a row.
 type Getter = Box<dyn Fn(&Profiles, &WidthProfile, &ProfileRow) -> Option<f64>>;
 
+/// One column of the profile table with its reader.
 struct Column {
     doc: ColumnDoc,
     get: Getter,
 }
 
-fn column(
-    name: impl Into<String>,
-    unit: &str,
-    description: impl Into<String>,
-    get: impl Fn(&Profiles, &WidthProfile, &ProfileRow) -> Option<f64> + 'static,
-) -> Column {
-    Column {
-        doc: ColumnDoc {
-            name: name.into(),
-            unit: unit.to_string(),
-            description: description.into(),
-        },
-        get: Box::new(get),
+impl Field {
+    /// The column of component `component` (`None` for a scalar) read by `get`.
+    fn column(&self, component: Option<&str>, get: Getter) -> Column {
+        let Field(name, unit, what, _) = *self;
+        let (name, description) = match component {
+            Some(c) => (format!("{name}_{c}"), format!("{what}, {c} component")),
+            None => (name.to_string(), what.to_string()),
+        };
+        Column {
+            doc: ColumnDoc {
+                name,
+                unit: unit.to_string(),
+                description,
+            },
+            get,
+        }
+    }
+
+    /// The field's columns, one per component.
+    fn columns(&self) -> Vec<Column> {
+        match self.3 {
+            Shape::Scalar(get) => vec![self.column(None, Box::new(get))],
+            Shape::Vector(get) => {
+                self.components(&["x", "y", "z"], move |r, n| get(r).map(|v| v[n]))
+            }
+            Shape::Symmetric(get) => {
+                self.components(&SYMMETRIC_NAMES, move |r, n| get(r).map(|t| t[n]))
+            }
+            Shape::Full(get) => self.components(&FULL_NAMES, move |r, n| get(r).map(|t| t[n])),
+        }
+    }
+
+    /// Columns of the components `names` of a tensor field, component n read by `get(row, n)`.
+    fn components(
+        &self,
+        names: &[&str],
+        get: impl Fn(&ProfileRow, usize) -> Option<f64> + Copy + 'static,
+    ) -> Vec<Column> {
+        names
+            .iter()
+            .enumerate()
+            .map(|(n, c)| self.column(Some(c), Box::new(move |_, _, r| get(r, n))))
+            .collect()
     }
 }
 
-/// Columns of a 3-vector field.
-fn vector_columns(
-    columns: &mut Vec<Column>,
-    prefix: &str,
-    unit: &str,
-    what: &str,
-    get: fn(&ProfileRow) -> Option<[f64; 3]>,
-) {
-    for (a, axis) in ["x", "y", "z"].iter().enumerate() {
-        columns.push(column(
-            format!("{prefix}_{axis}"),
-            unit,
-            format!("{what}, {axis} component"),
-            move |_, _, r| get(r).map(|v| v[a]),
-        ));
-    }
-}
-
-/// Columns of a symmetric tensor field (xx, xy, xz, yy, yz, zz).
-fn symmetric_columns(
-    columns: &mut Vec<Column>,
-    prefix: &str,
-    unit: &str,
-    what: &str,
-    get: fn(&ProfileRow) -> Option<[f64; 6]>,
-) {
-    for (n, component) in SYMMETRIC_NAMES.iter().enumerate() {
-        columns.push(column(
-            format!("{prefix}_{component}"),
-            unit,
-            format!("{what}, {component} component"),
-            move |_, _, r| get(r).map(|t| t[n]),
-        ));
-    }
-}
-
-/// Columns of a full tensor field (row-major).
-fn full_columns(
-    columns: &mut Vec<Column>,
-    prefix: &str,
-    unit: &str,
-    what: &str,
-    get: fn(&ProfileRow) -> Option<[f64; 9]>,
-) {
-    for (n, component) in FULL_NAMES.iter().enumerate() {
-        columns.push(column(
-            format!("{prefix}_{component}"),
-            unit,
-            format!("{what}, {component} component"),
-            move |_, _, r| get(r).map(|t| t[n]),
-        ));
-    }
-}
-
+/// Every column of the profile table, in order.
 fn columns() -> Vec<Column> {
-    let mut c = vec![
-        column(
-            "w",
-            "L",
-            "kernel width (standard deviation of the Gaussian)",
-            |_, w, _| Some(w.width),
-        ),
-        column("y", "L", "height above the base (grid point)", |_, _, r| {
-            Some(r.y)
-        }),
-        column("rho", "M L^-3", "mass density ρ", |_, _, r| {
-            Some(r.density)
-        }),
-        column(
-            "solid_fraction",
-            "1",
-            "solid fraction Σ V_p φ (ρ/ρ_p for one material)",
-            |_, _, r| Some(r.solid_fraction),
-        ),
-    ];
-    vector_columns(&mut c, "V", "L T^-1", "velocity ⟨P⟩/⟨ρ⟩", |r| {
-        r.velocity
-    });
-    vector_columns(&mut c, "dVdy", "T^-1", "velocity gradient ∂_y V", |r| {
-        r.velocity_gradient
-    });
-    full_columns(&mut c, "sigma_c", STRESS, "contact stress σ^c", |r| {
-        r.contact_stress
-    });
-    vector_columns(
-        &mut c,
-        "ifd",
-        "M L^-2 T^-2",
-        "interaction force density of the base (force on the flowing particles)",
-        |r| r.base_force_density,
-    );
-    symmetric_columns(
-        &mut c,
-        "sigma_k",
-        STRESS,
-        "kinetic stress σ^k (Eq. 1)",
-        |r| r.kinetic_stress,
-    );
-    full_columns(&mut c, "sigma", STRESS, "total stress σ^c + σ^k", |r| {
-        r.total_stress
-    });
-    vector_columns(
-        &mut c,
-        "D",
-        "L^2",
-        "spread D: D_y from Eq. 3, D_x = D_z = w² by convention",
-        |r| r.spread,
-    );
-    symmetric_columns(
-        &mut c,
-        "T_gamma",
-        STRESS,
-        "Artoni–Richard correction T^γ = ρ D_y ∂_yV ⊗ ∂_yV (Eq. 2)",
-        |r| r.gradient_stress,
-    );
-    symmetric_columns(
-        &mut c,
-        "T_k",
-        STRESS,
-        "scale-free kinetic stress T^k = σ^k − T^γ (Eq. 4)",
-        |r| r.scale_free_kinetic_stress,
-    );
-    symmetric_columns(
-        &mut c,
-        "T_k_direct",
-        STRESS,
-        "T^k from fluctuations about V(y_i) at the particle centres (second pass)",
-        |r| r.direct_kinetic_stress,
-    );
-    symmetric_columns(
-        &mut c,
-        "Q",
-        "1",
-        "orientation order tensor ⟨(3u⊗u − I)/2⟩ (mass-weighted)",
-        |r| r.order_tensor,
-    );
-    c.push(column(
-        "S",
-        "1",
-        "nematic order, the largest eigenvalue of Q",
-        |_, _, r| r.nematic_order,
-    ));
-    c.push(column(
-        "director_angle",
-        "deg",
-        "angle of the director's x–y projection to the flow direction x, in (−90, 90]",
-        |_, _, r| r.director_angle_deg,
-    ));
-    c.push(column(
-        "frames",
-        "1",
-        "particle frames averaged",
-        |p, _, _| Some(p.frames as f64),
-    ));
-    c.push(column(
-        "contact_frames",
-        "1",
-        "contact frames averaged (σ^c, ifd)",
-        |p, _, _| Some(p.contact_frames as f64),
-    ));
-    c.push(column(
-        "particles",
-        "1",
-        "flowing particles per frame",
-        |p, _, _| Some(p.particles as f64),
-    ));
-    c
+    FIELDS.iter().flat_map(Field::columns).collect()
 }
 
 /// Documentation of every column of [`PROFILES_CSV`], in order.

@@ -13,8 +13,9 @@ use rayon::prelude::*;
 use serde::Serialize;
 use sha2::{Digest, Sha256};
 
-use crate::accumulate::{field::*, mass_elements, Accumulator};
+use crate::accumulate::{mass_elements, Accumulator};
 use crate::error::CgError;
+use crate::field_set::{add_into, DirectSums, FieldSums};
 use crate::header::SceneInfo;
 use crate::kernel::Kernel;
 use crate::params::{Grid, KineticDefinition, Params};
@@ -381,8 +382,8 @@ pub struct Profiles {
 
 /// Per-thread sums of pass one.
 struct PassOneSums {
-    sums: Vec<Vec<f64>>,
-    scratch: Vec<Vec<f64>>,
+    sums: Vec<Vec<FieldSums>>,
+    scratch: Vec<Vec<FieldSums>>,
     histogram: Vec<f64>,
     frames: u64,
     contact_frames: u64,
@@ -436,14 +437,6 @@ fn outside(frame: &ParticleFrame, span: (f64, f64)) -> usize {
         .iter()
         .filter(|p| !(f64::from(p[1]) >= span.0 && f64::from(p[1]) <= span.1))
         .count()
-}
-
-fn add_into(target: &mut [Vec<f64>], other: &[Vec<f64>]) {
-    for (a, b) in target.iter_mut().zip(other) {
-        for (x, y) in a.iter_mut().zip(b) {
-            *x += y;
-        }
-    }
 }
 
 /// Computes coarse-grained profiles from trajectory files or frames.
@@ -790,7 +783,7 @@ fn pass_one(
                     sums.centres += pair.particles.positions.len() as u64;
                     let target = if per_frame {
                         for s in sums.scratch.iter_mut() {
-                            s.fill(0.0);
+                            s.fill(FieldSums::default());
                         }
                         &mut sums.scratch
                     } else {
@@ -873,7 +866,7 @@ fn pass_two(
     stride: usize,
     widths: &[WidthProfile],
     bar: &ProgressBar,
-) -> Result<(Vec<Vec<f64>>, u64), CgError> {
+) -> Result<(DirectSums, u64), CgError> {
     let velocity: Vec<Vec<Option<DVec3>>> = widths
         .iter()
         .map(|w| {
@@ -883,10 +876,7 @@ fn pass_two(
                 .collect()
         })
         .collect();
-    let zero = || {
-        let sums: Vec<Vec<f64>> = acc.grids.iter().map(|g| vec![0.0; g.count * 6]).collect();
-        (sums, 0u64)
-    };
+    let zero = || (acc.zero_direct_sums(), 0u64);
     let mut direct = zero();
     for source in sources {
         let name = source.name();
@@ -911,18 +901,14 @@ fn pass_two(
 }
 
 /// T^k_direct of every row from the pass-two sums (0 where no mass is).
-fn set_direct_kinetic_stress(widths: &mut [WidthProfile], (sums, frames): (Vec<Vec<f64>>, u64)) {
+fn set_direct_kinetic_stress(widths: &mut [WidthProfile], (sums, frames): (DirectSums, u64)) {
     for (profile, sums) in widths.iter_mut().zip(&sums) {
-        for (k, row) in profile.rows.iter_mut().enumerate() {
-            if row.density <= 0.0 {
-                row.direct_kinetic_stress = Some([0.0; 6]);
-                continue;
-            }
-            let mut t = [0.0; 6];
-            for (n, value) in t.iter_mut().enumerate() {
-                *value = sums[k * 6 + n] / frames as f64;
-            }
-            row.direct_kinetic_stress = Some(t);
+        for (row, sum) in profile.rows.iter_mut().zip(sums) {
+            row.direct_kinetic_stress = Some(if row.density <= 0.0 {
+                [0.0; 6]
+            } else {
+                sum.map(|s| s / frames as f64)
+            });
         }
     }
 }
@@ -958,29 +944,31 @@ fn finalize(acc: &Accumulator, total: &PassOneSums, per_frame: bool) -> Vec<Widt
         .zip(&acc.grids)
         .zip(&total.sums)
         .map(|((kernel, grid), sums)| {
-            // Running sum of the branch-interior steps (see CONTACT_STRESS_STEP).
+            // Running sum of the branch-interior steps (see `contact_stress_step`).
             let mut interior_stress = [0.0; 9];
-            let rows = (0..grid.count)
-                .map(|k| {
-                    let slot = &sums[k * FIELDS..(k + 1) * FIELDS];
-                    let mean = |f: usize| slot[f] / frames;
-                    let rho = mean(DENSITY);
-                    for (step, interior) in interior_stress.iter_mut().enumerate() {
-                        *interior += slot[CONTACT_STRESS_STEP + step];
+            let rows = sums
+                .iter()
+                .enumerate()
+                .map(|(k, slot)| {
+                    let rho = slot.density / frames;
+                    for (interior, step) in
+                        interior_stress.iter_mut().zip(&slot.contact_stress_step)
+                    {
+                        *interior += step;
                     }
                     let contact_stress = (total.contact_frames > 0).then(|| {
                         let mut s = [0.0; 9];
                         for (n, v) in s.iter_mut().enumerate() {
-                            *v = (slot[CONTACT_STRESS + n] + interior_stress[n]) / contact_frames;
+                            *v = (slot.contact_stress[n] + interior_stress[n]) / contact_frames;
                         }
                         s
                     });
                     let base_force_density = (total.contact_frames > 0)
-                        .then(|| [0, 1, 2].map(|a| slot[BASE_FORCE + a] / contact_frames));
+                        .then(|| slot.base_force.map(|f| f / contact_frames));
                     let mut row = ProfileRow {
                         y: grid.y(k),
                         density: rho,
-                        solid_fraction: mean(VOLUME_FRACTION),
+                        solid_fraction: slot.volume_fraction / frames,
                         velocity: None,
                         velocity_gradient: None,
                         contact_stress,
@@ -1021,28 +1009,28 @@ fn finalize(acc: &Accumulator, total: &PassOneSums, per_frame: bool) -> Vec<Widt
 /// The fields defined only where ⟨ρ⟩ > 0: V, ∂V, σ^k, σ, D, T^γ, T^k, Q.
 fn derive_velocity_fields(
     row: &mut ProfileRow,
-    slot: &[f64],
+    slot: &FieldSums,
     frames: f64,
     kernel: &Kernel,
     per_frame: bool,
 ) {
-    let mean = |f: usize| slot[f] / frames;
-    let rho = mean(DENSITY);
-    let velocity = [0, 1, 2].map(|a| mean(MOMENTUM + a) / rho);
-    let density_gradient = mean(DENSITY_GRADIENT);
+    let mean = |sum: f64| sum / frames;
+    let rho = mean(slot.density);
+    let velocity = slot.momentum.map(|p| mean(p) / rho);
+    let density_gradient = mean(slot.density_gradient);
     let gradient =
-        [0, 1, 2].map(|a| (mean(MOMENTUM_GRADIENT + a) - velocity[a] * density_gradient) / rho);
+        [0, 1, 2].map(|a| (mean(slot.momentum_gradient[a]) - velocity[a] * density_gradient) / rho);
     let mut kinetic = [0.0; 6];
     let mut order = [0.0; 6];
     for (n, &(a, b)) in SYMMETRIC_PAIRS.iter().enumerate() {
         kinetic[n] = if per_frame {
-            mean(FRAME_KINETIC_STRESS + n)
+            mean(slot.frame_kinetic_stress[n])
         } else {
-            mean(MOMENTUM_FLUX + n) - rho * velocity[a] * velocity[b]
+            mean(slot.momentum_flux[n]) - rho * velocity[a] * velocity[b]
         };
-        order[n] = mean(ORDER_DENSITY + n) / rho;
+        order[n] = mean(slot.order_density[n]) / rho;
     }
-    let spread_y = mean(SECOND_MOMENT) / rho;
+    let spread_y = mean(slot.second_moment) / rho;
     let w2 = kernel.width * kernel.width;
     let mut gradient_stress = [0.0; 6];
     let mut scale_free = [0.0; 6];
