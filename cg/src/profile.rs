@@ -1054,9 +1054,11 @@ fn derive_velocity_fields(
         row.total_stress = finite_array(total);
     }
     if let Some(q) = finite_array(order) {
-        let eig = symmetric_eigen(&q);
-        let (largest, director) = eig[0];
         row.order_tensor = Some(q);
+        // A finite Q always has its decomposition.
+        let Some([(largest, director), ..]) = symmetric_eigen(&q) else {
+            return;
+        };
         row.nematic_order = finite(largest);
         // The director is a line (±d): fold its x–y angle into (−90°, 90°].
         let mut angle = director[1].atan2(director[0]).to_degrees();
