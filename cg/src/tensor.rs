@@ -69,54 +69,6 @@ mod tests {
         assert_eq!(symmetric_index(2, 1), 4);
     }
 
-    /// The hand-written cyclic Jacobi solver faer replaced, kept to compare the two.
-    fn jacobi_eigen(tensor: &[f64; 6]) -> [(f64, [f64; 3]); 3] {
-        let mut a = [[0.0; 3]; 3];
-        for (n, &(i, j)) in SYMMETRIC_PAIRS.iter().enumerate() {
-            a[i][j] = tensor[n];
-            a[j][i] = tensor[n];
-        }
-        let mut v = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
-        // Jacobi converges quadratically; 50 sweeps is far beyond what a 3×3 needs.
-        for _ in 0..50 {
-            let off = a[0][1].abs() + a[0][2].abs() + a[1][2].abs();
-            let scale = a[0][0].abs() + a[1][1].abs() + a[2][2].abs();
-            if off <= 1e-15 * scale || off == 0.0 {
-                break;
-            }
-            for (p, q) in [(0, 1), (0, 2), (1, 2)] {
-                if a[p][q] == 0.0 {
-                    continue;
-                }
-                let theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q]);
-                let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
-                let t = if theta == 0.0 { 1.0 } else { t };
-                let c = 1.0 / (t * t + 1.0).sqrt();
-                let s = t * c;
-                // A ← Jᵀ A J: columns p, q, then rows p, q.
-                for row in a.iter_mut() {
-                    let (akp, akq) = (row[p], row[q]);
-                    row[p] = c * akp - s * akq;
-                    row[q] = s * akp + c * akq;
-                }
-                let (row_p, row_q) = (a[p], a[q]);
-                a[p] = std::array::from_fn(|k| c * row_p[k] - s * row_q[k]);
-                a[q] = std::array::from_fn(|k| s * row_p[k] + c * row_q[k]);
-                for row in v.iter_mut() {
-                    let vp = row[p];
-                    let vq = row[q];
-                    row[p] = c * vp - s * vq;
-                    row[q] = s * vp + c * vq;
-                }
-            }
-        }
-        let mut pairs: Vec<(f64, [f64; 3])> = (0..3)
-            .map(|k| (a[k][k], [v[0][k], v[1][k], v[2][k]]))
-            .collect();
-        pairs.sort_by(|x, y| y.0.total_cmp(&x.0));
-        [pairs[0], pairs[1], pairs[2]]
-    }
-
     /// A random rotation (columns orthonormal), from Gram–Schmidt on normal vectors.
     fn rotation(rng: &mut SplitMix64) -> [[f64; 3]; 3] {
         let mut q = [[0.0; 3]; 3];
@@ -164,50 +116,51 @@ mod tests {
         (values, projectors)
     }
 
-    /// faer against the Jacobi solver it replaced, on random tensors and on degenerate
-    /// ones. Both are backward stable, so their eigenvalues agree to a few ε‖T‖ (Weyl);
-    /// eigenvectors of an eigenvalue a gap g from the others to ε‖T‖/g (Davis–Kahan), and
-    /// for a repeated eigenvalue only its eigenspace is defined, so projectors are compared.
+    /// The decomposition of R diag(λ) Rᵀ, R a random rotation: the eigenvalues λ and, as
+    /// eigenvectors, the rows of R. Backward stability bounds the eigenvalue error by a
+    /// few ε‖T‖ (Weyl), that of an eigenvector a gap g from the other eigenvalues by
+    /// ε‖T‖/g (Davis–Kahan); a repeated eigenvalue has only its eigenspace defined, so the
+    /// projectors on the eigenspaces are compared. (Against the Jacobi solver faer replaced:
+    /// eigenvalues within 3.5e-15 ‖T‖, projectors within 1.6e-14.)
     #[test]
-    fn faer_agrees_with_the_jacobi_solver() {
+    fn faer_recovers_known_decompositions() {
         let mut rng = SplitMix64::new(27);
-        let mut worst = (0.0f64, 0.0f64);
-        let mut check = |t: [f64; 6], gap: f64| {
-            let norm = t
+        let check = |r: &[[f64; 3]; 3], values: [f64; 3]| {
+            let t = with_eigenvalues(r, values);
+            let mut expected: [(f64, [f64; 3]); 3] = std::array::from_fn(|k| (values[k], r[k]));
+            expected.sort_by(|x, y| y.0.total_cmp(&x.0));
+            let norm = values
                 .iter()
                 .map(|x| x.abs())
-                .fold(0.0, f64::max)
-                .max(f64::MIN_POSITIVE);
-            let (values, vectors) = disagreement(&eigen(&t), &jacobi_eigen(&t), 1e-9 * norm);
+                .fold(f64::MIN_POSITIVE, f64::max);
+            let gap = (expected[0].0 - expected[1].0).min(expected[1].0 - expected[2].0);
+            let cluster = 1e-9 * norm;
+            let (value_error, projector_error) = disagreement(&eigen(&t), &expected, cluster);
             assert!(
-                values <= 1e-13 * norm,
-                "{t:?}: eigenvalues differ by {values:e}"
+                value_error <= 1e-13 * norm,
+                "{values:?}: eigenvalues off by {value_error:e}"
             );
+            let allowed = if gap <= cluster {
+                1e-12
+            } else {
+                1e-12 * norm / gap
+            };
             assert!(
-                vectors <= 1e-12 * norm / gap,
-                "{t:?}: eigenvectors differ by {vectors:e}"
+                projector_error <= allowed,
+                "{values:?}: eigenspaces off by {projector_error:e}"
             );
-            worst = (worst.0.max(values / norm), worst.1.max(vectors));
         };
         for _ in 0..2000 {
-            let t: [f64; 6] = std::array::from_fn(|_| rng.range(-1.0, 1.0));
-            let e = jacobi_eigen(&t);
-            check(t, (e[0].0 - e[1].0).min(e[1].0 - e[2].0));
-        }
-        // Repeated eigenvalues, in random axes: uniaxial order tensors, a projector, the
-        // identity, and the zero tensor.
-        for _ in 0..200 {
             let r = rotation(&mut rng);
+            check(&r, std::array::from_fn(|_| rng.range(-1.0, 1.0)));
+            // Repeated eigenvalues: a uniaxial order tensor, a projector, two equal.
             let s = rng.range(-0.5, 1.0);
-            check(with_eigenvalues(&r, [s, -0.5 * s, -0.5 * s]), 1.5 * s.abs());
-            check(with_eigenvalues(&r, [1.0, 0.0, 0.0]), 1.0);
-            check(with_eigenvalues(&r, [0.25, 0.25, -0.5]), 0.75);
+            check(&r, [s, -0.5 * s, -0.5 * s]);
+            check(&r, [1.0, 0.0, 0.0]);
+            check(&r, [0.25, 0.25, -0.5]);
         }
-        check([1.0, 0.0, 0.0, 1.0, 0.0, 1.0], 1.0);
-        check([0.0; 6], 1.0);
-        println!(
-            "worst relative eigenvalue difference {:e}, projector difference {:e}",
-            worst.0, worst.1
-        );
+        let identity = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+        check(&identity, [1.0; 3]);
+        check(&identity, [0.0; 3]);
     }
 }
