@@ -11,7 +11,7 @@ use plotters::prelude::*;
 use serde::Serialize;
 
 use crate::error::CgError;
-use crate::output::partial_path;
+use crate::file_commit::{commit_figure, partial_path, write_file};
 use crate::plot::{padded_range, tick_label, PixelMap};
 
 /// Name of the time-series table.
@@ -341,7 +341,7 @@ pub fn write_history(path: &Path, dir: &Path) -> Result<HistoryOutput, CgError> 
     let history = History::read(path)?;
     std::fs::create_dir_all(dir).map_err(|e| CgError::output(dir, e))?;
     let csv = dir.join(HISTORY_CSV);
-    crate::output::write_file(&csv, &history.csv())?;
+    write_file(&csv, &history.csv())?;
     let json = dir.join(REGIME_JSON);
     let regime = RegimeFile {
         file: path.display().to_string(),
@@ -350,7 +350,7 @@ pub fn write_history(path: &Path, dir: &Path) -> Result<HistoryOutput, CgError> 
         end: &history.end,
     };
     let text = serde_json::to_string_pretty(&regime).map_err(|e| CgError::output(&json, e))?;
-    crate::output::write_file(&json, &text)?;
+    write_file(&json, &text)?;
     let mut files = vec![csv, json];
     let png = dir.join("history.png");
     let svg = dir.join("history.svg");
@@ -366,7 +366,7 @@ pub fn write_history(path: &Path, dir: &Path) -> Result<HistoryOutput, CgError> 
         )
         .map(|_| panels)
     });
-    let kept = crate::plot::finish_pair(drawn.as_ref().map(|_| ()).map_err(Clone::clone), png, svg);
+    let kept = commit_figure(drawn.as_ref().map(|_| ()).map_err(Clone::clone), png, svg);
     let skipped = match kept {
         Ok(plots) => {
             files.extend(plots);

@@ -18,6 +18,7 @@ pub mod accumulate;
 pub mod error;
 pub mod export;
 pub mod field_set;
+mod file_commit;
 pub mod header;
 pub mod history;
 pub mod kernel;

@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use crate::error::CgError;
+use crate::file_commit::write_file;
 use crate::profile::{ProfileRow, Profiles, WidthProfile};
 use crate::tensor::{FULL_NAMES, SYMMETRIC_NAMES};
 
@@ -235,44 +236,6 @@ pub struct UnitsDoc<'a> {
     /// Time unit.
     #[serde(rename = "T")]
     pub time: &'a str,
-}
-
-/// Writes `text` to `path` whole or not at all: into a partial file beside it, renamed
-/// over `path` once written and synced, so that a full disk or a kill never leaves a
-/// cut-off file under the final name.
-pub(crate) fn write_file(path: &Path, text: &str) -> Result<(), CgError> {
-    let partial = partial_path(path);
-    let written = std::fs::File::create(&partial).and_then(|mut f| {
-        std::io::Write::write_all(&mut f, text.as_bytes())?;
-        f.sync_all()
-    });
-    match written {
-        Ok(()) => commit(&partial, path).map_err(|e| CgError::output(path, e)),
-        Err(e) => {
-            discard(&partial);
-            Err(CgError::output(path, e))
-        }
-    }
-}
-
-/// Where an output is written before it is complete: a hidden file in the same folder (so
-/// that the rename stays on one file system) with the same extension (the plot backends
-/// pick their encoding from it).
-pub(crate) fn partial_path(path: &Path) -> PathBuf {
-    let name = path
-        .file_name()
-        .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
-    path.with_file_name(format!(".partial-{name}"))
-}
-
-/// Moves a complete partial file to its final name.
-pub(crate) fn commit(partial: &Path, path: &Path) -> std::io::Result<()> {
-    std::fs::rename(partial, path).inspect_err(|_| discard(partial))
-}
-
-/// Removes a partial file; it may not exist, so a failure to remove it is irrelevant.
-pub(crate) fn discard(partial: &Path) {
-    let _ = std::fs::remove_file(partial);
 }
 
 /// What [`write_all`] wrote.

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use crate::output::{commit, discard, partial_path};
+use crate::file_commit::{commit_figure, partial_path};
 use crate::profile::{ProfileRow, Profiles};
 
 /// One curve.
@@ -185,31 +185,7 @@ fn save(dir: &Path, stem: &str, figure: &LineFigure) -> Result<Vec<PathBuf>, Str
         )
         .map_err(|e| format!("{}: {e}", svg.display()))
     });
-    finish_pair(drawn, png, svg)
-}
-
-/// Renames a figure's drawn PNG and SVG (partial files, see
-/// [`crate::output::partial_path`]) to their names, or removes whatever a failed drawing
-/// left behind: a half-drawn file would pass for a plot.
-pub(crate) fn finish_pair(
-    drawn: Result<(), String>,
-    png: PathBuf,
-    svg: PathBuf,
-) -> Result<Vec<PathBuf>, String> {
-    let (png_partial, svg_partial) = (partial_path(&png), partial_path(&svg));
-    let committed = drawn.and_then(|()| {
-        commit(&png_partial, &png)
-            .and_then(|()| commit(&svg_partial, &svg))
-            .map_err(|e| format!("{}: {e}", svg.display()))
-    });
-    match committed {
-        Ok(()) => Ok(vec![png, svg]),
-        Err(message) => {
-            discard(&png_partial);
-            discard(&svg_partial);
-            Err(message)
-        }
-    }
+    commit_figure(drawn, png, svg)
 }
 
 /// A vertical profile (value on x, height on y) of each width.
@@ -386,6 +362,6 @@ pub fn write_plots(profiles: &Profiles, dir: &Path) -> Result<Vec<PathBuf>, Stri
         )
         .map_err(|e| format!("{}: {e}", svg.display()))
     });
-    written.extend(finish_pair(drawn, png, svg)?);
+    written.extend(commit_figure(drawn, png, svg)?);
     Ok(written)
 }

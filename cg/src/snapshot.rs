@@ -15,7 +15,7 @@ use plotters::prelude::*;
 
 use crate::accumulate::rod_axis;
 use crate::error::CgError;
-use crate::output::{commit, discard, partial_path};
+use crate::file_commit::{commit, discard, partial_path};
 use crate::plot::{tick_label, PixelMap};
 
 /// What to draw.
