@@ -167,6 +167,19 @@ impl Accumulator {
         Ok(())
     }
 
+    /// The particles of `frame` with a finite centre and velocity, with their indices, in
+    /// height order (see `height_order`); the others carry no usable mass or momentum.
+    fn particles_by_height<'a>(
+        &'a self,
+        frame: &'a ParticleFrame,
+    ) -> impl Iterator<Item = (usize, Particle)> + 'a {
+        self.height_order(frame.positions.iter().map(|p| p[1]))
+            .into_iter()
+            .map(|index| (index as usize, self.particle(frame, index as usize)))
+            .filter(|(_, p)| p.centre.is_finite() && p.velocity.is_finite())
+    }
+
+    /// Particle `index` of `frame` in f64.
     fn particle(&self, frame: &ParticleFrame, index: usize) -> Particle {
         Particle {
             centre: to_dvec(frame.positions[index]),
@@ -184,30 +197,14 @@ impl Accumulator {
         target: &mut [Vec<FieldSums>],
         histogram: &mut [f64],
     ) {
-        let bins = histogram.len() as f64;
-        for index in self.height_order(frame.positions.iter().map(|p| p[1])) {
-            let index = index as usize;
-            let p = self.particle(frame, index);
-            if !(p.centre.is_finite() && p.velocity.is_finite()) {
-                continue;
-            }
+        for (index, p) in self.particles_by_height(frame) {
             let mass = self.scene.mass[index];
             let volume = self.scene.volume[index];
             let half_core = 0.5 * self.scene.core_length[index];
             let v = p.velocity.to_array();
-            let u = p.axis.to_array();
-            let mut flux = [0.0; 6];
-            let mut order = [0.0; 6];
-            for (n, &(a, b)) in SYMMETRIC_PAIRS.iter().enumerate() {
-                flux[n] = v[a] * v[b];
-                let identity = if a == b { 1.0 } else { 0.0 };
-                order[n] = 0.5 * (3.0 * u[a] * u[b] - identity);
-            }
-            // Nematic angle of the axis projected on the x–y plane, folded into [−90°, 90°).
-            let angle = p.axis.y.atan2(p.axis.x);
-            let folded = (angle + std::f64::consts::FRAC_PI_2).rem_euclid(std::f64::consts::PI);
-            let bin = ((folded / std::f64::consts::PI * bins) as usize).min(histogram.len() - 1);
-            histogram[bin] += 1.0;
+            let flux = SYMMETRIC_PAIRS.map(|(a, b)| v[a] * v[b]);
+            let order = order_dyad(p.axis);
+            histogram[orientation_bin(p.axis, histogram.len())] += 1.0;
 
             for &(node, fraction) in &self.elements {
                 let element_y = p.centre.y + p.axis.y * half_core * node;
@@ -531,12 +528,7 @@ impl Accumulator {
         velocity: &[Vec<Option<DVec3>>],
         target: &mut [Vec<[f64; 6]>],
     ) {
-        for index in self.height_order(frame.positions.iter().map(|p| p[1])) {
-            let index = index as usize;
-            let p = self.particle(frame, index);
-            if !(p.centre.is_finite() && p.velocity.is_finite()) {
-                continue;
-            }
+        for (index, p) in self.particles_by_height(frame) {
             let mass = self.scene.mass[index];
             let half_core = 0.5 * self.scene.core_length[index];
             for (((kernel, grid), sums), field) in self
@@ -566,6 +558,23 @@ impl Accumulator {
             }
         }
     }
+}
+
+/// (3u⊗u − I)/2 of a rod axis u (symmetric), whose mass-weighted mean is the order tensor.
+fn order_dyad(axis: DVec3) -> [f64; 6] {
+    let u = axis.to_array();
+    SYMMETRIC_PAIRS.map(|(a, b)| {
+        let identity = if a == b { 1.0 } else { 0.0 };
+        0.5 * (3.0 * u[a] * u[b] - identity)
+    })
+}
+
+/// Bin of the orientation histogram (`bins` over [−90°, 90°)) of the nematic angle of a rod
+/// axis projected on the x–y plane: u and −u are one orientation, so the angle is folded.
+fn orientation_bin(axis: DVec3, bins: usize) -> usize {
+    use std::f64::consts::{FRAC_PI_2, PI};
+    let folded = (axis.y.atan2(axis.x) + FRAC_PI_2).rem_euclid(PI);
+    ((folded / PI * bins as f64) as usize).min(bins - 1)
 }
 
 /// Linear interpolation of a grid field at height y; a missing neighbour is replaced by
