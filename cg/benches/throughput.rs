@@ -6,7 +6,8 @@
 
 use std::time::Instant;
 
-use chute_cg::accumulate::{mass_elements, Accumulator};
+use chute_cg::accumulate::Accumulator;
+use chute_cg::mass::mass_elements;
 use chute_cg::synthetic::SyntheticBed;
 use chute_cg::{FixedConvention, Grid, GridSpec, Kernel, Params, Profiler, SceneInfo};
 use chute_formats::{TimeWindow, TrajectoryReader, TrajectoryWriter, WriterOptions};

@@ -2,6 +2,8 @@
 //! width at once. A particle (or a contact branch) touches only the grid points inside its
 //! kernel's support.
 
+use std::ops::Range;
+
 use chute_formats::{ContactFrame, ParticleFrame, Partner};
 use glam::{DQuat, DVec3};
 
@@ -9,48 +11,8 @@ use crate::error::CgError;
 use crate::field_set::{DirectSums, FieldSums};
 use crate::header::SceneInfo;
 use crate::kernel::Kernel;
-use crate::params::{FixedConvention, Grid, MassModel};
+use crate::params::{FixedConvention, Grid};
 use crate::tensor::SYMMETRIC_PAIRS;
-
-/// Mass elements of a particle along its core: (position along the half core in [−1, 1],
-/// fraction of the particle's mass).
-pub fn mass_elements(model: MassModel) -> Vec<(f64, f64)> {
-    match model {
-        MassModel::Point => vec![(0.0, 1.0)],
-        MassModel::Segment { elements } => gauss_legendre(elements)
-            .into_iter()
-            .map(|(node, weight)| (node, 0.5 * weight))
-            .collect(),
-    }
-}
-
-/// Gauss–Legendre nodes and weights on [−1, 1] (Newton iteration on P_n from the
-/// Chebyshev-like first guess; converges to machine precision in a few steps).
-pub fn gauss_legendre(n: usize) -> Vec<(f64, f64)> {
-    let mut out = Vec::with_capacity(n);
-    for i in 0..n {
-        let mut x = (std::f64::consts::PI * (i as f64 + 0.75) / (n as f64 + 0.5)).cos();
-        let mut derivative = 1.0;
-        for _ in 0..100 {
-            // Recurrence (k+1) P_{k+1} = (2k+1) x P_k − k P_{k−1}.
-            let (mut p_prev, mut p) = (1.0, x);
-            for k in 1..n {
-                let next = ((2 * k + 1) as f64 * x * p - k as f64 * p_prev) / (k + 1) as f64;
-                p_prev = p;
-                p = next;
-            }
-            derivative = n as f64 * (x * p - p_prev) / (x * x - 1.0);
-            let step = p / derivative;
-            x -= step;
-            if step.abs() < 1e-15 {
-                break;
-            }
-        }
-        let weight = 2.0 / ((1.0 - x * x) * derivative * derivative);
-        out.push((x, weight));
-    }
-    out
-}
 
 /// The static part of the accumulation: scene, grid, kernels and mass elements.
 #[derive(Debug, Clone)]
@@ -328,11 +290,14 @@ impl Accumulator {
             let contact = self.checked_contact(contacts, k as usize, source)?;
             let (force, point) = (contact.force, contact.point);
             let centre_i = to_dvec(particles.positions[contact.i]);
-            let branch_i = (force, self.scene.minimum_image(centre_i - point));
+            let branch_i = Branch::new(force, self.scene.minimum_image(centre_i - point));
             let branch_j = match contact.partner {
                 Partner::Particle(j) => {
                     let centre_j = to_dvec(particles.positions[j as usize]);
-                    Some((-force, self.scene.minimum_image(centre_j - point)))
+                    Some(Branch::new(
+                        -force,
+                        self.scene.minimum_image(centre_j - point),
+                    ))
                 }
                 fixed => {
                     self.add_fixed_force(target, force, point.y);
@@ -394,117 +359,31 @@ impl Accumulator {
     /// The fixed body's branch (its force −F and the vector from the contact point to its
     /// "centre") when the convention integrates the contact stress on to it; `None` when
     /// only the flowing particle's branch counts.
-    fn fixed_branch(&self, fixed: Partner, force: DVec3, point: DVec3) -> Option<(DVec3, DVec3)> {
+    fn fixed_branch(&self, fixed: Partner, force: DVec3, point: DVec3) -> Option<Branch> {
         match (self.fixed, fixed) {
             (FixedConvention::FlowingCentre, _) => None,
             (FixedConvention::FixedCentre, Partner::Base(b)) => {
                 // In range: see `checked_contact`.
                 let centre = self.scene.base_centres[b as usize];
-                Some((-force, self.scene.minimum_image(centre - point)))
+                Some(Branch::new(
+                    -force,
+                    self.scene.minimum_image(centre - point),
+                ))
             }
             // The wall's "centre" is the foot of the contact on its plane.
-            (FixedConvention::FixedCentre, _) => Some((
+            (FixedConvention::FixedCentre, _) => Some(Branch::new(
                 -force,
                 DVec3::new(0.0, self.scene.wall_y.unwrap_or(0.0) - point.y, 0.0),
             )),
         }
     }
 
-    /// σ^c_αβ(y) += F_α b_β ∫_0^1 φ(y − c_y − s b_y) ds for each (force, branch) starting at
-    /// the contact point at height `contact_y`; Φ(y − c_y) is shared by the branches.
-    fn add_branches(
-        &self,
-        target: &mut [Vec<FieldSums>],
-        contact_y: f64,
-        branches: &[(DVec3, DVec3)],
-    ) {
-        let mut dyads = [[0.0; 9]; 2];
-        let mut rises = [0.0; 2];
-        let mut inverse_rises = [0.0; 2];
-        for (n, (force, branch)) in branches.iter().enumerate() {
-            let f = force.to_array();
-            let b = branch.to_array();
-            for a in 0..3 {
-                for c in 0..3 {
-                    dyads[n][3 * a + c] = f[a] * b[c];
-                }
-            }
-            rises[n] = branch.y;
-            inverse_rises[n] = 1.0 / branch.y;
-        }
-        let count = branches.len();
+    /// σ^c_αβ(y) += F_α b_β ∫_0^1 φ(y − c_y − s b_y) ds for each branch starting at the
+    /// contact point at height `contact_y`; Φ(y − c_y) is shared by the branches.
+    fn add_branches(&self, target: &mut [Vec<FieldSums>], contact_y: f64, branches: &[Branch]) {
         for ((kernel, grid), sums) in self.kernels.iter().zip(&self.grids).zip(target.iter_mut()) {
-            let support = kernel.support;
-            // Farther than the support from both ends of a branch its line integral is the
-            // constant (1/A)/|rise|: a step up where that interior starts and down where it
-            // ends, prefix-summed once at the end, instead of 9 sums per grid point.
-            let mut interiors = [0..0, 0..0];
-            for n in 0..count {
-                let end = contact_y + rises[n];
-                let (lo, hi) = (end.min(contact_y), end.max(contact_y));
-                if hi - lo <= 2.0 * support {
-                    continue;
-                }
-                let interior = grid.range(lo + support, hi - support);
-                if interior.is_empty() {
-                    continue;
-                }
-                let weight = kernel.integral() / rises[n].abs();
-                for (s, d) in sums[interior.start]
-                    .contact_stress_step
-                    .iter_mut()
-                    .zip(&dyads[n])
-                {
-                    *s += d * weight;
-                }
-                if interior.end < grid.count {
-                    for (s, d) in sums[interior.end]
-                        .contact_stress_step
-                        .iter_mut()
-                        .zip(&dyads[n])
-                    {
-                        *s -= d * weight;
-                    }
-                }
-                interiors[n] = interior;
-            }
-            // Everywhere else the weight is nonzero only within the support of the contact
-            // point or of a branch end: visit the union of those windows once.
-            let mut windows = [0..0, 0..0, 0..0];
-            windows[0] = grid.range(contact_y - support, contact_y + support);
-            for n in 0..count {
-                let end = contact_y + rises[n];
-                windows[n + 1] = grid.range(end - support, end + support);
-            }
-            let windows = &mut windows[..count + 1];
-            windows.sort_by_key(|r| r.start);
-            let mut next = 0;
-            for window in windows.iter() {
-                let unvisited = sums.iter_mut().enumerate().take(window.end);
-                for (k, point) in unvisited.skip(window.start.max(next)) {
-                    let from_contact = grid.y(k) - contact_y;
-                    let at_contact = kernel.antiderivative(from_contact);
-                    let slot = &mut point.contact_stress;
-                    for n in 0..count {
-                        if interiors[n].contains(&k) {
-                            continue;
-                        }
-                        let weight = kernel.path_weight(
-                            from_contact,
-                            rises[n],
-                            inverse_rises[n],
-                            at_contact,
-                        );
-                        if weight == 0.0 {
-                            continue;
-                        }
-                        for (s, d) in slot.iter_mut().zip(dyads[n].iter()) {
-                            *s += d * weight;
-                        }
-                    }
-                }
-                next = next.max(window.end);
-            }
+            let interiors = add_branch_interiors(kernel, grid, sums, contact_y, branches);
+            add_near_branch_ends(kernel, grid, sums, contact_y, branches, &interiors);
         }
     }
 
@@ -560,6 +439,109 @@ impl Accumulator {
     }
 }
 
+/// A contact branch b (from the contact point to a centre) with the force F on that
+/// centre's body: its dyad F⊗b (row-major) and its rise b_y.
+struct Branch {
+    dyad: [f64; 9],
+    rise: f64,
+    inverse_rise: f64,
+}
+
+impl Branch {
+    /// The branch `branch` of a body that feels `force`.
+    fn new(force: DVec3, branch: DVec3) -> Branch {
+        let (f, b) = (force.to_array(), branch.to_array());
+        Branch {
+            dyad: std::array::from_fn(|n| f[n / 3] * b[n % 3]),
+            rise: branch.y,
+            inverse_rise: 1.0 / branch.y,
+        }
+    }
+}
+
+/// The interior of long branches: farther than the support from both ends, a branch's
+/// line integral is the constant (1/A)/|rise|, so it adds a step up where that interior
+/// starts and down where it ends (prefix-summed once when averaging) instead of 9 sums per
+/// grid point. Returns each branch's interior (empty when it has none).
+fn add_branch_interiors(
+    kernel: &Kernel,
+    grid: &Grid,
+    sums: &mut [FieldSums],
+    contact_y: f64,
+    branches: &[Branch],
+) -> [Range<usize>; 2] {
+    let support = kernel.support;
+    let mut interiors = [0..0, 0..0];
+    for (branch, found) in branches.iter().zip(&mut interiors) {
+        let end = contact_y + branch.rise;
+        let (lo, hi) = (end.min(contact_y), end.max(contact_y));
+        if hi - lo <= 2.0 * support {
+            continue;
+        }
+        let interior = grid.range(lo + support, hi - support);
+        if interior.is_empty() {
+            continue;
+        }
+        let weight = kernel.integral() / branch.rise.abs();
+        let start = &mut sums[interior.start].contact_stress_step;
+        for (s, d) in start.iter_mut().zip(&branch.dyad) {
+            *s += d * weight;
+        }
+        if interior.end < grid.count {
+            let end = &mut sums[interior.end].contact_stress_step;
+            for (s, d) in end.iter_mut().zip(&branch.dyad) {
+                *s -= d * weight;
+            }
+        }
+        *found = interior;
+    }
+    interiors
+}
+
+/// Outside the `interiors`, a branch's weight is nonzero only within the support of the
+/// contact point or of the branch's end: visits the union of those windows once, adding
+/// F⊗b times the path weight of each branch at each grid point.
+fn add_near_branch_ends(
+    kernel: &Kernel,
+    grid: &Grid,
+    sums: &mut [FieldSums],
+    contact_y: f64,
+    branches: &[Branch],
+    interiors: &[Range<usize>; 2],
+) {
+    let support = kernel.support;
+    let mut windows = [0..0, 0..0, 0..0];
+    windows[0] = grid.range(contact_y - support, contact_y + support);
+    for (window, branch) in windows[1..].iter_mut().zip(branches) {
+        let end = contact_y + branch.rise;
+        *window = grid.range(end - support, end + support);
+    }
+    let windows = &mut windows[..branches.len() + 1];
+    windows.sort_by_key(|r| r.start);
+    let mut next = 0;
+    for window in windows.iter() {
+        let unvisited = sums.iter_mut().enumerate().take(window.end);
+        for (k, point) in unvisited.skip(window.start.max(next)) {
+            let from_contact = grid.y(k) - contact_y;
+            let at_contact = kernel.antiderivative(from_contact);
+            for (branch, interior) in branches.iter().zip(interiors) {
+                if interior.contains(&k) {
+                    continue;
+                }
+                let weight =
+                    kernel.path_weight(from_contact, branch.rise, branch.inverse_rise, at_contact);
+                if weight == 0.0 {
+                    continue;
+                }
+                for (s, d) in point.contact_stress.iter_mut().zip(&branch.dyad) {
+                    *s += d * weight;
+                }
+            }
+        }
+        next = next.max(window.end);
+    }
+}
+
 /// (3u⊗u − I)/2 of a rod axis u (symmetric), whose mass-weighted mean is the order tensor.
 fn order_dyad(axis: DVec3) -> [f64; 6] {
     let u = axis.to_array();
@@ -600,20 +582,6 @@ pub fn interpolate(grid: &Grid, field: &[Option<DVec3>], y: f64) -> Option<DVec3
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn gauss_legendre_integrates_polynomials_exactly() {
-        for n in 1..=8 {
-            let rule = gauss_legendre(n);
-            let total: f64 = rule.iter().map(|r| r.1).sum();
-            assert!((total - 2.0).abs() < 1e-13, "n = {n}");
-            // An n-point rule is exact up to degree 2n − 1: test x² for n ≥ 2.
-            if n >= 2 {
-                let second: f64 = rule.iter().map(|r| r.1 * r.0 * r.0).sum();
-                assert!((second - 2.0 / 3.0).abs() < 1e-13, "n = {n}");
-            }
-        }
-    }
 
     #[test]
     fn rod_axis_rotates_x() {

@@ -22,6 +22,7 @@ mod file_commit;
 pub mod header;
 pub mod history;
 pub mod kernel;
+pub mod mass;
 pub mod output;
 pub mod params;
 pub mod plateau;

@@ -18,10 +18,11 @@ use chute_formats::{RunHeader, TimeWindow};
 pub use results::{InputRecord, OrientationHistogram, ProfileRow, Profiles, WidthProfile};
 pub use sources::FramePair;
 
-use crate::accumulate::{mass_elements, Accumulator};
+use crate::accumulate::Accumulator;
 use crate::error::CgError;
 use crate::header::SceneInfo;
 use crate::kernel::Kernel;
+use crate::mass::mass_elements;
 use crate::params::{Grid, KineticDefinition, Params};
 use passes::PassOneSums;
 use runs::Ensemble;
