@@ -17,9 +17,12 @@
 pub mod accumulate;
 pub mod error;
 pub mod export;
+pub mod field_set;
+mod file_commit;
 pub mod header;
 pub mod history;
 pub mod kernel;
+pub mod mass;
 pub mod output;
 pub mod params;
 pub mod plateau;
