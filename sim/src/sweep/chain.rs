@@ -119,6 +119,7 @@ fn check_edge(
             break;
         }
         let check = dir.check_file(point);
+        report(point, Event::Added);
         outcome = outcome.and(run_to_end(
             &check,
             point,

@@ -55,7 +55,7 @@ struct Progress {
 
 impl Progress {
     fn line(&self, jobs: usize) -> String {
-        let left = self.total - self.done - self.running;
+        let left = self.total.saturating_sub(self.done + self.running);
         let eta = if self.times.is_empty() {
             "ETA unknown".to_string()
         } else {
@@ -114,6 +114,10 @@ pub fn run_chains(
     let report = |point: &Point, event: Event| {
         let mut p = lock(&progress);
         let what = match event {
+            Event::Added => {
+                p.total += 1;
+                return;
+            }
             Event::Starting(what) => {
                 p.running += 1;
                 what.to_string()
@@ -169,6 +173,8 @@ pub fn run_chains(
 
 /// What a chain reports about one of its runs, for the progress lines.
 pub enum Event<'a> {
+    /// One run more than the points: a fresh check at an edge of a chain.
+    Added,
     /// A run starts (or resumes): what it does.
     Starting(&'a str),
     /// A run ended (`None`: failed) after so many wall seconds.
