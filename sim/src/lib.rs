@@ -7,6 +7,7 @@
 pub use chute_model::{engine, plan, scene, state};
 
 pub mod config;
+pub mod input;
 pub mod judge;
 pub mod limits;
 pub mod messages;

@@ -220,7 +220,8 @@ fn load(scene: Option<&Path>, length: Option<RunLength>) -> anyhow::Result<(RunC
     let (source, text) = match scene {
         Some(p) => (
             p.display().to_string(),
-            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
+            chute_sim::input::read_text(p, "scene file")
+                .with_context(|| p.display().to_string())?,
         ),
         None => ("<built-in default>".to_string(), DEFAULT_SCENE.to_string()),
     };

@@ -554,3 +554,38 @@ fn resume_checks_the_stored_scene_against_the_limits() {
     );
     assert!(!dir.path().join("tiny.part1.mcap").exists());
 }
+
+#[test]
+fn inputs_that_are_not_small_regular_files_are_refused_before_reading() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(
+        d.join("zero.toml"),
+        "scene = \"/dev/zero\"\n[axes]\nseeds = [1]\n",
+    )
+    .unwrap();
+    // One byte over the stated limit of 1 MiB: a comment, valid TOML if it were read.
+    std::fs::write(d.join("big.toml"), vec![b'#'; (1 << 20) + 1]).unwrap();
+    let device = "/dev/zero: is a character device, not a regular file";
+    let cases: [(&[&str], &[&str]); 6] = [
+        (&["run", "/dev/zero", "--quiet"], &[device, "scene file"]),
+        (&["plan", "/dev/zero"], &[device]),
+        (
+            &["sweep", "/dev/zero", "-o", "out"],
+            &[device, "sweep file"],
+        ),
+        (
+            &["sweep", "zero.toml", "-o", "out", "--emit", "slurm"],
+            &["zero.toml:1", "key `scene`", device],
+        ),
+        (&["plan", "."], &[".: is a folder"]),
+        (
+            &["run", "big.toml", "--quiet"],
+            &["big.toml: 1048577 bytes, more than the 1048576 bytes a scene file may have"],
+        ),
+    ];
+    for (args, wanted) in cases {
+        assert_refused(&chute_sim(d, args, &[]), wanted);
+    }
+    assert!(!d.join("run.mcap").exists());
+}

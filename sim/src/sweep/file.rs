@@ -11,6 +11,7 @@ use serde::Deserialize;
 use toml::{Spanned, Table, Value};
 
 use crate::config::{ConfigError, RunConfig, DEFAULT_SCENE};
+use crate::input::read_text;
 
 /// Name of the built-in default scene in errors and in the table.
 pub const DEFAULT_SCENE_NAME: &str = "<built-in default>";
@@ -169,11 +170,11 @@ fn label(x: f64) -> String {
 impl Sweep {
     /// Reads and expands the sweep file at `path`.
     pub fn load(path: &Path) -> Result<Sweep, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+        let text = read_text(path, "sweep file").map_err(|e| ConfigError {
             file: path.display().to_string(),
             line: None,
             key: String::new(),
-            message: format!("cannot read the sweep file: {e}"),
+            message: e.to_string(),
         })?;
         Sweep::parse(path, &text)
     }
@@ -268,13 +269,8 @@ fn base_scenes(ctx: &Ctx, folder: &Path, f: &SweepFile) -> Result<Vec<BaseScene>
         .into_iter()
         .map(|s| {
             let path = folder.join(s.get_ref());
-            let text = std::fs::read_to_string(&path).map_err(|e| {
-                ctx.error(
-                    Some(s.span()),
-                    key,
-                    format!("cannot read scene file {}: {e}", path.display()),
-                )
-            })?;
+            let text = read_text(&path, "scene file")
+                .map_err(|e| ctx.error(Some(s.span()), key, format!("{}: {e}", path.display())))?;
             Ok(BaseScene {
                 name: path.display().to_string(),
                 written: s.get_ref().clone(),
