@@ -589,3 +589,78 @@ fn inputs_that_are_not_small_regular_files_are_refused_before_reading() {
     }
     assert!(!d.join("run.mcap").exists());
 }
+
+#[test]
+fn sweeps_with_too_many_points_or_threads_are_refused_before_allocation() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("tiny.toml"), TINY).unwrap();
+    let sweep = |name: &str, axes: &str| {
+        let text = format!("scene = \"tiny.toml\"\n[axes]\n{axes}\n[run]\nduration = 0.02\n");
+        std::fs::write(d.join(name), text).unwrap();
+    };
+    sweep(
+        "fine.toml",
+        "inclination_deg = { from = 0.0, to = 89.0, step = 1e-9 }",
+    );
+    sweep(
+        "finer.toml",
+        "inclination_deg = { from = 0.0, to = 89.0, step = 1e-5 }",
+    );
+    let seeds: Vec<String> = (0..101).map(|k| k.to_string()).collect();
+    sweep(
+        "product.toml",
+        &format!(
+            "inclination_deg = {{ from = 20.0, to = 29.9, step = 0.1 }}\nseeds = [{}]",
+            seeds.join(", ")
+        ),
+    );
+    sweep("one.toml", "seeds = [1]");
+    let cases: [(&[&str], &[&str]); 6] = [
+        (
+            &["sweep", "fine.toml", "-o", "out"],
+            &[
+                "fine.toml:3",
+                "axes.inclination_deg",
+                "8.9000e10 angles",
+                "10000 points",
+            ],
+        ),
+        (
+            &["sweep", "finer.toml", "-o", "out", "--emit", "slurm"],
+            &["8.9000e6 angles"],
+        ),
+        (
+            &["sweep", "product.toml", "-o", "out"],
+            &[
+                "key `axes`",
+                "100 angles × 1 scenes × 1 ζ × 101 seeds make 10100 points",
+            ],
+        ),
+        (
+            &["sweep", "one.toml", "-o", "out", "--threads", "5000"],
+            &["--threads 5000: more than 4 per CPU"],
+        ),
+        (
+            &[
+                "sweep",
+                "one.toml",
+                "-o",
+                "out",
+                "--threads",
+                "2",
+                "--jobs",
+                "10000",
+            ],
+            &["--jobs 10000: more than 4 per CPU"],
+        ),
+        (
+            &["sweep", "one.toml", "-o", "out", "--threads", "0"],
+            &["--threads 0: give at least 1"],
+        ),
+    ];
+    for (args, wanted) in cases {
+        assert_refused(&chute_sim(d, args, &[]), wanted);
+    }
+    assert!(!d.join("out").exists(), "a refused sweep made its folder");
+}

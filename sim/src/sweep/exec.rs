@@ -25,6 +25,37 @@ pub struct Settings {
     pub stop: Arc<AtomicBool>,
 }
 
+/// Most threads per CPU this process may use that `--threads` (and `--jobs`) may ask
+/// for: more only make the points wait for each other (`--threads 5000` on two cores
+/// waited 40 s before a 0.1 s point started).
+pub const MAX_THREADS_PER_CPU: usize = 4;
+
+impl Settings {
+    /// Refuses `--jobs` and `--threads` (when given) of zero or above
+    /// [`MAX_THREADS_PER_CPU`] per CPU of the `cpus` this process may use, before any
+    /// thread or pool is made.
+    pub fn check_counts(
+        jobs: usize,
+        threads: Option<usize>,
+        cpus: usize,
+    ) -> Result<(), SweepError> {
+        let most = MAX_THREADS_PER_CPU * cpus.max(1);
+        let named = [("--jobs", Some(jobs)), ("--threads", threads)];
+        for (option, value) in named {
+            match value {
+                Some(0) => return Err(SweepError::Usage(format!("{option} 0: give at least 1"))),
+                Some(n) if n > most => {
+                    return Err(SweepError::Usage(format!(
+                        "{option} {n}: more than {MAX_THREADS_PER_CPU} per CPU this process may use ({cpus} CPUs, at most {most}); more only make the points wait for each other"
+                    )))
+                }
+                _ => {}
+            }
+        }
+        Ok(())
+    }
+}
+
 /// How a point's run went in this invocation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Outcome {

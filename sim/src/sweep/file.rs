@@ -13,6 +13,10 @@ use toml::{Spanned, Table, Value};
 use crate::config::{ConfigError, RunConfig, DEFAULT_SCENE};
 use crate::input::read_text;
 
+/// Most points a sweep may have (the product of its axes): each is a run of its own, and
+/// its scene is built and checked before the first point starts.
+pub const MAX_POINTS: usize = 10_000;
+
 /// Name of the built-in default scene in errors and in the table.
 pub const DEFAULT_SCENE_NAME: &str = "<built-in default>";
 
@@ -191,6 +195,8 @@ impl Sweep {
         let zetas = zetas(&ctx, axes.zeta.as_ref())?;
         let seeds = seeds(&ctx, axes.seeds.as_ref())?;
         let run = run_settings(file.run.as_ref());
+        let sizes = [angles.len(), bases.len(), zetas.len(), seeds.len()];
+        refuse_too_many(&ctx, sizes)?;
         let mut points = Vec::new();
         for angle in &angles {
             for base in &bases {
@@ -221,6 +227,23 @@ impl Sweep {
     pub fn point(&self, index: usize) -> Option<&Point> {
         self.points.get(index)
     }
+}
+
+/// Refuses a sweep whose axes (of these lengths) make more than [`MAX_POINTS`] points,
+/// before any point is made.
+fn refuse_too_many(ctx: &Ctx, sizes: [usize; 4]) -> Result<(), ConfigError> {
+    let total: f64 = sizes.iter().map(|&n| n as f64).product();
+    if total <= MAX_POINTS as f64 {
+        return Ok(());
+    }
+    let [angles, scenes, zetas, seeds] = sizes;
+    Err(ctx.error(
+        None,
+        "axes",
+        format!(
+            "{angles} angles × {scenes} scenes × {zetas} ζ × {seeds} seeds make {total} points, more than the {MAX_POINTS} a sweep may have: split it into several sweeps"
+        ),
+    ))
 }
 
 /// The base scenes: the `scenes` axis, else `scene`, else the built-in default.
@@ -359,7 +382,14 @@ fn range(from: f64, to: f64, step: f64) -> Result<Vec<f64>, String> {
     if to < from {
         return Err(format!("`to` = {to} is below `from` = {from}"));
     }
-    let count = ((to - from) / step + 1e-9).floor() as usize + 1;
+    // Counted in reals before anything is allocated: a tiny step asks for billions.
+    let count = ((to - from) / step + 1e-9).floor() + 1.0;
+    if count > MAX_POINTS as f64 {
+        return Err(format!(
+            "from {from} to {to} in steps of {step} makes {count:.4e} angles, more than the {MAX_POINTS} points a sweep may have: give a larger step"
+        ));
+    }
+    let count = count as usize;
     // Each value from its index, not by repeated addition, and rounded to 12 significant
     // digits so that 24.0 + 3 · 0.1 is written 24.3 in the point's name and scene.
     Ok((0..count)

@@ -183,6 +183,8 @@ pub fn command(args: &SweepArgs, stop: Arc<AtomicBool>) -> Result<Finish, SweepE
         dir.check(&sweep)?;
         return tabulate(&sweep, &dir, &say);
     }
+    // Checked before the sweep file's points are run or the folder is made.
+    Settings::check_counts(args.jobs, args.threads, available_threads())?;
     let points: Vec<&Point> = match args.point {
         Some(k) => vec![sweep.point(k).ok_or_else(|| {
             SweepError::Usage(format!(
@@ -203,6 +205,7 @@ pub fn command(args: &SweepArgs, stop: Arc<AtomicBool>) -> Result<Finish, SweepE
         quiet: args.quiet,
         stop,
     };
+
     let outcomes = run_points(&points, &dir, &settings)?;
     let interrupted = outcomes.contains(&Outcome::Interrupted);
     if args.point.is_none() {
