@@ -667,6 +667,13 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
     let (steps, run_length_key) = run_length(ctx, r, length, dt, &monitor)?;
     let (backend, precision) = engine_choice(ctx, r)?;
     let output = output_cadence(ctx, f.output.as_ref(), dt)?;
+    check_window_samples(
+        ctx,
+        r,
+        f.output.as_ref(),
+        monitor.window,
+        output.cadence.energy as f64 * dt,
+    )?;
     let gravity = g * DVec3::new(theta.to_radians().sin(), -theta.to_radians().cos(), 0.0);
     Ok(RunConfig {
         source: ctx.source.to_string(),
@@ -1385,6 +1392,48 @@ fn output_cadence(ctx: &Ctx, o: Option<&OutputSection>, dt: f64) -> Result<Outpu
 }
 
 pub use crate::regime::DEFAULT_WINDOW;
+
+/// Fewest energy samples a regime window may span. The monitor judges a window every
+/// tenth of its length, at each sample that passes a check time; a window of a few samples
+/// has no blocks to estimate an error from, and a window far shorter than the sampling
+/// interval makes each sample pass billions of check times (`judge --window 1e-9` ran past
+/// a minute).
+pub const MIN_WINDOW_SAMPLES: f64 = 10.0;
+
+/// Why a regime window of `window` is too short for energy samples every
+/// `energy_interval` (the caller names the window), or `None` when it is long enough.
+pub fn window_too_short(window: f64, energy_interval: f64) -> Option<String> {
+    let least = MIN_WINDOW_SAMPLES * energy_interval;
+    (window < least * (1.0 - 1e-9)).then(|| {
+        format!(
+            "spans fewer than {MIN_WINDOW_SAMPLES} energy samples (output.energy_interval = {energy_interval:.6}): give at least {least:.6}"
+        )
+    })
+}
+
+/// Refuses a regime window shorter than [`MIN_WINDOW_SAMPLES`] energy intervals, at
+/// `run.window` when the scene gives it, else at `output.energy_interval`.
+fn check_window_samples(
+    ctx: &Ctx,
+    r: &RunSection,
+    o: Option<&OutputSection>,
+    window: f64,
+    energy_interval: f64,
+) -> Result<(), ConfigError> {
+    let Some(message) = window_too_short(window, energy_interval) else {
+        return Ok(());
+    };
+    let energy_span = o.and_then(|o| o.energy_interval.as_ref()).map(|v| v.span());
+    let (span, key) = match &r.window {
+        Some(w) => (Some(w.span()), "run.window"),
+        None => (energy_span, "output.energy_interval"),
+    };
+    let message = match key {
+        "run.window" => format!("value {window:?} {message}"),
+        _ => format!("the default run.window = {window} {message} in run.window, or a shorter output.energy_interval"),
+    };
+    Err(ctx.at(span, key, message))
+}
 
 /// The regime monitor's settings: `run.until`, `run.window`, `run.steady_tolerance`,
 /// `run.drift_tolerance`, `run.average_duration` (`run.max_duration` is the run length of `until = "steady"`).

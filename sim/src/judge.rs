@@ -53,6 +53,14 @@ pub fn replay(input: &Path, overrides: &Overrides) -> anyhow::Result<Replay> {
     let name = input.display().to_string();
     let config = RunConfig::parse(&name, &header.scene_text, None)?;
     let settings = settings_of(&config.monitor, overrides)?;
+    let energy_interval = config.cadence.energy as f64 * header.dt;
+    if let Some(message) = crate::config::window_too_short(settings.window, energy_interval) {
+        let key = match overrides.window {
+            Some(_) => "--window",
+            None => "run.window (the run's)",
+        };
+        anyhow::bail!("{name}: {key} {:?} {message}", settings.window);
+    }
     let energy = energy_through(input, &reader)?;
     let Some(last) = energy.last() else {
         anyhow::bail!("{name}: no energy samples: nothing to judge");

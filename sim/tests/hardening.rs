@@ -664,3 +664,63 @@ fn sweeps_with_too_many_points_or_threads_are_refused_before_allocation() {
     }
     assert!(!d.join("out").exists(), "a refused sweep made its folder");
 }
+
+/// Runs `chute-sim` with `args` in `dir`, killed after `limit`: its exit status (`None`
+/// when killed) and stderr, for commands that used to hang.
+fn chute_sim_within(dir: &Path, args: &[&str], limit: Duration) -> (Option<i32>, String) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_chute-sim"))
+        .args(args)
+        .current_dir(dir)
+        .env("CHUTE_CACHE_DIR", dir.join("cache"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let started = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if started.elapsed() > limit {
+            child.kill().unwrap();
+            child.wait().unwrap();
+            return (None, String::new());
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut stderr).unwrap();
+    (child.wait().unwrap().code(), stderr)
+}
+
+#[test]
+fn windows_shorter_than_ten_energy_samples_are_refused_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let half = "duration = 0.5";
+    scene_with(
+        d,
+        "short.toml",
+        "duration = 1.0",
+        &format!("{half}\nwindow = 1e-12"),
+    );
+    scene_with(d, "ok.toml", "duration = 1.0", half);
+    // The energy interval of the tiny scene is 0.02 (rounded to whole steps: 0.020002).
+    let limit = Duration::from_secs(10);
+    let (code, err) = chute_sim_within(d, &["run", "short.toml", "--quiet"], limit);
+    assert_eq!(code, Some(1), "{err}");
+    for w in [
+        "short.toml:25",
+        "key `run.window`",
+        "value 1e-12",
+        "10 energy samples",
+        "0.200021",
+    ] {
+        assert!(err.contains(w), "no `{w}` in: {err}");
+    }
+    let (code, err) = chute_sim_within(d, &["run", "ok.toml", "-o", "ok.mcap", "--quiet"], limit);
+    assert_eq!(code, Some(0), "{err}");
+    let (code, err) = chute_sim_within(d, &["judge", "ok.mcap", "--window", "1e-9"], limit);
+    assert_eq!(code, Some(1), "{err}");
+    assert!(err.contains("--window 1e-9 spans fewer than 10"), "{err}");
+    // Ten samples are enough.
+    let (code, err) = chute_sim_within(d, &["judge", "ok.mcap", "--window", "0.2001"], limit);
+    assert_eq!(code, Some(0), "{err}");
+}
