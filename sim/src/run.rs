@@ -240,6 +240,22 @@ fn due(step: u64, interval: u64) -> bool {
     interval > 0 && step.is_multiple_of(interval)
 }
 
+/// The samples of earlier parts that an uninterrupted run's monitor would have seen by
+/// `start_step`: those on the energy cadence up to and including the start step (the
+/// resumed part does not write the sample at its checkpoint again, its predecessor did),
+/// without the extra sample an earlier part wrote at its own last step.
+fn earlier_samples(earlier: &[Sample], cfg: &RunConfig, start_step: u64) -> Vec<Sample> {
+    let dt = cfg.physics.dt;
+    earlier
+        .iter()
+        .filter(|s| {
+            let step = (s.time / dt).round() as u64;
+            step <= start_step && due(step, cfg.cadence.energy)
+        })
+        .copied()
+        .collect()
+}
+
 /// The first particle whose centre is below the wall, if any.
 fn below_wall(state: &State, wall_y: Option<f64>) -> Option<(usize, f64)> {
     let wall = wall_y?;
@@ -434,8 +450,8 @@ pub fn run(
     let start_step = state.step;
     let mut out = Recorder::open(cfg, scene, &header, opts, start_step)?;
     let mut monitor = Monitor::new(Drive::of_run(&header), cfg.monitor);
-    for s in opts.earlier_energy.iter().filter(|s| s.time < state.time) {
-        monitor.push(*s);
+    for s in earlier_samples(&opts.earlier_energy, cfg, start_step) {
+        monitor.push(s);
     }
     let mut p = Progress {
         started,

@@ -99,3 +99,46 @@ fn check_bit_identical_resume(backend: Backend) {
     assert_eq!(fb.len(), 5);
     assert_eq!(fa, fb);
 }
+
+/// Resumes `input` to the total `duration` into its next part, as `chute-sim resume` does.
+fn resume_to(input: &std::path::Path, duration: f64) -> std::path::PathBuf {
+    let point = resume::prepare(input, None, Some(RunLength::Duration(duration)), None).unwrap();
+    let mut engine = make_engine(point.backend, &point.scene).unwrap();
+    let mut opts = point.run_options();
+    opts.warnings = false;
+    let summary = run(&point.config, &point.scene, engine.as_mut(), &opts).unwrap();
+    assert_eq!(summary.reason, "completed");
+    point.output
+}
+
+#[test]
+fn a_run_resumed_twice_stores_the_end_record_of_the_uninterrupted_run() {
+    let dir = tempfile::tempdir().unwrap();
+    // The tiny scene (checkpoints every 0.25) to t = 4: the judged window [2, 4] holds the
+    // checkpoints the parts start from (t = 2.0 of a run stopped at 2.1, and t = 3.0).
+    let text =
+        include_str!("../../scenes/tiny-spheres.toml").replace("duration = 1.0", "duration = 4.0");
+    let whole = dir.path().join("whole.mcap");
+    common::run_text(&text, None, &whole);
+    let first = dir.path().join("run.mcap");
+    common::run_text(&text, Some(RunLength::Duration(2.1)), &first);
+    let second = resume_to(&first, 3.0);
+    let last = resume_to(&second, 4.0);
+    assert_eq!(last, dir.path().join("run.part2.mcap"));
+    let end = |p: &std::path::Path| {
+        TrajectoryReader::open(p)
+            .unwrap()
+            .run_end()
+            .unwrap()
+            .unwrap()
+    };
+    let (a, b) = (end(&whole), end(&last));
+    assert_eq!(a.step, b.step);
+    assert!(
+        a.statistics.is_some(),
+        "no statistics: the test would compare nothing"
+    );
+    // Bit for bit: the same samples in the same order give the same floating-point sums.
+    assert_eq!(a.statistics, b.statistics);
+    assert_eq!((a.regime, &a.regime_detail), (b.regime, &b.regime_detail));
+}
