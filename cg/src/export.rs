@@ -534,6 +534,7 @@ fn refuse_earlier_export(dir: &Path) -> Result<(), CgError> {
 /// series index; a folder holding an earlier export is refused. A file cut short by a killed
 /// run is exported up to its last complete chunk.
 pub fn export(path: &Path, dir: &Path, options: &ExportOptions) -> Result<ExportSummary, CgError> {
+    crate::params::check_times(options.window.t_min, options.window.t_max)?;
     let source = path.display().to_string();
     let reader = TrajectoryReader::open(path)?;
     let header = reader.header();

@@ -103,6 +103,37 @@ impl Default for Params {
     }
 }
 
+/// Refuses a time window `[t_min, t_max]` (an infinite end: not given) that is negative,
+/// not a number or empty. A run's times start at 0: a negative bound used to be rounded
+/// to the frame at t = 0 (`--t-min=-5 --t-max=-1` profiled that frame and exited 0).
+pub fn check_times(t_min: f64, t_max: f64) -> Result<(), CgError> {
+    let given = |t: f64| !t.is_infinite();
+    for (name, t) in [("t-min", t_min), ("t-max", t_max)] {
+        if given(t) && !(t >= 0.0) {
+            return Err(CgError::parameter(
+                name,
+                t,
+                "times start at 0: give a time of the run (t ≥ 0)",
+            ));
+        }
+    }
+    if t_max == f64::NEG_INFINITY || t_min == f64::INFINITY {
+        return Err(CgError::parameter(
+            "t-min",
+            t_min,
+            "the time window is empty",
+        ));
+    }
+    if t_min > t_max {
+        return Err(CgError::parameter(
+            "t-max",
+            t_max,
+            format!("must not be below t-min = {t_min}: the time window is empty"),
+        ));
+    }
+    Ok(())
+}
+
 impl Params {
     /// Checks every option's range, naming the first bad one.
     pub fn validate(&self) -> Result<(), CgError> {
@@ -128,15 +159,10 @@ impl Params {
                 "the stride must be at least 1",
             ));
         }
-        if let (Some(a), Some(b)) = (self.t_min, self.t_max) {
-            if a > b {
-                return Err(CgError::parameter(
-                    "t-max",
-                    b,
-                    format!("must not be below t-min = {a}"),
-                ));
-            }
-        }
+        check_times(
+            self.t_min.unwrap_or(f64::NEG_INFINITY),
+            self.t_max.unwrap_or(f64::INFINITY),
+        )?;
         if let MassModel::Segment { elements } = self.mass_model {
             if !(1..=64).contains(&elements) {
                 return Err(CgError::parameter(

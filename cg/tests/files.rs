@@ -939,3 +939,50 @@ fn files_without_an_end_record_are_judged_by_the_runs_monitor() {
     assert_eq!(judged(&steady), Regime::Steady);
     assert_eq!(judged(&slow), Regime::Relaxing);
 }
+
+#[test]
+fn negative_and_empty_time_windows_are_refused_by_profile_and_export() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.mcap");
+    // Frames at t = 0, 0.5, 1.0: a negative bound used to be rounded to the frame at t = 0.
+    write_run(
+        &path,
+        &run_header(12, 0),
+        &synthetic_frames(3, 14),
+        true,
+        WriterOptions::default(),
+    );
+    let cases: [(&[&str], &str); 5] = [
+        (
+            &["profile", "--t-min=-5", "--t-max=-1"],
+            "parameter t-min = -5: times start at 0",
+        ),
+        (
+            &["profile", "--t-max=-1"],
+            "parameter t-max = -1: times start at 0",
+        ),
+        (
+            &["profile", "--t-min=1", "--t-max=0.5"],
+            "the time window is empty",
+        ),
+        (
+            &["export", "--t-min=-5", "--t-max=-1"],
+            "parameter t-min = -5: times start at 0",
+        ),
+        (&["export", "--t-min=NaN"], "parameter t-min = NaN"),
+    ];
+    for (k, (args, wanted)) in cases.into_iter().enumerate() {
+        let out = dir.path().join(format!("out{k}"));
+        let o = std::process::Command::new(cli())
+            .args(args)
+            .arg("-o")
+            .arg(&out)
+            .arg(&path)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{args:?} accepted: {stderr}");
+        assert!(stderr.contains(wanted), "no `{wanted}` in: {stderr}");
+        assert!(!out.exists(), "{args:?} wrote {}", out.display());
+    }
+}
