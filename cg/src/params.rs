@@ -109,7 +109,7 @@ impl Default for Params {
 pub fn check_times(t_min: f64, t_max: f64) -> Result<(), CgError> {
     let given = |t: f64| !t.is_infinite();
     for (name, t) in [("t-min", t_min), ("t-max", t_max)] {
-        if given(t) && !(t >= 0.0) {
+        if given(t) && (t.is_nan() || t < 0.0) {
             return Err(CgError::parameter(
                 name,
                 t,
