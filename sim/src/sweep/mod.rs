@@ -169,13 +169,14 @@ pub fn command(args: &SweepArgs, stop: Arc<AtomicBool>) -> Result<Finish, SweepE
     if args.emit == Some(Emit::Slurm) {
         dir.prepare(&sweep)?;
         let script = emit_slurm(args, &sweep, root)?;
+        let q = |p: &Path| slurm::shell_quoted(&p.display().to_string());
         say(format!(
             "{}: {} array tasks; submit with `sbatch {}`, then `chute-sim sweep {} -o {} --collect`",
             script.display(),
             sweep.points.len(),
-            script.display(),
-            args.sweep.display(),
-            root.display()
+            q(&script),
+            q(&args.sweep),
+            q(root)
         ));
         return Ok(Finish::Done);
     }
