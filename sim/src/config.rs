@@ -624,6 +624,71 @@ fn too_many_base(ctx: &Ctx, box_key: &KeyAt, radius: f64) -> ConfigError {
     }
 }
 
+/// Densest solid fraction of a random packing (spheres; rods pack less densely): the
+/// settled layer is never thinner than its particles' volume at this fraction.
+pub const RANDOM_CLOSE_PACKING: f64 = 0.64;
+
+/// What the settled layer of flowing particles needs in height, from the scene alone.
+pub struct Room {
+    /// Flowing particles.
+    pub count: usize,
+    /// Volume of one particle.
+    pub volume: f64,
+    /// Length of one particle (its reach in any orientation).
+    pub reach: f64,
+    /// Height of the base top (a lower bound before the base is made).
+    pub base: f64,
+}
+
+impl Room {
+    /// The least height, from the wall, that the settled layer needs in a cell of
+    /// `lx · lz`: the base, the particles' volume at [`RANDOM_CLOSE_PACKING`] and one
+    /// particle length above it. (The inserted layer starts dilute and may reach above the
+    /// box: it falls into it.)
+    pub fn needed(&self, lx: f64, lz: f64) -> f64 {
+        let layer = self.count as f64 * self.volume / (lx * lz * RANDOM_CLOSE_PACKING);
+        self.base + layer + self.reach
+    }
+
+    /// Why a layer that needs `needed` does not fit under a box top at `height`, or `None`.
+    pub fn shortfall(&self, needed: f64, height: f64) -> Option<String> {
+        (needed > height).then(|| {
+            format!(
+                "{} particles fill {:.4} of height even packed at the random close packing fraction {RANDOM_CLOSE_PACKING}, above a base top of at least {:.4}, and need a particle length ({:.4}) above that: {needed:.4} in all, but the box is {height:.4} high: give a taller box (at least {needed:.4}) or fewer particles",
+                self.count,
+                needed - self.base - self.reach,
+                self.base,
+                self.reach
+            )
+        })
+    }
+}
+
+/// The lowest the base top can be before the base is made: a cut slab reaches its cut
+/// height, any other base at least one sphere diameter.
+fn thinnest_base(base: &BaseSpec) -> f64 {
+    match (base.kind, base.cut_height) {
+        (BaseKind::None, _) => 0.0,
+        (BaseKind::Slab, Some(cut)) => cut.max(2.0 * base.radius),
+        _ => 2.0 * base.radius,
+    }
+}
+
+/// Refuses a scene whose particles cannot settle below the top of the box (they would
+/// flow above it, outside the cell chute-cg and the plots see).
+fn check_room(ctx: &Ctx, layer: &Room, cell: &Cell, count_key: &KeyAt) -> Result<(), ConfigError> {
+    let needed = layer.needed(cell.size.x, cell.size.z);
+    let Some(message) = layer.shortfall(needed, cell.size.y) else {
+        return Ok(());
+    };
+    Err(ConfigError {
+        file: ctx.source.to_string(),
+        line: cell.at.line,
+        key: cell.at.key.clone(),
+        message: format!("{message} (the count is set at `{}`)", count_key.key),
+    })
+}
+
 /// Builds the validated scene from the parsed file, one section at a time.
 fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig, ConfigError> {
     let seed = f.seed.as_ref().map(|s| *s.get_ref()).unwrap_or(1);
@@ -652,6 +717,13 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
         f.insert.as_ref().unwrap_or(&InsertSection::default()),
         l,
     )?;
+    let layer = Room {
+        count,
+        volume: m / shape.density,
+        reach: l,
+        base: thinnest_base(&base),
+    };
+    check_room(ctx, &layer, &cell, &count_key)?;
     let r = &f.run;
     let dt_over_tc = ctx.real(
         &r.dt_over_tc,

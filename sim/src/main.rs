@@ -690,6 +690,7 @@ fn build(cfg: &RunConfig, common: &Common, announce: bool) -> anyhow::Result<Sce
         let what = match e {
             setup::SetupError::Base(_) => "keys `base.*` and `box.*`",
             setup::SetupError::Scene(_) => "the scene",
+            setup::SetupError::Room(_) => "keys `box.*`, `particles.*` and `insert.*`",
         };
         anyhow::Error::new(e).context(format!("{}: {what}", cfg.source))
     })

@@ -34,6 +34,9 @@ pub enum SetupError {
     /// The assembled scene does not validate.
     #[error(transparent)]
     Scene(#[from] SceneError),
+    /// The flowing particles do not fit below the top of the box.
+    #[error("{0}")]
+    Room(String),
 }
 
 /// The rough base the scene asks for: from the cache when there, else made and cached.
@@ -627,6 +630,26 @@ pub fn scene_from(
 /// [`base_spheres`]) and its particles inserted above it.
 pub fn build_scene(cfg: &RunConfig, cache_dir: Option<&Path>) -> Result<Scene, SetupError> {
     let base = base_spheres(cfg, cache_dir)?;
+    check_room(cfg, &base)?;
     let initial = insert_particles(cfg, &base);
     scene_from(cfg, base, initial)
+}
+
+/// Refuses to insert the particles when, above the base as made, their settled layer needs
+/// more height than the box has (the scene parser checked the same against a lower bound
+/// of the base).
+pub fn check_room(cfg: &RunConfig, base: &[BaseSphere]) -> Result<(), SetupError> {
+    let shape = cfg.shape();
+    let room = crate::config::Room {
+        count: cfg.count,
+        volume: shape.mass() / shape.density,
+        reach: shape.length(),
+        base: base_top(base),
+    };
+    let size = cfg.physics.box_size;
+    let needed = room.needed(size.x, size.z);
+    match room.shortfall(needed, size.y) {
+        Some(message) => Err(SetupError::Room(message)),
+        None => Ok(()),
+    }
 }

@@ -724,3 +724,34 @@ fn windows_shorter_than_ten_energy_samples_are_refused_at_once() {
     let (code, err) = chute_sim_within(d, &["judge", "ok.mcap", "--window", "0.2001"], limit);
     assert_eq!(code, Some(0), "{err}");
 }
+
+#[test]
+fn an_overpacked_box_is_refused_by_plan_and_run_with_the_room_it_needs() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // 2000 spheres of l = 0.125 in a 3l × 3l × 3l box: V = 2000 · π/6 · l³ = 2.045, over
+    // 0.375² at a packing of 0.64 that is 22.73 high; with the base (at least one diameter,
+    // 0.125) and a particle length on top, 22.98, against a box top of 0.375.
+    let packed = scene_with(d, "packed.toml", "count = 96", "count = 2000");
+    let text = std::fs::read_to_string(&packed)
+        .unwrap()
+        .replace("[3.0, 32.0, 3.0]", "[3.0, 3.0, 3.0]");
+    std::fs::write(&packed, text).unwrap();
+    let wanted = [
+        "packed.toml:21",
+        "key `box.size_in_lengths`",
+        "2000 particles fill 22.7256 of height",
+        "22.9756 in all, but the box is 0.3750 high",
+        "`particles.count`",
+    ];
+    assert_refused(&chute_sim(d, &["plan", "packed.toml"], &[]), &wanted);
+    assert_refused(
+        &chute_sim(d, &["run", "packed.toml", "--quiet"], &[]),
+        &wanted,
+    );
+    assert!(!d.join("run.mcap").exists());
+    // The shipped tiny scene (96 spheres under a box 4.0 high) is accepted.
+    std::fs::write(d.join("tiny.toml"), TINY).unwrap();
+    let plan = chute_sim(d, &["plan", "tiny.toml"], &[]);
+    assert!(plan.success, "{}", plan.stderr);
+}

@@ -127,10 +127,12 @@ fn insertion_leaves_no_overlaps() {
 
 #[test]
 fn insertion_of_100k_particles_is_fast() {
-    // 10⁵ spheres of the paper's ζ = 1.01 size in a 40l × 40l cell.
+    // 10⁵ spheres of the paper's ζ = 1.01 size in a 40l × 40l cell, 64l high: their
+    // settled layer (about 50l) does not fit the small scene's 32l.
     // The monolayer base: this test times the insertion, not the settling of a slab.
-    let text =
-        common::small_scene(1.01, 100_000, 40.0, 20.0, 10, "") + "\n[base]\nkind = \"settled\"\n";
+    let text = common::small_scene(1.01, 100_000, 40.0, 20.0, 10, "")
+        .replace("32.0, 40]", "64.0, 40]")
+        + "\n[base]\nkind = \"settled\"\n";
     let cfg = RunConfig::parse("big.toml", &text, None).unwrap();
     let base = base_spheres(&cfg, None).unwrap();
     let started = std::time::Instant::now();
