@@ -8,6 +8,7 @@ pub use chute_model::{engine, plan, scene, state};
 
 pub mod config;
 pub mod input;
+pub mod interrupt;
 pub mod judge;
 pub mod limits;
 pub mod messages;

@@ -4,8 +4,6 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 
 use anyhow::Context;
 use chute_formats::TrajectoryReader;
@@ -14,7 +12,7 @@ use chute_model::scene::Scene;
 use chute_sim::config::{Backend, RunConfig, RunLength, DEFAULT_SCENE};
 use chute_sim::limits::{parse_size, Footprint, Limits};
 use chute_sim::run::{make_engine, run, RunOptions, RunSummary};
-use chute_sim::{judge, plan_report, regime, resume, setup, sweep};
+use chute_sim::{interrupt, judge, plan_report, regime, resume, setup, sweep};
 use clap::{Args, Parser, Subcommand};
 
 #[derive(Parser)]
@@ -195,12 +193,13 @@ impl Common {
         }
     }
     /// Sets what these options decide in the options of a run: the progress bar and the
-    /// warnings (unless quiet), whether frames are recorded, and the Ctrl-C stop flag.
+    /// warnings (unless quiet), whether frames are recorded, and the stop flag of the
+    /// signals.
     fn apply(&self, opts: &mut RunOptions, record: bool) {
         opts.progress = !self.quiet;
         opts.warnings = !self.quiet;
         opts.record = record;
-        opts.stop = stop_flag();
+        opts.stop = interrupt::flag();
     }
 }
 
@@ -227,22 +226,6 @@ fn load(scene: Option<&Path>, length: Option<RunLength>) -> anyhow::Result<(RunC
     };
     let cfg = RunConfig::parse(&source, &text, length)?;
     Ok((cfg, RunConfig::stored_text(&text, length)))
-}
-
-/// A flag that Ctrl-C sets, for the run to stop at the next output step with a checkpoint.
-fn stop_flag() -> Arc<AtomicBool> {
-    let flag = Arc::new(AtomicBool::new(false));
-    let f = flag.clone();
-    // A second Ctrl-C while the run saves its checkpoint exits at once.
-    let installed = ctrlc::set_handler(move || {
-        if f.swap(true, Ordering::SeqCst) {
-            std::process::exit(130);
-        }
-    });
-    if let Err(e) = installed {
-        eprintln!("warning: Ctrl-C handler not installed ({e}); an interrupt kills the run");
-    }
-    flag
 }
 
 /// Reports how a run ended (JSON on stdout with `--json`) and gives its exit status: 0
@@ -288,7 +271,7 @@ fn main_result() -> anyhow::Result<ExitCode> {
         Command::Info(args) => info(&args),
         Command::Judge(args) => rejudge(&args),
         Command::Sweep(args) => {
-            let finish = sweep::command(&args, stop_flag())?;
+            let finish = sweep::command(&args, interrupt::flag())?;
             Ok(ExitCode::from(finish.exit_status()))
         }
     }
@@ -690,7 +673,8 @@ fn build(cfg: &RunConfig, common: &Common, announce: bool) -> anyhow::Result<Sce
         let what = match e {
             setup::SetupError::Base(_) => "keys `base.*` and `box.*`",
             setup::SetupError::Scene(_) => "the scene",
-            setup::SetupError::Room(_) => "keys `box.*`, `particles.*` and `insert.*`",
+            setup::SetupError::Room(_) => "keys `box.*` and `particles.*`",
+            setup::SetupError::Interrupted { .. } => "set-up",
         };
         anyhow::Error::new(e).context(format!("{}: {what}", cfg.source))
     })
@@ -723,14 +707,20 @@ fn private_runtime_dir() {
     }
 }
 
-/// Runs the command line; an error is printed with its causes and gives exit status 1.
+/// Runs the command line; an error is printed with its causes and gives exit status 1,
+/// or 130 when a signal asked the program to stop (an interrupted set-up ends as an error).
 fn main() -> ExitCode {
     private_runtime_dir();
+    interrupt::install();
     match main_result() {
         Ok(code) => code,
         Err(e) => {
             eprintln!("error: {e:#}");
-            ExitCode::FAILURE
+            if interrupt::requested() {
+                ExitCode::from(interrupt::EXIT_INTERRUPTED)
+            } else {
+                ExitCode::FAILURE
+            }
         }
     }
 }

@@ -37,6 +37,16 @@ pub enum SetupError {
     /// The flowing particles do not fit below the top of the box.
     #[error("{0}")]
     Room(String),
+    /// A signal asked the program to stop while the base settled.
+    #[error("interrupted while the base of {spheres} spheres settled (settling time {time:.1} of at most {limit} √(2R/g)): nothing was written or cached; run the command again")]
+    Interrupted {
+        /// Spheres of the settling slab.
+        spheres: usize,
+        /// Settling time reached, in its units √(2R/g).
+        time: f64,
+        /// Longest settling time.
+        limit: f64,
+    },
 }
 
 /// The rough base the scene asks for: from the cache when there, else made and cached.
@@ -251,7 +261,14 @@ fn settled_slab(spec: &BaseSpec, chute: &Physics) -> Result<Vec<DVec3>, SetupErr
     let sphere = scene.physics.shapes[0].clone();
     let unit = sphere.mass() * 2.0 * sphere.radius;
     let mut landed = false;
-    for _ in 0..checks {
+    for k in 0..checks {
+        if crate::interrupt::requested() {
+            return Err(SetupError::Interrupted {
+                spheres: scene.len(),
+                time: k as f64 * SETTLE_CHECK_INTERVAL,
+                limit: SETTLE_MAX_TIME,
+            });
+        }
         engine.step(steps_per_check, false).map_err(settle_error)?;
         let mut state = engine.state();
         let energy = largest_kinetic_energy(&sphere, &state) / unit;

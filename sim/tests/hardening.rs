@@ -755,3 +755,88 @@ fn an_overpacked_box_is_refused_by_plan_and_run_with_the_room_it_needs() {
     let plan = chute_sim(d, &["plan", "tiny.toml"], &[]);
     assert!(plan.success, "{}", plan.stderr);
 }
+
+/// Starts `chute-sim` with `args` in `dir` (stderr piped), sends it SIGTERM once `ready`
+/// holds (polled every 10 ms) and returns its exit code (`None`: killed by the signal)
+/// and stderr.
+fn terminated_when(dir: &Path, args: &[&str], ready: impl Fn() -> bool) -> (Option<i32>, String) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_chute-sim"))
+        .args(args)
+        .current_dir(dir)
+        .env("CHUTE_CACHE_DIR", dir.join("cache"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let started = Instant::now();
+    while !ready() {
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "ended before the signal"
+        );
+        assert!(started.elapsed() < Duration::from_secs(60), "never ready");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    // SAFETY: kill with the id of our own child, which has not been reaped yet.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
+    let stopped = Instant::now();
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut stderr).unwrap();
+    let status = child.wait().unwrap();
+    // The next check of the settling or output step of the run is milliseconds away.
+    assert!(
+        stopped.elapsed() < Duration::from_secs(10),
+        "{:?}",
+        stopped.elapsed()
+    );
+    (status.code(), stderr)
+}
+
+#[test]
+fn sigterm_while_the_base_settles_stops_with_status_130_and_writes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // A 24l × 24l slab (about 2300 spheres) settles for seconds on the CPU engine.
+    scene_with(d, "wide.toml", "[3.0, 32.0, 3.0]", "[24.0, 32.0, 24.0]");
+    let started = Instant::now();
+    let (code, err) = terminated_when(d, &["run", "wide.toml", "--quiet"], || {
+        started.elapsed() > Duration::from_millis(300)
+    });
+    assert_eq!(code, Some(130), "{err}");
+    assert!(err.contains("interrupted while the base of"), "{err}");
+    assert!(!d.join("run.mcap").exists());
+    assert!(std::fs::read_dir(d.join("cache")).map_or(true, |mut c| c.next().is_none()));
+}
+
+#[test]
+fn sigterm_while_stepping_checkpoints_ends_the_file_and_resume_continues() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    scene_with(d, "long.toml", "duration = 1.0", "duration = 1000.0");
+    let file = d.join("run.mcap");
+    // The run writes its header once set up; a few output steps later it is stepping.
+    let (code, err) = terminated_when(d, &["run", "long.toml", "--quiet"], || {
+        std::fs::metadata(&file).is_ok_and(|m| m.len() > 20_000)
+    });
+    assert_eq!(code, Some(130), "{err}");
+    let r = TrajectoryReader::open(&file).unwrap();
+    let end = r.run_end().unwrap().expect("an end record");
+    assert_eq!(end.reason, chute_formats::EndReason::Interrupted);
+    let checkpoint = r.last_checkpoint().unwrap().expect("a checkpoint");
+    assert_eq!(
+        checkpoint.step, end.step,
+        "the checkpoint is the state it stopped at"
+    );
+    let resumed = chute_sim(
+        d,
+        &[
+            "resume",
+            "run.mcap",
+            "--duration",
+            &format!("{}", end.time + 0.1),
+            "--quiet",
+        ],
+        &[],
+    );
+    assert!(resumed.success, "{}", resumed.stderr);
+}

@@ -215,22 +215,40 @@ pub fn run_point(
     settings: &Settings,
     starting: &(dyn Fn(&str) + Sync),
 ) -> Result<Outcome, SweepError> {
-    let summary = match dir.state(point) {
+    let ran = match dir.state(point) {
         PointState::Finished(_) => return Ok(Outcome::Skipped),
         PointState::Missing | PointState::Restart => {
             starting("starting");
-            run_fresh(point, dir, settings)?
+            run_fresh(point, dir, settings)
         }
         PointState::Resumable(part) => {
             starting(&format!("resuming from {}", dir.relative(&part)));
-            run_resumed(&part, settings)?
+            run_resumed(&part, settings)
         }
+    };
+    let summary = match ran {
+        Err(e) if settings.stop.load(Ordering::SeqCst) && stopped_in_setup(&e) => {
+            return Ok(Outcome::Interrupted)
+        }
+        other => other?,
     };
     Ok(if summary.reason == "interrupted" {
         Outcome::Interrupted
     } else {
         Outcome::Finished
     })
+}
+
+/// Whether `e` is a set-up (the base settling) stopped by a signal: the point has no file
+/// yet, or its last part is kept, and the next sweep starts or resumes it.
+fn stopped_in_setup(e: &SweepError) -> bool {
+    let interrupted =
+        |s: &crate::setup::SetupError| matches!(s, crate::setup::SetupError::Interrupted { .. });
+    match e {
+        SweepError::Setup(s) => interrupted(s),
+        SweepError::Resume(resume::ResumeError::Setup(s)) => interrupted(s),
+        _ => false,
+    }
 }
 
 fn run_fresh(point: &Point, dir: &SweepDir, s: &Settings) -> Result<RunSummary, SweepError> {
