@@ -1081,7 +1081,8 @@ fn derive_velocity_fields(
     }
 }
 
-/// The warning for a file recovered from a killed run. The frames in the lost tail are
+/// The warning for a file recovered from a killed run, or still being written (its lock
+/// held). The frames in the lost tail are
 /// not counted: the unfinished chunk's bytes say nothing reliable about how many frames
 /// it held (its size on disk depends on when the kill came), so only the time of the last
 /// frame kept is given.
@@ -1100,8 +1101,12 @@ fn recovery_note(
                 p.message_count, p.last_time
             )
         });
+    let what = match report.writer {
+        Some(w) => format!("still being written by {w}: read up to its last complete chunk"),
+        None => "recovered from a killed run".to_string(),
+    };
     format!(
-        "{}: recovered from a killed run ({} complete chunks, {} messages kept, {} bytes lost): {}; {}",
+        "{}: {what} ({} complete chunks, {} messages kept, {} bytes lost): {}; {}",
         path.display(),
         report.complete_chunks,
         report.messages,

@@ -986,3 +986,44 @@ fn negative_and_empty_time_windows_are_refused_by_profile_and_export() {
         assert!(!out.exists(), "{args:?} wrote {}", out.display());
     }
 }
+
+#[test]
+fn a_file_still_being_written_is_not_called_recovered_from_a_killed_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("running.mcap");
+    let options = WriterOptions {
+        chunk_size: 20_000,
+        ..WriterOptions::default()
+    };
+    write_run(
+        &path,
+        &run_header(3, 0),
+        &synthetic_frames(20, 4),
+        true,
+        options,
+    );
+    // The first 60 % of the file, as a writer leaves it between two flushes, with its
+    // write lock held as chute-sim holds it for the whole run.
+    let bytes = std::fs::read(&path).unwrap();
+    std::fs::write(&path, &bytes[..bytes.len() * 6 / 10]).unwrap();
+    let lock = chute_formats::lock::WriteLock::acquire(&path).unwrap();
+    let p = profiler().run(&[&path]).unwrap();
+    let pid = std::process::id();
+    let note = p
+        .notes
+        .iter()
+        .find(|n| n.contains("running.mcap"))
+        .expect("a note on the unfinished file");
+    assert!(
+        note.contains(&format!(
+            "running.mcap: still being written by process {pid}"
+        )) && !note.contains("killed run"),
+        "{note}"
+    );
+    drop(lock);
+    let p = profiler().run(&[&path]).unwrap();
+    assert!(p
+        .notes
+        .iter()
+        .any(|n| n.contains("recovered from a killed run")));
+}

@@ -7,6 +7,14 @@ use std::path::PathBuf;
 /// inspected with a hex dump.
 #[derive(Debug, thiserror::Error)]
 pub enum FormatError {
+    /// Another process is writing the file (it holds the file's write lock).
+    #[error("{path}: is being written by {writer} (one writer per file): wait for it to end or stop it, or write elsewhere", path = .path.display())]
+    Locked {
+        /// The file.
+        path: PathBuf,
+        /// Who holds its lock.
+        writer: crate::lock::Writer,
+    },
     /// The operating system refused a read or write.
     #[error("{path}: I/O error at byte offset {offset}: {source}", path = .path.display())]
     Io {

@@ -72,6 +72,9 @@ pub struct RecoveryReport {
     pub bytes_lost: u64,
     /// One line for the user saying what happened and what was lost.
     pub warning: String,
+    /// The process still writing the file, when one holds its write lock: the file is
+    /// unfinished, not cut short by a kill.
+    pub writer: Option<crate::lock::Writer>,
 }
 
 /// Statistics of one channel of a file.
@@ -623,8 +626,13 @@ impl TrajectoryReader {
         } else {
             format!("lost the last {bytes_lost} bytes (from byte offset {intact_end}, an unfinished chunk)")
         };
+        let writer = crate::lock::writer_of(path);
+        let why = match writer {
+            Some(w) => format!("it is still being written by {w}"),
+            None => "the writing process did not finish".to_string(),
+        };
         let warning = format!(
-            "{}: no summary (the writing process did not finish); recovered {} complete chunks with \
+            "{}: no summary ({why}); recovered {} complete chunks with \
              {messages} messages up to t = {last_time}; {lost}",
             path.display(),
             chunks.len()
@@ -635,6 +643,7 @@ impl TrajectoryReader {
                 messages,
                 bytes_lost,
                 warning,
+                writer,
             }),
             chunks,
             channels,

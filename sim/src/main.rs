@@ -64,6 +64,9 @@ struct RunArgs {
     /// measuring the cost of recording.
     #[arg(long)]
     no_record: bool,
+    /// Replace the output file when it exists (refused by default).
+    #[arg(long)]
+    force: bool,
     #[command(flatten)]
     common: Common,
 }
@@ -286,6 +289,14 @@ fn run_scene(args: &RunArgs) -> anyhow::Result<ExitCode> {
         cfg.backend = b;
     }
     Footprint::of(&cfg, !args.no_record).check(&cfg, &common.limits(&args.output))?;
+    // Before the scene is built; checked again under the file's lock when it is created.
+    if !args.force && args.output.exists() {
+        anyhow::bail!(
+            "{}: exists; give --force to replace it, or another -o (`chute-sim resume {}` continues the run it holds)",
+            args.output.display(),
+            args.output.display()
+        );
+    }
     let scene = build(&cfg, common, true)?;
     let mut engine = make_engine(cfg.backend, &scene)?;
     common.say(&format!(
@@ -295,6 +306,7 @@ fn run_scene(args: &RunArgs) -> anyhow::Result<ExitCode> {
     ));
     let mut opts = RunOptions::new(&args.output, stored);
     common.apply(&mut opts, !args.no_record);
+    opts.replace = args.force;
     let summary = run(&cfg, &scene, engine.as_mut(), &opts)?;
     report(&summary, common)
 }
@@ -322,6 +334,7 @@ fn resume_run(args: &ResumeArgs) -> anyhow::Result<ExitCode> {
     ));
     let mut opts = point.run_options();
     common.apply(&mut opts, !args.no_record);
+    opts.replace = false;
     let summary = run(&point.config, &point.scene, engine.as_mut(), &opts)?;
     report(&summary, common)
 }
@@ -570,9 +583,9 @@ fn write_frames(out: &mut impl Write, r: &TrajectoryReader) -> anyhow::Result<()
     Ok(())
 }
 
-/// Refuses to resume a run whose stored scene is beyond the limits, as `run` refuses it:
-/// from the scene text of the file's header alone, before the base or the state is built
-/// (a file from elsewhere may hold any scene).
+/// Refuses to resume a run into an existing file, or one whose stored scene is beyond the
+/// limits, as `run` refuses it: from the file's header alone, before the base or the state
+/// is built (a file from elsewhere may hold any scene).
 fn check_resume_limits(
     input: &Path,
     output: Option<&Path>,
@@ -580,6 +593,8 @@ fn check_resume_limits(
     record: bool,
 ) -> anyhow::Result<()> {
     let reader = TrajectoryReader::open(input)?;
+    let part = reader.header().part;
+    resume::refuse_existing_part(input, part, &resume::next_part_output(input, part, output))?;
     let name = input.display().to_string();
     let cfg = RunConfig::parse(&name, &reader.header().scene_text, common.length())?;
     // The next part is written beside the input unless an output is given.

@@ -66,6 +66,9 @@ pub enum ResumeError {
     /// There is nothing to resume from.
     #[error("{0}")]
     NoCheckpoint(String),
+    /// The input is still being written, or the new part would replace a file.
+    #[error("{0}")]
+    Refused(String),
 }
 
 /// `dir/run.mcap` for `dir/run.partK.mcap` (or `dir/run.mcap` itself).
@@ -101,11 +104,18 @@ pub fn prepare(
     length: Option<RunLength>,
     cache_dir: Option<&Path>,
 ) -> Result<ResumePoint, ResumeError> {
+    if let Some(w) = chute_formats::lock::writer_of(input) {
+        return Err(ResumeError::Refused(format!(
+            "{}: is still being written by {w}: resume it once that run has stopped",
+            input.display()
+        )));
+    }
     let reader = TrajectoryReader::open(input)?;
     if let Some(rec) = reader.recovery() {
         eprintln!("note: {}", rec.warning);
     }
     let header = reader.header().clone();
+    let output = next_part_output(input, header.part, output);
     let checkpoint = reader.last_checkpoint()?.ok_or_else(|| {
         ResumeError::NoCheckpoint(format!(
             "{}: no checkpoint in the file (the run stopped before its first checkpoint); start it again",
@@ -136,12 +146,46 @@ pub fn prepare(
         run_id: header.run_id,
         part,
         scene_text,
-        output: output
-            .map(Path::to_path_buf)
-            .unwrap_or_else(|| part_path(&first_part_path(input), part)),
+        output,
         backend,
         earlier_energy,
     })
+}
+
+/// Where the part after `input` (part `part` of its run) goes: `output`, else the next
+/// `.partN.mcap` beside the first part.
+pub fn next_part_output(input: &Path, part: u32, output: Option<&Path>) -> PathBuf {
+    output
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| part_path(&first_part_path(input), part + 1))
+}
+
+/// Refuses a new part at `output`, resumed from `input` (part `part` of its run), when a
+/// file is there: `chute-sim resume` never replaces one. When it is the run's next part,
+/// the error names the latest part, the one to resume. (A sweep resumes a point from the
+/// part before one killed ahead of its first checkpoint, replacing that one: it does not
+/// call this.)
+pub fn refuse_existing_part(input: &Path, part: u32, output: &Path) -> Result<(), ResumeError> {
+    if !output.exists() {
+        return Ok(());
+    }
+    let first = first_part_path(input);
+    let part = part + 1;
+    if output != part_path(&first, part) {
+        return Err(ResumeError::Refused(format!(
+            "{}: exists; resume never replaces a file: give another -o",
+            output.display()
+        )));
+    }
+    let latest = (part..)
+        .take_while(|&k| part_path(&first, k).exists())
+        .last()
+        .map_or(output.to_path_buf(), |k| part_path(&first, k));
+    Err(ResumeError::Refused(format!(
+        "{}: exists, the run was resumed from this part before; resume the latest part, `chute-sim resume {}`, or give -o for a new file",
+        output.display(),
+        latest.display()
+    )))
 }
 
 /// The energy samples of a run from its first part through the part `input` is (open in

@@ -6,6 +6,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use chute_formats::lock::WriteLock;
 use chute_formats::{
     BaseParticles, Compression, EndReason, EnergySample, FormatError, RunEnd, RunHeader, Species,
     Units, FORMAT_MAJOR, FORMAT_MINOR,
@@ -44,6 +45,9 @@ pub struct RunOptions {
     /// Energy samples of earlier parts, so that the regime monitor of a resumed run sees
     /// the whole run (and reaches the same decisions as an uninterrupted one).
     pub earlier_energy: Vec<Sample>,
+    /// Replace an existing output file (false: refuse one that holds any bytes, checked
+    /// under the file's write lock, so that of two runs started at once only one writes).
+    pub replace: bool,
 }
 
 impl RunOptions {
@@ -60,6 +64,7 @@ impl RunOptions {
             stop: Arc::new(AtomicBool::new(false)),
             record: true,
             earlier_energy: Vec::new(),
+            replace: true,
         }
     }
 }
@@ -225,6 +230,9 @@ pub enum RunError {
     /// The file could not be written.
     #[error(transparent)]
     Format(#[from] FormatError),
+    /// The output file exists and is not to be replaced.
+    #[error("{}: exists (written by another run meanwhile); nothing was replaced", .0.display())]
+    Exists(PathBuf),
 }
 
 /// The next step after `step` at which something is due, or `end`.
@@ -270,6 +278,8 @@ fn below_wall(state: &State, wall_y: Option<f64>) -> Option<(usize, f64)> {
 /// What a run writes and when: the output file's writer, the cadence (without frames when
 /// the run does not record), and the frames written so far.
 struct Recorder {
+    /// Held for the run: a second writer of the same file is refused with our pid.
+    _lock: WriteLock,
     writer: StreamWriter,
     cadence: Cadence,
     start_step: u64,
@@ -278,7 +288,8 @@ struct Recorder {
 }
 
 impl Recorder {
-    /// Creates the output file (and its folder) with the run's header.
+    /// Creates the output file (and its folder) with the run's header, once its write
+    /// lock is ours.
     fn open(
         cfg: &RunConfig,
         scene: &Scene,
@@ -293,6 +304,8 @@ impl Recorder {
                 source,
             })?;
         }
+        let lock = WriteLock::acquire(&opts.output)?;
+        refuse_existing(&opts.output, opts.replace)?;
         let writer = StreamWriter::create(
             &opts.output,
             header,
@@ -307,6 +320,7 @@ impl Recorder {
             ..cfg.cadence
         };
         Ok(Recorder {
+            _lock: lock,
             writer,
             cadence,
             start_step,
@@ -385,6 +399,16 @@ impl Recorder {
         self.writer.send(Record::End(Box::new(end)))?;
         Ok(self.writer.finish()?)
     }
+}
+
+/// Refuses to write over `output` when it holds bytes and `replace` is false (the file
+/// was there before its write lock was taken: another run wrote it).
+fn refuse_existing(output: &Path, replace: bool) -> Result<(), RunError> {
+    let len = std::fs::metadata(output).map_or(0, |m| m.len());
+    if replace || len == 0 {
+        return Ok(());
+    }
+    Err(RunError::Exists(output.to_path_buf()))
 }
 
 /// The blow-up of a particle whose centre is below the wall.

@@ -840,3 +840,87 @@ fn sigterm_while_stepping_checkpoints_ends_the_file_and_resume_continues() {
     );
     assert!(resumed.success, "{}", resumed.stderr);
 }
+
+#[test]
+fn one_writer_per_file_and_neither_run_nor_resume_replaces_a_file_unasked() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("tiny.toml"), TINY).unwrap();
+    let quick = ["--duration", "0.3", "--quiet"];
+    let ok = |o: Outcome| assert!(o.success, "{}", o.stderr);
+    let refused = |o: Outcome, wanted: &str| {
+        assert!(!o.success, "accepted");
+        assert!(o.stderr.contains(wanted), "no `{wanted}` in: {}", o.stderr);
+    };
+    let run = |more: &[&str]| {
+        chute_sim(
+            d,
+            &[&["run", "tiny.toml", "-o", "a.mcap"], &quick[..], more].concat(),
+            &[],
+        )
+    };
+    ok(run(&[]));
+    refused(run(&[]), "a.mcap: exists; give --force to replace it");
+    ok(run(&["--force"]));
+    // A second resume of the same part would replace the first one's part.
+    ok(chute_sim(
+        d,
+        &["resume", "a.mcap", "--duration", "0.4", "--quiet"],
+        &[],
+    ));
+    let part1 = std::fs::read(d.join("a.part1.mcap")).unwrap();
+    refused(
+        chute_sim(d, &["resume", "a.mcap", "--quiet"], &[]),
+        "resume the latest part, `chute-sim resume a.part1.mcap`",
+    );
+    refused(
+        chute_sim(d, &["resume", "a.mcap", "-o", "tiny.toml", "--quiet"], &[]),
+        "tiny.toml: exists; resume never replaces a file",
+    );
+    assert_eq!(std::fs::read(d.join("a.part1.mcap")).unwrap(), part1);
+    assert!(!d.join("a.part2.mcap").exists());
+
+    // A run still writing b.mcap holds its lock: a second writer and a resume are refused
+    // with its pid, and a reader says the file is still being written.
+    scene_with(d, "long.toml", "duration = 1.0", "duration = 1000.0");
+    let file = d.join("b.mcap");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_chute-sim"))
+        .args(["run", "long.toml", "-o", "b.mcap", "--quiet"])
+        .current_dir(d)
+        .env("CHUTE_CACHE_DIR", d.join("cache"))
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let started = Instant::now();
+    while !std::fs::metadata(&file).is_ok_and(|m| m.len() > 20_000) {
+        assert!(started.elapsed() < Duration::from_secs(60), "never wrote");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let by = format!("being written by process {}", child.id());
+    let second = chute_sim(
+        d,
+        &["run", "long.toml", "-o", "b.mcap", "--force", "--quiet"],
+        &[],
+    );
+    refused(second, &format!("b.mcap: is {by}"));
+    refused(
+        chute_sim(d, &["resume", "b.mcap", "--quiet"], &[]),
+        &format!("b.mcap: is still {by}"),
+    );
+    let recovery = TrajectoryReader::open(&file)
+        .unwrap()
+        .recovery()
+        .cloned()
+        .unwrap();
+    assert_eq!(recovery.writer.and_then(|w| w.pid), Some(child.id()));
+    assert!(
+        recovery.warning.contains(&format!("still {by}")),
+        "{}",
+        recovery.warning
+    );
+    // SAFETY: our child, not reaped yet.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
+    assert_eq!(child.wait().unwrap().code(), Some(130));
+    let r = TrajectoryReader::open(&file).unwrap();
+    assert!(r.recovery().is_none() && r.run_end().unwrap().is_some());
+}
