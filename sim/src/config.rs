@@ -674,19 +674,30 @@ fn thinnest_base(base: &BaseSpec) -> f64 {
     }
 }
 
-/// Refuses a scene whose particles cannot settle below the top of the box (they would
-/// flow above it, outside the cell chute-cg and the plots see).
-fn check_room(ctx: &Ctx, layer: &Room, cell: &Cell, count_key: &KeyAt) -> Result<(), ConfigError> {
-    let needed = layer.needed(cell.size.x, cell.size.z);
-    let Some(message) = layer.shortfall(needed, cell.size.y) else {
-        return Ok(());
-    };
-    Err(ConfigError {
-        file: ctx.source.to_string(),
-        line: cell.at.line,
-        key: cell.at.key.clone(),
-        message: format!("{message} (the count is set at `{}`)", count_key.key),
-    })
+impl RunConfig {
+    /// Refuses a scene whose particles cannot settle below the top of the box (they would
+    /// flow above it, outside the cell chute-cg and the plots see), at the box's key.
+    pub fn check_room(&self) -> Result<(), ConfigError> {
+        let shape = self.shape();
+        let layer = Room {
+            count: self.count,
+            volume: shape.mass() / shape.density,
+            reach: shape.length(),
+            base: thinnest_base(&self.base),
+        };
+        let size = self.physics.box_size;
+        let needed = layer.needed(size.x, size.z);
+        let Some(message) = layer.shortfall(needed, size.y) else {
+            return Ok(());
+        };
+        let (at, count) = (&self.origins.box_size, &self.origins.count);
+        Err(ConfigError {
+            file: self.source.clone(),
+            line: at.line,
+            key: at.key.clone(),
+            message: format!("{message} (the count is set at `{}`)", count.key),
+        })
+    }
 }
 
 /// Builds the validated scene from the parsed file, one section at a time.
@@ -717,13 +728,6 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
         f.insert.as_ref().unwrap_or(&InsertSection::default()),
         l,
     )?;
-    let layer = Room {
-        count,
-        volume: m / shape.density,
-        reach: l,
-        base: thinnest_base(&base),
-    };
-    check_room(ctx, &layer, &cell, &count_key)?;
     let r = &f.run;
     let dt_over_tc = ctx.real(
         &r.dt_over_tc,

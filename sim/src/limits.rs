@@ -124,8 +124,15 @@ impl Footprint {
         }
     }
 
-    /// Refuses a scene beyond `limits`, naming the key that sets the excess and the figures.
+    /// Refuses a scene beyond `limits`, naming the key that sets the excess and the figures,
+    /// and then one whose particles do not fit its box ([`RunConfig::check_room`]).
     pub fn check(&self, cfg: &RunConfig, limits: &Limits) -> Result<(), ConfigError> {
+        self.check_limits(cfg, limits)?;
+        cfg.check_room()
+    }
+
+    /// Refuses a scene beyond `limits`, naming the key that sets the excess and the figures.
+    fn check_limits(&self, cfg: &RunConfig, limits: &Limits) -> Result<(), ConfigError> {
         let memory = self.memory(cfg.backend);
         if memory > limits.max_memory as f64 {
             let o = &cfg.origins;

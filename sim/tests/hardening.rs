@@ -19,7 +19,8 @@ const TINY: &str = include_str!("../../scenes/tiny-spheres.toml");
 /// the size of the binary's start-up (6 MB measured), far below what any built scene takes.
 const REFUSED_RSS_KB: i64 = 40_000;
 
-/// How a finished child went: exit status, stdout, stderr, peak RSS (kB), wall time.
+/// How a finished child went: exit status, stdout, stderr, peak RSS (kB) of its own,
+/// wall time.
 struct Outcome {
     success: bool,
     stdout: String,
@@ -44,6 +45,7 @@ fn chute_sim(dir: &Path, args: &[&str], env: &[(&str, &str)]) -> Outcome {
     for (k, v) in env {
         command.env(k, v);
     }
+    let parent_peak_kb = own_peak_rss_kb();
     let mut child = command.spawn().unwrap();
     // Read both pipes to the end (the child has exited when they close), then reap it.
     let mut out = child.stdout.take().unwrap();
@@ -65,9 +67,21 @@ fn chute_sim(dir: &Path, args: &[&str], env: &[(&str, &str)]) -> Outcome {
         success: libc::WIFEXITED(status) && libc::WEXITSTATUS(status) == 0,
         stdout,
         stderr,
-        max_rss_kb: usage.ru_maxrss,
+        // The kernel's high-water mark of the child includes the memory of this test
+        // process, whose address space the child shares until its exec (std spawns with
+        // vfork semantics); only the excess over it is the child's own allocation, and
+        // that is what a refusal must keep small (a built scene takes gigabytes).
+        max_rss_kb: usage.ru_maxrss - parent_peak_kb.min(usage.ru_maxrss),
         wall: started.elapsed(),
     }
+}
+
+/// The peak RSS (kB) of this test process so far.
+fn own_peak_rss_kb() -> i64 {
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: a valid pointer to a writable rusage.
+    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut usage) };
+    usage.ru_maxrss
 }
 
 /// Writes the tiny scene with `from` replaced by `to` into `dir/name`.
@@ -251,7 +265,12 @@ fn the_footprint_grows_with_the_scene_and_never_overflows() {
     .unwrap();
     let f = Footprint::of(&huge, true);
     assert!(f.cpu_bytes.is_finite() && f.cpu_bytes > 1e12, "{f:?}");
-    assert!(f.check(&huge, &unlimited).is_ok());
+    // Within unlimited limits; refused only because 2·10⁹ spheres do not fit its box.
+    let e = f.check(&huge, &unlimited).unwrap_err();
+    assert!(
+        e.key == "box.size_in_lengths" && e.message.contains("2147483632 particles fill"),
+        "{e}"
+    );
 }
 
 /// A tmpfs of `kib` KiB mounted on a new folder under `dir`, unmounted on drop; `None`
@@ -429,6 +448,8 @@ fn a_quiet_cpu_run_prints_nothing_and_the_adapter_probe_is_silent() {
         "--duration",
         "0.05",
         "--quiet",
+        // The second run replaces the first one's run.mcap.
+        "--force",
     ];
     for backend in [None, Some("cpu")] {
         if let Some(b) = backend {
@@ -454,6 +475,8 @@ fn a_quiet_cpu_run_prints_nothing_and_the_adapter_probe_is_silent() {
             "gpu",
             "--duration",
             "0.05",
+            "-o",
+            "no-adapter.mcap",
         ],
         &[("WGPU_BACKEND", "dx12")],
     );
