@@ -42,6 +42,13 @@ impl WriteLock {
             offset: 0,
             source,
         };
+        if std::fs::metadata(path).is_ok_and(|m| !m.is_file()) {
+            // A FIFO would block the open until a reader comes; a device is no trajectory.
+            return Err(FormatError::InvalidInput {
+                path: path.to_path_buf(),
+                what: "not a regular file (a pipe, device or folder): a trajectory is written at random offsets; give a file".into(),
+            });
+        }
         let file = OpenOptions::new()
             .create(true)
             .truncate(false)
@@ -70,6 +77,10 @@ impl WriteLock {
 /// The writer of `path` when a process holds its write lock (a run still writing it),
 /// `None` when none does or the file cannot be opened.
 pub fn writer_of(path: &Path) -> Option<Writer> {
+    // Only regular files: opening a FIFO waits for a writer.
+    if !std::fs::metadata(path).ok()?.is_file() {
+        return None;
+    }
     let file = File::open(path).ok()?;
     match try_lock(&file, false) {
         // The shared lock taken to test is released when `file` closes.

@@ -367,6 +367,20 @@ impl TrajectoryReader {
     /// Opens a trajectory file and reads its header. A file without summary (the writer was
     /// killed) is scanned; see [`TrajectoryReader::recovery`].
     pub fn open(path: &Path) -> Result<Self, FormatError> {
+        // Checked before opening: opening a FIFO waits for a writer.
+        let meta = std::fs::metadata(path).map_err(|source| FormatError::Io {
+            path: path.to_path_buf(),
+            offset: 0,
+            source,
+        })?;
+        if !meta.is_file() {
+            // A FIFO or a device has no size and no random access: every valid file read
+            // through one looked like "not an MCAP file".
+            return Err(FormatError::InvalidInput {
+                path: path.to_path_buf(),
+                what: "not a regular file (a pipe, device or folder): a trajectory is read at random offsets from its index; copy it to a file first".into(),
+            });
+        }
         let file = File::open(path).map_err(|source| FormatError::Io {
             path: path.to_path_buf(),
             offset: 0,

@@ -737,6 +737,20 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
         "must be in (0, 0.2] (Δt/t_c; t_c/50 = 0.02 is the default)",
     )?;
     let dt = dt_over_tc * ContactLaw::contact_time_for(contact.k_n, contact.e_n, m / 2.0);
+    if !(dt > 0.0 && dt.is_finite()) {
+        // Extreme sizes or densities overflow the mass or the stiffness (ζ = 1e308 gave
+        // Δt = NaN, reported later against an output interval).
+        return Err(ctx.at(
+            None,
+            "particles",
+            format!(
+                "the time step Δt = {dt} derived from the particle (length {}, ζ {}, mass {m:e}) and contact.k_n = {:e} is not a positive finite time: the values overflow; give physical particles.zeta, particles.length and particles.density",
+                l,
+                shape.aspect_ratio(),
+                contact.k_n
+            ),
+        ));
+    }
     let skin = ctx.real(&r.skin, "run.skin", Some(0.1 * l), |x| x > 0.0, POSITIVE)?;
     check_interaction_range(ctx, &cell, l, &base, skin)?;
     let monitor = monitor_settings(ctx, r, (l / g).sqrt())?;

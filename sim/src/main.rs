@@ -289,6 +289,7 @@ fn run_scene(args: &RunArgs) -> anyhow::Result<ExitCode> {
         cfg.backend = b;
     }
     Footprint::of(&cfg, !args.no_record).check(&cfg, &common.limits(&args.output))?;
+    refuse_long_name(&args.output)?;
     // Before the scene is built; checked again under the file's lock when it is created.
     if !args.force && args.output.exists() {
         anyhow::bail!(
@@ -309,6 +310,24 @@ fn run_scene(args: &RunArgs) -> anyhow::Result<ExitCode> {
     opts.replace = args.force;
     let summary = run(&cfg, &scene, engine.as_mut(), &opts)?;
     report(&summary, common)
+}
+
+/// Longest file name most file systems take (NAME_MAX).
+const NAME_MAX: usize = 255;
+
+/// Refuses an output whose name leaves no room for the names of its resumed parts
+/// (`NAME.part4294967295.mcap`): the run would go, but could never be resumed.
+fn refuse_long_name(output: &Path) -> anyhow::Result<()> {
+    let longest_part = resume::part_path(output, u32::MAX);
+    let length = longest_part.file_name().map_or(0, |n| n.len());
+    if length > NAME_MAX {
+        anyhow::bail!(
+            "{}: its name ({} bytes) leaves no room for the names of its resumed parts (NAME.partK.mcap, up to {length} bytes, more than the {NAME_MAX} a file name may have): give a shorter -o",
+            output.display(),
+            output.file_name().map_or(0, |n| n.len())
+        );
+    }
+    Ok(())
 }
 
 /// `chute-sim resume`: continues the run from the last checkpoint of its file into the
@@ -494,8 +513,13 @@ fn write_run_end(out: &mut impl Write, r: &TrajectoryReader) -> anyhow::Result<(
         Some(e) => {
             writeln!(
                 out,
-                "end: {:?} at step {} (t = {:.4}) after {:.1} s; regime {:?}: {}",
-                e.reason, e.step, e.time, e.wall_seconds, e.regime, e.regime_detail
+                "end: {} at step {} (t = {:.4}) after {:.1} s; regime {}: {}",
+                end_reason_text(&e.reason),
+                e.step,
+                e.time,
+                e.wall_seconds,
+                regime::regime_name(e.regime),
+                e.regime_detail
             )?;
             for line in e.statistics.iter().flat_map(regime::statistics_lines) {
                 writeln!(out, "  {line}")?;
@@ -504,6 +528,19 @@ fn write_run_end(out: &mut impl Write, r: &TrajectoryReader) -> anyhow::Result<(
         None => writeln!(out, "end: none (the run did not finish this file)")?,
     }
     Ok(())
+}
+
+/// How a run ended, in words.
+fn end_reason_text(reason: &chute_formats::EndReason) -> String {
+    match reason {
+        chute_formats::EndReason::Completed => "completed".into(),
+        chute_formats::EndReason::Interrupted => "interrupted".into(),
+        chute_formats::EndReason::BlowUp {
+            step,
+            particle,
+            message,
+        } => format!("blow-up (at step {step}, particle {particle}: {message}); the file ends"),
+    }
 }
 
 /// Reads every chunk, checks its CRC and says how much of the file is sound; returns
@@ -711,7 +748,12 @@ fn private_runtime_dir() {
         use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
         // SAFETY: getuid has no preconditions and cannot fail.
         let uid = unsafe { libc::getuid() };
-        let dir = std::env::temp_dir().join(format!("chute-runtime-{uid}"));
+        // Only inside a temporary folder that exists: a TMPDIR pointing nowhere is not made.
+        let tmp = std::env::temp_dir();
+        if !tmp.is_dir() {
+            return;
+        }
+        let dir = tmp.join(format!("chute-runtime-{uid}"));
         let _ = std::fs::DirBuilder::new().mode(0o700).create(&dir);
         // Only a folder that is ours and private (the loader asks for mode 0700).
         let ours = std::fs::symlink_metadata(&dir)
@@ -722,6 +764,19 @@ fn private_runtime_dir() {
     }
 }
 
+/// An error with its causes, each cause left out when the text before already holds it
+/// (errors that print their source: "No such file or directory (os error 2)" once).
+fn error_text(e: &anyhow::Error) -> String {
+    let mut text = e.to_string();
+    for cause in e.chain().skip(1) {
+        let c = cause.to_string();
+        if !text.contains(&c) {
+            text = format!("{text}: {c}");
+        }
+    }
+    text
+}
+
 /// Runs the command line; an error is printed with its causes and gives exit status 1,
 /// or 130 when a signal asked the program to stop (an interrupted set-up ends as an error).
 fn main() -> ExitCode {
@@ -730,7 +785,7 @@ fn main() -> ExitCode {
     match main_result() {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", error_text(&e));
             if interrupt::requested() {
                 ExitCode::from(interrupt::EXIT_INTERRUPTED)
             } else {

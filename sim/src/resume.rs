@@ -127,6 +127,7 @@ pub fn prepare(
         None => header.scene_text.clone(),
     };
     let config = RunConfig::parse(&input.display().to_string(), &scene_text, None)?;
+    refuse_nothing_to_run(input, &reader, &checkpoint, config.steps, length.is_some())?;
     let base = base_spheres(&config, cache_dir)?;
     let scene = scene_from(&config, base, State::from_checkpoint(&checkpoint))?;
     let backend = if checkpoint.backend == "gpu" {
@@ -150,6 +151,35 @@ pub fn prepare(
         backend,
         earlier_energy,
     })
+}
+
+/// Refuses a resume that would run nothing new: a length (`steps`, total) that ends at or
+/// before the checkpoint, or a run whose file says it completed, unless the new length
+/// goes beyond its end (resuming it would only rerun the steps after its last checkpoint).
+fn refuse_nothing_to_run(
+    input: &Path,
+    reader: &TrajectoryReader,
+    checkpoint: &Checkpoint,
+    steps: u64,
+    new_length: bool,
+) -> Result<(), ResumeError> {
+    let name = input.display();
+    if steps <= checkpoint.step {
+        return Err(ResumeError::Refused(format!(
+            "{name}: the run length ({steps} steps) ends at or before the checkpoint it would resume from (step {}, t = {:.4}): give a longer --duration or --steps (totals, counted from t = 0)",
+            checkpoint.step, checkpoint.time
+        )));
+    }
+    let completed = reader.run_end().ok().flatten().filter(|e| {
+        matches!(e.reason, chute_formats::EndReason::Completed) && (!new_length || steps <= e.step)
+    });
+    if let Some(end) = completed {
+        return Err(ResumeError::Refused(format!(
+            "{name}: the run completed at step {} (t = {:.4}); give --duration or --steps beyond it to extend it",
+            end.step, end.time
+        )));
+    }
+    Ok(())
 }
 
 /// Where the part after `input` (part `part` of its run) goes: `output`, else the next

@@ -563,7 +563,12 @@ pub fn run(
             particle,
             message,
         }) => {
-            let text = format!("blow-up at step {step}, particle {particle}: {message}");
+            // The engine stops inside a batch of steps: the file ends with the last sound
+            // state, that of the output step before.
+            let text = format!(
+                "blow-up at step {step}, particle {particle}: {message} (the file ends with the state of step {}, the last output step before it)",
+                p.step
+            );
             (
                 EndReason::BlowUp {
                     step,

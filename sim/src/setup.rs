@@ -69,8 +69,14 @@ pub fn base_spheres(
     }
     let base = make_base(spec, &cfg.physics)?;
     if let Some(p) = &path {
-        // A cache that cannot be written only costs the next run the relaxation again.
-        let _ = write_base(p, &base);
+        // A cache that cannot be written only costs the next run the settling again: said,
+        // not fatal.
+        if let Err(e) = write_base(p, &base) {
+            eprintln!(
+                "warning: base not cached in {} ({e}): the next run settles it again; give a writable --cache-dir or CHUTE_CACHE_DIR",
+                p.parent().unwrap_or(p).display()
+            );
+        }
     }
     Ok(base)
 }
@@ -82,15 +88,18 @@ pub fn cached_base_path(cfg: &RunConfig, cache_dir: Option<&Path>) -> Option<Pat
 }
 
 /// The default cache folder: `$CHUTE_CACHE_DIR`, else `$XDG_CACHE_HOME/chute`, else
-/// `~/.cache/chute`.
+/// `~/.cache/chute`; the last two only under a home (or cache home) folder that exists,
+/// so that a `HOME` pointing nowhere is not created.
 pub fn default_cache_dir() -> Option<PathBuf> {
     if let Some(d) = std::env::var_os("CHUTE_CACHE_DIR") {
         return Some(PathBuf::from(d));
     }
     if let Some(d) = std::env::var_os("XDG_CACHE_HOME") {
-        return Some(PathBuf::from(d).join("chute"));
+        let d = PathBuf::from(d);
+        return d.is_dir().then(|| d.join("chute"));
     }
-    std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache").join("chute"))
+    let home = PathBuf::from(std::env::var_os("HOME")?);
+    home.is_dir().then(|| home.join(".cache").join("chute"))
 }
 
 /// Hex digest naming a base: every input of [`make_base`] and the algorithm version (v2:

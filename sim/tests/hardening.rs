@@ -947,3 +947,113 @@ fn one_writer_per_file_and_neither_run_nor_resume_replaces_a_file_unasked() {
     let r = TrajectoryReader::open(&file).unwrap();
     assert!(r.recovery().is_none() && r.run_end().unwrap().is_some());
 }
+
+#[test]
+fn messages_say_what_is_wrong_in_the_users_terms() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("tiny.toml"), TINY).unwrap();
+    let said = |args: &[&str]| {
+        let o = chute_sim(d, args, &[]);
+        (o.success, o.stderr + &o.stdout)
+    };
+    let (ok, _) = said(&[
+        "run",
+        "tiny.toml",
+        "--duration",
+        "0.3",
+        "-o",
+        "a.mcap",
+        "--quiet",
+    ]);
+    assert!(ok);
+    // Resuming a finished run, or to a length before its checkpoint, runs nothing new.
+    let (ok, e) = said(&["resume", "a.mcap", "--quiet"]);
+    assert!(
+        !ok && e.contains("a.mcap: the run completed at step"),
+        "{e}"
+    );
+    let (ok, e) = said(&["resume", "a.mcap", "--duration", "0.1", "--quiet"]);
+    assert!(
+        !ok && e.contains("ends at or before the checkpoint it would resume from"),
+        "{e}"
+    );
+    assert!(!d.join("a.part1.mcap").exists());
+    // `info` in words, not Rust's debug text.
+    let (ok, e) = said(&["info", "a.mcap", "--fast"]);
+    assert!(
+        ok && e.contains("end: completed at step") && e.contains("; regime "),
+        "{e}"
+    );
+    assert!(
+        !e.contains("Completed") && !e.contains("Undetermined"),
+        "{e}"
+    );
+    // The OS message once.
+    let (ok, e) = said(&["info", "missing.mcap"]);
+    assert!(
+        !ok && e.matches("No such file or directory").count() == 1,
+        "{e}"
+    );
+    // A trajectory through a FIFO is not "not an MCAP file".
+    let fifo = d.join("pipe.mcap");
+    let c = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
+    // SAFETY: a valid NUL-terminated path.
+    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+    let (ok, e) = said(&["info", "pipe.mcap"]);
+    assert!(
+        !ok && e.contains("pipe.mcap: invalid input: not a regular file"),
+        "{e}"
+    );
+    // Overflowing particles name the particle keys, not an output interval.
+    scene_with(d, "huge.toml", "zeta = 1.0", "zeta = 1e308");
+    let (ok, e) = said(&["plan", "huge.toml"]);
+    assert!(
+        !ok && e.contains("key `particles`: the time step Δt = NaN"),
+        "{e}"
+    );
+    assert!(!e.contains("output."), "{e}");
+    // A name without room for its parts is refused before the run, not at its resume.
+    let long = format!("{}.mcap", "n".repeat(245));
+    let (ok, e) = said(&["run", "tiny.toml", "-o", &long, "--quiet"]);
+    assert!(
+        !ok && e.contains("leaves no room for the names of its resumed parts"),
+        "{e}"
+    );
+    // A cache folder that cannot be made is said, and the run goes on.
+    let (ok, e) = said(&[
+        "run",
+        "tiny.toml",
+        "--duration",
+        "0.05",
+        "-o",
+        "c.mcap",
+        "--cache-dir",
+        "tiny.toml/cache",
+    ]);
+    assert!(
+        ok && e.contains("warning: base not cached in tiny.toml/cache"),
+        "{e}"
+    );
+    // A HOME that does not exist is not created for the cache.
+    let nowhere = d.join("nowhere");
+    let o = Command::new(env!("CARGO_BIN_EXE_chute-sim"))
+        .args([
+            "run",
+            "tiny.toml",
+            "--duration",
+            "0.05",
+            "-o",
+            "h.mcap",
+            "--quiet",
+        ])
+        .current_dir(d)
+        .env_remove("CHUTE_CACHE_DIR")
+        .env_remove("XDG_CACHE_HOME")
+        .env("HOME", &nowhere)
+        .env("TMPDIR", &nowhere)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(!nowhere.exists());
+}
