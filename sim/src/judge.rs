@@ -43,6 +43,9 @@ pub struct Replay {
     pub checks: Vec<Check>,
     /// End of the initial transient of each channel over the replayed run, by name.
     pub transients: Vec<(&'static str, Option<f64>)>,
+    /// Earlier parts of the run that are not beside the file: the replay starts later than
+    /// the run did.
+    pub missing_parts: Vec<std::path::PathBuf>,
 }
 
 /// Replays the energy samples of `input` (and of its earlier parts) through the monitor
@@ -62,6 +65,11 @@ pub fn replay(input: &Path, overrides: &Overrides) -> anyhow::Result<Replay> {
         anyhow::bail!("{name}: {key} {:?} {message}", settings.window);
     }
     let energy = energy_through(input, &reader)?;
+    let first = crate::resume::first_part_path(input);
+    let missing_parts = (0..header.part)
+        .map(|k| crate::resume::part_path(&first, k))
+        .filter(|p| !p.exists())
+        .collect();
     let Some(last) = energy.last() else {
         anyhow::bail!("{name}: no energy samples: nothing to judge");
     };
@@ -89,6 +97,7 @@ pub fn replay(input: &Path, overrides: &Overrides) -> anyhow::Result<Replay> {
         verdict: monitor.finish(end),
         checks: monitor.checks().to_vec(),
         transients: crate::regime::channel_transient_ends(&samples, end),
+        missing_parts,
     })
 }
 

@@ -643,6 +643,24 @@ fn check_resume_limits(
 /// Prints what `chute-sim judge` found.
 fn print_replay(input: &Path, r: &judge::Replay, checks: bool) {
     let s = &r.settings;
+    if !r.missing_parts.is_empty() {
+        let names: Vec<String> = r
+            .missing_parts
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect();
+        eprintln!(
+            "warning: {} {} not beside {}: judged without {}, from a later start than the run's",
+            names.join(", "),
+            if names.len() == 1 {
+                "(an earlier part of its run) is"
+            } else {
+                "(earlier parts of its run) are"
+            },
+            input.display(),
+            if names.len() == 1 { "it" } else { "them" }
+        );
+    }
     println!(
         "{}: {} energy samples to t = {:.4}; window {:.4}, tolerance {}, drift tolerance {}, averaging {:.4}",
         input.display(),

@@ -1057,3 +1057,46 @@ fn messages_say_what_is_wrong_in_the_users_terms() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(!nowhere.exists());
 }
+
+#[test]
+fn judge_says_when_earlier_parts_of_the_run_are_missing() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("tiny.toml"), TINY).unwrap();
+    let run = chute_sim(
+        d,
+        &[
+            "run",
+            "tiny.toml",
+            "--duration",
+            "0.3",
+            "-o",
+            "b.mcap",
+            "--quiet",
+        ],
+        &[],
+    );
+    assert!(run.success, "{}", run.stderr);
+    let resumed = chute_sim(
+        d,
+        &["resume", "b.mcap", "--duration", "0.5", "--quiet"],
+        &[],
+    );
+    assert!(resumed.success, "{}", resumed.stderr);
+    let whole = chute_sim(d, &["judge", "b.part1.mcap"], &[]);
+    assert!(
+        whole.success && !whole.stderr.contains("warning"),
+        "{}",
+        whole.stderr
+    );
+    std::fs::rename(d.join("b.mcap"), d.join("elsewhere.mcap")).unwrap();
+    let alone = chute_sim(d, &["judge", "b.part1.mcap"], &[]);
+    assert!(alone.success, "{}", alone.stderr);
+    assert!(
+        alone
+            .stderr
+            .contains("warning: b.mcap (an earlier part of its run) is not beside b.part1.mcap"),
+        "{}",
+        alone.stderr
+    );
+}
