@@ -517,3 +517,32 @@ fn a_sweep_beyond_the_limits_is_refused_before_its_first_point() {
     // Nothing ran, nothing was written: the folder was never made.
     assert!(!dir.path().join("out").exists());
 }
+
+#[test]
+fn a_run_given_twice_and_scenes_sharing_a_stem_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let both =
+        "scene = \"base.toml\"\n\n[axes]\nseeds = [1]\n\n[run]\nsteps = 100\nduration = 0.5\n";
+    let e = sweep_error(dir.path(), both);
+    assert_eq!((e.key.as_str(), e.line), ("run.steps", Some(6)), "{e}");
+    assert!(
+        e.message.contains("either `run.steps` or `run.duration`"),
+        "{e}"
+    );
+    for sub in ["a", "b"] {
+        std::fs::create_dir_all(dir.path().join(sub)).unwrap();
+        std::fs::copy(
+            dir.path().join("base.toml"),
+            dir.path().join(sub).join("x.toml"),
+        )
+        .unwrap();
+    }
+    let stems = "[axes]\nscenes = [\"a/x.toml\", \"b/x.toml\"]\n";
+    let e = sweep_error(dir.path(), stems);
+    assert_eq!(e.key, "axes.scenes", "{e}");
+    assert!(
+        e.message
+            .contains("`a/x.toml` and `b/x.toml` have the same file stem"),
+        "{e}"
+    );
+}

@@ -194,6 +194,7 @@ impl Sweep {
         let angles = inclinations(&ctx, axes.inclination_deg.as_ref())?;
         let zetas = zetas(&ctx, axes.zeta.as_ref())?;
         let seeds = seeds(&ctx, axes.seeds.as_ref())?;
+        refuse_two_lengths(&ctx, file.run.as_ref())?;
         let run = run_settings(file.run.as_ref());
         let sizes = [angles.len(), bases.len(), zetas.len(), seeds.len()];
         refuse_too_many(&ctx, sizes)?;
@@ -288,6 +289,7 @@ fn base_scenes(ctx: &Ctx, folder: &Path, f: &SweepFile) -> Result<Vec<BaseScene>
     } else {
         "scene"
     };
+    refuse_same_stems(ctx, &files, key)?;
     files
         .into_iter()
         .map(|s| {
@@ -302,6 +304,27 @@ fn base_scenes(ctx: &Ctx, folder: &Path, f: &SweepFile) -> Result<Vec<BaseScene>
             })
         })
         .collect()
+}
+
+/// Refuses two scene files with the same file stem (`a/x.toml`, `b/x.toml`): a point's
+/// name holds the stem only, so their points would share names.
+fn refuse_same_stems(ctx: &Ctx, files: &[&Spanned<String>], key: &str) -> Result<(), ConfigError> {
+    let stem = |s: &Spanned<String>| Path::new(s.get_ref()).file_stem().map(|x| x.to_owned());
+    for (i, f) in files.iter().enumerate() {
+        let same = |e: &&&Spanned<String>| stem(e) == stem(f) && e.get_ref() != f.get_ref();
+        if let Some(earlier) = files[..i].iter().find(same) {
+            return Err(ctx.error(
+                Some(f.span()),
+                key,
+                format!(
+                    "`{}` and `{}` have the same file stem, which names their points: rename one",
+                    earlier.get_ref(),
+                    f.get_ref()
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 fn non_empty<T>(ctx: &Ctx, list: &Spanned<Vec<T>>, key: &str) -> Result<(), ConfigError> {
@@ -454,6 +477,21 @@ fn seeds(
 }
 
 /// The `[run]` keys, each a setting of the scene's `[run]` table.
+/// Refuses a `[run]` that gives both `steps` and `duration`: a point takes one run length
+/// (the sweep's replaces the scene's), and one of the two would be dropped without a word.
+fn refuse_two_lengths(ctx: &Ctx, run: Option<&Spanned<Table>>) -> Result<(), ConfigError> {
+    match run {
+        Some(r) if r.get_ref().contains_key("steps") && r.get_ref().contains_key("duration") => {
+            Err(ctx.error(
+                Some(r.span()),
+                "run.steps",
+                "give either `run.steps` or `run.duration` in the sweep's [run], not both".into(),
+            ))
+        }
+        _ => Ok(()),
+    }
+}
+
 fn run_settings(run: Option<&Spanned<Table>>) -> Vec<Setting> {
     let Some(run) = run else { return Vec::new() };
     run.get_ref()
