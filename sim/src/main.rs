@@ -731,6 +731,21 @@ fn print_replay(input: &Path, r: &judge::Replay, checks: bool) {
     );
 }
 
+/// Says, unless quiet, that a slab base is about to settle (not cached): the one phase
+/// before the progress bar that can take minutes.
+fn announce_settling(cfg: &RunConfig, common: &Common) {
+    let cached =
+        setup::cached_base_path(cfg, common.cache().as_deref()).is_some_and(|p| p.is_file());
+    if cfg.base.kind != chute_sim::config::BaseKind::Slab || cached {
+        return;
+    }
+    common.say(&format!(
+        "settling the base: a slab of about {:.0} spheres of radius {} (once; cached afterwards); Ctrl-C or SIGTERM stops it",
+        setup::settling_count(&cfg.base, cfg.physics.box_size),
+        cfg.base.radius
+    ));
+}
+
 /// Sets up the scene; `announce` prints the derived values first (`plan` prints its own).
 fn build(cfg: &RunConfig, common: &Common, announce: bool) -> anyhow::Result<Scene> {
     if announce {
@@ -738,6 +753,7 @@ fn build(cfg: &RunConfig, common: &Common, announce: bool) -> anyhow::Result<Sce
             common.say(&l);
         }
     }
+    announce_settling(cfg, common);
     setup::build_scene(cfg, common.cache().as_deref()).map_err(|e| {
         // Set-up errors come from several keys at once (base.*, box.*): the file is named.
         let what = match e {

@@ -172,7 +172,12 @@ impl PlanReport {
         for (name, bytes) in &self.buffers {
             v.push(format!("  buffer {name}: {:.3} MB", mb(*bytes)));
         }
-        v.push(format!("engine memory: {:.3} MB", mb(self.engine_bytes)));
+        if self.buffers.is_empty() {
+            // No engine was built (a large or uncached scene): 0 MB would read as a figure.
+            v.push("engine memory: not measured (the engine was not built); see the estimate on the limits line".into());
+        } else {
+            v.push(format!("engine memory: {:.3} MB", mb(self.engine_bytes)));
+        }
         let o = &self.output;
         v.push(format!(
             "output (uncompressed): {} particle frames × {:.3} MB, {} contact frames × {:.3} MB (at {CONTACTS_PER_PARTICLE} contacts per particle), {} checkpoints × {:.3} MB, {} energy samples: {:.1} MB in all",

@@ -225,6 +225,13 @@ fn plan_of_a_large_scene_within_the_limits_builds_nothing() {
         "{}",
         o.stdout
     );
+    // Not "engine memory: 0.000 MB": no engine was built to measure.
+    assert!(
+        o.stdout
+            .contains("engine memory: not measured (the engine was not built)"),
+        "{}",
+        o.stdout
+    );
     assert!(
         o.max_rss_kb < REFUSED_RSS_KB,
         "peak RSS {} kB",
@@ -822,10 +829,12 @@ fn sigterm_while_the_base_settles_stops_with_status_130_and_writes_nothing() {
     // A 24l × 24l slab (about 2300 spheres) settles for seconds on the CPU engine.
     scene_with(d, "wide.toml", "[3.0, 32.0, 3.0]", "[24.0, 32.0, 24.0]");
     let started = Instant::now();
-    let (code, err) = terminated_when(d, &["run", "wide.toml", "--quiet"], || {
+    let (code, err) = terminated_when(d, &["run", "wide.toml"], || {
         started.elapsed() > Duration::from_millis(300)
     });
     assert_eq!(code, Some(130), "{err}");
+    // The phase is said before it starts, and how it was stopped after.
+    assert!(err.contains("settling the base: a slab of about"), "{err}");
     assert!(err.contains("interrupted while the base of"), "{err}");
     assert!(!d.join("run.mcap").exists());
     assert!(std::fs::read_dir(d.join("cache")).map_or(true, |mut c| c.next().is_none()));
