@@ -939,3 +939,91 @@ fn files_without_an_end_record_are_judged_by_the_runs_monitor() {
     assert_eq!(judged(&steady), Regime::Steady);
     assert_eq!(judged(&slow), Regime::Relaxing);
 }
+
+#[test]
+fn negative_and_empty_time_windows_are_refused_by_profile_and_export() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.mcap");
+    // Frames at t = 0, 0.5, 1.0: a negative bound used to be rounded to the frame at t = 0.
+    write_run(
+        &path,
+        &run_header(12, 0),
+        &synthetic_frames(3, 14),
+        true,
+        WriterOptions::default(),
+    );
+    let cases: [(&[&str], &str); 5] = [
+        (
+            &["profile", "--t-min=-5", "--t-max=-1"],
+            "parameter t-min = -5: times start at 0",
+        ),
+        (
+            &["profile", "--t-max=-1"],
+            "parameter t-max = -1: times start at 0",
+        ),
+        (
+            &["profile", "--t-min=1", "--t-max=0.5"],
+            "the time window is empty",
+        ),
+        (
+            &["export", "--t-min=-5", "--t-max=-1"],
+            "parameter t-min = -5: times start at 0",
+        ),
+        (&["export", "--t-min=NaN"], "parameter t-min = NaN"),
+    ];
+    for (k, (args, wanted)) in cases.into_iter().enumerate() {
+        let out = dir.path().join(format!("out{k}"));
+        let o = std::process::Command::new(cli())
+            .args(args)
+            .arg("-o")
+            .arg(&out)
+            .arg(&path)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{args:?} accepted: {stderr}");
+        assert!(stderr.contains(wanted), "no `{wanted}` in: {stderr}");
+        assert!(!out.exists(), "{args:?} wrote {}", out.display());
+    }
+}
+
+#[test]
+fn a_file_still_being_written_is_not_called_recovered_from_a_killed_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("running.mcap");
+    let options = WriterOptions {
+        chunk_size: 20_000,
+        ..WriterOptions::default()
+    };
+    write_run(
+        &path,
+        &run_header(3, 0),
+        &synthetic_frames(20, 4),
+        true,
+        options,
+    );
+    // The first 60 % of the file, as a writer leaves it between two flushes, with its
+    // write lock held as chute-sim holds it for the whole run.
+    let bytes = std::fs::read(&path).unwrap();
+    std::fs::write(&path, &bytes[..bytes.len() * 6 / 10]).unwrap();
+    let lock = chute_formats::lock::WriteLock::acquire(&path).unwrap();
+    let p = profiler().run(&[&path]).unwrap();
+    let pid = std::process::id();
+    let note = p
+        .notes
+        .iter()
+        .find(|n| n.contains("running.mcap"))
+        .expect("a note on the unfinished file");
+    assert!(
+        note.contains(&format!(
+            "running.mcap: still being written by process {pid}"
+        )) && !note.contains("killed run"),
+        "{note}"
+    );
+    drop(lock);
+    let p = profiler().run(&[&path]).unwrap();
+    assert!(p
+        .notes
+        .iter()
+        .any(|n| n.contains("recovered from a killed run")));
+}

@@ -72,6 +72,9 @@ pub struct RecoveryReport {
     pub bytes_lost: u64,
     /// One line for the user saying what happened and what was lost.
     pub warning: String,
+    /// The process still writing the file, when one holds its write lock: the file is
+    /// unfinished, not cut short by a kill.
+    pub writer: Option<crate::lock::Writer>,
 }
 
 /// Statistics of one channel of a file.
@@ -364,6 +367,20 @@ impl TrajectoryReader {
     /// Opens a trajectory file and reads its header. A file without summary (the writer was
     /// killed) is scanned; see [`TrajectoryReader::recovery`].
     pub fn open(path: &Path) -> Result<Self, FormatError> {
+        // Checked before opening: opening a FIFO waits for a writer.
+        let meta = std::fs::metadata(path).map_err(|source| FormatError::Io {
+            path: path.to_path_buf(),
+            offset: 0,
+            source,
+        })?;
+        if !meta.is_file() {
+            // A FIFO or a device has no size and no random access: every valid file read
+            // through one looked like "not an MCAP file".
+            return Err(FormatError::InvalidInput {
+                path: path.to_path_buf(),
+                what: "not a regular file (a pipe, device or folder): a trajectory is read at random offsets from its index; copy it to a file first".into(),
+            });
+        }
         let file = File::open(path).map_err(|source| FormatError::Io {
             path: path.to_path_buf(),
             offset: 0,
@@ -623,8 +640,13 @@ impl TrajectoryReader {
         } else {
             format!("lost the last {bytes_lost} bytes (from byte offset {intact_end}, an unfinished chunk)")
         };
+        let writer = crate::lock::writer_of(path);
+        let why = match writer {
+            Some(w) => format!("it is still being written by {w}"),
+            None => "the writing process did not finish".to_string(),
+        };
         let warning = format!(
-            "{}: no summary (the writing process did not finish); recovered {} complete chunks with \
+            "{}: no summary ({why}); recovered {} complete chunks with \
              {messages} messages up to t = {last_time}; {lost}",
             path.display(),
             chunks.len()
@@ -635,6 +657,7 @@ impl TrajectoryReader {
                 messages,
                 bytes_lost,
                 warning,
+                writer,
             }),
             chunks,
             channels,

@@ -624,6 +624,82 @@ fn too_many_base(ctx: &Ctx, box_key: &KeyAt, radius: f64) -> ConfigError {
     }
 }
 
+/// Densest solid fraction of a random packing (spheres; rods pack less densely): the
+/// settled layer is never thinner than its particles' volume at this fraction.
+pub const RANDOM_CLOSE_PACKING: f64 = 0.64;
+
+/// What the settled layer of flowing particles needs in height, from the scene alone.
+pub struct Room {
+    /// Flowing particles.
+    pub count: usize,
+    /// Volume of one particle.
+    pub volume: f64,
+    /// Length of one particle (its reach in any orientation).
+    pub reach: f64,
+    /// Height of the base top (a lower bound before the base is made).
+    pub base: f64,
+}
+
+impl Room {
+    /// The least height, from the wall, that the settled layer needs in a cell of
+    /// `lx · lz`: the base, the particles' volume at [`RANDOM_CLOSE_PACKING`] and one
+    /// particle length above it. (The inserted layer starts dilute and may reach above the
+    /// box: it falls into it.)
+    pub fn needed(&self, lx: f64, lz: f64) -> f64 {
+        let layer = self.count as f64 * self.volume / (lx * lz * RANDOM_CLOSE_PACKING);
+        self.base + layer + self.reach
+    }
+
+    /// Why a layer that needs `needed` does not fit under a box top at `height`, or `None`.
+    pub fn shortfall(&self, needed: f64, height: f64) -> Option<String> {
+        (needed > height).then(|| {
+            format!(
+                "{} particles fill {:.4} of height even packed at the random close packing fraction {RANDOM_CLOSE_PACKING}, above a base top of at least {:.4}, and need a particle length ({:.4}) above that: {needed:.4} in all, but the box is {height:.4} high: give a taller box (at least {needed:.4}) or fewer particles",
+                self.count,
+                needed - self.base - self.reach,
+                self.base,
+                self.reach
+            )
+        })
+    }
+}
+
+/// The lowest the base top can be before the base is made: a cut slab reaches its cut
+/// height, any other base at least one sphere diameter.
+fn thinnest_base(base: &BaseSpec) -> f64 {
+    match (base.kind, base.cut_height) {
+        (BaseKind::None, _) => 0.0,
+        (BaseKind::Slab, Some(cut)) => cut.max(2.0 * base.radius),
+        _ => 2.0 * base.radius,
+    }
+}
+
+impl RunConfig {
+    /// Refuses a scene whose particles cannot settle below the top of the box (they would
+    /// flow above it, outside the cell chute-cg and the plots see), at the box's key.
+    pub fn check_room(&self) -> Result<(), ConfigError> {
+        let shape = self.shape();
+        let layer = Room {
+            count: self.count,
+            volume: shape.mass() / shape.density,
+            reach: shape.length(),
+            base: thinnest_base(&self.base),
+        };
+        let size = self.physics.box_size;
+        let needed = layer.needed(size.x, size.z);
+        let Some(message) = layer.shortfall(needed, size.y) else {
+            return Ok(());
+        };
+        let (at, count) = (&self.origins.box_size, &self.origins.count);
+        Err(ConfigError {
+            file: self.source.clone(),
+            line: at.line,
+            key: at.key.clone(),
+            message: format!("{message} (the count is set at `{}`)", count.key),
+        })
+    }
+}
+
 /// Builds the validated scene from the parsed file, one section at a time.
 fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig, ConfigError> {
     let seed = f.seed.as_ref().map(|s| *s.get_ref()).unwrap_or(1);
@@ -661,12 +737,33 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
         "must be in (0, 0.2] (Δt/t_c; t_c/50 = 0.02 is the default)",
     )?;
     let dt = dt_over_tc * ContactLaw::contact_time_for(contact.k_n, contact.e_n, m / 2.0);
+    if !(dt > 0.0 && dt.is_finite()) {
+        // Extreme sizes or densities overflow the mass or the stiffness (ζ = 1e308 gave
+        // Δt = NaN, reported later against an output interval).
+        return Err(ctx.at(
+            None,
+            "particles",
+            format!(
+                "the time step Δt = {dt} derived from the particle (length {}, ζ {}, mass {m:e}) and contact.k_n = {:e} is not a positive finite time: the values overflow; give physical particles.zeta, particles.length and particles.density",
+                l,
+                shape.aspect_ratio(),
+                contact.k_n
+            ),
+        ));
+    }
     let skin = ctx.real(&r.skin, "run.skin", Some(0.1 * l), |x| x > 0.0, POSITIVE)?;
     check_interaction_range(ctx, &cell, l, &base, skin)?;
     let monitor = monitor_settings(ctx, r, (l / g).sqrt())?;
     let (steps, run_length_key) = run_length(ctx, r, length, dt, &monitor)?;
     let (backend, precision) = engine_choice(ctx, r)?;
     let output = output_cadence(ctx, f.output.as_ref(), dt)?;
+    check_window_samples(
+        ctx,
+        r,
+        f.output.as_ref(),
+        monitor.window,
+        output.cadence.energy as f64 * dt,
+    )?;
     let gravity = g * DVec3::new(theta.to_radians().sin(), -theta.to_radians().cos(), 0.0);
     Ok(RunConfig {
         source: ctx.source.to_string(),
@@ -1385,6 +1482,48 @@ fn output_cadence(ctx: &Ctx, o: Option<&OutputSection>, dt: f64) -> Result<Outpu
 }
 
 pub use crate::regime::DEFAULT_WINDOW;
+
+/// Fewest energy samples a regime window may span. The monitor judges a window every
+/// tenth of its length, at each sample that passes a check time; a window of a few samples
+/// has no blocks to estimate an error from, and a window far shorter than the sampling
+/// interval makes each sample pass billions of check times (`judge --window 1e-9` ran past
+/// a minute).
+pub const MIN_WINDOW_SAMPLES: f64 = 10.0;
+
+/// Why a regime window of `window` is too short for energy samples every
+/// `energy_interval` (the caller names the window), or `None` when it is long enough.
+pub fn window_too_short(window: f64, energy_interval: f64) -> Option<String> {
+    let least = MIN_WINDOW_SAMPLES * energy_interval;
+    (window < least * (1.0 - 1e-9)).then(|| {
+        format!(
+            "spans fewer than {MIN_WINDOW_SAMPLES} energy samples (output.energy_interval = {energy_interval:.6}): give at least {least:.6}"
+        )
+    })
+}
+
+/// Refuses a regime window shorter than [`MIN_WINDOW_SAMPLES`] energy intervals, at
+/// `run.window` when the scene gives it, else at `output.energy_interval`.
+fn check_window_samples(
+    ctx: &Ctx,
+    r: &RunSection,
+    o: Option<&OutputSection>,
+    window: f64,
+    energy_interval: f64,
+) -> Result<(), ConfigError> {
+    let Some(message) = window_too_short(window, energy_interval) else {
+        return Ok(());
+    };
+    let energy_span = o.and_then(|o| o.energy_interval.as_ref()).map(|v| v.span());
+    let (span, key) = match &r.window {
+        Some(w) => (Some(w.span()), "run.window"),
+        None => (energy_span, "output.energy_interval"),
+    };
+    let message = match key {
+        "run.window" => format!("value {window:?} {message}"),
+        _ => format!("the default run.window = {window} {message} in run.window, or a shorter output.energy_interval"),
+    };
+    Err(ctx.at(span, key, message))
+}
 
 /// The regime monitor's settings: `run.until`, `run.window`, `run.steady_tolerance`,
 /// `run.drift_tolerance`, `run.average_duration` (`run.max_duration` is the run length of `until = "steady"`).

@@ -4,8 +4,6 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 
 use anyhow::Context;
 use chute_formats::TrajectoryReader;
@@ -14,7 +12,7 @@ use chute_model::scene::Scene;
 use chute_sim::config::{Backend, RunConfig, RunLength, DEFAULT_SCENE};
 use chute_sim::limits::{parse_size, Footprint, Limits};
 use chute_sim::run::{make_engine, run, RunOptions, RunSummary};
-use chute_sim::{judge, plan_report, regime, resume, setup, sweep};
+use chute_sim::{interrupt, judge, plan_report, regime, resume, setup, sweep};
 use clap::{Args, Parser, Subcommand};
 
 #[derive(Parser)]
@@ -66,6 +64,9 @@ struct RunArgs {
     /// measuring the cost of recording.
     #[arg(long)]
     no_record: bool,
+    /// Replace the output file when it exists (refused by default).
+    #[arg(long)]
+    force: bool,
     #[command(flatten)]
     common: Common,
 }
@@ -195,12 +196,13 @@ impl Common {
         }
     }
     /// Sets what these options decide in the options of a run: the progress bar and the
-    /// warnings (unless quiet), whether frames are recorded, and the Ctrl-C stop flag.
+    /// warnings (unless quiet), whether frames are recorded, and the stop flag of the
+    /// signals.
     fn apply(&self, opts: &mut RunOptions, record: bool) {
         opts.progress = !self.quiet;
         opts.warnings = !self.quiet;
         opts.record = record;
-        opts.stop = stop_flag();
+        opts.stop = interrupt::flag();
     }
 }
 
@@ -220,28 +222,13 @@ fn load(scene: Option<&Path>, length: Option<RunLength>) -> anyhow::Result<(RunC
     let (source, text) = match scene {
         Some(p) => (
             p.display().to_string(),
-            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
+            chute_sim::input::read_text(p, "scene file")
+                .with_context(|| p.display().to_string())?,
         ),
         None => ("<built-in default>".to_string(), DEFAULT_SCENE.to_string()),
     };
     let cfg = RunConfig::parse(&source, &text, length)?;
     Ok((cfg, RunConfig::stored_text(&text, length)))
-}
-
-/// A flag that Ctrl-C sets, for the run to stop at the next output step with a checkpoint.
-fn stop_flag() -> Arc<AtomicBool> {
-    let flag = Arc::new(AtomicBool::new(false));
-    let f = flag.clone();
-    // A second Ctrl-C while the run saves its checkpoint exits at once.
-    let installed = ctrlc::set_handler(move || {
-        if f.swap(true, Ordering::SeqCst) {
-            std::process::exit(130);
-        }
-    });
-    if let Err(e) = installed {
-        eprintln!("warning: Ctrl-C handler not installed ({e}); an interrupt kills the run");
-    }
-    flag
 }
 
 /// Reports how a run ended (JSON on stdout with `--json`) and gives its exit status: 0
@@ -287,7 +274,7 @@ fn main_result() -> anyhow::Result<ExitCode> {
         Command::Info(args) => info(&args),
         Command::Judge(args) => rejudge(&args),
         Command::Sweep(args) => {
-            let finish = sweep::command(&args, stop_flag())?;
+            let finish = sweep::command(&args, interrupt::flag())?;
             Ok(ExitCode::from(finish.exit_status()))
         }
     }
@@ -302,6 +289,15 @@ fn run_scene(args: &RunArgs) -> anyhow::Result<ExitCode> {
         cfg.backend = b;
     }
     Footprint::of(&cfg, !args.no_record).check(&cfg, &common.limits(&args.output))?;
+    refuse_long_name(&args.output)?;
+    // Before the scene is built; checked again under the file's lock when it is created.
+    if !args.force && args.output.exists() {
+        anyhow::bail!(
+            "{}: exists; give --force to replace it, or another -o (`chute-sim resume {}` continues the run it holds)",
+            args.output.display(),
+            args.output.display()
+        );
+    }
     let scene = build(&cfg, common, true)?;
     let mut engine = make_engine(cfg.backend, &scene)?;
     common.say(&format!(
@@ -311,8 +307,27 @@ fn run_scene(args: &RunArgs) -> anyhow::Result<ExitCode> {
     ));
     let mut opts = RunOptions::new(&args.output, stored);
     common.apply(&mut opts, !args.no_record);
+    opts.replace = args.force;
     let summary = run(&cfg, &scene, engine.as_mut(), &opts)?;
     report(&summary, common)
+}
+
+/// Longest file name most file systems take (NAME_MAX).
+const NAME_MAX: usize = 255;
+
+/// Refuses an output whose name leaves no room for the names of its resumed parts
+/// (`NAME.part4294967295.mcap`): the run would go, but could never be resumed.
+fn refuse_long_name(output: &Path) -> anyhow::Result<()> {
+    let longest_part = resume::part_path(output, u32::MAX);
+    let length = longest_part.file_name().map_or(0, |n| n.len());
+    if length > NAME_MAX {
+        anyhow::bail!(
+            "{}: its name ({} bytes) leaves no room for the names of its resumed parts (NAME.partK.mcap, up to {length} bytes, more than the {NAME_MAX} a file name may have): give a shorter -o",
+            output.display(),
+            output.file_name().map_or(0, |n| n.len())
+        );
+    }
+    Ok(())
 }
 
 /// `chute-sim resume`: continues the run from the last checkpoint of its file into the
@@ -338,6 +353,7 @@ fn resume_run(args: &ResumeArgs) -> anyhow::Result<ExitCode> {
     ));
     let mut opts = point.run_options();
     common.apply(&mut opts, !args.no_record);
+    opts.replace = false;
     let summary = run(&point.config, &point.scene, engine.as_mut(), &opts)?;
     report(&summary, common)
 }
@@ -497,8 +513,13 @@ fn write_run_end(out: &mut impl Write, r: &TrajectoryReader) -> anyhow::Result<(
         Some(e) => {
             writeln!(
                 out,
-                "end: {:?} at step {} (t = {:.4}) after {:.1} s; regime {:?}: {}",
-                e.reason, e.step, e.time, e.wall_seconds, e.regime, e.regime_detail
+                "end: {} at step {} (t = {:.4}) after {:.1} s; regime {}: {}",
+                end_reason_text(&e.reason),
+                e.step,
+                e.time,
+                e.wall_seconds,
+                regime::regime_name(e.regime),
+                e.regime_detail
             )?;
             for line in e.statistics.iter().flat_map(regime::statistics_lines) {
                 writeln!(out, "  {line}")?;
@@ -507,6 +528,19 @@ fn write_run_end(out: &mut impl Write, r: &TrajectoryReader) -> anyhow::Result<(
         None => writeln!(out, "end: none (the run did not finish this file)")?,
     }
     Ok(())
+}
+
+/// How a run ended, in words.
+fn end_reason_text(reason: &chute_formats::EndReason) -> String {
+    match reason {
+        chute_formats::EndReason::Completed => "completed".into(),
+        chute_formats::EndReason::Interrupted => "interrupted".into(),
+        chute_formats::EndReason::BlowUp {
+            step,
+            particle,
+            message,
+        } => format!("blow-up (at step {step}, particle {particle}: {message}); the file ends"),
+    }
 }
 
 /// Reads every chunk, checks its CRC and says how much of the file is sound; returns
@@ -586,9 +620,9 @@ fn write_frames(out: &mut impl Write, r: &TrajectoryReader) -> anyhow::Result<()
     Ok(())
 }
 
-/// Refuses to resume a run whose stored scene is beyond the limits, as `run` refuses it:
-/// from the scene text of the file's header alone, before the base or the state is built
-/// (a file from elsewhere may hold any scene).
+/// Refuses to resume a run into an existing file, or one whose stored scene is beyond the
+/// limits, as `run` refuses it: from the file's header alone, before the base or the state
+/// is built (a file from elsewhere may hold any scene).
 fn check_resume_limits(
     input: &Path,
     output: Option<&Path>,
@@ -596,6 +630,8 @@ fn check_resume_limits(
     record: bool,
 ) -> anyhow::Result<()> {
     let reader = TrajectoryReader::open(input)?;
+    let part = reader.header().part;
+    resume::refuse_existing_part(input, part, &resume::next_part_output(input, part, output))?;
     let name = input.display().to_string();
     let cfg = RunConfig::parse(&name, &reader.header().scene_text, common.length())?;
     // The next part is written beside the input unless an output is given.
@@ -607,6 +643,24 @@ fn check_resume_limits(
 /// Prints what `chute-sim judge` found.
 fn print_replay(input: &Path, r: &judge::Replay, checks: bool) {
     let s = &r.settings;
+    if !r.missing_parts.is_empty() {
+        let names: Vec<String> = r
+            .missing_parts
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect();
+        eprintln!(
+            "warning: {} {} not beside {}: judged without {}, from a later start than the run's",
+            names.join(", "),
+            if names.len() == 1 {
+                "(an earlier part of its run) is"
+            } else {
+                "(earlier parts of its run) are"
+            },
+            input.display(),
+            if names.len() == 1 { "it" } else { "them" }
+        );
+    }
     println!(
         "{}: {} energy samples to t = {:.4}; window {:.4}, tolerance {}, drift tolerance {}, averaging {:.4}",
         input.display(),
@@ -677,6 +731,21 @@ fn print_replay(input: &Path, r: &judge::Replay, checks: bool) {
     );
 }
 
+/// Says, unless quiet, that a slab base is about to settle (not cached): the one phase
+/// before the progress bar that can take minutes.
+fn announce_settling(cfg: &RunConfig, common: &Common) {
+    let cached =
+        setup::cached_base_path(cfg, common.cache().as_deref()).is_some_and(|p| p.is_file());
+    if cfg.base.kind != chute_sim::config::BaseKind::Slab || cached {
+        return;
+    }
+    common.say(&format!(
+        "settling the base: a slab of about {:.0} spheres of radius {} (once; cached afterwards); Ctrl-C or SIGTERM stops it",
+        setup::settling_count(&cfg.base, cfg.physics.box_size),
+        cfg.base.radius
+    ));
+}
+
 /// Sets up the scene; `announce` prints the derived values first (`plan` prints its own).
 fn build(cfg: &RunConfig, common: &Common, announce: bool) -> anyhow::Result<Scene> {
     if announce {
@@ -684,11 +753,14 @@ fn build(cfg: &RunConfig, common: &Common, announce: bool) -> anyhow::Result<Sce
             common.say(&l);
         }
     }
+    announce_settling(cfg, common);
     setup::build_scene(cfg, common.cache().as_deref()).map_err(|e| {
         // Set-up errors come from several keys at once (base.*, box.*): the file is named.
         let what = match e {
             setup::SetupError::Base(_) => "keys `base.*` and `box.*`",
             setup::SetupError::Scene(_) => "the scene",
+            setup::SetupError::Room(_) => "keys `box.*` and `particles.*`",
+            setup::SetupError::Interrupted { .. } => "set-up",
         };
         anyhow::Error::new(e).context(format!("{}: {what}", cfg.source))
     })
@@ -710,7 +782,12 @@ fn private_runtime_dir() {
         use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
         // SAFETY: getuid has no preconditions and cannot fail.
         let uid = unsafe { libc::getuid() };
-        let dir = std::env::temp_dir().join(format!("chute-runtime-{uid}"));
+        // Only inside a temporary folder that exists: a TMPDIR pointing nowhere is not made.
+        let tmp = std::env::temp_dir();
+        if !tmp.is_dir() {
+            return;
+        }
+        let dir = tmp.join(format!("chute-runtime-{uid}"));
         let _ = std::fs::DirBuilder::new().mode(0o700).create(&dir);
         // Only a folder that is ours and private (the loader asks for mode 0700).
         let ours = std::fs::symlink_metadata(&dir)
@@ -721,14 +798,33 @@ fn private_runtime_dir() {
     }
 }
 
-/// Runs the command line; an error is printed with its causes and gives exit status 1.
+/// An error with its causes, each cause left out when the text before already holds it
+/// (errors that print their source: "No such file or directory (os error 2)" once).
+fn error_text(e: &anyhow::Error) -> String {
+    let mut text = e.to_string();
+    for cause in e.chain().skip(1) {
+        let c = cause.to_string();
+        if !text.contains(&c) {
+            text = format!("{text}: {c}");
+        }
+    }
+    text
+}
+
+/// Runs the command line; an error is printed with its causes and gives exit status 1,
+/// or 130 when a signal asked the program to stop (an interrupted set-up ends as an error).
 fn main() -> ExitCode {
     private_runtime_dir();
+    interrupt::install();
     match main_result() {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::FAILURE
+            eprintln!("error: {}", error_text(&e));
+            if interrupt::requested() {
+                ExitCode::from(interrupt::EXIT_INTERRUPTED)
+            } else {
+                ExitCode::FAILURE
+            }
         }
     }
 }

@@ -6,6 +6,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use chute_formats::lock::WriteLock;
 use chute_formats::{
     BaseParticles, Compression, EndReason, EnergySample, FormatError, RunEnd, RunHeader, Species,
     Units, FORMAT_MAJOR, FORMAT_MINOR,
@@ -44,6 +45,9 @@ pub struct RunOptions {
     /// Energy samples of earlier parts, so that the regime monitor of a resumed run sees
     /// the whole run (and reaches the same decisions as an uninterrupted one).
     pub earlier_energy: Vec<Sample>,
+    /// Replace an existing output file (false: refuse one that holds any bytes, checked
+    /// under the file's write lock, so that of two runs started at once only one writes).
+    pub replace: bool,
 }
 
 impl RunOptions {
@@ -60,6 +64,7 @@ impl RunOptions {
             stop: Arc::new(AtomicBool::new(false)),
             record: true,
             earlier_energy: Vec::new(),
+            replace: true,
         }
     }
 }
@@ -225,6 +230,9 @@ pub enum RunError {
     /// The file could not be written.
     #[error(transparent)]
     Format(#[from] FormatError),
+    /// The output file exists and is not to be replaced.
+    #[error("{}: exists (written by another run meanwhile); nothing was replaced", .0.display())]
+    Exists(PathBuf),
 }
 
 /// The next step after `step` at which something is due, or `end`.
@@ -238,6 +246,22 @@ fn next_event(step: u64, end: u64, intervals: &[u64]) -> u64 {
 
 fn due(step: u64, interval: u64) -> bool {
     interval > 0 && step.is_multiple_of(interval)
+}
+
+/// The samples of earlier parts that an uninterrupted run's monitor would have seen by
+/// `start_step`: those on the energy cadence up to and including the start step (the
+/// resumed part does not write the sample at its checkpoint again, its predecessor did),
+/// without the extra sample an earlier part wrote at its own last step.
+fn earlier_samples(earlier: &[Sample], cfg: &RunConfig, start_step: u64) -> Vec<Sample> {
+    let dt = cfg.physics.dt;
+    earlier
+        .iter()
+        .filter(|s| {
+            let step = (s.time / dt).round() as u64;
+            step <= start_step && due(step, cfg.cadence.energy)
+        })
+        .copied()
+        .collect()
 }
 
 /// The first particle whose centre is below the wall, if any.
@@ -254,6 +278,8 @@ fn below_wall(state: &State, wall_y: Option<f64>) -> Option<(usize, f64)> {
 /// What a run writes and when: the output file's writer, the cadence (without frames when
 /// the run does not record), and the frames written so far.
 struct Recorder {
+    /// Held for the run: a second writer of the same file is refused with our pid.
+    _lock: WriteLock,
     writer: StreamWriter,
     cadence: Cadence,
     start_step: u64,
@@ -262,7 +288,8 @@ struct Recorder {
 }
 
 impl Recorder {
-    /// Creates the output file (and its folder) with the run's header.
+    /// Creates the output file (and its folder) with the run's header, once its write
+    /// lock is ours.
     fn open(
         cfg: &RunConfig,
         scene: &Scene,
@@ -277,6 +304,8 @@ impl Recorder {
                 source,
             })?;
         }
+        let lock = WriteLock::acquire(&opts.output)?;
+        refuse_existing(&opts.output, opts.replace)?;
         let writer = StreamWriter::create(
             &opts.output,
             header,
@@ -291,6 +320,7 @@ impl Recorder {
             ..cfg.cadence
         };
         Ok(Recorder {
+            _lock: lock,
             writer,
             cadence,
             start_step,
@@ -371,6 +401,16 @@ impl Recorder {
     }
 }
 
+/// Refuses to write over `output` when it holds bytes and `replace` is false (the file
+/// was there before its write lock was taken: another run wrote it).
+fn refuse_existing(output: &Path, replace: bool) -> Result<(), RunError> {
+    let len = std::fs::metadata(output).map_or(0, |m| m.len());
+    if replace || len == 0 {
+        return Ok(());
+    }
+    Err(RunError::Exists(output.to_path_buf()))
+}
+
 /// The blow-up of a particle whose centre is below the wall.
 fn leaked(step: u64, particle: usize, y: f64, wall_y: Option<f64>) -> EngineError {
     EngineError::BlowUp {
@@ -434,8 +474,8 @@ pub fn run(
     let start_step = state.step;
     let mut out = Recorder::open(cfg, scene, &header, opts, start_step)?;
     let mut monitor = Monitor::new(Drive::of_run(&header), cfg.monitor);
-    for s in opts.earlier_energy.iter().filter(|s| s.time < state.time) {
-        monitor.push(*s);
+    for s in earlier_samples(&opts.earlier_energy, cfg, start_step) {
+        monitor.push(s);
     }
     let mut p = Progress {
         started,
@@ -513,15 +553,6 @@ pub fn run(
         }
     }
     bar.finish_and_clear();
-    if matches!(outcome, Ok(EndReason::Completed))
-        && p.step > start_step
-        && cadence.checkpoint > 0
-        && !due(p.step, cadence.checkpoint)
-    {
-        // The final state, for `resume` to extend the run from its end and for a sweep's
-        // next angle to continue from it.
-        out.checkpoint(&engine.state(), engine)?;
-    }
 
     let verdict: Verdict = monitor.finish(p.step as f64 * scene.physics.dt);
     p.frames = out.frames;
@@ -532,7 +563,12 @@ pub fn run(
             particle,
             message,
         }) => {
-            let text = format!("blow-up at step {step}, particle {particle}: {message}");
+            // The engine stops inside a batch of steps: the file ends with the last sound
+            // state, that of the output step before.
+            let text = format!(
+                "blow-up at step {step}, particle {particle}: {message} (the file ends with the state of step {}, the last output step before it)",
+                p.step
+            );
             (
                 EndReason::BlowUp {
                     step,

@@ -34,6 +34,19 @@ pub enum SetupError {
     /// The assembled scene does not validate.
     #[error(transparent)]
     Scene(#[from] SceneError),
+    /// The flowing particles do not fit below the top of the box.
+    #[error("{0}")]
+    Room(String),
+    /// A signal asked the program to stop while the base settled.
+    #[error("interrupted while the base of {spheres} spheres settled (settling time {time:.1} of at most {limit} √(2R/g)): nothing was written or cached; run the command again")]
+    Interrupted {
+        /// Spheres of the settling slab.
+        spheres: usize,
+        /// Settling time reached, in its units √(2R/g).
+        time: f64,
+        /// Longest settling time.
+        limit: f64,
+    },
 }
 
 /// The rough base the scene asks for: from the cache when there, else made and cached.
@@ -56,8 +69,14 @@ pub fn base_spheres(
     }
     let base = make_base(spec, &cfg.physics)?;
     if let Some(p) = &path {
-        // A cache that cannot be written only costs the next run the relaxation again.
-        let _ = write_base(p, &base);
+        // A cache that cannot be written only costs the next run the settling again: said,
+        // not fatal.
+        if let Err(e) = write_base(p, &base) {
+            eprintln!(
+                "warning: base not cached in {} ({e}): the next run settles it again; give a writable --cache-dir or CHUTE_CACHE_DIR",
+                p.parent().unwrap_or(p).display()
+            );
+        }
     }
     Ok(base)
 }
@@ -69,15 +88,18 @@ pub fn cached_base_path(cfg: &RunConfig, cache_dir: Option<&Path>) -> Option<Pat
 }
 
 /// The default cache folder: `$CHUTE_CACHE_DIR`, else `$XDG_CACHE_HOME/chute`, else
-/// `~/.cache/chute`.
+/// `~/.cache/chute`; the last two only under a home (or cache home) folder that exists,
+/// so that a `HOME` pointing nowhere is not created.
 pub fn default_cache_dir() -> Option<PathBuf> {
     if let Some(d) = std::env::var_os("CHUTE_CACHE_DIR") {
         return Some(PathBuf::from(d));
     }
     if let Some(d) = std::env::var_os("XDG_CACHE_HOME") {
-        return Some(PathBuf::from(d).join("chute"));
+        let d = PathBuf::from(d);
+        return d.is_dir().then(|| d.join("chute"));
     }
-    std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache").join("chute"))
+    let home = PathBuf::from(std::env::var_os("HOME")?);
+    home.is_dir().then(|| home.join(".cache").join("chute"))
 }
 
 /// Hex digest naming a base: every input of [`make_base`] and the algorithm version (v2:
@@ -248,7 +270,14 @@ fn settled_slab(spec: &BaseSpec, chute: &Physics) -> Result<Vec<DVec3>, SetupErr
     let sphere = scene.physics.shapes[0].clone();
     let unit = sphere.mass() * 2.0 * sphere.radius;
     let mut landed = false;
-    for _ in 0..checks {
+    for k in 0..checks {
+        if crate::interrupt::requested() {
+            return Err(SetupError::Interrupted {
+                spheres: scene.len(),
+                time: k as f64 * SETTLE_CHECK_INTERVAL,
+                limit: SETTLE_MAX_TIME,
+            });
+        }
         engine.step(steps_per_check, false).map_err(settle_error)?;
         let mut state = engine.state();
         let energy = largest_kinetic_energy(&sphere, &state) / unit;
@@ -627,6 +656,26 @@ pub fn scene_from(
 /// [`base_spheres`]) and its particles inserted above it.
 pub fn build_scene(cfg: &RunConfig, cache_dir: Option<&Path>) -> Result<Scene, SetupError> {
     let base = base_spheres(cfg, cache_dir)?;
+    check_room(cfg, &base)?;
     let initial = insert_particles(cfg, &base);
     scene_from(cfg, base, initial)
+}
+
+/// Refuses to insert the particles when, above the base as made, their settled layer needs
+/// more height than the box has (the scene parser checked the same against a lower bound
+/// of the base).
+pub fn check_room(cfg: &RunConfig, base: &[BaseSphere]) -> Result<(), SetupError> {
+    let shape = cfg.shape();
+    let room = crate::config::Room {
+        count: cfg.count,
+        volume: shape.mass() / shape.density,
+        reach: shape.length(),
+        base: base_top(base),
+    };
+    let size = cfg.physics.box_size;
+    let needed = room.needed(size.x, size.z);
+    match room.shortfall(needed, size.y) {
+        Some(message) => Err(SetupError::Room(message)),
+        None => Ok(()),
+    }
 }

@@ -19,7 +19,8 @@ const TINY: &str = include_str!("../../scenes/tiny-spheres.toml");
 /// the size of the binary's start-up (6 MB measured), far below what any built scene takes.
 const REFUSED_RSS_KB: i64 = 40_000;
 
-/// How a finished child went: exit status, stdout, stderr, peak RSS (kB), wall time.
+/// How a finished child went: exit status, stdout, stderr, peak RSS (kB) of its own,
+/// wall time.
 struct Outcome {
     success: bool,
     stdout: String,
@@ -44,6 +45,7 @@ fn chute_sim(dir: &Path, args: &[&str], env: &[(&str, &str)]) -> Outcome {
     for (k, v) in env {
         command.env(k, v);
     }
+    let parent_peak_kb = own_peak_rss_kb();
     let mut child = command.spawn().unwrap();
     // Read both pipes to the end (the child has exited when they close), then reap it.
     let mut out = child.stdout.take().unwrap();
@@ -65,9 +67,21 @@ fn chute_sim(dir: &Path, args: &[&str], env: &[(&str, &str)]) -> Outcome {
         success: libc::WIFEXITED(status) && libc::WEXITSTATUS(status) == 0,
         stdout,
         stderr,
-        max_rss_kb: usage.ru_maxrss,
+        // The kernel's high-water mark of the child includes the memory of this test
+        // process, whose address space the child shares until its exec (std spawns with
+        // vfork semantics); only the excess over it is the child's own allocation, and
+        // that is what a refusal must keep small (a built scene takes gigabytes).
+        max_rss_kb: usage.ru_maxrss - parent_peak_kb.min(usage.ru_maxrss),
         wall: started.elapsed(),
     }
+}
+
+/// The peak RSS (kB) of this test process so far.
+fn own_peak_rss_kb() -> i64 {
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: a valid pointer to a writable rusage.
+    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut usage) };
+    usage.ru_maxrss
 }
 
 /// Writes the tiny scene with `from` replaced by `to` into `dir/name`.
@@ -211,6 +225,13 @@ fn plan_of_a_large_scene_within_the_limits_builds_nothing() {
         "{}",
         o.stdout
     );
+    // Not "engine memory: 0.000 MB": no engine was built to measure.
+    assert!(
+        o.stdout
+            .contains("engine memory: not measured (the engine was not built)"),
+        "{}",
+        o.stdout
+    );
     assert!(
         o.max_rss_kb < REFUSED_RSS_KB,
         "peak RSS {} kB",
@@ -251,7 +272,12 @@ fn the_footprint_grows_with_the_scene_and_never_overflows() {
     .unwrap();
     let f = Footprint::of(&huge, true);
     assert!(f.cpu_bytes.is_finite() && f.cpu_bytes > 1e12, "{f:?}");
-    assert!(f.check(&huge, &unlimited).is_ok());
+    // Within unlimited limits; refused only because 2·10⁹ spheres do not fit its box.
+    let e = f.check(&huge, &unlimited).unwrap_err();
+    assert!(
+        e.key == "box.size_in_lengths" && e.message.contains("2147483632 particles fill"),
+        "{e}"
+    );
 }
 
 /// A tmpfs of `kib` KiB mounted on a new folder under `dir`, unmounted on drop; `None`
@@ -429,6 +455,8 @@ fn a_quiet_cpu_run_prints_nothing_and_the_adapter_probe_is_silent() {
         "--duration",
         "0.05",
         "--quiet",
+        // The second run replaces the first one's run.mcap.
+        "--force",
     ];
     for backend in [None, Some("cpu")] {
         if let Some(b) = backend {
@@ -454,6 +482,8 @@ fn a_quiet_cpu_run_prints_nothing_and_the_adapter_probe_is_silent() {
             "gpu",
             "--duration",
             "0.05",
+            "-o",
+            "no-adapter.mcap",
         ],
         &[("WGPU_BACKEND", "dx12")],
     );
@@ -553,4 +583,529 @@ fn resume_checks_the_stored_scene_against_the_limits() {
         refused.stderr
     );
     assert!(!dir.path().join("tiny.part1.mcap").exists());
+}
+
+#[test]
+fn inputs_that_are_not_small_regular_files_are_refused_before_reading() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(
+        d.join("zero.toml"),
+        "scene = \"/dev/zero\"\n[axes]\nseeds = [1]\n",
+    )
+    .unwrap();
+    // One byte over the stated limit of 1 MiB: a comment, valid TOML if it were read.
+    std::fs::write(d.join("big.toml"), vec![b'#'; (1 << 20) + 1]).unwrap();
+    let device = "/dev/zero: is a character device, not a regular file";
+    let cases: [(&[&str], &[&str]); 6] = [
+        (&["run", "/dev/zero", "--quiet"], &[device, "scene file"]),
+        (&["plan", "/dev/zero"], &[device]),
+        (
+            &["sweep", "/dev/zero", "-o", "out"],
+            &[device, "sweep file"],
+        ),
+        (
+            &["sweep", "zero.toml", "-o", "out", "--emit", "slurm"],
+            &["zero.toml:1", "key `scene`", device],
+        ),
+        (&["plan", "."], &[".: is a folder"]),
+        (
+            &["run", "big.toml", "--quiet"],
+            &["big.toml: 1048577 bytes, more than the 1048576 bytes a scene file may have"],
+        ),
+    ];
+    for (args, wanted) in cases {
+        assert_refused(&chute_sim(d, args, &[]), wanted);
+    }
+    assert!(!d.join("run.mcap").exists());
+}
+
+#[test]
+fn sweeps_with_too_many_points_or_threads_are_refused_before_allocation() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("tiny.toml"), TINY).unwrap();
+    let sweep = |name: &str, axes: &str| {
+        let text = format!("scene = \"tiny.toml\"\n[axes]\n{axes}\n[run]\nduration = 0.02\n");
+        std::fs::write(d.join(name), text).unwrap();
+    };
+    sweep(
+        "fine.toml",
+        "inclination_deg = { from = 0.0, to = 89.0, step = 1e-9 }",
+    );
+    sweep(
+        "finer.toml",
+        "inclination_deg = { from = 0.0, to = 89.0, step = 1e-5 }",
+    );
+    let seeds: Vec<String> = (0..101).map(|k| k.to_string()).collect();
+    sweep(
+        "product.toml",
+        &format!(
+            "inclination_deg = {{ from = 20.0, to = 29.9, step = 0.1 }}\nseeds = [{}]",
+            seeds.join(", ")
+        ),
+    );
+    sweep("one.toml", "seeds = [1]");
+    let cases: [(&[&str], &[&str]); 6] = [
+        (
+            &["sweep", "fine.toml", "-o", "out"],
+            &[
+                "fine.toml:3",
+                "axes.inclination_deg",
+                "8.9000e10 angles",
+                "10000 points",
+            ],
+        ),
+        (
+            &["sweep", "finer.toml", "-o", "out", "--emit", "slurm"],
+            &["8.9000e6 angles"],
+        ),
+        (
+            &["sweep", "product.toml", "-o", "out"],
+            &[
+                "key `axes`",
+                "100 angles × 1 scenes × 1 ζ × 101 seeds make 10100 points",
+            ],
+        ),
+        (
+            &["sweep", "one.toml", "-o", "out", "--threads", "5000"],
+            &["--threads 5000: more than 4 per CPU"],
+        ),
+        (
+            &[
+                "sweep",
+                "one.toml",
+                "-o",
+                "out",
+                "--threads",
+                "2",
+                "--jobs",
+                "10000",
+            ],
+            &["--jobs 10000: more than 4 per CPU"],
+        ),
+        (
+            &["sweep", "one.toml", "-o", "out", "--threads", "0"],
+            &["--threads 0: give at least 1"],
+        ),
+    ];
+    for (args, wanted) in cases {
+        assert_refused(&chute_sim(d, args, &[]), wanted);
+    }
+    assert!(!d.join("out").exists(), "a refused sweep made its folder");
+}
+
+/// Runs `chute-sim` with `args` in `dir`, killed after `limit`: its exit status (`None`
+/// when killed) and stderr, for commands that used to hang.
+fn chute_sim_within(dir: &Path, args: &[&str], limit: Duration) -> (Option<i32>, String) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_chute-sim"))
+        .args(args)
+        .current_dir(dir)
+        .env("CHUTE_CACHE_DIR", dir.join("cache"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let started = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if started.elapsed() > limit {
+            child.kill().unwrap();
+            child.wait().unwrap();
+            return (None, String::new());
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut stderr).unwrap();
+    (child.wait().unwrap().code(), stderr)
+}
+
+#[test]
+fn windows_shorter_than_ten_energy_samples_are_refused_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let half = "duration = 0.5";
+    scene_with(
+        d,
+        "short.toml",
+        "duration = 1.0",
+        &format!("{half}\nwindow = 1e-12"),
+    );
+    scene_with(d, "ok.toml", "duration = 1.0", half);
+    // The energy interval of the tiny scene is 0.02 (rounded to whole steps: 0.020002).
+    let limit = Duration::from_secs(10);
+    let (code, err) = chute_sim_within(d, &["run", "short.toml", "--quiet"], limit);
+    assert_eq!(code, Some(1), "{err}");
+    for w in [
+        "short.toml:25",
+        "key `run.window`",
+        "value 1e-12",
+        "10 energy samples",
+        "0.200021",
+    ] {
+        assert!(err.contains(w), "no `{w}` in: {err}");
+    }
+    let (code, err) = chute_sim_within(d, &["run", "ok.toml", "-o", "ok.mcap", "--quiet"], limit);
+    assert_eq!(code, Some(0), "{err}");
+    let (code, err) = chute_sim_within(d, &["judge", "ok.mcap", "--window", "1e-9"], limit);
+    assert_eq!(code, Some(1), "{err}");
+    assert!(err.contains("--window 1e-9 spans fewer than 10"), "{err}");
+    // Ten samples are enough.
+    let (code, err) = chute_sim_within(d, &["judge", "ok.mcap", "--window", "0.2001"], limit);
+    assert_eq!(code, Some(0), "{err}");
+}
+
+#[test]
+fn an_overpacked_box_is_refused_by_plan_and_run_with_the_room_it_needs() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // 2000 spheres of l = 0.125 in a 3l × 3l × 3l box: V = 2000 · π/6 · l³ = 2.045, over
+    // 0.375² at a packing of 0.64 that is 22.73 high; with the base (at least one diameter,
+    // 0.125) and a particle length on top, 22.98, against a box top of 0.375.
+    let packed = scene_with(d, "packed.toml", "count = 96", "count = 2000");
+    let text = std::fs::read_to_string(&packed)
+        .unwrap()
+        .replace("[3.0, 32.0, 3.0]", "[3.0, 3.0, 3.0]");
+    std::fs::write(&packed, text).unwrap();
+    let wanted = [
+        "packed.toml:21",
+        "key `box.size_in_lengths`",
+        "2000 particles fill 22.7256 of height",
+        "22.9756 in all, but the box is 0.3750 high",
+        "`particles.count`",
+    ];
+    assert_refused(&chute_sim(d, &["plan", "packed.toml"], &[]), &wanted);
+    assert_refused(
+        &chute_sim(d, &["run", "packed.toml", "--quiet"], &[]),
+        &wanted,
+    );
+    assert!(!d.join("run.mcap").exists());
+    // The shipped tiny scene (96 spheres under a box 4.0 high) is accepted.
+    std::fs::write(d.join("tiny.toml"), TINY).unwrap();
+    let plan = chute_sim(d, &["plan", "tiny.toml"], &[]);
+    assert!(plan.success, "{}", plan.stderr);
+}
+
+/// Starts `chute-sim` with `args` in `dir` (stderr piped), sends it SIGTERM once `ready`
+/// holds (polled every 10 ms) and returns its exit code (`None`: killed by the signal)
+/// and stderr.
+fn terminated_when(dir: &Path, args: &[&str], ready: impl Fn() -> bool) -> (Option<i32>, String) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_chute-sim"))
+        .args(args)
+        .current_dir(dir)
+        .env("CHUTE_CACHE_DIR", dir.join("cache"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let started = Instant::now();
+    while !ready() {
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "ended before the signal"
+        );
+        assert!(started.elapsed() < Duration::from_secs(60), "never ready");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    // SAFETY: kill with the id of our own child, which has not been reaped yet.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
+    let stopped = Instant::now();
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut stderr).unwrap();
+    let status = child.wait().unwrap();
+    // The next check of the settling or output step of the run is milliseconds away.
+    assert!(
+        stopped.elapsed() < Duration::from_secs(10),
+        "{:?}",
+        stopped.elapsed()
+    );
+    (status.code(), stderr)
+}
+
+#[test]
+fn sigterm_while_the_base_settles_stops_with_status_130_and_writes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // A 24l × 24l slab (about 2300 spheres) settles for seconds on the CPU engine.
+    scene_with(d, "wide.toml", "[3.0, 32.0, 3.0]", "[24.0, 32.0, 24.0]");
+    let started = Instant::now();
+    let (code, err) = terminated_when(d, &["run", "wide.toml"], || {
+        started.elapsed() > Duration::from_millis(300)
+    });
+    assert_eq!(code, Some(130), "{err}");
+    // The phase is said before it starts, and how it was stopped after.
+    assert!(err.contains("settling the base: a slab of about"), "{err}");
+    assert!(err.contains("interrupted while the base of"), "{err}");
+    assert!(!d.join("run.mcap").exists());
+    assert!(std::fs::read_dir(d.join("cache")).map_or(true, |mut c| c.next().is_none()));
+}
+
+#[test]
+fn sigterm_while_stepping_checkpoints_ends_the_file_and_resume_continues() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    scene_with(d, "long.toml", "duration = 1.0", "duration = 1000.0");
+    let file = d.join("run.mcap");
+    // The run writes its header once set up; a few output steps later it is stepping.
+    let (code, err) = terminated_when(d, &["run", "long.toml", "--quiet"], || {
+        std::fs::metadata(&file).is_ok_and(|m| m.len() > 20_000)
+    });
+    assert_eq!(code, Some(130), "{err}");
+    let r = TrajectoryReader::open(&file).unwrap();
+    let end = r.run_end().unwrap().expect("an end record");
+    assert_eq!(end.reason, chute_formats::EndReason::Interrupted);
+    let checkpoint = r.last_checkpoint().unwrap().expect("a checkpoint");
+    assert_eq!(
+        checkpoint.step, end.step,
+        "the checkpoint is the state it stopped at"
+    );
+    let resumed = chute_sim(
+        d,
+        &[
+            "resume",
+            "run.mcap",
+            "--duration",
+            &format!("{}", end.time + 0.1),
+            "--quiet",
+        ],
+        &[],
+    );
+    assert!(resumed.success, "{}", resumed.stderr);
+}
+
+#[test]
+fn one_writer_per_file_and_neither_run_nor_resume_replaces_a_file_unasked() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("tiny.toml"), TINY).unwrap();
+    let quick = ["--duration", "0.3", "--quiet"];
+    let ok = |o: Outcome| assert!(o.success, "{}", o.stderr);
+    let refused = |o: Outcome, wanted: &str| {
+        assert!(!o.success, "accepted");
+        assert!(o.stderr.contains(wanted), "no `{wanted}` in: {}", o.stderr);
+    };
+    let run = |more: &[&str]| {
+        chute_sim(
+            d,
+            &[&["run", "tiny.toml", "-o", "a.mcap"], &quick[..], more].concat(),
+            &[],
+        )
+    };
+    ok(run(&[]));
+    refused(run(&[]), "a.mcap: exists; give --force to replace it");
+    ok(run(&["--force"]));
+    // A second resume of the same part would replace the first one's part.
+    ok(chute_sim(
+        d,
+        &["resume", "a.mcap", "--duration", "0.4", "--quiet"],
+        &[],
+    ));
+    let part1 = std::fs::read(d.join("a.part1.mcap")).unwrap();
+    refused(
+        chute_sim(d, &["resume", "a.mcap", "--quiet"], &[]),
+        "resume the latest part, `chute-sim resume a.part1.mcap`",
+    );
+    refused(
+        chute_sim(d, &["resume", "a.mcap", "-o", "tiny.toml", "--quiet"], &[]),
+        "tiny.toml: exists; resume never replaces a file",
+    );
+    assert_eq!(std::fs::read(d.join("a.part1.mcap")).unwrap(), part1);
+    assert!(!d.join("a.part2.mcap").exists());
+
+    // A run still writing b.mcap holds its lock: a second writer and a resume are refused
+    // with its pid, and a reader says the file is still being written.
+    scene_with(d, "long.toml", "duration = 1.0", "duration = 1000.0");
+    let file = d.join("b.mcap");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_chute-sim"))
+        .args(["run", "long.toml", "-o", "b.mcap", "--quiet"])
+        .current_dir(d)
+        .env("CHUTE_CACHE_DIR", d.join("cache"))
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let started = Instant::now();
+    while !std::fs::metadata(&file).is_ok_and(|m| m.len() > 20_000) {
+        assert!(started.elapsed() < Duration::from_secs(60), "never wrote");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let by = format!("being written by process {}", child.id());
+    let second = chute_sim(
+        d,
+        &["run", "long.toml", "-o", "b.mcap", "--force", "--quiet"],
+        &[],
+    );
+    refused(second, &format!("b.mcap: is {by}"));
+    refused(
+        chute_sim(d, &["resume", "b.mcap", "--quiet"], &[]),
+        &format!("b.mcap: is still {by}"),
+    );
+    let recovery = TrajectoryReader::open(&file)
+        .unwrap()
+        .recovery()
+        .cloned()
+        .unwrap();
+    assert_eq!(recovery.writer.and_then(|w| w.pid), Some(child.id()));
+    assert!(
+        recovery.warning.contains(&format!("still {by}")),
+        "{}",
+        recovery.warning
+    );
+    // SAFETY: our child, not reaped yet.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
+    assert_eq!(child.wait().unwrap().code(), Some(130));
+    let r = TrajectoryReader::open(&file).unwrap();
+    assert!(r.recovery().is_none() && r.run_end().unwrap().is_some());
+}
+
+#[test]
+fn messages_say_what_is_wrong_in_the_users_terms() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("tiny.toml"), TINY).unwrap();
+    let said = |args: &[&str]| {
+        let o = chute_sim(d, args, &[]);
+        (o.success, o.stderr + &o.stdout)
+    };
+    let (ok, _) = said(&[
+        "run",
+        "tiny.toml",
+        "--duration",
+        "0.3",
+        "-o",
+        "a.mcap",
+        "--quiet",
+    ]);
+    assert!(ok);
+    // Resuming a finished run, or to a length before its checkpoint, runs nothing new.
+    let (ok, e) = said(&["resume", "a.mcap", "--quiet"]);
+    assert!(
+        !ok && e.contains("a.mcap: the run completed at step"),
+        "{e}"
+    );
+    let (ok, e) = said(&["resume", "a.mcap", "--duration", "0.1", "--quiet"]);
+    assert!(
+        !ok && e.contains("ends at or before the checkpoint it would resume from"),
+        "{e}"
+    );
+    assert!(!d.join("a.part1.mcap").exists());
+    // `info` in words, not Rust's debug text.
+    let (ok, e) = said(&["info", "a.mcap", "--fast"]);
+    assert!(
+        ok && e.contains("end: completed at step") && e.contains("; regime "),
+        "{e}"
+    );
+    assert!(
+        !e.contains("Completed") && !e.contains("Undetermined"),
+        "{e}"
+    );
+    // The OS message once.
+    let (ok, e) = said(&["info", "missing.mcap"]);
+    assert!(
+        !ok && e.matches("No such file or directory").count() == 1,
+        "{e}"
+    );
+    // A trajectory through a FIFO is not "not an MCAP file".
+    let fifo = d.join("pipe.mcap");
+    let c = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
+    // SAFETY: a valid NUL-terminated path.
+    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+    let (ok, e) = said(&["info", "pipe.mcap"]);
+    assert!(
+        !ok && e.contains("pipe.mcap: invalid input: not a regular file"),
+        "{e}"
+    );
+    // Overflowing particles name the particle keys, not an output interval.
+    scene_with(d, "huge.toml", "zeta = 1.0", "zeta = 1e308");
+    let (ok, e) = said(&["plan", "huge.toml"]);
+    assert!(
+        !ok && e.contains("key `particles`: the time step Δt = NaN"),
+        "{e}"
+    );
+    assert!(!e.contains("output."), "{e}");
+    // A name without room for its parts is refused before the run, not at its resume.
+    let long = format!("{}.mcap", "n".repeat(245));
+    let (ok, e) = said(&["run", "tiny.toml", "-o", &long, "--quiet"]);
+    assert!(
+        !ok && e.contains("leaves no room for the names of its resumed parts"),
+        "{e}"
+    );
+    // A cache folder that cannot be made is said, and the run goes on.
+    let (ok, e) = said(&[
+        "run",
+        "tiny.toml",
+        "--duration",
+        "0.05",
+        "-o",
+        "c.mcap",
+        "--cache-dir",
+        "tiny.toml/cache",
+    ]);
+    assert!(
+        ok && e.contains("warning: base not cached in tiny.toml/cache"),
+        "{e}"
+    );
+    // A HOME that does not exist is not created for the cache.
+    let nowhere = d.join("nowhere");
+    let o = Command::new(env!("CARGO_BIN_EXE_chute-sim"))
+        .args([
+            "run",
+            "tiny.toml",
+            "--duration",
+            "0.05",
+            "-o",
+            "h.mcap",
+            "--quiet",
+        ])
+        .current_dir(d)
+        .env_remove("CHUTE_CACHE_DIR")
+        .env_remove("XDG_CACHE_HOME")
+        .env("HOME", &nowhere)
+        .env("TMPDIR", &nowhere)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(!nowhere.exists());
+}
+
+#[test]
+fn judge_says_when_earlier_parts_of_the_run_are_missing() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("tiny.toml"), TINY).unwrap();
+    let run = chute_sim(
+        d,
+        &[
+            "run",
+            "tiny.toml",
+            "--duration",
+            "0.3",
+            "-o",
+            "b.mcap",
+            "--quiet",
+        ],
+        &[],
+    );
+    assert!(run.success, "{}", run.stderr);
+    let resumed = chute_sim(
+        d,
+        &["resume", "b.mcap", "--duration", "0.5", "--quiet"],
+        &[],
+    );
+    assert!(resumed.success, "{}", resumed.stderr);
+    let whole = chute_sim(d, &["judge", "b.part1.mcap"], &[]);
+    assert!(
+        whole.success && !whole.stderr.contains("warning"),
+        "{}",
+        whole.stderr
+    );
+    std::fs::rename(d.join("b.mcap"), d.join("elsewhere.mcap")).unwrap();
+    let alone = chute_sim(d, &["judge", "b.part1.mcap"], &[]);
+    assert!(alone.success, "{}", alone.stderr);
+    assert!(
+        alone
+            .stderr
+            .contains("warning: b.mcap (an earlier part of its run) is not beside b.part1.mcap"),
+        "{}",
+        alone.stderr
+    );
 }

@@ -239,8 +239,12 @@ fn recovery_note(
                 p.message_count, p.last_time
             )
         });
+    let what = match report.writer {
+        Some(w) => format!("still being written by {w}: read up to its last complete chunk"),
+        None => "recovered from a killed run".to_string(),
+    };
     format!(
-        "{}: recovered from a killed run ({} complete chunks, {} messages kept, {} bytes lost): {}; {}",
+        "{}: {what} ({} complete chunks, {} messages kept, {} bytes lost): {}; {}",
         path.display(),
         report.complete_chunks,
         report.messages,

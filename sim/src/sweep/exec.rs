@@ -32,6 +32,37 @@ pub struct Settings {
     pub stop: Arc<AtomicBool>,
 }
 
+/// Most threads per CPU this process may use that `--threads` (and `--jobs`) may ask
+/// for: more only make the points wait for each other (`--threads 5000` on two cores
+/// waited 40 s before a 0.1 s point started).
+pub const MAX_THREADS_PER_CPU: usize = 4;
+
+impl Settings {
+    /// Refuses `--jobs` and `--threads` (when given) of zero or above
+    /// [`MAX_THREADS_PER_CPU`] per CPU of the `cpus` this process may use, before any
+    /// thread or pool is made.
+    pub fn check_counts(
+        jobs: usize,
+        threads: Option<usize>,
+        cpus: usize,
+    ) -> Result<(), SweepError> {
+        let most = MAX_THREADS_PER_CPU * cpus.max(1);
+        let named = [("--jobs", Some(jobs)), ("--threads", threads)];
+        for (option, value) in named {
+            match value {
+                Some(0) => return Err(SweepError::Usage(format!("{option} 0: give at least 1"))),
+                Some(n) if n > most => {
+                    return Err(SweepError::Usage(format!(
+                        "{option} {n}: more than {MAX_THREADS_PER_CPU} per CPU this process may use ({cpus} CPUs, at most {most}); more only make the points wait for each other"
+                    )))
+                }
+                _ => {}
+            }
+        }
+        Ok(())
+    }
+}
+
 /// How a point's run went in this invocation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Outcome {
@@ -211,22 +242,30 @@ pub fn run_to_end(
     report: &(dyn Fn(&Point, Event) + Sync),
 ) -> Result<Outcome, SweepError> {
     let started = Instant::now();
-    let result = match state_of(first) {
-        PointState::Finished(_) => Ok(Outcome::Skipped),
+    let ran = match state_of(first) {
+        PointState::Finished(_) => return Ok(Outcome::Skipped),
         PointState::Missing | PointState::Restart => {
             report(point, Event::Starting(&start.describe(first, dir)));
-            run_new(first, point, start, dir, settings).map(|s| outcome_of(&s))
+            run_new(first, point, start, dir, settings)
         }
         PointState::Resumable(part) => {
             report(
                 point,
                 Event::Starting(&format!("resuming from {}", dir.relative(&part))),
             );
-            run_resumed(&part, settings).map(|s| outcome_of(&s))
+            run_resumed(&part, settings)
         }
     };
-    let seconds = started.elapsed().as_secs_f64();
-    report(point, Event::Ended(result.as_ref().ok().copied(), seconds));
+    let result = match ran {
+        Err(e) if settings.stop.load(Ordering::SeqCst) && stopped_in_setup(&e) => {
+            Ok(Outcome::Interrupted)
+        }
+        other => other.map(|s| outcome_of(&s)),
+    };
+    report(
+        point,
+        Event::Ended(result.as_ref().ok().copied(), started.elapsed().as_secs_f64()),
+    );
     result
 }
 
@@ -235,6 +274,18 @@ fn outcome_of(summary: &RunSummary) -> Outcome {
         Outcome::Interrupted
     } else {
         Outcome::Finished
+    }
+}
+
+/// Whether `e` is a set-up (the base settling) stopped by a signal: the point has no file
+/// yet, or its last part is kept, and the next sweep starts or resumes it.
+fn stopped_in_setup(e: &SweepError) -> bool {
+    let interrupted =
+        |s: &crate::setup::SetupError| matches!(s, crate::setup::SetupError::Interrupted { .. });
+    match e {
+        SweepError::Setup(s) => interrupted(s),
+        SweepError::Resume(resume::ResumeError::Setup(s)) => interrupted(s),
+        _ => false,
     }
 }
 

@@ -11,6 +11,11 @@ use serde::Deserialize;
 use toml::{Spanned, Table, Value};
 
 use crate::config::{ConfigError, RunConfig, DEFAULT_SCENE};
+use crate::input::read_text;
+
+/// Most points a sweep may have (the product of its axes): each is a run of its own, and
+/// its scene is built and checked before the first point starts.
+pub const MAX_POINTS: usize = 10_000;
 
 /// Name of the built-in default scene in errors and in the table.
 pub const DEFAULT_SCENE_NAME: &str = "<built-in default>";
@@ -189,11 +194,11 @@ fn label(x: f64) -> String {
 impl Sweep {
     /// Reads and expands the sweep file at `path`.
     pub fn load(path: &Path) -> Result<Sweep, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+        let text = read_text(path, "sweep file").map_err(|e| ConfigError {
             file: path.display().to_string(),
             line: None,
             key: String::new(),
-            message: format!("cannot read the sweep file: {e}"),
+            message: e.to_string(),
         })?;
         Sweep::parse(path, &text)
     }
@@ -209,7 +214,10 @@ impl Sweep {
         let angles = inclinations(&ctx, axes.inclination_deg.as_ref())?;
         let zetas = zetas(&ctx, axes.zeta.as_ref())?;
         let seeds = seeds(&ctx, axes.seeds.as_ref())?;
+        refuse_two_lengths(&ctx, file.run.as_ref())?;
         let run = run_settings(file.run.as_ref());
+        let sizes = [angles.len(), bases.len(), zetas.len(), seeds.len()];
+        refuse_too_many(&ctx, sizes)?;
         let mut points = Vec::new();
         for angle in &angles {
             for base in &bases {
@@ -296,6 +304,23 @@ fn chains(points: &[Point], continuation: Continuation, angles: usize) -> Vec<Ve
         .collect()
 }
 
+/// Refuses a sweep whose axes (of these lengths) make more than [`MAX_POINTS`] points,
+/// before any point is made.
+fn refuse_too_many(ctx: &Ctx, sizes: [usize; 4]) -> Result<(), ConfigError> {
+    let total: f64 = sizes.iter().map(|&n| n as f64).product();
+    if total <= MAX_POINTS as f64 {
+        return Ok(());
+    }
+    let [angles, scenes, zetas, seeds] = sizes;
+    Err(ctx.error(
+        None,
+        "axes",
+        format!(
+            "{angles} angles × {scenes} scenes × {zetas} ζ × {seeds} seeds make {total} points, more than the {MAX_POINTS} a sweep may have: split it into several sweeps"
+        ),
+    ))
+}
+
 /// The base scenes: the `scenes` axis, else `scene`, else the built-in default.
 fn base_scenes(ctx: &Ctx, folder: &Path, f: &SweepFile) -> Result<Vec<BaseScene>, ConfigError> {
     if let (Some(list), Some(one)) = (&f.axes.scenes, &f.scene) {
@@ -338,17 +363,13 @@ fn base_scenes(ctx: &Ctx, folder: &Path, f: &SweepFile) -> Result<Vec<BaseScene>
     } else {
         "scene"
     };
+    refuse_same_stems(ctx, &files, key)?;
     files
         .into_iter()
         .map(|s| {
             let path = folder.join(s.get_ref());
-            let text = std::fs::read_to_string(&path).map_err(|e| {
-                ctx.error(
-                    Some(s.span()),
-                    key,
-                    format!("cannot read scene file {}: {e}", path.display()),
-                )
-            })?;
+            let text = read_text(&path, "scene file")
+                .map_err(|e| ctx.error(Some(s.span()), key, format!("{}: {e}", path.display())))?;
             Ok(BaseScene {
                 name: path.display().to_string(),
                 written: s.get_ref().clone(),
@@ -357,6 +378,27 @@ fn base_scenes(ctx: &Ctx, folder: &Path, f: &SweepFile) -> Result<Vec<BaseScene>
             })
         })
         .collect()
+}
+
+/// Refuses two scene files with the same file stem (`a/x.toml`, `b/x.toml`): a point's
+/// name holds the stem only, so their points would share names.
+fn refuse_same_stems(ctx: &Ctx, files: &[&Spanned<String>], key: &str) -> Result<(), ConfigError> {
+    let stem = |s: &Spanned<String>| Path::new(s.get_ref()).file_stem().map(|x| x.to_owned());
+    for (i, f) in files.iter().enumerate() {
+        let same = |e: &&&Spanned<String>| stem(e) == stem(f) && e.get_ref() != f.get_ref();
+        if let Some(earlier) = files[..i].iter().find(same) {
+            return Err(ctx.error(
+                Some(f.span()),
+                key,
+                format!(
+                    "`{}` and `{}` have the same file stem, which names their points: rename one",
+                    earlier.get_ref(),
+                    f.get_ref()
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 fn non_empty<T>(ctx: &Ctx, list: &Spanned<Vec<T>>, key: &str) -> Result<(), ConfigError> {
@@ -437,7 +479,14 @@ fn range(from: f64, to: f64, step: f64) -> Result<Vec<f64>, String> {
     if to < from {
         return Err(format!("`to` = {to} is below `from` = {from}"));
     }
-    let count = ((to - from) / step + 1e-9).floor() as usize + 1;
+    // Counted in reals before anything is allocated: a tiny step asks for billions.
+    let count = ((to - from) / step + 1e-9).floor() + 1.0;
+    if count > MAX_POINTS as f64 {
+        return Err(format!(
+            "from {from} to {to} in steps of {step} makes {count:.4e} angles, more than the {MAX_POINTS} points a sweep may have: give a larger step"
+        ));
+    }
+    let count = count as usize;
     // Each value from its index, not by repeated addition, and rounded to 12 significant
     // digits so that 24.0 + 3 · 0.1 is written 24.3 in the point's name and scene.
     Ok((0..count)
@@ -502,6 +551,21 @@ fn seeds(
 }
 
 /// The `[run]` keys, each a setting of the scene's `[run]` table.
+/// Refuses a `[run]` that gives both `steps` and `duration`: a point takes one run length
+/// (the sweep's replaces the scene's), and one of the two would be dropped without a word.
+fn refuse_two_lengths(ctx: &Ctx, run: Option<&Spanned<Table>>) -> Result<(), ConfigError> {
+    match run {
+        Some(r) if r.get_ref().contains_key("steps") && r.get_ref().contains_key("duration") => {
+            Err(ctx.error(
+                Some(r.span()),
+                "run.steps",
+                "give either `run.steps` or `run.duration` in the sweep's [run], not both".into(),
+            ))
+        }
+        _ => Ok(()),
+    }
+}
+
 fn run_settings(run: Option<&Spanned<Table>>) -> Vec<Setting> {
     let Some(run) = run else { return Vec::new() };
     run.get_ref()

@@ -175,13 +175,14 @@ pub fn command(args: &SweepArgs, stop: Arc<AtomicBool>) -> Result<Finish, SweepE
     if args.emit == Some(Emit::Slurm) {
         dir.prepare(&sweep)?;
         let script = emit_slurm(args, &sweep, root)?;
+        let q = |p: &Path| slurm::shell_quoted(&p.display().to_string());
         say(format!(
             "{}: {} array tasks; submit with `sbatch {}`, then `chute-sim sweep {} -o {} --collect`",
             script.display(),
             slurm_tasks(&sweep),
-            script.display(),
-            args.sweep.display(),
-            root.display()
+            q(&script),
+            q(&args.sweep),
+            q(root)
         ));
         return Ok(Finish::Done);
     }
@@ -189,6 +190,8 @@ pub fn command(args: &SweepArgs, stop: Arc<AtomicBool>) -> Result<Finish, SweepE
         dir.check(&sweep)?;
         return tabulate(&sweep, &dir, &say);
     }
+    // Checked before the sweep file's points are run or the folder is made.
+    Settings::check_counts(args.jobs, args.threads, available_threads())?;
     let chains = chosen_chains(&sweep, args)?;
     let points: Vec<&Point> = chains.iter().flatten().copied().collect();
     // Checked before the folder is made: a refused sweep leaves nothing behind.
