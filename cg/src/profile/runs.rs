@@ -220,7 +220,8 @@ fn steady_window(
     }
 }
 
-/// The warning for a file recovered from a killed run. The frames in the lost tail are
+/// The warning for a file recovered from a killed run, or still being written (its lock
+/// held). The frames in the lost tail are
 /// not counted: the unfinished chunk's bytes say nothing reliable about how many frames
 /// it held (its size on disk depends on when the kill came), so only the time of the last
 /// frame kept is given.

@@ -264,7 +264,10 @@ pub fn run_to_end(
     };
     report(
         point,
-        Event::Ended(result.as_ref().ok().copied(), started.elapsed().as_secs_f64()),
+        Event::Ended(
+            result.as_ref().ok().copied(),
+            started.elapsed().as_secs_f64(),
+        ),
     );
     result
 }

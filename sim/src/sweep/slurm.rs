@@ -221,10 +221,16 @@ mod tests {
         assert!(!s.contains("--time"));
         assert!(s.contains("'/opt/chute-sim' sweep '/s/sw.toml' -o '/o/d' --point"));
         assert!(s.contains("#SBATCH --signal=B:TERM@300\n"), "{s}");
-        let chains = SlurmOptions { by_chain: true, ..o };
+        let chains = SlurmOptions {
+            by_chain: true,
+            ..o
+        };
         let c = script(Path::new("/s/sw.toml"), Path::new("/o/d"), 2, &chains).unwrap();
         assert!(c.contains("#SBATCH --array=0-1\n"), "{c}");
-        assert!(c.contains("-o '/o/d' --chain \"$SLURM_ARRAY_TASK_ID\""), "{c}");
+        assert!(
+            c.contains("-o '/o/d' --chain \"$SLURM_ARRAY_TASK_ID\""),
+            "{c}"
+        );
     }
 
     #[test]
