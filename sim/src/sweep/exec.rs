@@ -243,7 +243,10 @@ pub fn run_to_end(
 ) -> Result<Outcome, SweepError> {
     let started = Instant::now();
     let ran = match state_of(first) {
-        PointState::Finished(_) => return Ok(Outcome::Skipped),
+        PointState::Finished(_) => {
+            report(point, Event::Ended(Some(Outcome::Skipped), 0.0));
+            return Ok(Outcome::Skipped);
+        }
         PointState::Missing | PointState::Restart => {
             report(point, Event::Starting(&start.describe(first, dir)));
             run_new(first, point, start, dir, settings)
