@@ -695,17 +695,22 @@ fn sweeps_with_too_many_points_or_threads_are_refused_before_allocation() {
     assert!(!d.join("out").exists(), "a refused sweep made its folder");
 }
 
-/// Runs `chute-sim` with `args` in `dir`, killed after `limit`: its exit status (`None`
-/// when killed) and stderr, for commands that used to hang.
-fn chute_sim_within(dir: &Path, args: &[&str], limit: Duration) -> (Option<i32>, String) {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_chute-sim"))
+/// Starts `chute-sim` with `args` in `dir`, its own base cache, stderr piped.
+fn spawn_chute_sim(dir: &Path, args: &[&str]) -> std::process::Child {
+    Command::new(env!("CARGO_BIN_EXE_chute-sim"))
         .args(args)
         .current_dir(dir)
         .env("CHUTE_CACHE_DIR", dir.join("cache"))
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
-        .unwrap();
+        .unwrap()
+}
+
+/// Runs `chute-sim` with `args` in `dir`, killed after `limit`: its exit status (`None`
+/// when killed) and stderr, for commands that used to hang.
+fn chute_sim_within(dir: &Path, args: &[&str], limit: Duration) -> (Option<i32>, String) {
+    let mut child = spawn_chute_sim(dir, args);
     let started = Instant::now();
     while child.try_wait().unwrap().is_none() {
         if started.elapsed() > limit {
@@ -790,14 +795,7 @@ fn an_overpacked_box_is_refused_by_plan_and_run_with_the_room_it_needs() {
 /// holds (polled every 10 ms) and returns its exit code (`None`: killed by the signal)
 /// and stderr.
 fn terminated_when(dir: &Path, args: &[&str], ready: impl Fn() -> bool) -> (Option<i32>, String) {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_chute-sim"))
-        .args(args)
-        .current_dir(dir)
-        .env("CHUTE_CACHE_DIR", dir.join("cache"))
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = spawn_chute_sim(dir, args);
     let started = Instant::now();
     while !ready() {
         assert!(

@@ -62,34 +62,71 @@ pub fn run_chain(
     settings: &Settings,
     report: &(dyn Fn(&Point, Event) + Sync),
 ) -> Result<Outcome, SweepError> {
-    let mut outcome = Outcome::Skipped;
+    let mut runner = Runner {
+        dir,
+        settings,
+        report,
+        outcome: Outcome::Skipped,
+    };
     for (k, point) in chain.iter().enumerate() {
         let source = k
             .checked_sub(1)
             .map(|j| chain[j])
             .filter(|s| settings.continuation && chosen_end(s, dir).is_some_and(|e| flows(&e)));
         let start = source.map_or(Start::Fresh, Start::After);
-        outcome = outcome.and(run_to_end(
-            &dir.run_file(point),
-            point,
-            start,
-            dir,
-            settings,
-            report,
-        )?);
-        if outcome == Outcome::Interrupted {
-            return Ok(outcome);
+        if runner.stopped_after(&dir.run_file(point), point, start)? {
+            break;
         }
-        if let Some(source) = source {
-            if verdict_of(&dir.run_file(point)) != chosen_verdict(source, dir) {
-                outcome = outcome.and(check_edge(chain, k, dir, settings, report)?);
-                if outcome == Outcome::Interrupted {
-                    return Ok(outcome);
-                }
-            }
+        let changed =
+            source.is_some_and(|s| verdict_of(&dir.run_file(point)) != chosen_verdict(s, dir));
+        if changed && runner.check_edge(chain, k)? {
+            break;
         }
     }
-    Ok(outcome)
+    Ok(runner.outcome)
+}
+
+/// The runs of one chain and how they went so far.
+struct Runner<'a> {
+    dir: &'a SweepDir,
+    settings: &'a Settings,
+    report: &'a (dyn Fn(&Point, Event) + Sync),
+    outcome: Outcome,
+}
+
+impl Runner<'_> {
+    /// Runs (or resumes, or skips) the run at `first`; whether an interrupt stopped it.
+    fn stopped_after(
+        &mut self,
+        first: &Path,
+        point: &Point,
+        start: Start,
+    ) -> Result<bool, SweepError> {
+        let ran = run_to_end(first, point, start, self.dir, self.settings, self.report)?;
+        self.outcome = self.outcome.and(ran);
+        Ok(self.outcome == Outcome::Interrupted)
+    }
+
+    /// The chain's verdict changed at point `k`: runs the continued points from `k` back
+    /// fresh, until one below `k` agrees with its continued run; whether an interrupt
+    /// stopped it.
+    fn check_edge(&mut self, chain: &[&Point], k: usize) -> Result<bool, SweepError> {
+        for j in (0..=k).rev() {
+            let (point, run) = (chain[j], self.dir.run_file(chain[j]));
+            if !is_continued(&run) {
+                break;
+            }
+            let check = self.dir.check_file(point);
+            (self.report)(point, Event::Added);
+            if self.stopped_after(&check, point, Start::Fresh)? {
+                return Ok(true);
+            }
+            if j < k && verdict_of(&check) == verdict_of(&run) {
+                break;
+            }
+        }
+        Ok(false)
+    }
 }
 
 impl Outcome {
@@ -101,41 +138,6 @@ impl Outcome {
             _ => Outcome::Skipped,
         }
     }
-}
-
-/// The chain's verdict changed at point `k`: runs the continued points from `k` back
-/// fresh, until one below `k` agrees with its continued run.
-fn check_edge(
-    chain: &[&Point],
-    k: usize,
-    dir: &SweepDir,
-    settings: &Settings,
-    report: &(dyn Fn(&Point, Event) + Sync),
-) -> Result<Outcome, SweepError> {
-    let mut outcome = Outcome::Skipped;
-    for j in (0..=k).rev() {
-        let point = chain[j];
-        if !is_continued(&dir.run_file(point)) {
-            break;
-        }
-        let check = dir.check_file(point);
-        report(point, Event::Added);
-        outcome = outcome.and(run_to_end(
-            &check,
-            point,
-            Start::Fresh,
-            dir,
-            settings,
-            report,
-        )?);
-        if outcome == Outcome::Interrupted {
-            return Ok(outcome);
-        }
-        if j < k && verdict_of(&check) == verdict_of(&dir.run_file(point)) {
-            break;
-        }
-    }
-    Ok(outcome)
 }
 
 /// Whether a run flowed at its end, so that the next angle may start from its state.
