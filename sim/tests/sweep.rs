@@ -674,6 +674,21 @@ fn a_chain_continues_only_from_flowing_angles_and_checks_its_edges_fresh() {
 }
 
 #[test]
+fn collect_from_a_folder_without_a_sweep_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    write_sweep(dir.path(), 0.1);
+    let out = sweep_command(dir.path(), &["sweep.toml", "-o", "nowhere", "--collect"])
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && said.contains("nowhere holds no sweep"),
+        "{said}"
+    );
+    assert!(!dir.path().join("nowhere").exists());
+}
+
+#[test]
 fn continuation_needs_angles_to_continue_along() {
     let dir = tempfile::tempdir().unwrap();
     write_base(dir.path());

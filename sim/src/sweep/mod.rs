@@ -187,6 +187,15 @@ pub fn command(args: &SweepArgs, stop: Arc<AtomicBool>) -> Result<Finish, SweepE
         return Ok(Finish::Done);
     }
     if args.collect {
+        if !root.join(dir::LOCK_FILE).is_file() {
+            return Err(SweepError::Usage(format!(
+                "{} holds no sweep (no {}): run `chute-sim sweep {} -o {}` first",
+                root.display(),
+                dir::LOCK_FILE,
+                slurm::shell_quoted(&args.sweep.display().to_string()),
+                slurm::shell_quoted(&root.display().to_string())
+            )));
+        }
         dir.check(&sweep)?;
         return tabulate(&sweep, &dir, &say);
     }
