@@ -1,8 +1,8 @@
 //! Flow regimes on small chutes of frictional spheres (model.md §7): a steep chute accelerates,
 //! a shallow one arrests. The fast pair runs in CI; the `#[ignore]`d pair repeats it on the
 //! reduced ζ = 1.01 scene (the default scene's depth) over a longer run
-//! (`cargo test --release -p chute-sim --test regimes -- --ignored`, about 2 minutes on two
-//! cores; 121 s measured).
+//! (`cargo test --release -p chute-sim --test regimes -- --ignored`: 28 s and 34 s
+//! measured on two cores, 24 December).
 
 mod common;
 
@@ -69,14 +69,16 @@ fn reduced_spheres(theta: f64) -> String {
 }
 
 #[test]
-#[ignore = "slow: about 2 minutes on 2 cores"]
+#[ignore = "slow: about half a minute on 2 cores"]
 fn reduced_table1_spheres_accelerate_when_steep() {
-    let (regime, detail) = regime_of(&reduced_spheres(40.0), 10.0);
+    // 20 time units: the judged window (the last 14.1) then holds the 5 blocks of 5
+    // correlation times (τ ≈ 0.3) that an acceleration's error needs; 10 left 3.
+    let (regime, detail) = regime_of(&reduced_spheres(40.0), 20.0);
     assert_eq!(regime, Regime::Accelerating, "{detail}");
 }
 
 #[test]
-#[ignore = "slow: about 2 minutes on 2 cores"]
+#[ignore = "slow: about half a minute on 2 cores"]
 fn reduced_table1_spheres_arrest_when_shallow() {
     let (regime, detail) = regime_of(&reduced_spheres(12.0), 10.0);
     assert_eq!(regime, Regime::Arrested, "{detail}");
