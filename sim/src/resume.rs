@@ -153,16 +153,20 @@ pub fn prepare(
     })
 }
 
+/// The existing part files of the run whose first part is `first`, in order.
+pub fn parts_of(first: &Path) -> Vec<PathBuf> {
+    (0..)
+        .map(|k| part_path(first, k))
+        .take_while(|p| p.exists())
+        .collect()
+}
+
 /// The last checkpoint of the run whose first part is `first`: that of its latest part
 /// that holds one. Checkpoints fall on whole multiples of the checkpoint interval only (so
 /// that a run extended with `resume` is the longer run bit for bit), so this is the run's
 /// state up to one interval before its end.
 pub fn final_checkpoint(first: &Path) -> Result<Checkpoint, ResumeError> {
-    let parts: Vec<PathBuf> = (0..)
-        .map(|k| part_path(first, k))
-        .take_while(|p| p.exists())
-        .collect();
-    for part in parts.iter().rev() {
+    for part in parts_of(first).iter().rev() {
         if let Some(c) = TrajectoryReader::open(part)?.last_checkpoint()? {
             return Ok(c);
         }

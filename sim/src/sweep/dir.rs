@@ -10,7 +10,7 @@ use sha2::{Digest, Sha256};
 
 use super::file::{Point, Sweep};
 use super::SweepError;
-use crate::resume::part_path;
+pub use crate::resume::parts_of;
 
 /// Name of the file that ties a folder to the points of one sweep.
 pub const LOCK_FILE: &str = "sweep-points.json";
@@ -162,14 +162,6 @@ impl SweepDir {
     pub fn state(&self, point: &Point) -> PointState {
         state_of(&self.run_file(point))
     }
-}
-
-/// The existing part files of the run whose first part is `first`, in order.
-pub fn parts_of(first: &Path) -> Vec<PathBuf> {
-    (0..)
-        .map(|k| part_path(first, k))
-        .take_while(|p| p.exists())
-        .collect()
 }
 
 /// Where the run whose first part is `first` stands, from its part files.

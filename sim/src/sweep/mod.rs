@@ -243,11 +243,10 @@ fn chosen_chains<'a>(
                 ))
             })?;
             if sweep.continuation != Continuation::None {
+                let chain = sweep.chain_of(k).unwrap_or(0);
                 return Err(SweepError::Usage(format!(
-                    "point {k} ({}) is in chain {} of a sweep with continuation, whose points run one after the other: run the chain with --chain {}",
-                    point.name,
-                    sweep.chain_of(k).unwrap_or(0),
-                    sweep.chain_of(k).unwrap_or(0)
+                    "point {k} ({}) is in chain {chain} of a sweep with continuation, whose points run one after the other: run the chain with --chain {chain}",
+                    point.name
                 )));
             }
             vec![k]
