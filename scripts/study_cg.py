@@ -1,0 +1,236 @@
+"""The study's coarse-graining: chute-cg over a steady run's averaging window and its blocks,
+bulk means of the profiles, and the layering of the solid fraction (used by scripts/study.py).
+
+Every number is read from chute-cg's outputs; the arithmetic here is bookkeeping on them:
+bulk means over the heights that hold the middle half of the flowing mass, spreads across
+widths, block standard errors, and a least-squares fit of the period-d oscillation of φ(y).
+"""
+
+import csv
+import json
+import math
+import os
+import subprocess
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+CG = Path(os.environ.get("CHUTE_CG", ROOT / "target" / "release" / "chute-cg"))
+
+# The bulk columns every analysis keeps (σ^c beside σ^k, so that their orders of magnitude
+# can be compared; the yy and zz components beside xx, as the paper discusses them).
+COLUMNS = ("sigma_k_xx", "sigma_k_yy", "sigma_k_zz", "T_k_xx", "sigma_c_xx", "sigma_c_yy", "D_y",
+           "V_x", "solid_fraction")
+# T^k_direct (a second pass over the frames) is computed for the whole window only.
+WHOLE_COLUMNS = COLUMNS + ("T_k_direct_xx",)
+# The two choices the paper leaves open: how a rod's mass is spread, and what velocity the
+# fluctuations are taken about (model.md §5). The study's default is the first of each.
+MASS_MODELS = ("segment", "point")
+VELOCITY_FIELDS = ("steady", "per-frame")
+
+
+def zeta_name(zeta: float) -> str:
+    """ζ as the scene files spell it: 1.01, 1.5, 2.0."""
+    return f"{zeta:.1f}" if round(zeta, 1) == zeta else f"{zeta:g}"
+
+
+def cg_profile(files, out: Path, widths, mass: str = "segment", kinetic: str = "steady",
+               window=None, plots: bool = True) -> dict:
+    """chute-cg profile into `out` (skipped when its metadata exists); returns the metadata.
+    `window` (t0, t1) overrides the recorded steady window (a block of it)."""
+    meta = out / "metadata.json"
+    if not meta.exists():
+        cmd = [str(CG), "profile", *map(str, files), "-o", str(out), "--quiet",
+               "--w", ",".join(f"{w:.6g}" for w in widths), "--mass", mass, "--kinetic", kinetic]
+        if window:
+            cmd += ["--t-min", repr(window[0]), "--t-max", repr(window[1]), "--no-direct"]
+        if window or not plots:
+            cmd.append("--no-plots")
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise SystemExit(f"study: chute-cg failed on {files[0]}:\n{proc.stderr}")
+    return json.loads(meta.read_text())
+
+
+def read_profiles(out: Path) -> dict:
+    """profiles.csv as {w: {column: [values]}} (empty cells are None)."""
+    by_w = {}
+    with (out / "profiles.csv").open() as f:
+        reader = csv.reader(f)
+        header = [h.split(" ")[0] for h in next(reader)]
+        for cells in reader:
+            w = float(cells[0])
+            cols = by_w.setdefault(w, {h: [] for h in header})
+            for h, c in zip(header, cells):
+                cols[h].append(float(c) if c else None)
+    return by_w
+
+
+def bulk_range(profiles: dict) -> tuple:
+    """Heights holding the middle half of the flowing mass (the smallest width's ρ)."""
+    cols = profiles[min(profiles)]
+    y, rho = cols["y"], [r or 0.0 for r in cols["rho"]]
+    total = sum(rho)
+    acc, lo, hi = 0.0, None, None
+    for yi, ri in zip(y, rho):
+        acc += ri
+        if lo is None and acc >= 0.25 * total:
+            lo = yi
+        if hi is None and acc >= 0.75 * total:
+            hi = yi
+    return lo, hi
+
+
+def bulk_mean(cols: dict, column: str, lo: float, hi: float) -> float:
+    vals = [v for y, v in zip(cols["y"], cols[column]) if lo <= y <= hi and v is not None]
+    return sum(vals) / len(vals)
+
+
+def steady_window(meta: dict) -> tuple:
+    """The averaging window chute-cg used: the steady window of the run's last part."""
+    for entry in reversed(meta["inputs"]):
+        if entry.get("steady_window"):
+            return tuple(float(t) for t in entry["steady_window"])
+    raise SystemExit(f"study: {meta['inputs'][0]['path']} recorded no steady window")
+
+
+def relative_spread(values: list) -> float:
+    """(max − min) / mean of the values."""
+    return (max(values) - min(values)) / (sum(values) / len(values))
+
+
+def std_error(values: list) -> float:
+    n = len(values)
+    mean = sum(values) / n
+    return math.sqrt(sum((v - mean) ** 2 for v in values) / (n - 1) / n)
+
+
+@dataclass
+class KineticAnalysis:
+    """Bulk kinetic and contact stresses against w for one steady run and one choice of mass
+    model and velocity field, over the whole steady window and over its blocks."""
+
+    widths: list
+    bulk: tuple
+    window: tuple
+    frames: int
+    whole: dict  # column → bulk mean per width
+    blocks: list  # per block: column → bulk mean per width
+    kernel_moment: list  # D_y of a point mass in a uniform region (the kernel's moment) per width
+    out: Path  # the chute-cg folder of the whole window
+
+    def spread(self, column: str, upto: int) -> tuple:
+        """Relative spread over widths [0, upto] and its standard error from the blocks (the
+        spread of each block: the widths share the particles, so this error is small)."""
+        value = relative_spread(self.whole[column][: upto + 1])
+        per_block = [relative_spread(b[column][: upto + 1]) for b in self.blocks]
+        return value, std_error(per_block)
+
+    def value_error(self, column: str, upto: int) -> float:
+        """The largest relative standard error, over widths [0, upto], of the bulk value itself
+        from its block means: the statistical error of the quantity that is compared."""
+        return max(self.error(column, i) / abs(self.whole[column][i]) for i in range(upto + 1))
+
+    def error(self, column: str, i: int) -> float:
+        """Standard error of the bulk value at width i from the block means."""
+        return std_error([b[column][i] for b in self.blocks])
+
+    def excess(self, over: str, under: str, i: int) -> tuple:
+        """(whole[over]/whole[under] − 1) at width i and its standard error over the blocks."""
+        ratios = [b[over][i] / b[under][i] - 1.0 for b in self.blocks]
+        return self.whole[over][i] / self.whole[under][i] - 1.0, std_error(ratios)
+
+
+def kinetic_analysis(files, out: Path, widths, blocks: int, mass: str = "segment",
+                     kinetic: str = "steady") -> KineticAnalysis:
+    """chute-cg over the run's steady window and over `blocks` equal sub-windows of it, with
+    one mass model and velocity field; bulk means over the middle half of the layer's mass."""
+    folder = out / f"{mass}-{kinetic}"
+    meta = cg_profile(files, folder, widths, mass, kinetic, plots=(mass, kinetic) == ("segment", "steady"))
+    prof = read_profiles(folder)
+    lo, hi = bulk_range(prof)
+    ws = sorted(prof)
+
+    def bulk(p, columns=COLUMNS):
+        return {c: [bulk_mean(p[w], c, lo, hi) for w in ws] for c in columns}
+
+    t0, t1 = steady_window(meta)
+    per_block = []
+    for b in range(blocks):
+        win = (t0 + (t1 - t0) * b / blocks, t0 + (t1 - t0) * (b + 1) / blocks)
+        block = folder / f"block-{b}"
+        cg_profile(files, block, widths, mass, kinetic, win)
+        per_block.append(bulk(read_profiles(block)))
+    moments = [m for _, m in sorted(meta["kernel_second_moments"])]
+    return KineticAnalysis(ws, (lo, hi), (t0, t1), meta["frames"], bulk(prof, WHOLE_COLUMNS), per_block, moments, folder)
+
+
+def analyses_of(files, out: Path, widths, blocks: int) -> dict:
+    """Every (mass model, velocity field) pair of one steady run: {(mass, kinetic): analysis}."""
+    return {(m, k): kinetic_analysis(files, out, widths, blocks, m, k)
+            for m in MASS_MODELS for k in VELOCITY_FIELDS}
+
+
+# ------------------------------------------------------------------------------------------
+# Layering: the period-d oscillation of φ(y) in the bulk
+
+
+# The amplitude from which a bulk counts as layered (see Layering.layered).
+LAYERED = 0.10
+
+
+@dataclass
+class Layering:
+    """The solid fraction's oscillation in the bulk at the smallest width: φ(y) fitted by
+    φ̄ + a cos(2π y/λ) + b sin(2π y/λ) over the bulk, for the λ near d that fits best."""
+
+    amplitude: float  # √(a² + b²) / φ̄
+    period: float  # λ / d
+    mean: float  # φ̄
+    heights: int  # grid points fitted
+    background: float  # the mean amplitude of the same fit at periods of 1.5–2.5 d
+
+    @property
+    def layered(self) -> bool:
+        """An oscillation at the period of a layer of at least 10 % of φ̄ and three times the
+        one at periods no layer has. Disordered dense flows give 2–7 % in the bulk at
+        w = d/20 (rods and spheres alike), the ordered near-sphere flows of earlier maps
+        about 25 %: the threshold sits between them."""
+        return self.amplitude > max(LAYERED, 3 * self.background)
+
+
+def fit_oscillation(y: list, phi: list, period: float) -> tuple:
+    """Least-squares φ̄, a, b of φ̄ + a cos(k y) + b sin(k y), k = 2π/period, and the residual."""
+    import numpy as np
+
+    k = 2 * math.pi / period
+    design = np.column_stack([np.ones(len(y)), np.cos(k * np.asarray(y)), np.sin(k * np.asarray(y))])
+    coef, *_ = np.linalg.lstsq(design, np.asarray(phi), rcond=None)
+    residual = float(np.sum((design @ coef - np.asarray(phi)) ** 2))
+    return float(coef[0]), float(coef[1]), float(coef[2]), residual
+
+
+def layering(profiles: dict, d: float) -> Layering | None:
+    """The bulk's layering at the smallest width of `profiles` (None without a bulk).
+
+    The period is searched over 0.8–1.2 d (layers of rods lying in the flow plane are a little
+    thinner than d, of tilted rods a little thicker): the one whose fit leaves the smallest
+    residual. Its background is the same fit at periods no layer has, where only the noise
+    of the profile and the layer's slow variation with height remain."""
+    w = min(profiles)
+    lo, hi = bulk_range(profiles)
+    cols = profiles[w]
+    pts = [(y, p) for y, p in zip(cols["y"], cols["solid_fraction"]) if lo <= y <= hi and p is not None]
+    if len(pts) < 8 or hi - lo < d:
+        return None
+    y, phi = [p[0] for p in pts], [p[1] for p in pts]
+    best = None
+    for k in range(41):
+        period = d * (0.8 + 0.01 * k)
+        mean, a, b, res = fit_oscillation(y, phi, period)
+        if best is None or res < best[-1]:
+            best = (period, mean, a, b, res)
+    period, mean, a, b, _ = best
+    off = [fit_oscillation(y, phi, d * (1.5 + 0.05 * k)) for k in range(21)]
+    background = sum(math.hypot(f[1], f[2]) / f[0] for f in off) / len(off)
+    return Layering(math.hypot(a, b) / mean, period / d, mean, len(pts), background)

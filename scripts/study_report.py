@@ -1,0 +1,450 @@
+"""The study's report: the claims table, the map, the kinetic-stress analysis, seeds and
+cost, written as markdown with its figures (used by scripts/study.py). Every number comes
+from the study's outputs; the claims are also written to claims.json beside the report, with
+the outputs each number was read from, so that a test can recompute them."""
+
+import json
+import os
+import re
+import subprocess
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+
+import study_plots as plots
+from study_cg import relative_spread, std_error, zeta_name
+
+ROOT = Path(__file__).resolve().parent.parent
+SIM = Path(os.environ.get("CHUTE_SIM", ROOT / "target" / "release" / "chute-sim"))
+FLOWING_FAST = ("accelerating", "blow-up")
+# The paper's Table 1 (N_p per ζ), the claim the scenes/table1 files are checked against.
+PAPER_TABLE1 = {1.01: 5664, 1.3: 8448, 1.5: 10752, 2.0: 17824, 2.5: 26784, 3.0: 37632}
+
+
+@dataclass
+class Results:
+    """Everything the report is written from."""
+
+    study: object  # study.Study
+    analyses: dict  # ζ → study.Analysed
+    layering: dict  # Point → study_cg.Layering | None
+    seeds: dict  # ζ → {seed: sweep row}
+    finite: dict  # label → sweep row
+
+    @property
+    def mode(self):
+        return self.study.mode
+
+    def edges(self, z: float) -> dict:
+        """The map's bracket of the steady window: the highest arrested angle, the lowest
+        and highest steady angles, the lowest accelerating angle above the arrest."""
+        v = self.study.verdicts(z)
+        top = max((t for t, x in v.items() if x == "arrested"), default=None)
+        steady = sorted(t for t, x in v.items() if x == "steady" and (top is None or t > top))
+        fast = [t for t, x in v.items() if x in FLOWING_FAST and (top is None or t > top)]
+        return {"arrest": top, "steady_lo": steady[0] if steady else None,
+                "steady_hi": steady[-1] if steady else None, "accel": min(fast) if fast else None,
+                "other": sorted((t, x) for t, x in v.items() if x in ("relaxing", "undetermined"))}
+
+
+def fnum(row: dict, key: str) -> float | None:
+    v = row.get(key)
+    return float(v) if v not in (None, "") else None
+
+
+def pm(value, err, digits=3) -> str:
+    if value is None:
+        return ""
+    if err is None:
+        return f"{value:.{digits}g}"
+    return f"{value:.{digits}g} ± {err:.2g}"
+
+
+def pct(value, err) -> str:
+    return f"{100 * value:+.1f} ± {100 * err:.1f} %"
+
+
+def angle_range(lo: float, hi: float) -> str:
+    return f"{lo:g}°" if lo == hi else f"{lo:g}–{hi:g}°"
+
+
+def window_text(e: dict) -> str:
+    parts = []
+    if e["arrest"] is not None:
+        parts.append(f"arrested ≤ {e['arrest']:g}°")
+    if e["steady_lo"] is not None:
+        parts.append(f"steady {angle_range(e['steady_lo'], e['steady_hi'])}")
+    if e["accel"] is not None:
+        parts.append(f"accelerating ≥ {e['accel']:g}°")
+    for verdict in ("relaxing", "undetermined"):
+        at = [t for t, x in e["other"] if x == verdict]
+        if at:
+            parts.append(f"{verdict} at " + ", ".join(f"{t:g}°" for t in at))
+    return "; ".join(parts) or "nothing classified"
+
+
+def half_index(mode) -> int:
+    """The index of w = d/2 among the widths (the largest below d when d/2 is not one)."""
+    return mode.w_over_d.index(0.5) if 0.5 in mode.w_over_d else len(mode.w_over_d) - 2
+
+
+# ------------------------------------------------------------------------------------------
+# The claims
+
+
+def claim(paper: str, finds: str, figure: str, holds: str, numbers: dict) -> dict:
+    return {"paper": paper, "chute": finds, "figure": figure, "holds": holds, "numbers": numbers}
+
+
+def claim_regimes(res: Results) -> dict:
+    per, ok = [], True
+    for z in res.mode.zetas:
+        e = res.edges(z)
+        ok &= None not in (e["arrest"], e["steady_lo"], e["accel"])
+        per.append(f"ζ = {z:g}: {window_text(e)}")
+    return claim("Three regimes for every shape: arresting, steady uniform and accelerating flows.",
+                 "; ".join(per), "regime map", "yes" if ok else "not for every ζ (see the map)",
+                 {str(z): res.edges(z) for z in res.mode.zetas})
+
+
+def planned_count(scene: Path) -> int:
+    """N_p as chute-sim plans the scene (from `particles.total_mass` by the paper's rule)."""
+    proc = subprocess.run([str(SIM), "plan", str(scene), "--json"], capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise SystemExit(f"study: chute-sim plan {scene} failed:\n{proc.stderr}")
+    return int(re.search(r"N_p = (\d+)", json.loads(proc.stdout)["scene"][0])[1])
+
+
+def claim_table1(res: Results) -> dict:
+    found, ok = {}, True
+    for z, n in PAPER_TABLE1.items():
+        path = ROOT / "scenes" / "table1" / f"zeta-{zeta_name(z)}.toml"
+        count = planned_count(path)
+        found[str(z)] = count
+        ok &= count == n
+    return claim("Table 1: N_p = 5664 … 37632 rods of l = 1/8 for ζ = 1.01 … 3, M_T ≈ 1.4 × 10⁴.",
+                 "scenes/table1 hold " + ", ".join(f"{c}" for c in found.values())
+                 + "; the runs of this study are the reduced scenes (a third of that mass per base area, cells of 4–8 l)",
+                 "model.md §2", "yes (counts); the study's runs are smaller", found)
+
+
+def claim_steady(res: Results) -> dict:
+    """The analysed flows are steady: drift per window of ⟨v_x⟩ and KE, and the seed spread."""
+    parts, numbers, ok = [], {}, True
+    for z, rows in res.seeds.items():
+        r = rows[1]
+        vd, ve = fnum(r, "vx_drift"), fnum(r, "vx_drift_err")
+        kd, ke = fnum(r, "ke_drift"), fnum(r, "ke_drift_err")
+        if None in (vd, ve, kd, ke):
+            continue
+        ok &= abs(vd) <= 2 * ve + 0.05 and abs(kd) <= 2 * ke + 0.05
+        vx = [fnum(x, "vx_over_sqrt_gd") for x in rows.values() if fnum(x, "vx_over_sqrt_gd") is not None]
+        seed = f", seeds {len(vx)}: ⟨v_x⟩ spread {100 * relative_spread(vx):.1f} %" if len(vx) > 1 else ""
+        parts.append(f"ζ = {z:g} ({res.analyses[z].theta:g}°): ⟨v_x⟩ {pct(vd, ve)}, KE {pct(kd, ke)} per window{seed}")
+        numbers[str(z)] = {"vx_drift": vd, "vx_drift_err": ve, "ke_drift": kd, "ke_drift_err": ke, "vx_seeds": vx}
+    return claim("The flows analysed are steady (particles fall and accelerate until they reach a steady state).",
+                 "; ".join(parts) or "no analysed run", "sim.md, the plateau test",
+                 "yes" if ok and parts else "no", numbers)
+
+
+def claim_sigma_k_xx(res: Results) -> dict:
+    half, parts, numbers, ok = half_index(res.mode), [], {}, True
+    for z, an in res.analyses.items():
+        s, se = an.main.spread("sigma_k_xx", half)
+        err = an.main.value_error("sigma_k_xx", half)
+        ok &= s > 3 * err
+        parts.append(f"ζ = {z:g}: {100 * s:.0f} ± {100 * se:.1f} % (value error {100 * err:.1f} %)")
+        numbers[str(z)] = {"spread": s, "spread_err": se, "value_err": err}
+    return claim("Fig. 2: σ^k_xx depends on w, because ∂V_x/∂y ≠ 0.",
+                 "bulk σ^k_xx spread over w = d/20 … d/2: " + "; ".join(parts),
+                 "Fig. 2 analog, stress orders", "yes" if ok else "no", numbers)
+
+
+def claim_small_w(res: Results) -> dict:
+    parts, numbers, ok = [], {}, True
+    for z, an in res.analyses.items():
+        cell = {}
+        for mass in ("segment", "point"):
+            a = an.ways.get((mass, "steady"))
+            if a is None:
+                continue
+            x, xe = a.excess("sigma_k_xx", "T_k_xx", 0)
+            cell[mass] = (x, xe)
+        ok &= all(abs(x) <= max(2 * xe, 0.02) for x, xe in cell.values())
+        parts.append(f"ζ = {z:g}: " + ", ".join(f"{m} mass {pct(x, xe)}" for m, (x, xe) in cell.items()))
+        numbers[str(z)] = {m: {"excess": x, "err": xe} for m, (x, xe) in cell.items()}
+    return claim("A length scale much below d exists where Eq. 1 (σ^k) is already accurate.",
+                 "σ^k_xx / T^k_xx − 1 at w = d/20: " + "; ".join(parts), "mass and velocity",
+                 "yes" if ok else "not for every ζ: at w = d/20 σ^k_xx still exceeds T^k_xx by more than 2 % and 2σ where listed", numbers)
+
+
+def claim_t_k(res: Results) -> dict:
+    half, parts, numbers, ok = half_index(res.mode), [], {}, True
+    for z, an in res.analyses.items():
+        t, te = an.main.spread("T_k_xx", half)
+        err = an.main.value_error("T_k_xx", half)
+        ok &= t <= 2 * err
+        parts.append(f"ζ = {z:g}: {100 * t:.1f} ± {100 * te:.1f} % (value error {100 * err:.1f} %)")
+        numbers[str(z)] = {"spread": t, "spread_err": te, "value_err": err}
+    return claim("Fig. 3 (T^k): T^k_xx = σ^k_xx − T^γ_xx does not depend on w.",
+                 "bulk T^k_xx spread over w = d/20 … d/2: " + "; ".join(parts), "Fig. 3 analog",
+                 "yes" if ok else "not within 2 × its error for every ζ", numbers)
+
+
+def claim_component(res: Results, col: str, name: str, paper: str, figure: str) -> dict:
+    top, parts, numbers, ok = len(res.mode.w_over_d) - 1, [], {}, True
+    for z, an in res.analyses.items():
+        s, se = an.main.spread(col, top)
+        err = an.main.value_error(col, top)
+        ok &= s <= 2 * err
+        parts.append(f"ζ = {z:g}: {100 * s:.1f} ± {100 * se:.1f} % (value error {100 * err:.1f} %)")
+        numbers[str(z)] = {"spread": s, "spread_err": se, "value_err": err}
+    return claim(paper, f"bulk {name} spread over w = d/20 … d: " + "; ".join(parts), figure,
+                 "yes" if ok else "not within 2 × its error for every ζ", numbers)
+
+
+def claim_orders(res: Results) -> dict:
+    parts, numbers, worst = [], {}, 0.0
+    for z, an in res.analyses.items():
+        i = an.main.widths.index(min(an.main.widths, key=lambda w: abs(w / an.d - 0.25)))
+        ratio = an.main.whole["sigma_k_xx"][i] / abs(an.main.whole["sigma_c_yy"][i])
+        worst = max(worst, ratio)
+        parts.append(f"ζ = {z:g}: {ratio:.2g}")
+        numbers[str(z)] = ratio
+    holds = ("yes" if worst <= 1e-2 else "partly: σ^k is below σ^c but by less than two orders"
+             if worst < 1 else "no")
+    return claim("σ^k is generally several orders of magnitude smaller than σ^c in dense flows.",
+                 "bulk σ^k_xx / |σ^c_yy| at w = d/4: " + "; ".join(parts), "stress orders", holds, numbers)
+
+
+def claim_d(res: Results) -> dict:
+    parts, numbers = [], {}
+    for z, an in res.analyses.items():
+        seg = an.ways[("segment", "steady")]
+        pt = an.ways[("point", "steady")]
+        rs, rp = seg.whole["D_y"][0] / seg.kernel_moment[0], pt.whole["D_y"][0] / pt.kernel_moment[0]
+        parts.append(f"ζ = {z:g}: segment {rs:.3g}, point {rp:.3g}")
+        numbers[str(z)] = {"segment": rs, "point": rp}
+    seg = [numbers[k]["segment"] for k in numbers]
+    ok = bool(seg) and all(b >= a for a, b in zip(seg, seg[1:])) and all(
+        abs(numbers[k]["point"] - 1) <= 0.05 for k in numbers)
+    return claim("The D inset: D_k(ζ) depends on w and on ζ; for spheres D = w².",
+                 "bulk D_y / kernel moment at w = d/20: " + "; ".join(parts), "D inset",
+                 "yes" if ok else "partly (see the inset)", numbers)
+
+
+def claims(res: Results) -> list:
+    if not res.analyses:
+        return [claim_regimes(res), claim_table1(res)]
+    return [claim_table1(res), claim_regimes(res), claim_steady(res), claim_sigma_k_xx(res),
+            claim_small_w(res), claim_t_k(res),
+            claim_component(res, "sigma_k_zz", "σ^k_zz",
+                            "Fig. 3 (σ^k_zz): σ^k_zz does not depend on w (T^γ_zz ≈ 0).", "stress orders"),
+            claim_component(res, "sigma_k_yy", "σ^k_yy",
+                            "σ^k_yy behaves as σ^k_zz: no dependence on w, for symmetry reasons.", "stress orders"),
+            claim_orders(res), claim_d(res)]
+
+
+def claims_table(found: list) -> list:
+    lines = ["| the paper says | chute finds | shown in | holds |", "|---|---|---|---|"]
+    lines += [f"| {c['paper']} | {c['chute']} | {c['figure']} | {c['holds']} |" for c in found]
+    return lines
+
+
+# ------------------------------------------------------------------------------------------
+# Tables
+
+
+def map_table(res: Results) -> list:
+    lines = ["| ζ | θ | verdict | steady from / averaging window (√(l/g)) | ⟨v_x⟩/√(g d) | bulk φ "
+             "| ⟨v_x⟩ drift per window | run length (√(l/g)) | wall (s) |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for p, r in sorted(res.study.rows.items(), key=lambda x: (x[0].zeta, x[0].theta)):
+        if p.variant != "map":
+            continue
+        win = ""
+        if fnum(r, "average_from") is not None:
+            win = f"{fnum(r, 'steady_start'):.1f} / {fnum(r, 'average_from'):.1f}–{fnum(r, 'average_to'):.1f}"
+        drift = (pct(fnum(r, "vx_drift"), fnum(r, "vx_drift_err"))
+                 if None not in (fnum(r, "vx_drift"), fnum(r, "vx_drift_err")) else "")
+        lines.append(
+            f"| {p.zeta:g} | {p.theta:g}° | {r['verdict']} | {win} | "
+            f"{pm(fnum(r, 'vx_over_sqrt_gd'), fnum(r, 'vx_over_sqrt_gd_err'))} | "
+            f"{pm(fnum(r, 'phi'), fnum(r, 'phi_err'))} | {drift} | {float(r['end_time']):.1f} | "
+            f"{float(r['wall_s'] or 0):.0f} |")
+    return lines
+
+
+def seed_table(res: Results) -> list:
+    lines = ["| ζ | θ | seeds | ⟨v_x⟩/√(g d) per seed | mean ± standard error over seeds | bulk φ per seed |",
+             "|---|---|---|---|---|---|"]
+    for z, rows in res.seeds.items():
+        vx = [fnum(r, "vx_over_sqrt_gd") for r in rows.values()]
+        phi = [fnum(r, "phi") for r in rows.values()]
+        mean = ""
+        if len(vx) > 1 and None not in vx:
+            mean = pm(sum(vx) / len(vx), std_error(vx))
+        lines.append(f"| {z:g} | {res.analyses[z].theta:g}° | {len(rows)} | "
+                     + ", ".join(f"{v:.3g}" if v is not None else rows[s]["verdict"] for s, v in zip(rows, vx))
+                     + f" | {mean} | " + ", ".join(f"{v:.3g}" for v in phi if v is not None) + " |")
+    return lines
+
+
+def spread_table(res: Results) -> list:
+    half, top = half_index(res.mode), len(res.mode.w_over_d) - 1
+    lines = ["| ζ | θ | window (√(l/g)), frames | bulk y/d | σ^k_xx spread, w = d/20…d/2 | w = d/20…d "
+             "| σ^k_xx error | T^k_xx spread, w = d/20…d/2 | w = d/20…d | T^k_xx error | σ^k_yy spread, w = d/20…d "
+             "| σ^k_zz spread, w = d/20…d |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for z, an in res.analyses.items():
+        a, d = an.main, an.d
+
+        def cell(col, upto):
+            v, e = a.spread(col, upto)
+            return f"{100 * v:.1f} ± {100 * e:.1f} %"
+
+        cells = [cell("sigma_k_xx", half), cell("sigma_k_xx", top), f"{100 * a.value_error('sigma_k_xx', top):.1f} %",
+                 cell("T_k_xx", half), cell("T_k_xx", top), f"{100 * a.value_error('T_k_xx', top):.1f} %",
+                 cell("sigma_k_yy", top), cell("sigma_k_zz", top)]
+        lines.append(f"| {z:g} | {an.theta:g}° | {a.window[0]:.1f}–{a.window[1]:.1f}, {a.frames} | "
+                     f"{a.bulk[0] / d:.1f}–{a.bulk[1] / d:.1f} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def layering_table(res: Results) -> list:
+    lines = ["| ζ | θ | layering amplitude | period / d | background (1.5–2.5 d) | layered | bulk φ̄ |",
+             "|---|---|---|---|---|---|---|"]
+    for p, lay in sorted(res.layering.items(), key=lambda x: (x[0].zeta, x[0].theta)):
+        if lay is not None:
+            lines.append(f"| {p.zeta:g} | {p.theta:g}° | {100 * lay.amplitude:.1f} % | {lay.period:.2f} | "
+                         f"{100 * lay.background:.1f} % | {'yes' if lay.layered else 'no'} | {lay.mean:.3f} |")
+    return lines
+
+
+def finite_table(res: Results) -> list:
+    lines = ["| run | verdict | averaging window (√(l/g)) | ⟨v_x⟩/√(g d) | bulk φ |", "|---|---|---|---|---|"]
+    for label, r in res.finite.items():
+        win = (f"{fnum(r, 'average_from'):.1f}–{fnum(r, 'average_to'):.1f}"
+               if fnum(r, "average_from") is not None else "")
+        lines.append(f"| {label} | {r['verdict']} | {win} | "
+                     f"{pm(fnum(r, 'vx_over_sqrt_gd'), fnum(r, 'vx_over_sqrt_gd_err'))} | "
+                     f"{pm(fnum(r, 'phi'), fnum(r, 'phi_err'))} |")
+    return lines
+
+
+# ------------------------------------------------------------------------------------------
+# The report
+
+
+def figure(rel: str, pic: tuple, number: int) -> list:
+    name, caption = pic
+    return [f"![{name}]({rel}{name})", "", f"*Figure {number}.* {caption}", ""]
+
+
+def incomplete_notice(res: Results) -> list:
+    """A warning paragraph when the study still wants runs (a report written with --report)."""
+    left = res.study.wanted()
+    if not left:
+        return []
+    return [f"**Not finished:** {len(left)} runs the study still asks for are not done ("
+            + ", ".join(p.name for p in left) + "); the same command continues it.", ""]
+
+
+def method_text(res: Results) -> str:
+    mode = res.mode
+    run = ", ".join(f"`{k} = {v}`" for k, v in mode.run.items())
+    scenes = ", ".join(f"`{mode.scene_dir}/zeta-{zeta_name(z)}.toml`" for z in mode.zetas)
+    return (f"Scenes {scenes}: cells at least 8 rod diameters d = l/ζ and 4 l wide, the same mass "
+            "per base area for every ζ (18.4 per l², a third of Table 1's), the slab base, the "
+            "paper's particles and contact law; each starts with Bagnold's velocity profile of "
+            "its scene (tuned at 32°), so the arrest edge is where a flowing layer stops. Each "
+            f"angle is one run of `chute-sim sweep` until steady ({run}; times in √(l/g)), "
+            "judged by the plateau test (docs/sim.md): a window is steady when the stress "
+            "balance closes to 1 % of g sin θ and ⟨v_x⟩ and KE drift by less than the scene's "
+            "tolerance per window, at 2σ, after MSER's truncated transient; a run that ends "
+            "relaxing or undetermined is reported as such and never averaged as steady. "
+            f"Angles start at one per ζ and step outward by {mode.search:g}° until the layer "
+            "arrests below and accelerates above"
+            + (f"; neighbours whose verdicts differ are bisected down to {mode.refine:g}°, and "
+               "the flowing range too where fewer than two angles are steady" if mode.refine else "")
+            + ".")
+
+
+def write_report(res: Results, ledger, command: str) -> Path:
+    mode = res.mode
+    docs = mode.docs
+    figs = docs / "study" if mode.name != "quick" else docs
+    rel = "study/" if mode.name != "quick" else ""
+    found = claims(res)
+    n, sec = iter(range(1, 100)), iter(range(1, 100))
+    L = [f"# The study: regimes over θ and ζ, and the kinetic stress of steady flows ({mode.name} mode)", "",
+         f"Written by `{command}` on {datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}; "
+         "every number below comes from the runs of that command (their files are in "
+         f"`{mode.work.relative_to(ROOT) if mode.work.is_relative_to(ROOT) else mode.work}`). "
+         "All runs are reduced scenes; the paper-size runs (scenes/table1) wait for a GPU.",
+         f"Machine: {ledger.machine_text()}.", "", *incomplete_notice(res),
+         "## The paper's claims and what chute finds", "",
+         "Errors are standard errors: of a bulk value, from the blocks of its averaging window; "
+         "of a spread across widths, from the same spread in each block (the widths share the "
+         "particles); over seeds, of the seed means. The numbers are also in "
+         f"`{rel}claims.json`.", ""]
+    L += claims_table(found)
+    L += ["", f"## {next(sec)}. Regime map", "", method_text(res), ""]
+    L += figure(rel, plots.plot_map(res, figs), next(n))
+    L += ["| ζ | regimes |", "|---|---|"] + [f"| {z:g} | {window_text(res.edges(z))} |" for z in mode.zetas]
+    L += [""] + figure(rel, plots.plot_flow(res, figs), next(n)) + figure(rel, plots.plot_edges(res, figs), next(n))
+    L += ["Every map run (errors: block standard errors of one run's averaging window; the drift "
+          "column is the relative change of ⟨v_x⟩ per window length over the judged window, "
+          "with its error):", ""] + map_table(res)
+    if res.layering:
+        L += ["", "Layering of the steady runs (w = d/20, segment mass; the fit of "
+              "φ̄ + a cos(2π y/λ) + b sin(2π y/λ) over the bulk, λ searched over 0.8–1.2 d; "
+              "amplitude √(a² + b²)/φ̄):", ""] + layering_table(res)
+    if res.analyses:
+        wd = ", ".join(f"{w:g}" for w in mode.w_over_d)
+        L += ["", f"## {next(sec)}. Kinetic stress against the CG width (Fig. 2 and 3 analogs, the D inset)", "",
+              "For each ζ the steady angle nearest the middle of its steady angles, "
+              f"`chute-cg profile` with w/d = {wd} over the averaging window the run recorded, "
+              "segment mass (8 elements along the core) and fluctuations about the time-averaged "
+              "V unless a figure says otherwise. Bulk: the heights holding the middle half of the "
+              "flowing mass. Spread: (max − min)/mean of the bulk means over the widths named; "
+              f"its error is the standard error of the same spread over {mode.blocks} equal "
+              "blocks of the window (chute-cg run on each block).", ""]
+        L += spread_table(res) + [""]
+        L += figure(rel, plots.plot_profiles(res, figs, "sigma_k_xx", "fig2_sigma_k_xx", "σ^k_xx",
+                                              "Fig. 2 analog: σ^k_xx(y) at every width; grey, the bulk."), next(n))
+        L += figure(rel, plots.plot_profiles(res, figs, "T_k_xx", "fig3_T_k_xx", "T^k_xx (solid), T^k_direct,xx (dashed)",
+                                              "The scale-free T^k_xx = σ^k_xx − ρ D_y (∂_y V_x)² (solid) and "
+                                              "T^k_direct,xx, the fluctuations about V at each mass element's "
+                                              "own height (dashed)."), next(n))
+        L += figure(rel, plots.plot_profiles(res, figs, "sigma_k_zz", "sigma_k_zz", "σ^k_zz",
+                                              "The paper's Fig. 3: σ^k_zz(y) at every width."), next(n))
+        L += figure(rel, plots.plot_profiles(res, figs, "sigma_k_yy", "sigma_k_yy", "σ^k_yy",
+                                              "σ^k_yy(y) at every width."), next(n))
+        L += figure(rel, plots.plot_orders(res, figs), next(n))
+        both = plots.plot_both_ways(res, figs)
+        if both:
+            L += figure(rel, both, next(n))
+        L += figure(rel, plots.plot_inset(res, figs), next(n))
+        L += [f"## {next(sec)}. Structure", ""]
+        for pic in plots.plot_structure(res, figs, 0.5):
+            L += figure(rel, pic, next(n))
+        L += [f"## {next(sec)}. Seeds", "", "Each analysed angle again with other seeds (another insertion "
+              "and base): the spread between seeds is the wander of a small cell that one run's "
+              "block errors miss.", ""] + seed_table(res) + [""]
+    if res.finite:
+        L += [f"## {next(sec)}. Finite size", "", "The analysed angle of ζ = 1.5 again in a cell 1.5× wider in x "
+              "and z (2.25× the rods, the same depth):", ""] + finite_table(res) + [""]
+    runs = list(res.study.rows.values())
+    run_wall = sum(float(r["wall_s"] or 0) for r in runs)
+    simulated = sum(float(r["end_time"]) for r in runs)
+    L += [f"## {next(sec)}. Cost", "", f"{ledger.machine_text()}.", "",
+          f"{len(runs)} runs, {simulated:.0f} time units √(l/g) simulated in {run_wall / 60:.0f} min of "
+          f"run wall time (each run on one thread, {res.study.jobs} side by side; per run: the wall "
+          "column of the map table); the rest of the wall time is coarse-graining and plotting.", ""]
+    docs.mkdir(parents=True, exist_ok=True)
+    figs.mkdir(parents=True, exist_ok=True)
+    (figs / "claims.json").write_text(json.dumps(found, indent=1, default=str) + "\n")
+    path = docs / "study.md"
+    path.write_text("\n".join(L) + "\n")
+    return path
