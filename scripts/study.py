@@ -73,6 +73,12 @@ class Mode:
     finite_size: bool
     docs: Path | None
     work: Path
+    # Fixed angles instead of the search and bisection (None: the map): one list for every
+    # ζ, or ζ → list.
+    angles: list | dict | None = None
+    # Whether the steady runs are coarse-grained for Fig. 2/3 (the upper-edge mode only
+    # measures their layering).
+    kinetic: bool = True
 
 
 ZETAS = [1.01, 1.3, 1.5, 2.0, 2.5, 3.0]
@@ -80,23 +86,37 @@ ZETAS = [1.01, 1.3, 1.5, 2.0, 2.5, 3.0]
 START_DEG = {1.01: 26.0, 1.3: 30.0, 1.5: 31.0, 2.0: 31.0, 2.5: 32.0, 3.0: 32.0}
 LOWEST_DEG, HIGHEST_DEG = 10.0, 60.0
 W_OVER_D = [0.05, 0.1, 0.25, 0.5, 1.0]
+# The upper-edge check: the 2000-sphere layer (ζ = 1.0, about 18 d deep) and ζ = 1.01 at
+# twice the reduced depth (about 13 d), around the reduced scene's upper steady angles.
+UPPER_EDGE_DEG = {1.0: [26.0, 27.0, 28.0, 29.0, 30.0], 1.01: [27.0, 28.0, 29.0, 30.0, 31.0]}
 # The mass model and velocity field shown both ways, for these ζ (item 3 of the study).
 BOTH_WAYS_ZETAS = (1.01, 3.0)
 
 
 def make_mode(args) -> Mode:
     if args.quick:
-        # Short runs judged on the default 14.1-unit windows: a test of the whole chain,
-        # whose verdicts are weaker than the full mode's.
-        mode = Mode("quick", [1.01, 1.5], "scenes/reduced", 4.0, None,
-                    {"max_duration": 60.0, "window": 14.142, "drift_tolerance": 0.05}, "cpu",
-                    W_OVER_D, 4, [1], False, None, ROOT / "out" / "study-quick")
+        # Short runs: a test of the whole chain, with more runs left relaxing or
+        # undetermined than the full mode has.
+        mode = Mode("quick", [1.01, 1.5], "scenes/reduced", 4.0, None, {"max_duration": 80.0},
+                    "cpu", W_OVER_D, 4, [1], False, None, ROOT / "out" / "study-quick")
+    elif args.upper_edge:
+        mode = Mode("upper-edge", [1.0, 1.01], "scenes/upper-edge", 2.0, None, {}, "cpu",
+                    W_OVER_D, 4, [1], False, ROOT / "docs", ROOT / "out" / "study-upper-edge",
+                    angles=UPPER_EDGE_DEG, kinetic=False)
     elif args.gpu:
         mode = Mode("gpu", ZETAS, "scenes/table1", 2.0, 0.5, {"max_duration": 300.0}, "gpu",
                     W_OVER_D, 5, [1, 2], True, ROOT / "docs", ROOT / "out" / "study-gpu")
     else:
         mode = Mode("full", ZETAS, "scenes/reduced", 2.0, 0.5, {"max_duration": 150.0}, "cpu",
                     W_OVER_D, 4, [1, 2], True, ROOT / "docs", ROOT / "out" / "study")
+    if args.zetas:
+        mode.zetas = args.zetas
+    if args.scene_dir:
+        mode.scene_dir = str(Path(args.scene_dir).resolve())
+    if args.angles:
+        mode.angles = sorted(args.angles)
+    if args.max_duration:
+        mode.run["max_duration"] = args.max_duration
     if args.work:
         mode.work = Path(args.work).resolve()
     if args.docs:
@@ -115,9 +135,11 @@ def scene_of(mode: Mode, zeta: float) -> dict:
 
 
 def diameter(mode: Mode, zeta: float) -> float:
-    """d = l/ζ of the scene's rods (model.md §2: ζ = l/(2r))."""
-    scene = scene_of(mode, zeta)
-    return scene["particles"]["length"] / scene["particles"]["zeta"]
+    """d = l/ζ of the scene's rods (model.md §2: ζ = l/(2r)), or 2r where the scene gives r."""
+    particles = scene_of(mode, zeta)["particles"]
+    if "radius" in particles:
+        return 2 * particles["radius"]
+    return particles["length"] / particles["zeta"]
 
 
 # ------------------------------------------------------------------------------------------
@@ -276,6 +298,9 @@ def map_wanted(mode: Mode, zeta: float, known: dict) -> list:
 
     A function of the verdicts alone, so a resumed study asks for the same points. The
     search and the bisection go on side by side, so that two runs can go at once."""
+    if mode.angles:
+        fixed = mode.angles.get(zeta, []) if isinstance(mode.angles, dict) else mode.angles
+        return [t for t in fixed if t not in known]
     if not known:
         return [START_DEG.get(zeta, 30.0)]
     want = search_wanted(mode, zeta, known)
@@ -294,6 +319,10 @@ class Study:
         self.jobs = jobs
         self.rows: dict[Point, dict] = {}
         self.started = time.monotonic()
+
+    def scene(self, zeta: float) -> Path:
+        """The scene file of ζ."""
+        return scene_file(self.mode, zeta)
 
     def verdicts(self, zeta: float, variant: str = "map") -> dict:
         return {p.theta: r["verdict"] for p, r in self.rows.items()
@@ -397,7 +426,7 @@ class Analysed:
 def analyse(study: Study) -> dict:
     """ζ → Analysed, for every ζ with a steady angle."""
     mode, out = study.mode, {}
-    for z in mode.zetas:
+    for z in mode.zetas if mode.kinetic else ():
         p = analysis_point(study, z)
         if p is None:
             continue
@@ -483,8 +512,16 @@ def run_study(args) -> int:
         print("study: interrupted; the same command continues where this stopped", file=sys.stderr)
         return 130
     ledger.close()
-    command = "scripts/study" + (" --quick" if args.quick else "") + (" --gpu" if args.gpu else "")
-    path = study_report.write_report(results, ledger, command)
+    command = "scripts/study" + "".join(f" --{m}" for m, on in (("quick", args.quick), ("gpu", args.gpu),
+                                                                 ("upper-edge", args.upper_edge)) if on)
+    if mode.name == "upper-edge":
+        full = argparse.Namespace(**{**vars(args), "upper_edge": False, "zetas": [1.01], "angles": None,
+                                     "work": args.reference, "scene_dir": None})
+        reference = Study(make_mode(full), jobs)
+        reference.load()
+        path = study_report.write_upper_edge(results, reference, ledger, command)
+    else:
+        path = study_report.write_report(results, ledger, command)
     print(f"study: wrote {path} ({ledger.machine_text()})", file=sys.stderr)
     return 0
 
@@ -509,9 +546,19 @@ def main() -> int:
     sub = parser.add_subparsers(dest="command")
     parser.add_argument("--quick", action="store_true", help="two ζ, 4° steps, short runs (< 15 min on 2 cores)")
     parser.add_argument("--gpu", action="store_true", help="paper-size scenes/table1 on the GPU engine")
+    parser.add_argument("--upper-edge", action="store_true",
+                        help="the near-sphere upper edge at two more depths (about 2 hours on 2 cores); writes docs/study-upper-edge.md")
+    parser.add_argument("--reference", default=str(ROOT / "out" / "study"),
+                        help="with --upper-edge: the full study's work folder, whose ζ = 1.01 runs are the shallow layer (default out/study)")
     parser.add_argument("--jobs", type=int, help="runs at a time (default: the CPU count)")
     parser.add_argument("--work", help="work folder (default out/study, out/study-quick, out/study-gpu)")
     parser.add_argument("--docs", help="folder of study.md (default docs/, for --quick the work folder's report/)")
+    floats = lambda s: [float(x) for x in s.split(",")]  # noqa: E731
+    parser.add_argument("--zetas", type=floats, help="only these ζ of the mode, e.g. 1.01,3.0")
+    parser.add_argument("--scene-dir", help="folder of the scenes zeta-Z.toml (default: the mode's, scenes/reduced)")
+    parser.add_argument("--angles", type=floats,
+                        help="run these angles for every ζ instead of the search (e.g. 27,28,29,30,31)")
+    parser.add_argument("--max-duration", type=float, help="longest run in √(l/g) (default: 150, --quick 80)")
     parser.add_argument("--report", action="store_true",
                         help="write the report from the finished runs only, running nothing (a study in parts: where it stands)")
     ks = sub.add_parser("kinetic-spread", help="spread across w of the bulk σ^k_xx and T^k_xx of a steady run")
@@ -522,8 +569,8 @@ def main() -> int:
     args = parser.parse_args()
     if args.command == "kinetic-spread":
         return kinetic_spread(args)
-    if args.quick and args.gpu:
-        parser.error("--quick and --gpu exclude each other")
+    if sum((args.quick, args.gpu, args.upper_edge)) > 1:
+        parser.error("--quick, --gpu and --upper-edge exclude each other")
     return run_study(args)
 
 

@@ -6,7 +6,7 @@ import csv
 import math
 from pathlib import Path
 
-from study_cg import read_profiles
+from study_cg import LAYERED, read_profiles
 
 STRESS = "M L⁻¹ T⁻²"
 VERDICT_STYLE = {
@@ -65,12 +65,15 @@ def plot_map(res, folder: Path) -> tuple:
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, 1.32), ncol=6, frameon=False)
     lay.set_xlabel("inclination θ (degrees)")
     lay.set_ylabel("layering of φ(y) (%)")
+    lay.axhline(100 * LAYERED, color="gray", ls="--", lw=1)
     lay.grid(alpha=0.3)
-    lay.legend(fontsize=7, ncol=3)
+    if lay.lines[1:]:
+        lay.legend(fontsize=7, ncol=3)
     caption = ("Top: chute-sim's verdict of every map run (the plateau test, docs/sim.md). "
                "Bottom: the layering of the steady runs, the amplitude of the period-≈d "
-               "oscillation of the bulk solid fraction at w = d/20 relative to its mean (a few "
-               "per cent is the noise of a disordered packing).")
+               "oscillation of the bulk solid fraction at w = d/20 relative to its mean; above "
+               "the dashed line (and three times the fit at periods no layer has) a bulk counts "
+               "as layered.")
     return save(fig, folder, "regime_map"), caption
 
 

@@ -4,6 +4,7 @@ from the study's outputs; the claims are also written to claims.json beside the 
 the outputs each number was read from, so that a test can recompute them."""
 
 import json
+import math
 import os
 import re
 import subprocess
@@ -107,12 +108,32 @@ def claim_regimes(res: Results) -> dict:
                  {str(z): res.edges(z) for z in res.mode.zetas})
 
 
-def planned_count(scene: Path) -> int:
-    """N_p as chute-sim plans the scene (from `particles.total_mass` by the paper's rule)."""
+def plan_lines(scene: Path) -> str:
+    """The scene as `chute-sim plan --json` describes it (its one parse of the scene)."""
     proc = subprocess.run([str(SIM), "plan", str(scene), "--json"], capture_output=True, text=True)
     if proc.returncode != 0:
         raise SystemExit(f"study: chute-sim plan {scene} failed:\n{proc.stderr}")
-    return int(re.search(r"N_p = (\d+)", json.loads(proc.stdout)["scene"][0])[1])
+    return "\n".join(json.loads(proc.stdout)["scene"])
+
+
+def planned_count(scene: Path) -> int:
+    """N_p as chute-sim plans the scene (from `particles.total_mass` by the paper's rule)."""
+    return int(re.search(r"N_p = (\d+)", plan_lines(scene))[1])
+
+
+def scene_row(zeta: float, scene: Path) -> str:
+    """One line of the scenes table: N_p, cell, mass per base area, start, plateau test."""
+    text = plan_lines(scene)
+    n = re.search(r"N_p = (\d+)", text)[1]
+    length = float(re.search(r" l = ([\d.e+-]+)", text)[1])
+    mass = float(re.search(r"total mass ([\d.e+-]+)", text)[1])
+    lx, _, lz = (float(v) for v in re.search(r"box: ([\d.]+) × ([\d.]+) × ([\d.]+)", text).groups())
+    start = re.search(r"start: ([^;]*);", text)[1]
+    window = float(re.search(r"regime windows of ([\d.]+)", text)[1])
+    drift = float(re.search(r"drift tolerance ([\d.]+)", text)[1])
+    return (f"| {zeta:g} | `{scene.relative_to(ROOT) if scene.is_relative_to(ROOT) else scene}` | {n} | "
+            f"{lx / length:g} l × {lz / length:g} l | {mass / (lx * lz) * length ** 2:.1f} | {start} | "
+            f"{window:.1f} | {100 * drift:g} % |")
 
 
 def claim_table1(res: Results) -> dict:
@@ -350,14 +371,18 @@ def incomplete_notice(res: Results) -> list:
             + ", ".join(p.name for p in left) + "); the same command continues it.", ""]
 
 
+def scenes_table(res: Results) -> list:
+    lines = ["| ζ | scene | N_p | cell | mass per base area (per l²) | start | plateau-test window (√(l/g)) "
+             "| drift tolerance per window |", "|---|---|---|---|---|---|---|---|"]
+    return lines + [scene_row(z, res.study.scene(z)) for z in res.mode.zetas]
+
+
 def method_text(res: Results) -> str:
     mode = res.mode
     run = ", ".join(f"`{k} = {v}`" for k, v in mode.run.items())
-    scenes = ", ".join(f"`{mode.scene_dir}/zeta-{zeta_name(z)}.toml`" for z in mode.zetas)
-    return (f"Scenes {scenes}: cells at least 8 rod diameters d = l/ζ and 4 l wide, the same mass "
-            "per base area for every ζ (18.4 per l², a third of Table 1's), the slab base, the "
-            "paper's particles and contact law; each starts with Bagnold's velocity profile of "
-            "its scene (tuned at 32°), so the arrest edge is where a flowing layer stops. Each "
+    return ("The scenes (the paper's particles and contact law on its slab base; Table 1 has "
+            "55.7 per l² in 16 l × 16 l cells). A start with Bagnold's profile is the scene's at "
+            "every angle, so there the arrest edge is where a flowing layer stops. Each "
             f"angle is one run of `chute-sim sweep` until steady ({run}; times in √(l/g)), "
             "judged by the plateau test (docs/sim.md): a window is steady when the stress "
             "balance closes to 1 % of g sin θ and ⟨v_x⟩ and KE drift by less than the scene's "
@@ -389,7 +414,7 @@ def write_report(res: Results, ledger, command: str) -> Path:
          "particles); over seeds, of the seed means. The numbers are also in "
          f"`{rel}claims.json`.", ""]
     L += claims_table(found)
-    L += ["", f"## {next(sec)}. Regime map", "", method_text(res), ""]
+    L += ["", f"## {next(sec)}. Regime map", "", method_text(res), ""] + scenes_table(res) + [""]
     L += figure(rel, plots.plot_map(res, figs), next(n))
     L += ["| ζ | regimes |", "|---|---|"] + [f"| {z:g} | {window_text(res.edges(z))} |" for z in mode.zetas]
     L += [""] + figure(rel, plots.plot_flow(res, figs), next(n)) + figure(rel, plots.plot_edges(res, figs), next(n))
@@ -446,5 +471,77 @@ def write_report(res: Results, ledger, command: str) -> Path:
     figs.mkdir(parents=True, exist_ok=True)
     (figs / "claims.json").write_text(json.dumps(found, indent=1, default=str) + "\n")
     path = docs / "study.md"
+    path.write_text("\n".join(L) + "\n")
+    return path
+
+
+# ------------------------------------------------------------------------------------------
+# The upper-edge report
+
+
+def solid_depth(scene: Path) -> float:
+    """The layer's solid depth in particle diameters: N_p V_p / (A d), its height at φ = 1."""
+    text = plan_lines(scene)
+    length = float(re.search(r" l = ([\d.e+-]+)", text)[1])
+    r = float(re.search(r" r = ([\d.e+-]+)", text)[1])
+    mass = float(re.search(r"total mass ([\d.e+-]+)", text)[1])
+    lx, _, lz = (float(v) for v in re.search(r"box: ([\d.]+) × ([\d.]+) × ([\d.]+)", text).groups())
+    volume = math.pi * r * r * (length - 2 * r) + 4 / 3 * math.pi * r ** 3
+    n = int(re.search(r"N_p = (\d+)", text)[1])
+    return n * volume / (lx * lz * 2 * r)
+
+
+def upper_edge_rows(study, layering: dict, label: str) -> list:
+    out = []
+    for p, r in sorted(study.rows.items(), key=lambda x: (x[0].zeta, x[0].theta)):
+        if p.variant != "map":
+            continue
+        lay = layering.get(p)
+        out.append(f"| {label(p.zeta)} | {p.theta:g}° | {r['verdict']} | "
+                   f"{pm(fnum(r, 'vx_over_sqrt_gd'), fnum(r, 'vx_over_sqrt_gd_err'))} | "
+                   f"{pm(fnum(r, 'phi'), fnum(r, 'phi_err'))} | "
+                   + (f"{100 * lay.amplitude:.1f} % ({'layered' if lay.layered else 'not layered'}) |" if lay else " |"))
+    return out
+
+
+def write_upper_edge(res: Results, reference, ledger, command: str) -> Path:
+    """docs/study-upper-edge.md: the near-sphere steady range at three depths."""
+    import study
+
+    scenes = {z: res.study.scene(z) for z in res.mode.zetas}
+    depth = {z: solid_depth(s) for z, s in scenes.items()}
+    shallow = reference.scene(1.01)
+    depth_ref = solid_depth(shallow)
+    names = {1.0: "spheres, 2000", 1.01: "ζ = 1.01, twice the reduced depth"}
+
+    def label(z):
+        return f"{names.get(z, f'ζ = {z:g}')} ({depth[z]:.1f} d)"
+
+    ref_layering = study.layerings(reference) if reference.rows else {}
+    L = ["# The near-sphere upper edge at three depths", "",
+         f"Written by `{command}` on {datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M UTC')} "
+         f"(work folder `{res.mode.work}`; the shallow layer's runs are the full study's, "
+         f"`{reference.mode.work}`). Machine: {ledger.machine_text()}.", "", *incomplete_notice(res),
+         "The reduced ζ = 1.01 layer of the study stays steady up to about 30°, where Silbert et "
+         "al. (2001) find steady flow of deep layers of spheres only up to about 26°. Here the "
+         "same protocol (until steady by the plateau test, docs/sim.md) runs on a layer twice as "
+         "deep and on the 2000-sphere layer of docs/sim.md; depth is the solid depth "
+         "N_p V_p/(A d), the layer's height at φ = 1 in particle diameters. Layering: the "
+         "amplitude of the period-≈d oscillation of the bulk φ(y) at w = d/20 (docs/study.md).", ""]
+    L += ["| ζ | scene | N_p | cell | mass per base area (per l²) | start | plateau-test window (√(l/g)) "
+          "| drift tolerance per window |", "|---|---|---|---|---|---|---|---|"]
+    L += [scene_row(z, s) for z, s in scenes.items()] + [scene_row(1.01, shallow), ""]
+    L += ["| layer (solid depth) | θ | verdict | ⟨v_x⟩/√(g d) | bulk φ | layering |", "|---|---|---|---|---|---|"]
+    L += upper_edge_rows(reference, ref_layering, lambda z: f"ζ = 1.01, reduced ({depth_ref:.1f} d)")
+    L += upper_edge_rows(res.study, res.layering, label)
+    L += ["", "Highest steady angle per layer: " + "; ".join(
+        f"{lab}: {max(s) if s else 'none'}" for lab, s in
+        [(f"reduced ζ = 1.01 ({depth_ref:.1f} d)", [t for t in study.steady_angles(reference, 1.01) if 27 <= t <= 31])]
+        + [(label(z), study.steady_angles(res.study, z)) for z in res.mode.zetas]) + ".", ""]
+    figs = res.mode.docs / "study"
+    name, caption = plots.plot_map(res, figs)
+    (figs / name).rename(figs / "upper_edge_map.png")
+    L += figure("study/", ("upper_edge_map.png", caption), 1)
+    path = res.mode.docs / "study-upper-edge.md"
     path.write_text("\n".join(L) + "\n")
     return path

@@ -648,6 +648,9 @@ pub struct Monitor {
     /// Check at which the first steady window and the flow after it, at least
     /// `average_duration` of it, were judged steady together: the run stops there.
     confirmed_at: Option<f64>,
+    /// First check at which the flow ran away: two consecutive disjoint windows both
+    /// accelerating, the later no less than the earlier (`until = "steady"` stops there).
+    runaway_at: Option<f64>,
     /// Every check so far, in time order (what `chute-sim judge --checks` lists).
     checks: Vec<Check>,
 }
@@ -664,6 +667,7 @@ impl Monitor {
             found_at: None,
             rest_at: None,
             confirmed_at: None,
+            runaway_at: None,
             checks: Vec::new(),
         }
     }
@@ -691,6 +695,13 @@ impl Monitor {
                 self.rest_at = Some(end);
             }
             self.confirm(end);
+            if stops
+                && self.found_at.is_none()
+                && self.runaway_at.is_none()
+                && self.runs_away(&v, start)
+            {
+                self.runaway_at = Some(end);
+            }
             self.checks.push(Check {
                 window: (start, end),
                 verdict: v,
@@ -720,6 +731,32 @@ impl Monitor {
         }
     }
 
+    /// Whether `latest` (the window that starts at `start`) and the window that ended at
+    /// `start` are both accelerating and the acceleration did not fall between them. A flow
+    /// that approaches a plateau, however slowly, accelerates less and less (by e^{−W/T}
+    /// per window W for a relaxation time T); one that keeps its acceleration over two
+    /// windows is not approaching one, and running it longer only costs time.
+    fn runs_away(&self, latest: &Verdict, start: f64) -> bool {
+        let margin = 1e-6 * self.settings.window / CHECKS_PER_WINDOW;
+        let Some(earlier) = self
+            .checks
+            .iter()
+            .rev()
+            .find(|c| (c.window.1 - start).abs() < margin)
+        else {
+            return false;
+        };
+        let accelerating = |v: &Verdict| {
+            (v.regime == Regime::Accelerating)
+                .then(|| v.statistics.as_ref().map(|s| s.acceleration.value))
+                .flatten()
+        };
+        matches!(
+            (accelerating(&earlier.verdict), accelerating(latest)),
+            (Some(a0), Some(a1)) if a1 >= a0
+        )
+    }
+
     /// Every check so far: the window judged and its verdict, in time order.
     pub fn checks(&self) -> &[Check] {
         &self.checks
@@ -727,10 +764,11 @@ impl Monitor {
 
     /// The time at which a run with `until = "steady"` should stop, once known: when the
     /// first steady window and at least `average_duration` after it were confirmed steady,
-    /// or when the bed came to rest.
+    /// when the bed came to rest, or when the flow ran away (two disjoint windows
+    /// accelerating, the later no less).
     pub fn stop_time(&self) -> Option<f64> {
         self.settings.average_duration?;
-        self.confirmed_at.or(self.rest_at)
+        self.confirmed_at.or(self.rest_at).or(self.runaway_at)
     }
 
     /// The final verdict of a run that ended at `t_end`. With `until = "steady"` and a

@@ -337,3 +337,53 @@ fn non_finite_samples_are_never_steady_and_do_not_panic() {
         assert_ne!(m.finish(60.0).regime, Regime::Steady);
     }
 }
+
+/// The time a monitor with `until = "steady"` (averaging 20 after the first steady window)
+/// stops the run of samples `s`, if it does.
+fn stop_of(s: &[Sample], window: f64) -> Option<f64> {
+    let mut m = Monitor::new(drive(), settings(window, Some(window)));
+    for x in s {
+        m.push(*x);
+        if let Some(t) = m.stop_time() {
+            return Some(t);
+        }
+    }
+    None
+}
+
+#[test]
+fn a_flow_that_keeps_accelerating_stops_after_two_accelerating_windows() {
+    // a = 5 % of g sin θ throughout: every window from the first is accelerating, so the
+    // run stops at the end of the second (t = 40 with windows of 20, checked every 5).
+    let s = flow(150.0, 0.02, 21, |t| 1.0 + creep(0.05) * t);
+    let stop = stop_of(&s, 20.0).expect("stops");
+    assert!((stop - 40.0).abs() < 1e-6, "stop at {stop}");
+    let mut m = Monitor::new(drive(), settings(20.0, Some(20.0)));
+    s.iter()
+        .take_while(|x| x.time <= stop)
+        .for_each(|x| m.push(*x));
+    assert_eq!(m.finish(stop).regime, Regime::Accelerating);
+}
+
+#[test]
+fn a_relaxation_to_a_plateau_is_not_stopped_as_a_runaway() {
+    // v → 2 with a time constant of 20 (one window): a/(g sin θ) = 1.5/20 e^{−t/20}/0.42,
+    // 18 % at the start, below the 1 % tolerance after t ≈ 57, so the first windows
+    // accelerate, each by e^{−1} less than the one before. The monitor must wait for the
+    // plateau: steady, never stopped while still accelerating.
+    for seed in 30..36 {
+        let s = flow(200.0, 0.02, seed, |t| 2.0 - 1.5 * (-t / 20.0).exp());
+        let stop = stop_of(&s, 20.0).expect("finds the plateau");
+        let mut m = Monitor::new(drive(), settings(20.0, Some(20.0)));
+        s.iter()
+            .take_while(|x| x.time <= stop)
+            .for_each(|x| m.push(*x));
+        let v = m.finish(stop);
+        assert_eq!(
+            v.regime,
+            Regime::Steady,
+            "seed {seed}: stop at {stop}: {}",
+            v.detail
+        );
+    }
+}
