@@ -1,0 +1,181 @@
+"""The Python reader against the Rust side on a file chute-sim wrote: chute-sim's own summary
+of the run (`run --json`) and chute-sim's reader (`info --frames --energy`); the command
+line; and `pip install` of the package."""
+
+import filecmp
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import chute_formats
+from chute_formats.trajectory import read
+
+PACKAGE = Path(chute_formats.__file__).resolve().parent
+REPOSITORY = PACKAGE.parents[2]
+
+
+def info(sim, path):
+    """`chute-sim info --frames --energy` of the file: (first line, end line, particle frame
+    rows, contact frame rows, energy rows), the rows as lists of floats."""
+    text = subprocess.run([sim, "info", "--frames", "--energy", path], capture_output=True, text=True,
+                          check=True).stdout
+    lines = text.splitlines()
+    sections, current = {}, None
+    for line in lines:
+        if line.startswith("# particle frames"):
+            current = sections.setdefault("particles", [])
+        elif line.startswith("# contact frames"):
+            current = sections.setdefault("contacts", [])
+        elif line.startswith("# time"):
+            current = sections.setdefault("energy", [])
+        elif current is not None and line.strip():
+            current.append([float(x) for x in line.split()])
+    end = next(line for line in lines if line.startswith("end: "))
+    assert set(sections) == {"particles", "contacts", "energy"}, text
+    return lines[0], end, sections["particles"], sections["contacts"], sections["energy"]
+
+
+def test_reader_agrees_with_what_chute_sim_says_it_wrote(simulated):
+    path, summary = simulated
+    t = read(path)
+    h, end = t["header"], t["run_end"]
+    assert h["run_id"] == summary["run_id"] and h["part"] == summary["part"]
+    assert len(h["particle_species"]) == summary["particles"] == 96
+    assert len(t["steps"]) == summary["particle_frames"] == 41
+    assert len(t["contacts"]["steps"]) == summary["contact_frames"] == 4
+    assert t["positions"].shape == t["velocities"].shape == (41, 96, 3)
+    assert t["orientations"].shape == (41, 96, 4)
+    assert (end["step"], end["time"]) == (summary["step"], summary["time"])
+    assert end["reason"].lower() == summary["reason"]
+    assert end["regime"].lower() == summary["regime"]
+    assert end["regime_detail"] == summary["regime_detail"]
+    # The last sample's (translational + rotational) / N: the same f64 operations on the
+    # same f64 values, so equal exactly.
+    e = t["energy"]
+    assert (e["translational"][-1] + e["rotational"][-1]) / 96 == summary["kinetic_energy_per_particle"]
+    assert t["cut_short"] is None
+
+
+def test_reader_agrees_with_the_rust_reader_frame_by_frame(sim, trajectory):
+    first, end_line, frames, contacts, energy = info(sim, trajectory)
+    t = read(trajectory)
+    h, n = t["header"], len(t["header"]["particle_species"])
+    assert f"run {h['run_id']:x} part {h['part']}, {n} particles, {len(h['base_radii'])} base spheres" in first
+
+    # Particle frames: step exactly; time, lowest and highest centre to the printed 5
+    # decimals (half a unit of the last place: 5e-6). Rust's mean v_x is an f32 sum of 96
+    # f32 values: up to 96 roundings of 6e-8 relative of a partial sum below 96 * 0.4,
+    # i.e. 2.3e-6 in the mean, on top of the printing's 5e-6.
+    rows = np.array(frames)
+    assert rows.shape == (41, 5)
+    assert np.array_equal(rows[:, 0], t["steps"].astype(np.float64))
+    y = t["positions"][:, :, 1]
+    for column, ours, tolerance in [(1, t["times"], 5e-6), (2, y.min(axis=1), 5e-6), (3, y.max(axis=1), 5e-6),
+                                    (4, t["velocities"][:, :, 0].astype(np.float64).mean(axis=1), 5e-6 + 2.3e-6)]:
+        assert np.max(np.abs(rows[:, column] - ours)) <= tolerance, column
+
+    # Contact frames: step and number of contacts exactly.
+    c = t["contacts"]
+    assert [r[0] for r in contacts] == [float(s) for s in c["steps"]]
+    assert [r[2] for r in contacts] == [len(i) for i in c["i"]]
+    assert [len(i) for i in c["i"]][-1] > 10, "the spheres have landed: the last frame holds contacts"
+    assert all(len(c[k][f]) == len(c["i"][f]) for k in ["j", "force", "point"] for f in range(len(c["i"])))
+
+    # Energy samples: time to 5 decimals; KE, rotational KE per particle, mean v_x and the
+    # traction to the printed 7 significant digits (5e-7 relative); an exact zero prints as
+    # zero.
+    e = t["energy"]
+    rows = np.array(energy)
+    assert rows.shape == (len(e["times"]), 7) and len(rows) == 101
+    assert np.max(np.abs(rows[:, 0] - e["times"])) <= 5e-6
+    ours = np.column_stack([(e["translational"] + e["rotational"]) / n, e["rotational"] / n,
+                            e["mean_velocity_x"], e["base_traction"]])
+    assert np.all(np.abs(rows[:, 1:] - ours) <= 5e-7 * np.abs(ours))
+    assert np.count_nonzero(e["base_traction"][:, 1]) > 0, "the landed spheres push on the base"
+
+    end = t["run_end"]
+    assert end_line.startswith(f"end: {end['reason'].lower()} at step {end['step']} ")
+    assert f"regime {end['regime'].lower()}: {end['regime_detail']}" in end_line
+
+
+def test_the_header_holds_the_scene(trajectory):
+    h = read(trajectory)["header"]
+    assert "tiny: 96 spheres" in h["scene_text"]
+    assert h["inclination_deg"] == 25.0 and h["seed"] == 1
+    assert h["periodic"] == [True, False, True]
+    # The scene's box is 3 x 32 x 3 particle lengths of l = 0.125.
+    assert h["box_size"] == [0.375, 4.0, 0.375]
+    (species,) = h["species"]
+    assert species["radius"] == 0.0625 and species["core_length"] == 0.0
+    assert h["contact_law"]["mu"] == 0.5 and h["contact_law"]["e_n"] == 0.88
+
+
+def test_the_script_and_the_module_print_the_same_digest(trajectory):
+    script = subprocess.run([sys.executable, REPOSITORY / "scripts" / "read_trajectory.py", "--json", trajectory],
+                            capture_output=True, text=True, check=True).stdout
+    module = subprocess.run([sys.executable, "-m", "chute_formats.trajectory", "--json", trajectory],
+                            capture_output=True, text=True, check=True, cwd=PACKAGE.parent).stdout
+    assert json.loads(script) == json.loads(module)
+    assert json.loads(script)["frames"] == 41
+    usage = subprocess.run([sys.executable, REPOSITORY / "scripts" / "read_trajectory.py"], capture_output=True,
+                           text=True)
+    assert usage.returncode == 2 and "--json FILE" in usage.stderr
+
+
+def test_the_script_imports_the_package_of_its_checkout(tmp_path):
+    # Whatever copy is installed, `from read_trajectory import read` (other scripts, the
+    # viewer checks) gets the reader in the tree beside the script.
+    code = ("import sys; sys.path.insert(0, sys.argv[1]); from read_trajectory import read; "
+            "import chute_formats; print(chute_formats.__file__); print(read.__module__)")
+    out = subprocess.run([sys.executable, "-c", code, REPOSITORY / "scripts"], capture_output=True, text=True,
+                         check=True, cwd=tmp_path).stdout.split()
+    assert Path(out[0]).resolve() == PACKAGE / "__init__.py"
+    assert out[1] == "chute_formats.trajectory"
+
+
+def test_pip_installs_the_package(tmp_path, trajectory):
+    # From a copy of the source, so that the build leaves nothing in the tree; pip builds
+    # with setuptools fetched into an isolated environment, as `pip install formats/python`
+    # does.
+    source = tmp_path / "source"
+    shutil.copytree(PACKAGE.parent, source, ignore=shutil.ignore_patterns("tests", "build", "*.egg-info",
+                                                                            "__pycache__"))
+    target = tmp_path / "site"
+    pip = subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--disable-pip-version-check",
+                          "--no-deps", "--target", target, source], capture_output=True, text=True)
+    assert pip.returncode == 0, pip.stderr
+    installed = target / "chute_formats"
+    modules = sorted(p.name for p in PACKAGE.glob("*.py"))
+    assert sorted(p.name for p in installed.glob("*.py")) == modules
+    _, mismatch, errors = filecmp.cmpfiles(PACKAGE, installed, modules, shallow=False)
+    assert not mismatch and not errors
+    version = re.search(r'^version = "(.+)"$', (PACKAGE.parent / "pyproject.toml").read_text(), re.M).group(1)
+    # The installed copy alone (PYTHONPATH, from outside the tree) reads the file.
+    code = ("import sys, chute_formats, chute_formats.cg; t = chute_formats.read(sys.argv[1]); "
+            "print(chute_formats.__file__, chute_formats.__version__, len(t['steps']))")
+    out = subprocess.run([sys.executable, "-c", code, trajectory], capture_output=True, text=True, cwd=tmp_path,
+                         env={**os.environ, "PYTHONPATH": str(target)})
+    assert out.returncode == 0, out.stderr
+    where, got_version, frames = out.stdout.split()
+    assert Path(where) == installed / "__init__.py"
+    assert (got_version, frames) == (version, "41")
+
+
+def test_a_file_without_a_chute_header_is_refused(tmp_path):
+    path = tmp_path / "other.mcap"
+    from mcap.writer import Writer
+
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        w.register_channel(topic="/other", message_encoding="json", schema_id=0)
+        w.finish()
+    with pytest.raises(ValueError, match=r"other\.mcap: no run header message"):
+        read(path)
