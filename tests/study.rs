@@ -8,24 +8,10 @@
 //! The full study's quick mode (about 15 minutes on two cores) is the ignored test below:
 //! `cargo test --release -p chute-e2e --test study -- --ignored`.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
-/// The release binaries beside this test's own folder (`target/release/deps/..`).
-fn program(name: &str) -> PathBuf {
-    let exe = std::env::current_exe().unwrap();
-    let path = exe.parent().unwrap().parent().unwrap().join(name);
-    assert!(
-        path.exists(),
-        "{} missing: `cargo build --release` first",
-        path.display()
-    );
-    path
-}
-
-fn repository() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap()
-}
+use chute_e2e::{program, repository};
 
 fn verdicts(table: &Path) -> Vec<(String, String)> {
     let text = std::fs::read_to_string(table).unwrap();
