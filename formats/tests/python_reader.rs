@@ -1,5 +1,6 @@
-//! The Python reader (scripts/read_trajectory.py, numpy + the official `mcap` package) reads
-//! what the Rust writer wrote: its JSON digest is compared with values computed here.
+//! The Python reader (`chute_formats.trajectory` of formats/python, numpy + the official
+//! `mcap` package, run as scripts/read_trajectory.py) reads what the Rust writer wrote: its
+//! JSON digest is compared with values computed here.
 
 mod common;
 
