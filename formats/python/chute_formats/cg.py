@@ -18,7 +18,7 @@ shortest round-trip notation); an empty cell (a missing value, docs/cg.md) is Na
 
 Each loader takes the output folder (what `-o` named) and raises FileNotFoundError naming
 the folder and the missing file when the folder is not such an output, and ValueError
-naming the file and the header cell when a header is not chute-cg's.
+naming the file, line and column when a header or cell is not chute-cg's.
 """
 
 import csv
@@ -60,7 +60,8 @@ def parse_cell(text, kind):
     ValueError for anything else (the caller adds the file, line and column)."""
     if kind == "float":
         # float() rounds correctly, so the value is the float64 that chute-cg wrote as the
-        # shortest round-trip text (pandas' own CSV parser is not exact to the last bit).
+        # shortest round-trip text; pandas' own CSV parser does not promise the last bit
+        # (and pandas 3 deprecates its float_precision option).
         return float(text) if text else math.nan
     if kind == "int":
         return int(text)
@@ -117,9 +118,10 @@ def load_profiles(folder):
 
 
 def load_orientation(folder):
-    """orientation.csv of `chute-cg profile`: the histogram of each rod's orientation angle
-    in the x-y plane, one row per bin: angle_low, angle_high (deg) and probability_density
-    (per degree). Units in `df.attrs["units"]`."""
+    """orientation.csv of `chute-cg profile`: the histogram of the angle of each rod's x-y
+    projection to the flow direction, folded into [-90, 90) degrees, one row per bin:
+    angle_low, angle_high (deg) and probability_density (per degree). Units in
+    `df.attrs["units"]`."""
     return load_table(output_file(folder, "orientation.csv", "profile"))
 
 
