@@ -70,16 +70,20 @@ def test_reader_agrees_with_the_rust_reader_frame_by_frame(sim, trajectory):
     assert f"run {h['run_id']:x} part {h['part']}, {n} particles, {len(h['base_radii'])} base spheres" in first
 
     # Particle frames: step exactly; time, lowest and highest centre to the printed 5
-    # decimals (half a unit of the last place: 5e-6). Rust's mean v_x is an f32 sum of 96
-    # f32 values: up to 96 roundings of 6e-8 relative of a partial sum below 96 * 0.4,
-    # i.e. 2.3e-6 in the mean, on top of the printing's 5e-6.
+    # decimals (half a unit of the last place: 5e-6). Rust's mean v_x is an f32 sum of the
+    # N f32 values divided by N: N roundings, each at most 2^-24 of a partial sum, itself at
+    # most Σ|v_x|, so the mean is off by at most 2^-24 Σ|v_x| (2.4e-6 here), on top of the
+    # printing's 5e-6.
     rows = np.array(frames)
     assert rows.shape == (41, 5)
     assert np.array_equal(rows[:, 0], t["steps"].astype(np.float64))
     y = t["positions"][:, :, 1]
-    for column, ours, tolerance in [(1, t["times"], 5e-6), (2, y.min(axis=1), 5e-6), (3, y.max(axis=1), 5e-6),
-                                    (4, t["velocities"][:, :, 0].astype(np.float64).mean(axis=1), 5e-6 + 2.3e-6)]:
-        assert np.max(np.abs(rows[:, column] - ours)) <= tolerance, column
+    assert np.all(np.abs(rows[:, 1] - t["times"]) <= 5e-6)
+    assert np.all(np.abs(rows[:, 2] - y.min(axis=1)) <= 5e-6)
+    assert np.all(np.abs(rows[:, 3] - y.max(axis=1)) <= 5e-6)
+    v = t["velocities"][:, :, 0].astype(np.float64)
+    mean = v.mean(axis=1)
+    assert np.all(np.abs(rows[:, 4] - mean) <= 5e-6 + 2.0**-24 * (np.abs(v).sum(axis=1) + np.abs(mean)))
 
     # Contact frames: step and number of contacts exactly.
     c = t["contacts"]
