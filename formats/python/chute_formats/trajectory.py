@@ -254,16 +254,21 @@ def read(path):
             for channel, message in messages(f):
                 if channel.message_encoding != ENCODING:
                     raise ValueError(f"{path}: channel {channel.topic} has encoding {channel.message_encoding}")
-                if channel.topic == "/header":
-                    header = decode_header(message.data)
-                elif channel.topic == "/particles":
-                    frames.append(decode_particles(message.data))
-                elif channel.topic == "/contacts":
-                    contacts.append(decode_contacts(message.data))
-                elif channel.topic == "/energy":
-                    energy.append(decode_energy(message.data))
-                elif channel.topic == "/run_end":
-                    run_end = decode_run_end(message.data)
+                try:
+                    if channel.topic == "/header":
+                        header = decode_header(message.data)
+                    elif channel.topic == "/particles":
+                        frames.append(decode_particles(message.data))
+                    elif channel.topic == "/contacts":
+                        contacts.append(decode_contacts(message.data))
+                    elif channel.topic == "/energy":
+                        energy.append(decode_energy(message.data))
+                    elif channel.topic == "/run_end":
+                        run_end = decode_run_end(message.data)
+                except ValueError as e:
+                    # The decoders know the payload, not where it came from.
+                    raise ValueError(f"{path}: {channel.topic} message at log time "
+                                     f"{message.log_time} ns: {e}") from None
         except McapError as e:
             # A killed run ends in an unfinished chunk: keep what came before it.
             if header is None:

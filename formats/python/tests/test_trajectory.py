@@ -7,6 +7,7 @@ import json
 import os
 import re
 import shutil
+import struct
 import subprocess
 import sys
 from pathlib import Path
@@ -15,7 +16,7 @@ import numpy as np
 import pytest
 
 import chute_formats
-from chute_formats.trajectory import read
+from chute_formats.trajectory import decode_run_end, read
 
 PACKAGE = Path(chute_formats.__file__).resolve().parent
 REPOSITORY = PACKAGE.parents[2]
@@ -182,4 +183,42 @@ def test_a_file_without_a_chute_header_is_refused(tmp_path):
         w.register_channel(topic="/other", message_encoding="json", schema_id=0)
         w.finish()
     with pytest.raises(ValueError, match=r"other\.mcap: no run header message"):
+        read(path)
+
+
+def string(text):
+    """A bincode String: u64 byte count, then UTF-8."""
+    return struct.pack("<Q", len(text)) + text.encode()
+
+
+def test_run_end_records_decode_and_unknown_tags_are_named():
+    # FORMAT.md, RunEnd: step, time, reason (2: BlowUp {step, particle, message}), regime
+    # (2: Accelerating), detail, wall seconds, then the 1.1 statistics (tag 0: None).
+    blowup = struct.pack("<QdI", 1200, 1.2, 2) + struct.pack("<QI", 1100, 7) + string("overlap")
+    tail = string("detail") + struct.pack("<d", 3.5) + b"\x00"
+    end = decode_run_end(blowup + struct.pack("<I", 2) + tail)
+    assert end == {"step": 1200, "time": 1.2, "reason": "BlowUp",
+                   "blowup": {"step": 1100, "particle": 7, "message": "overlap"}, "regime": "Accelerating",
+                   "regime_detail": "detail", "wall_seconds": 3.5, "statistics": None}
+    with pytest.raises(ValueError, match=r"end reason tag 3 is past the 3 known"):
+        decode_run_end(struct.pack("<QdI", 1200, 1.2, 3))
+    with pytest.raises(ValueError, match=r"regime tag 5 is past the 5 known \(Arrested, .*, Relaxing\)"):
+        decode_run_end(blowup + struct.pack("<I", 5) + tail)
+    with pytest.raises(ValueError, match=r"payload ends at byte 12, needed 16"):
+        decode_run_end(struct.pack("<Qd", 1200, 1.2)[:12])
+
+
+def test_a_damaged_payload_names_the_file_and_the_message(tmp_path):
+    from mcap.writer import Writer
+
+    path = tmp_path / "short.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        channel = w.register_channel(topic="/header", message_encoding="bincode2-fixint-le", schema_id=0)
+        # A version (1.2) and nothing after it: the software version's length is missing.
+        w.add_message(channel, log_time=0, data=struct.pack("<HH", 1, 2), publish_time=0)
+        w.finish()
+    with pytest.raises(ValueError, match=r"short\.mcap: /header message at log time 0 ns: payload ends at byte 4, "
+                                         r"needed 12"):
         read(path)
