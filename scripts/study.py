@@ -17,8 +17,8 @@ The full mode maps the six ζ of the paper's Table 1 (scenes/reduced): angles st
 2° from a start per ζ until the layer arrests below and accelerates above, then every pair
 of neighbours whose verdicts differ is bisected down to 0.5° (and the flowing range where
 fewer than two angles are steady). Each ζ's analysed steady angle runs again with a second
-seed. It writes docs/study.md with its plots under docs/study/; the quick mode maps ζ = 1.01
-and 1.5 in 4° steps with shorter runs and writes its report into the work folder. A killed
+seed. It writes docs/study.md with its plots under docs/study/; the quick mode maps ζ = 1.5
+in 4° steps with shorter runs and writes its report into the work folder. A killed
 study continues where it stopped when the same command is run again: finished points are
 kept, running points resume from their last checkpoint, and the wall time of every part is
 summed in the report.
@@ -83,21 +83,22 @@ class Mode:
 
 ZETAS = [1.01, 1.3, 1.5, 2.0, 2.5, 3.0]
 # Where each ζ's search starts: inside the steady range the earlier maps found (docs/sim.md).
-START_DEG = {1.01: 26.0, 1.3: 30.0, 1.5: 31.0, 2.0: 31.0, 2.5: 32.0, 3.0: 32.0}
+START_DEG = {1.01: 26.0, 1.3: 30.0, 1.5: 32.0, 2.0: 31.0, 2.5: 32.0, 3.0: 32.0}
 LOWEST_DEG, HIGHEST_DEG = 10.0, 60.0
 W_OVER_D = [0.05, 0.1, 0.25, 0.5, 1.0]
 # The upper-edge check: the 2000-sphere layer (ζ = 1.0, about 18 d deep) and ζ = 1.01 at
 # twice the reduced depth (about 13 d), around the reduced scene's upper steady angles.
 UPPER_EDGE_DEG = {1.0: [26.0, 27.0, 28.0, 29.0, 30.0], 1.01: [27.0, 28.0, 29.0, 30.0, 31.0]}
-# The mass model and velocity field shown both ways, for these ζ (item 3 of the study).
-BOTH_WAYS_ZETAS = (1.01, 3.0)
+# The mass model and velocity field shown both ways for these ζ (1.5: the quick mode's).
+BOTH_WAYS_ZETAS = (1.01, 1.5, 3.0)
 
 
 def make_mode(args) -> Mode:
     if args.quick:
-        # Short runs: a test of the whole chain, with more runs left relaxing or
-        # undetermined than the full mode has.
-        mode = Mode("quick", [1.01, 1.5], "scenes/reduced", 4.0, None, {"max_duration": 80.0},
+        # A test of the whole chain on the one scene that reaches its plateau within 100
+        # time units (ζ = 1.5, the default scene: steady from t ≈ 14 at 32°, docs/sim.md);
+        # from rest ζ = 1.01 is still relaxing at 80 (26°, measured 2026-12-24).
+        mode = Mode("quick", [1.5], "scenes/reduced", 4.0, None, {"max_duration": 100.0},
                     "cpu", W_OVER_D, 4, [1], False, None, ROOT / "out" / "study-quick")
     elif args.upper_edge:
         mode = Mode("upper-edge", [1.0, 1.01], "scenes/upper-edge", 2.0, None, {}, "cpu",
@@ -281,16 +282,27 @@ def search_wanted(mode: Mode, zeta: float, known: dict) -> list:
     return want
 
 
+# The flowing range is filled down to this spacing when fewer than two angles are steady.
+FILL_DEG = 1.0
+
+
 def bisect_wanted(mode: Mode, known: dict) -> list:
     """Midpoints of neighbours whose verdicts differ, down to `refine`; once no edge is left
-    to bisect and fewer than two angles are steady, midpoints of the flowing range too."""
+    to bisect and fewer than two angles are steady, the midpoint of the widest gap of the
+    flowing range (nearest its centre), one at a time, down to FILL_DEG."""
     angles = sorted(known)
     pairs = [(lo, hi) for lo, hi in zip(angles, angles[1:]) if hi - lo > mode.refine + 1e-9]
     want = [midpoint(lo, hi, mode.refine) for lo, hi in pairs if regime_edge(known[lo], known[hi])]
-    if not want and sum(v == "steady" for v in known.values()) < 2:
-        want = [midpoint(lo, hi, mode.refine) for lo, hi in pairs
-                if flowing_slow(known[lo]) and flowing_slow(known[hi])]
-    return want
+    if want or sum(v == "steady" for v in known.values()) >= 2:
+        return want
+    gaps = [(lo, hi) for lo, hi in pairs if hi - lo > FILL_DEG + 1e-9
+            and flowing_slow(known[lo]) and flowing_slow(known[hi])]
+    if not gaps:
+        return []
+    flowing = [t for t in angles if flowing_slow(known[t])]
+    centre = (flowing[0] + flowing[-1]) / 2
+    lo, hi = min(gaps, key=lambda g: (-(g[1] - g[0]), abs((g[0] + g[1]) / 2 - centre)))
+    return [midpoint(lo, hi, mode.refine)]
 
 
 def map_wanted(mode: Mode, zeta: float, known: dict) -> list:
@@ -544,7 +556,7 @@ def kinetic_spread(args) -> int:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command")
-    parser.add_argument("--quick", action="store_true", help="two ζ, 4° steps, short runs (< 15 min on 2 cores)")
+    parser.add_argument("--quick", action="store_true", help="ζ = 1.5 only, 4° steps, runs of at most 100 time units (< 15 min on 2 cores)")
     parser.add_argument("--gpu", action="store_true", help="paper-size scenes/table1 on the GPU engine")
     parser.add_argument("--upper-edge", action="store_true",
                         help="the near-sphere upper edge at two more depths (about 2 hours on 2 cores); writes docs/study-upper-edge.md")

@@ -195,10 +195,12 @@ fn the_quick_study_writes_its_report() {
     assert!(status.success());
     let report = std::fs::read_to_string(dir.path().join("report/study.md")).unwrap();
     for section in [
+        "## The paper's claims and what chute finds",
         "## 1. Regime map",
-        "## 2.–4.",
-        "## 5. Structure",
-        "## 7. Cost",
+        "## 2. Kinetic stress against the CG width",
+        "## 3. Structure",
+        "## 4. Seeds",
+        "## 5. Cost",
     ] {
         assert!(report.contains(section), "study.md lacks {section}");
     }
@@ -207,6 +209,8 @@ fn the_quick_study_writes_its_report() {
         "fig2_sigma_k_xx.png",
         "fig3_T_k_xx.png",
         "inset_D.png",
+        "stress_orders.png",
+        "mass_and_velocity.png",
     ] {
         assert!(dir.path().join("report").join(pic).exists(), "no {pic}");
     }
