@@ -13,7 +13,7 @@ use rayon::prelude::*;
 use chute_model::geometry::{closest_on_segment, closest_segment_params, minimum_image};
 use chute_model::scene::BaseSphere;
 
-use crate::kernels::Kinds;
+use crate::particles::Kinds;
 
 /// Particles per parallel task of the build.
 const BUILD_CHUNK: usize = 512;
@@ -404,7 +404,7 @@ pub fn carry_over<T: Copy>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kernels::Props;
+    use crate::particles::Props;
     use chute_formats::rng::SplitMix64;
 
     /// The partner slots are a permutation of the pairs that groups them by their second
