@@ -108,8 +108,9 @@ def decode_header(data):
     h["inclination_deg"] = p.f64()
     h["dt"] = p.f64()
     h["seed"] = p.u64()
-    names = ["k_n", "k_t", "gamma_n", "gamma_t", "mu", "e_n", "contact_time"]
+    names = ["k_n", "k_t", "gamma_n", "gamma_t", "mu", "e_n"]
     h["contact_law"] = {name: p.f64() for name in names}
+    h["contact_time"] = p.f64()
     species = []
     for _ in range(p.u64()):
         names = ["radius", "core_length", "density", "mass", "inertia_parallel", "inertia_perpendicular"]

@@ -89,8 +89,8 @@ impl SyntheticBed {
                 gamma_t: 50.0,
                 mu: 0.5,
                 e_n: 0.88,
-                contact_time: 4.97e-3 * 0.125f64.sqrt(),
             },
+            contact_time: 4.97e-3 * 0.125f64.sqrt(),
             species: vec![Species {
                 radius: r,
                 core_length: core,

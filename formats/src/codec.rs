@@ -63,7 +63,7 @@ pub const HEADER: MessageKind = MessageKind {
     fields: "format_major: u16\nformat_minor: u16\nsoftware_version: String\nrun_id: u64\n\
 part: u32\nscene_text: String\nunits: {length: String, time: String, mass: String}\n\
 box_size: [f64; 3]\nperiodic: [bool; 3]\ngravity: [f64; 3]\ninclination_deg: f64\ndt: f64\n\
-seed: u64\ncontact_law: {k_n, k_t, gamma_n, gamma_t, mu, e_n, contact_time: f64}\n\
+seed: u64\ncontact_law: {k_n, k_t, gamma_n, gamma_t, mu, e_n: f64}\ncontact_time: f64\n\
 species: Vec<{radius, core_length, density, mass, inertia_parallel, inertia_perpendicular: f64}>\n\
 particle_species: Vec<u16>\nbase: {centres: Vec<[f32; 3]>, radii: Vec<f32>}\n\
 wall_y: Option<f64>\nparticle_interval: u64\ncontact_interval: u64\n",

@@ -8,11 +8,11 @@
 //! ```
 //! use chute_formats::*;
 //! # fn header() -> RunHeader {
-//! #     let law = ContactLaw { k_n: 1.0, k_t: 1.0, gamma_n: 0.0, gamma_t: 0.0, mu: 0.5, e_n: 1.0, contact_time: 1.0 };
+//! #     let law = ContactLaw { k_n: 1.0, k_t: 1.0, gamma_n: 0.0, gamma_t: 0.0, mu: 0.5, e_n: 1.0 };
 //! #     let units = Units { length: "l".into(), time: "t".into(), mass: "m".into() };
 //! #     RunHeader { format_major: FORMAT_MAJOR, format_minor: FORMAT_MINOR, software_version: "doc".into(),
 //! #         run_id: 1, part: 0, scene_text: String::new(), units, box_size: [1.0; 3], periodic: [true, false, true],
-//! #         gravity: [0.0, -1.0, 0.0], inclination_deg: 0.0, dt: 1e-3, seed: 0, contact_law: law, species: vec![],
+//! #         gravity: [0.0, -1.0, 0.0], inclination_deg: 0.0, dt: 1e-3, seed: 0, contact_law: law, contact_time: 1.0, species: vec![],
 //! #         particle_species: vec![0], base: BaseParticles::default(), wall_y: None, particle_interval: 10, contact_interval: 10 }
 //! # }
 //! let dir = tempfile::tempdir()?;

@@ -91,7 +91,9 @@ pub struct Species {
     pub inertia_perpendicular: f64,
 }
 
-/// Contact law parameters (model.md §3), for provenance and for readers that need them.
+/// The parameters of the contact law (model.md §3): the one definition, which the scene
+/// file builds, the engines read (`chute_model::contact`, whose sub-models each read their
+/// own fields, and the GPU's uniform constants) and the header stores.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ContactLaw {
     /// Normal spring stiffness k_n.
@@ -106,8 +108,6 @@ pub struct ContactLaw {
     pub mu: f64,
     /// Normal restitution coefficient e_n from which γ_n follows.
     pub e_n: f64,
-    /// Binary contact duration t_c.
-    pub contact_time: f64,
 }
 
 /// The fixed base particles (spheres) above the flat wall at y = 0.
@@ -150,6 +150,10 @@ pub struct RunHeader {
     pub seed: u64,
     /// Contact law.
     pub contact_law: ContactLaw,
+    /// Binary contact duration t_c of the lightest flowing pair (m_r = m/2). Stored right
+    /// after the law's parameters, as in every file of format 1 (it was the law's last
+    /// field: the bytes are the same).
+    pub contact_time: f64,
     /// Particle species table.
     pub species: Vec<Species>,
     /// Species index of every flowing particle (length N_p).

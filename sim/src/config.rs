@@ -7,7 +7,8 @@
 use std::fmt;
 use std::ops::Range;
 
-use chute_model::scene::{ContactLaw, Physics, Shape};
+use chute_model::contact::{damping, from_restitution, ContactLaw};
+use chute_model::scene::{Physics, Shape};
 use glam::DVec3;
 use serde::Deserialize;
 use toml::Spanned;
@@ -736,7 +737,7 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
         |x| x > 0.0 && x <= 0.2,
         "must be in (0, 0.2] (Δt/t_c; t_c/50 = 0.02 is the default)",
     )?;
-    let dt = dt_over_tc * ContactLaw::contact_time_for(contact.k_n, contact.e_n, m / 2.0);
+    let dt = dt_over_tc * damping::contact_time(contact.k_n, contact.e_n, m / 2.0);
     if !(dt > 0.0 && dt.is_finite()) {
         // Extreme sizes or densities overflow the mass or the stiffness (ζ = 1e308 gave
         // Δt = NaN, reported later against an output interval).
@@ -993,7 +994,7 @@ fn contact_law(
         |x| x >= 0.0,
         "must be ≥ 0",
     )?;
-    Ok(ContactLaw::from_restitution(k_n, e_n, m / 2.0, kt, mu))
+    Ok(from_restitution(k_n, e_n, m / 2.0, kt, mu))
 }
 
 /// The periodic cell as given: its size, the key that gave it and where, for the errors

@@ -153,7 +153,6 @@ pub fn make_engine(backend: Backend, scene: &Scene) -> Result<Box<dyn Engine>, E
 /// The file header of a run.
 pub fn header_for(cfg: &RunConfig, scene: &Scene, opts: &RunOptions) -> RunHeader {
     let physics = &scene.physics;
-    let law = &physics.contact;
     RunHeader {
         format_major: FORMAT_MAJOR,
         format_minor: FORMAT_MINOR,
@@ -172,15 +171,8 @@ pub fn header_for(cfg: &RunConfig, scene: &Scene, opts: &RunOptions) -> RunHeade
         inclination_deg: cfg.inclination_deg,
         dt: physics.dt,
         seed: cfg.seed,
-        contact_law: chute_formats::ContactLaw {
-            k_n: law.k_n,
-            k_t: law.k_t,
-            gamma_n: law.gamma_n,
-            gamma_t: law.gamma_t,
-            mu: law.mu,
-            e_n: law.e_n,
-            contact_time: physics.contact_time(),
-        },
+        contact_law: physics.contact.clone(),
+        contact_time: physics.contact_time(),
         species: physics
             .shapes
             .iter()

@@ -7,9 +7,10 @@ use std::collections::HashMap;
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 
+use chute_model::contact::{damping, from_restitution};
 use chute_model::engine::{Engine, EngineError};
 use chute_model::geometry::{minimum_image, segment_distance};
-use chute_model::scene::{BaseSphere, ContactLaw, Physics, Scene, SceneError, Shape};
+use chute_model::scene::{BaseSphere, Physics, Scene, SceneError, Shape};
 use chute_model::state::State;
 use glam::{DQuat, DVec3};
 use sha2::{Digest, Sha256};
@@ -326,14 +327,14 @@ fn settling_scene(spec: &BaseSpec, chute: &Physics) -> Result<Scene, SetupError>
     };
     let initial = random_layer(&sphere, count, &layer);
     let m = sphere.mass();
-    let contact = ContactLaw::from_restitution(
+    let contact = from_restitution(
         SETTLE_STIFFNESS_FACTOR * m / diameter,
         SETTLE_RESTITUTION,
         m / 2.0,
         2.0 / 7.0,
         SETTLE_FRICTION,
     );
-    let t_c = ContactLaw::contact_time_for(contact.k_n, contact.e_n, m / 2.0);
+    let t_c = damping::contact_time(contact.k_n, contact.e_n, m / 2.0);
     let physics = Physics {
         shapes: vec![sphere],
         contact,

@@ -48,8 +48,8 @@ pub fn header(n: usize, radius: f64, core_length: f64, box_size: [f64; 3]) -> Ru
             gamma_t: 10.0,
             mu: 0.5,
             e_n: 0.88,
-            contact_time: 5e-3,
         },
+        contact_time: 5e-3,
         species: vec![Species {
             radius,
             core_length,

@@ -31,8 +31,8 @@ pub fn header(n: usize) -> RunHeader {
             gamma_t: 0.0,
             mu: 0.5,
             e_n: 0.88,
-            contact_time: 5e-3,
         },
+        contact_time: 5e-3,
         species: vec![Species {
             radius: 0.25,
             core_length: 1.5,

@@ -4,9 +4,9 @@
 
 use glam::DVec3;
 
-use chute_model::contact::contact_force;
+use chute_model::contact::{contact_force, ContactLaw};
 use chute_model::geometry::{ContactGeometry, MinimumImage};
-use chute_model::scene::{BaseSphere, ContactLaw};
+use chute_model::scene::BaseSphere;
 
 use crate::neighbours::NeighbourList;
 use crate::particles::{Body, Kinds, Spin};

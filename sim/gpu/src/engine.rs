@@ -10,7 +10,7 @@ use glam::{DQuat, DVec3, Vec4};
 
 use crate::buffers::{Buffers, Sizes};
 use crate::device::Gpu;
-use crate::layout::{self, binding, blowup, slot, Grid, Params, SpeciesGpu};
+use crate::layout::{self, binding, blowup, slot, Grid, LawConstants, Params, SpeciesGpu};
 use crate::pipeline::{Bindings, StepPipeline, StepRange, STEPS_PER_SUBMISSION};
 use crate::stages::{self, StageContext};
 use crate::timing::StageClock;
@@ -258,7 +258,6 @@ impl GpuEngine {
 
     fn params(&self) -> Params {
         let s = &self.scene.physics;
-        let c = &s.contact;
         let g = &self.grid;
         let f = |v: f64| v as f32;
         Params {
@@ -273,11 +272,7 @@ impl GpuEngine {
             cell_inv: g.inv_size,
             stencil_lo: g.stencil.map(|(lo, _)| lo),
             stencil_hi: g.stencil.map(|(_, hi)| hi),
-            k_n: f(c.k_n),
-            k_t: f(c.k_t),
-            gamma_n: f(c.gamma_n),
-            gamma_t: f(c.gamma_t),
-            mu: f(c.mu),
+            law: LawConstants::of(&s.contact),
             skin: f(s.skin),
             overlap_stop: f(s.overlap_stop),
             wall_y: f(s.wall_y.unwrap_or(0.0)),

@@ -1,13 +1,15 @@
 //! The GPU data layout, defined once here for host and shaders: the binding table, the
-//! workgroup sizes, the run constants (`Params`), the species table, the control-buffer
+//! workgroup sizes, the run constants (`Params`, with the contact law's `LawConstants`
+//! generated from the law's registry), the species table, the control-buffer
 //! slots, the blow-up kinds and the partner codes, from which [`prelude`] generates the
 //! WGSL declarations every stage is compiled with (see `wgsl.rs`); and the cell grid.
 
 use chute_formats::Partner;
+use chute_model::contact::{registry, ContactLaw};
 use chute_model::engine::EngineError;
 use chute_model::scene::Scene;
 
-use crate::wgsl::{gpu_struct, GpuStruct};
+use crate::wgsl::{gpu_struct, GpuStruct, WgslType};
 
 /// Binding indices of group 0, with each binding's WGSL variable and plan name.
 pub mod binding {
@@ -141,22 +143,14 @@ gpu_struct! {
         pub stencil_hi: [i32; 3],
         /// Padding to 16 bytes.
         pub pad4: i32,
-        /// Normal stiffness k_n.
-        pub k_n: f32,
-        /// Tangential stiffness k_t.
-        pub k_t: f32,
-        /// Normal damping γ_n.
-        pub gamma_n: f32,
-        /// Tangential damping γ_t.
-        pub gamma_t: f32,
-        /// Friction coefficient μ.
-        pub mu: f32,
         /// Neighbour-list skin.
         pub skin: f32,
         /// Largest δ / min(r_i, r_j) before a blow-up.
         pub overlap_stop: f32,
         /// Height of the flat wall.
         pub wall_y: f32,
+        /// Padding to 16 bytes.
+        pub pad5: f32,
         /// Flowing particles N.
         pub n_particles: u32,
         /// Base spheres.
@@ -165,6 +159,51 @@ gpu_struct! {
         pub capacity: u32,
         /// Contact-record capacity.
         pub record_capacity: u32,
+        /// The contact law's parameters (`params.law.k_n`, …).
+        pub law: LawConstants,
+    }
+}
+
+/// Slots of the contact law's constants in [`Params`]: room for the parameters of the
+/// registered sub-models (`LawConstants::of` checks that they fit), a multiple of four so
+/// that the block keeps the 16-byte alignment of a uniform buffer.
+pub const LAW_SLOTS: usize = 8;
+
+/// The contact law's parameters as the shaders read them, `params.law.<name>`: generated
+/// from the registry of the law's sub-models (`chute_model::contact::registry::parameters`,
+/// names and values in register order), the slots after them unused. A sub-model's WGSL
+/// reads the parameters it declares; nothing here names one.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct LawConstants(pub [f32; LAW_SLOTS]);
+
+impl WgslType for LawConstants {
+    const WGSL: &'static str = "LawConstants";
+}
+
+impl LawConstants {
+    /// The registered parameters of `law`, in f32.
+    pub fn of(law: &ContactLaw) -> LawConstants {
+        let mut slots = [0.0; LAW_SLOTS];
+        for (k, p) in registry::parameters().enumerate() {
+            assert!(
+                k < LAW_SLOTS,
+                "the contact law has more than LAW_SLOTS = {LAW_SLOTS} parameters: raise it"
+            );
+            slots[k] = (p.value)(law) as f32;
+        }
+        LawConstants(slots)
+    }
+
+    /// The WGSL struct: one f32 member per registered parameter, named as it, then the
+    /// unused slots.
+    pub fn wgsl() -> String {
+        let names: Vec<String> = registry::parameters().map(|p| p.name.to_string()).collect();
+        let unused = (names.len()..LAW_SLOTS).map(|k| format!("unused{k}"));
+        let members: String = (names.iter().cloned().chain(unused))
+            .map(|name| format!("    {name}: f32,\n"))
+            .collect();
+        format!("struct {} {{\n{members}}};\n", Self::WGSL)
     }
 }
 
@@ -256,6 +295,7 @@ fn partner_codes_wgsl() -> String {
 pub fn prelude() -> String {
     [
         workgroup::WGSL.to_string(),
+        LawConstants::wgsl(),
         Params::wgsl(),
         SpeciesGpu::wgsl(),
         slot::WGSL.to_string(),
@@ -419,6 +459,50 @@ mod tests {
         assert_eq!(wgsl, host, "Params: WGSL vs host");
         let (wgsl, host) = layouts::<SpeciesGpu>(&module);
         assert_eq!(wgsl, host, "Species: WGSL vs host");
+    }
+
+    /// The shaders read each registered parameter of the contact law from the member of
+    /// its name, and that member holds its value: the WGSL struct's members are the
+    /// registry's names in order, then the unused slots, and `LawConstants::of` writes each
+    /// value at its member's offset (a law whose five parameters all differ).
+    #[test]
+    fn law_constants_follow_the_registry() {
+        let module = parsed_prelude();
+        let ty = module
+            .types
+            .iter()
+            .map(|(_, ty)| ty)
+            .find(|ty| ty.name.as_deref() == Some("LawConstants"))
+            .expect("no struct LawConstants in the prelude");
+        let naga::TypeInner::Struct { members, span } = &ty.inner else {
+            panic!("LawConstants is not a struct");
+        };
+        assert_eq!(*span as usize, size_of::<LawConstants>());
+        let names: Vec<&str> = members.iter().map(|m| m.name.as_deref().unwrap()).collect();
+        let registered: Vec<&str> = registry::parameters().map(|p| p.name).collect();
+        assert_eq!(names[..registered.len()], registered[..]);
+        assert_eq!(names.len(), LAW_SLOTS);
+        let law = ContactLaw {
+            k_n: 1000.0,
+            k_t: 300.0,
+            gamma_n: 7.0,
+            gamma_t: 5.0,
+            mu: 0.4,
+            e_n: 0.9,
+        };
+        let constants = LawConstants::of(&law);
+        let fields = [
+            ("k_n", law.k_n),
+            ("k_t", law.k_t),
+            ("gamma_n", law.gamma_n),
+            ("gamma_t", law.gamma_t),
+            ("mu", law.mu),
+        ];
+        for (name, value) in fields {
+            let member = members.iter().find(|m| m.name.as_deref() == Some(name));
+            let offset = member.unwrap_or_else(|| panic!("no member {name}")).offset as usize;
+            assert_eq!(constants.0[offset / 4], value as f32, "{name}");
+        }
     }
 
     /// A vec3 after a lone scalar is 16-aligned in WGSL but not in `repr(C)`: the

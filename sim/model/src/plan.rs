@@ -3,18 +3,20 @@
 //! Engines build their step pipeline from [`Effects`] and nothing else, so a frictionless
 //! sphere scene runs no tangential or rotational code and allocates no springs.
 
+use crate::contact::registry;
 use crate::scene::{Physics, Scene};
 
 /// Physical effects a scene calls for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Effects {
-    /// μ > 0 and k_t > 0: tangential springs with the Coulomb limit.
+    /// The registered tangential force is on (μ > 0 and k_t > 0 for the Coulomb spring):
+    /// tangential springs.
     pub friction: bool,
     /// Some species has a core (segment–segment contacts, full inertia tensor).
     pub rods: bool,
     /// Orientation and angular velocity are integrated (rods, or friction).
     pub rotation: bool,
-    /// e_n < 1: the dashpot term.
+    /// The registered damping is on (e_n < 1 for the viscous dashpot): the dashpot terms.
     pub damping: bool,
     /// Fixed base spheres present.
     pub base: bool,
@@ -31,14 +33,13 @@ impl Effects {
     /// The effects of a scene with this physics, with or without base spheres: what
     /// [`Effects::of`] finds, before any scene is built.
     pub fn of_physics(physics: &Physics, base: bool) -> Effects {
-        let c = &physics.contact;
-        let friction = c.mu > 0.0 && c.k_t > 0.0;
+        let friction = registry::has_friction(&physics.contact);
         let rods = physics.shapes.iter().any(|s| s.core_length > 0.0);
         Effects {
             friction,
             rods,
             rotation: rods || friction,
-            damping: c.e_n < 1.0 && (c.gamma_n > 0.0 || c.gamma_t > 0.0),
+            damping: registry::has_damping(&physics.contact),
             base,
             wall: physics.wall_y.is_some(),
         }

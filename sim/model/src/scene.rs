@@ -6,6 +6,7 @@
 
 use glam::{DQuat, DVec3};
 
+use crate::contact::{damping, ContactLaw};
 use crate::state::State;
 
 /// A particle species: a spherocylinder of sphero-radius `radius` around a core segment of
@@ -75,51 +76,6 @@ impl Shape {
     }
 }
 
-/// Linear spring-dashpot contact law with Coulomb friction (model.md §3).
-#[derive(Debug, Clone, PartialEq)]
-pub struct ContactLaw {
-    /// Normal stiffness k_n.
-    pub k_n: f64,
-    /// Tangential stiffness k_t.
-    pub k_t: f64,
-    /// Normal damping rate γ_n.
-    pub gamma_n: f64,
-    /// Tangential damping rate γ_t.
-    pub gamma_t: f64,
-    /// Friction coefficient μ.
-    pub mu: f64,
-    /// Normal restitution e_n (γ_n follows from it).
-    pub e_n: f64,
-}
-
-impl ContactLaw {
-    /// The law of model.md §3 for reduced mass `m_r`: t_c = sqrt((π² + ln² e) m_r / k_n),
-    /// γ_n = −2 ln e / t_c, with `k_t = kt_over_kn k_n` and γ_t = γ_n.
-    pub fn from_restitution(
-        k_n: f64,
-        e_n: f64,
-        reduced_mass: f64,
-        kt_over_kn: f64,
-        mu: f64,
-    ) -> ContactLaw {
-        let t_c = Self::contact_time_for(k_n, e_n, reduced_mass);
-        let gamma_n = -2.0 * e_n.ln() / t_c;
-        ContactLaw {
-            k_n,
-            k_t: kt_over_kn * k_n,
-            gamma_n,
-            gamma_t: gamma_n,
-            mu,
-            e_n,
-        }
-    }
-    /// Binary contact duration t_c for reduced mass `m_r`.
-    pub fn contact_time_for(k_n: f64, e_n: f64, reduced_mass: f64) -> f64 {
-        let ln_e = e_n.ln();
-        ((std::f64::consts::PI.powi(2) + ln_e * ln_e) * reduced_mass / k_n).sqrt()
-    }
-}
-
 /// A fixed base sphere.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BaseSphere {
@@ -137,7 +93,7 @@ pub struct BaseSphere {
 pub struct Physics {
     /// Species table.
     pub shapes: Vec<Shape>,
-    /// Contact law (one for all pairs).
+    /// Contact law (one for all pairs; its sub-models are in [`crate::contact`]).
     pub contact: ContactLaw,
     /// Gravity vector.
     pub gravity: DVec3,
@@ -167,7 +123,7 @@ impl Physics {
     }
     /// Binary contact time t_c of the lightest pair (m_r = m/2).
     pub fn contact_time(&self) -> f64 {
-        ContactLaw::contact_time_for(self.contact.k_n, self.contact.e_n, self.min_mass() / 2.0)
+        damping::contact_time(self.contact.k_n, self.contact.e_n, self.min_mass() / 2.0)
     }
 }
 

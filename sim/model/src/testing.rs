@@ -9,8 +9,9 @@ use glam::{DQuat, DVec3};
 
 pub use crate::random::RandomGeometry;
 
+use crate::contact::{from_restitution, ContactLaw};
 use crate::engine::Engine;
-use crate::scene::{BaseSphere, ContactLaw, Physics, Scene, Shape};
+use crate::scene::{BaseSphere, Physics, Scene, Shape};
 use crate::state::State;
 
 /// Tip-to-tip length of every particle of the paper.
@@ -28,7 +29,7 @@ pub fn paper_shape(zeta: f64) -> Shape {
 /// The paper's contact law for particles of mass `mass`: k_n = 2×10⁵ m g / l (g = 1),
 /// k_t = (2/7) k_n, γ_t = γ_n from e_n for a flowing pair (m_r = m/2), friction μ.
 pub fn paper_law(mass: f64, e_n: f64, mu: f64) -> ContactLaw {
-    ContactLaw::from_restitution(2e5 * mass / PAPER_LENGTH, e_n, mass / 2.0, 2.0 / 7.0, mu)
+    from_restitution(2e5 * mass / PAPER_LENGTH, e_n, mass / 2.0, 2.0 / 7.0, mu)
 }
 
 /// Initial pose and motion of one particle.

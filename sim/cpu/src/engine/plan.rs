@@ -1,6 +1,7 @@
 //! The engine's plan: its buffers with their sizes, and the stages of a step with the
 //! contact law they evaluate.
 
+use chute_model::contact::registry;
 use chute_model::plan::{BufferInfo, Effects};
 
 use super::CpuEngine;
@@ -69,20 +70,14 @@ impl CpuEngine {
     }
 }
 
-/// Stage names of a step for the plan.
+/// Stage names of a step for the plan, with the law of the registered sub-models.
 pub(super) fn stages(e: &Effects) -> Vec<String> {
     let geometry = if e.rods {
         "segment–segment"
     } else {
         "sphere–sphere"
     };
-    let mut law = String::from("normal spring");
-    if e.damping {
-        law.push_str(" + dashpot");
-    }
-    if e.friction {
-        law.push_str(" + tangential spring with Coulomb limit");
-    }
+    let law = registry::description(e);
     let rotate = if e.rods {
         ", exact free-top rotation of q about L and the rod axis"
     } else {

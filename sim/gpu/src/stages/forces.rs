@@ -1,6 +1,8 @@
 //! Force stage (`forces.wgsl`): contact forces, torques, springs, guards, records, and
 //! each particle's base and wall force for the base traction.
 
+use chute_model::contact::registry;
+
 use super::{groups_for, StageContext, Variant};
 
 /// Pipelines of the force stage: inner steps; the last step of a call (and the evaluation
@@ -26,7 +28,10 @@ pub enum Evaluation {
 impl Forces {
     /// Compiles the stage.
     pub fn new(ctx: &StageContext) -> Forces {
-        let module = ctx.module("forces", include_str!("forces.wgsl"));
+        // The contact law's sub-models (their WGSL beside their f64 force in the model
+        // crate), then the stage that calls it.
+        let source = format!("{}\n{}", registry::wgsl(), include_str!("forces.wgsl"));
+        let module = ctx.module("forces", &source);
         let last = Variant {
             traction: true,
             ..Variant::default()

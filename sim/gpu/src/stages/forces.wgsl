@@ -1,4 +1,5 @@
-// Contact forces and torques (engine.rs step 4, model.md §3), gathered per particle: thread i
+// Contact forces and torques (engine.rs step 4, model.md §3; the law itself is
+// sim/model/src/contact/, compiled ahead of this file), gathered per particle: thread i
 // walks its sorted neighbour list and sums in that fixed order, with no float atomics.
 // A particle pair is evaluated in canonical order (lower index first) from both sides,
 // so the two threads compute bitwise the same force and spring and F_ji = −F_ij exactly.
@@ -68,65 +69,12 @@ fn contact_of(a: Body, b: Body) -> Contact {
     return c;
 }
 
-struct Tangential {
-    force: vec3<f32>,
-    spring: vec3<f32>,
-};
-
-// model.md §3 steps 1–4: rotate ξ into the tangent plane keeping its length, stretch, force,
-// Coulomb cap.
-fn tangential(spring_old: vec3<f32>, n: vec3<f32>, vt: vec3<f32>, reduced_mass: f32,
-              normal_force: f32, stretch_time: f32) -> Tangential {
-    let k_t = params.k_t;
-    let gamma_t = params.gamma_t;
-    let mu = params.mu;
-    var xi = spring_old - dot(spring_old, n) * n;
-    let old_len2 = dot(spring_old, spring_old);
-    let new_len2 = dot(xi, xi);
-    // A projection below 1e-6 of the old length (f32 round-off of a spring along the new
-    // normal) resets the spring rather than amplifying noise.
-    if (new_len2 > 1e-12 * old_len2) {
-        xi = xi * sqrt(old_len2 / new_len2);
-    } else {
-        xi = vec3<f32>(0.0);
-    }
-    xi = xi + vt * stretch_time;
-    var damping = vec3<f32>(0.0);
-    if (DAMPING) { damping = gamma_t * reduced_mass * vt; }
-    var ft = -k_t * xi - damping;
-    let limit = mu * abs(normal_force);
-    let ft2 = dot(ft, ft);
-    if (ft2 > limit * limit) {
-        ft = ft * (limit / sqrt(ft2));
-        xi = -(ft + damping) / k_t;
-    }
-    var out: Tangential;
-    out.force = ft;
-    out.spring = xi;
-    return out;
-}
-
-struct PairForce {
-    force: vec3<f32>,    // on a
-    spring: vec3<f32>,
-};
-
+// The contact law (`contact_law`, compiled ahead of this file from the sub-models of
+// sim/model/src/contact/) at the relative velocity of the two surfaces at the contact point.
 fn pair_force(a: Body, b: Body, c: Contact, reduced_mass: f32, spring_old: vec3<f32>,
-              stretch_time: f32) -> PairForce {
+              stretch_time: f32) -> LawForce {
     let v_rel = a.v + cross(a.w, c.arm_a) - b.v - cross(b.w, c.arm_b);
-    let vn = dot(v_rel, c.normal);
-    var normal_force = params.k_n * c.overlap;
-    if (DAMPING) { normal_force = normal_force - params.gamma_n * reduced_mass * vn; }
-    var out: PairForce;
-    out.force = normal_force * c.normal;
-    out.spring = vec3<f32>(0.0);
-    if (FRICTION) {
-        let t = tangential(spring_old, c.normal, v_rel - vn * c.normal, reduced_mass, normal_force,
-                               stretch_time);
-        out.force = out.force + t.force;
-        out.spring = t.spring;
-    }
-    return out;
+    return contact_law(c.normal, c.overlap, v_rel, reduced_mass, spring_old, stretch_time);
 }
 
 // Spring of the pair (i, j) before this step: in place, or after a rebuild found by
@@ -170,7 +118,7 @@ fn contact_forces(@builtin(global_invocation_id) gid: vec3<u32>) {
     for (var k = 0u; k < count; k = k + 1u) {
         let j = neighbours[slot_of(i, k)];
         var c: Contact;
-        var pf: PairForce;
+        var pf: LawForce;
         var fi: vec3<f32>;
         var arm: vec3<f32>;
         var code: u32;
