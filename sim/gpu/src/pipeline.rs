@@ -1,6 +1,7 @@
 //! The step pipeline: the order of the stage dispatches of one time step (engine.rs), and
 //! the encoding of many steps into few submissions.
 
+use chute_model::contact::registry;
 use chute_model::plan::Effects;
 
 use crate::stages::cells::Cells;
@@ -91,13 +92,7 @@ impl StepPipeline {
             "cells::scatter_bodies (indirect, on rebuild)".into(),
             "neighbours::build_lists (indirect, on rebuild)".into(),
         ];
-        let mut forces = "forces::contact_forces [normal".to_string();
-        if effects.damping {
-            forces.push_str(", damping");
-        }
-        if effects.friction {
-            forces.push_str(", tangential springs");
-        }
+        let mut forces = format!("forces::contact_forces [{}", registry::description(effects));
         if effects.rods {
             forces.push_str(", segment-segment");
         }
