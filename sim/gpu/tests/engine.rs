@@ -5,6 +5,7 @@
 mod common;
 
 use chute_cpu::CpuEngine;
+use chute_model::contact::registry::{SubModel, Tangential};
 use chute_model::engine::{Engine, EngineError};
 use chute_model::random::RandomGeometry;
 use chute_model::scene::Scene;
@@ -199,7 +200,7 @@ fn frictionless_plan_has_no_tangential_state() {
     let rods = gpu(&dense_packing(64, 3.0, true, 1).validate().unwrap());
     let p = rods.plan();
     assert!(p.has_tangential_state() && p.effects.rods);
-    assert!(p.stages.iter().any(|s| s.contains("tangential springs")));
+    assert!(p.stages.iter().any(|s| s.contains(Tangential::NAME)));
     assert!(p.total_bytes() > frictionless.plan().total_bytes());
 }
 
