@@ -2,7 +2,7 @@
 //! backend of `chute-sim`.
 //!
 //! It follows the time step of `chute_model::engine` exactly. Per step:
-//! 1. (first step of a [`Engine::step`] call only) half kick and drift of every particle;
+//! 1. (first step of a [`Engine::step`](chute_model::engine::Engine::step) call only) half kick and drift of every particle;
 //! 2. neighbour list rebuilt when a core tip moved more than skin/2 since the last build
 //!    (particles renumbered into cell order, cell list by counting sort, half list of
 //!    pairs whose cores are within the skin, springs carried over);
@@ -17,7 +17,7 @@
 //! Every result depends only on the input, not on the number of threads: each value is
 //! written by one task and every sum runs in the order of the sorted lists.
 //!
-//! The force evaluation that starts a run ([`CpuEngine::new`], [`Engine::set_state`]) uses
+//! The force evaluation that starts a run ([`CpuEngine::new`], [`Engine::set_state`](chute_model::engine::Engine::set_state)) uses
 //! the springs of the state as they are and leaves them unchanged (they are not stretched
 //! by v_t Δt a second time). Scenes under 1,000 particles run on the calling thread.
 //! `docs/engine.md` describes the engine, its tests and its measured speed.
