@@ -149,6 +149,34 @@ def decode_energy(data):
     return sample + list(traction if traction is not None else [math.nan] * 3)
 
 
+def decode_checkpoint(data):
+    """Checkpoint as a dict: step, time, backend and the full f64 state (positions (N,3),
+    orientations (N,4) as [x, y, z, w], velocities, angular_velocities) with the tangential
+    springs as arrays i (K,), j (K,) (partner codes, as in ContactFrame) and xi (K,3); the
+    engine's opaque state is skipped."""
+    p = Payload(data)
+    ck = {"step": p.u64(), "time": p.f64(), "backend": p.string()}
+    ck["positions"] = p.array("f8", 3)
+    ck["orientations"] = p.array("f8", 4)
+    ck["velocities"] = p.array("f8", 3)
+    ck["angular_velocities"] = p.array("f8", 3)
+    # Each spring is {i: u32, j: u32, xi: [f64; 3]}: 32 bytes, read as one record array.
+    n = p.u64()
+    springs = np.frombuffer(p.take(32 * n), dtype=np.dtype([("i", "<u4"), ("j", "<u4"), ("xi", "<f8", 3)]))
+    ck["springs"] = {"i": springs["i"].copy(), "j": springs["j"].copy(), "xi": springs["xi"].copy()}
+    return ck
+
+
+def read_checkpoints(path):
+    """The checkpoints of a trajectory file, in file order (each as `decode_checkpoint`
+    returns it). Separate from `read`, which leaves them out: a checkpoint holds twice the
+    bytes of a particle frame and only a resume or an exact restart needs it."""
+    with open(path, "rb") as f:
+        for channel, message in messages(f):
+            if channel.topic == "/checkpoint":
+                yield decode_checkpoint(message.data)
+
+
 REGIMES = ["Arrested", "Steady", "Accelerating", "Undetermined", "Relaxing"]
 
 
