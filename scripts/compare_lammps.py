@@ -58,6 +58,7 @@ import subprocess
 import sys
 import time
 import tomllib
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -490,6 +491,9 @@ def window_mean(times, values, t0, t1):
 # --- the comparison report --------------------------------------------------------------
 
 
+NAMES = {"chute": "chute", "lammps": "LAMMPS"}
+# Profile slabs with a smaller solid fraction are left out of the profiles' z.
+SPARSE = 0.05
 QUANTITIES = [("mean_vx", "⟨v_x⟩ / √(g d)"), ("phi", "bulk φ"), ("ke_trans", "KE_trans / (M g d)"),
               ("ke_rot", "KE_rot / (M g d)")]
 
@@ -541,7 +545,10 @@ def report(work, scene_path, thetas, seeds, duration, window, bin_width):
              f"Seeds {', '.join(map(str, seeds))}; chute-sim {SIM}; LAMMPS `gran/hooke/history` on "
              f"{' '.join(MPIRUN)} processes. Errors: over several seeds the standard error of the "
              "seed means; of one seed the block-mean error of the run (blocks of 5 correlation "
-             "times, at least 4 blocks). z is the difference chute − LAMMPS over the combined error.", ""]
+             "times, at least 4 blocks). z is the difference chute − LAMMPS over the combined error; "
+             "with n seeds each error has n − 1 degrees of freedom, so |z| up to about 4.3 (n = 2), "
+             "2.8 (n = 3), 2.4 (n = 4), 2.2 (n = 6) is within chance (95 %, Student's t with "
+             "2(n − 1) degrees of freedom); for one seed the blocks decide.", ""]
     for theta in thetas:
         pairs = [load_pair(work / f"theta-{theta:g}" / f"seed-{s}") for s in seeds]
         h = pairs[0]["header"]
@@ -552,7 +559,7 @@ def report(work, scene_path, thetas, seeds, duration, window, bin_width):
         lines += [f"## θ = {theta:g}°", "",
                   f"{len(h['particle_species'])} spheres of d = {d:g}, {len(h['base_radii'])} base spheres, "
                   f"cell {h['box_size'][0]:g} × {h['box_size'][2]:g}, Δt = {h['dt']:.6g}; window "
-                  f"t = {t0:.1f}–{t1:.1f} (times in √(d/g) = {math.sqrt(d / g):.4g}); "
+                  f"t = {t0:.1f}–{t1:.1f} (times in the scene's unit, in which √(d/g) = {math.sqrt(d / g):.4g}); "
                   f"runs to t = {end:.1f}.", "",
                   "| quantity | chute | LAMMPS | z | per seed (chute / LAMMPS) |", "|---|---|---|---|---|"]
         for q, label in QUANTITIES:
@@ -564,20 +571,26 @@ def report(work, scene_path, thetas, seeds, duration, window, bin_width):
             seeds_text = "; ".join(f"{m['chute'][q][0]:.4f} / {m['lammps'][q][0]:.4f}" for m in means)
             lines.append(f"| {label} | {fmt(c, ce)} | {fmt(l, le)} | {z:+.1f} | {seeds_text} |")
         taus = [m[code]["mean_vx"][4] for m in means for code in ("chute", "lammps")]
-        lines += ["", f"Correlation times of ⟨v_x⟩ in the window: {', '.join(f'{t:.2g}' for t in taus)} "
-                  "(chute, LAMMPS for each seed in turn).", ""]
+        walls = []
+        for s, p in zip(seeds, pairs):
+            chute_json = json.loads((work / f"theta-{theta:g}" / f"seed-{s}" / "chute.json").read_text())
+            walls.append(f"seed {s}: {chute_json['wall_seconds']:.0f} s / {p['lammps_seconds']:.0f} s")
+        lines += ["", f"Correlation times of ⟨v_x⟩ in the window, in √(d/g): "
+                  f"{', '.join(f'{t / math.sqrt(d / g):.2g}' for t in taus)} (chute, LAMMPS for each seed in "
+                  f"turn). Wall times (chute / LAMMPS): {'; '.join(walls)}.", ""]
 
         # Series: both codes, every seed.
         fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+        tau = math.sqrt(d / g)
         for k, (p, m) in enumerate(zip(pairs, means)):
             for code, style in (("chute", "-"), ("lammps", "--")):
                 s = m[code]["series"]
-                axes[0].plot(s["mean_vx"][0], s["mean_vx"][1], style, color=f"C{k}", lw=1,
-                             label=f"{code}, seed {seeds[k]}")
-                axes[1].plot(s["ke_trans"][0], s["ke_trans"][1] + s["ke_rot"][1], style, color=f"C{k}", lw=1)
+                axes[0].plot(s["mean_vx"][0] / tau, s["mean_vx"][1], style, color=f"C{k}", lw=1,
+                             label=f"{NAMES[code]}, seed {seeds[k]}")
+                axes[1].plot(s["ke_trans"][0] / tau, s["ke_trans"][1] + s["ke_rot"][1], style, color=f"C{k}", lw=1)
         for ax in axes:
-            ax.axvspan(t0, t1, color="0.9")
-            ax.set_xlabel("t / √(d/g)" if d == 1 and g == 1 else f"t (√(d/g) = {math.sqrt(d / g):.3g})")
+            ax.axvspan(t0 / tau, t1 / tau, color="0.9")
+            ax.set_xlabel("t / √(d/g)")
         axes[0].set_ylabel("⟨v_x⟩ / √(g d)")
         axes[1].set_ylabel("KE (translational + rotational) / (M g d)")
         axes[0].legend(fontsize=7)
@@ -600,12 +613,15 @@ def report(work, scene_path, thetas, seeds, duration, window, bin_width):
                 phi, vx = profiles(p[code]["positions"][inside], p[code]["velocities"][inside],
                                    sp["radius"], area, edges)
                 vx = vx / math.sqrt(g * d)
-                per_seed_phi.append(phi.mean(axis=0))
-                per_seed_vx.append(np.nanmean(vx, axis=0))
-                # One seed: the error from 4 blocks of frames.
-                chunks = np.array_split(np.arange(len(phi)), 4)
-                block_phi.append(np.std([phi[c].mean(axis=0) for c in chunks], axis=0) / math.sqrt(3))
-                block_vx.append(np.nanstd([np.nanmean(vx[c], axis=0) for c in chunks], axis=0) / math.sqrt(3))
+                # Empty slabs (above the surface) have no velocity: NaN, quietly.
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", RuntimeWarning)
+                    per_seed_phi.append(phi.mean(axis=0))
+                    per_seed_vx.append(np.nanmean(vx, axis=0))
+                    # One seed: the error from 4 blocks of frames.
+                    chunks = np.array_split(np.arange(len(phi)), 4)
+                    block_phi.append(np.std([phi[c].mean(axis=0) for c in chunks], axis=0) / math.sqrt(3))
+                    block_vx.append(np.nanstd([np.nanmean(vx[c], axis=0) for c in chunks], axis=0) / math.sqrt(3))
             if len(pairs) > 1:
                 prof[code] = [(np.mean(a, axis=0), np.std(a, axis=0, ddof=1) / math.sqrt(len(a)))
                               for a in (per_seed_phi, per_seed_vx)]
@@ -617,22 +633,25 @@ def report(work, scene_path, thetas, seeds, duration, window, bin_width):
                                            ("v_x", "v_x / √(g d)")]):
             for code, color in (("chute", "C0"), ("lammps", "C3")):
                 mean, err = prof[code][k]
-                axes[k].plot(mean, mid, color=color, lw=1, label=code)
+                axes[k].plot(mean, mid, color=color, lw=1, label=NAMES[code])
                 axes[k].fill_betweenx(mid, mean - err, mean + err, color=color, alpha=0.3, lw=0)
             (a, ae), (b, be) = prof["chute"][k], prof["lammps"][k]
             with np.errstate(invalid="ignore", divide="ignore"):
                 z = (a - b) / np.hypot(ae, be)
+            # Slabs that hold almost nothing (above the surface, between the base spheres)
+            # have errors near zero and no meaning.
+            z[(prof["chute"][0][0] < SPARSE) | (prof["lammps"][0][0] < SPARSE)] = np.nan
             zs.append(z)
             axes[2].plot(z, mid, color=f"C{k + 1}", lw=1, label=name)
             axes[k].set_xlabel(label)
         axes[2].axvline(-2, color="0.6", lw=0.8, ls=":")
         axes[2].axvline(2, color="0.6", lw=0.8, ls=":")
-        axes[2].set_xlabel("(chute − LAMMPS) / combined error")
+        axes[2].set_xlabel(f"(chute − LAMMPS) / combined error (where φ ≥ {SPARSE:g})")
         axes[0].set_ylabel("y / d")
         axes[0].legend()
         axes[2].legend()
-        fig.suptitle(f"θ = {theta:g}°: profiles over t = {t0:.0f}–{t1:.0f}, bins of {bin_width:g} d; "
-                     f"bands ± 1 error")
+        fig.suptitle(f"θ = {theta:g}°: profiles over t = {t0 / tau:.1f}–{t1 / tau:.1f} √(d/g), bins of "
+                     f"{bin_width:g} d; bands ± 1 error")
         fig.tight_layout()
         prof_png = work / f"theta-{theta:g}-profiles.png"
         fig.savefig(prof_png, dpi=110)
