@@ -73,22 +73,23 @@ SIM = Path(os.environ.get("CHUTE_SIM", ROOT / "target" / "release" / "chute-sim"
 MPIRUN = shlex.split(os.environ.get("LAMMPS_MPIRUN", "mpirun --allow-run-as-root --oversubscribe -np 2"))
 THREADS = "2"
 
-# --check runs 1.2 √(d/g): on scenes/lammps-check.toml the layer falls freely to about
-# 0.45, lands on the base and within the layer from then on, and slides on the base at up to
-# 1.7 √(g d) from about 0.95.
+# --check runs 1.2 √(d/g): on scenes/lammps-check.toml the layer falls freely until 0.45,
+# its lowest spheres collide with each other from then on, and from about 0.97 they land on
+# the base sliding at about 0.6 √(g d).
 CHECK_DURATION = 1.2
 # Its tolerances (positions in d, ⟨v_x⟩ in √(g d), the KE relative), measured on that scene
 # (docs/sim.md, "The LAMMPS cross-check"). Frictionless, the two codes compute one law and
-# agreed to round-off (KE and ⟨v_x⟩ within 2e-13 over 2 √(d/g), positions within the f32
-# resolution of chute's frames, which is the position tolerance there). With friction they
-# differ by the contact law's lever arm (chute: r − δ/2 to the middle of the overlap;
-# gran/hooke/history: r) and the order of the spring's rotation: over 1.2 √(d/g) by at most
-# 6.3e-4 d, 5.5e-6 √(g d) and 3.1e-6 of the KE, while the earlier set-up's γ_t = γ_n/2
-# differed by 3.5e-2 d, 3.6e-4 √(g d) and 7.3e-5; each tolerance lies between the two
-# (near their geometric mean).
+# agree to round-off: KE and ⟨v_x⟩ within 3e-15 over the check (round-off grown by chaos
+# passes 1e-10 only after 2.3 √(d/g)), positions within the f32 resolution of chute's
+# frames, which is the position tolerance there. With friction they differ by the contact
+# law's lever arm (chute: r − δ/2, to the middle of the overlap; gran/hooke/history: r) and
+# the order of the spring's rotation and stretch: by at most 3.9e-4 d, 6.0e-6 √(g d) and
+# 4.6e-6 of the KE over the check, while the earlier set-up's γ_t = γ_n/2 differed by
+# 2.7e-2 d, 3.9e-4 √(g d) and 2.1e-4; each tolerance is near the geometric mean of the two,
+# 6–9 times from each.
 CHECK_TOLERANCE = {
     "frictionless": {"position": None, "mean_vx": 1e-10, "kinetic_energy": 1e-10},
-    "frictional": {"position": 5e-3, "mean_vx": 5e-5, "kinetic_energy": 2e-5},
+    "frictional": {"position": 3e-3, "mean_vx": 5e-5, "kinetic_energy": 3e-5},
 }
 
 
