@@ -127,17 +127,21 @@ def toml_text(doc, prefix=""):
 
 
 def scene_variant(scene, theta, seed, duration):
-    """The scene with the angle, seed and duration set, run for the duration (a variant of
-    a scene that runs until steady would stop at another time in each code's place)."""
+    """The scene with the angle, seed and duration set, run for a fixed length on the CPU
+    engine: a run until steady would stop where chute's monitor decides, which LAMMPS cannot
+    follow. Without a duration, a scene run until steady runs its `run.max_duration`."""
     doc = dict(scene)
     if theta is not None:
         doc["inclination_deg"] = float(theta)
     if seed is not None:
         doc["seed"] = int(seed)
     run = dict(doc.get("run", {}))
-    for key in ("until", "max_duration", "average_duration", "steps"):
+    if duration is None and run.get("until") == "steady":
+        duration = run.get("max_duration")
+    for key in ("until", "max_duration", "average_duration"):
         run.pop(key, None)
     if duration is not None:
+        run.pop("steps", None)
         run["duration"] = float(duration)
     run["backend"] = "cpu"
     doc["run"] = run
@@ -146,9 +150,10 @@ def scene_variant(scene, theta, seed, duration):
 
 def check_spheres(scene, path):
     p = scene.get("particles", {})
-    if p.get("core_length", 0.0) != 0.0 or p.get("zeta", 1.0) != 1.0:
-        raise CompareError(f"{path}: LAMMPS's granular pair styles take spheres only; this scene has "
-                           f"particles.core_length = {p.get('core_length')} / zeta = {p.get('zeta')}")
+    for key, sphere in (("core_length", 0.0), ("zeta", 1.0)):
+        if key in p and p[key] != sphere:
+            raise CompareError(f"{path}: particles.{key} = {p[key]} makes rods; LAMMPS's granular "
+                               f"pair styles take spheres only ({key} = {sphere:g})")
 
 
 def sim(args, log, env=None):
@@ -181,6 +186,8 @@ def time_step(variant_path, log):
 def base_f64(cache, header):
     """The base spheres in f64 from the run's cache folder, checked against the header's
     f32 copy."""
+    if len(header["base_radii"]) == 0:
+        return np.zeros((0, 3)), np.zeros(0)
     files = sorted(glob.glob(str(cache / "base-*.bin")))
     if len(files) != 1:
         raise CompareError(f"{cache}: expected the one cached base of this run, found {len(files)} files")
@@ -245,7 +252,7 @@ def lammps_inputs(lmpdir, header, state, base, end_step, energy_every, frame_eve
     centres, radii = base
     x = state["positions"]
     n, nb = len(x), len(radii)
-    top = max(float(x[:, 1].max()), float(centres[:, 1].max())) + 2 * r
+    top = max(float(x[:, 1].max()), float(centres[:, 1].max(initial=0.0))) + 2 * r
     g = np.asarray(header["gravity"], dtype=float)
     gmag = float(np.linalg.norm(g))
     f = "%.17g"
@@ -358,6 +365,11 @@ def run_lammps(rundir, header, state, base, chute):
         return
     shutil.rmtree(lmpdir, ignore_errors=True)
     lmpdir.mkdir(parents=True)
+    if chute["run_end"] is None or chute["run_end"]["reason"] != "Completed":
+        raise CompareError(f"{rundir / 'chute.mcap'}: the chute run did not complete")
+    if len(chute["energy"]["steps"]) < 2:
+        raise CompareError(f"{rundir / 'chute.mcap'}: fewer than two energy samples; the run is "
+                           "shorter than output.energy_interval")
     end_step = int(chute["run_end"]["step"])
     energy_every = int(np.diff(chute["energy"]["steps"][:2])[0])
     frame_every = int(header["particle_interval"])
@@ -535,7 +547,7 @@ def fmt(x, e):
     return f"{x:.{digits}f} ± {e:.{digits}f}"
 
 
-def report(work, scene_path, thetas, seeds, duration, window, bin_width):
+def report(work, scene_path, thetas, seeds, window, bin_width):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -603,7 +615,7 @@ def report(work, scene_path, thetas, seeds, duration, window, bin_width):
 
         # Profiles from the frames of the window, one estimator for both codes.
         top = max(float(p[c]["positions"][:, :, 1].max()) for p in pairs for c in ("chute", "lammps"))
-        edges = np.arange(0.0, top + sp["radius"] + bin_width, bin_width * d)
+        edges = np.arange(0.0, top + sp["radius"] + bin_width * d, bin_width * d)
         mid = 0.5 * (edges[1:] + edges[:-1]) / d
         area = h["box_size"][0] * h["box_size"][2]
         prof = {}
@@ -657,7 +669,8 @@ def report(work, scene_path, thetas, seeds, duration, window, bin_width):
         prof_png = work / f"theta-{theta:g}-profiles.png"
         fig.savefig(prof_png, dpi=110)
         plt.close(fig)
-        bulk = [p["chute"]["positions"][:, :, 1] for p in pairs]
+        bulk = [p["chute"]["positions"][(p["frame_times"] >= t0) & (p["frame_times"] <= t1 + 1e-9), :, 1]
+                for p in pairs]
         lo, hi = np.quantile(np.concatenate([b.ravel() for b in bulk]), [0.25, 0.75])
         inside = (mid * d >= lo) & (mid * d <= hi)
         lines += [f"![series]({series_png.name})", "",
@@ -815,7 +828,7 @@ def main(argv):
             for seed in seeds:
                 print(f"θ = {theta:g}°, seed {seed}", flush=True)
                 run_pair(scene, scene_path, theta, seed, a.duration, work)
-        report(work, scene_path, thetas, seeds, a.duration, a.window, a.bin)
+        report(work, scene_path, thetas, seeds, a.window, a.bin)
         return 0
     except CompareError as e:
         print(f"compare-lammps: {e}", file=sys.stderr)
