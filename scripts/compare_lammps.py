@@ -354,7 +354,7 @@ def parse_dump(path, n):
         steps.append(step)
         frames.append(rows[:, 1:])
         k += 9 + count
-    return np.array(steps), np.array(frames)
+    return np.array(steps, dtype=np.int64), np.array(frames).reshape(len(steps), n, 9)
 
 
 def run_lammps(rundir, header, state, base, chute):
@@ -493,7 +493,9 @@ def profiles(positions, velocities, r, area, edges):
 def window_mean(times, values, t0, t1):
     """Mean over [t0, t1] with its block error (blocks of 5 correlation times, at least 4
     blocks); returns (mean, error, blocks, block length, correlation time)."""
-    tau = flow_stats.correlation_time(times, values, t0, t1 + 1e-9)
+    # A constant series (no rotation yet, a layer in free fall) has no correlation time.
+    with np.errstate(invalid="ignore", divide="ignore"):
+        tau = flow_stats.correlation_time(times, values, t0, t1 + 1e-9)
     span = t1 - t0
     block = 5 * tau if math.isfinite(tau) and tau > 0 else span / 4
     block = min(block, span / 4)
@@ -541,9 +543,12 @@ def ensemble(values, errors):
 
 
 def fmt(x, e):
+    """x ± e to the error's second digit (at most 6 decimals: smaller errors are noted)."""
     if not math.isfinite(e) or e == 0:
         return f"{x:.4f}"
     digits = max(0, 1 - int(math.floor(math.log10(e))))
+    if digits > 6:
+        return f"{x:.6f} ± {e:.0e}"
     return f"{x:.{digits}f} ± {e:.{digits}f}"
 
 
@@ -568,6 +573,12 @@ def report(work, scene_path, thetas, seeds, window, bin_width):
         d, g, sp = units(h)
         end = min(p["times"][-1] for p in pairs)
         t0, t1 = (window if window else (end * 2 / 3, end))
+        for s, p in zip(seeds, pairs):
+            frames = np.sum((p["frame_times"] >= t0) & (p["frame_times"] <= t1 + 1e-9))
+            if frames < 4:
+                raise CompareError(f"θ = {theta:g}°, seed {s}: {frames} particle frames in the window "
+                                   f"t = {t0:g}–{t1:g}, the profiles and bulk φ need at least 4 "
+                                   "(a longer run, a wider --window or a shorter output.particle_interval)")
         means = [run_means(p, t0, t1) for p in pairs]
         lines += [f"## θ = {theta:g}°", "",
                   f"{len(h['particle_species'])} spheres of d = {d:g}, {len(h['base_radii'])} base spheres, "
