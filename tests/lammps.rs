@@ -6,7 +6,7 @@
 //! of chute's frames, ⟨v_x⟩ and the KE within 1e-10), with friction within what the two
 //! codes' known difference of the contact law gives (docs/sim.md, "The LAMMPS cross-check",
 //! has the measurement behind each tolerance). LAMMPS and Open MPI are installed by
-//! scripts/install-deps (or by the script itself) where missing. About 20 s on two cores.
+//! scripts/install-deps (or by the script itself) where missing. About 10 s on two cores.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
