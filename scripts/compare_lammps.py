@@ -10,8 +10,8 @@ scene from the same state, and the same estimators read both.
 this.) SCENE is a chute scene of spheres (default scenes/spheres-24.toml; with --check
 scenes/lammps-check.toml). For every angle and seed, in WORK/theta-A/seed-S/:
 
-1. the scene variant (`scene.toml`: the angle, the seed, the duration, run until the
-   duration) and a one-step chute run of it (`init.mcap`) with a checkpoint after step 1:
+1. the scene variant (`scene.toml`: the angle, the seed, the duration, run for the
+   duration on the CPU engine) and a one-step chute run of it (`init.mcap`) with a checkpoint after step 1:
    the exact f64 state (positions, velocities, angular velocities) of the inserted layer,
    one step of free fall after insertion, and proof that nothing touches yet (no
    tangential spring, which LAMMPS could not be given). The base spheres are read in f64
@@ -34,13 +34,15 @@ the translational and rotational KE per unit mass, each code's mean over the win
 (default: the last third of the run) with its error — over several seeds the standard
 error of the seed means, for one seed the block-mean error of the run (blocks of 5
 correlation times) — and their difference in units of the combined error; the φ(y) and
-v_x(y) profiles of both codes binned from the particle frames by the one estimator below.
+v_x(y) profiles of both codes binned from the particle frames by one estimator (`profiles`).
 
---check: runs the small scene for a short time (default 0.5 √(d/g)) and compares the two
-codes frame by frame: per-particle position differences, ⟨v_x⟩ and the KE. From one state
-they differ only by round-off and by the two known differences of the contact law
-(docs/sim.md, "The LAMMPS cross-check"), which chaos amplifies; the check fails (exit 1)
-when a difference exceeds its tolerance. Writes WORK/check.md and WORK/check-divergence.png.
+--check: runs the small scene and its frictionless twin (μ = 0) for 1.2 √(d/g) (or
+--duration) and compares the two codes frame by frame: per-sphere position differences,
+⟨v_x⟩ and the KE. Frictionless, they compute one law and must agree to round-off; with
+friction they differ by the two known differences of the contact law (docs/sim.md, "The
+LAMMPS cross-check"), which chaos amplifies. The check fails (exit 1) when a difference
+exceeds its tolerance (CHECK_TOLERANCE below). Writes WORK/check.md and
+WORK/check-divergence.png; the runs are in WORK/frictionless/ and WORK/frictional/.
 
 Programs: chute-sim from $CHUTE_SIM (default: this checkout's target/release/chute-sim),
 LAMMPS as `lmp` under `mpirun` (override with $LAMMPS_MPIRUN, e.g. "mpirun -np 4").
