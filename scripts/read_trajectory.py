@@ -18,9 +18,9 @@ import sys
 # version was last pip-installed, and the script then works without installing at all.
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "formats", "python"))
 
-from chute_formats.trajectory import digest, main, read  # noqa: E402
+from chute_formats.trajectory import digest, main, read, read_checkpoints  # noqa: E402
 
-__all__ = ["digest", "main", "read"]
+__all__ = ["digest", "main", "read", "read_checkpoints"]
 
 if __name__ == "__main__":
     sys.exit(main(sys.argv[1:]))
