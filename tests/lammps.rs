@@ -8,24 +8,9 @@
 //! has the measurement behind each tolerance). LAMMPS and Open MPI are installed by
 //! scripts/install-deps (or by the script itself) where missing. About 10 s on two cores.
 
-use std::path::{Path, PathBuf};
 use std::process::Command;
 
-/// The release binaries beside this test's own folder (`target/release/deps/..`).
-fn program(name: &str) -> PathBuf {
-    let exe = std::env::current_exe().unwrap();
-    let path = exe.parent().unwrap().parent().unwrap().join(name);
-    assert!(
-        path.exists(),
-        "{} missing: `cargo build --release` first",
-        path.display()
-    );
-    path
-}
-
-fn repository() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap()
-}
+use chute_e2e::{program, repository};
 
 #[test]
 fn chute_and_lammps_agree_from_one_state() {
