@@ -25,6 +25,7 @@ use glam::{DQuat, DVec3};
 
 use crate::accumulate::rod_axis;
 use crate::error::CgError;
+use crate::file_commit::{commit, discard, partial_path, write_with};
 
 /// File format of an export.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -395,9 +396,9 @@ fn vtu_arrays(
 }
 
 /// Writes one frame as a vtu file with raw appended data (a u64 byte count before each
-/// array).
+/// array) to `out`.
 fn write_vtu(
-    path: &Path,
+    out: &mut dyn Write,
     frame: &ParticleFrame,
     header: &RunHeader,
     selection: &Selection,
@@ -437,17 +438,18 @@ fn write_vtu(
         xml.push('\n');
     }
     xml.push_str("</Cells>\n</Piece>\n</UnstructuredGrid>\n<AppendedData encoding=\"raw\">\n_");
-    let mut out = BufWriter::new(File::create(path)?);
     out.write_all(xml.as_bytes())?;
     for a in point_data.iter().chain([&points]).chain(&cells) {
         out.write_all(&(a.bytes.len() as u64).to_le_bytes())?;
         out.write_all(&a.bytes)?;
     }
-    out.write_all(b"\n</AppendedData>\n</VTKFile>\n")?;
-    out.flush()
+    out.write_all(b"\n</AppendedData>\n</VTKFile>\n")
 }
 
-/// The series files written as the frames go: `index.csv`, and `run.pvd` for vtu.
+/// The series files written as the frames go: `index.csv`, and `run.pvd` for vtu. They are
+/// written under partial names (see [`partial_path`]) and get their names only when the
+/// last frame is written: a killed export leaves whole frame files and no index, so that
+/// it cannot pass for a complete one.
 struct SeriesIndex {
     csv: BufWriter<File>,
     csv_path: PathBuf,
@@ -457,7 +459,7 @@ struct SeriesIndex {
 impl SeriesIndex {
     fn create(dir: &Path, format: ExportFormat) -> Result<Self, CgError> {
         let open = |path: &Path| {
-            File::create(path)
+            File::create(partial_path(path))
                 .map(BufWriter::new)
                 .map_err(|e| CgError::output(path, e))
         };
@@ -490,21 +492,47 @@ impl SeriesIndex {
         Ok(())
     }
 
-    /// Closes the files; returns the index a viewer opens.
+    /// Completes the files and gives them their names; returns the index a viewer opens.
     fn finish(mut self) -> Result<PathBuf, CgError> {
-        self.csv
-            .flush()
-            .map_err(|e| CgError::output(&self.csv_path, e))?;
-        match self.pvd {
-            None => Ok(self.csv_path),
-            Some((mut w, path)) => {
+        close(&mut self.csv, &self.csv_path)?;
+        let opened = match &mut self.pvd {
+            None => self.csv_path.clone(),
+            Some((w, path)) => {
                 w.write_all(b"</Collection>\n</VTKFile>\n")
-                    .and_then(|()| w.flush())
-                    .map_err(|e| CgError::output(&path, e))?;
-                Ok(path)
+                    .map_err(|e| CgError::output(&*path, e))?;
+                close(w, path)?;
+                path.clone()
             }
+        };
+        for path in self.paths() {
+            commit(&partial_path(&path), &path).map_err(|e| CgError::output(&path, e))?;
+        }
+        Ok(opened)
+    }
+
+    /// The final names of the series files.
+    fn paths(&self) -> Vec<PathBuf> {
+        std::iter::once(self.csv_path.clone())
+            .chain(self.pvd.as_ref().map(|(_, p)| p.clone()))
+            .collect()
+    }
+}
+
+impl Drop for SeriesIndex {
+    /// An export that stopped early leaves no partial series file (committed ones are
+    /// gone from their partial names already).
+    fn drop(&mut self) {
+        for path in self.paths() {
+            discard(&partial_path(&path));
         }
     }
+}
+
+/// Flushes and syncs a series file written to the partial name of `path`.
+fn close(w: &mut BufWriter<File>, path: &Path) -> Result<(), CgError> {
+    w.flush()
+        .and_then(|()| w.get_ref().sync_all())
+        .map_err(|e| CgError::output(path, e))
 }
 
 /// Refuses a folder that already holds frame files: a viewer opening `frame_*` would mix
@@ -570,12 +598,11 @@ pub fn export(path: &Path, dir: &Path, options: &ExportOptions) -> Result<Export
         let frame = frame?;
         check_frame(&frame, header, &source)?;
         let name = format!("frame_{count:06}.{}", options.format.extension());
-        let file = dir.join(&name);
-        match options.format {
-            ExportFormat::Xyz => std::fs::write(&file, xyz_frame(&frame, header, &selection)),
-            ExportFormat::Vtu => write_vtu(&file, &frame, header, &selection),
-        }
-        .map_err(|e| CgError::output(&file, e))?;
+        // Each frame file whole or absent: written under a partial name and renamed.
+        write_with(&dir.join(&name), |out| match options.format {
+            ExportFormat::Xyz => out.write_all(xyz_frame(&frame, header, &selection).as_bytes()),
+            ExportFormat::Vtu => write_vtu(out, &frame, header, &selection),
+        })?;
         index.add(count, frame.step, frame.time, &name)?;
         if count == 0 {
             first = frame.time;

@@ -381,6 +381,8 @@ fn write_history(file: &Path, out: &Path) -> Result<(), CgError> {
 /// plots) into the output folder, and says what was averaged and how long it took.
 fn profile(args: &ProfileArgs) -> Result<(), CgError> {
     let params = args.params();
+    // A folder the outputs may not replace is refused before the frames are read.
+    output::check_output_folder(&args.out)?;
     let started = std::time::Instant::now();
     let profiles = Profiler::new(params).quiet(args.quiet).run(&args.files)?;
     if !args.quiet {

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use crate::error::CgError;
-use crate::file_commit::write_file;
+use crate::file_commit::{write_file, write_with, StagedFolder};
 use crate::profile::{ProfileRow, Profiles, WidthProfile};
 use crate::tensor::{FULL_NAMES, SYMMETRIC_NAMES};
 
@@ -147,28 +147,34 @@ fn cell(value: Option<f64>, out: &mut String) {
     }
 }
 
-/// The profile table as CSV text: header `name [unit]`, a row per (w, y).
-pub fn profiles_csv(profiles: &Profiles) -> String {
+/// Writes the profile table as CSV to `out`: header `name [unit]`, a row per (w, y), each
+/// row written as it is formatted (the table is never held whole: 1,000 widths made an
+/// 836 MB string).
+pub fn write_profiles_csv(
+    profiles: &Profiles,
+    out: &mut dyn std::io::Write,
+) -> std::io::Result<()> {
     let columns = columns();
-    let mut out = String::new();
     let header: Vec<String> = columns
         .iter()
         .map(|c| format!("{} [{}]", c.doc.name, c.doc.unit))
         .collect();
-    out.push_str(&header.join(","));
-    out.push('\n');
+    writeln!(out, "{}", header.join(","))?;
+    let mut line = String::new();
     for width in &profiles.widths {
         for row in &width.rows {
+            line.clear();
             for (n, c) in columns.iter().enumerate() {
                 if n > 0 {
-                    out.push(',');
+                    line.push(',');
                 }
-                cell((c.get)(profiles, width, row), &mut out);
+                cell((c.get)(profiles, width, row), &mut line);
             }
-            out.push('\n');
+            line.push('\n');
+            out.write_all(line.as_bytes())?;
         }
     }
-    out
+    Ok(())
 }
 
 /// The orientation histogram as CSV text.
@@ -248,40 +254,67 @@ pub struct Written {
     pub skipped: Vec<String>,
 }
 
-/// Writes the CSV tables, the plots and the metadata into `dir` (created if needed).
-/// A plot that cannot be drawn (no usable font) is reported in [`Written::skipped`] and the
-/// metadata instead of failing the run.
+/// Writes the CSV tables, the plots and the metadata into `dir` as a set (see
+/// [`write_all_with`]). A plot that cannot be drawn (no usable font) is reported in
+/// [`Written::skipped`] and the metadata instead of failing the run.
 pub fn write_all(profiles: &Profiles, dir: &Path) -> Result<Written, CgError> {
     write_all_with(profiles, dir, None, true)
 }
 
-/// [`write_all`] with the command line to record and a switch for the plots.
+/// [`write_all`] with the command line to record and a switch for the plots. The outputs
+/// are a set that replaces `dir` as a whole: written into a staging folder beside it that
+/// takes its place once complete, so that no file of an earlier profile there survives
+/// (a stress-ratio plot of a run with contacts beside the tables of one without) and a
+/// kill leaves the earlier set or the new one, never a mix. `dir` must be new, empty or
+/// hold a profile's outputs only ([`check_output_folder`]).
 pub fn write_all_with(
     profiles: &Profiles,
     dir: &Path,
     command_line: Option<String>,
     plots: bool,
 ) -> Result<Written, CgError> {
-    std::fs::create_dir_all(dir).map_err(|e| CgError::output(dir, e))?;
+    check_output_folder(dir)?;
+    let staged = StagedFolder::new(dir)?;
     let mut written = Vec::new();
-    let csv = dir.join(PROFILES_CSV);
-    write_file(&csv, &profiles_csv(profiles))?;
+    let csv = staged.path().join(PROFILES_CSV);
+    write_with(&csv, |out| write_profiles_csv(profiles, out))?;
     written.push(csv);
-    let orientation = dir.join(ORIENTATION_CSV);
+    let orientation = staged.path().join(ORIENTATION_CSV);
     write_file(&orientation, &orientation_csv(profiles))?;
     written.push(orientation);
     let mut skipped = Vec::new();
     if plots {
-        match crate::plot::write_plots(profiles, dir) {
+        match crate::plot::write_plots(profiles, staged.path()) {
             Ok(files) => written.extend(files),
             Err(message) => skipped.push(format!("plots skipped: {message}")),
         }
     }
     let mut notes = profiles.notes.clone();
     notes.extend(skipped.iter().cloned());
-    let metadata_path = dir.join(METADATA_JSON);
+    let metadata_path = staged.path().join(METADATA_JSON);
     written.push(metadata_path.clone());
-    let metadata = Metadata {
+    let names: Vec<String> = written
+        .iter()
+        .filter_map(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+        .collect();
+    let json = serde_json::to_string_pretty(&metadata(profiles, command_line, &notes, &names))
+        .map_err(|e| CgError::output(dir.join(METADATA_JSON), e))?;
+    write_file(&metadata_path, &json)?;
+    staged.commit()?;
+    Ok(Written {
+        files: names.iter().map(|n| dir.join(n)).collect(),
+        skipped,
+    })
+}
+
+/// The metadata of `profiles` whose outputs are the files `outputs`.
+fn metadata<'a>(
+    profiles: &'a Profiles,
+    command_line: Option<String>,
+    notes: &'a [String],
+    outputs: &[String],
+) -> Metadata<'a> {
+    Metadata {
         software: format!("chute-cg {}", env!("CARGO_PKG_VERSION")),
         command_line,
         written_unix_seconds: std::time::SystemTime::now()
@@ -307,20 +340,57 @@ pub fn write_all_with(
             .iter()
             .map(|w| (w.width, w.kernel_second_moment))
             .collect(),
-        notes: &notes,
-        outputs: written
-            .iter()
-            .filter_map(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
-            .collect(),
+        notes,
+        outputs: outputs.to_vec(),
         columns: column_docs(),
+    }
+}
+
+/// Refuses an output folder that a profile may not replace as a whole: one holding files
+/// that are not the outputs its `metadata.json` lists (a folder of other files, or of a
+/// profile plus files put beside it), which would be lost with the earlier set. New and
+/// empty folders, and folders of one profile's outputs, are accepted. Checked before the
+/// frames are read, so that a refusal comes at once.
+pub fn check_output_folder(dir: &Path) -> Result<(), CgError> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return match std::fs::symlink_metadata(dir) {
+            Ok(_) => Err(CgError::output(
+                dir,
+                "exists and is not a readable folder: give a folder for the outputs",
+            )),
+            Err(_) => Ok(()),
+        };
     };
-    let json =
-        serde_json::to_string_pretty(&metadata).map_err(|e| CgError::output(&metadata_path, e))?;
-    write_file(&metadata_path, &json)?;
-    Ok(Written {
-        files: written,
-        skipped,
-    })
+    let listed = listed_outputs(dir);
+    let foreign = entries.filter_map(Result::ok).find(|e| {
+        let name = e.file_name().to_string_lossy().into_owned();
+        !name.starts_with(".partial-") && !listed.contains(&name)
+    });
+    match foreign {
+        None => Ok(()),
+        Some(e) => Err(CgError::output(
+            dir,
+            format!(
+                "holds {}, which is not an output of a chute-cg profile listed in its {METADATA_JSON}; a profile replaces its output folder as a whole: remove it or give another -o",
+                e.file_name().to_string_lossy()
+            ),
+        )),
+    }
+}
+
+/// The files the `metadata.json` of a profile in `dir` lists as its outputs (none when
+/// there is no such metadata).
+fn listed_outputs(dir: &Path) -> Vec<String> {
+    #[derive(serde::Deserialize)]
+    struct Listed {
+        software: String,
+        outputs: Vec<String>,
+    }
+    std::fs::read_to_string(dir.join(METADATA_JSON))
+        .ok()
+        .and_then(|text| serde_json::from_str::<Listed>(&text).ok())
+        .filter(|m| m.software.starts_with("chute-cg "))
+        .map_or_else(Vec::new, |m| m.outputs)
 }
 
 /// The column table of `docs/cg.md` (Markdown), generated from the same list the CSV uses.

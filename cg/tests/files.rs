@@ -884,7 +884,8 @@ fn a_full_disk_leaves_no_cut_off_output() {
         stderr.contains("profiles.csv") && stderr.contains("No space left on device"),
         "{stderr}"
     );
-    let left: Vec<String> = std::fs::read_dir(&out)
+    // The set was staged beside the folder and removed: neither is left.
+    let left: Vec<String> = std::fs::read_dir(&disk.0)
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
         .collect();
@@ -1026,4 +1027,249 @@ fn a_file_still_being_written_is_not_called_recovered_from_a_killed_run() {
         .notes
         .iter()
         .any(|n| n.contains("recovered from a killed run")));
+}
+
+/// The non-hidden files of `dir`, sorted (hidden ones are partial files and staging folders).
+fn visible_files(dir: &Path) -> Vec<String> {
+    let mut names: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| !n.starts_with('.'))
+        .collect();
+    names.sort();
+    names
+}
+
+/// The widths of the profile set in `dir`, after checking that it is one set: the files
+/// are exactly those its metadata lists, and its table holds exactly the metadata's widths.
+fn widths_of_one_set(dir: &Path) -> Vec<f64> {
+    let metadata: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join(output::METADATA_JSON)).unwrap())
+            .unwrap();
+    let mut listed: Vec<String> = metadata["outputs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| n.as_str().unwrap().to_string())
+        .collect();
+    listed.sort();
+    assert_eq!(visible_files(dir), listed, "files beside the set's own");
+    let widths: Vec<f64> = metadata["params"]["widths"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|w| w.as_f64().unwrap())
+        .collect();
+    let csv = std::fs::read_to_string(dir.join(output::PROFILES_CSV)).unwrap();
+    let mut in_table: Vec<f64> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .collect();
+    in_table.dedup();
+    assert_eq!(
+        in_table, widths,
+        "profiles.csv and metadata.json of different runs"
+    );
+    widths
+}
+
+/// `chute-cg profile --quiet --w WIDTHS -o out file`, waited for.
+fn profile_into(out: &Path, widths: &str, file: &Path) -> std::process::Output {
+    std::process::Command::new(cli())
+        .args(["profile", "--quiet", "--w", widths, "-o"])
+        .arg(out)
+        .arg(file)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn a_profile_without_contacts_into_the_folder_of_one_with_contacts_leaves_no_stale_stress_ratio_plot(
+) {
+    let dir = tempfile::tempdir().unwrap();
+    let (with, without) = (
+        dir.path().join("with.mcap"),
+        dir.path().join("without.mcap"),
+    );
+    let frames = synthetic_frames(4, 21);
+    write_run(
+        &with,
+        &run_header(21, 0),
+        &frames,
+        true,
+        WriterOptions::default(),
+    );
+    write_run(
+        &without,
+        &run_header(22, 0),
+        &frames,
+        false,
+        WriterOptions::default(),
+    );
+    let out = dir.path().join("out");
+    let first = profile_into(&out, "0.05", &with);
+    assert!(
+        first.status.success(),
+        "{}",
+        String::from_utf8_lossy(&first.stderr)
+    );
+    // Plots need a system font; without one there is no stale plot to leave.
+    if !out.join("stress_ratio.png").exists() {
+        eprintln!("skipped: no font, so no plots");
+        return;
+    }
+    assert_eq!(widths_of_one_set(&out), [0.05]);
+    let second = profile_into(&out, "0.02,0.05", &without);
+    assert!(
+        second.status.success(),
+        "{}",
+        String::from_utf8_lossy(&second.stderr)
+    );
+    assert_eq!(widths_of_one_set(&out), [0.02, 0.05]);
+    for stale in ["stress_ratio.png", "stress_ratio.svg"] {
+        assert!(
+            !out.join(stale).exists(),
+            "{stale} of the earlier profile survived"
+        );
+    }
+    // No staging folder is left beside it.
+    assert_eq!(
+        visible_files(dir.path()),
+        ["out", "with.mcap", "without.mcap"]
+    );
+    assert!(std::fs::read_dir(dir.path()).unwrap().all(|e| !e
+        .unwrap()
+        .file_name()
+        .to_string_lossy()
+        .starts_with('.')));
+    // A folder holding files the set does not list would lose them: refused at once.
+    std::fs::write(out.join("notes.txt"), "mine").unwrap();
+    let refused = profile_into(&out, "0.05", &with);
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert!(!refused.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("holds notes.txt, which is not an output of a chute-cg profile"),
+        "{stderr}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(out.join("notes.txt")).unwrap(),
+        "mine"
+    );
+}
+
+#[test]
+fn a_profile_killed_mid_write_leaves_the_old_set_or_the_new_one_whole_never_a_mix() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.mcap");
+    write_run(
+        &path,
+        &run_header(23, 0),
+        &synthetic_frames(6, 23),
+        true,
+        WriterOptions::default(),
+    );
+    let out = dir.path().join("out");
+    let old = [0.05];
+    let new = [0.01, 0.02, 0.03, 0.04];
+    assert!(profile_into(&out, "0.05", &path).status.success());
+    let (mut old_seen, mut new_seen) = (0, 0);
+    // Killed as soon as the folder's table changes or anything appears beside it, and at
+    // delays after that, through the writing of the tables, the plots and the metadata.
+    for delay_ms in [0u64, 0, 2, 5, 10, 20, 40, 80, 160, 320] {
+        let watched = || {
+            (
+                std::fs::metadata(out.join(output::PROFILES_CSV))
+                    .and_then(|m| m.modified())
+                    .ok(),
+                std::fs::read_dir(dir.path()).unwrap().count(),
+            )
+        };
+        let before = watched();
+        let mut child = std::process::Command::new(cli())
+            .args(["profile", "--quiet", "--w", "0.01,0.02,0.03,0.04", "-o"])
+            .arg(&out)
+            .arg(&path)
+            .spawn()
+            .unwrap();
+        let started = std::time::Instant::now();
+        while watched() == before && child.try_wait().unwrap().is_none() {
+            assert!(started.elapsed() < std::time::Duration::from_secs(60));
+        }
+        std::thread::sleep(std::time::Duration::from_millis(delay_ms));
+        let _ = child.kill();
+        child.wait().unwrap();
+        let widths = widths_of_one_set(&out);
+        if widths == old {
+            old_seen += 1;
+        } else {
+            assert_eq!(widths, new, "neither the old set nor the new one");
+            new_seen += 1;
+            // Back to the old set for the next kill.
+            assert!(profile_into(&out, "0.05", &path).status.success());
+        }
+    }
+    eprintln!("killed runs left the old set {old_seen} times, the new one {new_seen} times");
+}
+
+#[test]
+fn an_export_killed_mid_way_leaves_no_cut_off_file_under_a_final_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.mcap");
+    write_run(
+        &path,
+        &run_header(24, 0),
+        &synthetic_frames(1500, 24),
+        false,
+        WriterOptions::default(),
+    );
+    let out = dir.path().join("export");
+    let mut child = std::process::Command::new(cli())
+        .args(["export", "--format", "vtu", "-o"])
+        .arg(&out)
+        .arg(&path)
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let started = std::time::Instant::now();
+    while !out.join("frame_000020.vtu").exists() {
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the export ended before the kill"
+        );
+        assert!(started.elapsed() < std::time::Duration::from_secs(60));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let names = visible_files(&out);
+    assert!(names.len() < 1500, "the export was finished");
+    let frames: Vec<&String> = names.iter().filter(|n| n.starts_with("frame_")).collect();
+    assert!(frames.len() >= 21, "{names:?}");
+    // Every frame has the same particles, so every whole frame file has the size of the
+    // first to within the digits of its time.
+    let size = std::fs::metadata(out.join(frames[0])).unwrap().len();
+    for name in &frames {
+        let bytes = std::fs::read(out.join(name)).unwrap();
+        assert!(
+            (bytes.len() as u64).abs_diff(size) < 32 && bytes.ends_with(b"</VTKFile>\n"),
+            "{name} is cut off ({} of {size} bytes)",
+            bytes.len()
+        );
+    }
+    // The series index gets its names only once every frame is written: an unfinished
+    // export cannot pass for a whole one.
+    assert_eq!(
+        names.len(),
+        frames.len(),
+        "series files of an unfinished export: {names:?}"
+    );
+    // Its frames are not mixed with those of the next export.
+    let again = std::process::Command::new(cli())
+        .args(["export", "--format", "vtu", "-o"])
+        .arg(&out)
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert!(!again.status.success());
+    assert!(String::from_utf8_lossy(&again.stderr).contains("the folder already holds an export"));
 }
