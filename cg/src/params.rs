@@ -140,9 +140,17 @@ impl Params {
         if self.widths.is_empty() {
             return Err(CgError::parameter("w", "[]", "give at least one width"));
         }
-        for &w in &self.widths {
+        for (k, &w) in self.widths.iter().enumerate() {
             if !(w > 0.0 && w.is_finite()) {
                 return Err(CgError::parameter("w", w, "widths must be positive"));
+            }
+            // A repeated width was profiled (and written) twice.
+            if self.widths[..k].contains(&w) {
+                return Err(CgError::parameter(
+                    "w",
+                    w,
+                    "is given twice: give each width once",
+                ));
             }
         }
         if !(self.cutoff_factor > 0.0 && self.cutoff_factor.is_finite()) {
@@ -224,6 +232,31 @@ pub struct Grid {
 /// Most grid points allowed, to refuse a typo such as `--dy 1e-9` before allocating.
 const MAX_GRID_POINTS: usize = 2_000_000;
 
+/// The error of a grid spacing `h` that leaves one point in `[y_min, y_max]`: `--dy` too
+/// large, or (the default spacing w/2) a width too large for the layer. It used to pass,
+/// and every centre then lay "outside the grid y = 0..0".
+fn one_point_grid(spec: &GridSpec, width: f64, h: f64, (y_min, y_max): (f64, f64)) -> CgError {
+    let range = format!(
+        "the grid range y = {y_min}..{y_max} ({} high)",
+        y_max - y_min
+    );
+    match spec.spacing {
+        Some(dy) => CgError::parameter(
+            "dy",
+            dy,
+            format!("exceeds {range}: the grid would be one point; give a smaller --dy or --ny"),
+        ),
+        None => CgError::parameter(
+            "w",
+            width,
+            format!(
+                "is too large for the layer: its grid (spacing w/2 = {h}) has one point in {range}, so its profile would be one value; give w at most {} or set --ny",
+                2.0 * (y_max - y_min)
+            ),
+        ),
+    }
+}
+
 impl Grid {
     /// Resolves a [`GridSpec`] for the kernel `width` with the defaults of a scene (`floor`:
     /// wall or 0, `height`: box height).
@@ -250,6 +283,9 @@ impl Grid {
                             "gives {n} grid points over [{y_min}, {y_max}]; at most {MAX_GRID_POINTS}"
                         ),
                     ));
+                }
+                if n < 2.0 {
+                    return Err(one_point_grid(spec, width, h, (y_min, y_max)));
                 }
                 (h, n as usize)
             }

@@ -44,6 +44,7 @@
 
 pub mod codec;
 pub mod error;
+pub mod host;
 pub mod lock;
 pub mod messages;
 pub mod reader;

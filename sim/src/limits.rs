@@ -48,7 +48,8 @@ impl Limits {
     pub fn for_output(output: &Path, max_memory: Option<u64>, max_output: Option<u64>) -> Limits {
         Limits {
             max_memory: max_memory.unwrap_or_else(|| {
-                machine_memory().map_or(FALLBACK_MEMORY, |m| (m as f64 * MEMORY_FRACTION) as u64)
+                chute_formats::host::machine_memory()
+                    .map_or(FALLBACK_MEMORY, |m| (m as f64 * MEMORY_FRACTION) as u64)
             }),
             max_output: max_output.unwrap_or_else(|| {
                 free_space(output).map_or(u64::MAX, |f| (f as f64 * OUTPUT_FRACTION) as u64)
@@ -246,14 +247,6 @@ pub fn parse_size(text: &str) -> Result<u64, String> {
         .map_err(|_| format!("size `{text}`: expected a number with K, M, G or T, such as 8G"))?;
     crate::config::whole(value * scale, u64::MAX >> 11)
         .ok_or_else(|| format!("size `{text}`: must be a non-negative size"))
-}
-
-/// Total memory of the machine (`MemTotal` of `/proc/meminfo`).
-fn machine_memory() -> Option<u64> {
-    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
-    let line = text.lines().find(|l| l.starts_with("MemTotal:"))?;
-    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    kb.checked_mul(1024)
 }
 
 /// Free bytes (for an unprivileged user) of the file system that `output` would go to: of

@@ -11,21 +11,25 @@ use crate::kernel::Kernel;
 use crate::params::Grid;
 use crate::tensor::{symmetric_eigen, symmetric_index, SYMMETRIC_PAIRS};
 
-/// The profiles of every width from pass one's sums.
+/// The profiles of every width from pass one's sums, which are taken out of `total` and
+/// freed width by width as their rows are made: the sums and the rows of all widths are
+/// never held together (the memory bound of docs/cg.md).
 pub(super) fn time_averages(
     acc: &Accumulator,
-    total: &PassOneSums,
+    total: &mut PassOneSums,
     per_frame: bool,
 ) -> Vec<WidthProfile> {
+    let sums = std::mem::take(&mut total.sums);
+    let total = &*total;
     acc.kernels
         .iter()
         .zip(&acc.grids)
-        .zip(&total.sums)
+        .zip(sums)
         .map(|((kernel, grid), sums)| WidthProfile {
             width: kernel.width,
             grid: *grid,
             kernel_second_moment: kernel.second_moment(),
-            rows: rows(kernel, grid, sums, total, per_frame),
+            rows: rows(kernel, grid, &sums, total, per_frame),
         })
         .collect()
 }

@@ -5,6 +5,7 @@
 //! averages into the fields of model.md §5–6, and `progress` shows how far it got.
 
 mod derived;
+mod memory;
 mod passes;
 mod progress;
 mod results;
@@ -15,6 +16,7 @@ use std::path::Path;
 
 use chute_formats::{RunHeader, TimeWindow};
 
+pub use memory::estimate as memory_estimate;
 pub use results::{InputRecord, OrientationHistogram, ProfileRow, Profiles, WidthProfile};
 pub use sources::FramePair;
 
@@ -97,7 +99,8 @@ impl Profiler {
         Ok(profiles)
     }
 
-    /// Both passes over the frames of all sources, then the averaged fields.
+    /// Both passes over the frames of all sources, then the averaged fields, on as many
+    /// threads as the memory budget holds the sums of (see [`memory`]).
     fn process(
         &self,
         header: &RunHeader,
@@ -107,8 +110,35 @@ impl Profiler {
     ) -> Result<Profiles, CgError> {
         let params = &self.params;
         let acc = accumulator(params, scene, notes)?;
-        let window = time_window(params);
         let per_frame = params.kinetic == KineticDefinition::PerFrame;
+        let available = rayon::current_num_threads();
+        let plan = memory::plan(&acc.grids, per_frame, available)?;
+        if plan.threads < available {
+            notes.push(format!(
+                "the frames were summed on {} of {available} threads: the sums of {} widths on more would pass the memory budget of {} MB",
+                plan.threads,
+                acc.grids.len(),
+                memory::mb(plan.budget)
+            ));
+        }
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(plan.threads)
+            .build()
+            .map_err(|e| CgError::input("(threads)", e.to_string()))?;
+        let (total, widths) = pool.install(|| self.passes(&acc, sources, per_frame, notes))?;
+        Ok(self.profiles(header, scene, &total, widths, notes))
+    }
+
+    /// Pass one, the time averages and pass two over the frames of all sources.
+    fn passes(
+        &self,
+        acc: &Accumulator,
+        sources: &[&dyn FrameSource],
+        per_frame: bool,
+        notes: &mut Vec<String>,
+    ) -> Result<(PassOneSums, Vec<WidthProfile>), CgError> {
+        let params = &self.params;
+        let window = time_window(params);
         let passes = if params.direct_pass { 2 } else { 1 };
         let estimate: u64 = sources
             .iter()
@@ -117,19 +147,19 @@ impl Profiler {
         let bar = progress::frames_bar(self.show_progress, estimate * passes);
 
         bar.set_message("pass 1");
-        let total = passes::pass_one(&acc, sources, window, params.stride, per_frame, &bar)?;
+        let mut total = passes::pass_one(acc, sources, window, params.stride, per_frame, &bar)?;
         if total.frames == 0 {
             return Err(passes::empty_window(sources, window));
         }
         passes::note_missing(&total, sources, passes::grid_span(&acc.grids), notes);
-        let mut widths = derived::time_averages(&acc, &total, per_frame);
+        let mut widths = derived::time_averages(acc, &mut total, per_frame);
         if params.direct_pass {
             bar.set_message("pass 2");
-            let direct = passes::pass_two(&acc, sources, window, params.stride, &widths, &bar)?;
+            let direct = passes::pass_two(acc, sources, window, params.stride, &widths, &bar)?;
             derived::set_direct_kinetic_stress(&mut widths, direct);
         }
         bar.finish_and_clear();
-        Ok(self.profiles(header, scene, &total, widths, notes))
+        Ok((total, widths))
     }
 
     /// The run's result from its averaged `widths` and pass one's counts.

@@ -124,7 +124,9 @@ pub(super) fn pass_one(
     bar: &ProgressBar,
 ) -> Result<PassOneSums, CgError> {
     let span = grid_span(&acc.grids);
-    let mut total = PassOneSums::new(acc, per_frame);
+    // Merged without zero identities: the sums are kept once per thread and no more (at
+    // 1,000 widths each copy is hundreds of megabytes).
+    let mut total: Option<PassOneSums> = None;
     for source in sources {
         let name = source.name();
         let stream = source.pairs(window, stride, true)?;
@@ -138,10 +140,14 @@ pub(super) fn pass_one(
                     Ok(sums)
                 },
             )
-            .try_reduce(|| PassOneSums::new(acc, false), |a, b| Ok(a.merge(b)))?;
-        total = total.merge(part);
+            .try_reduce_with(|a, b| Ok(a.merge(b)))
+            .transpose()?;
+        total = match (total, part) {
+            (Some(t), Some(p)) => Some(t.merge(p)),
+            (t, p) => t.or(p),
+        };
     }
-    Ok(total)
+    Ok(total.unwrap_or_else(|| PassOneSums::new(acc, false)))
 }
 
 /// The error of a time window that holds no particle frame, naming every file's range.
@@ -212,7 +218,7 @@ pub(super) fn pass_two(
         })
         .collect();
     let zero = || (acc.zero_direct_sums(), 0u64);
-    let mut direct = zero();
+    let mut direct: Option<(DirectSums, u64)> = None;
     for source in sources {
         let name = source.name();
         let stream = source.pairs(window, stride, false)?;
@@ -225,12 +231,18 @@ pub(super) fn pass_two(
                 bar.inc(1);
                 Ok((sums, frames + 1))
             })
-            .try_reduce(zero, |(mut a, n), (b, m)| {
-                add_into(&mut a, &b);
-                Ok((a, n + m))
-            })?;
-        add_into(&mut direct.0, &part.0);
-        direct.1 += part.1;
+            .try_reduce_with(|a, b| Ok(add_direct(a, b)))
+            .transpose()?;
+        direct = match (direct, part) {
+            (Some(d), Some(p)) => Some(add_direct(d, p)),
+            (d, p) => d.or(p),
+        };
     }
-    Ok(direct)
+    Ok(direct.unwrap_or_else(zero))
+}
+
+/// The direct sums and frame counts of two threads together.
+fn add_direct((mut a, n): (DirectSums, u64), (b, m): (DirectSums, u64)) -> (DirectSums, u64) {
+    add_into(&mut a, &b);
+    (a, n + m)
 }
