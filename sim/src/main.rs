@@ -336,8 +336,16 @@ fn resume_run(args: &ResumeArgs) -> anyhow::Result<ExitCode> {
     let common = &args.common;
     let output = args.output.as_deref();
     let cache = common.cache();
-    check_resume_limits(&args.input, output, common, !args.no_record)?;
-    let point = resume::prepare(&args.input, output, common.length(), cache.as_deref())?;
+    let input = resume::latest_part(&args.input)?;
+    if input != args.input {
+        common.say(&format!(
+            "{} was resumed before: continuing from its latest part, {}",
+            args.input.display(),
+            input.display()
+        ));
+    }
+    check_resume_limits(&input, output, common, !args.no_record)?;
+    let point = resume::prepare(&input, output, common.length(), cache.as_deref())?;
     for l in point.config.describe() {
         common.say(&l);
     }
@@ -631,7 +639,7 @@ fn check_resume_limits(
 ) -> anyhow::Result<()> {
     let reader = TrajectoryReader::open(input)?;
     let part = reader.header().part;
-    resume::refuse_existing_part(input, part, &resume::next_part_output(input, part, output))?;
+    resume::refuse_existing_output(&resume::next_part_output(input, part, output))?;
     let name = input.display().to_string();
     let cfg = RunConfig::parse(&name, &reader.header().scene_text, common.length())?;
     // The next part is written beside the input unless an output is given.

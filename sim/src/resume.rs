@@ -214,32 +214,49 @@ pub fn next_part_output(input: &Path, part: u32, output: Option<&Path>) -> PathB
         .unwrap_or_else(|| part_path(&first_part_path(input), part + 1))
 }
 
-/// Refuses a new part at `output`, resumed from `input` (part `part` of its run), when a
-/// file is there: `chute-sim resume` never replaces one. When it is the run's next part,
-/// the error names the latest part, the one to resume. (A sweep resumes a point from the
-/// part before one killed ahead of its first checkpoint, replacing that one: it does not
-/// call this.)
-pub fn refuse_existing_part(input: &Path, part: u32, output: &Path) -> Result<(), ResumeError> {
-    if !output.exists() {
-        return Ok(());
-    }
-    let first = first_part_path(input);
-    let part = part + 1;
-    if output != part_path(&first, part) {
+/// Refuses a new part at `output` when a file is there: `chute-sim resume` never replaces
+/// one. (The next part after [`latest_part`] is free by construction; this guards `-o`. A
+/// sweep resumes a point from the part before one killed ahead of its first checkpoint,
+/// replacing that one: it does not call this.)
+pub fn refuse_existing_output(output: &Path) -> Result<(), ResumeError> {
+    if output.exists() {
         return Err(ResumeError::Refused(format!(
             "{}: exists; resume never replaces a file: give another -o",
             output.display()
         )));
     }
-    let latest = (part..)
-        .take_while(|&k| part_path(&first, k).exists())
-        .last()
-        .map_or(output.to_path_buf(), |k| part_path(&first, k));
-    Err(ResumeError::Refused(format!(
-        "{}: exists, the run was resumed from this part before; resume the latest part, `chute-sim resume {}`, or give -o for a new file",
-        output.display(),
-        latest.display()
-    )))
+    Ok(())
+}
+
+/// The latest part of the run that `input` (part k of it) belongs to: the last of the parts
+/// k + 1, k + 2, … beside it that continue the run (same run id, the part number its name
+/// says), else `input` itself. `resume` continues from it into the next free part, so that
+/// resuming a part that was resumed before extends the run instead of replacing its later
+/// parts. A file under a part's name that belongs to another run is refused.
+pub fn latest_part(input: &Path) -> Result<PathBuf, ResumeError> {
+    let header = TrajectoryReader::open(input)?.header().clone();
+    let first = first_part_path(input);
+    let mut latest = input.to_path_buf();
+    for part in header.part + 1.. {
+        let next = part_path(&first, part);
+        if !next.exists() {
+            break;
+        }
+        let found = TrajectoryReader::open(&next)?.header().clone();
+        if found.run_id != header.run_id || found.part != part {
+            return Err(ResumeError::Refused(format!(
+                "{}: holds part {} of run {:016x}, not part {part} of run {:016x} that {} is part {} of: resume never replaces a file; move it away, or give -o",
+                next.display(),
+                found.part,
+                found.run_id,
+                header.run_id,
+                input.display(),
+                header.part
+            )));
+        }
+        latest = next;
+    }
+    Ok(latest)
 }
 
 /// The energy samples of a run from its first part through the part `input` is (open in

@@ -892,7 +892,6 @@ fn one_writer_per_file_and_neither_run_nor_resume_replaces_a_file_unasked() {
     ok(run(&[]));
     refused(run(&[]), "a.mcap: exists; give --force to replace it");
     ok(run(&["--force"]));
-    // A second resume of the same part would replace the first one's part.
     ok(chute_sim(
         d,
         &["resume", "a.mcap", "--duration", "0.4", "--quiet"],
@@ -900,11 +899,19 @@ fn one_writer_per_file_and_neither_run_nor_resume_replaces_a_file_unasked() {
     ));
     let part1 = std::fs::read(d.join("a.part1.mcap")).unwrap();
     refused(
-        chute_sim(d, &["resume", "a.mcap", "--quiet"], &[]),
-        "resume the latest part, `chute-sim resume a.part1.mcap`",
-    );
-    refused(
-        chute_sim(d, &["resume", "a.mcap", "-o", "tiny.toml", "--quiet"], &[]),
+        chute_sim(
+            d,
+            &[
+                "resume",
+                "a.mcap",
+                "--duration",
+                "0.5",
+                "-o",
+                "tiny.toml",
+                "--quiet",
+            ],
+            &[],
+        ),
         "tiny.toml: exists; resume never replaces a file",
     );
     assert_eq!(std::fs::read(d.join("a.part1.mcap")).unwrap(), part1);
@@ -1106,4 +1113,74 @@ fn judge_says_when_earlier_parts_of_the_run_are_missing() {
         "{}",
         alone.stderr
     );
+}
+
+#[test]
+fn resume_of_a_resumed_part_continues_from_the_latest_part_into_the_next_free_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("tiny.toml"), TINY).unwrap();
+    let ok = |args: &[&str]| {
+        let o = chute_sim(d, args, &[]);
+        assert!(o.success, "{args:?}: {}", o.stderr);
+        o.stderr
+    };
+    ok(&[
+        "run",
+        "tiny.toml",
+        "--duration",
+        "0.3",
+        "-o",
+        "cc.mcap",
+        "--quiet",
+    ]);
+    ok(&["resume", "cc.mcap", "--duration", "0.6"]);
+    let part1 = std::fs::read(d.join("cc.part1.mcap")).unwrap();
+    // `resume cc.mcap` again: cc.part1.mcap extends the run, so the run goes on from it
+    // into cc.part2.mcap (it used to be refused, and before that to replace cc.part1.mcap).
+    let said = ok(&["resume", "cc.mcap", "--duration", "0.9"]);
+    assert!(
+        said.contains("cc.mcap was resumed before: continuing from its latest part, cc.part1.mcap"),
+        "{said}"
+    );
+    assert_eq!(std::fs::read(d.join("cc.part1.mcap")).unwrap(), part1);
+    let latest = TrajectoryReader::open(&d.join("cc.part2.mcap")).unwrap();
+    let earlier = TrajectoryReader::open(&d.join("cc.part1.mcap")).unwrap();
+    assert_eq!(latest.header().part, 2);
+    assert_eq!(latest.header().run_id, earlier.header().run_id);
+    // It starts from the last checkpoint of part 1, and runs to the new length.
+    let from = earlier.last_checkpoint().unwrap().unwrap();
+    assert!(
+        said.contains(&format!("at step {} (t = {:.4})", from.step, from.time))
+            && said.contains("into cc.part2.mcap (part 2)"),
+        "{said}"
+    );
+    let end = latest.run_end().unwrap().unwrap();
+    assert!((end.time - 0.9).abs() < 1e-3, "{}", end.time);
+    // A file under the next part's name that belongs to another run is not taken for one.
+    ok(&[
+        "run",
+        "tiny.toml",
+        "--duration",
+        "0.3",
+        "-o",
+        "other.mcap",
+        "--quiet",
+    ]);
+    std::fs::copy(d.join("other.mcap"), d.join("cc.part3.mcap")).unwrap();
+    let foreign = std::fs::read(d.join("cc.part3.mcap")).unwrap();
+    let o = chute_sim(
+        d,
+        &["resume", "cc.mcap", "--duration", "1.2", "--quiet"],
+        &[],
+    );
+    assert!(!o.success);
+    assert!(
+        o.stderr.contains("cc.part3.mcap: holds part 0 of run")
+            && o.stderr.contains("resume never replaces a file"),
+        "{}",
+        o.stderr
+    );
+    assert_eq!(std::fs::read(d.join("cc.part3.mcap")).unwrap(), foreign);
+    assert!(!d.join("cc.part4.mcap").exists());
 }

@@ -730,3 +730,52 @@ fn a_run_given_twice_and_scenes_sharing_a_stem_are_refused() {
         "{e}"
     );
 }
+
+#[test]
+fn a_second_task_of_the_same_point_is_refused_with_the_holders_pid_and_corrupts_nothing() {
+    // A re-queued Slurm task runs `--point 0` while the first is still at it.
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    write_sweep(d, 300.0);
+    let mut first = sweep_command(d, &["sweep.toml", "-o", "out", "--point", "0", "--quiet"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let file = d.join("out/points/theta-20.0_zeta-1.0_seed-1.mcap");
+    wait_for_checkpoint(&file);
+    let second = sweep_command(d, &["sweep.toml", "-o", "out", "--point", "0", "--quiet"])
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&second.stderr);
+    assert!(!second.status.success(), "the second task ran: {said}");
+    assert!(
+        said.contains(&format!(
+            "points/theta-20.0_zeta-1.0_seed-1.mcap: is still being written by process {}",
+            first.id()
+        )),
+        "{said}"
+    );
+    assert!(!d
+        .join("out/points/theta-20.0_zeta-1.0_seed-1.part1.mcap")
+        .exists());
+    // The first task goes on undisturbed and stops as Slurm stops it: its file is whole.
+    assert!(
+        first.try_wait().unwrap().is_none(),
+        "the first task stopped"
+    );
+    // SAFETY: kill with the id of our own child, which has not been reaped yet.
+    assert_eq!(unsafe { libc::kill(first.id() as i32, libc::SIGTERM) }, 0);
+    assert_eq!(first.wait().unwrap().code(), Some(130));
+    let reader = TrajectoryReader::open(&file).unwrap();
+    assert!(reader.recovery().is_none());
+    let verified = reader.verify();
+    assert!(
+        verified.error.is_none() && verified.sound_chunks == verified.chunks,
+        "{verified:?}"
+    );
+    assert_eq!(
+        reader.run_end().unwrap().map(|e| e.reason),
+        Some(EndReason::Interrupted)
+    );
+}
