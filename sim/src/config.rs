@@ -754,6 +754,14 @@ fn build(ctx: &Ctx, f: SceneFile, length: Option<RunLength>) -> Result<RunConfig
     let skin = ctx.real(&r.skin, "run.skin", Some(0.1 * l), |x| x > 0.0, POSITIVE)?;
     check_interaction_range(ctx, &cell, l, &base, skin)?;
     let monitor = monitor_settings(ctx, r, (l / g).sqrt())?;
+    if theta == 0.0 && monitor.average_duration.is_some() {
+        // Nothing drives a flow on a horizontal base: a settling layer looked steady.
+        return Err(ctx.at(
+            r.until.as_ref().map(|u| u.span()),
+            "run.until",
+            "\"steady\" needs a flow, and at inclination_deg = 0 nothing drives one: the layer only settles to rest; give run.duration, or incline the chute".into(),
+        ));
+    }
     let (steps, run_length_key) = run_length(ctx, r, length, dt, &monitor)?;
     let (backend, precision) = engine_choice(ctx, r)?;
     let output = output_cadence(ctx, f.output.as_ref(), dt)?;
@@ -826,12 +834,15 @@ fn chute_physics(
 
 /// The particle shape: (ζ, l) or (r, L_c), and the density.
 fn particle_shape(ctx: &Ctx, p: &ParticlesSection) -> Result<Shape, ConfigError> {
+    // Far outside this range the masses, forces and energies overflow (1e300 gave
+    // "non-finite force … reduce the time step" mid-run) or underflow; any unit system of
+    // real grains lies well inside it.
     let density = ctx.real(
         &Some(p.density.clone()),
         "particles.density",
         None,
-        |x| x > 0.0,
-        POSITIVE,
+        |x| (1e-12..=1e12).contains(&x),
+        "must be in [1e-12, 1e12] (mass per volume in the scene's units; beyond it the forces and energies overflow the engines' floating point)",
     )?;
     let shape = match (&p.zeta, &p.radius) {
         (Some(_), Some(r)) => {

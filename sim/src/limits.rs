@@ -67,6 +67,8 @@ pub struct Footprint {
     pub base: u64,
     /// Spheres of the slab settled to make a slab base (0 for other bases).
     pub settling: f64,
+    /// Peak bytes of the CPU engine that settles that slab before the run (0 without one).
+    pub settling_bytes: f64,
     /// Peak bytes with the CPU engine.
     pub cpu_bytes: f64,
     /// Peak bytes with the GPU engine.
@@ -103,6 +105,7 @@ impl Footprint {
             particles,
             base,
             settling,
+            settling_bytes: setup,
             cpu_bytes: setup.max(bodies * CPU_BYTES_PER_BODY as f64 + in_flight),
             gpu_bytes: setup.max(bodies * GPU_BYTES_PER_BODY as f64 + in_flight),
             output_bytes: out.total_bytes as f64,

@@ -739,8 +739,9 @@ fn print_replay(input: &Path, r: &judge::Replay, checks: bool) {
     );
 }
 
-/// Says, unless quiet, that a slab base is about to settle (not cached): the one phase
-/// before the progress bar that can take minutes.
+/// Says, unless quiet, that a slab base is about to settle (not cached), and has the
+/// settling report its progress: the one phase before the progress bar that can take
+/// minutes.
 fn announce_settling(cfg: &RunConfig, common: &Common) {
     let cached =
         setup::cached_base_path(cfg, common.cache().as_deref()).is_some_and(|p| p.is_file());
@@ -752,6 +753,7 @@ fn announce_settling(cfg: &RunConfig, common: &Common) {
         setup::settling_count(&cfg.base, cfg.physics.box_size),
         cfg.base.radius
     ));
+    setup::report_settling_progress(!common.quiet);
 }
 
 /// Sets up the scene; `announce` prints the derived values first (`plan` prints its own).

@@ -172,9 +172,14 @@ impl PlanReport {
         for (name, bytes) in &self.buffers {
             v.push(format!("  buffer {name}: {:.3} MB", mb(*bytes)));
         }
+        let backend = match self.backend.as_str() {
+            "cpu" => Backend::Cpu,
+            "gpu" => Backend::Gpu,
+            _ => Backend::Auto,
+        };
         if self.buffers.is_empty() {
-            // No engine was built (a large or uncached scene): 0 MB would read as a figure.
-            v.push("engine memory: not measured (the engine was not built); see the estimate on the limits line".into());
+            // No engine was built (a large or uncached scene): the estimate, not 0 MB.
+            v.push(self.estimated_engine_memory(backend));
         } else {
             v.push(format!("engine memory: {:.3} MB", mb(self.engine_bytes)));
         }
@@ -190,12 +195,26 @@ impl PlanReport {
             o.energy_samples,
             mb(o.total_bytes)
         ));
-        let backend = match self.backend.as_str() {
-            "cpu" => Backend::Cpu,
-            "gpu" => Backend::Gpu,
-            _ => Backend::Auto,
-        };
         v.push(self.footprint.describe(backend, &self.limits));
         v
+    }
+
+    /// The engine-memory line of a scene whose engine was not built: the footprint's
+    /// estimate, and that of the engine settling the base first where there is one.
+    fn estimated_engine_memory(&self, backend: Backend) -> String {
+        let f = &self.footprint;
+        let settling = if f.settling_bytes > 0.0 {
+            format!(
+                "; the base settles first in the CPU engine, about {:.1} MB for its slab of about {:.0} spheres",
+                f.settling_bytes / 1e6,
+                f.settling
+            )
+        } else {
+            String::new()
+        };
+        format!(
+            "engine memory: about {:.1} MB at its peak, estimated from the scene (the engine was not built){settling}",
+            f.memory(backend) / 1e6
+        )
     }
 }

@@ -227,6 +227,50 @@ const SETTLE_CHECK_INTERVAL: f64 = 0.5;
 /// Settling time after which the slab counts as failed, in units of √(2R/g); a slab of a
 /// few layers lands in about 15 and comes to rest within a few quenches.
 const SETTLE_MAX_TIME: f64 = 200.0;
+/// Wall time between two progress lines of a settling slab (a large one settles for
+/// minutes, which used to pass without a word).
+const SETTLE_REPORT_INTERVAL: std::time::Duration = std::time::Duration::from_secs(2);
+
+/// Whether a settling slab reports its progress on stderr: set by `chute-sim` where it
+/// announces the settling (not in quiet runs, nor in sweeps, whose points run side by side).
+static SETTLING_PROGRESS: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// Turns the progress lines of the settling on or off (see [`SETTLING_PROGRESS`]).
+pub fn report_settling_progress(on: bool) {
+    SETTLING_PROGRESS.store(on, std::sync::atomic::Ordering::Relaxed);
+}
+
+/// The progress lines of one settling: one every [`SETTLE_REPORT_INTERVAL`] of wall time.
+struct SettlingReport {
+    last: std::time::Instant,
+    on: bool,
+}
+
+impl SettlingReport {
+    fn new() -> SettlingReport {
+        SettlingReport {
+            last: std::time::Instant::now(),
+            on: SETTLING_PROGRESS.load(std::sync::atomic::Ordering::Relaxed),
+        }
+    }
+
+    /// Reports the settling time reached (in √(2R/g)) and the largest kinetic energy (in
+    /// m g 2R) against the threshold the slab is heading for, when a line is due.
+    fn tick(&mut self, time: f64, energy: f64, landed: bool) {
+        if !self.on || self.last.elapsed() < SETTLE_REPORT_INTERVAL {
+            return;
+        }
+        self.last = std::time::Instant::now();
+        let phase = if landed {
+            format!("landed and quenched, at rest below {AT_REST_ENERGY:e}")
+        } else {
+            format!("falling, landed below {LANDED_ENERGY:e}")
+        };
+        eprintln!(
+            "settling the base: t = {time:.1} of at most {SETTLE_MAX_TIME} √(2R/g), largest kinetic energy {energy:.2e} m g 2R ({phase})"
+        );
+    }
+}
 
 /// The paper's rough base (model.md §2): a slab of at least three layers of spheres of radius R
 /// settled under vertical gravity onto the wall (periodic in x and z), of which the lowest
@@ -270,6 +314,7 @@ fn settled_slab(spec: &BaseSpec, chute: &Physics) -> Result<Vec<DVec3>, SetupErr
     let sphere = scene.physics.shapes[0].clone();
     let unit = sphere.mass() * 2.0 * sphere.radius;
     let mut landed = false;
+    let mut report = SettlingReport::new();
     for k in 0..checks {
         if crate::interrupt::requested() {
             return Err(SetupError::Interrupted {
@@ -281,6 +326,7 @@ fn settled_slab(spec: &BaseSpec, chute: &Physics) -> Result<Vec<DVec3>, SetupErr
         engine.step(steps_per_check, false).map_err(settle_error)?;
         let mut state = engine.state();
         let energy = largest_kinetic_energy(&sphere, &state) / unit;
+        report.tick((k + 1) as f64 * SETTLE_CHECK_INTERVAL, energy, landed);
         if landed && energy < AT_REST_ENERGY {
             return Ok(state.positions);
         }

@@ -225,13 +225,18 @@ fn plan_of_a_large_scene_within_the_limits_builds_nothing() {
         "{}",
         o.stdout
     );
-    // Not "engine memory: 0.000 MB": no engine was built to measure.
-    assert!(
-        o.stdout
-            .contains("engine memory: not measured (the engine was not built)"),
-        "{}",
-        o.stdout
+    // Not "engine memory: 0.000 MB": no engine was built, so the estimate, with that of
+    // the engine that settles the slab (3 KB per body on the CPU, limits.rs).
+    let cfg = RunConfig::parse("wide", &std::fs::read_to_string(&scene).unwrap(), None).unwrap();
+    let footprint = Footprint::of(&cfg, true);
+    let wanted = format!(
+        "engine memory: about {:.1} MB at its peak, estimated from the scene (the engine was not built); the base settles first in the CPU engine, about {:.1} MB for its slab of about {:.0} spheres",
+        footprint.memory(chute_sim::config::Backend::Cpu) / 1e6,
+        footprint.settling_bytes / 1e6,
+        footprint.settling
     );
+    assert!(footprint.settling > 5000.0 && footprint.settling_bytes > 1e7);
+    assert!(o.stdout.contains(&wanted), "no `{wanted}` in: {}", o.stdout);
     assert!(
         o.max_rss_kb < REFUSED_RSS_KB,
         "peak RSS {} kB",
@@ -1183,4 +1188,78 @@ fn resume_of_a_resumed_part_continues_from_the_latest_part_into_the_next_free_on
     );
     assert_eq!(std::fs::read(d.join("cc.part3.mcap")).unwrap(), foreign);
     assert!(!d.join("cc.part4.mcap").exists());
+}
+
+#[test]
+fn an_overflowing_density_and_until_steady_at_zero_inclination_are_refused_at_their_keys() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // density = 1e300 used to run into "non-finite force … reduce the time step".
+    scene_with(d, "dense.toml", "density = 2500.0", "density = 1e300");
+    let o = chute_sim(d, &["plan", "dense.toml"], &[]);
+    assert_refused(
+        &o,
+        &[
+            "dense.toml",
+            "particles.density",
+            "must be in [1e-12, 1e12]",
+        ],
+    );
+    // θ = 0 with until = "steady" used to stop on a settling layer called steady.
+    let flat = TINY
+        .replace("inclination_deg = 25.0", "inclination_deg = 0.0")
+        .replace("duration = 1.0", "until = \"steady\"\nmax_duration = 5.0");
+    std::fs::write(d.join("flat.toml"), flat).unwrap();
+    let o = chute_sim(d, &["plan", "flat.toml"], &[]);
+    assert_refused(
+        &o,
+        &[
+            "flat.toml",
+            "run.until",
+            "at inclination_deg = 0 nothing drives one",
+        ],
+    );
+}
+
+#[test]
+fn a_settling_base_reports_its_progress_every_few_seconds() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // An uncached 40l × 40l slab, some 6000 spheres: a minute or more of settling, which
+    // used to pass without a word after its announcement.
+    scene_with(d, "wide.toml", "[3.0, 32.0, 3.0]", "[40.0, 32.0, 40.0]");
+    let mut child = spawn_chute_sim(d, &["run", "wide.toml"]);
+    let stderr = child.stderr.take().unwrap();
+    let (lines, seen) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in std::io::BufRead::lines(std::io::BufReader::new(stderr)) {
+            let Ok(line) = line else { break };
+            if lines.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    let started = Instant::now();
+    let mut reports = Vec::new();
+    while reports.len() < 2 {
+        let line = seen
+            .recv_timeout(Duration::from_secs(20))
+            .expect("no progress line within 20 s");
+        if line.starts_with("settling the base: t = ") {
+            reports.push((started.elapsed(), line));
+        }
+    }
+    // SAFETY: kill with the id of our own child, which has not been reaped yet.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
+    assert_eq!(child.wait().unwrap().code(), Some(130));
+    // A line every 2 s of wall time, each with the settling time and the energy.
+    let gap = reports[1].0 - reports[0].0;
+    assert!(gap >= Duration::from_millis(1900), "{gap:?}");
+    for (_, line) in &reports {
+        assert!(
+            line.contains(" of at most 200 √(2R/g), largest kinetic energy ")
+                && line.contains(" m g 2R ("),
+            "{line}"
+        );
+    }
 }

@@ -300,7 +300,7 @@ pub fn judge(samples: &[Sample], (t0, t1): (f64, f64), drive: &Drive, s: &Settin
         plateau: Some(plateau),
     };
     let v_end = vx.iter().sum::<f64>() / vx.len() as f64 + slope.value * (t1 - t0) / 2.0;
-    let (regime, why) = classify(&Evidence {
+    let (regime, why) = match classify(&Evidence {
         acceleration,
         velocity_slope,
         from_traction,
@@ -310,7 +310,15 @@ pub fn judge(samples: &[Sample], (t0, t1): (f64, f64), drive: &Drive, s: &Settin
         stops_within: v_end.abs() / (acceleration.value.abs() * unit).max(f64::MIN_POSITIVE),
         window: t1 - t0,
         tol,
-    });
+    }) {
+        // Nothing sustains a flow without a downslope drive: a balanced layer at θ = 0 is
+        // settling (it was called steady, with F_x/|F_y| = 0 ± NaN).
+        (Regime::Steady, _) if drive.gravity.x <= 0.0 => (
+            Regime::Arrested,
+            "no downslope drive at θ = 0: the layer settles to rest",
+        ),
+        judged => judged,
+    };
     if regime == Regime::Relaxing {
         if let Some(p) = statistics.plateau.as_mut() {
             p.approach = approach_of(samples, t1, s);

@@ -337,3 +337,38 @@ fn non_finite_samples_are_never_steady_and_do_not_panic() {
         assert_ne!(m.finish(60.0).regime, Regime::Steady);
     }
 }
+
+#[test]
+fn a_balanced_layer_at_zero_inclination_is_arrested_not_steady() {
+    // A horizontal layer, balanced to any tolerance: a constant small ⟨v_x⟩ and granular
+    // temperature, the base carrying the weight. It used to be called steady, though
+    // nothing drives a flow at θ = 0 (the layer of such a run is settling).
+    let flat = Drive {
+        gravity: DVec3::new(0.0, -1.0, 0.0),
+        ..drive()
+    };
+    let mut rng = SplitMix64::new(7);
+    let samples: Vec<Sample> = (0..=1200)
+        .map(|k| {
+            let t = k as f64 * DT;
+            let weight = MASS;
+            Sample {
+                time: t,
+                kinetic: 0.01 * (1.0 + 0.02 * rng.normal()),
+                velocity_x: 0.05 + 1e-3 * rng.normal(),
+                traction: Some(DVec3::new(
+                    0.2 * weight * rng.normal(),
+                    -weight + 0.2 * weight * rng.normal(),
+                    0.2 * weight * rng.normal(),
+                )),
+            }
+        })
+        .collect();
+    let v = judge(&samples, (20.0, 60.0), &flat, &settings(40.0, None));
+    assert_eq!(v.regime, Regime::Arrested, "{}", v.detail);
+    assert!(
+        v.detail.contains("no downslope drive at θ = 0"),
+        "{}",
+        v.detail
+    );
+}
