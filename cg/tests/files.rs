@@ -811,12 +811,14 @@ fn cli_takes_negative_widths_as_values_and_warns_of_coarse_grids() {
         stderr.contains("parameter w = -0.01") && !stderr.contains("unexpected argument"),
         "{stderr}"
     );
-    // The box is 1 high: a width of 5 spans it, and its grid (spacing w/2) has one point.
-    let wide = run("5");
+    // The box is 1 high: a width of 1.5 spans it, and its grid (spacing w/2) has two points
+    // (one point is refused: `repeated_widths_and_a_width_too_large_for_the_layer_…`).
+    let wide = run("1.5");
     let stderr = String::from_utf8_lossy(&wide.stderr);
     assert!(wide.status.success(), "{stderr}");
     assert!(
-        stderr.contains("width w = 5 exceeds the box height 1") && stderr.contains("fewer than 5"),
+        stderr.contains("width w = 1.5 exceeds the box height 1")
+            && stderr.contains("has 2 points (fewer than 5)"),
         "{stderr}"
     );
 }
