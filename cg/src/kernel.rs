@@ -11,6 +11,10 @@ use crate::params::Grid;
 /// the kernel's mass, far below f32 input precision, and costs a few flops instead of erf.
 const TABLE_INTERVALS: usize = 2048;
 
+/// Bytes of one kernel's antiderivative table: the memory of a width besides its grid
+/// points (33 kB; 5,000 widths hold 164 MB of tables).
+pub const TABLE_BYTES: usize = 2 * (TABLE_INTERVALS + 1) * std::mem::size_of::<f64>();
+
 /// Grid points between exact evaluations of the Gaussian in [`Kernel::for_each_on_grid`].
 pub const RESEED_INTERVAL: usize = 64;
 

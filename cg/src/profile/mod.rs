@@ -109,18 +109,19 @@ impl Profiler {
         notes: &mut Vec<String>,
     ) -> Result<Profiles, CgError> {
         let params = &self.params;
-        let acc = accumulator(params, scene, notes)?;
+        let grids = resolve_grids(params, scene, notes)?;
         let per_frame = params.kinetic == KineticDefinition::PerFrame;
         let available = rayon::current_num_threads();
-        let plan = memory::plan(&acc.grids, per_frame, available)?;
+        let plan = memory::plan(&grids, per_frame, available)?;
         if plan.threads < available {
             notes.push(format!(
                 "the frames were summed on {} of {available} threads: the sums of {} widths on more would pass the memory budget of {} MB",
                 plan.threads,
-                acc.grids.len(),
+                grids.len(),
                 memory::mb(plan.budget)
             ));
         }
+        let acc = accumulator(params, scene, grids);
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(plan.threads)
             .build()
@@ -204,24 +205,20 @@ fn time_window(params: &Params) -> TimeWindow {
     }
 }
 
-/// The kernels, grids and mass elements of the parameters, on `scene`.
-fn accumulator(
-    params: &Params,
-    scene: &SceneInfo,
-    notes: &mut Vec<String>,
-) -> Result<Accumulator, CgError> {
-    Ok(Accumulator {
+/// The kernels and mass elements of the parameters on `scene`, with the widths' `grids`.
+fn accumulator(params: &Params, scene: &SceneInfo, grids: Vec<Grid>) -> Accumulator {
+    Accumulator {
         scene: scene.clone(),
         kernels: params
             .widths
             .iter()
             .map(|&w| Kernel::new(w, params.cutoff_factor, scene.area))
             .collect(),
-        grids: resolve_grids(params, scene, notes)?,
+        grids,
         elements: mass_elements(params.mass_model),
         fixed: params.fixed,
         orientation_bins: params.orientation_bins,
-    })
+    }
 }
 
 /// The grid of each width, with notes on grids that cannot resolve their kernel.

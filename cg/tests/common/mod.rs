@@ -1,10 +1,13 @@
 //! Shared helpers of the chute-cg tests: run headers, frames, a seeded random generator.
 #![allow(dead_code)] // Each test binary uses a different subset of the helpers.
 
+use std::path::Path;
+
 use chute_cg::FramePair;
 use chute_formats::{
-    BaseParticles, ContactFrame, ContactLaw, Estimate, ParticleFrame, PlateauTest,
-    RegimeStatistics, RunHeader, Species, Units, FORMAT_MAJOR, FORMAT_MINOR,
+    BaseParticles, ContactFrame, ContactLaw, EndReason, Estimate, ParticleFrame, PlateauTest,
+    Regime, RegimeStatistics, RunEnd, RunHeader, Species, TrajectoryWriter, Units, WriterOptions,
+    FORMAT_MAJOR, FORMAT_MINOR,
 };
 
 /// Identity quaternion `[x, y, z, w]` (axis along x).
@@ -137,4 +140,101 @@ pub fn steady_over(window: [f64; 2]) -> RegimeStatistics {
             approach: None,
         }),
     }
+}
+
+/// Particles of the synthetic runs.
+pub const N: usize = 300;
+
+/// A small sheared slab with one contact per frame between particles 0 and 1.
+pub fn synthetic_frames(count: u64, seed: u64) -> Vec<FramePair> {
+    let mut rng = Rng::new(seed);
+    (0..count)
+        .map(|f| {
+            let positions: Vec<[f32; 3]> = (0..N)
+                .map(|_| {
+                    [
+                        rng.uniform() as f32,
+                        (0.2 + 0.6 * rng.uniform()) as f32,
+                        rng.uniform() as f32,
+                    ]
+                })
+                .collect();
+            let velocities = positions
+                .iter()
+                .map(|p| {
+                    [
+                        (2.0 * p[1] as f64 + 0.1 * rng.normal()) as f32,
+                        (0.1 * rng.normal()) as f32,
+                        0.0,
+                    ]
+                })
+                .collect();
+            let mut particles = frame(100 * f, positions, velocities);
+            particles.time = f as f64 * 0.5;
+            let mid = [
+                0.5 * (particles.positions[0][0] + particles.positions[1][0]),
+                0.5 * (particles.positions[0][1] + particles.positions[1][1]),
+                0.5 * (particles.positions[0][2] + particles.positions[1][2]),
+            ];
+            let mut c = contacts(100 * f, &[(0, 1, [0.5, 1.0, 0.0], mid)]);
+            c.time = particles.time;
+            FramePair {
+                particles,
+                contacts: Some(c),
+            }
+        })
+        .collect()
+}
+
+/// The header of the synthetic runs: `N` particles in a unit box, frames every 100 steps.
+pub fn run_header(run_id: u64, part: u32) -> RunHeader {
+    let mut h = header(N, 0.01, 0.0, [1.0, 1.0, 1.0]);
+    h.run_id = run_id;
+    h.part = part;
+    h.dt = 5e-3;
+    h.particle_interval = 100;
+    h
+}
+
+/// Writes `frames` (with their contacts when `with_contacts`) as a completed run.
+pub fn write_run(
+    path: &Path,
+    header: &RunHeader,
+    frames: &[FramePair],
+    with_contacts: bool,
+    options: WriterOptions,
+) {
+    write_run_ending(path, header, frames, with_contacts, options, None);
+}
+
+/// A file whose end record carries `statistics` (a recorded steady window, say).
+pub fn write_run_ending(
+    path: &Path,
+    header: &RunHeader,
+    frames: &[FramePair],
+    with_contacts: bool,
+    options: WriterOptions,
+    statistics: Option<RegimeStatistics>,
+) {
+    let mut w = TrajectoryWriter::create(path, header, options).expect("create");
+    for f in frames {
+        w.write_particles(&f.particles).expect("particles");
+        if with_contacts {
+            if let Some(c) = &f.contacts {
+                w.write_contacts(c).expect("contacts");
+            }
+        }
+    }
+    let last = frames.last().expect("frames");
+    w.write_run_end(&RunEnd {
+        step: last.particles.step,
+        time: last.particles.time,
+        reason: EndReason::Completed,
+        regime: Regime::Steady,
+        regime_detail: "synthetic".into(),
+        wall_seconds: 0.0,
+        statistics,
+    })
+    .expect("end");
+    w.finish().expect("finish");
 }
