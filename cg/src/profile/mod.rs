@@ -115,10 +115,11 @@ impl Profiler {
         let plan = memory::plan(&grids, per_frame, available)?;
         if plan.threads < available {
             notes.push(format!(
-                "the frames were summed on {} of {available} threads: the sums of {} widths on more would pass the memory budget of {} MB",
+                "the frames were summed on {} of {available} threads: the sums of {} widths on more would pass the memory budget of {} MB (about {} MB on these)",
                 plan.threads,
                 grids.len(),
-                memory::mb(plan.budget)
+                memory::mb(plan.budget),
+                memory::mb(plan.estimate)
             ));
         }
         let acc = accumulator(params, scene, grids);
