@@ -288,6 +288,11 @@ impl SnapshotArgs {
 
 /// Runs the command line; errors are reported by `main` with exit status 1.
 fn main() -> ExitCode {
+    // Large buffers (a width's sums or rows: hundreds of kilobytes) straight from and back
+    // to the system: with glibc's adaptive threshold, freed sums stayed in the heap and
+    // counted on top of the rows made after them.
+    // SAFETY: mallopt before any other thread exists.
+    unsafe { libc::mallopt(libc::M_MMAP_THRESHOLD, 128 << 10) };
     let cli = Cli::parse();
     match run(cli.command) {
         Ok(()) => ExitCode::SUCCESS,
@@ -381,6 +386,8 @@ fn write_history(file: &Path, out: &Path) -> Result<(), CgError> {
 /// plots) into the output folder, and says what was averaged and how long it took.
 fn profile(args: &ProfileArgs) -> Result<(), CgError> {
     let params = args.params();
+    // A folder the outputs may not replace is refused before the frames are read.
+    output::check_output_folder(&args.out)?;
     let started = std::time::Instant::now();
     let profiles = Profiler::new(params).quiet(args.quiet).run(&args.files)?;
     if !args.quiet {
