@@ -158,7 +158,7 @@ def kinetic_analysis(files, out: Path, widths, blocks: int, mass: str = "segment
     per_block = []
     for b in range(blocks):
         win = (t0 + (t1 - t0) * b / blocks, t0 + (t1 - t0) * (b + 1) / blocks)
-        block = folder / f"block-{b}"
+        block = out / f"{mass}-{kinetic}-block-{b}"
         cg_profile(files, block, widths, mass, kinetic, win)
         per_block.append(bulk(read_profiles(block)))
     moments = [m for _, m in sorted(meta["kernel_second_moments"])]
