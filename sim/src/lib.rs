@@ -7,6 +7,7 @@
 pub use chute_model::{engine, plan, scene, state};
 
 pub mod config;
+pub mod estimate;
 pub mod input;
 pub mod interrupt;
 pub mod judge;

@@ -7,8 +7,8 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use crate::config::{Backend, BaseKind, ConfigError, KeyAt, RunConfig};
-use crate::plan_report::estimate_output;
+use crate::config::{Backend, BaseKind, ConfigError, RunConfig};
+use crate::estimate::estimate_output;
 
 /// Host bytes per body (flowing particle or base sphere) of the CPU engine and of the run
 /// around it. Measured: `chute-sim run` of 500 and 8000 rods (ζ = 1.5, no base) peaked at
@@ -143,8 +143,8 @@ impl Footprint {
             } else {
                 "fewer particles"
             };
-            return Err(refusal(
-                cfg,
+            return Err(ConfigError::at_key(
+                &cfg.source,
                 key,
                 format!(
                     "the run needs about {} of memory ({} particles, {} base spheres{}, {} engine), beyond --max-memory = {}: give {lower}, or raise --max-memory",
@@ -174,8 +174,8 @@ impl Footprint {
             .filter(|(k, _)| *k > 0)
             .min_by_key(|(k, _)| *k)
             .map_or(&o.run_length, |(_, key)| key);
-            return Err(refusal(
-                cfg,
+            return Err(ConfigError::at_key(
+                &cfg.source,
                 key,
                 format!(
                     "the run would write about {} ({} steps, particle frames every {} steps), beyond --max-output = {}: give a longer interval or a shorter {}, or raise --max-output",
@@ -201,15 +201,6 @@ impl Footprint {
             size(self.output_bytes),
             size(limits.max_output as f64)
         )
-    }
-}
-
-fn refusal(cfg: &RunConfig, key: &KeyAt, message: String) -> ConfigError {
-    ConfigError {
-        file: cfg.source.clone(),
-        line: key.line,
-        key: key.key.clone(),
-        message,
     }
 }
 

@@ -58,7 +58,7 @@ struct RunArgs {
     #[arg(short, long, default_value = "run.mcap")]
     output: PathBuf,
     /// Backend, overriding `run.backend`.
-    #[arg(long, value_parser = parse_backend)]
+    #[arg(long, value_enum)]
     backend: Option<Backend>,
     /// Do not write particle and contact frames (energy and checkpoints only): for
     /// measuring the cost of recording.
@@ -80,7 +80,7 @@ struct ResumeArgs {
     #[arg(short, long)]
     output: Option<PathBuf>,
     /// Backend, overriding the one that wrote the checkpoint (no longer bit-exact).
-    #[arg(long, value_parser = parse_backend)]
+    #[arg(long, value_enum)]
     backend: Option<Backend>,
     /// Do not write particle and contact frames (see `run --no-record`).
     #[arg(long)]
@@ -95,7 +95,7 @@ struct PlanArgs {
     /// Scene file (TOML).
     scene: Option<PathBuf>,
     /// Backend, overriding `run.backend`.
-    #[arg(long, value_parser = parse_backend)]
+    #[arg(long, value_enum)]
     backend: Option<Backend>,
     #[command(flatten)]
     common: Common,
@@ -203,16 +203,6 @@ impl Common {
         opts.warnings = !self.quiet;
         opts.record = record;
         opts.stop = interrupt::flag();
-    }
-}
-
-/// Parses `--backend`.
-fn parse_backend(s: &str) -> Result<Backend, String> {
-    match s {
-        "cpu" => Ok(Backend::Cpu),
-        "gpu" => Ok(Backend::Gpu),
-        "auto" => Ok(Backend::Auto),
-        _ => Err(format!("backend `{s}`: expected cpu, gpu or auto")),
     }
 }
 

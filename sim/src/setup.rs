@@ -14,7 +14,7 @@ use chute_model::state::State;
 use glam::{DQuat, DVec3};
 use sha2::{Digest, Sha256};
 
-use crate::config::{BaseKind, BaseSpec, RunConfig};
+use crate::config::{BaseKind, BaseSpec, RunConfig, PAPER_BASE_PER_DIAMETER_SQUARED};
 use chute_formats::rng::SplitMix64;
 use chute_model::random::RandomGeometry;
 
@@ -174,17 +174,6 @@ pub fn make_base(spec: &BaseSpec, chute: &Physics) -> Result<Vec<BaseSphere>, Se
         BaseKind::Slab => slab_base(spec, chute),
         _ => monolayer_base(spec, chute.box_size),
     }
-}
-
-/// Spheres per (2R)² of the paper's base: 385 of radius l/2 in 16l × 16l (model.md §2).
-pub const PAPER_BASE_PER_DIAMETER_SQUARED: f64 = 385.0 / 256.0;
-
-/// N_b of a slab base without a cut height: the paper's count per area, scaled to the box;
-/// `None` beyond [`crate::config::MAX_BODIES`].
-pub fn slab_base_count(radius: f64, box_size: DVec3) -> Option<usize> {
-    let diameter = 2.0 * radius;
-    let n = PAPER_BASE_PER_DIAMETER_SQUARED * box_size.x * box_size.z / (diameter * diameter);
-    crate::config::whole(n, crate::config::MAX_BODIES).map(|n| n as usize)
 }
 
 /// Spheres of the slab that is settled to make a slab base (more than the base keeps), as a

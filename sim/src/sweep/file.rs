@@ -10,6 +10,7 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 use toml::{Spanned, Table, Value};
 
+use crate::config::locate::Source;
 use crate::config::{ConfigError, RunConfig, DEFAULT_SCENE};
 use crate::input::read_text;
 
@@ -123,64 +124,6 @@ impl BaseScene {
     }
 }
 
-struct Ctx<'a> {
-    source: String,
-    text: &'a str,
-}
-
-impl Ctx<'_> {
-    fn line_of(&self, offset: usize) -> usize {
-        line_of(self.text, offset)
-    }
-
-    fn error(&self, span: Option<Range<usize>>, key: &str, message: String) -> ConfigError {
-        ConfigError {
-            file: self.source.clone(),
-            line: span.map(|s| self.line_of(s.start)),
-            key: key.to_string(),
-            message,
-        }
-    }
-}
-
-/// 1-based line of byte `offset` in `text`.
-fn line_of(text: &str, offset: usize) -> usize {
-    let end = offset.min(text.len());
-    text[..end].bytes().filter(|&b| b == b'\n').count() + 1
-}
-
-/// The dotted key whose line holds byte `offset`: the key before `=` on that line under the
-/// last `[table]` header above it. serde's messages ("invalid type: …") do not name it.
-fn key_at(text: &str, offset: usize) -> String {
-    let end = offset.min(text.len());
-    let line_start = text[..end].rfind('\n').map_or(0, |i| i + 1);
-    let line = text[line_start..].lines().next().unwrap_or("");
-    let table = text[..line_start]
-        .lines()
-        .rev()
-        .map(str::trim)
-        .find(|l| l.starts_with('[') && !l.starts_with("[["))
-        .map(|l| l.trim_matches(|c| c == '[' || c == ']').trim().to_string());
-    let key = line.split('=').next().unwrap_or("").trim();
-    let key = if line.contains('=') { key } else { "" };
-    match (table, key.is_empty()) {
-        (Some(t), false) => format!("{t}.{key}"),
-        (Some(t), true) => t,
-        (None, _) => key.to_string(),
-    }
-}
-
-/// A TOML error with its line and the key on that line.
-fn toml_error(source: &str, text: &str, e: &toml::de::Error) -> ConfigError {
-    let span = e.span();
-    ConfigError {
-        file: source.to_string(),
-        line: span.as_ref().map(|s| line_of(text, s.start)),
-        key: span.map(|s| key_at(text, s.start)).unwrap_or_default(),
-        message: e.message().trim().to_string(),
-    }
-}
-
 /// Shortest decimal that reads back as `x`, with at least one digit after the point.
 fn label(x: f64) -> String {
     let s = format!("{x}");
@@ -194,20 +137,19 @@ fn label(x: f64) -> String {
 impl Sweep {
     /// Reads and expands the sweep file at `path`.
     pub fn load(path: &Path) -> Result<Sweep, ConfigError> {
-        let text = read_text(path, "sweep file").map_err(|e| ConfigError {
-            file: path.display().to_string(),
-            line: None,
-            key: String::new(),
-            message: e.to_string(),
-        })?;
+        let text = read_text(path, "sweep file")
+            .map_err(|e| ConfigError::of_file(&path.display().to_string(), e.to_string()))?;
         Sweep::parse(path, &text)
     }
 
     /// Expands the sweep file `text` (read from `path`; scene paths are relative to it).
     pub fn parse(path: &Path, text: &str) -> Result<Sweep, ConfigError> {
         let source = path.display().to_string();
-        let file: SweepFile = toml::from_str(text).map_err(|e| toml_error(&source, text, &e))?;
-        let ctx = Ctx { source, text };
+        let ctx = Source {
+            name: &source,
+            text,
+        };
+        let file: SweepFile = toml::from_str(text).map_err(|e| ctx.toml_error(&e))?;
         let folder = path.parent().unwrap_or(Path::new(""));
         let axes = &file.axes;
         let bases = base_scenes(&ctx, folder, &file)?;
@@ -261,7 +203,7 @@ impl Sweep {
 
 /// The continuation the sweep asks for; it needs an inclination axis of several angles.
 fn continuation(
-    ctx: &Ctx,
+    ctx: &Source,
     v: Option<&Spanned<Continuation>>,
     angles: usize,
 ) -> Result<Continuation, ConfigError> {
@@ -269,7 +211,7 @@ fn continuation(
         return Ok(Continuation::None);
     };
     if *v.get_ref() != Continuation::None && angles < 2 {
-        return Err(ctx.error(
+        return Err(ctx.at(
             Some(v.span()),
             "continuation",
             "needs an axis `axes.inclination_deg` of at least two angles to continue along".into(),
@@ -306,13 +248,13 @@ fn chains(points: &[Point], continuation: Continuation, angles: usize) -> Vec<Ve
 
 /// Refuses a sweep whose axes (of these lengths) make more than [`MAX_POINTS`] points,
 /// before any point is made.
-fn refuse_too_many(ctx: &Ctx, sizes: [usize; 4]) -> Result<(), ConfigError> {
+fn refuse_too_many(ctx: &Source, sizes: [usize; 4]) -> Result<(), ConfigError> {
     let total: f64 = sizes.iter().map(|&n| n as f64).product();
     if total <= MAX_POINTS as f64 {
         return Ok(());
     }
     let [angles, scenes, zetas, seeds] = sizes;
-    Err(ctx.error(
+    Err(ctx.at(
         None,
         "axes",
         format!(
@@ -322,9 +264,9 @@ fn refuse_too_many(ctx: &Ctx, sizes: [usize; 4]) -> Result<(), ConfigError> {
 }
 
 /// The base scenes: the `scenes` axis, else `scene`, else the built-in default.
-fn base_scenes(ctx: &Ctx, folder: &Path, f: &SweepFile) -> Result<Vec<BaseScene>, ConfigError> {
+fn base_scenes(ctx: &Source, folder: &Path, f: &SweepFile) -> Result<Vec<BaseScene>, ConfigError> {
     if let (Some(list), Some(one)) = (&f.axes.scenes, &f.scene) {
-        return Err(ctx.error(
+        return Err(ctx.at(
             Some(list.span()),
             "axes.scenes",
             format!(
@@ -334,7 +276,7 @@ fn base_scenes(ctx: &Ctx, folder: &Path, f: &SweepFile) -> Result<Vec<BaseScene>
         ));
     }
     if let (Some(list), Some(z)) = (&f.axes.scenes, &f.axes.zeta) {
-        return Err(ctx.error(
+        return Err(ctx.at(
             Some(z.span()),
             "axes.zeta",
             format!(
@@ -369,7 +311,7 @@ fn base_scenes(ctx: &Ctx, folder: &Path, f: &SweepFile) -> Result<Vec<BaseScene>
         .map(|s| {
             let path = folder.join(s.get_ref());
             let text = read_text(&path, "scene file")
-                .map_err(|e| ctx.error(Some(s.span()), key, format!("{}: {e}", path.display())))?;
+                .map_err(|e| ctx.at(Some(s.span()), key, format!("{}: {e}", path.display())))?;
             Ok(BaseScene {
                 name: path.display().to_string(),
                 written: s.get_ref().clone(),
@@ -382,12 +324,12 @@ fn base_scenes(ctx: &Ctx, folder: &Path, f: &SweepFile) -> Result<Vec<BaseScene>
 
 /// Refuses two scene files with the same file stem (`a/x.toml`, `b/x.toml`): a point's
 /// name holds the stem only, so their points would share names.
-fn refuse_same_stems(ctx: &Ctx, files: &[&Spanned<String>], key: &str) -> Result<(), ConfigError> {
+fn refuse_same_stems(ctx: &Source, files: &[&Spanned<String>], key: &str) -> Result<(), ConfigError> {
     let stem = |s: &Spanned<String>| Path::new(s.get_ref()).file_stem().map(|x| x.to_owned());
     for (i, f) in files.iter().enumerate() {
         let same = |e: &&&Spanned<String>| stem(e) == stem(f) && e.get_ref() != f.get_ref();
         if let Some(earlier) = files[..i].iter().find(same) {
-            return Err(ctx.error(
+            return Err(ctx.at(
                 Some(f.span()),
                 key,
                 format!(
@@ -401,9 +343,9 @@ fn refuse_same_stems(ctx: &Ctx, files: &[&Spanned<String>], key: &str) -> Result
     Ok(())
 }
 
-fn non_empty<T>(ctx: &Ctx, list: &Spanned<Vec<T>>, key: &str) -> Result<(), ConfigError> {
+fn non_empty<T>(ctx: &Source, list: &Spanned<Vec<T>>, key: &str) -> Result<(), ConfigError> {
     if list.get_ref().is_empty() {
-        Err(ctx.error(
+        Err(ctx.at(
             Some(list.span()),
             key,
             "is empty: an axis needs at least one value".into(),
@@ -415,13 +357,13 @@ fn non_empty<T>(ctx: &Ctx, list: &Spanned<Vec<T>>, key: &str) -> Result<(), Conf
 
 /// `[a, b, …]` or `{ from, to, step }` (both ends included).
 fn inclinations(
-    ctx: &Ctx,
+    ctx: &Source,
     v: Option<&Spanned<Value>>,
 ) -> Result<Vec<Option<AxisValue>>, ConfigError> {
     let Some(v) = v else { return Ok(vec![None]) };
     let key = "axes.inclination_deg";
     let span = v.span();
-    let bad = |message: String| ctx.error(Some(span.clone()), key, message);
+    let bad = |message: String| ctx.at(Some(span.clone()), key, message);
     let number = |x: &Value| x.as_float().or_else(|| x.as_integer().map(|i| i as f64));
     let angles: Vec<f64> = match v.get_ref() {
         Value::Array(list) => list
@@ -498,7 +440,7 @@ fn range(from: f64, to: f64, step: f64) -> Result<Vec<f64>, String> {
 }
 
 fn zetas(
-    ctx: &Ctx,
+    ctx: &Source,
     v: Option<&Spanned<Vec<Spanned<f64>>>>,
 ) -> Result<Vec<Option<AxisValue>>, ConfigError> {
     let Some(list) = v else { return Ok(vec![None]) };
@@ -521,7 +463,7 @@ fn zetas(
 }
 
 fn seeds(
-    ctx: &Ctx,
+    ctx: &Source,
     v: Option<&Spanned<Vec<Spanned<u64>>>>,
 ) -> Result<Vec<Option<AxisValue>>, ConfigError> {
     let Some(list) = v else { return Ok(vec![None]) };
@@ -531,7 +473,7 @@ fn seeds(
         .map(|s| {
             let seed = *s.get_ref();
             let value = i64::try_from(seed).map_err(|_| {
-                ctx.error(
+                ctx.at(
                     Some(s.span()),
                     "axes.seeds",
                     format!("value {seed} is above the largest TOML integer"),
@@ -553,10 +495,10 @@ fn seeds(
 /// The `[run]` keys, each a setting of the scene's `[run]` table.
 /// Refuses a `[run]` that gives both `steps` and `duration`: a point takes one run length
 /// (the sweep's replaces the scene's), and one of the two would be dropped without a word.
-fn refuse_two_lengths(ctx: &Ctx, run: Option<&Spanned<Table>>) -> Result<(), ConfigError> {
+fn refuse_two_lengths(ctx: &Source, run: Option<&Spanned<Table>>) -> Result<(), ConfigError> {
     match run {
         Some(r) if r.get_ref().contains_key("steps") && r.get_ref().contains_key("duration") => {
-            Err(ctx.error(
+            Err(ctx.at(
                 Some(r.span()),
                 "run.steps",
                 "give either `run.steps` or `run.duration` in the sweep's [run], not both".into(),
@@ -608,19 +550,23 @@ fn apply(table: &mut Table, setting: &Setting) {
 }
 
 fn make_point(
-    ctx: &Ctx,
+    ctx: &Source,
     base: &BaseScene,
     labels: Vec<String>,
     settings: Vec<&Setting>,
     index: usize,
 ) -> Result<Point, ConfigError> {
     let mut table: Table = toml::from_str(&base.text).map_err(|e| {
-        let mut err = toml_error(&base.name, &base.text, &e);
+        let scene = Source {
+            name: &base.name,
+            text: &base.text,
+        };
+        let mut err = scene.toml_error(&e);
         if let Some(span) = &base.span {
             err.message = format!(
                 "{} (scene of {}:{})",
                 err.message,
-                ctx.source,
+                ctx.name,
                 ctx.line_of(span.start)
             );
         }
@@ -635,7 +581,7 @@ fn make_point(
         labels.join("_")
     };
     let body = toml::to_string(&table).map_err(|e| {
-        ctx.error(
+        ctx.at(
             None,
             "",
             format!("point {name}: the scene cannot be written: {e}"),
@@ -658,16 +604,16 @@ fn make_point(
 
 /// Moves a scene error to where its cause is: the sweep's value for a key the sweep set,
 /// else the base scene file's own line (parsing the base alone finds it).
-fn locate(ctx: &Ctx, base: &BaseScene, settings: &[&Setting], e: ConfigError) -> ConfigError {
+fn locate(ctx: &Source, base: &BaseScene, settings: &[&Setting], e: ConfigError) -> ConfigError {
     if let Some(s) = settings.iter().find(|s| s.scene_key == e.key) {
-        return ctx.error(Some(s.span.clone()), &s.sweep_key, e.message);
+        return ctx.at(Some(s.span.clone()), &s.sweep_key, e.message);
     }
     match RunConfig::parse(&base.name, &base.text, None) {
         Err(own) if own.key == e.key => own,
         _ => ConfigError {
             message: format!(
                 "{} (in the scene the sweep {} makes)",
-                e.message, ctx.source
+                e.message, ctx.name
             ),
             line: None,
             ..e
@@ -675,10 +621,10 @@ fn locate(ctx: &Ctx, base: &BaseScene, settings: &[&Setting], e: ConfigError) ->
     }
 }
 
-fn refuse_duplicates(ctx: &Ctx, points: &[Point]) -> Result<(), ConfigError> {
+fn refuse_duplicates(ctx: &Source, points: &[Point]) -> Result<(), ConfigError> {
     for (i, p) in points.iter().enumerate() {
         if points[..i].iter().any(|q| q.name == p.name) {
-            return Err(ctx.error(
+            return Err(ctx.at(
                 None,
                 "axes",
                 format!(
@@ -707,10 +653,7 @@ mod tests {
     }
 
     #[test]
-    fn keys_are_found_under_their_table() {
-        let text = "scene = \"a\"\n[axes]\nzeta = \"x\"\n";
-        assert_eq!(key_at(text, text.find("\"x\"").unwrap()), "axes.zeta");
-        assert_eq!(key_at(text, 3), "scene");
+    fn labels_read_back_as_their_value() {
         assert_eq!(label(24.0), "24.0");
         assert_eq!(label(1.25), "1.25");
     }
