@@ -3,6 +3,7 @@
 //! static bed satisfies σ_yy(y) = g cos θ ∫_y^∞ ρ dy').
 
 use chute_cg::{Params, Profiler};
+use chute_formats::{EndReason, Regime};
 use chute_sim::config::RunConfig;
 use chute_sim::judge;
 use chute_sim::run::{make_engine, run, RunOptions, RunSummary};
@@ -60,7 +61,7 @@ fn settled_bed_stress_balances_the_weight_above() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("bed.mcap");
     let (cfg, summary) = run_scene("static-bed.toml", STATIC_BED, &file);
-    assert_eq!(summary.reason, "completed", "{summary:?}");
+    assert_eq!(summary.reason, EndReason::Completed, "{summary:?}");
     // At rest: kinetic energy per particle far below the potential energy of one diameter.
     let m = cfg.particle_mass();
     assert!(
@@ -159,7 +160,7 @@ fn thin_layer_runs_until_steady_and_cg_averages_its_window() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("thin.mcap");
     let (cfg, summary) = run_scene("thin-steady.toml", THIN_STEADY, &file);
-    assert_eq!(summary.regime, "steady", "{}", summary.regime_detail);
+    assert_eq!(summary.regime, Regime::Steady, "{}", summary.regime_detail);
     // It stopped before max_duration, average_duration after its first steady window.
     assert!(summary.time < 99.0, "ran to t = {}", summary.time);
     let st = summary.regime_statistics.expect("statistics");

@@ -13,7 +13,7 @@ use std::collections::BTreeSet;
 
 use chute_cg::{Params, Profiler};
 use chute_cpu::CpuEngine;
-use chute_formats::{Partner, TimeWindow, TrajectoryReader};
+use chute_formats::{EndReason, Partner, TimeWindow, TrajectoryReader};
 use chute_gpu::GpuEngine;
 use chute_model::engine::Engine;
 use chute_model::geometry::{minimum_image, segment_contact};
@@ -433,7 +433,7 @@ fn one_particle_chute_run_from_scene_file_to_profile() {
         &RunOptions::new(&file, text.clone()),
     )
     .expect("run");
-    assert_eq!(summary.reason, "completed", "{summary:?}");
+    assert_eq!(summary.reason, EndReason::Completed, "{summary:?}");
     assert_eq!(summary.particles, 1);
     let reader = TrajectoryReader::open(&file).expect("open");
     let counts: Vec<usize> = reader

@@ -12,7 +12,8 @@ use serde::Serialize;
 
 use crate::error::CgError;
 use crate::file_commit::{commit_figure, partial_path, write_file};
-use crate::plot::{padded_range, tick_label, PixelMap};
+use crate::plot::PixelMap;
+use chute_plot::{error_text, legend, padded_range, tick_label, Padding};
 
 /// Name of the time-series table.
 pub const HISTORY_CSV: &str = "history.csv";
@@ -22,6 +23,8 @@ pub const REGIME_JSON: &str = "regime.json";
 pub const WINDOW_SHADE: RGBColor = RGBColor(205, 225, 250);
 
 const SIZE: (u32, u32) = (1000, 800);
+/// Margin of the axes around the series: 5 % of their span each side.
+const MARGIN: Padding = Padding::margin(0.05);
 const TITLE_STRIP: u32 = 64;
 
 /// The regime of a run: recorded by `chute-sim` or, without an end record, estimated.
@@ -91,7 +94,7 @@ impl History {
                 estimated: false,
             },
             None => {
-                let v = crate::summary::regime_from_energy(reader.header(), &samples);
+                let v = chute_regime::summary::estimated_verdict(reader.header(), &samples);
                 Verdict {
                     regime: v.regime,
                     detail: v.detail,
@@ -185,13 +188,16 @@ fn draw_panel<DB: DrawingBackend>(
     window: Option<[f64; 2]>,
     t_range: std::ops::Range<f64>,
 ) -> Result<PixelMap, String> {
-    let y_range = padded_range(curves.iter().flat_map(|c| c.points.iter().map(|p| p.1)));
+    let y_range = padded_range(
+        curves.iter().flat_map(|c| c.points.iter().map(|p| p.1)),
+        MARGIN,
+    );
     let mut chart = ChartBuilder::on(area)
         .margin(15)
         .x_label_area_size(45)
         .y_label_area_size(80)
         .build_cartesian_2d(t_range.clone(), y_range.clone())
-        .map_err(|e| e.to_string())?;
+        .map_err(error_text)?;
     chart
         .configure_mesh()
         .x_desc("t [T]")
@@ -199,14 +205,14 @@ fn draw_panel<DB: DrawingBackend>(
         .x_label_formatter(&|v| tick_label(*v))
         .y_label_formatter(&|v| tick_label(*v))
         .draw()
-        .map_err(|e| e.to_string())?;
+        .map_err(error_text)?;
     if let Some([a, b]) = window {
         chart
             .draw_series(std::iter::once(Rectangle::new(
                 [(a, y_range.start), (b, y_range.end)],
                 WINDOW_SHADE.filled(),
             )))
-            .map_err(|e| e.to_string())?
+            .map_err(error_text)?
             .label(format!("steady window t = {a:.2} .. {b:.2}"))
             .legend(|(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], WINDOW_SHADE.filled()));
     }
@@ -217,19 +223,13 @@ fn draw_panel<DB: DrawingBackend>(
                 c.points.iter().copied(),
                 colour.stroke_width(2),
             ))
-            .map_err(|e| e.to_string())?
+            .map_err(error_text)?
             .label(c.label.as_str())
             .legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
             });
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()
-        .map_err(|e| e.to_string())?;
+    legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
     let (px, py) = chart.plotting_area().get_pixel_range();
     Ok(PixelMap {
         x_pixels: (px.start, px.end),
@@ -243,7 +243,7 @@ fn draw<DB: DrawingBackend>(
     root: DrawingArea<DB, Shift>,
     history: &History,
 ) -> Result<(PixelMap, PixelMap), String> {
-    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    root.fill(&WHITE).map_err(error_text)?;
     let (title, panels) = root.split_vertically(TITLE_STRIP);
     title
         .draw_text(
@@ -251,7 +251,7 @@ fn draw<DB: DrawingBackend>(
             &("sans-serif", 22).into_font().color(&BLACK),
             (20, 8),
         )
-        .map_err(|e| e.to_string())?;
+        .map_err(error_text)?;
     let mut detail = history.verdict.detail.clone();
     if detail.chars().count() > 130 {
         detail = detail.chars().take(127).collect::<String>() + "...";
@@ -262,13 +262,13 @@ fn draw<DB: DrawingBackend>(
             &("sans-serif", 15).into_font().color(&BLACK),
             (20, 38),
         )
-        .map_err(|e| e.to_string())?;
+        .map_err(error_text)?;
     let (top, bottom) = panels.split_vertically(panels.dim_in_pixel().1 / 2);
     let n = history.particles as f64;
     let series = |f: &dyn Fn(&EnergySample) -> f64| -> Vec<(f64, f64)> {
         history.samples.iter().map(|s| (s.time, f(s))).collect()
     };
-    let t_range = padded_range(history.samples.iter().map(|s| s.time));
+    let t_range = padded_range(history.samples.iter().map(|s| s.time), MARGIN);
     let window = history.steady_window();
     let energy = [
         Curve {
@@ -301,7 +301,7 @@ fn draw<DB: DrawingBackend>(
     }];
     velocity.extend(approach_curve(history));
     let velocity_panel = draw_panel(&bottom, &velocity, "mean v_x [L T^-1]", window, t_range)?;
-    root.present().map_err(|e| e.to_string())?;
+    root.present().map_err(error_text)?;
     Ok((energy_panel, velocity_panel))
 }
 

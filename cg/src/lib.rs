@@ -29,7 +29,6 @@ pub mod plateau;
 pub mod plot;
 pub mod profile;
 pub mod snapshot;
-pub mod summary;
 pub mod synthetic;
 pub mod tensor;
 

@@ -6,8 +6,8 @@ use std::process::ExitCode;
 use chute_cg::export::{ExportFormat, ExportOptions};
 use chute_cg::snapshot::SnapshotOptions;
 use chute_cg::{
-    export, history, output, snapshot, summary, CgError, FixedConvention, GridSpec,
-    KineticDefinition, MassModel, Params, Profiler, Profiles,
+    export, history, output, snapshot, CgError, FixedConvention, GridSpec, KineticDefinition,
+    MassModel, Params, Profiler, Profiles,
 };
 use chute_formats::TimeWindow;
 use clap::{Args, Parser, Subcommand, ValueEnum};
@@ -320,7 +320,8 @@ fn summarize(files: &[PathBuf]) -> Result<(), CgError> {
         if n > 0 {
             println!();
         }
-        print!("{}", summary::summarize(file)?);
+        let reader = chute_formats::TrajectoryReader::open(file)?;
+        print!("{}", chute_regime::summary::summarize(file, &reader)?);
     }
     Ok(())
 }

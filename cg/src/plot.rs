@@ -4,11 +4,15 @@
 
 use std::path::{Path, PathBuf};
 
+use chute_plot::{chart, error_text, legend, padded_range, Axes, Padding, SIZE};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use crate::file_commit::{commit_figure, partial_path};
 use crate::profile::{ProfileRow, Profiles};
+
+/// Margin of the axes around a profile's data: 5 % of its span each side.
+const MARGIN: Padding = Padding::margin(0.05);
 
 /// One curve.
 struct Series {
@@ -26,8 +30,6 @@ struct LineFigure {
     series: Vec<Series>,
     reference: Option<(f64, String)>,
 }
-
-const SIZE: (u32, u32) = (900, 650);
 
 /// Where a chart's plotting area lies in its picture, to find the pixel of a data point
 /// (for tests of the pictures and for readers of the pixels).
@@ -65,69 +67,30 @@ impl PixelMap {
     }
 }
 
-/// Axis tick text: plain decimals for moderate magnitudes, scientific otherwise.
-pub(crate) fn tick_label(v: f64) -> String {
-    let magnitude = v.abs();
-    if v == 0.0 {
-        "0".to_string()
-    } else if (1e-2..1e4).contains(&magnitude) {
-        format!("{v:.3}")
-    } else {
-        format!("{v:.2e}")
-    }
-}
-
-/// The range of the finite values, padded by 5% each side (0..1 when there are none).
-pub(crate) fn padded_range(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
-    let (lo, hi) = values
-        .filter(|v| v.is_finite())
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
-            (a.min(v), b.max(v))
-        });
-    if !lo.is_finite() {
-        return 0.0..1.0;
-    }
-    let span = hi - lo;
-    let pad = if span > 0.0 {
-        0.05 * span
-    } else {
-        0.5 * lo.abs().max(1e-12)
-    };
-    (lo - pad)..(hi + pad)
-}
-
 fn draw_lines<DB: DrawingBackend>(
     root: DrawingArea<DB, Shift>,
     figure: &LineFigure,
 ) -> Result<(), String> {
-    root.fill(&WHITE).map_err(|e| e.to_string())?;
     let xs = figure
         .series
         .iter()
         .flat_map(|s| s.points.iter().map(|p| p.0))
         .chain(figure.reference.iter().map(|r| r.0));
-    let x_range = padded_range(xs);
-    let y_range = padded_range(
-        figure
-            .series
-            .iter()
-            .flat_map(|s| s.points.iter().map(|p| p.1)),
-    );
-    let mut chart = ChartBuilder::on(&root)
-        .caption(&figure.title, ("sans-serif", 24))
-        .margin(15)
-        .x_label_area_size(50)
-        .y_label_area_size(70)
-        .build_cartesian_2d(x_range, y_range.clone())
-        .map_err(|e| e.to_string())?;
-    chart
-        .configure_mesh()
-        .x_desc(&figure.x_label)
-        .y_desc(&figure.y_label)
-        .x_label_formatter(&|v| tick_label(*v))
-        .y_label_formatter(&|v| tick_label(*v))
-        .draw()
-        .map_err(|e| e.to_string())?;
+    let ys = figure
+        .series
+        .iter()
+        .flat_map(|s| s.points.iter().map(|p| p.1));
+    let y_range = padded_range(ys, MARGIN);
+    let mut chart = chart(
+        &root,
+        &Axes {
+            title: &figure.title,
+            x_label: &figure.x_label,
+            y_label: &figure.y_label,
+            x: padded_range(xs, MARGIN),
+            y: y_range.clone(),
+        },
+    )?;
     for series in &figure.series {
         let colour = Palette99::pick(series.colour).to_rgba();
         // Thin lines: several widths overlap in one figure.
@@ -140,11 +103,11 @@ fn draw_lines<DB: DrawingBackend>(
                     5,
                     style,
                 ))
-                .map_err(|e| e.to_string())?
+                .map_err(error_text)?
         } else {
             chart
                 .draw_series(LineSeries::new(series.points.iter().copied(), style))
-                .map_err(|e| e.to_string())?
+                .map_err(error_text)?
         };
         annotation.label(&series.label).legend(move |(x, y)| {
             PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
@@ -154,18 +117,12 @@ fn draw_lines<DB: DrawingBackend>(
         let line = vec![(*x, y_range.start), (*x, y_range.end)];
         chart
             .draw_series(LineSeries::new(line, BLACK.stroke_width(1)))
-            .map_err(|e| e.to_string())?
+            .map_err(error_text)?
             .label(label)
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()
-        .map_err(|e| e.to_string())?;
-    root.present().map_err(|e| e.to_string())
+    legend(&mut chart, SeriesLabelPosition::UpperRight)?;
+    root.present().map_err(error_text)
 }
 
 /// Writes `stem.png` and `stem.svg` of a figure.
@@ -217,7 +174,7 @@ fn draw_histogram<DB: DrawingBackend>(
     root: DrawingArea<DB, Shift>,
     profiles: &Profiles,
 ) -> Result<(), String> {
-    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    root.fill(&WHITE).map_err(error_text)?;
     let h = &profiles.orientation;
     let top = h
         .density_per_deg
@@ -235,14 +192,14 @@ fn draw_histogram<DB: DrawingBackend>(
         .x_label_area_size(50)
         .y_label_area_size(70)
         .build_cartesian_2d(-90.0..90.0, 0.0..top)
-        .map_err(|e| e.to_string())?;
+        .map_err(error_text)?;
     chart
         .configure_mesh()
         .x_desc("angle of the rod axis (x–y projection) to the flow direction [deg]")
         .y_desc("probability density [1/deg]")
         .y_label_formatter(&|v| format!("{v:.4}"))
         .draw()
-        .map_err(|e| e.to_string())?;
+        .map_err(error_text)?;
     let colour = Palette99::pick(0).to_rgba();
     chart
         .draw_series(
@@ -259,8 +216,8 @@ fn draw_histogram<DB: DrawingBackend>(
                     )
                 }),
         )
-        .map_err(|e| e.to_string())?;
-    root.present().map_err(|e| e.to_string())
+        .map_err(error_text)?;
+    root.present().map_err(error_text)
 }
 
 /// Draws every plot into `dir`; returns the files written or why drawing failed.

@@ -16,7 +16,8 @@ use plotters::prelude::*;
 use crate::accumulate::rod_axis;
 use crate::error::CgError;
 use crate::file_commit::{commit, discard, partial_path};
-use crate::plot::{tick_label, PixelMap};
+use crate::plot::PixelMap;
+use chute_plot::tick_label;
 
 /// What to draw.
 #[derive(Debug, Clone, PartialEq)]

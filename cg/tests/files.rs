@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 
 use chute_cg::{output, FramePair, GridSpec, Params, Profiler, Profiles};
 use chute_formats::{
-    EndReason, EnergySample, Regime, RegimeStatistics, RunEnd, RunHeader, TrajectoryWriter,
-    WriterOptions,
+    EndReason, EnergySample, Regime, RegimeStatistics, RunEnd, RunHeader, TrajectoryReader,
+    TrajectoryWriter, WriterOptions,
 };
 use common::*;
 
@@ -566,10 +566,14 @@ fn cli_profile_and_summary() {
     assert!(summary.status.success());
     let text = String::from_utf8_lossy(&summary.stdout);
     assert!(
-        text.contains("6 particle frames") && text.contains("Steady"),
+        text.contains("6 particle frames") && text.contains("regime        steady"),
         "{text}"
     );
     assert!(text.contains("/contacts"), "{text}");
+    // The one summary `chute-sim info` prints too.
+    let reader = TrajectoryReader::open(&path).unwrap();
+    let shared = chute_regime::summary::summarize(&path, &reader).unwrap();
+    assert_eq!(text, shared);
     let failed = std::process::Command::new(cli())
         .arg("summary")
         .arg(dir.path().join("absent.mcap"))
@@ -934,7 +938,7 @@ fn files_without_an_end_record_are_judged_by_the_runs_monitor() {
     let free = energy_series(&h, 4.0 * window, |t| 0.1 + theta.sin() * t);
     let steady = energy_series(&h, 4.0 * window, |_| 1.0);
     let slow = energy_series(&h, 4.0 * window, |t| 1.2 - 0.4 * (-t / 60.0).exp());
-    let judged = |s: &[EnergySample]| chute_cg::summary::regime_from_energy(&h, s).regime;
+    let judged = |s: &[EnergySample]| chute_regime::summary::estimated_verdict(&h, s).regime;
     assert_eq!(judged(&free), Regime::Accelerating);
     assert_eq!(judged(&steady), Regime::Steady);
     assert_eq!(judged(&slow), Regime::Relaxing);

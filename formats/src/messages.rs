@@ -257,6 +257,18 @@ pub enum EndReason {
     },
 }
 
+impl EndReason {
+    /// The end in one word, as `chute-sim run --json` writes it: `completed`,
+    /// `interrupted` or `blow-up`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            EndReason::Completed => "completed",
+            EndReason::Interrupted => "interrupted",
+            EndReason::BlowUp { .. } => "blow-up",
+        }
+    }
+}
+
 /// Last message of a part, on channel [`crate::channels::RUN_END`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunEnd {

@@ -9,8 +9,8 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use chute_model::geometry::minimum_image;
-use chute_sim::config::{BaseKind, BaseSpec, RunConfig};
 use chute_sim::config::slab_base_count;
+use chute_sim::config::{BaseKind, BaseSpec, RunConfig};
 use chute_sim::setup::make_base;
 use plotters::coord::Shift;
 use plotters::prelude::*;

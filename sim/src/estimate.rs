@@ -48,8 +48,8 @@ fn sum_of(terms: &[(u64, u64)]) -> u64 {
 /// Sizes and counts of what the run writes (`steps` from step 0).
 pub fn estimate_output(cfg: &RunConfig, particles: u64) -> OutputEstimate {
     let count = |k: u64| cfg.steps.checked_div(k).map_or(0, |q| q.saturating_add(1));
-    let contacts = whole(particles as f64 * CONTACTS_PER_PARTICLE, u64::MAX >> 11)
-        .unwrap_or(u64::MAX >> 11);
+    let contacts =
+        whole(particles as f64 * CONTACTS_PER_PARTICLE, u64::MAX >> 11).unwrap_or(u64::MAX >> 11);
     // step + time, then positions, orientations, velocities, angular velocities.
     let particle_frame_bytes = sum_of(&[
         (1, 16),

@@ -156,7 +156,7 @@ impl Footprint {
                     } else {
                         String::new()
                     },
-                    format!("{:?}", cfg.backend).to_lowercase(),
+                    cfg.backend,
                     size(limits.max_memory as f64)
                 ),
             ));

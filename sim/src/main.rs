@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::Context;
-use chute_formats::TrajectoryReader;
+use chute_formats::{EndReason, TrajectoryReader};
 use chute_model::plan::Plan;
 use chute_model::scene::Scene;
 use chute_sim::config::{Backend, RunConfig, RunLength, DEFAULT_SCENE};
@@ -233,7 +233,7 @@ fn report(summary: &RunSummary, common: &Common) -> anyhow::Result<ExitCode> {
     common.say(&format!(
         "{}: {} at step {} (t = {:.4}), {:.1} steps/s, {:.1} s wall, {} particle frames, {} contact frames, {:.2} MB ({:.3} MB per time unit)",
         summary.output,
-        summary.reason,
+        summary.reason.name(),
         summary.step,
         summary.time,
         summary.steps_per_second,
@@ -244,10 +244,10 @@ fn report(summary: &RunSummary, common: &Common) -> anyhow::Result<ExitCode> {
         summary.mb_per_time_unit
     ));
     common.say(&format!("regime: {}", summary.regime_detail));
-    Ok(match summary.reason.as_str() {
-        "completed" => ExitCode::SUCCESS,
-        "interrupted" => ExitCode::from(130),
-        _ => ExitCode::from(2),
+    Ok(match summary.reason {
+        EndReason::Completed => ExitCode::SUCCESS,
+        EndReason::Interrupted => ExitCode::from(interrupt::EXIT_INTERRUPTED),
+        EndReason::BlowUp { .. } => ExitCode::from(2),
     })
 }
 
@@ -360,8 +360,8 @@ fn plan_run(args: &PlanArgs) -> anyhow::Result<ExitCode> {
     let footprint = Footprint::of(&cfg, true);
     footprint.check(&cfg, &limits)?;
     let scene = plan_scene(&cfg, &footprint, common)?;
-    let (plan, name) = plan_engine(&cfg, scene.as_ref());
-    let r = plan_report::report(&cfg, scene.as_ref(), plan.as_ref(), &name, limits);
+    let (plan, backend) = plan_engine(&cfg, scene.as_ref());
+    let r = plan_report::report(&cfg, scene.as_ref(), plan.as_ref(), backend, limits);
     if common.json {
         println!("{}", serde_json::to_string_pretty(&r)?);
     } else {
@@ -393,17 +393,16 @@ fn plan_scene(
     Ok(None)
 }
 
-/// The engine's plan and backend name for `plan`. Without a scene, or when the engine
-/// cannot be built (no GPU), there is no plan and the name is the backend asked for.
-fn plan_engine(cfg: &RunConfig, scene: Option<&Scene>) -> (Option<Plan>, String) {
-    let asked = || format!("{:?}", cfg.backend).to_lowercase();
+/// The engine's plan and backend for `plan`. Without a scene, or when the engine cannot be
+/// built (no GPU), there is no plan and the backend is the one asked for.
+fn plan_engine(cfg: &RunConfig, scene: Option<&Scene>) -> (Option<Plan>, Backend) {
     match scene.map(|s| make_engine(cfg.backend, s)) {
-        Some(Ok(e)) => (Some(e.plan().clone()), e.backend().to_string()),
+        Some(Ok(e)) => (Some(e.plan().clone()), Backend::of_engine(e.backend())),
         Some(Err(e)) => {
             eprintln!("note: engine not built ({e}); effects from the scene only");
-            (None, asked())
+            (None, cfg.backend)
         }
-        None => (None, asked()),
+        None => (None, cfg.backend),
     }
 }
 
@@ -441,13 +440,12 @@ fn info(args: &InfoArgs) -> anyhow::Result<ExitCode> {
     }
 }
 
-/// Prints the summary of a run file and, as asked, its energy series and frames; with
+/// Prints the summary of a run file (the one `chute-cg summary` prints) and, as asked, its energy series and frames; with
 /// `verify`, checks every chunk too and returns whether the file is sound.
 fn print_info(input: &Path, energy: bool, frames: bool, verify: bool) -> anyhow::Result<bool> {
     let mut out = std::io::stdout().lock();
     let r = TrajectoryReader::open(input)?;
-    write_contents(&mut out, input, &r)?;
-    write_run_end(&mut out, &r)?;
+    write!(out, "{}", chute_regime::summary::summarize(input, &r)?)?;
     let sound = if verify {
         write_verification(&mut out, &r)?
     } else {
@@ -461,76 +459,6 @@ fn print_info(input: &Path, energy: bool, frames: bool, verify: bool) -> anyhow:
         write_frames(&mut out, &r)?;
     }
     Ok(sound)
-}
-
-/// The first lines of `info`: the header, the recovery warning of a cut file, and one
-/// line per channel.
-fn write_contents(out: &mut impl Write, input: &Path, r: &TrajectoryReader) -> anyhow::Result<()> {
-    let h = r.header();
-    writeln!(
-        out,
-        "{}: {}, run {:016x} part {}, {} particles, {} base spheres, θ = {}°, Δt = {:.4e}, {} bytes",
-        input.display(),
-        h.software_version,
-        h.run_id,
-        h.part,
-        h.particle_species.len(),
-        h.base.radii.len(),
-        h.inclination_deg,
-        h.dt,
-        r.file_size()
-    )?;
-    if let Some(rec) = r.recovery() {
-        writeln!(out, "recovered: {}", rec.warning)?;
-    }
-    for c in r.channels() {
-        writeln!(
-            out,
-            "  {:<12} {:>7} messages, t = {:.4}..{:.4}, {:.3} MB uncompressed",
-            c.topic,
-            c.message_count,
-            c.first_time,
-            c.last_time,
-            c.bytes as f64 / 1e6
-        )?;
-    }
-    Ok(())
-}
-
-/// How the run ended, with its regime statistics, or that this file has no end record.
-fn write_run_end(out: &mut impl Write, r: &TrajectoryReader) -> anyhow::Result<()> {
-    match r.run_end()? {
-        Some(e) => {
-            writeln!(
-                out,
-                "end: {} at step {} (t = {:.4}) after {:.1} s; regime {}: {}",
-                end_reason_text(&e.reason),
-                e.step,
-                e.time,
-                e.wall_seconds,
-                regime::regime_name(e.regime),
-                e.regime_detail
-            )?;
-            for line in e.statistics.iter().flat_map(regime::statistics_lines) {
-                writeln!(out, "  {line}")?;
-            }
-        }
-        None => writeln!(out, "end: none (the run did not finish this file)")?,
-    }
-    Ok(())
-}
-
-/// How a run ended, in words.
-fn end_reason_text(reason: &chute_formats::EndReason) -> String {
-    match reason {
-        chute_formats::EndReason::Completed => "completed".into(),
-        chute_formats::EndReason::Interrupted => "interrupted".into(),
-        chute_formats::EndReason::BlowUp {
-            step,
-            particle,
-            message,
-        } => format!("blow-up (at step {step}, particle {particle}: {message}); the file ends"),
-    }
 }
 
 /// Reads every chunk, checks its CRC and says how much of the file is sound; returns

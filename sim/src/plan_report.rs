@@ -15,8 +15,8 @@ pub struct PlanReport {
     pub scene: Vec<String>,
     /// Active effects.
     pub effects: Vec<String>,
-    /// Backend.
-    pub backend: String,
+    /// Backend: the engine's, or the one asked for when no engine was built.
+    pub backend: Backend,
     /// Buffers with sizes in bytes (empty when the engine could not be built).
     pub buffers: Vec<(String, u64)>,
     /// Sum of the buffers.
@@ -43,7 +43,7 @@ pub fn report(
     cfg: &RunConfig,
     scene: Option<&Scene>,
     plan: Option<&Plan>,
-    backend: &str,
+    backend: Backend,
     limits: Limits,
 ) -> PlanReport {
     let effects = match (plan, scene) {
@@ -55,7 +55,7 @@ pub fn report(
     PlanReport {
         scene: cfg.describe(),
         effects: effects.names().iter().map(|s| s.to_string()).collect(),
-        backend: backend.to_string(),
+        backend,
         buffers: plan
             .map(|p| {
                 p.buffers
@@ -106,12 +106,7 @@ impl PlanReport {
             o.energy_samples,
             mb(o.total_bytes)
         ));
-        let backend = match self.backend.as_str() {
-            "cpu" => Backend::Cpu,
-            "gpu" => Backend::Gpu,
-            _ => Backend::Auto,
-        };
-        v.push(self.footprint.describe(backend, &self.limits));
+        v.push(self.footprint.describe(self.backend, &self.limits));
         v
     }
 }

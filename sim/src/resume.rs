@@ -130,11 +130,7 @@ pub fn prepare(
     refuse_nothing_to_run(input, &reader, &checkpoint, config.steps, length.is_some())?;
     let base = base_spheres(&config, cache_dir)?;
     let scene = scene_from(&config, base, State::from_checkpoint(&checkpoint))?;
-    let backend = if checkpoint.backend == "gpu" {
-        Backend::Gpu
-    } else {
-        Backend::Cpu
-    };
+    let backend = Backend::of_engine(&checkpoint.backend);
     let earlier_energy = energy_through(input, &reader)?
         .iter()
         .map(|e| Sample::of(e, scene.len()))

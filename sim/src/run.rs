@@ -8,8 +8,8 @@ use std::time::{Duration, Instant};
 
 use chute_formats::lock::WriteLock;
 use chute_formats::{
-    BaseParticles, Compression, EndReason, EnergySample, FormatError, RunEnd, RunHeader, Species,
-    Units, FORMAT_MAJOR, FORMAT_MINOR,
+    BaseParticles, Compression, EndReason, EnergySample, FormatError, Regime, RunEnd, RunHeader,
+    Species, Units, FORMAT_MAJOR, FORMAT_MINOR,
 };
 use chute_model::engine::{Engine, EngineError};
 use chute_model::scene::Scene;
@@ -103,12 +103,14 @@ pub struct RunSummary {
     pub engine_seconds: f64,
     /// Steps per second of wall-clock time.
     pub steps_per_second: f64,
-    /// "completed", "interrupted" or "blow-up".
-    pub reason: String,
+    /// Why the run ended (written as its [`EndReason::name`]).
+    #[serde(serialize_with = "end_reason_name")]
+    pub reason: EndReason,
     /// Blow-up message, when there was one.
     pub error: Option<String>,
-    /// Regime verdict.
-    pub regime: String,
+    /// Regime verdict (written as its [`regime_name`]).
+    #[serde(serialize_with = "regime_by_name")]
+    pub regime: Regime,
     /// Why.
     pub regime_detail: String,
     /// The statistics behind the verdict (window, steady start, averaging window, errors).
@@ -125,6 +127,16 @@ pub struct RunSummary {
     pub file_bytes: u64,
     /// File megabytes (10⁶ bytes) per simulated time unit of this part.
     pub mb_per_time_unit: f64,
+}
+
+/// Writes an end reason as its one-word name, the `reason` of `--json`.
+fn end_reason_name<S: serde::Serializer>(reason: &EndReason, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(reason.name())
+}
+
+/// Writes a regime as its lower-case name, the `regime` of `--json`.
+fn regime_by_name<S: serde::Serializer>(regime: &Regime, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(regime_name(*regime))
 }
 
 /// True when the preferred wgpu adapter is a hardware GPU. A software rasterizer
@@ -590,21 +602,14 @@ pub fn run(
             return Err(RunError::Engine(other));
         }
     };
-    let reason_name = match reason {
-        EndReason::Completed => "completed",
-        EndReason::Interrupted => "interrupted",
-        EndReason::BlowUp { .. } => "blow-up",
-    };
-    out.close(run_end(p.step, scene.physics.dt, reason, &verdict, started))?;
-    Ok(summary(
-        scene,
-        engine,
-        opts,
-        &p,
-        reason_name,
-        error,
-        verdict,
-    ))
+    out.close(run_end(
+        p.step,
+        scene.physics.dt,
+        reason.clone(),
+        &verdict,
+        started,
+    ))?;
+    Ok(summary(scene, engine, opts, &p, reason, error, verdict))
 }
 
 /// What a finished run reports.
@@ -613,7 +618,7 @@ fn summary(
     engine: &dyn Engine,
     opts: &RunOptions,
     p: &Progress,
-    reason: &str,
+    reason: EndReason,
     error: Option<String>,
     verdict: Verdict,
 ) -> RunSummary {
@@ -635,9 +640,9 @@ fn summary(
         wall_seconds: wall,
         engine_seconds: p.engine_seconds,
         steps_per_second: steps_run as f64 / wall.max(1e-9),
-        reason: reason.into(),
+        reason,
         error,
-        regime: regime_name(verdict.regime).into(),
+        regime: verdict.regime,
         regime_detail: verdict.detail,
         regime_statistics: verdict.statistics,
         kinetic_energy_per_particle: p.ke_last,

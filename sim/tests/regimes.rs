@@ -6,7 +6,7 @@
 
 mod common;
 
-use chute_formats::{Regime, TrajectoryReader};
+use chute_formats::{EndReason, Regime, TrajectoryReader};
 use chute_sim::config::RunLength;
 
 /// Runs `text` for `duration` and returns the regime stored in the file's RunEnd.
@@ -14,14 +14,14 @@ fn regime_of(text: &str, duration: f64) -> (Regime, String) {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run.mcap");
     let s = common::run_text(text, Some(RunLength::Duration(duration)), &out);
-    assert_eq!(s.reason, "completed", "{:?}", s.error);
+    assert_eq!(s.reason, EndReason::Completed, "{:?}", s.error);
     let end = TrajectoryReader::open(&out)
         .unwrap()
         .run_end()
         .unwrap()
         .unwrap();
     // The verdict printed and the one stored agree.
-    assert_eq!(chute_sim::regime::regime_name(end.regime), s.regime);
+    assert_eq!(end.regime, s.regime);
     (end.regime, end.regime_detail)
 }
 

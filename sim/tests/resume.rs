@@ -4,7 +4,7 @@
 
 mod common;
 
-use chute_formats::{TimeWindow, TrajectoryReader};
+use chute_formats::{EndReason, TimeWindow, TrajectoryReader};
 use chute_sim::config::{Backend, RunConfig, RunLength};
 use chute_sim::resume;
 use chute_sim::run::{make_engine, run, RunOptions};
@@ -63,8 +63,8 @@ fn check_bit_identical_resume(backend: Backend) {
     opts.warnings = false;
     let summary = run(&point.config, &point.scene, engine.as_mut(), &opts).unwrap();
     assert_eq!(
-        (summary.step, summary.reason.as_str()),
-        (50_000, "completed")
+        (summary.step, summary.reason),
+        (50_000, EndReason::Completed)
     );
 
     let a = TrajectoryReader::open(&whole).unwrap();
@@ -107,7 +107,7 @@ fn resume_to(input: &std::path::Path, duration: f64) -> std::path::PathBuf {
     let mut opts = point.run_options();
     opts.warnings = false;
     let summary = run(&point.config, &point.scene, engine.as_mut(), &opts).unwrap();
-    assert_eq!(summary.reason, "completed");
+    assert_eq!(summary.reason, EndReason::Completed);
     point.output
 }
 

@@ -142,7 +142,11 @@ fn blow_up_names_step_particle_and_remedy() {
         .replace("k_n_factor = 2e5", "k_n_factor = 2.0");
     let out = dir.path().join("blow.mcap");
     let s = common::run_text(&text, None, &out);
-    assert_eq!(s.reason, "blow-up");
+    assert!(
+        matches!(s.reason, EndReason::BlowUp { .. }),
+        "{:?}",
+        s.reason
+    );
     let message = s.error.unwrap();
     assert!(
         message.contains("step") && message.contains("particle"),

@@ -2,7 +2,7 @@
 
 mod common;
 
-use chute_formats::TrajectoryReader;
+use chute_formats::{EndReason, TrajectoryReader};
 
 #[test]
 fn energy_samples_carry_the_base_traction() {
@@ -12,7 +12,7 @@ fn energy_samples_carry_the_base_traction() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run.mcap");
     let s = common::run_text(&text, None, &out);
-    assert_eq!(s.reason, "completed", "{:?}", s.error);
+    assert_eq!(s.reason, EndReason::Completed, "{:?}", s.error);
     let samples = TrajectoryReader::open(&out).unwrap().energy().unwrap();
     assert!(samples.len() >= 10, "{} energy samples", samples.len());
     let tractions: Vec<[f64; 3]> = samples

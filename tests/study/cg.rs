@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{anyhow, Result};
 use chute_cg::{MassModel, Params, Profiler, Profiles};
+use chute_formats::EndReason;
 use chute_model::scene::Scene;
 use chute_sim::config::RunConfig;
 use chute_sim::run::{run as run_sim, RunOptions};
@@ -87,7 +88,7 @@ fn simulate(
     let mut opts = RunOptions::new(path, cfg.text.clone());
     opts.warnings = false;
     let summary = run_sim(&cfg, chute, &mut engine, &opts)?;
-    if summary.reason != "completed" {
+    if summary.reason != EndReason::Completed {
         return Err(anyhow!(
             "study run into {} ended: {:?}",
             path.display(),

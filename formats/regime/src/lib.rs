@@ -12,9 +12,12 @@
 //!   exponential approach v∞ − A e^(−t/T) that it is drifting along.
 //! - [`verdict`]: the regime of a window (arrested, steady, relaxing, accelerating,
 //!   undetermined) and the moving-window monitor of a run.
+//! - [`summary`]: the summary of a file that `chute-sim info` and `chute-cg summary` print,
+//!   with the verdict of a file that has no end record.
 
 pub mod drift;
 pub mod stats;
+pub mod summary;
 #[doc(hidden)]
 pub mod testing;
 pub mod transient;

@@ -185,11 +185,18 @@ fn coverage_and_count(
     match kind {
         BaseKind::Slab => {
             let takes = "a slab base takes `cut_height` (or nothing), not";
-            refuse_for_kind(src, &bs.coverage, "base.coverage", &format!("{takes} `coverage`"))?;
+            refuse_for_kind(
+                src,
+                &bs.coverage,
+                "base.coverage",
+                &format!("{takes} `coverage`"),
+            )?;
             refuse_for_kind(src, &bs.count, "base.count", &format!("{takes} `count`"))?;
             match cut_height {
                 Some(_) => Ok(disks(0)),
-                None => slab_base_count(radius, cell.size).map(disks).ok_or_else(too_many),
+                None => slab_base_count(radius, cell.size)
+                    .map(disks)
+                    .ok_or_else(too_many),
             }
         }
         BaseKind::Settled => {
@@ -230,7 +237,9 @@ fn random_count(src: &Source, bs: &BaseSection) -> Result<usize, ConfigError> {
         return Err(src.at(
             Some(cn.span()),
             "base.count",
-            format!("value {n} is beyond the {MAX_BODIES} base spheres a trajectory file can index"),
+            format!(
+                "value {n} is beyond the {MAX_BODIES} base spheres a trajectory file can index"
+            ),
         ));
     }
     Ok(n as usize)

@@ -156,6 +156,10 @@ impl RunConfig {
         };
         let count = &self.origins.count;
         let message = format!("{message} (the count is set at `{}`)", count.key);
-        Err(ConfigError::at_key(&self.source, &self.origins.box_size, message))
+        Err(ConfigError::at_key(
+            &self.source,
+            &self.origins.box_size,
+            message,
+        ))
     }
 }

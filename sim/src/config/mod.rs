@@ -23,16 +23,12 @@ use glam::DVec3;
 use serde::Deserialize;
 use toml::Spanned;
 
-pub use self::base::{
-    slab_base_count, BaseKind, BaseSpec, PAPER_BASE_PER_DIAMETER_SQUARED,
-};
+pub use self::base::{slab_base_count, BaseKind, BaseSpec, PAPER_BASE_PER_DIAMETER_SQUARED};
 pub use self::cell::{Room, RANDOM_CLOSE_PACKING};
 pub use self::insert::InsertSpec;
 pub use self::output::{Cadence, CompressionKind};
 pub use self::particles::count_from_total_mass;
-pub use self::run::{
-    window_too_short, Backend, Precision, RunLength, Until, MIN_WINDOW_SAMPLES,
-};
+pub use self::run::{window_too_short, Backend, Precision, RunLength, Until, MIN_WINDOW_SAMPLES};
 pub use crate::regime::DEFAULT_WINDOW;
 
 use self::locate::Source;
@@ -324,7 +320,14 @@ const OVERLAP_STOP: f64 = 0.9;
 
 /// The physics of a chute: the cell is periodic downslope (x) and across the slope (z) and
 /// bounded below by the flat wall y = 0 on which the base rests (model.md §2).
-fn chute_physics(shape: Shape, contact: ContactLaw, gravity: DVec3, cell: DVec3, dt: f64, skin: f64) -> Physics {
+fn chute_physics(
+    shape: Shape,
+    contact: ContactLaw,
+    gravity: DVec3,
+    cell: DVec3,
+    dt: f64,
+    skin: f64,
+) -> Physics {
     Physics {
         shapes: vec![shape],
         contact,

@@ -1,6 +1,7 @@
 //! `[run]`: the time step, the skin, the run length (or `until = "steady"` and its
 //! monitor), and the engine.
 
+use std::fmt;
 use std::ops::Range;
 
 use chute_model::scene::{ContactLaw, Shape};
@@ -22,6 +23,28 @@ pub enum Backend {
     Gpu,
     /// The GPU when an adapter exists, else the CPU.
     Auto,
+}
+
+impl Backend {
+    /// The backend of an engine by the name it gives itself (`Engine::backend`, the name a
+    /// checkpoint stores): `gpu`, else `cpu`.
+    pub fn of_engine(name: &str) -> Backend {
+        if name == "gpu" {
+            Backend::Gpu
+        } else {
+            Backend::Cpu
+        }
+    }
+}
+
+impl fmt::Display for Backend {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Backend::Cpu => "cpu",
+            Backend::Gpu => "gpu",
+            Backend::Auto => "auto",
+        })
+    }
 }
 
 /// Floating-point precision requested; each engine has one (CPU f64, GPU f32).
@@ -143,7 +166,10 @@ pub(super) fn run_length(
         None => {
             src.exactly_one(&r.duration, &r.steps, ("run.duration", "run.steps"))?;
             match &r.steps {
-                Some(s) => Ok((src.count(s, "run.steps", 1)?, src.key_at("run.steps", s.span()))),
+                Some(s) => Ok((
+                    src.count(s, "run.steps", 1)?,
+                    src.key_at("run.steps", s.span()),
+                )),
                 None => timed(&r.duration, "run.duration"),
             }
         }
@@ -179,7 +205,10 @@ pub(super) fn engine_choice(
     r: &RunSection,
 ) -> Result<(Backend, Precision), ConfigError> {
     let backend = r.backend.as_ref().map_or(Backend::Auto, |b| *b.get_ref());
-    let precision = r.precision.as_ref().map_or(Precision::Auto, |p| *p.get_ref());
+    let precision = r
+        .precision
+        .as_ref()
+        .map_or(Precision::Auto, |p| *p.get_ref());
     let clash = matches!(
         (backend, precision),
         (Backend::Cpu, Precision::F32) | (Backend::Gpu, Precision::F64)

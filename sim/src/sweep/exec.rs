@@ -8,6 +8,8 @@ use std::time::Instant;
 
 use std::path::Path;
 
+use chute_formats::EndReason;
+
 use super::chain::{continued_scene, run_chain, Start};
 use super::dir::{state_of, PointState, SweepDir};
 use super::file::Point;
@@ -276,7 +278,7 @@ pub fn run_to_end(
 }
 
 fn outcome_of(summary: &RunSummary) -> Outcome {
-    if summary.reason == "interrupted" {
+    if summary.reason == EndReason::Interrupted {
         Outcome::Interrupted
     } else {
         Outcome::Finished

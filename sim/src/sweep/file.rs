@@ -324,7 +324,11 @@ fn base_scenes(ctx: &Source, folder: &Path, f: &SweepFile) -> Result<Vec<BaseSce
 
 /// Refuses two scene files with the same file stem (`a/x.toml`, `b/x.toml`): a point's
 /// name holds the stem only, so their points would share names.
-fn refuse_same_stems(ctx: &Source, files: &[&Spanned<String>], key: &str) -> Result<(), ConfigError> {
+fn refuse_same_stems(
+    ctx: &Source,
+    files: &[&Spanned<String>],
+    key: &str,
+) -> Result<(), ConfigError> {
     let stem = |s: &Spanned<String>| Path::new(s.get_ref()).file_stem().map(|x| x.to_owned());
     for (i, f) in files.iter().enumerate() {
         let same = |e: &&&Spanned<String>| stem(e) == stem(f) && e.get_ref() != f.get_ref();
@@ -611,10 +615,7 @@ fn locate(ctx: &Source, base: &BaseScene, settings: &[&Setting], e: ConfigError)
     match RunConfig::parse(&base.name, &base.text, None) {
         Err(own) if own.key == e.key => own,
         _ => ConfigError {
-            message: format!(
-                "{} (in the scene the sweep {} makes)",
-                e.message, ctx.name
-            ),
+            message: format!("{} (in the scene the sweep {} makes)", e.message, ctx.name),
             line: None,
             ..e
         },

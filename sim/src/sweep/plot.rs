@@ -3,13 +3,12 @@
 
 use std::path::{Path, PathBuf};
 
+use chute_plot::{chart, error_text as err, legend, padded_range, Axes, Padding, SIZE};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use super::table::Row;
 use crate::stats::Estimate;
-
-const SIZE: (u32, u32) = (900, 650);
 
 /// Verdicts in legend order, with their colour.
 const VERDICTS: &[(&str, RGBColor)] = &[
@@ -23,69 +22,30 @@ const VERDICTS: &[(&str, RGBColor)] = &[
     ("missing", RGBColor(200, 200, 200)),
 ];
 
-/// Tick text: up to three decimals without trailing zeros for moderate magnitudes,
-/// scientific otherwise.
-fn tick(v: f64) -> String {
-    if v == 0.0 {
-        "0".into()
-    } else if (1e-2..1e4).contains(&v.abs()) {
-        let s = format!("{v:.3}");
-        s.trim_end_matches('0').trim_end_matches('.').to_string()
-    } else {
-        format!("{v:.2e}")
-    }
-}
+/// The axes of θ: 8 % of the span each side.
+const THETA_AXIS: Padding = Padding::margin(0.08);
 
-/// The range of the finite `values`, padded by 8 % (or by 0.5 around a single value), with
-/// `headroom` times the span more on top for the legend, which sits in the upper right
-/// corner and would hide the points there.
-fn padded(values: impl Iterator<Item = f64>, headroom: f64) -> std::ops::Range<f64> {
-    let (lo, hi) = values
-        .filter(|v| v.is_finite())
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
-            (a.min(v), b.max(v))
-        });
-    if !lo.is_finite() {
-        return 0.0..1.0;
-    }
-    let span = if hi > lo {
-        hi - lo
-    } else {
-        0.5 * lo.abs().max(1.0)
-    };
-    (lo - 0.08 * span)..(hi + (0.08 + headroom) * span)
-}
-
-/// Room above the data for the legend, as a fraction of the data's span.
-const LEGEND_ROOM: f64 = 0.35;
-
-fn err<E: std::fmt::Display>(e: E) -> String {
-    e.to_string()
-}
+/// The axes of values: 8 % of the span each side and 35 % more on top, for the legend
+/// in the upper right corner, which would hide the points there.
+const VALUE_AXIS: Padding = Padding {
+    margin: 0.08,
+    headroom: 0.35,
+};
 
 fn draw_regime_map<DB: DrawingBackend>(
     root: DrawingArea<DB, Shift>,
     rows: &[Row],
 ) -> Result<(), String> {
-    root.fill(&WHITE).map_err(err)?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption("Regime map", ("sans-serif", 24))
-        .margin(15)
-        .x_label_area_size(50)
-        .y_label_area_size(70)
-        .build_cartesian_2d(
-            padded(rows.iter().map(|r| r.theta_deg), 0.0),
-            padded(rows.iter().map(|r| r.zeta), LEGEND_ROOM),
-        )
-        .map_err(err)?;
-    chart
-        .configure_mesh()
-        .x_desc("inclination θ [deg]")
-        .y_desc("aspect ratio ζ [1]")
-        .x_label_formatter(&|v| tick(*v))
-        .y_label_formatter(&|v| tick(*v))
-        .draw()
-        .map_err(err)?;
+    let mut chart = chart(
+        &root,
+        &Axes {
+            title: "Regime map",
+            x_label: "inclination θ [deg]",
+            y_label: "aspect ratio ζ [1]",
+            x: padded_range(rows.iter().map(|r| r.theta_deg), THETA_AXIS),
+            y: padded_range(rows.iter().map(|r| r.zeta), VALUE_AXIS),
+        },
+    )?;
     for &(verdict, colour) in VERDICTS {
         let at: Vec<(f64, f64)> = rows
             .iter()
@@ -107,7 +67,7 @@ fn draw_regime_map<DB: DrawingBackend>(
             .label(verdict)
             .legend(move |p| EmptyElement::at(p) + Polygon::new(legend_shape.clone(), fill));
     }
-    legend(&mut chart)?;
+    legend(&mut chart, SeriesLabelPosition::UpperRight)?;
     root.present().map_err(err)
 }
 
@@ -155,18 +115,6 @@ fn marker_shape(verdict: &str) -> Vec<(i32, i32)> {
     }
 }
 
-fn legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
-    chart: &mut ChartContext<'a, DB, CT>,
-) -> Result<(), String> {
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()
-        .map_err(err)
-}
-
 /// A figure of a per-point estimate against θ, one series per ζ.
 struct ThetaFigure<'a> {
     title: &'a str,
@@ -179,7 +127,6 @@ fn draw_against_theta<DB: DrawingBackend>(
     rows: &[Row],
     fig: &ThetaFigure,
 ) -> Result<(), String> {
-    root.fill(&WHITE).map_err(err)?;
     let points: Vec<(f64, f64, Estimate)> = rows
         .iter()
         .filter_map(|r| Some((r.theta_deg, r.zeta, (fig.value)(r)?)))
@@ -194,24 +141,16 @@ fn draw_against_theta<DB: DrawingBackend>(
     } else {
         fig.title.to_string()
     };
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 24))
-        .margin(15)
-        .x_label_area_size(50)
-        .y_label_area_size(70)
-        .build_cartesian_2d(
-            padded(rows.iter().map(|r| r.theta_deg), 0.0),
-            padded(ys, LEGEND_ROOM),
-        )
-        .map_err(err)?;
-    chart
-        .configure_mesh()
-        .x_desc("inclination θ [deg]")
-        .y_desc(fig.y_label)
-        .x_label_formatter(&|v| tick(*v))
-        .y_label_formatter(&|v| tick(*v))
-        .draw()
-        .map_err(err)?;
+    let mut chart = chart(
+        &root,
+        &Axes {
+            title: &title,
+            x_label: "inclination θ [deg]",
+            y_label: fig.y_label,
+            x: padded_range(rows.iter().map(|r| r.theta_deg), THETA_AXIS),
+            y: padded_range(ys, VALUE_AXIS),
+        },
+    )?;
     let mut zetas: Vec<f64> = points.iter().map(|p| p.1).collect();
     zetas.sort_by(f64::total_cmp);
     zetas.dedup();
@@ -245,7 +184,7 @@ fn draw_against_theta<DB: DrawingBackend>(
             .label(format!("ζ = {zeta}"))
             .legend(move |(x, y)| Circle::new((x + 10, y), 4, colour.filled()));
     }
-    legend(&mut chart)?;
+    legend(&mut chart, SeriesLabelPosition::UpperRight)?;
     root.present().map_err(err)
 }
 
