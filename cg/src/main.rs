@@ -32,22 +32,6 @@ enum MassArg {
 }
 
 #[derive(Clone, Copy, ValueEnum)]
-enum KineticArg {
-    /// Fluctuations about the time-averaged CG velocity.
-    Steady,
-    /// Fluctuations about each frame's CG velocity.
-    PerFrame,
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-enum FixedArg {
-    /// Integrate base contacts to the flowing centre only; base forces go to the IFD.
-    FlowingCentre,
-    /// Integrate on to the fixed particle's centre.
-    FixedCentre,
-}
-
-#[derive(Clone, Copy, ValueEnum)]
 enum FormatArg {
     /// Extended XYZ for OVITO (frame_NNNNNN.xyz, index.csv).
     Xyz,
@@ -136,11 +120,11 @@ struct ProfileArgs {
     #[arg(long, default_value_t = 8)]
     segments: usize,
     /// Kinetic-stress definition.
-    #[arg(long, value_enum, default_value_t = KineticArg::Steady)]
-    kinetic: KineticArg,
+    #[arg(long, value_enum, default_value_t = KineticDefinition::Steady)]
+    kinetic: KineticDefinition,
     /// Fixed-particle convention of the contact stress.
-    #[arg(long, value_enum, default_value_t = FixedArg::FlowingCentre)]
-    fixed: FixedArg,
+    #[arg(long, value_enum, default_value_t = FixedConvention::FlowingCentre)]
+    fixed: FixedConvention,
     /// Skip the second pass (T^k_direct).
     #[arg(long)]
     no_direct: bool,
@@ -230,14 +214,8 @@ impl ProfileArgs {
                     elements: self.segments,
                 },
             },
-            kinetic: match self.kinetic {
-                KineticArg::Steady => KineticDefinition::Steady,
-                KineticArg::PerFrame => KineticDefinition::PerFrame,
-            },
-            fixed: match self.fixed {
-                FixedArg::FlowingCentre => FixedConvention::FlowingCentre,
-                FixedArg::FixedCentre => FixedConvention::FixedCentre,
-            },
+            kinetic: self.kinetic,
+            fixed: self.fixed,
             direct_pass: !self.no_direct,
             orientation_bins: self.orientation_bins,
         }

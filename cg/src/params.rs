@@ -18,7 +18,7 @@ pub enum MassModel {
 }
 
 /// Which kinetic-stress definition is written as σ^k.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
 pub enum KineticDefinition {
     /// `⟨M⟩ − ⟨ρ⟩ V⊗V` with V from the time-averaged fields (model.md §5, the default).
@@ -28,7 +28,7 @@ pub enum KineticDefinition {
 }
 
 /// Where the contact stress of a contact with a fixed body (base sphere, wall) is integrated.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
 pub enum FixedConvention {
     /// Only from the contact point to the flowing particle's centre; the base force enters

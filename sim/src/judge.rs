@@ -8,8 +8,11 @@ use std::path::Path;
 use chute_formats::TrajectoryReader;
 
 use crate::config::RunConfig;
-use crate::regime::{Check, Drive, Monitor, Sample, Settings, Verdict};
+use crate::regime::{
+    regime_name, statistics_lines, Check, Drive, Monitor, Sample, Settings, Verdict,
+};
 use crate::resume::energy_through;
+use crate::stats::Estimate;
 
 /// Settings given on the command line; `None` keeps the run's.
 #[derive(Debug, Clone, Copy, Default)]
@@ -99,6 +102,102 @@ pub fn replay(input: &Path, overrides: &Overrides) -> anyhow::Result<Replay> {
         transients: crate::regime::channel_transient_ends(&samples, end),
         missing_parts,
     })
+}
+
+impl Replay {
+    /// Prints what the replay of `input` found: a warning on stderr for the parts it went
+    /// without, then on stdout the settings, with `checks` every check, the stop, the
+    /// verdict with its statistics and each channel's transient end.
+    pub fn print(&self, input: &Path, checks: bool) {
+        self.warn_missing_parts(input);
+        let s = &self.settings;
+        println!(
+            "{}: {} energy samples to t = {:.4}; window {:.4}, tolerance {}, drift tolerance {}, averaging {:.4}",
+            input.display(),
+            self.samples,
+            self.last_time,
+            s.window,
+            s.tolerance,
+            s.drift_tolerance,
+            s.average_duration.unwrap_or(s.window)
+        );
+        if checks {
+            self.print_checks();
+        }
+        match self.stop {
+            Some(t) => println!("a run until steady would stop at t = {t:.4}"),
+            None => println!(
+                "a run until steady would not have stopped by t = {:.4} (the end of the file)",
+                self.last_time
+            ),
+        }
+        let v = &self.verdict;
+        println!("verdict: {}: {}", regime_name(v.regime), v.detail);
+        for line in v.statistics.iter().flat_map(statistics_lines) {
+            println!("  {line}");
+        }
+        self.print_transients();
+    }
+
+    /// Says which earlier parts of the run the replay went without.
+    fn warn_missing_parts(&self, input: &Path) {
+        let names: Vec<String> = self
+            .missing_parts
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect();
+        let (what, them) = match names.len() {
+            0 => return,
+            1 => ("(an earlier part of its run) is", "it"),
+            _ => ("(earlier parts of its run) are", "them"),
+        };
+        eprintln!(
+            "warning: {} {what} not beside {}: judged without {them}, from a later start than the run's",
+            names.join(", "),
+            input.display(),
+        );
+    }
+
+    /// One line per check: its window, verdict, a/(g sin θ), ⟨v_x⟩, drifts and transient end.
+    fn print_checks(&self) {
+        println!("# t_start t_end verdict a/(g sin θ) error <v_x> v_x_drift error ke_drift error transient_end");
+        let nan = Estimate {
+            value: f64::NAN,
+            error: f64::NAN,
+        };
+        for c in &self.checks {
+            let st = c.verdict.statistics.as_ref();
+            let a = st.map_or(nan, |st| st.acceleration);
+            let v = st.map_or(f64::NAN, |st| st.mean_velocity_x.value);
+            let p = st.and_then(|st| st.plateau);
+            let dv = p.map_or(nan, |p| p.velocity_drift);
+            let dk = p.map_or(nan, |p| p.kinetic_energy_drift);
+            let te = p.and_then(|p| p.transient_end).unwrap_or(f64::NAN);
+            let name = regime_name(c.verdict.regime);
+            let (t0, t1) = c.window;
+            println!(
+                "{t0:.4} {t1:.4} {name} {:+.5} {:.5} {v:.5} {:+.5} {:.5} {:+.5} {:.5} {te:.4}",
+                a.value, a.error, dv.value, dv.error, dk.value, dk.error
+            );
+        }
+    }
+
+    /// Where each channel's initial transient ends, up to the stop (or the end of the file).
+    fn print_transients(&self) {
+        let ends: Vec<String> = self
+            .transients
+            .iter()
+            .map(|(name, t)| {
+                let at = t.map_or("not in the first half".into(), |t| format!("t = {t:.4}"));
+                format!("{name} {at}")
+            })
+            .collect();
+        println!(
+            "transient ends by channel over t ≤ {:.4}: {}",
+            self.stop.unwrap_or(self.last_time),
+            ends.join(", ")
+        );
+    }
 }
 
 /// The run's monitor settings with the overrides applied, checked as the scene parser

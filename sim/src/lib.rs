@@ -8,6 +8,7 @@ pub use chute_model::{engine, plan, scene, state};
 
 pub mod config;
 pub mod estimate;
+pub mod info;
 pub mod input;
 pub mod interrupt;
 pub mod judge;

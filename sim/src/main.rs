@@ -1,7 +1,6 @@
 //! The `chute-sim` command line: `run`, `resume`, `plan`, `default-scene`, `info`, `judge`,
 //! `sweep`.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -12,7 +11,7 @@ use chute_model::scene::Scene;
 use chute_sim::config::{Backend, RunConfig, RunLength, DEFAULT_SCENE};
 use chute_sim::limits::{parse_size, Footprint, Limits};
 use chute_sim::run::{make_engine, run, RunOptions, RunSummary};
-use chute_sim::{interrupt, judge, plan_report, regime, resume, setup, sweep};
+use chute_sim::{info, interrupt, judge, plan_report, resume, setup, sweep};
 use clap::{Args, Parser, Subcommand};
 
 #[derive(Parser)]
@@ -415,18 +414,14 @@ fn rejudge(args: &JudgeArgs) -> anyhow::Result<ExitCode> {
         window: args.window,
         average_duration: args.average,
     };
-    print_replay(
-        &args.input,
-        &judge::replay(&args.input, &overrides)?,
-        args.checks,
-    );
+    judge::replay(&args.input, &overrides)?.print(&args.input, args.checks);
     Ok(ExitCode::SUCCESS)
 }
 
 /// `chute-sim info`: prints the summary of a run file; exit status 1 when the check of
 /// its chunks finds it damaged.
 fn info(args: &InfoArgs) -> anyhow::Result<ExitCode> {
-    match print_info(&args.input, args.energy, args.frames, !args.fast) {
+    match info::print_info(&args.input, args.energy, args.frames, !args.fast) {
         // `chute-sim info ... | head` closes the pipe early: not an error.
         Err(e)
             if e.downcast_ref::<std::io::Error>().map(|e| e.kind())
@@ -438,104 +433,6 @@ fn info(args: &InfoArgs) -> anyhow::Result<ExitCode> {
         Ok(true) => Ok(ExitCode::SUCCESS),
         Ok(false) => Ok(ExitCode::FAILURE),
     }
-}
-
-/// Prints the summary of a run file (the one `chute-cg summary` prints) and, as asked, its energy series and frames; with
-/// `verify`, checks every chunk too and returns whether the file is sound.
-fn print_info(input: &Path, energy: bool, frames: bool, verify: bool) -> anyhow::Result<bool> {
-    let mut out = std::io::stdout().lock();
-    let r = TrajectoryReader::open(input)?;
-    write!(out, "{}", chute_regime::summary::summarize(input, &r)?)?;
-    let sound = if verify {
-        write_verification(&mut out, &r)?
-    } else {
-        writeln!(out, "not verified (--fast: index only)")?;
-        true
-    };
-    if energy {
-        write_energy(&mut out, &r)?;
-    }
-    if frames {
-        write_frames(&mut out, &r)?;
-    }
-    Ok(sound)
-}
-
-/// Reads every chunk, checks its CRC and says how much of the file is sound; returns
-/// whether all of it is.
-fn write_verification(out: &mut impl Write, r: &TrajectoryReader) -> anyhow::Result<bool> {
-    let v = r.verify();
-    let until = v
-        .sound_until
-        .map_or(String::new(), |t| format!(", messages up to t = {t:.4}"));
-    match &v.error {
-        None => writeln!(
-            out,
-            "verified: all {} chunks sound (CRC checked){until}",
-            v.chunks
-        )?,
-        Some(e) => writeln!(
-            out,
-            "damaged: {} of {} chunks sound, the first {} of {} bytes{until}; then {e}",
-            v.sound_chunks,
-            v.chunks,
-            v.sound_bytes,
-            r.file_size()
-        )?,
-    }
-    Ok(v.error.is_none())
-}
-
-/// `info --energy`: every kinetic-energy sample, per particle, with the base traction
-/// (NaN where the file has none).
-fn write_energy(out: &mut impl Write, r: &TrajectoryReader) -> anyhow::Result<()> {
-    let n = r.header().particle_species.len().max(1) as f64;
-    writeln!(
-        out,
-        "# time  KE_per_particle  KE_rot_per_particle  mean_vx  traction_x  traction_y  traction_z"
-    )?;
-    for e in r.energy()? {
-        let f = e.base_traction.unwrap_or([f64::NAN; 3]);
-        writeln!(
-            out,
-            "{:.5} {:.6e} {:.6e} {:.6e} {:.6e} {:.6e} {:.6e}",
-            e.time,
-            (e.translational + e.rotational) / n,
-            e.rotational / n,
-            e.mean_velocity_x,
-            f[0],
-            f[1],
-            f[2]
-        )?;
-    }
-    Ok(())
-}
-
-/// `info --frames`: one line per particle frame (height range, mean v_x) and per contact
-/// frame (number of contacts).
-fn write_frames(out: &mut impl Write, r: &TrajectoryReader) -> anyhow::Result<()> {
-    let all = chute_formats::TimeWindow::ALL;
-    writeln!(out, "# particle frames: step time y_min y_max mean_vx")?;
-    for f in r.particle_frames(all, 1)? {
-        let f = f?;
-        let ys = f.positions.iter().map(|p| p[1]);
-        let n = f.positions.len().max(1) as f32;
-        writeln!(
-            out,
-            "{} {:.5} {:.5} {:.5} {:.5}",
-            f.step,
-            f.time,
-            ys.clone().fold(f32::INFINITY, f32::min),
-            ys.fold(f32::NEG_INFINITY, f32::max),
-            f.velocities.iter().map(|v| v[0]).sum::<f32>() / n
-        )?;
-    }
-    writeln!(out, "# contact frames: step time contacts")?;
-    for c in r.contact_frames(all, 1)? {
-        let c = c?;
-        writeln!(out, "{} {:.5} {}", c.step, c.time, c.i.len())?;
-    }
-    Ok(())
 }
 
 /// Refuses to resume a run into an existing file, or one whose stored scene is beyond the
@@ -556,97 +453,6 @@ fn check_resume_limits(
     let limits = common.limits(output.unwrap_or(input));
     Footprint::of(&cfg, record).check(&cfg, &limits)?;
     Ok(())
-}
-
-/// Prints what `chute-sim judge` found.
-fn print_replay(input: &Path, r: &judge::Replay, checks: bool) {
-    let s = &r.settings;
-    if !r.missing_parts.is_empty() {
-        let names: Vec<String> = r
-            .missing_parts
-            .iter()
-            .map(|p| p.display().to_string())
-            .collect();
-        eprintln!(
-            "warning: {} {} not beside {}: judged without {}, from a later start than the run's",
-            names.join(", "),
-            if names.len() == 1 {
-                "(an earlier part of its run) is"
-            } else {
-                "(earlier parts of its run) are"
-            },
-            input.display(),
-            if names.len() == 1 { "it" } else { "them" }
-        );
-    }
-    println!(
-        "{}: {} energy samples to t = {:.4}; window {:.4}, tolerance {}, drift tolerance {}, averaging {:.4}",
-        input.display(),
-        r.samples,
-        r.last_time,
-        s.window,
-        s.tolerance,
-        s.drift_tolerance,
-        s.average_duration.unwrap_or(s.window)
-    );
-    if checks {
-        println!("# t_start t_end verdict a/(g sin θ) error <v_x> v_x_drift error ke_drift error transient_end");
-        for c in &r.checks {
-            let st = c.verdict.statistics.as_ref();
-            let a = st.map_or(f64::NAN, |st| st.acceleration.value);
-            let e = st.map_or(f64::NAN, |st| st.acceleration.error);
-            let v = st.map_or(f64::NAN, |st| st.mean_velocity_x.value);
-            let p = st.and_then(|st| st.plateau);
-            let nan = chute_sim::stats::Estimate {
-                value: f64::NAN,
-                error: f64::NAN,
-            };
-            let dv = p.map_or(nan, |p| p.velocity_drift);
-            let dk = p.map_or(nan, |p| p.kinetic_energy_drift);
-            let te = p.and_then(|p| p.transient_end).unwrap_or(f64::NAN);
-            let name = regime::regime_name(c.verdict.regime);
-            let (t0, t1) = c.window;
-            println!(
-                "{t0:.4} {t1:.4} {name} {a:+.5} {e:.5} {v:.5} {:+.5} {:.5} {:+.5} {:.5} {te:.4}",
-                dv.value, dv.error, dk.value, dk.error
-            );
-        }
-    }
-    match r.stop {
-        Some(t) => println!("a run until steady would stop at t = {t:.4}"),
-        None => println!(
-            "a run until steady would not have stopped by t = {:.4} (the end of the file)",
-            r.last_time
-        ),
-    }
-    println!(
-        "verdict: {}: {}",
-        regime::regime_name(r.verdict.regime),
-        r.verdict.detail
-    );
-    for line in r
-        .verdict
-        .statistics
-        .iter()
-        .flat_map(regime::statistics_lines)
-    {
-        println!("  {line}");
-    }
-    let ends: Vec<String> = r
-        .transients
-        .iter()
-        .map(|(name, t)| {
-            format!(
-                "{name} {}",
-                t.map_or("not in the first half".into(), |t| format!("t = {t:.4}"))
-            )
-        })
-        .collect();
-    println!(
-        "transient ends by channel over t ≤ {:.4}: {}",
-        r.stop.unwrap_or(r.last_time),
-        ends.join(", ")
-    );
 }
 
 /// Says, unless quiet, that a slab base is about to settle (not cached): the one phase

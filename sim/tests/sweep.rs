@@ -13,7 +13,7 @@ use chute_formats::{
     EndReason, Estimate, ParticleFrame, Regime, RegimeStatistics, RunEnd, TrajectoryReader,
     TrajectoryWriter, WriterOptions,
 };
-use chute_sim::config::ConfigError;
+use chute_sim::config::{ConfigError, RunConfig};
 use chute_sim::sweep::{Sweep, SweepDir};
 
 /// A thin layer of 96 spheres (about seven layers) in a 3l × 3l cell, frames every 0.05,
@@ -347,6 +347,71 @@ fn bad_sweep_files_name_the_file_line_and_key() {
     // The scene's own range check, reported at the sweep's value.
     let e = sweep_error(dir.path(), &good.replace("[1.0, 1.5]", "[1.0,\n 0.8]"));
     assert!(e.message.contains("≥ 1"), "{e}");
+}
+
+#[test]
+fn scene_and_sweep_files_locate_their_errors_alike() {
+    // One locator names the file, the line and the key of a TOML error in either kind of
+    // file: an unknown key, and a value of the wrong type inside a list spread over lines
+    // (the key is on an earlier line than the value).
+    let dir = tempfile::tempdir().unwrap();
+    write_base(dir.path());
+    let scene = std::fs::read_to_string(dir.path().join("base.toml")).unwrap();
+    let sweep = "scene = \"base.toml\"\n\n[axes]\nzeta = [1.0, 1.5]\nseeds = [1]\n";
+    let size = "size_in_lengths = [3, 32.0, 3]";
+    assert!(scene.contains(size), "{scene}");
+    let scene_cases = [
+        (
+            "mu = 0.5",
+            "mu = 0.5\nfriction = 1.0",
+            "friction",
+            "contact.friction",
+        ),
+        (
+            size,
+            "size_in_lengths = [3,\n  \"x\",\n  3]",
+            "\"x\"",
+            "box.size_in_lengths",
+        ),
+    ];
+    let sweep_cases = [
+        (
+            "seeds = [1]",
+            "seeds = [1]\nangles = [3]",
+            "angles",
+            "axes.angles",
+        ),
+        (
+            "zeta = [1.0, 1.5]",
+            "zeta = [1.0,\n  \"x\"]",
+            "\"x\"",
+            "axes.zeta",
+        ),
+    ];
+    let located = |e: &ConfigError, file: &Path, text: &str, needle: &str, key: &str| {
+        let line = line_of(text, needle);
+        assert_eq!(
+            (e.file.as_str(), e.line, e.key.as_str()),
+            (file.to_str().unwrap(), Some(line), key),
+            "{e}"
+        );
+        let at = format!("{}:{line}: key `{key}`: ", file.display());
+        assert!(
+            e.to_string().starts_with(&at),
+            "{e} does not start with {at}"
+        );
+    };
+    let scene_file = dir.path().join("scene.toml");
+    for (from, to, needle, key) in scene_cases {
+        let text = scene.replace(from, to);
+        let e = RunConfig::parse(scene_file.to_str().unwrap(), &text, None).unwrap_err();
+        located(&e, &scene_file, &text, needle, key);
+    }
+    for (from, to, needle, key) in sweep_cases {
+        let text = sweep.replace(from, to);
+        let e = sweep_error(dir.path(), &text);
+        located(&e, &dir.path().join("bad.toml"), &text, needle, key);
+    }
 }
 
 /// A run file with `frames` frames of a simple cubic lattice of 12 layers of spheres

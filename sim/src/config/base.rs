@@ -124,7 +124,7 @@ pub(super) fn base_spec(
     }
     if kind != BaseKind::Slab {
         let takes = "only a slab base (kind = \"slab\") takes `cut_height`";
-        refuse_for_kind(src, &bs.cut_height, "base.cut_height", takes)?;
+        src.refuse_given(&bs.cut_height, "base.cut_height", takes)?;
     }
     let (coverage, count) = coverage_and_count(src, bs, kind, radius, cut_height, cell)?;
     Ok(BaseSpec {
@@ -155,19 +155,6 @@ fn cut_height(src: &Source, bs: &BaseSection, radius: f64) -> Result<Option<f64>
     Ok(Some(cut))
 }
 
-/// Refuses `key` (given at `v`) for a base of another kind, saying what that kind takes.
-fn refuse_for_kind<T>(
-    src: &Source,
-    v: &Option<Spanned<T>>,
-    key: &str,
-    takes: &str,
-) -> Result<(), ConfigError> {
-    match v {
-        Some(v) => Err(src.at(Some(v.span()), key, takes.to_string())),
-        None => Ok(()),
-    }
-}
-
 /// The base's coverage (area fraction of the spheres' disks) and sphere count: a slab's from
 /// the paper's count per area (or 0, counted once cut, with `cut_height`), a settled base's
 /// from `coverage`, a random base's from `count`; the keys another kind takes are errors.
@@ -185,13 +172,12 @@ fn coverage_and_count(
     match kind {
         BaseKind::Slab => {
             let takes = "a slab base takes `cut_height` (or nothing), not";
-            refuse_for_kind(
-                src,
+            src.refuse_given(
                 &bs.coverage,
                 "base.coverage",
                 &format!("{takes} `coverage`"),
             )?;
-            refuse_for_kind(src, &bs.count, "base.count", &format!("{takes} `count`"))?;
+            src.refuse_given(&bs.count, "base.count", &format!("{takes} `count`"))?;
             match cut_height {
                 Some(_) => Ok(disks(0)),
                 None => slab_base_count(radius, cell.size)
@@ -201,7 +187,7 @@ fn coverage_and_count(
         }
         BaseKind::Settled => {
             let takes = "a settled base takes `coverage`, not `count`";
-            refuse_for_kind(src, &bs.count, "base.count", takes)?;
+            src.refuse_given(&bs.count, "base.count", takes)?;
             // Random close packing of monodisperse disks is ≈ 0.84: above it a disordered
             // monolayer cannot be made.
             let coverage = src.real(
@@ -216,7 +202,7 @@ fn coverage_and_count(
         }
         BaseKind::Random => {
             let takes = "a random base takes `count`, not `coverage`";
-            refuse_for_kind(src, &bs.coverage, "base.coverage", takes)?;
+            src.refuse_given(&bs.coverage, "base.coverage", takes)?;
             random_count(src, bs).map(disks)
         }
         BaseKind::None => Ok((0.0, 0)),

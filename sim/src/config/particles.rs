@@ -52,13 +52,8 @@ fn shape_from_aspect_ratio(
     p: &ParticlesSection,
     density: f64,
 ) -> Result<Shape, ConfigError> {
-    if let Some(c) = &p.core_length {
-        return Err(src.at(
-            Some(c.span()),
-            "particles.core_length",
-            "`core_length` goes with `radius`, not with `zeta`".into(),
-        ));
-    }
+    let not_here = "`core_length` goes with `radius`, not with `zeta`";
+    src.refuse_given(&p.core_length, "particles.core_length", not_here)?;
     let zeta = src.real(
         &p.zeta,
         "particles.zeta",
@@ -76,13 +71,8 @@ fn shape_from_radius(
     p: &ParticlesSection,
     density: f64,
 ) -> Result<Shape, ConfigError> {
-    if let Some(l) = &p.length {
-        return Err(src.at(
-            Some(l.span()),
-            "particles.length",
-            "`length` goes with `zeta`, not with `radius`".into(),
-        ));
-    }
+    let not_here = "`length` goes with `zeta`, not with `radius`";
+    src.refuse_given(&p.length, "particles.length", not_here)?;
     let radius = src.real(&p.radius, "particles.radius", None, |x| x > 0.0, POSITIVE)?;
     let core_length = src.real(
         &p.core_length,

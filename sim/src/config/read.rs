@@ -74,4 +74,17 @@ impl Source<'_> {
             _ => Ok(()),
         }
     }
+
+    /// Refuses `key` when it is given (at `v`): `message` says what to give instead.
+    pub(super) fn refuse_given<T>(
+        &self,
+        v: &Option<Spanned<T>>,
+        key: &str,
+        message: &str,
+    ) -> Result<(), ConfigError> {
+        match v {
+            Some(v) => Err(self.at(Some(v.span()), key, message.to_string())),
+            None => Ok(()),
+        }
+    }
 }
