@@ -10,6 +10,7 @@ use plotters::prelude::*;
 
 use crate::file_commit::{commit_figure, partial_path};
 use crate::profile::{ProfileRow, Profiles};
+use crate::tensor::SYMMETRIC_NAMES;
 
 /// Margin of the axes around a profile's data: 5 % of its span each side.
 const MARGIN: Padding = Padding::margin(0.05);
@@ -220,44 +221,41 @@ fn draw_histogram<DB: DrawingBackend>(
     root.present().map_err(error_text)
 }
 
+/// The paper's Figures 2 and 3: the kinetic stress component `k` (of
+/// [`SYMMETRIC_NAMES`]) against y for every width (solid), with the scale-free T^k_xx
+/// (dashed), which does not depend on the width.
+fn kinetic_figure(profiles: &Profiles, k: usize, title: &str) -> LineFigure {
+    let ab = SYMMETRIC_NAMES[k];
+    let mut series = profile_series(profiles, &format!("σ^k_{ab}"), false, |r| {
+        r.kinetic_stress.map(|s| s[k])
+    });
+    series.extend(profile_series(profiles, "T^k_xx", true, |r| {
+        r.scale_free_kinetic_stress.map(|s| s[0])
+    }));
+    LineFigure {
+        title: title.into(),
+        x_label: format!("σ^k_{ab}, T^k_xx [M L^-1 T^-2]"),
+        y_label: "y [L]".into(),
+        series,
+        reference: None,
+    }
+}
+
 /// Draws every plot into `dir`; returns the files written or why drawing failed.
 pub fn write_plots(profiles: &Profiles, dir: &Path) -> Result<Vec<PathBuf>, String> {
     let mut written = Vec::new();
-    let stress_unit = "[M L^-1 T^-2]";
-    let mut fig2 = profile_series(profiles, "σ^k_xx", false, |r| {
-        r.kinetic_stress.map(|s| s[0])
-    });
-    fig2.extend(profile_series(profiles, "T^k_xx", true, |r| {
-        r.scale_free_kinetic_stress.map(|s| s[0])
-    }));
-    written.extend(save(
-        dir,
-        "fig2_sigma_k_xx",
-        &LineFigure {
-            title: "Kinetic stress σ^k_xx (solid) and scale-free T^k_xx (dashed)".into(),
-            x_label: format!("σ^k_xx, T^k_xx {stress_unit}"),
-            y_label: "y [L]".into(),
-            series: fig2,
-            reference: None,
-        },
-    )?);
-    let mut fig3 = profile_series(profiles, "σ^k_zz", false, |r| {
-        r.kinetic_stress.map(|s| s[5])
-    });
-    fig3.extend(profile_series(profiles, "T^k_xx", true, |r| {
-        r.scale_free_kinetic_stress.map(|s| s[0])
-    }));
-    written.extend(save(
-        dir,
-        "fig3_sigma_k_zz",
-        &LineFigure {
-            title: "Kinetic stress σ^k_zz (solid), with T^k_xx (dashed)".into(),
-            x_label: format!("σ^k_zz, T^k_xx {stress_unit}"),
-            y_label: "y [L]".into(),
-            series: fig3,
-            reference: None,
-        },
-    )?);
+    let fig2 = kinetic_figure(
+        profiles,
+        0,
+        "Kinetic stress σ^k_xx (solid) and scale-free T^k_xx (dashed)",
+    );
+    written.extend(save(dir, "fig2_sigma_k_xx", &fig2)?);
+    let fig3 = kinetic_figure(
+        profiles,
+        5,
+        "Kinetic stress σ^k_zz (solid), with T^k_xx (dashed)",
+    );
+    written.extend(save(dir, "fig3_sigma_k_zz", &fig3)?);
     written.extend(save(
         dir,
         "density",

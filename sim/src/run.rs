@@ -471,9 +471,27 @@ struct Progress {
     frames: (u64, u64),
 }
 
+impl Progress {
+    /// A run from `start_step` to `end`, started at `started`, with nothing done yet.
+    fn new(started: Instant, start_step: u64, end: u64) -> Progress {
+        Progress {
+            started,
+            start_step,
+            step: start_step,
+            end,
+            engine_seconds: 0.0,
+            max_overlap: 0.0,
+            warned: false,
+            ke_last: f64::NAN,
+            frames: (0, 0),
+        }
+    }
+}
+
 /// Runs `engine` (already holding the start state) up to step `cfg.steps`, streaming into
 /// `opts.output`. A blow-up ends the run with a valid file and a summary whose `reason`
-/// is "blow-up"; only engine device errors and file errors are returned as errors.
+/// is [`EndReason::BlowUp`]; only engine device errors and file errors are returned as
+/// errors.
 pub fn run(
     cfg: &RunConfig,
     scene: &Scene,
@@ -489,17 +507,7 @@ pub fn run(
     for s in earlier_samples(&opts.earlier_energy, cfg, start_step) {
         monitor.push(s);
     }
-    let mut p = Progress {
-        started,
-        start_step,
-        step: start_step,
-        end: cfg.steps.max(start_step),
-        engine_seconds: 0.0,
-        max_overlap: 0.0,
-        warned: false,
-        ke_last: f64::NAN,
-        frames: (0, 0),
-    };
+    let mut p = Progress::new(started, start_step, cfg.steps.max(start_step));
     let bar = progress_bar(opts.progress, p.end - start_step);
     let cadence = out.cadence;
     out.record(&state, engine, true, p.end, &mut monitor)?;
@@ -568,48 +576,48 @@ pub fn run(
 
     let verdict: Verdict = monitor.finish(p.step as f64 * scene.physics.dt);
     p.frames = out.frames;
-    let (reason, error) = match outcome {
-        Ok(r) => (r, None),
+    let ended = end_reason(outcome, p.step);
+    // The file ends properly in every case; an engine error is the caller's to report.
+    let recorded = ended
+        .as_ref()
+        .map_or(EndReason::Interrupted, |(r, _)| r.clone());
+    out.close(run_end(
+        p.step,
+        scene.physics.dt,
+        recorded,
+        &verdict,
+        started,
+    ))?;
+    let (reason, error) = ended.map_err(RunError::Engine)?;
+    Ok(summary(scene, engine, opts, &p, reason, error, verdict))
+}
+
+/// How the run ended, with a blow-up's message for the summary (the engine stops inside a
+/// batch of steps: the file ends with the last sound state, that of the output step
+/// `last_step` before); any other engine error is handed back.
+fn end_reason(
+    outcome: Result<EndReason, EngineError>,
+    last_step: u64,
+) -> Result<(EndReason, Option<String>), EngineError> {
+    match outcome {
+        Ok(r) => Ok((r, None)),
         Err(EngineError::BlowUp {
             step,
             particle,
             message,
         }) => {
-            // The engine stops inside a batch of steps: the file ends with the last sound
-            // state, that of the output step before.
             let text = format!(
-                "blow-up at step {step}, particle {particle}: {message} (the file ends with the state of step {}, the last output step before it)",
-                p.step
+                "blow-up at step {step}, particle {particle}: {message} (the file ends with the state of step {last_step}, the last output step before it)"
             );
-            (
-                EndReason::BlowUp {
-                    step,
-                    particle,
-                    message,
-                },
-                Some(text),
-            )
+            let reason = EndReason::BlowUp {
+                step,
+                particle,
+                message,
+            };
+            Ok((reason, Some(text)))
         }
-        Err(other) => {
-            // The file still ends properly; the error is the caller's to report.
-            out.close(run_end(
-                p.step,
-                scene.physics.dt,
-                EndReason::Interrupted,
-                &verdict,
-                started,
-            ))?;
-            return Err(RunError::Engine(other));
-        }
-    };
-    out.close(run_end(
-        p.step,
-        scene.physics.dt,
-        reason.clone(),
-        &verdict,
-        started,
-    ))?;
-    Ok(summary(scene, engine, opts, &p, reason, error, verdict))
+        Err(other) => Err(other),
+    }
 }
 
 /// What a finished run reports.

@@ -381,6 +381,10 @@ fn info_verifies_every_chunk_and_says_how_much_is_sound() {
         "{}",
         sound.stdout
     );
+    // It opens with the one summary `chute-cg summary` prints too.
+    let reader = chute_formats::TrajectoryReader::open(&out).unwrap();
+    let shared = chute_regime::summary::summarize(Path::new("run.mcap"), &reader).unwrap();
+    assert!(sound.stdout.starts_with(&shared), "{}", sound.stdout);
     let bytes = std::fs::read(&out).unwrap();
     // A flipped byte in the middle of the data, and a zeroed 4 KB block.
     let mid = bytes.len() / 2;
@@ -989,7 +993,7 @@ fn messages_say_what_is_wrong_in_the_users_terms() {
     // `info` in words, not Rust's debug text.
     let (ok, e) = said(&["info", "a.mcap", "--fast"]);
     assert!(
-        ok && e.contains("end: completed at step") && e.contains("; regime "),
+        ok && e.contains("ended         completed at step") && e.contains("\nregime        "),
         "{e}"
     );
     assert!(

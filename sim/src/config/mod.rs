@@ -1,9 +1,9 @@
 //! Scene files in TOML: parsing, validation with errors that name the key, the value and the
 //! line, and the derived quantities (N_p, k_n, t_c, γ_n, Δt, output cadences in steps).
 //!
-//! One module per section of the file ([`particles`], [`contact`], `[box]` in [`cell`],
-//! [`base`], [`insert`], [`run`], [`output`]); [`locate`] finds the line and key of an
-//! error, for scene and sweep files alike. The keys are documented in `docs/sim.md`; the
+//! One module per section of the file (`particles`, `contact`, `[box]` in `cell`, `base`,
+//! `insert`, `run`, `output`); [`locate`] finds the line and key of an error, for scene
+//! and sweep files alike. The keys are documented in `docs/sim.md`; the
 //! built-in default scene is [`DEFAULT_SCENE`].
 
 mod base;
