@@ -88,7 +88,7 @@ pub struct RunSummary {
     /// Part number.
     pub part: u32,
     /// Backend that ran it.
-    pub backend: String,
+    pub backend: Backend,
     /// Flowing particles.
     pub particles: usize,
     /// Step reached.
@@ -640,7 +640,7 @@ fn summary(
         output: opts.output.display().to_string(),
         run_id: opts.run_id,
         part: opts.part,
-        backend: engine.backend().to_string(),
+        backend: Backend::of_engine(engine.backend()),
         particles: scene.len(),
         step,
         time: step as f64 * scene.physics.dt,
