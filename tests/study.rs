@@ -32,7 +32,9 @@ fn profiles(folder: &Path) -> (Vec<String>, Vec<Vec<Option<f64>>>) {
     let text = std::fs::read_to_string(folder.join("profiles.csv")).unwrap();
     let mut lines = text.lines();
     let header = lines.next().unwrap().split(',');
-    let names = header.map(|h| h.split(' ').next().unwrap().to_string()).collect();
+    let names = header
+        .map(|h| h.split(' ').next().unwrap().to_string())
+        .collect();
     let rows = lines
         .map(|l| l.split(',').map(|c| c.parse().ok()).collect())
         .collect();
@@ -113,7 +115,10 @@ fn the_study_on_a_tiny_chute_finds_sigma_k_width_dependent_and_t_k_not_and_its_c
     );
     let point = |theta: &str| work.join(format!("points/zeta-1.0_theta-{theta}_map"));
     let verdict = |theta: &str| verdicts(&point(theta).join("sweep.csv"))[0].1.clone();
-    assert_eq!((verdict("20.0"), verdict("21.0")), ("arrested".into(), "steady".into()));
+    assert_eq!(
+        (verdict("20.0"), verdict("21.0")),
+        ("arrested".into(), "steady".into())
+    );
 
     // The claims, as the study wrote them, against the same numbers computed here from
     // chute-cg's profiles of the analysed run (w = d/20 … d/2: the first four widths).
@@ -141,7 +146,9 @@ fn the_study_on_a_tiny_chute_finds_sigma_k_width_dependent_and_t_k_not_and_its_c
     assert!((claimed("Fig. 3 (T^k)") - t_spread).abs() <= 1e-9 * t_spread.abs().max(1.0));
     let report = std::fs::read_to_string(work.join("report/study.md")).unwrap();
     assert!(report.contains(&format!("ζ = 1: {:.0} ± ", 100.0 * s_spread)));
-    let ratio = claim("σ^k is generally")["numbers"]["1.0"].as_f64().unwrap();
+    let ratio = claim("σ^k is generally")["numbers"]["1.0"]
+        .as_f64()
+        .unwrap();
     let (sk, sc) = (
         bulk_means(&cg, "sigma_k_xx")[2].1,
         bulk_means(&cg, "sigma_c_yy")[2].1,
@@ -149,7 +156,9 @@ fn the_study_on_a_tiny_chute_finds_sigma_k_width_dependent_and_t_k_not_and_its_c
     assert!((ratio - sk / sc.abs()).abs() <= 1e-9 * ratio);
 
     // The physics: σ^k_xx depends on w, many times its own statistical error ...
-    let s_error = claim("Fig. 2")["numbers"]["1.0"]["value_err"].as_f64().unwrap();
+    let s_error = claim("Fig. 2")["numbers"]["1.0"]["value_err"]
+        .as_f64()
+        .unwrap();
     eprintln!("σ^k_xx spread {s_spread} (error {s_error}), T^k_xx spread {t_spread}");
     assert!(
         s_spread > 3.0 * s_error,

@@ -1,18 +1,17 @@
 //! The `chute-sim` command line: `run`, `resume`, `plan`, `default-scene`, `info`, `judge`,
 //! `sweep`.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::Context;
-use chute_formats::TrajectoryReader;
+use chute_formats::{EndReason, TrajectoryReader};
 use chute_model::plan::Plan;
 use chute_model::scene::Scene;
 use chute_sim::config::{Backend, RunConfig, RunLength, DEFAULT_SCENE};
 use chute_sim::limits::{parse_size, Footprint, Limits};
 use chute_sim::run::{make_engine, run, RunOptions, RunSummary};
-use chute_sim::{interrupt, judge, plan_report, regime, resume, setup, sweep};
+use chute_sim::{info, interrupt, judge, plan_report, resume, setup, sweep};
 use clap::{Args, Parser, Subcommand};
 
 #[derive(Parser)]
@@ -58,7 +57,7 @@ struct RunArgs {
     #[arg(short, long, default_value = "run.mcap")]
     output: PathBuf,
     /// Backend, overriding `run.backend`.
-    #[arg(long, value_parser = parse_backend)]
+    #[arg(long, value_enum)]
     backend: Option<Backend>,
     /// Do not write particle and contact frames (energy and checkpoints only): for
     /// measuring the cost of recording.
@@ -80,7 +79,7 @@ struct ResumeArgs {
     #[arg(short, long)]
     output: Option<PathBuf>,
     /// Backend, overriding the one that wrote the checkpoint (no longer bit-exact).
-    #[arg(long, value_parser = parse_backend)]
+    #[arg(long, value_enum)]
     backend: Option<Backend>,
     /// Do not write particle and contact frames (see `run --no-record`).
     #[arg(long)]
@@ -95,7 +94,7 @@ struct PlanArgs {
     /// Scene file (TOML).
     scene: Option<PathBuf>,
     /// Backend, overriding `run.backend`.
-    #[arg(long, value_parser = parse_backend)]
+    #[arg(long, value_enum)]
     backend: Option<Backend>,
     #[command(flatten)]
     common: Common,
@@ -206,16 +205,6 @@ impl Common {
     }
 }
 
-/// Parses `--backend`.
-fn parse_backend(s: &str) -> Result<Backend, String> {
-    match s {
-        "cpu" => Ok(Backend::Cpu),
-        "gpu" => Ok(Backend::Gpu),
-        "auto" => Ok(Backend::Auto),
-        _ => Err(format!("backend `{s}`: expected cpu, gpu or auto")),
-    }
-}
-
 /// The configuration of a scene file (or the built-in default) with the command line's
 /// run length, and the scene text to store in the output's header.
 fn load(scene: Option<&Path>, length: Option<RunLength>) -> anyhow::Result<(RunConfig, String)> {
@@ -243,7 +232,7 @@ fn report(summary: &RunSummary, common: &Common) -> anyhow::Result<ExitCode> {
     common.say(&format!(
         "{}: {} at step {} (t = {:.4}), {:.1} steps/s, {:.1} s wall, {} particle frames, {} contact frames, {:.2} MB ({:.3} MB per time unit)",
         summary.output,
-        summary.reason,
+        summary.reason.name(),
         summary.step,
         summary.time,
         summary.steps_per_second,
@@ -254,10 +243,10 @@ fn report(summary: &RunSummary, common: &Common) -> anyhow::Result<ExitCode> {
         summary.mb_per_time_unit
     ));
     common.say(&format!("regime: {}", summary.regime_detail));
-    Ok(match summary.reason.as_str() {
-        "completed" => ExitCode::SUCCESS,
-        "interrupted" => ExitCode::from(130),
-        _ => ExitCode::from(2),
+    Ok(match summary.reason {
+        EndReason::Completed => ExitCode::SUCCESS,
+        EndReason::Interrupted => ExitCode::from(interrupt::EXIT_INTERRUPTED),
+        EndReason::BlowUp { .. } => ExitCode::from(2),
     })
 }
 
@@ -378,8 +367,8 @@ fn plan_run(args: &PlanArgs) -> anyhow::Result<ExitCode> {
     let footprint = Footprint::of(&cfg, true);
     footprint.check(&cfg, &limits)?;
     let scene = plan_scene(&cfg, &footprint, common)?;
-    let (plan, name) = plan_engine(&cfg, scene.as_ref());
-    let r = plan_report::report(&cfg, scene.as_ref(), plan.as_ref(), &name, limits);
+    let (plan, backend) = plan_engine(&cfg, scene.as_ref());
+    let r = plan_report::report(&cfg, scene.as_ref(), plan.as_ref(), backend, limits);
     if common.json {
         println!("{}", serde_json::to_string_pretty(&r)?);
     } else {
@@ -411,17 +400,16 @@ fn plan_scene(
     Ok(None)
 }
 
-/// The engine's plan and backend name for `plan`. Without a scene, or when the engine
-/// cannot be built (no GPU), there is no plan and the name is the backend asked for.
-fn plan_engine(cfg: &RunConfig, scene: Option<&Scene>) -> (Option<Plan>, String) {
-    let asked = || format!("{:?}", cfg.backend).to_lowercase();
+/// The engine's plan and backend for `plan`. Without a scene, or when the engine cannot be
+/// built (no GPU), there is no plan and the backend is the one asked for.
+fn plan_engine(cfg: &RunConfig, scene: Option<&Scene>) -> (Option<Plan>, Backend) {
     match scene.map(|s| make_engine(cfg.backend, s)) {
-        Some(Ok(e)) => (Some(e.plan().clone()), e.backend().to_string()),
+        Some(Ok(e)) => (Some(e.plan().clone()), Backend::of_engine(e.backend())),
         Some(Err(e)) => {
             eprintln!("note: engine not built ({e}); effects from the scene only");
-            (None, asked())
+            (None, cfg.backend)
         }
-        None => (None, asked()),
+        None => (None, cfg.backend),
     }
 }
 
@@ -434,18 +422,14 @@ fn rejudge(args: &JudgeArgs) -> anyhow::Result<ExitCode> {
         window: args.window,
         average_duration: args.average,
     };
-    print_replay(
-        &args.input,
-        &judge::replay(&args.input, &overrides)?,
-        args.checks,
-    );
+    judge::replay(&args.input, &overrides)?.print(&args.input, args.checks);
     Ok(ExitCode::SUCCESS)
 }
 
 /// `chute-sim info`: prints the summary of a run file; exit status 1 when the check of
 /// its chunks finds it damaged.
 fn info(args: &InfoArgs) -> anyhow::Result<ExitCode> {
-    match print_info(&args.input, args.energy, args.frames, !args.fast) {
+    match info::print_info(&args.input, args.energy, args.frames, !args.fast) {
         // `chute-sim info ... | head` closes the pipe early: not an error.
         Err(e)
             if e.downcast_ref::<std::io::Error>().map(|e| e.kind())
@@ -457,175 +441,6 @@ fn info(args: &InfoArgs) -> anyhow::Result<ExitCode> {
         Ok(true) => Ok(ExitCode::SUCCESS),
         Ok(false) => Ok(ExitCode::FAILURE),
     }
-}
-
-/// Prints the summary of a run file and, as asked, its energy series and frames; with
-/// `verify`, checks every chunk too and returns whether the file is sound.
-fn print_info(input: &Path, energy: bool, frames: bool, verify: bool) -> anyhow::Result<bool> {
-    let mut out = std::io::stdout().lock();
-    let r = TrajectoryReader::open(input)?;
-    write_contents(&mut out, input, &r)?;
-    write_run_end(&mut out, &r)?;
-    let sound = if verify {
-        write_verification(&mut out, &r)?
-    } else {
-        writeln!(out, "not verified (--fast: index only)")?;
-        true
-    };
-    if energy {
-        write_energy(&mut out, &r)?;
-    }
-    if frames {
-        write_frames(&mut out, &r)?;
-    }
-    Ok(sound)
-}
-
-/// The first lines of `info`: the header, the recovery warning of a cut file, and one
-/// line per channel.
-fn write_contents(out: &mut impl Write, input: &Path, r: &TrajectoryReader) -> anyhow::Result<()> {
-    let h = r.header();
-    writeln!(
-        out,
-        "{}: {}, run {:016x} part {}, {} particles, {} base spheres, θ = {}°, Δt = {:.4e}, {} bytes",
-        input.display(),
-        h.software_version,
-        h.run_id,
-        h.part,
-        h.particle_species.len(),
-        h.base.radii.len(),
-        h.inclination_deg,
-        h.dt,
-        r.file_size()
-    )?;
-    if let Some(rec) = r.recovery() {
-        writeln!(out, "recovered: {}", rec.warning)?;
-    }
-    for c in r.channels() {
-        writeln!(
-            out,
-            "  {:<12} {:>7} messages, t = {:.4}..{:.4}, {:.3} MB uncompressed",
-            c.topic,
-            c.message_count,
-            c.first_time,
-            c.last_time,
-            c.bytes as f64 / 1e6
-        )?;
-    }
-    Ok(())
-}
-
-/// How the run ended, with its regime statistics, or that this file has no end record.
-fn write_run_end(out: &mut impl Write, r: &TrajectoryReader) -> anyhow::Result<()> {
-    match r.run_end()? {
-        Some(e) => {
-            writeln!(
-                out,
-                "end: {} at step {} (t = {:.4}) after {:.1} s; regime {}: {}",
-                end_reason_text(&e.reason),
-                e.step,
-                e.time,
-                e.wall_seconds,
-                regime::regime_name(e.regime),
-                e.regime_detail
-            )?;
-            for line in e.statistics.iter().flat_map(regime::statistics_lines) {
-                writeln!(out, "  {line}")?;
-            }
-        }
-        None => writeln!(out, "end: none (the run did not finish this file)")?,
-    }
-    Ok(())
-}
-
-/// How a run ended, in words.
-fn end_reason_text(reason: &chute_formats::EndReason) -> String {
-    match reason {
-        chute_formats::EndReason::Completed => "completed".into(),
-        chute_formats::EndReason::Interrupted => "interrupted".into(),
-        chute_formats::EndReason::BlowUp {
-            step,
-            particle,
-            message,
-        } => format!("blow-up (at step {step}, particle {particle}: {message}); the file ends"),
-    }
-}
-
-/// Reads every chunk, checks its CRC and says how much of the file is sound; returns
-/// whether all of it is.
-fn write_verification(out: &mut impl Write, r: &TrajectoryReader) -> anyhow::Result<bool> {
-    let v = r.verify();
-    let until = v
-        .sound_until
-        .map_or(String::new(), |t| format!(", messages up to t = {t:.4}"));
-    match &v.error {
-        None => writeln!(
-            out,
-            "verified: all {} chunks sound (CRC checked){until}",
-            v.chunks
-        )?,
-        Some(e) => writeln!(
-            out,
-            "damaged: {} of {} chunks sound, the first {} of {} bytes{until}; then {e}",
-            v.sound_chunks,
-            v.chunks,
-            v.sound_bytes,
-            r.file_size()
-        )?,
-    }
-    Ok(v.error.is_none())
-}
-
-/// `info --energy`: every kinetic-energy sample, per particle, with the base traction
-/// (NaN where the file has none).
-fn write_energy(out: &mut impl Write, r: &TrajectoryReader) -> anyhow::Result<()> {
-    let n = r.header().particle_species.len().max(1) as f64;
-    writeln!(
-        out,
-        "# time  KE_per_particle  KE_rot_per_particle  mean_vx  traction_x  traction_y  traction_z"
-    )?;
-    for e in r.energy()? {
-        let f = e.base_traction.unwrap_or([f64::NAN; 3]);
-        writeln!(
-            out,
-            "{:.5} {:.6e} {:.6e} {:.6e} {:.6e} {:.6e} {:.6e}",
-            e.time,
-            (e.translational + e.rotational) / n,
-            e.rotational / n,
-            e.mean_velocity_x,
-            f[0],
-            f[1],
-            f[2]
-        )?;
-    }
-    Ok(())
-}
-
-/// `info --frames`: one line per particle frame (height range, mean v_x) and per contact
-/// frame (number of contacts).
-fn write_frames(out: &mut impl Write, r: &TrajectoryReader) -> anyhow::Result<()> {
-    let all = chute_formats::TimeWindow::ALL;
-    writeln!(out, "# particle frames: step time y_min y_max mean_vx")?;
-    for f in r.particle_frames(all, 1)? {
-        let f = f?;
-        let ys = f.positions.iter().map(|p| p[1]);
-        let n = f.positions.len().max(1) as f32;
-        writeln!(
-            out,
-            "{} {:.5} {:.5} {:.5} {:.5}",
-            f.step,
-            f.time,
-            ys.clone().fold(f32::INFINITY, f32::min),
-            ys.fold(f32::NEG_INFINITY, f32::max),
-            f.velocities.iter().map(|v| v[0]).sum::<f32>() / n
-        )?;
-    }
-    writeln!(out, "# contact frames: step time contacts")?;
-    for c in r.contact_frames(all, 1)? {
-        let c = c?;
-        writeln!(out, "{} {:.5} {}", c.step, c.time, c.i.len())?;
-    }
-    Ok(())
 }
 
 /// Refuses to resume a run into an existing file, or one whose stored scene is beyond the
@@ -646,97 +461,6 @@ fn check_resume_limits(
     let limits = common.limits(output.unwrap_or(input));
     Footprint::of(&cfg, record).check(&cfg, &limits)?;
     Ok(())
-}
-
-/// Prints what `chute-sim judge` found.
-fn print_replay(input: &Path, r: &judge::Replay, checks: bool) {
-    let s = &r.settings;
-    if !r.missing_parts.is_empty() {
-        let names: Vec<String> = r
-            .missing_parts
-            .iter()
-            .map(|p| p.display().to_string())
-            .collect();
-        eprintln!(
-            "warning: {} {} not beside {}: judged without {}, from a later start than the run's",
-            names.join(", "),
-            if names.len() == 1 {
-                "(an earlier part of its run) is"
-            } else {
-                "(earlier parts of its run) are"
-            },
-            input.display(),
-            if names.len() == 1 { "it" } else { "them" }
-        );
-    }
-    println!(
-        "{}: {} energy samples to t = {:.4}; window {:.4}, tolerance {}, drift tolerance {}, averaging {:.4}",
-        input.display(),
-        r.samples,
-        r.last_time,
-        s.window,
-        s.tolerance,
-        s.drift_tolerance,
-        s.average_duration.unwrap_or(s.window)
-    );
-    if checks {
-        println!("# t_start t_end verdict a/(g sin θ) error <v_x> v_x_drift error ke_drift error transient_end");
-        for c in &r.checks {
-            let st = c.verdict.statistics.as_ref();
-            let a = st.map_or(f64::NAN, |st| st.acceleration.value);
-            let e = st.map_or(f64::NAN, |st| st.acceleration.error);
-            let v = st.map_or(f64::NAN, |st| st.mean_velocity_x.value);
-            let p = st.and_then(|st| st.plateau);
-            let nan = chute_sim::stats::Estimate {
-                value: f64::NAN,
-                error: f64::NAN,
-            };
-            let dv = p.map_or(nan, |p| p.velocity_drift);
-            let dk = p.map_or(nan, |p| p.kinetic_energy_drift);
-            let te = p.and_then(|p| p.transient_end).unwrap_or(f64::NAN);
-            let name = regime::regime_name(c.verdict.regime);
-            let (t0, t1) = c.window;
-            println!(
-                "{t0:.4} {t1:.4} {name} {a:+.5} {e:.5} {v:.5} {:+.5} {:.5} {:+.5} {:.5} {te:.4}",
-                dv.value, dv.error, dk.value, dk.error
-            );
-        }
-    }
-    match r.stop {
-        Some(t) => println!("a run until steady would stop at t = {t:.4}"),
-        None => println!(
-            "a run until steady would not have stopped by t = {:.4} (the end of the file)",
-            r.last_time
-        ),
-    }
-    println!(
-        "verdict: {}: {}",
-        regime::regime_name(r.verdict.regime),
-        r.verdict.detail
-    );
-    for line in r
-        .verdict
-        .statistics
-        .iter()
-        .flat_map(regime::statistics_lines)
-    {
-        println!("  {line}");
-    }
-    let ends: Vec<String> = r
-        .transients
-        .iter()
-        .map(|(name, t)| {
-            format!(
-                "{name} {}",
-                t.map_or("not in the first half".into(), |t| format!("t = {t:.4}"))
-            )
-        })
-        .collect();
-    println!(
-        "transient ends by channel over t ≤ {:.4}: {}",
-        r.stop.unwrap_or(r.last_time),
-        ends.join(", ")
-    );
 }
 
 /// Says, unless quiet, that a slab base is about to settle (not cached), and has the

@@ -5,92 +5,8 @@ use chute_model::scene::Scene;
 use serde::Serialize;
 
 use crate::config::{Backend, BaseKind, RunConfig};
+use crate::estimate::{estimate_output, OutputEstimate, CONTACTS_PER_PARTICLE};
 use crate::limits::{Footprint, Limits};
-
-/// Contacts per flowing particle assumed for the size estimate: a dense frictional flow has
-/// a coordination number of about 4–6 with each pair stored once, i.e. 2–3 per particle,
-/// plus the base contacts of the bottom layer; 3 is a round upper figure.
-pub const CONTACTS_PER_PARTICLE: f64 = 3.0;
-
-/// Expected output of a run, uncompressed (encoded sizes of the format's messages).
-#[derive(Debug, Clone, Serialize, PartialEq)]
-pub struct OutputEstimate {
-    /// Particle frames.
-    pub particle_frames: u64,
-    /// Contact frames.
-    pub contact_frames: u64,
-    /// Kinetic-energy samples.
-    pub energy_samples: u64,
-    /// Checkpoints.
-    pub checkpoints: u64,
-    /// Bytes of one particle frame.
-    pub particle_frame_bytes: u64,
-    /// Bytes of one contact frame at [`CONTACTS_PER_PARTICLE`].
-    pub contact_frame_bytes: u64,
-    /// Bytes of one checkpoint (springs at [`CONTACTS_PER_PARTICLE`]).
-    pub checkpoint_bytes: u64,
-    /// Total bytes.
-    pub total_bytes: u64,
-}
-
-/// Encoded size of a `Vec` of `n` elements of `size` bytes (u64 length prefix).
-/// Saturating, like every figure of the estimate, so that no scene overflows it.
-fn vec_bytes(n: u64, size: u64) -> u64 {
-    n.saturating_mul(size).saturating_add(8)
-}
-
-/// Sum of saturating products.
-fn sum_of(terms: &[(u64, u64)]) -> u64 {
-    terms
-        .iter()
-        .fold(0u64, |s, &(k, b)| s.saturating_add(k.saturating_mul(b)))
-}
-
-/// Sizes and counts of what the run writes (`steps` from step 0).
-pub fn estimate_output(cfg: &RunConfig, particles: u64) -> OutputEstimate {
-    let count = |k: u64| cfg.steps.checked_div(k).map_or(0, |q| q.saturating_add(1));
-    let contacts = crate::config::whole(particles as f64 * CONTACTS_PER_PARTICLE, u64::MAX >> 11)
-        .unwrap_or(u64::MAX >> 11);
-    // step + time, then positions, orientations, velocities, angular velocities.
-    let particle_frame_bytes = sum_of(&[
-        (1, 16),
-        (3, vec_bytes(particles, 12)),
-        (1, vec_bytes(particles, 16)),
-    ]);
-    // step + time, then i, j, force, point.
-    let contact_frame_bytes = sum_of(&[
-        (1, 16),
-        (2, vec_bytes(contacts, 4)),
-        (2, vec_bytes(contacts, 12)),
-    ]);
-    let checkpoint_bytes = sum_of(&[
-        (1, 32),
-        (3, vec_bytes(particles, 24)),
-        (1, vec_bytes(particles, 32)),
-        (1, vec_bytes(contacts, 32)),
-    ]);
-    let (pf, cf, es) = (
-        count(cfg.cadence.particles),
-        count(cfg.cadence.contacts).saturating_sub(1),
-        count(cfg.cadence.energy),
-    );
-    let ck = cfg.steps / cfg.cadence.checkpoint.max(1);
-    OutputEstimate {
-        particle_frames: pf,
-        contact_frames: cf,
-        energy_samples: es,
-        checkpoints: ck,
-        particle_frame_bytes,
-        contact_frame_bytes,
-        checkpoint_bytes,
-        total_bytes: sum_of(&[
-            (pf, particle_frame_bytes),
-            (cf, contact_frame_bytes),
-            (ck, checkpoint_bytes),
-            (es, 40),
-        ]),
-    }
-}
 
 /// The report `plan` prints (and writes as `--json`).
 #[derive(Debug, Clone, Serialize)]
@@ -99,8 +15,8 @@ pub struct PlanReport {
     pub scene: Vec<String>,
     /// Active effects.
     pub effects: Vec<String>,
-    /// Backend.
-    pub backend: String,
+    /// Backend: the engine's, or the one asked for when no engine was built.
+    pub backend: Backend,
     /// Buffers with sizes in bytes (empty when the engine could not be built).
     pub buffers: Vec<(String, u64)>,
     /// Sum of the buffers.
@@ -127,7 +43,7 @@ pub fn report(
     cfg: &RunConfig,
     scene: Option<&Scene>,
     plan: Option<&Plan>,
-    backend: &str,
+    backend: Backend,
     limits: Limits,
 ) -> PlanReport {
     let effects = match (plan, scene) {
@@ -139,7 +55,7 @@ pub fn report(
     PlanReport {
         scene: cfg.describe(),
         effects: effects.names().iter().map(|s| s.to_string()).collect(),
-        backend: backend.to_string(),
+        backend,
         buffers: plan
             .map(|p| {
                 p.buffers
@@ -172,14 +88,9 @@ impl PlanReport {
         for (name, bytes) in &self.buffers {
             v.push(format!("  buffer {name}: {:.3} MB", mb(*bytes)));
         }
-        let backend = match self.backend.as_str() {
-            "cpu" => Backend::Cpu,
-            "gpu" => Backend::Gpu,
-            _ => Backend::Auto,
-        };
         if self.buffers.is_empty() {
             // No engine was built (a large or uncached scene): the estimate, not 0 MB.
-            v.push(self.estimated_engine_memory(backend));
+            v.push(self.estimated_engine_memory(self.backend));
         } else {
             v.push(format!("engine memory: {:.3} MB", mb(self.engine_bytes)));
         }
@@ -195,7 +106,7 @@ impl PlanReport {
             o.energy_samples,
             mb(o.total_bytes)
         ));
-        v.push(self.footprint.describe(backend, &self.limits));
+        v.push(self.footprint.describe(self.backend, &self.limits));
         v
     }
 

@@ -8,8 +8,8 @@ use std::time::{Duration, Instant};
 
 use chute_formats::lock::WriteLock;
 use chute_formats::{
-    BaseParticles, Compression, EndReason, EnergySample, FormatError, RunEnd, RunHeader, Species,
-    Units, FORMAT_MAJOR, FORMAT_MINOR,
+    BaseParticles, Compression, EndReason, EnergySample, FormatError, Regime, RunEnd, RunHeader,
+    Species, Units, FORMAT_MAJOR, FORMAT_MINOR,
 };
 use chute_model::engine::{Engine, EngineError};
 use chute_model::scene::Scene;
@@ -88,7 +88,7 @@ pub struct RunSummary {
     /// Part number.
     pub part: u32,
     /// Backend that ran it.
-    pub backend: String,
+    pub backend: Backend,
     /// Flowing particles.
     pub particles: usize,
     /// Step reached.
@@ -103,12 +103,14 @@ pub struct RunSummary {
     pub engine_seconds: f64,
     /// Steps per second of wall-clock time.
     pub steps_per_second: f64,
-    /// "completed", "interrupted" or "blow-up".
-    pub reason: String,
+    /// Why the run ended (written as its [`EndReason::name`]).
+    #[serde(serialize_with = "end_reason_name")]
+    pub reason: EndReason,
     /// Blow-up message, when there was one.
     pub error: Option<String>,
-    /// Regime verdict.
-    pub regime: String,
+    /// Regime verdict (written as its [`regime_name`]).
+    #[serde(serialize_with = "regime_by_name")]
+    pub regime: Regime,
     /// Why.
     pub regime_detail: String,
     /// The statistics behind the verdict (window, steady start, averaging window, errors).
@@ -125,6 +127,16 @@ pub struct RunSummary {
     pub file_bytes: u64,
     /// File megabytes (10⁶ bytes) per simulated time unit of this part.
     pub mb_per_time_unit: f64,
+}
+
+/// Writes an end reason as its one-word name, the `reason` of `--json`.
+fn end_reason_name<S: serde::Serializer>(reason: &EndReason, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(reason.name())
+}
+
+/// Writes a regime as its lower-case name, the `regime` of `--json`.
+fn regime_by_name<S: serde::Serializer>(regime: &Regime, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(regime_name(*regime))
 }
 
 /// True when the preferred wgpu adapter is a hardware GPU. A software rasterizer
@@ -451,9 +463,27 @@ struct Progress {
     frames: (u64, u64),
 }
 
+impl Progress {
+    /// A run from `start_step` to `end`, started at `started`, with nothing done yet.
+    fn new(started: Instant, start_step: u64, end: u64) -> Progress {
+        Progress {
+            started,
+            start_step,
+            step: start_step,
+            end,
+            engine_seconds: 0.0,
+            max_overlap: 0.0,
+            warned: false,
+            ke_last: f64::NAN,
+            frames: (0, 0),
+        }
+    }
+}
+
 /// Runs `engine` (already holding the start state) up to step `cfg.steps`, streaming into
 /// `opts.output`. A blow-up ends the run with a valid file and a summary whose `reason`
-/// is "blow-up"; only engine device errors and file errors are returned as errors.
+/// is [`EndReason::BlowUp`]; only engine device errors and file errors are returned as
+/// errors.
 pub fn run(
     cfg: &RunConfig,
     scene: &Scene,
@@ -469,17 +499,7 @@ pub fn run(
     for s in earlier_samples(&opts.earlier_energy, cfg, start_step) {
         monitor.push(s);
     }
-    let mut p = Progress {
-        started,
-        start_step,
-        step: start_step,
-        end: cfg.steps.max(start_step),
-        engine_seconds: 0.0,
-        max_overlap: 0.0,
-        warned: false,
-        ke_last: f64::NAN,
-        frames: (0, 0),
-    };
+    let mut p = Progress::new(started, start_step, cfg.steps.max(start_step));
     let bar = progress_bar(opts.progress, p.end - start_step);
     let cadence = out.cadence;
     out.record(&state, engine, true, p.end, &mut monitor)?;
@@ -548,55 +568,48 @@ pub fn run(
 
     let verdict: Verdict = monitor.finish(p.step as f64 * scene.physics.dt);
     p.frames = out.frames;
-    let (reason, error) = match outcome {
-        Ok(r) => (r, None),
+    let ended = end_reason(outcome, p.step);
+    // The file ends properly in every case; an engine error is the caller's to report.
+    let recorded = ended
+        .as_ref()
+        .map_or(EndReason::Interrupted, |(r, _)| r.clone());
+    out.close(run_end(
+        p.step,
+        scene.physics.dt,
+        recorded,
+        &verdict,
+        started,
+    ))?;
+    let (reason, error) = ended.map_err(RunError::Engine)?;
+    Ok(summary(scene, engine, opts, &p, reason, error, verdict))
+}
+
+/// How the run ended, with a blow-up's message for the summary (the engine stops inside a
+/// batch of steps: the file ends with the last sound state, that of the output step
+/// `last_step` before); any other engine error is handed back.
+fn end_reason(
+    outcome: Result<EndReason, EngineError>,
+    last_step: u64,
+) -> Result<(EndReason, Option<String>), EngineError> {
+    match outcome {
+        Ok(r) => Ok((r, None)),
         Err(EngineError::BlowUp {
             step,
             particle,
             message,
         }) => {
-            // The engine stops inside a batch of steps: the file ends with the last sound
-            // state, that of the output step before.
             let text = format!(
-                "blow-up at step {step}, particle {particle}: {message} (the file ends with the state of step {}, the last output step before it)",
-                p.step
+                "blow-up at step {step}, particle {particle}: {message} (the file ends with the state of step {last_step}, the last output step before it)"
             );
-            (
-                EndReason::BlowUp {
-                    step,
-                    particle,
-                    message,
-                },
-                Some(text),
-            )
+            let reason = EndReason::BlowUp {
+                step,
+                particle,
+                message,
+            };
+            Ok((reason, Some(text)))
         }
-        Err(other) => {
-            // The file still ends properly; the error is the caller's to report.
-            out.close(run_end(
-                p.step,
-                scene.physics.dt,
-                EndReason::Interrupted,
-                &verdict,
-                started,
-            ))?;
-            return Err(RunError::Engine(other));
-        }
-    };
-    let reason_name = match reason {
-        EndReason::Completed => "completed",
-        EndReason::Interrupted => "interrupted",
-        EndReason::BlowUp { .. } => "blow-up",
-    };
-    out.close(run_end(p.step, scene.physics.dt, reason, &verdict, started))?;
-    Ok(summary(
-        scene,
-        engine,
-        opts,
-        &p,
-        reason_name,
-        error,
-        verdict,
-    ))
+        Err(other) => Err(other),
+    }
 }
 
 /// What a finished run reports.
@@ -605,7 +618,7 @@ fn summary(
     engine: &dyn Engine,
     opts: &RunOptions,
     p: &Progress,
-    reason: &str,
+    reason: EndReason,
     error: Option<String>,
     verdict: Verdict,
 ) -> RunSummary {
@@ -619,7 +632,7 @@ fn summary(
         output: opts.output.display().to_string(),
         run_id: opts.run_id,
         part: opts.part,
-        backend: engine.backend().to_string(),
+        backend: Backend::of_engine(engine.backend()),
         particles: scene.len(),
         step,
         time: step as f64 * scene.physics.dt,
@@ -627,9 +640,9 @@ fn summary(
         wall_seconds: wall,
         engine_seconds: p.engine_seconds,
         steps_per_second: steps_run as f64 / wall.max(1e-9),
-        reason: reason.into(),
+        reason,
         error,
-        regime: regime_name(verdict.regime).into(),
+        regime: verdict.regime,
         regime_detail: verdict.detail,
         regime_statistics: verdict.statistics,
         kinetic_energy_per_particle: p.ke_last,
