@@ -23,12 +23,14 @@ REPOSITORY = PACKAGE.parents[2]
 
 
 def info(sim, path):
-    """`chute-sim info --frames --energy` of the file: (first line, end line, particle frame
-    rows, contact frame rows, energy rows), the rows as lists of floats."""
+    """`chute-sim info --frames --energy` of the file: (its labelled lines, particle frame
+    rows, contact frame rows, energy rows), the labelled lines as {label: the rest} (the
+    summary's lines start with a label: `run`, `particles`, `ended`, `regime`, …), the rows
+    as lists of floats."""
     text = subprocess.run([sim, "info", "--frames", "--energy", path], capture_output=True, text=True,
                           check=True).stdout
     lines = text.splitlines()
-    sections, current = {}, None
+    sections, current, labelled = {}, None, {}
     for line in lines:
         if line.startswith("# particle frames"):
             current = sections.setdefault("particles", [])
@@ -38,9 +40,12 @@ def info(sim, path):
             current = sections.setdefault("energy", [])
         elif current is not None and line.strip():
             current.append([float(x) for x in line.split()])
-    end = next(line for line in lines if line.startswith("end: "))
+        elif current is None and line[:1].isalpha():
+            label, _, rest = line.partition(" ")
+            labelled.setdefault(label, rest.strip())
     assert set(sections) == {"particles", "contacts", "energy"}, text
-    return lines[0], end, sections["particles"], sections["contacts"], sections["energy"]
+    assert {"run", "particles", "ended", "regime"} <= set(labelled), text
+    return labelled, sections["particles"], sections["contacts"], sections["energy"]
 
 
 def test_reader_agrees_with_what_chute_sim_says_it_wrote(simulated):
@@ -65,10 +70,12 @@ def test_reader_agrees_with_what_chute_sim_says_it_wrote(simulated):
 
 
 def test_reader_agrees_with_the_rust_reader_frame_by_frame(sim, trajectory):
-    first, end_line, frames, contacts, energy = info(sim, trajectory)
+    summary, frames, contacts, energy = info(sim, trajectory)
     t = read(trajectory)
     h, n = t["header"], len(t["header"]["particle_species"])
-    assert f"run {h['run_id']:x} part {h['part']}, {n} particles, {len(h['base_radii'])} base spheres" in first
+    assert summary["run"].startswith(f"id {h['run_id']:x}, part {h['part']},")
+    assert summary["particles"].startswith(f"{n} flowing,")
+    assert f", {len(h['base_radii'])} base spheres" in summary["particles"]
 
     # Particle frames: step exactly; time, lowest and highest centre to the printed 5
     # decimals (half a unit of the last place: 5e-6). Rust's mean v_x is an f32 sum of the
@@ -106,8 +113,8 @@ def test_reader_agrees_with_the_rust_reader_frame_by_frame(sim, trajectory):
     assert np.count_nonzero(e["base_traction"][:, 1]) > 0, "the landed spheres push on the base"
 
     end = t["run_end"]
-    assert end_line.startswith(f"end: {end['reason'].lower()} at step {end['step']} ")
-    assert f"regime {end['regime'].lower()}: {end['regime_detail']}" in end_line
+    assert summary["ended"].startswith(f"{end['reason'].lower()} at step {end['step']} ")
+    assert summary["regime"] == f"{end['regime'].lower()}: {end['regime_detail']}"
 
 
 def test_the_header_holds_the_scene(trajectory):
