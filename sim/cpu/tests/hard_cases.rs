@@ -227,3 +227,739 @@ fn single_particle_falls_exactly() {
     assert!(e.contacts().is_empty());
     assert!((s.time - t).abs() < 1e-15 && s.step == 1000);
 }
+
+// ---------------------------------------------------------------------------------------
+// Issue 26, item 4: hard cases that must stay numerically stable.
+// ---------------------------------------------------------------------------------------
+
+use chute_formats::Partner;
+use chute_model::geometry::{minimum_image, segment_contact};
+use chute_model::scene::axis_of;
+use chute_model::state::State;
+use chute_model::random::RandomGeometry;
+use chute_model::testing::{chute_gravity, dense_packing, SplitMix64};
+
+/// The largest overlap δ / min(r_i, r_j) of any particle pair or particle–base-sphere pair
+/// of `state`, by testing all pairs with the f64 reference geometry: the ratio the engine
+/// reports, recomputed independently of its neighbour list.
+fn largest_overlap(scene: &Scene, state: &State) -> f64 {
+    let mut worst = 0.0f64;
+    let image = |d: DVec3| minimum_image(d, scene.physics.box_size, scene.physics.periodic);
+    for i in 0..scene.len() {
+        let a = scene.shape_of(i);
+        let u_i = axis_of(state.orientations[i]);
+        for j in (i + 1)..scene.len() {
+            let b = scene.shape_of(j);
+            let u_j = axis_of(state.orientations[j]);
+            let d0 = image(state.positions[i] - state.positions[j]);
+            if let Some(g) = segment_contact(
+                d0,
+                u_i,
+                0.5 * a.core_length,
+                a.radius,
+                u_j,
+                0.5 * b.core_length,
+                b.radius,
+            ) {
+                worst = worst.max(g.overlap / a.radius.min(b.radius));
+            }
+        }
+        for base in &scene.base {
+            let d0 = image(state.positions[i] - base.centre);
+            if let Some(g) = segment_contact(
+                d0,
+                u_i,
+                0.5 * a.core_length,
+                a.radius,
+                DVec3::X,
+                0.0,
+                base.radius,
+            ) {
+                worst = worst.max(g.overlap / a.radius.min(base.radius));
+            }
+        }
+    }
+    worst
+}
+
+fn assert_finite(state: &State, what: &str) {
+    assert!(
+        state
+            .positions
+            .iter()
+            .chain(&state.velocities)
+            .chain(&state.angular_velocities)
+            .all(|v| v.is_finite())
+            && state.orientations.iter().all(|q| q.is_finite())
+            && state.springs.iter().all(|s| s.xi.is_finite()),
+        "{what}: non-finite state at step {}",
+        state.step
+    );
+}
+
+/// Force on particle 0 from particle 1 in a record list of one pair.
+fn force_on_first(c: &[ContactRecord]) -> DVec3 {
+    assert_eq!(c.len(), 1, "{c:?}");
+    if c[0].i == 0 {
+        c[0].force
+    } else {
+        -c[0].force
+    }
+}
+
+#[test]
+fn caps_of_zeta_10_and_20_rods_match_closed_form_cap_contacts() {
+    // The hemispherical caps of thin rods: a cap–cap contact (both closest core points at
+    // tips) and a cap–side contact (j's tip on i's cylinder). Closed form: with n̂ the unit
+    // vector from i's core point to j's, at core distance D = 2r − δ, the force on i is
+    // −k_n δ n̂ and the contact point is i's core point + (r − δ/2) n̂ (the middle of the
+    // overlap). Static, elastic, frictionless (`first_contacts`): the only error is
+    // round-off of positions ~1 against δ = 0.02 r ≥ 6e-5, i.e. ~1e-12 relative: bound
+    // 1e-9 on the force and overlap, 1e-12 absolute on the point (as the cases above).
+    for zeta in [10.0, 20.0] {
+        let s = paper_shape(zeta);
+        let (r, h) = (s.radius, 0.5 * s.core_length);
+        let delta = 0.02 * r;
+        let big_d = 2.0 * r - delta;
+        let c_i = DVec3::splat(1.0);
+        let tip_i = c_i + h * DVec3::X;
+        // Cap–cap: j's tip off i's tip along an oblique n̂, j's axis pointing away from i
+        // (u_j · n̂ > 0 and n̂ · x > 0: each tip is the other's closest core point).
+        let cap_cap = {
+            let n_hat = DVec3::new(1.0, 0.7, 0.2).normalize();
+            let u_j = DVec3::new(0.3, 1.0, 0.5).normalize();
+            (tip_i, n_hat, tip_i + big_d * n_hat, u_j)
+        };
+        // Cap–side: j's tip above i's cylinder at s = 0.3 h.
+        let cap_side = {
+            let foot = c_i + 0.3 * h * DVec3::X;
+            let u_j = DVec3::new(0.4, 1.0, 0.3).normalize();
+            (foot, DVec3::Y, foot + big_d * DVec3::Y, u_j)
+        };
+        for (name, (p_i, n_hat, tip_j, u_j)) in [("cap–cap", cap_cap), ("cap–side", cap_side)] {
+            let c_j = tip_j + h * u_j;
+            let scene = rods_of(zeta, Placement::at(c_i, DVec3::X), Placement::at(c_j, u_j));
+            let k_n = scene.physics.contact.k_n;
+            let (c, overlap) = first_contacts(scene);
+            let f = force_on_first(&c);
+            let expected = -k_n * delta * n_hat;
+            assert!(
+                (f - expected).length() < 1e-9 * expected.length(),
+                "ζ {zeta} {name}: F {f} vs {expected}"
+            );
+            assert!(
+                (overlap - delta / r).abs() < 1e-9 * delta / r,
+                "ζ {zeta} {name}: δ/r {overlap}"
+            );
+            let point = p_i + (r - 0.5 * delta) * n_hat;
+            assert!(
+                (c[0].point - point).length() < 1e-12,
+                "ζ {zeta} {name}: point {} vs {point}",
+                c[0].point
+            );
+            // The point lies on j's cap (beyond its core end), and on i's cap or cylinder.
+            let along_j = (c[0].point - c_j).dot(u_j);
+            let along_i = (c[0].point - c_i).dot(DVec3::X);
+            assert!(along_j < -h, "ζ {zeta} {name}: not on j's cap");
+            assert_eq!(along_i > h, name == "cap–cap", "ζ {zeta} {name}: {along_i}");
+        }
+    }
+}
+
+/// Two elastic frictionless rods of aspect ratio ζ (static contact force k_n δ n).
+fn rods_of(zeta: f64, a: Placement, b: Placement) -> Scene {
+    two_particles(zeta, zeta, 1.0, 0.0, a, b)
+}
+
+/// Runs `scene` for `steps` steps in calls of `every`, checking after each call that the
+/// state is finite and that no pair overlaps beyond what the engine reported; returns
+/// (largest overlap δ/r the engine reported, largest found by testing all pairs, contacts
+/// at the end).
+fn run_checking_overlaps(scene: &Scene, steps: u64, every: u64, what: &str) -> (f64, f64, usize) {
+    let mut e = engine(scene);
+    let (mut reported, mut found) = (e.take_max_overlap(), 0.0f64);
+    for _ in 0..steps / every {
+        e.step(every, false)
+            .unwrap_or_else(|err| panic!("{what}: {err}"));
+        let state = e.state();
+        assert_finite(&state, what);
+        reported = reported.max(e.take_max_overlap());
+        found = found.max(largest_overlap(scene, &state));
+        // The engine's report covers every step of the call, the sample only its end.
+        assert!(
+            found <= reported * (1.0 + 1e-12),
+            "{what}: an overlap δ/r = {found} beyond the reported {reported} at step {}",
+            state.step
+        );
+    }
+    e.step(1, true).expect("last step");
+    (reported, found, e.contacts().len())
+}
+
+#[test]
+fn zeta_10_and_20_rods_in_a_pile_and_a_chute_stay_finite_and_never_pass_through() {
+    // 48 thin rods dropped from a loose lattice onto the rough base: straight down (a
+    // pile) and on a 30° chute (μ = 0.5, steeper than the 24° of the packings, so it
+    // shears). Over 3×10⁴ steps (1.05 time units: the top layer falls 0.3 and lands) no core may come
+    // closer to another core or base sphere than r_i + r_j − δ with δ/r the engine's
+    // reported largest overlap, and that must stay below overlap_warn = 0.1 (a core
+    // separation never below 2r (1 − 0.05)): a rod passing through another would cross
+    // δ = 2r. Measured: see the printed lines (docs/accuracy-cost.md, "Hard cases").
+    for zeta in [10.0, 20.0] {
+        for (name, tilt) in [("pile", 0.0), ("chute", 30.0)] {
+            let mut scene = dense_packing(48, zeta, true, 3);
+            scene.physics.gravity = chute_gravity(tilt);
+            let what = format!("ζ {zeta} {name}");
+            let (reported, found, contacts) = run_checking_overlaps(&scene, 30_000, 20, &what);
+            println!(
+                "{what}: reported δ/r {reported:.3e}, sampled {found:.3e}, {contacts} contacts"
+            );
+            assert!(
+                reported < scene.physics.overlap_warn,
+                "{what}: δ/r {reported}"
+            );
+            // The rods must have landed on the base and on each other for this to test
+            // anything: more contacts than rods.
+            assert!(contacts > 48 && found > 0.0, "{what}: {contacts} contacts");
+        }
+    }
+}
+
+#[test]
+fn frictionless_contacts_carry_no_tangential_force() {
+    // μ = 0 (dense_packing without friction): every contact force of a settling ζ = 3 rod
+    // pile lies along the reference geometry's normal, to the round-off of one product
+    // (F = f n: 1e-15 relative; bound 1e-12), and no tangential spring is ever kept.
+    let scene = dense_packing(48, 3.0, false, 4);
+    assert_eq!(scene.physics.contact.mu, 0.0);
+    let mut e = engine(&scene);
+    let mut checked = 0;
+    for _ in 0..600 {
+        e.step(100, true).expect("steps");
+        let state = e.state();
+        assert_finite(&state, "μ = 0 pile");
+        assert!(state.springs.is_empty(), "{} springs", state.springs.len());
+        for c in e.contacts() {
+            let i = c.i as usize;
+            let (a, u_i) = (scene.shape_of(i), axis_of(state.orientations[i]));
+            let (x_j, u_j, h_j, r_j) = match Partner::decode(c.j) {
+                Partner::Particle(j) => {
+                    let b = scene.shape_of(j as usize);
+                    (
+                        state.positions[j as usize],
+                        axis_of(state.orientations[j as usize]),
+                        0.5 * b.core_length,
+                        b.radius,
+                    )
+                }
+                Partner::Base(k) => {
+                    let b = &scene.base[k as usize];
+                    (b.centre, DVec3::X, 0.0, b.radius)
+                }
+                Partner::Wall(_) => {
+                    // The wall's normal is y exactly.
+                    assert!(c.force.x == 0.0 && c.force.z == 0.0, "{c:?}");
+                    continue;
+                }
+            };
+            let d0 = minimum_image(
+                state.positions[i] - x_j,
+                scene.physics.box_size,
+                scene.physics.periodic,
+            );
+            let g = segment_contact(d0, u_i, 0.5 * a.core_length, a.radius, u_j, h_j, r_j)
+                .expect("a recorded contact overlaps");
+            let tangential = c.force - c.force.dot(g.normal) * g.normal;
+            assert!(
+                tangential.length() <= 1e-12 * c.force.length(),
+                "step {}: F_t {tangential} of F {}",
+                state.step,
+                c.force
+            );
+            checked += 1;
+        }
+    }
+    assert!(checked > 500, "too few contacts to be a test: {checked}");
+}
+
+/// A ζ = 3 rod lying on the wall along a slope of θ, at its static normal overlap
+/// δ = m g cos θ / (2 k_n) per end, at rest: the normal force starts at its final value,
+/// and the tangential springs load from zero to m g sin θ.
+fn rod_on_slope(theta_deg: f64, mu: f64) -> Scene {
+    let shape = paper_shape(3.0);
+    let law = paper_law(shape.mass(), 0.88, mu);
+    let delta = shape.mass() * theta_deg.to_radians().cos() / (2.0 * law.k_n);
+    let rod = Placement::at(DVec3::new(1.0, shape.radius - delta, 1.0), DVec3::X);
+    let mut scene = free_scene(vec![shape], &[(0, rod)], law, 2.0);
+    scene.physics.gravity = chute_gravity(theta_deg);
+    scene.physics.wall_y = Some(0.0);
+    scene
+}
+
+#[test]
+fn friction_mu_10_never_reaches_the_coulomb_cap_on_a_30_degree_slope() {
+    // The friction at the wall acts r below the centre, so its torque shifts the normal
+    // load to the front end: N_back = (m g/2)(cos θ − sin θ r/h), and the back end needs
+    // F_t/N = tan θ / (1 − tan θ r/h) (r/h = 1/2 for ζ = 3), and twice the load while the
+    // springs overshoot: 2.7 at 30°, but at 45° and 60° the back end lifts (0 and < 0) and
+    // the cap binds there even at μ = 10 (seen). At 30° and μ = 10 the rod sticks with the
+    // cap well above the load, so the run
+    // is bit for bit the run at μ = 10⁶ (a cap that bound even once would change it); at
+    // μ = 0.5 the same rod slides (the test can tell). The springs stay finite and bounded:
+    // each end carries half the slope load, ξ_eq = m g sin θ / (2 k_t); a linear spring
+    // loaded from zero overshoots its static value at most twice (undamped step response),
+    // so |ξ| ≤ 2 ξ_eq at every step; at rest k_t Σξ balances m g sin θ to 1e-6 (as in
+    // `resting_rod_sticks_below_friction_angle`).
+    let theta = 30.0f64;
+    let run = |mu: f64| {
+        let scene = rod_on_slope(theta, mu);
+        let mut e = engine(&scene);
+        let mut largest = 0.0f64;
+        for k in 0..20_000 {
+            e.step(if k < 2000 { 1 } else { 10 }, false)
+                .expect("steps");
+            let s = e.state();
+            assert_finite(&s, "μ = 10 slope");
+            largest = largest.max(s.springs.iter().map(|sp| sp.xi.length()).fold(0.0, f64::max));
+        }
+        (e.state(), largest, scene)
+    };
+    let (stuck, largest, scene) = run(10.0);
+    let (unbounded, _, _) = run(1e6);
+    assert_eq!(stuck, unbounded, "the cap bound at μ = 10");
+    let (sliding, _, _) = run(0.5);
+    assert!(
+        sliding.velocities[0].x > 0.1,
+        "at μ = 0.5 the rod must slide: {}",
+        sliding.velocities[0]
+    );
+    let xi_eq =
+        paper_shape(3.0).mass() * theta.to_radians().sin() / (2.0 * scene.physics.contact.k_t);
+    println!("μ = 10: largest |ξ| = {:.4} ξ_eq", largest / xi_eq);
+    assert!(largest <= 2.0 * xi_eq, "|ξ| {largest:e} vs ξ_eq {xi_eq:e}");
+    assert_eq!(stuck.springs.len(), 2);
+    let total: f64 = stuck.springs.iter().map(|sp| sp.xi.x).sum();
+    assert!(
+        (total - 2.0 * xi_eq).abs() < 1e-6 * xi_eq,
+        "Σξ {total:e} vs {:e}",
+        2.0 * xi_eq
+    );
+    assert!(stuck.velocities[0].length() < 1e-9, "{}", stuck.velocities[0]);
+}
+
+/// Total energy of an elastic frictionless scene without gravity: kinetic energy plus
+/// k_n δ²/2 = |F|²/(2 k_n) per recorded contact (F = k_n δ n exactly at e_n = 1, μ = 0).
+fn elastic_energy(e: &mut chute_cpu::CpuEngine, k_n: f64) -> f64 {
+    kinetic(e)
+        + e.contacts()
+            .iter()
+            .map(|c| c.force.length_squared() / (2.0 * k_n))
+            .sum::<f64>()
+}
+
+#[test]
+fn elastic_spheres_conserve_energy_over_a_million_steps() {
+    // Six spheres (e_n = 1, μ = 0) in a periodic box of side 4 l, no gravity, random
+    // velocities: 10⁶ steps (2×10⁴ t_c) of repeated binary collisions. Velocity Verlet is
+    // symplectic: between collisions the energy is exact; each collision leaves an error
+    // of O((π Δt/t_c)²) = 4e-3 of the pair's energy at most (the force's kink at δ = 0 is
+    // met at a random phase of the step, `rod_collisions_conserve_momentum_and_elastic_energy`
+    // measures < 7e-4), with either sign. The bound is N_c × 4e-3 / 10 ... see below.
+    let shape = paper_shape(1.0);
+    let mut rng = SplitMix64::new(11);
+    let side = 4.0 * PAPER_LENGTH;
+    let particles: Vec<(u16, Placement)> = (0..6)
+        .map(|k| {
+            let p = DVec3::new(
+                (k % 3) as f64 + 0.5,
+                (k / 3) as f64 + 0.5,
+                0.5 + 0.3 * (k % 2) as f64,
+            ) * DVec3::new(side / 3.0, side / 2.0, side);
+            (0, Placement::at(p, DVec3::X).moving(rng.vector(0.2)))
+        })
+        .collect();
+    let mut scene = free_scene(
+        vec![shape.clone()],
+        &particles,
+        paper_law(shape.mass(), 1.0, 0.0),
+        side,
+    );
+    scene.physics.periodic = [true; 3];
+    let k_n = scene.physics.contact.k_n;
+    let mut e = engine(&scene);
+    e.step(1, true).expect("step");
+    assert!(e.contacts().is_empty(), "the start must be free of overlaps");
+    let e0 = elastic_energy(&mut e, k_n);
+    let (mut collisions, mut touching) = (0u64, std::collections::BTreeSet::new());
+    let mut worst = 0.0f64;
+    for _ in 0..100_000 {
+        e.step(10, true).expect("steps");
+        let now: std::collections::BTreeSet<(u32, u32)> =
+            e.contacts().iter().map(|c| (c.i, c.j)).collect();
+        collisions += now.difference(&touching).count() as u64;
+        touching = now;
+        worst = worst.max((elastic_energy(&mut e, k_n) / e0 - 1.0).abs());
+    }
+    let drift = elastic_energy(&mut e, k_n) / e0 - 1.0;
+    println!("{collisions} collisions, drift {drift:e}, largest excursion {worst:e}");
+    assert_eq!(e.state().step, 1_000_001);
+    assert!(collisions > 100, "too few collisions to be a test: {collisions}");
+    assert!(drift.abs() < 1e-3, "drift {drift:e} after {collisions} collisions");
+}
+
+/// A head-on collision along x of two equal particles of aspect ratio ζ (rods side by side,
+/// axes along z), relative speed `v_rel`, surfaces 0.01 r apart, at Δt = t_c / `divisor`.
+fn head_on_pair(zeta: f64, e_n: f64, v_rel: f64, divisor: f64) -> Scene {
+    let s = paper_shape(zeta);
+    let gap = 0.005 * s.radius;
+    let v = DVec3::new(0.5 * v_rel, 0.0, 0.0);
+    let a = Placement::at(DVec3::new(1.0 - s.radius - gap, 1.0, 1.0), DVec3::Z).moving(v);
+    let b = Placement::at(DVec3::new(1.0 + s.radius + gap, 1.0, 1.0), DVec3::Z).moving(-v);
+    let mut scene = two_particles(zeta, zeta, e_n, 0.0, a, b);
+    scene.physics.dt = scene.physics.contact_time() / divisor;
+    scene
+}
+
+/// Restitution −v_rel,x(after) / v_rel,x(before) of a head-on pair, after the contact has
+/// ended and 10 t_c more have passed without a new one (no sticking).
+fn rebound(scene: &Scene, v_rel: f64) -> f64 {
+    let mut e = engine(scene);
+    let divisor = scene.physics.contact_time() / scene.physics.dt;
+    assert!(collide(&mut e, (20.0 * divisor) as u64) > 0, "no contact");
+    let after = e.state();
+    assert_finite(&after, "rebound");
+    e.step((10.0 * divisor) as u64, true).expect("apart");
+    assert!(e.contacts().is_empty(), "the pair stuck together");
+    let apart = e.state();
+    // Moving apart: the gap grows at the rebound speed.
+    let gap = |s: &State| (s.positions[1] - s.positions[0]).x;
+    assert!(gap(&apart) > gap(&after));
+    (after.velocities[1] - after.velocities[0]).x / v_rel
+}
+
+#[test]
+fn strongly_damped_impacts_rebound_at_e_n_0_05() {
+    // e_n = 0.05: γ_n Δt = −2 ln(e_n) Δt/t_c = 0.12 at t_c/50. The dashpot force jumps
+    // from 0 to γ_n m_r v at the onset and is met at a random phase of the step, and the
+    // exit step may miss up to one step of it: |e − e_n| ≤ γ_n Δt (1 + e_n) to first order
+    // (10% margin for the second-order terms). At t_c/50 that allows 0.14, more than e_n
+    // itself, so the default Δt can only be required to rebound (no sticking, e > 0) within
+    // that bound; at t_c/2000 the bound is 3.4e-3, 7% of e_n. Spheres, ζ = 3 and ζ = 10
+    // rods side by side.
+    // The error must also vanish to first order: Δt 40 times smaller, the error at least 20
+    // times smaller (first order gives 40, a non-converging scheme 1).
+    for zeta in [1.0, 3.0, 10.0] {
+        let mut errors = Vec::new();
+        for divisor in [50.0, 2000.0] {
+            let scene = head_on_pair(zeta, 0.05, 0.2, divisor);
+            let e = rebound(&scene, 0.2);
+            errors.push((e - 0.05).abs());
+            let bound = 1.1 * -2.0 * 0.05f64.ln() / divisor * 1.05;
+            println!("ζ {zeta}, t_c/{divisor}: e = {e:.5}, bound ±{bound:.4}");
+            assert!(e > 0.0, "ζ {zeta} t_c/{divisor}: e = {e}");
+            assert!(
+                (e - 0.05).abs() < bound,
+                "ζ {zeta} t_c/{divisor}: e = {e}, bound {bound}"
+            );
+        }
+        assert!(errors[1] < errors[0] / 20.0, "ζ {zeta}: errors {errors:?}");
+    }
+}
+
+#[test]
+fn head_on_impacts_at_100_times_the_flow_speed_report_or_stop_at_the_overlap_guard() {
+    // Impact speed 100 sqrt(g l) = 35: the linear spring's peak overlap is
+    // δ* = (v/ω_d) e^(−β t*) sin(ω_d t*), tan(ω_d t*) = ω_d/β (β = γ_n/2,
+    // ω_d = π/t_c), scale-free in v: δ*/r = 0.30 for spheres (r = l/2).
+    let v_rel = 100.0 * PAPER_LENGTH.sqrt();
+    let peak = |scene: &Scene| {
+        let law = &scene.physics.contact;
+        let t_c = scene.physics.contact_time();
+        let (beta, omega) = (0.5 * law.gamma_n, std::f64::consts::PI / t_c);
+        let t = (omega / beta).atan() / omega;
+        v_rel / omega * (-beta * t).exp() * (omega * t).sin() / scene.physics.shapes[0].radius
+    };
+    // Spheres: above overlap_warn (the run loop warns), below overlap_stop: the engine
+    // reports the peak, sampled at the steps, to (ω_d Δt)²/8 = 5e-4 of it, plus the
+    // Verlet phase error O((ω Δt)²/24) = 2e-4: bound 2e-3. The law is linear, so the
+    // restitution is e_n as at any speed (bound 1.1 γ_n Δt, `collisions.rs`).
+    let scene = head_on_pair(1.0, 0.88, v_rel, 50.0);
+    let mut e = engine(&scene);
+    assert!(collide(&mut e, 1000) > 0);
+    let reported = e.take_max_overlap();
+    let expected = peak(&scene);
+    println!("spheres at {v_rel:.1}: δ/r {reported:.4}, closed form {expected:.4}");
+    assert!(
+        reported > scene.physics.overlap_warn && reported < scene.physics.overlap_stop,
+        "δ/r {reported}"
+    );
+    assert!((reported / expected - 1.0).abs() < 2e-3, "{reported} vs {expected}");
+    let st = e.state();
+    assert_finite(&st, "fast spheres");
+    let restitution = (st.velocities[1] - st.velocities[0]).x / v_rel;
+    let gamma_dt = -2.0 * 0.88f64.ln() / 50.0;
+    assert!((restitution - 0.88).abs() < 1.1 * gamma_dt, "e = {restitution}");
+
+    // Thinner rods: δ*/r grows as ζ (the same δ*, r = l/(2ζ)): 1.19 at ζ = 4, 2.97 at
+    // ζ = 10, where the cores would pass through each other (δ > 2r). The engine must stop
+    // at overlap_stop = 0.9 with a blow-up naming the step (the one where δ crossed 0.9 r),
+    // the particle and the remedy; up to that step the state is finite.
+    for zeta in [4.0, 10.0] {
+        let scene = head_on_pair(zeta, 0.88, v_rel, 50.0);
+        let expected = peak(&scene);
+        assert!(expected > scene.physics.overlap_stop, "{expected}");
+        let mut e = engine(&scene);
+        let mut last = e.state();
+        let error = loop {
+            match e.step(1, false) {
+                Ok(()) => last = e.state(),
+                Err(err) => break err,
+            }
+            assert!(last.step < 1000, "no blow-up: δ/r {}", e.take_max_overlap());
+        };
+        assert_finite(&last, "fast rods before the guard");
+        match error {
+            EngineError::BlowUp {
+                step,
+                particle,
+                message,
+            } => {
+                println!("ζ {zeta} at {v_rel:.1}: {message} (step {step}, particle {particle})");
+                assert_eq!(step, last.step + 1, "{message}");
+                assert!(particle <= 1);
+                // δ reaches 0.9 r within the first half of the contact (25 steps).
+                assert!((1..=25).contains(&step), "step {step}");
+                assert!(
+                    message.contains("overlap_stop") && message.contains("time step"),
+                    "{message}"
+                );
+            }
+            other => panic!("expected a blow-up, got {other:?}"),
+        }
+    }
+    // With the guard raised above the peak (ζ = 4: 1.19 < 2, the cores do not cross) the
+    // same impact completes with finite values: the guard, not the arithmetic, stops it.
+    let mut scene = head_on_pair(4.0, 0.88, v_rel, 50.0);
+    let expected = peak(&scene);
+    scene.physics.overlap_stop = 2.0;
+    let mut e = engine(&scene);
+    assert!(collide(&mut e, 1000) > 0);
+    let reported = e.take_max_overlap();
+    assert!((reported / expected - 1.0).abs() < 2e-3, "{reported} vs {expected}");
+    let st = e.state();
+    assert_finite(&st, "fast rods, guard raised");
+    let restitution = (st.velocities[1] - st.velocities[0]).x / v_rel;
+    assert!((restitution - 0.88).abs() < 1.1 * gamma_dt, "e = {restitution}");
+}
+
+#[test]
+fn pile_compressed_to_random_close_packing_stays_finite_and_comes_to_rest() {
+    // 64 frictionless spheres on a lattice in a periodic cube at φ = 0.3, compressed
+    // affinely in 40 stages (box and positions scaled by 0.9937, each step adding at most
+    // 1.2% of r of overlap) with 2000 strongly damped steps (e_n = 0.2, 40 t_c) between
+    // stages, to φ = 0.64 (random close packing), then held for 10⁴ steps with the paper's
+    // e_n = 0.88: the forces stay finite, no overlap passes overlap_warn = 0.1 r, and the
+    // kinetic energy decays (the contacts only dissipate; nothing drives it).
+    let shape = paper_shape(1.0);
+    let n = 64;
+    let volume = 4.0 / 3.0 * std::f64::consts::PI * shape.radius.powi(3);
+    let side_at = |phi: f64| (n as f64 * volume / phi).cbrt();
+    let start = side_at(0.3);
+    let mut rng = SplitMix64::new(21);
+    // Random sequential addition (disorder: a quenched lattice would stay a lattice and
+    // jam at its own φ, 0.52 for a simple cubic one), 1% clear of contact.
+    let mut placed: Vec<DVec3> = Vec::new();
+    while placed.len() < n {
+        let p = DVec3::new(rng.range(0.0, start), rng.range(0.0, start), rng.range(0.0, start));
+        let clear = placed.iter().all(|q| {
+            minimum_image(p - *q, DVec3::splat(start), [true; 3]).length()
+                > 2.02 * shape.radius
+        });
+        if clear {
+            placed.push(p);
+        }
+    }
+    let particles: Vec<(u16, Placement)> =
+        placed.iter().map(|&p| (0, Placement::at(p, DVec3::X))).collect();
+    let mut scene = free_scene(
+        vec![shape.clone()],
+        &particles,
+        paper_law(shape.mass(), 0.2, 0.0),
+        start,
+    );
+    scene.physics.periodic = [true; 3];
+    let stages = 40;
+    let factor = (side_at(0.64) / start).powf(1.0 / stages as f64);
+    let mut state = scene.initial.clone();
+    let mut worst = 0.0f64;
+    for stage in 0..=stages {
+        if stage > 0 {
+            for p in &mut state.positions {
+                *p *= factor;
+            }
+            scene.physics.box_size *= factor;
+        }
+        scene.initial = state.clone();
+        // Quenched before each stage: only the compression's overlaps drive the motion.
+        scene.initial.velocities.fill(DVec3::ZERO);
+        let mut e = engine(&scene);
+        e.step(2000, false)
+            .unwrap_or_else(|err| panic!("stage {stage}: {err}"));
+        let o = e.take_max_overlap();
+        worst = worst.max(o);
+        state = e.state();
+        assert_finite(&state, "compression");
+    }
+    let phi = n as f64 * volume / scene.physics.box_size.element_product();
+    assert!((phi - 0.64).abs() < 1e-9, "φ = {phi}");
+    // The hold at e_n = 0.88.
+    scene.physics.contact = paper_law(shape.mass(), 0.88, 0.0);
+    scene.physics.dt = scene.physics.contact_time() / 50.0;
+    // Agitated at ±0.05 per component (0.15 sqrt(g l)), the packing must calm down.
+    for v in &mut state.velocities {
+        *v = rng.vector(0.05);
+    }
+    scene.initial = state;
+    let mut e = engine(&scene);
+    e.step(1, true).expect("step");
+    let contacts = e.contacts();
+    assert!(contacts.iter().all(|c| c.force.is_finite()));
+    let k0 = kinetic(&mut e);
+    let mut history = Vec::new();
+    for _ in 0..10 {
+        e.step(1000, false).expect("hold");
+        let k = kinetic(&mut e);
+        assert!(k.is_finite());
+        history.push(k / k0);
+    }
+    let kinetic_now = kinetic(&mut e);
+    println!("hold: K/K0 every 1000 steps {history:.2?}");
+    worst = worst.max(e.take_max_overlap());
+    e.step(1, true).expect("step");
+    assert!(e.contacts().iter().all(|c| c.force.is_finite()));
+    println!(
+        "φ = 0.64: {} contacts, largest δ/r {worst:.3e}, kinetic {k0:.3e} → {kinetic_now:.3e}",
+        contacts.len()
+    );
+    assert!(contacts.len() >= n, "{} contacts: not a packing", contacts.len());
+    assert!(worst < scene.physics.overlap_warn, "δ/r {worst}");
+    assert!(kinetic_now < k0, "{kinetic_now} vs {k0}");
+}
+
+/// Exact distance between core segments `x_i ± h u_i` and `x_j ± h u_j` (d0 = x_i − x_j)
+/// whose closest points lie on the boundary of the parameter square (segments that do not
+/// cross, such as nearly parallel ones in one plane): the least of the four end-point to
+/// segment distances, each a clamped projection, well conditioned at any angle.
+fn end_point_distance(d0: DVec3, u_i: DVec3, u_j: DVec3, h: f64) -> f64 {
+    let to_segment = |p: DVec3, u: DVec3| (p - p.dot(u).clamp(-h, h) * u).length();
+    [-h, h]
+        .iter()
+        .flat_map(|&s| {
+            [
+                to_segment(d0 + s * u_i, u_j),
+                to_segment(-d0 + s * u_j, u_i),
+            ]
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+#[test]
+fn nearly_parallel_rods_sliding_for_1e5_steps_keep_a_continuous_force() {
+    // Rod j (ζ = 3) lies on rod i, which lies on the wall; gravity −y, e_n = 1, μ = 0; j's
+    // axis is tilted by 1e-6 rad in the vertical plane (the parallel threshold of the
+    // geometry, sin² = 1e-12) and j slides along x at 0.019 across 80% of i's core in 10⁵
+    // steps, so the closest core points move from one end of the overlap to the other and
+    // j rocks about its contact (a V-shaped potential in its tilt: the angle stays ~1e-6,
+    // crossing the threshold both ways).
+    // Asserted at every step: (1) the pair force is k_n δ with δ within h sin θ of the
+    // exact overlap 2r − dist (`end_point_distance`): the closest-point and parallel
+    // branches put the point anywhere on the overlap, whose distances differ by at most
+    // h sin θ (`force_is_continuous_through_parallel`), and no more, so the force never
+    // jumps by more than k_n h sin θ beyond what the motion changes; (2) finite values,
+    // j stays on i; (3) total energy (kinetic + m g y + k_n δ²/2 per contact) conserved.
+    let shape = paper_shape(3.0);
+    let (r, h, m) = (shape.radius, 0.5 * shape.core_length, shape.mass());
+    let law = paper_law(m, 1.0, 0.0);
+    let (k_n, g) = (law.k_n, 1.0);
+    let steps = 100_000u64;
+    let speed = 0.8 * 2.0 * h / (steps as f64 * law_dt(&law, m));
+    let eps = 1e-6f64;
+    let y_i = r - m * g / k_n; // the wall carries 2 m g on two ends
+    let y_j = y_i + 2.0 * r - m * g / k_n;
+    let i = Placement::at(DVec3::new(1.0, y_i, 1.0), DVec3::X);
+    let j = Placement::at(
+        DVec3::new(1.0 - 0.8 * h, y_j, 1.0),
+        DVec3::new(eps.cos(), eps.sin(), 0.0),
+    )
+    .moving(DVec3::new(speed, 0.0, 0.0));
+    let mut scene = free_scene(vec![shape.clone()], &[(0, i), (0, j)], law, 2.0);
+    scene.physics.gravity = DVec3::new(0.0, -g, 0.0);
+    scene.physics.wall_y = Some(0.0);
+    let mut e = engine(&scene);
+    let energy = |e: &mut chute_cpu::CpuEngine, s: &State| {
+        kinetic(e)
+            + s.positions.iter().map(|p| m * g * p.y).sum::<f64>()
+            + e.contacts()
+                .iter()
+                .map(|c| c.force.length_squared() / (2.0 * k_n))
+                .sum::<f64>()
+    };
+    e.step(1, true).expect("step");
+    let s0 = e.state();
+    let e0 = energy(&mut e, &s0);
+    let sliding = 0.5 * m * speed * speed;
+    let (mut worst_gap, mut worst_energy, mut largest_jump, mut below) =
+        (0.0f64, 0.0f64, 0.0f64, 0u64);
+    let mut apart = 0u64;
+    let mut previous: Option<f64> = None;
+    for _ in 1..steps {
+        e.step(1, true).expect("step");
+        let s = e.state();
+        assert_finite(&s, "sliding rods");
+        let pair: Vec<ContactRecord> = e
+            .contacts()
+            .into_iter()
+            .filter(|c| matches!(Partner::decode(c.j), Partner::Particle(_)))
+            .collect();
+        if pair.is_empty() {
+            // An elastic rod rocking on another bounces off it now and then.
+            apart += 1;
+            previous = None;
+            worst_energy = worst_energy.max((energy(&mut e, &s) - e0).abs() / sliding);
+            continue;
+        }
+        assert_eq!(pair.len(), 1);
+        let (u_i, u_j) = (axis_of(s.orientations[0]), axis_of(s.orientations[1]));
+        let sin = u_i.cross(u_j).length();
+        below += u64::from(sin * sin < 1e-12);
+        let exact = 2.0 * r - end_point_distance(s.positions[0] - s.positions[1], u_i, u_j, h);
+        let delta = pair[0].force.length() / k_n;
+        let allowed = h * sin + 1e-15;
+        assert!(
+            (delta - exact).abs() <= allowed,
+            "step {}: δ {delta:e} vs exact {exact:e}, allowed {allowed:e}",
+            s.step
+        );
+        worst_gap = worst_gap.max((delta - exact).abs() / (h * sin).max(1e-300));
+        if let Some(p) = previous {
+            largest_jump = largest_jump.max((delta - p).abs() / delta);
+        }
+        previous = Some(delta);
+        worst_energy = worst_energy.max((energy(&mut e, &s) - e0).abs() / sliding);
+    }
+    let end = e.state();
+    let travelled = end.positions[1].x - s0.positions[1].x;
+    println!(
+        "near-parallel: {apart} steps apart, steps below the threshold {below}, |δ − exact| ≤ {worst_gap:.3} h sin θ, \
+         largest step change of F {largest_jump:.3e} of F, energy error {worst_energy:.3e} of the sliding energy, travelled {:.3} of 2h",
+        travelled / (2.0 * h)
+    );
+    assert!(below > 0 && below < steps, "the threshold must be crossed: {below}");
+    assert!((travelled / (1.6 * h) - 1.0).abs() < 0.05, "travelled {travelled}");
+    assert!(worst_energy < 1e-2, "energy error {worst_energy:e} of the sliding energy");
+}
+
+/// Δt = t_c/50 of `law` for particles of mass `m` (as `free_scene` sets it).
+fn law_dt(law: &chute_model::contact::ContactLaw, m: f64) -> f64 {
+    chute_model::contact::damping::contact_time(law.k_n, law.e_n, m / 2.0) / 50.0
+}
