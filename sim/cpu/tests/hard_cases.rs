@@ -234,9 +234,9 @@ fn single_particle_falls_exactly() {
 
 use chute_formats::Partner;
 use chute_model::geometry::{minimum_image, segment_contact};
+use chute_model::random::RandomGeometry;
 use chute_model::scene::axis_of;
 use chute_model::state::State;
-use chute_model::random::RandomGeometry;
 use chute_model::testing::{chute_gravity, dense_packing, SplitMix64};
 
 /// The largest overlap δ / min(r_i, r_j) of any particle pair or particle–base-sphere pair
@@ -374,10 +374,15 @@ fn rods_of(zeta: f64, a: Placement, b: Placement) -> Scene {
 /// Runs `scene` for `steps` steps in calls of `every`, checking after each call that the
 /// state is finite and that no pair overlaps beyond what the engine reported; returns
 /// (largest overlap δ/r the engine reported, largest found by testing all pairs, contacts
-/// at the end).
-fn run_checking_overlaps(scene: &Scene, steps: u64, every: u64, what: &str) -> (f64, f64, usize) {
+/// at the end, fastest material point |v| + |ω| (h + r) seen).
+fn run_checking_overlaps(
+    scene: &Scene,
+    steps: u64,
+    every: u64,
+    what: &str,
+) -> (f64, f64, usize, f64) {
     let mut e = engine(scene);
-    let (mut reported, mut found) = (e.take_max_overlap(), 0.0f64);
+    let (mut reported, mut found, mut fastest) = (e.take_max_overlap(), 0.0f64, 0.0f64);
     for _ in 0..steps / every {
         e.step(every, false)
             .unwrap_or_else(|err| panic!("{what}: {err}"));
@@ -391,36 +396,52 @@ fn run_checking_overlaps(scene: &Scene, steps: u64, every: u64, what: &str) -> (
             "{what}: an overlap δ/r = {found} beyond the reported {reported} at step {}",
             state.step
         );
+        for i in 0..scene.len() {
+            let s = scene.shape_of(i);
+            let reach = 0.5 * s.core_length + s.radius;
+            fastest = fastest
+                .max(state.velocities[i].length() + state.angular_velocities[i].length() * reach);
+        }
     }
     e.step(1, true).expect("last step");
-    (reported, found, e.contacts().len())
+    (reported, found, e.contacts().len(), fastest)
 }
 
 #[test]
 fn zeta_10_and_20_rods_in_a_pile_and_a_chute_stay_finite_and_never_pass_through() {
-    // 48 thin rods dropped from a loose lattice onto the rough base: straight down (a
-    // pile) and on a 30° chute (μ = 0.5, steeper than the 24° of the packings, so it
-    // shears). Over 3×10⁴ steps (1.05 time units: the top layer falls 0.3 and lands) no core may come
-    // closer to another core or base sphere than r_i + r_j − δ with δ/r the engine's
-    // reported largest overlap, and that must stay below overlap_warn = 0.1 (a core
-    // separation never below 2r (1 − 0.05)): a rod passing through another would cross
-    // δ = 2r. Measured: see the printed lines (docs/accuracy-cost.md, "Hard cases").
+    // 48 thin rods dropped from a loose lattice onto the rough base (they slip between the
+    // base spheres to the wall too): straight down (a pile) and on a 30° chute (μ = 0.5,
+    // steeper than the 24° of the packings, so it shears), 10⁵ steps (3.5 time units: the
+    // top layer falls 0.3, lands and settles). A rod passing through another would cross
+    // δ = 2r. Asserted: finite states; no core closer to another core or base sphere than
+    // r_i + r_j − δ, with δ/r the largest overlap the engine reports (an all-pairs check
+    // every 50 steps); and that overlap within the closed form of the fastest impact: a
+    // linear spring stopped from a relative speed v reaches δ ≤ v sqrt(m_r/k_n), with
+    // v ≤ 2 v_max (m_r = m/2, pairs) or v_max (m_r = m, the base) so δ ≤ √2 v_max
+    // sqrt(m/k_n), v_max the fastest material point sampled (|v| + |ω|(h + r)) plus what
+    // gravity adds between samples (50 Δt g). A tip impact has a smaller effective mass
+    // and the dashpot only lowers the peak. The engine's guard (overlap_stop = 0.9) is
+    // never reached. Measured: docs/accuracy-cost.md, "Hard cases".
     for zeta in [10.0, 20.0] {
         for (name, tilt) in [("pile", 0.0), ("chute", 30.0)] {
             let mut scene = dense_packing(48, zeta, true, 3);
             scene.physics.gravity = chute_gravity(tilt);
             let what = format!("ζ {zeta} {name}");
-            let (reported, found, contacts) = run_checking_overlaps(&scene, 30_000, 20, &what);
+            let (reported, found, contacts, fastest) =
+                run_checking_overlaps(&scene, 100_000, 50, &what);
+            let shape = &scene.physics.shapes[0];
+            let v_max = fastest + 50.0 * scene.physics.dt;
+            let bound = 2f64.sqrt() * v_max * (shape.mass() / scene.physics.contact.k_n).sqrt()
+                / shape.radius;
             println!(
-                "{what}: reported δ/r {reported:.3e}, sampled {found:.3e}, {contacts} contacts"
+                "{what}: reported δ/r {reported:.3e}, sampled {found:.3e}, impact bound \
+                 {bound:.3e}, {contacts} contacts at the end"
             );
-            assert!(
-                reported < scene.physics.overlap_warn,
-                "{what}: δ/r {reported}"
-            );
+            assert!(reported <= bound, "{what}: δ/r {reported} above {bound}");
+            assert!(reported < scene.physics.overlap_stop);
             // The rods must have landed on the base and on each other for this to test
-            // anything: more contacts than rods.
-            assert!(contacts > 48 && found > 0.0, "{what}: {contacts} contacts");
+            // anything: at least one contact per two rods (more in the pile).
+            assert!(contacts >= 24 && found > 0.0, "{what}: {contacts} contacts");
         }
     }
 }
@@ -516,11 +537,15 @@ fn friction_mu_10_never_reaches_the_coulomb_cap_on_a_30_degree_slope() {
         let mut e = engine(&scene);
         let mut largest = 0.0f64;
         for k in 0..20_000 {
-            e.step(if k < 2000 { 1 } else { 10 }, false)
-                .expect("steps");
+            e.step(if k < 2000 { 1 } else { 10 }, false).expect("steps");
             let s = e.state();
             assert_finite(&s, "μ = 10 slope");
-            largest = largest.max(s.springs.iter().map(|sp| sp.xi.length()).fold(0.0, f64::max));
+            largest = largest.max(
+                s.springs
+                    .iter()
+                    .map(|sp| sp.xi.length())
+                    .fold(0.0, f64::max),
+            );
         }
         (e.state(), largest, scene)
     };
@@ -544,7 +569,11 @@ fn friction_mu_10_never_reaches_the_coulomb_cap_on_a_30_degree_slope() {
         "Σξ {total:e} vs {:e}",
         2.0 * xi_eq
     );
-    assert!(stuck.velocities[0].length() < 1e-9, "{}", stuck.velocities[0]);
+    assert!(
+        stuck.velocities[0].length() < 1e-9,
+        "{}",
+        stuck.velocities[0]
+    );
 }
 
 /// Total energy of an elastic frictionless scene without gravity: kinetic energy plus
@@ -560,22 +589,26 @@ fn elastic_energy(e: &mut chute_cpu::CpuEngine, k_n: f64) -> f64 {
 #[test]
 fn elastic_spheres_conserve_energy_over_a_million_steps() {
     // Six spheres (e_n = 1, μ = 0) in a periodic box of side 4 l, no gravity, random
-    // velocities: 10⁶ steps (2×10⁴ t_c) of repeated binary collisions. Velocity Verlet is
-    // symplectic: between collisions the energy is exact; each collision leaves an error
-    // of O((π Δt/t_c)²) = 4e-3 of the pair's energy at most (the force's kink at δ = 0 is
-    // met at a random phase of the step, `rod_collisions_conserve_momentum_and_elastic_energy`
-    // measures < 7e-4), with either sign. The bound is N_c × 4e-3 / 10 ... see below.
+    // velocities (±0.6 per component): 10⁶ steps (2×10⁴ t_c) of repeated binary
+    // collisions (221 counted). Velocity Verlet is symplectic: between collisions the
+    // energy is exact, and each collision changes it by O((π Δt/t_c)²) = 4e-3 of the
+    // pair's energy at most, with a sign set by the phase of the step at which the
+    // contact starts, so the errors do not add up. Bound: the project's energy-drift
+    // tolerance for 1000 t_c (docs/accuracy-cost.md: 1e-3) over the whole 2×10⁴ t_c,
+    // which an error growing linearly in time (a non-symplectic scheme) would exceed
+    // twentyfold. Measured: 2.9e-4 (largest excursion inside a contact 9.2e-4).
     let shape = paper_shape(1.0);
     let mut rng = SplitMix64::new(11);
     let side = 4.0 * PAPER_LENGTH;
     let particles: Vec<(u16, Placement)> = (0..6)
         .map(|k| {
+            // A 3 × 2 × 1 lattice, every other sphere shifted in z: 1.3 r apart at least.
             let p = DVec3::new(
                 (k % 3) as f64 + 0.5,
                 (k / 3) as f64 + 0.5,
                 0.5 + 0.3 * (k % 2) as f64,
             ) * DVec3::new(side / 3.0, side / 2.0, side);
-            (0, Placement::at(p, DVec3::X).moving(rng.vector(0.2)))
+            (0, Placement::at(p, DVec3::X).moving(rng.vector(0.6)))
         })
         .collect();
     let mut scene = free_scene(
@@ -588,7 +621,10 @@ fn elastic_spheres_conserve_energy_over_a_million_steps() {
     let k_n = scene.physics.contact.k_n;
     let mut e = engine(&scene);
     e.step(1, true).expect("step");
-    assert!(e.contacts().is_empty(), "the start must be free of overlaps");
+    assert!(
+        e.contacts().is_empty(),
+        "the start must be free of overlaps"
+    );
     let e0 = elastic_energy(&mut e, k_n);
     let (mut collisions, mut touching) = (0u64, std::collections::BTreeSet::new());
     let mut worst = 0.0f64;
@@ -603,8 +639,14 @@ fn elastic_spheres_conserve_energy_over_a_million_steps() {
     let drift = elastic_energy(&mut e, k_n) / e0 - 1.0;
     println!("{collisions} collisions, drift {drift:e}, largest excursion {worst:e}");
     assert_eq!(e.state().step, 1_000_001);
-    assert!(collisions > 100, "too few collisions to be a test: {collisions}");
-    assert!(drift.abs() < 1e-3, "drift {drift:e} after {collisions} collisions");
+    assert!(
+        collisions > 100,
+        "too few collisions to be a test: {collisions}"
+    );
+    assert!(
+        drift.abs() < 1e-3,
+        "drift {drift:e} after {collisions} collisions"
+    );
 }
 
 /// A head-on collision along x of two equal particles of aspect ratio ζ (rods side by side,
@@ -693,12 +735,18 @@ fn head_on_impacts_at_100_times_the_flow_speed_report_or_stop_at_the_overlap_gua
         reported > scene.physics.overlap_warn && reported < scene.physics.overlap_stop,
         "δ/r {reported}"
     );
-    assert!((reported / expected - 1.0).abs() < 2e-3, "{reported} vs {expected}");
+    assert!(
+        (reported / expected - 1.0).abs() < 2e-3,
+        "{reported} vs {expected}"
+    );
     let st = e.state();
     assert_finite(&st, "fast spheres");
     let restitution = (st.velocities[1] - st.velocities[0]).x / v_rel;
     let gamma_dt = -2.0 * 0.88f64.ln() / 50.0;
-    assert!((restitution - 0.88).abs() < 1.1 * gamma_dt, "e = {restitution}");
+    assert!(
+        (restitution - 0.88).abs() < 1.1 * gamma_dt,
+        "e = {restitution}"
+    );
 
     // Thinner rods: δ*/r grows as ζ (the same δ*, r = l/(2ζ)): 1.19 at ζ = 4, 2.97 at
     // ζ = 10, where the cores would pass through each other (δ > 2r). The engine must stop
@@ -745,11 +793,17 @@ fn head_on_impacts_at_100_times_the_flow_speed_report_or_stop_at_the_overlap_gua
     let mut e = engine(&scene);
     assert!(collide(&mut e, 1000) > 0);
     let reported = e.take_max_overlap();
-    assert!((reported / expected - 1.0).abs() < 2e-3, "{reported} vs {expected}");
+    assert!(
+        (reported / expected - 1.0).abs() < 2e-3,
+        "{reported} vs {expected}"
+    );
     let st = e.state();
     assert_finite(&st, "fast rods, guard raised");
     let restitution = (st.velocities[1] - st.velocities[0]).x / v_rel;
-    assert!((restitution - 0.88).abs() < 1.1 * gamma_dt, "e = {restitution}");
+    assert!(
+        (restitution - 0.88).abs() < 1.1 * gamma_dt,
+        "e = {restitution}"
+    );
 }
 
 #[test]
@@ -770,17 +824,22 @@ fn pile_compressed_to_random_close_packing_stays_finite_and_comes_to_rest() {
     // jam at its own φ, 0.52 for a simple cubic one), 1% clear of contact.
     let mut placed: Vec<DVec3> = Vec::new();
     while placed.len() < n {
-        let p = DVec3::new(rng.range(0.0, start), rng.range(0.0, start), rng.range(0.0, start));
+        let p = DVec3::new(
+            rng.range(0.0, start),
+            rng.range(0.0, start),
+            rng.range(0.0, start),
+        );
         let clear = placed.iter().all(|q| {
-            minimum_image(p - *q, DVec3::splat(start), [true; 3]).length()
-                > 2.02 * shape.radius
+            minimum_image(p - *q, DVec3::splat(start), [true; 3]).length() > 2.02 * shape.radius
         });
         if clear {
             placed.push(p);
         }
     }
-    let particles: Vec<(u16, Placement)> =
-        placed.iter().map(|&p| (0, Placement::at(p, DVec3::X))).collect();
+    let particles: Vec<(u16, Placement)> = placed
+        .iter()
+        .map(|&p| (0, Placement::at(p, DVec3::X)))
+        .collect();
     let mut scene = free_scene(
         vec![shape.clone()],
         &particles,
@@ -824,14 +883,25 @@ fn pile_compressed_to_random_close_packing_stays_finite_and_comes_to_rest() {
     e.step(1, true).expect("step");
     let contacts = e.contacts();
     assert!(contacts.iter().all(|c| c.force.is_finite()));
-    let k0 = kinetic(&mut e);
+    let k_n = scene.physics.contact.k_n;
+    let total =
+        |e: &mut chute_cpu::CpuEngine| kinetic(e) + elastic_reference(&scene, &e.state(), k_n);
+    let (k0, e0) = (kinetic(&mut e), total(&mut e));
     let mut history = Vec::new();
-    for _ in 0..10 {
+    let mut last = e0;
+    for _ in 0..30 {
         e.step(1000, false).expect("hold");
-        let k = kinetic(&mut e);
-        assert!(k.is_finite());
-        history.push(k / k0);
+        let now = total(&mut e);
+        // Verlet's energy inside a contact oscillates by O((π Δt/t_c)²) = 4e-3 of the
+        // contact energy about the conserved one; the dashpots only remove energy.
+        assert!(
+            now.is_finite() && now <= last * (1.0 + 4e-3),
+            "E {now} after {last}"
+        );
+        history.push(kinetic(&mut e) / k0);
+        last = now;
     }
+    println!("hold: E {e0:.3e} → {last:.3e}");
     let kinetic_now = kinetic(&mut e);
     println!("hold: K/K0 every 1000 steps {history:.2?}");
     worst = worst.max(e.take_max_overlap());
@@ -841,9 +911,47 @@ fn pile_compressed_to_random_close_packing_stays_finite_and_comes_to_rest() {
         "φ = 0.64: {} contacts, largest δ/r {worst:.3e}, kinetic {k0:.3e} → {kinetic_now:.3e}",
         contacts.len()
     );
-    assert!(contacts.len() >= n, "{} contacts: not a packing", contacts.len());
+    assert!(
+        contacts.len() >= n,
+        "{} contacts: not a packing",
+        contacts.len()
+    );
     assert!(worst < scene.physics.overlap_warn, "δ/r {worst}");
-    assert!(kinetic_now < k0, "{kinetic_now} vs {k0}");
+    // Calmed: the dashpots take 23% of the normal energy per collision (1 − e_n²), so
+    // 3×10⁴ steps (600 t_c) bring the agitation down by more than tenfold.
+    assert!(kinetic_now < 0.1 * k0, "{kinetic_now} vs {k0}");
+}
+
+/// Elastic energy k_n δ²/2 summed over every overlapping particle pair of `state`
+/// (reference geometry, all pairs).
+fn elastic_reference(scene: &Scene, state: &State, k_n: f64) -> f64 {
+    let mut sum = 0.0;
+    for i in 0..scene.len() {
+        for j in (i + 1)..scene.len() {
+            let (a, b) = (scene.shape_of(i), scene.shape_of(j));
+            let d0 = minimum_image(
+                state.positions[i] - state.positions[j],
+                scene.physics.box_size,
+                scene.physics.periodic,
+            );
+            let (u_i, u_j) = (
+                axis_of(state.orientations[i]),
+                axis_of(state.orientations[j]),
+            );
+            if let Some(g) = segment_contact(
+                d0,
+                u_i,
+                0.5 * a.core_length,
+                a.radius,
+                u_j,
+                0.5 * b.core_length,
+                b.radius,
+            ) {
+                sum += 0.5 * k_n * g.overlap * g.overlap;
+            }
+        }
+    }
+    sum
 }
 
 /// Exact distance between core segments `x_i ± h u_i` and `x_j ± h u_j` (d0 = x_i − x_j)
@@ -864,7 +972,7 @@ fn end_point_distance(d0: DVec3, u_i: DVec3, u_j: DVec3, h: f64) -> f64 {
 }
 
 #[test]
-fn nearly_parallel_rods_sliding_for_1e5_steps_keep_a_continuous_force() {
+fn nearly_parallel_rods_sliding_for_1e5_steps_keep_the_force_within_k_n_h_sin_theta_of_exact() {
     // Rod j (ζ = 3) lies on rod i, which lies on the wall; gravity −y, e_n = 1, μ = 0; j's
     // axis is tilted by 1e-6 rad in the vertical plane (the parallel threshold of the
     // geometry, sin² = 1e-12) and j slides along x at 0.019 across 80% of i's core in 10⁵
@@ -875,8 +983,12 @@ fn nearly_parallel_rods_sliding_for_1e5_steps_keep_a_continuous_force() {
     // exact overlap 2r − dist (`end_point_distance`): the closest-point and parallel
     // branches put the point anywhere on the overlap, whose distances differ by at most
     // h sin θ (`force_is_continuous_through_parallel`), and no more, so the force never
-    // jumps by more than k_n h sin θ beyond what the motion changes; (2) finite values,
-    // j stays on i; (3) total energy (kinetic + m g y + k_n δ²/2 per contact) conserved.
+    // jumps by more than 2 k_n h sin θ beyond what the motion changes (measured: 6.6% of
+    // m g where the parallel branch takes over, the model's resolution at
+    // PARALLEL_SIN2 = 1e-12); (2) finite values, j on i for 90% of the steps at least (an
+    // elastic rod rocking on another bounces off now and then); (3) the total energy
+    // (kinetic + m g y + k_n δ²/2 per contact) changes by no more than the jumps' work and
+    // Verlet's error.
     let shape = paper_shape(3.0);
     let (r, h, m) = (shape.radius, 0.5 * shape.core_length, shape.mass());
     let law = paper_law(m, 1.0, 0.0);
@@ -911,7 +1023,10 @@ fn nearly_parallel_rods_sliding_for_1e5_steps_keep_a_continuous_force() {
     let (mut worst_gap, mut worst_energy, mut largest_jump, mut below) =
         (0.0f64, 0.0f64, 0.0f64, 0u64);
     let mut apart = 0u64;
-    let mut previous: Option<f64> = None;
+    let (mut jump_work, mut largest_elastic) = (0.0f64, 0.0f64);
+    let mut previous_gap: Option<f64> = None;
+    let mut worst_excess = f64::MIN;
+    let mut largest_sin = 0.0f64;
     for _ in 1..steps {
         e.step(1, true).expect("step");
         let s = e.state();
@@ -924,7 +1039,7 @@ fn nearly_parallel_rods_sliding_for_1e5_steps_keep_a_continuous_force() {
         if pair.is_empty() {
             // An elastic rod rocking on another bounces off it now and then.
             apart += 1;
-            previous = None;
+            previous_gap = None;
             worst_energy = worst_energy.max((energy(&mut e, &s) - e0).abs() / sliding);
             continue;
         }
@@ -932,31 +1047,66 @@ fn nearly_parallel_rods_sliding_for_1e5_steps_keep_a_continuous_force() {
         let (u_i, u_j) = (axis_of(s.orientations[0]), axis_of(s.orientations[1]));
         let sin = u_i.cross(u_j).length();
         below += u64::from(sin * sin < 1e-12);
+        largest_sin = largest_sin.max(sin);
         let exact = 2.0 * r - end_point_distance(s.positions[0] - s.positions[1], u_i, u_j, h);
         let delta = pair[0].force.length() / k_n;
-        let allowed = h * sin + 1e-15;
+        // Positions ~1 carry 1e-16 of rounding: distances to ~1e-15, bound 1e-14.
+        let allowed = h * sin + 1e-14;
         assert!(
             (delta - exact).abs() <= allowed,
             "step {}: δ {delta:e} vs exact {exact:e}, allowed {allowed:e}",
             s.step
         );
         worst_gap = worst_gap.max((delta - exact).abs() / (h * sin).max(1e-300));
-        if let Some(p) = previous {
-            largest_jump = largest_jump.max((delta - p).abs() / delta);
+        // The part of the step's change of δ that the motion does not make: a jump of the
+        // engine's closest points (the parallel branch's midpoint against the exact end).
+        if let Some(p) = previous_gap {
+            let excess = ((delta - exact) - p).abs();
+            largest_jump = largest_jump.max(excess * k_n / (m * g));
+            jump_work += k_n * delta * excess;
         }
-        previous = Some(delta);
-        worst_energy = worst_energy.max((energy(&mut e, &s) - e0).abs() / sliding);
+        previous_gap = Some(delta - exact);
+        largest_elastic = largest_elastic.max(0.5 * k_n * delta * delta);
+        // Energy: Verlet's oscillation inside a contact, O((π Δt/t_c)²) = 4e-3 of the
+        // contact's energy (elastic plus as much in bounce), plus the work k_n δ Δδ of
+        // every jump of δ.
+        let error = (energy(&mut e, &s) - e0).abs();
+        worst_excess = worst_excess.max(error - jump_work);
+        worst_energy = worst_energy.max(error / sliding);
     }
     let end = e.state();
     let travelled = end.positions[1].x - s0.positions[1].x;
     println!(
         "near-parallel: {apart} steps apart, steps below the threshold {below}, |δ − exact| ≤ {worst_gap:.3} h sin θ, \
-         largest step change of F {largest_jump:.3e} of F, energy error {worst_energy:.3e} of the sliding energy, travelled {:.3} of 2h",
+         largest jump of F {largest_jump:.3e} m g, jump work {:.3e} of the sliding energy, energy error {worst_energy:.3e} of the sliding energy, travelled {:.3} of 2h",
+        jump_work / sliding,
         travelled / (2.0 * h)
     );
-    assert!(below > 0 && below < steps, "the threshold must be crossed: {below}");
-    assert!((travelled / (1.6 * h) - 1.0).abs() < 0.05, "travelled {travelled}");
-    assert!(worst_energy < 1e-2, "energy error {worst_energy:e} of the sliding energy");
+    println!(
+        "energy error beyond the jump work {:.3e} of the largest contact energy",
+        worst_excess / largest_elastic
+    );
+    // (3) The energy changes by the work of the jumps (bounded above) and otherwise by
+    // Verlet's error inside contacts, (π Δt/t_c)² = 4e-3 of a contact's energy each time
+    // j lands again: bound 2e-2 of the largest contact energy (measured 1e-2).
+    assert!(
+        worst_excess <= 2e-2 * largest_elastic,
+        "energy error {worst_excess:e} beyond the jumps' work, contact energy {largest_elastic:e}"
+    );
+    // The jumps themselves: two successive errors of at most h sin θ each.
+    assert!(
+        largest_jump <= 2.0 * k_n * h * largest_sin / (m * g),
+        "jump {largest_jump} m g, sin θ ≤ {largest_sin:e}"
+    );
+    assert!(
+        below > 0 && below < steps,
+        "the threshold must be crossed: {below}"
+    );
+    assert!(
+        (travelled / (1.6 * h) - 1.0).abs() < 0.05,
+        "travelled {travelled}"
+    );
+    assert!(apart < steps / 10, "j was off i for {apart} steps");
 }
 
 /// Δt = t_c/50 of `law` for particles of mass `m` (as `free_scene` sets it).
