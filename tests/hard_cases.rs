@@ -478,3 +478,16 @@ fn one_particle_chute_run_from_scene_file_to_profile() {
         );
     }
 }
+
+#[test]
+fn probe_far_from_origin() {
+    let mut on_cpu = |s: &Scene| -> Box<dyn Engine> { Box::new(CpuEngine::new(s).expect("cpu")) };
+    let mut on_gpu = |s: &Scene| -> Box<dyn Engine> { Box::new(gpu(s)) };
+    for x in [1.0, 16.0, 128.0, 1250.0] {
+        let side = x + 1.0;
+        let centre = DVec3::new(x, 0.5, 0.5);
+        let c = restitution_at(centre, side, &mut on_cpu);
+        let g = restitution_at(centre, side, &mut on_gpu);
+        println!("x {x}: cpu {c:.6} gpu {g:.6} rel {:.3e}", g / c - 1.0);
+    }
+}

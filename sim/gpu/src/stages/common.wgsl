@@ -70,6 +70,7 @@ fn flag_blowup(i: u32, kind: u32) {
 // motion and mass.
 struct Body {
     x: vec3<f32>,
+    lo: vec3<f32>,        // rounding residual of x (the centre is x + lo), 0 for base spheres
     u: vec3<f32>,
     half_core: f32,
     radius: f32,

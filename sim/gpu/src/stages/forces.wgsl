@@ -21,6 +21,7 @@ fn flowing_geometry(i: u32) -> Body {
     let s = species[bitcast<u32>(p.w)];
     var b: Body;
     b.x = p.xyz;
+    b.lo = position_residuals[i].xyz;
     b.u = vec3<f32>(1.0, 0.0, 0.0);
     b.half_core = 0.0;
     if (RODS) {
@@ -40,9 +41,20 @@ fn with_motion(body: Body, i: u32) -> Body {
     return b;
 }
 
+// The centre offset from the compensated centres: x_a − x_b of nearby centres is exact in
+// f32 (Sterbenz) wherever they are, and the residuals add back the bits that storing
+// each centre in one f32 lost. Without them the offset carries the rounding of the
+// coordinates, ulp(x)/2: at x ~ 10^4 l (1250) 6e-5, the size of a collision's peak
+// overlap, and the restitution was 9% off (tests/hard_cases.rs). The opaque unit keeps
+// the compiler from reassociating the sum into (x_a + lo_a) − (x_b + lo_b), which would
+// round the residuals away again.
+fn centre_offset(a: Body, b: Body) -> vec3<f32> {
+    return minimum_image(a.x - b.x) * params.one + (a.lo - b.lo);
+}
+
 fn contact_of(a: Body, b: Body) -> Contact {
     var c: Contact;
-    let r = minimum_image(a.x - b.x);
+    let r = centre_offset(a, b);
     let st = closest_parameters(r, a, b);
     let d = r + st.x * a.u - st.y * b.u;
     let dist = length(d);
@@ -182,7 +194,8 @@ fn contact_forces(@builtin(global_invocation_id) gid: vec3<u32>) {
         for (var e = 0u; e < ends; e = e + 1u) {
             var tip = me.x;
             if (RODS) { tip = me.x + select(-me.half_core, me.half_core, e == 1u) * me.u; }
-            let overlap = me.radius - (tip.y - wall_y);
+            // The height with the residual, as `centre_offset` (exact difference first).
+            let overlap = me.radius - ((tip.y - wall_y) * params.one + me.lo.y);
             var kept = vec3<f32>(0.0);
             if (overlap > 0.0) {
                 var c: Contact;
