@@ -186,7 +186,9 @@ fn restitution_at(
     );
     scene.physics.box_size = DVec3::splat(side);
     let mut e = engine(&scene);
-    e.step(400, false).expect("collision");
+    // The surfaces close 0.02 l = 2.5e-3 at 0.2 in 356 steps, the contact lasts 50: after
+    // 1000 steps the pair is apart (at 400, as this helper stopped before, it was not).
+    e.step(1000, false).expect("collision");
     let st = e.state();
     (st.velocities[1] - st.velocities[0]).x / 0.2
 }
@@ -479,15 +481,64 @@ fn one_particle_chute_run_from_scene_file_to_profile() {
     }
 }
 
+/// Restitution of a head-on collision of two ζ = 3 rods side by side (axes along z)
+/// centred at `centre` in a closed box of side `side`, on the engine `make` builds.
+fn rod_restitution_at(
+    centre: DVec3,
+    side: f64,
+    engine: &mut dyn FnMut(&Scene) -> Box<dyn Engine>,
+) -> f64 {
+    let r = paper_shape(3.0).radius;
+    let v = DVec3::new(0.1, 0.0, 0.0);
+    let offset = DVec3::new(1.01 * r, 0.0, 0.0);
+    let mut scene = two_particles(
+        3.0,
+        3.0,
+        0.88,
+        0.0,
+        Placement::at(centre - offset, DVec3::Z).moving(v),
+        Placement::at(centre + offset, DVec3::Z).moving(-v),
+    );
+    scene.physics.box_size = DVec3::splat(side);
+    let mut e = engine(&scene);
+    // The surfaces close 0.02 r in 15 steps; after 400 the pair is apart.
+    e.step(400, false).expect("collision");
+    let st = e.state();
+    (st.velocities[1] - st.velocities[0]).x / 0.2
+}
+
 #[test]
-fn probe_far_from_origin() {
+fn gpu_collisions_at_1e4_lengths_from_the_origin_keep_the_cpu_restitution() {
+    // Spheres and ζ = 3 rods colliding at x = 1, 16, 128 and 1250 = 10⁴ l (closed boxes
+    // reaching there) against the f64 CPU engine at the origin: f32 coordinates there are
+    // spaced 1.2e-7, 1.9e-6, 1.5e-5 and 1.2e-4, and a collision at 0.2 peaks at an
+    // overlap of 1.1e-4 (spheres), so offsets taken from the stored f32 centres alone lose
+    // the collision: measured before the fix, restitution off by 6e-5, 1.2e-4 (rods
+    // 3.5e-4), 7.6e-3 (1.7e-2) and 5.6e-2 (rods 0.155: e > 1, energy gained). The engine
+    // now takes x_i − x_j of the stored centres (exact for nearby f32 values) and adds the
+    // difference of their drift residuals, so the offset is as good as at the origin:
+    // measured 5.9e-6 (spheres) and 2.3e-7 (rods) at every x. Bound 1e-4: the f32
+    // rounding of the force and velocity updates (6e-8 per operation over ~10² contact
+    // steps) with an order of margin, and below the uncorrected error from x = 16 on. No
+    // origin shift or refusal is needed: the residuals are the shift, particle by particle.
     let mut on_cpu = |s: &Scene| -> Box<dyn Engine> { Box::new(CpuEngine::new(s).expect("cpu")) };
     let mut on_gpu = |s: &Scene| -> Box<dyn Engine> { Box::new(gpu(s)) };
-    for x in [1.0, 16.0, 128.0, 1250.0] {
-        let side = x + 1.0;
+    let far = 1e4 * L;
+    let reference = (
+        restitution_at(DVec3::splat(0.5), 1.0, &mut on_cpu),
+        rod_restitution_at(DVec3::splat(0.5), 1.0, &mut on_cpu),
+    );
+    for x in [1.0, 16.0, 128.0, far] {
         let centre = DVec3::new(x, 0.5, 0.5);
-        let c = restitution_at(centre, side, &mut on_cpu);
-        let g = restitution_at(centre, side, &mut on_gpu);
-        println!("x {x}: cpu {c:.6} gpu {g:.6} rel {:.3e}", g / c - 1.0);
+        let side = x + 1.0;
+        let spheres = restitution_at(centre, side, &mut on_gpu);
+        let rods = rod_restitution_at(centre, side, &mut on_gpu);
+        for (name, e, reference) in [("spheres", spheres, reference.0), ("rods", rods, reference.1)] {
+            println!("x = {x}: {name} e {e:.7} vs CPU at the origin {reference:.7}");
+            assert!(
+                (e / reference - 1.0).abs() < 1e-4,
+                "x = {x}: {name} e {e} vs CPU {reference}"
+            );
+        }
     }
 }
