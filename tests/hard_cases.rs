@@ -542,3 +542,127 @@ fn gpu_collisions_at_1e4_lengths_from_the_origin_keep_the_cpu_restitution() {
         }
     }
 }
+
+/// A head-on collision along x of two equal particles of aspect ratio ζ (rods side by side,
+/// axes along z) at relative speed `v_rel`, surfaces 0.01 r apart.
+fn head_on_pair(zeta: f64, e_n: f64, v_rel: f64) -> Scene {
+    let s = paper_shape(zeta);
+    let gap = 0.005 * s.radius;
+    let v = DVec3::new(0.5 * v_rel, 0.0, 0.0);
+    let a = Placement::at(DVec3::new(1.0 - s.radius - gap, 1.0, 1.0), DVec3::Z).moving(v);
+    let b = Placement::at(DVec3::new(1.0 + s.radius + gap, 1.0, 1.0), DVec3::Z).moving(-v);
+    two_particles(zeta, zeta, e_n, 0.0, a, b)
+}
+
+#[test]
+fn gpu_head_on_impacts_at_100_times_the_flow_speed_report_or_stop_like_the_cpu() {
+    // Impact speed 100 sqrt(g l) (sim/cpu/tests/hard_cases.rs has the closed form): spheres
+    // peak at δ/r = 0.297, reported as on the CPU to f32 rounding of an overlap of 0.02
+    // (1e-6 relative; bound 1e-3, the GPU tests' force tolerance), with the CPU's
+    // restitution to 1e-3 as in `gpu_sphere_limits_...`. ζ = 4 and 10 rods pass
+    // overlap_stop = 0.9: one call of 100 steps must stop with a blow-up at the CPU
+    // engine's step (14 and 5: δ grows by ~0.07 r a step there, far above f32 rounding, so
+    // the same step) naming the particle and the remedy.
+    let v_rel = 100.0 * L.sqrt();
+    let scene = head_on_pair(1.0, 0.88, v_rel);
+    let (mut g, mut c) = (gpu(&scene), CpuEngine::new(&scene).expect("cpu"));
+    let (vg, vc) = (motion(&mut g, 200), motion(&mut c, 200));
+    let (og, oc) = (g.take_max_overlap(), c.take_max_overlap());
+    assert!((og / oc - 1.0).abs() < 1e-3, "δ/r {og} vs CPU {oc}");
+    assert!(og > scene.physics.overlap_warn && og < scene.physics.overlap_stop);
+    let e = |v: &[[DVec3; 2]]| (v[1][0] - v[0][0]).x / v_rel;
+    assert!(vg.iter().all(|m| m[0].is_finite() && m[1].is_finite()));
+    assert!((e(&vg) - e(&vc)).abs() < 1e-3, "e {} vs CPU {}", e(&vg), e(&vc));
+    for zeta in [4.0, 10.0] {
+        let scene = head_on_pair(zeta, 0.88, v_rel);
+        let step_of = |engine: &mut dyn Engine| match engine.step(100, false) {
+            Err(chute_model::engine::EngineError::BlowUp {
+                step,
+                particle,
+                message,
+            }) => {
+                assert!(particle <= 1, "{message}");
+                assert!(
+                    message.contains("overlap_stop") && message.contains("time step"),
+                    "{message}"
+                );
+                println!("ζ {zeta} on {}: step {step}: {message}", engine.backend());
+                step
+            }
+            other => panic!("ζ {zeta}: expected a blow-up, got {other:?}"),
+        };
+        let on_gpu = step_of(&mut gpu(&scene));
+        let on_cpu = step_of(&mut CpuEngine::new(&scene).expect("cpu"));
+        assert_eq!(on_gpu, on_cpu, "ζ {zeta}");
+    }
+}
+
+#[test]
+fn gpu_strongly_damped_impacts_at_e_n_0_05_rebound_like_the_cpu() {
+    // e_n = 0.05 at the default Δt = t_c/50 (the CPU test bounds the Δt error): spheres,
+    // ζ = 3 and ζ = 10 rods; the GPU's rebound must be the CPU's to 1e-3 of the impact
+    // speed (as for e_n = 0.88), positive (no sticking), finite.
+    for zeta in [1.0, 3.0, 10.0] {
+        let scene = head_on_pair(zeta, 0.05, 0.2);
+        let steps = 400; // contact ~70 steps (t_c grows by 1.38 at e_n = 0.05)
+        let vg = motion(&mut gpu(&scene), steps);
+        let vc = motion(&mut CpuEngine::new(&scene).expect("cpu"), steps);
+        let e = |v: &[[DVec3; 2]]| (v[1][0] - v[0][0]).x / 0.2;
+        println!("ζ {zeta}: e GPU {:.5}, CPU {:.5}", e(&vg), e(&vc));
+        assert!(vg.iter().all(|m| m[0].is_finite() && m[1].is_finite()));
+        assert!(e(&vg) > 0.0 && (e(&vg) - e(&vc)).abs() < 1e-3, "ζ {zeta}");
+    }
+}
+
+#[test]
+fn gpu_caps_of_zeta_10_and_20_rods_match_closed_form_cap_contacts() {
+    // The cap–cap and cap–side contacts of the CPU test on the f32 engine: the force
+    // −k_n δ n̂ at δ = 0.02 r. The centres are stored exactly (value + residual), so only
+    // the f32 arithmetic of the geometry counts: 1e-7 of |d| = 2r, 1e-5 of δ; bound 1e-3
+    // (the GPU tests' force tolerance); the point to 1e-6 l.
+    for zeta in [10.0, 20.0] {
+        let s = paper_shape(zeta);
+        let (r, h) = (s.radius, 0.5 * s.core_length);
+        let delta = 0.02 * r;
+        let c_i = DVec3::splat(1.0);
+        let tip_i = c_i + h * DVec3::X;
+        let foot = c_i + 0.3 * h * DVec3::X;
+        for (name, p_i, n_hat, u_j) in [
+            (
+                "cap–cap",
+                tip_i,
+                DVec3::new(1.0, 0.7, 0.2).normalize(),
+                DVec3::new(0.3, 1.0, 0.5).normalize(),
+            ),
+            ("cap–side", foot, DVec3::Y, DVec3::new(0.4, 1.0, 0.3).normalize()),
+        ] {
+            let c_j = p_i + (2.0 * r - delta) * n_hat + h * u_j;
+            let mut scene = two_particles(
+                zeta,
+                zeta,
+                1.0,
+                0.0,
+                Placement::at(c_i, DVec3::X),
+                Placement::at(c_j, u_j),
+            );
+            scene.physics.dt = 1e-6 * scene.physics.contact_time();
+            let k_n = scene.physics.contact.k_n;
+            let mut e = gpu(&scene);
+            e.step(1, true).expect("step");
+            let c = e.contacts();
+            assert_eq!(c.len(), 1, "ζ {zeta} {name}");
+            let f = if c[0].i == 0 { c[0].force } else { -c[0].force };
+            let expected = -k_n * delta * n_hat;
+            assert!(
+                (f - expected).length() < 1e-3 * expected.length(),
+                "ζ {zeta} {name}: F {f} vs {expected}"
+            );
+            let point = p_i + (r - 0.5 * delta) * n_hat;
+            assert!(
+                (c[0].point - point).length() < 1e-6 * L,
+                "ζ {zeta} {name}: point {} vs {point}",
+                c[0].point
+            );
+        }
+    }
+}

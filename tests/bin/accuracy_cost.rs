@@ -243,6 +243,9 @@ fn main() -> Result<()> {
     let cheapest = Cheapest::new(&studies, &fits);
     tolerances(&mut r, &cheapest, &fits, &studies.skin);
     why_these_tolerances(&mut r, &cheapest, &fits, &studies);
+    // Not a study: what the hard-case tests assert and measured, kept beside this program
+    // so that regenerating the report keeps it.
+    r.para(include_str!("hard_cases.md").trim_end());
 
     std::fs::write(&args.output, &r.text)
         .with_context(|| format!("write {}", args.output.display()))?;

@@ -723,7 +723,9 @@ fn head_on_impacts_at_100_times_the_flow_speed_report_or_stop_at_the_overlap_gua
     };
     // Spheres: above overlap_warn (the run loop warns), below overlap_stop: the engine
     // reports the peak, sampled at the steps, to (ω_d Δt)²/8 = 5e-4 of it, plus the
-    // Verlet phase error O((ω Δt)²/24) = 2e-4: bound 2e-3. The law is linear, so the
+    // Verlet frequency error (ω Δt)²/24 = 2e-4, plus the dashpot force's jump at the onset
+    // met at a random phase of the step, up to γ_n Δt/2 = 2.6e-3 of the impact: bound 4e-3
+    // (measured 1.3e-3). The law is linear, so the
     // restitution is e_n as at any speed (bound 1.1 γ_n Δt, `collisions.rs`).
     let scene = head_on_pair(1.0, 0.88, v_rel, 50.0);
     let mut e = engine(&scene);
@@ -736,7 +738,7 @@ fn head_on_impacts_at_100_times_the_flow_speed_report_or_stop_at_the_overlap_gua
         "δ/r {reported}"
     );
     assert!(
-        (reported / expected - 1.0).abs() < 2e-3,
+        (reported / expected - 1.0).abs() < 4e-3,
         "{reported} vs {expected}"
     );
     let st = e.state();
@@ -794,7 +796,7 @@ fn head_on_impacts_at_100_times_the_flow_speed_report_or_stop_at_the_overlap_gua
     assert!(collide(&mut e, 1000) > 0);
     let reported = e.take_max_overlap();
     assert!(
-        (reported / expected - 1.0).abs() < 2e-3,
+        (reported / expected - 1.0).abs() < 4e-3,
         "{reported} vs {expected}"
     );
     let st = e.state();
