@@ -533,7 +533,10 @@ fn gpu_collisions_at_1e4_lengths_from_the_origin_keep_the_cpu_restitution() {
         let side = x + 1.0;
         let spheres = restitution_at(centre, side, &mut on_gpu);
         let rods = rod_restitution_at(centre, side, &mut on_gpu);
-        for (name, e, reference) in [("spheres", spheres, reference.0), ("rods", rods, reference.1)] {
+        for (name, e, reference) in [
+            ("spheres", spheres, reference.0),
+            ("rods", rods, reference.1),
+        ] {
             println!("x = {x}: {name} e {e:.7} vs CPU at the origin {reference:.7}");
             assert!(
                 (e / reference - 1.0).abs() < 1e-4,
@@ -572,7 +575,12 @@ fn gpu_head_on_impacts_at_100_times_the_flow_speed_report_or_stop_like_the_cpu()
     assert!(og > scene.physics.overlap_warn && og < scene.physics.overlap_stop);
     let e = |v: &[[DVec3; 2]]| (v[1][0] - v[0][0]).x / v_rel;
     assert!(vg.iter().all(|m| m[0].is_finite() && m[1].is_finite()));
-    assert!((e(&vg) - e(&vc)).abs() < 1e-3, "e {} vs CPU {}", e(&vg), e(&vc));
+    assert!(
+        (e(&vg) - e(&vc)).abs() < 1e-3,
+        "e {} vs CPU {}",
+        e(&vg),
+        e(&vc)
+    );
     for zeta in [4.0, 10.0] {
         let scene = head_on_pair(zeta, 0.88, v_rel);
         let step_of = |engine: &mut dyn Engine| match engine.step(100, false) {
@@ -634,7 +642,12 @@ fn gpu_caps_of_zeta_10_and_20_rods_match_closed_form_cap_contacts() {
                 DVec3::new(1.0, 0.7, 0.2).normalize(),
                 DVec3::new(0.3, 1.0, 0.5).normalize(),
             ),
-            ("cap–side", foot, DVec3::Y, DVec3::new(0.4, 1.0, 0.3).normalize()),
+            (
+                "cap–side",
+                foot,
+                DVec3::Y,
+                DVec3::new(0.4, 1.0, 0.3).normalize(),
+            ),
         ] {
             let c_j = p_i + (2.0 * r - delta) * n_hat + h * u_j;
             let mut scene = two_particles(
@@ -665,4 +678,76 @@ fn gpu_caps_of_zeta_10_and_20_rods_match_closed_form_cap_contacts() {
             );
         }
     }
+}
+
+/// The largest overlap δ / min(r_i, r_j) of any particle pair or particle–base-sphere pair
+/// of `state` (f64 reference geometry, all pairs).
+fn largest_overlap(scene: &Scene, state: &State) -> f64 {
+    let mut worst = 0.0f64;
+    let image = |d: DVec3| minimum_image(d, scene.physics.box_size, scene.physics.periodic);
+    for i in 0..scene.len() {
+        let a = scene.shape_of(i);
+        let u_i = axis_of(state.orientations[i]);
+        let mut partners: Vec<(DVec3, DVec3, f64, f64)> = ((i + 1)..scene.len())
+            .map(|j| {
+                let b = scene.shape_of(j);
+                (
+                    state.positions[j],
+                    axis_of(state.orientations[j]),
+                    0.5 * b.core_length,
+                    b.radius,
+                )
+            })
+            .collect();
+        partners.extend(
+            scene
+                .base
+                .iter()
+                .map(|b| (b.centre, DVec3::X, 0.0, b.radius)),
+        );
+        for (x_j, u_j, h_j, r_j) in partners {
+            let d0 = image(state.positions[i] - x_j);
+            if let Some(g) = segment_contact(d0, u_i, 0.5 * a.core_length, a.radius, u_j, h_j, r_j)
+            {
+                worst = worst.max(g.overlap / a.radius.min(r_j));
+            }
+        }
+    }
+    worst
+}
+
+#[test]
+fn gpu_zeta_20_rods_in_a_chute_stay_finite_and_never_pass_through() {
+    // The CPU test's thin rods on the f32 engine: 48 ζ = 20 rods dropped on the rough base
+    // of a 30° chute, 3×10⁴ steps (the lower layers land): finite, the guard never reached,
+    // and every 500 steps no pair overlaps beyond the largest overlap the engine reported
+    // (f32 centres and geometry: 1e-3 of the overlap ~1e-2 r, bound 1e-3 r).
+    let mut scene = chute_model::testing::dense_packing(48, 20.0, true, 3);
+    scene.physics.gravity = chute_gravity(30.0);
+    let mut e = gpu(&scene);
+    let (mut reported, mut found) = (0.0f64, 0.0f64);
+    for _ in 0..60 {
+        e.step(500, false).expect("steps");
+        let s = e.state();
+        assert!(
+            s.positions
+                .iter()
+                .chain(&s.velocities)
+                .chain(&s.angular_velocities)
+                .all(|v| v.is_finite()),
+            "non-finite state at step {}",
+            s.step
+        );
+        reported = reported.max(e.take_max_overlap());
+        found = found.max(largest_overlap(&scene, &s));
+        assert!(
+            found <= reported + 1e-3,
+            "δ/r {found} beyond the reported {reported}"
+        );
+    }
+    println!("GPU ζ 20 chute: reported δ/r {reported:.3e}, sampled {found:.3e}");
+    assert!(
+        found > 0.0 && reported < scene.physics.overlap_stop,
+        "{reported}"
+    );
 }

@@ -692,10 +692,13 @@ impl Engine for GpuEngine {
                     what.push("a non-finite position, force or torque".to_string());
                 }
                 if kind & blowup::OVERLAP != 0 {
+                    // The call runs on to its end after the flag, so the largest overlap
+                    // it saw may have grown past the one at the flagged step.
                     what.push(format!(
-                        "an overlap δ/r = {:.3} above overlap_stop = {}",
+                        "an overlap above overlap_stop = {} (largest δ/r of the call, which \
+                         ran on to its end: {:.3})",
+                        self.scene.physics.overlap_stop,
                         f32::from_bits(control[slot::MAX_OVERLAP]),
-                        self.scene.physics.overlap_stop
                     ));
                 }
                 return Err(EngineError::BlowUp {
