@@ -810,12 +810,17 @@ fn head_on_impacts_at_100_times_the_flow_speed_report_or_stop_at_the_overlap_gua
 
 #[test]
 fn pile_compressed_to_random_close_packing_stays_finite_and_comes_to_rest() {
-    // 64 frictionless spheres on a lattice in a periodic cube at φ = 0.3, compressed
-    // affinely in 40 stages (box and positions scaled by 0.9937, each step adding at most
-    // 1.2% of r of overlap) with 2000 strongly damped steps (e_n = 0.2, 40 t_c) between
-    // stages, to φ = 0.64 (random close packing), then held for 10⁴ steps with the paper's
-    // e_n = 0.88: the forces stay finite, no overlap passes overlap_warn = 0.1 r, and the
-    // kinetic energy decays (the contacts only dissipate; nothing drives it).
+    // 64 frictionless spheres placed at random in a periodic cube at φ = 0.3, compressed
+    // affinely in 40 stages (box and positions scaled by 0.9937, each stage adding at most
+    // 1.2% of r of overlap), each followed by 2000 strongly damped steps (e_n = 0.2,
+    // 40 t_c) from rest, to φ = 0.64 (random close packing); then agitated (±0.05 per
+    // component) and held for 3×10⁴ steps with the paper's e_n = 0.88. Asserted: finite
+    // forces; no overlap beyond overlap_warn = 0.1 r; the total energy (kinetic + k_n δ²/2
+    // over all pairs) never rises beyond Verlet's in-contact oscillation (no explosion:
+    // the contacts only dissipate, nothing drives the packing), and the kinetic energy
+    // ends tenfold below the agitation. Measured: the quenched packing holds stored
+    // energy that the agitation releases once (K rises to 59 K_0 while E falls), then it
+    // decays: E 65 → 4.8, K/K_0 = 0.012, largest δ/r 0.026.
     let shape = paper_shape(1.0);
     let n = 64;
     let volume = 4.0 / 3.0 * std::f64::consts::PI * shape.radius.powi(3);
