@@ -751,3 +751,94 @@ fn gpu_zeta_20_rods_in_a_chute_stay_finite_and_never_pass_through() {
         "{reported}"
     );
 }
+
+/// Exact distance between core segments `x_i ± h u_i` and `x_j ± h u_j` (d0 = x_i − x_j)
+/// whose closest points lie on the boundary of the parameter square (nearly parallel
+/// segments in one plane): the least of the four end-point to segment distances.
+fn end_point_distance(d0: DVec3, u_i: DVec3, u_j: DVec3, h: f64) -> f64 {
+    let to_segment = |p: DVec3, u: DVec3| (p - p.dot(u).clamp(-h, h) * u).length();
+    [-h, h]
+        .iter()
+        .flat_map(|&s| {
+            [
+                to_segment(d0 + s * u_i, u_j),
+                to_segment(-d0 + s * u_j, u_i),
+            ]
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// Rod j (ζ = 3) on rod i on the wall, gravity −y, e_n = 1, μ = 0, j's axis tilted by
+/// `tilt` in the vertical plane and sliding along x across 80% of i's core in `steps`
+/// steps (the CPU test's set-up).
+fn sliding_rods(tilt: f64, steps: u64) -> Scene {
+    let shape = paper_shape(3.0);
+    let (r, h, m) = (shape.radius, 0.5 * shape.core_length, shape.mass());
+    let law = paper_law(m, 1.0, 0.0);
+    let k_n = law.k_n;
+    let y_i = r - m / k_n;
+    let y_j = y_i + 2.0 * r - m / k_n;
+    let i = Placement::at(DVec3::new(1.0, y_i, 1.0), DVec3::X);
+    let j = Placement::at(
+        DVec3::new(1.0 - 0.8 * h, y_j, 1.0),
+        DVec3::new(tilt.cos(), tilt.sin(), 0.0),
+    );
+    let mut scene = free_scene(vec![shape], &[(0, i), (0, j)], law, 2.0);
+    let speed = 1.6 * h / (steps as f64 * scene.physics.dt);
+    scene.initial.velocities[1] = DVec3::new(speed, 0.0, 0.0);
+    scene.physics.gravity = DVec3::new(0.0, -1.0, 0.0);
+    scene.physics.wall_y = Some(0.0);
+    scene
+}
+
+#[test]
+fn gpu_nearly_parallel_rods_sliding_for_1e5_steps_keep_the_force_within_k_n_h_sin_theta_of_exact() {
+    // The CPU test's sliding pair at 1e-6 rad on the f32 engine, sampled every 100 steps:
+    // the pair force is k_n δ with δ within h sin θ of the exact overlap (any point of the
+    // overlap is within that of the closest one; the f32 engine counts cores as parallel
+    // below sin² = 1e-6 and takes the middle of the overlap), plus the f32 rounding of the
+    // core distance 2r: 6e-8 × 0.04 = 2.5e-9, bound 1e-8 (1.6% of the resting overlap
+    // m g/k_n = 6.3e-7). Finite throughout, in contact at 90% of the samples at least
+    // (the CPU: 95% of the steps; measured 94%). Before the engine took the clearly closer
+    // end of the overlap below its parallel threshold (`closest_parameters`), j tipped
+    // about the middle of the overlap, sank 8e-4 r into i until the tilt reached 1e-3 rad,
+    // and was thrown off at 0.018 by the jump to the end: in contact at 7% of the samples.
+    let steps = 100_000;
+    let scene = sliding_rods(1e-6, steps);
+    let shape = scene.physics.shapes[0].clone();
+    let (r, h) = (shape.radius, 0.5 * shape.core_length);
+    let k_n = scene.physics.contact.k_n;
+    let mut e = gpu(&scene);
+    let (mut touching, mut worst) = (0, 0.0f64);
+    for _ in 0..steps / 100 {
+        e.step(100, true).expect("steps");
+        let s = e.state();
+        assert!(s
+            .positions
+            .iter()
+            .chain(&s.velocities)
+            .all(|v| v.is_finite()));
+        let pair: Vec<_> = e
+            .contacts()
+            .into_iter()
+            .filter(|c| matches!(Partner::decode(c.j), Partner::Particle(_)))
+            .collect();
+        if pair.is_empty() {
+            continue;
+        }
+        touching += 1;
+        let (u_i, u_j) = (axis_of(s.orientations[0]), axis_of(s.orientations[1]));
+        let sin = u_i.cross(u_j).length();
+        let exact = 2.0 * r - end_point_distance(s.positions[0] - s.positions[1], u_i, u_j, h);
+        let delta = pair[0].force.length() / k_n;
+        let allowed = h * sin + 1e-8;
+        assert!(
+            (delta - exact).abs() <= allowed,
+            "step {}: δ {delta:e} vs exact {exact:e}, allowed {allowed:e}",
+            s.step
+        );
+        worst = worst.max((delta - exact).abs() / allowed);
+    }
+    println!("GPU near-parallel: {touching} of 1000 samples in contact, |δ − exact| ≤ {worst:.3} of the bound");
+    assert!(touching > 900, "{touching}");
+}

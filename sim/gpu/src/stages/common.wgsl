@@ -79,6 +79,13 @@ struct Body {
     mass: f32,
 };
 
+// Distance from the point x_a + s u_a to the closest point of core b on its segment
+// (offset r = x_a − x_b, ab = u_a · u_b, br = u_b · r).
+fn core_distance(r: vec3<f32>, a: Body, b: Body, s: f32, ab: f32, br: f32) -> f32 {
+    let t = clamp(ab * s + br, -b.half_core, b.half_core);
+    return length(r + s * a.u - t * b.u);
+}
+
 // Parameters (s, t) of the closest points x_a + s u_a, x_b + t u_b of two core segments
 // with centre offset r = x_a − x_b; spheres, parallel cores (middle of the overlap of
 // the projections) and clamped ends included, no division by a vanishing length.
@@ -99,6 +106,22 @@ fn closest_parameters(r: vec3<f32>, a: Body, b: Body) -> vec2<f32> {
         let lo = max(-ha, -ar - hb);
         let hi = min(ha, -ar + hb);
         s = clamp(0.5 * (lo + hi), -ha, ha);
+        // Below this f32 threshold (|θ| < 1e-3) cores may still be tilted enough for one
+        // end of the overlap to be clearly closer than its middle: by up to h sin θ, 64
+        // times a rod's resting overlap at 1e-3. Taking the middle regardless let a rod
+        // resting on another tip over until the threshold and then be kicked off by the
+        // jump to the end (tests/hard_cases.rs, the sliding pair). The closer end is taken
+        // when it beats the middle by more than f32 noise (1e-6 of r_a + r_b, some 16
+        // ulps of the distance), so exactly parallel cores keep the middle (no spurious
+        // torque) and the force jumps by at most k_n 1e-6 (r_a + r_b) at the switch.
+        if (lo < hi) {
+            let d_mid = core_distance(r, a, b, s, ab, br);
+            let d_lo = core_distance(r, a, b, lo, ab, br);
+            let d_hi = core_distance(r, a, b, hi, ab, br);
+            if (min(d_lo, d_hi) < d_mid - 1e-6 * (a.radius + b.radius)) {
+                s = select(hi, lo, d_lo < d_hi);
+            }
+        }
     }
     var t = ab * s + br;
     if (t < -hb) {
