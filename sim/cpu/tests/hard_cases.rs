@@ -1,6 +1,15 @@
-//! Degenerate geometry, deep overlaps, mixed sizes, a single particle.
+//! Degenerate geometry, deep overlaps, mixed sizes, a single particle; thin rods' caps, in
+//! piles and chutes; μ = 0 and 10; e_n = 1 over 10⁶ steps and e_n = 0.05; impacts at
+//! 100 sqrt(g l); a pile compressed to φ = 0.64; nearly parallel rods sliding.
 
 mod common;
+
+use chute_formats::Partner;
+use chute_model::geometry::{minimum_image, segment_contact};
+use chute_model::random::RandomGeometry;
+use chute_model::scene::axis_of;
+use chute_model::state::State;
+use chute_model::testing::{chute_gravity, dense_packing, SplitMix64};
 
 use chute_model::engine::{ContactRecord, Engine, EngineError};
 use chute_model::scene::{Scene, Shape};
@@ -229,15 +238,9 @@ fn single_particle_falls_exactly() {
 }
 
 // ---------------------------------------------------------------------------------------
-// Issue 26, item 4: hard cases that must stay numerically stable.
+// Issue 26, item 4: hard cases that must stay numerically stable (docs/accuracy-cost.md,
+// "Hard cases", lists each with its measured margin).
 // ---------------------------------------------------------------------------------------
-
-use chute_formats::Partner;
-use chute_model::geometry::{minimum_image, segment_contact};
-use chute_model::random::RandomGeometry;
-use chute_model::scene::axis_of;
-use chute_model::state::State;
-use chute_model::testing::{chute_gravity, dense_packing, SplitMix64};
 
 /// The largest overlap δ / min(r_i, r_j) of any particle pair or particle–base-sphere pair
 /// of `state`, by testing all pairs with the f64 reference geometry: the ratio the engine
@@ -282,6 +285,7 @@ fn largest_overlap(scene: &Scene, state: &State) -> f64 {
     worst
 }
 
+/// Panics, naming `what` and the step, unless every value of `state` is finite.
 fn assert_finite(state: &State, what: &str) {
     assert!(
         state
