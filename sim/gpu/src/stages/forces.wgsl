@@ -21,7 +21,6 @@ fn flowing_geometry(i: u32) -> Body {
     let s = species[bitcast<u32>(p.w)];
     var b: Body;
     b.x = p.xyz;
-    b.lo = position_residuals[i].xyz;
     b.u = vec3<f32>(1.0, 0.0, 0.0);
     b.half_core = 0.0;
     if (RODS) {
@@ -118,7 +117,8 @@ fn contact_forces(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = gid.x;
     let n = params.n_particles;
     if (i >= n) { return; }
-    let me = with_motion(flowing_geometry(i), i);
+    var me = with_motion(flowing_geometry(i), i);
+    me.lo = position_residuals[i].xyz;
     let rebuilt = atomicLoad(&control[C_REBUILT]) != 0u;
     // Springs stretch by v_t Δt in a step, not in the evaluation that starts a run.
     let stretch_time = select(0.0, params.dt, atomicLoad(&control[C_STRETCH_SPRINGS]) != 0u);
@@ -142,6 +142,20 @@ fn contact_forces(@builtin(global_invocation_id) gid: vec3<u32>) {
             var b = me;
             if (i_first) { a = me; b = other; }
             c = contact_of(a, b);
+            // The partner's residual is loaded only where it can decide or change a
+            // contact: without it the offset is off by |lo_j| ≤ ulp(x_j)/2 (plus a wrap's
+            // ulp(L)), bounded by 2^-22 (|x_j|₁ + |L|₁) with margin, and the f32 rounding
+            // of the coarse overlap by 1e-6 (r_a + r_b). Both threads of a pair skip only
+            // where the exact overlap is negative, and both evaluate the contact from the
+            // same full offsets otherwise, so their forces stay bitwise opposite.
+            let l = params.box_size;
+            let slack = 2.4e-7 * (dot(abs(other.x), vec3<f32>(1.0)) + l.x + l.y + l.z)
+                + 1e-6 * (me.radius + other.radius);
+            if (c.overlap > -slack) {
+                other.lo = position_residuals[j].xyz;
+                if (i_first) { b = other; } else { a = other; }
+                c = contact_of(a, b);
+            }
             if (c.hit) {
                 other = with_motion(other, j);
                 if (i_first) { b = other; } else { a = other; }
