@@ -186,7 +186,9 @@ fn restitution_at(
     );
     scene.physics.box_size = DVec3::splat(side);
     let mut e = engine(&scene);
-    e.step(400, false).expect("collision");
+    // The surfaces close 0.02 l = 2.5e-3 at 0.2 in 356 steps, the contact lasts 50: after
+    // 1000 steps the pair is apart (at 400, as this helper stopped before, it was not).
+    e.step(1000, false).expect("collision");
     let st = e.state();
     (st.velocities[1] - st.velocities[0]).x / 0.2
 }
@@ -477,4 +479,366 @@ fn one_particle_chute_run_from_scene_file_to_profile() {
             r.density.is_finite() && r.velocity.is_none_or(|v| v.iter().all(|x| x.is_finite()))
         );
     }
+}
+
+/// Restitution of a head-on collision of two ζ = 3 rods side by side (axes along z)
+/// centred at `centre` in a closed box of side `side`, on the engine `make` builds.
+fn rod_restitution_at(
+    centre: DVec3,
+    side: f64,
+    engine: &mut dyn FnMut(&Scene) -> Box<dyn Engine>,
+) -> f64 {
+    let r = paper_shape(3.0).radius;
+    let v = DVec3::new(0.1, 0.0, 0.0);
+    let offset = DVec3::new(1.01 * r, 0.0, 0.0);
+    let mut scene = two_particles(
+        3.0,
+        3.0,
+        0.88,
+        0.0,
+        Placement::at(centre - offset, DVec3::Z).moving(v),
+        Placement::at(centre + offset, DVec3::Z).moving(-v),
+    );
+    scene.physics.box_size = DVec3::splat(side);
+    let mut e = engine(&scene);
+    // The surfaces close 0.02 r in 15 steps; after 400 the pair is apart.
+    e.step(400, false).expect("collision");
+    let st = e.state();
+    (st.velocities[1] - st.velocities[0]).x / 0.2
+}
+
+#[test]
+fn gpu_collisions_at_1e4_lengths_from_the_origin_keep_the_cpu_restitution() {
+    // Spheres and ζ = 3 rods colliding at x = 1, 16, 128 and 1250 = 10⁴ l (closed boxes
+    // reaching there) against the f64 CPU engine at the origin: f32 coordinates there are
+    // spaced 1.2e-7, 1.9e-6, 1.5e-5 and 1.2e-4, and a collision at 0.2 peaks at an
+    // overlap of 1.1e-4 (spheres), so offsets taken from the stored f32 centres alone lose
+    // the collision: measured before the fix, restitution off by 6e-5, 1.2e-4 (rods
+    // 3.5e-4), 7.6e-3 (1.7e-2) and 5.6e-2 (rods 0.155: e > 1, energy gained). The engine
+    // now takes x_i − x_j of the stored centres (exact for nearby f32 values) and adds the
+    // difference of their drift residuals, so the offset is as good as at the origin:
+    // measured 5.9e-6 (spheres) and 2.3e-7 (rods) at every x. Bound 1e-4: the f32
+    // rounding of the force and velocity updates (6e-8 per operation over ~10² contact
+    // steps) with an order of margin, and below the uncorrected error from x = 16 on. No
+    // origin shift or refusal is needed: the residuals are the shift, particle by particle.
+    let mut on_cpu = |s: &Scene| -> Box<dyn Engine> { Box::new(CpuEngine::new(s).expect("cpu")) };
+    let mut on_gpu = |s: &Scene| -> Box<dyn Engine> { Box::new(gpu(s)) };
+    let far = 1e4 * L;
+    let reference = (
+        restitution_at(DVec3::splat(0.5), 1.0, &mut on_cpu),
+        rod_restitution_at(DVec3::splat(0.5), 1.0, &mut on_cpu),
+    );
+    for x in [1.0, 16.0, 128.0, far] {
+        let centre = DVec3::new(x, 0.5, 0.5);
+        let side = x + 1.0;
+        let spheres = restitution_at(centre, side, &mut on_gpu);
+        let rods = rod_restitution_at(centre, side, &mut on_gpu);
+        for (name, e, reference) in [
+            ("spheres", spheres, reference.0),
+            ("rods", rods, reference.1),
+        ] {
+            println!("x = {x}: {name} e {e:.7} vs CPU at the origin {reference:.7}");
+            assert!(
+                (e / reference - 1.0).abs() < 1e-4,
+                "x = {x}: {name} e {e} vs CPU {reference}"
+            );
+        }
+    }
+}
+
+/// A head-on collision along x of two equal particles of aspect ratio ζ (rods side by side,
+/// axes along z) at relative speed `v_rel`, surfaces 0.01 r apart.
+fn head_on_pair(zeta: f64, e_n: f64, v_rel: f64) -> Scene {
+    let s = paper_shape(zeta);
+    let gap = 0.005 * s.radius;
+    let v = DVec3::new(0.5 * v_rel, 0.0, 0.0);
+    let a = Placement::at(DVec3::new(1.0 - s.radius - gap, 1.0, 1.0), DVec3::Z).moving(v);
+    let b = Placement::at(DVec3::new(1.0 + s.radius + gap, 1.0, 1.0), DVec3::Z).moving(-v);
+    two_particles(zeta, zeta, e_n, 0.0, a, b)
+}
+
+#[test]
+fn gpu_head_on_impacts_at_100_times_the_flow_speed_report_or_stop_like_the_cpu() {
+    // Impact speed 100 sqrt(g l) (sim/cpu/tests/hard_cases.rs has the closed form): spheres
+    // peak at δ/r = 0.297, reported as on the CPU to f32 rounding of an overlap of 0.02
+    // (1e-6 relative; bound 1e-3, the GPU tests' force tolerance), with the CPU's
+    // restitution to 1e-3 as in `gpu_sphere_limits_...`. ζ = 4 and 10 rods pass
+    // overlap_stop = 0.9: one call of 100 steps must stop with a blow-up at the CPU
+    // engine's step (14 and 5: δ grows by ~0.07 r a step there, far above f32 rounding, so
+    // the same step) naming the particle and the remedy.
+    let v_rel = 100.0 * L.sqrt();
+    let scene = head_on_pair(1.0, 0.88, v_rel);
+    let (mut g, mut c) = (gpu(&scene), CpuEngine::new(&scene).expect("cpu"));
+    let (vg, vc) = (motion(&mut g, 200), motion(&mut c, 200));
+    let (og, oc) = (g.take_max_overlap(), c.take_max_overlap());
+    assert!((og / oc - 1.0).abs() < 1e-3, "δ/r {og} vs CPU {oc}");
+    assert!(og > scene.physics.overlap_warn && og < scene.physics.overlap_stop);
+    let e = |v: &[[DVec3; 2]]| (v[1][0] - v[0][0]).x / v_rel;
+    assert!(vg.iter().all(|m| m[0].is_finite() && m[1].is_finite()));
+    assert!(
+        (e(&vg) - e(&vc)).abs() < 1e-3,
+        "e {} vs CPU {}",
+        e(&vg),
+        e(&vc)
+    );
+    for zeta in [4.0, 10.0] {
+        let scene = head_on_pair(zeta, 0.88, v_rel);
+        let step_of = |engine: &mut dyn Engine| match engine.step(100, false) {
+            Err(chute_model::engine::EngineError::BlowUp {
+                step,
+                particle,
+                message,
+            }) => {
+                assert!(particle <= 1, "{message}");
+                assert!(
+                    message.contains("overlap_stop") && message.contains("time step"),
+                    "{message}"
+                );
+                println!("ζ {zeta} on {}: step {step}: {message}", engine.backend());
+                step
+            }
+            other => panic!("ζ {zeta}: expected a blow-up, got {other:?}"),
+        };
+        let on_gpu = step_of(&mut gpu(&scene));
+        let on_cpu = step_of(&mut CpuEngine::new(&scene).expect("cpu"));
+        assert_eq!(on_gpu, on_cpu, "ζ {zeta}");
+    }
+}
+
+#[test]
+fn gpu_strongly_damped_impacts_at_e_n_0_05_rebound_like_the_cpu() {
+    // e_n = 0.05 at the default Δt = t_c/50 (the CPU test bounds the Δt error): spheres,
+    // ζ = 3 and ζ = 10 rods; the GPU's rebound must be the CPU's to 1e-3 of the impact
+    // speed (as for e_n = 0.88), positive (no sticking), finite.
+    for zeta in [1.0, 3.0, 10.0] {
+        let scene = head_on_pair(zeta, 0.05, 0.2);
+        let steps = 400; // contact ~70 steps (t_c grows by 1.38 at e_n = 0.05)
+        let vg = motion(&mut gpu(&scene), steps);
+        let vc = motion(&mut CpuEngine::new(&scene).expect("cpu"), steps);
+        let e = |v: &[[DVec3; 2]]| (v[1][0] - v[0][0]).x / 0.2;
+        println!("ζ {zeta}: e GPU {:.5}, CPU {:.5}", e(&vg), e(&vc));
+        assert!(vg.iter().all(|m| m[0].is_finite() && m[1].is_finite()));
+        assert!(e(&vg) > 0.0 && (e(&vg) - e(&vc)).abs() < 1e-3, "ζ {zeta}");
+    }
+}
+
+#[test]
+fn gpu_caps_of_zeta_10_and_20_rods_match_closed_form_cap_contacts() {
+    // The cap–cap and cap–side contacts of the CPU test on the f32 engine: the force
+    // −k_n δ n̂ at δ = 0.02 r. The centres are stored exactly (value + residual), so only
+    // the f32 arithmetic of the geometry counts: 1e-7 of |d| = 2r, 1e-5 of δ; bound 1e-3
+    // (the GPU tests' force tolerance); the point to 1e-6 l.
+    for zeta in [10.0, 20.0] {
+        let s = paper_shape(zeta);
+        let (r, h) = (s.radius, 0.5 * s.core_length);
+        let delta = 0.02 * r;
+        let c_i = DVec3::splat(1.0);
+        let tip_i = c_i + h * DVec3::X;
+        let foot = c_i + 0.3 * h * DVec3::X;
+        for (name, p_i, n_hat, u_j) in [
+            (
+                "cap–cap",
+                tip_i,
+                DVec3::new(1.0, 0.7, 0.2).normalize(),
+                DVec3::new(0.3, 1.0, 0.5).normalize(),
+            ),
+            (
+                "cap–side",
+                foot,
+                DVec3::Y,
+                DVec3::new(0.4, 1.0, 0.3).normalize(),
+            ),
+        ] {
+            let c_j = p_i + (2.0 * r - delta) * n_hat + h * u_j;
+            let mut scene = two_particles(
+                zeta,
+                zeta,
+                1.0,
+                0.0,
+                Placement::at(c_i, DVec3::X),
+                Placement::at(c_j, u_j),
+            );
+            scene.physics.dt = 1e-6 * scene.physics.contact_time();
+            let k_n = scene.physics.contact.k_n;
+            let mut e = gpu(&scene);
+            e.step(1, true).expect("step");
+            let c = e.contacts();
+            assert_eq!(c.len(), 1, "ζ {zeta} {name}");
+            let f = if c[0].i == 0 { c[0].force } else { -c[0].force };
+            let expected = -k_n * delta * n_hat;
+            assert!(
+                (f - expected).length() < 1e-3 * expected.length(),
+                "ζ {zeta} {name}: F {f} vs {expected}"
+            );
+            let point = p_i + (r - 0.5 * delta) * n_hat;
+            assert!(
+                (c[0].point - point).length() < 1e-6 * L,
+                "ζ {zeta} {name}: point {} vs {point}",
+                c[0].point
+            );
+        }
+    }
+}
+
+/// The largest overlap δ / min(r_i, r_j) of any particle pair or particle–base-sphere pair
+/// of `state` (f64 reference geometry, all pairs).
+fn largest_overlap(scene: &Scene, state: &State) -> f64 {
+    let mut worst = 0.0f64;
+    let image = |d: DVec3| minimum_image(d, scene.physics.box_size, scene.physics.periodic);
+    for i in 0..scene.len() {
+        let a = scene.shape_of(i);
+        let u_i = axis_of(state.orientations[i]);
+        let mut partners: Vec<(DVec3, DVec3, f64, f64)> = ((i + 1)..scene.len())
+            .map(|j| {
+                let b = scene.shape_of(j);
+                (
+                    state.positions[j],
+                    axis_of(state.orientations[j]),
+                    0.5 * b.core_length,
+                    b.radius,
+                )
+            })
+            .collect();
+        partners.extend(
+            scene
+                .base
+                .iter()
+                .map(|b| (b.centre, DVec3::X, 0.0, b.radius)),
+        );
+        for (x_j, u_j, h_j, r_j) in partners {
+            let d0 = image(state.positions[i] - x_j);
+            if let Some(g) = segment_contact(d0, u_i, 0.5 * a.core_length, a.radius, u_j, h_j, r_j)
+            {
+                worst = worst.max(g.overlap / a.radius.min(r_j));
+            }
+        }
+    }
+    worst
+}
+
+#[test]
+fn gpu_zeta_20_rods_in_a_chute_stay_finite_and_never_pass_through() {
+    // The CPU test's thin rods on the f32 engine: 48 ζ = 20 rods dropped on the rough base
+    // of a 30° chute, 3×10⁴ steps (the lower layers land): finite, the guard never reached,
+    // and every 500 steps no pair overlaps beyond the largest overlap the engine reported
+    // (f32 centres and geometry: 1e-3 of the overlap ~1e-2 r, bound 1e-3 r).
+    let mut scene = chute_model::testing::dense_packing(48, 20.0, true, 3);
+    scene.physics.gravity = chute_gravity(30.0);
+    let mut e = gpu(&scene);
+    let (mut reported, mut found) = (0.0f64, 0.0f64);
+    for _ in 0..60 {
+        e.step(500, false).expect("steps");
+        let s = e.state();
+        assert!(
+            s.positions
+                .iter()
+                .chain(&s.velocities)
+                .chain(&s.angular_velocities)
+                .all(|v| v.is_finite()),
+            "non-finite state at step {}",
+            s.step
+        );
+        reported = reported.max(e.take_max_overlap());
+        found = found.max(largest_overlap(&scene, &s));
+        assert!(
+            found <= reported + 1e-3,
+            "δ/r {found} beyond the reported {reported}"
+        );
+    }
+    println!("GPU ζ 20 chute: reported δ/r {reported:.3e}, sampled {found:.3e}");
+    assert!(
+        found > 0.0 && reported < scene.physics.overlap_stop,
+        "{reported}"
+    );
+}
+
+/// Exact distance between core segments `x_i ± h u_i` and `x_j ± h u_j` (d0 = x_i − x_j)
+/// whose closest points lie on the boundary of the parameter square (nearly parallel
+/// segments in one plane): the least of the four end-point to segment distances.
+fn end_point_distance(d0: DVec3, u_i: DVec3, u_j: DVec3, h: f64) -> f64 {
+    let to_segment = |p: DVec3, u: DVec3| (p - p.dot(u).clamp(-h, h) * u).length();
+    [-h, h]
+        .iter()
+        .flat_map(|&s| {
+            [
+                to_segment(d0 + s * u_i, u_j),
+                to_segment(-d0 + s * u_j, u_i),
+            ]
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// Rod j (ζ = 3) on rod i on the wall, gravity −y, e_n = 1, μ = 0, j's axis tilted by
+/// `tilt` in the vertical plane and sliding along x across 80% of i's core in `steps`
+/// steps (the CPU test's set-up).
+fn sliding_rods(tilt: f64, steps: u64) -> Scene {
+    let shape = paper_shape(3.0);
+    let (r, h, m) = (shape.radius, 0.5 * shape.core_length, shape.mass());
+    let law = paper_law(m, 1.0, 0.0);
+    let k_n = law.k_n;
+    let y_i = r - m / k_n;
+    let y_j = y_i + 2.0 * r - m / k_n;
+    let i = Placement::at(DVec3::new(1.0, y_i, 1.0), DVec3::X);
+    let j = Placement::at(
+        DVec3::new(1.0 - 0.8 * h, y_j, 1.0),
+        DVec3::new(tilt.cos(), tilt.sin(), 0.0),
+    );
+    let mut scene = free_scene(vec![shape], &[(0, i), (0, j)], law, 2.0);
+    let speed = 1.6 * h / (steps as f64 * scene.physics.dt);
+    scene.initial.velocities[1] = DVec3::new(speed, 0.0, 0.0);
+    scene.physics.gravity = DVec3::new(0.0, -1.0, 0.0);
+    scene.physics.wall_y = Some(0.0);
+    scene
+}
+
+#[test]
+fn gpu_nearly_parallel_rods_sliding_for_1e5_steps_keep_the_force_within_k_n_h_sin_theta_of_exact() {
+    // The CPU test's sliding pair at 1e-6 rad on the f32 engine, sampled every 100 steps:
+    // the pair force is k_n δ with δ within h sin θ of the exact overlap (any point of the
+    // overlap is within that of the closest one; the f32 engine counts cores as parallel
+    // below sin² = 1e-6 and takes the middle of the overlap), plus the f32 rounding of the
+    // core distance 2r: 6e-8 × 0.04 = 2.5e-9, bound 1e-8 (1.6% of the resting overlap
+    // m g/k_n = 6.3e-7). Finite throughout, in contact at 90% of the samples at least
+    // (the CPU: 95% of the steps; measured 94%). Before the engine took the clearly closer
+    // end of the overlap below its parallel threshold (`closest_parameters`), j tipped
+    // about the middle of the overlap, sank 8e-4 r into i until the tilt reached 1e-3 rad,
+    // and was thrown off at 0.018 by the jump to the end: in contact at 7% of the samples.
+    let steps = 100_000;
+    let scene = sliding_rods(1e-6, steps);
+    let shape = scene.physics.shapes[0].clone();
+    let (r, h) = (shape.radius, 0.5 * shape.core_length);
+    let k_n = scene.physics.contact.k_n;
+    let mut e = gpu(&scene);
+    let (mut touching, mut worst) = (0, 0.0f64);
+    for _ in 0..steps / 100 {
+        e.step(100, true).expect("steps");
+        let s = e.state();
+        assert!(s
+            .positions
+            .iter()
+            .chain(&s.velocities)
+            .all(|v| v.is_finite()));
+        let pair: Vec<_> = e
+            .contacts()
+            .into_iter()
+            .filter(|c| matches!(Partner::decode(c.j), Partner::Particle(_)))
+            .collect();
+        if pair.is_empty() {
+            continue;
+        }
+        touching += 1;
+        let (u_i, u_j) = (axis_of(s.orientations[0]), axis_of(s.orientations[1]));
+        let sin = u_i.cross(u_j).length();
+        let exact = 2.0 * r - end_point_distance(s.positions[0] - s.positions[1], u_i, u_j, h);
+        let delta = pair[0].force.length() / k_n;
+        let allowed = h * sin + 1e-8;
+        assert!(
+            (delta - exact).abs() <= allowed,
+            "step {}: δ {delta:e} vs exact {exact:e}, allowed {allowed:e}",
+            s.step
+        );
+        worst = worst.max((delta - exact).abs() / allowed);
+    }
+    println!("GPU near-parallel: {touching} of 1000 samples in contact, |δ − exact| ≤ {worst:.3} of the bound");
+    assert!(touching > 900, "{touching}");
 }

@@ -40,9 +40,20 @@ fn with_motion(body: Body, i: u32) -> Body {
     return b;
 }
 
+// The centre offset from the compensated centres: x_a − x_b of nearby centres is exact in
+// f32 (Sterbenz) wherever they are, and the residuals add back the bits that storing
+// each centre in one f32 lost. Without them the offset carries the rounding of the
+// coordinates, ulp(x)/2: at x ~ 10^4 l (1250) 6e-5, the size of a collision's peak
+// overlap, and the restitution was 9% off (tests/hard_cases.rs). The opaque unit keeps
+// the compiler from reassociating the sum into (x_a + lo_a) − (x_b + lo_b), which would
+// round the residuals away again.
+fn centre_offset(a: Body, b: Body) -> vec3<f32> {
+    return minimum_image(a.x - b.x) * params.one + (a.lo - b.lo);
+}
+
 fn contact_of(a: Body, b: Body) -> Contact {
     var c: Contact;
-    let r = minimum_image(a.x - b.x);
+    let r = centre_offset(a, b);
     let st = closest_parameters(r, a, b);
     let d = r + st.x * a.u - st.y * b.u;
     let dist = length(d);
@@ -106,7 +117,8 @@ fn contact_forces(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = gid.x;
     let n = params.n_particles;
     if (i >= n) { return; }
-    let me = with_motion(flowing_geometry(i), i);
+    var me = with_motion(flowing_geometry(i), i);
+    me.lo = position_residuals[i].xyz;
     let rebuilt = atomicLoad(&control[C_REBUILT]) != 0u;
     // Springs stretch by v_t Δt in a step, not in the evaluation that starts a run.
     let stretch_time = select(0.0, params.dt, atomicLoad(&control[C_STRETCH_SPRINGS]) != 0u);
@@ -130,6 +142,20 @@ fn contact_forces(@builtin(global_invocation_id) gid: vec3<u32>) {
             var b = me;
             if (i_first) { a = me; b = other; }
             c = contact_of(a, b);
+            // The partner's residual is loaded only where it can decide or change a
+            // contact: without it the offset is off by |lo_j| ≤ ulp(x_j)/2 (plus a wrap's
+            // ulp(L)), bounded by 2^-22 (|x_j|₁ + |L|₁) with margin, and the f32 rounding
+            // of the coarse overlap by 1e-6 (r_a + r_b). Both threads of a pair skip only
+            // where the exact overlap is negative, and both evaluate the contact from the
+            // same full offsets otherwise, so their forces stay bitwise opposite.
+            let l = params.box_size;
+            let slack = 2.4e-7 * (dot(abs(other.x), vec3<f32>(1.0)) + l.x + l.y + l.z)
+                + 1e-6 * (me.radius + other.radius);
+            if (c.overlap > -slack) {
+                other.lo = position_residuals[j].xyz;
+                if (i_first) { b = other; } else { a = other; }
+                c = contact_of(a, b);
+            }
             if (c.hit) {
                 other = with_motion(other, j);
                 if (i_first) { b = other; } else { a = other; }
@@ -182,7 +208,8 @@ fn contact_forces(@builtin(global_invocation_id) gid: vec3<u32>) {
         for (var e = 0u; e < ends; e = e + 1u) {
             var tip = me.x;
             if (RODS) { tip = me.x + select(-me.half_core, me.half_core, e == 1u) * me.u; }
-            let overlap = me.radius - (tip.y - wall_y);
+            // The height with the residual, as `centre_offset` (exact difference first).
+            let overlap = me.radius - ((tip.y - wall_y) * params.one + me.lo.y);
             var kept = vec3<f32>(0.0);
             if (overlap > 0.0) {
                 var c: Contact;
