@@ -27,12 +27,12 @@ use crate::accumulate::rod_axis;
 use crate::error::CgError;
 use crate::file_commit::{commit, discard, partial_path, write_with};
 
-/// File format of an export.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// File format of an export (also `chute-cg export --format`: the doc lines are its help).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum ExportFormat {
-    /// Extended XYZ for OVITO.
+    /// Extended XYZ for OVITO (frame_NNNNNN.xyz, index.csv).
     Xyz,
-    /// VTK XML unstructured grid (`.vtu`) with a `.pvd` series, for ParaView.
+    /// VTK XML unstructured grids for ParaView (frame_NNNNNN.vtu, run.pvd, index.csv).
     Vtu,
 }
 

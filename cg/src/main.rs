@@ -31,14 +31,6 @@ enum MassArg {
     Segment,
 }
 
-#[derive(Clone, Copy, ValueEnum)]
-enum FormatArg {
-    /// Extended XYZ for OVITO (frame_NNNNNN.xyz, index.csv).
-    Xyz,
-    /// VTK XML unstructured grids for ParaView (frame_NNNNNN.vtu, run.pvd, index.csv).
-    Vtu,
-}
-
 #[derive(Subcommand)]
 enum Command {
     /// Profiles in y of density, velocity, stresses and orientation, for every width.
@@ -145,8 +137,8 @@ struct ExportArgs {
     /// Trajectory file (a killed run's file exports up to its last complete chunk).
     file: PathBuf,
     /// File format.
-    #[arg(long, value_enum, default_value_t = FormatArg::Xyz)]
-    format: FormatArg,
+    #[arg(long, value_enum, default_value_t = ExportFormat::Xyz)]
+    format: ExportFormat,
     /// Output folder.
     #[arg(short = 'o', long = "out", default_value = "export")]
     out: PathBuf,
@@ -226,10 +218,7 @@ impl ExportArgs {
     /// The export options these options ask for; a missing time bound is open.
     fn options(&self) -> ExportOptions {
         ExportOptions {
-            format: match self.format {
-                FormatArg::Xyz => ExportFormat::Xyz,
-                FormatArg::Vtu => ExportFormat::Vtu,
-            },
+            format: self.format,
             window: TimeWindow::new(
                 self.t_min.unwrap_or(f64::NEG_INFINITY),
                 self.t_max.unwrap_or(f64::INFINITY),

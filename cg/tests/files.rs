@@ -6,6 +6,7 @@ mod common;
 use std::path::{Path, PathBuf};
 
 use chute_cg::{output, FramePair, GridSpec, Params, Profiler, Profiles};
+use chute_formats::testing::SmallDisk;
 use chute_formats::{EnergySample, Regime, RunHeader, TrajectoryReader, WriterOptions};
 use common::*;
 
@@ -67,13 +68,7 @@ fn file_gives_the_same_profiles_as_its_frames_and_writes_traceable_outputs() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("run.mcap");
     let frames = synthetic_frames(12, 1);
-    write_run(
-        &path,
-        &run_header(7, 0),
-        &frames,
-        true,
-        WriterOptions::default(),
-    );
+    write_run(&path, &run_header(7, 0), &frames, true);
     let from_file = profiler().run(&[&path]).unwrap();
     let from_memory = profiler().run_frames(&run_header(7, 0), &frames).unwrap();
     assert_same_profiles(&from_file, &from_memory);
@@ -160,30 +155,12 @@ fn parts_of_one_run_concatenate_and_runs_average_as_an_ensemble() {
     let dir = tempfile::tempdir().unwrap();
     let frames = synthetic_frames(10, 2);
     let whole = dir.path().join("whole.mcap");
-    write_run(
-        &whole,
-        &run_header(1, 0),
-        &frames,
-        true,
-        WriterOptions::default(),
-    );
+    write_run(&whole, &run_header(1, 0), &frames, true);
     // Part 1 resumes at frame 5 and repeats it: the repeat must be dropped.
     let part0 = dir.path().join("part0.mcap");
     let part1 = dir.path().join("part1.mcap");
-    write_run(
-        &part0,
-        &run_header(1, 0),
-        &frames[..6],
-        true,
-        WriterOptions::default(),
-    );
-    write_run(
-        &part1,
-        &run_header(1, 1),
-        &frames[5..],
-        true,
-        WriterOptions::default(),
-    );
+    write_run(&part0, &run_header(1, 0), &frames[..6], true);
+    write_run(&part1, &run_header(1, 1), &frames[5..], true);
     let single = profiler().run(&[&whole]).unwrap();
     let parts = profiler().run(&[&part1, &part0]).unwrap();
     assert_same_profiles(&single, &parts);
@@ -198,13 +175,7 @@ fn parts_of_one_run_concatenate_and_runs_average_as_an_ensemble() {
     // Two runs of the same scene: frames pool into one average.
     let other_frames = synthetic_frames(10, 3);
     let other = dir.path().join("other.mcap");
-    write_run(
-        &other,
-        &run_header(2, 0),
-        &other_frames,
-        true,
-        WriterOptions::default(),
-    );
+    write_run(&other, &run_header(2, 0), &other_frames, true);
     let ensemble = profiler().run(&[&whole, &other]).unwrap();
     assert_eq!(ensemble.runs, 2);
     assert_eq!(ensemble.frames, 20);
@@ -223,7 +194,7 @@ fn recovered_file_is_processed_with_a_warning_about_lost_frames() {
         chunk_size: 20_000,
         ..WriterOptions::default()
     };
-    write_run(&path, &run_header(3, 0), &frames, true, options);
+    write_run_ending(&path, &run_header(3, 0), &frames, true, options, None);
     // Cut the file in the middle of a chunk, as a killed run leaves it.
     let bytes = std::fs::read(&path).unwrap();
     std::fs::write(&path, &bytes[..bytes.len() * 6 / 10]).unwrap();
@@ -248,13 +219,7 @@ fn recovered_file_is_processed_with_a_warning_about_lost_frames() {
 fn file_without_contacts_skips_contact_fields() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("nocontacts.mcap");
-    write_run(
-        &path,
-        &run_header(4, 0),
-        &synthetic_frames(4, 5),
-        false,
-        WriterOptions::default(),
-    );
+    write_run(&path, &run_header(4, 0), &synthetic_frames(4, 5), false);
     let p = profiler().run(&[&path]).unwrap();
     assert!(
         p.notes.iter().any(|n| n.contains("/contacts missing")),
@@ -275,13 +240,7 @@ fn file_without_contacts_skips_contact_fields() {
 fn bad_input_errors_name_the_file_and_the_time_range() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("run.mcap");
-    write_run(
-        &path,
-        &run_header(5, 0),
-        &synthetic_frames(4, 6),
-        true,
-        WriterOptions::default(),
-    );
+    write_run(&path, &run_header(5, 0), &synthetic_frames(4, 6), true);
     let err = Profiler::new(Params {
         t_min: Some(10.0),
         t_max: Some(20.0),
@@ -357,13 +316,7 @@ fn the_recorded_steady_window_is_used_unless_overridden() {
     assert_eq!(all.frames, 8);
     // A run with no steady window is averaged over every frame, with a note.
     let plain = dir.path().join("plain.mcap");
-    write_run(
-        &plain,
-        &run_header(10, 0),
-        &frames,
-        true,
-        WriterOptions::default(),
-    );
+    write_run(&plain, &run_header(10, 0), &frames, true);
     let p = profiler().run(&[&plain]).unwrap();
     assert_eq!(p.frames, 8);
     assert!(
@@ -378,13 +331,7 @@ fn mass_outside_the_grid_is_reported() {
     // The synthetic slab spans y = 0.2..0.8; a grid up to 0.5 leaves about half outside.
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("run.mcap");
-    write_run(
-        &path,
-        &run_header(11, 0),
-        &synthetic_frames(2, 4),
-        true,
-        WriterOptions::default(),
-    );
+    write_run(&path, &run_header(11, 0), &synthetic_frames(2, 4), true);
     let mut p = params();
     p.grid.y_max = Some(0.5);
     let out = Profiler::new(p).quiet(true).run(&[&path]).unwrap();
@@ -403,13 +350,7 @@ fn cli() -> PathBuf {
 fn cli_profile_and_summary() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("run.mcap");
-    write_run(
-        &path,
-        &run_header(6, 0),
-        &synthetic_frames(6, 7),
-        true,
-        WriterOptions::default(),
-    );
+    write_run(&path, &run_header(6, 0), &synthetic_frames(6, 7), true);
     let out = dir.path().join("out");
     let status = std::process::Command::new(cli())
         .args([
@@ -509,7 +450,7 @@ fn contact_frames_pair_with_particle_frames_by_step() {
     }
     let mut header = run_header(8, 0);
     header.contact_interval = 2 * header.particle_interval;
-    write_run(&path, &header, &frames, true, WriterOptions::default());
+    write_run(&path, &header, &frames, true);
     let p = profiler().run(&[&path]).unwrap();
     assert_eq!((p.frames, p.contact_frames), (8, 4));
     let reference = profiler().run_frames(&header, &frames).unwrap();
@@ -543,13 +484,7 @@ fn non_finite_particle_data_is_an_error_naming_file_step_and_particle() {
         let path = dir.path().join(format!("bad-{field}.mcap"));
         let mut frames = synthetic_frames(4, 8);
         spoil(&mut frames[2]);
-        write_run(
-            &path,
-            &run_header(7, 0),
-            &frames,
-            true,
-            WriterOptions::default(),
-        );
+        write_run(&path, &run_header(7, 0), &frames, true);
         let err = profile_error(&path);
         let particle = match field {
             "position" => 3,
@@ -575,7 +510,7 @@ fn a_contact_with_a_base_sphere_past_the_header_is_an_error_by_default() {
     let mut frames = synthetic_frames(3, 9);
     let c = frames[1].contacts.as_mut().unwrap();
     c.j[0] = 999 | chute_formats::BASE_FLAG;
-    write_run(&path, &header, &frames, true, WriterOptions::default());
+    write_run(&path, &header, &frames, true);
     let err = profile_error(&path);
     assert!(
         err.contains("base999.mcap")
@@ -670,22 +605,10 @@ fn a_scene_mismatch_names_each_file_once() {
     let good = dir.path().join("good.mcap");
     let other = dir.path().join("other.mcap");
     // The other run has the lower id: the reference scene is its, not the first given.
-    write_run(
-        &good,
-        &run_header(20, 0),
-        &synthetic_frames(3, 11),
-        true,
-        WriterOptions::default(),
-    );
+    write_run(&good, &run_header(20, 0), &synthetic_frames(3, 11), true);
     let mut wider = run_header(10, 0);
     wider.box_size = [2.0, 1.0, 1.0];
-    write_run(
-        &other,
-        &wider,
-        &synthetic_frames(3, 12),
-        true,
-        WriterOptions::default(),
-    );
+    write_run(&other, &wider, &synthetic_frames(3, 12), true);
     let err = profiler().run(&[&good, &other]).unwrap_err().to_string();
     assert_eq!(err.matches("good.mcap").count(), 1, "{err}");
     assert_eq!(err.matches("other.mcap").count(), 1, "{err}");
@@ -696,13 +619,7 @@ fn a_scene_mismatch_names_each_file_once() {
 fn cli_takes_negative_widths_as_values_and_warns_of_coarse_grids() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("run.mcap");
-    write_run(
-        &path,
-        &run_header(11, 0),
-        &synthetic_frames(3, 13),
-        true,
-        WriterOptions::default(),
-    );
+    write_run(&path, &run_header(11, 0), &synthetic_frames(3, 13), true);
     let run = |width: &str| {
         std::process::Command::new(cli())
             .args(["profile", "--quiet", "--no-plots", "--w", width, "-o"])
@@ -730,57 +647,16 @@ fn cli_takes_negative_widths_as_values_and_warns_of_coarse_grids() {
     );
 }
 
-/// A tmpfs of `kib` KiB mounted on a new folder under `dir`, unmounted on drop; `None`
-/// (with the reason printed) where mounting is not permitted.
-struct SmallDisk(PathBuf);
-
-impl SmallDisk {
-    fn mount(dir: &Path, kib: u64) -> Option<SmallDisk> {
-        let at = dir.join("small-disk");
-        std::fs::create_dir_all(&at).unwrap();
-        let out = std::process::Command::new("mount")
-            .args(["-t", "tmpfs", "-o", &format!("size={kib}k"), "tmpfs"])
-            .arg(&at)
-            .output();
-        match out {
-            Ok(o) if o.status.success() => Some(SmallDisk(at)),
-            Ok(o) => {
-                eprintln!(
-                    "skipped: cannot mount a small tmpfs ({}); the full-disk case needs root",
-                    String::from_utf8_lossy(&o.stderr).trim()
-                );
-                None
-            }
-            Err(e) => {
-                eprintln!("skipped: no `mount` command ({e})");
-                None
-            }
-        }
-    }
-}
-
-impl Drop for SmallDisk {
-    fn drop(&mut self) {
-        let _ = std::process::Command::new("umount").arg(&self.0).status();
-    }
-}
-
 #[test]
 fn a_full_disk_leaves_no_cut_off_output() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("run.mcap");
-    write_run(
-        &path,
-        &run_header(12, 0),
-        &synthetic_frames(6, 14),
-        true,
-        WriterOptions::default(),
-    );
+    write_run(&path, &run_header(12, 0), &synthetic_frames(6, 14), true);
     // Room for the orientation table and the start of profiles.csv, not for all of it.
     let Some(disk) = SmallDisk::mount(dir.path(), 64) else {
         return;
     };
-    let out = disk.0.join("cg");
+    let out = disk.path().join("cg");
     let run = std::process::Command::new(cli())
         .args(["profile", "--quiet", "--w", "0.005,0.01,0.02", "-o"])
         .arg(&out)
@@ -855,13 +731,7 @@ fn negative_and_empty_time_windows_are_refused_by_profile_and_export() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("run.mcap");
     // Frames at t = 0, 0.5, 1.0: a negative bound used to be rounded to the frame at t = 0.
-    write_run(
-        &path,
-        &run_header(12, 0),
-        &synthetic_frames(3, 14),
-        true,
-        WriterOptions::default(),
-    );
+    write_run(&path, &run_header(12, 0), &synthetic_frames(3, 14), true);
     let cases: [(&[&str], &str); 5] = [
         (
             &["profile", "--t-min=-5", "--t-max=-1"],
@@ -905,12 +775,13 @@ fn a_file_still_being_written_is_not_called_recovered_from_a_killed_run() {
         chunk_size: 20_000,
         ..WriterOptions::default()
     };
-    write_run(
+    write_run_ending(
         &path,
         &run_header(3, 0),
         &synthetic_frames(20, 4),
         true,
         options,
+        None,
     );
     // The first 60 % of the file, as a writer leaves it between two flushes, with its
     // write lock held as chute-sim holds it for the whole run.
@@ -1002,20 +873,8 @@ fn a_profile_without_contacts_into_the_folder_of_one_with_contacts_leaves_no_sta
         dir.path().join("without.mcap"),
     );
     let frames = synthetic_frames(4, 21);
-    write_run(
-        &with,
-        &run_header(21, 0),
-        &frames,
-        true,
-        WriterOptions::default(),
-    );
-    write_run(
-        &without,
-        &run_header(22, 0),
-        &frames,
-        false,
-        WriterOptions::default(),
-    );
+    write_run(&with, &run_header(21, 0), &frames, true);
+    write_run(&without, &run_header(22, 0), &frames, false);
     let out = dir.path().join("out");
     let first = profile_into(&out, "0.05", &with);
     assert!(
@@ -1071,13 +930,7 @@ fn a_profile_without_contacts_into_the_folder_of_one_with_contacts_leaves_no_sta
 fn a_profile_killed_mid_write_leaves_the_old_set_or_the_new_one_whole_never_a_mix() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("run.mcap");
-    write_run(
-        &path,
-        &run_header(23, 0),
-        &synthetic_frames(6, 23),
-        true,
-        WriterOptions::default(),
-    );
+    write_run(&path, &run_header(23, 0), &synthetic_frames(6, 23), true);
     let out = dir.path().join("out");
     let old = [0.05];
     let new = [0.01, 0.02, 0.03, 0.04];
@@ -1130,7 +983,6 @@ fn an_export_killed_mid_way_leaves_no_cut_off_file_under_a_final_name() {
         &run_header(24, 0),
         &synthetic_frames(1500, 24),
         false,
-        WriterOptions::default(),
     );
     let out = dir.path().join("export");
     let mut child = std::process::Command::new(cli())
@@ -1187,13 +1039,7 @@ fn an_export_killed_mid_way_leaves_no_cut_off_file_under_a_final_name() {
 fn repeated_widths_and_a_width_too_large_for_the_layer_are_refused_naming_w() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("run.mcap");
-    write_run(
-        &path,
-        &run_header(25, 0),
-        &synthetic_frames(3, 25),
-        true,
-        WriterOptions::default(),
-    );
+    write_run(&path, &run_header(25, 0), &synthetic_frames(3, 25), true);
     let cases = [
         ("0.01,0.02,0.01", "parameter w = 0.01: is given twice"),
         // The box is 1 high: w = 10 has a grid of spacing 5 there, a single point (it used

@@ -4,7 +4,7 @@ mod common;
 
 use chute_cg::{
     FixedConvention, FramePair, GridSpec, Kernel, KineticDefinition, MassModel, Params, Profiler,
-    Profiles,
+    Profiles, WidthProfile,
 };
 use chute_formats::{Partner, WALL_END0};
 use common::*;
@@ -14,6 +14,43 @@ fn profile(params: Params, header: &chute_formats::RunHeader, frames: &[FramePai
         .quiet(true)
         .run_frames(header, frames)
         .expect("profile run")
+}
+
+/// A grid from `y_min` to `y_max` at `spacing`.
+fn grid(y_min: f64, y_max: f64, spacing: f64) -> GridSpec {
+    GridSpec {
+        y_min: Some(y_min),
+        y_max: Some(y_max),
+        spacing: Some(spacing),
+        count: None,
+    }
+}
+
+/// `count` frames of `n` particles at rest, uniform over the unit box in x, z and over
+/// 1 ≤ y ≤ 2.
+fn resting_slab(rng: &mut Rng, n: usize, count: u64) -> Vec<FramePair> {
+    (0..count)
+        .map(|f| {
+            pair(frame(
+                f,
+                uniform_positions(rng, n, 1.0, 2.0),
+                vec![[0.0; 3]; n],
+            ))
+        })
+        .collect()
+}
+
+/// The density of `profile` integrated over y (trapezoid on its grid) and over the box's
+/// area, against `total_mass` to `tolerance` relative; returns the density.
+fn assert_mass(profile: &WidthProfile, area: f64, total_mass: f64, tolerance: f64) -> Vec<f64> {
+    let rho: Vec<f64> = profile.rows.iter().map(|r| r.density).collect();
+    let mass = trapezoid(&rho, profile.grid.spacing) * area;
+    assert!(
+        (mass / total_mass - 1.0).abs() < tolerance,
+        "w = {}: mass {mass} vs {total_mass}",
+        profile.width
+    );
+    rho
 }
 
 /// Random positions uniform in x, z over the unit box and in y over [y_low, y_high].
@@ -35,40 +72,21 @@ fn uniform_slab_conserves_mass_and_is_flat_inside() {
     let frames_count = 10;
     let header = header(n, 0.01, 0.0, [1.0, 3.0, 1.0]);
     let mut rng = Rng::new(1);
-    let frames: Vec<FramePair> = (0..frames_count)
-        .map(|f| {
-            pair(frame(
-                f,
-                uniform_positions(&mut rng, n, 1.0, 2.0),
-                vec![[0.0; 3]; n],
-            ))
-        })
-        .collect();
+    let frames = resting_slab(&mut rng, n, frames_count);
     let widths = vec![0.02, 0.1];
     let params = Params {
         widths: widths.clone(),
-        grid: GridSpec {
-            y_min: Some(0.0),
-            y_max: Some(3.0),
-            spacing: Some(0.002),
-            count: None,
-        },
+        grid: grid(0.0, 3.0, 0.002),
         ..Params::default()
     };
     let p = profile(params, &header, &frames);
     let total_mass = n as f64 * header.species[0].mass;
     let height = 1.0;
     for profile in &p.widths {
-        let rho: Vec<f64> = profile.rows.iter().map(|r| r.density).collect();
         // Trapezoid on the grid: the kernel's truncation jumps cost at most
         // φ(cw)·h per particle, i.e. 0.011·h/(2.5 w) ≤ 5e-4 relative for h = 0.002,
         // w = 0.02, and they average out over random offsets.
-        let mass = trapezoid(&rho, profile.grid.spacing) * p.area;
-        assert!(
-            (mass / total_mass - 1.0).abs() < 5e-4,
-            "w = {}: mass {mass} vs {total_mass}",
-            profile.width
-        );
+        let rho = assert_mass(profile, p.area, total_mass, 5e-4);
         // Inside (3w away from the faces) ρ = M/(A H). Its relative noise at one point is
         // sqrt(H / (N F 2√π w)) (kernel estimate of a Poisson density): 5σ tolerance.
         let expected = total_mass / (p.area * height);
@@ -130,12 +148,7 @@ fn linear_shear_gives_scale_free_kinetic_stress() {
     let frames = shear_frames(n, frames_count, shear_rate, temperature, 2);
     let params = Params {
         widths: vec![0.05, 0.2],
-        grid: GridSpec {
-            y_min: Some(0.0),
-            y_max: Some(4.0),
-            spacing: Some(0.02),
-            count: None,
-        },
+        grid: grid(0.0, 4.0, 0.02),
         ..Params::default()
     };
     let p = profile(params, &header, &frames);
@@ -237,12 +250,7 @@ fn velocity_gradient_of_linear_shear_is_exact_to_a_thousandth() {
         .collect();
     let params = Params {
         widths: vec![0.05, 0.2],
-        grid: GridSpec {
-            y_min: Some(0.0),
-            y_max: Some(2.0),
-            spacing: Some(0.01),
-            count: None,
-        },
+        grid: grid(0.0, 2.0, 0.01),
         direct_pass: false,
         ..Params::default()
     };
@@ -330,12 +338,7 @@ fn inclined_static_column_has_stress_ratio_tan_theta_and_balances_in_x() {
     let p = profile(
         Params {
             widths: vec![w],
-            grid: GridSpec {
-                y_min: Some(-0.05),
-                y_max: Some(1.0),
-                spacing: Some(w / 20.0),
-                count: None,
-            },
+            grid: grid(-0.05, 1.0, w / 20.0),
             direct_pass: false,
             ..Params::default()
         },
@@ -387,12 +390,7 @@ fn static_column_carries_the_weight_above_and_balances_at_the_base() {
     let w = 0.004;
     let params = Params {
         widths: vec![w],
-        grid: GridSpec {
-            y_min: Some(-0.05),
-            y_max: Some(1.2),
-            spacing: Some(w / 20.0),
-            count: None,
-        },
+        grid: grid(-0.05, 1.2, w / 20.0),
         ..Params::default()
     };
     let p = profile(params, &header, &frames);
@@ -454,12 +452,7 @@ fn fixed_centre_convention_carries_the_stress_down_to_the_base_centre() {
     let (header, frames) = static_column(count, d, true);
     let m = header.species[0].mass;
     let w = 0.004;
-    let grid = GridSpec {
-        y_min: Some(-0.05),
-        y_max: Some(0.6),
-        spacing: Some(w / 10.0),
-        count: None,
-    };
+    let grid = grid(-0.05, 0.6, w / 10.0);
     let flowing = profile(
         Params {
             widths: vec![w],
@@ -510,12 +503,7 @@ fn level_contact_branch_uses_the_kernel_value() {
     let p = profile(
         Params {
             widths: vec![w],
-            grid: GridSpec {
-                y_min: Some(0.3),
-                y_max: Some(0.7),
-                spacing: Some(0.005),
-                count: None,
-            },
+            grid: grid(0.3, 0.7, 0.005),
             direct_pass: false,
             ..Params::default()
         },
@@ -547,12 +535,7 @@ fn contact_across_the_periodic_seam_matches_the_interior() {
         profile(
             Params {
                 widths: vec![0.01, 0.05],
-                grid: GridSpec {
-                    y_min: Some(0.3),
-                    y_max: Some(0.7),
-                    spacing: Some(0.0025),
-                    count: None,
-                },
+                grid: grid(0.3, 0.7, 0.0025),
                 direct_pass: false,
                 ..Params::default()
             },
@@ -600,12 +583,7 @@ fn segment_mode_spread_of_rods_along_y_adds_the_core_variance() {
         })
         .collect();
     let w = 0.05;
-    let grid = GridSpec {
-        y_min: Some(0.0),
-        y_max: Some(3.0),
-        spacing: Some(0.01),
-        count: None,
-    };
+    let grid = grid(0.0, 3.0, 0.01);
     let segment = profile(
         Params {
             widths: vec![w],
@@ -678,26 +656,16 @@ fn empty_bins_are_missing_and_extreme_widths_conserve_mass() {
         let p = profile(
             Params {
                 widths: vec![w],
-                grid: GridSpec {
-                    y_min: Some(y_min),
-                    y_max: Some(y_max),
-                    spacing: Some(h),
-                    count: None,
-                },
+                grid: grid(y_min, y_max, h),
                 ..Params::default()
             },
             &header,
             &frames,
         );
         let rows = &p.widths[0].rows;
-        let rho: Vec<f64> = rows.iter().map(|r| r.density).collect();
         // h = w/2 for the narrow kernel: truncation-jump error ≤ 0.011·h/(2.5w) ≈ 2e-3 per
         // particle, averaging out over 2000 random offsets.
-        let mass = trapezoid(&rho, h) * p.area;
-        assert!(
-            (mass / total_mass - 1.0).abs() < 2e-3,
-            "w {w}: {mass} vs {total_mass}"
-        );
+        let rho = assert_mass(&p.widths[0], p.area, total_mass, 2e-3);
         let mut missing = 0;
         for row in rows {
             let outside = row.y < 0.2 - 3.0 * w || row.y > 0.7 + 3.0 * w;
@@ -737,12 +705,7 @@ fn frame_without_contacts_and_run_of_one_particle() {
     let p = profile(
         Params {
             widths: vec![0.01, 0.05],
-            grid: GridSpec {
-                y_min: Some(0.0),
-                y_max: Some(1.0),
-                spacing: Some(0.002),
-                count: None,
-            },
+            grid: grid(0.0, 1.0, 0.002),
             ..Params::default()
         },
         &header,
@@ -750,11 +713,9 @@ fn frame_without_contacts_and_run_of_one_particle() {
     );
     assert_eq!(p.contact_frames, 1);
     for profile in &p.widths {
-        let rho: Vec<f64> = profile.rows.iter().map(|r| r.density).collect();
-        let mass = trapezoid(&rho, profile.grid.spacing) * p.area;
         // One particle: the truncation-jump error of the trapezoid is up to 0.011·h/(2.5w)
         // ≈ 1e-3 at w = 0.01.
-        assert!((mass / header.species[0].mass - 1.0).abs() < 1.5e-3);
+        assert_mass(profile, p.area, header.species[0].mass, 1.5e-3);
         for row in &profile.rows {
             assert_eq!(row.contact_stress, Some([0.0; 9]));
             if let Some(v) = row.velocity {
@@ -824,12 +785,7 @@ fn per_frame_kinetic_stress_excludes_the_frame_to_frame_mean_motion() {
         .collect();
     let base = Params {
         widths: vec![0.05],
-        grid: GridSpec {
-            y_min: Some(0.0),
-            y_max: Some(2.0),
-            spacing: Some(0.01),
-            count: None,
-        },
+        grid: grid(0.0, 2.0, 0.01),
         direct_pass: false,
         ..Params::default()
     };
@@ -880,15 +836,7 @@ fn default_grid_is_half_of_each_width_and_conserves_mass() {
     let n = 2000;
     let header = header(n, 0.01, 0.0, [1.0, 3.0, 1.0]);
     let mut rng = Rng::new(10);
-    let frames: Vec<FramePair> = (0..5)
-        .map(|f| {
-            pair(frame(
-                f,
-                uniform_positions(&mut rng, n, 1.0, 2.0),
-                vec![[0.0; 3]; n],
-            ))
-        })
-        .collect();
+    let frames = resting_slab(&mut rng, n, 5);
     let p = profile(
         Params {
             widths: vec![0.01, 0.04],
@@ -904,15 +852,9 @@ fn default_grid_is_half_of_each_width_and_conserves_mass() {
         // Grid from the wall (y = 0) to the box height.
         assert_eq!(profile.grid.y_min, 0.0);
         assert!((profile.rows.last().unwrap().y - 3.0).abs() < 1e-9);
-        let rho: Vec<f64> = profile.rows.iter().map(|r| r.density).collect();
         // h = w/2: each particle's truncation jumps cost at most 0.011·h/(2.5w) ≈ 2e-3, and
         // the errors of 10⁴ random offsets average out.
-        let mass = trapezoid(&rho, profile.grid.spacing) * p.area;
-        assert!(
-            (mass / total_mass - 1.0).abs() < 2e-3,
-            "w {}: {mass}",
-            profile.width
-        );
+        assert_mass(profile, p.area, total_mass, 2e-3);
     }
 }
 
@@ -936,12 +878,7 @@ fn long_inclined_branches_match_the_closed_form_line_integral() {
     let p = profile(
         Params {
             widths: widths.clone(),
-            grid: GridSpec {
-                y_min: Some(0.2),
-                y_max: Some(0.9),
-                spacing: Some(0.001),
-                count: None,
-            },
+            grid: grid(0.2, 0.9, 0.001),
             direct_pass: false,
             ..Params::default()
         },

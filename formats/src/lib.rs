@@ -50,6 +50,8 @@ pub mod messages;
 pub mod reader;
 mod records;
 pub mod rng;
+#[cfg(feature = "testing")]
+pub mod testing;
 pub mod writer;
 
 pub use codec::{

@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+use chute_formats::testing::SmallDisk;
 use chute_formats::{TimeWindow, TrajectoryReader};
 use chute_sim::config::{RunConfig, DEFAULT_SCENE};
 use chute_sim::limits::{Footprint, Limits};
@@ -27,6 +28,11 @@ struct Outcome {
     stderr: String,
     max_rss_kb: i64,
     wall: Duration,
+}
+
+/// The words of `line` split at white space: a command line's arguments.
+fn words(line: &str) -> Vec<&str> {
+    line.split_whitespace().collect()
 }
 
 /// Runs `chute-sim` with `args` in `dir` and measures the child's own peak RSS with
@@ -98,12 +104,18 @@ fn assert_refused(o: &Outcome, wanted: &[&str]) {
     for w in wanted {
         assert!(o.stderr.contains(w), "no `{w}` in: {}", o.stderr);
     }
+    assert_small_and_quick(o, Duration::from_secs(10));
+}
+
+/// A refusal's or a plan's cost: its peak RSS under `REFUSED_RSS_KB` and its time within
+/// `within`.
+fn assert_small_and_quick(o: &Outcome, within: Duration) {
     assert!(
         o.max_rss_kb < REFUSED_RSS_KB,
-        "peak RSS {} kB of a refused scene",
+        "peak RSS {} kB",
         o.max_rss_kb
     );
-    assert!(o.wall < Duration::from_secs(10), "took {:?}", o.wall);
+    assert!(o.wall < within, "took {:?}", o.wall);
 }
 
 #[test]
@@ -237,12 +249,7 @@ fn plan_of_a_large_scene_within_the_limits_builds_nothing() {
     );
     assert!(footprint.settling > 5000.0 && footprint.settling_bytes > 1e7);
     assert!(o.stdout.contains(&wanted), "no `{wanted}` in: {}", o.stdout);
-    assert!(
-        o.max_rss_kb < REFUSED_RSS_KB,
-        "peak RSS {} kB",
-        o.max_rss_kb
-    );
-    assert!(o.wall < Duration::from_secs(5), "took {:?}", o.wall);
+    assert_small_and_quick(&o, Duration::from_secs(5));
 }
 
 #[test]
@@ -285,41 +292,6 @@ fn the_footprint_grows_with_the_scene_and_never_overflows() {
     );
 }
 
-/// A tmpfs of `kib` KiB mounted on a new folder under `dir`, unmounted on drop; `None`
-/// (with the reason printed) where mounting is not permitted.
-struct SmallDisk(PathBuf);
-
-impl SmallDisk {
-    fn mount(dir: &Path, kib: u64) -> Option<SmallDisk> {
-        let at = dir.join("small-disk");
-        std::fs::create_dir_all(&at).unwrap();
-        let out = Command::new("mount")
-            .args(["-t", "tmpfs", "-o", &format!("size={kib}k"), "tmpfs"])
-            .arg(&at)
-            .output();
-        match out {
-            Ok(o) if o.status.success() => Some(SmallDisk(at)),
-            Ok(o) => {
-                eprintln!(
-                    "skipped: cannot mount a small tmpfs ({}); the full-disk case needs root",
-                    String::from_utf8_lossy(&o.stderr).trim()
-                );
-                None
-            }
-            Err(e) => {
-                eprintln!("skipped: no `mount` command ({e})");
-                None
-            }
-        }
-    }
-}
-
-impl Drop for SmallDisk {
-    fn drop(&mut self) {
-        let _ = Command::new("umount").arg(&self.0).status();
-    }
-}
-
 #[test]
 fn a_full_disk_is_reported_by_the_run_and_leaves_a_readable_file() {
     let dir = tempfile::tempdir().unwrap();
@@ -330,7 +302,7 @@ fn a_full_disk_is_reported_by_the_run_and_leaves_a_readable_file() {
     let Some(disk) = SmallDisk::mount(dir.path(), 256) else {
         return;
     };
-    let out = disk.0.join("run.mcap");
+    let out = disk.path().join("run.mcap");
     let o = chute_sim(
         dir.path(),
         &[
@@ -565,22 +537,14 @@ fn resume_checks_the_stored_scene_against_the_limits() {
     std::fs::write(&scene, TINY).unwrap();
     let ran = chute_sim(
         dir.path(),
-        &[
-            "run",
-            "tiny.toml",
-            "--duration",
-            "0.3",
-            "-o",
-            "tiny.mcap",
-            "--quiet",
-        ],
+        &words("run tiny.toml --duration 0.3 -o tiny.mcap --quiet"),
         &[],
     );
     assert!(ran.success, "{}", ran.stderr);
     // The scene in the file's header is checked before the base or the state is built.
     let refused = chute_sim(
         dir.path(),
-        &["resume", "tiny.mcap", "--max-memory", "1k", "--quiet"],
+        &words("resume tiny.mcap --max-memory 1k --quiet"),
         &[],
     );
     assert!(!refused.success);
@@ -903,22 +867,14 @@ fn one_writer_per_file_and_neither_run_nor_resume_replaces_a_file_unasked() {
     ok(run(&["--force"]));
     ok(chute_sim(
         d,
-        &["resume", "a.mcap", "--duration", "0.4", "--quiet"],
+        &words("resume a.mcap --duration 0.4 --quiet"),
         &[],
     ));
     let part1 = std::fs::read(d.join("a.part1.mcap")).unwrap();
     refused(
         chute_sim(
             d,
-            &[
-                "resume",
-                "a.mcap",
-                "--duration",
-                "0.5",
-                "-o",
-                "tiny.toml",
-                "--quiet",
-            ],
+            &words("resume a.mcap --duration 0.5 -o tiny.toml --quiet"),
             &[],
         ),
         "tiny.toml: exists; resume never replaces a file",
@@ -943,11 +899,7 @@ fn one_writer_per_file_and_neither_run_nor_resume_replaces_a_file_unasked() {
         std::thread::sleep(Duration::from_millis(10));
     }
     let by = format!("being written by process {}", child.id());
-    let second = chute_sim(
-        d,
-        &["run", "long.toml", "-o", "b.mcap", "--force", "--quiet"],
-        &[],
-    );
+    let second = chute_sim(d, &words("run long.toml -o b.mcap --force --quiet"), &[]);
     refused(second, &format!("b.mcap: is {by}"));
     refused(
         chute_sim(d, &["resume", "b.mcap", "--quiet"], &[]),
@@ -1088,23 +1040,11 @@ fn judge_says_when_earlier_parts_of_the_run_are_missing() {
     std::fs::write(d.join("tiny.toml"), TINY).unwrap();
     let run = chute_sim(
         d,
-        &[
-            "run",
-            "tiny.toml",
-            "--duration",
-            "0.3",
-            "-o",
-            "b.mcap",
-            "--quiet",
-        ],
+        &words("run tiny.toml --duration 0.3 -o b.mcap --quiet"),
         &[],
     );
     assert!(run.success, "{}", run.stderr);
-    let resumed = chute_sim(
-        d,
-        &["resume", "b.mcap", "--duration", "0.5", "--quiet"],
-        &[],
-    );
+    let resumed = chute_sim(d, &words("resume b.mcap --duration 0.5 --quiet"), &[]);
     assert!(resumed.success, "{}", resumed.stderr);
     let whole = chute_sim(d, &["judge", "b.part1.mcap"], &[]);
     assert!(
@@ -1178,11 +1118,7 @@ fn resume_of_a_resumed_part_continues_from_the_latest_part_into_the_next_free_on
     ]);
     std::fs::copy(d.join("other.mcap"), d.join("cc.part3.mcap")).unwrap();
     let foreign = std::fs::read(d.join("cc.part3.mcap")).unwrap();
-    let o = chute_sim(
-        d,
-        &["resume", "cc.mcap", "--duration", "1.2", "--quiet"],
-        &[],
-    );
+    let o = chute_sim(d, &words("resume cc.mcap --duration 1.2 --quiet"), &[]);
     assert!(!o.success);
     assert!(
         o.stderr.contains("cc.part3.mcap: holds part 0 of run")

@@ -196,15 +196,17 @@ pub fn run_header(run_id: u64, part: u32) -> RunHeader {
     h
 }
 
-/// Writes `frames` (with their contacts when `with_contacts`) as a completed run.
-pub fn write_run(
-    path: &Path,
-    header: &RunHeader,
-    frames: &[FramePair],
-    with_contacts: bool,
-    options: WriterOptions,
-) {
-    write_run_ending(path, header, frames, with_contacts, options, None);
+/// Writes `frames` (with their contacts when `with_contacts`) as a completed run, with the
+/// default writer options.
+pub fn write_run(path: &Path, header: &RunHeader, frames: &[FramePair], with_contacts: bool) {
+    write_run_ending(
+        path,
+        header,
+        frames,
+        with_contacts,
+        WriterOptions::default(),
+        None,
+    );
 }
 
 /// A file whose end record carries `statistics` (a recorded steady window, say).

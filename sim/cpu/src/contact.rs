@@ -6,7 +6,7 @@ use glam::DVec3;
 
 use chute_model::contact::{contact_force, ContactLaw};
 use chute_model::geometry::{ContactGeometry, MinimumImage};
-use chute_model::scene::BaseSphere;
+use chute_model::scene::{BaseSphere, Scene};
 
 use crate::neighbours::NeighbourList;
 use crate::particles::{Body, Kinds, Spin};
@@ -84,6 +84,35 @@ pub struct Context<'a> {
     /// Time over which springs stretch in a step (Δt); `None` for the evaluation that
     /// starts a run, which reads the springs of the state without changing them.
     pub spring_dt: Option<f64>,
+}
+
+impl<'a> Context<'a> {
+    /// The context of one evaluation of `scene`: its law, base and box, with these bodies,
+    /// kinds, reduced masses and lists.
+    pub fn new(
+        scene: &'a Scene,
+        bodies: &'a [Body],
+        spins: &'a [Spin],
+        kinds: Kinds<'a>,
+        reduced_masses: &'a [f64],
+        list: &'a NeighbourList,
+        spring_dt: Option<f64>,
+    ) -> Context<'a> {
+        let physics = &scene.physics;
+        Context {
+            bodies,
+            spins,
+            kinds,
+            law: physics.contact.clone(),
+            reduced_masses,
+            base: &scene.base,
+            list,
+            box_size: physics.box_size,
+            periodic: physics.periodic,
+            image: MinimumImage::new(physics.box_size, physics.periodic),
+            spring_dt,
+        }
+    }
 }
 
 /// The spring a contact updates: the stored one during a step; at the start of a run a

@@ -337,22 +337,12 @@ impl NeighbourList {
 
     /// Index of pair (i, j), i < j, if listed.
     pub fn find_pair(&self, i: u32, j: u32) -> Option<usize> {
-        let lo = self.pair_start[i as usize] as usize;
-        let hi = self.pair_start[i as usize + 1] as usize;
-        self.pairs[lo..hi]
-            .binary_search(&[i, j])
-            .ok()
-            .map(|k| lo + k)
+        find_in_rows(&self.pair_start, &self.pairs, [i, j])
     }
 
     /// Index of base pair (i, b), if listed.
     pub fn find_base_pair(&self, i: u32, b: u32) -> Option<usize> {
-        let lo = self.base_start[i as usize] as usize;
-        let hi = self.base_start[i as usize + 1] as usize;
-        self.base_pairs[lo..hi]
-            .binary_search(&[i, b])
-            .ok()
-            .map(|k| lo + k)
+        find_in_rows(&self.base_start, &self.base_pairs, [i, b])
     }
 
     /// Bytes held by the lists.
@@ -399,6 +389,13 @@ pub fn carry_over<T: Copy>(
             zero
         });
     }
+}
+
+/// Index of `key` = [i, _] in `pairs`, whose row i (sorted) is `pairs[start[i]..start[i + 1]]`.
+fn find_in_rows(start: &[u32], pairs: &[[u32; 2]], key: [u32; 2]) -> Option<usize> {
+    let i = key[0] as usize;
+    let (lo, hi) = (start[i] as usize, start[i + 1] as usize);
+    pairs[lo..hi].binary_search(&key).ok().map(|k| lo + k)
 }
 
 #[cfg(test)]

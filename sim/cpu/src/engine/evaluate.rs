@@ -8,7 +8,6 @@ use rayon::prelude::*;
 
 use chute_formats::Partner;
 use chute_model::engine::EngineError;
-use chute_model::geometry::MinimumImage;
 
 use crate::contact::{Context, MaxOverlap};
 use crate::dispatch;
@@ -50,22 +49,18 @@ impl CpuEngine {
     /// contact's geometry is kept for the records. Returns the largest overlap.
     fn contact_forces(&mut self, spring_dt: Option<f64>, record: bool) -> MaxOverlap {
         let effects = self.effects;
-        let ctx = Context {
-            bodies: &self.bodies,
-            spins: &self.spins,
-            kinds: Kinds {
+        let ctx = Context::new(
+            &self.scene,
+            &self.bodies,
+            &self.spins,
+            Kinds {
                 props: &self.species_props,
                 of: &self.species,
             },
-            law: self.scene.physics.contact.clone(),
-            reduced_masses: &self.reduced_masses,
-            base: &self.scene.base,
-            list: &self.list,
-            box_size: self.scene.physics.box_size,
-            periodic: self.scene.physics.periodic,
-            image: MinimumImage::new(self.scene.physics.box_size, self.scene.physics.periodic),
+            &self.reduced_masses,
+            &self.list,
             spring_dt,
-        };
+        );
         if record {
             reset(&mut self.pair_geometry, ctx.list.pairs.len(), None);
         }
@@ -136,22 +131,18 @@ impl CpuEngine {
         };
         // The gather reads the bodies of other particles only through the pair results,
         // so it may update its own chunk of bodies in place.
-        let ctx = Context {
-            bodies: &[],
-            spins: &[],
-            kinds: Kinds {
+        let ctx = Context::new(
+            &self.scene,
+            &[],
+            &[],
+            Kinds {
                 props: &self.species_props,
                 of: &self.species,
             },
-            law: self.scene.physics.contact.clone(),
-            reduced_masses: &self.reduced_masses,
-            base: &self.scene.base,
-            list: &self.list,
-            box_size: self.scene.physics.box_size,
-            periodic: self.scene.physics.periodic,
-            image: MinimumImage::new(self.scene.physics.box_size, self.scene.physics.periodic),
+            &self.reduced_masses,
+            &self.list,
             spring_dt,
-        };
+        );
         let tips = &self.tips_at_build;
         let all = GatherChunk {
             offset: 0,
