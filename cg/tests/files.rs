@@ -670,7 +670,7 @@ fn a_full_disk_leaves_no_cut_off_output() {
         "{stderr}"
     );
     // The set was staged beside the folder and removed: neither is left.
-    let left: Vec<String> = std::fs::read_dir(&disk.0)
+    let left: Vec<String> = std::fs::read_dir(disk.path())
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
         .collect();

@@ -9,7 +9,6 @@ mod common;
 use std::path::PathBuf;
 
 use chute_cg::output;
-use chute_formats::WriterOptions;
 use common::*;
 
 fn cli() -> PathBuf {

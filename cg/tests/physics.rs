@@ -41,8 +41,8 @@ fn resting_slab(rng: &mut Rng, n: usize, count: u64) -> Vec<FramePair> {
 }
 
 /// The density of `profile` integrated over y (trapezoid on its grid) and over the box's
-/// area, against `total_mass` to `tolerance` relative; returns the density.
-fn assert_mass(profile: &WidthProfile, area: f64, total_mass: f64, tolerance: f64) -> Vec<f64> {
+/// area, against `total_mass` to `tolerance` relative.
+fn assert_mass(profile: &WidthProfile, area: f64, total_mass: f64, tolerance: f64) {
     let rho: Vec<f64> = profile.rows.iter().map(|r| r.density).collect();
     let mass = trapezoid(&rho, profile.grid.spacing) * area;
     assert!(
@@ -50,7 +50,6 @@ fn assert_mass(profile: &WidthProfile, area: f64, total_mass: f64, tolerance: f6
         "w = {}: mass {mass} vs {total_mass}",
         profile.width
     );
-    rho
 }
 
 /// Random positions uniform in x, z over the unit box and in y over [y_low, y_high].
@@ -86,7 +85,7 @@ fn uniform_slab_conserves_mass_and_is_flat_inside() {
         // Trapezoid on the grid: the kernel's truncation jumps cost at most
         // φ(cw)·h per particle, i.e. 0.011·h/(2.5 w) ≤ 5e-4 relative for h = 0.002,
         // w = 0.02, and they average out over random offsets.
-        let rho = assert_mass(profile, p.area, total_mass, 5e-4);
+        assert_mass(profile, p.area, total_mass, 5e-4);
         // Inside (3w away from the faces) ρ = M/(A H). Its relative noise at one point is
         // sqrt(H / (N F 2√π w)) (kernel estimate of a Poisson density): 5σ tolerance.
         let expected = total_mass / (p.area * height);
@@ -665,7 +664,7 @@ fn empty_bins_are_missing_and_extreme_widths_conserve_mass() {
         let rows = &p.widths[0].rows;
         // h = w/2 for the narrow kernel: truncation-jump error ≤ 0.011·h/(2.5w) ≈ 2e-3 per
         // particle, averaging out over 2000 random offsets.
-        let rho = assert_mass(&p.widths[0], p.area, total_mass, 2e-3);
+        assert_mass(&p.widths[0], p.area, total_mass, 2e-3);
         let mut missing = 0;
         for row in rows {
             let outside = row.y < 0.2 - 3.0 * w || row.y > 0.7 + 3.0 * w;

@@ -8,10 +8,9 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use chute_model::geometry::minimum_image;
 use chute_sim::config::slab_base_count;
 use chute_sim::config::{BaseKind, BaseSpec, RunConfig};
-use chute_sim::setup::make_base;
+use chute_sim::setup::{largest_base_overlap, make_base};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
@@ -56,17 +55,7 @@ fn slab_of(cfg: &RunConfig, name: &str) -> Panel {
     let mean = heights.iter().sum::<f64>() / heights.len() as f64;
     // Touching the wall: centres within the contact overlaps of y = R.
     let on_wall = heights.iter().filter(|&&h| h < 0.52).count();
-    let mut pair_overlap: f64 = 0.0;
-    for (i, a) in base.iter().enumerate() {
-        for b in &base[i + 1..] {
-            let gap = minimum_image(
-                a.centre - b.centre,
-                cfg.physics.box_size,
-                cfg.physics.periodic,
-            );
-            pair_overlap = pair_overlap.max(d - gap.length());
-        }
-    }
+    let pair_overlap = largest_base_overlap(&base, spec.radius, &cfg.physics).max(0.0);
     let (lx, lz) = (cfg.physics.box_size.x / d, cfg.physics.box_size.z / d);
     println!(
         "{name}: {lx} d × {lz} d, {} spheres ({:.4} per d²), built in {seconds:.2} s; \

@@ -527,6 +527,21 @@ fn relax_disks(pts: &mut [[f64; 2]], r: f64, size: [f64; 2]) -> Result<(), Setup
     )))
 }
 
+/// The largest overlap `2R − |c_a − c_b|` between two spheres of `base` (all of radius
+/// `radius`) in the box `physics` (minimum image): what settling a slab compresses its
+/// contacts by; negative where no two touch.
+pub fn largest_base_overlap(base: &[BaseSphere], radius: f64, physics: &Physics) -> f64 {
+    let d = 2.0 * radius;
+    let mut largest = f64::NEG_INFINITY;
+    for (i, a) in base.iter().enumerate() {
+        for b in &base[i + 1..] {
+            let gap = minimum_image(a.centre - b.centre, physics.box_size, physics.periodic);
+            largest = largest.max(d - gap.length());
+        }
+    }
+    largest
+}
+
 /// Top of the rough base (or the wall when there is none).
 pub fn base_top(base: &[BaseSphere]) -> f64 {
     base.iter()

@@ -9,7 +9,9 @@ use chute_model::engine::Engine;
 use chute_model::geometry::{minimum_image, segment_distance};
 use chute_model::scene::BaseSphere;
 use chute_sim::config::{BaseKind, RunConfig};
-use chute_sim::setup::{base_spheres, base_top, insert_particles, scene_from};
+use chute_sim::setup::{
+    base_spheres, base_top, insert_particles, largest_base_overlap, scene_from,
+};
 use glam::DVec3;
 
 fn scene_file(rel: &str) -> RunConfig {
@@ -153,17 +155,7 @@ const SLAB_OVERLAP_TOLERANCE: f64 = 0.02;
 /// Largest overlap between two base spheres and against the wall, in diameters.
 fn slab_overlaps(cfg: &RunConfig, base: &[BaseSphere]) -> (f64, f64) {
     let d = 2.0 * cfg.base.radius;
-    let mut pair: f64 = 0.0;
-    for (i, a) in base.iter().enumerate() {
-        for b in &base[i + 1..] {
-            let gap = minimum_image(
-                a.centre - b.centre,
-                cfg.physics.box_size,
-                cfg.physics.periodic,
-            );
-            pair = pair.max(d - gap.length());
-        }
-    }
+    let pair = largest_base_overlap(base, cfg.base.radius, &cfg.physics).max(0.0);
     let wall = base
         .iter()
         .map(|b| b.radius - b.centre.y)
