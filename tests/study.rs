@@ -8,6 +8,7 @@
 //! The full study's quick mode (about 15 minutes on two cores) is the ignored test below:
 //! `cargo test --release -p chute-e2e --test study -- --ignored`.
 
+use chute_formats::testing::assert_success;
 use std::path::Path;
 use std::process::Command;
 
@@ -108,11 +109,7 @@ fn the_study_on_a_tiny_chute_finds_sigma_k_width_dependent_and_t_k_not_and_its_c
         .env("CHUTE_CG", program("chute-cg"))
         .output()
         .unwrap();
-    assert!(
-        output.status.success(),
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
+    assert_success(&output);
     let point = |theta: &str| work.join(format!("points/zeta-1.0_theta-{theta}_map"));
     let verdict = |theta: &str| verdicts(&point(theta).join("sweep.csv"))[0].1.clone();
     assert_eq!(

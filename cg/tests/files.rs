@@ -6,7 +6,7 @@ mod common;
 use std::path::{Path, PathBuf};
 
 use chute_cg::{output, FramePair, GridSpec, Params, Profiler, Profiles};
-use chute_formats::testing::SmallDisk;
+use chute_formats::testing::{assert_success, SmallDisk};
 use chute_formats::{EnergySample, Regime, RunHeader, TrajectoryReader, WriterOptions};
 use common::*;
 
@@ -369,11 +369,7 @@ fn cli_profile_and_summary() {
         .arg(&path)
         .output()
         .unwrap();
-    assert!(
-        status.status.success(),
-        "{}",
-        String::from_utf8_lossy(&status.stderr)
-    );
+    assert_success(&status);
     let metadata: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("metadata.json")).unwrap()).unwrap();
     // Frames at t = 0.5 .. 2.5, every second one: 0.5, 1.5, 2.5.
@@ -877,11 +873,7 @@ fn a_profile_without_contacts_into_the_folder_of_one_with_contacts_leaves_no_sta
     write_run(&without, &run_header(22, 0), &frames, false);
     let out = dir.path().join("out");
     let first = profile_into(&out, "0.05", &with);
-    assert!(
-        first.status.success(),
-        "{}",
-        String::from_utf8_lossy(&first.stderr)
-    );
+    assert_success(&first);
     // Plots need a system font; without one there is no stale plot to leave.
     if !out.join("stress_ratio.png").exists() {
         eprintln!("skipped: no font, so no plots");
@@ -889,11 +881,7 @@ fn a_profile_without_contacts_into_the_folder_of_one_with_contacts_leaves_no_sta
     }
     assert_eq!(widths_of_one_set(&out), [0.05]);
     let second = profile_into(&out, "0.02,0.05", &without);
-    assert!(
-        second.status.success(),
-        "{}",
-        String::from_utf8_lossy(&second.stderr)
-    );
+    assert_success(&second);
     assert_eq!(widths_of_one_set(&out), [0.02, 0.05]);
     for stale in ["stress_ratio.png", "stress_ratio.svg"] {
         assert!(

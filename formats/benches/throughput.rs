@@ -8,6 +8,10 @@ use std::time::Instant;
 
 use chute_formats::*;
 
+// The header of the format's tests: the frames, not the header, are what is measured.
+#[path = "../tests/common/mod.rs"]
+mod common;
+
 const PARTICLES: usize = 40_000;
 const CONTACTS: usize = 150_000;
 
@@ -25,43 +29,6 @@ impl Lcg {
     }
     fn vec3(&mut self, scale: f32, offset: f32) -> [f32; 3] {
         [0; 3].map(|_| offset + scale * (self.unit() - 0.5))
-    }
-}
-
-fn header() -> RunHeader {
-    RunHeader {
-        format_major: FORMAT_MAJOR,
-        format_minor: FORMAT_MINOR,
-        software_version: "throughput bench".into(),
-        run_id: 1,
-        part: 0,
-        scene_text: String::new(),
-        units: Units {
-            length: "l".into(),
-            time: "sqrt(l/g)".into(),
-            mass: "m".into(),
-        },
-        box_size: [40.0, 30.0, 40.0],
-        periodic: [true, false, true],
-        gravity: [0.42, -0.91, 0.0],
-        inclination_deg: 25.0,
-        dt: 1e-4,
-        seed: 1,
-        contact_law: ContactLaw {
-            k_n: 2e5,
-            k_t: 5.7e4,
-            gamma_n: 50.0,
-            gamma_t: 0.0,
-            mu: 0.5,
-            e_n: 0.88,
-        },
-        contact_time: 5e-3,
-        species: Vec::new(),
-        particle_species: vec![0; PARTICLES],
-        base: BaseParticles::default(),
-        wall_y: Some(0.0),
-        particle_interval: 100,
-        contact_interval: 100,
     }
 }
 
@@ -139,7 +106,7 @@ fn main() {
         let start = Instant::now();
         let mut w = TrajectoryWriter::create(
             &path,
-            &header(),
+            &common::header(PARTICLES),
             WriterOptions {
                 compression,
                 ..WriterOptions::default()

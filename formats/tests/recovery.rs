@@ -21,13 +21,6 @@ const UNFLUSHED_FRAMES: u64 = 60;
 /// Line the child prints once it holds unflushed frames.
 const READY: &str = "chute-formats-writer-child-ready";
 
-fn all_particles(r: &TrajectoryReader) -> Vec<ParticleFrame> {
-    r.particle_frames(TimeWindow::ALL, 1)
-        .unwrap()
-        .collect::<Result<_, _>>()
-        .unwrap()
-}
-
 /// The child: writes and flushes frames, then writes more without flushing and waits to be
 /// killed.
 fn run_child(path: &str) {

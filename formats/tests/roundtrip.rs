@@ -153,18 +153,10 @@ fn file_round_trips_every_channel_with_every_compression() {
         assert_eq!(r.header(), &header(n));
         assert_eq!(r.path(), path);
         assert_eq!(r.file_size(), std::fs::metadata(&path).unwrap().len());
-        let frames_read: Vec<_> = r
-            .particle_frames(TimeWindow::ALL, 1)
-            .unwrap()
-            .collect::<Result<_, _>>()
-            .unwrap();
+        let frames_read = all_particles(&r);
         let expected: Vec<_> = (0..frames).map(|k| particle_frame(n, k)).collect();
         assert_eq!(frames_read, expected, "{compression:?}");
-        let contacts: Vec<_> = r
-            .contact_frames(TimeWindow::ALL, 1)
-            .unwrap()
-            .collect::<Result<_, _>>()
-            .unwrap();
+        let contacts = all_contacts(&r);
         let expected: Vec<_> = (0..frames)
             .step_by(2)
             .map(|k| contact_frame(3 * n, k))
@@ -209,17 +201,9 @@ fn empty_frame_and_single_particle_round_trip() {
         w.write_checkpoint(&checkpoint(n, 0)).unwrap();
         w.finish().unwrap();
         let r = TrajectoryReader::open(&path).unwrap();
-        let f: Vec<_> = r
-            .particle_frames(TimeWindow::ALL, 1)
-            .unwrap()
-            .collect::<Result<_, _>>()
-            .unwrap();
+        let f = all_particles(&r);
         assert_eq!(f, vec![particle_frame(n, 0)]);
-        let c: Vec<_> = r
-            .contact_frames(TimeWindow::ALL, 1)
-            .unwrap()
-            .collect::<Result<_, _>>()
-            .unwrap();
+        let c = all_contacts(&r);
         assert_eq!(c, vec![contact_frame(0, 0)]);
         assert_eq!(r.last_checkpoint().unwrap(), Some(checkpoint(n, 0)));
         assert_eq!(r.run_end().unwrap(), None, "no run end was written");
@@ -243,11 +227,7 @@ fn million_particle_frame_round_trips() {
     }
     w.finish().unwrap();
     let r = TrajectoryReader::open(&path).unwrap();
-    let read: Vec<_> = r
-        .particle_frames(TimeWindow::ALL, 1)
-        .unwrap()
-        .collect::<Result<_, _>>()
-        .unwrap();
+    let read = all_particles(&r);
     assert_eq!(read.len(), 2);
     assert!(
         read[0] == frames[0] && read[1] == frames[1],

@@ -104,11 +104,7 @@ fn other_channels_are_never_decoded() {
         &garbage,
     );
     let r = TrajectoryReader::open(&path).unwrap();
-    let read: Vec<_> = r
-        .particle_frames(TimeWindow::ALL, 1)
-        .unwrap()
-        .collect::<Result<_, _>>()
-        .unwrap();
+    let read = all_particles(&r);
     assert_eq!(
         read,
         (0..30).map(|k| particle_frame(4, k)).collect::<Vec<_>>()

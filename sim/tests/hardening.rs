@@ -90,6 +90,13 @@ fn own_peak_rss_kb() -> i64 {
     usage.ru_maxrss
 }
 
+/// A new folder holding the tiny scene as `tiny.toml`.
+fn tiny_dir() -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("tiny.toml"), TINY).unwrap();
+    dir
+}
+
 /// Writes the tiny scene with `from` replaced by `to` into `dir/name`.
 fn scene_with(dir: &Path, name: &str, from: &str, to: &str) -> PathBuf {
     assert!(TINY.contains(from), "{from}");
@@ -179,37 +186,24 @@ fn scenes_beyond_the_limits_are_refused_before_allocation() {
         }
     }
     // Within the hard limits but beyond the configured ones.
-    let many = scene_with(d, "many.toml", "count = 96", "count = 200000");
-    let o = chute_sim(
-        d,
-        &["run", many.to_str().unwrap(), "--max-memory", "100M"],
-        &[],
-    );
-    assert_refused(
-        &o,
-        &[
-            "many.toml:13",
-            "key `particles.count`",
-            "200000 particles",
-            "beyond --max-memory = 100.0 MB",
-        ],
-    );
-    let tiny = d.join("tiny.toml");
-    std::fs::write(&tiny, TINY).unwrap();
-    let o = chute_sim(
-        d,
-        &["plan", tiny.to_str().unwrap(), "--max-output", "100k"],
-        &[],
-    );
-    assert_refused(
-        &o,
-        &[
-            "key `output.particle_interval`",
-            "beyond --max-output = 0.1 MB",
-        ],
-    );
+    scene_with(d, "many.toml", "count = 96", "count = 200000");
+    let o = chute_sim(d, &words("run many.toml --max-memory 100M"), &[]);
+    let wanted = [
+        "many.toml:13",
+        "key `particles.count`",
+        "200000 particles",
+        "beyond --max-memory = 100.0 MB",
+    ];
+    assert_refused(&o, &wanted);
+    std::fs::write(d.join("tiny.toml"), TINY).unwrap();
+    let o = chute_sim(d, &words("plan tiny.toml --max-output 100k"), &[]);
+    let wanted = [
+        "key `output.particle_interval`",
+        "beyond --max-output = 0.1 MB",
+    ];
+    assert_refused(&o, &wanted);
     // The same scene within the limits plans, and says what it was checked against.
-    let o = chute_sim(d, &["plan", tiny.to_str().unwrap()], &[]);
+    let o = chute_sim(d, &words("plan tiny.toml"), &[]);
     assert!(o.success, "{}", o.stderr);
     assert!(o.stdout.contains("limits: memory about"), "{}", o.stdout);
 }
@@ -595,9 +589,8 @@ fn inputs_that_are_not_small_regular_files_are_refused_before_reading() {
 
 #[test]
 fn sweeps_with_too_many_points_or_threads_are_refused_before_allocation() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = tiny_dir();
     let d = dir.path();
-    std::fs::write(d.join("tiny.toml"), TINY).unwrap();
     let sweep = |name: &str, axes: &str| {
         let text = format!("scene = \"tiny.toml\"\n[axes]\n{axes}\n[run]\nduration = 0.02\n");
         std::fs::write(d.join(name), text).unwrap();
@@ -846,9 +839,8 @@ fn sigterm_while_stepping_checkpoints_ends_the_file_and_resume_continues() {
 
 #[test]
 fn one_writer_per_file_and_neither_run_nor_resume_replaces_a_file_unasked() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = tiny_dir();
     let d = dir.path();
-    std::fs::write(d.join("tiny.toml"), TINY).unwrap();
     let quick = ["--duration", "0.3", "--quiet"];
     let ok = |o: Outcome| assert!(o.success, "{}", o.stderr);
     let refused = |o: Outcome, wanted: &str| {
@@ -925,22 +917,13 @@ fn one_writer_per_file_and_neither_run_nor_resume_replaces_a_file_unasked() {
 
 #[test]
 fn messages_say_what_is_wrong_in_the_users_terms() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = tiny_dir();
     let d = dir.path();
-    std::fs::write(d.join("tiny.toml"), TINY).unwrap();
     let said = |args: &[&str]| {
         let o = chute_sim(d, args, &[]);
         (o.success, o.stderr + &o.stdout)
     };
-    let (ok, _) = said(&[
-        "run",
-        "tiny.toml",
-        "--duration",
-        "0.3",
-        "-o",
-        "a.mcap",
-        "--quiet",
-    ]);
+    let (ok, _) = said(&words("run tiny.toml --duration 0.3 -o a.mcap --quiet"));
     assert!(ok);
     // Resuming a finished run, or to a length before its checkpoint, runs nothing new.
     let (ok, e) = said(&["resume", "a.mcap", "--quiet"]);
@@ -948,7 +931,7 @@ fn messages_say_what_is_wrong_in_the_users_terms() {
         !ok && e.contains("a.mcap: the run completed at step"),
         "{e}"
     );
-    let (ok, e) = said(&["resume", "a.mcap", "--duration", "0.1", "--quiet"]);
+    let (ok, e) = said(&words("resume a.mcap --duration 0.1 --quiet"));
     assert!(
         !ok && e.contains("ends at or before the checkpoint it would resume from"),
         "{e}"
@@ -996,16 +979,9 @@ fn messages_say_what_is_wrong_in_the_users_terms() {
         "{e}"
     );
     // A cache folder that cannot be made is said, and the run goes on.
-    let (ok, e) = said(&[
-        "run",
-        "tiny.toml",
-        "--duration",
-        "0.05",
-        "-o",
-        "c.mcap",
-        "--cache-dir",
-        "tiny.toml/cache",
-    ]);
+    let (ok, e) = said(&words(
+        "run tiny.toml --duration 0.05 -o c.mcap --cache-dir tiny.toml/cache",
+    ));
     assert!(
         ok && e.contains("warning: base not cached in tiny.toml/cache"),
         "{e}"
@@ -1035,9 +1011,8 @@ fn messages_say_what_is_wrong_in_the_users_terms() {
 
 #[test]
 fn judge_says_when_earlier_parts_of_the_run_are_missing() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = tiny_dir();
     let d = dir.path();
-    std::fs::write(d.join("tiny.toml"), TINY).unwrap();
     let run = chute_sim(
         d,
         &words("run tiny.toml --duration 0.3 -o b.mcap --quiet"),
@@ -1066,23 +1041,14 @@ fn judge_says_when_earlier_parts_of_the_run_are_missing() {
 
 #[test]
 fn resume_of_a_resumed_part_continues_from_the_latest_part_into_the_next_free_one() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = tiny_dir();
     let d = dir.path();
-    std::fs::write(d.join("tiny.toml"), TINY).unwrap();
     let ok = |args: &[&str]| {
         let o = chute_sim(d, args, &[]);
         assert!(o.success, "{args:?}: {}", o.stderr);
         o.stderr
     };
-    ok(&[
-        "run",
-        "tiny.toml",
-        "--duration",
-        "0.3",
-        "-o",
-        "cc.mcap",
-        "--quiet",
-    ]);
+    ok(&words("run tiny.toml --duration 0.3 -o cc.mcap --quiet"));
     ok(&["resume", "cc.mcap", "--duration", "0.6"]);
     let part1 = std::fs::read(d.join("cc.part1.mcap")).unwrap();
     // `resume cc.mcap` again: cc.part1.mcap extends the run, so the run goes on from it
@@ -1107,15 +1073,7 @@ fn resume_of_a_resumed_part_continues_from_the_latest_part_into_the_next_free_on
     let end = latest.run_end().unwrap().unwrap();
     assert!((end.time - 0.9).abs() < 1e-3, "{}", end.time);
     // A file under the next part's name that belongs to another run is not taken for one.
-    ok(&[
-        "run",
-        "tiny.toml",
-        "--duration",
-        "0.3",
-        "-o",
-        "other.mcap",
-        "--quiet",
-    ]);
+    ok(&words("run tiny.toml --duration 0.3 -o other.mcap --quiet"));
     std::fs::copy(d.join("other.mcap"), d.join("cc.part3.mcap")).unwrap();
     let foreign = std::fs::read(d.join("cc.part3.mcap")).unwrap();
     let o = chute_sim(d, &words("resume cc.mcap --duration 1.2 --quiet"), &[]);

@@ -249,3 +249,19 @@ pub fn write_raw(
     }
     w.finish().unwrap();
 }
+
+/// Every particle frame of `r`, each read without error.
+pub fn all_particles(r: &TrajectoryReader) -> Vec<ParticleFrame> {
+    r.particle_frames(TimeWindow::ALL, 1)
+        .unwrap()
+        .collect::<Result<_, _>>()
+        .unwrap()
+}
+
+/// Every contact frame of `r`, each read without error.
+pub fn all_contacts(r: &TrajectoryReader) -> Vec<ContactFrame> {
+    r.contact_frames(TimeWindow::ALL, 1)
+        .unwrap()
+        .collect::<Result<_, _>>()
+        .unwrap()
+}

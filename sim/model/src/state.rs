@@ -16,6 +16,26 @@ pub struct Spring {
     pub xi: DVec3,
 }
 
+impl From<&Spring> for TangentialSpring {
+    fn from(s: &Spring) -> TangentialSpring {
+        TangentialSpring {
+            i: s.i,
+            j: s.j,
+            xi: s.xi.to_array(),
+        }
+    }
+}
+
+impl From<&TangentialSpring> for Spring {
+    fn from(s: &TangentialSpring) -> Spring {
+        Spring {
+            i: s.i,
+            j: s.j,
+            xi: DVec3::from_array(s.xi),
+        }
+    }
+}
+
 /// Positions, orientations, velocities, angular velocities and contact memory.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct State {
@@ -47,15 +67,7 @@ impl State {
             orientations: self.orientations.iter().map(|q| q.to_array()).collect(),
             velocities: arrays(&self.velocities),
             angular_velocities: arrays(&self.angular_velocities),
-            tangential_springs: self
-                .springs
-                .iter()
-                .map(|s| TangentialSpring {
-                    i: s.i,
-                    j: s.j,
-                    xi: s.xi.to_array(),
-                })
-                .collect(),
+            tangential_springs: self.springs.iter().map(TangentialSpring::from).collect(),
             engine_state: Vec::new(),
         }
     }
@@ -74,15 +86,7 @@ impl State {
                 .collect(),
             velocities: vectors(&c.velocities),
             angular_velocities: vectors(&c.angular_velocities),
-            springs: c
-                .tangential_springs
-                .iter()
-                .map(|s| Spring {
-                    i: s.i,
-                    j: s.j,
-                    xi: DVec3::from_array(s.xi),
-                })
-                .collect(),
+            springs: c.tangential_springs.iter().map(Spring::from).collect(),
         }
     }
 
