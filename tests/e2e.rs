@@ -10,41 +10,7 @@ use chute_sim::run::{make_engine, run, RunOptions, RunSummary};
 use chute_sim::setup::{build_scene, default_cache_dir};
 
 /// A level box (θ = 0) of spheres that falls onto the rough base and comes to rest.
-const STATIC_BED: &str = r#"
-title = "e2e: static bed of spheres"
-seed = 7
-inclination_deg = 0.0
-gravity = 1.0
-
-[particles]
-zeta = 1.0
-length = 0.125
-density = 2500.0
-count = 240
-
-[contact]
-k_n_factor = 2e5
-e_n = 0.5
-kt_over_kn = 0.2857142857142857
-mu = 0.5
-
-[box]
-size_in_lengths = [4.0, 24.0, 4.0]
-
-[base]
-kind = "settled"
-coverage = 0.8
-
-[run]
-duration = 7.0
-backend = "cpu"
-
-[output]
-particle_interval = 0.1
-contact_interval = 0.1
-energy_interval = 0.05
-checkpoint_interval = 10.0
-"#;
+const STATIC_BED: &str = include_str!("scenes/static-bed.toml");
 
 /// Runs scene `text` (named `name` in errors) into `file` as `chute-sim run` does.
 fn run_scene(name: &str, text: &str, file: &std::path::Path) -> (RunConfig, RunSummary) {
@@ -120,40 +86,7 @@ fn settled_bed_stress_balances_the_weight_above() {
 /// then wanders by about ±10 % per window (errors of 7–10 % with the wander counted, so a
 /// tighter drift tolerance is not resolved in 100 time units); steady over 52–84, stopped
 /// at t = 84, 90 s on one core.
-const THIN_STEADY: &str = r#"
-title = "e2e: thin sphere layer until steady"
-seed = 3
-inclination_deg = 27.0
-
-[particles]
-zeta = 1.0
-length = 0.125
-density = 2500.0
-count = 320
-
-[contact]
-k_n_factor = 2e5
-e_n = 0.88
-mu = 0.5
-
-[box]
-size_in_lengths = [8.0, 32.0, 8.0]
-
-[run]
-until = "steady"
-max_duration = 100.0
-window = 16.0
-average_duration = 16.0
-steady_tolerance = 0.02
-drift_tolerance = 0.10
-backend = "cpu"
-
-[output]
-particle_interval = 0.25
-contact_interval = 0.25
-energy_interval = 0.02
-checkpoint_interval = 5.0
-"#;
+const THIN_STEADY: &str = include_str!("scenes/thin-steady.toml");
 
 #[test]
 fn thin_layer_runs_until_steady_and_cg_averages_its_window() {

@@ -223,94 +223,81 @@ impl<W: Write + Seek> TrajectoryWriter<W> {
             })
     }
 
-    fn check_len(
+    /// Each named array's length against `expected`: the first that differs is refused.
+    fn check_lens(
         &self,
         what: &str,
         step: u64,
-        name: &str,
-        len: usize,
         expected: usize,
+        lens: &[(&str, usize)],
     ) -> Result<(), FormatError> {
-        if len != expected {
-            return Err(self.invalid(format!(
-                "{what} at step {step}: {name} has {len} entries, expected {expected}"
-            )));
+        for &(name, len) in lens {
+            if len != expected {
+                return Err(self.invalid(format!(
+                    "{what} at step {step}: {name} has {len} entries, expected {expected}"
+                )));
+            }
         }
         Ok(())
+    }
+
+    /// Encodes `value` as a message of `kind` and writes it to `channel` at `time`.
+    fn write_message<T: serde::Serialize>(
+        &mut self,
+        channel: usize,
+        kind: &codec::MessageKind,
+        (step, time): (u64, f64),
+        value: &T,
+    ) -> Result<(), FormatError> {
+        let t = self.log_time(channel, step, time)?;
+        codec::encode_into(kind, value, &mut self.scratch)?;
+        self.put(channel, t)
     }
 
     /// Writes a particle frame. Every array must hold one entry per flowing particle of the
     /// header.
     pub fn write_particles(&mut self, f: &ParticleFrame) -> Result<(), FormatError> {
-        let n = self.particle_count;
-        self.check_len("ParticleFrame", f.step, "positions", f.positions.len(), n)?;
-        self.check_len(
-            "ParticleFrame",
-            f.step,
-            "orientations",
-            f.orientations.len(),
-            n,
-        )?;
-        self.check_len("ParticleFrame", f.step, "velocities", f.velocities.len(), n)?;
-        self.check_len(
-            "ParticleFrame",
-            f.step,
-            "angular_velocities",
-            f.angular_velocities.len(),
-            n,
-        )?;
-        let t = self.log_time(PARTICLES, f.step, f.time)?;
-        codec::encode_into(&codec::PARTICLES, f, &mut self.scratch)?;
-        self.put(PARTICLES, t)
+        let lens = [
+            ("positions", f.positions.len()),
+            ("orientations", f.orientations.len()),
+            ("velocities", f.velocities.len()),
+            ("angular_velocities", f.angular_velocities.len()),
+        ];
+        self.check_lens("ParticleFrame", f.step, self.particle_count, &lens)?;
+        self.write_message(PARTICLES, &codec::PARTICLES, (f.step, f.time), f)
     }
 
     /// Writes a contact frame; its four arrays must have equal lengths.
     pub fn write_contacts(&mut self, f: &ContactFrame) -> Result<(), FormatError> {
-        let n = f.i.len();
-        self.check_len("ContactFrame", f.step, "j", f.j.len(), n)?;
-        self.check_len("ContactFrame", f.step, "force", f.force.len(), n)?;
-        self.check_len("ContactFrame", f.step, "point", f.point.len(), n)?;
-        let t = self.log_time(CONTACTS, f.step, f.time)?;
-        codec::encode_into(&codec::CONTACTS, f, &mut self.scratch)?;
-        self.put(CONTACTS, t)
+        let lens = [
+            ("j", f.j.len()),
+            ("force", f.force.len()),
+            ("point", f.point.len()),
+        ];
+        self.check_lens("ContactFrame", f.step, f.i.len(), &lens)?;
+        self.write_message(CONTACTS, &codec::CONTACTS, (f.step, f.time), f)
     }
 
     /// Writes a kinetic-energy sample.
     pub fn write_energy(&mut self, e: &EnergySample) -> Result<(), FormatError> {
-        let t = self.log_time(ENERGY, e.step, e.time)?;
-        codec::encode_into(&codec::ENERGY, e, &mut self.scratch)?;
-        self.put(ENERGY, t)
+        self.write_message(ENERGY, &codec::ENERGY, (e.step, e.time), e)
     }
 
     /// Writes a checkpoint (full state for an exact resume).
     pub fn write_checkpoint(&mut self, c: &Checkpoint) -> Result<(), FormatError> {
-        let n = self.particle_count;
-        self.check_len("Checkpoint", c.step, "positions", c.positions.len(), n)?;
-        self.check_len(
-            "Checkpoint",
-            c.step,
-            "orientations",
-            c.orientations.len(),
-            n,
-        )?;
-        self.check_len("Checkpoint", c.step, "velocities", c.velocities.len(), n)?;
-        self.check_len(
-            "Checkpoint",
-            c.step,
-            "angular_velocities",
-            c.angular_velocities.len(),
-            n,
-        )?;
-        let t = self.log_time(CHECKPOINT, c.step, c.time)?;
-        codec::encode_into(&codec::CHECKPOINT, c, &mut self.scratch)?;
-        self.put(CHECKPOINT, t)
+        let lens = [
+            ("positions", c.positions.len()),
+            ("orientations", c.orientations.len()),
+            ("velocities", c.velocities.len()),
+            ("angular_velocities", c.angular_velocities.len()),
+        ];
+        self.check_lens("Checkpoint", c.step, self.particle_count, &lens)?;
+        self.write_message(CHECKPOINT, &codec::CHECKPOINT, (c.step, c.time), c)
     }
 
     /// Writes the end-of-run record (once, last).
     pub fn write_run_end(&mut self, e: &RunEnd) -> Result<(), FormatError> {
-        let t = self.log_time(RUN_END, e.step, e.time)?;
-        codec::encode_into(&codec::RUN_END, e, &mut self.scratch)?;
-        self.put(RUN_END, t)
+        self.write_message(RUN_END, &codec::RUN_END, (e.step, e.time), e)
     }
 
     /// Closes the open chunk and flushes to the OS: everything written so far survives a kill.
