@@ -219,22 +219,13 @@ fn table1_counts_and_masses() {
 #[test]
 fn precision_picks_the_engine_under_auto() {
     use chute_sim::config::Backend;
-    let f64_text = edited(
-        "backend = \"auto\"",
-        "backend = \"auto\"\nprecision = \"f64\"",
-    );
-    assert_eq!(
-        RunConfig::parse("p", &f64_text, None).unwrap().backend,
-        Backend::Cpu
-    );
-    let f32_text = edited(
-        "backend = \"auto\"",
-        "backend = \"auto\"\nprecision = \"f32\"",
-    );
-    assert_eq!(
-        RunConfig::parse("p", &f32_text, None).unwrap().backend,
-        Backend::Gpu
-    );
+    let under_auto = |precision: &str| {
+        let to = format!("backend = \"auto\"\nprecision = \"{precision}\"");
+        let text = edited("backend = \"auto\"", &to);
+        RunConfig::parse("p", &text, None).unwrap().backend
+    };
+    assert_eq!(under_auto("f64"), Backend::Cpu);
+    assert_eq!(under_auto("f32"), Backend::Gpu);
     let plain = RunConfig::parse("p", DEFAULT_SCENE, None).unwrap();
     assert_eq!(plain.backend, Backend::Auto);
 }

@@ -54,6 +54,13 @@ fn sweep(dir: &Path, args: &[&str]) -> Output {
     out
 }
 
+/// `chute-sim sweep` with `args` in `dir` fails, saying `saying` on stderr.
+fn sweep_refused(dir: &Path, args: &[&str], saying: &str) {
+    let out = sweep_command(dir, args).output().unwrap();
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && said.contains(saying), "{said}");
+}
+
 /// The table without its wall-time column (the one value that differs between runs).
 fn table(dir: &Path) -> Vec<Vec<String>> {
     let text = std::fs::read_to_string(dir.join("sweep.csv")).unwrap();
@@ -725,14 +732,7 @@ fn a_chain_continues_only_from_flowing_angles_and_checks_its_edges_fresh() {
     );
 
     // A point of a chain cannot run alone; its chain can.
-    let alone = sweep_command(d, &["sweep.toml", "-o", "out", "--point", "2"])
-        .output()
-        .unwrap();
-    let said = String::from_utf8_lossy(&alone.stderr);
-    assert!(
-        !alone.status.success() && said.contains("--chain 0"),
-        "{said}"
-    );
+    sweep_refused(d, &["sweep.toml", "-o", "out", "--point", "2"], "--chain 0");
     let chain = sweep(d, &["sweep.toml", "-o", "out", "--chain", "0"]);
     let said = String::from_utf8_lossy(&chain.stderr);
     assert_eq!(said.matches("already finished").count(), 3, "{said}");
@@ -742,14 +742,8 @@ fn a_chain_continues_only_from_flowing_angles_and_checks_its_edges_fresh() {
 fn collect_from_a_folder_without_a_sweep_says_so() {
     let dir = tempfile::tempdir().unwrap();
     write_sweep(dir.path(), 0.1);
-    let out = sweep_command(dir.path(), &["sweep.toml", "-o", "nowhere", "--collect"])
-        .output()
-        .unwrap();
-    let said = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        !out.status.success() && said.contains("nowhere holds no sweep"),
-        "{said}"
-    );
+    let args = ["sweep.toml", "-o", "nowhere", "--collect"];
+    sweep_refused(dir.path(), &args, "nowhere holds no sweep");
     assert!(!dir.path().join("nowhere").exists());
 }
 

@@ -65,6 +65,22 @@ fn brute_force_contacts(scene: &Scene, state: &State) -> BTreeSet<(u32, u32)> {
     set
 }
 
+/// The engine's contacts are exactly those of the brute-force search, and more than `least`
+/// of them (fewer would not test the lists).
+fn assert_contacts_are_the_brute_force_ones(
+    scene: &Scene,
+    e: &mut chute_cpu::CpuEngine,
+    least: usize,
+) {
+    let expected = brute_force_contacts(scene, &e.state());
+    assert!(
+        expected.len() > least,
+        "too few contacts to be a test: {}",
+        expected.len()
+    );
+    assert_eq!(engine_contacts(e), expected);
+}
+
 fn engine_contacts(e: &mut chute_cpu::CpuEngine) -> BTreeSet<(u32, u32)> {
     e.contacts().iter().map(|c| (c.i, c.j)).collect()
 }
@@ -100,13 +116,7 @@ fn random_overlapping_mixture_matches_brute_force() {
     scene.physics.dt = 1e-6 * scene.physics.contact_time();
     let mut e = engine(&scene);
     e.step(1, true).expect("step");
-    let expected = brute_force_contacts(&scene, &e.state());
-    assert!(
-        expected.len() > 1000,
-        "too few contacts to be a test: {}",
-        expected.len()
-    );
-    assert_eq!(engine_contacts(&mut e), expected);
+    assert_contacts_are_the_brute_force_ones(&scene, &mut e, 1000);
 }
 
 /// ζ = 3 rods stacked side by side along x on a lattice 0.2% tighter than contact across
@@ -146,13 +156,7 @@ fn compressed_pile_matches_brute_force_after_rebuilds() {
     // Measured: 433, 297, 185, 81 contacts at the four checks, 23 builds.
     for _ in 0..4 {
         e.step(300, true).expect("step");
-        let expected = brute_force_contacts(&scene, &e.state());
-        assert!(
-            expected.len() > 50,
-            "too few contacts to be a test: {}",
-            expected.len()
-        );
-        assert_eq!(engine_contacts(&mut e), expected);
+        assert_contacts_are_the_brute_force_ones(&scene, &mut e, 50);
     }
     assert!(
         e.neighbour_builds() > 3,

@@ -546,12 +546,7 @@ impl GpuEngine {
             .collect();
         self.write(binding::POSITIONS, &positions);
         self.write(binding::POSITION_RESIDUALS, &residuals);
-        let v: Vec<Vec4> = state
-            .velocities
-            .iter()
-            .map(|v| v.as_vec3().extend(0.0))
-            .collect();
-        self.write(binding::VELOCITIES, &v);
+        self.write(binding::VELOCITIES, &padded(&state.velocities));
         if self.effects.rotation {
             let q: Vec<Vec4> = state
                 .orientations
@@ -559,12 +554,7 @@ impl GpuEngine {
                 .map(|q| Vec4::from(q.normalize().as_quat()))
                 .collect();
             self.write(binding::ORIENTATIONS, &q);
-            let w: Vec<Vec4> = state
-                .angular_velocities
-                .iter()
-                .map(|w| w.as_vec3().extend(0.0))
-                .collect();
-            self.write(binding::OMEGAS, &w);
+            self.write(binding::OMEGAS, &padded(&state.angular_velocities));
             if self.effects.rods {
                 let l: Vec<Vec4> = (0..n)
                     .map(|i| {
@@ -860,4 +850,9 @@ impl Engine for GpuEngine {
     fn plan(&self) -> &Plan {
         &self.plan
     }
+}
+
+/// Vectors as f32 with a zero fourth lane (the GPU's `vec4<f32>` storage layout).
+fn padded(v: &[DVec3]) -> Vec<Vec4> {
+    v.iter().map(|v| v.as_vec3().extend(0.0)).collect()
 }
