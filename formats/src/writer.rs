@@ -241,6 +241,24 @@ impl<W: Write + Seek> TrajectoryWriter<W> {
         Ok(())
     }
 
+    /// The lengths of a message's four per-particle arrays (positions, orientations,
+    /// velocities, angular velocities) against the header's particle count.
+    fn check_particle_arrays(
+        &self,
+        what: &str,
+        step: u64,
+        lens: [usize; 4],
+    ) -> Result<(), FormatError> {
+        let names = [
+            "positions",
+            "orientations",
+            "velocities",
+            "angular_velocities",
+        ];
+        let named: [(&str, usize); 4] = std::array::from_fn(|k| (names[k], lens[k]));
+        self.check_lens(what, step, self.particle_count, &named)
+    }
+
     /// Encodes `value` as a message of `kind` and writes it to `channel` at `time`.
     fn write_message<T: serde::Serialize>(
         &mut self,
@@ -258,12 +276,12 @@ impl<W: Write + Seek> TrajectoryWriter<W> {
     /// header.
     pub fn write_particles(&mut self, f: &ParticleFrame) -> Result<(), FormatError> {
         let lens = [
-            ("positions", f.positions.len()),
-            ("orientations", f.orientations.len()),
-            ("velocities", f.velocities.len()),
-            ("angular_velocities", f.angular_velocities.len()),
+            f.positions.len(),
+            f.orientations.len(),
+            f.velocities.len(),
+            f.angular_velocities.len(),
         ];
-        self.check_lens("ParticleFrame", f.step, self.particle_count, &lens)?;
+        self.check_particle_arrays("ParticleFrame", f.step, lens)?;
         self.write_message(PARTICLES, &codec::PARTICLES, (f.step, f.time), f)
     }
 
@@ -286,12 +304,12 @@ impl<W: Write + Seek> TrajectoryWriter<W> {
     /// Writes a checkpoint (full state for an exact resume).
     pub fn write_checkpoint(&mut self, c: &Checkpoint) -> Result<(), FormatError> {
         let lens = [
-            ("positions", c.positions.len()),
-            ("orientations", c.orientations.len()),
-            ("velocities", c.velocities.len()),
-            ("angular_velocities", c.angular_velocities.len()),
+            c.positions.len(),
+            c.orientations.len(),
+            c.velocities.len(),
+            c.angular_velocities.len(),
         ];
-        self.check_lens("Checkpoint", c.step, self.particle_count, &lens)?;
+        self.check_particle_arrays("Checkpoint", c.step, lens)?;
         self.write_message(CHECKPOINT, &codec::CHECKPOINT, (c.step, c.time), c)
     }
 
