@@ -173,36 +173,30 @@ fn linear_shear_gives_scale_free_kinetic_stress() {
             let direct = row.direct_kinetic_stress.expect("T^k_direct defined");
             let spread = row.spread.expect("D defined");
             let gradient = row.velocity_gradient.expect("∂V defined")[0];
-            assert!(
-                (sk[5] / rho - temperature).abs() < 4.0 * relative * temperature,
-                "w {} y {}: σ^k_zz/ρ = {}",
-                profile.width,
-                row.y,
-                sk[5] / rho
+            let near = |name: &str, value: f64, expected: f64, tolerance: f64| {
+                assert!(
+                    (value - expected).abs() < tolerance,
+                    "w {} y {}: {name} = {value} vs {expected}",
+                    profile.width,
+                    row.y
+                );
+            };
+            near(
+                "σ^k_zz/ρ",
+                sk[5] / rho,
+                temperature,
+                4.0 * relative * temperature,
             );
-            assert!(
-                (sk[0] / rho - rho * spread[1] * shear_rate.powi(2) / rho - temperature).abs()
-                    < 4.0 * relative * xx_scale,
-                "w {} y {}: σ^k_xx/ρ = {}",
-                profile.width,
-                row.y,
-                sk[0] / rho
-            );
-            assert!(
-                (tk[0] / rho - temperature).abs() < 4.0 * relative * xx_scale,
-                "w {} y {}: T^k_xx/ρ = {}",
-                profile.width,
-                row.y,
-                tk[0] / rho
+            let xx = spread[1] * shear_rate.powi(2) + temperature;
+            near("σ^k_xx/ρ", sk[0] / rho, xx, 4.0 * relative * xx_scale);
+            near(
+                "T^k_xx/ρ",
+                tk[0] / rho,
+                temperature,
+                4.0 * relative * xx_scale,
             );
             // (y − y_i)² of samples under the kernel has relative spread sqrt(2).
-            assert!(
-                (spread[1] / moment - 1.0).abs() < 4.0 * relative,
-                "w {} y {}: D_y = {} vs {moment}",
-                profile.width,
-                row.y,
-                spread[1]
-            );
+            near("D_y/moment", spread[1] / moment, 1.0, 4.0 * relative);
             assert_eq!(spread[0], profile.width.powi(2));
             // The gradient estimate's noise is ~ sqrt(xx_scale / N_eff) / w (here ≤ 1%):
             // the 0.1% check on noise-free data is the next test.
