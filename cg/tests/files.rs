@@ -239,8 +239,7 @@ fn file_without_contacts_skips_contact_fields() {
 #[test]
 fn bad_input_errors_name_the_file_and_the_time_range() {
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("run.mcap");
-    write_run(&path, &run_header(5, 0), &synthetic_frames(4, 6), true);
+    let path = synthetic_run(dir.path(), 5, 4, 6);
     let err = Profiler::new(Params {
         t_min: Some(10.0),
         t_max: Some(20.0),
@@ -330,8 +329,7 @@ fn the_recorded_steady_window_is_used_unless_overridden() {
 fn mass_outside_the_grid_is_reported() {
     // The synthetic slab spans y = 0.2..0.8; a grid up to 0.5 leaves about half outside.
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("run.mcap");
-    write_run(&path, &run_header(11, 0), &synthetic_frames(2, 4), true);
+    let path = synthetic_run(dir.path(), 11, 2, 4);
     let mut p = params();
     p.grid.y_max = Some(0.5);
     let out = Profiler::new(p).quiet(true).run(&[&path]).unwrap();
@@ -349,8 +347,7 @@ fn cli() -> PathBuf {
 #[test]
 fn cli_profile_and_summary() {
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("run.mcap");
-    write_run(&path, &run_header(6, 0), &synthetic_frames(6, 7), true);
+    let path = synthetic_run(dir.path(), 6, 6, 7);
     let out = dir.path().join("out");
     let status = std::process::Command::new(cli())
         .args([
@@ -614,8 +611,7 @@ fn a_scene_mismatch_names_each_file_once() {
 #[test]
 fn cli_takes_negative_widths_as_values_and_warns_of_coarse_grids() {
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("run.mcap");
-    write_run(&path, &run_header(11, 0), &synthetic_frames(3, 13), true);
+    let path = synthetic_run(dir.path(), 11, 3, 13);
     let run = |width: &str| {
         std::process::Command::new(cli())
             .args(["profile", "--quiet", "--no-plots", "--w", width, "-o"])
@@ -646,8 +642,7 @@ fn cli_takes_negative_widths_as_values_and_warns_of_coarse_grids() {
 #[test]
 fn a_full_disk_leaves_no_cut_off_output() {
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("run.mcap");
-    write_run(&path, &run_header(12, 0), &synthetic_frames(6, 14), true);
+    let path = synthetic_run(dir.path(), 12, 6, 14);
     // Room for the orientation table and the start of profiles.csv, not for all of it.
     let Some(disk) = SmallDisk::mount(dir.path(), 64) else {
         return;
@@ -917,8 +912,7 @@ fn a_profile_without_contacts_into_the_folder_of_one_with_contacts_leaves_no_sta
 #[test]
 fn a_profile_killed_mid_write_leaves_the_old_set_or_the_new_one_whole_never_a_mix() {
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("run.mcap");
-    write_run(&path, &run_header(23, 0), &synthetic_frames(6, 23), true);
+    let path = synthetic_run(dir.path(), 23, 6, 23);
     let out = dir.path().join("out");
     let old = [0.05];
     let new = [0.01, 0.02, 0.03, 0.04];
@@ -1026,8 +1020,7 @@ fn an_export_killed_mid_way_leaves_no_cut_off_file_under_a_final_name() {
 #[test]
 fn repeated_widths_and_a_width_too_large_for_the_layer_are_refused_naming_w() {
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("run.mcap");
-    write_run(&path, &run_header(25, 0), &synthetic_frames(3, 25), true);
+    let path = synthetic_run(dir.path(), 25, 3, 25);
     let cases = [
         ("0.01,0.02,0.01", "parameter w = 0.01: is given twice"),
         // The box is 1 high: w = 10 has a grid of spacing 5 there, a single point (it used

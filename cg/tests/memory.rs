@@ -92,8 +92,7 @@ const CG_START_BYTES: u64 = 30_000_000;
 #[test]
 fn peak_memory_of_many_widths_stays_within_the_estimate_without_the_table_in_memory() {
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("run.mcap");
-    write_run(&path, &run_header(26, 0), &synthetic_frames(4, 26), true);
+    let path = synthetic_run(dir.path(), 26, 4, 26);
     // 200 widths of about 1,000 grid points each: a table of about 100 MB, which used to
     // be held whole as text on top of the sums and rows.
     let points = grid_points(0.002, 200);
@@ -134,8 +133,7 @@ fn peak_memory_of_many_widths_stays_within_the_estimate_without_the_table_in_mem
 #[test]
 fn a_width_set_beyond_the_memory_budget_is_refused_before_allocating_or_summed_on_fewer_threads() {
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("run.mcap");
-    write_run(&path, &run_header(27, 0), &synthetic_frames(3, 27), true);
+    let path = synthetic_run(dir.path(), 27, 3, 27);
     // An address space of 1 GB: the budget is half of it.
     let cap = 1_000_000_000;
     let budget_mb = cap / 2 / 1_000_000;

@@ -3,8 +3,8 @@
 mod common;
 
 use chute_cg::{
-    FixedConvention, FramePair, GridSpec, Kernel, KineticDefinition, MassModel, Params, Profiler,
-    Profiles, WidthProfile,
+    FixedConvention, FramePair, GridSpec, Kernel, KineticDefinition, MassModel, Params, ProfileRow,
+    Profiler, Profiles, WidthProfile,
 };
 use chute_formats::{Partner, WALL_END0};
 use common::*;
@@ -14,6 +14,37 @@ fn profile(params: Params, header: &chute_formats::RunHeader, frames: &[FramePai
         .quiet(true)
         .run_frames(header, frames)
         .expect("profile run")
+}
+
+/// The default parameters with these widths on this grid.
+fn on_grid(widths: Vec<f64>, grid: GridSpec) -> Params {
+    Params {
+        widths,
+        grid,
+        ..Params::default()
+    }
+}
+
+/// The momentum balance: component `c` of the total stress (row-major) at each row is the
+/// integral of `integrand` from that row up (trapezoid at spacing `h`), to `tolerance`.
+/// Returns the number of rows checked.
+fn assert_balance(
+    rows: &[ProfileRow],
+    integrand: &[f64],
+    h: f64,
+    c: usize,
+    tolerance: f64,
+) -> usize {
+    for (k, row) in rows.iter().enumerate() {
+        let from_above = trapezoid(&integrand[k..], h);
+        let sigma = row.total_stress.unwrap()[c];
+        assert!(
+            (sigma - from_above).abs() < tolerance,
+            "y {}: σ[{c}] {sigma} vs ∫ of the load above {from_above}",
+            row.y
+        );
+    }
+    rows.len()
 }
 
 /// A grid from `y_min` to `y_max` at `spacing`.
@@ -73,11 +104,7 @@ fn uniform_slab_conserves_mass_and_is_flat_inside() {
     let mut rng = Rng::new(1);
     let frames = resting_slab(&mut rng, n, frames_count);
     let widths = vec![0.02, 0.1];
-    let params = Params {
-        widths: widths.clone(),
-        grid: grid(0.0, 3.0, 0.002),
-        ..Params::default()
-    };
+    let params = on_grid(widths.clone(), grid(0.0, 3.0, 0.002));
     let p = profile(params, &header, &frames);
     let total_mass = n as f64 * header.species[0].mass;
     let height = 1.0;
@@ -145,11 +172,7 @@ fn linear_shear_gives_scale_free_kinetic_stress() {
     let (shear_rate, temperature) = (1.0, 0.01);
     let header = header(n, 0.01, 0.0, [1.0, 4.0, 1.0]);
     let frames = shear_frames(n, frames_count, shear_rate, temperature, 2);
-    let params = Params {
-        widths: vec![0.05, 0.2],
-        grid: grid(0.0, 4.0, 0.02),
-        ..Params::default()
-    };
+    let params = on_grid(vec![0.05, 0.2], grid(0.0, 4.0, 0.02));
     let p = profile(params, &header, &frames);
     let samples = (n as u64 * frames_count) as f64;
     for profile in &p.widths {
@@ -242,10 +265,8 @@ fn velocity_gradient_of_linear_shear_is_exact_to_a_thousandth() {
         })
         .collect();
     let params = Params {
-        widths: vec![0.05, 0.2],
-        grid: grid(0.0, 2.0, 0.01),
         direct_pass: false,
-        ..Params::default()
+        ..on_grid(vec![0.05, 0.2], grid(0.0, 2.0, 0.01))
     };
     let p = profile(params, &header, &frames);
     for profile in &p.widths {
@@ -330,10 +351,8 @@ fn inclined_static_column_has_stress_ratio_tan_theta_and_balances_in_x() {
     let w = 0.004;
     let p = profile(
         Params {
-            widths: vec![w],
-            grid: grid(-0.05, 1.0, w / 20.0),
             direct_pass: false,
-            ..Params::default()
+            ..on_grid(vec![w], grid(-0.05, 1.0, w / 20.0))
         },
         &header,
         &frames,
@@ -364,15 +383,7 @@ fn inclined_static_column_has_stress_ratio_tan_theta_and_balances_in_x() {
         .iter()
         .map(|r| -r.density * g_x - r.base_force_density.unwrap()[0])
         .collect();
-    for (k, row) in rows.iter().enumerate() {
-        let from_above = trapezoid(&integrand[k..], h);
-        let sigma = row.total_stress.unwrap()[1];
-        assert!(
-            (sigma - from_above).abs() < 2e-3 * total,
-            "y {}: {sigma} vs {from_above}",
-            row.y
-        );
-    }
+    assert_balance(rows, &integrand, h, 1, 2e-3 * total);
 }
 
 #[test]
@@ -381,11 +392,7 @@ fn static_column_carries_the_weight_above_and_balances_at_the_base() {
     let (header, frames) = static_column(count, d, false);
     let m = header.species[0].mass;
     let w = 0.004;
-    let params = Params {
-        widths: vec![w],
-        grid: grid(-0.05, 1.2, w / 20.0),
-        ..Params::default()
-    };
+    let params = on_grid(vec![w], grid(-0.05, 1.2, w / 20.0));
     let p = profile(params, &header, &frames);
     let rows = &p.widths[0].rows;
     let area = p.area;
@@ -419,17 +426,7 @@ fn static_column_carries_the_weight_above_and_balances_at_the_base() {
         .iter()
         .map(|r| r.density - r.base_force_density.unwrap()[1])
         .collect();
-    let mut balance_checked = 0;
-    for (k, row) in rows.iter().enumerate() {
-        let from_above = trapezoid(&integrand[k..], h);
-        let sigma = row.total_stress.unwrap()[4];
-        assert!(
-            (sigma - from_above).abs() < 2e-3 * total,
-            "y {}: σ_yy {sigma} vs ∫ (ρg − IFD) {from_above}",
-            row.y
-        );
-        balance_checked += 1;
-    }
+    let balance_checked = assert_balance(rows, &integrand, h, 4, 2e-3 * total);
     assert!(balance_checked > 100);
     // The base force density carries the whole weight.
     let base: Vec<f64> = rows
@@ -446,21 +443,11 @@ fn fixed_centre_convention_carries_the_stress_down_to_the_base_centre() {
     let m = header.species[0].mass;
     let w = 0.004;
     let grid = grid(-0.05, 0.6, w / 10.0);
-    let flowing = profile(
-        Params {
-            widths: vec![w],
-            grid,
-            ..Params::default()
-        },
-        &header,
-        &frames,
-    );
+    let flowing = profile(on_grid(vec![w], grid), &header, &frames);
     let fixed = profile(
         Params {
-            widths: vec![w],
-            grid,
             fixed: FixedConvention::FixedCentre,
-            ..Params::default()
+            ..on_grid(vec![w], grid)
         },
         &header,
         &frames,
@@ -495,10 +482,8 @@ fn level_contact_branch_uses_the_kernel_value() {
     let w = 0.02;
     let p = profile(
         Params {
-            widths: vec![w],
-            grid: grid(0.3, 0.7, 0.005),
             direct_pass: false,
-            ..Params::default()
+            ..on_grid(vec![w], grid(0.3, 0.7, 0.005))
         },
         &header,
         &frames,
@@ -527,10 +512,8 @@ fn contact_across_the_periodic_seam_matches_the_interior() {
         }];
         profile(
             Params {
-                widths: vec![0.01, 0.05],
-                grid: grid(0.3, 0.7, 0.0025),
                 direct_pass: false,
-                ..Params::default()
+                ..on_grid(vec![0.01, 0.05], grid(0.3, 0.7, 0.0025))
             },
             &header,
             &frames,
@@ -579,21 +562,17 @@ fn segment_mode_spread_of_rods_along_y_adds_the_core_variance() {
     let grid = grid(0.0, 3.0, 0.01);
     let segment = profile(
         Params {
-            widths: vec![w],
-            grid,
             mass_model: MassModel::Segment { elements: 4 },
             direct_pass: false,
-            ..Params::default()
+            ..on_grid(vec![w], grid)
         },
         &header,
         &frames,
     );
     let point = profile(
         Params {
-            widths: vec![w],
-            grid,
             direct_pass: false,
-            ..Params::default()
+            ..on_grid(vec![w], grid)
         },
         &header,
         &frames,
@@ -646,15 +625,7 @@ fn empty_bins_are_missing_and_extreme_widths_conserve_mass() {
     // w far below the particle spacing (d = 0.1; w = 1e-3 < 1% of d), and w = 2 far above
     // the flow depth 0.5 (grid wide enough to hold the kernel's support).
     for (w, y_min, y_max, h) in [(0.0005, 0.0, 1.0, 0.00025), (2.0, -7.0, 8.0, 0.01)] {
-        let p = profile(
-            Params {
-                widths: vec![w],
-                grid: grid(y_min, y_max, h),
-                ..Params::default()
-            },
-            &header,
-            &frames,
-        );
+        let p = profile(on_grid(vec![w], grid(y_min, y_max, h)), &header, &frames);
         let rows = &p.widths[0].rows;
         // h = w/2 for the narrow kernel: truncation-jump error ≤ 0.011·h/(2.5w) ≈ 2e-3 per
         // particle, averaging out over 2000 random offsets.
@@ -696,11 +667,7 @@ fn frame_without_contacts_and_run_of_one_particle() {
         contacts: Some(contacts(0, &[])),
     }];
     let p = profile(
-        Params {
-            widths: vec![0.01, 0.05],
-            grid: grid(0.0, 1.0, 0.002),
-            ..Params::default()
-        },
+        on_grid(vec![0.01, 0.05], grid(0.0, 1.0, 0.002)),
         &header,
         &frames,
     );
@@ -777,10 +744,8 @@ fn per_frame_kinetic_stress_excludes_the_frame_to_frame_mean_motion() {
         })
         .collect();
     let base = Params {
-        widths: vec![0.05],
-        grid: grid(0.0, 2.0, 0.01),
         direct_pass: false,
-        ..Params::default()
+        ..on_grid(vec![0.05], grid(0.0, 2.0, 0.01))
     };
     let steady = profile(base.clone(), &header, &frames);
     let first = profile(base.clone(), &header, &frames[..1]);
@@ -870,10 +835,8 @@ fn long_inclined_branches_match_the_closed_form_line_integral() {
     let widths = vec![0.004, 0.03];
     let p = profile(
         Params {
-            widths: widths.clone(),
-            grid: grid(0.2, 0.9, 0.001),
             direct_pass: false,
-            ..Params::default()
+            ..on_grid(widths.clone(), grid(0.2, 0.9, 0.001))
         },
         &header,
         &frames,

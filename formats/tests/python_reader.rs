@@ -221,13 +221,7 @@ fn python_reader_prints_a_summary() {
 #[test]
 fn python_reader_reads_a_killed_run_up_to_its_unfinished_chunk() {
     let dir = tempfile::tempdir().unwrap();
-    let opts = WriterOptions {
-        compression: Compression::Zstd,
-        chunk_size: 8 << 10,
-    };
-    let full = write_run(dir.path(), "full.mcap", 30, 40, opts);
-    let bytes = std::fs::read(&full).unwrap();
-    let chunks = chunk_offsets(&bytes);
+    let (full, bytes, chunks) = chunked_run(dir.path(), Compression::Zstd);
     let (start, len) = chunks[chunks.len() / 2];
     let cut = dir.path().join("cut.mcap");
     std::fs::write(&cut, &bytes[..(start + len / 2) as usize]).unwrap();

@@ -111,13 +111,7 @@ fn killed_writer_leaves_every_flushed_chunk_recoverable() {
 #[test]
 fn a_file_cut_mid_record_recovers_every_chunk_before_the_cut() {
     let dir = tempfile::tempdir().unwrap();
-    let opts = WriterOptions {
-        compression: Compression::Lz4,
-        chunk_size: 8 << 10,
-    };
-    let path = write_run(dir.path(), "full.mcap", 30, 40, opts);
-    let bytes = std::fs::read(&path).unwrap();
-    let chunks = chunk_offsets(&bytes);
+    let (_, bytes, chunks) = chunked_run(dir.path(), Compression::Lz4);
     let expected: Vec<_> = (0..40).map(|k| particle_frame(30, k)).collect();
     for cut_chunk in [1, chunks.len() / 2, chunks.len() - 1] {
         let (start, len) = chunks[cut_chunk];

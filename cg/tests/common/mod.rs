@@ -196,6 +196,19 @@ pub fn run_header(run_id: u64, part: u32) -> RunHeader {
     h
 }
 
+/// `run.mcap` in `dir`: the synthetic run `run_id` of `count` frames from `seed`, with
+/// its contacts.
+pub fn synthetic_run(dir: &Path, run_id: u64, count: u64, seed: u64) -> std::path::PathBuf {
+    let path = dir.join("run.mcap");
+    write_run(
+        &path,
+        &run_header(run_id, 0),
+        &synthetic_frames(count, seed),
+        true,
+    );
+    path
+}
+
 /// Writes `frames` (with their contacts when `with_contacts`) as a completed run, with the
 /// default writer options.
 pub fn write_run(path: &Path, header: &RunHeader, frames: &[FramePair], with_contacts: bool) {

@@ -265,3 +265,19 @@ pub fn all_contacts(r: &TrajectoryReader) -> Vec<ContactFrame> {
         .collect::<Result<_, _>>()
         .unwrap()
 }
+
+/// A finished run of 40 frames of 30 particles in chunks of 8 KiB under `compression`,
+/// written as `full.mcap` in `dir`: its path, its bytes and its chunks' (offset, length).
+pub fn chunked_run(
+    dir: &std::path::Path,
+    compression: Compression,
+) -> (std::path::PathBuf, Vec<u8>, Vec<(u64, u64)>) {
+    let opts = WriterOptions {
+        compression,
+        chunk_size: 8 << 10,
+    };
+    let path = write_run(dir, "full.mcap", 30, 40, opts);
+    let bytes = std::fs::read(&path).unwrap();
+    let chunks = chunk_offsets(&bytes);
+    (path, bytes, chunks)
+}
