@@ -6,6 +6,7 @@ mod common;
 use std::path::{Path, PathBuf};
 
 use chute_cg::{output, FramePair, GridSpec, Params, Profiler, Profiles};
+use chute_formats::testing::{assert_success, SmallDisk};
 use chute_formats::{EnergySample, Regime, RunHeader, TrajectoryReader, WriterOptions};
 use common::*;
 
@@ -67,13 +68,7 @@ fn file_gives_the_same_profiles_as_its_frames_and_writes_traceable_outputs() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("run.mcap");
     let frames = synthetic_frames(12, 1);
-    write_run(
-        &path,
-        &run_header(7, 0),
-        &frames,
-        true,
-        WriterOptions::default(),
-    );
+    write_run(&path, &run_header(7, 0), &frames, true);
     let from_file = profiler().run(&[&path]).unwrap();
     let from_memory = profiler().run_frames(&run_header(7, 0), &frames).unwrap();
     assert_same_profiles(&from_file, &from_memory);
@@ -160,30 +155,12 @@ fn parts_of_one_run_concatenate_and_runs_average_as_an_ensemble() {
     let dir = tempfile::tempdir().unwrap();
     let frames = synthetic_frames(10, 2);
     let whole = dir.path().join("whole.mcap");
-    write_run(
-        &whole,
-        &run_header(1, 0),
-        &frames,
-        true,
-        WriterOptions::default(),
-    );
+    write_run(&whole, &run_header(1, 0), &frames, true);
     // Part 1 resumes at frame 5 and repeats it: the repeat must be dropped.
     let part0 = dir.path().join("part0.mcap");
     let part1 = dir.path().join("part1.mcap");
-    write_run(
-        &part0,
-        &run_header(1, 0),
-        &frames[..6],
-        true,
-        WriterOptions::default(),
-    );
-    write_run(
-        &part1,
-        &run_header(1, 1),
-        &frames[5..],
-        true,
-        WriterOptions::default(),
-    );
+    write_run(&part0, &run_header(1, 0), &frames[..6], true);
+    write_run(&part1, &run_header(1, 1), &frames[5..], true);
     let single = profiler().run(&[&whole]).unwrap();
     let parts = profiler().run(&[&part1, &part0]).unwrap();
     assert_same_profiles(&single, &parts);
@@ -198,13 +175,7 @@ fn parts_of_one_run_concatenate_and_runs_average_as_an_ensemble() {
     // Two runs of the same scene: frames pool into one average.
     let other_frames = synthetic_frames(10, 3);
     let other = dir.path().join("other.mcap");
-    write_run(
-        &other,
-        &run_header(2, 0),
-        &other_frames,
-        true,
-        WriterOptions::default(),
-    );
+    write_run(&other, &run_header(2, 0), &other_frames, true);
     let ensemble = profiler().run(&[&whole, &other]).unwrap();
     assert_eq!(ensemble.runs, 2);
     assert_eq!(ensemble.frames, 20);
@@ -223,7 +194,7 @@ fn recovered_file_is_processed_with_a_warning_about_lost_frames() {
         chunk_size: 20_000,
         ..WriterOptions::default()
     };
-    write_run(&path, &run_header(3, 0), &frames, true, options);
+    write_run_ending(&path, &run_header(3, 0), &frames, true, options, None);
     // Cut the file in the middle of a chunk, as a killed run leaves it.
     let bytes = std::fs::read(&path).unwrap();
     std::fs::write(&path, &bytes[..bytes.len() * 6 / 10]).unwrap();
@@ -248,13 +219,7 @@ fn recovered_file_is_processed_with_a_warning_about_lost_frames() {
 fn file_without_contacts_skips_contact_fields() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("nocontacts.mcap");
-    write_run(
-        &path,
-        &run_header(4, 0),
-        &synthetic_frames(4, 5),
-        false,
-        WriterOptions::default(),
-    );
+    write_run(&path, &run_header(4, 0), &synthetic_frames(4, 5), false);
     let p = profiler().run(&[&path]).unwrap();
     assert!(
         p.notes.iter().any(|n| n.contains("/contacts missing")),
@@ -274,14 +239,7 @@ fn file_without_contacts_skips_contact_fields() {
 #[test]
 fn bad_input_errors_name_the_file_and_the_time_range() {
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("run.mcap");
-    write_run(
-        &path,
-        &run_header(5, 0),
-        &synthetic_frames(4, 6),
-        true,
-        WriterOptions::default(),
-    );
+    let path = synthetic_run(dir.path(), 5, 4, 6);
     let err = Profiler::new(Params {
         t_min: Some(10.0),
         t_max: Some(20.0),
@@ -357,13 +315,7 @@ fn the_recorded_steady_window_is_used_unless_overridden() {
     assert_eq!(all.frames, 8);
     // A run with no steady window is averaged over every frame, with a note.
     let plain = dir.path().join("plain.mcap");
-    write_run(
-        &plain,
-        &run_header(10, 0),
-        &frames,
-        true,
-        WriterOptions::default(),
-    );
+    write_run(&plain, &run_header(10, 0), &frames, true);
     let p = profiler().run(&[&plain]).unwrap();
     assert_eq!(p.frames, 8);
     assert!(
@@ -377,14 +329,7 @@ fn the_recorded_steady_window_is_used_unless_overridden() {
 fn mass_outside_the_grid_is_reported() {
     // The synthetic slab spans y = 0.2..0.8; a grid up to 0.5 leaves about half outside.
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("run.mcap");
-    write_run(
-        &path,
-        &run_header(11, 0),
-        &synthetic_frames(2, 4),
-        true,
-        WriterOptions::default(),
-    );
+    let path = synthetic_run(dir.path(), 11, 2, 4);
     let mut p = params();
     p.grid.y_max = Some(0.5);
     let out = Profiler::new(p).quiet(true).run(&[&path]).unwrap();
@@ -402,14 +347,7 @@ fn cli() -> PathBuf {
 #[test]
 fn cli_profile_and_summary() {
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("run.mcap");
-    write_run(
-        &path,
-        &run_header(6, 0),
-        &synthetic_frames(6, 7),
-        true,
-        WriterOptions::default(),
-    );
+    let path = synthetic_run(dir.path(), 6, 6, 7);
     let out = dir.path().join("out");
     let status = std::process::Command::new(cli())
         .args([
@@ -428,11 +366,7 @@ fn cli_profile_and_summary() {
         .arg(&path)
         .output()
         .unwrap();
-    assert!(
-        status.status.success(),
-        "{}",
-        String::from_utf8_lossy(&status.stderr)
-    );
+    assert_success(&status);
     let metadata: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("metadata.json")).unwrap()).unwrap();
     // Frames at t = 0.5 .. 2.5, every second one: 0.5, 1.5, 2.5.
@@ -509,7 +443,7 @@ fn contact_frames_pair_with_particle_frames_by_step() {
     }
     let mut header = run_header(8, 0);
     header.contact_interval = 2 * header.particle_interval;
-    write_run(&path, &header, &frames, true, WriterOptions::default());
+    write_run(&path, &header, &frames, true);
     let p = profiler().run(&[&path]).unwrap();
     assert_eq!((p.frames, p.contact_frames), (8, 4));
     let reference = profiler().run_frames(&header, &frames).unwrap();
@@ -543,13 +477,7 @@ fn non_finite_particle_data_is_an_error_naming_file_step_and_particle() {
         let path = dir.path().join(format!("bad-{field}.mcap"));
         let mut frames = synthetic_frames(4, 8);
         spoil(&mut frames[2]);
-        write_run(
-            &path,
-            &run_header(7, 0),
-            &frames,
-            true,
-            WriterOptions::default(),
-        );
+        write_run(&path, &run_header(7, 0), &frames, true);
         let err = profile_error(&path);
         let particle = match field {
             "position" => 3,
@@ -575,7 +503,7 @@ fn a_contact_with_a_base_sphere_past_the_header_is_an_error_by_default() {
     let mut frames = synthetic_frames(3, 9);
     let c = frames[1].contacts.as_mut().unwrap();
     c.j[0] = 999 | chute_formats::BASE_FLAG;
-    write_run(&path, &header, &frames, true, WriterOptions::default());
+    write_run(&path, &header, &frames, true);
     let err = profile_error(&path);
     assert!(
         err.contains("base999.mcap")
@@ -670,22 +598,10 @@ fn a_scene_mismatch_names_each_file_once() {
     let good = dir.path().join("good.mcap");
     let other = dir.path().join("other.mcap");
     // The other run has the lower id: the reference scene is its, not the first given.
-    write_run(
-        &good,
-        &run_header(20, 0),
-        &synthetic_frames(3, 11),
-        true,
-        WriterOptions::default(),
-    );
+    write_run(&good, &run_header(20, 0), &synthetic_frames(3, 11), true);
     let mut wider = run_header(10, 0);
     wider.box_size = [2.0, 1.0, 1.0];
-    write_run(
-        &other,
-        &wider,
-        &synthetic_frames(3, 12),
-        true,
-        WriterOptions::default(),
-    );
+    write_run(&other, &wider, &synthetic_frames(3, 12), true);
     let err = profiler().run(&[&good, &other]).unwrap_err().to_string();
     assert_eq!(err.matches("good.mcap").count(), 1, "{err}");
     assert_eq!(err.matches("other.mcap").count(), 1, "{err}");
@@ -695,14 +611,7 @@ fn a_scene_mismatch_names_each_file_once() {
 #[test]
 fn cli_takes_negative_widths_as_values_and_warns_of_coarse_grids() {
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("run.mcap");
-    write_run(
-        &path,
-        &run_header(11, 0),
-        &synthetic_frames(3, 13),
-        true,
-        WriterOptions::default(),
-    );
+    let path = synthetic_run(dir.path(), 11, 3, 13);
     let run = |width: &str| {
         std::process::Command::new(cli())
             .args(["profile", "--quiet", "--no-plots", "--w", width, "-o"])
@@ -730,57 +639,15 @@ fn cli_takes_negative_widths_as_values_and_warns_of_coarse_grids() {
     );
 }
 
-/// A tmpfs of `kib` KiB mounted on a new folder under `dir`, unmounted on drop; `None`
-/// (with the reason printed) where mounting is not permitted.
-struct SmallDisk(PathBuf);
-
-impl SmallDisk {
-    fn mount(dir: &Path, kib: u64) -> Option<SmallDisk> {
-        let at = dir.join("small-disk");
-        std::fs::create_dir_all(&at).unwrap();
-        let out = std::process::Command::new("mount")
-            .args(["-t", "tmpfs", "-o", &format!("size={kib}k"), "tmpfs"])
-            .arg(&at)
-            .output();
-        match out {
-            Ok(o) if o.status.success() => Some(SmallDisk(at)),
-            Ok(o) => {
-                eprintln!(
-                    "skipped: cannot mount a small tmpfs ({}); the full-disk case needs root",
-                    String::from_utf8_lossy(&o.stderr).trim()
-                );
-                None
-            }
-            Err(e) => {
-                eprintln!("skipped: no `mount` command ({e})");
-                None
-            }
-        }
-    }
-}
-
-impl Drop for SmallDisk {
-    fn drop(&mut self) {
-        let _ = std::process::Command::new("umount").arg(&self.0).status();
-    }
-}
-
 #[test]
 fn a_full_disk_leaves_no_cut_off_output() {
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("run.mcap");
-    write_run(
-        &path,
-        &run_header(12, 0),
-        &synthetic_frames(6, 14),
-        true,
-        WriterOptions::default(),
-    );
+    let path = synthetic_run(dir.path(), 12, 6, 14);
     // Room for the orientation table and the start of profiles.csv, not for all of it.
     let Some(disk) = SmallDisk::mount(dir.path(), 64) else {
         return;
     };
-    let out = disk.0.join("cg");
+    let out = disk.path().join("cg");
     let run = std::process::Command::new(cli())
         .args(["profile", "--quiet", "--w", "0.005,0.01,0.02", "-o"])
         .arg(&out)
@@ -794,7 +661,7 @@ fn a_full_disk_leaves_no_cut_off_output() {
         "{stderr}"
     );
     // The set was staged beside the folder and removed: neither is left.
-    let left: Vec<String> = std::fs::read_dir(&disk.0)
+    let left: Vec<String> = std::fs::read_dir(disk.path())
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
         .collect();
@@ -855,13 +722,7 @@ fn negative_and_empty_time_windows_are_refused_by_profile_and_export() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("run.mcap");
     // Frames at t = 0, 0.5, 1.0: a negative bound used to be rounded to the frame at t = 0.
-    write_run(
-        &path,
-        &run_header(12, 0),
-        &synthetic_frames(3, 14),
-        true,
-        WriterOptions::default(),
-    );
+    write_run(&path, &run_header(12, 0), &synthetic_frames(3, 14), true);
     let cases: [(&[&str], &str); 5] = [
         (
             &["profile", "--t-min=-5", "--t-max=-1"],
@@ -905,12 +766,13 @@ fn a_file_still_being_written_is_not_called_recovered_from_a_killed_run() {
         chunk_size: 20_000,
         ..WriterOptions::default()
     };
-    write_run(
+    write_run_ending(
         &path,
         &run_header(3, 0),
         &synthetic_frames(20, 4),
         true,
         options,
+        None,
     );
     // The first 60 % of the file, as a writer leaves it between two flushes, with its
     // write lock held as chute-sim holds it for the whole run.
@@ -1002,27 +864,11 @@ fn a_profile_without_contacts_into_the_folder_of_one_with_contacts_leaves_no_sta
         dir.path().join("without.mcap"),
     );
     let frames = synthetic_frames(4, 21);
-    write_run(
-        &with,
-        &run_header(21, 0),
-        &frames,
-        true,
-        WriterOptions::default(),
-    );
-    write_run(
-        &without,
-        &run_header(22, 0),
-        &frames,
-        false,
-        WriterOptions::default(),
-    );
+    write_run(&with, &run_header(21, 0), &frames, true);
+    write_run(&without, &run_header(22, 0), &frames, false);
     let out = dir.path().join("out");
     let first = profile_into(&out, "0.05", &with);
-    assert!(
-        first.status.success(),
-        "{}",
-        String::from_utf8_lossy(&first.stderr)
-    );
+    assert_success(&first);
     // Plots need a system font; without one there is no stale plot to leave.
     if !out.join("stress_ratio.png").exists() {
         eprintln!("skipped: no font, so no plots");
@@ -1030,11 +876,7 @@ fn a_profile_without_contacts_into_the_folder_of_one_with_contacts_leaves_no_sta
     }
     assert_eq!(widths_of_one_set(&out), [0.05]);
     let second = profile_into(&out, "0.02,0.05", &without);
-    assert!(
-        second.status.success(),
-        "{}",
-        String::from_utf8_lossy(&second.stderr)
-    );
+    assert_success(&second);
     assert_eq!(widths_of_one_set(&out), [0.02, 0.05]);
     for stale in ["stress_ratio.png", "stress_ratio.svg"] {
         assert!(
@@ -1070,14 +912,7 @@ fn a_profile_without_contacts_into_the_folder_of_one_with_contacts_leaves_no_sta
 #[test]
 fn a_profile_killed_mid_write_leaves_the_old_set_or_the_new_one_whole_never_a_mix() {
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("run.mcap");
-    write_run(
-        &path,
-        &run_header(23, 0),
-        &synthetic_frames(6, 23),
-        true,
-        WriterOptions::default(),
-    );
+    let path = synthetic_run(dir.path(), 23, 6, 23);
     let out = dir.path().join("out");
     let old = [0.05];
     let new = [0.01, 0.02, 0.03, 0.04];
@@ -1130,7 +965,6 @@ fn an_export_killed_mid_way_leaves_no_cut_off_file_under_a_final_name() {
         &run_header(24, 0),
         &synthetic_frames(1500, 24),
         false,
-        WriterOptions::default(),
     );
     let out = dir.path().join("export");
     let mut child = std::process::Command::new(cli())
@@ -1186,14 +1020,7 @@ fn an_export_killed_mid_way_leaves_no_cut_off_file_under_a_final_name() {
 #[test]
 fn repeated_widths_and_a_width_too_large_for_the_layer_are_refused_naming_w() {
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("run.mcap");
-    write_run(
-        &path,
-        &run_header(25, 0),
-        &synthetic_frames(3, 25),
-        true,
-        WriterOptions::default(),
-    );
+    let path = synthetic_run(dir.path(), 25, 3, 25);
     let cases = [
         ("0.01,0.02,0.01", "parameter w = 0.01: is given twice"),
         // The box is 1 high: w = 10 has a grid of spacing 5 there, a single point (it used

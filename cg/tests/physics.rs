@@ -3,8 +3,8 @@
 mod common;
 
 use chute_cg::{
-    FixedConvention, FramePair, GridSpec, Kernel, KineticDefinition, MassModel, Params, Profiler,
-    Profiles,
+    FixedConvention, FramePair, GridSpec, Kernel, KineticDefinition, MassModel, Params, ProfileRow,
+    Profiler, Profiles, WidthProfile,
 };
 use chute_formats::{Partner, WALL_END0};
 use common::*;
@@ -14,6 +14,73 @@ fn profile(params: Params, header: &chute_formats::RunHeader, frames: &[FramePai
         .quiet(true)
         .run_frames(header, frames)
         .expect("profile run")
+}
+
+/// The default parameters with these widths on this grid.
+fn on_grid(widths: Vec<f64>, grid: GridSpec) -> Params {
+    Params {
+        widths,
+        grid,
+        ..Params::default()
+    }
+}
+
+/// The momentum balance: component `c` of the total stress (row-major) at each row is the
+/// integral of `integrand` from that row up (trapezoid at spacing `h`), to `tolerance`.
+/// Returns the number of rows checked.
+fn assert_balance(
+    rows: &[ProfileRow],
+    integrand: &[f64],
+    h: f64,
+    c: usize,
+    tolerance: f64,
+) -> usize {
+    for (k, row) in rows.iter().enumerate() {
+        let from_above = trapezoid(&integrand[k..], h);
+        let sigma = row.total_stress.unwrap()[c];
+        assert!(
+            (sigma - from_above).abs() < tolerance,
+            "y {}: σ[{c}] {sigma} vs ∫ of the load above {from_above}",
+            row.y
+        );
+    }
+    rows.len()
+}
+
+/// A grid from `y_min` to `y_max` at `spacing`.
+fn grid(y_min: f64, y_max: f64, spacing: f64) -> GridSpec {
+    GridSpec {
+        y_min: Some(y_min),
+        y_max: Some(y_max),
+        spacing: Some(spacing),
+        count: None,
+    }
+}
+
+/// `count` frames of `n` particles at rest, uniform over the unit box in x, z and over
+/// 1 ≤ y ≤ 2.
+fn resting_slab(rng: &mut Rng, n: usize, count: u64) -> Vec<FramePair> {
+    (0..count)
+        .map(|f| {
+            pair(frame(
+                f,
+                uniform_positions(rng, n, 1.0, 2.0),
+                vec![[0.0; 3]; n],
+            ))
+        })
+        .collect()
+}
+
+/// The density of `profile` integrated over y (trapezoid on its grid) and over the box's
+/// area, against `total_mass` to `tolerance` relative.
+fn assert_mass(profile: &WidthProfile, area: f64, total_mass: f64, tolerance: f64) {
+    let rho: Vec<f64> = profile.rows.iter().map(|r| r.density).collect();
+    let mass = trapezoid(&rho, profile.grid.spacing) * area;
+    assert!(
+        (mass / total_mass - 1.0).abs() < tolerance,
+        "w = {}: mass {mass} vs {total_mass}",
+        profile.width
+    );
 }
 
 /// Random positions uniform in x, z over the unit box and in y over [y_low, y_high].
@@ -35,40 +102,17 @@ fn uniform_slab_conserves_mass_and_is_flat_inside() {
     let frames_count = 10;
     let header = header(n, 0.01, 0.0, [1.0, 3.0, 1.0]);
     let mut rng = Rng::new(1);
-    let frames: Vec<FramePair> = (0..frames_count)
-        .map(|f| {
-            pair(frame(
-                f,
-                uniform_positions(&mut rng, n, 1.0, 2.0),
-                vec![[0.0; 3]; n],
-            ))
-        })
-        .collect();
+    let frames = resting_slab(&mut rng, n, frames_count);
     let widths = vec![0.02, 0.1];
-    let params = Params {
-        widths: widths.clone(),
-        grid: GridSpec {
-            y_min: Some(0.0),
-            y_max: Some(3.0),
-            spacing: Some(0.002),
-            count: None,
-        },
-        ..Params::default()
-    };
+    let params = on_grid(widths.clone(), grid(0.0, 3.0, 0.002));
     let p = profile(params, &header, &frames);
     let total_mass = n as f64 * header.species[0].mass;
     let height = 1.0;
     for profile in &p.widths {
-        let rho: Vec<f64> = profile.rows.iter().map(|r| r.density).collect();
         // Trapezoid on the grid: the kernel's truncation jumps cost at most
         // φ(cw)·h per particle, i.e. 0.011·h/(2.5 w) ≤ 5e-4 relative for h = 0.002,
         // w = 0.02, and they average out over random offsets.
-        let mass = trapezoid(&rho, profile.grid.spacing) * p.area;
-        assert!(
-            (mass / total_mass - 1.0).abs() < 5e-4,
-            "w = {}: mass {mass} vs {total_mass}",
-            profile.width
-        );
+        assert_mass(profile, p.area, total_mass, 5e-4);
         // Inside (3w away from the faces) ρ = M/(A H). Its relative noise at one point is
         // sqrt(H / (N F 2√π w)) (kernel estimate of a Poisson density): 5σ tolerance.
         let expected = total_mass / (p.area * height);
@@ -128,16 +172,7 @@ fn linear_shear_gives_scale_free_kinetic_stress() {
     let (shear_rate, temperature) = (1.0, 0.01);
     let header = header(n, 0.01, 0.0, [1.0, 4.0, 1.0]);
     let frames = shear_frames(n, frames_count, shear_rate, temperature, 2);
-    let params = Params {
-        widths: vec![0.05, 0.2],
-        grid: GridSpec {
-            y_min: Some(0.0),
-            y_max: Some(4.0),
-            spacing: Some(0.02),
-            count: None,
-        },
-        ..Params::default()
-    };
+    let params = on_grid(vec![0.05, 0.2], grid(0.0, 4.0, 0.02));
     let p = profile(params, &header, &frames);
     let samples = (n as u64 * frames_count) as f64;
     for profile in &p.widths {
@@ -161,36 +196,30 @@ fn linear_shear_gives_scale_free_kinetic_stress() {
             let direct = row.direct_kinetic_stress.expect("T^k_direct defined");
             let spread = row.spread.expect("D defined");
             let gradient = row.velocity_gradient.expect("∂V defined")[0];
-            assert!(
-                (sk[5] / rho - temperature).abs() < 4.0 * relative * temperature,
-                "w {} y {}: σ^k_zz/ρ = {}",
-                profile.width,
-                row.y,
-                sk[5] / rho
+            let near = |name: &str, value: f64, expected: f64, tolerance: f64| {
+                assert!(
+                    (value - expected).abs() < tolerance,
+                    "w {} y {}: {name} = {value} vs {expected}",
+                    profile.width,
+                    row.y
+                );
+            };
+            near(
+                "σ^k_zz/ρ",
+                sk[5] / rho,
+                temperature,
+                4.0 * relative * temperature,
             );
-            assert!(
-                (sk[0] / rho - rho * spread[1] * shear_rate.powi(2) / rho - temperature).abs()
-                    < 4.0 * relative * xx_scale,
-                "w {} y {}: σ^k_xx/ρ = {}",
-                profile.width,
-                row.y,
-                sk[0] / rho
-            );
-            assert!(
-                (tk[0] / rho - temperature).abs() < 4.0 * relative * xx_scale,
-                "w {} y {}: T^k_xx/ρ = {}",
-                profile.width,
-                row.y,
-                tk[0] / rho
+            let xx = spread[1] * shear_rate.powi(2) + temperature;
+            near("σ^k_xx/ρ", sk[0] / rho, xx, 4.0 * relative * xx_scale);
+            near(
+                "T^k_xx/ρ",
+                tk[0] / rho,
+                temperature,
+                4.0 * relative * xx_scale,
             );
             // (y − y_i)² of samples under the kernel has relative spread sqrt(2).
-            assert!(
-                (spread[1] / moment - 1.0).abs() < 4.0 * relative,
-                "w {} y {}: D_y = {} vs {moment}",
-                profile.width,
-                row.y,
-                spread[1]
-            );
+            near("D_y/moment", spread[1] / moment, 1.0, 4.0 * relative);
             assert_eq!(spread[0], profile.width.powi(2));
             // The gradient estimate's noise is ~ sqrt(xx_scale / N_eff) / w (here ≤ 1%):
             // the 0.1% check on noise-free data is the next test.
@@ -236,15 +265,8 @@ fn velocity_gradient_of_linear_shear_is_exact_to_a_thousandth() {
         })
         .collect();
     let params = Params {
-        widths: vec![0.05, 0.2],
-        grid: GridSpec {
-            y_min: Some(0.0),
-            y_max: Some(2.0),
-            spacing: Some(0.01),
-            count: None,
-        },
         direct_pass: false,
-        ..Params::default()
+        ..on_grid(vec![0.05, 0.2], grid(0.0, 2.0, 0.01))
     };
     let p = profile(params, &header, &frames);
     for profile in &p.widths {
@@ -329,15 +351,8 @@ fn inclined_static_column_has_stress_ratio_tan_theta_and_balances_in_x() {
     let w = 0.004;
     let p = profile(
         Params {
-            widths: vec![w],
-            grid: GridSpec {
-                y_min: Some(-0.05),
-                y_max: Some(1.0),
-                spacing: Some(w / 20.0),
-                count: None,
-            },
             direct_pass: false,
-            ..Params::default()
+            ..on_grid(vec![w], grid(-0.05, 1.0, w / 20.0))
         },
         &header,
         &frames,
@@ -368,15 +383,7 @@ fn inclined_static_column_has_stress_ratio_tan_theta_and_balances_in_x() {
         .iter()
         .map(|r| -r.density * g_x - r.base_force_density.unwrap()[0])
         .collect();
-    for (k, row) in rows.iter().enumerate() {
-        let from_above = trapezoid(&integrand[k..], h);
-        let sigma = row.total_stress.unwrap()[1];
-        assert!(
-            (sigma - from_above).abs() < 2e-3 * total,
-            "y {}: {sigma} vs {from_above}",
-            row.y
-        );
-    }
+    assert_balance(rows, &integrand, h, 1, 2e-3 * total);
 }
 
 #[test]
@@ -385,16 +392,7 @@ fn static_column_carries_the_weight_above_and_balances_at_the_base() {
     let (header, frames) = static_column(count, d, false);
     let m = header.species[0].mass;
     let w = 0.004;
-    let params = Params {
-        widths: vec![w],
-        grid: GridSpec {
-            y_min: Some(-0.05),
-            y_max: Some(1.2),
-            spacing: Some(w / 20.0),
-            count: None,
-        },
-        ..Params::default()
-    };
+    let params = on_grid(vec![w], grid(-0.05, 1.2, w / 20.0));
     let p = profile(params, &header, &frames);
     let rows = &p.widths[0].rows;
     let area = p.area;
@@ -428,17 +426,7 @@ fn static_column_carries_the_weight_above_and_balances_at_the_base() {
         .iter()
         .map(|r| r.density - r.base_force_density.unwrap()[1])
         .collect();
-    let mut balance_checked = 0;
-    for (k, row) in rows.iter().enumerate() {
-        let from_above = trapezoid(&integrand[k..], h);
-        let sigma = row.total_stress.unwrap()[4];
-        assert!(
-            (sigma - from_above).abs() < 2e-3 * total,
-            "y {}: σ_yy {sigma} vs ∫ (ρg − IFD) {from_above}",
-            row.y
-        );
-        balance_checked += 1;
-    }
+    let balance_checked = assert_balance(rows, &integrand, h, 4, 2e-3 * total);
     assert!(balance_checked > 100);
     // The base force density carries the whole weight.
     let base: Vec<f64> = rows
@@ -454,27 +442,12 @@ fn fixed_centre_convention_carries_the_stress_down_to_the_base_centre() {
     let (header, frames) = static_column(count, d, true);
     let m = header.species[0].mass;
     let w = 0.004;
-    let grid = GridSpec {
-        y_min: Some(-0.05),
-        y_max: Some(0.6),
-        spacing: Some(w / 10.0),
-        count: None,
-    };
-    let flowing = profile(
-        Params {
-            widths: vec![w],
-            grid,
-            ..Params::default()
-        },
-        &header,
-        &frames,
-    );
+    let grid = grid(-0.05, 0.6, w / 10.0);
+    let flowing = profile(on_grid(vec![w], grid), &header, &frames);
     let fixed = profile(
         Params {
-            widths: vec![w],
-            grid,
             fixed: FixedConvention::FixedCentre,
-            ..Params::default()
+            ..on_grid(vec![w], grid)
         },
         &header,
         &frames,
@@ -509,15 +482,8 @@ fn level_contact_branch_uses_the_kernel_value() {
     let w = 0.02;
     let p = profile(
         Params {
-            widths: vec![w],
-            grid: GridSpec {
-                y_min: Some(0.3),
-                y_max: Some(0.7),
-                spacing: Some(0.005),
-                count: None,
-            },
             direct_pass: false,
-            ..Params::default()
+            ..on_grid(vec![w], grid(0.3, 0.7, 0.005))
         },
         &header,
         &frames,
@@ -546,15 +512,8 @@ fn contact_across_the_periodic_seam_matches_the_interior() {
         }];
         profile(
             Params {
-                widths: vec![0.01, 0.05],
-                grid: GridSpec {
-                    y_min: Some(0.3),
-                    y_max: Some(0.7),
-                    spacing: Some(0.0025),
-                    count: None,
-                },
                 direct_pass: false,
-                ..Params::default()
+                ..on_grid(vec![0.01, 0.05], grid(0.3, 0.7, 0.0025))
             },
             &header,
             &frames,
@@ -600,29 +559,20 @@ fn segment_mode_spread_of_rods_along_y_adds_the_core_variance() {
         })
         .collect();
     let w = 0.05;
-    let grid = GridSpec {
-        y_min: Some(0.0),
-        y_max: Some(3.0),
-        spacing: Some(0.01),
-        count: None,
-    };
+    let grid = grid(0.0, 3.0, 0.01);
     let segment = profile(
         Params {
-            widths: vec![w],
-            grid,
             mass_model: MassModel::Segment { elements: 4 },
             direct_pass: false,
-            ..Params::default()
+            ..on_grid(vec![w], grid)
         },
         &header,
         &frames,
     );
     let point = profile(
         Params {
-            widths: vec![w],
-            grid,
             direct_pass: false,
-            ..Params::default()
+            ..on_grid(vec![w], grid)
         },
         &header,
         &frames,
@@ -675,29 +625,11 @@ fn empty_bins_are_missing_and_extreme_widths_conserve_mass() {
     // w far below the particle spacing (d = 0.1; w = 1e-3 < 1% of d), and w = 2 far above
     // the flow depth 0.5 (grid wide enough to hold the kernel's support).
     for (w, y_min, y_max, h) in [(0.0005, 0.0, 1.0, 0.00025), (2.0, -7.0, 8.0, 0.01)] {
-        let p = profile(
-            Params {
-                widths: vec![w],
-                grid: GridSpec {
-                    y_min: Some(y_min),
-                    y_max: Some(y_max),
-                    spacing: Some(h),
-                    count: None,
-                },
-                ..Params::default()
-            },
-            &header,
-            &frames,
-        );
+        let p = profile(on_grid(vec![w], grid(y_min, y_max, h)), &header, &frames);
         let rows = &p.widths[0].rows;
-        let rho: Vec<f64> = rows.iter().map(|r| r.density).collect();
         // h = w/2 for the narrow kernel: truncation-jump error ≤ 0.011·h/(2.5w) ≈ 2e-3 per
         // particle, averaging out over 2000 random offsets.
-        let mass = trapezoid(&rho, h) * p.area;
-        assert!(
-            (mass / total_mass - 1.0).abs() < 2e-3,
-            "w {w}: {mass} vs {total_mass}"
-        );
+        assert_mass(&p.widths[0], p.area, total_mass, 2e-3);
         let mut missing = 0;
         for row in rows {
             let outside = row.y < 0.2 - 3.0 * w || row.y > 0.7 + 3.0 * w;
@@ -735,26 +667,15 @@ fn frame_without_contacts_and_run_of_one_particle() {
         contacts: Some(contacts(0, &[])),
     }];
     let p = profile(
-        Params {
-            widths: vec![0.01, 0.05],
-            grid: GridSpec {
-                y_min: Some(0.0),
-                y_max: Some(1.0),
-                spacing: Some(0.002),
-                count: None,
-            },
-            ..Params::default()
-        },
+        on_grid(vec![0.01, 0.05], grid(0.0, 1.0, 0.002)),
         &header,
         &frames,
     );
     assert_eq!(p.contact_frames, 1);
     for profile in &p.widths {
-        let rho: Vec<f64> = profile.rows.iter().map(|r| r.density).collect();
-        let mass = trapezoid(&rho, profile.grid.spacing) * p.area;
         // One particle: the truncation-jump error of the trapezoid is up to 0.011·h/(2.5w)
         // ≈ 1e-3 at w = 0.01.
-        assert!((mass / header.species[0].mass - 1.0).abs() < 1.5e-3);
+        assert_mass(profile, p.area, header.species[0].mass, 1.5e-3);
         for row in &profile.rows {
             assert_eq!(row.contact_stress, Some([0.0; 9]));
             if let Some(v) = row.velocity {
@@ -823,15 +744,8 @@ fn per_frame_kinetic_stress_excludes_the_frame_to_frame_mean_motion() {
         })
         .collect();
     let base = Params {
-        widths: vec![0.05],
-        grid: GridSpec {
-            y_min: Some(0.0),
-            y_max: Some(2.0),
-            spacing: Some(0.01),
-            count: None,
-        },
         direct_pass: false,
-        ..Params::default()
+        ..on_grid(vec![0.05], grid(0.0, 2.0, 0.01))
     };
     let steady = profile(base.clone(), &header, &frames);
     let first = profile(base.clone(), &header, &frames[..1]);
@@ -880,15 +794,7 @@ fn default_grid_is_half_of_each_width_and_conserves_mass() {
     let n = 2000;
     let header = header(n, 0.01, 0.0, [1.0, 3.0, 1.0]);
     let mut rng = Rng::new(10);
-    let frames: Vec<FramePair> = (0..5)
-        .map(|f| {
-            pair(frame(
-                f,
-                uniform_positions(&mut rng, n, 1.0, 2.0),
-                vec![[0.0; 3]; n],
-            ))
-        })
-        .collect();
+    let frames = resting_slab(&mut rng, n, 5);
     let p = profile(
         Params {
             widths: vec![0.01, 0.04],
@@ -904,15 +810,9 @@ fn default_grid_is_half_of_each_width_and_conserves_mass() {
         // Grid from the wall (y = 0) to the box height.
         assert_eq!(profile.grid.y_min, 0.0);
         assert!((profile.rows.last().unwrap().y - 3.0).abs() < 1e-9);
-        let rho: Vec<f64> = profile.rows.iter().map(|r| r.density).collect();
         // h = w/2: each particle's truncation jumps cost at most 0.011·h/(2.5w) ≈ 2e-3, and
         // the errors of 10⁴ random offsets average out.
-        let mass = trapezoid(&rho, profile.grid.spacing) * p.area;
-        assert!(
-            (mass / total_mass - 1.0).abs() < 2e-3,
-            "w {}: {mass}",
-            profile.width
-        );
+        assert_mass(profile, p.area, total_mass, 2e-3);
     }
 }
 
@@ -935,15 +835,8 @@ fn long_inclined_branches_match_the_closed_form_line_integral() {
     let widths = vec![0.004, 0.03];
     let p = profile(
         Params {
-            widths: widths.clone(),
-            grid: GridSpec {
-                y_min: Some(0.2),
-                y_max: Some(0.9),
-                spacing: Some(0.001),
-                count: None,
-            },
             direct_pass: false,
-            ..Params::default()
+            ..on_grid(widths.clone(), grid(0.2, 0.9, 0.001))
         },
         &header,
         &frames,

@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+use chute_formats::testing::SmallDisk;
 use chute_formats::{TimeWindow, TrajectoryReader};
 use chute_sim::config::{RunConfig, DEFAULT_SCENE};
 use chute_sim::limits::{Footprint, Limits};
@@ -27,6 +28,11 @@ struct Outcome {
     stderr: String,
     max_rss_kb: i64,
     wall: Duration,
+}
+
+/// The words of `line` split at white space: a command line's arguments.
+fn words(line: &str) -> Vec<&str> {
+    line.split_whitespace().collect()
 }
 
 /// Runs `chute-sim` with `args` in `dir` and measures the child's own peak RSS with
@@ -84,6 +90,13 @@ fn own_peak_rss_kb() -> i64 {
     usage.ru_maxrss
 }
 
+/// A new folder holding the tiny scene as `tiny.toml`.
+fn tiny_dir() -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("tiny.toml"), TINY).unwrap();
+    dir
+}
+
 /// Writes the tiny scene with `from` replaced by `to` into `dir/name`.
 fn scene_with(dir: &Path, name: &str, from: &str, to: &str) -> PathBuf {
     assert!(TINY.contains(from), "{from}");
@@ -98,12 +111,18 @@ fn assert_refused(o: &Outcome, wanted: &[&str]) {
     for w in wanted {
         assert!(o.stderr.contains(w), "no `{w}` in: {}", o.stderr);
     }
+    assert_small_and_quick(o, Duration::from_secs(10));
+}
+
+/// A refusal's or a plan's cost: its peak RSS under `REFUSED_RSS_KB` and its time within
+/// `within`.
+fn assert_small_and_quick(o: &Outcome, within: Duration) {
     assert!(
         o.max_rss_kb < REFUSED_RSS_KB,
-        "peak RSS {} kB of a refused scene",
+        "peak RSS {} kB",
         o.max_rss_kb
     );
-    assert!(o.wall < Duration::from_secs(10), "took {:?}", o.wall);
+    assert!(o.wall < within, "took {:?}", o.wall);
 }
 
 #[test]
@@ -167,37 +186,24 @@ fn scenes_beyond_the_limits_are_refused_before_allocation() {
         }
     }
     // Within the hard limits but beyond the configured ones.
-    let many = scene_with(d, "many.toml", "count = 96", "count = 200000");
-    let o = chute_sim(
-        d,
-        &["run", many.to_str().unwrap(), "--max-memory", "100M"],
-        &[],
-    );
-    assert_refused(
-        &o,
-        &[
-            "many.toml:13",
-            "key `particles.count`",
-            "200000 particles",
-            "beyond --max-memory = 100.0 MB",
-        ],
-    );
-    let tiny = d.join("tiny.toml");
-    std::fs::write(&tiny, TINY).unwrap();
-    let o = chute_sim(
-        d,
-        &["plan", tiny.to_str().unwrap(), "--max-output", "100k"],
-        &[],
-    );
-    assert_refused(
-        &o,
-        &[
-            "key `output.particle_interval`",
-            "beyond --max-output = 0.1 MB",
-        ],
-    );
+    scene_with(d, "many.toml", "count = 96", "count = 200000");
+    let o = chute_sim(d, &words("run many.toml --max-memory 100M"), &[]);
+    let wanted = [
+        "many.toml:13",
+        "key `particles.count`",
+        "200000 particles",
+        "beyond --max-memory = 100.0 MB",
+    ];
+    assert_refused(&o, &wanted);
+    std::fs::write(d.join("tiny.toml"), TINY).unwrap();
+    let o = chute_sim(d, &words("plan tiny.toml --max-output 100k"), &[]);
+    let wanted = [
+        "key `output.particle_interval`",
+        "beyond --max-output = 0.1 MB",
+    ];
+    assert_refused(&o, &wanted);
     // The same scene within the limits plans, and says what it was checked against.
-    let o = chute_sim(d, &["plan", tiny.to_str().unwrap()], &[]);
+    let o = chute_sim(d, &words("plan tiny.toml"), &[]);
     assert!(o.success, "{}", o.stderr);
     assert!(o.stdout.contains("limits: memory about"), "{}", o.stdout);
 }
@@ -237,12 +243,7 @@ fn plan_of_a_large_scene_within_the_limits_builds_nothing() {
     );
     assert!(footprint.settling > 5000.0 && footprint.settling_bytes > 1e7);
     assert!(o.stdout.contains(&wanted), "no `{wanted}` in: {}", o.stdout);
-    assert!(
-        o.max_rss_kb < REFUSED_RSS_KB,
-        "peak RSS {} kB",
-        o.max_rss_kb
-    );
-    assert!(o.wall < Duration::from_secs(5), "took {:?}", o.wall);
+    assert_small_and_quick(&o, Duration::from_secs(5));
 }
 
 #[test]
@@ -285,41 +286,6 @@ fn the_footprint_grows_with_the_scene_and_never_overflows() {
     );
 }
 
-/// A tmpfs of `kib` KiB mounted on a new folder under `dir`, unmounted on drop; `None`
-/// (with the reason printed) where mounting is not permitted.
-struct SmallDisk(PathBuf);
-
-impl SmallDisk {
-    fn mount(dir: &Path, kib: u64) -> Option<SmallDisk> {
-        let at = dir.join("small-disk");
-        std::fs::create_dir_all(&at).unwrap();
-        let out = Command::new("mount")
-            .args(["-t", "tmpfs", "-o", &format!("size={kib}k"), "tmpfs"])
-            .arg(&at)
-            .output();
-        match out {
-            Ok(o) if o.status.success() => Some(SmallDisk(at)),
-            Ok(o) => {
-                eprintln!(
-                    "skipped: cannot mount a small tmpfs ({}); the full-disk case needs root",
-                    String::from_utf8_lossy(&o.stderr).trim()
-                );
-                None
-            }
-            Err(e) => {
-                eprintln!("skipped: no `mount` command ({e})");
-                None
-            }
-        }
-    }
-}
-
-impl Drop for SmallDisk {
-    fn drop(&mut self) {
-        let _ = Command::new("umount").arg(&self.0).status();
-    }
-}
-
 #[test]
 fn a_full_disk_is_reported_by_the_run_and_leaves_a_readable_file() {
     let dir = tempfile::tempdir().unwrap();
@@ -330,7 +296,7 @@ fn a_full_disk_is_reported_by_the_run_and_leaves_a_readable_file() {
     let Some(disk) = SmallDisk::mount(dir.path(), 256) else {
         return;
     };
-    let out = disk.0.join("run.mcap");
+    let out = disk.path().join("run.mcap");
     let o = chute_sim(
         dir.path(),
         &[
@@ -565,22 +531,14 @@ fn resume_checks_the_stored_scene_against_the_limits() {
     std::fs::write(&scene, TINY).unwrap();
     let ran = chute_sim(
         dir.path(),
-        &[
-            "run",
-            "tiny.toml",
-            "--duration",
-            "0.3",
-            "-o",
-            "tiny.mcap",
-            "--quiet",
-        ],
+        &words("run tiny.toml --duration 0.3 -o tiny.mcap --quiet"),
         &[],
     );
     assert!(ran.success, "{}", ran.stderr);
     // The scene in the file's header is checked before the base or the state is built.
     let refused = chute_sim(
         dir.path(),
-        &["resume", "tiny.mcap", "--max-memory", "1k", "--quiet"],
+        &words("resume tiny.mcap --max-memory 1k --quiet"),
         &[],
     );
     assert!(!refused.success);
@@ -631,9 +589,8 @@ fn inputs_that_are_not_small_regular_files_are_refused_before_reading() {
 
 #[test]
 fn sweeps_with_too_many_points_or_threads_are_refused_before_allocation() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = tiny_dir();
     let d = dir.path();
-    std::fs::write(d.join("tiny.toml"), TINY).unwrap();
     let sweep = |name: &str, axes: &str| {
         let text = format!("scene = \"tiny.toml\"\n[axes]\n{axes}\n[run]\nduration = 0.02\n");
         std::fs::write(d.join(name), text).unwrap();
@@ -882,9 +839,8 @@ fn sigterm_while_stepping_checkpoints_ends_the_file_and_resume_continues() {
 
 #[test]
 fn one_writer_per_file_and_neither_run_nor_resume_replaces_a_file_unasked() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = tiny_dir();
     let d = dir.path();
-    std::fs::write(d.join("tiny.toml"), TINY).unwrap();
     let quick = ["--duration", "0.3", "--quiet"];
     let ok = |o: Outcome| assert!(o.success, "{}", o.stderr);
     let refused = |o: Outcome, wanted: &str| {
@@ -903,22 +859,14 @@ fn one_writer_per_file_and_neither_run_nor_resume_replaces_a_file_unasked() {
     ok(run(&["--force"]));
     ok(chute_sim(
         d,
-        &["resume", "a.mcap", "--duration", "0.4", "--quiet"],
+        &words("resume a.mcap --duration 0.4 --quiet"),
         &[],
     ));
     let part1 = std::fs::read(d.join("a.part1.mcap")).unwrap();
     refused(
         chute_sim(
             d,
-            &[
-                "resume",
-                "a.mcap",
-                "--duration",
-                "0.5",
-                "-o",
-                "tiny.toml",
-                "--quiet",
-            ],
+            &words("resume a.mcap --duration 0.5 -o tiny.toml --quiet"),
             &[],
         ),
         "tiny.toml: exists; resume never replaces a file",
@@ -943,11 +891,7 @@ fn one_writer_per_file_and_neither_run_nor_resume_replaces_a_file_unasked() {
         std::thread::sleep(Duration::from_millis(10));
     }
     let by = format!("being written by process {}", child.id());
-    let second = chute_sim(
-        d,
-        &["run", "long.toml", "-o", "b.mcap", "--force", "--quiet"],
-        &[],
-    );
+    let second = chute_sim(d, &words("run long.toml -o b.mcap --force --quiet"), &[]);
     refused(second, &format!("b.mcap: is {by}"));
     refused(
         chute_sim(d, &["resume", "b.mcap", "--quiet"], &[]),
@@ -973,22 +917,13 @@ fn one_writer_per_file_and_neither_run_nor_resume_replaces_a_file_unasked() {
 
 #[test]
 fn messages_say_what_is_wrong_in_the_users_terms() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = tiny_dir();
     let d = dir.path();
-    std::fs::write(d.join("tiny.toml"), TINY).unwrap();
     let said = |args: &[&str]| {
         let o = chute_sim(d, args, &[]);
         (o.success, o.stderr + &o.stdout)
     };
-    let (ok, _) = said(&[
-        "run",
-        "tiny.toml",
-        "--duration",
-        "0.3",
-        "-o",
-        "a.mcap",
-        "--quiet",
-    ]);
+    let (ok, _) = said(&words("run tiny.toml --duration 0.3 -o a.mcap --quiet"));
     assert!(ok);
     // Resuming a finished run, or to a length before its checkpoint, runs nothing new.
     let (ok, e) = said(&["resume", "a.mcap", "--quiet"]);
@@ -996,7 +931,7 @@ fn messages_say_what_is_wrong_in_the_users_terms() {
         !ok && e.contains("a.mcap: the run completed at step"),
         "{e}"
     );
-    let (ok, e) = said(&["resume", "a.mcap", "--duration", "0.1", "--quiet"]);
+    let (ok, e) = said(&words("resume a.mcap --duration 0.1 --quiet"));
     assert!(
         !ok && e.contains("ends at or before the checkpoint it would resume from"),
         "{e}"
@@ -1044,16 +979,9 @@ fn messages_say_what_is_wrong_in_the_users_terms() {
         "{e}"
     );
     // A cache folder that cannot be made is said, and the run goes on.
-    let (ok, e) = said(&[
-        "run",
-        "tiny.toml",
-        "--duration",
-        "0.05",
-        "-o",
-        "c.mcap",
-        "--cache-dir",
-        "tiny.toml/cache",
-    ]);
+    let (ok, e) = said(&words(
+        "run tiny.toml --duration 0.05 -o c.mcap --cache-dir tiny.toml/cache",
+    ));
     assert!(
         ok && e.contains("warning: base not cached in tiny.toml/cache"),
         "{e}"
@@ -1083,28 +1011,15 @@ fn messages_say_what_is_wrong_in_the_users_terms() {
 
 #[test]
 fn judge_says_when_earlier_parts_of_the_run_are_missing() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = tiny_dir();
     let d = dir.path();
-    std::fs::write(d.join("tiny.toml"), TINY).unwrap();
     let run = chute_sim(
         d,
-        &[
-            "run",
-            "tiny.toml",
-            "--duration",
-            "0.3",
-            "-o",
-            "b.mcap",
-            "--quiet",
-        ],
+        &words("run tiny.toml --duration 0.3 -o b.mcap --quiet"),
         &[],
     );
     assert!(run.success, "{}", run.stderr);
-    let resumed = chute_sim(
-        d,
-        &["resume", "b.mcap", "--duration", "0.5", "--quiet"],
-        &[],
-    );
+    let resumed = chute_sim(d, &words("resume b.mcap --duration 0.5 --quiet"), &[]);
     assert!(resumed.success, "{}", resumed.stderr);
     let whole = chute_sim(d, &["judge", "b.part1.mcap"], &[]);
     assert!(
@@ -1126,23 +1041,14 @@ fn judge_says_when_earlier_parts_of_the_run_are_missing() {
 
 #[test]
 fn resume_of_a_resumed_part_continues_from_the_latest_part_into_the_next_free_one() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = tiny_dir();
     let d = dir.path();
-    std::fs::write(d.join("tiny.toml"), TINY).unwrap();
     let ok = |args: &[&str]| {
         let o = chute_sim(d, args, &[]);
         assert!(o.success, "{args:?}: {}", o.stderr);
         o.stderr
     };
-    ok(&[
-        "run",
-        "tiny.toml",
-        "--duration",
-        "0.3",
-        "-o",
-        "cc.mcap",
-        "--quiet",
-    ]);
+    ok(&words("run tiny.toml --duration 0.3 -o cc.mcap --quiet"));
     ok(&["resume", "cc.mcap", "--duration", "0.6"]);
     let part1 = std::fs::read(d.join("cc.part1.mcap")).unwrap();
     // `resume cc.mcap` again: cc.part1.mcap extends the run, so the run goes on from it
@@ -1167,22 +1073,10 @@ fn resume_of_a_resumed_part_continues_from_the_latest_part_into_the_next_free_on
     let end = latest.run_end().unwrap().unwrap();
     assert!((end.time - 0.9).abs() < 1e-3, "{}", end.time);
     // A file under the next part's name that belongs to another run is not taken for one.
-    ok(&[
-        "run",
-        "tiny.toml",
-        "--duration",
-        "0.3",
-        "-o",
-        "other.mcap",
-        "--quiet",
-    ]);
+    ok(&words("run tiny.toml --duration 0.3 -o other.mcap --quiet"));
     std::fs::copy(d.join("other.mcap"), d.join("cc.part3.mcap")).unwrap();
     let foreign = std::fs::read(d.join("cc.part3.mcap")).unwrap();
-    let o = chute_sim(
-        d,
-        &["resume", "cc.mcap", "--duration", "1.2", "--quiet"],
-        &[],
-    );
+    let o = chute_sim(d, &words("resume cc.mcap --duration 1.2 --quiet"), &[]);
     assert!(!o.success);
     assert!(
         o.stderr.contains("cc.part3.mcap: holds part 0 of run")
