@@ -25,6 +25,33 @@ WAY_STYLE = {
 }
 
 
+# The caption of each figure, by its file name.
+CAPTIONS = {
+    "regime_map": ("Top: chute-sim's verdict of every map run (the plateau test, docs/sim.md). "
+        "Bottom: the layering of the steady runs, the amplitude of the period-≈d "
+        "oscillation of the bulk solid fraction at w = d/20 relative to its mean; above "
+        "the dashed line (and three times the fit at periods no layer has) a bulk counts "
+        "as layered."),
+    "flow_vs_theta": ("Steady runs only: the mean flow velocity over the averaging window in units of "
+        "√(g d), and the bulk solid fraction; error bars are block standard errors of "
+        "one run (they miss the slow wander between seeds, which the seed table gives)."),
+    "steady_window": ("The steady window against ζ: steady angles (green), the highest arrested and "
+        "the lowest accelerating angle of each ζ; grey, the steady range Silbert et al. "
+        "report for deep layers of spheres."),
+    "stress_orders": ("Bulk means (the heights holding the middle half of the mass) of the contact "
+        "stress (its magnitude) and of the kinetic stress against the CG "
+        "width, segment mass, fluctuations about the time-averaged V; error bars from "
+        "the blocks of the averaging window."),
+    "mass_and_velocity": ("Bulk σ^k_xx (red) and T^k_xx (blue) against w: segment mass (8 elements along "
+        "the core) or point mass at the centre, and fluctuations about the time-averaged "
+        "CG velocity (`--kinetic steady`) or about each frame's (`per-frame`); the same "
+        "run and window for all four."),
+    "inset_D": ("The D inset: the bulk D_y divided by the kernel's second moment (0.9733 w², "
+        "what a point mass gives in a uniform region, the paper's D(1) = w²), with "
+        "segment mass (rising with ζ) and point mass."),
+}
+
+
 def pyplot():
     import matplotlib
     matplotlib.use("Agg")
@@ -69,12 +96,7 @@ def plot_map(res, folder: Path) -> tuple:
     lay.grid(alpha=0.3)
     if lay.lines[1:]:
         lay.legend(fontsize=7, ncol=3)
-    caption = ("Top: chute-sim's verdict of every map run (the plateau test, docs/sim.md). "
-               "Bottom: the layering of the steady runs, the amplitude of the period-≈d "
-               "oscillation of the bulk solid fraction at w = d/20 relative to its mean; above "
-               "the dashed line (and three times the fit at periods no layer has) a bulk counts "
-               "as layered.")
-    return save(fig, folder, "regime_map"), caption
+    return save(fig, folder, "regime_map"), CAPTIONS["regime_map"]
 
 
 def plot_flow(res, folder: Path) -> tuple:
@@ -95,10 +117,7 @@ def plot_flow(res, folder: Path) -> tuple:
     a1.set_xlabel("θ (degrees)"), a1.set_ylabel("⟨v_x⟩ / √(g d) (1)")
     a2.set_xlabel("θ (degrees)"), a2.set_ylabel("bulk solid fraction φ (1)")
     a1.legend(fontsize=7), a2.legend(fontsize=7)
-    caption = ("Steady runs only: the mean flow velocity over the averaging window in units of "
-               "√(g d), and the bulk solid fraction; error bars are block standard errors of "
-               "one run (they miss the slow wander between seeds, which the seed table gives).")
-    return save(fig, folder, "flow_vs_theta"), caption
+    return save(fig, folder, "flow_vs_theta"), CAPTIONS["flow_vs_theta"]
 
 
 def plot_edges(res, folder: Path) -> tuple:
@@ -121,10 +140,7 @@ def plot_edges(res, folder: Path) -> tuple:
     ax.scatter([], [], marker="^", color="tab:red", label="lowest accelerating")
     ax.set_xlabel("aspect ratio ζ (1)"), ax.set_ylabel("θ (degrees)")
     ax.legend(fontsize=8, loc="lower right")
-    caption = ("The steady window against ζ: steady angles (green), the highest arrested and "
-               "the lowest accelerating angle of each ζ; grey, the steady range Silbert et al. "
-               "report for deep layers of spheres.")
-    return save(fig, folder, "steady_window"), caption
+    return save(fig, folder, "steady_window"), CAPTIONS["steady_window"]
 
 
 def layer_top(profiles: dict) -> float:
@@ -191,11 +207,7 @@ def plot_orders(res, folder: Path) -> tuple:
     for ax in list(axes.flat)[len(zs):]:
         ax.set_visible(False)
     fig.tight_layout()
-    caption = ("Bulk means (the heights holding the middle half of the mass) of the contact "
-               "stress (its magnitude) and of the kinetic stress against the CG "
-               "width, segment mass, fluctuations about the time-averaged V; error bars from "
-               "the blocks of the averaging window.")
-    return save(fig, folder, "stress_orders"), caption
+    return save(fig, folder, "stress_orders"), CAPTIONS["stress_orders"]
 
 
 def plot_both_ways(res, folder: Path) -> tuple | None:
@@ -219,11 +231,7 @@ def plot_both_ways(res, folder: Path) -> tuple | None:
         ax.set_xlabel("w / d (1)"), ax.set_ylabel(f"bulk stress ({STRESS})")
         ax.legend(fontsize=6)
     fig.tight_layout()
-    caption = ("Bulk σ^k_xx (red) and T^k_xx (blue) against w: segment mass (8 elements along "
-               "the core) or point mass at the centre, and fluctuations about the time-averaged "
-               "CG velocity (`--kinetic steady`) or about each frame's (`per-frame`); the same "
-               "run and window for all four.")
-    return save(fig, folder, "mass_and_velocity"), caption
+    return save(fig, folder, "mass_and_velocity"), CAPTIONS["mass_and_velocity"]
 
 
 def plot_inset(res, folder: Path) -> tuple:
@@ -238,10 +246,7 @@ def plot_inset(res, folder: Path) -> tuple:
     ax.set_xscale("log")
     ax.set_xlabel("w / d (1)"), ax.set_ylabel("bulk D_y / kernel moment (1)")
     ax.legend(fontsize=6, ncol=2)
-    caption = ("The D inset: the bulk D_y divided by the kernel's second moment (0.9733 w², "
-               "what a point mass gives in a uniform region, the paper's D(1) = w²), with "
-               "segment mass (rising with ζ) and point mass.")
-    return save(fig, folder, "inset_D"), caption
+    return save(fig, folder, "inset_D"), CAPTIONS["inset_D"]
 
 
 def plot_structure(res, folder: Path, w_pick: float) -> list:

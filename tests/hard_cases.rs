@@ -20,8 +20,8 @@ use chute_model::geometry::{minimum_image, segment_contact};
 use chute_model::scene::{axis_of, BaseSphere, Scene, Shape};
 use chute_model::state::State;
 use chute_model::testing::{
-    chute_gravity, free_scene, paper_law, paper_shape, two_particles, Placement, SplitMix64,
-    PAPER_LENGTH,
+    cap_contacts, chute_gravity, free_scene, overlapping_pairs, paper_law, paper_shape,
+    two_particles, Placement, SplitMix64, PAPER_LENGTH,
 };
 use chute_sim::config::{RunConfig, DEFAULT_SCENE};
 use chute_sim::run::{make_engine, run, RunOptions};
@@ -282,36 +282,14 @@ fn sphere_rests_on_base_spheres_for_a_million_steps() {
 
 /// Every overlapping particle pair of `state`, by testing all pairs.
 fn brute_force_pairs(scene: &Scene, state: &State) -> BTreeSet<(u32, u32)> {
-    let mut pairs = BTreeSet::new();
-    for i in 0..scene.len() {
-        for j in (i + 1)..scene.len() {
-            let (a, b) = (scene.shape_of(i), scene.shape_of(j));
-            let d0 = minimum_image(
-                state.positions[i] - state.positions[j],
-                scene.physics.box_size,
-                scene.physics.periodic,
-            );
-            let (u_i, u_j) = (
-                axis_of(state.orientations[i]),
-                axis_of(state.orientations[j]),
-            );
-            if let Some(g) = segment_contact(
-                d0,
-                u_i,
-                0.5 * a.core_length,
-                a.radius,
-                u_j,
-                0.5 * b.core_length,
-                b.radius,
-            ) {
-                // Contacts shallower than 1e-4 r may be seen either way in f32.
-                if g.overlap > 1e-4 * a.radius.min(b.radius) {
-                    pairs.insert((i as u32, j as u32));
-                }
-            }
-        }
-    }
-    pairs
+    overlapping_pairs(scene, state)
+        .into_iter()
+        // Contacts shallower than 1e-4 r may be seen either way in f32.
+        .filter(|(i, j, g)| {
+            g.overlap > 1e-4 * scene.shape_of(*i).radius.min(scene.shape_of(*j).radius)
+        })
+        .map(|(i, j, _)| (i as u32, j as u32))
+        .collect()
 }
 
 /// A periodic gas of long rods (l = 1/2, ζ = 8), spheres and short rods (l = 1/8) with
@@ -629,52 +607,24 @@ fn gpu_caps_of_zeta_10_and_20_rods_match_closed_form_cap_contacts() {
     // the f32 arithmetic of the geometry counts: 1e-7 of |d| = 2r, 1e-5 of δ; bound 1e-3
     // (the GPU tests' force tolerance); the point to 1e-6 l.
     for zeta in [10.0, 20.0] {
-        let s = paper_shape(zeta);
-        let (r, h) = (s.radius, 0.5 * s.core_length);
-        let delta = 0.02 * r;
-        let c_i = DVec3::splat(1.0);
-        let tip_i = c_i + h * DVec3::X;
-        let foot = c_i + 0.3 * h * DVec3::X;
-        for (name, p_i, n_hat, u_j) in [
-            (
-                "cap–cap",
-                tip_i,
-                DVec3::new(1.0, 0.7, 0.2).normalize(),
-                DVec3::new(0.3, 1.0, 0.5).normalize(),
-            ),
-            (
-                "cap–side",
-                foot,
-                DVec3::Y,
-                DVec3::new(0.4, 1.0, 0.3).normalize(),
-            ),
-        ] {
-            let c_j = p_i + (2.0 * r - delta) * n_hat + h * u_j;
-            let mut scene = two_particles(
-                zeta,
-                zeta,
-                1.0,
-                0.0,
-                Placement::at(c_i, DVec3::X),
-                Placement::at(c_j, u_j),
-            );
-            scene.physics.dt = 1e-6 * scene.physics.contact_time();
-            let k_n = scene.physics.contact.k_n;
-            let mut e = gpu(&scene);
+        for mut case in cap_contacts(zeta, 0.02) {
+            let name = case.name;
+            case.scene.physics.dt = 1e-6 * case.scene.physics.contact_time();
+            let mut e = gpu(&case.scene);
             e.step(1, true).expect("step");
             let c = e.contacts();
             assert_eq!(c.len(), 1, "ζ {zeta} {name}");
             let f = if c[0].i == 0 { c[0].force } else { -c[0].force };
-            let expected = -k_n * delta * n_hat;
             assert!(
-                (f - expected).length() < 1e-3 * expected.length(),
-                "ζ {zeta} {name}: F {f} vs {expected}"
+                (f - case.force).length() < 1e-3 * case.force.length(),
+                "ζ {zeta} {name}: F {f} vs {}",
+                case.force
             );
-            let point = p_i + (r - 0.5 * delta) * n_hat;
             assert!(
-                (c[0].point - point).length() < 1e-6 * L,
-                "ζ {zeta} {name}: point {} vs {point}",
-                c[0].point
+                (c[0].point - case.point).length() < 1e-6 * L,
+                "ζ {zeta} {name}: point {} vs {}",
+                c[0].point,
+                case.point
             );
         }
     }

@@ -9,7 +9,9 @@ use chute_model::geometry::{minimum_image, segment_contact};
 use chute_model::random::RandomGeometry;
 use chute_model::scene::axis_of;
 use chute_model::state::State;
-use chute_model::testing::{chute_gravity, dense_packing, SplitMix64};
+use chute_model::testing::{
+    cap_contacts, chute_gravity, dense_packing, overlapping_pairs, SplitMix64,
+};
 
 use chute_model::engine::{ContactRecord, Engine, EngineError};
 use chute_model::scene::{Scene, Shape};
@@ -248,25 +250,12 @@ fn single_particle_falls_exactly() {
 fn largest_overlap(scene: &Scene, state: &State) -> f64 {
     let mut worst = 0.0f64;
     let image = |d: DVec3| minimum_image(d, scene.physics.box_size, scene.physics.periodic);
+    for (i, j, g) in overlapping_pairs(scene, state) {
+        worst = worst.max(g.overlap / scene.shape_of(i).radius.min(scene.shape_of(j).radius));
+    }
     for i in 0..scene.len() {
         let a = scene.shape_of(i);
         let u_i = axis_of(state.orientations[i]);
-        for j in (i + 1)..scene.len() {
-            let b = scene.shape_of(j);
-            let u_j = axis_of(state.orientations[j]);
-            let d0 = image(state.positions[i] - state.positions[j]);
-            if let Some(g) = segment_contact(
-                d0,
-                u_i,
-                0.5 * a.core_length,
-                a.radius,
-                u_j,
-                0.5 * b.core_length,
-                b.radius,
-            ) {
-                worst = worst.max(g.overlap / a.radius.min(b.radius));
-            }
-        }
         for base in &scene.base {
             let d0 = image(state.positions[i] - base.centre);
             if let Some(g) = segment_contact(
@@ -321,58 +310,33 @@ fn caps_of_zeta_10_and_20_rods_match_closed_form_cap_contacts() {
     // round-off of positions ~1 against δ = 0.02 r ≥ 6e-5, i.e. ~1e-12 relative: bound
     // 1e-9 on the force and overlap, 1e-12 absolute on the point (as the cases above).
     for zeta in [10.0, 20.0] {
-        let s = paper_shape(zeta);
-        let (r, h) = (s.radius, 0.5 * s.core_length);
-        let delta = 0.02 * r;
-        let big_d = 2.0 * r - delta;
-        let c_i = DVec3::splat(1.0);
-        let tip_i = c_i + h * DVec3::X;
-        // Cap–cap: j's tip off i's tip along an oblique n̂, j's axis pointing away from i
-        // (u_j · n̂ > 0 and n̂ · x > 0: each tip is the other's closest core point).
-        let cap_cap = {
-            let n_hat = DVec3::new(1.0, 0.7, 0.2).normalize();
-            let u_j = DVec3::new(0.3, 1.0, 0.5).normalize();
-            (tip_i, n_hat, tip_i + big_d * n_hat, u_j)
-        };
-        // Cap–side: j's tip above i's cylinder at s = 0.3 h.
-        let cap_side = {
-            let foot = c_i + 0.3 * h * DVec3::X;
-            let u_j = DVec3::new(0.4, 1.0, 0.3).normalize();
-            (foot, DVec3::Y, foot + big_d * DVec3::Y, u_j)
-        };
-        for (name, (p_i, n_hat, tip_j, u_j)) in [("cap–cap", cap_cap), ("cap–side", cap_side)] {
-            let c_j = tip_j + h * u_j;
-            let scene = rods_of(zeta, Placement::at(c_i, DVec3::X), Placement::at(c_j, u_j));
-            let k_n = scene.physics.contact.k_n;
-            let (c, overlap) = first_contacts(scene);
+        let h = 0.5 * paper_shape(zeta).core_length;
+        for case in cap_contacts(zeta, 0.02) {
+            let name = case.name;
+            let (c, overlap) = first_contacts(case.scene);
             let f = force_on_first(&c);
-            let expected = -k_n * delta * n_hat;
             assert!(
-                (f - expected).length() < 1e-9 * expected.length(),
-                "ζ {zeta} {name}: F {f} vs {expected}"
+                (f - case.force).length() < 1e-9 * case.force.length(),
+                "ζ {zeta} {name}: F {f} vs {}",
+                case.force
             );
             assert!(
-                (overlap - delta / r).abs() < 1e-9 * delta / r,
+                (overlap - 0.02).abs() < 1e-9 * 0.02,
                 "ζ {zeta} {name}: δ/r {overlap}"
             );
-            let point = p_i + (r - 0.5 * delta) * n_hat;
             assert!(
-                (c[0].point - point).length() < 1e-12,
-                "ζ {zeta} {name}: point {} vs {point}",
-                c[0].point
+                (c[0].point - case.point).length() < 1e-12,
+                "ζ {zeta} {name}: point {} vs {}",
+                c[0].point,
+                case.point
             );
-            // The point lies on j's cap (beyond its core end), and on i's cap or cylinder.
-            let along_j = (c[0].point - c_j).dot(u_j);
-            let along_i = (c[0].point - c_i).dot(DVec3::X);
-            assert!(along_j < -h, "ζ {zeta} {name}: not on j's cap");
-            assert_eq!(along_i > h, name == "cap–cap", "ζ {zeta} {name}: {along_i}");
+            // The point lies on 1's cap (beyond its core end), and on 0's cap or cylinder.
+            let along_1 = (c[0].point - case.centres[1]).dot(case.axes[1]);
+            let along_0 = (c[0].point - case.centres[0]).dot(case.axes[0]);
+            assert!(along_1 < -h, "ζ {zeta} {name}: not on 1's cap");
+            assert_eq!(along_0 > h, name == "cap–cap", "ζ {zeta} {name}: {along_0}");
         }
     }
-}
-
-/// Two elastic frictionless rods of aspect ratio ζ (static contact force k_n δ n).
-fn rods_of(zeta: f64, a: Placement, b: Placement) -> Scene {
-    two_particles(zeta, zeta, 1.0, 0.0, a, b)
 }
 
 /// Runs `scene` for `steps` steps in calls of `every`, checking after each call that the
@@ -936,33 +900,10 @@ fn pile_compressed_to_random_close_packing_stays_finite_and_comes_to_rest() {
 /// Elastic energy k_n δ²/2 summed over every overlapping particle pair of `state`
 /// (reference geometry, all pairs).
 fn elastic_reference(scene: &Scene, state: &State, k_n: f64) -> f64 {
-    let mut sum = 0.0;
-    for i in 0..scene.len() {
-        for j in (i + 1)..scene.len() {
-            let (a, b) = (scene.shape_of(i), scene.shape_of(j));
-            let d0 = minimum_image(
-                state.positions[i] - state.positions[j],
-                scene.physics.box_size,
-                scene.physics.periodic,
-            );
-            let (u_i, u_j) = (
-                axis_of(state.orientations[i]),
-                axis_of(state.orientations[j]),
-            );
-            if let Some(g) = segment_contact(
-                d0,
-                u_i,
-                0.5 * a.core_length,
-                a.radius,
-                u_j,
-                0.5 * b.core_length,
-                b.radius,
-            ) {
-                sum += 0.5 * k_n * g.overlap * g.overlap;
-            }
-        }
-    }
-    sum
+    overlapping_pairs(scene, state)
+        .iter()
+        .map(|(_, _, g)| 0.5 * k_n * g.overlap * g.overlap)
+        .sum()
 }
 
 /// Exact distance between core segments `x_i ± h u_i` and `x_j ± h u_j` (d0 = x_i − x_j)

@@ -11,7 +11,8 @@ pub use crate::random::RandomGeometry;
 
 use crate::contact::{from_restitution, ContactLaw};
 use crate::engine::Engine;
-use crate::scene::{BaseSphere, Physics, Scene, Shape};
+use crate::geometry::{minimum_image, segment_contact, ContactGeometry};
+use crate::scene::{axis_of, BaseSphere, Physics, Scene, Shape};
 use crate::state::State;
 
 /// Tip-to-tip length of every particle of the paper.
@@ -335,6 +336,93 @@ fn quench(engine: &mut dyn Engine) {
     state.velocities.fill(DVec3::ZERO);
     state.angular_velocities.fill(DVec3::ZERO);
     engine.set_state(&state);
+}
+
+/// Every touching particle–particle pair of `state` (i < j) with its contact geometry,
+/// found by testing all pairs with the f64 reference geometry and the minimum image: what
+/// an engine's neighbour list must find, computed without one.
+pub fn overlapping_pairs(scene: &Scene, state: &State) -> Vec<(usize, usize, ContactGeometry)> {
+    let mut pairs = Vec::new();
+    for i in 0..scene.len() {
+        let (a, u_i) = (scene.shape_of(i), axis_of(state.orientations[i]));
+        for j in (i + 1)..scene.len() {
+            let (b, u_j) = (scene.shape_of(j), axis_of(state.orientations[j]));
+            let (size, periodic) = (scene.physics.box_size, scene.physics.periodic);
+            let d0 = minimum_image(state.positions[i] - state.positions[j], size, periodic);
+            let h = (0.5 * a.core_length, 0.5 * b.core_length);
+            if let Some(g) = segment_contact(d0, u_i, h.0, a.radius, u_j, h.1, b.radius) {
+                pairs.push((i, j, g));
+            }
+        }
+    }
+    pairs
+}
+
+/// One of the two cap contacts of [`cap_contacts`]: the scene (particle 0 along x at
+/// (1, 1, 1), particle 1 touching it) and the closed-form contact.
+pub struct CapContact {
+    /// "cap–cap" or "cap–side".
+    pub name: &'static str,
+    /// Two elastic frictionless rods in contact.
+    pub scene: Scene,
+    /// Unit vector from particle 0's closest core point to particle 1's.
+    pub normal: DVec3,
+    /// The force on particle 0: −k_n δ n̂.
+    pub force: DVec3,
+    /// The contact point, the middle of the overlap: 0's core point + (r − δ/2) n̂.
+    pub point: DVec3,
+    /// Centres and axes of the two rods.
+    pub centres: [DVec3; 2],
+    /// Axes of the two rods.
+    pub axes: [DVec3; 2],
+}
+
+/// The hemispherical caps of two rods of aspect ratio ζ overlapping by δ = `overlap_over_r`
+/// r: a cap–cap contact (both closest core points at tips: particle 1's tip off particle
+/// 0's tip along an oblique n̂, its axis pointing away, u₁ · n̂ > 0 and n̂ · x > 0) and a
+/// cap–side contact (particle 1's tip above 0's cylinder at s = 0.3 h). At core distance
+/// D = 2r − δ the contact is closed-form, for both engines to be checked against.
+pub fn cap_contacts(zeta: f64, overlap_over_r: f64) -> [CapContact; 2] {
+    let s = paper_shape(zeta);
+    let (r, h) = (s.radius, 0.5 * s.core_length);
+    let delta = overlap_over_r * r;
+    let c_0 = DVec3::splat(1.0);
+    let case = |name, p_0: DVec3, normal: DVec3, u_1: DVec3| {
+        let c_1 = p_0 + (2.0 * r - delta) * normal + h * u_1;
+        let scene = two_particles(
+            zeta,
+            zeta,
+            1.0,
+            0.0,
+            Placement::at(c_0, DVec3::X),
+            Placement::at(c_1, u_1),
+        );
+        let k_n = scene.physics.contact.k_n;
+        CapContact {
+            name,
+            scene,
+            normal,
+            force: -k_n * delta * normal,
+            point: p_0 + (r - 0.5 * delta) * normal,
+            centres: [c_0, c_1],
+            axes: [DVec3::X, u_1],
+        }
+    };
+    let (tip, foot) = (c_0 + h * DVec3::X, c_0 + 0.3 * h * DVec3::X);
+    [
+        case(
+            "cap–cap",
+            tip,
+            DVec3::new(1.0, 0.7, 0.2).normalize(),
+            DVec3::new(0.3, 1.0, 0.5).normalize(),
+        ),
+        case(
+            "cap–side",
+            foot,
+            DVec3::Y,
+            DVec3::new(0.4, 1.0, 0.3).normalize(),
+        ),
+    ]
 }
 
 #[cfg(test)]
