@@ -20,8 +20,8 @@ use chute_model::geometry::{minimum_image, segment_contact};
 use chute_model::scene::{axis_of, BaseSphere, Scene, Shape};
 use chute_model::state::State;
 use chute_model::testing::{
-    cap_contacts, chute_gravity, free_scene, overlapping_pairs, paper_law, paper_shape,
-    two_particles, Placement, SplitMix64, PAPER_LENGTH,
+    cap_contacts, chute_gravity, end_point_distance, free_scene, overlapping_pairs, paper_law,
+    paper_shape, two_particles, Placement, SplitMix64, PAPER_LENGTH,
 };
 use chute_sim::config::{RunConfig, DEFAULT_SCENE};
 use chute_sim::run::{make_engine, run, RunOptions};
@@ -700,22 +700,6 @@ fn gpu_zeta_20_rods_in_a_chute_stay_finite_and_never_pass_through() {
         found > 0.0 && reported < scene.physics.overlap_stop,
         "{reported}"
     );
-}
-
-/// Exact distance between core segments `x_i ± h u_i` and `x_j ± h u_j` (d0 = x_i − x_j)
-/// whose closest points lie on the boundary of the parameter square (nearly parallel
-/// segments in one plane): the least of the four end-point to segment distances.
-fn end_point_distance(d0: DVec3, u_i: DVec3, u_j: DVec3, h: f64) -> f64 {
-    let to_segment = |p: DVec3, u: DVec3| (p - p.dot(u).clamp(-h, h) * u).length();
-    [-h, h]
-        .iter()
-        .flat_map(|&s| {
-            [
-                to_segment(d0 + s * u_i, u_j),
-                to_segment(-d0 + s * u_j, u_i),
-            ]
-        })
-        .fold(f64::INFINITY, f64::min)
 }
 
 /// Rod j (ζ = 3) on rod i on the wall, gravity −y, e_n = 1, μ = 0, j's axis tilted by

@@ -10,7 +10,7 @@ use chute_model::random::RandomGeometry;
 use chute_model::scene::axis_of;
 use chute_model::state::State;
 use chute_model::testing::{
-    cap_contacts, chute_gravity, dense_packing, overlapping_pairs, SplitMix64,
+    cap_contacts, chute_gravity, dense_packing, end_point_distance, overlapping_pairs, SplitMix64,
 };
 
 use chute_model::engine::{ContactRecord, Engine, EngineError};
@@ -904,23 +904,6 @@ fn elastic_reference(scene: &Scene, state: &State, k_n: f64) -> f64 {
         .iter()
         .map(|(_, _, g)| 0.5 * k_n * g.overlap * g.overlap)
         .sum()
-}
-
-/// Exact distance between core segments `x_i ± h u_i` and `x_j ± h u_j` (d0 = x_i − x_j)
-/// whose closest points lie on the boundary of the parameter square (segments that do not
-/// cross, such as nearly parallel ones in one plane): the least of the four end-point to
-/// segment distances, each a clamped projection, well conditioned at any angle.
-fn end_point_distance(d0: DVec3, u_i: DVec3, u_j: DVec3, h: f64) -> f64 {
-    let to_segment = |p: DVec3, u: DVec3| (p - p.dot(u).clamp(-h, h) * u).length();
-    [-h, h]
-        .iter()
-        .flat_map(|&s| {
-            [
-                to_segment(d0 + s * u_i, u_j),
-                to_segment(-d0 + s * u_j, u_i),
-            ]
-        })
-        .fold(f64::INFINITY, f64::min)
 }
 
 #[test]

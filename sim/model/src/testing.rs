@@ -425,6 +425,23 @@ pub fn cap_contacts(zeta: f64, overlap_over_r: f64) -> [CapContact; 2] {
     ]
 }
 
+/// Exact distance between core segments `x_i ± h u_i` and `x_j ± h u_j` (d0 = x_i − x_j)
+/// whose closest points lie on the boundary of the parameter square (segments that do not
+/// cross, such as nearly parallel ones in one plane): the least of the four end-point to
+/// segment distances, each a clamped projection, well conditioned at any angle.
+pub fn end_point_distance(d0: DVec3, u_i: DVec3, u_j: DVec3, h: f64) -> f64 {
+    let to_segment = |p: DVec3, u: DVec3| (p - p.dot(u).clamp(-h, h) * u).length();
+    [-h, h]
+        .iter()
+        .flat_map(|&s| {
+            [
+                to_segment(d0 + s * u_i, u_j),
+                to_segment(-d0 + s * u_j, u_i),
+            ]
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
