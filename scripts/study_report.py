@@ -286,8 +286,10 @@ def map_table(res: Results) -> list:
         win = ""
         if fnum(r, "average_from") is not None:
             win = f"{fnum(r, 'steady_start'):.1f} / {fnum(r, 'average_from'):.1f}–{fnum(r, 'average_to'):.1f}"
+        # The relative drift of a flow that has stopped (or runs away) says nothing.
         drift = (pct(fnum(r, "vx_drift"), fnum(r, "vx_drift_err"))
-                 if None not in (fnum(r, "vx_drift"), fnum(r, "vx_drift_err")) else "")
+                 if r["verdict"] in ("steady", "relaxing", "undetermined")
+                 and None not in (fnum(r, "vx_drift"), fnum(r, "vx_drift_err")) else "")
         lines.append(
             f"| {p.zeta:g} | {p.theta:g}° | {r['verdict']} | {win} | "
             f"{pm(fnum(r, 'vx_over_sqrt_gd'), fnum(r, 'vx_over_sqrt_gd_err'))} | "
