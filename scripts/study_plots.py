@@ -93,9 +93,12 @@ def plot_map(res, folder: Path) -> tuple:
     lay.set_xlabel("inclination θ (degrees)")
     lay.set_ylabel("layering of φ(y) (%)")
     lay.axhline(100 * LAYERED, color="gray", ls="--", lw=1)
+    lay.set_ylim(bottom=0, top=max([2.5 * 100 * LAYERED] + [1.1 * y for line in lay.lines for y in line.get_ydata()]))
     lay.grid(alpha=0.3)
     if lay.lines[1:]:
         lay.legend(fontsize=7, ncol=3)
+    else:
+        lay.text(0.5, 0.5, "no steady run", transform=lay.transAxes, ha="center", color="gray")
     return save(fig, folder, "regime_map"), CAPTIONS["regime_map"]
 
 
