@@ -32,7 +32,6 @@ import signal
 import subprocess
 import sys
 import time
-import tomllib
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
@@ -131,16 +130,9 @@ def scene_file(mode: Mode, zeta: float) -> Path:
     return ROOT / mode.scene_dir / f"zeta-{zeta_name(zeta)}.toml"
 
 
-def scene_of(mode: Mode, zeta: float) -> dict:
-    return tomllib.loads(scene_file(mode, zeta).read_text())
-
-
 def diameter(mode: Mode, zeta: float) -> float:
-    """d = l/ζ of the scene's rods (model.md §2: ζ = l/(2r)), or 2r where the scene gives r."""
-    particles = scene_of(mode, zeta)["particles"]
-    if "radius" in particles:
-        return 2 * particles["radius"]
-    return particles["length"] / particles["zeta"]
+    """d = 2r of the scene's particles (d = l/ζ for rods, model.md §2), as chute-sim plans it."""
+    return study_cg.scene_facts(scene_file(mode, zeta)).diameter
 
 
 # ------------------------------------------------------------------------------------------

@@ -10,12 +10,14 @@ import csv
 import json
 import math
 import os
+import re
 import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 CG = Path(os.environ.get("CHUTE_CG", ROOT / "target" / "release" / "chute-cg"))
+SIM = Path(os.environ.get("CHUTE_SIM", ROOT / "target" / "release" / "chute-sim"))
 
 # The bulk columns every analysis keeps (σ^c beside σ^k, so that their orders of magnitude
 # can be compared; the yy and zz components beside xx, as the paper discusses them).
@@ -27,6 +29,50 @@ WHOLE_COLUMNS = COLUMNS + ("T_k_direct_xx",)
 # fluctuations are taken about (model.md §5). The study's default is the first of each.
 MASS_MODELS = ("segment", "point")
 VELOCITY_FIELDS = ("steady", "per-frame")
+
+
+@dataclass(frozen=True)
+class SceneFacts:
+    """What the study needs of a scene, as `chute-sim plan --json` describes it: the
+    scene's one parse is chute-sim's, never the study's own reading of the TOML."""
+
+    count: int  # N_p
+    length: float  # tip-to-tip l
+    radius: float  # r
+    total_mass: float
+    cell: tuple  # (L_x, L_z)
+    start: str  # "at rest" or the Bagnold start
+    window: float  # the plateau test's window
+    drift_tolerance: float
+
+    @property
+    def diameter(self) -> float:
+        return 2 * self.radius
+
+    def solid_depth(self) -> float:
+        """The layer's solid depth in particle diameters: N_p V_p / (A d), its height at φ = 1."""
+        r = self.radius
+        volume = math.pi * r * r * (self.length - 2 * r) + 4 / 3 * math.pi * r ** 3
+        return self.count * volume / (self.cell[0] * self.cell[1] * self.diameter)
+
+
+_FACTS = {}
+
+
+def scene_facts(scene: Path) -> SceneFacts:
+    """The planned facts of `scene` (one `chute-sim plan` per scene and process)."""
+    if scene not in _FACTS:
+        proc = subprocess.run([str(SIM), "plan", str(scene), "--json"], capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise SystemExit(f"study: chute-sim plan {scene} failed:\n{proc.stderr}")
+        text = "\n".join(json.loads(proc.stdout)["scene"])
+        num = lambda pattern: float(re.search(pattern, text)[1])  # noqa: E731
+        box = re.search(r"box: ([\d.]+) × ([\d.]+) × ([\d.]+)", text).groups()
+        _FACTS[scene] = SceneFacts(int(num(r"N_p = (\d+)")), num(r" l = ([\d.e+-]+)"), num(r" r = ([\d.e+-]+)"),
+                                   num(r"total mass ([\d.e+-]+)"), (float(box[0]), float(box[2])),
+                                   re.search(r"start: ([^;]*);", text)[1], num(r"regime windows of ([\d.]+)"),
+                                   num(r"drift tolerance ([\d.]+)"))
+    return _FACTS[scene]
 
 
 def zeta_name(zeta: float) -> str:

@@ -4,19 +4,14 @@ from the study's outputs; the claims are also written to claims.json beside the 
 the outputs each number was read from, so that a test can recompute them."""
 
 import json
-import math
-import os
-import re
-import subprocess
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 
 import study_plots as plots
-from study_cg import relative_spread, std_error, zeta_name
+from study_cg import relative_spread, scene_facts, std_error, zeta_name
 
 ROOT = Path(__file__).resolve().parent.parent
-SIM = Path(os.environ.get("CHUTE_SIM", ROOT / "target" / "release" / "chute-sim"))
 FLOWING_FAST = ("accelerating", "blow-up")
 # The paper's Table 1 (N_p per ζ), the claim the scenes/table1 files are checked against.
 PAPER_TABLE1 = {1.01: 5664, 1.3: 8448, 1.5: 10752, 2.0: 17824, 2.5: 26784, 3.0: 37632}
@@ -108,39 +103,20 @@ def claim_regimes(res: Results) -> dict:
                  {str(z): res.edges(z) for z in res.mode.zetas})
 
 
-def plan_lines(scene: Path) -> str:
-    """The scene as `chute-sim plan --json` describes it (its one parse of the scene)."""
-    proc = subprocess.run([str(SIM), "plan", str(scene), "--json"], capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise SystemExit(f"study: chute-sim plan {scene} failed:\n{proc.stderr}")
-    return "\n".join(json.loads(proc.stdout)["scene"])
-
-
-def planned_count(scene: Path) -> int:
-    """N_p as chute-sim plans the scene (from `particles.total_mass` by the paper's rule)."""
-    return int(re.search(r"N_p = (\d+)", plan_lines(scene))[1])
-
-
 def scene_row(zeta: float, scene: Path) -> str:
     """One line of the scenes table: N_p, cell, mass per base area, start, plateau test."""
-    text = plan_lines(scene)
-    n = re.search(r"N_p = (\d+)", text)[1]
-    length = float(re.search(r" l = ([\d.e+-]+)", text)[1])
-    mass = float(re.search(r"total mass ([\d.e+-]+)", text)[1])
-    lx, _, lz = (float(v) for v in re.search(r"box: ([\d.]+) × ([\d.]+) × ([\d.]+)", text).groups())
-    start = re.search(r"start: ([^;]*);", text)[1]
-    window = float(re.search(r"regime windows of ([\d.]+)", text)[1])
-    drift = float(re.search(r"drift tolerance ([\d.]+)", text)[1])
-    return (f"| {zeta:g} | `{scene.relative_to(ROOT) if scene.is_relative_to(ROOT) else scene}` | {n} | "
-            f"{lx / length:g} l × {lz / length:g} l | {mass / (lx * lz) * length ** 2:.1f} | {start} | "
-            f"{window:.1f} | {100 * drift:g} % |")
+    f = scene_facts(scene)
+    (lx, lz), l = f.cell, f.length
+    return (f"| {zeta:g} | `{scene.relative_to(ROOT) if scene.is_relative_to(ROOT) else scene}` | {f.count} | "
+            f"{lx / l:g} l × {lz / l:g} l | {f.total_mass / (lx * lz) * l ** 2:.1f} | {f.start} | "
+            f"{f.window:.1f} | {100 * f.drift_tolerance:g} % |")
 
 
 def claim_table1(res: Results) -> dict:
     found, ok = {}, True
     for z, n in PAPER_TABLE1.items():
         path = ROOT / "scenes" / "table1" / f"zeta-{zeta_name(z)}.toml"
-        count = planned_count(path)
+        count = scene_facts(path).count
         found[str(z)] = count
         ok &= count == n
     return claim("Table 1: N_p = 5664 … 37632 rods of l = 1/8 for ζ = 1.01 … 3, M_T ≈ 1.4 × 10⁴.",
@@ -481,18 +457,6 @@ def write_report(res: Results, ledger, command: str) -> Path:
 # The upper-edge report
 
 
-def solid_depth(scene: Path) -> float:
-    """The layer's solid depth in particle diameters: N_p V_p / (A d), its height at φ = 1."""
-    text = plan_lines(scene)
-    length = float(re.search(r" l = ([\d.e+-]+)", text)[1])
-    r = float(re.search(r" r = ([\d.e+-]+)", text)[1])
-    mass = float(re.search(r"total mass ([\d.e+-]+)", text)[1])
-    lx, _, lz = (float(v) for v in re.search(r"box: ([\d.]+) × ([\d.]+) × ([\d.]+)", text).groups())
-    volume = math.pi * r * r * (length - 2 * r) + 4 / 3 * math.pi * r ** 3
-    n = int(re.search(r"N_p = (\d+)", text)[1])
-    return n * volume / (lx * lz * 2 * r)
-
-
 def upper_edge_rows(study, layering: dict, label: str) -> list:
     out = []
     for p, r in sorted(study.rows.items(), key=lambda x: (x[0].zeta, x[0].theta)):
@@ -511,9 +475,9 @@ def write_upper_edge(res: Results, reference, ledger, command: str) -> Path:
     import study
 
     scenes = {z: res.study.scene(z) for z in res.mode.zetas}
-    depth = {z: solid_depth(s) for z, s in scenes.items()}
+    depth = {z: scene_facts(s).solid_depth() for z, s in scenes.items()}
     shallow = reference.scene(1.01)
-    depth_ref = solid_depth(shallow)
+    depth_ref = scene_facts(shallow).solid_depth()
     names = {1.0: "spheres, 2000", 1.01: "ζ = 1.01, twice the reduced depth"}
 
     def label(z):
