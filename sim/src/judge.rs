@@ -232,3 +232,167 @@ fn settings_of(run: &Settings, o: &Overrides) -> anyhow::Result<Settings> {
         average_duration: Some(average),
     })
 }
+
+/// One replica of [`judge_replicas`]: its file, seed and verdict over the common stretch.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Member {
+    /// The run file.
+    pub file: std::path::PathBuf,
+    /// Its seed.
+    pub seed: u64,
+    /// End of its transient over its run up to the common end.
+    pub transient_end: Option<f64>,
+    /// Its own verdict over the common stretch (none when there was no stretch).
+    pub regime: Option<chute_formats::Regime>,
+    /// Its statistics over the common stretch.
+    pub statistics: Option<chute_formats::RegimeStatistics>,
+}
+
+/// What `chute-sim judge` of several replicas found (`--json` prints it).
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct ReplicaReplay {
+    /// The verdict of the mean flow.
+    pub regime: chute_formats::Regime,
+    /// Its reason.
+    pub detail: String,
+    /// The pooled statistics over the common stretch (its averaging window when steady).
+    pub statistics: Option<chute_formats::RegimeStatistics>,
+    /// The common stretch after every transient, up to the earliest end.
+    pub stretch: Option<[f64; 2]>,
+    /// The window length, tolerance and drift tolerance judged with.
+    pub window: f64,
+    /// Tolerance on |a| / (g sin θ).
+    pub tolerance: f64,
+    /// Largest drift per window.
+    pub drift_tolerance: f64,
+    /// Each replica.
+    pub members: Vec<Member>,
+}
+
+/// Judges the runs `inputs` (replicas of one scene with different seeds) together by the
+/// plateau test over replicas (model.md §7), with the first run's settings changed by
+/// `overrides`. Refuses files that are not replicas of one scene (other gravity, time step,
+/// particles or contact law) or that share a seed (they would not be independent).
+pub fn replay_replicas(
+    inputs: &[std::path::PathBuf],
+    overrides: &Overrides,
+) -> anyhow::Result<ReplicaReplay> {
+    use chute_regime::replicas::judge_replicas;
+    let mut runs = Vec::new();
+    let mut headers: Vec<chute_formats::RunHeader> = Vec::new();
+    let mut settings = None;
+    for input in inputs {
+        let reader = TrajectoryReader::open(input)?;
+        let header = reader.header().clone();
+        let name = input.display().to_string();
+        if settings.is_none() {
+            let config = RunConfig::parse(&name, &header.scene_text, None)?;
+            settings = Some(settings_of(&config.monitor, overrides)?);
+        }
+        if let Some(k) = headers.iter().position(|h| h.seed == header.seed) {
+            anyhow::bail!(
+                "{name}: has seed {}, as {} has: replicas judged together need different seeds",
+                header.seed,
+                inputs[k].display()
+            );
+        }
+        if let Some(first) = headers.first() {
+            if let Some(what) = scene_difference(first, &header) {
+                anyhow::bail!(
+                    "{name}: is not a replica of {}: {what}",
+                    inputs[0].display()
+                );
+            }
+        }
+        let energy = energy_through(input, &reader)?;
+        if energy.is_empty() {
+            anyhow::bail!("{name}: no energy samples: nothing to judge");
+        }
+        runs.push(Sample::all_of(&energy, header.particle_species.len()));
+        headers.push(header);
+    }
+    let settings = settings.expect("at least one input");
+    let drive = Drive::of_run(&headers[0]);
+    let r = judge_replicas(&runs, &drive, &settings);
+    let members = inputs
+        .iter()
+        .zip(&headers)
+        .enumerate()
+        .map(|(k, (file, h))| Member {
+            file: file.clone(),
+            seed: h.seed,
+            transient_end: r.transients[k],
+            regime: r.members.get(k).map(|v| v.regime),
+            statistics: r.members.get(k).and_then(|v| v.statistics.clone()),
+        })
+        .collect();
+    Ok(ReplicaReplay {
+        regime: r.verdict.regime,
+        detail: r.verdict.detail,
+        statistics: r.verdict.statistics,
+        stretch: r.stretch,
+        window: settings.window,
+        tolerance: settings.tolerance,
+        drift_tolerance: settings.drift_tolerance,
+        members,
+    })
+}
+
+/// What makes `b` a run of another scene than `a` (the seed and the run's length and stop
+/// rule aside), if anything.
+fn scene_difference(a: &chute_formats::RunHeader, b: &chute_formats::RunHeader) -> Option<String> {
+    let same =
+        |x: &dyn std::fmt::Debug, y: &dyn std::fmt::Debug| format!("{x:?}") == format!("{y:?}");
+    [
+        ("gravity", same(&a.gravity, &b.gravity)),
+        ("time step", a.dt == b.dt),
+        ("box", same(&a.box_size, &b.box_size)),
+        (
+            "particles",
+            same(&a.species, &b.species) && a.particle_species == b.particle_species,
+        ),
+        ("contact law", same(&a.contact_law, &b.contact_law)),
+        ("base", a.base.centres.len() == b.base.centres.len()),
+    ]
+    .into_iter()
+    .find(|(_, equal)| !equal)
+    .map(|(what, _)| format!("its {what} differs"))
+}
+
+impl ReplicaReplay {
+    /// Prints the replicas' verdict: one line per replica, then the pooled verdict with its
+    /// statistics.
+    pub fn print(&self) {
+        println!(
+            "{} replicas; window {:.4}, tolerance {}, drift tolerance {}",
+            self.members.len(),
+            self.window,
+            self.tolerance,
+            self.drift_tolerance
+        );
+        println!("# file seed transient_end regime <v_x> v_x_drift error ke_drift error");
+        for m in &self.members {
+            let st = m.statistics.as_ref();
+            let p = st.and_then(|s| s.plateau);
+            let f = |e: Option<Estimate>| {
+                e.map_or("-".to_string(), |e| {
+                    format!("{:+.5} {:.5}", e.value, e.error)
+                })
+            };
+            println!(
+                "{} {} {} {} {} {} {}",
+                m.file.display(),
+                m.seed,
+                m.transient_end.map_or("-".into(), |t| format!("{t:.4}")),
+                m.regime.map_or("-", regime_name),
+                st.map_or("-".into(), |s| format!("{:.5}", s.mean_velocity_x.value)),
+                f(p.map(|p| p.velocity_drift)),
+                f(p.map(|p| p.kinetic_energy_drift)),
+            );
+        }
+        println!("verdict: {}: {}", regime_name(self.regime), self.detail);
+        for line in self.statistics.iter().flat_map(statistics_lines) {
+            println!("  {line}");
+        }
+    }
+}

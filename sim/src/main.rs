@@ -121,8 +121,12 @@ struct InfoArgs {
 /// The options of `chute-sim judge`.
 #[derive(Args)]
 struct JudgeArgs {
-    /// Run file (any part; earlier parts beside it are read too).
-    input: PathBuf,
+    /// Run file (any part; earlier parts beside it are read too). Several files: replicas
+    /// of one scene with different seeds, judged together by the plateau test over
+    /// replicas (each after its transient, over their common stretch; errors from their
+    /// scatter, which counts the slow wander one run's blocks miss).
+    #[arg(required = true)]
+    inputs: Vec<PathBuf>,
     /// Tolerance on |a| / (g sin θ) for steady flow (`run.steady_tolerance`).
     #[arg(long)]
     tolerance: Option<f64>,
@@ -137,9 +141,12 @@ struct JudgeArgs {
     /// (`run.average_duration`; default the run's, at least the window).
     #[arg(long)]
     average: Option<f64>,
-    /// Print every check: the window, its verdict and its a / (g sin θ).
+    /// Print every check: the window, its verdict and its a / (g sin θ) (one file only).
     #[arg(long)]
     checks: bool,
+    /// Print the verdict of several replicas as JSON.
+    #[arg(long)]
+    json: bool,
 }
 
 /// The options `run`, `resume` and `plan` share.
@@ -422,7 +429,21 @@ fn rejudge(args: &JudgeArgs) -> anyhow::Result<ExitCode> {
         window: args.window,
         average_duration: args.average,
     };
-    judge::replay(&args.input, &overrides)?.print(&args.input, args.checks);
+    match args.inputs.as_slice() {
+        [input] if !args.json => judge::replay(input, &overrides)?.print(input, args.checks),
+        [_] => anyhow::bail!("--json: judges replicas: give two or more run files"),
+        inputs => {
+            if args.checks {
+                anyhow::bail!("--checks: lists the checks of one run file, not of replicas");
+            }
+            let r = judge::replay_replicas(inputs, &overrides)?;
+            if args.json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                r.print();
+            }
+        }
+    }
     Ok(ExitCode::SUCCESS)
 }
 

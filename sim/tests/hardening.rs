@@ -1161,3 +1161,57 @@ fn a_settling_base_reports_its_progress_every_few_seconds() {
         );
     }
 }
+
+#[test]
+fn replicas_judged_together_must_be_runs_of_one_scene_with_different_seeds() {
+    let dir = tiny_dir();
+    let d = dir.path();
+    scene_with(d, "seed2.toml", "seed = 1", "seed = 2");
+    let steeper = TINY
+        .replace("seed = 1", "seed = 3")
+        .replace("inclination_deg = 25.0", "inclination_deg = 30.0");
+    std::fs::write(d.join("steeper.toml"), steeper).unwrap();
+    for (scene, out) in [
+        ("tiny.toml", "a.mcap"),
+        ("seed2.toml", "b.mcap"),
+        ("steeper.toml", "c.mcap"),
+        ("tiny.toml", "a2.mcap"),
+    ] {
+        let run = chute_sim(
+            d,
+            &["run", scene, "--duration", "0.5", "-o", out, "--quiet"],
+            &[],
+        );
+        assert!(run.success, "{}", run.stderr);
+    }
+    // Two replicas of half a time unit: judged together, and still in their transient (the
+    // JSON names why).
+    let ok = chute_sim(d, &words("judge a.mcap b.mcap --json"), &[]);
+    assert!(ok.success, "{}", ok.stderr);
+    let v: serde_json::Value = serde_json::from_str(&ok.stdout).unwrap();
+    assert_eq!(v["regime"], "Relaxing", "{v}");
+    assert_eq!(v["members"][1]["seed"], 2, "{v}");
+    assert!(
+        v["detail"]
+            .as_str()
+            .unwrap()
+            .contains("transient has not ended"),
+        "{v}"
+    );
+    assert_refused(
+        &chute_sim(d, &words("judge a.mcap a2.mcap"), &[]),
+        &["a2.mcap", "has seed 1, as a.mcap has"],
+    );
+    assert_refused(
+        &chute_sim(d, &words("judge a.mcap c.mcap"), &[]),
+        &["c.mcap: is not a replica of a.mcap: its gravity differs"],
+    );
+    assert_refused(
+        &chute_sim(d, &words("judge a.mcap b.mcap --checks"), &[]),
+        &["--checks"],
+    );
+    assert_refused(
+        &chute_sim(d, &words("judge a.mcap --json"), &[]),
+        &["two or more run files"],
+    );
+}

@@ -12,10 +12,13 @@
 //!   exponential approach v∞ − A e^(−t/T) that it is drifting along.
 //! - [`verdict`]: the regime of a window (arrested, steady, relaxing, accelerating,
 //!   undetermined) and the moving-window monitor of a run.
+//! - [`replicas`]: the plateau test over replicas (runs of one scene with other seeds)
+//!   judged together, whose scatter counts the slow wander one run's blocks miss.
 //! - [`summary`]: the summary of a file that `chute-sim info` and `chute-cg summary` print,
 //!   with the verdict of a file that has no end record.
 
 pub mod drift;
+pub mod replicas;
 pub mod stats;
 pub mod summary;
 #[doc(hidden)]

@@ -202,7 +202,21 @@ pub struct Verdict {
 
 /// Judges the samples with times in `[t0, t1]`; the transient is located on every sample
 /// up to `t1`.
-pub fn judge(samples: &[Sample], (t0, t1): (f64, f64), drive: &Drive, s: &Settings) -> Verdict {
+pub fn judge(samples: &[Sample], window: (f64, f64), drive: &Drive, s: &Settings) -> Verdict {
+    judge_blocks(samples, window, drive, s, false)
+}
+
+/// [`judge`], with the block length capped at a [`MIN_BLOCKS`]th of the window when
+/// `capped`: a replica judged with others ([`crate::replicas`]) then always has estimates,
+/// its errors possibly low where its correlation time outgrew the window, which the
+/// replicas' scatter covers.
+pub(crate) fn judge_blocks(
+    samples: &[Sample],
+    (t0, t1): (f64, f64),
+    drive: &Drive,
+    s: &Settings,
+    capped: bool,
+) -> Verdict {
     let tol = s.tolerance;
     let w: Vec<&Sample> = samples
         .iter()
@@ -238,7 +252,10 @@ pub fn judge(samples: &[Sample], (t0, t1): (f64, f64), drive: &Drive, s: &Settin
     if let Some(a) = &a_traction {
         tau = tau.max(stats::correlation_samples(a));
     }
-    let block = stats::block_length(tau);
+    let mut block = stats::block_length(tau);
+    if capped {
+        block = block.min(t.len() / MIN_BLOCKS).max(1);
+    }
     let dt_sample = (t[t.len() - 1] - t[0]) / (t.len() - 1) as f64;
     let blocks = t.len() / block;
     let last_block_ke =
@@ -487,21 +504,21 @@ fn plateau_summary(p: &PlateauTest) -> String {
 }
 
 /// The measured quantities a verdict is drawn from.
-struct Evidence {
-    acceleration: Estimate,
-    velocity_slope: Estimate,
-    from_traction: Option<Estimate>,
-    plateau: PlateauTest,
-    window_start: f64,
-    at_rest: bool,
+pub(crate) struct Evidence {
+    pub(crate) acceleration: Estimate,
+    pub(crate) velocity_slope: Estimate,
+    pub(crate) from_traction: Option<Estimate>,
+    pub(crate) plateau: PlateauTest,
+    pub(crate) window_start: f64,
+    pub(crate) at_rest: bool,
     /// Time until the flow stops at its current deceleration.
-    stops_within: f64,
-    window: f64,
-    tol: f64,
+    pub(crate) stops_within: f64,
+    pub(crate) window: f64,
+    pub(crate) tol: f64,
 }
 
 /// The regime and a few words of why.
-fn classify(e: &Evidence) -> (Regime, &'static str) {
+pub(crate) fn classify(e: &Evidence) -> (Regime, &'static str) {
     let a = e.acceleration;
     let z = SIGNIFICANCE;
     if e.at_rest {
@@ -625,7 +642,7 @@ fn nan_estimate() -> Estimate {
 }
 
 /// An estimate as `+value ± error`.
-fn show(e: Estimate) -> String {
+pub(crate) fn show(e: Estimate) -> String {
     format!("{:+.4} ± {:.4}", e.value, e.error)
 }
 
