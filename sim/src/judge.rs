@@ -13,6 +13,7 @@ use crate::regime::{
 };
 use crate::resume::energy_through;
 use crate::stats::Estimate;
+use crate::sweep::table::BulkMeasures;
 
 /// Settings given on the command line; `None` keeps the run's.
 #[derive(Debug, Clone, Copy, Default)]
@@ -246,6 +247,8 @@ pub struct Member {
     pub regime: Option<chute_formats::Regime>,
     /// Its statistics over the common stretch.
     pub statistics: Option<chute_formats::RegimeStatistics>,
+    /// Its bulk φ, flow height and flow rate over the common stretch.
+    pub bulk: Option<BulkMeasures>,
 }
 
 /// What `chute-sim judge` of several replicas found (`--json` prints it).
@@ -259,6 +262,12 @@ pub struct ReplicaReplay {
     pub statistics: Option<chute_formats::RegimeStatistics>,
     /// The common stretch after every transient, up to the earliest end.
     pub stretch: Option<[f64; 2]>,
+    /// ⟨v_x⟩ / √(g d) of the mean flow (d = 2r), pooled as ⟨v_x⟩ is.
+    pub velocity_over_sqrt_gd: Option<Estimate>,
+    /// The replicas' bulk solid fraction over the stretch, pooled.
+    pub solid_fraction: Option<Estimate>,
+    /// The replicas' flow height over the stretch, pooled.
+    pub flow_height: Option<Estimate>,
     /// The window length, tolerance and drift tolerance judged with.
     pub window: f64,
     /// Tolerance on |a| / (g sin θ).
@@ -277,7 +286,7 @@ pub fn replay_replicas(
     inputs: &[std::path::PathBuf],
     overrides: &Overrides,
 ) -> anyhow::Result<ReplicaReplay> {
-    use chute_regime::replicas::judge_replicas;
+    use chute_regime::replicas::{judge_replicas, pooled};
     let mut runs = Vec::new();
     let mut headers: Vec<chute_formats::RunHeader> = Vec::new();
     let mut settings = None;
@@ -314,28 +323,63 @@ pub fn replay_replicas(
     let settings = settings.expect("at least one input");
     let drive = Drive::of_run(&headers[0]);
     let r = judge_replicas(&runs, &drive, &settings);
-    let members = inputs
-        .iter()
-        .zip(&headers)
-        .enumerate()
-        .map(|(k, (file, h))| Member {
+    let mut members = Vec::new();
+    for (k, (file, h)) in inputs.iter().zip(&headers).enumerate() {
+        let bulk = match r.stretch {
+            Some(window) if !r.members.is_empty() => Some(bulk_of(file, h, window)?),
+            _ => None,
+        };
+        members.push(Member {
             file: file.clone(),
             seed: h.seed,
             transient_end: r.transients[k],
             regime: r.members.get(k).map(|v| v.regime),
             statistics: r.members.get(k).and_then(|v| v.statistics.clone()),
-        })
-        .collect();
+            bulk,
+        });
+    }
+    let bulk_pool = |f: fn(&BulkMeasures) -> Estimate| {
+        members
+            .iter()
+            .map(|m| m.bulk.as_ref().map(f))
+            .collect::<Option<Vec<Estimate>>>()
+            .map(|x| pooled(&x))
+    };
+    let config = RunConfig::parse(
+        &inputs[0].display().to_string(),
+        &headers[0].scene_text,
+        None,
+    )?;
+    let sqrt_gd = (config.physics.gravity.length() * 2.0 * config.shape().radius).sqrt();
+    let velocity = r.verdict.statistics.as_ref().map(|st| Estimate {
+        value: st.mean_velocity_x.value / sqrt_gd,
+        error: st.mean_velocity_x.error / sqrt_gd,
+    });
     Ok(ReplicaReplay {
         regime: r.verdict.regime,
         detail: r.verdict.detail,
         statistics: r.verdict.statistics,
         stretch: r.stretch,
+        velocity_over_sqrt_gd: velocity,
+        solid_fraction: bulk_pool(|b| b.solid_fraction),
+        flow_height: bulk_pool(|b| b.flow_height),
         window: settings.window,
         tolerance: settings.tolerance,
         drift_tolerance: settings.drift_tolerance,
         members,
     })
+}
+
+/// The bulk measures of the run `file` (with its earlier parts) over `window`.
+fn bulk_of(
+    file: &Path,
+    header: &chute_formats::RunHeader,
+    window: [f64; 2],
+) -> anyhow::Result<BulkMeasures> {
+    let name = file.display().to_string();
+    let config = RunConfig::parse(&name, &header.scene_text, None)?;
+    let parts = crate::resume::parts_of(&crate::resume::first_part_path(file));
+    Ok(crate::sweep::table::bulk_measures(&parts, &config, window)?)
 }
 
 /// What makes `b` a run of another scene than `a` (the seed and the run's length and stop
@@ -393,6 +437,16 @@ impl ReplicaReplay {
         println!("verdict: {}: {}", regime_name(self.regime), self.detail);
         for line in self.statistics.iter().flat_map(statistics_lines) {
             println!("  {line}");
+        }
+        let show = |e: Estimate| format!("{:+.4} ± {:.4}", e.value, e.error);
+        for (name, value) in [
+            ("⟨v_x⟩ / √(g d)", self.velocity_over_sqrt_gd),
+            ("bulk φ", self.solid_fraction),
+            ("flow height", self.flow_height),
+        ] {
+            if let Some(v) = value {
+                println!("  {name:<19} {}", show(v));
+            }
         }
     }
 }

@@ -150,21 +150,49 @@ fn row_of(point: &Point, dir: &SweepDir) -> Result<Row, SweepError> {
         return Ok(row);
     };
     row.averaging_window = Some(window);
+    let bulk = bulk_measures(&parts, cfg, window)?;
+    row.frames = bulk.frames;
+    row.solid_fraction = Some(bulk.solid_fraction);
+    row.flow_height = Some(bulk.flow_height);
+    row.flow_rate = Some(bulk.flow_rate);
+    let cos = cfg.inclination_deg.to_radians().cos();
+    row.froude = Some(froude(stats.mean_velocity_x, bulk.flow_height, g * cos));
+    Ok(row)
+}
+
+/// The means over a time window of what each particle frame says about the layer
+/// ([`measure_frame`]), with block-averaged errors.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct BulkMeasures {
+    /// Particle frames in the window.
+    pub frames: usize,
+    /// Bulk solid fraction φ.
+    pub solid_fraction: Estimate,
+    /// Flow height h.
+    pub flow_height: Estimate,
+    /// Solid volume flux per unit width q.
+    pub flow_rate: Estimate,
+}
+
+/// The bulk measures of the run whose parts are `parts` (a run of the scene `cfg`) over
+/// the frames in `window`: what a sweep row gives for its averaging window.
+pub fn bulk_measures(
+    parts: &[PathBuf],
+    cfg: &crate::config::RunConfig,
+    window: [f64; 2],
+) -> Result<BulkMeasures, SweepError> {
     let cell = Cell {
         particle_volume: cfg.shape().mass() / cfg.shape().density,
         area: cfg.physics.box_size.x * cfg.physics.box_size.z,
     };
-    let frames = frame_measures(&parts, TimeWindow::new(window[0], window[1]), cell)?;
-    row.frames = frames.len();
+    let frames = frame_measures(parts, TimeWindow::new(window[0], window[1]), cell)?;
     let series = |f: fn(&FrameMeasures) -> f64| -> Vec<f64> { frames.iter().map(f).collect() };
-    let phi = mean_of(&series(|m| m.solid_fraction));
-    let h = mean_of(&series(|m| m.flow_height));
-    row.solid_fraction = Some(phi);
-    row.flow_height = Some(h);
-    row.flow_rate = Some(mean_of(&series(|m| m.flow_rate)));
-    let cos = cfg.inclination_deg.to_radians().cos();
-    row.froude = Some(froude(stats.mean_velocity_x, h, g * cos));
-    Ok(row)
+    Ok(BulkMeasures {
+        frames: frames.len(),
+        solid_fraction: mean_of(&series(|m| m.solid_fraction)),
+        flow_height: mean_of(&series(|m| m.flow_height)),
+        flow_rate: mean_of(&series(|m| m.flow_rate)),
+    })
 }
 
 fn wall_seconds(parts: &[PathBuf]) -> f64 {
