@@ -67,7 +67,8 @@ class Mode:
     # Kernel widths of the Fig. 2/3 analysis in units of the particle diameter d = l/ζ.
     w_over_d: list
     blocks: int
-    # Seeds of each analysed steady angle (the first is the map's run).
+    # Seeds of the replicas of a flowing angle (the first is the map's run): the angle is
+    # steady when they are steady together (`chute-sim judge` of replicas, model.md §7).
     seeds: list
     finite_size: bool
     docs: Path | None
@@ -78,6 +79,9 @@ class Mode:
     # Whether the steady runs are coarse-grained for Fig. 2/3 (the upper-edge mode only
     # measures their layering).
     kinetic: bool = True
+    # Flowing angles per ζ that get replicas (those nearest the middle of the flowing
+    # range; None: every one).
+    replica_angles: int | None = None
 
 
 ZETAS = [1.01, 1.3, 1.5, 2.0, 2.5, 3.0]
@@ -98,17 +102,20 @@ def make_mode(args) -> Mode:
         # time units (ζ = 1.5, the default scene: steady from t ≈ 14 at 32°, docs/sim.md);
         # from rest ζ = 1.01 is still relaxing at 80 (26°, measured 2026-12-24).
         mode = Mode("quick", [1.5], "scenes/reduced", 4.0, None, {"max_duration": 100.0},
-                    "cpu", W_OVER_D, 4, [1], False, None, ROOT / "out" / "study-quick")
+                    "cpu", W_OVER_D, 4, [1, 2, 3], False, None, ROOT / "out" / "study-quick",
+                    replica_angles=1)
     elif args.upper_edge:
-        mode = Mode("upper-edge", [1.0, 1.01], "scenes/upper-edge", 2.0, None, {}, "cpu",
-                    W_OVER_D, 4, [1], False, ROOT / "docs", ROOT / "out" / "study-upper-edge",
+        mode = Mode("upper-edge", [1.0, 1.01], "scenes/upper-edge", 2.0, None, {"max_duration": 100.0},
+                    "cpu", W_OVER_D, 4, [1, 2, 3], False, ROOT / "docs", ROOT / "out" / "study-upper-edge",
                     angles=UPPER_EDGE_DEG, kinetic=False)
     elif args.gpu:
         mode = Mode("gpu", ZETAS, "scenes/table1", 2.0, 0.5, {"max_duration": 300.0}, "gpu",
-                    W_OVER_D, 5, [1, 2], True, ROOT / "docs", ROOT / "out" / "study-gpu")
+                    W_OVER_D, 5, [1, 2, 3], True, ROOT / "docs", ROOT / "out" / "study-gpu",
+                    replica_angles=3)
     else:
-        mode = Mode("full", ZETAS, "scenes/reduced", 2.0, 0.5, {"max_duration": 150.0}, "cpu",
-                    W_OVER_D, 4, [1, 2], True, ROOT / "docs", ROOT / "out" / "study")
+        mode = Mode("full", ZETAS, "scenes/reduced", 2.0, 0.5, {"max_duration": 100.0}, "cpu",
+                    W_OVER_D, 4, [1, 2, 3], True, ROOT / "docs", ROOT / "out" / "study",
+                    replica_angles=2)
     if args.zetas:
         mode.zetas = args.zetas
     if args.scene_dir:
@@ -176,8 +183,10 @@ def toml_value(v) -> str:
     return f'"{v}"' if isinstance(v, str) else repr(v)
 
 
-def point_sweep(mode: Mode, point: Point) -> Path:
-    """Writes the point's sweep file (unchanged when it exists) and returns its path."""
+def point_sweep(mode: Mode, point: Point, duration: float | None = None) -> Path:
+    """Writes the point's sweep file (unchanged when it exists) and returns its path. A
+    replica (`duration` given) runs as long as its map run did, so that the replicas share
+    one stretch."""
     folder = mode.work / "points"
     folder.mkdir(parents=True, exist_ok=True)
     scene = scene_file(mode, point.zeta)
@@ -185,7 +194,11 @@ def point_sweep(mode: Mode, point: Point) -> Path:
         wide = folder / f"zeta-{zeta_name(point.zeta)}-wide.toml"
         widened_scene(scene, wide)
         scene = wide
+    # A replica records at least its map run's length after any steady window, so that it
+    # stops only at that length, or earlier where its bed comes to rest or its flow runs away.
     run = {"until": "steady", **mode.run, "backend": mode.backend}
+    if duration:
+        run.update(max_duration=duration, average_duration=duration)
     text = (
         f"# {point.name}: written by scripts/study ({mode.name} mode)\n"
         f'scene = "{scene}"\n\n[axes]\ninclination_deg = [{point.theta:.1f}]\nseeds = [{point.seed}]\n\n'
@@ -209,9 +222,9 @@ def finished(row: dict | None) -> bool:
     return row is not None and row["verdict"] not in ("unfinished", "missing")
 
 
-def run_point(mode: Mode, point: Point, threads: int) -> dict:
+def run_point(mode: Mode, point: Point, threads: int, duration: float | None = None) -> dict:
     """Runs (or resumes, or just tabulates) one point and returns its sweep.csv row."""
-    sweep = point_sweep(mode, point)
+    sweep = point_sweep(mode, point, duration)
     folder = mode.work / "points" / point.name
     row = read_row(folder)
     if finished(row):
@@ -274,18 +287,22 @@ def search_wanted(mode: Mode, zeta: float, known: dict) -> list:
     return want
 
 
-# The flowing range is filled down to this spacing when fewer than two angles are steady.
+# The flowing range is filled down to this spacing when it holds too few angles for the
+# replicas (at least two).
 FILL_DEG = 1.0
 
 
 def bisect_wanted(mode: Mode, known: dict) -> list:
     """Midpoints of neighbours whose verdicts differ, down to `refine`; once no edge is left
-    to bisect and fewer than two angles are steady, the midpoint of the widest gap of the
-    flowing range (nearest its centre), one at a time, down to FILL_DEG."""
+    to bisect and the flowing range holds fewer angles than get replicas (at least two, and
+    fewer than two steady), the midpoint of its widest gap (nearest its centre), one at a
+    time, down to FILL_DEG."""
     angles = sorted(known)
     pairs = [(lo, hi) for lo, hi in zip(angles, angles[1:]) if hi - lo > mode.refine + 1e-9]
     want = [midpoint(lo, hi, mode.refine) for lo, hi in pairs if regime_edge(known[lo], known[hi])]
-    if want or sum(v == "steady" for v in known.values()) >= 2:
+    enough = max(2, mode.replica_angles or 2)
+    if (want or sum(v == "steady" for v in known.values()) >= 2
+            or sum(flowing_slow(v) for v in known.values()) >= enough):
         return want
     gaps = [(lo, hi) for lo, hi in pairs if hi - lo > FILL_DEG + 1e-9
             and flowing_slow(known[lo]) and flowing_slow(known[hi])]
@@ -322,27 +339,49 @@ class Study:
         self.mode = mode
         self.jobs = jobs
         self.rows: dict[Point, dict] = {}
+        # Map point → its replicas judged together (chute-sim judge --json), once all ran.
+        self.judged: dict[Point, dict] = {}
         self.started = time.monotonic()
 
     def scene(self, zeta: float) -> Path:
         """The scene file of ζ."""
         return scene_file(self.mode, zeta)
 
+    def row(self, p: Point) -> dict:
+        """A point's row: for a map point with replicas, the row of the replicas judged
+        together (study_cg.replica_row); otherwise its own run's sweep row."""
+        return self.judged[p]["row"] if p in self.judged else self.rows[p]
+
     def verdicts(self, zeta: float, variant: str = "map") -> dict:
-        return {p.theta: r["verdict"] for p, r in self.rows.items()
+        return {p.theta: self.row(p)["verdict"] for p in self.rows
                 if p.zeta == zeta and p.variant == variant}
 
     def map_complete(self, zeta: float) -> bool:
         return bool(self.verdicts(zeta)) and not map_wanted(self.mode, zeta, self.verdicts(zeta))
 
+    def replica_points(self, p: Point) -> list:
+        """The replicas of map point `p` (its other seeds)."""
+        return [Point(p.zeta, p.theta, f"seed-{s}") for s in self.mode.seeds[1:]]
+
+    def replica_files(self, p: Point) -> list:
+        """The run files of `p` and of its replicas, seed by seed."""
+        return [f for q in [p, *self.replica_points(p)] for f in point_files(self.mode, q)[:1]]
+
+    def judge(self, p: Point):
+        """Judges `p` with its replicas once all have run (kept in the work folder)."""
+        if p in self.judged or not all(q in self.rows for q in self.replica_points(p)):
+            return
+        self.judged[p] = study_cg.judge_replicas(self.replica_files(p),
+                                                 self.mode.work / "replicas" / f"{p.name}.json",
+                                                 [self.rows[q] for q in [p, *self.replica_points(p)]])
+
     def wanted(self) -> list:
-        """The points to run next: the other seeds and the wider cell first (long runs that
+        """The points to run next: the replicas and the wider cell first (long runs that
         wait on a finished map), then one map point of each ζ in turn."""
         want = []
         for z in self.mode.zetas:
-            p = analysis_point(self, z)
-            if p is not None and self.map_complete(z):
-                want += [Point(z, p.theta, f"seed-{s}") for s in self.mode.seeds[1:]]
+            if self.map_complete(z) and len(self.mode.seeds) > 1:
+                want += [q for p in replicated_points(self, z) for q in self.replica_points(p)]
         steady = finite_size_point(self) if self.mode.finite_size else None
         if steady is not None:
             want.append(Point(steady.zeta, steady.theta, "wide"))
@@ -360,6 +399,8 @@ class Study:
             row = read_row(folder) if m else None
             if m and float(m[1]) in self.mode.zetas and finished(row):
                 self.rows[Point(float(m[1]), float(m[2]), m[3])] = row
+        for p in [p for p in self.rows if p.variant == "map"]:
+            self.judge(p)
 
     def run(self):
         self.load()
@@ -371,7 +412,7 @@ class Study:
                     if len(running) >= self.jobs:
                         break
                     if p not in running.values():
-                        running[pool.submit(run_point, self.mode, p, threads)] = p
+                        running[pool.submit(run_point, self.mode, p, threads, self.duration_of(p))] = p
                 if not running:
                     break
                 done, _ = wait(running, return_when=FIRST_COMPLETED)
@@ -379,9 +420,20 @@ class Study:
                     p = running.pop(fut)
                     self.rows[p] = fut.result()
                     self.progress(p, len(running))
+                    mapped = Point(p.zeta, p.theta)
+                    if p.variant.startswith("seed-") and mapped in self.rows:
+                        self.judge(mapped)
+                        if mapped in self.judged:
+                            self.progress(mapped, len(running))
+
+    def duration_of(self, p: Point) -> float | None:
+        """How long a replica runs: as long as its map run did (None for map and wide runs)."""
+        if not p.variant.startswith("seed-"):
+            return None
+        return round(float(self.rows[Point(p.zeta, p.theta)]["end_time"]), 6)
 
     def progress(self, p: Point, running: int):
-        r = self.rows[p]
+        r = self.row(p)
         vx = r.get("vx_over_sqrt_gd") or "-"
         print(f"study: {p.name}: {r['verdict']} (t = {float(r['end_time']):.1f}, "
               f"v_x/sqrt(gd) {vx[:6]}, {float(r['wall_s'] or 0):.0f} s) | {len(self.rows)} done, "
@@ -391,6 +443,20 @@ class Study:
 
 def steady_angles(study: Study, zeta: float) -> list:
     return sorted(t for t, v in study.verdicts(zeta).items() if v == "steady")
+
+
+def replicated_points(study: Study, zeta: float) -> list:
+    """The map points of ζ that get replicas: the flowing angles (neither arrested nor
+    accelerating by their own run) nearest the middle of the flowing range, at most
+    `replica_angles` of them. Chosen from the map runs' own verdicts, so the choice does not
+    move as replicas finish."""
+    own = {p.theta: r["verdict"] for p, r in study.rows.items() if p.zeta == zeta and p.variant == "map"}
+    flowing = sorted(t for t, v in own.items() if flowing_slow(v))
+    if not flowing:
+        return []
+    centre = (flowing[0] + flowing[-1]) / 2
+    chosen = sorted(flowing, key=lambda t: (abs(t - centre), t))[: study.mode.replica_angles or len(flowing)]
+    return [Point(zeta, t) for t in sorted(chosen)]
 
 
 def finite_size_point(study: Study) -> Point | None:
@@ -435,44 +501,50 @@ def analyse(study: Study) -> dict:
         if p is None:
             continue
         d = diameter(mode, z)
-        files = point_files(mode, p)
+        files, window = averaged_runs(study, p)
         widths = [f * d for f in mode.w_over_d]
         folder = mode.work / "cg" / p.name
-        ways = (study_cg.analyses_of(files, folder, widths, mode.blocks) if z in BOTH_WAYS_ZETAS
-                else {("segment", "steady"): study_cg.kinetic_analysis(files, folder, widths, mode.blocks)})
+        ways = (study_cg.analyses_of(files, folder, widths, mode.blocks, window) if z in BOTH_WAYS_ZETAS
+                else {("segment", "steady"): study_cg.kinetic_analysis(files, folder, widths, mode.blocks,
+                                                                      window=window)})
         if ("point", "steady") not in ways:
-            ways[("point", "steady")] = study_cg.kinetic_analysis(files, folder, widths, mode.blocks, "point")
+            ways[("point", "steady")] = study_cg.kinetic_analysis(files, folder, widths, mode.blocks, "point",
+                                                                 window=window)
         out[z] = Analysed(p.theta, d, ways)
         print(f"study: coarse-grained {p.name}", file=sys.stderr, flush=True)
     return out
 
 
+def averaged_runs(study: Study, p: Point) -> tuple:
+    """The files and time window a steady map point is averaged over: its replicas over
+    their common stretch, or (without replicas) its own run over its averaging window
+    (None: chute-cg's default, the recorded one)."""
+    if p in study.judged:
+        return study.replica_files(p), tuple(study.judged[p]["stretch"])
+    return point_files(study.mode, p), None
+
+
 def layerings(study: Study) -> dict:
     """Point → study_cg.Layering of every steady map point (w = d/20, segment mass)."""
     mode, out = study.mode, {}
-    for p, r in study.rows.items():
-        if p.variant != "map" or r["verdict"] != "steady":
+    for p in study.rows:
+        if p.variant != "map" or study.row(p)["verdict"] != "steady":
             continue
         d = diameter(mode, p.zeta)
         folder = mode.work / "cg" / "layering" / p.name
-        study_cg.cg_profile(point_files(mode, p), folder, [d / 20], "segment", plots=False)
+        files, window = averaged_runs(study, p)
+        study_cg.cg_profile(files, folder, [d / 20], "segment", window=window, plots=False, direct=False)
         out[p] = study_cg.layering(study_cg.read_profiles(folder), d)
     return out
 
 
 def seed_rows(study: Study) -> dict:
-    """ζ → {seed: row} of each analysed angle's runs."""
+    """ζ → {seed: row} of each analysed angle's replicas over their common stretch."""
     out = {}
     for z in study.mode.zetas:
         p = analysis_point(study, z)
-        if p is None:
-            continue
-        rows = {1: study.rows[p]}
-        for s in study.mode.seeds[1:]:
-            q = Point(z, p.theta, f"seed-{s}")
-            if q in study.rows:
-                rows[s] = study.rows[q]
-        out[z] = rows
+        if p is not None and p in study.judged:
+            out[z] = study_cg.member_rows(study.judged[p])
     return out
 
 
@@ -480,7 +552,7 @@ def finite_rows(study: Study) -> dict:
     p = finite_size_point(study) if study.mode.finite_size else None
     if p is None:
         return {}
-    rows = {"base cell, seed 1": study.rows[p]}
+    rows = {f"base cell, seeds {', '.join(map(str, study.mode.seeds))}": study.row(p)}
     q = Point(p.zeta, p.theta, "wide")
     if q in study.rows:
         rows["cell 1.5× wider, seed 1"] = study.rows[q]

@@ -81,16 +81,19 @@ def zeta_name(zeta: float) -> str:
 
 
 def cg_profile(files, out: Path, widths, mass: str = "segment", kinetic: str = "steady",
-               window=None, plots: bool = True) -> dict:
+               window=None, plots: bool = True, direct: bool = True) -> dict:
     """chute-cg profile into `out` (skipped when its metadata exists); returns the metadata.
-    `window` (t0, t1) overrides the recorded steady window (a block of it)."""
+    `window` (t0, t1) overrides the recorded steady window (the replicas' common stretch, or
+    a block of it); `direct` adds the second pass of T^k_direct."""
     meta = out / "metadata.json"
     if not meta.exists():
         cmd = [str(CG), "profile", *map(str, files), "-o", str(out), "--quiet",
                "--w", ",".join(f"{w:.6g}" for w in widths), "--mass", mass, "--kinetic", kinetic]
         if window:
-            cmd += ["--t-min", repr(window[0]), "--t-max", repr(window[1]), "--no-direct"]
-        if window or not plots:
+            cmd += ["--t-min", repr(window[0]), "--t-max", repr(window[1])]
+        if not direct:
+            cmd.append("--no-direct")
+        if not plots:
             cmd.append("--no-plots")
         proc = subprocess.run(cmd, capture_output=True, text=True)
         if proc.returncode != 0:
@@ -188,11 +191,13 @@ class KineticAnalysis:
 
 
 def kinetic_analysis(files, out: Path, widths, blocks: int, mass: str = "segment",
-                     kinetic: str = "steady") -> KineticAnalysis:
-    """chute-cg over the run's steady window and over `blocks` equal sub-windows of it, with
-    one mass model and velocity field; bulk means over the middle half of the layer's mass."""
+                     kinetic: str = "steady", window=None) -> KineticAnalysis:
+    """chute-cg over the steady window (`window`, or the one the run recorded) and over
+    `blocks` equal sub-windows of it, with one mass model and velocity field; bulk means
+    over the middle half of the layer's mass. Several files (replicas) average together."""
     folder = out / f"{mass}-{kinetic}"
-    meta = cg_profile(files, folder, widths, mass, kinetic, plots=(mass, kinetic) == ("segment", "steady"))
+    meta = cg_profile(files, folder, widths, mass, kinetic, window,
+                      plots=(mass, kinetic) == ("segment", "steady"))
     prof = read_profiles(folder)
     lo, hi = bulk_range(prof)
     ws = sorted(prof)
@@ -200,21 +205,95 @@ def kinetic_analysis(files, out: Path, widths, blocks: int, mass: str = "segment
     def bulk(p, columns=COLUMNS):
         return {c: [bulk_mean(p[w], c, lo, hi) for w in ws] for c in columns}
 
-    t0, t1 = steady_window(meta)
+    t0, t1 = window if window else steady_window(meta)
     per_block = []
     for b in range(blocks):
         win = (t0 + (t1 - t0) * b / blocks, t0 + (t1 - t0) * (b + 1) / blocks)
         block = out / f"{mass}-{kinetic}-block-{b}"
-        cg_profile(files, block, widths, mass, kinetic, win)
+        cg_profile(files, block, widths, mass, kinetic, win, plots=False, direct=False)
         per_block.append(bulk(read_profiles(block)))
     moments = [m for _, m in sorted(meta["kernel_second_moments"])]
     return KineticAnalysis(ws, (lo, hi), (t0, t1), meta["frames"], bulk(prof, WHOLE_COLUMNS), per_block, moments, folder)
 
 
-def analyses_of(files, out: Path, widths, blocks: int) -> dict:
+def analyses_of(files, out: Path, widths, blocks: int, window=None) -> dict:
     """Every (mass model, velocity field) pair of one steady run: {(mass, kinetic): analysis}."""
-    return {(m, k): kinetic_analysis(files, out, widths, blocks, m, k)
+    return {(m, k): kinetic_analysis(files, out, widths, blocks, m, k, window)
             for m in MASS_MODELS for k in VELOCITY_FIELDS}
+
+
+# ------------------------------------------------------------------------------------------
+# Replicas: a flowing angle's seeds judged together by chute-sim (model.md §7)
+
+
+def judge_replicas(files, cache: Path, rows: list) -> dict:
+    """`chute-sim judge --json` of the replicas `files` (kept in `cache`, and judged again
+    when the files change); returns {"judge": its JSON, "stretch": [t0, t1] or None, "row":
+    the row of the replicas judged together, in the columns of the runs' sweep rows `rows`}."""
+    key = [[str(f), f.stat().st_size] for f in files]
+    if cache.exists():
+        kept = json.loads(cache.read_text())
+        if kept.get("files") == key:
+            return replica_result(kept["judge"], rows)
+    proc = subprocess.run([str(SIM), "judge", "--json", *map(str, files)], capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise SystemExit(f"study: chute-sim judge failed on {', '.join(map(str, files))}:\n{proc.stderr}")
+    judged = json.loads(proc.stdout)
+    cache.parent.mkdir(parents=True, exist_ok=True)
+    cache.write_text(json.dumps({"files": key, "judge": judged}, indent=1))
+    return replica_result(judged, rows)
+
+
+def text(x) -> str:
+    """A value as a sweep.csv cell: empty for None."""
+    return "" if x is None else repr(float(x))
+
+
+def replica_result(judged: dict, rows: list) -> dict:
+    st, stretch = judged.get("statistics"), judged.get("stretch")
+    plateau = (st or {}).get("plateau") or {}
+
+    def est(e, key):
+        return {key: text(e["value"]) if e else "", f"{key}_err": text(e["error"]) if e else ""}
+
+    steady = judged["regime"] == "Steady"
+    row = {
+        "verdict": judged["regime"].lower(),
+        "single_verdict": rows[0]["verdict"],
+        "replicas": str(len(rows)),
+        "detail": judged["detail"],
+        "steady_start": text(stretch[0]) if steady else "",
+        "average_from": text(stretch[0]) if steady else "",
+        "average_to": text(stretch[1]) if steady else "",
+        "transient_end": text(stretch[0]) if stretch else "",
+        **est(st and st["mean_velocity_x"], "vx"),
+        **est(judged.get("velocity_over_sqrt_gd"), "vx_over_sqrt_gd"),
+        **est(judged.get("solid_fraction"), "phi"),
+        **est(judged.get("flow_height"), "h"),
+        **est(plateau.get("velocity_drift"), "vx_drift"),
+        **est(plateau.get("kinetic_energy_drift"), "ke_drift"),
+        "end_time": text(stretch[1] if stretch else min(float(r["end_time"]) for r in rows)),
+        "wall_s": text(sum(float(r["wall_s"] or 0) for r in rows)),
+    }
+    return {"judge": judged, "stretch": stretch, "row": row}
+
+
+def member_rows(judged: dict) -> dict:
+    """{seed: row} of each replica over the common stretch: its own verdict there, ⟨v_x⟩ /
+    √(g d) and bulk φ (the scale from the pooled values)."""
+    j = judged["judge"]
+    pooled_v, scaled_v = j["statistics"]["mean_velocity_x"], j.get("velocity_over_sqrt_gd")
+    scale = scaled_v["value"] / pooled_v["value"] if scaled_v and pooled_v["value"] else None
+    out = {}
+    for m in j["members"]:
+        st, bulk = m.get("statistics") or {}, m.get("bulk") or {}
+        v = st.get("mean_velocity_x")
+        out[m["seed"]] = {
+            "verdict": (m.get("regime") or "undetermined").lower(),
+            "vx_over_sqrt_gd": text(v["value"] * scale) if v and scale else "",
+            "phi": text(bulk["solid_fraction"]["value"]) if bulk else "",
+        }
+    return out
 
 
 # ------------------------------------------------------------------------------------------

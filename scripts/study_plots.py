@@ -27,14 +27,15 @@ WAY_STYLE = {
 
 # The caption of each figure, by its file name.
 CAPTIONS = {
-    "regime_map": ("Top: chute-sim's verdict of every map run (the plateau test, docs/sim.md). "
+    "regime_map": ("Top: chute-sim's verdict of every map angle (the plateau test, docs/sim.md; "
+        "for an angle with seeds, the verdict of its seeds judged together). "
         "Bottom: the layering of the steady runs, the amplitude of the period-≈d "
         "oscillation of the bulk solid fraction at w = d/20 relative to its mean; above "
         "the dashed line (and three times the fit at periods no layer has) a bulk counts "
         "as layered."),
-    "flow_vs_theta": ("Steady runs only: the mean flow velocity over the averaging window in units of "
-        "√(g d), and the bulk solid fraction; error bars are block standard errors of "
-        "one run (they miss the slow wander between seeds, which the seed table gives)."),
+    "flow_vs_theta": ("Steady angles only: the mean flow velocity of their seeds over the common "
+        "stretch in units of √(g d), and the bulk solid fraction; error bars are the larger "
+        "of the seeds' scatter over √k and their own block errors."),
     "steady_window": ("The steady window against ζ: steady angles (green), the highest arrested and "
         "the lowest accelerating angle of each ζ; grey, the steady range Silbert et al. "
         "report for deep layers of spheres."),
@@ -106,8 +107,8 @@ def plot_flow(res, folder: Path) -> tuple:
     plt = pyplot()
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.8))
     for z in res.mode.zetas:
-        pts = sorted((p.theta, r) for p, r in res.study.rows.items()
-                     if p.zeta == z and p.variant == "map" and r["verdict"] == "steady")
+        pts = sorted((p.theta, res.study.row(p)) for p in res.study.rows
+                     if p.zeta == z and p.variant == "map" and res.study.row(p)["verdict"] == "steady")
         if not pts:
             continue
         th = [t for t, _ in pts]

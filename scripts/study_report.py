@@ -24,7 +24,7 @@ class Results:
     study: object  # study.Study
     analyses: dict  # ζ → study.Analysed
     layering: dict  # Point → study_cg.Layering | None
-    seeds: dict  # ζ → {seed: sweep row}
+    seeds: dict  # ζ → {seed: row of that seed over the common stretch}
     finite: dict  # label → sweep row
 
     @property
@@ -125,19 +125,27 @@ def claim_table1(res: Results) -> dict:
                  "model.md §2", "yes (counts); the study's runs are smaller", found)
 
 
+def analysed_row(res: Results, z: float) -> dict:
+    """The row of ζ's analysed angle: its replicas judged together."""
+    point = next(p for p in res.study.rows if p.zeta == z and p.variant == "map" and p.theta == res.analyses[z].theta)
+    return res.study.row(point)
+
+
 def claim_steady(res: Results) -> dict:
-    """The analysed flows are steady: drift per window of ⟨v_x⟩ and KE, and the seed spread."""
+    """The analysed flows are steady: drift per window of ⟨v_x⟩ and KE of the replicas'
+    mean flow, and the spread of ⟨v_x⟩ between seeds."""
     parts, numbers, ok = [], {}, True
-    for z, rows in res.seeds.items():
-        r = rows[1]
+    for z in res.analyses:
+        rows, r = res.seeds.get(z, {}), analysed_row(res, z)
         vd, ve = fnum(r, "vx_drift"), fnum(r, "vx_drift_err")
         kd, ke = fnum(r, "ke_drift"), fnum(r, "ke_drift_err")
         if None in (vd, ve, kd, ke):
             continue
-        ok &= abs(vd) <= 2 * ve + 0.05 and abs(kd) <= 2 * ke + 0.05
+        ok &= r["verdict"] == "steady"
         vx = [fnum(x, "vx_over_sqrt_gd") for x in rows.values() if fnum(x, "vx_over_sqrt_gd") is not None]
         seed = f", seeds {len(vx)}: ⟨v_x⟩ spread {100 * relative_spread(vx):.1f} %" if len(vx) > 1 else ""
-        parts.append(f"ζ = {z:g} ({res.analyses[z].theta:g}°): ⟨v_x⟩ {pct(vd, ve)}, KE {pct(kd, ke)} per window{seed}")
+        parts.append(f"ζ = {z:g} ({res.analyses[z].theta:g}°, {r.get('replicas', 1)} seeds together): "
+                     f"⟨v_x⟩ {pct(vd, ve)}, KE {pct(kd, ke)} per window{seed}")
         numbers[str(z)] = {"vx_drift": vd, "vx_drift_err": ve, "ke_drift": kd, "ke_drift_err": ke, "vx_seeds": vx}
     return claim("The flows analysed are steady (particles fall and accelerate until they reach a steady state).",
                  "; ".join(parts) or "no analysed run", "sim.md, the plateau test",
@@ -253,21 +261,24 @@ def claims_table(found: list) -> list:
 
 
 def map_table(res: Results) -> list:
-    lines = ["| ζ | θ | verdict | steady from / averaging window (√(l/g)) | ⟨v_x⟩/√(g d) | bulk φ "
+    lines = ["| ζ | θ | verdict | own run (seed 1) | averaging window (√(l/g)) | ⟨v_x⟩/√(g d) | bulk φ "
              "| ⟨v_x⟩ drift per window | run length (√(l/g)) | wall (s) |",
-             "|---|---|---|---|---|---|---|---|---|"]
-    for p, r in sorted(res.study.rows.items(), key=lambda x: (x[0].zeta, x[0].theta)):
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for p in sorted(res.study.rows, key=lambda p: (p.zeta, p.theta)):
         if p.variant != "map":
             continue
+        r = res.study.row(p)
         win = ""
         if fnum(r, "average_from") is not None:
-            win = f"{fnum(r, 'steady_start'):.1f} / {fnum(r, 'average_from'):.1f}–{fnum(r, 'average_to'):.1f}"
+            win = f"{fnum(r, 'average_from'):.1f}–{fnum(r, 'average_to'):.1f}"
+        own = r.get("single_verdict", r["verdict"])
+        verdict = f"{r['verdict']} ({r['replicas']} seeds)" if "replicas" in r else r["verdict"]
         # The relative drift of a flow that has stopped (or runs away) says nothing.
         drift = (pct(fnum(r, "vx_drift"), fnum(r, "vx_drift_err"))
                  if r["verdict"] in ("steady", "relaxing", "undetermined")
                  and None not in (fnum(r, "vx_drift"), fnum(r, "vx_drift_err")) else "")
         lines.append(
-            f"| {p.zeta:g} | {p.theta:g}° | {r['verdict']} | {win} | "
+            f"| {p.zeta:g} | {p.theta:g}° | {verdict} | {own} | {win} | "
             f"{pm(fnum(r, 'vx_over_sqrt_gd'), fnum(r, 'vx_over_sqrt_gd_err'))} | "
             f"{pm(fnum(r, 'phi'), fnum(r, 'phi_err'))} | {drift} | {float(r['end_time']):.1f} | "
             f"{float(r['wall_s'] or 0):.0f} |")
@@ -364,8 +375,17 @@ def method_text(res: Results) -> str:
             f"angle is one run of `chute-sim sweep` until steady ({run}; times in √(l/g)), "
             "judged by the plateau test (docs/sim.md): a window is steady when the stress "
             "balance closes to 1 % of g sin θ and ⟨v_x⟩ and KE drift by less than the scene's "
-            "tolerance per window, at 2σ, after MSER's truncated transient; a run that ends "
-            "relaxing or undetermined is reported as such and never averaged as steady. "
+            "tolerance per window, at 2σ, after MSER's truncated transient. The mean velocity "
+            "of these small cells wanders over tens of time units, which one run's blocks "
+            "cannot see, so a flowing angle (neither arrested nor accelerating) runs again "
+            f"with seeds {', '.join(map(str, mode.seeds[1:]))} for as long as its first run, "
+            + (f"for the {mode.replica_angles} flowing angle(s) of each ζ nearest the middle of its flowing range, "
+               if mode.replica_angles else "for every flowing angle, ")
+            + "and the seeds are judged together (`chute-sim judge` of replicas, model.md §7: "
+            "the transient of their mean, then errors from their scatter); the angle is "
+            "steady only when they are steady together, and is then averaged over all of "
+            "them over their common stretch. An angle that is relaxing or undetermined is "
+            "reported as such and never averaged as steady. "
             f"Angles start at one per ζ and step outward by {mode.search:g}° until the layer "
             "arrests below and accelerates above"
             + (f"; neighbours whose verdicts differ are bisected down to {mode.refine:g}°, and "
@@ -389,16 +409,18 @@ def write_report(res: Results, ledger, command: str) -> Path:
          "## The paper's claims and what chute finds", "",
          "Errors are standard errors: of a bulk value, from the blocks of its averaging window; "
          "of a spread across widths, from the same spread in each block (the widths share the "
-         "particles); over seeds, of the seed means. The numbers are also in "
+         "particles); of a steady angle's ⟨v_x⟩ and φ, the larger of its seeds' scatter and their "
+         "own block errors. The numbers are also in "
          f"`{rel}claims.json`.", ""]
     L += claims_table(found)
     L += ["", f"## {next(sec)}. Regime map", "", method_text(res), ""] + scenes_table(res) + [""]
     L += figure(rel, plots.plot_map(res, figs), next(n))
     L += ["| ζ | regimes |", "|---|---|"] + [f"| {z:g} | {window_text(res.edges(z))} |" for z in mode.zetas]
     L += [""] + figure(rel, plots.plot_flow(res, figs), next(n)) + figure(rel, plots.plot_edges(res, figs), next(n))
-    L += ["Every map run (errors: block standard errors of one run's averaging window; the drift "
-          "column is the relative change of ⟨v_x⟩ per window length over the judged window, "
-          "with its error):", ""] + map_table(res)
+    L += ["Every map angle: its verdict (with seeds: of the seeds judged together), its own run's "
+          "verdict, and for the seeds their common stretch, pooled ⟨v_x⟩, bulk φ and drift of ⟨v_x⟩ "
+          "per window (errors: the larger of the seeds' scatter over √k and their own block "
+          "errors); for an angle without seeds the same from its one run (block errors):", ""] + map_table(res)
     if res.layering:
         L += ["", "Layering of the steady runs (w = d/20, segment mass; the fit of "
               "φ̄ + a cos(2π y/λ) + b sin(2π y/λ) over the bulk, λ searched over 0.8–1.2 d; "
@@ -407,7 +429,7 @@ def write_report(res: Results, ledger, command: str) -> Path:
         wd = ", ".join(f"{w:g}" for w in mode.w_over_d)
         L += ["", f"## {next(sec)}. Kinetic stress against the CG width (Fig. 2 and 3 analogs, the D inset)", "",
               "For each ζ the steady angle nearest the middle of its steady angles, "
-              f"`chute-cg profile` with w/d = {wd} over the averaging window the run recorded, "
+              f"`chute-cg profile` with w/d = {wd} over its seeds' common stretch (all seeds averaged), "
               "segment mass (8 elements along the core) and fluctuations about the time-averaged "
               "V unless a figure says otherwise. Bulk: the heights holding the middle half of the "
               "flowing mass. Spread: (max − min)/mean of the bulk means over the widths named; "
@@ -432,9 +454,9 @@ def write_report(res: Results, ledger, command: str) -> Path:
         L += [f"## {next(sec)}. Structure", ""]
         for pic in plots.plot_structure(res, figs, 0.5):
             L += figure(rel, pic, next(n))
-        L += [f"## {next(sec)}. Seeds", "", "Each analysed angle again with other seeds (another insertion "
-              "and base): the spread between seeds is the wander of a small cell that one run's "
-              "block errors miss.", ""] + seed_table(res) + [""]
+        L += [f"## {next(sec)}. Seeds", "", "Each analysed angle's seeds (another insertion and "
+              "base) over their common stretch: the spread between seeds is the wander of a small "
+              "cell that one run's block errors miss.", ""] + seed_table(res) + [""]
     if res.finite:
         L += [f"## {next(sec)}. Finite size", "", "The analysed angle of ζ = 1.5 again in a cell 1.5× wider in x "
               "and z (2.25× the rods, the same depth):", ""] + finite_table(res) + [""]
@@ -459,10 +481,10 @@ def write_report(res: Results, ledger, command: str) -> Path:
 
 def upper_edge_rows(study, layering: dict, label: str) -> list:
     out = []
-    for p, r in sorted(study.rows.items(), key=lambda x: (x[0].zeta, x[0].theta)):
+    for p in sorted(study.rows, key=lambda p: (p.zeta, p.theta)):
         if p.variant != "map":
             continue
-        lay = layering.get(p)
+        r, lay = study.row(p), layering.get(p)
         out.append(f"| {label(p.zeta)} | {p.theta:g}° | {r['verdict']} | "
                    f"{pm(fnum(r, 'vx_over_sqrt_gd'), fnum(r, 'vx_over_sqrt_gd_err'))} | "
                    f"{pm(fnum(r, 'phi'), fnum(r, 'phi_err'))} | "

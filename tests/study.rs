@@ -1,6 +1,7 @@
 //! The study's pipeline end to end on a tiny scene (issue: the paper's study): `scripts/study.py`
 //! with the tiny chute as its only ζ at an arresting and a steady angle, which runs
-//! `chute-sim sweep` per point and `chute-cg` over the recorded steady window and its blocks.
+//! `chute-sim sweep` per point, the flowing angle again with two more seeds, `chute-sim judge`
+//! of the three together, and `chute-cg` over their common stretch and its blocks.
 //! The Artoni–Richard kinetic stress T^k_xx = σ^k_xx − ρ D_y (∂_y V_x)² must not depend on the
 //! CG width the way σ^k_xx does (model.md §5), and the claims table must hold the numbers of
 //! the study's own outputs.
@@ -87,7 +88,8 @@ fn the_study_on_a_tiny_chute_finds_sigma_k_width_dependent_and_t_k_not_and_its_c
 ) {
     // scenes/tiny-steady.toml as the study's only ζ: 96 spheres (d = l = 0.125) in a 3l × 3l
     // cell, until steady to 2 % of g sin θ and 10 % drift per window; 20° arrests, 21° is
-    // steady by t = 115 with 81 frames in its window.
+    // steady by t = 115 with 81 frames in its window, and with seeds 2 and 3 (its replicas,
+    // as long as its own run) steady together.
     let dir = tempfile::tempdir().unwrap();
     let scenes = dir.path().join("scenes");
     std::fs::create_dir(&scenes).unwrap();
@@ -116,6 +118,22 @@ fn the_study_on_a_tiny_chute_finds_sigma_k_width_dependent_and_t_k_not_and_its_c
         (verdict("20.0"), verdict("21.0")),
         ("arrested".into(), "steady".into())
     );
+    // The flowing angle's replicas, judged together by chute-sim: the analysed flow.
+    let judged: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(work.join("replicas/zeta-1.0_theta-21.0_map.json")).unwrap(),
+    )
+    .unwrap();
+    let judged = &judged["judge"];
+    assert_eq!(judged["regime"], "Steady", "{}", judged["detail"]);
+    let seeds: Vec<u64> = judged["members"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| m["seed"].as_u64().unwrap())
+        .collect();
+    assert_eq!(seeds, [1, 2, 3]);
+    let report = std::fs::read_to_string(work.join("report/study.md")).unwrap();
+    assert!(report.contains("| 1 | 21° | steady (3 seeds) | steady |"), "{report}");
 
     // The claims, as the study wrote them, against the same numbers computed here from
     // chute-cg's profiles of the analysed run (w = d/20 … d/2: the first four widths).
@@ -141,7 +159,6 @@ fn the_study_on_a_tiny_chute_finds_sigma_k_width_dependent_and_t_k_not_and_its_c
     // The same arithmetic on the same CSV: equal to round-off of the CSV's digits.
     assert!((claimed("Fig. 2") - s_spread).abs() <= 1e-9 * s_spread.abs().max(1.0));
     assert!((claimed("Fig. 3 (T^k)") - t_spread).abs() <= 1e-9 * t_spread.abs().max(1.0));
-    let report = std::fs::read_to_string(work.join("report/study.md")).unwrap();
     assert!(report.contains(&format!("ζ = 1: {:.0} ± ", 100.0 * s_spread)));
     let ratio = claim("σ^k is generally")["numbers"]["1.0"]
         .as_f64()
@@ -206,6 +223,7 @@ fn the_quick_study_writes_its_report() {
         "## 2. Kinetic stress against the CG width",
         "## 3. Structure",
         "## 4. Seeds",
+        "steady (3 seeds)",
         "## 5. Cost",
     ] {
         assert!(report.contains(section), "study.md lacks {section}");
