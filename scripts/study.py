@@ -359,13 +359,21 @@ class Study:
     def map_complete(self, zeta: float) -> bool:
         return bool(self.verdicts(zeta)) and not map_wanted(self.mode, zeta, self.verdicts(zeta))
 
+    def replica_set(self, p: Point) -> list:
+        """The runs judged together for map point `p`, each `max_duration` long: the map run
+        and its other seeds; or, where the map run stopped earlier (steady by itself), every
+        seed run again, the first as a replica of its own."""
+        early = float(self.rows[p]["end_time"]) < self.mode.run["max_duration"] - 1e-3
+        seeds = self.mode.seeds if early else self.mode.seeds[1:]
+        return ([] if early else [p]) + [Point(p.zeta, p.theta, f"seed-{s}") for s in seeds]
+
     def replica_points(self, p: Point) -> list:
-        """The replicas of map point `p` (its other seeds)."""
-        return [Point(p.zeta, p.theta, f"seed-{s}") for s in self.mode.seeds[1:]]
+        """The replica runs of map point `p` (its set without the map run)."""
+        return [q for q in self.replica_set(p) if q != p]
 
     def replica_files(self, p: Point) -> list:
-        """The run files of `p` and of its replicas, seed by seed."""
-        return [f for q in [p, *self.replica_points(p)] for f in point_files(self.mode, q)[:1]]
+        """The run files of `p`'s replica set, seed by seed."""
+        return [f for q in self.replica_set(p) for f in point_files(self.mode, q)[:1]]
 
     def judge(self, p: Point):
         """Judges `p` with its replicas once all have run (kept in the work folder)."""
@@ -427,10 +435,8 @@ class Study:
                             self.progress(mapped, len(running))
 
     def duration_of(self, p: Point) -> float | None:
-        """How long a replica runs: as long as its map run did (None for map and wide runs)."""
-        if not p.variant.startswith("seed-"):
-            return None
-        return round(float(self.rows[Point(p.zeta, p.theta)]["end_time"]), 6)
+        """How long a replica runs: the mode's longest run (None for map and wide runs)."""
+        return self.mode.run["max_duration"] if p.variant.startswith("seed-") else None
 
     def progress(self, p: Point, running: int):
         r = self.row(p)

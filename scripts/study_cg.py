@@ -229,7 +229,8 @@ def analyses_of(files, out: Path, widths, blocks: int, window=None) -> dict:
 def judge_replicas(files, cache: Path, rows: list) -> dict:
     """`chute-sim judge --json` of the replicas `files` (kept in `cache`, and judged again
     when the files change); returns {"judge": its JSON, "stretch": [t0, t1] or None, "row":
-    the row of the replicas judged together, in the columns of the runs' sweep rows `rows`}."""
+    the row of the replicas judged together, in the columns of the sweep rows `rows` of the
+    map run (first) and of every replica run}."""
     key = [[str(f), f.stat().st_size] for f in files]
     if cache.exists():
         kept = json.loads(cache.read_text())
@@ -260,7 +261,7 @@ def replica_result(judged: dict, rows: list) -> dict:
     row = {
         "verdict": judged["regime"].lower(),
         "single_verdict": rows[0]["verdict"],
-        "replicas": str(len(rows)),
+        "replicas": str(len(judged["members"])),
         "detail": judged["detail"],
         "steady_start": text(stretch[0]) if steady else "",
         "average_from": text(stretch[0]) if steady else "",

@@ -88,8 +88,9 @@ fn the_study_on_a_tiny_chute_finds_sigma_k_width_dependent_and_t_k_not_and_its_c
 ) {
     // scenes/tiny-steady.toml as the study's only ζ: 96 spheres (d = l = 0.125) in a 3l × 3l
     // cell, until steady to 2 % of g sin θ and 10 % drift per window; 20° arrests, 21° is
-    // steady by t = 115 with 81 frames in its window, and with seeds 2 and 3 (its replicas,
-    // as long as its own run) steady together.
+    // steady by t = 115 with 81 frames in its window. Its replicas run 180 time units each,
+    // seed 1 again among them (its own run stopped early, steady by itself), from rest: the
+    // transient of their mean must end in the first half.
     let dir = tempfile::tempdir().unwrap();
     let scenes = dir.path().join("scenes");
     std::fs::create_dir(&scenes).unwrap();
@@ -102,7 +103,7 @@ fn the_study_on_a_tiny_chute_finds_sigma_k_width_dependent_and_t_k_not_and_its_c
     let output = Command::new("python3")
         .arg(repository().join("scripts/study.py"))
         .args(["--quick", "--zetas", "1.0", "--angles", "20,21"])
-        .args(["--max-duration", "140", "--jobs", "2"])
+        .args(["--max-duration", "180", "--jobs", "2"])
         .arg("--scene-dir")
         .arg(&scenes)
         .arg("--work")
@@ -132,6 +133,7 @@ fn the_study_on_a_tiny_chute_finds_sigma_k_width_dependent_and_t_k_not_and_its_c
         .map(|m| m["seed"].as_u64().unwrap())
         .collect();
     assert_eq!(seeds, [1, 2, 3]);
+    assert!(judged["stretch"][1].as_f64().unwrap() > 179.0, "{}", judged["stretch"]);
     let report = std::fs::read_to_string(work.join("report/study.md")).unwrap();
     assert!(report.contains("| 1 | 21° | steady (3 seeds) | steady |"), "{report}");
 
