@@ -14,3 +14,15 @@ pub fn ar1(n: usize, phi: f64, seed: u64) -> Vec<f64> {
         })
         .collect()
 }
+
+/// The drive of the synthetic flows of the tests: a flowing mass `mass` on a 25° chute
+/// under unit gravity, energies in units of 1 and times in units of 1.
+pub fn chute_drive(mass: f64) -> crate::Drive {
+    let theta = 25f64.to_radians();
+    crate::Drive {
+        mass,
+        gravity: glam::DVec3::new(theta.sin(), -theta.cos(), 0.0),
+        energy_scale: 1.0,
+        time_unit: 1.0,
+    }
+}

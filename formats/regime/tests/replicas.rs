@@ -15,13 +15,7 @@ const DT: f64 = 0.05;
 const WINDOW: f64 = 28.284;
 
 fn drive() -> Drive {
-    let theta = 25f64.to_radians();
-    Drive {
-        mass: MASS,
-        gravity: DVec3::new(theta.sin(), -theta.cos(), 0.0),
-        energy_scale: 1.0,
-        time_unit: 1.0,
-    }
+    chute_regime::testing::chute_drive(MASS)
 }
 
 fn settings() -> Settings {

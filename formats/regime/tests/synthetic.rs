@@ -12,13 +12,7 @@ const MASS: f64 = 400.0;
 const DT: f64 = 0.05;
 
 fn drive() -> Drive {
-    let theta = 25f64.to_radians();
-    Drive {
-        mass: MASS,
-        gravity: DVec3::new(theta.sin(), -theta.cos(), 0.0),
-        energy_scale: 1.0,
-        time_unit: 1.0,
-    }
+    chute_regime::testing::chute_drive(MASS)
 }
 
 /// Settings with the default tolerances and the given window.
