@@ -71,8 +71,8 @@ fn reduced_spheres(theta: f64) -> String {
 #[test]
 #[ignore = "slow: about half a minute on 2 cores"]
 fn reduced_table1_spheres_accelerate_when_steep() {
-    // 20 time units: the judged window (the last 14.1) then holds the 5 blocks of 5
-    // correlation times (τ ≈ 0.3) that an acceleration's error needs; 10 left 3.
+    // 20 time units: the judged window (the last 10, half the run) then holds the 5 blocks
+    // of 5 correlation times (τ ≈ 0.3) that an acceleration's error needs.
     let (regime, detail) = regime_of(&reduced_spheres(40.0), 20.0);
     assert_eq!(regime, Regime::Accelerating, "{detail}");
 }
@@ -80,6 +80,9 @@ fn reduced_table1_spheres_accelerate_when_steep() {
 #[test]
 #[ignore = "slow: about half a minute on 2 cores"]
 fn reduced_table1_spheres_arrest_when_shallow() {
-    let (regime, detail) = regime_of(&reduced_spheres(12.0), 10.0);
+    // Started with Bagnold's profile of 26° (the scene's), the layer at 12° decelerates
+    // and is still creeping at t = 10 (KE 2e-4 m g l per particle, above the rest level
+    // of 1e-5): 20 units let it stop.
+    let (regime, detail) = regime_of(&reduced_spheres(12.0), 20.0);
     assert_eq!(regime, Regime::Arrested, "{detail}");
 }
