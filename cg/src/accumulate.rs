@@ -1,28 +1,36 @@
 //! Per-frame accumulation of the coarse-grained sums on the y grid (model.md §5–6), for every
-//! width at once. A particle (or a contact branch) touches only the grid points inside its
-//! kernel's support.
-
-use std::ops::Range;
+//! width at once. What a particle or a contact contributes independently of the width (its
+//! mass elements with their weights, a contact's branches with F⊗b) is worked out once per
+//! frame, a chunk at a time; the widths then spread those sources over their grids in
+//! parallel (each width's sums belong to one task, so they exist once whatever the
+//! threads). A source touches only the grid points inside its kernel's support, whose
+//! weights [`GridKernel`] gives for the whole window at once.
 
 use chute_formats::{ContactFrame, ParticleFrame, Partner};
 use glam::{DQuat, DVec3};
+use rayon::prelude::*;
 
 use crate::error::CgError;
 use crate::field_set::{DirectSums, FieldSums};
+use crate::grid_kernel::{GridKernel, Window};
 use crate::header::SceneInfo;
-use crate::kernel::Kernel;
 use crate::params::{FixedConvention, Grid};
+use crate::simd;
 use crate::tensor::SYMMETRIC_PAIRS;
 
-/// The static part of the accumulation: scene, grid, kernels and mass elements.
+/// Particles whose mass elements are worked out together before the widths spread them:
+/// small enough that a chunk's sources stay in cache while every width reads them.
+const PARTICLE_CHUNK: usize = 4096;
+/// Contacts whose branches are worked out together (about 1.5 MB of branch geometry).
+const CONTACT_CHUNK: usize = 8192;
+
+/// The static part of the accumulation: scene, kernels on their grids and mass elements.
 #[derive(Debug, Clone)]
 pub struct Accumulator {
     /// Scene geometry and particle properties.
     pub scene: SceneInfo,
-    /// One kernel per width.
-    pub kernels: Vec<Kernel>,
-    /// The y grid of each width (same order as `kernels`).
-    pub grids: Vec<Grid>,
+    /// One kernel per width, on that width's grid.
+    pub kernels: Vec<GridKernel>,
     /// Mass elements along the core.
     pub elements: Vec<(f64, f64)>,
     /// Fixed-body convention of the contact stress.
@@ -50,6 +58,31 @@ struct Contact {
     point: DVec3,
 }
 
+/// A mass element with what it carries, the same for every width.
+struct MassElement {
+    /// Its height y_q.
+    y: f64,
+    /// y_q − y_i, from its particle's centre.
+    from_centre: f64,
+    /// Its mass m and volume.
+    mass: f64,
+    volume: f64,
+    /// Its particle's velocity v, v⊗v (symmetric) and (3u⊗u − I)/2.
+    velocity: [f64; 3],
+    flux: [f64; 6],
+    order: [f64; 6],
+}
+
+/// A contact's geometry, the same for every width: its point's height, its branches and
+/// (with a fixed body) the force on the flowing particle.
+struct ContactGeometry {
+    y: f64,
+    branches: [Branch; 2],
+    /// Branches in use: 1 (a fixed body that only its flowing partner's branch reaches) or 2.
+    branch_count: usize,
+    fixed_force: Option<DVec3>,
+}
+
 /// Rod axis u = q·(1, 0, 0) for a quaternion stored `[x, y, z, w]`.
 pub fn rod_axis(q: [f32; 4]) -> DVec3 {
     let q = DQuat::from_xyzw(q[0] as f64, q[1] as f64, q[2] as f64, q[3] as f64);
@@ -66,17 +99,21 @@ fn to_dvec(v: [f32; 3]) -> DVec3 {
 }
 
 impl Accumulator {
+    /// The grid of each width.
+    pub fn grids(&self) -> impl Iterator<Item = &Grid> {
+        self.kernels.iter().map(|k| &k.grid)
+    }
+
     /// Zeroed sums of every width, one [`FieldSums`] per grid point.
     pub fn zero_sums(&self) -> Vec<Vec<FieldSums>> {
-        self.grids
-            .iter()
+        self.grids()
             .map(|g| vec![FieldSums::default(); g.count])
             .collect()
     }
 
     /// Zeroed sums of the direct kinetic stress (symmetric) of every width.
     pub fn zero_direct_sums(&self) -> DirectSums {
-        self.grids.iter().map(|g| vec![[0.0; 6]; g.count]).collect()
+        self.grids().map(|g| vec![[0.0; 6]; g.count]).collect()
     }
 
     /// Checks that a particle frame matches the scene and has finite data.
@@ -131,14 +168,12 @@ impl Accumulator {
 
     /// The particles of `frame` with a finite centre and velocity, with their indices, in
     /// height order (see `height_order`); the others carry no usable mass or momentum.
-    fn particles_by_height<'a>(
-        &'a self,
-        frame: &'a ParticleFrame,
-    ) -> impl Iterator<Item = (usize, Particle)> + 'a {
+    fn particles_by_height(&self, frame: &ParticleFrame) -> Vec<(usize, Particle)> {
         self.height_order(frame.positions.iter().map(|p| p[1]))
             .into_iter()
             .map(|index| (index as usize, self.particle(frame, index as usize)))
             .filter(|(_, p)| p.centre.is_finite() && p.velocity.is_finite())
+            .collect()
     }
 
     /// Particle `index` of `frame` in f64.
@@ -150,6 +185,30 @@ impl Accumulator {
         }
     }
 
+    /// The mass elements of particle `index`, with what they carry.
+    fn mass_elements<'a>(
+        &'a self,
+        index: usize,
+        p: &'a Particle,
+    ) -> impl Iterator<Item = MassElement> + 'a {
+        let half_core = 0.5 * self.scene.core_length[index];
+        let v = p.velocity.to_array();
+        let flux = SYMMETRIC_PAIRS.map(|(a, b)| v[a] * v[b]);
+        let order = order_dyad(p.axis);
+        self.elements.iter().map(move |&(node, fraction)| {
+            let element_y = p.centre.y + p.axis.y * half_core * node;
+            MassElement {
+                y: element_y,
+                from_centre: element_y - p.centre.y,
+                mass: self.scene.mass[index] * fraction,
+                volume: self.scene.volume[index] * fraction,
+                velocity: v,
+                flux,
+                order,
+            }
+        })
+    }
+
     /// Adds one particle frame's sums (density, momentum, gradients, flux, second moment,
     /// order tensor) to `target` (one slot vector per width) and its particles' orientation
     /// angles to `histogram`.
@@ -159,50 +218,32 @@ impl Accumulator {
         target: &mut [Vec<FieldSums>],
         histogram: &mut [f64],
     ) {
-        for (index, p) in self.particles_by_height(frame) {
-            let mass = self.scene.mass[index];
-            let volume = self.scene.volume[index];
-            let half_core = 0.5 * self.scene.core_length[index];
-            let v = p.velocity.to_array();
-            let flux = SYMMETRIC_PAIRS.map(|(a, b)| v[a] * v[b]);
-            let order = order_dyad(p.axis);
+        let particles = self.particles_by_height(frame);
+        for (_, p) in &particles {
             histogram[orientation_bin(p.axis, histogram.len())] += 1.0;
-
-            for &(node, fraction) in &self.elements {
-                let element_y = p.centre.y + p.axis.y * half_core * node;
-                let m = mass * fraction;
-                let vol = volume * fraction;
-                let from_centre_offset = element_y - p.centre.y;
-                for ((kernel, grid), sums) in
-                    self.kernels.iter().zip(&self.grids).zip(target.iter_mut())
-                {
-                    kernel.for_each_on_grid(grid, element_y, |k, offset, phi| {
-                        let dphi = kernel.gradient_from_value(offset, phi);
-                        let point = &mut sums[k];
-                        let mphi = m * phi;
-                        let mdphi = m * dphi;
-                        point.density += mphi;
-                        point.volume_fraction += vol * phi;
-                        point.density_gradient += mdphi;
-                        for (sum, va) in point.momentum.iter_mut().zip(v) {
-                            *sum += mphi * va;
-                        }
-                        for (sum, va) in point.momentum_gradient.iter_mut().zip(v) {
-                            *sum += mdphi * va;
-                        }
-                        for (sum, f) in point.momentum_flux.iter_mut().zip(flux) {
-                            *sum += mphi * f;
-                        }
-                        for (sum, q) in point.order_density.iter_mut().zip(order) {
-                            *sum += mphi * q;
-                        }
-                        // y − y_i = (y − y_q) + (y_q − y_i).
-                        let from_centre = offset + from_centre_offset;
-                        point.second_moment += mphi * from_centre * from_centre;
-                    });
-                }
-            }
         }
+        for chunk in particles.chunks(PARTICLE_CHUNK) {
+            let elements: Vec<MassElement> = chunk
+                .par_iter()
+                .flat_map_iter(|(index, p)| self.mass_elements(*index, p))
+                .collect();
+            self.for_each_width(target, |kernel, sums| {
+                simd::dispatch(|| add_mass_elements(kernel, sums, &elements))
+            });
+        }
+    }
+
+    /// Runs `add(kernel, sums)` for every width, the widths in parallel.
+    fn for_each_width<T: Send>(
+        &self,
+        target: &mut [Vec<T>],
+        add: impl Fn(&GridKernel, &mut [T]) + Sync,
+    ) {
+        self.kernels
+            .par_iter()
+            .zip(target.par_iter_mut())
+            .with_max_len(1)
+            .for_each(|(kernel, sums)| add(kernel, sums));
     }
 
     /// Indices of `heights` ordered by grid cell (counting sort, O(n)): consecutive items then
@@ -210,7 +251,7 @@ impl Accumulator {
     /// in no height order.
     fn height_order(&self, heights: impl ExactSizeIterator<Item = f32>) -> Vec<u32> {
         // Any width's grid orders well; the first is as good as another.
-        let grid = &self.grids[0];
+        let grid = &self.kernels[0].grid;
         let cells = grid.count + 1;
         let cell_of: Vec<u32> = heights
             .map(|y| {
@@ -286,30 +327,44 @@ impl Accumulator {
                 ),
             ));
         }
-        for k in self.height_order(contacts.point.iter().map(|p| p[1])) {
-            let contact = self.checked_contact(contacts, k as usize, source)?;
-            let (force, point) = (contact.force, contact.point);
-            let centre_i = to_dvec(particles.positions[contact.i]);
-            let branch_i = Branch::new(force, self.scene.minimum_image(centre_i - point));
-            let branch_j = match contact.partner {
-                Partner::Particle(j) => {
-                    let centre_j = to_dvec(particles.positions[j as usize]);
-                    Some(Branch::new(
-                        -force,
-                        self.scene.minimum_image(centre_j - point),
-                    ))
-                }
-                fixed => {
-                    self.add_fixed_force(target, force, point.y);
-                    self.fixed_branch(fixed, force, point)
-                }
-            };
-            match branch_j {
-                Some(j) => self.add_branches(target, point.y, &[branch_i, j]),
-                None => self.add_branches(target, point.y, &[branch_i]),
-            }
+        let order = self.height_order(contacts.point.iter().map(|p| p[1]));
+        for chunk in order.chunks(CONTACT_CHUNK) {
+            let geometry = chunk
+                .par_iter()
+                .map(|&k| {
+                    let contact = self.checked_contact(contacts, k as usize, source)?;
+                    Ok(self.contact_geometry(particles, &contact))
+                })
+                .collect::<Result<Vec<_>, CgError>>()?;
+            self.for_each_width(target, |kernel, sums| {
+                simd::dispatch(|| add_contact_sources(kernel, sums, &geometry))
+            });
         }
         Ok(())
+    }
+
+    /// The branches of a contact (contact point to each centre, minimum image) with the
+    /// forces on their bodies, and its force on the flowing particle when the partner is
+    /// fixed.
+    fn contact_geometry(&self, particles: &ParticleFrame, contact: &Contact) -> ContactGeometry {
+        let (force, point) = (contact.force, contact.point);
+        let centre_i = to_dvec(particles.positions[contact.i]);
+        let branch_i = Branch::new(force, self.scene.minimum_image(centre_i - point));
+        let (branch_j, fixed_force) = match contact.partner {
+            Partner::Particle(j) => {
+                let centre_j = to_dvec(particles.positions[j as usize]);
+                let b = Branch::new(-force, self.scene.minimum_image(centre_j - point));
+                (Some(b), None)
+            }
+            fixed => (self.fixed_branch(fixed, force, point), Some(force)),
+        };
+        let branch_count = 1 + branch_j.is_some() as usize;
+        ContactGeometry {
+            y: point.y,
+            branches: [branch_i, branch_j.unwrap_or(Branch::NONE)],
+            branch_count,
+            fixed_force,
+        }
     }
 
     /// Contact `k` of `contacts` decoded, or the error that makes the frame unusable: a
@@ -378,27 +433,6 @@ impl Accumulator {
         }
     }
 
-    /// σ^c_αβ(y) += F_α b_β ∫_0^1 φ(y − c_y − s b_y) ds for each branch starting at the
-    /// contact point at height `contact_y`; Φ(y − c_y) is shared by the branches.
-    fn add_branches(&self, target: &mut [Vec<FieldSums>], contact_y: f64, branches: &[Branch]) {
-        for ((kernel, grid), sums) in self.kernels.iter().zip(&self.grids).zip(target.iter_mut()) {
-            let interiors = add_branch_interiors(kernel, grid, sums, contact_y, branches);
-            add_near_branch_ends(kernel, grid, sums, contact_y, branches, &interiors);
-        }
-    }
-
-    /// IFD_α(y) += F_α φ(y − c_y) for a contact with a fixed body.
-    fn add_fixed_force(&self, target: &mut [Vec<FieldSums>], force: DVec3, contact_y: f64) {
-        for ((kernel, grid), sums) in self.kernels.iter().zip(&self.grids).zip(target.iter_mut()) {
-            for k in grid.range(contact_y - kernel.support, contact_y + kernel.support) {
-                let phi = kernel.value(grid.y(k) - contact_y);
-                for a in 0..3 {
-                    sums[k].base_force[a] += force[a] * phi;
-                }
-            }
-        }
-    }
-
     /// Second pass: adds `Σ m (v − V(y_i))⊗(v − V(y_i)) φ` (symmetric) to `target`,
     /// with `velocity[w][k]` the first pass's CG velocity of width w at grid point k.
     pub fn add_direct_kinetic_stress(
@@ -407,40 +441,31 @@ impl Accumulator {
         velocity: &[Vec<Option<DVec3>>],
         target: &mut [Vec<[f64; 6]>],
     ) {
-        for (index, p) in self.particles_by_height(frame) {
-            let mass = self.scene.mass[index];
-            let half_core = 0.5 * self.scene.core_length[index];
-            for (((kernel, grid), sums), field) in self
-                .kernels
-                .iter()
-                .zip(&self.grids)
-                .zip(target.iter_mut())
-                .zip(velocity)
-            {
-                let Some(local) = interpolate(grid, field, p.centre.y) else {
-                    continue;
-                };
-                let fluctuation = (p.velocity - local).to_array();
-                let mut dyad = [0.0; 6];
-                for (n, &(a, b)) in SYMMETRIC_PAIRS.iter().enumerate() {
-                    dyad[n] = fluctuation[a] * fluctuation[b];
-                }
-                for &(node, fraction) in &self.elements {
-                    let element_y = p.centre.y + p.axis.y * half_core * node;
-                    let m = mass * fraction;
-                    kernel.for_each_on_grid(grid, element_y, |k, _, phi| {
-                        for (s, d) in sums[k].iter_mut().zip(dyad.iter()) {
-                            *s += m * phi * d;
-                        }
-                    });
-                }
-            }
+        let particles = self.particles_by_height(frame);
+        for chunk in particles.chunks(PARTICLE_CHUNK) {
+            let elements: Vec<MassElement> = chunk
+                .par_iter()
+                .flat_map_iter(|(index, p)| self.mass_elements(*index, p))
+                .collect();
+            let centres: Vec<f64> = chunk.iter().map(|(_, p)| p.centre.y).collect();
+            let per_particle = self.elements.len();
+            self.kernels
+                .par_iter()
+                .zip(target.par_iter_mut())
+                .zip(velocity.par_iter())
+                .with_max_len(1)
+                .for_each(|((kernel, sums), field)| {
+                    simd::dispatch(|| {
+                        add_direct_elements(kernel, sums, field, &centres, &elements, per_particle)
+                    })
+                });
         }
     }
 }
 
 /// A contact branch b (from the contact point to a centre) with the force F on that
 /// centre's body: its dyad F⊗b (row-major) and its rise b_y.
+#[derive(Clone, Copy)]
 struct Branch {
     dyad: [f64; 9],
     rise: f64,
@@ -448,6 +473,13 @@ struct Branch {
 }
 
 impl Branch {
+    /// The place of a missing second branch.
+    const NONE: Branch = Branch {
+        dyad: [0.0; 9],
+        rise: 0.0,
+        inverse_rise: 0.0,
+    };
+
     /// The branch `branch` of a body that feels `force`.
     fn new(force: DVec3, branch: DVec3) -> Branch {
         let (f, b) = (force.to_array(), branch.to_array());
@@ -459,86 +491,204 @@ impl Branch {
     }
 }
 
-/// The interior of long branches: farther than the support from both ends, a branch's
-/// line integral is the constant (1/A)/|rise|, so it adds a step up where that interior
-/// starts and down where it ends (prefix-summed once when averaging) instead of 9 sums per
-/// grid point. Returns each branch's interior (empty when it has none).
-fn add_branch_interiors(
-    kernel: &Kernel,
-    grid: &Grid,
-    sums: &mut [FieldSums],
-    contact_y: f64,
-    branches: &[Branch],
-) -> [Range<usize>; 2] {
-    let support = kernel.support;
-    let mut interiors = [0..0, 0..0];
-    for (branch, found) in branches.iter().zip(&mut interiors) {
-        let end = contact_y + branch.rise;
-        let (lo, hi) = (end.min(contact_y), end.max(contact_y));
-        if hi - lo <= 2.0 * support {
-            continue;
-        }
-        let interior = grid.range(lo + support, hi - support);
-        if interior.is_empty() {
-            continue;
-        }
-        let weight = kernel.integral() / branch.rise.abs();
-        let start = &mut sums[interior.start].contact_stress_step;
-        for (s, d) in start.iter_mut().zip(&branch.dyad) {
-            *s += d * weight;
-        }
-        if interior.end < grid.count {
-            let end = &mut sums[interior.end].contact_stress_step;
-            for (s, d) in end.iter_mut().zip(&branch.dyad) {
-                *s -= d * weight;
+/// Adds the mass elements' fields to one width's sums: ρ, the solid fraction, P, M and the
+/// order density with φ, ∂ρ and ∂P with the gradient kernel, ρD_y with (y − y_i)² φ.
+#[inline(always)]
+fn add_mass_elements(kernel: &GridKernel, sums: &mut [FieldSums], elements: &[MassElement]) {
+    let mut window = kernel.window();
+    let points = kernel.points();
+    for e in elements {
+        kernel.values(e.y, &mut window);
+        for n in window.on_grid(points, sums.len()) {
+            let (phi, offset) = (window.values[n], window.offsets[n]);
+            let point = &mut sums[window.index(n)];
+            let mphi = e.mass * phi;
+            let mdphi = e.mass * kernel.kernel.gradient_from_value(offset, phi);
+            point.density += mphi;
+            point.volume_fraction += e.volume * phi;
+            point.density_gradient += mdphi;
+            for (sum, va) in point.momentum.iter_mut().zip(e.velocity) {
+                *sum += mphi * va;
             }
+            for (sum, va) in point.momentum_gradient.iter_mut().zip(e.velocity) {
+                *sum += mdphi * va;
+            }
+            for (sum, f) in point.momentum_flux.iter_mut().zip(e.flux) {
+                *sum += mphi * f;
+            }
+            for (sum, q) in point.order_density.iter_mut().zip(e.order) {
+                *sum += mphi * q;
+            }
+            // y − y_i = (y − y_q) + (y_q − y_i).
+            let from_centre = offset + e.from_centre;
+            point.second_moment += mphi * from_centre * from_centre;
         }
-        *found = interior;
     }
-    interiors
 }
 
-/// Outside the `interiors`, a branch's weight is nonzero only within the support of the
-/// contact point or of the branch's end: visits the union of those windows once, adding
-/// F⊗b times the path weight of each branch at each grid point.
-fn add_near_branch_ends(
-    kernel: &Kernel,
-    grid: &Grid,
-    sums: &mut [FieldSums],
-    contact_y: f64,
-    branches: &[Branch],
-    interiors: &[Range<usize>; 2],
+/// Adds the fluctuations about the first pass's velocity `field` at each particle centre
+/// (`centres`, the particles of `elements` in groups of `per_particle`) to one width's
+/// direct sums.
+#[inline(always)]
+fn add_direct_elements(
+    kernel: &GridKernel,
+    sums: &mut [[f64; 6]],
+    field: &[Option<DVec3>],
+    centres: &[f64],
+    elements: &[MassElement],
+    per_particle: usize,
 ) {
-    let support = kernel.support;
-    let mut windows = [0..0, 0..0, 0..0];
-    windows[0] = grid.range(contact_y - support, contact_y + support);
-    for (window, branch) in windows[1..].iter_mut().zip(branches) {
-        let end = contact_y + branch.rise;
-        *window = grid.range(end - support, end + support);
-    }
-    let windows = &mut windows[..branches.len() + 1];
-    windows.sort_by_key(|r| r.start);
-    let mut next = 0;
-    for window in windows.iter() {
-        let unvisited = sums.iter_mut().enumerate().take(window.end);
-        for (k, point) in unvisited.skip(window.start.max(next)) {
-            let from_contact = grid.y(k) - contact_y;
-            let at_contact = kernel.antiderivative(from_contact);
-            for (branch, interior) in branches.iter().zip(interiors) {
-                if interior.contains(&k) {
-                    continue;
-                }
-                let weight =
-                    kernel.path_weight(from_contact, branch.rise, branch.inverse_rise, at_contact);
-                if weight == 0.0 {
-                    continue;
-                }
-                for (s, d) in point.contact_stress.iter_mut().zip(&branch.dyad) {
-                    *s += d * weight;
+    let mut window = kernel.window();
+    let points = kernel.points();
+    for (&centre, group) in centres.iter().zip(elements.chunks(per_particle)) {
+        let Some(local) = interpolate(&kernel.grid, field, centre) else {
+            continue;
+        };
+        let v = group[0].velocity;
+        let fluctuation = [v[0] - local.x, v[1] - local.y, v[2] - local.z];
+        let dyad = SYMMETRIC_PAIRS.map(|(a, b)| fluctuation[a] * fluctuation[b]);
+        for e in group {
+            kernel.values(e.y, &mut window);
+            for n in window.on_grid(points, sums.len()) {
+                let mphi = e.mass * window.values[n];
+                for (s, d) in sums[window.index(n)].iter_mut().zip(&dyad) {
+                    *s += mphi * d;
                 }
             }
         }
-        next = next.max(window.end);
+    }
+}
+
+/// A contact's sources of σ^c for one width: its branches as the closed form
+/// `σ^c(y) += F⊗b (Φ(y − c_y) − Φ(y − c_y − b_y)) / b_y`, i.e. antiderivative sources of
+/// weight `G = F⊗b / b_y` at the contact point (the branches' G summed) and `−G` at each
+/// centre; a level branch (see [`crate::Kernel::is_level`]) as `F⊗b φ` at its middle
+/// instead; and the force on the flowing particle `F φ(y − c_y)` into the interaction force
+/// density when the partner is fixed.
+#[inline(always)]
+fn add_contact_sources(kernel: &GridKernel, sums: &mut [FieldSums], contacts: &[ContactGeometry]) {
+    let mut window = kernel.window();
+    for contact in contacts {
+        let mut sources = [(0.0, [0.0; 9]); 3];
+        let mut count = 0;
+        let mut at_contact = [0.0; 9];
+        for b in &contact.branches[..contact.branch_count] {
+            if kernel.kernel.is_level(b.rise) {
+                add_value_source(
+                    kernel,
+                    &mut window,
+                    sums,
+                    contact.y + 0.5 * b.rise,
+                    |p, phi| {
+                        for (s, d) in p.contact_stress.iter_mut().zip(&b.dyad) {
+                            *s += d * phi;
+                        }
+                    },
+                );
+            } else {
+                let weight = b.dyad.map(|d| d * b.inverse_rise);
+                for (a, g) in at_contact.iter_mut().zip(&weight) {
+                    *a += g;
+                }
+                sources[count] = (contact.y + b.rise, weight.map(|g| -g));
+                count += 1;
+            }
+        }
+        if count > 0 {
+            sources[count] = (contact.y, at_contact);
+            add_antiderivative_sources(kernel, &mut window, sums, &mut sources[..count + 1]);
+        }
+        if let Some(force) = contact.fixed_force {
+            add_value_source(kernel, &mut window, sums, contact.y, |p, phi| {
+                for (s, f) in p.base_force.iter_mut().zip(force.to_array()) {
+                    *s += f * phi;
+                }
+            });
+        }
+    }
+}
+
+/// Calls `add(sums[k], φ(y_k − centre))` at every grid point of the support around `centre`.
+#[inline(always)]
+fn add_value_source(
+    kernel: &GridKernel,
+    window: &mut Window,
+    sums: &mut [FieldSums],
+    centre: f64,
+    add: impl Fn(&mut FieldSums, f64),
+) {
+    kernel.values(centre, window);
+    for n in window.on_grid(kernel.points(), sums.len()) {
+        add(&mut sums[window.index(n)], window.values[n]);
+    }
+}
+
+/// Adds `Σ_s G_s Φ(y − p_s)` of antiderivative sources `(p_s, G_s)` whose weights sum to
+/// zero (the sources of one contact) to σ^c. Each source's Φ rises from 0 to 1/A across its
+/// window, so the sum is zero below the lowest window and above the highest, and constant
+/// between windows that do not overlap: sources whose windows overlap are summed point by
+/// point over their joint span (a source past its window adding G/A), and the constant
+/// across a gap between spans goes into `contact_stress_step` as a step up where the gap
+/// starts and down where the next span ends, as in the running sum of `derived.rs`.
+#[inline(always)]
+fn add_antiderivative_sources(
+    kernel: &GridKernel,
+    window: &mut Window,
+    sums: &mut [FieldSums],
+    sources: &mut [(f64, [f64; 9])],
+) {
+    sources.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let points = kernel.points() as i64;
+    let total = kernel.kernel.integral();
+    let first = |p: f64| {
+        let grid = &kernel.grid;
+        ((p - kernel.kernel.support - grid.y_min) / grid.spacing).ceil() as i64
+    };
+    let count = sums.len() as i64;
+    // The steps added so far: the last span's step cancels them.
+    let mut stepped = [0.0; 9];
+    let mut start = 0;
+    while start < sources.len() {
+        // The span of the sources whose windows overlap, from `start`.
+        let mut end_source = start + 1;
+        let mut span_end = first(sources[start].0) + points;
+        while end_source < sources.len() && first(sources[end_source].0) < span_end {
+            span_end = span_end.max(first(sources[end_source].0) + points);
+            end_source += 1;
+        }
+        let mut constant = [0.0; 9];
+        for (p, weight) in &sources[start..end_source] {
+            kernel.antiderivatives(*p, window);
+            let lo = window.first.max(0);
+            for k in lo..span_end.min(count) {
+                let n = (k - window.first) as usize;
+                let phi = if n < points as usize {
+                    window.values[n]
+                } else {
+                    total
+                };
+                for (s, g) in sums[k as usize].contact_stress.iter_mut().zip(weight) {
+                    *s += g * phi;
+                }
+            }
+            for (c, g) in constant.iter_mut().zip(weight) {
+                *c += g;
+            }
+        }
+        let last = end_source == sources.len();
+        if !(last && start == 0) && span_end < count {
+            let step = if last {
+                stepped.map(|s| -s)
+            } else {
+                constant.map(|c| c * total)
+            };
+            let at = &mut sums[span_end.max(0) as usize].contact_stress_step;
+            for ((a, s), t) in at.iter_mut().zip(&step).zip(stepped.iter_mut()) {
+                *a += s;
+                *t += s;
+            }
+        }
+        start = end_source;
     }
 }
 

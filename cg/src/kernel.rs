@@ -4,20 +4,6 @@
 
 use std::f64::consts::{PI, SQRT_2};
 
-use crate::params::Grid;
-
-/// Intervals of the antiderivative table over the support: cubic Hermite interpolation
-/// with exact values and slopes at the nodes is accurate to ~(6/2048)⁴·0.005 ≈ 4e-13 of
-/// the kernel's mass, far below f32 input precision, and costs a few flops instead of erf.
-const TABLE_INTERVALS: usize = 2048;
-
-/// Bytes of one kernel's antiderivative table: the memory of a width besides its grid
-/// points (33 kB; 5,000 widths hold 164 MB of tables).
-pub const TABLE_BYTES: usize = 2 * (TABLE_INTERVALS + 1) * std::mem::size_of::<f64>();
-
-/// Grid points between exact evaluations of the Gaussian in [`Kernel::for_each_on_grid`].
-pub const RESEED_INTERVAL: usize = 64;
-
 /// Truncated Gaussian CG kernel of one width, with its derivative, antiderivative and the
 /// constants that follow from the truncation.
 #[derive(Debug, Clone, PartialEq)]
@@ -39,11 +25,6 @@ pub struct Kernel {
     /// `1 / (1 − 2 c w φ(c w) A)`: the smooth part of φ' underestimates the gradient of a
     /// linear field by the missing jumps at ±c·w; multiplying by this restores it (model.md §5).
     gradient_correction: f64,
-    /// Node values of the antiderivative and its slope times the node spacing, interleaved
-    /// `[Φ_0, hφ_0, Φ_1, hφ_1, ...]` over [−c w, c w].
-    antiderivative_table: Vec<f64>,
-    /// 1 / node spacing of the table.
-    inverse_table_spacing: f64,
 }
 
 impl Kernel {
@@ -55,17 +36,7 @@ impl Kernel {
         let edge_value_times_area = norm * area * (-0.5 * cutoff_factor * cutoff_factor).exp();
         let missing_jump = 2.0 * cutoff_factor * width * edge_value_times_area;
         let support = cutoff_factor * width;
-        let spacing = 2.0 * support / TABLE_INTERVALS as f64;
         let cdf_norm = 1.0 / (2.0 * area * erf_c);
-        let mut antiderivative_table = Vec::with_capacity(2 * (TABLE_INTERVALS + 1));
-        for n in 0..=TABLE_INTERVALS {
-            let u = -support + n as f64 * spacing;
-            let value = (libm::erf(u / (SQRT_2 * width)) + erf_c) * cdf_norm;
-            // Slope from inside the support (the kernel jumps to 0 just outside).
-            let slope = norm * (-0.5 * u * u / (width * width)).exp();
-            antiderivative_table.push(value);
-            antiderivative_table.push(spacing * slope);
-        }
         Kernel {
             width,
             cutoff_factor,
@@ -75,8 +46,6 @@ impl Kernel {
             erf_c,
             cdf_norm,
             gradient_correction: 1.0 / (1.0 - missing_jump),
-            antiderivative_table,
-            inverse_table_spacing: 1.0 / spacing,
         }
     }
 
@@ -84,10 +53,23 @@ impl Kernel {
     #[inline]
     pub fn value(&self, u: f64) -> f64 {
         if u.abs() < self.support {
-            self.norm * (-u * u * self.inv_two_var).exp()
+            self.smooth_value(u)
         } else {
             0.0
         }
+    }
+
+    /// The untruncated Gaussian `φ(u)` for any u (the kernel inside its support).
+    #[inline]
+    pub fn smooth_value(&self, u: f64) -> f64 {
+        self.norm * (-u * u * self.inv_two_var).exp()
+    }
+
+    /// The antiderivative of the untruncated Gaussian, `Φ(u)` inside the support,
+    /// continued smoothly beyond it (above `1/A` past `c w`, below 0 before `−c w`).
+    #[inline]
+    pub fn smooth_antiderivative(&self, u: f64) -> f64 {
+        (libm::erf(u / (SQRT_2 * self.width)) + self.erf_c) * self.cdf_norm
     }
 
     /// The gradient kernel: `φ'(u)` of the smooth part, divided by the truncation factor so
@@ -97,87 +79,37 @@ impl Kernel {
         -u * 2.0 * self.inv_two_var * value * self.gradient_correction
     }
 
-    /// `Φ(u) = ∫_{−∞}^{u} φ`, from 0 below the support to `1/A` above it (cubic Hermite
-    /// interpolation of the erf values tabulated at construction).
-    #[inline]
+    /// `Φ(u) = ∫_{−∞}^{u} φ`, from 0 below the support to `1/A` above it (erf: the
+    /// profile runs evaluate it on the grid through [`crate::grid_kernel::GridKernel`]).
     pub fn antiderivative(&self, u: f64) -> f64 {
         if u <= -self.support {
             0.0
         } else if u >= self.support {
             self.integral()
         } else {
-            let t = (u + self.support) * self.inverse_table_spacing;
-            let node = (t as usize).min(TABLE_INTERVALS - 1);
-            let s = t - node as f64;
-            let n = &self.antiderivative_table[2 * node..2 * node + 4];
-            let s2 = s * s;
-            let s3 = s2 * s;
-            (2.0 * s3 - 3.0 * s2 + 1.0) * n[0]
-                + (s3 - 2.0 * s2 + s) * n[1]
-                + (3.0 * s2 - 2.0 * s3) * n[2]
-                + (s3 - s2) * n[3]
-        }
-    }
-
-    /// Calls `visit(k, y_k − centre, φ(y_k − centre))` for every grid point k inside the
-    /// support around `centre`. The Gaussian is advanced by the recurrence
-    /// `φ_{k+1} = φ_k r_k`, `r_{k+1} = r_k e^{−2h²/(2w²)}` and re-seeded exactly every
-    /// [`RESEED_INTERVAL`] points: rounding grows as n²ε, so it stays below 64²·ε ≈ 1e-12
-    /// relative, at two exponentials per 64 points instead of one per point.
-    #[inline]
-    pub fn for_each_on_grid(
-        &self,
-        grid: &Grid,
-        centre: f64,
-        mut visit: impl FnMut(usize, f64, f64),
-    ) {
-        let h = grid.spacing;
-        let ratio_step = (-2.0 * h * h * self.inv_two_var).exp();
-        let (mut value, mut ratio) = (0.0, 0.0);
-        for (n, k) in grid
-            .range(centre - self.support, centre + self.support)
-            .enumerate()
-        {
-            let offset = grid.y(k) - centre;
-            if n % RESEED_INTERVAL == 0 {
-                value = self.norm * (-offset * offset * self.inv_two_var).exp();
-                ratio = (-(2.0 * offset * h + h * h) * self.inv_two_var).exp();
-            }
-            if offset.abs() < self.support {
-                visit(k, offset, value);
-            }
-            value *= ratio;
-            ratio *= ratio_step;
+            self.smooth_antiderivative(u)
         }
     }
 
     /// Line integral `∫_0^1 φ(y − (a + s (b − a))) ds` of the kernel along the straight path
     /// from height `a` to height `b`, evaluated at `y`. Closed form `(Φ(y−a) − Φ(y−b))/(b−a)`;
-    /// a path (nearly) parallel to the grid planes gives `φ(y − a)` (its y never changes), and
-    /// the difference of antiderivatives would lose all its digits there.
-    #[inline]
+    /// a path (nearly) parallel to the grid planes gives `φ` at its middle (its y barely
+    /// changes), where the difference of antiderivatives would lose all its digits.
     pub fn path_integral(&self, y: f64, a: f64, b: f64) -> f64 {
         let rise = b - a;
-        self.path_weight(y - a, rise, 1.0 / rise, self.antiderivative(y - a))
+        if self.is_level(rise) {
+            // Midpoint value: error O((rise/w)²) ≈ 1e-8 relative.
+            self.value(y - a - 0.5 * rise)
+        } else {
+            (self.antiderivative(y - a) - self.antiderivative(y - b)) / rise
+        }
     }
 
-    /// [`Kernel::path_integral`] from the offset `from_start = y − a`, the path's `rise =
-    /// b − a` and its inverse, and `Φ(y − a)` (shared by the branches that start at one
-    /// contact point, so that a grid point costs one table lookup per branch end).
+    /// Whether a path of this rise is level for the kernel: below 1e-4 w, where the closed
+    /// form's difference of antiderivatives keeps fewer digits than the midpoint value.
     #[inline]
-    pub fn path_weight(
-        &self,
-        from_start: f64,
-        rise: f64,
-        inverse_rise: f64,
-        antiderivative_at_start: f64,
-    ) -> f64 {
-        if rise.abs() < 1e-4 * self.width {
-            // Midpoint value: error O((rise/w)²) ≈ 1e-8 relative.
-            self.value(from_start - 0.5 * rise)
-        } else {
-            (antiderivative_at_start - self.antiderivative(from_start - rise)) * inverse_rise
-        }
+    pub fn is_level(&self, rise: f64) -> bool {
+        rise.abs() < 1e-4 * self.width
     }
 
     /// `∫ φ = 1/A`, the antiderivative above the support.
@@ -245,40 +177,6 @@ mod tests {
         }
         assert_eq!(k.antiderivative(-1.0), 0.0);
         assert!((k.antiderivative(1.0) - 1.0).abs() < 1e-12);
-    }
-
-    #[test]
-    fn tabulated_antiderivative_matches_erf() {
-        let k = Kernel::new(0.013, 3.0, 2.0);
-        let mut worst: f64 = 0.0;
-        for n in 0..10_000 {
-            let u = -k.support + (n as f64 + 0.37) * 2.0 * k.support / 10_000.0;
-            let exact = (libm::erf(u / (SQRT_2 * k.width)) + k.erf_c) * k.cdf_norm;
-            worst = worst.max((k.antiderivative(u) - exact).abs());
-        }
-        // Relative to the total 1/A = 0.5: the Hermite bound is ~4e-13.
-        assert!(worst < 1e-12 * 0.5, "worst error {worst}");
-    }
-
-    #[test]
-    fn grid_recurrence_matches_direct_evaluation() {
-        let grid = Grid {
-            y_min: -1.0,
-            spacing: 1e-4,
-            count: 20_001,
-        };
-        let k = Kernel::new(0.1, 3.0, 1.0);
-        let mut visited = 0;
-        k.for_each_on_grid(&grid, 0.123_456, |index, offset, value| {
-            assert!((offset - (grid.y(index) - 0.123_456)).abs() < 1e-15);
-            assert!(
-                (value - k.value(offset)).abs() <= 1e-12 * k.value(0.0),
-                "k {index}"
-            );
-            visited += 1;
-        });
-        // 2 c w / h points, give or take the ends.
-        assert!((visited as i64 - 6000).abs() <= 1, "{visited}");
     }
 
     #[test]

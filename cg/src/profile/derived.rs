@@ -23,13 +23,15 @@ pub(super) fn time_averages(
     let total = &*total;
     acc.kernels
         .iter()
-        .zip(&acc.grids)
         .zip(sums)
-        .map(|((kernel, grid), sums)| WidthProfile {
-            width: kernel.width,
-            grid: *grid,
-            kernel_second_moment: kernel.second_moment(),
-            rows: rows(kernel, grid, &sums, total, per_frame),
+        .map(|(on_grid, sums)| {
+            let (kernel, grid) = (&on_grid.kernel, &on_grid.grid);
+            WidthProfile {
+                width: kernel.width,
+                grid: *grid,
+                kernel_second_moment: kernel.second_moment(),
+                rows: rows(kernel, grid, &sums, total, per_frame),
+            }
         })
         .collect()
 }

@@ -1,7 +1,7 @@
 //! The profile run, in the stages MercuryCG separates: `sources` give the frames
 //! (trajectory files or frames in memory, particle and contact frames paired by step),
 //! `runs` sorts files into runs and hashes them, `passes` sums the field set over the
-//! frames (rayon over frames, one set of sums per thread), `derived` turns the time
+//! frames (read one pair ahead, the widths summed in parallel), `derived` turns the time
 //! averages into the fields of model.md §5–6, and `progress` shows how far it got.
 
 mod derived;
@@ -22,6 +22,7 @@ pub use sources::FramePair;
 
 use crate::accumulate::Accumulator;
 use crate::error::CgError;
+use crate::grid_kernel::GridKernel;
 use crate::header::SceneInfo;
 use crate::kernel::Kernel;
 use crate::mass::mass_elements;
@@ -99,8 +100,8 @@ impl Profiler {
         Ok(profiles)
     }
 
-    /// Both passes over the frames of all sources, then the averaged fields, on as many
-    /// threads as the memory budget holds the sums of (see [`memory`]).
+    /// Both passes over the frames of all sources, then the averaged fields, once the
+    /// sums are known to fit the memory budget (see [`memory`]).
     fn process(
         &self,
         header: &RunHeader,
@@ -111,23 +112,9 @@ impl Profiler {
         let params = &self.params;
         let grids = resolve_grids(params, scene, notes)?;
         let per_frame = params.kinetic == KineticDefinition::PerFrame;
-        let available = rayon::current_num_threads();
-        let plan = memory::plan(&grids, per_frame, available)?;
-        if plan.threads < available {
-            notes.push(format!(
-                "the frames were summed on {} of {available} threads: the sums of {} widths on more would pass the memory budget of {} MB (about {} MB on these)",
-                plan.threads,
-                grids.len(),
-                memory::mb(plan.budget),
-                memory::mb(plan.estimate)
-            ));
-        }
+        memory::check(&grids, per_frame)?;
         let acc = accumulator(params, scene, grids);
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(plan.threads)
-            .build()
-            .map_err(|e| CgError::input("(threads)", e.to_string()))?;
-        let (total, widths) = pool.install(|| self.passes(&acc, sources, per_frame, notes))?;
+        let (total, widths) = self.passes(&acc, sources, per_frame, notes)?;
         Ok(self.profiles(header, scene, &total, widths, notes))
     }
 
@@ -153,7 +140,7 @@ impl Profiler {
         if total.frames == 0 {
             return Err(passes::empty_window(sources, window));
         }
-        passes::note_missing(&total, sources, passes::grid_span(&acc.grids), notes);
+        passes::note_missing(&total, sources, passes::grid_span(acc.grids()), notes);
         let mut widths = derived::time_averages(acc, &mut total, per_frame);
         if params.direct_pass {
             bar.set_message("pass 2");
@@ -213,9 +200,11 @@ fn accumulator(params: &Params, scene: &SceneInfo, grids: Vec<Grid>) -> Accumula
         kernels: params
             .widths
             .iter()
-            .map(|&w| Kernel::new(w, params.cutoff_factor, scene.area))
+            .zip(grids)
+            .map(|(&w, grid)| {
+                GridKernel::new(Kernel::new(w, params.cutoff_factor, scene.area), grid)
+            })
             .collect(),
-        grids,
         elements: mass_elements(params.mass_model),
         fixed: params.fixed,
         orientation_bins: params.orientation_bins,

@@ -1,20 +1,20 @@
-//! The two passes over the frames (rayon over the frames of each source, one set of sums per
-//! thread): pass one sums every field but T^k_direct; pass two, given pass one's velocity,
-//! the fluctuations about it at each particle centre.
-
-use chute_formats::{ParticleFrame, TimeWindow};
-use glam::DVec3;
-use indicatif::ProgressBar;
-use rayon::prelude::*;
+//! The two passes over the frames: pass one sums every field but T^k_direct; pass two, given
+//! pass one's velocity, the fluctuations about it at each particle centre. The frames are
+//! read and decoded on a thread of their own, one frame pair ahead, while the widths of the
+//! frame before are summed in parallel (see `accumulate`): one set of sums in all, and at
+//! most three frame pairs held (one decoding, one queued, one summed).
 
 use super::results::WidthProfile;
-use super::sources::{FramePair, FrameSource};
+use super::sources::{FramePair, FrameSource, PairStream};
 use crate::accumulate::Accumulator;
 use crate::error::CgError;
 use crate::field_set::{add_into, DirectSums, FieldSums};
 use crate::params::Grid;
+use chute_formats::{ParticleFrame, TimeWindow};
+use glam::DVec3;
+use indicatif::ProgressBar;
 
-/// Per-thread sums of pass one.
+/// The sums of pass one.
 pub(super) struct PassOneSums {
     /// The field sums of every width.
     pub sums: Vec<Vec<FieldSums>>,
@@ -80,29 +80,14 @@ impl PassOneSums {
         self.frames += 1;
         Ok(())
     }
-
-    /// The sums of two threads together.
-    fn merge(mut self, other: PassOneSums) -> PassOneSums {
-        add_into(&mut self.sums, &other.sums);
-        for (a, b) in self.histogram.iter_mut().zip(&other.histogram) {
-            *a += b;
-        }
-        self.frames += other.frames;
-        self.contact_frames += other.contact_frames;
-        self.outside += other.outside;
-        self.centres += other.centres;
-        self
-    }
 }
 
 /// Lowest and highest grid point over all widths.
-pub(super) fn grid_span(grids: &[Grid]) -> (f64, f64) {
-    grids
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), g| {
-            let top = g.y_min + g.spacing * g.count.saturating_sub(1) as f64;
-            (lo.min(g.y_min), hi.max(top))
-        })
+pub(super) fn grid_span<'a>(grids: impl Iterator<Item = &'a Grid>) -> (f64, f64) {
+    grids.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), g| {
+        let top = g.y_min + g.spacing * g.count.saturating_sub(1) as f64;
+        (lo.min(g.y_min), hi.max(top))
+    })
 }
 
 /// Number of particle centres of `frame` outside `span` in y.
@@ -123,31 +108,38 @@ pub(super) fn pass_one(
     per_frame: bool,
     bar: &ProgressBar,
 ) -> Result<PassOneSums, CgError> {
-    let span = grid_span(&acc.grids);
-    // Merged without zero identities: the sums are kept once per thread and no more (at
-    // 1,000 widths each copy is hundreds of megabytes).
-    let mut total: Option<PassOneSums> = None;
+    let span = grid_span(acc.grids());
+    let mut total = PassOneSums::new(acc, per_frame);
     for source in sources {
         let name = source.name();
-        let stream = source.pairs(window, stride, true)?;
-        let part = stream
-            .par_bridge()
-            .try_fold(
-                || PassOneSums::new(acc, per_frame),
-                |mut sums, pair| -> Result<PassOneSums, CgError> {
-                    sums.add_pair(acc, &pair?, &name, span, per_frame)?;
-                    bar.inc(1);
-                    Ok(sums)
-                },
-            )
-            .try_reduce_with(|a, b| Ok(a.merge(b)))
-            .transpose()?;
-        total = match (total, part) {
-            (Some(t), Some(p)) => Some(t.merge(p)),
-            (t, p) => t.or(p),
-        };
+        read_ahead(source.pairs(window, stride, true)?, |pair| {
+            total.add_pair(acc, &pair, &name, span, per_frame)?;
+            bar.inc(1);
+            Ok(())
+        })?;
     }
-    Ok(total.unwrap_or_else(|| PassOneSums::new(acc, false)))
+    Ok(total)
+}
+
+/// Calls `sum` on each frame pair of `stream` in order, the next pair read and decoded on
+/// another thread meanwhile; stops at the first error of either.
+fn read_ahead(
+    stream: PairStream<'_>,
+    mut sum: impl FnMut(FramePair) -> Result<(), CgError>,
+) -> Result<(), CgError> {
+    std::thread::scope(|scope| {
+        let (sender, receiver) = std::sync::mpsc::sync_channel(1);
+        scope.spawn(move || {
+            for pair in stream {
+                // The summing side stopped (an error): nothing more is wanted.
+                if sender.send(pair).is_err() {
+                    break;
+                }
+            }
+        });
+        // Returning drops the receiver, which stops the reader.
+        receiver.into_iter().try_for_each(|pair| sum(pair?))
+    })
 }
 
 /// The error of a time window that holds no particle frame, naming every file's range.
@@ -217,32 +209,17 @@ pub(super) fn pass_two(
                 .collect()
         })
         .collect();
-    let zero = || (acc.zero_direct_sums(), 0u64);
-    let mut direct: Option<(DirectSums, u64)> = None;
+    let mut sums = acc.zero_direct_sums();
+    let mut frames = 0u64;
     for source in sources {
         let name = source.name();
-        let stream = source.pairs(window, stride, false)?;
-        let part = stream
-            .par_bridge()
-            .try_fold(zero, |(mut sums, frames), pair| -> Result<_, CgError> {
-                let pair = pair?;
-                acc.check_frame(&pair.particles, &name)?;
-                acc.add_direct_kinetic_stress(&pair.particles, &velocity, &mut sums);
-                bar.inc(1);
-                Ok((sums, frames + 1))
-            })
-            .try_reduce_with(|a, b| Ok(add_direct(a, b)))
-            .transpose()?;
-        direct = match (direct, part) {
-            (Some(d), Some(p)) => Some(add_direct(d, p)),
-            (d, p) => d.or(p),
-        };
+        read_ahead(source.pairs(window, stride, false)?, |pair| {
+            acc.check_frame(&pair.particles, &name)?;
+            acc.add_direct_kinetic_stress(&pair.particles, &velocity, &mut sums);
+            frames += 1;
+            bar.inc(1);
+            Ok(())
+        })?;
     }
-    Ok(direct.unwrap_or_else(zero))
-}
-
-/// The direct sums and frame counts of two threads together.
-fn add_direct((mut a, n): (DirectSums, u64), (b, m): (DirectSums, u64)) -> (DirectSums, u64) {
-    add_into(&mut a, &b);
-    (a, n + m)
+    Ok((sums, frames))
 }
