@@ -1,115 +1,127 @@
-//! Throughput of the coarse-graining on a paper-size frame (38,000 rods, 150,000 contacts):
-//! particle-frames/s and contact-frames/s for 1 and 6 widths, and the share of a profile
-//! run spent reading and decoding the file. Prints figures; run with
-//! `cargo bench -p chute-cg --bench throughput` (CHUTE_CG_BENCH_FRAMES sets the file's
-//! frame count, default 6).
+//! Throughput of the coarse-graining on paper-size frames (37,632 rods of ζ = 3, and as many
+//! near-spheres of ζ = 1.01, 150,000 contacts each): where the time of one frame pair goes
+//! (particles, contacts and the T^k_direct pass, width by width, on one thread), the same
+//! for 1, 6 and 20 widths together, and whole profile runs against the time of reading the
+//! file. Prints medians; run with `cargo bench -p chute-cg --bench throughput`
+//! (CHUTE_CG_BENCH_FRAMES sets the file's frame count, default 6; CHUTE_CG_BENCH_REPEATS
+//! the timed repeats, default 5; CHUTE_CG_BENCH_BEDS=rods or spheres one bed only).
 
 use std::time::Instant;
 
 use chute_cg::accumulate::Accumulator;
+use chute_cg::grid_kernel::GridKernel;
 use chute_cg::mass::mass_elements;
 use chute_cg::synthetic::SyntheticBed;
-use chute_cg::{FixedConvention, Grid, GridSpec, Kernel, Params, Profiler, SceneInfo};
+use chute_cg::{FixedConvention, FramePair, Grid, GridSpec, Kernel, Params, Profiler, SceneInfo};
 use chute_formats::{TimeWindow, TrajectoryReader, TrajectoryWriter, WriterOptions};
+use glam::DVec3;
 
-/// Seconds per call of `f`, best of `repeats` after one warm-up call.
-fn best_seconds(repeats: usize, mut f: impl FnMut()) -> f64 {
+/// Median seconds per call of `f` over `repeats` calls after one warm-up call.
+fn median_seconds(repeats: usize, mut f: impl FnMut()) -> f64 {
     f();
-    (0..repeats)
+    let mut times: Vec<f64> = (0..repeats.max(1))
         .map(|_| {
             let start = Instant::now();
             f();
             start.elapsed().as_secs_f64()
         })
-        .fold(f64::INFINITY, f64::min)
+        .collect();
+    times.sort_by(f64::total_cmp);
+    times[times.len() / 2]
 }
 
-fn main() {
-    let bed = SyntheticBed::PAPER;
-    let header = bed.header();
-    let scene = SceneInfo::from_header(&header, "synthetic").expect("scene");
-    let pair = bed.frame(0, 1);
-    let contacts = pair.contacts.clone().expect("contacts");
-    println!(
-        "paper-size frame: {} rods (ζ = {}), {} contacts; {} threads",
-        bed.particles,
-        bed.aspect_ratio,
-        bed.contacts,
-        rayon::current_num_threads()
-    );
-
-    let particle_bytes = chute_formats::encode_particles(&pair.particles).expect("encode");
-    let contact_bytes = chute_formats::encode_contacts(&contacts).expect("encode");
-    let decode_particles = best_seconds(5, || {
-        std::hint::black_box(chute_formats::decode_particles(&particle_bytes).expect("decode"));
-    });
-    let decode_contacts = best_seconds(5, || {
-        std::hint::black_box(chute_formats::decode_contacts(&contact_bytes).expect("decode"));
-    });
-    println!(
-        "decode (bincode, one thread): particle frame {:.2} ms ({:.1} MB), contact frame {:.2} ms ({:.1} MB)",
-        decode_particles * 1e3,
-        particle_bytes.len() as f64 / 1e6,
-        decode_contacts * 1e3,
-        contact_bytes.len() as f64 / 1e6
-    );
-
-    let width_sets: [(&str, Vec<f64>); 2] = [
-        ("1 width ", vec![0.01]),
-        ("6 widths", vec![0.002, 0.005, 0.01, 0.02, 0.05, 0.1]),
-    ];
-    for (label, widths) in &width_sets {
-        // Default grids (spacing w/2 per width) and one common grid of spacing w_min/2.
-        let smallest = widths.iter().cloned().fold(f64::INFINITY, f64::min);
-        let common = GridSpec {
-            spacing: Some(0.5 * smallest),
-            ..GridSpec::default()
-        };
-        for (grid_label, spec) in [
-            ("grid w/2 per width", GridSpec::default()),
-            ("common grid w_min/2", common),
-        ] {
-            let acc = Accumulator {
-                scene: scene.clone(),
-                kernels: widths
-                    .iter()
-                    .map(|&w| Kernel::new(w, 3.0, scene.area))
-                    .collect(),
-                grids: widths
-                    .iter()
-                    .map(|&w| Grid::resolve(&spec, 0.0, 4.0, w).expect("grid"))
-                    .collect(),
-                elements: mass_elements(chute_cg::MassModel::Point),
-                fixed: FixedConvention::FlowingCentre,
-                orientation_bins: 36,
-            };
-            let mut sums = acc.zero_sums();
-            let mut histogram = vec![0.0; 36];
-            let particles = best_seconds(3, || {
-                acc.add_particles(&pair.particles, &mut sums, &mut histogram)
-            });
-            let contact = best_seconds(3, || {
-                acc.add_contacts(&pair.particles, &contacts, &mut sums, "bench")
-                    .expect("contacts")
-            });
-            println!(
-                "{label}, {grid_label} (one thread): {:.2} particle-frames/s ({:.1} ms), {:.2} contact-frames/s ({:.1} ms)",
-                1.0 / particles,
-                particles * 1e3,
-                1.0 / contact,
-                contact * 1e3
-            );
-        }
-    }
-
-    let frames: u64 = std::env::var("CHUTE_CG_BENCH_FRAMES")
+fn env_or(name: &str, default: usize) -> usize {
+    std::env::var(name)
         .ok()
         .and_then(|v| v.parse().ok())
-        .unwrap_or(6);
-    let dir = tempfile::tempdir().expect("temp dir");
-    let path = dir.path().join("bench.mcap");
+        .unwrap_or(default)
+}
+
+/// The width sets: 1, the 6 (0.002 … 0.1) and 20 spaced geometrically over the same
+/// range.
+fn width_sets() -> Vec<(&'static str, Vec<f64>)> {
+    let twenty = (0..20)
+        .map(|k| {
+            let w = 0.002 * 50f64.powf(k as f64 / 19.0);
+            (w * 1e6).round() / 1e6
+        })
+        .collect();
+    vec![
+        ("1 width  ", vec![0.01]),
+        ("6 widths ", vec![0.002, 0.005, 0.01, 0.02, 0.05, 0.1]),
+        ("20 widths", twenty),
+    ]
+}
+
+/// The accumulator of `widths` on the scene's default grids (spacing w/2).
+fn accumulator(scene: &SceneInfo, widths: &[f64]) -> Accumulator {
+    Accumulator {
+        scene: scene.clone(),
+        kernels: widths
+            .iter()
+            .map(|&w| {
+                let grid =
+                    Grid::resolve(&GridSpec::default(), 0.0, scene.box_size.y, w).expect("grid");
+                GridKernel::new(Kernel::new(w, 3.0, scene.area), grid)
+            })
+            .collect(),
+        elements: mass_elements(chute_cg::MassModel::Point),
+        fixed: FixedConvention::FlowingCentre,
+        orientation_bins: 36,
+    }
+}
+
+/// Median milliseconds of the particles, the contacts and the T^k_direct pass of one frame
+/// pair for the widths of `acc`.
+fn parts_ms(acc: &Accumulator, pair: &FramePair, repeats: usize) -> [f64; 3] {
+    let contacts = pair.contacts.as_ref().expect("contacts");
+    let mut sums = acc.zero_sums();
+    let mut histogram = vec![0.0; 36];
+    let particles = median_seconds(repeats, || {
+        acc.add_particles(&pair.particles, &mut sums, &mut histogram)
+    });
+    let contact = median_seconds(repeats, || {
+        acc.add_contacts(&pair.particles, contacts, &mut sums, "bench")
+            .expect("contacts")
+    });
+    // A uniform velocity field: the cost does not depend on its values.
+    let velocity: Vec<Vec<Option<DVec3>>> =
+        acc.grids().map(|g| vec![Some(DVec3::X); g.count]).collect();
+    let mut direct = acc.zero_direct_sums();
+    let direct_pass = median_seconds(repeats, || {
+        acc.add_direct_kinetic_stress(&pair.particles, &velocity, &mut direct)
+    });
+    [particles, contact, direct_pass].map(|t| t * 1e3)
+}
+
+/// Where one frame pair's time goes on one thread: each width alone, then each set.
+fn breakdown(scene: &SceneInfo, pair: &FramePair, repeats: usize) {
+    let one_thread = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .expect("pool");
+    println!("  one thread, ms per frame pair: particles | contacts | T^k_direct pass");
+    one_thread.install(|| {
+        for w in [0.002, 0.005, 0.01, 0.02, 0.05, 0.1] {
+            let [p, c, d] = parts_ms(&accumulator(scene, &[w]), pair, repeats);
+            println!("    w = {w:<5}  {p:8.1} | {c:8.1} | {d:8.1}");
+        }
+    });
+    for (label, widths) in width_sets().iter().skip(1) {
+        let acc = accumulator(scene, widths);
+        let [p, c, d] = one_thread.install(|| parts_ms(&acc, pair, repeats));
+        let [pt, ct, dt] = parts_ms(&acc, pair, repeats);
+        println!(
+            "    {label} {p:8.1} | {c:8.1} | {d:8.1}   ({} threads: {pt:.1} | {ct:.1} | {dt:.1})",
+            rayon::current_num_threads()
+        );
+    }
+}
+
+/// A zstd trajectory of `frames` frame pairs of `bed`.
+fn write_file(bed: &SyntheticBed, frames: u64, path: &std::path::Path) {
     let mut writer =
-        TrajectoryWriter::create(&path, &header, WriterOptions::default()).expect("create");
+        TrajectoryWriter::create(path, &bed.header(), WriterOptions::default()).expect("create");
     for f in 0..frames {
         let pair = bed.frame(f, 1);
         writer.write_particles(&pair.particles).expect("write");
@@ -118,9 +130,12 @@ fn main() {
             .expect("write");
     }
     writer.finish().expect("finish");
-    let size = std::fs::metadata(&path).expect("file").len();
-    let read = best_seconds(1, || {
-        let reader = TrajectoryReader::open(&path).expect("open");
+}
+
+/// Whole profile runs of the file against the time of reading it.
+fn profile_runs(path: &std::path::Path, frames: u64, repeats: usize) {
+    let read = median_seconds(repeats, || {
+        let reader = TrajectoryReader::open(path).expect("open");
         for f in reader.particle_frames(TimeWindow::ALL, 1).expect("frames") {
             std::hint::black_box(f.expect("frame"));
         }
@@ -128,34 +143,67 @@ fn main() {
             std::hint::black_box(c.expect("frame"));
         }
     });
+    let size = std::fs::metadata(path).expect("file").len();
     println!(
-        "file: {frames} frame pairs, {:.1} MB (zstd); read + decompress + decode: {:.1} ms per pair",
+        "  file: {frames} frame pairs, {:.1} MB (zstd); read + decompress + decode: {:.1} ms per pair",
         size as f64 / 1e6,
         read / frames as f64 * 1e3
     );
-    for (label, widths) in &width_sets {
+    for (label, widths) in width_sets() {
         for direct_pass in [false, true] {
             let params = Params {
                 widths: widths.clone(),
                 direct_pass,
                 ..Params::default()
             };
-            let run = best_seconds(1, || {
+            let run = median_seconds(repeats.div_ceil(2), || {
                 std::hint::black_box(
                     Profiler::new(params.clone())
                         .quiet(true)
-                        .run(&[&path])
+                        .run(&[path])
                         .expect("profile"),
                 );
             });
-            // Pass two re-reads the particle frames only.
             println!(
-                "profile {label}{}: {:.2} frame pairs/s ({:.0} ms per pair); reading the file is {:.0}% of it",
-                if direct_pass { " + T^k_direct pass" } else { "" },
-                frames as f64 / run,
+                "  profile {label}{}: {:6.0} ms per pair, {:5.1} × the reading",
+                if direct_pass {
+                    " + T^k_direct"
+                } else {
+                    "             "
+                },
                 run / frames as f64 * 1e3,
-                100.0 * read / run
+                run / read
             );
         }
+    }
+}
+
+fn main() {
+    let frames = env_or("CHUTE_CG_BENCH_FRAMES", 6) as u64;
+    let repeats = env_or("CHUTE_CG_BENCH_REPEATS", 5);
+    let beds = std::env::var("CHUTE_CG_BENCH_BEDS").unwrap_or_default();
+    for (name, bed) in [
+        ("rods", SyntheticBed::PAPER),
+        ("spheres", SyntheticBed::PAPER_SPHERES),
+    ] {
+        if !beds.is_empty() && beds != name {
+            continue;
+        }
+        let header = bed.header();
+        let scene = SceneInfo::from_header(&header, "synthetic").expect("scene");
+        let pair = bed.frame(0, 1);
+        println!(
+            "{} particles of ζ = {} in a box {} high, {} contacts; {} threads, medians of {repeats}",
+            bed.particles,
+            bed.aspect_ratio,
+            scene.box_size.y,
+            bed.contacts,
+            rayon::current_num_threads()
+        );
+        breakdown(&scene, &pair, repeats);
+        let dir = tempfile::tempdir().expect("temp dir");
+        let path = dir.path().join("bench.mcap");
+        write_file(&bed, frames, &path);
+        profile_runs(&path, frames, repeats);
     }
 }

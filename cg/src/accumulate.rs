@@ -15,7 +15,6 @@ use crate::field_set::{DirectSums, FieldSums};
 use crate::grid_kernel::{GridKernel, Window};
 use crate::header::SceneInfo;
 use crate::params::{FixedConvention, Grid};
-use crate::simd;
 use crate::tensor::SYMMETRIC_PAIRS;
 
 /// Particles whose mass elements are worked out together before the widths spread them:
@@ -228,7 +227,7 @@ impl Accumulator {
                 .flat_map_iter(|(index, p)| self.mass_elements(*index, p))
                 .collect();
             self.for_each_width(target, |kernel, sums| {
-                simd::dispatch(|| add_mass_elements(kernel, sums, &elements))
+                add_mass_elements(kernel, sums, &elements)
             });
         }
     }
@@ -337,7 +336,7 @@ impl Accumulator {
                 })
                 .collect::<Result<Vec<_>, CgError>>()?;
             self.for_each_width(target, |kernel, sums| {
-                simd::dispatch(|| add_contact_sources(kernel, sums, &geometry))
+                add_contact_sources(kernel, sums, &geometry)
             });
         }
         Ok(())
@@ -455,9 +454,7 @@ impl Accumulator {
                 .zip(velocity.par_iter())
                 .with_max_len(1)
                 .for_each(|((kernel, sums), field)| {
-                    simd::dispatch(|| {
-                        add_direct_elements(kernel, sums, field, &centres, &elements, per_particle)
-                    })
+                    add_direct_elements(kernel, sums, field, &centres, &elements, per_particle)
                 });
         }
     }
@@ -507,18 +504,10 @@ fn add_mass_elements(kernel: &GridKernel, sums: &mut [FieldSums], elements: &[Ma
             point.density += mphi;
             point.volume_fraction += e.volume * phi;
             point.density_gradient += mdphi;
-            for (sum, va) in point.momentum.iter_mut().zip(e.velocity) {
-                *sum += mphi * va;
-            }
-            for (sum, va) in point.momentum_gradient.iter_mut().zip(e.velocity) {
-                *sum += mdphi * va;
-            }
-            for (sum, f) in point.momentum_flux.iter_mut().zip(e.flux) {
-                *sum += mphi * f;
-            }
-            for (sum, q) in point.order_density.iter_mut().zip(e.order) {
-                *sum += mphi * q;
-            }
+            add_scaled(&mut point.momentum, &e.velocity, mphi);
+            add_scaled(&mut point.momentum_gradient, &e.velocity, mdphi);
+            add_scaled(&mut point.momentum_flux, &e.flux, mphi);
+            add_scaled(&mut point.order_density, &e.order, mphi);
             // y − y_i = (y − y_q) + (y_q − y_i).
             let from_centre = offset + e.from_centre;
             point.second_moment += mphi * from_centre * from_centre;
@@ -551,9 +540,7 @@ fn add_direct_elements(
             kernel.values(e.y, &mut window);
             for n in window.on_grid(points, sums.len()) {
                 let mphi = e.mass * window.values[n];
-                for (s, d) in sums[window.index(n)].iter_mut().zip(&dyad) {
-                    *s += mphi * d;
-                }
+                add_scaled(&mut sums[window.index(n)], &dyad, mphi);
             }
         }
     }
@@ -565,9 +552,9 @@ fn add_direct_elements(
 /// centre; a level branch (see [`crate::Kernel::is_level`]) as `F⊗b φ` at its middle
 /// instead; and the force on the flowing particle `F φ(y − c_y)` into the interaction force
 /// density when the partner is fixed.
-#[inline(always)]
 fn add_contact_sources(kernel: &GridKernel, sums: &mut [FieldSums], contacts: &[ContactGeometry]) {
     let mut window = kernel.window();
+    let mut buffer = StressBuffer::covering(kernel, contacts, sums.len());
     for contact in contacts {
         let mut sources = [(0.0, [0.0; 9]); 3];
         let mut count = 0;
@@ -579,11 +566,7 @@ fn add_contact_sources(kernel: &GridKernel, sums: &mut [FieldSums], contacts: &[
                     &mut window,
                     sums,
                     contact.y + 0.5 * b.rise,
-                    |p, phi| {
-                        for (s, d) in p.contact_stress.iter_mut().zip(&b.dyad) {
-                            *s += d * phi;
-                        }
-                    },
+                    |p, phi| add_scaled(&mut p.contact_stress, &b.dyad, phi),
                 );
             } else {
                 let weight = b.dyad.map(|d| d * b.inverse_rise);
@@ -596,14 +579,80 @@ fn add_contact_sources(kernel: &GridKernel, sums: &mut [FieldSums], contacts: &[
         }
         if count > 0 {
             sources[count] = (contact.y, at_contact);
-            add_antiderivative_sources(kernel, &mut window, sums, &mut sources[..count + 1]);
+            add_antiderivative_sources(
+                kernel,
+                &mut window,
+                sums,
+                &mut buffer,
+                &mut sources[..count + 1],
+            );
         }
         if let Some(force) = contact.fixed_force {
             add_value_source(kernel, &mut window, sums, contact.y, |p, phi| {
-                for (s, f) in p.base_force.iter_mut().zip(force.to_array()) {
-                    *s += f * phi;
-                }
+                add_scaled(&mut p.base_force, &force.to_array(), phi)
             });
+        }
+    }
+    buffer.add_into(sums);
+}
+
+/// σ^c of a chunk of contacts at the grid points it reaches (`lo..lo + len`),
+/// component-major: a source's window is then nine multiply-adds over contiguous points,
+/// which the compiler vectorises (the nine components of one point, 392 bytes from the
+/// next point's, it does not).
+struct StressBuffer {
+    lo: i64,
+    len: usize,
+    columns: Vec<f64>,
+}
+
+impl StressBuffer {
+    /// The buffer of the grid points the windows of `contacts` and their branch ends reach.
+    fn covering(kernel: &GridKernel, contacts: &[ContactGeometry], count: usize) -> StressBuffer {
+        let (low, high) = contacts
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |r, c| {
+                c.branches[..c.branch_count]
+                    .iter()
+                    .fold((r.0.min(c.y), r.1.max(c.y)), |(lo, hi), b| {
+                        (lo.min(c.y + b.rise), hi.max(c.y + b.rise))
+                    })
+            });
+        let lo = kernel.first_index(low).clamp(0, count as i64);
+        let hi = (kernel.first_index(high) + kernel.points() as i64).clamp(lo, count as i64);
+        let len = (hi - lo) as usize;
+        StressBuffer {
+            lo,
+            len,
+            columns: vec![0.0; 9 * len],
+        }
+    }
+
+    /// Adds `weight · values[i]` at grid point `start + i`, then `weight · tail_value` at
+    /// the `tail` points after those.
+    #[inline(always)]
+    fn add(&mut self, start: i64, weight: &[f64; 9], values: &[f64], tail: usize, tail_value: f64) {
+        let at = (start - self.lo) as usize;
+        let len = self.len;
+        for (c, &g) in weight.iter().enumerate() {
+            let column = &mut self.columns[c * len + at..][..values.len() + tail];
+            let (near, far) = column.split_at_mut(values.len());
+            for (sum, v) in near.iter_mut().zip(values) {
+                *sum += g * v;
+            }
+            let constant = g * tail_value;
+            for sum in far {
+                *sum += constant;
+            }
+        }
+    }
+
+    /// Adds the buffer into the sums' σ^c.
+    fn add_into(&self, sums: &mut [FieldSums]) {
+        for (i, point) in sums[self.lo as usize..][..self.len].iter_mut().enumerate() {
+            for (c, sum) in point.contact_stress.iter_mut().enumerate() {
+                *sum += self.columns[c * self.len + i];
+            }
         }
     }
 }
@@ -630,48 +679,43 @@ fn add_value_source(
 /// point over their joint span (a source past its window adding G/A), and the constant
 /// across a gap between spans goes into `contact_stress_step` as a step up where the gap
 /// starts and down where the next span ends, as in the running sum of `derived.rs`.
-#[inline(always)]
 fn add_antiderivative_sources(
     kernel: &GridKernel,
     window: &mut Window,
     sums: &mut [FieldSums],
+    buffer: &mut StressBuffer,
     sources: &mut [(f64, [f64; 9])],
 ) {
     sources.sort_by(|a, b| a.0.total_cmp(&b.0));
     let points = kernel.points() as i64;
     let total = kernel.kernel.integral();
-    let first = |p: f64| {
-        let grid = &kernel.grid;
-        ((p - kernel.kernel.support - grid.y_min) / grid.spacing).ceil() as i64
-    };
     let count = sums.len() as i64;
+    let firsts = [0, 1, 2].map(|s| sources.get(s).map_or(0, |p| kernel.first_index(p.0)));
     // The steps added so far: the last span's step cancels them.
     let mut stepped = [0.0; 9];
     let mut start = 0;
     while start < sources.len() {
         // The span of the sources whose windows overlap, from `start`.
         let mut end_source = start + 1;
-        let mut span_end = first(sources[start].0) + points;
-        while end_source < sources.len() && first(sources[end_source].0) < span_end {
-            span_end = span_end.max(first(sources[end_source].0) + points);
+        let mut span_end = firsts[start] + points;
+        while end_source < sources.len() && firsts[end_source] < span_end {
+            span_end = span_end.max(firsts[end_source] + points);
             end_source += 1;
         }
         let mut constant = [0.0; 9];
-        for (p, weight) in &sources[start..end_source] {
-            kernel.antiderivatives(*p, window);
+        for &(p, weight) in &sources[start..end_source] {
+            kernel.antiderivatives(p, window);
             let lo = window.first.max(0);
-            for k in lo..span_end.min(count) {
-                let n = (k - window.first) as usize;
-                let phi = if n < points as usize {
-                    window.values[n]
-                } else {
-                    total
-                };
-                for (s, g) in sums[k as usize].contact_stress.iter_mut().zip(weight) {
-                    *s += g * phi;
-                }
+            let hi = span_end.min(count);
+            if lo < hi {
+                // Window points on the grid, then the span's points past the window.
+                let near_end = hi.min(window.first + points);
+                let values = &window.values[(lo - window.first) as usize..]
+                    [..(near_end - lo).max(0) as usize];
+                let tail = (hi - near_end.max(lo)) as usize;
+                buffer.add(lo, &weight, values, tail, total);
             }
-            for (c, g) in constant.iter_mut().zip(weight) {
+            for (c, g) in constant.iter_mut().zip(&weight) {
                 *c += g;
             }
         }
@@ -690,6 +734,15 @@ fn add_antiderivative_sources(
         }
         start = end_source;
     }
+}
+
+/// `target += weight · factor`, component by component: both read whole into locals and
+/// `target` written whole, which the compiler turns into vector loads, adds and stores (it
+/// cannot prove the two apart after inlining).
+#[inline(always)]
+fn add_scaled<const N: usize>(target: &mut [f64; N], weight: &[f64; N], factor: f64) {
+    let (before, weight) = (*target, *weight);
+    *target = std::array::from_fn(|i| before[i] + weight[i] * factor);
 }
 
 /// (3u⊗u − I)/2 of a rod axis u (symmetric), whose mass-weighted mean is the order tensor.

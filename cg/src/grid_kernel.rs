@@ -22,9 +22,10 @@ const PIECE_SPAN_IN_WIDTHS: f64 = 0.5;
 /// Slack of the fitted interval beyond `[−c w, −c w + h]`, in units of h: the window's
 /// first offset is computed with rounding.
 const SLACK: f64 = 1e-3;
-/// Tolerated deviation of the polynomials from exp and erf, relative to φ(0) and 1/A:
-/// ten times the rounding of the Horner scheme itself.
-const TOLERANCE: f64 = 2e-14;
+/// Tolerated deviation of the polynomials from exp and erf, relative to φ(0) and 1/A: a
+/// quarter of what the cubic-Hermite table of Φ they replace allowed (4e-13), at a degree
+/// of about 10 on the default grids.
+const TOLERANCE: f64 = 1e-13;
 
 /// Bytes of the polynomial tables of a kernel on a grid of spacing w/2 and cutoff c ≤ 3, at
 /// the largest degree: 16 window points, two functions (a bound for the memory estimate).
@@ -56,7 +57,7 @@ pub struct GridKernel {
     start: f64,
     piece_length: f64,
     /// Coefficients in `x ∈ [−1, 1]` over each piece, laid out
-    /// `[piece][function][degree][point]`.
+    /// `[piece][function][point / 4][degree][point % 4]` (see `horner`).
     coefficients: Vec<f64>,
 }
 
@@ -74,7 +75,7 @@ pub struct Window {
 
 impl Window {
     /// The point range `n` of the window that lies on a grid of `count` points.
-    #[inline]
+    #[inline(always)]
     pub fn on_grid(&self, points: usize, count: usize) -> std::ops::Range<usize> {
         let lo = (-self.first).clamp(0, points as i64) as usize;
         let hi = (count as i64 - self.first).clamp(lo as i64, points as i64) as usize;
@@ -82,7 +83,7 @@ impl Window {
     }
 
     /// The grid index of window point `n` (on the grid: see [`Window::on_grid`]).
-    #[inline]
+    #[inline(always)]
     pub fn index(&self, n: usize) -> usize {
         (self.first + n as i64) as usize
     }
@@ -113,8 +114,14 @@ impl GridKernel {
     }
 
     /// Points per window.
+    #[inline(always)]
     pub fn points(&self) -> usize {
         self.points
+    }
+
+    /// Degree of the polynomials.
+    pub fn degree(&self) -> usize {
+        self.degree
     }
 
     /// Bytes of the polynomial tables (the memory of a width besides its grid points).
@@ -133,7 +140,7 @@ impl GridKernel {
 
     /// Fills `window` with φ(y_k − p) of a source at `centre`: zero outside the open
     /// support, as [`Kernel::value`].
-    #[inline]
+    #[inline(always)]
     pub fn values(&self, centre: f64, window: &mut Window) {
         self.evaluate(centre, Function::Value, window);
         let support = self.kernel.support;
@@ -144,7 +151,7 @@ impl GridKernel {
 
     /// Fills `window` with Φ(y_k − p) of a source at `centre`: 0 below the support and 1/A
     /// above it, as [`Kernel::antiderivative`].
-    #[inline]
+    #[inline(always)]
     pub fn antiderivatives(&self, centre: f64, window: &mut Window) {
         self.evaluate(centre, Function::Antiderivative, window);
         let (support, total) = (self.kernel.support, self.kernel.integral());
@@ -159,11 +166,18 @@ impl GridKernel {
         }
     }
 
+    /// The grid index (on the grid or not) of the first point of the window around
+    /// `centre`: the lowest at or above `centre − c w`.
+    #[inline(always)]
+    pub fn first_index(&self, centre: f64) -> i64 {
+        ((centre - self.kernel.support - self.grid.y_min) / self.grid.spacing).ceil() as i64
+    }
+
     /// The smooth `function` at the window's points and their exact offsets.
-    #[inline]
+    #[inline(always)]
     fn evaluate(&self, centre: f64, function: Function, window: &mut Window) {
         let grid = &self.grid;
-        let first = ((centre - self.kernel.support - grid.y_min) / grid.spacing).ceil();
+        let first = self.first_index(centre) as f64;
         let first_offset = grid.y_min + first * grid.spacing - centre;
         window.first = first as i64;
         for (n, u) in window.offsets.iter_mut().enumerate() {
@@ -175,7 +189,7 @@ impl GridKernel {
         let x = 2.0 * (t - piece as f64) - 1.0;
         let block = (self.degree + 1) * self.stride;
         let table = &self.coefficients[(2 * piece + function as usize) * block..][..block];
-        horner(table, self.stride, x, &mut window.values);
+        horner(table, self.degree, x, &mut window.values);
     }
 
     /// Fits the polynomials of every piece, point and function at the lowest degree that
@@ -217,14 +231,14 @@ impl GridKernel {
         for n in 0..self.points {
             let monomial = chebyshev_interpolant(degree, |x| f(offset(x, n)));
             for (d, c) in monomial.iter().enumerate() {
-                block[d * stride + n] = *c;
+                block[(n / 4 * (degree + 1) + d) * 4 + n % 4] = *c;
             }
         }
         let mut worst: f64 = 0.0;
         let mut values = vec![0.0; stride];
         for j in 0..=4 * degree {
             let x = -1.0 + 2.0 * j as f64 / (4 * degree) as f64;
-            horner(&block, stride, x, &mut values);
+            horner(&block, degree, x, &mut values);
             for (n, v) in values.iter().take(self.points).enumerate() {
                 worst = worst.max((v - f(offset(x, n))).abs() / scale);
             }
@@ -235,15 +249,24 @@ impl GridKernel {
     }
 }
 
-/// `Σ_d table[d][n] x^d` for every n, by Horner's scheme over rows of length `stride`.
-#[inline]
-fn horner(table: &[f64], stride: usize, x: f64, out: &mut [f64]) {
-    let degree = table.len() / stride - 1;
-    out.copy_from_slice(&table[degree * stride..][..stride]);
-    for d in (0..degree).rev() {
-        for (o, c) in out.iter_mut().zip(&table[d * stride..][..stride]) {
-            *o = *o * x + c;
+/// `Σ_d c_d[n] x^d` for every point n, by Horner's scheme, four points at a time from a
+/// `table` laid out `[point / 4][degree][point % 4]`: each group's coefficients are
+/// contiguous and its sum stays in one vector register.
+#[inline(always)]
+fn horner(table: &[f64], degree: usize, x: f64, out: &mut [f64]) {
+    for (group, out) in table
+        .chunks_exact(4 * (degree + 1))
+        .zip(out.chunks_exact_mut(4))
+    {
+        let mut columns = group
+            .chunks_exact(4)
+            .rev()
+            .map(|c| -> [f64; 4] { [c[0], c[1], c[2], c[3]] });
+        let mut sum = columns.next().unwrap_or([0.0; 4]);
+        for c in columns {
+            sum = std::array::from_fn(|i| sum[i] * x + c[i]);
         }
+        out.copy_from_slice(&sum);
     }
 }
 
@@ -331,7 +354,7 @@ mod tests {
                 worst = (worst.0.max(v), worst.1.max(a));
             }
             // The fitting tolerance, plus rounding of the offsets (ε y / w ≈ 1e-14).
-            assert!(worst.0 < 5e-14 && worst.1 < 5e-14, "h {h} c {c}: {worst:?}");
+            assert!(worst.0 < 2e-13 && worst.1 < 2e-13, "h {h} c {c}: {worst:?}");
         }
     }
 

@@ -29,7 +29,6 @@ pub mod params;
 pub mod plateau;
 pub mod plot;
 pub mod profile;
-mod simd;
 pub mod snapshot;
 pub mod synthetic;
 pub mod tensor;

@@ -24,13 +24,20 @@ pub struct SyntheticBed {
 }
 
 impl SyntheticBed {
-    /// The paper's largest system: 37,632 rods of ζ = 3 (rounded up to 38,000) with
-    /// 150,000 contacts per frame.
+    /// The paper's largest system: 37,632 rods of ζ = 3 with 150,000 contacts per frame.
     pub const PAPER: SyntheticBed = SyntheticBed {
-        particles: 38_000,
+        particles: 37_632,
         contacts: 150_000,
         aspect_ratio: 3.0,
         inclination_deg: 24.0,
+    };
+
+    /// The paper's largest count as near-spheres (ζ = 1.01): 37,632 of them, with 150,000
+    /// contacts per frame, in a box tall enough for their bed (the paper itself has 5,664 of
+    /// this shape, at the same flowing mass).
+    pub const PAPER_SPHERES: SyntheticBed = SyntheticBed {
+        aspect_ratio: 1.01,
+        ..SyntheticBed::PAPER
     };
 
     fn radius(&self) -> f64 {
@@ -46,7 +53,13 @@ impl SyntheticBed {
         self.particles as f64 * volume / (4.0 * 0.55)
     }
 
-    /// Header of the bed: the paper's box (16 l × 32 l × 16 l), ρ_p = 2500, g = 1.
+    /// Box height: the paper's 32 l, or a quarter more than the bed where that is deeper.
+    fn box_height(&self) -> f64 {
+        4.0f64.max(1.25 * (self.depth() + 0.125))
+    }
+
+    /// Header of the bed: the paper's box (16 l × 32 l × 16 l, taller for a deeper bed),
+    /// ρ_p = 2500, g = 1.
     pub fn header(&self) -> RunHeader {
         let r = self.radius();
         let core = 0.125 - 2.0 * r;
@@ -76,7 +89,7 @@ impl SyntheticBed {
                 time: "s".into(),
                 mass: "kg".into(),
             },
-            box_size: [2.0, 4.0, 2.0],
+            box_size: [2.0, self.box_height(), 2.0],
             periodic: [true, false, true],
             gravity: [theta.sin(), -theta.cos(), 0.0],
             inclination_deg: self.inclination_deg,
@@ -168,10 +181,11 @@ impl SyntheticBed {
                 let p = positions[i];
                 (Partner::Base(b), [p[0], p[1] - r as f32, p[2]])
             } else {
-                // Partners up to ~600 places away in height order: centres up to about one
-                // rod diameter (0.04) apart in y, as in a dense bed.
-                // (at most n/2, so that one of i ± offset is a valid index).
-                let reach = 600f64.min((n / 2) as f64 - 1.0);
+                // Partners up to one diameter's worth of places away in height order:
+                // centres up to about one diameter apart in y, as in a dense bed (600
+                // places for the rods of ζ = 3; at most n/2, so that one of i ± offset is
+                // a valid index).
+                let reach = (n as f64 * 2.0 * r / depth).min((n / 2) as f64 - 1.0);
                 let offset = 1 + (rng.uniform() * reach) as usize;
                 let j = if i + offset < n {
                     i + offset

@@ -115,7 +115,7 @@ fn peak_memory_of_many_widths_stays_within_the_estimate_without_the_table_in_mem
     let table = std::fs::metadata(out.join(output::PROFILES_CSV))
         .unwrap()
         .len();
-    let estimate = chute_cg::profile::memory_estimate(200, points, 2, false);
+    let estimate = chute_cg::profile::memory_estimate(200, points, false);
     eprintln!(
         "{points} grid points: peak {} MB, estimate {} MB, table {} MB",
         run.peak_bytes / 1_000_000,
@@ -131,7 +131,8 @@ fn peak_memory_of_many_widths_stays_within_the_estimate_without_the_table_in_mem
 }
 
 #[test]
-fn a_width_set_beyond_the_memory_budget_is_refused_before_allocating_or_summed_on_fewer_threads() {
+fn a_width_set_beyond_the_memory_budget_is_refused_before_allocating_and_one_within_it_runs_within_it(
+) {
     let dir = tempfile::tempdir().unwrap();
     let path = synthetic_run(dir.path(), 27, 3, 27);
     // An address space of 1 GB: the budget is half of it.
@@ -153,7 +154,7 @@ fn a_width_set_beyond_the_memory_budget_is_refused_before_allocating_or_summed_o
             Some(cap),
         )
     };
-    // 2,000 widths of about 1,000 points: about 1.6 GB even on one thread.
+    // 2,000 widths of about 1,000 points: about 1.5 GB.
     let points = grid_points(0.002, 2000);
     let refused = profile(
         &width_list(0.002, 2000),
@@ -161,8 +162,8 @@ fn a_width_set_beyond_the_memory_budget_is_refused_before_allocating_or_summed_o
     );
     assert!(!refused.success);
     let wanted = format!(
-        "parameter w = 2000 widths: their grids have {points} points in all, whose sums and profiles need about {} MB even on one thread",
-        chute_cg::profile::memory_estimate(2000, points, 1, false).div_ceil(1_000_000)
+        "parameter w = 2000 widths: their grids have {points} points in all, whose sums and profiles need about {} MB",
+        chute_cg::profile::memory_estimate(2000, points, false).div_ceil(1_000_000)
     );
     assert!(
         refused.stderr.contains(&wanted),
@@ -181,21 +182,14 @@ fn a_width_set_beyond_the_memory_budget_is_refused_before_allocating_or_summed_o
         "refused after {} B",
         refused.peak_bytes
     );
-    // 480 widths (about 480,000 points) fit the budget on one thread, not on two.
-    let points = grid_points(0.002, 480);
-    assert!(chute_cg::profile::memory_estimate(480, points, 1, false) < cap / 2);
-    assert!(chute_cg::profile::memory_estimate(200, points, 2, false) > cap / 2);
-    let fewer = profile(
-        &width_list(0.002, 480),
+    // 600 widths (about 600,000 points) fit the budget, whatever the threads: the sums of
+    // each width exist once.
+    let points = grid_points(0.002, 600);
+    assert!(chute_cg::profile::memory_estimate(600, points, false) < cap / 2);
+    let within = profile(
+        &width_list(0.002, 600),
         dir.path().join("b").to_str().unwrap(),
     );
-    assert!(fewer.success, "{}", fewer.stderr);
-    assert!(
-        fewer.stderr.contains(&format!(
-            "the frames were summed on 1 of 2 threads: the sums of 480 widths on more would pass the memory budget of {budget_mb} MB"
-        )),
-        "{}",
-        fewer.stderr
-    );
-    assert!(fewer.peak_bytes < cap / 2, "peak {} B", fewer.peak_bytes);
+    assert!(within.success, "{}", within.stderr);
+    assert!(within.peak_bytes < cap / 2, "peak {} B", within.peak_bytes);
 }
