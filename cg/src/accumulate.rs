@@ -489,18 +489,16 @@ impl Branch {
 }
 
 /// Adds the mass elements' fields to one width's sums: ρ, the solid fraction, P, M and the
-/// order density with φ, ∂ρ and ∂P with the gradient kernel, ρD_y with (y − y_i)² φ.
-#[inline(always)]
+/// order density with φ, ∂ρ and ∂P with the gradient kernel, ρD_y with (y − y_i)² φ (the
+/// Gaussian advanced along the grid by its recurrence: cheaper than a window's polynomials
+/// for the 22 sums a point gets, which dominate).
 fn add_mass_elements(kernel: &GridKernel, sums: &mut [FieldSums], elements: &[MassElement]) {
-    let mut window = kernel.window();
-    let points = kernel.points();
+    let (grid, kernel) = (&kernel.grid, &kernel.kernel);
     for e in elements {
-        kernel.values(e.y, &mut window);
-        for n in window.on_grid(points, sums.len()) {
-            let (phi, offset) = (window.values[n], window.offsets[n]);
-            let point = &mut sums[window.index(n)];
+        kernel.for_each_on_grid(grid, e.y, |k, offset, phi| {
+            let point = &mut sums[k];
             let mphi = e.mass * phi;
-            let mdphi = e.mass * kernel.kernel.gradient_from_value(offset, phi);
+            let mdphi = e.mass * kernel.gradient_from_value(offset, phi);
             point.density += mphi;
             point.volume_fraction += e.volume * phi;
             point.density_gradient += mdphi;
@@ -511,7 +509,7 @@ fn add_mass_elements(kernel: &GridKernel, sums: &mut [FieldSums], elements: &[Ma
             // y − y_i = (y − y_q) + (y_q − y_i).
             let from_centre = offset + e.from_centre;
             point.second_moment += mphi * from_centre * from_centre;
-        }
+        });
     }
 }
 
@@ -527,8 +525,6 @@ fn add_direct_elements(
     elements: &[MassElement],
     per_particle: usize,
 ) {
-    let mut window = kernel.window();
-    let points = kernel.points();
     for (&centre, group) in centres.iter().zip(elements.chunks(per_particle)) {
         let Some(local) = interpolate(&kernel.grid, field, centre) else {
             continue;
@@ -537,11 +533,11 @@ fn add_direct_elements(
         let fluctuation = [v[0] - local.x, v[1] - local.y, v[2] - local.z];
         let dyad = SYMMETRIC_PAIRS.map(|(a, b)| fluctuation[a] * fluctuation[b]);
         for e in group {
-            kernel.values(e.y, &mut window);
-            for n in window.on_grid(points, sums.len()) {
-                let mphi = e.mass * window.values[n];
-                add_scaled(&mut sums[window.index(n)], &dyad, mphi);
-            }
+            kernel
+                .kernel
+                .for_each_on_grid(&kernel.grid, e.y, |k, _, phi| {
+                    add_scaled(&mut sums[k], &dyad, e.mass * phi)
+                });
         }
     }
 }

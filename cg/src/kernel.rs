@@ -4,6 +4,11 @@
 
 use std::f64::consts::{PI, SQRT_2};
 
+use crate::params::Grid;
+
+/// Grid points between exact evaluations of the Gaussian in [`Kernel::for_each_on_grid`].
+pub const RESEED_INTERVAL: usize = 64;
+
 /// Truncated Gaussian CG kernel of one width, with its derivative, antiderivative and the
 /// constants that follow from the truncation.
 #[derive(Debug, Clone, PartialEq)]
@@ -88,6 +93,38 @@ impl Kernel {
             self.integral()
         } else {
             self.smooth_antiderivative(u)
+        }
+    }
+
+    /// Calls `visit(k, y_k − centre, φ(y_k − centre))` for every grid point k inside the
+    /// support around `centre`. The Gaussian is advanced by the recurrence
+    /// `φ_{k+1} = φ_k r_k`, `r_{k+1} = r_k e^{−2h²/(2w²)}` and re-seeded exactly every
+    /// [`RESEED_INTERVAL`] points: rounding grows as n²ε, so it stays below 64²·ε ≈ 1e-12
+    /// relative, at two exponentials per 64 points instead of one per point.
+    #[inline]
+    pub fn for_each_on_grid(
+        &self,
+        grid: &Grid,
+        centre: f64,
+        mut visit: impl FnMut(usize, f64, f64),
+    ) {
+        let h = grid.spacing;
+        let ratio_step = (-2.0 * h * h * self.inv_two_var).exp();
+        let (mut value, mut ratio) = (0.0, 0.0);
+        for (n, k) in grid
+            .range(centre - self.support, centre + self.support)
+            .enumerate()
+        {
+            let offset = grid.y(k) - centre;
+            if n % RESEED_INTERVAL == 0 {
+                value = self.norm * (-offset * offset * self.inv_two_var).exp();
+                ratio = (-(2.0 * offset * h + h * h) * self.inv_two_var).exp();
+            }
+            if offset.abs() < self.support {
+                visit(k, offset, value);
+            }
+            value *= ratio;
+            ratio *= ratio_step;
         }
     }
 
@@ -177,6 +214,27 @@ mod tests {
         }
         assert_eq!(k.antiderivative(-1.0), 0.0);
         assert!((k.antiderivative(1.0) - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn grid_recurrence_matches_direct_evaluation() {
+        let grid = Grid {
+            y_min: -1.0,
+            spacing: 1e-4,
+            count: 20_001,
+        };
+        let k = Kernel::new(0.1, 3.0, 1.0);
+        let mut visited = 0;
+        k.for_each_on_grid(&grid, 0.123_456, |index, offset, value| {
+            assert!((offset - (grid.y(index) - 0.123_456)).abs() < 1e-15);
+            assert!(
+                (value - k.value(offset)).abs() <= 1e-12 * k.value(0.0),
+                "k {index}"
+            );
+            visited += 1;
+        });
+        // 2 c w / h points, give or take the ends.
+        assert!((visited as i64 - 6000).abs() <= 1, "{visited}");
     }
 
     #[test]
