@@ -119,16 +119,6 @@ impl GridKernel {
         self.points
     }
 
-    /// Degree of the polynomials.
-    pub fn degree(&self) -> usize {
-        self.degree
-    }
-
-    /// Bytes of the polynomial tables (the memory of a width besides its grid points).
-    pub fn table_bytes(&self) -> usize {
-        self.coefficients.len() * std::mem::size_of::<f64>()
-    }
-
     /// An empty window of this kernel's size.
     pub fn window(&self) -> Window {
         Window {
