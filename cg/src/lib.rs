@@ -19,6 +19,7 @@ pub mod error;
 pub mod export;
 pub mod field_set;
 mod file_commit;
+pub mod grid_kernel;
 pub mod header;
 pub mod history;
 pub mod kernel;
