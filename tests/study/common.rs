@@ -1,17 +1,14 @@
-//! Helpers shared by the studies: the spun-up reduced chute every study starts from, wall
-//! clocks, the total mechanical energy, and brute-force contact detection.
+//! Helpers shared by the studies: the mode, wall and CPU clocks and the machine's load, the
+//! total mechanical energy, and brute-force contact detection.
 
 use std::collections::BTreeSet;
 use std::time::Instant;
 
-use anyhow::{Context, Result};
 use chute_formats::Partner;
 use chute_model::engine::{ContactRecord, Engine};
 use chute_model::geometry::{minimum_image, segment_contact, segment_sphere_contact};
 use chute_model::scene::{axis_of, Scene};
 use chute_model::state::State;
-use chute_sim::config::{RunConfig, DEFAULT_SCENE};
-use chute_sim::setup::{build_scene, default_cache_dir};
 
 /// How long and how large the studies run.
 #[derive(Debug, Clone, Copy)]
@@ -21,21 +18,6 @@ pub struct Mode {
 }
 
 impl Mode {
-    /// Flowing particles of the reduced chute: the built-in scene's count (the paper's
-    /// depth; a thinner layer arrests at the scene's inclination).
-    pub fn chute_particles(&self) -> usize {
-        RunConfig::parse("<built-in default>", DEFAULT_SCENE, None).map_or(384, |c| c.count)
-    }
-    /// Simulated time of the spin-up from insertion to the flowing state the studies start from.
-    pub fn spin_up_time(&self) -> f64 {
-        // The default scene settles in its first ~10 time units and then creeps towards
-        // steady flow; the full mode starts the studies in the quasi-steady part.
-        if self.quick {
-            3.0
-        } else {
-            20.0
-        }
-    }
     /// `quick` in the quick mode, else `full`.
     pub fn pick<T>(&self, quick: T, full: T) -> T {
         if self.quick {
@@ -53,49 +35,25 @@ pub fn timed<T>(f: impl FnOnce() -> T) -> (T, f64) {
     (value, start.elapsed().as_secs_f64())
 }
 
-/// `text` with the value of every line `key = ...` replaced, for each `(key, value)`.
-pub fn edit_scene(text: &str, edits: &[(&str, String)]) -> String {
-    text.lines()
-        .map(|line| {
-            let key = line.split('=').next().unwrap_or("").trim();
-            match edits.iter().find(|(k, _)| *k == key && line.contains('=')) {
-                Some((k, v)) => format!("{k} = {v}\n"),
-                None => format!("{line}\n"),
-            }
-        })
-        .collect()
+/// CPU seconds (user + system, all threads) this process has used, from /proc/self/stat
+/// (clock ticks of 1/100 s, the Linux default); NaN where that cannot be read.
+pub fn cpu_seconds() -> f64 {
+    let ticks = || -> Option<f64> {
+        let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+        let after_name = stat.rsplit_once(')')?.1;
+        let fields: Vec<&str> = after_name.split_whitespace().collect();
+        Some(fields.get(11)?.parse::<f64>().ok()? + fields.get(12)?.parse::<f64>().ok()?)
+    };
+    ticks().map_or(f64::NAN, |t| t / 100.0)
 }
 
-/// The built-in scene (model.md §2 particles and contact law, the paper's flow depth in a
-/// reduced periodic cell on a settled rough base) with particles of aspect ratio ζ, `count`
-/// of them, on the CPU engine.
-pub fn chute_config(zeta: f64, count: usize) -> Result<RunConfig> {
-    let text = edit_scene(
-        DEFAULT_SCENE,
-        &[
-            ("zeta", format!("{zeta:?}")),
-            ("count", count.to_string()),
-            ("backend", "\"cpu\"".into()),
-        ],
-    );
-    RunConfig::parse("<built-in default, edited by accuracy-cost>", &text, None)
-        .map_err(|e| anyhow::anyhow!("{e}"))
-}
-
-/// The reduced chute of `count` particles of aspect ratio ζ after `time` time units of flow
-/// from insertion with the default settings (Δt = t_c/50, CPU engine): a dense flowing
-/// state, returned as a scene whose initial state is that state with the clock at zero.
-pub fn spun_up_chute(zeta: f64, count: usize, time: f64) -> Result<Scene> {
-    let cfg = chute_config(zeta, count)?;
-    let mut scene =
-        build_scene(&cfg, default_cache_dir().as_deref()).context("set-up of the reduced chute")?;
-    let mut engine = chute_cpu::CpuEngine::new(&scene)?;
-    engine.step((time / scene.physics.dt).round() as u64, false)?;
-    let mut state = engine.state();
-    state.step = 0;
-    state.time = 0.0;
-    scene.initial = state;
-    Ok(scene)
+/// The 1-minute load average, as a measure of how busy the shared machine was (NaN where
+/// it cannot be read).
+pub fn load_average() -> f64 {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|t| t.split_whitespace().next()?.parse().ok())
+        .unwrap_or(f64::NAN)
 }
 
 /// Total mechanical energy of the flowing particles: kinetic (translational and
@@ -168,62 +126,4 @@ pub fn listed_contacts(records: &[ContactRecord]) -> BTreeSet<(u32, u32)> {
         .filter(|c| !matches!(Partner::decode(c.j), Partner::Wall(_)))
         .map(|c| contact_key(c.i, c.j))
         .collect()
-}
-
-/// Mean x velocity of the flowing particles.
-pub fn mean_velocity_x(state: &State) -> f64 {
-    state.velocities.iter().map(|v| v.x).sum::<f64>() / state.velocities.len().max(1) as f64
-}
-
-/// Solid fraction of the layer `y_low ≤ y < y_high`: particle volume with the centre in the
-/// layer over the layer volume.
-pub fn layer_solid_fraction(scene: &Scene, state: &State, y_low: f64, y_high: f64) -> f64 {
-    let volume: f64 = (0..scene.len())
-        .filter(|&i| (y_low..y_high).contains(&state.positions[i].y))
-        .map(|i| {
-            let s = scene.shape_of(i);
-            s.mass() / s.density
-        })
-        .sum();
-    volume / (scene.physics.box_size.x * scene.physics.box_size.z * (y_high - y_low))
-}
-
-/// The bulk layer of a chute state: from two particle lengths above the base top to two
-/// below the free surface (taken as the highest centre), at least one length thick.
-pub fn bulk_layer(scene: &Scene, state: &State) -> (f64, f64) {
-    let l = scene.physics.shapes[0].length();
-    let base_top = scene
-        .base
-        .iter()
-        .map(|b| b.centre.y + b.radius)
-        .fold(0.0, f64::max);
-    let surface = state
-        .positions
-        .iter()
-        .map(|p| p.y)
-        .fold(f64::NEG_INFINITY, f64::max);
-    let low = base_top + 2.0 * l;
-    (low, (surface - 2.0 * l).max(low + l))
-}
-
-/// Standard error of the mean of `values`, treated as independent (n − 1 in the variance).
-pub fn standard_error(values: &[f64]) -> f64 {
-    let n = values.len() as f64;
-    let mean = values.iter().sum::<f64>() / n;
-    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0);
-    (var / n).sqrt()
-}
-
-/// Mean of the time series `series` and its standard error by block averaging: the series
-/// cut into `blocks` consecutive blocks of equal length (a remainder at the end is left
-/// out), whose means are close to independent when a block outlasts the correlation time.
-pub fn block_mean(series: &[f64], blocks: usize) -> (f64, f64) {
-    let len = series.len() / blocks;
-    let means: Vec<f64> = series
-        .chunks_exact(len.max(1))
-        .take(blocks)
-        .map(|b| b.iter().sum::<f64>() / b.len() as f64)
-        .collect();
-    let mean = means.iter().sum::<f64>() / means.len() as f64;
-    (mean, standard_error(&means))
 }

@@ -1,4 +1,4 @@
-//! Study 4: the cost per step of each physical effect, switched on one at a time.
+//! The cost per step of each physical effect, switched on one at a time.
 
 use anyhow::Result;
 use chute_cpu::CpuEngine;
@@ -18,18 +18,18 @@ pub struct EffectRow {
     pub effects: String,
     /// Backend.
     pub backend: String,
+    /// Flowing particles.
+    pub particles: usize,
     /// Wall microseconds per step.
     pub micros_per_step: f64,
 }
 
-/// All results of study 4.
+/// All results of the effects' costs.
 pub struct EffectsStudy {
     /// Rows, CPU first.
     pub rows: Vec<EffectRow>,
     /// Steps timed per row.
     pub steps: u64,
-    /// Particles.
-    pub particles: usize,
 }
 
 fn with_law(scene: &Scene, e_n: f64, mu: f64) -> Scene {
@@ -57,13 +57,13 @@ fn time_engine(engine: &mut dyn Engine, steps: u64, record_every_step: bool) -> 
     Ok(seconds * 1e6 / steps as f64)
 }
 
-/// Runs study 4 on the spun-up sphere chute `spheres` (ζ = 1) and rod chute `rods` (ζ = 1.5)
-/// of equal particle count, on the CPU engine and, when `gpu`, on the GPU engine.
+/// Runs the effects on the plateau states of the near-sphere chute `spheres` (ζ = 1.01) and
+/// the rod chute `rods` (ζ = 1.5), on the CPU engine and, when `gpu`, on the GPU engine.
 pub fn run(mode: Mode, spheres: &Scene, rods: &Scene, gpu: bool) -> Result<EffectsStudy> {
     let steps = mode.pick(1000, 4000);
     let configurations: Vec<(&str, Scene, bool)> = vec![
         (
-            "spheres, elastic, frictionless",
+            "near-spheres ζ = 1.01, elastic, frictionless",
             with_law(spheres, 1.0, 0.0),
             false,
         ),
@@ -110,13 +110,10 @@ pub fn run(mode: Mode, spheres: &Scene, rods: &Scene, gpu: bool) -> Result<Effec
                 label: label.to_string(),
                 effects: Effects::of(scene).names().join(", "),
                 backend: backend.to_string(),
+                particles: scene.len(),
                 micros_per_step: micros,
             });
         }
     }
-    Ok(EffectsStudy {
-        rows,
-        steps,
-        particles: rods.len(),
-    })
+    Ok(EffectsStudy { rows, steps })
 }

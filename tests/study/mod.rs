@@ -3,8 +3,12 @@
 pub mod cg;
 pub mod common;
 pub mod effects;
+pub mod measure;
+pub mod plateau;
 pub mod plot;
+pub mod pool;
 pub mod precision;
 pub mod report;
+pub mod sections;
 pub mod skin;
 pub mod timestep;

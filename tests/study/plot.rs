@@ -13,6 +13,11 @@ pub struct Curve {
     pub label: String,
     /// Points; those with a non-positive or non-finite coordinate are left out (log axes).
     pub points: Vec<(f64, f64)>,
+    /// Index into the palette (curves of one quantity share it).
+    pub colour: usize,
+    /// Dashed without markers (a band, such as the chaos floor), rather than solid with
+    /// markers (a measurement).
+    pub dashed: bool,
 }
 
 /// A log–log figure.
@@ -70,10 +75,10 @@ fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, figure: &Figure) -> Re
 where
     DB::ErrorType: 'static,
 {
-    let curves: Vec<(&str, Vec<(f64, f64)>)> = figure
+    let curves: Vec<(&Curve, Vec<(f64, f64)>)> = figure
         .curves
         .iter()
-        .map(|c| (c.label.as_str(), positive(&c.points)))
+        .map(|c| (c, positive(&c.points)))
         .collect();
     root.fill(&WHITE)?;
     let x_range = log_range(curves.iter().flat_map(|c| c.1.iter().map(|p| p.0)));
@@ -94,13 +99,26 @@ where
         .y_label_formatter(&|y| short(*y))
         .label_style(("sans-serif", 15))
         .draw()?;
-    for (k, (label, points)) in curves.iter().enumerate() {
-        let colour = COLOURS[k % COLOURS.len()];
-        chart
-            .draw_series(LineSeries::new(points.clone(), colour.stroke_width(2)))?
-            .label(*label)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour));
-        chart.draw_series(points.iter().map(|&p| Circle::new(p, 4, colour.filled())))?;
+    for (curve, points) in &curves {
+        let colour = COLOURS[curve.colour % COLOURS.len()];
+        let legend = move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour);
+        if curve.dashed {
+            chart
+                .draw_series(DashedLineSeries::new(
+                    points.clone(),
+                    8,
+                    6,
+                    colour.stroke_width(2),
+                ))?
+                .label(&curve.label)
+                .legend(legend);
+        } else {
+            chart
+                .draw_series(LineSeries::new(points.clone(), colour.stroke_width(2)))?
+                .label(&curve.label)
+                .legend(legend);
+            chart.draw_series(points.iter().map(|&p| Circle::new(p, 4, colour.filled())))?;
+        }
     }
     chart
         .configure_series_labels()

@@ -1,5 +1,6 @@
-//! Study 3: the neighbour-list skin against rebuild frequency and cost, with every contact
-//! checked against brute force.
+//! The neighbour-list skin against rebuild frequency and cost on a plateau state, with every
+//! contact checked against brute force (the skin's effect on the flow itself is a setting of
+//! [`crate::study::plateau`]).
 
 use anyhow::Result;
 use chute_cpu::CpuEngine;
@@ -10,7 +11,7 @@ use chute_model::testing::PAPER_LENGTH;
 use crate::study::common::{brute_force_contacts, listed_contacts, timed, Mode};
 
 /// The skins studied, in units of l.
-pub const SKINS: [f64; 5] = [0.02, 0.05, 0.1, 0.2, 0.4];
+pub const SKINS: [f64; 4] = [0.05, 0.1, 0.2, 0.4];
 
 /// One skin's result.
 pub struct SkinRow {
@@ -30,7 +31,7 @@ pub struct SkinRow {
     pub listed_pairs: usize,
 }
 
-/// All results of study 3.
+/// All results of the skin check.
 pub struct SkinStudy {
     /// One row per skin.
     pub rows: Vec<SkinRow>,
@@ -42,7 +43,7 @@ pub struct SkinStudy {
     pub particles: usize,
 }
 
-/// Runs study 3 from the spun-up chute `chute` on the CPU engine.
+/// Runs the skin check from the plateau state `chute` on the CPU engine.
 pub fn run(mode: Mode, chute: &Scene) -> Result<SkinStudy> {
     let steps = mode.pick(4000, 20000);
     let check_every = 20;

@@ -1,0 +1,271 @@
+//! What each setting's three branches give: the verdict of the plateau test over replicas
+//! (`chute-sim judge A B C`), the pooled observables over their common stretch, their
+//! differences to the reference in units of the chaos floor, and the cost.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Result;
+use chute_regime::replicas::pooled;
+use chute_regime::stats::Estimate;
+use chute_sim::judge::{replay_replicas, Overrides, ReplicaReplay};
+use chute_sim::regime::regime_name;
+
+use crate::study::cg;
+use crate::study::plateau::{Flow, Job, Setting, SEEDS};
+
+/// The observables of a plateau flow, in the order of [`Observed::values`].
+pub const NAMES: [&str; 4] = ["⟨v_x⟩", "bulk φ", "μ_eff", "T^k_xx"];
+
+/// Standard errors of a difference within which it is within the chaos floor (two-sided
+/// 95 %, as the plateau test's own tests).
+pub const FLOOR_SIGMAS: f64 = 2.0;
+
+/// The pooled observables of a set of replicas (mean over the seeds; error the larger of
+/// their scatter over √3 and their own combined, chute_regime's `pooled`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Observed {
+    /// ⟨v_x⟩ (the monitor's, over the stretch), bulk φ (the particle frames' middle half,
+    /// as the sweep table), μ_eff = −σ_xy/σ_yy (CG, bulk) and T^k_xx (CG at w = d/4,
+    /// bulk); `None` where the replicas gave no common stretch.
+    pub values: [Option<Estimate>; 4],
+}
+
+/// A difference to the reference: relative size and size in its standard errors.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Difference {
+    /// (X − X_ref) / |X_ref|.
+    pub relative: f64,
+    /// Its standard error relative to |X_ref|: the two pooled errors combined (the
+    /// branches start from the same states, so this slightly overstates it).
+    pub relative_error: f64,
+}
+
+impl Difference {
+    /// The difference of `x` to `reference`.
+    pub fn of(x: Estimate, reference: Estimate) -> Difference {
+        Difference {
+            relative: (x.value - reference.value) / reference.value.abs(),
+            relative_error: x.error.hypot(reference.error) / reference.value.abs(),
+        }
+    }
+
+    /// The difference in units of its standard error.
+    pub fn sigmas(&self) -> f64 {
+        self.relative / self.relative_error
+    }
+
+    /// Whether it is within the chaos floor ([`FLOOR_SIGMAS`] standard errors).
+    pub fn within_floor(&self) -> bool {
+        self.sigmas().abs() <= FLOOR_SIGMAS
+    }
+}
+
+/// Wall and CPU seconds of a setting's branches.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Cost {
+    /// Wall seconds per simulated time unit: mean over the seeds, and their scatter.
+    pub wall_per_time: Estimate,
+    /// CPU seconds of the job processes per simulated time unit, mean over the seeds.
+    pub cpu_per_time: f64,
+    /// Lowest and highest 1-minute load average seen at the branches' starts and ends.
+    pub load: [f64; 2],
+    /// Wall seconds of a steady result at this setting: three seeds, each the spin-up and
+    /// the branch length at this setting's cost per time unit (what the replica verdict and
+    /// its pooled values cost from Bagnold's start).
+    pub per_result: f64,
+}
+
+/// One setting of one flow, measured.
+pub struct SettingResult {
+    /// The setting.
+    pub setting: Setting,
+    /// The replicas judged together (an error's text where they could not be).
+    pub replay: std::result::Result<ReplicaReplay, String>,
+    /// Pooled observables.
+    pub observed: Observed,
+    /// Cost (`None` while a branch is missing).
+    pub cost: Option<Cost>,
+}
+
+impl SettingResult {
+    /// The verdict's name.
+    pub fn verdict(&self) -> String {
+        match &self.replay {
+            Ok(r) => regime_name(r.regime).to_string(),
+            Err(_) => "not judged".into(),
+        }
+    }
+
+    /// Each observable's difference to `reference`'s.
+    pub fn differences(&self, reference: &SettingResult) -> [Option<Difference>; 4] {
+        std::array::from_fn(|k| {
+            Some(Difference::of(
+                self.observed.values[k]?,
+                reference.observed.values[k]?,
+            ))
+        })
+    }
+
+    /// Whether every observable is measured and within the chaos floor of `reference`'s
+    /// and the verdict is the reference's.
+    pub fn within_floor(&self, reference: &SettingResult) -> bool {
+        self.verdict() == reference.verdict()
+            && self
+                .differences(reference)
+                .iter()
+                .all(|d| d.is_some_and(|d| d.within_floor()))
+    }
+}
+
+/// The branch files of `setting` of flow `flow`, seed by seed.
+pub fn branch_files(work: &Path, flows: &[Flow], flow: usize, setting: Setting) -> Vec<PathBuf> {
+    SEEDS
+        .map(|seed| {
+            Job::Branch {
+                flow,
+                setting,
+                seed,
+            }
+            .trajectory(work, flows)
+        })
+        .into()
+}
+
+/// Judges and measures `setting` of flow `flow` from its completed branches.
+pub fn measure(work: &Path, flows: &[Flow], flow: usize, setting: Setting) -> SettingResult {
+    let files = branch_files(work, flows, flow, setting);
+    let replay = replay_replicas(&files, &Overrides::default()).map_err(|e| format!("{e:#}"));
+    let observed = match &replay {
+        Ok(r) => observe(r, &files, d_of(&flows[flow])).unwrap_or(Observed {
+            values: [None; 4],
+        }),
+        Err(_) => Observed { values: [None; 4] },
+    };
+    SettingResult {
+        setting,
+        replay,
+        observed,
+        cost: cost(work, flows, flow, setting),
+    }
+}
+
+/// The particle diameter d = 2r of a flow.
+pub fn d_of(flow: &Flow) -> f64 {
+    let zeta = flow
+        .scene
+        .get("particles")
+        .and_then(|p| p.get("zeta"))
+        .and_then(toml::Value::as_float)
+        .unwrap_or(1.0);
+    let length = flow
+        .scene
+        .get("particles")
+        .and_then(|p| p.get("length"))
+        .and_then(toml::Value::as_float)
+        .unwrap_or(f64::NAN);
+    length / zeta
+}
+
+/// The pooled observables of the judged replicas `r` (files `files`, particles of
+/// diameter `d`): the monitor's and the frames' from the judge, the CG's per seed over the
+/// common stretch.
+fn observe(r: &ReplicaReplay, files: &[PathBuf], d: f64) -> Result<Observed> {
+    let Some(stretch) = r.stretch.filter(|_| r.statistics.is_some()) else {
+        return Ok(Observed { values: [None; 4] });
+    };
+    let params = cg::reference_params(d / 4.0);
+    let mut per_seed = Vec::new();
+    for file in files {
+        per_seed.push(cg::values(file, &params, stretch)?.0);
+    }
+    let seeds = |k: usize| -> Estimate {
+        pooled(
+            &per_seed
+                .iter()
+                .map(|v| Estimate {
+                    value: v[k],
+                    error: f64::NAN,
+                })
+                .collect::<Vec<_>>(),
+        )
+    };
+    Ok(Observed {
+        values: [
+            r.statistics.as_ref().map(|s| s.mean_velocity_x),
+            r.solid_fraction,
+            Some(seeds(1)),
+            Some(seeds(2)),
+        ],
+    })
+}
+
+/// The cost of `setting`'s branches of flow `flow`, when all have completed.
+fn cost(work: &Path, flows: &[Flow], flow: usize, setting: Setting) -> Option<Cost> {
+    let costs = SEEDS
+        .iter()
+        .map(|&seed| {
+            Job::Branch {
+                flow,
+                setting,
+                seed,
+            }
+            .cost(work, flows)
+        })
+        .collect::<Option<Vec<_>>>()?;
+    let wall: Vec<Estimate> = costs
+        .iter()
+        .map(|c| Estimate {
+            value: c.wall_per_time(),
+            error: f64::NAN,
+        })
+        .collect();
+    let wall_per_time = pooled(&wall);
+    let loads = costs.iter().flat_map(|c| c.load);
+    let f = &flows[flow];
+    Some(Cost {
+        wall_per_time,
+        cpu_per_time: costs.iter().map(|c| c.cpu_seconds / c.time).sum::<f64>() / costs.len() as f64,
+        load: [
+            loads.clone().fold(f64::INFINITY, f64::min),
+            loads.fold(0.0, f64::max),
+        ],
+        per_result: SEEDS.len() as f64 * (f.spin_up + f.branch) * wall_per_time.value,
+    })
+}
+
+/// The cheapest of `results` (ordered as given) whose every observable is within the chaos
+/// floor of the reference `reference`, with its cost per time unit.
+pub fn cheapest_within<'a>(
+    results: &[&'a SettingResult],
+    reference: &SettingResult,
+) -> Option<&'a SettingResult> {
+    results
+        .iter()
+        .filter(|r| r.within_floor(reference) && r.cost.is_some())
+        .min_by(|a, b| {
+            let c = |r: &SettingResult| r.cost.map_or(f64::INFINITY, |c| c.wall_per_time.value);
+            c(a).total_cmp(&c(b))
+        })
+        .copied()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn e(value: f64, error: f64) -> Estimate {
+        Estimate { value, error }
+    }
+
+    #[test]
+    fn a_difference_is_measured_in_the_combined_errors() {
+        // 0.70 ± 0.03 against 0.66 ± 0.04: Δ = 0.04 = 0.8 of √(0.03² + 0.04²) = 0.05.
+        let d = Difference::of(e(0.70, 0.03), e(0.66, 0.04));
+        assert!((d.relative - 0.04 / 0.66).abs() < 1e-12);
+        assert!((d.sigmas() - 0.8).abs() < 1e-12);
+        assert!(d.within_floor());
+        // 2.5 σ below: outside.
+        let d = Difference::of(e(0.535, 0.03), e(0.66, 0.04));
+        assert!((d.sigmas() + 2.5).abs() < 1e-9 && !d.within_floor());
+    }
+}

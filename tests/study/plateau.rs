@@ -1,0 +1,553 @@
+//! The plateau flows every setting is measured on, and the jobs that make them.
+//!
+//! Two scenes (the default ζ = 1.5 rods at 32° and the near-sphere ζ = 1.01 scene at 27°)
+//! are each spun up once per seed, at the reference setting, from Bagnold's start to their
+//! plateau; every setting then branches from those same states for a measured stretch, so
+//! that no setting pays (or is biased by) the transient, and the three branches of a
+//! setting differ from the reference's only by the setting and by chaos. Each spin-up,
+//! branch and cadence run is one job, run in a child process that writes its trajectory
+//! and, once it is complete, its cost beside it in the work folder: a killed study
+//! continues where it stopped.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{anyhow, bail, Context, Result};
+use chute_formats::EndReason;
+use chute_model::scene::Scene;
+use chute_model::state::State;
+use chute_sim::config::RunConfig;
+use chute_sim::resume::final_checkpoint;
+use chute_sim::run::{make_engine, run as run_sim, RunOptions};
+use chute_sim::setup::{base_spheres, build_scene, default_cache_dir, scene_from};
+use serde::{Deserialize, Serialize};
+use toml::{Table, Value};
+
+use crate::study::common::{cpu_seconds, load_average, Mode};
+
+/// The seeds of every flow: three, so that their scatter (the chaos floor) has two degrees
+/// of freedom and the plateau test over replicas may use it alone.
+pub const SEEDS: [u64; 3] = [1, 2, 3];
+
+/// k_n of the paper, in units of m g / l: what [`Setting::Stiffness`] scales.
+pub const PAPER_STIFFNESS: f64 = 2e5;
+
+/// A setting a user would trade for speed; every other setting is the reference's.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Setting {
+    /// Δt = t_c/50, the paper's k_n, skin 0.1 l, the f64 CPU engine.
+    Reference,
+    /// Δt = t_c/k, with this k.
+    TimeStep(f64),
+    /// k_n as this fraction of the paper's, at Δt = t_c/50 of the softer law.
+    Stiffness(f64),
+    /// The neighbour-list skin, in units of the particle length l.
+    Skin(f64),
+    /// The f32 GPU engine (on whatever adapter wgpu offers).
+    Float32,
+}
+
+/// Every setting that is branched from the plateau states, the reference first.
+pub const SETTINGS: [Setting; 9] = [
+    Setting::Reference,
+    Setting::TimeStep(25.0),
+    Setting::TimeStep(100.0),
+    Setting::Stiffness(0.01),
+    Setting::Stiffness(0.1),
+    Setting::Skin(0.05),
+    Setting::Skin(0.2),
+    Setting::Skin(0.4),
+    Setting::Float32,
+];
+
+impl Setting {
+    /// The folder name of the setting's branches.
+    pub fn key(&self) -> String {
+        match self {
+            Setting::Reference => "reference".into(),
+            Setting::TimeStep(k) => format!("dt-{k}"),
+            Setting::Stiffness(f) => format!("kn-{f}"),
+            Setting::Skin(s) => format!("skin-{s}"),
+            Setting::Float32 => "f32".into(),
+        }
+    }
+
+    /// The setting as the report names it.
+    pub fn label(&self) -> String {
+        match self {
+            Setting::Reference => "reference (t_c/50, k_n, skin 0.1 l, f64)".into(),
+            Setting::TimeStep(k) => format!("Δt = t_c/{k}"),
+            Setting::Stiffness(f) => format!("k_n × {f}"),
+            Setting::Skin(s) => format!("skin {s} l"),
+            Setting::Float32 => "f32 (GPU engine)".into(),
+        }
+    }
+
+    /// The reference's value of what this setting changes, as its own kind of setting (the
+    /// point its group's picture and table start from).
+    pub fn reference_value(&self) -> Setting {
+        match self {
+            Setting::Reference => Setting::Reference,
+            Setting::TimeStep(_) => Setting::TimeStep(50.0),
+            Setting::Stiffness(_) => Setting::Stiffness(1.0),
+            Setting::Skin(_) => Setting::Skin(0.1),
+            Setting::Float32 => Setting::Float32,
+        }
+    }
+
+    /// Applies the setting to a scene table.
+    fn edit(&self, scene: &mut Table) -> Result<()> {
+        let length = number(scene, "particles", "length")?;
+        let (section, key, value) = match *self {
+            Setting::Reference => ("run", "backend", Value::from("cpu")),
+            Setting::TimeStep(k) => ("run", "dt_over_tc", Value::from(1.0 / k)),
+            Setting::Stiffness(f) => ("contact", "k_n_factor", Value::from(PAPER_STIFFNESS * f)),
+            Setting::Skin(s) => ("run", "skin", Value::from(s * length)),
+            Setting::Float32 => ("run", "backend", Value::from("gpu")),
+        };
+        set(scene, section, key, value);
+        Ok(())
+    }
+
+    /// The setting's cost per simulated time unit relative to the reference, before it is
+    /// measured: the step count (Δt ∝ 1/k and ∝ t_c ∝ k_n^(−1/2)), the skin's longer lists
+    /// (today's report: 0.4 l cost 1.3 times 0.1 l), and the GPU engine on llvmpipe with
+    /// one thread (the quick mode's measurement).
+    pub fn expected_cost(&self) -> f64 {
+        match *self {
+            Setting::Reference => 1.0,
+            Setting::TimeStep(k) => k / 50.0,
+            Setting::Stiffness(f) => f.sqrt(),
+            Setting::Skin(s) => 1.0 + (s - 0.1).max(0.0),
+            Setting::Float32 => 6.0,
+        }
+    }
+}
+
+/// A plateau flow: a scene and how long it is spun up, branched and judged.
+#[derive(Debug, Clone)]
+pub struct Flow {
+    /// Folder name.
+    pub name: &'static str,
+    /// What the report calls it.
+    pub label: &'static str,
+    /// The scene file it comes from.
+    pub source: &'static str,
+    /// The scene, as the study edits it (no seed, run length or output yet).
+    pub scene: Table,
+    /// Simulated time of each seed's spin-up from Bagnold's start.
+    pub spin_up: f64,
+    /// Simulated time of each branch.
+    pub branch: f64,
+    /// Simulated time of each cadence run.
+    pub cadence_run: f64,
+    /// Expected wall seconds per time unit of the reference on one core, before measuring.
+    pub expected_seconds_per_time: f64,
+}
+
+/// Particle (and contact) frame interval of every branch: the default scene's.
+pub const FRAME_INTERVAL: f64 = 0.25;
+/// Energy sample interval (the plateau test's series).
+pub const ENERGY_INTERVAL: f64 = 0.02;
+/// Frame intervals of the cadence runs.
+pub const CADENCES: [f64; 5] = [0.05, 0.1, 0.25, 0.5, 1.0];
+
+/// The two plateau flows. The window and drift tolerance are the default scene's (28.3
+/// time units, 5 % per window: in these small cells ⟨v_x⟩ wanders by a few per cent over
+/// tens of time units, docs/model.md §7 "Replicas") for both; the near-sphere scene at 27°
+/// (steady at 26° and 28°, docs/sim.md) starts with Bagnold's profile of surface velocity
+/// 0.65, 0.6 v_s = 1.1 √(g d) between the plateaus of 26° and 28°. The quick mode shrinks
+/// the cells to 4l and 5l at the same depth and runs everything a few time units.
+pub fn flows(mode: Mode) -> Result<Vec<Flow>> {
+    let mut rods: Table = include_str!("../../scenes/default.toml").parse()?;
+    let mut spheres: Table = include_str!("../../scenes/reduced/zeta-1.01.toml").parse()?;
+    set(&mut spheres, "", "inclination_deg", Value::from(27.0));
+    set(&mut spheres, "insert", "surface_velocity", Value::from(0.65));
+    let (window, drift) = (mode.pick(2.0, 28.284), 0.05);
+    for (scene, cell) in [(&mut rods, 4.0), (&mut spheres, 5.0)] {
+        set(scene, "run", "window", Value::from(window));
+        set(scene, "run", "drift_tolerance", Value::from(drift));
+        if mode.quick {
+            shrink_cell(scene, cell)?;
+        }
+    }
+    let spin_up = mode.pick(3.0, 20.0);
+    let branch = mode.pick(5.0, 70.0);
+    let cadence_run = mode.pick(0.5, 4.0);
+    let flow = |name, label, source, scene, seconds| Flow {
+        name,
+        label,
+        source,
+        scene,
+        spin_up,
+        branch,
+        cadence_run,
+        expected_seconds_per_time: mode.pick(0.45, 1.0) * seconds,
+    };
+    Ok(vec![
+        flow(
+            "zeta-1.5",
+            "ζ = 1.5 rods, 32° (the default scene)",
+            "scenes/default.toml",
+            rods,
+            2.7,
+        ),
+        flow(
+            "zeta-1.01",
+            "near-spheres ζ = 1.01, 27°",
+            "scenes/reduced/zeta-1.01.toml",
+            spheres,
+            2.7,
+        ),
+    ])
+}
+
+/// The scene in a square cell of `lengths` × `lengths` particle lengths at the same
+/// mass per base area (the count scaled with the area): the quick mode's tiny scenes.
+fn shrink_cell(scene: &mut Table, lengths: f64) -> Result<()> {
+    let size = scene
+        .get("box")
+        .and_then(|b| b.get("size_in_lengths"))
+        .and_then(Value::as_array)
+        .ok_or_else(|| anyhow!("box.size_in_lengths missing"))?;
+    let side = |k: usize| size.get(k).and_then(Value::as_float).unwrap_or(f64::NAN);
+    let area = side(0) * side(2);
+    let height = side(1);
+    let count = scene
+        .get("particles")
+        .and_then(|p| p.get("count"))
+        .and_then(Value::as_integer)
+        .ok_or_else(|| anyhow!("particles.count missing"))?;
+    let scaled = (count as f64 * lengths * lengths / area).round() as i64;
+    set(scene, "particles", "count", Value::from(scaled));
+    let cell = vec![Value::from(lengths), Value::from(height), Value::from(lengths)];
+    set(scene, "box", "size_in_lengths", Value::from(cell));
+    Ok(())
+}
+
+/// Sets `key` of `section` ("" for the top level), creating the section.
+fn set(scene: &mut Table, section: &str, key: &str, value: Value) {
+    let table = if section.is_empty() {
+        scene
+    } else {
+        scene
+            .entry(section)
+            .or_insert_with(|| Value::Table(Table::new()))
+            .as_table_mut()
+            .expect("a scene section is a table")
+    };
+    table.insert(key.into(), value);
+}
+
+/// The number `key` of `section`.
+fn number(scene: &Table, section: &str, key: &str) -> Result<f64> {
+    let v = scene
+        .get(section)
+        .and_then(|s| s.get(key))
+        .ok_or_else(|| anyhow!("{section}.{key} missing"))?;
+    v.as_float()
+        .or_else(|| v.as_integer().map(|i| i as f64))
+        .ok_or_else(|| anyhow!("{section}.{key} is not a number"))
+}
+
+/// One run of the study.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Job {
+    /// Flow `flow` from Bagnold's start to its plateau, seed `seed`, at the reference.
+    SpinUp {
+        /// Index into [`flows`].
+        flow: usize,
+        /// Seed.
+        seed: u64,
+    },
+    /// The branch of `setting` from seed `seed`'s plateau state.
+    Branch {
+        /// Index into [`flows`].
+        flow: usize,
+        /// The setting.
+        setting: Setting,
+        /// Seed.
+        seed: u64,
+    },
+    /// A short run from seed 1's plateau state at the reference, recording frames every
+    /// `interval`: the file size and run time of an output cadence.
+    Cadence {
+        /// Index into [`flows`].
+        flow: usize,
+        /// Particle and contact frame interval.
+        interval: f64,
+    },
+}
+
+/// What a job cost, written beside its trajectory when it completed.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct JobCost {
+    /// Simulated time of the run.
+    pub time: f64,
+    /// Wall seconds of the run.
+    pub wall_seconds: f64,
+    /// CPU seconds of the job's process over the run (all its threads: engine, writer, and
+    /// llvmpipe's for the GPU engine).
+    pub cpu_seconds: f64,
+    /// Bytes of the trajectory file.
+    pub file_bytes: u64,
+    /// 1-minute load average at the start and at the end of the run.
+    pub load: [f64; 2],
+}
+
+impl JobCost {
+    /// Wall seconds per simulated time unit.
+    pub fn wall_per_time(&self) -> f64 {
+        self.wall_seconds / self.time
+    }
+}
+
+impl Job {
+    /// Every job of the study: the spin-ups, then the branches, then the cadence runs.
+    pub fn all(flows: &[Flow]) -> Vec<Job> {
+        let mut jobs = Vec::new();
+        for flow in 0..flows.len() {
+            jobs.extend(SEEDS.map(|seed| Job::SpinUp { flow, seed }));
+        }
+        for flow in 0..flows.len() {
+            for setting in SETTINGS {
+                jobs.extend(SEEDS.map(|seed| Job::Branch {
+                    flow,
+                    setting,
+                    seed,
+                }));
+            }
+            jobs.extend(CADENCES.map(|interval| Job::Cadence { flow, interval }));
+        }
+        jobs
+    }
+
+    /// The job's name: its trajectory's path in the work folder, without the extension.
+    pub fn id(&self, flows: &[Flow]) -> String {
+        match *self {
+            Job::SpinUp { flow, seed } => format!("{}/spin-up/seed-{seed}", flows[flow].name),
+            Job::Branch {
+                flow,
+                setting,
+                seed,
+            } => format!("{}/{}/seed-{seed}", flows[flow].name, setting.key()),
+            Job::Cadence { flow, interval } => {
+                format!("{}/cadence/every-{interval}", flows[flow].name)
+            }
+        }
+    }
+
+    /// The job named `id` (see [`Job::id`]).
+    pub fn from_id(id: &str, flows: &[Flow]) -> Result<Job> {
+        Job::all(flows)
+            .into_iter()
+            .find(|j| j.id(flows) == id)
+            .ok_or_else(|| anyhow!("no job of the study is named {id}"))
+    }
+
+    /// The index of its flow.
+    pub fn flow(&self) -> usize {
+        match *self {
+            Job::SpinUp { flow, .. } | Job::Branch { flow, .. } | Job::Cadence { flow, .. } => flow,
+        }
+    }
+
+    /// Whether the job needs the spin-ups' states.
+    pub fn is_spin_up(&self) -> bool {
+        matches!(self, Job::SpinUp { .. })
+    }
+
+    /// Its trajectory file in the work folder `work`.
+    pub fn trajectory(&self, work: &Path, flows: &[Flow]) -> PathBuf {
+        work.join(format!("{}.mcap", self.id(flows)))
+    }
+
+    /// Its cost file, written when it completed.
+    pub fn cost_file(&self, work: &Path, flows: &[Flow]) -> PathBuf {
+        work.join(format!("{}.json", self.id(flows)))
+    }
+
+    /// Its cost, when it has completed.
+    pub fn cost(&self, work: &Path, flows: &[Flow]) -> Option<JobCost> {
+        let text = std::fs::read_to_string(self.cost_file(work, flows)).ok()?;
+        serde_json::from_str(&text).ok()
+    }
+
+    /// Simulated time of the run.
+    pub fn time(&self, flows: &[Flow]) -> f64 {
+        let f = &flows[self.flow()];
+        match self {
+            Job::SpinUp { .. } => f.spin_up,
+            Job::Branch { .. } => f.branch,
+            Job::Cadence { .. } => f.cadence_run,
+        }
+    }
+
+    /// Expected wall seconds on one core, with the reference's cost per time unit
+    /// `per_time` of its flow.
+    pub fn expected_seconds(&self, flows: &[Flow], per_time: f64) -> f64 {
+        let factor = match self {
+            Job::Branch { setting, .. } => setting.expected_cost(),
+            _ => 1.0,
+        };
+        self.time(flows) * per_time * factor
+    }
+
+    /// The scene text of the job's run: its flow with the job's seed, setting, length and
+    /// output (a checkpoint at the end only: the state the branches start from).
+    pub fn scene_text(&self, flows: &[Flow]) -> Result<String> {
+        let f = &flows[self.flow()];
+        let mut scene = f.scene.clone();
+        let (seed, setting, frames) = match *self {
+            Job::SpinUp { seed, .. } => (seed, Setting::Reference, FRAME_INTERVAL),
+            Job::Branch { seed, setting, .. } => (seed, setting, FRAME_INTERVAL),
+            Job::Cadence { interval, .. } => (SEEDS[0], Setting::Reference, interval),
+        };
+        setting.edit(&mut scene)?;
+        let time = self.time(flows);
+        set(&mut scene, "", "seed", Value::from(seed as i64));
+        let run = scene
+            .get_mut("run")
+            .and_then(Value::as_table_mut)
+            .ok_or_else(|| anyhow!("{}: no [run]", f.source))?;
+        run.remove("max_duration");
+        run.insert("until".into(), Value::from("duration"));
+        run.insert("duration".into(), Value::from(time));
+        for (key, value) in [
+            ("particle_interval", frames),
+            ("contact_interval", frames),
+            ("energy_interval", ENERGY_INTERVAL),
+            ("checkpoint_interval", time),
+        ] {
+            set(&mut scene, "output", key, Value::from(value));
+        }
+        Ok(toml::to_string(&scene)?)
+    }
+
+    /// The job's configuration.
+    pub fn config(&self, flows: &[Flow]) -> Result<RunConfig> {
+        let text = self.scene_text(flows)?;
+        RunConfig::parse(&self.id(flows), &text, None).map_err(|e| anyhow!("{e}"))
+    }
+
+    /// The scene the job's engine starts from: a spin-up's inserted layer, or the plateau
+    /// state its spin-up ended in (clock at zero) with this job's physics.
+    pub fn start(&self, work: &Path, flows: &[Flow]) -> Result<Scene> {
+        let cfg = self.config(flows)?;
+        let cache = default_cache_dir();
+        let seed = match *self {
+            Job::SpinUp { .. } => return Ok(build_scene(&cfg, cache.as_deref())?),
+            Job::Branch { seed, .. } => seed,
+            Job::Cadence { .. } => SEEDS[0],
+        };
+        let spin_up = Job::SpinUp {
+            flow: self.flow(),
+            seed,
+        }
+        .trajectory(work, flows);
+        let checkpoint = final_checkpoint(&spin_up)
+            .with_context(|| format!("the plateau state of {}", spin_up.display()))?;
+        let mut state = State::from_checkpoint(&checkpoint);
+        state.step = 0;
+        state.time = 0.0;
+        let base = base_spheres(&cfg, cache.as_deref())?;
+        Ok(scene_from(&cfg, base, state)?)
+    }
+
+    /// Runs the job (in this process) and writes its cost file once it has completed.
+    pub fn run(&self, work: &Path, flows: &[Flow]) -> Result<JobCost> {
+        let cfg = self.config(flows)?;
+        let scene = self.start(work, flows)?;
+        let path = self.trajectory(work, flows);
+        std::fs::create_dir_all(path.parent().expect("a job's folder"))?;
+        let mut engine = make_engine(cfg.backend, &scene)?;
+        let mut opts = RunOptions::new(&path, cfg.text.clone());
+        opts.warnings = false;
+        let (load, cpu) = (load_average(), cpu_seconds());
+        let summary = run_sim(&cfg, &scene, engine.as_mut(), &opts)?;
+        if summary.reason != EndReason::Completed {
+            bail!("{}: ended {:?}: {:?}", path.display(), summary.reason, summary.error);
+        }
+        let cost = JobCost {
+            time: summary.time,
+            wall_seconds: summary.wall_seconds,
+            cpu_seconds: cpu_seconds() - cpu,
+            file_bytes: summary.file_bytes,
+            load: [load, load_average()],
+        };
+        let file = self.cost_file(work, flows);
+        let partial = file.with_extension("json.partial");
+        std::fs::write(&partial, serde_json::to_string_pretty(&cost)?)?;
+        std::fs::rename(&partial, &file)?;
+        Ok(cost)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Each setting changes exactly its own quantity of the reference's configuration, by
+    /// the factor it names: the branches differ from the reference by nothing else.
+    #[test]
+    fn each_setting_changes_only_its_own_quantity() {
+        let flows = flows(Mode { quick: false }).unwrap();
+        let cfg = |setting| {
+            Job::Branch {
+                flow: 0,
+                setting,
+                seed: 2,
+            }
+            .config(&flows)
+            .unwrap()
+        };
+        let reference = cfg(Setting::Reference);
+        let physics = &reference.physics;
+        let l = physics.shapes[0].length();
+        assert_eq!(reference.seed, 2);
+        assert!((physics.contact.k_n / (PAPER_STIFFNESS * physics.shapes[0].mass() * 1.0 / l) - 1.0).abs() < 1e-12);
+        assert!((physics.dt / physics.contact_time() - 0.02).abs() < 1e-12);
+        assert!((physics.skin / l - 0.1).abs() < 1e-12);
+        let dt = cfg(Setting::TimeStep(100.0));
+        assert!((dt.physics.dt / reference.physics.dt - 0.5).abs() < 1e-12);
+        assert_eq!(dt.physics.contact.k_n, physics.contact.k_n);
+        let soft = cfg(Setting::Stiffness(0.01));
+        assert!((soft.physics.contact.k_n / physics.contact.k_n - 0.01).abs() < 1e-12);
+        // Δt = t_c/50 of the softer law: t_c ∝ k_n^(−1/2), ten times longer.
+        assert!((soft.physics.dt / physics.dt - 10.0).abs() < 1e-9);
+        let skin = cfg(Setting::Skin(0.4));
+        assert!((skin.physics.skin / l - 0.4).abs() < 1e-12);
+        assert_eq!(skin.physics.dt, physics.dt);
+        assert_eq!(cfg(Setting::Float32).backend.to_string(), "gpu");
+        assert_eq!(reference.backend.to_string(), "cpu");
+        // Every branch runs the flow's length with frames at the default scene's interval.
+        let steps = (flows[0].branch / physics.dt).round() as u64;
+        assert_eq!(reference.steps, steps);
+        assert_eq!(reference.cadence.particles, (FRAME_INTERVAL / physics.dt).round() as u64);
+    }
+
+    /// The quick mode's tiny cells keep the full scenes' mass per base area.
+    #[test]
+    fn quick_cells_keep_the_mass_per_base_area() {
+        let full = flows(Mode { quick: false }).unwrap();
+        let quick = flows(Mode { quick: true }).unwrap();
+        for (f, q) in full.iter().zip(&quick) {
+            let job = |flows| Job::SpinUp { flow: 0, seed: 1 }.config(flows).unwrap();
+            let per_area = |c: RunConfig| c.count as f64 / (c.physics.box_size.x * c.physics.box_size.z);
+            let (a, b) = (per_area(job(std::slice::from_ref(f))), per_area(job(std::slice::from_ref(q))));
+            assert!((a / b - 1.0).abs() < 0.01, "{}: {a} against {b}", f.name);
+        }
+    }
+
+    #[test]
+    fn job_names_are_unique_and_read_back() {
+        let flows = flows(Mode { quick: true }).unwrap();
+        let jobs = Job::all(&flows);
+        let mut ids: Vec<String> = jobs.iter().map(|j| j.id(&flows)).collect();
+        for (job, id) in jobs.iter().zip(&ids) {
+            assert_eq!(Job::from_id(id, &flows).unwrap(), *job);
+        }
+        ids.sort();
+        ids.dedup();
+        assert_eq!(ids.len(), jobs.len());
+    }
+}

@@ -1,0 +1,105 @@
+//! Runs the study's jobs a few at a time, each in a child process of this program: the
+//! branches are independent, a child's CPU seconds are its own, and a job that was killed
+//! leaves no cost file, so the next start runs it again and skips the completed ones.
+
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+
+use crate::study::common::Mode;
+use crate::study::plateau::{Flow, Job};
+
+/// The wall seconds per time unit of each flow's reference on one core: measured by its
+/// completed spin-ups, else the flow's expectation.
+pub fn seconds_per_time(work: &Path, flows: &[Flow]) -> Vec<f64> {
+    (0..flows.len())
+        .map(|flow| {
+            let measured: Vec<f64> = crate::study::plateau::SEEDS
+                .iter()
+                .filter_map(|&seed| Job::SpinUp { flow, seed }.cost(work, flows))
+                .map(|c| c.wall_per_time())
+                .collect();
+            if measured.is_empty() {
+                flows[flow].expected_seconds_per_time
+            } else {
+                measured.iter().sum::<f64>() / measured.len() as f64
+            }
+        })
+        .collect()
+}
+
+/// Expected wall seconds of the jobs of `jobs` not yet completed, run `parallel` at a time.
+pub fn remaining_seconds(work: &Path, flows: &[Flow], jobs: &[Job], parallel: usize) -> f64 {
+    let per_time = seconds_per_time(work, flows);
+    jobs.iter()
+        .filter(|j| j.cost(work, flows).is_none())
+        .map(|j| j.expected_seconds(flows, per_time[j.flow()]))
+        .sum::<f64>()
+        / parallel.max(1) as f64
+}
+
+/// Runs every job of `jobs` that has not completed, `parallel` at a time, each as
+/// `<this program> [--quick] --work WORK job ID` with its output in `ID.log`; returns the
+/// names of the jobs that failed (the others' results are in the work folder).
+pub fn run_jobs(
+    mode: Mode,
+    work: &Path,
+    flows: &[Flow],
+    jobs: &[Job],
+    parallel: usize,
+) -> Result<Vec<String>> {
+    let mut waiting: Vec<&Job> = jobs
+        .iter()
+        .filter(|j| j.cost(work, flows).is_none())
+        .collect();
+    waiting.reverse();
+    let (total, mut running, mut failed) = (waiting.len(), Vec::new(), Vec::new());
+    while !waiting.is_empty() || !running.is_empty() {
+        while running.len() < parallel.max(1) {
+            let Some(job) = waiting.pop() else { break };
+            running.push((job.id(flows), spawn(mode, work, &job.id(flows))?));
+        }
+        std::thread::sleep(Duration::from_millis(200));
+        let mut k = 0;
+        while k < running.len() {
+            match running[k].1.try_wait()? {
+                None => k += 1,
+                Some(status) => {
+                    let (id, _) = running.swap_remove(k);
+                    let done = total - waiting.len() - running.len();
+                    eprintln!("  [{done}/{total}] {id}: {status}");
+                    if !status.success() {
+                        failed.push(id);
+                    }
+                }
+            }
+        }
+    }
+    Ok(failed)
+}
+
+/// Starts the job `id` in a child process. One thread each for its engine (rayon) and for
+/// llvmpipe's rasteriser, unless the caller chose otherwise, so that `parallel` jobs share
+/// as many cores and each job's cost is that of one core.
+fn spawn(mode: Mode, work: &Path, id: &str) -> Result<Child> {
+    let log = work.join(format!("{id}.log"));
+    std::fs::create_dir_all(log.parent().expect("a job's folder"))?;
+    let out = std::fs::File::create(&log).with_context(|| format!("{}", log.display()))?;
+    let mut command = Command::new(std::env::current_exe()?);
+    if mode.quick {
+        command.arg("--quick");
+    }
+    command.arg("--work").arg(work).arg("job").arg(id);
+    for (key, value) in [("RAYON_NUM_THREADS", "1"), ("LP_NUM_THREADS", "1")] {
+        if std::env::var_os(key).is_none() {
+            command.env(key, value);
+        }
+    }
+    Ok(command
+        .stdin(Stdio::null())
+        .stdout(out.try_clone()?)
+        .stderr(out)
+        .spawn()?)
+}

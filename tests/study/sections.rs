@@ -1,0 +1,745 @@
+//! The report of `accuracy-cost`: the recommendation table, the plateau flows, one section
+//! per group of settings with its table and pictures, the output cadence, coarse-graining,
+//! the cost of each effect and the hard cases.
+
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::Result;
+use chute_formats::Estimate;
+
+use crate::study::cg::{self, CgSetting};
+use crate::study::common::{cpu_seconds, load_average, Mode};
+use crate::study::measure::{self, branch_files, Difference, SettingResult, FLOOR_SIGMAS};
+use crate::study::plateau::{Flow, Job, Setting, CADENCES, FRAME_INTERVAL, SEEDS};
+use crate::study::plot::{save, Curve, Figure};
+use crate::study::report::{sig, Report};
+use crate::study::{effects, precision, skin, timestep};
+
+/// The wall clock and machine load from the start of the study, for the provenance.
+pub struct Clock {
+    /// When the study started.
+    pub started: Instant,
+    /// The 1-minute load average then.
+    pub load_at_start: f64,
+}
+
+/// Everything the report is made of.
+pub struct Studies {
+    /// The plateau flows.
+    pub flows: Vec<Flow>,
+    /// Each flow's settings measured, in the order of `plateau::SETTINGS`.
+    pub results: Vec<Vec<SettingResult>>,
+    /// Each flow's coarse-graining groups.
+    pub cg: Vec<CgGroups>,
+    /// The closed-form cases of the time step.
+    pub closed: timestep::TimeStepStudy,
+    /// The skin's missed-contact check on the rods' plateau state.
+    pub skin: skin::SkinStudy,
+    /// The cost of each effect.
+    pub effects: effects::EffectsStudy,
+    /// The GPU engine's adapter.
+    pub adapter: Option<precision::Adapter>,
+    /// Jobs that failed.
+    pub failed: Vec<String>,
+    /// The work folder the runs are in.
+    pub work: std::path::PathBuf,
+}
+
+/// One coarse-graining setting measured on the reference branches.
+pub struct CgRow {
+    /// The setting.
+    pub label: String,
+    /// The pooled observables of [`cg::NAMES`].
+    pub observed: [Estimate; 3],
+    /// Wall seconds of its profile runs over the three seeds.
+    pub seconds: f64,
+}
+
+/// The coarse-graining groups of one flow, over the reference's common stretch.
+pub struct CgGroups {
+    /// The stretch (`None`: the reference gave none, and nothing was measured).
+    pub stretch: Option<[f64; 2]>,
+    /// Each group's settings, its reference first.
+    pub groups: Vec<(&'static str, Vec<CgRow>)>,
+}
+
+/// Measures the coarse-graining groups on the reference branches of flow `flow`.
+pub fn cg_groups(
+    work: &Path,
+    flows: &[Flow],
+    flow: usize,
+    reference: &SettingResult,
+) -> Result<CgGroups> {
+    let stretch = reference.replay.as_ref().ok().and_then(|r| r.stretch);
+    let Some(window) = stretch.filter(|_| reference.observed.values[0].is_some()) else {
+        return Ok(CgGroups {
+            stretch: None,
+            groups: Vec::new(),
+        });
+    };
+    let files = branch_files(work, flows, flow, Setting::Reference);
+    let d = measure::d_of(&flows[flow]);
+    let mut groups = Vec::new();
+    for (name, settings) in cg::groups(d, FRAME_INTERVAL) {
+        let rows = settings
+            .into_iter()
+            .map(|s| cg_row(&files, s, window))
+            .collect::<Result<Vec<_>>>()?;
+        groups.push((name, rows));
+    }
+    Ok(CgGroups {
+        stretch: Some(window),
+        groups,
+    })
+}
+
+fn cg_row(files: &[std::path::PathBuf], s: CgSetting, window: [f64; 2]) -> Result<CgRow> {
+    let mut per_seed = Vec::new();
+    let mut seconds = 0.0;
+    for file in files {
+        let (v, t) = cg::values(file, &s.params, window)?;
+        per_seed.push(v);
+        seconds += t;
+    }
+    let observed = std::array::from_fn(|k| {
+        chute_regime::replicas::pooled(
+            &per_seed
+                .iter()
+                .map(|v| Estimate {
+                    value: v[k],
+                    error: f64::NAN,
+                })
+                .collect::<Vec<_>>(),
+        )
+    });
+    Ok(CgRow {
+        label: s.label,
+        observed,
+        seconds,
+    })
+}
+
+/// A group of settings of the simulation: one table and one picture per flow.
+struct Group {
+    title: &'static str,
+    stem: &'static str,
+    /// Its settings, the reference among them, cheapest first as expected.
+    settings: Vec<Setting>,
+}
+
+fn groups() -> Vec<Group> {
+    vec![
+        Group {
+            title: "Time step Δt = t_c/k",
+            stem: "timestep",
+            settings: vec![
+                Setting::TimeStep(25.0),
+                Setting::Reference,
+                Setting::TimeStep(100.0),
+            ],
+        },
+        Group {
+            title: "Contact stiffness k_n (Δt = t_c/50 of each law)",
+            stem: "stiffness",
+            settings: vec![
+                Setting::Stiffness(0.01),
+                Setting::Stiffness(0.1),
+                Setting::Reference,
+            ],
+        },
+        Group {
+            title: "Neighbour skin",
+            stem: "skin",
+            settings: vec![
+                Setting::Skin(0.05),
+                Setting::Reference,
+                Setting::Skin(0.2),
+                Setting::Skin(0.4),
+            ],
+        },
+        Group {
+            title: "Precision: the f32 GPU engine against the f64 CPU engine",
+            stem: "precision",
+            settings: vec![Setting::Reference, Setting::Float32],
+        },
+    ]
+}
+
+/// The result of `setting` among a flow's results.
+fn result_of(results: &[SettingResult], setting: Setting) -> &SettingResult {
+    results
+        .iter()
+        .find(|r| r.setting == setting)
+        .expect("every setting is measured")
+}
+
+/// The setting's name in a group's table: the reference by the group's quantity.
+fn name_in_group(setting: Setting, group: &Group) -> String {
+    match setting {
+        Setting::Reference => match group.stem {
+            "precision" => "f64 (CPU engine), the reference".into(),
+            _ => format!("{} (reference)", setting.reference_value().label()),
+        },
+        s => s.label(),
+    }
+}
+
+fn estimate(e: Option<Estimate>) -> String {
+    e.map_or("—".into(), |e| format!("{} ± {}", sig(e.value), sig(e.error)))
+}
+
+/// A difference as the tables show it: relative, and in standard errors.
+fn difference(d: Option<Difference>) -> String {
+    d.map_or("—".into(), |d| {
+        format!("{:+.2} % ({:+.1}σ)", 100.0 * d.relative, d.sigmas())
+    })
+}
+
+/// The worst difference (most standard errors) of a set, with its observable's name.
+fn worst(differences: &[Option<Difference>], names: &[&str]) -> String {
+    differences
+        .iter()
+        .zip(names)
+        .filter_map(|(d, n)| d.map(|d| (d, n)))
+        .max_by(|a, b| a.0.sigmas().abs().total_cmp(&b.0.sigmas().abs()))
+        .map_or("not measured".into(), |(d, n)| format!("{n} {}", difference(Some(d))))
+}
+
+/// Writes the whole report.
+pub fn write(
+    r: &mut Report,
+    plots: &Path,
+    mode: Mode,
+    clock: &Clock,
+    s: &Studies,
+) -> Result<()> {
+    r.para("# What accuracy costs in time");
+    provenance(r, mode, clock, s);
+    recommendations(r, s);
+    flows_section(r, s);
+    for g in groups() {
+        group_section(r, plots, &g, s)?;
+    }
+    cadence_section(r, s);
+    cg_section(r, plots, s)?;
+    effects_section(r, &s.effects);
+    // Not a study: what the hard-case tests assert and measured, kept beside this program
+    // so that regenerating the report keeps it.
+    r.para(include_str!("../bin/hard_cases.md").trim_end());
+    Ok(())
+}
+
+/// The output of `program args`, trimmed, if it ran.
+fn output_of(program: &str, args: &[&str]) -> Option<String> {
+    let out = std::process::Command::new(program).args(args).output().ok()?;
+    out.status
+        .success()
+        .then(|| String::from_utf8_lossy(&out.stdout).trim().to_string())
+}
+
+fn machine() -> String {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|s| s.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into());
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    format!("{cpu}, {threads} hardware threads")
+}
+
+/// When, where, with which commit and at what load the report was made.
+fn provenance(r: &mut Report, mode: Mode, clock: &Clock, s: &Studies) {
+    let commit = output_of("git", &["rev-parse", "--short", "HEAD"]).unwrap_or("unknown".into());
+    let dirty = output_of("git", &["status", "--porcelain", "--untracked-files=no"])
+        .is_some_and(|t| !t.is_empty());
+    let jobs: Vec<Job> = Job::all(&s.flows);
+    r.para(&format!(
+        "Made on {} with commit {commit}{} by `scripts/accuracy-cost{}` (mode: **{}**), on {} \
+         (GPU engine adapter: {}). This process took {:.0} s of wall time and {:.0} CPU \
+         seconds after its {} runs (each a child process, one core each, two at a time; their \
+         own wall and CPU seconds and the load at their start and end are in the tables); \
+         the 1-minute load average was {} at the start and {} at the end. The machine is \
+         shared, so every time below is wall-clock time at the load recorded beside it, good \
+         to some 10–20 % at low load and worse when it is busy.{}",
+        output_of("date", &["-u", "+%Y-%m-%d %H:%M UTC"]).unwrap_or("an unknown date".into()),
+        if dirty { " (with uncommitted changes)" } else { "" },
+        if mode.quick { " --quick" } else { "" },
+        mode.pick("quick: tiny cells and runs of a few time units, which check the pipeline, not the physics", "full"),
+        machine(),
+        s.adapter.as_ref().map_or("none found (no f32 runs)".into(), |a| a.description.clone()),
+        clock.started.elapsed().as_secs_f64(),
+        cpu_seconds(),
+        jobs.len(),
+        sig(clock.load_at_start),
+        sig(load_average()),
+        if s.failed.is_empty() {
+            String::new()
+        } else {
+            format!(" Runs that failed (their logs are in the work folder): {}.", s.failed.join(", "))
+        }
+    ));
+}
+
+/// The settings a group offers, cheapest (by measured cost) first.
+fn by_cost<'a>(results: &'a [SettingResult], g: &Group) -> Vec<&'a SettingResult> {
+    let mut rows: Vec<&SettingResult> = g.settings.iter().map(|&x| result_of(results, x)).collect();
+    let cost = |r: &SettingResult| r.cost.map_or(f64::INFINITY, |c| c.wall_per_time.value);
+    rows.sort_by(|a, b| cost(a).total_cmp(&cost(b)));
+    rows
+}
+
+/// The recommendation table: per group and flow the cheapest setting within the chaos
+/// floor, and what the next cheaper step costs in error.
+fn recommendations(r: &mut Report, s: &Studies) {
+    r.heading(2, "Recommendations");
+    r.para(&format!(
+        "For each setting a user would trade for speed, on each plateau flow: the cheapest \
+         value studied whose every observable (⟨v_x⟩, bulk φ, μ_eff, T^k_xx, and the regime \
+         verdict) stays within the chaos floor of the reference (within {FLOOR_SIGMAS} \
+         standard errors of the difference, the errors being the spread of three seeds), its \
+         cost, and what the next cheaper value costs in error (its largest difference, in per \
+         cent and in standard errors). Differences within the floor are not shown to be zero: \
+         they are smaller than chaos lets three seeds of this length resolve (the floor of \
+         each observable is in the flows' table below)."
+    ));
+    let mut rows = Vec::new();
+    for g in groups() {
+        for (f, results) in s.flows.iter().zip(&s.results) {
+            let reference = &results[0];
+            let sorted = by_cost(results, &g);
+            let chosen = measure::cheapest_within(&sorted, reference).unwrap_or(reference);
+            let k = sorted.iter().position(|x| std::ptr::eq(*x, chosen)).unwrap_or(0);
+            let beyond = k.checked_sub(1).map(|j| sorted[j]);
+            let per_time = |x: &SettingResult| x.cost.map_or(f64::NAN, |c| c.wall_per_time.value);
+            rows.push(vec![
+                g.title.split(':').next().unwrap_or(g.title).into(),
+                f.name.into(),
+                name_in_group(chosen.setting, &g),
+                format!("{} ({}× the reference)", sig(per_time(chosen)), sig(per_time(chosen) / per_time(reference))),
+                beyond.map_or("none cheaper studied".into(), |b| {
+                    format!(
+                        "{}: {}; verdict {}; {} s per time unit",
+                        name_in_group(b.setting, &g),
+                        worst(&b.differences(reference), &measure::NAMES),
+                        b.verdict(),
+                        sig(per_time(b))
+                    )
+                }),
+            ]);
+        }
+    }
+    for (f, groups) in s.flows.iter().zip(&s.cg) {
+        for (name, group) in &groups.groups {
+            let reference = &group[0];
+            let within = |row: &CgRow| cg_differences(row, reference).iter().all(|d| d.within_floor());
+            let mut sorted: Vec<&CgRow> = group.iter().collect();
+            sorted.sort_by(|a, b| a.seconds.total_cmp(&b.seconds));
+            let k = sorted.iter().position(|x| within(x)).unwrap_or(0);
+            rows.push(vec![
+                format!("CG {name}"),
+                f.name.into(),
+                sorted[k].label.clone(),
+                format!("{} CG s (3 seeds)", sig(sorted[k].seconds)),
+                k.checked_sub(1).map_or("none cheaper studied".into(), |j| {
+                    let d = cg_differences(sorted[j], reference).map(Some);
+                    format!("{}: {}; {} CG s", sorted[j].label, worst(&d, &cg::NAMES), sig(sorted[j].seconds))
+                }),
+            ]);
+        }
+    }
+    r.table(
+        &["setting", "flow", "cheapest within the chaos floor", "wall s per time unit", "one step cheaper"],
+        &rows,
+    );
+    closed_form_recommendation(r, &s.closed);
+}
+
+/// Tolerance of the restitution error |e/e_n − 1|: an order below the per cent to which
+/// e_n of real particles is known, so that Δt never competes with the material parameter.
+const RESTITUTION_TOLERANCE: f64 = 1e-3;
+/// Tolerance of the energy drift of the elastic packing per 1000 t_c.
+const DRIFT_TOLERANCE: f64 = 1e-3;
+
+/// The largest divisor k studied that is needed for `error` to stay within `tolerance` at
+/// it and every larger k (`rows` by increasing k); `None` when not even the largest does.
+fn smallest_k_within<T>(rows: &[T], k: impl Fn(&T) -> f64, error: impl Fn(&T) -> f64, tolerance: f64) -> Option<f64> {
+    let first = rows.iter().rposition(|x| error(x) > tolerance).map_or(0, |j| j + 1);
+    rows.get(first).map(k)
+}
+
+fn closed_form_recommendation(r: &mut Report, c: &timestep::TimeStepStudy) {
+    let name = |k: Option<f64>| k.map_or("none studied".into(), |k| format!("t_c/{k}"));
+    r.para(&format!(
+        "The closed-form cases, where chaos plays no part: the restitution of binary \
+         collisions stays within {} of e_n from {} on, the energy drift of the elastic packing \
+         below {} per 1000 t_c from {} on (section \"Time step\").",
+        sig(RESTITUTION_TOLERANCE),
+        name(smallest_k_within(&c.restitution, |x| x.divisor, timestep::Restitution::error, RESTITUTION_TOLERANCE)),
+        sig(DRIFT_TOLERANCE),
+        name(smallest_k_within(&c.drift, |d| d.divisor, |d| d.drift_per_1000_tc, DRIFT_TOLERANCE)),
+    ));
+}
+
+/// The CG differences of `row` to `reference`: the same trajectories, so the error is the
+/// reference's chaos floor alone.
+fn cg_differences(row: &CgRow, reference: &CgRow) -> [Difference; 3] {
+    std::array::from_fn(|k| {
+        Difference::of(
+            Estimate {
+                value: row.observed[k].value,
+                error: 0.0,
+            },
+            reference.observed[k],
+        )
+    })
+}
+
+/// The plateau flows: design, and each reference with its seeds.
+fn flows_section(r: &mut Report, s: &Studies) {
+    r.heading(2, "The plateau flows");
+    let f0 = &s.flows[0];
+    r.para(&format!(
+        "Two scenes: {}. Each of the seeds {:?} is spun up once, at the reference setting \
+         (Δt = t_c/50, the paper's k_n = 2×10⁵ m g/l, skin 0.1 l, the f64 CPU engine), for {} \
+         time units from Bagnold's start; every setting then branches from the same {} \
+         plateau states for {} time units (the reference too, so its branches are measured as \
+         every other's). A setting's three branches are judged together by the plateau test \
+         over replicas (`chute_regime::replicas::judge_replicas`, as `chute-sim judge A B C`; \
+         docs/model.md §7), with windows of {} time units and a drift tolerance of {} per \
+         window: the transient of their mean series is cut, each branch is judged over the \
+         common stretch after it, and each observable is the mean of the three with the \
+         larger of their scatter over √3 and their own errors combined. ⟨v_x⟩ is the \
+         monitor's over the stretch; bulk φ the particle frames' (the middle half of the \
+         particles by height, as the sweep table); μ_eff = −σ_xy/σ_yy and T^k_xx = σ^k_xx − \
+         ρ D_y (∂_y V_x)² (model.md §5) from chute-cg over the stretch at w = d/4, point \
+         masses, as ratios and means over the bulk (the heights holding the middle half of \
+         the mass), seed by seed (their error: the seeds' scatter over √3). In steady flow the \
+         momentum balance makes μ_eff = tan θ at every height, so it checks the flow and the \
+         CG rather than measuring the rheology. Frames every {} time units, energy samples \
+         every {}.",
+        s.flows.iter().map(|f| format!("{} (`{}`)", f.label, f.source)).collect::<Vec<_>>().join(" and "),
+        SEEDS,
+        f0.spin_up,
+        SEEDS.len(),
+        f0.branch,
+        sig(f0.scene.get("run").and_then(|t| t.get("window")).and_then(toml::Value::as_float).unwrap_or(f64::NAN)),
+        sig(f0.scene.get("run").and_then(|t| t.get("drift_tolerance")).and_then(toml::Value::as_float).unwrap_or(f64::NAN)),
+        FRAME_INTERVAL,
+        crate::study::plateau::ENERGY_INTERVAL,
+    ));
+    let mut rows = Vec::new();
+    for (f, results) in s.flows.iter().zip(&s.results) {
+        let reference = &results[0];
+        let (stretch, detail, seeds) = match &reference.replay {
+            Ok(rp) => (
+                rp.stretch.map_or("none".into(), |w| format!("{}–{}", sig(w[0]), sig(w[1]))),
+                rp.detail.clone(),
+                rp.members
+                    .iter()
+                    .map(|m| {
+                        format!(
+                            "{}: {} (transient {})",
+                            m.seed,
+                            m.statistics.as_ref().map_or("—".into(), |st| estimate(Some(st.mean_velocity_x))),
+                            m.transient_end.map_or("not ended".into(), sig)
+                        )
+                    })
+                    .collect::<Vec<_>>()
+                    .join("; "),
+            ),
+            Err(e) => ("none".into(), e.clone(), "—".into()),
+        };
+        let mut row = vec![f.name.to_string(), reference.verdict(), stretch];
+        row.extend(reference.observed.values.iter().map(|&v| estimate(v)));
+        row.push(seeds);
+        rows.push(row);
+        r.para(&format!("{}: {detail}", f.name));
+    }
+    r.table(
+        &["flow", "verdict (3 seeds together)", "common stretch", "⟨v_x⟩", "bulk φ", "μ_eff (CG)", "T^k_xx (CG, w = d/4)", "⟨v_x⟩ of each seed"],
+        &rows,
+    );
+    r.para(
+        "The ± of the reference is its chaos floor: what three seeds of this length cannot \
+         resolve. Every setting's difference below is given relative to the reference's \
+         value and in standard errors of the difference (the two pooled errors combined; the \
+         branches start from the same states, so this slightly overstates it).",
+    );
+}
+
+/// One group of simulation settings: its table per flow and its picture per flow.
+fn group_section(r: &mut Report, plots: &Path, g: &Group, s: &Studies) -> Result<()> {
+    r.heading(2, g.title);
+    match g.stem {
+        "timestep" => closed_form(r, &s.closed),
+        "skin" => skin_check(r, &s.skin),
+        "precision" => r.para(&format!(
+            "Adapter: {}. The GPU engine has f32 WGSL stages only; f64 runs on the CPU engine. \
+             Both jobs ran with one thread (RAYON_NUM_THREADS and LP_NUM_THREADS = 1), so the \
+             f32 cost is llvmpipe's on one core, not a GPU's.",
+            s.adapter.as_ref().map_or("none found".into(), |a| format!("{}, SHADER_F64 {}", a.description, if a.shader_f64 { "offered" } else { "not offered" }))
+        )),
+        _ => {}
+    }
+    for (f, results) in s.flows.iter().zip(&s.results) {
+        let reference = &results[0];
+        r.para(&format!("{}:", f.label));
+        let rows: Vec<Vec<String>> = g
+            .settings
+            .iter()
+            .map(|&x| setting_row(result_of(results, x), reference, g))
+            .collect();
+        let mut header = vec!["setting", "verdict"];
+        header.extend(measure::NAMES);
+        header.extend(["wall s per time unit", "CPU s per time unit", "load", "wall s per steady result"]);
+        r.table(&header, &rows);
+        group_plot(r, plots, g, f, results)?;
+    }
+    Ok(())
+}
+
+fn setting_row(x: &SettingResult, reference: &SettingResult, g: &Group) -> Vec<String> {
+    let mut row = vec![name_in_group(x.setting, g), x.verdict()];
+    let differences = x.differences(reference);
+    for (v, d) in x.observed.values.iter().zip(differences) {
+        row.push(if x.setting == Setting::Reference {
+            estimate(*v)
+        } else {
+            format!("{}, {}", estimate(*v), difference(d))
+        });
+    }
+    match x.cost {
+        Some(c) => row.extend([
+            format!("{} ± {}", sig(c.wall_per_time.value), sig(c.wall_per_time.error)),
+            sig(c.cpu_per_time),
+            format!("{}–{}", sig(c.load[0]), sig(c.load[1])),
+            sig(c.per_result),
+        ]),
+        None => row.extend(["not run".into(), String::new(), String::new(), String::new()]),
+    }
+    row
+}
+
+/// The group's picture for one flow: each observable's |difference| against the wall
+/// seconds per time unit, with its 2σ chaos band dashed.
+fn group_plot(r: &mut Report, plots: &Path, g: &Group, f: &Flow, results: &[SettingResult]) -> Result<()> {
+    let reference = &results[0];
+    let others: Vec<&SettingResult> = by_cost(results, g).into_iter().filter(|x| x.setting != Setting::Reference).collect();
+    let cost = |x: &SettingResult| x.cost.map_or(f64::NAN, |c| c.wall_per_time.value);
+    let mut curves = Vec::new();
+    for (k, name) in measure::NAMES.iter().enumerate() {
+        let points = |band: bool| -> Vec<(f64, f64)> {
+            others
+                .iter()
+                .filter_map(|x| {
+                    let d = x.differences(reference)[k]?;
+                    Some((cost(x), if band { FLOOR_SIGMAS * d.relative_error } else { d.relative.abs() }))
+                })
+                .collect()
+        };
+        curves.push(Curve { label: format!("{name}: |Δ|/ref"), points: points(false), colour: k, dashed: false });
+        curves.push(Curve { label: format!("{name}: {FLOOR_SIGMAS}σ chaos band"), points: points(true), colour: k, dashed: true });
+    }
+    let figure = Figure {
+        stem: format!("{}-{}", g.stem, f.name),
+        title: format!("{}: {}", g.stem, f.label),
+        x_label: "wall s per time unit (one core)".into(),
+        y_label: "relative difference to the reference".into(),
+        curves,
+    };
+    let png = save(plots, &figure)?;
+    r.image(&format!("{} against cost, {}", g.stem, f.name), &png);
+    Ok(())
+}
+
+/// The closed-form cases of the time step: restitution and energy drift.
+fn closed_form(r: &mut Report, c: &timestep::TimeStepStudy) {
+    r.para(
+        "Closed-form cases (no chaos): one head-on collision at relative speed 0.2 √(g l) of \
+         two spheres (ζ = 1) and of two parallel ζ = 2 rods hitting broadside, e_n = 0.88, \
+         μ = 0; error = |e/e_n − 1| (the continuous-time linear spring-dashpot gives e_n \
+         exactly, so all of it is the time step's; the same at every k_n, as e depends on \
+         Δt/t_c alone).",
+    );
+    r.table(
+        &["k", "e spheres", "e rods", "error (worst)"],
+        &c.restitution
+            .iter()
+            .map(|x| vec![sig(x.divisor), format!("{:.5}", x.spheres), format!("{:.5}", x.rods), sig(x.error())])
+            .collect::<Vec<_>>(),
+    );
+    r.para(&format!(
+        "Energy drift: {} frictionless elastic (e_n = 1) ζ = 1.5 rods falling from a lattice \
+         onto the rough base under vertical gravity, {} t_c. E = kinetic (translation and \
+         rotation) + gravitational + elastic (k_n δ²/2). Drift = |E(T) − E(0)| / ⟨K⟩ scaled \
+         linearly to 1000 t_c; excursion = max_t |E(t) − E(0)| / ⟨K⟩.",
+        c.packing_particles, c.packing_contact_times
+    ));
+    r.table(
+        &["k", "drift per 1000 t_c", "max excursion", "wall s per time unit"],
+        &c.drift
+            .iter()
+            .map(|d| vec![sig(d.divisor), sig(d.drift_per_1000_tc), sig(d.max_excursion), sig(d.seconds_per_time)])
+            .collect::<Vec<_>>(),
+    );
+    r.para("The plateau flows:");
+}
+
+/// The skin's missed-contact check.
+fn skin_check(r: &mut Report, sk: &skin::SkinStudy) {
+    r.para(&format!(
+        "Missed contacts: the rods' reference plateau state (seed 1, {} particles) run {} steps \
+         per skin on the CPU engine; every {} steps the contacts of the engine's records are \
+         compared with a brute-force test of all particle and base pairs.",
+        sk.particles, sk.steps, sk.check_every
+    ));
+    r.table(
+        &["skin / l", "rebuilds per 1000 steps", "µs per step", "listed pairs", "contacts checked", "missed", "spurious"],
+        &sk.rows
+            .iter()
+            .map(|x| {
+                vec![
+                    sig(x.skin),
+                    sig(x.rebuilds_per_1000),
+                    sig(x.micros_per_step),
+                    x.listed_pairs.to_string(),
+                    x.checked.to_string(),
+                    x.missed.to_string(),
+                    x.spurious.to_string(),
+                ]
+            })
+            .collect::<Vec<_>>(),
+    );
+    r.para("The plateau flows:");
+}
+
+/// Output cadence against file size and run time.
+fn cadence_section(r: &mut Report, s: &Studies) {
+    r.heading(2, "Output cadence");
+    r.para(&format!(
+        "Runs of {} time units from seed 1's plateau state at the reference, particle and \
+         contact frames at the same interval (energy samples every {}; the header and base are \
+         a larger share of a short file than of a long one). What fewer frames cost in the \
+         coarse-grained observables is the group \"frames used\" of the coarse-graining below.",
+        s.flows[0].cadence_run,
+        crate::study::plateau::ENERGY_INTERVAL
+    ));
+    let mut rows = Vec::new();
+    for (flow, f) in s.flows.iter().enumerate() {
+        for interval in CADENCES {
+            let c = Job::Cadence { flow, interval }.cost(&s.work, &s.flows);
+            rows.push(match c {
+                Some(c) => vec![
+                    f.name.into(),
+                    sig(interval),
+                    sig(c.file_bytes as f64 / 1e6 / c.time),
+                    sig(c.wall_per_time()),
+                    sig(c.cpu_seconds / c.time),
+                    format!("{}–{}", sig(c.load[0]), sig(c.load[1])),
+                ],
+                None => vec![f.name.into(), sig(interval), "not run".into(), String::new(), String::new(), String::new()],
+            });
+        }
+    }
+    r.table(&["flow", "frame interval", "MB per time unit", "wall s per time unit", "CPU s per time unit", "load"], &rows);
+}
+
+/// The coarse-graining groups: a table and a picture per group and flow.
+fn cg_section(r: &mut Report, plots: &Path, s: &Studies) -> Result<()> {
+    r.heading(2, "Coarse-graining");
+    r.para(&format!(
+        "On the reference branches (three seeds, the common stretch of their replica verdict), \
+         each setting against its group's reference (first row): frames used (every n-th of \
+         the frames every {FRAME_INTERVAL}), kernel width w around d/4, and mass elements per \
+         rod (n_q Gauss–Legendre points along the core against the standard point mass). The \
+         trajectories are the same, so a difference is the setting's alone; it is given in \
+         units of the reference's chaos floor (the seeds' scatter over √3), against which \
+         it is judged. CG s: wall seconds of the profile runs over the three seeds."
+    ));
+    for (f, groups) in s.flows.iter().zip(&s.cg) {
+        if groups.stretch.is_none() {
+            r.para(&format!("{}: the reference gave no common stretch; nothing measured.", f.label));
+            continue;
+        }
+        for (name, rows) in &groups.groups {
+            r.para(&format!("{}, {name}:", f.label));
+            let reference = &rows[0];
+            let mut header = vec!["setting"];
+            header.extend(cg::NAMES);
+            header.push("CG s");
+            let table: Vec<Vec<String>> = rows
+                .iter()
+                .map(|row| {
+                    let mut cells = vec![row.label.clone()];
+                    for (k, d) in cg_differences(row, reference).iter().enumerate() {
+                        cells.push(if std::ptr::eq(row, reference) {
+                            estimate(Some(row.observed[k]))
+                        } else {
+                            format!("{}, {}", sig(row.observed[k].value), difference(Some(*d)))
+                        });
+                    }
+                    cells.push(sig(row.seconds));
+                    cells
+                })
+                .collect();
+            r.table(&header, &table);
+            cg_plot(r, plots, name, f, rows)?;
+        }
+    }
+    Ok(())
+}
+
+fn cg_plot(r: &mut Report, plots: &Path, name: &str, f: &Flow, rows: &[CgRow]) -> Result<()> {
+    let reference = &rows[0];
+    let mut others: Vec<&CgRow> = rows[1..].iter().collect();
+    others.sort_by(|a, b| a.seconds.total_cmp(&b.seconds));
+    let mut curves = Vec::new();
+    for (k, observable) in cg::NAMES.iter().enumerate() {
+        let points = others.iter().map(|x| (x.seconds, cg_differences(x, reference)[k].relative.abs())).collect();
+        curves.push(Curve { label: format!("{observable}: |Δ|/ref"), points, colour: k, dashed: false });
+        let band = others.iter().map(|x| (x.seconds, FLOOR_SIGMAS * reference.observed[k].error / reference.observed[k].value.abs())).collect();
+        curves.push(Curve { label: format!("{observable}: {FLOOR_SIGMAS}σ chaos band"), points: band, colour: k, dashed: true });
+    }
+    let figure = Figure {
+        stem: format!("cg-{}-{}", name.replace(' ', "-"), f.name),
+        title: format!("CG {name}: {}", f.label),
+        x_label: "CG wall seconds (three seeds)".into(),
+        y_label: "relative difference to the group's reference".into(),
+        curves,
+    };
+    let png = save(plots, &figure)?;
+    r.image(&format!("CG {name} against cost, {}", f.name), &png);
+    Ok(())
+}
+
+/// The cost of each effect of the contact law, per engine.
+fn effects_section(r: &mut Report, eff: &effects::EffectsStudy) {
+    r.heading(2, "Cost of each effect");
+    r.para(&format!(
+        "The near-sphere and rod plateau states (seed 1), the contact law switched one effect \
+         at a time (Δt = t_c/50 of that law), {} steps after 20 warm-up steps. Rotation cannot \
+         be switched on alone: the engines integrate it exactly when friction or rods call for \
+         it.",
+        eff.steps
+    ));
+    r.table(
+        &["configuration", "engine effects", "backend", "µs per step", "µs per particle-step"],
+        &eff.rows
+            .iter()
+            .map(|e| {
+                vec![
+                    e.label.clone(),
+                    e.effects.clone(),
+                    e.backend.clone(),
+                    sig(e.micros_per_step),
+                    sig(e.micros_per_step / e.particles as f64),
+                ]
+            })
+            .collect::<Vec<_>>(),
+    );
+}
