@@ -133,9 +133,16 @@ fn the_study_on_a_tiny_chute_finds_sigma_k_width_dependent_and_t_k_not_and_its_c
         .map(|m| m["seed"].as_u64().unwrap())
         .collect();
     assert_eq!(seeds, [1, 2, 3]);
-    assert!(judged["stretch"][1].as_f64().unwrap() > 179.0, "{}", judged["stretch"]);
+    assert!(
+        judged["stretch"][1].as_f64().unwrap() > 179.0,
+        "{}",
+        judged["stretch"]
+    );
     let report = std::fs::read_to_string(work.join("report/study.md")).unwrap();
-    assert!(report.contains("| 1 | 21° | steady (3 seeds) | steady |"), "{report}");
+    assert!(
+        report.contains("| 1 | 21° | steady (3 seeds) | steady |"),
+        "{report}"
+    );
 
     // The claims, as the study wrote them, against the same numbers computed here from
     // chute-cg's profiles of the analysed run (w = d/20 … d/2: the first four widths).

@@ -57,9 +57,10 @@ fn main() -> Result<()> {
     let args = Args::parse();
     let mode = Mode { quick: args.quick };
     let flows = study::plateau::flows(mode)?;
-    let work = args.work.clone().unwrap_or_else(|| {
-        PathBuf::from("out/accuracy-cost").join(mode.pick("quick", "full"))
-    });
+    let work = args
+        .work
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("out/accuracy-cost").join(mode.pick("quick", "full")));
     if let Some(Command::Job { id }) = &args.command {
         let cost = Job::from_id(id, &flows)?.run(&work, &flows)?;
         eprintln!("{id}: {:.1} wall s per time unit", cost.wall_per_time());
@@ -91,17 +92,27 @@ fn run(mode: Mode, work: &Path, flows: Vec<Flow>, parallel: usize) -> Result<Stu
     eprintln!("spinning up {} seeds to their plateaus", spin_ups.len());
     let failed = pool::run_jobs(mode, work, &flows, &spin_ups, parallel)?;
     if !failed.is_empty() {
-        bail!("spin-ups failed (see their logs in {}): {failed:?}", work.display());
+        bail!(
+            "spin-ups failed (see their logs in {}): {failed:?}",
+            work.display()
+        );
     }
-    announce(work, &flows, &branches, parallel, "from the measured spin-ups");
+    announce(
+        work,
+        &flows,
+        &branches,
+        parallel,
+        "from the measured spin-ups",
+    );
     eprintln!("branching every setting from the plateau states");
     let failed = pool::run_jobs(mode, work, &flows, &branches, parallel)?;
     eprintln!("judging the replicas and coarse-graining");
     let results: Vec<Vec<SettingResult>> = (0..flows.len())
         .map(|flow| {
-            study::plateau::SETTINGS
-                .iter()
-                .map(|&s| measure::measure(work, &flows, flow, s))
+            flows[flow]
+                .settings()
+                .into_iter()
+                .map(|s| measure::measure(work, &flows, flow, s))
                 .collect()
         })
         .collect();
@@ -138,7 +149,10 @@ fn run(mode: Mode, work: &Path, flows: Vec<Flow>, parallel: usize) -> Result<Stu
 
 /// Prints how long the jobs of `jobs` not yet completed will take, `parallel` at a time.
 fn announce(work: &Path, flows: &[Flow], jobs: &[Job], parallel: usize, basis: &str) {
-    let left = jobs.iter().filter(|j| j.cost(work, flows).is_none()).count();
+    let left = jobs
+        .iter()
+        .filter(|j| j.cost(work, flows).is_none())
+        .count();
     let seconds = pool::remaining_seconds(work, flows, jobs, parallel);
     let per_time = pool::seconds_per_time(work, flows);
     eprintln!(

@@ -149,6 +149,9 @@ mod tests {
             .collect();
         let bulk = bulk_rows(&rows);
         let (lo, hi) = (bulk[0].y, bulk[bulk.len() - 1].y);
-        assert!((24.0..=25.0).contains(&lo) && (74.0..=75.0).contains(&hi), "{lo}..{hi}");
+        assert!(
+            (24.0..=25.0).contains(&lo) && (74.0..=75.0).contains(&hi),
+            "{lo}..{hi}"
+        );
     }
 }

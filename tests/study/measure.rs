@@ -136,9 +136,7 @@ pub fn measure(work: &Path, flows: &[Flow], flow: usize, setting: Setting) -> Se
     let files = branch_files(work, flows, flow, setting);
     let replay = replay_replicas(&files, &Overrides::default()).map_err(|e| format!("{e:#}"));
     let observed = match &replay {
-        Ok(r) => observe(r, &files, d_of(&flows[flow])).unwrap_or(Observed {
-            values: [None; 4],
-        }),
+        Ok(r) => observe(r, &files, d_of(&flows[flow])).unwrap_or(Observed { values: [None; 4] }),
         Err(_) => Observed { values: [None; 4] },
     };
     SettingResult {
@@ -224,7 +222,8 @@ fn cost(work: &Path, flows: &[Flow], flow: usize, setting: Setting) -> Option<Co
     let f = &flows[flow];
     Some(Cost {
         wall_per_time,
-        cpu_per_time: costs.iter().map(|c| c.cpu_seconds / c.time).sum::<f64>() / costs.len() as f64,
+        cpu_per_time: costs.iter().map(|c| c.cpu_seconds / c.time).sum::<f64>()
+            / costs.len() as f64,
         load: [
             loads.clone().fold(f64::INFINITY, f64::min),
             loads.fold(0.0, f64::max),

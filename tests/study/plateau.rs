@@ -46,7 +46,8 @@ pub enum Setting {
     Float32,
 }
 
-/// Every setting that is branched from the plateau states, the reference first.
+/// Every setting that is branched from the plateau states, the reference first (a flow
+/// without f32 runs leaves out the last).
 pub const SETTINGS: [Setting; 9] = [
     Setting::Reference,
     Setting::TimeStep(25.0),
@@ -82,18 +83,6 @@ impl Setting {
         }
     }
 
-    /// The reference's value of what this setting changes, as its own kind of setting (the
-    /// point its group's picture and table start from).
-    pub fn reference_value(&self) -> Setting {
-        match self {
-            Setting::Reference => Setting::Reference,
-            Setting::TimeStep(_) => Setting::TimeStep(50.0),
-            Setting::Stiffness(_) => Setting::Stiffness(1.0),
-            Setting::Skin(_) => Setting::Skin(0.1),
-            Setting::Float32 => Setting::Float32,
-        }
-    }
-
     /// Applies the setting to a scene table.
     fn edit(&self, scene: &mut Table) -> Result<()> {
         let length = number(scene, "particles", "length")?;
@@ -111,14 +100,14 @@ impl Setting {
     /// The setting's cost per simulated time unit relative to the reference, before it is
     /// measured: the step count (Δt ∝ 1/k and ∝ t_c ∝ k_n^(−1/2)), the skin's longer lists
     /// (today's report: 0.4 l cost 1.3 times 0.1 l), and the GPU engine on llvmpipe with
-    /// one thread (the quick mode's measurement).
+    /// one thread (measured on the default scene: 12 times the CPU engine's).
     pub fn expected_cost(&self) -> f64 {
         match *self {
             Setting::Reference => 1.0,
             Setting::TimeStep(k) => k / 50.0,
             Setting::Stiffness(f) => f.sqrt(),
             Setting::Skin(s) => 1.0 + (s - 0.1).max(0.0),
-            Setting::Float32 => 6.0,
+            Setting::Float32 => 12.0,
         }
     }
 }
@@ -142,6 +131,18 @@ pub struct Flow {
     pub cadence_run: f64,
     /// Expected wall seconds per time unit of the reference on one core, before measuring.
     pub expected_seconds_per_time: f64,
+    /// Whether the f32 GPU engine runs this flow's branches too.
+    pub float32: bool,
+}
+
+impl Flow {
+    /// The settings branched from this flow's plateau states, the reference first.
+    pub fn settings(&self) -> Vec<Setting> {
+        SETTINGS
+            .into_iter()
+            .filter(|&s| self.float32 || s != Setting::Float32)
+            .collect()
+    }
 }
 
 /// Particle (and contact) frame interval of every branch: the default scene's.
@@ -155,14 +156,21 @@ pub const CADENCES: [f64; 5] = [0.05, 0.1, 0.25, 0.5, 1.0];
 /// time units, 5 % per window: in these small cells ⟨v_x⟩ wanders by a few per cent over
 /// tens of time units, docs/model.md §7 "Replicas") for both; the near-sphere scene at 27°
 /// (steady at 26° and 28°, docs/sim.md) starts with Bagnold's profile of surface velocity
-/// 0.65, 0.6 v_s = 1.1 √(g d) between the plateaus of 26° and 28°. The quick mode shrinks
-/// the cells to 4l and 5l at the same depth and runs everything a few time units.
+/// 0.65, 0.6 v_s = 1.1 √(g d) between the plateaus of 26° and 28°. The f32 GPU engine runs
+/// the rods only: on llvmpipe it costs 12 times the CPU engine, and the near-spheres' three
+/// branches would add some 2 hours of one core. The quick mode shrinks the cells to 4l and
+/// 5l at the same depth and runs everything a few time units.
 pub fn flows(mode: Mode) -> Result<Vec<Flow>> {
     let mut rods: Table = include_str!("../../scenes/default.toml").parse()?;
     let mut spheres: Table = include_str!("../../scenes/reduced/zeta-1.01.toml").parse()?;
     set(&mut spheres, "", "inclination_deg", Value::from(27.0));
-    set(&mut spheres, "insert", "surface_velocity", Value::from(0.65));
-    let (window, drift) = (mode.pick(2.0, 28.284), 0.05);
+    set(
+        &mut spheres,
+        "insert",
+        "surface_velocity",
+        Value::from(0.65),
+    );
+    let (window, drift) = (mode.pick(1.0, 28.284), 0.05);
     for (scene, cell) in [(&mut rods, 4.0), (&mut spheres, 5.0)] {
         set(scene, "run", "window", Value::from(window));
         set(scene, "run", "drift_tolerance", Value::from(drift));
@@ -171,9 +179,9 @@ pub fn flows(mode: Mode) -> Result<Vec<Flow>> {
         }
     }
     let spin_up = mode.pick(3.0, 20.0);
-    let branch = mode.pick(5.0, 70.0);
+    let branch = mode.pick(3.0, 70.0);
     let cadence_run = mode.pick(0.5, 4.0);
-    let flow = |name, label, source, scene, seconds| Flow {
+    let flow = |name, label, source, scene, seconds, float32| Flow {
         name,
         label,
         source,
@@ -182,6 +190,7 @@ pub fn flows(mode: Mode) -> Result<Vec<Flow>> {
         branch,
         cadence_run,
         expected_seconds_per_time: mode.pick(0.45, 1.0) * seconds,
+        float32,
     };
     Ok(vec![
         flow(
@@ -190,6 +199,7 @@ pub fn flows(mode: Mode) -> Result<Vec<Flow>> {
             "scenes/default.toml",
             rods,
             2.7,
+            true,
         ),
         flow(
             "zeta-1.01",
@@ -197,6 +207,7 @@ pub fn flows(mode: Mode) -> Result<Vec<Flow>> {
             "scenes/reduced/zeta-1.01.toml",
             spheres,
             2.7,
+            false,
         ),
     ])
 }
@@ -219,7 +230,11 @@ fn shrink_cell(scene: &mut Table, lengths: f64) -> Result<()> {
         .ok_or_else(|| anyhow!("particles.count missing"))?;
     let scaled = (count as f64 * lengths * lengths / area).round() as i64;
     set(scene, "particles", "count", Value::from(scaled));
-    let cell = vec![Value::from(lengths), Value::from(height), Value::from(lengths)];
+    let cell = vec![
+        Value::from(lengths),
+        Value::from(height),
+        Value::from(lengths),
+    ];
     set(scene, "box", "size_in_lengths", Value::from(cell));
     Ok(())
 }
@@ -308,8 +323,8 @@ impl Job {
         for flow in 0..flows.len() {
             jobs.extend(SEEDS.map(|seed| Job::SpinUp { flow, seed }));
         }
-        for flow in 0..flows.len() {
-            for setting in SETTINGS {
+        for (flow, f) in flows.iter().enumerate() {
+            for setting in f.settings() {
                 jobs.extend(SEEDS.map(|seed| Job::Branch {
                     flow,
                     setting,
@@ -465,7 +480,12 @@ impl Job {
         let (load, cpu) = (load_average(), cpu_seconds());
         let summary = run_sim(&cfg, &scene, engine.as_mut(), &opts)?;
         if summary.reason != EndReason::Completed {
-            bail!("{}: ended {:?}: {:?}", path.display(), summary.reason, summary.error);
+            bail!(
+                "{}: ended {:?}: {:?}",
+                path.display(),
+                summary.reason,
+                summary.error
+            );
         }
         let cost = JobCost {
             time: summary.time,
@@ -504,7 +524,11 @@ mod tests {
         let physics = &reference.physics;
         let l = physics.shapes[0].length();
         assert_eq!(reference.seed, 2);
-        assert!((physics.contact.k_n / (PAPER_STIFFNESS * physics.shapes[0].mass() * 1.0 / l) - 1.0).abs() < 1e-12);
+        assert!(
+            (physics.contact.k_n / (PAPER_STIFFNESS * physics.shapes[0].mass() * 1.0 / l) - 1.0)
+                .abs()
+                < 1e-12
+        );
         assert!((physics.dt / physics.contact_time() - 0.02).abs() < 1e-12);
         assert!((physics.skin / l - 0.1).abs() < 1e-12);
         let dt = cfg(Setting::TimeStep(100.0));
@@ -522,7 +546,10 @@ mod tests {
         // Every branch runs the flow's length with frames at the default scene's interval.
         let steps = (flows[0].branch / physics.dt).round() as u64;
         assert_eq!(reference.steps, steps);
-        assert_eq!(reference.cadence.particles, (FRAME_INTERVAL / physics.dt).round() as u64);
+        assert_eq!(
+            reference.cadence.particles,
+            (FRAME_INTERVAL / physics.dt).round() as u64
+        );
     }
 
     /// The quick mode's tiny cells keep the full scenes' mass per base area.
@@ -532,8 +559,12 @@ mod tests {
         let quick = flows(Mode { quick: true }).unwrap();
         for (f, q) in full.iter().zip(&quick) {
             let job = |flows| Job::SpinUp { flow: 0, seed: 1 }.config(flows).unwrap();
-            let per_area = |c: RunConfig| c.count as f64 / (c.physics.box_size.x * c.physics.box_size.z);
-            let (a, b) = (per_area(job(std::slice::from_ref(f))), per_area(job(std::slice::from_ref(q))));
+            let per_area =
+                |c: RunConfig| c.count as f64 / (c.physics.box_size.x * c.physics.box_size.z);
+            let (a, b) = (
+                per_area(job(std::slice::from_ref(f))),
+                per_area(job(std::slice::from_ref(q))),
+            );
             assert!((a / b - 1.0).abs() < 0.01, "{}: {a} against {b}", f.name);
         }
     }

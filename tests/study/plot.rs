@@ -32,6 +32,8 @@ pub struct Figure {
     pub y_label: String,
     /// Curves.
     pub curves: Vec<Curve>,
+    /// Labels written at the top of the plot at these x values (the settings of the points).
+    pub marks: Vec<(f64, String)>,
 }
 
 const SIZE: (u32, u32) = (900, 620);
@@ -61,14 +63,17 @@ fn positive(points: &[(f64, f64)]) -> Vec<(f64, f64)> {
         .collect()
 }
 
-/// A log range holding every value with a margin of a quarter decade.
+/// A log range holding every value with a margin of a quarter decade, at least a decade
+/// wide about the values' geometric centre (a narrower log axis gets no tick labels).
 fn log_range(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
     let (lo, hi) = values.fold((f64::INFINITY, 0.0f64), |(a, b), v| (a.min(v), b.max(v)));
     if !lo.is_finite() {
         return 0.1..10.0;
     }
     let margin = 10f64.powf(0.25);
-    (lo / margin)..(hi * margin)
+    let (lo, hi) = (lo / margin, hi * margin);
+    let widen = (10.0 / (hi / lo)).max(1.0).sqrt();
+    (lo / widen)..(hi * widen)
 }
 
 fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, figure: &Figure) -> Result<()>
@@ -88,7 +93,7 @@ where
         .margin(15)
         .x_label_area_size(50)
         .y_label_area_size(80)
-        .build_cartesian_2d(x_range.log_scale(), y_range.log_scale())?;
+        .build_cartesian_2d(x_range.clone().log_scale(), y_range.clone().log_scale())?;
     chart
         .configure_mesh()
         .x_desc(&figure.x_label)
@@ -120,6 +125,22 @@ where
             chart.draw_series(points.iter().map(|&p| Circle::new(p, 4, colour.filled())))?;
         }
     }
+    let top = y_range.end / 10f64.powf(0.1);
+    chart.draw_series(
+        figure
+            .marks
+            .iter()
+            .filter(|m| m.0 > 0.0 && m.0.is_finite())
+            .map(|(x, text)| {
+                Text::new(
+                    text.clone(),
+                    (*x, top),
+                    ("sans-serif", 14)
+                        .into_font()
+                        .transform(FontTransform::Rotate90),
+                )
+            }),
+    )?;
     chart
         .configure_series_labels()
         .background_style(WHITE.mix(0.85))

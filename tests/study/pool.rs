@@ -37,10 +37,11 @@ pub fn remaining_seconds(work: &Path, flows: &[Flow], jobs: &[Job], parallel: us
         .filter(|j| j.cost(work, flows).is_none())
         .map(|j| j.expected_seconds(flows, per_time[j.flow()]))
         .sum::<f64>()
+        .max(0.0)
         / parallel.max(1) as f64
 }
 
-/// Runs every job of `jobs` that has not completed, `parallel` at a time, each as
+/// Runs every job of `jobs` that has not completed, `parallel` at a time, longest first, each as
 /// `<this program> [--quick] --work WORK job ID` with its output in `ID.log`; returns the
 /// names of the jobs that failed (the others' results are in the work folder).
 pub fn run_jobs(
@@ -50,11 +51,15 @@ pub fn run_jobs(
     jobs: &[Job],
     parallel: usize,
 ) -> Result<Vec<String>> {
+    // Longest first (popped from the end), so that the last jobs running side by side are
+    // short ones and no core idles long at the end.
+    let per_time = seconds_per_time(work, flows);
+    let expected = |j: &Job| j.expected_seconds(flows, per_time[j.flow()]);
     let mut waiting: Vec<&Job> = jobs
         .iter()
         .filter(|j| j.cost(work, flows).is_none())
         .collect();
-    waiting.reverse();
+    waiting.sort_by(|a, b| expected(a).total_cmp(&expected(b)));
     let (total, mut running, mut failed) = (waiting.len(), Vec::new(), Vec::new());
     while !waiting.is_empty() || !running.is_empty() {
         while running.len() < parallel.max(1) {

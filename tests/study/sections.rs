@@ -28,7 +28,7 @@ pub struct Clock {
 pub struct Studies {
     /// The plateau flows.
     pub flows: Vec<Flow>,
-    /// Each flow's settings measured, in the order of `plateau::SETTINGS`.
+    /// Each flow's settings measured, the reference first (`Flow::settings`).
     pub results: Vec<Vec<SettingResult>>,
     /// Each flow's coarse-graining groups.
     pub cg: Vec<CgGroups>,
@@ -124,6 +124,8 @@ fn cg_row(files: &[std::path::PathBuf], s: CgSetting, window: [f64; 2]) -> Resul
 struct Group {
     title: &'static str,
     stem: &'static str,
+    /// The reference's value of the group's quantity, for its name.
+    reference: &'static str,
     /// Its settings, the reference among them, cheapest first as expected.
     settings: Vec<Setting>,
 }
@@ -133,6 +135,7 @@ fn groups() -> Vec<Group> {
         Group {
             title: "Time step Δt = t_c/k",
             stem: "timestep",
+            reference: "Δt = t_c/50",
             settings: vec![
                 Setting::TimeStep(25.0),
                 Setting::Reference,
@@ -142,6 +145,7 @@ fn groups() -> Vec<Group> {
         Group {
             title: "Contact stiffness k_n (Δt = t_c/50 of each law)",
             stem: "stiffness",
+            reference: "k_n × 1 (the paper's)",
             settings: vec![
                 Setting::Stiffness(0.01),
                 Setting::Stiffness(0.1),
@@ -151,6 +155,7 @@ fn groups() -> Vec<Group> {
         Group {
             title: "Neighbour skin",
             stem: "skin",
+            reference: "skin 0.1 l",
             settings: vec![
                 Setting::Skin(0.05),
                 Setting::Reference,
@@ -161,32 +166,32 @@ fn groups() -> Vec<Group> {
         Group {
             title: "Precision: the f32 GPU engine against the f64 CPU engine",
             stem: "precision",
+            reference: "f64 (CPU engine)",
             settings: vec![Setting::Reference, Setting::Float32],
         },
     ]
 }
 
-/// The result of `setting` among a flow's results.
-fn result_of(results: &[SettingResult], setting: Setting) -> &SettingResult {
-    results
+/// The results of the group's settings that the flow ran, in the group's order.
+fn of_group<'a>(results: &'a [SettingResult], g: &Group) -> Vec<&'a SettingResult> {
+    g.settings
         .iter()
-        .find(|r| r.setting == setting)
-        .expect("every setting is measured")
+        .filter_map(|&x| results.iter().find(|r| r.setting == x))
+        .collect()
 }
 
 /// The setting's name in a group's table: the reference by the group's quantity.
 fn name_in_group(setting: Setting, group: &Group) -> String {
     match setting {
-        Setting::Reference => match group.stem {
-            "precision" => "f64 (CPU engine), the reference".into(),
-            _ => format!("{} (reference)", setting.reference_value().label()),
-        },
+        Setting::Reference => format!("{} (reference)", group.reference),
         s => s.label(),
     }
 }
 
 fn estimate(e: Option<Estimate>) -> String {
-    e.map_or("—".into(), |e| format!("{} ± {}", sig(e.value), sig(e.error)))
+    e.map_or("—".into(), |e| {
+        format!("{} ± {}", sig(e.value), sig(e.error))
+    })
 }
 
 /// A difference as the tables show it: relative, and in standard errors.
@@ -203,17 +208,13 @@ fn worst(differences: &[Option<Difference>], names: &[&str]) -> String {
         .zip(names)
         .filter_map(|(d, n)| d.map(|d| (d, n)))
         .max_by(|a, b| a.0.sigmas().abs().total_cmp(&b.0.sigmas().abs()))
-        .map_or("not measured".into(), |(d, n)| format!("{n} {}", difference(Some(d))))
+        .map_or("not measured".into(), |(d, n)| {
+            format!("{n} {}", difference(Some(d)))
+        })
 }
 
 /// Writes the whole report.
-pub fn write(
-    r: &mut Report,
-    plots: &Path,
-    mode: Mode,
-    clock: &Clock,
-    s: &Studies,
-) -> Result<()> {
+pub fn write(r: &mut Report, plots: &Path, mode: Mode, clock: &Clock, s: &Studies) -> Result<()> {
     r.para("# What accuracy costs in time");
     provenance(r, mode, clock, s);
     recommendations(r, s);
@@ -232,7 +233,10 @@ pub fn write(
 
 /// The output of `program args`, trimmed, if it ran.
 fn output_of(program: &str, args: &[&str]) -> Option<String> {
-    let out = std::process::Command::new(program).args(args).output().ok()?;
+    let out = std::process::Command::new(program)
+        .args(args)
+        .output()
+        .ok()?;
     out.status
         .success()
         .then(|| String::from_utf8_lossy(&out.stdout).trim().to_string())
@@ -287,7 +291,7 @@ fn provenance(r: &mut Report, mode: Mode, clock: &Clock, s: &Studies) {
 
 /// The settings a group offers, cheapest (by measured cost) first.
 fn by_cost<'a>(results: &'a [SettingResult], g: &Group) -> Vec<&'a SettingResult> {
-    let mut rows: Vec<&SettingResult> = g.settings.iter().map(|&x| result_of(results, x)).collect();
+    let mut rows = of_group(results, g);
     let cost = |r: &SettingResult| r.cost.map_or(f64::INFINITY, |c| c.wall_per_time.value);
     rows.sort_by(|a, b| cost(a).total_cmp(&cost(b)));
     rows
@@ -312,15 +316,25 @@ fn recommendations(r: &mut Report, s: &Studies) {
         for (f, results) in s.flows.iter().zip(&s.results) {
             let reference = &results[0];
             let sorted = by_cost(results, &g);
+            if sorted.len() < 2 {
+                continue;
+            }
             let chosen = measure::cheapest_within(&sorted, reference).unwrap_or(reference);
-            let k = sorted.iter().position(|x| std::ptr::eq(*x, chosen)).unwrap_or(0);
+            let k = sorted
+                .iter()
+                .position(|x| std::ptr::eq(*x, chosen))
+                .unwrap_or(0);
             let beyond = k.checked_sub(1).map(|j| sorted[j]);
             let per_time = |x: &SettingResult| x.cost.map_or(f64::NAN, |c| c.wall_per_time.value);
             rows.push(vec![
                 g.title.split(':').next().unwrap_or(g.title).into(),
                 f.name.into(),
                 name_in_group(chosen.setting, &g),
-                format!("{} ({}× the reference)", sig(per_time(chosen)), sig(per_time(chosen) / per_time(reference))),
+                format!(
+                    "{} ({}× the reference)",
+                    sig(per_time(chosen)),
+                    sig(per_time(chosen) / per_time(reference))
+                ),
                 beyond.map_or("none cheaper studied".into(), |b| {
                     format!(
                         "{}: {}; verdict {}; {} s per time unit",
@@ -336,7 +350,11 @@ fn recommendations(r: &mut Report, s: &Studies) {
     for (f, groups) in s.flows.iter().zip(&s.cg) {
         for (name, group) in &groups.groups {
             let reference = &group[0];
-            let within = |row: &CgRow| cg_differences(row, reference).iter().all(|d| d.within_floor());
+            let within = |row: &CgRow| {
+                cg_differences(row, reference)
+                    .iter()
+                    .all(|d| d.within_floor())
+            };
             let mut sorted: Vec<&CgRow> = group.iter().collect();
             sorted.sort_by(|a, b| a.seconds.total_cmp(&b.seconds));
             let k = sorted.iter().position(|x| within(x)).unwrap_or(0);
@@ -347,13 +365,24 @@ fn recommendations(r: &mut Report, s: &Studies) {
                 format!("{} CG s (3 seeds)", sig(sorted[k].seconds)),
                 k.checked_sub(1).map_or("none cheaper studied".into(), |j| {
                     let d = cg_differences(sorted[j], reference).map(Some);
-                    format!("{}: {}; {} CG s", sorted[j].label, worst(&d, &cg::NAMES), sig(sorted[j].seconds))
+                    format!(
+                        "{}: {}; {} CG s",
+                        sorted[j].label,
+                        worst(&d, &cg::NAMES),
+                        sig(sorted[j].seconds)
+                    )
                 }),
             ]);
         }
     }
     r.table(
-        &["setting", "flow", "cheapest within the chaos floor", "wall s per time unit", "one step cheaper"],
+        &[
+            "setting",
+            "flow",
+            "cheapest within the chaos floor",
+            "wall s per time unit",
+            "one step cheaper",
+        ],
         &rows,
     );
     closed_form_recommendation(r, &s.closed);
@@ -367,8 +396,16 @@ const DRIFT_TOLERANCE: f64 = 1e-3;
 
 /// The largest divisor k studied that is needed for `error` to stay within `tolerance` at
 /// it and every larger k (`rows` by increasing k); `None` when not even the largest does.
-fn smallest_k_within<T>(rows: &[T], k: impl Fn(&T) -> f64, error: impl Fn(&T) -> f64, tolerance: f64) -> Option<f64> {
-    let first = rows.iter().rposition(|x| error(x) > tolerance).map_or(0, |j| j + 1);
+fn smallest_k_within<T>(
+    rows: &[T],
+    k: impl Fn(&T) -> f64,
+    error: impl Fn(&T) -> f64,
+    tolerance: f64,
+) -> Option<f64> {
+    let first = rows
+        .iter()
+        .rposition(|x| error(x) > tolerance)
+        .map_or(0, |j| j + 1);
     rows.get(first).map(k)
 }
 
@@ -379,9 +416,19 @@ fn closed_form_recommendation(r: &mut Report, c: &timestep::TimeStepStudy) {
          collisions stays within {} of e_n from {} on, the energy drift of the elastic packing \
          below {} per 1000 t_c from {} on (section \"Time step\").",
         sig(RESTITUTION_TOLERANCE),
-        name(smallest_k_within(&c.restitution, |x| x.divisor, timestep::Restitution::error, RESTITUTION_TOLERANCE)),
+        name(smallest_k_within(
+            &c.restitution,
+            |x| x.divisor,
+            timestep::Restitution::error,
+            RESTITUTION_TOLERANCE
+        )),
         sig(DRIFT_TOLERANCE),
-        name(smallest_k_within(&c.drift, |d| d.divisor, |d| d.drift_per_1000_tc, DRIFT_TOLERANCE)),
+        name(smallest_k_within(
+            &c.drift,
+            |d| d.divisor,
+            |d| d.drift_per_1000_tc,
+            DRIFT_TOLERANCE
+        )),
     ));
 }
 
@@ -422,13 +469,27 @@ fn flows_section(r: &mut Report, s: &Studies) {
          momentum balance makes μ_eff = tan θ at every height, so it checks the flow and the \
          CG rather than measuring the rheology. Frames every {} time units, energy samples \
          every {}.",
-        s.flows.iter().map(|f| format!("{} (`{}`)", f.label, f.source)).collect::<Vec<_>>().join(" and "),
+        s.flows
+            .iter()
+            .map(|f| format!("{} (`{}`)", f.label, f.source))
+            .collect::<Vec<_>>()
+            .join(" and "),
         SEEDS,
         f0.spin_up,
         SEEDS.len(),
         f0.branch,
-        sig(f0.scene.get("run").and_then(|t| t.get("window")).and_then(toml::Value::as_float).unwrap_or(f64::NAN)),
-        sig(f0.scene.get("run").and_then(|t| t.get("drift_tolerance")).and_then(toml::Value::as_float).unwrap_or(f64::NAN)),
+        sig(f0
+            .scene
+            .get("run")
+            .and_then(|t| t.get("window"))
+            .and_then(toml::Value::as_float)
+            .unwrap_or(f64::NAN)),
+        sig(f0
+            .scene
+            .get("run")
+            .and_then(|t| t.get("drift_tolerance"))
+            .and_then(toml::Value::as_float)
+            .unwrap_or(f64::NAN)),
         FRAME_INTERVAL,
         crate::study::plateau::ENERGY_INTERVAL,
     ));
@@ -437,7 +498,8 @@ fn flows_section(r: &mut Report, s: &Studies) {
         let reference = &results[0];
         let (stretch, detail, seeds) = match &reference.replay {
             Ok(rp) => (
-                rp.stretch.map_or("none".into(), |w| format!("{}–{}", sig(w[0]), sig(w[1]))),
+                rp.stretch
+                    .map_or("none".into(), |w| format!("{}–{}", sig(w[0]), sig(w[1]))),
                 rp.detail.clone(),
                 rp.members
                     .iter()
@@ -445,7 +507,9 @@ fn flows_section(r: &mut Report, s: &Studies) {
                         format!(
                             "{}: {} (transient {})",
                             m.seed,
-                            m.statistics.as_ref().map_or("—".into(), |st| estimate(Some(st.mean_velocity_x))),
+                            m.statistics
+                                .as_ref()
+                                .map_or("—".into(), |st| estimate(Some(st.mean_velocity_x))),
                             m.transient_end.map_or("not ended".into(), sig)
                         )
                     })
@@ -461,7 +525,16 @@ fn flows_section(r: &mut Report, s: &Studies) {
         r.para(&format!("{}: {detail}", f.name));
     }
     r.table(
-        &["flow", "verdict (3 seeds together)", "common stretch", "⟨v_x⟩", "bulk φ", "μ_eff (CG)", "T^k_xx (CG, w = d/4)", "⟨v_x⟩ of each seed"],
+        &[
+            "flow",
+            "verdict (3 seeds together)",
+            "common stretch",
+            "⟨v_x⟩",
+            "bulk φ",
+            "μ_eff (CG)",
+            "T^k_xx (CG, w = d/4)",
+            "⟨v_x⟩ of each seed",
+        ],
         &rows,
     );
     r.para(
@@ -482,21 +555,37 @@ fn group_section(r: &mut Report, plots: &Path, g: &Group, s: &Studies) -> Result
             "Adapter: {}. The GPU engine has f32 WGSL stages only; f64 runs on the CPU engine. \
              Both jobs ran with one thread (RAYON_NUM_THREADS and LP_NUM_THREADS = 1), so the \
              f32 cost is llvmpipe's on one core, not a GPU's.",
-            s.adapter.as_ref().map_or("none found".into(), |a| format!("{}, SHADER_F64 {}", a.description, if a.shader_f64 { "offered" } else { "not offered" }))
+            s.adapter.as_ref().map_or("none found".into(), |a| format!(
+                "{}, SHADER_F64 {}",
+                a.description,
+                if a.shader_f64 {
+                    "offered"
+                } else {
+                    "not offered"
+                }
+            ))
         )),
         _ => {}
     }
     for (f, results) in s.flows.iter().zip(&s.results) {
         let reference = &results[0];
+        if of_group(results, g).len() < 2 {
+            r.para(&format!("{}: not run (see the plateau flows).", f.label));
+            continue;
+        }
         r.para(&format!("{}:", f.label));
-        let rows: Vec<Vec<String>> = g
-            .settings
-            .iter()
-            .map(|&x| setting_row(result_of(results, x), reference, g))
+        let rows: Vec<Vec<String>> = of_group(results, g)
+            .into_iter()
+            .map(|x| setting_row(x, reference, g))
             .collect();
         let mut header = vec!["setting", "verdict"];
         header.extend(measure::NAMES);
-        header.extend(["wall s per time unit", "CPU s per time unit", "load", "wall s per steady result"]);
+        header.extend([
+            "wall s per time unit",
+            "CPU s per time unit",
+            "load",
+            "wall s per steady result",
+        ]);
         r.table(&header, &rows);
         group_plot(r, plots, g, f, results)?;
     }
@@ -507,29 +596,46 @@ fn setting_row(x: &SettingResult, reference: &SettingResult, g: &Group) -> Vec<S
     let mut row = vec![name_in_group(x.setting, g), x.verdict()];
     let differences = x.differences(reference);
     for (v, d) in x.observed.values.iter().zip(differences) {
-        row.push(if x.setting == Setting::Reference {
-            estimate(*v)
-        } else {
-            format!("{}, {}", estimate(*v), difference(d))
+        row.push(match (x.setting, d) {
+            (Setting::Reference, _) | (_, None) => estimate(*v),
+            (_, d) => format!("{}, {}", estimate(*v), difference(d)),
         });
     }
     match x.cost {
         Some(c) => row.extend([
-            format!("{} ± {}", sig(c.wall_per_time.value), sig(c.wall_per_time.error)),
+            format!(
+                "{} ± {}",
+                sig(c.wall_per_time.value),
+                sig(c.wall_per_time.error)
+            ),
             sig(c.cpu_per_time),
             format!("{}–{}", sig(c.load[0]), sig(c.load[1])),
             sig(c.per_result),
         ]),
-        None => row.extend(["not run".into(), String::new(), String::new(), String::new()]),
+        None => row.extend([
+            "not run".into(),
+            String::new(),
+            String::new(),
+            String::new(),
+        ]),
     }
     row
 }
 
 /// The group's picture for one flow: each observable's |difference| against the wall
 /// seconds per time unit, with its 2σ chaos band dashed.
-fn group_plot(r: &mut Report, plots: &Path, g: &Group, f: &Flow, results: &[SettingResult]) -> Result<()> {
+fn group_plot(
+    r: &mut Report,
+    plots: &Path,
+    g: &Group,
+    f: &Flow,
+    results: &[SettingResult],
+) -> Result<()> {
     let reference = &results[0];
-    let others: Vec<&SettingResult> = by_cost(results, g).into_iter().filter(|x| x.setting != Setting::Reference).collect();
+    let others: Vec<&SettingResult> = by_cost(results, g)
+        .into_iter()
+        .filter(|x| x.setting != Setting::Reference)
+        .collect();
     let cost = |x: &SettingResult| x.cost.map_or(f64::NAN, |c| c.wall_per_time.value);
     let mut curves = Vec::new();
     for (k, name) in measure::NAMES.iter().enumerate() {
@@ -538,14 +644,36 @@ fn group_plot(r: &mut Report, plots: &Path, g: &Group, f: &Flow, results: &[Sett
                 .iter()
                 .filter_map(|x| {
                     let d = x.differences(reference)[k]?;
-                    Some((cost(x), if band { FLOOR_SIGMAS * d.relative_error } else { d.relative.abs() }))
+                    Some((
+                        cost(x),
+                        if band {
+                            FLOOR_SIGMAS * d.relative_error
+                        } else {
+                            d.relative.abs()
+                        },
+                    ))
                 })
                 .collect()
         };
-        curves.push(Curve { label: format!("{name}: |Δ|/ref"), points: points(false), colour: k, dashed: false });
-        curves.push(Curve { label: format!("{name}: {FLOOR_SIGMAS}σ chaos band"), points: points(true), colour: k, dashed: true });
+        curves.push(Curve {
+            label: format!("{name}: |Δ|/ref"),
+            points: points(false),
+            colour: k,
+            dashed: false,
+        });
+        curves.push(Curve {
+            label: format!("{name}: {FLOOR_SIGMAS}σ chaos band"),
+            points: points(true),
+            colour: k,
+            dashed: true,
+        });
     }
+    let marks = others
+        .iter()
+        .map(|x| (cost(x), name_in_group(x.setting, g)))
+        .collect();
     let figure = Figure {
+        marks,
         stem: format!("{}-{}", g.stem, f.name),
         title: format!("{}: {}", g.stem, f.label),
         x_label: "wall s per time unit (one core)".into(),
@@ -570,7 +698,14 @@ fn closed_form(r: &mut Report, c: &timestep::TimeStepStudy) {
         &["k", "e spheres", "e rods", "error (worst)"],
         &c.restitution
             .iter()
-            .map(|x| vec![sig(x.divisor), format!("{:.5}", x.spheres), format!("{:.5}", x.rods), sig(x.error())])
+            .map(|x| {
+                vec![
+                    sig(x.divisor),
+                    format!("{:.5}", x.spheres),
+                    format!("{:.5}", x.rods),
+                    sig(x.error()),
+                ]
+            })
             .collect::<Vec<_>>(),
     );
     r.para(&format!(
@@ -581,10 +716,22 @@ fn closed_form(r: &mut Report, c: &timestep::TimeStepStudy) {
         c.packing_particles, c.packing_contact_times
     ));
     r.table(
-        &["k", "drift per 1000 t_c", "max excursion", "wall s per time unit"],
+        &[
+            "k",
+            "drift per 1000 t_c",
+            "max excursion",
+            "wall s per time unit",
+        ],
         &c.drift
             .iter()
-            .map(|d| vec![sig(d.divisor), sig(d.drift_per_1000_tc), sig(d.max_excursion), sig(d.seconds_per_time)])
+            .map(|d| {
+                vec![
+                    sig(d.divisor),
+                    sig(d.drift_per_1000_tc),
+                    sig(d.max_excursion),
+                    sig(d.seconds_per_time),
+                ]
+            })
             .collect::<Vec<_>>(),
     );
     r.para("The plateau flows:");
@@ -599,7 +746,15 @@ fn skin_check(r: &mut Report, sk: &skin::SkinStudy) {
         sk.particles, sk.steps, sk.check_every
     ));
     r.table(
-        &["skin / l", "rebuilds per 1000 steps", "µs per step", "listed pairs", "contacts checked", "missed", "spurious"],
+        &[
+            "skin / l",
+            "rebuilds per 1000 steps",
+            "µs per step",
+            "listed pairs",
+            "contacts checked",
+            "missed",
+            "spurious",
+        ],
         &sk.rows
             .iter()
             .map(|x| {
@@ -642,11 +797,28 @@ fn cadence_section(r: &mut Report, s: &Studies) {
                     sig(c.cpu_seconds / c.time),
                     format!("{}–{}", sig(c.load[0]), sig(c.load[1])),
                 ],
-                None => vec![f.name.into(), sig(interval), "not run".into(), String::new(), String::new(), String::new()],
+                None => vec![
+                    f.name.into(),
+                    sig(interval),
+                    "not run".into(),
+                    String::new(),
+                    String::new(),
+                    String::new(),
+                ],
             });
         }
     }
-    r.table(&["flow", "frame interval", "MB per time unit", "wall s per time unit", "CPU s per time unit", "load"], &rows);
+    r.table(
+        &[
+            "flow",
+            "frame interval",
+            "MB per time unit",
+            "wall s per time unit",
+            "CPU s per time unit",
+            "load",
+        ],
+        &rows,
+    );
 }
 
 /// The coarse-graining groups: a table and a picture per group and flow.
@@ -663,7 +835,10 @@ fn cg_section(r: &mut Report, plots: &Path, s: &Studies) -> Result<()> {
     ));
     for (f, groups) in s.flows.iter().zip(&s.cg) {
         if groups.stretch.is_none() {
-            r.para(&format!("{}: the reference gave no common stretch; nothing measured.", f.label));
+            r.para(&format!(
+                "{}: the reference gave no common stretch; nothing measured.",
+                f.label
+            ));
             continue;
         }
         for (name, rows) in &groups.groups {
@@ -700,12 +875,38 @@ fn cg_plot(r: &mut Report, plots: &Path, name: &str, f: &Flow, rows: &[CgRow]) -
     others.sort_by(|a, b| a.seconds.total_cmp(&b.seconds));
     let mut curves = Vec::new();
     for (k, observable) in cg::NAMES.iter().enumerate() {
-        let points = others.iter().map(|x| (x.seconds, cg_differences(x, reference)[k].relative.abs())).collect();
-        curves.push(Curve { label: format!("{observable}: |Δ|/ref"), points, colour: k, dashed: false });
-        let band = others.iter().map(|x| (x.seconds, FLOOR_SIGMAS * reference.observed[k].error / reference.observed[k].value.abs())).collect();
-        curves.push(Curve { label: format!("{observable}: {FLOOR_SIGMAS}σ chaos band"), points: band, colour: k, dashed: true });
+        let points = others
+            .iter()
+            .map(|x| (x.seconds, cg_differences(x, reference)[k].relative.abs()))
+            .collect();
+        curves.push(Curve {
+            label: format!("{observable}: |Δ|/ref"),
+            points,
+            colour: k,
+            dashed: false,
+        });
+        let band = others
+            .iter()
+            .map(|x| {
+                (
+                    x.seconds,
+                    FLOOR_SIGMAS * reference.observed[k].error / reference.observed[k].value.abs(),
+                )
+            })
+            .collect();
+        curves.push(Curve {
+            label: format!("{observable}: {FLOOR_SIGMAS}σ chaos band"),
+            points: band,
+            colour: k,
+            dashed: true,
+        });
     }
+    let marks = others
+        .iter()
+        .map(|x| (x.seconds, x.label.clone()))
+        .collect();
     let figure = Figure {
+        marks,
         stem: format!("cg-{}-{}", name.replace(' ', "-"), f.name),
         title: format!("CG {name}: {}", f.label),
         x_label: "CG wall seconds (three seeds)".into(),
@@ -728,7 +929,13 @@ fn effects_section(r: &mut Report, eff: &effects::EffectsStudy) {
         eff.steps
     ));
     r.table(
-        &["configuration", "engine effects", "backend", "µs per step", "µs per particle-step"],
+        &[
+            "configuration",
+            "engine effects",
+            "backend",
+            "µs per step",
+            "µs per particle-step",
+        ],
         &eff.rows
             .iter()
             .map(|e| {
