@@ -65,12 +65,17 @@ fn quick_study_judges_every_setting_and_a_second_start_runs_nothing_again() {
         !text.contains("not judged") && !text.contains("| not run |"),
         "{text}"
     );
+    // The CG groups need a common stretch of the reference, which runs of 3 time units may
+    // lack: either their pictures or the reason.
+    assert!(
+        text.contains("cg-frames-used-zeta-1.5.png") || text.contains("gave no common stretch"),
+        "{text}"
+    );
     for picture in [
         "timestep-zeta-1.5.png",
         "stiffness-zeta-1.01.png",
         "skin-zeta-1.5.png",
         "precision-zeta-1.5.png",
-        "cg-frames-used-zeta-1.5.png",
     ] {
         assert!(text.contains(picture), "no {picture}");
         assert!(

@@ -265,7 +265,7 @@ fn provenance(r: &mut Report, mode: Mode, clock: &Clock, s: &Studies) {
     r.para(&format!(
         "Made on {} with commit {commit}{} by `scripts/accuracy-cost{}` (mode: **{}**), on {} \
          (GPU engine adapter: {}). This process took {:.0} s of wall time and {:.0} CPU \
-         seconds after its {} runs (each a child process, one core each, two at a time; their \
+         seconds after its {} runs (each a child process on one core, side by side; their \
          own wall and CPU seconds and the load at their start and end are in the tables); \
          the 1-minute load average was {} at the start and {} at the end. The machine is \
          shared, so every time below is wall-clock time at the load recorded beside it, good \
@@ -468,7 +468,15 @@ fn flows_section(r: &mut Report, s: &Studies) {
          the mass), seed by seed (their error: the seeds' scatter over √3). In steady flow the \
          momentum balance makes μ_eff = tan θ at every height, so it checks the flow and the \
          CG rather than measuring the rheology. Frames every {} time units, energy samples \
-         every {}.",
+         every {}. Cost: wall and CPU seconds of each branch's process per simulated time \
+         unit (mean of the three seeds ± their scatter over √3), with the 1-minute load \
+         average at the branches' starts and ends; a steady result costs three seeds of \
+         spin-up and branch at that rate. The near-sphere angle and start were checked \
+         beforehand (24 December, one run, seed 1, 40 time units from Bagnold's start at \
+         v_s = 0.65, windows of 14.1): ⟨v_x⟩ = 0.401 ± 0.003 over t = 25.9–40, and the \
+         fitted approach v∞ − A e^(−t/T) has v∞ = 0.404 ± 0.005 and T = 5.5, so 20 time \
+         units of spin-up are 3.7 T: what is left of the approach is e^(−3.7) = 2.5 % of its \
+         amplitude.",
         s.flows
             .iter()
             .map(|f| format!("{} (`{}`)", f.label, f.source))
