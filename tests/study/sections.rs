@@ -262,12 +262,17 @@ fn provenance(r: &mut Report, mode: Mode, clock: &Clock, s: &Studies) {
     let dirty = output_of("git", &["status", "--porcelain", "--untracked-files=no"])
         .is_some_and(|t| !t.is_empty());
     let jobs: Vec<Job> = Job::all(&s.flows);
+    let costs: Vec<_> = jobs
+        .iter()
+        .filter_map(|j| j.cost(&s.work, &s.flows))
+        .collect();
     r.para(&format!(
         "Made on {} with commit {commit}{} by `scripts/accuracy-cost{}` (mode: **{}**), on {} \
-         (GPU engine adapter: {}). This process took {:.0} s of wall time and {:.0} CPU \
-         seconds after its {} runs (each a child process on one core, side by side; their \
-         own wall and CPU seconds and the load at their start and end are in the tables); \
-         the 1-minute load average was {} at the start and {} at the end. The machine is \
+         (GPU engine adapter: {}). Its {} runs (each a child process on one core, side by side; their \
+         own wall and CPU seconds and the load at their start and end are in the tables) took \
+         {:.0} wall and {:.0} CPU seconds in all; this last start of the study took {:.0} s of \
+         wall time and {:.0} CPU seconds of its own (runs found completed in the work folder \
+         are not run again), and the 1-minute load average was {} at the start and {} at the end. The machine is \
          shared, so every time below is wall-clock time at the load recorded beside it, good \
          to some 10–20 % at low load and worse when it is busy.{}",
         output_of("date", &["-u", "+%Y-%m-%d %H:%M UTC"]).unwrap_or("an unknown date".into()),
@@ -276,9 +281,11 @@ fn provenance(r: &mut Report, mode: Mode, clock: &Clock, s: &Studies) {
         mode.pick("quick: tiny cells and runs of a few time units, which check the pipeline, not the physics", "full"),
         machine(),
         s.adapter.as_ref().map_or("none found (no f32 runs)".into(), |a| a.description.clone()),
+        jobs.len(),
+        costs.iter().map(|c| c.wall_seconds).sum::<f64>(),
+        costs.iter().map(|c| c.cpu_seconds).sum::<f64>(),
         clock.started.elapsed().as_secs_f64(),
         cpu_seconds(),
-        jobs.len(),
         sig(clock.load_at_start),
         sig(load_average()),
         if s.failed.is_empty() {
