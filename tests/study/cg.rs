@@ -7,6 +7,7 @@ use std::path::Path;
 
 use anyhow::Result;
 use chute_cg::{MassModel, Params, ProfileRow, Profiler, Profiles};
+use chute_formats::Estimate;
 use chute_sim::sweep::measure::BULK_MARGIN;
 
 use crate::study::common::timed;
@@ -65,6 +66,22 @@ pub fn values(path: &Path, params: &Params, stretch: [f64; 2]) -> Result<([f64; 
     };
     let (p, seconds) = timed(|| Profiler::new(params).quiet(true).run(&[path]));
     Ok((bulk_values(&p?), seconds))
+}
+
+/// The seeds' mean of each bulk value of [`values`], with the scatter of the seeds over √k
+/// as its error (the chaos floor: the seeds have no error of their own here).
+pub fn seed_means(per_seed: &[[f64; 3]]) -> [Estimate; 3] {
+    std::array::from_fn(|k| {
+        chute_regime::replicas::pooled(
+            &per_seed
+                .iter()
+                .map(|v| Estimate {
+                    value: v[k],
+                    error: f64::NAN,
+                })
+                .collect::<Vec<_>>(),
+        )
+    })
 }
 
 /// A coarse-graining setting of one group.

@@ -147,21 +147,11 @@ pub fn measure(work: &Path, flows: &[Flow], flow: usize, setting: Setting) -> Se
     }
 }
 
-/// The particle diameter d = 2r of a flow.
+/// The particle diameter d = 2r of a flow, as chute-sim's one parse of its scene gives it.
 pub fn d_of(flow: &Flow) -> f64 {
-    let zeta = flow
-        .scene
-        .get("particles")
-        .and_then(|p| p.get("zeta"))
-        .and_then(toml::Value::as_float)
-        .unwrap_or(1.0);
-    let length = flow
-        .scene
-        .get("particles")
-        .and_then(|p| p.get("length"))
-        .and_then(toml::Value::as_float)
-        .unwrap_or(f64::NAN);
-    length / zeta
+    let text = toml::to_string(&flow.scene).unwrap_or_default();
+    chute_sim::config::RunConfig::parse(flow.source, &text, None)
+        .map_or(f64::NAN, |cfg| 2.0 * cfg.shape().radius)
 }
 
 /// The pooled observables of the judged replicas `r` (files `files`, particles of
@@ -176,23 +166,13 @@ fn observe(r: &ReplicaReplay, files: &[PathBuf], d: f64) -> Result<Observed> {
     for file in files {
         per_seed.push(cg::values(file, &params, stretch)?.0);
     }
-    let seeds = |k: usize| -> Estimate {
-        pooled(
-            &per_seed
-                .iter()
-                .map(|v| Estimate {
-                    value: v[k],
-                    error: f64::NAN,
-                })
-                .collect::<Vec<_>>(),
-        )
-    };
+    let seeds = cg::seed_means(&per_seed);
     Ok(Observed {
         values: [
             r.statistics.as_ref().map(|s| s.mean_velocity_x),
             r.solid_fraction,
-            Some(seeds(1)),
-            Some(seeds(2)),
+            Some(seeds[1]),
+            Some(seeds[2]),
         ],
     })
 }
@@ -254,6 +234,18 @@ mod tests {
 
     fn e(value: f64, error: f64) -> Estimate {
         Estimate { value, error }
+    }
+
+    #[test]
+    fn the_diameter_of_each_flow_is_its_rods_l_over_zeta() {
+        // The default scene's ζ = 1.5 and the near-spheres' ζ = 1.01, both of l = 1/8.
+        let flows =
+            crate::study::plateau::flows(crate::study::common::Mode { quick: false }).unwrap();
+        let d: Vec<f64> = flows.iter().map(d_of).collect();
+        assert!(
+            (d[0] - 0.125 / 1.5).abs() < 1e-12 && (d[1] - 0.125 / 1.01).abs() < 1e-12,
+            "{d:?}"
+        );
     }
 
     #[test]

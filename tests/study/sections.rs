@@ -102,17 +102,7 @@ fn cg_row(files: &[std::path::PathBuf], s: CgSetting, window: [f64; 2]) -> Resul
         per_seed.push(v);
         seconds += t;
     }
-    let observed = std::array::from_fn(|k| {
-        chute_regime::replicas::pooled(
-            &per_seed
-                .iter()
-                .map(|v| Estimate {
-                    value: v[k],
-                    error: f64::NAN,
-                })
-                .collect::<Vec<_>>(),
-        )
-    });
+    let observed = cg::seed_means(&per_seed);
     Ok(CgRow {
         label: s.label,
         observed,
