@@ -8,7 +8,7 @@ Run through `scripts/study` (which builds the programs first). It drives `chute-
 `chute-cg profile`; every number it reports is read from their outputs. The arithmetic here
 is bookkeeping on those outputs (scripts/study_cg.py): bulk means of profiles over the
 middle half of the layer's mass, spreads across widths, block errors from chute-cg run on
-sub-windows, seed means, and the fit of the solid fraction's layering.
+sub-windows, and the fit of the solid fraction's layering.
 
     scripts/study [--quick] [--jobs N] [--work DIR] [--docs DIR] [--report]
     scripts/study kinetic-spread RUN.mcap --w 0.00625,0.0625 [--blocks 4] -o DIR
@@ -16,9 +16,11 @@ sub-windows, seed means, and the fit of the solid fraction's layering.
 The full mode maps the six ζ of the paper's Table 1 (scenes/reduced): angles step outward by
 2° from a start per ζ until the layer arrests below and accelerates above, then every pair
 of neighbours whose verdicts differ is bisected down to 0.5° (and the flowing range where
-fewer than two angles are steady). Each ζ's analysed steady angle runs again with a second
-seed. It writes docs/study.md with its plots under docs/study/; the quick mode maps ζ = 1.5
-in 4° steps with shorter runs and writes its report into the work folder. A killed
+it holds too few angles). Two flowing angles per ζ run again with seeds 2 and 3, and the
+three seeds are judged together (`chute-sim judge` of replicas): an angle is steady only
+when they are steady together. It writes docs/study.md with its plots under docs/study/;
+the quick mode maps ζ = 1.5 in 4° steps, with seeds at one angle, and writes its report
+into the work folder. A killed
 study continues where it stopped when the same command is run again: finished points are
 kept, running points resume from their last checkpoint, and the wall time of every part is
 summed in the report.
@@ -626,7 +628,8 @@ def kinetic_spread(args) -> int:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command")
-    parser.add_argument("--quick", action="store_true", help="ζ = 1.5 only, 4° steps, runs of at most 100 time units (< 15 min on 2 cores)")
+    parser.add_argument("--quick", action="store_true",
+                        help="ζ = 1.5 only, 4° steps, seeds at one angle (about 13 min on 2 free cores)")
     parser.add_argument("--gpu", action="store_true", help="paper-size scenes/table1 on the GPU engine")
     parser.add_argument("--upper-edge", action="store_true",
                         help="the near-sphere upper edge at two more depths (about 2 hours on 2 cores); writes docs/study-upper-edge.md")
@@ -640,7 +643,8 @@ def main() -> int:
     parser.add_argument("--scene-dir", help="folder of the scenes zeta-Z.toml (default: the mode's, scenes/reduced)")
     parser.add_argument("--angles", type=floats,
                         help="run these angles for every ζ instead of the search (e.g. 27,28,29,30,31)")
-    parser.add_argument("--max-duration", type=float, help="longest run in √(l/g) (default: 150, --quick 80)")
+    parser.add_argument("--max-duration", type=float,
+                        help="longest run in √(l/g), and the length of every replica (default 100; --gpu 300)")
     parser.add_argument("--report", action="store_true",
                         help="write the report from the finished runs only, running nothing (a study in parts: where it stands)")
     ks = sub.add_parser("kinetic-spread", help="spread across w of the bulk σ^k_xx and T^k_xx of a steady run")
