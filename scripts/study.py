@@ -455,15 +455,18 @@ def steady_angles(study: Study, zeta: float) -> list:
 
 def replicated_points(study: Study, zeta: float) -> list:
     """The map points of ζ that get replicas: the flowing angles (neither arrested nor
-    accelerating by their own run) nearest the middle of the flowing range, at most
-    `replica_angles` of them. Chosen from the map runs' own verdicts, so the choice does not
-    move as replicas finish."""
+    accelerating by their own run), those steady by their own run first, then the ones
+    nearest the middle of the flowing range, at most `replica_angles` of them. (Near the
+    arrest edge a layer started at the scene's Bagnold profile decelerates for tens of time
+    units: ζ = 1.3 at 28° was still relaxing at 100, three seeds together.) Chosen from the
+    map runs' own verdicts, so the choice does not move as replicas finish."""
     own = {p.theta: r["verdict"] for p, r in study.rows.items() if p.zeta == zeta and p.variant == "map"}
     flowing = sorted(t for t, v in own.items() if flowing_slow(v))
     if not flowing:
         return []
     centre = (flowing[0] + flowing[-1]) / 2
-    chosen = sorted(flowing, key=lambda t: (abs(t - centre), t))[: study.mode.replica_angles or len(flowing)]
+    chosen = sorted(flowing, key=lambda t: (own[t] != "steady", abs(t - centre), t))
+    chosen = chosen[: study.mode.replica_angles or len(flowing)]
     return [Point(zeta, t) for t in sorted(chosen)]
 
 
