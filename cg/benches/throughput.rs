@@ -55,16 +55,17 @@ fn width_sets() -> Vec<(&'static str, Vec<f64>)> {
 
 /// The accumulator of `widths` on the scene's default grids (spacing w/2).
 fn accumulator(scene: &SceneInfo, widths: &[f64]) -> Accumulator {
+    let kernels: Vec<GridKernel> = widths
+        .iter()
+        .map(|&w| {
+            let grid = Grid::resolve(&GridSpec::default(), 0.0, scene.box_size.y, w).expect("grid");
+            GridKernel::new(Kernel::new(w, 3.0, scene.area), grid)
+        })
+        .collect();
     Accumulator {
         scene: scene.clone(),
-        kernels: widths
-            .iter()
-            .map(|&w| {
-                let grid =
-                    Grid::resolve(&GridSpec::default(), 0.0, scene.box_size.y, w).expect("grid");
-                GridKernel::new(Kernel::new(w, 3.0, scene.area), grid)
-            })
-            .collect(),
+        order_grid: kernels[0].grid,
+        kernels,
         elements: mass_elements(chute_cg::MassModel::Point),
         fixed: FixedConvention::FlowingCentre,
         orientation_bins: 36,

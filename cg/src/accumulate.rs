@@ -30,6 +30,11 @@ pub struct Accumulator {
     pub scene: SceneInfo,
     /// One kernel per width, on that width's grid.
     pub kernels: Vec<GridKernel>,
+    /// The grid whose cells order the particles and contacts by height (see
+    /// `height_order`): that of the first width of the whole width set, also when some
+    /// widths are not summed here (read back from a profile folder), so that every width
+    /// is summed in the same order as in a run of all widths at once.
+    pub order_grid: Grid,
     /// Mass elements along the core.
     pub elements: Vec<(f64, f64)>,
     /// Fixed-body convention of the contact stress.
@@ -249,8 +254,7 @@ impl Accumulator {
     /// touch the same grid points, which keeps the sums in cache; simulators store particles
     /// in no height order.
     fn height_order(&self, heights: impl ExactSizeIterator<Item = f32>) -> Vec<u32> {
-        // Any width's grid orders well; the first is as good as another.
-        let grid = &self.kernels[0].grid;
+        let grid = &self.order_grid;
         let cells = grid.count + 1;
         let cell_of: Vec<u32> = heights
             .map(|y| {

@@ -22,6 +22,7 @@ mod file_commit;
 pub mod grid_kernel;
 pub mod header;
 pub mod history;
+pub mod incremental;
 pub mod kernel;
 pub mod mass;
 pub mod output;

@@ -4,6 +4,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use chute_cg::export::{ExportFormat, ExportOptions};
+use chute_cg::incremental::ProfileFolder;
 use chute_cg::snapshot::SnapshotOptions;
 use chute_cg::{
     export, history, output, snapshot, CgError, FixedConvention, GridSpec, KineticDefinition,
@@ -34,6 +35,19 @@ enum MassArg {
 #[derive(Subcommand)]
 enum Command {
     /// Profiles in y of density, velocity, stresses and orientation, for every width.
+    ///
+    /// The outputs (profiles.csv, orientation.csv, metadata.json, plots) go into the folder
+    /// -o as one set, which replaces the folder whole: written into a hidden staging folder
+    /// beside it that takes its place in one step once complete.
+    ///
+    /// Adding widths: a folder that holds a profile of the same files (by SHA-256, wherever
+    /// they lie) and the same options but other widths gains the widths it lacks. Only those
+    /// are computed; the merged set is what one run of all the widths at once would write,
+    /// the new widths after the folder's, in the order given. Widths the folder holds are
+    /// not recomputed (said on stderr); if it holds every width asked for, it is left as it
+    /// is. A folder of other files, another time window or any other option (--mass,
+    /// --kinetic, --stride, --dy, ...) is refused, naming what differs: give another -o, or
+    /// --replace to recompute everything there.
     // Negative numbers are values (`--w -0.01` gets the range error, `--y-min -0.1` works).
     #[command(allow_negative_numbers = true)]
     Profile(ProfileArgs),
@@ -129,6 +143,11 @@ struct ProfileArgs {
     /// No progress bar.
     #[arg(short, long)]
     quiet: bool,
+    /// Recompute every width into the output folder, replacing the profile it holds, of
+    /// whatever files and options (without it, widths are added to a profile of the same
+    /// files and options, and any other is refused).
+    #[arg(long)]
+    replace: bool,
 }
 
 /// The options of `chute-cg export`.
@@ -353,11 +372,23 @@ fn write_history(file: &Path, out: &Path) -> Result<(), CgError> {
 /// `chute-cg profile`: coarse-grains the files at every width, writes the profiles (and
 /// plots) into the output folder, and says what was averaged and how long it took.
 fn profile(args: &ProfileArgs) -> Result<(), CgError> {
-    let params = args.params();
-    // A folder the outputs may not replace is refused before the frames are read.
+    // A folder the outputs may not replace, or add widths to, is refused before the frames
+    // are read.
     output::check_output_folder(&args.out)?;
     let started = std::time::Instant::now();
-    let profiles = Profiler::new(params).quiet(args.quiet).run(&args.files)?;
+    let folder = match args.replace {
+        true => None,
+        false => ProfileFolder::read(&args.out)?,
+    };
+    let profiles = match folder {
+        None => Profiler::new(args.params())
+            .quiet(args.quiet)
+            .run(&args.files)?,
+        Some(folder) => match add_widths(args, &folder)? {
+            Some(profiles) => profiles,
+            None => return Ok(()),
+        },
+    };
     if !args.quiet {
         say_steady_windows(&profiles);
     }
@@ -382,6 +413,37 @@ fn profile(args: &ProfileArgs) -> Result<(), CgError> {
         );
     }
     Ok(())
+}
+
+/// The profiles of `folder` with the widths asked for added, saying on stderr which widths
+/// it holds (not recomputed) and which are computed; `None` when it holds them all (the
+/// inputs checked to be its own), so that there is nothing to write.
+fn add_widths(args: &ProfileArgs, folder: &ProfileFolder) -> Result<Option<Profiles>, CgError> {
+    let plan = folder.plan(&args.params(), &args.files)?;
+    let out = args.out.display();
+    let list = |widths: &[f64]| {
+        let texts: Vec<String> = widths.iter().map(f64::to_string).collect();
+        texts.join(", ")
+    };
+    if !plan.present.is_empty() {
+        eprintln!(
+            "chute-cg: {out} already holds w = {}: not recomputed",
+            list(&plan.present)
+        );
+    }
+    if plan.new.is_empty() {
+        folder.check_input_hashes(&args.files)?;
+        eprintln!("chute-cg: nothing to compute: {out} is left as it is");
+        return Ok(None);
+    }
+    eprintln!(
+        "chute-cg: computing w = {} and adding them to the {} widths of {out}",
+        list(&plan.new),
+        folder.widths().len()
+    );
+    folder
+        .merged_profiles(&plan, args.quiet, &args.files)
+        .map(Some)
 }
 
 /// Names, for each input that recorded a steady window, the window averaged over by

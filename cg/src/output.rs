@@ -32,17 +32,32 @@ pub struct ColumnDoc {
     pub description: String,
 }
 
-/// How a profile field is read from a row, and so how many columns it has.
+/// How a profile field is read from a row, and so how many columns it has; each with
+/// where its values go in a row read back from the table ([`read_profiles_csv`]).
 #[derive(Clone, Copy)]
 enum Shape {
-    /// One column.
-    Scalar(fn(&Profiles, &WidthProfile, &ProfileRow) -> Option<f64>),
+    /// One column of the width or the run, the same in all its rows (w, the counts).
+    Label(fn(&Profiles, &WidthProfile) -> f64),
+    /// One column of the grid point.
+    Scalar(
+        fn(&ProfileRow) -> Option<f64>,
+        fn(&mut ProfileRow, Option<f64>),
+    ),
     /// Columns `_x`, `_y`, `_z`.
-    Vector(fn(&ProfileRow) -> Option<[f64; 3]>),
+    Vector(
+        fn(&ProfileRow) -> Option<[f64; 3]>,
+        fn(&mut ProfileRow) -> &mut Option<[f64; 3]>,
+    ),
     /// Columns `_xx`, `_xy`, `_xz`, `_yy`, `_yz`, `_zz`.
-    Symmetric(fn(&ProfileRow) -> Option<[f64; 6]>),
+    Symmetric(
+        fn(&ProfileRow) -> Option<[f64; 6]>,
+        fn(&mut ProfileRow) -> &mut Option<[f64; 6]>,
+    ),
     /// Columns `_xx` … `_zz`, row-major.
-    Full(fn(&ProfileRow) -> Option<[f64; 9]>),
+    Full(
+        fn(&ProfileRow) -> Option<[f64; 9]>,
+        fn(&mut ProfileRow) -> &mut Option<[f64; 9]>,
+    ),
 }
 
 /// A field of the profile table: its name (a tensor's column prefix), unit, meaning and
@@ -50,30 +65,35 @@ enum Shape {
 struct Field(&'static str, &'static str, &'static str, Shape);
 
 /// The fields of [`PROFILES_CSV`] in column order: the one list the CSV header, its rows,
-/// the metadata and the column table of `docs/cg.md` are written from.
+/// the rows read back, the metadata and the column table of `docs/cg.md` are made from.
 #[rustfmt::skip]
 const FIELDS: &[Field] = &[
-    Field("w", "L", "kernel width (standard deviation of the Gaussian)", Shape::Scalar(|_, w, _| Some(w.width))),
-    Field("y", "L", "height above the base (grid point)", Shape::Scalar(|_, _, r| Some(r.y))),
-    Field("rho", "M L^-3", "mass density ρ", Shape::Scalar(|_, _, r| Some(r.density))),
-    Field("solid_fraction", "1", "solid fraction Σ V_p φ (ρ/ρ_p for one material)", Shape::Scalar(|_, _, r| Some(r.solid_fraction))),
-    Field("V", "L T^-1", "velocity ⟨P⟩/⟨ρ⟩", Shape::Vector(|r| r.velocity)),
-    Field("dVdy", "T^-1", "velocity gradient ∂_y V", Shape::Vector(|r| r.velocity_gradient)),
-    Field("sigma_c", STRESS, "contact stress σ^c", Shape::Full(|r| r.contact_stress)),
-    Field("ifd", "M L^-2 T^-2", "interaction force density of the base (force on the flowing particles)", Shape::Vector(|r| r.base_force_density)),
-    Field("sigma_k", STRESS, "kinetic stress σ^k (Eq. 1)", Shape::Symmetric(|r| r.kinetic_stress)),
-    Field("sigma", STRESS, "total stress σ^c + σ^k", Shape::Full(|r| r.total_stress)),
-    Field("D", "L^2", "spread D: D_y from Eq. 3, D_x = D_z = w² by convention", Shape::Vector(|r| r.spread)),
-    Field("T_gamma", STRESS, "Artoni–Richard correction T^γ = ρ D_y ∂_yV ⊗ ∂_yV (Eq. 2)", Shape::Symmetric(|r| r.gradient_stress)),
-    Field("T_k", STRESS, "scale-free kinetic stress T^k = σ^k − T^γ (Eq. 4)", Shape::Symmetric(|r| r.scale_free_kinetic_stress)),
-    Field("T_k_direct", STRESS, "T^k from fluctuations about V(y_i) at the particle centres (second pass)", Shape::Symmetric(|r| r.direct_kinetic_stress)),
-    Field("Q", "1", "orientation order tensor ⟨(3u⊗u − I)/2⟩ (mass-weighted)", Shape::Symmetric(|r| r.order_tensor)),
-    Field("S", "1", "nematic order, the largest eigenvalue of Q", Shape::Scalar(|_, _, r| r.nematic_order)),
-    Field("director_angle", "deg", "angle of the director's x–y projection to the flow direction x, in (−90, 90]", Shape::Scalar(|_, _, r| r.director_angle_deg)),
-    Field("frames", "1", "particle frames averaged", Shape::Scalar(|p, _, _| Some(p.frames as f64))),
-    Field("contact_frames", "1", "contact frames averaged (σ^c, ifd)", Shape::Scalar(|p, _, _| Some(p.contact_frames as f64))),
-    Field("particles", "1", "flowing particles per frame", Shape::Scalar(|p, _, _| Some(p.particles as f64))),
+    Field("w", "L", "kernel width (standard deviation of the Gaussian)", Shape::Label(|_, w| w.width)),
+    Field("y", "L", "height above the base (grid point)", Shape::Scalar(|r| Some(r.y), |r, v| r.y = or_nan(v))),
+    Field("rho", "M L^-3", "mass density ρ", Shape::Scalar(|r| Some(r.density), |r, v| r.density = or_nan(v))),
+    Field("solid_fraction", "1", "solid fraction Σ V_p φ (ρ/ρ_p for one material)", Shape::Scalar(|r| Some(r.solid_fraction), |r, v| r.solid_fraction = or_nan(v))),
+    Field("V", "L T^-1", "velocity ⟨P⟩/⟨ρ⟩", Shape::Vector(|r| r.velocity, |r| &mut r.velocity)),
+    Field("dVdy", "T^-1", "velocity gradient ∂_y V", Shape::Vector(|r| r.velocity_gradient, |r| &mut r.velocity_gradient)),
+    Field("sigma_c", STRESS, "contact stress σ^c", Shape::Full(|r| r.contact_stress, |r| &mut r.contact_stress)),
+    Field("ifd", "M L^-2 T^-2", "interaction force density of the base (force on the flowing particles)", Shape::Vector(|r| r.base_force_density, |r| &mut r.base_force_density)),
+    Field("sigma_k", STRESS, "kinetic stress σ^k (Eq. 1)", Shape::Symmetric(|r| r.kinetic_stress, |r| &mut r.kinetic_stress)),
+    Field("sigma", STRESS, "total stress σ^c + σ^k", Shape::Full(|r| r.total_stress, |r| &mut r.total_stress)),
+    Field("D", "L^2", "spread D: D_y from Eq. 3, D_x = D_z = w² by convention", Shape::Vector(|r| r.spread, |r| &mut r.spread)),
+    Field("T_gamma", STRESS, "Artoni–Richard correction T^γ = ρ D_y ∂_yV ⊗ ∂_yV (Eq. 2)", Shape::Symmetric(|r| r.gradient_stress, |r| &mut r.gradient_stress)),
+    Field("T_k", STRESS, "scale-free kinetic stress T^k = σ^k − T^γ (Eq. 4)", Shape::Symmetric(|r| r.scale_free_kinetic_stress, |r| &mut r.scale_free_kinetic_stress)),
+    Field("T_k_direct", STRESS, "T^k from fluctuations about V(y_i) at the particle centres (second pass)", Shape::Symmetric(|r| r.direct_kinetic_stress, |r| &mut r.direct_kinetic_stress)),
+    Field("Q", "1", "orientation order tensor ⟨(3u⊗u − I)/2⟩ (mass-weighted)", Shape::Symmetric(|r| r.order_tensor, |r| &mut r.order_tensor)),
+    Field("S", "1", "nematic order, the largest eigenvalue of Q", Shape::Scalar(|r| r.nematic_order, |r, v| r.nematic_order = v)),
+    Field("director_angle", "deg", "angle of the director's x–y projection to the flow direction x, in (−90, 90]", Shape::Scalar(|r| r.director_angle_deg, |r, v| r.director_angle_deg = v)),
+    Field("frames", "1", "particle frames averaged", Shape::Label(|p, _| p.frames as f64)),
+    Field("contact_frames", "1", "contact frames averaged (σ^c, ifd)", Shape::Label(|p, _| p.contact_frames as f64)),
+    Field("particles", "1", "flowing particles per frame", Shape::Label(|p, _| p.particles as f64)),
 ];
+
+/// A value that is always written (y, ρ, the solid fraction) read back: NaN if missing.
+fn or_nan(value: Option<f64>) -> f64 {
+    value.unwrap_or(f64::NAN)
+}
 
 /// Reads one column's value from a row.
 type Getter = Box<dyn Fn(&Profiles, &WidthProfile, &ProfileRow) -> Option<f64>>;
@@ -105,14 +125,15 @@ impl Field {
     /// The field's columns, one per component.
     fn columns(&self) -> Vec<Column> {
         match self.3 {
-            Shape::Scalar(get) => vec![self.column(None, Box::new(get))],
-            Shape::Vector(get) => {
+            Shape::Label(get) => vec![self.column(None, Box::new(move |p, w, _| Some(get(p, w))))],
+            Shape::Scalar(get, _) => vec![self.column(None, Box::new(move |_, _, r| get(r)))],
+            Shape::Vector(get, _) => {
                 self.components(&["x", "y", "z"], move |r, n| get(r).map(|v| v[n]))
             }
-            Shape::Symmetric(get) => {
+            Shape::Symmetric(get, _) => {
                 self.components(&SYMMETRIC_NAMES, move |r, n| get(r).map(|t| t[n]))
             }
-            Shape::Full(get) => self.components(&FULL_NAMES, move |r, n| get(r).map(|t| t[n])),
+            Shape::Full(get, _) => self.components(&FULL_NAMES, move |r, n| get(r).map(|t| t[n])),
         }
     }
 
@@ -128,6 +149,38 @@ impl Field {
             .map(|(n, c)| self.column(Some(c), Box::new(move |_, _, r| get(r, n))))
             .collect()
     }
+
+    /// Puts the field's values from `cells` (its columns' cells, in order) into `row`; a
+    /// label is not the row's and is left out.
+    fn read_into(&self, cells: &[Option<f64>], row: &mut ProfileRow) {
+        match self.3 {
+            Shape::Label(_) => {}
+            Shape::Scalar(_, set) => set(row, cells[0]),
+            Shape::Vector(_, place) => *place(row) = read_components(cells),
+            Shape::Symmetric(_, place) => *place(row) = read_components(cells),
+            Shape::Full(_, place) => *place(row) = read_components(cells),
+        }
+    }
+
+    /// The number of columns of the field.
+    fn width(&self) -> usize {
+        match self.3 {
+            Shape::Label(_) | Shape::Scalar(..) => 1,
+            Shape::Vector(..) => 3,
+            Shape::Symmetric(..) => SYMMETRIC_NAMES.len(),
+            Shape::Full(..) => FULL_NAMES.len(),
+        }
+    }
+}
+
+/// A tensor read back from its components' cells: missing if every cell is empty; a cell
+/// that alone is empty was a non-finite value, written empty, so it reads as NaN and is
+/// written empty again.
+fn read_components<const N: usize>(cells: &[Option<f64>]) -> Option<[f64; N]> {
+    if cells.iter().all(Option::is_none) {
+        return None;
+    }
+    Some(std::array::from_fn(|n| or_nan(cells[n])))
 }
 
 /// Every column of the profile table, in order.
@@ -155,11 +208,7 @@ pub fn write_profiles_csv(
     out: &mut dyn std::io::Write,
 ) -> std::io::Result<()> {
     let columns = columns();
-    let header: Vec<String> = columns
-        .iter()
-        .map(|c| format!("{} [{}]", c.doc.name, c.doc.unit))
-        .collect();
-    writeln!(out, "{}", header.join(","))?;
+    writeln!(out, "{}", header_line(&columns))?;
     let mut line = String::new();
     for width in &profiles.widths {
         for row in &width.rows {
@@ -175,6 +224,80 @@ pub fn write_profiles_csv(
         }
     }
     Ok(())
+}
+
+/// The header of the profile table, `name [unit]` of each of `columns`.
+fn header_line(columns: &[Column]) -> String {
+    let names: Vec<String> = columns
+        .iter()
+        .map(|c| format!("{} [{}]", c.doc.name, c.doc.unit))
+        .collect();
+    names.join(",")
+}
+
+/// The rows of each width of a [`PROFILES_CSV`] written by [`write_profiles_csv`], read
+/// back (its numbers are shortest round-trip, so each is the value written), one list per
+/// width in the table's order, as `(w, rows)`. Writing them again gives the same table.
+/// A table with other columns than this version writes (another version's), or a cell
+/// that is not a number, is an error naming the file, and the line.
+pub fn read_profiles_csv(path: &Path) -> Result<Vec<(f64, Vec<ProfileRow>)>, CgError> {
+    use std::io::BufRead;
+    let unreadable = |e: std::io::Error| CgError::input(path.display().to_string(), e.to_string());
+    let file = std::fs::File::open(path).map_err(unreadable)?;
+    let mut lines = std::io::BufReader::new(file).lines();
+    let columns = columns();
+    let header = lines.next().transpose().map_err(unreadable)?;
+    if header.as_deref() != Some(header_line(&columns).as_str()) {
+        return Err(CgError::input(
+            path.display().to_string(),
+            "its columns are not those this chute-cg writes (another version's table)",
+        ));
+    }
+    let mut widths: Vec<(f64, Vec<ProfileRow>)> = Vec::new();
+    for (n, line) in lines.enumerate() {
+        let line = line.map_err(unreadable)?;
+        let cells = read_cells(&line, columns.len()).map_err(|e| {
+            CgError::input(path.display().to_string(), format!("line {}: {e}", n + 2))
+        })?;
+        // The first column is w (FIELDS[0]): it groups the rows.
+        let w = cells[0].unwrap_or(f64::NAN);
+        let row = read_row(&cells);
+        match widths.last_mut() {
+            Some((last, rows)) if *last == w => rows.push(row),
+            _ => widths.push((w, vec![row])),
+        }
+    }
+    Ok(widths)
+}
+
+/// The cells of a table line, `count` of them: empty is missing, anything else a number.
+fn read_cells(line: &str, count: usize) -> Result<Vec<Option<f64>>, String> {
+    let cells: Vec<&str> = line.split(',').collect();
+    if cells.len() != count {
+        return Err(format!("{} cells, the header has {count}", cells.len()));
+    }
+    cells
+        .iter()
+        .enumerate()
+        .map(|(k, text)| match *text {
+            "" => Ok(None),
+            text => text
+                .parse()
+                .map(Some)
+                .map_err(|_| format!("column {}: `{text}` is not a number", k + 1)),
+        })
+        .collect()
+}
+
+/// The row of a table line's `cells`, field by field in the order of [`FIELDS`].
+fn read_row(cells: &[Option<f64>]) -> ProfileRow {
+    let mut row = ProfileRow::default();
+    let mut at = 0;
+    for field in FIELDS {
+        field.read_into(&cells[at..at + field.width()], &mut row);
+        at += field.width();
+    }
+    row
 }
 
 /// The orientation histogram as CSV text.
@@ -224,6 +347,9 @@ pub struct Metadata<'a> {
     pub kernel_second_moments: Vec<(f64, f64)>,
     /// Warnings and what was skipped.
     pub notes: &'a [String],
+    /// The earlier commands into this folder whose widths it kept when widths were added
+    /// (oldest first; empty when every width was computed by this command).
+    pub earlier_commands: &'a [crate::profile::EarlierCommand],
     /// Files written.
     pub outputs: Vec<String>,
     /// Columns of the profile table.
@@ -341,6 +467,7 @@ fn metadata<'a>(
             .map(|w| (w.width, w.kernel_second_moment))
             .collect(),
         notes,
+        earlier_commands: &profiles.earlier_commands,
         outputs: outputs.to_vec(),
         columns: column_docs(),
     }

@@ -1,11 +1,11 @@
 //! Parameters of a coarse-graining run.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::error::CgError;
 
 /// How a particle's mass is distributed over mass elements (model.md §5).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum MassModel {
     /// One element at the centre of mass (the standard definition).
@@ -18,7 +18,7 @@ pub enum MassModel {
 }
 
 /// Which kinetic-stress definition is written as σ^k.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
 pub enum KineticDefinition {
     /// `⟨M⟩ − ⟨ρ⟩ V⊗V` with V from the time-averaged fields (model.md §5, the default).
@@ -28,7 +28,7 @@ pub enum KineticDefinition {
 }
 
 /// Where the contact stress of a contact with a fixed body (base sphere, wall) is integrated.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
 pub enum FixedConvention {
     /// Only from the contact point to the flowing particle's centre; the base force enters
@@ -40,7 +40,7 @@ pub enum FixedConvention {
 
 /// The y grid: a range and either a spacing or a point count. Unset ends default to the wall
 /// (or 0) and the box height.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 pub struct GridSpec {
     /// Lowest grid point.
     pub y_min: Option<f64>,
@@ -55,7 +55,7 @@ pub struct GridSpec {
 }
 
 /// Every option of a profile run.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Params {
     /// Kernel widths w (standard deviations), all computed in one pass.
     pub widths: Vec<f64>,
@@ -219,7 +219,7 @@ impl Params {
 }
 
 /// The y grid points `y_k = y_min + k·spacing`, `k = 0..count`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Grid {
     /// First grid point.
     pub y_min: f64,

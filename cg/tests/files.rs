@@ -3,11 +3,12 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use chute_cg::{output, FramePair, GridSpec, Params, Profiler, Profiles};
 use chute_formats::testing::{assert_success, SmallDisk};
 use chute_formats::{EnergySample, Regime, RunHeader, TrajectoryReader, WriterOptions};
+use common::outputs::*;
 use common::*;
 
 fn params() -> Params {
@@ -338,10 +339,6 @@ fn mass_outside_the_grid_is_reported() {
     // Inside the default grid (to the box top) nothing is reported.
     let inside = profiler().run(&[&path]).unwrap();
     assert!(!inside.notes.iter().any(|n| n.contains("outside the grid")));
-}
-
-fn cli() -> PathBuf {
-    PathBuf::from(env!("CARGO_BIN_EXE_chute-cg"))
 }
 
 #[test]
@@ -800,61 +797,6 @@ fn a_file_still_being_written_is_not_called_recovered_from_a_killed_run() {
         .any(|n| n.contains("recovered from a killed run")));
 }
 
-/// The non-hidden files of `dir`, sorted (hidden ones are partial files and staging folders).
-fn visible_files(dir: &Path) -> Vec<String> {
-    let mut names: Vec<String> = std::fs::read_dir(dir)
-        .unwrap()
-        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-        .filter(|n| !n.starts_with('.'))
-        .collect();
-    names.sort();
-    names
-}
-
-/// The widths of the profile set in `dir`, after checking that it is one set: the files
-/// are exactly those its metadata lists, and its table holds exactly the metadata's widths.
-fn widths_of_one_set(dir: &Path) -> Vec<f64> {
-    let metadata: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join(output::METADATA_JSON)).unwrap())
-            .unwrap();
-    let mut listed: Vec<String> = metadata["outputs"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|n| n.as_str().unwrap().to_string())
-        .collect();
-    listed.sort();
-    assert_eq!(visible_files(dir), listed, "files beside the set's own");
-    let widths: Vec<f64> = metadata["params"]["widths"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|w| w.as_f64().unwrap())
-        .collect();
-    let csv = std::fs::read_to_string(dir.join(output::PROFILES_CSV)).unwrap();
-    let mut in_table: Vec<f64> = csv
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').next().unwrap().parse().unwrap())
-        .collect();
-    in_table.dedup();
-    assert_eq!(
-        in_table, widths,
-        "profiles.csv and metadata.json of different runs"
-    );
-    widths
-}
-
-/// `chute-cg profile --quiet --w WIDTHS -o out file`, waited for.
-fn profile_into(out: &Path, widths: &str, file: &Path) -> std::process::Output {
-    std::process::Command::new(cli())
-        .args(["profile", "--quiet", "--w", widths, "-o"])
-        .arg(out)
-        .arg(file)
-        .output()
-        .unwrap()
-}
-
 #[test]
 fn a_profile_without_contacts_into_the_folder_of_one_with_contacts_leaves_no_stale_stress_ratio_plot(
 ) {
@@ -875,7 +817,8 @@ fn a_profile_without_contacts_into_the_folder_of_one_with_contacts_leaves_no_sta
         return;
     }
     assert_eq!(widths_of_one_set(&out), [0.05]);
-    let second = profile_into(&out, "0.02,0.05", &without);
+    // Another file: its profile replaces the folder's only when asked to.
+    let second = profile_with(&out, &without, &["--w", "0.02,0.05", "--replace"]);
     assert_success(&second);
     assert_eq!(widths_of_one_set(&out), [0.02, 0.05]);
     for stale in ["stress_ratio.png", "stress_ratio.svg"] {
@@ -910,12 +853,13 @@ fn a_profile_without_contacts_into_the_folder_of_one_with_contacts_leaves_no_sta
 }
 
 #[test]
-fn a_profile_killed_mid_write_leaves_the_old_set_or_the_new_one_whole_never_a_mix() {
+fn a_profile_killed_mid_write_leaves_the_old_set_or_the_merged_one_whole_never_a_mix() {
     let dir = tempfile::tempdir().unwrap();
     let path = synthetic_run(dir.path(), 23, 6, 23);
     let out = dir.path().join("out");
     let old = [0.05];
-    let new = [0.01, 0.02, 0.03, 0.04];
+    // The widths asked for are added to the folder's: the new set is the merged one.
+    let new = [0.05, 0.01, 0.02, 0.03, 0.04];
     assert!(profile_into(&out, "0.05", &path).status.success());
     let (mut old_seen, mut new_seen) = (0, 0);
     // Killed as soon as the folder's table changes or anything appears beside it, and at
@@ -950,7 +894,7 @@ fn a_profile_killed_mid_write_leaves_the_old_set_or_the_new_one_whole_never_a_mi
             assert_eq!(widths, new, "neither the old set nor the new one");
             new_seen += 1;
             // Back to the old set for the next kill.
-            assert!(profile_into(&out, "0.05", &path).status.success());
+            assert_success(&profile_with(&out, &path, &["--w", "0.05", "--replace"]));
         }
     }
     eprintln!("killed runs left the old set {old_seen} times, the new one {new_seen} times");

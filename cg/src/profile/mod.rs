@@ -17,7 +17,10 @@ use std::path::Path;
 use chute_formats::{RunHeader, TimeWindow};
 
 pub use memory::estimate as memory_estimate;
-pub use results::{InputRecord, OrientationHistogram, ProfileRow, Profiles, WidthProfile};
+pub use results::{
+    EarlierCommand, InputRecord, OrientationHistogram, ProfileRow, Profiles, WidthProfile,
+};
+pub(crate) use runs::sha256_file;
 pub use sources::FramePair;
 
 use crate::accumulate::Accumulator;
@@ -59,6 +62,23 @@ impl Profiler {
     /// Profiles of trajectory files: parts of one run (same `run_id`) concatenate in time,
     /// separate runs of the same scene average as an ensemble.
     pub fn run<P: AsRef<Path>>(&self, paths: &[P]) -> Result<Profiles, CgError> {
+        self.run_adding(paths, Vec::new())
+    }
+
+    /// [`Profiler::run`] for a width set of which `earlier` already holds some widths'
+    /// profiles (read back from a profile folder of the same files and parameters, see
+    /// [`crate::incremental`]): those are taken as they are, the others computed, and the
+    /// result is that of [`Profiler::run`] over every width, in the order of the
+    /// parameters' widths. Everything that depends on the whole width set (the grid notes,
+    /// the grid span the centres outside it are counted against, the height order the
+    /// sources are summed in) is that of the whole set, so the computed widths' values are
+    /// those of a run of all widths at once, bit for bit. An earlier width that the
+    /// parameters do not ask for, or whose grid is not the one they give it, is refused.
+    pub fn run_adding<P: AsRef<Path>>(
+        &self,
+        paths: &[P],
+        earlier: Vec<WidthProfile>,
+    ) -> Result<Profiles, CgError> {
         self.params.validate()?;
         if paths.is_empty() {
             return Err(CgError::input(
@@ -73,7 +93,12 @@ impl Profiler {
         let (hashes, profiles) = std::thread::scope(|scope| {
             let hashing = scope.spawn(|| ensemble.hash_inputs());
             let sources = ensemble.frame_sources();
-            let profiles = self.process(&ensemble.header, &ensemble.scene, &sources, &mut notes);
+            let profiles = self.process(
+                (&ensemble.header, &ensemble.scene),
+                &sources,
+                earlier,
+                &mut notes,
+            );
             (hashing.join(), profiles)
         });
         let mut profiles = profiles?;
@@ -95,26 +120,31 @@ impl Profiler {
         let scene = SceneInfo::from_header(header, "frames in memory")?;
         let source = MemorySource { frames };
         let mut notes = Vec::new();
-        let mut profiles = self.process(header, &scene, &[&source], &mut notes)?;
+        let mut profiles = self.process((header, &scene), &[&source], Vec::new(), &mut notes)?;
         profiles.runs = 1;
         Ok(profiles)
     }
 
-    /// Both passes over the frames of all sources, then the averaged fields, once the
-    /// sums are known to fit the memory budget (see [`memory`]).
+    /// Both passes over the frames of all sources for the widths `earlier` does not hold,
+    /// then the averaged fields of every width, once the sums are known to fit the memory
+    /// budget (see [`memory`]).
     fn process(
         &self,
-        header: &RunHeader,
-        scene: &SceneInfo,
+        (header, scene): (&RunHeader, &SceneInfo),
         sources: &[&dyn FrameSource],
+        earlier: Vec<WidthProfile>,
         notes: &mut Vec<String>,
     ) -> Result<Profiles, CgError> {
         let params = &self.params;
         let grids = resolve_grids(params, scene, notes)?;
+        check_earlier(params, &grids, &earlier)?;
         let per_frame = params.kinetic == KineticDefinition::PerFrame;
+        // The earlier rows are held beside the new sums: the whole set's estimate bounds both.
         memory::check(&grids, per_frame)?;
-        let acc = accumulator(params, scene, grids);
-        let (total, widths) = self.passes(&acc, sources, per_frame, notes)?;
+        let span = passes::grid_span(grids.iter());
+        let acc = accumulator(params, scene, &grids, &earlier);
+        let (total, computed) = self.passes(&acc, sources, span, per_frame, notes)?;
+        let widths = in_width_order(&params.widths, computed, earlier);
         Ok(self.profiles(header, scene, &total, widths, notes))
     }
 
@@ -123,6 +153,7 @@ impl Profiler {
         &self,
         acc: &Accumulator,
         sources: &[&dyn FrameSource],
+        span: (f64, f64),
         per_frame: bool,
         notes: &mut Vec<String>,
     ) -> Result<(PassOneSums, Vec<WidthProfile>), CgError> {
@@ -136,11 +167,12 @@ impl Profiler {
         let bar = progress::frames_bar(self.show_progress, estimate * passes);
 
         bar.set_message("pass 1");
-        let mut total = passes::pass_one(acc, sources, window, params.stride, per_frame, &bar)?;
+        let mut total =
+            passes::pass_one(acc, sources, window, params.stride, span, per_frame, &bar)?;
         if total.frames == 0 {
             return Err(passes::empty_window(sources, window));
         }
-        passes::note_missing(&total, sources, passes::grid_span(acc.grids()), notes);
+        passes::note_missing(&total, sources, span, notes);
         let mut widths = derived::time_averages(acc, &mut total, per_frame);
         if params.direct_pass {
             bar.set_message("pass 2");
@@ -181,6 +213,7 @@ impl Profiler {
                 self.params.orientation_bins,
             ),
             notes: notes.to_vec(),
+            earlier_commands: Vec::new(),
         }
     }
 }
@@ -193,22 +226,70 @@ fn time_window(params: &Params) -> TimeWindow {
     }
 }
 
-/// The kernels and mass elements of the parameters on `scene`, with the widths' `grids`.
-fn accumulator(params: &Params, scene: &SceneInfo, grids: Vec<Grid>) -> Accumulator {
+/// The kernels and mass elements of the parameters on `scene`, for the widths (of grids
+/// `grids`) that `earlier` does not hold; the sources are ordered by the first width's grid.
+fn accumulator(
+    params: &Params,
+    scene: &SceneInfo,
+    grids: &[Grid],
+    earlier: &[WidthProfile],
+) -> Accumulator {
     Accumulator {
         scene: scene.clone(),
         kernels: params
             .widths
             .iter()
             .zip(grids)
-            .map(|(&w, grid)| {
+            .filter(|(w, _)| !earlier.iter().any(|e| e.width == **w))
+            .map(|(&w, &grid)| {
                 GridKernel::new(Kernel::new(w, params.cutoff_factor, scene.area), grid)
             })
             .collect(),
+        order_grid: grids[0],
         elements: mass_elements(params.mass_model),
         fixed: params.fixed,
         orientation_bins: params.orientation_bins,
     }
+}
+
+/// Refuses earlier profiles that are not of the parameters' width set: a width not asked
+/// for, or on another grid than the parameters give it (so made with other grid options).
+fn check_earlier(params: &Params, grids: &[Grid], earlier: &[WidthProfile]) -> Result<(), CgError> {
+    for profile in earlier {
+        let asked = params.widths.iter().position(|&w| w == profile.width);
+        match asked {
+            Some(k) if grids[k] == profile.grid => {}
+            Some(k) => {
+                return Err(CgError::parameter(
+                    "w",
+                    profile.width,
+                    format!(
+                    "its earlier profile is on the grid {:?}, but these parameters give it {:?}",
+                    profile.grid, grids[k]
+                ),
+                ))
+            }
+            None => {
+                return Err(CgError::parameter(
+                    "w",
+                    profile.width,
+                    "has an earlier profile but is not among the widths asked for",
+                ))
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The profiles `computed` and `earlier` in the order of `widths` (which holds each once).
+fn in_width_order(
+    widths: &[f64],
+    computed: Vec<WidthProfile>,
+    earlier: Vec<WidthProfile>,
+) -> Vec<WidthProfile> {
+    let mut all: Vec<WidthProfile> = computed.into_iter().chain(earlier).collect();
+    all.sort_by_key(|p| widths.iter().position(|&w| w == p.width));
+    all
 }
 
 /// The grid of each width, with notes on grids that cannot resolve their kernel.

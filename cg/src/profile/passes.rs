@@ -82,7 +82,9 @@ impl PassOneSums {
     }
 }
 
-/// Lowest and highest grid point over all widths.
+/// Lowest and highest grid point over all widths (of the whole width set, also when some
+/// are read back rather than summed: the count of centres outside it is that of a run of
+/// all widths at once).
 pub(super) fn grid_span<'a>(grids: impl Iterator<Item = &'a Grid>) -> (f64, f64) {
     grids.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), g| {
         let top = g.y_min + g.spacing * g.count.saturating_sub(1) as f64;
@@ -99,16 +101,17 @@ fn outside(frame: &ParticleFrame, span: (f64, f64)) -> usize {
         .count()
 }
 
-/// Pass one over every source's frame pairs: everything but T^k_direct.
+/// Pass one over every source's frame pairs: everything but T^k_direct; the centres
+/// outside `span` (the grids of the whole width set, see [`grid_span`]) are counted.
 pub(super) fn pass_one(
     acc: &Accumulator,
     sources: &[&dyn FrameSource],
     window: TimeWindow,
     stride: usize,
+    span: (f64, f64),
     per_frame: bool,
     bar: &ProgressBar,
 ) -> Result<PassOneSums, CgError> {
-    let span = grid_span(acc.grids());
     let mut total = PassOneSums::new(acc, per_frame);
     for source in sources {
         let name = source.name();

@@ -1,12 +1,12 @@
 //! What a profile run produces: per width, a row of time-averaged fields at each grid
 //! point, with the orientation histogram and the record of the inputs.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::params::{Grid, Params};
 
 /// One input file as recorded in the metadata.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct InputRecord {
     /// Path as given.
     pub path: String,
@@ -29,12 +29,25 @@ pub struct InputRecord {
     pub recovered: bool,
 }
 
+/// An earlier `chute-cg profile` into the same folder whose widths the folder kept when
+/// widths were added to it (see [`crate::incremental`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EarlierCommand {
+    /// Its command line, when run from the CLI.
+    pub command_line: Option<String>,
+    /// Seconds since the Unix epoch when it wrote its outputs.
+    pub written_unix_seconds: u64,
+    /// The widths it computed.
+    pub widths: Vec<f64>,
+}
+
 /// Time-averaged fields of one width at one grid point. Velocity-like fields (V, ∂V, D, Q,
 /// S, director) are `None` (missing) where ⟨ρ⟩ = 0, where the mass-weighted stresses
 /// (σ^k, T^γ, T^k, T^k_direct) are 0; contact fields are `None` when no contact frame was
 /// used.
-/// Symmetric tensors are stored xx, xy, xz, yy, yz, zz; full tensors row-major.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+/// Symmetric tensors are stored xx, xy, xz, yy, yz, zz; full tensors row-major. The
+/// default row is at y = 0 with no mass and every other field missing.
+#[derive(Debug, Clone, PartialEq, Serialize, Default)]
 pub struct ProfileRow {
     /// Height y of the grid point.
     pub y: f64,
@@ -126,4 +139,7 @@ pub struct Profiles {
     pub orientation: OrientationHistogram,
     /// Warnings and what was skipped, one line each.
     pub notes: Vec<String>,
+    /// The earlier commands whose widths these profiles took from a profile folder rather
+    /// than computing them, oldest first (empty when every width was computed here).
+    pub earlier_commands: Vec<EarlierCommand>,
 }

@@ -256,7 +256,7 @@ fn recovery_note(
 }
 
 /// SHA-256 (hex) and size of a file, read in 1 MiB blocks.
-fn sha256_file(path: &Path) -> Result<(String, u64), CgError> {
+pub(crate) fn sha256_file(path: &Path) -> Result<(String, u64), CgError> {
     let mut file = std::fs::File::open(path)
         .map_err(|e| CgError::input(path.display().to_string(), format!("cannot open: {e}")))?;
     let mut hasher = Sha256::new();

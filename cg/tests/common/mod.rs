@@ -3,6 +3,8 @@
 
 use std::path::Path;
 
+pub mod outputs;
+
 use chute_cg::FramePair;
 use chute_formats::{
     BaseParticles, ContactFrame, ContactLaw, EndReason, Estimate, ParticleFrame, PlateauTest,
