@@ -45,9 +45,11 @@ enum Command {
     /// are computed; the merged set is what one run of all the widths at once would write,
     /// the new widths after the folder's, in the order given. Widths the folder holds are
     /// not recomputed (said on stderr); if it holds every width asked for, it is left as it
-    /// is. A folder of other files, another time window or any other option (--mass,
-    /// --kinetic, --stride, --dy, ...) is refused, naming what differs: give another -o, or
-    /// --replace to recompute everything there.
+    /// is. The plots of a merged set show every width (unless --no-plots). A folder of
+    /// other files, another time window or any other option (--mass, --kinetic, --stride,
+    /// --dy, ...) is refused, naming what differs: give another -o, or --replace to
+    /// recompute everything there. A folder holding files that are not a profile's is
+    /// refused either way (docs/cg.md, Outputs).
     // Negative numbers are values (`--w -0.01` gets the range error, `--y-min -0.1` works).
     #[command(allow_negative_numbers = true)]
     Profile(ProfileArgs),

@@ -88,6 +88,17 @@ def profile_folder(cg_program, trajectory, work):
 
 
 @pytest.fixture(scope="session")
+def merged_profile_folder(cg_program, trajectory, work):
+    """Output folder of `chute-cg profile` as `profile_folder`, made in two commands: the
+    first width, then the others added to the folder (docs/cg.md, adding widths)."""
+    folder = work / "merged-profile"
+    for widths in (WIDTHS[:1], WIDTHS):
+        run(cg_program, "profile", trajectory, "-o", folder, "--w", ",".join(map(str, widths)),
+            "--all-frames", cwd=work)
+    return folder
+
+
+@pytest.fixture(scope="session")
 def history_folder(cg_program, trajectory, work):
     """Output folder of `chute-cg history`."""
     folder = work / "history"

@@ -95,6 +95,19 @@ def test_profiles_are_the_density_and_momentum_of_the_trajectory(profile_folder,
         assert np.max(np.abs(got - momentum[inside])) <= 1e-12 * np.abs(momentum).max(), w
 
 
+def test_a_folder_with_widths_added_loads_as_the_one_made_at_once(profile_folder, merged_profile_folder,
+                                                                 widths):
+    merged, at_once = cg.load_profiles(merged_profile_folder), cg.load_profiles(profile_folder)
+    # Every value exactly, NaN where the other has NaN; the same units.
+    assert merged.equals(at_once)
+    assert merged.attrs == at_once.attrs
+    assert cg.load_orientation(merged_profile_folder).equals(cg.load_orientation(profile_folder))
+    meta = cg.load_metadata(merged_profile_folder)
+    assert meta["params"]["widths"] == widths
+    # The first command's widths, kept by the second.
+    assert [c["widths"] for c in meta["earlier_commands"]] == [widths[:1]]
+
+
 def test_velocities_are_missing_where_there_is_no_mass(profile_folder):
     df = cg.load_profiles(profile_folder)
     empty = df["rho"] == 0
