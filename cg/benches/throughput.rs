@@ -65,6 +65,10 @@ fn accumulator(scene: &SceneInfo, widths: &[f64]) -> Accumulator {
     Accumulator {
         scene: scene.clone(),
         order_grid: kernels[0].grid,
+        level_rise: kernels
+            .iter()
+            .map(|k| k.kernel.level_rise())
+            .fold(0.0, f64::max),
         kernels,
         elements: mass_elements(chute_cg::MassModel::Point),
         fixed: FixedConvention::FlowingCentre,

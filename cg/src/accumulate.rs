@@ -35,6 +35,11 @@ pub struct Accumulator {
     /// widths are not summed here (read back from a profile folder), so that every width
     /// is summed in the same order as in a run of all widths at once.
     pub order_grid: Grid,
+    /// The rise below which a contact branch is level for some width of the whole width
+    /// set (the widest's [`crate::Kernel::level_rise`]): such branches are spread width by
+    /// width, the others shared (see [`StressSources`]). Of the whole set, as
+    /// `order_grid`, so that the sources do not depend on which widths are summed here.
+    pub level_rise: f64,
     /// Mass elements along the core.
     pub elements: Vec<(f64, f64)>,
     /// Fixed-body convention of the contact stress.
@@ -331,6 +336,8 @@ impl Accumulator {
             ));
         }
         let order = self.height_order(contacts.point.iter().map(|p| p[1]));
+        let mut slots =
+            vec![NO_SOURCE; self.scene.particle_count() + self.scene.base_centres.len() + 1];
         for chunk in order.chunks(CONTACT_CHUNK) {
             let geometry = chunk
                 .par_iter()
@@ -339,8 +346,9 @@ impl Accumulator {
                     Ok(self.contact_geometry(particles, &contact))
                 })
                 .collect::<Result<Vec<_>, CgError>>()?;
+            let sources = self.stress_sources(&geometry, &mut slots);
             self.for_each_width(target, |kernel, sums| {
-                add_contact_sources(kernel, sums, &geometry)
+                add_contact_sources(kernel, sums, &sources)
             });
         }
         Ok(())
@@ -352,11 +360,19 @@ impl Accumulator {
     fn contact_geometry(&self, particles: &ParticleFrame, contact: &Contact) -> ContactGeometry {
         let (force, point) = (contact.force, contact.point);
         let centre_i = to_dvec(particles.positions[contact.i]);
-        let branch_i = Branch::new(force, self.scene.minimum_image(centre_i - point));
+        let branch_i = Branch::new(
+            force,
+            self.scene.minimum_image(centre_i - point),
+            (contact.i as u32, centre_i.y),
+        );
         let (branch_j, fixed_force) = match contact.partner {
             Partner::Particle(j) => {
                 let centre_j = to_dvec(particles.positions[j as usize]);
-                let b = Branch::new(-force, self.scene.minimum_image(centre_j - point));
+                let b = Branch::new(
+                    -force,
+                    self.scene.minimum_image(centre_j - point),
+                    (j, centre_j.y),
+                );
                 (Some(b), None)
             }
             fixed => (self.fixed_branch(fixed, force, point), Some(force)),
@@ -423,16 +439,23 @@ impl Accumulator {
             (FixedConvention::FixedCentre, Partner::Base(b)) => {
                 // In range: see `checked_contact`.
                 let centre = self.scene.base_centres[b as usize];
+                let body = (self.scene.particle_count() + b as usize) as u32;
                 Some(Branch::new(
                     -force,
                     self.scene.minimum_image(centre - point),
+                    (body, centre.y),
                 ))
             }
             // The wall's "centre" is the foot of the contact on its plane.
-            (FixedConvention::FixedCentre, _) => Some(Branch::new(
-                -force,
-                DVec3::new(0.0, self.scene.wall_y.unwrap_or(0.0) - point.y, 0.0),
-            )),
+            (FixedConvention::FixedCentre, _) => {
+                let wall = self.scene.wall_y.unwrap_or(0.0);
+                let body = (self.scene.particle_count() + self.scene.base_centres.len()) as u32;
+                Some(Branch::new(
+                    -force,
+                    DVec3::new(0.0, wall - point.y, 0.0),
+                    (body, wall),
+                ))
+            }
         }
     }
 
@@ -465,12 +488,15 @@ impl Accumulator {
 }
 
 /// A contact branch b (from the contact point to a centre) with the force F on that
-/// centre's body: its dyad F⊗b (row-major) and its rise b_y.
+/// centre's body: its dyad F⊗b (row-major), its rise b_y, and the body (a particle, base
+/// sphere or the wall, numbered in that order) with the height of the centre it ends at.
 #[derive(Clone, Copy)]
 struct Branch {
     dyad: [f64; 9],
     rise: f64,
     inverse_rise: f64,
+    body: u32,
+    end: f64,
 }
 
 impl Branch {
@@ -479,16 +505,97 @@ impl Branch {
         dyad: [0.0; 9],
         rise: 0.0,
         inverse_rise: 0.0,
+        body: 0,
+        end: 0.0,
     };
 
-    /// The branch `branch` of a body that feels `force`.
-    fn new(force: DVec3, branch: DVec3) -> Branch {
+    /// The branch `branch` to the centre at height `end` of body `body`, which feels
+    /// `force`.
+    fn new(force: DVec3, branch: DVec3, (body, end): (u32, f64)) -> Branch {
         let (f, b) = (force.to_array(), branch.to_array());
         Branch {
             dyad: std::array::from_fn(|n| f[n / 3] * b[n % 3]),
             rise: branch.y,
             inverse_rise: 1.0 / branch.y,
+            body,
+            end,
         }
+    }
+
+    /// The weight `G = F⊗b / b_y` of its antiderivative sources.
+    fn weight(&self) -> [f64; 9] {
+        self.dyad.map(|d| d * self.inverse_rise)
+    }
+}
+
+/// The slot of a body without a source yet (see [`Accumulator::stress_sources`]).
+const NO_SOURCE: u32 = u32::MAX;
+
+/// The sources of σ^c of a chunk of contacts, the same for every width. A branch's closed
+/// form `F⊗b (Φ(y − c_y) − Φ(y − e_y)) / b_y` (c the contact point, e the centre it ends
+/// at) is two antiderivative sources, `G = F⊗b / b_y` at c_y and `−G` at e_y. Sources at
+/// one place add up before they are spread: a contact point's branches, and all the
+/// branches of the chunk that end at one body's centre (a particle touches about eight
+/// others, so a chunk's particle-centre sources are about a quarter of its branches). A
+/// branch level for some width (|b_y| below `level_rise`) is kept whole, for each width
+/// to spread as its rule for level branches says.
+#[derive(Default)]
+struct StressSources {
+    /// Antiderivative sources `(height, G)`; their weights sum to zero.
+    antiderivative: Vec<(f64, [f64; 9])>,
+    /// The nearly level branches, with the height of their contact point.
+    near_level: Vec<(f64, Branch)>,
+    /// Forces on flowing particles from fixed bodies, at their contact points: the
+    /// interaction force density, `F φ(y − c_y)`.
+    fixed_forces: Vec<(f64, [f64; 3])>,
+    /// Lowest and highest height of a contact point or branch end.
+    extent: (f64, f64),
+}
+
+impl Accumulator {
+    /// The σ^c sources of the contacts `geometry`; `slots` (one per body, all
+    /// [`NO_SOURCE`]) says where a body's centre source is while the chunk is gathered and
+    /// is left as it was given.
+    fn stress_sources(&self, geometry: &[ContactGeometry], slots: &mut [u32]) -> StressSources {
+        let mut sources = StressSources {
+            extent: (f64::INFINITY, f64::NEG_INFINITY),
+            ..StressSources::default()
+        };
+        let mut bodies = Vec::new();
+        for contact in geometry {
+            let mut at_contact = None;
+            for b in &contact.branches[..contact.branch_count] {
+                let (low, high) = sources.extent;
+                sources.extent = (
+                    low.min(contact.y).min(b.end),
+                    high.max(contact.y).max(b.end),
+                );
+                if b.rise.abs() < self.level_rise {
+                    sources.near_level.push((contact.y, *b));
+                    continue;
+                }
+                let weight = b.weight();
+                let sum = at_contact.get_or_insert([0.0; 9]);
+                add_scaled(sum, &weight, 1.0);
+                let slot = &mut slots[b.body as usize];
+                if *slot == NO_SOURCE {
+                    *slot = sources.antiderivative.len() as u32;
+                    sources.antiderivative.push((b.end, [0.0; 9]));
+                    bodies.push(b.body);
+                }
+                add_scaled(&mut sources.antiderivative[*slot as usize].1, &weight, -1.0);
+            }
+            if let Some(weight) = at_contact {
+                sources.antiderivative.push((contact.y, weight));
+            }
+            if let Some(force) = contact.fixed_force {
+                sources.fixed_forces.push((contact.y, force.to_array()));
+            }
+        }
+        for body in bodies {
+            slots[body as usize] = NO_SOURCE;
+        }
+        sources
     }
 }
 
@@ -546,112 +653,119 @@ fn add_direct_elements(
     }
 }
 
-/// A contact's sources of σ^c for one width: its branches as the closed form
-/// `σ^c(y) += F⊗b (Φ(y − c_y) − Φ(y − c_y − b_y)) / b_y`, i.e. antiderivative sources of
-/// weight `G = F⊗b / b_y` at the contact point (the branches' G summed) and `−G` at each
-/// centre; a level branch (see [`crate::Kernel::is_level`]) as `F⊗b φ` at its middle
-/// instead; and the force on the flowing particle `F φ(y − c_y)` into the interaction force
-/// density when the partner is fixed.
-fn add_contact_sources(kernel: &GridKernel, sums: &mut [FieldSums], contacts: &[ContactGeometry]) {
+/// A chunk's sources of σ^c and of the interaction force density spread over one width's
+/// grid: the antiderivative sources through Φ, the nearly level branches as this width's
+/// rule says (a level one as `F⊗b φ` at its middle, see [`crate::Kernel::is_level`], any
+/// other as its two antiderivative sources), the fixed bodies' forces through φ.
+fn add_contact_sources(kernel: &GridKernel, sums: &mut [FieldSums], sources: &StressSources) {
     let mut window = kernel.window();
-    let mut buffer = StressBuffer::covering(kernel, contacts, sums.len());
-    for contact in contacts {
-        let mut sources = [(0.0, [0.0; 9]); 3];
-        let mut count = 0;
-        let mut at_contact = [0.0; 9];
-        for b in &contact.branches[..contact.branch_count] {
-            if kernel.kernel.is_level(b.rise) {
-                add_value_source(
-                    kernel,
-                    &mut window,
-                    sums,
-                    contact.y + 0.5 * b.rise,
-                    |p, phi| add_scaled(&mut p.contact_stress, &b.dyad, phi),
-                );
-            } else {
-                let weight = b.dyad.map(|d| d * b.inverse_rise);
-                for (a, g) in at_contact.iter_mut().zip(&weight) {
-                    *a += g;
-                }
-                sources[count] = (contact.y + b.rise, weight.map(|g| -g));
-                count += 1;
-            }
-        }
-        if count > 0 {
-            sources[count] = (contact.y, at_contact);
-            add_antiderivative_sources(
-                kernel,
-                &mut window,
-                sums,
-                &mut buffer,
-                &mut sources[..count + 1],
-            );
-        }
-        if let Some(force) = contact.fixed_force {
-            add_value_source(kernel, &mut window, sums, contact.y, |p, phi| {
-                add_scaled(&mut p.base_force, &force.to_array(), phi)
+    let mut buffer = StressBuffer::covering(kernel, sources.extent, sums.len());
+    for (p, weight) in &sources.antiderivative {
+        add_antiderivative_source(kernel, &mut window, &mut buffer, *p, weight);
+    }
+    for (y, b) in &sources.near_level {
+        if kernel.kernel.is_level(b.rise) {
+            add_value_source(kernel, &mut window, sums, y + 0.5 * b.rise, |p, phi| {
+                add_scaled(&mut p.contact_stress, &b.dyad, phi)
             });
+        } else {
+            let weight = b.weight();
+            add_antiderivative_source(kernel, &mut window, &mut buffer, *y, &weight);
+            let opposite = weight.map(|g| -g);
+            add_antiderivative_source(kernel, &mut window, &mut buffer, b.end, &opposite);
         }
+    }
+    for (y, force) in &sources.fixed_forces {
+        add_value_source(kernel, &mut window, sums, *y, |p, phi| {
+            add_scaled(&mut p.base_force, force, phi)
+        });
     }
     buffer.add_into(sums);
 }
 
+/// Adds `weight · Φ(y_k − p)` of an antiderivative source at `p` to the buffer.
+#[inline(always)]
+fn add_antiderivative_source(
+    kernel: &GridKernel,
+    window: &mut Window,
+    buffer: &mut StressBuffer,
+    p: f64,
+    weight: &[f64; 9],
+) {
+    kernel.antiderivatives(p, window);
+    let points = &window.values[..kernel.points()];
+    buffer.add(window.first, weight, points, kernel.kernel.integral());
+}
+
 /// σ^c of a chunk of contacts at the grid points it reaches (`lo..lo + len`),
 /// component-major: a source's window is then nine multiply-adds over contiguous points,
-/// which the compiler vectorises (the nine components of one point, 392 bytes from the
-/// next point's, it does not).
+/// which the compiler vectorises (the nine components of one point, 320 bytes from the
+/// next point's, it does not). Above its window a source's Φ is the constant 1/A, added
+/// as a step where the window ends, which [`StressBuffer::add_into`] sums up; the sources'
+/// weights sum to zero, so the steps add up to nothing above the last window.
 struct StressBuffer {
     lo: i64,
     len: usize,
     columns: Vec<f64>,
+    steps: Vec<f64>,
 }
 
 impl StressBuffer {
-    /// The buffer of the grid points the windows of `contacts` and their branch ends reach.
-    fn covering(kernel: &GridKernel, contacts: &[ContactGeometry], count: usize) -> StressBuffer {
-        let (low, high) = contacts
-            .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |r, c| {
-                c.branches[..c.branch_count]
-                    .iter()
-                    .fold((r.0.min(c.y), r.1.max(c.y)), |(lo, hi), b| {
-                        (lo.min(c.y + b.rise), hi.max(c.y + b.rise))
-                    })
-            });
-        let lo = kernel.first_index(low).clamp(0, count as i64);
-        let hi = (kernel.first_index(high) + kernel.points() as i64).clamp(lo, count as i64);
+    /// The buffer of the grid points (of `count`) that windows of sources within
+    /// `extent` reach.
+    fn covering(kernel: &GridKernel, (low, high): (f64, f64), count: usize) -> StressBuffer {
+        let (lo, hi) = if low <= high {
+            let lo = kernel.first_index(low).clamp(0, count as i64);
+            (
+                lo,
+                (kernel.first_index(high) + kernel.points() as i64).clamp(lo, count as i64),
+            )
+        } else {
+            (0, 0)
+        };
         let len = (hi - lo) as usize;
         StressBuffer {
             lo,
             len,
             columns: vec![0.0; 9 * len],
+            steps: vec![0.0; 9 * len],
         }
     }
 
-    /// Adds `weight · values[i]` at grid point `start + i`, then `weight · tail_value` at
-    /// the `tail` points after those.
+    /// Adds `weight · values[n]` at grid point `first + n` (those in the buffer), and
+    /// `weight · total` as a step at the point after the last.
     #[inline(always)]
-    fn add(&mut self, start: i64, weight: &[f64; 9], values: &[f64], tail: usize, tail_value: f64) {
-        let at = (start - self.lo) as usize;
+    fn add(&mut self, first: i64, weight: &[f64; 9], values: &[f64], total: f64) {
+        let end = first + values.len() as i64;
+        let hi = self.lo + self.len as i64;
+        let (from, to) = (first.max(self.lo), end.min(hi));
         let len = self.len;
-        for (c, &g) in weight.iter().enumerate() {
-            let column = &mut self.columns[c * len + at..][..values.len() + tail];
-            let (near, far) = column.split_at_mut(values.len());
-            for (sum, v) in near.iter_mut().zip(values) {
-                *sum += g * v;
+        if from < to {
+            let values = &values[(from - first) as usize..(to - first) as usize];
+            let at = (from - self.lo) as usize;
+            for (c, &g) in weight.iter().enumerate() {
+                let column = &mut self.columns[c * len + at..][..values.len()];
+                for (sum, v) in column.iter_mut().zip(values) {
+                    *sum += g * v;
+                }
             }
-            let constant = g * tail_value;
-            for sum in far {
-                *sum += constant;
+        }
+        let step = end.max(self.lo);
+        if step < hi {
+            let at = (step - self.lo) as usize;
+            for (c, &g) in weight.iter().enumerate() {
+                self.steps[c * len + at] += g * total;
             }
         }
     }
 
-    /// Adds the buffer into the sums' σ^c.
+    /// Adds the buffer, its steps summed up from its first point, into the sums' σ^c.
     fn add_into(&self, sums: &mut [FieldSums]) {
+        let mut stepped = [0.0; 9];
         for (i, point) in sums[self.lo as usize..][..self.len].iter_mut().enumerate() {
             for (c, sum) in point.contact_stress.iter_mut().enumerate() {
-                *sum += self.columns[c * self.len + i];
+                stepped[c] += self.steps[c * self.len + i];
+                *sum += self.columns[c * self.len + i] + stepped[c];
             }
         }
     }
@@ -669,70 +783,6 @@ fn add_value_source(
     kernel.values(centre, window);
     for n in window.on_grid(kernel.points(), sums.len()) {
         add(&mut sums[window.index(n)], window.values[n]);
-    }
-}
-
-/// Adds `Σ_s G_s Φ(y − p_s)` of antiderivative sources `(p_s, G_s)` whose weights sum to
-/// zero (the sources of one contact) to σ^c. Each source's Φ rises from 0 to 1/A across its
-/// window, so the sum is zero below the lowest window and above the highest, and constant
-/// between windows that do not overlap: sources whose windows overlap are summed point by
-/// point over their joint span (a source past its window adding G/A), and the constant
-/// across a gap between spans goes into `contact_stress_step` as a step up where the gap
-/// starts and down where the next span ends, as in the running sum of `derived.rs`.
-fn add_antiderivative_sources(
-    kernel: &GridKernel,
-    window: &mut Window,
-    sums: &mut [FieldSums],
-    buffer: &mut StressBuffer,
-    sources: &mut [(f64, [f64; 9])],
-) {
-    sources.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let points = kernel.points() as i64;
-    let total = kernel.kernel.integral();
-    let count = sums.len() as i64;
-    let firsts = [0, 1, 2].map(|s| sources.get(s).map_or(0, |p| kernel.first_index(p.0)));
-    // The steps added so far: the last span's step cancels them.
-    let mut stepped = [0.0; 9];
-    let mut start = 0;
-    while start < sources.len() {
-        // The span of the sources whose windows overlap, from `start`.
-        let mut end_source = start + 1;
-        let mut span_end = firsts[start] + points;
-        while end_source < sources.len() && firsts[end_source] < span_end {
-            span_end = span_end.max(firsts[end_source] + points);
-            end_source += 1;
-        }
-        let mut constant = [0.0; 9];
-        for &(p, weight) in &sources[start..end_source] {
-            kernel.antiderivatives(p, window);
-            let lo = window.first.max(0);
-            let hi = span_end.min(count);
-            if lo < hi {
-                // Window points on the grid, then the span's points past the window.
-                let near_end = hi.min(window.first + points);
-                let values = &window.values[(lo - window.first) as usize..]
-                    [..(near_end - lo).max(0) as usize];
-                let tail = (hi - near_end.max(lo)) as usize;
-                buffer.add(lo, &weight, values, tail, total);
-            }
-            for (c, g) in constant.iter_mut().zip(&weight) {
-                *c += g;
-            }
-        }
-        let last = end_source == sources.len();
-        if !(last && start == 0) && span_end < count {
-            let step = if last {
-                stepped.map(|s| -s)
-            } else {
-                constant.map(|c| c * total)
-            };
-            let at = &mut sums[span_end.max(0) as usize].contact_stress_step;
-            for ((a, s), t) in at.iter_mut().zip(&step).zip(stepped.iter_mut()) {
-                *a += s;
-                *t += s;
-            }
-        }
-        start = end_source;
     }
 }
 

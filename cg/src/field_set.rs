@@ -76,16 +76,13 @@ field_set! {
         /// Σ m (3u⊗u − I)/2 φ (symmetric), u the rod axis.
         pub order_density: [f64; 6],
         /// σ^c = Σ F⊗b ∫_0^1 φ(y − c_y − s b_y) ds over contact branches b, summed over
-        /// contact frames; the interiors of long branches are in `contact_stress_step`.
+        /// contact frames.
         pub contact_stress: [f64; 9],
         /// Interaction force density of the fixed bodies, Σ F φ(y − c_y), summed over
         /// contact frames.
         pub base_force: [f64; 3],
         /// Per-frame kinetic stress M − P⊗P/ρ (symmetric), summed over particle frames.
         pub frame_kinetic_stress: [f64; 6],
-        /// Steps of σ^c on the interior of long branches, where the line integral is the
-        /// constant (1/A)/|b_y|: σ^c at grid point k gets the sum of these over points 0..=k.
-        pub contact_stress_step: [f64; 9],
     }
 }
 
@@ -111,21 +108,21 @@ mod tests {
         let mut a = FieldSums {
             density: 1.0,
             momentum: [1.0, 2.0, 3.0],
-            contact_stress_step: [0.5; 9],
+            contact_stress: [0.5; 9],
             ..FieldSums::default()
         };
         let b = FieldSums {
             density: 2.0,
             second_moment: 4.0,
             momentum: [1.0; 3],
-            contact_stress_step: [0.25; 9],
+            contact_stress: [0.25; 9],
             ..FieldSums::default()
         };
         a += &b;
         assert_eq!(a.density, 3.0);
         assert_eq!(a.second_moment, 4.0);
         assert_eq!(a.momentum, [2.0, 3.0, 4.0]);
-        assert_eq!(a.contact_stress_step, [0.75; 9]);
+        assert_eq!(a.contact_stress, [0.75; 9]);
         assert_eq!(a.base_force, [0.0; 3]);
     }
 }

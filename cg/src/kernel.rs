@@ -142,11 +142,18 @@ impl Kernel {
         }
     }
 
-    /// Whether a path of this rise is level for the kernel: below 1e-4 w, where the closed
-    /// form's difference of antiderivatives keeps fewer digits than the midpoint value.
+    /// Whether a path of this rise is level for the kernel: below [`Kernel::level_rise`],
+    /// where the closed form's difference of antiderivatives keeps fewer digits than the
+    /// midpoint value.
     #[inline]
     pub fn is_level(&self, rise: f64) -> bool {
-        rise.abs() < 1e-4 * self.width
+        rise.abs() < self.level_rise()
+    }
+
+    /// The rise below which a path is level for the kernel: 1e-4 w.
+    #[inline]
+    pub fn level_rise(&self) -> f64 {
+        1e-4 * self.width
     }
 
     /// `∫ φ = 1/A`, the antiderivative above the support.

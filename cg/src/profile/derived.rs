@@ -47,17 +47,12 @@ fn rows(
     let frames = total.frames as f64;
     // Contact fields exist only when some contact frame was used.
     let contact_frames = (total.contact_frames > 0).then_some(total.contact_frames as f64);
-    // Running sum of the branch-interior steps (see `FieldSums::contact_stress_step`).
-    let mut interior_stress = [0.0; 9];
     sums.iter()
         .enumerate()
         .map(|(k, sum)| {
-            for (interior, step) in interior_stress.iter_mut().zip(&sum.contact_stress_step) {
-                *interior += step;
-            }
             let mut row = mass_row(grid.y(k), sum, frames);
             if let Some(contact_frames) = contact_frames {
-                row.contact_stress = Some(contact_stress(sum, &interior_stress, contact_frames));
+                row.contact_stress = Some(sum.contact_stress.map(|s| s / contact_frames));
                 row.base_force_density = Some(sum.base_force.map(|f| f / contact_frames));
             }
             if row.density > 0.0 {
@@ -90,12 +85,6 @@ fn mass_row(y: f64, sum: &FieldSums, frames: f64) -> ProfileRow {
         nematic_order: None,
         director_angle_deg: None,
     }
-}
-
-/// σ^c averaged over the contact frames: the sum near branch ends plus the running sum of
-/// the branch-interior steps.
-fn contact_stress(sum: &FieldSums, interior_stress: &[f64; 9], contact_frames: f64) -> [f64; 9] {
-    std::array::from_fn(|n| (sum.contact_stress[n] + interior_stress[n]) / contact_frames)
 }
 
 /// A grid point without mass: the mass-weighted stresses vanish with it (M = 0 there),

@@ -227,7 +227,8 @@ fn time_window(params: &Params) -> TimeWindow {
 }
 
 /// The kernels and mass elements of the parameters on `scene`, for the widths (of grids
-/// `grids`) that `earlier` does not hold; the sources are ordered by the first width's grid.
+/// `grids`) that `earlier` does not hold; the sources are ordered by the first width's grid
+/// and their branches called nearly level by the widest width, of all the widths.
 fn accumulator(
     params: &Params,
     scene: &SceneInfo,
@@ -246,6 +247,11 @@ fn accumulator(
             })
             .collect(),
         order_grid: grids[0],
+        level_rise: params
+            .widths
+            .iter()
+            .map(|&w| Kernel::new(w, params.cutoff_factor, scene.area).level_rise())
+            .fold(0.0, f64::max),
         elements: mass_elements(params.mass_model),
         fixed: params.fixed,
         orientation_bins: params.orientation_bins,
