@@ -599,14 +599,68 @@ impl Accumulator {
     }
 }
 
+/// Defines `$name` (documented by `$doc`), which runs `$body` compiled for AVX2 where the
+/// processor has it (`$avx2`) and as built otherwise. The build targets baseline x86-64,
+/// whose vectors are half as wide and which rounds to integers (a window's first index)
+/// through library calls. Both give the same numbers, bit for bit: the vector instructions
+/// round as the scalar ones and nothing is reordered or fused.
+macro_rules! with_avx2_if_present {
+    ($(#[$doc:meta])* fn $name:ident = $body:ident, $avx2:ident ($($arg:ident: $ty:ty),*)) => {
+        $(#[$doc])*
+        fn $name($($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the processor has AVX2.
+                return unsafe { $avx2($($arg),*) };
+            }
+            $body($($arg),*)
+        }
+
+        #[doc = concat!("`", stringify!($body), "` compiled for AVX2 (what it calls is inlined into it).")]
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2")]
+        unsafe fn $avx2($($arg: $ty),*) {
+            $body($($arg),*)
+        }
+    };
+}
+
+with_avx2_if_present! {
+    /// Adds the mass elements' fields to one width's sums (see [`spread_mass_elements`]).
+    fn add_mass_elements = spread_mass_elements, spread_mass_elements_avx2(
+        kernel: &GridKernel, sums: &mut [FieldSums], elements: &[MassElement]
+    )
+}
+
+with_avx2_if_present! {
+    /// Adds the direct kinetic stress of the elements to one width's sums (see
+    /// [`spread_direct_elements`]).
+    fn add_direct_elements = spread_direct_elements, spread_direct_elements_avx2(
+        kernel: &GridKernel,
+        sums: &mut [[f64; 6]],
+        field: &[Option<DVec3>],
+        centres: &[f64],
+        elements: &[MassElement],
+        per_particle: usize
+    )
+}
+
+with_avx2_if_present! {
+    /// Adds a chunk's contact sources to one width's sums (see [`spread_contact_sources`]).
+    fn add_contact_sources = spread_contact_sources, spread_contact_sources_avx2(
+        kernel: &GridKernel, sums: &mut [FieldSums], sources: &StressSources
+    )
+}
+
 /// Adds the mass elements' fields to one width's sums: ρ, the solid fraction, P, M and the
 /// order density with φ, ∂ρ and ∂P with the gradient kernel, ρD_y with (y − y_i)² φ (the
 /// Gaussian advanced along the grid by its recurrence: cheaper than a window's polynomials
 /// for the 22 sums a point gets, which dominate).
-fn add_mass_elements(kernel: &GridKernel, sums: &mut [FieldSums], elements: &[MassElement]) {
+#[inline(always)]
+fn spread_mass_elements(kernel: &GridKernel, sums: &mut [FieldSums], elements: &[MassElement]) {
     let (grid, kernel) = (&kernel.grid, &kernel.kernel);
     for e in elements {
-        kernel.for_each_on_grid(grid, e.y, |k, offset, phi| {
+        for (k, offset, phi) in kernel.on_grid(grid, e.y) {
             let point = &mut sums[k];
             let mphi = e.mass * phi;
             let mdphi = e.mass * kernel.gradient_from_value(offset, phi);
@@ -620,7 +674,7 @@ fn add_mass_elements(kernel: &GridKernel, sums: &mut [FieldSums], elements: &[Ma
             // y − y_i = (y − y_q) + (y_q − y_i).
             let from_centre = offset + e.from_centre;
             point.second_moment += mphi * from_centre * from_centre;
-        });
+        }
     }
 }
 
@@ -628,7 +682,7 @@ fn add_mass_elements(kernel: &GridKernel, sums: &mut [FieldSums], elements: &[Ma
 /// (`centres`, the particles of `elements` in groups of `per_particle`) to one width's
 /// direct sums.
 #[inline(always)]
-fn add_direct_elements(
+fn spread_direct_elements(
     kernel: &GridKernel,
     sums: &mut [[f64; 6]],
     field: &[Option<DVec3>],
@@ -644,11 +698,9 @@ fn add_direct_elements(
         let fluctuation = [v[0] - local.x, v[1] - local.y, v[2] - local.z];
         let dyad = SYMMETRIC_PAIRS.map(|(a, b)| fluctuation[a] * fluctuation[b]);
         for e in group {
-            kernel
-                .kernel
-                .for_each_on_grid(&kernel.grid, e.y, |k, _, phi| {
-                    add_scaled(&mut sums[k], &dyad, e.mass * phi)
-                });
+            for (k, _, phi) in kernel.kernel.on_grid(&kernel.grid, e.y) {
+                add_scaled(&mut sums[k], &dyad, e.mass * phi);
+            }
         }
     }
 }
@@ -657,7 +709,8 @@ fn add_direct_elements(
 /// grid: the antiderivative sources through Φ, the nearly level branches as this width's
 /// rule says (a level one as `F⊗b φ` at its middle, see [`crate::Kernel::is_level`], any
 /// other as its two antiderivative sources), the fixed bodies' forces through φ.
-fn add_contact_sources(kernel: &GridKernel, sums: &mut [FieldSums], sources: &StressSources) {
+#[inline(always)]
+fn spread_contact_sources(kernel: &GridKernel, sums: &mut [FieldSums], sources: &StressSources) {
     let mut window = kernel.window();
     let mut buffer = StressBuffer::covering(kernel, sources.extent, sums.len());
     for (p, weight) in &sources.antiderivative {
@@ -760,6 +813,7 @@ impl StressBuffer {
     }
 
     /// Adds the buffer, its steps summed up from its first point, into the sums' σ^c.
+    #[inline(always)]
     fn add_into(&self, sums: &mut [FieldSums]) {
         let mut stepped = [0.0; 9];
         for (i, point) in sums[self.lo as usize..][..self.len].iter_mut().enumerate() {

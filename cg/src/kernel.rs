@@ -6,7 +6,7 @@ use std::f64::consts::{PI, SQRT_2};
 
 use crate::params::Grid;
 
-/// Grid points between exact evaluations of the Gaussian in [`Kernel::for_each_on_grid`].
+/// Grid points between exact evaluations of the Gaussian in [`Kernel::on_grid`].
 pub const RESEED_INTERVAL: usize = 64;
 
 /// Truncated Gaussian CG kernel of one width, with its derivative, antiderivative and the
@@ -96,35 +96,22 @@ impl Kernel {
         }
     }
 
-    /// Calls `visit(k, y_k − centre, φ(y_k − centre))` for every grid point k inside the
-    /// support around `centre`. The Gaussian is advanced by the recurrence
-    /// `φ_{k+1} = φ_k r_k`, `r_{k+1} = r_k e^{−2h²/(2w²)}` and re-seeded exactly every
-    /// [`RESEED_INTERVAL`] points: rounding grows as n²ε, so it stays below 64²·ε ≈ 1e-12
-    /// relative, at two exponentials per 64 points instead of one per point.
-    #[inline]
-    pub fn for_each_on_grid(
-        &self,
-        grid: &Grid,
-        centre: f64,
-        mut visit: impl FnMut(usize, f64, f64),
-    ) {
+    /// `(k, y_k − centre, φ(y_k − centre))` of every grid point k inside the support
+    /// around `centre`, in order (see [`GridPoints`]). An iterator, not a visitor, so that
+    /// what is done at each point is compiled into the caller (a closure it was given was
+    /// not inlined into code compiled for AVX2).
+    #[inline(always)]
+    pub fn on_grid<'a>(&'a self, grid: &'a Grid, centre: f64) -> GridPoints<'a> {
         let h = grid.spacing;
-        let ratio_step = (-2.0 * h * h * self.inv_two_var).exp();
-        let (mut value, mut ratio) = (0.0, 0.0);
-        for (n, k) in grid
-            .range(centre - self.support, centre + self.support)
-            .enumerate()
-        {
-            let offset = grid.y(k) - centre;
-            if n % RESEED_INTERVAL == 0 {
-                value = self.norm * (-offset * offset * self.inv_two_var).exp();
-                ratio = (-(2.0 * offset * h + h * h) * self.inv_two_var).exp();
-            }
-            if offset.abs() < self.support {
-                visit(k, offset, value);
-            }
-            value *= ratio;
-            ratio *= ratio_step;
+        GridPoints {
+            kernel: self,
+            grid,
+            centre,
+            indices: grid.range(centre - self.support, centre + self.support),
+            visited: 0,
+            value: 0.0,
+            ratio: 0.0,
+            ratio_step: (-2.0 * h * h * self.inv_two_var).exp(),
         }
     }
 
@@ -174,6 +161,47 @@ impl Kernel {
     /// gradient (equal to `second_moment / w²`).
     pub fn truncation_factor(&self) -> f64 {
         1.0 / self.gradient_correction
+    }
+}
+
+/// The grid points of a kernel's support around a centre with its value there
+/// ([`Kernel::on_grid`]). The Gaussian is advanced by the recurrence
+/// `φ_{k+1} = φ_k r_k`, `r_{k+1} = r_k e^{−2h²/(2w²)}` and re-seeded exactly every
+/// [`RESEED_INTERVAL`] points: rounding grows as n²ε, so it stays below 64²·ε ≈ 1e-12
+/// relative, at two exponentials per 64 points instead of one per point.
+pub struct GridPoints<'a> {
+    kernel: &'a Kernel,
+    grid: &'a Grid,
+    centre: f64,
+    indices: std::ops::Range<usize>,
+    /// Points of the range gone through (inside the support or not).
+    visited: usize,
+    value: f64,
+    ratio: f64,
+    ratio_step: f64,
+}
+
+impl Iterator for GridPoints<'_> {
+    type Item = (usize, f64, f64);
+
+    #[inline(always)]
+    fn next(&mut self) -> Option<(usize, f64, f64)> {
+        let (kernel, h) = (self.kernel, self.grid.spacing);
+        loop {
+            let k = self.indices.next()?;
+            let offset = self.grid.y(k) - self.centre;
+            if self.visited % RESEED_INTERVAL == 0 {
+                self.value = kernel.norm * (-offset * offset * kernel.inv_two_var).exp();
+                self.ratio = (-(2.0 * offset * h + h * h) * kernel.inv_two_var).exp();
+            }
+            self.visited += 1;
+            let value = self.value;
+            self.value *= self.ratio;
+            self.ratio *= self.ratio_step;
+            if offset.abs() < kernel.support {
+                return Some((k, offset, value));
+            }
+        }
     }
 }
 
@@ -232,14 +260,14 @@ mod tests {
         };
         let k = Kernel::new(0.1, 3.0, 1.0);
         let mut visited = 0;
-        k.for_each_on_grid(&grid, 0.123_456, |index, offset, value| {
+        for (index, offset, value) in k.on_grid(&grid, 0.123_456) {
             assert!((offset - (grid.y(index) - 0.123_456)).abs() < 1e-15);
             assert!(
                 (value - k.value(offset)).abs() <= 1e-12 * k.value(0.0),
                 "k {index}"
             );
             visited += 1;
-        });
+        }
         // 2 c w / h points, give or take the ends.
         assert!((visited as i64 - 6000).abs() <= 1, "{visited}");
     }
