@@ -55,6 +55,16 @@ struct Particle {
     velocity: DVec3,
 }
 
+/// One contact of a contact frame as stored, with its index in the frame.
+#[derive(Clone, Copy, Default)]
+struct StoredContact {
+    k: u32,
+    i: u32,
+    j: u32,
+    force: [f32; 3],
+    point: [f32; 3],
+}
+
 /// One contact of a contact frame, decoded and checked against the scene.
 struct Contact {
     /// The flowing particle.
@@ -255,10 +265,21 @@ impl Accumulator {
             .for_each(|(kernel, sums)| add(kernel, sums));
     }
 
-    /// Indices of `heights` ordered by grid cell (counting sort, O(n)): consecutive items then
-    /// touch the same grid points, which keeps the sums in cache; simulators store particles
-    /// in no height order.
+    /// Indices of `heights` ordered by grid cell (see [`Accumulator::height_ranks`]):
+    /// consecutive items then touch the same grid points, which keeps the sums in cache;
+    /// simulators store particles in no height order.
     fn height_order(&self, heights: impl ExactSizeIterator<Item = f32>) -> Vec<u32> {
+        let ranks = self.height_ranks(heights);
+        let mut order = vec![0u32; ranks.len()];
+        for (index, &rank) in ranks.iter().enumerate() {
+            order[rank as usize] = index as u32;
+        }
+        order
+    }
+
+    /// The place of each of `heights` in their order by cell of `order_grid` (a stable
+    /// counting sort, O(n)).
+    fn height_ranks(&self, heights: impl ExactSizeIterator<Item = f32>) -> Vec<u32> {
         let grid = &self.order_grid;
         let cells = grid.count + 1;
         let cell_of: Vec<u32> = heights
@@ -279,12 +300,14 @@ impl Accumulator {
         for c in 0..cells {
             start[c + 1] += start[c];
         }
-        let mut order = vec![0u32; cell_of.len()];
-        for (index, &c) in cell_of.iter().enumerate() {
-            order[start[c as usize] as usize] = index as u32;
-            start[c as usize] += 1;
-        }
-        order
+        cell_of
+            .iter()
+            .map(|&c| {
+                let rank = start[c as usize];
+                start[c as usize] += 1;
+                rank
+            })
+            .collect()
     }
 
     /// Adds the per-frame kinetic stress `M − P⊗P/ρ` of one frame's sums `frame_sums` to
@@ -335,14 +358,14 @@ impl Accumulator {
                 ),
             ));
         }
-        let order = self.height_order(contacts.point.iter().map(|p| p[1]));
+        let stored = self.contacts_by_height(contacts);
         let mut slots =
             vec![NO_SOURCE; self.scene.particle_count() + self.scene.base_centres.len() + 1];
-        for chunk in order.chunks(CONTACT_CHUNK) {
+        for chunk in stored.chunks(CONTACT_CHUNK) {
             let geometry = chunk
                 .par_iter()
-                .map(|&k| {
-                    let contact = self.checked_contact(contacts, k as usize, source)?;
+                .map(|c| {
+                    let contact = self.checked_contact(c, contacts.step, source)?;
                     Ok(self.contact_geometry(particles, &contact))
                 })
                 .collect::<Result<Vec<_>, CgError>>()?;
@@ -386,34 +409,54 @@ impl Accumulator {
         }
     }
 
-    /// Contact `k` of `contacts` decoded, or the error that makes the frame unusable: a
+    /// The contacts of a frame in the height order of their points (see `height_ranks`),
+    /// copied in that order: read in the frame's order and written to their places, so that
+    /// the sums read them in order. Read through the order instead, each contact's data
+    /// missed the cache (the simulator stores contacts in no height order): a third of the
+    /// time of a one-width profile.
+    fn contacts_by_height(&self, contacts: &ContactFrame) -> Vec<StoredContact> {
+        let ranks = self.height_ranks(contacts.point.iter().map(|p| p[1]));
+        let mut stored = vec![StoredContact::default(); ranks.len()];
+        for (k, &rank) in ranks.iter().enumerate() {
+            stored[rank as usize] = StoredContact {
+                k: k as u32,
+                i: contacts.i[k],
+                j: contacts.j[k],
+                force: contacts.force[k],
+                point: contacts.point[k],
+            };
+        }
+        stored
+    }
+
+    /// A stored contact decoded, or the error that makes the frame unusable: a
     /// particle or base sphere past the header's, or a non-finite force or point. A base
     /// partner must exist whatever the convention: an index past the header's base spheres
     /// is a damaged or foreign file, not a contact to integrate.
     fn checked_contact(
         &self,
-        contacts: &ContactFrame,
-        k: usize,
+        contact: &StoredContact,
+        step: u64,
         source: &str,
     ) -> Result<Contact, CgError> {
         let reject = |what: String| {
             CgError::input(
                 source,
-                format!("contact {k} at step {} {what}", contacts.step),
+                format!("contact {} at step {step} {what}", contact.k),
             )
         };
         let n = self.scene.particle_count();
         let bases = self.scene.base_centres.len();
-        let i = contacts.i[k] as usize;
+        let i = contact.i as usize;
         if i >= n {
             return Err(reject(format!("names particle {i}, but there are {n}")));
         }
-        let force = to_dvec(contacts.force[k]);
-        let point = to_dvec(contacts.point[k]);
+        let force = to_dvec(contact.force);
+        let point = to_dvec(contact.point);
         if !(force.is_finite() && point.is_finite()) {
             return Err(reject("has a non-finite force or point".to_string()));
         }
-        let partner = Partner::decode(contacts.j[k]);
+        let partner = Partner::decode(contact.j);
         match partner {
             Partner::Base(b) if b as usize >= bases => Err(reject(format!(
                 "names base sphere {b}, but the header lists {bases}"
