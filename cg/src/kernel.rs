@@ -190,7 +190,7 @@ impl Iterator for GridPoints<'_> {
         loop {
             let k = self.indices.next()?;
             let offset = self.grid.y(k) - self.centre;
-            if self.visited % RESEED_INTERVAL == 0 {
+            if self.visited.is_multiple_of(RESEED_INTERVAL) {
                 self.value = kernel.norm * (-offset * offset * kernel.inv_two_var).exp();
                 self.ratio = (-(2.0 * offset * h + h * h) * kernel.inv_two_var).exp();
             }
