@@ -179,22 +179,11 @@ impl ProfileFolder {
             let bytes = std::fs::metadata(path)
                 .map_err(|e| CgError::input(path.display().to_string(), e.to_string()))?
                 .len();
-            match recorded.iter().position(|&b| b == bytes) {
-                Some(k) => {
-                    recorded.swap_remove(k);
-                }
-                None => return Err(self.foreign_input(&path.display().to_string(), bytes)),
+            if !take(&mut recorded, &bytes) {
+                return Err(self.foreign_input(&path.display().to_string(), bytes));
             }
         }
-        if recorded.is_empty() {
-            return Ok(());
-        }
-        Err(self.refusal(format!(
-            "its profile was made from {} files ({}), these are {}",
-            self.record.inputs.len(),
-            self.recorded_inputs(),
-            paths.len()
-        )))
+        self.all_inputs_given(recorded.is_empty(), paths.len())
     }
 
     /// Refuses inputs `(path, sha256, bytes)` that are not, as a whole, the folder's.
@@ -206,24 +195,23 @@ impl ProfileFolder {
             .map(|i| (i.sha256.as_str(), i.bytes))
             .collect();
         for (path, sha256, bytes) in given {
-            match recorded
-                .iter()
-                .position(|r| *r == (sha256.as_str(), *bytes))
-            {
-                Some(k) => {
-                    recorded.swap_remove(k);
-                }
-                None => return Err(self.foreign_input(path, *bytes)),
+            if !take(&mut recorded, &(sha256.as_str(), *bytes)) {
+                return Err(self.foreign_input(path, *bytes));
             }
         }
-        if recorded.is_empty() {
+        self.all_inputs_given(recorded.is_empty(), given.len())
+    }
+
+    /// Refuses a set of inputs that matched the folder's one by one but left some of the
+    /// folder's unmatched (`none_left` false): fewer files than the profile was made from.
+    fn all_inputs_given(&self, none_left: bool, given: usize) -> Result<(), CgError> {
+        if none_left {
             return Ok(());
         }
         Err(self.refusal(format!(
-            "its profile was made from {} files ({}), these are {}",
+            "its profile was made from {} files ({}), these are {given}",
             self.record.inputs.len(),
             self.recorded_inputs(),
-            given.len()
         )))
     }
 
@@ -413,5 +401,17 @@ fn mass(model: MassModel) -> String {
     match model {
         MassModel::Point => "point".to_string(),
         MassModel::Segment { elements } => format!("segment --segments {elements}"),
+    }
+}
+
+/// Removes one entry equal to `key` from `recorded` (inputs are matched as a multiset: two
+/// copies of one file are two inputs); false when there is none.
+fn take<K: PartialEq>(recorded: &mut Vec<K>, key: &K) -> bool {
+    match recorded.iter().position(|r| r == key) {
+        Some(k) => {
+            recorded.swap_remove(k);
+            true
+        }
+        None => false,
     }
 }

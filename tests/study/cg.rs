@@ -141,19 +141,7 @@ mod tests {
             y,
             density,
             solid_fraction: density,
-            velocity: None,
-            velocity_gradient: None,
-            contact_stress: None,
-            base_force_density: None,
-            kinetic_stress: None,
-            total_stress: None,
-            spread: None,
-            gradient_stress: None,
-            scale_free_kinetic_stress: None,
-            direct_kinetic_stress: None,
-            order_tensor: None,
-            nematic_order: None,
-            director_angle_deg: None,
+            ..ProfileRow::default()
         }
     }
 
