@@ -385,17 +385,15 @@ fn bulk_of(
 /// What makes `b` a run of another scene than `a` (the seed and the run's length and stop
 /// rule aside), if anything.
 fn scene_difference(a: &chute_formats::RunHeader, b: &chute_formats::RunHeader) -> Option<String> {
-    let same =
-        |x: &dyn std::fmt::Debug, y: &dyn std::fmt::Debug| format!("{x:?}") == format!("{y:?}");
     [
-        ("gravity", same(&a.gravity, &b.gravity)),
+        ("gravity", a.gravity == b.gravity),
         ("time step", a.dt == b.dt),
-        ("box", same(&a.box_size, &b.box_size)),
+        ("box", a.box_size == b.box_size),
         (
             "particles",
-            same(&a.species, &b.species) && a.particle_species == b.particle_species,
+            a.species == b.species && a.particle_species == b.particle_species,
         ),
-        ("contact law", same(&a.contact_law, &b.contact_law)),
+        ("contact law", a.contact_law == b.contact_law),
         ("base", a.base.centres.len() == b.base.centres.len()),
     ]
     .into_iter()
