@@ -31,6 +31,14 @@ pub const MIN_REPLICAS: usize = 2;
 pub const MIN_STRETCH_WINDOWS: f64 = 2.0;
 /// Fewest replicas whose scatter alone gives an error (when a replica has none of its own).
 pub const SCATTER_ALONE: usize = 3;
+/// The significance, in its own σ, of a drift that makes one replica still changing: the
+/// set's mean can hold while one replica declines and another rises, and the scatter of
+/// their drifts then widens the pooled error over the decline. A replica's own errors run
+/// low under a wander as slow as a tenth of the stretch (few of its correlation times fit),
+/// so the level is above the usual 2σ: at 3.5σ, 4 of 50 stationary synthetic sets with such
+/// a wander are refused for a member (formats/regime/tests/replicas.rs), and the decline
+/// that set this rule (one 500-rod replica losing 11 % over 100 time units) stands at 10σ.
+pub const MEMBER_SIGNIFICANCE: f64 = 3.5;
 
 /// The verdict of a set of replicas, with each replica's own over the same stretch.
 #[derive(Debug, Clone, PartialEq)]
@@ -103,6 +111,9 @@ pub fn judge_replicas(runs: &[Vec<Sample>], drive: &Drive, s: &Settings) -> Repl
         let detail = format!("replica {}: {}", k + 1, members[k].detail);
         return undecided(Regime::Undetermined, detail, members, stretch);
     };
+    if let Some(detail) = changing_member(&stats) {
+        return undecided(Regime::Relaxing, detail, members, stretch);
+    }
     let verdict = pooled_verdict(
         &stats,
         members.iter().all(|v| v.at_rest),
@@ -116,6 +127,26 @@ pub fn judge_replicas(runs: &[Vec<Sample>], drive: &Drive, s: &Settings) -> Repl
         transients,
         stretch,
     }
+}
+
+/// The first replica whose ⟨v_x⟩ or KE drifts beyond [`MEMBER_SIGNIFICANCE`] of its own
+/// error over the common stretch, described; `None` when every replica holds.
+fn changing_member(stats: &[&RegimeStatistics]) -> Option<String> {
+    stats.iter().enumerate().find_map(|(k, st)| {
+        let p = st.plateau?;
+        [("⟨v_x⟩", p.velocity_drift), ("KE", p.kinetic_energy_drift)]
+            .into_iter()
+            .find(|(_, d)| d.value.abs() > MEMBER_SIGNIFICANCE * d.error)
+            .map(|(name, d)| {
+                format!(
+                    "Relaxing (a replica still changing): over the common stretch t = {:.3}..{:.3} the {name} of replica {} drifts {} per window, beyond {MEMBER_SIGNIFICANCE}σ of its own error (the set's mean may hold while one replica declines)",
+                    st.window[0],
+                    st.window[1],
+                    k + 1,
+                    show(d),
+                )
+            })
+    })
 }
 
 /// The verdict of the replicas' pooled statistics over the common stretch `(start, end)`.

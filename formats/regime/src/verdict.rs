@@ -438,9 +438,12 @@ pub fn channel_transient_ends(samples: &[Sample], t1: f64) -> Vec<(&'static str,
 }
 
 /// The error of a window's slope (`n` samples `dt` apart) under the fluctuations of one
-/// channel over the stationary part `[from, t1]` of the run: their variance about its mean
-/// and their correlation time, measured over that whole part, so that a slow wander longer
-/// than the window counts as noise, not as a trend (model.md §7).
+/// channel over the stationary part `[from, t1]` of the run: their variance about the
+/// least-squares line and their correlation time, measured over that whole part, so that a
+/// slow wander longer than the window counts as noise, not as a trend (model.md §7). The
+/// line is taken out first, as a regression measures its noise on its residuals: about the
+/// mean, a steady decline would count as its own wander and hide itself (a 500-rod layer
+/// losing 11 % of ⟨v_x⟩ over 100 time units read as a drift of 2.2σ, 10σ on its residuals).
 fn wander_slope_error(
     samples: &[Sample],
     (from, t1): (f64, f64),
@@ -448,17 +451,22 @@ fn wander_slope_error(
     n: usize,
     dt: f64,
 ) -> f64 {
-    let x: Vec<f64> = samples
+    let (t, x): (Vec<f64>, Vec<f64>) = samples
         .iter()
         .filter(|s| s.time >= from && s.time <= t1)
-        .map(channel)
-        .collect();
+        .map(|s| (s.time, channel(s)))
+        .unzip();
     if x.len() < 2 * MIN_BLOCKS {
         return 0.0;
     }
-    let mean = x.iter().sum::<f64>() / x.len() as f64;
-    let variance = x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (x.len() - 1) as f64;
-    let phi = lag_one_correlation(stats::correlation_samples(&x));
+    let (slope, intercept, _) = stats::least_squares(&t, &x);
+    let residual: Vec<f64> = t
+        .iter()
+        .zip(&x)
+        .map(|(t, x)| x - intercept - slope * t)
+        .collect();
+    let variance = residual.iter().map(|r| r * r).sum::<f64>() / (x.len() - 2).max(1) as f64;
+    let phi = lag_one_correlation(stats::correlation_samples(&residual));
     correlated_slope_error(n, dt, variance, phi)
 }
 

@@ -70,9 +70,11 @@ fn replicas(k: u64, seed: u64, v: impl Fn(f64) -> f64 + Copy) -> Vec<Vec<Sample>
 #[test]
 fn three_replicas_of_a_wandering_stationary_flow_are_steady_at_the_stated_rate() {
     // 50 sets of 3 replicas of 100 time units. Each drift test at 2σ refuses about 5 % of
-    // stationary sets, and MSER-5 cuts the mean series of a stationary but wandering flow
-    // past the first half now and then (6 of these 50: undetermined or relaxing, never
-    // steady by mistake): at least 75 % steady (42 measured), none accelerating or
+    // stationary sets, MSER-5 cuts the mean series of a stationary but wandering flow
+    // past the first half now and then, and a replica's own errors run low under a wander
+    // this slow, so its member test at 3.5σ refuses a few more (8 of these 50 without the
+    // member test, 12 with it: undetermined or relaxing, never steady by mistake): at least
+    // 70 % steady (38 measured), none accelerating or
     // arrested, and the pooled ⟨v_x⟩ within 3σ of the true 2.0 wherever it is measured
     // (its error is never below the scatter of the replicas).
     let (mut steady, mut wrong, mut covered, mut measured) = (0, 0, 0, 0);
@@ -90,7 +92,7 @@ fn three_replicas_of_a_wandering_stationary_flow_are_steady_at_the_stated_rate()
         }
     }
     assert!(
-        steady >= 38 && wrong == 0,
+        steady >= 35 && wrong == 0,
         "{steady} steady, {wrong} wrong of 50"
     );
     // The scatter of three values has two degrees of freedom: a 3σ interval of Student's t
@@ -113,6 +115,27 @@ fn replicas_that_drift_together_are_refused() {
         refused += usize::from(r.verdict.regime != Regime::Steady);
     }
     assert!(refused >= 45, "{refused} of 50 drifting sets refused");
+}
+
+#[test]
+fn a_replica_that_declines_while_the_others_hold_is_not_steady() {
+    // Two stationary replicas and one losing 11 % of ⟨v_x⟩ over its 100 time units, as
+    // seed 3 of the reduced ζ = 1.3 layer at 32° did: their mean barely drifts and the
+    // scatter of the three drifts is wide, so the pooled drift alone passes. The decline
+    // counts as its own wander unless its noise is measured about the fitted line; on the
+    // residuals it is a drift of about 10σ. Here, under the synthetic wander (stronger and
+    // slower than that layer's), the decline is about 3σ of a replica's wander over the
+    // run: refused in 36 of 50 sets, against 26 without the member test; at least 32.
+    let mut refused = 0;
+    for seed in 0..50 {
+        let mut runs = replicas(2, 1_300 + seed, |_| 2.0);
+        runs.push(wandering_flow(100.0, 1_700 + seed, |t| {
+            2.0 * (1.0 - 0.11 * t / 100.0)
+        }));
+        let r = judge_replicas(&runs, &drive(), &settings());
+        refused += usize::from(r.verdict.regime != Regime::Steady);
+    }
+    assert!(refused >= 32, "{refused} of 50 sets with a declining replica refused");
 }
 
 #[test]
