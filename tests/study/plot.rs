@@ -32,7 +32,8 @@ pub struct Figure {
     pub y_label: String,
     /// Curves.
     pub curves: Vec<Curve>,
-    /// Labels written at the top of the plot at these x values (the settings of the points).
+    /// Labels written at the top of the plot, in a band kept free of data, at these x values
+    /// (the settings of the points).
     pub marks: Vec<(f64, String)>,
 }
 
@@ -46,7 +47,20 @@ const COLOURS: [RGBColor; 6] = [
     RGBColor(23, 190, 207),
 ];
 
-/// A tick label: 3 significant figures, scientific outside [0.01, 1000).
+/// A tick label at the 1-2-5 points of a log axis spanning `decades` (only the powers of
+/// ten beyond three decades, where 2 and 5 would crowd), empty elsewhere: 3 significant
+/// figures, scientific outside [0.01, 1000).
+fn tick(x: f64, decades: f64) -> String {
+    let mantissa = (x / 10f64.powf(x.log10().floor())).round() as i64;
+    let shown: &[i64] = if decades > 3.0 { &[1] } else { &[1, 2, 5] };
+    if shown.contains(&mantissa) {
+        short(x)
+    } else {
+        String::new()
+    }
+}
+
+/// A number in 3 significant figures, scientific outside [0.01, 1000).
 fn short(x: f64) -> String {
     if (0.01..1000.0).contains(&x.abs()) {
         format!("{}", (x * 1000.0).round() / 1000.0)
@@ -88,6 +102,14 @@ where
     root.fill(&WHITE)?;
     let x_range = log_range(curves.iter().flat_map(|c| c.1.iter().map(|p| p.0)));
     let y_range = log_range(curves.iter().flat_map(|c| c.1.iter().map(|p| p.1)));
+    // The top quarter of the plot is kept free of data for the settings' labels.
+    let y_range = if figure.marks.is_empty() {
+        y_range
+    } else {
+        y_range.start..y_range.end * (y_range.end / y_range.start).powf(1.0 / 3.0)
+    };
+    let decades = |r: &std::ops::Range<f64>| (r.end / r.start).log10();
+    let (x_decades, y_decades) = (decades(&x_range), decades(&y_range));
     let mut chart = ChartBuilder::on(&root)
         .caption(&figure.title, ("sans-serif", 22))
         .margin(15)
@@ -98,30 +120,37 @@ where
         .configure_mesh()
         .x_desc(&figure.x_label)
         .y_desc(&figure.y_label)
-        .x_labels(6)
-        .y_labels(6)
-        .x_label_formatter(&|x| short(*x))
-        .y_label_formatter(&|y| short(*y))
+        // Enough key points for plotters to place 1…9 in every decade; `tick` labels 1-2-5.
+        .x_labels(30)
+        .y_labels(30)
+        .x_label_formatter(&|x| tick(*x, x_decades))
+        .y_label_formatter(&|y| tick(*y, y_decades))
         .label_style(("sans-serif", 15))
+        // The key points already hold 1…9 of each decade: one grid line each, no finer.
+        .bold_line_style(BLACK.mix(0.12))
+        .light_line_style(TRANSPARENT)
         .draw()?;
     for (curve, points) in &curves {
         let colour = COLOURS[curve.colour % COLOURS.len()];
-        let legend = move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour);
+        let style = colour.stroke_width(2);
         if curve.dashed {
             chart
-                .draw_series(DashedLineSeries::new(
-                    points.clone(),
-                    8,
-                    6,
-                    colour.stroke_width(2),
-                ))?
+                .draw_series(DashedLineSeries::new(points.clone(), 8, 6, style))?
                 .label(&curve.label)
-                .legend(legend);
+                .legend(move |(x, y)| {
+                    EmptyElement::at((x, y))
+                        + PathElement::new(vec![(0, 0), (7, 0)], style)
+                        + PathElement::new(vec![(13, 0), (20, 0)], style)
+                });
         } else {
             chart
-                .draw_series(LineSeries::new(points.clone(), colour.stroke_width(2)))?
+                .draw_series(LineSeries::new(points.clone(), style))?
                 .label(&curve.label)
-                .legend(legend);
+                .legend(move |(x, y)| {
+                    EmptyElement::at((x, y))
+                        + PathElement::new(vec![(0, 0), (20, 0)], style)
+                        + Circle::new((10, 0), 4, colour.filled())
+                });
             chart.draw_series(points.iter().map(|&p| Circle::new(p, 4, colour.filled())))?;
         }
     }
@@ -143,6 +172,8 @@ where
     )?;
     chart
         .configure_series_labels()
+        // Errors fall as the cost rises: the lower left is where data is rarest.
+        .position(SeriesLabelPosition::LowerLeft)
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
         .label_font(("sans-serif", 15))
@@ -161,4 +192,53 @@ pub fn save(dir: &Path, figure: &Figure) -> Result<String> {
     draw(SVGBackend::new(&svg, SIZE).into_drawing_area(), figure)
         .map_err(|e| anyhow!("plot {}: {e}", svg.display()))?;
     Ok(format!("{}.png", figure.stem))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn log_ticks_are_labelled_at_one_two_five_and_only_at_powers_beyond_three_decades() {
+        let labels: Vec<String> = [1.0, 2.0, 3.0, 5.0, 7.0, 20.0, 0.05]
+            .iter()
+            .map(|&x| tick(x, 1.5))
+            .collect();
+        assert_eq!(labels, ["1", "2", "", "5", "", "20", "0.05"]);
+        assert_eq!(tick(2.0, 4.0), "");
+        assert_eq!(tick(100.0, 4.0), "100");
+    }
+
+    #[test]
+    fn a_figure_with_settings_and_a_band_is_written_as_png_and_svg() {
+        let dir = std::env::temp_dir().join(format!("chute-plot-{}", std::process::id()));
+        let figure = Figure {
+            stem: "check".into(),
+            title: "timestep: a check".into(),
+            x_label: "wall s per time unit (one core)".into(),
+            y_label: "relative difference to the reference".into(),
+            curves: vec![
+                Curve {
+                    label: "⟨v_x⟩: |Δ|/ref".into(),
+                    points: vec![(0.8, 0.02), (1.6, 0.004), (3.2, 0.001)],
+                    colour: 0,
+                    dashed: false,
+                },
+                Curve {
+                    label: "⟨v_x⟩: 2σ chaos band".into(),
+                    points: vec![(0.8, 0.01), (1.6, 0.01), (3.2, 0.01)],
+                    colour: 0,
+                    dashed: true,
+                },
+            ],
+            marks: vec![(0.8, "Δt = t_c/25".into()), (3.2, "Δt = t_c/100".into())],
+        };
+        let png = save(&dir, &figure).unwrap();
+        for name in [png, "check.svg".to_string()] {
+            let bytes = std::fs::metadata(dir.join(&name)).unwrap().len();
+            assert!(bytes > 1_000, "{name}: {bytes} bytes");
+        }
+        let svg = std::fs::read_to_string(dir.join("check.svg")).unwrap();
+        assert!(svg.contains("t_c/100") && svg.contains("chaos band"));
+    }
 }

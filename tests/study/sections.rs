@@ -637,7 +637,8 @@ fn group_plot(
     results: &[SettingResult],
 ) -> Result<()> {
     let reference = &results[0];
-    let others: Vec<&SettingResult> = by_cost(results, g)
+    // Joined in the order of the setting's values, so a curve follows the parameter.
+    let others: Vec<&SettingResult> = of_group(results, g)
         .into_iter()
         .filter(|x| x.setting != Setting::Reference)
         .collect();
@@ -876,8 +877,8 @@ fn cg_section(r: &mut Report, plots: &Path, s: &Studies) -> Result<()> {
 
 fn cg_plot(r: &mut Report, plots: &Path, name: &str, f: &Flow, rows: &[CgRow]) -> Result<()> {
     let reference = &rows[0];
-    let mut others: Vec<&CgRow> = rows[1..].iter().collect();
-    others.sort_by(|a, b| a.seconds.total_cmp(&b.seconds));
+    // In the table's order of the setting's values, so a curve follows the parameter.
+    let others: Vec<&CgRow> = rows[1..].iter().collect();
     let mut curves = Vec::new();
     for (k, observable) in cg::NAMES.iter().enumerate() {
         let points = others
