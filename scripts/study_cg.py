@@ -7,6 +7,8 @@ widths, block standard errors, and a least-squares fit of the period-d oscillati
 """
 
 import csv
+import functools
+import hashlib
 import json
 import math
 import os
@@ -226,22 +228,29 @@ def analyses_of(files, out: Path, widths, blocks: int, window=None) -> dict:
 # Replicas: a flowing angle's seeds judged together by chute-sim (model.md §7)
 
 
+@functools.cache
+def judge_identity() -> str:
+    """The SHA-256 of the chute-sim that judges: a verdict kept from another build (whose
+    rules may differ) is not reused."""
+    return hashlib.sha256(SIM.read_bytes()).hexdigest()
+
+
 def judge_replicas(files, cache: Path, rows: list) -> dict:
     """`chute-sim judge --json` of the replicas `files` (kept in `cache`, and judged again
-    when the files change); returns {"judge": its JSON, "stretch": [t0, t1] or None, "row":
-    the row of the replicas judged together, in the columns of the sweep rows `rows` of the
-    map run (first) and of every replica run}."""
+    when the files or the judging chute-sim change); returns {"judge": its JSON, "stretch":
+    [t0, t1] or None, "row": the row of the replicas judged together, in the columns of the
+    sweep rows `rows` of the map run (first) and of every replica run}."""
     key = [[str(f), f.stat().st_size] for f in files]
     if cache.exists():
         kept = json.loads(cache.read_text())
-        if kept.get("files") == key:
+        if kept.get("files") == key and kept.get("judged_by") == judge_identity():
             return replica_result(kept["judge"], rows)
     proc = subprocess.run([str(SIM), "judge", "--json", *map(str, files)], capture_output=True, text=True)
     if proc.returncode != 0:
         raise SystemExit(f"study: chute-sim judge failed on {', '.join(map(str, files))}:\n{proc.stderr}")
     judged = json.loads(proc.stdout)
     cache.parent.mkdir(parents=True, exist_ok=True)
-    cache.write_text(json.dumps({"files": key, "judge": judged}, indent=1))
+    cache.write_text(json.dumps({"files": key, "judged_by": judge_identity(), "judge": judged}, indent=1))
     return replica_result(judged, rows)
 
 
