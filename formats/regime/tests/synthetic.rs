@@ -364,9 +364,10 @@ fn a_relaxation_to_a_plateau_is_not_stopped_as_a_runaway() {
     // v → 2 with a time constant of 20 (one window): a/(g sin θ) = 1.5/20 e^{−t/20}/0.42,
     // 18 % at the start, below the 1 % tolerance after t ≈ 57, so the first windows
     // accelerate, each by e^{−1} less than the one before. The monitor must wait for the
-    // plateau: steady, never stopped while still accelerating.
+    // plateau: steady, never stopped while still accelerating. (Its stops come at
+    // t = 175–190; 250 units leave room for a window whose drift error just misses dtol.)
     for seed in 30..36 {
-        let s = flow(200.0, 0.02, seed, |t| 2.0 - 1.5 * (-t / 20.0).exp());
+        let s = flow(250.0, 0.02, seed, |t| 2.0 - 1.5 * (-t / 20.0).exp());
         let stop = stop_of(&s, 20.0).expect("finds the plateau");
         let mut m = Monitor::new(drive(), settings(20.0, Some(20.0)));
         s.iter()
