@@ -373,9 +373,11 @@ class Study:
         """The replica runs of map point `p` (its set without the map run)."""
         return [q for q in self.replica_set(p) if q != p]
 
-    def replica_files(self, p: Point) -> list:
-        """The run files of `p`'s replica set, seed by seed."""
-        return [f for q in self.replica_set(p) for f in point_files(self.mode, q)[:1]]
+    def replica_files(self, p: Point, parts: bool = False) -> list:
+        """The run files of `p`'s replica set, seed by seed: each run's first part (chute-sim
+        judge reads the parts beside it), or with `parts` all of them (for chute-cg, which
+        concatenates a resumed run's parts)."""
+        return [f for q in self.replica_set(p) for f in point_files(self.mode, q)[:None if parts else 1]]
 
     def judge(self, p: Point):
         """Judges `p` with its replicas once all have run (kept in the work folder)."""
@@ -531,7 +533,7 @@ def averaged_runs(study: Study, p: Point) -> tuple:
     their common stretch, or (without replicas) its own run over its averaging window
     (None: chute-cg's default, the recorded one)."""
     if p in study.judged:
-        return study.replica_files(p), tuple(study.judged[p]["stretch"])
+        return study.replica_files(p, parts=True), tuple(study.judged[p]["stretch"])
     return point_files(study.mode, p), None
 
 
@@ -557,6 +559,13 @@ def seed_rows(study: Study) -> dict:
         if p is not None and p in study.judged:
             out[z] = study_cg.member_rows(study.judged[p])
     return out
+
+
+def plateau_histories(study: Study) -> dict:
+    """Point → (d, its seeds' histories) of every angle whose seeds are steady together: the
+    evidence that each has stopped changing (study_cg.plateau_history)."""
+    return {p: (diameter(study.mode, p.zeta), study_cg.plateau_history(j["judge"]))
+            for p, j in sorted(study.judged.items()) if j["judge"]["regime"] == "Steady"}
 
 
 def finite_rows(study: Study) -> dict:
@@ -593,7 +602,7 @@ def run_study(args) -> int:
         else:
             study.run()
         results = study_report.Results(study, analyse(study), layerings(study), seed_rows(study),
-                                       finite_rows(study))
+                                       finite_rows(study), plateau_histories(study))
     except KeyboardInterrupt:
         ledger.close()
         print("study: interrupted; the same command continues where this stopped", file=sys.stderr)
@@ -647,7 +656,7 @@ def main() -> int:
     parser.add_argument("--angles", type=floats,
                         help="run these angles for every ζ instead of the search (e.g. 27,28,29,30,31)")
     parser.add_argument("--max-duration", type=float,
-                        help="longest run in √(l/g), and the length of every replica (default 100; --gpu 300)")
+                        help="longest run in the scenes' time unit T = √(L/g) = 2.83 √(l/g), and the length of every replica (default 100; --gpu 300)")
     parser.add_argument("--report", action="store_true",
                         help="write the report from the finished runs only, running nothing (a study in parts: where it stands)")
     ks = sub.add_parser("kinetic-spread", help="spread across w of the bulk σ^k_xx and T^k_xx of a steady run")

@@ -259,6 +259,74 @@ def text(x) -> str:
     return "" if x is None else repr(float(x))
 
 
+@dataclass
+class SeedHistory:
+    """One seed of a steady set: its ⟨v_x⟩ in block means over its whole run, and over the
+    common stretch the change of ⟨v_x⟩ and KE from the first third to the last (relative to
+    the stretch's mean), with its drift per window and own error from the judge."""
+
+    seed: int
+    times: list
+    velocity: list
+    velocity_change: float
+    energy_change: float
+    drift: dict
+    energy_drift: dict
+
+
+def run_energy(first: Path) -> tuple:
+    """(times, ⟨v_x⟩, KE) of the whole run whose first part is `first`: each part up to half
+    an energy interval before the next part's first sample (a part's tail past the
+    checkpoint the next resumed from, with the extra sample at its own last step, is not
+    the run's)."""
+    import numpy as np
+    import read_trajectory
+
+    parts = [first] + sorted(first.parent.glob(f"{first.stem}.part*.mcap"),
+                             key=lambda f: int(f.stem.rsplit(".part", 1)[1]))
+    energies = [read_trajectory.read(f)["energy"] for f in parts]
+    t, v, ke = [], [], []
+    for k, e in enumerate(energies):
+        times = np.asarray(e["times"])
+        if k + 1 < len(energies):
+            keep = times < energies[k + 1]["times"][0] - 0.5 * np.median(np.diff(times))
+        else:
+            keep = np.ones(len(times), bool)
+        t.append(times[keep])
+        v.append(np.asarray(e["mean_velocity_x"])[keep])
+        ke.append((np.asarray(e["translational"]) + np.asarray(e["rotational"]))[keep])
+    return np.concatenate(t), np.concatenate(v), np.concatenate(ke)
+
+
+def plateau_history(judged: dict, block: float = 5.0) -> list:
+    """The evidence that the seeds of a steady set (`chute-sim judge --json` output) have
+    stopped changing: a [`SeedHistory`] per seed, read from its run's energy channel."""
+    import numpy as np
+
+    t0, t1 = judged["stretch"]
+    out = []
+    for m in judged["members"]:
+        t, v, ke = run_energy(Path(m["file"]))
+        edges = np.arange(0.0, t[-1] + block, block)
+        mids, means = [], []
+        for a, b in zip(edges[:-1], edges[1:]):
+            inside = (t >= a) & (t < b)
+            if inside.any():
+                mids.append(0.5 * (a + b))
+                means.append(float(v[inside].mean()))
+        inside = (t >= t0) & (t <= t1)
+        third = max(int(inside.sum()) // 3, 1)
+
+        def change(x):
+            x = x[inside]
+            return float((x[-third:].mean() - x[:third].mean()) / x.mean())
+
+        plateau = m["statistics"]["plateau"]
+        out.append(SeedHistory(m["seed"], mids, means, change(v), change(ke),
+                               plateau["velocity_drift"], plateau["kinetic_energy_drift"]))
+    return out
+
+
 def replica_result(judged: dict, rows: list) -> dict:
     st, stretch = judged.get("statistics"), judged.get("stretch")
     plateau = (st or {}).get("plateau") or {}

@@ -36,6 +36,10 @@ CAPTIONS = {
     "flow_vs_theta": ("Steady angles only: the mean flow velocity of their seeds over the common "
         "stretch in units of √(g d), and the bulk solid fraction; error bars are the larger "
         "of the seeds' scatter over √k and their own block errors."),
+    "plateaus": ("Every steady angle's seeds: ⟨v_x⟩ in means over 5 T (T = √(L/g), the "
+        "scenes' time unit), their mean (black), and the common stretch over which they were "
+        "judged steady together and averaged (green); the legend gives each seed's change "
+        "of ⟨v_x⟩ from the first third of the stretch to the last."),
     "steady_window": ("The steady window against ζ: steady angles (green), the highest arrested and "
         "the lowest accelerating angle of each ζ; grey, the steady range Silbert et al. "
         "report for deep layers of spheres."),
@@ -70,6 +74,33 @@ def save(fig, folder: Path, name: str) -> str:
 def fnum(row: dict, key: str) -> float | None:
     v = row.get(key)
     return float(v) if v not in (None, "") else None
+
+
+def plot_plateaus(res, folder: Path) -> tuple:
+    """Each steady angle's seeds: ⟨v_x⟩ in 5-unit means over their runs, their mean, and
+    the common stretch over which they were judged and averaged."""
+    plt = pyplot()
+    n = len(res.plateaus)
+    cols = min(n, 3)
+    rows = (n + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.4 * rows), squeeze=False)
+    for ax, (p, (d, seeds)) in zip(axes.flat, res.plateaus.items()):
+        scale = math.sqrt(d)  # √(g d), g = 1
+        t0, t1 = res.study.judged[p]["stretch"]
+        ax.axvspan(t0, t1, color="tab:green", alpha=0.12, label="common stretch")
+        for h in seeds:
+            ax.plot(h.times, [v / scale for v in h.velocity], lw=1,
+                    label=f"seed {h.seed}: {100 * h.velocity_change:+.1f} % across")
+        k = min(len(h.times) for h in seeds)
+        mean = [sum(h.velocity[i] for h in seeds) / len(seeds) / scale for i in range(k)]
+        ax.plot(seeds[0].times[:k], mean, color="black", lw=2, label="mean of the seeds")
+        ax.set_title(f"ζ = {p.zeta:g}, θ = {p.theta:g}°")
+        ax.set_xlabel("t (T)"), ax.set_ylabel("⟨v_x⟩ / √(g d) (1)")
+        ax.legend(fontsize=6, loc="best")
+    for ax in list(axes.flat)[n:]:
+        ax.axis("off")
+    fig.tight_layout()
+    return save(fig, folder, "plateaus"), CAPTIONS["plateaus"]
 
 
 def plot_map(res, folder: Path) -> tuple:

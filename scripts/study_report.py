@@ -26,6 +26,7 @@ class Results:
     layering: dict  # Point → study_cg.Layering | None
     seeds: dict  # ζ → {seed: row of that seed over the common stretch}
     finite: dict  # label → sweep row
+    plateaus: dict  # Point → (d, [study_cg.SeedHistory]) of each angle steady over its seeds
 
     @property
     def mode(self):
@@ -261,8 +262,8 @@ def claims_table(found: list) -> list:
 
 
 def map_table(res: Results) -> list:
-    lines = ["| ζ | θ | verdict | own run (seed 1) | averaging window (√(l/g)) | ⟨v_x⟩/√(g d) | bulk φ "
-             "| ⟨v_x⟩ drift per window | run length (√(l/g)) | wall (s) |",
+    lines = ["| ζ | θ | verdict | own run (seed 1) | averaging window (T) | ⟨v_x⟩/√(g d) | bulk φ "
+             "| ⟨v_x⟩ drift per window | run length (T) | wall (s) |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for p in sorted(res.study.rows, key=lambda p: (p.zeta, p.theta)):
         if p.variant != "map":
@@ -302,7 +303,7 @@ def seed_table(res: Results) -> list:
 
 def spread_table(res: Results) -> list:
     half, top = half_index(res.mode), len(res.mode.w_over_d) - 1
-    lines = ["| ζ | θ | window (√(l/g)), frames | bulk y/d | σ^k_xx spread, w = d/20…d/2 | w = d/20…d "
+    lines = ["| ζ | θ | window (T), frames | bulk y/d | σ^k_xx spread, w = d/20…d/2 | w = d/20…d "
              "| σ^k_xx error | T^k_xx spread, w = d/20…d/2 | w = d/20…d | T^k_xx error | σ^k_yy spread, w = d/20…d "
              "| σ^k_zz spread, w = d/20…d |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -321,6 +322,22 @@ def spread_table(res: Results) -> list:
     return lines
 
 
+def plateau_table(res: Results) -> list:
+    """Per steady angle and seed: the change of ⟨v_x⟩ and KE across the common stretch (last
+    third against first) and the drift per window with its own error."""
+    lines = ["| ζ | θ | common stretch (T) | seed | ⟨v_x⟩ change, first → last third | KE change | "
+             "⟨v_x⟩ drift per window (own error) | KE drift per window (own error) |",
+             "|---|---|---|---|---|---|---|---|"]
+    for p, (_, seeds) in res.plateaus.items():
+        t0, t1 = res.study.judged[p]["stretch"]
+        for h in seeds:
+            lines.append(f"| {p.zeta:g} | {p.theta:g}° | {t0:.1f}–{t1:.1f} | {h.seed} | "
+                         f"{100 * h.velocity_change:+.1f} % | {100 * h.energy_change:+.1f} % | "
+                         f"{pct(h.drift['value'], h.drift['error'])} | "
+                         f"{pct(h.energy_drift['value'], h.energy_drift['error'])} |")
+    return lines
+
+
 def layering_table(res: Results) -> list:
     lines = ["| ζ | θ | layering amplitude | period / d | background (1.5–2.5 d) | layered | bulk φ̄ |",
              "|---|---|---|---|---|---|---|"]
@@ -332,7 +349,7 @@ def layering_table(res: Results) -> list:
 
 
 def finite_table(res: Results) -> list:
-    lines = ["| run | verdict | averaging window (√(l/g)) | ⟨v_x⟩/√(g d) | bulk φ |", "|---|---|---|---|---|"]
+    lines = ["| run | verdict | averaging window (T) | ⟨v_x⟩/√(g d) | bulk φ |", "|---|---|---|---|---|"]
     for label, r in res.finite.items():
         win = (f"{fnum(r, 'average_from'):.1f}–{fnum(r, 'average_to'):.1f}"
                if fnum(r, "average_from") is not None else "")
@@ -361,7 +378,7 @@ def incomplete_notice(res: Results) -> list:
 
 
 def scenes_table(res: Results) -> list:
-    lines = ["| ζ | scene | N_p | cell | mass per base area (per l²) | start | plateau-test window (√(l/g)) "
+    lines = ["| ζ | scene | N_p | cell | mass per base area (per l²) | start | plateau-test window (T) "
              "| drift tolerance per window |", "|---|---|---|---|---|---|---|---|"]
     return lines + [scene_row(z, res.study.scene(z)) for z in res.mode.zetas]
 
@@ -372,7 +389,7 @@ def method_text(res: Results) -> str:
     return ("The scenes (the paper's particles and contact law on its slab base; Table 1 has "
             "55.7 per l² in 16 l × 16 l cells). A start with Bagnold's profile is the scene's at "
             "every angle, so there the arrest edge is where a flowing layer stops. Each "
-            f"angle is one run of `chute-sim sweep` until steady ({run}; times in √(l/g)), "
+            f"angle is one run of `chute-sim sweep` until steady ({run}; times in T = √(L/g), the scenes' unit: g = 1 and the rods' length l = L/8, so T = 2.83 √(l/g)), "
             "judged by the plateau test (docs/sim.md): a window is steady when the stress "
             "balance closes to 1 % of g sin θ and ⟨v_x⟩ and KE drift by less than the scene's "
             "tolerance per window, at 2σ, after MSER's truncated transient. The mean velocity "
@@ -421,6 +438,12 @@ def write_report(res: Results, ledger, command: str) -> Path:
           "verdict, and for the seeds their common stretch, pooled ⟨v_x⟩, bulk φ and drift of ⟨v_x⟩ "
           "per window (errors: the larger of the seeds' scatter over √k and their own block "
           "errors); for an angle without seeds the same from its one run (block errors):", ""] + map_table(res)
+    if res.plateaus:
+        L += ["", "**The plateau, seed by seed.** An angle is steady only when its seeds are "
+              "steady together, and then also no seed alone may drift beyond 3.5σ of its own "
+              "error (model.md §7). What each seed did over the common stretch, and over its "
+              "whole run in the figure:", ""] + plateau_table(res) + [""]
+        L += figure(rel, plots.plot_plateaus(res, figs), next(n))
     if res.layering:
         L += ["", "Layering of the steady runs (w = d/20, segment mass; the fit of "
               "φ̄ + a cos(2π y/λ) + b sin(2π y/λ) over the bulk, λ searched over 0.8–1.2 d; "
@@ -464,7 +487,7 @@ def write_report(res: Results, ledger, command: str) -> Path:
     run_wall = sum(float(r["wall_s"] or 0) for r in runs)
     simulated = sum(float(r["end_time"]) for r in runs)
     L += [f"## {next(sec)}. Cost", "", f"{ledger.machine_text()}.", "",
-          f"{len(runs)} runs, {simulated:.0f} time units √(l/g) simulated in {run_wall / 60:.0f} min of "
+          f"{len(runs)} runs, {simulated:.0f} time units T simulated in {run_wall / 60:.0f} min of "
           f"run wall time (each run on one thread, {res.study.jobs} side by side; per run: the wall "
           "column of the map table); the rest of the wall time is coarse-graining and plotting.", ""]
     docs.mkdir(parents=True, exist_ok=True)
@@ -516,7 +539,7 @@ def write_upper_edge(res: Results, reference, ledger, command: str) -> Path:
          "deep and on the 2000-sphere layer of docs/sim.md; depth is the solid depth "
          "N_p V_p/(A d), the layer's height at φ = 1 in particle diameters. Layering: the "
          "amplitude of the period-≈d oscillation of the bulk φ(y) at w = d/20 (docs/study.md).", ""]
-    L += ["| ζ | scene | N_p | cell | mass per base area (per l²) | start | plateau-test window (√(l/g)) "
+    L += ["| ζ | scene | N_p | cell | mass per base area (per l²) | start | plateau-test window (T) "
           "| drift tolerance per window |", "|---|---|---|---|---|---|---|---|"]
     L += [scene_row(z, s) for z, s in scenes.items()] + [scene_row(1.01, shallow), ""]
     L += ["| layer (solid depth) | θ | verdict | ⟨v_x⟩/√(g d) | bulk φ | layering |", "|---|---|---|---|---|---|"]

@@ -143,6 +143,25 @@ fn the_study_on_a_tiny_chute_finds_sigma_k_width_dependent_and_t_k_not_and_its_c
         report.contains("| 1 | 21° | steady (3 seeds) | steady |"),
         "{report}"
     );
+    // The evidence of the plateau, seed by seed: each seed's drift per window over the
+    // common stretch, as the judge measured it, and the figure of their histories.
+    for m in judged["members"].as_array().unwrap() {
+        let drift = &m["statistics"]["plateau"]["velocity_drift"];
+        let cell = format!(
+            "{:+.1} ± {:.1} %",
+            100.0 * drift["value"].as_f64().unwrap(),
+            100.0 * drift["error"].as_f64().unwrap()
+        );
+        let row = format!("| 1 | 21° | {:.1}–", judged["stretch"][0].as_f64().unwrap());
+        assert!(
+            report.lines().any(|l| l.starts_with(&row)
+                && l.contains(&format!("| {} |", m["seed"]))
+                && l.contains(&cell)),
+            "no plateau row of seed {} with {cell}:\n{report}",
+            m["seed"]
+        );
+    }
+    assert!(work.join("report/plateaus.png").exists());
 
     // The claims, as the study wrote them, against the same numbers computed here from
     // chute-cg's profiles of the analysed run (w = d/20 … d/2: the first four widths).

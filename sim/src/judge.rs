@@ -313,7 +313,10 @@ pub fn replay_replicas(
                 );
             }
         }
-        let energy = energy_through(input, &reader)?;
+        let cadence = RunConfig::parse(&name, &header.scene_text, None)?
+            .cadence
+            .energy;
+        let energy = energy_of_run(input, cadence)?;
         if energy.is_empty() {
             anyhow::bail!("{name}: no energy samples: nothing to judge");
         }
@@ -371,6 +374,24 @@ pub fn replay_replicas(
 }
 
 /// The bulk measures of the run `file` (with its earlier parts) over `window`.
+/// The energy samples of the whole run that `input` is a part of, from its first part to
+/// the latest beside it, as the uninterrupted run wrote them: those on the energy cadence
+/// of `cadence` steps and the run's last. A replica named by its first part would otherwise
+/// end where its run was first interrupted, and the extra sample each earlier part wrote at
+/// its own last step would put the replicas' samples out of step.
+fn energy_of_run(
+    input: &Path,
+    cadence: u64,
+) -> anyhow::Result<Vec<chute_formats::EnergySample>> {
+    let parts = crate::resume::parts_of(&crate::resume::first_part_path(input));
+    let latest = parts.last().map_or_else(|| input.to_path_buf(), Clone::clone);
+    let reader = TrajectoryReader::open(&latest)?;
+    let mut energy = energy_through(&latest, &reader)?;
+    let end = energy.last().map(|e| e.step);
+    energy.retain(|e| (cadence > 0 && e.step % cadence == 0) || Some(e.step) == end);
+    Ok(energy)
+}
+
 fn bulk_of(
     file: &Path,
     header: &chute_formats::RunHeader,

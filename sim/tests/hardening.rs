@@ -1198,6 +1198,24 @@ fn replicas_judged_together_must_be_runs_of_one_scene_with_different_seeds() {
             .contains("transient has not ended"),
         "{v}"
     );
+    // A replica interrupted and resumed is judged as its whole run, whichever part names it.
+    let run = chute_sim(
+        d,
+        &["run", "seed2.toml", "--duration", "0.3", "-o", "parts.mcap", "--quiet"],
+        &[],
+    );
+    assert!(run.success, "{}", run.stderr);
+    let resumed = chute_sim(d, &words("resume parts.mcap --duration 0.5 --quiet"), &[]);
+    assert!(resumed.success, "{}", resumed.stderr);
+    assert!(d.join("parts.part1.mcap").exists());
+    let by_first = chute_sim(d, &words("judge a.mcap parts.mcap --json"), &[]);
+    assert!(by_first.success, "{}", by_first.stderr);
+    let v2: serde_json::Value = serde_json::from_str(&by_first.stdout).unwrap();
+    assert_eq!(
+        (&v2["statistics"], &v2["stretch"], &v2["detail"]),
+        (&v["statistics"], &v["stretch"], &v["detail"]),
+        "judged by its first part, the resumed run is not the whole run"
+    );
     assert_refused(
         &chute_sim(d, &words("judge a.mcap a2.mcap"), &[]),
         &["a2.mcap", "has seed 1, as a.mcap has"],
