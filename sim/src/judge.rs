@@ -379,12 +379,11 @@ pub fn replay_replicas(
 /// of `cadence` steps and the run's last. A replica named by its first part would otherwise
 /// end where its run was first interrupted, and the extra sample each earlier part wrote at
 /// its own last step would put the replicas' samples out of step.
-fn energy_of_run(
-    input: &Path,
-    cadence: u64,
-) -> anyhow::Result<Vec<chute_formats::EnergySample>> {
+fn energy_of_run(input: &Path, cadence: u64) -> anyhow::Result<Vec<chute_formats::EnergySample>> {
     let parts = crate::resume::parts_of(&crate::resume::first_part_path(input));
-    let latest = parts.last().map_or_else(|| input.to_path_buf(), Clone::clone);
+    let latest = parts
+        .last()
+        .map_or_else(|| input.to_path_buf(), Clone::clone);
     let reader = TrajectoryReader::open(&latest)?;
     let mut energy = energy_through(&latest, &reader)?;
     let end = energy.last().map(|e| e.step);

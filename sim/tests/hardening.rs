@@ -1201,7 +1201,15 @@ fn replicas_judged_together_must_be_runs_of_one_scene_with_different_seeds() {
     // A replica interrupted and resumed is judged as its whole run, whichever part names it.
     let run = chute_sim(
         d,
-        &["run", "seed2.toml", "--duration", "0.3", "-o", "parts.mcap", "--quiet"],
+        &[
+            "run",
+            "seed2.toml",
+            "--duration",
+            "0.3",
+            "-o",
+            "parts.mcap",
+            "--quiet",
+        ],
         &[],
     );
     assert!(run.success, "{}", run.stderr);

@@ -135,7 +135,10 @@ fn a_replica_that_declines_while_the_others_hold_is_not_steady() {
         let r = judge_replicas(&runs, &drive(), &settings());
         refused += usize::from(r.verdict.regime != Regime::Steady);
     }
-    assert!(refused >= 32, "{refused} of 50 sets with a declining replica refused");
+    assert!(
+        refused >= 32,
+        "{refused} of 50 sets with a declining replica refused"
+    );
 }
 
 #[test]
