@@ -565,7 +565,8 @@ def plateau_histories(study: Study) -> dict:
     """Point → (d, its seeds' histories) of every angle whose seeds are steady together: the
     evidence that each has stopped changing (study_cg.plateau_history)."""
     return {p: (diameter(study.mode, p.zeta), study_cg.plateau_history(j["judge"]))
-            for p, j in sorted(study.judged.items()) if j["judge"]["regime"] == "Steady"}
+            for p, j in sorted(study.judged.items(), key=lambda kv: (kv[0].zeta, kv[0].theta))
+            if j["judge"]["regime"] == "Steady"}
 
 
 def finite_rows(study: Study) -> dict:
