@@ -142,15 +142,20 @@ def claim_steady(res: Results) -> dict:
         kd, ke = fnum(r, "ke_drift"), fnum(r, "ke_drift_err")
         if None in (vd, ve, kd, ke):
             continue
-        ok &= r["verdict"] == "steady"
+        # Steady means steady over its seeds; one run steady alone is not yet (its seeds
+        # have not run: a study still under way).
+        replicated = "replicas" in r
+        ok &= r["verdict"] == "steady" and replicated
         vx = [fnum(x, "vx_over_sqrt_gd") for x in rows.values() if fnum(x, "vx_over_sqrt_gd") is not None]
         seed = f", seeds {len(vx)}: ⟨v_x⟩ spread {100 * relative_spread(vx):.1f} %" if len(vx) > 1 else ""
-        parts.append(f"ζ = {z:g} ({res.analyses[z].theta:g}°, {r.get('replicas', 1)} seeds together): "
+        how = (f"{r['replicas']} seeds together" if replicated
+               else "one run, steady alone: its seeds have not run yet")
+        parts.append(f"ζ = {z:g} ({res.analyses[z].theta:g}°, {how}): "
                      f"⟨v_x⟩ {pct(vd, ve)}, KE {pct(kd, ke)} per window{seed}")
         numbers[str(z)] = {"vx_drift": vd, "vx_drift_err": ve, "ke_drift": kd, "ke_drift_err": ke, "vx_seeds": vx}
     return claim("The flows analysed are steady (particles fall and accelerate until they reach a steady state).",
                  "; ".join(parts) or "no analysed run", "sim.md, the plateau test",
-                 "yes" if ok and parts else "no", numbers)
+                 "yes" if ok and parts else "not yet: only the angles with seeds steady together count", numbers)
 
 
 def claim_sigma_k_xx(res: Results) -> dict:
