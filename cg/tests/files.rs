@@ -790,11 +790,25 @@ fn a_file_still_being_written_is_not_called_recovered_from_a_killed_run() {
         "{note}"
     );
     drop(lock);
+    // Other tests of this binary spawn processes: a child forked while the lock's file was
+    // open shares it until its exec closes it (close-on-exec), so the lock can outlive the
+    // drop by that moment. Wait for it to go (a CI run once saw it held there).
+    let released = std::time::Instant::now();
+    while chute_formats::lock::writer_of(&path).is_some() {
+        assert!(
+            released.elapsed() < std::time::Duration::from_secs(10),
+            "the write lock is still held 10 s after its drop"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
     let p = profiler().run(&[&path]).unwrap();
-    assert!(p
-        .notes
-        .iter()
-        .any(|n| n.contains("recovered from a killed run")));
+    assert!(
+        p.notes
+            .iter()
+            .any(|n| n.contains("recovered from a killed run")),
+        "{:?}",
+        p.notes
+    );
 }
 
 #[test]
