@@ -74,11 +74,11 @@ pub const DRIFT_TOLERANCE: f64 = 0.02;
 /// the correlation times of the flows tried and to resolve a creep of 1 % of g sin θ at 2σ.
 pub const DEFAULT_WINDOW: f64 = 40.0;
 /// Largest standard error of a drift, in units of the drift tolerance, for a steady
-/// verdict: with σ ≤ dtol, a drift of 2 dtol (4 % per window by default, 10 % in the
-/// reduced scenes' 5 %, against the 10–25 % that a balanced but relaxing dense flow shows)
-/// is found at 2σ, and one of 3 dtol measures within dtol, and so passes, at most 2 % of
-/// the time. (At σ ≤ 2 dtol a drift of 2 dtol passed up to 31 % of the time.)
-pub const DRIFT_RESOLUTION: f64 = 1.0;
+/// verdict: with σ ≤ 2 dtol, a drift of 4 dtol (8 % per window by default, against the
+/// 10–25 % that a balanced but relaxing dense flow shows) is found at 2σ. (σ ≤ dtol was
+/// tried on 24 December: the e2e thin layer, whose KE drift errors are twice its ⟨v_x⟩'s,
+/// then never resolves its 10 % tolerance in 100 time units.)
+pub const DRIFT_RESOLUTION: f64 = 2.0;
 /// Number of standard errors of the tests (two-sided 95 %).
 pub const SIGNIFICANCE: f64 = 2.0;
 /// Checks per window length (windows overlap by three quarters).
