@@ -12,7 +12,7 @@ use rayon::prelude::*;
 
 use crate::error::CgError;
 use crate::field_set::{DirectSums, FieldSums};
-use crate::grid_kernel::{GridKernel, Window};
+use crate::grid_kernel::{lanes_sum, multiply_add, Function, GridKernel, Moments, TERMS};
 use crate::header::SceneInfo;
 use crate::params::{FixedConvention, Grid};
 use crate::tensor::SYMMETRIC_PAIRS;
@@ -242,14 +242,19 @@ impl Accumulator {
             histogram[orientation_bin(p.axis, histogram.len())] += 1.0;
         }
         for chunk in particles.chunks(PARTICLE_CHUNK) {
-            let elements: Vec<MassElement> = chunk
-                .par_iter()
-                .flat_map_iter(|(index, p)| self.mass_elements(*index, p))
-                .collect();
+            let elements = self.elements_of(chunk);
             self.for_each_width(target, |kernel, sums| {
                 add_mass_elements(kernel, sums, &elements)
             });
         }
+    }
+
+    /// The mass elements of `particles`, in their order.
+    fn elements_of(&self, particles: &[(usize, Particle)]) -> Vec<MassElement> {
+        particles
+            .par_iter()
+            .flat_map_iter(|(index, p)| self.mass_elements(*index, p))
+            .collect()
     }
 
     /// Runs `add(kernel, sums)` for every width, the widths in parallel.
@@ -359,22 +364,37 @@ impl Accumulator {
             ));
         }
         let stored = self.contacts_by_height(contacts);
-        let mut slots =
-            vec![NO_SOURCE; self.scene.particle_count() + self.scene.base_centres.len() + 1];
-        for chunk in stored.chunks(CONTACT_CHUNK) {
-            let geometry = chunk
-                .par_iter()
-                .map(|c| {
-                    let contact = self.checked_contact(c, contacts.step, source)?;
-                    Ok(self.contact_geometry(particles, &contact))
-                })
-                .collect::<Result<Vec<_>, CgError>>()?;
-            let sources = self.stress_sources(&geometry, &mut slots);
-            self.for_each_width(target, |kernel, sums| {
-                add_contact_sources(kernel, sums, &sources)
-            });
-        }
+        let chunks = stored
+            .par_chunks(CONTACT_CHUNK)
+            .map(|chunk| self.chunk_sources(particles, chunk, contacts.step, source))
+            .collect::<Result<Vec<_>, CgError>>()?;
+        self.for_each_width(target, |kernel, sums| {
+            add_contact_sources(kernel, sums, &chunks)
+        });
         Ok(())
+    }
+
+    /// The σ^c sources of a chunk of contacts (see [`StressSources`]), or the error of the
+    /// first contact that makes the frame unusable.
+    fn chunk_sources(
+        &self,
+        particles: &ParticleFrame,
+        chunk: &[StoredContact],
+        step: u64,
+        source: &str,
+    ) -> Result<StressSources, CgError> {
+        let mut sources = StressSources {
+            extent: (f64::INFINITY, f64::NEG_INFINITY),
+            ..StressSources::default()
+        };
+        let bodies = self.scene.particle_count() + self.scene.base_centres.len() + 1;
+        let mut slots = SourceSlots(vec![u32::MAX; bodies]);
+        for c in chunk {
+            let contact = self.checked_contact(c, step, source)?;
+            let geometry = self.contact_geometry(particles, &contact);
+            self.add_stress_sources(&geometry, &mut slots, &mut sources);
+        }
+        Ok(sources)
     }
 
     /// The branches of a contact (contact point to each centre, minimum image) with the
@@ -511,13 +531,10 @@ impl Accumulator {
         target: &mut [Vec<[f64; 6]>],
     ) {
         let particles = self.particles_by_height(frame);
+        let per_particle = self.elements.len();
         for chunk in particles.chunks(PARTICLE_CHUNK) {
-            let elements: Vec<MassElement> = chunk
-                .par_iter()
-                .flat_map_iter(|(index, p)| self.mass_elements(*index, p))
-                .collect();
+            let elements = self.elements_of(chunk);
             let centres: Vec<f64> = chunk.iter().map(|(_, p)| p.centre.y).collect();
-            let per_particle = self.elements.len();
             self.kernels
                 .par_iter()
                 .zip(target.par_iter_mut())
@@ -571,8 +588,9 @@ impl Branch {
     }
 }
 
-/// The slot of a body without a source yet (see [`Accumulator::stress_sources`]).
-const NO_SOURCE: u32 = u32::MAX;
+/// Where each body's centre source is among a chunk's sources (a particle touches about
+/// eight others, so its centre is one source, not eight): its index, or `u32::MAX`.
+struct SourceSlots(Vec<u32>);
 
 /// The sources of σ^c of a chunk of contacts, the same for every width. A branch's closed
 /// form `F⊗b (Φ(y − c_y) − Φ(y − e_y)) / b_y` (c the contact point, e the centre it ends
@@ -596,49 +614,41 @@ struct StressSources {
 }
 
 impl Accumulator {
-    /// The σ^c sources of the contacts `geometry`; `slots` (one per body, all
-    /// [`NO_SOURCE`]) says where a body's centre source is while the chunk is gathered and
-    /// is left as it was given.
-    fn stress_sources(&self, geometry: &[ContactGeometry], slots: &mut [u32]) -> StressSources {
-        let mut sources = StressSources {
-            extent: (f64::INFINITY, f64::NEG_INFINITY),
-            ..StressSources::default()
-        };
-        let mut bodies = Vec::new();
-        for contact in geometry {
-            let mut at_contact = None;
-            for b in &contact.branches[..contact.branch_count] {
-                let (low, high) = sources.extent;
-                sources.extent = (
-                    low.min(contact.y).min(b.end),
-                    high.max(contact.y).max(b.end),
-                );
-                if b.rise.abs() < self.level_rise {
-                    sources.near_level.push((contact.y, *b));
-                    continue;
-                }
-                let weight = b.weight();
-                let sum = at_contact.get_or_insert([0.0; 9]);
-                add_scaled(sum, &weight, 1.0);
-                let slot = &mut slots[b.body as usize];
-                if *slot == NO_SOURCE {
-                    *slot = sources.antiderivative.len() as u32;
-                    sources.antiderivative.push((b.end, [0.0; 9]));
-                    bodies.push(b.body);
-                }
-                add_scaled(&mut sources.antiderivative[*slot as usize].1, &weight, -1.0);
+    /// Adds the σ^c sources of a contact to `sources`; `slots` says where each body's
+    /// centre source is in them.
+    fn add_stress_sources(
+        &self,
+        contact: &ContactGeometry,
+        slots: &mut SourceSlots,
+        sources: &mut StressSources,
+    ) {
+        let mut at_contact = None;
+        for b in &contact.branches[..contact.branch_count] {
+            let (low, high) = sources.extent;
+            sources.extent = (
+                low.min(contact.y).min(b.end),
+                high.max(contact.y).max(b.end),
+            );
+            if b.rise.abs() < self.level_rise {
+                sources.near_level.push((contact.y, *b));
+                continue;
             }
-            if let Some(weight) = at_contact {
-                sources.antiderivative.push((contact.y, weight));
+            let weight = b.weight();
+            let sum = at_contact.get_or_insert([0.0; 9]);
+            add_scaled(sum, &weight, 1.0);
+            let slot = &mut slots.0[b.body as usize];
+            if *slot == u32::MAX {
+                *slot = sources.antiderivative.len() as u32;
+                sources.antiderivative.push((b.end, [0.0; 9]));
             }
-            if let Some(force) = contact.fixed_force {
-                sources.fixed_forces.push((contact.y, force.to_array()));
-            }
+            add_scaled(&mut sources.antiderivative[*slot as usize].1, &weight, -1.0);
         }
-        for body in bodies {
-            slots[body as usize] = NO_SOURCE;
+        if let Some(weight) = at_contact {
+            sources.antiderivative.push((contact.y, weight));
         }
-        sources
+        if let Some(force) = contact.fixed_force {
+            sources.fixed_forces.push((contact.y, force.to_array()));
+        }
     }
 }
 
@@ -689,35 +699,118 @@ with_avx2_if_present! {
 }
 
 with_avx2_if_present! {
-    /// Adds a chunk's contact sources to one width's sums (see [`spread_contact_sources`]).
+    /// Adds a frame's contact sources to one width's sums (see [`spread_contact_sources`]).
     fn add_contact_sources = spread_contact_sources, spread_contact_sources_avx2(
-        kernel: &GridKernel, sums: &mut [FieldSums], sources: &StressSources
+        kernel: &GridKernel, sums: &mut [FieldSums], chunks: &[StressSources]
     )
+}
+
+/// A grid point's row in a [`RowBuffer`] of mass elements: 16 weights taken with φ (m, the
+/// volume, m v, m v⊗v and five of m (3u⊗u − I)/2), then the sixth with ρD_y and two lanes
+/// of padding, then m and m v taken with the gradient kernel: whole aligned vectors of
+/// four, so that an element's row written at one point is read whole at the next element
+/// (a load across two narrower stores waits for both to retire).
+const MASS_LANES: usize = 24;
+
+/// The lanes of a row of `N` values, aligned to a 32-byte vector.
+#[derive(Clone, Copy)]
+#[repr(C, align(32))]
+struct Lanes<const N: usize>([f64; N]);
+
+/// Sums of a chunk of sources at the grid points their supports reach (`lo..lo + rows`),
+/// one contiguous row of `N` lanes per point: a source adds a few whole vectors to each
+/// row, where the fields of [`FieldSums`] are scattered over 320 bytes.
+struct RowBuffer<const N: usize> {
+    lo: usize,
+    rows: Vec<Lanes<N>>,
+}
+
+impl<const N: usize> RowBuffer<N> {
+    /// Rows for the grid points within the support of sources at heights `heights`.
+    fn covering(kernel: &GridKernel, heights: impl Iterator<Item = f64>) -> RowBuffer<N> {
+        let (low, high) = extent(heights);
+        let support = kernel.kernel.support;
+        let range = if low <= high {
+            kernel.grid.range(low - support, high + support)
+        } else {
+            0..0
+        };
+        RowBuffer {
+            lo: range.start,
+            rows: vec![Lanes([0.0; N]); range.len()],
+        }
+    }
+
+    /// The row of grid point k.
+    #[inline(always)]
+    fn row(&mut self, k: usize) -> &mut [f64; N] {
+        &mut self.rows[k - self.lo].0
+    }
+
+    /// `(k, row)` of every point held.
+    fn points(&self) -> impl Iterator<Item = (usize, &[f64; N])> {
+        self.rows.iter().enumerate().map(|(n, r)| (self.lo + n, &r.0))
+    }
 }
 
 /// Adds the mass elements' fields to one width's sums: ρ, the solid fraction, P, M and the
 /// order density with φ, ∂ρ and ∂P with the gradient kernel, ρD_y with (y − y_i)² φ (the
-/// Gaussian advanced along the grid by its recurrence: cheaper than a window's polynomials
-/// for the 22 sums a point gets, which dominate).
+/// Gaussian advanced along the grid by its recurrence: cheaper than an exponential per
+/// point).
 #[inline(always)]
 fn spread_mass_elements(kernel: &GridKernel, sums: &mut [FieldSums], elements: &[MassElement]) {
-    let (grid, kernel) = (&kernel.grid, &kernel.kernel);
+    let (grid, k) = (&kernel.grid, &kernel.kernel);
+    let mut buffer = RowBuffer::<MASS_LANES>::covering(kernel, elements.iter().map(|e| e.y));
     for e in elements {
-        for (k, offset, phi) in kernel.on_grid(grid, e.y) {
-            let point = &mut sums[k];
-            let mphi = e.mass * phi;
-            let mdphi = e.mass * kernel.gradient_from_value(offset, phi);
-            point.density += mphi;
-            point.volume_fraction += e.volume * phi;
-            point.density_gradient += mdphi;
-            add_scaled(&mut point.momentum, &e.velocity, mphi);
-            add_scaled(&mut point.momentum_gradient, &e.velocity, mdphi);
-            add_scaled(&mut point.momentum_flux, &e.flux, mphi);
-            add_scaled(&mut point.order_density, &e.order, mphi);
+        let m = e.mass;
+        let mut value = [0.0; 16];
+        value[0] = m;
+        value[1] = e.volume;
+        for a in 0..3 {
+            value[2 + a] = m * e.velocity[a];
+        }
+        for n in 0..6 {
+            value[5 + n] = m * e.flux[n];
+        }
+        for n in 0..5 {
+            value[11 + n] = m * e.order[n];
+        }
+        let last_order = m * e.order[5];
+        let gradient = [m, value[2], value[3], value[4]];
+        for (point, offset, phi) in k.on_grid(grid, e.y) {
+            let row = buffer.row(point);
+            for (r, w) in row.iter_mut().zip(&value) {
+                *r += w * phi;
+            }
             // y − y_i = (y − y_q) + (y_q − y_i).
             let from_centre = offset + e.from_centre;
-            point.second_moment += mphi * from_centre * from_centre;
+            let middle = [last_order * phi, m * phi * from_centre * from_centre, 0.0, 0.0];
+            for (r, v) in row[16..20].iter_mut().zip(&middle) {
+                *r += v;
+            }
+            let dphi = k.gradient_from_value(offset, phi);
+            for (r, w) in row[20..].iter_mut().zip(&gradient) {
+                *r += w * dphi;
+            }
         }
+    }
+    for (point, row) in buffer.points() {
+        let sum = &mut sums[point];
+        sum.density += row[0];
+        sum.volume_fraction += row[1];
+        for a in 0..3 {
+            sum.momentum[a] += row[2 + a];
+            sum.momentum_gradient[a] += row[21 + a];
+        }
+        for n in 0..6 {
+            sum.momentum_flux[n] += row[5 + n];
+        }
+        for n in 0..5 {
+            sum.order_density[n] += row[11 + n];
+        }
+        sum.order_density[5] += row[16];
+        sum.second_moment += row[17];
+        sum.density_gradient += row[20];
     }
 }
 
@@ -733,6 +826,8 @@ fn spread_direct_elements(
     elements: &[MassElement],
     per_particle: usize,
 ) {
+    // Six lanes used, eight held: two whole vectors.
+    let mut buffer = RowBuffer::<8>::covering(kernel, elements.iter().map(|e| e.y));
     for (&centre, group) in centres.iter().zip(elements.chunks(per_particle)) {
         let Some(local) = interpolate(&kernel.grid, field, centre) else {
             continue;
@@ -741,145 +836,125 @@ fn spread_direct_elements(
         let fluctuation = [v[0] - local.x, v[1] - local.y, v[2] - local.z];
         let dyad = SYMMETRIC_PAIRS.map(|(a, b)| fluctuation[a] * fluctuation[b]);
         for e in group {
-            for (k, _, phi) in kernel.kernel.on_grid(&kernel.grid, e.y) {
-                add_scaled(&mut sums[k], &dyad, e.mass * phi);
+            let mut weight = [0.0; 8];
+            for (w, d) in weight.iter_mut().zip(&dyad) {
+                *w = d * e.mass;
             }
+            for (point, _, phi) in kernel.kernel.on_grid(&kernel.grid, e.y) {
+                for (r, w) in buffer.row(point).iter_mut().zip(&weight) {
+                    *r += w * phi;
+                }
+            }
+        }
+    }
+    for (point, row) in buffer.points() {
+        for (sum, r) in sums[point].iter_mut().zip(row) {
+            *sum += r;
         }
     }
 }
 
-/// A chunk's sources of σ^c and of the interaction force density spread over one width's
+/// Lowest and highest of `heights`.
+fn extent(heights: impl Iterator<Item = f64>) -> (f64, f64) {
+    heights.fold((f64::INFINITY, f64::NEG_INFINITY), |(low, high), y| {
+        (low.min(y), high.max(y))
+    })
+}
+
+/// Calls `add(k, Σ weights φ)` at every point k the moments reach.
+#[inline(always)]
+fn add_values<const C: usize>(
+    kernel: &GridKernel,
+    moments: &Moments<C>,
+    mut add: impl FnMut(usize, [f64; C]),
+) {
+    let table = kernel.table(Function::Value);
+    for k in kernel.points_reached(moments) {
+        let mut by_value = [[0.0; TERMS]; C];
+        kernel.window(moments, k, |cell, e| {
+            for (s, m) in by_value.iter_mut().zip(cell) {
+                multiply_add(s, m, &table[e]);
+            }
+        });
+        add(k, by_value.map(|s| lanes_sum(&s)));
+    }
+}
+
+/// A frame's sources of σ^c and of the interaction force density spread over one width's
 /// grid: the antiderivative sources through Φ, the nearly level branches as this width's
 /// rule says (a level one as `F⊗b φ` at its middle, see [`crate::Kernel::is_level`], any
 /// other as its two antiderivative sources), the fixed bodies' forces through φ.
 #[inline(always)]
-fn spread_contact_sources(kernel: &GridKernel, sums: &mut [FieldSums], sources: &StressSources) {
-    let mut window = kernel.window();
-    let mut buffer = StressBuffer::covering(kernel, sources.extent, sums.len());
+fn spread_contact_sources(kernel: &GridKernel, sums: &mut [FieldSums], chunks: &[StressSources]) {
+    let (low, high) = chunks.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), c| {
+        (l.min(c.extent.0), h.max(c.extent.1))
+    });
+    let mut stress = kernel.moments::<9>((low, high));
+    let mut force = kernel.moments::<3>(extent(
+        chunks.iter().flat_map(|c| c.fixed_forces.iter().map(|f| f.0)),
+    ));
+    for sources in chunks {
+        add_chunk_sources(kernel, sums, sources, (&mut stress, &mut force));
+    }
+    add_antiderivatives(kernel, &stress, sums);
+    add_values(kernel, &force, |k, f| {
+        for (sum, f) in sums[k].base_force.iter_mut().zip(f) {
+            *sum += f;
+        }
+    });
+}
+
+/// Adds a chunk's sources to the moments of σ^c and of the fixed bodies' forces, its level
+/// branches straight to the sums.
+#[inline(always)]
+fn add_chunk_sources(
+    kernel: &GridKernel,
+    sums: &mut [FieldSums],
+    sources: &StressSources,
+    (stress, force): (&mut Moments<9>, &mut Moments<3>),
+) {
     for (p, weight) in &sources.antiderivative {
-        add_antiderivative_source(kernel, &mut window, &mut buffer, *p, weight);
+        kernel.add(stress, *p, weight);
+    }
+    for (y, force_at) in &sources.fixed_forces {
+        kernel.add(force, *y, force_at);
     }
     for (y, b) in &sources.near_level {
         if kernel.kernel.is_level(b.rise) {
-            add_value_source(kernel, &mut window, sums, y + 0.5 * b.rise, |p, phi| {
-                add_scaled(&mut p.contact_stress, &b.dyad, phi)
-            });
+            for (k, _, phi) in kernel.kernel.on_grid(&kernel.grid, y + 0.5 * b.rise) {
+                add_scaled(&mut sums[k].contact_stress, &b.dyad, phi);
+            }
         } else {
             let weight = b.weight();
-            add_antiderivative_source(kernel, &mut window, &mut buffer, *y, &weight);
-            let opposite = weight.map(|g| -g);
-            add_antiderivative_source(kernel, &mut window, &mut buffer, b.end, &opposite);
+            kernel.add(stress, *y, &weight);
+            kernel.add(stress, b.end, &weight.map(|g| -g));
         }
     }
-    for (y, force) in &sources.fixed_forces {
-        add_value_source(kernel, &mut window, sums, *y, |p, phi| {
-            add_scaled(&mut p.base_force, force, phi)
+}
+
+/// Adds `Σ G Φ(y_k − p)` of a frame's antiderivative sources in `stress` to the σ^c of
+/// the points up to the last its cells reach: the window's cells through the table of Φ,
+/// the sources below it as `G/A`. Above, they add nothing: their weights sum to zero
+/// (each branch is `G` at its contact point and `−G` at its end).
+#[inline(always)]
+fn add_antiderivatives(kernel: &GridKernel, stress: &Moments<9>, sums: &mut [FieldSums]) {
+    let table = kernel.table(Function::Antiderivative);
+    let integral = kernel.kernel.integral();
+    let mut running = (0, stress.below());
+    let reached = kernel.points_reached(stress);
+    // Below the cells, only the sources below every window add (Φ = 1/A there).
+    let from = if stress.below() == [0.0; 9] { reached.start } else { 0 };
+    for (k, point) in sums.iter_mut().enumerate().take(reached.end).skip(from) {
+        let mut inside = [[0.0; TERMS]; 9];
+        kernel.window(stress, k, |cell, e| {
+            for (s, m) in inside.iter_mut().zip(cell) {
+                multiply_add(s, m, &table[e]);
+            }
         });
-    }
-    buffer.add_into(sums);
-}
-
-/// Adds `weight · Φ(y_k − p)` of an antiderivative source at `p` to the buffer.
-#[inline(always)]
-fn add_antiderivative_source(
-    kernel: &GridKernel,
-    window: &mut Window,
-    buffer: &mut StressBuffer,
-    p: f64,
-    weight: &[f64; 9],
-) {
-    kernel.antiderivatives(p, window);
-    let points = &window.values[..kernel.points()];
-    buffer.add(window.first, weight, points, kernel.kernel.integral());
-}
-
-/// σ^c of a chunk of contacts at the grid points it reaches (`lo..lo + len`),
-/// component-major: a source's window is then nine multiply-adds over contiguous points,
-/// which the compiler vectorises (the nine components of one point, 320 bytes from the
-/// next point's, it does not). Above its window a source's Φ is the constant 1/A, added
-/// as a step where the window ends, which [`StressBuffer::add_into`] sums up; the sources'
-/// weights sum to zero, so the steps add up to nothing above the last window.
-struct StressBuffer {
-    lo: i64,
-    len: usize,
-    columns: Vec<f64>,
-    steps: Vec<f64>,
-}
-
-impl StressBuffer {
-    /// The buffer of the grid points (of `count`) that windows of sources within
-    /// `extent` reach.
-    fn covering(kernel: &GridKernel, (low, high): (f64, f64), count: usize) -> StressBuffer {
-        let (lo, hi) = if low <= high {
-            let lo = kernel.first_index(low).clamp(0, count as i64);
-            (
-                lo,
-                (kernel.first_index(high) + kernel.points() as i64).clamp(lo, count as i64),
-            )
-        } else {
-            (0, 0)
-        };
-        let len = (hi - lo) as usize;
-        StressBuffer {
-            lo,
-            len,
-            columns: vec![0.0; 9 * len],
-            steps: vec![0.0; 9 * len],
+        let below = kernel.weights_below(stress, k, &mut running);
+        for ((sum, s), b) in point.contact_stress.iter_mut().zip(&inside).zip(below) {
+            *sum += lanes_sum(s) + b * integral;
         }
-    }
-
-    /// Adds `weight · values[n]` at grid point `first + n` (those in the buffer), and
-    /// `weight · total` as a step at the point after the last.
-    #[inline(always)]
-    fn add(&mut self, first: i64, weight: &[f64; 9], values: &[f64], total: f64) {
-        let end = first + values.len() as i64;
-        let hi = self.lo + self.len as i64;
-        let (from, to) = (first.max(self.lo), end.min(hi));
-        let len = self.len;
-        if from < to {
-            let values = &values[(from - first) as usize..(to - first) as usize];
-            let at = (from - self.lo) as usize;
-            for (c, &g) in weight.iter().enumerate() {
-                let column = &mut self.columns[c * len + at..][..values.len()];
-                for (sum, v) in column.iter_mut().zip(values) {
-                    *sum += g * v;
-                }
-            }
-        }
-        let step = end.max(self.lo);
-        if step < hi {
-            let at = (step - self.lo) as usize;
-            for (c, &g) in weight.iter().enumerate() {
-                self.steps[c * len + at] += g * total;
-            }
-        }
-    }
-
-    /// Adds the buffer, its steps summed up from its first point, into the sums' σ^c.
-    #[inline(always)]
-    fn add_into(&self, sums: &mut [FieldSums]) {
-        let mut stepped = [0.0; 9];
-        for (i, point) in sums[self.lo as usize..][..self.len].iter_mut().enumerate() {
-            for (c, sum) in point.contact_stress.iter_mut().enumerate() {
-                stepped[c] += self.steps[c * self.len + i];
-                *sum += self.columns[c * self.len + i] + stepped[c];
-            }
-        }
-    }
-}
-
-/// Calls `add(sums[k], φ(y_k − centre))` at every grid point of the support around `centre`.
-#[inline(always)]
-fn add_value_source(
-    kernel: &GridKernel,
-    window: &mut Window,
-    sums: &mut [FieldSums],
-    centre: f64,
-    add: impl Fn(&mut FieldSums, f64),
-) {
-    kernel.values(centre, window);
-    for n in window.on_grid(kernel.points(), sums.len()) {
-        add(&mut sums[window.index(n)], window.values[n]);
     }
 }
 

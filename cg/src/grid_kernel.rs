@@ -1,373 +1,504 @@
-//! A kernel of one width evaluated on its grid: the values φ(y_k − p) and antiderivatives
-//! Φ(y_k − p) at every grid point k of the support around a source at height p, all at
-//! once, as polynomials in the offset of the window's first point.
+//! A kernel of one width on its grid, summed through the moments of its sources in cells.
 //!
-//! The points of a window are `u_n = u_0 + n h` from the source, with `u_0` (the offset of
-//! the first point inside the support) in `[−c w, −c w + h)`. So each of φ(u_0 + n h) and
-//! Φ(u_0 + n h) is a smooth function of `u_0` alone on that interval, one per n, which a
-//! polynomial of modest degree represents to rounding; evaluating all n is then a Horner
-//! scheme over a vector (one multiply-add per point and degree, which the compiler
-//! vectorises) instead of an exponential or an erf per point. The truncation (φ jumps to 0
-//! at ±c w, Φ is 0 below and 1/A above) is applied afterwards from each point's exact
-//! offset `y_k − p`, exactly as [`Kernel::value`] and [`Kernel::antiderivative`] decide it.
+//! The window of grid point k is the kernel's open support `(y_k − c w, y_k + c w)`. Over
+//! all k its edges lie on the lattice `o + nΔ` and `o + nΔ + 2 c w` (`o = y_min − c w`, Δ
+//! the spacing). Cut at those edges (and, on grids coarser than w/2, in between, so that no
+//! cell is longer than w/2), the line falls into cells each of which lies whole inside or
+//! whole outside every window. A source of weight a at height p adds to its cell the
+//! moments `a x^d`, `x = (p − centre)/w`, `d < TERMS`. A grid point's sum over the sources
+//! of one cell of its window is then the Taylor series `Σ_d M_d T_d` of the kernel function
+//! f about the cell's centre, `T_d = f^(d)(y_k − centre) (−w)^d / d!`, and T is the same
+//! for every cell at the same place in a window: one small table per function.
+//!
+//! With |x| ≤ 1/4 the d-th term is below `4^−d / √d!` of f's scale (Cramér's bound on the
+//! Hermite functions), 4e-17 at d = 16, so the series is exact to rounding; and the
+//! truncation (φ jumps to 0 at ±c w, Φ is 0 below and 1/A above) is exact by construction:
+//! a cell below a window adds its weights times 1/A to Φ, one above adds nothing. A source
+//! then costs `TERMS` multiply-adds per weight, whatever the window's size, and the grid
+//! `TERMS` per weight and cell of a window, once per frame: the cost no longer grows with
+//! the points a source reaches.
+
+use std::ops::Range;
 
 use crate::kernel::Kernel;
 use crate::params::Grid;
 
-/// Largest polynomial degree tried; pieces of at most w/2 need about 11 (see `fit`).
-const MAX_DEGREE: usize = 20;
-/// Longest stretch of `u_0` one polynomial covers, in units of w: over w/2 a degree-11
-/// Chebyshev interpolant of erf is exact to 1e-15 (grids coarser than w/2 get more pieces).
-const PIECE_SPAN_IN_WIDTHS: f64 = 0.5;
-/// Slack of the fitted interval beyond `[−c w, −c w + h]`, in units of h: the window's
-/// first offset is computed with rounding.
-const SLACK: f64 = 1e-3;
-/// Tolerated deviation of the polynomials from exp and erf, relative to φ(0) and 1/A: a
-/// quarter of what the cubic-Hermite table of Φ they replace allowed (4e-13), at a degree
-/// of about 10 on the default grids.
-const TOLERANCE: f64 = 1e-13;
+/// Terms of the Taylor series of a cell: degrees 0 … 15.
+pub const TERMS: usize = 16;
 
-/// Bytes of the polynomial tables of a kernel on a grid of spacing w/2 and cutoff c ≤ 3, at
-/// the largest degree: 16 window points, two functions (a bound for the memory estimate).
-pub const TABLE_BYTES_AT_HALF_WIDTH: usize = 16 * (MAX_DEGREE + 1) * 2 * std::mem::size_of::<f64>();
+/// A cell's moments of one weight, or a table row, one value per degree.
+pub type Terms = [f64; TERMS];
 
-/// Which function of the kernel a window is filled with.
+/// Longest cell, in units of w: its sources then lie within w/4 of its centre.
+const LONGEST_CELL_IN_WIDTHS: f64 = 0.5;
+/// Window edges closer than this (in units of Δ) are one edge: they differ by rounding.
+const EDGE_TOLERANCE: f64 = 1e-9;
+
+/// Bytes of a kernel's tables on a grid of spacing w/2 and cutoff c ≤ 3 (at most 14 cells
+/// per window), for the memory estimate.
+pub const TABLE_BYTES_AT_HALF_WIDTH: usize = FUNCTIONS.len() * 14 * TERMS * std::mem::size_of::<f64>();
+
+/// Bytes of the moments of one cell for the most weights a source carries (a mass
+/// element's 19), for the memory estimate.
+pub const CELL_BYTES: usize = 19 * TERMS * std::mem::size_of::<f64>();
+
+/// The kernel functions a grid point's sums are made of, each with its table.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Function {
-    /// φ, the Gaussian.
+pub enum Function {
+    /// φ(u), the truncated Gaussian.
     Value = 0,
-    /// Φ, its antiderivative.
-    Antiderivative = 1,
+    /// The gradient kernel `φ'(u)` with the truncation's correction (see
+    /// [`Kernel::gradient_from_value`]).
+    Gradient = 1,
+    /// `u φ(u)`.
+    FirstMoment = 2,
+    /// `u² φ(u)`.
+    SecondMoment = 3,
+    /// Φ(u) inside the window (below it 1/A, added from the cells' weights).
+    Antiderivative = 4,
 }
 
-/// The kernel of one width on its grid, with the polynomials of every window point.
+/// The functions in table order.
+const FUNCTIONS: [Function; 5] = [
+    Function::Value,
+    Function::Gradient,
+    Function::FirstMoment,
+    Function::SecondMoment,
+    Function::Antiderivative,
+];
+
+/// Where a source falls: below every window, in a cell (with its offset x from the cell's
+/// centre in units of w), or above every window.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Place {
+    /// Below the lowest window: it adds to Φ everywhere, to φ nowhere.
+    Below,
+    /// In cell `.0`, at `.1 = (p − centre)/w`.
+    In(usize, f64),
+    /// Above the highest window: it adds nothing.
+    Above,
+}
+
+/// The kernel of one width on its grid, with its cells and tables.
 #[derive(Debug, Clone)]
 pub struct GridKernel {
     /// The kernel.
     pub kernel: Kernel,
     /// Its grid.
     pub grid: Grid,
-    /// Points per window (every grid point within ±c w of a source, and one more).
-    points: usize,
-    /// `points` rounded up to a multiple of 4, the row length of the coefficient tables.
-    stride: usize,
-    /// Polynomial degree.
-    degree: usize,
-    /// Start of the fitted interval of `u_0` and the length of each piece.
-    start: f64,
-    piece_length: f64,
-    /// Coefficients in `x ∈ [−1, 1]` over each piece, laid out
-    /// `[piece][function][point / 4][degree][point % 4]` (see `horner`).
-    coefficients: Vec<f64>,
+    /// `y_min − c w`, the lower edge of point 0's window, where cell 0 starts.
+    origin: f64,
+    /// The cells' starts within one period Δ, from 0, ascending.
+    starts: Vec<f64>,
+    /// The cells' centres within one period.
+    centres: Vec<f64>,
+    /// Periods of cells held: every window's, and one more.
+    periods: usize,
+    /// Cells per window.
+    window_cells: usize,
+    /// 1/Δ and 1/w (a source's place is found with multiplications).
+    inverse_spacing: f64,
+    inverse_width: f64,
+    /// `[function][window cell]`: the Taylor coefficients of the function about the centre
+    /// of each cell of a window, for the window's point.
+    tables: Vec<Terms>,
 }
 
-/// The points of one window: the grid index of its first point (may lie off the grid) and
-/// a buffer of values, one per point.
+/// The moments of the sources of one frame in the cells they fall in (a range of cells
+/// around them), for `C` weights.
 #[derive(Debug, Clone)]
-pub struct Window {
-    /// Grid index of point 0 (negative or past the grid for sources near its ends).
-    pub first: i64,
-    /// Point n's value (φ or Φ after truncation), for `n < points`.
-    pub values: Vec<f64>,
-    /// Point n's offset `y_k − p` from the source.
-    pub offsets: Vec<f64>,
+pub struct Moments<const C: usize> {
+    /// The first cell held.
+    first: usize,
+    /// Per cell held, per weight, the moments.
+    cells: Vec<Cell<C>>,
+    /// The weights of the sources below every window.
+    below: [f64; C],
 }
 
-impl Window {
-    /// The point range `n` of the window that lies on a grid of `count` points.
-    #[inline(always)]
-    pub fn on_grid(&self, points: usize, count: usize) -> std::ops::Range<usize> {
-        let lo = (-self.first).clamp(0, points as i64) as usize;
-        let hi = (count as i64 - self.first).clamp(lo as i64, points as i64) as usize;
-        lo..hi
-    }
-
-    /// The grid index of window point `n` (on the grid: see [`Window::on_grid`]).
-    #[inline(always)]
-    pub fn index(&self, n: usize) -> usize {
-        (self.first + n as i64) as usize
-    }
-}
+/// The moments of one cell, aligned to a cache line: a source's update is then whole
+/// vectors that never straddle two lines.
+#[derive(Debug, Clone, Copy)]
+#[repr(C, align(64))]
+struct Cell<const C: usize>([Terms; C]);
 
 impl GridKernel {
-    /// The polynomials of `kernel` on `grid`.
+    /// The cells and tables of `kernel` on `grid`.
     pub fn new(kernel: Kernel, grid: Grid) -> GridKernel {
-        let h = grid.spacing;
-        let points = (2.0 * kernel.support / h).floor() as usize + 2;
-        let stride = points.div_ceil(4) * 4;
-        let span = h * (1.0 + 2.0 * SLACK);
-        let pieces = (span / (PIECE_SPAN_IN_WIDTHS * kernel.width))
-            .ceil()
-            .max(1.0) as usize;
+        let spacing = grid.spacing;
+        let span = 2.0 * kernel.support;
+        let starts = cell_starts(spacing, span, LONGEST_CELL_IN_WIDTHS * kernel.width);
+        let centres = (0..starts.len())
+            .map(|t| 0.5 * (starts[t] + starts.get(t + 1).copied().unwrap_or(spacing)))
+            .collect();
+        let per_window = (span / spacing).ceil() as usize + 1;
+        let kernel_width = kernel.width;
         let mut grid_kernel = GridKernel {
-            start: -kernel.support - SLACK * h,
+            origin: grid.y_min - kernel.support,
+            periods: grid.count + per_window,
             kernel,
             grid,
-            points,
-            stride,
-            degree: 0,
-            piece_length: span / pieces as f64,
-            coefficients: Vec::new(),
+            starts,
+            centres,
+            window_cells: 0,
+            inverse_spacing: 1.0 / spacing,
+            inverse_width: 1.0 / kernel_width,
+            tables: Vec::new(),
         };
-        grid_kernel.fit(pieces);
+        grid_kernel.window_cells = grid_kernel.cells_below(span);
+        grid_kernel.tables = FUNCTIONS
+            .iter()
+            .flat_map(|&f| {
+                let g = &grid_kernel;
+                (0..g.window_cells).map(move |e| g.taylor(f, g.kernel.support - g.centre(e)))
+            })
+            .collect();
         grid_kernel
     }
 
-    /// Points per window.
+    /// Cells of one period.
     #[inline(always)]
-    pub fn points(&self) -> usize {
-        self.points
+    fn cells_per_period(&self) -> usize {
+        self.starts.len()
     }
 
-    /// An empty window of this kernel's size.
-    pub fn window(&self) -> Window {
-        Window {
-            first: 0,
-            values: vec![0.0; self.stride],
-            offsets: vec![0.0; self.stride],
+    /// Height of cell `cell`'s centre above the origin.
+    fn centre(&self, cell: usize) -> f64 {
+        let m = self.cells_per_period();
+        (cell / m) as f64 * self.grid.spacing + self.centres[cell % m]
+    }
+
+    /// Height of cell `cell`'s upper edge above the origin.
+    fn upper_edge(&self, cell: usize) -> f64 {
+        let m = self.cells_per_period();
+        let next = cell % m + 1;
+        (cell / m) as f64 * self.grid.spacing + self.starts.get(next).copied().unwrap_or(self.grid.spacing)
+    }
+
+    /// The cells that end below `height` above the origin, give or take an edge's rounding.
+    fn cells_below(&self, height: f64) -> usize {
+        let tolerance = EDGE_TOLERANCE * self.grid.spacing;
+        (0..).find(|&e| self.upper_edge(e) > height - tolerance).expect("cells go on") + 1
+    }
+
+    /// The Taylor coefficients `f^(d)(u) (−w)^d / d!` of `function` at offset u from a
+    /// cell's centre, from the Hermite polynomials He_d(u/w): φ^(d)(u) = (−1)^d He_d(z) φ(u) / w^d.
+    fn taylor(&self, function: Function, u: f64) -> Terms {
+        let k = &self.kernel;
+        let w = k.width;
+        let z = u / w;
+        let phi = k.smooth_value(u);
+        // h[n] = He_n(z) / n!, by He_{n+1} = z He_n − n He_{n−1}.
+        let mut h = [0.0; TERMS + 3];
+        h[0] = 1.0;
+        h[1] = z;
+        for n in 1..TERMS + 2 {
+            h[n + 1] = (z * h[n] - h[n - 1]) / (n + 1) as f64;
+        }
+        // He_n / d! for n = d + j, from h: He_{d+j}/d! = h[d+j] (d+j)!/d!.
+        let rising = |d: usize, j: usize| -> f64 { (d + 1..=d + j).map(|n| n as f64).product() };
+        std::array::from_fn(|d| match function {
+            Function::Value => phi * h[d],
+            Function::Gradient => {
+                -phi * h[d + 1] * rising(d, 1) / (w * k.truncation_factor())
+            }
+            Function::FirstMoment => w * phi * h[d + 1] * rising(d, 1),
+            Function::SecondMoment => w * w * phi * (h[d + 2] * rising(d, 2) + h[d]),
+            Function::Antiderivative if d == 0 => k.smooth_antiderivative(u),
+            Function::Antiderivative => -w * phi * h[d - 1] / d as f64,
+        })
+    }
+
+    /// The table of `function`: one row per cell of a window, in order.
+    #[inline(always)]
+    pub fn table(&self, function: Function) -> &[Terms] {
+        &self.tables[function as usize * self.window_cells..][..self.window_cells]
+    }
+
+    /// Where a source at height `p` falls.
+    #[inline(always)]
+    pub fn place(&self, p: f64) -> Place {
+        let spacing = self.grid.spacing;
+        let t = (p - self.origin) * self.inverse_spacing;
+        if !(t >= 0.0) {
+            return Place::Below;
+        }
+        let period = t.floor();
+        if period >= self.periods as f64 {
+            return Place::Above;
+        }
+        let rest = p - (self.origin + period * spacing);
+        let mut kind = 0;
+        while kind + 1 < self.starts.len() && rest >= self.starts[kind + 1] {
+            kind += 1;
+        }
+        let cell = period as usize * self.starts.len() + kind;
+        Place::In(cell, (rest - self.centres[kind]) * self.inverse_width)
+    }
+
+    /// Empty moments for sources between heights `low` and `high`.
+    pub fn moments<const C: usize>(&self, (low, high): (f64, f64)) -> Moments<C> {
+        let cell = |p| match self.place(p) {
+            Place::Below => 0,
+            Place::In(c, _) => c,
+            Place::Above => self.periods * self.cells_per_period(),
+        };
+        let (first, end) = if low <= high {
+            (cell(low), (cell(high) + 1).min(self.periods * self.cells_per_period()))
+        } else {
+            (0, 0)
+        };
+        Moments {
+            first,
+            cells: vec![Cell([[0.0; TERMS]; C]); end.saturating_sub(first)],
+            below: [0.0; C],
         }
     }
 
-    /// Fills `window` with φ(y_k − p) of a source at `centre`: zero outside the open
-    /// support, as [`Kernel::value`].
+    /// Adds a source of `weights` at height `p` (within the heights `moments` was made for).
     #[inline(always)]
-    pub fn values(&self, centre: f64, window: &mut Window) {
-        self.evaluate(centre, Function::Value, window);
-        let support = self.kernel.support;
-        for (v, u) in window.values.iter_mut().zip(&window.offsets) {
-            *v = if u.abs() < support { *v } else { 0.0 };
-        }
-    }
-
-    /// Fills `window` with Φ(y_k − p) of a source at `centre`: 0 below the support and 1/A
-    /// above it, as [`Kernel::antiderivative`].
-    #[inline(always)]
-    pub fn antiderivatives(&self, centre: f64, window: &mut Window) {
-        self.evaluate(centre, Function::Antiderivative, window);
-        let (support, total) = (self.kernel.support, self.kernel.integral());
-        for (v, &u) in window.values.iter_mut().zip(&window.offsets) {
-            *v = if u <= -support {
-                0.0
-            } else if u >= support {
-                total
-            } else {
-                *v
-            };
-        }
-    }
-
-    /// The grid index (on the grid or not) of the first point of the window around
-    /// `centre`: the lowest at or above `centre − c w`.
-    #[inline(always)]
-    pub fn first_index(&self, centre: f64) -> i64 {
-        ((centre - self.kernel.support - self.grid.y_min) / self.grid.spacing).ceil() as i64
-    }
-
-    /// The smooth `function` at the window's points and their exact offsets.
-    #[inline(always)]
-    fn evaluate(&self, centre: f64, function: Function, window: &mut Window) {
-        let grid = &self.grid;
-        let first = self.first_index(centre) as f64;
-        let first_offset = grid.y_min + first * grid.spacing - centre;
-        window.first = first as i64;
-        for (n, u) in window.offsets.iter_mut().enumerate() {
-            *u = grid.y_min + (first + n as f64) * grid.spacing - centre;
-        }
-        let pieces = self.coefficients.len() / (2 * (self.degree + 1) * self.stride);
-        let t = (first_offset - self.start) / self.piece_length;
-        let piece = (t.floor().max(0.0) as usize).min(pieces - 1);
-        let x = 2.0 * (t - piece as f64) - 1.0;
-        let block = (self.degree + 1) * self.stride;
-        let table = &self.coefficients[(2 * piece + function as usize) * block..][..block];
-        horner(table, self.degree, x, &mut window.values);
-    }
-
-    /// Fits the polynomials of every piece, point and function at the lowest degree that
-    /// meets [`TOLERANCE`] everywhere (checked at points between the interpolation nodes).
-    fn fit(&mut self, pieces: usize) {
-        for degree in 4..=MAX_DEGREE {
-            self.degree = degree;
-            self.coefficients = vec![0.0; pieces * 2 * (degree + 1) * self.stride];
-            let mut worst: f64 = 0.0;
-            for piece in 0..pieces {
-                for function in [Function::Value, Function::Antiderivative] {
-                    worst = worst.max(self.fit_piece(piece, function));
+    pub fn add<const C: usize>(&self, moments: &mut Moments<C>, p: f64, weights: &[f64; C]) {
+        match self.place(p) {
+            Place::Below => {
+                for (sum, a) in moments.below.iter_mut().zip(weights) {
+                    *sum += a;
                 }
             }
-            if worst <= TOLERANCE {
-                return;
+            Place::In(cell, x) => {
+                let powers = powers(x);
+                let slot = &mut moments.cells[cell - moments.first].0;
+                for (row, &a) in slot.iter_mut().zip(weights) {
+                    for (m, p) in row.iter_mut().zip(&powers) {
+                        *m += a * p;
+                    }
+                }
             }
+            Place::Above => {}
         }
     }
 
-    /// Fits one piece of one function at `self.degree`; returns the largest deviation
-    /// found, relative to the function's scale.
-    fn fit_piece(&mut self, piece: usize, function: Function) -> f64 {
-        let (degree, stride, h) = (self.degree, self.stride, self.grid.spacing);
-        let low = self.start + piece as f64 * self.piece_length;
-        let kernel = &self.kernel;
-        let (f, scale): (Box<dyn Fn(f64) -> f64>, f64) = match function {
-            Function::Value => (
-                Box::new(|u| kernel.smooth_value(u)),
-                kernel.smooth_value(0.0),
-            ),
-            Function::Antiderivative => (
-                Box::new(|u| kernel.smooth_antiderivative(u)),
-                kernel.integral(),
-            ),
-        };
-        let offset = |x: f64, n: usize| low + 0.5 * (x + 1.0) * self.piece_length + n as f64 * h;
-        let mut block = vec![0.0; (degree + 1) * stride];
-        for n in 0..self.points {
-            let monomial = chebyshev_interpolant(degree, |x| f(offset(x, n)));
-            for (d, c) in monomial.iter().enumerate() {
-                block[(n / 4 * (degree + 1) + d) * 4 + n % 4] = *c;
+    /// The points whose windows meet the cells `moments` holds.
+    pub fn points_reached<const C: usize>(&self, moments: &Moments<C>) -> Range<usize> {
+        let m = self.cells_per_period();
+        let end = moments.first + moments.cells.len();
+        if moments.cells.is_empty() {
+            return 0..0;
+        }
+        let lo = (moments.first + 1).saturating_sub(self.window_cells).div_ceil(m);
+        let hi = (end - 1) / m + 1;
+        lo.min(self.grid.count)..hi.min(self.grid.count)
+    }
+
+    /// Calls `visit(cell moments, place in the window)` for the cells of point k's window
+    /// that `moments` holds, in order.
+    #[inline(always)]
+    pub fn window<'a, const C: usize>(
+        &self,
+        moments: &'a Moments<C>,
+        k: usize,
+        mut visit: impl FnMut(&'a [Terms; C], usize),
+    ) {
+        let first = k * self.cells_per_period();
+        let lo = first.max(moments.first);
+        let hi = (first + self.window_cells).min(moments.first + moments.cells.len());
+        for cell in lo..hi {
+            visit(&moments.cells[cell - moments.first].0, cell - first);
+        }
+    }
+
+    /// The weights of the sources below point k's window (of those `moments` holds and
+    /// those below every window), for Φ's constant 1/A there: `running` carries the sum
+    /// from the point before (start it at `(0, moments.below)` for the first point asked).
+    #[inline(always)]
+    pub fn weights_below<const C: usize>(
+        &self,
+        moments: &Moments<C>,
+        k: usize,
+        running: &mut (usize, [f64; C]),
+    ) -> [f64; C] {
+        let first = k * self.cells_per_period();
+        let end = first.clamp(moments.first, moments.first + moments.cells.len());
+        let (done, sums) = running;
+        for cell in (*done).max(moments.first)..end {
+            for (sum, row) in sums.iter_mut().zip(&moments.cells[cell - moments.first].0) {
+                *sum += row[0];
             }
         }
-        let mut worst: f64 = 0.0;
-        let mut values = vec![0.0; stride];
-        for j in 0..=4 * degree {
-            let x = -1.0 + 2.0 * j as f64 / (4 * degree) as f64;
-            horner(&block, degree, x, &mut values);
-            for (n, v) in values.iter().take(self.points).enumerate() {
-                worst = worst.max((v - f(offset(x, n))).abs() / scale);
-            }
-        }
-        let at = (2 * piece + function as usize) * block.len();
-        self.coefficients[at..at + block.len()].copy_from_slice(&block);
-        worst
+        *done = (*done).max(end);
+        *sums
     }
 }
 
-/// `Σ_d c_d[n] x^d` for every point n, by Horner's scheme, four points at a time from a
-/// `table` laid out `[point / 4][degree][point % 4]`: each group's coefficients are
-/// contiguous and its sum stays in one vector register.
+impl<const C: usize> Moments<C> {
+    /// The weights of the sources below every window (where
+    /// [`GridKernel::weights_below`]'s running sum starts: `(0, moments.below())`).
+    pub fn below(&self) -> [f64; C] {
+        self.below
+    }
+
+    /// The weights of every source, in the cells held and below every window.
+    pub fn total(&self) -> [f64; C] {
+        let mut total = self.below;
+        for slot in &self.cells {
+            for (sum, row) in total.iter_mut().zip(&slot.0) {
+                *sum += row[0];
+            }
+        }
+        total
+    }
+}
+
+/// The starts of the cells in one period of length `spacing`: 0 (the windows' lower
+/// edges), `span mod spacing` (their upper edges), and cuts between them wherever a cell
+/// would be longer than `longest`.
+fn cell_starts(spacing: f64, span: f64, longest: f64) -> Vec<f64> {
+    let tolerance = EDGE_TOLERANCE * spacing;
+    let upper = span.rem_euclid(spacing);
+    let mut edges = vec![0.0];
+    if upper > tolerance && upper < spacing - tolerance {
+        edges.push(upper);
+    }
+    edges.push(spacing);
+    let mut starts = Vec::new();
+    for pair in edges.windows(2) {
+        let cuts = ((pair[1] - pair[0]) / longest).ceil().max(1.0) as usize;
+        let step = (pair[1] - pair[0]) / cuts as f64;
+        starts.extend((0..cuts).map(|n| pair[0] + n as f64 * step));
+    }
+    starts
+}
+
+/// `x^d` for d < TERMS, in few dependent steps (x², x⁴, x⁸ first).
 #[inline(always)]
-fn horner(table: &[f64], degree: usize, x: f64, out: &mut [f64]) {
-    for (group, out) in table
-        .chunks_exact(4 * (degree + 1))
-        .zip(out.chunks_exact_mut(4))
-    {
-        let mut columns = group
-            .chunks_exact(4)
-            .rev()
-            .map(|c| -> [f64; 4] { [c[0], c[1], c[2], c[3]] });
-        let mut sum = columns.next().unwrap_or([0.0; 4]);
-        for c in columns {
-            sum = std::array::from_fn(|i| sum[i] * x + c[i]);
-        }
-        out.copy_from_slice(&sum);
+fn powers(x: f64) -> Terms {
+    let x2 = x * x;
+    let x4 = x2 * x2;
+    let x8 = x4 * x4;
+    let low = [1.0, x, x2, x2 * x];
+    let mut p = [0.0; TERMS];
+    for (n, v) in low.iter().enumerate() {
+        p[n] = *v;
+        p[n + 4] = v * x4;
+        p[n + 8] = v * x8;
+        p[n + 12] = v * x4 * x8;
+    }
+    p
+}
+
+/// `Σ_d a_d b_d` added lane by lane into `sums` (summed up by [`lanes_sum`]).
+#[inline(always)]
+pub fn multiply_add(sums: &mut Terms, a: &Terms, b: &Terms) {
+    for ((s, x), y) in sums.iter_mut().zip(a).zip(b) {
+        *s += x * y;
     }
 }
 
-/// Monomial coefficients (in x) of the degree-`degree` interpolant of `f` at the Chebyshev
-/// nodes of [−1, 1]: near-minimax, and for the smooth kernel its coefficients fall off
-/// geometrically, so the monomial form loses nothing to cancellation.
-fn chebyshev_interpolant(degree: usize, f: impl Fn(f64) -> f64) -> Vec<f64> {
-    use std::f64::consts::PI;
-    let nodes = degree + 1;
-    let samples: Vec<f64> = (0..nodes)
-        .map(|j| f((PI * (j as f64 + 0.5) / nodes as f64).cos()))
-        .collect();
-    let mut monomial = vec![0.0; nodes];
-    // T_{k−1} and T_k as monomial coefficients.
-    let mut previous = vec![0.0; nodes];
-    let mut current = vec![0.0; nodes];
-    current[0] = 1.0;
-    for k in 0..nodes {
-        let sum: f64 = (0..nodes)
-            .map(|j| samples[j] * (PI * k as f64 * (j as f64 + 0.5) / nodes as f64).cos())
-            .sum();
-        let a = if k == 0 { 1.0 } else { 2.0 } * sum / nodes as f64;
-        for (m, t) in monomial.iter_mut().zip(&current) {
-            *m += a * t;
+/// The sum of the lanes of `sums`, in a fixed order.
+#[inline(always)]
+pub fn lanes_sum(sums: &Terms) -> f64 {
+    let mut quarter = [0.0; 4];
+    for chunk in sums.chunks_exact(4) {
+        for (q, v) in quarter.iter_mut().zip(chunk) {
+            *q += v;
         }
-        // T_1 = x; T_{k+1} = 2x T_k − T_{k−1}.
-        let factor = if k == 0 { 1.0 } else { 2.0 };
-        let next: Vec<f64> = (0..nodes)
-            .map(|d| {
-                let raised = if d > 0 { factor * current[d - 1] } else { 0.0 };
-                raised - if k == 0 { 0.0 } else { previous[d] }
-            })
-            .collect();
-        previous = std::mem::replace(&mut current, next);
     }
-    monomial
+    (quarter[0] + quarter[1]) + (quarter[2] + quarter[3])
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    /// The window of a source at `centre` against exp and erf at each point's offset.
-    fn worst_deviation(grid_kernel: &GridKernel, centre: f64) -> (f64, f64) {
-        let k = &grid_kernel.kernel;
-        let mut window = grid_kernel.window();
-        let (mut value, mut antiderivative): (f64, f64) = (0.0, 0.0);
-        grid_kernel.values(centre, &mut window);
-        for n in 0..grid_kernel.points() {
-            let u = window.offsets[n];
-            assert_eq!(u, grid_kernel.grid.y(window.index(n)) - centre);
-            value = value.max((window.values[n] - k.value(u)).abs() / k.value(0.0));
+    /// Σ_s a_s f(y_k − p_s) through the cells, for one weight per source.
+    fn through_cells(gk: &GridKernel, sources: &[(f64, f64)], function: Function) -> Vec<f64> {
+        let (lo, hi) = sources
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), s| (l.min(s.0), h.max(s.0)));
+        let mut moments = gk.moments::<1>((lo, hi));
+        for &(p, a) in sources {
+            gk.add(&mut moments, p, &[a]);
         }
-        grid_kernel.antiderivatives(centre, &mut window);
-        for n in 0..grid_kernel.points() {
-            let u = window.offsets[n];
-            antiderivative =
-                antiderivative.max((window.values[n] - k.antiderivative(u)).abs() / k.integral());
-        }
-        (value, antiderivative)
+        let table = gk.table(function);
+        let mut running = (0, moments.below());
+        (0..gk.grid.count)
+            .map(|k| {
+                let mut sums = [0.0; TERMS];
+                gk.window(&moments, k, |cell, e| multiply_add(&mut sums, &cell[0], &table[e]));
+                let inside = lanes_sum(&sums);
+                if function != Function::Antiderivative {
+                    return inside;
+                }
+                let below = gk.weights_below(&moments, k, &mut running);
+                inside + below[0] * gk.kernel.integral()
+            })
+            .collect()
     }
 
-    #[test]
-    fn windows_match_exp_and_erf_on_default_coarse_and_fine_grids() {
-        let area = 4.0;
-        let w = 0.01;
-        // Spacings w/2 (the default), w/7 (a fine common grid), 1.3 w (under-resolved:
-        // three pieces) and a cutoff that puts the support off the grid lines.
-        for (h, c) in [
-            (0.5 * w, 3.0),
-            (w / 7.0, 3.0),
-            (1.3 * w, 3.0),
-            (0.5 * w, 2.7),
-        ] {
-            let grid = Grid {
-                y_min: -0.05,
-                spacing: h,
-                count: 400,
-            };
-            let gk = GridKernel::new(Kernel::new(w, c, area), grid);
-            let mut worst: (f64, f64) = (0.0, 0.0);
-            for j in 0..997 {
-                let centre = 0.1 + j as f64 * 1.37e-4;
-                let (v, a) = worst_deviation(&gk, centre);
-                worst = (worst.0.max(v), worst.1.max(a));
-            }
-            // The fitting tolerance, plus rounding of the offsets (ε y / w ≈ 1e-14).
-            assert!(worst.0 < 2e-13 && worst.1 < 2e-13, "h {h} c {c}: {worst:?}");
-        }
-    }
-
-    #[test]
-    fn window_covers_every_point_of_the_support_and_grid_ends() {
-        let grid = Grid {
-            y_min: 0.0,
-            spacing: 0.005,
-            count: 100,
+    /// The same, source by source with the kernel's own functions.
+    fn directly(gk: &GridKernel, sources: &[(f64, f64)], function: Function) -> Vec<f64> {
+        let k = &gk.kernel;
+        let f = |u: f64| match function {
+            Function::Value => k.value(u),
+            Function::Gradient => k.gradient_from_value(u, k.value(u)),
+            Function::FirstMoment => u * k.value(u),
+            Function::SecondMoment => u * u * k.value(u),
+            Function::Antiderivative => k.antiderivative(u),
         };
-        let gk = GridKernel::new(Kernel::new(0.01, 3.0, 1.0), grid);
-        let mut window = gk.window();
-        for centre in [0.0, 0.0123, 0.25, 0.495, 0.52] {
-            gk.values(centre, &mut window);
-            let inside: Vec<usize> = window
-                .on_grid(gk.points(), grid.count)
-                .filter(|&n| window.values[n] != 0.0)
-                .map(|n| window.index(n))
+        (0..gk.grid.count)
+            .map(|n| sources.iter().map(|&(p, a)| a * f(gk.grid.y(n) - p)).sum())
+            .collect()
+    }
+
+    #[test]
+    fn cell_sums_match_the_kernel_functions_on_default_fine_and_coarse_grids() {
+        let w = 0.01;
+        // Spacings w/2 (the default), w/7 (a fine common grid), 1.3 w (under-resolved),
+        // and a cutoff that puts the window edges off the grid lines.
+        for (h, c) in [(0.5 * w, 3.0), (w / 7.0, 3.0), (1.3 * w, 3.0), (0.5 * w, 2.7)] {
+            let grid = Grid { y_min: -0.05, spacing: h, count: 120 };
+            let gk = GridKernel::new(Kernel::new(w, c, 4.0), grid);
+            // Sources below, across and above the grid, weights of both signs, at steps
+            // that put none on a window's edge (where φ jumps: there either side is right).
+            let sources: Vec<(f64, f64)> = (0..701)
+                .map(|j| (-0.12 + j as f64 * 1.370_123_7e-3, if j % 3 == 0 { -1.0 } else { 0.7 }))
                 .collect();
-            let expected: Vec<usize> = (0..grid.count)
-                .filter(|&k| (grid.y(k) - centre).abs() < 0.03)
-                .collect();
-            assert_eq!(inside, expected, "centre {centre}");
+            for f in FUNCTIONS {
+                // Each function's scale: φ(0) times w to the power of u in it.
+                let peak = gk.kernel.value(0.0);
+                let scale = match f {
+                    Function::Antiderivative => gk.kernel.integral(),
+                    Function::Gradient => peak / w,
+                    Function::Value => peak,
+                    Function::FirstMoment => peak * w,
+                    Function::SecondMoment => peak * w * w,
+                } * sources.len() as f64;
+                let (a, b) = (through_cells(&gk, &sources, f), directly(&gk, &sources, f));
+                let worst = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+                assert!(worst < 1e-13 * scale, "h {h} c {c} {f:?}: {worst:e} of {scale:e}");
+            }
+        }
+    }
+
+    #[test]
+    fn cells_are_whole_inside_or_outside_every_window_and_at_most_half_a_width_long() {
+        for (h, c) in [(0.005, 3.0), (0.013, 3.0), (0.005, 2.7), (0.0013, 3.0)] {
+            let grid = Grid { y_min: 0.0, spacing: h, count: 50 };
+            let gk = GridKernel::new(Kernel::new(0.01, c, 1.0), grid);
+            let m = gk.cells_per_period();
+            for cell in 0..gk.periods * m {
+                let lower = if cell == 0 { 0.0 } else { gk.upper_edge(cell - 1) };
+                assert!(gk.upper_edge(cell) - lower <= 0.005 + 1e-15, "h {h}: cell {cell}");
+            }
+            for k in 0..grid.count {
+                // The cells of the window span exactly (y_k − c w, y_k + c w).
+                let first = k * m;
+                let start = if first == 0 { 0.0 } else { gk.upper_edge(first - 1) };
+                let end = gk.upper_edge(first + gk.window_cells - 1);
+                let y = grid.y(k) - gk.origin;
+                let support = gk.kernel.support;
+                assert!((start - (y - support)).abs() < 1e-12, "h {h} c {c} k {k}");
+                assert!((end - (y + support)).abs() < 1e-12, "h {h} c {c} k {k}");
+            }
         }
     }
 }
