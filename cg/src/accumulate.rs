@@ -12,9 +12,10 @@ use rayon::prelude::*;
 
 use crate::error::CgError;
 use crate::field_set::{DirectSums, FieldSums};
-use crate::grid_kernel::{lanes_sum, multiply_add, Function, GridKernel, Moments, TERMS};
+use crate::grid_kernel::{lanes_sum, multiply_add, Cell, Function, GridKernel, Moments, Pooled, TERMS};
 use crate::header::SceneInfo;
 use crate::params::{FixedConvention, Grid};
+use crate::scratch::{self, Scratch};
 use crate::tensor::SYMMETRIC_PAIRS;
 
 /// Particles whose mass elements are worked out together before the widths spread them:
@@ -383,12 +384,16 @@ impl Accumulator {
         step: u64,
         source: &str,
     ) -> Result<StressSources, CgError> {
+        scratch::pool!(SOURCES: (f64, [f64; 9]));
+        scratch::pool!(SLOTS: u32);
         let mut sources = StressSources {
+            antiderivative: Scratch::empty(&SOURCES),
+            near_level: Vec::new(),
+            fixed_forces: Vec::new(),
             extent: (f64::INFINITY, f64::NEG_INFINITY),
-            ..StressSources::default()
         };
         let bodies = self.scene.particle_count() + self.scene.base_centres.len() + 1;
-        let mut slots = SourceSlots(vec![u32::MAX; bodies]);
+        let mut slots = SourceSlots(Scratch::filled(&SLOTS, bodies, u32::MAX));
         for c in chunk {
             let contact = self.checked_contact(c, step, source)?;
             let geometry = self.contact_geometry(particles, &contact);
@@ -590,7 +595,7 @@ impl Branch {
 
 /// Where each body's centre source is among a chunk's sources (a particle touches about
 /// eight others, so its centre is one source, not eight): its index, or `u32::MAX`.
-struct SourceSlots(Vec<u32>);
+struct SourceSlots(Scratch<u32>);
 
 /// The sources of σ^c of a chunk of contacts, the same for every width. A branch's closed
 /// form `F⊗b (Φ(y − c_y) − Φ(y − e_y)) / b_y` (c the contact point, e the centre it ends
@@ -600,10 +605,9 @@ struct SourceSlots(Vec<u32>);
 /// others, so a chunk's particle-centre sources are about a quarter of its branches). A
 /// branch level for some width (|b_y| below `level_rise`) is kept whole, for each width
 /// to spread as its rule for level branches says.
-#[derive(Default)]
 struct StressSources {
     /// Antiderivative sources `(height, G)`; their weights sum to zero.
-    antiderivative: Vec<(f64, [f64; 9])>,
+    antiderivative: Scratch<(f64, [f64; 9])>,
     /// The nearly level branches, with the height of their contact point.
     near_level: Vec<(f64, Branch)>,
     /// Forces on flowing particles from fixed bodies, at their contact points: the
@@ -867,7 +871,9 @@ fn add_values<const C: usize>(
     kernel: &GridKernel,
     moments: &Moments<C>,
     mut add: impl FnMut(usize, [f64; C]),
-) {
+) where
+    Cell<C>: Pooled,
+{
     let table = kernel.table(Function::Value);
     for k in kernel.points_reached(moments) {
         let mut by_value = [[0.0; TERMS]; C];

@@ -11,7 +11,9 @@
 //! for every cell at the same place in a window: one small table per function.
 //!
 //! With |x| ≤ 1/4 the d-th term is below `4^−d / √d!` of f's scale (Cramér's bound on the
-//! Hermite functions), 4e-17 at d = 16, so the series is exact to rounding; and the
+//! Hermite functions), 3e-12 at d = 12, the first term left out: far below the f32
+//! rounding of the positions and forces (6e-8), and measured at 2e-14 of the sum of a
+//! window's sources (the unit tests below; 16 terms took a third longer to 1e-15). The
 //! truncation (φ jumps to 0 at ±c w, Φ is 0 below and 1/A above) is exact by construction:
 //! a cell below a window adds its weights times 1/A to Φ, one above adds nothing. A source
 //! then costs `TERMS` multiply-adds per weight, whatever the window's size, and the grid
@@ -22,9 +24,10 @@ use std::ops::Range;
 
 use crate::kernel::Kernel;
 use crate::params::Grid;
+use crate::scratch::{Pool, Scratch};
 
-/// Terms of the Taylor series of a cell: degrees 0 … 15.
-pub const TERMS: usize = 16;
+/// Terms of the Taylor series of a cell: degrees 0 … 11.
+pub const TERMS: usize = 12;
 
 /// A cell's moments of one weight, or a table row, one value per degree.
 pub type Terms = [f64; TERMS];
@@ -106,12 +109,14 @@ pub struct GridKernel {
 
 /// The moments of the sources of one frame in the cells they fall in (a range of cells
 /// around them), for `C` weights.
-#[derive(Debug, Clone)]
-pub struct Moments<const C: usize> {
+pub struct Moments<const C: usize>
+where
+    Cell<C>: Pooled,
+{
     /// The first cell held.
     first: usize,
     /// Per cell held, per weight, the moments.
-    cells: Vec<Cell<C>>,
+    cells: Scratch<Cell<C>>,
     /// The weights of the sources below every window.
     below: [f64; C],
 }
@@ -120,7 +125,28 @@ pub struct Moments<const C: usize> {
 /// vectors that never straddle two lines.
 #[derive(Debug, Clone, Copy)]
 #[repr(C, align(64))]
-struct Cell<const C: usize>([Terms; C]);
+pub struct Cell<const C: usize>([Terms; C]);
+
+/// The cells of moments of `C` weights, with the pool their buffers are kept in between
+/// frames (see [`crate::scratch`]).
+pub trait Pooled: Sized + Clone + 'static {
+    /// The pool of their buffers.
+    fn pool() -> &'static Pool<Self>;
+}
+
+/// Implements [`Pooled`] for the cells of each number of weights that is summed.
+macro_rules! pooled_cells {
+    ($($c:literal),*) => {$(
+        impl Pooled for Cell<$c> {
+            fn pool() -> &'static Pool<Self> {
+                crate::scratch::pool!(POOL: Cell<$c>);
+                &POOL
+            }
+        }
+    )*};
+}
+
+pooled_cells!(1, 3, 9);
 
 impl GridKernel {
     /// The cells and tables of `kernel` on `grid`.
@@ -237,7 +263,10 @@ impl GridKernel {
     }
 
     /// Empty moments for sources between heights `low` and `high`.
-    pub fn moments<const C: usize>(&self, (low, high): (f64, f64)) -> Moments<C> {
+    pub fn moments<const C: usize>(&self, (low, high): (f64, f64)) -> Moments<C>
+    where
+        Cell<C>: Pooled,
+    {
         let cell = |p| match self.place(p) {
             Place::Below => 0,
             Place::In(c, _) => c,
@@ -250,14 +279,21 @@ impl GridKernel {
         };
         Moments {
             first,
-            cells: vec![Cell([[0.0; TERMS]; C]); end.saturating_sub(first)],
+            cells: Scratch::filled(
+                Cell::<C>::pool(),
+                end.saturating_sub(first),
+                Cell([[0.0; TERMS]; C]),
+            ),
             below: [0.0; C],
         }
     }
 
     /// Adds a source of `weights` at height `p` (within the heights `moments` was made for).
     #[inline(always)]
-    pub fn add<const C: usize>(&self, moments: &mut Moments<C>, p: f64, weights: &[f64; C]) {
+    pub fn add<const C: usize>(&self, moments: &mut Moments<C>, p: f64, weights: &[f64; C])
+    where
+        Cell<C>: Pooled,
+    {
         match self.place(p) {
             Place::Below => {
                 for (sum, a) in moments.below.iter_mut().zip(weights) {
@@ -278,7 +314,10 @@ impl GridKernel {
     }
 
     /// The points whose windows meet the cells `moments` holds.
-    pub fn points_reached<const C: usize>(&self, moments: &Moments<C>) -> Range<usize> {
+    pub fn points_reached<const C: usize>(&self, moments: &Moments<C>) -> Range<usize>
+    where
+        Cell<C>: Pooled,
+    {
         let m = self.cells_per_period();
         let end = moments.first + moments.cells.len();
         if moments.cells.is_empty() {
@@ -297,7 +336,9 @@ impl GridKernel {
         moments: &'a Moments<C>,
         k: usize,
         mut visit: impl FnMut(&'a [Terms; C], usize),
-    ) {
+    ) where
+        Cell<C>: Pooled,
+    {
         let first = k * self.cells_per_period();
         let lo = first.max(moments.first);
         let hi = (first + self.window_cells).min(moments.first + moments.cells.len());
@@ -315,7 +356,10 @@ impl GridKernel {
         moments: &Moments<C>,
         k: usize,
         running: &mut (usize, [f64; C]),
-    ) -> [f64; C] {
+    ) -> [f64; C]
+    where
+        Cell<C>: Pooled,
+    {
         let first = k * self.cells_per_period();
         let end = first.clamp(moments.first, moments.first + moments.cells.len());
         let (done, sums) = running;
@@ -329,7 +373,10 @@ impl GridKernel {
     }
 }
 
-impl<const C: usize> Moments<C> {
+impl<const C: usize> Moments<C>
+where
+    Cell<C>: Pooled,
+{
     /// The weights of the sources below every window (where
     /// [`GridKernel::weights_below`]'s running sum starts: `(0, moments.below())`).
     pub fn below(&self) -> [f64; C] {
@@ -339,7 +386,7 @@ impl<const C: usize> Moments<C> {
     /// The weights of every source, in the cells held and below every window.
     pub fn total(&self) -> [f64; C] {
         let mut total = self.below;
-        for slot in &self.cells {
+        for slot in self.cells.iter() {
             for (sum, row) in total.iter_mut().zip(&slot.0) {
                 *sum += row[0];
             }
@@ -368,19 +415,19 @@ fn cell_starts(spacing: f64, span: f64, longest: f64) -> Vec<f64> {
     starts
 }
 
-/// `x^d` for d < TERMS, in few dependent steps (x², x⁴, x⁸ first).
+/// `x^d` for d < TERMS, in few dependent steps (x², x⁴ and x⁸ first).
 #[inline(always)]
 fn powers(x: f64) -> Terms {
     let x2 = x * x;
     let x4 = x2 * x2;
-    let x8 = x4 * x4;
     let low = [1.0, x, x2, x2 * x];
     let mut p = [0.0; TERMS];
-    for (n, v) in low.iter().enumerate() {
-        p[n] = *v;
-        p[n + 4] = v * x4;
-        p[n + 8] = v * x8;
-        p[n + 12] = v * x4 * x8;
+    let mut scale = 1.0;
+    for quarter in p.chunks_exact_mut(4) {
+        for (q, v) in quarter.iter_mut().zip(&low) {
+            *q = v * scale;
+        }
+        scale *= x4;
     }
     p
 }

@@ -30,6 +30,7 @@ pub mod params;
 pub mod plateau;
 pub mod plot;
 pub mod profile;
+mod scratch;
 pub mod snapshot;
 pub mod synthetic;
 pub mod tensor;

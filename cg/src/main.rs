@@ -276,11 +276,6 @@ impl SnapshotArgs {
 
 /// Runs the command line; errors are reported by `main` with exit status 1.
 fn main() -> ExitCode {
-    // Large buffers (a width's sums or rows: hundreds of kilobytes) straight from and back
-    // to the system: with glibc's adaptive threshold, freed sums stayed in the heap and
-    // counted on top of the rows made after them.
-    // SAFETY: mallopt before any other thread exists.
-    unsafe { libc::mallopt(libc::M_MMAP_THRESHOLD, 128 << 10) };
     let cli = Cli::parse();
     match run(cli.command) {
         Ok(()) => ExitCode::SUCCESS,
