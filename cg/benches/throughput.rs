@@ -83,7 +83,7 @@ fn parts_ms(acc: &Accumulator, pair: &FramePair, repeats: usize) -> [f64; 3] {
     let mut sums = acc.zero_sums();
     let mut histogram = vec![0.0; 36];
     let particles = median_seconds(repeats, || {
-        acc.add_particles(&pair.particles, &mut sums, &mut histogram)
+        acc.add_particles(&pair.particles, &mut sums, &mut histogram, &mut [])
     });
     let contact = median_seconds(repeats, || {
         acc.add_contacts(&pair.particles, contacts, &mut sums, "bench")

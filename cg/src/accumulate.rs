@@ -10,9 +10,12 @@ use chute_formats::{ContactFrame, ParticleFrame, Partner};
 use glam::{DQuat, DVec3};
 use rayon::prelude::*;
 
+use crate::direct::DirectBands;
 use crate::error::CgError;
 use crate::field_set::{DirectSums, FieldSums};
-use crate::grid_kernel::{lanes_sum, multiply_add, Cell, Function, GridKernel, Moments, Pooled, TERMS};
+use crate::grid_kernel::{
+    lanes_sum, multiply_add, Cell, Function, GridKernel, Moments, Pooled, TERMS,
+};
 use crate::header::SceneInfo;
 use crate::params::{FixedConvention, Grid};
 use crate::scratch::{self, Scratch};
@@ -84,6 +87,8 @@ struct MassElement {
     y: f64,
     /// y_q − y_i, from its particle's centre.
     from_centre: f64,
+    /// y_i, its particle's centre.
+    centre: f64,
     /// Its mass m and volume.
     mass: f64,
     volume: f64,
@@ -220,6 +225,7 @@ impl Accumulator {
             MassElement {
                 y: element_y,
                 from_centre: element_y - p.centre.y,
+                centre: p.centre.y,
                 mass: self.scene.mass[index] * fraction,
                 volume: self.scene.volume[index] * fraction,
                 velocity: v,
@@ -237,6 +243,7 @@ impl Accumulator {
         frame: &ParticleFrame,
         target: &mut [Vec<FieldSums>],
         histogram: &mut [f64],
+        bands: &mut [DirectBands],
     ) {
         let particles = self.particles_by_height(frame);
         for (_, p) in &particles {
@@ -244,10 +251,37 @@ impl Accumulator {
         }
         for chunk in particles.chunks(PARTICLE_CHUNK) {
             let elements = self.elements_of(chunk);
-            self.for_each_width(target, |kernel, sums| {
-                add_mass_elements(kernel, sums, &elements)
-            });
+            if bands.is_empty() {
+                self.for_each_width(target, |kernel, sums| {
+                    add_mass_elements(kernel, sums, None, &elements)
+                });
+            } else {
+                self.kernels
+                    .par_iter()
+                    .zip(target.par_iter_mut())
+                    .zip(bands.par_iter_mut())
+                    .with_max_len(1)
+                    .for_each(|((kernel, sums), bands)| {
+                        add_mass_elements(kernel, sums, Some(bands), &elements)
+                    });
+            }
         }
+    }
+
+    /// Empty sums of T^k_direct in the first pass for every width (see [`crate::direct`]).
+    pub fn zero_direct_bands(&self) -> Vec<DirectBands> {
+        let reach = self.core_reach();
+        self.kernels
+            .iter()
+            .map(|k| DirectBands::new(&k.grid, k.kernel.support, reach))
+            .collect()
+    }
+
+    /// The farthest a mass element lies from its particle's centre.
+    pub fn core_reach(&self) -> f64 {
+        let node = self.elements.iter().map(|e| e.0.abs()).fold(0.0, f64::max);
+        let core = self.scene.core_length.iter().copied().fold(0.0, f64::max);
+        0.5 * core * node
     }
 
     /// The mass elements of `particles`, in their order.
@@ -685,7 +719,10 @@ macro_rules! with_avx2_if_present {
 with_avx2_if_present! {
     /// Adds the mass elements' fields to one width's sums (see [`spread_mass_elements`]).
     fn add_mass_elements = spread_mass_elements, spread_mass_elements_avx2(
-        kernel: &GridKernel, sums: &mut [FieldSums], elements: &[MassElement]
+        kernel: &GridKernel,
+        sums: &mut [FieldSums],
+        bands: Option<&mut DirectBands>,
+        elements: &[MassElement]
     )
 }
 
@@ -753,16 +790,24 @@ impl<const N: usize> RowBuffer<N> {
 
     /// `(k, row)` of every point held.
     fn points(&self) -> impl Iterator<Item = (usize, &[f64; N])> {
-        self.rows.iter().enumerate().map(|(n, r)| (self.lo + n, &r.0))
+        self.rows
+            .iter()
+            .enumerate()
+            .map(|(n, r)| (self.lo + n, &r.0))
     }
 }
 
 /// Adds the mass elements' fields to one width's sums: ρ, the solid fraction, P, M and the
 /// order density with φ, ∂ρ and ∂P with the gradient kernel, ρD_y with (y − y_i)² φ (the
 /// Gaussian advanced along the grid by its recurrence: cheaper than an exponential per
-/// point).
+/// point); and, given `bands`, the sums of T^k_direct (see [`crate::direct`]).
 #[inline(always)]
-fn spread_mass_elements(kernel: &GridKernel, sums: &mut [FieldSums], elements: &[MassElement]) {
+fn spread_mass_elements(
+    kernel: &GridKernel,
+    sums: &mut [FieldSums],
+    mut bands: Option<&mut DirectBands>,
+    elements: &[MassElement],
+) {
     let (grid, k) = (&kernel.grid, &kernel.kernel);
     let mut buffer = RowBuffer::<MASS_LANES>::covering(kernel, elements.iter().map(|e| e.y));
     for e in elements {
@@ -781,14 +826,26 @@ fn spread_mass_elements(kernel: &GridKernel, sums: &mut [FieldSums], elements: &
         }
         let last_order = m * e.order[5];
         let gradient = [m, value[2], value[3], value[4]];
+        let (between, t) = interpolation_place(grid, grid.count, e.centre);
+        let direct = DirectBands::weights(m, e.velocity, t);
         for (point, offset, phi) in k.on_grid(grid, e.y) {
+            if let Some(bands) = bands.as_deref_mut() {
+                for (s, w) in bands.slot(point, between).iter_mut().zip(&direct) {
+                    *s += w * phi;
+                }
+            }
             let row = buffer.row(point);
             for (r, w) in row.iter_mut().zip(&value) {
                 *r += w * phi;
             }
             // y − y_i = (y − y_q) + (y_q − y_i).
             let from_centre = offset + e.from_centre;
-            let middle = [last_order * phi, m * phi * from_centre * from_centre, 0.0, 0.0];
+            let middle = [
+                last_order * phi,
+                m * phi * from_centre * from_centre,
+                0.0,
+                0.0,
+            ];
             for (r, v) in row[16..20].iter_mut().zip(&middle) {
                 *r += v;
             }
@@ -892,12 +949,16 @@ fn add_values<const C: usize>(
 /// other as its two antiderivative sources), the fixed bodies' forces through φ.
 #[inline(always)]
 fn spread_contact_sources(kernel: &GridKernel, sums: &mut [FieldSums], chunks: &[StressSources]) {
-    let (low, high) = chunks.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), c| {
-        (l.min(c.extent.0), h.max(c.extent.1))
-    });
+    let (low, high) = chunks
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), c| {
+            (l.min(c.extent.0), h.max(c.extent.1))
+        });
     let mut stress = kernel.moments::<9>((low, high));
     let mut force = kernel.moments::<3>(extent(
-        chunks.iter().flat_map(|c| c.fixed_forces.iter().map(|f| f.0)),
+        chunks
+            .iter()
+            .flat_map(|c| c.fixed_forces.iter().map(|f| f.0)),
     ));
     for sources in chunks {
         add_chunk_sources(kernel, sums, sources, (&mut stress, &mut force));
@@ -949,7 +1010,11 @@ fn add_antiderivatives(kernel: &GridKernel, stress: &Moments<9>, sums: &mut [Fie
     let mut running = (0, stress.below());
     let reached = kernel.points_reached(stress);
     // Below the cells, only the sources below every window add (Φ = 1/A there).
-    let from = if stress.below() == [0.0; 9] { reached.start } else { 0 };
+    let from = if stress.below() == [0.0; 9] {
+        reached.start
+    } else {
+        0
+    };
     for (k, point) in sums.iter_mut().enumerate().take(reached.end).skip(from) {
         let mut inside = [[0.0; TERMS]; 9];
         kernel.window(stress, k, |cell, e| {
@@ -990,22 +1055,37 @@ fn orientation_bin(axis: DVec3, bins: usize) -> usize {
     ((folded / PI * bins as f64) as usize).min(bins - 1)
 }
 
+/// Where height y lies for a linear interpolation on `count` points of `grid`: the point
+/// below it (the end points outside the grid) and the fraction of the way to the next.
+#[inline(always)]
+pub fn interpolation_place(grid: &Grid, count: usize, y: f64) -> (usize, f64) {
+    let position = ((y - grid.y_min) / grid.spacing).clamp(0.0, (count - 1) as f64);
+    let below = position.floor() as usize;
+    (below, position - below as f64)
+}
+
 /// Linear interpolation of a grid field at height y; a missing neighbour is replaced by
 /// the nearest defined value (none when the whole field is missing). Outside the grid the
 /// end value is used.
 pub fn interpolate(grid: &Grid, field: &[Option<DVec3>], y: f64) -> Option<DVec3> {
-    let position = ((y - grid.y_min) / grid.spacing).clamp(0.0, (field.len() - 1) as f64);
-    let below = position.floor() as usize;
+    let (below, t) = interpolation_place(grid, field.len(), y);
+    interpolation_ends(field, below).map(|(a, b)| a + (b - a) * t)
+}
+
+/// The values a field is interpolated between from point `below` up: those of `below` and
+/// the point after it (the last point at the grid's top) where both are defined, else the
+/// one defined twice, else the nearest defined above or below twice; none where the whole
+/// field is missing.
+pub fn interpolation_ends(field: &[Option<DVec3>], below: usize) -> Option<(DVec3, DVec3)> {
     let above = (below + 1).min(field.len() - 1);
-    let t = position - below as f64;
     match (field[below], field[above]) {
-        (Some(a), Some(b)) => Some(a + (b - a) * t),
-        (Some(a), None) => Some(a),
-        (None, Some(b)) => Some(b),
+        (Some(a), Some(b)) => Some((a, b)),
+        (Some(a), None) => Some((a, a)),
+        (None, Some(b)) => Some((b, b)),
         (None, None) => {
             let nearest_above = field[above..].iter().flatten().next();
             let nearest_below = field[..below].iter().rev().flatten().next();
-            nearest_above.or(nearest_below).copied()
+            nearest_above.or(nearest_below).map(|&v| (v, v))
         }
     }
 }

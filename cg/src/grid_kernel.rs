@@ -39,11 +39,16 @@ const EDGE_TOLERANCE: f64 = 1e-9;
 
 /// Bytes of a kernel's tables on a grid of spacing w/2 and cutoff c ≤ 3 (at most 14 cells
 /// per window), for the memory estimate.
-pub const TABLE_BYTES_AT_HALF_WIDTH: usize = FUNCTIONS.len() * 14 * TERMS * std::mem::size_of::<f64>();
+pub const TABLE_BYTES_AT_HALF_WIDTH: usize =
+    FUNCTIONS.len() * 14 * TERMS * std::mem::size_of::<f64>();
 
-/// Bytes of the moments of one cell for the most weights a source carries (a mass
-/// element's 19), for the memory estimate.
-pub const CELL_BYTES: usize = 19 * TERMS * std::mem::size_of::<f64>();
+/// Bytes of the moments of one cell of a frame's contacts (σ^c's nine weights and the
+/// fixed bodies' three), for the memory estimate.
+pub const CELL_BYTES: usize = (9 + 3) * TERMS * std::mem::size_of::<f64>();
+
+/// Cells per grid point at most on grids of spacing w/2 or finer: one, or two where the
+/// windows' upper edges fall between the grid's lines (see [`GridKernel::new`]).
+pub const CELLS_PER_POINT: usize = 2;
 
 /// The kernel functions a grid point's sums are made of, each with its table.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -198,13 +203,17 @@ impl GridKernel {
     fn upper_edge(&self, cell: usize) -> f64 {
         let m = self.cells_per_period();
         let next = cell % m + 1;
-        (cell / m) as f64 * self.grid.spacing + self.starts.get(next).copied().unwrap_or(self.grid.spacing)
+        (cell / m) as f64 * self.grid.spacing
+            + self.starts.get(next).copied().unwrap_or(self.grid.spacing)
     }
 
     /// The cells that end below `height` above the origin, give or take an edge's rounding.
     fn cells_below(&self, height: f64) -> usize {
         let tolerance = EDGE_TOLERANCE * self.grid.spacing;
-        (0..).find(|&e| self.upper_edge(e) > height - tolerance).expect("cells go on") + 1
+        (0..)
+            .find(|&e| self.upper_edge(e) > height - tolerance)
+            .expect("cells go on")
+            + 1
     }
 
     /// The Taylor coefficients `f^(d)(u) (−w)^d / d!` of `function` at offset u from a
@@ -225,9 +234,7 @@ impl GridKernel {
         let rising = |d: usize, j: usize| -> f64 { (d + 1..=d + j).map(|n| n as f64).product() };
         std::array::from_fn(|d| match function {
             Function::Value => phi * h[d],
-            Function::Gradient => {
-                -phi * h[d + 1] * rising(d, 1) / (w * k.truncation_factor())
-            }
+            Function::Gradient => -phi * h[d + 1] * rising(d, 1) / (w * k.truncation_factor()),
             Function::FirstMoment => w * phi * h[d + 1] * rising(d, 1),
             Function::SecondMoment => w * w * phi * (h[d + 2] * rising(d, 2) + h[d]),
             Function::Antiderivative if d == 0 => k.smooth_antiderivative(u),
@@ -246,7 +253,8 @@ impl GridKernel {
     pub fn place(&self, p: f64) -> Place {
         let spacing = self.grid.spacing;
         let t = (p - self.origin) * self.inverse_spacing;
-        if !(t >= 0.0) {
+        // Below the origin, or not a number (a position checked finite never is).
+        if t.is_nan() || t < 0.0 {
             return Place::Below;
         }
         let period = t.floor();
@@ -273,7 +281,10 @@ impl GridKernel {
             Place::Above => self.periods * self.cells_per_period(),
         };
         let (first, end) = if low <= high {
-            (cell(low), (cell(high) + 1).min(self.periods * self.cells_per_period()))
+            (
+                cell(low),
+                (cell(high) + 1).min(self.periods * self.cells_per_period()),
+            )
         } else {
             (0, 0)
         };
@@ -323,7 +334,9 @@ impl GridKernel {
         if moments.cells.is_empty() {
             return 0..0;
         }
-        let lo = (moments.first + 1).saturating_sub(self.window_cells).div_ceil(m);
+        let lo = (moments.first + 1)
+            .saturating_sub(self.window_cells)
+            .div_ceil(m);
         let hi = (end - 1) / m + 1;
         lo.min(self.grid.count)..hi.min(self.grid.count)
     }
@@ -460,7 +473,9 @@ mod tests {
     fn through_cells(gk: &GridKernel, sources: &[(f64, f64)], function: Function) -> Vec<f64> {
         let (lo, hi) = sources
             .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), s| (l.min(s.0), h.max(s.0)));
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), s| {
+                (l.min(s.0), h.max(s.0))
+            });
         let mut moments = gk.moments::<1>((lo, hi));
         for &(p, a) in sources {
             gk.add(&mut moments, p, &[a]);
@@ -470,7 +485,9 @@ mod tests {
         (0..gk.grid.count)
             .map(|k| {
                 let mut sums = [0.0; TERMS];
-                gk.window(&moments, k, |cell, e| multiply_add(&mut sums, &cell[0], &table[e]));
+                gk.window(&moments, k, |cell, e| {
+                    multiply_add(&mut sums, &cell[0], &table[e])
+                });
                 let inside = lanes_sum(&sums);
                 if function != Function::Antiderivative {
                     return inside;
@@ -501,13 +518,27 @@ mod tests {
         let w = 0.01;
         // Spacings w/2 (the default), w/7 (a fine common grid), 1.3 w (under-resolved),
         // and a cutoff that puts the window edges off the grid lines.
-        for (h, c) in [(0.5 * w, 3.0), (w / 7.0, 3.0), (1.3 * w, 3.0), (0.5 * w, 2.7)] {
-            let grid = Grid { y_min: -0.05, spacing: h, count: 120 };
+        for (h, c) in [
+            (0.5 * w, 3.0),
+            (w / 7.0, 3.0),
+            (1.3 * w, 3.0),
+            (0.5 * w, 2.7),
+        ] {
+            let grid = Grid {
+                y_min: -0.05,
+                spacing: h,
+                count: 120,
+            };
             let gk = GridKernel::new(Kernel::new(w, c, 4.0), grid);
             // Sources below, across and above the grid, weights of both signs, at steps
             // that put none on a window's edge (where φ jumps: there either side is right).
             let sources: Vec<(f64, f64)> = (0..701)
-                .map(|j| (-0.12 + j as f64 * 1.370_123_7e-3, if j % 3 == 0 { -1.0 } else { 0.7 }))
+                .map(|j| {
+                    (
+                        -0.12 + j as f64 * 1.370_123_7e-3,
+                        if j % 3 == 0 { -1.0 } else { 0.7 },
+                    )
+                })
                 .collect();
             for f in FUNCTIONS {
                 // Each function's scale: φ(0) times w to the power of u in it.
@@ -520,8 +551,15 @@ mod tests {
                     Function::SecondMoment => peak * w * w,
                 } * sources.len() as f64;
                 let (a, b) = (through_cells(&gk, &sources, f), directly(&gk, &sources, f));
-                let worst = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
-                assert!(worst < 1e-13 * scale, "h {h} c {c} {f:?}: {worst:e} of {scale:e}");
+                let worst = a
+                    .iter()
+                    .zip(&b)
+                    .map(|(x, y)| (x - y).abs())
+                    .fold(0.0, f64::max);
+                assert!(
+                    worst < 1e-13 * scale,
+                    "h {h} c {c} {f:?}: {worst:e} of {scale:e}"
+                );
             }
         }
     }
@@ -529,17 +567,32 @@ mod tests {
     #[test]
     fn cells_are_whole_inside_or_outside_every_window_and_at_most_half_a_width_long() {
         for (h, c) in [(0.005, 3.0), (0.013, 3.0), (0.005, 2.7), (0.0013, 3.0)] {
-            let grid = Grid { y_min: 0.0, spacing: h, count: 50 };
+            let grid = Grid {
+                y_min: 0.0,
+                spacing: h,
+                count: 50,
+            };
             let gk = GridKernel::new(Kernel::new(0.01, c, 1.0), grid);
             let m = gk.cells_per_period();
             for cell in 0..gk.periods * m {
-                let lower = if cell == 0 { 0.0 } else { gk.upper_edge(cell - 1) };
-                assert!(gk.upper_edge(cell) - lower <= 0.005 + 1e-15, "h {h}: cell {cell}");
+                let lower = if cell == 0 {
+                    0.0
+                } else {
+                    gk.upper_edge(cell - 1)
+                };
+                assert!(
+                    gk.upper_edge(cell) - lower <= 0.005 + 1e-15,
+                    "h {h}: cell {cell}"
+                );
             }
             for k in 0..grid.count {
                 // The cells of the window span exactly (y_k − c w, y_k + c w).
                 let first = k * m;
-                let start = if first == 0 { 0.0 } else { gk.upper_edge(first - 1) };
+                let start = if first == 0 {
+                    0.0
+                } else {
+                    gk.upper_edge(first - 1)
+                };
                 let end = gk.upper_edge(first + gk.window_cells - 1);
                 let y = grid.y(k) - gk.origin;
                 let support = gk.kernel.support;

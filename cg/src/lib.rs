@@ -15,6 +15,7 @@
 #![warn(missing_docs)]
 
 pub mod accumulate;
+pub mod direct;
 pub mod error;
 pub mod export;
 pub mod field_set;

@@ -115,7 +115,7 @@ fn peak_memory_of_many_widths_stays_within_the_estimate_without_the_table_in_mem
     let table = std::fs::metadata(out.join(output::PROFILES_CSV))
         .unwrap()
         .len();
-    let estimate = chute_cg::profile::memory_estimate(200, points, false);
+    let estimate = chute_cg::profile::memory_estimate(200, points, grid_points(0.002, 1), false);
     eprintln!(
         "{points} grid points: peak {} MB, estimate {} MB, table {} MB",
         run.peak_bytes / 1_000_000,
@@ -163,7 +163,7 @@ fn a_width_set_beyond_the_memory_budget_is_refused_before_allocating_and_one_wit
     assert!(!refused.success);
     let wanted = format!(
         "parameter w = 2000 widths: their grids have {points} points in all, whose sums and profiles need about {} MB",
-        chute_cg::profile::memory_estimate(2000, points, false).div_ceil(1_000_000)
+        chute_cg::profile::memory_estimate(2000, points, grid_points(0.002, 1), false).div_ceil(1_000_000)
     );
     assert!(
         refused.stderr.contains(&wanted),
@@ -185,7 +185,9 @@ fn a_width_set_beyond_the_memory_budget_is_refused_before_allocating_and_one_wit
     // 600 widths (about 600,000 points) fit the budget, whatever the threads: the sums of
     // each width exist once.
     let points = grid_points(0.002, 600);
-    assert!(chute_cg::profile::memory_estimate(600, points, false) < cap / 2);
+    assert!(
+        chute_cg::profile::memory_estimate(600, points, grid_points(0.002, 1), false) < cap / 2
+    );
     let within = profile(
         &width_list(0.002, 600),
         dir.path().join("b").to_str().unwrap(),

@@ -869,3 +869,96 @@ fn long_inclined_branches_match_the_closed_form_line_integral() {
         }
     }
 }
+
+#[test]
+fn direct_kinetic_stress_summed_in_the_first_pass_is_the_second_pass_to_rounding() {
+    // Sheared rods of core 0.3 (segment mass: elements up to 0.15 from their centre) in two
+    // layers with an empty band between, so that V is missing at some grid points and the
+    // centres there are interpolated from the nearest defined V; widths on grids finer and
+    // coarser than their default.
+    let (n, count) = (3000, 20);
+    let header = header(n, 0.02, 0.3, [1.0, 4.0, 1.0]);
+    let mut rng = Rng::new(11);
+    let frames: Vec<FramePair> = (0..count)
+        .map(|f| {
+            let positions: Vec<[f32; 3]> = (0..n)
+                .map(|i| {
+                    let y = if i % 2 == 0 {
+                        rng.range(0.2, 1.4)
+                    } else {
+                        rng.range(2.6, 3.8)
+                    };
+                    [
+                        rng.range(0.0, 1.0) as f32,
+                        y as f32,
+                        rng.range(0.0, 1.0) as f32,
+                    ]
+                })
+                .collect();
+            let velocities = positions
+                .iter()
+                .map(|p| {
+                    [
+                        (2.0 * p[1] as f64 + 0.1 * rng.normal()) as f32,
+                        (0.1 * rng.normal()) as f32,
+                        0.0,
+                    ]
+                })
+                .collect();
+            let mut particles = frame(f, positions, velocities);
+            particles.orientations = (0..n)
+                .map(|_| {
+                    let half = 0.5 * rng.range(-3.0, 3.0);
+                    [0.0, 0.0, half.sin() as f32, half.cos() as f32]
+                })
+                .collect();
+            pair(particles)
+        })
+        .collect();
+    for (mass_model, grid) in [
+        (MassModel::Point, GridSpec::default()),
+        (MassModel::Segment { elements: 5 }, grid(0.0, 4.0, 0.013)),
+    ] {
+        let params = Params {
+            widths: vec![0.01, 0.05, 0.2],
+            grid,
+            mass_model,
+            ..Params::default()
+        };
+        let run = |second_pass: bool| {
+            Profiler::new(params.clone())
+                .quiet(true)
+                .direct_in_second_pass(second_pass)
+                .run_frames(&header, &frames)
+                .expect("profile run")
+        };
+        let (one, two) = (run(false), run(true));
+        let mut missing = 0;
+        for (a, b) in one.widths.iter().zip(&two.widths) {
+            // The scale of Σ m v⊗v φ, from which the first pass's sums subtract the rest.
+            let scale = b
+                .rows
+                .iter()
+                .map(|r| r.density * r.velocity.map_or(0.0, |v| v.iter().map(|c| c * c).sum()))
+                .fold(0.0, f64::max);
+            for (ra, rb) in a.rows.iter().zip(&b.rows) {
+                missing += ra.velocity.is_none() as usize;
+                let (da, db) = (
+                    ra.direct_kinetic_stress.unwrap(),
+                    rb.direct_kinetic_stress.unwrap(),
+                );
+                for (x, y) in da.iter().zip(&db) {
+                    // The first pass's sums are M − cross terms + squares, M = Σ m v⊗v φ:
+                    // rounding of M (1e-16) times the terms summed, against its scale.
+                    assert!(
+                        (x - y).abs() <= 1e-12 * scale,
+                        "w {} y {}: {x} vs {y}",
+                        a.width,
+                        ra.y
+                    );
+                }
+            }
+        }
+        assert!(missing > 0, "the empty band leaves V missing somewhere");
+    }
+}

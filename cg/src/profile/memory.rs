@@ -8,9 +8,11 @@ use std::mem::size_of;
 use glam::DVec3;
 
 use super::results::ProfileRow;
+use crate::accumulate::Accumulator;
+use crate::direct::DirectBands;
 use crate::error::CgError;
 use crate::field_set::FieldSums;
-use crate::grid_kernel::{GridKernel, TABLE_BYTES_AT_HALF_WIDTH};
+use crate::grid_kernel::{GridKernel, CELLS_PER_POINT, CELL_BYTES, TABLE_BYTES_AT_HALF_WIDTH};
 use crate::params::Grid;
 
 /// The share of the memory this process may use (`chute_formats::host::process_memory`)
@@ -19,28 +21,34 @@ const BUDGET_FRACTION: f64 = 0.5;
 /// The budget where that memory cannot be read.
 const FALLBACK_BUDGET: u64 = 2_000_000_000;
 
-/// Peak bytes of the kernels of `widths` widths and of the sums and rows of their `points`
-/// grid points (over all widths): each width has its kernel's polynomial tables (their size
-/// on grids of spacing w/2; finer grids have more points per window); pass one holds one
-/// set of field sums (two with the per-frame kinetic stress), which become the rows width
-/// by width, and pass two holds the rows, the velocities and one set of direct sums. The
-/// frames held (three pairs, see `passes`) and the start-up come on top (docs/cg.md).
-pub fn estimate(widths: usize, points: u64, per_frame: bool) -> u64 {
+/// Peak bytes of the kernels of `widths` widths, of the sums and rows of their `points`
+/// grid points (over all widths) and of the moments of the widest grid (`largest` points):
+/// each width has its kernel's tables (their size on grids of spacing w/2); pass one holds
+/// one set of field sums (two with the per-frame kinetic stress), which become the rows
+/// width by width, and pass two holds the rows, the velocities and one set of direct sums;
+/// each thread summing a width's contacts holds the moments of its cells. The frames held
+/// (three pairs, see `passes`), a frame's sources and the start-up come on top
+/// (docs/cg.md).
+pub fn estimate(widths: usize, points: u64, largest: u64, per_frame: bool) -> u64 {
     let sums = size_of::<FieldSums>() as u64 * if per_frame { 2 } else { 1 };
     let rows = (size_of::<ProfileRow>() + size_of::<Option<DVec3>>()) as u64;
     let direct = size_of::<[f64; 6]>() as u64;
     let kernels = (widths * (TABLE_BYTES_AT_HALF_WIDTH + size_of::<GridKernel>())) as u64;
-    kernels.saturating_add(points.saturating_mul(sums.max(rows + direct)))
+    let threads = rayon::current_num_threads() as u64;
+    let moments = threads * largest * (CELLS_PER_POINT * CELL_BYTES) as u64;
+    kernels
+        .saturating_add(moments)
+        .saturating_add(points.saturating_mul(sums.max(rows + direct)))
 }
 
 /// Refuses the widths of `grids` when their sums and rows pass the budget, naming the
 /// estimate and the budget.
 pub(super) fn check(grids: &[Grid], per_frame: bool) -> Result<(), CgError> {
     let points: u64 = grids.iter().map(|g| g.count as u64).sum();
+    let largest = grids.iter().map(|g| g.count as u64).max().unwrap_or(0);
     let widths = grids.len();
-    let budget = chute_formats::host::process_memory()
-        .map_or(FALLBACK_BUDGET, |m| (m as f64 * BUDGET_FRACTION) as u64);
-    let needed = estimate(widths, points, per_frame);
+    let budget = budget();
+    let needed = estimate(widths, points, largest, per_frame);
     if needed <= budget {
         return Ok(());
     }
@@ -50,14 +58,39 @@ pub(super) fn check(grids: &[Grid], per_frame: bool) -> Result<(), CgError> {
         format!(
             "their grids have {points} points in all, whose sums and profiles need about {} MB ({} bytes per grid point and {} kB per width), beyond the memory budget of {} MB (half the memory this process may use): give fewer widths, a larger --dy or a narrower --y-min/--y-max",
             mb(needed),
-            estimate(0, 1, per_frame),
-            estimate(1, 0, per_frame).div_ceil(1000),
+            estimate(0, 1, 0, per_frame),
+            estimate(1, 0, 0, per_frame).div_ceil(1000),
             mb(budget)
         ),
     ))
 }
 
+/// The bytes a profile run may plan for: a share of what this process may use.
+fn budget() -> u64 {
+    chute_formats::host::process_memory()
+        .map_or(FALLBACK_BUDGET, |m| (m as f64 * BUDGET_FRACTION) as u64)
+}
+
 /// Bytes in megabytes, for messages.
 fn mb(bytes: u64) -> u64 {
     bytes.div_ceil(1_000_000)
+}
+
+/// Whether the sums of T^k_direct in the first pass (see [`crate::direct`]) are worth
+/// their memory: at most as large as the rest of the run's sums and rows ([`estimate`]),
+/// so that they at most double it, and within the budget beside it. Where they are not
+/// (many widths, or a particle's reach of many grid points), a second pass over the frames
+/// gives T^k_direct.
+pub(super) fn direct_sums_fit(acc: &Accumulator, per_frame: bool) -> bool {
+    let grids: Vec<&Grid> = acc.grids().collect();
+    let points: u64 = grids.iter().map(|g| g.count as u64).sum();
+    let largest = grids.iter().map(|g| g.count as u64).max().unwrap_or(0);
+    let reach = acc.core_reach();
+    let bands: u64 = acc
+        .kernels
+        .iter()
+        .map(|k| DirectBands::bytes(&k.grid, k.kernel.support, reach))
+        .sum();
+    let rest = estimate(grids.len(), points, largest, per_frame);
+    bands <= rest && rest.saturating_add(bands) <= budget()
 }

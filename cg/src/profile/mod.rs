@@ -42,6 +42,7 @@ const MIN_GRID_POINTS: usize = 5;
 pub struct Profiler {
     params: Params,
     show_progress: bool,
+    second_pass: bool,
 }
 
 impl Profiler {
@@ -50,12 +51,21 @@ impl Profiler {
         Profiler {
             params,
             show_progress: true,
+            second_pass: false,
         }
     }
 
     /// Hides the progress bar (it is also hidden when stderr is not a terminal).
     pub fn quiet(mut self, quiet: bool) -> Profiler {
         self.show_progress = !quiet;
+        self
+    }
+
+    /// Sums T^k_direct in a second pass over the frames even where its sums fit the
+    /// memory budget beside the first pass's (see [`crate::direct`]): the same result to
+    /// rounding, for comparing the two.
+    pub fn direct_in_second_pass(mut self, second_pass: bool) -> Profiler {
+        self.second_pass = second_pass;
         self
     }
 
@@ -159,7 +169,15 @@ impl Profiler {
     ) -> Result<(PassOneSums, Vec<WidthProfile>), CgError> {
         let params = &self.params;
         let window = time_window(params);
-        let passes = if params.direct_pass { 2 } else { 1 };
+        // T^k_direct's sums in the first pass where they fit the memory budget, else a
+        // second pass over the frames (see `crate::direct`).
+        let direct_in_pass_one =
+            params.direct_pass && !self.second_pass && memory::direct_sums_fit(acc, per_frame);
+        let passes = if params.direct_pass && !direct_in_pass_one {
+            2
+        } else {
+            1
+        };
         let estimate: u64 = sources
             .iter()
             .map(|s| s.estimated_frames(params.stride))
@@ -167,14 +185,22 @@ impl Profiler {
         let bar = progress::frames_bar(self.show_progress, estimate * passes);
 
         bar.set_message("pass 1");
-        let mut total =
-            passes::pass_one(acc, sources, window, params.stride, span, per_frame, &bar)?;
+        let flags = (per_frame, direct_in_pass_one);
+        let mut total = passes::pass_one(acc, sources, window, params.stride, span, flags, &bar)?;
         if total.frames == 0 {
             return Err(passes::empty_window(sources, window));
         }
         passes::note_missing(&total, sources, span, notes);
+        let flux = if direct_in_pass_one {
+            passes::momentum_flux(&total)
+        } else {
+            Vec::new()
+        };
         let mut widths = derived::time_averages(acc, &mut total, per_frame);
-        if params.direct_pass {
+        if direct_in_pass_one {
+            let direct = passes::direct_from_pass_one(&total.bands, &flux, &widths, total.frames);
+            derived::set_direct_kinetic_stress(&mut widths, direct);
+        } else if params.direct_pass {
             bar.set_message("pass 2");
             let direct = passes::pass_two(acc, sources, window, params.stride, &widths, &bar)?;
             derived::set_direct_kinetic_stress(&mut widths, direct);

@@ -7,6 +7,7 @@
 use super::results::WidthProfile;
 use super::sources::{FramePair, FrameSource, PairStream};
 use crate::accumulate::Accumulator;
+use crate::direct::DirectBands;
 use crate::error::CgError;
 use crate::field_set::{add_into, DirectSums, FieldSums};
 use crate::params::Grid;
@@ -28,15 +29,24 @@ pub(super) struct PassOneSums {
     pub contact_frames: u64,
     /// Particle centres (summed over frames) outside the span of the grids.
     outside: u64,
+    /// The sums of T^k_direct, when it is summed in this pass (see [`crate::direct`]);
+    /// empty otherwise.
+    pub bands: Vec<DirectBands>,
     /// Particle centres summed over frames.
     centres: u64,
 }
 
 impl PassOneSums {
-    /// Zero sums; with room for one frame's sums when the kinetic stress is per frame.
-    fn new(acc: &Accumulator, per_frame: bool) -> Self {
+    /// Zero sums; with room for one frame's sums when the kinetic stress is per frame, and
+    /// the sums of T^k_direct when it is summed in this pass (`direct`).
+    fn new(acc: &Accumulator, per_frame: bool, direct: bool) -> Self {
         let zero = || acc.zero_sums();
         PassOneSums {
+            bands: if direct {
+                acc.zero_direct_bands()
+            } else {
+                Vec::new()
+            },
             sums: zero(),
             scratch: if per_frame { zero() } else { Vec::new() },
             histogram: vec![0.0; acc.orientation_bins],
@@ -68,7 +78,12 @@ impl PassOneSums {
         } else {
             &mut self.sums
         };
-        acc.add_particles(&pair.particles, target, &mut self.histogram);
+        acc.add_particles(
+            &pair.particles,
+            target,
+            &mut self.histogram,
+            &mut self.bands,
+        );
         if let Some(contacts) = &pair.contacts {
             acc.add_contacts(&pair.particles, contacts, target, source)?;
             self.contact_frames += 1;
@@ -101,18 +116,19 @@ fn outside(frame: &ParticleFrame, span: (f64, f64)) -> usize {
         .count()
 }
 
-/// Pass one over every source's frame pairs: everything but T^k_direct; the centres
-/// outside `span` (the grids of the whole width set, see [`grid_span`]) are counted.
+/// Pass one over every source's frame pairs: everything but T^k_direct, and its sums too
+/// when `direct`; the centres outside `span` (the grids of the whole width set, see
+/// [`grid_span`]) are counted.
 pub(super) fn pass_one(
     acc: &Accumulator,
     sources: &[&dyn FrameSource],
     window: TimeWindow,
     stride: usize,
     span: (f64, f64),
-    per_frame: bool,
+    (per_frame, direct): (bool, bool),
     bar: &ProgressBar,
 ) -> Result<PassOneSums, CgError> {
-    let mut total = PassOneSums::new(acc, per_frame);
+    let mut total = PassOneSums::new(acc, per_frame, direct);
     for source in sources {
         let name = source.name();
         read_ahead(source.pairs(window, stride, true)?, |pair| {
@@ -193,6 +209,46 @@ pub(super) fn note_missing(
     }
 }
 
+/// The first pass's CG velocity of every width at its grid points.
+fn velocity_fields(widths: &[WidthProfile]) -> Vec<Vec<Option<DVec3>>> {
+    widths
+        .iter()
+        .map(|w| {
+            w.rows
+                .iter()
+                .map(|r| r.velocity.map(DVec3::from_array))
+                .collect()
+        })
+        .collect()
+}
+
+/// The first pass's `Σ m v⊗v φ` of every width (taken before its sums become rows).
+pub(super) fn momentum_flux(total: &PassOneSums) -> Vec<Vec<[f64; 6]>> {
+    total
+        .sums
+        .iter()
+        .map(|sums| sums.iter().map(|s| s.momentum_flux).collect())
+        .collect()
+}
+
+/// T^k_direct's sums from those of pass one (`bands`, `flux`) and its velocity, and the
+/// frames summed (see [`crate::direct`]).
+pub(super) fn direct_from_pass_one(
+    bands: &[DirectBands],
+    flux: &[Vec<[f64; 6]>],
+    widths: &[WidthProfile],
+    frames: u64,
+) -> (DirectSums, u64) {
+    let velocity = velocity_fields(widths);
+    let sums = bands
+        .iter()
+        .zip(flux)
+        .zip(&velocity)
+        .map(|((bands, flux), velocity)| bands.direct_sums(flux, velocity))
+        .collect();
+    (sums, frames)
+}
+
 /// Pass two: the sums of the fluctuations about the pass-one CG velocity at each particle
 /// centre, per width, and the frames summed.
 pub(super) fn pass_two(
@@ -203,15 +259,7 @@ pub(super) fn pass_two(
     widths: &[WidthProfile],
     bar: &ProgressBar,
 ) -> Result<(DirectSums, u64), CgError> {
-    let velocity: Vec<Vec<Option<DVec3>>> = widths
-        .iter()
-        .map(|w| {
-            w.rows
-                .iter()
-                .map(|r| r.velocity.map(DVec3::from_array))
-                .collect()
-        })
-        .collect();
+    let velocity = velocity_fields(widths);
     let mut sums = acc.zero_direct_sums();
     let mut frames = 0u64;
     for source in sources {
