@@ -160,7 +160,7 @@ impl Accumulator {
                 ));
             }
         }
-        let fields: [(&str, &dyn Fn(usize) -> bool); 4] = [
+        let fields: [(&str, &(dyn Fn(usize) -> bool + Sync)); 4] = [
             ("position", &|i| {
                 frame.positions[i].iter().all(|x| x.is_finite())
             }),
@@ -178,7 +178,7 @@ impl Accumulator {
             }),
         ];
         for (name, finite) in fields {
-            if let Some(i) = (0..n).find(|&i| !finite(i)) {
+            if let Some(i) = (0..n).into_par_iter().find_first(|&i| !finite(i)) {
                 return Err(CgError::input(
                     source,
                     format!(
@@ -195,7 +195,7 @@ impl Accumulator {
     /// height order (see `height_order`); the others carry no usable mass or momentum.
     fn particles_by_height(&self, frame: &ParticleFrame) -> Vec<(usize, Particle)> {
         self.height_order(frame.positions.iter().map(|p| p[1]))
-            .into_iter()
+            .into_par_iter()
             .map(|index| (index as usize, self.particle(frame, index as usize)))
             .filter(|(_, p)| p.centre.is_finite() && p.velocity.is_finite())
             .collect()
@@ -246,8 +246,22 @@ impl Accumulator {
         bands: &mut [DirectBands],
     ) {
         let particles = self.particles_by_height(frame);
-        for (_, p) in &particles {
-            histogram[orientation_bin(p.axis, histogram.len())] += 1.0;
+        let bins = histogram.len();
+        let counts = particles
+            .par_iter()
+            .fold(
+                || vec![0u64; bins],
+                |mut counts, (_, p)| {
+                    counts[orientation_bin(p.axis, bins)] += 1;
+                    counts
+                },
+            )
+            .reduce(
+                || vec![0u64; bins],
+                |a, b| a.iter().zip(&b).map(|(x, y)| x + y).collect(),
+            );
+        for (h, c) in histogram.iter_mut().zip(counts) {
+            *h += c as f64;
         }
         for chunk in particles.chunks(PARTICLE_CHUNK) {
             let elements = self.elements_of(chunk);
