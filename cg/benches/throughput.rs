@@ -2,9 +2,11 @@
 //! near-spheres of ζ = 1.01, 150,000 contacts each): where the time of one frame pair goes
 //! (particles, contacts and the T^k_direct pass, width by width, on one thread), the same
 //! for 1, 6 and 20 widths together, and whole profile runs against the time of reading the
-//! file. Prints medians; run with `cargo bench -p chute-cg --bench throughput`
+//! file (T^k_direct summed in the first pass, and in a second pass). Prints medians; run with `cargo bench -p chute-cg --bench throughput`
 //! (CHUTE_CG_BENCH_FRAMES sets the file's frame count, default 6; CHUTE_CG_BENCH_REPEATS
-//! the timed repeats, default 5; CHUTE_CG_BENCH_BEDS=rods or spheres one bed only).
+//! the timed repeats, default 5; CHUTE_CG_BENCH_BEDS=rods or spheres one bed only;
+//! CHUTE_CG_BENCH_FILE=archive.mcap times reading that file and profiling it at the six
+//! widths with T^k_direct, once each, instead).
 
 use std::time::Instant;
 
@@ -155,7 +157,11 @@ fn profile_runs(path: &std::path::Path, frames: u64, repeats: usize) {
         read / frames as f64 * 1e3
     );
     for (label, widths) in width_sets() {
-        for direct_pass in [false, true] {
+        for (direct_pass, second_pass, what) in [
+            (false, false, "                        "),
+            (true, false, " + T^k_direct            "),
+            (true, true, " + T^k_direct, 2nd pass  "),
+        ] {
             let params = Params {
                 widths: widths.clone(),
                 direct_pass,
@@ -165,17 +171,13 @@ fn profile_runs(path: &std::path::Path, frames: u64, repeats: usize) {
                 std::hint::black_box(
                     Profiler::new(params.clone())
                         .quiet(true)
+                        .direct_in_second_pass(second_pass)
                         .run(&[path])
                         .expect("profile"),
                 );
             });
             println!(
-                "  profile {label}{}: {:6.0} ms per pair, {:5.1} × the reading",
-                if direct_pass {
-                    " + T^k_direct"
-                } else {
-                    "             "
-                },
+                "  profile {label}{what}: {:6.0} ms per pair, {:5.1} × the reading",
                 run / frames as f64 * 1e3,
                 run / read
             );
@@ -183,7 +185,43 @@ fn profile_runs(path: &std::path::Path, frames: u64, repeats: usize) {
     }
 }
 
+/// Reading a trajectory file, and profiling it at the six widths with T^k_direct: once
+/// each, seconds.
+fn archive(path: &str) {
+    let start = Instant::now();
+    let reader = TrajectoryReader::open(std::path::Path::new(path)).expect("open");
+    let mut frames = 0;
+    for f in reader.particle_frames(TimeWindow::ALL, 1).expect("frames") {
+        std::hint::black_box(f.expect("frame"));
+        frames += 1;
+    }
+    for c in reader.contact_frames(TimeWindow::ALL, 1).expect("frames") {
+        std::hint::black_box(c.expect("frame"));
+    }
+    let read = start.elapsed().as_secs_f64();
+    let params = Params {
+        widths: width_sets()[1].1.clone(),
+        ..Params::default()
+    };
+    let start = Instant::now();
+    std::hint::black_box(
+        Profiler::new(params)
+            .quiet(true)
+            .run(&[path])
+            .expect("profile"),
+    );
+    let run = start.elapsed().as_secs_f64();
+    println!(
+        "{path}: {frames} particle frames; read + decompress + decode {read:.1} s; profile of 6 widths + T^k_direct {run:.1} s, {:.1} × the reading; {} threads",
+        run / read,
+        rayon::current_num_threads()
+    );
+}
+
 fn main() {
+    if let Ok(path) = std::env::var("CHUTE_CG_BENCH_FILE") {
+        return archive(&path);
+    }
     let frames = env_or("CHUTE_CG_BENCH_FRAMES", 6) as u64;
     let repeats = env_or("CHUTE_CG_BENCH_REPEATS", 5);
     let beds = std::env::var("CHUTE_CG_BENCH_BEDS").unwrap_or_default();

@@ -81,7 +81,7 @@ const FIELDS: &[Field] = &[
     Field("D", "L^2", "spread D: D_y from Eq. 3, D_x = D_z = w² by convention", Shape::Vector(|r| r.spread, |r| &mut r.spread)),
     Field("T_gamma", STRESS, "Artoni–Richard correction T^γ = ρ D_y ∂_yV ⊗ ∂_yV (Eq. 2)", Shape::Symmetric(|r| r.gradient_stress, |r| &mut r.gradient_stress)),
     Field("T_k", STRESS, "scale-free kinetic stress T^k = σ^k − T^γ (Eq. 4)", Shape::Symmetric(|r| r.scale_free_kinetic_stress, |r| &mut r.scale_free_kinetic_stress)),
-    Field("T_k_direct", STRESS, "T^k from fluctuations about V(y_i) at the particle centres (second pass)", Shape::Symmetric(|r| r.direct_kinetic_stress, |r| &mut r.direct_kinetic_stress)),
+    Field("T_k_direct", STRESS, "T^k from fluctuations about V(y_i) at the particle centres (V of the time average, interpolated)", Shape::Symmetric(|r| r.direct_kinetic_stress, |r| &mut r.direct_kinetic_stress)),
     Field("Q", "1", "orientation order tensor ⟨(3u⊗u − I)/2⟩ (mass-weighted)", Shape::Symmetric(|r| r.order_tensor, |r| &mut r.order_tensor)),
     Field("S", "1", "nematic order, the largest eigenvalue of Q", Shape::Scalar(|r| r.nematic_order, |r, v| r.nematic_order = v)),
     Field("director_angle", "deg", "angle of the director's x–y projection to the flow direction x, in (−90, 90]", Shape::Scalar(|r| r.director_angle_deg, |r, v| r.director_angle_deg = v)),

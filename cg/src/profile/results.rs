@@ -73,7 +73,8 @@ pub struct ProfileRow {
     pub gradient_stress: Option<[f64; 6]>,
     /// Scale-free kinetic stress T^k = σ^k − T^γ (symmetric).
     pub scale_free_kinetic_stress: Option<[f64; 6]>,
-    /// T^k from fluctuations about V(y_i) at the particle centres (second pass).
+    /// T^k from fluctuations about V(y_i) at the particle centres (V of the time average,
+    /// interpolated).
     pub direct_kinetic_stress: Option<[f64; 6]>,
     /// Order tensor Q = ⟨(3u⊗u − I)/2⟩, mass-weighted (symmetric).
     pub order_tensor: Option<[f64; 6]>,
