@@ -270,14 +270,9 @@ impl Accumulator {
                     add_mass_elements(kernel, sums, None, &elements)
                 });
             } else {
-                self.kernels
-                    .par_iter()
-                    .zip(target.par_iter_mut())
-                    .zip(bands.par_iter_mut())
-                    .with_max_len(1)
-                    .for_each(|((kernel, sums), bands)| {
-                        add_mass_elements(kernel, sums, Some(bands), &elements)
-                    });
+                self.for_each_width_with(target, bands.par_iter_mut(), |kernel, sums, bands| {
+                    add_mass_elements(kernel, sums, Some(bands), &elements)
+                });
             }
         }
     }
@@ -304,6 +299,22 @@ impl Accumulator {
             .par_iter()
             .flat_map_iter(|(index, p)| self.mass_elements(*index, p))
             .collect()
+    }
+
+    /// Runs `add(kernel, sums, item)` for every width with its item of `items` (one per
+    /// width), the widths in parallel.
+    fn for_each_width_with<T: Send, I: IndexedParallelIterator>(
+        &self,
+        target: &mut [Vec<T>],
+        items: I,
+        add: impl Fn(&GridKernel, &mut [T], I::Item) + Sync,
+    ) {
+        self.kernels
+            .par_iter()
+            .zip(target.par_iter_mut())
+            .zip(items)
+            .with_max_len(1)
+            .for_each(|((kernel, sums), item)| add(kernel, sums, item));
     }
 
     /// Runs `add(kernel, sums)` for every width, the widths in parallel.
@@ -588,14 +599,9 @@ impl Accumulator {
         for chunk in particles.chunks(PARTICLE_CHUNK) {
             let elements = self.elements_of(chunk);
             let centres: Vec<f64> = chunk.iter().map(|(_, p)| p.centre.y).collect();
-            self.kernels
-                .par_iter()
-                .zip(target.par_iter_mut())
-                .zip(velocity.par_iter())
-                .with_max_len(1)
-                .for_each(|((kernel, sums), field)| {
-                    add_direct_elements(kernel, sums, field, &centres, &elements, per_particle)
-                });
+            self.for_each_width_with(target, velocity.par_iter(), |kernel, sums, field| {
+                add_direct_elements(kernel, sums, field, &centres, &elements, per_particle)
+            });
         }
     }
 }

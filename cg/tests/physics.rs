@@ -895,16 +895,7 @@ fn direct_kinetic_stress_summed_in_the_first_pass_is_the_second_pass_to_rounding
                     ]
                 })
                 .collect();
-            let velocities = positions
-                .iter()
-                .map(|p| {
-                    [
-                        (2.0 * p[1] as f64 + 0.1 * rng.normal()) as f32,
-                        (0.1 * rng.normal()) as f32,
-                        0.0,
-                    ]
-                })
-                .collect();
+            let velocities = sheared_velocities(&mut rng, &positions);
             let mut particles = frame(f, positions, velocities);
             particles.orientations = (0..n)
                 .map(|_| {

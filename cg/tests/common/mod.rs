@@ -144,6 +144,20 @@ pub fn steady_over(window: [f64; 2]) -> RegimeStatistics {
     }
 }
 
+/// Velocities of a shear flow `v_x = 2 y` with a thermal spread of 0.1 in x and y.
+pub fn sheared_velocities(rng: &mut Rng, positions: &[[f32; 3]]) -> Vec<[f32; 3]> {
+    positions
+        .iter()
+        .map(|p| {
+            [
+                (2.0 * p[1] as f64 + 0.1 * rng.normal()) as f32,
+                (0.1 * rng.normal()) as f32,
+                0.0,
+            ]
+        })
+        .collect()
+}
+
 /// Particles of the synthetic runs.
 pub const N: usize = 300;
 
@@ -161,16 +175,7 @@ pub fn synthetic_frames(count: u64, seed: u64) -> Vec<FramePair> {
                     ]
                 })
                 .collect();
-            let velocities = positions
-                .iter()
-                .map(|p| {
-                    [
-                        (2.0 * p[1] as f64 + 0.1 * rng.normal()) as f32,
-                        (0.1 * rng.normal()) as f32,
-                        0.0,
-                    ]
-                })
-                .collect();
+            let velocities = sheared_velocities(&mut rng, &positions);
             let mut particles = frame(100 * f, positions, velocities);
             particles.time = f as f64 * 0.5;
             let mid = [
