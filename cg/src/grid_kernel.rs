@@ -50,30 +50,17 @@ pub const CELL_BYTES: usize = (9 + 3) * TERMS * std::mem::size_of::<f64>();
 /// windows' upper edges fall between the grid's lines (see [`GridKernel::new`]).
 pub const CELLS_PER_POINT: usize = 2;
 
-/// The kernel functions a grid point's sums are made of, each with its table.
+/// The kernel functions summed through cells, each with its table.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Function {
-    /// φ(u), the truncated Gaussian.
+    /// φ(u), the truncated Gaussian (the fixed bodies' force density).
     Value = 0,
-    /// The gradient kernel `φ'(u)` with the truncation's correction (see
-    /// [`Kernel::gradient_from_value`]).
-    Gradient = 1,
-    /// `u φ(u)`.
-    FirstMoment = 2,
-    /// `u² φ(u)`.
-    SecondMoment = 3,
-    /// Φ(u) inside the window (below it 1/A, added from the cells' weights).
-    Antiderivative = 4,
+    /// Φ(u) inside the window (below it 1/A, added from the cells' weights): σ^c.
+    Antiderivative = 1,
 }
 
 /// The functions in table order.
-const FUNCTIONS: [Function; 5] = [
-    Function::Value,
-    Function::Gradient,
-    Function::FirstMoment,
-    Function::SecondMoment,
-    Function::Antiderivative,
-];
+const FUNCTIONS: [Function; 2] = [Function::Value, Function::Antiderivative];
 
 /// Where a source falls: below every window, in a cell (with its offset x from the cell's
 /// centre in units of w), or above every window.
@@ -151,7 +138,9 @@ macro_rules! pooled_cells {
     )*};
 }
 
-pooled_cells!(1, 3, 9);
+pooled_cells!(3, 9);
+#[cfg(test)]
+pooled_cells!(1);
 
 impl GridKernel {
     /// The cells and tables of `kernel` on `grid`.
@@ -224,19 +213,15 @@ impl GridKernel {
         let z = u / w;
         let phi = k.smooth_value(u);
         // h[n] = He_n(z) / n!, by He_{n+1} = z He_n − n He_{n−1}.
-        let mut h = [0.0; TERMS + 3];
+        let mut h = [0.0; TERMS];
         h[0] = 1.0;
         h[1] = z;
-        for n in 1..TERMS + 2 {
+        for n in 1..TERMS - 1 {
             h[n + 1] = (z * h[n] - h[n - 1]) / (n + 1) as f64;
         }
-        // He_n / d! for n = d + j, from h: He_{d+j}/d! = h[d+j] (d+j)!/d!.
-        let rising = |d: usize, j: usize| -> f64 { (d + 1..=d + j).map(|n| n as f64).product() };
         std::array::from_fn(|d| match function {
             Function::Value => phi * h[d],
-            Function::Gradient => -phi * h[d + 1] * rising(d, 1) / (w * k.truncation_factor()),
-            Function::FirstMoment => w * phi * h[d + 1] * rising(d, 1),
-            Function::SecondMoment => w * w * phi * (h[d + 2] * rising(d, 2) + h[d]),
+            // Φ^(d) = φ^(d−1), so the term is −w φ He_{d−1}(z) / d!.
             Function::Antiderivative if d == 0 => k.smooth_antiderivative(u),
             Function::Antiderivative => -w * phi * h[d - 1] / d as f64,
         })
@@ -395,17 +380,6 @@ where
     pub fn below(&self) -> [f64; C] {
         self.below
     }
-
-    /// The weights of every source, in the cells held and below every window.
-    pub fn total(&self) -> [f64; C] {
-        let mut total = self.below;
-        for slot in self.cells.iter() {
-            for (sum, row) in total.iter_mut().zip(&slot.0) {
-                *sum += row[0];
-            }
-        }
-        total
-    }
 }
 
 /// The starts of the cells in one period of length `spacing`: 0 (the windows' lower
@@ -503,9 +477,6 @@ mod tests {
         let k = &gk.kernel;
         let f = |u: f64| match function {
             Function::Value => k.value(u),
-            Function::Gradient => k.gradient_from_value(u, k.value(u)),
-            Function::FirstMoment => u * k.value(u),
-            Function::SecondMoment => u * u * k.value(u),
             Function::Antiderivative => k.antiderivative(u),
         };
         (0..gk.grid.count)
@@ -541,14 +512,11 @@ mod tests {
                 })
                 .collect();
             for f in FUNCTIONS {
-                // Each function's scale: φ(0) times w to the power of u in it.
+                // Each function's scale: φ(0), and 1/A for Φ.
                 let peak = gk.kernel.value(0.0);
                 let scale = match f {
                     Function::Antiderivative => gk.kernel.integral(),
-                    Function::Gradient => peak / w,
                     Function::Value => peak,
-                    Function::FirstMoment => peak * w,
-                    Function::SecondMoment => peak * w * w,
                 } * sources.len() as f64;
                 let (a, b) = (through_cells(&gk, &sources, f), directly(&gk, &sources, f));
                 let worst = a
