@@ -112,6 +112,12 @@ fn peak_memory_of_many_widths_stays_within_the_estimate_without_the_table_in_mem
         None,
     );
     assert!(run.success, "{}", run.stderr);
+    // 200 widths: T^k_direct's first-pass sums (1.4 kB a point) would outweigh the rest.
+    assert!(
+        run.stderr.contains("T^k_direct summed in a second pass"),
+        "{}",
+        run.stderr
+    );
     let table = std::fs::metadata(out.join(output::PROFILES_CSV))
         .unwrap()
         .len();

@@ -8,7 +8,6 @@ use std::mem::size_of;
 use glam::DVec3;
 
 use super::results::ProfileRow;
-use crate::accumulate::Accumulator;
 use crate::direct::DirectBands;
 use crate::error::CgError;
 use crate::field_set::FieldSums;
@@ -76,20 +75,24 @@ fn mb(bytes: u64) -> u64 {
     bytes.div_ceil(1_000_000)
 }
 
-/// Whether the sums of T^k_direct in the first pass (see [`crate::direct`]) are worth
-/// their memory: at most as large as the rest of the run's sums and rows ([`estimate`]),
+/// Whether the sums of T^k_direct in the first pass (see [`crate::direct`]) of the whole
+/// width set `grids` (of `widths`; also when some are read back, so that the widths
+/// computed are summed as in a run of all at once) are worth their memory: at most as large as the rest of the run's sums and rows ([`estimate`]),
 /// so that they at most double it, and within the budget beside it. Where they are not
 /// (many widths, or a particle's reach of many grid points), a second pass over the frames
 /// gives T^k_direct.
-pub(super) fn direct_sums_fit(acc: &Accumulator, per_frame: bool) -> bool {
-    let grids: Vec<&Grid> = acc.grids().collect();
+pub(super) fn direct_sums_fit(
+    (grids, widths): (&[Grid], &[f64]),
+    cutoff_factor: f64,
+    core_reach: f64,
+    per_frame: bool,
+) -> bool {
     let points: u64 = grids.iter().map(|g| g.count as u64).sum();
     let largest = grids.iter().map(|g| g.count as u64).max().unwrap_or(0);
-    let reach = acc.core_reach();
-    let bands: u64 = acc
-        .kernels
+    let bands: u64 = grids
         .iter()
-        .map(|k| DirectBands::bytes(&k.grid, k.kernel.support, reach))
+        .zip(widths)
+        .map(|(grid, w)| DirectBands::bytes(grid, cutoff_factor * w, core_reach))
         .sum();
     let rest = estimate(grids.len(), points, largest, per_frame);
     bands <= rest && rest.saturating_add(bands) <= budget()

@@ -153,26 +153,37 @@ impl Profiler {
         memory::check(&grids, per_frame)?;
         let span = passes::grid_span(grids.iter());
         let acc = accumulator(params, scene, &grids, &earlier);
-        let (total, computed) = self.passes(&acc, sources, span, per_frame, notes)?;
+        // T^k_direct's sums in the first pass where they are worth their memory, else a
+        // second pass over the frames (see `crate::direct`), decided for the whole set.
+        let widths = (grids.as_slice(), params.widths.as_slice());
+        let reach = acc.core_reach();
+        let direct_in_pass_one = params.direct_pass
+            && !self.second_pass
+            && memory::direct_sums_fit(widths, params.cutoff_factor, reach, per_frame);
+        if params.direct_pass && !direct_in_pass_one && !self.second_pass {
+            notes.push(
+                "T^k_direct summed in a second pass over the frames: its first-pass sums would take more memory than the rest of the run"
+                    .to_string(),
+            );
+        }
+        let flags = (per_frame, direct_in_pass_one);
+        let (total, computed) = self.passes(&acc, sources, span, flags, notes)?;
         let widths = in_width_order(&params.widths, computed, earlier);
         Ok(self.profiles(header, scene, &total, widths, notes))
     }
 
-    /// Pass one, the time averages and pass two over the frames of all sources.
+    /// Pass one, the time averages and, unless T^k_direct is summed in pass one
+    /// (`direct_in_pass_one`), pass two over the frames of all sources.
     fn passes(
         &self,
         acc: &Accumulator,
         sources: &[&dyn FrameSource],
         span: (f64, f64),
-        per_frame: bool,
+        (per_frame, direct_in_pass_one): (bool, bool),
         notes: &mut Vec<String>,
     ) -> Result<(PassOneSums, Vec<WidthProfile>), CgError> {
         let params = &self.params;
         let window = time_window(params);
-        // T^k_direct's sums in the first pass where they fit the memory budget, else a
-        // second pass over the frames (see `crate::direct`).
-        let direct_in_pass_one =
-            params.direct_pass && !self.second_pass && memory::direct_sums_fit(acc, per_frame);
         let passes = if params.direct_pass && !direct_in_pass_one {
             2
         } else {
