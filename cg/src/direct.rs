@@ -13,9 +13,9 @@
 //! frame a second time (a third of a six-width profile run). The neighbours of a point are
 //! those within the kernel's support and a particle's reach from it, so the sums take
 //! `(2 reach + 1) · 96` bytes per grid point (1,440 on the default grids with point mass).
-//! Where that is more than the rest of the run's sums and rows, or beyond the memory
-//! budget, the second pass is made instead (`profile::passes`), with the same result to
-//! rounding.
+//! Where that is more than both the rest of the run's sums and rows and 128 MB (hundreds
+//! of widths), or beyond the memory budget, the second pass is made instead
+//! (`profile::passes`, said in the run's notes), with the same result to rounding.
 
 use glam::DVec3;
 

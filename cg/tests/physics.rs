@@ -924,7 +924,7 @@ fn direct_kinetic_stress_summed_in_the_first_pass_is_the_second_pass_to_rounding
                 .expect("profile run")
         };
         let (one, two) = (run(false), run(true));
-        // Three widths' sums fit beside the rest: no second pass, and nothing said of one.
+        // Three widths' sums fit: no second pass, and nothing said of one.
         assert!(
             !one.notes.iter().any(|n| n.contains("second pass")),
             "{:?}",

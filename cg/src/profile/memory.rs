@@ -17,6 +17,10 @@ use crate::params::Grid;
 /// The share of the memory this process may use (`chute_formats::host::process_memory`)
 /// that a profile run plans for.
 const BUDGET_FRACTION: f64 = 0.5;
+/// The memory T^k_direct's first-pass sums may always take (within the budget), however
+/// small the rest of the run: a few widths of rods, whose mass elements reach many grid
+/// points, take tens of megabytes.
+const DIRECT_SUMS_FLOOR: u64 = 128_000_000;
 /// The budget where that memory cannot be read.
 const FALLBACK_BUDGET: u64 = 2_000_000_000;
 
@@ -77,10 +81,10 @@ fn mb(bytes: u64) -> u64 {
 
 /// Whether the sums of T^k_direct in the first pass (see [`crate::direct`]) of the whole
 /// width set `grids` (of `widths`; also when some are read back, so that the widths
-/// computed are summed as in a run of all at once) are worth their memory: at most as large as the rest of the run's sums and rows ([`estimate`]),
-/// so that they at most double it, and within the budget beside it. Where they are not
-/// (many widths, or a particle's reach of many grid points), a second pass over the frames
-/// gives T^k_direct.
+/// computed are summed as in a run of all at once) are worth their memory: at most as
+/// large as the rest of the run's sums and rows ([`estimate`]) or [`DIRECT_SUMS_FLOOR`],
+/// and within the budget beside them. Where they are not (hundreds of widths), a second
+/// pass over the frames gives T^k_direct.
 pub(super) fn direct_sums_fit(
     (grids, widths): (&[Grid], &[f64]),
     cutoff_factor: f64,
@@ -95,5 +99,5 @@ pub(super) fn direct_sums_fit(
         .map(|(grid, w)| DirectBands::bytes(grid, cutoff_factor * w, core_reach))
         .sum();
     let rest = estimate(grids.len(), points, largest, per_frame);
-    bands <= rest && rest.saturating_add(bands) <= budget()
+    bands <= rest.max(DIRECT_SUMS_FLOOR) && rest.saturating_add(bands) <= budget()
 }
