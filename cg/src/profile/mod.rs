@@ -162,7 +162,7 @@ impl Profiler {
             && memory::direct_sums_fit(widths, params.cutoff_factor, reach, per_frame);
         if params.direct_pass && !direct_in_pass_one && !self.second_pass {
             notes.push(
-                "T^k_direct summed in a second pass over the frames: its first-pass sums would take more memory than the rest of the run"
+                "T^k_direct summed in a second pass over the frames: its first-pass sums would take more memory than both the rest of the run and 128 MB"
                     .to_string(),
             );
         }
