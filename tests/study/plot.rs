@@ -90,6 +90,37 @@ fn log_range(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
     (lo / widen)..(hi * widen)
 }
 
+/// The key points of a log axis over `range`: 1 … 9 times each power of ten in it, so that
+/// every decade has its grid lines and `tick` finds its 1-2-5 labels (plotters' own key
+/// points left a decade-wide axis with two labels, both beside the data).
+fn log_key_points(range: &std::ops::Range<f64>) -> Vec<f64> {
+    let first = range.start.log10().floor() as i32;
+    let last = range.end.log10().ceil() as i32;
+    (first..=last)
+        .flat_map(|e| (1..10).map(move |m| m as f64 * 10f64.powi(e)))
+        .filter(|x| range.contains(x))
+        .collect()
+}
+
+/// The settings' labels, those within 3 % of each other in cost joined into one (printed
+/// apart they would overlap), in order of cost.
+fn joined_marks(marks: &[(f64, String)]) -> Vec<(f64, String)> {
+    let mut sorted: Vec<(f64, String)> = marks
+        .iter()
+        .filter(|m| m.0 > 0.0 && m.0.is_finite())
+        .cloned()
+        .collect();
+    sorted.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut joined: Vec<(f64, String)> = Vec::new();
+    for (x, text) in sorted {
+        match joined.last_mut() {
+            Some((at, last)) if x <= *at * 1.03 => *last = format!("{last}, {text}"),
+            _ => joined.push((x, text)),
+        }
+    }
+    joined
+}
+
 fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, figure: &Figure) -> Result<()>
 where
     DB::ErrorType: 'static,
@@ -115,14 +146,21 @@ where
         .margin(15)
         .x_label_area_size(50)
         .y_label_area_size(80)
-        .build_cartesian_2d(x_range.clone().log_scale(), y_range.clone().log_scale())?;
+        .build_cartesian_2d(
+            x_range
+                .clone()
+                .log_scale()
+                .with_key_points(log_key_points(&x_range)),
+            y_range
+                .clone()
+                .log_scale()
+                .with_key_points(log_key_points(&y_range)),
+        )?;
     chart
         .configure_mesh()
         .x_desc(&figure.x_label)
         .y_desc(&figure.y_label)
-        // Enough key points for plotters to place 1…9 in every decade; `tick` labels 1-2-5.
-        .x_labels(30)
-        .y_labels(30)
+        // The key points hold 1…9 of every decade; `tick` labels 1-2-5.
         .x_label_formatter(&|x| tick(*x, x_decades))
         .y_label_formatter(&|y| tick(*y, y_decades))
         .label_style(("sans-serif", 15))
@@ -155,21 +193,15 @@ where
         }
     }
     let top = y_range.end / 10f64.powf(0.1);
-    chart.draw_series(
-        figure
-            .marks
-            .iter()
-            .filter(|m| m.0 > 0.0 && m.0.is_finite())
-            .map(|(x, text)| {
-                Text::new(
-                    text.clone(),
-                    (*x, top),
-                    ("sans-serif", 14)
-                        .into_font()
-                        .transform(FontTransform::Rotate90),
-                )
-            }),
-    )?;
+    chart.draw_series(joined_marks(&figure.marks).into_iter().map(|(x, text)| {
+        Text::new(
+            text,
+            (x, top),
+            ("sans-serif", 14)
+                .into_font()
+                .transform(FontTransform::Rotate90),
+        )
+    }))?;
     chart
         .configure_series_labels()
         // Errors fall as the cost rises: the lower left is where data is rarest.
@@ -197,6 +229,27 @@ pub fn save(dir: &Path, figure: &Figure) -> Result<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn settings_of_nearly_one_cost_share_one_label_and_every_decade_has_its_key_points() {
+        let marks = vec![
+            (0.0074, "w = 0.25 d".to_string()),
+            (0.0062, "w = 0.5 d".to_string()),
+            (0.0073, "w = 0.125 d".to_string()),
+            (0.0, "free".to_string()),
+        ];
+        let joined = joined_marks(&marks);
+        assert_eq!(
+            joined,
+            vec![
+                (0.0062, "w = 0.5 d".to_string()),
+                (0.0073, "w = 0.125 d, w = 0.25 d".to_string())
+            ]
+        );
+        let keys = log_key_points(&(0.0022..0.022));
+        assert!(keys.contains(&0.005) && keys.contains(&0.003) && keys.contains(&0.02));
+        assert!(keys.iter().all(|k| (0.0022..0.022).contains(k)));
+    }
 
     #[test]
     fn log_ticks_are_labelled_at_one_two_five_and_only_at_powers_beyond_three_decades() {
