@@ -87,8 +87,9 @@ fn parts_ms(acc: &Accumulator, pair: &FramePair, repeats: usize) -> [f64; 3] {
     let particles = median_seconds(repeats, || {
         acc.add_particles(&pair.particles, &mut sums, &mut histogram, &mut [])
     });
+    let mut contact_sums = acc.zero_contact_sums();
     let contact = median_seconds(repeats, || {
-        acc.add_contacts(&pair.particles, contacts, &mut sums, "bench")
+        acc.add_contacts(&pair.particles, contacts, &mut contact_sums, "bench")
             .expect("contacts")
     });
     // A uniform velocity field: the cost does not depend on its values.
@@ -212,7 +213,7 @@ fn archive(path: &str) {
     );
     let run = start.elapsed().as_secs_f64();
     println!(
-        "{path}: {frames} particle frames; read + decompress + decode {read:.1} s; profile of 6 widths + T^k_direct {run:.1} s, {:.1} × the reading; {} threads",
+        "{path}: {frames} particle frames; read + decompress + decode {read:.2} s; profile of 6 widths + T^k_direct {run:.2} s, {:.1} × the reading; {} threads",
         run / read,
         rayon::current_num_threads()
     );

@@ -12,7 +12,7 @@ use rayon::prelude::*;
 
 use crate::direct::DirectBands;
 use crate::error::CgError;
-use crate::field_set::{DirectSums, FieldSums};
+use crate::field_set::{ContactSums, DirectSums, FieldSums};
 use crate::grid_kernel::{
     lanes_sum, multiply_add, Cell, Function, GridKernel, Moments, Pooled, TERMS,
 };
@@ -131,14 +131,22 @@ impl Accumulator {
 
     /// Zeroed sums of every width, one [`FieldSums`] per grid point.
     pub fn zero_sums(&self) -> Vec<Vec<FieldSums>> {
-        self.grids()
-            .map(|g| vec![FieldSums::default(); g.count])
-            .collect()
+        self.zeroed_per_point()
+    }
+
+    /// Zeroed contact sums of every width, one [`ContactSums`] per grid point.
+    pub fn zero_contact_sums(&self) -> Vec<Vec<ContactSums>> {
+        self.zeroed_per_point()
+    }
+
+    /// One zero `T` per grid point of every width.
+    fn zeroed_per_point<T: Default + Clone>(&self) -> Vec<Vec<T>> {
+        self.grids().map(|g| vec![T::default(); g.count]).collect()
     }
 
     /// Zeroed sums of the direct kinetic stress (symmetric) of every width.
     pub fn zero_direct_sums(&self) -> DirectSums {
-        self.grids().map(|g| vec![[0.0; 6]; g.count]).collect()
+        self.zeroed_per_point()
     }
 
     /// Checks that a particle frame matches the scene and has finite data.
@@ -403,7 +411,7 @@ impl Accumulator {
         &self,
         particles: &ParticleFrame,
         contacts: &ContactFrame,
-        target: &mut [Vec<FieldSums>],
+        target: &mut [Vec<ContactSums>],
         source: &str,
     ) -> Result<(), CgError> {
         let count = contacts.i.len();
@@ -762,7 +770,7 @@ with_avx2_if_present! {
 with_avx2_if_present! {
     /// Adds a frame's contact sources to one width's sums (see [`spread_contact_sources`]).
     fn add_contact_sources = spread_contact_sources, spread_contact_sources_avx2(
-        kernel: &GridKernel, sums: &mut [FieldSums], chunks: &[StressSources]
+        kernel: &GridKernel, sums: &mut [ContactSums], chunks: &[StressSources]
     )
 }
 
@@ -968,7 +976,7 @@ fn add_values<const C: usize>(
 /// rule says (a level one as `F⊗b φ` at its middle, see [`crate::Kernel::is_level`], any
 /// other as its two antiderivative sources), the fixed bodies' forces through φ.
 #[inline(always)]
-fn spread_contact_sources(kernel: &GridKernel, sums: &mut [FieldSums], chunks: &[StressSources]) {
+fn spread_contact_sources(kernel: &GridKernel, sums: &mut [ContactSums], chunks: &[StressSources]) {
     let (low, high) = chunks
         .iter()
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), c| {
@@ -996,7 +1004,7 @@ fn spread_contact_sources(kernel: &GridKernel, sums: &mut [FieldSums], chunks: &
 #[inline(always)]
 fn add_chunk_sources(
     kernel: &GridKernel,
-    sums: &mut [FieldSums],
+    sums: &mut [ContactSums],
     sources: &StressSources,
     (stress, force): (&mut Moments<9>, &mut Moments<3>),
 ) {
@@ -1024,7 +1032,7 @@ fn add_chunk_sources(
 /// the sources below it as `G/A`. Above, they add nothing: their weights sum to zero
 /// (each branch is `G` at its contact point and `−G` at its end).
 #[inline(always)]
-fn add_antiderivatives(kernel: &GridKernel, stress: &Moments<9>, sums: &mut [FieldSums]) {
+fn add_antiderivatives(kernel: &GridKernel, stress: &Moments<9>, sums: &mut [ContactSums]) {
     let table = kernel.table(Function::Antiderivative);
     let integral = kernel.kernel.integral();
     let mut running = (0, stress.below());

@@ -55,8 +55,8 @@ macro_rules! field_set {
 }
 
 field_set! {
-    /// The sums at one grid point, over mass elements (and contacts) and over frames; the
-    /// time averages divide them by the frames used. Symmetric tensors are stored xx, xy,
+    /// The sums of the mass elements at one grid point, over frames; the time averages
+    /// divide them by the frames used. Symmetric tensors are stored xx, xy,
     /// xz, yy, yz, zz; full tensors row-major.
     pub struct FieldSums {
         /// ρ = Σ m φ.
@@ -75,14 +75,20 @@ field_set! {
         pub second_moment: f64,
         /// Σ m (3u⊗u − I)/2 φ (symmetric), u the rod axis.
         pub order_density: [f64; 6],
-        /// σ^c = Σ F⊗b ∫_0^1 φ(y − c_y − s b_y) ds over contact branches b, summed over
-        /// contact frames.
-        pub contact_stress: [f64; 9],
-        /// Interaction force density of the fixed bodies, Σ F φ(y − c_y), summed over
-        /// contact frames.
-        pub base_force: [f64; 3],
         /// Per-frame kinetic stress M − P⊗P/ρ (symmetric), summed over particle frames.
         pub frame_kinetic_stress: [f64; 6],
+    }
+}
+
+field_set! {
+    /// The sums of the contacts at one grid point, over contact frames: apart from
+    /// [`FieldSums`], so that a frame's contacts are summed while its particles are.
+    pub struct ContactSums {
+        /// σ^c = Σ F⊗b ∫_0^1 φ(y − c_y − s b_y) ds over contact branches b (full tensor,
+        /// row-major).
+        pub contact_stress: [f64; 9],
+        /// Interaction force density of the fixed bodies, Σ F φ(y − c_y).
+        pub base_force: [f64; 3],
     }
 }
 
@@ -108,21 +114,28 @@ mod tests {
         let mut a = FieldSums {
             density: 1.0,
             momentum: [1.0, 2.0, 3.0],
-            contact_stress: [0.5; 9],
             ..FieldSums::default()
         };
         let b = FieldSums {
             density: 2.0,
             second_moment: 4.0,
             momentum: [1.0; 3],
-            contact_stress: [0.25; 9],
             ..FieldSums::default()
         };
         a += &b;
         assert_eq!(a.density, 3.0);
         assert_eq!(a.second_moment, 4.0);
         assert_eq!(a.momentum, [2.0, 3.0, 4.0]);
-        assert_eq!(a.contact_stress, [0.75; 9]);
-        assert_eq!(a.base_force, [0.0; 3]);
+        assert_eq!(a.frame_kinetic_stress, [0.0; 6]);
+        let mut c = ContactSums {
+            contact_stress: [0.5; 9],
+            ..ContactSums::default()
+        };
+        c += &ContactSums {
+            contact_stress: [0.25; 9],
+            base_force: [1.0; 3],
+        };
+        assert_eq!(c.contact_stress, [0.75; 9]);
+        assert_eq!(c.base_force, [1.0; 3]);
     }
 }

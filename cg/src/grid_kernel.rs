@@ -419,12 +419,14 @@ fn powers(x: f64) -> Terms {
     p
 }
 
-/// `Σ_d a_d b_d` added lane by lane into `sums` (summed up by [`lanes_sum`]).
+/// `Σ_d a_d b_d` added lane by lane into `sums` (summed up by [`lanes_sum`]). All three
+/// are read whole into locals and `sums` written whole: after inlining the compiler cannot
+/// prove them apart, and element by element it makes scalar loads and stores (a third of
+/// σ^c's time on fine grids).
 #[inline(always)]
 pub fn multiply_add(sums: &mut Terms, a: &Terms, b: &Terms) {
-    for ((s, x), y) in sums.iter_mut().zip(a).zip(b) {
-        *s += x * y;
-    }
+    let (before, a, b) = (*sums, *a, *b);
+    *sums = std::array::from_fn(|d| before[d] + a[d] * b[d]);
 }
 
 /// The sum of the lanes of `sums`, in a fixed order.

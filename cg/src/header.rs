@@ -108,7 +108,12 @@ impl SceneInfo {
         for axis in 0..3 {
             if self.periodic[axis] {
                 let length = self.box_size[axis];
-                d[axis] -= length * (d[axis] / length).round();
+                let periods = d[axis] / length;
+                // Within half a period round() gives 0: skip it (a library call on the
+                // baseline target, four per contact).
+                if periods.abs() >= 0.5 {
+                    d[axis] -= length * periods.round();
+                }
             }
         }
         d

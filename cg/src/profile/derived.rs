@@ -6,7 +6,7 @@
 use super::passes::PassOneSums;
 use super::results::{OrientationHistogram, ProfileRow, WidthProfile};
 use crate::accumulate::Accumulator;
-use crate::field_set::{DirectSums, FieldSums};
+use crate::field_set::{ContactSums, DirectSums, FieldSums};
 use crate::kernel::Kernel;
 use crate::params::Grid;
 use crate::tensor::{symmetric_eigen, symmetric_index, SYMMETRIC_PAIRS};
@@ -20,17 +20,18 @@ pub(super) fn time_averages(
     per_frame: bool,
 ) -> Vec<WidthProfile> {
     let sums = std::mem::take(&mut total.sums);
+    let contacts = std::mem::take(&mut total.contacts);
     let total = &*total;
     acc.kernels
         .iter()
-        .zip(sums)
+        .zip(sums.into_iter().zip(contacts))
         .map(|(on_grid, sums)| {
             let (kernel, grid) = (&on_grid.kernel, &on_grid.grid);
             WidthProfile {
                 width: kernel.width,
                 grid: *grid,
                 kernel_second_moment: kernel.second_moment(),
-                rows: rows(kernel, grid, &sums, total, per_frame),
+                rows: rows(kernel, grid, sums, total, per_frame),
             }
         })
         .collect()
@@ -40,7 +41,7 @@ pub(super) fn time_averages(
 fn rows(
     kernel: &Kernel,
     grid: &Grid,
-    sums: &[FieldSums],
+    (sums, contacts): (Vec<FieldSums>, Vec<ContactSums>),
     total: &PassOneSums,
     per_frame: bool,
 ) -> Vec<ProfileRow> {
@@ -48,12 +49,13 @@ fn rows(
     // Contact fields exist only when some contact frame was used.
     let contact_frames = (total.contact_frames > 0).then_some(total.contact_frames as f64);
     sums.iter()
+        .zip(&contacts)
         .enumerate()
-        .map(|(k, sum)| {
+        .map(|(k, (sum, contact))| {
             let mut row = mass_row(grid.y(k), sum, frames);
             if let Some(contact_frames) = contact_frames {
-                row.contact_stress = Some(sum.contact_stress.map(|s| s / contact_frames));
-                row.base_force_density = Some(sum.base_force.map(|f| f / contact_frames));
+                row.contact_stress = Some(contact.contact_stress.map(|s| s / contact_frames));
+                row.base_force_density = Some(contact.base_force.map(|f| f / contact_frames));
             }
             if row.density > 0.0 {
                 derive_velocity_fields(&mut row, sum, frames, kernel, per_frame);

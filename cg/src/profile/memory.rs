@@ -10,7 +10,7 @@ use glam::DVec3;
 use super::results::ProfileRow;
 use crate::direct::DirectBands;
 use crate::error::CgError;
-use crate::field_set::FieldSums;
+use crate::field_set::{ContactSums, FieldSums};
 use crate::grid_kernel::{GridKernel, CELLS_PER_POINT, CELL_BYTES, TABLE_BYTES_AT_HALF_WIDTH};
 use crate::params::Grid;
 
@@ -33,7 +33,8 @@ const FALLBACK_BUDGET: u64 = 2_000_000_000;
 /// (three pairs, see `passes`), a frame's sources and the start-up come on top
 /// (docs/cg.md).
 pub fn estimate(widths: usize, points: u64, largest: u64, per_frame: bool) -> u64 {
-    let sums = size_of::<FieldSums>() as u64 * if per_frame { 2 } else { 1 };
+    let sums = size_of::<FieldSums>() as u64 * if per_frame { 2 } else { 1 }
+        + size_of::<ContactSums>() as u64;
     let rows = (size_of::<ProfileRow>() + size_of::<Option<DVec3>>()) as u64;
     let direct = size_of::<[f64; 6]>() as u64;
     let kernels = (widths * (TABLE_BYTES_AT_HALF_WIDTH + size_of::<GridKernel>())) as u64;

@@ -1,7 +1,8 @@
 //! The two passes over the frames: pass one sums every field but T^k_direct; pass two, given
 //! pass one's velocity, the fluctuations about it at each particle centre. The frames are
-//! read and decoded on a thread of their own, one frame pair ahead, while the widths of the
-//! frame before are summed in parallel (see `accumulate`): one set of sums in all, and at
+//! read and decoded on a thread of their own, one frame pair ahead, while the particles and
+//! contacts of the frame before are summed at once, their widths in parallel (see
+//! `accumulate`): one set of sums in all, and at
 //! most three frame pairs held (one decoding, one queued, one summed).
 
 use super::results::WidthProfile;
@@ -9,7 +10,7 @@ use super::sources::{FramePair, FrameSource, PairStream};
 use crate::accumulate::Accumulator;
 use crate::direct::DirectBands;
 use crate::error::CgError;
-use crate::field_set::{add_into, DirectSums, FieldSums};
+use crate::field_set::{add_into, ContactSums, DirectSums, FieldSums};
 use crate::params::Grid;
 use chute_formats::{ParticleFrame, TimeWindow};
 use glam::DVec3;
@@ -19,6 +20,9 @@ use indicatif::ProgressBar;
 pub(super) struct PassOneSums {
     /// The field sums of every width.
     pub sums: Vec<Vec<FieldSums>>,
+    /// The contact sums of every width (linear in each frame's contacts, so summed
+    /// straight into the total also with the per-frame kinetic stress).
+    pub contacts: Vec<Vec<ContactSums>>,
     /// One frame's sums, for the per-frame kinetic stress (empty otherwise).
     scratch: Vec<Vec<FieldSums>>,
     /// Orientation-angle counts.
@@ -48,6 +52,7 @@ impl PassOneSums {
                 Vec::new()
             },
             sums: zero(),
+            contacts: acc.zero_contact_sums(),
             scratch: if per_frame { zero() } else { Vec::new() },
             histogram: vec![0.0; acc.orientation_bins],
             frames: 0,
@@ -57,8 +62,9 @@ impl PassOneSums {
         }
     }
 
-    /// Adds one frame pair: its particles' fields, its contacts' stress and force density,
-    /// and (per-frame kinetic stress) that frame's M − P⊗P/ρ.
+    /// Adds one frame pair: its particles' fields, its contacts' stress and force density
+    /// (the two at once: while the finest width's particles are summed, the other thread
+    /// takes the contacts), and (per-frame kinetic stress) that frame's M − P⊗P/ρ.
     fn add_pair(
         &mut self,
         acc: &Accumulator,
@@ -78,14 +84,18 @@ impl PassOneSums {
         } else {
             &mut self.sums
         };
-        acc.add_particles(
-            &pair.particles,
-            target,
-            &mut self.histogram,
-            &mut self.bands,
+        let (histogram, bands, contact_sums) =
+            (&mut self.histogram, &mut self.bands, &mut self.contacts);
+        let ((), contacts) = rayon::join(
+            || acc.add_particles(&pair.particles, target, histogram, bands),
+            || {
+                pair.contacts
+                    .as_ref()
+                    .map(|c| acc.add_contacts(&pair.particles, c, contact_sums, source))
+            },
         );
-        if let Some(contacts) = &pair.contacts {
-            acc.add_contacts(&pair.particles, contacts, target, source)?;
+        if let Some(summed) = contacts {
+            summed?;
             self.contact_frames += 1;
         }
         if per_frame {
