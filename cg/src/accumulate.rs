@@ -202,11 +202,15 @@ impl Accumulator {
     /// The particles of `frame` with a finite centre and velocity, with their indices, in
     /// height order (see `height_order`); the others carry no usable mass or momentum.
     fn particles_by_height(&self, frame: &ParticleFrame) -> Vec<(usize, Particle)> {
+        let mut particles = Vec::new();
+        // Collected by index, straight into place (a filtered parallel collect gathers
+        // pieces and copies them); the rare unusable particle is dropped after.
         self.height_order(frame.positions.iter().map(|p| p[1]))
             .into_par_iter()
             .map(|index| (index as usize, self.particle(frame, index as usize)))
-            .filter(|(_, p)| p.centre.is_finite() && p.velocity.is_finite())
-            .collect()
+            .collect_into_vec(&mut particles);
+        particles.retain(|(_, p)| p.centre.is_finite() && p.velocity.is_finite());
+        particles
     }
 
     /// Particle `index` of `frame` in f64.
@@ -218,29 +222,22 @@ impl Accumulator {
         }
     }
 
-    /// The mass elements of particle `index`, with what they carry.
-    fn mass_elements<'a>(
-        &'a self,
-        index: usize,
-        p: &'a Particle,
-    ) -> impl Iterator<Item = MassElement> + 'a {
+    /// The mass element at `node` (in half core lengths from the centre) carrying
+    /// `fraction` of particle `index`, with what it carries.
+    fn mass_element(&self, index: usize, p: &Particle, (node, fraction): (f64, f64)) -> MassElement {
         let half_core = 0.5 * self.scene.core_length[index];
         let v = p.velocity.to_array();
-        let flux = SYMMETRIC_PAIRS.map(|(a, b)| v[a] * v[b]);
-        let order = order_dyad(p.axis);
-        self.elements.iter().map(move |&(node, fraction)| {
-            let element_y = p.centre.y + p.axis.y * half_core * node;
-            MassElement {
-                y: element_y,
-                from_centre: element_y - p.centre.y,
-                centre: p.centre.y,
-                mass: self.scene.mass[index] * fraction,
-                volume: self.scene.volume[index] * fraction,
-                velocity: v,
-                flux,
-                order,
-            }
-        })
+        let element_y = p.centre.y + p.axis.y * half_core * node;
+        MassElement {
+            y: element_y,
+            from_centre: element_y - p.centre.y,
+            centre: p.centre.y,
+            mass: self.scene.mass[index] * fraction,
+            volume: self.scene.volume[index] * fraction,
+            velocity: v,
+            flux: SYMMETRIC_PAIRS.map(|(a, b)| v[a] * v[b]),
+            order: order_dyad(p.axis),
+        }
     }
 
     /// Adds one particle frame's sums (density, momentum, gradients, flux, second moment,
@@ -303,10 +300,18 @@ impl Accumulator {
 
     /// The mass elements of `particles`, in their order.
     fn elements_of(&self, particles: &[(usize, Particle)]) -> Vec<MassElement> {
-        particles
-            .par_iter()
-            .flat_map_iter(|(index, p)| self.mass_elements(*index, p))
-            .collect()
+        let per_particle = self.elements.len();
+        let mut elements = Vec::new();
+        // By index, so that each lands in its place (a flattened parallel collect gathers
+        // pieces and copies them: a twentieth of a profile's time).
+        (0..particles.len() * per_particle)
+            .into_par_iter()
+            .map(|n| {
+                let (index, p) = &particles[n / per_particle];
+                self.mass_element(*index, p, self.elements[n % per_particle])
+            })
+            .collect_into_vec(&mut elements);
+        elements
     }
 
     /// Runs `add(kernel, sums, item)` for every width with its item of `items` (one per

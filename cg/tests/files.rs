@@ -509,6 +509,29 @@ fn a_contact_with_a_base_sphere_past_the_header_is_an_error_by_default() {
     );
 }
 
+#[test]
+fn of_a_bad_contact_and_a_later_bad_particle_the_earlier_frame_is_named() {
+    // Particles and contacts are summed in two streams at once; the error reported is
+    // still the one a frame-by-frame reading meets first, whichever stream saw its own
+    // first, and a later frame's error never hides an earlier one.
+    let dir = tempfile::tempdir().unwrap();
+    for (contact_frame, particle_frame) in [(1, 2), (2, 1)] {
+        let path = dir.path().join(format!("both-{contact_frame}-{particle_frame}.mcap"));
+        let mut frames = synthetic_frames(4, 8);
+        frames[contact_frame].contacts.as_mut().unwrap().i[0] = 999;
+        frames[particle_frame].particles.positions[3][1] = f32::NAN;
+        write_run(&path, &run_header(7, 0), &frames, true);
+        let err = profile_error(&path);
+        let step = 100 * (contact_frame.min(particle_frame) as u64);
+        assert!(err.contains(&format!("step {step}")), "{err}");
+        if contact_frame < particle_frame {
+            assert!(err.contains("names particle 999"), "{err}");
+        } else {
+            assert!(err.contains("particle 3 has a non-finite position"), "{err}");
+        }
+    }
+}
+
 /// Writes an MCAP file of (topic, log time in ns, payload) with the mcap crate alone: what
 /// another tool writes, or a file chute's writer would refuse (time going backwards).
 fn write_raw_mcap(path: &Path, encoding: &str, messages: &[(&str, u64, Vec<u8>)]) {
