@@ -62,6 +62,7 @@ impl Gpu {
             )
         })?;
         let info = adapter.get_info();
+        check_storage_buffers(&info, &adapter.limits())?;
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("chute-gpu"),
             // Timestamps only for `GpuEngine::stage_times`; requesting them changes nothing else.
@@ -87,6 +88,32 @@ impl Gpu {
     }
 }
 
+/// Storage buffers the engine binds in one compute stage (every binding of group 0 but the
+/// uniform run constants).
+fn storage_buffers_needed() -> u32 {
+    crate::layout::binding::ALL
+        .iter()
+        .filter(|b| !matches!(b.access, crate::wgsl::Access::Uniform))
+        .count() as u32
+}
+
+/// The refusal of an adapter that cannot bind the engine's storage buffers in one stage
+/// (wgpu's GL backend and WebGPU's defaults allow 8–16): named, with the way out, before
+/// any buffer is made, rather than wgpu's validation error at the first bind group.
+fn check_storage_buffers(info: &wgpu::AdapterInfo, limits: &wgpu::Limits) -> Result<(), EngineError> {
+    let needed = storage_buffers_needed();
+    let offered = limits.max_storage_buffers_per_shader_stage;
+    if offered >= needed {
+        return Ok(());
+    }
+    Err(EngineError::Device(format!(
+        "adapter {} ({:?}) offers {offered} storage buffers per compute stage; the GPU engine \
+         binds {needed}: use a Vulkan driver (on a machine without a GPU, Mesa's llvmpipe: \
+         `apt-get install libvulkan1 mesa-vulkan-drivers`) or the CPU engine",
+        info.name, info.backend
+    )))
+}
+
 impl Gpu {
     /// The first device error since the last call, as an engine error.
     pub fn take_error(&self) -> Result<(), EngineError> {
@@ -94,5 +121,41 @@ impl Gpu {
             Some(e) => Err(EngineError::Device(e)),
             None => Ok(()),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn adapter_info() -> wgpu::AdapterInfo {
+        wgpu::AdapterInfo {
+            name: "test adapter".into(),
+            ..wgpu::AdapterInfo::new(wgpu::DeviceType::Other, wgpu::Backend::Gl)
+        }
+    }
+
+    #[test]
+    fn an_adapter_with_too_few_storage_buffers_is_refused_by_name_and_limit() {
+        let limits = wgpu::Limits {
+            max_storage_buffers_per_shader_stage: 16,
+            ..wgpu::Limits::default()
+        };
+        let message = check_storage_buffers(&adapter_info(), &limits)
+            .expect_err("16 storage buffers cannot hold the engine's bindings")
+            .to_string();
+        assert!(message.contains("test adapter"), "{message}");
+        assert!(message.contains("offers 16"), "{message}");
+        assert!(message.contains(&format!("binds {}", storage_buffers_needed())), "{message}");
+    }
+
+    #[test]
+    fn an_adapter_with_enough_storage_buffers_passes() {
+        let limits = wgpu::Limits {
+            max_storage_buffers_per_shader_stage: storage_buffers_needed(),
+            ..wgpu::Limits::default()
+        };
+        assert!(check_storage_buffers(&adapter_info(), &limits).is_ok());
+        assert_eq!(storage_buffers_needed(), crate::layout::binding::COUNT - 1);
     }
 }
