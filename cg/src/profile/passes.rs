@@ -1,10 +1,9 @@
 //! The two passes over the frames: pass one sums every field but T^k_direct; pass two, given
 //! pass one's velocity, the fluctuations about it at each particle centre. The frames are
-//! read, decoded and checked on a thread of their own, one frame pair ahead. In pass one the
-//! particles and the contacts are two streams summed at once, each frame by frame, their
-//! widths in parallel (see `accumulate`): one set of sums in all, and at most four frame
-//! pairs held (one decoding, one queued, one in each stream); pass two holds at most three
-//! (one decoding, one queued, one summed).
+//! read and decoded on a thread of their own, one frame pair ahead, while the particles and
+//! contacts of the frame before are summed at once, their widths in parallel (see
+//! `accumulate`): one set of sums in all, and at
+//! most three frame pairs held (one decoding, one queued, one summed).
 
 use super::results::WidthProfile;
 use super::sources::{FramePair, FrameSource, PairStream};
@@ -15,7 +14,6 @@ use crate::field_set::{add_into, ContactSums, DirectSums, FieldSums};
 use crate::params::Grid;
 use chute_formats::{ParticleFrame, TimeWindow};
 use glam::DVec3;
-use std::sync::Arc;
 use indicatif::ProgressBar;
 
 /// The sums of pass one.
@@ -64,111 +62,49 @@ impl PassOneSums {
         }
     }
 
-    /// Sums every pair of `stream` (of the source `name`): the particles' fields (and, with
-    /// the per-frame kinetic stress, each frame's M − P⊗P/ρ) and the contacts' stress and
-    /// force density, in two streams at once (see [`sum_in_two_streams`]).
-    fn add_stream(
+    /// Adds one frame pair: its particles' fields, its contacts' stress and force density
+    /// (the two at once: while the finest width's particles are summed, the other thread
+    /// takes the contacts), and (per-frame kinetic stress) that frame's M − P⊗P/ρ.
+    fn add_pair(
         &mut self,
         acc: &Accumulator,
-        stream: PairStream<'_>,
-        name: &str,
-        (span, per_frame): ((f64, f64), bool),
-        bar: &ProgressBar,
+        pair: &FramePair,
+        source: &str,
+        span: (f64, f64),
+        per_frame: bool,
     ) -> Result<(), CgError> {
-        let PassOneSums {
-            sums,
-            contacts,
-            scratch,
-            histogram,
-            frames,
-            contact_frames,
-            outside,
-            bands,
-            centres,
-        } = self;
-        let particle_side = |pair: &FramePair| {
-            *outside += centres_outside(&pair.particles, span) as u64;
-            *centres += pair.particles.positions.len() as u64;
-            if per_frame {
-                for s in scratch.iter_mut() {
-                    s.fill(FieldSums::default());
-                }
-                acc.add_particles(&pair.particles, scratch, histogram, bands);
-                acc.add_frame_kinetic_stress(scratch, sums);
-                add_into(sums, scratch);
-            } else {
-                acc.add_particles(&pair.particles, sums, histogram, bands);
+        acc.check_frame(&pair.particles, source)?;
+        self.outside += outside(&pair.particles, span) as u64;
+        self.centres += pair.particles.positions.len() as u64;
+        let target = if per_frame {
+            for s in self.scratch.iter_mut() {
+                s.fill(FieldSums::default());
             }
-            *frames += 1;
-            bar.inc(1);
-            Ok(())
+            &mut self.scratch
+        } else {
+            &mut self.sums
         };
-        let contact_side = |pair: &FramePair| {
-            if let Some(c) = &pair.contacts {
-                acc.add_contacts(&pair.particles, c, contacts, name)?;
-                *contact_frames += 1;
-            }
-            Ok(())
-        };
-        let check = |pair: &FramePair| acc.check_frame(&pair.particles, name);
-        sum_in_two_streams(stream, check, particle_side, contact_side)
-    }
-}
-
-/// Sums the frame pairs of `stream` in two streams at once, each in frame order on a
-/// thread of its own (their widths in rayon's pool): `particles` and `contacts`, which add
-/// to sums of their own. The pairs are read, decoded and `check`ed on a third thread, one
-/// ahead, and shared by the two. Neither stream waits for the other: while one sums its
-/// finest width of a frame, the pool's other thread goes on with the other's next frame
-/// (summed frame by frame in one task they waited for each other at every frame). Each
-/// sum is added to in the same order as before, so the results are the same bit for bit.
-/// At most four pairs are held: one decoding, one queued, and one in each stream. Stops at
-/// the first error, the one of the earliest frame (reading's or the check's; then the
-/// particles'; then the contacts'), as summing the frames one after the other would.
-fn sum_in_two_streams(
-    stream: PairStream<'_>,
-    check: impl Fn(&FramePair) -> Result<(), CgError> + Send,
-    mut particles: impl FnMut(&FramePair) -> Result<(), CgError> + Send,
-    mut contacts: impl FnMut(&FramePair) -> Result<(), CgError> + Send,
-) -> Result<(), CgError> {
-    type Failure = (usize, u8, CgError);
-    std::thread::scope(|scope| {
-        let (to_particles, particle_pairs) = std::sync::mpsc::sync_channel::<Arc<FramePair>>(1);
-        let (to_contacts, contact_pairs) = std::sync::mpsc::sync_channel::<Arc<FramePair>>(1);
-        let reader = scope.spawn(move || -> Result<(), Failure> {
-            for (n, pair) in stream.enumerate() {
-                let pair = pair.and_then(|p| check(&p).map(|()| p)).map_err(|e| (n, 0, e))?;
-                let pair = Arc::new(pair);
-                // A stream stopped (an error): nothing more is wanted.
-                if to_particles.send(pair.clone()).is_err() || to_contacts.send(pair).is_err() {
-                    break;
-                }
-            }
-            Ok(())
-        });
-        let contact_side = scope.spawn(move || -> Result<(), Failure> {
-            for (n, pair) in contact_pairs.into_iter().enumerate() {
-                contacts(&pair).map_err(|e| (n, 2, e))?;
-            }
-            Ok(())
-        });
-        let particle_side = particle_pairs
-            .into_iter()
-            .enumerate()
-            .try_for_each(|(n, pair)| particles(&pair).map_err(|e| (n, 1, e)));
-        let joined = |side: std::thread::ScopedJoinHandle<'_, Result<(), Failure>>| {
-            side.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic))
-        };
-        let outcomes = [particle_side, joined(contact_side), joined(reader)];
-        match outcomes
-            .into_iter()
-            .filter_map(Result::err)
-            .min_by_key(|(n, order, _)| (*n, *order))
-        {
-            Some((_, _, error)) => Err(error),
-            None => Ok(()),
+        let (histogram, bands, contact_sums) =
+            (&mut self.histogram, &mut self.bands, &mut self.contacts);
+        let ((), contacts) = rayon::join(
+            || acc.add_particles(&pair.particles, target, histogram, bands),
+            || {
+                pair.contacts
+                    .as_ref()
+                    .map(|c| acc.add_contacts(&pair.particles, c, contact_sums, source))
+            },
+        );
+        if let Some(summed) = contacts {
+            summed?;
+            self.contact_frames += 1;
         }
-    })
+        if per_frame {
+            acc.add_frame_kinetic_stress(&self.scratch, &mut self.sums);
+            add_into(&mut self.sums, &self.scratch);
+        }
+        self.frames += 1;
+        Ok(())
+    }
 }
 
 /// Lowest and highest grid point over all widths (of the whole width set, also when some
@@ -182,7 +118,7 @@ pub(super) fn grid_span<'a>(grids: impl Iterator<Item = &'a Grid>) -> (f64, f64)
 }
 
 /// Number of particle centres of `frame` outside `span` in y.
-fn centres_outside(frame: &ParticleFrame, span: (f64, f64)) -> usize {
+fn outside(frame: &ParticleFrame, span: (f64, f64)) -> usize {
     frame
         .positions
         .iter()
@@ -204,8 +140,12 @@ pub(super) fn pass_one(
 ) -> Result<PassOneSums, CgError> {
     let mut total = PassOneSums::new(acc, per_frame, direct);
     for source in sources {
-        let stream = source.pairs(window, stride, true)?;
-        total.add_stream(acc, stream, &source.name(), (span, per_frame), bar)?;
+        let name = source.name();
+        read_ahead(source.pairs(window, stride, true)?, |pair| {
+            total.add_pair(acc, &pair, &name, span, per_frame)?;
+            bar.inc(1);
+            Ok(())
+        })?;
     }
     Ok(total)
 }
