@@ -674,6 +674,16 @@ fn group_plot(
             dashed: true,
         });
     }
+    // A figure without a point would show nothing but axes and a legend.
+    if curves.iter().all(|c| c.points.is_empty()) {
+        r.para(&format!(
+            "No figure for {}: no setting of this group has a difference to show (its \
+             branches or the reference's were not judged steady; the verdicts are in the \
+             table above).",
+            f.name
+        ));
+        return Ok(());
+    }
     let marks = others
         .iter()
         .map(|x| (cost(x), name_in_group(x.setting, g)))
