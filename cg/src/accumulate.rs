@@ -57,6 +57,13 @@ struct Particle {
     centre: DVec3,
     axis: DVec3,
     velocity: DVec3,
+    /// Its mass, volume and half core length, from the scene: read here, with the frame's
+    /// data at the same index, so that the mass elements read them in height order (read
+    /// there, through the particle's index, each missed the cache: a twentieth of a
+    /// profile's time).
+    mass: f64,
+    volume: f64,
+    half_core: f64,
 }
 
 /// One contact of a contact frame as stored, with its index in the frame.
@@ -199,17 +206,17 @@ impl Accumulator {
         Ok(())
     }
 
-    /// The particles of `frame` with a finite centre and velocity, with their indices, in
-    /// height order (see `height_order`); the others carry no usable mass or momentum.
-    fn particles_by_height(&self, frame: &ParticleFrame) -> Vec<(usize, Particle)> {
+    /// The particles of `frame` with a finite centre and velocity, in height order (see
+    /// `height_order`); the others carry no usable mass or momentum.
+    fn particles_by_height(&self, frame: &ParticleFrame) -> Vec<Particle> {
         let mut particles = Vec::new();
         // Collected by index, straight into place (a filtered parallel collect gathers
         // pieces and copies them); the rare unusable particle is dropped after.
         self.height_order(frame.positions.iter().map(|p| p[1]))
             .into_par_iter()
-            .map(|index| (index as usize, self.particle(frame, index as usize)))
+            .map(|index| self.particle(frame, index as usize))
             .collect_into_vec(&mut particles);
-        particles.retain(|(_, p)| p.centre.is_finite() && p.velocity.is_finite());
+        particles.retain(|p| p.centre.is_finite() && p.velocity.is_finite());
         particles
     }
 
@@ -219,21 +226,23 @@ impl Accumulator {
             centre: to_dvec(frame.positions[index]),
             axis: rod_axis(frame.orientations[index]),
             velocity: to_dvec(frame.velocities[index]),
+            mass: self.scene.mass[index],
+            volume: self.scene.volume[index],
+            half_core: 0.5 * self.scene.core_length[index],
         }
     }
 
     /// The mass element at `node` (in half core lengths from the centre) carrying
-    /// `fraction` of particle `index`, with what it carries.
-    fn mass_element(&self, index: usize, p: &Particle, (node, fraction): (f64, f64)) -> MassElement {
-        let half_core = 0.5 * self.scene.core_length[index];
+    /// `fraction` of particle `p`, with what it carries.
+    fn mass_element(p: &Particle, (node, fraction): (f64, f64)) -> MassElement {
         let v = p.velocity.to_array();
-        let element_y = p.centre.y + p.axis.y * half_core * node;
+        let element_y = p.centre.y + p.axis.y * p.half_core * node;
         MassElement {
             y: element_y,
             from_centre: element_y - p.centre.y,
             centre: p.centre.y,
-            mass: self.scene.mass[index] * fraction,
-            volume: self.scene.volume[index] * fraction,
+            mass: p.mass * fraction,
+            volume: p.volume * fraction,
             velocity: v,
             flux: SYMMETRIC_PAIRS.map(|(a, b)| v[a] * v[b]),
             order: order_dyad(p.axis),
@@ -256,7 +265,7 @@ impl Accumulator {
             .par_iter()
             .fold(
                 || vec![0u64; bins],
-                |mut counts, (_, p)| {
+                |mut counts, p| {
                     counts[orientation_bin(p.axis, bins)] += 1;
                     counts
                 },
@@ -299,7 +308,7 @@ impl Accumulator {
     }
 
     /// The mass elements of `particles`, in their order.
-    fn elements_of(&self, particles: &[(usize, Particle)]) -> Vec<MassElement> {
+    fn elements_of(&self, particles: &[Particle]) -> Vec<MassElement> {
         let per_particle = self.elements.len();
         let mut elements = Vec::new();
         // By index, so that each lands in its place (a flattened parallel collect gathers
@@ -307,8 +316,7 @@ impl Accumulator {
         (0..particles.len() * per_particle)
             .into_par_iter()
             .map(|n| {
-                let (index, p) = &particles[n / per_particle];
-                self.mass_element(*index, p, self.elements[n % per_particle])
+                Self::mass_element(&particles[n / per_particle], self.elements[n % per_particle])
             })
             .collect_into_vec(&mut elements);
         elements
@@ -611,7 +619,7 @@ impl Accumulator {
         let per_particle = self.elements.len();
         for chunk in particles.chunks(PARTICLE_CHUNK) {
             let elements = self.elements_of(chunk);
-            let centres: Vec<f64> = chunk.iter().map(|(_, p)| p.centre.y).collect();
+            let centres: Vec<f64> = chunk.iter().map(|p| p.centre.y).collect();
             self.for_each_width_with(target, velocity.par_iter(), |kernel, sums, field| {
                 add_direct_elements(kernel, sums, field, &centres, &elements, per_particle)
             });
