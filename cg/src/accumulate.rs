@@ -316,7 +316,10 @@ impl Accumulator {
         (0..particles.len() * per_particle)
             .into_par_iter()
             .map(|n| {
-                Self::mass_element(&particles[n / per_particle], self.elements[n % per_particle])
+                Self::mass_element(
+                    &particles[n / per_particle],
+                    self.elements[n % per_particle],
+                )
             })
             .collect_into_vec(&mut elements);
         elements

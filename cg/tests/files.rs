@@ -516,7 +516,9 @@ fn of_a_bad_contact_and_a_later_bad_particle_the_earlier_frame_is_named() {
     // first, and a later frame's error never hides an earlier one.
     let dir = tempfile::tempdir().unwrap();
     for (contact_frame, particle_frame) in [(1, 2), (2, 1)] {
-        let path = dir.path().join(format!("both-{contact_frame}-{particle_frame}.mcap"));
+        let path = dir
+            .path()
+            .join(format!("both-{contact_frame}-{particle_frame}.mcap"));
         let mut frames = synthetic_frames(4, 8);
         frames[contact_frame].contacts.as_mut().unwrap().i[0] = 999;
         frames[particle_frame].particles.positions[3][1] = f32::NAN;
@@ -527,7 +529,10 @@ fn of_a_bad_contact_and_a_later_bad_particle_the_earlier_frame_is_named() {
         if contact_frame < particle_frame {
             assert!(err.contains("names particle 999"), "{err}");
         } else {
-            assert!(err.contains("particle 3 has a non-finite position"), "{err}");
+            assert!(
+                err.contains("particle 3 has a non-finite position"),
+                "{err}"
+            );
         }
     }
 }

@@ -100,7 +100,10 @@ fn storage_buffers_needed() -> u32 {
 /// The refusal of an adapter that cannot bind the engine's storage buffers in one stage
 /// (wgpu's GL backend and WebGPU's defaults allow 8–16): named, with the way out, before
 /// any buffer is made, rather than wgpu's validation error at the first bind group.
-fn check_storage_buffers(info: &wgpu::AdapterInfo, limits: &wgpu::Limits) -> Result<(), EngineError> {
+fn check_storage_buffers(
+    info: &wgpu::AdapterInfo,
+    limits: &wgpu::Limits,
+) -> Result<(), EngineError> {
     let needed = storage_buffers_needed();
     let offered = limits.max_storage_buffers_per_shader_stage;
     if offered >= needed {
@@ -146,7 +149,10 @@ mod tests {
             .to_string();
         assert!(message.contains("test adapter"), "{message}");
         assert!(message.contains("offers 16"), "{message}");
-        assert!(message.contains(&format!("binds {}", storage_buffers_needed())), "{message}");
+        assert!(
+            message.contains(&format!("binds {}", storage_buffers_needed())),
+            "{message}"
+        );
     }
 
     #[test]
