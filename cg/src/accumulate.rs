@@ -64,6 +64,9 @@ struct Particle {
     mass: f64,
     volume: f64,
     half_core: f64,
+    /// v⊗v (symmetric) and (3u⊗u − I)/2, once per particle for all its mass elements.
+    flux: [f64; 6],
+    order: [f64; 6],
 }
 
 /// One contact of a contact frame as stored, with its index in the frame.
@@ -222,20 +225,24 @@ impl Accumulator {
 
     /// Particle `index` of `frame` in f64.
     fn particle(&self, frame: &ParticleFrame, index: usize) -> Particle {
+        let axis = rod_axis(frame.orientations[index]);
+        let velocity = to_dvec(frame.velocities[index]);
+        let v = velocity.to_array();
         Particle {
             centre: to_dvec(frame.positions[index]),
-            axis: rod_axis(frame.orientations[index]),
-            velocity: to_dvec(frame.velocities[index]),
+            axis,
+            velocity,
             mass: self.scene.mass[index],
             volume: self.scene.volume[index],
             half_core: 0.5 * self.scene.core_length[index],
+            flux: SYMMETRIC_PAIRS.map(|(a, b)| v[a] * v[b]),
+            order: order_dyad(axis),
         }
     }
 
     /// The mass element at `node` (in half core lengths from the centre) carrying
     /// `fraction` of particle `p`, with what it carries.
     fn mass_element(p: &Particle, (node, fraction): (f64, f64)) -> MassElement {
-        let v = p.velocity.to_array();
         let element_y = p.centre.y + p.axis.y * p.half_core * node;
         MassElement {
             y: element_y,
@@ -243,9 +250,9 @@ impl Accumulator {
             centre: p.centre.y,
             mass: p.mass * fraction,
             volume: p.volume * fraction,
-            velocity: v,
-            flux: SYMMETRIC_PAIRS.map(|(a, b)| v[a] * v[b]),
-            order: order_dyad(p.axis),
+            velocity: p.velocity.to_array(),
+            flux: p.flux,
+            order: p.order,
         }
     }
 

@@ -511,9 +511,9 @@ fn a_contact_with_a_base_sphere_past_the_header_is_an_error_by_default() {
 
 #[test]
 fn of_a_bad_contact_and_a_later_bad_particle_the_earlier_frame_is_named() {
-    // Particles and contacts are summed in two streams at once; the error reported is
-    // still the one a frame-by-frame reading meets first, whichever stream saw its own
-    // first, and a later frame's error never hides an earlier one.
+    // A frame's particles are checked before it is summed and its contacts while its
+    // particles are; the error reported is the one a frame-by-frame reading meets first,
+    // and a later frame's error never hides an earlier one.
     let dir = tempfile::tempdir().unwrap();
     for (contact_frame, particle_frame) in [(1, 2), (2, 1)] {
         let path = dir

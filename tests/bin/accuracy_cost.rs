@@ -76,11 +76,32 @@ fn main() -> Result<()> {
     sections::write(&mut r, &plots, mode, &clock, &studies)?;
     std::fs::write(&args.output, &r.text)
         .with_context(|| format!("write {}", args.output.display()))?;
+    remove_stale_plots(&plots, &r.text)?;
     eprintln!(
         "wrote {} in {:.0} s",
         args.output.display(),
         clock.started.elapsed().as_secs_f64()
     );
+    Ok(())
+}
+
+/// Removes the figures (PNG and SVG) of `plots` that the report `text` no longer shows: an
+/// earlier report's, of a group that has nothing to show this time.
+fn remove_stale_plots(plots: &Path, text: &str) -> Result<()> {
+    for entry in std::fs::read_dir(plots).with_context(|| format!("read {}", plots.display()))? {
+        let path = entry?.path();
+        let figure = matches!(
+            path.extension().and_then(|e| e.to_str()),
+            Some("png" | "svg")
+        );
+        let shown = path
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .is_some_and(|stem| text.contains(&format!("/{stem}.png)")));
+        if figure && !shown {
+            std::fs::remove_file(&path).with_context(|| format!("remove {}", path.display()))?;
+        }
+    }
     Ok(())
 }
 
@@ -167,4 +188,25 @@ fn announce(work: &Path, flows: &[Flow], jobs: &[Job], parallel: usize, basis: &
             .collect::<Vec<_>>()
             .join(", ")
     );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn figures_the_report_no_longer_shows_are_removed_and_others_kept() {
+        let dir = tempfile::tempdir().unwrap();
+        for name in ["shown.png", "shown.svg", "old.png", "old.svg", "notes.txt"] {
+            std::fs::write(dir.path().join(name), b"x").unwrap();
+        }
+        let text = "![shown](accuracy-cost/shown.png)\n";
+        remove_stale_plots(dir.path(), text).unwrap();
+        let mut left: Vec<String> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        left.sort();
+        assert_eq!(left, ["notes.txt", "shown.png", "shown.svg"]);
+    }
 }
