@@ -56,15 +56,17 @@ fn bulk_values(p: &Profiles) -> [f64; 3] {
     ]
 }
 
-/// The observables of the trajectory `path` over the time window `stretch`, coarse-grained
-/// with `params`, and the wall seconds of the profile run.
+/// The observables of the run whose first part is `path` (with the parts that lengthened
+/// it) over the time window `stretch`, coarse-grained with `params`, and the wall seconds
+/// of the profile run.
 pub fn values(path: &Path, params: &Params, stretch: [f64; 2]) -> Result<([f64; 3], f64)> {
     let params = Params {
         t_min: Some(stretch[0]),
         t_max: Some(stretch[1]),
         ..params.clone()
     };
-    let (p, seconds) = timed(|| Profiler::new(params).quiet(true).run(&[path]));
+    let parts = chute_sim::resume::parts_of(path);
+    let (p, seconds) = timed(|| Profiler::new(params).quiet(true).run(&parts));
     Ok((bulk_values(&p?), seconds))
 }
 

@@ -15,9 +15,9 @@ use anyhow::{anyhow, bail, Context, Result};
 use chute_formats::EndReason;
 use chute_model::scene::Scene;
 use chute_model::state::State;
-use chute_sim::config::RunConfig;
-use chute_sim::resume::final_checkpoint;
-use chute_sim::run::{make_engine, run as run_sim, RunOptions};
+use chute_sim::config::{RunConfig, RunLength};
+use chute_sim::resume::{final_checkpoint, parts_of, prepare};
+use chute_sim::run::{make_engine, run as run_sim, RunOptions, RunSummary};
 use chute_sim::setup::{base_spheres, build_scene, default_cache_dir, scene_from};
 use serde::{Deserialize, Serialize};
 use toml::{Table, Value};
@@ -127,6 +127,11 @@ pub struct Flow {
     pub spin_up: f64,
     /// Simulated time of each branch.
     pub branch: f64,
+    /// Checkpoint interval of the branches: the length they were first run with (70 time
+    /// units), so that a branch lengthened since is, bit for bit, the longer branch run
+    /// from its start (a run reloads its engine from each checkpoint it writes, which
+    /// moves its last bits: both must write theirs at the same steps).
+    pub branch_checkpoint: f64,
     /// Simulated time of each cadence run.
     pub cadence_run: f64,
     /// Expected wall seconds per time unit of the reference on one core, before measuring.
@@ -179,7 +184,7 @@ pub fn flows(mode: Mode) -> Result<Vec<Flow>> {
         }
     }
     let spin_up = mode.pick(3.0, 20.0);
-    let branch = mode.pick(3.0, 70.0);
+    let (branch, branch_checkpoint) = (mode.pick(3.0, 140.0), mode.pick(3.0, 70.0));
     let cadence_run = mode.pick(0.5, 4.0);
     let flow = |name, label, source, scene, seconds, float32| Flow {
         name,
@@ -188,6 +193,7 @@ pub fn flows(mode: Mode) -> Result<Vec<Flow>> {
         scene,
         spin_up,
         branch,
+        branch_checkpoint,
         cadence_run,
         expected_seconds_per_time: mode.pick(0.45, 1.0) * seconds,
         float32,
@@ -296,6 +302,10 @@ pub enum Job {
 /// What a job cost, written beside its trajectory when it completed.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct JobCost {
+    /// Part files of the run this covers (`NAME.mcap`, `NAME.part1.mcap`, …): more than one
+    /// when a completed run was lengthened later by continuing it from its last checkpoint.
+    #[serde(default = "one_part")]
+    pub parts: u32,
     /// Simulated time of the run.
     pub time: f64,
     /// Wall seconds of the run.
@@ -309,10 +319,27 @@ pub struct JobCost {
     pub load: [f64; 2],
 }
 
+fn one_part() -> u32 {
+    1
+}
+
 impl JobCost {
     /// Wall seconds per simulated time unit.
     pub fn wall_per_time(&self) -> f64 {
         self.wall_seconds / self.time
+    }
+
+    /// The cost of this run continued by `next`, the run of its new part: times, seconds
+    /// and bytes add up, the load is this one's at the start and `next`'s at the end.
+    fn followed_by(&self, next: &JobCost) -> JobCost {
+        JobCost {
+            parts: self.parts + next.parts,
+            time: self.time + next.time,
+            wall_seconds: self.wall_seconds + next.wall_seconds,
+            cpu_seconds: self.cpu_seconds + next.cpu_seconds,
+            file_bytes: self.file_bytes + next.file_bytes,
+            load: [self.load[0], next.load[1]],
+        }
     }
 }
 
@@ -381,10 +408,30 @@ impl Job {
         work.join(format!("{}.json", self.id(flows)))
     }
 
-    /// Its cost, when it has completed.
+    /// Its trajectory's part files, in order: the first alone unless it was lengthened.
+    pub fn parts(&self, work: &Path, flows: &[Flow]) -> Vec<PathBuf> {
+        parts_of(&self.trajectory(work, flows))
+    }
+
+    /// Its cost, when it has completed to its full length (a run ends on a whole step, up
+    /// to half a step from its length; 0.1 % is far more than that and far less than any
+    /// lengthening).
     pub fn cost(&self, work: &Path, flows: &[Flow]) -> Option<JobCost> {
+        self.recorded_cost(work, flows)
+            .filter(|c| c.time >= self.time(flows) * (1.0 - 1e-3))
+    }
+
+    /// The cost file's record of the run completed so far, of whatever length: shorter
+    /// than the job's when the study's runs were lengthened since.
+    fn recorded_cost(&self, work: &Path, flows: &[Flow]) -> Option<JobCost> {
         let text = std::fs::read_to_string(self.cost_file(work, flows)).ok()?;
         serde_json::from_str(&text).ok()
+    }
+
+    /// Simulated time still to run: all of it, or what a lengthened run lacks.
+    pub fn time_left(&self, work: &Path, flows: &[Flow]) -> f64 {
+        let done = self.recorded_cost(work, flows).map_or(0.0, |c| c.time);
+        (self.time(flows) - done).max(0.0)
     }
 
     /// Simulated time of the run.
@@ -397,18 +444,19 @@ impl Job {
         }
     }
 
-    /// Expected wall seconds on one core, with the reference's cost per time unit
-    /// `per_time` of its flow.
-    pub fn expected_seconds(&self, flows: &[Flow], per_time: f64) -> f64 {
+    /// Expected wall seconds on one core of what is left to run (see [`Job::time_left`]),
+    /// with the reference's cost per time unit `per_time` of its flow.
+    pub fn expected_seconds(&self, work: &Path, flows: &[Flow], per_time: f64) -> f64 {
         let factor = match self {
             Job::Branch { setting, .. } => setting.expected_cost(),
             _ => 1.0,
         };
-        self.time(flows) * per_time * factor
+        self.time_left(work, flows) * per_time * factor
     }
 
     /// The scene text of the job's run: its flow with the job's seed, setting, length and
-    /// output (a checkpoint at the end only: the state the branches start from).
+    /// output (a checkpoint at the end, the state the branches start from, and a branch's
+    /// every [`Flow::branch_checkpoint`]).
     pub fn scene_text(&self, flows: &[Flow]) -> Result<String> {
         let f = &flows[self.flow()];
         let mut scene = f.scene.clone();
@@ -419,6 +467,10 @@ impl Job {
         };
         setting.edit(&mut scene)?;
         let time = self.time(flows);
+        let checkpoint = match self {
+            Job::Branch { .. } => f.branch_checkpoint,
+            _ => time,
+        };
         set(&mut scene, "", "seed", Value::from(seed as i64));
         let run = scene
             .get_mut("run")
@@ -431,7 +483,7 @@ impl Job {
             ("particle_interval", frames),
             ("contact_interval", frames),
             ("energy_interval", ENERGY_INTERVAL),
-            ("checkpoint_interval", time),
+            ("checkpoint_interval", checkpoint),
         ] {
             set(&mut scene, "output", key, Value::from(value));
         }
@@ -468,17 +520,21 @@ impl Job {
         Ok(scene_from(&cfg, base, state)?)
     }
 
-    /// Runs the job (in this process) and writes its cost file once it has completed.
+    /// Runs the job (in this process) and writes its cost file once it has completed. A
+    /// run that completed shorter (the study's runs were lengthened since) is continued
+    /// from its last checkpoint into a new part, which makes it the longer run bit for bit;
+    /// parts that a killed continuation left unfinished are removed first.
     pub fn run(&self, work: &Path, flows: &[Flow]) -> Result<JobCost> {
-        let cfg = self.config(flows)?;
-        let scene = self.start(work, flows)?;
-        let path = self.trajectory(work, flows);
-        std::fs::create_dir_all(path.parent().expect("a job's folder"))?;
-        let mut engine = make_engine(cfg.backend, &scene)?;
-        let mut opts = RunOptions::new(&path, cfg.text.clone());
-        opts.warnings = false;
+        let earlier = self.recorded_cost(work, flows);
+        let kept = earlier.as_ref().map_or(0, |c| c.parts) as usize;
+        for stale in self.parts(work, flows).iter().skip(kept.max(1)) {
+            std::fs::remove_file(stale).with_context(|| format!("remove {}", stale.display()))?;
+        }
         let (load, cpu) = (load_average(), cpu_seconds());
-        let summary = run_sim(&cfg, &scene, engine.as_mut(), &opts)?;
+        let (summary, path) = match &earlier {
+            Some(_) => self.continue_run(work, flows)?,
+            None => self.run_from_start(work, flows)?,
+        };
         if summary.reason != EndReason::Completed {
             bail!(
                 "{}: ended {:?}: {:?}",
@@ -487,18 +543,48 @@ impl Job {
                 summary.error
             );
         }
-        let cost = JobCost {
-            time: summary.time,
+        let this = JobCost {
+            parts: 1,
+            time: summary.time - earlier.as_ref().map_or(0.0, |c| c.time),
             wall_seconds: summary.wall_seconds,
             cpu_seconds: cpu_seconds() - cpu,
             file_bytes: summary.file_bytes,
             load: [load, load_average()],
         };
+        let cost = earlier.map_or(this.clone(), |e| e.followed_by(&this));
         let file = self.cost_file(work, flows);
         let partial = file.with_extension("json.partial");
         std::fs::write(&partial, serde_json::to_string_pretty(&cost)?)?;
         std::fs::rename(&partial, &file)?;
         Ok(cost)
+    }
+
+    /// The job's run from its start into its first part file.
+    fn run_from_start(&self, work: &Path, flows: &[Flow]) -> Result<(RunSummary, PathBuf)> {
+        let cfg = self.config(flows)?;
+        let scene = self.start(work, flows)?;
+        let path = self.trajectory(work, flows);
+        std::fs::create_dir_all(path.parent().expect("a job's folder"))?;
+        let mut engine = make_engine(cfg.backend, &scene)?;
+        let mut opts = RunOptions::new(&path, cfg.text.clone());
+        opts.warnings = false;
+        Ok((run_sim(&cfg, &scene, engine.as_mut(), &opts)?, path))
+    }
+
+    /// The job's completed shorter run continued to the job's length, into its next part.
+    fn continue_run(&self, work: &Path, flows: &[Flow]) -> Result<(RunSummary, PathBuf)> {
+        let latest = self
+            .parts(work, flows)
+            .pop()
+            .expect("a completed run has a first part");
+        let length = Some(RunLength::Duration(self.time(flows)));
+        let point = prepare(&latest, None, length, default_cache_dir().as_deref())?;
+        let mut engine = make_engine(point.backend, &point.scene)?;
+        let mut opts = point.run_options();
+        opts.warnings = false;
+        opts.replace = false;
+        let summary = run_sim(&point.config, &point.scene, engine.as_mut(), &opts)?;
+        Ok((summary, point.output))
     }
 }
 
@@ -567,6 +653,81 @@ mod tests {
             );
             assert!((a / b - 1.0).abs() < 0.01, "{}: {a} against {b}", f.name);
         }
+    }
+
+    /// A branch that completed and is lengthened later (a study rerun with longer
+    /// branches) is continued from its last checkpoint into a part file, and the two parts
+    /// are the longer branch run from the start, bit for bit: the same final state and the
+    /// same energy series. The part a killed continuation left behind is removed first.
+    #[test]
+    fn a_branch_lengthened_later_is_the_longer_branch_bit_for_bit() {
+        let mut flows = flows(Mode { quick: true }).unwrap();
+        flows.truncate(1);
+        flows[0].spin_up = 0.2;
+        flows[0].branch = 0.2;
+        flows[0].branch_checkpoint = 0.2;
+        let dir = tempfile::tempdir().unwrap();
+        let (lengthened, fresh) = (dir.path().join("a"), dir.path().join("b"));
+        let branch = Job::Branch {
+            flow: 0,
+            setting: Setting::Reference,
+            seed: 1,
+        };
+        Job::SpinUp { flow: 0, seed: 1 }
+            .run(&lengthened, &flows)
+            .unwrap();
+        let spin_up = format!("{}.mcap", Job::SpinUp { flow: 0, seed: 1 }.id(&flows));
+        std::fs::create_dir_all(fresh.join(&spin_up).parent().unwrap()).unwrap();
+        std::fs::copy(lengthened.join(&spin_up), fresh.join(&spin_up)).unwrap();
+        branch.run(&lengthened, &flows).unwrap();
+        flows[0].branch = 0.4;
+        assert!(
+            branch.cost(&lengthened, &flows).is_none(),
+            "a shorter run is not done"
+        );
+        let stale = branch
+            .trajectory(&lengthened, &flows)
+            .with_extension("part1.mcap");
+        std::fs::write(&stale, b"what a killed continuation left").unwrap();
+        let cost = branch.run(&lengthened, &flows).unwrap();
+        assert_eq!(cost.parts, 2);
+        assert!(
+            (cost.time - 0.4).abs() < 1e-4,
+            "{}: not 0.4 to a step",
+            cost.time
+        );
+        assert!(branch.cost(&lengthened, &flows).is_some());
+        branch.run(&fresh, &flows).unwrap();
+        // The last particle frame of each (t = 0.25, in the lengthened run's second part).
+        // Debug prints each f64 exactly (shortest round trip): equal text, equal bits.
+        let last_frame = |work: &Path| {
+            let last = branch.parts(work, &flows).pop().unwrap();
+            let reader = chute_formats::TrajectoryReader::open(&last).unwrap();
+            let frames = reader
+                .particle_frames(chute_formats::TimeWindow::ALL, 1)
+                .unwrap();
+            format!("{:?}", frames.last().unwrap().unwrap())
+        };
+        assert_eq!(
+            last_frame(&lengthened),
+            last_frame(&fresh),
+            "the lengthened branch's last frame differs from the fresh one's"
+        );
+        // The energy series the plateau test reads: the samples on the energy cadence and
+        // the run's last (the first part's own last sample, at its end, is neither).
+        let cadence = branch.config(&flows).unwrap().cadence.energy;
+        let energy = |work: &Path| {
+            let last = branch.parts(work, &flows).pop().unwrap();
+            let reader = chute_formats::TrajectoryReader::open(&last).unwrap();
+            let mut e = chute_sim::resume::energy_through(&last, &reader).unwrap();
+            let end = e.last().unwrap().step;
+            e.retain(|s| s.step % cadence == 0 || s.step == end);
+            e
+        };
+        assert_eq!(
+            format!("{:?}", energy(&lengthened)),
+            format!("{:?}", energy(&fresh))
+        );
     }
 
     #[test]

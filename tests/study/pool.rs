@@ -35,7 +35,7 @@ pub fn remaining_seconds(work: &Path, flows: &[Flow], jobs: &[Job], parallel: us
     let per_time = seconds_per_time(work, flows);
     jobs.iter()
         .filter(|j| j.cost(work, flows).is_none())
-        .map(|j| j.expected_seconds(flows, per_time[j.flow()]))
+        .map(|j| j.expected_seconds(work, flows, per_time[j.flow()]))
         .sum::<f64>()
         .max(0.0)
         / parallel.max(1) as f64
@@ -54,7 +54,7 @@ pub fn run_jobs(
     // Longest first (popped from the end), so that the last jobs running side by side are
     // short ones and no core idles long at the end.
     let per_time = seconds_per_time(work, flows);
-    let expected = |j: &Job| j.expected_seconds(flows, per_time[j.flow()]);
+    let expected = |j: &Job| j.expected_seconds(work, flows, per_time[j.flow()]);
     let mut waiting: Vec<&Job> = jobs
         .iter()
         .filter(|j| j.cost(work, flows).is_none())
@@ -92,7 +92,7 @@ fn spawn(mode: Mode, work: &Path, id: &str) -> Result<Child> {
     let log = work.join(format!("{id}.log"));
     std::fs::create_dir_all(log.parent().expect("a job's folder"))?;
     let out = std::fs::File::create(&log).with_context(|| format!("{}", log.display()))?;
-    let mut command = Command::new(std::env::current_exe()?);
+    let mut command = Command::new(this_program()?);
     if mode.quick {
         command.arg("--quick");
     }
@@ -107,4 +107,68 @@ fn spawn(mode: Mode, work: &Path, id: &str) -> Result<Child> {
         .stdout(out.try_clone()?)
         .stderr(out)
         .spawn()?)
+}
+
+/// The program this process runs, to start its children with. On Linux `/proc/self/exe`,
+/// which a child started through it resolves to the same file even when a rebuild has
+/// replaced it since (its name then reads `… (deleted)`, and a study started before a
+/// `cargo build` would fail at its next job); elsewhere the program's path.
+fn this_program() -> Result<std::path::PathBuf> {
+    let proc_self = Path::new("/proc/self/exe");
+    if proc_self.exists() {
+        return Ok(proc_self.to_path_buf());
+    }
+    Ok(std::env::current_exe()?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Set in the environment of the copy that [`a_child_starts_even_after_a_rebuild_replaced_the_program`]
+    /// runs: the copy's probe then removes its own file before starting a child.
+    const PROBE: &str = "CHUTE_POOL_PROBE";
+
+    /// A study's program replaced while the study runs (a `cargo build` meanwhile) still
+    /// starts its next child: a copy of this test program removes its own file and then
+    /// starts itself through [`this_program`].
+    #[test]
+    fn a_child_starts_even_after_a_rebuild_replaced_the_program() {
+        let dir = tempfile::tempdir().unwrap();
+        let copy = dir.path().join("study-program");
+        std::fs::copy(std::env::current_exe().unwrap(), &copy).unwrap();
+        let out = Command::new(&copy)
+            .args([
+                "--exact",
+                "study::pool::tests::probe",
+                "--ignored",
+                "--nocapture",
+            ])
+            .env(PROBE, "1")
+            .output()
+            .unwrap();
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            out.status.success() && text.contains("child started"),
+            "{text}"
+        );
+        assert!(!copy.exists(), "the probe did not remove its program");
+    }
+
+    /// The probe of the test above (it does nothing unless run by it).
+    #[test]
+    #[ignore = "run by a_child_starts_even_after_a_rebuild_replaced_the_program"]
+    fn probe() {
+        if std::env::var_os(PROBE).is_none() {
+            return;
+        }
+        std::fs::remove_file(std::env::current_exe().unwrap()).unwrap();
+        let status = Command::new(this_program().unwrap())
+            .arg("--list")
+            .stdout(Stdio::null())
+            .status()
+            .unwrap();
+        assert!(status.success());
+        println!("child started");
+    }
 }

@@ -452,7 +452,9 @@ fn flows_section(r: &mut Report, s: &Studies) {
          (Δt = t_c/50, the paper's k_n = 2×10⁵ m g/l, skin 0.1 l, the f64 CPU engine), for {} \
          time units from Bagnold's start; every setting then branches from the same {} \
          plateau states for {} time units (the reference too, so its branches are measured as \
-         every other's). A setting's three branches are judged together by the plateau test \
+         every other's; a branch run shorter before, in a study whose branches were \
+         lengthened since, is continued from its checkpoint, which makes it bit for bit the \
+         longer branch, checkpoints every {} time units being part of both). A setting's three branches are judged together by the plateau test \
          over replicas (`chute_regime::replicas::judge_replicas`, as `chute-sim judge A B C`; \
          docs/model.md §7), with windows of {} time units and a drift tolerance of {} per \
          window: the transient of their mean series is cut, each branch is judged over the \
@@ -483,6 +485,7 @@ fn flows_section(r: &mut Report, s: &Studies) {
         f0.spin_up,
         SEEDS.len(),
         f0.branch,
+        f0.branch_checkpoint,
         sig(f0
             .scene
             .get("run")
