@@ -130,11 +130,16 @@ fn run(mode: Mode, work: &Path, flows: Vec<Flow>, parallel: usize) -> Result<Stu
     eprintln!("judging the replicas and coarse-graining");
     let results: Vec<Vec<SettingResult>> = (0..flows.len())
         .map(|flow| {
-            flows[flow]
+            let mut results: Vec<SettingResult> = flows[flow]
                 .settings()
                 .into_iter()
                 .map(|s| measure::measure(work, &flows, flow, s))
-                .collect()
+                .collect();
+            let floor = measure::chaos_floor(&results);
+            for r in &mut results {
+                r.floor = floor;
+            }
+            results
         })
         .collect();
     let cg = (0..flows.len())

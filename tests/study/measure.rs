@@ -35,17 +35,24 @@ pub struct Observed {
 pub struct Difference {
     /// (X − X_ref) / |X_ref|.
     pub relative: f64,
-    /// Its standard error relative to |X_ref|: the two pooled errors combined (the
+    /// Its standard error relative to |X_ref|: the chaos floor for the reference, and the
+    /// larger of the floor and the setting's own error for the setting, combined (the
     /// branches start from the same states, so this slightly overstates it).
     pub relative_error: f64,
 }
 
 impl Difference {
-    /// The difference of `x` to `reference`.
-    pub fn of(x: Estimate, reference: Estimate) -> Difference {
+    /// The difference of `x` to `reference`, whose error is the chaos floor `floor` (the
+    /// error of a mean of three seeds, see [`chaos_floor`]).
+    pub fn of(x: Estimate, reference: Estimate, floor: f64) -> Difference {
+        Difference::new(x.value, reference.value, x.error.max(floor).hypot(floor))
+    }
+
+    /// The difference of `value` to `reference`, of standard error `error`.
+    pub fn new(value: f64, reference: f64, error: f64) -> Difference {
         Difference {
-            relative: (x.value - reference.value) / reference.value.abs(),
-            relative_error: x.error.hypot(reference.error) / reference.value.abs(),
+            relative: (value - reference) / reference.abs(),
+            relative_error: error / reference.abs(),
         }
     }
 
@@ -85,6 +92,22 @@ pub struct SettingResult {
     pub observed: Observed,
     /// Cost (`None` while a branch is missing).
     pub cost: Option<Cost>,
+    /// The chaos floor of its flow per observable (see [`chaos_floor`]); set once every
+    /// setting of the flow is measured.
+    pub floor: ChaosFloor,
+}
+
+/// The chaos floor of a flow: per observable, the standard error of a mean of three seeds
+/// that chaos alone leaves, pooled over the reference and its twins (see [`chaos_floor`]),
+/// with the degrees of freedom it was pooled from.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ChaosFloor {
+    /// The error, per observable of [`NAMES`] (`None` where no twin was measured).
+    pub errors: [Option<f64>; 4],
+    /// The most sets of three seeds pooled for one observable.
+    pub sets: usize,
+    /// Degrees of freedom of each pooled variance: two per set of three seeds.
+    pub degrees: [usize; 4],
 }
 
 impl SettingResult {
@@ -96,12 +119,13 @@ impl SettingResult {
         }
     }
 
-    /// Each observable's difference to `reference`'s.
+    /// Each observable's difference to `reference`'s, against the flow's chaos floor.
     pub fn differences(&self, reference: &SettingResult) -> [Option<Difference>; 4] {
         std::array::from_fn(|k| {
             Some(Difference::of(
                 self.observed.values[k]?,
                 reference.observed.values[k]?,
+                reference.floor.errors[k]?,
             ))
         })
     }
@@ -144,7 +168,38 @@ pub fn measure(work: &Path, flows: &[Flow], flow: usize, setting: Setting) -> Se
         replay,
         observed,
         cost: cost(work, flows, flow, setting),
+        floor: ChaosFloor::default(),
     }
+}
+
+/// Whether a setting changes nothing of the physics: the reference and the neighbour
+/// skins (a longer or shorter list finds the same contacts, as the skin check counts: no
+/// contact missed, none spurious). Their branches differ only in the order their sums
+/// run in, a difference chaos amplifies to independence within a few time units, so each
+/// is three more seeds of the reference's flow.
+pub fn is_twin(setting: Setting) -> bool {
+    matches!(setting, Setting::Reference | Setting::Skin(_))
+}
+
+/// The chaos floor of a flow from its measured settings `results`: per observable, the
+/// root mean square of the pooled errors (each a mean of three seeds) of the reference and
+/// its twins ([`is_twin`]) that were measured. Three seeds alone give a variance of two
+/// degrees of freedom, whose square root is off by more than a factor of two in one set of
+/// seven; four sets pooled give eight.
+pub fn chaos_floor(results: &[SettingResult]) -> ChaosFloor {
+    let twins: Vec<&SettingResult> = results.iter().filter(|r| is_twin(r.setting)).collect();
+    let mut floor = ChaosFloor::default();
+    for k in 0..NAMES.len() {
+        let errors: Vec<f64> = twins
+            .iter()
+            .filter_map(|r| r.observed.values[k].map(|e| e.error))
+            .collect();
+        floor.sets = floor.sets.max(errors.len());
+        floor.degrees[k] = 2 * errors.len();
+        floor.errors[k] = (!errors.is_empty())
+            .then(|| (errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64).sqrt());
+    }
+    floor
 }
 
 /// The particle diameter d = 2r of a flow, as chute-sim's one parse of its scene gives it.
@@ -249,14 +304,47 @@ mod tests {
     }
 
     #[test]
-    fn a_difference_is_measured_in_the_combined_errors() {
-        // 0.70 ± 0.03 against 0.66 ± 0.04: Δ = 0.04 = 0.8 of √(0.03² + 0.04²) = 0.05.
-        let d = Difference::of(e(0.70, 0.03), e(0.66, 0.04));
+    fn a_difference_is_measured_in_the_floor_and_the_larger_own_error() {
+        // 0.70 ± 0.03 against 0.66 with a floor of 0.04: Δ = 0.04 = 0.8 of √(0.04² + 0.04²)
+        // (the setting's own error is below the floor, so the floor stands for it too).
+        let d = Difference::of(e(0.70, 0.03), e(0.66, 0.001), 0.04);
         assert!((d.relative - 0.04 / 0.66).abs() < 1e-12);
-        assert!((d.sigmas() - 0.8).abs() < 1e-12);
+        assert!((d.sigmas() - 0.04 / 0.04f64.hypot(0.04)).abs() < 1e-12);
         assert!(d.within_floor());
-        // 2.5 σ below: outside.
-        let d = Difference::of(e(0.535, 0.03), e(0.66, 0.04));
+        // A setting with an error of its own larger than the floor is measured in it, and
+        // the reference's own error counts for nothing: Δ = 0.03 is 0.6σ of √(0.04² + 0.03²)
+        // = 0.05 with its own 0.04 and the floor's 0.03.
+        let d = Difference::of(e(0.69, 0.04), e(0.66, 0.5), 0.03);
+        assert!((d.sigmas() - 0.6).abs() < 1e-9);
+        // 2.5 σ of √(0.04² + 0.03²) = 0.05 below: outside.
+        let d = Difference::of(e(0.535, 0.04), e(0.66, 0.0), 0.03);
         assert!((d.sigmas() + 2.5).abs() < 1e-9 && !d.within_floor());
+    }
+
+    /// The floor is the root mean square of the twins' errors (the reference and the
+    /// skins), and a setting that changes the physics is left out of it.
+    #[test]
+    fn the_chaos_floor_pools_the_reference_and_its_twins_only() {
+        let result = |setting, errors: [f64; 4]| SettingResult {
+            setting,
+            replay: Err(String::new()),
+            observed: Observed {
+                values: errors.map(|err| Some(e(1.0, err))),
+            },
+            cost: None,
+            floor: ChaosFloor::default(),
+        };
+        let results = [
+            result(Setting::Reference, [0.01, 0.02, 0.03, 0.04]),
+            result(Setting::Skin(0.2), [0.07, 0.02, 0.03, 0.04]),
+            result(Setting::Stiffness(0.01), [9.0, 9.0, 9.0, 9.0]),
+        ];
+        let floor = chaos_floor(&results);
+        assert_eq!((floor.sets, floor.degrees), (2, [4; 4]));
+        assert!(
+            (floor.errors[0].unwrap() - 0.05).abs() < 1e-12,
+            "√((0.01² + 0.07²)/2) = 0.05"
+        );
+        assert!((floor.errors[3].unwrap() - 0.04).abs() < 1e-12);
     }
 }

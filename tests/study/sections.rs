@@ -302,7 +302,8 @@ fn recommendations(r: &mut Report, s: &Studies) {
         "For each setting a user would trade for speed, on each plateau flow: the cheapest \
          value studied whose every observable (⟨v_x⟩, bulk φ, μ_eff, T^k_xx, and the regime \
          verdict) stays within the chaos floor of the reference (within {FLOOR_SIGMAS} \
-         standard errors of the difference, the errors being the spread of three seeds), its \
+         standard errors of the difference, the errors being the spread of three seeds pooled \
+         over the reference and its skin twins, see the plateau flows), its \
          cost, and what the next cheaper value costs in error (its largest difference, in per \
          cent and in standard errors). Differences within the floor are not shown to be zero: \
          they are smaller than chaos lets three seeds of this length resolve (the floor of \
@@ -433,13 +434,8 @@ fn closed_form_recommendation(r: &mut Report, c: &timestep::TimeStepStudy) {
 /// reference's chaos floor alone.
 fn cg_differences(row: &CgRow, reference: &CgRow) -> [Difference; 3] {
     std::array::from_fn(|k| {
-        Difference::of(
-            Estimate {
-                value: row.observed[k].value,
-                error: 0.0,
-            },
-            reference.observed[k],
-        )
+        let r = reference.observed[k];
+        Difference::new(row.observed[k].value, r.value, r.error)
     })
 }
 
@@ -545,12 +541,48 @@ fn flows_section(r: &mut Report, s: &Studies) {
         ],
         &rows,
     );
+    floor_table(r, s);
+}
+
+/// The chaos floor of each flow and observable, with what it was pooled from.
+fn floor_table(r: &mut Report, s: &Studies) {
     r.para(
-        "The ± of the reference is its chaos floor: what three seeds of this length cannot \
-         resolve. Every setting's difference below is given relative to the reference's \
-         value and in standard errors of the difference (the two pooled errors combined; the \
-         branches start from the same states, so this slightly overstates it).",
+        "The chaos floor: the error of a mean of three seeds that chaos alone leaves, what \
+         three seeds of this length cannot resolve. The ± of the reference above is its own \
+         three seeds' scatter over √3 (or their own errors, when larger), a variance of two \
+         degrees of freedom, off by more than a factor of two in one set of seven. The \
+         neighbour skins change no contact (section \"Neighbour skin\": none missed, none \
+         spurious), so their branches are the reference's flow again with its sums in \
+         another order, which chaos makes independent within a few time units: the floor is \
+         the root mean square of the errors of the reference and of every skin judged steady, \
+         two degrees of freedom each. Every setting's difference below is given relative to \
+         the reference's value and in standard errors of the difference: the floor for the \
+         reference and the larger of the floor and the setting's own error for the setting, \
+         combined (the branches start from the same states, so this slightly overstates it).",
     );
+    let mut rows = Vec::new();
+    for (f, results) in s.flows.iter().zip(&s.results) {
+        let reference = &results[0];
+        let floor = &reference.floor;
+        let mut row = vec![f.name.to_string(), floor.sets.to_string()];
+        for k in 0..measure::NAMES.len() {
+            let value = reference.observed.values[k].map(|v| v.value.abs());
+            row.push(match (floor.errors[k], value) {
+                (Some(e), Some(v)) => format!(
+                    "{} ({} %, {} dof)",
+                    sig(e),
+                    sig(100.0 * e / v),
+                    floor.degrees[k]
+                ),
+                (Some(e), None) => format!("{} ({} dof)", sig(e), floor.degrees[k]),
+                _ => "—".into(),
+            });
+        }
+        rows.push(row);
+    }
+    let mut header = vec!["flow", "sets pooled"];
+    header.extend(measure::NAMES);
+    r.table(&header, &rows);
 }
 
 /// One group of simulation settings: its table per flow and its picture per flow.
