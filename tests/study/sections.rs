@@ -249,8 +249,20 @@ fn machine() -> String {
 /// When, where, with which commit and at what load the report was made.
 fn provenance(r: &mut Report, mode: Mode, clock: &Clock, s: &Studies) {
     let commit = output_of("git", &["rev-parse", "--short", "HEAD"]).unwrap_or("unknown".into());
-    let dirty = output_of("git", &["status", "--porcelain", "--untracked-files=no"])
-        .is_some_and(|t| !t.is_empty());
+    // The report's own outputs, written again by every start, do not count as changes.
+    let dirty = output_of(
+        "git",
+        &[
+            "status",
+            "--porcelain",
+            "--untracked-files=no",
+            "--",
+            ".",
+            ":(exclude)docs/accuracy-cost.md",
+            ":(exclude)docs/accuracy-cost/",
+        ],
+    )
+    .is_some_and(|t| !t.is_empty());
     let jobs: Vec<Job> = Job::all(&s.flows);
     let costs: Vec<_> = jobs
         .iter()
