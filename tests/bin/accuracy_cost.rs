@@ -126,22 +126,16 @@ fn run(mode: Mode, work: &Path, flows: Vec<Flow>, parallel: usize) -> Result<Stu
         "from the measured spin-ups",
     );
     eprintln!("branching every setting from the plateau states");
-    let failed = pool::run_jobs(mode, work, &flows, &branches, parallel)?;
+    let mut failed = pool::run_jobs(mode, work, &flows, &branches, parallel)?;
     eprintln!("judging the replicas and coarse-graining");
-    let results: Vec<Vec<SettingResult>> = (0..flows.len())
-        .map(|flow| {
-            let mut results: Vec<SettingResult> = flows[flow]
-                .settings()
-                .into_iter()
-                .map(|s| measure::measure(work, &flows, flow, s))
-                .collect();
-            let floor = measure::chaos_floor(&results);
-            for r in &mut results {
-                r.floor = floor;
-            }
-            results
-        })
-        .collect();
+    let mut results = measure_all(work, &flows);
+    // Settings whose replicas are still relaxing or undetermined are run longer, a
+    // checkpoint interval at a time, up to the flow's longest branches.
+    while lengthen_undecided(work, &flows, &results)? {
+        announce(work, &flows, &branches, parallel, "lengthening");
+        failed = pool::run_jobs(mode, work, &flows, &branches, parallel)?;
+        results = measure_all(work, &flows);
+    }
     let cg = (0..flows.len())
         .map(|flow| sections::cg_groups(work, &flows, flow, &results[flow][0]))
         .collect::<Result<Vec<_>>>()?;
@@ -171,6 +165,46 @@ fn run(mode: Mode, work: &Path, flows: Vec<Flow>, parallel: usize) -> Result<Stu
         failed,
         work: work.to_path_buf(),
     })
+}
+
+/// Judges and measures every setting of every flow, each flow's chaos floor set.
+fn measure_all(work: &Path, flows: &[Flow]) -> Vec<Vec<SettingResult>> {
+    (0..flows.len())
+        .map(|flow| {
+            let mut results: Vec<SettingResult> = flows[flow]
+                .settings()
+                .into_iter()
+                .map(|s| measure::measure(work, flows, flow, s))
+                .collect();
+            let floor = measure::chaos_floor(&results);
+            for r in &mut results {
+                r.floor = floor;
+            }
+            results
+        })
+        .collect()
+}
+
+/// Lengthens the branches of every setting whose replicas are relaxing or undetermined
+/// (see [`study::plateau::lengthen`]), saying which; whether any was.
+fn lengthen_undecided(work: &Path, flows: &[Flow], results: &[Vec<SettingResult>]) -> Result<bool> {
+    let mut any = false;
+    for (flow, settings) in results.iter().enumerate() {
+        for r in settings.iter().filter(|r| r.undecided()) {
+            if study::plateau::lengthen(work, flows, flow, r.setting)? {
+                let length = study::plateau::branch_length(work, flows, flow, r.setting);
+                eprintln!(
+                    "  {}/{}: {} after {} time units: lengthened to {length}",
+                    flows[flow].name,
+                    r.setting.key(),
+                    r.verdict(),
+                    length - flows[flow].branch_checkpoint
+                );
+                any = true;
+            }
+        }
+    }
+    Ok(any)
 }
 
 /// Prints how long the jobs of `jobs` not yet completed will take, `parallel` at a time.

@@ -5,13 +5,14 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Result;
+use chute_formats::Regime;
 use chute_regime::replicas::pooled;
 use chute_regime::stats::Estimate;
 use chute_sim::judge::{replay_replicas, Overrides, ReplicaReplay};
 use chute_sim::regime::regime_name;
 
 use crate::study::cg;
-use crate::study::plateau::{Flow, Job, Setting, SEEDS};
+use crate::study::plateau::{branch_length, Flow, Job, Setting, SEEDS};
 
 /// The observables of a plateau flow, in the order of [`Observed::values`].
 pub const NAMES: [&str; 4] = ["⟨v_x⟩", "bulk φ", "μ_eff", "T^k_xx"];
@@ -95,6 +96,8 @@ pub struct SettingResult {
     /// The chaos floor of its flow per observable (see [`chaos_floor`]); set once every
     /// setting of the flow is measured.
     pub floor: ChaosFloor,
+    /// Simulated time of its branches: the flow's, or longer once they were lengthened.
+    pub length: f64,
 }
 
 /// The chaos floor of a flow: per observable, the standard error of a mean of three seeds
@@ -117,6 +120,13 @@ impl SettingResult {
             Ok(r) => regime_name(r.regime).to_string(),
             Err(_) => "not judged".into(),
         }
+    }
+
+    /// Whether its replicas are judged relaxing or undetermined: a longer run may decide.
+    pub fn undecided(&self) -> bool {
+        self.replay
+            .as_ref()
+            .is_ok_and(|r| matches!(r.regime, Regime::Relaxing | Regime::Undetermined))
     }
 
     /// Each observable's difference to `reference`'s, against the flow's chaos floor.
@@ -169,6 +179,7 @@ pub fn measure(work: &Path, flows: &[Flow], flow: usize, setting: Setting) -> Se
         observed,
         cost: cost(work, flows, flow, setting),
         floor: ChaosFloor::default(),
+        length: branch_length(work, flows, flow, setting),
     }
 }
 
@@ -263,7 +274,9 @@ fn cost(work: &Path, flows: &[Flow], flow: usize, setting: Setting) -> Option<Co
             loads.clone().fold(f64::INFINITY, f64::min),
             loads.fold(0.0, f64::max),
         ],
-        per_result: SEEDS.len() as f64 * (f.spin_up + f.branch) * wall_per_time.value,
+        per_result: SEEDS.len() as f64
+            * (f.spin_up + branch_length(work, flows, flow, setting))
+            * wall_per_time.value,
     })
 }
 
@@ -333,6 +346,7 @@ mod tests {
             },
             cost: None,
             floor: ChaosFloor::default(),
+            length: 1.0,
         };
         let results = [
             result(Setting::Reference, [0.01, 0.02, 0.03, 0.04]),

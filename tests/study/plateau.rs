@@ -125,8 +125,11 @@ pub struct Flow {
     pub scene: Table,
     /// Simulated time of each seed's spin-up from Bagnold's start.
     pub spin_up: f64,
-    /// Simulated time of each branch.
+    /// Simulated time of each branch, at first.
     pub branch: f64,
+    /// The longest the branches of a setting are lengthened to while its replicas are
+    /// judged relaxing or undetermined.
+    pub max_branch: f64,
     /// Checkpoint interval of the branches: the length they were first run with (70 time
     /// units), so that a branch lengthened since is, bit for bit, the longer branch run
     /// from its start (a run reloads its engine from each checkpoint it writes, which
@@ -185,6 +188,7 @@ pub fn flows(mode: Mode) -> Result<Vec<Flow>> {
     }
     let spin_up = mode.pick(3.0, 20.0);
     let (branch, branch_checkpoint) = (mode.pick(3.0, 140.0), mode.pick(3.0, 70.0));
+    let max_branch = mode.pick(6.0, 280.0);
     let cadence_run = mode.pick(0.5, 4.0);
     let flow = |name, label, source, scene, seconds, float32| Flow {
         name,
@@ -193,6 +197,7 @@ pub fn flows(mode: Mode) -> Result<Vec<Flow>> {
         scene,
         spin_up,
         branch,
+        max_branch,
         branch_checkpoint,
         cadence_run,
         expected_seconds_per_time: mode.pick(0.45, 1.0) * seconds,
@@ -418,7 +423,7 @@ impl Job {
     /// lengthening).
     pub fn cost(&self, work: &Path, flows: &[Flow]) -> Option<JobCost> {
         self.recorded_cost(work, flows)
-            .filter(|c| c.time >= self.time(flows) * (1.0 - 1e-3))
+            .filter(|c| c.time >= self.length(work, flows) * (1.0 - 1e-3))
     }
 
     /// The cost file's record of the run completed so far, of whatever length: shorter
@@ -431,10 +436,19 @@ impl Job {
     /// Simulated time still to run: all of it, or what a lengthened run lacks.
     pub fn time_left(&self, work: &Path, flows: &[Flow]) -> f64 {
         let done = self.recorded_cost(work, flows).map_or(0.0, |c| c.time);
-        (self.time(flows) - done).max(0.0)
+        (self.length(work, flows) - done).max(0.0)
     }
 
-    /// Simulated time of the run.
+    /// Simulated time the job runs to: a branch's is its setting's length on record in the
+    /// work folder ([`branch_length`]), a spin-up's or cadence run's its flow's.
+    pub fn length(&self, work: &Path, flows: &[Flow]) -> f64 {
+        match *self {
+            Job::Branch { flow, setting, .. } => branch_length(work, flows, flow, setting),
+            _ => self.time(flows),
+        }
+    }
+
+    /// Simulated time of the run as the flow gives it (a branch's shortest length).
     pub fn time(&self, flows: &[Flow]) -> f64 {
         let f = &flows[self.flow()];
         match self {
@@ -561,7 +575,9 @@ impl Job {
 
     /// The job's run from its start into its first part file.
     fn run_from_start(&self, work: &Path, flows: &[Flow]) -> Result<(RunSummary, PathBuf)> {
-        let cfg = self.config(flows)?;
+        let length = Some(RunLength::Duration(self.length(work, flows)));
+        let text = RunConfig::stored_text(&self.scene_text(flows)?, length);
+        let cfg = RunConfig::parse(&self.id(flows), &text, None).map_err(|e| anyhow!("{e}"))?;
         let scene = self.start(work, flows)?;
         let path = self.trajectory(work, flows);
         std::fs::create_dir_all(path.parent().expect("a job's folder"))?;
@@ -577,7 +593,7 @@ impl Job {
             .parts(work, flows)
             .pop()
             .expect("a completed run has a first part");
-        let length = Some(RunLength::Duration(self.time(flows)));
+        let length = Some(RunLength::Duration(self.length(work, flows)));
         let point = prepare(&latest, None, length, default_cache_dir().as_deref())?;
         let mut engine = make_engine(point.backend, &point.scene)?;
         let mut opts = point.run_options();
@@ -586,6 +602,40 @@ impl Job {
         let summary = run_sim(&point.config, &point.scene, engine.as_mut(), &opts)?;
         Ok((summary, point.output))
     }
+}
+
+/// The file that records the branch length of `setting` of flow `flow`, once it was
+/// lengthened.
+fn length_file(work: &Path, flows: &[Flow], flow: usize, setting: Setting) -> PathBuf {
+    work.join(flows[flow].name)
+        .join(setting.key())
+        .join("length.txt")
+}
+
+/// The length of the branches of `setting` of flow `flow`: the flow's, or the longer one
+/// on record since they were lengthened ([`lengthen`]).
+pub fn branch_length(work: &Path, flows: &[Flow], flow: usize, setting: Setting) -> f64 {
+    std::fs::read_to_string(length_file(work, flows, flow, setting))
+        .ok()
+        .and_then(|t| t.trim().parse::<f64>().ok())
+        .map_or(flows[flow].branch, |t| t.max(flows[flow].branch))
+}
+
+/// Lengthens the branches of `setting` of flow `flow` by one checkpoint interval, when
+/// they are shorter than the flow's longest ([`Flow::max_branch`]): the study's next start
+/// continues them from their checkpoints. Whether it did.
+pub fn lengthen(work: &Path, flows: &[Flow], flow: usize, setting: Setting) -> Result<bool> {
+    let f = &flows[flow];
+    let now = branch_length(work, flows, flow, setting);
+    if now + f.branch_checkpoint > f.max_branch * (1.0 + 1e-9) {
+        return Ok(false);
+    }
+    let file = length_file(work, flows, flow, setting);
+    std::fs::create_dir_all(file.parent().expect("a setting's folder"))?;
+    let partial = file.with_extension("txt.partial");
+    std::fs::write(&partial, format!("{}\n", now + f.branch_checkpoint))?;
+    std::fs::rename(&partial, &file)?;
+    Ok(true)
 }
 
 #[cfg(test)]
@@ -728,6 +778,51 @@ mod tests {
             format!("{:?}", energy(&lengthened)),
             format!("{:?}", energy(&fresh))
         );
+    }
+
+    /// A setting's branches are lengthened a checkpoint interval at a time up to the
+    /// flow's longest, and then no more; a completed branch is then due again for what it
+    /// lacks, and the other settings' branches are left as they are.
+    #[test]
+    fn lengthened_branches_are_due_again_up_to_the_longest() {
+        let flows = flows(Mode { quick: false }).unwrap();
+        let work = tempfile::tempdir().unwrap();
+        let job = |setting| Job::Branch {
+            flow: 0,
+            setting,
+            seed: 1,
+        };
+        let (f32_branch, reference) = (job(Setting::Float32), job(Setting::Reference));
+        for j in [f32_branch, reference] {
+            let cost = JobCost {
+                parts: 1,
+                time: 140.0,
+                wall_seconds: 1.0,
+                cpu_seconds: 1.0,
+                file_bytes: 1,
+                load: [0.0, 0.0],
+            };
+            let file = j.cost_file(work.path(), &flows);
+            std::fs::create_dir_all(file.parent().unwrap()).unwrap();
+            std::fs::write(file, serde_json::to_string(&cost).unwrap()).unwrap();
+        }
+        assert!(f32_branch.cost(work.path(), &flows).is_some());
+        for length in [210.0, 280.0] {
+            assert!(lengthen(work.path(), &flows, 0, Setting::Float32).unwrap());
+            assert_eq!(
+                branch_length(work.path(), &flows, 0, Setting::Float32),
+                length
+            );
+        }
+        assert!(
+            !lengthen(work.path(), &flows, 0, Setting::Float32).unwrap(),
+            "past 280"
+        );
+        assert_eq!(f32_branch.length(work.path(), &flows), 280.0);
+        assert!(f32_branch.cost(work.path(), &flows).is_none());
+        assert_eq!(f32_branch.time_left(work.path(), &flows), 140.0);
+        assert_eq!(reference.length(work.path(), &flows), 140.0);
+        assert!(reference.cost(work.path(), &flows).is_some());
     }
 
     #[test]

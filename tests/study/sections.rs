@@ -460,9 +460,11 @@ fn flows_section(r: &mut Report, s: &Studies) {
          (Δt = t_c/50, the paper's k_n = 2×10⁵ m g/l, skin 0.1 l, the f64 CPU engine), for {} \
          time units from Bagnold's start; every setting then branches from the same {} \
          plateau states for {} time units (the reference too, so its branches are measured as \
-         every other's; a branch run shorter before, in a study whose branches were \
-         lengthened since, is continued from its checkpoint, which makes it bit for bit the \
-         longer branch, checkpoints every {} time units being part of both). A setting's three branches are judged together by the plateau test \
+         every other's). A setting whose three branches are then judged relaxing or \
+         undetermined has them lengthened by {} time units at a time, up to {}, until they \
+         are decided (its row then says so); a lengthened branch continues from its \
+         checkpoint, which makes it bit for bit the longer branch, checkpoints at every such \
+         step being part of both. A setting's three branches are judged together by the plateau test \
          over replicas (`chute_regime::replicas::judge_replicas`, as `chute-sim judge A B C`; \
          docs/model.md §7), with windows of {} time units and a drift tolerance of {} per \
          window: the transient of their mean series is cut, each branch is judged over the \
@@ -494,6 +496,7 @@ fn flows_section(r: &mut Report, s: &Studies) {
         SEEDS.len(),
         f0.branch,
         f0.branch_checkpoint,
+        f0.max_branch,
         sig(f0
             .scene
             .get("run")
@@ -628,7 +631,7 @@ fn group_section(r: &mut Report, plots: &Path, g: &Group, s: &Studies) -> Result
         r.para(&format!("{}:", f.label));
         let rows: Vec<Vec<String>> = of_group(results, g)
             .into_iter()
-            .map(|x| setting_row(x, reference, g))
+            .map(|x| setting_row(x, reference, g, f.branch))
             .collect();
         let mut header = vec!["setting", "verdict"];
         header.extend(measure::NAMES);
@@ -644,8 +647,13 @@ fn group_section(r: &mut Report, plots: &Path, g: &Group, s: &Studies) -> Result
     Ok(())
 }
 
-fn setting_row(x: &SettingResult, reference: &SettingResult, g: &Group) -> Vec<String> {
-    let mut row = vec![name_in_group(x.setting, g), x.verdict()];
+fn setting_row(
+    x: &SettingResult,
+    reference: &SettingResult,
+    g: &Group,
+    branch: f64,
+) -> Vec<String> {
+    let mut row = vec![name_in_group(x.setting, g), verdict_with_length(x, branch)];
     let differences = x.differences(reference);
     for (v, d) in x.observed.values.iter().zip(differences) {
         row.push(match (x.setting, d) {
@@ -672,6 +680,16 @@ fn setting_row(x: &SettingResult, reference: &SettingResult, g: &Group) -> Vec<S
         ]),
     }
     row
+}
+
+/// The verdict of `x`, with the length of its branches where they were lengthened beyond
+/// the flow's `branch`.
+fn verdict_with_length(x: &SettingResult, branch: f64) -> String {
+    if x.length > branch * (1.0 + 1e-9) {
+        format!("{} (branches lengthened to {})", x.verdict(), sig(x.length))
+    } else {
+        x.verdict()
+    }
 }
 
 /// The group's picture for one flow: each observable's |difference| against the wall
