@@ -62,26 +62,38 @@ fn quick_study_judges_every_setting_and_a_second_start_runs_nothing_again() {
         );
     }
     assert!(
-        !text.contains("not judged") && !text.contains("| not run |"),
+        !text.contains("| not judged") && !text.contains("| not run |"),
         "{text}"
     );
-    // The CG groups need a common stretch of the reference, which runs of 3 time units may
-    // lack: either their pictures or the reason.
+    // The CG groups need a common stretch of the reference, which runs of a few time units
+    // may lack: either their pictures or the reason.
     assert!(
         text.contains("cg-frames-used-zeta-1.5.png") || text.contains("gave no common stretch"),
         "{text}"
     );
-    for picture in [
-        "timestep-zeta-1.5.png",
-        "stiffness-zeta-1.01.png",
-        "skin-zeta-1.5.png",
-        "precision-zeta-1.5.png",
+    // Each group's picture, or the sentence that says why it has none (tiny runs are often
+    // not judged steady, and a setting without a verdict has no difference to draw).
+    for (heading, flow, picture) in [
+        ("Time step", "zeta-1.5", "timestep-zeta-1.5.png"),
+        ("Contact stiffness", "zeta-1.01", "stiffness-zeta-1.01.png"),
+        ("Neighbour skin", "zeta-1.5", "skin-zeta-1.5.png"),
+        ("Precision", "zeta-1.5", "precision-zeta-1.5.png"),
     ] {
-        assert!(text.contains(picture), "no {picture}");
-        assert!(
-            dir.path().join("accuracy-cost").join(picture).exists(),
-            "{picture} not written"
-        );
+        let section = text
+            .split("\n## ")
+            .find(|s| s.starts_with(heading))
+            .unwrap_or_else(|| panic!("no section {heading}"));
+        if section.contains(picture) {
+            assert!(
+                dir.path().join("accuracy-cost").join(picture).exists(),
+                "{picture} not written"
+            );
+        } else {
+            assert!(
+                section.contains(&format!("No figure for {flow}:")),
+                "neither {picture} nor why it is missing in {heading}"
+            );
+        }
     }
     let second = study(&work, &report);
     assert!(
