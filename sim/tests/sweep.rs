@@ -83,7 +83,9 @@ fn column(rows: &[Vec<String>], name: &str) -> Vec<String> {
     rows[1..].iter().map(|r| r[k].clone()).collect()
 }
 
-/// The final checkpoint of every point (the last part of each run).
+/// The final checkpoint of every point: that of the latest part holding one (a point
+/// killed after its last checkpoint but before its end record gets a last part with its
+/// end record and no new checkpoint).
 fn final_states(dir: &Path) -> Vec<chute_formats::Checkpoint> {
     let sweep = Sweep::load(&dir.join("sweep.toml")).unwrap();
     let sd = SweepDir::new(&dir.join("out"));
@@ -91,12 +93,8 @@ fn final_states(dir: &Path) -> Vec<chute_formats::Checkpoint> {
         .points
         .iter()
         .map(|p| {
-            let last = sd.parts(p).pop().expect("a run file");
-            TrajectoryReader::open(&last)
-                .unwrap()
-                .last_checkpoint()
-                .unwrap()
-                .unwrap()
+            let first = sd.parts(p).into_iter().next().expect("a run file");
+            chute_sim::resume::final_checkpoint(&first).unwrap()
         })
         .collect()
 }
