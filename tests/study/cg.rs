@@ -90,18 +90,48 @@ pub fn seed_means(per_seed: &[[f64; 3]]) -> [Estimate; 3] {
 pub struct CgSetting {
     /// What the report calls it.
     pub label: String,
+    /// Its value of the group's parameter (the interval between frames used, w/d, n_q with
+    /// the point mass as 0), the picture's abscissa where the group trades resolution.
+    pub value: f64,
     /// The parameters.
     pub params: Params,
+}
+
+/// What a group's settings trade against accuracy.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Trade {
+    /// Seconds: the cheapest setting within the chaos floor is the recommendation, and the
+    /// picture plots the error against the wall seconds.
+    Speed,
+    /// Resolution at no difference in cost (the kernel width: every w costs the same within
+    /// the timing noise, as the group's table shows): the widest setting within the floor is
+    /// the recommendation, and the picture plots the error against the parameter, named by
+    /// `axis`.
+    Resolution {
+        /// The abscissa's label.
+        axis: &'static str,
+    },
+}
+
+/// A group of coarse-graining settings, its reference first.
+pub struct CgGroup {
+    /// What the report calls the group.
+    pub name: &'static str,
+    /// What it trades.
+    pub trade: Trade,
+    /// The settings.
+    pub settings: Vec<CgSetting>,
 }
 
 /// The groups of coarse-graining settings, each with its reference first: frames used
 /// (every `stride`-th of the branches' frames every `interval`), kernel widths around d/4,
 /// and mass elements per rod (the reference n_q = 16 Gauss–Legendre elements, against the
 /// standard point mass and fewer elements).
-pub fn groups(d: f64, interval: f64) -> Vec<(&'static str, Vec<CgSetting>)> {
+pub fn groups(d: f64, interval: f64) -> Vec<CgGroup> {
     let w = d / 4.0;
     let frames = [1usize, 2, 4, 8].map(|stride| CgSetting {
         label: format!("frames every {}", stride as f64 * interval),
+        value: stride as f64 * interval,
         params: Params {
             stride,
             ..reference_params(w)
@@ -109,28 +139,42 @@ pub fn groups(d: f64, interval: f64) -> Vec<(&'static str, Vec<CgSetting>)> {
     });
     let widths = [0.25, 0.125, 0.5, 1.0].map(|f| CgSetting {
         label: format!("w = {f} d"),
+        value: f,
         params: reference_params(f * d),
     });
-    let segment = |n_q| Params {
-        mass_model: MassModel::Segment { elements: n_q },
-        ..reference_params(w)
+    let segment = |n_q: usize| CgSetting {
+        label: format!("segment, n_q = {n_q}"),
+        value: n_q as f64,
+        params: Params {
+            mass_model: MassModel::Segment { elements: n_q },
+            ..reference_params(w)
+        },
     };
-    let mut elements = vec![CgSetting {
-        label: "segment, n_q = 16".into(),
-        params: segment(16),
-    }];
+    let mut elements = vec![segment(16)];
     elements.push(CgSetting {
         label: "point mass".into(),
+        value: 0.0,
         params: reference_params(w),
     });
-    elements.extend([1, 2, 4, 8].map(|n_q| CgSetting {
-        label: format!("segment, n_q = {n_q}"),
-        params: segment(n_q),
-    }));
+    elements.extend([1, 2, 4, 8].map(segment));
     vec![
-        ("frames used", frames.into()),
-        ("kernel width", widths.into()),
-        ("mass elements", elements),
+        CgGroup {
+            name: "frames used",
+            trade: Trade::Speed,
+            settings: frames.into(),
+        },
+        CgGroup {
+            name: "kernel width",
+            trade: Trade::Resolution {
+                axis: "kernel width w / d",
+            },
+            settings: widths.into(),
+        },
+        CgGroup {
+            name: "mass elements",
+            trade: Trade::Speed,
+            settings: elements,
+        },
     ]
 }
 

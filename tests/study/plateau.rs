@@ -506,8 +506,29 @@ impl Job {
 
     /// The job's configuration.
     pub fn config(&self, flows: &[Flow]) -> Result<RunConfig> {
-        let text = self.scene_text(flows)?;
+        self.config_lasting(flows, None)
+    }
+
+    /// The job's configuration, run for `duration` time units (if given) rather than the
+    /// scene's length: recorded in its text, so that a continuation reads it back.
+    fn config_lasting(&self, flows: &[Flow], duration: Option<f64>) -> Result<RunConfig> {
+        let length = duration.map(|t| self.run_length(flows, t)).transpose()?;
+        let text = RunConfig::stored_text(&self.scene_text(flows)?, length);
         RunConfig::parse(&self.id(flows), &text, None).map_err(|e| anyhow!("{e}"))
+    }
+
+    /// `duration` as whole checkpoint intervals of steps. Rounded to steps on its own, a
+    /// duration of two intervals can end a step short of the second checkpoint (when an
+    /// interval is k + 0.5 … k + 0.75 steps): the run would then end without the checkpoint
+    /// that lengthening it later continues from.
+    fn run_length(&self, flows: &[Flow], duration: f64) -> Result<RunLength> {
+        let interval = match self {
+            Job::Branch { .. } => flows[self.flow()].branch_checkpoint,
+            _ => self.time(flows),
+        };
+        let checkpoint_steps = self.config(flows)?.cadence.checkpoint;
+        let intervals = (duration / interval).round().max(1.0) as u64;
+        Ok(RunLength::Steps(intervals * checkpoint_steps))
     }
 
     /// The scene the job's engine starts from: a spin-up's inserted layer, or the plateau
@@ -575,9 +596,7 @@ impl Job {
 
     /// The job's run from its start into its first part file.
     fn run_from_start(&self, work: &Path, flows: &[Flow]) -> Result<(RunSummary, PathBuf)> {
-        let length = Some(RunLength::Duration(self.length(work, flows)));
-        let text = RunConfig::stored_text(&self.scene_text(flows)?, length);
-        let cfg = RunConfig::parse(&self.id(flows), &text, None).map_err(|e| anyhow!("{e}"))?;
+        let cfg = self.config_lasting(flows, Some(self.length(work, flows)))?;
         let scene = self.start(work, flows)?;
         let path = self.trajectory(work, flows);
         std::fs::create_dir_all(path.parent().expect("a job's folder"))?;
@@ -593,7 +612,7 @@ impl Job {
             .parts(work, flows)
             .pop()
             .expect("a completed run has a first part");
-        let length = Some(RunLength::Duration(self.length(work, flows)));
+        let length = Some(self.run_length(flows, self.length(work, flows))?);
         let point = prepare(&latest, None, length, default_cache_dir().as_deref())?;
         let mut engine = make_engine(point.backend, &point.scene)?;
         let mut opts = point.run_options();
@@ -686,6 +705,32 @@ mod tests {
             reference.cadence.particles,
             (FRAME_INTERVAL / physics.dt).round() as u64
         );
+    }
+
+    /// Every length a branch is lengthened to ends on a checkpoint, which the next
+    /// lengthening continues from: also where the checkpoint interval is k + 0.6 steps, so
+    /// that two intervals rounded to steps on their own would end a step short of the
+    /// second checkpoint (as the rods' k_n × 0.01 branches of 140 time units did, and then
+    /// could not be lengthened).
+    #[test]
+    fn a_branch_of_any_length_ends_on_a_checkpoint() {
+        let mut flows = flows(Mode { quick: false }).unwrap();
+        let branch = Job::Branch {
+            flow: 0,
+            setting: Setting::Reference,
+            seed: 1,
+        };
+        let dt = branch.config(&flows).unwrap().physics.dt;
+        flows[0].branch_checkpoint = 1000.6 * dt;
+        let interval = flows[0].branch_checkpoint;
+        assert_ne!(2 * (interval / dt).round() as u64, (2.0 * interval / dt).round() as u64);
+        for k in 1..=4u64 {
+            let cfg = branch
+                .config_lasting(&flows, Some(k as f64 * interval))
+                .unwrap();
+            assert_eq!(cfg.cadence.checkpoint, 1001);
+            assert_eq!(cfg.steps, k * 1001, "{k} intervals");
+        }
     }
 
     /// The quick mode's tiny cells keep the full scenes' mass per base area.

@@ -54,6 +54,18 @@ pub struct CgRow {
     pub observed: [Estimate; 3],
     /// Wall seconds of its profile runs over the three seeds.
     pub seconds: f64,
+    /// Its value of the group's parameter ([`CgSetting::value`]).
+    pub value: f64,
+}
+
+/// One group of coarse-graining settings, measured.
+pub struct CgGroupRows {
+    /// The group's name.
+    pub name: &'static str,
+    /// What its settings trade.
+    pub trade: cg::Trade,
+    /// Its settings' rows, the reference first.
+    pub rows: Vec<CgRow>,
 }
 
 /// The coarse-graining groups of one flow, over the reference's common stretch.
@@ -61,7 +73,7 @@ pub struct CgGroups {
     /// The stretch (`None`: the reference gave none, and nothing was measured).
     pub stretch: Option<[f64; 2]>,
     /// Each group's settings, its reference first.
-    pub groups: Vec<(&'static str, Vec<CgRow>)>,
+    pub groups: Vec<CgGroupRows>,
 }
 
 /// Measures the coarse-graining groups on the reference branches of flow `flow`.
@@ -81,12 +93,17 @@ pub fn cg_groups(
     let files = branch_files(work, flows, flow, Setting::Reference);
     let d = measure::d_of(&flows[flow]);
     let mut groups = Vec::new();
-    for (name, settings) in cg::groups(d, FRAME_INTERVAL) {
-        let rows = settings
+    for group in cg::groups(d, FRAME_INTERVAL) {
+        let rows = group
+            .settings
             .into_iter()
             .map(|s| cg_row(&files, s, window))
             .collect::<Result<Vec<_>>>()?;
-        groups.push((name, rows));
+        groups.push(CgGroupRows {
+            name: group.name,
+            trade: group.trade,
+            rows,
+        });
     }
     Ok(CgGroups {
         stretch: Some(window),
@@ -107,6 +124,7 @@ fn cg_row(files: &[std::path::PathBuf], s: CgSetting, window: [f64; 2]) -> Resul
         label: s.label,
         observed,
         seconds,
+        value: s.value,
     })
 }
 
@@ -319,7 +337,9 @@ fn recommendations(r: &mut Report, s: &Studies) {
          cost, and what the next cheaper value costs in error (its largest difference, in per \
          cent and in standard errors). Differences within the floor are not shown to be zero: \
          they are smaller than chaos lets three seeds of this length resolve (the floor of \
-         each observable is in the flows' table below)."
+         each observable is in the flows' table below). The CG kernel width is no trade of \
+         speed (every w costs the same within the timing noise): its row gives the widest w \
+         that agrees with w = d/4 within the floor, and the next wider one."
     ));
     let mut rows = Vec::new();
     for g in groups() {
@@ -358,31 +378,8 @@ fn recommendations(r: &mut Report, s: &Studies) {
         }
     }
     for (f, groups) in s.flows.iter().zip(&s.cg) {
-        for (name, group) in &groups.groups {
-            let reference = &group[0];
-            let within = |row: &CgRow| {
-                cg_differences(row, reference)
-                    .iter()
-                    .all(|d| d.within_floor())
-            };
-            let mut sorted: Vec<&CgRow> = group.iter().collect();
-            sorted.sort_by(|a, b| a.seconds.total_cmp(&b.seconds));
-            let k = sorted.iter().position(|x| within(x)).unwrap_or(0);
-            rows.push(vec![
-                format!("CG {name}"),
-                f.name.into(),
-                sorted[k].label.clone(),
-                format!("{} CG s (3 seeds)", sig(sorted[k].seconds)),
-                k.checked_sub(1).map_or("none cheaper studied".into(), |j| {
-                    let d = cg_differences(sorted[j], reference).map(Some);
-                    format!(
-                        "{}: {}; {} CG s",
-                        sorted[j].label,
-                        worst(&d, &cg::NAMES),
-                        sig(sorted[j].seconds)
-                    )
-                }),
-            ]);
+        for group in &groups.groups {
+            rows.push(cg_recommendation(f, group));
         }
     }
     r.table(
@@ -396,6 +393,75 @@ fn recommendations(r: &mut Report, s: &Studies) {
         &rows,
     );
     closed_form_recommendation(r, &s.closed);
+}
+
+/// Whether every observable of `row` is within the chaos floor of `reference`.
+fn cg_within(row: &CgRow, reference: &CgRow) -> bool {
+    cg_differences(row, reference)
+        .iter()
+        .all(|d| d.within_floor())
+}
+
+/// Of a group trading resolution (`rows`, the reference first), the setting of the largest
+/// parameter reached from the reference through settings all within its chaos floor, and
+/// the next larger setting (the first outside the floor), if any.
+fn widest_within_floor(rows: &[CgRow]) -> (&CgRow, Option<&CgRow>) {
+    let reference = &rows[0];
+    let mut wider: Vec<&CgRow> = rows.iter().filter(|x| x.value > reference.value).collect();
+    wider.sort_by(|a, b| a.value.total_cmp(&b.value));
+    let reached = wider.iter().take_while(|x| cg_within(x, reference)).count();
+    let widest = reached.checked_sub(1).map_or(reference, |k| wider[k]);
+    (widest, wider.get(reached).copied())
+}
+
+/// The recommendation row of a coarse-graining group: for a trade of speed the cheapest
+/// setting within the chaos floor and the next cheaper one; for a trade of resolution the
+/// widest within the floor (counted from the reference) and the next wider one.
+fn cg_recommendation(f: &Flow, group: &CgGroupRows) -> Vec<String> {
+    let reference = &group.rows[0];
+    let described = |row: &CgRow| {
+        let d = cg_differences(row, reference).map(Some);
+        format!(
+            "{}: {}; {} CG s",
+            row.label,
+            worst(&d, &cg::NAMES),
+            sig(row.seconds)
+        )
+    };
+    let name = format!("CG {}", group.name);
+    match group.trade {
+        cg::Trade::Speed => {
+            let mut sorted: Vec<&CgRow> = group.rows.iter().collect();
+            sorted.sort_by(|a, b| a.seconds.total_cmp(&b.seconds));
+            let k = sorted.iter().position(|x| cg_within(x, reference)).unwrap_or(0);
+            vec![
+                name,
+                f.name.into(),
+                sorted[k].label.clone(),
+                format!("{} CG s (3 seeds)", sig(sorted[k].seconds)),
+                k.checked_sub(1)
+                    .map_or("none cheaper studied".into(), |j| described(sorted[j])),
+            ]
+        }
+        cg::Trade::Resolution { .. } => {
+            let (widest, wider) = widest_within_floor(&group.rows);
+            let (lo, hi) = group
+                .rows
+                .iter()
+                .fold((f64::INFINITY, 0.0f64), |(lo, hi), x| {
+                    (lo.min(x.seconds), hi.max(x.seconds))
+                });
+            vec![
+                name,
+                f.name.into(),
+                format!("{} (the widest within the floor)", widest.label),
+                format!("{}–{} CG s at every w (3 seeds)", sig(lo), sig(hi)),
+                wider.map_or("none wider studied".into(), |x| {
+                    format!("one step wider, {}", described(x))
+                }),
+            ]
+        }
+    }
 }
 
 /// Tolerance of the restitution error |e/e_n − 1|: an order below the per cent to which
@@ -922,7 +988,8 @@ fn cg_section(r: &mut Report, plots: &Path, s: &Studies) -> Result<()> {
             ));
             continue;
         }
-        for (name, rows) in &groups.groups {
+        for group in &groups.groups {
+            let (name, rows) = (group.name, &group.rows);
             r.para(&format!("{}, {name}:", f.label));
             let reference = &rows[0];
             let mut header = vec!["setting"];
@@ -944,21 +1011,30 @@ fn cg_section(r: &mut Report, plots: &Path, s: &Studies) -> Result<()> {
                 })
                 .collect();
             r.table(&header, &table);
-            cg_plot(r, plots, name, f, rows)?;
+            cg_plot(r, plots, group, f)?;
         }
     }
     Ok(())
 }
 
-fn cg_plot(r: &mut Report, plots: &Path, name: &str, f: &Flow, rows: &[CgRow]) -> Result<()> {
+/// A group's picture: each observable's difference and chaos band against the wall seconds
+/// (a trade of speed) or against the group's parameter (a trade of resolution, whose
+/// settings all cost the same: against seconds they would stand on one vertical line).
+fn cg_plot(r: &mut Report, plots: &Path, group: &CgGroupRows, f: &Flow) -> Result<()> {
+    let (name, rows) = (group.name, &group.rows);
     let reference = &rows[0];
-    // In the table's order of the setting's values, so a curve follows the parameter.
-    let others: Vec<&CgRow> = rows[1..].iter().collect();
+    let (abscissa, x_label): (fn(&CgRow) -> f64, String) = match group.trade {
+        cg::Trade::Speed => (|x| x.seconds, "CG wall seconds (three seeds)".into()),
+        cg::Trade::Resolution { axis } => (|x| x.value, axis.into()),
+    };
+    // In order of the abscissa, so a curve follows it.
+    let mut others: Vec<&CgRow> = rows[1..].iter().collect();
+    others.sort_by(|a, b| abscissa(a).total_cmp(&abscissa(b)));
     let mut curves = Vec::new();
     for (k, observable) in cg::NAMES.iter().enumerate() {
         let points = others
             .iter()
-            .map(|x| (x.seconds, cg_differences(x, reference)[k].relative.abs()))
+            .map(|x| (abscissa(x), cg_differences(x, reference)[k].relative.abs()))
             .collect();
         curves.push(Curve {
             label: format!("{observable}: |Δ|/ref"),
@@ -970,7 +1046,7 @@ fn cg_plot(r: &mut Report, plots: &Path, name: &str, f: &Flow, rows: &[CgRow]) -
             .iter()
             .map(|x| {
                 (
-                    x.seconds,
+                    abscissa(x),
                     FLOOR_SIGMAS * reference.observed[k].error / reference.observed[k].value.abs(),
                 )
             })
@@ -984,18 +1060,22 @@ fn cg_plot(r: &mut Report, plots: &Path, name: &str, f: &Flow, rows: &[CgRow]) -
     }
     let marks = others
         .iter()
-        .map(|x| (x.seconds, x.label.clone()))
+        .map(|x| (abscissa(x), x.label.clone()))
         .collect();
+    let against = match group.trade {
+        cg::Trade::Speed => "cost",
+        cg::Trade::Resolution { .. } => "its parameter",
+    };
     let figure = Figure {
         marks,
         stem: format!("cg-{}-{}", name.replace(' ', "-"), f.name),
         title: format!("CG {name}: {}", f.label),
-        x_label: "CG wall seconds (three seeds)".into(),
+        x_label,
         y_label: "relative difference to the group's reference".into(),
         curves,
     };
     let png = save(plots, &figure)?;
-    r.image(&format!("CG {name} against cost, {}", f.name), &png);
+    r.image(&format!("CG {name} against {against}, {}", f.name), &png);
     Ok(())
 }
 
@@ -1030,4 +1110,39 @@ fn effects_section(r: &mut Report, eff: &effects::EffectsStudy) {
             })
             .collect::<Vec<_>>(),
     );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(value: f64, phi: f64) -> CgRow {
+        let e = |value| Estimate { value, error: 0.01 };
+        CgRow {
+            label: format!("w = {value} d"),
+            observed: [e(phi), e(1.0), e(1.0)],
+            seconds: 1.0,
+            value,
+        }
+    }
+
+    /// Widths 0.5 and 1 agree with the reference 0.25 within 2σ of its floor, 2 does not,
+    /// 4 would again (by chance): the widest is 1, reached without crossing 2, and 2 is the
+    /// step beyond; the narrower width outside the floor does not matter.
+    #[test]
+    fn the_widest_kernel_within_the_floor_is_reached_from_the_reference_without_a_gap() {
+        let rows = [
+            row(0.25, 1.0),
+            row(0.125, 1.5),
+            row(4.0, 1.0),
+            row(0.5, 1.01),
+            row(2.0, 1.05),
+            row(1.0, 0.99),
+        ];
+        let (widest, wider) = widest_within_floor(&rows);
+        assert_eq!(widest.value, 1.0);
+        assert_eq!(wider.map(|x| x.value), Some(2.0));
+        let (widest, wider) = widest_within_floor(&rows[..2]);
+        assert_eq!((widest.value, wider.is_none()), (0.25, true));
+    }
 }
