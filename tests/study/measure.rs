@@ -122,6 +122,11 @@ impl SettingResult {
         }
     }
 
+    /// Whether its replicas are judged steady.
+    pub fn is_steady(&self) -> bool {
+        matches!(&self.replay, Ok(r) if r.regime == Regime::Steady)
+    }
+
     /// Whether its replicas are judged relaxing or undetermined: a longer run may decide.
     pub fn undecided(&self) -> bool {
         self.replay

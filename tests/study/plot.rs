@@ -102,6 +102,17 @@ fn log_key_points(range: &std::ops::Range<f64>) -> Vec<f64> {
         .collect()
 }
 
+/// The points a curve is drawn through: its positive ones, and a band of a single point
+/// (a group of one setting) as a short level dash around it, which a line through one
+/// point would not show.
+fn drawn_points(curve: &Curve) -> Vec<(f64, f64)> {
+    let points = positive(&curve.points);
+    match points[..] {
+        [(x, y)] if curve.dashed => vec![(x / 1.15, y), (x * 1.15, y)],
+        _ => points,
+    }
+}
+
 /// The settings' labels, those within 3 % of each other in cost joined into one (printed
 /// apart they would overlap), in order of cost.
 fn joined_marks(marks: &[(f64, String)]) -> Vec<(f64, String)> {
@@ -128,7 +139,7 @@ where
     let curves: Vec<(&Curve, Vec<(f64, f64)>)> = figure
         .curves
         .iter()
-        .map(|c| (c, positive(&c.points)))
+        .map(|c| (c, drawn_points(c)))
         .collect();
     root.fill(&WHITE)?;
     let x_range = log_range(curves.iter().flat_map(|c| c.1.iter().map(|p| p.0)));
@@ -260,6 +271,25 @@ mod tests {
         assert_eq!(labels, ["1", "2", "", "5", "", "20", "0.05"]);
         assert_eq!(tick(2.0, 4.0), "");
         assert_eq!(tick(100.0, 4.0), "100");
+    }
+
+    /// A band of one point becomes a level dash about it; a measurement of one point
+    /// stays a point, and longer bands are drawn through their points.
+    #[test]
+    fn a_band_of_one_point_is_drawn_as_a_level_dash_around_it() {
+        let curve = |points: Vec<(f64, f64)>, dashed| Curve {
+            label: String::new(),
+            points,
+            colour: 0,
+            dashed,
+        };
+        let dash = drawn_points(&curve(vec![(10.0, 0.02)], true));
+        assert_eq!(dash.len(), 2);
+        assert!(dash[0].0 < 10.0 && dash[1].0 > 10.0);
+        assert!(dash.iter().all(|p| p.1 == 0.02));
+        assert_eq!(drawn_points(&curve(vec![(10.0, 0.02)], false)), [(10.0, 0.02)]);
+        let band = vec![(1.0, 0.1), (2.0, 0.2)];
+        assert_eq!(drawn_points(&curve(band.clone(), true)), band);
     }
 
     #[test]

@@ -736,7 +736,12 @@ fn setting_row(
             ),
             sig(c.cpu_per_time),
             format!("{}–{}", sig(c.load[0]), sig(c.load[1])),
-            sig(c.per_result),
+            // A run that did not settle has no steady result to price.
+            if x.is_steady() {
+                sig(c.per_result)
+            } else {
+                "none (not steady)".into()
+            },
         ]),
         None => row.extend([
             "not run".into(),
@@ -815,8 +820,10 @@ fn group_plot(
         ));
         return Ok(());
     }
+    // Labelled where drawn: a setting without a verdict to compare has no point.
     let marks = others
         .iter()
+        .filter(|x| x.differences(reference).iter().any(Option::is_some))
         .map(|x| (cost(x), name_in_group(x.setting, g)))
         .collect();
     let figure = Figure {
