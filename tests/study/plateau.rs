@@ -723,7 +723,10 @@ mod tests {
         let dt = branch.config(&flows).unwrap().physics.dt;
         flows[0].branch_checkpoint = 1000.6 * dt;
         let interval = flows[0].branch_checkpoint;
-        assert_ne!(2 * (interval / dt).round() as u64, (2.0 * interval / dt).round() as u64);
+        assert_ne!(
+            2 * (interval / dt).round() as u64,
+            (2.0 * interval / dt).round() as u64
+        );
         for k in 1..=4u64 {
             let cfg = branch
                 .config_lasting(&flows, Some(k as f64 * interval))

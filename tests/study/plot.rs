@@ -136,11 +136,8 @@ fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, figure: &Figure) -> Re
 where
     DB::ErrorType: 'static,
 {
-    let curves: Vec<(&Curve, Vec<(f64, f64)>)> = figure
-        .curves
-        .iter()
-        .map(|c| (c, drawn_points(c)))
-        .collect();
+    let curves: Vec<(&Curve, Vec<(f64, f64)>)> =
+        figure.curves.iter().map(|c| (c, drawn_points(c))).collect();
     root.fill(&WHITE)?;
     let x_range = log_range(curves.iter().flat_map(|c| c.1.iter().map(|p| p.0)));
     let y_range = log_range(curves.iter().flat_map(|c| c.1.iter().map(|p| p.1)));
@@ -287,7 +284,10 @@ mod tests {
         assert_eq!(dash.len(), 2);
         assert!(dash[0].0 < 10.0 && dash[1].0 > 10.0);
         assert!(dash.iter().all(|p| p.1 == 0.02));
-        assert_eq!(drawn_points(&curve(vec![(10.0, 0.02)], false)), [(10.0, 0.02)]);
+        assert_eq!(
+            drawn_points(&curve(vec![(10.0, 0.02)], false)),
+            [(10.0, 0.02)]
+        );
         let band = vec![(1.0, 0.1), (2.0, 0.2)];
         assert_eq!(drawn_points(&curve(band.clone(), true)), band);
     }

@@ -433,7 +433,10 @@ fn cg_recommendation(f: &Flow, group: &CgGroupRows) -> Vec<String> {
         cg::Trade::Speed => {
             let mut sorted: Vec<&CgRow> = group.rows.iter().collect();
             sorted.sort_by(|a, b| a.seconds.total_cmp(&b.seconds));
-            let k = sorted.iter().position(|x| cg_within(x, reference)).unwrap_or(0);
+            let k = sorted
+                .iter()
+                .position(|x| cg_within(x, reference))
+                .unwrap_or(0);
             vec![
                 name,
                 f.name.into(),
