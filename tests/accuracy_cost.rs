@@ -30,7 +30,7 @@ fn quick_study_judges_every_setting_and_a_second_start_runs_nothing_again() {
     let dir = tempfile::tempdir().unwrap();
     let (work, report) = (dir.path().join("work"), dir.path().join("accuracy-cost.md"));
     let first = study(&work, &report);
-    assert!(first.contains("67 of 67 runs left"), "{first}");
+    assert!(first.contains("70 of 70 runs left"), "{first}");
     let text = std::fs::read_to_string(&report).unwrap();
     for section in [
         "## Recommendations",
@@ -97,7 +97,7 @@ fn quick_study_judges_every_setting_and_a_second_start_runs_nothing_again() {
     }
     let second = study(&work, &report);
     assert!(
-        second.contains("0 of 67 runs left") && second.contains("0 of 61 runs left"),
+        second.contains("0 of 70 runs left") && second.contains("0 of 64 runs left"),
         "{second}"
     );
 }

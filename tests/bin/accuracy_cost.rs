@@ -171,8 +171,7 @@ fn run(mode: Mode, work: &Path, flows: Vec<Flow>, parallel: usize) -> Result<Stu
 fn measure_all(work: &Path, flows: &[Flow]) -> Vec<Vec<SettingResult>> {
     (0..flows.len())
         .map(|flow| {
-            let mut results: Vec<SettingResult> = flows[flow]
-                .settings()
+            let mut results: Vec<SettingResult> = study::plateau::SETTINGS
                 .into_iter()
                 .map(|s| measure::measure(work, flows, flow, s))
                 .collect();

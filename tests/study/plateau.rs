@@ -46,8 +46,8 @@ pub enum Setting {
     Float32,
 }
 
-/// Every setting that is branched from the plateau states, the reference first (a flow
-/// without f32 runs leaves out the last).
+/// Every setting that is branched from the plateau states of every flow, the reference
+/// first.
 pub const SETTINGS: [Setting; 9] = [
     Setting::Reference,
     Setting::TimeStep(25.0),
@@ -139,18 +139,6 @@ pub struct Flow {
     pub cadence_run: f64,
     /// Expected wall seconds per time unit of the reference on one core, before measuring.
     pub expected_seconds_per_time: f64,
-    /// Whether the f32 GPU engine runs this flow's branches too.
-    pub float32: bool,
-}
-
-impl Flow {
-    /// The settings branched from this flow's plateau states, the reference first.
-    pub fn settings(&self) -> Vec<Setting> {
-        SETTINGS
-            .into_iter()
-            .filter(|&s| self.float32 || s != Setting::Float32)
-            .collect()
-    }
 }
 
 /// Particle (and contact) frame interval of every branch: the default scene's.
@@ -190,7 +178,7 @@ pub fn flows(mode: Mode) -> Result<Vec<Flow>> {
     let (branch, branch_checkpoint) = (mode.pick(3.0, 140.0), mode.pick(3.0, 70.0));
     let max_branch = mode.pick(6.0, 280.0);
     let cadence_run = mode.pick(0.5, 4.0);
-    let flow = |name, label, source, scene, seconds, float32| Flow {
+    let flow = |name, label, source, scene, seconds| Flow {
         name,
         label,
         source,
@@ -201,7 +189,6 @@ pub fn flows(mode: Mode) -> Result<Vec<Flow>> {
         branch_checkpoint,
         cadence_run,
         expected_seconds_per_time: mode.pick(0.45, 1.0) * seconds,
-        float32,
     };
     Ok(vec![
         flow(
@@ -210,7 +197,6 @@ pub fn flows(mode: Mode) -> Result<Vec<Flow>> {
             "scenes/default.toml",
             rods,
             2.7,
-            true,
         ),
         flow(
             "zeta-1.01",
@@ -218,7 +204,6 @@ pub fn flows(mode: Mode) -> Result<Vec<Flow>> {
             "scenes/reduced/zeta-1.01.toml",
             spheres,
             2.7,
-            false,
         ),
     ])
 }
@@ -355,8 +340,8 @@ impl Job {
         for flow in 0..flows.len() {
             jobs.extend(SEEDS.map(|seed| Job::SpinUp { flow, seed }));
         }
-        for (flow, f) in flows.iter().enumerate() {
-            for setting in f.settings() {
+        for flow in 0..flows.len() {
+            for setting in SETTINGS {
                 jobs.extend(SEEDS.map(|seed| Job::Branch {
                     flow,
                     setting,
