@@ -273,8 +273,7 @@ fn cost(work: &Path, flows: &[Flow], flow: usize, setting: Setting) -> Option<Co
     let f = &flows[flow];
     Some(Cost {
         wall_per_time,
-        cpu_per_time: costs.iter().map(|c| c.cpu_seconds / c.time).sum::<f64>()
-            / costs.len() as f64,
+        cpu_per_time: costs.iter().map(|c| c.cpu_per_time()).sum::<f64>() / costs.len() as f64,
         load: [
             loads.clone().fold(f64::INFINITY, f64::min),
             loads.fold(0.0, f64::max),

@@ -12,7 +12,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{anyhow, bail, Context, Result};
-use chute_formats::EndReason;
+use chute_formats::{EndReason, TrajectoryReader};
 use chute_model::scene::Scene;
 use chute_model::state::State;
 use chute_sim::config::{RunConfig, RunLength};
@@ -303,6 +303,11 @@ pub struct JobCost {
     /// CPU seconds of the job's process over the run (all its threads: engine, writer, and
     /// llvmpipe's for the GPU engine).
     pub cpu_seconds: f64,
+    /// Simulated time, part of `time`, that processes killed before they recorded their
+    /// cost ran (continued from their checkpoints since): their seconds are not in
+    /// `wall_seconds` and `cpu_seconds`.
+    #[serde(default)]
+    pub unrecorded_time: f64,
     /// Bytes of the trajectory file.
     pub file_bytes: u64,
     /// 1-minute load average at the start and at the end of the run.
@@ -316,7 +321,17 @@ fn one_part() -> u32 {
 impl JobCost {
     /// Wall seconds per simulated time unit.
     pub fn wall_per_time(&self) -> f64 {
-        self.wall_seconds / self.time
+        self.wall_seconds / self.recorded_time()
+    }
+
+    /// CPU seconds per simulated time unit.
+    pub fn cpu_per_time(&self) -> f64 {
+        self.cpu_seconds / self.recorded_time()
+    }
+
+    /// Simulated time whose seconds are recorded.
+    fn recorded_time(&self) -> f64 {
+        self.time - self.unrecorded_time
     }
 
     /// The cost of this run continued by `next`, the run of its new part: times, seconds
@@ -325,6 +340,7 @@ impl JobCost {
         JobCost {
             parts: self.parts + next.parts,
             time: self.time + next.time,
+            unrecorded_time: self.unrecorded_time + next.unrecorded_time,
             wall_seconds: self.wall_seconds + next.wall_seconds,
             cpu_seconds: self.cpu_seconds + next.cpu_seconds,
             file_bytes: self.file_bytes + next.file_bytes,
@@ -540,19 +556,24 @@ impl Job {
         Ok(scene_from(&cfg, base, state)?)
     }
 
-    /// Runs the job (in this process) and writes its cost file once it has completed. A
-    /// run that completed shorter (the study's runs were lengthened since) is continued
-    /// from its last checkpoint into a new part, which makes it the longer run bit for bit;
-    /// parts that a killed continuation left unfinished are removed first.
+    /// Runs the job (in this process) and writes its cost file once it has completed. It
+    /// continues from the run's last checkpoint where there is one to continue from: a run
+    /// that completed shorter (the study's runs were lengthened since), or one whose process
+    /// was killed (the study stopped, a session ended); a continuation is the run
+    /// uninterrupted, bit for bit. Parts after the last checkpoint are removed first; with
+    /// no checkpoint to continue from the run starts afresh.
     pub fn run(&self, work: &Path, flows: &[Flow]) -> Result<JobCost> {
-        let earlier = self.recorded_cost(work, flows);
-        let kept = earlier.as_ref().map_or(0, |c| c.parts) as usize;
-        for stale in self.parts(work, flows).iter().skip(kept.max(1)) {
-            std::fs::remove_file(stale).with_context(|| format!("remove {}", stale.display()))?;
-        }
+        let resumable = self.resumable_part(work, flows)?;
+        // The record of a completed shorter run holds while all its parts are kept.
+        let earlier = self.recorded_cost(work, flows).filter(|c| {
+            resumable
+                .as_ref()
+                .is_some_and(|(_, k)| c.parts as usize <= k + 1)
+        });
+        let done = earlier.as_ref().map_or(0.0, |c| c.time);
         let (load, cpu) = (load_average(), cpu_seconds());
-        let (summary, path) = match &earlier {
-            Some(_) => self.continue_run(work, flows)?,
+        let (summary, path, from) = match &resumable {
+            Some((part, _)) => self.continue_from(part, work, flows)?,
             None => self.run_from_start(work, flows)?,
         };
         if summary.reason != EndReason::Completed {
@@ -563,12 +584,18 @@ impl Job {
                 summary.error
             );
         }
+        let kept = earlier.as_ref().map_or(0, |c| c.parts) as usize;
+        let new_parts = &self.parts(work, flows)[kept..];
         let this = JobCost {
-            parts: 1,
-            time: summary.time - earlier.as_ref().map_or(0.0, |c| c.time),
+            parts: new_parts.len() as u32,
+            time: summary.time - done,
+            unrecorded_time: from - done,
             wall_seconds: summary.wall_seconds,
             cpu_seconds: cpu_seconds() - cpu,
-            file_bytes: summary.file_bytes,
+            file_bytes: new_parts
+                .iter()
+                .map(|p| std::fs::metadata(p).map_or(0, |m| m.len()))
+                .sum(),
             load: [load, load_average()],
         };
         let cost = earlier.map_or(this.clone(), |e| e.followed_by(&this));
@@ -579,8 +606,34 @@ impl Job {
         Ok(cost)
     }
 
+    /// The latest of the job's parts holding a checkpoint that the job's length lies
+    /// beyond, and its index, the parts after it removed (what a killed process left after its last
+    /// checkpoint; an unreadable part counts as holding none); `None`, every part but the
+    /// first removed, where there is none (a run killed before its first checkpoint, or one
+    /// that completed but was killed before it recorded its cost, whose seconds are lost).
+    fn resumable_part(&self, work: &Path, flows: &[Flow]) -> Result<Option<(PathBuf, usize)>> {
+        let steps = self
+            .config_lasting(flows, Some(self.length(work, flows)))?
+            .steps;
+        let mut parts = self.parts(work, flows);
+        while let Some(part) = parts.pop() {
+            let checkpoint = TrajectoryReader::open(&part)
+                .ok()
+                .and_then(|r| r.last_checkpoint().ok().flatten())
+                .map(|c| c.step);
+            if checkpoint.is_some_and(|step| step < steps) {
+                return Ok(Some((part, parts.len())));
+            }
+            if checkpoint.is_some() || !parts.is_empty() {
+                std::fs::remove_file(&part)
+                    .with_context(|| format!("remove {}", part.display()))?;
+            }
+        }
+        Ok(None)
+    }
+
     /// The job's run from its start into its first part file.
-    fn run_from_start(&self, work: &Path, flows: &[Flow]) -> Result<(RunSummary, PathBuf)> {
+    fn run_from_start(&self, work: &Path, flows: &[Flow]) -> Result<(RunSummary, PathBuf, f64)> {
         let cfg = self.config_lasting(flows, Some(self.length(work, flows)))?;
         let scene = self.start(work, flows)?;
         let path = self.trajectory(work, flows);
@@ -588,23 +641,25 @@ impl Job {
         let mut engine = make_engine(cfg.backend, &scene)?;
         let mut opts = RunOptions::new(&path, cfg.text.clone());
         opts.warnings = false;
-        Ok((run_sim(&cfg, &scene, engine.as_mut(), &opts)?, path))
+        Ok((run_sim(&cfg, &scene, engine.as_mut(), &opts)?, path, 0.0))
     }
 
-    /// The job's completed shorter run continued to the job's length, into its next part.
-    fn continue_run(&self, work: &Path, flows: &[Flow]) -> Result<(RunSummary, PathBuf)> {
-        let latest = self
-            .parts(work, flows)
-            .pop()
-            .expect("a completed run has a first part");
+    /// The job's run continued from the last checkpoint of `part` to the job's length,
+    /// into the next part; with the simulated time it continued from.
+    fn continue_from(
+        &self,
+        part: &Path,
+        work: &Path,
+        flows: &[Flow],
+    ) -> Result<(RunSummary, PathBuf, f64)> {
         let length = Some(self.run_length(flows, self.length(work, flows))?);
-        let point = prepare(&latest, None, length, default_cache_dir().as_deref())?;
+        let point = prepare(part, None, length, default_cache_dir().as_deref())?;
         let mut engine = make_engine(point.backend, &point.scene)?;
         let mut opts = point.run_options();
         opts.warnings = false;
         opts.replace = false;
         let summary = run_sim(&point.config, &point.scene, engine.as_mut(), &opts)?;
-        Ok((summary, point.output))
+        Ok((summary, point.output, point.checkpoint.time))
     }
 }
 
@@ -738,30 +793,56 @@ mod tests {
         }
     }
 
-    /// A branch that completed and is lengthened later (a study rerun with longer
-    /// branches) is continued from its last checkpoint into a part file, and the two parts
-    /// are the longer branch run from the start, bit for bit: the same final state and the
-    /// same energy series. The part a killed continuation left behind is removed first.
-    #[test]
-    fn a_branch_lengthened_later_is_the_longer_branch_bit_for_bit() {
+    /// The quick rods flow with runs of 0.2 time units, a checkpoint every 0.2, and two
+    /// work folders holding the same spin-up of seed 1; and its seed-1 reference branch.
+    fn two_folders_of_one_spin_up() -> (Vec<Flow>, tempfile::TempDir, Job) {
         let mut flows = flows(Mode { quick: true }).unwrap();
         flows.truncate(1);
         flows[0].spin_up = 0.2;
         flows[0].branch = 0.2;
         flows[0].branch_checkpoint = 0.2;
         let dir = tempfile::tempdir().unwrap();
-        let (lengthened, fresh) = (dir.path().join("a"), dir.path().join("b"));
+        let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+        let spin_up = Job::SpinUp { flow: 0, seed: 1 };
+        spin_up.run(&a, &flows).unwrap();
+        let file = spin_up.trajectory(&b, &flows);
+        std::fs::create_dir_all(file.parent().unwrap()).unwrap();
+        std::fs::copy(spin_up.trajectory(&a, &flows), file).unwrap();
         let branch = Job::Branch {
             flow: 0,
             setting: Setting::Reference,
             seed: 1,
         };
-        Job::SpinUp { flow: 0, seed: 1 }
-            .run(&lengthened, &flows)
+        (flows, dir, branch)
+    }
+
+    /// The branch's last particle frame and the energy series the plateau test reads (the
+    /// samples on the energy cadence and the run's last; a part's own last sample at its
+    /// end is neither), as Debug text, which prints each f64 exactly: equal text, equal bits.
+    fn last_frame_and_energy(branch: &Job, work: &Path, flows: &[Flow]) -> (String, String) {
+        let last = branch.parts(work, flows).pop().unwrap();
+        let reader = chute_formats::TrajectoryReader::open(&last).unwrap();
+        let frames = reader
+            .particle_frames(chute_formats::TimeWindow::ALL, 1)
             .unwrap();
-        let spin_up = format!("{}.mcap", Job::SpinUp { flow: 0, seed: 1 }.id(&flows));
-        std::fs::create_dir_all(fresh.join(&spin_up).parent().unwrap()).unwrap();
-        std::fs::copy(lengthened.join(&spin_up), fresh.join(&spin_up)).unwrap();
+        let cadence = branch.config(flows).unwrap().cadence.energy;
+        let mut e = chute_sim::resume::energy_through(&last, &reader).unwrap();
+        let end = e.last().unwrap().step;
+        e.retain(|s| s.step % cadence == 0 || s.step == end);
+        (
+            format!("{:?}", frames.last().unwrap().unwrap()),
+            format!("{e:?}"),
+        )
+    }
+
+    /// A branch that completed and is lengthened later (a study rerun with longer
+    /// branches) is continued from its last checkpoint into a part file, and the two parts
+    /// are the longer branch run from the start, bit for bit: the same final state and the
+    /// same energy series. The part a killed continuation left behind is removed first.
+    #[test]
+    fn a_branch_lengthened_later_is_the_longer_branch_bit_for_bit() {
+        let (mut flows, dir, branch) = two_folders_of_one_spin_up();
+        let (lengthened, fresh) = (dir.path().join("a"), dir.path().join("b"));
         branch.run(&lengthened, &flows).unwrap();
         flows[0].branch = 0.4;
         assert!(
@@ -779,37 +860,51 @@ mod tests {
             "{}: not 0.4 to a step",
             cost.time
         );
+        // The continuation starts where the record ends (up to the rounding of a clock
+        // summed step by step against one read from a checkpoint).
+        assert!(
+            cost.unrecorded_time.abs() < 1e-9,
+            "{}",
+            cost.unrecorded_time
+        );
         assert!(branch.cost(&lengthened, &flows).is_some());
         branch.run(&fresh, &flows).unwrap();
-        // The last particle frame of each (t = 0.25, in the lengthened run's second part).
-        // Debug prints each f64 exactly (shortest round trip): equal text, equal bits.
-        let last_frame = |work: &Path| {
-            let last = branch.parts(work, &flows).pop().unwrap();
-            let reader = chute_formats::TrajectoryReader::open(&last).unwrap();
-            let frames = reader
-                .particle_frames(chute_formats::TimeWindow::ALL, 1)
-                .unwrap();
-            format!("{:?}", frames.last().unwrap().unwrap())
-        };
         assert_eq!(
-            last_frame(&lengthened),
-            last_frame(&fresh),
-            "the lengthened branch's last frame differs from the fresh one's"
+            last_frame_and_energy(&branch, &lengthened, &flows),
+            last_frame_and_energy(&branch, &fresh, &flows),
+            "the lengthened branch differs from the fresh one"
         );
-        // The energy series the plateau test reads: the samples on the energy cadence and
-        // the run's last (the first part's own last sample, at its end, is neither).
-        let cadence = branch.config(&flows).unwrap().cadence.energy;
-        let energy = |work: &Path| {
-            let last = branch.parts(work, &flows).pop().unwrap();
-            let reader = chute_formats::TrajectoryReader::open(&last).unwrap();
-            let mut e = chute_sim::resume::energy_through(&last, &reader).unwrap();
-            let end = e.last().unwrap().step;
-            e.retain(|s| s.step % cadence == 0 || s.step == end);
-            e
-        };
+    }
+
+    /// A run whose process was killed after a checkpoint, before it recorded its cost (its
+    /// part's checkpoint at 0.4 beyond the record's 0.2), continues from that checkpoint,
+    /// not from the record's end: the three parts are the branch run from the start, bit for
+    /// bit, and the time the killed process ran is recorded as unrecorded, so that the cost
+    /// per time unit counts only the seconds measured.
+    #[test]
+    fn a_branch_killed_after_a_checkpoint_continues_from_it_bit_for_bit() {
+        let (mut flows, dir, branch) = two_folders_of_one_spin_up();
+        let (killed, fresh) = (dir.path().join("a"), dir.path().join("b"));
+        branch.run(&killed, &flows).unwrap();
+        let record = std::fs::read(branch.cost_file(&killed, &flows)).unwrap();
+        flows[0].branch = 0.4;
+        branch.run(&killed, &flows).unwrap();
+        // The second part's process "killed" before its cost was written.
+        std::fs::write(branch.cost_file(&killed, &flows), record).unwrap();
+        flows[0].branch = 0.6;
+        let cost = branch.run(&killed, &flows).unwrap();
+        assert_eq!(cost.parts, 3);
+        assert!((cost.time - 0.6).abs() < 1e-4, "{}", cost.time);
+        assert!(
+            (cost.unrecorded_time - 0.2).abs() < 1e-4,
+            "{}",
+            cost.unrecorded_time
+        );
+        branch.run(&fresh, &flows).unwrap();
         assert_eq!(
-            format!("{:?}", energy(&lengthened)),
-            format!("{:?}", energy(&fresh))
+            last_frame_and_energy(&branch, &killed, &flows),
+            last_frame_and_energy(&branch, &fresh, &flows),
+            "the continued branch differs from the fresh one"
         );
     }
 
@@ -830,6 +925,7 @@ mod tests {
             let cost = JobCost {
                 parts: 1,
                 time: 140.0,
+                unrecorded_time: 0.0,
                 wall_seconds: 1.0,
                 cpu_seconds: 1.0,
                 file_bytes: 1,
