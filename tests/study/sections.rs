@@ -533,7 +533,9 @@ fn flows_section(r: &mut Report, s: &Studies) {
          undetermined has them lengthened by {} time units at a time, up to {}, until they \
          are decided (its row then says so); a lengthened branch continues from its \
          checkpoint, which makes it bit for bit the longer branch, checkpoints at every such \
-         step being part of both. A setting's three branches are judged together by the plateau test \
+         step being part of both (a run whose process was stopped continues from its last \
+         checkpoint in the same way, its cost per time unit counting the seconds measured). \
+         A setting's three branches are judged together by the plateau test \
          over replicas (`chute_regime::replicas::judge_replicas`, as `chute-sim judge A B C`; \
          docs/model.md §7), with windows of {} time units and a drift tolerance of {} per \
          window: the transient of their mean series is cut, each branch is judged over the \
