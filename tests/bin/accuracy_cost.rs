@@ -39,6 +39,11 @@ struct Args {
     /// Runs side by side (one core each).
     #[arg(long, default_value_t = 2)]
     jobs: usize,
+    /// Runs only the branches whose name (`FLOW/SETTING/seed-N`, e.g. `zeta-1.01/f32`)
+    /// starts with one of these (repeatable; every spin-up still runs). The report then
+    /// shows the rest as not run: for measuring a few settings again, not for the record.
+    #[arg(long, value_name = "PREFIX")]
+    only: Vec<String>,
     #[command(subcommand)]
     command: Option<Command>,
 }
@@ -70,7 +75,7 @@ fn main() -> Result<()> {
         started: Instant::now(),
         load_at_start: load_average(),
     };
-    let studies = run(mode, &work, flows, args.jobs)?;
+    let studies = run(mode, &work, flows, args.jobs, &args.only)?;
     let plots = args.output.with_extension("");
     let mut r = Report::default();
     sections::write(&mut r, &plots, mode, &clock, &studies)?;
@@ -105,9 +110,16 @@ fn remove_stale_plots(plots: &Path, text: &str) -> Result<()> {
     Ok(())
 }
 
-/// Runs (or finds completed in `work`) every job, then measures everything from them.
-fn run(mode: Mode, work: &Path, flows: Vec<Flow>, parallel: usize) -> Result<Studies> {
-    let jobs = Job::all(&flows);
+/// Runs (or finds completed in `work`) every job (the spin-ups and those of the branches
+/// named by `only`, when it names any), then measures everything from them.
+fn run(
+    mode: Mode,
+    work: &Path,
+    flows: Vec<Flow>,
+    parallel: usize,
+    only: &[String],
+) -> Result<Studies> {
+    let jobs = selected(Job::all(&flows), &flows, only);
     announce(work, &flows, &jobs, parallel, "estimate");
     let (spin_ups, branches): (Vec<Job>, Vec<Job>) = jobs.iter().partition(|j| j.is_spin_up());
     eprintln!("spinning up {} seeds to their plateaus", spin_ups.len());
@@ -165,6 +177,17 @@ fn run(mode: Mode, work: &Path, flows: Vec<Flow>, parallel: usize) -> Result<Stu
         failed,
         work: work.to_path_buf(),
     })
+}
+
+/// The jobs of `jobs` that run: all when `only` is empty, else the spin-ups and the jobs
+/// whose name starts with one of `only`.
+fn selected(jobs: Vec<Job>, flows: &[Flow], only: &[String]) -> Vec<Job> {
+    jobs.into_iter()
+        .filter(|j| {
+            let id = j.id(flows);
+            only.is_empty() || j.is_spin_up() || only.iter().any(|p| id.starts_with(p.as_str()))
+        })
+        .collect()
 }
 
 /// Judges and measures every setting of every flow, each flow's chaos floor set.
@@ -246,5 +269,20 @@ mod tests {
             .collect();
         left.sort();
         assert_eq!(left, ["notes.txt", "shown.png", "shown.svg"]);
+    }
+
+    #[test]
+    fn only_keeps_the_spin_ups_and_the_branches_it_names() {
+        let flows = study::plateau::flows(Mode { quick: true }).unwrap();
+        let all = Job::all(&flows);
+        assert_eq!(selected(all.clone(), &flows, &[]).len(), all.len());
+        let only = [format!("{}/f32", flows[1].name)];
+        let kept = selected(all, &flows, &only);
+        let ids: Vec<String> = kept.iter().map(|j| j.id(&flows)).collect();
+        let spin_ups = kept.iter().filter(|j| j.is_spin_up()).count();
+        assert_eq!(spin_ups, flows.len() * study::plateau::SEEDS.len(), "{ids:?}");
+        let branches: Vec<&String> = ids.iter().filter(|id| !id.contains("/spin-up/")).collect();
+        assert_eq!(branches.len(), study::plateau::SEEDS.len(), "{ids:?}");
+        assert!(branches.iter().all(|id| id.starts_with(&only[0])), "{ids:?}");
     }
 }
