@@ -280,9 +280,16 @@ mod tests {
         let kept = selected(all, &flows, &only);
         let ids: Vec<String> = kept.iter().map(|j| j.id(&flows)).collect();
         let spin_ups = kept.iter().filter(|j| j.is_spin_up()).count();
-        assert_eq!(spin_ups, flows.len() * study::plateau::SEEDS.len(), "{ids:?}");
+        assert_eq!(
+            spin_ups,
+            flows.len() * study::plateau::SEEDS.len(),
+            "{ids:?}"
+        );
         let branches: Vec<&String> = ids.iter().filter(|id| !id.contains("/spin-up/")).collect();
         assert_eq!(branches.len(), study::plateau::SEEDS.len(), "{ids:?}");
-        assert!(branches.iter().all(|id| id.starts_with(&only[0])), "{ids:?}");
+        assert!(
+            branches.iter().all(|id| id.starts_with(&only[0])),
+            "{ids:?}"
+        );
     }
 }
