@@ -462,11 +462,40 @@ impl Job {
     /// Expected wall seconds on one core of what is left to run (see [`Job::time_left`]),
     /// with the reference's cost per time unit `per_time` of its flow.
     pub fn expected_seconds(&self, work: &Path, flows: &[Flow], per_time: f64) -> f64 {
-        let factor = match self {
-            Job::Branch { setting, .. } => setting.expected_cost(),
-            _ => 1.0,
+        let rate = self
+            .measured_seconds_per_time(work, flows)
+            .unwrap_or_else(|| {
+                per_time
+                    * match self {
+                        Job::Branch { setting, .. } => setting.expected_cost(),
+                        _ => 1.0,
+                    }
+            });
+        self.time_left(work, flows) * rate
+    }
+
+    /// The mean wall seconds per time unit that the recorded runs of a branch's setting cost
+    /// (its own shorter run and its other seeds'), `None` for other jobs and before any
+    /// such run completed: what the setting's factor only guesses (the f32 engine's
+    /// especially, which depends on the adapter).
+    fn measured_seconds_per_time(&self, work: &Path, flows: &[Flow]) -> Option<f64> {
+        let Job::Branch { flow, setting, .. } = *self else {
+            return None;
         };
-        self.time_left(work, flows) * per_time * factor
+        let rates: Vec<f64> = SEEDS
+            .iter()
+            .filter_map(|&seed| {
+                Job::Branch {
+                    flow,
+                    setting,
+                    seed,
+                }
+                .recorded_cost(work, flows)
+            })
+            .filter(|c| c.recorded_time() > 0.0)
+            .map(|c| c.wall_per_time())
+            .collect();
+        (!rates.is_empty()).then(|| rates.iter().sum::<f64>() / rates.len() as f64)
     }
 
     /// The scene text of the job's run: its flow with the job's seed, setting, length and
@@ -906,6 +935,43 @@ mod tests {
             last_frame_and_energy(&branch, &fresh, &flows),
             "the continued branch differs from the fresh one"
         );
+    }
+
+    /// A branch is expected to cost what its setting's completed seeds cost per time unit,
+    /// not the setting's guessed factor, once one has completed; a spin-up, the flow's rate.
+    #[test]
+    fn a_branch_is_expected_to_cost_what_its_completed_seeds_did() {
+        let flows = flows(Mode { quick: true }).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let branch = |seed| Job::Branch {
+            flow: 0,
+            setting: Setting::Float32,
+            seed,
+        };
+        let length = branch(2).length(dir.path(), &flows);
+        let guessed = branch(2).expected_seconds(dir.path(), &flows, 1.0);
+        assert!((guessed - length * Setting::Float32.expected_cost()).abs() < 1e-9);
+        let done = JobCost {
+            parts: 1,
+            time: length,
+            wall_seconds: 30.0 * length,
+            cpu_seconds: 25.0 * length,
+            unrecorded_time: 0.0,
+            file_bytes: 1,
+            load: [0.0; 2],
+        };
+        let file = branch(1).cost_file(dir.path(), &flows);
+        std::fs::create_dir_all(file.parent().unwrap()).unwrap();
+        std::fs::write(&file, serde_json::to_string(&done).unwrap()).unwrap();
+        let measured = branch(2).expected_seconds(dir.path(), &flows, 1.0);
+        assert!(
+            (measured - 30.0 * length).abs() < 1e-9,
+            "{measured} for {length}"
+        );
+        assert_eq!(branch(1).expected_seconds(dir.path(), &flows, 1.0), 0.0);
+        let spin_up = Job::SpinUp { flow: 0, seed: 2 };
+        let rate = spin_up.expected_seconds(dir.path(), &flows, 2.0) / spin_up.time(&flows);
+        assert!((rate - 2.0).abs() < 1e-9);
     }
 
     /// A setting's branches are lengthened a checkpoint interval at a time up to the

@@ -4,7 +4,7 @@
 
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 
@@ -61,18 +61,29 @@ pub fn run_jobs(
         .collect();
     waiting.sort_by(|a, b| expected(a).total_cmp(&expected(b)));
     let (total, mut running, mut failed) = (waiting.len(), Vec::new(), Vec::new());
+    let mut last_report = Instant::now();
     while !waiting.is_empty() || !running.is_empty() {
         while running.len() < parallel.max(1) {
             let Some(job) = waiting.pop() else { break };
-            running.push((job.id(flows), spawn(mode, work, &job.id(flows))?));
+            running.push(Running {
+                id: job.id(flows),
+                child: spawn(mode, work, &job.id(flows))?,
+                started: Instant::now(),
+                expected: expected(job),
+            });
         }
         std::thread::sleep(Duration::from_millis(200));
+        if last_report.elapsed() >= PROGRESS_INTERVAL {
+            last_report = Instant::now();
+            let done = total - waiting.len() - running.len();
+            eprintln!("  [{done}/{total} done] running: {}", progress(&running));
+        }
         let mut k = 0;
         while k < running.len() {
-            match running[k].1.try_wait()? {
+            match running[k].child.try_wait()? {
                 None => k += 1,
                 Some(status) => {
-                    let (id, _) = running.swap_remove(k);
+                    let Running { id, .. } = running.swap_remove(k);
                     let done = total - waiting.len() - running.len();
                     eprintln!("  [{done}/{total}] {id}: {status}");
                     if !status.success() {
@@ -88,6 +99,34 @@ pub fn run_jobs(
 /// Starts the job `id` in a child process. One thread each for its engine (rayon) and for
 /// llvmpipe's rasteriser, unless the caller chose otherwise, so that `parallel` jobs share
 /// as many cores and each job's cost is that of one core.
+/// How often a study says where its running jobs stand: some run for over an hour.
+const PROGRESS_INTERVAL: Duration = Duration::from_secs(300);
+
+/// A job running in a child process.
+struct Running {
+    id: String,
+    child: Child,
+    started: Instant,
+    /// Wall seconds it was expected to take when it started.
+    expected: f64,
+}
+
+/// The running jobs, each with the minutes it has run and was expected to take.
+fn progress(running: &[Running]) -> String {
+    running
+        .iter()
+        .map(|r| {
+            format!(
+                "{} ({:.0} of about {:.0} min)",
+                r.id,
+                r.started.elapsed().as_secs_f64() / 60.0,
+                r.expected / 60.0
+            )
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
 fn spawn(mode: Mode, work: &Path, id: &str) -> Result<Child> {
     let log = work.join(format!("{id}.log"));
     std::fs::create_dir_all(log.parent().expect("a job's folder"))?;
