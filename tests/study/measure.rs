@@ -158,15 +158,8 @@ impl SettingResult {
 
 /// The branch files of `setting` of flow `flow`, seed by seed.
 pub fn branch_files(work: &Path, flows: &[Flow], flow: usize, setting: Setting) -> Vec<PathBuf> {
-    SEEDS
-        .map(|seed| {
-            Job::Branch {
-                flow,
-                setting,
-                seed,
-            }
-            .trajectory(work, flows)
-        })
+    Job::branches(flow, setting)
+        .map(|j| j.trajectory(work, flows))
         .into()
 }
 
@@ -250,16 +243,9 @@ fn observe(r: &ReplicaReplay, files: &[PathBuf], d: f64) -> Result<Observed> {
 
 /// The cost of `setting`'s branches of flow `flow`, when all have completed.
 fn cost(work: &Path, flows: &[Flow], flow: usize, setting: Setting) -> Option<Cost> {
-    let costs = SEEDS
+    let costs = Job::branches(flow, setting)
         .iter()
-        .map(|&seed| {
-            Job::Branch {
-                flow,
-                setting,
-                seed,
-            }
-            .cost(work, flows)
-        })
+        .map(|j| j.cost(work, flows))
         .collect::<Option<Vec<_>>>()?;
     let wall: Vec<Estimate> = costs
         .iter()

@@ -358,15 +358,20 @@ impl Job {
         }
         for flow in 0..flows.len() {
             for setting in SETTINGS {
-                jobs.extend(SEEDS.map(|seed| Job::Branch {
-                    flow,
-                    setting,
-                    seed,
-                }));
+                jobs.extend(Job::branches(flow, setting));
             }
             jobs.extend(CADENCES.map(|interval| Job::Cadence { flow, interval }));
         }
         jobs
+    }
+
+    /// The branches of `setting` of flow `flow`, one per seed of [`SEEDS`].
+    pub fn branches(flow: usize, setting: Setting) -> [Job; SEEDS.len()] {
+        SEEDS.map(|seed| Job::Branch {
+            flow,
+            setting,
+            seed,
+        })
     }
 
     /// The job's name: its trajectory's path in the work folder, without the extension.
@@ -482,16 +487,9 @@ impl Job {
         let Job::Branch { flow, setting, .. } = *self else {
             return None;
         };
-        let rates: Vec<f64> = SEEDS
+        let rates: Vec<f64> = Job::branches(flow, setting)
             .iter()
-            .filter_map(|&seed| {
-                Job::Branch {
-                    flow,
-                    setting,
-                    seed,
-                }
-                .recorded_cost(work, flows)
-            })
+            .filter_map(|j| j.recorded_cost(work, flows))
             .filter(|c| c.recorded_time() > 0.0)
             .map(|c| c.wall_per_time())
             .collect();
