@@ -103,7 +103,7 @@ struct ProfileArgs {
     /// Use every frame, not the steady window the run recorded.
     #[arg(long, conflicts_with_all = ["t_min", "t_max"])]
     all_frames: bool,
-    /// Use every n-th particle frame.
+    /// Use every n-th particle frame of the window (of each run, counted across its parts).
     #[arg(long, default_value_t = 1)]
     stride: usize,
     /// Lowest grid point (default: the wall, or 0).

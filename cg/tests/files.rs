@@ -187,6 +187,39 @@ fn parts_of_one_run_concatenate_and_runs_average_as_an_ensemble() {
 }
 
 #[test]
+fn every_nth_frame_of_a_run_in_parts_is_every_nth_of_the_run_not_killed() {
+    let dir = tempfile::tempdir().unwrap();
+    let frames = synthetic_frames(10, 2);
+    let whole = dir.path().join("whole.mcap");
+    write_run(&whole, &run_header(1, 0), &frames, true);
+    // Killed after frame 7 and resumed from its checkpoint at frame 5: part 0 holds frames
+    // 0–7, part 1 repeats 5–7 and goes on.
+    let part0 = dir.path().join("part0.mcap");
+    let part1 = dir.path().join("part1.mcap");
+    write_run(&part0, &run_header(1, 0), &frames[..8], true);
+    write_run(&part1, &run_header(1, 1), &frames[5..], true);
+    // A second run whose pattern starts again at its own first frame.
+    let other = dir.path().join("other.mcap");
+    write_run(&other, &run_header(2, 0), &synthetic_frames(10, 3), true);
+    for stride in [2, 3, 4] {
+        let profile = |paths: &[&std::path::PathBuf]| {
+            Profiler::new(Params { stride, ..params() })
+                .quiet(true)
+                .run(paths)
+                .unwrap()
+        };
+        let single = profile(&[&whole]);
+        assert_eq!(single.frames, 10usize.div_ceil(stride) as u64);
+        // Part 1 would restart the pattern at frame 8 (stride 3: 0, 3, 6, 8 for 0, 3, 6, 9).
+        assert_same_profiles(&single, &profile(&[&part0, &part1]));
+        assert_same_profiles(
+            &profile(&[&whole, &other]),
+            &profile(&[&part0, &part1, &other]),
+        );
+    }
+}
+
+#[test]
 fn recovered_file_is_processed_with_a_warning_about_lost_frames() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("killed.mcap");

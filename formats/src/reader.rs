@@ -697,13 +697,14 @@ impl TrajectoryReader {
             .collect()
     }
 
-    /// The messages of `kind` in the window, every `stride`-th one from the first.
+    /// The messages of `kind` in the window, every `stride`-th one from the `skip`-th (0: the
+    /// first).
     fn select<T>(
         &self,
         kind: &'static MessageKind,
         decode: fn(&[u8]) -> Result<T, FormatError>,
         window: TimeWindow,
-        stride: usize,
+        (skip, stride): (usize, usize),
     ) -> Result<Messages<'_, T>, FormatError> {
         if stride == 0 {
             return Err(FormatError::InvalidInput {
@@ -711,13 +712,11 @@ impl TrajectoryReader {
                 what: format!("stride = 0 for {}; use 1 to read every frame", kind.topic),
             });
         }
-        let (lo, hi) = window.log_time_bounds(&self.path)?;
         let (channel_id, selected) = match self.channel(kind.topic) {
             Some(c) => (
                 c.id,
-                c.messages
-                    .iter()
-                    .filter(|m| (lo..=hi).contains(&m.log_time))
+                self.in_window(c, window)?
+                    .skip(skip)
                     .step_by(stride)
                     .copied()
                     .collect(),
@@ -735,6 +734,27 @@ impl TrajectoryReader {
         })
     }
 
+    /// The index entries of channel `c` with time in `window`.
+    fn in_window<'a>(
+        &self,
+        c: &'a ChannelIndex,
+        window: TimeWindow,
+    ) -> Result<impl Iterator<Item = &'a MessageRef> + 'a, FormatError> {
+        let (lo, hi) = window.log_time_bounds(&self.path)?;
+        Ok(c.messages
+            .iter()
+            .filter(move |m| (lo..=hi).contains(&m.log_time)))
+    }
+
+    /// The number of particle frames with time in `window`, from the index (nothing is
+    /// decoded).
+    pub fn particle_frame_count(&self, window: TimeWindow) -> Result<usize, FormatError> {
+        match self.channel(codec::PARTICLES.topic) {
+            Some(c) => Ok(self.in_window(c, window)?.count()),
+            None => Ok(0),
+        }
+    }
+
     /// Particle frames with time in `window`, every `stride`-th from the first in the window.
     /// Only chunks holding a selected frame are read; other channels are never decoded.
     pub fn particle_frames(
@@ -743,7 +763,24 @@ impl TrajectoryReader {
         stride: usize,
     ) -> Result<impl Iterator<Item = Result<ParticleFrame, FormatError>> + Send + '_, FormatError>
     {
-        self.select(&codec::PARTICLES, codec::decode_particles, window, stride)
+        self.particle_frames_from(window, 0, stride)
+    }
+
+    /// Particle frames with time in `window`, every `stride`-th from the `skip`-th in the
+    /// window: the part of a run that continues another continues its stride pattern.
+    pub fn particle_frames_from(
+        &self,
+        window: TimeWindow,
+        skip: usize,
+        stride: usize,
+    ) -> Result<impl Iterator<Item = Result<ParticleFrame, FormatError>> + Send + '_, FormatError>
+    {
+        self.select(
+            &codec::PARTICLES,
+            codec::decode_particles,
+            window,
+            (skip, stride),
+        )
     }
 
     /// Contact frames with time in `window`, every `stride`-th from the first in the window.
@@ -753,13 +790,34 @@ impl TrajectoryReader {
         stride: usize,
     ) -> Result<impl Iterator<Item = Result<ContactFrame, FormatError>> + Send + '_, FormatError>
     {
-        self.select(&codec::CONTACTS, codec::decode_contacts, window, stride)
+        self.contact_frames_from(window, 0, stride)
+    }
+
+    /// Contact frames with time in `window`, every `stride`-th from the `skip`-th.
+    pub fn contact_frames_from(
+        &self,
+        window: TimeWindow,
+        skip: usize,
+        stride: usize,
+    ) -> Result<impl Iterator<Item = Result<ContactFrame, FormatError>> + Send + '_, FormatError>
+    {
+        self.select(
+            &codec::CONTACTS,
+            codec::decode_contacts,
+            window,
+            (skip, stride),
+        )
     }
 
     /// Every kinetic-energy sample, in time order.
     pub fn energy(&self) -> Result<Vec<EnergySample>, FormatError> {
-        self.select(&codec::ENERGY, codec::decode_energy, TimeWindow::ALL, 1)?
-            .collect()
+        self.select(
+            &codec::ENERGY,
+            codec::decode_energy,
+            TimeWindow::ALL,
+            (0, 1),
+        )?
+        .collect()
     }
 
     /// The last message of `kind`, if any.
@@ -768,7 +826,7 @@ impl TrajectoryReader {
         kind: &'static MessageKind,
         decode: fn(&[u8]) -> Result<T, FormatError>,
     ) -> Result<Option<T>, FormatError> {
-        let mut all = self.select(kind, decode, TimeWindow::ALL, 1)?;
+        let mut all = self.select(kind, decode, TimeWindow::ALL, (0, 1))?;
         match all.selected.next_back() {
             Some(last) => {
                 all.selected = vec![last].into_iter();

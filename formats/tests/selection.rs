@@ -47,6 +47,24 @@ fn window_and_stride_select_exactly_the_expected_frames() {
         .map(|f| f.unwrap().step / 100)
         .collect();
     assert_eq!(contacts, vec![10, 14, 18, 22, 26, 30]);
+    // A skip starts the pattern later (a part continuing another's); the count is the
+    // index's, before any stride.
+    let from = |skip| -> Vec<u64> {
+        r.particle_frames_from(w(0.1, 0.3), skip, 3)
+            .unwrap()
+            .map(|f| f.unwrap().step / 100)
+            .collect()
+    };
+    assert_eq!(from(2), (12..=30).step_by(3).collect::<Vec<_>>());
+    assert_eq!(from(21), Vec::<u64>::new());
+    assert_eq!(r.particle_frame_count(w(0.1, 0.3)).unwrap(), 21);
+    assert_eq!(r.particle_frame_count(w(0.105, 0.109)).unwrap(), 0);
+    let contacts_from: Vec<u64> = r
+        .contact_frames_from(w(0.1, 0.3), 1, 2)
+        .unwrap()
+        .map(|f| f.unwrap().step / 100)
+        .collect();
+    assert_eq!(contacts_from, vec![12, 16, 20, 24, 28]);
 }
 
 #[test]

@@ -6,7 +6,7 @@
 //! most three frame pairs held (one decoding, one queued, one summed).
 
 use super::results::WidthProfile;
-use super::sources::{FramePair, FrameSource, PairStream};
+use super::sources::{stride_phases, FramePair, FrameSource, PairStream};
 use crate::accumulate::Accumulator;
 use crate::direct::DirectBands;
 use crate::error::CgError;
@@ -139,9 +139,10 @@ pub(super) fn pass_one(
     bar: &ProgressBar,
 ) -> Result<PassOneSums, CgError> {
     let mut total = PassOneSums::new(acc, per_frame, direct);
-    for source in sources {
+    let phases = stride_phases(sources, window, stride)?;
+    for (source, skip) in sources.iter().zip(phases) {
         let name = source.name();
-        read_ahead(source.pairs(window, stride, true)?, |pair| {
+        read_ahead(source.pairs(window, (skip, stride), true)?, |pair| {
             total.add_pair(acc, &pair, &name, span, per_frame)?;
             bar.inc(1);
             Ok(())
@@ -272,9 +273,10 @@ pub(super) fn pass_two(
     let velocity = velocity_fields(widths);
     let mut sums = acc.zero_direct_sums();
     let mut frames = 0u64;
-    for source in sources {
+    let phases = stride_phases(sources, window, stride)?;
+    for (source, skip) in sources.iter().zip(phases) {
         let name = source.name();
-        read_ahead(source.pairs(window, stride, false)?, |pair| {
+        read_ahead(source.pairs(window, (skip, stride), false)?, |pair| {
             acc.check_frame(&pair.particles, &name)?;
             acc.add_direct_kinetic_stress(&pair.particles, &velocity, &mut sums);
             frames += 1;

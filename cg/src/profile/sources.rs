@@ -23,20 +23,47 @@ pub(super) type PairStream<'a> = Box<dyn Iterator<Item = Result<FramePair, CgErr
 pub(super) trait FrameSource: Sync {
     /// Name for messages (the file path).
     fn name(&self) -> String;
-    /// Frames in the window, every `stride`-th particle frame, each with its contacts when
-    /// `with_contacts` (and when recorded).
+    /// Frames in the window, every `stride`-th particle frame from the `skip`-th
+    /// (`selection = (skip, stride)`), each with its contacts when `with_contacts` (and when
+    /// recorded).
     fn pairs(
         &self,
         window: TimeWindow,
-        stride: usize,
+        selection: (usize, usize),
         with_contacts: bool,
     ) -> Result<PairStream<'_>, CgError>;
+    /// The particle frames it has in the window, before any stride.
+    fn frames_in(&self, window: TimeWindow) -> Result<usize, CgError>;
+    /// Whether it continues the run of the source before it (a later part of one run).
+    fn continues_run(&self) -> bool;
     /// Time range of the particle frames, if any.
     fn time_range(&self) -> Option<(f64, f64)>;
     /// Whether contact frames were recorded at all.
     fn has_contacts(&self) -> bool;
     /// Upper bound of the particle frames a pass reads (for the progress bar).
     fn estimated_frames(&self, stride: usize) -> u64;
+}
+
+/// For each source, the frames to skip before its first selected one, so that every
+/// `stride`-th frame of a run is selected across its parts as in one file: a part continues
+/// the pattern of the parts before it (a killed run resumed profiles as the run not killed).
+pub(super) fn stride_phases(
+    sources: &[&dyn FrameSource],
+    window: TimeWindow,
+    stride: usize,
+) -> Result<Vec<usize>, CgError> {
+    let mut given = 0;
+    sources
+        .iter()
+        .map(|source| {
+            if !source.continues_run() {
+                given = 0;
+            }
+            let skip = (stride - given % stride) % stride;
+            given += source.frames_in(window)?;
+            Ok(skip)
+        })
+        .collect()
 }
 
 /// Merges a particle-frame stream with a contact-frame stream by step (both in step order).
@@ -122,17 +149,10 @@ impl FileSource {
     }
 }
 
-impl FrameSource for FileSource {
-    fn name(&self) -> String {
-        self.path.display().to_string()
-    }
-
-    fn pairs(
-        &self,
-        mut window: TimeWindow,
-        stride: usize,
-        with_contacts: bool,
-    ) -> Result<PairStream<'_>, CgError> {
+impl FileSource {
+    /// `window` narrowed to what this file gives: after the previous part's frames, within
+    /// its run's steady window; `None` when nothing is left.
+    fn own_window(&self, mut window: TimeWindow) -> Option<TimeWindow> {
         if let Some(after) = self.after_time {
             window.t_min = window.t_min.max(after);
         }
@@ -140,12 +160,27 @@ impl FrameSource for FileSource {
             window.t_min = window.t_min.max(steady.t_min);
             window.t_max = window.t_max.min(steady.t_max);
         }
-        if window.t_min > window.t_max {
+        (window.t_min <= window.t_max).then_some(window)
+    }
+}
+
+impl FrameSource for FileSource {
+    fn name(&self) -> String {
+        self.path.display().to_string()
+    }
+
+    fn pairs(
+        &self,
+        window: TimeWindow,
+        (skip, stride): (usize, usize),
+        with_contacts: bool,
+    ) -> Result<PairStream<'_>, CgError> {
+        let Some(window) = self.own_window(window) else {
             return Ok(Box::new(std::iter::empty()));
-        }
+        };
         let particles = self
             .reader
-            .particle_frames(window, stride)?
+            .particle_frames_from(window, skip, stride)?
             .map(|r| r.map_err(CgError::from));
         let contacts = if with_contacts && self.has_contacts() {
             // Contact frames at every particle frame's step: the same stride selects the
@@ -157,10 +192,10 @@ impl FrameSource for FileSource {
                     .channel(chute_formats::channels::PARTICLES)
                     .zip(self.channel(chute_formats::channels::CONTACTS))
                     .is_some_and(|(p, c)| p.first_time == c.first_time);
-            let contact_stride = if aligned { stride } else { 1 };
+            let (skip, stride) = if aligned { (skip, stride) } else { (0, 1) };
             Some(
                 self.reader
-                    .contact_frames(window, contact_stride)?
+                    .contact_frames_from(window, skip, stride)?
                     .map(|r| r.map_err(CgError::from))
                     .peekable(),
             )
@@ -173,6 +208,17 @@ impl FrameSource for FileSource {
             name: self.name(),
             last: None,
         }))
+    }
+
+    fn frames_in(&self, window: TimeWindow) -> Result<usize, CgError> {
+        match self.own_window(window) {
+            Some(window) => Ok(self.reader.particle_frame_count(window)?),
+            None => Ok(0),
+        }
+    }
+
+    fn continues_run(&self) -> bool {
+        self.after_time.is_some()
     }
 
     fn time_range(&self) -> Option<(f64, f64)> {
@@ -196,6 +242,15 @@ pub(super) struct MemorySource<'a> {
     pub frames: &'a [FramePair],
 }
 
+impl MemorySource<'_> {
+    /// Its frames with time in `window`.
+    fn in_window(&self, window: TimeWindow) -> impl Iterator<Item = &FramePair> {
+        self.frames
+            .iter()
+            .filter(move |f| f.particles.time >= window.t_min && f.particles.time <= window.t_max)
+    }
+}
+
 impl FrameSource for MemorySource<'_> {
     fn name(&self) -> String {
         "frames in memory".to_string()
@@ -204,15 +259,12 @@ impl FrameSource for MemorySource<'_> {
     fn pairs(
         &self,
         window: TimeWindow,
-        stride: usize,
+        (skip, stride): (usize, usize),
         with_contacts: bool,
     ) -> Result<PairStream<'_>, CgError> {
         Ok(Box::new(
-            self.frames
-                .iter()
-                .filter(move |f| {
-                    f.particles.time >= window.t_min && f.particles.time <= window.t_max
-                })
+            self.in_window(window)
+                .skip(skip)
                 .step_by(stride)
                 .map(move |f| {
                     Ok(FramePair {
@@ -225,6 +277,14 @@ impl FrameSource for MemorySource<'_> {
                     })
                 }),
         ))
+    }
+
+    fn frames_in(&self, window: TimeWindow) -> Result<usize, CgError> {
+        Ok(self.in_window(window).count())
+    }
+
+    fn continues_run(&self) -> bool {
+        false
     }
 
     fn time_range(&self) -> Option<(f64, f64)> {
