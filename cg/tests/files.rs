@@ -151,17 +151,28 @@ fn file_gives_the_same_profiles_as_its_frames_and_writes_traceable_outputs() {
     }
 }
 
+/// Run 1 of `frames` written whole and as two parts: part 0 up to frame `last`, part 1
+/// resumed at frame `resumed` (≤ `last`, so it repeats the frames from there); the paths
+/// whole, part 0, part 1.
+fn run_in_parts(
+    dir: &Path,
+    frames: &[FramePair],
+    last: usize,
+    resumed: usize,
+) -> [std::path::PathBuf; 3] {
+    let paths = ["whole.mcap", "part0.mcap", "part1.mcap"].map(|name| dir.join(name));
+    write_run(&paths[0], &run_header(1, 0), frames, true);
+    write_run(&paths[1], &run_header(1, 0), &frames[..=last], true);
+    write_run(&paths[2], &run_header(1, 1), &frames[resumed..], true);
+    paths
+}
+
 #[test]
 fn parts_of_one_run_concatenate_and_runs_average_as_an_ensemble() {
     let dir = tempfile::tempdir().unwrap();
     let frames = synthetic_frames(10, 2);
-    let whole = dir.path().join("whole.mcap");
-    write_run(&whole, &run_header(1, 0), &frames, true);
     // Part 1 resumes at frame 5 and repeats it: the repeat must be dropped.
-    let part0 = dir.path().join("part0.mcap");
-    let part1 = dir.path().join("part1.mcap");
-    write_run(&part0, &run_header(1, 0), &frames[..6], true);
-    write_run(&part1, &run_header(1, 1), &frames[5..], true);
+    let [whole, part0, part1] = run_in_parts(dir.path(), &frames, 5, 5);
     let single = profiler().run(&[&whole]).unwrap();
     let parts = profiler().run(&[&part1, &part0]).unwrap();
     assert_same_profiles(&single, &parts);
@@ -190,14 +201,8 @@ fn parts_of_one_run_concatenate_and_runs_average_as_an_ensemble() {
 fn every_nth_frame_of_a_run_in_parts_is_every_nth_of_the_run_not_killed() {
     let dir = tempfile::tempdir().unwrap();
     let frames = synthetic_frames(10, 2);
-    let whole = dir.path().join("whole.mcap");
-    write_run(&whole, &run_header(1, 0), &frames, true);
-    // Killed after frame 7 and resumed from its checkpoint at frame 5: part 0 holds frames
-    // 0–7, part 1 repeats 5–7 and goes on.
-    let part0 = dir.path().join("part0.mcap");
-    let part1 = dir.path().join("part1.mcap");
-    write_run(&part0, &run_header(1, 0), &frames[..8], true);
-    write_run(&part1, &run_header(1, 1), &frames[5..], true);
+    // Killed after frame 7 and resumed from its checkpoint at frame 5: part 1 repeats 5–7.
+    let [whole, part0, part1] = run_in_parts(dir.path(), &frames, 7, 5);
     // A second run whose pattern starts again at its own first frame.
     let other = dir.path().join("other.mcap");
     write_run(&other, &run_header(2, 0), &synthetic_frames(10, 3), true);
