@@ -29,9 +29,11 @@ struct Args {
     /// pipeline, not the physics.
     #[arg(long)]
     quick: bool,
-    /// The report to write; plots go into `<stem>/` beside it.
-    #[arg(long, default_value = "docs/accuracy-cost.md")]
-    output: PathBuf,
+    /// The report to write; plots go into `<stem>/` beside it (default
+    /// `docs/accuracy-cost.md`, with --quick `out/accuracy-cost/quick-report/accuracy-cost.md`;
+    /// with --only it must be given, so that the full report is not overwritten).
+    #[arg(long)]
+    output: Option<PathBuf>,
     /// Work folder of the runs (default `out/accuracy-cost/full` or `.../quick`); completed
     /// runs found there are kept.
     #[arg(long)]
@@ -71,23 +73,42 @@ fn main() -> Result<()> {
         eprintln!("{id}: {:.1} wall s per time unit", cost.wall_per_time());
         return Ok(());
     }
+    let output = report_path(args.output.as_deref(), mode, &args.only)?;
     let clock = Clock {
         started: Instant::now(),
         load_at_start: load_average(),
     };
     let studies = run(mode, &work, flows, args.jobs, &args.only)?;
-    let plots = args.output.with_extension("");
-    let mut r = Report::default();
+    let plots = output.with_extension("");
+    let stem = plots.file_name().map(|n| n.to_string_lossy().into_owned());
+    let mut r = Report::new(&stem.unwrap_or_default());
+    std::fs::create_dir_all(&plots).with_context(|| format!("create {}", plots.display()))?;
     sections::write(&mut r, &plots, mode, &clock, &studies)?;
-    std::fs::write(&args.output, &r.text)
-        .with_context(|| format!("write {}", args.output.display()))?;
+    std::fs::write(&output, &r.text).with_context(|| format!("write {}", output.display()))?;
     remove_stale_plots(&plots, &r.text)?;
     eprintln!(
         "wrote {} in {:.0} s",
-        args.output.display(),
+        output.display(),
         clock.started.elapsed().as_secs_f64()
     );
     Ok(())
+}
+
+/// Where the report goes: `output`, else the full mode's `docs/accuracy-cost.md` or the
+/// quick mode's beside its work folder. A run of some branches (`only`) must name its own:
+/// it would overwrite the full report with rows not run.
+fn report_path(output: Option<&Path>, mode: Mode, only: &[String]) -> Result<PathBuf> {
+    match output {
+        Some(path) => Ok(path.to_path_buf()),
+        None if !only.is_empty() => bail!(
+            "--only runs some branches again: give --output for its report (for example \
+             out/accuracy-cost-only.md); the default, docs/accuracy-cost.md, is the full report"
+        ),
+        None => Ok(PathBuf::from(mode.pick(
+            "out/accuracy-cost/quick-report/accuracy-cost.md",
+            "docs/accuracy-cost.md",
+        ))),
+    }
 }
 
 /// Removes the figures (PNG and SVG) of `plots` that the report `text` no longer shows: an
@@ -269,6 +290,34 @@ mod tests {
             .collect();
         left.sort();
         assert_eq!(left, ["notes.txt", "shown.png", "shown.svg"]);
+    }
+
+    #[test]
+    fn the_quick_mode_and_a_run_of_some_branches_never_write_over_the_full_report() {
+        let full = PathBuf::from("docs/accuracy-cost.md");
+        let (quick, full_mode) = (Mode { quick: true }, Mode { quick: false });
+        assert_eq!(report_path(None, full_mode, &[]).unwrap(), full);
+        assert!(report_path(None, quick, &[])
+            .unwrap()
+            .starts_with("out/accuracy-cost"));
+        let only = ["zeta-1.01/f32".to_string()];
+        let err = report_path(None, full_mode, &only).unwrap_err().to_string();
+        assert!(err.contains("--only") && err.contains("--output"), "{err}");
+        let elsewhere = Path::new("out/some.md");
+        assert_eq!(
+            report_path(Some(elsewhere), full_mode, &only).unwrap(),
+            elsewhere
+        );
+    }
+
+    #[test]
+    fn a_report_links_its_images_in_the_folder_named_after_it() {
+        let mut r = Report::new("near-spheres-f32");
+        r.image("precision", "precision-zeta-1.01.png");
+        assert_eq!(
+            r.text,
+            "![precision](near-spheres-f32/precision-zeta-1.01.png)\n\n"
+        );
     }
 
     #[test]

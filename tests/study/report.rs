@@ -3,13 +3,21 @@
 use std::fmt::Write;
 
 /// Markdown text under construction.
-#[derive(Default)]
 pub struct Report {
     /// The text so far.
     pub text: String,
+    /// The folder of its images, relative to the report (the report's file stem).
+    plots: String,
 }
 
 impl Report {
+    /// An empty report whose images are in the folder `plots` beside it.
+    pub fn new(plots: &str) -> Report {
+        Report {
+            text: String::new(),
+            plots: plots.to_string(),
+        }
+    }
     /// A heading of level `level`.
     pub fn heading(&mut self, level: usize, title: &str) {
         let _ = writeln!(self.text, "\n{} {title}\n", "#".repeat(level));
@@ -27,9 +35,9 @@ impl Report {
         }
         self.text.push('\n');
     }
-    /// An image of the plot folder `docs/accuracy-cost/`.
+    /// An image of its plot folder.
     pub fn image(&mut self, alt: &str, file: &str) {
-        let _ = writeln!(self.text, "![{alt}](accuracy-cost/{file})\n");
+        let _ = writeln!(self.text, "![{alt}]({}/{file})\n", self.plots);
     }
 }
 
