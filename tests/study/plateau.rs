@@ -941,11 +941,7 @@ mod tests {
     fn a_branch_is_expected_to_cost_what_its_completed_seeds_did() {
         let flows = flows(Mode { quick: true }).unwrap();
         let dir = tempfile::tempdir().unwrap();
-        let branch = |seed| Job::Branch {
-            flow: 0,
-            setting: Setting::Float32,
-            seed,
-        };
+        let branch = |seed: usize| Job::branches(0, Setting::Float32)[seed - 1];
         let length = branch(2).length(dir.path(), &flows);
         let guessed = branch(2).expected_seconds(dir.path(), &flows, 1.0);
         assert!((guessed - length * Setting::Float32.expected_cost()).abs() < 1e-9);

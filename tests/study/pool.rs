@@ -96,9 +96,6 @@ pub fn run_jobs(
     Ok(failed)
 }
 
-/// Starts the job `id` in a child process. One thread each for its engine (rayon) and for
-/// llvmpipe's rasteriser, unless the caller chose otherwise, so that `parallel` jobs share
-/// as many cores and each job's cost is that of one core.
 /// How often a study says where its running jobs stand: some run for over an hour.
 const PROGRESS_INTERVAL: Duration = Duration::from_secs(300);
 
@@ -127,6 +124,9 @@ fn progress(running: &[Running]) -> String {
         .join(", ")
 }
 
+/// Starts the job `id` in a child process. One thread each for its engine (rayon) and for
+/// llvmpipe's rasteriser, unless the caller chose otherwise, so that `parallel` jobs share
+/// as many cores and each job's cost is that of one core.
 fn spawn(mode: Mode, work: &Path, id: &str) -> Result<Child> {
     let log = work.join(format!("{id}.log"));
     std::fs::create_dir_all(log.parent().expect("a job's folder"))?;
