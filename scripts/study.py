@@ -98,6 +98,15 @@ UPPER_EDGE_DEG = {1.0: [26.0, 27.0, 28.0, 29.0, 30.0], 1.01: [27.0, 28.0, 29.0, 
 BOTH_WAYS_ZETAS = (1.01, 1.5, 3.0)
 
 
+# The full mode's runs. 160 time units: three seeds of the two plateau flows of
+# docs/accuracy-cost.md were steady together over 140 units after 20 of spin-up, where the
+# study's earlier 100 left most flowing angles relaxing or undetermined (the mean velocity of
+# these cells wanders by ±15 % over 20–50 units, and the truncated transient takes up to 70).
+# Δt = t_c/25: within the chaos floor of t_c/50 on every observable of both plateau flows
+# there, at 0.56–0.65× the cost, which is what fits the map and its seeds into 3 hours.
+FULL_RUN = {"max_duration": 160.0, "dt_over_tc": 0.04}
+
+
 def make_mode(args) -> Mode:
     if args.quick:
         # A test of the whole chain on the one scene that reaches its plateau within 100
@@ -115,7 +124,7 @@ def make_mode(args) -> Mode:
                     W_OVER_D, 5, [1, 2, 3], True, ROOT / "docs", ROOT / "out" / "study-gpu",
                     replica_angles=3)
     else:
-        mode = Mode("full", ZETAS, "scenes/reduced", 2.0, 0.5, {"max_duration": 100.0}, "cpu",
+        mode = Mode("full", ZETAS, "scenes/reduced", 2.0, 0.5, FULL_RUN, "cpu",
                     W_OVER_D, 4, [1, 2, 3], True, ROOT / "docs", ROOT / "out" / "study",
                     replica_angles=2)
     if args.zetas:

@@ -388,6 +388,18 @@ def scenes_table(res: Results) -> list:
     return lines + [scene_row(z, res.study.scene(z)) for z in res.mode.zetas]
 
 
+def time_step_text(mode) -> str:
+    """Why the runs' time step is not the scenes' own, where the mode sets it."""
+    k = mode.run.get("dt_over_tc")
+    if k is None:
+        return ""
+    return (f"The time step is Δt = t_c/{1 / k:g} (the scenes' own is t_c/50): in "
+            "docs/accuracy-cost.md t_c/25 stays within the chaos floor of t_c/50 on every "
+            "observable of both plateau flows (ζ = 1.5 and 1.01) at 0.56–0.65× the cost, and "
+            "a binary collision's restitution within 0.1 % of e_n; for ζ above 1.5 that is "
+            "carried over, not measured. ")
+
+
 def method_text(res: Results) -> str:
     mode = res.mode
     run = ", ".join(f"`{k} = {v}`" for k, v in mode.run.items())
@@ -408,6 +420,7 @@ def method_text(res: Results) -> str:
             "steady only when they are steady together, and is then averaged over all of "
             "them over their common stretch. An angle that is relaxing or undetermined is "
             "reported as such and never averaged as steady. "
+            + time_step_text(mode) +
             f"Angles start at one per ζ and step outward by {mode.search:g}° until the layer "
             "arrests below and accelerates above"
             + (f"; neighbours whose verdicts differ are bisected down to {mode.refine:g}°, and "
