@@ -104,6 +104,7 @@ BOTH_WAYS_ZETAS = (1.01, 1.5, 3.0)
 # these cells wanders by ±15 % over 20–50 units, and the truncated transient takes up to 70).
 # Δt = t_c/25: within the chaos floor of t_c/50 on every observable of both plateau flows
 # there, at 0.56–0.65× the cost, which is what fits the map and its seeds into 3 hours.
+# The upper-edge mode runs the same, so that its deeper layers compare with the full mode's.
 FULL_RUN = {"max_duration": 160.0, "dt_over_tc": 0.04}
 
 
@@ -116,7 +117,7 @@ def make_mode(args) -> Mode:
                     "cpu", W_OVER_D, 4, [1, 2, 3], False, None, ROOT / "out" / "study-quick",
                     replica_angles=1)
     elif args.upper_edge:
-        mode = Mode("upper-edge", [1.0, 1.01], "scenes/upper-edge", 2.0, None, {"max_duration": 100.0},
+        mode = Mode("upper-edge", [1.0, 1.01], "scenes/upper-edge", 2.0, None, dict(FULL_RUN),
                     "cpu", W_OVER_D, 4, [1, 2, 3], False, ROOT / "docs", ROOT / "out" / "study-upper-edge",
                     angles=UPPER_EDGE_DEG, kinetic=False)
     elif args.gpu:
@@ -124,7 +125,7 @@ def make_mode(args) -> Mode:
                     W_OVER_D, 5, [1, 2, 3], True, ROOT / "docs", ROOT / "out" / "study-gpu",
                     replica_angles=3)
     else:
-        mode = Mode("full", ZETAS, "scenes/reduced", 2.0, 0.5, FULL_RUN, "cpu",
+        mode = Mode("full", ZETAS, "scenes/reduced", 2.0, 0.5, dict(FULL_RUN), "cpu",
                     W_OVER_D, 4, [1, 2, 3], True, ROOT / "docs", ROOT / "out" / "study",
                     replica_angles=2)
     if args.zetas:

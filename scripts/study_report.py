@@ -533,6 +533,16 @@ def upper_edge_rows(study, layering: dict, label: str) -> list:
     return out
 
 
+def shallow_steady_text(reference, depth: float) -> str:
+    """Where the full study's reduced ζ = 1.01 layer is steady (from its runs)."""
+    import study
+
+    steady = study.steady_angles(reference, 1.01) if reference.rows else []
+    angles = ", ".join(f"{t:g}°" for t in steady)
+    return (f"The full study's reduced ζ = 1.01 layer ({depth:.1f} d) is steady at {angles}, up to {steady[-1]:g}°"
+            if steady else f"The full study's reduced ζ = 1.01 layer ({depth:.1f} d) has no steady angle yet")
+
+
 def write_upper_edge(res: Results, reference, ledger, command: str) -> Path:
     """docs/study-upper-edge.md: the near-sphere steady range at three depths."""
     import study
@@ -551,10 +561,13 @@ def write_upper_edge(res: Results, reference, ledger, command: str) -> Path:
          f"Written by `{command}` on {datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M UTC')} "
          f"(work folder `{res.mode.work}`; the shallow layer's runs are the full study's, "
          f"`{reference.mode.work}`). Machine: {ledger.machine_text()}.", "", *incomplete_notice(res),
-         "The reduced ζ = 1.01 layer of the study stays steady up to about 30°, where Silbert et "
+         shallow_steady_text(reference, depth_ref) + ", where Silbert et "
          "al. (2001) find steady flow of deep layers of spheres only up to about 26°. Here the "
          "same protocol (until steady by the plateau test, docs/sim.md) runs on a layer twice as "
-         "deep and on the 2000-sphere layer of docs/sim.md; depth is the solid depth "
+         "deep and on the 2000-sphere layer of docs/sim.md, with the full study's run settings "
+         f"({', '.join(f'`{k} = {v}`' for k, v in res.mode.run.items())}) and every flowing angle "
+         f"run with seeds {', '.join(map(str, res.mode.seeds))} judged together. "
+         + time_step_text(res.mode) + "Depth is the solid depth "
          "N_p V_p/(A d), the layer's height at φ = 1 in particle diameters. Layering: the "
          "amplitude of the period-≈d oscillation of the bulk φ(y) at w = d/20 (docs/study.md).", ""]
     L += ["| ζ | scene | N_p | cell | mass per base area (per l²) | start | plateau-test window (T) "
