@@ -28,6 +28,7 @@ summed in the report.
 
 import argparse
 import csv
+import json
 import os
 import re
 import signal
@@ -84,6 +85,9 @@ class Mode:
     # Flowing angles per ζ that get replicas (those nearest the middle of the flowing
     # range; None: every one).
     replica_angles: int | None = None
+    # Replica sets judged relaxing or undetermined are lengthened by half the run length at
+    # a time, up to this many time units (None: never).
+    longest_replica: float | None = None
 
 
 ZETAS = [1.01, 1.3, 1.5, 2.0, 2.5, 3.0]
@@ -106,6 +110,10 @@ BOTH_WAYS_ZETAS = (1.01, 1.5, 3.0)
 # there, at 0.56–0.65× the cost, which is what fits the map and its seeds into 3 hours.
 # The upper-edge mode runs the same, so that its deeper layers compare with the full mode's.
 FULL_RUN = {"max_duration": 160.0, "dt_over_tc": 0.04}
+# Their replica sets still relaxing or undetermined at 160 are continued to 240 (the
+# replicas' mean of ζ = 1.01 at 30° and ζ = 1.3 at 28° had a transient MSER put past 80 of
+# 160, 25 December): bit for bit the longer runs, at half the cost of a set run again.
+LONGEST_REPLICA = 240.0
 
 
 def make_mode(args) -> Mode:
@@ -119,7 +127,7 @@ def make_mode(args) -> Mode:
     elif args.upper_edge:
         mode = Mode("upper-edge", [1.0, 1.01], "scenes/upper-edge", 2.0, None, dict(FULL_RUN),
                     "cpu", W_OVER_D, 4, [1, 2, 3], False, ROOT / "docs", ROOT / "out" / "study-upper-edge",
-                    angles=UPPER_EDGE_DEG, kinetic=False)
+                    angles=UPPER_EDGE_DEG, kinetic=False, longest_replica=LONGEST_REPLICA)
     elif args.gpu:
         mode = Mode("gpu", ZETAS, "scenes/table1", 2.0, 0.5, {"max_duration": 300.0}, "gpu",
                     W_OVER_D, 5, [1, 2, 3], True, ROOT / "docs", ROOT / "out" / "study-gpu",
@@ -127,7 +135,7 @@ def make_mode(args) -> Mode:
     else:
         mode = Mode("full", ZETAS, "scenes/reduced", 2.0, 0.5, dict(FULL_RUN), "cpu",
                     W_OVER_D, 4, [1, 2, 3], True, ROOT / "docs", ROOT / "out" / "study",
-                    replica_angles=2)
+                    replica_angles=2, longest_replica=LONGEST_REPLICA)
     if args.zetas:
         mode.zetas = args.zetas
     if args.scene_dir:
@@ -136,6 +144,8 @@ def make_mode(args) -> Mode:
         mode.angles = sorted(args.angles)
     if args.max_duration:
         mode.run["max_duration"] = args.max_duration
+    if args.longest_replica is not None:
+        mode.longest_replica = args.longest_replica or None
     if args.work:
         mode.work = Path(args.work).resolve()
     if args.docs:
@@ -256,6 +266,47 @@ def run_point(mode: Mode, point: Point, threads: int, duration: float | None = N
     return row
 
 
+@dataclass(frozen=True)
+class Lengthening:
+    """A finished run of the study to be continued to `duration` time units in all."""
+
+    point: Point
+    duration: float
+
+
+def lengthen_run(mode: Mode, point: Point, duration: float) -> dict:
+    """Continues `point`'s finished run from the last checkpoint of its last part to
+    `duration` time units in all (`chute-sim resume` on one thread, as the sweep ran it: bit
+    for bit the longer run) and returns its sweep row, tabulated again from all its parts. A
+    run that stops by its own verdict first (`run.until = "steady"`) stops there."""
+    folder = mode.work / "points" / point.name
+    log = (mode.work / "points" / f"{point.name}.log").open("a")
+    env = {**os.environ, "RAYON_NUM_THREADS": "1"}
+
+    def resume(part: Path) -> int:
+        return subprocess.run([str(SIM), "resume", str(part), "--duration", f"{duration:g}", "--quiet"],
+                              stdout=log, stderr=log, env=env).returncode
+
+    files = point_files(mode, point)
+    code = resume(files[-1])
+    if code not in (0, 130) and len(files) > 1:
+        # A part killed before its first checkpoint holds nothing to continue from: the
+        # part before it is continued again.
+        files[-1].unlink()
+        code = resume(files[-2])
+    if code == 130:
+        raise KeyboardInterrupt
+    if code != 0:
+        raise SystemExit(f"study: lengthening {point.name} to {duration:g} failed (exit {code}); see {log.name}")
+    sweep = mode.work / "points" / f"{point.name}.toml"
+    code = subprocess.run([str(SIM), "sweep", str(sweep), "-o", str(folder), "--collect", "--quiet"],
+                          stdout=log, stderr=log).returncode
+    row = read_row(folder)
+    if code != 0 or not finished(row):
+        raise SystemExit(f"study: {point.name} lengthened to {duration:g} has no verdict; see {log.name}")
+    return row
+
+
 def point_files(mode: Mode, p: Point) -> list:
     folder = mode.work / "points" / p.name / "points"
     return sorted(folder.glob("*.mcap"), key=lambda f: (len(f.name), f.name))
@@ -353,7 +404,36 @@ class Study:
         self.rows: dict[Point, dict] = {}
         # Map point → its replicas judged together (chute-sim judge --json), once all ran.
         self.judged: dict[Point, dict] = {}
+        # Map point name → the length its replica set is brought to (when lengthened), and
+        # run name → {"duration": the length it was continued to, "verdict": its own verdict
+        # before} (kept in the work folder, so that a resumed study lengthens the same runs).
+        self.lengths = self.kept("lengths")
+        self.extended = self.kept("extended")
         self.started = time.monotonic()
+
+    def kept(self, name: str) -> dict:
+        path = self.mode.work / f"{name}.json"
+        return json.loads(path.read_text()) if path.exists() else {}
+
+    def keep(self, name: str):
+        path = self.mode.work / f"{name}.json"
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(getattr(self, name), indent=1))
+        tmp.replace(path)
+
+    def own_verdict(self, p: Point) -> str:
+        """The verdict of `p`'s own run as first run (before any lengthening)."""
+        return self.extended.get(p.name, {}).get("verdict") or self.rows[p]["verdict"]
+
+    def set_length(self, p: Point) -> float:
+        """The length of map point `p`'s replica set: the runs' own, or what it is lengthened to."""
+        return self.lengths.get(p.name, self.mode.run["max_duration"])
+
+    def short_members(self, p: Point) -> list:
+        """The runs of `p`'s replica set not yet continued to the set's length."""
+        base = self.mode.run["max_duration"]
+        return [q for q in self.replica_set(p)
+                if self.extended.get(q.name, {}).get("duration", base) < self.set_length(p) - 1e-6]
 
     def scene(self, zeta: float) -> Path:
         """The scene file of ζ."""
@@ -390,17 +470,43 @@ class Study:
         return [f for q in self.replica_set(p) for f in point_files(self.mode, q)[:None if parts else 1]]
 
     def judge(self, p: Point):
-        """Judges `p` with its replicas once all have run (kept in the work folder)."""
-        if p in self.judged or not all(q in self.rows for q in self.replica_points(p)):
+        """Judges `p` with its replicas once all have run to the set's length (kept in the
+        work folder; until then an earlier judgement stands), and lengthens a set judged
+        relaxing or undetermined by half the run length, up to the mode's longest."""
+        length = self.set_length(p)
+        if (p in self.judged and self.judged[p]["length"] == length
+                or not all(q in self.rows for q in self.replica_points(p)) or self.short_members(p)):
             return
         self.judged[p] = study_cg.judge_replicas(self.replica_files(p),
                                                  self.mode.work / "replicas" / f"{p.name}.json",
                                                  [self.rows[q] for q in [p, *self.replica_points(p)]])
+        self.judged[p]["length"] = length
+        step = self.mode.run["max_duration"] / 2
+        longest = self.mode.longest_replica
+        if (longest and self.judged[p]["row"]["verdict"] in ("relaxing", "undetermined")
+                and length + step <= longest + 1e-6):
+            self.lengths[p.name] = length + step
+            self.keep("lengths")
+
+    def lengthenings(self) -> list:
+        """The runs of lengthened replica sets still to be continued."""
+        sets = sorted((p for p in self.rows if p.variant == "map" and p.name in self.lengths),
+                      key=lambda p: (p.zeta, p.theta))
+        return [Lengthening(q, self.set_length(p)) for p in sets for q in self.short_members(p)
+                if q in self.rows]
+
+    def lengthened(self, item: Lengthening, row: dict):
+        """Records a run continued to its set's length, and judges its set again."""
+        entry = self.extended.setdefault(item.point.name, {"verdict": self.rows[item.point]["verdict"]})
+        entry["duration"] = item.duration
+        self.keep("extended")
+        self.rows[item.point] = row
+        self.judge(Point(item.point.zeta, item.point.theta))
 
     def wanted(self) -> list:
         """The points to run next: the replicas and the wider cell first (long runs that
         wait on a finished map), then one map point of each ζ in turn."""
-        want = []
+        want = self.lengthenings()
         for z in self.mode.zetas:
             if self.map_complete(z) and len(self.mode.seeds) > 1:
                 want += [q for p in replicated_points(self, z) for q in self.replica_points(p)]
@@ -411,7 +517,7 @@ class Study:
                     for z in self.mode.zetas]
         for k in range(max(map(len, per_zeta), default=0)):
             want += [points[k] for points in per_zeta if k < len(points)]
-        return [p for p in want if p not in self.rows]
+        return [p for p in want if isinstance(p, Lengthening) or p not in self.rows]
 
     def load(self):
         """Every finished point in the work folder (angles an earlier plan asked for count
@@ -433,13 +539,24 @@ class Study:
                 for p in self.wanted():
                     if len(running) >= self.jobs:
                         break
-                    if p not in running.values():
+                    if p in running.values():
+                        continue
+                    if isinstance(p, Lengthening):
+                        running[pool.submit(lengthen_run, self.mode, p.point, p.duration)] = p
+                    else:
                         running[pool.submit(run_point, self.mode, p, threads, self.duration_of(p))] = p
                 if not running:
                     break
                 done, _ = wait(running, return_when=FIRST_COMPLETED)
                 for fut in done:
                     p = running.pop(fut)
+                    if isinstance(p, Lengthening):
+                        self.lengthened(p, fut.result())
+                        self.progress(p.point, len(running))
+                        mapped = Point(p.point.zeta, p.point.theta)
+                        if mapped in self.judged and self.judged[mapped]["length"] == p.duration:
+                            self.progress(mapped, len(running))
+                        continue
                     self.rows[p] = fut.result()
                     self.progress(p, len(running))
                     mapped = Point(p.zeta, p.theta)
@@ -472,7 +589,7 @@ def replicated_points(study: Study, zeta: float) -> list:
     arrest edge a layer started at the scene's Bagnold profile decelerates for tens of time
     units: ζ = 1.3 at 28° was still relaxing at 100, three seeds together.) Chosen from the
     map runs' own verdicts, so the choice does not move as replicas finish."""
-    own = {p.theta: r["verdict"] for p, r in study.rows.items() if p.zeta == zeta and p.variant == "map"}
+    own = {p.theta: study.own_verdict(p) for p in study.rows if p.zeta == zeta and p.variant == "map"}
     flowing = sorted(t for t, v in own.items() if flowing_slow(v))
     if not flowing:
         return []
@@ -667,7 +784,9 @@ def main() -> int:
     parser.add_argument("--angles", type=floats,
                         help="run these angles for every ζ instead of the search (e.g. 27,28,29,30,31)")
     parser.add_argument("--max-duration", type=float,
-                        help="longest run in the scenes' time unit T = √(L/g) = 2.83 √(l/g), and the length of every replica (default 100; --gpu 300)")
+                        help="longest run in the scenes' time unit T = √(L/g) = 2.83 √(l/g), and the length of every replica (default 160; --quick 100, --gpu 300)")
+    parser.add_argument("--longest-replica", type=float,
+                        help="seeds judged relaxing or undetermined together are continued by half the run length at a time up to this many T (default 240, --quick and --gpu never; 0: never)")
     parser.add_argument("--report", action="store_true",
                         help="write the report from the finished runs only, running nothing (a study in parts: where it stands)")
     ks = sub.add_parser("kinetic-spread", help="spread across w of the bulk σ^k_xx and T^k_xx of a steady run")

@@ -240,7 +240,8 @@ def judge_replicas(files, cache: Path, rows: list) -> dict:
     when the files or the judging chute-sim change); returns {"judge": its JSON, "stretch":
     [t0, t1] or None, "row": the row of the replicas judged together, in the columns of the
     sweep rows `rows` of the map run (first) and of every replica run}."""
-    key = [[str(f), f.stat().st_size] for f in files]
+    # Every part of each run: a run continued since is judged again.
+    key = [[str(part), part.stat().st_size] for f in files for part in sorted(f.parent.glob(f"{f.stem}*.mcap"))]
     if cache.exists():
         kept = json.loads(cache.read_text())
         if kept.get("files") == key and kept.get("judged_by") == judge_identity():

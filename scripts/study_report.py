@@ -418,7 +418,13 @@ def method_text(res: Results) -> str:
             + "and the seeds are judged together (`chute-sim judge` of replicas, model.md §7: "
             "the transient of their mean, then errors from their scatter); the angle is "
             "steady only when they are steady together, and is then averaged over all of "
-            "them over their common stretch. An angle that is relaxing or undetermined is "
+            "them over their common stretch. "
+            + (f"Seeds judged relaxing or undetermined together are continued from their last "
+               f"checkpoints by {mode.run['max_duration'] / 2:g} T at a time, up to "
+               f"{mode.longest_replica:g} T (bit for bit the longer runs; a map run that turns "
+               "steady by itself on the way stops there), and judged again. "
+               if mode.longest_replica else "")
+            + "An angle that is relaxing or undetermined is "
             "reported as such and never averaged as steady. "
             + time_step_text(mode) +
             f"Angles start at one per ζ and step outward by {mode.search:g}° until the layer "
