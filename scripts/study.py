@@ -552,7 +552,7 @@ class Study:
                     p = running.pop(fut)
                     if isinstance(p, Lengthening):
                         self.lengthened(p, fut.result())
-                        self.progress(p.point, len(running))
+                        self.progress(p.point, len(running), continued=True)
                         mapped = Point(p.point.zeta, p.point.theta)
                         if mapped in self.judged and self.judged[mapped]["length"] == p.duration:
                             self.progress(mapped, len(running))
@@ -569,10 +569,12 @@ class Study:
         """How long a replica runs: the mode's longest run (None for map and wide runs)."""
         return self.mode.run["max_duration"] if p.variant.startswith("seed-") else None
 
-    def progress(self, p: Point, running: int):
-        r = self.row(p)
+    def progress(self, p: Point, running: int, continued: bool = False):
+        """One line on a finished run (`continued`: its own row, lengthened) or judged set."""
+        r = self.rows[p] if continued else self.row(p)
         vx = r.get("vx_over_sqrt_gd") or "-"
-        print(f"study: {p.name}: {r['verdict']} (t = {float(r['end_time']):.1f}, "
+        what = f"{p.name} continued" if continued else p.name
+        print(f"study: {what}: {r['verdict']} (t = {float(r['end_time']):.1f}, "
               f"v_x/sqrt(gd) {vx[:6]}, {float(r['wall_s'] or 0):.0f} s) | {len(self.rows)} done, "
               f"{running} still running, {elapsed(time.monotonic() - self.started)} elapsed",
               file=sys.stderr, flush=True)
