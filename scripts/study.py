@@ -88,6 +88,9 @@ class Mode:
     # Replica sets judged relaxing or undetermined are lengthened by half the run length at
     # a time, up to this many time units (None: never).
     longest_replica: float | None = None
+    # Steady angles (seeds together) wanted per ζ: while fewer, and every replica set is
+    # decided, the next flowing angle gets seeds too.
+    min_steady: int = 0
 
 
 ZETAS = [1.01, 1.3, 1.5, 2.0, 2.5, 3.0]
@@ -135,7 +138,7 @@ def make_mode(args) -> Mode:
     else:
         mode = Mode("full", ZETAS, "scenes/reduced", 2.0, 0.5, dict(FULL_RUN), "cpu",
                     W_OVER_D, 4, [1, 2, 3], True, ROOT / "docs", ROOT / "out" / "study",
-                    replica_angles=2, longest_replica=LONGEST_REPLICA)
+                    replica_angles=2, longest_replica=LONGEST_REPLICA, min_steady=2)
     if args.zetas:
         mode.zetas = args.zetas
     if args.scene_dir:
@@ -488,6 +491,11 @@ class Study:
             self.lengths[p.name] = length + step
             self.keep("lengths")
 
+    def decided(self, p: Point) -> bool:
+        """Whether map point `p`'s replica set is judged at its full length (no lengthening
+        left to do)."""
+        return p in self.judged and self.judged[p]["length"] == self.set_length(p)
+
     def lengthenings(self) -> list:
         """The runs of lengthened replica sets still to be continued."""
         sets = sorted((p for p in self.rows if p.variant == "map" and p.name in self.lengths),
@@ -590,15 +598,25 @@ def replicated_points(study: Study, zeta: float) -> list:
     nearest the middle of the flowing range, at most `replica_angles` of them. (Near the
     arrest edge a layer started at the scene's Bagnold profile decelerates for tens of time
     units: ζ = 1.3 at 28° was still relaxing at 100, three seeds together.) Chosen from the
-    map runs' own verdicts, so the choice does not move as replicas finish."""
+    map runs' first verdicts, so the choice does not move as replicas finish; where the
+    mode asks for `min_steady` steady angles and the sets chosen, all decided, hold fewer,
+    the next angle in that order gets seeds too."""
     own = {p.theta: study.own_verdict(p) for p in study.rows if p.zeta == zeta and p.variant == "map"}
     flowing = sorted(t for t, v in own.items() if flowing_slow(v))
     if not flowing:
         return []
     centre = (flowing[0] + flowing[-1]) / 2
-    chosen = sorted(flowing, key=lambda t: (own[t] != "steady", abs(t - centre), t))
-    chosen = chosen[: study.mode.replica_angles or len(flowing)]
-    return [Point(zeta, t) for t in sorted(chosen)]
+    order = sorted(flowing, key=lambda t: (own[t] != "steady", abs(t - centre), t))
+    n = study.mode.replica_angles or len(flowing)
+    # One more in that order while the sets chosen are all decided and fewer than the
+    # mode's `min_steady` of them are steady together.
+    while n < len(order):
+        sets = [Point(zeta, t) for t in order[:n]]
+        if not all(study.decided(q) for q in sets) or sum(
+                study.row(q)["verdict"] == "steady" for q in sets) >= study.mode.min_steady:
+            break
+        n += 1
+    return [Point(zeta, t) for t in sorted(order[:n])]
 
 
 def finite_size_point(study: Study) -> Point | None:

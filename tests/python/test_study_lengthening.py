@@ -116,3 +116,27 @@ def test_a_resumed_study_asks_for_the_lengthenings_it_had_not_finished(tmp_path,
     assert sorted(i.point.variant for i in again.lengthenings()) == sorted(
         i.point.variant for i in s.lengthenings())
     assert first not in again.lengthenings()
+
+
+def test_a_zeta_with_fewer_steady_angles_than_asked_gives_seeds_to_its_next_flowing_angle(tmp_path, judged_at):
+    _, steady_from = judged_at
+    steady_from["t"] = 1e9
+    m = mode(tmp_path)
+    m.angles, m.min_steady = [30.0, 32.0], 2
+    s = study.Study(m, 2)
+    s.rows[study.Point(1.5, 32.0)] = row("undetermined", 160.0)
+    finish_first_runs(s)
+    seeds_of = lambda theta: {q for q in s.wanted() if isinstance(q, study.Point) and q.theta == theta}
+    # 30° (the first in order) has its seeds; 32° waits while 30°'s set is not decided.
+    assert study.replicated_points(s, 1.5) == [study.Point(1.5, 30.0)]
+    assert not seeds_of(32.0)
+    continue_all(s)
+    assert s.decided(study.Point(1.5, 30.0)) and s.row(study.Point(1.5, 30.0))["verdict"] == "relaxing"
+    assert study.replicated_points(s, 1.5) == [study.Point(1.5, 30.0), study.Point(1.5, 32.0)]
+    assert seeds_of(32.0) == {study.Point(1.5, 32.0, "seed-2"), study.Point(1.5, 32.0, "seed-3")}
+    # Where the first set is steady, none more is asked for beyond the two.
+    m.min_steady = 1
+    steady = study.Study(m, 2)
+    steady.rows = dict(s.rows)
+    steady.judged = {p: {**j, "row": {**j["row"], "verdict": "steady"}} for p, j in s.judged.items()}
+    assert study.replicated_points(steady, 1.5) == [study.Point(1.5, 30.0)]
