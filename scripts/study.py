@@ -477,7 +477,7 @@ class Study:
         work folder; until then an earlier judgement stands), and lengthens a set judged
         relaxing or undetermined by half the run length, up to the mode's longest."""
         length = self.set_length(p)
-        if (p in self.judged and self.judged[p]["length"] == length
+        if (self.decided(p)
                 or not all(q in self.rows for q in self.replica_points(p)) or self.short_members(p)):
             return
         self.judged[p] = study_cg.judge_replicas(self.replica_files(p),

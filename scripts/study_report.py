@@ -400,9 +400,14 @@ def time_step_text(mode) -> str:
             "carried over, not measured. ")
 
 
+def run_settings_text(mode) -> str:
+    """The keys the mode sets in every run's [run] table, as code spans."""
+    return ", ".join(f"`{k} = {v}`" for k, v in mode.run.items())
+
+
 def method_text(res: Results) -> str:
     mode = res.mode
-    run = ", ".join(f"`{k} = {v}`" for k, v in mode.run.items())
+    run = run_settings_text(mode)
     return ("The scenes (the paper's particles and contact law on its slab base; Table 1 has "
             "55.7 per l² in 16 l × 16 l cells). A start with Bagnold's profile is the scene's at "
             "every angle, so there the arrest edge is where a flowing layer stops. Each "
@@ -573,7 +578,7 @@ def write_upper_edge(res: Results, reference, ledger, command: str) -> Path:
          "al. (2001) find steady flow of deep layers of spheres only up to about 26°. Here the "
          "same protocol (until steady by the plateau test, docs/sim.md) runs on a layer twice as "
          "deep and on the 2000-sphere layer of docs/sim.md, with the full study's run settings "
-         f"({', '.join(f'`{k} = {v}`' for k, v in res.mode.run.items())}) and every flowing angle "
+         f"({run_settings_text(res.mode)}) and every flowing angle "
          f"run with seeds {', '.join(map(str, res.mode.seeds))} judged together. "
          + time_step_text(res.mode) + "Depth is the solid depth "
          "N_p V_p/(A d), the layer's height at φ = 1 in particle diameters. Layering: the "
