@@ -5,6 +5,7 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
+use chute_formats::parts::{first_part_path, part_path};
 use chute_formats::{EnergySample, Regime, RunEnd, TrajectoryReader};
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -41,13 +42,16 @@ pub struct Verdict {
 /// The energy channel of one file with its end record.
 #[derive(Debug, Clone, PartialEq)]
 pub struct History {
-    /// The file read.
+    /// The run's first file read (its first part, or the part given where earlier ones
+    /// are missing).
     pub path: PathBuf,
+    /// Every part read, in order.
+    pub parts: Vec<PathBuf>,
     /// Every energy sample, in time order.
     pub samples: Vec<EnergySample>,
     /// Flowing particles N_p (the per-particle energies divide by it).
     pub particles: usize,
-    /// The end record, absent in a killed run.
+    /// The end record of the last part, absent in a killed run.
     pub end: Option<RunEnd>,
     /// The regime verdict.
     pub verdict: Verdict,
@@ -69,24 +73,28 @@ pub struct HistoryOutput {
 }
 
 impl History {
-    /// Reads the energy samples and the end record of `path`.
+    /// Reads the energy samples and the end record of the run `path` is a part of: every
+    /// part beside it (see [`run_parts`]), the samples in time order each once, the end
+    /// record and the verdict of the last part.
     pub fn read(path: &Path) -> Result<History, CgError> {
-        let reader = TrajectoryReader::open(path)?;
-        let samples = reader.energy()?;
+        let parts = run_parts(path)?;
+        let samples = crate::plateau::run_energy(&parts)?;
+        let (first_path, first) = &parts[0];
+        let (_, last) = &parts[parts.len() - 1];
         if samples.is_empty() {
             return Err(CgError::input(
-                path.display().to_string(),
-                "the file has no /energy samples, so there is no history to draw",
+                first_path.display().to_string(),
+                "the run has no /energy samples, so there is no history to draw",
             ));
         }
-        let particles = reader.header().particle_species.len();
+        let particles = first.header().particle_species.len();
         if particles == 0 {
             return Err(CgError::input(
-                path.display().to_string(),
+                first_path.display().to_string(),
                 "the header lists no flowing particles",
             ));
         }
-        let end = reader.run_end()?;
+        let end = last.run_end()?;
         let verdict = match &end {
             Some(e) => Verdict {
                 regime: e.regime,
@@ -94,7 +102,7 @@ impl History {
                 estimated: false,
             },
             None => {
-                let v = chute_regime::summary::estimated_verdict(reader.header(), &samples);
+                let v = chute_regime::summary::estimated_verdict(first.header(), &samples);
                 Verdict {
                     regime: v.regime,
                     detail: v.detail,
@@ -103,7 +111,8 @@ impl History {
             }
         };
         Ok(History {
-            path: path.to_path_buf(),
+            path: first_path.clone(),
+            parts: parts.into_iter().map(|(p, _)| p).collect(),
             samples,
             particles,
             end,
@@ -161,14 +170,55 @@ impl History {
         } else {
             "verdict of chute-sim"
         };
-        format!("{name}: {:?} ({source})", self.verdict.regime)
+        let parts = match self.parts.len() {
+            1 => String::new(),
+            n => format!(" and {} later part{}", n - 1, if n > 2 { "s" } else { "" }),
+        };
+        format!("{name}{parts}: {:?} ({source})", self.verdict.regime)
     }
+}
+
+/// The parts of the run `path` belongs to, opened, in order: part 0, 1, 2, … beside it
+/// (`chute_formats::parts`) while each exists and holds the next part of the same run;
+/// from `path` itself where an earlier part is missing or belongs to another run.
+pub fn run_parts(path: &Path) -> Result<Vec<(PathBuf, TrajectoryReader)>, CgError> {
+    let given = TrajectoryReader::open(path)?;
+    let (run_id, given_part) = (given.header().run_id, given.header().part);
+    let first = first_part_path(path);
+    let continues = |reader: &TrajectoryReader, k: u32| {
+        reader.header().run_id == run_id && reader.header().part == k
+    };
+    let mut parts = Vec::new();
+    for k in 0..given_part {
+        let p = part_path(&first, k);
+        match p.exists().then(|| TrajectoryReader::open(&p)).transpose()? {
+            Some(reader) if continues(&reader, k) => parts.push((p, reader)),
+            _ => {
+                parts.clear();
+                break;
+            }
+        }
+    }
+    parts.push((path.to_path_buf(), given));
+    for k in given_part + 1.. {
+        let p = part_path(&first, k);
+        if !p.exists() {
+            break;
+        }
+        let reader = TrajectoryReader::open(&p)?;
+        if !continues(&reader, k) {
+            break;
+        }
+        parts.push((p, reader));
+    }
+    Ok(parts)
 }
 
 /// The verdict and the run's end record, as `regime.json` holds them.
 #[derive(Serialize)]
 struct RegimeFile<'a> {
     file: String,
+    parts: Vec<String>,
     verdict: &'a Verdict,
     steady_window: Option<[f64; 2]>,
     end: &'a Option<RunEnd>,
@@ -345,6 +395,7 @@ pub fn write_history(path: &Path, dir: &Path) -> Result<HistoryOutput, CgError> 
     let json = dir.join(REGIME_JSON);
     let regime = RegimeFile {
         file: path.display().to_string(),
+        parts: history.parts.iter().map(|p| p.display().to_string()).collect(),
         verdict: &history.verdict,
         steady_window: history.steady_window(),
         end: &history.end,

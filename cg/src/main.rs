@@ -64,7 +64,8 @@ enum Command {
     /// traction), regime.json (verdict and regime statistics) and history.png/svg with the
     /// recorded steady window shaded.
     History {
-        /// Trajectory file.
+        /// Trajectory file: any part of a run (the parts beside it, run.mcap,
+        /// run.part1.mcap, …, are read too, and drawn as one series).
         file: PathBuf,
         /// Output folder.
         #[arg(short = 'o', long = "out", default_value = "history")]

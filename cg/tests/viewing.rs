@@ -523,6 +523,73 @@ fn history_equals_the_energy_channel_and_shades_the_recorded_window() {
 }
 
 #[test]
+fn history_of_a_resumed_run_joins_its_parts_and_takes_the_last_verdict() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut h = mixed_header();
+    let mut rng = Rng::new(5);
+    let frames: Vec<_> = (0..2).map(|k| random_frame(&h, k, &mut rng)).collect();
+    let energy: Vec<_> = (0..=200).map(energy_sample).collect();
+    let first = dir.path().join("run.mcap");
+    // Part 0 to t = 6 with a window of its own; part 1 resumed from a checkpoint at t = 5,
+    // so it repeats the samples from there, with the run's final window.
+    write_file(
+        &first,
+        &h,
+        &frames,
+        &energy[..=120],
+        Some(steady_over([1.0, 3.0])),
+        WriterOptions::default(),
+    );
+    h.part = 1;
+    let second = dir.path().join("run.part1.mcap");
+    let window = [6.0, 9.0];
+    write_file(
+        &second,
+        &h,
+        &frames,
+        &energy[100..],
+        Some(steady_over(window)),
+        WriterOptions::default(),
+    );
+    // A file under part 2's name that belongs to another run is not read.
+    let mut other = h.clone();
+    other.run_id ^= 1;
+    other.part = 2;
+    let stranger: Vec<_> = (300..310).map(energy_sample).collect();
+    write_file(
+        &dir.path().join("run.part2.mcap"),
+        &other,
+        &frames,
+        &stranger,
+        None,
+        WriterOptions::default(),
+    );
+    for given in [&first, &second] {
+        let out = dir.path().join("history");
+        let written = write_history(given, &out).expect("history");
+        assert_eq!(written.shaded, Some(window), "from {}", given.display());
+        let csv = std::fs::read_to_string(out.join("history.csv")).unwrap();
+        let times: Vec<f64> = csv
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').next().unwrap().parse().unwrap())
+            .collect();
+        // Every sample of the run once, in order, and none of the other run's.
+        let expected: Vec<f64> = energy.iter().map(|e| e.time).collect();
+        assert_eq!(times, expected, "from {}", given.display());
+        let regime: Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("regime.json")).unwrap())
+                .unwrap();
+        let parts: Vec<String> = [&first, &second]
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect();
+        assert_eq!(regime["parts"], serde_json::json!(parts));
+        assert_eq!(regime["steady_window"], serde_json::json!(window));
+    }
+}
+
+#[test]
 fn cli_exports_draws_and_writes_the_history_or_names_the_problem() {
     let dir = tempfile::tempdir().unwrap();
     let h = mixed_header();

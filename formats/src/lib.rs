@@ -47,6 +47,7 @@ pub mod error;
 pub mod host;
 pub mod lock;
 pub mod messages;
+pub mod parts;
 pub mod reader;
 mod records;
 pub mod rng;

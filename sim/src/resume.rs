@@ -8,6 +8,8 @@
 
 use std::path::{Path, PathBuf};
 
+/// The names of a run's parts are the file format's (see `chute_formats::parts`).
+pub use chute_formats::parts::{first_part_path, part_path, parts_of};
 use chute_formats::{Checkpoint, FormatError, TrajectoryReader};
 use chute_model::scene::Scene;
 use chute_model::state::State;
@@ -71,31 +73,6 @@ pub enum ResumeError {
     Refused(String),
 }
 
-/// `dir/run.mcap` for `dir/run.partK.mcap` (or `dir/run.mcap` itself).
-pub fn first_part_path(path: &Path) -> PathBuf {
-    let stem = path
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let base = match stem.rsplit_once(".part") {
-        Some((b, k)) if !k.is_empty() && k.bytes().all(|c| c.is_ascii_digit()) => b.to_string(),
-        _ => stem,
-    };
-    path.with_file_name(format!("{base}.mcap"))
-}
-
-/// Path of part `part` of the run whose first part is `first`.
-pub fn part_path(first: &Path, part: u32) -> PathBuf {
-    if part == 0 {
-        return first.to_path_buf();
-    }
-    let stem = first
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    first.with_file_name(format!("{stem}.part{part}.mcap"))
-}
-
 /// Reads `input`'s last checkpoint and rebuilds the run from it. `length` replaces the
 /// run's total length (counted from step 0); `output` the new part's path.
 pub fn prepare(
@@ -147,14 +124,6 @@ pub fn prepare(
         backend,
         earlier_energy,
     })
-}
-
-/// The existing part files of the run whose first part is `first`, in order.
-pub fn parts_of(first: &Path) -> Vec<PathBuf> {
-    (0..)
-        .map(|k| part_path(first, k))
-        .take_while(|p| p.exists())
-        .collect()
 }
 
 /// The last checkpoint of the run whose first part is `first`: that of its latest part
@@ -275,21 +244,4 @@ pub fn energy_through(
     energy.sort_by(|a, b| a.time.total_cmp(&b.time));
     energy.dedup_by(|a, b| a.time == b.time);
     Ok(energy)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn part_names() {
-        let first = first_part_path(Path::new("out/run.part3.mcap"));
-        assert_eq!(first, PathBuf::from("out/run.mcap"));
-        assert_eq!(
-            first_part_path(Path::new("a.mcap")),
-            PathBuf::from("a.mcap")
-        );
-        assert_eq!(part_path(&first, 4), PathBuf::from("out/run.part4.mcap"));
-        assert_eq!(part_path(&first, 0), first);
-    }
 }
