@@ -277,6 +277,10 @@ class Lengthening:
     duration: float
 
 
+# What `chute-sim resume` says of a part that stopped before its first checkpoint.
+NO_CHECKPOINT = "no checkpoint in the file"
+
+
 def lengthen_run(mode: Mode, point: Point, duration: float) -> dict:
     """Continues `point`'s finished run from the last checkpoint of its last part to
     `duration` time units in all (`chute-sim resume` on one thread, as the sweep ran it: bit
@@ -286,17 +290,21 @@ def lengthen_run(mode: Mode, point: Point, duration: float) -> dict:
     log = (mode.work / "points" / f"{point.name}.log").open("a")
     env = {**os.environ, "RAYON_NUM_THREADS": "1"}
 
-    def resume(part: Path) -> int:
-        return subprocess.run([str(SIM), "resume", str(part), "--duration", f"{duration:g}", "--quiet"],
-                              stdout=log, stderr=log, env=env).returncode
+    def resume(part: Path) -> tuple:
+        done = subprocess.run([str(SIM), "resume", str(part), "--duration", f"{duration:g}", "--quiet"],
+                              stdout=log, stderr=subprocess.PIPE, text=True, env=env)
+        log.write(done.stderr)
+        log.flush()
+        return done.returncode, done.stderr
 
     files = point_files(mode, point)
-    code = resume(files[-1])
-    if code not in (0, 130) and len(files) > 1:
+    code, message = resume(files[-1])
+    if code not in (0, 130) and len(files) > 1 and NO_CHECKPOINT in message:
         # A part killed before its first checkpoint holds nothing to continue from: the
-        # part before it is continued again.
+        # part before it is continued again, into the same name. Any other failure leaves
+        # every file as it is.
         files[-1].unlink()
-        code = resume(files[-2])
+        code, _ = resume(files[-2])
     if code == 130:
         raise KeyboardInterrupt
     if code != 0:

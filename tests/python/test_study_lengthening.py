@@ -140,3 +140,60 @@ def test_a_zeta_with_fewer_steady_angles_than_asked_gives_seeds_to_its_next_flow
     steady.rows = dict(s.rows)
     steady.judged = {p: {**j, "row": {**j["row"], "verdict": "steady"}} for p, j in s.judged.items()}
     assert study.replicated_points(steady, 1.5) == [study.Point(1.5, 30.0)]
+
+
+STAND_IN_SIM = """#!/bin/sh
+# chute-sim's stand-in: `resume PART` fails as the real one does for a part without a
+# checkpoint when PART's name is in $NO_CHECKPOINT_PART, with another error when it is in
+# $BROKEN_PART, and otherwise writes the next part; `sweep TOML -o DIR --collect` tabulates.
+case "$1" in
+resume)
+    case "$2" in
+    *"$NO_CHECKPOINT_PART") echo "error: $2: no checkpoint in the file (the run stopped before its first checkpoint); start it again" >&2; exit 1 ;;
+    *"$BROKEN_PART") echo "error: $2: not an MCAP file" >&2; exit 1 ;;
+    esac
+    echo "resumed $2" >> "$(dirname "$2")/resumed.txt"
+    touch "$(dirname "$2")/run.part$(($(ls "$(dirname "$2")" | grep -c '\\.mcap$'))).mcap" ;;
+sweep)
+    printf 'verdict,end_time,wall_s\\nsteady,240,1\\n' > "$4/sweep.csv" ;;
+esac
+"""
+
+
+def run_parts(tmp_path, monkeypatch, count: int):
+    """A study work folder with a run of `count` parts (run.mcap, run.part1.mcap, …) and
+    chute-sim's stand-in in place."""
+    sim = tmp_path / "chute-sim"
+    sim.write_text(STAND_IN_SIM)
+    sim.chmod(0o755)
+    monkeypatch.setattr(study, "SIM", sim)
+    m = mode(tmp_path)
+    p = study.Point(1.5, 30.0)
+    folder = tmp_path / "points" / p.name / "points"
+    folder.mkdir(parents=True)
+    (tmp_path / "points" / f"{p.name}.toml").write_text("")
+    names = ["run.mcap"] + [f"run.part{k}.mcap" for k in range(1, count)]
+    for name in names:
+        (folder / name).write_text(name)
+    return m, p, folder
+
+
+def test_a_last_part_without_a_checkpoint_is_replaced_by_continuing_the_part_before(tmp_path, monkeypatch):
+    m, p, folder = run_parts(tmp_path, monkeypatch, 3)
+    monkeypatch.setenv("NO_CHECKPOINT_PART", "run.part2.mcap")
+    monkeypatch.setenv("BROKEN_PART", "none")
+    assert study.lengthen_run(m, p, 240.0)["verdict"] == "steady"
+    # part 2 removed, then part 1 continued into part 2 again (the stand-in's new empty file).
+    assert (folder / "resumed.txt").read_text().split() == ["resumed", str(folder / "run.part1.mcap")]
+    assert (folder / "run.part2.mcap").read_text() == ""
+    assert (folder / "run.part1.mcap").read_text() == "run.part1.mcap"
+
+
+def test_any_other_failure_to_continue_leaves_every_part_in_place(tmp_path, monkeypatch):
+    m, p, folder = run_parts(tmp_path, monkeypatch, 2)
+    monkeypatch.setenv("NO_CHECKPOINT_PART", "none")
+    monkeypatch.setenv("BROKEN_PART", "run.part1.mcap")
+    with pytest.raises(SystemExit, match="lengthening .* failed"):
+        study.lengthen_run(m, p, 240.0)
+    assert sorted(f.name for f in folder.iterdir()) == ["run.mcap", "run.part1.mcap"]
+    assert (folder / "run.part1.mcap").read_text() == "run.part1.mcap"
