@@ -395,7 +395,11 @@ pub fn write_history(path: &Path, dir: &Path) -> Result<HistoryOutput, CgError> 
     let json = dir.join(REGIME_JSON);
     let regime = RegimeFile {
         file: path.display().to_string(),
-        parts: history.parts.iter().map(|p| p.display().to_string()).collect(),
+        parts: history
+            .parts
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect(),
         verdict: &history.verdict,
         steady_window: history.steady_window(),
         end: &history.end,

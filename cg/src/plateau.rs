@@ -13,7 +13,9 @@ use crate::error::CgError;
 
 /// The energy samples of a run's parts in time order, each part's samples after the last
 /// time of the part before (a resumed part repeats its samples from the checkpoint on).
-pub(crate) fn run_energy(parts: &[(PathBuf, TrajectoryReader)]) -> Result<Vec<EnergySample>, CgError> {
+pub(crate) fn run_energy(
+    parts: &[(PathBuf, TrajectoryReader)],
+) -> Result<Vec<EnergySample>, CgError> {
     let mut out: Vec<EnergySample> = Vec::new();
     for (_, reader) in parts {
         let last = out.last().map_or(f64::NEG_INFINITY, |s| s.time);
