@@ -91,6 +91,10 @@ class Mode:
     # Steady angles (seeds together) wanted per ζ: while fewer, and every replica set is
     # decided, the next flowing angle gets seeds too.
     min_steady: int = 0
+    # At most this many replica sets per ζ (None: no limit): a shape whose flows do not
+    # plateau within `longest_replica` would otherwise get seeds at every flowing angle
+    # (ζ = 2.5 on 25 December: six sets, each three runs of 240 time units, none steady).
+    max_replica_sets: int | None = None
 
 
 ZETAS = [1.01, 1.3, 1.5, 2.0, 2.5, 3.0]
@@ -138,7 +142,8 @@ def make_mode(args) -> Mode:
     else:
         mode = Mode("full", ZETAS, "scenes/reduced", 2.0, 0.5, dict(FULL_RUN), "cpu",
                     W_OVER_D, 4, [1, 2, 3], True, ROOT / "docs", ROOT / "out" / "study",
-                    replica_angles=2, longest_replica=LONGEST_REPLICA, min_steady=2)
+                    replica_angles=2, longest_replica=LONGEST_REPLICA, min_steady=2,
+                    max_replica_sets=3)
     if args.zetas:
         mode.zetas = args.zetas
     if args.scene_dir:
@@ -608,17 +613,18 @@ def replicated_points(study: Study, zeta: float) -> list:
     units: ζ = 1.3 at 28° was still relaxing at 100, three seeds together.) Chosen from the
     map runs' first verdicts, so the choice does not move as replicas finish; where the
     mode asks for `min_steady` steady angles and the sets chosen, all decided, hold fewer,
-    the next angle in that order gets seeds too."""
+    the next angle in that order gets seeds too, up to the mode's `max_replica_sets`."""
     own = {p.theta: study.own_verdict(p) for p in study.rows if p.zeta == zeta and p.variant == "map"}
     flowing = sorted(t for t, v in own.items() if flowing_slow(v))
     if not flowing:
         return []
     centre = (flowing[0] + flowing[-1]) / 2
     order = sorted(flowing, key=lambda t: (own[t] != "steady", abs(t - centre), t))
-    n = study.mode.replica_angles or len(flowing)
+    most = min(len(order), study.mode.max_replica_sets or len(order))
+    n = min(study.mode.replica_angles or len(flowing), most)
     # One more in that order while the sets chosen are all decided and fewer than the
     # mode's `min_steady` of them are steady together.
-    while n < len(order):
+    while n < most:
         sets = [Point(zeta, t) for t in order[:n]]
         if not all(study.decided(q) for q in sets) or sum(
                 study.row(q)["verdict"] == "steady" for q in sets) >= study.mode.min_steady:

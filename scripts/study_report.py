@@ -419,7 +419,8 @@ def method_text(res: Results) -> str:
             "cannot see, so a flowing angle (neither arrested nor accelerating) runs again "
             f"with seeds {', '.join(map(str, mode.seeds[1:]))} for as long as its first run, "
             + (f"for the {mode.replica_angles} flowing angle(s) of each ζ nearest the middle of its flowing range"
-               + (f" (and the next nearest, once these are decided, while fewer than {mode.min_steady} are steady)"
+               + (f" (and the next nearest, once these are decided, while fewer than {mode.min_steady} are steady"
+                  + (f", up to {mode.max_replica_sets} angles" if mode.max_replica_sets else "") + ")"
                   if mode.min_steady else "") + ", "
                if mode.replica_angles else "for every flowing angle, ")
             + "and the seeds are judged together (`chute-sim judge` of replicas, model.md §7: "

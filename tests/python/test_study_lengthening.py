@@ -134,6 +134,11 @@ def test_a_zeta_with_fewer_steady_angles_than_asked_gives_seeds_to_its_next_flow
     assert s.decided(study.Point(1.5, 30.0)) and s.row(study.Point(1.5, 30.0))["verdict"] == "relaxing"
     assert study.replicated_points(s, 1.5) == [study.Point(1.5, 30.0), study.Point(1.5, 32.0)]
     assert seeds_of(32.0) == {study.Point(1.5, 32.0, "seed-2"), study.Point(1.5, 32.0, "seed-3")}
+    # A mode that caps the sets per ζ at one gives 32° none.
+    m.max_replica_sets = 1
+    assert study.replicated_points(s, 1.5) == [study.Point(1.5, 30.0)]
+    assert not seeds_of(32.0)
+    m.max_replica_sets = None
     # Where the first set is steady, none more is asked for beyond the two.
     m.min_steady = 1
     steady = study.Study(m, 2)
