@@ -182,6 +182,30 @@ class KineticAnalysis:
         from its block means: the statistical error of the quantity that is compared."""
         return max(self.error(column, i) / abs(self.whole[column][i]) for i in range(upto + 1))
 
+    def smoothed_spread(self, column: str, upto: int) -> float:
+        """Relative spread over widths [0, upto] of the bulk means of the finest width's
+        profile smoothed by a Gaussian to each width (its variance the difference of the
+        kernels' second moments): what averaging the profile's curvature over the kernel
+        alone makes of the spread, without any change of the stress's definition."""
+        import numpy as np
+
+        prof = read_profiles(self.out)
+        fine = prof[self.widths[0]]
+        y = np.asarray(fine["y"])
+        values = np.asarray([np.nan if v is None else v for v in fine[column]])
+        known = ~np.isnan(values)
+        bulk = (y >= self.bulk[0]) & (y <= self.bulk[1])
+        means = []
+        for moment in self.kernel_moment[: upto + 1]:
+            variance = moment - self.kernel_moment[0]
+            if variance <= 0.0:
+                means.append(float(values[bulk & known].mean()))
+                continue
+            weight = np.exp(-0.5 * (y[:, None] - y[None, :]) ** 2 / variance) * known[None, :]
+            smoothed = weight @ np.where(known, values, 0.0) / weight.sum(axis=1)
+            means.append(float(smoothed[bulk].mean()))
+        return relative_spread(means)
+
     def error(self, column: str, i: int) -> float:
         """Standard error of the bulk value at width i from the block means."""
         return std_error([b[column][i] for b in self.blocks])
@@ -354,6 +378,14 @@ def replica_result(judged: dict, rows: list) -> dict:
         "end_time": text(stretch[1] if stretch else min(float(r["end_time"]) for r in rows)),
         "wall_s": text(sum(float(r["wall_s"] or 0) for r in rows)),
     }
+    # Seeds that came to rest each stop there, so their common stretch ends with the
+    # earliest and its mean is still decelerating: a set whose every run arrested is
+    # arrested (a bed at rest on the incline stays at rest).
+    arrested = sum(r["verdict"] == "arrested" for r in rows)
+    row["arrested_seeds"] = str(arrested)
+    if arrested == len(rows):
+        row["verdict"] = "arrested"
+        row["detail"] = "every seed came to rest, by t = " + f"{max(float(r['end_time']) for r in rows):.1f}"
     return {"judge": judged, "stretch": stretch, "row": row}
 
 
