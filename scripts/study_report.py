@@ -99,14 +99,31 @@ def claim(paper: str, finds: str, figure: str, holds: str, numbers: dict) -> dic
     return {"paper": paper, "chute": finds, "figure": figure, "holds": holds, "numbers": numbers}
 
 
+def missing_regimes(res: Results, z: float) -> str | None:
+    """What ζ's map lacks of the three regimes, and how long its flowing angles ran, or None."""
+    e = res.edges(z)
+    lacks = [name for name, key in (("arrest", "arrest"), ("steady flow", "steady_lo"),
+                                    ("acceleration", "accel")) if e[key] is None]
+    if not lacks:
+        return None
+    flowing = [p for p in res.study.rows if p.zeta == z and p.variant == "map"
+               and res.study.row(p)["verdict"] in ("relaxing", "undetermined")]
+    longest = max((float(res.study.row(p)["end_time"]) for p in flowing), default=None)
+    seeded = sum(p in res.study.judged for p in flowing)
+    ran = (f" ({len(flowing)} flowing angles relaxing or undetermined, {seeded} of them over "
+           f"{len(res.mode.seeds)} seeds, runs up to {longest:g} T)") if flowing else ""
+    return f"ζ = {z:g} shows no {' and no '.join(lacks)}{ran}"
+
+
 def claim_regimes(res: Results) -> dict:
-    per, ok = [], True
+    per, gaps = [], []
     for z in res.mode.zetas:
-        e = res.edges(z)
-        ok &= None not in (e["arrest"], e["steady_lo"], e["accel"])
-        per.append(f"ζ = {z:g}: {window_text(e)}")
+        per.append(f"ζ = {z:g}: {window_text(res.edges(z))}")
+        gap = missing_regimes(res, z)
+        if gap:
+            gaps.append(gap)
     return claim("Three regimes for every shape: arresting, steady uniform and accelerating flows.",
-                 "; ".join(per), "regime map", "yes" if ok else "not for every ζ (see the map)",
+                 "; ".join(per), "regime map", "yes" if not gaps else "not for every ζ: " + "; ".join(gaps),
                  {str(z): res.edges(z) for z in res.mode.zetas})
 
 
