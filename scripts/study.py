@@ -611,7 +611,8 @@ def replicated_points(study: Study, zeta: float) -> list:
     nearest the middle of the flowing range, at most `replica_angles` of them. (Near the
     arrest edge a layer started at the scene's Bagnold profile decelerates for tens of time
     units: ζ = 1.3 at 28° was still relaxing at 100, three seeds together.) Chosen from the
-    map runs' first verdicts, so the choice does not move as replicas finish; where the
+    map runs' first verdicts, so the choice does not move as replicas finish, and angles
+    whose seeds have started come first, so it does not move as the map grows; where the
     mode asks for `min_steady` steady angles and the sets chosen, all decided, hold fewer,
     the next angle in that order gets seeds too, up to the mode's `max_replica_sets`."""
     own = {p.theta: study.own_verdict(p) for p in study.rows if p.zeta == zeta and p.variant == "map"}
@@ -619,7 +620,10 @@ def replicated_points(study: Study, zeta: float) -> list:
     if not flowing:
         return []
     centre = (flowing[0] + flowing[-1]) / 2
-    order = sorted(flowing, key=lambda t: (own[t] != "steady", abs(t - centre), t))
+    # Angles whose seeds have started keep their place: the middle moves as the map gains
+    # angles, and a set once begun is finished rather than replaced.
+    order = sorted(flowing, key=lambda t: (not seeds_started(study, Point(zeta, t)), own[t] != "steady",
+                                           abs(t - centre), t))
     most = min(len(order), study.mode.max_replica_sets or len(order))
     n = min(study.mode.replica_angles or len(flowing), most)
     # One more in that order while the sets chosen are all decided and fewer than the
@@ -631,6 +635,11 @@ def replicated_points(study: Study, zeta: float) -> list:
             break
         n += 1
     return [Point(zeta, t) for t in sorted(order[:n])]
+
+
+def seeds_started(study: Study, p: Point) -> bool:
+    """Whether any replica of map point `p` has been started (its sweep folder exists)."""
+    return any((study.mode.work / "points" / q.name).exists() for q in study.replica_points(p))
 
 
 def finite_size_point(study: Study) -> Point | None:

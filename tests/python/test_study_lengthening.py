@@ -202,3 +202,16 @@ def test_any_other_failure_to_continue_leaves_every_part_in_place(tmp_path, monk
         study.lengthen_run(m, p, 240.0)
     assert sorted(f.name for f in folder.iterdir()) == ["run.mcap", "run.part1.mcap"]
     assert (folder / "run.part1.mcap").read_text() == "run.part1.mcap"
+
+
+def test_an_angle_whose_seeds_have_started_keeps_its_place_when_the_map_grows(tmp_path):
+    # 30° had its seeds when it was the middle of the flowing range; then 32° joined the map
+    # and 31° became the middle: 30° stays the one angle with replicas.
+    m = mode(tmp_path)
+    m.angles = [30.0, 31.0, 32.0]
+    s = study.Study(m, 2)
+    for theta in (30.0, 31.0, 32.0):
+        s.rows[study.Point(1.5, theta)] = row("undetermined", 160.0)
+    assert study.replicated_points(s, 1.5) == [study.Point(1.5, 31.0)]
+    (tmp_path / "points" / "zeta-1.5_theta-30.0_seed-2").mkdir(parents=True)
+    assert study.replicated_points(s, 1.5) == [study.Point(1.5, 30.0)]
