@@ -210,9 +210,14 @@ def claim_small_w(res: Results) -> dict:
         ok &= all(abs(x) <= max(2 * xe, 0.02) for x, xe in cell.values())
         parts.append(f"ζ = {z:g}: " + ", ".join(f"{m} mass {pct(x, xe)}" for m, (x, xe) in cell.items()))
         numbers[str(z)] = {m: {"excess": x, "err": xe} for m, (x, xe) in cell.items()}
+    point = [abs(n["point"]["excess"]) for n in numbers.values() if "point" in n]
+    with_point = (f"; with point mass every ζ is within {100 * max(point):.1f} % (the segment mass "
+                  "spreads a rod over its length, so D_y keeps the rod's extent at small w: the D inset)"
+                  if point else "")
     return claim("A length scale much below d exists where Eq. 1 (σ^k) is already accurate.",
                  "σ^k_xx / T^k_xx − 1 at w = d/20: " + "; ".join(parts), "mass and velocity",
-                 "yes" if ok else "not for every ζ: at w = d/20 σ^k_xx still exceeds T^k_xx by more than 2 % and 2σ where listed", numbers)
+                 "yes" if ok else "not for every ζ: at w = d/20 σ^k_xx still exceeds T^k_xx by more "
+                 "than 2 % and 2σ with segment mass where listed" + with_point, numbers)
 
 
 def claim_t_k(res: Results) -> dict:
